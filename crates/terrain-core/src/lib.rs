@@ -1,0 +1,19 @@
+//! isoterra's core: density generation, chunk layout, occupancy bitfields, the GPU data layout, and
+//! the CPU reference of the whole rendering pipeline that both GPU backends are tested against.
+//!
+//! The crate owns the truth. Shared structs and constants live in [`layout`] and are generated into
+//! the WGSL and OpenCL C headers; [`reference`] renders exactly what the kernels render.
+
+pub mod backend;
+pub mod camera;
+pub mod compare;
+pub mod config;
+pub mod layout;
+pub mod occupancy;
+pub mod packed;
+pub mod reference;
+pub mod scene;
+pub mod world;
+
+pub use config::{Feature, Features, KernelConfig, Method, Precision};
+pub use layout::{ChunkRecord, FrameUniform, PixelOut};

@@ -1,0 +1,107 @@
+//! Occupancy bits (thesis extension 1) and the tight height box (extension 2).
+//!
+//! Layout (the kernels use the same): one bit per cell of an `n³` chunk, cell index
+//! `i = x + n·(y + n·z)`, bit `i & 31` of word `i >> 5`. A bit is set iff
+//! `min(8 corners) ≤ iso ≤ max(8 corners)`: trilinear values stay within the corner range, so a clear
+//! bit proves the cell holds no surface and the kernels skip its 8 reads.
+//!
+//! The tight box is the y range `y_min..y_max` of layers with a set bit. Per-layer counts make it
+//! exact after edits that remove material too (the thesis only widened it).
+
+use crate::config::Precision;
+use crate::world::load_sample;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Occupancy {
+    pub n: u32,
+    pub words: Vec<u32>,
+    /// Set bits per y layer.
+    pub layer_counts: Vec<u32>,
+    pub y_min: u32,
+    pub y_max: u32,
+}
+
+/// Whether the cell with these corner densities may hold the surface.
+#[inline]
+pub fn cell_bit(c: &[f32; 8], iso: f32) -> bool {
+    let mut lo = c[0];
+    let mut hi = c[0];
+    for &v in &c[1..] {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    lo <= iso && iso <= hi
+}
+
+/// The 8 corner samples of cell `(x, y, z)`, corner `k` at offset `(k & 1, (k >> 1) & 1, k >> 2)`.
+#[inline]
+pub fn cell_corners(p: Precision, samples: &[u32], n: u32, x: u32, y: u32, z: u32) -> [f32; 8] {
+    let s = n as usize + 1;
+    let base = x as usize + s * (y as usize + s * z as usize);
+    let mut c = [0.0; 8];
+    for (k, v) in c.iter_mut().enumerate() {
+        let i = base + (k & 1) + s * ((k >> 1) & 1) + s * s * (k >> 2);
+        *v = load_sample(p, samples, i);
+    }
+    c
+}
+
+impl Occupancy {
+    pub fn words_for(n: u32) -> usize {
+        (n as usize).pow(3).div_ceil(32)
+    }
+
+    pub fn compute(p: Precision, samples: &[u32], n: u32, iso: f32) -> Occupancy {
+        let mut o = Occupancy {
+            n,
+            words: vec![0; Self::words_for(n)],
+            layer_counts: vec![0; n as usize],
+            y_min: 0,
+            y_max: 0,
+        };
+        o.recompute_box(p, samples, iso, [0, 0, 0], [n - 1, n - 1, n - 1]);
+        o
+    }
+
+    #[inline]
+    pub fn bit(&self, x: u32, y: u32, z: u32) -> bool {
+        let i = (x + self.n * (y + self.n * z)) as usize;
+        self.words[i >> 5] >> (i & 31) & 1 == 1
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.y_min == self.y_max
+    }
+
+    /// Recomputes the bits of cells `lo..=hi` (inclusive) and the tight box.
+    pub fn recompute_box(&mut self, p: Precision, samples: &[u32], iso: f32, lo: [u32; 3], hi: [u32; 3]) {
+        let n = self.n;
+        for z in lo[2]..=hi[2].min(n - 1) {
+            for y in lo[1]..=hi[1].min(n - 1) {
+                for x in lo[0]..=hi[0].min(n - 1) {
+                    let new = cell_bit(&cell_corners(p, samples, n, x, y, z), iso);
+                    let i = (x + n * (y + n * z)) as usize;
+                    let old = self.words[i >> 5] >> (i & 31) & 1 == 1;
+                    if new != old {
+                        self.words[i >> 5] ^= 1 << (i & 31);
+                        if new {
+                            self.layer_counts[y as usize] += 1;
+                        } else {
+                            self.layer_counts[y as usize] -= 1;
+                        }
+                    }
+                }
+            }
+        }
+        self.update_tight_box();
+    }
+
+    fn update_tight_box(&mut self) {
+        let first = self.layer_counts.iter().position(|&c| c > 0);
+        let last = self.layer_counts.iter().rposition(|&c| c > 0);
+        (self.y_min, self.y_max) = match (first, last) {
+            (Some(a), Some(b)) => (a as u32, b as u32 + 1),
+            _ => (0, 0),
+        };
+    }
+}

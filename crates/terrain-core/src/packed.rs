@@ -1,0 +1,173 @@
+//! The GPU-shaped view of a world: chunk records, the chunk grid, the occupancy buffer and sample
+//! pages, exactly as the kernels bind them. The CPU reference renders from the same view.
+//!
+//! Paging: devices cap one storage binding (lavapipe: 128 MiB), so samples live in up to
+//! [`MAX_SAMPLE_PAGES`] pages, each within the device's binding limit; a record names its page and
+//! word offset. The CPU uses one page per chunk (no copy: pages borrow the world's chunk words).
+//! The grid covers the bounding rectangle of resident chunks; absent cells hold `NO_CHUNK`, so sparse
+//! and streamed worlds use the same layout.
+
+use crate::layout::{ChunkRecord, CHUNK_DENSE, NO_CHUNK};
+use crate::world::{ChunkCoord, ChunkData, World};
+
+/// Sample pages a kernel binds (the WGSL kernel has this many bindings; OpenCL the same arguments).
+pub const MAX_SAMPLE_PAGES: usize = 4;
+
+/// How sample words are distributed over pages.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PagePolicy {
+    /// One page per dense chunk (the CPU reference: pages are the chunks' own buffers).
+    PerChunk,
+    /// At most `MAX_SAMPLE_PAGES` pages of at most `max_page_words` words each.
+    Pooled { max_page_words: usize },
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum PackError {
+    #[error("the world has no chunks")]
+    Empty,
+    #[error(
+        "a chunk needs {chunk_words} words of samples but a device page holds at most {max_page_words}; \
+         use a smaller chunk size or a narrower precision"
+    )]
+    ChunkTooLarge { chunk_words: usize, max_page_words: usize },
+    #[error(
+        "the world's samples need {needed_bytes} bytes, more than {MAX_SAMPLE_PAGES} pages of \
+         {page_bytes} bytes this device can bind; use fewer chunks, or precision f16/u16/u8"
+    )]
+    OutOfPages { needed_bytes: usize, page_bytes: usize },
+}
+
+/// Placement of the world's chunks in GPU buffers.
+#[derive(Clone, Debug)]
+pub struct PackedWorld {
+    /// Grid origin in chunk coordinates and size in chunks.
+    pub grid_origin: ChunkCoord,
+    pub grid_dims: [u32; 2],
+    /// `grid[z * w + x]` → record index or `NO_CHUNK`.
+    pub grid: Vec<u32>,
+    pub records: Vec<ChunkRecord>,
+    /// Chunk coordinate of each record.
+    pub coords: Vec<ChunkCoord>,
+    /// Words of the occupancy buffer.
+    pub occupancy_words: usize,
+    /// Words in each sample page.
+    pub page_words: Vec<usize>,
+}
+
+impl PackedWorld {
+    pub fn layout(world: &World, policy: PagePolicy) -> Result<PackedWorld, PackError> {
+        let (lo, hi) = world.chunk_bounds().ok_or(PackError::Empty)?;
+        let gw = (hi.x - lo.x) as u32;
+        let gd = (hi.z - lo.z) as u32;
+        let mut grid = vec![NO_CHUNK; (gw * gd) as usize];
+        let mut records = Vec::new();
+        let mut coords = Vec::new();
+        let mut occ = 0usize;
+        let mut pages: Vec<usize> = Vec::new();
+        let n = world.chunk_size() as i32;
+        for chunk in world.chunks() {
+            let c = chunk.coord;
+            let mut r = ChunkRecord {
+                origin_x: c.x * n,
+                origin_z: c.z * n,
+                kind: chunk.kind(world.desc.iso),
+                ..Default::default()
+            };
+            if let ChunkData::Dense { samples, occupancy } = &chunk.data {
+                r.y_min = occupancy.y_min;
+                r.y_max = occupancy.y_max;
+                r.occ_offset = occ as u32;
+                occ += occupancy.words.len();
+                let words = samples.len();
+                match policy {
+                    PagePolicy::PerChunk => {
+                        r.sample_page = pages.len() as u32;
+                        r.sample_offset = 0;
+                        pages.push(words);
+                    }
+                    PagePolicy::Pooled { max_page_words } => {
+                        if words > max_page_words {
+                            return Err(PackError::ChunkTooLarge { chunk_words: words, max_page_words });
+                        }
+                        if pages.last().is_none_or(|&p| p + words > max_page_words) {
+                            if pages.len() == MAX_SAMPLE_PAGES {
+                                let total: usize =
+                                    world.storage_bytes().0;
+                                return Err(PackError::OutOfPages {
+                                    needed_bytes: total,
+                                    page_bytes: max_page_words * 4,
+                                });
+                            }
+                            pages.push(0);
+                        }
+                        let page = pages.len() - 1;
+                        r.sample_page = page as u32;
+                        r.sample_offset = pages[page] as u32;
+                        pages[page] += words;
+                    }
+                }
+            }
+            debug_assert!(r.kind == CHUNK_DENSE || r.y_min == r.y_max);
+            grid[((c.z - lo.z) as u32 * gw + (c.x - lo.x) as u32) as usize] = records.len() as u32;
+            records.push(r);
+            coords.push(c);
+        }
+        Ok(PackedWorld { grid_origin: lo, grid_dims: [gw, gd], grid, records, coords, occupancy_words: occ, page_words: pages })
+    }
+
+    /// The occupancy buffer (all records' bits at their offsets).
+    pub fn occupancy(&self, world: &World) -> Vec<u32> {
+        let mut out = vec![0u32; self.occupancy_words.max(1)];
+        for (r, c) in self.records.iter().zip(&self.coords) {
+            if let Some(ChunkData::Dense { occupancy, .. }) = world.chunk(*c).map(|c| &c.data) {
+                let o = r.occ_offset as usize;
+                out[o..o + occupancy.words.len()].copy_from_slice(&occupancy.words);
+            }
+        }
+        out
+    }
+
+    /// `(record index, page, word offset, words)` of every dense chunk's samples.
+    pub fn placements<'w>(&'w self, world: &'w World) -> impl Iterator<Item = (usize, &'w [u32])> + 'w {
+        self.coords.iter().enumerate().filter_map(move |(i, c)| match world.chunk(*c).map(|c| &c.data) {
+            Some(ChunkData::Dense { samples, .. }) => Some((i, samples.as_slice())),
+            _ => None,
+        })
+    }
+
+    /// One sample page's words (for uploading pooled pages in one piece).
+    pub fn page(&self, world: &World, page: usize) -> Vec<u32> {
+        let mut out = vec![0u32; self.page_words[page].max(1)];
+        for (i, s) in self.placements(world) {
+            let r = &self.records[i];
+            if r.sample_page as usize == page {
+                let o = r.sample_offset as usize;
+                out[o..o + s.len()].copy_from_slice(s);
+            }
+        }
+        out
+    }
+
+    /// The per-chunk pages of a `PerChunk` layout, borrowed from the world.
+    pub fn per_chunk_pages<'w>(&self, world: &'w World) -> Vec<&'w [u32]> {
+        let mut pages: Vec<&[u32]> = vec![&[]; self.page_words.len()];
+        for (i, c) in self.coords.iter().enumerate() {
+            if let Some(ChunkData::Dense { samples, .. }) = world.chunk(*c).map(|c| &c.data) {
+                pages[self.records[i].sample_page as usize] = samples;
+            }
+        }
+        pages
+    }
+
+    /// The record index of chunk `c`, if resident.
+    pub fn record_of(&self, c: ChunkCoord) -> Option<usize> {
+        let x = c.x - self.grid_origin.x;
+        let z = c.z - self.grid_origin.z;
+        if x < 0 || z < 0 || x >= self.grid_dims[0] as i32 || z >= self.grid_dims[1] as i32 {
+            return None;
+        }
+        let r = self.grid[(z as u32 * self.grid_dims[0] + x as u32) as usize];
+        (r != NO_CHUNK).then_some(r as usize)
+    }
+}

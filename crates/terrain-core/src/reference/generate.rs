@@ -1,0 +1,318 @@
+//! Procedural density after GPU Gems 3 ch. 1 (Geiss), as the thesis uses it: start from −y, add
+//! octaves of 3D gradient noise, more octaves on rotated coordinates (no visible lattice, caves and
+//! overhangs), carve tunnels, clamp to [0, 1]; iso 0.5, solid at density ≥ iso.
+//!
+//! Written by hand so that WGSL and OpenCL C can reproduce it (`shaders/*/generate.*`, GPU generation):
+//! - Lattice cell and fraction come from **integer** arithmetic on the world coordinate (periods are
+//!   powers of two, rotations are integer matrices with orthogonal rows), so a sample depends only on
+//!   its world coordinate (never chunk size or order) and stays exact far from the origin.
+//! - The hash is integer-only (`hash_u32`, wrapping u32 multiply/xor/shift); no `sin` tricks.
+//! - Float operations used: `+ - *`, comparisons, `min`/`max`/`abs`, and the exact conversion of a
+//!   small integer to f32. No division, `sqrt` or transcendental functions, so the only cross-backend
+//!   difference is FMA contraction (OpenCL kernels disable it with `FP_CONTRACT OFF`).
+
+use serde::{Deserialize, Serialize};
+
+/// Bumped whenever the generator's output for the same parameters changes (world files record it).
+pub const GENERATOR_VERSION: u32 = 1;
+
+/// 32-bit integer hash ("lowbias32", C. Wellons): full avalanche, cheap on every backend.
+#[inline]
+pub fn hash_u32(mut x: u32) -> u32 {
+    x ^= x >> 16;
+    x = x.wrapping_mul(0x7feb_352d);
+    x ^= x >> 15;
+    x = x.wrapping_mul(0x846c_a68b);
+    x ^= x >> 16;
+    x
+}
+
+#[inline]
+pub fn hash3(x: i32, y: i32, z: i32, seed: u32) -> u32 {
+    let h = hash_u32(seed ^ (x as u32).wrapping_mul(0x8da6_b343));
+    let h = hash_u32(h ^ (y as u32).wrapping_mul(0xd816_3841));
+    hash_u32(h ^ (z as u32).wrapping_mul(0xcb1a_b31f))
+}
+
+/// Perlin's improved-noise gradient: dot of one of 12 edge directions with (x, y, z).
+#[inline]
+pub fn grad3(h: u32, x: f32, y: f32, z: f32) -> f32 {
+    let h = h & 15;
+    let u = if h < 8 { x } else { y };
+    let v = if h < 4 {
+        y
+    } else if h == 12 || h == 14 {
+        x
+    } else {
+        z
+    };
+    let a = if h & 1 == 0 { u } else { -u };
+    let b = if h & 2 == 0 { v } else { -v };
+    a + b
+}
+
+#[inline]
+pub fn fade(t: f32) -> f32 {
+    t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+}
+
+#[inline]
+pub fn lerp(a: f32, b: f32, t: f32) -> f32 {
+    a + t * (b - a)
+}
+
+/// Gradient noise in about [-1, 1] at integer point `p`, lattice spacing `1 << shift` voxels.
+pub fn gradient_noise(p: [i32; 3], shift: u32, seed: u32) -> f32 {
+    let mask = (1i32 << shift) - 1;
+    let inv = 1.0 / (1u32 << shift) as f32; // exact: a power of two
+    let c = [p[0] >> shift, p[1] >> shift, p[2] >> shift];
+    let f = [(p[0] & mask) as f32 * inv, (p[1] & mask) as f32 * inv, (p[2] & mask) as f32 * inv];
+    let u = fade(f[0]);
+    let v = fade(f[1]);
+    let w = fade(f[2]);
+    let g = |dx: i32, dy: i32, dz: i32| {
+        let h = hash3(c[0].wrapping_add(dx), c[1].wrapping_add(dy), c[2].wrapping_add(dz), seed);
+        grad3(h, f[0] - dx as f32, f[1] - dy as f32, f[2] - dz as f32)
+    };
+    let x00 = lerp(g(0, 0, 0), g(1, 0, 0), u);
+    let x10 = lerp(g(0, 1, 0), g(1, 1, 0), u);
+    let x01 = lerp(g(0, 0, 1), g(1, 0, 1), u);
+    let x11 = lerp(g(0, 1, 1), g(1, 1, 1), u);
+    lerp(lerp(x00, x10, v), lerp(x01, x11, v), w)
+}
+
+/// Integer rotations (rows orthogonal, equal length): 0 = identity, 1 = |row| 3, 2 = |row| 7.
+pub fn rotate(p: [i32; 3], rotation: u32) -> [i32; 3] {
+    let m: [[i32; 3]; 3] = match rotation {
+        1 => [[2, 1, -2], [-2, 2, -1], [1, 2, 2]],
+        2 => [[6, 2, 3], [-3, 6, 2], [-2, -3, 6]],
+        _ => [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+    };
+    let row = |r: [i32; 3]| {
+        r[0].wrapping_mul(p[0])
+            .wrapping_add(r[1].wrapping_mul(p[1]))
+            .wrapping_add(r[2].wrapping_mul(p[2]))
+    };
+    [row(m[0]), row(m[1]), row(m[2])]
+}
+
+/// One noise octave.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Octave {
+    /// log2 of the lattice spacing in (rotated) voxels.
+    pub shift: u32,
+    /// Amplitude in density units before the final `0.5 + 0.5 * raw` mapping.
+    pub amplitude: f32,
+    /// 0 = axis-aligned, 1 or 2 = one of the integer rotations (scale 3 or 7 folded into `shift`).
+    pub rotation: u32,
+}
+
+/// Generator parameters. Defaults are for a 128-voxel-high world; [`GeneratorParams::for_height`]
+/// scales them for other heights (presets use it so that small test worlds still show terrain).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GeneratorParams {
+    /// Height (voxels) of the −y ground plane before noise.
+    pub ground_level: f32,
+    /// Raw density change per voxel of height (the −y term's slope).
+    pub height_slope: f32,
+    pub octaves: Vec<Octave>,
+    /// Tunnels: where |noise| < `cave_width` the density drops by up to `cave_depth`.
+    pub cave_shift: u32,
+    pub cave_width: f32,
+    pub cave_depth: f32,
+    /// Caves only below this height (voxels).
+    pub cave_ceiling: f32,
+    /// Solid floor: raw density rises by `bedrock_slope` per voxel below `bedrock_level`.
+    pub bedrock_level: f32,
+    pub bedrock_slope: f32,
+}
+
+impl Default for GeneratorParams {
+    fn default() -> Self {
+        GeneratorParams {
+            ground_level: 48.0,
+            height_slope: 1.0 / 40.0,
+            octaves: vec![
+                Octave { shift: 8, amplitude: 1.10, rotation: 0 },
+                Octave { shift: 7, amplitude: 0.55, rotation: 1 },
+                Octave { shift: 6, amplitude: 0.30, rotation: 2 },
+                Octave { shift: 5, amplitude: 0.16, rotation: 1 },
+                Octave { shift: 4, amplitude: 0.08, rotation: 0 },
+                Octave { shift: 3, amplitude: 0.04, rotation: 2 },
+            ],
+            cave_shift: 5,
+            cave_width: 0.07,
+            cave_depth: 1.4,
+            cave_ceiling: 40.0,
+            bedrock_level: 3.0,
+            bedrock_slope: 0.5,
+        }
+    }
+}
+
+/// A parameter set that cannot be generated from, with the reason.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ParamError {
+    #[error("generator parameter `{0}` is not finite")]
+    NotFinite(&'static str),
+    #[error("octave {index}: shift {shift} outside 1..=20")]
+    OctaveShift { index: usize, shift: u32 },
+    #[error("octave {index}: rotation {rotation} is not 0, 1 or 2")]
+    OctaveRotation { index: usize, rotation: u32 },
+    #[error("{0} octaves; at most {MAX_OCTAVES} are supported")]
+    TooManyOctaves(usize),
+    #[error("cave_shift {0} outside 1..=20")]
+    CaveShift(u32),
+}
+
+/// The GPU generators hold octaves in a fixed array.
+pub const MAX_OCTAVES: usize = 8;
+
+impl GeneratorParams {
+    /// Defaults scaled to a world `height` voxels high: heights and the slope scale linearly, the
+    /// noise periods by the nearest power of two.
+    pub fn for_height(height: u32) -> GeneratorParams {
+        let d = GeneratorParams::default();
+        let k = height as f32 / 128.0;
+        // Shift change: round(log2(k)).
+        let ds = (k.log2()).round() as i32;
+        let sh = |s: u32| (s as i32 + ds).clamp(1, 20) as u32;
+        GeneratorParams {
+            ground_level: d.ground_level * k,
+            height_slope: d.height_slope / k,
+            octaves: d
+                .octaves
+                .iter()
+                .map(|o| Octave { shift: sh(o.shift), ..*o })
+                .collect(),
+            cave_shift: sh(d.cave_shift),
+            cave_ceiling: d.cave_ceiling * k,
+            bedrock_level: (d.bedrock_level * k).max(1.0),
+            bedrock_slope: d.bedrock_slope / k,
+            ..d
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let scalars = [
+            ("ground_level", self.ground_level),
+            ("height_slope", self.height_slope),
+            ("cave_width", self.cave_width),
+            ("cave_depth", self.cave_depth),
+            ("cave_ceiling", self.cave_ceiling),
+            ("bedrock_level", self.bedrock_level),
+            ("bedrock_slope", self.bedrock_slope),
+        ];
+        for (name, v) in scalars {
+            if !v.is_finite() {
+                return Err(ParamError::NotFinite(name));
+            }
+        }
+        if self.octaves.len() > MAX_OCTAVES {
+            return Err(ParamError::TooManyOctaves(self.octaves.len()));
+        }
+        for (index, o) in self.octaves.iter().enumerate() {
+            if !(1..=20).contains(&o.shift) {
+                return Err(ParamError::OctaveShift { index, shift: o.shift });
+            }
+            if o.rotation > 2 {
+                return Err(ParamError::OctaveRotation { index, rotation: o.rotation });
+            }
+            if !o.amplitude.is_finite() {
+                return Err(ParamError::NotFinite("octave amplitude"));
+            }
+        }
+        if !(1..=20).contains(&self.cave_shift) {
+            return Err(ParamError::CaveShift(self.cave_shift));
+        }
+        Ok(())
+    }
+}
+
+/// The density at integer world sample `p`, in [0, 1]. `seed` selects the terrain.
+pub fn density(params: &GeneratorParams, seed: u64, p: [i32; 3]) -> f32 {
+    let s0 = (seed as u32) ^ hash_u32((seed >> 32) as u32);
+    let y = p[1] as f32;
+    let mut raw = (params.ground_level - y) * params.height_slope;
+    for (i, o) in params.octaves.iter().enumerate() {
+        let q = rotate(p, o.rotation);
+        let extra = match o.rotation {
+            1 => 2, // |row| 3: keep the period about the same (×4)
+            2 => 3, // |row| 7: ×8
+            _ => 0,
+        };
+        raw += o.amplitude * gradient_noise(q, o.shift + extra, hash_u32(s0 ^ (i as u32 + 1)));
+    }
+    if y < params.cave_ceiling {
+        let c = gradient_noise(rotate(p, 2), params.cave_shift + 3, hash_u32(s0 ^ 0xCAFE));
+        let t = (params.cave_width - c.abs()).max(0.0) * (1.0 / 0.07);
+        // Fade the caves out over the 8 voxels below the ceiling.
+        let fade_in = ((params.cave_ceiling - y) * 0.125).min(1.0);
+        raw -= params.cave_depth * t.min(1.0) * fade_in;
+    }
+    raw += (params.bedrock_level - y).max(0.0) * params.bedrock_slope;
+    (0.5 + 0.5 * raw).clamp(0.0, 1.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn noise_is_bounded_and_varies() {
+        let mut lo = f32::MAX;
+        let mut hi = f32::MIN;
+        for i in 0..4000 {
+            let p = [i * 7 - 9000, (i * 13) % 300 - 150, i * 3];
+            let n = gradient_noise(p, 4, 17);
+            lo = lo.min(n);
+            hi = hi.max(n);
+        }
+        assert!(lo > -1.5 && hi < 1.5, "{lo} {hi}");
+        assert!(hi - lo > 0.8, "noise should vary: {lo} {hi}");
+        assert_eq!(gradient_noise([0, 0, 0], 4, 17), 0.0, "lattice points are zero");
+    }
+
+    #[test]
+    fn rotations_have_orthogonal_rows() {
+        for r in 1..=2 {
+            let e = [rotate([1, 0, 0], r), rotate([0, 1, 0], r), rotate([0, 0, 1], r)];
+            // Columns of M are the images of the unit vectors; M orthogonal-scaled ⇒ columns too.
+            let dot = |a: [i32; 3], b: [i32; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+            assert_eq!(dot(e[0], e[1]), 0);
+            assert_eq!(dot(e[1], e[2]), 0);
+            assert_eq!(dot(e[0], e[0]), dot(e[2], e[2]));
+        }
+    }
+
+    #[test]
+    fn density_is_ground_like() {
+        let p = GeneratorParams::default();
+        // Far below ground: solid; far above: air (on average over many columns).
+        let mut below = 0;
+        let mut above = 0;
+        for i in 0..200 {
+            if density(&p, 1, [i * 37, 2, i * 11]) >= 0.5 {
+                below += 1;
+            }
+            if density(&p, 1, [i * 37, 127, i * 11]) < 0.5 {
+                above += 1;
+            }
+        }
+        assert_eq!(below, 200);
+        assert!(above > 190, "{above}");
+    }
+
+    #[test]
+    fn validation_rejects_absurd_params() {
+        let mut p = GeneratorParams::default();
+        p.octaves[0].shift = 40;
+        assert!(matches!(p.validate(), Err(ParamError::OctaveShift { index: 0, .. })));
+        let mut p = GeneratorParams::default();
+        p.height_slope = f32::NAN;
+        assert_eq!(p.validate(), Err(ParamError::NotFinite("height_slope")));
+        assert!(GeneratorParams::for_height(32).validate().is_ok());
+    }
+}

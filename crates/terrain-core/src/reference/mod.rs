@@ -1,0 +1,26 @@
+//! The CPU reference of the whole pipeline: what both GPU kernels compute, function by function.
+//!
+//! Each module has a twin with the same stem in `shaders/wgsl/` and `shaders/cl/`, with the same
+//! function names; deviations are stated at the top of each module. The reference is GPU-shaped on
+//! purpose (per-invocation functions, explicit loops, flat buffers through [`SceneView`]).
+
+pub mod generate;
+pub mod intersect;
+pub mod oracle;
+pub mod raygen;
+pub mod render;
+pub mod sample;
+pub mod shade;
+pub mod traverse;
+
+use crate::layout::ChunkRecord;
+
+/// The buffers a kernel binds, as slices.
+#[derive(Clone, Copy, Debug)]
+pub struct SceneView<'a> {
+    pub records: &'a [ChunkRecord],
+    /// Grid slot → record index or `NO_CHUNK`.
+    pub grid: &'a [u32],
+    pub occupancy: &'a [u32],
+    pub pages: &'a [&'a [u32]],
+}

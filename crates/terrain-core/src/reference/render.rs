@@ -1,0 +1,51 @@
+//! The traversal kernel's entry: one invocation per pixel (`render_pixel`), and the CPU loop that
+//! calls it for every pixel (rayon over rows) — the GPU dispatch, in Rust.
+//!
+//! Twins: `shaders/wgsl/render.wgsl` (`@compute fn render`), `shaders/cl/render.cl`
+//! (`__kernel void render`).
+
+use rayon::prelude::*;
+
+use crate::layout::*;
+
+use super::raygen::primary_ray;
+use super::shade::{pack_rgba8, shade_primary};
+use super::traverse::trace_world;
+use super::SceneView;
+
+pub fn render_pixel(f: &FrameUniform, view: &SceneView, px: u32, py: u32) -> PixelOut {
+    let ray = primary_ray(f, px, py);
+    let mut steps = 0u32;
+    let hit = trace_world(f, view, &ray, 0.0, BIG, &mut steps);
+    let color = shade_primary(f, view, &ray, hit);
+    match hit {
+        Some(h) => PixelOut {
+            color: pack_rgba8(color),
+            dist: h.t,
+            chunk: h.slot,
+            voxel: h.cell[0] + f.chunk_size * (h.cell[1] + f.chunk_size * h.cell[2]),
+            steps,
+            ..Default::default()
+        },
+        None => PixelOut {
+            color: pack_rgba8(color),
+            dist: MISS_DISTANCE,
+            chunk: NO_HIT,
+            voxel: NO_HIT,
+            steps,
+            ..Default::default()
+        },
+    }
+}
+
+/// Renders every pixel of the frame, row-major.
+pub fn render_frame(f: &FrameUniform, view: &SceneView) -> Vec<PixelOut> {
+    let w = f.width as usize;
+    let mut out = vec![PixelOut::default(); w * f.height as usize];
+    out.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, row)| {
+        for (x, px) in row.iter_mut().enumerate() {
+            *px = render_pixel(f, view, x as u32, y as u32);
+        }
+    });
+    out
+}

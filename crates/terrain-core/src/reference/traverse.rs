@@ -1,0 +1,263 @@
+//! Traversal: ray–box slabs, the 2D chunk-grid DDA (front-to-back over chunks), and the
+//! Amanatides–Woo voxel DDA inside a chunk with occupancy bits and tight boxes.
+//!
+//! Design: a ray walks the chunk grid in x/z with its own DDA, so chunks are visited strictly
+//! front-to-back *per ray* and the first hit is the nearest (the thesis' per-chunk launches with a
+//! "coloured" bit relied on sorted chunk centres, which can misorder overlapping chunks). Primary,
+//! shadow and reflected rays share this one function. Frustum culling (`camera.rs`) is host-side:
+//! primary rays never enter a chunk outside the frustum, so it decides residency and statistics.
+//!
+//! Numerics: coordinates are relative to `FrameUniform::frame_origin`, and each chunk re-bases the
+//! ray to chunk-local coordinates from integer differences, so precision does not depend on the
+//! distance from the world origin. Zero direction components use finite sentinels (`BIG`), never
+//! 1/0. Every loop is bounded: the chunk DDA by the grid size, the voxel DDA by `max_steps`.
+//!
+//! Twins: `shaders/wgsl/traverse.wgsl`, `shaders/cl/traverse.cl`.
+
+use glam::Vec3;
+
+use crate::layout::*;
+
+use super::intersect::intersect_cell;
+use super::sample::{load_corners, occupancy_bit};
+use super::SceneView;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ray {
+    /// Origin relative to the frame origin.
+    pub o: Vec3,
+    /// Unit direction.
+    pub d: Vec3,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hit {
+    /// Ray parameter of the hit (distance for a unit direction).
+    pub t: f32,
+    /// Grid slot and record index of the chunk.
+    pub slot: u32,
+    pub rec: u32,
+    /// Cell within the chunk.
+    pub cell: [u32; 3],
+    /// Hit point in chunk-local coordinates.
+    pub local: Vec3,
+    /// Axis of the cell face the ray entered through (cube-mode normals).
+    pub face_axis: u32,
+}
+
+/// Slab test of `o + t·d` against `[lo, hi]`: returns `(t_enter, t_exit, entry_axis)`; empty when
+/// `t_enter > t_exit`. Axes with |d| < `DIR_EPS` either contain the origin (no constraint) or miss.
+pub fn ray_box_entry(o: Vec3, d: Vec3, lo: Vec3, hi: Vec3) -> (f32, f32, u32) {
+    let mut t0 = -BIG;
+    let mut t1 = BIG;
+    let mut axis = 0u32;
+    for i in 0..3 {
+        if d[i].abs() < DIR_EPS {
+            if o[i] < lo[i] || o[i] > hi[i] {
+                return (BIG, -BIG, 0);
+            }
+        } else {
+            let inv = 1.0 / d[i];
+            let ta = (lo[i] - o[i]) * inv;
+            let tb = (hi[i] - o[i]) * inv;
+            let near = ta.min(tb);
+            let far = ta.max(tb);
+            if near > t0 {
+                t0 = near;
+                axis = i as u32;
+            }
+            t1 = t1.min(far);
+        }
+    }
+    (t0, t1, axis)
+}
+
+/// Per-axis DDA constants: step direction, |1/d| (or `BIG`), and 1/d (or 0).
+#[inline]
+pub fn dda_setup(d: f32) -> (i32, f32, f32) {
+    if d.abs() < DIR_EPS {
+        (0, BIG, 0.0)
+    } else {
+        let inv = 1.0 / d;
+        (if d > 0.0 { 1 } else { -1 }, inv.abs(), inv)
+    }
+}
+
+/// Ray parameter where the ray leaves cell coordinate `c` (cell size `size`, cells based at `base`)
+/// along one axis: `BIG` for a zero component.
+#[inline]
+pub fn dda_first_boundary(o: f32, inv: f32, step: i32, c: i32, size: f32, base: f32) -> f32 {
+    if step == 0 {
+        BIG
+    } else {
+        let edge = base + (c + if step > 0 { 1 } else { 0 }) as f32 * size;
+        (edge - o) * inv
+    }
+}
+
+/// Index of the smallest of three (ties: x before y before z).
+#[inline]
+pub fn dda_step_axis(t: Vec3) -> usize {
+    if t.x <= t.y && t.x <= t.z {
+        0
+    } else if t.y <= t.z {
+        1
+    } else {
+        2
+    }
+}
+
+/// Walks the voxels of chunk `rec` from `t_lo` to `t_hi`; returns the first hit.
+pub fn trace_chunk(
+    f: &FrameUniform,
+    view: &SceneView,
+    ray: &Ray,
+    slot: u32,
+    rec_index: u32,
+    t_lo: f32,
+    t_hi: f32,
+    steps: &mut u32,
+) -> Option<Hit> {
+    let rec = &view.records[rec_index as usize];
+    let n = f.chunk_size;
+    let nf = n as f32;
+    let (y_lo, y_hi) = if f.flags & FLAG_TIGHT_BOX != 0 { (rec.y_min, rec.y_max) } else { (0, n) };
+    if y_lo >= y_hi {
+        return None;
+    }
+    // Chunk-local origin from integer differences (exact while they fit 24 bits).
+    let base = Vec3::new(
+        (rec.origin_x - f.frame_origin[0]) as f32,
+        (-f.frame_origin[1]) as f32,
+        (rec.origin_z - f.frame_origin[2]) as f32,
+    );
+    let o = ray.o - base;
+    let d = ray.d;
+    let (ta, tb, entry_axis) =
+        ray_box_entry(o, d, Vec3::new(0.0, y_lo as f32, 0.0), Vec3::new(nf, y_hi as f32, nf));
+    let ta = ta.max(t_lo);
+    let tb = tb.min(t_hi);
+    if ta > tb {
+        return None;
+    }
+    let p = o + d * ta;
+    let lo = [0i32, y_lo as i32, 0];
+    let hi = [n as i32 - 1, y_hi as i32 - 1, n as i32 - 1];
+    let mut cell = [0i32; 3];
+    let mut step = [0i32; 3];
+    let mut t_delta = Vec3::ZERO;
+    let mut t_next = Vec3::ZERO;
+    for i in 0..3 {
+        cell[i] = (p[i].floor() as i32).clamp(lo[i], hi[i]);
+        let (s, delta, inv) = dda_setup(d[i]);
+        step[i] = s;
+        t_delta[i] = delta;
+        t_next[i] = dda_first_boundary(o[i], inv, s, cell[i], 1.0, 0.0);
+    }
+    let mut face_axis = entry_axis;
+    let mut t_in = ta;
+    let cube = f.flags & FLAG_CUBE != 0;
+    let use_bits = f.flags & FLAG_OCCUPANCY != 0;
+    loop {
+        if *steps >= f.max_steps {
+            return None;
+        }
+        *steps += 1;
+        let t_out = t_next.x.min(t_next.y).min(t_next.z).min(tb);
+        let c = [cell[0] as u32, cell[1] as u32, cell[2] as u32];
+        if !use_bits || occupancy_bit(view, rec, n, c) {
+            let corners = load_corners(view, rec, n, f.precision, c);
+            let cf = Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32);
+            let hit_t = if cube {
+                let mut hi_v = corners[0];
+                for v in &corners[1..] {
+                    hi_v = hi_v.max(*v);
+                }
+                (hi_v >= f.iso).then_some(t_in)
+            } else {
+                let qa = o + d * t_in - cf;
+                let qb = o + d * t_out - cf;
+                intersect_cell(f.method, f.neubauer_iters, &corners, qa, qb, f.iso)
+                    .map(|s| t_in + (t_out - t_in) * s)
+            };
+            if let Some(t) = hit_t {
+                return Some(Hit { t, slot, rec: rec_index, cell: c, local: o + d * t, face_axis });
+            }
+        }
+        if t_out >= tb {
+            return None;
+        }
+        let a = dda_step_axis(t_next);
+        cell[a] += step[a];
+        if cell[a] < lo[a] || cell[a] > hi[a] {
+            return None;
+        }
+        t_in = t_next[a];
+        t_next[a] += t_delta[a];
+        face_axis = a as u32;
+    }
+}
+
+/// Traces a ray through the world from `t_min` to `t_max`: the chunk-grid DDA, then each dense
+/// chunk's voxels. Returns the first hit and adds the voxel steps taken to `steps`.
+pub fn trace_world(
+    f: &FrameUniform,
+    view: &SceneView,
+    ray: &Ray,
+    t_min: f32,
+    t_max: f32,
+    steps: &mut u32,
+) -> Option<Hit> {
+    let n = f.chunk_size as i32;
+    let nf = n as f32;
+    let (gx, gz, gw, gd) = (f.grid[0], f.grid[1], f.grid[2], f.grid[3]);
+    let lo = Vec3::new(
+        (gx * n - f.frame_origin[0]) as f32,
+        (-f.frame_origin[1]) as f32,
+        (gz * n - f.frame_origin[2]) as f32,
+    );
+    let hi = lo + Vec3::new((gw * n) as f32, nf, (gd * n) as f32);
+    let (t0, t1, _) = ray_box_entry(ray.o, ray.d, lo, hi);
+    let t0 = t0.max(t_min);
+    let t1 = t1.min(t_max);
+    if t0 > t1 {
+        return None;
+    }
+    let p = ray.o + ray.d * t0;
+    let mut cx = (((p.x - lo.x) / nf).floor() as i32).clamp(0, gw - 1);
+    let mut cz = (((p.z - lo.z) / nf).floor() as i32).clamp(0, gd - 1);
+    let (sx, dtx, invx) = dda_setup(ray.d.x);
+    let (sz, dtz, invz) = dda_setup(ray.d.z);
+    let mut tnx = dda_first_boundary(ray.o.x, invx, sx, cx, nf, lo.x);
+    let mut tnz = dda_first_boundary(ray.o.z, invz, sz, cz, nf, lo.z);
+    let dtx = dtx * nf;
+    let dtz = dtz * nf;
+    // A ray crosses at most gw + gd chunk columns.
+    for _ in 0..(gw + gd) {
+        let tc1 = tnx.min(tnz).min(t1);
+        let slot = (cz * gw + cx) as u32;
+        let r = view.grid[slot as usize];
+        if r != NO_CHUNK && view.records[r as usize].kind == CHUNK_DENSE {
+            // Clip to the chunk's own box, not to [tc, tc1]: the two are computed from different
+            // bases, and a sliver between them must not lose a hit. Chunks do not overlap, so the
+            // order of visits alone keeps the first hit the nearest.
+            if let Some(h) = trace_chunk(f, view, ray, slot, r, t0, t1, steps) {
+                return Some(h);
+            }
+        }
+        if tc1 >= t1 {
+            break;
+        }
+        if tnx <= tnz {
+            cx += sx;
+            tnx += dtx;
+        } else {
+            cz += sz;
+            tnz += dtz;
+        }
+        if cx < 0 || cx >= gw || cz < 0 || cz >= gd {
+            break;
+        }
+    }
+    None
+}

@@ -1,0 +1,395 @@
+//! The world model: a sparse map of chunks, each `n³` voxels = `(n+1)³` samples, one chunk high.
+//!
+//! Design choices and contract:
+//! - Samples are stored **packed at the world's storage precision** in u32 words, exactly as the
+//!   kernels read them (`Precision`): uploads are plain copies and the CPU reference decodes the same
+//!   words. Sample `(x, y, z)` of a chunk has index `x + s·(y + s·z)`, `s = n + 1`; f16/u16 put sample
+//!   `2k` in the low half of word `k`, u8 puts sample `4k + j` in byte `j`.
+//! - Neighbours **share** their border samples; every write goes to every chunk that holds the sample,
+//!   so shared faces stay equal by construction.
+//! - A chunk whose samples are all exactly equal is *uniform* (`CHUNK_AIR` / `CHUNK_SOLID`) and stores
+//!   no samples and no occupancy; the traversal skips it. It is re-expanded on the first edit.
+//! - Chunks live in a `BTreeMap` by chunk coordinate: nothing assumes one dense W×D block, so sparse
+//!   and streamed worlds fit the same interface.
+
+use std::collections::BTreeMap;
+
+use rayon::prelude::*;
+
+use crate::config::Precision;
+use crate::layout::{CHUNK_AIR, CHUNK_DENSE, CHUNK_SOLID};
+use crate::occupancy::{self, Occupancy};
+use crate::reference::generate::{density, GeneratorParams};
+
+/// Chunk coordinate in the x/z chunk grid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct ChunkCoord {
+    pub x: i32,
+    pub z: i32,
+}
+
+/// Encodes one density into its stored representation (the low bits of a word).
+pub fn encode(p: Precision, v: f32) -> u32 {
+    match p {
+        Precision::F32 => v.to_bits(),
+        Precision::F16 => half::f16::from_f32(v).to_bits() as u32,
+        Precision::U16 => (v.clamp(0.0, 1.0) * 65535.0 + 0.5) as u32,
+        Precision::U8 => (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u32,
+    }
+}
+
+/// Decodes a stored value (the kernels' `decode_sample` does the same operations).
+pub fn decode(p: Precision, bits: u32) -> f32 {
+    match p {
+        Precision::F32 => f32::from_bits(bits),
+        Precision::F16 => half::f16::from_bits(bits as u16).to_f32(),
+        // Multiplication by the rounded reciprocal, not division: both GPU languages round a
+        // multiplication exactly, but neither promises a correctly rounded division.
+        Precision::U16 => bits as f32 * (1.0 / 65535.0),
+        Precision::U8 => bits as f32 * (1.0 / 255.0),
+    }
+}
+
+/// Quantises `v` to what the precision can store.
+pub fn quantize(p: Precision, v: f32) -> f32 {
+    decode(p, encode(p, v))
+}
+
+/// Words needed for `count` samples.
+pub fn words_for(p: Precision, count: usize) -> usize {
+    count.div_ceil(p.per_word())
+}
+
+/// Reads sample `i` from packed words.
+#[inline]
+pub fn load_sample(p: Precision, words: &[u32], i: usize) -> f32 {
+    match p {
+        Precision::F32 => f32::from_bits(words[i]),
+        Precision::F16 | Precision::U16 => decode(p, (words[i >> 1] >> ((i & 1) * 16)) & 0xFFFF),
+        Precision::U8 => decode(p, (words[i >> 2] >> ((i & 3) * 8)) & 0xFF),
+    }
+}
+
+/// Writes sample `i` into packed words.
+#[inline]
+pub fn store_sample(p: Precision, words: &mut [u32], i: usize, v: f32) {
+    let e = encode(p, v);
+    match p {
+        Precision::F32 => words[i] = e,
+        Precision::F16 | Precision::U16 => {
+            let sh = (i & 1) * 16;
+            words[i >> 1] = (words[i >> 1] & !(0xFFFF << sh)) | (e << sh);
+        }
+        Precision::U8 => {
+            let sh = (i & 3) * 8;
+            words[i >> 2] = (words[i >> 2] & !(0xFF << sh)) | (e << sh);
+        }
+    }
+}
+
+/// One chunk's data.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ChunkData {
+    /// Packed samples and their occupancy.
+    Dense { samples: Vec<u32>, occupancy: Occupancy },
+    /// Every sample equals `value` (stored quantised); no surface inside.
+    Uniform { value: f32 },
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Chunk {
+    pub coord: ChunkCoord,
+    pub data: ChunkData,
+}
+
+impl Chunk {
+    /// `CHUNK_DENSE`, `CHUNK_AIR` or `CHUNK_SOLID` for this chunk at `iso`.
+    pub fn kind(&self, iso: f32) -> u32 {
+        match &self.data {
+            ChunkData::Dense { .. } => CHUNK_DENSE,
+            ChunkData::Uniform { value } if *value >= iso => CHUNK_SOLID,
+            ChunkData::Uniform { .. } => CHUNK_AIR,
+        }
+    }
+}
+
+/// World-wide settings fixed when the world is made.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WorldDesc {
+    /// Voxels per chunk edge (n).
+    pub chunk_size: u32,
+    pub precision: Precision,
+    pub iso: f32,
+}
+
+/// A world that is not valid to make, with the reason.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum WorldError {
+    #[error("chunk size {0} outside 2..=256")]
+    ChunkSize(u32),
+    #[error("iso value {0} is not finite")]
+    Iso(f32),
+    #[error("world of {0}×{1} chunks: each side must be 1..=4096")]
+    Extent(u32, u32),
+    #[error(transparent)]
+    Params(#[from] crate::reference::generate::ParamError),
+}
+
+#[derive(Clone, Debug)]
+pub struct World {
+    pub desc: WorldDesc,
+    chunks: BTreeMap<ChunkCoord, Chunk>,
+}
+
+impl World {
+    pub fn new(desc: WorldDesc) -> Result<World, WorldError> {
+        if !(2..=256).contains(&desc.chunk_size) {
+            return Err(WorldError::ChunkSize(desc.chunk_size));
+        }
+        if !desc.iso.is_finite() {
+            return Err(WorldError::Iso(desc.iso));
+        }
+        Ok(World { desc, chunks: BTreeMap::new() })
+    }
+
+    /// Generates `w × d` chunks starting at chunk `origin` (rayon over chunks).
+    pub fn generate(
+        desc: WorldDesc,
+        params: &GeneratorParams,
+        seed: u64,
+        origin: ChunkCoord,
+        w: u32,
+        d: u32,
+    ) -> Result<World, WorldError> {
+        if !(1..=4096).contains(&w) || !(1..=4096).contains(&d) {
+            return Err(WorldError::Extent(w, d));
+        }
+        params.validate()?;
+        let mut world = World::new(desc)?;
+        let coords: Vec<ChunkCoord> = (0..d as i32)
+            .flat_map(|z| (0..w as i32).map(move |x| ChunkCoord { x: origin.x + x, z: origin.z + z }))
+            .collect();
+        let chunks: Vec<Chunk> =
+            coords.par_iter().map(|&c| generate_chunk(&desc, params, seed, c)).collect();
+        for c in chunks {
+            world.chunks.insert(c.coord, c);
+        }
+        Ok(world)
+    }
+
+    pub fn chunk_size(&self) -> u32 {
+        self.desc.chunk_size
+    }
+    pub fn samples_per_edge(&self) -> usize {
+        self.desc.chunk_size as usize + 1
+    }
+    pub fn chunk(&self, c: ChunkCoord) -> Option<&Chunk> {
+        self.chunks.get(&c)
+    }
+    pub fn chunks(&self) -> impl Iterator<Item = &Chunk> {
+        self.chunks.values()
+    }
+    pub fn chunk_count(&self) -> usize {
+        self.chunks.len()
+    }
+    pub fn insert_chunk(&mut self, c: Chunk) {
+        self.chunks.insert(c.coord, c);
+    }
+
+    /// Inclusive-exclusive bounding rectangle of resident chunk coordinates: (min, max).
+    pub fn chunk_bounds(&self) -> Option<(ChunkCoord, ChunkCoord)> {
+        let mut it = self.chunks.keys();
+        let first = *it.next()?;
+        let (mut lo, mut hi) = (first, ChunkCoord { x: first.x + 1, z: first.z + 1 });
+        for c in it {
+            lo.x = lo.x.min(c.x);
+            lo.z = lo.z.min(c.z);
+            hi.x = hi.x.max(c.x + 1);
+            hi.z = hi.z.max(c.z + 1);
+        }
+        Some((lo, hi))
+    }
+
+    /// The stored (decoded) density at world sample `p`, or `None` outside resident chunks.
+    pub fn sample(&self, p: [i32; 3]) -> Option<f32> {
+        let n = self.desc.chunk_size as i32;
+        if p[1] < 0 || p[1] > n {
+            return None;
+        }
+        let c = ChunkCoord { x: p[0].div_euclid(n), z: p[2].div_euclid(n) };
+        let chunk = self.chunks.get(&c)?;
+        let l = [p[0] - c.x * n, p[1], p[2] - c.z * n];
+        Some(match &chunk.data {
+            ChunkData::Uniform { value } => *value,
+            ChunkData::Dense { samples, .. } => {
+                load_sample(self.desc.precision, samples, self.sample_index(l))
+            }
+        })
+    }
+
+    fn sample_index(&self, l: [i32; 3]) -> usize {
+        let s = self.samples_per_edge();
+        l[0] as usize + s * (l[1] as usize + s * l[2] as usize)
+    }
+
+    /// Applies `f(world_sample, old) -> new` to every sample in the inclusive world box `lo..=hi`,
+    /// in every chunk that holds it (shared borders stay equal), re-expanding uniform chunks and
+    /// recomputing occupancy and tight boxes of the touched sub-boxes only. Returns the chunks touched.
+    pub fn modify_box(
+        &mut self,
+        lo: [i32; 3],
+        hi: [i32; 3],
+        mut f: impl FnMut([i32; 3], f32) -> f32,
+    ) -> Vec<ChunkCoord> {
+        let n = self.desc.chunk_size as i32;
+        let lo = [lo[0], lo[1].max(0), lo[2]];
+        let hi = [hi[0], hi[1].min(n), hi[2]];
+        if lo.iter().zip(&hi).any(|(a, b)| a > b) {
+            return Vec::new();
+        }
+        let p = self.desc.precision;
+        let iso = self.desc.iso;
+        let s = self.samples_per_edge();
+        // Chunks whose sample range [c·n, c·n + n] meets the box.
+        let cx = (lo[0] - 1).div_euclid(n)..=hi[0].div_euclid(n);
+        let cz: Vec<i32> = ((lo[2] - 1).div_euclid(n)..=hi[2].div_euclid(n)).collect();
+        let mut touched = Vec::new();
+        for x in cx {
+            for &z in &cz {
+                let c = ChunkCoord { x, z };
+                let Some(chunk) = self.chunks.get_mut(&c) else { continue };
+                let o = [x * n, 0, z * n];
+                let a = [lo[0].max(o[0]), lo[1], lo[2].max(o[2])];
+                let b = [hi[0].min(o[0] + n), hi[1], hi[2].min(o[2] + n)];
+                if (0..3).any(|i| a[i] > b[i]) {
+                    continue;
+                }
+                if let ChunkData::Uniform { value } = chunk.data {
+                    let mut samples = vec![0u32; words_for(p, s * s * s)];
+                    for i in 0..s * s * s {
+                        store_sample(p, &mut samples, i, value);
+                    }
+                    let occupancy = Occupancy::compute(p, &samples, n as u32, iso);
+                    chunk.data = ChunkData::Dense { samples, occupancy };
+                }
+                let ChunkData::Dense { samples, occupancy } = &mut chunk.data else { unreachable!() };
+                for wz in a[2]..=b[2] {
+                    for wy in a[1]..=b[1] {
+                        for wx in a[0]..=b[0] {
+                            let l = [wx - o[0], wy, wz - o[2]];
+                            let i = l[0] as usize + s * (l[1] as usize + s * l[2] as usize);
+                            let old = load_sample(p, samples, i);
+                            store_sample(p, samples, i, f([wx, wy, wz], old));
+                        }
+                    }
+                }
+                // Cells touching a changed sample: sample range a..=b → cells a-1..=b.
+                let cl = [(a[0] - o[0] - 1).max(0), (a[1] - 1).max(0), (a[2] - o[2] - 1).max(0)];
+                let ch = [(b[0] - o[0]).min(n - 1), b[1].min(n - 1), (b[2] - o[2]).min(n - 1)];
+                occupancy.recompute_box(
+                    p,
+                    samples,
+                    iso,
+                    [cl[0] as u32, cl[1] as u32, cl[2] as u32],
+                    [ch[0] as u32, ch[1] as u32, ch[2] as u32],
+                );
+                touched.push(c);
+            }
+        }
+        touched
+    }
+
+    /// Recomputes every chunk's occupancy for a new iso value (uniform chunks may become dense-free
+    /// or change kind; their value is kept).
+    pub fn set_iso(&mut self, iso: f32) -> Result<(), WorldError> {
+        if !iso.is_finite() {
+            return Err(WorldError::Iso(iso));
+        }
+        self.desc.iso = iso;
+        let p = self.desc.precision;
+        let n = self.desc.chunk_size;
+        self.chunks.par_iter_mut().for_each(|(_, c)| {
+            if let ChunkData::Dense { samples, occupancy } = &mut c.data {
+                *occupancy = Occupancy::compute(p, samples, n, iso);
+            }
+        });
+        Ok(())
+    }
+
+    /// Bytes of sample and occupancy storage (what the GPU holds too).
+    pub fn storage_bytes(&self) -> (usize, usize) {
+        let mut s = 0;
+        let mut o = 0;
+        for c in self.chunks.values() {
+            if let ChunkData::Dense { samples, occupancy } = &c.data {
+                s += samples.len() * 4;
+                o += occupancy.words.len() * 4;
+            }
+        }
+        (s, o)
+    }
+}
+
+/// Generates one chunk: samples from world coordinates only, uniform elision, occupancy.
+pub fn generate_chunk(desc: &WorldDesc, params: &GeneratorParams, seed: u64, c: ChunkCoord) -> Chunk {
+    let n = desc.chunk_size as i32;
+    let s = n as usize + 1;
+    let p = desc.precision;
+    let mut samples = vec![0u32; words_for(p, s * s * s)];
+    let mut first = None;
+    let mut uniform = true;
+    for z in 0..s {
+        for y in 0..s {
+            for x in 0..s {
+                let w = [c.x * n + x as i32, y as i32, c.z * n + z as i32];
+                let v = quantize(p, density(params, seed, w));
+                match first {
+                    None => first = Some(v),
+                    Some(f) if f != v => uniform = false,
+                    _ => {}
+                }
+                store_sample(p, &mut samples, x + s * (y + s * z), v);
+            }
+        }
+    }
+    chunk_from_samples(desc, c, samples, uniform.then(|| first.unwrap_or(0.0)))
+}
+
+/// Wraps packed samples into a chunk, eliding them if `uniform` holds the common value.
+pub fn chunk_from_samples(desc: &WorldDesc, c: ChunkCoord, samples: Vec<u32>, uniform: Option<f32>) -> Chunk {
+    let data = match uniform {
+        Some(value) => ChunkData::Uniform { value },
+        None => {
+            let occupancy = occupancy::Occupancy::compute(desc.precision, &samples, desc.chunk_size, desc.iso);
+            ChunkData::Dense { samples, occupancy }
+        }
+    };
+    Chunk { coord: c, data }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn packing_round_trips_every_precision() {
+        for p in Precision::ALL {
+            let mut w = vec![0u32; words_for(p, 9)];
+            let vals = [0.0, 1.0, 0.5, 0.25, 0.7, 0.123, 0.999, 0.001, 0.5];
+            for (i, v) in vals.iter().enumerate() {
+                store_sample(p, &mut w, i, *v);
+            }
+            for (i, v) in vals.iter().enumerate() {
+                let got = load_sample(p, &w, i);
+                assert_eq!(got, quantize(p, *v), "{p:?} {i}");
+                let tol = match p {
+                    Precision::F32 => 0.0,
+                    Precision::F16 => 5e-4,
+                    Precision::U16 => 1e-5,
+                    Precision::U8 => 2.1e-3,
+                };
+                assert!((got - v).abs() <= tol, "{p:?} {v} {got}");
+            }
+        }
+    }
+}
