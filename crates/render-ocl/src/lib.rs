@@ -1,1 +1,23 @@
-//! placeholder
+//! isoterra's traversal kernel in OpenCL C 1.2 (`shaders/cl/`), driven through the `ocl` crate.
+//!
+//! Contract: the kernel computes exactly what `terrain_core::reference::render::render_pixel`
+//! computes, operation for operation — the same float operations in the same order, no FMA
+//! contraction (`#pragma OPENCL FP_CONTRACT OFF`, no `-cl-mad-enable`, no fast-math options), no
+//! precision-relaxed builtins. Division and `sqrt` are correctly rounded (as in Rust) where the
+//! device supports `-cl-fp32-correctly-rounded-divide-sqrt`, which [`OclBackend`] then passes; the
+//! only remaining differences are the device's `exp`/`cos` (a few ULP), which the tests absorb with
+//! named colour tolerances. Hit ids are compared exactly.
+//!
+//! Variants: one program per [`terrain_core::KernelConfig`], built from the same concatenated source
+//! with `-D` options from `KernelConfig::defines()` and cached ([`source`] has the details).
+//!
+//! Storage: samples live in up to `MAX_SAMPLE_PAGES` = 4 buffers (`PagePolicy::Pooled`, pages of at
+//! most `min(CL_DEVICE_MAX_MEM_ALLOC_SIZE, 1 GiB)`). All sample reads go through one kernel
+//! function (`decode_sample`) and one host type (the private `SampleStorage`), so a second fetch
+//! path (3D images) can be added beside the buffers without touching traversal or shading.
+
+pub mod backend;
+pub mod source;
+
+pub use backend::{list_devices, DeviceListing, OclBackend, OclOptions, UploadStats};
+pub use source::{check_defines, render_source, write_generated_header, SourceFile, SOURCES};

@@ -38,7 +38,10 @@ pub enum BackendError {
     #[error("no world uploaded")]
     NoWorld,
     #[error("{backend} device error: {message}")]
-    Device { backend: &'static str, message: String },
+    Device {
+        backend: &'static str,
+        message: String,
+    },
 }
 
 pub trait Backend {
@@ -49,7 +52,11 @@ pub trait Backend {
     /// changed, e.g. a uniform chunk became dense).
     fn update_chunks(&mut self, world: &World, touched: &[ChunkCoord]) -> Result<(), BackendError>;
     /// Renders one frame with the given kernel variant.
-    fn render(&mut self, frame: &FrameUniform, kernel: KernelConfig) -> Result<RenderedFrame, BackendError>;
+    fn render(
+        &mut self,
+        frame: &FrameUniform,
+        kernel: KernelConfig,
+    ) -> Result<RenderedFrame, BackendError>;
 }
 
 /// The CPU reference as a backend (rayon over rows).
@@ -78,25 +85,49 @@ impl Backend for CpuBackend {
         self.world = Some((world.clone(), packed, occ));
         Ok(())
     }
-    fn update_chunks(&mut self, world: &World, _touched: &[ChunkCoord]) -> Result<(), BackendError> {
+    fn update_chunks(
+        &mut self,
+        world: &World,
+        _touched: &[ChunkCoord],
+    ) -> Result<(), BackendError> {
         self.upload_world(world)
     }
-    fn render(&mut self, frame: &FrameUniform, kernel: KernelConfig) -> Result<RenderedFrame, BackendError> {
+    fn render(
+        &mut self,
+        frame: &FrameUniform,
+        kernel: KernelConfig,
+    ) -> Result<RenderedFrame, BackendError> {
         if !kernel.accepts(frame) {
             return Err(BackendError::VariantMismatch(kernel.label()));
         }
         let (world, packed, occ) = self.world.as_ref().ok_or(BackendError::NoWorld)?;
         let pages = packed.per_chunk_pages(world);
-        let view = SceneView { records: &packed.records, grid: &packed.grid, occupancy: occ, pages: &pages };
-        Ok(RenderedFrame { pixels: render_frame(frame, &view), gpu_ms: None })
+        let view = SceneView {
+            records: &packed.records,
+            grid: &packed.grid,
+            occupancy: occ,
+            pages: &pages,
+        };
+        Ok(RenderedFrame {
+            pixels: render_frame(frame, &view),
+            gpu_ms: None,
+        })
     }
 }
 
 /// Renders with the CPU reference directly (no backend state), for tests and tools.
-pub fn render_reference(world: &World, frame: &FrameUniform) -> Result<Vec<PixelOut>, BackendError> {
+pub fn render_reference(
+    world: &World,
+    frame: &FrameUniform,
+) -> Result<Vec<PixelOut>, BackendError> {
     let packed = PackedWorld::layout(world, PagePolicy::PerChunk)?;
     let occ = packed.occupancy(world);
     let pages = packed.per_chunk_pages(world);
-    let view = SceneView { records: &packed.records, grid: &packed.grid, occupancy: &occ, pages: &pages };
+    let view = SceneView {
+        records: &packed.records,
+        grid: &packed.grid,
+        occupancy: &occ,
+        pages: &pages,
+    };
     Ok(render_frame(frame, &view))
 }

@@ -41,12 +41,17 @@ pub const POISON: PixelOut = PixelOut {
 };
 
 fn unwritten(p: &PixelOut) -> bool {
-    !p.dist.is_finite() || p.steps == 0xFFFF_FFFF || (p.dist == MISS_DISTANCE) != (p.chunk == NO_HIT)
+    !p.dist.is_finite()
+        || p.steps == 0xFFFF_FFFF
+        || (p.dist == MISS_DISTANCE) != (p.chunk == NO_HIT)
 }
 
 pub fn compare(reference: &[PixelOut], actual: &[PixelOut]) -> CompareStats {
     assert_eq!(reference.len(), actual.len(), "renders of different sizes");
-    let mut s = CompareStats { pixels: reference.len(), ..Default::default() };
+    let mut s = CompareStats {
+        pixels: reference.len(),
+        ..Default::default()
+    };
     let mut rel_sum = 0.0;
     let mut rel_n = 0usize;
     let mut col_sum = 0u64;
@@ -81,7 +86,11 @@ pub fn compare(reference: &[PixelOut], actual: &[PixelOut]) -> CompareStats {
             s.color_outliers += 1;
         }
     }
-    s.mean_rel_dist = if rel_n > 0 { rel_sum / rel_n as f64 } else { 0.0 };
+    s.mean_rel_dist = if rel_n > 0 {
+        rel_sum / rel_n as f64
+    } else {
+        0.0
+    };
     s.mean_color = col_sum as f64 / (4 * s.pixels.max(1)) as f64;
     s
 }
@@ -116,10 +125,16 @@ impl CompareStats {
             ));
         }
         if self.max_rel_dist > tol.max_rel_dist {
-            errs.push(format!("max relative distance error {:.3e} > {:.3e}", self.max_rel_dist, tol.max_rel_dist));
+            errs.push(format!(
+                "max relative distance error {:.3e} > {:.3e}",
+                self.max_rel_dist, tol.max_rel_dist
+            ));
         }
         if self.mean_color > tol.mean_color {
-            errs.push(format!("mean colour difference {:.3} > {:.3}", self.mean_color, tol.mean_color));
+            errs.push(format!(
+                "mean colour difference {:.3} > {:.3}",
+                self.mean_color, tol.mean_color
+            ));
         }
         if self.color_outliers as f64 / n > tol.color_outlier_fraction {
             errs.push(format!(

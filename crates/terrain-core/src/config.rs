@@ -75,7 +75,12 @@ pub enum Precision {
 }
 
 impl Precision {
-    pub const ALL: [Precision; 4] = [Precision::F32, Precision::F16, Precision::U16, Precision::U8];
+    pub const ALL: [Precision; 4] = [
+        Precision::F32,
+        Precision::F16,
+        Precision::U16,
+        Precision::U8,
+    ];
 
     pub fn code(self) -> u32 {
         match self {
@@ -221,7 +226,11 @@ impl Feature {
 impl Features {
     /// The run-time flag word of `FrameUniform::flags`.
     pub fn flags(&self) -> u32 {
-        Feature::ALL.iter().filter(|f| f.get(self)).map(|f| f.flag()).sum()
+        Feature::ALL
+            .iter()
+            .filter(|f| f.get(self))
+            .map(|f| f.flag())
+            .sum()
     }
     pub fn all() -> Features {
         let mut f = Features::default();
@@ -239,8 +248,14 @@ impl Features {
 /// specialisation benchmark compares against, and what the viewer uses while a user toggles things).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum KernelConfig {
-    Specialised { method: Method, precision: Precision, features: Features },
-    Generic { precision: Precision },
+    Specialised {
+        method: Method,
+        precision: Precision,
+        features: Features,
+    },
+    Generic {
+        precision: Precision,
+    },
 }
 
 impl KernelConfig {
@@ -252,7 +267,11 @@ impl KernelConfig {
     pub fn defines(&self) -> Vec<(String, String)> {
         let mut d = Vec::new();
         match *self {
-            KernelConfig::Specialised { method, precision, features } => {
+            KernelConfig::Specialised {
+                method,
+                precision,
+                features,
+            } => {
                 d.push(("PRECISION".into(), precision.code().to_string()));
                 d.push(("METHOD".into(), method.code().to_string()));
                 d.push(("NEUBAUER_ITERS".into(), method.iterations().to_string()));
@@ -282,7 +301,9 @@ impl KernelConfig {
 
     pub fn precision(&self) -> Precision {
         match *self {
-            KernelConfig::Specialised { precision, .. } | KernelConfig::Generic { precision } => precision,
+            KernelConfig::Specialised { precision, .. } | KernelConfig::Generic { precision } => {
+                precision
+            }
         }
     }
 
@@ -290,7 +311,11 @@ impl KernelConfig {
     /// feature set baked in, so the frame must ask for exactly those).
     pub fn accepts(&self, frame: &FrameUniform) -> bool {
         match *self {
-            KernelConfig::Specialised { method, precision, features } => {
+            KernelConfig::Specialised {
+                method,
+                precision,
+                features,
+            } => {
                 frame.method == method.code()
                     && frame.neubauer_iters == method.iterations()
                     && frame.precision == precision.code()
@@ -303,8 +328,17 @@ impl KernelConfig {
     /// A short stable name for caches, file names and benchmark rows.
     pub fn label(&self) -> String {
         match *self {
-            KernelConfig::Specialised { method, precision, features } => {
-                format!("spec-{}-{}-{:03x}", method.label(), precision.label(), features.flags())
+            KernelConfig::Specialised {
+                method,
+                precision,
+                features,
+            } => {
+                format!(
+                    "spec-{}-{}-{:03x}",
+                    method.label(),
+                    precision.label(),
+                    features.flags()
+                )
             }
             KernelConfig::Generic { precision } => format!("generic-{}", precision.label()),
         }
@@ -328,7 +362,11 @@ mod tests {
 
     #[test]
     fn method_parse_round_trips() {
-        for m in [Method::Linear, Method::Exact, Method::Neubauer { iterations: 3 }] {
+        for m in [
+            Method::Linear,
+            Method::Exact,
+            Method::Neubauer { iterations: 3 },
+        ] {
             assert_eq!(Method::parse(&m.label()), Some(m));
         }
         assert_eq!(Method::parse("neubauer-0"), None);
@@ -338,9 +376,12 @@ mod tests {
 
     #[test]
     fn specialised_defines_only_enabled_features() {
-        let mut features = Features::default();
-        features.water = false;
-        let cfg = KernelConfig::Specialised { method: Method::Exact, precision: Precision::U8, features };
+        let features = Features { water: false, ..Default::default() };
+        let cfg = KernelConfig::Specialised {
+            method: Method::Exact,
+            precision: Precision::U8,
+            features,
+        };
         let d = cfg.defines();
         assert!(d.iter().any(|(k, v)| k == "PRECISION" && v == "3"));
         assert!(d.iter().any(|(k, _)| k == "FEAT_SHADOWS"));

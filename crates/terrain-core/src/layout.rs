@@ -150,7 +150,7 @@ shared_consts! {
     pub const METHOD_NEUBAUER: u32 = 1;
     pub const METHOD_EXACT: u32 = 2;
     /// Illinois regula-falsi steps `Exact` spends on its monotone sub-interval.
-    pub const EXACT_REFINE_STEPS: u32 = 6;
+    pub const EXACT_REFINE_STEPS: u32 = 10;
 
     /// Storage precisions (`FrameUniform::precision`).
     pub const PRECISION_F32: u32 = 0;
@@ -282,9 +282,21 @@ shared_struct! {
 /// Every shared struct, in header order.
 pub fn shared_structs() -> Vec<(&'static str, Vec<FieldInfo>, usize)> {
     vec![
-        (FrameUniform::NAME, FrameUniform::fields(), std::mem::size_of::<FrameUniform>()),
-        (ChunkRecord::NAME, ChunkRecord::fields(), std::mem::size_of::<ChunkRecord>()),
-        (PixelOut::NAME, PixelOut::fields(), std::mem::size_of::<PixelOut>()),
+        (
+            FrameUniform::NAME,
+            FrameUniform::fields(),
+            std::mem::size_of::<FrameUniform>(),
+        ),
+        (
+            ChunkRecord::NAME,
+            ChunkRecord::fields(),
+            std::mem::size_of::<ChunkRecord>(),
+        ),
+        (
+            PixelOut::NAME,
+            PixelOut::fields(),
+            std::mem::size_of::<PixelOut>(),
+        ),
     ]
 }
 
@@ -295,15 +307,23 @@ pub fn check_layout_rules() -> Result<(), String> {
         let mut expect = 0;
         for f in &fields {
             if f.offset != expect {
-                return Err(format!("{name}.{}: offset {} but packed offset {expect}", f.name, f.offset));
+                return Err(format!(
+                    "{name}.{}: offset {} but packed offset {expect}",
+                    f.name, f.offset
+                ));
             }
             if f.offset % f.ty.align() != 0 {
-                return Err(format!("{name}.{}: offset {} not aligned", f.name, f.offset));
+                return Err(format!(
+                    "{name}.{}: offset {} not aligned",
+                    f.name, f.offset
+                ));
             }
             expect += f.ty.size();
         }
         if expect != size || size % 16 != 0 {
-            return Err(format!("{name}: size {size}, fields {expect}; must be equal and a multiple of 16"));
+            return Err(format!(
+                "{name}: size {size}, fields {expect}; must be equal and a multiple of 16"
+            ));
         }
     }
     Ok(())

@@ -74,7 +74,14 @@ impl Occupancy {
     }
 
     /// Recomputes the bits of cells `lo..=hi` (inclusive) and the tight box.
-    pub fn recompute_box(&mut self, p: Precision, samples: &[u32], iso: f32, lo: [u32; 3], hi: [u32; 3]) {
+    pub fn recompute_box(
+        &mut self,
+        p: Precision,
+        samples: &[u32],
+        iso: f32,
+        lo: [u32; 3],
+        hi: [u32; 3],
+    ) {
         let n = self.n;
         for z in lo[2]..=hi[2].min(n - 1) {
             for y in lo[1]..=hi[1].min(n - 1) {

@@ -30,12 +30,18 @@ pub enum PackError {
         "a chunk needs {chunk_words} words of samples but a device page holds at most {max_page_words}; \
          use a smaller chunk size or a narrower precision"
     )]
-    ChunkTooLarge { chunk_words: usize, max_page_words: usize },
+    ChunkTooLarge {
+        chunk_words: usize,
+        max_page_words: usize,
+    },
     #[error(
         "the world's samples need {needed_bytes} bytes, more than {MAX_SAMPLE_PAGES} pages of \
          {page_bytes} bytes this device can bind; use fewer chunks, or precision f16/u16/u8"
     )]
-    OutOfPages { needed_bytes: usize, page_bytes: usize },
+    OutOfPages {
+        needed_bytes: usize,
+        page_bytes: usize,
+    },
 }
 
 /// Placement of the world's chunks in GPU buffers.
@@ -88,12 +94,14 @@ impl PackedWorld {
                     }
                     PagePolicy::Pooled { max_page_words } => {
                         if words > max_page_words {
-                            return Err(PackError::ChunkTooLarge { chunk_words: words, max_page_words });
+                            return Err(PackError::ChunkTooLarge {
+                                chunk_words: words,
+                                max_page_words,
+                            });
                         }
                         if pages.last().is_none_or(|&p| p + words > max_page_words) {
                             if pages.len() == MAX_SAMPLE_PAGES {
-                                let total: usize =
-                                    world.storage_bytes().0;
+                                let total: usize = world.storage_bytes().0;
                                 return Err(PackError::OutOfPages {
                                     needed_bytes: total,
                                     page_bytes: max_page_words * 4,
@@ -113,7 +121,15 @@ impl PackedWorld {
             records.push(r);
             coords.push(c);
         }
-        Ok(PackedWorld { grid_origin: lo, grid_dims: [gw, gd], grid, records, coords, occupancy_words: occ, page_words: pages })
+        Ok(PackedWorld {
+            grid_origin: lo,
+            grid_dims: [gw, gd],
+            grid,
+            records,
+            coords,
+            occupancy_words: occ,
+            page_words: pages,
+        })
     }
 
     /// The occupancy buffer (all records' bits at their offsets).
@@ -129,10 +145,15 @@ impl PackedWorld {
     }
 
     /// `(record index, page, word offset, words)` of every dense chunk's samples.
-    pub fn placements<'w>(&'w self, world: &'w World) -> impl Iterator<Item = (usize, &'w [u32])> + 'w {
-        self.coords.iter().enumerate().filter_map(move |(i, c)| match world.chunk(*c).map(|c| &c.data) {
-            Some(ChunkData::Dense { samples, .. }) => Some((i, samples.as_slice())),
-            _ => None,
+    pub fn placements<'w>(
+        &'w self,
+        world: &'w World,
+    ) -> impl Iterator<Item = (usize, &'w [u32])> + 'w {
+        self.coords.iter().enumerate().filter_map(move |(i, c)| {
+            match world.chunk(*c).map(|c| &c.data) {
+                Some(ChunkData::Dense { samples, .. }) => Some((i, samples.as_slice())),
+                _ => None,
+            }
         })
     }
 

@@ -91,7 +91,10 @@ pub fn store_sample(p: Precision, words: &mut [u32], i: usize, v: f32) {
 #[derive(Clone, Debug, PartialEq)]
 pub enum ChunkData {
     /// Packed samples and their occupancy.
-    Dense { samples: Vec<u32>, occupancy: Occupancy },
+    Dense {
+        samples: Vec<u32>,
+        occupancy: Occupancy,
+    },
     /// Every sample equals `value` (stored quantised); no surface inside.
     Uniform { value: f32 },
 }
@@ -149,7 +152,10 @@ impl World {
         if !desc.iso.is_finite() {
             return Err(WorldError::Iso(desc.iso));
         }
-        Ok(World { desc, chunks: BTreeMap::new() })
+        Ok(World {
+            desc,
+            chunks: BTreeMap::new(),
+        })
     }
 
     /// Generates `w × d` chunks starting at chunk `origin` (rayon over chunks).
@@ -167,10 +173,17 @@ impl World {
         params.validate()?;
         let mut world = World::new(desc)?;
         let coords: Vec<ChunkCoord> = (0..d as i32)
-            .flat_map(|z| (0..w as i32).map(move |x| ChunkCoord { x: origin.x + x, z: origin.z + z }))
+            .flat_map(|z| {
+                (0..w as i32).map(move |x| ChunkCoord {
+                    x: origin.x + x,
+                    z: origin.z + z,
+                })
+            })
             .collect();
-        let chunks: Vec<Chunk> =
-            coords.par_iter().map(|&c| generate_chunk(&desc, params, seed, c)).collect();
+        let chunks: Vec<Chunk> = coords
+            .par_iter()
+            .map(|&c| generate_chunk(&desc, params, seed, c))
+            .collect();
         for c in chunks {
             world.chunks.insert(c.coord, c);
         }
@@ -200,7 +213,13 @@ impl World {
     pub fn chunk_bounds(&self) -> Option<(ChunkCoord, ChunkCoord)> {
         let mut it = self.chunks.keys();
         let first = *it.next()?;
-        let (mut lo, mut hi) = (first, ChunkCoord { x: first.x + 1, z: first.z + 1 });
+        let (mut lo, mut hi) = (
+            first,
+            ChunkCoord {
+                x: first.x + 1,
+                z: first.z + 1,
+            },
+        );
         for c in it {
             lo.x = lo.x.min(c.x);
             lo.z = lo.z.min(c.z);
@@ -216,8 +235,19 @@ impl World {
         if p[1] < 0 || p[1] > n {
             return None;
         }
-        let c = ChunkCoord { x: p[0].div_euclid(n), z: p[2].div_euclid(n) };
-        let chunk = self.chunks.get(&c)?;
+        // A sample on a chunk face belongs to both neighbours; take whichever is resident.
+        let owners = |v: i32| {
+            let c = v.div_euclid(n);
+            if v.rem_euclid(n) == 0 {
+                [c, c - 1]
+            } else {
+                [c, c]
+            }
+        };
+        let (chunk, c) = owners(p[0])
+            .into_iter()
+            .flat_map(|x| owners(p[2]).into_iter().map(move |z| ChunkCoord { x, z }))
+            .find_map(|c| self.chunks.get(&c).map(|ch| (ch, c)))?;
         let l = [p[0] - c.x * n, p[1], p[2] - c.z * n];
         Some(match &chunk.data {
             ChunkData::Uniform { value } => *value,
@@ -257,7 +287,9 @@ impl World {
         for x in cx {
             for &z in &cz {
                 let c = ChunkCoord { x, z };
-                let Some(chunk) = self.chunks.get_mut(&c) else { continue };
+                let Some(chunk) = self.chunks.get_mut(&c) else {
+                    continue;
+                };
                 let o = [x * n, 0, z * n];
                 let a = [lo[0].max(o[0]), lo[1], lo[2].max(o[2])];
                 let b = [hi[0].min(o[0] + n), hi[1], hi[2].min(o[2] + n)];
@@ -272,7 +304,9 @@ impl World {
                     let occupancy = Occupancy::compute(p, &samples, n as u32, iso);
                     chunk.data = ChunkData::Dense { samples, occupancy };
                 }
-                let ChunkData::Dense { samples, occupancy } = &mut chunk.data else { unreachable!() };
+                let ChunkData::Dense { samples, occupancy } = &mut chunk.data else {
+                    unreachable!()
+                };
                 for wz in a[2]..=b[2] {
                     for wy in a[1]..=b[1] {
                         for wx in a[0]..=b[0] {
@@ -284,8 +318,16 @@ impl World {
                     }
                 }
                 // Cells touching a changed sample: sample range a..=b → cells a-1..=b.
-                let cl = [(a[0] - o[0] - 1).max(0), (a[1] - 1).max(0), (a[2] - o[2] - 1).max(0)];
-                let ch = [(b[0] - o[0]).min(n - 1), b[1].min(n - 1), (b[2] - o[2]).min(n - 1)];
+                let cl = [
+                    (a[0] - o[0] - 1).max(0),
+                    (a[1] - 1).max(0),
+                    (a[2] - o[2] - 1).max(0),
+                ];
+                let ch = [
+                    (b[0] - o[0]).min(n - 1),
+                    b[1].min(n - 1),
+                    (b[2] - o[2]).min(n - 1),
+                ];
                 occupancy.recompute_box(
                     p,
                     samples,
@@ -331,7 +373,12 @@ impl World {
 }
 
 /// Generates one chunk: samples from world coordinates only, uniform elision, occupancy.
-pub fn generate_chunk(desc: &WorldDesc, params: &GeneratorParams, seed: u64, c: ChunkCoord) -> Chunk {
+pub fn generate_chunk(
+    desc: &WorldDesc,
+    params: &GeneratorParams,
+    seed: u64,
+    c: ChunkCoord,
+) -> Chunk {
     let n = desc.chunk_size as i32;
     let s = n as usize + 1;
     let p = desc.precision;
@@ -356,11 +403,17 @@ pub fn generate_chunk(desc: &WorldDesc, params: &GeneratorParams, seed: u64, c: 
 }
 
 /// Wraps packed samples into a chunk, eliding them if `uniform` holds the common value.
-pub fn chunk_from_samples(desc: &WorldDesc, c: ChunkCoord, samples: Vec<u32>, uniform: Option<f32>) -> Chunk {
+pub fn chunk_from_samples(
+    desc: &WorldDesc,
+    c: ChunkCoord,
+    samples: Vec<u32>,
+    uniform: Option<f32>,
+) -> Chunk {
     let data = match uniform {
         Some(value) => ChunkData::Uniform { value },
         None => {
-            let occupancy = occupancy::Occupancy::compute(desc.precision, &samples, desc.chunk_size, desc.iso);
+            let occupancy =
+                occupancy::Occupancy::compute(desc.precision, &samples, desc.chunk_size, desc.iso);
             ChunkData::Dense { samples, occupancy }
         }
     };

@@ -66,12 +66,21 @@ pub fn gradient_noise(p: [i32; 3], shift: u32, seed: u32) -> f32 {
     let mask = (1i32 << shift) - 1;
     let inv = 1.0 / (1u32 << shift) as f32; // exact: a power of two
     let c = [p[0] >> shift, p[1] >> shift, p[2] >> shift];
-    let f = [(p[0] & mask) as f32 * inv, (p[1] & mask) as f32 * inv, (p[2] & mask) as f32 * inv];
+    let f = [
+        (p[0] & mask) as f32 * inv,
+        (p[1] & mask) as f32 * inv,
+        (p[2] & mask) as f32 * inv,
+    ];
     let u = fade(f[0]);
     let v = fade(f[1]);
     let w = fade(f[2]);
     let g = |dx: i32, dy: i32, dz: i32| {
-        let h = hash3(c[0].wrapping_add(dx), c[1].wrapping_add(dy), c[2].wrapping_add(dz), seed);
+        let h = hash3(
+            c[0].wrapping_add(dx),
+            c[1].wrapping_add(dy),
+            c[2].wrapping_add(dz),
+            seed,
+        );
         grad3(h, f[0] - dx as f32, f[1] - dy as f32, f[2] - dz as f32)
     };
     let x00 = lerp(g(0, 0, 0), g(1, 0, 0), u);
@@ -135,12 +144,36 @@ impl Default for GeneratorParams {
             ground_level: 48.0,
             height_slope: 1.0 / 40.0,
             octaves: vec![
-                Octave { shift: 8, amplitude: 1.10, rotation: 0 },
-                Octave { shift: 7, amplitude: 0.55, rotation: 1 },
-                Octave { shift: 6, amplitude: 0.30, rotation: 2 },
-                Octave { shift: 5, amplitude: 0.16, rotation: 1 },
-                Octave { shift: 4, amplitude: 0.08, rotation: 0 },
-                Octave { shift: 3, amplitude: 0.04, rotation: 2 },
+                Octave {
+                    shift: 8,
+                    amplitude: 1.10,
+                    rotation: 0,
+                },
+                Octave {
+                    shift: 7,
+                    amplitude: 0.55,
+                    rotation: 1,
+                },
+                Octave {
+                    shift: 6,
+                    amplitude: 0.30,
+                    rotation: 2,
+                },
+                Octave {
+                    shift: 5,
+                    amplitude: 0.16,
+                    rotation: 1,
+                },
+                Octave {
+                    shift: 4,
+                    amplitude: 0.08,
+                    rotation: 0,
+                },
+                Octave {
+                    shift: 3,
+                    amplitude: 0.04,
+                    rotation: 2,
+                },
             ],
             cave_shift: 5,
             cave_width: 0.07,
@@ -185,7 +218,10 @@ impl GeneratorParams {
             octaves: d
                 .octaves
                 .iter()
-                .map(|o| Octave { shift: sh(o.shift), ..*o })
+                .map(|o| Octave {
+                    shift: sh(o.shift),
+                    ..*o
+                })
                 .collect(),
             cave_shift: sh(d.cave_shift),
             cave_ceiling: d.cave_ceiling * k,
@@ -215,10 +251,16 @@ impl GeneratorParams {
         }
         for (index, o) in self.octaves.iter().enumerate() {
             if !(1..=20).contains(&o.shift) {
-                return Err(ParamError::OctaveShift { index, shift: o.shift });
+                return Err(ParamError::OctaveShift {
+                    index,
+                    shift: o.shift,
+                });
             }
             if o.rotation > 2 {
-                return Err(ParamError::OctaveRotation { index, rotation: o.rotation });
+                return Err(ParamError::OctaveRotation {
+                    index,
+                    rotation: o.rotation,
+                });
             }
             if !o.amplitude.is_finite() {
                 return Err(ParamError::NotFinite("octave amplitude"));
@@ -272,13 +314,21 @@ mod tests {
         }
         assert!(lo > -1.5 && hi < 1.5, "{lo} {hi}");
         assert!(hi - lo > 0.8, "noise should vary: {lo} {hi}");
-        assert_eq!(gradient_noise([0, 0, 0], 4, 17), 0.0, "lattice points are zero");
+        assert_eq!(
+            gradient_noise([0, 0, 0], 4, 17),
+            0.0,
+            "lattice points are zero"
+        );
     }
 
     #[test]
     fn rotations_have_orthogonal_rows() {
         for r in 1..=2 {
-            let e = [rotate([1, 0, 0], r), rotate([0, 1, 0], r), rotate([0, 0, 1], r)];
+            let e = [
+                rotate([1, 0, 0], r),
+                rotate([0, 1, 0], r),
+                rotate([0, 0, 1], r),
+            ];
             // Columns of M are the images of the unit vectors; M orthogonal-scaled ⇒ columns too.
             let dot = |a: [i32; 3], b: [i32; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
             assert_eq!(dot(e[0], e[1]), 0);
@@ -309,9 +359,11 @@ mod tests {
     fn validation_rejects_absurd_params() {
         let mut p = GeneratorParams::default();
         p.octaves[0].shift = 40;
-        assert!(matches!(p.validate(), Err(ParamError::OctaveShift { index: 0, .. })));
-        let mut p = GeneratorParams::default();
-        p.height_slope = f32::NAN;
+        assert!(matches!(
+            p.validate(),
+            Err(ParamError::OctaveShift { index: 0, .. })
+        ));
+        let p = GeneratorParams { height_slope: f32::NAN, ..Default::default() };
         assert_eq!(p.validate(), Err(ParamError::NotFinite("height_slope")));
         assert!(GeneratorParams::for_height(32).validate().is_ok());
     }

@@ -172,7 +172,14 @@ pub fn refine_illinois(k: &[f32; 4], a0: f32, b0: f32, ga0: f32, gb0: f32) -> f3
 
 /// Dispatches on the method code of `FrameUniform::method`.
 #[inline]
-pub fn intersect_cell(method: u32, iters: u32, c: &[f32; 8], qa: Vec3, qb: Vec3, iso: f32) -> Option<f32> {
+pub fn intersect_cell(
+    method: u32,
+    iters: u32,
+    c: &[f32; 8],
+    qa: Vec3,
+    qb: Vec3,
+    iso: f32,
+) -> Option<f32> {
     match method {
         METHOD_LINEAR => intersect_linear(c, qa, qb, iso),
         METHOD_NEUBAUER => intersect_neubauer(c, qa, qb, iso, iters),

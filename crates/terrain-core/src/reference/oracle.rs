@@ -13,7 +13,11 @@ pub fn cubic_f64(c: &[f32; 8], qa: [f64; 3], qb: [f64; 3], iso: f64) -> [f64; 4]
         for axis in 0..3 {
             let x0 = qa[axis];
             let dx = qb[axis] - qa[axis];
-            let (u, w) = if (corner >> axis) & 1 == 1 { (x0, dx) } else { (1.0 - x0, -dx) };
+            let (u, w) = if (corner >> axis) & 1 == 1 {
+                (x0, dx)
+            } else {
+                (1.0 - x0, -dx)
+            };
             let mut next = [0.0; 4];
             for i in 0..4 {
                 next[i] += poly[i] * u;
@@ -49,7 +53,10 @@ pub fn first_root_f64(c: &[f32; 8], qa: [f64; 3], qb: [f64; 3], iso: f64) -> Opt
     } else if b != 0.0 {
         cuts.push(-cc / b);
     }
-    let mut cuts: Vec<f64> = cuts.into_iter().filter(|s| (0.0..=1.0).contains(s)).collect();
+    let mut cuts: Vec<f64> = cuts
+        .into_iter()
+        .filter(|s| (0.0..=1.0).contains(s))
+        .collect();
     cuts.sort_by(|x, y| x.partial_cmp(y).unwrap());
     for w in cuts.windows(2) {
         let (mut lo, mut hi) = (w[0], w[1]);

@@ -24,5 +24,8 @@ pub fn primary_ray(f: &FrameUniform, px: u32, py: u32) -> Ray {
     let u = (2.0 * (px as f32 + 0.5)) / f.width as f32 - 1.0;
     let v = 1.0 - (2.0 * (py as f32 + 0.5)) / f.height as f32;
     let d = v3(f.cam_forward) + v3(f.cam_right) * u + v3(f.cam_up) * v;
-    Ray { o: v3(f.cam_pos), d: normalize3(d) }
+    Ray {
+        o: v3(f.cam_pos),
+        d: normalize3(d),
+    }
 }

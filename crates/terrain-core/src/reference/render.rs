@@ -42,10 +42,12 @@ pub fn render_pixel(f: &FrameUniform, view: &SceneView, px: u32, py: u32) -> Pix
 pub fn render_frame(f: &FrameUniform, view: &SceneView) -> Vec<PixelOut> {
     let w = f.width as usize;
     let mut out = vec![PixelOut::default(); w * f.height as usize];
-    out.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, row)| {
-        for (x, px) in row.iter_mut().enumerate() {
-            *px = render_pixel(f, view, x as u32, y as u32);
-        }
-    });
+    out.par_chunks_mut(w.max(1))
+        .enumerate()
+        .for_each(|(y, row)| {
+            for (x, px) in row.iter_mut().enumerate() {
+                *px = render_pixel(f, view, x as u32, y as u32);
+            }
+        });
     out
 }

@@ -35,7 +35,13 @@ pub fn decode_sample(view: &SceneView, rec: &ChunkRecord, precision: u32, i: u32
 
 /// The 8 corners of cell `c`; corner `k` sits at offset `(k & 1, (k >> 1) & 1, k >> 2)`.
 #[inline]
-pub fn load_corners(view: &SceneView, rec: &ChunkRecord, n: u32, precision: u32, c: [u32; 3]) -> [f32; 8] {
+pub fn load_corners(
+    view: &SceneView,
+    rec: &ChunkRecord,
+    n: u32,
+    precision: u32,
+    c: [u32; 3],
+) -> [f32; 8] {
     let s = n + 1;
     let base = c[0] + s * (c[1] + s * c[2]);
     let mut out = [0.0; 8];

@@ -16,7 +16,7 @@ use crate::reference::generate::hash3;
 
 use super::raygen::{normalize3, v3};
 use super::sample::density_at;
-use super::traverse::{trace_world, Hit, Ray};
+use super::traverse::{trace_world, world_box, Hit, Ray};
 use super::SceneView;
 
 /// Gradient of the interpolated density by central differences (6 trilinear fetches).
@@ -69,7 +69,8 @@ pub fn triplanar_weights(n: Vec3) -> Vec3 {
 
 /// Value noise on the integer lattice `(iu, iv)` with fraction `(fu, fv)`: its gradient.
 pub fn bump_gradient(iu: i32, iv: i32, fu: f32, fv: f32, plane: u32) -> (f32, f32) {
-    let val = |a: i32, b: i32| (hash3(a, b, plane as i32, 0xB0B) >> 8) as f32 * (1.0 / 16_777_216.0);
+    let val =
+        |a: i32, b: i32| (hash3(a, b, plane as i32, 0xB0B) >> 8) as f32 * (1.0 / 16_777_216.0);
     let a = val(iu, iv);
     let b = val(iu + 1, iv);
     let c = val(iu, iv + 1);
@@ -94,7 +95,8 @@ pub fn bump_normal(f: &FrameUniform, rec: &ChunkRecord, local: Vec3, n: Vec3, w:
     let (yx, zx) = bump_gradient(iy, iz, fr.y, fr.z, 0);
     let (xy, zy) = bump_gradient(ix, iz, fr.x, fr.z, 1);
     let (xz, yz) = bump_gradient(ix, iy, fr.x, fr.y, 2);
-    let t = Vec3::new(0.0, yx, zx) * w.x + Vec3::new(xy, 0.0, zy) * w.y + Vec3::new(xz, yz, 0.0) * w.z;
+    let t =
+        Vec3::new(0.0, yx, zx) * w.x + Vec3::new(xy, 0.0, zy) * w.y + Vec3::new(xz, yz, 0.0) * w.z;
     normalize3(n - t * f.bump_strength)
 }
 
@@ -161,7 +163,11 @@ pub fn shade_hit(f: &FrameUniform, view: &SceneView, ray: &Ray, hit: &Hit) -> Ve
 /// `frame_origin mod 1024` rebasing is seamless) and its slope: returns (dh/dx, dh/dz).
 pub fn wave_slope(f: &FrameUniform, x: f32, z: f32) -> (f32, f32) {
     const K: f32 = core::f32::consts::TAU / 1024.0;
-    let waves = [(40.0f32, 12.0f32, 1.3f32), (-23.0, 37.0, 1.7), (61.0, -17.0, 2.3)];
+    let waves = [
+        (40.0f32, 12.0f32, 1.3f32),
+        (-23.0, 37.0, 1.7),
+        (61.0, -17.0, 2.3),
+    ];
     let mut sx = 0.0;
     let mut sz = 0.0;
     for (kx, kz, w) in waves {
@@ -185,21 +191,29 @@ pub fn shade_primary(f: &FrameUniform, view: &SceneView, ray: &Ray, hit: Option<
     let wc = v3(f.water_color);
     if water && ray.o.y > wl && ray.d.y < -DIR_EPS {
         let tw = (wl - ray.o.y) / ray.d.y;
-        if tw < seen_t {
+        let pw = ray.o + ray.d * tw;
+        let (lo, hi) = world_box(f);
+        // The lake is bounded by the world's box: no water plane beyond its edges.
+        let inside_box = pw.x >= lo.x && pw.x <= hi.x && pw.z >= lo.z && pw.z <= hi.z;
+        if tw < seen_t && inside_box {
             // Looking at the water surface: tinted terrain below, reflection above.
             let depth = hit.map_or(BIG, |h| h.t - tw);
             let a = (-depth * (1.0 / f.water_extinction)).max(-80.0).exp();
             let under = wc + (color - wc) * a;
-            let pw = ray.o + ray.d * tw;
             let ox = (f.frame_origin[0] & 1023) as f32;
             let oz = (f.frame_origin[2] & 1023) as f32;
             let (sx, sz) = wave_slope(f, pw.x + ox, pw.z + oz);
-            let nw = normalize3(Vec3::new(-sx, 1.0, -sz));
+            // Waves flatten with distance so that they do not alias into moiré far away.
+            let k = 1.0 / (1.0 + tw * (1.0 / 128.0));
+            let nw = normalize3(Vec3::new(-sx * k, 1.0, -sz * k));
             let rd = reflect3(ray.d, nw);
             let rd = Vec3::new(rd.x, rd.y.abs(), rd.z);
             let mut refl = sky_color(f, rd);
             if f.flags & FLAG_REFLECTIONS != 0 {
-                let rr = Ray { o: pw + Vec3::new(0.0, 0.01, 0.0), d: rd };
+                let rr = Ray {
+                    o: pw + Vec3::new(0.0, 0.01, 0.0),
+                    d: rd,
+                };
                 let mut rs = 0;
                 if let Some(h) = trace_world(f, view, &rr, 0.0, BIG, &mut rs) {
                     refl = shade_hit(f, view, &rr, &h);

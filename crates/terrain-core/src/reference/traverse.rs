@@ -121,7 +121,11 @@ pub fn trace_chunk(
     let rec = &view.records[rec_index as usize];
     let n = f.chunk_size;
     let nf = n as f32;
-    let (y_lo, y_hi) = if f.flags & FLAG_TIGHT_BOX != 0 { (rec.y_min, rec.y_max) } else { (0, n) };
+    let (y_lo, y_hi) = if f.flags & FLAG_TIGHT_BOX != 0 {
+        (rec.y_min, rec.y_max)
+    } else {
+        (0, n)
+    };
     if y_lo >= y_hi {
         return None;
     }
@@ -133,8 +137,12 @@ pub fn trace_chunk(
     );
     let o = ray.o - base;
     let d = ray.d;
-    let (ta, tb, entry_axis) =
-        ray_box_entry(o, d, Vec3::new(0.0, y_lo as f32, 0.0), Vec3::new(nf, y_hi as f32, nf));
+    let (ta, tb, entry_axis) = ray_box_entry(
+        o,
+        d,
+        Vec3::new(0.0, y_lo as f32, 0.0),
+        Vec3::new(nf, y_hi as f32, nf),
+    );
     let ta = ta.max(t_lo);
     let tb = tb.min(t_hi);
     if ta > tb {
@@ -181,7 +189,14 @@ pub fn trace_chunk(
                     .map(|s| t_in + (t_out - t_in) * s)
             };
             if let Some(t) = hit_t {
-                return Some(Hit { t, slot, rec: rec_index, cell: c, local: o + d * t, face_axis });
+                return Some(Hit {
+                    t,
+                    slot,
+                    rec: rec_index,
+                    cell: c,
+                    local: o + d * t,
+                    face_axis,
+                });
             }
         }
         if t_out >= tb {
@@ -198,6 +213,20 @@ pub fn trace_chunk(
     }
 }
 
+/// The box of the chunk grid relative to the frame origin: (lo, hi).
+pub fn world_box(f: &FrameUniform) -> (Vec3, Vec3) {
+    let n = f.chunk_size as i32;
+    let lo = Vec3::new(
+        (f.grid[0] * n - f.frame_origin[0]) as f32,
+        (-f.frame_origin[1]) as f32,
+        (f.grid[1] * n - f.frame_origin[2]) as f32,
+    );
+    (
+        lo,
+        lo + Vec3::new((f.grid[2] * n) as f32, n as f32, (f.grid[3] * n) as f32),
+    )
+}
+
 /// Traces a ray through the world from `t_min` to `t_max`: the chunk-grid DDA, then each dense
 /// chunk's voxels. Returns the first hit and adds the voxel steps taken to `steps`.
 pub fn trace_world(
@@ -208,15 +237,9 @@ pub fn trace_world(
     t_max: f32,
     steps: &mut u32,
 ) -> Option<Hit> {
-    let n = f.chunk_size as i32;
-    let nf = n as f32;
-    let (gx, gz, gw, gd) = (f.grid[0], f.grid[1], f.grid[2], f.grid[3]);
-    let lo = Vec3::new(
-        (gx * n - f.frame_origin[0]) as f32,
-        (-f.frame_origin[1]) as f32,
-        (gz * n - f.frame_origin[2]) as f32,
-    );
-    let hi = lo + Vec3::new((gw * n) as f32, nf, (gd * n) as f32);
+    let nf = f.chunk_size as f32;
+    let (gw, gd) = (f.grid[2], f.grid[3]);
+    let (lo, hi) = world_box(f);
     let (t0, t1, _) = ray_box_entry(ray.o, ray.d, lo, hi);
     let t0 = t0.max(t_min);
     let t1 = t1.min(t_max);

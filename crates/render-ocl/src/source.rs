@@ -1,0 +1,258 @@
+//! The OpenCL C sources: embedded with `include_str!`, concatenated in one fixed order, specialised
+//! through `-D` build options from [`KernelConfig::defines`], and checked for unknown defines.
+//!
+//! Design: no `#include` (the device compiler's include path is not ours to control, and PoCL and
+//! NVIDIA resolve it differently); each file is preceded by a `#line 1 "shaders/cl/<file>"`
+//! directive, so build logs name the original file and line. `shared.h` is generated from
+//! `terrain_core::layout::cl_header()` and committed; [`write_generated_header`] rewrites it.
+
+use std::path::{Path, PathBuf};
+
+use terrain_core::config::KernelConfig;
+use terrain_core::layout::{cl_header, shared_constants};
+
+/// One embedded kernel source file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SourceFile {
+    /// Path relative to the repository root (what build logs and define errors report).
+    pub path: &'static str,
+    pub text: &'static str,
+}
+
+macro_rules! cl_file {
+    ($name:literal) => {
+        SourceFile {
+            path: concat!("shaders/cl/", $name),
+            text: include_str!(concat!("../../../shaders/cl/", $name)),
+        }
+    };
+}
+
+/// Every kernel source in concatenation order: the generated header, specialisation macros and
+/// vector helpers first, then the pipeline stages in dependency order (each file uses only what the
+/// files before it define).
+pub const SOURCES: [SourceFile; 10] = [
+    cl_file!("shared.h"),
+    cl_file!("config.h"),
+    cl_file!("vec3.h"),
+    cl_file!("generate.cl"),
+    cl_file!("sample.cl"),
+    cl_file!("intersect.cl"),
+    cl_file!("traverse.cl"),
+    cl_file!("raygen.cl"),
+    cl_file!("shade.cl"),
+    cl_file!("render.cl"),
+];
+
+/// Name of the render kernel in [`SOURCES`].
+pub const RENDER_KERNEL: &str = "render";
+
+/// Repository-relative path of the generated header.
+pub const GENERATED_HEADER: &str = "shaders/cl/shared.h";
+
+/// Concatenates `files` with `#line` directives so compiler messages point at the original files.
+pub fn concat_sources(files: &[SourceFile]) -> String {
+    let mut s = String::new();
+    for f in files {
+        s += &format!("#line 1 \"{}\"\n", f.path);
+        s += f.text;
+        if !f.text.ends_with('\n') {
+            s.push('\n');
+        }
+    }
+    s
+}
+
+/// The complete program source of the render kernel (the same text for every variant; variants
+/// differ only in their `-D` options).
+pub fn render_source() -> String {
+    concat_sources(&SOURCES)
+}
+
+/// `-D NAME=VALUE` options of a variant, from `KernelConfig::defines()`.
+pub fn define_options(config: &KernelConfig) -> String {
+    config.defines().iter().map(|(k, v)| format!("-D {k}={v}")).collect::<Vec<_>>().join(" ")
+}
+
+/// Writes `shaders/cl/shared.h` under the repository root `root` (the app's `gen-headers`).
+/// Returns the path written.
+pub fn write_generated_header(root: &Path) -> std::io::Result<PathBuf> {
+    let path = root.join(GENERATED_HEADER);
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    std::fs::write(&path, cl_header())?;
+    Ok(path)
+}
+
+/// A preprocessor directive in a kernel source that the specialisation contract forbids.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct DefineViolation {
+    pub path: &'static str,
+    /// 1-based line number.
+    pub line: usize,
+    pub message: String,
+}
+
+impl std::fmt::Display for DefineViolation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}:{}: {}", self.path, self.line, self.message)
+    }
+}
+
+fn identifiers(expr: &str) -> Vec<&str> {
+    let mut out = Vec::new();
+    let b = expr.as_bytes();
+    let mut i = 0;
+    while i < b.len() {
+        let c = b[i];
+        if c.is_ascii_alphabetic() || c == b'_' {
+            let start = i;
+            while i < b.len() && (b[i].is_ascii_alphanumeric() || b[i] == b'_') {
+                i += 1;
+            }
+            out.push(&expr[start..i]);
+        } else if c.is_ascii_digit() {
+            // Skip numeric literals and their suffixes (`0u`, `0x1Fu`).
+            while i < b.len() && (b[i].is_ascii_alphanumeric() || b[i] == b'.') {
+                i += 1;
+            }
+        } else {
+            i += 1;
+        }
+    }
+    out
+}
+
+/// Checks that every name the sources test with `#ifdef`, `#ifndef`, `#if`/`#elif` (including
+/// `defined(NAME)`) is a [`KernelConfig::known_defines`] name, a shared constant of `shared.h`, or a
+/// macro the sources `#define` themselves (header guards, config.h's helpers), and that no file
+/// uses `#include`. Returns every violation with its file and line.
+pub fn check_defines(files: &[SourceFile]) -> Result<(), Vec<DefineViolation>> {
+    let known = KernelConfig::known_defines();
+    let consts: Vec<&str> = shared_constants().into_iter().map(|(n, _)| n).collect();
+    // Names defined by the sources, anywhere (a guard is tested before its #define).
+    let mut local: Vec<String> = Vec::new();
+    for f in files {
+        for line in f.text.lines() {
+            let t = line.trim_start();
+            if let Some(rest) = t.strip_prefix('#') {
+                if let Some(def) = rest.trim_start().strip_prefix("define") {
+                    if let Some(name) = identifiers(def).first() {
+                        local.push((*name).to_string());
+                    }
+                }
+            }
+        }
+    }
+    let allowed = |name: &str| {
+        known.contains(&name) || consts.contains(&name) || local.iter().any(|l| l == name)
+    };
+    let mut errs = Vec::new();
+    for f in files {
+        for (ln, line) in f.text.lines().enumerate() {
+            let t = line.trim_start();
+            let Some(rest) = t.strip_prefix('#') else { continue };
+            let rest = rest.trim_start();
+            let (directive, expr) = rest.split_at(rest.find(|c: char| !c.is_ascii_alphanumeric()).unwrap_or(rest.len()));
+            // Drop a trailing `//` comment from the expression.
+            let expr = expr.split("//").next().unwrap_or("");
+            let names: Vec<&str> = match directive {
+                "ifdef" | "ifndef" => identifiers(expr).into_iter().take(1).collect(),
+                "if" | "elif" => identifiers(expr).into_iter().filter(|n| *n != "defined").collect(),
+                "include" => {
+                    errs.push(DefineViolation {
+                        path: f.path,
+                        line: ln + 1,
+                        message: "`#include` is not allowed: sources are concatenated in a fixed order \
+                                  (render_ocl::source::SOURCES)"
+                            .into(),
+                    });
+                    continue;
+                }
+                _ => continue,
+            };
+            for n in names {
+                if !allowed(n) {
+                    errs.push(DefineViolation {
+                        path: f.path,
+                        line: ln + 1,
+                        message: format!(
+                            "`#{directive}` tests `{n}`, which is not one of KernelConfig::known_defines() \
+                             {known:?}, a shared constant, or a macro the sources define"
+                        ),
+                    });
+                }
+            }
+        }
+    }
+    if errs.is_empty() {
+        Ok(())
+    } else {
+        Err(errs)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_sources_use_only_known_defines() {
+        if let Err(e) = check_defines(&SOURCES) {
+            let lines: Vec<String> = e.iter().map(|v| v.to_string()).collect();
+            panic!("{}", lines.join("\n"));
+        }
+    }
+
+    #[test]
+    fn unknown_define_is_reported_with_file_and_line() {
+        let bad = SourceFile {
+            path: "shaders/cl/bad.cl",
+            text: "// bad\n#ifdef FEAT_WATER\n#endif\n#ifdef FEAT_WATTER\n#endif\n#if defined(GENERIC) || defined(NOPE)\n#endif\n#include \"x.h\"\n",
+        };
+        let e = check_defines(&[bad]).unwrap_err();
+        let s: Vec<String> = e.iter().map(|v| v.to_string()).collect();
+        assert_eq!(e.len(), 3, "{s:?}");
+        assert!(s[0].starts_with("shaders/cl/bad.cl:4: ") && s[0].contains("FEAT_WATTER"), "{s:?}");
+        assert!(s[1].starts_with("shaders/cl/bad.cl:6: ") && s[1].contains("NOPE"), "{s:?}");
+        assert!(s[2].starts_with("shaders/cl/bad.cl:8: ") && s[2].contains("#include"), "{s:?}");
+    }
+
+    #[test]
+    fn every_file_starts_with_a_purpose_comment() {
+        for f in SOURCES {
+            let first = f.text.lines().next().unwrap_or("");
+            assert!(first.starts_with("// ") && first.len() > 10, "{}: {first:?}", f.path);
+        }
+    }
+
+    #[test]
+    fn every_cl_file_disables_contraction() {
+        for f in SOURCES.iter().filter(|f| f.path.ends_with(".cl") || f.path.ends_with("vec3.h")) {
+            assert!(f.text.contains("#pragma OPENCL FP_CONTRACT OFF"), "{}", f.path);
+        }
+    }
+
+    #[test]
+    fn no_forbidden_builtins() {
+        // Builtins whose precision or evaluation order is the implementation's, and fast-math knobs.
+        let forbidden = ["normalize(", "length(", "pow(", "powr(", "pown(", "rsqrt(", "native_", "half_", "mad(", "fma(", " dot("];
+        for f in SOURCES {
+            for (ln, line) in f.text.lines().enumerate() {
+                let code = line.split("//").next().unwrap_or("");
+                for w in forbidden {
+                    assert!(!code.contains(w), "{}:{}: uses `{w}`", f.path, ln + 1);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn define_options_follow_kernel_config() {
+        let cfg = KernelConfig::Generic { precision: terrain_core::Precision::U8 };
+        let o = define_options(&cfg);
+        assert!(o.starts_with("-D PRECISION=3 -D GENERIC=1"), "{o}");
+        assert!(o.contains("-D FEAT_WATER=1"), "{o}");
+    }
+}

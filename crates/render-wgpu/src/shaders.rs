@@ -1,0 +1,179 @@
+//! The WGSL kernel sources, the generated shared header, composition of a kernel variant and its
+//! validation by naga (no GPU needed).
+//!
+//! The sources are embedded at build time from `shaders/wgsl/` and concatenated in the fixed order of
+//! [`KERNEL_FILES`] (WGSL declarations are order-independent, so no `#include` is needed). The shared
+//! header `shaders/wgsl/shared.wgsl` is generated from `terrain_core::layout::wgsl_header()` by
+//! [`generated_header`]; a test fails when the committed file drifts.
+//!
+//! One deviation from `wgsl_header()`: a shared field or constant whose name is a WGSL reserved word
+//! (today only `FrameUniform::precision`) gets a trailing underscore in WGSL (`precision_`), because
+//! naga rejects reserved words as member names. [`wgsl_name`] is that mapping; the layout probe test
+//! checks offsets through it.
+
+use std::borrow::Cow;
+use std::path::{Path, PathBuf};
+
+use terrain_core::KernelConfig;
+
+use crate::preprocess::{preprocess, Composed, PreprocessError};
+
+/// The generated header, as committed.
+pub const SHARED_WGSL: &str = include_str!("../../../shaders/wgsl/shared.wgsl");
+
+/// Kernel files in concatenation order, with their embedded text.
+pub const KERNEL_FILES: [(&str, &str); 7] = [
+    ("shared.wgsl", SHARED_WGSL),
+    ("sample.wgsl", include_str!("../../../shaders/wgsl/sample.wgsl")),
+    ("intersect.wgsl", include_str!("../../../shaders/wgsl/intersect.wgsl")),
+    ("traverse.wgsl", include_str!("../../../shaders/wgsl/traverse.wgsl")),
+    ("raygen.wgsl", include_str!("../../../shaders/wgsl/raygen.wgsl")),
+    ("shade.wgsl", include_str!("../../../shaders/wgsl/shade.wgsl")),
+    ("render.wgsl", include_str!("../../../shaders/wgsl/render.wgsl")),
+];
+
+/// The compute entry point of the traversal kernel.
+pub const ENTRY_POINT: &str = "render";
+/// Workgroup size of `render` (x and y).
+pub const WORKGROUP_SIZE: u32 = 8;
+
+/// Binding numbers of group 0 (they must match `render.wgsl`).
+pub const BINDING_FRAME: u32 = 0;
+pub const BINDING_RECORDS: u32 = 1;
+pub const BINDING_GRID: u32 = 2;
+pub const BINDING_OCCUPANCY: u32 = 3;
+/// First of `MAX_SAMPLE_PAGES` consecutive page bindings.
+pub const BINDING_PAGE0: u32 = 4;
+pub const BINDING_PIXELS: u32 = 8;
+
+/// Path of the generated header below the repository root.
+pub const SHARED_WGSL_PATH: &str = "shaders/wgsl/shared.wgsl";
+
+/// A kernel that failed to compose or validate.
+#[derive(Debug, thiserror::Error)]
+pub enum ShaderError {
+    #[error("kernel `{kernel}`: {source}")]
+    Preprocess {
+        kernel: String,
+        #[source]
+        source: PreprocessError,
+    },
+    /// naga rejected the composed WGSL; `log` holds naga's message with original file:line locations.
+    #[error("kernel `{kernel}` failed {stage}:\n{log}")]
+    Naga { kernel: String, stage: &'static str, log: String },
+}
+
+impl ShaderError {
+    pub fn kernel(&self) -> &str {
+        match self {
+            ShaderError::Preprocess { kernel, .. } | ShaderError::Naga { kernel, .. } => kernel,
+        }
+    }
+}
+
+/// The WGSL spelling of a shared field or constant name (reserved words get a trailing `_`).
+pub fn wgsl_name(name: &str) -> Cow<'_, str> {
+    if naga::keywords::wgsl::RESERVED.contains(&name) {
+        Cow::Owned(format!("{name}_"))
+    } else {
+        Cow::Borrowed(name)
+    }
+}
+
+/// `terrain_core::layout::wgsl_header()` with reserved names escaped by [`wgsl_name`]: the content of
+/// `shaders/wgsl/shared.wgsl`.
+pub fn generated_header() -> String {
+    let mut out = String::new();
+    for line in terrain_core::layout::wgsl_header().lines() {
+        // Struct members are `    name: type,`; constants are `const NAME: type = value;`.
+        let escaped = if let Some(rest) = line.strip_prefix("    ") {
+            match rest.split_once(':') {
+                Some((name, ty)) if wgsl_name(name) != name => {
+                    format!("    {}:{ty} // `{name}` is a WGSL reserved word", wgsl_name(name))
+                }
+                _ => line.to_string(),
+            }
+        } else if let Some(rest) = line.strip_prefix("const ") {
+            match rest.split_once(':') {
+                Some((name, tail)) if wgsl_name(name) != name => format!("const {}:{tail}", wgsl_name(name)),
+                _ => line.to_string(),
+            }
+        } else {
+            line.to_string()
+        };
+        out.push_str(&escaped);
+        out.push('\n');
+    }
+    out
+}
+
+/// Writes [`generated_header`] to `root/shaders/wgsl/shared.wgsl` (the app's `gen-headers`), returning
+/// the path written. The crate embeds the file at build time, so rebuild afterwards.
+pub fn write_generated_header(root: &Path) -> std::io::Result<PathBuf> {
+    let path = root.join(SHARED_WGSL_PATH);
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    std::fs::write(&path, generated_header())?;
+    Ok(path)
+}
+
+/// Composes the embedded kernel for `config`.
+pub fn compose(config: &KernelConfig) -> Result<Composed, ShaderError> {
+    compose_sources(&KERNEL_FILES, config)
+}
+
+/// Composes arbitrary sources (for tests and tools) with `config`'s defines.
+pub fn compose_sources(sources: &[(&str, &str)], config: &KernelConfig) -> Result<Composed, ShaderError> {
+    preprocess(sources, &config.defines())
+        .map_err(|source| ShaderError::Preprocess { kernel: config.label(), source })
+}
+
+/// Rewrites naga's `wgsl:LINE:COL` locations into the original `file:line`.
+fn locate(composed: &Composed, emitted: &str, line: Option<u32>) -> String {
+    let mut log = String::new();
+    if let Some((file, l)) = line.and_then(|l| composed.origin(l as usize)) {
+        log.push_str(&format!("at {file}:{l}\n"));
+    }
+    for text in emitted.lines() {
+        // codespan prints `┌─ wgsl:LINE:COL`; append the original location.
+        if let Some(pos) = text.find("wgsl:") {
+            let loc = &text[pos + 5..];
+            let l: Option<usize> = loc.split(':').next().and_then(|x| x.parse().ok());
+            if let Some((file, ol)) = l.and_then(|l| composed.origin(l)) {
+                log.push_str(&format!("{text}   (= {file}:{ol})\n"));
+                continue;
+            }
+        }
+        log.push_str(text);
+        log.push('\n');
+    }
+    log
+}
+
+/// Parses and validates composed WGSL with naga, reporting errors at the original file and line.
+pub fn validate(composed: &Composed, kernel: &str) -> Result<naga::Module, ShaderError> {
+    let module = naga::front::wgsl::parse_str(&composed.text).map_err(|e| ShaderError::Naga {
+        kernel: kernel.to_string(),
+        stage: "to parse",
+        log: locate(composed, &e.emit_to_string(&composed.text), e.location(&composed.text).map(|l| l.line_number)),
+    })?;
+    let mut validator = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::default());
+    validator.validate(&module).map_err(|e| ShaderError::Naga {
+        kernel: kernel.to_string(),
+        stage: "naga validation",
+        log: locate(
+            composed,
+            &e.emit_to_string(&composed.text),
+            e.location(&composed.text).map(|l| l.line_number),
+        ),
+    })?;
+    Ok(module)
+}
+
+/// Composes and validates the kernel for `config`: the WGSL text a pipeline is created from.
+pub fn kernel_source(config: &KernelConfig) -> Result<Composed, ShaderError> {
+    let composed = compose(config)?;
+    validate(&composed, &config.label())?;
+    Ok(composed)
+}

@@ -1,0 +1,138 @@
+//! Whole-frame properties of the CPU reference on small worlds: presets show sky and terrain and
+//! react to their switches; frustum culling never drops a chunk that holds a visible hit.
+
+use std::collections::HashSet;
+
+use terrain_core::backend::render_reference;
+use terrain_core::camera::{visible_chunks, Camera};
+use terrain_core::layout::*;
+use terrain_core::packed::{PackedWorld, PagePolicy};
+use terrain_core::scene::{Scene, PRESETS};
+use terrain_core::world::World;
+
+fn small(name: &str) -> (Scene, World) {
+    let mut s = Scene::preset(name).unwrap();
+    s.set_world_size([4, 4], 32);
+    let w = s.build_world().unwrap();
+    (s, w)
+}
+
+#[test]
+fn presets_show_terrain_and_sky_and_react_to_shadows() {
+    for name in PRESETS {
+        let (s, w) = small(name);
+        let f = s.frame(&w, 96, 64);
+        let px = render_reference(&w, &f).unwrap();
+        let hits = px.iter().filter(|p| p.chunk != NO_HIT).count();
+        let colours: HashSet<u32> = px.iter().map(|p| p.color).collect();
+        println!(
+            "{name}: {:.1}% terrain, {} colours",
+            100.0 * hits as f64 / px.len() as f64,
+            colours.len()
+        );
+        assert!(
+            hits > px.len() / 5,
+            "{name}: too little terrain ({hits} of {})",
+            px.len()
+        );
+        assert!(
+            colours.len() > 200,
+            "{name}: nearly uniform image ({} colours)",
+            colours.len()
+        );
+        if name != "cave" {
+            assert!(hits < px.len(), "{name}: no sky at all");
+        }
+        let mut g = f;
+        g.flags &= !FLAG_SHADOWS;
+        let no_shadow = render_reference(&w, &g).unwrap();
+        let changed = px
+            .iter()
+            .zip(&no_shadow)
+            .filter(|(a, b)| a.color != b.color)
+            .count();
+        assert!(changed > 0, "{name}: toggling shadows changed nothing");
+        // Hits do not depend on shading switches.
+        assert!(px
+            .iter()
+            .zip(&no_shadow)
+            .all(|(a, b)| a.voxel == b.voxel && a.chunk == b.chunk));
+        for p in &px {
+            assert!(p.dist.is_finite() && p.steps <= f.max_steps);
+        }
+    }
+}
+
+#[test]
+fn acceleration_switches_do_not_change_hits() {
+    let (s, w) = small("close-up");
+    let f = s.frame(&w, 64, 48);
+    let base = render_reference(&w, &f).unwrap();
+    for off in [
+        FLAG_OCCUPANCY,
+        FLAG_TIGHT_BOX,
+        FLAG_OCCUPANCY | FLAG_TIGHT_BOX,
+    ] {
+        let mut g = f;
+        g.flags &= !off;
+        let px = render_reference(&w, &g).unwrap();
+        for (a, b) in base.iter().zip(&px) {
+            assert_eq!((a.chunk, a.voxel), (b.chunk, b.voxel));
+            assert_eq!(a.color, b.color);
+        }
+        let s0: u64 = base.iter().map(|p| p.steps as u64).sum();
+        let s1: u64 = px.iter().map(|p| p.steps as u64).sum();
+        if off & FLAG_TIGHT_BOX != 0 {
+            assert!(s1 > s0, "tight box should save steps ({s0} vs {s1})");
+        }
+    }
+}
+
+#[test]
+fn frustum_culling_never_drops_a_chunk_with_a_visible_hit() {
+    let (s, w) = small("overview");
+    let packed = PackedWorld::layout(&w, PagePolicy::PerChunk).unwrap();
+    let mut culled_some = false;
+    let mut k = 0u64;
+    for i in 0..24 {
+        k = k
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407 + i);
+        let r = |sh: u32| ((k >> sh) & 0xFFFF) as f64 / 65535.0;
+        let cam = Camera {
+            position: [
+                -20.0 + r(0) * 168.0,
+                5.0 + r(16) * 60.0,
+                -20.0 + r(32) * 168.0,
+            ],
+            yaw_deg: r(48) * 360.0,
+            pitch_deg: -60.0 + r(8) * 70.0,
+            fov_y_deg: 20.0 + r(24) * 100.0,
+        };
+        let (wd, ht) = (48, 32);
+        let f = s.frame_for_camera(&w, &cam, wd, ht);
+        let px = render_reference(&w, &f).unwrap();
+        let visible: HashSet<_> = visible_chunks(
+            &cam.frustum(wd as f64 / ht as f64),
+            w.chunks().map(|c| c.coord),
+            32,
+            32,
+        )
+        .into_iter()
+        .map(|v| v.coord)
+        .collect();
+        culled_some |= visible.len() < w.chunk_count();
+        for p in px.iter().filter(|p| p.chunk != NO_HIT) {
+            let rec = packed.grid[p.chunk as usize] as usize;
+            assert!(
+                visible.contains(&packed.coords[rec]),
+                "camera {cam:?}: hit chunk {:?} culled",
+                packed.coords[rec]
+            );
+        }
+    }
+    assert!(
+        culled_some,
+        "culling never culled anything: the test would not notice a no-op"
+    );
+}

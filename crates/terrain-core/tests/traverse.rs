@@ -1,0 +1,228 @@
+//! The DDA against brute force: every cell a segment passes through is visited, in order, and no
+//! other; axis-parallel (with +0.0 and −0.0), diagonal and random rays, across chunk borders.
+
+use glam::Vec3;
+use proptest::prelude::*;
+use terrain_core::layout::*;
+use terrain_core::packed::{PackedWorld, PagePolicy};
+use terrain_core::reference::traverse::{ray_box_entry, trace_world, Ray};
+use terrain_core::reference::SceneView;
+use terrain_core::world::{
+    chunk_from_samples, store_sample, words_for, ChunkCoord, World, WorldDesc,
+};
+use terrain_core::Precision;
+
+const N: u32 = 8;
+const GRID: i32 = 2;
+
+/// A 2×2-chunk world of constant density `fill`, with sample `spike` (world coords) set to 1.
+fn world(fill: f32, spike: Option<[i32; 3]>) -> World {
+    let desc = WorldDesc {
+        chunk_size: N,
+        precision: Precision::F32,
+        iso: 0.5,
+    };
+    let mut w = World::new(desc).unwrap();
+    let s = (N + 1) as usize;
+    for z in 0..GRID {
+        for x in 0..GRID {
+            let mut samples = vec![0u32; words_for(Precision::F32, s * s * s)];
+            for i in 0..s * s * s {
+                store_sample(Precision::F32, &mut samples, i, fill);
+            }
+            w.insert_chunk(chunk_from_samples(
+                &desc,
+                ChunkCoord { x, z },
+                samples,
+                None,
+            ));
+        }
+    }
+    if let Some(p) = spike {
+        w.modify_box(p, p, |_, _| 1.0);
+    }
+    w
+}
+
+fn frame(flags: u32) -> FrameUniform {
+    FrameUniform {
+        grid: [0, 0, GRID, GRID],
+        chunk_size: N,
+        max_steps: 10_000,
+        iso: 0.5,
+        method: METHOD_LINEAR,
+        flags,
+        precision: PRECISION_F32,
+        ..Default::default()
+    }
+}
+
+fn trace(
+    w: &World,
+    f: &FrameUniform,
+    ray: &Ray,
+) -> (Option<terrain_core::reference::traverse::Hit>, u32) {
+    let packed = PackedWorld::layout(w, PagePolicy::PerChunk).unwrap();
+    let occ = packed.occupancy(w);
+    let pages = packed.per_chunk_pages(w);
+    let view = SceneView {
+        records: &packed.records,
+        grid: &packed.grid,
+        occupancy: &occ,
+        pages: &pages,
+    };
+    let mut steps = 0;
+    let h = trace_world(f, &view, ray, 0.0, BIG, &mut steps);
+    (h, steps)
+}
+
+/// Cells (world coords) whose box overlaps the ray inside the world box by more than `eps`, with
+/// their entry parameter, sorted by entry.
+fn brute_force(ray: &Ray, eps: f32) -> Vec<([i32; 3], f32)> {
+    let n = N as i32;
+    let (w0, w1, _) = ray_box_entry(
+        ray.o,
+        ray.d,
+        Vec3::ZERO,
+        Vec3::new((GRID * n) as f32, n as f32, (GRID * n) as f32),
+    );
+    let mut v = Vec::new();
+    for z in 0..GRID * n {
+        for y in 0..n {
+            for x in 0..GRID * n {
+                let lo = Vec3::new(x as f32, y as f32, z as f32);
+                let (a, b, _) = ray_box_entry(ray.o, ray.d, lo, lo + Vec3::ONE);
+                let a = a.max(w0).max(0.0);
+                let b = b.min(w1);
+                if b - a > eps {
+                    v.push(([x, y, z], a));
+                }
+            }
+        }
+    }
+    v.sort_by(|p, q| p.1.total_cmp(&q.1));
+    v
+}
+
+fn component() -> impl Strategy<Value = f32> {
+    prop_oneof![
+        Just(0.0f32),
+        Just(-0.0f32),
+        Just(1.0),
+        Just(-1.0),
+        -1.0f32..1.0
+    ]
+}
+
+fn ray_strategy() -> impl Strategy<Value = Ray> {
+    (
+        (-6.0f32..22.0, -4.0f32..12.0, -6.0f32..22.0),
+        (component(), component(), component()),
+    )
+        .prop_filter("direction must not vanish", |(_, d)| {
+            d.0.abs() + d.1.abs() + d.2.abs() > 0.05
+        })
+        .prop_map(|(o, d)| {
+            let d = Vec3::new(d.0, d.1, d.2);
+            Ray {
+                o: Vec3::new(o.0, o.1, o.2),
+                d: d / d.length(),
+            }
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(400))]
+
+    /// With every sample exactly at iso, every cell's bit is set and no cell has a crossing, so the
+    /// step count is the number of cells visited: it lies between the cells the segment passes
+    /// through by more than 1e-4 and those it touches at all.
+    #[test]
+    fn dda_visits_exactly_the_crossed_cells(ray in ray_strategy()) {
+        let w = world(0.5, None);
+        for flags in [FLAG_OCCUPANCY | FLAG_TIGHT_BOX, 0] {
+            let (hit, steps) = trace(&w, &frame(flags), &ray);
+            prop_assert!(hit.is_none());
+            let strict = brute_force(&ray, 1e-4).len() as u32;
+            let loose = brute_force(&ray, -1e-6).len() as u32;
+            prop_assert!(strict <= steps && steps <= loose, "steps {} not in [{}, {}] for {:?}", steps, strict, loose, ray);
+        }
+    }
+
+    /// One sample set to 1 in an all-air world: in cube mode the hit is the first cell along the ray
+    /// that has the sample as a corner — the DDA's order and cell identity, across chunk borders.
+    #[test]
+    fn dda_first_cell_matches_brute_force(
+        spike in (1i32..16, 1i32..8, 1i32..16),
+        ray in ray_strategy(),
+        aim in (-0.9f32..0.9, -0.9f32..0.9, -0.9f32..0.9),
+    ) {
+        let spike = [spike.0, spike.1, spike.2];
+        let w = world(0.0, Some(spike));
+        // Aim the ray at a point next to the spike.
+        let target = Vec3::new(spike[0] as f32 + aim.0, spike[1] as f32 + aim.1, spike[2] as f32 + aim.2);
+        let d = target - ray.o;
+        prop_assume!(d.length() > 0.5);
+        let ray = Ray { o: ray.o, d: d / d.length() };
+        let touching: Vec<([i32; 3], f32)> = brute_force(&ray, 1e-4)
+            .into_iter()
+            .filter(|(c, _)| (0..3).all(|i| c[i] == spike[i] || c[i] == spike[i] - 1))
+            .collect();
+        prop_assume!(!touching.is_empty());
+        // Skip near-ties in entry order (ray through an edge or corner of two candidate cells).
+        prop_assume!(touching.len() < 2 || touching[1].1 - touching[0].1 > 1e-3);
+        let (hit, _) = trace(&w, &frame(FLAG_OCCUPANCY | FLAG_TIGHT_BOX | FLAG_CUBE), &ray);
+        prop_assert!(hit.is_some(), "missed the spike cell for {:?}", ray);
+        let h = hit.unwrap();
+        let slot = h.slot as i32;
+        let world_cell = [
+            (slot % GRID) * N as i32 + h.cell[0] as i32,
+            h.cell[1] as i32,
+            (slot / GRID) * N as i32 + h.cell[2] as i32,
+        ];
+        prop_assert_eq!(world_cell, touching[0].0);
+        prop_assert!((h.t - touching[0].1).abs() < 1e-3);
+    }
+}
+
+#[test]
+fn axis_parallel_and_diagonal_rays_through_corners() {
+    let w = world(0.5, None);
+    let f = frame(FLAG_OCCUPANCY | FLAG_TIGHT_BOX);
+    let cases = [
+        (Vec3::new(-1.0, 3.5, 4.5), Vec3::X),
+        (Vec3::new(20.0, 3.5, 4.5), Vec3::NEG_X),
+        (Vec3::new(4.5, 12.0, 9.5), Vec3::NEG_Y),
+        (Vec3::new(4.5, 3.5, -0.0), Vec3::new(0.0, -0.0, 1.0)),
+        (Vec3::new(-1.0, -1.0, -1.0), Vec3::ONE / 3f32.sqrt()),
+        (Vec3::new(0.0, 0.0, 0.0), Vec3::ONE / 3f32.sqrt()),
+    ];
+    for (o, d) in cases {
+        let ray = Ray { o, d };
+        let (hit, steps) = trace(&w, &f, &ray);
+        assert!(hit.is_none());
+        let strict = brute_force(&ray, 1e-4).len() as u32;
+        let loose = brute_force(&ray, -1e-6).len() as u32;
+        assert!(
+            strict <= steps && steps <= loose,
+            "{o} {d}: {steps} not in [{strict}, {loose}]"
+        );
+        assert!(steps > 0);
+    }
+}
+
+#[test]
+fn step_bound_is_enforced() {
+    let w = world(0.5, None);
+    let mut f = frame(0);
+    f.max_steps = 5;
+    let (_, steps) = trace(
+        &w,
+        &f,
+        &Ray {
+            o: Vec3::new(-1.0, 3.5, 4.5),
+            d: Vec3::X,
+        },
+    );
+    assert_eq!(steps, 5);
+}

@@ -1,0 +1,50 @@
+// The traversal kernel's entry: one work-item per pixel writes one PixelOut (2D NDRange).
+//
+// Twin of crates/terrain-core/src/reference/render.rs (`render_pixel`; `render_frame`'s loop is the
+// NDRange). The global size is padded to the work-group size; padding work-items return at once.
+#pragma OPENCL FP_CONTRACT OFF
+
+PixelOut render_pixel(__constant FrameUniform* f, const SceneView* view, uint px, uint py) {
+    Ray ray = primary_ray(f, px, py);
+    uint steps = 0u;
+    Hit hit;
+    bool has_hit = trace_world(f, view, &ray, 0.0f, BIG, &steps, &hit);
+    float3 color = shade_primary(f, view, &ray, has_hit, &hit);
+    PixelOut out;
+    out.color = pack_rgba8(color);
+    out.steps = steps;
+    out._pad0 = 0u;
+    out._pad1 = 0u;
+    out._pad2 = 0u;
+    if (has_hit) {
+        out.dist = hit.t;
+        out.chunk = hit.slot;
+        out.voxel = hit.cell.x + f->chunk_size * (hit.cell.y + f->chunk_size * hit.cell.z);
+    } else {
+        out.dist = MISS_DISTANCE;
+        out.chunk = NO_HIT;
+        out.voxel = NO_HIT;
+    }
+    return out;
+}
+
+__kernel void render(__constant FrameUniform* frame, __global const ChunkRecord* records,
+                     __global const uint* grid, __global const uint* occupancy,
+                     __global const uint* page0, __global const uint* page1,
+                     __global const uint* page2, __global const uint* page3,
+                     __global PixelOut* out) {
+    uint px = (uint)get_global_id(0);
+    uint py = (uint)get_global_id(1);
+    if (px >= frame->width || py >= frame->height) {
+        return;
+    }
+    SceneView view;
+    view.records = records;
+    view.grid = grid;
+    view.occupancy = occupancy;
+    view.page0 = page0;
+    view.page1 = page1;
+    view.page2 = page2;
+    view.page3 = page3;
+    out[py * frame->width + px] = render_pixel(frame, &view, px, py);
+}

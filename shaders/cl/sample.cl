@@ -1,0 +1,90 @@
+// Fetching densities: decode a stored sample, a cell's 8 corners, an occupancy bit, trilinear density.
+//
+// Twin of crates/terrain-core/src/reference/sample.rs. Deviation: the reference indexes a slice of
+// pages; here a record's `sample_page` selects one of MAX_SAMPLE_PAGES (4) buffer arguments. All
+// sample reads go through `decode_sample`, the one place a second storage path (3D images) plugs in.
+#pragma OPENCL FP_CONTRACT OFF
+
+// The buffers the render kernel binds (reference: `SceneView`).
+typedef struct SceneView {
+    __global const ChunkRecord* records;
+    __global const uint* grid;
+    __global const uint* occupancy;
+    __global const uint* page0;
+    __global const uint* page1;
+    __global const uint* page2;
+    __global const uint* page3;
+} SceneView;
+
+__global const uint* sample_page(const SceneView* view, uint page) {
+    if (page == 0u) {
+        return view->page0;
+    } else if (page == 1u) {
+        return view->page1;
+    } else if (page == 2u) {
+        return view->page2;
+    }
+    return view->page3;
+}
+
+// Sample `i` (index x + s·(y + s·z)) of chunk `rec`. f16: the device is little-endian (checked on
+// the host), so half `2·offset + i` of the page is the (i & 1) half of word offset + (i >> 1);
+// vload_half converts exactly, as `half::f16::to_f32` does.
+float decode_sample(const SceneView* view, const ChunkRecord* rec, uint precision, uint i) {
+    __global const uint* page = sample_page(view, rec->sample_page);
+    uint base = rec->sample_offset;
+    if (precision == PRECISION_F16) {
+        return vload_half(2u * base + i, (__global const half*)page);
+    } else if (precision == PRECISION_U16) {
+        uint w = page[base + (i >> 1)];
+        // 0x1.000100p-16f is the f32 `1.0 / 65535.0` the reference multiplies by.
+        return (float)((w >> ((i & 1u) * 16u)) & 0xFFFFu) * 0x1.000100p-16f;
+    } else if (precision == PRECISION_U8) {
+        uint w = page[base + (i >> 2)];
+        // 0x1.010102p-8f is the f32 `1.0 / 255.0`.
+        return (float)((w >> ((i & 3u) * 8u)) & 0xFFu) * 0x1.010102p-8f;
+    }
+    return as_float(page[base + i]);
+}
+
+// The 8 corners of cell `c`; corner k at offset (k & 1, (k >> 1) & 1, k >> 2).
+void load_corners(const SceneView* view, const ChunkRecord* rec, uint n, uint precision, uint3 c,
+                  float out[8]) {
+    uint s = n + 1u;
+    uint base = c.x + s * (c.y + s * c.z);
+    for (uint k = 0u; k < 8u; ++k) {
+        uint i = base + (k & 1u) + s * ((k >> 1) & 1u) + s * s * (k >> 2);
+        out[k] = decode_sample(view, rec, precision, i);
+    }
+}
+
+// Occupancy bit of cell `c` (layout: occupancy.rs).
+bool occupancy_bit(const SceneView* view, const ChunkRecord* rec, uint n, uint3 c) {
+    uint i = c.x + n * (c.y + n * c.z);
+    uint w = view->occupancy[rec->occ_offset + (i >> 5)];
+    return ((w >> (i & 31u)) & 1u) == 1u;
+}
+
+// Trilinear interpolation at cell-local f: lerp in x, then y, then z.
+float trilinear(const float c[8], float3 f) {
+    float x00 = c[0] + (c[1] - c[0]) * f.x;
+    float x10 = c[2] + (c[3] - c[2]) * f.x;
+    float x01 = c[4] + (c[5] - c[4]) * f.x;
+    float x11 = c[6] + (c[7] - c[6]) * f.x;
+    float y0 = x00 + (x10 - x00) * f.y;
+    float y1 = x01 + (x11 - x01) * f.y;
+    return y0 + (y1 - y0) * f.z;
+}
+
+// Density at chunk-local p, clamped into [0, n]^3.
+float density_at(const SceneView* view, const ChunkRecord* rec, uint n, uint precision, float3 p) {
+    float nf = (float)n;
+    float3 q = vclamp3(p, (float3)(0.0f), (float3)(nf));
+    uint cx = min(f32_to_u32(floor(q.x)), n - 1u);
+    uint cy = min(f32_to_u32(floor(q.y)), n - 1u);
+    uint cz = min(f32_to_u32(floor(q.z)), n - 1u);
+    float3 f = q - (float3)((float)cx, (float)cy, (float)cz);
+    float c[8];
+    load_corners(view, rec, n, precision, (uint3)(cx, cy, cz), c);
+    return trilinear(c, f);
+}

@@ -1,0 +1,268 @@
+// Shading: gradient normals, height ramp, triplanar + bump, Phong with shadow rays, water, sky, haze.
+//
+// Twin of crates/terrain-core/src/reference/shade.rs. `sin`/`cos`/`exp` are the device's (a few ULP
+// from Rust's libm), which is why colours are compared with a tolerance and ids exactly. Features a
+// variant leaves out are compiled out (`#ifdef FEAT_*`, config.h).
+#pragma OPENCL FP_CONTRACT OFF
+
+// Gradient of the interpolated density by central differences (6 trilinear fetches).
+float3 density_gradient(__constant FrameUniform* f, const SceneView* view, const ChunkRecord* rec,
+                        float3 p) {
+    float h = f->normal_eps;
+    uint n = f->chunk_size;
+    uint pr = FRAME_PRECISION(f);
+    float gx = density_at(view, rec, n, pr, p + (float3)(h, 0.0f, 0.0f)) -
+               density_at(view, rec, n, pr, p - (float3)(h, 0.0f, 0.0f));
+    float gy = density_at(view, rec, n, pr, p + (float3)(0.0f, h, 0.0f)) -
+               density_at(view, rec, n, pr, p - (float3)(0.0f, h, 0.0f));
+    float gz = density_at(view, rec, n, pr, p + (float3)(0.0f, 0.0f, h)) -
+               density_at(view, rec, n, pr, p - (float3)(0.0f, 0.0f, h));
+    return (float3)(gx, gy, gz);
+}
+
+// Outward surface normal at a hit: −∇/|∇| (density grows into the solid); cube mode: face normal.
+float3 surface_normal(__constant FrameUniform* f, const SceneView* view, const Hit* hit, float3 d) {
+#ifdef FEAT_CUBE
+    if (FEATURE_ON(f, FLAG_CUBE)) {
+        float3 n = (float3)(0.0f);
+        uint a = hit->face_axis;
+        if (a == 0u) {
+            n.x = d.x > 0.0f ? -1.0f : 1.0f;
+        } else if (a == 1u) {
+            n.y = d.y > 0.0f ? -1.0f : 1.0f;
+        } else {
+            n.z = d.z > 0.0f ? -1.0f : 1.0f;
+        }
+        return n;
+    }
+#endif
+    ChunkRecord rec = view->records[hit->rec];
+    float3 g = density_gradient(f, view, &rec, hit->local_pos);
+    float len2 = dot3(g, g);
+    if (len2 < 1.0e-24f) {
+        return -d;
+    }
+    return -g * (1.0f / sqrt(len2));
+}
+
+float3 ramp_stop(uint i) {
+    if (i == 0u) {
+        return (float3)(RAMP0_R, RAMP0_G, RAMP0_B);
+    } else if (i == 1u) {
+        return (float3)(RAMP1_R, RAMP1_G, RAMP1_B);
+    } else if (i == 2u) {
+        return (float3)(RAMP2_R, RAMP2_G, RAMP2_B);
+    } else if (i == 3u) {
+        return (float3)(RAMP3_R, RAMP3_G, RAMP3_B);
+    }
+    return (float3)(RAMP4_R, RAMP4_G, RAMP4_B);
+}
+
+// Piecewise-linear height ramp at normalised height h (stops at 0, 1/4, 1/2, 3/4, 1).
+float3 height_color(float h) {
+    float x = clamp_f32(h, 0.0f, 1.0f) * 4.0f;
+    uint i = min(f32_to_u32(floor(x)), 3u);
+    float t = x - (float)i;
+    float3 a = ramp_stop(i);
+    return a + (ramp_stop(i + 1u) - a) * t;
+}
+
+// Triplanar weights of thesis Alg. 9: max((|n| − 0.2)·7, 0), normalised.
+float3 triplanar_weights(float3 n) {
+    float3 w = vmax3((fabs(n) - (float3)(0.2f)) * 7.0f, (float3)(0.0f));
+    return w * (1.0f / (w.x + w.y + w.z));
+}
+
+float bump_value(int a, int b, uint plane) {
+    // 0x1.0p-24f is the f32 `1.0 / 16_777_216.0`.
+    return (float)(hash3(a, b, (int)plane, 0xB0Bu) >> 8) * 0x1.0p-24f;
+}
+
+// Value noise on the integer lattice (iu, iv) with fraction (fu, fv): its gradient (du, dv).
+float2 bump_gradient(int iu, int iv, float fu, float fv, uint plane) {
+    float a = bump_value(iu, iv, plane);
+    float b = bump_value(iu + 1, iv, plane);
+    float c = bump_value(iu, iv + 1, plane);
+    float d = bump_value(iu + 1, iv + 1, plane);
+    float su = fu * fu * (3.0f - 2.0f * fu);
+    float sv = fv * fv * (3.0f - 2.0f * fv);
+    float du = 6.0f * fu * (1.0f - fu);
+    float dv = 6.0f * fv * (1.0f - fv);
+    float k = a - b - c + d;
+    return (float2)(du * ((b - a) + k * sv), dv * ((c - a) + k * su));
+}
+
+// Bump-mapped normal: each planar projection's noise gradient tilts the normal, weighted by w.
+float3 bump_normal(__constant FrameUniform* f, const ChunkRecord* rec, float3 local_pos, float3 n,
+                   float3 w) {
+    // Two lattice cells per voxel; the integer part includes the chunk origin (exact).
+    float3 q = local_pos * 2.0f;
+    float3 fl = floor(q);
+    float3 fr = q - fl;
+    int ix = f32_to_i32(fl.x) + rec->origin_x * 2;
+    int iy = f32_to_i32(fl.y);
+    int iz = f32_to_i32(fl.z) + rec->origin_z * 2;
+    float2 g0 = bump_gradient(iy, iz, fr.y, fr.z, 0u);
+    float2 g1 = bump_gradient(ix, iz, fr.x, fr.z, 1u);
+    float2 g2 = bump_gradient(ix, iy, fr.x, fr.y, 2u);
+    float3 t = (float3)(0.0f, g0.x, g0.y) * w.x + (float3)(g1.x, 0.0f, g1.y) * w.y +
+               (float3)(g2.x, g2.y, 0.0f) * w.z;
+    return normalize3(n - t * f->bump_strength);
+}
+
+// Sky colour for a miss: horizon-to-zenith gradient plus a sun glow.
+float3 sky_color(__constant FrameUniform* f, float3 d) {
+    float up = clamp_f32(d.y, 0.0f, 1.0f);
+    float3 base = v3(f->sky_horizon) + (v3(f->sky_zenith) - v3(f->sky_horizon)) * up;
+    float g = fmax(dot3(d, v3(f->sun_dir)), 0.0f);
+    for (uint i = 0u; i < 8u; ++i) {
+        g *= g; // g^256
+    }
+    return base + (float3)(1.0f, 0.9f, 0.7f) * g;
+}
+
+// x^16 by squaring.
+float pow16(float x) {
+    float x2 = x * x;
+    float x4 = x2 * x2;
+    float x8 = x4 * x4;
+    return x8 * x8;
+}
+
+float3 reflect3(float3 d, float3 n) {
+    return d - n * (2.0f * dot3(d, n));
+}
+
+// Colour of a terrain hit seen along `ray`: ramp/triplanar colour, bump, Phong, shadow ray.
+float3 shade_hit(__constant FrameUniform* f, const SceneView* view, const Ray* ray, const Hit* hit) {
+    ChunkRecord rec = view->records[hit->rec];
+    float3 n = surface_normal(f, view, hit, ray->d);
+    float3 base = height_color(hit->local_pos.y / (float)f->chunk_size);
+    float3 color = base;
+#ifdef FEAT_TRIPLANAR
+    if (FEATURE_ON(f, FLAG_TRIPLANAR)) {
+        float3 w = triplanar_weights(n);
+#ifdef FEAT_BUMP
+        if (FEATURE_ON(f, FLAG_BUMP)) {
+            n = bump_normal(f, &rec, hit->local_pos, n, w);
+        }
+#endif
+        float3 rock = (float3)(ROCK_R, ROCK_G, ROCK_B);
+        color = rock * w.x + base * w.y + rock * w.z;
+    }
+#endif
+#ifdef FEAT_PHONG
+    if (FEATURE_ON(f, FLAG_PHONG)) {
+        float3 l = v3(f->sun_dir);
+        float ndl = fmax(dot3(n, l), 0.0f);
+        float lit = 1.0f;
+#ifdef FEAT_SHADOWS
+        if (FEATURE_ON(f, FLAG_SHADOWS) && ndl > 0.0f) {
+            Ray shadow;
+            shadow.o = ray->o + ray->d * hit->t + n * 0.05f;
+            shadow.d = l;
+            // Secondary rays count their own steps: PixelOut.steps is the primary ray's.
+            uint shadow_steps = 0u;
+            Hit sh;
+            if (trace_world(f, view, &shadow, 0.0f, BIG, &shadow_steps, &sh)) {
+                lit = 0.0f;
+            }
+        }
+#endif
+        float3 r = reflect3(-l, n);
+        float spec = pow16(fmax(dot3(r, -ray->d), 0.0f));
+        return color * (f->ambient + f->diffuse * ndl * lit) + (float3)(f->specular * spec * lit);
+    }
+#endif
+    return color;
+}
+
+// Slope (dh/dx, dh/dz) of the wave height field (three travelling sines, periods dividing 1024).
+float2 wave_slope(__constant FrameUniform* f, float x, float z) {
+    // 0x1.921fb6p-8f is the f32 `TAU / 1024.0`.
+    const float K = 0x1.921fb6p-8f;
+    const float kxs[3] = {40.0f, -23.0f, 61.0f};
+    const float kzs[3] = {12.0f, 37.0f, -17.0f};
+    const float ws[3] = {1.3f, 1.7f, 2.3f};
+    float sx = 0.0f;
+    float sz = 0.0f;
+    for (uint i = 0u; i < 3u; ++i) {
+        float kx = kxs[i];
+        float kz = kzs[i];
+        float ph = K * (kx * x + kz * z) + ws[i] * f->time;
+        float c = cos(ph) * f->wave_amplitude;
+        sx += c * K * kx;
+        sz += c * K * kz;
+    }
+    return (float2)(sx, sz);
+}
+
+// Final colour of a primary ray, with water and haze; `has_hit`/`hit` is the primary terrain hit.
+float3 shade_primary(__constant FrameUniform* f, const SceneView* view, const Ray* ray, bool has_hit,
+                     const Hit* hit) {
+    float seen_t = has_hit ? hit->t : BIG;
+    float3 color = has_hit ? shade_hit(f, view, ray, hit) : sky_color(f, ray->d);
+#ifdef FEAT_WATER
+    if (FEATURE_ON(f, FLAG_WATER)) {
+        float wl = f->water_level + (float)(-f->frame_origin.y);
+        float3 wc = v3(f->water_color);
+        if (ray->o.y > wl && ray->d.y < -DIR_EPS) {
+            float tw = (wl - ray->o.y) / ray->d.y;
+            float3 pw = ray->o + ray->d * tw;
+            float3 lo;
+            float3 hi;
+            world_box(f, &lo, &hi);
+            // The lake is bounded by the world's box: no water plane beyond its edges.
+            bool inside_box = pw.x >= lo.x && pw.x <= hi.x && pw.z >= lo.z && pw.z <= hi.z;
+            if (tw < seen_t && inside_box) {
+                // Looking at the water surface: tinted terrain below, reflection above.
+                float depth = has_hit ? hit->t - tw : BIG;
+                float a = exp(fmax(-depth * (1.0f / f->water_extinction), -80.0f));
+                float3 under = wc + (color - wc) * a;
+                float ox = (float)(f->frame_origin.x & 1023);
+                float oz = (float)(f->frame_origin.z & 1023);
+                float2 s = wave_slope(f, pw.x + ox, pw.z + oz);
+                float3 nw = normalize3((float3)(-s.x, 1.0f, -s.y));
+                float3 rd = reflect3(ray->d, nw);
+                rd = (float3)(rd.x, fabs(rd.y), rd.z);
+                float3 refl = sky_color(f, rd);
+#ifdef FEAT_REFLECTIONS
+                if (FEATURE_ON(f, FLAG_REFLECTIONS)) {
+                    Ray rr;
+                    rr.o = pw + (float3)(0.0f, 0.01f, 0.0f);
+                    rr.d = rd;
+                    uint rs = 0u;
+                    Hit h;
+                    if (trace_world(f, view, &rr, 0.0f, BIG, &rs, &h)) {
+                        refl = shade_hit(f, view, &rr, &h);
+                    }
+                }
+#endif
+                float c = 1.0f - clamp_f32(-dot3(ray->d, nw), 0.0f, 1.0f);
+                float c2 = c * c;
+                float fresnel = 0.02f + 0.98f * c2 * c2 * c;
+                color = under + (refl - under) * fresnel;
+                seen_t = tw;
+            }
+        } else if (ray->o.y <= wl) {
+            // Camera under water: everything is seen through water.
+            float a = exp(fmax(-seen_t * (1.0f / f->water_extinction), -80.0f));
+            color = wc + (color - wc) * a;
+        }
+    }
+#endif
+    if (seen_t < BIG) {
+        float h = fmin(seen_t * (1.0f / f->fog_distance), 1.0f);
+        color = color + (v3(f->sky_horizon) - color) * (h * h);
+    }
+    return color;
+}
+
+// RGBA8 packing as WGSL's pack4x8unorm: floor(0.5 + 255·clamp(c, 0, 1)), alpha 255.
+uint pack_channel(float x) {
+    return f32_to_u32(floor(0.5f + 255.0f * clamp_f32(x, 0.0f, 1.0f)));
+}
+
+uint pack_rgba8(float3 c) {
+    return pack_channel(c.x) | (pack_channel(c.y) << 8) | (pack_channel(c.z) << 16) | (255u << 24);
+}

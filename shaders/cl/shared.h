@@ -1,0 +1,104 @@
+// GENERATED - DO NOT EDIT. Source: crates/terrain-core/src/layout.rs; regenerate with `cargo run -p isoterra -- gen-headers`.
+#ifndef ISOTERRA_SHARED_H
+#define ISOTERRA_SHARED_H
+
+#define CHUNK_DENSE 0u
+#define CHUNK_AIR 1u
+#define CHUNK_SOLID 2u
+#define NO_CHUNK 4294967295u
+#define NO_HIT 4294967295u
+#define MISS_DISTANCE -1.0f
+#define BIG 1e30f
+#define DIR_EPS 1e-12f
+#define METHOD_LINEAR 0u
+#define METHOD_NEUBAUER 1u
+#define METHOD_EXACT 2u
+#define EXACT_REFINE_STEPS 10u
+#define PRECISION_F32 0u
+#define PRECISION_F16 1u
+#define PRECISION_U16 2u
+#define PRECISION_U8 3u
+#define FLAG_OCCUPANCY 1u
+#define FLAG_TIGHT_BOX 2u
+#define FLAG_SHADOWS 4u
+#define FLAG_TRIPLANAR 8u
+#define FLAG_BUMP 16u
+#define FLAG_WATER 32u
+#define FLAG_REFLECTIONS 64u
+#define FLAG_CUBE 128u
+#define FLAG_PHONG 256u
+#define RAMP0_R 0.76f
+#define RAMP0_G 0.7f
+#define RAMP0_B 0.5f
+#define RAMP1_R 0.36f
+#define RAMP1_G 0.58f
+#define RAMP1_B 0.25f
+#define RAMP2_R 0.22f
+#define RAMP2_G 0.42f
+#define RAMP2_B 0.18f
+#define RAMP3_R 0.47f
+#define RAMP3_G 0.43f
+#define RAMP3_B 0.4f
+#define RAMP4_R 0.95f
+#define RAMP4_G 0.95f
+#define RAMP4_B 0.97f
+#define ROCK_R 0.45f
+#define ROCK_G 0.44f
+#define ROCK_B 0.42f
+
+typedef struct FrameUniform {
+    int4 frame_origin;
+    float4 cam_pos;
+    float4 cam_forward;
+    float4 cam_right;
+    float4 cam_up;
+    float4 sun_dir;
+    float4 sky_zenith;
+    float4 sky_horizon;
+    float4 water_color;
+    int4 grid;
+    uint width;
+    uint height;
+    uint chunk_size;
+    uint max_steps;
+    float iso;
+    float water_level;
+    float time;
+    float normal_eps;
+    uint method;
+    uint neubauer_iters;
+    uint flags;
+    uint precision;
+    float ambient;
+    float diffuse;
+    float specular;
+    float bump_strength;
+    float fog_distance;
+    float water_extinction;
+    float wave_amplitude;
+    float _pad0;
+} FrameUniform;
+
+typedef struct ChunkRecord {
+    int origin_x;
+    int origin_z;
+    uint y_min;
+    uint y_max;
+    uint occ_offset;
+    uint sample_page;
+    uint sample_offset;
+    uint kind;
+} ChunkRecord;
+
+typedef struct PixelOut {
+    uint color;
+    float dist;
+    uint chunk;
+    uint voxel;
+    uint steps;
+    uint _pad0;
+    uint _pad1;
+    uint _pad2;
+} PixelOut;
+
+#endif

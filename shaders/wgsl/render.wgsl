@@ -1,0 +1,36 @@
+// The traversal kernel's entry: the bindings, `render_pixel` per invocation, and `@compute fn render`.
+//
+// Twin of crates/terrain-core/src/reference/render.rs. The reference's `render_frame` loop over pixels
+// is the dispatch: one 8x8 workgroup per tile, invocations outside the image return at once. Binding
+// numbers are those of render-wgpu's bind group layout (`render_wgpu::shaders::BINDING_*`).
+
+@group(0) @binding(0) var<uniform> frame: FrameUniform;
+@group(0) @binding(1) var<storage, read> records: array<ChunkRecord>;
+@group(0) @binding(2) var<storage, read> grid: array<u32>;
+@group(0) @binding(3) var<storage, read> occupancy: array<u32>;
+@group(0) @binding(4) var<storage, read> page0: array<u32>;
+@group(0) @binding(5) var<storage, read> page1: array<u32>;
+@group(0) @binding(6) var<storage, read> page2: array<u32>;
+@group(0) @binding(7) var<storage, read> page3: array<u32>;
+@group(0) @binding(8) var<storage, read_write> pixels: array<PixelOut>;
+
+fn render_pixel(px: u32, py: u32) -> PixelOut {
+    let ray = primary_ray(px, py);
+    var steps = 0u;
+    let hit = trace_world(ray, 0.0f, BIG, &steps);
+    let color = shade_primary(ray, hit);
+    if (hit.found) {
+        let n = frame.chunk_size;
+        let voxel = hit.cell.x + n * (hit.cell.y + n * hit.cell.z);
+        return PixelOut(pack_rgba8(color), hit.t, hit.slot, voxel, steps, 0u, 0u, 0u);
+    }
+    return PixelOut(pack_rgba8(color), MISS_DISTANCE, NO_HIT, NO_HIT, steps, 0u, 0u, 0u);
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn render(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= frame.width || gid.y >= frame.height) {
+        return;
+    }
+    pixels[gid.y * frame.width + gid.x] = render_pixel(gid.x, gid.y);
+}

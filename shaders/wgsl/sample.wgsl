@@ -1,0 +1,109 @@
+// Fetching densities: decode a stored sample, a cell's 8 corners, an occupancy bit, trilinear density.
+//
+// Twin of crates/terrain-core/src/reference/sample.rs (same function names, same float operations in
+// the same order). Deviations: buffers are the module-scope bindings of render.wgsl instead of a
+// `SceneView`; the page `rec.sample_page` is picked by `page_word` from the four page bindings; the
+// precision parameter is called `prec` (`precision` is a WGSL reserved word). Specialised variants
+// compile only their own precision's decoder; GENERIC switches on the run-time code.
+
+// Word `i` of sample page `page` (a binding cannot be indexed dynamically without binding arrays).
+fn page_word(page: u32, i: u32) -> u32 {
+    switch page {
+        case 0u: { return page0[i]; }
+        case 1u: { return page1[i]; }
+        case 2u: { return page2[i]; }
+        default: { return page3[i]; }
+    }
+}
+
+#if GENERIC || PRECISION == PRECISION_F16
+fn decode_f16(rec: ChunkRecord, i: u32) -> f32 {
+    let w = page_word(rec.sample_page, rec.sample_offset + (i >> 1u));
+    let h = (w >> ((i & 1u) * 16u)) & 0xFFFFu;
+    // unpack2x16float converts exactly (every f16, subnormals included, is a normal f32).
+    return unpack2x16float(h).x;
+}
+#endif
+
+#if GENERIC || PRECISION == PRECISION_U16
+fn decode_u16(rec: ChunkRecord, i: u32) -> f32 {
+    let w = page_word(rec.sample_page, rec.sample_offset + (i >> 1u));
+    return f32((w >> ((i & 1u) * 16u)) & 0xFFFFu) * (1.0f / 65535.0f);
+}
+#endif
+
+#if GENERIC || PRECISION == PRECISION_U8
+fn decode_u8(rec: ChunkRecord, i: u32) -> f32 {
+    let w = page_word(rec.sample_page, rec.sample_offset + (i >> 2u));
+    return f32((w >> ((i & 3u) * 8u)) & 0xFFu) * (1.0f / 255.0f);
+}
+#endif
+
+#if GENERIC || PRECISION == PRECISION_F32
+fn decode_f32(rec: ChunkRecord, i: u32) -> f32 {
+    return bitcast<f32>(page_word(rec.sample_page, rec.sample_offset + i));
+}
+#endif
+
+// Decodes sample `i` of the chunk `rec` (index `x + s·(y + s·z)`).
+fn decode_sample(rec: ChunkRecord, prec: u32, i: u32) -> f32 {
+#ifdef GENERIC
+    switch prec {
+        case PRECISION_F16: { return decode_f16(rec, i); }
+        case PRECISION_U16: { return decode_u16(rec, i); }
+        case PRECISION_U8: { return decode_u8(rec, i); }
+        default: { return decode_f32(rec, i); }
+    }
+#elif PRECISION == PRECISION_F16
+    return decode_f16(rec, i);
+#elif PRECISION == PRECISION_U16
+    return decode_u16(rec, i);
+#elif PRECISION == PRECISION_U8
+    return decode_u8(rec, i);
+#else
+    return decode_f32(rec, i);
+#endif
+}
+
+// The 8 corners of cell `c`; corner `k` sits at offset `(k & 1, (k >> 1) & 1, k >> 2)`.
+fn load_corners(rec: ChunkRecord, n: u32, prec: u32, c: vec3<u32>) -> array<f32, 8> {
+    let s = n + 1u;
+    let base = c.x + s * (c.y + s * c.z);
+    var out: array<f32, 8>;
+    for (var k = 0u; k < 8u; k++) {
+        let i = base + (k & 1u) + s * ((k >> 1u) & 1u) + s * s * (k >> 2u);
+        out[k] = decode_sample(rec, prec, i);
+    }
+    return out;
+}
+
+#ifdef FEAT_OCCUPANCY
+// Occupancy bit of cell `c` (layout: occupancy.rs).
+fn occupancy_bit(rec: ChunkRecord, n: u32, c: vec3<u32>) -> bool {
+    let i = c.x + n * (c.y + n * c.z);
+    let w = occupancy[rec.occ_offset + (i >> 5u)];
+    return ((w >> (i & 31u)) & 1u) == 1u;
+}
+#endif
+
+// Trilinear interpolation of corners `c` at cell-local `f` in [0,1]^3: lerp in x, then y, then z.
+fn trilinear(c: array<f32, 8>, f: vec3<f32>) -> f32 {
+    let x00 = c[0] + (c[1] - c[0]) * f.x;
+    let x10 = c[2] + (c[3] - c[2]) * f.x;
+    let x01 = c[4] + (c[5] - c[4]) * f.x;
+    let x11 = c[6] + (c[7] - c[6]) * f.x;
+    let y0 = x00 + (x10 - x00) * f.y;
+    let y1 = x01 + (x11 - x01) * f.y;
+    return y0 + (y1 - y0) * f.z;
+}
+
+// Density at chunk-local point `p`, clamped into the chunk (`[0, n]^3`).
+fn density_at(rec: ChunkRecord, n: u32, prec: u32, p: vec3<f32>) -> f32 {
+    let nf = f32(n);
+    let q = min(max(p, vec3<f32>(0.0f)), vec3<f32>(nf));
+    let cx = min(u32(floor(q.x)), n - 1u);
+    let cy = min(u32(floor(q.y)), n - 1u);
+    let cz = min(u32(floor(q.z)), n - 1u);
+    let f = q - vec3<f32>(f32(cx), f32(cy), f32(cz));
+    return trilinear(load_corners(rec, n, prec, vec3<u32>(cx, cy, cz)), f);
+}

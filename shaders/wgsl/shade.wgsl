@@ -1,0 +1,270 @@
+// Shading: gradient normals, height ramp, triplanar colour and bump, Phong with shadow rays, water, sky, haze.
+//
+// Twin of crates/terrain-core/src/reference/shade.rs. `cos`, `exp` and `sqrt` are the only builtins
+// whose results may differ from Rust by a few ULP; powers are repeated squarings as there. Deviations:
+// `Option<Hit>` is `Hit.found`; tuples are vec2; the wave constant K is the module constant `WAVE_K`;
+// `hash_u32`/`hash3` are the twins of reference/generate.rs (only the bump lattice needs them).
+// Features a specialised variant leaves out are compiled out (FEAT_*); the run-time flag checks stay.
+
+// Gradient of the interpolated density by central differences (6 trilinear fetches).
+fn density_gradient(rec: ChunkRecord, p: vec3<f32>) -> vec3<f32> {
+    let h = frame.normal_eps;
+    let n = frame.chunk_size;
+    let pr = frame.precision_;
+    let gx = density_at(rec, n, pr, p + vec3<f32>(h, 0.0f, 0.0f)) - density_at(rec, n, pr, p - vec3<f32>(h, 0.0f, 0.0f));
+    let gy = density_at(rec, n, pr, p + vec3<f32>(0.0f, h, 0.0f)) - density_at(rec, n, pr, p - vec3<f32>(0.0f, h, 0.0f));
+    let gz = density_at(rec, n, pr, p + vec3<f32>(0.0f, 0.0f, h)) - density_at(rec, n, pr, p - vec3<f32>(0.0f, 0.0f, h));
+    return vec3<f32>(gx, gy, gz);
+}
+
+// Outward surface normal at a hit; density grows into the solid, so it is -grad/|grad|.
+fn surface_normal(hit: Hit, d: vec3<f32>) -> vec3<f32> {
+#ifdef FEAT_CUBE
+    if ((frame.flags & FLAG_CUBE) != 0u) {
+        var n = vec3<f32>(0.0f);
+        let a = hit.face_axis;
+        n[a] = select(1.0f, -1.0f, d[a] > 0.0f);
+        return n;
+    }
+#endif
+    let g = density_gradient(records[hit.rec], hit.local);
+    let len2 = dot3(g, g);
+    if (len2 < 1.0e-24f) {
+        return -d;
+    }
+    return -g * (1.0f / sqrt(len2));
+}
+
+// Piecewise-linear height ramp at normalised height `h` in [0, 1] (stops at 0, 1/4, 1/2, 3/4, 1).
+fn height_color(h: f32) -> vec3<f32> {
+    var stops = array<vec3<f32>, 5>(
+        vec3<f32>(RAMP0_R, RAMP0_G, RAMP0_B),
+        vec3<f32>(RAMP1_R, RAMP1_G, RAMP1_B),
+        vec3<f32>(RAMP2_R, RAMP2_G, RAMP2_B),
+        vec3<f32>(RAMP3_R, RAMP3_G, RAMP3_B),
+        vec3<f32>(RAMP4_R, RAMP4_G, RAMP4_B),
+    );
+    let x = clamp(h, 0.0f, 1.0f) * 4.0f;
+    let i = min(u32(floor(x)), 3u);
+    let t = x - f32(i);
+    return stops[i] + (stops[i + 1u] - stops[i]) * t;
+}
+
+#ifdef FEAT_TRIPLANAR
+// Triplanar weights of thesis Alg. 9: `max((|n| - 0.2) 7, 0)`, normalised.
+fn triplanar_weights(n: vec3<f32>) -> vec3<f32> {
+    let w = max((abs(n) - vec3<f32>(0.2f)) * 7.0f, vec3<f32>(0.0f));
+    return w * (1.0f / (w.x + w.y + w.z));
+}
+#endif
+
+#ifdef FEAT_BUMP
+fn hash_u32(x0: u32) -> u32 {
+    var x = x0;
+    x ^= x >> 16u;
+    x *= 0x7feb352du;
+    x ^= x >> 15u;
+    x *= 0x846ca68bu;
+    x ^= x >> 16u;
+    return x;
+}
+
+fn hash3(x: i32, y: i32, z: i32, seed: u32) -> u32 {
+    let h0 = hash_u32(seed ^ (bitcast<u32>(x) * 0x8da6b343u));
+    let h1 = hash_u32(h0 ^ (bitcast<u32>(y) * 0xd8163841u));
+    return hash_u32(h1 ^ (bitcast<u32>(z) * 0xcb1ab31fu));
+}
+
+// The reference's closure `val`: lattice value in [0, 1).
+fn bump_value(a: i32, b: i32, plane: u32) -> f32 {
+    return f32(hash3(a, b, i32(plane), 0xB0Bu) >> 8u) * (1.0f / 16777216.0f);
+}
+
+// Value noise on the integer lattice `(iu, iv)` with fraction `(fu, fv)`: its gradient.
+fn bump_gradient(iu: i32, iv: i32, fu: f32, fv: f32, plane: u32) -> vec2<f32> {
+    let a = bump_value(iu, iv, plane);
+    let b = bump_value(iu + 1i, iv, plane);
+    let c = bump_value(iu, iv + 1i, plane);
+    let d = bump_value(iu + 1i, iv + 1i, plane);
+    let su = fu * fu * (3.0f - 2.0f * fu);
+    let sv = fv * fv * (3.0f - 2.0f * fv);
+    let du = 6.0f * fu * (1.0f - fu);
+    let dv = 6.0f * fv * (1.0f - fv);
+    let k = a - b - c + d;
+    return vec2<f32>(du * ((b - a) + k * sv), dv * ((c - a) + k * su));
+}
+
+// Bump-mapped normal: each planar projection's noise gradient tilts the normal, weighted by `w`.
+fn bump_normal(rec: ChunkRecord, local: vec3<f32>, n: vec3<f32>, w: vec3<f32>) -> vec3<f32> {
+    // Two lattice cells per voxel; the integer part includes the chunk origin (exact).
+    let q = local * 2.0f;
+    let fl = floor(q);
+    let fr = q - fl;
+    let ix = i32(fl.x) + rec.origin_x * 2i;
+    let iy = i32(fl.y);
+    let iz = i32(fl.z) + rec.origin_z * 2i;
+    let gyz = bump_gradient(iy, iz, fr.y, fr.z, 0u);
+    let gxz = bump_gradient(ix, iz, fr.x, fr.z, 1u);
+    let gxy = bump_gradient(ix, iy, fr.x, fr.y, 2u);
+    let t = vec3<f32>(0.0f, gyz.x, gyz.y) * w.x + vec3<f32>(gxz.x, 0.0f, gxz.y) * w.y + vec3<f32>(gxy.x, gxy.y, 0.0f) * w.z;
+    return normalize3(n - t * frame.bump_strength);
+}
+#endif
+
+// Sky colour for a miss: horizon-to-zenith gradient plus a sun glow.
+fn sky_color(d: vec3<f32>) -> vec3<f32> {
+    let up = clamp(d.y, 0.0f, 1.0f);
+    let base = frame.sky_horizon.xyz + (frame.sky_zenith.xyz - frame.sky_horizon.xyz) * up;
+    var g = max(dot3(d, frame.sun_dir.xyz), 0.0f);
+    for (var i = 0u; i < 8u; i++) {
+        g *= g; // g^256
+    }
+    return base + vec3<f32>(1.0f, 0.9f, 0.7f) * g;
+}
+
+// `x^16` by squaring.
+fn pow16(x: f32) -> f32 {
+    let x2 = x * x;
+    let x4 = x2 * x2;
+    let x8 = x4 * x4;
+    return x8 * x8;
+}
+
+fn reflect3(d: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
+    return d - n * (2.0f * dot3(d, n));
+}
+
+// Colour of a terrain hit seen along `ray`: ramp/triplanar colour, bump, Phong, shadow ray.
+fn shade_hit(ray: Ray, hit: Hit) -> vec3<f32> {
+    var n = surface_normal(hit, ray.d);
+    let base = height_color(hit.local.y / f32(frame.chunk_size));
+    var color = base;
+#ifdef FEAT_TRIPLANAR
+    if ((frame.flags & FLAG_TRIPLANAR) != 0u) {
+        let w = triplanar_weights(n);
+#ifdef FEAT_BUMP
+        if ((frame.flags & FLAG_BUMP) != 0u) {
+            n = bump_normal(records[hit.rec], hit.local, n, w);
+        }
+#endif
+        let rock = vec3<f32>(ROCK_R, ROCK_G, ROCK_B);
+        color = rock * w.x + base * w.y + rock * w.z;
+    }
+#endif
+#ifdef FEAT_PHONG
+    if ((frame.flags & FLAG_PHONG) == 0u) {
+        return color;
+    }
+    let l = frame.sun_dir.xyz;
+    let ndl = max(dot3(n, l), 0.0f);
+    var lit = 1.0f;
+#ifdef FEAT_SHADOWS
+    if ((frame.flags & FLAG_SHADOWS) != 0u && ndl > 0.0f) {
+        let p = ray.o + ray.d * hit.t + n * 0.05f;
+        // Secondary rays count their own steps: `PixelOut::steps` is the primary ray's.
+        var shadow_steps = 0u;
+        if (trace_world(Ray(p, l), 0.0f, BIG, &shadow_steps).found) {
+            lit = 0.0f;
+        }
+    }
+#endif
+    let r = reflect3(-l, n);
+    let spec = pow16(max(dot3(r, -ray.d), 0.0f));
+    return color * (frame.ambient + frame.diffuse * ndl * lit) + vec3<f32>(frame.specular * spec * lit);
+#else
+    return color;
+#endif
+}
+
+#ifdef FEAT_WATER
+// K of the reference's `wave_slope`: TAU / 1024 (exact: a power-of-two division).
+const WAVE_K: f32 = 6.2831855f / 1024.0f;
+
+// Height field of the waves (three travelling sines) and its slope: returns (dh/dx, dh/dz).
+fn wave_slope(x: f32, z: f32) -> vec2<f32> {
+    var waves = array<vec3<f32>, 3>(
+        vec3<f32>(40.0f, 12.0f, 1.3f),
+        vec3<f32>(-23.0f, 37.0f, 1.7f),
+        vec3<f32>(61.0f, -17.0f, 2.3f),
+    );
+    var sx = 0.0f;
+    var sz = 0.0f;
+    for (var i = 0u; i < 3u; i++) {
+        let kx = waves[i].x;
+        let kz = waves[i].y;
+        let w = waves[i].z;
+        let ph = WAVE_K * (kx * x + kz * z) + w * frame.time;
+        let c = cos(ph) * frame.wave_amplitude;
+        sx += c * WAVE_K * kx;
+        sz += c * WAVE_K * kz;
+    }
+    return vec2<f32>(sx, sz);
+}
+#endif
+
+// Final colour of a primary ray, with water and haze; `hit` is the primary terrain hit.
+fn shade_primary(ray: Ray, hit: Hit) -> vec3<f32> {
+    var seen_t = select(BIG, hit.t, hit.found);
+    var color: vec3<f32>;
+    if (hit.found) {
+        color = shade_hit(ray, hit);
+    } else {
+        color = sky_color(ray.d);
+    }
+#ifdef FEAT_WATER
+    let wl = frame.water_level + f32(-frame.frame_origin.y);
+    let water = (frame.flags & FLAG_WATER) != 0u;
+    let wc = frame.water_color.xyz;
+    if (water && ray.o.y > wl && ray.d.y < -DIR_EPS) {
+        let tw = (wl - ray.o.y) / ray.d.y;
+        if (tw < seen_t) {
+            // Looking at the water surface: tinted terrain below, reflection above.
+            let depth = select(BIG, hit.t - tw, hit.found);
+            let a = exp(max(-depth * (1.0f / frame.water_extinction), -80.0f));
+            let under = wc + (color - wc) * a;
+            let pw = ray.o + ray.d * tw;
+            let ox = f32(frame.frame_origin.x & 1023i);
+            let oz = f32(frame.frame_origin.z & 1023i);
+            let slope = wave_slope(pw.x + ox, pw.z + oz);
+            let nw = normalize3(vec3<f32>(-slope.x, 1.0f, -slope.y));
+            let rd0 = reflect3(ray.d, nw);
+            let rd = vec3<f32>(rd0.x, abs(rd0.y), rd0.z);
+            var refl = sky_color(rd);
+#ifdef FEAT_REFLECTIONS
+            if ((frame.flags & FLAG_REFLECTIONS) != 0u) {
+                let rr = Ray(pw + vec3<f32>(0.0f, 0.01f, 0.0f), rd);
+                var rs = 0u;
+                let h = trace_world(rr, 0.0f, BIG, &rs);
+                if (h.found) {
+                    refl = shade_hit(rr, h);
+                }
+            }
+#endif
+            let c = 1.0f - clamp(-dot3(ray.d, nw), 0.0f, 1.0f);
+            let c2 = c * c;
+            let fresnel = 0.02f + 0.98f * c2 * c2 * c;
+            color = under + (refl - under) * fresnel;
+            seen_t = tw;
+        }
+    } else if (water && ray.o.y <= wl) {
+        // Camera under water: everything is seen through water.
+        let a = exp(max(-seen_t * (1.0f / frame.water_extinction), -80.0f));
+        color = wc + (color - wc) * a;
+    }
+#endif
+    if (seen_t < BIG) {
+        let h = min(seen_t * (1.0f / frame.fog_distance), 1.0f);
+        color = color + (frame.sky_horizon.xyz - color) * (h * h);
+    }
+    return color;
+}
+
+// One channel of `pack_rgba8`: floor(0.5 + 255 clamp(x, 0, 1)), as the reference spells it.
+fn pack_channel(x: f32) -> u32 {
+    return u32(floor(0.5f + 255.0f * clamp(x, 0.0f, 1.0f)));
+}
+
+// RGBA8, red in the low byte, alpha 255.
+fn pack_rgba8(c: vec3<f32>) -> u32 {
+    return pack_channel(c.x) | (pack_channel(c.y) << 8u) | (pack_channel(c.z) << 16u) | (255u << 24u);
+}
