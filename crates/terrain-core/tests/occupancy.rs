@@ -74,12 +74,12 @@ proptest! {
                 prop_assert_eq!(occupancy, &full);
             }
         }
-        for z in 0..=32 {
+        for cz in 0..2 {
             for y in 0..=16 {
-                for x in [16] {
-                    let a = sample_local(&w, ChunkCoord { x: 0, z: z / 17 }, [16, y, z % 17]);
-                    let b = sample_local(&w, ChunkCoord { x: 1, z: z / 17 }, [0, y, z % 17]);
-                    prop_assert_eq!(a, b, "x face at {} {} {}", x, y, z);
+                for lz in 0..=16 {
+                    let a = sample_local(&w, ChunkCoord { x: 0, z: cz }, [16, y, lz]);
+                    let b = sample_local(&w, ChunkCoord { x: 1, z: cz }, [0, y, lz]);
+                    prop_assert_eq!(a, b, "x face, chunk row {} at {} {}", cz, y, lz);
                 }
             }
         }
