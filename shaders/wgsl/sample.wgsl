@@ -17,11 +17,21 @@ fn page_word(page: u32, i: u32) -> u32 {
 }
 
 #if GENERIC || PRECISION == PRECISION_F16
+// f16 bits to f32 with integer operations (unpack2x16float needs a capability some devices lack); exact
+// for every finite f16. Inf/NaN (exponent 31) decode to finite values 2^16..2^17 instead: the world never
+// stores them (densities are clamped to [0, 1]) and the kernel must not produce them.
 fn decode_f16(rec: ChunkRecord, i: u32) -> f32 {
     let w = page_word(rec.sample_page, rec.sample_offset + (i >> 1u));
     let h = (w >> ((i & 1u) * 16u)) & 0xFFFFu;
-    // unpack2x16float converts exactly (every f16, subnormals included, is a normal f32).
-    return unpack2x16float(h).x;
+    let sign = (h & 0x8000u) << 16u;
+    let e = (h >> 10u) & 0x1Fu;
+    let m = h & 0x3FFu;
+    if (e == 0u) {
+        // Zero or subnormal: m * 2^-24, exact (the product is a normal f32).
+        let v = f32(m) * 5.9604645e-8f;
+        return select(v, -v, sign != 0u);
+    }
+    return bitcast<f32>(sign | ((e + 112u) << 23u) | (m << 13u));
 }
 #endif
 

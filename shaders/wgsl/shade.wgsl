@@ -70,9 +70,8 @@ fn hash_u32(x0: u32) -> u32 {
 }
 
 fn hash3(x: i32, y: i32, z: i32, seed: u32) -> u32 {
-    let h0 = hash_u32(seed ^ (bitcast<u32>(x) * 0x8da6b343u));
-    let h1 = hash_u32(h0 ^ (bitcast<u32>(y) * 0xd8163841u));
-    return hash_u32(h1 ^ (bitcast<u32>(z) * 0xcb1ab31fu));
+    let h = (bitcast<u32>(x) * 0x8da6b343u) ^ (bitcast<u32>(y) * 0xd8163841u) ^ (bitcast<u32>(z) * 0xcb1ab31fu);
+    return hash_u32(h ^ seed);
 }
 
 // The reference's closure `val`: lattice value in [0, 1).
@@ -217,16 +216,21 @@ fn shade_primary(ray: Ray, hit: Hit) -> vec3<f32> {
     let wc = frame.water_color.xyz;
     if (water && ray.o.y > wl && ray.d.y < -DIR_EPS) {
         let tw = (wl - ray.o.y) / ray.d.y;
-        if (tw < seen_t) {
+        let pw = ray.o + ray.d * tw;
+        let wb = world_box();
+        // The lake is bounded by the world's box: no water plane beyond its edges.
+        let inside_box = pw.x >= wb.lo.x && pw.x <= wb.hi.x && pw.z >= wb.lo.z && pw.z <= wb.hi.z;
+        if (tw < seen_t && inside_box) {
             // Looking at the water surface: tinted terrain below, reflection above.
             let depth = select(BIG, hit.t - tw, hit.found);
             let a = exp(max(-depth * (1.0f / frame.water_extinction), -80.0f));
             let under = wc + (color - wc) * a;
-            let pw = ray.o + ray.d * tw;
             let ox = f32(frame.frame_origin.x & 1023i);
             let oz = f32(frame.frame_origin.z & 1023i);
             let slope = wave_slope(pw.x + ox, pw.z + oz);
-            let nw = normalize3(vec3<f32>(-slope.x, 1.0f, -slope.y));
+            // Waves flatten with distance so that they do not alias into moire far away.
+            let k = 1.0f / (1.0f + tw * (1.0f / 128.0f));
+            let nw = normalize3(vec3<f32>(-slope.x * k, 1.0f, -slope.y * k));
             let rd0 = reflect3(ray.d, nw);
             let rd = vec3<f32>(rd0.x, abs(rd0.y), rd0.z);
             var refl = sky_color(rd);

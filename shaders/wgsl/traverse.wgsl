@@ -203,23 +203,35 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, steps:
         t_next[a] += t_delta[a];
         face_axis = a;
     }
+    // Unreachable (the loop only returns); naga wants a return at the end.
+    return no_hit();
+}
+
+// The box of the chunk grid relative to the frame origin: (lo, hi).
+struct WorldBox {
+    lo: vec3<f32>,
+    hi: vec3<f32>,
+}
+
+fn world_box() -> WorldBox {
+    let n = i32(frame.chunk_size);
+    let lo = vec3<f32>(
+        f32(frame.grid.x * n - frame.frame_origin.x),
+        f32(-frame.frame_origin.y),
+        f32(frame.grid.y * n - frame.frame_origin.z),
+    );
+    return WorldBox(lo, lo + vec3<f32>(f32(frame.grid.z * n), f32(n), f32(frame.grid.w * n)));
 }
 
 // Traces a ray through the world from `t_min` to `t_max`: the chunk-grid DDA, then each dense chunk's
 // voxels. Returns the first hit and adds the voxel steps taken to `*steps`.
 fn trace_world(ray: Ray, t_min: f32, t_max: f32, steps: ptr<function, u32>) -> Hit {
-    let n = i32(frame.chunk_size);
-    let nf = f32(n);
-    let gx = frame.grid.x;
-    let gz = frame.grid.y;
+    let nf = f32(frame.chunk_size);
     let gw = frame.grid.z;
     let gd = frame.grid.w;
-    let lo = vec3<f32>(
-        f32(gx * n - frame.frame_origin.x),
-        f32(-frame.frame_origin.y),
-        f32(gz * n - frame.frame_origin.z),
-    );
-    let hi = lo + vec3<f32>(f32(gw * n), nf, f32(gd * n));
+    let wb = world_box();
+    let lo = wb.lo;
+    let hi = wb.hi;
     let span = ray_box_entry(ray.o, ray.d, lo, hi);
     let t0 = max(span.t0, t_min);
     let t1 = min(span.t1, t_max);

@@ -1,1 +1,22 @@
-//! placeholder
+//! isoterra's traversal kernel as a WGSL compute shader through wgpu.
+//!
+//! - [`shaders`]: the kernel sources (`shaders/wgsl/*.wgsl`, one file per stage, each the twin of the
+//!   module with the same stem in `terrain_core::reference`), the generated shared header, composition
+//!   of a [`KernelConfig`](terrain_core::KernelConfig) variant and naga validation (no GPU needed).
+//! - [`preprocess`]: the `#ifdef`/`#if` preprocessor that specialises the kernel.
+//! - [`WgpuBackend`]: the `terrain_core::backend::Backend` implementation.
+//! - [`compute`]: GPU chunk generation and the brush kernel ([`GpuCompute`]), on the backend's device.
+//!
+//! Contract: for every pixel the kernel computes what `terrain_core::reference::render::render_pixel`
+//! computes, operation for operation; differences come only from the device's float arithmetic
+//! (contraction into FMA, `cos`/`exp`/division ULP), which the tests bound with named tolerances.
+
+pub mod backend;
+pub mod compute;
+pub mod preprocess;
+pub mod shaders;
+
+pub use backend::{UploadStats, WgpuBackend, WgpuOptions};
+pub use compute::{BrushOutput, ComputeError, GeneratedChunks, GeneratedSamples, GpuCompute};
+pub use preprocess::{Composed, PreprocessError};
+pub use shaders::{generated_header, write_generated_header, ShaderError};

@@ -27,14 +27,27 @@ use terrain_core::KernelConfig;
 pub enum PreprocessError {
     /// A directive names a define that `KernelConfig::known_defines()` does not list.
     #[error("{file}:{line}: unknown define `{name}` (known: {known})")]
-    UnknownDefine { file: String, line: usize, name: String, known: String },
+    UnknownDefine {
+        file: String,
+        line: usize,
+        name: String,
+        known: String,
+    },
     /// A directive that is not one of the supported ones.
     #[error("{file}:{line}: unknown directive `#{directive}`")]
-    UnknownDirective { file: String, line: usize, directive: String },
+    UnknownDirective {
+        file: String,
+        line: usize,
+        directive: String,
+    },
     /// A malformed expression, a stray `#else`/`#elif`/`#endif`, or a value that is neither a number
     /// nor a shared constant.
     #[error("{file}:{line}: {message}")]
-    Syntax { file: String, line: usize, message: String },
+    Syntax {
+        file: String,
+        line: usize,
+        message: String,
+    },
     /// An `#if`/`#ifdef`/`#ifndef` without its `#endif` before the end of the file.
     #[error("{file}:{line}: conditional opened here is not closed by `#endif` before the end of the file")]
     Unterminated { file: String, line: usize },
@@ -54,7 +67,9 @@ pub struct Composed {
 impl Composed {
     /// Original `(file, line)` of 1-based composed line `line`.
     pub fn origin(&self, line: usize) -> Option<(&str, usize)> {
-        line.checked_sub(1).and_then(|i| self.line_map.get(i)).map(|(f, l)| (f.as_str(), *l))
+        line.checked_sub(1)
+            .and_then(|i| self.line_map.get(i))
+            .map(|(f, l)| (f.as_str(), *l))
     }
 
     fn push_line(&mut self, file: &str, line: usize, text: &str) {
@@ -85,7 +100,11 @@ struct Ctx<'a> {
 
 impl Ctx<'_> {
     fn syntax(&self, message: impl Into<String>) -> PreprocessError {
-        PreprocessError::Syntax { file: self.file.into(), line: self.line, message: message.into() }
+        PreprocessError::Syntax {
+            file: self.file.into(),
+            line: self.line,
+            message: message.into(),
+        }
     }
 
     fn check_name(&self, name: &str) -> Result<(), PreprocessError> {
@@ -108,10 +127,11 @@ impl Ctx<'_> {
         if let Ok(x) = digits.parse::<u32>() {
             return Ok(x);
         }
-        self.consts
-            .get(v)
-            .copied()
-            .ok_or_else(|| self.syntax(format!("`{v}` is neither an unsigned integer nor a shared u32 constant")))
+        self.consts.get(v).copied().ok_or_else(|| {
+            self.syntax(format!(
+                "`{v}` is neither an unsigned integer nor a shared u32 constant"
+            ))
+        })
     }
 
     fn atom(&self, a: &str) -> Result<bool, PreprocessError> {
@@ -161,7 +181,10 @@ impl Ctx<'_> {
 }
 
 /// Preprocesses `sources` (`(file name, text)`, concatenated in this order) with `defines`.
-pub fn preprocess(sources: &[(&str, &str)], defines: &[(String, String)]) -> Result<Composed, PreprocessError> {
+pub fn preprocess(
+    sources: &[(&str, &str)],
+    defines: &[(String, String)],
+) -> Result<Composed, PreprocessError> {
     let known = KernelConfig::known_defines();
     let consts: HashMap<&'static str, u32> = shared_constants()
         .into_iter()
@@ -174,19 +197,35 @@ pub fn preprocess(sources: &[(&str, &str)], defines: &[(String, String)]) -> Res
     let mut out = Composed::default();
     for (name, value) in defines {
         let Ok(v) = value.parse::<u32>() else {
-            return Err(PreprocessError::BadDefine { name: name.clone(), value: value.clone() });
+            return Err(PreprocessError::BadDefine {
+                name: name.clone(),
+                value: value.clone(),
+            });
         };
         if !known.contains(&name.as_str()) {
-            return Err(PreprocessError::BadDefine { name: name.clone(), value: value.clone() });
+            return Err(PreprocessError::BadDefine {
+                name: name.clone(),
+                value: value.clone(),
+            });
         }
         map.insert(name.clone(), value.clone());
-        out.push_line("<defines>", out.line_map.len() + 1, &format!("const {name}: u32 = {v}u;"));
+        out.push_line(
+            "<defines>",
+            out.line_map.len() + 1,
+            &format!("const {name}: u32 = {v}u;"),
+        );
     }
     for (file, text) in sources {
         let mut stack: Vec<Frame> = Vec::new();
         for (i, raw) in text.lines().enumerate() {
             let line = i + 1;
-            let ctx = Ctx { file, line, defines: &map, known: &known, consts: &consts };
+            let ctx = Ctx {
+                file,
+                line,
+                defines: &map,
+                known: &known,
+                consts: &consts,
+            };
             let active = stack.last().is_none_or(|f| f.active);
             let Some(directive) = raw.trim_start().strip_prefix('#') else {
                 if active {
@@ -195,22 +234,38 @@ pub fn preprocess(sources: &[(&str, &str)], defines: &[(String, String)]) -> Res
                 continue;
             };
             let directive = directive.trim();
-            let (word, rest) = directive.split_once(char::is_whitespace).unwrap_or((directive, ""));
+            let (word, rest) = directive
+                .split_once(char::is_whitespace)
+                .unwrap_or((directive, ""));
             let rest = rest.trim();
             match word {
                 "ifdef" | "ifndef" => {
                     ctx.check_name(rest)?;
                     let defined = map.contains_key(rest);
                     let cond = if word == "ifdef" { defined } else { !defined };
-                    stack.push(Frame { parent: active, taken: cond, active: active && cond, seen_else: false, line });
+                    stack.push(Frame {
+                        parent: active,
+                        taken: cond,
+                        active: active && cond,
+                        seen_else: false,
+                        line,
+                    });
                 }
                 "if" => {
                     let cond = ctx.expr(rest)?;
-                    stack.push(Frame { parent: active, taken: cond, active: active && cond, seen_else: false, line });
+                    stack.push(Frame {
+                        parent: active,
+                        taken: cond,
+                        active: active && cond,
+                        seen_else: false,
+                        line,
+                    });
                 }
                 "elif" => {
                     let cond = ctx.expr(rest)?;
-                    let f = stack.last_mut().ok_or_else(|| ctx.syntax("`#elif` without `#if`"))?;
+                    let f = stack
+                        .last_mut()
+                        .ok_or_else(|| ctx.syntax("`#elif` without `#if`"))?;
                     if f.seen_else {
                         return Err(ctx.syntax("`#elif` after `#else`"));
                     }
@@ -221,7 +276,9 @@ pub fn preprocess(sources: &[(&str, &str)], defines: &[(String, String)]) -> Res
                     if !rest.is_empty() {
                         return Err(ctx.syntax("`#else` takes no argument"));
                     }
-                    let f = stack.last_mut().ok_or_else(|| ctx.syntax("`#else` without `#if`"))?;
+                    let f = stack
+                        .last_mut()
+                        .ok_or_else(|| ctx.syntax("`#else` without `#if`"))?;
                     if f.seen_else {
                         return Err(ctx.syntax("second `#else`"));
                     }
@@ -233,7 +290,9 @@ pub fn preprocess(sources: &[(&str, &str)], defines: &[(String, String)]) -> Res
                     if !rest.is_empty() {
                         return Err(ctx.syntax("`#endif` takes no argument"));
                     }
-                    stack.pop().ok_or_else(|| ctx.syntax("`#endif` without `#if`"))?;
+                    stack
+                        .pop()
+                        .ok_or_else(|| ctx.syntax("`#endif` without `#if`"))?;
                 }
                 _ => {
                     return Err(PreprocessError::UnknownDirective {
@@ -245,7 +304,10 @@ pub fn preprocess(sources: &[(&str, &str)], defines: &[(String, String)]) -> Res
             }
         }
         if let Some(f) = stack.last() {
-            return Err(PreprocessError::Unterminated { file: file.to_string(), line: f.line });
+            return Err(PreprocessError::Unterminated {
+                file: file.to_string(),
+                line: f.line,
+            });
         }
     }
     Ok(out)
@@ -256,11 +318,16 @@ mod tests {
     use super::*;
 
     fn defs(d: &[(&str, &str)]) -> Vec<(String, String)> {
-        d.iter().map(|(a, b)| (a.to_string(), b.to_string())).collect()
+        d.iter()
+            .map(|(a, b)| (a.to_string(), b.to_string()))
+            .collect()
     }
 
     fn body(c: &Composed) -> Vec<&str> {
-        c.text.lines().filter(|l| !l.starts_with("const ")).collect()
+        c.text
+            .lines()
+            .filter(|l| !l.starts_with("const "))
+            .collect()
     }
 
     #[test]
@@ -268,7 +335,11 @@ mod tests {
         let src = "a\n#ifdef FEAT_WATER\nw\n#else\nnw\n#endif\n#if PRECISION == PRECISION_U8 || GENERIC\nu8\n#elif PRECISION == 1\nf16\n#else\nother\n#endif\nz\n";
         let c = preprocess(&[("t.wgsl", src)], &defs(&[("PRECISION", "1")])).unwrap();
         assert_eq!(body(&c), ["a", "nw", "f16", "z"]);
-        let c = preprocess(&[("t.wgsl", src)], &defs(&[("PRECISION", "3"), ("FEAT_WATER", "1")])).unwrap();
+        let c = preprocess(
+            &[("t.wgsl", src)],
+            &defs(&[("PRECISION", "3"), ("FEAT_WATER", "1")]),
+        )
+        .unwrap();
         assert_eq!(body(&c), ["a", "w", "u8", "z"]);
         assert_eq!(c.origin(c.line_map.len()), Some(("t.wgsl", 14)));
     }
@@ -283,12 +354,25 @@ mod tests {
     #[test]
     fn errors_name_file_and_line() {
         let e = preprocess(&[("a.wgsl", "x\n#ifdef FEAT_WATTER\n#endif\n")], &[]).unwrap_err();
-        assert!(matches!(&e, PreprocessError::UnknownDefine { file, line: 2, name, .. } if file == "a.wgsl" && name == "FEAT_WATTER"), "{e}");
+        assert!(
+            matches!(&e, PreprocessError::UnknownDefine { file, line: 2, name, .. } if file == "a.wgsl" && name == "FEAT_WATTER"),
+            "{e}"
+        );
         // Inactive regions are checked too.
-        let e = preprocess(&[("b.wgsl", "#ifdef GENERIC\n#if METOD == 1\n#endif\n#endif\n")], &[]).unwrap_err();
-        assert!(matches!(e, PreprocessError::UnknownDefine { line: 2, .. }), "{e}");
+        let e = preprocess(
+            &[("b.wgsl", "#ifdef GENERIC\n#if METOD == 1\n#endif\n#endif\n")],
+            &[],
+        )
+        .unwrap_err();
+        assert!(
+            matches!(e, PreprocessError::UnknownDefine { line: 2, .. }),
+            "{e}"
+        );
         let e = preprocess(&[("c.wgsl", "#ifdef GENERIC\n")], &[]).unwrap_err();
-        assert!(matches!(e, PreprocessError::Unterminated { line: 1, .. }), "{e}");
+        assert!(
+            matches!(e, PreprocessError::Unterminated { line: 1, .. }),
+            "{e}"
+        );
         let e = preprocess(&[("d.wgsl", "#endif\n")], &[]).unwrap_err();
         assert!(matches!(e, PreprocessError::Syntax { line: 1, .. }), "{e}");
         let e = preprocess(&[("e.wgsl", "#include \"x.wgsl\"\n")], &[]).unwrap_err();

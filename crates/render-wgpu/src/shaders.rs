@@ -24,12 +24,30 @@ pub const SHARED_WGSL: &str = include_str!("../../../shaders/wgsl/shared.wgsl");
 /// Kernel files in concatenation order, with their embedded text.
 pub const KERNEL_FILES: [(&str, &str); 7] = [
     ("shared.wgsl", SHARED_WGSL),
-    ("sample.wgsl", include_str!("../../../shaders/wgsl/sample.wgsl")),
-    ("intersect.wgsl", include_str!("../../../shaders/wgsl/intersect.wgsl")),
-    ("traverse.wgsl", include_str!("../../../shaders/wgsl/traverse.wgsl")),
-    ("raygen.wgsl", include_str!("../../../shaders/wgsl/raygen.wgsl")),
-    ("shade.wgsl", include_str!("../../../shaders/wgsl/shade.wgsl")),
-    ("render.wgsl", include_str!("../../../shaders/wgsl/render.wgsl")),
+    (
+        "sample.wgsl",
+        include_str!("../../../shaders/wgsl/sample.wgsl"),
+    ),
+    (
+        "intersect.wgsl",
+        include_str!("../../../shaders/wgsl/intersect.wgsl"),
+    ),
+    (
+        "traverse.wgsl",
+        include_str!("../../../shaders/wgsl/traverse.wgsl"),
+    ),
+    (
+        "raygen.wgsl",
+        include_str!("../../../shaders/wgsl/raygen.wgsl"),
+    ),
+    (
+        "shade.wgsl",
+        include_str!("../../../shaders/wgsl/shade.wgsl"),
+    ),
+    (
+        "render.wgsl",
+        include_str!("../../../shaders/wgsl/render.wgsl"),
+    ),
 ];
 
 /// The compute entry point of the traversal kernel.
@@ -60,7 +78,11 @@ pub enum ShaderError {
     },
     /// naga rejected the composed WGSL; `log` holds naga's message with original file:line locations.
     #[error("kernel `{kernel}` failed {stage}:\n{log}")]
-    Naga { kernel: String, stage: &'static str, log: String },
+    Naga {
+        kernel: String,
+        stage: &'static str,
+        log: String,
+    },
 }
 
 impl ShaderError {
@@ -89,13 +111,18 @@ pub fn generated_header() -> String {
         let escaped = if let Some(rest) = line.strip_prefix("    ") {
             match rest.split_once(':') {
                 Some((name, ty)) if wgsl_name(name) != name => {
-                    format!("    {}:{ty} // `{name}` is a WGSL reserved word", wgsl_name(name))
+                    format!(
+                        "    {}:{ty} // `{name}` is a WGSL reserved word",
+                        wgsl_name(name)
+                    )
                 }
                 _ => line.to_string(),
             }
         } else if let Some(rest) = line.strip_prefix("const ") {
             match rest.split_once(':') {
-                Some((name, tail)) if wgsl_name(name) != name => format!("const {}:{tail}", wgsl_name(name)),
+                Some((name, tail)) if wgsl_name(name) != name => {
+                    format!("const {}:{tail}", wgsl_name(name))
+                }
                 _ => line.to_string(),
             }
         } else {
@@ -124,9 +151,14 @@ pub fn compose(config: &KernelConfig) -> Result<Composed, ShaderError> {
 }
 
 /// Composes arbitrary sources (for tests and tools) with `config`'s defines.
-pub fn compose_sources(sources: &[(&str, &str)], config: &KernelConfig) -> Result<Composed, ShaderError> {
-    preprocess(sources, &config.defines())
-        .map_err(|source| ShaderError::Preprocess { kernel: config.label(), source })
+pub fn compose_sources(
+    sources: &[(&str, &str)],
+    config: &KernelConfig,
+) -> Result<Composed, ShaderError> {
+    preprocess(sources, &config.defines()).map_err(|source| ShaderError::Preprocess {
+        kernel: config.label(),
+        source,
+    })
 }
 
 /// Rewrites naga's `wgsl:LINE:COL` locations into the original `file:line`.
@@ -136,17 +168,20 @@ fn locate(composed: &Composed, emitted: &str, line: Option<u32>) -> String {
         log.push_str(&format!("at {file}:{l}\n"));
     }
     for text in emitted.lines() {
-        // codespan prints `┌─ wgsl:LINE:COL`; append the original location.
-        if let Some(pos) = text.find("wgsl:") {
-            let loc = &text[pos + 5..];
-            let l: Option<usize> = loc.split(':').next().and_then(|x| x.parse().ok());
-            if let Some((file, ol)) = l.and_then(|l| composed.origin(l)) {
-                log.push_str(&format!("{text}   (= {file}:{ol})\n"));
-                continue;
+        // codespan prints `┌─ wgsl:LINE:COL` headers and `LINE │ source` rows; append the origin.
+        let header = text
+            .find("wgsl:")
+            .and_then(|pos| text[pos + 5..].split(':').next()?.parse::<usize>().ok());
+        let row = text
+            .split_once('│')
+            .and_then(|(n, _)| n.trim().parse::<usize>().ok());
+        match header.or(row).and_then(|l| composed.origin(l)) {
+            Some((file, ol)) => log.push_str(&format!("{text}   (= {file}:{ol})\n")),
+            None => {
+                log.push_str(text);
+                log.push('\n');
             }
         }
-        log.push_str(text);
-        log.push('\n');
     }
     log
 }
@@ -156,9 +191,16 @@ pub fn validate(composed: &Composed, kernel: &str) -> Result<naga::Module, Shade
     let module = naga::front::wgsl::parse_str(&composed.text).map_err(|e| ShaderError::Naga {
         kernel: kernel.to_string(),
         stage: "to parse",
-        log: locate(composed, &e.emit_to_string(&composed.text), e.location(&composed.text).map(|l| l.line_number)),
+        log: locate(
+            composed,
+            &e.emit_to_string(&composed.text),
+            e.location(&composed.text).map(|l| l.line_number),
+        ),
     })?;
-    let mut validator = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::default());
+    let mut validator = naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::default(),
+    );
     validator.validate(&module).map_err(|e| ShaderError::Naga {
         kernel: kernel.to_string(),
         stage: "naga validation",

@@ -1,0 +1,759 @@
+//! [`WgpuBackend`]: the traversal kernel as a wgpu compute pipeline behind `terrain_core`'s
+//! [`Backend`] trait.
+//!
+//! Design: one device, one explicit bind group layout shared by every kernel variant (so any variant
+//! renders with the same bind group), and a cache of compiled pipelines per [`KernelConfig`]. The world
+//! is uploaded with `PackedWorld::layout(world, PagePolicy::Pooled { max_page_words })` sized by the
+//! adapter's own storage binding limit, into up to `MAX_SAMPLE_PAGES` page buffers (unused pages are
+//! 4-byte dummies). `update_chunks` rewrites only the touched chunks' sample and occupancy words when
+//! the placement (grid, record kinds, pages, offsets) is unchanged, else re-uploads everything.
+//! `render` poisons the output (0xFF bytes, `compare::POISON`) before the dispatch, so a pixel the
+//! kernel never wrote cannot pass as a result; kernel time comes from timestamp queries when the
+//! adapter has `TIMESTAMP_QUERY`.
+//!
+//! Contract: every wgpu error inside a call (validation, out of memory) is caught with an error scope
+//! and returned as a `BackendError`, never left to wgpu's panicking default handler.
+
+use std::collections::HashMap;
+use std::num::NonZeroU64;
+
+use terrain_core::backend::{Backend, BackendError, BackendInfo, RenderedFrame};
+use terrain_core::layout::{ChunkRecord, FrameUniform, PixelOut};
+use terrain_core::packed::{PackedWorld, PagePolicy, MAX_SAMPLE_PAGES};
+use terrain_core::world::{ChunkCoord, ChunkData, World};
+use terrain_core::KernelConfig;
+
+use crate::shaders::{self, ShaderError};
+
+/// How to pick and drive the adapter.
+#[derive(Clone, Debug)]
+pub struct WgpuOptions {
+    /// Case-insensitive substring of the adapter name (`llvmpipe`, `NVIDIA`, ...).
+    pub adapter: Option<String>,
+    /// Backends to consider, as in `WGPU_BACKEND` (`vulkan`, `metal`, `dx12`, `gl`, comma separated);
+    /// `None`: `WGPU_BACKEND` if set, else every backend this build supports.
+    pub backend: Option<String>,
+    /// Measure kernel time with timestamp queries when the adapter supports them.
+    pub timestamps: bool,
+    /// Print the chosen adapter on stderr.
+    pub verbose: bool,
+    /// Cap on one sample page in bytes (below the device's binding limit), to exercise or tune paging.
+    pub max_page_bytes: Option<u64>,
+}
+
+impl Default for WgpuOptions {
+    fn default() -> Self {
+        WgpuOptions {
+            adapter: None,
+            backend: None,
+            timestamps: true,
+            verbose: true,
+            max_page_bytes: None,
+        }
+    }
+}
+
+/// What the last `upload_world`/`update_chunks` did (for tests and the viewer's statistics).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct UploadStats {
+    pub full_uploads: u64,
+    pub partial_uploads: u64,
+    /// Bytes written by the most recent upload or update.
+    pub last_bytes: u64,
+}
+
+struct WorldBuffers {
+    packed: PackedWorld,
+    records: wgpu::Buffer,
+    grid: wgpu::Buffer,
+    occupancy: wgpu::Buffer,
+    pages: Vec<wgpu::Buffer>,
+}
+
+struct Output {
+    pixels: usize,
+    storage: wgpu::Buffer,
+    readback: wgpu::Buffer,
+    poison: Vec<u8>,
+}
+
+struct Timer {
+    queries: wgpu::QuerySet,
+    resolve: wgpu::Buffer,
+    readback: wgpu::Buffer,
+    period_ns: f64,
+}
+
+/// The wgpu renderer.
+pub struct WgpuBackend {
+    adapter_info: wgpu::AdapterInfo,
+    limits: wgpu::Limits,
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    layout: wgpu::BindGroupLayout,
+    pipeline_layout: wgpu::PipelineLayout,
+    pipelines: HashMap<KernelConfig, wgpu::ComputePipeline>,
+    uniform: wgpu::Buffer,
+    dummy_page: wgpu::Buffer,
+    world: Option<WorldBuffers>,
+    output: Option<Output>,
+    bind_group: Option<wgpu::BindGroup>,
+    timer: Option<Timer>,
+    stats: UploadStats,
+    max_page_bytes: Option<u64>,
+}
+
+impl std::fmt::Debug for WgpuBackend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WgpuBackend")
+            .field("adapter", &self.adapter_info.name)
+            .field("backend", &self.adapter_info.backend)
+            .field("pipelines", &self.pipelines.len())
+            .field("timestamps", &self.timer.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+fn whole(b: &wgpu::Buffer) -> wgpu::BindingResource<'_> {
+    b.as_entire_binding()
+}
+
+fn device_error(message: impl Into<String>) -> BackendError {
+    BackendError::Device {
+        backend: "wgpu",
+        message: message.into(),
+    }
+}
+
+fn build_error(e: ShaderError) -> BackendError {
+    BackendError::Build {
+        kernel: e.kernel().to_string(),
+        log: e.to_string(),
+    }
+}
+
+/// Preference among device types: real GPUs first, then software.
+fn type_rank(t: wgpu::DeviceType) -> u32 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Cpu => 3,
+        wgpu::DeviceType::Other => 4,
+    }
+}
+
+fn describe(info: &wgpu::AdapterInfo) -> String {
+    format!(
+        "{} ({:?}, {:?}, driver {} {})",
+        info.name, info.backend, info.device_type, info.driver, info.driver_info
+    )
+}
+
+/// Pops an error scope, turning a captured error into a `BackendError`.
+fn pop_scope(scope: wgpu::ErrorScopeGuard, what: &str) -> Result<(), BackendError> {
+    match pollster::block_on(scope.pop()) {
+        None => Ok(()),
+        Some(e) => Err(device_error(format!("{what}: {e}"))),
+    }
+}
+
+impl WgpuBackend {
+    /// Picks an adapter (name substring and/or backend; among the matches discrete > integrated >
+    /// virtual > CPU), prints it on stderr, and opens a device with the adapter's own limits.
+    pub fn new(options: &WgpuOptions) -> Result<WgpuBackend, BackendError> {
+        let backends = match &options.backend {
+            Some(b) => {
+                let parsed = wgpu::Backends::from_comma_list(b);
+                if parsed.is_empty() {
+                    return Err(BackendError::NoDevice(format!(
+                        "`{b}` names no wgpu backend"
+                    )));
+                }
+                parsed
+            }
+            None => wgpu::Backends::from_env().unwrap_or(wgpu::Backends::all()),
+        };
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = backends;
+        let instance = wgpu::Instance::new(desc);
+        let adapters = pollster::block_on(instance.enumerate_adapters(backends));
+        let seen: Vec<String> = adapters.iter().map(|a| describe(&a.get_info())).collect();
+        let wanted = options.adapter.as_ref().map(|s| s.to_lowercase());
+        let adapter = adapters
+            .into_iter()
+            .filter(|a| wanted.as_ref().is_none_or(|w| a.get_info().name.to_lowercase().contains(w)))
+            // GL last: it lacks features (timestamps inside passes) and runs through a translation layer.
+            .min_by_key(|a| (type_rank(a.get_info().device_type), a.get_info().backend == wgpu::Backend::Gl))
+            .ok_or_else(|| {
+                let filter = match &options.adapter {
+                    Some(a) => format!(" matching `{a}`"),
+                    None => String::new(),
+                };
+                if seen.is_empty() {
+                    BackendError::NoDevice(format!(
+                        "wgpu found no adapter (backends {backends:?}); install a Vulkan driver, e.g. \
+                         mesa-vulkan-drivers for lavapipe"
+                    ))
+                } else {
+                    BackendError::NoDevice(format!("no adapter{filter}; found: {}", seen.join("; ")))
+                }
+            })?;
+        let adapter_info = adapter.get_info();
+        let limits = adapter.limits();
+        let timestamps =
+            options.timestamps && adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY);
+        if options.verbose {
+            eprintln!(
+                "wgpu: using {} (max storage binding {} MiB, timestamps {})",
+                describe(&adapter_info),
+                limits.max_storage_buffer_binding_size >> 20,
+                if timestamps { "on" } else { "off" }
+            );
+        }
+        let required_features = if timestamps {
+            wgpu::Features::TIMESTAMP_QUERY
+        } else {
+            wgpu::Features::empty()
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("isoterra"),
+            required_features,
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .map_err(|e| {
+            BackendError::NoDevice(format!("{}: request_device failed: {e}", adapter_info.name))
+        })?;
+
+        let storage = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Storage { read_only },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let mut entries = vec![wgpu::BindGroupLayoutEntry {
+            binding: shaders::BINDING_FRAME,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: NonZeroU64::new(std::mem::size_of::<FrameUniform>() as u64),
+            },
+            count: None,
+        }];
+        entries.push(storage(shaders::BINDING_RECORDS, true));
+        entries.push(storage(shaders::BINDING_GRID, true));
+        entries.push(storage(shaders::BINDING_OCCUPANCY, true));
+        for p in 0..MAX_SAMPLE_PAGES as u32 {
+            entries.push(storage(shaders::BINDING_PAGE0 + p, true));
+        }
+        entries.push(storage(shaders::BINDING_PIXELS, false));
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("isoterra"),
+            entries: &entries,
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("isoterra"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let uniform = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("frame"),
+            size: std::mem::size_of::<FrameUniform>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let dummy_page = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("unused sample page"),
+            size: 4,
+            usage: wgpu::BufferUsages::STORAGE,
+            mapped_at_creation: false,
+        });
+        let timer = timestamps.then(|| Timer {
+            queries: device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("render"),
+                ty: wgpu::QueryType::Timestamp,
+                count: 2,
+            }),
+            resolve: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("timestamps"),
+                size: 16,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            }),
+            readback: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("timestamps readback"),
+                size: 16,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
+            period_ns: queue.get_timestamp_period() as f64,
+        });
+        Ok(WgpuBackend {
+            adapter_info,
+            limits,
+            device,
+            queue,
+            layout,
+            pipeline_layout,
+            pipelines: HashMap::new(),
+            uniform,
+            dummy_page,
+            world: None,
+            output: None,
+            bind_group: None,
+            timer,
+            stats: UploadStats::default(),
+            max_page_bytes: options.max_page_bytes,
+        })
+    }
+
+    pub fn adapter_info(&self) -> &wgpu::AdapterInfo {
+        &self.adapter_info
+    }
+
+    /// The device limits (the adapter's own).
+    pub fn limits(&self) -> &wgpu::Limits {
+        &self.limits
+    }
+
+    /// Whether `render` reports `gpu_ms`.
+    pub fn has_timestamps(&self) -> bool {
+        self.timer.is_some()
+    }
+
+    pub fn upload_stats(&self) -> UploadStats {
+        self.stats
+    }
+
+    /// Compiled kernel variants in the cache.
+    pub fn pipeline_count(&self) -> usize {
+        self.pipelines.len()
+    }
+
+    /// The device, for callers that share it (the viewer presents with it; tests run probes on it).
+    pub fn device(&self) -> &wgpu::Device {
+        &self.device
+    }
+
+    pub fn queue(&self) -> &wgpu::Queue {
+        &self.queue
+    }
+
+    /// The largest sample page in words: one storage binding, or less with a `max_page_bytes` cap.
+    pub fn max_page_words(&self) -> usize {
+        let mut bytes = self
+            .limits
+            .max_storage_buffer_binding_size
+            .min(self.limits.max_buffer_size);
+        if let Some(cap) = self.max_page_bytes {
+            bytes = bytes.min(cap);
+        }
+        (bytes / 4) as usize
+    }
+
+    /// Changes the page cap of [`WgpuOptions::max_page_bytes`]; applies from the next upload.
+    pub fn set_max_page_bytes(&mut self, cap: Option<u64>) {
+        self.max_page_bytes = cap;
+    }
+
+    /// The layout the backend uploads `world` with.
+    pub fn layout_for(&self, world: &World) -> Result<PackedWorld, BackendError> {
+        Ok(PackedWorld::layout(
+            world,
+            PagePolicy::Pooled {
+                max_page_words: self.max_page_words(),
+            },
+        )?)
+    }
+
+    /// Compiles (or finds in the cache) the pipeline of `kernel`, so that a later `render` does not pay
+    /// for compilation.
+    pub fn prepare(&mut self, kernel: KernelConfig) -> Result<(), BackendError> {
+        if self.pipelines.contains_key(&kernel) {
+            return Ok(());
+        }
+        let label = kernel.label();
+        let composed = shaders::kernel_source(&kernel).map_err(build_error)?;
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let module = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(&label),
+                source: wgpu::ShaderSource::Wgsl(composed.text.into()),
+            });
+        let pipeline = self
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(&label),
+                layout: Some(&self.pipeline_layout),
+                module: &module,
+                entry_point: Some(shaders::ENTRY_POINT),
+                compilation_options: Default::default(),
+                cache: None,
+            });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(BackendError::Build {
+                kernel: label,
+                log: e.to_string(),
+            });
+        }
+        self.pipelines.insert(kernel, pipeline);
+        Ok(())
+    }
+
+    fn storage_buffer(&self, label: &str, words: &[u32]) -> wgpu::Buffer {
+        let bytes: &[u8] = bytemuck::cast_slice(words);
+        let buffer = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: bytes.len().max(4) as u64,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        self.queue.write_buffer(&buffer, 0, bytes);
+        buffer
+    }
+
+    fn full_upload(&mut self, world: &World, packed: PackedWorld) -> Result<(), BackendError> {
+        let scope_oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let mut bytes = 0u64;
+        let records = self.storage_buffer(
+            "records",
+            bytemuck::cast_slice::<ChunkRecord, u32>(&packed.records),
+        );
+        let grid = self.storage_buffer("grid", &packed.grid);
+        let occ_words = packed.occupancy(world);
+        let occupancy = self.storage_buffer("occupancy", &occ_words);
+        bytes += (packed.records.len() * std::mem::size_of::<ChunkRecord>()
+            + packed.grid.len() * 4
+            + occ_words.len() * 4) as u64;
+        let mut pages = Vec::new();
+        for p in 0..packed.page_words.len() {
+            let words = packed.page(world, p);
+            bytes += words.len() as u64 * 4;
+            pages.push(self.storage_buffer(&format!("sample page {p}"), &words));
+        }
+        pop_scope(scope, "world upload")?;
+        pop_scope(scope_oom, "world upload (out of memory)")?;
+        self.world = Some(WorldBuffers {
+            packed,
+            records,
+            grid,
+            occupancy,
+            pages,
+        });
+        self.bind_group = None;
+        self.stats.full_uploads += 1;
+        self.stats.last_bytes = bytes;
+        Ok(())
+    }
+
+    fn ensure_output(&mut self, pixels: usize) -> Result<(), BackendError> {
+        if self.output.as_ref().is_some_and(|o| o.pixels == pixels) {
+            return Ok(());
+        }
+        let size = (pixels * std::mem::size_of::<PixelOut>()) as u64;
+        if size
+            > self
+                .limits
+                .max_storage_buffer_binding_size
+                .min(self.limits.max_buffer_size)
+        {
+            return Err(device_error(format!(
+                "{pixels} pixels need a {size}-byte output buffer, more than this device binds ({} bytes)",
+                self.limits.max_storage_buffer_binding_size
+            )));
+        }
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let storage = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("pixels"),
+            size,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let readback = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("pixels readback"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        pop_scope(scope, "output buffers")?;
+        let poison =
+            bytemuck::cast_slice::<PixelOut, u8>(&vec![terrain_core::compare::POISON; pixels])
+                .to_vec();
+        self.output = Some(Output {
+            pixels,
+            storage,
+            readback,
+            poison,
+        });
+        self.bind_group = None;
+        Ok(())
+    }
+
+    fn bind_group(&mut self) -> Result<&wgpu::BindGroup, BackendError> {
+        if self.bind_group.is_none() {
+            let world = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+            let output = self
+                .output
+                .as_ref()
+                .expect("output buffers exist before binding");
+            let mut entries = vec![
+                wgpu::BindGroupEntry {
+                    binding: shaders::BINDING_FRAME,
+                    resource: whole(&self.uniform),
+                },
+                wgpu::BindGroupEntry {
+                    binding: shaders::BINDING_RECORDS,
+                    resource: whole(&world.records),
+                },
+                wgpu::BindGroupEntry {
+                    binding: shaders::BINDING_GRID,
+                    resource: whole(&world.grid),
+                },
+                wgpu::BindGroupEntry {
+                    binding: shaders::BINDING_OCCUPANCY,
+                    resource: whole(&world.occupancy),
+                },
+            ];
+            for p in 0..MAX_SAMPLE_PAGES {
+                let buffer = world.pages.get(p).unwrap_or(&self.dummy_page);
+                entries.push(wgpu::BindGroupEntry {
+                    binding: shaders::BINDING_PAGE0 + p as u32,
+                    resource: whole(buffer),
+                });
+            }
+            entries.push(wgpu::BindGroupEntry {
+                binding: shaders::BINDING_PIXELS,
+                resource: whole(&output.storage),
+            });
+            self.bind_group = Some(self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("isoterra"),
+                layout: &self.layout,
+                entries: &entries,
+            }));
+        }
+        Ok(self.bind_group.as_ref().expect("just created"))
+    }
+
+    fn wait(&self) -> Result<(), BackendError> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map(|_| ())
+            .map_err(|e| device_error(format!("waiting for the GPU: {e}")))
+    }
+}
+
+/// Whether `new` places every chunk exactly where `old` did, so that only data words change.
+fn same_placement(old: &PackedWorld, new: &PackedWorld) -> bool {
+    old.grid_origin == new.grid_origin
+        && old.grid_dims == new.grid_dims
+        && old.grid == new.grid
+        && old.coords == new.coords
+        && old.page_words == new.page_words
+        && old.occupancy_words == new.occupancy_words
+        && old.records.len() == new.records.len()
+        && old.records.iter().zip(&new.records).all(|(a, b)| {
+            a.kind == b.kind
+                && a.sample_page == b.sample_page
+                && a.sample_offset == b.sample_offset
+                && a.occ_offset == b.occ_offset
+                && a.origin_x == b.origin_x
+                && a.origin_z == b.origin_z
+        })
+}
+
+impl Backend for WgpuBackend {
+    fn info(&self) -> BackendInfo {
+        BackendInfo {
+            backend: "wgpu",
+            device: self.adapter_info.name.clone(),
+            driver: format!(
+                "{:?} {} {}",
+                self.adapter_info.backend, self.adapter_info.driver, self.adapter_info.driver_info
+            )
+            .trim()
+            .to_string(),
+        }
+    }
+
+    fn upload_world(&mut self, world: &World) -> Result<(), BackendError> {
+        let packed = self.layout_for(world)?;
+        self.full_upload(world, packed)
+    }
+
+    fn update_chunks(&mut self, world: &World, touched: &[ChunkCoord]) -> Result<(), BackendError> {
+        let packed = self.layout_for(world)?;
+        let Some(old) = self.world.as_ref() else {
+            return self.full_upload(world, packed);
+        };
+        if !same_placement(&old.packed, &packed) {
+            return self.full_upload(world, packed);
+        }
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        // Records are tiny and carry the tight boxes an edit may have moved: always rewrite them.
+        let records: &[u8] = bytemuck::cast_slice(&packed.records);
+        self.queue.write_buffer(&old.records, 0, records);
+        let mut bytes = records.len() as u64;
+        for c in touched {
+            let (Some(i), Some(chunk)) = (packed.record_of(*c), world.chunk(*c)) else {
+                continue;
+            };
+            let ChunkData::Dense { samples, occupancy } = &chunk.data else {
+                continue;
+            };
+            let r = &packed.records[i];
+            let s: &[u8] = bytemuck::cast_slice(samples);
+            self.queue.write_buffer(
+                &old.pages[r.sample_page as usize],
+                r.sample_offset as u64 * 4,
+                s,
+            );
+            let o: &[u8] = bytemuck::cast_slice(&occupancy.words);
+            self.queue
+                .write_buffer(&old.occupancy, r.occ_offset as u64 * 4, o);
+            bytes += (s.len() + o.len()) as u64;
+        }
+        pop_scope(scope, "chunk update")?;
+        if let Some(w) = self.world.as_mut() {
+            w.packed = packed;
+        }
+        self.stats.partial_uploads += 1;
+        self.stats.last_bytes = bytes;
+        Ok(())
+    }
+
+    fn gpu_memory_bytes(&self) -> Option<u64> {
+        let mut bytes = self.uniform.size() + self.dummy_page.size();
+        if let Some(w) = &self.world {
+            bytes += w.records.size() + w.grid.size() + w.occupancy.size();
+            bytes += w.pages.iter().map(|p| p.size()).sum::<u64>();
+        }
+        if let Some(o) = &self.output {
+            bytes += o.storage.size() + o.readback.size();
+        }
+        if let Some(t) = &self.timer {
+            bytes += t.resolve.size() + t.readback.size();
+        }
+        Some(bytes)
+    }
+
+    fn render(
+        &mut self,
+        frame: &FrameUniform,
+        kernel: KernelConfig,
+    ) -> Result<RenderedFrame, BackendError> {
+        if !kernel.accepts(frame) {
+            return Err(BackendError::VariantMismatch(kernel.label()));
+        }
+        if self.world.is_none() {
+            return Err(BackendError::NoWorld);
+        }
+        let pixels = frame.width as usize * frame.height as usize;
+        if pixels == 0 {
+            return Ok(RenderedFrame {
+                pixels: Vec::new(),
+                gpu_ms: None,
+            });
+        }
+        let groups = [
+            frame.width.div_ceil(shaders::WORKGROUP_SIZE),
+            frame.height.div_ceil(shaders::WORKGROUP_SIZE),
+        ];
+        if groups
+            .iter()
+            .any(|&g| g > self.limits.max_compute_workgroups_per_dimension)
+        {
+            return Err(device_error(format!(
+                "{}x{} pixels need {groups:?} workgroups, more than {} per dimension",
+                frame.width, frame.height, self.limits.max_compute_workgroups_per_dimension
+            )));
+        }
+        self.prepare(kernel)?;
+        self.ensure_output(pixels)?;
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        self.bind_group()?;
+        let output = self.output.as_ref().expect("ensured");
+        let pipeline = &self.pipelines[&kernel];
+        let bind_group = self.bind_group.as_ref().expect("created");
+        self.queue
+            .write_buffer(&self.uniform, 0, bytemuck::bytes_of(frame));
+        self.queue.write_buffer(&output.storage, 0, &output.poison);
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("render"),
+            });
+        {
+            let timestamp_writes = self
+                .timer
+                .as_ref()
+                .map(|t| wgpu::ComputePassTimestampWrites {
+                    query_set: &t.queries,
+                    beginning_of_pass_write_index: Some(0),
+                    end_of_pass_write_index: Some(1),
+                });
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("render"),
+                timestamp_writes,
+            });
+            pass.set_pipeline(pipeline);
+            pass.set_bind_group(0, bind_group, &[]);
+            pass.dispatch_workgroups(groups[0], groups[1], 1);
+        }
+        if let Some(t) = &self.timer {
+            encoder.resolve_query_set(&t.queries, 0..2, &t.resolve, 0);
+            encoder.copy_buffer_to_buffer(&t.resolve, 0, &t.readback, 0, 16);
+        }
+        let size = output.storage.size();
+        encoder.copy_buffer_to_buffer(&output.storage, 0, &output.readback, 0, size);
+        self.queue.submit([encoder.finish()]);
+        let (tx, rx) = std::sync::mpsc::channel();
+        let map = |buffer: &wgpu::Buffer, what: &'static str| {
+            let tx = tx.clone();
+            buffer.map_async(wgpu::MapMode::Read, .., move |r| {
+                let _ = tx.send(r.map_err(|e| format!("mapping {what}: {e}")));
+            });
+        };
+        map(&output.readback, "pixels");
+        if let Some(t) = &self.timer {
+            map(&t.readback, "timestamps");
+        }
+        drop(tx);
+        pop_scope(scope, "render dispatch")?;
+        self.wait()?;
+        for r in rx.try_iter() {
+            r.map_err(device_error)?;
+        }
+        let mapped_error = |e: wgpu::MapRangeError| device_error(format!("reading back: {e}"));
+        let out: Vec<PixelOut> = bytemuck::pod_collect_to_vec(
+            &output.readback.get_mapped_range(..).map_err(mapped_error)?,
+        );
+        output.readback.unmap();
+        let gpu_ms = match &self.timer {
+            None => None,
+            Some(t) => {
+                let ticks: Vec<u64> = bytemuck::pod_collect_to_vec(
+                    &t.readback.get_mapped_range(..).map_err(mapped_error)?,
+                );
+                t.readback.unmap();
+                // A zero or backwards interval means the device did not write the stamps.
+                (ticks[1] > ticks[0]).then(|| (ticks[1] - ticks[0]) as f64 * t.period_ns / 1.0e6)
+            }
+        };
+        Ok(RenderedFrame {
+            pixels: out,
+            gpu_ms,
+        })
+    }
+}

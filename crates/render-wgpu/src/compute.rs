@@ -1,0 +1,739 @@
+//! GPU compute kernels beside the renderer: chunk generation (`shaders/wgsl/generate.wgsl`, twin of
+//! `terrain_core::reference::generate` and of the sample packing of `terrain_core::world`) and the
+//! brush (`shaders/wgsl/brush.wgsl`, twin of `terrain_core::reference::brush`).
+//!
+//! Design: [`GpuCompute`] shares the renderer's device and queue ([`GpuCompute::new`] takes a
+//! [`WgpuBackend`]) and owns its own two pipelines, bind group layouts and timestamp queries; the
+//! render path is untouched. Buffers are made per call (these are one-shot jobs: generating a world,
+//! applying a stroke). GPU time comes from timestamp queries around the compute pass when the device
+//! has `TIMESTAMP_QUERY` (else `gpu_ms` is `None`).
+//!
+//! Contract: [`GpuCompute::generate_chunks`] returns exactly the chunks `world::generate_chunk`
+//! returns, and [`GpuCompute::brush`] exactly the samples `reference::brush::run_brush` returns, bit for
+//! bit: the kernels use the same float operations in the same order, keep every product that feeds a
+//! sum out of FMA contraction (`exact()` in the WGSL, see the files' headers), and build constants from
+//! their f32 bit patterns. Every wgpu error inside a call is caught with an error scope and returned.
+
+use std::num::NonZeroU64;
+
+use bytemuck::{Pod, Zeroable};
+use terrain_core::backend::BackendError;
+use terrain_core::config::Precision;
+use terrain_core::reference::brush::{BrushUniform, BRUSH_MAX_POINTS};
+use terrain_core::reference::generate::{GeneratorParams, ParamError, MAX_OCTAVES};
+use terrain_core::world::{
+    chunk_from_samples, load_sample, words_for, Chunk, ChunkCoord, World, WorldDesc, WorldError,
+};
+
+use crate::backend::WgpuBackend;
+
+/// `shaders/wgsl/generate.wgsl`, embedded.
+pub const GENERATE_WGSL: &str = include_str!("../../../shaders/wgsl/generate.wgsl");
+/// `shaders/wgsl/brush.wgsl`, embedded.
+pub const BRUSH_WGSL: &str = include_str!("../../../shaders/wgsl/brush.wgsl");
+/// Entry points.
+pub const GENERATE_ENTRY: &str = "generate_chunk";
+pub const BRUSH_ENTRY: &str = "brush";
+/// Workgroup size of `generate_chunk` (one invocation per packed word).
+pub const GENERATE_GROUP: u32 = 64;
+/// Workgroup size of `brush` per axis.
+pub const BRUSH_GROUP: u32 = 4;
+
+/// f32 constants the kernels spell as bit patterns, with the Rust expression they stand for (a test
+/// checks each against Rust and against the shader text).
+pub fn kernel_constants() -> [(&'static str, u32, f32); 5] {
+    [
+        ("INV_CAVE_PROFILE_BITS", 0x4164_9249, 1.0f32 / 0.07f32),
+        ("INV_65535_BITS", 0x3780_0080, 1.0f32 / 65535.0),
+        ("INV_255_BITS", 0x3b80_8081, 1.0f32 / 255.0),
+        (
+            "BRUSH_ABSENT_BITS",
+            0xff61_b1e6,
+            terrain_core::reference::brush::BRUSH_ABSENT,
+        ),
+        ("INV_27_BITS", 0x3d17_b426, 1.0f32 / 27.0),
+    ]
+}
+
+/// One octave as the kernels bind it (16 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GenOctave {
+    pub shift: u32,
+    pub amplitude: f32,
+    pub rotation: u32,
+    pub pad: u32,
+}
+
+/// `GeneratorParams` plus the dispatch, as `generate.wgsl`'s `GenParams` (192 bytes, 16-byte rows).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GenUniform {
+    pub ground_level: f32,
+    pub height_slope: f32,
+    pub cave_width: f32,
+    pub cave_depth: f32,
+    pub cave_ceiling: f32,
+    pub bedrock_level: f32,
+    pub bedrock_slope: f32,
+    pub cave_shift: u32,
+    pub octave_count: u32,
+    pub seed_lo: u32,
+    pub seed_hi: u32,
+    /// Always 0 (the WGSL contraction barrier's operand).
+    pub zero: u32,
+    /// Samples per chunk edge (n + 1).
+    pub edge: u32,
+    /// `Precision::code()`.
+    pub precision: u32,
+    pub words_per_chunk: u32,
+    pub chunk_count: u32,
+    pub octaves: [GenOctave; MAX_OCTAVES],
+}
+
+impl GenUniform {
+    /// The uniform of one dispatch; `params` must be valid (`GeneratorParams::validate`).
+    pub fn new(
+        params: &GeneratorParams,
+        seed: u64,
+        desc: &WorldDesc,
+        chunk_count: u32,
+    ) -> GenUniform {
+        let edge = desc.chunk_size + 1;
+        let mut octaves = [GenOctave::default(); MAX_OCTAVES];
+        for (o, p) in octaves.iter_mut().zip(&params.octaves) {
+            *o = GenOctave {
+                shift: p.shift,
+                amplitude: p.amplitude,
+                rotation: p.rotation,
+                pad: 0,
+            };
+        }
+        GenUniform {
+            ground_level: params.ground_level,
+            height_slope: params.height_slope,
+            cave_width: params.cave_width,
+            cave_depth: params.cave_depth,
+            cave_ceiling: params.cave_ceiling,
+            bedrock_level: params.bedrock_level,
+            bedrock_slope: params.bedrock_slope,
+            cave_shift: params.cave_shift,
+            octave_count: params.octaves.len().min(MAX_OCTAVES) as u32,
+            seed_lo: seed as u32,
+            seed_hi: (seed >> 32) as u32,
+            zero: 0,
+            edge,
+            precision: desc.precision.code(),
+            words_per_chunk: words_for(desc.precision, (edge as usize).pow(3)) as u32,
+            chunk_count,
+            octaves,
+        }
+    }
+}
+
+/// What a compute call can fail with.
+#[derive(Debug, thiserror::Error)]
+pub enum ComputeError {
+    #[error(transparent)]
+    Backend(#[from] BackendError),
+    #[error(transparent)]
+    Params(#[from] ParamError),
+    #[error(transparent)]
+    World(#[from] WorldError),
+    #[error("invalid compute input: {0}")]
+    Invalid(String),
+}
+
+/// Packed samples of a batch of chunks: chunk `k`'s words are
+/// `words[k * words_per_chunk..(k + 1) * words_per_chunk]`, laid out as `ChunkData::Dense::samples`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GeneratedSamples {
+    pub words_per_chunk: usize,
+    pub words: Vec<u32>,
+    /// Kernel time summed over the dispatches (timestamp queries), if the device has them.
+    pub gpu_ms: Option<f64>,
+    /// Dispatches the batch needed (buffer and workgroup limits split large batches).
+    pub dispatches: usize,
+}
+
+impl GeneratedSamples {
+    pub fn chunk(&self, k: usize) -> &[u32] {
+        &self.words[k * self.words_per_chunk..(k + 1) * self.words_per_chunk]
+    }
+}
+
+/// Generated chunks, ready for `World::insert_chunk`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GeneratedChunks {
+    pub chunks: Vec<Chunk>,
+    pub gpu_ms: Option<f64>,
+}
+
+/// The brush kernel's output: the new (unquantised) densities of the box, x fastest.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BrushOutput {
+    pub samples: Vec<f32>,
+    pub gpu_ms: Option<f64>,
+}
+
+/// Parses and validates a compute shader with naga (no GPU needed); the error is naga's report.
+pub fn validate_wgsl(name: &str, text: &str) -> Result<naga::Module, String> {
+    let module = naga::front::wgsl::parse_str(text)
+        .map_err(|e| format!("{name} failed to parse:\n{}", e.emit_to_string(text)))?;
+    naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::default(),
+    )
+    .validate(&module)
+    .map_err(|e| format!("{name} failed naga validation:\n{}", e.emit_to_string(text)))?;
+    Ok(module)
+}
+
+/// The common value of `count` packed samples, if they are all equal (as `world::generate_chunk`
+/// decides uniformity: on the quantised values).
+pub fn uniform_value(precision: Precision, words: &[u32], count: usize) -> Option<f32> {
+    let first = load_sample(precision, words, 0);
+    (1..count)
+        .all(|i| load_sample(precision, words, i) == first)
+        .then_some(first)
+}
+
+struct Timer {
+    queries: wgpu::QuerySet,
+    resolve: wgpu::Buffer,
+    readback: wgpu::Buffer,
+    period_ns: f64,
+}
+
+/// The compute kernels on a wgpu device.
+pub struct GpuCompute {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    limits: wgpu::Limits,
+    gen_layout: wgpu::BindGroupLayout,
+    gen_pipeline: wgpu::ComputePipeline,
+    brush_layout: wgpu::BindGroupLayout,
+    brush_pipeline: wgpu::ComputePipeline,
+    timer: Option<Timer>,
+}
+
+impl std::fmt::Debug for GpuCompute {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GpuCompute")
+            .field("timestamps", &self.timer.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+fn device_error(message: impl Into<String>) -> BackendError {
+    BackendError::Device {
+        backend: "wgpu",
+        message: message.into(),
+    }
+}
+
+fn pop_scope(scope: wgpu::ErrorScopeGuard, what: &str) -> Result<(), BackendError> {
+    match pollster::block_on(scope.pop()) {
+        None => Ok(()),
+        Some(e) => Err(device_error(format!("{what}: {e}"))),
+    }
+}
+
+fn layout_entry(binding: u32, ty: wgpu::BufferBindingType, min: u64) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty,
+            has_dynamic_offset: false,
+            min_binding_size: NonZeroU64::new(min),
+        },
+        count: None,
+    }
+}
+
+const UNIFORM: wgpu::BufferBindingType = wgpu::BufferBindingType::Uniform;
+const READ: wgpu::BufferBindingType = wgpu::BufferBindingType::Storage { read_only: true };
+const WRITE: wgpu::BufferBindingType = wgpu::BufferBindingType::Storage { read_only: false };
+
+impl GpuCompute {
+    /// Compute kernels on `backend`'s device and queue (timestamps when the backend has them).
+    pub fn new(backend: &WgpuBackend) -> Result<GpuCompute, ComputeError> {
+        GpuCompute::from_device(
+            backend.device().clone(),
+            backend.queue().clone(),
+            backend.limits().clone(),
+            backend.has_timestamps(),
+        )
+    }
+
+    /// On any device; `timestamps` only where the device was created with `TIMESTAMP_QUERY`.
+    pub fn from_device(
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        limits: wgpu::Limits,
+        timestamps: bool,
+    ) -> Result<GpuCompute, ComputeError> {
+        for (name, text) in [("generate.wgsl", GENERATE_WGSL), ("brush.wgsl", BRUSH_WGSL)] {
+            validate_wgsl(name, text).map_err(|log| BackendError::Build {
+                kernel: name.into(),
+                log,
+            })?;
+        }
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let make =
+            |label: &str, text: &str, entry: &str, entries: &[wgpu::BindGroupLayoutEntry]| {
+                let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                    label: Some(label),
+                    entries,
+                });
+                let pipeline_layout =
+                    device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                        label: Some(label),
+                        bind_group_layouts: &[Some(&layout)],
+                        immediate_size: 0,
+                    });
+                let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                    label: Some(label),
+                    source: wgpu::ShaderSource::Wgsl(text.into()),
+                });
+                let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(label),
+                    layout: Some(&pipeline_layout),
+                    module: &module,
+                    entry_point: Some(entry),
+                    compilation_options: Default::default(),
+                    cache: None,
+                });
+                (layout, pipeline)
+            };
+        let (gen_layout, gen_pipeline) = make(
+            "generate_chunk",
+            GENERATE_WGSL,
+            GENERATE_ENTRY,
+            &[
+                layout_entry(0, UNIFORM, std::mem::size_of::<GenUniform>() as u64),
+                layout_entry(1, READ, 16),
+                layout_entry(2, WRITE, 4),
+            ],
+        );
+        let (brush_layout, brush_pipeline) = make(
+            "brush",
+            BRUSH_WGSL,
+            BRUSH_ENTRY,
+            &[
+                layout_entry(0, UNIFORM, std::mem::size_of::<BrushUniform>() as u64),
+                layout_entry(1, READ, 16),
+                layout_entry(2, READ, 4),
+                layout_entry(3, WRITE, 4),
+            ],
+        );
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(BackendError::Build {
+                kernel: "generate_chunk/brush".into(),
+                log: e.to_string(),
+            }
+            .into());
+        }
+        let timer = timestamps.then(|| Timer {
+            queries: device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("compute"),
+                ty: wgpu::QueryType::Timestamp,
+                count: 2,
+            }),
+            resolve: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("compute timestamps"),
+                size: 16,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            }),
+            readback: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("compute timestamps readback"),
+                size: 16,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
+            period_ns: queue.get_timestamp_period() as f64,
+        });
+        Ok(GpuCompute {
+            device,
+            queue,
+            limits,
+            gen_layout,
+            gen_pipeline,
+            brush_layout,
+            brush_pipeline,
+            timer,
+        })
+    }
+
+    /// Whether calls report `gpu_ms`.
+    pub fn has_timestamps(&self) -> bool {
+        self.timer.is_some()
+    }
+
+    fn max_binding(&self) -> u64 {
+        self.limits
+            .max_storage_buffer_binding_size
+            .min(self.limits.max_buffer_size)
+    }
+
+    fn buffer(&self, label: &str, bytes: &[u8], usage: wgpu::BufferUsages) -> wgpu::Buffer {
+        let buffer = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: (bytes.len() as u64).max(16).next_multiple_of(4),
+            usage: usage | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        self.queue.write_buffer(&buffer, 0, bytes);
+        buffer
+    }
+
+    /// Runs one pass of `pipeline` with `bind_group` over `groups`, copies `output` back and returns
+    /// its bytes and the kernel time.
+    fn run(
+        &self,
+        what: &str,
+        pipeline: &wgpu::ComputePipeline,
+        bind_group: &wgpu::BindGroup,
+        groups: [u32; 3],
+        output: &wgpu::Buffer,
+        out_bytes: u64,
+    ) -> Result<(Vec<u8>, Option<f64>), BackendError> {
+        let max = self.limits.max_compute_workgroups_per_dimension;
+        if groups.iter().any(|&g| g > max) {
+            return Err(device_error(format!(
+                "{what}: {groups:?} workgroups, more than {max} per dimension"
+            )));
+        }
+        let scope_oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let readback = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("compute readback"),
+            size: out_bytes,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(what) });
+        {
+            let timestamp_writes = self
+                .timer
+                .as_ref()
+                .map(|t| wgpu::ComputePassTimestampWrites {
+                    query_set: &t.queries,
+                    beginning_of_pass_write_index: Some(0),
+                    end_of_pass_write_index: Some(1),
+                });
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(what),
+                timestamp_writes,
+            });
+            pass.set_pipeline(pipeline);
+            pass.set_bind_group(0, bind_group, &[]);
+            if groups.iter().all(|&g| g > 0) {
+                pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
+            }
+        }
+        if let Some(t) = &self.timer {
+            encoder.resolve_query_set(&t.queries, 0..2, &t.resolve, 0);
+            encoder.copy_buffer_to_buffer(&t.resolve, 0, &t.readback, 0, 16);
+        }
+        encoder.copy_buffer_to_buffer(output, 0, &readback, 0, out_bytes);
+        self.queue.submit([encoder.finish()]);
+        let (tx, rx) = std::sync::mpsc::channel();
+        let map = |buffer: &wgpu::Buffer, name: &'static str| {
+            let tx = tx.clone();
+            buffer.map_async(wgpu::MapMode::Read, .., move |r| {
+                let _ = tx.send(r.map_err(|e| format!("mapping {name}: {e}")));
+            });
+        };
+        map(&readback, "compute output");
+        if let Some(t) = &self.timer {
+            map(&t.readback, "timestamps");
+        }
+        drop(tx);
+        pop_scope(scope, what)?;
+        pop_scope(scope_oom, what)?;
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| device_error(format!("waiting for the GPU: {e}")))?;
+        for r in rx.try_iter() {
+            r.map_err(device_error)?;
+        }
+        let mapped_error = |e: wgpu::MapRangeError| device_error(format!("reading back: {e}"));
+        let bytes = readback
+            .get_mapped_range(..)
+            .map_err(mapped_error)?
+            .to_vec();
+        readback.unmap();
+        let gpu_ms = match &self.timer {
+            None => None,
+            Some(t) => {
+                let ticks: Vec<u64> = bytemuck::pod_collect_to_vec(
+                    &t.readback.get_mapped_range(..).map_err(mapped_error)?,
+                );
+                t.readback.unmap();
+                (ticks[1] > ticks[0]).then(|| (ticks[1] - ticks[0]) as f64 * t.period_ns / 1.0e6)
+            }
+        };
+        Ok((bytes, gpu_ms))
+    }
+
+    /// Generates the packed samples of one chunk per entry of `origins` (world sample of the chunk's
+    /// sample (0, 0, 0)): sample `(x, y, z)` is `quantize(density(params, seed, origin + (x, y, z)))`
+    /// for `0 ≤ x, y, z ≤ desc.chunk_size`, packed at `desc.precision`. Large batches are split into
+    /// several dispatches by the device's buffer and workgroup limits.
+    pub fn generate_samples(
+        &self,
+        desc: &WorldDesc,
+        params: &GeneratorParams,
+        seed: u64,
+        origins: &[[i32; 3]],
+    ) -> Result<GeneratedSamples, ComputeError> {
+        params.validate()?;
+        if !(2..=256).contains(&desc.chunk_size) {
+            return Err(WorldError::ChunkSize(desc.chunk_size).into());
+        }
+        let wpc = GenUniform::new(params, seed, desc, 0).words_per_chunk as u64;
+        let chunk_bytes = wpc * 4;
+        if chunk_bytes > self.max_binding() {
+            return Err(ComputeError::Invalid(format!(
+                "one chunk needs {chunk_bytes} bytes, more than this device binds ({})",
+                self.max_binding()
+            )));
+        }
+        let per_dispatch = (self.max_binding() / chunk_bytes)
+            .min(self.limits.max_compute_workgroups_per_dimension as u64)
+            .max(1) as usize;
+        let groups = wpc.div_ceil(GENERATE_GROUP as u64) as u32;
+        let gx = groups.min(self.limits.max_compute_workgroups_per_dimension);
+        let gy = groups.div_ceil(gx.max(1));
+        let mut words = Vec::with_capacity(wpc as usize * origins.len());
+        let mut total_ms = 0.0;
+        let mut timed = true;
+        let mut dispatches = 0;
+        for batch in origins.chunks(per_dispatch) {
+            let uniform = GenUniform::new(params, seed, desc, batch.len() as u32);
+            let o: Vec<[i32; 4]> = batch.iter().map(|p| [p[0], p[1], p[2], 0]).collect();
+            let out_bytes = chunk_bytes * batch.len() as u64;
+            let scope = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+            let ubuf = self.buffer(
+                "generate params",
+                bytemuck::bytes_of(&uniform),
+                wgpu::BufferUsages::UNIFORM,
+            );
+            let obuf = self.buffer(
+                "chunk origins",
+                bytemuck::cast_slice(&o),
+                wgpu::BufferUsages::STORAGE,
+            );
+            // Poisoned (every byte 0xFF), so a word the kernel never wrote cannot pass as a result.
+            let out = self.buffer(
+                "generated samples",
+                &vec![0xFF; out_bytes as usize],
+                wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            );
+            pop_scope(scope, "generate buffers (out of memory)")?;
+            let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("generate_chunk"),
+                layout: &self.gen_layout,
+                entries: &[
+                    wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: ubuf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 1,
+                        resource: obuf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 2,
+                        resource: out.as_entire_binding(),
+                    },
+                ],
+            });
+            let (bytes, ms) = self.run(
+                "generate_chunk",
+                &self.gen_pipeline,
+                &bind_group,
+                [gx, gy, batch.len() as u32],
+                &out,
+                out_bytes,
+            )?;
+            words.extend_from_slice(&bytemuck::pod_collect_to_vec::<u8, u32>(&bytes));
+            match ms {
+                Some(m) => total_ms += m,
+                None => timed = false,
+            }
+            dispatches += 1;
+        }
+        Ok(GeneratedSamples {
+            words_per_chunk: wpc as usize,
+            words,
+            gpu_ms: (timed && dispatches > 0).then_some(total_ms),
+            dispatches,
+        })
+    }
+
+    /// `world::generate_chunk` for every coordinate of `coords`, on the GPU: the same chunks (packed
+    /// samples, uniform elision, occupancy computed on the host).
+    pub fn generate_chunks(
+        &self,
+        desc: &WorldDesc,
+        params: &GeneratorParams,
+        seed: u64,
+        coords: &[ChunkCoord],
+    ) -> Result<GeneratedChunks, ComputeError> {
+        let n = desc.chunk_size as i32;
+        let origins: Vec<[i32; 3]> = coords.iter().map(|c| [c.x * n, 0, c.z * n]).collect();
+        let g = self.generate_samples(desc, params, seed, &origins)?;
+        let count = (desc.chunk_size as usize + 1).pow(3);
+        let chunks = coords
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                let words = g.chunk(k).to_vec();
+                let uniform = uniform_value(desc.precision, &words, count);
+                chunk_from_samples(desc, *c, words, uniform)
+            })
+            .collect();
+        Ok(GeneratedChunks {
+            chunks,
+            gpu_ms: g.gpu_ms,
+        })
+    }
+
+    /// `World::generate` on the GPU: `w × d` chunks from chunk `origin`.
+    pub fn generate_world(
+        &self,
+        desc: WorldDesc,
+        params: &GeneratorParams,
+        seed: u64,
+        origin: ChunkCoord,
+        w: u32,
+        d: u32,
+    ) -> Result<(World, Option<f64>), ComputeError> {
+        if !(1..=4096).contains(&w) || !(1..=4096).contains(&d) {
+            return Err(WorldError::Extent(w, d).into());
+        }
+        let mut world = World::new(desc)?;
+        let coords: Vec<ChunkCoord> = (0..d as i32)
+            .flat_map(|z| {
+                (0..w as i32).map(move |x| ChunkCoord {
+                    x: origin.x + x,
+                    z: origin.z + z,
+                })
+            })
+            .collect();
+        let g = self.generate_chunks(&desc, params, seed, &coords)?;
+        for c in g.chunks {
+            world.insert_chunk(c);
+        }
+        Ok((world, g.gpu_ms))
+    }
+
+    /// `run_brush(uniform, points, input)` on the GPU: the new (unquantised) density of every sample
+    /// of the box, x fastest. `input` is the snapshot of the box grown by one sample per side
+    /// (`(box_dims + 2)` per axis); `points` needs at least `point_count` entries (1..=256). The
+    /// uniform's `_pad` is uploaded as zeros whatever it holds (the kernel's contraction barrier).
+    pub fn brush(
+        &self,
+        uniform: &BrushUniform,
+        points: &[[f32; 4]],
+        input: &[f32],
+    ) -> Result<BrushOutput, ComputeError> {
+        let [dx, dy, dz, _] = uniform.box_dims;
+        let pc = uniform.point_count as usize;
+        if !(1..=BRUSH_MAX_POINTS).contains(&pc) || pc > points.len() {
+            return Err(ComputeError::Invalid(format!(
+                "point_count {pc} with {} points (1..={BRUSH_MAX_POINTS})",
+                points.len()
+            )));
+        }
+        let want = (dx as usize + 2) * (dy as usize + 2) * (dz as usize + 2);
+        if input.len() != want {
+            return Err(ComputeError::Invalid(format!(
+                "input has {} samples, box {dx}x{dy}x{dz} needs {want}",
+                input.len()
+            )));
+        }
+        let count = dx as usize * dy as usize * dz as usize;
+        if count == 0 {
+            return Ok(BrushOutput {
+                samples: Vec::new(),
+                gpu_ms: None,
+            });
+        }
+        let out_bytes = count as u64 * 4;
+        if out_bytes > self.max_binding() || want as u64 * 4 > self.max_binding() {
+            return Err(ComputeError::Invalid(format!(
+                "box {dx}x{dy}x{dz} is larger than this device binds"
+            )));
+        }
+        let mut u = *uniform;
+        u._pad = [0; 2];
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let ubuf = self.buffer(
+            "brush uniform",
+            bytemuck::bytes_of(&u),
+            wgpu::BufferUsages::UNIFORM,
+        );
+        let pbuf = self.buffer(
+            "brush points",
+            bytemuck::cast_slice(&points[..pc]),
+            wgpu::BufferUsages::STORAGE,
+        );
+        let ibuf = self.buffer(
+            "brush input",
+            bytemuck::cast_slice(input),
+            wgpu::BufferUsages::STORAGE,
+        );
+        let out = self.buffer(
+            "brush output",
+            &vec![0xFF; out_bytes as usize],
+            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+        );
+        pop_scope(scope, "brush buffers (out of memory)")?;
+        let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("brush"),
+            layout: &self.brush_layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: ubuf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: pbuf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: ibuf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 3,
+                    resource: out.as_entire_binding(),
+                },
+            ],
+        });
+        let groups = [
+            dx.div_ceil(BRUSH_GROUP),
+            dy.div_ceil(BRUSH_GROUP),
+            dz.div_ceil(BRUSH_GROUP),
+        ];
+        let (bytes, gpu_ms) = self.run(
+            "brush",
+            &self.brush_pipeline,
+            &bind_group,
+            groups,
+            &out,
+            out_bytes,
+        )?;
+        Ok(BrushOutput {
+            samples: bytemuck::pod_collect_to_vec(&bytes),
+            gpu_ms,
+        })
+    }
+}

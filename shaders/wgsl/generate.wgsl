@@ -1,0 +1,333 @@
+// GPU chunk generation: the procedural density of every sample of a chunk, packed at the world's precision.
+//
+// Twin of crates/terrain-core/src/reference/generate.rs (`hash_u32`, `hash3`, `grad3`, `fade`, `lerp`,
+// `gradient_noise`, `rotate`, `density`) and of the sample packing of crates/terrain-core/src/world.rs
+// (`encode`, `decode`, `quantize`, `store_sample`), same names, same float operations in the same order.
+// A standalone module (not one of the render kernel's KERNEL_FILES); the host is
+// crates/render-wgpu/src/compute.rs.
+//
+// Deviations:
+// - `GeneratorParams` is the uniform `params` (octaves in a fixed array of MAX_OCTAVES); `density` reads
+//   it directly instead of taking it as an argument, and takes the 64-bit seed as (low, high) words.
+// - `precision` is a WGSL reserved word: the precision code is `prec`.
+// - FMA contraction: WGSL lets the driver fuse `a * b + c` (naga emits no SPIR-V `NoContraction`), which
+//   Rust never does. Every product whose result feeds an addition or subtraction therefore goes through
+//   `exact()`, an integer OR with the uniform word `params.zero` (always 0, unknown to the compiler), so
+//   the product is rounded to f32 before the sum exactly as in Rust. Products by a power of two (0.5 *,
+//   0.125 *) are exact and need no barrier; products that only feed other products or min/max/clamp
+//   cannot be contracted. With this the result is bit-exact with the CPU on any conforming device.
+// - Constants the reference computes in f32 (1 / 0.07, 1 / 65535, 1 / 255) are spelled as their f32
+//   bit patterns, so no constant folding in another precision can change them; 2^-shift is built from
+//   its exponent bits instead of a division (WGSL division is only 2.5 ULP accurate).
+// - f32 -> f16 is an integer round-to-nearest-even conversion (WGSL's pack2x16float may round either
+//   way), matching `half::f16::from_f32`.
+
+const MAX_OCTAVES: u32 = 8u;
+
+const PRECISION_F32: u32 = 0u;
+const PRECISION_F16: u32 = 1u;
+const PRECISION_U16: u32 = 2u;
+const PRECISION_U8: u32 = 3u;
+
+// Rust `1.0f32 / 0.07f32` (the cave profile's scale).
+const INV_CAVE_PROFILE_BITS: u32 = 0x41649249u;
+// Rust `1.0f32 / 65535.0` and `1.0f32 / 255.0` (world::decode).
+const INV_65535_BITS: u32 = 0x37800080u;
+const INV_255_BITS: u32 = 0x3b808081u;
+
+// Workgroup size of `generate_chunk` (one invocation per output word).
+const GENERATE_GROUP: u32 = 64u;
+
+struct Octave {
+    shift: u32,
+    amplitude: f32,
+    rotation: u32,
+    pad: u32,
+}
+
+// GeneratorParams plus the dispatch (layout: compute.rs `GenUniform`).
+struct GenParams {
+    ground_level: f32,
+    height_slope: f32,
+    cave_width: f32,
+    cave_depth: f32,
+    cave_ceiling: f32,
+    bedrock_level: f32,
+    bedrock_slope: f32,
+    cave_shift: u32,
+    octave_count: u32,
+    seed_lo: u32,
+    seed_hi: u32,
+    // Always 0: the operand of `exact()`.
+    zero: u32,
+    // Samples per chunk edge (n + 1).
+    edge: u32,
+    prec: u32,
+    words_per_chunk: u32,
+    chunk_count: u32,
+    octaves: array<Octave, 8>,
+}
+
+@group(0) @binding(0) var<uniform> params: GenParams;
+// Chunk origins (world sample of the chunk's sample (0, 0, 0)); `w` unused.
+@group(0) @binding(1) var<storage, read> origins: array<vec4<i32>>;
+// `chunk_count` chunks of `words_per_chunk` packed words each.
+@group(0) @binding(2) var<storage, read_write> out_words: array<u32>;
+
+// The identity on `x`, opaque to the compiler: `x` is rounded to f32 here, so a product passed through
+// it is never fused with the addition it feeds.
+fn exact(x: f32) -> f32 {
+    return bitcast<f32>(bitcast<u32>(x) | params.zero);
+}
+
+// "lowbias32" (C. Wellons); u32 multiplication wraps like Rust's wrapping_mul.
+fn hash_u32(x0: u32) -> u32 {
+    var x = x0;
+    x ^= x >> 16u;
+    x *= 0x7feb352du;
+    x ^= x >> 15u;
+    x *= 0x846ca68bu;
+    x ^= x >> 16u;
+    return x;
+}
+
+// Lattice hash: coordinates spread by odd multipliers, mixed, then fully avalanched once.
+fn hash3(x: i32, y: i32, z: i32, seed: u32) -> u32 {
+    let h = (bitcast<u32>(x) * 0x8da6b343u) ^ (bitcast<u32>(y) * 0xd8163841u) ^ (bitcast<u32>(z) * 0xcb1ab31fu);
+    return hash_u32(h ^ seed);
+}
+
+// Perlin's improved-noise gradient: dot of one of 12 edge directions with (x, y, z).
+fn grad3(h0: u32, x: f32, y: f32, z: f32) -> f32 {
+    let h = h0 & 15u;
+    let u = select(y, x, h < 8u);
+    var v = z;
+    if (h < 4u) {
+        v = y;
+    } else if (h == 12u || h == 14u) {
+        v = x;
+    }
+    let a = select(-u, u, (h & 1u) == 0u);
+    let b = select(-v, v, (h & 2u) == 0u);
+    return a + b;
+}
+
+// t * t * t * (t * (t * 6 - 15) + 10), products left to right.
+fn fade(t: f32) -> f32 {
+    let inner = exact(t * 6.0) - 15.0;
+    let outer = exact(t * inner) + 10.0;
+    return t * t * t * outer;
+}
+
+fn lerp(a: f32, b: f32, t: f32) -> f32 {
+    return a + exact(t * (b - a));
+}
+
+// One corner term of `gradient_noise` (the reference's closure `g`).
+fn corner(c: vec3<i32>, f: vec3<f32>, dx: i32, dy: i32, dz: i32, seed: u32) -> f32 {
+    let h = hash3(c.x + dx, c.y + dy, c.z + dz, seed);
+    return grad3(h, f.x - f32(dx), f.y - f32(dy), f.z - f32(dz));
+}
+
+// Gradient noise in about [-1, 1] at integer point `p`, lattice spacing `1 << shift` voxels (shift ≤ 23).
+fn gradient_noise(p: vec3<i32>, shift: u32, seed: u32) -> f32 {
+    let mask = (1i << shift) - 1i;
+    // 2^-shift, exact.
+    let inv = bitcast<f32>((127u - shift) << 23u);
+    let c = p >> vec3<u32>(shift);
+    let f = vec3<f32>(p & vec3<i32>(mask)) * inv;
+    let u = fade(f.x);
+    let v = fade(f.y);
+    let w = fade(f.z);
+    let x00 = lerp(corner(c, f, 0, 0, 0, seed), corner(c, f, 1, 0, 0, seed), u);
+    let x10 = lerp(corner(c, f, 0, 1, 0, seed), corner(c, f, 1, 1, 0, seed), u);
+    let x01 = lerp(corner(c, f, 0, 0, 1, seed), corner(c, f, 1, 0, 1, seed), u);
+    let x11 = lerp(corner(c, f, 0, 1, 1, seed), corner(c, f, 1, 1, 1, seed), u);
+    return lerp(lerp(x00, x10, v), lerp(x01, x11, v), w);
+}
+
+// Integer rotations (rows orthogonal, equal length): 0 = identity, 1 = |row| 3, 2 = |row| 7. i32
+// arithmetic wraps at run time in WGSL, like the reference's wrapping_mul/wrapping_add.
+fn rotate(p: vec3<i32>, rotation: u32) -> vec3<i32> {
+    if (rotation == 1u) {
+        return vec3<i32>(
+            2 * p.x + 1 * p.y - 2 * p.z,
+            -2 * p.x + 2 * p.y - 1 * p.z,
+            1 * p.x + 2 * p.y + 2 * p.z,
+        );
+    }
+    if (rotation == 2u) {
+        return vec3<i32>(
+            6 * p.x + 2 * p.y + 3 * p.z,
+            -3 * p.x + 6 * p.y + 2 * p.z,
+            -2 * p.x - 3 * p.y + 6 * p.z,
+        );
+    }
+    return p;
+}
+
+// The density at integer world sample `p`, in [0, 1]; the seed is (seed as u32, seed >> 32).
+fn density(seed_lo: u32, seed_hi: u32, p: vec3<i32>) -> f32 {
+    let s0 = seed_lo ^ hash_u32(seed_hi);
+    let y = f32(p.y);
+    var raw = (params.ground_level - y) * params.height_slope;
+    let count = min(params.octave_count, MAX_OCTAVES);
+    for (var i = 0u; i < count; i++) {
+        let o = params.octaves[i];
+        let q = rotate(p, o.rotation);
+        var extra = 0u;
+        if (o.rotation == 1u) {
+            extra = 2u;
+        } else if (o.rotation == 2u) {
+            extra = 3u;
+        }
+        raw += exact(o.amplitude * gradient_noise(q, o.shift + extra, hash_u32(s0 ^ (i + 1u))));
+    }
+    if (y < params.cave_ceiling) {
+        let c = gradient_noise(rotate(p, 2u), params.cave_shift + 3u, hash_u32(s0 ^ 0xCAFEu));
+        let t = max(params.cave_width - abs(c), 0.0) * bitcast<f32>(INV_CAVE_PROFILE_BITS);
+        let fade_in = min((params.cave_ceiling - y) * 0.125, 1.0);
+        raw -= exact(params.cave_depth * min(t, 1.0) * fade_in);
+    }
+    raw += exact(max(params.bedrock_level - y, 0.0) * params.bedrock_slope);
+    // 0.5 * raw is exact, so fusing it with the addition changes nothing.
+    return clamp(0.5 + 0.5 * raw, 0.0, 1.0);
+}
+
+// half::f16::from_f32: round to nearest, ties to even; subnormals, overflow to infinity, NaN kept quiet.
+fn f32_to_f16_bits(v: f32) -> u32 {
+    let x = bitcast<u32>(v);
+    let sign = (x >> 16u) & 0x8000u;
+    let e = (x >> 23u) & 0xFFu;
+    let m = x & 0x7FFFFFu;
+    if (e == 0xFFu) {
+        return sign | 0x7C00u | select(0u, 0x200u | (m >> 13u), m != 0u);
+    }
+    let he = i32(e) - 112; // f16 biased exponent
+    if (he >= 31) {
+        return sign | 0x7C00u;
+    }
+    if (he <= 0) {
+        if (he < -10) {
+            return sign; // below half the smallest subnormal: rounds to zero
+        }
+        let mm = m | 0x800000u;
+        let sh = u32(14 - he); // 14..24
+        var r = mm >> sh;
+        let rem = mm & ((1u << sh) - 1u);
+        let half_ulp = 1u << (sh - 1u);
+        if (rem > half_ulp || (rem == half_ulp && (r & 1u) != 0u)) {
+            r += 1u;
+        }
+        return sign | r;
+    }
+    var r = (u32(he) << 10u) | (m >> 13u);
+    let rem = m & 0x1FFFu;
+    if (rem > 0x1000u || (rem == 0x1000u && (r & 1u) != 0u)) {
+        r += 1u; // a carry into the exponent is the correct rounding (up to infinity)
+    }
+    return sign | r;
+}
+
+// f16 bits to f32, exact for every finite f16 (as sample.wgsl's decode_f16).
+fn f16_bits_to_f32(h: u32) -> f32 {
+    let sign = (h & 0x8000u) << 16u;
+    let e = (h >> 10u) & 0x1Fu;
+    let m = h & 0x3FFu;
+    if (e == 0u) {
+        let v = f32(m) * 5.9604645e-8f; // m * 2^-24, exact
+        return select(v, -v, sign != 0u);
+    }
+    if (e == 31u) {
+        return bitcast<f32>(sign | 0x7F800000u | (m << 13u));
+    }
+    return bitcast<f32>(sign | ((e + 112u) << 23u) | (m << 13u));
+}
+
+// world::encode: the stored representation of one density (low bits of a word).
+fn encode(prec: u32, v: f32) -> u32 {
+    switch prec {
+        case PRECISION_F16: {
+            return f32_to_f16_bits(v);
+        }
+        case PRECISION_U16: {
+            return u32(exact(clamp(v, 0.0, 1.0) * 65535.0) + 0.5);
+        }
+        case PRECISION_U8: {
+            return u32(exact(clamp(v, 0.0, 1.0) * 255.0) + 0.5);
+        }
+        default: {
+            return bitcast<u32>(v);
+        }
+    }
+}
+
+// world::decode.
+fn decode(prec: u32, bits: u32) -> f32 {
+    switch prec {
+        case PRECISION_F16: {
+            return f16_bits_to_f32(bits);
+        }
+        case PRECISION_U16: {
+            return f32(bits) * bitcast<f32>(INV_65535_BITS);
+        }
+        case PRECISION_U8: {
+            return f32(bits) * bitcast<f32>(INV_255_BITS);
+        }
+        default: {
+            return bitcast<f32>(bits);
+        }
+    }
+}
+
+fn quantize(prec: u32, v: f32) -> f32 {
+    return decode(prec, encode(prec, v));
+}
+
+fn per_word(prec: u32) -> u32 {
+    switch prec {
+        case PRECISION_F16, PRECISION_U16: {
+            return 2u;
+        }
+        case PRECISION_U8: {
+            return 4u;
+        }
+        default: {
+            return 1u;
+        }
+    }
+}
+
+// One invocation per packed output word: it computes the 1, 2 or 4 samples of that word (what
+// world::generate_chunk stores: `store_sample(encode(quantize(density)))`, sample (x, y, z) at index
+// x + s·(y + s·z)) and writes the word whole, so no two invocations share a word. Bits of the last
+// word past the chunk's last sample stay 0. Workgroup (x, y) address the word (2D, so a chunk needs
+// no more than 65535 groups per dimension), workgroup z is the chunk of the batch.
+@compute @workgroup_size(64)
+fn generate_chunk(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+) {
+    let word = (wid.y * nwg.x + wid.x) * GENERATE_GROUP + lid;
+    let chunk = wid.z;
+    if (word >= params.words_per_chunk || chunk >= params.chunk_count) {
+        return;
+    }
+    let origin = origins[chunk].xyz;
+    let s = params.edge;
+    let total = s * s * s;
+    let prec = params.prec;
+    let per = per_word(prec);
+    let bits_per = 32u / per;
+    var packed = 0u;
+    for (var j = 0u; j < per; j++) {
+        let i = word * per + j;
+        if (i < total) {
+            let rel = vec3<u32>(i % s, (i / s) % s, i / (s * s));
+            let v = quantize(prec, density(params.seed_lo, params.seed_hi, origin + vec3<i32>(rel)));
+            packed |= encode(prec, v) << (j * bits_per);
+        }
+    }
+    out_words[chunk * params.words_per_chunk + word] = packed;
+}

@@ -1,0 +1,100 @@
+// GENERATED - DO NOT EDIT. Source: crates/terrain-core/src/layout.rs; regenerate with `cargo run -p isoterra -- gen-headers`.
+
+const CHUNK_DENSE: u32 = 0u;
+const CHUNK_AIR: u32 = 1u;
+const CHUNK_SOLID: u32 = 2u;
+const NO_CHUNK: u32 = 4294967295u;
+const NO_HIT: u32 = 4294967295u;
+const MISS_DISTANCE: f32 = -1.0;
+const BIG: f32 = 1e30;
+const DIR_EPS: f32 = 1e-12;
+const METHOD_LINEAR: u32 = 0u;
+const METHOD_NEUBAUER: u32 = 1u;
+const METHOD_EXACT: u32 = 2u;
+const EXACT_REFINE_STEPS: u32 = 10u;
+const PRECISION_F32: u32 = 0u;
+const PRECISION_F16: u32 = 1u;
+const PRECISION_U16: u32 = 2u;
+const PRECISION_U8: u32 = 3u;
+const FLAG_OCCUPANCY: u32 = 1u;
+const FLAG_TIGHT_BOX: u32 = 2u;
+const FLAG_SHADOWS: u32 = 4u;
+const FLAG_TRIPLANAR: u32 = 8u;
+const FLAG_BUMP: u32 = 16u;
+const FLAG_WATER: u32 = 32u;
+const FLAG_REFLECTIONS: u32 = 64u;
+const FLAG_CUBE: u32 = 128u;
+const FLAG_PHONG: u32 = 256u;
+const RAMP0_R: f32 = 0.76;
+const RAMP0_G: f32 = 0.7;
+const RAMP0_B: f32 = 0.5;
+const RAMP1_R: f32 = 0.36;
+const RAMP1_G: f32 = 0.58;
+const RAMP1_B: f32 = 0.25;
+const RAMP2_R: f32 = 0.22;
+const RAMP2_G: f32 = 0.42;
+const RAMP2_B: f32 = 0.18;
+const RAMP3_R: f32 = 0.47;
+const RAMP3_G: f32 = 0.43;
+const RAMP3_B: f32 = 0.4;
+const RAMP4_R: f32 = 0.95;
+const RAMP4_G: f32 = 0.95;
+const RAMP4_B: f32 = 0.97;
+const ROCK_R: f32 = 0.45;
+const ROCK_G: f32 = 0.44;
+const ROCK_B: f32 = 0.42;
+
+struct FrameUniform {
+    frame_origin: vec4<i32>,
+    cam_pos: vec4<f32>,
+    cam_forward: vec4<f32>,
+    cam_right: vec4<f32>,
+    cam_up: vec4<f32>,
+    sun_dir: vec4<f32>,
+    sky_zenith: vec4<f32>,
+    sky_horizon: vec4<f32>,
+    water_color: vec4<f32>,
+    grid: vec4<i32>,
+    width: u32,
+    height: u32,
+    chunk_size: u32,
+    max_steps: u32,
+    iso: f32,
+    water_level: f32,
+    time: f32,
+    normal_eps: f32,
+    method: u32,
+    neubauer_iters: u32,
+    flags: u32,
+    precision_: u32, // `precision` is a WGSL reserved word
+    ambient: f32,
+    diffuse: f32,
+    specular: f32,
+    bump_strength: f32,
+    fog_distance: f32,
+    water_extinction: f32,
+    wave_amplitude: f32,
+    _pad0: f32,
+}
+
+struct ChunkRecord {
+    origin_x: i32,
+    origin_z: i32,
+    y_min: u32,
+    y_max: u32,
+    occ_offset: u32,
+    sample_page: u32,
+    sample_offset: u32,
+    kind: u32,
+}
+
+struct PixelOut {
+    color: u32,
+    dist: f32,
+    chunk: u32,
+    voxel: u32,
+    steps: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
