@@ -1,7 +1,19 @@
-// Integer hashes of the terrain generator (the subset the renderer needs: bump-map lattice values).
+// The terrain generator: integer hashes (the renderer's bump map uses them) and GPU chunk generation.
 //
-// Twin of crates/terrain-core/src/reference/generate.rs (`hash_u32`, `hash3`). GPU generation of
-// whole chunks will extend this file; until then only the hashes live here.
+// Twin of crates/terrain-core/src/reference/generate.rs (`hash_u32`, `hash3`, `grad3`, `fade`, `lerp`,
+// `gradient_noise`, `rotate`, `density`) and of the sample packing of crates/terrain-core/src/world.rs
+// (`encode`, `decode`, `quantize`, `store_sample`), same names and the same float operations in the same
+// order, no contraction (pragma below), so the result is bit-exact with the CPU.
+//
+// Only the hashes are part of the render program (render_ocl::source::SOURCES). Everything else is
+// compiled only with GENERATE_KERNELS=1, which the compute program (render_ocl::compute) passes, so the
+// render program's text and build time do not change.
+//
+// Deviations: `rotate` is an OpenCL built-in (integer bit rotation), so the lattice rotation is
+// `rotate_lattice`; GeneratorParams is the struct `GenParams` (octaves in a fixed array of MAX_OCTAVES,
+// plus the dispatch fields), passed by pointer; the 64-bit seed is passed as (low, high) words; signed
+// wrapping arithmetic goes through uint (signed overflow is undefined in OpenCL C); 2^-shift is built
+// from its exponent bits, and 1 / 0.07, 1 / 65535, 1 / 255 are the f32 bit patterns Rust computes.
 #pragma OPENCL FP_CONTRACT OFF
 
 // "lowbias32" (C. Wellons); uint multiplication wraps like Rust's wrapping_mul.
@@ -14,8 +26,256 @@ uint hash_u32(uint x) {
     return x;
 }
 
+// Lattice hash: coordinates spread by odd multipliers, mixed, then fully avalanched once.
 uint hash3(int x, int y, int z, uint seed) {
-    uint h = hash_u32(seed ^ ((uint)x * 0x8da6b343u));
-    h = hash_u32(h ^ ((uint)y * 0xd8163841u));
-    return hash_u32(h ^ ((uint)z * 0xcb1ab31fu));
+    uint h = ((uint)x * 0x8da6b343u) ^ ((uint)y * 0xd8163841u) ^ ((uint)z * 0xcb1ab31fu);
+    return hash_u32(h ^ seed);
 }
+
+#ifndef GENERATE_KERNELS
+#define GENERATE_KERNELS 0
+#endif
+
+#if GENERATE_KERNELS
+
+#define MAX_OCTAVES 8u
+// Rust `1.0f32 / 0.07f32` (the cave profile's scale), `1.0f32 / 65535.0`, `1.0f32 / 255.0`.
+#define INV_CAVE_PROFILE_BITS 0x41649249u
+#define INV_65535_BITS 0x37800080u
+#define INV_255_BITS 0x3b808081u
+
+typedef struct {
+    uint shift;
+    float amplitude;
+    uint rotation;
+    uint pad;
+} Octave;
+
+// GeneratorParams plus the dispatch (layout: render_ocl::compute::GenUniform, 192 bytes).
+typedef struct {
+    float ground_level;
+    float height_slope;
+    float cave_width;
+    float cave_depth;
+    float cave_ceiling;
+    float bedrock_level;
+    float bedrock_slope;
+    uint cave_shift;
+    uint octave_count;
+    uint seed_lo;
+    uint seed_hi;
+    uint zero; // unused here (the WGSL twin's contraction barrier)
+    uint edge; // samples per chunk edge (n + 1)
+    uint precision;
+    uint words_per_chunk;
+    uint chunk_count;
+    Octave octaves[8];
+} GenParams;
+
+// Rust i32 wrapping_add / wrapping_mul.
+int wrap_add(int a, int b) {
+    return (int)((uint)a + (uint)b);
+}
+
+int wrap_mul(int a, int b) {
+    return (int)((uint)a * (uint)b);
+}
+
+// Perlin's improved-noise gradient: dot of one of 12 edge directions with (x, y, z).
+float grad3(uint h, float x, float y, float z) {
+    h &= 15u;
+    float u = h < 8u ? x : y;
+    float v = h < 4u ? y : ((h == 12u || h == 14u) ? x : z);
+    float a = (h & 1u) == 0u ? u : -u;
+    float b = (h & 2u) == 0u ? v : -v;
+    return a + b;
+}
+
+float fade(float t) {
+    return t * t * t * (t * (t * 6.0f - 15.0f) + 10.0f);
+}
+
+float lerp(float a, float b, float t) {
+    return a + t * (b - a);
+}
+
+// One corner term of `gradient_noise` (the reference's closure `g`).
+float corner(int3 c, float3 f, int dx, int dy, int dz, uint seed) {
+    uint h = hash3(wrap_add(c.x, dx), wrap_add(c.y, dy), wrap_add(c.z, dz), seed);
+    return grad3(h, f.x - (float)dx, f.y - (float)dy, f.z - (float)dz);
+}
+
+// Gradient noise in about [-1, 1] at integer point `p`, lattice spacing `1 << shift` voxels (shift ≤ 23).
+float gradient_noise(int3 p, uint shift, uint seed) {
+    int mask = (1 << shift) - 1;
+    float inv = as_float((127u - shift) << 23); // 2^-shift, exact
+    // `>>` of a negative int is arithmetic on every OpenCL compiler (clang-based), as in Rust.
+    int3 c = (int3)(p.x >> shift, p.y >> shift, p.z >> shift);
+    float3 f = (float3)((float)(p.x & mask) * inv, (float)(p.y & mask) * inv, (float)(p.z & mask) * inv);
+    float u = fade(f.x);
+    float v = fade(f.y);
+    float w = fade(f.z);
+    float x00 = lerp(corner(c, f, 0, 0, 0, seed), corner(c, f, 1, 0, 0, seed), u);
+    float x10 = lerp(corner(c, f, 0, 1, 0, seed), corner(c, f, 1, 1, 0, seed), u);
+    float x01 = lerp(corner(c, f, 0, 0, 1, seed), corner(c, f, 1, 0, 1, seed), u);
+    float x11 = lerp(corner(c, f, 0, 1, 1, seed), corner(c, f, 1, 1, 1, seed), u);
+    return lerp(lerp(x00, x10, v), lerp(x01, x11, v), w);
+}
+
+int rot_row(int r0, int r1, int r2, int3 p) {
+    return wrap_add(wrap_add(wrap_mul(r0, p.x), wrap_mul(r1, p.y)), wrap_mul(r2, p.z));
+}
+
+// The reference's `rotate`: integer rotations (rows orthogonal, equal length): 0 = identity,
+// 1 = |row| 3, 2 = |row| 7.
+int3 rotate_lattice(int3 p, uint rotation) {
+    if (rotation == 1u) {
+        return (int3)(rot_row(2, 1, -2, p), rot_row(-2, 2, -1, p), rot_row(1, 2, 2, p));
+    }
+    if (rotation == 2u) {
+        return (int3)(rot_row(6, 2, 3, p), rot_row(-3, 6, 2, p), rot_row(-2, -3, 6, p));
+    }
+    return p;
+}
+
+// The density at integer world sample `p`, in [0, 1]; the seed is (seed as u32, seed >> 32).
+float density(__global const GenParams* params, uint seed_lo, uint seed_hi, int3 p) {
+    uint s0 = seed_lo ^ hash_u32(seed_hi);
+    float y = (float)p.y;
+    float raw = (params->ground_level - y) * params->height_slope;
+    uint count = min(params->octave_count, MAX_OCTAVES);
+    for (uint i = 0u; i < count; i++) {
+        Octave o = params->octaves[i];
+        int3 q = rotate_lattice(p, o.rotation);
+        uint extra = o.rotation == 1u ? 2u : (o.rotation == 2u ? 3u : 0u);
+        raw += o.amplitude * gradient_noise(q, o.shift + extra, hash_u32(s0 ^ (i + 1u)));
+    }
+    if (y < params->cave_ceiling) {
+        float c = gradient_noise(rotate_lattice(p, 2u), params->cave_shift + 3u, hash_u32(s0 ^ 0xCAFEu));
+        float t = fmax(params->cave_width - fabs(c), 0.0f) * as_float(INV_CAVE_PROFILE_BITS);
+        // Fade the caves out over the 8 voxels below the ceiling.
+        float fade_in = fmin((params->cave_ceiling - y) * 0.125f, 1.0f);
+        raw -= params->cave_depth * fmin(t, 1.0f) * fade_in;
+    }
+    raw += fmax(params->bedrock_level - y, 0.0f) * params->bedrock_slope;
+    return clamp_f32(0.5f + 0.5f * raw, 0.0f, 1.0f);
+}
+
+// half::f16::from_f32: round to nearest, ties to even; subnormals, overflow to infinity, NaN kept quiet.
+uint f32_to_f16_bits(float v) {
+    uint x = as_uint(v);
+    uint sign = (x >> 16) & 0x8000u;
+    uint e = (x >> 23) & 0xFFu;
+    uint m = x & 0x7FFFFFu;
+    if (e == 0xFFu) {
+        return sign | 0x7C00u | (m != 0u ? (0x200u | (m >> 13)) : 0u);
+    }
+    int he = (int)e - 112; // f16 biased exponent
+    if (he >= 31) {
+        return sign | 0x7C00u;
+    }
+    if (he <= 0) {
+        if (he < -10) {
+            return sign; // below half the smallest subnormal: rounds to zero
+        }
+        uint mm = m | 0x800000u;
+        uint sh = (uint)(14 - he); // 14..24
+        uint r = mm >> sh;
+        uint rem = mm & ((1u << sh) - 1u);
+        uint halfway = 1u << (sh - 1u);
+        if (rem > halfway || (rem == halfway && (r & 1u) != 0u)) {
+            r += 1u;
+        }
+        return sign | r;
+    }
+    uint r = ((uint)he << 10) | (m >> 13);
+    uint rem = m & 0x1FFFu;
+    if (rem > 0x1000u || (rem == 0x1000u && (r & 1u) != 0u)) {
+        r += 1u; // a carry into the exponent is the correct rounding (up to infinity)
+    }
+    return sign | r;
+}
+
+// f16 bits to f32, exact for every f16.
+float f16_bits_to_f32(uint h) {
+    uint sign = (h & 0x8000u) << 16;
+    uint e = (h >> 10) & 0x1Fu;
+    uint m = h & 0x3FFu;
+    if (e == 0u) {
+        float v = (float)m * 0x1.0p-24f; // exact
+        return sign != 0u ? -v : v;
+    }
+    if (e == 31u) {
+        return as_float(sign | 0x7F800000u | (m << 13));
+    }
+    return as_float(sign | ((e + 112u) << 23) | (m << 13));
+}
+
+// world::encode: the stored representation of one density (low bits of a word).
+uint encode(uint precision, float v) {
+    switch (precision) {
+    case PRECISION_F16:
+        return f32_to_f16_bits(v);
+    case PRECISION_U16:
+        return f32_to_u32(clamp_f32(v, 0.0f, 1.0f) * 65535.0f + 0.5f);
+    case PRECISION_U8:
+        return f32_to_u32(clamp_f32(v, 0.0f, 1.0f) * 255.0f + 0.5f);
+    default:
+        return as_uint(v);
+    }
+}
+
+// world::decode.
+float decode(uint precision, uint bits) {
+    switch (precision) {
+    case PRECISION_F16:
+        return f16_bits_to_f32(bits);
+    case PRECISION_U16:
+        return (float)bits * as_float(INV_65535_BITS);
+    case PRECISION_U8:
+        return (float)bits * as_float(INV_255_BITS);
+    default:
+        return as_float(bits);
+    }
+}
+
+float quantize(uint precision, float v) {
+    return decode(precision, encode(precision, v));
+}
+
+uint per_word(uint precision) {
+    return precision == PRECISION_U8 ? 4u : (precision == PRECISION_F32 ? 1u : 2u);
+}
+
+// One work-item per packed output word (global id 0; global id 1 = chunk of the batch): it computes
+// the 1, 2 or 4 samples of that word (what world::generate_chunk stores, sample (x, y, z) at index
+// x + s·(y + s·z)) and writes the word whole, so no two work-items share a word. Bits of the last word
+// past the chunk's last sample stay 0.
+__kernel void generate_chunk(__global const GenParams* params, __global const int* origins,
+                             __global uint* out) {
+    uint word = (uint)get_global_id(0);
+    uint chunk = (uint)get_global_id(1);
+    if (word >= params->words_per_chunk || chunk >= params->chunk_count) {
+        return;
+    }
+    int3 origin = vload4(chunk, origins).xyz;
+    uint s = params->edge;
+    uint total = s * s * s;
+    uint precision = params->precision;
+    uint per = per_word(precision);
+    uint bits_per = 32u / per;
+    uint seed_lo = params->seed_lo;
+    uint seed_hi = params->seed_hi;
+    uint packed = 0u;
+    for (uint j = 0u; j < per; j++) {
+        uint i = word * per + j;
+        if (i < total) {
+            int3 rel = (int3)((int)(i % s), (int)((i / s) % s), (int)(i / (s * s)));
+            float v = quantize(precision, density(params, seed_lo, seed_hi, as_int3(as_uint3(origin) + as_uint3(rel))));
+            packed |= encode(precision, v) << (j * bits_per);
+        }
+    }
+    out[chunk * params->words_per_chunk + word] = packed;
+}
+
+#endif

@@ -222,7 +222,9 @@ float3 shade_primary(__constant FrameUniform* f, const SceneView* view, const Ra
                 float ox = (float)(f->frame_origin.x & 1023);
                 float oz = (float)(f->frame_origin.z & 1023);
                 float2 s = wave_slope(f, pw.x + ox, pw.z + oz);
-                float3 nw = normalize3((float3)(-s.x, 1.0f, -s.y));
+                // Waves flatten with distance so that they do not alias into moire far away.
+                float k = 1.0f / (1.0f + tw * (1.0f / 128.0f));
+                float3 nw = normalize3((float3)(-s.x * k, 1.0f, -s.y * k));
                 float3 rd = reflect3(ray->d, nw);
                 rd = (float3)(rd.x, fabs(rd.y), rd.z);
                 float3 refl = sky_color(f, rd);

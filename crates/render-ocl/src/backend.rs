@@ -27,7 +27,9 @@ use terrain_core::layout::{FrameUniform, PixelOut};
 use terrain_core::packed::{PackedWorld, PagePolicy, MAX_SAMPLE_PAGES};
 use terrain_core::world::{ChunkCoord, ChunkData, World};
 
-use crate::source::{check_defines, define_options, render_source, RENDER_KERNEL, SOURCES};
+use crate::source::{
+    check_defines, define_options, map_build_log, render_source, RENDER_KERNEL, SOURCES,
+};
 
 /// Which OpenCL platform and device to use: case-insensitive substrings of their names; `None`
 /// accepts any.
@@ -54,16 +56,31 @@ const FRAME_WORDS: usize = std::mem::size_of::<FrameUniform>() / 4;
 const PIXEL_WORDS: usize = std::mem::size_of::<PixelOut>() / 4;
 
 fn dev_err(context: &str, e: impl std::fmt::Display) -> BackendError {
-    BackendError::Device { backend: "ocl", message: format!("{context}: {e}") }
+    BackendError::Device {
+        backend: "ocl",
+        message: format!("{context}: {e}"),
+    }
 }
 
 fn matches(name: &str, filter: &Option<String>) -> bool {
-    filter.as_ref().is_none_or(|f| name.to_lowercase().contains(&f.to_lowercase()))
+    filter
+        .as_ref()
+        .is_none_or(|f| name.to_lowercase().contains(&f.to_lowercase()))
 }
 
 fn platforms() -> Vec<Platform> {
-    // `Platform::list` panics without an ICD; the core call reports it as an error instead.
-    core::get_platform_ids().map(|v| v.into_iter().map(Platform::new).collect()).unwrap_or_default()
+    // Count first, directly: `Platform::list` panics without an ICD, and `core::get_platform_ids`
+    // sleeps and retries for seconds on CL_PLATFORM_NOT_FOUND_KHR (the usual answer of an ICD loader
+    // with no vendors), which would make every "no device" skip slow.
+    let mut count: ocl::ffi::cl_uint = 0;
+    // SAFETY: a count query: no output array, one valid out-pointer.
+    let status = unsafe { ocl::ffi::clGetPlatformIDs(0, std::ptr::null_mut(), &mut count) };
+    if status != 0 || count == 0 {
+        return Vec::new();
+    }
+    core::get_platform_ids()
+        .map(|v| v.into_iter().map(Platform::new).collect())
+        .unwrap_or_default()
 }
 
 fn device_is_gpu(d: &Device) -> bool {
@@ -74,11 +91,15 @@ fn device_is_gpu(d: &Device) -> bool {
 pub fn list_devices() -> Vec<DeviceListing> {
     let mut out = Vec::new();
     for p in platforms() {
-        let pname = p.name().unwrap_or_else(|e| format!("<unnamed platform: {e}>"));
+        let pname = p
+            .name()
+            .unwrap_or_else(|e| format!("<unnamed platform: {e}>"));
         for d in Device::list_all(p).unwrap_or_default() {
             out.push(DeviceListing {
                 platform: pname.clone(),
-                device: d.name().unwrap_or_else(|e| format!("<unnamed device: {e}>")),
+                device: d
+                    .name()
+                    .unwrap_or_else(|e| format!("<unnamed device: {e}>")),
                 is_gpu: device_is_gpu(&d),
             });
         }
@@ -138,7 +159,8 @@ impl OclBackend {
         let all = platforms();
         if all.is_empty() {
             return Err(BackendError::NoDevice(
-                "no OpenCL platform (is an ICD such as pocl-opencl-icd installed and registered?)".into(),
+                "no OpenCL platform (is an ICD such as pocl-opencl-icd installed and registered?)"
+                    .into(),
             ));
         }
         let mut candidates: Vec<(Platform, Device)> = Vec::new();
@@ -159,8 +181,10 @@ impl OclBackend {
             .position(|(_, d)| opts.device.is_some() || device_is_gpu(d))
             .or(if candidates.is_empty() { None } else { Some(0) });
         let Some(i) = chosen else {
-            let seen: Vec<String> =
-                list_devices().iter().map(|l| format!("`{}` / `{}`", l.platform, l.device)).collect();
+            let seen: Vec<String> = list_devices()
+                .iter()
+                .map(|l| format!("`{}` / `{}`", l.platform, l.device))
+                .collect();
             return Err(BackendError::NoDevice(format!(
                 "no OpenCL device matches platform {:?}, device {:?}; available: [{}]",
                 opts.platform,
@@ -171,7 +195,10 @@ impl OclBackend {
         let (platform, device) = candidates[i];
 
         let str_info = |k: DeviceInfo| device.info(k).map(|r| r.to_string()).unwrap_or_default();
-        let little = matches!(device.info(DeviceInfo::EndianLittle), Ok(DeviceInfoResult::EndianLittle(true)));
+        let little = matches!(
+            device.info(DeviceInfo::EndianLittle),
+            Ok(DeviceInfoResult::EndianLittle(true))
+        );
         if !little {
             return Err(BackendError::NoDevice(format!(
                 "device `{}` is big-endian; the packed sample words assume a little-endian device",
@@ -180,7 +207,12 @@ impl OclBackend {
         }
         let max_alloc = match device.info(DeviceInfo::MaxMemAllocSize) {
             Ok(DeviceInfoResult::MaxMemAllocSize(s)) => s,
-            other => return Err(dev_err("CL_DEVICE_MAX_MEM_ALLOC_SIZE", format!("{other:?}"))),
+            other => {
+                return Err(dev_err(
+                    "CL_DEVICE_MAX_MEM_ALLOC_SIZE",
+                    format!("{other:?}"),
+                ))
+            }
         };
         let correctly_rounded_divide_sqrt = matches!(
             device.info(DeviceInfo::SingleFpConfig),
@@ -191,8 +223,12 @@ impl OclBackend {
             .devices(device)
             .build()
             .map_err(|e| dev_err("creating the context", e))?;
-        let queue = Queue::new(&context, device, Some(CommandQueueProperties::PROFILING_ENABLE))
-            .map_err(|e| dev_err("creating the queue", e))?;
+        let queue = Queue::new(
+            &context,
+            device,
+            Some(CommandQueueProperties::PROFILING_ENABLE),
+        )
+        .map_err(|e| dev_err("creating the queue", e))?;
         let frame_buf = Buffer::<u32>::builder()
             .queue(queue.clone())
             .flags(MemFlags::new().read_only())
@@ -277,31 +313,58 @@ impl OclBackend {
     }
 
     /// Builds `source` with `options` for this backend's device. A failed build returns
-    /// [`BackendError::Build`] with the compiler's log verbatim; a successful build with a non-empty
-    /// log (warnings) prints it on stderr.
-    pub fn build_program(&self, label: &str, source: &str, options: &str) -> Result<Program, BackendError> {
-        let src = CString::new(source).map_err(|e| BackendError::Build { kernel: label.into(), log: e.to_string() })?;
-        let opts = CString::new(options).map_err(|e| BackendError::Build { kernel: label.into(), log: e.to_string() })?;
+    /// [`BackendError::Build`] with the compiler's whole log (locations mapped back to the original
+    /// files where the driver ignores `#line`, see `source::map_build_log`); a successful build with
+    /// warnings prints them on stderr.
+    pub fn build_program(
+        &self,
+        label: &str,
+        source: &str,
+        options: &str,
+    ) -> Result<Program, BackendError> {
+        let src = CString::new(source).map_err(|e| BackendError::Build {
+            kernel: label.into(),
+            log: e.to_string(),
+        })?;
+        let opts = CString::new(options).map_err(|e| BackendError::Build {
+            kernel: label.into(),
+            log: e.to_string(),
+        })?;
         let program = core::create_program_with_source(self.context.as_core(), &[src])
             .map_err(|e| dev_err("clCreateProgramWithSource", e))?;
         let devices = [self.device];
         let built = core::build_program(&program, Some(&devices[..]), &opts, None, None);
-        let log = match core::get_program_build_info(&program, self.device, ProgramBuildInfo::BuildLog) {
-            Ok(ProgramBuildInfoResult::BuildLog(l)) => l,
-            Ok(other) => other.to_string(),
-            Err(e) => format!("<no build log: {e}>"),
-        };
+        let log =
+            match core::get_program_build_info(&program, self.device, ProgramBuildInfo::BuildLog) {
+                Ok(ProgramBuildInfoResult::BuildLog(l)) => l,
+                Ok(other) => other.to_string(),
+                Err(e) => format!("<no build log: {e}>"),
+            };
+        let log = map_build_log(source, &log);
         match built {
             Ok(()) => {
-                let trimmed = log.trim();
-                if !trimmed.is_empty() {
-                    eprintln!("render-ocl: build log of `{label}` (built fine):\n{trimmed}");
+                // NVIDIA notes on every build that a kernel's `noinline` is overridden: not news.
+                let notes: Vec<&str> = log
+                    .lines()
+                    .filter(|l| {
+                        !l.trim().is_empty() && !l.contains("overriding noinline attribute")
+                    })
+                    .collect();
+                if !notes.is_empty() {
+                    eprintln!(
+                        "render-ocl: build log of `{label}` (built fine):\n{}",
+                        notes.join("\n")
+                    );
                 }
                 Ok(Program::from(program))
             }
             Err(e) => Err(BackendError::Build {
                 kernel: label.into(),
-                log: if log.trim().is_empty() { e.to_string() } else { format!("options: {options}\n{log}") },
+                log: if log.trim().is_empty() {
+                    e.to_string()
+                } else {
+                    format!("options: {options}\n{log}")
+                },
             }),
         }
     }
@@ -314,15 +377,23 @@ impl OclBackend {
         let label = format!("{RENDER_KERNEL}[{}]", config.label());
         check_defines(&SOURCES).map_err(|errs| BackendError::Build {
             kernel: label.clone(),
-            log: errs.iter().map(|e| e.to_string()).collect::<Vec<_>>().join("\n"),
+            log: errs
+                .iter()
+                .map(|e| e.to_string())
+                .collect::<Vec<_>>()
+                .join("\n"),
         })?;
         let program = self.build_program(&label, &render_source(), &self.build_options(&config))?;
         let mut b = Kernel::builder();
-        b.program(&program).name(RENDER_KERNEL).queue(self.queue.clone());
+        b.program(&program)
+            .name(RENDER_KERNEL)
+            .queue(self.queue.clone());
         for _ in 0..(5 + MAX_SAMPLE_PAGES) {
             b.arg(None::<&Buffer<u32>>);
         }
-        let kernel = b.build().map_err(|e| dev_err(&format!("creating kernel `{label}`"), e))?;
+        let kernel = b
+            .build()
+            .map_err(|e| dev_err(&format!("creating kernel `{label}`"), e))?;
         self.kernels.insert(config, kernel);
         Ok(())
     }
@@ -336,11 +407,19 @@ impl OclBackend {
             .map_err(|e| dev_err(&format!("allocating {what} ({} words)", len.max(1)), e))
     }
 
-    fn write(buf: &Buffer<u32>, offset: usize, data: &[u32], what: &str) -> Result<(), BackendError> {
+    fn write(
+        buf: &Buffer<u32>,
+        offset: usize,
+        data: &[u32],
+        what: &str,
+    ) -> Result<(), BackendError> {
         if data.is_empty() {
             return Ok(());
         }
-        buf.write(data).offset(offset).enq().map_err(|e| dev_err(&format!("writing {what}"), e))
+        buf.write(data)
+            .offset(offset)
+            .enq()
+            .map_err(|e| dev_err(&format!("writing {what}"), e))
     }
 
     fn buffer_with(&self, data: &[u32], what: &str) -> Result<Buffer<u32>, BackendError> {
@@ -352,10 +431,16 @@ impl OclBackend {
     fn check_frame(&self, frame: &FrameUniform) -> Result<&DeviceWorld, BackendError> {
         let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
         let p = &w.packed;
-        let grid = [p.grid_origin.x, p.grid_origin.z, p.grid_dims[0] as i32, p.grid_dims[1] as i32];
+        let grid = [
+            p.grid_origin.x,
+            p.grid_origin.z,
+            p.grid_dims[0] as i32,
+            p.grid_dims[1] as i32,
+        ];
         // The kernel indexes the grid with the frame's dimensions and decodes with its chunk size and
         // precision: a frame for another world would read out of bounds on the device.
-        if frame.grid != grid || frame.chunk_size != w.chunk_size || frame.precision != w.precision {
+        if frame.grid != grid || frame.chunk_size != w.chunk_size || frame.precision != w.precision
+        {
             return Err(dev_err(
                 "frame does not match the uploaded world",
                 format!(
@@ -380,8 +465,21 @@ fn same_placement(a: &PackedWorld, b: &PackedWorld) -> bool {
         && a.occupancy_words == b.occupancy_words
         && a.page_words == b.page_words
         && a.records.iter().zip(&b.records).all(|(x, y)| {
-            (x.origin_x, x.origin_z, x.occ_offset, x.sample_page, x.sample_offset, x.kind)
-                == (y.origin_x, y.origin_z, y.occ_offset, y.sample_page, y.sample_offset, y.kind)
+            (
+                x.origin_x,
+                x.origin_z,
+                x.occ_offset,
+                x.sample_page,
+                x.sample_offset,
+                x.kind,
+            ) == (
+                y.origin_x,
+                y.origin_z,
+                y.occ_offset,
+                y.sample_page,
+                y.sample_offset,
+                y.kind,
+            )
         })
 }
 
@@ -391,7 +489,12 @@ impl Backend for OclBackend {
     }
 
     fn upload_world(&mut self, world: &World) -> Result<(), BackendError> {
-        let packed = PackedWorld::layout(world, PagePolicy::Pooled { max_page_words: self.max_page_words })?;
+        let packed = PackedWorld::layout(
+            world,
+            PagePolicy::Pooled {
+                max_page_words: self.max_page_words,
+            },
+        )?;
         let mut words = 0;
         let records = self.buffer_with(bytemuck::cast_slice(&packed.records), "chunk records")?;
         let grid = self.buffer_with(&packed.grid, "chunk grid")?;
@@ -406,7 +509,12 @@ impl Backend for OclBackend {
         // Chunk by chunk, straight from the world's words (no host-side copy of whole pages).
         for (i, s) in packed.placements(world) {
             let r = &packed.records[i];
-            Self::write(&pages[r.sample_page as usize], r.sample_offset as usize, s, "samples")?;
+            Self::write(
+                &pages[r.sample_page as usize],
+                r.sample_offset as usize,
+                s,
+                "samples",
+            )?;
             words += s.len();
         }
         self.world = Some(DeviceWorld {
@@ -424,8 +532,15 @@ impl Backend for OclBackend {
     }
 
     fn update_chunks(&mut self, world: &World, touched: &[ChunkCoord]) -> Result<(), BackendError> {
-        let Some(old) = self.world.as_ref() else { return self.upload_world(world) };
-        let packed = PackedWorld::layout(world, PagePolicy::Pooled { max_page_words: self.max_page_words })?;
+        let Some(old) = self.world.as_ref() else {
+            return self.upload_world(world);
+        };
+        let packed = PackedWorld::layout(
+            world,
+            PagePolicy::Pooled {
+                max_page_words: self.max_page_words,
+            },
+        )?;
         if !same_placement(&old.packed, &packed)
             || old.chunk_size != world.chunk_size()
             || old.precision != world.desc.precision.code()
@@ -435,13 +550,30 @@ impl Backend for OclBackend {
         let SampleStorage::Buffers(pages) = &old.samples;
         let mut words = 0;
         for &c in touched {
-            let Some(i) = packed.record_of(c) else { continue };
+            let Some(i) = packed.record_of(c) else {
+                continue;
+            };
             let r = &packed.records[i];
-            Self::write(&old.records, i * 8, bytemuck::cast_slice(std::slice::from_ref(r)), "chunk record")?;
+            Self::write(
+                &old.records,
+                i * 8,
+                bytemuck::cast_slice(std::slice::from_ref(r)),
+                "chunk record",
+            )?;
             words += 8;
             if let Some(ChunkData::Dense { samples, occupancy }) = world.chunk(c).map(|c| &c.data) {
-                Self::write(&pages[r.sample_page as usize], r.sample_offset as usize, samples, "samples")?;
-                Self::write(&old.occupancy, r.occ_offset as usize, &occupancy.words, "occupancy")?;
+                Self::write(
+                    &pages[r.sample_page as usize],
+                    r.sample_offset as usize,
+                    samples,
+                    "samples",
+                )?;
+                Self::write(
+                    &old.occupancy,
+                    r.occ_offset as usize,
+                    &occupancy.words,
+                    "occupancy",
+                )?;
                 words += samples.len() + occupancy.words.len();
             }
         }
@@ -453,7 +585,23 @@ impl Backend for OclBackend {
         Ok(())
     }
 
-    fn render(&mut self, frame: &FrameUniform, kernel: KernelConfig) -> Result<RenderedFrame, BackendError> {
+    fn gpu_memory_bytes(&self) -> Option<u64> {
+        let words = |b: &Buffer<u32>| b.len() as u64 * 4;
+        let mut total = words(&self.frame_buf) + self.out.as_ref().map_or(0, words);
+        if let Some(w) = &self.world {
+            total += words(&w.records) + words(&w.grid) + words(&w.occupancy);
+            match &w.samples {
+                SampleStorage::Buffers(pages) => total += pages.iter().map(words).sum::<u64>(),
+            }
+        }
+        Some(total)
+    }
+
+    fn render(
+        &mut self,
+        frame: &FrameUniform,
+        kernel: KernelConfig,
+    ) -> Result<RenderedFrame, BackendError> {
         if !kernel.accepts(frame) {
             return Err(BackendError::VariantMismatch(kernel.label()));
         }
@@ -470,15 +618,29 @@ impl Backend for OclBackend {
                 .map_err(|e| dev_err("allocating the output", e))?;
             self.out = Some(out);
         }
-        let (Some(world), Some(out), Some(k)) = (self.world.as_ref(), self.out.as_ref(), self.kernels.get(&kernel))
-        else {
+        let (Some(world), Some(out), Some(k)) = (
+            self.world.as_ref(),
+            self.out.as_ref(),
+            self.kernels.get(&kernel),
+        ) else {
             return Err(BackendError::NoWorld);
         };
-        Self::write(&self.frame_buf, 0, bytemuck::cast_slice(std::slice::from_ref(frame)), "the frame uniform")?;
+        Self::write(
+            &self.frame_buf,
+            0,
+            bytemuck::cast_slice(std::slice::from_ref(frame)),
+            "the frame uniform",
+        )?;
         // Poison: every byte 0xFF, so unwritten pixels are detectable.
-        out.cmd().fill(0xFFFF_FFFFu32, None).enq().map_err(|e| dev_err("poisoning the output", e))?;
+        out.cmd()
+            .fill(0xFFFF_FFFFu32, None)
+            .enq()
+            .map_err(|e| dev_err("poisoning the output", e))?;
 
-        let set = |i: u32, b: &Buffer<u32>| k.set_arg(i, b).map_err(|e| dev_err(&format!("kernel argument {i}"), e));
+        let set = |i: u32, b: &Buffer<u32>| {
+            k.set_arg(i, b)
+                .map_err(|e| dev_err(&format!("kernel argument {i}"), e))
+        };
         set(0, &self.frame_buf)?;
         set(1, &world.records)?;
         set(2, &world.grid)?;
@@ -493,7 +655,11 @@ impl Backend for OclBackend {
         set(4 + MAX_SAMPLE_PAGES as u32, out)?;
 
         let gws = [w.div_ceil(GROUP) * GROUP, h.div_ceil(GROUP) * GROUP];
-        let wg = match core::get_kernel_work_group_info(k.as_core(), self.device, KernelWorkGroupInfo::WorkGroupSize) {
+        let wg = match core::get_kernel_work_group_info(
+            k.as_core(),
+            self.device,
+            KernelWorkGroupInfo::WorkGroupSize,
+        ) {
             Ok(KernelWorkGroupInfoResult::WorkGroupSize(s)) => s,
             _ => 0,
         };
@@ -501,13 +667,19 @@ impl Backend for OclBackend {
         let cmd = k.cmd().global_work_size(gws).enew(&mut event);
         // 8×8 groups where the kernel allows them (it always does on PoCL and NVIDIA); otherwise
         // let the driver choose (the padded global size stays a multiple of 8).
-        let cmd = if wg >= GROUP * GROUP { cmd.local_work_size([GROUP, GROUP]) } else { cmd };
+        let cmd = if wg >= GROUP * GROUP {
+            cmd.local_work_size([GROUP, GROUP])
+        } else {
+            cmd
+        };
         // SAFETY: every argument is set above to a live buffer of the size the kernel indexes
         // (frame validated against the uploaded world by `check_frame`).
         unsafe { cmd.enq() }.map_err(|e| dev_err("enqueueing the render kernel", e))?;
 
         let mut raw = vec![0u32; words];
-        out.read(&mut raw).enq().map_err(|e| dev_err("reading back the output", e))?;
+        out.read(&mut raw)
+            .enq()
+            .map_err(|e| dev_err("reading back the output", e))?;
         let ns = |info| match event.profiling_info(info) {
             Ok(r) => r.time().ok(),
             Err(_) => None,

@@ -17,7 +17,9 @@
 //! path (3D images) can be added beside the buffers without touching traversal or shading.
 
 pub mod backend;
+pub mod compute;
 pub mod source;
 
 pub use backend::{list_devices, DeviceListing, OclBackend, OclOptions, UploadStats};
+pub use compute::{BrushOutput, ComputeError, GeneratedChunks, GeneratedSamples, OclCompute};
 pub use source::{check_defines, render_source, write_generated_header, SourceFile, SOURCES};

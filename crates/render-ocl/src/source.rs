@@ -63,6 +63,55 @@ pub fn concat_sources(files: &[SourceFile]) -> String {
     s
 }
 
+/// Maps physical lines of a concatenated source back to `(file, line)` through its
+/// `#line N "file"` directives: NVIDIA's compiler ignores them and reports `<kernel>:LINE:COL`.
+pub fn original_location(source: &str, physical_line: usize) -> Option<(String, usize)> {
+    let mut current: Option<(String, usize)> = None; // (file, original line of the next line)
+    for (i, line) in source.lines().enumerate() {
+        if i + 1 == physical_line {
+            return current.filter(|_| !line.trim_start().starts_with("#line"));
+        }
+        let t = line.trim_start();
+        if let Some(rest) = t.strip_prefix("#line") {
+            let mut parts = rest.split_whitespace();
+            let n = parts.next().and_then(|n| n.parse::<usize>().ok());
+            let file = parts.next().map(|f| f.trim_matches('"').to_string());
+            if let (Some(n), Some(file)) = (n, file) {
+                current = Some((file, n));
+                continue;
+            }
+        }
+        if let Some((_, n)) = current.as_mut() {
+            *n += 1;
+        }
+    }
+    None
+}
+
+/// Rewrites `<kernel>:LINE:` / `<source>:LINE:` locations of a build log to `file:line:` of the
+/// original files, keeping the physical location at the end of the line; other text is verbatim.
+pub fn map_build_log(source: &str, log: &str) -> String {
+    let mut out = String::with_capacity(log.len());
+    for line in log.split_inclusive('\n') {
+        let (body, nl) = line.strip_suffix('\n').map_or((line, ""), |b| (b, "\n"));
+        let mapped = ["<kernel>:", "<source>:"].iter().find_map(|tag| {
+            let pos = body.find(tag)?;
+            let after = &body[pos + tag.len()..];
+            let digits = after.len() - after.trim_start_matches(|c: char| c.is_ascii_digit()).len();
+            let n: usize = after[..digits].parse().ok()?;
+            let (file, orig) = original_location(source, n)?;
+            Some(format!(
+                "{}{file}:{orig}{} [{tag}{n}]",
+                &body[..pos],
+                &after[digits..]
+            ))
+        });
+        out += mapped.as_deref().unwrap_or(body);
+        out += nl;
+    }
+    out
+}
+
 /// The complete program source of the render kernel (the same text for every variant; variants
 /// differ only in their `-D` options).
 pub fn render_source() -> String {
@@ -71,7 +120,12 @@ pub fn render_source() -> String {
 
 /// `-D NAME=VALUE` options of a variant, from `KernelConfig::defines()`.
 pub fn define_options(config: &KernelConfig) -> String {
-    config.defines().iter().map(|(k, v)| format!("-D {k}={v}")).collect::<Vec<_>>().join(" ")
+    config
+        .defines()
+        .iter()
+        .map(|(k, v)| format!("-D {k}={v}"))
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// Writes `shaders/cl/shared.h` under the repository root `root` (the app's `gen-headers`).
@@ -152,21 +206,30 @@ pub fn check_defines(files: &[SourceFile]) -> Result<(), Vec<DefineViolation>> {
     for f in files {
         for (ln, line) in f.text.lines().enumerate() {
             let t = line.trim_start();
-            let Some(rest) = t.strip_prefix('#') else { continue };
+            let Some(rest) = t.strip_prefix('#') else {
+                continue;
+            };
             let rest = rest.trim_start();
-            let (directive, expr) = rest.split_at(rest.find(|c: char| !c.is_ascii_alphanumeric()).unwrap_or(rest.len()));
+            let (directive, expr) = rest.split_at(
+                rest.find(|c: char| !c.is_ascii_alphanumeric())
+                    .unwrap_or(rest.len()),
+            );
             // Drop a trailing `//` comment from the expression.
             let expr = expr.split("//").next().unwrap_or("");
             let names: Vec<&str> = match directive {
                 "ifdef" | "ifndef" => identifiers(expr).into_iter().take(1).collect(),
-                "if" | "elif" => identifiers(expr).into_iter().filter(|n| *n != "defined").collect(),
+                "if" | "elif" => identifiers(expr)
+                    .into_iter()
+                    .filter(|n| *n != "defined")
+                    .collect(),
                 "include" => {
                     errs.push(DefineViolation {
                         path: f.path,
                         line: ln + 1,
-                        message: "`#include` is not allowed: sources are concatenated in a fixed order \
+                        message:
+                            "`#include` is not allowed: sources are concatenated in a fixed order \
                                   (render_ocl::source::SOURCES)"
-                            .into(),
+                                .into(),
                     });
                     continue;
                 }
@@ -214,30 +277,62 @@ mod tests {
         let e = check_defines(&[bad]).unwrap_err();
         let s: Vec<String> = e.iter().map(|v| v.to_string()).collect();
         assert_eq!(e.len(), 3, "{s:?}");
-        assert!(s[0].starts_with("shaders/cl/bad.cl:4: ") && s[0].contains("FEAT_WATTER"), "{s:?}");
-        assert!(s[1].starts_with("shaders/cl/bad.cl:6: ") && s[1].contains("NOPE"), "{s:?}");
-        assert!(s[2].starts_with("shaders/cl/bad.cl:8: ") && s[2].contains("#include"), "{s:?}");
+        assert!(
+            s[0].starts_with("shaders/cl/bad.cl:4: ") && s[0].contains("FEAT_WATTER"),
+            "{s:?}"
+        );
+        assert!(
+            s[1].starts_with("shaders/cl/bad.cl:6: ") && s[1].contains("NOPE"),
+            "{s:?}"
+        );
+        assert!(
+            s[2].starts_with("shaders/cl/bad.cl:8: ") && s[2].contains("#include"),
+            "{s:?}"
+        );
     }
 
     #[test]
     fn every_file_starts_with_a_purpose_comment() {
         for f in SOURCES {
             let first = f.text.lines().next().unwrap_or("");
-            assert!(first.starts_with("// ") && first.len() > 10, "{}: {first:?}", f.path);
+            assert!(
+                first.starts_with("// ") && first.len() > 10,
+                "{}: {first:?}",
+                f.path
+            );
         }
     }
 
     #[test]
     fn every_cl_file_disables_contraction() {
-        for f in SOURCES.iter().filter(|f| f.path.ends_with(".cl") || f.path.ends_with("vec3.h")) {
-            assert!(f.text.contains("#pragma OPENCL FP_CONTRACT OFF"), "{}", f.path);
+        for f in SOURCES
+            .iter()
+            .filter(|f| f.path.ends_with(".cl") || f.path.ends_with("vec3.h"))
+        {
+            assert!(
+                f.text.contains("#pragma OPENCL FP_CONTRACT OFF"),
+                "{}",
+                f.path
+            );
         }
     }
 
     #[test]
     fn no_forbidden_builtins() {
         // Builtins whose precision or evaluation order is the implementation's, and fast-math knobs.
-        let forbidden = ["normalize(", "length(", "pow(", "powr(", "pown(", "rsqrt(", "native_", "half_", "mad(", "fma(", " dot("];
+        let forbidden = [
+            "normalize(",
+            "length(",
+            "pow(",
+            "powr(",
+            "pown(",
+            "rsqrt(",
+            "native_",
+            "half_",
+            "mad(",
+            "fma(",
+            " dot(",
+        ];
         for f in SOURCES {
             for (ln, line) in f.text.lines().enumerate() {
                 let code = line.split("//").next().unwrap_or("");
@@ -249,8 +344,47 @@ mod tests {
     }
 
     #[test]
+    fn nvidia_style_locations_map_to_original_files() {
+        let files = [
+            SourceFile {
+                path: "shaders/cl/a.h",
+                text: "// a\n#define A 1\n",
+            },
+            SourceFile {
+                path: "shaders/cl/b.cl",
+                text: "// b\nvoid f() {}\nint g() { return x; }\n",
+            },
+        ];
+        let src = concat_sources(&files);
+        // Physical lines: 1 #line, 2-3 a.h, 4 #line, 5-7 b.cl.
+        assert_eq!(
+            original_location(&src, 3),
+            Some(("shaders/cl/a.h".into(), 2))
+        );
+        assert_eq!(
+            original_location(&src, 7),
+            Some(("shaders/cl/b.cl".into(), 3))
+        );
+        let log =
+            "<kernel>:7:20: error: use of undeclared identifier 'x'\n    int g() { return x; }\n";
+        let m = map_build_log(&src, log);
+        assert!(
+            m.starts_with(
+                "shaders/cl/b.cl:3:20: error: use of undeclared identifier 'x' [<kernel>:7]\n"
+            ),
+            "{m}"
+        );
+        assert!(m.ends_with("    int g() { return x; }\n"), "{m}");
+        // Locations that already name a file (PoCL honours #line) stay as they are.
+        let pocl = "shaders/cl/b.cl:3:20: error: x\n";
+        assert_eq!(map_build_log(&src, pocl), pocl);
+    }
+
+    #[test]
     fn define_options_follow_kernel_config() {
-        let cfg = KernelConfig::Generic { precision: terrain_core::Precision::U8 };
+        let cfg = KernelConfig::Generic {
+            precision: terrain_core::Precision::U8,
+        };
         let o = define_options(&cfg);
         assert!(o.starts_with("-D PRECISION=3 -D GENERIC=1"), "{o}");
         assert!(o.contains("-D FEAT_WATER=1"), "{o}");

@@ -1,0 +1,526 @@
+//! GPU compute kernels beside the renderer: chunk generation (`generate_chunk` in
+//! `shaders/cl/generate.cl`, twin of `terrain_core::reference::generate` and of the sample packing of
+//! `terrain_core::world`) and the brush (`brush` in `shaders/cl/brush.cl`, twin of
+//! `terrain_core::reference::brush`).
+//!
+//! Design: [`OclCompute`] shares the renderer's context and profiling queue ([`OclCompute::new`]
+//! takes an [`OclBackend`]) and builds its own program from [`COMPUTE_SOURCES`] with
+//! `-D GENERATE_KERNELS=1` (the render program, [`crate::source::SOURCES`], is unchanged: it compiles
+//! only the hashes of generate.cl). Buffers are made per call (one-shot jobs: generating a world,
+//! applying a stroke). GPU time is the kernel event's profiling interval (start → end).
+//!
+//! Contract: [`OclCompute::generate_chunks`] returns exactly the chunks `world::generate_chunk`
+//! returns, and [`OclCompute::brush`] exactly the samples `reference::brush::run_brush` returns, bit
+//! for bit: the same float operations in the same order, no contraction (`FP_CONTRACT OFF`, no
+//! `-cl-mad-enable` or fast-math options), constants from their f32 bit patterns.
+
+use bytemuck::{Pod, Zeroable};
+use ocl::core::{CommandQueueInfo, CommandQueueInfoResult, ProfilingInfo};
+use ocl::flags::{CommandQueueProperties, MemFlags};
+use ocl::{Buffer, Event, Kernel, OclPrm, Queue};
+
+use terrain_core::backend::BackendError;
+use terrain_core::config::Precision;
+use terrain_core::reference::brush::{BrushUniform, BRUSH_MAX_POINTS};
+use terrain_core::reference::generate::{GeneratorParams, ParamError, MAX_OCTAVES};
+use terrain_core::world::{
+    chunk_from_samples, load_sample, words_for, Chunk, ChunkCoord, World, WorldDesc, WorldError,
+};
+
+use crate::backend::OclBackend;
+use crate::source::{check_defines, concat_sources, SourceFile};
+
+macro_rules! cl_file {
+    ($name:literal) => {
+        SourceFile {
+            path: concat!("shaders/cl/", $name),
+            text: include_str!(concat!("../../../shaders/cl/", $name)),
+        }
+    };
+}
+
+/// The compute program's sources in concatenation order: the shared constants (`PRECISION_*`),
+/// vec3.h (`dot3`, `clamp_f32`, `f32_to_u32`), the generator, the brush.
+pub const COMPUTE_SOURCES: [SourceFile; 4] = [
+    cl_file!("shared.h"),
+    cl_file!("vec3.h"),
+    cl_file!("generate.cl"),
+    cl_file!("brush.cl"),
+];
+
+/// The define that compiles generate.cl's generation code (it defaults to 0 in the render program).
+pub const COMPUTE_DEFINES: &str = "-D GENERATE_KERNELS=1";
+/// Kernel names.
+pub const GENERATE_KERNEL: &str = "generate_chunk";
+pub const BRUSH_KERNEL: &str = "brush";
+
+/// The compute program's complete source.
+pub fn compute_source() -> String {
+    concat_sources(&COMPUTE_SOURCES)
+}
+
+/// f32 constants the kernels spell as bit patterns, with the Rust expression they stand for (a test
+/// checks each against Rust and against the source text).
+pub fn kernel_constants() -> [(&'static str, u32, f32); 5] {
+    [
+        ("INV_CAVE_PROFILE_BITS", 0x4164_9249, 1.0f32 / 0.07f32),
+        ("INV_65535_BITS", 0x3780_0080, 1.0f32 / 65535.0),
+        ("INV_255_BITS", 0x3b80_8081, 1.0f32 / 255.0),
+        (
+            "BRUSH_ABSENT",
+            0xff61_b1e6,
+            terrain_core::reference::brush::BRUSH_ABSENT,
+        ),
+        ("INV_27", 0x3d17_b426, 1.0f32 / 27.0),
+    ]
+}
+
+/// One octave as the kernel reads it (16 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GenOctave {
+    pub shift: u32,
+    pub amplitude: f32,
+    pub rotation: u32,
+    pub pad: u32,
+}
+
+/// `GeneratorParams` plus the dispatch, as generate.cl's `GenParams` (192 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GenUniform {
+    pub ground_level: f32,
+    pub height_slope: f32,
+    pub cave_width: f32,
+    pub cave_depth: f32,
+    pub cave_ceiling: f32,
+    pub bedrock_level: f32,
+    pub bedrock_slope: f32,
+    pub cave_shift: u32,
+    pub octave_count: u32,
+    pub seed_lo: u32,
+    pub seed_hi: u32,
+    /// Always 0 (the WGSL twin's contraction barrier; unused in OpenCL).
+    pub zero: u32,
+    /// Samples per chunk edge (n + 1).
+    pub edge: u32,
+    /// `Precision::code()`.
+    pub precision: u32,
+    pub words_per_chunk: u32,
+    pub chunk_count: u32,
+    pub octaves: [GenOctave; MAX_OCTAVES],
+}
+
+impl GenUniform {
+    /// The uniform of one dispatch; `params` must be valid (`GeneratorParams::validate`).
+    pub fn new(
+        params: &GeneratorParams,
+        seed: u64,
+        desc: &WorldDesc,
+        chunk_count: u32,
+    ) -> GenUniform {
+        let edge = desc.chunk_size + 1;
+        let mut octaves = [GenOctave::default(); MAX_OCTAVES];
+        for (o, p) in octaves.iter_mut().zip(&params.octaves) {
+            *o = GenOctave {
+                shift: p.shift,
+                amplitude: p.amplitude,
+                rotation: p.rotation,
+                pad: 0,
+            };
+        }
+        GenUniform {
+            ground_level: params.ground_level,
+            height_slope: params.height_slope,
+            cave_width: params.cave_width,
+            cave_depth: params.cave_depth,
+            cave_ceiling: params.cave_ceiling,
+            bedrock_level: params.bedrock_level,
+            bedrock_slope: params.bedrock_slope,
+            cave_shift: params.cave_shift,
+            octave_count: params.octaves.len().min(MAX_OCTAVES) as u32,
+            seed_lo: seed as u32,
+            seed_hi: (seed >> 32) as u32,
+            zero: 0,
+            edge,
+            precision: desc.precision.code(),
+            words_per_chunk: words_for(desc.precision, (edge as usize).pow(3)) as u32,
+            chunk_count,
+            octaves,
+        }
+    }
+}
+
+/// What a compute call can fail with.
+#[derive(Debug, thiserror::Error)]
+pub enum ComputeError {
+    #[error(transparent)]
+    Backend(#[from] BackendError),
+    #[error(transparent)]
+    Params(#[from] ParamError),
+    #[error(transparent)]
+    World(#[from] WorldError),
+    #[error("invalid compute input: {0}")]
+    Invalid(String),
+}
+
+/// Packed samples of a batch of chunks: chunk `k`'s words are
+/// `words[k * words_per_chunk..(k + 1) * words_per_chunk]`, laid out as `ChunkData::Dense::samples`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GeneratedSamples {
+    pub words_per_chunk: usize,
+    pub words: Vec<u32>,
+    /// Kernel time summed over the dispatches (event profiling).
+    pub gpu_ms: Option<f64>,
+    /// Dispatches the batch needed (the device's allocation limit splits large batches).
+    pub dispatches: usize,
+}
+
+impl GeneratedSamples {
+    pub fn chunk(&self, k: usize) -> &[u32] {
+        &self.words[k * self.words_per_chunk..(k + 1) * self.words_per_chunk]
+    }
+}
+
+/// Generated chunks, ready for `World::insert_chunk`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GeneratedChunks {
+    pub chunks: Vec<Chunk>,
+    pub gpu_ms: Option<f64>,
+}
+
+/// The brush kernel's output: the new (unquantised) densities of the box, x fastest.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BrushOutput {
+    pub samples: Vec<f32>,
+    pub gpu_ms: Option<f64>,
+}
+
+/// The common value of `count` packed samples, if they are all equal (as `world::generate_chunk`
+/// decides uniformity: on the quantised values).
+pub fn uniform_value(precision: Precision, words: &[u32], count: usize) -> Option<f32> {
+    let first = load_sample(precision, words, 0);
+    (1..count)
+        .all(|i| load_sample(precision, words, i) == first)
+        .then_some(first)
+}
+
+fn dev(what: &str, e: impl std::fmt::Display) -> BackendError {
+    BackendError::Device {
+        backend: "ocl",
+        message: format!("{what}: {e}"),
+    }
+}
+
+/// The compute kernels on an OpenCL device.
+pub struct OclCompute {
+    queue: Queue,
+    max_alloc_words: usize,
+    generate: Kernel,
+    brush: Kernel,
+}
+
+impl std::fmt::Debug for OclCompute {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OclCompute")
+            .field("max_alloc_words", &self.max_alloc_words)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Milliseconds between an event's start and end, if the queue profiles.
+fn event_ms(event: &Event) -> Option<f64> {
+    let ns = |info| event.profiling_info(info).ok().and_then(|r| r.time().ok());
+    match (ns(ProfilingInfo::Start), ns(ProfilingInfo::End)) {
+        (Some(s), Some(e)) if e >= s => Some((e - s) as f64 * 1e-6),
+        _ => None,
+    }
+}
+
+impl OclCompute {
+    /// Builds the compute program on `backend`'s device (options: the backend's base options plus
+    /// [`COMPUTE_DEFINES`]) and shares its context and profiling queue.
+    pub fn new(backend: &OclBackend) -> Result<OclCompute, ComputeError> {
+        check_defines(&COMPUTE_SOURCES).map_err(|errs| BackendError::Build {
+            kernel: "compute".into(),
+            log: errs
+                .iter()
+                .map(|e| e.to_string())
+                .collect::<Vec<_>>()
+                .join("\n"),
+        })?;
+        let options = format!("{} {COMPUTE_DEFINES}", backend.base_build_options());
+        let program = backend.build_program("compute", &compute_source(), &options)?;
+        let queue = backend.queue().clone();
+        let generate = Kernel::builder()
+            .program(&program)
+            .name(GENERATE_KERNEL)
+            .queue(queue.clone())
+            .arg(None::<&Buffer<u32>>)
+            .arg(None::<&Buffer<i32>>)
+            .arg(None::<&Buffer<u32>>)
+            .build()
+            .map_err(|e| dev("creating kernel generate_chunk", e))?;
+        let brush = Kernel::builder()
+            .program(&program)
+            .name(BRUSH_KERNEL)
+            .queue(queue.clone())
+            .arg(None::<&Buffer<u32>>)
+            .arg(None::<&Buffer<f32>>)
+            .arg(None::<&Buffer<f32>>)
+            .arg(None::<&Buffer<f32>>)
+            .build()
+            .map_err(|e| dev("creating kernel brush", e))?;
+        Ok(OclCompute {
+            queue,
+            max_alloc_words: backend.max_page_words(),
+            generate,
+            brush,
+        })
+    }
+
+    /// Whether calls report `gpu_ms` (the queue profiles; `OclBackend` always creates it so).
+    pub fn has_timestamps(&self) -> bool {
+        matches!(
+            self.queue.info(CommandQueueInfo::Properties),
+            Ok(CommandQueueInfoResult::Properties(p))
+                if p.contains(CommandQueueProperties::PROFILING_ENABLE)
+        )
+    }
+
+    fn buffer<T: OclPrm>(
+        &self,
+        what: &str,
+        data: &[T],
+        flags: MemFlags,
+    ) -> Result<Buffer<T>, BackendError> {
+        let one = [T::default()];
+        let data = if data.is_empty() { &one[..] } else { data };
+        Buffer::<T>::builder()
+            .queue(self.queue.clone())
+            .flags(flags)
+            .len(data.len())
+            .copy_host_slice(data)
+            .build()
+            .map_err(|e| dev(&format!("allocating {what}"), e))
+    }
+
+    fn output<T: OclPrm>(
+        &self,
+        what: &str,
+        len: usize,
+        poison: T,
+    ) -> Result<Buffer<T>, BackendError> {
+        let b = Buffer::<T>::builder()
+            .queue(self.queue.clone())
+            .flags(MemFlags::new().write_only())
+            .len(len.max(1))
+            .build()
+            .map_err(|e| dev(&format!("allocating {what}"), e))?;
+        // Poisoned, so a value the kernel never wrote cannot pass as a result.
+        b.cmd()
+            .fill(poison, None)
+            .enq()
+            .map_err(|e| dev(&format!("poisoning {what}"), e))?;
+        Ok(b)
+    }
+
+    /// Generates the packed samples of one chunk per entry of `origins` (world sample of the chunk's
+    /// sample (0, 0, 0)): sample `(x, y, z)` is `quantize(density(params, seed, origin + (x, y, z)))`
+    /// for `0 ≤ x, y, z ≤ desc.chunk_size`, packed at `desc.precision`. One dispatch per batch that
+    /// fits the device's largest allocation.
+    pub fn generate_samples(
+        &self,
+        desc: &WorldDesc,
+        params: &GeneratorParams,
+        seed: u64,
+        origins: &[[i32; 3]],
+    ) -> Result<GeneratedSamples, ComputeError> {
+        params.validate()?;
+        if !(2..=256).contains(&desc.chunk_size) {
+            return Err(WorldError::ChunkSize(desc.chunk_size).into());
+        }
+        let wpc = GenUniform::new(params, seed, desc, 0).words_per_chunk as usize;
+        if wpc > self.max_alloc_words {
+            return Err(ComputeError::Invalid(format!(
+                "one chunk needs {wpc} words, more than this device allocates ({})",
+                self.max_alloc_words
+            )));
+        }
+        let per_dispatch = (self.max_alloc_words / wpc).clamp(1, u32::MAX as usize);
+        let mut words = Vec::with_capacity(wpc * origins.len());
+        let mut total_ms = 0.0;
+        let mut timed = true;
+        let mut dispatches = 0;
+        for batch in origins.chunks(per_dispatch) {
+            let uniform = GenUniform::new(params, seed, desc, batch.len() as u32);
+            let o: Vec<i32> = batch.iter().flat_map(|p| [p[0], p[1], p[2], 0]).collect();
+            let ubuf = self.buffer(
+                "generate params",
+                bytemuck::cast_slice::<GenUniform, u32>(std::slice::from_ref(&uniform)),
+                MemFlags::new().read_only(),
+            )?;
+            let obuf = self.buffer("chunk origins", &o, MemFlags::new().read_only())?;
+            let out = self.output("generated samples", wpc * batch.len(), 0xFFFF_FFFFu32)?;
+            let k = &self.generate;
+            k.set_arg(0, &ubuf).map_err(|e| dev("argument 0", e))?;
+            k.set_arg(1, &obuf).map_err(|e| dev("argument 1", e))?;
+            k.set_arg(2, &out).map_err(|e| dev("argument 2", e))?;
+            let mut event = Event::empty();
+            let cmd = k
+                .cmd()
+                .global_work_size([wpc.next_multiple_of(64), batch.len()])
+                .enew(&mut event);
+            // SAFETY: the arguments are live buffers of the sizes the kernel indexes: the uniform
+            // (48 words), 4 ints per chunk of the batch, `words_per_chunk` words per chunk.
+            unsafe { cmd.enq() }.map_err(|e| dev("enqueueing generate_chunk", e))?;
+            let mut raw = vec![0u32; wpc * batch.len()];
+            out.read(&mut raw)
+                .enq()
+                .map_err(|e| dev("reading back generated samples", e))?;
+            match event_ms(&event) {
+                Some(m) => total_ms += m,
+                None => timed = false,
+            }
+            words.extend_from_slice(&raw);
+            dispatches += 1;
+        }
+        Ok(GeneratedSamples {
+            words_per_chunk: wpc,
+            words,
+            gpu_ms: (timed && dispatches > 0).then_some(total_ms),
+            dispatches,
+        })
+    }
+
+    /// `world::generate_chunk` for every coordinate of `coords`, on the device: the same chunks
+    /// (packed samples, uniform elision, occupancy computed on the host).
+    pub fn generate_chunks(
+        &self,
+        desc: &WorldDesc,
+        params: &GeneratorParams,
+        seed: u64,
+        coords: &[ChunkCoord],
+    ) -> Result<GeneratedChunks, ComputeError> {
+        let n = desc.chunk_size as i32;
+        let origins: Vec<[i32; 3]> = coords.iter().map(|c| [c.x * n, 0, c.z * n]).collect();
+        let g = self.generate_samples(desc, params, seed, &origins)?;
+        let count = (desc.chunk_size as usize + 1).pow(3);
+        let chunks = coords
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                let words = g.chunk(k).to_vec();
+                let uniform = uniform_value(desc.precision, &words, count);
+                chunk_from_samples(desc, *c, words, uniform)
+            })
+            .collect();
+        Ok(GeneratedChunks {
+            chunks,
+            gpu_ms: g.gpu_ms,
+        })
+    }
+
+    /// `World::generate` on the device: `w × d` chunks from chunk `origin`.
+    pub fn generate_world(
+        &self,
+        desc: WorldDesc,
+        params: &GeneratorParams,
+        seed: u64,
+        origin: ChunkCoord,
+        w: u32,
+        d: u32,
+    ) -> Result<(World, Option<f64>), ComputeError> {
+        if !(1..=4096).contains(&w) || !(1..=4096).contains(&d) {
+            return Err(WorldError::Extent(w, d).into());
+        }
+        let mut world = World::new(desc)?;
+        let coords: Vec<ChunkCoord> = (0..d as i32)
+            .flat_map(|z| {
+                (0..w as i32).map(move |x| ChunkCoord {
+                    x: origin.x + x,
+                    z: origin.z + z,
+                })
+            })
+            .collect();
+        let g = self.generate_chunks(&desc, params, seed, &coords)?;
+        for c in g.chunks {
+            world.insert_chunk(c);
+        }
+        Ok((world, g.gpu_ms))
+    }
+
+    /// `run_brush(uniform, points, input)` on the device: the new (unquantised) density of every
+    /// sample of the box, x fastest. `input` is the snapshot of the box grown by one sample per side
+    /// (`(box_dims + 2)` per axis); `points` needs at least `point_count` entries (1..=256).
+    pub fn brush(
+        &self,
+        uniform: &BrushUniform,
+        points: &[[f32; 4]],
+        input: &[f32],
+    ) -> Result<BrushOutput, ComputeError> {
+        let [dx, dy, dz, _] = uniform.box_dims;
+        let pc = uniform.point_count as usize;
+        if !(1..=BRUSH_MAX_POINTS).contains(&pc) || pc > points.len() {
+            return Err(ComputeError::Invalid(format!(
+                "point_count {pc} with {} points (1..={BRUSH_MAX_POINTS})",
+                points.len()
+            )));
+        }
+        let want = (dx as usize + 2) * (dy as usize + 2) * (dz as usize + 2);
+        if input.len() != want {
+            return Err(ComputeError::Invalid(format!(
+                "input has {} samples, box {dx}x{dy}x{dz} needs {want}",
+                input.len()
+            )));
+        }
+        let count = dx as usize * dy as usize * dz as usize;
+        if count == 0 {
+            return Ok(BrushOutput {
+                samples: Vec::new(),
+                gpu_ms: None,
+            });
+        }
+        if want > self.max_alloc_words {
+            return Err(ComputeError::Invalid(format!(
+                "box {dx}x{dy}x{dz} is larger than this device allocates"
+            )));
+        }
+        let mut u = *uniform;
+        u._pad = [0; 2];
+        let ubuf = self.buffer(
+            "brush uniform",
+            bytemuck::cast_slice::<BrushUniform, u32>(std::slice::from_ref(&u)),
+            MemFlags::new().read_only(),
+        )?;
+        let pbuf = self.buffer(
+            "brush points",
+            bytemuck::cast_slice::<[f32; 4], f32>(&points[..pc]),
+            MemFlags::new().read_only(),
+        )?;
+        let ibuf = self.buffer("brush input", input, MemFlags::new().read_only())?;
+        let out = self.output("brush output", count, f32::from_bits(0xFFFF_FFFF))?;
+        let k = &self.brush;
+        k.set_arg(0, &ubuf).map_err(|e| dev("argument 0", e))?;
+        k.set_arg(1, &pbuf).map_err(|e| dev("argument 1", e))?;
+        k.set_arg(2, &ibuf).map_err(|e| dev("argument 2", e))?;
+        k.set_arg(3, &out).map_err(|e| dev("argument 3", e))?;
+        let g = |d: u32| (d as usize).next_multiple_of(4);
+        let mut event = Event::empty();
+        let cmd = k
+            .cmd()
+            .global_work_size([g(dx), g(dy), g(dz)])
+            .enew(&mut event);
+        // SAFETY: the arguments are live buffers of the sizes the kernel indexes (uniform 20 words,
+        // `point_count` points of 4 floats, the (dims + 2)³ snapshot checked above, dims output).
+        unsafe { cmd.enq() }.map_err(|e| dev("enqueueing brush", e))?;
+        let mut samples = vec![0f32; count];
+        out.read(&mut samples)
+            .enq()
+            .map_err(|e| dev("reading back the brush output", e))?;
+        Ok(BrushOutput {
+            samples,
+            gpu_ms: event_ms(&event),
+        })
+    }
+}
