@@ -57,6 +57,10 @@ pub trait Backend {
         frame: &FrameUniform,
         kernel: KernelConfig,
     ) -> Result<RenderedFrame, BackendError>;
+    /// Device memory the backend holds for the world and its outputs, if it can tell.
+    fn gpu_memory_bytes(&self) -> Option<u64> {
+        None
+    }
 }
 
 /// The CPU reference as a backend (rayon over rows).
@@ -85,12 +89,25 @@ impl Backend for CpuBackend {
         self.world = Some((world.clone(), packed, occ));
         Ok(())
     }
-    fn update_chunks(
-        &mut self,
-        world: &World,
-        _touched: &[ChunkCoord],
-    ) -> Result<(), BackendError> {
-        self.upload_world(world)
+    fn update_chunks(&mut self, world: &World, touched: &[ChunkCoord]) -> Result<(), BackendError> {
+        // Copy only the touched chunks into the backend's own world, then redo the (cheap) layout.
+        let Some((own, _, _)) = self.world.as_mut() else {
+            return self.upload_world(world);
+        };
+        if own.desc != world.desc {
+            return self.upload_world(world);
+        }
+        for c in touched {
+            if let Some(chunk) = world.chunk(*c) {
+                own.insert_chunk(chunk.clone());
+            }
+        }
+        let packed = PackedWorld::layout(own, PagePolicy::PerChunk)?;
+        let occ = packed.occupancy(own);
+        let (_, p, o) = self.world.as_mut().expect("checked above");
+        *p = packed;
+        *o = occ;
+        Ok(())
     }
     fn render(
         &mut self,

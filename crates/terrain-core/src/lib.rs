@@ -8,12 +8,14 @@ pub mod backend;
 pub mod camera;
 pub mod compare;
 pub mod config;
+pub mod edit;
 pub mod layout;
 pub mod occupancy;
 pub mod packed;
 pub mod reference;
 pub mod scene;
 pub mod world;
+pub mod worldfile;
 
 pub use config::{Feature, Features, KernelConfig, Method, Precision};
 pub use layout::{ChunkRecord, FrameUniform, PixelOut};

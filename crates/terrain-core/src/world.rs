@@ -13,6 +13,7 @@
 //!   and streamed worlds fit the same interface.
 
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use rayon::prelude::*;
 
@@ -167,6 +168,19 @@ impl World {
         w: u32,
         d: u32,
     ) -> Result<World, WorldError> {
+        World::generate_with_progress(desc, params, seed, origin, w, d, &AtomicUsize::new(0))
+    }
+
+    /// [`World::generate`], counting finished chunks in `progress` (for progress bars).
+    pub fn generate_with_progress(
+        desc: WorldDesc,
+        params: &GeneratorParams,
+        seed: u64,
+        origin: ChunkCoord,
+        w: u32,
+        d: u32,
+        progress: &AtomicUsize,
+    ) -> Result<World, WorldError> {
         if !(1..=4096).contains(&w) || !(1..=4096).contains(&d) {
             return Err(WorldError::Extent(w, d));
         }
@@ -182,7 +196,11 @@ impl World {
             .collect();
         let chunks: Vec<Chunk> = coords
             .par_iter()
-            .map(|&c| generate_chunk(&desc, params, seed, c))
+            .map(|&c| {
+                let chunk = generate_chunk(&desc, params, seed, c);
+                progress.fetch_add(1, Ordering::Relaxed);
+                chunk
+            })
             .collect();
         for c in chunks {
             world.chunks.insert(c.coord, c);

@@ -27,11 +27,15 @@ pub fn hash_u32(mut x: u32) -> u32 {
     x
 }
 
+/// Lattice hash: the coordinates are spread by odd multipliers (Teschner et al.'s primes), mixed,
+/// then fully avalanched once. One `hash_u32` per lattice point keeps generation fast; the
+/// multipliers make the xor of the three terms collide only on far-apart points.
 #[inline]
 pub fn hash3(x: i32, y: i32, z: i32, seed: u32) -> u32 {
-    let h = hash_u32(seed ^ (x as u32).wrapping_mul(0x8da6_b343));
-    let h = hash_u32(h ^ (y as u32).wrapping_mul(0xd816_3841));
-    hash_u32(h ^ (z as u32).wrapping_mul(0xcb1a_b31f))
+    let h = (x as u32).wrapping_mul(0x8da6_b343)
+        ^ (y as u32).wrapping_mul(0xd816_3841)
+        ^ (z as u32).wrapping_mul(0xcb1a_b31f);
+    hash_u32(h ^ seed)
 }
 
 /// Perlin's improved-noise gradient: dot of one of 12 edge directions with (x, y, z).

@@ -4,6 +4,7 @@
 //! function names; deviations are stated at the top of each module. The reference is GPU-shaped on
 //! purpose (per-invocation functions, explicit loops, flat buffers through [`SceneView`]).
 
+pub mod brush;
 pub mod generate;
 pub mod intersect;
 pub mod oracle;
