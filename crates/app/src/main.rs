@@ -6,11 +6,13 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
-use terrain_core::backend::{Backend, CpuBackend};
+use terrain_core::backend::Backend;
 use terrain_core::scene::Scene;
 use terrain_core::{Method, Precision};
 
 mod backends;
+mod edit_glue;
+mod viewer;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -62,13 +64,34 @@ enum Cmd {
         #[arg(long)]
         device: Option<String>,
     },
+    /// Open the viewer window.
+    View {
+        /// wgpu, ocl or cpu (switchable live in the window).
+        #[arg(long, default_value = "wgpu")]
+        backend: String,
+        #[command(flatten)]
+        scene: SceneArgs,
+        /// Window size WxH.
+        #[arg(long, default_value = "1280x800")]
+        size: String,
+        /// A script of timed actions to replay (see `isoterra view --help-script`).
+        #[arg(long)]
+        script: Option<PathBuf>,
+        /// Adapter / device name substring for the GPU backends.
+        #[arg(long)]
+        device: Option<String>,
+    },
     /// Print a scene (preset or file, with overrides applied) as TOML.
     Scene {
         #[command(flatten)]
         scene: SceneArgs,
     },
     /// Regenerate the WGSL and OpenCL headers from the Rust definitions.
-    GenHeaders,
+    GenHeaders {
+        /// Repository root (where `shaders/` is).
+        #[arg(long, default_value = ".")]
+        root: PathBuf,
+    },
 }
 
 fn parse_pair(s: &str, what: &str) -> Result<(u32, u32)> {
@@ -127,10 +150,7 @@ fn main() -> Result<()> {
             let t0 = Instant::now();
             let world = scene.build_world()?;
             let gen_s = t0.elapsed().as_secs_f64();
-            let mut be: Box<dyn Backend> = match backend.as_str() {
-                "cpu" => Box::new(CpuBackend::new()),
-                other => backends::gpu_backend(other, device.as_deref())?,
-            };
+            let mut be: Box<dyn Backend> = backends::make(&backend, device.as_deref())?;
             let info = be.info();
             eprintln!(
                 "backend {}: {} ({})",
@@ -161,8 +181,34 @@ fn main() -> Result<()> {
                 out.display()
             );
         }
+        Cmd::View {
+            backend,
+            scene,
+            size,
+            script,
+            device,
+        } => {
+            let (w, h) = parse_pair(&size, "--size")?;
+            let scene = load_scene(&scene)?;
+            let script = match script {
+                Some(p) => viewer::script::parse(
+                    &std::fs::read_to_string(&p)
+                        .with_context(|| format!("reading script {}", p.display()))?,
+                )
+                .with_context(|| format!("script {}", p.display()))?,
+                None => Vec::new(),
+            };
+            viewer::run(viewer::ViewOptions {
+                backend,
+                device,
+                scene,
+                world: None,
+                script,
+                size: (w.max(64), h.max(64)),
+            })?;
+        }
         Cmd::Scene { scene } => print!("{}", load_scene(&scene)?.to_toml()),
-        Cmd::GenHeaders => backends::gen_headers()?,
+        Cmd::GenHeaders { root } => backends::gen_headers(&root)?,
     }
     Ok(())
 }

@@ -1,0 +1,171 @@
+//! `--script FILE`: timed viewer actions, so a session can be replayed (tests, bug reports).
+//!
+//! One action per line, `#` starts a comment, blank lines are ignored:
+//! ```text
+//! <seconds> preset NAME                 # jump to a preset's camera
+//! <seconds> camera X Y Z YAW PITCH      # absolute camera (world voxels, degrees)
+//! <seconds> move FORWARD RIGHT UP       # relative move in voxels along the camera axes
+//! <seconds> look DYAW DPITCH            # turn by degrees
+//! <seconds> backend wgpu|ocl|cpu        # live backend switch
+//! <seconds> brush add|remove|smooth|flatten RADIUS STRENGTH
+//! <seconds> click PX PY                 # brush click at a window pixel
+//! <seconds> screenshot PATH.png         # the next rendered frame, at render resolution
+//! <seconds> save PATH.isoterra          # save the world
+//! <seconds> quit
+//! ```
+//! Times are seconds since start and must not decrease. An action runs once its time has come
+//! *and* a frame has been rendered since the previous action, so a slow backend cannot skip
+//! frames that a screenshot depends on.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum Action {
+    Preset(String),
+    Camera([f64; 3], f64, f64),
+    Move(f64, f64, f64),
+    Look(f64, f64),
+    Backend(String),
+    Brush(String, f64, f64),
+    Click(f64, f64),
+    Screenshot(PathBuf),
+    Save(PathBuf),
+    Quit,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Step {
+    pub at: f64,
+    pub action: Action,
+    pub line: usize,
+}
+
+pub fn parse(text: &str) -> Result<Vec<Step>> {
+    let mut out: Vec<Step> = Vec::new();
+    for (i, raw) in text.lines().enumerate() {
+        let line = i + 1;
+        let l = raw.split('#').next().unwrap_or("").trim();
+        if l.is_empty() {
+            continue;
+        }
+        let w: Vec<&str> = l.split_whitespace().collect();
+        let at: f64 = w[0]
+            .parse()
+            .with_context(|| format!("line {line}: `{}` is not a time in seconds", w[0]))?;
+        if !at.is_finite() || at < 0.0 {
+            bail!("line {line}: time {at} must be a non-negative number");
+        }
+        if out.last().is_some_and(|s| s.at > at) {
+            bail!("line {line}: times must not decrease");
+        }
+        let nums = |n: usize| -> Result<Vec<f64>> {
+            if w.len() != 2 + n {
+                bail!("line {line}: `{}` takes {n} numbers", w[1]);
+            }
+            w[2..]
+                .iter()
+                .map(|s| {
+                    let v: f64 = s
+                        .parse()
+                        .with_context(|| format!("line {line}: `{s}` is not a number"))?;
+                    if v.is_finite() {
+                        Ok(v)
+                    } else {
+                        bail!("line {line}: `{s}` is not finite")
+                    }
+                })
+                .collect()
+        };
+        let word = |n: usize| -> Result<&str> {
+            w.get(n)
+                .copied()
+                .with_context(|| format!("line {line}: `{}` needs an argument", w[1]))
+        };
+        let action = match *w
+            .get(1)
+            .with_context(|| format!("line {line}: missing action"))?
+        {
+            "preset" => Action::Preset(word(2)?.into()),
+            "camera" => {
+                let v = nums(5)?;
+                Action::Camera([v[0], v[1], v[2]], v[3], v[4])
+            }
+            "move" => {
+                let v = nums(3)?;
+                Action::Move(v[0], v[1], v[2])
+            }
+            "look" => {
+                let v = nums(2)?;
+                Action::Look(v[0], v[1])
+            }
+            "backend" => match word(2)? {
+                b @ ("wgpu" | "ocl" | "cpu") => Action::Backend(b.into()),
+                b => bail!("line {line}: unknown backend `{b}` (wgpu, ocl, cpu)"),
+            },
+            "brush" => {
+                let kind = word(2)?;
+                if !["add", "remove", "smooth", "flatten"].contains(&kind) {
+                    bail!("line {line}: unknown brush `{kind}`");
+                }
+                if w.len() != 5 {
+                    bail!("line {line}: brush KIND RADIUS STRENGTH");
+                }
+                let r: f64 = w[3]
+                    .parse()
+                    .with_context(|| format!("line {line}: bad radius"))?;
+                let s: f64 = w[4]
+                    .parse()
+                    .with_context(|| format!("line {line}: bad strength"))?;
+                if !(r.is_finite()
+                    && r > 0.0
+                    && r <= 256.0
+                    && s.is_finite()
+                    && (0.0..=1.0).contains(&s))
+                {
+                    bail!("line {line}: radius must be in (0, 256], strength in [0, 1]");
+                }
+                Action::Brush(kind.into(), r, s)
+            }
+            "click" => {
+                let v = nums(2)?;
+                Action::Click(v[0], v[1])
+            }
+            "screenshot" => Action::Screenshot(word(2)?.into()),
+            "save" => Action::Save(word(2)?.into()),
+            "quit" => Action::Quit,
+            a => bail!("line {line}: unknown action `{a}`"),
+        };
+        out.push(Step { at, action, line });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_every_action_and_rejects_nonsense() {
+        let s = parse(
+            "0 preset overview\n0.5 camera 1 2 3 45 -10 # c\n\n1 move 1 0 0\n1 look 5 0\n2 backend ocl\n\
+             2 brush remove 6 0.8\n3 click 100 80\n4 screenshot a.png\n4 save w.isoterra\n5 quit\n",
+        )
+        .unwrap();
+        assert_eq!(s.len(), 10);
+        assert_eq!(s[1].action, Action::Camera([1.0, 2.0, 3.0], 45.0, -10.0));
+        assert_eq!(s[9].action, Action::Quit);
+        for bad in [
+            "x preset a",
+            "1 fly",
+            "2 quit\n1 quit",
+            "1 backend vulkan",
+            "1 move 1 2",
+            "1 brush melt 1 1",
+            "1 camera 1 2 3 4 NaN",
+        ] {
+            assert!(parse(bad).is_err(), "{bad}");
+        }
+    }
+}
