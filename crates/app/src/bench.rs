@@ -1,0 +1,527 @@
+//! `isoterra bench`: the thesis scenes per backend, timed on the device, written as JSON and as a
+//! markdown table (`docs/BENCHMARKS.md`) with device, driver and date.
+//!
+//! What is measured (per backend, one process, one world per scene):
+//! - Table 6.2 analogue: each scene × resolution × {none, tight box, bit check, both} with all
+//!   effects on (Phong, shadows, triplanar, bump, water, reflections), kernel time from the device's
+//!   own clock (wgpu timestamp queries, OpenCL event profiling) — median of `--frames` frames after
+//!   `--warmup` frames. FPS = 1000 / median kernel ms (the ray casting alone, as in the thesis);
+//!   the wall-clock time of a whole `render` call (upload of the uniform, dispatch, read-back of the
+//!   32-byte-per-pixel `PixelOut` buffer) is reported next to it.
+//! - Specialisation (issue 7): a scene without water and shadows, its specialised kernel against the
+//!   generic all-features kernel with those features off at run time.
+//! - Memory: device bytes the backend holds, and the world's sample storage with and without
+//!   uniform-chunk elision.
+//! - GPU generation per 129³ chunk and one brush edit (kernel + re-upload of the touched chunks).
+//!
+//! Timing lives here, never in tests.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+use terrain_core::backend::Backend;
+use terrain_core::config::{Features, KernelConfig};
+use terrain_core::layout::NO_HIT;
+use terrain_core::scene::Scene;
+use terrain_core::world::{words_for, World};
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct BenchArgs {
+    /// JSON output.
+    #[arg(long, default_value = "bench.json")]
+    pub out: PathBuf,
+    /// Markdown report (e.g. docs/BENCHMARKS.md).
+    #[arg(long)]
+    pub md: Option<PathBuf>,
+    /// Backends, comma separated.
+    #[arg(long, default_value = "wgpu,ocl")]
+    pub backends: String,
+    /// Scenes, comma separated.
+    #[arg(long, default_value = "close-up,birds-eye,overview")]
+    pub scenes: String,
+    /// Resolutions, comma separated WxH.
+    #[arg(long, default_value = "768x768,1920x1080,3840x2160")]
+    pub sizes: String,
+    #[arg(long, default_value = "12x12")]
+    pub chunks: String,
+    #[arg(long, default_value_t = 128)]
+    pub chunk_size: u32,
+    /// Timed frames per configuration (median reported).
+    #[arg(long, default_value_t = 15)]
+    pub frames: usize,
+    /// Untimed frames first.
+    #[arg(long, default_value_t = 3)]
+    pub warmup: usize,
+    /// Device name substring (wgpu adapter / OpenCL `PLATFORM/DEVICE`).
+    #[arg(long)]
+    pub device: Option<String>,
+}
+
+#[derive(Serialize, Clone, Debug)]
+pub struct DeviceRow {
+    pub backend: String,
+    pub device: String,
+    pub driver: String,
+}
+
+#[derive(Serialize, Clone, Debug)]
+pub struct RenderRow {
+    pub backend: String,
+    pub scene: String,
+    pub width: u32,
+    pub height: u32,
+    /// none, tight-box, bit-check, both.
+    pub variant: String,
+    pub gpu_ms_median: Option<f64>,
+    pub gpu_ms_min: Option<f64>,
+    pub wall_ms_median: f64,
+    /// 1000 / gpu_ms_median (or wall-clock where the device has no timer).
+    pub fps: f64,
+    /// Primary rays per second of kernel time.
+    pub rays_per_s: f64,
+    pub hit_fraction: f64,
+    pub mean_steps: f64,
+}
+
+#[derive(Serialize, Clone, Debug)]
+pub struct SpecRow {
+    pub backend: String,
+    pub scene: String,
+    pub width: u32,
+    pub height: u32,
+    pub specialised_ms: Option<f64>,
+    pub generic_ms: Option<f64>,
+}
+
+#[derive(Serialize, Clone, Debug)]
+pub struct MemoryRow {
+    pub backend: String,
+    pub scene: String,
+    pub device_bytes: Option<u64>,
+    pub chunks: usize,
+    pub dense_chunks: usize,
+    pub samples_bytes_elided: usize,
+    pub samples_bytes_without_elision: usize,
+    pub occupancy_bytes: usize,
+}
+
+#[derive(Serialize, Clone, Debug)]
+pub struct ComputeRow {
+    pub backend: String,
+    /// generate-chunk, brush-kernel, brush-upload.
+    pub what: String,
+    pub detail: String,
+    pub gpu_ms: Option<f64>,
+    pub wall_ms: f64,
+}
+
+#[derive(Serialize, Clone, Debug, Default)]
+pub struct BenchReport {
+    pub date: String,
+    pub command: String,
+    pub chunks: [u32; 2],
+    pub chunk_size: u32,
+    pub devices: Vec<DeviceRow>,
+    pub render: Vec<RenderRow>,
+    pub specialisation: Vec<SpecRow>,
+    pub memory: Vec<MemoryRow>,
+    pub compute: Vec<ComputeRow>,
+    pub notes: Vec<String>,
+}
+
+/// The four columns of thesis Table 6.2.
+pub const VARIANTS: [(&str, bool, bool); 4] = [
+    ("none", false, false),
+    ("tight-box", false, true),
+    ("bit-check", true, false),
+    ("both", true, true),
+];
+
+/// Thesis Table 6.2 (GTX 670, 768×768, FPS): none / tight box / bit check / both.
+pub const THESIS_FPS: [(&str, [f64; 4]); 3] = [
+    ("close-up", [94.0, 94.0, 113.0, 113.0]),
+    ("birds-eye", [49.0, 55.0, 55.0, 56.0]),
+    ("overview", [16.0, 22.0, 29.0, 30.0]),
+];
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+pub fn parse_list(s: &str) -> Vec<String> {
+    s.split(',')
+        .map(|x| x.trim().to_string())
+        .filter(|x| !x.is_empty())
+        .collect()
+}
+
+/// Times `frames` renders after `warmup`; returns (gpu median, gpu min, wall median, last frame).
+pub fn time_frames(
+    be: &mut dyn Backend,
+    frame: &terrain_core::FrameUniform,
+    kernel: KernelConfig,
+    warmup: usize,
+    frames: usize,
+) -> Result<(
+    Option<f64>,
+    Option<f64>,
+    f64,
+    terrain_core::backend::RenderedFrame,
+)> {
+    let mut last = None;
+    for _ in 0..warmup {
+        last = Some(be.render(frame, kernel)?);
+    }
+    let mut gpu = Vec::new();
+    let mut wall = Vec::new();
+    for _ in 0..frames.max(1) {
+        let t = Instant::now();
+        let r = be.render(frame, kernel)?;
+        wall.push(t.elapsed().as_secs_f64() * 1e3);
+        if let Some(g) = r.gpu_ms {
+            gpu.push(g);
+        }
+        last = Some(r);
+    }
+    let gmin = gpu.iter().copied().reduce(f64::min);
+    let gmed = if gpu.is_empty() {
+        None
+    } else {
+        Some(median(&mut gpu))
+    };
+    Ok((
+        gmed,
+        gmin,
+        median(&mut wall),
+        last.expect("at least one frame"),
+    ))
+}
+
+fn all_effects(mut f: Features, occupancy: bool, tight: bool) -> Features {
+    f.phong = true;
+    f.shadows = true;
+    f.triplanar = true;
+    f.bump = true;
+    f.water = true;
+    f.reflections = true;
+    f.cube = false;
+    f.occupancy = occupancy;
+    f.tight_box = tight;
+    f
+}
+
+pub fn memory_row(backend: &str, scene: &str, be: &dyn Backend, world: &World) -> MemoryRow {
+    let (samples, occ) = world.storage_bytes();
+    let n = world.samples_per_edge();
+    let per_chunk = words_for(world.desc.precision, n * n * n) * 4;
+    let dense = world
+        .chunks()
+        .filter(|c| matches!(c.data, terrain_core::world::ChunkData::Dense { .. }))
+        .count();
+    MemoryRow {
+        backend: backend.into(),
+        scene: scene.into(),
+        device_bytes: be.gpu_memory_bytes(),
+        chunks: world.chunk_count(),
+        dense_chunks: dense,
+        samples_bytes_elided: samples,
+        samples_bytes_without_elision: per_chunk * world.chunk_count(),
+        occupancy_bytes: occ,
+    }
+}
+
+pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
+    let backends = parse_list(&args.backends);
+    let scenes = parse_list(&args.scenes);
+    let sizes: Vec<(u32, u32)> = parse_list(&args.sizes)
+        .iter()
+        .map(|s| crate::parse_pair(s, "--sizes"))
+        .collect::<Result<_>>()?;
+    let chunks = crate::parse_pair(&args.chunks, "--chunks")?;
+    if backends.is_empty() || scenes.is_empty() || sizes.is_empty() {
+        bail!("bench: --backends, --scenes and --sizes must each name at least one item");
+    }
+    let mut report = BenchReport {
+        date: crate::today(),
+        command,
+        chunks: [chunks.0, chunks.1],
+        chunk_size: args.chunk_size,
+        ..Default::default()
+    };
+    let mut bes: Vec<(String, Box<dyn Backend>)> = Vec::new();
+    for b in &backends {
+        let be = crate::backends::make(b, args.device.as_deref())?;
+        let info = be.info();
+        eprintln!("bench: backend {b}: {} ({})", info.device, info.driver);
+        report.devices.push(DeviceRow {
+            backend: b.clone(),
+            device: info.device,
+            driver: info.driver,
+        });
+        bes.push((b.clone(), be));
+    }
+    let mut cached: Option<(terrain_core::scene::WorldSpec, std::sync::Arc<World>)> = None;
+    for name in &scenes {
+        let mut scene = Scene::load(name)?;
+        scene.set_world_size([chunks.0, chunks.1], args.chunk_size);
+        scene.validate()?;
+        let t = Instant::now();
+        // Presets share their world spec: generate once, reuse for the next scene.
+        let world = match &cached {
+            Some((spec, w)) if *spec == scene.world => std::sync::Arc::clone(w),
+            _ => std::sync::Arc::new(scene.build_world()?),
+        };
+        cached = Some((scene.world.clone(), std::sync::Arc::clone(&world)));
+        let world: &World = &world;
+        eprintln!(
+            "bench: scene {name}: world of {} chunks ready (generated on the CPU or reused) in {:.1} s",
+            world.chunk_count(),
+            t.elapsed().as_secs_f64()
+        );
+        for (bname, be) in bes.iter_mut() {
+            be.upload_world(world)
+                .with_context(|| format!("{bname}: uploading the {name} world"))?;
+            report
+                .memory
+                .push(memory_row(bname, name, be.as_ref(), world));
+            for &(w, h) in &sizes {
+                let frame0 = scene.frame(world, w, h);
+                for (variant, occ, tight) in VARIANTS {
+                    let mut s = scene.clone();
+                    s.render.features = all_effects(s.render.features, occ, tight);
+                    let frame = s.frame(world, w, h);
+                    let _ = frame0;
+                    let (gmed, gmin, wall, last) = time_frames(
+                        be.as_mut(),
+                        &frame,
+                        s.kernel_config(),
+                        args.warmup,
+                        args.frames,
+                    )
+                    .with_context(|| format!("{bname}: {name} {w}x{h} {variant}"))?;
+                    let ms = gmed.unwrap_or(wall);
+                    let hits = last.pixels.iter().filter(|p| p.chunk != NO_HIT).count();
+                    let steps: f64 = last.pixels.iter().map(|p| p.steps as f64).sum();
+                    let row = RenderRow {
+                        backend: bname.clone(),
+                        scene: name.clone(),
+                        width: w,
+                        height: h,
+                        variant: variant.into(),
+                        gpu_ms_median: gmed,
+                        gpu_ms_min: gmin,
+                        wall_ms_median: wall,
+                        fps: 1000.0 / ms,
+                        rays_per_s: (w as f64 * h as f64) / (ms * 1e-3),
+                        hit_fraction: hits as f64 / last.pixels.len() as f64,
+                        mean_steps: steps / last.pixels.len() as f64,
+                    };
+                    eprintln!(
+                        "bench: {bname:5} {name:10} {w}x{h} {variant:9}: {:8.3} ms kernel ({:7.1} FPS), {:8.2} ms wall",
+                        ms, row.fps, wall
+                    );
+                    report.render.push(row);
+                }
+                // Specialisation: no water, no shadows (and so no reflections).
+                let mut s = scene.clone();
+                s.render.features = all_effects(s.render.features, true, true);
+                s.render.features.water = false;
+                s.render.features.reflections = false;
+                s.render.features.shadows = false;
+                let frame = s.frame(world, w, h);
+                let (spec, _, spec_wall, _) = time_frames(
+                    be.as_mut(),
+                    &frame,
+                    s.kernel_config(),
+                    args.warmup,
+                    args.frames,
+                )?;
+                let generic = KernelConfig::Generic {
+                    precision: s.world.precision,
+                };
+                let (gen, _, gen_wall, _) =
+                    time_frames(be.as_mut(), &frame, generic, args.warmup, args.frames)?;
+                eprintln!(
+                    "bench: {bname:5} {name:10} {w}x{h} no water/shadows: specialised {:.3} ms, generic {:.3} ms",
+                    spec.unwrap_or(spec_wall),
+                    gen.unwrap_or(gen_wall)
+                );
+                report.specialisation.push(SpecRow {
+                    backend: bname.clone(),
+                    scene: name.clone(),
+                    width: w,
+                    height: h,
+                    specialised_ms: Some(spec.unwrap_or(spec_wall)),
+                    generic_ms: Some(gen.unwrap_or(gen_wall)),
+                });
+            }
+        }
+    }
+    crate::bench_compute::run(args, &backends, &mut report)?;
+    Ok(report)
+}
+
+fn fmt_ms(v: Option<f64>) -> String {
+    v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "–".into())
+}
+
+fn mib(b: usize) -> String {
+    format!("{:.1}", b as f64 / (1024.0 * 1024.0))
+}
+
+pub fn markdown(r: &BenchReport) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# Benchmarks\n");
+    let _ = writeln!(
+        s,
+        "Generated by `{}` on {}. World: {}×{} chunks of {}³ voxels ({}³ samples).\n",
+        r.command,
+        r.date,
+        r.chunks[0],
+        r.chunks[1],
+        r.chunk_size,
+        r.chunk_size + 1
+    );
+    let _ = writeln!(s, "| backend | device | driver |\n|---|---|---|");
+    for d in &r.devices {
+        let _ = writeln!(s, "| {} | {} | {} |", d.backend, d.device, d.driver);
+    }
+    let _ = writeln!(
+        s,
+        "\n## Table 6.2 analogue: FPS from kernel time, all effects on\n\n\
+         Columns as in the thesis: no extension / tight box / bit check / both. Kernel time is the\n\
+         device's own clock (wgpu timestamp queries, OpenCL event profiling), median of the timed frames;\n\
+         `wall` is a whole `render` call including read-back of the per-pixel output.\n"
+    );
+    let _ = writeln!(
+        s,
+        "| scene | size | backend | none | tight box | bit check | both | both: kernel ms | both: wall ms | Mrays/s | thesis (GTX 670, 768²) |\n|---|---|---|---|---|---|---|---|---|---|---|"
+    );
+    let mut keys: Vec<(String, u32, u32, String)> = Vec::new();
+    for row in &r.render {
+        let k = (
+            row.scene.clone(),
+            row.width,
+            row.height,
+            row.backend.clone(),
+        );
+        if !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
+    for (scene, w, h, be) in &keys {
+        let get = |v: &str| {
+            r.render.iter().find(|x| {
+                &x.scene == scene
+                    && x.width == *w
+                    && x.height == *h
+                    && &x.backend == be
+                    && x.variant == v
+            })
+        };
+        let fps = |v: &str| {
+            get(v)
+                .map(|x| format!("{:.0}", x.fps))
+                .unwrap_or_else(|| "–".into())
+        };
+        let both = get("both");
+        let thesis = if (*w, *h) == (768, 768) {
+            THESIS_FPS
+                .iter()
+                .find(|(n, _)| n == scene)
+                .map(|(_, t)| format!("{} / {} / {} / {}", t[0], t[1], t[2], t[3]))
+                .unwrap_or_default()
+        } else {
+            String::new()
+        };
+        let _ = writeln!(
+            s,
+            "| {scene} | {w}×{h} | {be} | {} | {} | {} | {} | {} | {} | {} | {thesis} |",
+            fps("none"),
+            fps("tight-box"),
+            fps("bit-check"),
+            fps("both"),
+            fmt_ms(both.and_then(|x| x.gpu_ms_median)),
+            both.map(|x| format!("{:.2}", x.wall_ms_median))
+                .unwrap_or_default(),
+            both.map(|x| format!("{:.2}", x.rays_per_s / 1e9))
+                .unwrap_or_default(),
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\n## Specialisation: no water, no shadows — kernel ms\n\n\
+         `specialised`: the kernel compiled for exactly this feature set; `generic`: every feature\n\
+         compiled in, the same features switched off at run time.\n\n\
+         | scene | size | backend | specialised | generic | generic / specialised |\n|---|---|---|---|---|---|"
+    );
+    for x in &r.specialisation {
+        let ratio = match (x.specialised_ms, x.generic_ms) {
+            (Some(a), Some(b)) if a > 0.0 => format!("{:.2}×", b / a),
+            _ => "–".into(),
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {}×{} | {} | {} | {} | {ratio} |",
+            x.scene,
+            x.width,
+            x.height,
+            x.backend,
+            fmt_ms(x.specialised_ms),
+            fmt_ms(x.generic_ms)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\n## Memory\n\n| scene | backend | device MiB | chunks (dense) | samples MiB with elision | without | occupancy MiB |\n|---|---|---|---|---|---|---|"
+    );
+    for m in &r.memory {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} ({}) | {} | {} | {} |",
+            m.scene,
+            m.backend,
+            m.device_bytes
+                .map(|b| mib(b as usize))
+                .unwrap_or_else(|| "–".into()),
+            m.chunks,
+            m.dense_chunks,
+            mib(m.samples_bytes_elided),
+            mib(m.samples_bytes_without_elision),
+            mib(m.occupancy_bytes)
+        );
+    }
+    if !r.compute.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n## Generation, brush edits and fetch patterns\n\n| backend | what | detail | kernel ms | wall ms |\n|---|---|---|---|---|"
+        );
+        for c in &r.compute {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {:.3} |",
+                c.backend,
+                c.what,
+                c.detail,
+                fmt_ms(c.gpu_ms),
+                c.wall_ms
+            );
+        }
+    }
+    if !r.notes.is_empty() {
+        let _ = writeln!(s, "\n## Notes\n");
+        for n in &r.notes {
+            let _ = writeln!(s, "- {n}");
+        }
+    }
+    s
+}

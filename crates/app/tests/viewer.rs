@@ -1,0 +1,177 @@
+//! The scripted viewer session of issue 5, under Xvfb with lavapipe and PoCL: start, fly, switch
+//! wgpu → ocl → wgpu, dig with the brush at a pixel, take screenshots, quit.
+//!
+//! Checks: the process exits 0; terrain is visible (neither all sky nor all terrain); the wgpu and
+//! ocl screenshots of the same view agree within the named tolerance; the dig changed pixels, and
+//! those pixels lie around the clicked pixel.
+//!
+//! Needs `xvfb-run` (package `xvfb`); without it the test is skipped with a message, unless
+//! `ISOTERRA_REQUIRE_GPU=1`, where it fails.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// The window (and, at render scale 1, the screenshot) size.
+const W: u32 = 480;
+const H: u32 = 360;
+/// The pixel the script clicks.
+const CLICK: (u32, u32) = (240, 230);
+
+/// Colour tolerance between the wgpu and OpenCL screenshots of one view: the kernels are the same
+/// code with FP contraction off in both, and on lavapipe/PoCL they agree bit for bit today; one
+/// level of a channel is allowed for a driver that rounds a final colour conversion differently,
+/// and at most 0.1 % of pixels may differ more (a different hit along a grazing ray).
+const MAX_CHANNEL_DIFF: u8 = 1;
+const MAX_OUTLIER_FRACTION: f64 = 0.001;
+
+fn require_gpu() -> bool {
+    std::env::var("ISOTERRA_REQUIRE_GPU").is_ok_and(|v| v == "1")
+}
+
+fn have(cmd: &str) -> bool {
+    Command::new("sh")
+        .arg("-c")
+        .arg(format!("command -v {cmd}"))
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+fn load(path: &Path) -> image::RgbaImage {
+    image::open(path)
+        .unwrap_or_else(|e| panic!("screenshot {} not readable: {e}", path.display()))
+        .to_rgba8()
+}
+
+fn sky_like(p: &image::Rgba<u8>) -> bool {
+    // The sky gradient is light blue: blue dominant and bright.
+    let [r, g, b, _] = p.0;
+    b > 180 && b >= g && g >= r && r > 120
+}
+
+#[test]
+fn scripted_session_switches_backends_and_digs() {
+    if !have("xvfb-run") {
+        assert!(!require_gpu(), "xvfb-run is missing (install xvfb)");
+        eprintln!("SKIPPED scripted_session_switches_backends_and_digs: no xvfb-run");
+        return;
+    }
+    let dir: PathBuf = std::env::temp_dir().join(format!("isoterra-viewer-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let shot = |n: &str| dir.join(format!("{n}.png"));
+    let script = format!(
+        "# issue 5: fly, switch, dig, screenshot, quit\n\
+         0.2 preset overview\n\
+         0.4 move 4 0 0\n\
+         0.6 look 2 -1\n\
+         0.8 screenshot {a}\n\
+         1.0 backend ocl\n\
+         1.2 screenshot {b}\n\
+         1.4 backend wgpu\n\
+         1.6 screenshot {c}\n\
+         1.8 brush remove 5 1.0\n\
+         2.0 click {cx} {cy}\n\
+         2.2 screenshot {d}\n\
+         2.4 quit\n",
+        a = shot("wgpu").display(),
+        b = shot("ocl").display(),
+        c = shot("wgpu-again").display(),
+        d = shot("dug").display(),
+        cx = CLICK.0,
+        cy = CLICK.1,
+    );
+    let script_path = dir.join("session.txt");
+    std::fs::write(&script_path, script).unwrap();
+    let runtime = dir.join("xdg");
+    std::fs::create_dir_all(&runtime).unwrap();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&runtime, std::fs::Permissions::from_mode(0o700)).unwrap();
+    }
+    let out = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 1024x768x24"])
+        .arg(env!("CARGO_BIN_EXE_isoterra"))
+        .args(["view", "--backend", "wgpu", "--scene", "overview"])
+        .args(["--chunks", "4x4", "--chunk-size", "32"])
+        .args(["--size", &format!("{W}x{H}")])
+        .arg("--script")
+        .arg(&script_path)
+        .env("XDG_RUNTIME_DIR", &runtime)
+        .output()
+        .expect("running xvfb-run");
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "viewer exited with {:?}\n{log}",
+        out.status
+    );
+    for n in ["wgpu", "ocl", "wgpu-again", "dug"] {
+        assert!(shot(n).exists(), "screenshot {n} missing\n{log}");
+    }
+    assert!(
+        log.contains("backend ocl"),
+        "no switch to ocl in the log\n{log}"
+    );
+
+    let a = load(&shot("wgpu"));
+    let b = load(&shot("ocl"));
+    let c = load(&shot("wgpu-again"));
+    let d = load(&shot("dug"));
+    assert_eq!((a.width(), a.height()), (W, H), "screenshot size");
+
+    // Terrain visible: a real share of both sky and terrain.
+    let sky = a.pixels().filter(|p| sky_like(p)).count() as f64 / (W * H) as f64;
+    assert!(
+        (0.05..0.95).contains(&sky),
+        "sky fraction {sky:.3}: the window does not show terrain under a sky"
+    );
+
+    // wgpu and OpenCL agree.
+    let mut outliers = 0usize;
+    for (p, q) in b.pixels().zip(c.pixels()) {
+        let diff =
+            p.0.iter()
+                .zip(q.0)
+                .map(|(x, y)| x.abs_diff(y))
+                .max()
+                .unwrap();
+        if diff > MAX_CHANNEL_DIFF {
+            outliers += 1;
+        }
+    }
+    let frac = outliers as f64 / (W * H) as f64;
+    assert!(
+        frac <= MAX_OUTLIER_FRACTION,
+        "ocl and wgpu screenshots differ in {outliers} pixels ({frac:.5}); see {}",
+        dir.display()
+    );
+    // Switching away and back (no camera motion in between) reproduces the picture exactly.
+    assert!(
+        a.as_raw() == c.as_raw(),
+        "wgpu screenshots before and after the ocl round trip differ; see {}",
+        dir.display()
+    );
+
+    // The dig changed pixels, around the click.
+    let mut changed = 0usize;
+    let mut near = 0usize;
+    for (x, y, p) in d.enumerate_pixels() {
+        if p != c.get_pixel(x, y) {
+            changed += 1;
+            let dx = x as f64 - CLICK.0 as f64;
+            let dy = y as f64 - CLICK.1 as f64;
+            if dx * dx + dy * dy <= 80.0 * 80.0 {
+                near += 1;
+            }
+        }
+    }
+    assert!(
+        changed >= 30,
+        "the dig changed only {changed} pixels\n{log}"
+    );
+    assert!(
+        near as f64 >= 0.8 * changed as f64,
+        "{changed} pixels changed but only {near} within 80 px of the click {CLICK:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,84 @@
+//! Shared by the cross-backend tests: the three backends, opened once per test binary, and loud
+//! skipping when a device is missing (a failure with `ISOTERRA_REQUIRE_GPU=1`).
+
+use std::sync::{Mutex, MutexGuard, OnceLock};
+
+use render_ocl::{OclBackend, OclOptions};
+use render_wgpu::{WgpuBackend, WgpuOptions};
+use terrain_core::backend::Backend;
+
+pub fn require_gpu() -> bool {
+    std::env::var("ISOTERRA_REQUIRE_GPU").is_ok_and(|v| v == "1")
+}
+
+/// wgpu/Vulkan loaders warn without XDG_RUNTIME_DIR; give them a private one.
+fn set_runtime_dir() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("isoterra-xdg-{}", std::process::id()));
+    if std::fs::create_dir_all(&dir).is_ok() {
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
+        }
+        // Called once, before wgpu starts any thread (inside the OnceLock of `wgpu()`).
+        std::env::set_var("XDG_RUNTIME_DIR", &dir);
+    }
+}
+
+static WGPU: OnceLock<Result<Mutex<WgpuBackend>, String>> = OnceLock::new();
+static OCL: OnceLock<Result<Mutex<OclBackend>, String>> = OnceLock::new();
+
+fn skip_or_fail(test: &str, what: &str, e: &str) {
+    assert!(
+        !require_gpu(),
+        "{test}: ISOTERRA_REQUIRE_GPU=1 but {what} is unavailable: {e}"
+    );
+    eprintln!("SKIPPED {test}: {what} unavailable: {e}");
+}
+
+pub fn wgpu(test: &str) -> Option<MutexGuard<'static, WgpuBackend>> {
+    let b = WGPU.get_or_init(|| {
+        set_runtime_dir();
+        WgpuBackend::new(&WgpuOptions {
+            adapter: std::env::var("ISOTERRA_WGPU_ADAPTER").ok(),
+            verbose: false,
+            ..Default::default()
+        })
+        .map(Mutex::new)
+        .map_err(|e| e.to_string())
+    });
+    match b {
+        Ok(m) => Some(m.lock().unwrap_or_else(|p| p.into_inner())),
+        Err(e) => {
+            skip_or_fail(test, "a wgpu adapter", e);
+            None
+        }
+    }
+}
+
+pub fn ocl(test: &str) -> Option<MutexGuard<'static, OclBackend>> {
+    let b = OCL.get_or_init(|| {
+        OclBackend::new(&OclOptions {
+            platform: None,
+            device: std::env::var("ISOTERRA_OCL_DEVICE").ok(),
+        })
+        .map(Mutex::new)
+        .map_err(|e| e.to_string())
+    });
+    match b {
+        Ok(m) => Some(m.lock().unwrap_or_else(|p| p.into_inner())),
+        Err(e) => {
+            skip_or_fail(test, "an OpenCL device", e);
+            None
+        }
+    }
+}
+
+/// Names the device of a backend, for messages.
+pub fn device_of(b: &dyn Backend) -> String {
+    let i = b.info();
+    format!("{} {}", i.backend, i.device)
+}
