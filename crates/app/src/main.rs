@@ -10,9 +10,14 @@ use terrain_core::backend::Backend;
 use terrain_core::scene::Scene;
 use terrain_core::{Method, Precision};
 
+mod accuracy;
 mod backends;
+mod bench;
+mod bench_compute;
+mod compare_cmd;
 mod edit_glue;
 mod viewer;
+mod world_cmds;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -63,6 +68,9 @@ enum Cmd {
         /// Adapter / device name substring for the GPU backends.
         #[arg(long)]
         device: Option<String>,
+        /// Render this world file (its size, precision and iso replace the scene's).
+        #[arg(long = "world")]
+        world_file: Option<PathBuf>,
     },
     /// Open the viewer window.
     View {
@@ -80,13 +88,50 @@ enum Cmd {
         /// Adapter / device name substring for the GPU backends.
         #[arg(long)]
         device: Option<String>,
+        /// Open this world file (its size, precision and iso replace the scene's).
+        #[arg(long = "world")]
+        world_file: Option<PathBuf>,
     },
+    /// Make a new world file from a scene (generated: only later edits are stored).
+    New(world_cmds::NewArgs),
+    /// Import a heightmap or a volume as a world file.
+    Import {
+        #[command(subcommand)]
+        what: world_cmds::ImportCmd,
+    },
+    /// Apply the strokes of a brush file to a world file (saved atomically).
+    Edit(world_cmds::EditArgs),
+    /// Export a world's isosurface as a mesh (.glb or .obj) for Blender, Godot and the like.
+    ExportMesh(world_cmds::ExportMeshArgs),
+    /// Test helper: dig and save in a loop (the kill -9 test's child).
+    #[command(hide = true)]
+    SaveLoop(world_cmds::SaveLoopArgs),
     /// Print a scene (preset or file, with overrides applied) as TOML.
     Scene {
         #[command(flatten)]
         scene: SceneArgs,
     },
     /// Regenerate the WGSL and OpenCL headers from the Rust definitions.
+    /// Benchmark the backends on the thesis scenes (JSON + markdown report).
+    Bench(bench::BenchArgs),
+    /// Error against run time of every intersection method × precision × backend (docs/ACCURACY.md).
+    Accuracy(accuracy::AccuracyArgs),
+    /// Render one scene with several backends and report their differences.
+    Compare {
+        /// Backends, comma separated; the first is the reference.
+        #[arg(long, default_value = "cpu,wgpu,ocl")]
+        backends: String,
+        #[command(flatten)]
+        scene: SceneArgs,
+        #[arg(long, default_value = "512x512")]
+        size: String,
+        /// Adapter / device name substring for the GPU backends.
+        #[arg(long)]
+        device: Option<String>,
+        /// Where to write reference/actual/diff PNGs when a pair differs.
+        #[arg(long)]
+        diff_dir: Option<PathBuf>,
+    },
     GenHeaders {
         /// Repository root (where `shaders/` is).
         #[arg(long, default_value = ".")]
@@ -94,7 +139,26 @@ enum Cmd {
     },
 }
 
-fn parse_pair(s: &str, what: &str) -> Result<(u32, u32)> {
+/// Today's date (UTC) as YYYY-MM-DD, from the system clock (no date crate needed).
+pub(crate) fn today() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    // Civil-from-days (H. Hinnant).
+    let z = (secs / 86400) as i64 + 719468;
+    let era = z.div_euclid(146097);
+    let doe = z - era * 146097;
+    let yoe = (doe - doe / 1460 + doe / 36524 - doe / 146096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}-{m:02}-{d:02}")
+}
+
+pub(crate) fn parse_pair(s: &str, what: &str) -> Result<(u32, u32)> {
     let (a, b) = s
         .split_once('x')
         .with_context(|| format!("{what} must look like WxH, got `{s}`"))?;
@@ -141,14 +205,18 @@ fn main() -> Result<()> {
             size,
             out,
             device,
+            world_file,
         } => {
             let (w, h) = parse_pair(&size, "--size")?;
             if w == 0 || h == 0 || w > 16384 || h > 16384 {
                 bail!("--size {size}: each side must be 1..=16384");
             }
-            let scene = load_scene(&scene)?;
+            let mut scene = load_scene(&scene)?;
             let t0 = Instant::now();
-            let world = scene.build_world()?;
+            let world = match &world_file {
+                Some(p) => world_cmds::load_into_scene(p, &mut scene)?,
+                None => scene.build_world()?,
+            };
             let gen_s = t0.elapsed().as_secs_f64();
             let mut be: Box<dyn Backend> = backends::make(&backend, device.as_deref())?;
             let info = be.info();
@@ -187,9 +255,14 @@ fn main() -> Result<()> {
             size,
             script,
             device,
+            world_file,
         } => {
             let (w, h) = parse_pair(&size, "--size")?;
-            let scene = load_scene(&scene)?;
+            let mut scene = load_scene(&scene)?;
+            let world = match &world_file {
+                Some(p) => Some(edit_glue::load_world(p, &mut scene)?),
+                None => None,
+            };
             let script = match script {
                 Some(p) => viewer::script::parse(
                     &std::fs::read_to_string(&p)
@@ -202,12 +275,52 @@ fn main() -> Result<()> {
                 backend,
                 device,
                 scene,
-                world: None,
+                world,
                 script,
                 size: (w.max(64), h.max(64)),
             })?;
         }
         Cmd::Scene { scene } => print!("{}", load_scene(&scene)?.to_toml()),
+        Cmd::New(a) => world_cmds::new(a)?,
+        Cmd::Import { what } => world_cmds::import(what)?,
+        Cmd::Edit(a) => world_cmds::edit(a)?,
+        Cmd::ExportMesh(a) => world_cmds::export_mesh(a)?,
+        Cmd::SaveLoop(a) => world_cmds::save_loop(a)?,
+        Cmd::Accuracy(args) => {
+            let command = std::env::args().collect::<Vec<_>>().join(" ");
+            let report = accuracy::run(&args, command)?;
+            accuracy::write_outputs(&args, &report)?;
+        }
+        Cmd::Bench(args) => {
+            let command = std::env::args().collect::<Vec<_>>().join(" ");
+            let report = bench::run(&args, command)?;
+            std::fs::write(&args.out, serde_json::to_string_pretty(&report)?)
+                .with_context(|| format!("writing {}", args.out.display()))?;
+            eprintln!("wrote {}", args.out.display());
+            if let Some(md) = &args.md {
+                std::fs::write(md, bench::markdown(&report))
+                    .with_context(|| format!("writing {}", md.display()))?;
+                eprintln!("wrote {}", md.display());
+            }
+        }
+        Cmd::Compare {
+            backends,
+            scene,
+            size,
+            device,
+            diff_dir,
+        } => {
+            let (w, h) = parse_pair(&size, "--size")?;
+            let scene = load_scene(&scene)?;
+            compare_cmd::run(
+                &scene,
+                &bench::parse_list(&backends),
+                w,
+                h,
+                device.as_deref(),
+                diff_dir.as_deref(),
+            )?;
+        }
         Cmd::GenHeaders { root } => backends::gen_headers(&root)?,
     }
     Ok(())

@@ -274,7 +274,42 @@ impl GpuCompute {
         limits: wgpu::Limits,
         timestamps: bool,
     ) -> Result<GpuCompute, ComputeError> {
-        for (name, text) in [("generate.wgsl", GENERATE_WGSL), ("brush.wgsl", BRUSH_WGSL)] {
+        GpuCompute::from_device_with_sources(
+            device,
+            queue,
+            limits,
+            timestamps,
+            GENERATE_WGSL,
+            BRUSH_WGSL,
+        )
+    }
+
+    /// [`GpuCompute::new`] with other kernel texts (same bindings and entry points): for experiments
+    /// such as measuring what the contraction barrier changes on a device.
+    pub fn with_sources(
+        backend: &WgpuBackend,
+        generate_wgsl: &str,
+        brush_wgsl: &str,
+    ) -> Result<GpuCompute, ComputeError> {
+        GpuCompute::from_device_with_sources(
+            backend.device().clone(),
+            backend.queue().clone(),
+            backend.limits().clone(),
+            backend.has_timestamps(),
+            generate_wgsl,
+            brush_wgsl,
+        )
+    }
+
+    fn from_device_with_sources(
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        limits: wgpu::Limits,
+        timestamps: bool,
+        generate_wgsl: &str,
+        brush_wgsl: &str,
+    ) -> Result<GpuCompute, ComputeError> {
+        for (name, text) in [("generate.wgsl", generate_wgsl), ("brush.wgsl", brush_wgsl)] {
             validate_wgsl(name, text).map_err(|log| BackendError::Build {
                 kernel: name.into(),
                 log,
@@ -309,7 +344,7 @@ impl GpuCompute {
             };
         let (gen_layout, gen_pipeline) = make(
             "generate_chunk",
-            GENERATE_WGSL,
+            generate_wgsl,
             GENERATE_ENTRY,
             &[
                 layout_entry(0, UNIFORM, std::mem::size_of::<GenUniform>() as u64),
@@ -319,7 +354,7 @@ impl GpuCompute {
         );
         let (brush_layout, brush_pipeline) = make(
             "brush",
-            BRUSH_WGSL,
+            brush_wgsl,
             BRUSH_ENTRY,
             &[
                 layout_entry(0, UNIFORM, std::mem::size_of::<BrushUniform>() as u64),

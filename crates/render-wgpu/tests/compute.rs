@@ -433,3 +433,49 @@ fn brush_comparison_can_fail_and_bad_input_is_refused() {
     no_points.point_count = 0;
     assert!(gpu.brush(&no_points, &d.points, &input).is_err());
 }
+
+/// Diagnostic, not a requirement: the same kernels with `exact()` reduced to the identity, i.e. with
+/// the driver free to fuse products into FMAs. Prints how many samples then differ from the CPU (0 on
+/// a device that never contracts); the real kernels above must differ in none either way.
+#[test]
+fn without_the_contraction_barrier() {
+    let Some(b) = common::backend("without_the_contraction_barrier") else {
+        return;
+    };
+    let gen = GENERATE_WGSL.replace(
+        "return bitcast<f32>(bitcast<u32>(x) | params.zero);",
+        "return x;",
+    );
+    let brush = BRUSH_WGSL.replace(
+        "return bitcast<f32>(bitcast<u32>(x) | b.zero);",
+        "return x;",
+    );
+    assert!(gen != GENERATE_WGSL && brush != BRUSH_WGSL);
+    let raw = GpuCompute::with_sources(&b, &gen, &brush).unwrap();
+    let d = desc(32, Precision::F32);
+    let params = GeneratorParams::for_height(32);
+    let c = ChunkCoord { x: 2, z: -3 };
+    let got = raw
+        .generate_samples(&d, &params, SEED, &[[64, 0, -96]])
+        .unwrap();
+    let ChunkData::Dense { samples, .. } = generate_chunk(&d, &params, SEED, c).data else {
+        panic!("dense expected")
+    };
+    let count = 33usize.pow(3);
+    let (n, max) = sample_diff(Precision::F32, &samples, got.chunk(0), count);
+    eprintln!(
+        "without the barrier on {}: generate 33^3 f32: {n} of {count} samples differ, max {max:e}",
+        b.adapter_info().name
+    );
+    let world = brush_world(Precision::F32);
+    for (name, stroke) in strokes() {
+        let (d, input) = brush_inputs(&world, &stroke);
+        let want = run_brush(&d.uniform, &d.points, &input);
+        let got = raw.brush(&d.uniform, &d.points, &input).unwrap();
+        let (n, max) = f32_diff(&want, &got.samples);
+        eprintln!(
+            "without the barrier: brush {name}: {n} of {} samples differ, max {max:e}",
+            want.len()
+        );
+    }
+}

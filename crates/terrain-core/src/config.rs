@@ -376,7 +376,10 @@ mod tests {
 
     #[test]
     fn specialised_defines_only_enabled_features() {
-        let features = Features { water: false, ..Default::default() };
+        let features = Features {
+            water: false,
+            ..Default::default()
+        };
         let cfg = KernelConfig::Specialised {
             method: Method::Exact,
             precision: Precision::U8,

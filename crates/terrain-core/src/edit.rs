@@ -197,6 +197,11 @@ pub enum StrokeError {
     NotFinite(&'static str),
     #[error("the stroke has {0} points; at most {BRUSH_MAX_POINTS} are supported")]
     TooManyPoints(usize),
+    #[error(
+        "the stroke's result at sample {0:?} would be {1}, which {2} storage cannot hold \
+         (air or solid out of range)"
+    )]
+    Unstorable([i32; 3], f32, &'static str),
 }
 
 /// A brush file: `[[stroke]]` tables of [`Stroke`] fields, applied in order.
@@ -346,7 +351,11 @@ impl BrushDispatch {
             kind: stroke.kind.code(),
             point_count: pts.len() as u32,
             r2: rf * rf,
-            fall_scale: if fall > 0.0 { 1.0 / fall } else { BRUSH_HARD_EDGE },
+            fall_scale: if fall > 0.0 {
+                1.0 / fall
+            } else {
+                BRUSH_HARD_EDGE
+            },
             strength: stroke.strength,
             air: air.min(solid),
             solid: solid.max(air),
@@ -393,7 +402,11 @@ pub fn gather(world: &World, lo: [i32; 3], hi: [i32; 3]) -> Vec<f32> {
             // One chunk lookup per column; a face sample comes from whichever owner is resident.
             let found = owners(x)
                 .into_iter()
-                .flat_map(|cx| owners(z).into_iter().map(move |cz| ChunkCoord { x: cx, z: cz }))
+                .flat_map(|cx| {
+                    owners(z)
+                        .into_iter()
+                        .map(move |cz| ChunkCoord { x: cx, z: cz })
+                })
                 .find_map(|c| world.chunk(c));
             let Some(chunk) = found else { continue };
             let lx = (x - chunk.coord.x * n) as usize;
@@ -517,6 +530,10 @@ pub fn apply_stroke(world: &mut World, stroke: &Stroke) -> Result<StrokeEdit, St
                     continue;
                 }
                 let new = quantize(p, out[i + dx * (j + dy * k)]);
+                if !new.is_finite() {
+                    let at = [blo[0] + i as i32, blo[1] + j as i32, blo[2] + k as i32];
+                    return Err(StrokeError::Unstorable(at, new, p.label()));
+                }
                 if new.to_bits() != old.to_bits() {
                     for (a, v) in [i, j, k].into_iter().enumerate() {
                         lo[a] = lo[a].min(v);
@@ -540,7 +557,8 @@ pub fn apply_stroke(world: &mut World, stroke: &Stroke) -> Result<StrokeEdit, St
         blo[2] + hi[2] as i32,
     ];
     let w = sample_bytes(p);
-    let mut old = Vec::with_capacity((hi[0] - lo[0] + 1) * (hi[1] - lo[1] + 1) * (hi[2] - lo[2] + 1) * w);
+    let mut old =
+        Vec::with_capacity((hi[0] - lo[0] + 1) * (hi[1] - lo[1] + 1) * (hi[2] - lo[2] + 1) * w);
     for k in lo[2]..=hi[2] {
         for j in lo[1]..=hi[1] {
             for i in lo[0]..=hi[0] {

@@ -4,12 +4,15 @@
 //! The crate owns the truth. Shared structs and constants live in [`layout`] and are generated into
 //! the WGSL and OpenCL C headers; [`reference`] renders exactly what the kernels render.
 
+pub mod accuracy;
 pub mod backend;
 pub mod camera;
 pub mod compare;
 pub mod config;
 pub mod edit;
+pub mod import;
 pub mod layout;
+pub mod mesh;
 pub mod occupancy;
 pub mod packed;
 pub mod reference;

@@ -107,6 +107,39 @@ pub struct Chunk {
 }
 
 impl Chunk {
+    /// `Err(WorldError::NotFinite)` naming the first NaN or infinite sample. Only f32 and f16
+    /// storage can hold one (u16/u8 encode every input as a finite value).
+    pub fn check_finite(&self, desc: &WorldDesc) -> Result<(), WorldError> {
+        let bad = |i: usize, value: f32| {
+            let s = desc.chunk_size as usize + 1;
+            let sample = [(i % s) as u32, (i / s % s) as u32, (i / (s * s)) as u32];
+            let (x, z) = (self.coord.x, self.coord.z);
+            Err(WorldError::NotFinite {
+                x,
+                z,
+                sample,
+                value,
+            })
+        };
+        match (&self.data, desc.precision) {
+            (ChunkData::Uniform { value }, _) if !value.is_finite() => bad(0, *value),
+            (ChunkData::Dense { samples, .. }, Precision::F32) => {
+                match samples.iter().position(|w| w & 0x7F80_0000 == 0x7F80_0000) {
+                    Some(i) => bad(i, f32::from_bits(samples[i])),
+                    None => Ok(()),
+                }
+            }
+            (ChunkData::Dense { samples, .. }, Precision::F16) => {
+                let mut halves = samples.iter().flat_map(|w| [w & 0xFFFF, w >> 16]);
+                match halves.position(|h| h & 0x7C00 == 0x7C00) {
+                    Some(i) => bad(i, load_sample(Precision::F16, samples, i)),
+                    None => Ok(()),
+                }
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// `CHUNK_DENSE`, `CHUNK_AIR` or `CHUNK_SOLID` for this chunk at `iso`.
     pub fn kind(&self, iso: f32) -> u32 {
         match &self.data {
@@ -137,6 +170,14 @@ pub enum WorldError {
     Extent(u32, u32),
     #[error(transparent)]
     Params(#[from] crate::reference::generate::ParamError),
+    #[error("chunk ({x}, {z}): sample {sample:?} is {value}; densities must be finite")]
+    NotFinite {
+        x: i32,
+        z: i32,
+        /// Chunk-local sample `(x, y, z)`; `[0, 0, 0]` for a uniform chunk.
+        sample: [u32; 3],
+        value: f32,
+    },
 }
 
 #[derive(Clone, Debug)]
@@ -223,8 +264,19 @@ impl World {
     pub fn chunk_count(&self) -> usize {
         self.chunks.len()
     }
+    /// Inserts (or replaces) a chunk. Panics on a NaN or infinite density, which must never reach
+    /// a kernel; use [`World::try_insert_chunk`] for data from outside the program.
     pub fn insert_chunk(&mut self, c: Chunk) {
+        if let Err(e) = self.try_insert_chunk(c) {
+            panic!("World::insert_chunk: {e}");
+        }
+    }
+
+    /// Inserts (or replaces) a chunk after checking that every density is finite.
+    pub fn try_insert_chunk(&mut self, c: Chunk) -> Result<(), WorldError> {
+        c.check_finite(&self.desc)?;
         self.chunks.insert(c.coord, c);
+        Ok(())
     }
 
     /// Inclusive-exclusive bounding rectangle of resident chunk coordinates: (min, max).
@@ -283,6 +335,7 @@ impl World {
     /// Applies `f(world_sample, old) -> new` to every sample in the inclusive world box `lo..=hi`,
     /// in every chunk that holds it (shared borders stay equal), re-expanding uniform chunks and
     /// recomputing occupancy and tight boxes of the touched sub-boxes only. Returns the chunks touched.
+    /// Panics if `f` returns a NaN or infinite density (it would reach the kernels).
     pub fn modify_box(
         &mut self,
         lo: [i32; 3],
@@ -331,7 +384,13 @@ impl World {
                             let l = [wx - o[0], wy, wz - o[2]];
                             let i = l[0] as usize + s * (l[1] as usize + s * l[2] as usize);
                             let old = load_sample(p, samples, i);
-                            store_sample(p, samples, i, f([wx, wy, wz], old));
+                            let new = f([wx, wy, wz], old);
+                            assert!(
+                                new.is_finite(),
+                                "World::modify_box: new density {new} at {:?}; densities must be finite",
+                                [wx, wy, wz]
+                            );
+                            store_sample(p, samples, i, new);
                         }
                     }
                 }

@@ -46,8 +46,8 @@ use crate::edit::{Applied, History, Stroke, StrokeError};
 use crate::reference::generate::{GeneratorParams, GENERATOR_VERSION};
 use crate::scene::{Scene, SceneError, WorldSpec};
 use crate::world::{
-    chunk_from_samples, generate_chunk, words_for, Chunk, ChunkCoord,
-    ChunkData, World, WorldDesc, WorldError,
+    chunk_from_samples, generate_chunk, words_for, Chunk, ChunkCoord, ChunkData, World, WorldDesc,
+    WorldError,
 };
 
 /// Version of the file layout described in the module docs.
@@ -85,7 +85,9 @@ pub enum WorldFileError {
     },
     #[error("world file {path} is corrupted: {detail}")]
     Corrupt { path: String, detail: String },
-    #[error("world file {path} has format version {found}; this build reads format version {supported}")]
+    #[error(
+        "world file {path} has format version {found}; this build reads format version {supported}"
+    )]
     FormatVersion {
         path: String,
         found: i64,
@@ -233,7 +235,11 @@ fn encode_chunk(desc: &WorldDesc, chunk: &Chunk) -> Row {
             let w = sample_width(p);
             let s = desc.chunk_size as usize + 1;
             let count = s * s * s;
-            let mask = if w == 4 { u32::MAX } else { (1u32 << (8 * w)) - 1 };
+            let mask = if w == 4 {
+                u32::MAX
+            } else {
+                (1u32 << (8 * w)) - 1
+            };
             let mut raw = Vec::with_capacity(count * w);
             let mut planes = vec![0u8; count * w];
             let mut prev = 0u32;
@@ -294,7 +300,11 @@ fn decode_chunk(desc: &WorldDesc, row: &Row) -> Result<Chunk, String> {
             count * w
         ));
     }
-    let mask = if w == 4 { u32::MAX } else { (1u32 << (8 * w)) - 1 };
+    let mask = if w == 4 {
+        u32::MAX
+    } else {
+        (1u32 << (8 * w)) - 1
+    };
     let mut samples = vec![0u32; words_for(p, count)];
     let mut raw = Vec::with_capacity(count * w);
     let mut prev = 0u32;
@@ -338,7 +348,11 @@ fn remove_stale_temporaries(path: &Path) {
     let (Some(dir), Some(prefix)) = (path.parent(), tmp_prefix(path)) else {
         return;
     };
-    let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
+    let dir = if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    };
     let Ok(entries) = std::fs::read_dir(dir) else {
         return;
     };
@@ -390,7 +404,12 @@ fn check_sqlite_header(path: &Path, p: &str) -> Result<(), WorldFileError> {
     }
     let mut h = [0u8; 100];
     let got = f.read(&mut h).map_err(io)?;
-    let got = got + if got < 100 { f.read(&mut h[got..]).map_err(io)? } else { 0 };
+    let got = got
+        + if got < 100 {
+            f.read(&mut h[got..]).map_err(io)?
+        } else {
+            0
+        };
     if got < 16 || &h[..16] != b"SQLite format 3\0" {
         return Err(WorldFileError::NotAWorld {
             path: p.into(),
@@ -571,73 +590,14 @@ impl WorldDoc {
 
     /// Saves atomically (see the module docs); returns the file size and what was stored.
     pub fn save(&self, path: &Path) -> Result<SaveReport, WorldFileError> {
-        let t0 = Instant::now();
-        let p = path.display().to_string();
-        let Some(prefix) = tmp_prefix(path) else {
-            return Err(WorldFileError::Unsavable {
-                path: p,
-                detail: "the path has no file name".into(),
-            });
-        };
-        let desc = self.world.desc;
-        let chunks = self.stored_chunks();
-        let rows: Vec<Row> = chunks.par_iter().map(|c| encode_chunk(&desc, c)).collect();
-        let list: Vec<(ChunkCoord, u32)> = rows.iter().map(|r| (r.coord, r.crc)).collect();
-        let header = Header {
-            format_version: FORMAT_VERSION,
-            generator_version: GENERATOR_VERSION,
-            chunk_size: desc.chunk_size,
-            precision: desc.precision,
-            iso_bits: desc.iso.to_bits(),
-            iso: desc.iso,
-            origin: [self.origin.x, self.origin.z],
-            extent: self.extent,
-            source: self.source.clone(),
-            encoding: ENCODING.into(),
-            stored_chunks: rows.len() as u64,
-            stored_crc: stored_list_crc(&list),
-        };
-        let json = serde_json::to_string_pretty(&header).map_err(|e| WorldFileError::Unsavable {
-            path: p.clone(),
-            detail: e.to_string(),
-        })?;
-        // Parameters must come back exactly, or regenerated chunks would differ.
-        if serde_json::from_str::<Header>(&json).ok().as_ref() != Some(&header) {
-            return Err(WorldFileError::Unsavable {
-                path: p,
-                detail: "the world's parameters do not survive serialisation exactly".into(),
-            });
-        }
-        remove_stale_temporaries(path);
-        let n = TMP_COUNTER.fetch_add(1, Ordering::Relaxed);
-        let tmp = path.with_file_name(format!("{prefix}{}-{n}", std::process::id()));
-        let result = write_database(&tmp, &json, &rows).and_then(|()| {
-            std::fs::rename(&tmp, path)?;
-            let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
-            // Make the rename durable; not every platform can open a directory, so best effort.
-            if let Ok(d) = std::fs::File::open(dir.unwrap_or(Path::new("."))) {
-                let _ = d.sync_all();
-            }
-            Ok(())
-        });
-        if let Err(source) = result {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(WorldFileError::Write { path: p, source });
-        }
-        let bytes = std::fs::metadata(path)
-            .map_err(|source| WorldFileError::Write {
-                path: p.clone(),
-                source,
-            })?
-            .len();
-        Ok(SaveReport {
-            path: path.to_path_buf(),
-            bytes,
-            chunks_stored: rows.len(),
-            uniform_chunks: rows.iter().filter(|r| r.uniform.is_some()).count(),
-            raw_sample_bytes: rows.iter().map(|r| r.raw_bytes as u64).sum(),
-            seconds: t0.elapsed().as_secs_f64(),
-        })
+        save_chunks(
+            path,
+            &self.world.desc,
+            &self.source,
+            self.origin,
+            self.extent,
+            &self.stored_chunks(),
+        )
     }
 
     /// Loads a world file, read-only; every check in the module docs applies.
@@ -691,8 +651,8 @@ impl WorldDoc {
         if crc32(&[json.as_bytes()]) as i64 != crc {
             return Err(corrupt("the header fails its checksum".into()));
         }
-        let h: Header =
-            serde_json::from_str(&json).map_err(|e| corrupt(format!("the header is not valid: {e}")))?;
+        let h: Header = serde_json::from_str(&json)
+            .map_err(|e| corrupt(format!("the header is not valid: {e}")))?;
         if h.format_version != FORMAT_VERSION || h.encoding != ENCODING {
             return Err(corrupt(format!(
                 "the header says format {} / encoding `{}`",
@@ -788,14 +748,17 @@ impl WorldDoc {
                 params
                     .validate()
                     .map_err(|e| invalid(WorldError::Params(e)))?;
-                let missing: Vec<ChunkCoord> =
-                    all.iter().copied().filter(|c| !stored.contains(c)).collect();
+                let missing: Vec<ChunkCoord> = all
+                    .iter()
+                    .copied()
+                    .filter(|c| !stored.contains(c))
+                    .collect();
                 let generated: Vec<Chunk> = missing
                     .par_iter()
                     .map(|&c| generate_chunk(&desc, params, *seed, c))
                     .collect();
                 for c in generated {
-                    world.insert_chunk(c);
+                    world.try_insert_chunk(c).map_err(invalid)?;
                 }
             }
             WorldSource::Imported { .. } => {
@@ -809,7 +772,7 @@ impl WorldDoc {
             }
         }
         for c in chunks {
-            world.insert_chunk(c);
+            world.try_insert_chunk(c).map_err(invalid)?;
         }
         let edited = match h.source {
             WorldSource::Generated { .. } => stored,
@@ -823,6 +786,136 @@ impl WorldDoc {
             edited,
         })
     }
+}
+
+/// Saves a world given by parts, atomically (see the module docs): `chunks` are the chunks to
+/// store — the edited ones of a generated world (the rest regenerates from `source`), or every chunk
+/// of the `origin`/`extent` rectangle of an imported world. [`WorldDoc::save`] is this with the
+/// document's own parts; it exists separately for worlds held elsewhere (the viewer), so that they
+/// need not be copied into a document.
+pub fn save_chunks(
+    path: &Path,
+    desc: &WorldDesc,
+    source: &WorldSource,
+    origin: ChunkCoord,
+    extent: [u32; 2],
+    chunks: &[&Chunk],
+) -> Result<SaveReport, WorldFileError> {
+    let t0 = Instant::now();
+    let p = path.display().to_string();
+    let Some(prefix) = tmp_prefix(path) else {
+        return Err(WorldFileError::Unsavable {
+            path: p,
+            detail: "the path has no file name".into(),
+        });
+    };
+    let in_rect = |c: ChunkCoord| {
+        c.x >= origin.x
+            && c.z >= origin.z
+            && ((c.x as i64 - origin.x as i64) as u64) < extent[0] as u64
+            && ((c.z as i64 - origin.z as i64) as u64) < extent[1] as u64
+    };
+    if let Some(c) = chunks.iter().find(|c| !in_rect(c.coord)) {
+        return Err(WorldFileError::Unsavable {
+            path: p,
+            detail: format!(
+                "chunk ({}, {}) lies outside the world's rectangle",
+                c.coord.x, c.coord.z
+            ),
+        });
+    }
+    let all = extent[0] as u64 * extent[1] as u64;
+    if matches!(source, WorldSource::Imported { .. }) && chunks.len() as u64 != all {
+        return Err(WorldFileError::Unsavable {
+            path: p,
+            detail: format!(
+                "an imported world stores all {all} chunks of its rectangle, {} were given",
+                chunks.len()
+            ),
+        });
+    }
+    let desc = *desc;
+    let rows: Vec<Row> = chunks.par_iter().map(|c| encode_chunk(&desc, c)).collect();
+    let list: Vec<(ChunkCoord, u32)> = rows.iter().map(|r| (r.coord, r.crc)).collect();
+    let header = Header {
+        format_version: FORMAT_VERSION,
+        generator_version: GENERATOR_VERSION,
+        chunk_size: desc.chunk_size,
+        precision: desc.precision,
+        iso_bits: desc.iso.to_bits(),
+        iso: desc.iso,
+        origin: [origin.x, origin.z],
+        extent,
+        source: source.clone(),
+        encoding: ENCODING.into(),
+        stored_chunks: rows.len() as u64,
+        stored_crc: stored_list_crc(&list),
+    };
+    let json = serde_json::to_string_pretty(&header).map_err(|e| WorldFileError::Unsavable {
+        path: p.clone(),
+        detail: e.to_string(),
+    })?;
+    // Parameters must come back exactly, or regenerated chunks would differ.
+    if serde_json::from_str::<Header>(&json).ok().as_ref() != Some(&header) {
+        return Err(WorldFileError::Unsavable {
+            path: p,
+            detail: "the world's parameters do not survive serialisation exactly".into(),
+        });
+    }
+    remove_stale_temporaries(path);
+    let n = TMP_COUNTER.fetch_add(1, Ordering::Relaxed);
+    let tmp = path.with_file_name(format!("{prefix}{}-{n}", std::process::id()));
+    let result = write_database(&tmp, &json, &rows).and_then(|()| {
+        std::fs::rename(&tmp, path)?;
+        let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
+        // Make the rename durable; not every platform can open a directory, so best effort.
+        if let Ok(d) = std::fs::File::open(dir.unwrap_or(Path::new("."))) {
+            let _ = d.sync_all();
+        }
+        Ok(())
+    });
+    if let Err(source) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(WorldFileError::Write { path: p, source });
+    }
+    let bytes = std::fs::metadata(path)
+        .map_err(|source| WorldFileError::Write {
+            path: p.clone(),
+            source,
+        })?
+        .len();
+    Ok(SaveReport {
+        path: path.to_path_buf(),
+        bytes,
+        chunks_stored: rows.len(),
+        uniform_chunks: rows.iter().filter(|r| r.uniform.is_some()).count(),
+        raw_sample_bytes: rows.iter().map(|r| r.raw_bytes as u64).sum(),
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// The chunks of `world` whose samples differ from what the generator makes from `seed` and
+/// `params` (every chunk is regenerated to compare, in parallel): what a save of a generated world
+/// must store when its edits were not tracked (a world carved or edited behind a document's back).
+pub fn changed_chunks(world: &World, seed: u64, params: &GeneratorParams) -> Vec<ChunkCoord> {
+    let desc = world.desc;
+    let chunks: Vec<&Chunk> = world.chunks().collect();
+    chunks
+        .par_iter()
+        .filter(|c| {
+            let g = generate_chunk(&desc, params, seed, c.coord);
+            match (&c.data, &g.data) {
+                (ChunkData::Uniform { value: a }, ChunkData::Uniform { value: b }) => {
+                    a.to_bits() != b.to_bits()
+                }
+                (ChunkData::Dense { samples: a, .. }, ChunkData::Dense { samples: b, .. }) => {
+                    a != b
+                }
+                _ => true,
+            }
+        })
+        .map(|c| c.coord)
+        .collect()
 }
 
 /// Writes a complete world database to `tmp` and makes it durable.

@@ -648,9 +648,10 @@ impl State {
                             }
                         }
                         if ui.button("load world").clicked() {
-                            match crate::edit_glue::load_world(std::path::Path::new(
-                                "world.isoterra",
-                            )) {
+                            match crate::edit_glue::load_world(
+                                std::path::Path::new("world.isoterra"),
+                                &mut self.scene,
+                            ) {
                                 Ok(w) => {
                                     self.world = Some(w);
                                     self.world_version += 1;
@@ -658,6 +659,24 @@ impl State {
                                     self.status = "loaded world.isoterra".into();
                                 }
                                 Err(e) => self.status = format!("load failed: {e}"),
+                            }
+                        }
+                        for (label, redo) in [("undo", false), ("redo", true)] {
+                            if ui.button(label).clicked() {
+                                if let Some(w) = self.world.as_mut() {
+                                    let done = if redo {
+                                        crate::edit_glue::redo(w)
+                                    } else {
+                                        crate::edit_glue::undo(w)
+                                    };
+                                    self.status = match done {
+                                        Some(t) => {
+                                            reupload = true;
+                                            format!("{label}: {} chunks", t.len())
+                                        }
+                                        None => format!("nothing to {label}"),
+                                    };
+                                }
                             }
                         }
                     });

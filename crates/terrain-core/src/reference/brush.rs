@@ -150,7 +150,14 @@ pub fn smooth_mean(b: &BrushUniform, input: &[f32], i: u32, j: u32, k: u32, old:
 }
 
 /// The kernel: the new (unquantised) density of output sample `(i, j, k)`.
-pub fn brush_sample(b: &BrushUniform, points: &[[f32; 4]], input: &[f32], i: u32, j: u32, k: u32) -> f32 {
+pub fn brush_sample(
+    b: &BrushUniform,
+    points: &[[f32; 4]],
+    input: &[f32],
+    i: u32,
+    j: u32,
+    k: u32,
+) -> f32 {
     let old = input[input_index(b, i + 1, j + 1, k + 1)];
     if old == BRUSH_ABSENT {
         return old;
@@ -198,7 +205,11 @@ mod tests {
             kind,
             point_count: 1,
             r2: r * r,
-            fall_scale: if falloff == 0.0 { BRUSH_HARD_EDGE } else { 1.0 / (r * r - core * core) },
+            fall_scale: if falloff == 0.0 {
+                BRUSH_HARD_EDGE
+            } else {
+                1.0 / (r * r - core * core)
+            },
             strength: 1.0,
             air: 0.0,
             solid: 1.0,

@@ -367,7 +367,10 @@ mod tests {
             p.validate(),
             Err(ParamError::OctaveShift { index: 0, .. })
         ));
-        let p = GeneratorParams { height_slope: f32::NAN, ..Default::default() };
+        let p = GeneratorParams {
+            height_slope: f32::NAN,
+            ..Default::default()
+        };
         assert_eq!(p.validate(), Err(ParamError::NotFinite("height_slope")));
         assert!(GeneratorParams::for_height(32).validate().is_ok());
     }

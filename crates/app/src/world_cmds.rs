@@ -1,0 +1,327 @@
+//! The world-file subcommands: `new`, `import heightmap|npy`, `edit`, `export-mesh`, and the hidden
+//! `save-loop` that the kill test drives. Every command that reads a world file only reads it
+//! (a failed load never writes); every command that writes one saves atomically.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use terrain_core::edit::{apply_stroke, BrushFile, BrushKind, Stroke};
+use terrain_core::import::{self, HeightmapOptions, NpyOptions};
+use terrain_core::scene::Scene;
+use terrain_core::world::World;
+use terrain_core::worldfile::{SaveReport, WorldDoc};
+use terrain_core::Precision;
+
+#[derive(Subcommand, Debug)]
+pub enum ImportCmd {
+    /// An 8- or 16-bit greyscale PNG heightmap.
+    Heightmap(HeightmapArgs),
+    /// A NumPy .npy volume (float32, float16, uint8 or uint16; any shape).
+    Npy(NpyArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct HeightmapArgs {
+    /// The PNG file.
+    pub file: PathBuf,
+    /// The world file to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Voxels of height from black to white.
+    #[arg(long, default_value_t = 64.0)]
+    pub height_scale: f32,
+    /// Voxels between neighbouring pixels.
+    #[arg(long, default_value_t = 1.0)]
+    pub horizontal_scale: f32,
+    /// Height of black (voxels), so the ground has a floor.
+    #[arg(long, default_value_t = 1.0)]
+    pub base: f32,
+    /// Voxels per chunk edge (default: the smallest multiple of 8 that fits the terrain).
+    #[arg(long)]
+    pub chunk_size: Option<u32>,
+    /// Storage precision: f32, f16, u16, u8.
+    #[arg(long, default_value = "f32")]
+    pub precision: String,
+}
+
+#[derive(Args, Debug)]
+pub struct NpyArgs {
+    /// The .npy file.
+    pub file: PathBuf,
+    /// The surface value (solid where value >= iso).
+    #[arg(long, allow_negative_numbers = true)]
+    pub iso: f32,
+    /// The world file to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// World axis of each array axis, y up (xyz: vol[x, y, z]; zyx: vol[z, y, x]).
+    #[arg(long, default_value = "xyz")]
+    pub axes: String,
+    /// Solid where value <= iso (signed distance fields, negative inside).
+    #[arg(long)]
+    pub invert: bool,
+    /// Voxels per chunk edge (default: the smallest multiple of 8 that fits the volume).
+    #[arg(long)]
+    pub chunk_size: Option<u32>,
+    /// Storage precision: f32, f16 (u16 and u8 need values in [0, 1]).
+    #[arg(long, default_value = "f32")]
+    pub precision: String,
+}
+
+#[derive(Args, Debug)]
+pub struct NewArgs {
+    /// The world file to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub scene: crate::SceneArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct EditArgs {
+    /// The world file to edit (saved atomically in place unless --out is given).
+    pub world: PathBuf,
+    /// A TOML brush file of [[stroke]] tables (kind, center, radius, strength, falloff, to, path).
+    #[arg(long)]
+    pub brush: PathBuf,
+    /// Write the edited world here instead.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct ExportMeshArgs {
+    /// The world file.
+    pub world: PathBuf,
+    /// The mesh to write: .glb (binary glTF) or .obj.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Units per voxel in the mesh.
+    #[arg(long, default_value_t = 1.0)]
+    pub scale: f32,
+}
+
+#[derive(Args, Debug)]
+pub struct SaveLoopArgs {
+    /// An existing world file: every chunk is marked edited, then each iteration digs one stroke
+    /// and saves. Prints `ready`, then `stroke I JSON` and `saved I` lines.
+    pub world: PathBuf,
+    #[arg(long, default_value_t = 1000)]
+    pub iterations: u32,
+}
+
+fn precision(s: &str) -> Result<Precision> {
+    Precision::parse(s).with_context(|| format!("unknown precision `{s}` (f32, f16, u16, u8)"))
+}
+
+fn report(r: &SaveReport) -> String {
+    format!(
+        "wrote {}: {} bytes ({:.2} MiB), {} chunks stored ({} uniform, {:.2} MiB of samples before \
+         compression), in {:.1} ms",
+        r.path.display(),
+        r.bytes,
+        r.bytes as f64 / 1048576.0,
+        r.chunks_stored,
+        r.uniform_chunks,
+        r.raw_sample_bytes as f64 / 1048576.0,
+        r.seconds * 1e3
+    )
+}
+
+fn load(path: &Path) -> Result<WorldDoc> {
+    let t = Instant::now();
+    let doc = WorldDoc::load(path)?;
+    let w = doc.world();
+    eprintln!(
+        "loaded {}: {}x{} chunks of {}^3, {}, iso {}, in {:.1} ms",
+        path.display(),
+        doc.extent()[0],
+        doc.extent()[1],
+        w.chunk_size(),
+        w.desc.precision.label(),
+        w.desc.iso,
+        t.elapsed().as_secs_f64() * 1e3
+    );
+    Ok(doc)
+}
+
+/// Loads a world file for `render --world`: the scene is made to describe it.
+pub fn load_into_scene(path: &Path, scene: &mut Scene) -> Result<World> {
+    let doc = load(path)?;
+    doc.apply_to_scene(scene);
+    Ok(doc.into_world())
+}
+
+fn imported(world: World, from: String, out: &Path, t: Instant) -> Result<()> {
+    let n = world.chunk_size();
+    let doc = WorldDoc::imported(world, from);
+    let [cw, cd] = doc.extent();
+    eprintln!(
+        "imported {cw}x{cd} chunks of {n}^3 ({}x{}x{n} voxels) in {:.1} ms",
+        cw * n,
+        cd * n,
+        t.elapsed().as_secs_f64() * 1e3
+    );
+    println!("{}", report(&doc.save(out)?));
+    Ok(())
+}
+
+pub fn import(cmd: ImportCmd) -> Result<()> {
+    let t = Instant::now();
+    match cmd {
+        ImportCmd::Heightmap(a) => {
+            let o = HeightmapOptions {
+                height_scale: a.height_scale,
+                horizontal_scale: a.horizontal_scale,
+                base: a.base,
+                chunk_size: a.chunk_size,
+                precision: precision(&a.precision)?,
+            };
+            let world = import::heightmap(&a.file, &o)?;
+            let from = format!(
+                "heightmap {} (height scale {}, horizontal scale {}, base {})",
+                a.file.display(),
+                o.height_scale,
+                o.horizontal_scale,
+                o.base
+            );
+            imported(world, from, &a.out, t)
+        }
+        ImportCmd::Npy(a) => {
+            let o = NpyOptions {
+                iso: a.iso,
+                invert: a.invert,
+                axes: import::parse_axes(&a.axes)?,
+                chunk_size: a.chunk_size,
+                precision: precision(&a.precision)?,
+            };
+            let world = import::npy(&a.file, &o)?;
+            let from = format!(
+                "volume {} (iso {}, axes {}{})",
+                a.file.display(),
+                a.iso,
+                a.axes,
+                if a.invert { ", inverted" } else { "" }
+            );
+            imported(world, from, &a.out, t)
+        }
+    }
+}
+
+pub fn new(a: NewArgs) -> Result<()> {
+    let scene = crate::load_scene(&a.scene)?;
+    let t = Instant::now();
+    let doc = WorldDoc::from_scene(&scene)?;
+    eprintln!(
+        "generated {}x{} chunks of {}^3 (seed {}) in {:.1} ms",
+        scene.world.chunks[0],
+        scene.world.chunks[1],
+        scene.world.chunk_size,
+        scene.world.seed,
+        t.elapsed().as_secs_f64() * 1e3
+    );
+    println!("{}", report(&doc.save(&a.out)?));
+    Ok(())
+}
+
+pub fn edit(a: EditArgs) -> Result<()> {
+    // Both inputs are checked before anything is written.
+    let brush = BrushFile::load(&a.brush)?;
+    let mut doc = load(&a.world)?;
+    let mut failed = None;
+    for (i, s) in brush.stroke.iter().enumerate() {
+        let t = Instant::now();
+        let touched = doc.modify(|w| match apply_stroke(w, s) {
+            Ok(e) => e.touched,
+            Err(e) => {
+                failed = Some(e);
+                Vec::new()
+            }
+        });
+        if let Some(e) = failed.take() {
+            bail!("{}, stroke {i}: {e}", a.brush.display());
+        }
+        eprintln!(
+            "stroke {i} ({:?}, radius {}): {} chunks changed in {:.1} ms",
+            s.kind,
+            s.radius,
+            touched.len(),
+            t.elapsed().as_secs_f64() * 1e3
+        );
+    }
+    let out = a.out.as_deref().unwrap_or(&a.world);
+    println!("{}", report(&doc.save(out)?));
+    Ok(())
+}
+
+pub fn export_mesh(a: ExportMeshArgs) -> Result<()> {
+    if !(a.scale.is_finite() && a.scale > 0.0) {
+        bail!("--scale {} must be positive", a.scale);
+    }
+    let doc = load(&a.world)?;
+    let t = Instant::now();
+    let r = terrain_core::mesh::export(doc.world(), &a.out, a.scale)?;
+    println!(
+        "wrote {}: {} vertices, {} triangles, {} bytes, in {:.1} ms",
+        a.out.display(),
+        r.vertices,
+        r.triangles,
+        r.bytes,
+        t.elapsed().as_secs_f64() * 1e3
+    );
+    Ok(())
+}
+
+/// The kill test's child: digs and saves in a loop, announcing each step on stdout.
+pub fn save_loop(a: SaveLoopArgs) -> Result<()> {
+    let mut doc = WorldDoc::load(&a.world)?;
+    doc.modify(|w| w.chunks().map(|c| c.coord).collect());
+    let (lo, hi) = doc
+        .world()
+        .chunk_bounds()
+        .context("the world has no chunks")?;
+    let n = doc.world().chunk_size() as f64;
+    let span = [(hi.x - lo.x) as f64 * n, (hi.z - lo.z) as f64 * n];
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "ready")?;
+    for i in 0..a.iterations {
+        // A deterministic walk over the world, dipping in and out of the ground.
+        let f = i as f64;
+        let center = [
+            lo.x as f64 * n + (f * 7.31).rem_euclid(span[0]),
+            n * (0.2 + 0.5 * ((f * 0.37).sin() * 0.5 + 0.5)),
+            lo.z as f64 * n + (f * 3.17).rem_euclid(span[1]),
+        ];
+        let kind = if i % 3 == 2 {
+            BrushKind::Add
+        } else {
+            BrushKind::Remove
+        };
+        let stroke = Stroke::sphere(kind, center, (n * 0.12).max(2.0) as f32);
+        // Exact: the numbers as hexadecimal bits.
+        writeln!(
+            out,
+            "stroke {i} {} {:x} {:x} {:x} {:x}",
+            if kind == BrushKind::Add {
+                "add"
+            } else {
+                "remove"
+            },
+            center[0].to_bits(),
+            center[1].to_bits(),
+            center[2].to_bits(),
+            stroke.radius.to_bits()
+        )?;
+        doc.modify(|w| {
+            apply_stroke(w, &stroke)
+                .map(|e| e.touched)
+                .unwrap_or_default()
+        });
+        doc.save(&a.world)?;
+        writeln!(out, "saved {i}")?;
+    }
+    Ok(())
+}
