@@ -76,6 +76,11 @@ impl DenseField {
     /// in units of `t`. The walk visits every cell the ray passes, in order; its length is bounded
     /// by the sum of the dimensions.
     pub fn first_hit(&self, a: [f64; 3], d: [f64; 3]) -> Option<f64> {
+        self.first_hit_cell(a, d).map(|h| h.0)
+    }
+
+    /// [`Self::first_hit`] with the cell of the hit and the root's parameter in the cell's segment.
+    pub fn first_hit_cell(&self, a: [f64; 3], d: [f64; 3]) -> Option<(f64, [usize; 3], f64)> {
         let hi = [
             (self.dims[0] - 1) as f64,
             (self.dims[1] - 1) as f64,
@@ -109,17 +114,22 @@ impl DenseField {
             for i in 0..3 {
                 if d[i] != 0.0 {
                     let f = p[i].floor();
-                    let b = if d[i] > 0.0 {
+                    let step = if d[i] > 0.0 { 1.0 } else { -1.0 };
+                    let mut b = if d[i] > 0.0 {
                         f + 1.0
                     } else if f == p[i] {
                         f - 1.0
                     } else {
                         f
                     };
-                    let tb = (b - a[i]) / d[i];
-                    if tb > t {
-                        t_next = t_next.min(tb);
+                    let mut tb = (b - a[i]) / d[i];
+                    // `p` rounds onto or just short of a boundary the ray has already reached:
+                    // the next boundary is one further (never skip a cell).
+                    if tb <= t {
+                        b += step;
+                        tb = (b - a[i]) / d[i];
                     }
+                    t_next = t_next.min(tb);
                 }
             }
             let tm = 0.5 * (t + t_next);
@@ -143,7 +153,7 @@ impl DenseField {
                     ]
                 };
                 if let Some(s) = first_root_f64(&corners, q(t), q(t_next), iso) {
-                    return Some(t + s * (t_next - t));
+                    return Some((t + s * (t_next - t), c, s));
                 }
             }
             // Guarantee progress even where the next boundary rounds onto `t`.
