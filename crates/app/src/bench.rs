@@ -503,9 +503,9 @@ pub fn markdown(r: &BenchReport) -> String {
     if !r.compute.is_empty() {
         let _ = writeln!(
             s,
-            "\n## Generation, brush edits and fetch patterns\n\n| backend | what | detail | kernel ms | wall ms |\n|---|---|---|---|---|"
+            "\n## Generation and brush edits\n\n| backend | what | detail | kernel ms | wall ms |\n|---|---|---|---|---|"
         );
-        for c in &r.compute {
+        for c in r.compute.iter().filter(|c| !c.what.starts_with("fetch-")) {
             let _ = writeln!(
                 s,
                 "| {} | {} | {} | {} | {:.3} |",
@@ -515,6 +515,56 @@ pub fn markdown(r: &BenchReport) -> String {
                 fmt_ms(c.gpu_ms),
                 c.wall_ms
             );
+        }
+    }
+    let fetch: Vec<&ComputeRow> = r
+        .compute
+        .iter()
+        .filter(|c| c.what.starts_with("fetch-"))
+        .collect();
+    if !fetch.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n## Table 6.1 analogue: buffer vs 3D texture/image, kernel ms\n\n\
+             A kernel reads the 8 corners of every voxel of one chunk, threads mapped to voxels in the\n\
+             given order (i, j, k = x, y, z; the last letter varies fastest across threads; x is\n\
+             contiguous in memory). Thesis (GTX 670, ms): ijk 112 / 4.8, ikj 101 / 4.7, jik 102 / 10.1,\n\
+             jki 2.5 / 45, kij 91 / 11.1, kji 2.5 / 35.8 (buffer / texture).\n\n\
+             | backend | order | buffer | texture / image | thesis buffer | thesis texture |\n|---|---|---|---|---|---|"
+        );
+        const THESIS_61: [(&str, f64, f64); 6] = [
+            ("ijk", 112.0, 4.8),
+            ("ikj", 101.0, 4.7),
+            ("jik", 102.0, 10.1),
+            ("jki", 2.5, 45.0),
+            ("kij", 91.0, 11.1),
+            ("kji", 2.5, 35.8),
+        ];
+        let mut bes: Vec<&str> = Vec::new();
+        for c in &fetch {
+            if !bes.contains(&c.backend.as_str()) {
+                bes.push(&c.backend);
+            }
+        }
+        for b in bes {
+            for (order, tb, tt) in THESIS_61 {
+                let get = |buffer: bool| {
+                    fetch
+                        .iter()
+                        .find(|c| {
+                            c.backend == b
+                                && c.detail.starts_with(&format!("order {order},"))
+                                && (c.what == "fetch-buffer") == buffer
+                        })
+                        .and_then(|c| c.gpu_ms.or(Some(c.wall_ms)))
+                };
+                let _ = writeln!(
+                    s,
+                    "| {b} | {order} | {} | {} | {tb} | {tt} |",
+                    fmt_ms(get(true)),
+                    fmt_ms(get(false))
+                );
+            }
         }
     }
     if !r.notes.is_empty() {

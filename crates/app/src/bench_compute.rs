@@ -72,6 +72,22 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
     let dispatch = BrushDispatch::new(&world, &stroke)?.context("bench stroke misses the world")?;
     let (lo, hi) = brush_box(&dispatch);
     let input = gather(&world, lo, hi);
+    // Table 6.1: the samples of one generated chunk as f32, x fastest.
+    let fetch_samples: Vec<f32> = {
+        world
+            .chunk(ChunkCoord { x: 0, z: 0 })
+            .context("chunk (0, 0)")?;
+        let s = world.samples_per_edge();
+        let mut v = Vec::with_capacity(s * s * s);
+        for z in 0..s as i32 {
+            for y in 0..s as i32 {
+                for x in 0..s as i32 {
+                    v.push(world.sample([x, y, z]).unwrap_or(0.0));
+                }
+            }
+        }
+        v
+    };
 
     for b in backends {
         let mut rows = Vec::new();
@@ -100,6 +116,16 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
                     t.elapsed().as_secs_f64() * 1e3,
                 ));
                 rows.push(edit_row(b, &mut be, &world, &stroke)?);
+                for f in render_wgpu::fetch::fetch_bench(&be, args.chunk_size, &fetch_samples, 5)? {
+                    rows.push(fetch_row(
+                        b,
+                        args.chunk_size,
+                        f.order,
+                        f.storage,
+                        f.gpu_ms_median,
+                        f.wall_ms_median,
+                    ));
+                }
             }
             "ocl" => {
                 let (platform, device) = match args.device.as_deref() {
@@ -127,6 +153,21 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
                     t.elapsed().as_secs_f64() * 1e3,
                 ));
                 rows.push(edit_row(b, &mut be, &world, &stroke)?);
+                match render_ocl::fetch::fetch_bench(&be, args.chunk_size, &fetch_samples, 5) {
+                    Ok(v) => {
+                        for f in v {
+                            rows.push(fetch_row(
+                                b,
+                                args.chunk_size,
+                                f.order,
+                                f.storage,
+                                f.gpu_ms_median,
+                                f.wall_ms_median,
+                            ));
+                        }
+                    }
+                    Err(e) => report.notes.push(format!("ocl fetch benchmark: {e}")),
+                }
             }
             _ => continue,
         }
@@ -145,6 +186,26 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
         report.compute.extend(rows);
     }
     Ok(())
+}
+
+fn fetch_row(
+    b: &str,
+    n: u32,
+    order: &str,
+    storage: &str,
+    gpu_ms: Option<f64>,
+    wall: f64,
+) -> ComputeRow {
+    ComputeRow {
+        backend: b.into(),
+        what: format!("fetch-{storage}"),
+        detail: format!(
+            "order {order}, 8 corners of every voxel of one {}³-sample chunk (f32)",
+            n + 1
+        ),
+        gpu_ms,
+        wall_ms: wall,
+    }
 }
 
 fn gen_row(b: &str, chunk_size: u32, gpu_ms: Option<f64>, wall: f64) -> ComputeRow {

@@ -175,3 +175,75 @@ fn scripted_session_switches_backends_and_digs() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Resident memory may grow by at most this much between the 10th and the 100th backend switch:
+/// both backends are created once and cached, so a switch allocates nothing that outlives it; the
+/// allowance covers allocator fragmentation and driver-side caches that settle after warm-up.
+const MAX_RSS_GROWTH_KIB: u64 = 32 * 1024;
+
+#[test]
+fn hundred_backend_switches_do_not_grow_memory() {
+    if !have("xvfb-run") {
+        assert!(!require_gpu(), "xvfb-run is missing (install xvfb)");
+        eprintln!("SKIPPED hundred_backend_switches_do_not_grow_memory: no xvfb-run");
+        return;
+    }
+    let dir: PathBuf = std::env::temp_dir().join(format!("isoterra-switch-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut script = String::from("0.1 preset overview\n");
+    let mut t = 0.2;
+    for i in 0..100 {
+        if i == 10 {
+            script += &format!("{t:.2} memory\n");
+        }
+        script += &format!(
+            "{t:.2} backend {}\n",
+            if i % 2 == 0 { "ocl" } else { "wgpu" }
+        );
+        t += 0.01;
+    }
+    script += &format!("{t:.2} memory\n{:.2} quit\n", t + 0.01);
+    let script_path = dir.join("switch.txt");
+    std::fs::write(&script_path, script).unwrap();
+    let runtime = dir.join("xdg");
+    std::fs::create_dir_all(&runtime).unwrap();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&runtime, std::fs::Permissions::from_mode(0o700)).unwrap();
+    }
+    let out = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 640x480x24"])
+        .arg(env!("CARGO_BIN_EXE_isoterra"))
+        .args(["view", "--backend", "wgpu", "--scene", "overview"])
+        .args(["--chunks", "2x2", "--chunk-size", "16", "--size", "160x120"])
+        .arg("--script")
+        .arg(&script_path)
+        .env("XDG_RUNTIME_DIR", &runtime)
+        .output()
+        .expect("running xvfb-run");
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "viewer exited with {:?}\n{log}",
+        out.status
+    );
+    let rss: Vec<u64> = log
+        .lines()
+        .filter_map(|l| l.strip_prefix("viewer: rss "))
+        .filter_map(|l| l.trim_end_matches(" KiB").parse().ok())
+        .collect();
+    assert_eq!(rss.len(), 2, "expected two memory readings\n{log}");
+    let switches = log.matches("script line").count();
+    assert!(switches >= 100, "only {switches} script actions ran\n{log}");
+    let growth = rss[1].saturating_sub(rss[0]);
+    eprintln!(
+        "rss after 10 switches {} KiB, after 100 {} KiB",
+        rss[0], rss[1]
+    );
+    assert!(
+        growth <= MAX_RSS_GROWTH_KIB,
+        "resident memory grew by {growth} KiB over 90 backend switches"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

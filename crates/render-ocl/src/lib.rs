@@ -18,6 +18,7 @@
 
 pub mod backend;
 pub mod compute;
+pub mod fetch;
 pub mod source;
 
 pub use backend::{list_devices, DeviceListing, OclBackend, OclOptions, UploadStats};

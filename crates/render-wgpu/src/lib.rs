@@ -13,6 +13,7 @@
 
 pub mod backend;
 pub mod compute;
+pub mod fetch;
 pub mod preprocess;
 pub mod shaders;
 

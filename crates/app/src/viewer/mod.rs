@@ -432,6 +432,21 @@ impl State {
                     Ok(msg) => eprintln!("viewer: {msg}"),
                     Err(e) => self.status = format!("save {}: {e}", p.display()),
                 },
+                Action::Memory => {
+                    let rss = std::fs::read_to_string("/proc/self/status")
+                        .ok()
+                        .and_then(|t| {
+                            t.lines()
+                                .find_map(|l| l.strip_prefix("VmRSS:"))
+                                .and_then(|v| {
+                                    v.trim().trim_end_matches("kB").trim().parse::<u64>().ok()
+                                })
+                        });
+                    match rss {
+                        Some(k) => eprintln!("viewer: rss {k} KiB"),
+                        None => eprintln!("viewer: rss unknown"),
+                    }
+                }
                 Action::Quit => {
                     self.quit = true;
                     el.exit();

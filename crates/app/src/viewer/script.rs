@@ -11,6 +11,7 @@
 //! <seconds> click PX PY                 # brush click at a window pixel
 //! <seconds> screenshot PATH.png         # the next rendered frame, at render resolution
 //! <seconds> save PATH.isoterra          # save the world
+//! <seconds> memory                      # print resident memory: `viewer: rss N KiB`
 //! <seconds> quit
 //! ```
 //! Times are seconds since start and must not decrease. An action runs once its time has come
@@ -32,6 +33,8 @@ pub enum Action {
     Click(f64, f64),
     Screenshot(PathBuf),
     Save(PathBuf),
+    /// Print the process's resident memory (for leak checks).
+    Memory,
     Quit,
 }
 
@@ -134,6 +137,7 @@ pub fn parse(text: &str) -> Result<Vec<Step>> {
             }
             "screenshot" => Action::Screenshot(word(2)?.into()),
             "save" => Action::Save(word(2)?.into()),
+            "memory" => Action::Memory,
             "quit" => Action::Quit,
             a => bail!("line {line}: unknown action `{a}`"),
         };

@@ -1,0 +1,419 @@
+//! Storage micro-benchmark: `__global const float*` buffer vs `image3d_t`, in six addressing orders —
+//! the analogue of the 2014 thesis' Table 6.1 ("Buffers vs 3D textures": a test kernel reading the
+//! 8 corners of every voxel of one 129³-sample chunk). Kernel: `shaders/cl/fetch.cl` (twin of
+//! `shaders/wgsl/fetch.wgsl`), a standalone program built per call with `-D FETCH_N=<n>`.
+//!
+//! Data: one chunk of n³ voxels, (n+1)³ f32 samples, x fastest: sample (x, y, z) is
+//! `samples[x + s * (y + s * z)]` with s = n + 1, passed either as a buffer (`"buffer"`) or as a
+//! CL_R / CL_FLOAT 3D image read with `read_imagef` and a `CLK_NORMALIZED_COORDS_FALSE |
+//! CLK_ADDRESS_CLAMP_TO_EDGE | CLK_FILTER_NEAREST` sampler (`"image"`). Images need
+//! `CL_DEVICE_IMAGE_SUPPORT` and the CL_R / CL_FLOAT 3D format ([`image_support`]); without them
+//! [`fetch_bench`] and [`fetch_sums`] fail with [`FetchError::ImagesUnsupported`].
+//!
+//! Orders ([`ORDERS`]): an order "abc" names the axes (i = x, j = y, k = z) as a loop nest, outermost
+//! first. The work-item id drives them so: `get_global_id(0)` (fastest-varying, along a work-group
+//! row of [`group_size`] items) → the last letter's axis, `get_global_id(1)` → the middle letter's,
+//! `get_global_id(2)` → the first letter's. So "jki"/"kji" put x, the buffer's contiguous axis, on
+//! neighbouring work-items, and "ijk"/"jik" put z there (stride s²). Each order is its own pair of
+//! kernels (`fetch_buffer_<order>`, `fetch_image_<order>`) with the axes as literal constants.
+//!
+//! Output: per voxel the sum of its 8 corner samples in the fixed order of [`cpu_sums`] (no
+//! contraction: `FP_CONTRACT OFF`, no fast-math options), written at the work-item's linear index
+//! `g0 + n * (g1 + n * g2)` (contiguous in every order, so the orders differ only in their reads);
+//! [`fetch_sums`] permutes it back to voxel order `x + n * (y + n * z)`.
+//!
+//! Timing ([`fetch_bench`]): per variant one untimed warm-up run, then `reps` runs, each enqueued and
+//! waited for (`clFinish`) alone: `gpu_ms` is the kernel event's profiling interval (start → end),
+//! `wall_ms` enqueue → finish. Medians.
+
+use std::time::Instant;
+
+use ocl::core::{DeviceInfo, DeviceInfoResult, ProfilingInfo};
+use ocl::enums::{ImageChannelDataType, ImageChannelOrder, MemObjectType};
+use ocl::flags::MemFlags;
+use ocl::{Buffer, Event, Image, Kernel, Program, Queue};
+
+use terrain_core::backend::BackendError;
+
+use crate::backend::OclBackend;
+
+/// `shaders/cl/fetch.cl`, embedded.
+pub const FETCH_CL: &str = include_str!("../../../shaders/cl/fetch.cl");
+/// The six addressing orders, in the thesis' row order.
+pub const ORDERS: [&str; 6] = ["ijk", "ikj", "jik", "jki", "kij", "kji"];
+/// The two storages, as [`FetchTiming::storage`] names them.
+pub const STORAGES: [&str; 2] = ["buffer", "image"];
+/// Largest n accepted.
+pub const MAX_N: u32 = 1024;
+
+/// One row of the table.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FetchTiming {
+    /// One of [`ORDERS`].
+    pub order: &'static str,
+    /// `"buffer"` or `"image"`.
+    pub storage: &'static str,
+    /// Median kernel time (event profiling), `None` if the queue does not profile.
+    pub gpu_ms_median: Option<f64>,
+    /// Median time from enqueue to `clFinish` returning.
+    pub wall_ms_median: f64,
+    /// Sum (f64, voxel order) of the per-voxel sums: the same in all 12 rows when they are right.
+    pub checksum: f64,
+}
+
+/// The per-voxel sums of one variant, in voxel order `x + n * (y + n * z)`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FetchSums {
+    pub order: &'static str,
+    pub storage: &'static str,
+    pub sums: Vec<f32>,
+}
+
+/// What a fetch call can fail with.
+#[derive(Debug, thiserror::Error)]
+pub enum FetchError {
+    #[error(transparent)]
+    Backend(#[from] BackendError),
+    #[error("invalid fetch input: {0}")]
+    Invalid(String),
+    #[error("the OpenCL device has no usable 3D images: {0}")]
+    ImagesUnsupported(String),
+}
+
+/// (outer, middle, inner) axis numbers (0 = x, 1 = y, 2 = z) of an order such as `"kji"`.
+pub fn order_axes(order: &str) -> Option<[u32; 3]> {
+    let b = order.as_bytes();
+    if b.len() != 3 {
+        return None;
+    }
+    let mut axes = [0u32; 3];
+    for (a, c) in axes.iter_mut().zip(b) {
+        *a = match c {
+            b'i' => 0,
+            b'j' => 1,
+            b'k' => 2,
+            _ => return None,
+        };
+    }
+    let mut seen = [false; 3];
+    for &a in &axes {
+        seen[a as usize] = true;
+    }
+    seen.iter().all(|&s| s).then_some(axes)
+}
+
+/// Work-items per work-group along dimension 0: 64, or n when smaller.
+pub fn group_size(n: u32) -> u32 {
+    n.clamp(1, 64)
+}
+
+/// The voxel `[x, y, z]` of work-item `[g0, g1, g2]` under `axes` (see [`order_axes`]).
+pub fn voxel_of(axes: [u32; 3], gid: [u32; 3]) -> [u32; 3] {
+    let mut p = [0u32; 3];
+    p[axes[2] as usize] = gid[0];
+    p[axes[1] as usize] = gid[1];
+    p[axes[0] as usize] = gid[2];
+    p
+}
+
+/// The kernels' computation on the CPU, in voxel order: with `c(a, b, c) = sample(x + a, y + b, z + c)`,
+/// `((((((c(0,0,0) + c(1,0,0)) + c(0,1,0)) + c(1,1,0)) + c(0,0,1)) + c(1,0,1)) + c(0,1,1)) + c(1,1,1)`.
+/// `samples` must hold (n+1)³ values.
+pub fn cpu_sums(n: u32, samples: &[f32]) -> Vec<f32> {
+    let n = n as usize;
+    let s = n + 1;
+    assert_eq!(samples.len(), s * s * s, "cpu_sums: (n+1)^3 samples");
+    let at = |x: usize, y: usize, z: usize| samples[x + s * (y + s * z)];
+    let mut out = Vec::with_capacity(n * n * n);
+    for z in 0..n {
+        for y in 0..n {
+            for x in 0..n {
+                let mut t = at(x, y, z);
+                t += at(x + 1, y, z);
+                t += at(x, y + 1, z);
+                t += at(x + 1, y + 1, z);
+                t += at(x, y, z + 1);
+                t += at(x + 1, y, z + 1);
+                t += at(x, y + 1, z + 1);
+                t += at(x + 1, y + 1, z + 1);
+                out.push(t);
+            }
+        }
+    }
+    out
+}
+
+/// `Ok` when the device can hold an (n+1)³ CL_R / CL_FLOAT 3D image, else why not.
+pub fn image_support(backend: &OclBackend, n: u32) -> Result<(), String> {
+    let device = backend.device();
+    match device.info(DeviceInfo::ImageSupport) {
+        Ok(DeviceInfoResult::ImageSupport(true)) => {}
+        Ok(DeviceInfoResult::ImageSupport(false)) => {
+            return Err("CL_DEVICE_IMAGE_SUPPORT is false".into())
+        }
+        Ok(other) => return Err(format!("CL_DEVICE_IMAGE_SUPPORT: unexpected {other:?}")),
+        Err(e) => return Err(format!("CL_DEVICE_IMAGE_SUPPORT: {e}")),
+    }
+    let s = n as usize + 1;
+    for (info, name) in [
+        (DeviceInfo::Image3dMaxWidth, "width"),
+        (DeviceInfo::Image3dMaxHeight, "height"),
+        (DeviceInfo::Image3dMaxDepth, "depth"),
+    ] {
+        let max = match device.info(info) {
+            Ok(DeviceInfoResult::Image3dMaxWidth(m))
+            | Ok(DeviceInfoResult::Image3dMaxHeight(m))
+            | Ok(DeviceInfoResult::Image3dMaxDepth(m)) => m,
+            Ok(other) => return Err(format!("3D image max {name}: unexpected {other:?}")),
+            Err(e) => return Err(format!("3D image max {name}: {e}")),
+        };
+        if s > max {
+            return Err(format!(
+                "3D images are at most {max} pixels of {name}, {s} needed"
+            ));
+        }
+    }
+    let formats = Image::<f32>::supported_formats(
+        backend.context(),
+        MemFlags::new().read_only(),
+        MemObjectType::Image3d,
+    )
+    .map_err(|e| format!("clGetSupportedImageFormats: {e}"))?;
+    let found = formats.iter().flatten().any(|f| {
+        f.channel_order == ImageChannelOrder::R
+            && f.channel_data_type == ImageChannelDataType::Float
+    });
+    if !found {
+        return Err("CL_R / CL_FLOAT is not a supported read-only 3D image format".into());
+    }
+    Ok(())
+}
+
+fn dev(what: &str, e: impl std::fmt::Display) -> BackendError {
+    BackendError::Device {
+        backend: "ocl",
+        message: format!("{what}: {e}"),
+    }
+}
+
+/// Milliseconds between an event's start and end, if the queue profiles.
+fn event_ms(event: &Event) -> Option<f64> {
+    let ns = |info| event.profiling_info(info).ok().and_then(|r| r.time().ok());
+    match (ns(ProfilingInfo::Start), ns(ProfilingInfo::End)) {
+        (Some(s), Some(e)) if e >= s => Some((e - s) as f64 * 1e-6),
+        _ => None,
+    }
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let m = v.len() / 2;
+    if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        0.5 * (v[m - 1] + v[m])
+    }
+}
+
+/// The program and memory objects of one chunk.
+struct Fetcher {
+    n: u32,
+    queue: Queue,
+    program: Program,
+    samples: Buffer<f32>,
+    image: Image<f32>,
+    output: Buffer<f32>,
+}
+
+impl Fetcher {
+    fn new(backend: &OclBackend, n: u32, samples: &[f32]) -> Result<Fetcher, FetchError> {
+        if !(1..=MAX_N).contains(&n) {
+            return Err(FetchError::Invalid(format!("n = {n}, not in 1..={MAX_N}")));
+        }
+        let s = n as usize + 1;
+        if samples.len() != s * s * s {
+            return Err(FetchError::Invalid(format!(
+                "{} samples, n = {n} needs (n+1)^3 = {}",
+                samples.len(),
+                s * s * s
+            )));
+        }
+        if s * s * s > backend.max_page_words() {
+            return Err(FetchError::Invalid(format!(
+                "n = {n}: more samples than this device allocates at once"
+            )));
+        }
+        image_support(backend, n).map_err(FetchError::ImagesUnsupported)?;
+        let options = format!(
+            "{} -D FETCH_N={n}u -D FETCH_IMAGES=1",
+            backend.base_build_options()
+        );
+        let program = backend.build_program("fetch", FETCH_CL, &options)?;
+        let queue = backend.queue().clone();
+        let buffer = Buffer::<f32>::builder()
+            .queue(queue.clone())
+            .flags(MemFlags::new().read_only())
+            .len(samples.len())
+            .copy_host_slice(samples)
+            .build()
+            .map_err(|e| dev("allocating the sample buffer", e))?;
+        let image = Image::<f32>::builder()
+            .channel_order(ImageChannelOrder::R)
+            .channel_data_type(ImageChannelDataType::Float)
+            .image_type(MemObjectType::Image3d)
+            .dims((s, s, s))
+            .flags(MemFlags::new().read_only())
+            .copy_host_slice(samples)
+            .queue(queue.clone())
+            .build()
+            .map_err(|e| dev("creating the 3D sample image", e))?;
+        let output = Buffer::<f32>::builder()
+            .queue(queue.clone())
+            .flags(MemFlags::new().write_only())
+            .len((n as usize).pow(3))
+            .build()
+            .map_err(|e| dev("allocating the sums", e))?;
+        Ok(Fetcher {
+            n,
+            queue,
+            program,
+            samples: buffer,
+            image,
+            output,
+        })
+    }
+
+    fn kernel(&self, order: &str, storage: usize) -> Result<Kernel, FetchError> {
+        let name = format!("fetch_{}_{order}", STORAGES[storage]);
+        let mut b = Kernel::builder();
+        b.program(&self.program)
+            .name(&name)
+            .queue(self.queue.clone());
+        if storage == 0 {
+            b.arg(&self.samples);
+        } else {
+            b.arg(&self.image);
+        }
+        b.arg(&self.output);
+        b.build()
+            .map_err(|e| dev(&format!("creating kernel {name}"), e).into())
+    }
+
+    /// One enqueue, waited for: (kernel ms, wall ms enqueue → finish).
+    fn dispatch(&self, kernel: &Kernel) -> Result<(Option<f64>, f64), BackendError> {
+        let g = group_size(self.n) as usize;
+        let n = self.n as usize;
+        let mut event = Event::empty();
+        let cmd = kernel
+            .cmd()
+            .global_work_size([n.next_multiple_of(g), n, n])
+            .local_work_size([g, 1, 1])
+            .enew(&mut event);
+        let start = Instant::now();
+        // SAFETY: the arguments are the live sample buffer ((n+1)³ floats) or the (n+1)³ image, and
+        // the n³-float output; the kernel reads corners of voxels < n per axis and writes ids < n³
+        // (dimension 0 is bounds-checked).
+        unsafe { cmd.enq() }.map_err(|e| dev("enqueueing the fetch kernel", e))?;
+        self.queue
+            .finish()
+            .map_err(|e| dev("waiting for the fetch kernel", e))?;
+        let wall_ms = start.elapsed().as_secs_f64() * 1e3;
+        Ok((event_ms(&event), wall_ms))
+    }
+
+    /// One variant: `reps` timed runs after a warm-up (or one run when `reps` is 0); medians and the
+    /// sums in voxel order.
+    fn run(
+        &self,
+        order: &'static str,
+        storage: usize,
+        reps: usize,
+    ) -> Result<(Option<f64>, f64, Vec<f32>), FetchError> {
+        let axes = order_axes(order)
+            .ok_or_else(|| FetchError::Invalid(format!("unknown order `{order}`")))?;
+        let kernel = self.kernel(order, storage)?;
+        // Poisoned, so a sum the kernel never wrote cannot pass.
+        self.output
+            .cmd()
+            .fill(f32::from_bits(u32::MAX), None)
+            .enq()
+            .map_err(|e| dev("poisoning the sums", e))?;
+        self.dispatch(&kernel)?;
+        let mut gpu = Vec::with_capacity(reps);
+        let mut wall = Vec::with_capacity(reps);
+        for _ in 0..reps {
+            let (g, w) = self.dispatch(&kernel)?;
+            gpu.extend(g);
+            wall.push(w);
+        }
+        let n = self.n as usize;
+        let mut raw = vec![0f32; n * n * n];
+        self.output
+            .read(&mut raw)
+            .enq()
+            .map_err(|e| dev("reading back the sums", e))?;
+        let mut sums = vec![0f32; n * n * n];
+        for g2 in 0..self.n {
+            for g1 in 0..self.n {
+                for g0 in 0..self.n {
+                    let [x, y, z] = voxel_of(axes, [g0, g1, g2]).map(|c| c as usize);
+                    let o = g0 as usize + n * (g1 as usize + n * g2 as usize);
+                    sums[x + n * (y + n * z)] = raw[o];
+                }
+            }
+        }
+        let gpu_ms = (reps > 0 && gpu.len() == reps).then(|| median(&mut gpu));
+        let wall_ms = if reps > 0 { median(&mut wall) } else { 0.0 };
+        Ok((gpu_ms, wall_ms, sums))
+    }
+}
+
+/// The 12 variants (orders × {buffer, image}, order-major) with their medians over `reps` runs
+/// (`reps` ≥ 1) of the chunk `samples` ((n+1)³ values, x fastest).
+pub fn fetch_bench(
+    backend: &OclBackend,
+    n: u32,
+    samples: &[f32],
+    reps: usize,
+) -> Result<Vec<FetchTiming>, FetchError> {
+    if reps == 0 {
+        return Err(FetchError::Invalid("reps must be at least 1".into()));
+    }
+    let f = Fetcher::new(backend, n, samples)?;
+    let mut rows = Vec::with_capacity(12);
+    for order in ORDERS {
+        for (storage, name) in STORAGES.into_iter().enumerate() {
+            let (gpu_ms_median, wall_ms_median, sums) = f.run(order, storage, reps)?;
+            rows.push(FetchTiming {
+                order,
+                storage: name,
+                gpu_ms_median,
+                wall_ms_median,
+                checksum: sums.iter().map(|&v| v as f64).sum(),
+            });
+        }
+    }
+    Ok(rows)
+}
+
+/// The per-voxel sums of the 12 variants (order-major, as [`fetch_bench`]), one run each, for
+/// comparison with [`cpu_sums`].
+pub fn fetch_sums(
+    backend: &OclBackend,
+    n: u32,
+    samples: &[f32],
+) -> Result<Vec<FetchSums>, FetchError> {
+    let f = Fetcher::new(backend, n, samples)?;
+    let mut out = Vec::with_capacity(12);
+    for order in ORDERS {
+        for (storage, name) in STORAGES.into_iter().enumerate() {
+            let (_, _, sums) = f.run(order, storage, 0)?;
+            out.push(FetchSums {
+                order,
+                storage: name,
+                sums,
+            });
+        }
+    }
+    Ok(out)
+}
