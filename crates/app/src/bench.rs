@@ -21,7 +21,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use terrain_core::backend::Backend;
 use terrain_core::config::{Features, KernelConfig};
 use terrain_core::layout::NO_HIT;
@@ -58,16 +58,19 @@ pub struct BenchArgs {
     /// Device name substring (wgpu adapter / OpenCL `PLATFORM/DEVICE`).
     #[arg(long)]
     pub device: Option<String>,
+    /// Do not run: re-render the markdown (`--md`) from an earlier run's JSON.
+    #[arg(long)]
+    pub from_json: Option<PathBuf>,
 }
 
-#[derive(Serialize, Clone, Debug)]
+#[derive(Serialize, Deserialize, Clone, Debug)]
 pub struct DeviceRow {
     pub backend: String,
     pub device: String,
     pub driver: String,
 }
 
-#[derive(Serialize, Clone, Debug)]
+#[derive(Serialize, Deserialize, Clone, Debug)]
 pub struct RenderRow {
     pub backend: String,
     pub scene: String,
@@ -86,7 +89,7 @@ pub struct RenderRow {
     pub mean_steps: f64,
 }
 
-#[derive(Serialize, Clone, Debug)]
+#[derive(Serialize, Deserialize, Clone, Debug)]
 pub struct SpecRow {
     pub backend: String,
     pub scene: String,
@@ -96,7 +99,7 @@ pub struct SpecRow {
     pub generic_ms: Option<f64>,
 }
 
-#[derive(Serialize, Clone, Debug)]
+#[derive(Serialize, Deserialize, Clone, Debug)]
 pub struct MemoryRow {
     pub backend: String,
     pub scene: String,
@@ -108,7 +111,7 @@ pub struct MemoryRow {
     pub occupancy_bytes: usize,
 }
 
-#[derive(Serialize, Clone, Debug)]
+#[derive(Serialize, Deserialize, Clone, Debug)]
 pub struct ComputeRow {
     pub backend: String,
     /// generate-chunk, brush-kernel, brush-upload.
@@ -118,7 +121,7 @@ pub struct ComputeRow {
     pub wall_ms: f64,
 }
 
-#[derive(Serialize, Clone, Debug, Default)]
+#[derive(Serialize, Deserialize, Clone, Debug, Default)]
 pub struct BenchReport {
     pub date: String,
     pub command: String,
@@ -453,7 +456,7 @@ pub fn markdown(r: &BenchReport) -> String {
             fmt_ms(both.and_then(|x| x.gpu_ms_median)),
             both.map(|x| format!("{:.2}", x.wall_ms_median))
                 .unwrap_or_default(),
-            both.map(|x| format!("{:.2}", x.rays_per_s / 1e9))
+            both.map(|x| format!("{:.1}", x.rays_per_s / 1e6))
                 .unwrap_or_default(),
         );
     }

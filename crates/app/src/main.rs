@@ -82,7 +82,7 @@ enum Cmd {
         /// Window size WxH.
         #[arg(long, default_value = "1280x800")]
         size: String,
-        /// A script of timed actions to replay (see `isoterra view --help-script`).
+        /// A script of timed actions to replay: one `SECONDS ACTION ARGS` per line; actions preset, camera, move, look, backend, brush, click, screenshot, save, memory, quit (see crates/app/src/viewer/script.rs).
         #[arg(long)]
         script: Option<PathBuf>,
         /// Adapter / device name substring for the GPU backends.
@@ -111,7 +111,6 @@ enum Cmd {
         #[command(flatten)]
         scene: SceneArgs,
     },
-    /// Regenerate the WGSL and OpenCL headers from the Rust definitions.
     /// Benchmark the backends on the thesis scenes (JSON + markdown report).
     Bench(bench::BenchArgs),
     /// Error against run time of every intersection method × precision × backend (docs/ACCURACY.md).
@@ -132,6 +131,7 @@ enum Cmd {
         #[arg(long)]
         diff_dir: Option<PathBuf>,
     },
+    /// Regenerate the WGSL and OpenCL headers from the Rust definitions.
     GenHeaders {
         /// Repository root (where `shaders/` is).
         #[arg(long, default_value = ".")]
@@ -293,6 +293,17 @@ fn main() -> Result<()> {
         }
         Cmd::Bench(args) => {
             let command = std::env::args().collect::<Vec<_>>().join(" ");
+            if let Some(from) = &args.from_json {
+                let text = std::fs::read_to_string(from)
+                    .with_context(|| format!("reading {}", from.display()))?;
+                let report: bench::BenchReport = serde_json::from_str(&text)
+                    .with_context(|| format!("{} is not a bench report", from.display()))?;
+                let md = args.md.as_ref().context("--from-json needs --md")?;
+                std::fs::write(md, bench::markdown(&report))
+                    .with_context(|| format!("writing {}", md.display()))?;
+                eprintln!("wrote {}", md.display());
+                return Ok(());
+            }
             let report = bench::run(&args, command)?;
             std::fs::write(&args.out, serde_json::to_string_pretty(&report)?)
                 .with_context(|| format!("writing {}", args.out.display()))?;
