@@ -1,7 +1,7 @@
 // Fetching densities: decode a stored sample, a cell's 8 corners, an occupancy bit, trilinear density.
 //
 // Twin of crates/terrain-core/src/reference/sample.rs. Deviation: the reference indexes a slice of
-// pages; here a record's `sample_page` selects one of MAX_SAMPLE_PAGES (4) buffer arguments. All
+// pages; here a record's `sample_page` selects one of MAX_SAMPLE_PAGES (12) buffer arguments. All
 // sample reads go through `decode_sample`, the one place a second storage path (3D images) plugs in.
 #pragma OPENCL FP_CONTRACT OFF
 
@@ -14,17 +14,43 @@ typedef struct SceneView {
     __global const uint* page1;
     __global const uint* page2;
     __global const uint* page3;
+    __global const uint* page4;
+    __global const uint* page5;
+    __global const uint* page6;
+    __global const uint* page7;
+    __global const uint* page8;
+    __global const uint* page9;
+    __global const uint* page10;
+    __global const uint* page11;
 } SceneView;
 
 __global const uint* sample_page(const SceneView* view, uint page) {
-    if (page == 0u) {
+    switch (page) {
+    case 0u:
         return view->page0;
-    } else if (page == 1u) {
+    case 1u:
         return view->page1;
-    } else if (page == 2u) {
+    case 2u:
         return view->page2;
+    case 3u:
+        return view->page3;
+    case 4u:
+        return view->page4;
+    case 5u:
+        return view->page5;
+    case 6u:
+        return view->page6;
+    case 7u:
+        return view->page7;
+    case 8u:
+        return view->page8;
+    case 9u:
+        return view->page9;
+    case 10u:
+        return view->page10;
+    default:
+        return view->page11;
     }
-    return view->page3;
 }
 
 // Sample `i` (index x + s·(y + s·z)) of chunk `rec`. f16: the device is little-endian (checked on

@@ -11,7 +11,7 @@
 //! Variants: one program per [`terrain_core::KernelConfig`], built from the same concatenated source
 //! with `-D` options from `KernelConfig::defines()` and cached ([`source`] has the details).
 //!
-//! Storage: samples live in up to `MAX_SAMPLE_PAGES` = 4 buffers (`PagePolicy::Pooled`, pages of at
+//! Storage: samples live in up to `MAX_SAMPLE_PAGES` = 12 buffers (`PagePolicy::Pooled`, pages of at
 //! most `min(CL_DEVICE_MAX_MEM_ALLOC_SIZE, 1 GiB)`). All sample reads go through one kernel
 //! function (`decode_sample`) and one host type (the private `SampleStorage`), so a second fetch
 //! path (3D images) can be added beside the buffers without touching traversal or shading.

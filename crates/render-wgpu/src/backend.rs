@@ -92,7 +92,8 @@ pub struct WgpuBackend {
     queue: wgpu::Queue,
     layout: wgpu::BindGroupLayout,
     pipeline_layout: wgpu::PipelineLayout,
-    pipelines: HashMap<KernelConfig, wgpu::ComputePipeline>,
+    /// Keyed by the variant and whether the world needs more than one sample page.
+    pipelines: HashMap<(KernelConfig, bool), wgpu::ComputePipeline>,
     uniform: wgpu::Buffer,
     dummy_page: wgpu::Buffer,
     world: Option<WorldBuffers>,
@@ -201,6 +202,14 @@ impl WgpuBackend {
             })?;
         let adapter_info = adapter.get_info();
         let limits = adapter.limits();
+        // records, grid, occupancy, pixels and every sample page are storage bindings.
+        let needed = 4 + MAX_SAMPLE_PAGES as u32;
+        if limits.max_storage_buffers_per_shader_stage < needed {
+            return Err(BackendError::NoDevice(format!(
+                "{}: {} storage buffers per shader stage, the kernel binds {needed}",
+                adapter_info.name, limits.max_storage_buffers_per_shader_stage
+            )));
+        }
         let timestamps =
             options.timestamps && adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY);
         if options.verbose {
@@ -377,11 +386,12 @@ impl WgpuBackend {
     /// Compiles (or finds in the cache) the pipeline of `kernel`, so that a later `render` does not pay
     /// for compilation.
     pub fn prepare(&mut self, kernel: KernelConfig) -> Result<(), BackendError> {
-        if self.pipelines.contains_key(&kernel) {
+        let key = (kernel, self.multi_page());
+        if self.pipelines.contains_key(&key) {
             return Ok(());
         }
         let label = kernel.label();
-        let composed = shaders::kernel_source(&kernel).map_err(build_error)?;
+        let composed = shaders::kernel_source_paged(&kernel, key.1).map_err(build_error)?;
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = self
             .device
@@ -405,8 +415,15 @@ impl WgpuBackend {
                 log: e.to_string(),
             });
         }
-        self.pipelines.insert(kernel, pipeline);
+        self.pipelines.insert(key, pipeline);
         Ok(())
+    }
+
+    /// Whether the uploaded world spans more than one sample page.
+    fn multi_page(&self) -> bool {
+        self.world
+            .as_ref()
+            .is_some_and(|w| w.packed.page_words.len() > 1)
     }
 
     fn storage_buffer(&self, label: &str, words: &[u32]) -> wgpu::Buffer {
@@ -684,7 +701,7 @@ impl Backend for WgpuBackend {
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         self.bind_group()?;
         let output = self.output.as_ref().expect("ensured");
-        let pipeline = &self.pipelines[&kernel];
+        let pipeline = &self.pipelines[&(kernel, self.multi_page())];
         let bind_group = self.bind_group.as_ref().expect("created");
         self.queue
             .write_buffer(&self.uniform, 0, bytemuck::bytes_of(frame));

@@ -62,7 +62,7 @@ pub const BINDING_GRID: u32 = 2;
 pub const BINDING_OCCUPANCY: u32 = 3;
 /// First of `MAX_SAMPLE_PAGES` consecutive page bindings.
 pub const BINDING_PAGE0: u32 = 4;
-pub const BINDING_PIXELS: u32 = 8;
+pub const BINDING_PIXELS: u32 = BINDING_PAGE0 + terrain_core::packed::MAX_SAMPLE_PAGES as u32;
 
 /// Path of the generated header below the repository root.
 pub const SHARED_WGSL_PATH: &str = "shaders/wgsl/shared.wgsl";
@@ -215,7 +215,23 @@ pub fn validate(composed: &Composed, kernel: &str) -> Result<naga::Module, Shade
 
 /// Composes and validates the kernel for `config`: the WGSL text a pipeline is created from.
 pub fn kernel_source(config: &KernelConfig) -> Result<Composed, ShaderError> {
-    let composed = compose(config)?;
+    kernel_source_paged(config, false)
+}
+
+/// [`kernel_source`] for a world in one sample page (`multi_page` false) or in several.
+pub fn kernel_source_paged(
+    config: &KernelConfig,
+    multi_page: bool,
+) -> Result<Composed, ShaderError> {
+    let mut defines = config.defines();
+    if multi_page {
+        defines.push(("MULTI_PAGE".into(), "1".into()));
+    }
+    let composed =
+        preprocess(&KERNEL_FILES, &defines).map_err(|source| ShaderError::Preprocess {
+            kernel: config.label(),
+            source,
+        })?;
     validate(&composed, &config.label())?;
     Ok(composed)
 }

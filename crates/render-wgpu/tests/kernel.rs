@@ -12,7 +12,7 @@ use render_wgpu::WgpuBackend;
 use terrain_core::backend::{render_reference, Backend, BackendError};
 use terrain_core::compare::{CompareStats, Tolerance};
 use terrain_core::layout::{FrameUniform, PixelOut, NO_HIT};
-use terrain_core::packed::PackError;
+use terrain_core::packed::{PackError, MAX_SAMPLE_PAGES};
 use terrain_core::scene::PRESETS;
 use terrain_core::world::{ChunkCoord, ChunkData, World};
 use terrain_core::{Features, KernelConfig, Method, Precision};
@@ -557,8 +557,13 @@ fn paged_world_matches_reference() {
     let Some(mut b) = backend("paged_world_matches_reference") else {
         return;
     };
-    // Four pages: a quarter of the dense chunks (rounded up) per page.
-    b.set_max_page_bytes(Some(chunk_bytes * dense.div_ceil(4)));
+    // As many pages as the kernel binds: dense / MAX_SAMPLE_PAGES chunks (rounded up) per page.
+    let per_page = dense.div_ceil(MAX_SAMPLE_PAGES as u64);
+    assert!(
+        per_page >= 2,
+        "the test world needs at least 2 chunks per page"
+    );
+    b.set_max_page_bytes(Some(chunk_bytes * per_page));
     let layout = b.layout_for(&case.world);
     let upload = b.upload_world(&case.world);
     let actual = upload
@@ -566,13 +571,16 @@ fn paged_world_matches_reference() {
         .ok()
         .map(|_| b.render(&frame, case.scene.kernel_config()));
     // Too many pages.
-    b.set_max_page_bytes(Some(chunk_bytes * dense.div_ceil(4) / 2));
+    b.set_max_page_bytes(Some(chunk_bytes * (per_page - 1)));
     let too_small = b.upload_world(&case.world);
     b.set_max_page_bytes(None);
     b.upload_world(&case.world).unwrap();
     drop(b);
 
-    assert_eq!(layout.unwrap().page_words.len(), 4);
+    assert_eq!(
+        layout.unwrap().page_words.len() as u64,
+        dense.div_ceil(per_page)
+    );
     upload.unwrap();
     let actual = actual.unwrap().unwrap().pixels;
     let (_, line, r) = judge("paged", &frame, &reference, &actual, &KERNEL_VS_REFERENCE);

@@ -293,8 +293,16 @@ impl KernelConfig {
     }
 
     /// Every define name a kernel source may test; anything else is an error in the preprocessors.
+    /// `MULTI_PAGE` is not a scene feature: a backend sets it when the uploaded world needs more
+    /// than one sample page (a single-page kernel reads its one page without a page switch).
     pub fn known_defines() -> Vec<&'static str> {
-        let mut v = vec!["PRECISION", "METHOD", "NEUBAUER_ITERS", "GENERIC"];
+        let mut v = vec![
+            "PRECISION",
+            "METHOD",
+            "NEUBAUER_ITERS",
+            "GENERIC",
+            "MULTI_PAGE",
+        ];
         v.extend(Feature::ALL.iter().map(|f| f.define()));
         v
     }

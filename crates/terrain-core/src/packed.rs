@@ -11,7 +11,7 @@ use crate::layout::{ChunkRecord, CHUNK_DENSE, NO_CHUNK};
 use crate::world::{ChunkCoord, ChunkData, World};
 
 /// Sample pages a kernel binds (the WGSL kernel has this many bindings; OpenCL the same arguments).
-pub const MAX_SAMPLE_PAGES: usize = 4;
+pub const MAX_SAMPLE_PAGES: usize = 12;
 
 /// How sample words are distributed over pages.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
