@@ -239,6 +239,18 @@ fn find<'a>(r: &'a Report, b: &str, p: &str, m: &str) -> Option<&'a Row> {
         .find(|x| x.backend == b && x.precision == p && x.method == m)
 }
 
+/// Why the presets use the method they use (measured on the H100; see docs/ACCURACY-H100.md).
+pub const DEFAULT_METHOD: &str = "\n## Default method\n\
+\n\
+The presets use `neubauer-2` (two secant steps after the linear guess, thesis Alg. 5). On the H100\n\
+([`ACCURACY-H100.md`](ACCURACY-H100.md), 6×6 chunks of 128³ at 768²) it misses 0.075 % of the\n\
+oracle's hits (double crossings inside one cell, i.e. features thinner than a voxel) at a mean\n\
+error of 9e-4 voxel, far below a pixel's footprint at every preset distance; `exact` costs 1.19×\n\
+(wgpu) / 1.40× (OpenCL) its primary-ray time for 55× less error and 75× fewer misses. For\n\
+sculpting thin sheets and tunnels, use `--method exact` (or the viewer's toggle); the presets\n\
+favour frame rate because secondary rays dominate their frames (docs/BENCHMARKS.md).\n\
+";
+
 pub fn markdown(r: &Report, plot: &str) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# Accuracy: error against run time\n");
@@ -294,6 +306,7 @@ pub fn markdown(r: &Report, plot: &str) -> String {
             );
         }
     }
+    s.push_str(DEFAULT_METHOD);
     let _ = writeln!(s, "\n## All rows\n");
     let _ = writeln!(
         s,

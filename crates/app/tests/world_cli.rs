@@ -489,3 +489,78 @@ fn wrong_versions_are_named_on_the_command_line() {
     assert!(t.elapsed() < Duration::from_secs(30));
     assert_eq!(std::fs::read(&w).unwrap(), b);
 }
+
+/// Issue 6's "done when": an imported heightmap renders in all three backends, and they agree
+/// (wgpu and OpenCL are tested against the CPU reference elsewhere; here the whole CLI path:
+/// import → world file → `render --world`). GPU backends are skipped without a device unless
+/// `ISOTERRA_REQUIRE_GPU=1`.
+#[test]
+fn imported_heightmap_renders_in_every_backend() {
+    let dir = tempdir();
+    let png = dir.path().join("island.png");
+    // A 16-bit island: a smooth bump, so the picture has terrain under sky.
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(64, 64, |x, y| {
+        let (dx, dy) = (x as f64 - 32.0, y as f64 - 32.0);
+        let h = (-(dx * dx + dy * dy) / 300.0).exp();
+        image::Luma([(h * 60000.0) as u16])
+    })
+    .save(&png)
+    .unwrap();
+    let w = dir.path().join("island.isoterra");
+    ok(&[
+        "import",
+        "heightmap",
+        s(&png),
+        "--out",
+        s(&w),
+        "--height-scale",
+        "24",
+    ]);
+    let require = std::env::var("ISOTERRA_REQUIRE_GPU").is_ok_and(|v| v == "1");
+    let mut images = Vec::new();
+    for backend in ["cpu", "wgpu", "ocl"] {
+        let out = dir.path().join(format!("{backend}.png"));
+        let r = run(&[
+            "render",
+            "--backend",
+            backend,
+            "--world",
+            s(&w),
+            "--scene",
+            "overview",
+            "--size",
+            "64x48",
+            "--out",
+            s(&out),
+        ]);
+        if !r.status.success() {
+            let err = String::from_utf8_lossy(&r.stderr);
+            assert!(backend == "cpu" || !require, "{backend}: {err}");
+            assert_ne!(backend, "cpu", "cpu render failed: {err}");
+            eprintln!("SKIPPED {backend}: {err}");
+            continue;
+        }
+        images.push((backend, image::open(&out).unwrap().to_rgba8()));
+    }
+    let (_, cpu) = &images[0];
+    let sky = cpu
+        .pixels()
+        .filter(|p| p.0[2] > 180 && p.0[2] >= p.0[0])
+        .count();
+    let n = (cpu.width() * cpu.height()) as usize;
+    assert!(
+        sky > n / 20 && sky < n * 19 / 20,
+        "no terrain under sky: {sky} of {n} sky-like"
+    );
+    for (b, img) in &images[1..] {
+        // Same kernels, contraction off: bit-identical on lavapipe/PoCL; one level allowed.
+        let worst = cpu
+            .as_raw()
+            .iter()
+            .zip(img.as_raw())
+            .map(|(a, b)| a.abs_diff(*b))
+            .max()
+            .unwrap();
+        assert!(worst <= 1, "{b} differs from cpu by {worst} levels");
+    }
+}

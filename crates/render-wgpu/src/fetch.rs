@@ -35,35 +35,13 @@ pub const FETCH_WGSL: &str = include_str!("../../../shaders/wgsl/fetch.wgsl");
 /// Entry points: storage buffer, 3D texture.
 pub const BUFFER_ENTRY: &str = "fetch_buffer";
 pub const TEXTURE_ENTRY: &str = "fetch_texture";
-/// The six addressing orders, in the thesis' row order.
-pub const ORDERS: [&str; 6] = ["ijk", "ikj", "jik", "jki", "kij", "kji"];
+pub use terrain_core::reference::fetch::{
+    cpu_sums, group_size, order_axes, voxel_of, FetchSums, FetchTiming, ORDERS,
+};
 /// The two storages, as [`FetchTiming::storage`] names them.
 pub const STORAGES: [&str; 2] = ["buffer", "texture"];
 /// Largest n accepted (the texture is (n+1)³; every wgpu device has 3D textures of 2048).
 pub const MAX_N: u32 = 1024;
-
-/// One row of the table.
-#[derive(Clone, Debug, PartialEq)]
-pub struct FetchTiming {
-    /// One of [`ORDERS`].
-    pub order: &'static str,
-    /// `"buffer"` or `"texture"`.
-    pub storage: &'static str,
-    /// Median kernel time (timestamp queries), `None` without `TIMESTAMP_QUERY`.
-    pub gpu_ms_median: Option<f64>,
-    /// Median time from submit to idle device.
-    pub wall_ms_median: f64,
-    /// Sum (f64, voxel order) of the per-voxel sums: the same in all 12 rows when they are right.
-    pub checksum: f64,
-}
-
-/// The per-voxel sums of one variant, in voxel order `x + n * (y + n * z)`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct FetchSums {
-    pub order: &'static str,
-    pub storage: &'static str,
-    pub sums: Vec<f32>,
-}
 
 /// What a fetch call can fail with.
 #[derive(Debug, thiserror::Error)]
@@ -72,69 +50,6 @@ pub enum FetchError {
     Backend(#[from] BackendError),
     #[error("invalid fetch input: {0}")]
     Invalid(String),
-}
-
-/// (outer, middle, inner) axis numbers (0 = x, 1 = y, 2 = z) of an order such as `"kji"`.
-pub fn order_axes(order: &str) -> Option<[u32; 3]> {
-    let b = order.as_bytes();
-    if b.len() != 3 {
-        return None;
-    }
-    let mut axes = [0u32; 3];
-    for (a, c) in axes.iter_mut().zip(b) {
-        *a = match c {
-            b'i' => 0,
-            b'j' => 1,
-            b'k' => 2,
-            _ => return None,
-        };
-    }
-    let mut seen = [false; 3];
-    for &a in &axes {
-        seen[a as usize] = true;
-    }
-    seen.iter().all(|&s| s).then_some(axes)
-}
-
-/// Invocations per workgroup along `gid.x`: 64, or n when smaller.
-pub fn group_size(n: u32) -> u32 {
-    n.clamp(1, 64)
-}
-
-/// The voxel `[x, y, z]` of invocation `gid` under `axes` (see [`order_axes`]).
-pub fn voxel_of(axes: [u32; 3], gid: [u32; 3]) -> [u32; 3] {
-    let mut p = [0u32; 3];
-    p[axes[2] as usize] = gid[0];
-    p[axes[1] as usize] = gid[1];
-    p[axes[0] as usize] = gid[2];
-    p
-}
-
-/// The kernels' computation on the CPU, in voxel order: with `c(a, b, c) = sample(x + a, y + b, z + c)`,
-/// `((((((c(0,0,0) + c(1,0,0)) + c(0,1,0)) + c(1,1,0)) + c(0,0,1)) + c(1,0,1)) + c(0,1,1)) + c(1,1,1)`.
-/// `samples` must hold (n+1)³ values.
-pub fn cpu_sums(n: u32, samples: &[f32]) -> Vec<f32> {
-    let n = n as usize;
-    let s = n + 1;
-    assert_eq!(samples.len(), s * s * s, "cpu_sums: (n+1)^3 samples");
-    let at = |x: usize, y: usize, z: usize| samples[x + s * (y + s * z)];
-    let mut out = Vec::with_capacity(n * n * n);
-    for z in 0..n {
-        for y in 0..n {
-            for x in 0..n {
-                let mut t = at(x, y, z);
-                t += at(x + 1, y, z);
-                t += at(x, y + 1, z);
-                t += at(x + 1, y + 1, z);
-                t += at(x, y, z + 1);
-                t += at(x + 1, y, z + 1);
-                t += at(x, y + 1, z + 1);
-                t += at(x + 1, y + 1, z + 1);
-                out.push(t);
-            }
-        }
-    }
-    out
 }
 
 fn device_error(message: impl Into<String>) -> BackendError {

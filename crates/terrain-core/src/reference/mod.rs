@@ -5,6 +5,7 @@
 //! purpose (per-invocation functions, explicit loops, flat buffers through [`SceneView`]).
 
 pub mod brush;
+pub mod fetch;
 pub mod generate;
 pub mod intersect;
 pub mod oracle;
