@@ -16,14 +16,10 @@
 
 use std::num::NonZeroU64;
 
-use bytemuck::{Pod, Zeroable};
 use terrain_core::backend::BackendError;
-use terrain_core::config::Precision;
 use terrain_core::reference::brush::{BrushUniform, BRUSH_MAX_POINTS};
-use terrain_core::reference::generate::{GeneratorParams, ParamError, MAX_OCTAVES};
-use terrain_core::world::{
-    chunk_from_samples, load_sample, words_for, Chunk, ChunkCoord, World, WorldDesc, WorldError,
-};
+use terrain_core::reference::generate::GeneratorParams;
+use terrain_core::world::{chunk_from_samples, ChunkCoord, World, WorldDesc, WorldError};
 
 use crate::backend::WgpuBackend;
 
@@ -55,126 +51,10 @@ pub fn kernel_constants() -> [(&'static str, u32, f32); 5] {
     ]
 }
 
-/// One octave as the kernels bind it (16 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GenOctave {
-    pub shift: u32,
-    pub amplitude: f32,
-    pub rotation: u32,
-    pub pad: u32,
-}
-
-/// `GeneratorParams` plus the dispatch, as `generate.wgsl`'s `GenParams` (192 bytes, 16-byte rows).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GenUniform {
-    pub ground_level: f32,
-    pub height_slope: f32,
-    pub cave_width: f32,
-    pub cave_depth: f32,
-    pub cave_ceiling: f32,
-    pub bedrock_level: f32,
-    pub bedrock_slope: f32,
-    pub cave_shift: u32,
-    pub octave_count: u32,
-    pub seed_lo: u32,
-    pub seed_hi: u32,
-    /// Always 0 (the WGSL contraction barrier's operand).
-    pub zero: u32,
-    /// Samples per chunk edge (n + 1).
-    pub edge: u32,
-    /// `Precision::code()`.
-    pub precision: u32,
-    pub words_per_chunk: u32,
-    pub chunk_count: u32,
-    pub octaves: [GenOctave; MAX_OCTAVES],
-}
-
-impl GenUniform {
-    /// The uniform of one dispatch; `params` must be valid (`GeneratorParams::validate`).
-    pub fn new(
-        params: &GeneratorParams,
-        seed: u64,
-        desc: &WorldDesc,
-        chunk_count: u32,
-    ) -> GenUniform {
-        let edge = desc.chunk_size + 1;
-        let mut octaves = [GenOctave::default(); MAX_OCTAVES];
-        for (o, p) in octaves.iter_mut().zip(&params.octaves) {
-            *o = GenOctave {
-                shift: p.shift,
-                amplitude: p.amplitude,
-                rotation: p.rotation,
-                pad: 0,
-            };
-        }
-        GenUniform {
-            ground_level: params.ground_level,
-            height_slope: params.height_slope,
-            cave_width: params.cave_width,
-            cave_depth: params.cave_depth,
-            cave_ceiling: params.cave_ceiling,
-            bedrock_level: params.bedrock_level,
-            bedrock_slope: params.bedrock_slope,
-            cave_shift: params.cave_shift,
-            octave_count: params.octaves.len().min(MAX_OCTAVES) as u32,
-            seed_lo: seed as u32,
-            seed_hi: (seed >> 32) as u32,
-            zero: 0,
-            edge,
-            precision: desc.precision.code(),
-            words_per_chunk: words_for(desc.precision, (edge as usize).pow(3)) as u32,
-            chunk_count,
-            octaves,
-        }
-    }
-}
-
-/// What a compute call can fail with.
-#[derive(Debug, thiserror::Error)]
-pub enum ComputeError {
-    #[error(transparent)]
-    Backend(#[from] BackendError),
-    #[error(transparent)]
-    Params(#[from] ParamError),
-    #[error(transparent)]
-    World(#[from] WorldError),
-    #[error("invalid compute input: {0}")]
-    Invalid(String),
-}
-
-/// Packed samples of a batch of chunks: chunk `k`'s words are
-/// `words[k * words_per_chunk..(k + 1) * words_per_chunk]`, laid out as `ChunkData::Dense::samples`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct GeneratedSamples {
-    pub words_per_chunk: usize,
-    pub words: Vec<u32>,
-    /// Kernel time summed over the dispatches (timestamp queries), if the device has them.
-    pub gpu_ms: Option<f64>,
-    /// Dispatches the batch needed (buffer and workgroup limits split large batches).
-    pub dispatches: usize,
-}
-
-impl GeneratedSamples {
-    pub fn chunk(&self, k: usize) -> &[u32] {
-        &self.words[k * self.words_per_chunk..(k + 1) * self.words_per_chunk]
-    }
-}
-
-/// Generated chunks, ready for `World::insert_chunk`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct GeneratedChunks {
-    pub chunks: Vec<Chunk>,
-    pub gpu_ms: Option<f64>,
-}
-
-/// The brush kernel's output: the new (unquantised) densities of the box, x fastest.
-#[derive(Clone, Debug, PartialEq)]
-pub struct BrushOutput {
-    pub samples: Vec<f32>,
-    pub gpu_ms: Option<f64>,
-}
+pub use terrain_core::compute::{
+    uniform_value, BrushOutput, ComputeError, GenOctave, GenUniform, GeneratedChunks,
+    GeneratedSamples,
+};
 
 /// Parses and validates a compute shader with naga (no GPU needed); the error is naga's report.
 pub fn validate_wgsl(name: &str, text: &str) -> Result<naga::Module, String> {
@@ -187,15 +67,6 @@ pub fn validate_wgsl(name: &str, text: &str) -> Result<naga::Module, String> {
     .validate(&module)
     .map_err(|e| format!("{name} failed naga validation:\n{}", e.emit_to_string(text)))?;
     Ok(module)
-}
-
-/// The common value of `count` packed samples, if they are all equal (as `world::generate_chunk`
-/// decides uniformity: on the quantised values).
-pub fn uniform_value(precision: Precision, words: &[u32], count: usize) -> Option<f32> {
-    let first = load_sample(precision, words, 0);
-    (1..count)
-        .all(|i| load_sample(precision, words, i) == first)
-        .then_some(first)
 }
 
 struct Timer {

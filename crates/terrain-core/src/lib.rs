@@ -8,6 +8,7 @@ pub mod accuracy;
 pub mod backend;
 pub mod camera;
 pub mod compare;
+pub mod compute;
 pub mod config;
 pub mod edit;
 pub mod import;
