@@ -76,7 +76,7 @@ pub use terrain_core::compute::{
     GeneratedSamples,
 };
 
-fn dev(what: &str, e: impl std::fmt::Display) -> BackendError {
+pub(crate) fn dev(what: &str, e: impl std::fmt::Display) -> BackendError {
     BackendError::Device {
         backend: "ocl",
         message: format!("{what}: {e}"),
@@ -100,7 +100,7 @@ impl std::fmt::Debug for OclCompute {
 }
 
 /// Milliseconds between an event's start and end, if the queue profiles.
-fn event_ms(event: &Event) -> Option<f64> {
+pub(crate) fn event_ms(event: &Event) -> Option<f64> {
     let ns = |info| event.profiling_info(info).ok().and_then(|r| r.time().ok());
     match (ns(ProfilingInfo::Start), ns(ProfilingInfo::End)) {
         (Some(s), Some(e)) if e >= s => Some((e - s) as f64 * 1e-6),

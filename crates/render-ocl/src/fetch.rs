@@ -28,7 +28,7 @@
 
 use std::time::Instant;
 
-use ocl::core::{DeviceInfo, DeviceInfoResult, ProfilingInfo};
+use ocl::core::{DeviceInfo, DeviceInfoResult};
 use ocl::enums::{ImageChannelDataType, ImageChannelOrder, MemObjectType};
 use ocl::flags::MemFlags;
 use ocl::{Buffer, Event, Image, Kernel, Program, Queue};
@@ -36,6 +36,7 @@ use ocl::{Buffer, Event, Image, Kernel, Program, Queue};
 use terrain_core::backend::BackendError;
 
 use crate::backend::OclBackend;
+use crate::compute::{dev, event_ms};
 
 /// `shaders/cl/fetch.cl`, embedded.
 pub const FETCH_CL: &str = include_str!("../../../shaders/cl/fetch.cl");
@@ -102,22 +103,6 @@ pub fn image_support(backend: &OclBackend, n: u32) -> Result<(), String> {
         return Err("CL_R / CL_FLOAT is not a supported read-only 3D image format".into());
     }
     Ok(())
-}
-
-fn dev(what: &str, e: impl std::fmt::Display) -> BackendError {
-    BackendError::Device {
-        backend: "ocl",
-        message: format!("{what}: {e}"),
-    }
-}
-
-/// Milliseconds between an event's start and end, if the queue profiles.
-fn event_ms(event: &Event) -> Option<f64> {
-    let ns = |info| event.profiling_info(info).ok().and_then(|r| r.time().ok());
-    match (ns(ProfilingInfo::Start), ns(ProfilingInfo::End)) {
-        (Some(s), Some(e)) if e >= s => Some((e - s) as f64 * 1e-6),
-        _ => None,
-    }
 }
 
 fn median(v: &mut [f64]) -> f64 {

@@ -77,11 +77,38 @@ struct Output {
     poison: Vec<u8>,
 }
 
-struct Timer {
-    queries: wgpu::QuerySet,
-    resolve: wgpu::Buffer,
-    readback: wgpu::Buffer,
-    period_ns: f64,
+/// Two timestamp queries around a pass, their resolve buffer and read-back (shared by the render,
+/// compute and fetch kernels).
+pub(crate) struct Timer {
+    pub(crate) queries: wgpu::QuerySet,
+    pub(crate) resolve: wgpu::Buffer,
+    pub(crate) readback: wgpu::Buffer,
+    pub(crate) period_ns: f64,
+}
+
+impl Timer {
+    pub(crate) fn new(device: &wgpu::Device, queue: &wgpu::Queue, label: &str) -> Timer {
+        Timer {
+            queries: device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some(label),
+                ty: wgpu::QueryType::Timestamp,
+                count: 2,
+            }),
+            resolve: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(&format!("{label} timestamps")),
+                size: 16,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            }),
+            readback: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(&format!("{label} timestamps readback")),
+                size: 16,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
+            period_ns: queue.get_timestamp_period() as f64,
+        }
+    }
 }
 
 /// The wgpu renderer.
@@ -119,7 +146,7 @@ fn whole(b: &wgpu::Buffer) -> wgpu::BindingResource<'_> {
     b.as_entire_binding()
 }
 
-fn device_error(message: impl Into<String>) -> BackendError {
+pub(crate) fn device_error(message: impl Into<String>) -> BackendError {
     BackendError::Device {
         backend: "wgpu",
         message: message.into(),
@@ -152,7 +179,7 @@ fn describe(info: &wgpu::AdapterInfo) -> String {
 }
 
 /// Pops an error scope, turning a captured error into a `BackendError`.
-fn pop_scope(scope: wgpu::ErrorScopeGuard, what: &str) -> Result<(), BackendError> {
+pub(crate) fn pop_scope(scope: wgpu::ErrorScopeGuard, what: &str) -> Result<(), BackendError> {
     match pollster::block_on(scope.pop()) {
         None => Ok(()),
         Some(e) => Err(device_error(format!("{what}: {e}"))),
@@ -285,26 +312,7 @@ impl WgpuBackend {
             usage: wgpu::BufferUsages::STORAGE,
             mapped_at_creation: false,
         });
-        let timer = timestamps.then(|| Timer {
-            queries: device.create_query_set(&wgpu::QuerySetDescriptor {
-                label: Some("render"),
-                ty: wgpu::QueryType::Timestamp,
-                count: 2,
-            }),
-            resolve: device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("timestamps"),
-                size: 16,
-                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
-                mapped_at_creation: false,
-            }),
-            readback: device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("timestamps readback"),
-                size: 16,
-                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            }),
-            period_ns: queue.get_timestamp_period() as f64,
-        });
+        let timer = timestamps.then(|| Timer::new(&device, &queue, "render"));
         Ok(WgpuBackend {
             adapter_info,
             limits,

@@ -21,7 +21,7 @@ use terrain_core::reference::brush::{BrushUniform, BRUSH_MAX_POINTS};
 use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::world::{chunk_from_samples, ChunkCoord, World, WorldDesc, WorldError};
 
-use crate::backend::WgpuBackend;
+use crate::backend::{device_error, pop_scope, Timer, WgpuBackend};
 
 /// `shaders/wgsl/generate.wgsl`, embedded.
 pub const GENERATE_WGSL: &str = include_str!("../../../shaders/wgsl/generate.wgsl");
@@ -69,13 +69,6 @@ pub fn validate_wgsl(name: &str, text: &str) -> Result<naga::Module, String> {
     Ok(module)
 }
 
-struct Timer {
-    queries: wgpu::QuerySet,
-    resolve: wgpu::Buffer,
-    readback: wgpu::Buffer,
-    period_ns: f64,
-}
-
 /// The compute kernels on a wgpu device.
 pub struct GpuCompute {
     device: wgpu::Device,
@@ -93,20 +86,6 @@ impl std::fmt::Debug for GpuCompute {
         f.debug_struct("GpuCompute")
             .field("timestamps", &self.timer.is_some())
             .finish_non_exhaustive()
-    }
-}
-
-fn device_error(message: impl Into<String>) -> BackendError {
-    BackendError::Device {
-        backend: "wgpu",
-        message: message.into(),
-    }
-}
-
-fn pop_scope(scope: wgpu::ErrorScopeGuard, what: &str) -> Result<(), BackendError> {
-    match pollster::block_on(scope.pop()) {
-        None => Ok(()),
-        Some(e) => Err(device_error(format!("{what}: {e}"))),
     }
 }
 
@@ -241,26 +220,7 @@ impl GpuCompute {
             }
             .into());
         }
-        let timer = timestamps.then(|| Timer {
-            queries: device.create_query_set(&wgpu::QuerySetDescriptor {
-                label: Some("compute"),
-                ty: wgpu::QueryType::Timestamp,
-                count: 2,
-            }),
-            resolve: device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("compute timestamps"),
-                size: 16,
-                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
-                mapped_at_creation: false,
-            }),
-            readback: device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("compute timestamps readback"),
-                size: 16,
-                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            }),
-            period_ns: queue.get_timestamp_period() as f64,
-        });
+        let timer = timestamps.then(|| Timer::new(&device, &queue, "compute"));
         Ok(GpuCompute {
             device,
             queue,

@@ -28,7 +28,7 @@ use std::time::Instant;
 
 use terrain_core::backend::BackendError;
 
-use crate::backend::WgpuBackend;
+use crate::backend::{device_error, pop_scope, Timer, WgpuBackend};
 
 /// `shaders/wgsl/fetch.wgsl`, embedded.
 pub const FETCH_WGSL: &str = include_str!("../../../shaders/wgsl/fetch.wgsl");
@@ -52,20 +52,6 @@ pub enum FetchError {
     Invalid(String),
 }
 
-fn device_error(message: impl Into<String>) -> BackendError {
-    BackendError::Device {
-        backend: "wgpu",
-        message: message.into(),
-    }
-}
-
-fn pop_scope(scope: wgpu::ErrorScopeGuard, what: &str) -> Result<(), BackendError> {
-    match pollster::block_on(scope.pop()) {
-        None => Ok(()),
-        Some(e) => Err(device_error(format!("{what}: {e}"))),
-    }
-}
-
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     let m = v.len() / 2;
@@ -74,13 +60,6 @@ fn median(v: &mut [f64]) -> f64 {
     } else {
         0.5 * (v[m - 1] + v[m])
     }
-}
-
-struct Timer {
-    queries: wgpu::QuerySet,
-    resolve: wgpu::Buffer,
-    readback: wgpu::Buffer,
-    period_ns: f64,
 }
 
 /// The resources of one chunk: both storages, the output and the pipeline layouts.
@@ -266,26 +245,9 @@ impl<'a> Fetcher<'a> {
                 ],
             }),
         ];
-        let timer = backend.has_timestamps().then(|| Timer {
-            queries: device.create_query_set(&wgpu::QuerySetDescriptor {
-                label: Some("fetch"),
-                ty: wgpu::QueryType::Timestamp,
-                count: 2,
-            }),
-            resolve: device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("fetch timestamps"),
-                size: 16,
-                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
-                mapped_at_creation: false,
-            }),
-            readback: device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("fetch timestamps readback"),
-                size: 16,
-                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            }),
-            period_ns: queue.get_timestamp_period() as f64,
-        });
+        let timer = backend
+            .has_timestamps()
+            .then(|| Timer::new(device, queue, "fetch"));
         pop_scope(scope, "creating the fetch resources")?;
         Ok(Fetcher {
             device,
