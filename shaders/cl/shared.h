@@ -45,6 +45,10 @@
 #define ROCK_R 0.45f
 #define ROCK_G 0.44f
 #define ROCK_B 0.42f
+#define OCC_GROUP 64u
+#define BOX_GROUP 256u
+#define DISPLAY_WORDS_PER_PIXEL 2u
+#define EDIT_GROUP 64u
 
 typedef struct FrameUniform {
     int4 frame_origin;
@@ -100,5 +104,29 @@ typedef struct PixelOut {
     uint _pad1;
     uint _pad2;
 } PixelOut;
+
+typedef struct OccParams {
+    uint4 cell_lo;
+    uint4 cell_hi;
+    uint chunk_size;
+    uint prec;
+    float iso;
+    uint job_count;
+    uint occ_words;
+    uint classify;
+    uint _pad0;
+    uint _pad1;
+} OccParams;
+
+typedef struct EditParams {
+    int4 region_lo;
+    uint4 region_dims;
+    int4 src_lo;
+    uint4 src_dims;
+    uint chunk_size;
+    uint prec;
+    uint job_count;
+    uint job_words;
+} EditParams;
 
 #endif

@@ -43,6 +43,10 @@ const RAMP4_B: f32 = 0.97;
 const ROCK_R: f32 = 0.45;
 const ROCK_G: f32 = 0.44;
 const ROCK_B: f32 = 0.42;
+const OCC_GROUP: u32 = 64u;
+const BOX_GROUP: u32 = 256u;
+const DISPLAY_WORDS_PER_PIXEL: u32 = 2u;
+const EDIT_GROUP: u32 = 64u;
 
 struct FrameUniform {
     frame_origin: vec4<i32>,
@@ -97,4 +101,28 @@ struct PixelOut {
     _pad0: u32,
     _pad1: u32,
     _pad2: u32,
+}
+
+struct OccParams {
+    cell_lo: vec4<u32>,
+    cell_hi: vec4<u32>,
+    chunk_size: u32,
+    prec: u32,
+    iso: f32,
+    job_count: u32,
+    occ_words: u32,
+    classify: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+struct EditParams {
+    region_lo: vec4<i32>,
+    region_dims: vec4<u32>,
+    src_lo: vec4<i32>,
+    src_dims: vec4<u32>,
+    chunk_size: u32,
+    prec: u32,
+    job_count: u32,
+    job_words: u32,
 }

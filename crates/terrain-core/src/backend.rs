@@ -2,11 +2,13 @@
 //! switch between them freely. Backends are thin: upload, dispatch, read back.
 
 use crate::config::KernelConfig;
-use crate::layout::{FrameUniform, PixelOut};
+use crate::edit::Stroke;
+use crate::layout::{FrameUniform, PixelOut, MISS_DISTANCE};
 use crate::packed::{PackedWorld, PagePolicy};
 use crate::reference::render::render_frame;
 use crate::reference::SceneView;
-use crate::world::{ChunkCoord, World};
+use crate::resident::GenSpec;
+use crate::world::{Chunk, ChunkCoord, World};
 
 /// What a backend runs on, for logs, benchmarks and file names.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -37,11 +39,49 @@ pub enum BackendError {
     VariantMismatch(String),
     #[error("no world uploaded")]
     NoWorld,
+    #[error("invalid input: {0}")]
+    Invalid(String),
+    #[error("the {backend} backend cannot {what}")]
+    Unsupported {
+        backend: &'static str,
+        what: &'static str,
+    },
     #[error("{backend} device error: {message}")]
     Device {
         backend: &'static str,
         message: String,
     },
+}
+
+/// One displayed frame (a `DISPLAY` kernel: colour and hit distance per pixel, no `PixelOut`).
+#[derive(Clone, Debug, Default)]
+pub struct DisplayFrame {
+    /// RGBA8 per pixel, row-major, when the frame came to the host; `None` when it stays on the
+    /// device for the presenter to read there (the wgpu backend on the presenter's device).
+    pub colors: Option<Vec<u32>>,
+    /// Kernel time measured on the device, if available.
+    pub gpu_ms: Option<f64>,
+    /// Bytes this frame read back from the device (colours, timestamps).
+    pub bytes_read_back: u64,
+    /// The index of the frame whose colours these are (the OpenCL backend hands over frame n − 1
+    /// while frame n renders); equal to the frame counter where the result is immediate.
+    pub frame_index: u64,
+}
+
+/// A stroke applied on the device.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DeviceEdit {
+    /// Chunks whose samples the stroke's box reaches (written on the device).
+    pub touched: Vec<ChunkCoord>,
+    pub undo: crate::resident::DeviceUndo,
+}
+
+/// What a display frame left for picking: the hit distance of a pixel.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pick {
+    /// Distance along the unit primary ray, `None` for a miss.
+    pub dist: Option<f32>,
+    pub bytes_read_back: u64,
 }
 
 pub trait Backend {
@@ -61,12 +101,117 @@ pub trait Backend {
     fn gpu_memory_bytes(&self) -> Option<u64> {
         None
     }
+
+    /// Makes the world `spec` describes on the device (replacing any previous one). The GPU
+    /// backends generate it there (`resident::plan_generation`); the default generates on the host
+    /// and uploads, which is what the CPU backend does. Returns the device time, if measured.
+    fn generate_world(&mut self, spec: &GenSpec) -> Result<Option<f64>, BackendError> {
+        spec.validate()
+            .map_err(|e| BackendError::Invalid(e.to_string()))?;
+        let world = World::generate(
+            spec.desc,
+            &spec.params,
+            spec.seed,
+            spec.origin,
+            spec.extent[0],
+            spec.extent[1],
+        )
+        .map_err(|e| BackendError::Invalid(e.to_string()))?;
+        self.upload_world(&world)?;
+        Ok(None)
+    }
+
+    /// Host copies of the resident chunks `coords` (read back from the device by GPU backends);
+    /// chunks that are not resident are left out.
+    fn fetch_chunks(&mut self, coords: &[ChunkCoord]) -> Result<Vec<Chunk>, BackendError>;
+
+    /// Replaces resident chunks with `chunks` (same world rectangle; a chunk outside it is an
+    /// error), e.g. after a host edit or to carry edits over to another backend.
+    fn write_chunks(&mut self, chunks: &[&Chunk]) -> Result<(), BackendError>;
+
+    /// Renders a frame for display. The default renders the full `PixelOut` frame and keeps its
+    /// colours and distances (what the CPU backend has anyway); GPU backends run `DISPLAY`
+    /// kernels and read back at most 4 bytes a pixel.
+    fn render_display(
+        &mut self,
+        frame: &FrameUniform,
+        kernel: KernelConfig,
+    ) -> Result<DisplayFrame, BackendError>;
+
+    /// The hit distance at pixel `(x, y)` of the frame `render_display` last handed over.
+    fn pick(&mut self, x: u32, y: u32) -> Result<Pick, BackendError>;
+
+    /// How many frames the colours `render_display` hands over lag behind the frame it was asked
+    /// for (1 for a double-buffered read-back: frame n − 1 arrives while frame n renders).
+    fn display_lag(&self) -> u64 {
+        0
+    }
+
+    /// Bytes read back from the device since the backend was made.
+    fn bytes_read_back(&self) -> u64 {
+        0
+    }
+
+    /// Applies `stroke` to the world on the device: gather, brush, scatter, occupancy and boxes run
+    /// there (`resident::plan_stroke`), and the replaced values come back off the critical path for
+    /// undo. `Ok(None)`: the stroke misses the world. The default — what the CPU backend does —
+    /// reports [`BackendError::Unsupported`], and the caller edits host copies and writes them.
+    fn device_stroke(&mut self, stroke: &Stroke) -> Result<Option<DeviceEdit>, BackendError> {
+        let _ = stroke;
+        Err(BackendError::Unsupported {
+            backend: "this",
+            what: "edit on the device",
+        })
+    }
+
+    /// The values a device edit replaced (the box grown by one, x fastest), for its undo; waits
+    /// for their read-back if it has not arrived yet. Each ticket can be taken once.
+    fn take_undo(&mut self, ticket: u64) -> Result<Vec<f32>, BackendError> {
+        let _ = ticket;
+        Err(BackendError::Unsupported {
+            backend: "this",
+            what: "edit on the device",
+        })
+    }
+
+    /// Writes `values` (as [`Backend::take_undo`] returned them) back into the box `lo..lo + dims`
+    /// on the device; returns the chunks written.
+    fn device_restore(
+        &mut self,
+        lo: [i32; 3],
+        dims: [u32; 3],
+        values: &[f32],
+    ) -> Result<Vec<ChunkCoord>, BackendError> {
+        let _ = (lo, dims, values);
+        Err(BackendError::Unsupported {
+            backend: "this",
+            what: "edit on the device",
+        })
+    }
+
+    /// Device time of the device edit `ticket`, once its read-back has arrived.
+    fn edit_gpu_ms(&mut self, ticket: u64) -> Option<f64> {
+        let _ = ticket;
+        None
+    }
+
+    /// The colours of the frame `render_display` last handed over, read back on request (a
+    /// screenshot, a test): `(width, height, RGBA8 words)`.
+    fn read_display(&mut self) -> Result<(u32, u32, Vec<u32>), BackendError> {
+        Err(BackendError::Unsupported {
+            backend: "this",
+            what: "read back its display frame",
+        })
+    }
 }
 
 /// The CPU reference as a backend (rayon over rows).
 #[derive(Debug, Default)]
 pub struct CpuBackend {
     world: Option<(World, PackedWorld, Vec<u32>)>,
+    /// The last display frame's size, colours and hit distances (for `pick`, `read_display`).
+    last_display: Option<(u32, u32, Vec<u32>, Vec<f32>)>,
+    frames: u64,
 }
 
 impl CpuBackend {
@@ -129,6 +274,73 @@ impl Backend for CpuBackend {
             pixels: render_frame(frame, &view),
             gpu_ms: None,
         })
+    }
+
+    fn fetch_chunks(&mut self, coords: &[ChunkCoord]) -> Result<Vec<Chunk>, BackendError> {
+        let (world, _, _) = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+        Ok(coords
+            .iter()
+            .filter_map(|c| world.chunk(*c).cloned())
+            .collect())
+    }
+
+    fn write_chunks(&mut self, chunks: &[&Chunk]) -> Result<(), BackendError> {
+        let (world, _, _) = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+        for c in chunks {
+            if world.chunk(c.coord).is_none() {
+                return Err(BackendError::Invalid(format!(
+                    "chunk ({}, {}) is not part of the world",
+                    c.coord.x, c.coord.z
+                )));
+            }
+            c.check_finite(&world.desc)
+                .map_err(|e| BackendError::Invalid(e.to_string()))?;
+        }
+        let (mut world, _, _) = self.world.take().expect("checked above");
+        for c in chunks {
+            world.insert_chunk((*c).clone());
+        }
+        let packed = PackedWorld::layout(&world, PagePolicy::PerChunk)?;
+        let occ = packed.occupancy(&world);
+        self.world = Some((world, packed, occ));
+        Ok(())
+    }
+
+    fn render_display(
+        &mut self,
+        frame: &FrameUniform,
+        kernel: KernelConfig,
+    ) -> Result<DisplayFrame, BackendError> {
+        let r = self.render(frame, kernel)?;
+        self.frames += 1;
+        let colors: Vec<u32> = r.pixels.iter().map(|p| p.color).collect();
+        let dists = r.pixels.iter().map(|p| p.dist).collect();
+        self.last_display = Some((frame.width, frame.height, colors.clone(), dists));
+        Ok(DisplayFrame {
+            colors: Some(colors),
+            gpu_ms: None,
+            bytes_read_back: 0,
+            frame_index: self.frames,
+        })
+    }
+
+    fn pick(&mut self, x: u32, y: u32) -> Result<Pick, BackendError> {
+        let (w, h, _, dists) = self.last_display.as_ref().ok_or(BackendError::NoWorld)?;
+        if x >= *w || y >= *h {
+            return Err(BackendError::Invalid(format!(
+                "pixel ({x}, {y}) outside the {w}x{h} frame"
+            )));
+        }
+        let d = dists[(y * w + x) as usize];
+        Ok(Pick {
+            dist: (d != MISS_DISTANCE).then_some(d),
+            bytes_read_back: 0,
+        })
+    }
+
+    fn read_display(&mut self) -> Result<(u32, u32, Vec<u32>), BackendError> {
+        let (w, h, colors, _) = self.last_display.as_ref().ok_or(BackendError::NoWorld)?;
+        Ok((*w, *h, colors.clone()))
     }
 }
 

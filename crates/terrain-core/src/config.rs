@@ -295,6 +295,8 @@ impl KernelConfig {
     /// Every define name a kernel source may test; anything else is an error in the preprocessors.
     /// `MULTI_PAGE` is not a scene feature: a backend sets it when the uploaded world needs more
     /// than one sample page (a single-page kernel reads its one page without a page switch).
+    /// `DISPLAY` neither: a backend sets it for the frames it presents, which write a colour and a
+    /// hit distance per pixel instead of the 32-byte `PixelOut` that tests and tools read.
     pub fn known_defines() -> Vec<&'static str> {
         let mut v = vec![
             "PRECISION",
@@ -302,6 +304,7 @@ impl KernelConfig {
             "NEUBAUER_ITERS",
             "GENERIC",
             "MULTI_PAGE",
+            "DISPLAY",
         ];
         v.extend(Feature::ALL.iter().map(|f| f.define()));
         v

@@ -284,11 +284,24 @@ pub struct BrushDispatch {
 impl BrushDispatch {
     /// The dispatch for `stroke` on `world`, or `None` when its box misses the world.
     pub fn new(world: &World, stroke: &Stroke) -> Result<Option<BrushDispatch>, StrokeError> {
+        match world.chunk_bounds() {
+            Some(bounds) => BrushDispatch::for_bounds(&world.desc, bounds, stroke),
+            None => {
+                stroke.validate()?;
+                Ok(None)
+            }
+        }
+    }
+
+    /// [`BrushDispatch::new`] for a world described by its settings and chunk rectangle
+    /// (`(lowest chunk, one past the highest)`), e.g. one that lives on a device.
+    pub fn for_bounds(
+        desc: &WorldDesc,
+        (clo, chi): (ChunkCoord, ChunkCoord),
+        stroke: &Stroke,
+    ) -> Result<Option<BrushDispatch>, StrokeError> {
         stroke.validate()?;
-        let Some((clo, chi)) = world.chunk_bounds() else {
-            return Ok(None);
-        };
-        let n = world.chunk_size() as i32;
+        let n = desc.chunk_size as i32;
         let pts = stroke.points();
         let r = stroke.radius as f64;
         let mut lo = [i32::MAX; 3];
@@ -309,7 +322,6 @@ impl BrushDispatch {
                 return Ok(None);
             }
         }
-        let desc = &world.desc;
         let (dair, dsolid) = default_air_solid(desc);
         let air = stroke.air.unwrap_or(dair);
         let solid = stroke.solid.unwrap_or(dsolid);
@@ -645,6 +657,10 @@ impl History {
     }
     pub fn undo_len(&self) -> usize {
         self.undo.len()
+    }
+    /// The stroke `redo` would re-apply.
+    pub fn peek_redo(&self) -> Option<&Stroke> {
+        self.redo.last()
     }
     pub fn redo_len(&self) -> usize {
         self.redo.len()

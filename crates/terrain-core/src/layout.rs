@@ -189,6 +189,16 @@ shared_consts! {
     pub const ROCK_R: f32 = 0.45;
     pub const ROCK_G: f32 = 0.44;
     pub const ROCK_B: f32 = 0.42;
+
+    /// Workgroup size of the occupancy kernel (`occupancy_words`: one invocation per word).
+    pub const OCC_GROUP: u32 = 64;
+    /// Workgroup size of the chunk-box kernel (`chunk_box`: one workgroup per chunk).
+    pub const BOX_GROUP: u32 = 256;
+    /// Display kernels (`DISPLAY` defined) write `width * height` RGBA8 colours, then the same
+    /// number of hit distances (f32 bits, `MISS_DISTANCE` for a miss), into one word buffer.
+    pub const DISPLAY_WORDS_PER_PIXEL: u32 = 2;
+    /// Workgroup size of the edit kernels (`fill_absent`, `gather_box`, `scatter_box`).
+    pub const EDIT_GROUP: u32 = 64;
 }
 
 shared_struct! {
@@ -279,6 +289,51 @@ shared_struct! {
     }
 }
 
+shared_struct! {
+    /// Parameters of the occupancy kernels (`occupancy_words`, `chunk_box` in `occupancy.wgsl`,
+    /// `occupancy.cl`; CPU twin `reference::occupancy`). One dispatch covers the jobs of one sample
+    /// page; a job is `(record, sample word offset, occupancy word offset, 0)`.
+    pub struct OccParams {
+        /// Inclusive cell box whose bits are recomputed (cells outside keep their bits).
+        pub cell_lo: [u32; 4],
+        pub cell_hi: [u32; 4],
+        /// Voxels per chunk edge (n).
+        pub chunk_size: u32,
+        /// `PRECISION_*` code (`precision` is a WGSL reserved word).
+        pub prec: u32,
+        pub iso: f32,
+        pub job_count: u32,
+        /// Occupancy words per chunk (`ceil(n³ / 32)`).
+        pub occ_words: u32,
+        /// 1: `chunk_box` also sets `kind` from whether the chunk's samples are all equal (fresh
+        /// generation, as `world::generate_chunk` elides uniform chunks); 0: the chunk stays dense.
+        pub classify: u32,
+        pub _pad0: u32,
+        pub _pad1: u32,
+    }
+}
+
+shared_struct! {
+    /// Parameters of the resident-edit kernels (`fill_absent`, `gather_box`, `scatter_box` in
+    /// `edit.wgsl`, `edit.cl`; CPU twin `reference::edit`). One dispatch covers the jobs of one
+    /// sample page; a job is `(record, sample word offset, chunk origin x, chunk origin z)`.
+    pub struct EditParams {
+        /// World sample box the kernel covers (inclusive lower corner, size): gather reads it into
+        /// `values`, scatter writes it into the chunks.
+        pub region_lo: [i32; 4],
+        pub region_dims: [u32; 4],
+        /// World sample of `values[0]` and the size of the `values` box (x fastest).
+        pub src_lo: [i32; 4],
+        pub src_dims: [u32; 4],
+        pub chunk_size: u32,
+        /// `PRECISION_*` code.
+        pub prec: u32,
+        pub job_count: u32,
+        /// Scatter: words of the largest per-job word range (the dispatch's extent).
+        pub job_words: u32,
+    }
+}
+
 /// Every shared struct, in header order.
 pub fn shared_structs() -> Vec<(&'static str, Vec<FieldInfo>, usize)> {
     vec![
@@ -296,6 +351,16 @@ pub fn shared_structs() -> Vec<(&'static str, Vec<FieldInfo>, usize)> {
             PixelOut::NAME,
             PixelOut::fields(),
             std::mem::size_of::<PixelOut>(),
+        ),
+        (
+            OccParams::NAME,
+            OccParams::fields(),
+            std::mem::size_of::<OccParams>(),
+        ),
+        (
+            EditParams::NAME,
+            EditParams::fields(),
+            std::mem::size_of::<EditParams>(),
         ),
     ]
 }

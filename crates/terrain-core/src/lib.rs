@@ -17,6 +17,7 @@ pub mod mesh;
 pub mod occupancy;
 pub mod packed;
 pub mod reference;
+pub mod resident;
 pub mod scene;
 pub mod world;
 pub mod worldfile;

@@ -63,6 +63,31 @@ impl Occupancy {
         o
     }
 
+    /// The occupancy of a chunk from its bit words alone (as read back from a device): layer counts
+    /// and tight box recounted from the bits.
+    pub fn from_words(n: u32, words: Vec<u32>) -> Occupancy {
+        let mut o = Occupancy {
+            n,
+            words,
+            layer_counts: vec![0; n as usize],
+            y_min: 0,
+            y_max: 0,
+        };
+        let total = n * n * n;
+        for (w, &word) in o.words.iter().enumerate() {
+            let mut bits = word;
+            while bits != 0 {
+                let i = w as u32 * 32 + bits.trailing_zeros();
+                bits &= bits - 1;
+                if i < total {
+                    o.layer_counts[((i / n) % n) as usize] += 1;
+                }
+            }
+        }
+        o.update_tight_box();
+        o
+    }
+
     #[inline]
     pub fn bit(&self, x: u32, y: u32, z: u32) -> bool {
         let i = (x + self.n * (y + self.n * z)) as usize;

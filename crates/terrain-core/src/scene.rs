@@ -20,7 +20,7 @@ use crate::camera::Camera;
 use crate::config::{Features, KernelConfig, Method, Precision};
 use crate::layout::*;
 use crate::reference::generate::GeneratorParams;
-use crate::world::{ChunkCoord, World, WorldDesc, WorldError};
+use crate::world::{ChunkCoord, Field, World, WorldDesc, WorldError};
 
 pub const PRESETS: [&str; 5] = ["close-up", "birds-eye", "overview", "cave", "water"];
 
@@ -365,8 +365,8 @@ impl Scene {
     }
 
     /// The world box in world voxels: (lo, hi).
-    fn world_box(world: &World) -> (DVec3, DVec3) {
-        let n = world.chunk_size() as f64;
+    fn world_box(world: &dyn Field) -> (DVec3, DVec3) {
+        let n = world.desc().chunk_size as f64;
         let (lo, hi) = world
             .chunk_bounds()
             .unwrap_or((ChunkCoord { x: 0, z: 0 }, ChunkCoord { x: 1, z: 1 }));
@@ -377,7 +377,7 @@ impl Scene {
     }
 
     /// The camera for this scene on `world`.
-    pub fn camera_for(&self, world: &World) -> Camera {
+    pub fn camera_for(&self, world: &dyn Field) -> Camera {
         let c = &self.camera;
         let (lo, hi) = Scene::world_box(world);
         let size = hi - lo;
@@ -437,16 +437,16 @@ impl Scene {
         cam
     }
 
-    pub fn water_level(&self, world: &World) -> f32 {
+    pub fn water_level(&self, world: &dyn Field) -> f32 {
         let level = self
             .render
             .water_level
-            .unwrap_or(self.render.water_level_frac * world.chunk_size() as f32);
+            .unwrap_or(self.render.water_level_frac * world.desc().chunk_size as f32);
         if self.camera.framing == Framing::Lake {
             // The lake preset guarantees a lake: water stands at least 6% of the height above the
             // lowest ground.
             let low = lake_and_peak(world).0.y as f32;
-            return level.max(low + 0.06 * world.chunk_size() as f32);
+            return level.max(low + 0.06 * world.desc().chunk_size as f32);
         }
         level
     }
@@ -461,13 +461,13 @@ impl Scene {
     }
 
     /// The frame uniform for the scene's own camera.
-    pub fn frame(&self, world: &World, width: u32, height: u32) -> FrameUniform {
+    pub fn frame(&self, world: &dyn Field, width: u32, height: u32) -> FrameUniform {
         self.frame_for_camera(world, &self.camera_for(world), width, height)
     }
 
     pub fn frame_for_camera(
         &self,
-        world: &World,
+        world: &dyn Field,
         cam: &Camera,
         width: u32,
         height: u32,
@@ -475,7 +475,7 @@ impl Scene {
         let r = &self.render;
         let (lo, hi) = Scene::world_box(world);
         let size = hi - lo;
-        let n = world.chunk_size();
+        let n = world.desc().chunk_size;
         let (glo, ghi) = world
             .chunk_bounds()
             .unwrap_or((ChunkCoord { x: 0, z: 0 }, ChunkCoord { x: 1, z: 1 }));
@@ -509,14 +509,14 @@ impl Scene {
             max_steps: r
                 .max_steps
                 .unwrap_or(3 * (size.x + size.y + size.z) as u32 + 64),
-            iso: world.desc.iso,
+            iso: world.desc().iso,
             water_level: self.water_level(world),
             time: r.time,
             normal_eps: r.normal_eps,
             method: r.method.code(),
             neubauer_iters: r.method.iterations(),
             flags: r.features.flags(),
-            precision: world.desc.precision.code(),
+            precision: world.desc().precision.code(),
             ambient: r.ambient,
             diffuse: r.diffuse,
             specular: r.specular,
@@ -530,22 +530,24 @@ impl Scene {
 }
 
 /// Height of the topmost sample at or above iso in column (x, z), if any.
-pub fn surface_height(world: &World, x: i32, z: i32) -> Option<i32> {
-    let n = world.chunk_size() as i32;
-    (0..=n)
-        .rev()
-        .find(|&y| world.sample([x, y, z]).is_some_and(|v| v >= world.desc.iso))
+pub fn surface_height(world: &dyn Field, x: i32, z: i32) -> Option<i32> {
+    let n = world.desc().chunk_size as i32;
+    (0..=n).rev().find(|&y| {
+        world
+            .sample([x, y, z])
+            .is_some_and(|v| v >= world.desc().iso)
+    })
 }
 
-fn is_air(world: &World, p: DVec3) -> bool {
+fn is_air(world: &dyn Field, p: DVec3) -> bool {
     let q = [p.x.floor() as i32, p.y.floor() as i32, p.z.floor() as i32];
-    world.sample(q).is_some_and(|v| v < world.desc.iso)
+    world.sample(q).is_some_and(|v| v < world.desc().iso)
 }
 
 /// The most open cave point in the central part of the world and its longest horizontal free run.
-pub fn find_cave(world: &World) -> Option<(DVec3, DVec3)> {
+pub fn find_cave(world: &dyn Field) -> Option<(DVec3, DVec3)> {
     let (lo, hi) = Scene::world_box(world);
-    let n = world.chunk_size() as f64;
+    let n = world.desc().chunk_size as f64;
     let step = (n / 8.0).max(2.0);
     let reach = (n * 0.4).max(6.0);
     let mut best: Option<(f64, DVec3, DVec3)> = None;
@@ -585,12 +587,12 @@ pub fn find_cave(world: &World) -> Option<(DVec3, DVec3)> {
 /// Carves a horizontal tunnel into the hillside at the world centre (cave preset fallback).
 pub fn carve_tunnel(world: &mut World) {
     let (lo, hi) = Scene::world_box(world);
-    let n = world.chunk_size() as f64;
+    let n = world.desc().chunk_size as f64;
     let c = (lo + hi) * 0.5;
     let r = (n * 0.08).max(2.0);
     let y = n * 0.3;
     let (x0, x1) = (c.x - n * 0.5, c.x + n * 0.5);
-    let iso = world.desc.iso;
+    let iso = world.desc().iso;
     world.modify_box(
         [(x0 - r) as i32, (y - r) as i32, (c.z - r) as i32],
         [(x1 + r) as i32, (y + r) as i32 + 1, (c.z + r) as i32 + 1],
@@ -608,9 +610,9 @@ pub fn carve_tunnel(world: &mut World) {
 }
 
 /// The lowest ground column (the lake) and the highest (the peak) on a coarse central grid.
-pub fn lake_and_peak(world: &World) -> (DVec3, DVec3) {
+pub fn lake_and_peak(world: &dyn Field) -> (DVec3, DVec3) {
     let (lo, hi) = Scene::world_box(world);
-    let step = (world.chunk_size() as f64 / 8.0).max(1.0);
+    let step = (world.desc().chunk_size as f64 / 8.0).max(1.0);
     let mut low = (i32::MAX, (lo + hi) * 0.5);
     let mut high = (i32::MIN, (lo + hi) * 0.5);
     let mut x = lo.x + (hi.x - lo.x) * 0.15;

@@ -180,6 +180,30 @@ pub enum WorldError {
     },
 }
 
+/// What scene framing and picking read of a world: its settings, its chunk rectangle and its
+/// samples. A host [`World`] is one; so is a device-resident world's description
+/// ([`crate::resident::GenSpec`]: the generator's samples, computed on demand) and the viewer's
+/// document (host copies where it has them, the generator elsewhere).
+pub trait Field {
+    fn desc(&self) -> WorldDesc;
+    /// `(lowest chunk, one past the highest)` in x and z.
+    fn chunk_bounds(&self) -> Option<(ChunkCoord, ChunkCoord)>;
+    /// The stored (decoded) density at world sample `p`, `None` outside the world.
+    fn sample(&self, p: [i32; 3]) -> Option<f32>;
+}
+
+impl Field for World {
+    fn desc(&self) -> WorldDesc {
+        self.desc
+    }
+    fn chunk_bounds(&self) -> Option<(ChunkCoord, ChunkCoord)> {
+        World::chunk_bounds(self)
+    }
+    fn sample(&self, p: [i32; 3]) -> Option<f32> {
+        World::sample(self, p)
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct World {
     pub desc: WorldDesc,
@@ -270,6 +294,11 @@ impl World {
         if let Err(e) = self.try_insert_chunk(c) {
             panic!("World::insert_chunk: {e}");
         }
+    }
+
+    /// Removes the chunk at `c` (a host copy that went stale), returning it.
+    pub fn remove_chunk(&mut self, c: ChunkCoord) -> Option<Chunk> {
+        self.chunks.remove(&c)
     }
 
     /// Inserts (or replaces) a chunk after checking that every density is finite.

@@ -5,9 +5,11 @@
 //! purpose (per-invocation functions, explicit loops, flat buffers through [`SceneView`]).
 
 pub mod brush;
+pub mod edit;
 pub mod fetch;
 pub mod generate;
 pub mod intersect;
+pub mod occupancy;
 pub mod oracle;
 pub mod raygen;
 pub mod render;

@@ -51,3 +51,11 @@ pub fn render_frame(f: &FrameUniform, view: &SceneView) -> Vec<PixelOut> {
         });
     out
 }
+
+/// What a `DISPLAY` kernel stores for a frame: `width * height` RGBA8 colours, then the hit
+/// distances as f32 bits (`MISS_DISTANCE` for a miss), from the same `render_pixel`.
+pub fn display_words(pixels: &[PixelOut]) -> Vec<u32> {
+    let mut out: Vec<u32> = pixels.iter().map(|p| p.color).collect();
+    out.extend(pixels.iter().map(|p| p.dist.to_bits()));
+    out
+}

@@ -1,0 +1,220 @@
+//! Occupancy bits and chunk boxes as the device computes them: one invocation per occupancy word
+//! (`occupancy_word`), then one workgroup per chunk (`chunk_box`).
+//!
+//! Twins: `shaders/wgsl/occupancy.wgsl`, `shaders/cl/occupancy.cl` (same function names). The
+//! contract is [`crate::occupancy::Occupancy`]: the same bit per cell (`cell_bit` on the 8 corner
+//! samples) and the same tight box (`y_min..y_max` of layers with a set bit; `0..0` for none), and
+//! with `classify` the same kind as `world::generate_chunk`'s uniform elision (every sample equal:
+//! `CHUNK_SOLID` at or above iso, else `CHUNK_AIR`, with an empty box).
+//!
+//! Deviations: the GPU `chunk_box` reduces with workgroup atomics (min/max are order-independent,
+//! so the loop here is the same result); the "some sample differs" flag is an atomic OR per chunk
+//! on the GPU, a returned bool here.
+
+use crate::layout::{OccParams, CHUNK_AIR, CHUNK_DENSE, CHUNK_SOLID};
+use crate::occupancy::{cell_bit, cell_corners};
+use crate::world::load_sample;
+use crate::Precision;
+
+fn precision(code: u32) -> Precision {
+    Precision::ALL
+        .into_iter()
+        .find(|p| p.code() == code)
+        .unwrap_or(Precision::F32)
+}
+
+/// Occupancy word `w` of a chunk whose packed samples are `samples`: the bits of the cells
+/// `32w..32w+31` inside `p.cell_lo..=p.cell_hi` are recomputed, the others are kept from `old`
+/// (bits past the last cell are cleared).
+/// Also returns whether a corner of a recomputed cell differs from the chunk's sample 0.
+pub fn occupancy_word(p: &OccParams, samples: &[u32], w: u32, old: u32) -> (u32, bool) {
+    let n = p.chunk_size;
+    let total = n * n * n;
+    let prec = precision(p.prec);
+    let s0 = load_sample(prec, samples, 0);
+    let mut bits = old;
+    let mut differs = false;
+    for j in 0..32u32 {
+        let i = w * 32 + j;
+        if i >= total {
+            // Bits past the chunk's last cell are always 0.
+            bits &= (1u32 << j).wrapping_sub(1);
+            break;
+        }
+        let x = i % n;
+        let y = (i / n) % n;
+        let z = i / (n * n);
+        let inside = x >= p.cell_lo[0]
+            && x <= p.cell_hi[0]
+            && y >= p.cell_lo[1]
+            && y <= p.cell_hi[1]
+            && z >= p.cell_lo[2]
+            && z <= p.cell_hi[2];
+        if !inside {
+            continue;
+        }
+        let c = cell_corners(prec, samples, n, x, y, z);
+        for v in c {
+            if v != s0 {
+                differs = true;
+            }
+        }
+        if cell_bit(&c, p.iso) {
+            bits |= 1 << j;
+        } else {
+            bits &= !(1 << j);
+        }
+    }
+    (bits, differs)
+}
+
+/// The tight box `(y_min, y_max)` of a chunk's occupancy words (`(0, 0)` when no bit is set).
+pub fn chunk_box(p: &OccParams, occ: &[u32]) -> (u32, u32) {
+    let n = p.chunk_size;
+    let mut lo = u32::MAX;
+    let mut hi = 0u32;
+    for (w, &word) in occ.iter().enumerate().take(p.occ_words as usize) {
+        let mut bits = word;
+        while bits != 0 {
+            let j = bits.trailing_zeros();
+            bits &= bits - 1;
+            let y = ((w as u32 * 32 + j) / n) % n;
+            lo = lo.min(y);
+            hi = hi.max(y + 1);
+        }
+    }
+    if lo > hi {
+        (0, 0)
+    } else {
+        (lo, hi)
+    }
+}
+
+/// The record fields `chunk_box` writes: `(kind, y_min, y_max)`.
+pub fn chunk_kind(
+    p: &OccParams,
+    differs: bool,
+    s0: f32,
+    (y_min, y_max): (u32, u32),
+) -> (u32, u32, u32) {
+    if p.classify != 0 && !differs {
+        let kind = if s0 >= p.iso { CHUNK_SOLID } else { CHUNK_AIR };
+        return (kind, 0, 0);
+    }
+    (CHUNK_DENSE, y_min, y_max)
+}
+
+/// The whole job on one chunk, as the two kernels compute it: new occupancy words (updated in
+/// place) and the record fields `(kind, y_min, y_max)`.
+pub fn run_occupancy(p: &OccParams, samples: &[u32], occ: &mut [u32]) -> (u32, u32, u32) {
+    let mut differs = false;
+    for (w, word) in occ.iter_mut().enumerate().take(p.occ_words as usize) {
+        let (bits, d) = occupancy_word(p, samples, w as u32, *word);
+        *word = bits;
+        differs |= d;
+    }
+    let s0 = load_sample(precision(p.prec), samples, 0);
+    chunk_kind(p, differs, s0, chunk_box(p, occ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::occupancy::Occupancy;
+    use crate::reference::generate::GeneratorParams;
+    use crate::world::{generate_chunk, ChunkCoord, ChunkData, WorldDesc};
+
+    fn whole(n: u32, prec: Precision, iso: f32) -> OccParams {
+        OccParams {
+            cell_lo: [0; 4],
+            cell_hi: [n - 1, n - 1, n - 1, 0],
+            chunk_size: n,
+            prec: prec.code(),
+            iso,
+            job_count: 1,
+            occ_words: Occupancy::words_for(n) as u32,
+            classify: 1,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn matches_the_host_occupancy_and_uniform_elision() {
+        let params = GeneratorParams::default();
+        for (n, prec) in [
+            (16, Precision::F32),
+            (20, Precision::U8),
+            (33, Precision::F16),
+        ] {
+            let desc = WorldDesc {
+                chunk_size: n,
+                precision: prec,
+                iso: 0.5,
+            };
+            let mut dense = 0;
+            for x in -1..3 {
+                let c = generate_chunk(&desc, &params, 7, ChunkCoord { x, z: 1 - x });
+                let s = (n as usize + 1).pow(3);
+                // The samples the device holds for every chunk (uniform ones too).
+                let mut words = vec![0u32; crate::world::words_for(prec, s)];
+                let p = whole(n, prec, desc.iso);
+                match &c.data {
+                    ChunkData::Dense { samples, occupancy } => {
+                        dense += 1;
+                        let mut occ = vec![0xFFFF_FFFF; p.occ_words as usize];
+                        let (kind, lo, hi) = run_occupancy(&p, samples, &mut occ);
+                        assert_eq!(occ, occupancy.words, "n={n} {prec:?}");
+                        assert_eq!(
+                            (kind, lo, hi),
+                            (CHUNK_DENSE, occupancy.y_min, occupancy.y_max)
+                        );
+                    }
+                    ChunkData::Uniform { value } => {
+                        for i in 0..s {
+                            crate::world::store_sample(prec, &mut words, i, *value);
+                        }
+                        let mut occ = vec![0; p.occ_words as usize];
+                        let (kind, lo, hi) = run_occupancy(&p, &words, &mut occ);
+                        assert_eq!((kind, lo, hi), (c.kind(desc.iso), 0, 0));
+                    }
+                }
+            }
+            assert!(dense > 0, "the test needs dense chunks");
+        }
+    }
+
+    #[test]
+    fn sub_box_keeps_bits_outside() {
+        let n = 16;
+        let desc = WorldDesc {
+            chunk_size: n,
+            precision: Precision::F32,
+            iso: 0.5,
+        };
+        let c = generate_chunk(
+            &desc,
+            &GeneratorParams::default(),
+            3,
+            ChunkCoord { x: 0, z: 0 },
+        );
+        let ChunkData::Dense { samples, occupancy } = &c.data else {
+            panic!("dense chunk expected")
+        };
+        let mut p = whole(n, Precision::F32, 0.5);
+        p.cell_lo = [2, 3, 4, 0];
+        p.cell_hi = [5, 6, 7, 0];
+        let mut occ = vec![0u32; p.occ_words as usize];
+        run_occupancy(&p, samples, &mut occ);
+        for z in 0..n {
+            for y in 0..n {
+                for x in 0..n {
+                    let i = (x + n * (y + n * z)) as usize;
+                    let got = occ[i >> 5] >> (i & 31) & 1 == 1;
+                    let inside =
+                        (2..=5).contains(&x) && (3..=6).contains(&y) && (4..=7).contains(&z);
+                    assert_eq!(got, inside && occupancy.bit(x, y, z), "{x} {y} {z}");
+                }
+            }
+        }
+    }
+}
