@@ -3,8 +3,9 @@
 // Twin of crates/terrain-core/src/reference/generate.rs (`hash_u32`, `hash3`, `grad3`, `fade`, `lerp`,
 // `gradient_noise`, `rotate`, `density`) and of the sample packing of crates/terrain-core/src/world.rs
 // (`encode`, `decode`, `quantize`, `store_sample`), same names, same float operations in the same order.
-// A standalone module (not one of the render kernel's KERNEL_FILES); the host is
-// crates/render-wgpu/src/compute.rs.
+// A module of its own (not one of the render kernel's KERNEL_FILES), composed after the generated header
+// shared.wgsl; the host is crates/render-wgpu/src/compute.rs. edit.wgsl is composed after it and reuses its
+// packing (`encode`, `decode`, `per_word`) and contraction barrier.
 //
 // Deviations:
 // - `GeneratorParams` is the uniform `params` (octaves in a fixed array of MAX_OCTAVES); `density` reads
@@ -24,10 +25,8 @@
 
 const MAX_OCTAVES: u32 = 8u;
 
-const PRECISION_F32: u32 = 0u;
-const PRECISION_F16: u32 = 1u;
-const PRECISION_U16: u32 = 2u;
-const PRECISION_U8: u32 = 3u;
+// PRECISION_* come from the generated header shared.wgsl, which the module is composed after
+// (render_wgpu::compute::generate_source).
 
 // Rust `1.0f32 / 0.07f32` (the cave profile's scale).
 const INV_CAVE_PROFILE_BITS: u32 = 0x41649249u;
@@ -69,7 +68,8 @@ struct GenParams {
 }
 
 @group(0) @binding(0) var<uniform> params: GenParams;
-// Chunk origins (world sample of the chunk's sample (0, 0, 0)); `w` unused.
+// Chunk origins (world sample of the chunk's sample (0, 0, 0)); `w` is the chunk's slot in `out_words`
+// (a batch in a read-back buffer: its index; a world on the device: its slot in the sample page).
 @group(0) @binding(1) var<storage, read> origins: array<vec4<i32>>;
 // `chunk_count` chunks of `words_per_chunk` packed words each.
 @group(0) @binding(2) var<storage, read_write> out_words: array<u32>;
@@ -329,5 +329,5 @@ fn generate_chunk(
             packed |= encode(prec, v) << (j * bits_per);
         }
     }
-    out_words[chunk * params.words_per_chunk + word] = packed;
+    out_words[u32(origins[chunk].w) * params.words_per_chunk + word] = packed;
 }

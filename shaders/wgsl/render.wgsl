@@ -2,7 +2,8 @@
 //
 // Twin of crates/terrain-core/src/reference/render.rs. The reference's `render_frame` loop over pixels
 // is the dispatch: one 8x8 workgroup per tile, invocations outside the image return at once. Binding
-// numbers are those of render-wgpu's bind group layout (`render_wgpu::shaders::BINDING_*`).
+// numbers are those of render-wgpu's bind group layout (`render_wgpu::shaders::BINDING_*`). With DISPLAY
+// (frames the viewer presents) only colour and distance are stored (`reference::render::display_words`).
 
 @group(0) @binding(0) var<uniform> frame: FrameUniform;
 @group(0) @binding(1) var<storage, read> records: array<ChunkRecord>;
@@ -20,7 +21,12 @@
 @group(0) @binding(13) var<storage, read> page9: array<u32>;
 @group(0) @binding(14) var<storage, read> page10: array<u32>;
 @group(0) @binding(15) var<storage, read> page11: array<u32>;
+#ifdef DISPLAY
+// Display frames: `width * height` RGBA8 colours, then as many hit distances (f32 bits) for picking.
+@group(0) @binding(16) var<storage, read_write> pixels: array<u32>;
+#else
 @group(0) @binding(16) var<storage, read_write> pixels: array<PixelOut>;
+#endif
 
 fn render_pixel(px: u32, py: u32) -> PixelOut {
     let ray = primary_ray(px, py);
@@ -40,5 +46,12 @@ fn render(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= frame.width || gid.y >= frame.height) {
         return;
     }
-    pixels[gid.y * frame.width + gid.x] = render_pixel(gid.x, gid.y);
+    let i = gid.y * frame.width + gid.x;
+#ifdef DISPLAY
+    let p = render_pixel(gid.x, gid.y);
+    pixels[i] = p.color;
+    pixels[frame.width * frame.height + i] = bitcast<u32>(p.dist);
+#else
+    pixels[i] = render_pixel(gid.x, gid.y);
+#endif
 }

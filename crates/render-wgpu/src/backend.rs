@@ -16,11 +16,16 @@
 
 use std::collections::HashMap;
 use std::num::NonZeroU64;
+use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::Arc;
 
-use terrain_core::backend::{Backend, BackendError, BackendInfo, RenderedFrame};
-use terrain_core::layout::{ChunkRecord, FrameUniform, PixelOut};
-use terrain_core::packed::{PackedWorld, PagePolicy, MAX_SAMPLE_PAGES};
-use terrain_core::world::{ChunkCoord, ChunkData, World};
+use terrain_core::backend::{
+    Backend, BackendError, BackendInfo, DisplayFrame, Pick, RenderedFrame,
+};
+use terrain_core::layout::{ChunkRecord, FrameUniform, PixelOut, MISS_DISTANCE};
+use terrain_core::packed::{PackedWorld, MAX_SAMPLE_PAGES};
+use terrain_core::resident::{record_for, resident_layout, GenSpec};
+use terrain_core::world::{Chunk, ChunkCoord, ChunkData, World, WorldDesc};
 use terrain_core::KernelConfig;
 
 use crate::shaders::{self, ShaderError};
@@ -62,13 +67,29 @@ pub struct UploadStats {
     pub last_bytes: u64,
 }
 
-struct WorldBuffers {
-    packed: PackedWorld,
-    records: wgpu::Buffer,
-    grid: wgpu::Buffer,
-    occupancy: wgpu::Buffer,
-    pages: Vec<wgpu::Buffer>,
+pub(crate) struct WorldBuffers {
+    /// The resident layout. Kinds and boxes of its records are the host's view at upload time; after
+    /// generation or an edit on the device only the device's records are current.
+    pub(crate) packed: PackedWorld,
+    pub(crate) desc: WorldDesc,
+    pub(crate) records: wgpu::Buffer,
+    pub(crate) grid: wgpu::Buffer,
+    pub(crate) occupancy: wgpu::Buffer,
+    pub(crate) pages: Vec<wgpu::Buffer>,
 }
+
+/// The display output: `DISPLAY_WORDS_PER_PIXEL` words a pixel (colours, then distances).
+struct DisplayOut {
+    width: u32,
+    height: u32,
+    buffer: wgpu::Buffer,
+}
+
+/// Display-frame timestamps, read back without waiting: `IDLE` → `MAPPING` (submitted, map
+/// requested) → `READY` (mapped; read on the next frame) → `IDLE`.
+const TIMER_IDLE: u8 = 0;
+const TIMER_MAPPING: u8 = 1;
+const TIMER_READY: u8 = 2;
 
 struct Output {
     pixels: usize,
@@ -119,16 +140,29 @@ pub struct WgpuBackend {
     queue: wgpu::Queue,
     layout: wgpu::BindGroupLayout,
     pipeline_layout: wgpu::PipelineLayout,
-    /// Keyed by the variant and whether the world needs more than one sample page.
-    pipelines: HashMap<(KernelConfig, bool), wgpu::ComputePipeline>,
+    /// Keyed by the variant, whether the world needs more than one sample page, and whether it is a
+    /// display kernel.
+    pipelines: HashMap<(KernelConfig, bool, bool), wgpu::ComputePipeline>,
     uniform: wgpu::Buffer,
     dummy_page: wgpu::Buffer,
-    world: Option<WorldBuffers>,
+    pub(crate) world: Option<WorldBuffers>,
     output: Option<Output>,
     bind_group: Option<wgpu::BindGroup>,
-    timer: Option<Timer>,
-    stats: UploadStats,
+    display: Option<DisplayOut>,
+    display_bind_group: Option<wgpu::BindGroup>,
+    pub(crate) timer: Option<Timer>,
+    /// Timestamps of display frames (a timer of their own, read back asynchronously).
+    display_timer: Option<(Timer, Arc<AtomicU8>)>,
+    display_gpu_ms: Option<f64>,
+    pick_buffer: wgpu::Buffer,
+    pub(crate) stats: UploadStats,
     max_page_bytes: Option<u64>,
+    pub(crate) resident: Option<crate::resident::ResidentKernels>,
+    pub(crate) edit: Option<crate::resident::EditKernels>,
+    pub(crate) pending_undo: std::collections::BTreeMap<u64, crate::resident::PendingUndo>,
+    pub(crate) next_ticket: u64,
+    pub(crate) read_back: u64,
+    frames: u64,
 }
 
 impl std::fmt::Debug for WgpuBackend {
@@ -227,6 +261,15 @@ impl WgpuBackend {
                     BackendError::NoDevice(format!("no adapter{filter}; found: {}", seen.join("; ")))
                 }
             })?;
+        WgpuBackend::from_adapter(&adapter, options)
+    }
+
+    /// Opens the backend on `adapter` (the viewer passes the adapter its window surface uses, so
+    /// frames are presented from the device that rendered them).
+    pub fn from_adapter(
+        adapter: &wgpu::Adapter,
+        options: &WgpuOptions,
+    ) -> Result<WgpuBackend, BackendError> {
         let adapter_info = adapter.get_info();
         let limits = adapter.limits();
         // records, grid, occupancy, pixels and every sample page are storage bindings.
@@ -313,6 +356,18 @@ impl WgpuBackend {
             mapped_at_creation: false,
         });
         let timer = timestamps.then(|| Timer::new(&device, &queue, "render"));
+        let display_timer = timestamps.then(|| {
+            (
+                Timer::new(&device, &queue, "display"),
+                Arc::new(AtomicU8::new(TIMER_IDLE)),
+            )
+        });
+        let pick_buffer = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("pick readback"),
+            size: 4,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
         Ok(WgpuBackend {
             adapter_info,
             limits,
@@ -326,9 +381,20 @@ impl WgpuBackend {
             world: None,
             output: None,
             bind_group: None,
+            display: None,
+            display_bind_group: None,
             timer,
+            display_timer,
+            display_gpu_ms: None,
+            pick_buffer,
             stats: UploadStats::default(),
             max_page_bytes: options.max_page_bytes,
+            resident: None,
+            edit: None,
+            pending_undo: Default::default(),
+            next_ticket: 0,
+            read_back: 0,
+            frames: 0,
         })
     }
 
@@ -381,25 +447,40 @@ impl WgpuBackend {
         self.max_page_bytes = cap;
     }
 
-    /// The layout the backend uploads `world` with.
+    /// The layout the backend uploads `world` with (`resident::resident_layout`: a dense slot for
+    /// every chunk).
     pub fn layout_for(&self, world: &World) -> Result<PackedWorld, BackendError> {
-        Ok(PackedWorld::layout(
-            world,
-            PagePolicy::Pooled {
-                max_page_words: self.max_page_words(),
-            },
+        let coords: Vec<ChunkCoord> = world.chunks().map(|c| c.coord).collect();
+        Ok(resident_layout(
+            &world.desc,
+            &coords,
+            self.max_page_words(),
         )?)
     }
 
     /// Compiles (or finds in the cache) the pipeline of `kernel`, so that a later `render` does not pay
     /// for compilation.
     pub fn prepare(&mut self, kernel: KernelConfig) -> Result<(), BackendError> {
-        let key = (kernel, self.multi_page());
+        self.prepare_variant(kernel, false)
+    }
+
+    /// [`WgpuBackend::prepare`] for display frames (`display`) or `PixelOut` frames.
+    pub fn prepare_variant(
+        &mut self,
+        kernel: KernelConfig,
+        display: bool,
+    ) -> Result<(), BackendError> {
+        let key = (kernel, self.multi_page(), display);
         if self.pipelines.contains_key(&key) {
             return Ok(());
         }
-        let label = kernel.label();
-        let composed = shaders::kernel_source_paged(&kernel, key.1).map_err(build_error)?;
+        let label = if display {
+            format!("{}-display", kernel.label())
+        } else {
+            kernel.label()
+        };
+        let composed =
+            shaders::kernel_source_variant(&kernel, key.1, display).map_err(build_error)?;
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = self
             .device
@@ -434,48 +515,93 @@ impl WgpuBackend {
             .is_some_and(|w| w.packed.page_words.len() > 1)
     }
 
-    fn storage_buffer(&self, label: &str, words: &[u32]) -> wgpu::Buffer {
-        let bytes: &[u8] = bytemuck::cast_slice(words);
-        let buffer = self.device.create_buffer(&wgpu::BufferDescriptor {
+    /// A zeroed world buffer of `bytes` (at least 4) that kernels read and write and copies read.
+    pub(crate) fn world_buffer(&self, label: &str, bytes: u64) -> wgpu::Buffer {
+        self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
-            size: bytes.len().max(4) as u64,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+            size: bytes.max(4).next_multiple_of(4),
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_DST
+                | wgpu::BufferUsages::COPY_SRC,
             mapped_at_creation: false,
-        });
-        self.queue.write_buffer(&buffer, 0, bytes);
-        buffer
+        })
     }
 
-    fn full_upload(&mut self, world: &World, packed: PackedWorld) -> Result<(), BackendError> {
+    /// Allocates the buffers of `packed` (records and grid written, samples and occupancy zero)
+    /// and makes them the world; `records` overrides `packed.records` on the device.
+    pub(crate) fn allocate_world(
+        &mut self,
+        desc: WorldDesc,
+        packed: PackedWorld,
+        records: &[ChunkRecord],
+    ) -> Result<u64, BackendError> {
         let scope_oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let mut bytes = 0u64;
-        let records = self.storage_buffer(
-            "records",
-            bytemuck::cast_slice::<ChunkRecord, u32>(&packed.records),
-        );
-        let grid = self.storage_buffer("grid", &packed.grid);
-        let occ_words = packed.occupancy(world);
-        let occupancy = self.storage_buffer("occupancy", &occ_words);
-        bytes += (packed.records.len() * std::mem::size_of::<ChunkRecord>()
-            + packed.grid.len() * 4
-            + occ_words.len() * 4) as u64;
-        let mut pages = Vec::new();
-        for p in 0..packed.page_words.len() {
-            let words = packed.page(world, p);
-            bytes += words.len() as u64 * 4;
-            pages.push(self.storage_buffer(&format!("sample page {p}"), &words));
-        }
-        pop_scope(scope, "world upload")?;
-        pop_scope(scope_oom, "world upload (out of memory)")?;
+        // Drop the old world first, so that its memory is free for the new one.
+        self.world = None;
+        self.bind_group = None;
+        self.display_bind_group = None;
+        let rec: &[u8] = bytemuck::cast_slice(records);
+        let records_buf = self.world_buffer("records", rec.len() as u64);
+        self.queue.write_buffer(&records_buf, 0, rec);
+        let grid = self.world_buffer("grid", packed.grid.len() as u64 * 4);
+        self.queue
+            .write_buffer(&grid, 0, bytemuck::cast_slice(&packed.grid));
+        let occupancy = self.world_buffer("occupancy", packed.occupancy_words as u64 * 4);
+        let pages: Vec<wgpu::Buffer> = packed
+            .page_words
+            .iter()
+            .enumerate()
+            .map(|(p, w)| self.world_buffer(&format!("sample page {p}"), *w as u64 * 4))
+            .collect();
+        pop_scope(scope, "world buffers")?;
+        pop_scope(scope_oom, "world buffers (out of memory)")?;
+        let bytes = (rec.len() + packed.grid.len() * 4) as u64;
         self.world = Some(WorldBuffers {
             packed,
-            records,
+            desc,
+            records: records_buf,
             grid,
             occupancy,
             pages,
         });
-        self.bind_group = None;
+        Ok(bytes)
+    }
+
+    fn full_upload(&mut self, world: &World, packed: PackedWorld) -> Result<(), BackendError> {
+        let records: Vec<ChunkRecord> = packed
+            .records
+            .iter()
+            .zip(&packed.coords)
+            .map(|(r, c)| match world.chunk(*c) {
+                Some(chunk) => record_for(chunk, r, world.desc.iso),
+                None => *r,
+            })
+            .collect();
+        let mut bytes = self.allocate_world(world.desc, packed, &records)?;
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let w = self.world.as_ref().expect("allocated");
+        for (r, c) in w.packed.records.iter().zip(&w.packed.coords) {
+            let Some(chunk) = world.chunk(*c) else {
+                continue;
+            };
+            // Uniform chunks get their value in every sample too: an edit on the device reads it.
+            let s = terrain_core::resident::slot_words(&world.desc, chunk);
+            let s: &[u8] = bytemuck::cast_slice(&s);
+            self.queue.write_buffer(
+                &w.pages[r.sample_page as usize],
+                r.sample_offset as u64 * 4,
+                s,
+            );
+            bytes += s.len() as u64;
+            if let ChunkData::Dense { occupancy, .. } = &chunk.data {
+                let o: &[u8] = bytemuck::cast_slice(&occupancy.words);
+                self.queue
+                    .write_buffer(&w.occupancy, r.occ_offset as u64 * 4, o);
+                bytes += o.len() as u64;
+            }
+        }
+        pop_scope(scope, "world upload")?;
         self.stats.full_uploads += 1;
         self.stats.last_bytes = bytes;
         Ok(())
@@ -526,13 +652,9 @@ impl WgpuBackend {
         Ok(())
     }
 
-    fn bind_group(&mut self) -> Result<&wgpu::BindGroup, BackendError> {
-        if self.bind_group.is_none() {
-            let world = self.world.as_ref().ok_or(BackendError::NoWorld)?;
-            let output = self
-                .output
-                .as_ref()
-                .expect("output buffers exist before binding");
+    fn make_bind_group(&self, output: &wgpu::Buffer) -> Result<wgpu::BindGroup, BackendError> {
+        let world = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+        {
             let mut entries = vec![
                 wgpu::BindGroupEntry {
                     binding: shaders::BINDING_FRAME,
@@ -560,18 +682,277 @@ impl WgpuBackend {
             }
             entries.push(wgpu::BindGroupEntry {
                 binding: shaders::BINDING_PIXELS,
-                resource: whole(&output.storage),
+                resource: whole(output),
             });
-            self.bind_group = Some(self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            Ok(self.device.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some("isoterra"),
                 layout: &self.layout,
                 entries: &entries,
-            }));
+            }))
+        }
+    }
+
+    fn bind_group(&mut self) -> Result<&wgpu::BindGroup, BackendError> {
+        if self.bind_group.is_none() {
+            let output = self
+                .output
+                .as_ref()
+                .expect("output buffers exist before binding");
+            self.bind_group = Some(self.make_bind_group(&output.storage)?);
         }
         Ok(self.bind_group.as_ref().expect("just created"))
     }
 
-    fn wait(&self) -> Result<(), BackendError> {
+    fn ensure_display(&mut self, width: u32, height: u32) -> Result<(), BackendError> {
+        if self
+            .display
+            .as_ref()
+            .is_some_and(|d| d.width == width && d.height == height)
+        {
+            return Ok(());
+        }
+        let size =
+            width as u64 * height as u64 * terrain_core::layout::DISPLAY_WORDS_PER_PIXEL as u64 * 4;
+        if size > self.max_binding() {
+            return Err(device_error(format!(
+                "{width}x{height} pixels need a {size}-byte display buffer, more than this device binds ({} bytes)",
+                self.max_binding()
+            )));
+        }
+        self.display = None;
+        self.display_bind_group = None;
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let buffer = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("display"),
+            size,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        pop_scope(scope, "display buffer")?;
+        self.display = Some(DisplayOut {
+            width,
+            height,
+            buffer,
+        });
+        Ok(())
+    }
+
+    fn max_binding(&self) -> u64 {
+        self.limits
+            .max_storage_buffer_binding_size
+            .min(self.limits.max_buffer_size)
+    }
+
+    /// The buffer the last display frame was written to (`width * height` RGBA8 words, then the
+    /// distances) and its size: the viewer's blit binds it directly, so nothing is read back.
+    pub fn display_output(&self) -> Option<(&wgpu::Buffer, u32, u32)> {
+        self.display
+            .as_ref()
+            .map(|d| (&d.buffer, d.width, d.height))
+    }
+
+    /// Checks a frame against the device's workgroup limits and returns its dispatch size.
+    fn groups_for(&self, frame: &FrameUniform) -> Result<[u32; 2], BackendError> {
+        let groups = [
+            frame.width.div_ceil(shaders::WORKGROUP_SIZE),
+            frame.height.div_ceil(shaders::WORKGROUP_SIZE),
+        ];
+        if groups
+            .iter()
+            .any(|&g| g > self.limits.max_compute_workgroups_per_dimension)
+        {
+            return Err(device_error(format!(
+                "{}x{} pixels need {groups:?} workgroups, more than {} per dimension",
+                frame.width, frame.height, self.limits.max_compute_workgroups_per_dimension
+            )));
+        }
+        Ok(groups)
+    }
+
+    /// Records the display kernel for `frame` into `encoder` (the viewer appends its blit to the
+    /// same encoder). The frame must have been checked with `begin_display`.
+    fn encode_display(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        kernel: KernelConfig,
+        groups: [u32; 2],
+        timed: bool,
+    ) {
+        let pipeline = &self.pipelines[&(kernel, self.multi_page(), true)];
+        let bind_group = self.display_bind_group.as_ref().expect("created");
+        let timer = self
+            .display_timer
+            .as_ref()
+            .filter(|_| timed)
+            .map(|(t, _)| t);
+        let timestamp_writes = timer.map(|t| wgpu::ComputePassTimestampWrites {
+            query_set: &t.queries,
+            beginning_of_pass_write_index: Some(0),
+            end_of_pass_write_index: Some(1),
+        });
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("display"),
+                timestamp_writes,
+            });
+            pass.set_pipeline(pipeline);
+            pass.set_bind_group(0, bind_group, &[]);
+            pass.dispatch_workgroups(groups[0], groups[1], 1);
+        }
+        if let Some(t) = timer {
+            encoder.resolve_query_set(&t.queries, 0..2, &t.resolve, 0);
+            encoder.copy_buffer_to_buffer(&t.resolve, 0, &t.readback, 0, 16);
+        }
+    }
+
+    /// Collects the display timer's result if its read-back has arrived; returns whether the timer
+    /// is free for this frame.
+    fn poll_display_timer(&mut self) -> bool {
+        let Some((t, state)) = &self.display_timer else {
+            return false;
+        };
+        let _ = self.device.poll(wgpu::PollType::Poll);
+        match state.load(Ordering::Acquire) {
+            TIMER_READY => {
+                if let Ok(view) = t.readback.get_mapped_range(..) {
+                    let ticks: Vec<u64> = bytemuck::pod_collect_to_vec(&view);
+                    drop(view);
+                    if ticks[1] > ticks[0] {
+                        self.display_gpu_ms =
+                            Some((ticks[1] - ticks[0]) as f64 * t.period_ns / 1.0e6);
+                    }
+                }
+                t.readback.unmap();
+                state.store(TIMER_IDLE, Ordering::Release);
+                true
+            }
+            TIMER_IDLE => true,
+            _ => false,
+        }
+    }
+
+    /// Renders a display frame into the display buffer and appends nothing else: for the viewer,
+    /// which records its blit after it in `encoder` and submits once. Returns the frame's record.
+    pub fn encode_display_frame(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        frame: &FrameUniform,
+        kernel: KernelConfig,
+    ) -> Result<DisplayFrame, BackendError> {
+        if !kernel.accepts(frame) {
+            return Err(BackendError::VariantMismatch(kernel.label()));
+        }
+        if self.world.is_none() {
+            return Err(BackendError::NoWorld);
+        }
+        if frame.width == 0 || frame.height == 0 {
+            return Err(BackendError::Invalid(format!(
+                "a {}x{} frame has no pixels",
+                frame.width, frame.height
+            )));
+        }
+        let groups = self.groups_for(frame)?;
+        self.prepare_variant(kernel, true)?;
+        self.ensure_display(frame.width, frame.height)?;
+        if self.display_bind_group.is_none() {
+            let buffer = self.display.as_ref().expect("ensured").buffer.clone();
+            self.display_bind_group = Some(self.make_bind_group(&buffer)?);
+        }
+        let timed = self.poll_display_timer();
+        self.queue
+            .write_buffer(&self.uniform, 0, bytemuck::bytes_of(frame));
+        self.encode_display(encoder, kernel, groups, timed);
+        self.frames += 1;
+        let bytes = if timed { 16 } else { 0 };
+        self.read_back += bytes;
+        Ok(DisplayFrame {
+            colors: None,
+            gpu_ms: self.display_gpu_ms,
+            bytes_read_back: bytes,
+            frame_index: self.frames,
+        })
+    }
+
+    /// Call after submitting an encoder that `encode_display_frame` recorded into: requests the
+    /// timestamps' read-back without waiting for it.
+    pub fn after_display_submit(&mut self, timed: bool) {
+        if let (true, Some((t, state))) = (timed, &self.display_timer) {
+            if state
+                .compare_exchange(
+                    TIMER_IDLE,
+                    TIMER_MAPPING,
+                    Ordering::AcqRel,
+                    Ordering::Acquire,
+                )
+                .is_ok()
+            {
+                let state = state.clone();
+                t.readback.map_async(wgpu::MapMode::Read, .., move |r| {
+                    state.store(
+                        if r.is_ok() { TIMER_READY } else { TIMER_IDLE },
+                        Ordering::Release,
+                    );
+                });
+            }
+        }
+    }
+
+    /// The display words of a frame read back whole (colours, then distances), with the buffer
+    /// poisoned first: for tests and tools that check the display kernel against the reference.
+    pub fn render_display_words(
+        &mut self,
+        frame: &FrameUniform,
+        kernel: KernelConfig,
+    ) -> Result<Vec<u32>, BackendError> {
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("display words"),
+            });
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        // Poison before the dispatch (the buffer exists after the first frame of this size).
+        self.ensure_display(frame.width.max(1), frame.height.max(1))?;
+        let poison = vec![0xFFu8; self.display.as_ref().expect("ensured").buffer.size() as usize];
+        self.queue
+            .write_buffer(&self.display.as_ref().expect("ensured").buffer, 0, &poison);
+        let f = self.encode_display_frame(&mut encoder, frame, kernel)?;
+        let d = self.display.as_ref().expect("ensured");
+        let size = d.buffer.size();
+        let readback = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("display words readback"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        encoder.copy_buffer_to_buffer(&d.buffer, 0, &readback, 0, size);
+        self.queue.submit([encoder.finish()]);
+        self.after_display_submit(f.bytes_read_back > 0);
+        pop_scope(scope, "display frame")?;
+        let bytes = self.map_read(&readback)?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes))
+    }
+
+    /// Maps `buffer` (MAP_READ), waits, and returns its bytes.
+    pub(crate) fn map_read(&self, buffer: &wgpu::Buffer) -> Result<Vec<u8>, BackendError> {
+        let (tx, rx) = std::sync::mpsc::channel();
+        buffer.map_async(wgpu::MapMode::Read, .., move |r| {
+            let _ = tx.send(r);
+        });
+        self.wait()?;
+        rx.try_recv()
+            .map_err(|_| device_error("the read-back mapping did not complete"))?
+            .map_err(|e| device_error(format!("mapping a read-back: {e}")))?;
+        let bytes = buffer
+            .get_mapped_range(..)
+            .map_err(|e| device_error(format!("reading back: {e}")))?
+            .to_vec();
+        buffer.unmap();
+        Ok(bytes)
+    }
+
+    pub(crate) fn wait(&self) -> Result<(), BackendError> {
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map(|_| ())
@@ -622,40 +1003,118 @@ impl Backend for WgpuBackend {
         let Some(old) = self.world.as_ref() else {
             return self.full_upload(world, packed);
         };
-        if !same_placement(&old.packed, &packed) {
+        if !same_placement(&old.packed, &packed) || old.desc != world.desc {
             return self.full_upload(world, packed);
         }
-        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        // Records are tiny and carry the tight boxes an edit may have moved: always rewrite them.
-        let records: &[u8] = bytemuck::cast_slice(&packed.records);
-        self.queue.write_buffer(&old.records, 0, records);
-        let mut bytes = records.len() as u64;
-        for c in touched {
-            let (Some(i), Some(chunk)) = (packed.record_of(*c), world.chunk(*c)) else {
-                continue;
-            };
-            let ChunkData::Dense { samples, occupancy } = &chunk.data else {
-                continue;
-            };
-            let r = &packed.records[i];
-            let s: &[u8] = bytemuck::cast_slice(samples);
-            self.queue.write_buffer(
-                &old.pages[r.sample_page as usize],
-                r.sample_offset as u64 * 4,
-                s,
-            );
-            let o: &[u8] = bytemuck::cast_slice(&occupancy.words);
-            self.queue
-                .write_buffer(&old.occupancy, r.occ_offset as u64 * 4, o);
-            bytes += (s.len() + o.len()) as u64;
-        }
-        pop_scope(scope, "chunk update")?;
-        if let Some(w) = self.world.as_mut() {
-            w.packed = packed;
-        }
+        let chunks: Vec<&Chunk> = touched.iter().filter_map(|c| world.chunk(*c)).collect();
+        self.write_chunks(&chunks)?;
         self.stats.partial_uploads += 1;
-        self.stats.last_bytes = bytes;
         Ok(())
+    }
+
+    fn generate_world(&mut self, spec: &GenSpec) -> Result<Option<f64>, BackendError> {
+        self.generate_resident(spec)
+    }
+
+    fn fetch_chunks(&mut self, coords: &[ChunkCoord]) -> Result<Vec<Chunk>, BackendError> {
+        self.fetch_resident(coords)
+    }
+
+    fn write_chunks(&mut self, chunks: &[&Chunk]) -> Result<(), BackendError> {
+        self.write_resident(chunks)
+    }
+
+    fn render_display(
+        &mut self,
+        frame: &FrameUniform,
+        kernel: KernelConfig,
+    ) -> Result<DisplayFrame, BackendError> {
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("display"),
+            });
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let f = self.encode_display_frame(&mut encoder, frame, kernel)?;
+        self.queue.submit([encoder.finish()]);
+        self.after_display_submit(f.bytes_read_back > 0);
+        pop_scope(scope, "display dispatch")?;
+        Ok(f)
+    }
+
+    fn pick(&mut self, x: u32, y: u32) -> Result<Pick, BackendError> {
+        let d = self.display.as_ref().ok_or(BackendError::NoWorld)?;
+        if x >= d.width || y >= d.height {
+            return Err(BackendError::Invalid(format!(
+                "pixel ({x}, {y}) outside the {}x{} frame",
+                d.width, d.height
+            )));
+        }
+        let offset = (d.width as u64 * d.height as u64 + y as u64 * d.width as u64 + x as u64) * 4;
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("pick"),
+            });
+        encoder.copy_buffer_to_buffer(&d.buffer, offset, &self.pick_buffer, 0, 4);
+        self.queue.submit([encoder.finish()]);
+        let bytes = self.map_read(&self.pick_buffer)?;
+        self.read_back += 4;
+        let dist = f32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]);
+        Ok(Pick {
+            dist: (dist != MISS_DISTANCE).then_some(dist),
+            bytes_read_back: 4,
+        })
+    }
+
+    fn bytes_read_back(&self) -> u64 {
+        self.read_back
+    }
+
+    fn device_stroke(
+        &mut self,
+        stroke: &terrain_core::edit::Stroke,
+    ) -> Result<Option<terrain_core::backend::DeviceEdit>, BackendError> {
+        self.stroke_resident(stroke)
+    }
+
+    fn take_undo(&mut self, ticket: u64) -> Result<Vec<f32>, BackendError> {
+        self.take_undo_resident(ticket)
+    }
+
+    fn device_restore(
+        &mut self,
+        lo: [i32; 3],
+        dims: [u32; 3],
+        values: &[f32],
+    ) -> Result<Vec<ChunkCoord>, BackendError> {
+        self.restore_resident(lo, dims, values)
+    }
+
+    fn edit_gpu_ms(&mut self, ticket: u64) -> Option<f64> {
+        self.edit_gpu_ms_resident(ticket)
+    }
+
+    fn read_display(&mut self) -> Result<(u32, u32, Vec<u32>), BackendError> {
+        let d = self.display.as_ref().ok_or(BackendError::NoWorld)?;
+        let (w, h) = (d.width, d.height);
+        let size = w as u64 * h as u64 * 4;
+        let readback = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("display readback"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("display readback"),
+            });
+        encoder.copy_buffer_to_buffer(&d.buffer, 0, &readback, 0, size);
+        self.queue.submit([encoder.finish()]);
+        let bytes = self.map_read(&readback)?;
+        self.read_back += size;
+        Ok((w, h, bytemuck::pod_collect_to_vec(&bytes)))
     }
 
     fn gpu_memory_bytes(&self) -> Option<u64> {
@@ -666,6 +1125,9 @@ impl Backend for WgpuBackend {
         }
         if let Some(o) = &self.output {
             bytes += o.storage.size() + o.readback.size();
+        }
+        if let Some(d) = &self.display {
+            bytes += d.buffer.size();
         }
         if let Some(t) = &self.timer {
             bytes += t.resolve.size() + t.readback.size();
@@ -691,25 +1153,13 @@ impl Backend for WgpuBackend {
                 gpu_ms: None,
             });
         }
-        let groups = [
-            frame.width.div_ceil(shaders::WORKGROUP_SIZE),
-            frame.height.div_ceil(shaders::WORKGROUP_SIZE),
-        ];
-        if groups
-            .iter()
-            .any(|&g| g > self.limits.max_compute_workgroups_per_dimension)
-        {
-            return Err(device_error(format!(
-                "{}x{} pixels need {groups:?} workgroups, more than {} per dimension",
-                frame.width, frame.height, self.limits.max_compute_workgroups_per_dimension
-            )));
-        }
+        let groups = self.groups_for(frame)?;
         self.prepare(kernel)?;
         self.ensure_output(pixels)?;
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         self.bind_group()?;
         let output = self.output.as_ref().expect("ensured");
-        let pipeline = &self.pipelines[&(kernel, self.multi_page())];
+        let pipeline = &self.pipelines[&(kernel, self.multi_page(), false)];
         let bind_group = self.bind_group.as_ref().expect("created");
         self.queue
             .write_buffer(&self.uniform, 0, bytemuck::bytes_of(frame));

@@ -25,6 +25,20 @@ use crate::backend::{device_error, pop_scope, Timer, WgpuBackend};
 
 /// `shaders/wgsl/generate.wgsl`, embedded.
 pub const GENERATE_WGSL: &str = include_str!("../../../shaders/wgsl/generate.wgsl");
+/// `shaders/wgsl/edit.wgsl`, embedded (composed after the generator: [`edit_source`]).
+pub const EDIT_WGSL: &str = include_str!("../../../shaders/wgsl/edit.wgsl");
+
+/// The generator module: the generated header, then `generate_wgsl` (normally [`GENERATE_WGSL`]).
+pub fn generate_source(generate_wgsl: &str) -> String {
+    format!("{}\n{generate_wgsl}", crate::shaders::SHARED_WGSL)
+}
+
+/// The resident-edit module: the generator module (for its packing and contraction barrier),
+/// then `edit.wgsl`.
+pub fn edit_source() -> String {
+    format!("{}\n{EDIT_WGSL}", generate_source(GENERATE_WGSL))
+}
+
 /// `shaders/wgsl/brush.wgsl`, embedded.
 pub const BRUSH_WGSL: &str = include_str!("../../../shaders/wgsl/brush.wgsl");
 /// Entry points.
@@ -159,7 +173,11 @@ impl GpuCompute {
         generate_wgsl: &str,
         brush_wgsl: &str,
     ) -> Result<GpuCompute, ComputeError> {
-        for (name, text) in [("generate.wgsl", generate_wgsl), ("brush.wgsl", brush_wgsl)] {
+        let generate_wgsl = &generate_source(generate_wgsl);
+        for (name, text) in [
+            ("generate.wgsl", generate_wgsl.as_str()),
+            ("brush.wgsl", brush_wgsl),
+        ] {
             validate_wgsl(name, text).map_err(|log| BackendError::Build {
                 kernel: name.into(),
                 log,
@@ -236,6 +254,24 @@ impl GpuCompute {
     /// Whether calls report `gpu_ms`.
     pub fn has_timestamps(&self) -> bool {
         self.timer.is_some()
+    }
+
+    /// The generator's bind group layout (uniform, origins, output words).
+    pub fn gen_layout(&self) -> &wgpu::BindGroupLayout {
+        &self.gen_layout
+    }
+
+    pub fn gen_pipeline(&self) -> &wgpu::ComputePipeline {
+        &self.gen_pipeline
+    }
+
+    /// The brush kernel's bind group layout (uniform, points, input, output) and pipeline.
+    pub fn brush_layout(&self) -> &wgpu::BindGroupLayout {
+        &self.brush_layout
+    }
+
+    pub fn brush_pipeline(&self) -> &wgpu::ComputePipeline {
+        &self.brush_pipeline
     }
 
     fn max_binding(&self) -> u64 {
@@ -382,7 +418,12 @@ impl GpuCompute {
         let mut dispatches = 0;
         for batch in origins.chunks(per_dispatch) {
             let uniform = GenUniform::new(params, seed, desc, batch.len() as u32);
-            let o: Vec<[i32; 4]> = batch.iter().map(|p| [p[0], p[1], p[2], 0]).collect();
+            // `w`: the chunk's slot in the output buffer.
+            let o: Vec<[i32; 4]> = batch
+                .iter()
+                .enumerate()
+                .map(|(k, p)| [p[0], p[1], p[2], k as i32])
+                .collect();
             let out_bytes = chunk_bytes * batch.len() as u64;
             let scope = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
             let ubuf = self.buffer(

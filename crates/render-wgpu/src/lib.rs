@@ -5,6 +5,8 @@
 //!   of a [`KernelConfig`](terrain_core::KernelConfig) variant and naga validation (no GPU needed).
 //! - [`preprocess`]: the `#ifdef`/`#if` preprocessor that specialises the kernel.
 //! - [`WgpuBackend`]: the `terrain_core::backend::Backend` implementation.
+//! - `resident`: the world made and kept on the device (generation, occupancy, boxes, chunk fetches
+//!   and writes), after `terrain_core::resident`'s recipe.
 //! - [`compute`]: GPU chunk generation and the brush kernel ([`GpuCompute`]), on the backend's device.
 //!
 //! Contract: for every pixel the kernel computes what `terrain_core::reference::render::render_pixel`
@@ -15,6 +17,7 @@ pub mod backend;
 pub mod compute;
 pub mod fetch;
 pub mod preprocess;
+mod resident;
 pub mod shaders;
 
 pub use backend::{UploadStats, WgpuBackend, WgpuOptions};

@@ -50,6 +50,14 @@ pub const KERNEL_FILES: [(&str, &str); 7] = [
     ),
 ];
 
+/// `shaders/wgsl/occupancy.wgsl` (composed after the generated header: see [`occupancy_source`]).
+pub const OCCUPANCY_WGSL: &str = include_str!("../../../shaders/wgsl/occupancy.wgsl");
+
+/// The occupancy module: the generated header, then `occupancy.wgsl` (no preprocessing).
+pub fn occupancy_source() -> String {
+    format!("{SHARED_WGSL}\n{OCCUPANCY_WGSL}")
+}
+
 /// The compute entry point of the traversal kernel.
 pub const ENTRY_POINT: &str = "render";
 /// Workgroup size of `render` (x and y).
@@ -223,9 +231,22 @@ pub fn kernel_source_paged(
     config: &KernelConfig,
     multi_page: bool,
 ) -> Result<Composed, ShaderError> {
+    kernel_source_variant(config, multi_page, false)
+}
+
+/// [`kernel_source_paged`], for display frames (`display`: colour and distance per pixel instead of
+/// `PixelOut`, the `DISPLAY` define) or for tests and tools.
+pub fn kernel_source_variant(
+    config: &KernelConfig,
+    multi_page: bool,
+    display: bool,
+) -> Result<Composed, ShaderError> {
     let mut defines = config.defines();
     if multi_page {
         defines.push(("MULTI_PAGE".into(), "1".into()));
+    }
+    if display {
+        defines.push(("DISPLAY".into(), "1".into()));
     }
     let composed =
         preprocess(&KERNEL_FILES, &defines).map_err(|source| ShaderError::Preprocess {

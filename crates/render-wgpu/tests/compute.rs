@@ -98,7 +98,13 @@ const SEED: u64 = 0x1234_5678_9abc_def0;
 
 #[test]
 fn compute_shaders_validate_with_naga() {
-    for (name, text) in [("generate.wgsl", GENERATE_WGSL), ("brush.wgsl", BRUSH_WGSL)] {
+    let generate = render_wgpu::compute::generate_source(GENERATE_WGSL);
+    let edit = render_wgpu::compute::edit_source();
+    for (name, text) in [
+        ("generate.wgsl", generate.as_str()),
+        ("brush.wgsl", BRUSH_WGSL),
+        ("edit.wgsl", edit.as_str()),
+    ] {
         if let Err(e) = validate_wgsl(name, text) {
             panic!("{e}");
         }

@@ -493,10 +493,11 @@ fn edited_chunks_update_in_place() {
     assert!(stale.is_err(), "the carved hole went unnoticed: {stats:?}");
 }
 
-/// An edit that turns a uniform chunk dense changes the placement: `update_chunks` must fall back to
-/// a full upload, and the result must still match.
+/// An edit that turns a uniform chunk dense: every chunk has a dense slot in the resident layout
+/// (`terrain_core::resident`), so `update_chunks` writes it in place (no full upload) and the result
+/// must still match.
 #[test]
-fn layout_change_falls_back_to_full_upload() {
+fn uniform_chunk_turning_dense_updates_in_place() {
     let case = Case::new("overview");
     let mut world: World = case.world.clone();
     // Make one corner chunk uniform air, then build a solid block into it.
@@ -510,7 +511,7 @@ fn layout_change_falls_back_to_full_upload() {
     let touched = edited.modify_box([4, 2, 4], [n - 4, n / 2, n - 4], |_, _| 1.0);
     assert!(touched.contains(&c));
     let frame = case.scene.frame(&edited, WIDTH, HEIGHT);
-    let Some(mut b) = backend("layout_change_falls_back_to_full_upload") else {
+    let Some(mut b) = backend("uniform_chunk_turning_dense_updates_in_place") else {
         return;
     };
     b.upload_world(&world).unwrap();
@@ -519,12 +520,12 @@ fn layout_change_falls_back_to_full_upload() {
     let s1 = b.upload_stats();
     assert_eq!(
         (s1.full_uploads, s1.partial_uploads),
-        (s0.full_uploads + 1, s0.partial_uploads)
+        (s0.full_uploads, s0.partial_uploads + 1)
     );
     let reference = render_reference(&edited, &frame).unwrap();
     let actual = render_uploaded(&mut b, &frame, case.scene.kernel_config());
     let (_, line, r) = judge(
-        "edit-full-upload",
+        "edit-uniform-to-dense",
         &frame,
         &reference,
         &actual,

@@ -1,0 +1,942 @@
+//! The world on the device, wgpu side: generation into the sample pages (`generate.wgsl`), occupancy
+//! and chunk boxes (`occupancy.wgsl`), host copies of chunks on request, and chunk writes. The recipe
+//! (layout, batches, parameters) is `terrain_core::resident`, shared with the OpenCL backend; this
+//! module only records its dispatches.
+//!
+//! Contract: after [`WgpuBackend::generate_resident`] the device holds exactly what
+//! `World::generate` + `upload_world` would have put there (samples, occupancy bits, kinds, boxes),
+//! and nothing was read back. Every wgpu error inside a call is caught by an error scope.
+
+use std::num::NonZeroU64;
+
+use terrain_core::backend::{BackendError, DeviceEdit};
+use terrain_core::edit::Stroke;
+use terrain_core::layout::{ChunkRecord, EditParams, OccParams, BOX_GROUP, OCC_GROUP};
+
+// `chunk_box` in occupancy.wgsl is `@workgroup_size(256)`.
+const _: () = assert!(BOX_GROUP == 256);
+
+/// An undo read-back's values and the stroke's device time.
+type UndoWords = (Vec<u32>, Option<f64>);
+use terrain_core::resident::{
+    chunk_from_device, plan_box, plan_generation, plan_stroke, record_for, DeviceUndo, EditPlan,
+    GenPlan, GenSpec,
+};
+use terrain_core::world::{Chunk, ChunkCoord, ChunkData};
+
+use crate::backend::{device_error, pop_scope, WgpuBackend};
+use crate::compute::{validate_wgsl, GpuCompute, GENERATE_GROUP};
+use crate::shaders::occupancy_source;
+
+/// The occupancy pipelines and the generator, on the backend's device.
+pub(crate) struct ResidentKernels {
+    compute: GpuCompute,
+    occ_layout: wgpu::BindGroupLayout,
+    occ_pipeline: wgpu::ComputePipeline,
+    box_pipeline: wgpu::ComputePipeline,
+}
+
+fn entry(binding: u32, ty: wgpu::BufferBindingType, min: u64) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty,
+            has_dynamic_offset: false,
+            min_binding_size: NonZeroU64::new(min),
+        },
+        count: None,
+    }
+}
+
+impl ResidentKernels {
+    fn new(b: &WgpuBackend) -> Result<ResidentKernels, BackendError> {
+        let compute = GpuCompute::new(b).map_err(|e| match e {
+            crate::ComputeError::Backend(e) => e,
+            other => device_error(other.to_string()),
+        })?;
+        let text = occupancy_source();
+        validate_wgsl("occupancy.wgsl", &text).map_err(|log| BackendError::Build {
+            kernel: "occupancy.wgsl".into(),
+            log,
+        })?;
+        let device = b.device();
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let read = wgpu::BufferBindingType::Storage { read_only: true };
+        let write = wgpu::BufferBindingType::Storage { read_only: false };
+        let occ_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("occupancy"),
+            entries: &[
+                entry(
+                    0,
+                    wgpu::BufferBindingType::Uniform,
+                    std::mem::size_of::<OccParams>() as u64,
+                ),
+                entry(1, read, 16),
+                entry(2, read, 4),
+                entry(3, write, 4),
+                entry(4, write, 4),
+                entry(5, write, std::mem::size_of::<ChunkRecord>() as u64),
+            ],
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("occupancy"),
+            bind_group_layouts: &[Some(&occ_layout)],
+            immediate_size: 0,
+        });
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("occupancy"),
+            source: wgpu::ShaderSource::Wgsl(text.into()),
+        });
+        let pipeline = |entry: &str| {
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(entry),
+                layout: Some(&pipeline_layout),
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        let occ_pipeline = pipeline("occupancy_words");
+        let box_pipeline = pipeline("chunk_box");
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(BackendError::Build {
+                kernel: "occupancy_words/chunk_box".into(),
+                log: e.to_string(),
+            });
+        }
+        Ok(ResidentKernels {
+            compute,
+            occ_layout,
+            occ_pipeline,
+            box_pipeline,
+        })
+    }
+}
+
+impl WgpuBackend {
+    fn resident_kernels(&mut self) -> Result<(), BackendError> {
+        if self.resident.is_none() {
+            self.resident = Some(ResidentKernels::new(self)?);
+        }
+        Ok(())
+    }
+
+    pub(crate) fn init_buffer(
+        &self,
+        label: &str,
+        bytes: &[u8],
+        usage: wgpu::BufferUsages,
+    ) -> wgpu::Buffer {
+        let buffer = self.device().create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: (bytes.len() as u64).max(16).next_multiple_of(4),
+            usage: usage | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        self.queue().write_buffer(&buffer, 0, bytes);
+        buffer
+    }
+
+    /// Records the occupancy and box passes of `jobs` (one sample page) into `encoder`.
+    pub(crate) fn encode_occupancy(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        occ: &OccParams,
+        page: usize,
+        jobs: &[[u32; 4]],
+        timestamps: (Option<u32>, Option<u32>),
+    ) -> Result<(), BackendError> {
+        let k = self.resident.as_ref().expect("resident kernels made");
+        let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+        let max = self.limits().max_compute_workgroups_per_dimension;
+        if jobs.len() as u32 > max {
+            return Err(BackendError::Invalid(format!(
+                "{} occupancy jobs in one dispatch, more than {max}",
+                jobs.len()
+            )));
+        }
+        let mut p = *occ;
+        p.job_count = jobs.len() as u32;
+        let ubuf = self.init_buffer(
+            "occupancy params",
+            bytemuck::bytes_of(&p),
+            wgpu::BufferUsages::UNIFORM,
+        );
+        let jbuf = self.init_buffer(
+            "occupancy jobs",
+            bytemuck::cast_slice(jobs),
+            wgpu::BufferUsages::STORAGE,
+        );
+        let flags = self.init_buffer(
+            "occupancy flags",
+            &vec![0u8; jobs.len() * 4],
+            wgpu::BufferUsages::STORAGE,
+        );
+        let bind = self.device().create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("occupancy"),
+            layout: &k.occ_layout,
+            entries: &[
+                (0, &ubuf),
+                (1, &jbuf),
+                (2, &w.pages[page]),
+                (3, &w.occupancy),
+                (4, &flags),
+                (5, &w.records),
+            ]
+            .map(|(binding, b)| wgpu::BindGroupEntry {
+                binding,
+                resource: b.as_entire_binding(),
+            }),
+        });
+        let groups = terrain_core::resident::split_groups(
+            p.occ_words.div_ceil(OCC_GROUP),
+            jobs.len() as u32,
+            max,
+        );
+        let timer = self.timer.as_ref();
+        for (i, (pipeline, dims)) in [
+            (&k.occ_pipeline, groups),
+            (&k.box_pipeline, [jobs.len() as u32, 1, 1]),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let timestamp_writes = timer.and_then(|t| {
+                let (b, e) = if i == 0 {
+                    (timestamps.0, None)
+                } else {
+                    (None, timestamps.1)
+                };
+                (b.is_some() || e.is_some()).then_some(wgpu::ComputePassTimestampWrites {
+                    query_set: &t.queries,
+                    beginning_of_pass_write_index: b,
+                    end_of_pass_write_index: e,
+                })
+            });
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(if i == 0 {
+                    "occupancy_words"
+                } else {
+                    "chunk_box"
+                }),
+                timestamp_writes,
+            });
+            pass.set_pipeline(pipeline);
+            pass.set_bind_group(0, &bind, &[]);
+            if dims.iter().all(|&d| d > 0) {
+                pass.dispatch_workgroups(dims[0], dims[1], dims[2]);
+            }
+        }
+        Ok(())
+    }
+
+    /// `Backend::generate_world` on the device: allocate the resident layout, then per sample page
+    /// generate, occupancy and box passes, one submission, nothing read back but the timestamps.
+    pub fn generate_resident(&mut self, spec: &GenSpec) -> Result<Option<f64>, BackendError> {
+        let max_groups = self.limits().max_compute_workgroups_per_dimension;
+        let plan: GenPlan = plan_generation(spec, self.max_page_words(), max_groups)?;
+        self.resident_kernels()?;
+        let records = plan.packed.records.clone();
+        self.allocate_world(spec.desc, plan.packed.clone(), &records)?;
+        let scope_oom = self
+            .device()
+            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let scope = self
+            .device()
+            .push_error_scope(wgpu::ErrorFilter::Validation);
+        let mut encoder = self
+            .device()
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("generate world"),
+            });
+        let k = self.resident.as_ref().expect("made above");
+        let w = self.world.as_ref().expect("allocated");
+        let last = plan.batches.len().saturating_sub(1);
+        let mut keep = Vec::new();
+        for (bi, batch) in plan.batches.iter().enumerate() {
+            let mut gen = plan.gen;
+            gen.chunk_count = batch.origins.len() as u32;
+            let ubuf = self.init_buffer(
+                "generate params",
+                bytemuck::bytes_of(&gen),
+                wgpu::BufferUsages::UNIFORM,
+            );
+            let obuf = self.init_buffer(
+                "chunk origins",
+                bytemuck::cast_slice(&batch.origins),
+                wgpu::BufferUsages::STORAGE,
+            );
+            let bind = self.device().create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("generate_chunk"),
+                layout: k.compute.gen_layout(),
+                entries: &[(0, &ubuf), (1, &obuf), (2, &w.pages[batch.page])].map(
+                    |(binding, b)| wgpu::BindGroupEntry {
+                        binding,
+                        resource: b.as_entire_binding(),
+                    },
+                ),
+            });
+            let groups = plan.generate_groups(batch, GENERATE_GROUP, max_groups);
+            {
+                let timestamp_writes = self.timer.as_ref().filter(|_| bi == 0).map(|t| {
+                    wgpu::ComputePassTimestampWrites {
+                        query_set: &t.queries,
+                        beginning_of_pass_write_index: Some(0),
+                        end_of_pass_write_index: None,
+                    }
+                });
+                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("generate_chunk"),
+                    timestamp_writes,
+                });
+                pass.set_pipeline(k.compute.gen_pipeline());
+                pass.set_bind_group(0, &bind, &[]);
+                pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
+            }
+            self.encode_occupancy(
+                &mut encoder,
+                &plan.occ,
+                batch.page,
+                &batch.jobs,
+                (None, (bi == last).then_some(1)),
+            )?;
+            keep.push((ubuf, obuf));
+        }
+        let timed = self.timer.is_some();
+        if let Some(t) = &self.timer {
+            encoder.resolve_query_set(&t.queries, 0..2, &t.resolve, 0);
+            encoder.copy_buffer_to_buffer(&t.resolve, 0, &t.readback, 0, 16);
+        }
+        self.queue().submit([encoder.finish()]);
+        pop_scope(scope, "world generation")?;
+        pop_scope(scope_oom, "world generation (out of memory)")?;
+        let ms = if timed {
+            let t = self.timer.as_ref().expect("timed");
+            let bytes = self.map_read(&t.readback)?;
+            self.read_back += 16;
+            let ticks: Vec<u64> = bytemuck::pod_collect_to_vec(&bytes);
+            (ticks[1] > ticks[0]).then(|| (ticks[1] - ticks[0]) as f64 * t.period_ns / 1.0e6)
+        } else {
+            self.wait()?;
+            None
+        };
+        self.stats.full_uploads += 1;
+        self.stats.last_bytes = 0;
+        Ok(ms)
+    }
+
+    /// Host copies of resident chunks: record, samples and occupancy words copied into one
+    /// read-back buffer, one wait.
+    pub fn fetch_resident(&mut self, coords: &[ChunkCoord]) -> Result<Vec<Chunk>, BackendError> {
+        let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+        let desc = w.desc;
+        let wpc = terrain_core::resident::sample_words(&desc) as u64;
+        let occ = terrain_core::resident::occ_words(desc.chunk_size) as u64;
+        let rec = std::mem::size_of::<ChunkRecord>() as u64;
+        let per = rec + (wpc + occ) * 4;
+        let found: Vec<(ChunkCoord, usize)> = coords
+            .iter()
+            .filter_map(|c| w.packed.record_of(*c).map(|i| (*c, i)))
+            .collect();
+        if found.is_empty() {
+            return Ok(Vec::new());
+        }
+        let total = per * found.len() as u64;
+        let max = self.limits().max_buffer_size;
+        // Large requests go in pieces that fit one buffer.
+        let per_batch = (max / per).max(1) as usize;
+        let mut out = Vec::with_capacity(found.len());
+        for batch in found.chunks(per_batch) {
+            let scope = self
+                .device()
+                .push_error_scope(wgpu::ErrorFilter::Validation);
+            let size = per * batch.len() as u64;
+            let readback = self.device().create_buffer(&wgpu::BufferDescriptor {
+                label: Some("chunk fetch"),
+                size,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            let mut encoder =
+                self.device()
+                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                        label: Some("chunk fetch"),
+                    });
+            for (k, (_, i)) in batch.iter().enumerate() {
+                let r = &w.packed.records[*i];
+                let base = per * k as u64;
+                encoder.copy_buffer_to_buffer(&w.records, *i as u64 * rec, &readback, base, rec);
+                encoder.copy_buffer_to_buffer(
+                    &w.pages[r.sample_page as usize],
+                    r.sample_offset as u64 * 4,
+                    &readback,
+                    base + rec,
+                    wpc * 4,
+                );
+                encoder.copy_buffer_to_buffer(
+                    &w.occupancy,
+                    r.occ_offset as u64 * 4,
+                    &readback,
+                    base + rec + wpc * 4,
+                    occ * 4,
+                );
+            }
+            self.queue().submit([encoder.finish()]);
+            pop_scope(scope, "chunk fetch")?;
+            let bytes = self.map_read(&readback)?;
+            for (k, (c, _)) in batch.iter().enumerate() {
+                let b = &bytes[(per * k as u64) as usize..(per * (k as u64 + 1)) as usize];
+                let record: ChunkRecord = bytemuck::pod_read_unaligned(&b[..rec as usize]);
+                let samples: Vec<u32> =
+                    bytemuck::pod_collect_to_vec(&b[rec as usize..(rec + wpc * 4) as usize]);
+                let occupancy: Vec<u32> =
+                    bytemuck::pod_collect_to_vec(&b[(rec + wpc * 4) as usize..]);
+                out.push(chunk_from_device(&desc, *c, &record, samples, occupancy));
+            }
+        }
+        self.read_back += total;
+        Ok(out)
+    }
+
+    /// Writes host chunks into their resident slots (record, samples, occupancy).
+    pub fn write_resident(&mut self, chunks: &[&Chunk]) -> Result<(), BackendError> {
+        let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+        let mut slots = Vec::with_capacity(chunks.len());
+        for c in chunks {
+            let i = w.packed.record_of(c.coord).ok_or_else(|| {
+                BackendError::Invalid(format!(
+                    "chunk ({}, {}) is not part of the world on the device",
+                    c.coord.x, c.coord.z
+                ))
+            })?;
+            c.check_finite(&w.desc)
+                .map_err(|e| BackendError::Invalid(e.to_string()))?;
+            if let ChunkData::Dense { samples, occupancy } = &c.data {
+                if samples.len() != terrain_core::resident::sample_words(&w.desc)
+                    || occupancy.words.len()
+                        != terrain_core::resident::occ_words(w.desc.chunk_size) as usize
+                {
+                    return Err(BackendError::Invalid(format!(
+                        "chunk ({}, {}) does not have this world's chunk size or precision",
+                        c.coord.x, c.coord.z
+                    )));
+                }
+            }
+            slots.push(i);
+        }
+        let scope = self
+            .device()
+            .push_error_scope(wgpu::ErrorFilter::Validation);
+        let mut bytes = 0u64;
+        let rec = std::mem::size_of::<ChunkRecord>() as u64;
+        for (c, i) in chunks.iter().zip(slots) {
+            let slot = &w.packed.records[i];
+            let r = record_for(c, slot, w.desc.iso);
+            self.queue()
+                .write_buffer(&w.records, i as u64 * rec, bytemuck::bytes_of(&r));
+            bytes += rec;
+            let s = terrain_core::resident::slot_words(&w.desc, c);
+            let s: &[u8] = bytemuck::cast_slice(&s);
+            self.queue().write_buffer(
+                &w.pages[slot.sample_page as usize],
+                slot.sample_offset as u64 * 4,
+                s,
+            );
+            bytes += s.len() as u64;
+            if let ChunkData::Dense { occupancy, .. } = &c.data {
+                let o: &[u8] = bytemuck::cast_slice(&occupancy.words);
+                self.queue()
+                    .write_buffer(&w.occupancy, slot.occ_offset as u64 * 4, o);
+                bytes += o.len() as u64;
+            }
+        }
+        pop_scope(scope, "chunk write")?;
+        self.stats.last_bytes = bytes;
+        Ok(())
+    }
+}
+
+/// The resident-edit pipelines (`edit.wgsl`, composed after the generator).
+pub(crate) struct EditKernels {
+    layout: wgpu::BindGroupLayout,
+    fill: wgpu::ComputePipeline,
+    gather: wgpu::ComputePipeline,
+    scatter: wgpu::ComputePipeline,
+    /// Generator uniform with `zero` = 0 (`exact()`'s operand in `encode`).
+    zero_params: wgpu::Buffer,
+}
+
+/// A device edit's undo values on their way back: the read-back buffer and its state.
+pub(crate) struct PendingUndo {
+    buffer: wgpu::Buffer,
+    words: usize,
+    state: std::sync::Arc<std::sync::atomic::AtomicU8>,
+    timed: bool,
+    period_ns: f64,
+}
+
+const UNDO_MAPPING: u8 = 1;
+const UNDO_READY: u8 = 2;
+const UNDO_FAILED: u8 = 3;
+
+impl EditKernels {
+    fn new(b: &WgpuBackend) -> Result<EditKernels, BackendError> {
+        let text = crate::compute::edit_source();
+        validate_wgsl("edit.wgsl", &text).map_err(|log| BackendError::Build {
+            kernel: "edit.wgsl".into(),
+            log,
+        })?;
+        let device = b.device();
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let read = wgpu::BufferBindingType::Storage { read_only: true };
+        let write = wgpu::BufferBindingType::Storage { read_only: false };
+        let uniform = wgpu::BufferBindingType::Uniform;
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("edit"),
+            entries: &[
+                entry(
+                    0,
+                    uniform,
+                    std::mem::size_of::<crate::compute::GenUniform>() as u64,
+                ),
+                entry(3, uniform, std::mem::size_of::<EditParams>() as u64),
+                entry(4, read, 16),
+                entry(5, write, 4),
+                entry(6, write, 4),
+            ],
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("edit"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("edit"),
+            source: wgpu::ShaderSource::Wgsl(text.into()),
+        });
+        let pipeline = |e: &str| {
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(e),
+                layout: Some(&pipeline_layout),
+                module: &module,
+                entry_point: Some(e),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        let (fill, gather, scatter) = (
+            pipeline("fill_absent"),
+            pipeline("gather_box"),
+            pipeline("scatter_box"),
+        );
+        let zero_params = b.init_buffer(
+            "edit generator params (zero)",
+            bytemuck::bytes_of(&crate::compute::GenUniform::default()),
+            wgpu::BufferUsages::UNIFORM,
+        );
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(BackendError::Build {
+                kernel: "fill_absent/gather_box/scatter_box".into(),
+                log: e.to_string(),
+            });
+        }
+        Ok(EditKernels {
+            layout,
+            fill,
+            gather,
+            scatter,
+            zero_params,
+        })
+    }
+}
+
+impl WgpuBackend {
+    fn edit_kernels(&mut self) -> Result<(), BackendError> {
+        self.resident_kernels()?;
+        if self.edit.is_none() {
+            self.edit = Some(EditKernels::new(self)?);
+        }
+        Ok(())
+    }
+
+    /// Records one edit kernel pass over `jobs` of sample page `page` with `values` bound.
+    #[allow(clippy::too_many_arguments)]
+    fn encode_edit_pass(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        which: &str,
+        params: &EditParams,
+        page: usize,
+        jobs: &[[i32; 4]],
+        values: &wgpu::Buffer,
+        elements: u32,
+    ) -> Result<(), BackendError> {
+        let k = self.edit.as_ref().expect("edit kernels made");
+        let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+        let mut p = *params;
+        p.job_count = jobs.len() as u32;
+        let ubuf = self.init_buffer(
+            "edit params",
+            bytemuck::bytes_of(&p),
+            wgpu::BufferUsages::UNIFORM,
+        );
+        let jbuf = self.init_buffer(
+            "edit jobs",
+            bytemuck::cast_slice(jobs),
+            wgpu::BufferUsages::STORAGE,
+        );
+        let bind = self.device().create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(which),
+            layout: &k.layout,
+            entries: &[
+                (0, &k.zero_params),
+                (3, &ubuf),
+                (4, &jbuf),
+                (5, &w.pages[page]),
+                (6, values),
+            ]
+            .map(|(binding, b)| wgpu::BindGroupEntry {
+                binding,
+                resource: b.as_entire_binding(),
+            }),
+        });
+        let max = self.limits().max_compute_workgroups_per_dimension;
+        let groups = terrain_core::resident::split_groups(
+            elements.div_ceil(terrain_core::layout::EDIT_GROUP),
+            jobs.len().max(1) as u32,
+            max,
+        );
+        if groups[1] > max || groups[2] > max {
+            return Err(BackendError::Invalid(format!(
+                "{which}: {groups:?} workgroups, more than {max} per dimension"
+            )));
+        }
+        let pipeline = match which {
+            "fill_absent" => &k.fill,
+            "gather_box" => &k.gather,
+            _ => &k.scatter,
+        };
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(which),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, &bind, &[]);
+        if groups.iter().all(|&g| g > 0) {
+            pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
+        }
+        Ok(())
+    }
+
+    /// Scatter of `values` (the `params.src` box) into the written chunks, then their occupancy
+    /// and boxes.
+    fn encode_scatter(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        plan: &EditPlan,
+        params: &EditParams,
+        values: &wgpu::Buffer,
+    ) -> Result<(), BackendError> {
+        for (page, jobs) in plan.pages(true) {
+            self.encode_edit_pass(
+                encoder,
+                "scatter_box",
+                params,
+                page,
+                &jobs,
+                values,
+                params.job_words,
+            )?;
+        }
+        for j in plan.jobs.iter().filter(|j| j.written) {
+            self.encode_occupancy(encoder, &j.occ, j.page, &[j.occ_job], (None, None))?;
+        }
+        Ok(())
+    }
+
+    fn queue_undo_readback(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        gathered: &wgpu::Buffer,
+        words: usize,
+        timed: bool,
+    ) -> (u64, wgpu::Buffer) {
+        let bytes = words as u64 * 4;
+        let buffer = self.device().create_buffer(&wgpu::BufferDescriptor {
+            label: Some("undo readback"),
+            size: bytes + 16,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        encoder.copy_buffer_to_buffer(gathered, 0, &buffer, 0, bytes);
+        if let (true, Some(t)) = (timed, &self.timer) {
+            encoder.resolve_query_set(&t.queries, 0..2, &t.resolve, 0);
+            encoder.copy_buffer_to_buffer(&t.resolve, 0, &buffer, bytes, 16);
+        }
+        self.next_ticket += 1;
+        (self.next_ticket, buffer)
+    }
+
+    /// `Backend::device_stroke`: one submission (fill, gather, brush, scatter, occupancy, boxes);
+    /// the replaced values and the timestamps are mapped without waiting.
+    pub fn stroke_resident(&mut self, stroke: &Stroke) -> Result<Option<DeviceEdit>, BackendError> {
+        let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+        let Some(sp) = plan_stroke(&w.desc, &w.packed, stroke)
+            .map_err(|e| BackendError::Invalid(e.to_string()))?
+        else {
+            return Ok(None);
+        };
+        self.edit_kernels()?;
+        let plan = &sp.plan;
+        let g = plan.gather.region_dims;
+        let gwords = (g[0] * g[1] * g[2]) as usize;
+        let b = sp.brush.box_dims();
+        let bwords = (b[0] * b[1] * b[2]) as usize;
+        let max = self.max_page_words() as u64 * 4;
+        if gwords as u64 * 4 > max {
+            return Err(BackendError::Invalid(format!(
+                "the stroke's box ({}x{}x{} samples) is larger than this device binds",
+                g[0], g[1], g[2]
+            )));
+        }
+        let scope_oom = self
+            .device()
+            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let scope = self
+            .device()
+            .push_error_scope(wgpu::ErrorFilter::Validation);
+        let gathered = self.world_buffer("stroke gathered", gwords as u64 * 4);
+        let output = self.world_buffer("stroke output", bwords as u64 * 4);
+        let mut u = sp.brush.uniform;
+        u._pad = [0; 2];
+        let k = self.resident.as_ref().expect("made");
+        let ubuf = self.init_buffer(
+            "brush uniform",
+            bytemuck::bytes_of(&u),
+            wgpu::BufferUsages::UNIFORM,
+        );
+        let pbuf = self.init_buffer(
+            "brush points",
+            bytemuck::cast_slice(&sp.brush.points),
+            wgpu::BufferUsages::STORAGE,
+        );
+        let brush_bind = self.device().create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("brush"),
+            layout: k.compute.brush_layout(),
+            entries: &[(0, &ubuf), (1, &pbuf), (2, &gathered), (3, &output)].map(|(binding, b)| {
+                wgpu::BindGroupEntry {
+                    binding,
+                    resource: b.as_entire_binding(),
+                }
+            }),
+        });
+        let mut encoder = self
+            .device()
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("device stroke"),
+            });
+        let timed = self.timer.is_some();
+        if let Some(t) = &self.timer {
+            // The stroke's device time: first to last pass.
+            encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("stroke start"),
+                timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
+                    query_set: &t.queries,
+                    beginning_of_pass_write_index: Some(0),
+                    end_of_pass_write_index: None,
+                }),
+            });
+        }
+        // The page of the first job serves the fill pass (it reads no page).
+        let first_page = plan.jobs.first().map_or(0, |j| j.page);
+        self.encode_edit_pass(
+            &mut encoder,
+            "fill_absent",
+            &plan.gather,
+            first_page,
+            &[[0; 4]],
+            &gathered,
+            gwords as u32,
+        )?;
+        for (page, jobs) in plan.pages(false) {
+            self.encode_edit_pass(
+                &mut encoder,
+                "gather_box",
+                &plan.gather,
+                page,
+                &jobs,
+                &gathered,
+                gwords as u32,
+            )?;
+        }
+        {
+            let k = self.resident.as_ref().expect("made");
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("brush"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(k.compute.brush_pipeline());
+            pass.set_bind_group(0, &brush_bind, &[]);
+            let gb = crate::compute::BRUSH_GROUP;
+            pass.dispatch_workgroups(b[0].div_ceil(gb), b[1].div_ceil(gb), b[2].div_ceil(gb));
+        }
+        self.encode_scatter(&mut encoder, plan, &plan.scatter, &output)?;
+        if let Some(t) = &self.timer {
+            encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("stroke end"),
+                timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
+                    query_set: &t.queries,
+                    beginning_of_pass_write_index: None,
+                    end_of_pass_write_index: Some(1),
+                }),
+            });
+        }
+        let (ticket, readback) = self.queue_undo_readback(&mut encoder, &gathered, gwords, timed);
+        self.queue().submit([encoder.finish()]);
+        pop_scope(scope, "device stroke")?;
+        pop_scope(scope_oom, "device stroke (out of memory)")?;
+        let state = std::sync::Arc::new(std::sync::atomic::AtomicU8::new(UNDO_MAPPING));
+        let st = state.clone();
+        readback.map_async(wgpu::MapMode::Read, .., move |r| {
+            st.store(
+                if r.is_ok() { UNDO_READY } else { UNDO_FAILED },
+                std::sync::atomic::Ordering::Release,
+            );
+        });
+        let period_ns = self.timer.as_ref().map_or(1.0, |t| t.period_ns);
+        self.pending_undo.insert(
+            ticket,
+            PendingUndo {
+                buffer: readback,
+                words: gwords,
+                state,
+                timed,
+                period_ns,
+            },
+        );
+        // Bounded: an undo history keeps at most this many tickets pending.
+        while self.pending_undo.len() > 256 {
+            let oldest = *self.pending_undo.keys().min().expect("not empty");
+            self.pending_undo.remove(&oldest);
+        }
+        let _ = self.device().poll(wgpu::PollType::Poll);
+        self.stats.partial_uploads += 1;
+        self.stats.last_bytes = 0;
+        Ok(Some(DeviceEdit {
+            touched: plan.touched(),
+            undo: DeviceUndo {
+                lo: sp.brush.box_lo(),
+                dims: b,
+                ticket,
+            },
+        }))
+    }
+
+    /// Waits for an undo read-back if needed and returns its words (values, then 4 timestamp words).
+    fn undo_words(&mut self, ticket: u64, take: bool) -> Result<Option<UndoWords>, BackendError> {
+        let Some(p) = self.pending_undo.get(&ticket) else {
+            return Ok(None);
+        };
+        if p.state.load(std::sync::atomic::Ordering::Acquire) == UNDO_MAPPING {
+            if !take {
+                let _ = self.device().poll(wgpu::PollType::Poll);
+                if p.state.load(std::sync::atomic::Ordering::Acquire) == UNDO_MAPPING {
+                    return Ok(None);
+                }
+            } else {
+                self.wait()?;
+            }
+        }
+        let p = self.pending_undo.get(&ticket).expect("present");
+        if p.state.load(std::sync::atomic::Ordering::Acquire) != UNDO_READY {
+            self.pending_undo.remove(&ticket);
+            return Err(device_error("the undo read-back failed"));
+        }
+        let words: Vec<u32> = {
+            let view = p
+                .buffer
+                .get_mapped_range(..)
+                .map_err(|e| device_error(format!("reading the undo values: {e}")))?;
+            bytemuck::pod_collect_to_vec(&view)
+        };
+        let ms = if p.timed {
+            let t: Vec<u64> =
+                bytemuck::pod_collect_to_vec(bytemuck::cast_slice::<u32, u8>(&words[p.words..]));
+            (t[1] > t[0]).then(|| (t[1] - t[0]) as f64 * p.period_ns / 1.0e6)
+        } else {
+            None
+        };
+        if take {
+            let p = self.pending_undo.remove(&ticket).expect("present");
+            p.buffer.unmap();
+            self.read_back += (p.words * 4 + 16) as u64;
+            Ok(Some((words[..p.words].to_vec(), ms)))
+        } else {
+            Ok(Some((Vec::new(), ms)))
+        }
+    }
+
+    /// `Backend::take_undo`.
+    pub fn take_undo_resident(&mut self, ticket: u64) -> Result<Vec<f32>, BackendError> {
+        match self.undo_words(ticket, true)? {
+            Some((w, _)) => Ok(bytemuck::cast_slice(&w).to_vec()),
+            None => Err(BackendError::Invalid(format!(
+                "no undo values for edit {ticket}"
+            ))),
+        }
+    }
+
+    /// `Backend::edit_gpu_ms`.
+    pub fn edit_gpu_ms_resident(&mut self, ticket: u64) -> Option<f64> {
+        self.undo_words(ticket, false)
+            .ok()
+            .flatten()
+            .and_then(|(_, ms)| ms)
+    }
+
+    /// `Backend::device_restore`.
+    pub fn restore_resident(
+        &mut self,
+        lo: [i32; 3],
+        dims: [u32; 3],
+        values: &[f32],
+    ) -> Result<Vec<ChunkCoord>, BackendError> {
+        let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+        let plan = plan_box(&w.desc, &w.packed, lo, dims);
+        let g = plan.gather.region_dims;
+        if values.len() != (g[0] * g[1] * g[2]) as usize {
+            return Err(BackendError::Invalid(format!(
+                "{} undo values for a {}x{}x{} box",
+                values.len(),
+                g[0],
+                g[1],
+                g[2]
+            )));
+        }
+        if values.iter().any(|v| {
+            !v.is_finite() && v.to_bits() != terrain_core::reference::brush::BRUSH_ABSENT.to_bits()
+        }) {
+            return Err(BackendError::Invalid("undo values must be finite".into()));
+        }
+        self.edit_kernels()?;
+        let scope = self
+            .device()
+            .push_error_scope(wgpu::ErrorFilter::Validation);
+        let buf = self.init_buffer(
+            "undo values",
+            bytemuck::cast_slice(values),
+            wgpu::BufferUsages::STORAGE,
+        );
+        let mut encoder = self
+            .device()
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("device restore"),
+            });
+        self.encode_scatter(&mut encoder, &plan, &plan.restore, &buf)?;
+        self.queue().submit([encoder.finish()]);
+        pop_scope(scope, "device restore")?;
+        Ok(plan.touched())
+    }
+}

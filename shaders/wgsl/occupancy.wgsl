@@ -1,0 +1,170 @@
+// Occupancy bits and chunk boxes on the device: `occupancy_words` (one invocation per word), then `chunk_box` (one workgroup per chunk).
+//
+// Twin of crates/terrain-core/src/reference/occupancy.rs (`occupancy_word`, `chunk_box`, `chunk_kind`),
+// same names. A standalone module composed after the generated header shared.wgsl (OccParams,
+// ChunkRecord, CHUNK_*, PRECISION_*, OCC_GROUP, BOX_GROUP); the host is crates/render-wgpu/src/resident.rs.
+// One dispatch covers the jobs of one sample page; a job is (record, sample word offset, occupancy
+// word offset, 0).
+//
+// Deviations: `load_sample` reads the bound page instead of a slice; the "some sample differs" flag is
+// an atomic OR into `flags[job]` (zeroed by the host), the box a workgroup atomic min/max (both are
+// order-independent, so the result is the reference's). Decoding uses the reference's f32 constants by
+// bit pattern (1 / 65535, 1 / 255), so every decoded value - and with it every bit - is the CPU's.
+
+const INV_65535_BITS: u32 = 0x37800080u;
+const INV_255_BITS: u32 = 0x3b808081u;
+
+@group(0) @binding(0) var<uniform> params: OccParams;
+@group(0) @binding(1) var<storage, read> jobs: array<vec4<u32>>;
+@group(0) @binding(2) var<storage, read> samples: array<u32>;
+@group(0) @binding(3) var<storage, read_write> occupancy: array<u32>;
+@group(0) @binding(4) var<storage, read_write> flags: array<atomic<u32>>;
+@group(0) @binding(5) var<storage, read_write> records: array<ChunkRecord>;
+
+fn f16_to_f32(h: u32) -> f32 {
+    let sign = (h & 0x8000u) << 16u;
+    let e = (h >> 10u) & 0x1Fu;
+    let m = h & 0x3FFu;
+    if (e == 0u) {
+        let v = f32(m) * 5.9604645e-8f;
+        return select(v, -v, sign != 0u);
+    }
+    return bitcast<f32>(sign | ((e + 112u) << 23u) | (m << 13u));
+}
+
+// Sample `i` of the chunk whose words start at `base` (world::load_sample).
+fn load_sample(base: u32, i: u32) -> f32 {
+    switch params.prec {
+        case PRECISION_F16: {
+            return f16_to_f32((samples[base + (i >> 1u)] >> ((i & 1u) * 16u)) & 0xFFFFu);
+        }
+        case PRECISION_U16: {
+            let b = (samples[base + (i >> 1u)] >> ((i & 1u) * 16u)) & 0xFFFFu;
+            return f32(b) * bitcast<f32>(INV_65535_BITS);
+        }
+        case PRECISION_U8: {
+            let b = (samples[base + (i >> 2u)] >> ((i & 3u) * 8u)) & 0xFFu;
+            return f32(b) * bitcast<f32>(INV_255_BITS);
+        }
+        default: {
+            return bitcast<f32>(samples[base + i]);
+        }
+    }
+}
+
+// Workgroups (x, y) address the word, z the job.
+@compute @workgroup_size(64)
+fn occupancy_words(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+) {
+    let w = (wid.y * nwg.x + wid.x) * OCC_GROUP + lid;
+    let job = wid.z;
+    if (w >= params.occ_words || job >= params.job_count) {
+        return;
+    }
+    let base = jobs[job].y;
+    let oi = jobs[job].z + w;
+    let n = params.chunk_size;
+    let s = n + 1u;
+    let total = n * n * n;
+    let lo = params.cell_lo.xyz;
+    let hi = params.cell_hi.xyz;
+    let s0 = load_sample(base, 0u);
+    var bits = occupancy[oi];
+    var differs = false;
+    for (var j = 0u; j < 32u; j++) {
+        let i = w * 32u + j;
+        if (i >= total) {
+            // Bits past the chunk's last cell are always 0.
+            bits &= (1u << j) - 1u;
+            break;
+        }
+        let x = i % n;
+        let y = (i / n) % n;
+        let z = i / (n * n);
+        if (x < lo.x || x > hi.x || y < lo.y || y > hi.y || z < lo.z || z > hi.z) {
+            continue;
+        }
+        let b = x + s * (y + s * z);
+        var mn = 0.0f;
+        var mx = 0.0f;
+        for (var k = 0u; k < 8u; k++) {
+            let v = load_sample(base, b + (k & 1u) + s * ((k >> 1u) & 1u) + s * s * (k >> 2u));
+            if (v != s0) {
+                differs = true;
+            }
+            if (k == 0u) {
+                mn = v;
+                mx = v;
+            } else {
+                mn = min(mn, v);
+                mx = max(mx, v);
+            }
+        }
+        if (mn <= params.iso && params.iso <= mx) {
+            bits |= 1u << j;
+        } else {
+            bits &= ~(1u << j);
+        }
+    }
+    occupancy[oi] = bits;
+    if (differs) {
+        atomicOr(&flags[job], 1u);
+    }
+}
+
+var<workgroup> box_lo: atomic<u32>;
+var<workgroup> box_hi: atomic<u32>;
+
+// One workgroup per job (workgroup x; y unused): the tight box of the chunk's occupancy words, and
+// the record's kind and box.
+@compute @workgroup_size(256)
+fn chunk_box(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let job = wid.x;
+    if (lid == 0u) {
+        atomicStore(&box_lo, 0xFFFFFFFFu);
+        atomicStore(&box_hi, 0u);
+    }
+    workgroupBarrier();
+    let valid = job < params.job_count;
+    let n = params.chunk_size;
+    if (valid) {
+        let o = jobs[job].z;
+        for (var w = lid; w < params.occ_words; w += BOX_GROUP) {
+            var bits = occupancy[o + w];
+            while (bits != 0u) {
+                let j = countTrailingZeros(bits);
+                bits &= bits - 1u;
+                let y = ((w * 32u + j) / n) % n;
+                atomicMin(&box_lo, y);
+                atomicMax(&box_hi, y + 1u);
+            }
+        }
+    }
+    workgroupBarrier();
+    if (!valid || lid != 0u) {
+        return;
+    }
+    let r = jobs[job].x;
+    var lo = atomicLoad(&box_lo);
+    var hi = atomicLoad(&box_hi);
+    if (lo > hi) {
+        lo = 0u;
+        hi = 0u;
+    }
+    var kind = CHUNK_DENSE;
+    if (params.classify != 0u && atomicLoad(&flags[job]) == 0u) {
+        let s0 = load_sample(jobs[job].y, 0u);
+        kind = select(CHUNK_AIR, CHUNK_SOLID, s0 >= params.iso);
+        lo = 0u;
+        hi = 0u;
+    }
+    records[r].kind = kind;
+    records[r].y_min = lo;
+    records[r].y_max = hi;
+}
