@@ -258,7 +258,8 @@ __kernel void generate_chunk(__global const GenParams* params, __global const in
     if (word >= params->words_per_chunk || chunk >= params->chunk_count) {
         return;
     }
-    int3 origin = vload4(chunk, origins).xyz;
+    int4 o4 = vload4(chunk, origins);
+    int3 origin = o4.xyz;
     uint s = params->edge;
     uint total = s * s * s;
     uint precision = params->precision;
@@ -275,7 +276,9 @@ __kernel void generate_chunk(__global const GenParams* params, __global const in
             packed |= encode(precision, v) << (j * bits_per);
         }
     }
-    out[chunk * params->words_per_chunk + word] = packed;
+    // origins[chunk].w: the chunk's slot in `out` (its index in a read-back batch, its slot in the
+    // sample page for a world made on the device).
+    out[(uint)o4.w * params->words_per_chunk + word] = packed;
 }
 
 #endif

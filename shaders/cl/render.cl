@@ -2,6 +2,10 @@
 //
 // Twin of crates/terrain-core/src/reference/render.rs (`render_pixel`; `render_frame`'s loop is the
 // NDRange). The global size is padded to the work-group size; padding work-items return at once.
+// With DISPLAY (frames the viewer presents) only colour and distance are stored, as render.wgsl does
+// (`reference::render::display_words`): `out` is a uint buffer of DISPLAY_WORDS_PER_PIXEL words a
+// pixel, the width * height RGBA8 colours first, then the hit distances as f32 bits (MISS_DISTANCE for
+// a miss), so the host can read back the colours alone and leave the distances for picking.
 #pragma OPENCL FP_CONTRACT OFF
 
 PixelOut render_pixel(__constant FrameUniform* f, const SceneView* view, uint px, uint py) {
@@ -36,7 +40,11 @@ __kernel void render(__constant FrameUniform* frame, __global const ChunkRecord*
                      __global const uint* page6, __global const uint* page7,
                      __global const uint* page8, __global const uint* page9,
                      __global const uint* page10, __global const uint* page11,
+#ifdef DISPLAY
+                     __global uint* out) {
+#else
                      __global PixelOut* out) {
+#endif
     uint px = (uint)get_global_id(0);
     uint py = (uint)get_global_id(1);
     if (px >= frame->width || py >= frame->height) {
@@ -58,5 +66,12 @@ __kernel void render(__constant FrameUniform* frame, __global const ChunkRecord*
     view.page9 = page9;
     view.page10 = page10;
     view.page11 = page11;
-    out[py * frame->width + px] = render_pixel(frame, &view, px, py);
+    uint i = py * frame->width + px;
+#ifdef DISPLAY
+    PixelOut p = render_pixel(frame, &view, px, py);
+    out[i] = p.color;
+    out[frame->width * frame->height + i] = as_uint(p.dist);
+#else
+    out[i] = render_pixel(frame, &view, px, py);
+#endif
 }

@@ -1,32 +1,49 @@
-//! [`OclBackend`]: device selection, program building and caching, world upload, dispatch, readback.
+//! [`OclBackend`]: device selection, program building and caching, the world on the device,
+//! dispatch, readback.
 //!
 //! Design choices:
 //! - Device by name substrings ([`OclOptions`]); with no device filter a GPU is preferred over other
 //!   device types. The choice (platform, device, driver, OpenCL C version, build options) is printed
 //!   on stderr, because which OpenCL driver ran a number is part of the number.
 //! - Programs are built with `ocl::core` directly so that a failed build keeps the compiler's log
-//!   verbatim in [`BackendError::Build`].
-//! - The world is packed with `PagePolicy::Pooled` into at most `MAX_SAMPLE_PAGES` page buffers;
-//!   unused pages are bound to a one-word dummy buffer (some drivers reject null buffer arguments).
+//!   verbatim in [`BackendError::Build`]. Render kernels are cached per variant and per output kind
+//!   (`PixelOut` frames, or `DISPLAY` frames built with `-D DISPLAY=1`).
+//! - The world is kept in the resident layout (`terrain_core::resident`, shared with wgpu): every
+//!   chunk owns a dense slot in one of at most `MAX_SAMPLE_PAGES` page buffers, so `generate_world`
+//!   writes straight into the pages and `write_chunks` / `update_chunks` replace any chunk in place
+//!   (a uniform chunk that becomes dense included); unused pages are bound to one-word dummy buffers
+//!   (some drivers reject null buffer arguments). The device's records are authoritative for kinds
+//!   and boxes (the device computes them after generation). The host side is [`crate::resident`].
 //! - `render` poisons the output with 0xFF bytes before the kernel runs, so a pixel the kernel never
 //!   wrote is caught by `compare` instead of passing as a stale result.
+//! - Display frames ([`crate::display`]) are double-buffered: the kernel of frame n runs while the
+//!   colours of frame n − 1 travel on a second queue, and only the colours (4 bytes a pixel) come
+//!   back; distances stay on the device for `pick`.
+//!
+//! Contract: every `Backend` method means what `CpuBackend`'s does (`terrain_core::backend`): the
+//! device world equals the host world it was uploaded or generated from, bit for bit.
 
 use std::collections::HashMap;
 use std::ffi::CString;
 
 use ocl::core::{
-    self, DeviceFpConfig, DeviceInfo, DeviceInfoResult, DeviceType, KernelWorkGroupInfo,
-    KernelWorkGroupInfoResult, ProfilingInfo, ProgramBuildInfo, ProgramBuildInfoResult,
+    self, DeviceFpConfig, DeviceInfo, DeviceInfoResult, DeviceType, ProgramBuildInfo,
+    ProgramBuildInfoResult,
 };
 use ocl::flags::{CommandQueueProperties, MemFlags};
 use ocl::{Buffer, Context, Device, Event, Kernel, Platform, Program, Queue};
 
-use terrain_core::backend::{Backend, BackendError, BackendInfo, RenderedFrame};
+use terrain_core::backend::{
+    Backend, BackendError, BackendInfo, DisplayFrame, Pick, RenderedFrame,
+};
 use terrain_core::config::KernelConfig;
 use terrain_core::layout::{FrameUniform, PixelOut};
-use terrain_core::packed::{PackedWorld, PagePolicy, MAX_SAMPLE_PAGES};
-use terrain_core::world::{ChunkCoord, ChunkData, World};
+use terrain_core::packed::{PackedWorld, MAX_SAMPLE_PAGES};
+use terrain_core::resident::{record_for, resident_layout, GenSpec};
+use terrain_core::world::{Chunk, ChunkCoord, World, WorldDesc};
 
+use crate::compute::{event_ms, kernel_group_size, OclCompute};
+use crate::display::DisplayState;
 use crate::source::{
     check_defines, define_options, map_build_log, render_source, RENDER_KERNEL, SOURCES,
 };
@@ -50,12 +67,12 @@ pub struct DeviceListing {
 /// Largest sample page, in bytes, whatever the device allows (keeps uploads and page sizes sane).
 const MAX_PAGE_BYTES: u64 = 1 << 30;
 /// Work-group edge: the NDRange is padded to multiples of this.
-const GROUP: usize = 8;
+pub(crate) const GROUP: usize = 8;
 /// Words of one `FrameUniform` and of one `PixelOut`.
-const FRAME_WORDS: usize = std::mem::size_of::<FrameUniform>() / 4;
+pub(crate) const FRAME_WORDS: usize = std::mem::size_of::<FrameUniform>() / 4;
 const PIXEL_WORDS: usize = std::mem::size_of::<PixelOut>() / 4;
 
-fn dev_err(context: &str, e: impl std::fmt::Display) -> BackendError {
+pub(crate) fn dev_err(context: &str, e: impl std::fmt::Display) -> BackendError {
     BackendError::Device {
         backend: "ocl",
         message: format!("{context}: {e}"),
@@ -110,46 +127,74 @@ pub fn list_devices() -> Vec<DeviceListing> {
 /// Samples on the device. Only buffer pages exist today; a 3D-image variant would be a second arm
 /// here plus a second `decode_sample` path in `sample.cl`.
 #[derive(Debug)]
-enum SampleStorage {
+pub(crate) enum SampleStorage {
     /// Exactly `MAX_SAMPLE_PAGES` buffers; pages the layout does not use are one-word dummies.
     Buffers(Vec<Buffer<u32>>),
 }
 
-/// The world as the kernel binds it.
+impl SampleStorage {
+    pub(crate) fn page(&self, p: usize) -> &Buffer<u32> {
+        match self {
+            SampleStorage::Buffers(pages) => &pages[p],
+        }
+    }
+}
+
+/// The world as the kernel binds it, in the resident layout.
 #[derive(Debug)]
-struct DeviceWorld {
-    packed: PackedWorld,
-    chunk_size: u32,
-    precision: u32,
-    records: Buffer<u32>,
-    grid: Buffer<u32>,
-    occupancy: Buffer<u32>,
-    samples: SampleStorage,
+pub(crate) struct DeviceWorld {
+    /// The resident layout (`resident::resident_layout`). Its records' kinds and boxes are not
+    /// maintained: the device's records are (generation and `write_chunks` write them there).
+    pub(crate) packed: PackedWorld,
+    pub(crate) desc: WorldDesc,
+    pub(crate) records: Buffer<u32>,
+    pub(crate) grid: Buffer<u32>,
+    pub(crate) occupancy: Buffer<u32>,
+    pub(crate) samples: SampleStorage,
 }
 
 /// Counters for tests and logs: how edits reached the device.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct UploadStats {
+    /// Whole-world allocations: `upload_world`, `generate_world`, and `update_chunks` when the
+    /// chunk set or the world settings changed.
     pub full_uploads: u32,
+    /// `update_chunks` calls that wrote the touched chunks into their slots.
     pub partial_updates: u32,
-    /// Words written by the last upload or update (samples, occupancy, records and grid).
+    /// Words written from the host by the last upload, generation, update or `write_chunks`
+    /// (samples, occupancy, records and grid; device-side fills and generation do not count).
     pub last_words: usize,
 }
 
 /// The OpenCL renderer. See the module docs.
 #[derive(Debug)]
 pub struct OclBackend {
-    device: Device,
+    pub(crate) device: Device,
     context: Context,
-    queue: Queue,
+    /// In-order, profiling: uploads, kernels, fetches.
+    pub(crate) queue: Queue,
+    /// In-order: display colour read-backs, which wait on their kernel's event, so that they
+    /// overlap the next frame's kernel on `queue`.
+    pub(crate) transfer: Queue,
+    /// In-order: `pick`'s 4-byte reads, so that they wait for neither queue's work in flight.
+    pub(crate) pick_queue: Queue,
     info: BackendInfo,
     max_page_words: usize,
+    /// `min(max alloc, 1 GiB) / 4`.
+    device_page_words: usize,
     correctly_rounded_divide_sqrt: bool,
-    kernels: HashMap<KernelConfig, Kernel>,
-    world: Option<DeviceWorld>,
+    /// Keyed by the variant and whether it is a `DISPLAY` kernel.
+    kernels: HashMap<(KernelConfig, bool), Kernel>,
+    pub(crate) world: Option<DeviceWorld>,
     frame_buf: Buffer<u32>,
     out: Option<Buffer<u32>>,
-    stats: UploadStats,
+    pub(crate) stats: UploadStats,
+    /// The compute program (generation and occupancy), built on the first `generate_world`.
+    pub(crate) compute: Option<OclCompute>,
+    /// Display buffers and the frames in flight (dropped before the queues: it waits for its reads).
+    pub(crate) display: Option<DisplayState>,
+    /// Bytes read back from the device since the backend was made.
+    pub(crate) read_back: u64,
 }
 
 impl OclBackend {
@@ -229,6 +274,10 @@ impl OclBackend {
             Some(CommandQueueProperties::PROFILING_ENABLE),
         )
         .map_err(|e| dev_err("creating the queue", e))?;
+        let transfer = Queue::new(&context, device, None)
+            .map_err(|e| dev_err("creating the transfer queue", e))?;
+        let pick_queue = Queue::new(&context, device, None)
+            .map_err(|e| dev_err("creating the pick queue", e))?;
         let frame_buf = Buffer::<u32>::builder()
             .queue(queue.clone())
             .flags(MemFlags::new().read_only())
@@ -246,18 +295,24 @@ impl OclBackend {
             device,
             context,
             queue,
+            transfer,
+            pick_queue,
             info: BackendInfo {
                 backend: "ocl",
                 device: dname.clone(),
                 driver: format!("{pname} ({pver}); driver {driver}; {clc}"),
             },
             max_page_words,
+            device_page_words: max_page_words,
             correctly_rounded_divide_sqrt,
             kernels: HashMap::new(),
             world: None,
             frame_buf,
             out: None,
             stats: UploadStats::default(),
+            compute: None,
+            display: None,
+            read_back: 0,
         };
         eprintln!(
             "render-ocl: platform `{pname}` ({pver}), device `{dname}`, driver {driver}, {clc}; \
@@ -288,9 +343,25 @@ impl OclBackend {
         self.correctly_rounded_divide_sqrt
     }
 
-    /// Words of the largest sample page this backend packs (`min(max alloc, 1 GiB) / 4`).
+    /// Words of the largest sample page this backend packs (`min(max alloc, 1 GiB) / 4` unless
+    /// capped by [`OclBackend::set_max_page_words`]).
     pub fn max_page_words(&self) -> usize {
         self.max_page_words
+    }
+
+    /// Words of the largest buffer this backend allocates (`min(max alloc, 1 GiB) / 4`), whatever
+    /// the page cap.
+    pub(crate) fn device_page_words(&self) -> usize {
+        self.device_page_words
+    }
+
+    /// Caps sample pages at `words` (at most the device's size), or restores the device's size with
+    /// `None`; applies from the next upload or generation. Tests use it to spread a small world
+    /// over several pages (and generation over several batches).
+    pub fn set_max_page_words(&mut self, words: Option<usize>) {
+        self.max_page_words = words.map_or(self.device_page_words, |w| {
+            w.clamp(1, self.device_page_words)
+        });
     }
 
     pub fn context(&self) -> &Context {
@@ -369,12 +440,35 @@ impl OclBackend {
         }
     }
 
-    /// Builds (once) and caches the render kernel of `config`.
+    /// Builds (once) and caches the render kernel of `config` (`PixelOut` frames).
     pub fn prepare(&mut self, config: KernelConfig) -> Result<(), BackendError> {
-        if self.kernels.contains_key(&config) {
+        self.prepare_variant(config, false)
+    }
+
+    /// The full build options of a variant for `PixelOut` frames or, with `display`, for display
+    /// frames (`-D DISPLAY=1`).
+    pub fn variant_build_options(&self, config: &KernelConfig, display: bool) -> String {
+        let mut o = self.build_options(config);
+        if display {
+            o += " -D DISPLAY=1";
+        }
+        o
+    }
+
+    /// [`OclBackend::prepare`] for display frames (`display`) or `PixelOut` frames.
+    pub fn prepare_variant(
+        &mut self,
+        config: KernelConfig,
+        display: bool,
+    ) -> Result<(), BackendError> {
+        if self.kernels.contains_key(&(config, display)) {
             return Ok(());
         }
-        let label = format!("{RENDER_KERNEL}[{}]", config.label());
+        let label = format!(
+            "{RENDER_KERNEL}[{}{}]",
+            config.label(),
+            if display { ", display" } else { "" }
+        );
         check_defines(&SOURCES).map_err(|errs| BackendError::Build {
             kernel: label.clone(),
             log: errs
@@ -383,7 +477,11 @@ impl OclBackend {
                 .collect::<Vec<_>>()
                 .join("\n"),
         })?;
-        let program = self.build_program(&label, &render_source(), &self.build_options(&config))?;
+        let program = self.build_program(
+            &label,
+            &render_source(),
+            &self.variant_build_options(&config, display),
+        )?;
         let mut b = Kernel::builder();
         b.program(&program)
             .name(RENDER_KERNEL)
@@ -394,20 +492,38 @@ impl OclBackend {
         let kernel = b
             .build()
             .map_err(|e| dev_err(&format!("creating kernel `{label}`"), e))?;
-        self.kernels.insert(config, kernel);
+        self.kernels.insert((config, display), kernel);
         Ok(())
     }
 
-    fn buffer(&self, len: usize, what: &str) -> Result<Buffer<u32>, BackendError> {
+    /// The cached kernel of a prepared variant.
+    pub(crate) fn kernel(&self, config: KernelConfig, display: bool) -> Option<&Kernel> {
+        self.kernels.get(&(config, display))
+    }
+
+    /// The compute program's kernels, built on first use.
+    pub(crate) fn ensure_compute(&mut self) -> Result<(), BackendError> {
+        if self.compute.is_none() {
+            self.compute = Some(OclCompute::new(self).map_err(|e| match e {
+                crate::ComputeError::Backend(e) => e,
+                other => dev_err("building the compute program", other),
+            })?);
+        }
+        Ok(())
+    }
+
+    /// A world buffer of `len` words (at least one) that kernels read and write; uninitialised.
+    pub(crate) fn buffer(&self, len: usize, what: &str) -> Result<Buffer<u32>, BackendError> {
         Buffer::<u32>::builder()
             .queue(self.queue.clone())
-            .flags(MemFlags::new().read_only())
+            .flags(MemFlags::new().read_write())
             .len(len.max(1))
             .build()
             .map_err(|e| dev_err(&format!("allocating {what} ({} words)", len.max(1)), e))
     }
 
-    fn write(
+    /// Blocking write of `data` at word `offset`.
+    pub(crate) fn write(
         buf: &Buffer<u32>,
         offset: usize,
         data: &[u32],
@@ -422,13 +538,35 @@ impl OclBackend {
             .map_err(|e| dev_err(&format!("writing {what}"), e))
     }
 
-    fn buffer_with(&self, data: &[u32], what: &str) -> Result<Buffer<u32>, BackendError> {
+    /// Fills `len` words from word `offset` with `value` on the device (nothing crosses the bus).
+    pub(crate) fn fill(
+        buf: &Buffer<u32>,
+        offset: usize,
+        len: usize,
+        value: u32,
+        what: &str,
+    ) -> Result<(), BackendError> {
+        if len == 0 {
+            return Ok(());
+        }
+        buf.cmd()
+            .fill(value, Some(len))
+            .offset(offset)
+            .enq()
+            .map_err(|e| dev_err(&format!("filling {what}"), e))
+    }
+
+    pub(crate) fn buffer_with(
+        &self,
+        data: &[u32],
+        what: &str,
+    ) -> Result<Buffer<u32>, BackendError> {
         let b = self.buffer(data.len(), what)?;
         Self::write(&b, 0, data, what)?;
         Ok(b)
     }
 
-    fn check_frame(&self, frame: &FrameUniform) -> Result<&DeviceWorld, BackendError> {
+    pub(crate) fn check_frame(&self, frame: &FrameUniform) -> Result<&DeviceWorld, BackendError> {
         let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
         let p = &w.packed;
         let grid = [
@@ -439,13 +577,13 @@ impl OclBackend {
         ];
         // The kernel indexes the grid with the frame's dimensions and decodes with its chunk size and
         // precision: a frame for another world would read out of bounds on the device.
-        if frame.grid != grid || frame.chunk_size != w.chunk_size || frame.precision != w.precision
-        {
+        let (chunk_size, precision) = (w.desc.chunk_size, w.desc.precision.code());
+        if frame.grid != grid || frame.chunk_size != chunk_size || frame.precision != precision {
             return Err(dev_err(
                 "frame does not match the uploaded world",
                 format!(
                     "frame grid {:?}, chunk size {}, precision {}; world grid {grid:?}, chunk size {}, precision {}",
-                    frame.grid, frame.chunk_size, frame.precision, w.chunk_size, w.precision
+                    frame.grid, frame.chunk_size, frame.precision, chunk_size, precision
                 ),
             ));
         }
@@ -456,31 +594,61 @@ impl OclBackend {
     }
 }
 
-/// Whether two layouts place every chunk's data at the same offsets (tight boxes may differ).
-fn same_placement(a: &PackedWorld, b: &PackedWorld) -> bool {
-    a.grid_origin == b.grid_origin
-        && a.grid_dims == b.grid_dims
-        && a.grid == b.grid
-        && a.coords == b.coords
-        && a.occupancy_words == b.occupancy_words
-        && a.page_words == b.page_words
-        && a.records.iter().zip(&b.records).all(|(x, y)| {
-            (
-                x.origin_x,
-                x.origin_z,
-                x.occ_offset,
-                x.sample_page,
-                x.sample_offset,
-                x.kind,
-            ) == (
-                y.origin_x,
-                y.origin_z,
-                y.occ_offset,
-                y.sample_page,
-                y.sample_offset,
-                y.kind,
-            )
-        })
+impl OclBackend {
+    /// Enqueues the prepared render kernel of `(config, display)` for a `width × height` frame whose
+    /// uniform is in `frame_buf`, writing `out` (`PixelOut`s, or display words). Returns the kernel's
+    /// event (profiled).
+    pub(crate) fn enqueue_render(
+        &self,
+        config: KernelConfig,
+        display: bool,
+        frame_buf: &Buffer<u32>,
+        out: &Buffer<u32>,
+        width: u32,
+        height: u32,
+    ) -> Result<Event, BackendError> {
+        let (Some(world), Some(k)) = (self.world.as_ref(), self.kernel(config, display)) else {
+            return Err(BackendError::NoWorld);
+        };
+        let set = |i: u32, b: &Buffer<u32>| {
+            k.set_arg(i, b)
+                .map_err(|e| dev_err(&format!("kernel argument {i}"), e))
+        };
+        set(0, frame_buf)?;
+        set(1, &world.records)?;
+        set(2, &world.grid)?;
+        set(3, &world.occupancy)?;
+        for p in 0..MAX_SAMPLE_PAGES {
+            set(4 + p as u32, world.samples.page(p))?;
+        }
+        set(4 + MAX_SAMPLE_PAGES as u32, out)?;
+        let (w, h) = (width as usize, height as usize);
+        let gws = [w.div_ceil(GROUP) * GROUP, h.div_ceil(GROUP) * GROUP];
+        let mut event = Event::empty();
+        let cmd = k.cmd().global_work_size(gws).enew(&mut event);
+        // 8×8 groups where the kernel allows them (it always does on PoCL and NVIDIA); otherwise
+        // let the driver choose (the padded global size stays a multiple of 8).
+        let cmd = if kernel_group_size(k, self.device) >= GROUP * GROUP {
+            cmd.local_work_size([GROUP, GROUP])
+        } else {
+            cmd
+        };
+        // SAFETY: every argument is set above to a live buffer of the size the kernel indexes: the
+        // caller checked the frame against the uploaded world (`check_frame`) and sized `out` for
+        // `width × height` pixels of its output kind.
+        unsafe { cmd.enq() }.map_err(|e| dev_err("enqueueing the render kernel", e))?;
+        Ok(event)
+    }
+
+    /// Writes the frame uniform (blocking).
+    pub(crate) fn write_frame(buf: &Buffer<u32>, frame: &FrameUniform) -> Result<(), BackendError> {
+        Self::write(
+            buf,
+            0,
+            bytemuck::cast_slice(std::slice::from_ref(frame)),
+            "the frame uniform",
+        )
+    }
 }
 
 impl Backend for OclBackend {
@@ -489,43 +657,18 @@ impl Backend for OclBackend {
     }
 
     fn upload_world(&mut self, world: &World) -> Result<(), BackendError> {
-        let packed = PackedWorld::layout(
-            world,
-            PagePolicy::Pooled {
-                max_page_words: self.max_page_words,
-            },
-        )?;
-        let mut words = 0;
-        let records = self.buffer_with(bytemuck::cast_slice(&packed.records), "chunk records")?;
-        let grid = self.buffer_with(&packed.grid, "chunk grid")?;
-        let occ = packed.occupancy(world);
-        let occupancy = self.buffer_with(&occ, "occupancy")?;
-        words += packed.records.len() * 8 + packed.grid.len() + occ.len();
-        let mut pages = Vec::with_capacity(MAX_SAMPLE_PAGES);
-        for p in 0..MAX_SAMPLE_PAGES {
-            let len = packed.page_words.get(p).copied().unwrap_or(0);
-            pages.push(self.buffer(len, &format!("sample page {p}"))?);
+        let coords: Vec<ChunkCoord> = world.chunks().map(|c| c.coord).collect();
+        let packed = resident_layout(&world.desc, &coords, self.max_page_words)?;
+        let records: Vec<_> = packed
+            .records
+            .iter()
+            .zip(world.chunks())
+            .map(|(r, c)| record_for(c, r, world.desc.iso))
+            .collect();
+        let mut words = self.allocate_world(world.desc, packed, &records)?;
+        for (i, c) in world.chunks().enumerate() {
+            words += self.write_slot(i, c)?;
         }
-        // Chunk by chunk, straight from the world's words (no host-side copy of whole pages).
-        for (i, s) in packed.placements(world) {
-            let r = &packed.records[i];
-            Self::write(
-                &pages[r.sample_page as usize],
-                r.sample_offset as usize,
-                s,
-                "samples",
-            )?;
-            words += s.len();
-        }
-        self.world = Some(DeviceWorld {
-            chunk_size: world.chunk_size(),
-            precision: world.desc.precision.code(),
-            packed,
-            records,
-            grid,
-            occupancy,
-            samples: SampleStorage::Buffers(pages),
-        });
         self.stats.full_uploads += 1;
         self.stats.last_words = words;
         Ok(())
@@ -535,54 +678,62 @@ impl Backend for OclBackend {
         let Some(old) = self.world.as_ref() else {
             return self.upload_world(world);
         };
-        let packed = PackedWorld::layout(
-            world,
-            PagePolicy::Pooled {
-                max_page_words: self.max_page_words,
-            },
-        )?;
-        if !same_placement(&old.packed, &packed)
-            || old.chunk_size != world.chunk_size()
-            || old.precision != world.desc.precision.code()
-        {
+        // The resident layout is a function of (desc, coordinates, page size): the same chunk set
+        // means the same slots, whatever the chunks' kinds.
+        let same = old.desc == world.desc
+            && old.packed.coords.len() == world.chunk_count()
+            && old
+                .packed
+                .coords
+                .iter()
+                .zip(world.chunks())
+                .all(|(a, c)| *a == c.coord);
+        if !same {
             return self.upload_world(world);
         }
-        let SampleStorage::Buffers(pages) = &old.samples;
-        let mut words = 0;
-        for &c in touched {
-            let Some(i) = packed.record_of(c) else {
-                continue;
-            };
-            let r = &packed.records[i];
-            Self::write(
-                &old.records,
-                i * 8,
-                bytemuck::cast_slice(std::slice::from_ref(r)),
-                "chunk record",
-            )?;
-            words += 8;
-            if let Some(ChunkData::Dense { samples, occupancy }) = world.chunk(c).map(|c| &c.data) {
-                Self::write(
-                    &pages[r.sample_page as usize],
-                    r.sample_offset as usize,
-                    samples,
-                    "samples",
-                )?;
-                Self::write(
-                    &old.occupancy,
-                    r.occ_offset as usize,
-                    &occupancy.words,
-                    "occupancy",
-                )?;
-                words += samples.len() + occupancy.words.len();
-            }
-        }
-        if let Some(w) = self.world.as_mut() {
-            w.packed = packed;
-        }
+        let chunks: Vec<&Chunk> = touched.iter().filter_map(|c| world.chunk(*c)).collect();
+        self.write_resident(&chunks)?;
         self.stats.partial_updates += 1;
-        self.stats.last_words = words;
         Ok(())
+    }
+
+    fn generate_world(&mut self, spec: &GenSpec) -> Result<Option<f64>, BackendError> {
+        self.generate_resident(spec)
+    }
+
+    fn fetch_chunks(&mut self, coords: &[ChunkCoord]) -> Result<Vec<Chunk>, BackendError> {
+        self.fetch_resident(coords)
+    }
+
+    fn write_chunks(&mut self, chunks: &[&Chunk]) -> Result<(), BackendError> {
+        self.write_resident(chunks)
+    }
+
+    fn render_display(
+        &mut self,
+        frame: &FrameUniform,
+        kernel: KernelConfig,
+    ) -> Result<DisplayFrame, BackendError> {
+        self.display_frame(frame, kernel)
+    }
+
+    fn pick(&mut self, x: u32, y: u32) -> Result<Pick, BackendError> {
+        self.display_pick(x, y)
+    }
+
+    /// Call n hands over frame n − 1 (the first call its own frame).
+    fn display_lag(&self) -> u64 {
+        1
+    }
+
+    fn bytes_read_back(&self) -> u64 {
+        self.read_back
+    }
+
+    /// The handed-over colours are on the host already: nothing is read from the device.
+    fn read_display(&mut self) -> Result<(u32, u32, Vec<u32>), BackendError> {
+        let (w, h, colors) = self.displayed_colors().ok_or(BackendError::NoWorld)?;
+        Ok((w, h, colors.to_vec()))
     }
 
     fn gpu_memory_bytes(&self) -> Option<u64> {
@@ -593,6 +744,9 @@ impl Backend for OclBackend {
             match &w.samples {
                 SampleStorage::Buffers(pages) => total += pages.iter().map(words).sum::<u64>(),
             }
+        }
+        if let Some(d) = &self.display {
+            total += d.device_bytes();
         }
         Some(total)
     }
@@ -618,77 +772,27 @@ impl Backend for OclBackend {
                 .map_err(|e| dev_err("allocating the output", e))?;
             self.out = Some(out);
         }
-        let (Some(world), Some(out), Some(k)) = (
-            self.world.as_ref(),
-            self.out.as_ref(),
-            self.kernels.get(&kernel),
-        ) else {
-            return Err(BackendError::NoWorld);
-        };
-        Self::write(
-            &self.frame_buf,
-            0,
-            bytemuck::cast_slice(std::slice::from_ref(frame)),
-            "the frame uniform",
-        )?;
+        let out = self.out.as_ref().expect("allocated above");
+        Self::write_frame(&self.frame_buf, frame)?;
         // Poison: every byte 0xFF, so unwritten pixels are detectable.
-        out.cmd()
-            .fill(0xFFFF_FFFFu32, None)
-            .enq()
-            .map_err(|e| dev_err("poisoning the output", e))?;
-
-        let set = |i: u32, b: &Buffer<u32>| {
-            k.set_arg(i, b)
-                .map_err(|e| dev_err(&format!("kernel argument {i}"), e))
-        };
-        set(0, &self.frame_buf)?;
-        set(1, &world.records)?;
-        set(2, &world.grid)?;
-        set(3, &world.occupancy)?;
-        match &world.samples {
-            SampleStorage::Buffers(pages) => {
-                for (p, b) in pages.iter().enumerate() {
-                    set(4 + p as u32, b)?;
-                }
-            }
-        }
-        set(4 + MAX_SAMPLE_PAGES as u32, out)?;
-
-        let gws = [w.div_ceil(GROUP) * GROUP, h.div_ceil(GROUP) * GROUP];
-        let wg = match core::get_kernel_work_group_info(
-            k.as_core(),
-            self.device,
-            KernelWorkGroupInfo::WorkGroupSize,
-        ) {
-            Ok(KernelWorkGroupInfoResult::WorkGroupSize(s)) => s,
-            _ => 0,
-        };
-        let mut event = Event::empty();
-        let cmd = k.cmd().global_work_size(gws).enew(&mut event);
-        // 8×8 groups where the kernel allows them (it always does on PoCL and NVIDIA); otherwise
-        // let the driver choose (the padded global size stays a multiple of 8).
-        let cmd = if wg >= GROUP * GROUP {
-            cmd.local_work_size([GROUP, GROUP])
-        } else {
-            cmd
-        };
-        // SAFETY: every argument is set above to a live buffer of the size the kernel indexes
-        // (frame validated against the uploaded world by `check_frame`).
-        unsafe { cmd.enq() }.map_err(|e| dev_err("enqueueing the render kernel", e))?;
-
+        Self::fill(out, 0, words, 0xFFFF_FFFF, "the output (poison)")?;
+        let event = self.enqueue_render(
+            kernel,
+            false,
+            &self.frame_buf,
+            out,
+            frame.width,
+            frame.height,
+        )?;
         let mut raw = vec![0u32; words];
         out.read(&mut raw)
             .enq()
             .map_err(|e| dev_err("reading back the output", e))?;
-        let ns = |info| match event.profiling_info(info) {
-            Ok(r) => r.time().ok(),
-            Err(_) => None,
-        };
-        let gpu_ms = match (ns(ProfilingInfo::Start), ns(ProfilingInfo::End)) {
-            (Some(s), Some(e)) if e >= s => Some((e - s) as f64 * 1e-6),
-            _ => None,
-        };
+        self.read_back += words as u64 * 4;
         let pixels: Vec<PixelOut> = bytemuck::cast_slice(&raw).to_vec();
-        Ok(RenderedFrame { pixels, gpu_ms })
+        Ok(RenderedFrame {
+            pixels,
+            gpu_ms: event_ms(&event),
+        })
     }
 }

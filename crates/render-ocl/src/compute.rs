@@ -1,27 +1,39 @@
 //! GPU compute kernels beside the renderer: chunk generation (`generate_chunk` in
 //! `shaders/cl/generate.cl`, twin of `terrain_core::reference::generate` and of the sample packing of
-//! `terrain_core::world`) and the brush (`brush` in `shaders/cl/brush.cl`, twin of
-//! `terrain_core::reference::brush`).
+//! `terrain_core::world`), occupancy bits and chunk boxes (`occupancy_words`, `chunk_box` in
+//! `shaders/cl/occupancy.cl`, twin of `terrain_core::reference::occupancy`) and the brush (`brush` in
+//! `shaders/cl/brush.cl`, twin of `terrain_core::reference::brush`).
 //!
 //! Design: [`OclCompute`] shares the renderer's context and profiling queue ([`OclCompute::new`]
 //! takes an [`OclBackend`]) and builds its own program from [`COMPUTE_SOURCES`] with
 //! `-D GENERATE_KERNELS=1` (the render program, [`crate::source::SOURCES`], is unchanged: it compiles
 //! only the hashes of generate.cl). Buffers are made per call (one-shot jobs: generating a world,
-//! applying a stroke). GPU time is the kernel event's profiling interval (start → end).
+//! applying a stroke). GPU time is the kernel event's profiling interval (start → end). The
+//! generation and occupancy dispatches are also enqueued without any read-back by the backend's own
+//! `OclCompute` when it makes a world on the device (`crate::resident`); the occupancy kernels run
+//! on their own only through [`OclCompute::occupancy`] (one chunk, for tests and tools).
 //!
 //! Contract: [`OclCompute::generate_chunks`] returns exactly the chunks `world::generate_chunk`
-//! returns, and [`OclCompute::brush`] exactly the samples `reference::brush::run_brush` returns, bit
-//! for bit: the same float operations in the same order, no contraction (`FP_CONTRACT OFF`, no
+//! returns, [`OclCompute::occupancy`] exactly what `reference::occupancy::run_occupancy` returns,
+//! and [`OclCompute::brush`] exactly the samples `reference::brush::run_brush` returns, bit for bit:
+//! the same float operations in the same order, no contraction (`FP_CONTRACT OFF`, no
 //! `-cl-mad-enable` or fast-math options), constants from their f32 bit patterns.
 
-use ocl::core::{CommandQueueInfo, CommandQueueInfoResult, ProfilingInfo};
+use ocl::core::{
+    CommandQueueInfo, CommandQueueInfoResult, KernelWorkGroupInfo, KernelWorkGroupInfoResult,
+    ProfilingInfo,
+};
 use ocl::flags::{CommandQueueProperties, MemFlags};
-use ocl::{Buffer, Event, Kernel, OclPrm, Queue};
+use ocl::{Buffer, Device, Event, Kernel, OclPrm, Queue};
 
 use terrain_core::backend::BackendError;
+use terrain_core::layout::{ChunkRecord, OccParams, BOX_GROUP, OCC_GROUP};
 use terrain_core::reference::brush::{BrushUniform, BRUSH_MAX_POINTS};
 use terrain_core::reference::generate::GeneratorParams;
-use terrain_core::world::{chunk_from_samples, ChunkCoord, World, WorldDesc, WorldError};
+use terrain_core::world::{
+    chunk_from_samples, words_for, ChunkCoord, World, WorldDesc, WorldError,
+};
+use terrain_core::Precision;
 
 use crate::backend::OclBackend;
 use crate::source::{check_defines, concat_sources, SourceFile};
@@ -35,12 +47,14 @@ macro_rules! cl_file {
     };
 }
 
-/// The compute program's sources in concatenation order: the shared constants (`PRECISION_*`),
-/// vec3.h (`dot3`, `clamp_f32`, `f32_to_u32`), the generator, the brush.
-pub const COMPUTE_SOURCES: [SourceFile; 4] = [
+/// The compute program's sources in concatenation order: the shared constants and structs
+/// (`PRECISION_*`, `OccParams`, `ChunkRecord`), vec3.h (`dot3`, `clamp_f32`, `f32_to_u32`), the
+/// generator, the occupancy kernels (they decode with generate.cl's `decode`), the brush.
+pub const COMPUTE_SOURCES: [SourceFile; 5] = [
     cl_file!("shared.h"),
     cl_file!("vec3.h"),
     cl_file!("generate.cl"),
+    cl_file!("occupancy.cl"),
     cl_file!("brush.cl"),
 ];
 
@@ -48,6 +62,8 @@ pub const COMPUTE_SOURCES: [SourceFile; 4] = [
 pub const COMPUTE_DEFINES: &str = "-D GENERATE_KERNELS=1";
 /// Kernel names.
 pub const GENERATE_KERNEL: &str = "generate_chunk";
+pub const OCCUPANCY_KERNEL: &str = "occupancy_words";
+pub const BOX_KERNEL: &str = "chunk_box";
 pub const BRUSH_KERNEL: &str = "brush";
 
 /// The compute program's complete source.
@@ -83,11 +99,47 @@ pub(crate) fn dev(what: &str, e: impl std::fmt::Display) -> BackendError {
     }
 }
 
+/// The buffers of one occupancy dispatch ([`OclCompute::enqueue_occupancy`]).
+pub(crate) struct OccBuffers<'a> {
+    pub params: &'a Buffer<u32>,
+    pub jobs: &'a Buffer<u32>,
+    pub samples: &'a Buffer<u32>,
+    pub occupancy: &'a Buffer<u32>,
+    pub flags: &'a Buffer<u32>,
+    pub records: &'a Buffer<u32>,
+}
+
+/// What [`OclCompute::occupancy`] returns: the chunk's new occupancy words and the record fields
+/// `chunk_box` wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OccupancyOutput {
+    pub words: Vec<u32>,
+    pub kind: u32,
+    pub y_min: u32,
+    pub y_max: u32,
+    /// Both kernels' device time, if the queue profiles.
+    pub gpu_ms: Option<f64>,
+}
+
+/// `CL_KERNEL_WORK_GROUP_SIZE` of `kernel` on `device` (0 if the driver does not say).
+pub(crate) fn kernel_group_size(kernel: &Kernel, device: Device) -> usize {
+    match ocl::core::get_kernel_work_group_info(
+        kernel.as_core(),
+        device,
+        KernelWorkGroupInfo::WorkGroupSize,
+    ) {
+        Ok(KernelWorkGroupInfoResult::WorkGroupSize(s)) => s,
+        _ => 0,
+    }
+}
+
 /// The compute kernels on an OpenCL device.
 pub struct OclCompute {
     queue: Queue,
     max_alloc_words: usize,
-    generate: Kernel,
+    pub(crate) generate: Kernel,
+    pub(crate) occupancy: Kernel,
+    pub(crate) chunk_box: Kernel,
     brush: Kernel,
 }
 
@@ -132,6 +184,18 @@ impl OclCompute {
             .arg(None::<&Buffer<u32>>)
             .build()
             .map_err(|e| dev("creating kernel generate_chunk", e))?;
+        let buffers = |name: &str, count: usize| {
+            let mut b = Kernel::builder();
+            b.program(&program).name(name).queue(queue.clone());
+            for _ in 0..count {
+                b.arg(None::<&Buffer<u32>>);
+            }
+            b.build()
+                .map_err(|e| dev(&format!("creating kernel {name}"), e))
+        };
+        // (params, jobs, samples, occupancy, flags) and the same plus the records.
+        let occupancy = buffers(OCCUPANCY_KERNEL, 5)?;
+        let chunk_box = buffers(BOX_KERNEL, 6)?;
         let brush = Kernel::builder()
             .program(&program)
             .name(BRUSH_KERNEL)
@@ -144,8 +208,10 @@ impl OclCompute {
             .map_err(|e| dev("creating kernel brush", e))?;
         Ok(OclCompute {
             queue,
-            max_alloc_words: backend.max_page_words(),
+            max_alloc_words: backend.device_page_words(),
             generate,
+            occupancy,
+            chunk_box,
             brush,
         })
     }
@@ -225,7 +291,12 @@ impl OclCompute {
         let mut dispatches = 0;
         for batch in origins.chunks(per_dispatch) {
             let uniform = GenUniform::new(params, seed, desc, batch.len() as u32);
-            let o: Vec<i32> = batch.iter().flat_map(|p| [p[0], p[1], p[2], 0]).collect();
+            // `w`: the chunk's slot in the output buffer.
+            let o: Vec<i32> = batch
+                .iter()
+                .enumerate()
+                .flat_map(|(k, p)| [p[0], p[1], p[2], k as i32])
+                .collect();
             let ubuf = self.buffer(
                 "generate params",
                 bytemuck::cast_slice::<GenUniform, u32>(std::slice::from_ref(&uniform)),
@@ -233,18 +304,7 @@ impl OclCompute {
             )?;
             let obuf = self.buffer("chunk origins", &o, MemFlags::new().read_only())?;
             let out = self.output("generated samples", wpc * batch.len(), 0xFFFF_FFFFu32)?;
-            let k = &self.generate;
-            k.set_arg(0, &ubuf).map_err(|e| dev("argument 0", e))?;
-            k.set_arg(1, &obuf).map_err(|e| dev("argument 1", e))?;
-            k.set_arg(2, &out).map_err(|e| dev("argument 2", e))?;
-            let mut event = Event::empty();
-            let cmd = k
-                .cmd()
-                .global_work_size([wpc.next_multiple_of(64), batch.len()])
-                .enew(&mut event);
-            // SAFETY: the arguments are live buffers of the sizes the kernel indexes: the uniform
-            // (48 words), 4 ints per chunk of the batch, `words_per_chunk` words per chunk.
-            unsafe { cmd.enq() }.map_err(|e| dev("enqueueing generate_chunk", e))?;
+            let event = self.enqueue_generate(&ubuf, &obuf, &out, wpc, batch.len())?;
             let mut raw = vec![0u32; wpc * batch.len()];
             out.read(&mut raw)
                 .enq()
@@ -261,6 +321,164 @@ impl OclCompute {
             words,
             gpu_ms: (timed && dispatches > 0).then_some(total_ms),
             dispatches,
+        })
+    }
+
+    /// Enqueues `generate_chunk` over `chunks` origins (`origins[k].w`: the chunk's slot in `out`,
+    /// whose words start at `w * words_per_chunk`). `params` must hold a [`GenUniform`] whose
+    /// `chunk_count` is `chunks`, `origins` 4 ints per chunk, and `out` room for every slot named.
+    pub(crate) fn enqueue_generate(
+        &self,
+        params: &Buffer<u32>,
+        origins: &Buffer<i32>,
+        out: &Buffer<u32>,
+        words_per_chunk: usize,
+        chunks: usize,
+    ) -> Result<Event, BackendError> {
+        let k = &self.generate;
+        k.set_arg(0, params).map_err(|e| dev("argument 0", e))?;
+        k.set_arg(1, origins).map_err(|e| dev("argument 1", e))?;
+        k.set_arg(2, out).map_err(|e| dev("argument 2", e))?;
+        let mut event = Event::empty();
+        let cmd = k
+            .cmd()
+            .global_work_size([words_per_chunk.next_multiple_of(64), chunks])
+            .enew(&mut event);
+        // SAFETY: the arguments are live buffers of the sizes the kernel indexes (the caller's
+        // contract above): the uniform (48 words), 4 ints per chunk, `words_per_chunk` words per slot.
+        unsafe { cmd.enq() }.map_err(|e| dev("enqueueing generate_chunk", e))?;
+        Ok(event)
+    }
+
+    /// Enqueues `occupancy_words`, then `chunk_box`, over the `job_count` jobs of `b.jobs` (4 words
+    /// each: record, sample word offset, occupancy word offset, 0). `b.params` must hold an
+    /// [`OccParams`] whose `job_count` is `job_count` and whose `occ_words` is `occ_words`, `b.flags`
+    /// `job_count` zeroed words, and the offsets of every job must lie inside `b.samples`,
+    /// `b.occupancy` and `b.records`. Returns the two kernels' events.
+    pub(crate) fn enqueue_occupancy(
+        &self,
+        b: &OccBuffers<'_>,
+        occ_words: u32,
+        job_count: usize,
+    ) -> Result<[Event; 2], BackendError> {
+        let set = |k: &Kernel, name: &str, args: &[&Buffer<u32>]| {
+            for (i, a) in args.iter().enumerate() {
+                k.set_arg(i as u32, *a)
+                    .map_err(|e| dev(&format!("{name} argument {i}"), e))?;
+            }
+            Ok::<(), BackendError>(())
+        };
+        set(
+            &self.occupancy,
+            OCCUPANCY_KERNEL,
+            &[b.params, b.jobs, b.samples, b.occupancy, b.flags],
+        )?;
+        set(
+            &self.chunk_box,
+            BOX_KERNEL,
+            &[b.params, b.jobs, b.samples, b.occupancy, b.flags, b.records],
+        )?;
+        let group = OCC_GROUP as usize;
+        let mut words_event = Event::empty();
+        let cmd = self
+            .occupancy
+            .cmd()
+            .global_work_size([(occ_words as usize).next_multiple_of(group), job_count])
+            .enew(&mut words_event);
+        // Work-groups of OCC_GROUP where the kernel allows them (the kernel only uses global ids, so
+        // any group size is correct; this one is the WGSL twin's).
+        let cmd = if kernel_group_size(&self.occupancy, self.queue.device()) >= group {
+            cmd.local_work_size([group, 1])
+        } else {
+            cmd
+        };
+        // SAFETY: the caller's contract above: every index the kernel forms (job < job_count,
+        // word < occ_words at the job's offsets) lies inside the buffers.
+        unsafe { cmd.enq() }.map_err(|e| dev("enqueueing occupancy_words", e))?;
+        let mut box_event = Event::empty();
+        let group = BOX_GROUP as usize;
+        let cmd = self
+            .chunk_box
+            .cmd()
+            .global_work_size(job_count * group)
+            .local_work_size(group)
+            .enew(&mut box_event);
+        // SAFETY: as above; one work-group per job (the kernel's reqd_work_group_size is BOX_GROUP).
+        unsafe { cmd.enq() }.map_err(|e| dev("enqueueing chunk_box", e))?;
+        Ok([words_event, box_event])
+    }
+
+    /// One chunk through `occupancy_words` and `chunk_box` (for tests and tools; the world on the
+    /// device uses the same dispatches): `samples` are the chunk's packed samples, `occupancy` its
+    /// current words (bits outside `params.cell_lo..=cell_hi` are kept). Returns the new words and
+    /// the record fields the kernels wrote, as `reference::occupancy::run_occupancy` does.
+    pub fn occupancy(
+        &self,
+        params: &OccParams,
+        samples: &[u32],
+        occupancy: &[u32],
+    ) -> Result<OccupancyOutput, ComputeError> {
+        let n = params.chunk_size;
+        if !(2..=256).contains(&n) {
+            return Err(WorldError::ChunkSize(n).into());
+        }
+        let prec = Precision::ALL
+            .into_iter()
+            .find(|p| p.code() == params.prec)
+            .ok_or_else(|| ComputeError::Invalid(format!("precision code {}", params.prec)))?;
+        let want = words_for(prec, (n as usize + 1).pow(3));
+        let occ_words = terrain_core::resident::occ_words(n);
+        if samples.len() != want || occupancy.len() != occ_words as usize {
+            return Err(ComputeError::Invalid(format!(
+                "{} sample words and {} occupancy words; a {n}-chunk at {prec:?} has {want} and {occ_words}",
+                samples.len(),
+                occupancy.len()
+            )));
+        }
+        let mut p = *params;
+        p.job_count = 1;
+        p.occ_words = occ_words;
+        let ro = MemFlags::new().read_only();
+        let rw = MemFlags::new().read_write();
+        let pbuf = self.buffer(
+            "occupancy params",
+            bytemuck::cast_slice(std::slice::from_ref(&p)),
+            ro,
+        )?;
+        let jbuf = self.buffer("occupancy jobs", &[0u32, 0, 0, 0], ro)?;
+        let sbuf = self.buffer("samples", samples, ro)?;
+        let obuf = self.buffer("occupancy", occupancy, rw)?;
+        let fbuf = self.buffer("occupancy flags", &[0u32], rw)?;
+        // Poisoned, so a record field the kernel never wrote cannot pass.
+        let rbuf = self.buffer("chunk record", &[0xFFFF_FFFFu32; 8], rw)?;
+        let bufs = OccBuffers {
+            params: &pbuf,
+            jobs: &jbuf,
+            samples: &sbuf,
+            occupancy: &obuf,
+            flags: &fbuf,
+            records: &rbuf,
+        };
+        let events = self.enqueue_occupancy(&bufs, occ_words, 1)?;
+        let mut words = vec![0u32; occupancy.len()];
+        obuf.read(&mut words)
+            .enq()
+            .map_err(|e| dev("reading back occupancy", e))?;
+        let mut rec = [0u32; 8];
+        rbuf.read(&mut rec[..])
+            .enq()
+            .map_err(|e| dev("reading back the record", e))?;
+        let r: ChunkRecord = bytemuck::cast(rec);
+        let gpu_ms = match (event_ms(&events[0]), event_ms(&events[1])) {
+            (Some(a), Some(b)) => Some(a + b),
+            _ => None,
+        };
+        Ok(OccupancyOutput {
+            words,
+            kind: r.kind,
+            y_min: r.y_min,
+            y_max: r.y_max,
+            gpu_ms,
         })
     }
 

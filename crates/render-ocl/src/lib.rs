@@ -8,8 +8,16 @@
 //! only remaining differences are the device's `exp`/`cos` (a few ULP), which the tests absorb with
 //! named colour tolerances. Hit ids are compared exactly.
 //!
-//! Variants: one program per [`terrain_core::KernelConfig`], built from the same concatenated source
-//! with `-D` options from `KernelConfig::defines()` and cached ([`source`] has the details).
+//! Variants: one program per [`terrain_core::KernelConfig`] and output kind (`PixelOut` frames, or
+//! `DISPLAY` frames of colours and distances), built from the same concatenated source with `-D`
+//! options from `KernelConfig::defines()` (plus `-D DISPLAY=1`) and cached ([`source`] has the
+//! details).
+//!
+//! The world on the device: the resident layout of `terrain_core::resident` (a dense slot for every
+//! chunk), uploaded from a host world or generated on the device (`generate_chunk`, then the
+//! occupancy kernels of `shaders/cl/occupancy.cl`), with chunks fetched and written on request
+//! (`resident`, private). Display frames are double-buffered and read back asynchronously, colours
+//! only (`display`, private).
 //!
 //! Storage: samples live in up to `MAX_SAMPLE_PAGES` = 12 buffers (`PagePolicy::Pooled`, pages of at
 //! most `min(CL_DEVICE_MAX_MEM_ALLOC_SIZE, 1 GiB)`). All sample reads go through one kernel
@@ -18,9 +26,13 @@
 
 pub mod backend;
 pub mod compute;
+mod display;
 pub mod fetch;
+mod resident;
 pub mod source;
 
 pub use backend::{list_devices, DeviceListing, OclBackend, OclOptions, UploadStats};
-pub use compute::{BrushOutput, ComputeError, GeneratedChunks, GeneratedSamples, OclCompute};
+pub use compute::{
+    BrushOutput, ComputeError, GeneratedChunks, GeneratedSamples, OccupancyOutput, OclCompute,
+};
 pub use source::{check_defines, render_source, write_generated_header, SourceFile, SOURCES};

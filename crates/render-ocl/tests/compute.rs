@@ -147,6 +147,66 @@ fn compute_sources_follow_the_kernel_rules() {
     assert!(g.text.find("__kernel").unwrap() > guard);
     assert!(g.text.find("float density(").unwrap() > guard);
     assert!(compute_source().contains("#line 1 \"shaders/cl/brush.cl\""));
+    // The occupancy kernels are compute-only too, and come after generate.cl (they decode with
+    // its `decode`).
+    assert!(!SOURCES.iter().any(|f| f.path.ends_with("occupancy.cl")));
+    let order: Vec<&str> = COMPUTE_SOURCES.iter().map(|f| f.path).collect();
+    let pos = |name: &str| order.iter().position(|p| p.ends_with(name));
+    assert!(pos("generate.cl") < pos("occupancy.cl") && pos("occupancy.cl").is_some());
+}
+
+/// Every `.cl` file under shaders/cl is compiled by some program: the render program, the compute
+/// program, or the storage micro-benchmark's (fetch.cl, built on its own).
+#[test]
+fn every_cl_file_belongs_to_a_program() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shaders/cl");
+    let mut files: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|f| f.ends_with(".cl") || f.ends_with(".h"))
+        .collect();
+    files.sort();
+    for f in &files {
+        let path = format!("shaders/cl/{f}");
+        let used = SOURCES
+            .iter()
+            .chain(&COMPUTE_SOURCES)
+            .any(|s| s.path == path)
+            || f == "fetch.cl";
+        assert!(
+            used,
+            "{path} is in no program (render_ocl::SOURCES, COMPUTE_SOURCES)"
+        );
+    }
+    assert!(files.iter().any(|f| f == "occupancy.cl"), "{files:?}");
+}
+
+/// occupancy.cl mirrors its WGSL twin and the reference: the header names the reference module,
+/// and the kernels and helper have the WGSL names.
+#[test]
+fn occupancy_cl_mirrors_its_twins() {
+    let f = COMPUTE_SOURCES
+        .iter()
+        .find(|f| f.path == "shaders/cl/occupancy.cl")
+        .expect("occupancy.cl in the compute program");
+    assert!(f
+        .text
+        .contains("// Twin of crates/terrain-core/src/reference/occupancy.rs"));
+    for name in [
+        "float load_sample(",
+        "__kernel void occupancy_words(",
+        " void chunk_box(",
+    ] {
+        assert!(f.text.contains(name), "occupancy.cl lacks `{name}`");
+    }
+    assert!(f.text.contains("reqd_work_group_size(BOX_GROUP, 1, 1)"));
+    let wgsl = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shaders/wgsl/occupancy.wgsl"),
+    )
+    .unwrap();
+    for name in ["fn load_sample(", "fn occupancy_words(", "fn chunk_box("] {
+        assert!(wgsl.contains(name), "occupancy.wgsl lacks `{name}`");
+    }
 }
 
 #[test]

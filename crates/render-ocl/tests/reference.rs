@@ -420,7 +420,8 @@ fn chunk_updates_match_reference() {
     )
     .unwrap_or_else(|e| panic!("{e}"));
 
-    // An edit that changes the layout: a uniform (air) chunk that an edit makes dense again.
+    // A uniform (air) chunk that an edit makes dense again: every chunk owns a dense slot in the
+    // resident layout, so this is written in place as well.
     let c = ChunkCoord { x: 0, z: 0 };
     world.insert_chunk(Chunk {
         coord: c,
@@ -430,13 +431,47 @@ fn chunk_updates_match_reference() {
     let n = world.chunk_size() as i32;
     let touched = world.modify_box([4, 2, 4], [n / 2, n / 2, n / 2], |_, _| 1.0);
     assert!(touched.contains(&c));
-    let full_before = b.upload_stats().full_uploads;
+    let before = b.upload_stats();
     b.update_chunks(&world, &touched).unwrap();
+    let after = b.upload_stats();
+    assert_eq!(
+        (after.full_uploads, after.partial_updates),
+        (before.full_uploads, before.partial_updates + 1),
+        "a uniform chunk made dense stays in its slot"
+    );
+    let out = b.render(&frame, scene.kernel_config()).unwrap();
+    let reference = render_reference(&world, &frame).unwrap();
+    check_against(
+        "update-uniform-to-dense",
+        &device,
+        WIDTH,
+        HEIGHT,
+        &reference,
+        &out.pixels,
+        &KERNEL_VS_REFERENCE,
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+
+    // An edit that changes the chunk set changes the layout: a full upload. (A copy of a border
+    // chunk one column past the world's edge.)
+    let (lo, hi) = world.chunk_bounds().unwrap();
+    let mut extra = world
+        .chunk(ChunkCoord {
+            x: hi.x - 1,
+            z: lo.z,
+        })
+        .unwrap()
+        .clone();
+    extra.coord = ChunkCoord { x: hi.x, z: lo.z };
+    world.insert_chunk(extra.clone());
+    let full_before = b.upload_stats().full_uploads;
+    b.update_chunks(&world, &[extra.coord]).unwrap();
     assert_eq!(
         b.upload_stats().full_uploads,
         full_before + 1,
         "a layout change needs a full upload"
     );
+    let frame = scene.frame(&world, WIDTH, HEIGHT);
     let out = b.render(&frame, scene.kernel_config()).unwrap();
     let reference = render_reference(&world, &frame).unwrap();
     check_against(

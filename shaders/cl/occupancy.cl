@@ -1,0 +1,161 @@
+// Occupancy bits and chunk boxes on the device: `occupancy_words` (one work-item per word), then `chunk_box` (one work-group per chunk).
+//
+// Twin of crates/terrain-core/src/reference/occupancy.rs (`occupancy_word`, `chunk_box`, `chunk_kind`)
+// and of shaders/wgsl/occupancy.wgsl, same names. Part of the compute program only
+// (render_ocl::compute::COMPUTE_SOURCES, built with GENERATE_KERNELS=1, after generate.cl, whose
+// `decode` it uses); the host is crates/render-ocl/src/resident.rs. One dispatch covers the jobs of
+// one sample page; a job is (record, sample word offset, occupancy word offset, 0).
+//
+// Contract: the same bit per cell as `Occupancy::compute` (`cell_bit` on the 8 corner samples), the
+// same tight box (`y_min..y_max` of the layers with a set bit, 0..0 for none) and, with `classify`, the
+// same kind as world::generate_chunk's uniform elision. Decoding goes through generate.cl's `decode`,
+// whose 1 / 65535 and 1 / 255 are the f32 bit patterns Rust computes, so every decoded value - and
+// with it every bit - is the CPU's.
+//
+// Deviations: `load_sample` reads the page buffer at a word offset instead of a slice; the "some
+// sample differs" flag is an atomic_or into flags[job] (zeroed by the host); the box is reduced per
+// work-item, then with atomic_min / atomic_max on __local words (order-independent, so the result is
+// the reference's loop); trailing zeros are counted with clz (OpenCL C 1.2 has no ctz).
+#pragma OPENCL FP_CONTRACT OFF
+
+#if !GENERATE_KERNELS
+#error "occupancy.cl belongs to the compute program (GENERATE_KERNELS=1, after generate.cl)"
+#endif
+
+// Sample `i` of the chunk whose packed words start at word `base` of `samples` (world::load_sample).
+float load_sample(__global const uint* samples, uint prec, uint base, uint i) {
+    switch (prec) {
+    case PRECISION_F16:
+    case PRECISION_U16:
+        return decode(prec, (samples[base + (i >> 1)] >> ((i & 1u) * 16u)) & 0xFFFFu);
+    case PRECISION_U8:
+        return decode(prec, (samples[base + (i >> 2)] >> ((i & 3u) * 8u)) & 0xFFu);
+    default:
+        return as_float(samples[base + i]);
+    }
+}
+
+// Global id 0: the occupancy word of the job's chunk; global id 1: the job. The bits of cells
+// 32w..32w+31 inside params->cell_lo..=cell_hi are recomputed, the others keep what the word held;
+// the padding bits past the chunk's last cell are cleared.
+__kernel void occupancy_words(__global const OccParams* params, __global const uint* jobs,
+                              __global const uint* samples, __global uint* occupancy,
+                              __global uint* flags) {
+    uint w = (uint)get_global_id(0);
+    uint job = (uint)get_global_id(1);
+    if (w >= params->occ_words || job >= params->job_count) {
+        return;
+    }
+    uint4 jb = vload4(job, jobs);
+    uint base = jb.y;
+    uint oi = jb.z + w;
+    uint prec = params->prec;
+    float iso = params->iso;
+    uint n = params->chunk_size;
+    uint s = n + 1u;
+    uint total = n * n * n;
+    uint3 lo = params->cell_lo.xyz;
+    uint3 hi = params->cell_hi.xyz;
+    float s0 = load_sample(samples, prec, base, 0u);
+    uint bits = occupancy[oi];
+    bool differs = false;
+    for (uint j = 0u; j < 32u; j++) {
+        uint i = w * 32u + j;
+        if (i >= total) {
+            // Bits past the chunk's last cell are always 0.
+            bits &= (1u << j) - 1u;
+            break;
+        }
+        uint x = i % n;
+        uint y = (i / n) % n;
+        uint z = i / (n * n);
+        if (x < lo.x || x > hi.x || y < lo.y || y > hi.y || z < lo.z || z > hi.z) {
+            continue;
+        }
+        uint b = x + s * (y + s * z);
+        float mn = 0.0f;
+        float mx = 0.0f;
+        for (uint k = 0u; k < 8u; k++) {
+            float v = load_sample(samples, prec, base, b + (k & 1u) + s * ((k >> 1) & 1u) + s * s * (k >> 2));
+            if (v != s0) {
+                differs = true;
+            }
+            if (k == 0u) {
+                mn = v;
+                mx = v;
+            } else {
+                // Samples are finite (the host refuses NaN and infinities), so min/max are exact.
+                mn = min(mn, v);
+                mx = max(mx, v);
+            }
+        }
+        if (mn <= iso && iso <= mx) {
+            bits |= 1u << j;
+        } else {
+            bits &= ~(1u << j);
+        }
+    }
+    occupancy[oi] = bits;
+    if (differs) {
+        atomic_or(&flags[job], 1u);
+    }
+}
+
+// One work-group of BOX_GROUP work-items per job (group id 0): the tight box of the chunk's
+// occupancy words, then the record's kind and box (work-item 0).
+__kernel __attribute__((reqd_work_group_size(BOX_GROUP, 1, 1))) void chunk_box(
+    __global const OccParams* params, __global const uint* jobs, __global const uint* samples,
+    __global const uint* occupancy, __global const uint* flags, __global ChunkRecord* records) {
+    __local uint box_lo;
+    __local uint box_hi;
+    uint job = (uint)get_group_id(0);
+    uint lid = (uint)get_local_id(0);
+    if (lid == 0u) {
+        box_lo = 0xFFFFFFFFu;
+        box_hi = 0u;
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    bool valid = job < params->job_count;
+    uint n = params->chunk_size;
+    if (valid) {
+        uint o = vload4(job, jobs).z;
+        uint my_lo = 0xFFFFFFFFu;
+        uint my_hi = 0u;
+        for (uint w = lid; w < params->occ_words; w += BOX_GROUP) {
+            uint bits = occupancy[o + w];
+            // At most 32 rounds: each clears the lowest set bit.
+            for (uint t = 0u; t < 32u && bits != 0u; t++) {
+                uint j = 31u - clz(bits & (0u - bits));
+                bits &= bits - 1u;
+                uint y = ((w * 32u + j) / n) % n;
+                my_lo = min(my_lo, y);
+                my_hi = max(my_hi, y + 1u);
+            }
+        }
+        if (my_lo <= my_hi) {
+            atomic_min(&box_lo, my_lo);
+            atomic_max(&box_hi, my_hi);
+        }
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    if (!valid || lid != 0u) {
+        return;
+    }
+    uint4 jb = vload4(job, jobs);
+    uint lo = box_lo;
+    uint hi = box_hi;
+    if (lo > hi) {
+        lo = 0u;
+        hi = 0u;
+    }
+    uint kind = CHUNK_DENSE;
+    if (params->classify != 0u && flags[job] == 0u) {
+        float s0 = load_sample(samples, params->prec, jb.y, 0u);
+        kind = s0 >= params->iso ? CHUNK_SOLID : CHUNK_AIR;
+        lo = 0u;
+        hi = 0u;
+    }
+    records[jb.x].kind = kind;
+    records[jb.x].y_min = lo;
+    records[jb.x].y_max = hi;
+}
