@@ -61,6 +61,22 @@ pub struct BenchArgs {
     /// Do not run: re-render the markdown (`--md`) from an earlier run's JSON.
     #[arg(long)]
     pub from_json: Option<PathBuf>,
+    /// Sections to run, comma separated: `render` (thesis tables, specialisation, memory),
+    /// `compute` (generation, brush), `interactive` (presented frames, first frame, strokes).
+    #[arg(long, default_value = "render,compute,interactive")]
+    pub sections: String,
+    /// Presented frames per size in the interactive section (median and p99 reported).
+    #[arg(long, default_value_t = 200)]
+    pub interactive_frames: usize,
+    /// Brush strokes timed in the interactive section.
+    #[arg(long, default_value_t = 20)]
+    pub strokes: usize,
+    /// Process launches timed for "launch to first frame".
+    #[arg(long, default_value_t = 3)]
+    pub launches: usize,
+    /// Merge the rows of an earlier run's JSON that this run does not produce (sections not run).
+    #[arg(long)]
+    pub merge_json: Option<PathBuf>,
 }
 
 #[derive(Serialize, Deserialize, Clone, Debug)]
@@ -132,6 +148,9 @@ pub struct BenchReport {
     pub specialisation: Vec<SpecRow>,
     pub memory: Vec<MemoryRow>,
     pub compute: Vec<ComputeRow>,
+    /// Presented frames, first frame, strokes (issue 11).
+    #[serde(default)]
+    pub interactive: Vec<crate::bench_interactive::InteractiveRow>,
     pub notes: Vec<String>,
 }
 
@@ -260,6 +279,13 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
         chunk_size: args.chunk_size,
         ..Default::default()
     };
+    let sections = parse_list(&args.sections);
+    for s in &sections {
+        if !["render", "compute", "interactive"].contains(&s.as_str()) {
+            bail!("bench: unknown section `{s}` (render, compute, interactive)");
+        }
+    }
+    let run_render = sections.iter().any(|s| s == "render");
     let mut bes: Vec<(String, Box<dyn Backend>)> = Vec::new();
     for b in &backends {
         let be = crate::backends::make(b, args.device.as_deref())?;
@@ -273,7 +299,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
         bes.push((b.clone(), be));
     }
     let mut cached: Option<(terrain_core::scene::WorldSpec, std::sync::Arc<World>)> = None;
-    for name in &scenes {
+    for name in scenes.iter().filter(|_| run_render) {
         let mut scene = Scene::load(name)?;
         scene.set_world_size([chunks.0, chunks.1], args.chunk_size);
         scene.validate()?;
@@ -369,7 +395,35 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
             }
         }
     }
-    crate::bench_compute::run(args, &backends, &mut report)?;
+    drop(bes);
+    if sections.iter().any(|s| s == "compute") {
+        crate::bench_compute::run(args, &backends, &mut report)?;
+    }
+    if sections.iter().any(|s| s == "interactive") {
+        crate::bench_interactive::run(args, &backends, &mut report)?;
+    }
+    if let Some(path) = &args.merge_json {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let old: BenchReport = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a bench report", path.display()))?;
+        if report.render.is_empty() {
+            report.render = old.render;
+            report.specialisation = old.specialisation;
+            report.memory = old.memory;
+        }
+        if report.compute.is_empty() {
+            report.compute = old.compute;
+        }
+        if report.interactive.is_empty() {
+            report.interactive = old.interactive;
+        }
+        report.notes.push(format!(
+            "Sections not run by this command are merged from {} (its date: {}).",
+            path.display(),
+            old.date
+        ));
+    }
     Ok(report)
 }
 
@@ -568,6 +622,47 @@ pub fn markdown(r: &BenchReport) -> String {
                     fmt_ms(get(false))
                 );
             }
+        }
+    }
+    if !r.interactive.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n## What the viewer's user sees (issue 11)\n\n\
+             The viewer's own path, headless: the world made on the backend's device (`Document::sync`), \
+             display frames (`DISPLAY` kernels: colour + hit distance, no `PixelOut`) shown by the viewer's \
+             blit into an offscreen `Bgra8Unorm` target; wgpu renders and blits in one submission on one \
+             device, OpenCL hands over RGBA8 through its double-buffered read-back and the colours are \
+             uploaded. Each frame is submitted and waited for (an upper bound of a two-frame swapchain). \
+             `presented − kernel` is the cost of presentation. A stroke is timed from the click's pick to the \
+             next frame done; launch is a fresh `isoterra first-frame` process (device, kernels, world, one frame).\n"
+        );
+        let _ = writeln!(
+            s,
+            "| backend | what | size | samples | kernel ms (median) | ms median | ms p99 | ms max | presented − kernel | read back B/frame | uploaded B/frame |\n|---|---|---|---|---|---|---|---|---|---|---|"
+        );
+        for row in &r.interactive {
+            let over = row
+                .kernel_ms_median
+                .map(|k| format!("{:.3}", row.ms_median - k))
+                .unwrap_or("–".into());
+            let _ = writeln!(
+                s,
+                "| {} | {} | {}×{} | {} | {} | {:.3} | {:.3} | {:.3} | {over} | {} | {} |",
+                row.backend,
+                row.what,
+                row.width,
+                row.height,
+                row.samples,
+                fmt_ms(row.kernel_ms_median),
+                row.ms_median,
+                row.ms_p99,
+                row.ms_max,
+                row.read_back_per_frame,
+                row.uploaded_per_frame
+            );
+        }
+        for row in r.interactive.iter().filter(|r| r.what != "presented-frame") {
+            let _ = writeln!(s, "\n- {} {}: {}", row.backend, row.what, row.detail);
         }
     }
     if !r.notes.is_empty() {

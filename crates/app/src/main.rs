@@ -14,6 +14,7 @@ mod accuracy;
 mod backends;
 mod bench;
 mod bench_compute;
+mod bench_interactive;
 mod compare_cmd;
 mod edit_glue;
 mod viewer;
@@ -113,6 +114,19 @@ enum Cmd {
     },
     /// Benchmark the backends on the thesis scenes (JSON + markdown report).
     Bench(bench::BenchArgs),
+    /// Open a backend, make the scene's world on it and render one display frame (the bench's
+    /// launch-to-first-frame child; prints the phases).
+    #[command(hide = true)]
+    FirstFrame {
+        #[arg(long, default_value = "wgpu")]
+        backend: String,
+        #[command(flatten)]
+        scene: SceneArgs,
+        #[arg(long, default_value = "1920x1080")]
+        size: String,
+        #[arg(long)]
+        device: Option<String>,
+    },
     /// Error against run time of every intersection method × precision × backend (docs/ACCURACY.md).
     Accuracy(accuracy::AccuracyArgs),
     /// Render one scene with several backends and report their differences.
@@ -212,20 +226,39 @@ fn main() -> Result<()> {
                 bail!("--size {size}: each side must be 1..=16384");
             }
             let mut scene = load_scene(&scene)?;
-            let t0 = Instant::now();
-            let world = match &world_file {
-                Some(p) => world_cmds::load_into_scene(p, &mut scene)?,
-                None => scene.build_world()?,
-            };
-            let gen_s = t0.elapsed().as_secs_f64();
             let mut be: Box<dyn Backend> = backends::make(&backend, device.as_deref())?;
             let info = be.info();
             eprintln!(
                 "backend {}: {} ({})",
                 info.backend, info.device, info.driver
             );
-            be.upload_world(&world)?;
-            let frame = scene.frame(&world, w, h);
+            let t0 = Instant::now();
+            // The world is made on the backend in use (the GPU backends generate it on their
+            // device); a loaded file, or a cave preset whose world has no cave (it carves a
+            // tunnel), is built on the host and uploaded.
+            let doc = viewer::document::Document::generated(&scene)?;
+            let cave_missing = world_file.is_none()
+                && scene.camera.framing == terrain_core::scene::Framing::Cave
+                && terrain_core::scene::find_cave(&doc).is_none();
+            let host_world = match &world_file {
+                Some(p) => Some(world_cmds::load_into_scene(p, &mut scene)?),
+                None if cave_missing => Some(scene.build_world()?),
+                None => None,
+            };
+            let frame = match &host_world {
+                Some(world) => {
+                    be.upload_world(world)?;
+                    scene.frame(world, w, h)
+                }
+                None => {
+                    let ms = doc.sync(be.as_mut())?;
+                    if let Some(ms) = ms {
+                        eprintln!("world generated on the device: {ms:.2} ms of kernels");
+                    }
+                    scene.frame(&doc, w, h)
+                }
+            };
+            let gen_s = t0.elapsed().as_secs_f64();
             let t1 = Instant::now();
             let rendered = be.render(&frame, scene.kernel_config())?;
             let render_s = t1.elapsed().as_secs_f64();
@@ -258,11 +291,7 @@ fn main() -> Result<()> {
             world_file,
         } => {
             let (w, h) = parse_pair(&size, "--size")?;
-            let mut scene = load_scene(&scene)?;
-            let world = match &world_file {
-                Some(p) => Some(edit_glue::load_world(p, &mut scene)?),
-                None => None,
-            };
+            let scene = load_scene(&scene)?;
             let script = match script {
                 Some(p) => viewer::script::parse(
                     &std::fs::read_to_string(&p)
@@ -275,12 +304,22 @@ fn main() -> Result<()> {
                 backend,
                 device,
                 scene,
-                world,
+                world_file,
                 script,
                 size: (w.max(64), h.max(64)),
             })?;
         }
         Cmd::Scene { scene } => print!("{}", load_scene(&scene)?.to_toml()),
+        Cmd::FirstFrame {
+            backend,
+            scene,
+            size,
+            device,
+        } => {
+            let scene = load_scene(&scene)?;
+            let size = parse_pair(&size, "--size")?;
+            bench_interactive::first_frame(&backend, device.as_deref(), &scene, size)?;
+        }
         Cmd::New(a) => world_cmds::new(a)?,
         Cmd::Import { what } => world_cmds::import(what)?,
         Cmd::Edit(a) => world_cmds::edit(a)?,

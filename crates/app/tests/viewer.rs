@@ -2,8 +2,9 @@
 //! wgpu → ocl → wgpu, dig with the brush at a pixel, take screenshots, quit.
 //!
 //! Checks: the process exits 0; terrain is visible (neither all sky nor all terrain); the wgpu and
-//! ocl screenshots of the same view agree within the named tolerance; the dig changed pixels, and
-//! those pixels lie around the clicked pixel.
+//! ocl screenshots of the same view agree within the named tolerance; the dig changed pixels of the
+//! next frame, and those pixels lie around the clicked pixel; a wgpu frame read back at most 4 KiB
+//! (issue 11: the frame is presented from the device it was rendered on).
 //!
 //! Needs `xvfb-run` (package `xvfb`); without it the test is skipped with a message, unless
 //! `ISOTERRA_REQUIRE_GPU=1`, where it fails.
@@ -71,6 +72,7 @@ fn scripted_session_switches_backends_and_digs() {
          1.8 brush remove 5 1.0\n\
          2.0 click {cx} {cy}\n\
          2.2 screenshot {d}\n\
+         2.3 readback\n\
          2.4 quit\n",
         a = shot("wgpu").display(),
         b = shot("ocl").display(),
@@ -111,6 +113,18 @@ fn scripted_session_switches_backends_and_digs() {
     assert!(
         log.contains("backend ocl"),
         "no switch to ocl in the log\n{log}"
+    );
+    // Issue 11: a wgpu frame stays on the device; per frame at most the timestamps come back.
+    let read_back: Vec<u64> = log
+        .lines()
+        .filter_map(|l| l.strip_prefix("viewer: read-back "))
+        .filter_map(|l| l.split_whitespace().next()?.parse().ok())
+        .collect();
+    assert_eq!(read_back.len(), 1, "no read-back report in the log\n{log}");
+    assert!(
+        read_back[0] <= 4096,
+        "a wgpu frame read back {} bytes (at most 4 KiB)\n{log}",
+        read_back[0]
     );
 
     let a = load(&shot("wgpu"));

@@ -1,28 +1,34 @@
 //! `isoterra view`: a winit window with an egui panel, showing the terrain rendered by the chosen
-//! backend. Backends switch live (each keeps its own copy of the world, re-synced on activation),
-//! the camera flies, a left click applies the brush at the picked hit, and `--script` replays a
-//! session. The viewer holds no rendering logic: frames come from a `Backend`, picks from the
-//! frame's own per-pixel hit distance along the reference's primary ray.
+//! backend. Backends switch live, the camera flies, a left click applies the brush at the picked
+//! hit, and `--script` replays a session.
+//!
+//! Design: the world lives on the device ([`document`]): each backend makes its own copy from the
+//! document (generated on its device, edited chunks written in) when it becomes active, and the host
+//! holds only the chunks an edit or a save needed. The window is presented by the wgpu backend's own
+//! device, so a wgpu frame is rendered by a `DISPLAY` kernel into a device buffer that the blit reads
+//! in the same command encoder: per frame nothing is read back but 16 bytes of timestamps, and a
+//! click reads back one pixel's distance. OpenCL frames arrive as RGBA8 through the backend's
+//! double-buffered read-back (the colours of frame n − 1 while frame n renders), CPU frames as
+//! colours. The viewer holds no rendering logic.
 
+pub mod document;
 mod fly;
-mod present;
+pub mod present;
 pub mod script;
 
 use std::collections::{HashMap, VecDeque};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
-use std::thread::JoinHandle;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
 use glam::DVec3;
 use terrain_core::backend::Backend;
 use terrain_core::camera::{visible_chunks, Camera};
-use terrain_core::layout::{FrameUniform, PixelOut, NO_HIT};
+use terrain_core::edit::Stroke;
+use terrain_core::layout::FrameUniform;
 use terrain_core::reference::raygen::primary_ray;
 use terrain_core::scene::Scene;
-use terrain_core::world::{ChunkCoord, World};
 use terrain_core::{Feature, KernelConfig, Method};
 use winit::application::ApplicationHandler;
 use winit::event::{DeviceEvent, ElementState, MouseButton, MouseScrollDelta, WindowEvent};
@@ -30,7 +36,8 @@ use winit::event_loop::{ActiveEventLoop, EventLoop};
 use winit::keyboard::PhysicalKey;
 use winit::window::{Window, WindowId};
 
-use crate::edit_glue::{apply_brush, BrushKind, BrushSettings};
+use crate::edit_glue::{BrushKind, BrushSettings};
+use document::Document;
 use fly::Fly;
 use present::Presenter;
 use script::{Action, Step};
@@ -40,17 +47,19 @@ pub struct ViewOptions {
     pub backend: String,
     pub device: Option<String>,
     pub scene: Scene,
-    pub world: Option<World>,
+    pub world_file: Option<PathBuf>,
     pub script: Vec<Step>,
     pub size: (u32, u32),
 }
 
 pub fn run(opts: ViewOptions) -> Result<()> {
+    let launch = Instant::now();
     let event_loop = EventLoop::new().context("opening the window system (is there a display?)")?;
     let mut app = App {
         opts: Some(opts),
         state: None,
         result: Ok(()),
+        launch,
     };
     event_loop.run_app(&mut app).context("event loop")?;
     app.result
@@ -60,13 +69,7 @@ struct App {
     opts: Option<ViewOptions>,
     state: Option<State>,
     result: Result<()>,
-}
-
-/// A world being generated in the background.
-struct GenJob {
-    progress: Arc<AtomicUsize>,
-    total: usize,
-    handle: JoinHandle<Result<World>>,
+    launch: Instant,
 }
 
 #[derive(Default)]
@@ -77,6 +80,10 @@ struct Stats {
     chunks_drawn: usize,
     chunks_total: usize,
     last: Option<Instant>,
+    /// Bytes the active backend read back for the last displayed frame (colours, timestamps).
+    read_back: u64,
+    /// Host bytes uploaded for the last displayed frame (OpenCL and CPU colours).
+    uploaded: u64,
 }
 
 struct State {
@@ -85,11 +92,13 @@ struct State {
     egui_state: egui_winit::State,
     egui_renderer: egui_wgpu::Renderer,
     scene: Scene,
-    world: Option<World>,
-    /// Bumped on every change of the world; backends remember the version they hold.
-    world_version: u64,
-    gen: Option<GenJob>,
-    backends: HashMap<String, (Box<dyn Backend>, u64)>,
+    doc: Document,
+    /// The presenter's backend (always open: its device presents the window), and the document
+    /// version its world copy has (0: none).
+    wgpu: render_wgpu::WgpuBackend,
+    wgpu_version: u64,
+    /// The OpenCL and CPU backends, opened on first use, with their world versions.
+    others: HashMap<String, (Box<dyn Backend>, u64)>,
     active: String,
     device: Option<String>,
     camera: Camera,
@@ -97,12 +106,20 @@ struct State {
     render_scale: f32,
     cpu_scale: f32,
     specialised: bool,
-    last: Option<(FrameUniform, Vec<PixelOut>)>,
+    /// Frame uniforms by frame index, until the frame they describe has been shown (the OpenCL
+    /// backend shows frame n − 1 while frame n renders).
+    in_flight: VecDeque<(u64, FrameUniform)>,
+    /// The uniform of the frame on screen (what a click picks in).
+    shown: Option<FrameUniform>,
+    /// The encoder holding this frame's wgpu display kernel, for the presenter to finish.
+    encoder: Option<wgpu::CommandEncoder>,
     stats: Stats,
     brush: BrushSettings,
     script: Vec<Step>,
     script_pos: usize,
     start: Instant,
+    launch: Instant,
+    first_frame: bool,
     frames_since_action: u32,
     screenshot: Option<PathBuf>,
     cursor: (f64, f64),
@@ -110,47 +127,17 @@ struct State {
     quit: bool,
 }
 
-fn start_generation(scene: &Scene) -> GenJob {
-    let progress = Arc::new(AtomicUsize::new(0));
-    let total = (scene.world.chunks[0] * scene.world.chunks[1]) as usize;
-    let p = progress.clone();
-    let s = scene.clone();
-    let handle = std::thread::spawn(move || {
-        let w = &s.world;
-        let origin = ChunkCoord {
-            x: w.origin[0],
-            z: w.origin[1],
-        };
-        let mut world = World::generate_with_progress(
-            s.world_desc(),
-            &s.generator(),
-            w.seed,
-            origin,
-            w.chunks[0],
-            w.chunks[1],
-            &p,
-        )?;
-        if s.camera.framing == terrain_core::scene::Framing::Cave
-            && terrain_core::scene::find_cave(&world).is_none()
-        {
-            terrain_core::scene::carve_tunnel(&mut world);
-        }
-        Ok(world)
-    });
-    GenJob {
-        progress,
-        total,
-        handle,
-    }
-}
-
 impl State {
-    fn new(el: &ActiveEventLoop, opts: ViewOptions) -> Result<State> {
+    fn new(el: &ActiveEventLoop, opts: ViewOptions, launch: Instant) -> Result<State> {
         let attrs = Window::default_attributes()
             .with_title("isoterra")
             .with_inner_size(winit::dpi::PhysicalSize::new(opts.size.0, opts.size.1));
         let window = Arc::new(el.create_window(attrs).context("creating the window")?);
-        let p = Presenter::new(window.clone())?;
+        // `--device` names the wgpu adapter only when the wgpu backend is the one asked for.
+        let adapter = (opts.backend == "wgpu")
+            .then_some(opts.device.as_deref())
+            .flatten();
+        let (p, wgpu) = Presenter::new(window.clone(), adapter)?;
         let egui_ctx = egui::Context::default();
         let egui_state = egui_winit::State::new(
             egui_ctx.clone(),
@@ -162,101 +149,169 @@ impl State {
         );
         let egui_renderer =
             egui_wgpu::Renderer::new(&p.device, p.config.format, Default::default());
-        let scene = opts.scene.clone();
-        let (world, gen) = match opts.world {
-            Some(w) => (Some(w), None),
-            None => (None, Some(start_generation(&scene))),
+        let mut scene = opts.scene.clone();
+        let doc = match &opts.world_file {
+            Some(path) => Document::load(path, &mut scene)
+                .with_context(|| format!("loading {}", path.display()))?,
+            None => Document::generated(&scene)?,
         };
         let extent =
             (scene.world.chunks[0].max(scene.world.chunks[1]) * scene.world.chunk_size) as f64;
+        let camera = scene.camera_for(&doc);
         let mut s = State {
             p,
             egui_ctx,
             egui_state,
             egui_renderer,
             scene,
-            world,
-            world_version: 1,
-            gen,
-            backends: HashMap::new(),
+            doc,
+            wgpu,
+            wgpu_version: 0,
+            others: HashMap::new(),
             active: opts.backend.clone(),
             device: opts.device.clone(),
-            camera: Camera {
-                position: [0.0, 100.0, 0.0],
-                yaw_deg: 45.0,
-                pitch_deg: -20.0,
-                fov_y_deg: 60.0,
-            },
+            camera,
             fly: Fly::new(extent),
             render_scale: 1.0,
             cpu_scale: 0.35,
             specialised: true,
-            last: None,
+            in_flight: VecDeque::new(),
+            shown: None,
+            encoder: None,
             stats: Stats::default(),
             brush: BrushSettings::default(),
             script: opts.script,
             script_pos: 0,
             start: Instant::now(),
+            launch,
+            first_frame: false,
             frames_since_action: 0,
             screenshot: None,
             cursor: (0.0, 0.0),
             status: String::new(),
             quit: false,
         };
-        if let Some(w) = &s.world {
-            s.camera = s.scene.camera_for(w);
-        }
         s.activate(&opts.backend.clone())?;
+        s.carve_cave_if_missing();
         Ok(s)
     }
 
-    /// Makes `name` the active backend, creating it once and re-syncing its world if stale.
+    /// The cave preset on a world without a cave: dig a tunnel into the hillside at the centre
+    /// (one remove stroke, an edit like any other).
+    fn carve_cave_if_missing(&mut self) {
+        if self.scene.camera.framing != terrain_core::scene::Framing::Cave
+            || terrain_core::scene::find_cave(&self.doc).is_some()
+        {
+            return;
+        }
+        let d = self.doc.desc();
+        let n = d.chunk_size as f64;
+        let Some((lo, hi)) = terrain_core::world::Field::chunk_bounds(&self.doc) else {
+            return;
+        };
+        let c = [
+            (lo.x + hi.x) as f64 * 0.5 * n,
+            n * 0.3,
+            (lo.z + hi.z) as f64 * 0.5 * n,
+        ];
+        let mut stroke = Stroke::line(
+            terrain_core::edit::BrushKind::Remove,
+            [c[0] - n * 0.5, c[1], c[2]],
+            [c[0] + n * 0.5, c[1], c[2]],
+            (n * 0.08).max(2.0) as f32,
+        );
+        stroke.strength = 1.0;
+        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        match self.doc.stroke(be, &stroke) {
+            Ok(_) => {
+                self.mark_active_current();
+                self.camera = self.scene.camera_for(&self.doc);
+            }
+            Err(e) => self.status = format!("carving the cave tunnel: {e}"),
+        }
+    }
+
+    /// Makes `name` the active backend, opening it once and bringing its world up to date.
     fn activate(&mut self, name: &str) -> Result<()> {
-        if !self.backends.contains_key(name) {
-            let be = crate::backends::make(name, self.device.as_deref())?;
+        if name != "wgpu" && !self.others.contains_key(name) {
+            let device = (self.active == name || name == "ocl")
+                .then_some(self.device.as_deref())
+                .flatten()
+                .filter(|_| name != "cpu");
+            let be = crate::backends::make(name, device)?;
             let info = be.info();
             eprintln!(
                 "viewer: backend {}: {} ({})",
                 info.backend, info.device, info.driver
             );
-            self.backends.insert(name.to_string(), (be, 0));
+            self.others.insert(name.to_string(), (be, 0));
+        }
+        if self.active != name {
+            // The edited chunks and the undo values leave the old backend's device first.
+            let old = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+            self.doc.detach(old)?;
         }
         self.active = name.to_string();
+        self.in_flight.clear();
         self.sync_active()
     }
 
+    /// Brings the active backend's world copy up to the document's version.
     fn sync_active(&mut self) -> Result<()> {
-        let Some(world) = &self.world else {
-            return Ok(());
+        let version = self.doc.version;
+        let t = Instant::now();
+        let ms = if self.active == "wgpu" {
+            if self.wgpu_version == version {
+                return Ok(());
+            }
+            let ms = self.doc.sync(&mut self.wgpu)?;
+            self.wgpu_version = version;
+            ms
+        } else {
+            let (be, v) = self.others.get_mut(&self.active).expect("opened");
+            if *v == version {
+                return Ok(());
+            }
+            // The CPU backend needs every chunk on the host: copy them from the wgpu device
+            // when it holds the current world, else let the CPU generator make them.
+            if self.active == "cpu" && self.wgpu_version == version {
+                let all = self.doc.coords();
+                self.doc.ensure_host(&mut self.wgpu, &all)?;
+                be.upload_world(&self.doc.host)?;
+                *v = version;
+                None
+            } else {
+                let ms = self.doc.sync(be.as_mut())?;
+                *v = version;
+                ms
+            }
         };
-        let (be, version) = self
-            .backends
-            .get_mut(&self.active)
-            .expect("active backend exists");
-        if *version != self.world_version {
-            be.upload_world(world)?;
-            *version = self.world_version;
-        }
+        eprintln!(
+            "viewer: {} world ready ({} chunks) in {:.0} ms{}",
+            self.active,
+            self.doc.chunk_count(),
+            t.elapsed().as_secs_f64() * 1e3,
+            ms.map(|m| format!(" (device {m:.2} ms)"))
+                .unwrap_or_default()
+        );
         Ok(())
     }
 
-    fn poll_generation(&mut self) {
-        let done = self.gen.as_ref().is_some_and(|g| g.handle.is_finished());
-        if !done {
-            return;
+    /// After an edit through the active backend: it holds the document's version.
+    fn mark_active_current(&mut self) {
+        let v = self.doc.version;
+        if self.active == "wgpu" {
+            self.wgpu_version = v;
+        } else if let Some((_, ver)) = self.others.get_mut(&self.active) {
+            *ver = v;
         }
-        let job = self.gen.take().expect("checked");
-        match job.handle.join() {
-            Ok(Ok(world)) => {
-                self.camera = self.scene.camera_for(&world);
-                self.world = Some(world);
-                self.world_version += 1;
-                if let Err(e) = self.sync_active() {
-                    self.status = format!("upload failed: {e}");
-                }
-            }
-            Ok(Err(e)) => self.status = format!("generation failed: {e}"),
-            Err(_) => self.status = "generation thread panicked".into(),
+    }
+
+    fn active_ref(&self) -> &dyn Backend {
+        if self.active == "wgpu" {
+            &self.wgpu
+        } else {
+            self.others[&self.active].0.as_ref()
         }
     }
 
@@ -284,51 +339,95 @@ impl State {
         }
     }
 
+    /// Renders this frame's display: for wgpu the kernel is recorded into `self.encoder` (the
+    /// presenter adds the blit), for OpenCL/CPU the colours are uploaded to the blit.
     fn render_frame(&mut self) {
-        let Some(world) = &self.world else { return };
         let (w, h) = self.render_size();
-        let frame = self.scene.frame_for_camera(world, &self.camera, w, h);
+        let frame = self.scene.frame_for_camera(&self.doc, &self.camera, w, h);
         let kernel = self.kernel();
         let vis = visible_chunks(
             &self.camera.frustum(w as f64 / h as f64),
-            world.chunks().map(|c| c.coord),
-            world.chunk_size(),
-            world.chunk_size(),
+            self.doc.coords(),
+            self.doc.desc().chunk_size,
+            self.doc.desc().chunk_size,
         );
         self.stats.chunks_drawn = vis.len();
-        self.stats.chunks_total = world.chunk_count();
-        let (be, _) = self
-            .backends
-            .get_mut(&self.active)
-            .expect("active backend exists");
+        self.stats.chunks_total = self.doc.chunk_count();
         let t = Instant::now();
-        match be.render(&frame, kernel) {
-            Ok(r) => {
-                self.stats.render_ms = t.elapsed().as_secs_f64() * 1e3;
-                self.stats.gpu_ms = r.gpu_ms;
-                let colors: Vec<u32> = r.pixels.iter().map(|p| p.color).collect();
-                self.p.upload(&colors, w, h);
-                if let Some(path) = self.screenshot.take() {
-                    let bytes = terrain_core::compare::rgba_bytes(&r.pixels);
-                    match image::save_buffer(&path, &bytes, w, h, image::ExtendedColorType::Rgba8) {
-                        Ok(()) => eprintln!(
-                            "viewer: screenshot {} ({w}x{h}, {})",
-                            path.display(),
-                            self.active
-                        ),
-                        Err(e) => self.status = format!("screenshot {}: {e}", path.display()),
-                    }
+        let result = if self.active == "wgpu" {
+            let mut enc = self
+                .p
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("viewer frame"),
+                });
+            let r = self.wgpu.encode_display_frame(&mut enc, &frame, kernel);
+            if let Some((buf, bw, bh)) = self.wgpu.display_output() {
+                self.p.blit.show_device_buffer(&self.p.device, buf, bw, bh);
+            }
+            self.encoder = Some(enc);
+            r
+        } else {
+            let (be, _) = self.others.get_mut(&self.active).expect("opened");
+            let r = be.render_display(&frame, kernel);
+            if let Ok(f) = &r {
+                if let Some(c) = &f.colors {
+                    self.p.blit.upload(&self.p.device, &self.p.queue, c, w, h);
                 }
-                self.last = Some((frame, r.pixels));
+            }
+            r
+        };
+        match result {
+            Ok(f) => {
+                self.stats.render_ms = t.elapsed().as_secs_f64() * 1e3;
+                self.stats.gpu_ms = f.gpu_ms;
+                self.stats.read_back = f.bytes_read_back;
+                self.stats.uploaded = self.p.blit.last_upload_bytes;
+                self.in_flight.push_back((self.frames_index_for(&f), frame));
+                while self.in_flight.len() > 4 {
+                    self.in_flight.pop_front();
+                }
+                if let Some(&(_, u)) = self.in_flight.iter().find(|(i, _)| *i == f.frame_index) {
+                    self.shown = Some(u);
+                }
             }
             Err(e) => self.status = format!("{} render failed: {e}", self.active),
         }
         self.frames_since_action += 1;
     }
 
-    /// Applies the brush at window pixel (x, y): the pick is the last frame's hit at that pixel.
+    /// The index of the frame just submitted: the one handed over plus the backend's lag.
+    fn frames_index_for(&self, f: &terrain_core::backend::DisplayFrame) -> u64 {
+        f.frame_index + self.active_ref().display_lag()
+    }
+
+    /// Saves the frame on screen (read back on request: the one time a whole frame leaves the
+    /// device).
+    fn take_screenshot(&mut self, path: PathBuf) {
+        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        match be.read_display() {
+            Ok((w, h, colors)) => {
+                let bytes: Vec<u8> = bytemuck::cast_slice(&colors).to_vec();
+                match image::save_buffer(&path, &bytes, w, h, image::ExtendedColorType::Rgba8) {
+                    Ok(()) => eprintln!(
+                        "viewer: screenshot {} ({w}x{h}, {})",
+                        path.display(),
+                        self.active
+                    ),
+                    Err(e) => self.status = format!("screenshot {}: {e}", path.display()),
+                }
+            }
+            Err(e) => self.status = format!("screenshot: {e}"),
+        }
+        if !self.status.is_empty() && self.status.starts_with("screenshot") {
+            eprintln!("viewer: {}", self.status);
+        }
+    }
+
+    /// Applies the brush at window pixel (x, y): the pick reads the displayed frame's hit
+    /// distance at that pixel (4 bytes from the device).
     fn click(&mut self, x: f64, y: f64) {
-        let Some((frame, pixels)) = &self.last else {
+        let Some(frame) = self.shown else {
             return;
         };
         let s = self.p.window.inner_size();
@@ -337,12 +436,20 @@ impl State {
         if px >= frame.width || py >= frame.height {
             return;
         }
-        let hit = pixels[(py * frame.width + px) as usize];
-        if hit.chunk == NO_HIT {
+        let t = Instant::now();
+        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let dist = match be.pick(px, py) {
+            Ok(p) => p.dist,
+            Err(e) => {
+                self.status = format!("pick failed: {e}");
+                return;
+            }
+        };
+        let Some(dist) = dist else {
             self.status = "click: no terrain under the cursor".into();
             return;
-        }
-        let ray = primary_ray(frame, px, py);
+        };
+        let ray = primary_ray(&frame, px, py);
         let o = DVec3::new(
             frame.frame_origin[0] as f64,
             frame.frame_origin[1] as f64,
@@ -350,38 +457,58 @@ impl State {
         );
         let p = o
             + DVec3::new(ray.o.x as f64, ray.o.y as f64, ray.o.z as f64)
-            + DVec3::new(ray.d.x as f64, ray.d.y as f64, ray.d.z as f64) * hit.dist as f64;
-        let Some(world) = self.world.as_mut() else {
-            return;
-        };
-        let t = Instant::now();
-        let touched = apply_brush(world, p.into(), &self.brush);
-        let edit_ms = t.elapsed().as_secs_f64() * 1e3;
-        self.world_version += 1;
-        let (be, version) = self
-            .backends
-            .get_mut(&self.active)
-            .expect("active backend exists");
-        match be.update_chunks(world, &touched) {
-            Ok(()) => *version = self.world_version,
-            Err(e) => self.status = format!("update failed: {e}"),
+            + DVec3::new(ray.d.x as f64, ray.d.y as f64, ray.d.z as f64) * dist as f64;
+        let mut stroke = Stroke::sphere(self.brush.kind.core(), p.into(), self.brush.radius);
+        stroke.strength = self.brush.strength.clamp(0.0, 1.0);
+        stroke.falloff = self.brush.falloff.clamp(0.0, 1.0);
+        match self.doc.stroke(be, &stroke) {
+            Ok((touched, path)) => {
+                self.mark_active_current();
+                self.status = format!(
+                    "brush at ({:.1}, {:.1}, {:.1}): {} chunks, {:.2} ms ({})",
+                    p.x,
+                    p.y,
+                    p.z,
+                    touched.len(),
+                    t.elapsed().as_secs_f64() * 1e3,
+                    match path {
+                        document::EditPath::Device => "on the device",
+                        document::EditPath::Host => "on host copies",
+                    }
+                );
+                eprintln!("viewer: {}", self.status);
+            }
+            Err(e) => self.status = format!("brush failed: {e}"),
         }
-        self.status = format!(
-            "brush at ({:.1}, {:.1}, {:.1}): {} chunks, {edit_ms:.1} ms",
-            p.x,
-            p.y,
-            p.z,
-            touched.len()
-        );
+    }
+
+    /// Replaces the document (regenerate, load) and brings the active backend up to date.
+    fn replace_document(&mut self, doc: Document) {
+        self.doc = doc;
+        self.doc.version = self.doc_version_after_replace();
+        self.camera = self.scene.camera_for(&self.doc);
+        if let Err(e) = self.sync_active() {
+            self.status = format!("upload failed: {e}");
+        }
+        self.carve_cave_if_missing();
+    }
+
+    /// A version no backend holds yet.
+    fn doc_version_after_replace(&self) -> u64 {
+        let newest = self
+            .others
+            .values()
+            .map(|(_, v)| *v)
+            .chain([self.wgpu_version])
+            .max()
+            .unwrap_or(0);
+        newest + 1
     }
 
     fn run_script(&mut self, el: &ActiveEventLoop) {
         while self.script_pos < self.script.len() {
             let step = self.script[self.script_pos].clone();
-            if self.start.elapsed().as_secs_f64() < step.at
-                || self.frames_since_action == 0
-                || self.world.is_none()
-            {
+            if self.start.elapsed().as_secs_f64() < step.at || self.frames_since_action == 0 {
                 return;
             }
             self.script_pos += 1;
@@ -391,9 +518,7 @@ impl State {
                 Action::Preset(name) => match Scene::preset(&name) {
                     Some(mut s) => {
                         s.world = self.scene.world.clone();
-                        if let Some(w) = &self.world {
-                            self.camera = s.camera_for(w);
-                        }
+                        self.camera = s.camera_for(&self.doc);
                     }
                     None => self.status = format!("script: unknown preset {name}"),
                 },
@@ -424,14 +549,20 @@ impl State {
                 }
                 Action::Click(x, y) => self.click(x, y),
                 Action::Screenshot(p) => self.screenshot = Some(p),
-                Action::Save(p) => match crate::edit_glue::save_world(
-                    self.world.as_ref().expect("checked"),
-                    &self.scene,
+                Action::Save(p) => match self.doc.save(
+                    active_backend(&self.active, &mut self.wgpu, &mut self.others),
                     &p,
                 ) {
                     Ok(msg) => eprintln!("viewer: {msg}"),
                     Err(e) => self.status = format!("save {}: {e}", p.display()),
                 },
+                Action::ReadBack => eprintln!(
+                    "viewer: read-back {} bytes last frame, {} bytes total ({}); uploaded {} bytes",
+                    self.stats.read_back,
+                    self.active_ref().bytes_read_back(),
+                    self.active,
+                    self.stats.uploaded
+                ),
                 Action::Memory => {
                     let rss = std::fs::read_to_string("/proc/self/status")
                         .ok()
@@ -460,6 +591,8 @@ impl State {
         let mut switch_to = None;
         let mut regenerate = false;
         let mut reupload = false;
+        let mut edited = false;
+        let mut load = None;
         egui::Panel::left("controls")
             .resizable(true)
             .default_size(300.0)
@@ -489,12 +622,17 @@ impl State {
                         st.chunks_drawn,
                         st.chunks_total - st.chunks_drawn.min(st.chunks_total)
                     ));
-                    if let Some((be, _)) = self.backends.get(&self.active) {
+                    {
+                        let be = self.active_ref();
                         let mem = be
                             .gpu_memory_bytes()
                             .map(|b| format!("{:.1} MiB", b as f64 / 1048576.0))
                             .unwrap_or("n/a".into());
                         ui.label(format!("{} — memory {mem}", be.info().device));
+                        ui.label(format!(
+                            "read back {} B/frame, uploaded {} B/frame",
+                            st.read_back, st.uploaded
+                        ));
                     }
                     frame_graph(ui, &st.frame_ms);
                     ui.separator();
@@ -518,9 +656,9 @@ impl State {
                     ui.horizontal_wrapped(|ui| {
                         for name in terrain_core::scene::PRESETS {
                             if ui.button(name).clicked() {
-                                if let (Some(mut s), Some(w)) = (Scene::preset(name), &self.world) {
+                                if let Some(mut s) = Scene::preset(name) {
                                     s.world = self.scene.world.clone();
-                                    self.camera = s.camera_for(w);
+                                    self.camera = s.camera_for(&self.doc);
                                 }
                             }
                         }
@@ -555,17 +693,13 @@ impl State {
                         1 => Method::Neubauer { iterations: iters },
                         _ => Method::Exact,
                     };
-                    let mut iso = self
-                        .world
-                        .as_ref()
-                        .map_or(self.scene.world.iso, |w| w.desc.iso);
+                    let mut iso = self.doc.desc().iso;
                     let resp = ui.add(egui::Slider::new(&mut iso, 0.05..=0.95).text("iso"));
                     if resp.drag_stopped() || (resp.changed() && !resp.dragged()) {
                         self.scene.world.iso = iso;
-                        if let Some(w) = self.world.as_mut() {
-                            if w.set_iso(iso).is_ok() {
-                                reupload = true;
-                            }
+                        match self.doc.set_iso(iso) {
+                            Ok(()) => reupload = true,
+                            Err(e) => self.status = format!("iso: {e}"),
                         }
                     }
                     ui.separator();
@@ -619,19 +753,8 @@ impl State {
                     } else if ui.button("edit generator parameters").clicked() {
                         self.scene.world.generator = Some(self.scene.generator());
                     }
-                    match &self.gen {
-                        Some(g) => {
-                            let done = g.progress.load(Ordering::Relaxed);
-                            ui.add(
-                                egui::ProgressBar::new(done as f32 / g.total.max(1) as f32)
-                                    .text(format!("generating {done}/{}", g.total)),
-                            );
-                        }
-                        None => {
-                            if ui.button("regenerate").clicked() {
-                                regenerate = true;
-                            }
-                        }
+                    if ui.button("regenerate").clicked() {
+                        regenerate = true;
                     }
                     ui.separator();
                     ui.label("Brush (left click)");
@@ -651,26 +774,21 @@ impl State {
                             )));
                         }
                         if ui.button("save world").clicked() {
-                            if let Some(w) = &self.world {
-                                self.status = match crate::edit_glue::save_world(
-                                    w,
-                                    &self.scene,
-                                    std::path::Path::new("world.isoterra"),
-                                ) {
-                                    Ok(m) => m,
-                                    Err(e) => format!("save failed: {e}"),
-                                };
-                            }
+                            self.status = match self.doc.save(
+                                active_backend(&self.active, &mut self.wgpu, &mut self.others),
+                                std::path::Path::new("world.isoterra"),
+                            ) {
+                                Ok(m) => m,
+                                Err(e) => format!("save failed: {e}"),
+                            };
                         }
                         if ui.button("load world").clicked() {
-                            match crate::edit_glue::load_world(
-                                std::path::Path::new("world.isoterra"),
-                                &mut self.scene,
-                            ) {
-                                Ok(w) => {
-                                    self.world = Some(w);
-                                    self.world_version += 1;
-                                    reupload = true;
+                            let mut scene = self.scene.clone();
+                            match Document::load(std::path::Path::new("world.isoterra"), &mut scene)
+                            {
+                                Ok(d) => {
+                                    self.scene = scene;
+                                    load = Some(d);
                                     self.status = "loaded world.isoterra".into();
                                 }
                                 Err(e) => self.status = format!("load failed: {e}"),
@@ -678,20 +796,16 @@ impl State {
                         }
                         for (label, redo) in [("undo", false), ("redo", true)] {
                             if ui.button(label).clicked() {
-                                if let Some(w) = self.world.as_mut() {
-                                    let done = if redo {
-                                        crate::edit_glue::redo(w)
-                                    } else {
-                                        crate::edit_glue::undo(w)
-                                    };
-                                    self.status = match done {
-                                        Some(t) => {
-                                            reupload = true;
-                                            format!("{label}: {} chunks", t.len())
-                                        }
-                                        None => format!("nothing to {label}"),
-                                    };
-                                }
+                                let be =
+                                    active_backend(&self.active, &mut self.wgpu, &mut self.others);
+                                self.status = match self.doc.undo_redo(be, redo) {
+                                    Ok(Some(t)) => {
+                                        edited = true;
+                                        format!("{label}: {} chunks", t.len())
+                                    }
+                                    Ok(None) => format!("nothing to {label}"),
+                                    Err(e) => format!("{label} failed: {e}"),
+                                };
                             }
                         }
                     });
@@ -706,14 +820,22 @@ impl State {
                 self.status = format!("backend {b}: {e}");
             }
         }
+        if edited {
+            self.mark_active_current();
+        }
         if reupload {
-            self.world_version += 1;
             if let Err(e) = self.sync_active() {
                 self.status = format!("upload failed: {e}");
             }
         }
-        if regenerate && self.gen.is_none() {
-            self.gen = Some(start_generation(&self.scene));
+        if let Some(d) = load {
+            self.replace_document(d);
+        }
+        if regenerate {
+            match Document::generated(&self.scene) {
+                Ok(d) => self.replace_document(d),
+                Err(e) => self.status = format!("regenerate: {e}"),
+            }
         }
     }
 
@@ -731,7 +853,6 @@ impl State {
                 self.stats.frame_ms.pop_front();
             }
         }
-        self.poll_generation();
         self.fly.update(&mut self.camera, dt);
         self.run_script(el);
         if self.quit || self.p.is_minimised() {
@@ -750,7 +871,15 @@ impl State {
         };
         let renderer = &mut self.egui_renderer;
         let delta = out.textures_delta;
-        self.p.draw(|device, queue, enc, view| {
+        let encoder = self.encoder.take().unwrap_or_else(|| {
+            self.p
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("viewer frame"),
+                })
+        });
+        let timed = self.active == "wgpu" && self.stats.read_back > 0;
+        self.p.draw(encoder, |device, queue, enc, view| {
             for (id, deltas) in &delta.set {
                 for d in deltas {
                     renderer.update_texture(device, queue, *id, d);
@@ -781,6 +910,36 @@ impl State {
                 renderer.free_texture(id);
             }
         });
+        if self.active == "wgpu" {
+            self.wgpu.after_display_submit(timed);
+        }
+        if !self.first_frame && self.shown.is_some() {
+            self.first_frame = true;
+            eprintln!(
+                "viewer: first frame after {:.0} ms ({})",
+                self.launch.elapsed().as_secs_f64() * 1e3,
+                self.active
+            );
+        }
+        if let Some(path) = self.screenshot.take() {
+            self.take_screenshot(path);
+        }
+    }
+}
+
+/// The active backend as a trait object (the presenter's wgpu backend or one of the others).
+fn active_backend<'a>(
+    active: &str,
+    wgpu: &'a mut render_wgpu::WgpuBackend,
+    others: &'a mut HashMap<String, (Box<dyn Backend>, u64)>,
+) -> &'a mut dyn Backend {
+    if active == "wgpu" {
+        wgpu
+    } else {
+        others
+            .get_mut(active)
+            .map(|(b, _)| b.as_mut())
+            .expect("the active backend is open")
     }
 }
 
@@ -823,7 +982,7 @@ impl ApplicationHandler for App {
             return;
         }
         let Some(opts) = self.opts.take() else { return };
-        match State::new(el, opts) {
+        match State::new(el, opts, self.launch) {
             Ok(s) => {
                 s.p.window.request_redraw();
                 self.state = Some(s);

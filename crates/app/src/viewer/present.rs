@@ -1,10 +1,16 @@
-//! Presentation: the window surface, and a full-screen pass that shows a backend's colour output
-//! (RGBA8 words, nearest-neighbour scaled to the window). Frames from every backend arrive as
-//! read-back pixels and are uploaded with one `write_buffer` (at 1920×1080: 8 MiB per frame).
+//! Presentation: the window surface, and a full-screen pass ([`Blit`]) that shows a backend's colour
+//! output (RGBA8 words, nearest-neighbour scaled to the target).
+//!
+//! Design: the window is presented by the wgpu backend's own device ([`Presenter::new`] picks the
+//! adapter that can present to the window and opens the backend on it), so a wgpu frame never leaves
+//! the GPU: the blit binds the backend's display buffer directly and is recorded into the same
+//! command encoder as the display kernel. OpenCL and CPU frames arrive as host RGBA8 words (4 bytes a
+//! pixel) and are uploaded into a buffer of the blit's own. The benchmark drives the same [`Blit`]
+//! into an offscreen texture of the window's format.
 
 use std::sync::Arc;
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use winit::window::Window;
 
 const BLIT_WGSL: &str = r#"
@@ -44,106 +50,42 @@ struct BlitParams {
     _pad: [u32; 3],
 }
 
-pub struct Presenter {
-    pub window: Arc<Window>,
-    pub surface: wgpu::Surface<'static>,
-    pub device: wgpu::Device,
-    pub queue: wgpu::Queue,
-    pub config: wgpu::SurfaceConfiguration,
-    pub adapter_name: String,
+/// The full-screen pass that shows RGBA8 words: a device buffer bound directly (wgpu frames) or
+/// host colours uploaded into a buffer of its own (OpenCL and CPU frames).
+pub struct Blit {
     pipeline: wgpu::RenderPipeline,
     layout: wgpu::BindGroupLayout,
     params: wgpu::Buffer,
-    colors: Option<(wgpu::Buffer, u64)>,
-    bind: Option<wgpu::BindGroup>,
+    /// The buffer host colours are uploaded into, and its capacity in bytes.
+    host: Option<(wgpu::Buffer, u64)>,
+    /// The bind group and the buffer it binds.
+    bind: Option<(wgpu::BindGroup, wgpu::Buffer)>,
     src: (u32, u32),
+    /// Bytes uploaded by the last `upload`.
+    pub last_upload_bytes: u64,
 }
 
-impl std::fmt::Debug for Presenter {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Presenter")
-            .field("adapter", &self.adapter_name)
-            .finish()
-    }
-}
-
-impl Presenter {
-    pub fn new(window: Arc<Window>) -> Result<Presenter> {
-        let instance =
-            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-        let surface = instance
-            .create_surface(window.clone())
-            .context("creating the window surface")?;
-        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-            power_preference: wgpu::PowerPreference::HighPerformance,
-            force_fallback_adapter: false,
-            compatible_surface: Some(&surface),
-            apply_limit_buckets: false,
-        }))
-        .map_err(|e| anyhow!("no adapter can present to this window: {e}"))?;
-        let info = adapter.get_info();
-        let adapter_name = format!("{} ({:?})", info.name, info.backend);
-        eprintln!(
-            "viewer: presenting with {adapter_name}, driver {} {}",
-            info.driver, info.driver_info
-        );
-        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-            label: Some("isoterra viewer"),
-            required_features: wgpu::Features::empty(),
-            required_limits: wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits()),
-            experimental_features: Default::default(),
-            memory_hints: wgpu::MemoryHints::Performance,
-            trace: wgpu::Trace::Off,
-        }))
-        .context("creating the presentation device")?;
-        let size = window.inner_size();
-        let caps = surface.get_capabilities(&adapter);
-        let format = caps
-            .formats
-            .iter()
-            .copied()
-            .find(|f| !f.is_srgb())
-            .or(caps.formats.first().copied())
-            .context("the surface offers no format")?;
-        let config = wgpu::SurfaceConfiguration {
-            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
-            format,
-            color_space: Default::default(),
-            width: size.width.max(1),
-            height: size.height.max(1),
-            present_mode: wgpu::PresentMode::AutoVsync,
-            desired_maximum_frame_latency: 2,
-            alpha_mode: caps.alpha_modes[0],
-            view_formats: vec![],
-        };
-        surface.configure(&device, &config);
+impl Blit {
+    pub fn new(device: &wgpu::Device, format: wgpu::TextureFormat) -> Blit {
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("blit"),
             source: wgpu::ShaderSource::Wgsl(BLIT_WGSL.into()),
         });
+        let entry = |binding, ty| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::FRAGMENT,
+            ty: wgpu::BindingType::Buffer {
+                ty,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("blit"),
             entries: &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Storage { read_only: true },
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                    count: None,
-                },
-                wgpu::BindGroupLayoutEntry {
-                    binding: 1,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                    count: None,
-                },
+                entry(0, wgpu::BufferBindingType::Storage { read_only: true }),
+                entry(1, wgpu::BufferBindingType::Uniform),
             ],
         });
         let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -178,20 +120,236 @@ impl Presenter {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        Ok(Presenter {
-            window,
-            surface,
-            device,
-            queue,
-            config,
-            adapter_name,
+        Blit {
             pipeline,
             layout,
             params,
-            colors: None,
+            host: None,
             bind: None,
             src: (1, 1),
-        })
+            last_upload_bytes: 0,
+        }
+    }
+
+    fn bind_buffer(&mut self, device: &wgpu::Device, buffer: &wgpu::Buffer) {
+        if self.bind.as_ref().is_some_and(|(_, b)| b == buffer) {
+            return;
+        }
+        let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("blit"),
+            layout: &self.layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: buffer.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: self.params.as_entire_binding(),
+                },
+            ],
+        });
+        self.bind = Some((group, buffer.clone()));
+    }
+
+    /// Shows `buffer`, whose first `w × h` words are the frame's colours (the wgpu backend's display
+    /// buffer: bound in place, nothing copied).
+    pub fn show_device_buffer(
+        &mut self,
+        device: &wgpu::Device,
+        buffer: &wgpu::Buffer,
+        w: u32,
+        h: u32,
+    ) {
+        self.bind_buffer(device, buffer);
+        self.src = (w.max(1), h.max(1));
+        self.last_upload_bytes = 0;
+    }
+
+    /// Uploads and shows host RGBA8 words (`w × h`).
+    pub fn upload(
+        &mut self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        colors: &[u32],
+        w: u32,
+        h: u32,
+    ) {
+        let bytes = (colors.len() * 4).max(4) as u64;
+        if self.host.as_ref().is_none_or(|(_, cap)| *cap < bytes) {
+            let buf = device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("frame colours"),
+                size: bytes,
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            self.host = Some((buf, bytes));
+        }
+        let buf = self.host.as_ref().expect("made above").0.clone();
+        queue.write_buffer(&buf, 0, bytemuck::cast_slice(colors));
+        self.bind_buffer(device, &buf);
+        self.src = (w.max(1), h.max(1));
+        self.last_upload_bytes = colors.len() as u64 * 4;
+    }
+
+    /// Records the blit into `encoder`, drawing onto `view` (`dst_w × dst_h`, `srgb`: an sRGB target).
+    pub fn encode(
+        &self,
+        queue: &wgpu::Queue,
+        encoder: &mut wgpu::CommandEncoder,
+        view: &wgpu::TextureView,
+        dst: (u32, u32),
+        srgb: bool,
+    ) {
+        let p = BlitParams {
+            src_w: self.src.0,
+            src_h: self.src.1,
+            dst_w: dst.0.max(1),
+            dst_h: dst.1.max(1),
+            srgb_target: srgb as u32,
+            _pad: [0; 3],
+        };
+        queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
+        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("blit"),
+            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                view,
+                depth_slice: None,
+                resolve_target: None,
+                ops: wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
+                    store: wgpu::StoreOp::Store,
+                },
+            })],
+            depth_stencil_attachment: None,
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        if let Some((bind, _)) = &self.bind {
+            pass.set_pipeline(&self.pipeline);
+            pass.set_bind_group(0, bind, &[]);
+            pass.draw(0..3, 0..1);
+        }
+    }
+}
+
+/// Preference among device types: real GPUs first, then software.
+fn type_rank(t: wgpu::DeviceType) -> u32 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Cpu => 3,
+        wgpu::DeviceType::Other => 4,
+    }
+}
+
+pub struct Presenter {
+    pub window: Arc<Window>,
+    pub surface: wgpu::Surface<'static>,
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub config: wgpu::SurfaceConfiguration,
+    pub adapter_name: String,
+    pub blit: Blit,
+}
+
+impl std::fmt::Debug for Presenter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Presenter")
+            .field("adapter", &self.adapter_name)
+            .finish()
+    }
+}
+
+impl Presenter {
+    /// Opens the window surface, picks an adapter that can present to it (`adapter`: a name
+    /// substring, as `--device` gives it), and opens the wgpu backend on that adapter: the
+    /// presenter draws with the backend's device.
+    pub fn new(
+        window: Arc<Window>,
+        adapter: Option<&str>,
+    ) -> Result<(Presenter, render_wgpu::WgpuBackend)> {
+        let instance =
+            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let surface = instance
+            .create_surface(window.clone())
+            .context("creating the window surface")?;
+        let all = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+        let wanted = adapter.map(str::to_lowercase);
+        let seen: Vec<String> = all.iter().map(|a| a.get_info().name).collect();
+        let chosen = all
+            .into_iter()
+            .filter(|a| a.is_surface_supported(&surface))
+            .filter(|a| {
+                wanted
+                    .as_ref()
+                    .is_none_or(|w| a.get_info().name.to_lowercase().contains(w))
+            })
+            .min_by_key(|a| {
+                let i = a.get_info();
+                (type_rank(i.device_type), i.backend == wgpu::Backend::Gl)
+            });
+        let adapter = match chosen {
+            Some(a) => a,
+            None if wanted.is_some() => bail!(
+                "no adapter matching `{}` can present to this window; adapters: {}",
+                adapter.unwrap_or_default(),
+                seen.join(", ")
+            ),
+            None => {
+                return Err(anyhow!(
+                    "no adapter can present to this window (adapters: {})",
+                    seen.join(", ")
+                ))
+            }
+        };
+        let info = adapter.get_info();
+        let adapter_name = format!("{} ({:?})", info.name, info.backend);
+        eprintln!(
+            "viewer: presenting with {adapter_name}, driver {} {}",
+            info.driver, info.driver_info
+        );
+        let backend =
+            render_wgpu::WgpuBackend::from_adapter(&adapter, &render_wgpu::WgpuOptions::default())
+                .context("starting the wgpu backend on the window's adapter")?;
+        let device = backend.device().clone();
+        let queue = backend.queue().clone();
+        let size = window.inner_size();
+        let caps = surface.get_capabilities(&adapter);
+        let format = caps
+            .formats
+            .iter()
+            .copied()
+            .find(|f| !f.is_srgb())
+            .or(caps.formats.first().copied())
+            .context("the surface offers no format")?;
+        let config = wgpu::SurfaceConfiguration {
+            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+            format,
+            color_space: Default::default(),
+            width: size.width.max(1),
+            height: size.height.max(1),
+            present_mode: wgpu::PresentMode::AutoVsync,
+            desired_maximum_frame_latency: 2,
+            alpha_mode: caps.alpha_modes[0],
+            view_formats: vec![],
+        };
+        surface.configure(&device, &config);
+        let blit = Blit::new(&device, format);
+        Ok((
+            Presenter {
+                window,
+                surface,
+                device,
+                queue,
+                config,
+                adapter_name,
+                blit,
+            },
+            backend,
+        ))
     }
 
     /// Reconfigures after a resize; a 0×0 (minimised) window is skipped until it has a size again.
@@ -209,95 +367,43 @@ impl Presenter {
         s.width == 0 || s.height == 0
     }
 
-    /// Uploads a frame's RGBA8 words (`w × h`).
-    pub fn upload(&mut self, colors: &[u32], w: u32, h: u32) {
-        let bytes = (colors.len() * 4).max(4) as u64;
-        let grow = self.colors.as_ref().is_none_or(|(_, cap)| *cap < bytes);
-        if grow {
-            let buf = self.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("frame colours"),
-                size: bytes,
-                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            });
-            self.bind = Some(self.device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("blit"),
-                layout: &self.layout,
-                entries: &[
-                    wgpu::BindGroupEntry {
-                        binding: 0,
-                        resource: buf.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 1,
-                        resource: self.params.as_entire_binding(),
-                    },
-                ],
-            }));
-            self.colors = Some((buf, bytes));
-        }
-        if let Some((buf, _)) = &self.colors {
-            self.queue
-                .write_buffer(buf, 0, bytemuck::cast_slice(colors));
-        }
-        self.src = (w.max(1), h.max(1));
-    }
-
-    /// Draws the last uploaded frame, then lets `overlay` record more passes (egui) on the same view.
+    /// Draws the frame: `encoder` already holds the display kernel when the frame is a wgpu one;
+    /// the blit and then `overlay` (egui) are recorded after it, and everything is submitted once.
+    /// Returns whether a frame was presented (a lost surface skips one).
     pub fn draw(
         &mut self,
+        mut encoder: wgpu::CommandEncoder,
         overlay: impl FnOnce(&wgpu::Device, &wgpu::Queue, &mut wgpu::CommandEncoder, &wgpu::TextureView),
-    ) {
+    ) -> bool {
         let frame = match self.surface.get_current_texture() {
             wgpu::CurrentSurfaceTexture::Success(f)
             | wgpu::CurrentSurfaceTexture::Suboptimal(f) => f,
             wgpu::CurrentSurfaceTexture::Outdated | wgpu::CurrentSurfaceTexture::Lost => {
-                // Lost or outdated surface: reconfigure and skip this frame.
+                // Lost or outdated surface: reconfigure and skip this frame (the display kernel in
+                // `encoder` still runs, so picking sees this frame).
                 self.surface.configure(&self.device, &self.config);
-                return;
+                self.queue.submit([encoder.finish()]);
+                return false;
             }
-            _ => return,
+            _ => {
+                self.queue.submit([encoder.finish()]);
+                return false;
+            }
         };
         let view = frame
             .texture
             .create_view(&wgpu::TextureViewDescriptor::default());
-        let p = BlitParams {
-            src_w: self.src.0,
-            src_h: self.src.1,
-            dst_w: self.config.width,
-            dst_h: self.config.height,
-            srgb_target: self.config.format.is_srgb() as u32,
-            _pad: [0; 3],
-        };
-        self.queue
-            .write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
-        let mut enc = self.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("blit"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: None,
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
-            if let Some(bind) = &self.bind {
-                pass.set_pipeline(&self.pipeline);
-                pass.set_bind_group(0, bind, &[]);
-                pass.draw(0..3, 0..1);
-            }
-        }
-        overlay(&self.device, &self.queue, &mut enc, &view);
-        self.queue.submit([enc.finish()]);
+        self.blit.encode(
+            &self.queue,
+            &mut encoder,
+            &view,
+            (self.config.width, self.config.height),
+            self.config.format.is_srgb(),
+        );
+        overlay(&self.device, &self.queue, &mut encoder, &view);
+        self.queue.submit([encoder.finish()]);
         self.window.pre_present_notify();
         self.queue.present(frame);
+        true
     }
 }

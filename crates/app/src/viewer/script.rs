@@ -12,6 +12,7 @@
 //! <seconds> screenshot PATH.png         # the next rendered frame, at render resolution
 //! <seconds> save PATH.isoterra          # save the world
 //! <seconds> memory                      # print resident memory: `viewer: rss N KiB`
+//! <seconds> readback                    # print the last frame's read-back: `viewer: read-back N bytes ...`
 //! <seconds> quit
 //! ```
 //! Times are seconds since start and must not decrease. An action runs once its time has come
@@ -35,6 +36,8 @@ pub enum Action {
     Save(PathBuf),
     /// Print the process's resident memory (for leak checks).
     Memory,
+    /// Print what the active backend read back for the last frame: `viewer: read-back N bytes ...`.
+    ReadBack,
     Quit,
 }
 
@@ -138,6 +141,7 @@ pub fn parse(text: &str) -> Result<Vec<Step>> {
             "screenshot" => Action::Screenshot(word(2)?.into()),
             "save" => Action::Save(word(2)?.into()),
             "memory" => Action::Memory,
+            "readback" => Action::ReadBack,
             "quit" => Action::Quit,
             a => bail!("line {line}: unknown action `{a}`"),
         };

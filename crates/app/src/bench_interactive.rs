@@ -1,0 +1,381 @@
+//! What a user of the viewer feels, measured on the viewer's own code path (issue 11): presented
+//! frame time, launch to first complete frame, stroke to visible, and bytes read back per frame.
+//!
+//! How: the world is the viewer's [`Document`], made on the backend's device (`Document::sync`);
+//! frames are the viewer's display frames, shown by the viewer's [`Blit`] into an offscreen texture
+//! of the window's usual format (`Bgra8Unorm`). A wgpu frame is the display kernel and the blit in one
+//! submission; an OpenCL frame is `render_display` (double-buffered RGBA8 read-back) plus the upload
+//! and the blit. Each frame is submitted and waited for, so the time is an upper bound of what a
+//! swapchain with two frames in flight shows. Kernel time is the device's clock.
+//! "Launch to first frame" runs `isoterra first-frame` as a child process: process start, device,
+//! kernel compilation, generation of the world and one complete display frame.
+
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use terrain_core::backend::Backend;
+use terrain_core::edit::{BrushKind, Stroke};
+use terrain_core::reference::raygen::primary_ray;
+use terrain_core::scene::Scene;
+
+use crate::bench::BenchReport;
+use crate::viewer::document::Document;
+use crate::viewer::present::Blit;
+
+/// The offscreen target's format: what the viewer's surface uses on Vulkan/X11.
+pub const TARGET_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Bgra8Unorm;
+
+#[derive(Serialize, Deserialize, Clone, Debug, Default)]
+pub struct InteractiveRow {
+    pub backend: String,
+    /// `presented-frame`, `first-frame`, `stroke`.
+    pub what: String,
+    pub width: u32,
+    pub height: u32,
+    pub samples: usize,
+    pub kernel_ms_median: Option<f64>,
+    pub ms_median: f64,
+    pub ms_p99: f64,
+    pub ms_max: f64,
+    /// Bytes read back from the device per frame (median).
+    pub read_back_per_frame: u64,
+    /// Host bytes uploaded to the presenting device per frame.
+    pub uploaded_per_frame: u64,
+    pub detail: String,
+}
+
+fn percentile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((v.len() - 1) as f64 * q).round() as usize;
+    v[i.min(v.len() - 1)]
+}
+
+/// The offscreen stand-in for the window: a texture of the window's format and the viewer's blit.
+pub struct Offscreen {
+    pub blit: Blit,
+    view: wgpu::TextureView,
+    size: (u32, u32),
+}
+
+impl Offscreen {
+    pub fn new(device: &wgpu::Device, w: u32, h: u32) -> Offscreen {
+        let tex = device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("offscreen target"),
+            size: wgpu::Extent3d {
+                width: w,
+                height: h,
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: TARGET_FORMAT,
+            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+            view_formats: &[],
+        });
+        Offscreen {
+            blit: Blit::new(device, TARGET_FORMAT),
+            view: tex.create_view(&Default::default()),
+            size: (w, h),
+        }
+    }
+}
+
+/// One presented frame of the active backend; returns (kernel ms, bytes read back, bytes uploaded).
+pub fn present_frame(
+    wgpu: &mut render_wgpu::WgpuBackend,
+    other: Option<&mut dyn Backend>,
+    off: &mut Offscreen,
+    frame: &terrain_core::FrameUniform,
+    kernel: terrain_core::KernelConfig,
+) -> Result<(Option<f64>, u64, u64)> {
+    let device = wgpu.device().clone();
+    let queue = wgpu.queue().clone();
+    let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+        label: Some("presented frame"),
+    });
+    let (gpu, read, up) = match other {
+        None => {
+            let f = wgpu.encode_display_frame(&mut enc, frame, kernel)?;
+            let (buf, w, h) = wgpu.display_output().context("no display buffer")?;
+            off.blit.show_device_buffer(&device, buf, w, h);
+            (f.gpu_ms, f.bytes_read_back, 0)
+        }
+        Some(be) => {
+            let f = be.render_display(frame, kernel)?;
+            let up = match &f.colors {
+                Some(c) => {
+                    off.blit
+                        .upload(&device, &queue, c, frame.width, frame.height);
+                    c.len() as u64 * 4
+                }
+                None => 0,
+            };
+            (f.gpu_ms, f.bytes_read_back, up)
+        }
+    };
+    off.blit
+        .encode(&queue, &mut enc, &off.view, off.size, false);
+    let idx = queue.submit([enc.finish()]);
+    wgpu.after_display_submit(read > 0);
+    device
+        .poll(wgpu::PollType::Wait {
+            submission_index: Some(idx),
+            timeout: None,
+        })
+        .map_err(|e| anyhow::anyhow!("waiting for the frame: {e}"))?;
+    Ok((gpu, read, up))
+}
+
+fn scene_for(args: &crate::bench::BenchArgs) -> Result<Scene> {
+    let (cw, cd) = crate::parse_pair(&args.chunks, "--chunks")?;
+    let mut scene = Scene::load("overview")?;
+    scene.set_world_size([cw, cd], args.chunk_size);
+    scene.validate()?;
+    Ok(scene)
+}
+
+/// The interactive rows for every backend of `backends` (wgpu presents in every case).
+pub fn run(
+    args: &crate::bench::BenchArgs,
+    backends: &[String],
+    report: &mut BenchReport,
+) -> Result<()> {
+    let scene = scene_for(args)?;
+    let frames = args.interactive_frames.max(1);
+    let mut wgpu = render_wgpu::WgpuBackend::new(&render_wgpu::WgpuOptions {
+        adapter: args.device.clone(),
+        verbose: false,
+        ..Default::default()
+    })?;
+    let mut doc = Document::generated(&scene)?;
+    for b in backends {
+        let mut other: Option<Box<dyn Backend>> = match b.as_str() {
+            "wgpu" => None,
+            name => Some(crate::backends::make(name, args.device.as_deref())?),
+        };
+        let t = Instant::now();
+        let gen_ms = match other.as_mut() {
+            None => doc.sync(&mut wgpu)?,
+            Some(be) => doc.sync(be.as_mut())?,
+        };
+        eprintln!(
+            "bench: {b}: world of {} chunks made on the device in {:.0} ms wall ({} device)",
+            doc.chunk_count(),
+            t.elapsed().as_secs_f64() * 1e3,
+            gen_ms.map(|m| format!("{m:.2} ms")).unwrap_or("n/a".into())
+        );
+        for &(w, h) in &[(1920u32, 1080u32), (3840, 2160)] {
+            let frame = scene.frame(&doc, w, h);
+            let kernel = scene.kernel_config();
+            let mut off = Offscreen::new(wgpu.device(), w, h);
+            let mut times = Vec::new();
+            let mut kernels = Vec::new();
+            let mut reads = Vec::new();
+            let mut up = 0;
+            for i in 0..frames + args.warmup {
+                let t = Instant::now();
+                let (g, r, u) = present_frame(
+                    &mut wgpu,
+                    other.as_mut().map(|b| b.as_mut() as &mut dyn Backend),
+                    &mut off,
+                    &frame,
+                    kernel,
+                )?;
+                if i >= args.warmup {
+                    times.push(t.elapsed().as_secs_f64() * 1e3);
+                    if let Some(g) = g {
+                        kernels.push(g);
+                    }
+                    reads.push(r as f64);
+                    up = u;
+                }
+            }
+            let n = times.len();
+            let row = InteractiveRow {
+                backend: b.clone(),
+                what: "presented-frame".into(),
+                width: w,
+                height: h,
+                samples: n,
+                kernel_ms_median: (!kernels.is_empty()).then(|| percentile(&mut kernels, 0.5)),
+                ms_median: percentile(&mut times, 0.5),
+                ms_p99: percentile(&mut times, 0.99),
+                ms_max: percentile(&mut times, 1.0),
+                read_back_per_frame: percentile(&mut reads, 0.5) as u64,
+                uploaded_per_frame: up,
+                detail: format!("overview, all effects, {}", kernel.label()),
+            };
+            eprintln!(
+                "bench: {b:5} presented {w}x{h}: median {:.3} ms, p99 {:.3} ms, kernel {}, read back {} B/frame",
+                row.ms_median,
+                row.ms_p99,
+                row.kernel_ms_median.map(|k| format!("{k:.3} ms")).unwrap_or("n/a".into()),
+                row.read_back_per_frame
+            );
+            report.interactive.push(row);
+        }
+        // Stroke to visible: pick the centre pixel, dig there, render the next frame and wait for it.
+        let (w, h) = (1920, 1080);
+        let mut off = Offscreen::new(wgpu.device(), w, h);
+        let mut times = Vec::new();
+        let mut first = None;
+        for i in 0..args.strokes.max(1) {
+            let mut cam = scene.camera_for(&doc);
+            cam.yaw_deg += i as f64 * 3.0;
+            let frame = scene.frame_for_camera(&doc, &cam, w, h);
+            let kernel = scene.kernel_config();
+            present_frame(
+                &mut wgpu,
+                other.as_mut().map(|b| b.as_mut() as &mut dyn Backend),
+                &mut off,
+                &frame,
+                kernel,
+            )?;
+            present_frame(
+                &mut wgpu,
+                other.as_mut().map(|b| b.as_mut() as &mut dyn Backend),
+                &mut off,
+                &frame,
+                kernel,
+            )?;
+            let be: &mut dyn Backend = match other.as_mut() {
+                None => &mut wgpu,
+                Some(b) => b.as_mut(),
+            };
+            let (px, py) = (w / 2, h / 2);
+            let Some(d) = be.pick(px, py)?.dist else {
+                continue;
+            };
+            let ray = primary_ray(&frame, px, py);
+            let o = frame.frame_origin;
+            let p = [
+                o[0] as f64 + ray.o.x as f64 + ray.d.x as f64 * d as f64,
+                o[1] as f64 + ray.o.y as f64 + ray.d.y as f64 * d as f64,
+                o[2] as f64 + ray.o.z as f64 + ray.d.z as f64 * d as f64,
+            ];
+            let stroke = Stroke::sphere(BrushKind::Remove, p, 6.0);
+            let t = Instant::now();
+            let fetched_before = doc.host.chunk_count();
+            doc.stroke(be, &stroke)?;
+            present_frame(
+                &mut wgpu,
+                other.as_mut().map(|b| b.as_mut() as &mut dyn Backend),
+                &mut off,
+                &frame,
+                kernel,
+            )?;
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            if doc.host.chunk_count() > fetched_before && first.is_none() {
+                first = Some(ms);
+            } else {
+                times.push(ms);
+            }
+        }
+        if times.is_empty() {
+            bail!("bench: no stroke hit terrain");
+        }
+        let n = times.len();
+        let row = InteractiveRow {
+            backend: b.clone(),
+            what: "stroke".into(),
+            width: w,
+            height: h,
+            samples: n,
+            kernel_ms_median: None,
+            ms_median: percentile(&mut times, 0.5),
+            ms_p99: percentile(&mut times, 0.99),
+            ms_max: percentile(&mut times, 1.0),
+            read_back_per_frame: 0,
+            uploaded_per_frame: 0,
+            detail: format!(
+                "remove r=6 at the picked centre pixel: host brush on fetched chunks, write_chunks, next frame done; \
+                 strokes that first fetched chunks from the device excluded (first: {})",
+                first.map(|f| format!("{f:.2} ms")).unwrap_or("none".into())
+            ),
+        };
+        eprintln!(
+            "bench: {b:5} stroke to visible: median {:.2} ms, max {:.2} ms",
+            row.ms_median, row.ms_max
+        );
+        report.interactive.push(row);
+        // Launch to first complete frame, default world, as a fresh process.
+        let exe = std::env::current_exe().context("finding the isoterra binary")?;
+        let mut times = Vec::new();
+        let mut detail = String::new();
+        for _ in 0..args.launches.max(1) {
+            let mut cmd = Command::new(&exe);
+            cmd.args(["first-frame", "--backend", b, "--chunks", &args.chunks])
+                .args(["--chunk-size", &args.chunk_size.to_string()]);
+            if let Some(d) = &args.device {
+                cmd.args(["--device", d]);
+            }
+            let t = Instant::now();
+            let out = cmd.output().context("running isoterra first-frame")?;
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            if !out.status.success() {
+                bail!(
+                    "isoterra first-frame --backend {b} failed:\n{}",
+                    String::from_utf8_lossy(&out.stderr)
+                );
+            }
+            detail = String::from_utf8_lossy(&out.stdout).trim().to_string();
+            times.push(ms);
+        }
+        let n = times.len();
+        let row = InteractiveRow {
+            backend: b.clone(),
+            what: "first-frame".into(),
+            width: 1920,
+            height: 1080,
+            samples: n,
+            kernel_ms_median: None,
+            ms_median: percentile(&mut times, 0.5),
+            ms_p99: percentile(&mut times, 0.99),
+            ms_max: percentile(&mut times, 1.0),
+            read_back_per_frame: 0,
+            uploaded_per_frame: 0,
+            detail,
+        };
+        eprintln!(
+            "bench: {b:5} launch to first frame: median {:.0} ms",
+            row.ms_median
+        );
+        report.interactive.push(row);
+    }
+    Ok(())
+}
+
+/// `isoterra first-frame`: open the backend, make the world on it, render one display frame and
+/// wait for its pixels; prints the phases on stdout. Its parent times the whole process.
+pub fn first_frame(
+    backend: &str,
+    device: Option<&str>,
+    scene: &Scene,
+    size: (u32, u32),
+) -> Result<()> {
+    let t0 = Instant::now();
+    let mut be = crate::backends::make(backend, device)?;
+    let t_open = t0.elapsed().as_secs_f64() * 1e3;
+    let doc = Document::generated(scene)?;
+    let gen = doc.sync(be.as_mut())?;
+    let t_world = t0.elapsed().as_secs_f64() * 1e3;
+    let frame = scene.frame(&doc, size.0, size.1);
+    let f = be.render_display(&frame, scene.kernel_config())?;
+    // The frame is complete when its pixels can be read: one pixel's distance (a wait).
+    be.pick(size.0 / 2, size.1 / 2)?;
+    let t_frame = t0.elapsed().as_secs_f64() * 1e3;
+    println!(
+        "open {t_open:.0} ms, world {:.0} ms (device {}), first frame {:.0} ms (kernel {}), in-process total {t_frame:.0} ms",
+        t_world - t_open,
+        gen.map(|g| format!("{g:.2} ms")).unwrap_or("n/a".into()),
+        t_frame - t_world,
+        f.gpu_ms.map(|g| format!("{g:.2} ms")).unwrap_or("n/a".into()),
+    );
+    Ok(())
+}

@@ -1,0 +1,564 @@
+//! The world on the device (issue 11), one body per test, expanded for the CPU reference, wgpu and
+//! OpenCL:
+//! - `generate_world` equals `World::generate` bit for bit: every chunk fetched back has the host's
+//!   samples, occupancy words, tight box and kind (uniform chunks included), on several seeds, chunk
+//!   sizes and precisions; a flipped bit in a fetched chunk fails the same comparison (negative
+//!   control); a frame rendered from the generated world equals one rendered from the uploaded host
+//!   world;
+//! - `write_chunks` replaces chunks in place (a host edit round-trips through the device and renders
+//!   like the reference), and rejects chunks outside the world while keeping the world intact;
+//! - display frames: the colours equal the reference's, `pick` the reference's distance (misses
+//!   included), and a frame reads back at most 4 KiB on wgpu (colours stay on the device) and 4 bytes
+//!   a pixel on OpenCL.
+
+use isoterra_tests::{ocl, wgpu};
+use terrain_core::backend::{render_reference, Backend, CpuBackend};
+use terrain_core::layout::{PixelOut, MISS_DISTANCE};
+use terrain_core::reference::generate::GeneratorParams;
+use terrain_core::resident::GenSpec;
+use terrain_core::scene::Scene;
+use terrain_core::world::{Chunk, ChunkCoord, ChunkData, World, WorldDesc};
+use terrain_core::Precision;
+
+fn spec(
+    n: u32,
+    precision: Precision,
+    seed: u64,
+    extent: [u32; 2],
+    params: GeneratorParams,
+) -> GenSpec {
+    GenSpec {
+        desc: WorldDesc {
+            chunk_size: n,
+            precision,
+            iso: 0.5,
+        },
+        params,
+        seed,
+        origin: ChunkCoord { x: -1, z: 2 },
+        extent,
+    }
+}
+
+/// Specs with dense chunks of several sizes and precisions, and ones made of uniform chunks only
+/// (all air above a sunken ground, all solid under a raised one).
+fn specs() -> Vec<GenSpec> {
+    let mut sunk = GeneratorParams::for_height(8);
+    sunk.ground_level = -400.0;
+    let mut raised = GeneratorParams::for_height(8);
+    raised.ground_level = 400.0;
+    raised.cave_width = 0.0;
+    vec![
+        spec(
+            16,
+            Precision::F32,
+            1,
+            [3, 2],
+            GeneratorParams::for_height(16),
+        ),
+        spec(8, Precision::U8, 5, [2, 3], GeneratorParams::for_height(8)),
+        spec(
+            33,
+            Precision::F16,
+            9,
+            [2, 1],
+            GeneratorParams::for_height(33),
+        ),
+        spec(
+            20,
+            Precision::U16,
+            3,
+            [1, 2],
+            GeneratorParams::for_height(20),
+        ),
+        spec(8, Precision::F32, 2, [2, 2], sunk),
+        spec(8, Precision::U8, 2, [2, 1], raised),
+    ]
+}
+
+fn host_world(s: &GenSpec) -> World {
+    World::generate(
+        s.desc,
+        &s.params,
+        s.seed,
+        s.origin,
+        s.extent[0],
+        s.extent[1],
+    )
+    .unwrap()
+}
+
+/// The first difference between two chunks, for messages (`None`: equal).
+fn chunk_diff(a: &Chunk, b: &Chunk) -> Option<String> {
+    if a == b {
+        return None;
+    }
+    let what = match (&a.data, &b.data) {
+        (
+            ChunkData::Dense {
+                samples: s1,
+                occupancy: o1,
+            },
+            ChunkData::Dense {
+                samples: s2,
+                occupancy: o2,
+            },
+        ) => {
+            if let Some(i) = s1.iter().zip(s2).position(|(x, y)| x != y) {
+                format!("sample word {i}: {:#x} vs {:#x}", s1[i], s2[i])
+            } else if let Some(i) = o1.words.iter().zip(&o2.words).position(|(x, y)| x != y) {
+                format!(
+                    "occupancy word {i}: {:#x} vs {:#x}",
+                    o1.words[i], o2.words[i]
+                )
+            } else {
+                format!(
+                    "box {}..{} vs {}..{}",
+                    o1.y_min, o1.y_max, o2.y_min, o2.y_max
+                )
+            }
+        }
+        (x, y) => format!("{} vs {}", kind(x), kind(y)),
+    };
+    Some(format!("chunk ({}, {}): {what}", a.coord.x, a.coord.z))
+}
+
+fn kind(d: &ChunkData) -> String {
+    match d {
+        ChunkData::Dense { .. } => "dense".into(),
+        ChunkData::Uniform { value } => format!("uniform {value}"),
+    }
+}
+
+fn generated_world_equals_host_generation(b: &mut dyn Backend) {
+    let mut uniform = 0;
+    let mut dense = 0;
+    for s in specs() {
+        let host = host_world(&s);
+        b.generate_world(&s).unwrap();
+        let coords: Vec<ChunkCoord> = host.chunks().map(|c| c.coord).collect();
+        let got = b.fetch_chunks(&coords).unwrap();
+        assert_eq!(got.len(), coords.len(), "{s:?}");
+        for (h, g) in host.chunks().zip(&got) {
+            if let Some(d) = chunk_diff(h, g) {
+                panic!(
+                    "n={} {:?} seed {}: {d}",
+                    s.desc.chunk_size, s.desc.precision, s.seed
+                );
+            }
+            match h.data {
+                ChunkData::Dense { .. } => dense += 1,
+                ChunkData::Uniform { .. } => uniform += 1,
+            }
+        }
+        // Negative control: one flipped occupancy bit (or sample) must be seen.
+        let mut flipped = got[0].clone();
+        match &mut flipped.data {
+            ChunkData::Dense { occupancy, .. } => occupancy.words[0] ^= 1,
+            ChunkData::Uniform { value } => *value = 1.0 - *value,
+        }
+        assert!(chunk_diff(host.chunk(flipped.coord).unwrap(), &flipped).is_some());
+    }
+    assert!(
+        uniform > 0 && dense > 0,
+        "{uniform} uniform, {dense} dense chunks"
+    );
+}
+
+/// A scene framing `s`'s world (presets frame any world size).
+fn frame_for(
+    s: &GenSpec,
+    world: &World,
+    w: u32,
+    h: u32,
+) -> (Scene, terrain_core::layout::FrameUniform) {
+    let mut scene = Scene::preset("overview").unwrap();
+    scene.set_world_size(s.extent, s.desc.chunk_size);
+    scene.world.precision = s.desc.precision;
+    scene.world.origin = [s.origin.x, s.origin.z];
+    let frame = scene.frame(world, w, h);
+    (scene, frame)
+}
+
+fn generated_world_renders_like_the_uploaded_one(b: &mut dyn Backend) {
+    for s in &specs()[..2] {
+        let host = host_world(s);
+        let (scene, frame) = frame_for(s, &host, 64, 48);
+        b.upload_world(&host).unwrap();
+        let uploaded = b.render(&frame, scene.kernel_config()).unwrap().pixels;
+        b.generate_world(s).unwrap();
+        let generated = b.render(&frame, scene.kernel_config()).unwrap().pixels;
+        assert!(
+            uploaded.iter().any(|p| p.dist >= 0.0),
+            "no terrain in the frame"
+        );
+        let same = uploaded
+            .iter()
+            .zip(&generated)
+            .filter(|(a, b)| bytemuck::bytes_of(*a) == bytemuck::bytes_of(*b))
+            .count();
+        assert_eq!(
+            same,
+            uploaded.len(),
+            "{} of {} pixels differ",
+            uploaded.len() - same,
+            uploaded.len()
+        );
+    }
+}
+
+fn write_chunks_round_trip(b: &mut dyn Backend) {
+    let s = &specs()[0];
+    b.generate_world(s).unwrap();
+    let all = s.coords();
+    let mut host = World::new(s.desc).unwrap();
+    for c in b.fetch_chunks(&all).unwrap() {
+        host.insert_chunk(c);
+    }
+    // Dig a pit across the corner of four chunks (n = 16, origin (-1, 2)).
+    let n = s.desc.chunk_size as i32;
+    let c = [0, n / 2, 3 * n];
+    let touched = host.modify_box(
+        [c[0] - 5, c[1] - 5, c[2] - 5],
+        [c[0] + 5, c[1] + 5, c[2] + 5],
+        |p, old| {
+            let d = ((p[0] - c[0]).pow(2) + (p[1] - c[1]).pow(2) + (p[2] - c[2]).pow(2)) as f32;
+            if d < 25.0 {
+                0.0
+            } else {
+                old
+            }
+        },
+    );
+    assert_eq!(touched.len(), 4, "{touched:?}");
+    let chunks: Vec<&Chunk> = touched.iter().map(|c| host.chunk(*c).unwrap()).collect();
+    b.write_chunks(&chunks).unwrap();
+    for (t, g) in touched.iter().zip(b.fetch_chunks(&touched).unwrap()) {
+        if let Some(d) = chunk_diff(host.chunk(*t).unwrap(), &g) {
+            panic!("after write: {d}");
+        }
+    }
+    let (scene, frame) = frame_for(s, &host, 64, 48);
+    let reference = render_reference(&host, &frame).unwrap();
+    let got = b.render(&frame, scene.kernel_config()).unwrap().pixels;
+    let ids = |p: &[PixelOut]| p.iter().map(|x| (x.chunk, x.voxel)).collect::<Vec<_>>();
+    assert_eq!(ids(&got), ids(&reference), "hit voxels after the edit");
+    // A chunk outside the world is refused, and the world is kept.
+    let mut stray = host.chunk(all[0]).unwrap().clone();
+    stray.coord = ChunkCoord { x: 100, z: 100 };
+    assert!(b.write_chunks(&[&stray]).is_err());
+    let mut bad = s.clone();
+    bad.extent = [0, 3];
+    assert!(b.generate_world(&bad).is_err());
+    let again = b.render(&frame, scene.kernel_config()).unwrap().pixels;
+    assert_eq!(
+        ids(&again),
+        ids(&reference),
+        "a refused call must not change the world"
+    );
+}
+
+fn display_matches_reference(b: &mut dyn Backend) -> u64 {
+    let s = &specs()[0];
+    let host = host_world(s);
+    b.generate_world(s).unwrap();
+    let (scene, frame) = frame_for(s, &host, 72, 40);
+    let reference = render_reference(&host, &frame).unwrap();
+    // A different frame first, so that pixels the display kernel left unwritten would still hold it.
+    let mut other = frame;
+    other.cam_pos[1] += 7.0;
+    b.render_display(&other, scene.kernel_config()).unwrap();
+    let mut read = 0;
+    let mut last = None;
+    // Twice: the OpenCL backend hands over the previous frame's colours.
+    for _ in 0..2 {
+        let f = b.render_display(&frame, scene.kernel_config()).unwrap();
+        read = read.max(f.bytes_read_back);
+        last = Some(f);
+    }
+    let (w, h, colors) = b.read_display().unwrap();
+    assert_eq!((w, h), (frame.width, frame.height));
+    let want: Vec<u32> = reference.iter().map(|p| p.color).collect();
+    let differ = colors.iter().zip(&want).filter(|(a, b)| a != b).count();
+    // lavapipe and PoCL are bit-identical with the reference; a real card may round `exp`/`cos`
+    // differently in a few pixels (`wgpu_vs_ocl.rs`'s colour outlier bound).
+    assert!(
+        differ as f64 <= 0.005 * want.len() as f64,
+        "{differ} of {} colours differ from the reference",
+        want.len()
+    );
+    let other_ref: Vec<u32> = render_reference(&host, &other)
+        .unwrap()
+        .iter()
+        .map(|p| p.color)
+        .collect();
+    let differ_other = colors
+        .iter()
+        .zip(&other_ref)
+        .filter(|(a, b)| a != b)
+        .count();
+    assert!(
+        differ_other > want.len() / 20,
+        "negative control: the other frame is not distinguishable"
+    );
+    let mut misses = 0;
+    for (x, y) in [(0, 0), (36, 20), (71, 39), (10, 30), (60, 5)] {
+        let r = reference[(y * w + x) as usize];
+        let p = b.pick(x, y).unwrap();
+        match p.dist {
+            None => {
+                assert_eq!(r.dist, MISS_DISTANCE, "pick ({x}, {y}) missed");
+                misses += 1;
+            }
+            Some(d) => assert!(
+                (d - r.dist).abs() <= 1e-4 * r.dist.max(1.0),
+                "pick ({x}, {y}): {d} vs {}",
+                r.dist
+            ),
+        }
+    }
+    assert!(misses < 5, "the picks should hit terrain somewhere");
+    let _ = last;
+    read
+}
+
+/// Chunk equality up to representation: a uniform chunk equals a dense one whose samples all hold
+/// its value and whose occupancy is what those samples give (the device classifies a chunk whose
+/// samples became all equal as uniform; the host keeps it dense).
+fn same_content(desc: &WorldDesc, a: &Chunk, b: &Chunk) -> Option<String> {
+    let (sa, sb) = (
+        terrain_core::resident::slot_words(desc, a),
+        terrain_core::resident::slot_words(desc, b),
+    );
+    if let Some(i) = sa.iter().zip(sb.iter()).position(|(x, y)| x != y) {
+        return Some(format!(
+            "chunk ({}, {}): sample word {i}: {:#x} vs {:#x}",
+            a.coord.x, a.coord.z, sa[i], sb[i]
+        ));
+    }
+    let occ = |c: &Chunk, s: &[u32]| match &c.data {
+        ChunkData::Dense { occupancy, .. } => occupancy.clone(),
+        ChunkData::Uniform { .. } => terrain_core::occupancy::Occupancy::compute(
+            desc.precision,
+            s,
+            desc.chunk_size,
+            desc.iso,
+        ),
+    };
+    let (oa, ob) = (occ(a, &sa), occ(b, &sb));
+    let uniform = |c: &Chunk| matches!(c.data, ChunkData::Uniform { .. });
+    if (uniform(a) || uniform(b)) && oa.words.iter().chain(&ob.words).any(|&w| w != 0) {
+        return Some(format!(
+            "chunk ({}, {}): a uniform chunk with a surface",
+            a.coord.x, a.coord.z
+        ));
+    }
+    if !(uniform(a) || uniform(b))
+        && (oa.words != ob.words || (oa.y_min, oa.y_max) != (ob.y_min, ob.y_max))
+    {
+        return Some(format!(
+            "chunk ({}, {}): occupancy or box differs",
+            a.coord.x, a.coord.z
+        ));
+    }
+    None
+}
+
+/// A small deterministic generator for stroke positions.
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// Random strokes across chunk borders: the device edit (gather, brush, scatter, occupancy,
+/// boxes on the device) equals the host edit with its host recompute, chunk by chunk; undo on the
+/// device restores the host's undo; the device world survives a world file round trip.
+fn device_strokes_equal_host_strokes(b: &mut dyn Backend) {
+    use terrain_core::edit::{BrushKind, History, Stroke};
+    let mut rng = Lcg(7);
+    for prec in [Precision::F32, Precision::U8, Precision::F16] {
+        let s = spec(16, prec, 21, [3, 2], GeneratorParams::for_height(16));
+        let n = s.desc.chunk_size as f64;
+        let mut host = host_world(&s);
+        b.generate_world(&s).unwrap();
+        let mut history = History::default();
+        let mut tickets = Vec::new();
+        for k in 0..12 {
+            // Near a chunk border (x or z a multiple of n), across the surface height.
+            let cx = s.origin.x as f64 * n
+                + n * (1.0 + (rng.next() * 2.0).floor())
+                + (rng.next() - 0.5) * 6.0;
+            let cz = s.origin.z as f64 * n + n * (rng.next() * 2.0);
+            let cy = n * (0.2 + 0.6 * rng.next());
+            let kind = [
+                BrushKind::Remove,
+                BrushKind::Add,
+                BrushKind::Smooth,
+                BrushKind::Flatten,
+            ][k % 4];
+            let mut st = Stroke::sphere(kind, [cx, cy, cz], (2.0 + rng.next() * 5.0) as f32);
+            st.strength = (0.3 + 0.7 * rng.next()) as f32;
+            if k == 5 {
+                st.to = Some([cx + 9.0, cy - 2.0, cz + 7.0]);
+            }
+            let Some(edit) = b.device_stroke(&st).unwrap() else {
+                continue;
+            };
+            history.apply(&mut host, &st).unwrap();
+            tickets.push(edit.undo);
+        }
+        assert!(
+            tickets.len() >= 8,
+            "only {} strokes reached the world",
+            tickets.len()
+        );
+        let coords = s.coords();
+        let got = b.fetch_chunks(&coords).unwrap();
+        let changed = got
+            .iter()
+            .filter(|g| same_content(&s.desc, &s.chunk(g.coord), g).is_some())
+            .count();
+        assert!(changed >= 3, "the strokes changed only {changed} chunks");
+        for g in &got {
+            if let Some(d) = same_content(&s.desc, host.chunk(g.coord).unwrap(), g) {
+                panic!("{prec:?} after the strokes: {d}");
+            }
+        }
+        // Undo the last three strokes on the device and on the host.
+        for u in tickets.iter().rev().take(3) {
+            let values = b.take_undo(u.ticket).unwrap();
+            b.device_restore(u.lo, u.dims, &values).unwrap();
+            history.undo(&mut host).unwrap();
+        }
+        for g in b.fetch_chunks(&coords).unwrap() {
+            if let Some(d) = same_content(&s.desc, host.chunk(g.coord).unwrap(), &g) {
+                panic!("{prec:?} after undo: {d}");
+            }
+        }
+        // Negative control: the comparison sees a one-sample difference.
+        let mut edited = host.clone();
+        edited.modify_box(
+            [s.origin.x * 16 + 3, 5, s.origin.z * 16 + 3],
+            [s.origin.x * 16 + 3, 5, s.origin.z * 16 + 3],
+            |_, v| if v > 0.5 { 0.0 } else { 1.0 },
+        );
+        let c0 = edited.chunks().next().unwrap();
+        assert!(same_content(&s.desc, host.chunk(c0.coord).unwrap(), c0).is_some());
+        // The device world through a world file and back.
+        let mut from_device = World::new(s.desc).unwrap();
+        for c in b.fetch_chunks(&coords).unwrap() {
+            from_device.insert_chunk(c);
+        }
+        let dir = std::env::temp_dir().join(format!("isoterra-resident-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(format!("{prec:?}.isoterra"));
+        let all: Vec<&Chunk> = from_device.chunks().collect();
+        let source = terrain_core::worldfile::WorldSource::Imported {
+            from: "test".into(),
+        };
+        terrain_core::worldfile::save_chunks(&path, &s.desc, &source, s.origin, s.extent, &all)
+            .unwrap();
+        let back = terrain_core::worldfile::WorldDoc::load(&path).unwrap();
+        for c in from_device.chunks() {
+            assert_eq!(
+                back.world().chunk(c.coord),
+                Some(c),
+                "{prec:?}: world file round trip"
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[test]
+fn device_strokes_cpu_backend_edits_on_the_host() {
+    let mut b = CpuBackend::new();
+    let s = &specs()[0];
+    b.generate_world(s).unwrap();
+    let st = terrain_core::edit::Stroke::sphere(
+        terrain_core::edit::BrushKind::Remove,
+        [0.0, 8.0, 40.0],
+        3.0,
+    );
+    assert!(matches!(
+        b.device_stroke(&st),
+        Err(terrain_core::backend::BackendError::Unsupported { .. })
+    ));
+}
+
+#[test]
+fn device_strokes_wgpu() {
+    let Some(mut b) = wgpu("device_strokes_wgpu") else {
+        return;
+    };
+    device_strokes_equal_host_strokes(&mut *b);
+}
+
+#[test]
+fn device_strokes_ocl() {
+    let Some(mut b) = ocl("device_strokes_ocl") else {
+        return;
+    };
+    device_strokes_equal_host_strokes(&mut *b);
+}
+
+macro_rules! on_every_backend {
+    ($($name:ident),* $(,)?) => {
+        mod cpu {
+            use super::*;
+            $(#[test] fn $name() { super::$name(&mut CpuBackend::new()); })*
+        }
+        mod gpu_wgpu {
+            use super::*;
+            $(#[test] fn $name() {
+                let Some(mut b) = wgpu(concat!(stringify!($name), "_wgpu")) else { return };
+                super::$name(&mut *b);
+            })*
+        }
+        mod gpu_ocl {
+            use super::*;
+            $(#[test] fn $name() {
+                let Some(mut b) = ocl(concat!(stringify!($name), "_ocl")) else { return };
+                super::$name(&mut *b);
+            })*
+        }
+    };
+}
+
+on_every_backend!(
+    generated_world_equals_host_generation,
+    generated_world_renders_like_the_uploaded_one,
+    write_chunks_round_trip,
+);
+
+#[test]
+fn display_cpu() {
+    display_matches_reference(&mut CpuBackend::new());
+}
+
+#[test]
+fn display_wgpu_reads_back_no_frame() {
+    let Some(mut b) = wgpu("display_wgpu_reads_back_no_frame") else {
+        return;
+    };
+    let read = display_matches_reference(&mut *b);
+    assert!(read <= 4096, "a wgpu display frame read back {read} bytes");
+}
+
+#[test]
+fn display_ocl_reads_back_colours_only() {
+    let Some(mut b) = ocl("display_ocl_reads_back_colours_only") else {
+        return;
+    };
+    let read = display_matches_reference(&mut *b);
+    assert!(
+        read <= 72 * 40 * 4 + 4096,
+        "an OpenCL display frame read back {read} bytes"
+    );
+}
