@@ -224,6 +224,8 @@ pub fn run(
         let (w, h) = (1920, 1080);
         let mut off = Offscreen::new(wgpu.device(), w, h);
         let mut times = Vec::new();
+        let mut device_ms = Vec::new();
+        let mut paths: std::collections::BTreeSet<String> = std::collections::BTreeSet::new();
         let mut first = None;
         for i in 0..args.strokes.max(1) {
             let mut cam = scene.camera_for(&doc);
@@ -262,7 +264,8 @@ pub fn run(
             let stroke = Stroke::sphere(BrushKind::Remove, p, 6.0);
             let t = Instant::now();
             let fetched_before = doc.host.chunk_count();
-            doc.stroke(be, &stroke)?;
+            let (_, path) = doc.stroke(be, &stroke)?;
+            paths.insert(format!("{path:?}"));
             present_frame(
                 &mut wgpu,
                 other.as_mut().map(|b| b.as_mut() as &mut dyn Backend),
@@ -271,6 +274,13 @@ pub fn run(
                 kernel,
             )?;
             let ms = t.elapsed().as_secs_f64() * 1e3;
+            let be: &mut dyn Backend = match other.as_mut() {
+                None => &mut wgpu,
+                Some(b) => b.as_mut(),
+            };
+            if let Some(g) = doc.last_ticket().and_then(|t| be.edit_gpu_ms(t)) {
+                device_ms.push(g);
+            }
             if doc.host.chunk_count() > fetched_before && first.is_none() {
                 first = Some(ms);
             } else {
@@ -287,15 +297,17 @@ pub fn run(
             width: w,
             height: h,
             samples: n,
-            kernel_ms_median: None,
+            kernel_ms_median: (!device_ms.is_empty()).then(|| percentile(&mut device_ms, 0.5)),
             ms_median: percentile(&mut times, 0.5),
             ms_p99: percentile(&mut times, 0.99),
             ms_max: percentile(&mut times, 1.0),
             read_back_per_frame: 0,
             uploaded_per_frame: 0,
             detail: format!(
-                "remove r=6 at the picked centre pixel: host brush on fetched chunks, write_chunks, next frame done; \
-                 strokes that first fetched chunks from the device excluded (first: {})",
+                "remove r=6 at the picked centre pixel, then the next frame done (edit path: {}); kernel ms = the \
+                 stroke's device work (gather, brush, scatter, occupancy, boxes) by timestamps; strokes that \
+                 first fetched host copies excluded (first: {})",
+                paths.into_iter().collect::<Vec<_>>().join(", "),
                 first.map(|f| format!("{f:.2} ms")).unwrap_or("none".into())
             ),
         };
@@ -362,7 +374,7 @@ pub fn first_frame(
     let t0 = Instant::now();
     let mut be = crate::backends::make(backend, device)?;
     let t_open = t0.elapsed().as_secs_f64() * 1e3;
-    let doc = Document::generated(scene)?;
+    let mut doc = Document::generated(scene)?;
     let gen = doc.sync(be.as_mut())?;
     let t_world = t0.elapsed().as_secs_f64() * 1e3;
     let frame = scene.frame(&doc, size.0, size.1);

@@ -236,7 +236,7 @@ fn main() -> Result<()> {
             // The world is made on the backend in use (the GPU backends generate it on their
             // device); a loaded file, or a cave preset whose world has no cave (it carves a
             // tunnel), is built on the host and uploaded.
-            let doc = viewer::document::Document::generated(&scene)?;
+            let mut doc = viewer::document::Document::generated(&scene)?;
             let cave_missing = world_file.is_none()
                 && scene.camera.framing == terrain_core::scene::Framing::Cave
                 && terrain_core::scene::find_cave(&doc).is_none();

@@ -90,6 +90,14 @@ pub struct EditArgs {
     /// Write the edited world here instead.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Where the strokes run: `auto` (wgpu if a Vulkan device opens, else the CPU), `wgpu`, `ocl`
+    /// (on the device: the world is made there, the GPU brush edits it, only edited chunks come
+    /// back for the save) or `cpu`.
+    #[arg(long, default_value = "auto")]
+    pub backend: String,
+    /// Adapter / device name substring for the GPU backends.
+    #[arg(long)]
+    pub device: Option<String>,
 }
 
 #[derive(Args, Debug)]
@@ -230,30 +238,42 @@ pub fn new(a: NewArgs) -> Result<()> {
 pub fn edit(a: EditArgs) -> Result<()> {
     // Both inputs are checked before anything is written.
     let brush = BrushFile::load(&a.brush)?;
-    let mut doc = load(&a.world)?;
-    let mut failed = None;
+    let mut scene = Scene::preset("overview").expect("preset");
+    let mut doc = crate::viewer::document::Document::load(&a.world, &mut scene)
+        .with_context(|| format!("loading {}", a.world.display()))?;
+    let mut be = match a.backend.as_str() {
+        "auto" => crate::backends::make("wgpu", a.device.as_deref()).or_else(|e| {
+            eprintln!("edit: no wgpu device ({e:#}); editing on the CPU");
+            crate::backends::make("cpu", None)
+        })?,
+        name => crate::backends::make(name, a.device.as_deref())?,
+    };
+    let t = Instant::now();
+    doc.sync(be.as_mut())?;
+    eprintln!(
+        "edit: world made on {} in {:.0} ms",
+        be.info().backend,
+        t.elapsed().as_secs_f64() * 1e3
+    );
     for (i, s) in brush.stroke.iter().enumerate() {
         let t = Instant::now();
-        let touched = doc.modify(|w| match apply_stroke(w, s) {
-            Ok(e) => e.touched,
-            Err(e) => {
-                failed = Some(e);
-                Vec::new()
-            }
-        });
-        if let Some(e) = failed.take() {
-            bail!("{}, stroke {i}: {e}", a.brush.display());
-        }
+        let (touched, path) = doc
+            .stroke(be.as_mut(), s)
+            .with_context(|| format!("{}, stroke {i}", a.brush.display()))?;
         eprintln!(
-            "stroke {i} ({:?}, radius {}): {} chunks changed in {:.1} ms",
+            "stroke {i} ({:?}, radius {}): {} chunks changed in {:.1} ms ({})",
             s.kind,
             s.radius,
             touched.len(),
-            t.elapsed().as_secs_f64() * 1e3
+            t.elapsed().as_secs_f64() * 1e3,
+            match path {
+                crate::viewer::document::EditPath::Device => "on the device",
+                crate::viewer::document::EditPath::Host => "on the host",
+            }
         );
     }
     let out = a.out.as_deref().unwrap_or(&a.world);
-    println!("{}", report(&doc.save(out)?));
+    println!("{}", report(&doc.save(be.as_mut(), out)?));
     Ok(())
 }
 

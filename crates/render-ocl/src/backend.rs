@@ -19,6 +19,8 @@
 //! - Display frames ([`crate::display`]) are double-buffered: the kernel of frame n runs while the
 //!   colours of frame n − 1 travel on a second queue, and only the colours (4 bytes a pixel) come
 //!   back; distances stay on the device for `pick`.
+//! - Brush strokes run on the device ([`crate::edit`]): gather, brush, scatter, occupancy and boxes
+//!   enqueued back to back, the replaced values read back without blocking for undo.
 //!
 //! Contract: every `Backend` method means what `CpuBackend`'s does (`terrain_core::backend`): the
 //! device world equals the host world it was uploaded or generated from, bit for bit.
@@ -34,9 +36,10 @@ use ocl::flags::{CommandQueueProperties, MemFlags};
 use ocl::{Buffer, Context, Device, Event, Kernel, Platform, Program, Queue};
 
 use terrain_core::backend::{
-    Backend, BackendError, BackendInfo, DisplayFrame, Pick, RenderedFrame,
+    Backend, BackendError, BackendInfo, DeviceEdit, DisplayFrame, Pick, RenderedFrame,
 };
 use terrain_core::config::KernelConfig;
+use terrain_core::edit::Stroke;
 use terrain_core::layout::{FrameUniform, PixelOut};
 use terrain_core::packed::{PackedWorld, MAX_SAMPLE_PAGES};
 use terrain_core::resident::{record_for, resident_layout, GenSpec};
@@ -195,6 +198,8 @@ pub struct OclBackend {
     pub(crate) display: Option<DisplayState>,
     /// Bytes read back from the device since the backend was made.
     pub(crate) read_back: u64,
+    /// Device edits: pending undo read-backs and the buffers of edits in flight.
+    pub(crate) edit: crate::edit::EditState,
 }
 
 impl OclBackend {
@@ -313,6 +318,7 @@ impl OclBackend {
             compute: None,
             display: None,
             read_back: 0,
+            edit: Default::default(),
         };
         eprintln!(
             "render-ocl: platform `{pname}` ({pver}), device `{dname}`, driver {driver}, {clc}; \
@@ -728,6 +734,27 @@ impl Backend for OclBackend {
 
     fn bytes_read_back(&self) -> u64 {
         self.read_back
+    }
+
+    fn device_stroke(&mut self, stroke: &Stroke) -> Result<Option<DeviceEdit>, BackendError> {
+        self.stroke_resident(stroke)
+    }
+
+    fn take_undo(&mut self, ticket: u64) -> Result<Vec<f32>, BackendError> {
+        self.take_undo_resident(ticket)
+    }
+
+    fn device_restore(
+        &mut self,
+        lo: [i32; 3],
+        dims: [u32; 3],
+        values: &[f32],
+    ) -> Result<Vec<ChunkCoord>, BackendError> {
+        self.restore_resident(lo, dims, values)
+    }
+
+    fn edit_gpu_ms(&mut self, ticket: u64) -> Option<f64> {
+        self.edit_gpu_ms_resident(ticket)
     }
 
     /// The handed-over colours are on the host already: nothing is read from the device.

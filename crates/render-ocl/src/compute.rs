@@ -1,8 +1,10 @@
 //! GPU compute kernels beside the renderer: chunk generation (`generate_chunk` in
 //! `shaders/cl/generate.cl`, twin of `terrain_core::reference::generate` and of the sample packing of
 //! `terrain_core::world`), occupancy bits and chunk boxes (`occupancy_words`, `chunk_box` in
-//! `shaders/cl/occupancy.cl`, twin of `terrain_core::reference::occupancy`) and the brush (`brush` in
-//! `shaders/cl/brush.cl`, twin of `terrain_core::reference::brush`).
+//! `shaders/cl/occupancy.cl`, twin of `terrain_core::reference::occupancy`), the brush (`brush` in
+//! `shaders/cl/brush.cl`, twin of `terrain_core::reference::brush`) and the resident-edit kernels
+//! (`fill_absent`, `gather_box`, `scatter_box` in `shaders/cl/edit.cl`, twin of
+//! `terrain_core::reference::edit`).
 //!
 //! Design: [`OclCompute`] shares the renderer's context and profiling queue ([`OclCompute::new`]
 //! takes an [`OclBackend`]) and builds its own program from [`COMPUTE_SOURCES`] with
@@ -11,11 +13,16 @@
 //! applying a stroke). GPU time is the kernel event's profiling interval (start → end). The
 //! generation and occupancy dispatches are also enqueued without any read-back by the backend's own
 //! `OclCompute` when it makes a world on the device (`crate::resident`); the occupancy kernels run
-//! on their own only through [`OclCompute::occupancy`] (one chunk, for tests and tools).
+//! on their own only through [`OclCompute::occupancy`] (one chunk, for tests and tools). Likewise the
+//! edit kernels and the brush are enqueued back to back, with nothing read back in between, by the
+//! backend's device strokes (`crate::edit`); [`OclCompute::gather`] and [`OclCompute::scatter`] run
+//! the edit kernels on one host-supplied sample page (for tests and tools).
 //!
 //! Contract: [`OclCompute::generate_chunks`] returns exactly the chunks `world::generate_chunk`
 //! returns, [`OclCompute::occupancy`] exactly what `reference::occupancy::run_occupancy` returns,
-//! and [`OclCompute::brush`] exactly the samples `reference::brush::run_brush` returns, bit for bit:
+//! [`OclCompute::brush`] exactly the samples `reference::brush::run_brush` returns, and
+//! [`OclCompute::gather`] / [`OclCompute::scatter`] exactly what `reference::edit::gather_box` /
+//! `scatter_box` make of every job, bit for bit:
 //! the same float operations in the same order, no contraction (`FP_CONTRACT OFF`, no
 //! `-cl-mad-enable` or fast-math options), constants from their f32 bit patterns.
 
@@ -27,7 +34,7 @@ use ocl::flags::{CommandQueueProperties, MemFlags};
 use ocl::{Buffer, Device, Event, Kernel, OclPrm, Queue};
 
 use terrain_core::backend::BackendError;
-use terrain_core::layout::{ChunkRecord, OccParams, BOX_GROUP, OCC_GROUP};
+use terrain_core::layout::{ChunkRecord, EditParams, OccParams, BOX_GROUP, EDIT_GROUP, OCC_GROUP};
 use terrain_core::reference::brush::{BrushUniform, BRUSH_MAX_POINTS};
 use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::world::{
@@ -49,13 +56,15 @@ macro_rules! cl_file {
 
 /// The compute program's sources in concatenation order: the shared constants and structs
 /// (`PRECISION_*`, `OccParams`, `ChunkRecord`), vec3.h (`dot3`, `clamp_f32`, `f32_to_u32`), the
-/// generator, the occupancy kernels (they decode with generate.cl's `decode`), the brush.
-pub const COMPUTE_SOURCES: [SourceFile; 5] = [
+/// generator, the occupancy kernels (they decode with generate.cl's `decode`), the brush, the edit
+/// kernels (they use generate.cl's `encode` / `per_word` and occupancy.cl's `load_sample`).
+pub const COMPUTE_SOURCES: [SourceFile; 6] = [
     cl_file!("shared.h"),
     cl_file!("vec3.h"),
     cl_file!("generate.cl"),
     cl_file!("occupancy.cl"),
     cl_file!("brush.cl"),
+    cl_file!("edit.cl"),
 ];
 
 /// The define that compiles generate.cl's generation code (it defaults to 0 in the render program).
@@ -65,6 +74,9 @@ pub const GENERATE_KERNEL: &str = "generate_chunk";
 pub const OCCUPANCY_KERNEL: &str = "occupancy_words";
 pub const BOX_KERNEL: &str = "chunk_box";
 pub const BRUSH_KERNEL: &str = "brush";
+pub const FILL_KERNEL: &str = "fill_absent";
+pub const GATHER_KERNEL: &str = "gather_box";
+pub const SCATTER_KERNEL: &str = "scatter_box";
 
 /// The compute program's complete source.
 pub fn compute_source() -> String {
@@ -73,7 +85,7 @@ pub fn compute_source() -> String {
 
 /// f32 constants the kernels spell as bit patterns, with the Rust expression they stand for (a test
 /// checks each against Rust and against the source text).
-pub fn kernel_constants() -> [(&'static str, u32, f32); 5] {
+pub fn kernel_constants() -> [(&'static str, u32, f32); 6] {
     [
         ("INV_CAVE_PROFILE_BITS", 0x4164_9249, 1.0f32 / 0.07f32),
         ("INV_65535_BITS", 0x3780_0080, 1.0f32 / 65535.0),
@@ -84,6 +96,11 @@ pub fn kernel_constants() -> [(&'static str, u32, f32); 5] {
             terrain_core::reference::brush::BRUSH_ABSENT,
         ),
         ("INV_27", 0x3d17_b426, 1.0f32 / 27.0),
+        (
+            "EDIT_ABSENT_BITS",
+            0xff61_b1e6,
+            terrain_core::reference::brush::BRUSH_ABSENT,
+        ),
     ]
 }
 
@@ -141,6 +158,9 @@ pub struct OclCompute {
     pub(crate) occupancy: Kernel,
     pub(crate) chunk_box: Kernel,
     brush: Kernel,
+    fill: Kernel,
+    gather: Kernel,
+    scatter: Kernel,
 }
 
 impl std::fmt::Debug for OclCompute {
@@ -206,6 +226,29 @@ impl OclCompute {
             .arg(None::<&Buffer<f32>>)
             .build()
             .map_err(|e| dev("creating kernel brush", e))?;
+        let fill = Kernel::builder()
+            .program(&program)
+            .name(FILL_KERNEL)
+            .queue(queue.clone())
+            .arg(None::<&Buffer<u32>>)
+            .arg(None::<&Buffer<f32>>)
+            .build()
+            .map_err(|e| dev("creating kernel fill_absent", e))?;
+        // (params, jobs, page, values) for both.
+        let edit = |name: &str| {
+            Kernel::builder()
+                .program(&program)
+                .name(name)
+                .queue(queue.clone())
+                .arg(None::<&Buffer<u32>>)
+                .arg(None::<&Buffer<i32>>)
+                .arg(None::<&Buffer<u32>>)
+                .arg(None::<&Buffer<f32>>)
+                .build()
+                .map_err(|e| dev(&format!("creating kernel {name}"), e))
+        };
+        let gather = edit(GATHER_KERNEL)?;
+        let scatter = edit(SCATTER_KERNEL)?;
         Ok(OclCompute {
             queue,
             max_alloc_words: backend.device_page_words(),
@@ -213,6 +256,9 @@ impl OclCompute {
             occupancy,
             chunk_box,
             brush,
+            fill,
+            gather,
+            scatter,
         })
     }
 
@@ -589,26 +635,315 @@ impl OclCompute {
         )?;
         let ibuf = self.buffer("brush input", input, MemFlags::new().read_only())?;
         let out = self.output("brush output", count, f32::from_bits(0xFFFF_FFFF))?;
-        let k = &self.brush;
-        k.set_arg(0, &ubuf).map_err(|e| dev("argument 0", e))?;
-        k.set_arg(1, &pbuf).map_err(|e| dev("argument 1", e))?;
-        k.set_arg(2, &ibuf).map_err(|e| dev("argument 2", e))?;
-        k.set_arg(3, &out).map_err(|e| dev("argument 3", e))?;
-        let g = |d: u32| (d as usize).next_multiple_of(4);
-        let mut event = Event::empty();
-        let cmd = k
-            .cmd()
-            .global_work_size([g(dx), g(dy), g(dz)])
-            .enew(&mut event);
-        // SAFETY: the arguments are live buffers of the sizes the kernel indexes (uniform 20 words,
-        // `point_count` points of 4 floats, the (dims + 2)³ snapshot checked above, dims output).
-        unsafe { cmd.enq() }.map_err(|e| dev("enqueueing brush", e))?;
+        let event = self.enqueue_brush(&ubuf, &pbuf, &ibuf, &out, [dx, dy, dz])?;
         let mut samples = vec![0f32; count];
         out.read(&mut samples)
             .enq()
             .map_err(|e| dev("reading back the brush output", e))?;
         Ok(BrushOutput {
             samples,
+            gpu_ms: event_ms(&event),
+        })
+    }
+}
+
+/// What [`OclCompute::gather`] returns: the gathered box (`region_dims`, x fastest), decoded,
+/// `BRUSH_ABSENT` where no job's chunk holds a sample.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GatherOutput {
+    pub values: Vec<f32>,
+    /// Both kernels' device time, if the queue profiles.
+    pub gpu_ms: Option<f64>,
+}
+
+/// What [`OclCompute::scatter`] returns: the whole sample page after the scatter.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScatterOutput {
+    pub words: Vec<u32>,
+    pub gpu_ms: Option<f64>,
+}
+
+/// The precision of a `PRECISION_*` code.
+pub(crate) fn precision_of(code: u32) -> Option<Precision> {
+    Precision::ALL.into_iter().find(|p| p.code() == code)
+}
+
+/// Elements of a box of `dims` (u64, so that no product overflows).
+pub(crate) fn box_len(dims: [u32; 4]) -> u64 {
+    dims[0] as u64 * dims[1] as u64 * dims[2] as u64
+}
+
+/// The global size of an edit kernel: `items` padded to `EDIT_GROUP` (at least one group) × `jobs`
+/// (at least 1; the kernels return for a job index ≥ `job_count`).
+fn edit_global(items: usize, jobs: usize) -> [usize; 2] {
+    let g = EDIT_GROUP as usize;
+    [items.max(1).next_multiple_of(g), jobs.max(1)]
+}
+
+impl OclCompute {
+    /// Sets `args` on `k`, enqueues it over `global` (work-groups of `EDIT_GROUP` × 1 where the
+    /// kernel allows them) and returns its event.
+    ///
+    /// # Safety
+    /// Every index the kernel forms for this global size must lie inside the buffers.
+    unsafe fn enqueue_edit(
+        &self,
+        k: &Kernel,
+        name: &str,
+        set: impl FnOnce(&Kernel) -> ocl::Result<()>,
+        global: [usize; 2],
+    ) -> Result<Event, BackendError> {
+        set(k).map_err(|e| dev(&format!("{name} arguments"), e))?;
+        let mut event = Event::empty();
+        let cmd = k.cmd().global_work_size(global).enew(&mut event);
+        let group = EDIT_GROUP as usize;
+        let cmd = if kernel_group_size(k, self.queue.device()) >= group {
+            cmd.local_work_size([group, 1])
+        } else {
+            cmd
+        };
+        // SAFETY: the caller's contract.
+        unsafe { cmd.enq() }.map_err(|e| dev(&format!("enqueueing {name}"), e))?;
+        Ok(event)
+    }
+
+    /// Enqueues `fill_absent` over the `region_dims` box of the [`EditParams`] in `params`;
+    /// `values` must hold at least that many floats.
+    pub(crate) fn enqueue_fill(
+        &self,
+        params: &Buffer<u32>,
+        values: &Buffer<f32>,
+        elements: usize,
+    ) -> Result<Event, BackendError> {
+        // SAFETY: work-item g writes values[g] only for g < region elements ≤ values.len()
+        // (the caller's contract).
+        unsafe {
+            self.enqueue_edit(
+                &self.fill,
+                FILL_KERNEL,
+                |k| {
+                    k.set_arg(0, params)?;
+                    k.set_arg(1, values)
+                },
+                edit_global(elements, 1),
+            )
+        }
+    }
+
+    /// Enqueues `gather_box` over `elements` (the region's element count) × `job_count` jobs.
+    /// `params` must hold an [`EditParams`] whose `job_count` is `job_count`, `jobs` 4 ints per job
+    /// whose sample word offset starts a whole chunk slot inside `page`, and `values` room for the
+    /// region.
+    pub(crate) fn enqueue_gather(
+        &self,
+        params: &Buffer<u32>,
+        jobs: &Buffer<i32>,
+        page: &Buffer<u32>,
+        values: &Buffer<f32>,
+        elements: usize,
+        job_count: usize,
+    ) -> Result<Event, BackendError> {
+        // SAFETY: the caller's contract above: reads stay inside each job's slot (local sample
+        // index ≤ (n + 1)³ - 1), writes inside the region.
+        unsafe {
+            self.enqueue_edit(
+                &self.gather,
+                GATHER_KERNEL,
+                |k| {
+                    k.set_arg(0, params)?;
+                    k.set_arg(1, jobs)?;
+                    k.set_arg(2, page)?;
+                    k.set_arg(3, values)
+                },
+                edit_global(elements, job_count),
+            )
+        }
+    }
+
+    /// Enqueues `scatter_box` over `words` (at least the largest `scatter_range` of the jobs) ×
+    /// `job_count` jobs. Contract as [`OclCompute::enqueue_gather`], with `values` holding the
+    /// `src_dims` box.
+    pub(crate) fn enqueue_scatter(
+        &self,
+        params: &Buffer<u32>,
+        jobs: &Buffer<i32>,
+        page: &Buffer<u32>,
+        values: &Buffer<f32>,
+        words: usize,
+        job_count: usize,
+    ) -> Result<Event, BackendError> {
+        // SAFETY: the caller's contract above: each work-item rewrites one word of its job's
+        // scatter range (inside the slot) and reads `values` inside the src box.
+        unsafe {
+            self.enqueue_edit(
+                &self.scatter,
+                SCATTER_KERNEL,
+                |k| {
+                    k.set_arg(0, params)?;
+                    k.set_arg(1, jobs)?;
+                    k.set_arg(2, page)?;
+                    k.set_arg(3, values)
+                },
+                edit_global(words, job_count),
+            )
+        }
+    }
+
+    /// Enqueues `brush` over the box `dims`. `uniform` must hold a [`BrushUniform`] with these
+    /// dims and a valid `point_count`, `points` that many points (4 floats each), `input` the
+    /// `(dims + 2)³` snapshot and `out` room for the box.
+    pub(crate) fn enqueue_brush(
+        &self,
+        uniform: &Buffer<u32>,
+        points: &Buffer<f32>,
+        input: &Buffer<f32>,
+        out: &Buffer<f32>,
+        dims: [u32; 3],
+    ) -> Result<Event, BackendError> {
+        let k = &self.brush;
+        k.set_arg(0, uniform).map_err(|e| dev("argument 0", e))?;
+        k.set_arg(1, points).map_err(|e| dev("argument 1", e))?;
+        k.set_arg(2, input).map_err(|e| dev("argument 2", e))?;
+        k.set_arg(3, out).map_err(|e| dev("argument 3", e))?;
+        let g = |d: u32| (d as usize).max(1).next_multiple_of(4);
+        let mut event = Event::empty();
+        let cmd = k
+            .cmd()
+            .global_work_size([g(dims[0]), g(dims[1]), g(dims[2])])
+            .enew(&mut event);
+        // SAFETY: the caller's contract above (uniform 20 words, `point_count` points of 4 floats,
+        // the (dims + 2)³ snapshot, dims output); items outside the box return.
+        unsafe { cmd.enq() }.map_err(|e| dev("enqueueing brush", e))?;
+        Ok(event)
+    }
+
+    /// Checks an edit dispatch over one page of `page_words` words: a valid chunk size and
+    /// precision, every job's slot inside the page, boxes this device allocates. Returns the words
+    /// of one slot.
+    fn check_edit(
+        &self,
+        params: &EditParams,
+        jobs: &[[i32; 4]],
+        page_words: usize,
+    ) -> Result<usize, ComputeError> {
+        let n = params.chunk_size;
+        if !(2..=256).contains(&n) {
+            return Err(WorldError::ChunkSize(n).into());
+        }
+        let prec = precision_of(params.prec)
+            .ok_or_else(|| ComputeError::Invalid(format!("precision code {}", params.prec)))?;
+        let slot = words_for(prec, (n as usize + 1).pow(3));
+        for j in jobs {
+            if j[1] < 0 || j[1] as usize + slot > page_words {
+                return Err(ComputeError::Invalid(format!(
+                    "job {j:?}: a {slot}-word slot at word {} is not inside the {page_words}-word page",
+                    j[1]
+                )));
+            }
+        }
+        for (what, dims) in [("region", params.region_dims), ("src", params.src_dims)] {
+            if box_len(dims) > self.max_alloc_words as u64 {
+                return Err(ComputeError::Invalid(format!(
+                    "the {what} box {dims:?} is larger than this device allocates"
+                )));
+            }
+        }
+        Ok(slot)
+    }
+
+    /// `fill_absent`, then `gather_box` over `jobs` (one sample page, `page`), on the device: the
+    /// region box of `params` as `reference::edit` gathers it (every job's `gather_box` over every
+    /// element, the last job that holds an element writing it; jobs agree on shared samples).
+    pub fn gather(
+        &self,
+        params: &EditParams,
+        jobs: &[[i32; 4]],
+        page: &[u32],
+    ) -> Result<GatherOutput, ComputeError> {
+        self.check_edit(params, jobs, page.len())?;
+        let count = box_len(params.region_dims) as usize;
+        if count == 0 {
+            return Ok(GatherOutput {
+                values: Vec::new(),
+                gpu_ms: None,
+            });
+        }
+        let mut p = *params;
+        p.job_count = jobs.len() as u32;
+        let ro = MemFlags::new().read_only();
+        let pbuf = self.buffer(
+            "edit params",
+            bytemuck::cast_slice(std::slice::from_ref(&p)),
+            ro,
+        )?;
+        let flat: Vec<i32> = jobs.iter().flatten().copied().collect();
+        let jbuf = self.buffer("edit jobs", &flat, ro)?;
+        let page_buf = self.buffer("sample page", page, ro)?;
+        // Poisoned with a NaN pattern no decode produces, so an element fill_absent missed fails.
+        let values = self.output("gathered values", count, f32::from_bits(0x7FC0_DEAD))?;
+        let fill = self.enqueue_fill(&pbuf, &values, count)?;
+        let gather = self.enqueue_gather(&pbuf, &jbuf, &page_buf, &values, count, jobs.len())?;
+        let mut out = vec![0f32; count];
+        values
+            .read(&mut out)
+            .enq()
+            .map_err(|e| dev("reading back the gathered values", e))?;
+        Ok(GatherOutput {
+            values: out,
+            gpu_ms: [fill, gather].iter().map(event_ms).sum(),
+        })
+    }
+
+    /// `scatter_box` of `values` (the `src` box of `params`) over `jobs` of one sample page
+    /// `page`, on the device: the page with every word of every job's `scatter_range` replaced by
+    /// `reference::edit::scatter_box`'s word (words outside the ranges unchanged).
+    pub fn scatter(
+        &self,
+        params: &EditParams,
+        jobs: &[[i32; 4]],
+        page: &[u32],
+        values: &[f32],
+    ) -> Result<ScatterOutput, ComputeError> {
+        self.check_edit(params, jobs, page.len())?;
+        if values.len() as u64 != box_len(params.src_dims) {
+            return Err(ComputeError::Invalid(format!(
+                "{} values for a {:?} src box",
+                values.len(),
+                params.src_dims
+            )));
+        }
+        let mut p = *params;
+        p.job_count = jobs.len() as u32;
+        let words = jobs
+            .iter()
+            .filter_map(|j| terrain_core::reference::edit::scatter_range(&p, *j))
+            .map(|(a, b)| (b - a + 1) as usize)
+            .max()
+            .unwrap_or(0);
+        if words == 0 || page.is_empty() {
+            return Ok(ScatterOutput {
+                words: page.to_vec(),
+                gpu_ms: None,
+            });
+        }
+        let ro = MemFlags::new().read_only();
+        let pbuf = self.buffer(
+            "edit params",
+            bytemuck::cast_slice(std::slice::from_ref(&p)),
+            ro,
+        )?;
+        let flat: Vec<i32> = jobs.iter().flatten().copied().collect();
+        let jbuf = self.buffer("edit jobs", &flat, ro)?;
+        let page_buf = self.buffer("sample page", page, MemFlags::new().read_write())?;
+        let vbuf = self.buffer("scatter values", values, ro)?;
+        let event = self.enqueue_scatter(&pbuf, &jbuf, &page_buf, &vbuf, words, jobs.len())?;
+        let mut out = vec![0u32; page.len()];
+        page_buf
+            .read(&mut out)
+            .enq()
+            .map_err(|e| dev("reading back the sample page", e))?;
+        Ok(ScatterOutput {
+            words: out,
             gpu_ms: event_ms(&event),
         })
     }

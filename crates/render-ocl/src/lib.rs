@@ -16,7 +16,8 @@
 //! The world on the device: the resident layout of `terrain_core::resident` (a dense slot for every
 //! chunk), uploaded from a host world or generated on the device (`generate_chunk`, then the
 //! occupancy kernels of `shaders/cl/occupancy.cl`), with chunks fetched and written on request
-//! (`resident`, private). Display frames are double-buffered and read back asynchronously, colours
+//! (`resident`, private); brush strokes run there too (gather, brush, scatter, occupancy; `edit`,
+//! private). Display frames are double-buffered and read back asynchronously, colours
 //! only (`display`, private).
 //!
 //! Storage: samples live in up to `MAX_SAMPLE_PAGES` = 12 buffers (`PagePolicy::Pooled`, pages of at
@@ -27,12 +28,14 @@
 pub mod backend;
 pub mod compute;
 mod display;
+mod edit;
 pub mod fetch;
 mod resident;
 pub mod source;
 
 pub use backend::{list_devices, DeviceListing, OclBackend, OclOptions, UploadStats};
 pub use compute::{
-    BrushOutput, ComputeError, GeneratedChunks, GeneratedSamples, OccupancyOutput, OclCompute,
+    BrushOutput, ComputeError, GatherOutput, GeneratedChunks, GeneratedSamples, OccupancyOutput,
+    OclCompute, ScatterOutput,
 };
 pub use source::{check_defines, render_source, write_generated_header, SourceFile, SOURCES};

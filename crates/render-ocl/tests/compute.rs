@@ -153,6 +153,9 @@ fn compute_sources_follow_the_kernel_rules() {
     let order: Vec<&str> = COMPUTE_SOURCES.iter().map(|f| f.path).collect();
     let pos = |name: &str| order.iter().position(|p| p.ends_with(name));
     assert!(pos("generate.cl") < pos("occupancy.cl") && pos("occupancy.cl").is_some());
+    // The edit kernels too, after the occupancy kernels (`load_sample`) and the brush.
+    assert!(!SOURCES.iter().any(|f| f.path.ends_with("edit.cl")));
+    assert!(pos("occupancy.cl") < pos("edit.cl") && pos("brush.cl") < pos("edit.cl"));
 }
 
 /// Every `.cl` file under shaders/cl is compiled by some program: the render program, the compute
@@ -179,6 +182,60 @@ fn every_cl_file_belongs_to_a_program() {
         );
     }
     assert!(files.iter().any(|f| f == "occupancy.cl"), "{files:?}");
+    assert!(files.iter().any(|f| f == "edit.cl"), "{files:?}");
+}
+
+/// edit.cl mirrors its WGSL twin and the reference: the header names the reference module, the
+/// kernels and helpers have the WGSL names, and it reuses generate.cl's packing instead of a copy.
+#[test]
+fn edit_cl_mirrors_its_twins() {
+    let f = COMPUTE_SOURCES
+        .iter()
+        .find(|f| f.path == "shaders/cl/edit.cl")
+        .expect("edit.cl in the compute program");
+    assert!(f
+        .text
+        .contains("// Twin of crates/terrain-core/src/reference/edit.rs"));
+    assert!(f.text.contains("#pragma OPENCL FP_CONTRACT OFF"));
+    for name in [
+        "__kernel void fill_absent(",
+        "__kernel void gather_box(",
+        "__kernel void scatter_box(",
+        "int3 local_lo(",
+        "int3 local_hi(",
+    ] {
+        assert!(f.text.contains(name), "edit.cl lacks `{name}`");
+    }
+    // Packing comes from generate.cl / occupancy.cl, once.
+    for name in [
+        "uint encode(",
+        "float decode(",
+        "uint per_word(",
+        "float load_sample(",
+    ] {
+        assert!(!f.text.contains(name), "edit.cl redefines `{name}`");
+    }
+    // Every loop is bounded by a constant.
+    for (ln, line) in f.text.lines().enumerate() {
+        let code = line.split("//").next().unwrap_or("");
+        assert!(!code.contains("while"), "edit.cl:{}: `while`", ln + 1);
+        if code.contains("for (") {
+            assert!(code.contains("< 4u"), "edit.cl:{}: unbounded loop", ln + 1);
+        }
+    }
+    let wgsl = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shaders/wgsl/edit.wgsl"),
+    )
+    .unwrap();
+    for name in [
+        "fn fill_absent(",
+        "fn gather_box(",
+        "fn scatter_box(",
+        "fn local_lo(",
+        "fn local_hi(",
+    ] {
+        assert!(wgsl.contains(name), "edit.wgsl lacks `{name}`");
+    }
 }
 
 /// occupancy.cl mirrors its WGSL twin and the reference: the header names the reference module,

@@ -66,6 +66,9 @@ pub struct Document {
     pub source: Source,
     pub host: World,
     pub edited: BTreeSet<ChunkCoord>,
+    /// Host copies a device edit made stale (an imported world keeps them until they are fetched
+    /// again; a generated world drops them).
+    stale: BTreeSet<ChunkCoord>,
     /// Host strokes' undo records (the `Step::Host` entries of `undo`).
     pub history: History,
     undo: Vec<Step>,
@@ -95,6 +98,7 @@ impl Document {
             host: World::new(spec.desc)?,
             source: Source::Generated(spec),
             edited: BTreeSet::new(),
+            stale: BTreeSet::new(),
             history: History::default(),
             undo: Vec::new(),
             redo: Vec::new(),
@@ -108,6 +112,7 @@ impl Document {
             host: world,
             source: Source::Whole { from },
             edited: BTreeSet::new(),
+            stale: BTreeSet::new(),
             history: History::default(),
             undo: Vec::new(),
             redo: Vec::new(),
@@ -144,6 +149,7 @@ impl Document {
                     host,
                     source: Source::Generated(spec),
                     edited,
+                    stale: BTreeSet::new(),
                     history: History::default(),
                     undo: Vec::new(),
                     redo: Vec::new(),
@@ -175,7 +181,7 @@ impl Document {
 
     /// Makes `be`'s device copy of the world: generate and send the edited chunks, or upload the
     /// whole host world. Returns the device time of generation, if measured.
-    pub fn sync(&self, be: &mut dyn Backend) -> Result<Option<f64>> {
+    pub fn sync(&mut self, be: &mut dyn Backend) -> Result<Option<f64>> {
         match &self.source {
             Source::Generated(spec) => {
                 let ms = be.generate_world(spec)?;
@@ -190,6 +196,12 @@ impl Document {
                 Ok(ms)
             }
             Source::Whole { .. } => {
+                // Stale copies come from `be` itself (it holds the current world: a re-sync after an
+                // iso change); a backend switch has fetched them already (`detach`).
+                if !self.stale.is_empty() {
+                    let stale: Vec<ChunkCoord> = self.stale.iter().copied().collect();
+                    self.ensure_host(be, &stale)?;
+                }
                 be.upload_world(&self.host)?;
                 Ok(None)
             }
@@ -199,17 +211,19 @@ impl Document {
     /// Fetches the chunks of `coords` the host does not hold yet from `be` (which holds the
     /// current world). Returns how many were fetched.
     pub fn ensure_host(&mut self, be: &mut dyn Backend, coords: &[ChunkCoord]) -> Result<usize> {
+        let whole = matches!(self.source, Source::Whole { .. });
         let missing: Vec<ChunkCoord> = coords
             .iter()
             .copied()
-            .filter(|c| self.host.chunk(*c).is_none())
+            .filter(|c| self.stale.contains(c) || (!whole && self.host.chunk(*c).is_none()))
             .collect();
-        if missing.is_empty() || matches!(self.source, Source::Whole { .. }) {
+        if missing.is_empty() {
             return Ok(0);
         }
         let got = be.fetch_chunks(&missing)?;
         let n = got.len();
         for c in got {
+            self.stale.remove(&c.coord);
             self.host
                 .try_insert_chunk(c)
                 .context("a chunk fetched from the device")?;
@@ -263,9 +277,7 @@ impl Document {
         s.validate()?;
         match be.device_stroke(s) {
             Ok(Some(edit)) => {
-                for c in &edit.touched {
-                    self.host.remove_chunk(*c);
-                }
+                self.mark_stale(&edit.touched);
                 self.edited.extend(edit.touched.iter().copied());
                 self.version += 1;
                 self.undo.push(Step::Device {
@@ -291,6 +303,27 @@ impl Document {
                 Ok((a.touched, EditPath::Host))
             }
             Err(e) => Err(e.into()),
+        }
+    }
+
+    /// The read-back ticket of the newest step, if it is a device stroke whose values are still on
+    /// their way (for its device time: `Backend::edit_gpu_ms`).
+    pub fn last_ticket(&self) -> Option<u64> {
+        match self.undo.last() {
+            Some(Step::Device { ticket, .. }) => *ticket,
+            _ => None,
+        }
+    }
+
+    /// Host copies of `touched` no longer match the device.
+    fn mark_stale(&mut self, touched: &[ChunkCoord]) {
+        let whole = matches!(self.source, Source::Whole { .. });
+        for c in touched {
+            if whole {
+                self.stale.insert(*c);
+            } else {
+                self.host.remove_chunk(*c);
+            }
         }
     }
 
@@ -357,9 +390,7 @@ impl Document {
                 };
                 let touched = match be.device_restore(lo, dims, &values) {
                     Ok(t) => {
-                        for c in &t {
-                            self.host.remove_chunk(*c);
-                        }
+                        self.mark_stale(&t);
                         self.edited.extend(t.iter().copied());
                         self.version += 1;
                         t
@@ -421,7 +452,7 @@ impl Document {
     /// Before another backend takes over: the host gets the edited chunks (the new backend
     /// receives them), and the device steps' undo values come home.
     pub fn detach(&mut self, be: &mut dyn Backend) -> Result<()> {
-        let edited: Vec<ChunkCoord> = self.edited.iter().copied().collect();
+        let edited: Vec<ChunkCoord> = self.edited.union(&self.stale).copied().collect();
         self.ensure_host(be, &edited)?;
         for step in self.undo.iter_mut() {
             if let Step::Device { ticket, values, .. } = step {
@@ -454,8 +485,8 @@ impl Document {
 
     /// Saves atomically: a generated world stores its edited chunks (fetched from `be`, which
     /// holds the current world, where the host has no copy), an imported one every chunk.
-    pub fn save(&mut self, be: &mut dyn Backend, path: &Path) -> Result<String> {
-        let edited: Vec<ChunkCoord> = self.edited.iter().copied().collect();
+    pub fn save(&mut self, be: &mut dyn Backend, path: &Path) -> Result<worldfile::SaveReport> {
+        let edited: Vec<ChunkCoord> = self.edited.union(&self.stale).copied().collect();
         self.ensure_host(be, &edited)?;
         let report = match &self.source {
             Source::Generated(spec) => {
@@ -488,12 +519,18 @@ impl Document {
                 worldfile::save_chunks(path, &self.host.desc, &source, lo, extent, &stored)?
             }
         };
+        Ok(report)
+    }
+
+    /// [`Document::save`] as a status line.
+    pub fn save_status(&mut self, be: &mut dyn Backend, path: &Path) -> Result<String> {
+        let r = self.save(be, path)?;
         Ok(format!(
             "saved {}: {:.2} MiB, {} chunks stored, {:.0} ms",
             path.display(),
-            report.bytes as f64 / 1048576.0,
-            report.chunks_stored,
-            report.seconds * 1e3
+            r.bytes as f64 / 1048576.0,
+            r.chunks_stored,
+            r.seconds * 1e3
         ))
     }
 }

@@ -549,7 +549,7 @@ impl State {
                 }
                 Action::Click(x, y) => self.click(x, y),
                 Action::Screenshot(p) => self.screenshot = Some(p),
-                Action::Save(p) => match self.doc.save(
+                Action::Save(p) => match self.doc.save_status(
                     active_backend(&self.active, &mut self.wgpu, &mut self.others),
                     &p,
                 ) {
@@ -774,7 +774,7 @@ impl State {
                             )));
                         }
                         if ui.button("save world").clicked() {
-                            self.status = match self.doc.save(
+                            self.status = match self.doc.save_status(
                                 active_backend(&self.active, &mut self.wgpu, &mut self.others),
                                 std::path::Path::new("world.isoterra"),
                             ) {
