@@ -1,6 +1,6 @@
 // Occupancy bits and chunk boxes on the device: `occupancy_words` (one work-item per word), then `chunk_box` (one work-group per chunk).
 //
-// Twin of crates/terrain-core/src/reference/occupancy.rs (`occupancy_word`, `chunk_box`, `chunk_kind`)
+// Twin of crates/terrain-core/src/reference/occupancy.rs (`occupancy_words`, `chunk_box`, `chunk_kind`)
 // and of shaders/wgsl/occupancy.wgsl, same names. Part of the compute program only
 // (render_ocl::compute::COMPUTE_SOURCES, built with GENERATE_KERNELS=1, after generate.cl, whose
 // `decode` it uses); the host is crates/render-ocl/src/resident.rs. One dispatch covers the jobs of

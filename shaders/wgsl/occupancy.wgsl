@@ -1,6 +1,6 @@
 // Occupancy bits and chunk boxes on the device: `occupancy_words` (one invocation per word), then `chunk_box` (one workgroup per chunk).
 //
-// Twin of crates/terrain-core/src/reference/occupancy.rs (`occupancy_word`, `chunk_box`, `chunk_kind`),
+// Twin of crates/terrain-core/src/reference/occupancy.rs (`occupancy_words`, `chunk_box`, `chunk_kind`),
 // same names. A standalone module composed after the generated header shared.wgsl (OccParams,
 // ChunkRecord, CHUNK_*, PRECISION_*, OCC_GROUP, BOX_GROUP); the host is crates/render-wgpu/src/resident.rs.
 // One dispatch covers the jobs of one sample page; a job is (record, sample word offset, occupancy

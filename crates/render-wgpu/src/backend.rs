@@ -159,6 +159,7 @@ pub struct WgpuBackend {
     max_page_bytes: Option<u64>,
     pub(crate) resident: Option<crate::resident::ResidentKernels>,
     pub(crate) edit: Option<crate::resident::EditKernels>,
+    pub(crate) generation: Option<crate::resident::Generation>,
     pub(crate) pending_undo: std::collections::BTreeMap<u64, crate::resident::PendingUndo>,
     pub(crate) next_ticket: u64,
     pub(crate) read_back: u64,
@@ -391,6 +392,7 @@ impl WgpuBackend {
             max_page_bytes: options.max_page_bytes,
             resident: None,
             edit: None,
+            generation: None,
             pending_undo: Default::default(),
             next_ticket: 0,
             read_back: 0,
@@ -537,8 +539,10 @@ impl WgpuBackend {
     ) -> Result<u64, BackendError> {
         let scope_oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        // Drop the old world first, so that its memory is free for the new one.
+        // Drop the old world (and a generation still making it) first, so that its memory is
+        // free for the new one.
         self.world = None;
+        self.generation = None;
         self.bind_group = None;
         self.display_bind_group = None;
         let rec: &[u8] = bytemuck::cast_slice(records);
@@ -1018,6 +1022,14 @@ impl Backend for WgpuBackend {
 
     fn fetch_chunks(&mut self, coords: &[ChunkCoord]) -> Result<Vec<Chunk>, BackendError> {
         self.fetch_resident(coords)
+    }
+
+    fn begin_generation(&mut self, spec: &GenSpec, near: [f64; 2]) -> Result<(), BackendError> {
+        self.begin_generation_resident(spec, near)
+    }
+
+    fn step_generation(&mut self, max_chunks: usize) -> Result<(usize, usize), BackendError> {
+        self.step_generation_resident(max_chunks)
     }
 
     fn write_chunks(&mut self, chunks: &[&Chunk]) -> Result<(), BackendError> {

@@ -20,7 +20,7 @@ const _: () = assert!(BOX_GROUP == 256);
 type UndoWords = (Vec<u32>, Option<f64>);
 use terrain_core::resident::{
     chunk_from_device, plan_box, plan_generation, plan_stroke, record_for, DeviceUndo, EditPlan,
-    GenPlan, GenSpec,
+    GenPlan, GenSpec, PageBatch,
 };
 use terrain_core::world::{Chunk, ChunkCoord, ChunkData};
 
@@ -232,30 +232,30 @@ impl WgpuBackend {
         Ok(())
     }
 
-    /// `Backend::generate_world` on the device: allocate the resident layout, then per sample page
-    /// generate, occupancy and box passes, one submission, nothing read back but the timestamps.
-    pub fn generate_resident(&mut self, spec: &GenSpec) -> Result<Option<f64>, BackendError> {
+    /// Plans `spec` and allocates its resident layout (every chunk empty until generated).
+    fn allocate_generation(&mut self, spec: &GenSpec) -> Result<GenPlan, BackendError> {
         let max_groups = self.limits().max_compute_workgroups_per_dimension;
         let plan: GenPlan = plan_generation(spec, self.max_page_words(), max_groups)?;
         self.resident_kernels()?;
         let records = plan.packed.records.clone();
         self.allocate_world(spec.desc, plan.packed.clone(), &records)?;
-        let scope_oom = self
-            .device()
-            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let scope = self
-            .device()
-            .push_error_scope(wgpu::ErrorFilter::Validation);
-        let mut encoder = self
-            .device()
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("generate world"),
-            });
+        Ok(plan)
+    }
+
+    /// Records generate, occupancy and box passes of `batches` into `encoder`; with `timed`, the
+    /// timer brackets them all.
+    fn encode_generation(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        plan: &GenPlan,
+        batches: &[PageBatch],
+        timed: bool,
+    ) -> Result<(), BackendError> {
+        let max_groups = self.limits().max_compute_workgroups_per_dimension;
         let k = self.resident.as_ref().expect("made above");
         let w = self.world.as_ref().expect("allocated");
-        let last = plan.batches.len().saturating_sub(1);
-        let mut keep = Vec::new();
-        for (bi, batch) in plan.batches.iter().enumerate() {
+        let last = batches.len().saturating_sub(1);
+        for (bi, batch) in batches.iter().enumerate() {
             let mut gen = plan.gen;
             gen.chunk_count = batch.origins.len() as u32;
             let ubuf = self.init_buffer(
@@ -280,7 +280,7 @@ impl WgpuBackend {
             });
             let groups = plan.generate_groups(batch, GENERATE_GROUP, max_groups);
             {
-                let timestamp_writes = self.timer.as_ref().filter(|_| bi == 0).map(|t| {
+                let timestamp_writes = self.timer.as_ref().filter(|_| timed && bi == 0).map(|t| {
                     wgpu::ComputePassTimestampWrites {
                         query_set: &t.queries,
                         beginning_of_pass_write_index: Some(0),
@@ -296,15 +296,33 @@ impl WgpuBackend {
                 pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
             }
             self.encode_occupancy(
-                &mut encoder,
+                encoder,
                 &plan.occ,
                 batch.page,
                 &batch.jobs,
-                (None, (bi == last).then_some(1)),
+                (None, (timed && bi == last).then_some(1)),
             )?;
-            keep.push((ubuf, obuf));
         }
+        Ok(())
+    }
+
+    /// `Backend::generate_world` on the device: allocate the resident layout, then per sample page
+    /// generate, occupancy and box passes, one submission, nothing read back but the timestamps.
+    pub fn generate_resident(&mut self, spec: &GenSpec) -> Result<Option<f64>, BackendError> {
+        let plan = self.allocate_generation(spec)?;
+        let scope_oom = self
+            .device()
+            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let scope = self
+            .device()
+            .push_error_scope(wgpu::ErrorFilter::Validation);
+        let mut encoder = self
+            .device()
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("generate world"),
+            });
         let timed = self.timer.is_some();
+        self.encode_generation(&mut encoder, &plan, &plan.batches, timed)?;
         if let Some(t) = &self.timer {
             encoder.resolve_query_set(&t.queries, 0..2, &t.resolve, 0);
             encoder.copy_buffer_to_buffer(&t.resolve, 0, &t.readback, 0, 16);
@@ -325,6 +343,63 @@ impl WgpuBackend {
         self.stats.full_uploads += 1;
         self.stats.last_bytes = 0;
         Ok(ms)
+    }
+
+    /// `Backend::begin_generation`: the layout is allocated now, the chunks are made by
+    /// `step_generation`, nearest to `near` first.
+    pub fn begin_generation_resident(
+        &mut self,
+        spec: &GenSpec,
+        near: [f64; 2],
+    ) -> Result<(), BackendError> {
+        let plan = self.allocate_generation(spec)?;
+        let total = plan.packed.records.len();
+        let queue: std::collections::VecDeque<PageBatch> = plan.nearest_first(near, 4).into();
+        self.generation = Some(Generation {
+            plan,
+            queue,
+            done: 0,
+            total,
+        });
+        self.stats.full_uploads += 1;
+        Ok(())
+    }
+
+    /// `Backend::step_generation`: submits the next batches (up to `max_chunks` chunks).
+    pub fn step_generation_resident(
+        &mut self,
+        max_chunks: usize,
+    ) -> Result<(usize, usize), BackendError> {
+        let Some(mut g) = self.generation.take() else {
+            let n = self.world.as_ref().map_or(0, |w| w.packed.records.len());
+            return Ok((n, n));
+        };
+        let mut batches = Vec::new();
+        let mut chunks = 0;
+        while let Some(b) = g.queue.front() {
+            if chunks > 0 && chunks + b.origins.len() > max_chunks.max(1) {
+                break;
+            }
+            chunks += b.origins.len();
+            batches.push(g.queue.pop_front().expect("front exists"));
+        }
+        let scope = self
+            .device()
+            .push_error_scope(wgpu::ErrorFilter::Validation);
+        let mut encoder = self
+            .device()
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("generate chunks"),
+            });
+        self.encode_generation(&mut encoder, &g.plan, &batches, false)?;
+        self.queue().submit([encoder.finish()]);
+        pop_scope(scope, "world generation")?;
+        g.done += chunks;
+        let r = (g.done, g.total);
+        if !g.queue.is_empty() {
+            self.generation = Some(g);
+        }
+        Ok(r)
     }
 
     /// Host copies of resident chunks: record, samples and occupancy words copied into one
@@ -456,6 +531,14 @@ impl WgpuBackend {
         self.stats.last_bytes = bytes;
         Ok(())
     }
+}
+
+/// A generation in progress (`begin_generation`): its plan and the batches still to make.
+pub(crate) struct Generation {
+    plan: GenPlan,
+    queue: std::collections::VecDeque<PageBatch>,
+    done: usize,
+    total: usize,
 }
 
 /// The resident-edit pipelines (`edit.wgsl`, composed after the generator).

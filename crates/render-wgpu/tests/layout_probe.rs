@@ -251,7 +251,13 @@ fn layout_probe_matches_rust_offsets() {
     let structs = shared_structs();
     assert_eq!(
         structs.iter().map(|s| s.0).collect::<Vec<_>>(),
-        ["FrameUniform", "ChunkRecord", "PixelOut"]
+        [
+            "FrameUniform",
+            "ChunkRecord",
+            "PixelOut",
+            "OccParams",
+            "EditParams"
+        ]
     );
     let errors = run_probe(&backend, &structs);
     assert!(

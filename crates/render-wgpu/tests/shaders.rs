@@ -129,8 +129,9 @@ fn shared_constants_are_bit_exact() {
 fn kernel_files_mirror_the_reference() {
     // Reference functions with no WGSL twin, and why.
     let exempt = [
-        ("raygen", "v3"),           // `.xyz` swizzle
-        ("render", "render_frame"), // the dispatch itself (`@compute fn render`)
+        ("raygen", "v3"),            // `.xyz` swizzle
+        ("render", "render_frame"),  // the dispatch itself (`@compute fn render`)
+        ("render", "display_words"), // the DISPLAY branch of `@compute fn render`
     ];
     for stem in [
         "sample",
@@ -166,6 +167,41 @@ fn kernel_files_mirror_the_reference() {
             assert!(
                 wgsl.contains(&format!("fn {name}(")),
                 "{file} has no twin of reference::{stem}::{name}"
+            );
+        }
+    }
+    // The device-resident world's modules (composed on their own, not in KERNEL_FILES).
+    let exempt_modules = [
+        ("occupancy", "run_occupancy"), // the two dispatches in a row
+        ("occupancy", "chunk_kind"),    // the end of `chunk_box`
+        ("edit", "local_box"),          // `local_lo` / `local_hi`
+        ("edit", "scatter_range"),      // the first lines of `scatter_box`
+        ("edit", "per_word"),           // generate.wgsl's `per_word`
+    ];
+    for (stem, wgsl) in [
+        ("occupancy", render_wgpu::shaders::OCCUPANCY_WGSL),
+        ("edit", render_wgpu::compute::EDIT_WGSL),
+    ] {
+        assert!(
+            wgsl.starts_with("// "),
+            "{stem}.wgsl: first line must be a purpose comment"
+        );
+        let rs_path = repo_root().join(format!("crates/terrain-core/src/reference/{stem}.rs"));
+        let rs = std::fs::read_to_string(&rs_path).unwrap();
+        for line in rs.lines() {
+            let Some(rest) = line.trim_start().strip_prefix("pub fn ") else {
+                continue;
+            };
+            let name: String = rest
+                .chars()
+                .take_while(|c| c.is_alphanumeric() || *c == '_')
+                .collect();
+            if exempt_modules.contains(&(stem, name.as_str())) {
+                continue;
+            }
+            assert!(
+                wgsl.contains(&format!("fn {name}(")),
+                "{stem}.wgsl has no twin of reference::{stem}::{name}"
             );
         }
     }

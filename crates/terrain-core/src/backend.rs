@@ -121,6 +121,21 @@ pub trait Backend {
         Ok(None)
     }
 
+    /// Starts making `spec` on the device a few chunks at a time, nearest to `near` (world voxels
+    /// x, z) first, so that frames can show the world while it grows; [`Backend::step_generation`]
+    /// makes the next chunks. The default makes everything at once (then there is nothing to step).
+    fn begin_generation(&mut self, spec: &GenSpec, near: [f64; 2]) -> Result<(), BackendError> {
+        let _ = near;
+        self.generate_world(spec).map(|_| ())
+    }
+
+    /// Makes up to `max_chunks` more chunks of the generation `begin_generation` started (queued
+    /// on the device, not waited for); returns `(chunks made, chunks in the world)`.
+    fn step_generation(&mut self, max_chunks: usize) -> Result<(usize, usize), BackendError> {
+        let _ = max_chunks;
+        Ok((1, 1))
+    }
+
     /// Host copies of the resident chunks `coords` (read back from the device by GPU backends);
     /// chunks that are not resident are left out.
     fn fetch_chunks(&mut self, coords: &[ChunkCoord]) -> Result<Vec<Chunk>, BackendError>;

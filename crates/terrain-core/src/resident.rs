@@ -271,6 +271,43 @@ impl GenPlan {
     }
 }
 
+impl GenPlan {
+    /// The plan's chunks regrouped nearest to `near` (world voxels x, z) first, in batches of at
+    /// most `max_chunks` chunks of one page: a viewer generates them a few at a time and shows the
+    /// world growing around the camera (chunks not yet made are empty: kind dense, empty box, zero
+    /// samples and bits, so every kernel variant skips them).
+    pub fn nearest_first(&self, near: [f64; 2], max_chunks: usize) -> Vec<PageBatch> {
+        let n = self.gen.edge.saturating_sub(1) as f64;
+        let mut all: Vec<(f64, usize, [i32; 4], [u32; 4])> = self
+            .batches
+            .iter()
+            .flat_map(|b| {
+                b.origins.iter().zip(&b.jobs).map(move |(o, j)| {
+                    let dx = o[0] as f64 + n * 0.5 - near[0];
+                    let dz = o[2] as f64 + n * 0.5 - near[1];
+                    (dx * dx + dz * dz, b.page, *o, *j)
+                })
+            })
+            .collect();
+        all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.3[0].cmp(&b.3[0])));
+        let mut out: Vec<PageBatch> = Vec::new();
+        for (_, page, o, j) in all {
+            match out.last_mut() {
+                Some(b) if b.page == page && b.origins.len() < max_chunks.max(1) => {
+                    b.origins.push(o);
+                    b.jobs.push(j);
+                }
+                _ => out.push(PageBatch {
+                    page,
+                    origins: vec![o],
+                    jobs: vec![j],
+                }),
+            }
+        }
+        out
+    }
+}
+
 /// `groups` workgroups per item split over x and y (x at most `max`), `items` in z.
 pub fn split_groups(groups: u32, items: u32, max: u32) -> [u32; 3] {
     let gx = groups.clamp(1, max.max(1));
@@ -571,6 +608,35 @@ mod tests {
         let mut bad = s.clone();
         bad.extent = [0, 1];
         assert!(plan_generation(&bad, words * 7, 65535).is_err());
+    }
+
+    #[test]
+    fn nearest_first_keeps_every_chunk_once() {
+        let s = spec(8, [5, 4]);
+        let words = sample_words(&s.desc);
+        let plan = plan_generation(&s, words * 7, 65535).unwrap();
+        let near = [
+            s.origin.x as f64 * 8.0 + 20.0,
+            s.origin.z as f64 * 8.0 + 4.0,
+        ];
+        let b = plan.nearest_first(near, 3);
+        let mut seen: Vec<[u32; 4]> = b.iter().flat_map(|b| b.jobs.clone()).collect();
+        assert_eq!(seen.len(), 20);
+        assert!(b.iter().all(|b| b.origins.len() <= 3));
+        let first = b[0].origins[0];
+        assert!((first[0] as f64 + 4.0 - near[0]).abs() <= 4.0, "{first:?}");
+        seen.sort();
+        seen.dedup();
+        assert_eq!(seen.len(), 20);
+        for batch in &b {
+            for (o, j) in batch.origins.iter().zip(&batch.jobs) {
+                let r = &plan.packed.records[j[0] as usize];
+                assert_eq!(
+                    (r.origin_x, r.origin_z, r.sample_page as usize),
+                    (o[0], o[2], batch.page)
+                );
+            }
+        }
     }
 
     #[test]

@@ -208,6 +208,38 @@ impl Document {
         }
     }
 
+    /// [`Document::sync`] in steps, for a window that shows the world while it grows: a generated
+    /// world is begun on `be` nearest to `near` (world x, z) first, the caller steps it
+    /// (`Backend::step_generation`) and then calls [`Document::finish_sync`]. Returns `false` when
+    /// there is nothing to step (an imported world was uploaded whole).
+    pub fn begin_sync(&mut self, be: &mut dyn Backend, near: [f64; 2]) -> Result<bool> {
+        match &self.source {
+            Source::Generated(spec) => {
+                be.begin_generation(spec, near)?;
+                Ok(true)
+            }
+            Source::Whole { .. } => {
+                self.sync(be)?;
+                Ok(false)
+            }
+        }
+    }
+
+    /// After the last generation step: the edited chunks go in.
+    pub fn finish_sync(&mut self, be: &mut dyn Backend) -> Result<()> {
+        if let Source::Generated(_) = &self.source {
+            let edited: Vec<&Chunk> = self
+                .edited
+                .iter()
+                .filter_map(|c| self.host.chunk(*c))
+                .collect();
+            if !edited.is_empty() {
+                be.write_chunks(&edited)?;
+            }
+        }
+        Ok(())
+    }
+
     /// Fetches the chunks of `coords` the host does not hold yet from `be` (which holds the
     /// current world). Returns how many were fetched.
     pub fn ensure_host(&mut self, be: &mut dyn Backend, coords: &[ChunkCoord]) -> Result<usize> {

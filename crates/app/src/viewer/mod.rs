@@ -86,6 +86,15 @@ struct Stats {
     uploaded: u64,
 }
 
+/// A generation in progress on the presenter's device.
+struct Generating {
+    /// The document version it makes.
+    version: u64,
+    start: Instant,
+    /// Chunks per frame (adapted to the frame time).
+    per_frame: usize,
+}
+
 struct State {
     p: Presenter,
     egui_ctx: egui::Context,
@@ -113,6 +122,8 @@ struct State {
     shown: Option<FrameUniform>,
     /// The encoder holding this frame's wgpu display kernel, for the presenter to finish.
     encoder: Option<wgpu::CommandEncoder>,
+    /// A world growing on the wgpu device (see `step_generation`).
+    generating: Option<Generating>,
     stats: Stats,
     brush: BrushSettings,
     script: Vec<Step>,
@@ -178,6 +189,7 @@ impl State {
             in_flight: VecDeque::new(),
             shown: None,
             encoder: None,
+            generating: None,
             stats: Stats::default(),
             brush: BrushSettings::default(),
             script: opts.script,
@@ -199,6 +211,7 @@ impl State {
     /// The cave preset on a world without a cave: dig a tunnel into the hillside at the centre
     /// (one remove stroke, an edit like any other).
     fn carve_cave_if_missing(&mut self) {
+        self.finish_generation();
         if self.scene.camera.framing != terrain_core::scene::Framing::Cave
             || terrain_core::scene::find_cave(&self.doc).is_some()
         {
@@ -246,6 +259,7 @@ impl State {
             );
             self.others.insert(name.to_string(), (be, 0));
         }
+        self.finish_generation();
         if self.active != name {
             // The edited chunks and the undo values leave the old backend's device first.
             let old = active_backend(&self.active, &mut self.wgpu, &mut self.others);
@@ -264,9 +278,20 @@ impl State {
             if self.wgpu_version == version {
                 return Ok(());
             }
-            let ms = self.doc.sync(&mut self.wgpu)?;
+            // The presenter's backend grows the world nearest the camera first, a few chunks a
+            // frame, so the window shows terrain before the whole world exists.
+            let near = [self.camera.position[0], self.camera.position[2]];
+            self.wgpu_version = 0;
+            if self.doc.begin_sync(&mut self.wgpu, near)? {
+                self.generating = Some(Generating {
+                    version,
+                    start: t,
+                    per_frame: 8,
+                });
+                return Ok(());
+            }
             self.wgpu_version = version;
-            ms
+            None
         } else {
             let (be, v) = self.others.get_mut(&self.active).expect("opened");
             if *v == version {
@@ -295,6 +320,50 @@ impl State {
                 .unwrap_or_default()
         );
         Ok(())
+    }
+
+    /// Makes the next chunks of a world being generated on the wgpu device (adapting the batch to
+    /// keep frames short); at the end the edited chunks go in and the world is current.
+    fn step_generation(&mut self, max_chunks: Option<usize>) -> Result<()> {
+        let Some(g) = self.generating.as_mut() else {
+            return Ok(());
+        };
+        let last_ms = self.stats.frame_ms.back().copied().unwrap_or(0.0);
+        if max_chunks.is_none() {
+            g.per_frame = if last_ms < 40.0 {
+                (g.per_frame * 2).min(256)
+            } else {
+                (g.per_frame / 2).max(1)
+            };
+        }
+        let (done, total) = self
+            .wgpu
+            .step_generation(max_chunks.unwrap_or(g.per_frame))?;
+        if done < total {
+            self.status = format!("generating: {done} / {total} chunks");
+            return Ok(());
+        }
+        let g = self.generating.take().expect("checked");
+        self.doc.finish_sync(&mut self.wgpu)?;
+        self.wgpu_version = g.version;
+        if self.status.starts_with("generating") {
+            self.status.clear();
+        }
+        eprintln!(
+            "viewer: wgpu world ready ({total} chunks, generated on the device nearest first) in {:.0} ms",
+            g.start.elapsed().as_secs_f64() * 1e3
+        );
+        Ok(())
+    }
+
+    /// Completes a generation in progress at once (before an edit, a save or a backend switch).
+    fn finish_generation(&mut self) {
+        while self.generating.is_some() {
+            if let Err(e) = self.step_generation(Some(usize::MAX)) {
+                self.status = format!("generation failed: {e}");
+                self.generating = None;
+            }
+        }
     }
 
     /// After an edit through the active backend: it holds the document's version.
@@ -427,6 +496,7 @@ impl State {
     /// Applies the brush at window pixel (x, y): the pick reads the displayed frame's hit
     /// distance at that pixel (4 bytes from the device).
     fn click(&mut self, x: f64, y: f64) {
+        self.finish_generation();
         let Some(frame) = self.shown else {
             return;
         };
@@ -484,6 +554,7 @@ impl State {
 
     /// Replaces the document (regenerate, load) and brings the active backend up to date.
     fn replace_document(&mut self, doc: Document) {
+        self.generating = None;
         self.doc = doc;
         self.doc.version = self.doc_version_after_replace();
         self.camera = self.scene.camera_for(&self.doc);
@@ -549,13 +620,14 @@ impl State {
                 }
                 Action::Click(x, y) => self.click(x, y),
                 Action::Screenshot(p) => self.screenshot = Some(p),
-                Action::Save(p) => match self.doc.save_status(
-                    active_backend(&self.active, &mut self.wgpu, &mut self.others),
-                    &p,
-                ) {
-                    Ok(msg) => eprintln!("viewer: {msg}"),
-                    Err(e) => self.status = format!("save {}: {e}", p.display()),
-                },
+                Action::Save(p) => {
+                    self.finish_generation();
+                    let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+                    match self.doc.save_status(be, &p) {
+                        Ok(msg) => eprintln!("viewer: {msg}"),
+                        Err(e) => self.status = format!("save {}: {e}", p.display()),
+                    }
+                }
                 Action::ReadBack => eprintln!(
                     "viewer: read-back {} bytes last frame, {} bytes total ({}); uploaded {} bytes",
                     self.stats.read_back,
@@ -774,6 +846,7 @@ impl State {
                             )));
                         }
                         if ui.button("save world").clicked() {
+                            self.finish_generation();
                             self.status = match self.doc.save_status(
                                 active_backend(&self.active, &mut self.wgpu, &mut self.others),
                                 std::path::Path::new("world.isoterra"),
@@ -796,6 +869,7 @@ impl State {
                         }
                         for (label, redo) in [("undo", false), ("redo", true)] {
                             if ui.button(label).clicked() {
+                                self.finish_generation();
                                 let be =
                                     active_backend(&self.active, &mut self.wgpu, &mut self.others);
                                 self.status = match self.doc.undo_redo(be, redo) {
@@ -857,6 +931,10 @@ impl State {
         self.run_script(el);
         if self.quit || self.p.is_minimised() {
             return;
+        }
+        if let Err(e) = self.step_generation(None) {
+            self.status = format!("generation failed: {e}");
+            self.generating = None;
         }
         self.render_frame();
         let input = self.egui_state.take_egui_input(&self.p.window);

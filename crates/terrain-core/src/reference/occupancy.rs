@@ -1,5 +1,5 @@
 //! Occupancy bits and chunk boxes as the device computes them: one invocation per occupancy word
-//! (`occupancy_word`), then one workgroup per chunk (`chunk_box`).
+//! (`occupancy_words`), then one workgroup per chunk (`chunk_box`).
 //!
 //! Twins: `shaders/wgsl/occupancy.wgsl`, `shaders/cl/occupancy.cl` (same function names). The
 //! contract is [`crate::occupancy::Occupancy`]: the same bit per cell (`cell_bit` on the 8 corner
@@ -27,7 +27,7 @@ fn precision(code: u32) -> Precision {
 /// `32w..32w+31` inside `p.cell_lo..=p.cell_hi` are recomputed, the others are kept from `old`
 /// (bits past the last cell are cleared).
 /// Also returns whether a corner of a recomputed cell differs from the chunk's sample 0.
-pub fn occupancy_word(p: &OccParams, samples: &[u32], w: u32, old: u32) -> (u32, bool) {
+pub fn occupancy_words(p: &OccParams, samples: &[u32], w: u32, old: u32) -> (u32, bool) {
     let n = p.chunk_size;
     let total = n * n * n;
     let prec = precision(p.prec);
@@ -109,7 +109,7 @@ pub fn chunk_kind(
 pub fn run_occupancy(p: &OccParams, samples: &[u32], occ: &mut [u32]) -> (u32, u32, u32) {
     let mut differs = false;
     for (w, word) in occ.iter_mut().enumerate().take(p.occ_words as usize) {
-        let (bits, d) = occupancy_word(p, samples, w as u32, *word);
+        let (bits, d) = occupancy_words(p, samples, w as u32, *word);
         *word = bits;
         differs |= d;
     }
