@@ -633,8 +633,10 @@ pub fn markdown(r: &BenchReport) -> String {
              blit into an offscreen `Bgra8Unorm` target; wgpu renders and blits in one submission on one \
              device, OpenCL hands over RGBA8 through its double-buffered read-back and the colours are \
              uploaded. Each frame is submitted and waited for (an upper bound of a two-frame swapchain). \
-             `presented − kernel` is the cost of presentation. A stroke is timed from the click's pick to the \
-             next frame done; launch is a fresh `isoterra first-frame` process (device, kernels, world, one frame).\n"
+             `presented − kernel` is the cost of presentation. A stroke is timed from the click's pick until the \
+             frame rendered after it is shown, its kernel column is the stroke's device work (gather, brush, \
+             scatter, occupancy, boxes; timestamps / event profiling); launch is a fresh `isoterra first-frame` \
+             process (device, kernels, world, one frame).\n"
         );
         let _ = writeln!(
             s,
@@ -643,6 +645,7 @@ pub fn markdown(r: &BenchReport) -> String {
         for row in &r.interactive {
             let over = row
                 .kernel_ms_median
+                .filter(|_| row.what == "presented-frame")
                 .map(|k| format!("{:.3}", row.ms_median - k))
                 .unwrap_or("–".into());
             let _ = writeln!(

@@ -266,13 +266,18 @@ pub fn run(
             let fetched_before = doc.host.chunk_count();
             let (_, path) = doc.stroke(be, &stroke)?;
             paths.insert(format!("{path:?}"));
-            present_frame(
-                &mut wgpu,
-                other.as_mut().map(|b| b.as_mut() as &mut dyn Backend),
-                &mut off,
-                &frame,
-                kernel,
-            )?;
+            // Visible: the frame rendered after the stroke is on screen (a backend that hands
+            // over frame n − 1 needs its lag in extra frames).
+            let lag = be.display_lag();
+            for _ in 0..=lag {
+                present_frame(
+                    &mut wgpu,
+                    other.as_mut().map(|b| b.as_mut() as &mut dyn Backend),
+                    &mut off,
+                    &frame,
+                    kernel,
+                )?;
+            }
             let ms = t.elapsed().as_secs_f64() * 1e3;
             let be: &mut dyn Backend = match other.as_mut() {
                 None => &mut wgpu,
@@ -304,7 +309,8 @@ pub fn run(
             read_back_per_frame: 0,
             uploaded_per_frame: 0,
             detail: format!(
-                "remove r=6 at the picked centre pixel, then the next frame done (edit path: {}); kernel ms = the \
+                "remove r=6 at the picked centre pixel, until the frame rendered after it is shown (OpenCL: \
+                 two frames, its colours lag one) (edit path: {}); kernel ms = the \
                  stroke's device work (gather, brush, scatter, occupancy, boxes) by timestamps; strokes that \
                  first fetched host copies excluded (first: {})",
                 paths.into_iter().collect::<Vec<_>>().join(", "),

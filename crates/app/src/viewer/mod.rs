@@ -350,7 +350,7 @@ impl State {
             self.status.clear();
         }
         eprintln!(
-            "viewer: wgpu world ready ({total} chunks, generated on the device nearest first) in {:.0} ms",
+            "viewer: wgpu world queued on the device ({total} chunks, nearest the camera first) over {:.0} ms",
             g.start.elapsed().as_secs_f64() * 1e3
         );
         Ok(())
