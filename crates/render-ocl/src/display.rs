@@ -30,7 +30,7 @@ use ocl::{Buffer, Event};
 
 use terrain_core::backend::{BackendError, DisplayFrame, Pick};
 use terrain_core::config::KernelConfig;
-use terrain_core::layout::{FrameUniform, DISPLAY_WORDS_PER_PIXEL, MISS_DISTANCE};
+use terrain_core::layout::{FrameUniform, DISPLAY_WORDS_PER_PIXEL};
 
 use crate::backend::{dev_err, OclBackend, FRAME_WORDS};
 use crate::compute::event_ms;
@@ -277,20 +277,14 @@ impl OclBackend {
     pub(crate) fn display_pick(&mut self, x: u32, y: u32) -> Result<Pick, BackendError> {
         let d = self.display.as_ref().ok_or(BackendError::NoWorld)?;
         let q = d.shown.ok_or(BackendError::NoWorld)?;
-        if x >= d.width || y >= d.height {
-            return Err(BackendError::Invalid(format!(
-                "pixel ({x}, {y}) outside the {}x{} frame",
-                d.width, d.height
-            )));
-        }
+        let offset = terrain_core::resident::display_dist_word(d.width, d.height, x, y)? as usize;
         let slot = &d.slots[q];
-        let (w, h) = (d.width as usize, d.height as usize);
         let mut word = [0u32; 1];
         let mut cmd = slot
             .out
             .read(&mut word[..])
             .queue(&self.pick_queue)
-            .offset(w * h + y as usize * w + x as usize);
+            .offset(offset);
         // Already complete (its colours were handed over); the wait orders it across queues anyway.
         if let Some(k) = slot.kernel.as_ref() {
             cmd = cmd.ewait(k);
@@ -298,11 +292,7 @@ impl OclBackend {
         cmd.enq()
             .map_err(|e| dev_err("reading back a picked distance", e))?;
         self.read_back += 4;
-        let dist = f32::from_bits(word[0]);
-        Ok(Pick {
-            dist: (dist != MISS_DISTANCE).then_some(dist),
-            bytes_read_back: 4,
-        })
+        Ok(Pick::from_dist_bits(word[0]))
     }
 
     /// The colours of the display frame handed over last, with its size, without reading anything

@@ -44,7 +44,6 @@ use ocl::{Buffer, Event, OclPrm};
 use terrain_core::backend::{BackendError, DeviceEdit};
 use terrain_core::edit::Stroke;
 use terrain_core::layout::EditParams;
-use terrain_core::reference::brush::BRUSH_ABSENT;
 use terrain_core::resident::{plan_box, plan_stroke, DeviceUndo, EditPlan};
 use terrain_core::world::ChunkCoord;
 
@@ -367,22 +366,7 @@ impl OclBackend {
         let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
         let plan = plan_box(&w.desc, &w.packed, lo, dims);
         self.check_edit_box(&plan)?;
-        let g = plan.gather.region_dims;
-        if values.len() as u64 != box_len(g) {
-            return Err(BackendError::Invalid(format!(
-                "{} undo values for a {}x{}x{} box",
-                values.len(),
-                g[0],
-                g[1],
-                g[2]
-            )));
-        }
-        if values
-            .iter()
-            .any(|v| !v.is_finite() && v.to_bits() != BRUSH_ABSENT.to_bits())
-        {
-            return Err(BackendError::Invalid("undo values must be finite".into()));
-        }
+        terrain_core::resident::check_undo_values(&plan, values)?;
         if !plan.jobs.iter().any(|j| j.written) {
             return Ok(Vec::new());
         }

@@ -280,28 +280,7 @@ impl OclBackend {
     /// refused call writes nothing.
     pub fn write_resident(&mut self, chunks: &[&Chunk]) -> Result<(), BackendError> {
         let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
-        let mut slots = Vec::with_capacity(chunks.len());
-        for c in chunks {
-            let i = w.packed.record_of(c.coord).ok_or_else(|| {
-                BackendError::Invalid(format!(
-                    "chunk ({}, {}) is not part of the world on the device",
-                    c.coord.x, c.coord.z
-                ))
-            })?;
-            if let ChunkData::Dense { samples, occupancy } = &c.data {
-                if samples.len() != sample_words(&w.desc)
-                    || occupancy.words.len() != occ_words(w.desc.chunk_size) as usize
-                {
-                    return Err(BackendError::Invalid(format!(
-                        "chunk ({}, {}) does not have this world's chunk size or precision",
-                        c.coord.x, c.coord.z
-                    )));
-                }
-            }
-            c.check_finite(&w.desc)
-                .map_err(|e| BackendError::Invalid(e.to_string()))?;
-            slots.push(i);
-        }
+        let slots = terrain_core::resident::check_chunks(&w.desc, &w.packed, chunks)?;
         let mut words = 0;
         for (c, i) in chunks.iter().zip(slots) {
             let w = self.world.as_ref().expect("checked above");

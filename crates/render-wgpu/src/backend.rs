@@ -22,7 +22,7 @@ use std::sync::Arc;
 use terrain_core::backend::{
     Backend, BackendError, BackendInfo, DisplayFrame, Pick, RenderedFrame,
 };
-use terrain_core::layout::{ChunkRecord, FrameUniform, PixelOut, MISS_DISTANCE};
+use terrain_core::layout::{ChunkRecord, FrameUniform, PixelOut};
 use terrain_core::packed::{PackedWorld, MAX_SAMPLE_PAGES};
 use terrain_core::resident::{record_for, resident_layout, GenSpec};
 use terrain_core::world::{Chunk, ChunkCoord, ChunkData, World, WorldDesc};
@@ -195,8 +195,9 @@ fn build_error(e: ShaderError) -> BackendError {
     }
 }
 
-/// Preference among device types: real GPUs first, then software.
-fn type_rank(t: wgpu::DeviceType) -> u32 {
+/// Preference among device types: real GPUs first, then software (the viewer ranks the adapters
+/// that can present to its window the same way).
+pub fn type_rank(t: wgpu::DeviceType) -> u32 {
     match t {
         wgpu::DeviceType::DiscreteGpu => 0,
         wgpu::DeviceType::IntegratedGpu => 1,
@@ -1056,13 +1057,7 @@ impl Backend for WgpuBackend {
 
     fn pick(&mut self, x: u32, y: u32) -> Result<Pick, BackendError> {
         let d = self.display.as_ref().ok_or(BackendError::NoWorld)?;
-        if x >= d.width || y >= d.height {
-            return Err(BackendError::Invalid(format!(
-                "pixel ({x}, {y}) outside the {}x{} frame",
-                d.width, d.height
-            )));
-        }
-        let offset = (d.width as u64 * d.height as u64 + y as u64 * d.width as u64 + x as u64) * 4;
+        let offset = terrain_core::resident::display_dist_word(d.width, d.height, x, y)? * 4;
         let mut encoder = self
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -1072,11 +1067,9 @@ impl Backend for WgpuBackend {
         self.queue.submit([encoder.finish()]);
         let bytes = self.map_read(&self.pick_buffer)?;
         self.read_back += 4;
-        let dist = f32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]);
-        Ok(Pick {
-            dist: (dist != MISS_DISTANCE).then_some(dist),
-            bytes_read_back: 4,
-        })
+        Ok(Pick::from_dist_bits(u32::from_le_bytes([
+            bytes[0], bytes[1], bytes[2], bytes[3],
+        ])))
     }
 
     fn bytes_read_back(&self) -> u64 {

@@ -7,8 +7,6 @@
 //! `World::generate` + `upload_world` would have put there (samples, occupancy bits, kinds, boxes),
 //! and nothing was read back. Every wgpu error inside a call is caught by an error scope.
 
-use std::num::NonZeroU64;
-
 use terrain_core::backend::{BackendError, DeviceEdit};
 use terrain_core::edit::Stroke;
 use terrain_core::layout::{ChunkRecord, EditParams, OccParams, BOX_GROUP, OCC_GROUP};
@@ -36,18 +34,7 @@ pub(crate) struct ResidentKernels {
     box_pipeline: wgpu::ComputePipeline,
 }
 
-fn entry(binding: u32, ty: wgpu::BufferBindingType, min: u64) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty,
-            has_dynamic_offset: false,
-            min_binding_size: NonZeroU64::new(min),
-        },
-        count: None,
-    }
-}
+use crate::compute::layout_entry as entry;
 
 impl ResidentKernels {
     fn new(b: &WgpuBackend) -> Result<ResidentKernels, BackendError> {
@@ -478,29 +465,7 @@ impl WgpuBackend {
     /// Writes host chunks into their resident slots (record, samples, occupancy).
     pub fn write_resident(&mut self, chunks: &[&Chunk]) -> Result<(), BackendError> {
         let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
-        let mut slots = Vec::with_capacity(chunks.len());
-        for c in chunks {
-            let i = w.packed.record_of(c.coord).ok_or_else(|| {
-                BackendError::Invalid(format!(
-                    "chunk ({}, {}) is not part of the world on the device",
-                    c.coord.x, c.coord.z
-                ))
-            })?;
-            c.check_finite(&w.desc)
-                .map_err(|e| BackendError::Invalid(e.to_string()))?;
-            if let ChunkData::Dense { samples, occupancy } = &c.data {
-                if samples.len() != terrain_core::resident::sample_words(&w.desc)
-                    || occupancy.words.len()
-                        != terrain_core::resident::occ_words(w.desc.chunk_size) as usize
-                {
-                    return Err(BackendError::Invalid(format!(
-                        "chunk ({}, {}) does not have this world's chunk size or precision",
-                        c.coord.x, c.coord.z
-                    )));
-                }
-            }
-            slots.push(i);
-        }
+        let slots = terrain_core::resident::check_chunks(&w.desc, &w.packed, chunks)?;
         let scope = self
             .device()
             .push_error_scope(wgpu::ErrorFilter::Validation);
@@ -988,21 +953,7 @@ impl WgpuBackend {
     ) -> Result<Vec<ChunkCoord>, BackendError> {
         let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
         let plan = plan_box(&w.desc, &w.packed, lo, dims);
-        let g = plan.gather.region_dims;
-        if values.len() != (g[0] * g[1] * g[2]) as usize {
-            return Err(BackendError::Invalid(format!(
-                "{} undo values for a {}x{}x{} box",
-                values.len(),
-                g[0],
-                g[1],
-                g[2]
-            )));
-        }
-        if values.iter().any(|v| {
-            !v.is_finite() && v.to_bits() != terrain_core::reference::brush::BRUSH_ABSENT.to_bits()
-        }) {
-            return Err(BackendError::Invalid("undo values must be finite".into()));
-        }
+        terrain_core::resident::check_undo_values(&plan, values)?;
         self.edit_kernels()?;
         let scope = self
             .device()

@@ -84,6 +84,17 @@ pub struct Pick {
     pub bytes_read_back: u64,
 }
 
+impl Pick {
+    /// The pick of a distance word read back from a display buffer (4 bytes).
+    pub fn from_dist_bits(bits: u32) -> Pick {
+        let d = f32::from_bits(bits);
+        Pick {
+            dist: (d != MISS_DISTANCE).then_some(d),
+            bytes_read_back: 4,
+        }
+    }
+}
+
 pub trait Backend {
     fn info(&self) -> BackendInfo;
     /// Uploads the whole world (replacing any previous one).

@@ -523,6 +523,74 @@ pub struct DeviceUndo {
     pub ticket: u64,
 }
 
+/// The record index of every chunk of `chunks` in the resident world `packed`, after checking each
+/// (inside the world, finite, this world's chunk size and precision), so that a refused call
+/// writes nothing. Both backends' `write_chunks` start with it.
+pub fn check_chunks(
+    desc: &WorldDesc,
+    packed: &PackedWorld,
+    chunks: &[&Chunk],
+) -> Result<Vec<usize>, BackendError> {
+    let mut slots = Vec::with_capacity(chunks.len());
+    for c in chunks {
+        let i = packed.record_of(c.coord).ok_or_else(|| {
+            BackendError::Invalid(format!(
+                "chunk ({}, {}) is not part of the world on the device",
+                c.coord.x, c.coord.z
+            ))
+        })?;
+        if let ChunkData::Dense { samples, occupancy } = &c.data {
+            if samples.len() != sample_words(desc)
+                || occupancy.words.len() != occ_words(desc.chunk_size) as usize
+            {
+                return Err(BackendError::Invalid(format!(
+                    "chunk ({}, {}) does not have this world's chunk size or precision",
+                    c.coord.x, c.coord.z
+                )));
+            }
+        }
+        c.check_finite(desc)
+            .map_err(|e| BackendError::Invalid(e.to_string()))?;
+        slots.push(i);
+    }
+    Ok(slots)
+}
+
+/// Checks undo values for the plan's gathered box (`take_undo`'s values): the right count, and
+/// finite or [`crate::reference::brush::BRUSH_ABSENT`]. Both backends' `device_restore` start
+/// with it.
+pub fn check_undo_values(plan: &EditPlan, values: &[f32]) -> Result<(), BackendError> {
+    let g = plan.gather.region_dims;
+    if values.len() as u64 != g[0] as u64 * g[1] as u64 * g[2] as u64 {
+        return Err(BackendError::Invalid(format!(
+            "{} undo values for a {}x{}x{} box",
+            values.len(),
+            g[0],
+            g[1],
+            g[2]
+        )));
+    }
+    let absent = crate::reference::brush::BRUSH_ABSENT.to_bits();
+    if values
+        .iter()
+        .any(|v| !v.is_finite() && v.to_bits() != absent)
+    {
+        return Err(BackendError::Invalid("undo values must be finite".into()));
+    }
+    Ok(())
+}
+
+/// The word offset of pixel `(x, y)`'s distance in a display buffer of `w × h` (colours first),
+/// or the error of a pixel outside the frame.
+pub fn display_dist_word(w: u32, h: u32, x: u32, y: u32) -> Result<u64, BackendError> {
+    if x >= w || y >= h {
+        return Err(BackendError::Invalid(format!(
+            "pixel ({x}, {y}) outside the {w}x{h} frame"
+        )));
+    }
+    Ok(w as u64 * h as u64 + y as u64 * w as u64 + x as u64)
+}
+
 /// The host chunk of a resident slot from the words read back: `samples` (the slot's sample words;
 /// for a uniform kind at least the first word) and `occupancy` (the slot's occupancy words).
 pub fn chunk_from_device(

@@ -234,16 +234,7 @@ impl Blit {
     }
 }
 
-/// Preference among device types: real GPUs first, then software.
-fn type_rank(t: wgpu::DeviceType) -> u32 {
-    match t {
-        wgpu::DeviceType::DiscreteGpu => 0,
-        wgpu::DeviceType::IntegratedGpu => 1,
-        wgpu::DeviceType::VirtualGpu => 2,
-        wgpu::DeviceType::Cpu => 3,
-        wgpu::DeviceType::Other => 4,
-    }
-}
+use render_wgpu::backend::type_rank;
 
 pub struct Presenter {
     pub window: Arc<Window>,
