@@ -123,6 +123,29 @@ fn shared_constants_are_bit_exact() {
     }
 }
 
+/// Every public function of `reference/{stem}.rs` has a WGSL function of the same name in `wgsl`
+/// (`exempt`: `(stem, name)` pairs with no twin).
+fn assert_twins(stem: &str, file: &str, wgsl: &str, exempt: &[(&str, &str)]) {
+    let rs_path = repo_root().join(format!("crates/terrain-core/src/reference/{stem}.rs"));
+    let rs = std::fs::read_to_string(&rs_path).unwrap();
+    for line in rs.lines() {
+        let Some(rest) = line.trim_start().strip_prefix("pub fn ") else {
+            continue;
+        };
+        let name: String = rest
+            .chars()
+            .take_while(|c| c.is_alphanumeric() || *c == '_')
+            .collect();
+        if exempt.contains(&(stem, name.as_str())) {
+            continue;
+        }
+        assert!(
+            wgsl.contains(&format!("fn {name}(")),
+            "{file} has no twin of reference::{stem}::{name}"
+        );
+    }
+}
+
 /// Same stems as `terrain_core::reference`, a one-line purpose comment first, and a WGSL function for
 /// every public reference function (the vello habit: a missing twin fails a test).
 #[test]
@@ -151,24 +174,7 @@ fn kernel_files_mirror_the_reference() {
             first.starts_with("// ") && first.len() > 10,
             "{file}: first line must be a purpose comment"
         );
-        let rs_path = repo_root().join(format!("crates/terrain-core/src/reference/{stem}.rs"));
-        let rs = std::fs::read_to_string(&rs_path).unwrap();
-        for line in rs.lines() {
-            let Some(rest) = line.trim_start().strip_prefix("pub fn ") else {
-                continue;
-            };
-            let name: String = rest
-                .chars()
-                .take_while(|c| c.is_alphanumeric() || *c == '_')
-                .collect();
-            if exempt.contains(&(stem, name.as_str())) {
-                continue;
-            }
-            assert!(
-                wgsl.contains(&format!("fn {name}(")),
-                "{file} has no twin of reference::{stem}::{name}"
-            );
-        }
+        assert_twins(stem, &file, wgsl, &exempt);
     }
     // The device-resident world's modules (composed on their own, not in KERNEL_FILES).
     let exempt_modules = [
@@ -186,24 +192,7 @@ fn kernel_files_mirror_the_reference() {
             wgsl.starts_with("// "),
             "{stem}.wgsl: first line must be a purpose comment"
         );
-        let rs_path = repo_root().join(format!("crates/terrain-core/src/reference/{stem}.rs"));
-        let rs = std::fs::read_to_string(&rs_path).unwrap();
-        for line in rs.lines() {
-            let Some(rest) = line.trim_start().strip_prefix("pub fn ") else {
-                continue;
-            };
-            let name: String = rest
-                .chars()
-                .take_while(|c| c.is_alphanumeric() || *c == '_')
-                .collect();
-            if exempt_modules.contains(&(stem, name.as_str())) {
-                continue;
-            }
-            assert!(
-                wgsl.contains(&format!("fn {name}(")),
-                "{stem}.wgsl has no twin of reference::{stem}::{name}"
-            );
-        }
+        assert_twins(stem, &format!("{stem}.wgsl"), wgsl, &exempt_modules);
     }
     let (_, render) = KERNEL_FILES
         .iter()

@@ -472,6 +472,20 @@ impl Scene {
         width: u32,
         height: u32,
     ) -> FrameUniform {
+        self.frame_with_water(world, cam, width, height, self.water_level(world))
+    }
+
+    /// [`Scene::frame_for_camera`] with the water level given (`Scene::water_level` samples the
+    /// world — for the lake preset a few thousand columns — so a caller drawing every frame keeps
+    /// it until the world or the scene changes).
+    pub fn frame_with_water(
+        &self,
+        world: &dyn Field,
+        cam: &Camera,
+        width: u32,
+        height: u32,
+        water_level: f32,
+    ) -> FrameUniform {
         let r = &self.render;
         let (lo, hi) = Scene::world_box(world);
         let size = hi - lo;
@@ -510,7 +524,7 @@ impl Scene {
                 .max_steps
                 .unwrap_or(3 * (size.x + size.y + size.z) as u32 + 64),
             iso: world.desc().iso,
-            water_level: self.water_level(world),
+            water_level,
             time: r.time,
             normal_eps: r.normal_eps,
             method: r.method.code(),

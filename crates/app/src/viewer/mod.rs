@@ -86,6 +86,9 @@ struct Stats {
     uploaded: u64,
 }
 
+/// What `Scene::water_level` depends on in the viewer.
+type WaterKey = (u64, Option<u32>, u32, bool);
+
 /// A generation in progress on the presenter's device.
 struct Generating {
     /// The document version it makes.
@@ -124,6 +127,9 @@ struct State {
     encoder: Option<wgpu::CommandEncoder>,
     /// A world growing on the wgpu device (see `step_generation`).
     generating: Option<Generating>,
+    /// The water level of the frames and what it was computed from (document version, scene's
+    /// water level, level fraction, lake framing).
+    water: Option<(WaterKey, f32)>,
     stats: Stats,
     brush: BrushSettings,
     script: Vec<Step>,
@@ -190,6 +196,7 @@ impl State {
             shown: None,
             encoder: None,
             generating: None,
+            water: None,
             stats: Stats::default(),
             brush: BrushSettings::default(),
             script: opts.script,
@@ -412,7 +419,26 @@ impl State {
     /// presenter adds the blit), for OpenCL/CPU the colours are uploaded to the blit.
     fn render_frame(&mut self) {
         let (w, h) = self.render_size();
-        let frame = self.scene.frame_for_camera(&self.doc, &self.camera, w, h);
+        // The water level samples the world (the lake preset: thousands of columns, from the
+        // generator where the host holds no copy); computed again only when its inputs change.
+        let r = &self.scene.render;
+        let key = (
+            self.doc.version,
+            r.water_level.map(f32::to_bits),
+            r.water_level_frac.to_bits(),
+            self.scene.camera.framing == terrain_core::scene::Framing::Lake,
+        );
+        let water = match self.water {
+            Some((k, v)) if k == key => v,
+            _ => {
+                let v = self.scene.water_level(&self.doc);
+                self.water = Some((key, v));
+                v
+            }
+        };
+        let frame = self
+            .scene
+            .frame_with_water(&self.doc, &self.camera, w, h, water);
         let kernel = self.kernel();
         let vis = visible_chunks(
             &self.camera.frustum(w as f64 / h as f64),
