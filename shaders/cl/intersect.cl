@@ -172,6 +172,31 @@ bool intersect_exact(const float c[8], float3 qa, float3 qb, float iso, float* s
     return false;
 }
 
+// Whether the segment crosses the iso value as `intersect_cell` decides it, without refining the root:
+// the test of any-hit (shadow) rays. Linear and Neubauer compare the end points, Exact the ends of the
+// monotone pieces.
+bool cell_crosses(uint method, const float c[8], float3 qa, float3 qb, float iso) {
+    if (method != METHOD_EXACT) {
+        return inside(trilinear(c, qa) - iso) != inside(trilinear(c, qb) - iso);
+    }
+    float k[4];
+    cubic_coefficients(c, qa, qb, k);
+    k[0] -= iso;
+    float r1;
+    float r2;
+    derivative_roots(k, &r1, &r2);
+    float bounds[4] = {0.0f, r1, r2, 1.0f};
+    float ga = eval_cubic(k, 0.0f);
+    for (uint j = 1u; j < 4u; ++j) {
+        float gb = eval_cubic(k, bounds[j]);
+        if (inside(ga) != inside(gb)) {
+            return true;
+        }
+        ga = gb;
+    }
+    return false;
+}
+
 // Dispatches on the method code (compile-time in specialised variants: see config.h).
 bool intersect_cell(uint method, uint iters, const float c[8], float3 qa, float3 qb, float iso,
                     float* s_out) {

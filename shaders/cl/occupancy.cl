@@ -35,6 +35,17 @@ float load_sample(__global const uint* samples, uint prec, uint base, uint i) {
     }
 }
 
+// Cell of occupancy bit `i` (occupancy.rs `bit_cell`: bricks of 4^3 cells, 64 bits each); w = 0 for
+// the always-clear bits of edge bricks past the chunk's edge.
+uint4 bit_cell(uint n, uint i) {
+    uint nb = (n + 3u) / 4u;
+    uint b = i >> 6;
+    uint j = i & 63u;
+    uint4 c = (uint4)((b % nb) * 4u + (j & 3u), ((b / nb) % nb) * 4u + ((j >> 2) & 3u), (b / (nb * nb)) * 4u + (j >> 4), 0u);
+    c.w = (c.x < n && c.y < n && c.z < n && b < nb * nb * nb) ? 1u : 0u;
+    return c;
+}
+
 // Global id 0: the occupancy word of the job's chunk; global id 1: the job. The bits of cells
 // 32w..32w+31 inside params->cell_lo..=cell_hi are recomputed, the others keep what the word held;
 // the padding bits past the chunk's last cell are cleared.
@@ -53,22 +64,21 @@ __kernel void occupancy_words(__global const OccParams* params, __global const u
     float iso = params->iso;
     uint n = params->chunk_size;
     uint s = n + 1u;
-    uint total = n * n * n;
     uint3 lo = params->cell_lo.xyz;
     uint3 hi = params->cell_hi.xyz;
     float s0 = load_sample(samples, prec, base, 0u);
     uint bits = occupancy[oi];
     bool differs = false;
     for (uint j = 0u; j < 32u; j++) {
-        uint i = w * 32u + j;
-        if (i >= total) {
-            // Bits past the chunk's last cell are always 0.
-            bits &= (1u << j) - 1u;
-            break;
+        uint4 c = bit_cell(n, w * 32u + j);
+        if (c.w == 0u) {
+            // Bits of cells past the chunk's edge are always 0.
+            bits &= ~(1u << j);
+            continue;
         }
-        uint x = i % n;
-        uint y = (i / n) % n;
-        uint z = i / (n * n);
+        uint x = c.x;
+        uint y = c.y;
+        uint z = c.z;
         if (x < lo.x || x > hi.x || y < lo.y || y > hi.y || z < lo.z || z > hi.z) {
             continue;
         }
@@ -127,9 +137,11 @@ __kernel __attribute__((reqd_work_group_size(BOX_GROUP, 1, 1))) void chunk_box(
             for (uint t = 0u; t < 32u && bits != 0u; t++) {
                 uint j = 31u - clz(bits & (0u - bits));
                 bits &= bits - 1u;
-                uint y = ((w * 32u + j) / n) % n;
-                my_lo = min(my_lo, y);
-                my_hi = max(my_hi, y + 1u);
+                uint4 c = bit_cell(n, w * 32u + j);
+                if (c.w != 0u) {
+                    my_lo = min(my_lo, c.y);
+                    my_hi = max(my_hi, c.y + 1u);
+                }
             }
         }
         if (my_lo <= my_hi) {

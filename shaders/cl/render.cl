@@ -12,14 +12,15 @@ PixelOut render_pixel(__constant FrameUniform* f, const SceneView* view, uint px
     Ray ray = primary_ray(f, px, py);
     uint steps = 0u;
     Hit hit;
-    bool has_hit = trace_world(f, view, &ray, 0.0f, BIG, &steps, &hit);
-    float3 color = shade_primary(f, view, &ray, has_hit, &hit);
+    bool has_hit = trace_world(f, view, &ray, 0.0f, BIG, false, &steps, &hit);
+    RayCounts counts = {0u, 0u, 0u, 0u};
+    float3 color = shade_primary(f, view, &ray, has_hit, &hit, &counts);
     PixelOut out;
     out.color = pack_rgba8(color);
     out.steps = steps;
-    out._pad0 = 0u;
-    out._pad1 = 0u;
-    out._pad2 = 0u;
+    out.shadow_steps = counts.shadow_steps;
+    out.reflect_steps = counts.reflect_steps;
+    out.secondary_rays = counts.shadow_rays | (counts.reflect_rays << 16);
     if (has_hit) {
         out.dist = hit.t;
         out.chunk = hit.slot;

@@ -84,9 +84,16 @@ void load_corners(const SceneView* view, const ChunkRecord* rec, uint n, uint pr
     }
 }
 
+// Bit index of cell `c` (occupancy.rs `bit_index`: bricks of 4^3 cells, 64 bits = 2 words each).
+uint occ_bit_index(uint n, uint3 c) {
+    uint nb = (n + 3u) >> 2;
+    uint b = (c.x >> 2) + nb * ((c.y >> 2) + nb * (c.z >> 2));
+    return 64u * b + (c.x & 3u) + 4u * (c.y & 3u) + 16u * (c.z & 3u);
+}
+
 // Occupancy bit of cell `c` (layout: occupancy.rs).
 bool occupancy_bit(const SceneView* view, const ChunkRecord* rec, uint n, uint3 c) {
-    uint i = c.x + n * (c.y + n * c.z);
+    uint i = occ_bit_index(n, c);
     uint w = view->occupancy[rec->occ_offset + (i >> 5)];
     return ((w >> (i & 31u)) & 1u) == 1u;
 }

@@ -134,7 +134,16 @@ float3 reflect3(float3 d, float3 n) {
 }
 
 // Colour of a terrain hit seen along `ray`: ramp/triplanar colour, bump, Phong, shadow ray.
-float3 shade_hit(__constant FrameUniform* f, const SceneView* view, const Ray* ray, const Hit* hit) {
+// Steps and rays of one pixel's secondary rays (reference `RayCounts`).
+typedef struct RayCounts {
+    uint shadow_steps;
+    uint reflect_steps;
+    uint shadow_rays;
+    uint reflect_rays;
+} RayCounts;
+
+float3 shade_hit(__constant FrameUniform* f, const SceneView* view, const Ray* ray, const Hit* hit,
+                 RayCounts* counts) {
     ChunkRecord rec = view->records[hit->rec];
     float3 n = surface_normal(f, view, hit, ray->d);
     float3 base = height_color(hit->local_pos.y / (float)f->chunk_size);
@@ -161,12 +170,15 @@ float3 shade_hit(__constant FrameUniform* f, const SceneView* view, const Ray* r
             Ray shadow;
             shadow.o = ray->o + ray->d * hit->t + n * 0.05f;
             shadow.d = l;
-            // Secondary rays count their own steps: PixelOut.steps is the primary ray's.
+            // Any-hit: the first crossing cell decides, its root is not refined. Secondary rays
+            // count their own steps (each ray its own max_steps budget).
             uint shadow_steps = 0u;
             Hit sh;
-            if (trace_world(f, view, &shadow, 0.0f, BIG, &shadow_steps, &sh)) {
+            if (trace_world(f, view, &shadow, 0.0f, BIG, true, &shadow_steps, &sh)) {
                 lit = 0.0f;
             }
+            counts->shadow_rays += 1u;
+            counts->shadow_steps += shadow_steps;
         }
 #endif
         float3 r = reflect3(-l, n);
@@ -199,9 +211,9 @@ float2 wave_slope(__constant FrameUniform* f, float x, float z) {
 
 // Final colour of a primary ray, with water and haze; `has_hit`/`hit` is the primary terrain hit.
 float3 shade_primary(__constant FrameUniform* f, const SceneView* view, const Ray* ray, bool has_hit,
-                     const Hit* hit) {
+                     const Hit* hit, RayCounts* counts) {
     float seen_t = has_hit ? hit->t : BIG;
-    float3 color = has_hit ? shade_hit(f, view, ray, hit) : sky_color(f, ray->d);
+    float3 color = has_hit ? shade_hit(f, view, ray, hit, counts) : sky_color(f, ray->d);
 #ifdef FEAT_WATER
     if (FEATURE_ON(f, FLAG_WATER)) {
         float wl = f->water_level + (float)(-f->frame_origin.y);
@@ -235,8 +247,11 @@ float3 shade_primary(__constant FrameUniform* f, const SceneView* view, const Ra
                     rr.d = rd;
                     uint rs = 0u;
                     Hit h;
-                    if (trace_world(f, view, &rr, 0.0f, BIG, &rs, &h)) {
-                        refl = shade_hit(f, view, &rr, &h);
+                    bool found = trace_world(f, view, &rr, 0.0f, BIG, false, &rs, &h);
+                    counts->reflect_rays += 1u;
+                    counts->reflect_steps += rs;
+                    if (found) {
+                        refl = shade_hit(f, view, &rr, &h, counts);
                     }
                 }
 #endif

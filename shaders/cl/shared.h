@@ -27,6 +27,7 @@
 #define FLAG_REFLECTIONS 64u
 #define FLAG_CUBE 128u
 #define FLAG_PHONG 256u
+#define FLAG_BRICKS 512u
 #define RAMP0_R 0.76f
 #define RAMP0_G 0.7f
 #define RAMP0_B 0.5f
@@ -46,6 +47,8 @@
 #define ROCK_G 0.44f
 #define ROCK_B 0.42f
 #define OCC_GROUP 64u
+#define OCC_BRICK 4u
+#define OCC_BRICK_WORDS 2u
 #define BOX_GROUP 256u
 #define DISPLAY_WORDS_PER_PIXEL 2u
 #define EDIT_GROUP 64u
@@ -100,9 +103,9 @@ typedef struct PixelOut {
     uint chunk;
     uint voxel;
     uint steps;
-    uint _pad0;
-    uint _pad1;
-    uint _pad2;
+    uint shadow_steps;
+    uint reflect_steps;
+    uint secondary_rays;
 } PixelOut;
 
 typedef struct OccParams {

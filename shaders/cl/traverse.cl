@@ -94,9 +94,38 @@ uint dda_step_axis(float3 t) {
     return 2u;
 }
 
-// Walks the voxels of chunk `rec_index` from t_lo to t_hi; returns the first hit.
+// Component `a` of a vector (the per-axis arrays of the reference, kept in registers).
+int axis_i(int3 v, uint a) {
+    return a == 0u ? v.x : (a == 1u ? v.y : v.z);
+}
+
+float axis_f(float3 v, uint a) {
+    return a == 0u ? v.x : (a == 1u ? v.y : v.z);
+}
+
+#ifdef FEAT_OCCUPANCY
+// The two occupancy words of brick `b` of chunk `rec` (the 64 bits of its 4^3 cells, layout
+// occupancy.rs).
+uint2 brick_words(const SceneView* view, const ChunkRecord* rec, uint n, uint3 b) {
+    uint nb = (n + 3u) / 4u;
+    uint w = rec->occ_offset + OCC_BRICK_WORDS * (b.x + nb * (b.y + nb * b.z));
+    return (uint2)(view->occupancy[w], view->occupancy[w + 1u]);
+}
+
+// Bit of cell `c` in its brick's words.
+bool brick_bit(uint2 words, uint3 c) {
+    uint j = (c.x & 3u) + 4u * (c.y & 3u) + 16u * (c.z & 3u);
+    uint w = (j >> 5) == 0u ? words.x : words.y;
+    return ((w >> (j & 31u)) & 1u) == 1u;
+}
+#endif
+
+// Walks chunk `rec_index` from t_lo to t_hi; returns the first hit (with `any_hit`, the first cell
+// whose segment crosses the iso value, `t` its entry, no root refinement). Two levels as in the
+// reference: empty 4^3 bricks are stepped over whole (FEAT_BRICKS), cells walked inside the others;
+// boundaries computed directly from integer coordinates.
 bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* ray, uint slot,
-                 uint rec_index, float t_lo, float t_hi, uint* steps, Hit* out) {
+                 uint rec_index, float t_lo, float t_hi, bool any_hit, uint* steps, Hit* out) {
     ChunkRecord rec = view->records[rec_index];
     uint n = f->chunk_size;
     float nf = (float)n;
@@ -131,41 +160,94 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
     int3 hi = (int3)((int)n - 1, (int)y_hi - 1, (int)n - 1);
     int3 cell;
     int3 step;
-    float3 t_delta;
+    float3 inv;
     float3 t_next;
     // One axis at a time, as the reference's loop (no addresses of vector elements in OpenCL C).
     int s;
     float delta;
-    float inv;
+    float iv;
     cell.x = clamp_i32(f32_to_i32(floor(p.x)), lo.x, hi.x);
-    dda_setup(d.x, &s, &delta, &inv);
+    dda_setup(d.x, &s, &delta, &iv);
     step.x = s;
-    t_delta.x = delta;
-    t_next.x = dda_first_boundary(o.x, inv, s, cell.x, 1.0f, 0.0f);
+    inv.x = iv;
+    t_next.x = dda_first_boundary(o.x, iv, s, cell.x, 1.0f, 0.0f);
     cell.y = clamp_i32(f32_to_i32(floor(p.y)), lo.y, hi.y);
-    dda_setup(d.y, &s, &delta, &inv);
+    dda_setup(d.y, &s, &delta, &iv);
     step.y = s;
-    t_delta.y = delta;
-    t_next.y = dda_first_boundary(o.y, inv, s, cell.y, 1.0f, 0.0f);
+    inv.y = iv;
+    t_next.y = dda_first_boundary(o.y, iv, s, cell.y, 1.0f, 0.0f);
     cell.z = clamp_i32(f32_to_i32(floor(p.z)), lo.z, hi.z);
-    dda_setup(d.z, &s, &delta, &inv);
+    dda_setup(d.z, &s, &delta, &iv);
     step.z = s;
-    t_delta.z = delta;
-    t_next.z = dda_first_boundary(o.z, inv, s, cell.z, 1.0f, 0.0f);
+    inv.z = iv;
+    t_next.z = dda_first_boundary(o.z, iv, s, cell.z, 1.0f, 0.0f);
     uint face_axis = entry_axis;
     float t_in = ta;
     uint precision = FRAME_PRECISION(f);
+#ifdef FEAT_OCCUPANCY
+    bool use_bits = FEATURE_ON(f, FLAG_OCCUPANCY);
+#ifdef FEAT_BRICKS
+    bool use_bricks = use_bits && FEATURE_ON(f, FLAG_BRICKS);
+#endif
+    int3 brick = cell >> 2;
+    // The current brick's words, loaded when the walk enters it (`fresh`).
+    uint2 words = (uint2)(0xFFFFFFFFu);
+    bool fresh = true;
+#endif
     for (;;) {
         if (*steps >= f->max_steps) {
             return false;
         }
         *steps += 1u;
-        float t_out = fmin(fmin(fmin(t_next.x, t_next.y), t_next.z), tb);
+#ifdef FEAT_OCCUPANCY
+        if (fresh && use_bits) {
+            words = brick_words(view, &rec, n, convert_uint3(brick));
+        }
+        fresh = false;
+#ifdef FEAT_BRICKS
+        if (use_bricks && (words.x | words.y) == 0u) {
+            // Skip the empty brick: leave it through its nearest face, enter the next one.
+            float3 bt;
+            bt.x = dda_first_boundary(o.x, inv.x, step.x, brick.x, 4.0f, 0.0f);
+            bt.y = dda_first_boundary(o.y, inv.y, step.y, brick.y, 4.0f, 0.0f);
+            bt.z = dda_first_boundary(o.z, inv.z, step.z, brick.z, 4.0f, 0.0f);
+            uint a = dda_step_axis(bt);
+            float ba = axis_f(bt, a);
+            if (ba >= tb) {
+                return false;
+            }
+            int nb_a = axis_i(brick, a) + axis_i(step, a);
+            if (nb_a < (axis_i(lo, a) >> 2) || nb_a > (axis_i(hi, a) >> 2)) {
+                return false;
+            }
+            brick.x = a == 0u ? nb_a : brick.x;
+            brick.y = a == 1u ? nb_a : brick.y;
+            brick.z = a == 2u ? nb_a : brick.z;
+            t_in = ba;
+            face_axis = a;
+            float3 q = o + d * t_in;
+            int3 c_lo = max(brick * 4, lo);
+            int3 c_hi = min(brick * 4 + 3, hi);
+            cell.x = a == 0u ? (step.x > 0 ? c_lo.x : c_hi.x)
+                             : clamp_i32(f32_to_i32(floor(q.x)), c_lo.x, c_hi.x);
+            cell.y = a == 1u ? (step.y > 0 ? c_lo.y : c_hi.y)
+                             : clamp_i32(f32_to_i32(floor(q.y)), c_lo.y, c_hi.y);
+            cell.z = a == 2u ? (step.z > 0 ? c_lo.z : c_hi.z)
+                             : clamp_i32(f32_to_i32(floor(q.z)), c_lo.z, c_hi.z);
+            t_next.x = dda_first_boundary(o.x, inv.x, step.x, cell.x, 1.0f, 0.0f);
+            t_next.y = dda_first_boundary(o.y, inv.y, step.y, cell.y, 1.0f, 0.0f);
+            t_next.z = dda_first_boundary(o.z, inv.z, step.z, cell.z, 1.0f, 0.0f);
+            fresh = true;
+            continue;
+        }
+#endif
+#endif
+        float t_out = fmax(fmin(fmin(fmin(t_next.x, t_next.y), t_next.z), tb), t_in);
         uint3 c = convert_uint3(cell);
         bool visit = true;
 #ifdef FEAT_OCCUPANCY
-        if (FEATURE_ON(f, FLAG_OCCUPANCY)) {
-            visit = occupancy_bit(view, &rec, n, c);
+        if (use_bits) {
+            visit = brick_bit(words, c);
         }
 #endif
         if (visit) {
@@ -188,11 +270,16 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
             } else {
                 float3 qa = o + d * t_in - cf;
                 float3 qb = o + d * t_out - cf;
-                float s;
-                is_hit = intersect_cell(FRAME_METHOD(f), FRAME_NEUBAUER_ITERS(f), corners, qa, qb,
-                                        f->iso, &s);
-                if (is_hit) {
-                    hit_t = t_in + (t_out - t_in) * s;
+                if (any_hit) {
+                    is_hit = cell_crosses(FRAME_METHOD(f), corners, qa, qb, f->iso);
+                    hit_t = t_in;
+                } else {
+                    float sr;
+                    is_hit = intersect_cell(FRAME_METHOD(f), FRAME_NEUBAUER_ITERS(f), corners, qa,
+                                            qb, f->iso, &sr);
+                    if (is_hit) {
+                        hit_t = t_in + (t_out - t_in) * sr;
+                    }
                 }
             }
             if (is_hit) {
@@ -209,29 +296,29 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
             return false;
         }
         uint a = dda_step_axis(t_next);
+        int ca = axis_i(cell, a) + axis_i(step, a);
+        if (ca < axis_i(lo, a) || ca > axis_i(hi, a)) {
+            return false;
+        }
+        t_in = axis_f(t_next, a);
+        float tn = dda_first_boundary(axis_f(o, a), axis_f(inv, a), axis_i(step, a), ca, 1.0f, 0.0f);
         if (a == 0u) {
-            cell.x += step.x;
-            if (cell.x < lo.x || cell.x > hi.x) {
-                return false;
-            }
-            t_in = t_next.x;
-            t_next.x += t_delta.x;
+            cell.x = ca;
+            t_next.x = tn;
         } else if (a == 1u) {
-            cell.y += step.y;
-            if (cell.y < lo.y || cell.y > hi.y) {
-                return false;
-            }
-            t_in = t_next.y;
-            t_next.y += t_delta.y;
+            cell.y = ca;
+            t_next.y = tn;
         } else {
-            cell.z += step.z;
-            if (cell.z < lo.z || cell.z > hi.z) {
-                return false;
-            }
-            t_in = t_next.z;
-            t_next.z += t_delta.z;
+            cell.z = ca;
+            t_next.z = tn;
         }
         face_axis = a;
+#ifdef FEAT_OCCUPANCY
+        if ((ca >> 2) != axis_i(brick, a)) {
+            brick = cell >> 2;
+            fresh = true;
+        }
+#endif
     }
 }
 
@@ -245,9 +332,10 @@ void world_box(__constant FrameUniform* f, float3* lo_out, float3* hi_out) {
 }
 
 // Traces a ray through the world from t_min to t_max: the chunk-grid DDA, then each dense chunk's
-// voxels. Returns the first hit and adds the voxel steps taken to *steps.
+// bricks and voxels. Returns the first hit (any-hit: the first crossing cell) and adds the steps taken
+// to *steps.
 bool trace_world(__constant FrameUniform* f, const SceneView* view, const Ray* ray, float t_min,
-                 float t_max, uint* steps, Hit* out) {
+                 float t_max, bool any_hit, uint* steps, Hit* out) {
     float nf = (float)f->chunk_size;
     int gw = f->grid.z;
     int gd = f->grid.w;
@@ -285,7 +373,7 @@ bool trace_world(__constant FrameUniform* f, const SceneView* view, const Ray* r
         uint r = view->grid[slot];
         if (r != NO_CHUNK && view->records[r].kind == CHUNK_DENSE) {
             // Clipped to the chunk's own box, as in the reference.
-            if (trace_chunk(f, view, ray, slot, r, t0, t1, steps, out)) {
+            if (trace_chunk(f, view, ray, slot, r, t0, t1, any_hit, steps, out)) {
                 return true;
             }
         }

@@ -178,6 +178,34 @@ fn intersect_exact(c: array<f32, 8>, qa: vec3<f32>, qb: vec3<f32>, iso: f32) -> 
 }
 #endif
 
+// Whether the segment crosses the iso value as `intersect_cell(..).found` decides it, without refining
+// the root: the test of any-hit (shadow) rays. Linear and Neubauer compare the end points, Exact the
+// ends of the monotone pieces.
+fn cell_crosses(method: u32, c: array<f32, 8>, qa: vec3<f32>, qb: vec3<f32>, iso: f32) -> bool {
+#if GENERIC || METHOD == METHOD_EXACT
+#ifdef GENERIC
+    if (method != METHOD_EXACT) {
+        return inside(trilinear(c, qa) - iso) != inside(trilinear(c, qb) - iso);
+    }
+#endif
+    var k = cubic_coefficients(c, qa, qb);
+    k.x -= iso;
+    let r = derivative_roots(k);
+    let bounds = array<f32, 4>(0.0f, r.x, r.y, 1.0f);
+    var ga = eval_cubic(k, 0.0f);
+    for (var j = 1u; j < 4u; j++) {
+        let gb = eval_cubic(k, bounds[j]);
+        if (inside(ga) != inside(gb)) {
+            return true;
+        }
+        ga = gb;
+    }
+    return false;
+#else
+    return inside(trilinear(c, qa) - iso) != inside(trilinear(c, qb) - iso);
+#endif
+}
+
 // Dispatches on the method code of `FrameUniform::method` (compile-time in specialised variants).
 fn intersect_cell(method: u32, iters: u32, c: array<f32, 8>, qa: vec3<f32>, qb: vec3<f32>, iso: f32) -> CellRoot {
 #ifdef GENERIC

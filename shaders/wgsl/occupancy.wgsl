@@ -52,6 +52,17 @@ fn load_sample(base: u32, i: u32) -> f32 {
     }
 }
 
+// Cell of occupancy bit `i` (occupancy.rs `bit_cell`: bricks of 4^3 cells, 64 bits each); w = 0 for
+// the always-clear bits of edge bricks past the chunk's edge.
+fn bit_cell(n: u32, i: u32) -> vec4<u32> {
+    let nb = (n + 3u) / 4u;
+    let b = i >> 6u;
+    let j = i & 63u;
+    let c = vec3<u32>((b % nb) * 4u + (j & 3u), ((b / nb) % nb) * 4u + ((j >> 2u) & 3u), (b / (nb * nb)) * 4u + (j >> 4u));
+    let ok = c.x < n && c.y < n && c.z < n && b < nb * nb * nb;
+    return vec4<u32>(c, select(0u, 1u, ok));
+}
+
 // Workgroups (x, y) address the word, z the job.
 @compute @workgroup_size(64)
 fn occupancy_words(
@@ -68,22 +79,21 @@ fn occupancy_words(
     let oi = jobs[job].z + w;
     let n = params.chunk_size;
     let s = n + 1u;
-    let total = n * n * n;
     let lo = params.cell_lo.xyz;
     let hi = params.cell_hi.xyz;
     let s0 = load_sample(base, 0u);
     var bits = occupancy[oi];
     var differs = false;
     for (var j = 0u; j < 32u; j++) {
-        let i = w * 32u + j;
-        if (i >= total) {
-            // Bits past the chunk's last cell are always 0.
-            bits &= (1u << j) - 1u;
-            break;
+        let c = bit_cell(n, w * 32u + j);
+        if (c.w == 0u) {
+            // Bits of cells past the chunk's edge are always 0.
+            bits &= ~(1u << j);
+            continue;
         }
-        let x = i % n;
-        let y = (i / n) % n;
-        let z = i / (n * n);
+        let x = c.x;
+        let y = c.y;
+        let z = c.z;
         if (x < lo.x || x > hi.x || y < lo.y || y > hi.y || z < lo.z || z > hi.z) {
             continue;
         }
@@ -140,9 +150,11 @@ fn chunk_box(
             while (bits != 0u) {
                 let j = countTrailingZeros(bits);
                 bits &= bits - 1u;
-                let y = ((w * 32u + j) / n) % n;
-                atomicMin(&box_lo, y);
-                atomicMax(&box_hi, y + 1u);
+                let c = bit_cell(n, w * 32u + j);
+                if (c.w != 0u) {
+                    atomicMin(&box_lo, c.y);
+                    atomicMax(&box_hi, c.y + 1u);
+                }
             }
         }
     }

@@ -31,14 +31,16 @@
 fn render_pixel(px: u32, py: u32) -> PixelOut {
     let ray = primary_ray(px, py);
     var steps = 0u;
-    let hit = trace_world(ray, 0.0f, BIG, &steps);
-    let color = shade_primary(ray, hit);
+    let hit = trace_world(ray, 0.0f, BIG, false, &steps);
+    var counts = RayCounts(0u, 0u, 0u, 0u);
+    let color = shade_primary(ray, hit, &counts);
+    let rays = counts.shadow_rays | (counts.reflect_rays << 16u);
     if (hit.found) {
         let n = frame.chunk_size;
         let voxel = hit.cell.x + n * (hit.cell.y + n * hit.cell.z);
-        return PixelOut(pack_rgba8(color), hit.t, hit.slot, voxel, steps, 0u, 0u, 0u);
+        return PixelOut(pack_rgba8(color), hit.t, hit.slot, voxel, steps, counts.shadow_steps, counts.reflect_steps, rays);
     }
-    return PixelOut(pack_rgba8(color), MISS_DISTANCE, NO_HIT, NO_HIT, steps, 0u, 0u, 0u);
+    return PixelOut(pack_rgba8(color), MISS_DISTANCE, NO_HIT, NO_HIT, steps, counts.shadow_steps, counts.reflect_steps, rays);
 }
 
 @compute @workgroup_size(8, 8, 1)

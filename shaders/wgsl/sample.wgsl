@@ -101,9 +101,16 @@ fn load_corners(rec: ChunkRecord, n: u32, prec: u32, c: vec3<u32>) -> array<f32,
 }
 
 #ifdef FEAT_OCCUPANCY
+// Bit index of cell `c` (occupancy.rs `bit_index`: bricks of 4^3 cells, 64 bits = 2 words each).
+fn occ_bit_index(n: u32, c: vec3<u32>) -> u32 {
+    let nb = (n + 3u) >> 2u;
+    let b = (c.x >> 2u) + nb * ((c.y >> 2u) + nb * (c.z >> 2u));
+    return 64u * b + (c.x & 3u) + 4u * (c.y & 3u) + 16u * (c.z & 3u);
+}
+
 // Occupancy bit of cell `c` (layout: occupancy.rs).
 fn occupancy_bit(rec: ChunkRecord, n: u32, c: vec3<u32>) -> bool {
-    let i = c.x + n * (c.y + n * c.z);
+    let i = occ_bit_index(n, c);
     let w = occupancy[rec.occ_offset + (i >> 5u)];
     return ((w >> (i & 31u)) & 1u) == 1u;
 }

@@ -134,7 +134,15 @@ fn reflect3(d: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
 }
 
 // Colour of a terrain hit seen along `ray`: ramp/triplanar colour, bump, Phong, shadow ray.
-fn shade_hit(ray: Ray, hit: Hit) -> vec3<f32> {
+// Steps and rays of one pixel's secondary rays (reference `RayCounts`).
+struct RayCounts {
+    shadow_steps: u32,
+    reflect_steps: u32,
+    shadow_rays: u32,
+    reflect_rays: u32,
+}
+
+fn shade_hit(ray: Ray, hit: Hit, counts: ptr<function, RayCounts>) -> vec3<f32> {
     var n = surface_normal(hit, ray.d);
     let base = height_color(hit.local.y / f32(frame.chunk_size));
     var color = base;
@@ -160,11 +168,14 @@ fn shade_hit(ray: Ray, hit: Hit) -> vec3<f32> {
 #ifdef FEAT_SHADOWS
     if ((frame.flags & FLAG_SHADOWS) != 0u && ndl > 0.0f) {
         let p = ray.o + ray.d * hit.t + n * 0.05f;
-        // Secondary rays count their own steps: `PixelOut::steps` is the primary ray's.
+        // Any-hit: the first crossing cell decides, its root is not refined. Secondary rays count
+        // their own steps (each ray its own `max_steps` budget).
         var shadow_steps = 0u;
-        if (trace_world(Ray(p, l), 0.0f, BIG, &shadow_steps).found) {
+        if (trace_world(Ray(p, l), 0.0f, BIG, true, &shadow_steps).found) {
             lit = 0.0f;
         }
+        (*counts).shadow_rays += 1u;
+        (*counts).shadow_steps += shadow_steps;
     }
 #endif
     let r = reflect3(-l, n);
@@ -202,11 +213,11 @@ fn wave_slope(x: f32, z: f32) -> vec2<f32> {
 #endif
 
 // Final colour of a primary ray, with water and haze; `hit` is the primary terrain hit.
-fn shade_primary(ray: Ray, hit: Hit) -> vec3<f32> {
+fn shade_primary(ray: Ray, hit: Hit, counts: ptr<function, RayCounts>) -> vec3<f32> {
     var seen_t = select(BIG, hit.t, hit.found);
     var color: vec3<f32>;
     if (hit.found) {
-        color = shade_hit(ray, hit);
+        color = shade_hit(ray, hit, counts);
     } else {
         color = sky_color(ray.d);
     }
@@ -238,9 +249,11 @@ fn shade_primary(ray: Ray, hit: Hit) -> vec3<f32> {
             if ((frame.flags & FLAG_REFLECTIONS) != 0u) {
                 let rr = Ray(pw + vec3<f32>(0.0f, 0.01f, 0.0f), rd);
                 var rs = 0u;
-                let h = trace_world(rr, 0.0f, BIG, &rs);
+                let h = trace_world(rr, 0.0f, BIG, false, &rs);
+                (*counts).reflect_rays += 1u;
+                (*counts).reflect_steps += rs;
                 if (h.found) {
-                    refl = shade_hit(rr, h);
+                    refl = shade_hit(rr, h, counts);
                 }
             }
 #endif

@@ -25,6 +25,7 @@ const FLAG_WATER: u32 = 32u;
 const FLAG_REFLECTIONS: u32 = 64u;
 const FLAG_CUBE: u32 = 128u;
 const FLAG_PHONG: u32 = 256u;
+const FLAG_BRICKS: u32 = 512u;
 const RAMP0_R: f32 = 0.76;
 const RAMP0_G: f32 = 0.7;
 const RAMP0_B: f32 = 0.5;
@@ -44,6 +45,8 @@ const ROCK_R: f32 = 0.45;
 const ROCK_G: f32 = 0.44;
 const ROCK_B: f32 = 0.42;
 const OCC_GROUP: u32 = 64u;
+const OCC_BRICK: u32 = 4u;
+const OCC_BRICK_WORDS: u32 = 2u;
 const BOX_GROUP: u32 = 256u;
 const DISPLAY_WORDS_PER_PIXEL: u32 = 2u;
 const EDIT_GROUP: u32 = 64u;
@@ -98,9 +101,9 @@ struct PixelOut {
     chunk: u32,
     voxel: u32,
     steps: u32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
+    shadow_steps: u32,
+    reflect_steps: u32,
+    secondary_rays: u32,
 }
 
 struct OccParams {

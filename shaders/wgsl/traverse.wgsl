@@ -3,7 +3,8 @@
 // Twin of crates/terrain-core/src/reference/traverse.rs (read its module doc for the design). Every
 // loop is bounded as there: the chunk DDA by the grid size (gw + gd), the voxel DDA by `max_steps`.
 // Deviations: `Option<Hit>` is `Hit.found`; tuples are small structs (`BoxSpan`, `DdaAxis`); the step
-// counter is a function pointer; `face_axis` and cell indices are u32/vec3 as in the reference.
+// counter is a function pointer; `face_axis` and cell indices are u32/vec3 as in the reference; the
+// brick walk's state exists only with FEAT_OCCUPANCY, brick skipping only with FEAT_BRICKS.
 
 struct Ray {
     // Origin relative to the frame origin.
@@ -100,8 +101,27 @@ fn dda_step_axis(t: vec3<f32>) -> u32 {
     return 2u;
 }
 
-// Walks the voxels of chunk `rec_index` from `t_lo` to `t_hi`; returns the first hit.
-fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, steps: ptr<function, u32>) -> Hit {
+#ifdef FEAT_OCCUPANCY
+// The two occupancy words of brick `b` of chunk `rec` (the 64 bits of its 4^3 cells, layout
+// occupancy.rs).
+fn brick_words(rec: ChunkRecord, n: u32, b: vec3<u32>) -> vec2<u32> {
+    let nb = (n + 3u) / 4u;
+    let w = rec.occ_offset + OCC_BRICK_WORDS * (b.x + nb * (b.y + nb * b.z));
+    return vec2<u32>(occupancy[w], occupancy[w + 1u]);
+}
+
+// Bit of cell `c` in its brick's words.
+fn brick_bit(words: vec2<u32>, c: vec3<u32>) -> bool {
+    let j = (c.x & 3u) + 4u * (c.y & 3u) + 16u * (c.z & 3u);
+    return ((words[j >> 5u] >> (j & 31u)) & 1u) == 1u;
+}
+#endif
+
+// Walks chunk `rec_index` from `t_lo` to `t_hi`; returns the first hit (with `any_hit`, the first cell
+// whose segment crosses the iso value, `t` its entry, no root refinement). Two levels as in the
+// reference: empty 4^3 bricks are stepped over whole (FEAT_BRICKS), cells walked inside the others;
+// boundaries computed directly from integer coordinates.
+fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hit: bool, steps: ptr<function, u32>) -> Hit {
     let rec = records[rec_index];
     let n = frame.chunk_size;
     let nf = f32(n);
@@ -135,13 +155,13 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, steps:
     let hi = vec3<i32>(i32(n) - 1i, i32(y_hi) - 1i, i32(n) - 1i);
     var cell = vec3<i32>(0i);
     var step_dir = vec3<i32>(0i);
-    var t_delta = vec3<f32>(0.0f);
+    var inv = vec3<f32>(0.0f);
     var t_next = vec3<f32>(0.0f);
     for (var i = 0u; i < 3u; i++) {
         cell[i] = clamp(i32(floor(p[i])), lo[i], hi[i]);
         let axis = dda_setup(d[i]);
         step_dir[i] = axis.step_dir;
-        t_delta[i] = axis.delta;
+        inv[i] = axis.inv;
         t_next[i] = dda_first_boundary(o[i], axis.inv, axis.step_dir, cell[i], 1.0f, 0.0f);
     }
     var face_axis = span.axis;
@@ -151,19 +171,64 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, steps:
 #endif
 #ifdef FEAT_OCCUPANCY
     let use_bits = (frame.flags & FLAG_OCCUPANCY) != 0u;
+#ifdef FEAT_BRICKS
+    let use_bricks = use_bits && (frame.flags & FLAG_BRICKS) != 0u;
+#endif
+    var brick = vec3<i32>(cell.x >> 2u, cell.y >> 2u, cell.z >> 2u);
+    // The current brick's words, loaded when the walk enters it (`fresh`).
+    var words = vec2<u32>(0xFFFFFFFFu);
+    var fresh = true;
 #endif
     loop {
         if (*steps >= frame.max_steps) {
             return no_hit();
         }
         *steps += 1u;
-        let t_out = min(min(min(t_next.x, t_next.y), t_next.z), tb);
+#ifdef FEAT_OCCUPANCY
+        if (fresh && use_bits) {
+            words = brick_words(rec, n, vec3<u32>(brick));
+        }
+        fresh = false;
+#ifdef FEAT_BRICKS
+        if (use_bricks && (words.x | words.y) == 0u) {
+            // Skip the empty brick: leave it through its nearest face, enter the next one.
+            var bt = vec3<f32>(0.0f);
+            for (var i = 0u; i < 3u; i++) {
+                bt[i] = dda_first_boundary(o[i], inv[i], step_dir[i], brick[i], 4.0f, 0.0f);
+            }
+            let a = dda_step_axis(bt);
+            if (bt[a] >= tb) {
+                return no_hit();
+            }
+            brick[a] += step_dir[a];
+            if (brick[a] < (lo[a] >> 2u) || brick[a] > (hi[a] >> 2u)) {
+                return no_hit();
+            }
+            t_in = bt[a];
+            face_axis = a;
+            let q = o + d * t_in;
+            for (var i = 0u; i < 3u; i++) {
+                let c_lo = max(brick[i] * 4i, lo[i]);
+                let c_hi = min(brick[i] * 4i + 3i, hi[i]);
+                if (i == a) {
+                    cell[i] = select(c_hi, c_lo, step_dir[i] > 0i);
+                } else {
+                    cell[i] = clamp(i32(floor(q[i])), c_lo, c_hi);
+                }
+                t_next[i] = dda_first_boundary(o[i], inv[i], step_dir[i], cell[i], 1.0f, 0.0f);
+            }
+            fresh = true;
+            continue;
+        }
+#endif
+#endif
+        let t_out = max(min(min(min(t_next.x, t_next.y), t_next.z), tb), t_in);
         let c = vec3<u32>(cell);
-        // `!use_bits || occupancy_bit(..)`, short-circuit as in the reference.
+        // `!use_bits || brick_bit(..)`, short-circuit as in the reference.
         var probe = true;
 #ifdef FEAT_OCCUPANCY
         if (use_bits) {
-            probe = occupancy_bit(rec, n, c);
+            probe = brick_bit(words, c);
         }
 #endif
         if (probe) {
@@ -182,10 +247,16 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, steps:
 #endif
                 let qa = o + d * t_in - cf;
                 let qb = o + d * t_out - cf;
-                let root = intersect_cell(frame.method, frame.neubauer_iters, corners, qa, qb, frame.iso);
-                if (root.found) {
-                    let t = t_in + (t_out - t_in) * root.s;
-                    return Hit(true, t, slot, rec_index, c, o + d * t, face_axis);
+                if (any_hit) {
+                    if (cell_crosses(frame.method, corners, qa, qb, frame.iso)) {
+                        return Hit(true, t_in, slot, rec_index, c, o + d * t_in, face_axis);
+                    }
+                } else {
+                    let root = intersect_cell(frame.method, frame.neubauer_iters, corners, qa, qb, frame.iso);
+                    if (root.found) {
+                        let t = t_in + (t_out - t_in) * root.s;
+                        return Hit(true, t, slot, rec_index, c, o + d * t, face_axis);
+                    }
                 }
 #ifdef FEAT_CUBE
             }
@@ -200,8 +271,14 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, steps:
             return no_hit();
         }
         t_in = t_next[a];
-        t_next[a] += t_delta[a];
+        t_next[a] = dda_first_boundary(o[a], inv[a], step_dir[a], cell[a], 1.0f, 0.0f);
         face_axis = a;
+#ifdef FEAT_OCCUPANCY
+        if ((cell[a] >> 2u) != brick[a]) {
+            brick[a] = cell[a] >> 2u;
+            fresh = true;
+        }
+#endif
     }
     // Unreachable (the loop only returns); naga wants a return at the end.
     return no_hit();
@@ -224,8 +301,9 @@ fn world_box() -> WorldBox {
 }
 
 // Traces a ray through the world from `t_min` to `t_max`: the chunk-grid DDA, then each dense chunk's
-// voxels. Returns the first hit and adds the voxel steps taken to `*steps`.
-fn trace_world(ray: Ray, t_min: f32, t_max: f32, steps: ptr<function, u32>) -> Hit {
+// bricks and voxels. Returns the first hit (any-hit: the first crossing cell) and adds the steps taken
+// to `*steps`.
+fn trace_world(ray: Ray, t_min: f32, t_max: f32, any_hit: bool, steps: ptr<function, u32>) -> Hit {
     let nf = f32(frame.chunk_size);
     let gw = frame.grid.z;
     let gd = frame.grid.w;
@@ -254,7 +332,7 @@ fn trace_world(ray: Ray, t_min: f32, t_max: f32, steps: ptr<function, u32>) -> H
         let r = grid[slot];
         if (r != NO_CHUNK && records[r].kind == CHUNK_DENSE) {
             // Clipped to the chunk's own box, not to [tc, tc1] (see the reference).
-            let h = trace_chunk(ray, slot, r, t0, t1, steps);
+            let h = trace_chunk(ray, slot, r, t0, t1, any_hit, steps);
             if (h.found) {
                 return h;
             }

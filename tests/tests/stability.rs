@@ -230,6 +230,7 @@ fn no_water() -> Features {
 fn bare() -> Features {
     Features {
         occupancy: true,
+        bricks: true,
         tight_box: true,
         phong: false,
         shadows: false,

@@ -38,6 +38,7 @@ fn variants() -> Vec<KernelConfig> {
         .collect();
     let none = Features {
         occupancy: false,
+        bricks: false,
         tight_box: false,
         phong: false,
         shadows: false,

@@ -359,7 +359,13 @@ fn flipped_occupancy_bit_fails_comparison() {
     let ChunkData::Dense { occupancy, .. } = &mut chunk.data else {
         panic!("hit chunk is not dense")
     };
-    let i = voxel as usize;
+    let _ = voxel;
+    let i = terrain_core::occupancy::bit_index(
+        occupancy.n,
+        cell[0] as u32,
+        cell[1] as u32,
+        cell[2] as u32,
+    ) as usize;
     assert!(
         occupancy.bit(cell[0] as u32, cell[1] as u32, cell[2] as u32),
         "hit cell's bit is clear"

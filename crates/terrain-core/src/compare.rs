@@ -35,9 +35,9 @@ pub const POISON: PixelOut = PixelOut {
     chunk: 0xFFFF_FFFF,
     voxel: 0xFFFF_FFFF,
     steps: 0xFFFF_FFFF,
-    _pad0: 0xFFFF_FFFF,
-    _pad1: 0xFFFF_FFFF,
-    _pad2: 0xFFFF_FFFF,
+    shadow_steps: 0xFFFF_FFFF,
+    reflect_steps: 0xFFFF_FFFF,
+    secondary_rays: 0xFFFF_FFFF,
 };
 
 fn unwritten(p: &PixelOut) -> bool {

@@ -116,6 +116,8 @@ impl Precision {
 #[serde(default, deny_unknown_fields)]
 pub struct Features {
     pub occupancy: bool,
+    /// Brick skipping over the occupancy bits (only with `occupancy`).
+    pub bricks: bool,
     pub tight_box: bool,
     pub phong: bool,
     pub shadows: bool,
@@ -130,6 +132,7 @@ impl Default for Features {
     fn default() -> Self {
         Features {
             occupancy: true,
+            bricks: true,
             tight_box: true,
             phong: true,
             shadows: true,
@@ -146,6 +149,7 @@ impl Default for Features {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Feature {
     Occupancy,
+    Bricks,
     TightBox,
     Phong,
     Shadows,
@@ -157,8 +161,9 @@ pub enum Feature {
 }
 
 impl Feature {
-    pub const ALL: [Feature; 9] = [
+    pub const ALL: [Feature; 10] = [
         Feature::Occupancy,
+        Feature::Bricks,
         Feature::TightBox,
         Feature::Phong,
         Feature::Shadows,
@@ -171,6 +176,7 @@ impl Feature {
     pub fn flag(self) -> u32 {
         match self {
             Feature::Occupancy => FLAG_OCCUPANCY,
+            Feature::Bricks => FLAG_BRICKS,
             Feature::TightBox => FLAG_TIGHT_BOX,
             Feature::Phong => FLAG_PHONG,
             Feature::Shadows => FLAG_SHADOWS,
@@ -185,6 +191,7 @@ impl Feature {
     pub fn define(self) -> &'static str {
         match self {
             Feature::Occupancy => "FEAT_OCCUPANCY",
+            Feature::Bricks => "FEAT_BRICKS",
             Feature::TightBox => "FEAT_TIGHT_BOX",
             Feature::Phong => "FEAT_PHONG",
             Feature::Shadows => "FEAT_SHADOWS",
@@ -198,6 +205,7 @@ impl Feature {
     pub fn get(self, f: &Features) -> bool {
         match self {
             Feature::Occupancy => f.occupancy,
+            Feature::Bricks => f.bricks,
             Feature::TightBox => f.tight_box,
             Feature::Phong => f.phong,
             Feature::Shadows => f.shadows,
@@ -211,6 +219,7 @@ impl Feature {
     pub fn set(self, f: &mut Features, on: bool) {
         match self {
             Feature::Occupancy => f.occupancy = on,
+            Feature::Bricks => f.bricks = on,
             Feature::TightBox => f.tight_box = on,
             Feature::Phong => f.phong = on,
             Feature::Shadows => f.shadows = on,

@@ -168,6 +168,9 @@ shared_consts! {
     pub const FLAG_REFLECTIONS: u32 = 64;
     pub const FLAG_CUBE: u32 = 128;
     pub const FLAG_PHONG: u32 = 256;
+    /// Brick skipping over the occupancy bits (needs `FLAG_OCCUPANCY`): the traversal steps over
+    /// empty `4³` bricks instead of their cells.
+    pub const FLAG_BRICKS: u32 = 512;
 
     /// Height colour ramp (normalised height 0, 0.25, 0.5, 0.75, 1), display-space RGB.
     pub const RAMP0_R: f32 = 0.76;
@@ -192,6 +195,11 @@ shared_consts! {
 
     /// Workgroup size of the occupancy kernel (`occupancy_words`: one invocation per word).
     pub const OCC_GROUP: u32 = 64;
+    /// Edge of an occupancy brick in cells: the bits are stored brick by brick, one brick's
+    /// `4³ = 64` bits in `OCC_BRICK_WORDS` consecutive words (layout: `occupancy.rs`), so the
+    /// traversal tests a whole brick with two words before it walks its cells.
+    pub const OCC_BRICK: u32 = 4;
+    pub const OCC_BRICK_WORDS: u32 = 2;
     /// Workgroup size of the chunk-box kernel (`chunk_box`: one workgroup per chunk).
     pub const BOX_GROUP: u32 = 256;
     /// Display kernels (`DISPLAY` defined) write `width * height` RGBA8 colours, then the same
@@ -281,11 +289,14 @@ shared_struct! {
         pub chunk: u32,
         /// Cell index `x + n * (y + n * z)` within the hit chunk, `NO_HIT` for a miss.
         pub voxel: u32,
-        /// Voxel DDA steps of the primary ray.
+        /// Traversal steps (cell visits and brick skips) of the primary ray.
         pub steps: u32,
-        pub _pad0: u32,
-        pub _pad1: u32,
-        pub _pad2: u32,
+        /// Steps of the pixel's shadow rays, summed.
+        pub shadow_steps: u32,
+        /// Steps of the pixel's reflected ray.
+        pub reflect_steps: u32,
+        /// Shadow rays traced (low 16 bits) and reflected rays (high 16 bits).
+        pub secondary_rays: u32,
     }
 }
 
@@ -303,7 +314,7 @@ shared_struct! {
         pub prec: u32,
         pub iso: f32,
         pub job_count: u32,
-        /// Occupancy words per chunk (`ceil(n³ / 32)`).
+        /// Occupancy words per chunk (`OCC_BRICK_WORDS · ceil(n / OCC_BRICK)³`).
         pub occ_words: u32,
         /// 1: `chunk_box` also sets `kind` from whether the chunk's samples are all equal (fresh
         /// generation, as `world::generate_chunk` elides uniform chunks); 0: the chunk stays dense.

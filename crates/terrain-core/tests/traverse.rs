@@ -72,7 +72,7 @@ fn trace(
         pages: &pages,
     };
     let mut steps = 0;
-    let h = trace_world(f, &view, ray, 0.0, BIG, &mut steps);
+    let h = trace_world(f, &view, ray, 0.0, BIG, false, &mut steps);
     (h, steps)
 }
 

@@ -170,6 +170,28 @@ pub fn refine_illinois(k: &[f32; 4], a0: f32, b0: f32, ga0: f32, gb0: f32) -> f3
     secant(a, b, ga, gb)
 }
 
+/// Whether the segment crosses the iso value, as `intersect_cell(..).is_some()` decides it but without
+/// refining the root: the test of any-hit (shadow) rays. `Linear` and `Neubauer` compare the end
+/// points; `Exact` the ends of the monotone pieces.
+pub fn cell_crosses(method: u32, c: &[f32; 8], qa: Vec3, qb: Vec3, iso: f32) -> bool {
+    if method != METHOD_EXACT {
+        return inside(trilinear(c, qa) - iso) != inside(trilinear(c, qb) - iso);
+    }
+    let mut k = cubic_coefficients(c, qa, qb);
+    k[0] -= iso;
+    let (r1, r2) = derivative_roots(&k);
+    let bounds = [0.0f32, r1, r2, 1.0];
+    let mut ga = eval_cubic(&k, 0.0);
+    for b in &bounds[1..] {
+        let gb = eval_cubic(&k, *b);
+        if inside(ga) != inside(gb) {
+            return true;
+        }
+        ga = gb;
+    }
+    false
+}
+
 /// Dispatches on the method code of `FrameUniform::method`.
 #[inline]
 pub fn intersect_cell(

@@ -12,7 +12,7 @@
 //! on the GPU, a returned bool here.
 
 use crate::layout::{OccParams, CHUNK_AIR, CHUNK_DENSE, CHUNK_SOLID};
-use crate::occupancy::{cell_bit, cell_corners};
+use crate::occupancy::{bit_cell, cell_bit, cell_corners};
 use crate::world::load_sample;
 use crate::Precision;
 
@@ -23,27 +23,22 @@ fn precision(code: u32) -> Precision {
         .unwrap_or(Precision::F32)
 }
 
-/// Occupancy word `w` of a chunk whose packed samples are `samples`: the bits of the cells
-/// `32w..32w+31` inside `p.cell_lo..=p.cell_hi` are recomputed, the others are kept from `old`
-/// (bits past the last cell are cleared).
+/// Occupancy word `w` of a chunk whose packed samples are `samples`: the bits `32w..32w+31` of the
+/// cells inside `p.cell_lo..=p.cell_hi` are recomputed (cell of a bit: [`bit_cell`]), the others are
+/// kept from `old` (bits of cells past the chunk's edge are cleared).
 /// Also returns whether a corner of a recomputed cell differs from the chunk's sample 0.
 pub fn occupancy_words(p: &OccParams, samples: &[u32], w: u32, old: u32) -> (u32, bool) {
     let n = p.chunk_size;
-    let total = n * n * n;
     let prec = precision(p.prec);
     let s0 = load_sample(prec, samples, 0);
     let mut bits = old;
     let mut differs = false;
     for j in 0..32u32 {
-        let i = w * 32 + j;
-        if i >= total {
-            // Bits past the chunk's last cell are always 0.
-            bits &= (1u32 << j).wrapping_sub(1);
-            break;
-        }
-        let x = i % n;
-        let y = (i / n) % n;
-        let z = i / (n * n);
+        let Some([x, y, z]) = bit_cell(n, w * 32 + j) else {
+            // Bits of cells past the chunk's edge are always 0.
+            bits &= !(1 << j);
+            continue;
+        };
         let inside = x >= p.cell_lo[0]
             && x <= p.cell_hi[0]
             && y >= p.cell_lo[1]
@@ -78,7 +73,9 @@ pub fn chunk_box(p: &OccParams, occ: &[u32]) -> (u32, u32) {
         while bits != 0 {
             let j = bits.trailing_zeros();
             bits &= bits - 1;
-            let y = ((w as u32 * 32 + j) / n) % n;
+            let Some([_, y, _]) = bit_cell(n, w as u32 * 32 + j) else {
+                continue;
+            };
             lo = lo.min(y);
             hi = hi.max(y + 1);
         }
@@ -208,7 +205,7 @@ mod tests {
         for z in 0..n {
             for y in 0..n {
                 for x in 0..n {
-                    let i = (x + n * (y + n * z)) as usize;
+                    let i = crate::occupancy::bit_index(n, x, y, z) as usize;
                     let got = occ[i >> 5] >> (i & 31) & 1 == 1;
                     let inside =
                         (2..=5).contains(&x) && (3..=6).contains(&y) && (4..=7).contains(&z);

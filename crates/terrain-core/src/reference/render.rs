@@ -9,15 +9,22 @@ use rayon::prelude::*;
 use crate::layout::*;
 
 use super::raygen::primary_ray;
-use super::shade::{pack_rgba8, shade_primary};
+use super::shade::{pack_rgba8, shade_primary, RayCounts};
 use super::traverse::trace_world;
 use super::SceneView;
 
 pub fn render_pixel(f: &FrameUniform, view: &SceneView, px: u32, py: u32) -> PixelOut {
     let ray = primary_ray(f, px, py);
     let mut steps = 0u32;
-    let hit = trace_world(f, view, &ray, 0.0, BIG, &mut steps);
-    let color = shade_primary(f, view, &ray, hit);
+    let hit = trace_world(f, view, &ray, 0.0, BIG, false, &mut steps);
+    let mut counts = RayCounts::default();
+    let color = shade_primary(f, view, &ray, hit, &mut counts);
+    let secondary = PixelOut {
+        shadow_steps: counts.shadow_steps,
+        reflect_steps: counts.reflect_steps,
+        secondary_rays: counts.shadow_rays | counts.reflect_rays << 16,
+        ..Default::default()
+    };
     match hit {
         Some(h) => PixelOut {
             color: pack_rgba8(color),
@@ -25,7 +32,7 @@ pub fn render_pixel(f: &FrameUniform, view: &SceneView, px: u32, py: u32) -> Pix
             chunk: h.slot,
             voxel: h.cell[0] + f.chunk_size * (h.cell[1] + f.chunk_size * h.cell[2]),
             steps,
-            ..Default::default()
+            ..secondary
         },
         None => PixelOut {
             color: pack_rgba8(color),
@@ -33,7 +40,7 @@ pub fn render_pixel(f: &FrameUniform, view: &SceneView, px: u32, py: u32) -> Pix
             chunk: NO_HIT,
             voxel: NO_HIT,
             steps,
-            ..Default::default()
+            ..secondary
         },
     }
 }

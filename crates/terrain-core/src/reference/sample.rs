@@ -55,7 +55,7 @@ pub fn load_corners(
 /// Occupancy bit of cell `c` (layout: `occupancy.rs`).
 #[inline]
 pub fn occupancy_bit(view: &SceneView, rec: &ChunkRecord, n: u32, c: [u32; 3]) -> bool {
-    let i = c[0] + n * (c[1] + n * c[2]);
+    let i = crate::occupancy::bit_index(n, c[0], c[1], c[2]);
     let w = view.occupancy[(rec.occ_offset + (i >> 5)) as usize];
     (w >> (i & 31)) & 1 == 1
 }

@@ -125,8 +125,24 @@ pub fn reflect3(d: Vec3, n: Vec3) -> Vec3 {
     d - n * (2.0 * d.dot(n))
 }
 
+/// Steps and rays of one pixel's secondary rays (shadow rays of the primary hit and of a reflected
+/// hit; the reflected ray), stored in `PixelOut::shadow_steps`, `reflect_steps`, `secondary_rays`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RayCounts {
+    pub shadow_steps: u32,
+    pub reflect_steps: u32,
+    pub shadow_rays: u32,
+    pub reflect_rays: u32,
+}
+
 /// Colour of a terrain hit seen along `ray`: ramp/triplanar colour, bump, Phong, shadow ray.
-pub fn shade_hit(f: &FrameUniform, view: &SceneView, ray: &Ray, hit: &Hit) -> Vec3 {
+pub fn shade_hit(
+    f: &FrameUniform,
+    view: &SceneView,
+    ray: &Ray,
+    hit: &Hit,
+    counts: &mut RayCounts,
+) -> Vec3 {
     let rec = &view.records[hit.rec as usize];
     let mut n = surface_normal(f, view, hit, ray.d);
     let base = height_color(hit.local.y / f.chunk_size as f32);
@@ -148,11 +164,15 @@ pub fn shade_hit(f: &FrameUniform, view: &SceneView, ray: &Ray, hit: &Hit) -> Ve
     if f.flags & FLAG_SHADOWS != 0 && ndl > 0.0 {
         let p = ray.o + ray.d * hit.t + n * 0.05;
         let shadow = Ray { o: p, d: l };
-        // Secondary rays count their own steps: `PixelOut::steps` is the primary ray's.
+        // Any-hit: the first crossing cell decides, its root is not refined. Secondary rays count
+        // their own steps: `PixelOut::steps` is the primary ray's.
+        // Each ray has its own `max_steps` budget.
         let mut shadow_steps = 0;
-        if trace_world(f, view, &shadow, 0.0, BIG, &mut shadow_steps).is_some() {
+        if trace_world(f, view, &shadow, 0.0, BIG, true, &mut shadow_steps).is_some() {
             lit = 0.0;
         }
+        counts.shadow_rays += 1;
+        counts.shadow_steps += shadow_steps;
     }
     let r = reflect3(-l, n);
     let spec = pow16(r.dot(-ray.d).max(0.0));
@@ -180,12 +200,18 @@ pub fn wave_slope(f: &FrameUniform, x: f32, z: f32) -> (f32, f32) {
 }
 
 /// Final colour of a primary ray, with water and haze; `hit` is the primary terrain hit.
-pub fn shade_primary(f: &FrameUniform, view: &SceneView, ray: &Ray, hit: Option<Hit>) -> Vec3 {
+pub fn shade_primary(
+    f: &FrameUniform,
+    view: &SceneView,
+    ray: &Ray,
+    hit: Option<Hit>,
+    counts: &mut RayCounts,
+) -> Vec3 {
     let wl = f.water_level + (-f.frame_origin[1]) as f32;
     let water = f.flags & FLAG_WATER != 0;
     let mut seen_t = hit.map_or(BIG, |h| h.t);
     let mut color = match &hit {
-        Some(h) => shade_hit(f, view, ray, h),
+        Some(h) => shade_hit(f, view, ray, h, counts),
         None => sky_color(f, ray.d),
     };
     let wc = v3(f.water_color);
@@ -215,8 +241,11 @@ pub fn shade_primary(f: &FrameUniform, view: &SceneView, ray: &Ray, hit: Option<
                     d: rd,
                 };
                 let mut rs = 0;
-                if let Some(h) = trace_world(f, view, &rr, 0.0, BIG, &mut rs) {
-                    refl = shade_hit(f, view, &rr, &h);
+                let h = trace_world(f, view, &rr, 0.0, BIG, false, &mut rs);
+                counts.reflect_rays += 1;
+                counts.reflect_steps += rs;
+                if let Some(h) = h {
+                    refl = shade_hit(f, view, &rr, &h, counts);
                 }
             }
             let c = 1.0 - (-ray.d.dot(nw)).clamp(0.0, 1.0);

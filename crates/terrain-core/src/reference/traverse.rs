@@ -18,8 +18,8 @@ use glam::Vec3;
 
 use crate::layout::*;
 
-use super::intersect::intersect_cell;
-use super::sample::{load_corners, occupancy_bit};
+use super::intersect::{cell_crosses, intersect_cell};
+use super::sample::load_corners;
 use super::SceneView;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -107,7 +107,33 @@ pub fn dda_step_axis(t: Vec3) -> usize {
     }
 }
 
-/// Walks the voxels of chunk `rec` from `t_lo` to `t_hi`; returns the first hit.
+/// Whether brick `b` of chunk `rec` holds a set occupancy bit, and its two words (the 64 bits of its
+/// `4³` cells, layout `occupancy.rs`).
+#[inline]
+pub fn brick_words(view: &SceneView, rec: &ChunkRecord, n: u32, b: [u32; 3]) -> [u32; 2] {
+    let nb = crate::occupancy::bricks_per_edge(n);
+    let w = rec.occ_offset + OCC_BRICK_WORDS * (b[0] + nb * (b[1] + nb * b[2]));
+    [view.occupancy[w as usize], view.occupancy[w as usize + 1]]
+}
+
+/// Bit of cell `c` in its brick's words.
+#[inline]
+pub fn brick_bit(words: [u32; 2], c: [u32; 3]) -> bool {
+    let j = (c[0] & 3) + 4 * (c[1] & 3) + 16 * (c[2] & 3);
+    (words[(j >> 5) as usize] >> (j & 31)) & 1 == 1
+}
+
+/// Walks chunk `rec` from `t_lo` to `t_hi`; returns the first hit (or, with `any_hit`, the first cell
+/// whose segment crosses the iso value, with `t` its entry parameter and no root refinement).
+///
+/// Two levels (thesis extension 1, made hierarchical): with `FLAG_OCCUPANCY | FLAG_BRICKS` the walk
+/// steps over whole `4³` bricks whose two occupancy words are zero, and walks cells only inside
+/// bricks with a set bit, testing their bits from the two words it already holds. Every cell and
+/// every brick boundary is computed directly from integer coordinates (`dda_first_boundary`), never
+/// accumulated, so the two levels agree on where a cell starts and ends. A skipped brick contains no
+/// set bit, hence no surface (`occupancy.rs`), so skipping cannot change a hit. One step is one
+/// cell visit or one brick skip; all of them count against `max_steps`.
+#[allow(clippy::too_many_arguments)]
 pub fn trace_chunk(
     f: &FrameUniform,
     view: &SceneView,
@@ -116,6 +142,7 @@ pub fn trace_chunk(
     rec_index: u32,
     t_lo: f32,
     t_hi: f32,
+    any_hit: bool,
     steps: &mut u32,
 ) -> Option<Hit> {
     let rec = &view.records[rec_index as usize];
@@ -153,27 +180,71 @@ pub fn trace_chunk(
     let hi = [n as i32 - 1, y_hi as i32 - 1, n as i32 - 1];
     let mut cell = [0i32; 3];
     let mut step = [0i32; 3];
-    let mut t_delta = Vec3::ZERO;
+    let mut inv = Vec3::ZERO;
     let mut t_next = Vec3::ZERO;
     for i in 0..3 {
         cell[i] = (p[i].floor() as i32).clamp(lo[i], hi[i]);
-        let (s, delta, inv) = dda_setup(d[i]);
+        let (s, _, v) = dda_setup(d[i]);
         step[i] = s;
-        t_delta[i] = delta;
-        t_next[i] = dda_first_boundary(o[i], inv, s, cell[i], 1.0, 0.0);
+        inv[i] = v;
+        t_next[i] = dda_first_boundary(o[i], inv[i], s, cell[i], 1.0, 0.0);
     }
+    let mut brick = [cell[0] >> 2, cell[1] >> 2, cell[2] >> 2];
     let mut face_axis = entry_axis;
     let mut t_in = ta;
     let cube = f.flags & FLAG_CUBE != 0;
     let use_bits = f.flags & FLAG_OCCUPANCY != 0;
+    let use_bricks = use_bits && f.flags & FLAG_BRICKS != 0;
+    // The current brick's words, loaded when the walk enters it (`fresh`).
+    let mut words = [u32::MAX; 2];
+    let mut fresh = true;
     loop {
         if *steps >= f.max_steps {
             return None;
         }
         *steps += 1;
-        let t_out = t_next.x.min(t_next.y).min(t_next.z).min(tb);
+        if fresh && use_bits {
+            let b = [brick[0] as u32, brick[1] as u32, brick[2] as u32];
+            words = brick_words(view, rec, n, b);
+        }
+        fresh = false;
+        if use_bricks && words[0] | words[1] == 0 {
+            // Skip the empty brick: leave it through its nearest face, enter the next one.
+            let mut bt = Vec3::ZERO;
+            for i in 0..3 {
+                bt[i] = dda_first_boundary(o[i], inv[i], step[i], brick[i], 4.0, 0.0);
+            }
+            let a = dda_step_axis(bt);
+            if bt[a] >= tb {
+                return None;
+            }
+            brick[a] += step[a];
+            if brick[a] < lo[a] >> 2 || brick[a] > hi[a] >> 2 {
+                return None;
+            }
+            t_in = bt[a];
+            face_axis = a as u32;
+            let q = o + d * t_in;
+            for i in 0..3 {
+                let c_lo = (brick[i] * 4).max(lo[i]);
+                let c_hi = (brick[i] * 4 + 3).min(hi[i]);
+                cell[i] = if i == a {
+                    if step[i] > 0 {
+                        c_lo
+                    } else {
+                        c_hi
+                    }
+                } else {
+                    (q[i].floor() as i32).clamp(c_lo, c_hi)
+                };
+                t_next[i] = dda_first_boundary(o[i], inv[i], step[i], cell[i], 1.0, 0.0);
+            }
+            fresh = true;
+            continue;
+        }
+        let t_out = t_next.x.min(t_next.y).min(t_next.z).min(tb).max(t_in);
         let c = [cell[0] as u32, cell[1] as u32, cell[2] as u32];
-        if !use_bits || occupancy_bit(view, rec, n, c) {
+        if !use_bits || brick_bit(words, c) {
             let corners = load_corners(view, rec, n, f.precision, c);
             let cf = Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32);
             let hit_t = if cube {
@@ -185,8 +256,12 @@ pub fn trace_chunk(
             } else {
                 let qa = o + d * t_in - cf;
                 let qb = o + d * t_out - cf;
-                intersect_cell(f.method, f.neubauer_iters, &corners, qa, qb, f.iso)
-                    .map(|s| t_in + (t_out - t_in) * s)
+                if any_hit {
+                    cell_crosses(f.method, &corners, qa, qb, f.iso).then_some(t_in)
+                } else {
+                    intersect_cell(f.method, f.neubauer_iters, &corners, qa, qb, f.iso)
+                        .map(|s| t_in + (t_out - t_in) * s)
+                }
             };
             if let Some(t) = hit_t {
                 return Some(Hit {
@@ -208,8 +283,12 @@ pub fn trace_chunk(
             return None;
         }
         t_in = t_next[a];
-        t_next[a] += t_delta[a];
+        t_next[a] = dda_first_boundary(o[a], inv[a], step[a], cell[a], 1.0, 0.0);
         face_axis = a as u32;
+        if cell[a] >> 2 != brick[a] {
+            brick[a] = cell[a] >> 2;
+            fresh = true;
+        }
     }
 }
 
@@ -228,13 +307,15 @@ pub fn world_box(f: &FrameUniform) -> (Vec3, Vec3) {
 }
 
 /// Traces a ray through the world from `t_min` to `t_max`: the chunk-grid DDA, then each dense
-/// chunk's voxels. Returns the first hit and adds the voxel steps taken to `steps`.
+/// chunk's bricks and voxels. Returns the first hit (any-hit: the first crossing cell, see
+/// [`trace_chunk`]) and adds the steps taken to `steps`.
 pub fn trace_world(
     f: &FrameUniform,
     view: &SceneView,
     ray: &Ray,
     t_min: f32,
     t_max: f32,
+    any_hit: bool,
     steps: &mut u32,
 ) -> Option<Hit> {
     let nf = f.chunk_size as f32;
@@ -264,7 +345,7 @@ pub fn trace_world(
             // Clip to the chunk's own box, not to [tc, tc1]: the two are computed from different
             // bases, and a sliver between them must not lose a hit. Chunks do not overlap, so the
             // order of visits alone keeps the first hit the nearest.
-            if let Some(h) = trace_chunk(f, view, ray, slot, r, t0, t1, steps) {
+            if let Some(h) = trace_chunk(f, view, ray, slot, r, t0, t1, any_hit, steps) {
                 return Some(h);
             }
         }
