@@ -102,7 +102,62 @@ pub struct RenderRow {
     /// Primary rays per second of kernel time.
     pub rays_per_s: f64,
     pub hit_fraction: f64,
+    /// Traversal steps (cell visits + brick skips) per primary ray: mean and max over the frame.
     pub mean_steps: f64,
+    #[serde(default)]
+    pub max_steps: u32,
+    /// Steps per shadow ray and per reflected ray (means over the rays traced), and the rays per
+    /// pixel of each kind.
+    #[serde(default)]
+    pub mean_shadow_steps: f64,
+    #[serde(default)]
+    pub max_shadow_steps: u32,
+    #[serde(default)]
+    pub mean_reflect_steps: f64,
+    #[serde(default)]
+    pub max_reflect_steps: u32,
+    #[serde(default)]
+    pub shadow_rays_per_pixel: f64,
+    #[serde(default)]
+    pub reflect_rays_per_pixel: f64,
+}
+
+/// Step statistics of one frame's pixels, for [`RenderRow`] and the viewer's stats.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepStats {
+    pub mean: f64,
+    pub max: u32,
+    pub shadow_mean: f64,
+    /// Max over pixels of the pixel's shadow steps (a pixel traces at most two shadow rays).
+    pub shadow_max: u32,
+    pub reflect_mean: f64,
+    pub reflect_max: u32,
+    pub shadow_rays: f64,
+    pub reflect_rays: f64,
+}
+
+impl StepStats {
+    pub fn of(pixels: &[terrain_core::layout::PixelOut]) -> StepStats {
+        let n = pixels.len().max(1) as f64;
+        let mut st = StepStats::default();
+        let (mut sum, mut ss, mut rs, mut sr, mut rr) = (0u64, 0u64, 0u64, 0u64, 0u64);
+        for p in pixels {
+            sum += p.steps as u64;
+            st.max = st.max.max(p.steps);
+            ss += p.shadow_steps as u64;
+            rs += p.reflect_steps as u64;
+            st.shadow_max = st.shadow_max.max(p.shadow_steps);
+            st.reflect_max = st.reflect_max.max(p.reflect_steps);
+            sr += (p.secondary_rays & 0xFFFF) as u64;
+            rr += (p.secondary_rays >> 16) as u64;
+        }
+        st.mean = sum as f64 / n;
+        st.shadow_mean = ss as f64 / sr.max(1) as f64;
+        st.reflect_mean = rs as f64 / rr.max(1) as f64;
+        st.shadow_rays = sr as f64 / n;
+        st.reflect_rays = rr as f64 / n;
+        st
+    }
 }
 
 #[derive(Serialize, Deserialize, Clone, Debug)]
@@ -155,11 +210,13 @@ pub struct BenchReport {
 }
 
 /// The four columns of thesis Table 6.2.
-pub const VARIANTS: [(&str, bool, bool); 4] = [
-    ("none", false, false),
-    ("tight-box", false, true),
-    ("bit-check", true, false),
-    ("both", true, true),
+/// (name, occupancy bits, tight box, brick skipping): the thesis' four columns, then ours.
+pub const VARIANTS: [(&str, bool, bool, bool); 5] = [
+    ("none", false, false, false),
+    ("tight-box", false, true, false),
+    ("bit-check", true, false, false),
+    ("both", true, true, false),
+    ("bricks", true, true, true),
 ];
 
 /// Thesis Table 6.2 (GTX 670, 768×768, FPS): none / tight box / bit check / both.
@@ -228,7 +285,7 @@ pub fn time_frames(
     ))
 }
 
-fn all_effects(mut f: Features, occupancy: bool, tight: bool) -> Features {
+fn all_effects(mut f: Features, occupancy: bool, tight: bool, bricks: bool) -> Features {
     f.phong = true;
     f.shadows = true;
     f.triplanar = true;
@@ -238,6 +295,7 @@ fn all_effects(mut f: Features, occupancy: bool, tight: bool) -> Features {
     f.cube = false;
     f.occupancy = occupancy;
     f.tight_box = tight;
+    f.bricks = bricks;
     f
 }
 
@@ -324,9 +382,9 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
                 .push(memory_row(bname, name, be.as_ref(), world));
             for &(w, h) in &sizes {
                 let frame0 = scene.frame(world, w, h);
-                for (variant, occ, tight) in VARIANTS {
+                for (variant, occ, tight, bricks) in VARIANTS {
                     let mut s = scene.clone();
-                    s.render.features = all_effects(s.render.features, occ, tight);
+                    s.render.features = all_effects(s.render.features, occ, tight, bricks);
                     let frame = s.frame(world, w, h);
                     let _ = frame0;
                     let (gmed, gmin, wall, last) = time_frames(
@@ -339,7 +397,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
                     .with_context(|| format!("{bname}: {name} {w}x{h} {variant}"))?;
                     let ms = gmed.unwrap_or(wall);
                     let hits = last.pixels.iter().filter(|p| p.chunk != NO_HIT).count();
-                    let steps: f64 = last.pixels.iter().map(|p| p.steps as f64).sum();
+                    let st = StepStats::of(&last.pixels);
                     let row = RenderRow {
                         backend: bname.clone(),
                         scene: name.clone(),
@@ -352,17 +410,24 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
                         fps: 1000.0 / ms,
                         rays_per_s: (w as f64 * h as f64) / (ms * 1e-3),
                         hit_fraction: hits as f64 / last.pixels.len() as f64,
-                        mean_steps: steps / last.pixels.len() as f64,
+                        mean_steps: st.mean,
+                        max_steps: st.max,
+                        mean_shadow_steps: st.shadow_mean,
+                        max_shadow_steps: st.shadow_max,
+                        mean_reflect_steps: st.reflect_mean,
+                        max_reflect_steps: st.reflect_max,
+                        shadow_rays_per_pixel: st.shadow_rays,
+                        reflect_rays_per_pixel: st.reflect_rays,
                     };
                     eprintln!(
-                        "bench: {bname:5} {name:10} {w}x{h} {variant:9}: {:8.3} ms kernel ({:7.1} FPS), {:8.2} ms wall",
-                        ms, row.fps, wall
+                        "bench: {bname:5} {name:10} {w}x{h} {variant:9}: {:8.3} ms kernel ({:7.1} FPS), {:8.2} ms wall, steps/ray {:.1} primary, {:.1} shadow, {:.1} reflected",
+                        ms, row.fps, wall, st.mean, st.shadow_mean, st.reflect_mean
                     );
                     report.render.push(row);
                 }
                 // Specialisation: no water, no shadows (and so no reflections).
                 let mut s = scene.clone();
-                s.render.features = all_effects(s.render.features, true, true);
+                s.render.features = all_effects(s.render.features, true, true, true);
                 s.render.features.water = false;
                 s.render.features.reflections = false;
                 s.render.features.shadows = false;
@@ -455,13 +520,16 @@ pub fn markdown(r: &BenchReport) -> String {
     let _ = writeln!(
         s,
         "\n## Table 6.2 analogue: FPS from kernel time, all effects on\n\n\
-         Columns as in the thesis: no extension / tight box / bit check / both. Kernel time is the\n\
-         device's own clock (wgpu timestamp queries, OpenCL event profiling), median of the timed frames;\n\
-         `wall` is a whole `render` call including read-back of the per-pixel output.\n"
+         Columns as in the thesis: no extension / tight box / bit check / both; then `bricks`, both\n\
+         with the hierarchical walk (empty 4³ bricks stepped over whole, any-hit shadow rays). Kernel\n\
+         time is the device's own clock (wgpu timestamp queries, OpenCL event profiling), median of the\n\
+         timed frames; `wall` is a whole `render` call including read-back of the per-pixel output.\n\
+         Steps (of the `bricks` column) are cell visits plus brick skips per ray: primary mean / max,\n\
+         shadow and reflected means per ray traced.\n"
     );
     let _ = writeln!(
         s,
-        "| scene | size | backend | none | tight box | bit check | both | both: kernel ms | both: wall ms | Mrays/s | thesis (GTX 670, 768²) |\n|---|---|---|---|---|---|---|---|---|---|---|"
+        "| scene | size | backend | none | tight box | bit check | both | bricks | bricks: kernel ms | wall ms | Mrays/s | steps primary (mean / max) | shadow | reflected | thesis (GTX 670, 768²) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     let mut keys: Vec<(String, u32, u32, String)> = Vec::new();
     for row in &r.render {
@@ -490,7 +558,7 @@ pub fn markdown(r: &BenchReport) -> String {
                 .map(|x| format!("{:.0}", x.fps))
                 .unwrap_or_else(|| "–".into())
         };
-        let both = get("both");
+        let both = get("bricks").or_else(|| get("both"));
         let thesis = if (*w, *h) == (768, 768) {
             THESIS_FPS
                 .iter()
@@ -502,15 +570,22 @@ pub fn markdown(r: &BenchReport) -> String {
         };
         let _ = writeln!(
             s,
-            "| {scene} | {w}×{h} | {be} | {} | {} | {} | {} | {} | {} | {} | {thesis} |",
+            "| {scene} | {w}×{h} | {be} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {thesis} |",
             fps("none"),
             fps("tight-box"),
             fps("bit-check"),
             fps("both"),
+            fps("bricks"),
             fmt_ms(both.and_then(|x| x.gpu_ms_median)),
             both.map(|x| format!("{:.2}", x.wall_ms_median))
                 .unwrap_or_default(),
             both.map(|x| format!("{:.1}", x.rays_per_s / 1e6))
+                .unwrap_or_default(),
+            both.map(|x| format!("{:.1} / {}", x.mean_steps, x.max_steps))
+                .unwrap_or_default(),
+            both.map(|x| format!("{:.1}", x.mean_shadow_steps))
+                .unwrap_or_default(),
+            both.map(|x| format!("{:.1}", x.mean_reflect_steps))
                 .unwrap_or_default(),
         );
     }

@@ -65,25 +65,33 @@ fn presets_show_terrain_and_sky_and_react_to_shadows() {
 
 #[test]
 fn acceleration_switches_do_not_change_hits() {
-    let (s, w) = small("close-up");
-    let f = s.frame(&w, 64, 48);
-    let base = render_reference(&w, &f).unwrap();
-    for off in [
-        FLAG_OCCUPANCY,
-        FLAG_TIGHT_BOX,
-        FLAG_OCCUPANCY | FLAG_TIGHT_BOX,
-    ] {
-        let mut g = f;
-        g.flags &= !off;
-        let px = render_reference(&w, &g).unwrap();
-        for (a, b) in base.iter().zip(&px) {
-            assert_eq!((a.chunk, a.voxel), (b.chunk, b.voxel));
-            assert_eq!(a.color, b.color);
-        }
-        let s0: u64 = base.iter().map(|p| p.steps as u64).sum();
-        let s1: u64 = px.iter().map(|p| p.steps as u64).sum();
-        if off & FLAG_TIGHT_BOX != 0 {
-            assert!(s1 > s0, "tight box should save steps ({s0} vs {s1})");
+    for scene in ["close-up", "overview", "cave"] {
+        let (s, w) = small(scene);
+        let f = s.frame(&w, 64, 48);
+        assert_ne!(f.flags & FLAG_BRICKS, 0, "bricks are on by default");
+        let base = render_reference(&w, &f).unwrap();
+        for off in [
+            FLAG_BRICKS,
+            FLAG_OCCUPANCY,
+            FLAG_TIGHT_BOX,
+            FLAG_OCCUPANCY | FLAG_TIGHT_BOX,
+        ] {
+            let mut g = f;
+            g.flags &= !off;
+            let px = render_reference(&w, &g).unwrap();
+            for (a, b) in base.iter().zip(&px) {
+                assert_eq!((a.chunk, a.voxel), (b.chunk, b.voxel));
+                assert_eq!(a.color, b.color);
+            }
+            let s0: u64 = base.iter().map(|p| p.steps as u64).sum();
+            let s1: u64 = px.iter().map(|p| p.steps as u64).sum();
+            if off & FLAG_TIGHT_BOX != 0 {
+                assert!(s1 > s0, "tight box should save steps ({s0} vs {s1})");
+            }
+            if off & (FLAG_BRICKS | FLAG_OCCUPANCY) != 0 {
+                // Brick skipping pays wherever a ray crosses empty bricks: every preset has them.
+                assert!(s1 > s0, "{scene}: bricks should save steps ({s0} vs {s1})");
+            }
         }
     }
 }
