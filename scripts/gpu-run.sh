@@ -1,26 +1,48 @@
 #!/usr/bin/env bash
-# The benchmark run on the GPU machine (see ../shared/GPU.md): registers the NVIDIA Vulkan and
-# OpenCL drivers, prints the card, checks that cpu, wgpu and ocl agree on every preset, runs the
-# GPU test binaries, the accuracy report and the benchmarks. Expects `dist/` with release binaries
-# built on the development machine (`bash scripts/gpu-dist.sh`), `.gl/` with the loader packages,
-# and $OUT for results.
+# The run on the GPU machine (see ../shared/GPU.md): registers the NVIDIA Vulkan and OpenCL drivers,
+# prints the card, then the stages named in $STAGES (default: all, in this order):
+#   interactive  `bench --sections interactive` (presented frames, launch to first frame, strokes)
+#   render       `bench --sections render` (the thesis table, bricks, specialisation, memory)
+#   tests        every GPU test binary in dist/, full output in one log + a pass/fail summary
+#   compare      cpu vs wgpu vs ocl on every preset at 1920x1080
+#   accuracy     the accuracy report of every method x precision on both backends
+# Expects `dist/` (or dist.tar.xz) with release binaries built on the development machine
+# (`bash scripts/gpu-dist.sh`), `.gl/` with the loader packages, and $OUT for results.
+# Each stage has its own timeout so that one slow stage cannot starve the others.
 set -uo pipefail
 OUT=${OUT:-out}; mkdir -p "$OUT"
-for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig
+STAGES=${STAGES:-interactive render tests compare accuracy}
+for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig >/dev/null 2>&1
 export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
 mkdir -p /tmp/icd && echo libnvidia-opencl.so.1 > /tmp/icd/nvidia.icd && export OCL_ICD_VENDORS=/tmp/icd
 export XDG_RUNTIME_DIR=/tmp/xdg; mkdir -p -m 700 "$XDG_RUNTIME_DIR"
-export CARGO_TARGET_DIR=/tmp/isoterra-target ISOTERRA_REQUIRE_GPU=1
+export ISOTERRA_REQUIRE_GPU=1
 [ -f dist.tar.xz ] && tar xJf dist.tar.xz
-nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv | tee "$OUT/smi.txt"
+nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv > "$OUT/smi.txt"
 B=./dist/isoterra
-{
-  for s in overview close-up birds-eye cave water; do
-    echo "## $s"; timeout 120 $B compare --scene "$s" --size 512x512 --backends cpu,wgpu,ocl 2>&1 | grep -v '^render-ocl'
-  done
-} | tee "$OUT/compare.txt"
-{
-  for t in dist/test-*; do echo "## $t"; timeout 120 "$t" 2>&1 | grep -E '^test |test result|panicked' ; done
-} | tee "$OUT/tests.txt"
-timeout 400 $B bench ${BENCH_ARGS:-} --out "$OUT/bench.json" --md "$OUT/BENCHMARKS.md" 2>&1 | grep -v '^render-ocl' | tee "$OUT/bench.log" | tail -60
-timeout 200 $B accuracy --backends wgpu,ocl --chunks 6x6 --chunk-size 128 --size 768x768 --frames 5 --out "$OUT/ACCURACY-GPU.md" 2>&1 | grep -v '^render-ocl' | tail -3
+quiet() { grep -v '^render-ocl'; }
+for stage in $STAGES; do
+  echo "== $stage $(date -u +%T)" >> "$OUT/stages.txt"
+  case $stage in
+    interactive)
+      timeout ${T_INTERACTIVE:-200} $B bench --sections interactive --out "$OUT/bench-interactive.json" \
+        --md "$OUT/BENCH-INTERACTIVE.md" 2>&1 | quiet > "$OUT/bench-interactive.log" ;;
+    render)
+      timeout ${T_RENDER:-300} $B bench --sections render ${BENCH_ARGS:-} --out "$OUT/bench-render.json" \
+        --md "$OUT/BENCH-RENDER.md" 2>&1 | quiet > "$OUT/bench-render.log" ;;
+    tests)
+      for t in dist/test-*; do
+        echo "## $t"
+        timeout ${T_TEST:-120} "$t" 2>&1; echo "## exit $? $t"
+      done > "$OUT/tests.log" 2>&1
+      grep -E '^## exit|^test .*(ok|FAILED|ignored)$|^test result' "$OUT/tests.log" > "$OUT/tests-summary.txt" ;;
+    compare)
+      for s in overview close-up birds-eye cave water; do
+        echo "## $s"; timeout 120 $B compare --scene "$s" --size 1920x1080 --backends cpu,wgpu,ocl 2>&1 | quiet
+      done > "$OUT/compare.txt" ;;
+    accuracy)
+      timeout ${T_ACCURACY:-300} $B accuracy --backends wgpu,ocl --chunks 12x12 --chunk-size 128 --size 768x768 \
+        --frames 5 --out "$OUT/ACCURACY-GPU.md" 2>&1 | quiet | tail -5 > "$OUT/accuracy.log" ;;
+  esac
+  echo "   rc=$? $(date -u +%T)" >> "$OUT/stages.txt"
+done

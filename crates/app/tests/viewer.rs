@@ -73,6 +73,7 @@ fn scripted_session_switches_backends_and_digs() {
          2.0 click {cx} {cy}\n\
          2.2 screenshot {d}\n\
          2.3 readback\n\
+         2.35 steps\n\
          2.4 quit\n",
         a = shot("wgpu").display(),
         b = shot("ocl").display(),
@@ -125,6 +126,19 @@ fn scripted_session_switches_backends_and_digs() {
         read_back[0] <= 4096,
         "a wgpu frame read back {} bytes (at most 4 KiB)\n{log}",
         read_back[0]
+    );
+
+    // Issue 12: steps per ray on request.
+    let primary: Vec<f64> = log
+        .lines()
+        .filter_map(|l| l.strip_prefix("viewer: steps/ray primary "))
+        .filter_map(|l| l.split_whitespace().next()?.parse().ok())
+        .collect();
+    assert_eq!(primary.len(), 1, "no steps report in the log\n{log}");
+    assert!(
+        primary[0] > 0.0 && primary[0] < 512.0,
+        "steps/ray {}\n{log}",
+        primary[0]
     );
 
     let a = load(&shot("wgpu"));

@@ -187,3 +187,42 @@ pub fn write_diff_images(
     }
     Ok(out)
 }
+
+/// Step statistics of one frame's pixels, for the benchmark rows and the viewer's
+/// stats: steps are cell visits plus brick skips.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepStats {
+    pub mean: f64,
+    pub max: u32,
+    pub shadow_mean: f64,
+    /// Max over pixels of the pixel's shadow steps (a pixel traces at most two shadow rays).
+    pub shadow_max: u32,
+    pub reflect_mean: f64,
+    pub reflect_max: u32,
+    pub shadow_rays: f64,
+    pub reflect_rays: f64,
+}
+
+impl StepStats {
+    pub fn of(pixels: &[PixelOut]) -> StepStats {
+        let n = pixels.len().max(1) as f64;
+        let mut st = StepStats::default();
+        let (mut sum, mut ss, mut rs, mut sr, mut rr) = (0u64, 0u64, 0u64, 0u64, 0u64);
+        for p in pixels {
+            sum += p.steps as u64;
+            st.max = st.max.max(p.steps);
+            ss += p.shadow_steps as u64;
+            rs += p.reflect_steps as u64;
+            st.shadow_max = st.shadow_max.max(p.shadow_steps);
+            st.reflect_max = st.reflect_max.max(p.reflect_steps);
+            sr += (p.secondary_rays & 0xFFFF) as u64;
+            rr += (p.secondary_rays >> 16) as u64;
+        }
+        st.mean = sum as f64 / n;
+        st.shadow_mean = ss as f64 / sr.max(1) as f64;
+        st.reflect_mean = rs as f64 / rr.max(1) as f64;
+        st.shadow_rays = sr as f64 / n;
+        st.reflect_rays = rr as f64 / n;
+        st
+    }
+}

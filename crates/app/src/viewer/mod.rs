@@ -25,6 +25,7 @@ use anyhow::{Context, Result};
 use glam::DVec3;
 use terrain_core::backend::Backend;
 use terrain_core::camera::{visible_chunks, Camera};
+use terrain_core::compare::StepStats;
 use terrain_core::edit::Stroke;
 use terrain_core::layout::FrameUniform;
 use terrain_core::reference::raygen::primary_ray;
@@ -84,6 +85,8 @@ struct Stats {
     read_back: u64,
     /// Host bytes uploaded for the last displayed frame (OpenCL and CPU colours).
     uploaded: u64,
+    /// Steps per ray of the view, when last measured (`measure_steps`).
+    steps: Option<StepStats>,
 }
 
 /// What `Scene::water_level` depends on in the viewer.
@@ -417,7 +420,28 @@ impl State {
 
     /// Renders this frame's display: for wgpu the kernel is recorded into `self.encoder` (the
     /// presenter adds the blit), for OpenCL/CPU the colours are uploaded to the blit.
-    fn render_frame(&mut self) {
+    /// Steps per ray of the current view: one full frame (`PixelOut` per pixel) rendered and read
+    /// back on request, at the display size (the only whole frame besides a screenshot that leaves
+    /// the device; the display path reads back 16 bytes).
+    fn measure_steps(&mut self) {
+        let (frame, _, _) = self.view_frame();
+        let kernel = self.kernel();
+        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        match be.render(&frame, kernel) {
+            Ok(r) => {
+                let st = StepStats::of(&r.pixels);
+                eprintln!(
+                    "viewer: steps/ray primary {:.1} (max {}), shadow {:.1} ({:.2} rays/px), reflected {:.1} ({:.2} rays/px)",
+                    st.mean, st.max, st.shadow_mean, st.shadow_rays, st.reflect_mean, st.reflect_rays
+                );
+                self.stats.steps = Some(st);
+            }
+            Err(e) => self.status = format!("{} step count failed: {e}", self.active),
+        }
+    }
+
+    /// The frame uniform of the current view at the render size.
+    fn view_frame(&mut self) -> (FrameUniform, u32, u32) {
         let (w, h) = self.render_size();
         // The water level samples the world (the lake preset: thousands of columns, from the
         // generator where the host holds no copy); computed again only when its inputs change.
@@ -439,6 +463,11 @@ impl State {
         let frame = self
             .scene
             .frame_with_water(&self.doc, &self.camera, w, h, water);
+        (frame, w, h)
+    }
+
+    fn render_frame(&mut self) {
+        let (frame, w, h) = self.view_frame();
         let kernel = self.kernel();
         let vis = visible_chunks(
             &self.camera.frustum(w as f64 / h as f64),
@@ -654,6 +683,7 @@ impl State {
                         Err(e) => self.status = format!("save {}: {e}", p.display()),
                     }
                 }
+                Action::Steps => self.measure_steps(),
                 Action::ReadBack => eprintln!(
                     "viewer: read-back {} bytes last frame, {} bytes total ({}); uploaded {} bytes",
                     self.stats.read_back,
@@ -691,6 +721,7 @@ impl State {
         let mut reupload = false;
         let mut edited = false;
         let mut load = None;
+        let mut measure = false;
         egui::Panel::left("controls")
             .resizable(true)
             .default_size(300.0)
@@ -732,6 +763,25 @@ impl State {
                             st.read_back, st.uploaded
                         ));
                     }
+                    ui.horizontal(|ui| {
+                        if ui
+                            .button("Steps/ray")
+                            .on_hover_text(
+                                "Render one full frame of this view and count the traversal \
+                                 steps (cell visits + brick skips) of every ray",
+                            )
+                            .clicked()
+                        {
+                            measure = true;
+                        }
+                        match &st.steps {
+                            Some(x) => ui.label(format!(
+                                "primary {:.1} (max {}), shadow {:.1}, reflected {:.1}",
+                                x.mean, x.max, x.shadow_mean, x.reflect_mean
+                            )),
+                            None => ui.label("not measured"),
+                        };
+                    });
                     frame_graph(ui, &st.frame_ms);
                     ui.separator();
                     ui.horizontal(|ui| {
@@ -919,6 +969,9 @@ impl State {
             if let Err(e) = self.activate(&b) {
                 self.status = format!("backend {b}: {e}");
             }
+        }
+        if measure {
+            self.measure_steps();
         }
         if edited {
             self.mark_active_current();

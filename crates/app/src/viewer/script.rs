@@ -13,6 +13,7 @@
 //! <seconds> save PATH.isoterra          # save the world
 //! <seconds> memory                      # print resident memory: `viewer: rss N KiB`
 //! <seconds> readback                    # print the last frame's read-back: `viewer: read-back N bytes ...`
+//! <seconds> steps                       # count steps per ray of the view (one full frame read back)
 //! <seconds> quit
 //! ```
 //! Times are seconds since start and must not decrease. An action runs once its time has come
@@ -38,6 +39,8 @@ pub enum Action {
     Memory,
     /// Print what the active backend read back for the last frame: `viewer: read-back N bytes ...`.
     ReadBack,
+    /// Count the steps per ray of the view (one full frame read back): `viewer: steps/ray ...`.
+    Steps,
     Quit,
 }
 
@@ -142,6 +145,7 @@ pub fn parse(text: &str) -> Result<Vec<Step>> {
             "save" => Action::Save(word(2)?.into()),
             "memory" => Action::Memory,
             "readback" => Action::ReadBack,
+            "steps" => Action::Steps,
             "quit" => Action::Quit,
             a => bail!("line {line}: unknown action `{a}`"),
         };
