@@ -24,7 +24,11 @@ typedef struct SceneView {
     __global const uint* page11;
 } SceneView;
 
+// A world in one page (MULTI_PAGE off, set by the backend) skips the switch, as sample.wgsl does.
 __global const uint* sample_page(const SceneView* view, uint page) {
+#ifndef MULTI_PAGE
+    return view->page0;
+#else
     switch (page) {
     case 0u:
         return view->page0;
@@ -51,6 +55,7 @@ __global const uint* sample_page(const SceneView* view, uint page) {
     default:
         return view->page11;
     }
+#endif
 }
 
 // Sample `i` (index x + s·(y + s·z)) of chunk `rec`. f16: the device is little-endian (checked on

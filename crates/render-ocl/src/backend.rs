@@ -187,7 +187,8 @@ pub struct OclBackend {
     device_page_words: usize,
     correctly_rounded_divide_sqrt: bool,
     /// Keyed by the variant and whether it is a `DISPLAY` kernel.
-    kernels: HashMap<(KernelConfig, bool), Kernel>,
+    /// Render kernels by (variant, display frames, multi-page world).
+    kernels: HashMap<(KernelConfig, bool, bool), Kernel>,
     pub(crate) world: Option<DeviceWorld>,
     frame_buf: Buffer<u32>,
     out: Option<Buffer<u32>>,
@@ -453,12 +454,28 @@ impl OclBackend {
 
     /// The full build options of a variant for `PixelOut` frames or, with `display`, for display
     /// frames (`-D DISPLAY=1`).
-    pub fn variant_build_options(&self, config: &KernelConfig, display: bool) -> String {
+    /// A world in one page (`multi_page` off) reads it without the page switch, as the WGSL twin.
+    pub fn variant_build_options(
+        &self,
+        config: &KernelConfig,
+        display: bool,
+        multi_page: bool,
+    ) -> String {
         let mut o = self.build_options(config);
         if display {
             o += " -D DISPLAY=1";
         }
+        if multi_page {
+            o += " -D MULTI_PAGE=1";
+        }
         o
+    }
+
+    /// Whether the uploaded world spans more than one sample page.
+    pub fn multi_page(&self) -> bool {
+        self.world
+            .as_ref()
+            .is_some_and(|w| w.packed.page_words.len() > 1)
     }
 
     /// [`OclBackend::prepare`] for display frames (`display`) or `PixelOut` frames.
@@ -467,13 +484,15 @@ impl OclBackend {
         config: KernelConfig,
         display: bool,
     ) -> Result<(), BackendError> {
-        if self.kernels.contains_key(&(config, display)) {
+        let multi_page = self.multi_page();
+        if self.kernels.contains_key(&(config, display, multi_page)) {
             return Ok(());
         }
         let label = format!(
-            "{RENDER_KERNEL}[{}{}]",
+            "{RENDER_KERNEL}[{}{}{}]",
             config.label(),
-            if display { ", display" } else { "" }
+            if display { ", display" } else { "" },
+            if multi_page { ", multi-page" } else { "" }
         );
         check_defines(&SOURCES).map_err(|errs| BackendError::Build {
             kernel: label.clone(),
@@ -486,7 +505,7 @@ impl OclBackend {
         let program = self.build_program(
             &label,
             &render_source(),
-            &self.variant_build_options(&config, display),
+            &self.variant_build_options(&config, display, multi_page),
         )?;
         let mut b = Kernel::builder();
         b.program(&program)
@@ -498,13 +517,13 @@ impl OclBackend {
         let kernel = b
             .build()
             .map_err(|e| dev_err(&format!("creating kernel `{label}`"), e))?;
-        self.kernels.insert((config, display), kernel);
+        self.kernels.insert((config, display, multi_page), kernel);
         Ok(())
     }
 
     /// The cached kernel of a prepared variant.
     pub(crate) fn kernel(&self, config: KernelConfig, display: bool) -> Option<&Kernel> {
-        self.kernels.get(&(config, display))
+        self.kernels.get(&(config, display, self.multi_page()))
     }
 
     /// The compute program's kernels, built on first use.
