@@ -83,7 +83,7 @@ typedef struct FrameUniform {
     float fog_distance;
     float water_extinction;
     float wave_amplitude;
-    float _pad0;
+    uint zero;
 } FrameUniform;
 
 typedef struct ChunkRecord {

@@ -5,6 +5,7 @@
 // `g >= 0`; the result is the first change of inside/outside. Deviation: `Option<f32>` is the struct
 // `CellRoot` (`found`, `s`). Specialised variants compile only their own method (`METHOD`,
 // `NEUBAUER_ITERS` are compile-time constants there); GENERIC switches on `FrameUniform::method`.
+// Products that feed a sum go through `exact`/`exact3` (sample.wgsl: FMA contraction).
 
 struct CellRoot {
     found: bool,
@@ -21,7 +22,7 @@ fn inside(g: f32) -> bool {
 
 // Root of the line through (a, ga), (b, gb); requires `inside(ga) != inside(gb)` (so ga != gb).
 fn secant(a: f32, b: f32, ga: f32, gb: f32) -> f32 {
-    return a + (b - a) * (ga / (ga - gb));
+    return a + exact((b - a) * (ga / (ga - gb)));
 }
 
 #if GENERIC || METHOD == METHOD_LINEAR
@@ -49,7 +50,7 @@ fn intersect_neubauer(c: array<f32, 8>, qa: vec3<f32>, qb: vec3<f32>, iso: f32, 
     let dq = qb - qa;
     for (var it = 0u; it < iters; it++) {
         let s = secant(a, b, ga, gb);
-        let gs = trilinear(c, qa + dq * s) - iso;
+        let gs = trilinear(c, qa + exact3(dq * s)) - iso;
         if (inside(gs) == inside(ga)) {
             a = s;
             ga = gs;
@@ -68,13 +69,15 @@ fn intersect_neubauer(c: array<f32, 8>, qa: vec3<f32>, qb: vec3<f32>, iso: f32, 
 // the reference's closures `lin` and `quad`.
 fn cubic_lin(c0: f32, c1: f32, qax: f32, dx: f32) -> vec2<f32> {
     let k = c1 - c0;
-    return vec2<f32>(c0 + k * qax, k * dx);
+    // `k * dx` feeds `cubic_quad`'s differences and sums.
+    return vec2<f32>(c0 + exact(k * qax), exact(k * dx));
 }
 
 fn cubic_quad(e0: vec2<f32>, e1: vec2<f32>, qay: f32, dy: f32) -> vec3<f32> {
     let k0 = e1.x - e0.x;
     let k1 = e1.y - e0.y;
-    return vec3<f32>(e0.x + k0 * qay, e0.y + k0 * dy + k1 * qay, k1 * dy);
+    // `k1 * dy` feeds `cubic_coefficients`' differences and sums.
+    return vec3<f32>(e0.x + exact(k0 * qay), e0.y + exact(k0 * dy) + exact(k1 * qay), exact(k1 * dy));
 }
 
 fn cubic_coefficients(c: array<f32, 8>, qa: vec3<f32>, qb: vec3<f32>) -> vec4<f32> {
@@ -88,31 +91,35 @@ fn cubic_coefficients(c: array<f32, 8>, qa: vec3<f32>, qb: vec3<f32>) -> vec4<f3
     let k0 = f1.x - f0.x;
     let k1 = f1.y - f0.y;
     let k2 = f1.z - f0.z;
+    // `k2 * d.z` (the cubic coefficient) only feeds products (`eval_cubic`, `derivative_roots`).
     return vec4<f32>(
-        f0.x + k0 * qa.z,
-        f0.y + k0 * d.z + k1 * qa.z,
-        f0.z + k1 * d.z + k2 * qa.z,
+        f0.x + exact(k0 * qa.z),
+        f0.y + exact(k0 * d.z) + exact(k1 * qa.z),
+        f0.z + exact(k1 * d.z) + exact(k2 * qa.z),
         k2 * d.z,
     );
 }
 
 // Horner evaluation of `k.x + k.y s + k.z s^2 + k.w s^3`.
 fn eval_cubic(k: vec4<f32>, s: f32) -> f32 {
-    return ((k.w * s + k.z) * s + k.y) * s + k.x;
+    return exact((exact((exact(k.w * s) + k.z) * s) + k.y) * s) + k.x;
 }
 
 // Roots of the derivative `3a s^2 + 2b s + c` clamped to [0, 1] and sorted (absent roots land on 0).
 // Finite for every finite input: divisors are bounded away from zero.
 fn derivative_roots(k: vec4<f32>) -> vec2<f32> {
+    // `3 * k.w` only feeds products, a division and a comparison; `2 * k.z` is exact (a power of two
+    // >= 1 of a bounded coefficient), so its sum `qb + sq` rounds once either way.
     let qa = 3.0f * k.w;
     let qb = 2.0f * k.z;
     let qc = k.y;
     var r1 = 0.0f;
     var r2 = 0.0f;
     if (abs(qa) > 1.0e-20f) {
-        let disc = qb * qb - 4.0f * qa * qc;
+        let disc = exact(qb * qb) - exact(4.0f * qa * qc);
         if (disc >= 0.0f) {
             let sq = sqrt(disc);
+            // Feeds only divisions and a comparison.
             let q = -0.5f * (qb + select(-sq, sq, qb >= 0.0f));
             if (abs(q) > 1.0e-30f) {
                 r1 = q / qa;
@@ -142,14 +149,15 @@ fn refine_illinois(k: vec4<f32>, a0: f32, b0: f32, ga0: f32, gb0: f32) -> f32 {
             a = s;
             ga = gs;
             if (side == 1i) {
-                gb *= 0.5f;
+                // Exact unless it underflows (|gb| < 2^-125), and it feeds `secant`'s `ga - gb`.
+                gb = exact(gb * 0.5f);
             }
             side = 1i;
         } else {
             b = s;
             gb = gs;
             if (side == -1i) {
-                ga *= 0.5f;
+                ga = exact(ga * 0.5f);
             }
             side = -1i;
         }

@@ -37,7 +37,7 @@ fn render_pixel(px: u32, py: u32) -> PixelOut {
     let rays = counts.shadow_rays | (counts.reflect_rays << 16u);
     if (hit.found) {
         let n = frame.chunk_size;
-        let voxel = hit.cell.x + n * (hit.cell.y + n * hit.cell.z);
+        let voxel = hit.cell.x + n * (hit.cell.y + n * hit.cell.z); // fma-safe: integer
         return PixelOut(pack_rgba8(color), hit.t, hit.slot, voxel, steps, counts.shadow_steps, counts.reflect_steps, rays);
     }
     return PixelOut(pack_rgba8(color), MISS_DISTANCE, NO_HIT, NO_HIT, steps, counts.shadow_steps, counts.reflect_steps, rays);
@@ -48,11 +48,11 @@ fn render(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= frame.width || gid.y >= frame.height) {
         return;
     }
-    let i = gid.y * frame.width + gid.x;
+    let i = gid.y * frame.width + gid.x; // fma-safe: integer
 #ifdef DISPLAY
     let p = render_pixel(gid.x, gid.y);
     pixels[i] = p.color;
-    pixels[frame.width * frame.height + i] = bitcast<u32>(p.dist);
+    pixels[frame.width * frame.height + i] = bitcast<u32>(p.dist); // fma-safe: integer
 #else
     pixels[i] = render_pixel(gid.x, gid.y);
 #endif

@@ -5,6 +5,30 @@
 // `SceneView`; the page `rec.sample_page` is picked by `page_word` from the MAX_SAMPLE_PAGES (12) page bindings; the
 // precision parameter is called `prec` (`precision` is a WGSL reserved word). Specialised variants
 // compile only their own precision's decoder; GENERIC switches on the run-time code.
+//
+// FMA contraction (the whole render kernel: sample, intersect, traverse, raygen, shade, render.wgsl):
+// WGSL lets the driver fuse `a * b + c` into one fused multiply-add (naga emits no SPIR-V
+// `NoContraction`; NVIDIA's Vulkan driver does fuse), which Rust never does and the OpenCL twin forbids
+// (`FP_CONTRACT OFF`). Every floating-point product whose result feeds an addition or subtraction,
+// directly or through a `let`, a return value or a vector component, therefore goes through `exact()`
+// (`exact3()` for vectors), defined here: an integer OR with the uniform word `frame.zero` (always 0,
+// unknown to the compiler), so the product is rounded to f32 before the sum exactly as in Rust (see
+// generate.wgsl's head comment, which introduced it). Not wrapped: products by a power of two >= 1 of
+// bounded operands (exact, so fused or not the sum rounds once; marked `fma-safe:`), and products that
+// only feed other products, a division, min/max/clamp/abs or a comparison (no `+`/`-` to fuse with).
+// Integer arithmetic is never contracted (lines marked `fma-safe: integer`). render-wgpu's test
+// `render_kernel_products_are_not_contractible` scans these files for unprotected `x + y * z`.
+
+// The identity on `x`, opaque to the compiler: `x` is rounded to f32 here, so a product passed through
+// it is never fused with the addition it feeds.
+fn exact(x: f32) -> f32 {
+    return bitcast<f32>(bitcast<u32>(x) | frame.zero);
+}
+
+// `exact` on each component.
+fn exact3(v: vec3<f32>) -> vec3<f32> {
+    return bitcast<vec3<f32>>(bitcast<vec3<u32>>(v) | vec3<u32>(frame.zero));
+}
 
 // Word `i` of sample page `page` (a binding cannot be indexed dynamically without binding arrays).
 // A world in one page (MULTI_PAGE off, set by the backend) skips the switch: it costs lavapipe 10×.
@@ -40,8 +64,8 @@ fn decode_f16(rec: ChunkRecord, i: u32) -> f32 {
     let e = (h >> 10u) & 0x1Fu;
     let m = h & 0x3FFu;
     if (e == 0u) {
-        // Zero or subnormal: m * 2^-24, exact (the product is a normal f32).
-        let v = f32(m) * 5.9604645e-8f;
+        // Zero or subnormal: m * 2^-24, exact (the product is a normal f32), so it needs no `exact`.
+        let v = f32(m) * 5.9604645e-8f; // fma-safe: exact power-of-two scaling
         return select(v, -v, sign != 0u);
     }
     return bitcast<f32>(sign | ((e + 112u) << 23u) | (m << 13u));
@@ -51,14 +75,15 @@ fn decode_f16(rec: ChunkRecord, i: u32) -> f32 {
 #if GENERIC || PRECISION == PRECISION_U16
 fn decode_u16(rec: ChunkRecord, i: u32) -> f32 {
     let w = page_word(rec.sample_page, rec.sample_offset + (i >> 1u));
-    return f32((w >> ((i & 1u) * 16u)) & 0xFFFFu) * (1.0f / 65535.0f);
+    // The sample feeds `trilinear`'s differences: rounded here, not fused there.
+    return exact(f32((w >> ((i & 1u) * 16u)) & 0xFFFFu) * (1.0f / 65535.0f));
 }
 #endif
 
 #if GENERIC || PRECISION == PRECISION_U8
 fn decode_u8(rec: ChunkRecord, i: u32) -> f32 {
     let w = page_word(rec.sample_page, rec.sample_offset + (i >> 2u));
-    return f32((w >> ((i & 3u) * 8u)) & 0xFFu) * (1.0f / 255.0f);
+    return exact(f32((w >> ((i & 3u) * 8u)) & 0xFFu) * (1.0f / 255.0f));
 }
 #endif
 
@@ -91,10 +116,10 @@ fn decode_sample(rec: ChunkRecord, prec: u32, i: u32) -> f32 {
 // The 8 corners of cell `c`; corner `k` sits at offset `(k & 1, (k >> 1) & 1, k >> 2)`.
 fn load_corners(rec: ChunkRecord, n: u32, prec: u32, c: vec3<u32>) -> array<f32, 8> {
     let s = n + 1u;
-    let base = c.x + s * (c.y + s * c.z);
+    let base = c.x + s * (c.y + s * c.z); // fma-safe: integer
     var out: array<f32, 8>;
     for (var k = 0u; k < 8u; k++) {
-        let i = base + (k & 1u) + s * ((k >> 1u) & 1u) + s * s * (k >> 2u);
+        let i = base + (k & 1u) + s * ((k >> 1u) & 1u) + s * s * (k >> 2u); // fma-safe: integer
         out[k] = decode_sample(rec, prec, i);
     }
     return out;
@@ -104,8 +129,8 @@ fn load_corners(rec: ChunkRecord, n: u32, prec: u32, c: vec3<u32>) -> array<f32,
 // Bit index of cell `c` (occupancy.rs `bit_index`: bricks of 4^3 cells, 64 bits = 2 words each).
 fn occ_bit_index(n: u32, c: vec3<u32>) -> u32 {
     let nb = (n + 3u) >> 2u;
-    let b = (c.x >> 2u) + nb * ((c.y >> 2u) + nb * (c.z >> 2u));
-    return 64u * b + (c.x & 3u) + 4u * (c.y & 3u) + 16u * (c.z & 3u);
+    let b = (c.x >> 2u) + nb * ((c.y >> 2u) + nb * (c.z >> 2u)); // fma-safe: integer
+    return 64u * b + (c.x & 3u) + 4u * (c.y & 3u) + 16u * (c.z & 3u); // fma-safe: integer
 }
 
 // Occupancy bit of cell `c` (layout: occupancy.rs).
@@ -118,13 +143,13 @@ fn occupancy_bit(rec: ChunkRecord, n: u32, c: vec3<u32>) -> bool {
 
 // Trilinear interpolation of corners `c` at cell-local `f` in [0,1]^3: lerp in x, then y, then z.
 fn trilinear(c: array<f32, 8>, f: vec3<f32>) -> f32 {
-    let x00 = c[0] + (c[1] - c[0]) * f.x;
-    let x10 = c[2] + (c[3] - c[2]) * f.x;
-    let x01 = c[4] + (c[5] - c[4]) * f.x;
-    let x11 = c[6] + (c[7] - c[6]) * f.x;
-    let y0 = x00 + (x10 - x00) * f.y;
-    let y1 = x01 + (x11 - x01) * f.y;
-    return y0 + (y1 - y0) * f.z;
+    let x00 = c[0] + exact((c[1] - c[0]) * f.x);
+    let x10 = c[2] + exact((c[3] - c[2]) * f.x);
+    let x01 = c[4] + exact((c[5] - c[4]) * f.x);
+    let x11 = c[6] + exact((c[7] - c[6]) * f.x);
+    let y0 = x00 + exact((x10 - x00) * f.y);
+    let y1 = x01 + exact((x11 - x01) * f.y);
+    return y0 + exact((y1 - y0) * f.z);
 }
 
 // Density at chunk-local point `p`, clamped into the chunk (`[0, n]^3`).

@@ -5,6 +5,7 @@
 // `Option<Hit>` is `Hit.found`; tuples are vec2; the wave constant K is the module constant `WAVE_K`;
 // `hash_u32`/`hash3` are the twins of reference/generate.rs (only the bump lattice needs them).
 // Features a specialised variant leaves out are compiled out (FEAT_*); the run-time flag checks stay.
+// Products that feed a sum go through `exact`/`exact3` (sample.wgsl: FMA contraction).
 
 // Gradient of the interpolated density by central differences (6 trilinear fetches).
 fn density_gradient(rec: ChunkRecord, p: vec3<f32>) -> vec3<f32> {
@@ -32,7 +33,8 @@ fn surface_normal(hit: Hit, d: vec3<f32>) -> vec3<f32> {
     if (len2 < 1.0e-24f) {
         return -d;
     }
-    return -g * (1.0f / sqrt(len2));
+    // Rounded here: the normal feeds sums (`bump_normal`'s tilt, the shadow ray's offset).
+    return exact3(-g * (1.0f / sqrt(len2)));
 }
 
 // Piecewise-linear height ramp at normalised height `h` in [0, 1] (stops at 0, 1/4, 1/2, 3/4, 1).
@@ -44,15 +46,16 @@ fn height_color(h: f32) -> vec3<f32> {
         vec3<f32>(RAMP3_R, RAMP3_G, RAMP3_B),
         vec3<f32>(RAMP4_R, RAMP4_G, RAMP4_B),
     );
-    let x = clamp(h, 0.0f, 1.0f) * 4.0f;
+    let x = clamp(h, 0.0f, 1.0f) * 4.0f; // fma-safe: exact (a power of two >= 1, x in [0, 4])
     let i = min(u32(floor(x)), 3u);
     let t = x - f32(i);
-    return stops[i] + (stops[i + 1u] - stops[i]) * t;
+    return stops[i] + exact3((stops[i + 1u] - stops[i]) * t);
 }
 
 #ifdef FEAT_TRIPLANAR
 // Triplanar weights of thesis Alg. 9: `max((|n| - 0.2) 7, 0)`, normalised.
 fn triplanar_weights(n: vec3<f32>) -> vec3<f32> {
+    // Both products feed only max or other products (the weights scale colours and gradients).
     let w = max((abs(n) - vec3<f32>(0.2f)) * 7.0f, vec3<f32>(0.0f));
     return w * (1.0f / (w.x + w.y + w.z));
 }
@@ -74,9 +77,9 @@ fn hash3(x: i32, y: i32, z: i32, seed: u32) -> u32 {
     return hash_u32(h ^ seed);
 }
 
-// The reference's closure `val`: lattice value in [0, 1).
+// The reference's closure `val`: lattice value in [0, 1). An integer below 2^24 times 2^-24: exact.
 fn bump_value(a: i32, b: i32, plane: u32) -> f32 {
-    return f32(hash3(a, b, i32(plane), 0xB0Bu) >> 8u) * (1.0f / 16777216.0f);
+    return f32(hash3(a, b, i32(plane), 0xB0Bu) >> 8u) * (1.0f / 16777216.0f); // fma-safe: exact
 }
 
 // Value noise on the integer lattice `(iu, iv)` with fraction `(fu, fv)`: its gradient.
@@ -85,40 +88,41 @@ fn bump_gradient(iu: i32, iv: i32, fu: f32, fv: f32, plane: u32) -> vec2<f32> {
     let b = bump_value(iu + 1i, iv, plane);
     let c = bump_value(iu, iv + 1i, plane);
     let d = bump_value(iu + 1i, iv + 1i, plane);
-    let su = fu * fu * (3.0f - 2.0f * fu);
-    let sv = fv * fv * (3.0f - 2.0f * fv);
+    // 2 * fu is exact, so 3 - 2 * fu rounds once whether fused or not; su, du only feed products.
+    let su = fu * fu * (3.0f - 2.0f * fu); // fma-safe: 2 * fu is exact
+    let sv = fv * fv * (3.0f - 2.0f * fv); // fma-safe: 2 * fv is exact
     let du = 6.0f * fu * (1.0f - fu);
     let dv = 6.0f * fv * (1.0f - fv);
     let k = a - b - c + d;
-    return vec2<f32>(du * ((b - a) + k * sv), dv * ((c - a) + k * su));
+    return vec2<f32>(du * ((b - a) + exact(k * sv)), dv * ((c - a) + exact(k * su)));
 }
 
 // Bump-mapped normal: each planar projection's noise gradient tilts the normal, weighted by `w`.
 fn bump_normal(rec: ChunkRecord, local: vec3<f32>, n: vec3<f32>, w: vec3<f32>) -> vec3<f32> {
     // Two lattice cells per voxel; the integer part includes the chunk origin (exact).
-    let q = local * 2.0f;
+    let q = local * 2.0f; // fma-safe: exact (a power of two >= 1, local inside the chunk)
     let fl = floor(q);
     let fr = q - fl;
-    let ix = i32(fl.x) + rec.origin_x * 2i;
+    let ix = i32(fl.x) + rec.origin_x * 2i; // fma-safe: integer
     let iy = i32(fl.y);
-    let iz = i32(fl.z) + rec.origin_z * 2i;
+    let iz = i32(fl.z) + rec.origin_z * 2i; // fma-safe: integer
     let gyz = bump_gradient(iy, iz, fr.y, fr.z, 0u);
     let gxz = bump_gradient(ix, iz, fr.x, fr.z, 1u);
     let gxy = bump_gradient(ix, iy, fr.x, fr.y, 2u);
-    let t = vec3<f32>(0.0f, gyz.x, gyz.y) * w.x + vec3<f32>(gxz.x, 0.0f, gxz.y) * w.y + vec3<f32>(gxy.x, gxy.y, 0.0f) * w.z;
-    return normalize3(n - t * frame.bump_strength);
+    let t = exact3(vec3<f32>(0.0f, gyz.x, gyz.y) * w.x) + exact3(vec3<f32>(gxz.x, 0.0f, gxz.y) * w.y) + exact3(vec3<f32>(gxy.x, gxy.y, 0.0f) * w.z);
+    return normalize3(n - exact3(t * frame.bump_strength));
 }
 #endif
 
 // Sky colour for a miss: horizon-to-zenith gradient plus a sun glow.
 fn sky_color(d: vec3<f32>) -> vec3<f32> {
     let up = clamp(d.y, 0.0f, 1.0f);
-    let base = frame.sky_horizon.xyz + (frame.sky_zenith.xyz - frame.sky_horizon.xyz) * up;
+    let base = frame.sky_horizon.xyz + exact3((frame.sky_zenith.xyz - frame.sky_horizon.xyz) * up);
     var g = max(dot3(d, frame.sun_dir.xyz), 0.0f);
     for (var i = 0u; i < 8u; i++) {
         g *= g; // g^256
     }
-    return base + vec3<f32>(1.0f, 0.9f, 0.7f) * g;
+    return base + exact3(vec3<f32>(1.0f, 0.9f, 0.7f) * g);
 }
 
 // `x^16` by squaring.
@@ -130,7 +134,7 @@ fn pow16(x: f32) -> f32 {
 }
 
 fn reflect3(d: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
-    return d - n * (2.0f * dot3(d, n));
+    return d - exact3(n * (2.0f * dot3(d, n)));
 }
 
 // Colour of a terrain hit seen along `ray`: ramp/triplanar colour, bump, Phong, shadow ray.
@@ -155,7 +159,7 @@ fn shade_hit(ray: Ray, hit: Hit, counts: ptr<function, RayCounts>) -> vec3<f32> 
         }
 #endif
         let rock = vec3<f32>(ROCK_R, ROCK_G, ROCK_B);
-        color = rock * w.x + base * w.y + rock * w.z;
+        color = exact3(rock * w.x) + exact3(base * w.y) + exact3(rock * w.z);
     }
 #endif
 #ifdef FEAT_PHONG
@@ -167,7 +171,7 @@ fn shade_hit(ray: Ray, hit: Hit, counts: ptr<function, RayCounts>) -> vec3<f32> 
     var lit = 1.0f;
 #ifdef FEAT_SHADOWS
     if ((frame.flags & FLAG_SHADOWS) != 0u && ndl > 0.0f) {
-        let p = ray.o + ray.d * hit.t + n * 0.05f;
+        let p = ray.o + exact3(ray.d * hit.t) + exact3(n * 0.05f);
         // Any-hit: the first crossing cell decides, its root is not refined. Secondary rays count
         // their own steps (each ray its own `max_steps` budget).
         var shadow_steps = 0u;
@@ -180,7 +184,7 @@ fn shade_hit(ray: Ray, hit: Hit, counts: ptr<function, RayCounts>) -> vec3<f32> 
 #endif
     let r = reflect3(-l, n);
     let spec = pow16(max(dot3(r, -ray.d), 0.0f));
-    return color * (frame.ambient + frame.diffuse * ndl * lit) + vec3<f32>(frame.specular * spec * lit);
+    return exact3(color * (frame.ambient + exact(frame.diffuse * ndl * lit))) + vec3<f32>(exact(frame.specular * spec * lit));
 #else
     return color;
 #endif
@@ -203,10 +207,10 @@ fn wave_slope(x: f32, z: f32) -> vec2<f32> {
         let kx = waves[i].x;
         let kz = waves[i].y;
         let w = waves[i].z;
-        let ph = WAVE_K * (kx * x + kz * z) + w * frame.time;
+        let ph = exact(WAVE_K * (exact(kx * x) + exact(kz * z))) + exact(w * frame.time);
         let c = cos(ph) * frame.wave_amplitude;
-        sx += c * WAVE_K * kx;
-        sz += c * WAVE_K * kz;
+        sx += exact(c * WAVE_K * kx);
+        sz += exact(c * WAVE_K * kz);
     }
     return vec2<f32>(sx, sz);
 }
@@ -227,7 +231,7 @@ fn shade_primary(ray: Ray, hit: Hit, counts: ptr<function, RayCounts>) -> vec3<f
     let wc = frame.water_color.xyz;
     if (water && ray.o.y > wl && ray.d.y < -DIR_EPS) {
         let tw = (wl - ray.o.y) / ray.d.y;
-        let pw = ray.o + ray.d * tw;
+        let pw = ray.o + exact3(ray.d * tw);
         let wb = world_box();
         // The lake is bounded by the world's box: no water plane beyond its edges.
         let inside_box = pw.x >= wb.lo.x && pw.x <= wb.hi.x && pw.z >= wb.lo.z && pw.z <= wb.hi.z;
@@ -235,12 +239,13 @@ fn shade_primary(ray: Ray, hit: Hit, counts: ptr<function, RayCounts>) -> vec3<f
             // Looking at the water surface: tinted terrain below, reflection above.
             let depth = select(BIG, hit.t - tw, hit.found);
             let a = exp(max(-depth * (1.0f / frame.water_extinction), -80.0f));
-            let under = wc + (color - wc) * a;
+            let under = wc + exact3((color - wc) * a);
             let ox = f32(frame.frame_origin.x & 1023i);
             let oz = f32(frame.frame_origin.z & 1023i);
             let slope = wave_slope(pw.x + ox, pw.z + oz);
             // Waves flatten with distance so that they do not alias into moire far away.
-            let k = 1.0f / (1.0f + tw * (1.0f / 128.0f));
+            // tw / 128 could underflow (inexact), so it is wrapped too.
+            let k = 1.0f / (1.0f + exact(tw * (1.0f / 128.0f)));
             let nw = normalize3(vec3<f32>(-slope.x * k, 1.0f, -slope.y * k));
             let rd0 = reflect3(ray.d, nw);
             let rd = vec3<f32>(rd0.x, abs(rd0.y), rd0.z);
@@ -259,26 +264,26 @@ fn shade_primary(ray: Ray, hit: Hit, counts: ptr<function, RayCounts>) -> vec3<f
 #endif
             let c = 1.0f - clamp(-dot3(ray.d, nw), 0.0f, 1.0f);
             let c2 = c * c;
-            let fresnel = 0.02f + 0.98f * c2 * c2 * c;
-            color = under + (refl - under) * fresnel;
+            let fresnel = 0.02f + exact(0.98f * c2 * c2 * c);
+            color = under + exact3((refl - under) * fresnel);
             seen_t = tw;
         }
     } else if (water && ray.o.y <= wl) {
         // Camera under water: everything is seen through water.
         let a = exp(max(-seen_t * (1.0f / frame.water_extinction), -80.0f));
-        color = wc + (color - wc) * a;
+        color = wc + exact3((color - wc) * a);
     }
 #endif
     if (seen_t < BIG) {
         let h = min(seen_t * (1.0f / frame.fog_distance), 1.0f);
-        color = color + (frame.sky_horizon.xyz - color) * (h * h);
+        color = color + exact3((frame.sky_horizon.xyz - color) * (h * h));
     }
     return color;
 }
 
 // One channel of `pack_rgba8`: floor(0.5 + 255 clamp(x, 0, 1)), as the reference spells it.
 fn pack_channel(x: f32) -> u32 {
-    return u32(floor(0.5f + 255.0f * clamp(x, 0.0f, 1.0f)));
+    return u32(floor(0.5f + exact(255.0f * clamp(x, 0.0f, 1.0f))));
 }
 
 // RGBA8, red in the low byte, alpha 255.

@@ -81,7 +81,7 @@ struct FrameUniform {
     fog_distance: f32,
     water_extinction: f32,
     wave_amplitude: f32,
-    _pad0: f32,
+    zero: u32,
 }
 
 struct ChunkRecord {

@@ -5,6 +5,7 @@
 // Deviations: `Option<Hit>` is `Hit.found`; tuples are small structs (`BoxSpan`, `DdaAxis`); the step
 // counter is a function pointer; `face_axis` and cell indices are u32/vec3 as in the reference; the
 // brick walk's state exists only with FEAT_OCCUPANCY, brick skipping only with FEAT_BRICKS.
+// Products that feed a sum go through `exact`/`exact3` (sample.wgsl: FMA contraction).
 
 struct Ray {
     // Origin relative to the frame origin.
@@ -52,6 +53,7 @@ fn ray_box_entry(o: vec3<f32>, d: vec3<f32>, lo: vec3<f32>, hi: vec3<f32>) -> Bo
             }
         } else {
             let inv = 1.0f / d[i];
+            // `ta`, `tb` only feed min/max and comparisons.
             let ta = (lo[i] - o[i]) * inv;
             let tb = (hi[i] - o[i]) * inv;
             let near = min(ta, tb);
@@ -87,8 +89,9 @@ fn dda_first_boundary(o: f32, inv: f32, step_dir: i32, c: i32, size: f32, base: 
     if (step_dir == 0i) {
         return BIG;
     }
-    let edge = base + f32(c + select(0i, 1i, step_dir > 0i)) * size;
-    return (edge - o) * inv;
+    let edge = base + exact(f32(c + select(0i, 1i, step_dir > 0i)) * size);
+    // Boundaries become `t_in`, which feeds `t_out - t_in`, and the chunk DDA's `tnx += dtx`.
+    return exact((edge - o) * inv);
 }
 
 // Index of the smallest of three (ties: x before y before z).
@@ -106,13 +109,13 @@ fn dda_step_axis(t: vec3<f32>) -> u32 {
 // occupancy.rs).
 fn brick_words(rec: ChunkRecord, n: u32, b: vec3<u32>) -> vec2<u32> {
     let nb = (n + 3u) / 4u;
-    let w = rec.occ_offset + OCC_BRICK_WORDS * (b.x + nb * (b.y + nb * b.z));
+    let w = rec.occ_offset + OCC_BRICK_WORDS * (b.x + nb * (b.y + nb * b.z)); // fma-safe: integer
     return vec2<u32>(occupancy[w], occupancy[w + 1u]);
 }
 
 // Bit of cell `c` in its brick's words.
 fn brick_bit(words: vec2<u32>, c: vec3<u32>) -> bool {
-    let j = (c.x & 3u) + 4u * (c.y & 3u) + 16u * (c.z & 3u);
+    let j = (c.x & 3u) + 4u * (c.y & 3u) + 16u * (c.z & 3u); // fma-safe: integer
     return ((words[j >> 5u] >> (j & 31u)) & 1u) == 1u;
 }
 #endif
@@ -150,7 +153,7 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
     if (ta > tb) {
         return no_hit();
     }
-    let p = o + d * ta;
+    let p = o + exact3(d * ta);
     let lo = vec3<i32>(0i, i32(y_lo), 0i);
     let hi = vec3<i32>(i32(n) - 1i, i32(y_hi) - 1i, i32(n) - 1i);
     var cell = vec3<i32>(0i);
@@ -206,10 +209,10 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
             }
             t_in = bt[a];
             face_axis = a;
-            let q = o + d * t_in;
+            let q = o + exact3(d * t_in);
             for (var i = 0u; i < 3u; i++) {
                 let c_lo = max(brick[i] * 4i, lo[i]);
-                let c_hi = min(brick[i] * 4i + 3i, hi[i]);
+                let c_hi = min(brick[i] * 4i + 3i, hi[i]); // fma-safe: integer
                 if (i == a) {
                     cell[i] = select(c_hi, c_lo, step_dir[i] > 0i);
                 } else {
@@ -241,21 +244,21 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
                     hi_v = max(hi_v, corners[k]);
                 }
                 if (hi_v >= frame.iso) {
-                    return Hit(true, t_in, slot, rec_index, c, o + d * t_in, face_axis);
+                    return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis);
                 }
             } else {
 #endif
-                let qa = o + d * t_in - cf;
-                let qb = o + d * t_out - cf;
+                let qa = o + exact3(d * t_in) - cf;
+                let qb = o + exact3(d * t_out) - cf;
                 if (any_hit) {
                     if (cell_crosses(frame.method, corners, qa, qb, frame.iso)) {
-                        return Hit(true, t_in, slot, rec_index, c, o + d * t_in, face_axis);
+                        return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis);
                     }
                 } else {
                     let root = intersect_cell(frame.method, frame.neubauer_iters, corners, qa, qb, frame.iso);
                     if (root.found) {
-                        let t = t_in + (t_out - t_in) * root.s;
-                        return Hit(true, t, slot, rec_index, c, o + d * t, face_axis);
+                        let t = t_in + exact((t_out - t_in) * root.s);
+                        return Hit(true, t, slot, rec_index, c, o + exact3(d * t), face_axis);
                     }
                 }
 #ifdef FEAT_CUBE
@@ -293,9 +296,9 @@ struct WorldBox {
 fn world_box() -> WorldBox {
     let n = i32(frame.chunk_size);
     let lo = vec3<f32>(
-        f32(frame.grid.x * n - frame.frame_origin.x),
+        f32(frame.grid.x * n - frame.frame_origin.x), // fma-safe: integer
         f32(-frame.frame_origin.y),
-        f32(frame.grid.y * n - frame.frame_origin.z),
+        f32(frame.grid.y * n - frame.frame_origin.z), // fma-safe: integer
     );
     return WorldBox(lo, lo + vec3<f32>(f32(frame.grid.z * n), f32(n), f32(frame.grid.w * n)));
 }
@@ -316,19 +319,20 @@ fn trace_world(ray: Ray, t_min: f32, t_max: f32, any_hit: bool, steps: ptr<funct
     if (t0 > t1) {
         return no_hit();
     }
-    let p = ray.o + ray.d * t0;
+    let p = ray.o + exact3(ray.d * t0);
     var cx = clamp(i32(floor((p.x - lo.x) / nf)), 0i, gw - 1i);
     var cz = clamp(i32(floor((p.z - lo.z) / nf)), 0i, gd - 1i);
     let ax = dda_setup(ray.d.x);
     let az = dda_setup(ray.d.z);
     var tnx = dda_first_boundary(ray.o.x, ax.inv, ax.step_dir, cx, nf, lo.x);
     var tnz = dda_first_boundary(ray.o.z, az.inv, az.step_dir, cz, nf, lo.z);
-    let dtx = ax.delta * nf;
-    let dtz = az.delta * nf;
+    // They feed `tnx += dtx`, `tnz += dtz`.
+    let dtx = exact(ax.delta * nf);
+    let dtz = exact(az.delta * nf);
     // A ray crosses at most gw + gd chunk columns.
     for (var i = 0i; i < gw + gd; i++) {
         let tc1 = min(min(tnx, tnz), t1);
-        let slot = u32(cz * gw + cx);
+        let slot = u32(cz * gw + cx); // fma-safe: integer
         let r = grid[slot];
         if (r != NO_CHUNK && records[r].kind == CHUNK_DENSE) {
             // Clipped to the chunk's own box, not to [tc, tc1] (see the reference).

@@ -424,3 +424,367 @@ fn unknown_define_is_rejected() {
         "{e}"
     );
 }
+
+// ---- FMA contraction guard (sample.wgsl's head comment: every product that feeds `+`/`-` goes
+// through `exact`/`exact3`, since WGSL lets the driver fuse `a * b + c`). ----
+
+/// The render kernel's own files (everything in `KERNEL_FILES` but the generated header).
+const CONTRACTION_CHECKED: [&str; 6] = [
+    "sample.wgsl",
+    "intersect.wgsl",
+    "traverse.wgsl",
+    "raygen.wgsl",
+    "shade.wgsl",
+    "render.wgsl",
+];
+
+/// A line whose comment holds this is exempt (integer arithmetic, exact power-of-two products).
+const FMA_SAFE: &str = "fma-safe:";
+
+const WGSL_KEYWORDS: [&str; 10] = [
+    "return", "let", "var", "if", "else", "loop", "for", "while", "switch", "case",
+];
+
+fn ident_char(c: char) -> bool {
+    c.is_alphanumeric() || c == '_'
+}
+
+/// Tokens of one line of WGSL: identifiers with their member accesses (`frame.cam_up.xyz`) and
+/// generic arguments (`vec3<f32>`), member accesses after a call or an index (`.x`), numbers
+/// (`5.9604645e-8f`, `0x8da6b343u`), and operators and punctuation (longest match first).
+fn wgsl_tokens(line: &str) -> Vec<String> {
+    const OPS: [&str; 16] = [
+        "<<=", ">>=", "+=", "-=", "*=", "/=", "%=", "==", "!=", "<=", ">=", "&&", "||", "->", "<<",
+        ">>",
+    ];
+    let c: Vec<char> = line.chars().collect();
+    let member_at = |i: usize| c[i] == '.' && c.get(i + 1).is_some_and(|&n| ident_char(n));
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < c.len() {
+        if c[i].is_whitespace() {
+            i += 1;
+            continue;
+        }
+        let start = i;
+        if c[i].is_ascii_digit() {
+            let hex = c[i] == '0' && matches!(c.get(i + 1), Some('x' | 'X'));
+            while i < c.len() && (ident_char(c[i]) || c[i] == '.') {
+                let exponent = !hex && matches!(c[i], 'e' | 'E');
+                i += if exponent && matches!(c.get(i + 1), Some('+' | '-')) {
+                    2
+                } else {
+                    1
+                };
+            }
+        } else if ident_char(c[i]) || member_at(i) {
+            i += 1;
+            while i < c.len() && (ident_char(c[i]) || member_at(i)) {
+                i += 1;
+            }
+            // Generic arguments written without spaces before `<` (`array<f32, 8>`); comparisons in
+            // the kernel files are spaced (`a < b`).
+            if c.get(i) == Some(&'<') && !matches!(c.get(i + 1), Some('<' | '=')) {
+                let mut depth = 0i32;
+                let mut j = i;
+                while j < c.len() {
+                    match c[j] {
+                        '<' => depth += 1,
+                        '>' => {
+                            depth -= 1;
+                            if depth == 0 {
+                                break;
+                            }
+                        }
+                        x if ident_char(x) || x == ',' || x == ' ' => {}
+                        _ => break,
+                    }
+                    j += 1;
+                }
+                if j < c.len() && c[j] == '>' && depth == 0 {
+                    i = j + 1;
+                }
+            }
+        } else {
+            let rest: String = c[i..].iter().take(3).collect();
+            i += OPS
+                .iter()
+                .find(|op| rest.starts_with(**op))
+                .map_or(1, |op| op.len());
+        }
+        out.push(c[start..i].iter().collect());
+    }
+    out
+}
+
+fn is_name(t: &str) -> bool {
+    t.starts_with(|c: char| c.is_alphabetic() || c == '_') && !WGSL_KEYWORDS.contains(&t)
+}
+
+/// Whether an operand can end with token `t` (so that a following `*` is binary).
+fn ends_operand(t: &str) -> bool {
+    t == ")"
+        || t == "]"
+        || t.starts_with('.')
+        || t.starts_with(|c: char| c.is_ascii_digit())
+        || is_name(t)
+}
+
+/// Index of the `(`/`[` matching the closer at `j` (0 if the line does not hold it).
+fn matching_open(t: &[String], j: usize) -> usize {
+    let mut depth = 0;
+    for k in (0..=j).rev() {
+        match t[k].as_str() {
+            ")" | "]" => depth += 1,
+            "(" | "[" => {
+                depth -= 1;
+                if depth == 0 {
+                    return k;
+                }
+            }
+            _ => {}
+        }
+    }
+    0
+}
+
+/// Index of the `)`/`]` matching the opener at `j` (the last token if the line does not hold it).
+fn matching_close(t: &[String], j: usize) -> usize {
+    let mut depth = 0;
+    for (k, tok) in t.iter().enumerate().skip(j) {
+        match tok.as_str() {
+            "(" | "[" => depth += 1,
+            ")" | "]" => {
+                depth -= 1;
+                if depth == 0 {
+                    return k;
+                }
+            }
+            _ => {}
+        }
+    }
+    t.len() - 1
+}
+
+/// First token of the operand (unary prefixes, call, index and member chains included) that ends at
+/// token `j`.
+fn operand_start(t: &[String], mut j: usize) -> usize {
+    let mut start = loop {
+        let tok = t[j].as_str();
+        if tok == ")" || tok == "]" {
+            let k = matching_open(t, j);
+            if t[k] == "[" && k > 0 && ends_operand(&t[k - 1]) {
+                j = k - 1; // `a[i]`, `f(x)[i]`: the indexed expression
+                continue;
+            }
+            break if t[k] == "(" && k > 0 && is_name(&t[k - 1]) {
+                k - 1 // a call `f(x)`
+            } else {
+                k
+            };
+        }
+        if tok.starts_with('.') && j > 0 {
+            j -= 1; // `f(x).y`
+            continue;
+        }
+        break j;
+    };
+    while start > 0
+        && matches!(t[start - 1].as_str(), "-" | "!" | "~")
+        && (start == 1 || !ends_operand(&t[start - 2]))
+    {
+        start -= 1;
+    }
+    start
+}
+
+/// One past the last token of the operand that starts at token `j`.
+fn operand_end(t: &[String], j: usize) -> usize {
+    let mut k = j;
+    while k < t.len() && matches!(t[k].as_str(), "-" | "!" | "~") {
+        k += 1;
+    }
+    if k >= t.len() {
+        return k;
+    }
+    if t[k] == "(" || t[k] == "[" {
+        k = matching_close(t, k) + 1;
+    } else {
+        let call = is_name(&t[k]);
+        k += 1;
+        if call && t.get(k).is_some_and(|x| x == "(") {
+            k = matching_close(t, k) + 1;
+        }
+    }
+    while k < t.len() {
+        if t[k] == "[" {
+            k = matching_close(t, k) + 1;
+        } else if t[k].starts_with('.') {
+            k += 1;
+        } else {
+            break;
+        }
+    }
+    k
+}
+
+/// Whether code (one line, comment stripped) holds a product that meets `+`/`-` unprotected: a term
+/// `x * y` (a chain of `*`, `/`, `%` whose last operation is `*`) with a `+`, `-`, `+=` or `-=` beside
+/// it at the same nesting level. `exact(x * y) + z` passes, `z + x * y / w` too (the product feeds a
+/// division).
+fn has_fusable_product(code: &str) -> bool {
+    let t = wgsl_tokens(code);
+    let additive =
+        |s: Option<&String>| s.is_some_and(|s| matches!(s.as_str(), "+" | "-" | "+=" | "-="));
+    for i in 1..t.len() {
+        if t[i] != "*" || !ends_operand(&t[i - 1]) {
+            continue;
+        }
+        let mut start = operand_start(&t, i - 1);
+        while start >= 2
+            && matches!(t[start - 1].as_str(), "*" | "/" | "%")
+            && ends_operand(&t[start - 2])
+        {
+            start = operand_start(&t, start - 2);
+        }
+        let mut end = operand_end(&t, i + 1);
+        let mut top = "*";
+        while end < t.len() && matches!(t[end].as_str(), "*" | "/" | "%") {
+            top = t[end].as_str();
+            end = operand_end(&t, end + 1);
+        }
+        if top == "*" && (additive(start.checked_sub(1).map(|k| &t[k])) || additive(t.get(end))) {
+            return true;
+        }
+    }
+    false
+}
+
+/// The brief's plain rule: `+ name * ` or `- name * ` on a line that never says `exact`.
+fn has_plain_pattern(code: &str) -> bool {
+    if code.contains("exact") {
+        return false;
+    }
+    let b = code.as_bytes();
+    for i in 0..b.len().saturating_sub(2) {
+        if !matches!(b[i], b'+' | b'-') || b[i + 1] != b' ' {
+            continue;
+        }
+        let name_start = i + 2;
+        if !(b[name_start].is_ascii_alphabetic() || b[name_start] == b'_') {
+            continue;
+        }
+        let mut k = name_start;
+        while k < b.len() && (b[k].is_ascii_alphanumeric() || b[k] == b'_' || b[k] == b'.') {
+            k += 1;
+        }
+        if code[k..].starts_with(" * ") {
+            return true;
+        }
+    }
+    false
+}
+
+/// `file:line: text` of every line of `text` with a product the driver could fuse with a sum.
+/// Comments and preprocessor lines are skipped; a line whose comment says `fma-safe:` is exempt.
+fn contraction_hazards(file: &str, text: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let (code, comment) = line.split_once("//").unwrap_or((line, ""));
+        if code.trim_start().starts_with('#') || comment.contains(FMA_SAFE) {
+            continue;
+        }
+        if has_fusable_product(code) || has_plain_pattern(code) {
+            out.push(format!("{file}:{}: {}", n + 1, line.trim()));
+        }
+    }
+    out
+}
+
+#[test]
+fn contraction_checker_catches_unprotected_products() {
+    let bad = [
+        "let p = a + b * c;",
+        "let p = a - b * c;",
+        "    let d = frame.cam_forward.xyz + frame.cam_right.xyz * u;",
+        "let x00 = c[0] + (c[1] - c[0]) * f.x;",
+        "return ((k.w * s + k.z) * s + k.y) * s + k.x;",
+        "let disc = exact(qb * qb) - 4.0f * qa * qc;",
+        "sx += c * WAVE_K * kx;",
+        "let v = -g * (1.0f / sqrt(l)) + h;",
+        "let a = vec3<f32>(1.0f, 0.9f, 0.7f) * g + b;",
+        "let t = exact(x) * y - z;",
+        "return vec2<f32>(c0 + k * qax, exact(k * dx));",
+        "let q = a + b * c / d;", // the plain rule: no `exact` on the line
+    ];
+    for code in bad {
+        assert_eq!(
+            contraction_hazards("t.wgsl", code).len(),
+            1,
+            "not caught: `{code}`"
+        );
+    }
+    let good = [
+        "let p = a + exact(b * c);",
+        "let x00 = c[0] + exact((c[1] - c[0]) * f.x);",
+        "return exact((exact((exact(k.w * s) + k.z) * s) + k.y) * s) + k.x;",
+        "let disc = exact(qb * qb) - exact(4.0f * qa * qc);",
+        "let d = frame.cam_forward.xyz + exact3(frame.cam_right.xyz * u) + exact3(frame.cam_up.xyz * v);",
+        "let u = (2.0f * (f32(px) + 0.5f)) / f32(frame.width) - 1.0f;",
+        "let v = 5.9604645e-8f * m;", // the exponent's `-` is no subtraction
+        "if (abs(qa) > 1.0e-20f) {",
+        "let ta = (lo[i] - o[i]) * inv;",
+        "let a = exp(max(-depth * (1.0f / w), -80.0f));",
+        "    *steps += 1u;",
+        "(*counts).shadow_steps += shadow_steps;",
+        "let base = c.x + s * (c.y + s * c.z); // fma-safe: integer",
+        "let q = x; // o + d * t",
+        "if (a < b * c) {",
+        "let h = (bitcast<u32>(x) * 0x8da6b343u) ^ (bitcast<u32>(y) * 0xd8163841u);",
+        "let q = -0.5f * (qb + select(-sq, sq, qb >= 0.0f));",
+        "#if GENERIC || PRECISION == PRECISION_F16",
+    ];
+    for code in good {
+        assert!(
+            contraction_hazards("t.wgsl", code).is_empty(),
+            "false alarm: `{code}`"
+        );
+    }
+    // A whole file: the line is reported by number.
+    let text = "fn f(a: f32, b: f32, c: f32) -> f32 {\n    return a + b * c;\n}\n";
+    assert_eq!(
+        contraction_hazards("f.wgsl", text),
+        vec!["f.wgsl:2: return a + b * c;".to_string()]
+    );
+}
+
+/// The render kernel defines the contraction barrier in every variant, and none of its files holds a
+/// product that a driver could fuse with the sum it feeds (`contraction_hazards`).
+#[test]
+fn render_kernel_products_are_not_contractible() {
+    for cfg in variants() {
+        let text = shaders::compose(&cfg).unwrap().text;
+        for def in ["fn exact(", "fn exact3("] {
+            assert_eq!(
+                text.matches(def).count(),
+                1,
+                "{}: `{def}` must be defined once",
+                cfg.label()
+            );
+        }
+    }
+    let mut hazards = Vec::new();
+    for file in CONTRACTION_CHECKED {
+        let (_, text) = KERNEL_FILES
+            .iter()
+            .find(|(f, _)| *f == file)
+            .unwrap_or_else(|| panic!("{file} missing"));
+        hazards.extend(contraction_hazards(file, text));
+    }
+    assert!(
+        hazards.is_empty(),
+        "products that can be fused with the sum they feed (wrap them in exact()/exact3(), or mark \
+         the line `// {FMA_SAFE} <why>`):\n{}",
+        hazards.join("\n")
+    );
+}

@@ -255,7 +255,10 @@ shared_struct! {
         /// Distance-through-water at which the terrain colour has fallen to 1/e.
         pub water_extinction: f32,
         pub wave_amplitude: f32,
-        pub _pad0: f32,
+        /// Always 0: the operand of the WGSL kernels' `exact()` contraction barrier (an integer OR
+        /// that the compiler cannot see through, so a product is rounded before the sum it feeds).
+        /// The host never sets it.
+        pub zero: u32,
     }
 }
 

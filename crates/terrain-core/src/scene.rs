@@ -538,7 +538,7 @@ impl Scene {
             fog_distance: r.fog_distance.unwrap_or(2.0 * diag),
             water_extinction: r.water_extinction_frac * n as f32,
             wave_amplitude: r.wave_amplitude,
-            _pad0: 0.0,
+            zero: 0,
         }
     }
 }
