@@ -120,6 +120,26 @@ bool brick_bit(uint2 words, uint3 c) {
 }
 #endif
 
+#ifdef FEAT_OCCUPANCY
+// The walk enters cell `cell`, whose occupancy bit is clear (a cell of an empty brick included): the
+// cell lies wholly on one side. Coming from a tested cell, the side is read from the cell's first
+// sample; a change against `*prev_side` is a crossing on the shared face, a hit at the cell's entry
+// (the reference returns its `t_in`, here a bool). Otherwise the side carries over.
+bool face_crossing(__constant FrameUniform* f, const SceneView* view, const ChunkRecord* rec,
+                   int3 cell, int* prev_side, bool prev_tested) {
+    if (!prev_tested || *prev_side < 0) {
+        return false;
+    }
+    uint s = f->chunk_size + 1u;
+    uint3 c = convert_uint3(cell);
+    uint i = c.x + s * (c.y + s * c.z);
+    int side = inside(decode_sample(view, rec, FRAME_PRECISION(f), i) - f->iso) ? 1 : 0;
+    bool crossed = side != *prev_side;
+    *prev_side = side;
+    return crossed;
+}
+#endif
+
 // Walks chunk `rec_index` from t_lo to t_hi; returns the first hit (with `any_hit`, the first cell
 // whose segment crosses the iso value, `t` its entry, no root refinement). Two levels as in the
 // reference: empty 4^3 bricks are stepped over whole (FEAT_BRICKS), cells walked inside the others;
@@ -194,6 +214,10 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
     uint2 words = (uint2)(0xFFFFFFFFu);
     bool fresh = true;
 #endif
+    // Inside (1) / outside (0) where the walk is (-1: not known yet), and whether a tested cell put
+    // it there: a crossing that rounds onto the face between two cells is a hit at the face.
+    int prev_side = -1;
+    bool prev_tested = false;
     for (;;) {
         if (*steps >= f->max_steps) {
             return false;
@@ -206,6 +230,16 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
         fresh = false;
 #ifdef FEAT_BRICKS
         if (use_bricks && (words.x | words.y) == 0u) {
+            if (face_crossing(f, view, &rec, cell, &prev_side, prev_tested)) {
+                out->t = t_in;
+                out->slot = slot;
+                out->rec = rec_index;
+                out->cell = convert_uint3(cell);
+                out->local_pos = o + d * t_in;
+                out->face_axis = face_axis;
+                return true;
+            }
+            prev_tested = false;
             // Skip the empty brick: leave it through its nearest face, enter the next one.
             float3 bt;
             bt.x = dda_first_boundary(o.x, inv.x, step.x, brick.x, 4.0f, 0.0f);
@@ -245,9 +279,25 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
         float t_out = fmax(fmin(fmin(fmin(t_next.x, t_next.y), t_next.z), tb), t_in);
         uint3 c = convert_uint3(cell);
         bool visit = true;
+        bool cube = false;
+#ifdef FEAT_CUBE
+        cube = FEATURE_ON(f, FLAG_CUBE);
+#endif
 #ifdef FEAT_OCCUPANCY
         if (use_bits) {
             visit = brick_bit(words, c);
+        }
+        if (!visit) {
+            if (!cube && face_crossing(f, view, &rec, cell, &prev_side, prev_tested)) {
+                out->t = t_in;
+                out->slot = slot;
+                out->rec = rec_index;
+                out->cell = c;
+                out->local_pos = o + d * t_in;
+                out->face_axis = face_axis;
+                return true;
+            }
+            prev_tested = false;
         }
 #endif
         if (visit) {
@@ -256,10 +306,6 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
             float3 cf = convert_float3(c);
             bool is_hit = false;
             float hit_t = 0.0f;
-            bool cube = false;
-#ifdef FEAT_CUBE
-            cube = FEATURE_ON(f, FLAG_CUBE);
-#endif
             if (cube) {
                 float hi_v = corners[0];
                 for (uint k = 1u; k < 8u; ++k) {
@@ -270,7 +316,15 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
             } else {
                 float3 qa = o + d * t_in - cf;
                 float3 qb = o + d * t_out - cf;
-                if (any_hit) {
+                int side = inside(trilinear(corners, qa) - f->iso) ? 1 : 0;
+                bool at_face = prev_side >= 0 && side != prev_side;
+                // No hit: the cell ends on the side it starts (no change found in it).
+                prev_side = side;
+                prev_tested = true;
+                if (at_face) {
+                    is_hit = true;
+                    hit_t = t_in;
+                } else if (any_hit) {
                     is_hit = cell_crosses(FRAME_METHOD(f), corners, qa, qb, f->iso);
                     hit_t = t_in;
                 } else {

@@ -120,6 +120,25 @@ fn brick_bit(words: vec2<u32>, c: vec3<u32>) -> bool {
 }
 #endif
 
+#ifdef FEAT_OCCUPANCY
+// The walk enters cell `cell`, whose occupancy bit is clear (a cell of an empty brick included): the
+// cell lies wholly on one side. Coming from a tested cell, the side is read from the cell's first
+// sample; a change against `*prev_side` is a crossing on the shared face, a hit at the cell's entry
+// (the reference returns its `t_in`, here a bool). Otherwise the side carries over.
+fn face_crossing(rec: ChunkRecord, cell: vec3<i32>, prev_side: ptr<function, i32>, prev_tested: bool) -> bool {
+    if (!prev_tested || *prev_side < 0i) {
+        return false;
+    }
+    let s = frame.chunk_size + 1u;
+    let c = vec3<u32>(cell);
+    let i = c.x + s * (c.y + s * c.z); // fma-safe: integer
+    let side = select(0i, 1i, inside(decode_sample(rec, frame.precision_, i) - frame.iso));
+    let crossed = side != *prev_side;
+    *prev_side = side;
+    return crossed;
+}
+#endif
+
 // Walks chunk `rec_index` from `t_lo` to `t_hi`; returns the first hit (with `any_hit`, the first cell
 // whose segment crosses the iso value, `t` its entry, no root refinement). Two levels as in the
 // reference: empty 4^3 bricks are stepped over whole (FEAT_BRICKS), cells walked inside the others;
@@ -182,6 +201,10 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
     var words = vec2<u32>(0xFFFFFFFFu);
     var fresh = true;
 #endif
+    // Inside (1) / outside (0) where the walk is (-1: not known yet), and whether a tested cell put
+    // it there: a crossing that rounds onto the face between two cells is a hit at the face.
+    var prev_side = -1i;
+    var prev_tested = false;
     loop {
         if (*steps >= frame.max_steps) {
             return no_hit();
@@ -194,6 +217,10 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
         fresh = false;
 #ifdef FEAT_BRICKS
         if (use_bricks && (words.x | words.y) == 0u) {
+            if (face_crossing(rec, cell, &prev_side, prev_tested)) {
+                return Hit(true, t_in, slot, rec_index, vec3<u32>(cell), o + exact3(d * t_in), face_axis);
+            }
+            prev_tested = false;
             // Skip the empty brick: leave it through its nearest face, enter the next one.
             var bt = vec3<f32>(0.0f);
             for (var i = 0u; i < 3u; i++) {
@@ -233,6 +260,16 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
         if (use_bits) {
             probe = brick_bit(words, c);
         }
+        if (!probe) {
+            var cube_on = false;
+#ifdef FEAT_CUBE
+            cube_on = cube;
+#endif
+            if (!cube_on && face_crossing(rec, cell, &prev_side, prev_tested)) {
+                return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis);
+            }
+            prev_tested = false;
+        }
 #endif
         if (probe) {
             let corners = load_corners(rec, n, frame.precision_, c);
@@ -250,6 +287,14 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
 #endif
                 let qa = o + exact3(d * t_in) - cf;
                 let qb = o + exact3(d * t_out) - cf;
+                let side = select(0i, 1i, inside(trilinear(corners, qa) - frame.iso));
+                let at_face = prev_side >= 0i && side != prev_side;
+                // No hit: the cell ends on the side it starts (no change found in it).
+                prev_side = side;
+                prev_tested = true;
+                if (at_face) {
+                    return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis);
+                }
                 if (any_hit) {
                     if (cell_crosses(frame.method, corners, qa, qb, frame.iso)) {
                         return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis);

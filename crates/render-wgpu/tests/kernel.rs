@@ -326,8 +326,10 @@ fn hit_cell(frame: &FrameUniform, p: &PixelOut) -> (ChunkCoord, [i32; 3]) {
     )
 }
 
-/// Negative control: clear the occupancy bit of the cell most pixels hit, in the GPU's copy only.
-/// The kernel then skips that cell and the comparison must fail.
+/// Negative control: clear the occupancy bits of the brick of the cell most pixels hit, in the GPU's
+/// copy only. The kernel then steps over that brick and the comparison must fail. (One cleared cell
+/// bit is no longer enough: the walk reads the side of a clear cell it enters from a tested one and
+/// reports the crossing at its face, within a voxel of the true hit.)
 #[test]
 fn flipped_occupancy_bit_fails_comparison() {
     let mut case = Case::new("close-up");
@@ -370,7 +372,10 @@ fn flipped_occupancy_bit_fails_comparison() {
         occupancy.bit(cell[0] as u32, cell[1] as u32, cell[2] as u32),
         "hit cell's bit is clear"
     );
-    occupancy.words[i >> 5] ^= 1 << (i & 31);
+    // The brick's two words (layout: occupancy.rs).
+    let w = (i >> 6) * 2;
+    occupancy.words[w] = 0;
+    occupancy.words[w + 1] = 0;
     gpu_world.insert_chunk(chunk);
 
     let Some(mut b) = backend("flipped_occupancy_bit_fails_comparison") else {

@@ -79,6 +79,81 @@ impl DenseField {
         self.first_hit_cell(a, d).map(|h| h.0)
     }
 
+    /// The field minus iso at a field-local point (trilinear in f64 of the f32 samples), `None`
+    /// outside the field or next to a missing sample.
+    pub fn g_at(&self, p: [f64; 3]) -> Option<f64> {
+        let mut c = [0usize; 3];
+        let mut q = [0.0f64; 3];
+        for i in 0..3 {
+            let hi = (self.dims[i] - 1) as f64;
+            if !(0.0..=hi).contains(&p[i]) {
+                return None;
+            }
+            let f = p[i].floor().min(hi - 1.0);
+            c[i] = f as usize;
+            q[i] = p[i] - f;
+        }
+        let k = self.corners(c);
+        let l = |a: f32, b: f32, t: f64| a as f64 + (b as f64 - a as f64) * t;
+        let y0 = {
+            let (x00, x10) = (l(k[0], k[1], q[0]), l(k[2], k[3], q[0]));
+            x00 + (x10 - x00) * q[1]
+        };
+        let y1 = {
+            let (x01, x11) = (l(k[4], k[5], q[0]), l(k[6], k[7], q[0]));
+            x01 + (x11 - x01) * q[1]
+        };
+        let v = y0 + (y1 - y0) * q[2];
+        v.is_finite().then_some(v - self.iso as f64)
+    }
+
+    /// The first crossing along `a + t d` (as [`Self::first_hit`]) and the first one that is not a
+    /// *graze*: a crossing whose ray leaves the other side again within [`GRAZE_LENGTH`] (a
+    /// tangential touch; the field along it differs from iso by a few f32 ulps at most, below what
+    /// any f32 kernel resolves). Grazes are stepped over, at most [`MAX_GRAZES`] of them.
+    pub fn first_solid_hit(&self, a: [f64; 3], d: [f64; 3]) -> OracleHit {
+        let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        let at = |t: f64| [a[0] + d[0] * t, a[1] + d[1] * t, a[2] + d[2] * t];
+        let first = self.first_hit(a, d);
+        let mut hit = OracleHit {
+            first,
+            solid: first,
+            grazes: 0,
+        };
+        let Some(mut t) = first else {
+            return hit;
+        };
+        // Steps along the ray in units of t: `GRAZE_LENGTH` voxels, and a nudge off a root.
+        let graze = GRAZE_LENGTH / len;
+        let nudge = 1e-9 / len;
+        for _ in 0..MAX_GRAZES {
+            // Just past the crossing at t (on the side it entered), the next change is the way back.
+            let p = at(t + nudge);
+            if self.g_at(p).is_none() {
+                return hit;
+            }
+            let back = self.first_hit(p, d).map(|s| s + nudge);
+            match back {
+                Some(b) if b <= graze => {
+                    hit.grazes += 1;
+                    let resume = t + b + nudge;
+                    match self.first_hit(at(resume), d) {
+                        Some(n) => {
+                            t = resume + n;
+                            hit.solid = Some(t);
+                        }
+                        None => {
+                            hit.solid = None;
+                            return hit;
+                        }
+                    }
+                }
+                _ => return hit,
+            }
+        }
+        hit
+    }
+
     /// [`Self::first_hit`] with the cell of the hit and the root's parameter in the cell's segment.
     pub fn first_hit_cell(&self, a: [f64; 3], d: [f64; 3]) -> Option<(f64, [usize; 3], f64)> {
         let hi = [
@@ -163,8 +238,23 @@ impl DenseField {
     }
 }
 
-/// The oracle's first hit distance for every pixel of `frame` (`None` = the ray misses).
-pub fn oracle_frame(field: &DenseField, frame: &FrameUniform) -> Vec<Option<f64>> {
+/// Length (voxels) below which a crossing that is left again at once counts as a graze.
+pub const GRAZE_LENGTH: f64 = 1e-3;
+/// Most grazes one oracle ray steps over before it reports what it has.
+pub const MAX_GRAZES: usize = 8;
+
+/// The oracle's answer for one ray: its first crossing and its first crossing that is not a graze
+/// (`DenseField::first_solid_hit`), as distances along the unit ray.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct OracleHit {
+    pub first: Option<f64>,
+    pub solid: Option<f64>,
+    /// Grazes between `first` and `solid`.
+    pub grazes: u32,
+}
+
+/// The oracle's hits for every pixel of `frame`.
+pub fn oracle_frame(field: &DenseField, frame: &FrameUniform) -> Vec<OracleHit> {
     let w = frame.width;
     let o = frame.frame_origin;
     (0..frame.width * frame.height)
@@ -180,7 +270,12 @@ pub fn oracle_frame(field: &DenseField, frame: &FrameUniform) -> Vec<Option<f64>
             let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             // Kernels report t along their (normalised, to f32 rounding) direction; the error is
             // measured in voxels: scale by |d|.
-            field.first_hit(a, d).map(|t| t * len)
+            let h = field.first_solid_hit(a, d);
+            OracleHit {
+                first: h.first.map(|t| t * len),
+                solid: h.solid.map(|t| t * len),
+                grazes: h.grazes,
+            }
         })
         .collect()
 }
@@ -199,12 +294,17 @@ pub struct HitErrors {
     pub missed: usize,
     /// The kernel hits where the oracle does not, or more than a voxel before the first crossing.
     pub false_hits: usize,
+    /// Rays whose first crossing is a graze (`OracleHit`) that the kernel stepped over, matched
+    /// against the oracle's first solid hit instead (or a miss where there is none): reported, not
+    /// counted as missed.
+    #[serde(default)]
+    pub grazes: usize,
 }
 
 /// Largest distance (voxels) between two hits that still counts as the same surface.
 pub const SAME_SURFACE: f64 = 1.0;
 
-pub fn hit_errors(oracle: &[Option<f64>], pixels: &[PixelOut]) -> HitErrors {
+pub fn hit_errors(oracle: &[OracleHit], pixels: &[PixelOut]) -> HitErrors {
     let mut e = HitErrors {
         pixels: pixels.len(),
         ..Default::default()
@@ -212,10 +312,25 @@ pub fn hit_errors(oracle: &[Option<f64>], pixels: &[PixelOut]) -> HitErrors {
     let mut sum = 0.0;
     for (o, p) in oracle.iter().zip(pixels) {
         let k = (p.dist >= 0.0).then_some(p.dist as f64);
-        if o.is_some() {
+        if o.first.is_some() {
             e.oracle_hits += 1;
         }
-        match (*o, k) {
+        // A kernel that steps over a graze is measured against the first solid hit.
+        let near =
+            |a: Option<f64>| matches!((a, k), (Some(t), Some(s)) if (s - t).abs() <= SAME_SURFACE);
+        let o = if o.grazes > 0
+            && !near(o.first)
+            && (near(o.solid) || (o.solid.is_none() && k.is_none()))
+        {
+            e.grazes += 1;
+            if o.solid.is_none() {
+                continue;
+            }
+            o.solid
+        } else {
+            o.first
+        };
+        match (o, k) {
             (Some(t), Some(s)) => {
                 let d = s - t;
                 if d.abs() <= SAME_SURFACE {
@@ -282,10 +397,61 @@ mod tests {
             dist: d,
             ..Default::default()
         };
-        let oracle = [Some(10.0), Some(10.0), None, Some(5.0), Some(5.0)];
+        let hit = |t: Option<f64>| OracleHit {
+            first: t,
+            solid: t,
+            grazes: 0,
+        };
+        let oracle = [
+            hit(Some(10.0)),
+            hit(Some(10.0)),
+            hit(None),
+            hit(Some(5.0)),
+            hit(Some(5.0)),
+        ];
         let pixels = [px(10.5), px(-1.0), px(3.0), px(7.0), px(2.0)];
         let e = hit_errors(&oracle, &pixels);
-        assert_eq!((e.matched, e.missed, e.false_hits), (1, 2, 2));
+        assert_eq!((e.matched, e.missed, e.false_hits, e.grazes), (1, 2, 2, 0));
         assert!((e.mean_error - 0.5).abs() < 1e-12);
+        // A graze at 5 before the solid hit at 7: stepping over it is not a miss, hitting it is
+        // fine, missing both is.
+        let graze = OracleHit {
+            first: Some(5.0),
+            solid: Some(7.0),
+            grazes: 1,
+        };
+        let e = hit_errors(&[graze; 3], &[px(7.2), px(5.0), px(-1.0)]);
+        assert_eq!((e.matched, e.missed, e.false_hits, e.grazes), (2, 1, 0, 1));
+    }
+
+    #[test]
+    fn a_tangential_touch_is_a_graze_and_a_real_crossing_is_not() {
+        // density = 1 − |y − 2| (a ridge along y = 2 peaking at 1 − ...): iso just below the peak
+        // makes a thin slab; a horizontal ray through it at y = 2 crosses solidly (it runs inside).
+        let dims = [6, 5, 6];
+        let mut values = Vec::new();
+        for z in 0..6 {
+            for _y in 0..5 {
+                for _x in 0..6 {
+                    // A bump in z: peak at z = 3.
+                    values.push(1.0 - (z as f32 - 3.0).abs());
+                }
+            }
+        }
+        let f = DenseField {
+            origin: [0, 0, 0],
+            dims,
+            values,
+            iso: 0.9999999,
+        };
+        // Along z through the peak: in at z ≈ 3 − 1e-7 and out at 3 + 1e-7: a graze, no solid hit.
+        let h = f.first_solid_hit([2.5, 2.0, 0.5], [0.0, 0.0, 1.0]);
+        assert!(h.first.is_some(), "{h:?}");
+        assert_eq!((h.grazes, h.solid), (1, None), "{h:?}");
+        // The same ray against iso 0.5: in at z = 2.5, out at 3.5: a solid hit.
+        let f = DenseField { iso: 0.5, ..f };
+        let h = f.first_solid_hit([2.5, 2.0, 0.5], [0.0, 0.0, 1.0]);
+        assert_eq!(h.grazes, 0, "{h:?}");
+        assert!((h.solid.unwrap() - 2.0).abs() < 1e-9, "{h:?}");
     }
 }

@@ -144,3 +144,31 @@ fn frustum_culling_never_drops_a_chunk_with_a_visible_hit() {
         "culling never culled anything: the test would not notice a no-op"
     );
 }
+
+/// Issue 14: `Exact` misses no hit of the f64 oracle in the accuracy views (a crossing that rounds
+/// onto a cell face is caught at the face; a tangential graze below f32 resolution is reported as a
+/// graze, not counted), and it reports no false hit.
+#[test]
+fn exact_misses_no_oracle_hit() {
+    use terrain_core::accuracy::{hit_errors, oracle_frame, DenseField};
+    let (base, w) = small("overview");
+    let field = DenseField::from_world(&w).unwrap();
+    let mut hits = 0;
+    for v in ["close-up", "birds-eye", "overview", "cave"] {
+        let mut s = Scene::preset(v).unwrap();
+        s.world = base.world.clone();
+        s.render.method = terrain_core::Method::Exact;
+        s.render.features.water = false;
+        s.render.features.shadows = false;
+        s.render.features.reflections = false;
+        let f = s.frame(&w, 160, 120);
+        let e = hit_errors(
+            &oracle_frame(&field, &f),
+            &render_reference(&w, &f).unwrap(),
+        );
+        assert_eq!((e.missed, e.false_hits), (0, 0), "{v}: {e:?}");
+        assert!(e.mean_error < 1e-4, "{v}: {e:?}");
+        hits += e.matched;
+    }
+    assert!(hits > 10_000, "the views should hit terrain ({hits})");
+}

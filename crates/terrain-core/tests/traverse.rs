@@ -226,3 +226,74 @@ fn step_bound_is_enforced() {
     );
     assert_eq!(steps, 5);
 }
+
+/// A world whose surface is the plane y = `k` exactly, on a sample layer: density
+/// `0.5 + 0.05 · (k − y)` (solid below, iso 0.5).
+fn plane_world(k: f32) -> World {
+    let desc = WorldDesc {
+        chunk_size: N,
+        precision: Precision::F32,
+        iso: 0.5,
+    };
+    let mut w = World::new(desc).unwrap();
+    let s = (N + 1) as usize;
+    for z in 0..GRID {
+        for x in 0..GRID {
+            let mut samples = vec![0u32; words_for(Precision::F32, s * s * s)];
+            for i in 0..s * s * s {
+                let y = ((i / s) % s) as f32;
+                store_sample(Precision::F32, &mut samples, i, 0.5 + 0.05 * (k - y));
+            }
+            w.insert_chunk(chunk_from_samples(
+                &desc,
+                ChunkCoord { x, z },
+                samples,
+                None,
+            ));
+        }
+    }
+    w
+}
+
+/// Issue 14: a crossing exactly on a cell face. The cell above ends at g = 0 only up to the
+/// rounding of its exit point, so either cell may see the crossing or neither: the walk must report
+/// it at the face then (before the fix, rays whose exit rounded below the plane ran on through the
+/// solid and missed or hit far behind). Every method, with and without bricks and bits.
+#[test]
+fn a_crossing_on_a_cell_face_is_never_missed() {
+    let w = plane_world(3.0);
+    let mut k = 0x9E37_79B9_7F4A_7C15u64;
+    let mut rnd = || {
+        k = k
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((k >> 40) as f32) / (1u64 << 24) as f32
+    };
+    for method in [METHOD_LINEAR, METHOD_NEUBAUER, METHOD_EXACT] {
+        for flags in [
+            FLAG_OCCUPANCY | FLAG_TIGHT_BOX | FLAG_BRICKS,
+            FLAG_OCCUPANCY,
+            0,
+        ] {
+            let mut f = frame(flags);
+            f.method = method;
+            f.neubauer_iters = 2;
+            for _ in 0..4000 {
+                let o = Vec3::new(2.0 + rnd() * 12.0, 7.5, 2.0 + rnd() * 12.0);
+                let d = Vec3::new(rnd() - 0.5, -0.3 - rnd(), rnd() - 0.5).normalize();
+                let ray = Ray { o, d };
+                let want = (3.0 - o.y) / d.y;
+                let p = o + d * want;
+                if p.x < 0.0 || p.z < 0.0 || p.x > 16.0 || p.z > 16.0 {
+                    continue;
+                }
+                let (hit, _) = trace(&w, &f, &ray);
+                let t = hit.map(|h| h.t);
+                assert!(
+                    t.is_some_and(|t| (t - want).abs() < 1e-3),
+                    "method {method} flags {flags:#x}: ray {ray:?} hit {t:?}, plane at {want}"
+                );
+            }
+        }
+    }
+}

@@ -14,8 +14,9 @@ use crate::layout::*;
 
 use super::sample::trilinear;
 
+/// Inside the surface (solid) iff `g = density − iso ≥ 0`.
 #[inline]
-fn inside(g: f32) -> bool {
+pub fn inside(g: f32) -> bool {
     g >= 0.0
 }
 

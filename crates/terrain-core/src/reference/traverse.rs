@@ -18,8 +18,8 @@ use glam::Vec3;
 
 use crate::layout::*;
 
-use super::intersect::{cell_crosses, intersect_cell};
-use super::sample::load_corners;
+use super::intersect::{cell_crosses, inside, intersect_cell};
+use super::sample::{decode_sample, load_corners, trilinear};
 use super::SceneView;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -123,6 +123,30 @@ pub fn brick_bit(words: [u32; 2], c: [u32; 3]) -> bool {
     (words[(j >> 5) as usize] >> (j & 31)) & 1 == 1
 }
 
+/// The walk enters cell `cell`, whose occupancy bit is clear (a cell of an empty brick included):
+/// the cell lies wholly on one side. Coming from a tested cell (`prev_tested`), the side is read from
+/// the cell's first sample; a change against `prev_side` is a crossing on the shared face, a hit at
+/// `t_in`. Otherwise the side carries over (clear cells connected by faces are on one side).
+pub fn face_crossing(
+    f: &FrameUniform,
+    view: &SceneView,
+    rec: &ChunkRecord,
+    cell: [i32; 3],
+    t_in: f32,
+    prev_side: &mut i32,
+    prev_tested: bool,
+) -> Option<f32> {
+    if !prev_tested || *prev_side < 0 {
+        return None;
+    }
+    let s = f.chunk_size + 1;
+    let i = cell[0] as u32 + s * (cell[1] as u32 + s * cell[2] as u32);
+    let side = inside(decode_sample(view, rec, f.precision, i) - f.iso) as i32;
+    let crossed = side != *prev_side;
+    *prev_side = side;
+    crossed.then_some(t_in)
+}
+
 /// Walks chunk `rec` from `t_lo` to `t_hi`; returns the first hit (or, with `any_hit`, the first cell
 /// whose segment crosses the iso value, with `t` its entry parameter and no root refinement).
 ///
@@ -198,6 +222,13 @@ pub fn trace_chunk(
     // The current brick's words, loaded when the walk enters it (`fresh`).
     let mut words = [u32::MAX; 2];
     let mut fresh = true;
+    // Inside (1) or outside (0) where the walk is (`-1`: not known yet, at the chunk's first
+    // cell), and whether a tested cell put it there. A crossing that rounds onto the shared face of
+    // two cells (the end of one evaluates outside, the start of the next inside) is a hit at the
+    // face: neither cell's own test sees it. A cell with a clear bit (and an empty brick) lies
+    // wholly on one side, the side of any of its samples, and so do the clear cells connected to it.
+    let mut prev_side = -1i32;
+    let mut prev_tested = false;
     loop {
         if *steps >= f.max_steps {
             return None;
@@ -209,6 +240,17 @@ pub fn trace_chunk(
         }
         fresh = false;
         if use_bricks && words[0] | words[1] == 0 {
+            if let Some(t) = face_crossing(f, view, rec, cell, t_in, &mut prev_side, prev_tested) {
+                return Some(Hit {
+                    t,
+                    slot,
+                    rec: rec_index,
+                    cell: [cell[0] as u32, cell[1] as u32, cell[2] as u32],
+                    local: o + d * t,
+                    face_axis,
+                });
+            }
+            prev_tested = false;
             // Skip the empty brick: leave it through its nearest face, enter the next one.
             let mut bt = Vec3::ZERO;
             for i in 0..3 {
@@ -244,7 +286,23 @@ pub fn trace_chunk(
         }
         let t_out = t_next.x.min(t_next.y).min(t_next.z).min(tb).max(t_in);
         let c = [cell[0] as u32, cell[1] as u32, cell[2] as u32];
-        if !use_bits || brick_bit(words, c) {
+        if use_bits && !brick_bit(words, c) {
+            if !cube {
+                if let Some(t) =
+                    face_crossing(f, view, rec, cell, t_in, &mut prev_side, prev_tested)
+                {
+                    return Some(Hit {
+                        t,
+                        slot,
+                        rec: rec_index,
+                        cell: c,
+                        local: o + d * t,
+                        face_axis,
+                    });
+                }
+            }
+            prev_tested = false;
+        } else {
             let corners = load_corners(view, rec, n, f.precision, c);
             let cf = Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32);
             let hit_t = if cube {
@@ -256,7 +314,14 @@ pub fn trace_chunk(
             } else {
                 let qa = o + d * t_in - cf;
                 let qb = o + d * t_out - cf;
-                if any_hit {
+                let side = inside(trilinear(&corners, qa) - f.iso) as i32;
+                let at_face = prev_side >= 0 && side != prev_side;
+                // No hit: the cell ends on the side it starts (no change found in it).
+                prev_side = side;
+                prev_tested = true;
+                if at_face {
+                    Some(t_in)
+                } else if any_hit {
                     cell_crosses(f.method, &corners, qa, qb, f.iso).then_some(t_in)
                 } else {
                     intersect_cell(f.method, f.neubauer_iters, &corners, qa, qb, f.iso)
