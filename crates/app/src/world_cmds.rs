@@ -1,10 +1,11 @@
 //! The world-file subcommands: `new`, `import heightmap|npy`, `edit`, `export-mesh`, and the hidden
 //! `save-loop` that the kill test drives. Every command that reads a world file only reads it
-//! (a failed load never writes); every command that writes one saves atomically.
+//! (a failed load never writes); every command that writes one saves atomically (see README,
+//! "File safety"), and `edit` holds the world's lock from its load to its save.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
@@ -12,7 +13,7 @@ use terrain_core::edit::{apply_stroke, BrushFile, BrushKind, Stroke};
 use terrain_core::import::{self, HeightmapOptions, NpyOptions};
 use terrain_core::scene::Scene;
 use terrain_core::world::World;
-use terrain_core::worldfile::{SaveReport, WorldDoc};
+use terrain_core::worldfile::{SaveReport, WorldDoc, WorldFileError, WorldLock, LOCK_TIMEOUT};
 use terrain_core::Precision;
 
 #[derive(Subcommand, Debug)]
@@ -235,9 +236,30 @@ pub fn new(a: NewArgs) -> Result<()> {
     Ok(())
 }
 
+/// Takes the lock of the world at `path` for a read-modify-write, saying so when another writer
+/// holds it (then waiting up to [`LOCK_TIMEOUT`]).
+fn lock_for_writing(path: &Path) -> Result<WorldLock> {
+    match WorldLock::acquire_timeout(path, Duration::ZERO) {
+        Err(WorldFileError::Busy { holder, .. }) => {
+            eprintln!(
+                "{} is being written by {holder}; waiting up to {} s",
+                path.display(),
+                LOCK_TIMEOUT.as_secs()
+            );
+            Ok(WorldLock::acquire(path)?)
+        }
+        r => Ok(r?),
+    }
+}
+
 pub fn edit(a: EditArgs) -> Result<()> {
     // Both inputs are checked before anything is written.
     let brush = BrushFile::load(&a.brush)?;
+    // Writers serialise: the output's lock, held from the load to the save, makes a concurrent
+    // edit of the same world wait for this one (or fail clearly) instead of being lost. It also
+    // refuses an output that is not a regular file before any work is done.
+    let out = a.out.as_deref().unwrap_or(&a.world);
+    let _lock = lock_for_writing(out)?;
     let mut scene = Scene::preset("overview").expect("preset");
     let mut doc = crate::viewer::document::Document::load(&a.world, &mut scene)
         .with_context(|| format!("loading {}", a.world.display()))?;
@@ -272,7 +294,6 @@ pub fn edit(a: EditArgs) -> Result<()> {
             }
         );
     }
-    let out = a.out.as_deref().unwrap_or(&a.world);
     println!("{}", report(&doc.save(be.as_mut(), out)?));
     Ok(())
 }

@@ -564,3 +564,198 @@ fn imported_heightmap_renders_in_every_backend() {
         assert!(worst <= 1, "{b} differs from cpu by {worst} levels");
     }
 }
+
+// ---- File safety (README "File safety"). ----
+
+fn names(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+/// A brush file that digs a small hole (no falloff) at `p`.
+fn hole(dir: &Path, name: &str, p: [i32; 3]) -> PathBuf {
+    let b = dir.join(name);
+    std::fs::write(
+        &b,
+        format!(
+            "[[stroke]]\nkind = \"remove\"\ncenter = [{:.1}, {:.1}, {:.1}]\nradius = 1.5\nfalloff = 0.0\n",
+            p[0], p[1], p[2]
+        ),
+    )
+    .unwrap();
+    b
+}
+
+/// Defect 4 across processes: two `isoterra edit`s of one world started at the same moment
+/// both exited 0 and one edit was lost. Now the later one waits for the earlier one's lock: in
+/// every round both succeed and both holes are in the file.
+#[test]
+fn concurrent_edits_are_serialised_and_none_is_lost() {
+    let dir = tempdir();
+    let w = dir.path().join("c.isoterra");
+    ok(&[
+        "new",
+        "--out",
+        s(&w),
+        "--chunks",
+        "2x2",
+        "--chunk-size",
+        "16",
+    ]);
+    let base = WorldDoc::load(&w).unwrap();
+    let (lo, _) = base.world().chunk_bounds().unwrap();
+    let (x0, z0) = (lo.x * 16, lo.z * 16);
+    let pts: Vec<[i32; 3]> = (0..8)
+        .flat_map(|i| (0..8).map(move |k| [x0 + 2 + 4 * i, 3, z0 + 2 + 4 * k]))
+        .filter(|p| base.world().sample(*p).unwrap() >= 0.5)
+        .take(8)
+        .collect();
+    assert_eq!(pts.len(), 8, "enough solid points");
+    for round in 0..4 {
+        let brushes: Vec<PathBuf> = (0..2)
+            .map(|j| hole(dir.path(), &format!("b{round}{j}.toml"), pts[round * 2 + j]))
+            .collect();
+        let children: Vec<_> = brushes
+            .iter()
+            .map(|b| {
+                bin()
+                    .args(["edit", s(&w), "--brush", s(b), "--backend", "cpu"])
+                    .stdout(Stdio::piped())
+                    .stderr(Stdio::piped())
+                    .spawn()
+                    .unwrap()
+            })
+            .collect();
+        for c in children {
+            let o = c.wait_with_output().unwrap();
+            let err = String::from_utf8_lossy(&o.stderr);
+            eprintln!("round {round}: {err}");
+            assert!(o.status.success(), "round {round}: {err}");
+        }
+        let d = WorldDoc::load(&w).unwrap();
+        for p in &pts[..round * 2 + 2] {
+            assert!(
+                d.world().sample(*p).unwrap() < 0.5,
+                "round {round}: the hole at {p:?} was lost"
+            );
+        }
+    }
+    assert!(
+        !names(dir.path())
+            .iter()
+            .any(|n| n.ends_with(".lock") || n.contains(".tmp-")),
+        "no lock file or temporary left: {:?}",
+        names(dir.path())
+    );
+}
+
+/// Defects 1, 2, 3 and 5 through the command line: `new` and `edit` write a symlink's target
+/// and keep the link and the target's mode; a directory or a FIFO as the output is refused and
+/// left alone; a render of a WAL-mode world leaves no `-wal`/`-shm` behind.
+#[cfg(unix)]
+#[test]
+fn cli_saves_follow_links_keep_modes_and_refuse_special_files() {
+    use std::os::unix::fs::{FileTypeExt, PermissionsExt};
+    let dir = tempdir();
+    let real = dir.path().join("real.isoterra");
+    let link = dir.path().join("link.isoterra");
+    std::os::unix::fs::symlink("real.isoterra", &link).unwrap();
+    ok(&[
+        "new",
+        "--out",
+        s(&link),
+        "--chunks",
+        "1x1",
+        "--chunk-size",
+        "16",
+    ]);
+    let is_link = |p: &Path| {
+        std::fs::symlink_metadata(p)
+            .unwrap()
+            .file_type()
+            .is_symlink()
+    };
+    assert!(is_link(&link), "the link stays a link");
+    assert!(std::fs::symlink_metadata(&real).unwrap().is_file());
+    let base = WorldDoc::load(&real).unwrap();
+    let (lo, _) = base.world().chunk_bounds().unwrap();
+    let p = (0..16)
+        .map(|i| [lo.x * 16 + i, 2, lo.z * 16 + 8])
+        .find(|p| base.world().sample(*p).unwrap() >= 0.5)
+        .expect("a solid point");
+    std::fs::set_permissions(&real, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let brush = hole(dir.path(), "b.toml", p);
+    ok(&["edit", s(&link), "--brush", s(&brush), "--backend", "cpu"]);
+    assert!(is_link(&link));
+    let mode = std::fs::metadata(&real).unwrap().permissions().mode() & 0o7777;
+    assert_eq!(mode, 0o600, "a private world stays private");
+    assert!(WorldDoc::load(&real).unwrap().world().sample(p).unwrap() < 0.5);
+
+    let sub = dir.path().join("sub");
+    std::fs::create_dir(&sub).unwrap();
+    let err = fails(&[
+        "new",
+        "--out",
+        s(&sub),
+        "--chunks",
+        "1x1",
+        "--chunk-size",
+        "16",
+    ]);
+    // (The command line may refuse a directory before the save does; either way it is named.)
+    assert!(
+        err.contains("is a directory") && err.contains(s(&sub)),
+        "{err}"
+    );
+    assert!(std::fs::read_dir(&sub).unwrap().next().is_none());
+    let fifo = dir.path().join("fifo");
+    assert!(Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap()
+        .success());
+    let good = std::fs::read(&real).unwrap();
+    let err = fails(&[
+        "edit",
+        s(&real),
+        "--brush",
+        s(&brush),
+        "--backend",
+        "cpu",
+        "--out",
+        s(&fifo),
+    ]);
+    assert!(
+        err.contains("a FIFO") && err.contains("not a regular file") && err.contains(s(&fifo)),
+        "{err}"
+    );
+    assert!(std::fs::metadata(&fifo).unwrap().file_type().is_fifo());
+    assert_eq!(std::fs::read(&real).unwrap(), good);
+
+    // WAL mode is bytes 18 and 19 of SQLite's header set to 2 (what `PRAGMA journal_mode = WAL`
+    // writes; with no -wal file the database is fully checkpointed).
+    let mut b = good.clone();
+    b[18] = 2;
+    b[19] = 2;
+    std::fs::write(&real, &b).unwrap();
+    let before = names(dir.path());
+    ok(&[
+        "render",
+        "--world",
+        s(&link),
+        "--backend",
+        "cpu",
+        "--size",
+        "16x16",
+        "--out",
+        s(&dir.path().join("r.png")),
+    ]);
+    let mut want = before.clone();
+    want.push("r.png".into());
+    want.sort();
+    assert_eq!(names(dir.path()), want, "no -wal or -shm left by a render");
+}

@@ -20,22 +20,48 @@
 //!   (`.NAME.tmp-PID-N`), closes it, fsyncs it, renames it over the target (atomic on POSIX) and
 //!   fsyncs the directory. A process killed at any moment leaves the old file or the new one,
 //!   never a mix, and never a hot journal that a later reader would have to roll back (the final
-//!   file is always a closed database). Stale temporaries of dead processes are removed by the
-//!   next save of the same file.
-//! - **Read-only load.** Loading opens the file read-only and never writes it, so a failed load
-//!   leaves it as it was.
+//!   file is always a closed database in rollback-journal mode; side files of the replaced file,
+//!   `-wal`, `-shm` and `-journal`, are removed after the rename so that no reader applies them
+//!   to the new one).
+//! - **The file stays what it was.** A symlink given as the path is followed (a chain of them,
+//!   relative or absolute; a dangling one names the file to create): the target is replaced, the
+//!   link stays a link. A path that is not a regular file (a directory, a device such as
+//!   `/dev/null`, a FIFO, a socket) is refused ([`WorldFileError::NotRegular`]) before anything
+//!   is created. The replacement gets the replaced file's permission bits and, where the process
+//!   may (root, or a group it is in), its owner and group; a new file gets 0666 less the umask.
+//!   The temporary is private (0600) until it has those, so a private world is never readable
+//!   through its temporary.
+//! - **Writers serialise.** Every save holds an exclusive advisory lock (`flock` on `NAME.lock`
+//!   beside the target, removed when released) while it writes and renames; [`WorldLock`] takes
+//!   the same lock for a whole read-modify-write (`isoterra edit` holds it from the load to the
+//!   save), and a save by the thread holding it goes through. A writer that finds the lock taken
+//!   waits up to [`LOCK_TIMEOUT`], then fails with [`WorldFileError::Busy`], naming the holder's
+//!   pid; no edit is lost silently. The lock dies with its process (`kill -9` included).
+//! - **Stale temporaries are cleaned.** Temporaries of the same world whose process is gone, or
+//!   that are older than [`STALE_TEMPORARY_AGE`] (pids are reused), are removed by the next save
+//!   and whenever the lock is taken; other worlds' temporaries are left alone.
+//! - **Read-only load, no side files.** Loading opens the file read-only and never writes it, so a
+//!   failed load leaves it as it was. A WAL-mode world (converted by another tool) without a live
+//!   WAL is opened immutable, so no `-wal` or `-shm` appears; one with a live WAL (another
+//!   connection's commits, not yet checkpointed) is read through it, as SQLite must.
 //! - **Bit-exact load.** Stored values are the packed words themselves and every chunk's CRC is
 //!   checked after decompression; generated chunks come from the same deterministic generator.
 //! - **Clear errors** ([`WorldFileError`]): missing or unreadable file, not an SQLite database,
 //!   SQLite but not a world, truncated (the file is shorter than SQLite's header says), corrupted
-//!   (SQLite's `quick_check`, a CRC, a JSON or a length mismatch), a wrong format version, a
-//!   different generator version — each naming the file.
+//!   (SQLite's `quick_check`, a chunk's CRC — naming the chunk, the CRC recorded and the one its
+//!   samples give, or the chunk its data belongs to when rows were swapped —, a header whose
+//!   redundant fields disagree, a JSON or a length mismatch), a wrong format version, a different
+//!   generator version, a path that is not a regular file, a world locked by another writer —
+//!   each naming the file.
 
-use std::collections::BTreeSet;
-use std::io::{Read, Write};
+use std::collections::{BTreeMap, BTreeSet};
+use std::io::{Read, Seek, Write};
+use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::Instant;
+use std::sync::Mutex;
+use std::thread::ThreadId;
+use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 use rusqlite::{Connection, OpenFlags};
@@ -57,6 +83,11 @@ pub const APPLICATION_ID: i32 = 0x4953_4F54;
 /// zlib level for chunk samples (1 = fastest; the delta + byte-plane transform does most of the work).
 pub const COMPRESSION_LEVEL: u32 = 1;
 const ENCODING: &str = "delta-byteplanes-zlib";
+/// How long a writer waits for another one's lock before it fails with [`WorldFileError::Busy`].
+pub const LOCK_TIMEOUT: Duration = Duration::from_secs(60);
+/// Temporaries of a world older than this are stale even when a process with their pid runs
+/// (pids are reused; a save in progress keeps its temporary's modification time fresh).
+pub const STALE_TEMPORARY_AGE: Duration = Duration::from_secs(10 * 60);
 
 /// Where a world's chunks come from.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -116,6 +147,32 @@ pub enum WorldFileError {
     World { path: String, source: WorldError },
     #[error("cannot save {path}: {detail}")]
     Unsavable { path: String, detail: String },
+    /// The path (or the file a symlink there leads to, `target`) exists and is not a regular
+    /// file: nothing was written.
+    #[error(
+        "cannot save {path}: {} is {kind}, not a regular file; nothing was written",
+        it_or(.path, .target)
+    )]
+    NotRegular {
+        path: String,
+        target: String,
+        kind: &'static str,
+    },
+    /// Another writer holds the world's lock (`holder` says who, with its pid).
+    #[error("world {path} is being written by {holder}; gave up after waiting {waited_s:.1} s")]
+    Busy {
+        path: String,
+        holder: String,
+        waited_s: f64,
+    },
+}
+
+fn it_or<'a>(path: &str, target: &'a str) -> &'a str {
+    if path == target {
+        "it"
+    } else {
+        target
+    }
 }
 
 /// What a save did.
@@ -269,11 +326,30 @@ fn encode_chunk(desc: &WorldDesc, chunk: &Chunk) -> Row {
     }
 }
 
-fn decode_chunk(desc: &WorldDesc, row: &Row) -> Result<Chunk, String> {
+/// Why a stored chunk does not decode.
+enum ChunkFault {
+    /// The row's CRC (`stored`) is not the one of what it holds (`found`): the uniform value, or
+    /// the decoded samples `raw`.
+    Checksum {
+        uniform: Option<u32>,
+        raw: Vec<u8>,
+        stored: u32,
+        found: u32,
+    },
+    Other(String),
+}
+
+fn decode_chunk(desc: &WorldDesc, row: &Row) -> Result<Chunk, ChunkFault> {
     let c = row.coord;
     if let Some(bits) = row.uniform {
-        if chunk_crc(c, Some(bits), &[]) != row.crc {
-            return Err(format!("chunk ({}, {}) fails its checksum", c.x, c.z));
+        let found = chunk_crc(c, Some(bits), &[]);
+        if found != row.crc {
+            return Err(ChunkFault::Checksum {
+                uniform: Some(bits),
+                raw: Vec::new(),
+                stored: row.crc,
+                found,
+            });
         }
         return Ok(Chunk {
             coord: c,
@@ -290,15 +366,19 @@ fn decode_chunk(desc: &WorldDesc, row: &Row) -> Result<Chunk, String> {
     flate2::read::ZlibDecoder::new(row.data.as_slice())
         .take(count as u64 * w as u64 + 1)
         .read_to_end(&mut planes)
-        .map_err(|e| format!("chunk ({}, {}) does not decompress: {e}", c.x, c.z))?;
+        .map_err(|e| {
+            ChunkFault::Other(format!("chunk ({}, {}) does not decompress: {e}", c.x, c.z))
+        })?;
     if planes.len() != count * w {
-        return Err(format!(
-            "chunk ({}, {}) holds {} bytes of samples, expected {}",
+        return Err(ChunkFault::Other(format!(
+            "chunk ({}, {}) holds {} bytes of samples, expected {} ({}³ samples of {})",
             c.x,
             c.z,
             planes.len(),
-            count * w
-        ));
+            count * w,
+            s,
+            p.label()
+        )));
     }
     let mask = if w == 4 {
         u32::MAX
@@ -318,10 +398,77 @@ fn decode_chunk(desc: &WorldDesc, row: &Row) -> Result<Chunk, String> {
         raw.extend_from_slice(&e.to_le_bytes()[..w]);
         set_stored_value(p, &mut samples, i, e);
     }
-    if chunk_crc(c, None, &raw) != row.crc {
-        return Err(format!("chunk ({}, {}) fails its checksum", c.x, c.z));
+    let found = chunk_crc(c, None, &raw);
+    if found != row.crc {
+        return Err(ChunkFault::Checksum {
+            uniform: None,
+            raw,
+            stored: row.crc,
+            found,
+        });
     }
     Ok(chunk_from_samples(desc, c, samples, None))
+}
+
+/// Most coordinates a checksum failure is tried against, to find the chunk the data belongs to.
+const OWNER_CANDIDATES: usize = 1 << 16;
+
+/// Says what is wrong with `row`: for a checksum failure, whether its data (and CRC) belong to
+/// another chunk, i.e. rows were swapped or a coordinate changed, else the CRCs recorded and found.
+fn describe_fault(row: &Row, fault: ChunkFault, rows: &[Row], candidates: &[ChunkCoord]) -> String {
+    let c = row.coord;
+    let (uniform, raw, stored, found) = match fault {
+        ChunkFault::Other(s) => return s,
+        ChunkFault::Checksum {
+            uniform,
+            raw,
+            stored,
+            found,
+        } => (uniform, raw, stored, found),
+    };
+    let what = if uniform.is_some() {
+        "uniform value"
+    } else {
+        "samples"
+    };
+    let crc_at: BTreeMap<ChunkCoord, u32> = rows.iter().map(|r| (r.coord, r.crc)).collect();
+    // `chunk_crc` at another coordinate without going over the samples again: the CRC of the
+    // part after the coordinate, combined.
+    let mut rest = flate2::Crc::new();
+    rest.update(&[uniform.is_some() as u8]);
+    rest.update(&uniform.unwrap_or(0).to_le_bytes());
+    rest.update(&raw);
+    let crc_of = |o: ChunkCoord| {
+        let mut h = flate2::Crc::new();
+        h.update(&o.x.to_le_bytes());
+        h.update(&o.z.to_le_bytes());
+        h.combine(&rest);
+        h.sum()
+    };
+    debug_assert_eq!(crc_of(c), found);
+    let mut seen = BTreeSet::new();
+    for &o in candidates.iter().filter(|&&o| o != c && seen.insert(o)) {
+        let crc = crc_of(o);
+        if crc == stored {
+            return format!(
+                "chunk ({}, {}) holds the data of chunk ({}, {}): its {what} and CRC belong to that \
+                 chunk (rows swapped or a coordinate changed)",
+                c.x, c.z, o.x, o.z
+            );
+        }
+        if crc_at.get(&o) == Some(&crc) {
+            return format!(
+                "chunk ({}, {}) holds the {what} of chunk ({}, {}) (its CRC {stored:#010x} is its \
+                 own, its {what} give {found:#010x}; blobs swapped between rows?)",
+                c.x, c.z, o.x, o.z
+            );
+        }
+    }
+    format!(
+        "chunk ({}, {}) fails its checksum: the file records CRC {stored:#010x}, its {what} give \
+         {found:#010x}",
+        c.x, c.z
+    )
 }
 
 fn stored_list_crc(rows: &[(ChunkCoord, u32)]) -> u32 {
@@ -340,11 +487,24 @@ fn tmp_prefix(path: &Path) -> Option<String> {
     Some(format!(".{}.tmp-", path.file_name()?.to_str()?))
 }
 
-/// Removes temporaries of this file left by processes that no longer run (Linux: `/proc/PID`).
+/// `path` with `suffix` appended to its file name (`NAME.lock`, `NAME-wal`).
+fn beside(path: &Path, suffix: &str) -> PathBuf {
+    let mut s = path.as_os_str().to_os_string();
+    s.push(suffix);
+    PathBuf::from(s)
+}
+
+/// Whether a process with this pid runs, where the platform can tell (Linux: `/proc/PID`).
+fn pid_alive(pid: u32) -> Option<bool> {
+    Path::new("/proc/self")
+        .exists()
+        .then(|| Path::new(&format!("/proc/{pid}")).exists())
+}
+
+/// Removes temporaries of this file (`.NAME.tmp-PID-N`) whose process no longer runs or that are
+/// older than [`STALE_TEMPORARY_AGE`]. Called with the world's lock held, so no save of this
+/// world by a lock-taking writer is in progress.
 fn remove_stale_temporaries(path: &Path) {
-    if !Path::new("/proc/self").exists() {
-        return;
-    }
     let (Some(dir), Some(prefix)) = (path.parent(), tmp_prefix(path)) else {
         return;
     };
@@ -364,8 +524,261 @@ fn remove_stale_temporaries(path: &Path) {
         let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<u32>().ok()) else {
             continue;
         };
-        if !Path::new(&format!("/proc/{pid}")).exists() {
+        let Ok(meta) = e.metadata() else { continue };
+        if !meta.is_file() {
+            continue;
+        }
+        let old = meta
+            .modified()
+            .ok()
+            .and_then(|m| m.elapsed().ok())
+            .is_some_and(|age| age > STALE_TEMPORARY_AGE);
+        if old || pid_alive(pid) == Some(false) {
             let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
+/// What a file type is, for [`WorldFileError::NotRegular`].
+fn kind_of(ft: std::fs::FileType) -> &'static str {
+    if ft.is_dir() {
+        return "a directory";
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if ft.is_char_device() {
+            return "a character device";
+        }
+        if ft.is_block_device() {
+            return "a block device";
+        }
+        if ft.is_fifo() {
+            return "a FIFO (named pipe)";
+        }
+        if ft.is_socket() {
+            return "a socket";
+        }
+    }
+    "a special file"
+}
+
+/// The file a save of `path` replaces or creates.
+#[derive(Clone, Debug)]
+struct Target {
+    /// `path` as given, for messages.
+    shown: String,
+    /// The regular file at the end of `path`'s symlinks: its directory made canonical (so that
+    /// every spelling of a world has one lock), its own name kept.
+    file: PathBuf,
+    /// The existing file's metadata; `None` when the save creates it.
+    existing: Option<std::fs::Metadata>,
+}
+
+/// Follows `path`'s symlinks (relative ones from the link's directory; at most 40) to the file a
+/// save writes, and checks that it is a regular file or does not exist yet. Creates nothing.
+fn resolve_target(path: &Path) -> Result<Target, WorldFileError> {
+    let shown = path.display().to_string();
+    let write_err = |source| WorldFileError::Write {
+        path: shown.clone(),
+        source,
+    };
+    let mut p = path.to_path_buf();
+    let mut links = 0;
+    let existing = loop {
+        match std::fs::symlink_metadata(&p) {
+            Ok(m) if m.file_type().is_symlink() => {
+                links += 1;
+                if links > 40 {
+                    return Err(write_err(std::io::Error::other(
+                        "too many levels of symbolic links",
+                    )));
+                }
+                let t = std::fs::read_link(&p).map_err(write_err)?;
+                p = match p.parent() {
+                    Some(dir) if t.is_relative() => dir.join(t),
+                    _ => t,
+                };
+            }
+            Ok(m) if m.is_file() => break Some(m),
+            Ok(m) => {
+                return Err(WorldFileError::NotRegular {
+                    target: p.display().to_string(),
+                    path: shown,
+                    kind: kind_of(m.file_type()),
+                })
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => break None,
+            Err(e) => return Err(write_err(e)),
+        }
+    };
+    let Some(name) = p.file_name().filter(|n| n.to_str().is_some()) else {
+        return Err(WorldFileError::Unsavable {
+            path: shown,
+            detail: "the path has no (UTF-8) file name".into(),
+        });
+    };
+    let dir = p.parent().filter(|d| !d.as_os_str().is_empty());
+    let dir = std::fs::canonicalize(dir.unwrap_or(Path::new("."))).map_err(write_err)?;
+    Ok(Target {
+        file: dir.join(name),
+        shown,
+        existing,
+    })
+}
+
+/// Locks held by this process: the locked file and the thread holding it.
+static HELD: Mutex<Vec<(PathBuf, ThreadId)>> = Mutex::new(Vec::new());
+
+fn held_by_this_thread(file: &Path) -> bool {
+    let me = std::thread::current().id();
+    HELD.lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .iter()
+        .any(|(f, t)| f == file && *t == me)
+}
+
+/// Whether `f` (open) is the file at `path` now (not one removed and made again meanwhile).
+fn same_file(f: &std::fs::File, path: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        match (f.metadata(), std::fs::metadata(path)) {
+            (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+            _ => false,
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = (f, path);
+        true
+    }
+}
+
+/// An exclusive advisory lock on a world: `flock` on `NAME.lock` beside the file a save of it
+/// writes (symlinks followed), holding the holder's pid. Every save takes it for its write and
+/// rename; hold one across a load, an edit and the save to make the read-modify-write atomic
+/// with respect to every other writer (other processes and other threads). A save of the same
+/// world by the thread holding it goes through without waiting. Released (and the lock file
+/// removed) on drop, and by the kernel when the process dies. Not `Send`: it belongs to the
+/// thread that took it.
+#[derive(Debug)]
+pub struct WorldLock {
+    file: std::fs::File,
+    lock_path: PathBuf,
+    target: PathBuf,
+    _thread_bound: PhantomData<*const ()>,
+}
+
+impl WorldLock {
+    /// Takes the lock of the world at `path`, waiting up to [`LOCK_TIMEOUT`] for another writer.
+    /// Refuses a path that is not a regular file (or a link to one, or a file to create).
+    pub fn acquire(path: &Path) -> Result<WorldLock, WorldFileError> {
+        WorldLock::acquire_timeout(path, LOCK_TIMEOUT)
+    }
+
+    /// [`WorldLock::acquire`], waiting at most `timeout` (zero: try once).
+    pub fn acquire_timeout(path: &Path, timeout: Duration) -> Result<WorldLock, WorldFileError> {
+        let t = resolve_target(path)?;
+        WorldLock::lock(&t, timeout)
+    }
+
+    /// The locked world: the regular file that saves write (symlinks followed, its directory
+    /// canonical).
+    pub fn path(&self) -> &Path {
+        &self.target
+    }
+
+    fn lock(t: &Target, timeout: Duration) -> Result<WorldLock, WorldFileError> {
+        let write_err = |source| WorldFileError::Write {
+            path: t.shown.clone(),
+            source,
+        };
+        if held_by_this_thread(&t.file) {
+            return Err(write_err(std::io::Error::other(
+                "this thread already holds the world's lock",
+            )));
+        }
+        let lock_path = beside(&t.file, ".lock");
+        let start = Instant::now();
+        loop {
+            let mut file = std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .open(&lock_path)
+                .map_err(write_err)?;
+            match file.try_lock() {
+                Ok(()) => {}
+                Err(std::fs::TryLockError::WouldBlock) => {
+                    let waited = start.elapsed();
+                    if waited >= timeout {
+                        return Err(WorldFileError::Busy {
+                            path: t.shown.clone(),
+                            holder: holder(&mut file),
+                            waited_s: waited.as_secs_f64(),
+                        });
+                    }
+                    std::thread::sleep((timeout - waited).min(Duration::from_millis(20)));
+                    continue;
+                }
+                Err(std::fs::TryLockError::Error(e)) => return Err(write_err(e)),
+            }
+            // The holder before us removes the file as it releases: if it did, we locked a
+            // file nobody else will look at; lock the new one instead.
+            if !same_file(&file, &lock_path) {
+                continue;
+            }
+            file.set_len(0).map_err(write_err)?;
+            file.write_all(format!("{}\n", std::process::id()).as_bytes())
+                .map_err(write_err)?;
+            HELD.lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .push((t.file.clone(), std::thread::current().id()));
+            remove_stale_temporaries(&t.file);
+            return Ok(WorldLock {
+                file,
+                lock_path,
+                target: t.file.clone(),
+                _thread_bound: PhantomData,
+            });
+        }
+    }
+}
+
+/// Who holds the lock in `f`: its pid as the holder wrote it.
+fn holder(f: &mut std::fs::File) -> String {
+    let mut pid = String::new();
+    // The holder truncates and then writes: a read in between finds nothing; look again.
+    for _ in 0..5 {
+        pid.clear();
+        let _ = f.rewind();
+        let _ = f.read_to_string(&mut pid);
+        if !pid.trim().is_empty() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    match pid.trim().parse::<u32>() {
+        Ok(p) if p == std::process::id() => format!("another thread of this process (pid {p})"),
+        Ok(p) => format!("another process (pid {p})"),
+        Err(_) => "another process (pid unknown)".into(),
+    }
+}
+
+impl Drop for WorldLock {
+    fn drop(&mut self) {
+        let me = std::thread::current().id();
+        let mut held = HELD.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(i) = held.iter().position(|(f, t)| *f == self.target && *t == me) {
+            held.swap_remove(i);
+        }
+        drop(held);
+        // Removed while still locked (closing the file unlocks it); a waiter that opened it
+        // sees that it was removed and locks a new one. Only where that check exists.
+        if cfg!(unix) && same_file(&self.file, &self.lock_path) {
+            let _ = std::fs::remove_file(&self.lock_path);
         }
     }
 }
@@ -389,7 +802,8 @@ fn sqlite_err(path: &str, e: rusqlite::Error) -> WorldFileError {
 }
 
 /// Checks SQLite's 100-byte header: the magic, and that the file is as long as the header says.
-fn check_sqlite_header(path: &Path, p: &str) -> Result<(), WorldFileError> {
+/// Returns whether the database is in WAL mode (read and write versions 2).
+fn check_sqlite_header(path: &Path, p: &str) -> Result<bool, WorldFileError> {
     let io = |source| WorldFileError::Io {
         path: p.into(),
         source,
@@ -455,7 +869,42 @@ fn check_sqlite_header(path: &Path, p: &str) -> Result<(), WorldFileError> {
             });
         }
     }
-    Ok(())
+    Ok(h[18] == 2 || h[19] == 2)
+}
+
+/// Opens a world read-only so that closing it leaves nothing behind. A rollback-mode database
+/// opened read-only creates no side file. A WAL-mode one would get `-wal` and `-shm` files that a
+/// read-only connection cannot remove: without a live WAL (none, or an empty one) everything is
+/// in the main file, which isoterra never changes in place (saves replace it), so it is opened
+/// `immutable` (no locks, no WAL, no index). With a live WAL (another connection's commits not yet
+/// checkpointed), it is read through it, the only way to see those commits.
+fn open_read_only(path: &Path, p: &str, wal_mode: bool) -> Result<Connection, WorldFileError> {
+    let flags = OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX;
+    let live_wal = std::fs::metadata(beside(path, "-wal")).is_ok_and(|m| m.len() > 0);
+    if !wal_mode || live_wal {
+        return Connection::open_with_flags(path, flags).map_err(|e| sqlite_err(p, e));
+    }
+    // A URI: `file:` and the path with `%`, `?` and `#` escaped (an absolute path keeps its
+    // leading `/`, a relative one stays relative).
+    let mut uri = String::from("file:");
+    for ch in path
+        .to_str()
+        .ok_or_else(|| WorldFileError::Io {
+            path: p.into(),
+            source: std::io::Error::other("the path is not UTF-8"),
+        })?
+        .chars()
+    {
+        match ch {
+            '%' => uri.push_str("%25"),
+            '?' => uri.push_str("%3f"),
+            '#' => uri.push_str("%23"),
+            c => uri.push(c),
+        }
+    }
+    uri.push_str("?immutable=1");
+    Connection::open_with_flags(uri, flags | OpenFlags::SQLITE_OPEN_URI)
+        .map_err(|e| sqlite_err(p, e))
 }
 
 impl WorldDoc {
@@ -603,16 +1052,12 @@ impl WorldDoc {
     /// Loads a world file, read-only; every check in the module docs applies.
     pub fn load(path: &Path) -> Result<WorldDoc, WorldFileError> {
         let p = path.display().to_string();
-        check_sqlite_header(path, &p)?;
+        let wal_mode = check_sqlite_header(path, &p)?;
         let corrupt = |detail: String| WorldFileError::Corrupt {
             path: p.clone(),
             detail,
         };
-        let conn = Connection::open_with_flags(
-            path,
-            OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX,
-        )
-        .map_err(|e| sqlite_err(&p, e))?;
+        let conn = open_read_only(path, &p, wal_mode)?;
         let q = |sql: &str| -> Result<i64, WorldFileError> {
             conn.query_row(sql, [], |r| r.get(0))
                 .map_err(|e| sqlite_err(&p, e))
@@ -653,10 +1098,26 @@ impl WorldDoc {
         }
         let h: Header = serde_json::from_str(&json)
             .map_err(|e| corrupt(format!("the header is not valid: {e}")))?;
-        if h.format_version != FORMAT_VERSION || h.encoding != ENCODING {
+        // Redundant fields must agree: a header that contradicts itself or the file is not
+        // trusted for either value.
+        if h.format_version != FORMAT_VERSION {
             return Err(corrupt(format!(
-                "the header says format {} / encoding `{}`",
-                h.format_version, h.encoding
+                "the header says format version {} but the file's user_version says {version}",
+                h.format_version
+            )));
+        }
+        if h.encoding != ENCODING {
+            return Err(corrupt(format!(
+                "the header names chunk encoding `{}`, this build writes and reads `{ENCODING}`",
+                h.encoding
+            )));
+        }
+        if h.iso.to_bits() != h.iso_bits {
+            return Err(corrupt(format!(
+                "the header's iso ({}) and iso_bits ({:#010x}, that is {}) disagree",
+                h.iso,
+                h.iso_bits,
+                f32::from_bits(h.iso_bits)
             )));
         }
         if let WorldSource::Generated { .. } = h.source {
@@ -708,15 +1169,6 @@ impl WorldDoc {
             .map_err(|e| sqlite_err(&p, e))?
             .collect::<Result<Vec<Row>, _>>()
             .map_err(|e| sqlite_err(&p, e))?;
-        let mut list: Vec<(ChunkCoord, u32)> = rows.iter().map(|r| (r.coord, r.crc)).collect();
-        list.sort();
-        if rows.len() as u64 != h.stored_chunks || stored_list_crc(&list) != h.stored_crc {
-            return Err(corrupt(format!(
-                "the header lists {} stored chunks, the file holds {} (or others)",
-                h.stored_chunks,
-                rows.len()
-            )));
-        }
         let in_rect = |c: &ChunkCoord| {
             c.x >= origin.x
                 && c.z >= origin.z
@@ -729,11 +1181,56 @@ impl WorldDoc {
                 r.coord.x, r.coord.z
             )));
         }
-        let chunks: Vec<Chunk> = rows
-            .par_iter()
-            .map(|r| decode_chunk(&desc, r))
-            .collect::<Result<_, String>>()
-            .map_err(corrupt)?;
+        // Every chunk checks itself first, so that an error names the chunk that is wrong.
+        let decoded: Vec<Result<Chunk, ChunkFault>> =
+            rows.par_iter().map(|r| decode_chunk(&desc, r)).collect();
+        let failed = decoded.iter().filter(|d| d.is_err()).count();
+        if failed > 0 {
+            let (row, fault) = rows
+                .iter()
+                .zip(decoded)
+                .find_map(|(r, d)| d.err().map(|f| (r, f)))
+                .expect("a failure");
+            // Where the data could belong: the stored chunks, then the rest of the rectangle.
+            let mut candidates: Vec<ChunkCoord> = rows.iter().map(|r| r.coord).collect();
+            let rect = (0..h.extent[1] as i32).flat_map(|z| {
+                (0..h.extent[0] as i32).map(move |x| ChunkCoord {
+                    x: origin.x + x,
+                    z: origin.z + z,
+                })
+            });
+            candidates.extend(rect.take(OWNER_CANDIDATES));
+            candidates.truncate(OWNER_CANDIDATES);
+            let mut detail = describe_fault(row, fault, &rows, &candidates);
+            if failed > 1 {
+                detail += &format!(
+                    " (and {} more of the {} stored chunks fail)",
+                    failed - 1,
+                    rows.len()
+                );
+            }
+            return Err(corrupt(detail));
+        }
+        let chunks: Vec<Chunk> = decoded.into_iter().filter_map(Result::ok).collect();
+        // Each chunk is sound; the list must still be the one the header records.
+        if rows.len() as u64 != h.stored_chunks {
+            return Err(corrupt(format!(
+                "the header lists {} stored chunks, the file holds {}",
+                h.stored_chunks,
+                rows.len()
+            )));
+        }
+        let mut list: Vec<(ChunkCoord, u32)> = rows.iter().map(|r| (r.coord, r.crc)).collect();
+        list.sort();
+        let list_crc = stored_list_crc(&list);
+        if list_crc != h.stored_crc {
+            return Err(corrupt(format!(
+                "the stored chunk list is not the one the header records (CRC {:#010x} recorded, \
+                 {list_crc:#010x} found): every chunk checks out, so one was replaced by another \
+                 valid chunk",
+                h.stored_crc
+            )));
+        }
         let stored: BTreeSet<ChunkCoord> = chunks.iter().map(|c| c.coord).collect();
         let all: Vec<ChunkCoord> = (0..h.extent[1] as i32)
             .flat_map(|z| {
@@ -803,12 +1300,8 @@ pub fn save_chunks(
 ) -> Result<SaveReport, WorldFileError> {
     let t0 = Instant::now();
     let p = path.display().to_string();
-    let Some(prefix) = tmp_prefix(path) else {
-        return Err(WorldFileError::Unsavable {
-            path: p,
-            detail: "the path has no file name".into(),
-        });
-    };
+    // Symlinks followed, a non-regular file refused: before anything is made.
+    let target = resolve_target(path)?;
     let in_rect = |c: ChunkCoord| {
         c.x >= origin.x
             && c.z >= origin.z
@@ -862,14 +1355,52 @@ pub fn save_chunks(
             detail: "the world's parameters do not survive serialisation exactly".into(),
         });
     }
-    remove_stale_temporaries(path);
+    // Writers serialise: this thread's lock (a read-modify-write in progress), or our own.
+    let _lock = if held_by_this_thread(&target.file) {
+        None
+    } else {
+        Some(WorldLock::lock(&target, LOCK_TIMEOUT)?)
+    };
+    // Under the lock, the file is what it is now (another writer may have made or replaced it).
+    let target = match resolve_target(&target.file) {
+        Ok(t) if t.file == target.file => Target {
+            shown: p.clone(),
+            ..t
+        },
+        Ok(t) => {
+            return Err(WorldFileError::Unsavable {
+                path: p,
+                detail: format!(
+                    "{} became a symlink to {} while the save waited for its lock",
+                    target.file.display(),
+                    t.file.display()
+                ),
+            })
+        }
+        Err(WorldFileError::NotRegular { target, kind, .. }) => {
+            return Err(WorldFileError::NotRegular {
+                path: p,
+                target,
+                kind,
+            })
+        }
+        Err(e) => return Err(e),
+    };
+    let file = &target.file;
+    remove_stale_temporaries(file);
+    let prefix = tmp_prefix(file).expect("resolve_target checked the name");
     let n = TMP_COUNTER.fetch_add(1, Ordering::Relaxed);
-    let tmp = path.with_file_name(format!("{prefix}{}-{n}", std::process::id()));
-    let result = write_database(&tmp, &json, &rows).and_then(|()| {
-        std::fs::rename(&tmp, path)?;
-        let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
+    let tmp = file.with_file_name(format!("{prefix}{}-{n}", std::process::id()));
+    let result = write_database(&tmp, &json, &rows, target.existing.as_ref()).and_then(|()| {
+        std::fs::rename(&tmp, file)?;
+        // The replaced file's side files would be applied to the new one by the next reader
+        // (SQLite opens a `-wal` it finds whatever the header says; a hot `-journal` is rolled
+        // back): they belonged to the old file, whose contents the new one supersedes.
+        for side in ["-wal", "-shm", "-journal"] {
+            let _ = std::fs::remove_file(beside(file, side));
+        }
         // Make the rename durable; not every platform can open a directory, so best effort.
-        if let Ok(d) = std::fs::File::open(dir.unwrap_or(Path::new("."))) {
+        if let Ok(d) = std::fs::File::open(file.parent().unwrap_or(Path::new("."))) {
             let _ = d.sync_all();
         }
         Ok(())
@@ -878,7 +1409,7 @@ pub fn save_chunks(
         let _ = std::fs::remove_file(&tmp);
         return Err(WorldFileError::Write { path: p, source });
     }
-    let bytes = std::fs::metadata(path)
+    let bytes = std::fs::metadata(file)
         .map_err(|source| WorldFileError::Write {
             path: p.clone(),
             source,
@@ -918,11 +1449,32 @@ pub fn changed_chunks(world: &World, seed: u64, params: &GeneratorParams) -> Vec
         .collect()
 }
 
-/// Writes a complete world database to `tmp` and makes it durable.
-fn write_database(tmp: &Path, json: &str, rows: &[Row]) -> std::io::Result<()> {
+/// Writes a complete world database to `tmp` and makes it durable. The temporary is made new
+/// (never an existing file's contents reused): private (0600) when it replaces `existing`, whose
+/// owner (best effort) and permission bits it gets once written; else 0666 less the umask, like
+/// any new file.
+fn write_database(
+    tmp: &Path,
+    json: &str,
+    rows: &[Row],
+    existing: Option<&std::fs::Metadata>,
+) -> std::io::Result<()> {
     let to_io = |e: rusqlite::Error| std::io::Error::other(e.to_string());
     let _ = std::fs::remove_file(tmp);
-    let mut conn = Connection::open(tmp).map_err(to_io)?;
+    let mut create = std::fs::OpenOptions::new();
+    create.write(true).create_new(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        create.mode(if existing.is_some() { 0o600 } else { 0o666 });
+    }
+    drop(create.open(tmp)?);
+    // SQLite takes an empty file for an empty database.
+    let mut conn = Connection::open_with_flags(
+        tmp,
+        OpenFlags::SQLITE_OPEN_READ_WRITE | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+    )
+    .map_err(to_io)?;
     // No journal: this file is not the world until it is complete and renamed; a crash before
     // that leaves only a temporary.
     conn.execute_batch(&format!(
@@ -960,5 +1512,16 @@ fn write_database(tmp: &Path, json: &str, rows: &[Row]) -> std::io::Result<()> {
     }
     tx.commit().map_err(to_io)?;
     conn.close().map_err(|(_, e)| to_io(e))?;
+    if let Some(m) = existing {
+        // Owner first (a change of owner may clear set-id bits), then the mode. Only root or
+        // the owner in the file's group may give the file away; otherwise the save's own
+        // owner stays, as for any rewritten file.
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::MetadataExt;
+            let _ = std::os::unix::fs::chown(tmp, Some(m.uid()), Some(m.gid()));
+        }
+        std::fs::set_permissions(tmp, m.permissions())?;
+    }
     std::fs::File::open(tmp)?.sync_all()
 }
