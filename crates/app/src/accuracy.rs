@@ -100,8 +100,18 @@ fn primary_only(mut f: Features) -> Features {
 }
 
 pub fn run(args: &AccuracyArgs, command: String) -> Result<Report> {
-    let (w, h) = crate::parse_pair(&args.size, "--size")?;
+    let (w, h) = crate::parse_size(&args.size, "--size")?;
     let chunks = crate::parse_pair(&args.chunks, "--chunks")?;
+    crate::check_count(args.frames, "--frames")?;
+    for (p, flag) in [
+        (Some(&args.out), "--out"),
+        (args.json.as_ref(), "--json"),
+        (args.plot.as_ref(), "--plot"),
+    ] {
+        if let Some(p) = p {
+            crate::check_out_path(p, &[], flag)?;
+        }
+    }
     let backends = crate::bench::parse_list(&args.backends);
     if backends.is_empty() {
         bail!("accuracy: --backends names no backend");

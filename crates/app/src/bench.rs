@@ -287,9 +287,15 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
     let scenes = parse_list(&args.scenes);
     let sizes: Vec<(u32, u32)> = parse_list(&args.sizes)
         .iter()
-        .map(|s| crate::parse_pair(s, "--sizes"))
+        .map(|s| crate::parse_size(s, "--sizes"))
         .collect::<Result<_>>()?;
     let chunks = crate::parse_pair(&args.chunks, "--chunks")?;
+    crate::check_count(args.frames, "--frames")?;
+    crate::check_count(args.interactive_frames, "--interactive-frames")?;
+    crate::check_out_path(&args.out, &[], "--out")?;
+    if let Some(md) = &args.md {
+        crate::check_out_path(md, &[], "--md")?;
+    }
     if backends.is_empty() || scenes.is_empty() || sizes.is_empty() {
         bail!("bench: --backends, --scenes and --sizes must each name at least one item");
     }

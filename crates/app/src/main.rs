@@ -1,7 +1,7 @@
 //! `isoterra`: the command-line tool (and, later, the viewer). It holds no rendering logic: it builds
 //! a scene, hands it to a backend, and writes what comes back.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
@@ -61,9 +61,11 @@ enum Cmd {
         backend: String,
         #[command(flatten)]
         scene: SceneArgs,
-        /// Image size WxH.
+        /// Image size WxH, each side 1..=16384. World and image must fit the available memory
+        /// (MemAvailable; the environment variable ISOTERRA_MEMORY_LIMIT=BYTES overrides it).
         #[arg(long, default_value = "768x768")]
         size: String,
+        /// The PNG to write (its directory must exist).
         #[arg(long)]
         out: PathBuf,
         /// Adapter / device name substring for the GPU backends.
@@ -172,18 +174,240 @@ pub(crate) fn today() -> String {
     format!("{y:04}-{m:02}-{d:02}")
 }
 
+/// Parses `WxH` (both at least 1).
 pub(crate) fn parse_pair(s: &str, what: &str) -> Result<(u32, u32)> {
     let (a, b) = s
         .split_once('x')
         .with_context(|| format!("{what} must look like WxH, got `{s}`"))?;
-    Ok((
+    let (a, b): (u32, u32) = (
         a.trim()
             .parse()
             .with_context(|| format!("bad {what} `{s}`"))?,
         b.trim()
             .parse()
             .with_context(|| format!("bad {what} `{s}`"))?,
-    ))
+    );
+    if a == 0 || b == 0 {
+        bail!("{what} {s}: each side must be at least 1");
+    }
+    Ok((a, b))
+}
+
+/// Largest image side: what the devices address (wgpu's default 2-D texture limit; the kernels'
+/// dispatch sizes stay far inside their limits).
+pub(crate) const MAX_IMAGE_SIDE: u32 = 16384;
+
+/// Parses an image size `WxH`: each side 1..=[`MAX_IMAGE_SIDE`].
+pub(crate) fn parse_size(s: &str, what: &str) -> Result<(u32, u32)> {
+    let (w, h) = parse_pair(s, what)?;
+    if w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE {
+        bail!("{what} {s}: each side must be 1..={MAX_IMAGE_SIDE}");
+    }
+    Ok((w, h))
+}
+
+/// A count of timed frames (or the like) that must be at least 1.
+pub(crate) fn check_count(n: usize, flag: &str) -> Result<()> {
+    if n == 0 {
+        bail!("{flag} 0: at least 1 is needed (nothing would be measured)");
+    }
+    Ok(())
+}
+
+/// Refuses an output path before any work: a missing directory, a directory itself, or (when
+/// `exts` is not empty) an extension other than those listed.
+pub(crate) fn check_out_path(p: &Path, exts: &[&str], flag: &str) -> Result<()> {
+    if !exts.is_empty() {
+        let ext = p
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(|e| e.to_ascii_lowercase());
+        if !ext.as_deref().is_some_and(|e| exts.contains(&e)) {
+            bail!(
+                "{flag} {}: unsupported file type {}; it must end in {}",
+                p.display(),
+                ext.map_or("(no extension)".to_string(), |e| format!(".{e}")),
+                exts.iter()
+                    .map(|e| format!(".{e}"))
+                    .collect::<Vec<_>>()
+                    .join(" or ")
+            );
+        }
+    }
+    if p.is_dir() {
+        bail!("{flag} {} is a directory, not a file", p.display());
+    }
+    let dir = p
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if !dir.is_dir() {
+        bail!(
+            "{flag} {}: the directory {} does not exist",
+            p.display(),
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// Whether `a` and `b` name the same file (canonicalised; a path that does not exist yet is its
+/// canonical directory joined with its name).
+pub(crate) fn same_file(a: &Path, b: &Path) -> bool {
+    let canon = |p: &Path| -> Option<PathBuf> {
+        if let Ok(c) = p.canonicalize() {
+            return Some(c);
+        }
+        let dir = p
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        Some(dir.canonicalize().ok()?.join(p.file_name()?))
+    };
+    #[cfg(unix)]
+    {
+        // Hard links too.
+        use std::os::unix::fs::MetadataExt;
+        if let (Ok(x), Ok(y)) = (std::fs::metadata(a), std::fs::metadata(b)) {
+            if x.dev() == y.dev() && x.ino() == y.ino() {
+                return true;
+            }
+        }
+    }
+    matches!((canon(a), canon(b)), (Some(x), Some(y)) if x == y)
+}
+
+/// Refuses `--out` that would overwrite the command's own input.
+fn check_not_input(out: &Path, input: &Path, what: &str) -> Result<()> {
+    if same_file(out, input) {
+        bail!(
+            "--out {} is the {what} {} itself; write the result to another file",
+            out.display(),
+            input.display()
+        );
+    }
+    Ok(())
+}
+
+/// `--world` defines the world; the scene's world flags would be silently replaced.
+fn check_world_flags(a: &SceneArgs, world_file: Option<&Path>) -> Result<()> {
+    let Some(w) = world_file else {
+        return Ok(());
+    };
+    let given = [
+        ("--chunks", a.chunks.is_some()),
+        ("--chunk-size", a.chunk_size.is_some()),
+        ("--precision", a.precision.is_some()),
+        ("--seed", a.seed.is_some()),
+    ];
+    let flags: Vec<&str> = given.iter().filter(|g| g.1).map(|g| g.0).collect();
+    if !flags.is_empty() {
+        bail!(
+            "{} cannot be combined with --world {}: the world file defines the world's chunks, \
+             chunk size, precision and seed",
+            flags.join(", "),
+            w.display()
+        );
+    }
+    Ok(())
+}
+
+/// Bytes per pixel of the per-pixel output (`PixelOut`).
+const PIXEL_OUT_BYTES: u64 = std::mem::size_of::<terrain_core::layout::PixelOut>() as u64;
+
+/// Host memory a command may plan for, and where the number comes from: `ISOTERRA_MEMORY_LIMIT`
+/// (bytes) if set, else `MemAvailable` of /proc/meminfo, else a fixed 4 GiB.
+fn available_memory() -> (u64, String) {
+    if let Some(v) = std::env::var("ISOTERRA_MEMORY_LIMIT")
+        .ok()
+        .and_then(|v| v.trim().parse::<u64>().ok())
+    {
+        return (v, "ISOTERRA_MEMORY_LIMIT".into());
+    }
+    let meminfo = std::fs::read_to_string("/proc/meminfo").unwrap_or_default();
+    let avail = meminfo.lines().find_map(|l| {
+        let kb = l.strip_prefix("MemAvailable:")?.trim().strip_suffix("kB")?;
+        kb.trim().parse::<u64>().ok()
+    });
+    match avail {
+        Some(kb) => (kb * 1024, "MemAvailable in /proc/meminfo".into()),
+        None => (
+            4 << 30,
+            "a fixed cap; this system reports no MemAvailable".into(),
+        ),
+    }
+}
+
+fn human_bytes(b: u64) -> String {
+    let units = ["bytes", "KiB", "MiB", "GiB", "TiB", "PiB"];
+    let mut v = b as f64;
+    let mut u = 0;
+    while v >= 1024.0 && u + 1 < units.len() {
+        v /= 1024.0;
+        u += 1;
+    }
+    if u == 0 {
+        format!("{b} bytes")
+    } else {
+        format!("{v:.2} {} ({b} bytes)", units[u])
+    }
+}
+
+/// Upper bound of a scene's generated world in host memory: every chunk dense (samples and
+/// occupancy).
+fn world_bytes(scene: &Scene) -> u64 {
+    let w = &scene.world;
+    let n = w.chunk_size as u64;
+    let s = n + 1;
+    let samples = (s * s * s).div_ceil(w.precision.per_word() as u64) * 4;
+    let occ = terrain_core::occupancy::Occupancy::words_for(w.chunk_size) as u64 * 4 + n * 4;
+    w.chunks[0] as u64 * w.chunks[1] as u64 * (samples + occ + 256)
+}
+
+/// Checks, before anything is generated, that the world (if `world` is given) and `copies` per-pixel
+/// outputs of `size` (plus the image) fit the machine's available memory.
+fn check_memory(
+    what: &str,
+    world: Option<&Scene>,
+    size: Option<(u32, u32)>,
+    copies: u64,
+) -> Result<()> {
+    let wb = world.map_or(0, world_bytes);
+    // PixelOut per copy, the RGBA bytes and the encoded image.
+    let ob = size.map_or(0, |(w, h)| {
+        w as u64 * h as u64 * (PIXEL_OUT_BYTES * copies.max(1) + 8)
+    });
+    let need = wb.saturating_add(ob);
+    let (avail, source) = available_memory();
+    if need <= avail {
+        return Ok(());
+    }
+    let mut parts = Vec::new();
+    if let Some(s) = world {
+        let ws = &s.world;
+        parts.push(format!(
+            "world {}x{} chunks of {}^3 at {}: {}",
+            ws.chunks[0],
+            ws.chunks[1],
+            ws.chunk_size,
+            ws.precision.label(),
+            human_bytes(wb)
+        ));
+    }
+    if let Some((w, h)) = size {
+        parts.push(format!("output {w}x{h}: {}", human_bytes(ob)));
+    }
+    let hint = if wb >= ob {
+        "use fewer --chunks, a smaller --chunk-size or a narrower --precision (f16, u16, u8)"
+    } else {
+        "use a smaller --size"
+    };
+    bail!(
+        "{what} would need about {} of memory ({}), but only {} are available ({source}); {hint}",
+        human_bytes(need),
+        parts.join(", "),
+        human_bytes(avail)
+    )
 }
 
 fn load_scene(a: &SceneArgs) -> Result<Scene> {
@@ -210,6 +434,45 @@ fn load_scene(a: &SceneArgs) -> Result<Scene> {
     Ok(s)
 }
 
+/// Where an imported heightmap lands (for the padding line), if its header reads; the import
+/// itself reports any error.
+fn heightmap_padding(
+    a: &world_cmds::HeightmapArgs,
+) -> Option<terrain_core::import::HeightmapLayout> {
+    let (w, h) = image::image_dimensions(&a.file).ok()?;
+    let o = terrain_core::import::HeightmapOptions {
+        height_scale: a.height_scale,
+        horizontal_scale: a.horizontal_scale,
+        base: a.base,
+        chunk_size: a.chunk_size,
+        ..Default::default()
+    };
+    terrain_core::import::heightmap_layout(w, h, &o, &a.file.display().to_string()).ok()
+}
+
+/// Refuses an iso value that makes the volume entirely solid or entirely empty (the import itself
+/// explains bad options and bad files; this reads the volume once more, before any world is built).
+fn check_npy_iso(a: &world_cmds::NpyArgs) -> Result<()> {
+    use terrain_core::import;
+    let (Ok(axes), Some(precision)) = (import::parse_axes(&a.axes), Precision::parse(&a.precision))
+    else {
+        return Ok(());
+    };
+    if !a.iso.is_finite() {
+        return Ok(());
+    }
+    let o = import::NpyOptions {
+        iso: a.iso,
+        invert: a.invert,
+        axes,
+        chunk_size: a.chunk_size,
+        precision,
+    };
+    let arr = import::read_npy(&a.file)?;
+    import::check_iso(&arr, &o, &a.file.display().to_string())?;
+    Ok(())
+}
+
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
@@ -221,11 +484,19 @@ fn main() -> Result<()> {
             device,
             world_file,
         } => {
-            let (w, h) = parse_pair(&size, "--size")?;
-            if w == 0 || h == 0 || w > 16384 || h > 16384 {
-                bail!("--size {size}: each side must be 1..=16384");
-            }
+            // Every argument is checked before anything is generated.
+            let (w, h) = parse_size(&size, "--size")?;
+            check_out_path(&out, &["png"], "--out")?;
+            check_world_flags(&scene, world_file.as_deref())?;
             let mut scene = load_scene(&scene)?;
+            // A world file's size is known once it is read (the loader checks it); a generated
+            // world's is known now.
+            check_memory(
+                "render",
+                world_file.is_none().then_some(&scene),
+                Some((w, h)),
+                1,
+            )?;
             let mut be: Box<dyn Backend> = backends::make(&backend, device.as_deref())?;
             let info = be.info();
             eprintln!(
@@ -241,7 +512,13 @@ fn main() -> Result<()> {
                 && scene.camera.framing == terrain_core::scene::Framing::Cave
                 && terrain_core::scene::find_cave(&doc).is_none();
             let host_world = match &world_file {
-                Some(p) => Some(world_cmds::load_into_scene(p, &mut scene)?),
+                Some(p) => {
+                    let world = world_cmds::load_into_scene(p, &mut scene)?;
+                    scene
+                        .validate()
+                        .with_context(|| format!("world file {}", p.display()))?;
+                    Some(world)
+                }
                 None if cave_missing => Some(scene.build_world()?),
                 None => None,
             };
@@ -263,8 +540,20 @@ fn main() -> Result<()> {
             let rendered = be.render(&frame, scene.kernel_config())?;
             let render_s = t1.elapsed().as_secs_f64();
             let bytes = terrain_core::compare::rgba_bytes(&rendered.pixels);
-            image::save_buffer(&out, &bytes, w, h, image::ExtendedColorType::Rgba8)
-                .with_context(|| format!("writing {}", out.display()))?;
+            // Encoded first, written in one piece: a failure leaves no empty file behind.
+            let mut png = Vec::new();
+            image::ImageEncoder::write_image(
+                image::codecs::png::PngEncoder::new(&mut png),
+                &bytes,
+                w,
+                h,
+                image::ExtendedColorType::Rgba8,
+            )
+            .context("encoding the PNG")?;
+            if let Err(e) = std::fs::write(&out, &png) {
+                let _ = std::fs::remove_file(&out);
+                return Err(e).with_context(|| format!("writing {}", out.display()));
+            }
             let hits = rendered
                 .pixels
                 .iter()
@@ -290,8 +579,15 @@ fn main() -> Result<()> {
             device,
             world_file,
         } => {
-            let (w, h) = parse_pair(&size, "--size")?;
+            let (w, h) = parse_size(&size, "--size")?;
+            check_world_flags(&scene, world_file.as_deref())?;
             let scene = load_scene(&scene)?;
+            check_memory(
+                "view",
+                world_file.is_none().then_some(&scene),
+                Some((w, h)),
+                1,
+            )?;
             let script = match script {
                 Some(p) => viewer::script::parse(
                     &std::fs::read_to_string(&p)
@@ -317,13 +613,44 @@ fn main() -> Result<()> {
             device,
         } => {
             let scene = load_scene(&scene)?;
-            let size = parse_pair(&size, "--size")?;
+            let size = parse_size(&size, "--size")?;
             bench_interactive::first_frame(&backend, device.as_deref(), &scene, size)?;
         }
-        Cmd::New(a) => world_cmds::new(a)?,
-        Cmd::Import { what } => world_cmds::import(what)?,
-        Cmd::Edit(a) => world_cmds::edit(a)?,
-        Cmd::ExportMesh(a) => world_cmds::export_mesh(a)?,
+        Cmd::New(a) => {
+            check_out_path(&a.out, &[], "--out")?;
+            check_memory("new", Some(&load_scene(&a.scene)?), None, 0)?;
+            world_cmds::new(a)?
+        }
+        Cmd::Import { what } => {
+            let (input, out, padding) = match &what {
+                world_cmds::ImportCmd::Heightmap(a) => (
+                    &a.file,
+                    &a.out,
+                    heightmap_padding(a).map(|l| l.padding_message()),
+                ),
+                world_cmds::ImportCmd::Npy(a) => (&a.file, &a.out, None),
+            };
+            check_out_path(out, &[], "--out")?;
+            check_not_input(out, input, "input")?;
+            if let world_cmds::ImportCmd::Npy(a) = &what {
+                check_npy_iso(a)?;
+            }
+            world_cmds::import(what)?;
+            if let Some(m) = padding {
+                eprintln!("{m}");
+            }
+        }
+        Cmd::Edit(a) => {
+            if let Some(out) = &a.out {
+                check_out_path(out, &[], "--out")?;
+            }
+            world_cmds::edit(a)?
+        }
+        Cmd::ExportMesh(a) => {
+            check_out_path(&a.out, &["glb", "obj"], "--out")?;
+            check_not_input(&a.out, &a.world, "world file")?;
+            world_cmds::export_mesh(a)?
+        }
         Cmd::SaveLoop(a) => world_cmds::save_loop(a)?,
         Cmd::Accuracy(args) => {
             let command = std::env::args().collect::<Vec<_>>().join(" ");
@@ -360,16 +687,11 @@ fn main() -> Result<()> {
             device,
             diff_dir,
         } => {
-            let (w, h) = parse_pair(&size, "--size")?;
+            let (w, h) = parse_size(&size, "--size")?;
             let scene = load_scene(&scene)?;
-            compare_cmd::run(
-                &scene,
-                &bench::parse_list(&backends),
-                w,
-                h,
-                device.as_deref(),
-                diff_dir.as_deref(),
-            )?;
+            let list = bench::parse_list(&backends);
+            check_memory("compare", Some(&scene), Some((w, h)), list.len() as u64)?;
+            compare_cmd::run(&scene, &list, w, h, device.as_deref(), diff_dir.as_deref())?;
         }
         Cmd::GenHeaders { root } => backends::gen_headers(&root)?,
     }

@@ -7,7 +7,9 @@
 //! 65535) and heights between pixels are bilinear. The density is the clamped signed vertical
 //! distance `clamp(0.5 + 0.5 · (h − y), 0, 1)` at iso 0.5, so the iso crossing along y lies exactly at
 //! `h` after the ray caster's (and the mesher's) linear interpolation. The world is one chunk high:
-//! the chunk size is chosen so that the highest point plus one layer of air fits (or given).
+//! the chunk size is chosen so that the highest point plus one layer of air fits (or given). The
+//! world covers whole chunks: samples past the image (the +x and +z sides) are air
+//! ([`HeightmapLayout`] says how much padding that is).
 //!
 //! Volumes ([`npy`]): a NumPy `.npy` file (format 1.0, 2.0 or 3.0; little- or big-endian f32, f16,
 //! u8 or u16; C or Fortran order; any shape: axes of length 1 beyond the third are dropped, fewer
@@ -15,6 +17,8 @@
 //! (default `xyz`: `vol[x, y, z]`, y up). Densities are the values themselves (solid where
 //! `value ≥ iso`, or `value ≤ iso` with `invert`), surrounded by one sample of air on every side so
 //! the surface is closed; NaN and infinite values are rejected naming the first offending index.
+//! [`check_iso`] refuses an iso value that leaves every sample solid or every sample air (the
+//! command line calls it before importing).
 
 use std::path::Path;
 
@@ -333,9 +337,123 @@ fn bilinear(h: &Heightmap, u: f64, v: f64) -> f64 {
     a + (b - a) * fv
 }
 
+/// Where a heightmap lands in chunks: the world covers whole chunks, and the samples past the
+/// image (on the +x and +z sides only: pixel (0, 0) is at the world origin) are air.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HeightmapLayout {
+    pub chunk_size: u32,
+    pub chunks: [u32; 2],
+    /// Voxels (x, z) the image covers: `(pixels − 1) · horizontal_scale` (a 1-pixel side covers
+    /// one pixel spacing).
+    pub covered: [f64; 2],
+    /// Air padding (x on the +x side, z on the +z side) in voxels, and the same in pixels.
+    pub padding_voxels: [f64; 2],
+    pub padding_pixels: [f64; 2],
+}
+
+impl HeightmapLayout {
+    /// One line for the user: how much air padding was added, and on which sides.
+    pub fn padding_message(&self) -> String {
+        let px = |v: f64| {
+            if (v - v.round()).abs() < 1e-6 {
+                format!("{}", v.round())
+            } else {
+                format!("{v:.1}")
+            }
+        };
+        let [cw, cd] = self.chunks;
+        let n = self.chunk_size;
+        if self.padding_voxels.iter().all(|&v| v < 1e-6) {
+            return format!("heightmap fills {cw}x{cd} chunks of {n} exactly: no padding added");
+        }
+        let mut sides = Vec::new();
+        for (k, side) in ["+x (right, last column)", "+z (bottom, last row)"]
+            .iter()
+            .enumerate()
+        {
+            if self.padding_voxels[k] >= 1e-6 {
+                sides.push(format!(
+                    "{} pixels ({} voxels) on the {side} side",
+                    px(self.padding_pixels[k]),
+                    px(self.padding_voxels[k])
+                ));
+            }
+        }
+        format!(
+            "heightmap padded with air to whole chunks ({cw}x{cd} chunks of {n}): {}; none on the \
+             -x/-z sides",
+            sides.join(", ")
+        )
+    }
+
+    /// Whether world sample `(x, z)` lies on the image (else it is padding).
+    fn on_image(&self, x: i32, z: i32) -> bool {
+        let eps = 1e-9;
+        (x as f64) <= self.covered[0] + eps && (z as f64) <= self.covered[1] + eps
+    }
+}
+
+fn check_heightmap_options(o: &HeightmapOptions) -> Result<(), ImportError> {
+    let finite_pos = |v: f32| v.is_finite() && v > 0.0;
+    if !finite_pos(o.height_scale) {
+        return Err(ImportError::Option(format!(
+            "height scale {} must be a positive number of voxels",
+            o.height_scale
+        )));
+    }
+    if !(finite_pos(o.horizontal_scale) && o.horizontal_scale <= 1024.0) {
+        return Err(ImportError::Option(format!(
+            "horizontal scale {} must be in (0, 1024] voxels per pixel",
+            o.horizontal_scale
+        )));
+    }
+    if !(o.base.is_finite() && o.base >= 0.0) {
+        return Err(ImportError::Option(format!("base {} must be ≥ 0", o.base)));
+    }
+    Ok(())
+}
+
+/// The layout of a `width × height` pixel heightmap imported with `o` (checks the options; `path`
+/// names the file in errors).
+pub fn heightmap_layout(
+    width: u32,
+    height: u32,
+    o: &HeightmapOptions,
+    path: &str,
+) -> Result<HeightmapLayout, ImportError> {
+    check_heightmap_options(o)?;
+    let top = o.base + o.height_scale;
+    let need = (top.ceil() as u32).saturating_add(1);
+    let n = fit_chunk_size(
+        need,
+        o.chunk_size,
+        path,
+        &format!("terrain up to {top} voxels high"),
+    )?;
+    let hs = o.horizontal_scale as f64;
+    let covered = |px: u32| (px.max(2) - 1) as f64 * hs;
+    let extent = |px: u32| (covered(px).ceil() as u64).max(1);
+    let chunks = |vox: u64| vox.div_ceil(n as u64).min(u32::MAX as u64) as u32;
+    let (cw, cd) = (chunks(extent(width)), chunks(extent(height)));
+    let covered = [covered(width), covered(height)];
+    let padding_voxels = [
+        (cw as f64 * n as f64 - covered[0]).max(0.0),
+        (cd as f64 * n as f64 - covered[1]).max(0.0),
+    ];
+    Ok(HeightmapLayout {
+        chunk_size: n,
+        chunks: [cw, cd],
+        covered,
+        padding_voxels,
+        padding_pixels: [padding_voxels[0] / hs, padding_voxels[1] / hs],
+    })
+}
+
 /// Imports a greyscale PNG heightmap (see the module docs).
 pub fn heightmap(path: &Path, o: &HeightmapOptions) -> Result<World, ImportError> {
     let p = path.display().to_string();
+    // The options first: a bad scale fails before the file is read.
+    check_heightmap_options(o)?;
     let finite_pos = |v: f32| v.is_finite() && v > 0.0;
     if !finite_pos(o.height_scale) {
         return Err(ImportError::Option(format!(
@@ -353,25 +471,20 @@ pub fn heightmap(path: &Path, o: &HeightmapOptions) -> Result<World, ImportError
         return Err(ImportError::Option(format!("base {} must be ≥ 0", o.base)));
     }
     let hm = read_heightmap(path)?;
-    let top = o.base + o.height_scale;
-    let need = (top.ceil() as u32).saturating_add(1);
-    let n = fit_chunk_size(
-        need,
-        o.chunk_size,
-        &p,
-        &format!("terrain up to {top} voxels high"),
-    )?;
-    let hs = o.horizontal_scale as f64;
-    let extent = |px: u32| (((px.max(2) - 1) as f64 * hs).ceil() as u64).max(1);
-    let chunks = |vox: u64| vox.div_ceil(n as u64).min(u32::MAX as u64) as u32;
-    let (cw, cd) = (chunks(extent(hm.width)), chunks(extent(hm.height)));
+    let layout = heightmap_layout(hm.width, hm.height, o, &p)?;
+    let [cw, cd] = layout.chunks;
     let desc = WorldDesc {
-        chunk_size: n,
+        chunk_size: layout.chunk_size,
         precision: o.precision,
         iso: 0.5,
     };
+    let hs = o.horizontal_scale as f64;
     let (base, scale) = (o.base as f64, o.height_scale as f64);
     build_world(desc, cw, cd, &p, |w| {
+        if !layout.on_image(w[0], w[2]) {
+            // Padding to whole chunks: air (0 < iso 0.5) all the way up.
+            return 0.0;
+        }
         let h = base + scale * bilinear(&hm, w[0] as f64 / hs, w[2] as f64 / hs);
         (0.5 + 0.5 * (h - w[1] as f64)).clamp(0.0, 1.0) as f32
     })
@@ -697,6 +810,56 @@ pub fn npy(path: &Path, o: &NpyOptions) -> Result<World, ImportError> {
     volume(&arr, o, &p)
 }
 
+/// Refuses an iso value that does not cut the data: outside its range, so that every sample
+/// would be solid (the import is a filled box) or every sample air (an empty world). `volume`
+/// itself builds both (tests and tools make such worlds on purpose); the command line checks
+/// first. Data that the precision cannot store is left to `volume` to explain.
+pub fn check_iso(arr: &NpyArray, o: &NpyOptions, what: &str) -> Result<(), ImportError> {
+    if !o.iso.is_finite() {
+        return Err(ImportError::Option(format!("iso {} is not finite", o.iso)));
+    }
+    let sign = if o.invert { -1.0f32 } else { 1.0 };
+    let iso = o.iso * sign + 0.0;
+    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+    for &v in &arr.values {
+        lo = lo.min(v * sign);
+        hi = hi.max(v * sign);
+    }
+    let p = o.precision;
+    if matches!(p, Precision::U8 | Precision::U16)
+        && (lo < 0.0 || hi > 1.0 || !(iso > 0.0 && iso <= 1.0))
+    {
+        return Ok(());
+    }
+    // Some samples solid, some air (as stored).
+    let qiso = quantize(p, iso);
+    let (raw_lo, raw_hi) = if o.invert { (-hi, -lo) } else { (lo, hi) };
+    let all_solid = quantize(p, lo) >= qiso;
+    let all_air = quantize(p, hi) < qiso;
+    if all_solid || all_air {
+        let rule = if o.invert {
+            "value ≤ iso"
+        } else {
+            "value ≥ iso"
+        };
+        return Err(ImportError::DoesNotFit {
+            path: what.into(),
+            detail: format!(
+                "iso {} makes the volume entirely {} (solid where {rule}; the data spans \
+                 [{raw_lo}, {raw_hi}]{}); choose an iso inside the data range",
+                o.iso,
+                if all_solid { "solid" } else { "empty" },
+                if p == Precision::F32 {
+                    String::new()
+                } else {
+                    format!(", as stored at {}", p.label())
+                }
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// Builds the world of an already parsed volume (`what` names it in errors).
 pub fn volume(arr: &NpyArray, o: &NpyOptions, what: &str) -> Result<World, ImportError> {
     let sign = if o.invert { -1.0f32 } else { 1.0 };
@@ -740,7 +903,8 @@ pub fn volume(arr: &NpyArray, o: &NpyOptions, what: &str) -> Result<World, Impor
         }
         _ => {}
     }
-    if quantize(p, air) >= quantize(p, iso) {
+    let qiso = quantize(p, iso);
+    if quantize(p, air) >= qiso {
         return Err(ImportError::DoesNotFit {
             path: what.into(),
             detail: format!(
@@ -775,4 +939,106 @@ pub fn volume(arr: &NpyArray, o: &NpyOptions, what: &str) -> Result<World, Impor
         }
         arr.values[idx[2] + sh[2] * (idx[1] + sh[1] * idx[0])] * sign
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn heightmap_padding_is_air_and_reported() {
+        let dir = tempfile::tempdir().unwrap();
+        let png = dir.path().join("white.png");
+        image::GrayImage::from_pixel(10, 6, image::Luma([255u8]))
+            .save(&png)
+            .unwrap();
+        let o = HeightmapOptions {
+            height_scale: 8.0,
+            chunk_size: Some(16),
+            ..Default::default()
+        };
+        let w = heightmap(&png, &o).unwrap();
+        assert_eq!(w.chunk_count(), 1);
+        let iso = w.desc.iso;
+        // On the image: ground up to 9 voxels (base 1 + 8).
+        assert!(w.sample([9, 4, 5]).unwrap() >= iso);
+        assert!(w.sample([0, 4, 0]).unwrap() >= iso);
+        // Past the last column (x > 9) and the last row (z > 5): air from the bottom up.
+        for p in [[10, 0, 2], [16, 4, 2], [3, 0, 6], [3, 4, 16], [12, 1, 12]] {
+            assert!(w.sample(p).unwrap() < iso, "padding at {p:?} is not air");
+        }
+        let l = heightmap_layout(10, 6, &o, "white.png").unwrap();
+        assert_eq!(l.padding_voxels, [7.0, 11.0]);
+        let m = l.padding_message();
+        assert!(
+            m.contains("7 pixels (7 voxels) on the +x")
+                && m.contains("11 pixels (11 voxels) on the +z"),
+            "{m}"
+        );
+        // Half a voxel per pixel: pixels are twice the voxels.
+        let half = HeightmapOptions {
+            horizontal_scale: 0.5,
+            ..o
+        };
+        let l = heightmap_layout(21, 33, &half, "x").unwrap();
+        assert_eq!(l.padding_pixels, [12.0, 0.0]);
+        assert!(
+            !l.padding_message().contains("+z"),
+            "{}",
+            l.padding_message()
+        );
+        let exact = heightmap_layout(17, 17, &o, "x").unwrap();
+        assert!(exact.padding_message().contains("no padding"));
+    }
+
+    fn vol(values: Vec<f32>) -> NpyArray {
+        NpyArray {
+            file_shape: vec![values.len() as u64, 1, 1],
+            descr: "<f4".into(),
+            shape: [values.len(), 1, 1],
+            values,
+        }
+    }
+
+    #[test]
+    fn iso_values_outside_the_data_are_refused() {
+        let a = vol(vec![0.0, 0.25, 1.0, 0.5]);
+        let o = |iso: f32, invert: bool| NpyOptions {
+            iso,
+            invert,
+            ..Default::default()
+        };
+        for (iso, invert, what) in [
+            (5.0, false, "entirely empty"),
+            (1.5, false, "entirely empty"),
+            (0.0, false, "entirely solid"),
+            (-1.0, false, "entirely solid"),
+            (1.0, true, "entirely solid"),
+            (-0.5, true, "entirely empty"),
+        ] {
+            let e = check_iso(&a, &o(iso, invert), "v.npy")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains(what) && e.contains("[0, 1]") && e.contains("v.npy"),
+                "iso {iso} invert {invert}: {e}"
+            );
+        }
+        for (iso, invert) in [(1.0, false), (0.3, false), (0.0, true), (0.9, true)] {
+            check_iso(&a, &o(iso, invert), "v.npy").unwrap();
+            volume(&a, &o(iso, invert), "v.npy").unwrap();
+        }
+        // As stored: u8 rounds iso 0.001 to 0, at or below every value.
+        let q = NpyOptions {
+            precision: Precision::U8,
+            ..o(0.001, false)
+        };
+        let e = check_iso(&vol(vec![0.0, 0.0]), &q, "q")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("entirely solid") && e.contains("as stored at u8"),
+            "{e}"
+        );
+    }
 }

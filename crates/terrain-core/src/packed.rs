@@ -42,6 +42,18 @@ pub enum PackError {
         needed_bytes: usize,
         page_bytes: usize,
     },
+    #[error(
+        "chunk ({x}, {z}) of {chunk_size} voxels lies outside the voxel coordinates the kernels \
+         address (±{limit}); move the world's origin towards 0"
+    )]
+    OutOfRange {
+        x: i32,
+        z: i32,
+        chunk_size: u32,
+        limit: i64,
+    },
+    #[error("the chunk grid would be {width}×{depth} cells; the chunks are too far apart")]
+    GridTooLarge { width: u64, depth: u64 },
 }
 
 /// Placement of the world's chunks in GPU buffers.
@@ -63,9 +75,43 @@ pub struct PackedWorld {
 
 impl PackedWorld {
     pub fn layout(world: &World, policy: PagePolicy) -> Result<PackedWorld, PackError> {
-        let (lo, hi) = world.chunk_bounds().ok_or(PackError::Empty)?;
-        let gw = (hi.x - lo.x) as u32;
-        let gd = (hi.z - lo.z) as u32;
+        // Bounds in i64 (a chunk at i32::MAX has no i32 end), each chunk's voxels checked to fit
+        // (scenes validate their origin up front; this keeps any other world from overflowing).
+        let limit = crate::scene::MAX_VOXEL_COORD;
+        let nv = world.chunk_size() as i64;
+        let mut bounds: Option<([i64; 2], [i64; 2])> = None;
+        for chunk in world.chunks() {
+            let c = chunk.coord;
+            let (x, z) = (c.x as i64, c.z as i64);
+            if [x, z]
+                .iter()
+                .any(|&v| v * nv < -limit || (v + 1) * nv > limit)
+            {
+                return Err(PackError::OutOfRange {
+                    x: c.x,
+                    z: c.z,
+                    chunk_size: world.chunk_size(),
+                    limit,
+                });
+            }
+            let b = bounds.get_or_insert(([x, z], [x + 1, z + 1]));
+            b.0 = [b.0[0].min(x), b.0[1].min(z)];
+            b.1 = [b.1[0].max(x + 1), b.1[1].max(z + 1)];
+        }
+        let (blo, bhi) = bounds.ok_or(PackError::Empty)?;
+        let (gw64, gd64) = ((bhi[0] - blo[0]) as u64, (bhi[1] - blo[1]) as u64);
+        if gw64 * gd64 > u32::MAX as u64 / 2 {
+            return Err(PackError::GridTooLarge {
+                width: gw64,
+                depth: gd64,
+            });
+        }
+        // In range: every bound fits i32 (|bound| ≤ limit / chunk size).
+        let lo = ChunkCoord {
+            x: blo[0] as i32,
+            z: blo[1] as i32,
+        };
+        let (gw, gd) = (gw64 as u32, gd64 as u32);
         let mut grid = vec![NO_CHUNK; (gw * gd) as usize];
         let mut records = Vec::new();
         let mut coords = Vec::new();
@@ -190,5 +236,50 @@ impl PackedWorld {
         }
         let r = self.grid[(z as u32 * self.grid_dims[0] + x as u32) as usize];
         (r != NO_CHUNK).then_some(r as usize)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Precision;
+    use crate::world::{Chunk, WorldDesc};
+
+    fn world_with(coords: &[(i32, i32)]) -> World {
+        let mut w = World::new(WorldDesc {
+            chunk_size: 16,
+            precision: Precision::F32,
+            iso: 0.5,
+        })
+        .unwrap();
+        for &(x, z) in coords {
+            w.insert_chunk(Chunk {
+                coord: ChunkCoord { x, z },
+                data: ChunkData::Uniform { value: 0.0 },
+            });
+        }
+        w
+    }
+
+    #[test]
+    fn chunks_beyond_i32_voxels_are_refused_not_a_panic() {
+        for coords in [
+            vec![(i32::MAX, i32::MAX)],
+            vec![(i32::MAX, 0), (i32::MAX - 1, 0)],
+            vec![(i32::MIN, 0)],
+            vec![(0, 0), (1 << 27, 0)],
+        ] {
+            let w = world_with(&coords);
+            let r = PackedWorld::layout(&w, PagePolicy::PerChunk);
+            assert!(
+                matches!(r, Err(PackError::OutOfRange { .. })),
+                "{coords:?}: {r:?}"
+            );
+        }
+        let w = world_with(&[(-3, 2), (4, -1)]);
+        let p = PackedWorld::layout(&w, PagePolicy::PerChunk).unwrap();
+        assert_eq!(p.grid_origin, ChunkCoord { x: -3, z: -1 });
+        assert_eq!(p.grid_dims, [8, 4]);
+        assert_eq!(p.record_of(ChunkCoord { x: 4, z: -1 }), Some(1));
     }
 }

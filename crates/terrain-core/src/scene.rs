@@ -24,6 +24,49 @@ use crate::world::{ChunkCoord, Field, World, WorldDesc, WorldError};
 
 pub const PRESETS: [&str; 5] = ["close-up", "birds-eye", "overview", "cave", "water"];
 
+/// The largest seed a scene holds: scenes are TOML, whose integers are signed 64-bit, so larger
+/// seeds could not be written out (`isoterra scene`) or read back.
+pub const MAX_SEED: u64 = i64::MAX as u64;
+
+/// Bound on the world's voxel coordinates (each axis, both signs): 2^30, half of what i32 voxel
+/// coordinates hold. Chunk origins, sample positions (`origin · chunk_size + extent + 1`) and the
+/// camera placed around the world (outside it by a fraction of its size) all stay well inside i32,
+/// which is what the kernels use for voxel coordinates (positions are re-based on an i32 frame
+/// origin).
+pub const MAX_VOXEL_COORD: i64 = 1 << 30;
+
+/// Fixed-size arrays that must have exactly their length in a scene file (serde's arrays accept
+/// and silently drop extra values from TOML).
+mod exact {
+    use serde::de::{Deserialize, Deserializer, Error};
+
+    fn exact<T, const N: usize, E: Error>(v: Vec<T>) -> Result<[T; N], E> {
+        let len = v.len();
+        v.try_into().map_err(|_| {
+            E::custom(format!(
+                "{len} value{} given, exactly {N} expected",
+                if len == 1 { "" } else { "s" }
+            ))
+        })
+    }
+
+    pub fn array<'de, D, T, const N: usize>(d: D) -> Result<[T; N], D::Error>
+    where
+        D: Deserializer<'de>,
+        T: Deserialize<'de>,
+    {
+        exact(Vec::<T>::deserialize(d)?)
+    }
+
+    pub fn option_array<'de, D, T, const N: usize>(d: D) -> Result<Option<[T; N]>, D::Error>
+    where
+        D: Deserializer<'de>,
+        T: Deserialize<'de>,
+    {
+        Option::<Vec<T>>::deserialize(d)?.map(exact).transpose()
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scene {
@@ -37,11 +80,14 @@ pub struct Scene {
 #[serde(default, deny_unknown_fields)]
 pub struct WorldSpec {
     /// Chunks in x and z.
+    #[serde(deserialize_with = "exact::array")]
     pub chunks: [u32; 2],
     /// Voxels per chunk edge (the world is one chunk high).
     pub chunk_size: u32,
     /// Chunk coordinate of the first chunk (worlds need not start at the origin).
+    #[serde(deserialize_with = "exact::array")]
     pub origin: [i32; 2],
+    /// At most [`MAX_SEED`]: TOML integers are signed 64-bit.
     pub seed: u64,
     pub precision: Precision,
     pub iso: f32,
@@ -81,14 +127,18 @@ pub enum Framing {
 pub struct CameraSpec {
     pub framing: Framing,
     /// Absolute world position (voxels); overrides `position_frac`.
+    #[serde(deserialize_with = "exact::option_array")]
     pub position: Option<[f64; 3]>,
     /// Position as fractions of the world box (x of width, y of height, z of depth).
+    #[serde(deserialize_with = "exact::array")]
     pub position_frac: [f64; 3],
     /// Added to y: this fraction of the larger horizontal extent (keeps wide worlds in view).
     pub lift_frac: f64,
     /// Absolute look-at point; overrides `look_at_frac`.
+    #[serde(deserialize_with = "exact::option_array")]
     pub look_at: Option<[f64; 3]>,
     /// Look-at point as fractions of the world box; `None` uses yaw/pitch.
+    #[serde(deserialize_with = "exact::option_array")]
     pub look_at_frac: Option<[f64; 3]>,
     pub yaw_deg: f64,
     pub pitch_deg: f64,
@@ -135,8 +185,11 @@ pub struct RenderSpec {
     /// Distance through water at which terrain fades to 1/e, as a fraction of the height.
     pub water_extinction_frac: f32,
     pub wave_amplitude: f32,
+    #[serde(deserialize_with = "exact::array")]
     pub sky_zenith: [f32; 3],
+    #[serde(deserialize_with = "exact::array")]
     pub sky_horizon: [f32; 3],
+    #[serde(deserialize_with = "exact::array")]
     pub water_color: [f32; 3],
     /// Voxel DDA step bound per ray; `None` = 3 × (width + depth + height) + 64, enough for any ray.
     pub max_steps: Option<u32>,
@@ -269,6 +322,31 @@ impl Scene {
         }
         if w.chunks.iter().any(|&c| !(1..=4096).contains(&c)) {
             return bad(format!("chunks {:?}: each side must be 1..=4096", w.chunks));
+        }
+        if w.seed > MAX_SEED {
+            return bad(format!(
+                "seed {} is too large: seeds must be 0..={MAX_SEED} (scenes are TOML, whose \
+                 integers are signed 64-bit)",
+                w.seed
+            ));
+        }
+        let n = w.chunk_size as i64;
+        for (axis, o, c) in [
+            ("x", w.origin[0], w.chunks[0]),
+            ("z", w.origin[1], w.chunks[1]),
+        ] {
+            let lo = o as i64 * n;
+            let hi = (o as i64 + c as i64) * n;
+            if lo < -MAX_VOXEL_COORD || hi > MAX_VOXEL_COORD {
+                return bad(format!(
+                    "origin {:?}: the world would span voxels {lo}..{hi} in {axis}, outside \
+                     ±{MAX_VOXEL_COORD} (i32 voxel coordinates with headroom); with {c} chunks of \
+                     {n} voxels the origin's {axis} must be in {}..={} (chunk coordinates)",
+                    w.origin,
+                    -MAX_VOXEL_COORD / n,
+                    MAX_VOXEL_COORD / n - c as i64
+                ));
+            }
         }
         if !w.iso.is_finite() {
             return bad("iso is not finite".into());
@@ -674,5 +752,73 @@ mod tests {
         let mut s = Scene::preset("overview").unwrap();
         s.render.normal_eps = f32::NAN;
         assert!(s.validate().is_err());
+    }
+
+    #[test]
+    fn origins_beyond_i32_voxel_coordinates_are_refused() {
+        let mut s = Scene::preset("overview").unwrap();
+        s.world.origin = [i32::MAX, i32::MAX];
+        let e = s.validate().unwrap_err().to_string();
+        assert!(e.contains("2147483647") && e.contains("must be in"), "{e}");
+        // 12 chunks of 128: the origin may reach ±2^30 / 128 = ±8388608, less the extent.
+        assert!(e.contains("-8388608..=8388596"), "{e}");
+        assert!(s.build_world().is_err(), "nothing is generated");
+        for origin in [[-8388608, 0], [8388596, 8388596], [0, -8388608]] {
+            s.world.origin = origin;
+            s.validate().unwrap();
+        }
+        for origin in [[-8388609, 0], [8388597, 0], [0, i32::MIN]] {
+            s.world.origin = origin;
+            assert!(s.validate().is_err(), "{origin:?}");
+        }
+    }
+
+    #[test]
+    fn seeds_must_fit_a_toml_integer() {
+        let mut s = Scene::preset("overview").unwrap();
+        s.world.seed = MAX_SEED;
+        s.validate().unwrap();
+        let back: Scene = toml::from_str(&s.to_toml()).unwrap();
+        assert_eq!(back.world.seed, MAX_SEED);
+        s.world.seed = MAX_SEED + 1;
+        let e = s.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("9223372036854775808") && e.contains("0..=9223372036854775807"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn arrays_must_have_exactly_their_length() {
+        let scene = |world: &str, camera: &str, render: &str| {
+            toml::from_str::<Scene>(&format!(
+                "name = \"t\"\n[world]\n{world}\n[camera]\n{camera}\n[render]\n{render}\n"
+            ))
+            .map_err(|e| e.to_string())
+        };
+        let s = scene(
+            "chunks = [4, 5]\norigin = [3, -2]",
+            "position = [1.0, 2.0, 3.0]",
+            "",
+        )
+        .unwrap();
+        assert_eq!((s.world.chunks, s.world.origin), ([4, 5], [3, -2]));
+        assert_eq!(s.camera.position, Some([1.0, 2.0, 3.0]));
+        for (w, c, r) in [
+            ("chunks = [4, 4, 4]", "", ""),
+            ("chunks = [4]", "", ""),
+            ("origin = [0, 0, 0]", "", ""),
+            ("", "position = [1.0, 2.0, 3.0, 4.0]", ""),
+            ("", "look_at_frac = [0.5, 0.5]", ""),
+            ("", "", "sky_zenith = [0.1, 0.2]"),
+        ] {
+            let e = scene(w, c, r).unwrap_err();
+            assert!(e.contains("exactly"), "{w}{c}{r}: {e}");
+        }
+        let e = scene("chunks = [4, 4, 4]", "", "").unwrap_err();
+        assert!(
+            e.contains("chunks") && e.contains("3 values given, exactly 2 expected"),
+            "{e}"
+        );
     }
 }
