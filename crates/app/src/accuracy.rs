@@ -186,6 +186,7 @@ pub fn run(args: &AccuracyArgs, command: String) -> Result<Report> {
                     total.matched += e.matched;
                     total.missed += e.missed;
                     total.false_hits += e.false_hits;
+                    total.grazes += e.grazes;
                     total.max_error = total.max_error.max(e.max_error);
                     sum_err += e.mean_error * e.matched as f64;
                 }
@@ -271,8 +272,11 @@ pub fn markdown(r: &Report, plot: &str) -> String {
          samples (so the f16/u16/u8 rows include the storage error). Position error in voxels over\n\
          the pixels where kernel and oracle hit the same surface (within {} voxel); *missed*: the\n\
          oracle hits and the kernel misses or hits behind it (percent of oracle hits); *false*: the\n\
-         kernel hits where the oracle does not, or in front of it (percent of pixels). Time: the\n\
-         four views' frames, device clock on the GPU backends, wall clock on the CPU.\n",
+         kernel hits where the oracle does not, or in front of it (percent of pixels); *grazes*: rays\n\
+         whose first crossing the oracle finds is a tangential touch left again within {} voxel\n\
+         (below f32 resolution) that the kernel stepped over, measured against the oracle's next\n\
+         crossing instead (not counted as missed). Time: the four views' frames, device clock on the\n\
+         GPU backends, wall clock on the CPU.\n",
         r.command,
         r.date,
         VIEWS.join(", "),
@@ -281,14 +285,15 @@ pub fn markdown(r: &Report, plot: &str) -> String {
         r.chunks[0],
         r.chunks[1],
         r.chunk_size,
-        terrain_core::accuracy::SAME_SURFACE
+        terrain_core::accuracy::SAME_SURFACE,
+        terrain_core::accuracy::GRAZE_LENGTH
     );
     let _ = writeln!(s, "![error against time]({plot})\n");
     // Verdict on the Exact goals, per backend.
     let _ = writeln!(s, "## Goals for `Exact` (f32)\n");
     let _ = writeln!(
         s,
-        "| backend | device | missed hits | mean error (≤ 1e-4 voxel) | time / Neubauer-2 (≤ 1.3) |\n|---|---|---|---|---|"
+        "| backend | device | missed hits | grazes | mean error (≤ 1e-4 voxel) | time / Neubauer-2 (≤ 1.3) |\n|---|---|---|---|---|---|"
     );
     let mut backends: Vec<&str> = Vec::new();
     for x in &r.rows {
@@ -301,10 +306,11 @@ pub fn markdown(r: &Report, plot: &str) -> String {
             let ratio = e.frame_ms / n2.frame_ms.max(1e-9);
             let _ = writeln!(
                 s,
-                "| {b} | {} | {} {} | {:.2e} {} | {:.2} {} |",
+                "| {b} | {} | {} {} | {} | {:.2e} {} | {:.2} {} |",
                 e.device,
                 e.errors.missed,
                 if e.errors.missed == 0 { "✓" } else { "✗" },
+                e.errors.grazes,
                 e.errors.mean_error,
                 if e.errors.mean_error <= 1e-4 {
                     "✓"
@@ -320,12 +326,12 @@ pub fn markdown(r: &Report, plot: &str) -> String {
     let _ = writeln!(s, "\n## All rows\n");
     let _ = writeln!(
         s,
-        "| backend | precision | method | mean error | max error | missed % | false % | time ms |\n|---|---|---|---|---|---|---|---|"
+        "| backend | precision | method | mean error | max error | missed % | false % | grazes | time ms |\n|---|---|---|---|---|---|---|---|---|"
     );
     for x in &r.rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.2e} | {:.2e} | {:.3} | {:.3} | {:.2} |",
+            "| {} | {} | {} | {:.2e} | {:.2e} | {:.3} | {:.3} | {} | {:.2} |",
             x.backend,
             x.precision,
             x.method,
@@ -333,6 +339,7 @@ pub fn markdown(r: &Report, plot: &str) -> String {
             x.errors.max_error,
             x.missed_pct,
             x.false_pct,
+            x.errors.grazes,
             x.frame_ms
         );
     }
