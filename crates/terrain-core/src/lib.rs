@@ -7,6 +7,7 @@
 pub mod accuracy;
 pub mod backend;
 pub mod camera;
+pub mod collide;
 pub mod compare;
 pub mod compute;
 pub mod config;
