@@ -106,6 +106,8 @@ struct State {
     egui_ctx: egui::Context,
     egui_state: egui_winit::State,
     egui_renderer: egui_wgpu::Renderer,
+    /// egui texture changes not yet applied (a frame whose surface was lost applies them later).
+    pending_textures: egui::TexturesDelta,
     scene: Scene,
     doc: Document,
     /// The presenter's backend (always open: its device presents the window), and the document
@@ -183,6 +185,7 @@ impl State {
             egui_ctx,
             egui_state,
             egui_renderer,
+            pending_textures: egui::TexturesDelta::default(),
             scene,
             doc,
             wgpu,
@@ -1027,7 +1030,9 @@ impl State {
             pixels_per_point: out.pixels_per_point,
         };
         let renderer = &mut self.egui_renderer;
-        let delta = out.textures_delta;
+        let mut out_delta = out.textures_delta;
+        self.pending_textures.append(std::mem::take(&mut out_delta));
+        let delta = &self.pending_textures;
         let encoder = self.encoder.take().unwrap_or_else(|| {
             self.p
                 .device
@@ -1036,7 +1041,7 @@ impl State {
                 })
         });
         let timed = self.active == "wgpu" && self.stats.read_back > 0;
-        self.p.draw(encoder, |device, queue, enc, view| {
+        let drawn = self.p.draw(encoder, |device, queue, enc, view| {
             for (id, deltas) in &delta.set {
                 for d in deltas {
                     renderer.update_texture(device, queue, *id, d);
@@ -1067,6 +1072,9 @@ impl State {
                 renderer.free_texture(id);
             }
         });
+        if drawn {
+            self.pending_textures.clear();
+        }
         if self.active == "wgpu" {
             self.wgpu.after_display_submit(timed);
         }
