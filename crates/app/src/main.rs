@@ -85,7 +85,7 @@ enum Cmd {
         /// Window size WxH.
         #[arg(long, default_value = "1280x800")]
         size: String,
-        /// A script of timed actions to replay: one `SECONDS ACTION ARGS` per line; actions preset, camera, move, look, backend, brush, click, screenshot, save, memory, readback, steps, quit (see crates/app/src/viewer/script.rs).
+        /// A script of timed actions to replay: one `SECONDS ACTION ARGS` per line; actions preset, camera, move, look, backend, brush, click, screenshot, save, memory, readback, steps, walk, quit (see crates/app/src/viewer/script.rs).
         #[arg(long)]
         script: Option<PathBuf>,
         /// Adapter / device name substring for the GPU backends.

@@ -74,6 +74,8 @@ fn scripted_session_switches_backends_and_digs() {
          2.2 screenshot {d}\n\
          2.3 readback\n\
          2.35 steps\n\
+         2.36 walk\n\
+         2.39 walk\n\
          2.4 quit\n",
         a = shot("wgpu").display(),
         b = shot("ocl").display(),
@@ -139,6 +141,12 @@ fn scripted_session_switches_backends_and_digs() {
         primary[0] > 0.0 && primary[0] < 512.0,
         "steps/ray {}\n{log}",
         primary[0]
+    );
+
+    // Issue 16: walk mode on and off (the walker falls from the camera towards the ground).
+    assert!(
+        log.contains("viewer: walk mode on at") && log.contains("viewer: walk mode off, walker at"),
+        "no walk mode in the log\n{log}"
     );
 
     let a = load(&shot("wgpu"));

@@ -120,6 +120,8 @@ struct State {
     device: Option<String>,
     camera: Camera,
     fly: Fly,
+    /// Walk mode (`G`, the panel, the script's `walk`): the camera is the walker's eyes.
+    walker: Option<terrain_core::collide::Walker>,
     render_scale: f32,
     cpu_scale: f32,
     specialised: bool,
@@ -195,6 +197,7 @@ impl State {
             device: opts.device.clone(),
             camera,
             fly: Fly::new(extent),
+            walker: None,
             render_scale: 1.0,
             cpu_scale: 0.35,
             specialised: true,
@@ -423,6 +426,76 @@ impl State {
 
     /// Renders this frame's display: for wgpu the kernel is recorded into `self.encoder` (the
     /// presenter adds the blit), for OpenCL/CPU the colours are uploaded to the blit.
+    /// Walk mode on or off. On: a walker stands where the camera is and falls to the ground.
+    fn toggle_walk(&mut self) {
+        match self.walker.take() {
+            Some(w) => eprintln!(
+                "viewer: walk mode off, walker at ({:.1}, {:.1}, {:.1}), on ground {}",
+                w.position.x, w.position.y, w.position.z, w.on_ground
+            ),
+            None => {
+                let p = glam::DVec3::from_array(self.camera.position);
+                let w = terrain_core::collide::Walker::new(p - glam::DVec3::Y * 1.6);
+                eprintln!(
+                    "viewer: walk mode on at ({:.1}, {:.1}, {:.1})",
+                    p.x, p.y, p.z
+                );
+                self.walker = Some(w);
+            }
+        }
+    }
+
+    /// One frame of walk mode: host copies of the chunks around the walker (fetched when missing
+    /// or stale after an edit, so a hole dug under the walker is felt on the next step), the
+    /// controller's fixed-timestep update from WASD / Space, and the camera at its eyes.
+    fn walk_step(&mut self, dt: f64) {
+        let Some(mut w) = self.walker.take() else {
+            return;
+        };
+        let n = self.doc.desc().chunk_size as f64;
+        let (cx, cz) = (
+            (w.position.x / n).floor() as i32,
+            (w.position.z / n).floor() as i32,
+        );
+        let near: Vec<terrain_core::world::ChunkCoord> = self
+            .doc
+            .coords()
+            .into_iter()
+            .filter(|c| (c.x - cx).abs() <= 1 && (c.z - cz).abs() <= 1)
+            .collect();
+        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        if let Err(e) = self.doc.ensure_host(be, &near) {
+            self.status = format!("walk mode: {e}");
+            self.walker = Some(w);
+            return;
+        }
+        let (f, r, _) = self.camera.basis();
+        let fwd = glam::DVec2::new(f.x, f.z).normalize_or_zero();
+        let right = glam::DVec2::new(r.x, r.z).normalize_or_zero();
+        let k = |c| self.fly.keys.contains(&c);
+        let mut wish = glam::DVec2::ZERO;
+        if k(winit::keyboard::KeyCode::KeyW) {
+            wish += fwd;
+        }
+        if k(winit::keyboard::KeyCode::KeyS) {
+            wish -= fwd;
+        }
+        if k(winit::keyboard::KeyCode::KeyD) {
+            wish += right;
+        }
+        if k(winit::keyboard::KeyCode::KeyA) {
+            wish -= right;
+        }
+        let input = terrain_core::collide::WalkInput {
+            wish_dir_xz: wish.normalize_or_zero(),
+            jump: k(winit::keyboard::KeyCode::Space),
+        };
+        w.step(&self.doc.host, input, dt);
+        let eye = w.position + glam::DVec3::Y * (w.height * 0.9);
+        self.camera.position = eye.to_array();
+        self.walker = Some(w);
+    }
+
     /// Steps per ray of the current view: one full frame (`PixelOut` per pixel) rendered and read
     /// back on request, at the display size (the only whole frame besides a screenshot that leaves
     /// the device; the display path reads back 16 bytes).
@@ -687,6 +760,7 @@ impl State {
                     }
                 }
                 Action::Steps => self.measure_steps(),
+                Action::Walk => self.toggle_walk(),
                 Action::ReadBack => eprintln!(
                     "viewer: read-back {} bytes last frame, {} bytes total ({}); uploaded {} bytes",
                     self.stats.read_back,
@@ -725,6 +799,7 @@ impl State {
         let mut edited = false;
         let mut load = None;
         let mut measure = false;
+        let mut toggle_walk = false;
         egui::Panel::left("controls")
             .resizable(true)
             .default_size(300.0)
@@ -786,6 +861,13 @@ impl State {
                         };
                     });
                     frame_graph(ui, &st.frame_ms);
+                    let mut walking = self.walker.is_some();
+                    if ui
+                        .checkbox(&mut walking, "Walk mode (G): WASD, Space to jump")
+                        .changed()
+                    {
+                        toggle_walk = true;
+                    }
                     ui.separator();
                     ui.horizontal(|ui| {
                         ui.label("Backend");
@@ -976,6 +1058,9 @@ impl State {
         if measure {
             self.measure_steps();
         }
+        if toggle_walk {
+            self.toggle_walk();
+        }
         if edited {
             self.mark_active_current();
         }
@@ -1009,7 +1094,11 @@ impl State {
                 self.stats.frame_ms.pop_front();
             }
         }
-        self.fly.update(&mut self.camera, dt);
+        if self.walker.is_some() {
+            self.walk_step(dt);
+        } else {
+            self.fly.update(&mut self.camera, dt);
+        }
         self.run_script(el);
         if self.quit || self.p.is_minimised() {
             return;
@@ -1181,6 +1270,12 @@ impl ApplicationHandler for App {
                 if let PhysicalKey::Code(code) = event.physical_key {
                     match event.state {
                         ElementState::Pressed => {
+                            if code == winit::keyboard::KeyCode::KeyG
+                                && !s.fly.keys.contains(&code)
+                                && !consumed
+                            {
+                                s.toggle_walk();
+                            }
                             s.fly.keys.insert(code);
                         }
                         ElementState::Released => {

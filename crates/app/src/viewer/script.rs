@@ -14,6 +14,7 @@
 //! <seconds> memory                      # print resident memory: `viewer: rss N KiB`
 //! <seconds> readback                    # print the last frame's read-back: `viewer: read-back N bytes ...`
 //! <seconds> steps                       # count steps per ray of the view (one full frame read back)
+//! <seconds> walk                        # walk mode on/off (the G key)
 //! <seconds> quit
 //! ```
 //! Times are seconds since start and must not decrease. An action runs once its time has come
@@ -41,6 +42,8 @@ pub enum Action {
     ReadBack,
     /// Count the steps per ray of the view (one full frame read back): `viewer: steps/ray ...`.
     Steps,
+    /// Walk mode on/off (as the `G` key): `viewer: walk mode on at ...` / `off, walker at ...`.
+    Walk,
     Quit,
 }
 
@@ -146,6 +149,7 @@ pub fn parse(text: &str) -> Result<Vec<Step>> {
             "memory" => Action::Memory,
             "readback" => Action::ReadBack,
             "steps" => Action::Steps,
+            "walk" => Action::Walk,
             "quit" => Action::Quit,
             a => bail!("line {line}: unknown action `{a}`"),
         };
