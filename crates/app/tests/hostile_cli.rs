@@ -7,35 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use tempfile::tempdir;
 use terrain_core::worldfile::WorldDoc;
-
-/// A temporary directory removed on drop (the app crate has no tempfile dev-dependency).
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn path(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn tempdir() -> TempDir {
-    use std::sync::atomic::{AtomicU32, Ordering};
-    static N: AtomicU32 = AtomicU32::new(0);
-    let p = std::env::temp_dir().join(format!(
-        "isoterra-hostile-cli-{}-{}",
-        std::process::id(),
-        N.fetch_add(1, Ordering::Relaxed)
-    ));
-    let _ = std::fs::remove_dir_all(&p);
-    std::fs::create_dir_all(&p).unwrap();
-    TempDir(p)
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -144,7 +117,7 @@ fn scene_file(dir: &Path, name: &str, world: &str) -> PathBuf {
 
 #[test]
 fn origin_beyond_i32_voxels_is_refused() {
-    let dir = tempdir();
+    let dir = tempdir().unwrap();
     let f = scene_file(
         dir.path(),
         "far.toml",
@@ -196,7 +169,7 @@ fn origin_beyond_i32_voxels_is_refused() {
 
 #[test]
 fn seeds_above_i64_max_are_refused_by_every_command() {
-    let dir = tempdir();
+    let dir = tempdir().unwrap();
     let big = "9223372036854775808";
     let png = dir.path().join("s.png");
     let w = dir.path().join("s.isoterra");
@@ -237,7 +210,7 @@ fn seeds_above_i64_max_are_refused_by_every_command() {
 
 #[test]
 fn requests_beyond_memory_are_refused_before_generating() {
-    let dir = tempdir();
+    let dir = tempdir().unwrap();
     let png = dir.path().join("m.png");
     let err = refused(&[
         "render",
@@ -313,7 +286,7 @@ fn requests_beyond_memory_are_refused_before_generating() {
 
 #[test]
 fn scene_arrays_and_world_flags_are_checked() {
-    let dir = tempdir();
+    let dir = tempdir().unwrap();
     let f = scene_file(
         dir.path(),
         "three.toml",
@@ -379,7 +352,7 @@ fn scene_arrays_and_world_flags_are_checked() {
 
 #[test]
 fn zero_frames_and_sizes_are_refused() {
-    let dir = tempdir();
+    let dir = tempdir().unwrap();
     let small = ["--chunks", "1x1", "--chunk-size", "8"];
     let json = dir.path().join("b.json");
     let err = refused(
@@ -465,7 +438,7 @@ fn zero_frames_and_sizes_are_refused() {
 
 #[test]
 fn bad_out_paths_are_refused_before_any_work() {
-    let dir = tempdir();
+    let dir = tempdir().unwrap();
     let jpg = dir.path().join("x.jpg");
     let err = refused(&[&["render", "--out", s(&jpg)][..], &TINY].concat());
     assert!(
@@ -532,7 +505,7 @@ fn npy_f32(shape: [usize; 3], values: &[f32]) -> Vec<u8> {
 
 #[test]
 fn heightmap_padding_is_air_and_iso_must_cut_the_volume() {
-    let dir = tempdir();
+    let dir = tempdir().unwrap();
     let png = dir.path().join("white.png");
     image::GrayImage::from_pixel(10, 6, image::Luma([255u8]))
         .save(&png)

@@ -8,37 +8,10 @@ use std::process::{Command, Output, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+use tempfile::tempdir;
 use terrain_core::edit::{apply_stroke, BrushKind, Stroke};
 use terrain_core::world::Chunk;
 use terrain_core::worldfile::{WorldDoc, WorldFileError};
-
-/// A temporary directory removed on drop (the app crate has no tempfile dev-dependency).
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn path(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn tempdir() -> TempDir {
-    use std::sync::atomic::{AtomicU32, Ordering};
-    static N: AtomicU32 = AtomicU32::new(0);
-    let p = std::env::temp_dir().join(format!(
-        "isoterra-world-cli-{}-{}",
-        std::process::id(),
-        N.fetch_add(1, Ordering::Relaxed)
-    ));
-    let _ = std::fs::remove_dir_all(&p);
-    std::fs::create_dir_all(&p).unwrap();
-    TempDir(p)
-}
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_isoterra"))
@@ -93,7 +66,7 @@ fn temporaries(dir: &Path) -> Vec<PathBuf> {
 /// it must hold exactly the strokes of the last announced save or of the one after it.
 #[test]
 fn kill_during_save_leaves_the_old_or_the_new_world() {
-    let dir = tempdir();
+    let dir = tempdir().unwrap();
     let w = dir.path().join("k.isoterra");
     ok(&[
         "new",
@@ -233,7 +206,7 @@ fn kill_during_save_leaves_the_old_or_the_new_world() {
 /// start again (a new process loads the file): the tunnel is there, and renders.
 #[test]
 fn tunnel_dug_by_the_cli_is_there_after_restart() {
-    let dir = tempdir();
+    let dir = tempdir().unwrap();
     let w = dir.path().join("t.isoterra");
     ok(&[
         "new",
@@ -295,7 +268,7 @@ fn tunnel_dug_by_the_cli_is_there_after_restart() {
 
 #[test]
 fn import_edit_export_pipeline() {
-    let dir = tempdir();
+    let dir = tempdir().unwrap();
     let png = dir.path().join("h.png");
     image::GrayImage::from_fn(40, 40, |x, y| image::Luma([((x * 5 + y * 2) % 256) as u8]))
         .save(&png)
@@ -364,7 +337,7 @@ fn import_edit_export_pipeline() {
 
 #[test]
 fn bad_input_fails_clearly_and_touches_nothing() {
-    let dir = tempdir();
+    let dir = tempdir().unwrap();
     let w = dir.path().join("w.isoterra");
     ok(&[
         "new",
@@ -468,7 +441,7 @@ fn bad_input_fails_clearly_and_touches_nothing() {
 
 #[test]
 fn wrong_versions_are_named_on_the_command_line() {
-    let dir = tempdir();
+    let dir = tempdir().unwrap();
     let w = dir.path().join("v.isoterra");
     ok(&[
         "new",
@@ -496,7 +469,7 @@ fn wrong_versions_are_named_on_the_command_line() {
 /// `ISOTERRA_REQUIRE_GPU=1`.
 #[test]
 fn imported_heightmap_renders_in_every_backend() {
-    let dir = tempdir();
+    let dir = tempdir().unwrap();
     let png = dir.path().join("island.png");
     // A 16-bit island: a smooth bump, so the picture has terrain under sky.
     image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(64, 64, |x, y| {
@@ -595,7 +568,7 @@ fn hole(dir: &Path, name: &str, p: [i32; 3]) -> PathBuf {
 /// every round both succeed and both holes are in the file.
 #[test]
 fn concurrent_edits_are_serialised_and_none_is_lost() {
-    let dir = tempdir();
+    let dir = tempdir().unwrap();
     let w = dir.path().join("c.isoterra");
     ok(&[
         "new",
@@ -660,7 +633,7 @@ fn concurrent_edits_are_serialised_and_none_is_lost() {
 #[test]
 fn cli_saves_follow_links_keep_modes_and_refuse_special_files() {
     use std::os::unix::fs::{FileTypeExt, PermissionsExt};
-    let dir = tempdir();
+    let dir = tempdir().unwrap();
     let real = dir.path().join("real.isoterra");
     let link = dir.path().join("link.isoterra");
     std::os::unix::fs::symlink("real.isoterra", &link).unwrap();

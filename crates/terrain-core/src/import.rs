@@ -454,22 +454,6 @@ pub fn heightmap(path: &Path, o: &HeightmapOptions) -> Result<World, ImportError
     let p = path.display().to_string();
     // The options first: a bad scale fails before the file is read.
     check_heightmap_options(o)?;
-    let finite_pos = |v: f32| v.is_finite() && v > 0.0;
-    if !finite_pos(o.height_scale) {
-        return Err(ImportError::Option(format!(
-            "height scale {} must be a positive number of voxels",
-            o.height_scale
-        )));
-    }
-    if !(finite_pos(o.horizontal_scale) && o.horizontal_scale <= 1024.0) {
-        return Err(ImportError::Option(format!(
-            "horizontal scale {} must be in (0, 1024] voxels per pixel",
-            o.horizontal_scale
-        )));
-    }
-    if !(o.base.is_finite() && o.base >= 0.0) {
-        return Err(ImportError::Option(format!("base {} must be ≥ 0", o.base)));
-    }
     let hm = read_heightmap(path)?;
     let layout = heightmap_layout(hm.width, hm.height, o, &p)?;
     let [cw, cd] = layout.chunks;

@@ -15,8 +15,8 @@ use terrain_core::Precision;
 const N: u32 = 8;
 const GRID: i32 = 2;
 
-/// A 2×2-chunk world of constant density `fill`, with sample `spike` (world coords) set to 1.
-fn world(fill: f32, spike: Option<[i32; 3]>) -> World {
+/// A 2×2-chunk world whose density depends on the sample's y only.
+fn layered_world(density: impl Fn(f32) -> f32) -> World {
     let desc = WorldDesc {
         chunk_size: N,
         precision: Precision::F32,
@@ -28,7 +28,8 @@ fn world(fill: f32, spike: Option<[i32; 3]>) -> World {
         for x in 0..GRID {
             let mut samples = vec![0u32; words_for(Precision::F32, s * s * s)];
             for i in 0..s * s * s {
-                store_sample(Precision::F32, &mut samples, i, fill);
+                let y = ((i / s) % s) as f32;
+                store_sample(Precision::F32, &mut samples, i, density(y));
             }
             w.insert_chunk(chunk_from_samples(
                 &desc,
@@ -38,6 +39,12 @@ fn world(fill: f32, spike: Option<[i32; 3]>) -> World {
             ));
         }
     }
+    w
+}
+
+/// A 2×2-chunk world of constant density `fill`, with sample `spike` (world coords) set to 1.
+fn world(fill: f32, spike: Option<[i32; 3]>) -> World {
+    let mut w = layered_world(|_| fill);
     if let Some(p) = spike {
         w.modify_box(p, p, |_, _| 1.0);
     }
@@ -230,29 +237,7 @@ fn step_bound_is_enforced() {
 /// A world whose surface is the plane y = `k` exactly, on a sample layer: density
 /// `0.5 + 0.05 · (k − y)` (solid below, iso 0.5).
 fn plane_world(k: f32) -> World {
-    let desc = WorldDesc {
-        chunk_size: N,
-        precision: Precision::F32,
-        iso: 0.5,
-    };
-    let mut w = World::new(desc).unwrap();
-    let s = (N + 1) as usize;
-    for z in 0..GRID {
-        for x in 0..GRID {
-            let mut samples = vec![0u32; words_for(Precision::F32, s * s * s)];
-            for i in 0..s * s * s {
-                let y = ((i / s) % s) as f32;
-                store_sample(Precision::F32, &mut samples, i, 0.5 + 0.05 * (k - y));
-            }
-            w.insert_chunk(chunk_from_samples(
-                &desc,
-                ChunkCoord { x, z },
-                samples,
-                None,
-            ));
-        }
-    }
-    w
+    layered_world(|y| 0.5 + 0.05 * (k - y))
 }
 
 /// Issue 14: a crossing exactly on a cell face. The cell above ends at g = 0 only up to the
