@@ -9,12 +9,13 @@
 #pragma OPENCL FP_CONTRACT OFF
 
 PixelOut render_pixel(__constant FrameUniform* f, const SceneView* view, uint px, uint py) {
+    uint seed = pixel_seed(f, px, py);
     Ray ray = primary_ray(f, px, py);
     uint steps = 0u;
     Hit hit;
     bool has_hit = trace_world(f, view, &ray, 0.0f, BIG, false, &steps, &hit);
     RayCounts counts = {0u, 0u, 0u, 0u};
-    float3 color = shade_primary(f, view, &ray, has_hit, &hit, &counts);
+    float3 color = shade_primary(f, view, &ray, has_hit, &hit, seed, &counts);
     PixelOut out;
     out.color = pack_rgba8(color);
     out.steps = steps;

@@ -22,8 +22,11 @@ float3 density_gradient(__constant FrameUniform* f, const SceneView* view, const
 
 // Outward surface normal at a hit: −∇/|∇| (density grows into the solid); cube mode: face normal.
 float3 surface_normal(__constant FrameUniform* f, const SceneView* view, const Hit* hit, float3 d) {
+    bool face = hit->cut;
 #ifdef FEAT_CUBE
-    if (FEATURE_ON(f, FLAG_CUBE)) {
+    face = face || FEATURE_ON(f, FLAG_CUBE);
+#endif
+    if (face) {
         float3 n = (float3)(0.0f);
         uint a = hit->face_axis;
         if (a == 0u) {
@@ -35,7 +38,6 @@ float3 surface_normal(__constant FrameUniform* f, const SceneView* view, const H
         }
         return n;
     }
-#endif
     ChunkRecord rec = view->records[hit->rec];
     float3 g = density_gradient(f, view, &rec, hit->local_pos);
     float len2 = dot3(g, g);
@@ -110,15 +112,34 @@ float3 bump_normal(__constant FrameUniform* f, const ChunkRecord* rec, float3 lo
     return normalize3(n - t * f->bump_strength);
 }
 
-// Sky colour for a miss: horizon-to-zenith gradient plus a sun glow.
-float3 sky_color(__constant FrameUniform* f, float3 d) {
-    float up = clamp_f32(d.y, 0.0f, 1.0f);
-    float3 base = v3(f->sky_horizon) + (v3(f->sky_zenith) - v3(f->sky_horizon)) * up;
+// The sun's colour (glow, disc and the haze's forward scattering).
+#define SUN_COLOR ((float3)(1.0f, 0.9f, 0.7f))
+
+// Haze colour in direction `d`: the horizon colour brightened towards the sun (g^8).
+float3 haze_color(__constant FrameUniform* f, float3 d) {
     float g = fmax(dot3(d, v3(f->sun_dir)), 0.0f);
+    float g2 = g * g;
+    float g4 = g2 * g2;
+    return v3(f->sky_horizon) + SUN_COLOR * (0.25f * (g4 * g4));
+}
+
+// Sky colour for a miss: haze at the horizon rising to the zenith colour, sun glow and disc.
+float3 sky_color(__constant FrameUniform* f, float3 d) {
+    float up = 1.0f - clamp_f32(d.y, 0.0f, 1.0f);
+    float rise = 1.0f - up * up;
+    float3 haze = haze_color(f, d);
+    float3 base = haze + (v3(f->sky_zenith) - haze) * rise;
+    float c = fmax(dot3(d, v3(f->sun_dir)), 0.0f);
+    float g = c;
     for (uint i = 0u; i < 8u; ++i) {
         g *= g; // g^256
     }
-    return base + (float3)(1.0f, 0.9f, 0.7f) * g;
+    float rim = 1.0f - f->sun_cos_radius;
+    float disc = 0.0f;
+    if (rim > 0.0f) {
+        disc = clamp_f32((c - f->sun_cos_radius) * (4.0f / rim), 0.0f, 1.0f);
+    }
+    return base + SUN_COLOR * g + (float3)(4.0f, 3.6f, 3.0f) * disc;
 }
 
 // x^16 by squaring.
@@ -133,8 +154,8 @@ float3 reflect3(float3 d, float3 n) {
     return d - n * (2.0f * dot3(d, n));
 }
 
-// Colour of a terrain hit seen along `ray`: ramp/triplanar colour, bump, Phong, shadow ray.
-// Steps and rays of one pixel's secondary rays (reference `RayCounts`).
+// Steps and rays of one pixel's secondary rays (reference `RayCounts`): "shadow" counts every
+// any-hit ray (sun shadows and AO), "reflect" the reflected ray.
 typedef struct RayCounts {
     uint shadow_steps;
     uint reflect_steps;
@@ -142,10 +163,76 @@ typedef struct RayCounts {
     uint reflect_rays;
 } RayCounts;
 
+// A point of the unit disc, uniform in area: radius sqrt(u1), angle 2 pi u2.
+float2 disc_point(float2 u) {
+    float r = sqrt(u.x);
+    float phi = 6.2831855f * u.y;
+    return (float2)(r * cos(phi), r * sin(phi));
+}
+
+// Two unit vectors making an orthonormal basis with unit `n` (Duff et al. 2017).
+void basis(float3 n, float3* t, float3* b) {
+    float s = n.z >= 0.0f ? 1.0f : -1.0f;
+    float a = -1.0f / (s + n.z);
+    float bb = n.x * n.y * a;
+    *t = (float3)(1.0f + s * n.x * n.x * a, s * bb, -s * n.x);
+    *b = (float3)(bb, s + n.y * n.y * a, -n.y);
+}
+
+#ifdef FEAT_AO
+// A cosine-weighted direction of the hemisphere around `n` (the disc point lifted).
+float3 cosine_direction(float3 n, float2 u) {
+    float2 xy = disc_point(u);
+    float z = sqrt(fmax(1.0f - u.x, 0.0f));
+    float3 t;
+    float3 b;
+    basis(n, &t, &b);
+    return t * xy.x + b * xy.y + n * z;
+}
+
+// The fraction of the ambient light that reaches `p` (reference `ambient_occlusion`).
+float ambient_occlusion(__constant FrameUniform* f, const SceneView* view, float3 p, float3 n,
+                        uint seed, RayCounts* counts) {
+    uint rays = min(f->ao_rays, MAX_AO_RAYS);
+    if (rays == 0u) {
+        return 1.0f;
+    }
+    uint occluded = 0u;
+    for (uint k = 0u; k < rays; ++k) {
+        Ray ao;
+        ao.o = p;
+        ao.d = cosine_direction(n, sample2(seed, k));
+        uint steps = 0u;
+        Hit h;
+        if (trace_world(f, view, &ao, 0.0f, f->ao_length, true, &steps, &h)) {
+            occluded += 1u;
+        }
+        counts->shadow_rays += 1u;
+        counts->shadow_steps += steps;
+    }
+    return 1.0f - f->ao_strength * ((float)occluded / (float)rays);
+}
+#endif
+
+#ifdef FEAT_SOFT_SHADOWS
+// Direction towards a point of the sun's disc for sample `k` (reference `sun_sample`).
+float3 sun_sample(__constant FrameUniform* f, uint seed, uint k) {
+    float3 l = v3(f->sun_dir);
+    float2 xy = disc_point(sample2(seed, k));
+    float3 t;
+    float3 b;
+    basis(l, &t, &b);
+    return normalize3(l + (t * xy.x + b * xy.y) * f->sun_tan_radius);
+}
+#endif
+
+// Colour of a terrain hit seen along `ray`: ramp/triplanar colour, bump, Phong, shadow ray (soft:
+// towards a point of the sun's disc), AO for a primary hit, the lamp at the camera.
 float3 shade_hit(__constant FrameUniform* f, const SceneView* view, const Ray* ray, const Hit* hit,
-                 RayCounts* counts) {
+                 uint seed, bool primary, RayCounts* counts) {
     ChunkRecord rec = view->records[hit->rec];
-    float3 n = surface_normal(f, view, hit, ray->d);
+    float3 ng = surface_normal(f, view, hit, ray->d);
+    float3 n = ng;
     float3 base = height_color(hit->local_pos.y / (float)f->chunk_size);
     float3 color = base;
 #ifdef FEAT_TRIPLANAR
@@ -162,13 +249,19 @@ float3 shade_hit(__constant FrameUniform* f, const SceneView* view, const Ray* r
 #endif
 #ifdef FEAT_PHONG
     if (FEATURE_ON(f, FLAG_PHONG)) {
+        float3 ph = ray->o + ray->d * hit->t;
         float3 l = v3(f->sun_dir);
+#if defined(FEAT_SOFT_SHADOWS) && defined(FEAT_SHADOWS)
+        if (FEATURE_ON(f, FLAG_SOFT_SHADOWS) && FEATURE_ON(f, FLAG_SHADOWS)) {
+            l = sun_sample(f, seed, MAX_AO_RAYS + (primary ? 0u : 1u));
+        }
+#endif
         float ndl = fmax(dot3(n, l), 0.0f);
         float lit = 1.0f;
 #ifdef FEAT_SHADOWS
         if (FEATURE_ON(f, FLAG_SHADOWS) && ndl > 0.0f) {
             Ray shadow;
-            shadow.o = ray->o + ray->d * hit->t + n * 0.05f;
+            shadow.o = ph + n * 0.05f;
             shadow.d = l;
             // Any-hit: the first crossing cell decides, its root is not refined. Secondary rays
             // count their own steps (each ray its own max_steps budget).
@@ -181,9 +274,26 @@ float3 shade_hit(__constant FrameUniform* f, const SceneView* view, const Ray* r
             counts->shadow_steps += shadow_steps;
         }
 #endif
+        float ambient = f->ambient;
+#ifdef FEAT_AO
+        if (FEATURE_ON(f, FLAG_AO) && primary) {
+            ambient *= ambient_occlusion(f, view, ph + ng * 0.05f, ng, seed, counts);
+        }
+#endif
+        float lamp = 0.0f;
+#ifdef FEAT_LAMP
+        if (FEATURE_ON(f, FLAG_LAMP)) {
+            // Unshadowed, falling to half at `lamp_range`.
+            float3 to = v3(f->cam_pos) - ph;
+            float d2 = fmax(dot3(to, to), 1.0e-12f);
+            float ndl_lamp = fmax(dot3(n, to) * (1.0f / sqrt(d2)), 0.0f);
+            float q = d2 * (1.0f / (f->lamp_range * f->lamp_range));
+            lamp = ndl_lamp * (f->lamp / (1.0f + q));
+        }
+#endif
         float3 r = reflect3(-l, n);
         float spec = pow16(fmax(dot3(r, -ray->d), 0.0f));
-        return color * (f->ambient + f->diffuse * ndl * lit) + (float3)(f->specular * spec * lit);
+        return color * (ambient + f->diffuse * ndl * lit + lamp) + (float3)(f->specular * spec * lit);
     }
 #endif
     return color;
@@ -211,9 +321,9 @@ float2 wave_slope(__constant FrameUniform* f, float x, float z) {
 
 // Final colour of a primary ray, with water and haze; `has_hit`/`hit` is the primary terrain hit.
 float3 shade_primary(__constant FrameUniform* f, const SceneView* view, const Ray* ray, bool has_hit,
-                     const Hit* hit, RayCounts* counts) {
+                     const Hit* hit, uint seed, RayCounts* counts) {
     float seen_t = has_hit ? hit->t : BIG;
-    float3 color = has_hit ? shade_hit(f, view, ray, hit, counts) : sky_color(f, ray->d);
+    float3 color = has_hit ? shade_hit(f, view, ray, hit, seed, true, counts) : sky_color(f, ray->d);
 #ifdef FEAT_WATER
     if (FEATURE_ON(f, FLAG_WATER)) {
         float wl = f->water_level + (float)(-f->frame_origin.y);
@@ -251,7 +361,7 @@ float3 shade_primary(__constant FrameUniform* f, const SceneView* view, const Ra
                     counts->reflect_rays += 1u;
                     counts->reflect_steps += rs;
                     if (found) {
-                        refl = shade_hit(f, view, &rr, &h, counts);
+                        refl = shade_hit(f, view, &rr, &h, seed, false, counts);
                     }
                 }
 #endif
@@ -270,7 +380,7 @@ float3 shade_primary(__constant FrameUniform* f, const SceneView* view, const Ra
 #endif
     if (seen_t < BIG) {
         float h = fmin(seen_t * (1.0f / f->fog_distance), 1.0f);
-        color = color + (v3(f->sky_horizon) - color) * (h * h);
+        color = color + (haze_color(f, ray->d) - color) * (h * h);
     }
     return color;
 }

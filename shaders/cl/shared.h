@@ -28,6 +28,10 @@
 #define FLAG_CUBE 128u
 #define FLAG_PHONG 256u
 #define FLAG_BRICKS 512u
+#define FLAG_AO 1024u
+#define FLAG_SOFT_SHADOWS 2048u
+#define FLAG_LAMP 4096u
+#define MAX_AO_RAYS 16u
 #define RAMP0_R 0.76f
 #define RAMP0_G 0.7f
 #define RAMP0_B 0.5f
@@ -84,6 +88,14 @@ typedef struct FrameUniform {
     float water_extinction;
     float wave_amplitude;
     uint zero;
+    uint frame_index;
+    uint ao_rays;
+    float ao_length;
+    float ao_strength;
+    float sun_tan_radius;
+    float sun_cos_radius;
+    float lamp;
+    float lamp_range;
 } FrameUniform;
 
 typedef struct ChunkRecord {

@@ -19,6 +19,8 @@ typedef struct Hit {
     uint3 cell;
     float3 local_pos;
     uint face_axis;
+    // On the world's cut border (`border_hit`): the normal is the box face's.
+    bool cut;
 } Hit;
 
 // One axis of the slab test; returns false when the ray misses the box on this axis.
@@ -237,6 +239,7 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
                 out->cell = convert_uint3(cell);
                 out->local_pos = o + d * t_in;
                 out->face_axis = face_axis;
+                out->cut = false;
                 return true;
             }
             prev_tested = false;
@@ -295,6 +298,7 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
                 out->cell = c;
                 out->local_pos = o + d * t_in;
                 out->face_axis = face_axis;
+                out->cut = false;
                 return true;
             }
             prev_tested = false;
@@ -343,6 +347,7 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
                 out->cell = c;
                 out->local_pos = o + d * hit_t;
                 out->face_axis = face_axis;
+                out->cut = false;
                 return true;
             }
         }
@@ -388,6 +393,56 @@ void world_box(__constant FrameUniform* f, float3* lo_out, float3* hi_out) {
 // Traces a ray through the world from t_min to t_max: the chunk-grid DDA, then each dense chunk's
 // bricks and voxels. Returns the first hit (any-hit: the first crossing cell) and adds the steps taken
 // to *steps.
+// The world's border as a clean cut: outside the world box is air, so a ray entering the box from
+// outside at a solid point hits the face there (reference `border_hit`).
+bool border_hit(__constant FrameUniform* f, const SceneView* view, const Ray* ray, float t_box,
+                uint axis, int cx, int cz, Hit* out) {
+    uint slot = (uint)(cz * f->grid.z + cx);
+    uint r = view->grid[slot];
+    if (r == NO_CHUNK) {
+        return false;
+    }
+    ChunkRecord rec = view->records[r];
+    uint n = f->chunk_size;
+    float nf = (float)n;
+    float3 base = (float3)((float)(rec.origin_x - f->frame_origin.x), (float)(-f->frame_origin.y),
+                           (float)(rec.origin_z - f->frame_origin.z));
+    // The entry point, held inside the chunk against rounding.
+    float3 entry = fmin(fmax(ray->o + ray->d * t_box - base, (float3)(0.0f)), (float3)(nf));
+    uint3 c = (uint3)((uint)clamp_i32(f32_to_i32(floor(entry.x)), 0, (int)n - 1),
+                      (uint)clamp_i32(f32_to_i32(floor(entry.y)), 0, (int)n - 1),
+                      (uint)clamp_i32(f32_to_i32(floor(entry.z)), 0, (int)n - 1));
+    bool solid = rec.kind == CHUNK_SOLID;
+    if (rec.kind == CHUNK_DENSE) {
+        float corners[8];
+        load_corners(view, &rec, n, FRAME_PRECISION(f), c, corners);
+        bool cube = false;
+#ifdef FEAT_CUBE
+        cube = FEATURE_ON(f, FLAG_CUBE);
+#endif
+        if (cube) {
+            float hi_v = corners[0];
+            for (uint k = 1u; k < 8u; ++k) {
+                hi_v = fmax(hi_v, corners[k]);
+            }
+            solid = hi_v > f->iso;
+        } else {
+            solid = trilinear(corners, entry - convert_float3(c)) - f->iso > 0.0f;
+        }
+    }
+    if (!solid) {
+        return false;
+    }
+    out->t = t_box;
+    out->slot = slot;
+    out->rec = r;
+    out->cell = c;
+    out->local_pos = entry;
+    out->face_axis = axis;
+    out->cut = true;
+    return true;
+}
+
 bool trace_world(__constant FrameUniform* f, const SceneView* view, const Ray* ray, float t_min,
                  float t_max, bool any_hit, uint* steps, Hit* out) {
     float nf = (float)f->chunk_size;
@@ -396,11 +451,11 @@ bool trace_world(__constant FrameUniform* f, const SceneView* view, const Ray* r
     float3 lo;
     float3 hi;
     world_box(f, &lo, &hi);
-    float t0;
+    float t_box;
     float t1;
-    uint unused_axis;
-    ray_box_entry(ray->o, ray->d, lo, hi, &t0, &t1, &unused_axis);
-    t0 = fmax(t0, t_min);
+    uint axis;
+    ray_box_entry(ray->o, ray->d, lo, hi, &t_box, &t1, &axis);
+    float t0 = fmax(t_box, t_min);
     t1 = fmin(t1, t_max);
     if (t0 > t1) {
         return false;
@@ -408,6 +463,9 @@ bool trace_world(__constant FrameUniform* f, const SceneView* view, const Ray* r
     float3 p = ray->o + ray->d * t0;
     int cx = clamp_i32(f32_to_i32(floor((p.x - lo.x) / nf)), 0, gw - 1);
     int cz = clamp_i32(f32_to_i32(floor((p.z - lo.z) / nf)), 0, gd - 1);
+    if (t_box >= t_min && border_hit(f, view, ray, t_box, axis, cx, cz, out)) {
+        return true;
+    }
     int sx;
     int sz;
     float dtx;

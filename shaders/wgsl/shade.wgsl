@@ -3,7 +3,7 @@
 // Twin of crates/terrain-core/src/reference/shade.rs. `cos`, `exp` and `sqrt` are the only builtins
 // whose results may differ from Rust by a few ULP; powers are repeated squarings as there. Deviations:
 // `Option<Hit>` is `Hit.found`; tuples are vec2; the wave constant K is the module constant `WAVE_K`;
-// `hash_u32`/`hash3` are the twins of reference/generate.rs (only the bump lattice needs them).
+// `hash_u32`/`hash3` (raygen.wgsl) are the twins of reference/generate.rs; `Basis` is a tuple there.
 // Features a specialised variant leaves out are compiled out (FEAT_*); the run-time flag checks stay.
 // Products that feed a sum go through `exact`/`exact3` (sample.wgsl: FMA contraction).
 
@@ -20,6 +20,13 @@ fn density_gradient(rec: ChunkRecord, p: vec3<f32>) -> vec3<f32> {
 
 // Outward surface normal at a hit; density grows into the solid, so it is -grad/|grad|.
 fn surface_normal(hit: Hit, d: vec3<f32>) -> vec3<f32> {
+    // Cube mode and the world's cut border have the face's normal, facing the ray.
+    if (hit.cut) {
+        var n = vec3<f32>(0.0f);
+        let a = hit.face_axis;
+        n[a] = select(1.0f, -1.0f, d[a] > 0.0f);
+        return n;
+    }
 #ifdef FEAT_CUBE
     if ((frame.flags & FLAG_CUBE) != 0u) {
         var n = vec3<f32>(0.0f);
@@ -62,21 +69,6 @@ fn triplanar_weights(n: vec3<f32>) -> vec3<f32> {
 #endif
 
 #ifdef FEAT_BUMP
-fn hash_u32(x0: u32) -> u32 {
-    var x = x0;
-    x ^= x >> 16u;
-    x *= 0x7feb352du;
-    x ^= x >> 15u;
-    x *= 0x846ca68bu;
-    x ^= x >> 16u;
-    return x;
-}
-
-fn hash3(x: i32, y: i32, z: i32, seed: u32) -> u32 {
-    let h = (bitcast<u32>(x) * 0x8da6b343u) ^ (bitcast<u32>(y) * 0xd8163841u) ^ (bitcast<u32>(z) * 0xcb1ab31fu);
-    return hash_u32(h ^ seed);
-}
-
 // The reference's closure `val`: lattice value in [0, 1). An integer below 2^24 times 2^-24: exact.
 fn bump_value(a: i32, b: i32, plane: u32) -> f32 {
     return f32(hash3(a, b, i32(plane), 0xB0Bu) >> 8u) * (1.0f / 16777216.0f); // fma-safe: exact
@@ -114,15 +106,34 @@ fn bump_normal(rec: ChunkRecord, local: vec3<f32>, n: vec3<f32>, w: vec3<f32>) -
 }
 #endif
 
-// Sky colour for a miss: horizon-to-zenith gradient plus a sun glow.
+// The sun's colour (glow, disc and the haze's forward scattering).
+const SUN_COLOR: vec3<f32> = vec3<f32>(1.0f, 0.9f, 0.7f);
+
+// Haze colour in direction `d`: the horizon colour brightened towards the sun (`g^8`).
+fn haze_color(d: vec3<f32>) -> vec3<f32> {
+    let g = max(dot3(d, frame.sun_dir.xyz), 0.0f);
+    let g2 = g * g;
+    let g4 = g2 * g2;
+    return frame.sky_horizon.xyz + exact3(SUN_COLOR * (0.25f * (g4 * g4)));
+}
+
+// Sky colour for a miss: haze at the horizon rising to the zenith colour, sun glow and disc.
 fn sky_color(d: vec3<f32>) -> vec3<f32> {
-    let up = clamp(d.y, 0.0f, 1.0f);
-    let base = frame.sky_horizon.xyz + exact3((frame.sky_zenith.xyz - frame.sky_horizon.xyz) * up);
-    var g = max(dot3(d, frame.sun_dir.xyz), 0.0f);
+    let up = 1.0f - clamp(d.y, 0.0f, 1.0f);
+    let rise = 1.0f - exact(up * up);
+    let haze = haze_color(d);
+    let base = haze + exact3((frame.sky_zenith.xyz - haze) * rise);
+    let c = max(dot3(d, frame.sun_dir.xyz), 0.0f);
+    var g = c;
     for (var i = 0u; i < 8u; i++) {
         g *= g; // g^256
     }
-    return base + exact3(vec3<f32>(1.0f, 0.9f, 0.7f) * g);
+    let rim = 1.0f - frame.sun_cos_radius;
+    var disc = 0.0f;
+    if (rim > 0.0f) {
+        disc = clamp((c - frame.sun_cos_radius) * (4.0f / rim), 0.0f, 1.0f);
+    }
+    return base + exact3(SUN_COLOR * g) + exact3(vec3<f32>(4.0f, 3.6f, 3.0f) * disc);
 }
 
 // `x^16` by squaring.
@@ -137,8 +148,8 @@ fn reflect3(d: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
     return d - exact3(n * (2.0f * dot3(d, n)));
 }
 
-// Colour of a terrain hit seen along `ray`: ramp/triplanar colour, bump, Phong, shadow ray.
-// Steps and rays of one pixel's secondary rays (reference `RayCounts`).
+// Steps and rays of one pixel's secondary rays (reference `RayCounts`): "shadow" counts every
+// any-hit ray (sun shadows and AO), "reflect" the reflected ray.
 struct RayCounts {
     shadow_steps: u32,
     reflect_steps: u32,
@@ -146,8 +157,72 @@ struct RayCounts {
     reflect_rays: u32,
 }
 
-fn shade_hit(ray: Ray, hit: Hit, counts: ptr<function, RayCounts>) -> vec3<f32> {
-    var n = surface_normal(hit, ray.d);
+// A point of the unit disc, uniform in area: radius sqrt(u1), angle 2 pi u2.
+fn disc_point(u: vec2<f32>) -> vec2<f32> {
+    let r = sqrt(u.x);
+    let phi = 6.2831855f * u.y;
+    return vec2<f32>(r * cos(phi), r * sin(phi));
+}
+
+// Two unit vectors making an orthonormal basis with unit `n` (Duff et al. 2017).
+struct Basis {
+    t: vec3<f32>,
+    b: vec3<f32>,
+}
+
+fn basis(n: vec3<f32>) -> Basis {
+    let s = select(-1.0f, 1.0f, n.z >= 0.0f);
+    let a = -1.0f / (s + n.z);
+    let b = n.x * n.y * a;
+    return Basis(
+        vec3<f32>(1.0f + exact(s * n.x * n.x * a), s * b, -s * n.x),
+        vec3<f32>(b, s + exact(n.y * n.y * a), -n.y),
+    );
+}
+
+#ifdef FEAT_AO
+// A cosine-weighted direction of the hemisphere around `n` (the disc point lifted).
+fn cosine_direction(n: vec3<f32>, u: vec2<f32>) -> vec3<f32> {
+    let xy = disc_point(u);
+    let z = sqrt(max(1.0f - u.x, 0.0f));
+    let tb = basis(n);
+    return exact3(tb.t * xy.x) + exact3(tb.b * xy.y) + exact3(n * z);
+}
+
+// The fraction of the ambient light that reaches `p` (reference `ambient_occlusion`).
+fn ambient_occlusion(p: vec3<f32>, n: vec3<f32>, seed: u32, counts: ptr<function, RayCounts>) -> f32 {
+    let rays = min(frame.ao_rays, MAX_AO_RAYS);
+    if (rays == 0u) {
+        return 1.0f;
+    }
+    var occluded = 0u;
+    for (var k = 0u; k < rays; k++) {
+        var steps = 0u;
+        if (trace_world(Ray(p, cosine_direction(n, sample2(seed, k))), 0.0f, frame.ao_length, true, &steps).found) {
+            occluded += 1u;
+        }
+        (*counts).shadow_rays += 1u;
+        (*counts).shadow_steps += steps;
+    }
+    return 1.0f - exact(frame.ao_strength * (f32(occluded) / f32(rays)));
+}
+#endif
+
+#ifdef FEAT_SOFT_SHADOWS
+// Direction towards a point of the sun's disc for sample `k` (reference `sun_sample`).
+fn sun_sample(seed: u32, k: u32) -> vec3<f32> {
+    let l = frame.sun_dir.xyz;
+    let xy = disc_point(sample2(seed, k));
+    let tb = basis(l);
+    return normalize3(l + exact3((exact3(tb.t * xy.x) + exact3(tb.b * xy.y)) * frame.sun_tan_radius));
+}
+#endif
+
+// Colour of a terrain hit seen along `ray`: ramp/triplanar colour, bump, Phong, shadow ray (soft:
+// towards a point of the sun's disc), AO for a primary hit, the lamp at the camera.
+fn shade_hit(ray: Ray, hit: Hit, seed: u32, primary: bool, counts: ptr<function, RayCounts>) -> vec3<f32> {
+    let ng = surface_normal(hit, ray.d);
+    var n = ng;
     let base = height_color(hit.local.y / f32(frame.chunk_size));
     var color = base;
 #ifdef FEAT_TRIPLANAR
@@ -166,12 +241,20 @@ fn shade_hit(ray: Ray, hit: Hit, counts: ptr<function, RayCounts>) -> vec3<f32> 
     if ((frame.flags & FLAG_PHONG) == 0u) {
         return color;
     }
-    let l = frame.sun_dir.xyz;
+    let ph = ray.o + exact3(ray.d * hit.t);
+    var l = frame.sun_dir.xyz;
+#ifdef FEAT_SOFT_SHADOWS
+#ifdef FEAT_SHADOWS
+    if ((frame.flags & FLAG_SOFT_SHADOWS) != 0u && (frame.flags & FLAG_SHADOWS) != 0u) {
+        l = sun_sample(seed, MAX_AO_RAYS + select(1u, 0u, primary));
+    }
+#endif
+#endif
     let ndl = max(dot3(n, l), 0.0f);
     var lit = 1.0f;
 #ifdef FEAT_SHADOWS
     if ((frame.flags & FLAG_SHADOWS) != 0u && ndl > 0.0f) {
-        let p = ray.o + exact3(ray.d * hit.t) + exact3(n * 0.05f);
+        let p = ph + exact3(n * 0.05f);
         // Any-hit: the first crossing cell decides, its root is not refined. Secondary rays count
         // their own steps (each ray its own `max_steps` budget).
         var shadow_steps = 0u;
@@ -182,9 +265,26 @@ fn shade_hit(ray: Ray, hit: Hit, counts: ptr<function, RayCounts>) -> vec3<f32> 
         (*counts).shadow_steps += shadow_steps;
     }
 #endif
+    var ambient = frame.ambient;
+#ifdef FEAT_AO
+    if ((frame.flags & FLAG_AO) != 0u && primary) {
+        ambient = exact(ambient * ambient_occlusion(ph + exact3(ng * 0.05f), ng, seed, counts));
+    }
+#endif
+    var lamp = 0.0f;
+#ifdef FEAT_LAMP
+    if ((frame.flags & FLAG_LAMP) != 0u) {
+        // Unshadowed, falling to half at `lamp_range`.
+        let to = frame.cam_pos.xyz - ph;
+        let d2 = max(dot3(to, to), 1.0e-12f);
+        let ndl_lamp = max(dot3(n, to) * (1.0f / sqrt(d2)), 0.0f);
+        let q = exact(d2 * (1.0f / (frame.lamp_range * frame.lamp_range)));
+        lamp = exact(ndl_lamp * (frame.lamp / (1.0f + q)));
+    }
+#endif
     let r = reflect3(-l, n);
     let spec = pow16(max(dot3(r, -ray.d), 0.0f));
-    return exact3(color * (frame.ambient + exact(frame.diffuse * ndl * lit))) + vec3<f32>(exact(frame.specular * spec * lit));
+    return exact3(color * (ambient + exact(frame.diffuse * ndl * lit) + lamp)) + vec3<f32>(exact(frame.specular * spec * lit));
 #else
     return color;
 #endif
@@ -217,11 +317,11 @@ fn wave_slope(x: f32, z: f32) -> vec2<f32> {
 #endif
 
 // Final colour of a primary ray, with water and haze; `hit` is the primary terrain hit.
-fn shade_primary(ray: Ray, hit: Hit, counts: ptr<function, RayCounts>) -> vec3<f32> {
+fn shade_primary(ray: Ray, hit: Hit, seed: u32, counts: ptr<function, RayCounts>) -> vec3<f32> {
     var seen_t = select(BIG, hit.t, hit.found);
     var color: vec3<f32>;
     if (hit.found) {
-        color = shade_hit(ray, hit, counts);
+        color = shade_hit(ray, hit, seed, true, counts);
     } else {
         color = sky_color(ray.d);
     }
@@ -258,7 +358,7 @@ fn shade_primary(ray: Ray, hit: Hit, counts: ptr<function, RayCounts>) -> vec3<f
                 (*counts).reflect_rays += 1u;
                 (*counts).reflect_steps += rs;
                 if (h.found) {
-                    refl = shade_hit(rr, h, counts);
+                    refl = shade_hit(rr, h, seed, false, counts);
                 }
             }
 #endif
@@ -276,7 +376,7 @@ fn shade_primary(ray: Ray, hit: Hit, counts: ptr<function, RayCounts>) -> vec3<f
 #endif
     if (seen_t < BIG) {
         let h = min(seen_t * (1.0f / frame.fog_distance), 1.0f);
-        color = color + exact3((frame.sky_horizon.xyz - color) * (h * h));
+        color = color + exact3((haze_color(ray.d) - color) * (h * h));
     }
     return color;
 }

@@ -26,6 +26,10 @@ const FLAG_REFLECTIONS: u32 = 64u;
 const FLAG_CUBE: u32 = 128u;
 const FLAG_PHONG: u32 = 256u;
 const FLAG_BRICKS: u32 = 512u;
+const FLAG_AO: u32 = 1024u;
+const FLAG_SOFT_SHADOWS: u32 = 2048u;
+const FLAG_LAMP: u32 = 4096u;
+const MAX_AO_RAYS: u32 = 16u;
 const RAMP0_R: f32 = 0.76;
 const RAMP0_G: f32 = 0.7;
 const RAMP0_B: f32 = 0.5;
@@ -82,6 +86,14 @@ struct FrameUniform {
     water_extinction: f32,
     wave_amplitude: f32,
     zero: u32,
+    frame_index: u32,
+    ao_rays: u32,
+    ao_length: f32,
+    ao_strength: f32,
+    sun_tan_radius: f32,
+    sun_cos_radius: f32,
+    lamp: f32,
+    lamp_range: f32,
 }
 
 struct ChunkRecord {

@@ -27,10 +27,12 @@ struct Hit {
     local: vec3<f32>,
     // Axis of the cell face the ray entered through (cube-mode normals).
     face_axis: u32,
+    // On the world's cut border (`border_hit`): the normal is the box face's.
+    cut: bool,
 }
 
 fn no_hit() -> Hit {
-    return Hit(false, 0.0f, NO_HIT, NO_HIT, vec3<u32>(0u), vec3<f32>(0.0f), 0u);
+    return Hit(false, 0.0f, NO_HIT, NO_HIT, vec3<u32>(0u), vec3<f32>(0.0f), 0u, false);
 }
 
 // `(t_enter, t_exit, entry_axis)` of `ray_box_entry`.
@@ -218,7 +220,7 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
 #ifdef FEAT_BRICKS
         if (use_bricks && (words.x | words.y) == 0u) {
             if (face_crossing(rec, cell, &prev_side, prev_tested)) {
-                return Hit(true, t_in, slot, rec_index, vec3<u32>(cell), o + exact3(d * t_in), face_axis);
+                return Hit(true, t_in, slot, rec_index, vec3<u32>(cell), o + exact3(d * t_in), face_axis, false);
             }
             prev_tested = false;
             // Skip the empty brick: leave it through its nearest face, enter the next one.
@@ -266,7 +268,7 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
             cube_on = cube;
 #endif
             if (!cube_on && face_crossing(rec, cell, &prev_side, prev_tested)) {
-                return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis);
+                return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis, false);
             }
             prev_tested = false;
         }
@@ -281,7 +283,7 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
                     hi_v = max(hi_v, corners[k]);
                 }
                 if (hi_v >= frame.iso) {
-                    return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis);
+                    return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis, false);
                 }
             } else {
 #endif
@@ -293,17 +295,17 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
                 prev_side = side;
                 prev_tested = true;
                 if (at_face) {
-                    return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis);
+                    return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis, false);
                 }
                 if (any_hit) {
                     if (cell_crosses(frame.method, corners, qa, qb, frame.iso)) {
-                        return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis);
+                        return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis, false);
                     }
                 } else {
                     let root = intersect_cell(frame.method, frame.neubauer_iters, corners, qa, qb, frame.iso);
                     if (root.found) {
                         let t = t_in + exact((t_out - t_in) * root.s);
-                        return Hit(true, t, slot, rec_index, c, o + exact3(d * t), face_axis);
+                        return Hit(true, t, slot, rec_index, c, o + exact3(d * t), face_axis, false);
                     }
                 }
 #ifdef FEAT_CUBE
@@ -348,6 +350,51 @@ fn world_box() -> WorldBox {
     return WorldBox(lo, lo + vec3<f32>(f32(frame.grid.z * n), f32(n), f32(frame.grid.w * n)));
 }
 
+// The world's border as a clean cut: outside the world box is air, so a ray entering the box from
+// outside at a solid point hits the face there (reference `border_hit`).
+fn border_hit(ray: Ray, t_box: f32, axis: u32, cx: i32, cz: i32) -> Hit {
+    let slot = u32(cz * frame.grid.z + cx); // fma-safe: integer
+    let r = grid[slot];
+    if (r == NO_CHUNK) {
+        return no_hit();
+    }
+    let rec = records[r];
+    let n = frame.chunk_size;
+    let nf = f32(n);
+    let base = vec3<f32>(
+        f32(rec.origin_x - frame.frame_origin.x),
+        f32(-frame.frame_origin.y),
+        f32(rec.origin_z - frame.frame_origin.z),
+    );
+    // The entry point, held inside the chunk against rounding.
+    let local = clamp(ray.o + exact3(ray.d * t_box) - base, vec3<f32>(0.0f), vec3<f32>(nf));
+    var c = vec3<u32>(0u);
+    for (var i = 0u; i < 3u; i++) {
+        c[i] = u32(clamp(i32(floor(local[i])), 0i, i32(n) - 1i));
+    }
+    var solid = rec.kind == CHUNK_SOLID;
+    if (rec.kind == CHUNK_DENSE) {
+        let corners = load_corners(rec, n, frame.precision_, c);
+#ifdef FEAT_CUBE
+        if ((frame.flags & FLAG_CUBE) != 0u) {
+            var hi_v = corners[0];
+            for (var k = 1u; k < 8u; k++) {
+                hi_v = max(hi_v, corners[k]);
+            }
+            solid = hi_v > frame.iso;
+        } else {
+            solid = trilinear(corners, local - vec3<f32>(c)) - frame.iso > 0.0f;
+        }
+#else
+        solid = trilinear(corners, local - vec3<f32>(c)) - frame.iso > 0.0f;
+#endif
+    }
+    if (!solid) {
+        return no_hit();
+    }
+    return Hit(true, t_box, slot, r, c, local, axis, true);
+}
+
 // Traces a ray through the world from `t_min` to `t_max`: the chunk-grid DDA, then each dense chunk's
 // bricks and voxels. Returns the first hit (any-hit: the first crossing cell) and adds the steps taken
 // to `*steps`.
@@ -367,6 +414,12 @@ fn trace_world(ray: Ray, t_min: f32, t_max: f32, any_hit: bool, steps: ptr<funct
     let p = ray.o + exact3(ray.d * t0);
     var cx = clamp(i32(floor((p.x - lo.x) / nf)), 0i, gw - 1i);
     var cz = clamp(i32(floor((p.z - lo.z) / nf)), 0i, gd - 1i);
+    if (span.t0 >= t_min) {
+        let cut = border_hit(ray, span.t0, span.axis, cx, cz);
+        if (cut.found) {
+            return cut;
+        }
+    }
     let ax = dda_setup(ray.d.x);
     let az = dda_setup(ray.d.z);
     var tnx = dda_first_boundary(ray.o.x, ax.inv, ax.step_dir, cx, nf, lo.x);

@@ -239,6 +239,9 @@ fn bare() -> Features {
         water: false,
         reflections: false,
         cube: false,
+        ao: false,
+        soft_shadows: false,
+        lamp: false,
     }
 }
 
@@ -304,6 +307,9 @@ enum Expect {
     Hits(f64),
     /// No pixel hits terrain.
     NoHits,
+    /// The world is solid throughout: exactly the rays that enter its box from outside hit, at
+    /// the box (its border is a closed cut, issue 15).
+    Block,
     /// Anything (the case is about not breaking).
     Any,
 }
@@ -666,6 +672,16 @@ fn run_case(
         let ok = match c.expect {
             Expect::Hits(frac) => hits as f64 >= frac * reference.len() as f64,
             Expect::NoHits => hits == 0,
+            Expect::Block => {
+                let (lo, hi) = terrain_core::reference::traverse::world_box(&f);
+                reference.iter().enumerate().all(|(i, p)| {
+                    let ray = primary_ray(&f, i as u32 % f.width, i as u32 / f.width);
+                    let (t0, t1, _) =
+                        terrain_core::reference::traverse::ray_box_entry(ray.o, ray.d, lo, hi);
+                    let enters = t0 <= t1 && t0 >= 0.0;
+                    is_hit(p) == enters && (!enters || p.dist == t0)
+                })
+            }
             Expect::Any => true,
         };
         if !ok {
@@ -1321,14 +1337,14 @@ fn iso_outside_the_data_range() {
             &below,
             cam_frame(&below, on, cam, S, S),
             on,
-            Expect::NoHits,
+            Expect::Block,
         ),
         case(
             "iso -0.5, no occupancy",
             &below,
             cam_frame(&below, off, cam, S, S),
             off,
-            Expect::NoHits,
+            Expect::Block,
         ),
     ];
     run_all("iso_outside_the_data_range", &cases);

@@ -102,6 +102,35 @@ fn every_preset_and_method_agrees() {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
+/// AO, soft shadows and the lamp on the overview, frames 0 and 3 of a progressive sequence: both
+/// backends trace the same secondary rays (the sample sequences are integer hashes).
+#[test]
+fn light_agrees() {
+    let test = "light_agrees";
+    let (Some(mut gw), Some(mut go)) = (wgpu(test), ocl(test)) else {
+        return;
+    };
+    let mut scene = small("overview");
+    scene.render.features.ao = true;
+    scene.render.features.soft_shadows = true;
+    scene.render.features.lamp = true;
+    let world = world_for(&scene);
+    gw.upload_world(&world).unwrap();
+    go.upload_world(&world).unwrap();
+    let mut failures = Vec::new();
+    for index in [0, 3] {
+        let mut frame = scene.frame(&world, W, H);
+        frame.frame_index = index;
+        let a = gw.render(&frame, scene.kernel_config()).unwrap().pixels;
+        let b = go.render(&frame, scene.kernel_config()).unwrap().pixels;
+        assert!(a.iter().any(|p| p.dist >= 0.0), "no terrain in the frame");
+        if let Err(e) = check(&format!("overview-light-f{index}"), W, H, &a, &b) {
+            failures.push(e);
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
 #[test]
 fn nudged_camera_is_detected() {
     let test = "nudged_camera_is_detected";

@@ -84,6 +84,22 @@ pub struct Report {
     pub chunks: [u32; 2],
     pub chunk_size: u32,
     pub rows: Vec<Row>,
+    /// AO and soft shadows against a 1024-ray reference, per backend and AO ray count.
+    pub light: Vec<LightRow>,
+}
+
+/// AO ray counts of the lighting rows.
+pub const LIGHT_RAYS: [u32; 5] = [1, 2, 4, 8, 16];
+
+#[derive(Serialize, Clone, Debug)]
+pub struct LightRow {
+    pub backend: String,
+    pub device: String,
+    pub ao_rays: u32,
+    /// The overview with every effect, AO and one soft-shadow ray (median frame).
+    pub frame_ms: f64,
+    #[serde(flatten)]
+    pub errors: terrain_core::accuracy::LightErrors,
 }
 
 fn primary_only(mut f: Features) -> Features {
@@ -211,7 +227,57 @@ pub fn run(args: &AccuracyArgs, command: String) -> Result<Report> {
             }
         }
     }
+    light_rows(&mut report, &base, &world32, (w, h), args.frames, &mut bes)?;
     Ok(report)
+}
+
+/// The lighting rows: the overview (every effect, AO and soft shadows) with each AO ray count of
+/// [`LIGHT_RAYS`], timed per backend; the errors (CPU reference, the rays every twin traces)
+/// against 1024 AO rays and 1024 sun samples per hit.
+fn light_rows(
+    report: &mut Report,
+    base: &Scene,
+    world: &terrain_core::world::World,
+    (w, h): (u32, u32),
+    frames: usize,
+    bes: &mut [(String, String, Box<dyn terrain_core::backend::Backend>)],
+) -> Result<()> {
+    let mut s = base.clone();
+    s.render.features.ao = true;
+    s.render.features.shadows = true;
+    s.render.features.soft_shadows = true;
+    let frame = s.frame(world, w, h);
+    let t = Instant::now();
+    let errors = terrain_core::accuracy::light_errors(world, &frame, &LIGHT_RAYS)
+        .context("lighting reference")?;
+    eprintln!(
+        "accuracy: lighting reference (1024 AO rays and sun samples per hit) in {:.1} s",
+        t.elapsed().as_secs_f64()
+    );
+    for (bname, device, be) in bes.iter_mut() {
+        be.upload_world(world)?;
+        for (&rays, e) in LIGHT_RAYS.iter().zip(&errors) {
+            let mut sr = s.clone();
+            sr.render.ao_rays = rays;
+            let f = sr.frame(world, w, h);
+            let (gpu, _, wall, _) =
+                crate::bench::time_frames(be.as_mut(), &f, sr.kernel_config(), 1, frames)
+                    .with_context(|| format!("{bname} light {rays} AO rays"))?;
+            let ms = gpu.unwrap_or(wall);
+            eprintln!(
+                "accuracy: {bname:5} light {rays:2} AO rays: AO error mean {:.4} max {:.3}, soft shadow {:.4}, {ms:.2} ms",
+                e.ao_mean, e.ao_max, e.shadow_mean
+            );
+            report.light.push(LightRow {
+                backend: bname.clone(),
+                device: device.clone(),
+                ao_rays: rays,
+                frame_ms: ms,
+                errors: *e,
+            });
+        }
+    }
+    Ok(())
 }
 
 pub fn write_outputs(args: &AccuracyArgs, r: &Report) -> Result<()> {
@@ -342,6 +408,31 @@ pub fn markdown(r: &Report, plot: &str) -> String {
             x.errors.grazes,
             x.frame_ms
         );
+    }
+    if !r.light.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n## Lighting: AO and soft shadows against 1024 rays\n\n\
+             The overview with every effect plus AO and one soft-shadow ray per hit, frame 0 of its\n\
+             sequence. Errors (CPU reference; every backend traces these same rays): |Δ| of the\n\
+             unoccluded fraction of N AO rays against 1024 (64 × 16, other seeds) at the same hit, and\n\
+             |Δ| of one sun sample's lit fraction (0 or 1) against 1024 samples of the sun's disc,\n\
+             over hits facing the sun. A resting viewer averages frames, so its error after k frames\n\
+             is about that of N·k rays. Time: the whole frame (median), device clock on the GPUs.\n\n\
+             | backend | AO rays | AO error mean | AO error max | soft-shadow error mean | frame ms |\n|---|---|---|---|---|---|"
+        );
+        for x in &r.light {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {:.4} | {:.3} | {:.4} | {:.2} |",
+                x.backend,
+                x.ao_rays,
+                x.errors.ao_mean,
+                x.errors.ao_max,
+                x.errors.shadow_mean,
+                x.frame_ms
+            );
+        }
     }
     s
 }

@@ -169,6 +169,9 @@ pub struct BenchReport {
     /// Presented frames, first frame, strokes (issue 11).
     #[serde(default)]
     pub interactive: Vec<crate::bench_interactive::InteractiveRow>,
+    /// Ambient occlusion and soft shadows (issue 15).
+    #[serde(default)]
+    pub light: Vec<crate::bench_light::LightRow>,
     pub notes: Vec<String>,
 }
 
@@ -426,6 +429,18 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
                     specialised_ms: Some(spec.unwrap_or(spec_wall)),
                     generic_ms: Some(gen.unwrap_or(gen_wall)),
                 });
+                let light = crate::bench_light::rows(
+                    be.as_mut(),
+                    bname,
+                    name,
+                    &scene,
+                    world,
+                    (w, h),
+                    args.warmup,
+                    args.frames,
+                )
+                .with_context(|| format!("{bname}: {name} {w}x{h} light"))?;
+                report.light.push(light);
             }
         }
     }
@@ -445,6 +460,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
             report.render = old.render;
             report.specialisation = old.specialisation;
             report.memory = old.memory;
+            report.light = old.light;
         }
         if report.compute.is_empty() {
             report.compute = old.compute;
@@ -581,6 +597,7 @@ pub fn markdown(r: &BenchReport) -> String {
             fmt_ms(x.generic_ms)
         );
     }
+    s += &crate::bench_light::markdown(&r.light);
     let _ = writeln!(
         s,
         "\n## Memory\n\n| scene | backend | device MiB | chunks (dense) | samples MiB with elision | without | occupancy MiB |\n|---|---|---|---|---|---|---|"

@@ -15,6 +15,7 @@ mod backends;
 mod bench;
 mod bench_compute;
 mod bench_interactive;
+mod bench_light;
 mod compare_cmd;
 mod edit_glue;
 mod viewer;

@@ -47,6 +47,9 @@ fn variants() -> Vec<KernelConfig> {
         water: false,
         reflections: false,
         cube: false,
+        ao: false,
+        soft_shadows: false,
+        lamp: false,
     };
     v.push(KernelConfig::Specialised {
         method: Method::Linear,
@@ -57,6 +60,18 @@ fn variants() -> Vec<KernelConfig> {
         method: Method::Exact,
         precision: Precision::U8,
         features: Features::all(),
+    });
+    // The light of issue 15 without the sun's shadows (soft shadows then compile to nothing).
+    v.push(KernelConfig::Specialised {
+        method: Method::Neubauer { iterations: 2 },
+        precision: Precision::F16,
+        features: Features {
+            phong: true,
+            ao: true,
+            soft_shadows: true,
+            lamp: true,
+            ..none
+        },
     });
     v.push(KernelConfig::Specialised {
         method: Method::Neubauer { iterations: 3 },

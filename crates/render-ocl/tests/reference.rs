@@ -102,6 +102,49 @@ fn presets_match_reference_for_every_method() {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
+/// Light beyond the thesis (AO, soft shadows, the lamp) on the overview, frames 0 and 3 of a
+/// progressive sequence, against the reference.
+#[test]
+fn light_matches_reference() {
+    let Some(mut b) = common::backend("light_matches_reference") else {
+        return;
+    };
+    let device = b.info().device;
+    let world = world_of("overview");
+    b.upload_world(world).unwrap();
+    let mut scene = preset("overview");
+    scene.render.features.ao = true;
+    scene.render.features.soft_shadows = true;
+    scene.render.features.lamp = true;
+    let mut failures = Vec::new();
+    for index in [0, 3] {
+        let mut frame = scene.frame(world, WIDTH, HEIGHT);
+        frame.frame_index = index;
+        let reference = render_reference(world, &frame).unwrap();
+        let out = b.render(&frame, scene.kernel_config()).unwrap();
+        let stem = format!("overview-light-f{index}");
+        match check_against(
+            &stem,
+            &device,
+            WIDTH,
+            HEIGHT,
+            &reference,
+            &out.pixels,
+            &KERNEL_VS_REFERENCE,
+        ) {
+            Ok(s) => eprintln!(
+                "{stem}: ids differ {}, colour max {} mean {:.4}, outliers {}",
+                s.hit_mismatch + s.voxel_mismatch,
+                s.max_color,
+                s.mean_color,
+                s.color_outliers
+            ),
+            Err(e) => failures.push(e),
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
 #[test]
 fn generic_equals_specialised() {
     let Some(mut b) = common::backend("generic_equals_specialised") else {

@@ -273,6 +273,17 @@ fn feature_sets_and_precisions_match_reference() {
     for p in [Precision::F16, Precision::U16, Precision::U8] {
         variants.push((p.label().into(), base, p, Method::Exact));
     }
+    // Light beyond the thesis: AO, soft shadows and the lamp; `-f3` is frame 3 of a progressive
+    // sequence (other AO and sun samples, sub-pixel offsets).
+    let light = Features {
+        ao: true,
+        soft_shadows: true,
+        lamp: true,
+        ..base
+    };
+    for label in ["light", "light-f3"] {
+        variants.push((label.into(), light, Precision::F32, Method::Exact));
+    }
     let mut cases = Vec::new();
     for (label, features, precision, method) in variants {
         let mut scene = terrain_core::scene::Scene::preset("water").unwrap();
@@ -289,7 +300,10 @@ fn feature_sets_and_precisions_match_reference() {
     let device = device_name(&b);
     let mut failures = Vec::new();
     for (label, case) in &cases {
-        let frame = case.frame();
+        let mut frame = case.frame();
+        if label.ends_with("-f3") {
+            frame.frame_index = 3;
+        }
         let reference = render_reference(&case.world, &frame).unwrap();
         b.upload_world(&case.world).unwrap();
         let spec = case.scene.kernel_config();

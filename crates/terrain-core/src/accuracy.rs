@@ -177,6 +177,19 @@ impl DenseField {
             return None;
         }
         let iso = self.iso as f64;
+        if t0 > 0.0 {
+            // Outside the field is air (the renderers' `border_hit`): a ray that enters the field
+            // where it is solid hits the face it enters through.
+            let mut p = [0.0f64; 3];
+            let mut c = [0usize; 3];
+            for i in 0..3 {
+                p[i] = (a[i] + d[i] * t0).clamp(0.0, hi[i]);
+                c[i] = p[i].floor().min(hi[i] - 1.0) as usize;
+            }
+            if self.g_at(p).is_some_and(|g| g > 0.0) {
+                return Some((t0, c, 0.0));
+            }
+        }
         let max_cells = self.dims.iter().sum::<usize>() * 2 + 8;
         let mut t = t0;
         for _ in 0..max_cells {
@@ -454,4 +467,114 @@ mod tests {
         assert_eq!(h.grazes, 0, "{h:?}");
         assert!((h.solid.unwrap() - 2.0).abs() < 1e-9, "{h:?}");
     }
+}
+
+/// Error of the stochastic lighting terms against a many-ray reference, over a frame's hits.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct LightErrors {
+    /// Primary hits measured.
+    pub hits: usize,
+    /// Mean and max |Δ| of the unoccluded fraction (AO visibility, 0..1) of `rays` AO rays
+    /// against `reference_rays`.
+    pub ao_mean: f64,
+    pub ao_max: f64,
+    /// Mean |Δ| of the lit fraction of one soft-shadow ray (0 or 1) against `reference_rays` sun
+    /// samples, over hits facing the sun.
+    pub shadow_mean: f64,
+}
+
+/// [`LightErrors`] of `frame` (its world and camera; frame 0's primary rays) for each AO ray count
+/// of `rays`, against a reference of `64 × MAX_AO_RAYS = 1024` AO rays and 1024 sun samples per
+/// hit, all on the CPU reference. The kernels trace exactly these rays (same sample sequences,
+/// compared image for image), so this is also the error of their images' AO and soft shadows; only
+/// their run time is theirs.
+pub fn light_errors(world: &World, frame: &FrameUniform, rays: &[u32]) -> Option<Vec<LightErrors>> {
+    use crate::layout::*;
+    use crate::packed::{PackedWorld, PagePolicy};
+    use crate::reference::generate::hash_u32;
+    use crate::reference::raygen::{pixel_seed, v3};
+    use crate::reference::shade::{ambient_occlusion, sun_sample, surface_normal, RayCounts};
+    use crate::reference::traverse::{trace_world, Ray};
+    use crate::reference::SceneView;
+    const REFERENCE_ROUNDS: u32 = 64;
+    let packed = PackedWorld::layout(world, PagePolicy::PerChunk).ok()?;
+    let occ = packed.occupancy(world);
+    let pages = packed.per_chunk_pages(world);
+    let view = SceneView {
+        records: &packed.records,
+        grid: &packed.grid,
+        occupancy: &occ,
+        pages: &pages,
+    };
+    let f = FrameUniform {
+        frame_index: 0,
+        ao_strength: 1.0,
+        ..*frame
+    };
+    let with_rays = |r: u32| FrameUniform {
+        ao_rays: r.clamp(1, MAX_AO_RAYS),
+        ..f
+    };
+    let full = with_rays(MAX_AO_RAYS);
+    // Per hit: |Δ AO| for each entry of `rays`, and |Δ lit| where the hit faces the sun.
+    let per_pixel: Vec<Option<(Vec<f64>, Option<f64>)>> = (0..f.width * f.height)
+        .into_par_iter()
+        .map(|i| {
+            let (px, py) = (i % f.width, i / f.width);
+            let ray = primary_ray(&f, px, py);
+            let mut steps = 0;
+            let hit = trace_world(&f, &view, &ray, 0.0, BIG, false, &mut steps)?;
+            let n = surface_normal(&f, &view, &hit, ray.d);
+            let p = ray.o + ray.d * hit.t + n * 0.05;
+            let seed = pixel_seed(&f, px, py);
+            let mut counts = RayCounts::default();
+            let lit = |d: glam::Vec3| {
+                let mut s = 0;
+                let r = Ray { o: p, d };
+                (n.dot(d) > 0.0 && trace_world(&f, &view, &r, 0.0, BIG, true, &mut s).is_none())
+                    as u32 as f64
+            };
+            let facing = n.dot(v3(f.sun_dir)) > 0.0;
+            let mut ao_ref = 0.0;
+            let mut lit_ref = 0.0;
+            for j in 0..REFERENCE_ROUNDS {
+                let sj = hash_u32(seed ^ (0xA5A5_0000 + j));
+                ao_ref += ambient_occlusion(&full, &view, p, n, sj, &mut counts) as f64;
+                if facing {
+                    for k in 0..MAX_AO_RAYS {
+                        lit_ref += lit(sun_sample(&f, sj, k));
+                    }
+                }
+            }
+            ao_ref /= REFERENCE_ROUNDS as f64;
+            lit_ref /= (REFERENCE_ROUNDS * MAX_AO_RAYS) as f64;
+            let ao: Vec<f64> = rays
+                .iter()
+                .map(|&r| {
+                    let est = ambient_occlusion(&with_rays(r), &view, p, n, seed, &mut counts);
+                    (est as f64 - ao_ref).abs()
+                })
+                .collect();
+            let shadow = facing.then(|| (lit(sun_sample(&f, seed, MAX_AO_RAYS)) - lit_ref).abs());
+            Some((ao, shadow))
+        })
+        .collect();
+    let mut out = vec![LightErrors::default(); rays.len()];
+    let (mut shadow_sum, mut shadows) = (0.0, 0usize);
+    for (ao, s) in per_pixel.into_iter().flatten() {
+        for (e, a) in out.iter_mut().zip(ao) {
+            e.hits += 1;
+            e.ao_mean += a;
+            e.ao_max = e.ao_max.max(a);
+        }
+        if let Some(s) = s {
+            shadows += 1;
+            shadow_sum += s;
+        }
+    }
+    for e in &mut out {
+        e.ao_mean /= e.hits.max(1) as f64;
+        e.shadow_mean = shadow_sum / shadows.max(1) as f64;
+    }
+    Some(out)
 }

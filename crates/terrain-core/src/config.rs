@@ -126,6 +126,12 @@ pub struct Features {
     pub water: bool,
     pub reflections: bool,
     pub cube: bool,
+    /// Ambient occlusion from short any-hit rays (`RenderSpec::ao_rays`, `ao_length`).
+    pub ao: bool,
+    /// Shadows of a sun of finite size (`RenderSpec::sun_radius_deg`; only with `shadows`).
+    pub soft_shadows: bool,
+    /// A light at the camera (`RenderSpec::lamp`).
+    pub lamp: bool,
 }
 
 impl Default for Features {
@@ -141,6 +147,9 @@ impl Default for Features {
             water: true,
             reflections: true,
             cube: false,
+            ao: false,
+            soft_shadows: false,
+            lamp: false,
         }
     }
 }
@@ -158,10 +167,13 @@ pub enum Feature {
     Water,
     Reflections,
     Cube,
+    Ao,
+    SoftShadows,
+    Lamp,
 }
 
 impl Feature {
-    pub const ALL: [Feature; 10] = [
+    pub const ALL: [Feature; 13] = [
         Feature::Occupancy,
         Feature::Bricks,
         Feature::TightBox,
@@ -172,6 +184,9 @@ impl Feature {
         Feature::Water,
         Feature::Reflections,
         Feature::Cube,
+        Feature::Ao,
+        Feature::SoftShadows,
+        Feature::Lamp,
     ];
     pub fn flag(self) -> u32 {
         match self {
@@ -185,6 +200,9 @@ impl Feature {
             Feature::Water => FLAG_WATER,
             Feature::Reflections => FLAG_REFLECTIONS,
             Feature::Cube => FLAG_CUBE,
+            Feature::Ao => FLAG_AO,
+            Feature::SoftShadows => FLAG_SOFT_SHADOWS,
+            Feature::Lamp => FLAG_LAMP,
         }
     }
     /// The kernel define that compiles this feature in.
@@ -200,6 +218,9 @@ impl Feature {
             Feature::Water => "FEAT_WATER",
             Feature::Reflections => "FEAT_REFLECTIONS",
             Feature::Cube => "FEAT_CUBE",
+            Feature::Ao => "FEAT_AO",
+            Feature::SoftShadows => "FEAT_SOFT_SHADOWS",
+            Feature::Lamp => "FEAT_LAMP",
         }
     }
     pub fn get(self, f: &Features) -> bool {
@@ -214,6 +235,9 @@ impl Feature {
             Feature::Water => f.water,
             Feature::Reflections => f.reflections,
             Feature::Cube => f.cube,
+            Feature::Ao => f.ao,
+            Feature::SoftShadows => f.soft_shadows,
+            Feature::Lamp => f.lamp,
         }
     }
     pub fn set(self, f: &mut Features, on: bool) {
@@ -228,6 +252,9 @@ impl Feature {
             Feature::Water => f.water = on,
             Feature::Reflections => f.reflections = on,
             Feature::Cube => f.cube = on,
+            Feature::Ao => f.ao = on,
+            Feature::SoftShadows => f.soft_shadows = on,
+            Feature::Lamp => f.lamp = on,
         }
     }
 }

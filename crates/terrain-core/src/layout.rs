@@ -171,6 +171,17 @@ shared_consts! {
     /// Brick skipping over the occupancy bits (needs `FLAG_OCCUPANCY`): the traversal steps over
     /// empty `4³` bricks instead of their cells.
     pub const FLAG_BRICKS: u32 = 512;
+    /// Ambient occlusion: `FrameUniform::ao_rays` cosine-weighted any-hit rays of length
+    /// `ao_length` per primary hit scale the ambient term.
+    pub const FLAG_AO: u32 = 1024;
+    /// Soft sun shadows: the shadow ray aims at a point of the sun's disc (angular radius
+    /// `atan(sun_tan_radius)`), one point per pixel and frame.
+    pub const FLAG_SOFT_SHADOWS: u32 = 2048;
+    /// A point light at the camera (`lamp`, `lamp_range`), unshadowed (its shadows fall behind
+    /// what the camera sees).
+    pub const FLAG_LAMP: u32 = 4096;
+    /// Most AO rays one hit traces (`FrameUniform::ao_rays` is clamped to it).
+    pub const MAX_AO_RAYS: u32 = 16;
 
     /// Height colour ramp (normalised height 0, 0.25, 0.5, 0.75, 1), display-space RGB.
     pub const RAMP0_R: f32 = 0.76;
@@ -259,6 +270,23 @@ shared_struct! {
         /// that the compiler cannot see through, so a product is rounded before the sum it feeds).
         /// The host never sets it.
         pub zero: u32,
+        /// Index of the frame in a progressive sequence: per-pixel sample sequences (AO and soft
+        /// shadow directions) are a hash of pixel, `frame_index` and ray index.
+        pub frame_index: u32,
+        /// AO rays per primary hit (`FLAG_AO`; at most `MAX_AO_RAYS`).
+        pub ao_rays: u32,
+        /// Length of an AO ray in voxels.
+        pub ao_length: f32,
+        /// Fraction of the ambient light that full occlusion removes (0..1).
+        pub ao_strength: f32,
+        /// Tangent of the sun's angular radius (the soft-shadow cone and the sun disc).
+        pub sun_tan_radius: f32,
+        /// Cosine of the sun's angular radius (the sun disc in the sky).
+        pub sun_cos_radius: f32,
+        /// Intensity of the lamp at the camera (`FLAG_LAMP`).
+        pub lamp: f32,
+        /// Distance in voxels at which the lamp's light has fallen to half.
+        pub lamp_range: f32,
     }
 }
 

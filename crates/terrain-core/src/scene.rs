@@ -193,6 +193,20 @@ pub struct RenderSpec {
     pub water_color: [f32; 3],
     /// Voxel DDA step bound per ray; `None` = 3 × (width + depth + height) + 64, enough for any ray.
     pub max_steps: Option<u32>,
+    /// Ambient-occlusion rays per primary hit (`features.ao`), at most `MAX_AO_RAYS`. A resting
+    /// viewer accumulates frames, so even 1–2 rays converge.
+    pub ao_rays: u32,
+    /// Length of an AO ray in voxels; `None` = an eighth of the chunk size.
+    pub ao_length: Option<f32>,
+    /// Fraction of the ambient light that full occlusion removes.
+    pub ao_strength: f32,
+    /// Angular radius of the sun in degrees: the soft-shadow cone (`features.soft_shadows`) and
+    /// the disc drawn in the sky.
+    pub sun_radius_deg: f32,
+    /// Intensity of the light at the camera (`features.lamp`).
+    pub lamp: f32,
+    /// Distance at which the lamp has fallen to half, in voxels; `None` = half the chunk size.
+    pub lamp_range: Option<f32>,
 }
 
 impl Default for RenderSpec {
@@ -217,6 +231,12 @@ impl Default for RenderSpec {
             sky_horizon: [0.74, 0.84, 0.94],
             water_color: [0.05, 0.22, 0.30],
             max_steps: None,
+            ao_rays: 2,
+            ao_length: None,
+            ao_strength: 0.85,
+            sun_radius_deg: 1.5,
+            lamp: 0.9,
+            lamp_range: None,
         }
     }
 }
@@ -266,8 +286,11 @@ impl Scene {
                 camera.framing = Framing::Cave;
                 camera.fov_y_deg = 75.0;
                 render.features.water = false;
-                // Little sunlight reaches a cave: more ambient light keeps its walls readable.
-                render.ambient = 0.7;
+                // Little sunlight reaches a cave: a lamp at the camera lights it, and ambient
+                // occlusion gives its walls their shape.
+                render.features.ao = true;
+                render.features.lamp = true;
+                render.ambient = 0.3;
             }
             "water" => {
                 camera.framing = Framing::Lake;
@@ -387,6 +410,9 @@ impl Scene {
             ("sun_azimuth_deg", r.sun_azimuth_deg),
             ("sun_elevation_deg", r.sun_elevation_deg),
             ("water_level_frac", r.water_level_frac),
+            ("ao_strength", r.ao_strength),
+            ("sun_radius_deg", r.sun_radius_deg),
+            ("lamp", r.lamp),
         ];
         for (name, v) in scalars {
             if !v.is_finite() {
@@ -401,6 +427,26 @@ impl Scene {
         }
         if r.fog_distance.is_some_and(|f| !(f.is_finite() && f > 0.0)) {
             return bad("fog_distance must be positive".into());
+        }
+        if r.ao_rays > MAX_AO_RAYS {
+            return bad(format!("ao_rays {} outside 0..={MAX_AO_RAYS}", r.ao_rays));
+        }
+        for (name, v) in [("ao_length", r.ao_length), ("lamp_range", r.lamp_range)] {
+            if v.is_some_and(|x| !(x.is_finite() && x > 0.0 && x <= 1.0e6)) {
+                return bad(format!("{name} must be positive and at most 1e6 voxels"));
+            }
+        }
+        if !(0.0..=1.0).contains(&r.ao_strength) {
+            return bad(format!("ao_strength {} outside 0..=1", r.ao_strength));
+        }
+        if !(0.0..=10.0).contains(&r.sun_radius_deg) {
+            return bad(format!(
+                "sun_radius_deg {} outside 0..=10",
+                r.sun_radius_deg
+            ));
+        }
+        if !(0.0..=100.0).contains(&r.lamp) {
+            return bad(format!("lamp {} outside 0..=100", r.lamp));
         }
         Ok(())
     }
@@ -617,6 +663,14 @@ impl Scene {
             water_extinction: r.water_extinction_frac * n as f32,
             wave_amplitude: r.wave_amplitude,
             zero: 0,
+            frame_index: 0,
+            ao_rays: r.ao_rays.min(MAX_AO_RAYS),
+            ao_length: r.ao_length.unwrap_or(n as f32 / 8.0),
+            ao_strength: r.ao_strength,
+            sun_tan_radius: r.sun_radius_deg.to_radians().tan(),
+            sun_cos_radius: r.sun_radius_deg.to_radians().cos(),
+            lamp: r.lamp,
+            lamp_range: r.lamp_range.unwrap_or(n as f32 / 2.0),
         }
     }
 }

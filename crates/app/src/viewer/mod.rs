@@ -130,6 +130,14 @@ struct State {
     in_flight: VecDeque<(u64, FrameUniform)>,
     /// The uniform of the frame on screen (what a click picks in).
     shown: Option<FrameUniform>,
+    /// Progressive refinement (panel): while nothing changes, frames advance their sample
+    /// sequences and the blit shows their running mean. `accum`: what the last frame was rendered
+    /// from (a hash of its uniform, the world version, backend and kernel) and its index in the
+    /// sequence.
+    progressive: bool,
+    /// Accumulate jittered frames for antialiasing also where no effect is stochastic (panel).
+    antialias: bool,
+    accum: Option<(u64, u32)>,
     /// The encoder holding this frame's wgpu display kernel, for the presenter to finish.
     encoder: Option<wgpu::CommandEncoder>,
     /// A world growing on the wgpu device (see `step_generation`).
@@ -203,6 +211,9 @@ impl State {
             specialised: true,
             in_flight: VecDeque::new(),
             shown: None,
+            progressive: true,
+            antialias: false,
+            accum: None,
             encoder: None,
             generating: None,
             water: None,
@@ -542,9 +553,39 @@ impl State {
         (frame, w, h)
     }
 
+    /// Index of this frame in the progressive sequence: 0 after any change of the camera, the
+    /// settings, the world or the backend, then counting up while they rest (the blit's mean
+    /// weighs frame `n` by `1 / (n + 1)`, capped so that it keeps following slow changes).
+    fn progressive_index(&mut self, frame: &FrameUniform, kernel: KernelConfig) -> Option<u32> {
+        use std::hash::{Hash, Hasher};
+        const MAX_INDEX: u32 = 1 << 12;
+        let f = &self.scene.render.features;
+        let stochastic = f.phong && (f.ao || (f.shadows && f.soft_shadows));
+        if !(self.progressive && stochastic || self.antialias) {
+            self.accum = None;
+            return None;
+        }
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        bytemuck::bytes_of(frame).hash(&mut h);
+        self.doc.version.hash(&mut h);
+        self.active.hash(&mut h);
+        kernel.label().hash(&mut h);
+        self.generating.is_some().hash(&mut h);
+        let key = h.finish();
+        let n = match self.accum {
+            Some((k, n)) if k == key => (n + 1).min(MAX_INDEX),
+            _ => 0,
+        };
+        self.accum = Some((key, n));
+        Some(n)
+    }
+
     fn render_frame(&mut self) {
-        let (frame, w, h) = self.view_frame();
+        let (mut frame, w, h) = self.view_frame();
         let kernel = self.kernel();
+        let n = self.progressive_index(&frame, kernel);
+        frame.frame_index = n.unwrap_or(0);
+        self.p.blit.set_accumulation(n);
         let vis = visible_chunks(
             &self.camera.frustum(w as f64 / h as f64),
             self.doc.coords(),
@@ -943,6 +984,31 @@ impl State {
                         if ui.checkbox(&mut on, format!("{f:?}")).changed() {
                             f.set(&mut r.features, on);
                         }
+                    }
+                    ui.checkbox(&mut self.progressive, "Progressive AO / soft shadows")
+                        .on_hover_text("While the camera and the world rest, frames draw new AO and sun samples and the picture converges");
+                    ui.checkbox(&mut self.antialias, "Antialias while resting");
+                    if r.features.ao {
+                        ui.add(
+                            egui::Slider::new(&mut r.ao_rays, 1..=terrain_core::layout::MAX_AO_RAYS)
+                                .text("AO rays"),
+                        );
+                        let n = self.scene.world.chunk_size as f32;
+                        let mut len = r.ao_length.unwrap_or(n / 8.0);
+                        if ui
+                            .add(egui::Slider::new(&mut len, 1.0..=n).text("AO length"))
+                            .changed()
+                        {
+                            r.ao_length = Some(len);
+                        }
+                    }
+                    if r.features.soft_shadows || r.features.shadows {
+                        ui.add(
+                            egui::Slider::new(&mut r.sun_radius_deg, 0.0..=5.0).text("sun radius°"),
+                        );
+                    }
+                    if r.features.lamp {
+                        ui.add(egui::Slider::new(&mut r.lamp, 0.0..=4.0).text("lamp"));
                     }
                     ui.add(
                         egui::Slider::new(&mut r.sun_azimuth_deg, 0.0..=360.0).text("sun azimuth"),

@@ -7,6 +7,12 @@
 //! command encoder as the display kernel. OpenCL and CPU frames arrive as host RGBA8 words (4 bytes a
 //! pixel) and are uploaded into a buffer of the blit's own. The benchmark drives the same [`Blit`]
 //! into an offscreen texture of the window's format.
+//!
+//! Progressive refinement: while the camera and the world rest, the viewer renders frames whose
+//! sample sequences advance (`FrameUniform::frame_index`: AO and soft-shadow directions, sub-pixel
+//! positions) and the blit averages them ([`Blit::set_accumulation`]): a compute pass keeps a
+//! running mean per pixel in f32 on the device and the full-screen pass shows its RGBA8 image. Any
+//! change restarts the mean with weight 1.
 
 use std::sync::Arc;
 
@@ -39,6 +45,176 @@ fn fs(@builtin(position) pos: vec4<f32>) -> @location(0) vec4<f32> {
 }
 "#;
 
+/// Running mean of the frames of a progressive sequence: frame `n` (0-based) enters with weight
+/// `1 / (n + 1)`, so frame 0 replaces whatever was there.
+const ACCUM_WGSL: &str = r#"
+struct Accum { w: u32, h: u32, n: u32, _p: u32 }
+@group(0) @binding(0) var<storage, read> src: array<u32>;
+@group(0) @binding(1) var<storage, read_write> acc: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> dst: array<u32>;
+@group(0) @binding(3) var<uniform> p: Accum;
+
+@compute @workgroup_size(8, 8, 1)
+fn accumulate(@builtin(global_invocation_id) g: vec3<u32>) {
+    if (g.x >= p.w || g.y >= p.h) {
+        return;
+    }
+    let i = g.y * p.w + g.x;
+    let c = unpack4x8unorm(src[i]);
+    var a = c;
+    if (p.n > 0u) {
+        a = acc[i] + (c - acc[i]) / f32(p.n + 1u);
+    }
+    acc[i] = a;
+    dst[i] = pack4x8unorm(a);
+}
+"#;
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct AccumParams {
+    w: u32,
+    h: u32,
+    n: u32,
+    _pad: u32,
+}
+
+/// The accumulation pass and its device buffers (the running mean, the image shown).
+struct Accumulator {
+    pipeline: wgpu::ComputePipeline,
+    layout: wgpu::BindGroupLayout,
+    params: wgpu::Buffer,
+    /// Mean (16 bytes a pixel), shown image (4 bytes a pixel), and their capacity in pixels.
+    buffers: Option<(wgpu::Buffer, wgpu::Buffer, u64)>,
+    /// The pass's bind group and the source buffer it reads.
+    bind: Option<(wgpu::BindGroup, wgpu::Buffer)>,
+}
+
+impl Accumulator {
+    fn new(device: &wgpu::Device) -> Accumulator {
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("accumulate"),
+            source: wgpu::ShaderSource::Wgsl(ACCUM_WGSL.into()),
+        });
+        let entry = |binding, ty| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("accumulate"),
+            entries: &[
+                entry(0, wgpu::BufferBindingType::Storage { read_only: true }),
+                entry(1, wgpu::BufferBindingType::Storage { read_only: false }),
+                entry(2, wgpu::BufferBindingType::Storage { read_only: false }),
+                entry(3, wgpu::BufferBindingType::Uniform),
+            ],
+        });
+        let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("accumulate"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("accumulate"),
+            layout: Some(&pl),
+            module: &module,
+            entry_point: Some("accumulate"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        let params = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("accumulate params"),
+            size: std::mem::size_of::<AccumParams>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        Accumulator {
+            pipeline,
+            layout,
+            params,
+            buffers: None,
+            bind: None,
+        }
+    }
+
+    /// Records the pass folding `src` (`w × h` RGBA8 words) into the mean as frame `n`; returns
+    /// the buffer of the image to show.
+    fn encode(
+        &mut self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        encoder: &mut wgpu::CommandEncoder,
+        src: &wgpu::Buffer,
+        (w, h): (u32, u32),
+        n: u32,
+    ) -> wgpu::Buffer {
+        let pixels = w as u64 * h as u64;
+        if self
+            .buffers
+            .as_ref()
+            .is_none_or(|(_, _, cap)| *cap < pixels)
+        {
+            let buf = |label, bytes: u64| {
+                device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(label),
+                    size: bytes.max(16),
+                    usage: wgpu::BufferUsages::STORAGE,
+                    mapped_at_creation: false,
+                })
+            };
+            self.buffers = Some((
+                buf("accumulated mean", pixels * 16),
+                buf("accumulated", pixels * 4),
+                pixels,
+            ));
+            self.bind = None;
+        }
+        let (acc, dst, _) = self.buffers.as_ref().expect("made above");
+        if self.bind.as_ref().is_none_or(|(_, b)| b != src) {
+            let entries = [
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: src.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: acc.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: dst.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 3,
+                    resource: self.params.as_entire_binding(),
+                },
+            ];
+            let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("accumulate"),
+                layout: &self.layout,
+                entries: &entries,
+            });
+            self.bind = Some((group, src.clone()));
+        }
+        let p = AccumParams { w, h, n, _pad: 0 };
+        queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("accumulate"),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, &self.bind.as_ref().expect("made above").0, &[]);
+        pass.dispatch_workgroups(w.div_ceil(8), h.div_ceil(8), 1);
+        dst.clone()
+    }
+}
+
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 struct BlitParams {
@@ -63,6 +239,13 @@ pub struct Blit {
     src: (u32, u32),
     /// Bytes uploaded by the last `upload`.
     pub last_upload_bytes: u64,
+    device: wgpu::Device,
+    /// The progressive mean, and the index of the frame shown in its sequence (`None`: the frame
+    /// is shown as it is).
+    accum: Accumulator,
+    accumulate: Option<u32>,
+    /// The blit's bind group for the accumulated image, and that buffer.
+    accum_bind: Option<(wgpu::BindGroup, wgpu::Buffer)>,
 }
 
 impl Blit {
@@ -128,14 +311,21 @@ impl Blit {
             bind: None,
             src: (1, 1),
             last_upload_bytes: 0,
+            device: device.clone(),
+            accum: Accumulator::new(device),
+            accumulate: None,
+            accum_bind: None,
         }
     }
 
-    fn bind_buffer(&mut self, device: &wgpu::Device, buffer: &wgpu::Buffer) {
-        if self.bind.as_ref().is_some_and(|(_, b)| b == buffer) {
-            return;
-        }
-        let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+    /// The next shown frame is frame `n` of a progressive sequence (0: the first, which replaces
+    /// the mean), or shown as it is (`None`).
+    pub fn set_accumulation(&mut self, n: Option<u32>) {
+        self.accumulate = n;
+    }
+
+    fn group_for(&self, device: &wgpu::Device, buffer: &wgpu::Buffer) -> wgpu::BindGroup {
+        device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("blit"),
             layout: &self.layout,
             entries: &[
@@ -148,7 +338,14 @@ impl Blit {
                     resource: self.params.as_entire_binding(),
                 },
             ],
-        });
+        })
+    }
+
+    fn bind_buffer(&mut self, device: &wgpu::Device, buffer: &wgpu::Buffer) {
+        if self.bind.as_ref().is_some_and(|(_, b)| b == buffer) {
+            return;
+        }
+        let group = self.group_for(device, buffer);
         self.bind = Some((group, buffer.clone()));
     }
 
@@ -194,13 +391,26 @@ impl Blit {
 
     /// Records the blit into `encoder`, drawing onto `view` (`dst_w × dst_h`, `srgb`: an sRGB target).
     pub fn encode(
-        &self,
+        &mut self,
         queue: &wgpu::Queue,
         encoder: &mut wgpu::CommandEncoder,
         view: &wgpu::TextureView,
         dst: (u32, u32),
         srgb: bool,
     ) {
+        let mut shown = self.bind.as_ref().map(|(g, _)| g.clone());
+        if let (Some(n), Some((_, src))) = (self.accumulate, self.bind.as_ref()) {
+            let src = src.clone();
+            let device = self.device.clone();
+            let image = self
+                .accum
+                .encode(&device, queue, encoder, &src, self.src, n);
+            if self.accum_bind.as_ref().is_none_or(|(_, b)| *b != image) {
+                let g = self.group_for(&device, &image);
+                self.accum_bind = Some((g, image));
+            }
+            shown = self.accum_bind.as_ref().map(|(g, _)| g.clone());
+        }
         let p = BlitParams {
             src_w: self.src.0,
             src_h: self.src.1,
@@ -226,7 +436,7 @@ impl Blit {
             occlusion_query_set: None,
             multiview_mask: None,
         });
-        if let Some((bind, _)) = &self.bind {
+        if let Some(bind) = &shown {
             pass.set_pipeline(&self.pipeline);
             pass.set_bind_group(0, bind, &[]);
             pass.draw(0..3, 0..1);

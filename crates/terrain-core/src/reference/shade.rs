@@ -1,6 +1,9 @@
 //! Shading: central-difference normals (thesis Alg. 8), height colour ramp, triplanar colour and
 //! procedural bump (Alg. 9), Phong with shadow rays, implicit water (depth tint, Fresnel-weighted
-//! reflection, time-animated waves), sky, haze, and cube-mode face normals.
+//! reflection, time-animated waves), sky with sun disc and matching haze, cube-mode face normals,
+//! and beyond the thesis: ambient occlusion, soft sun shadows and a lamp at the camera, with
+//! per-pixel sample sequences that are a hash of pixel, frame and ray index (so every twin traces
+//! the same rays, and a resting viewer accumulates frames towards the converged image).
 //!
 //! Cross-backend notes: `sin`, `exp` and `sqrt` differ by a few ULP between Rust, WGSL and OpenCL,
 //! which is why images are compared with a tolerance while hit ids are compared exactly. Powers are
@@ -14,7 +17,7 @@ use glam::Vec3;
 use crate::layout::*;
 use crate::reference::generate::hash3;
 
-use super::raygen::{normalize3, v3};
+use super::raygen::{normalize3, sample2, v3};
 use super::sample::density_at;
 use super::traverse::{trace_world, world_box, Hit, Ray};
 use super::SceneView;
@@ -30,9 +33,10 @@ pub fn density_gradient(f: &FrameUniform, view: &SceneView, rec: &ChunkRecord, p
     Vec3::new(gx, gy, gz)
 }
 
-/// Outward surface normal at a hit; density grows into the solid, so it is −∇/|∇|.
+/// Outward surface normal at a hit; density grows into the solid, so it is −∇/|∇|. Cube mode and
+/// the world's cut border ([`Hit::cut`]) have the face's normal, facing the ray.
 pub fn surface_normal(f: &FrameUniform, view: &SceneView, hit: &Hit, d: Vec3) -> Vec3 {
-    if f.flags & FLAG_CUBE != 0 {
+    if hit.cut || f.flags & FLAG_CUBE != 0 {
         let mut n = Vec3::ZERO;
         let a = hit.face_axis as usize;
         n[a] = if d[a] > 0.0 { -1.0 } else { 1.0 };
@@ -100,15 +104,39 @@ pub fn bump_normal(f: &FrameUniform, rec: &ChunkRecord, local: Vec3, n: Vec3, w:
     normalize3(n - t * f.bump_strength)
 }
 
-/// Sky colour for a miss: horizon-to-zenith gradient plus a sun glow.
+/// The sun's colour (glow, disc and the haze's forward scattering).
+pub const SUN_COLOR: Vec3 = Vec3::new(1.0, 0.9, 0.7);
+
+/// Haze colour in direction `d`: the horizon colour brightened towards the sun (forward
+/// scattering, `g^8`). Distant terrain fades into exactly the sky at the horizon behind it.
+pub fn haze_color(f: &FrameUniform, d: Vec3) -> Vec3 {
+    let g = d.dot(v3(f.sun_dir)).max(0.0);
+    let g2 = g * g;
+    let g4 = g2 * g2;
+    v3(f.sky_horizon) + SUN_COLOR * (0.25 * (g4 * g4))
+}
+
+/// Sky colour for a miss: the haze at the horizon rising to the zenith colour (`1 − (1 − y)²`, so
+/// the haze band stays low), a glow around the sun (`g^256`) and the sun's disc (angular radius
+/// `acos(sun_cos_radius)`, with a darkened limb).
 pub fn sky_color(f: &FrameUniform, d: Vec3) -> Vec3 {
-    let up = d.y.clamp(0.0, 1.0);
-    let base = v3(f.sky_horizon) + (v3(f.sky_zenith) - v3(f.sky_horizon)) * up;
-    let mut g = d.dot(v3(f.sun_dir)).max(0.0);
+    let up = 1.0 - d.y.clamp(0.0, 1.0);
+    let rise = 1.0 - up * up;
+    let haze = haze_color(f, d);
+    let base = haze + (v3(f.sky_zenith) - haze) * rise;
+    let c = d.dot(v3(f.sun_dir)).max(0.0);
+    let mut g = c;
     for _ in 0..8 {
         g *= g; // g^256
     }
-    base + Vec3::new(1.0, 0.9, 0.7) * g
+    // Disc: 0 at the rim, 1 a quarter radius inside it (1 − cos grows with the angle squared).
+    let rim = 1.0 - f.sun_cos_radius;
+    let disc = if rim > 0.0 {
+        ((c - f.sun_cos_radius) * (4.0 / rim)).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    base + SUN_COLOR * g + Vec3::new(4.0, 3.6, 3.0) * disc
 }
 
 /// `x^16` by squaring.
@@ -125,8 +153,9 @@ pub fn reflect3(d: Vec3, n: Vec3) -> Vec3 {
     d - n * (2.0 * d.dot(n))
 }
 
-/// Steps and rays of one pixel's secondary rays (shadow rays of the primary hit and of a reflected
-/// hit; the reflected ray), stored in `PixelOut::shadow_steps`, `reflect_steps`, `secondary_rays`.
+/// Steps and rays of one pixel's secondary rays, stored in `PixelOut::shadow_steps`,
+/// `reflect_steps`, `secondary_rays`. "Shadow" rays are every any-hit ray: the sun's shadow rays of
+/// the primary and of a reflected hit, and the AO rays; "reflect" is the reflected ray.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct RayCounts {
     pub shadow_steps: u32,
@@ -135,16 +164,89 @@ pub struct RayCounts {
     pub reflect_rays: u32,
 }
 
-/// Colour of a terrain hit seen along `ray`: ramp/triplanar colour, bump, Phong, shadow ray.
+/// A point of the unit disc, uniform in area: radius `sqrt(u1)`, angle `2π u2`.
+pub fn disc_point(u1: f32, u2: f32) -> (f32, f32) {
+    let r = u1.sqrt();
+    let phi = core::f32::consts::TAU * u2;
+    (r * phi.cos(), r * phi.sin())
+}
+
+/// Two unit vectors that make an orthonormal basis with the unit vector `n` (Duff et al. 2017,
+/// branch-free but for the sign of `n.z`).
+pub fn basis(n: Vec3) -> (Vec3, Vec3) {
+    let s = if n.z >= 0.0 { 1.0 } else { -1.0 };
+    let a = -1.0 / (s + n.z);
+    let b = n.x * n.y * a;
+    (
+        Vec3::new(1.0 + s * n.x * n.x * a, s * b, -s * n.x),
+        Vec3::new(b, s + n.y * n.y * a, -n.y),
+    )
+}
+
+/// A cosine-weighted direction of the hemisphere around `n` (Malley: the disc point lifted).
+pub fn cosine_direction(n: Vec3, u1: f32, u2: f32) -> Vec3 {
+    let (x, y) = disc_point(u1, u2);
+    let z = (1.0 - u1).max(0.0).sqrt();
+    let (t, b) = basis(n);
+    t * x + b * y + n * z
+}
+
+/// Direction towards a point of the sun's disc (uniform over the disc of angular radius
+/// `atan(sun_tan_radius)`) for sample `k` of the pixel's sequence.
+pub fn sun_sample(f: &FrameUniform, seed: u32, k: u32) -> Vec3 {
+    let l = v3(f.sun_dir);
+    let (u1, u2) = sample2(seed, k);
+    let (x, y) = disc_point(u1, u2);
+    let (t, b) = basis(l);
+    normalize3(l + (t * x + b * y) * f.sun_tan_radius)
+}
+
+/// Ambient occlusion at `p` (already off the surface) around the geometric normal `n`: the fraction
+/// of the ambient light that reaches it, `1 − strength · (occluded rays / rays)`.
+pub fn ambient_occlusion(
+    f: &FrameUniform,
+    view: &SceneView,
+    p: Vec3,
+    n: Vec3,
+    seed: u32,
+    counts: &mut RayCounts,
+) -> f32 {
+    let rays = f.ao_rays.min(MAX_AO_RAYS);
+    if rays == 0 {
+        return 1.0;
+    }
+    let mut occluded = 0u32;
+    for k in 0..rays {
+        let (u1, u2) = sample2(seed, k);
+        let ray = Ray {
+            o: p,
+            d: cosine_direction(n, u1, u2),
+        };
+        let mut steps = 0;
+        if trace_world(f, view, &ray, 0.0, f.ao_length, true, &mut steps).is_some() {
+            occluded += 1;
+        }
+        counts.shadow_rays += 1;
+        counts.shadow_steps += steps;
+    }
+    1.0 - f.ao_strength * (occluded as f32 / rays as f32)
+}
+
+/// Colour of a terrain hit seen along `ray`: ramp/triplanar colour, bump, Phong, shadow ray (soft:
+/// towards a point of the sun's disc), and for a primary hit (`primary`) ambient occlusion; the
+/// lamp at the camera lights every hit. `seed` is the pixel's sample seed ([`pixel_seed`]).
 pub fn shade_hit(
     f: &FrameUniform,
     view: &SceneView,
     ray: &Ray,
     hit: &Hit,
+    seed: u32,
+    primary: bool,
     counts: &mut RayCounts,
 ) -> Vec3 {
     let rec = &view.records[hit.rec as usize];
-    let mut n = surface_normal(f, view, hit, ray.d);
+    let ng = surface_normal(f, view, hit, ray.d);
+    let mut n = ng;
     let base = height_color(hit.local.y / f.chunk_size as f32);
     let mut color = base;
     if f.flags & FLAG_TRIPLANAR != 0 {
@@ -158,11 +260,15 @@ pub fn shade_hit(
     if f.flags & FLAG_PHONG == 0 {
         return color;
     }
-    let l = v3(f.sun_dir);
+    let ph = ray.o + ray.d * hit.t;
+    let mut l = v3(f.sun_dir);
+    if f.flags & FLAG_SOFT_SHADOWS != 0 && f.flags & FLAG_SHADOWS != 0 {
+        l = sun_sample(f, seed, MAX_AO_RAYS + if primary { 0 } else { 1 });
+    }
     let ndl = n.dot(l).max(0.0);
     let mut lit = 1.0;
     if f.flags & FLAG_SHADOWS != 0 && ndl > 0.0 {
-        let p = ray.o + ray.d * hit.t + n * 0.05;
+        let p = ph + n * 0.05;
         let shadow = Ray { o: p, d: l };
         // Any-hit: the first crossing cell decides, its root is not refined. Secondary rays count
         // their own steps: `PixelOut::steps` is the primary ray's.
@@ -174,9 +280,24 @@ pub fn shade_hit(
         counts.shadow_rays += 1;
         counts.shadow_steps += shadow_steps;
     }
+    let mut ambient = f.ambient;
+    if f.flags & FLAG_AO != 0 && primary {
+        let p = ph + ng * 0.05;
+        ambient *= ambient_occlusion(f, view, p, ng, seed, counts);
+    }
+    let mut lamp = 0.0;
+    if f.flags & FLAG_LAMP != 0 {
+        // Unshadowed (the lamp's shadows fall behind what the camera sees), falling to half at
+        // `lamp_range`.
+        let to = v3(f.cam_pos) - ph;
+        let d2 = to.dot(to).max(1.0e-12);
+        let ndl_lamp = (n.dot(to) * (1.0 / d2.sqrt())).max(0.0);
+        let q = d2 * (1.0 / (f.lamp_range * f.lamp_range));
+        lamp = ndl_lamp * (f.lamp / (1.0 + q));
+    }
     let r = reflect3(-l, n);
     let spec = pow16(r.dot(-ray.d).max(0.0));
-    color * (f.ambient + f.diffuse * ndl * lit) + Vec3::splat(f.specular * spec * lit)
+    color * (ambient + f.diffuse * ndl * lit + lamp) + Vec3::splat(f.specular * spec * lit)
 }
 
 /// Height field of the waves (three travelling sines, periods dividing 1024 voxels so the
@@ -205,13 +326,14 @@ pub fn shade_primary(
     view: &SceneView,
     ray: &Ray,
     hit: Option<Hit>,
+    seed: u32,
     counts: &mut RayCounts,
 ) -> Vec3 {
     let wl = f.water_level + (-f.frame_origin[1]) as f32;
     let water = f.flags & FLAG_WATER != 0;
     let mut seen_t = hit.map_or(BIG, |h| h.t);
     let mut color = match &hit {
-        Some(h) => shade_hit(f, view, ray, h, counts),
+        Some(h) => shade_hit(f, view, ray, h, seed, true, counts),
         None => sky_color(f, ray.d),
     };
     let wc = v3(f.water_color);
@@ -245,7 +367,7 @@ pub fn shade_primary(
                 counts.reflect_rays += 1;
                 counts.reflect_steps += rs;
                 if let Some(h) = h {
-                    refl = shade_hit(f, view, &rr, &h, counts);
+                    refl = shade_hit(f, view, &rr, &h, seed, false, counts);
                 }
             }
             let c = 1.0 - (-ray.d.dot(nw)).clamp(0.0, 1.0);
@@ -261,7 +383,7 @@ pub fn shade_primary(
     }
     if seen_t < BIG {
         let h = (seen_t * (1.0 / f.fog_distance)).min(1.0);
-        color = color + (v3(f.sky_horizon) - color) * (h * h);
+        color = color + (haze_color(f, ray.d) - color) * (h * h);
     }
     color
 }

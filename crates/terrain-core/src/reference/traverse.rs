@@ -43,6 +43,9 @@ pub struct Hit {
     pub local: Vec3,
     /// Axis of the cell face the ray entered through (cube-mode normals).
     pub face_axis: u32,
+    /// The hit is on the world's border, where the ray enters the world box inside the solid
+    /// ([`border_hit`]): its normal is the box face's, `face_axis` says which.
+    pub cut: bool,
 }
 
 /// Slab test of `o + t·d` against `[lo, hi]`: returns `(t_enter, t_exit, entry_axis)`; empty when
@@ -248,6 +251,7 @@ pub fn trace_chunk(
                     cell: [cell[0] as u32, cell[1] as u32, cell[2] as u32],
                     local: o + d * t,
                     face_axis,
+                    cut: false,
                 });
             }
             prev_tested = false;
@@ -298,6 +302,7 @@ pub fn trace_chunk(
                         cell: c,
                         local: o + d * t,
                         face_axis,
+                        cut: false,
                     });
                 }
             }
@@ -336,6 +341,7 @@ pub fn trace_chunk(
                     cell: c,
                     local: o + d * t,
                     face_axis,
+                    cut: false,
                 });
             }
         }
@@ -371,6 +377,71 @@ pub fn world_box(f: &FrameUniform) -> (Vec3, Vec3) {
     )
 }
 
+/// The world's border as a clean cut. What lies outside the world box is air, so a ray that enters
+/// the box from outside (`t_box`, on face `axis`, at or after `t_min`) at a point where the field
+/// is solid hits the box face there, like the cut side of a diorama. Without it such a ray would
+/// start its walk inside the solid and report only where it leaves it again (ragged slivers and
+/// sky seen through the terrain's side). `(cx, cz)` is the chunk column the entry point is in.
+/// Cube mode calls a cell solid when its largest corner reaches iso; smooth mode evaluates the
+/// trilinear field at the entry point. Strictly above iso: a field exactly at iso on the face is
+/// left to the walk (which treats it as the surface). Air and solid chunks are what their kind says.
+#[allow(clippy::too_many_arguments)]
+pub fn border_hit(
+    f: &FrameUniform,
+    view: &SceneView,
+    ray: &Ray,
+    t_box: f32,
+    axis: u32,
+    cx: i32,
+    cz: i32,
+) -> Option<Hit> {
+    let slot = (cz * f.grid[2] + cx) as u32;
+    let r = view.grid[slot as usize];
+    if r == NO_CHUNK {
+        return None;
+    }
+    let rec = &view.records[r as usize];
+    let n = f.chunk_size;
+    let nf = n as f32;
+    let base = Vec3::new(
+        (rec.origin_x - f.frame_origin[0]) as f32,
+        (-f.frame_origin[1]) as f32,
+        (rec.origin_z - f.frame_origin[2]) as f32,
+    );
+    // The entry point, held inside the chunk against rounding.
+    let local = (ray.o + ray.d * t_box - base).clamp(Vec3::ZERO, Vec3::splat(nf));
+    let mut c = [0u32; 3];
+    for i in 0..3 {
+        c[i] = (local[i].floor() as i32).clamp(0, n as i32 - 1) as u32;
+    }
+    let solid = match rec.kind {
+        CHUNK_SOLID => true,
+        CHUNK_DENSE => {
+            let corners = load_corners(view, rec, n, f.precision, c);
+            if f.flags & FLAG_CUBE != 0 {
+                let mut hi_v = corners[0];
+                for v in &corners[1..] {
+                    hi_v = hi_v.max(*v);
+                }
+                hi_v > f.iso
+            } else {
+                let cf = Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32);
+                trilinear(&corners, local - cf) - f.iso > 0.0
+            }
+        }
+        _ => false,
+    };
+    solid.then_some(Hit {
+        t: t_box,
+        slot,
+        rec: r,
+        cell: c,
+        local,
+        face_axis: axis,
+        cut: true,
+    })
+}
+
 /// Traces a ray through the world from `t_min` to `t_max`: the chunk-grid DDA, then each dense
 /// chunk's bricks and voxels. Returns the first hit (any-hit: the first crossing cell, see
 /// [`trace_chunk`]) and adds the steps taken to `steps`.
@@ -386,8 +457,8 @@ pub fn trace_world(
     let nf = f.chunk_size as f32;
     let (gw, gd) = (f.grid[2], f.grid[3]);
     let (lo, hi) = world_box(f);
-    let (t0, t1, _) = ray_box_entry(ray.o, ray.d, lo, hi);
-    let t0 = t0.max(t_min);
+    let (t_box, t1, axis) = ray_box_entry(ray.o, ray.d, lo, hi);
+    let t0 = t_box.max(t_min);
     let t1 = t1.min(t_max);
     if t0 > t1 {
         return None;
@@ -395,6 +466,11 @@ pub fn trace_world(
     let p = ray.o + ray.d * t0;
     let mut cx = (((p.x - lo.x) / nf).floor() as i32).clamp(0, gw - 1);
     let mut cz = (((p.z - lo.z) / nf).floor() as i32).clamp(0, gd - 1);
+    if t_box >= t_min {
+        if let Some(h) = border_hit(f, view, ray, t_box, axis, cx, cz) {
+            return Some(h);
+        }
+    }
     let (sx, dtx, invx) = dda_setup(ray.d.x);
     let (sz, dtz, invz) = dda_setup(ray.d.z);
     let mut tnx = dda_first_boundary(ray.o.x, invx, sx, cx, nf, lo.x);
