@@ -5,13 +5,14 @@
 #   render       `bench --sections render` (the thesis table, bricks, specialisation, memory)
 #   tests        every GPU test binary in dist/, full output in one log + a pass/fail summary
 #   compare      cpu vs wgpu vs ocl on every preset at 1920x1080
-#   accuracy     the accuracy report of every method x precision on both backends
+#   accuracy     the accuracy report of every method x precision on both backends (+ lighting rows)
+#   pictures     the README's pictures at 1920x1080 (wgpu): overview, overview and cave with AO
 # Expects `dist/` (or dist.tar.xz) with release binaries built on the development machine
 # (`bash scripts/gpu-dist.sh`), `.gl/` with the loader packages, and $OUT for results.
 # Each stage has its own timeout so that one slow stage cannot starve the others.
 set -uo pipefail
 OUT=${OUT:-out}; mkdir -p "$OUT"
-STAGES=${STAGES:-interactive render tests compare accuracy}
+STAGES=${STAGES:-interactive render tests compare accuracy pictures}
 for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig >/dev/null 2>&1
 export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
 mkdir -p /tmp/icd && echo libnvidia-opencl.so.1 > /tmp/icd/nvidia.icd && export OCL_ICD_VENDORS=/tmp/icd
@@ -43,6 +44,11 @@ for stage in $STAGES; do
     accuracy)
       timeout ${T_ACCURACY:-300} $B accuracy --backends wgpu,ocl --chunks 12x12 --chunk-size 128 --size 768x768 \
         --frames 5 --out "$OUT/ACCURACY-GPU.md" 2>&1 | quiet | tail -5 > "$OUT/accuracy.log" ;;
+    pictures)
+      for s in overview docs/scenes/overview-light.toml docs/scenes/cave-light.toml; do
+        n=$(basename "$s" .toml)
+        timeout 120 $B render --backend wgpu --scene "$s" --size 1920x1080 --out "$OUT/$n.png" 2>&1 | quiet
+      done > "$OUT/pictures.log" ;;
   esac
   echo "   rc=$? $(date -u +%T)" >> "$OUT/stages.txt"
 done

@@ -248,7 +248,9 @@ fn light_rows(
     s.render.features.soft_shadows = true;
     let frame = s.frame(world, w, h);
     let t = Instant::now();
-    let errors = terrain_core::accuracy::light_errors(world, &frame, &LIGHT_RAYS)
+    // About 200 × 130 measured pixels whatever the frame size.
+    let stride = (w / 192).max(1);
+    let errors = terrain_core::accuracy::light_errors(world, &frame, &LIGHT_RAYS, stride)
         .context("lighting reference")?;
     eprintln!(
         "accuracy: lighting reference (1024 AO rays and sun samples per hit) in {:.1} s",

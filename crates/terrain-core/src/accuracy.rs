@@ -487,8 +487,14 @@ pub struct LightErrors {
 /// of `rays`, against a reference of `64 × MAX_AO_RAYS = 1024` AO rays and 1024 sun samples per
 /// hit, all on the CPU reference. The kernels trace exactly these rays (same sample sequences,
 /// compared image for image), so this is also the error of their images' AO and soft shadows; only
-/// their run time is theirs.
-pub fn light_errors(world: &World, frame: &FrameUniform, rays: &[u32]) -> Option<Vec<LightErrors>> {
+/// their run time is theirs. Every `stride`-th pixel in x and y is measured (the reference costs
+/// 2048 secondary rays a hit).
+pub fn light_errors(
+    world: &World,
+    frame: &FrameUniform,
+    rays: &[u32],
+    stride: u32,
+) -> Option<Vec<LightErrors>> {
     use crate::layout::*;
     use crate::packed::{PackedWorld, PagePolicy};
     use crate::reference::generate::hash_u32;
@@ -517,10 +523,12 @@ pub fn light_errors(world: &World, frame: &FrameUniform, rays: &[u32]) -> Option
     };
     let full = with_rays(MAX_AO_RAYS);
     // Per hit: |Δ AO| for each entry of `rays`, and |Δ lit| where the hit faces the sun.
-    let per_pixel: Vec<Option<(Vec<f64>, Option<f64>)>> = (0..f.width * f.height)
+    let stride = stride.max(1);
+    let (sw, sh) = (f.width.div_ceil(stride), f.height.div_ceil(stride));
+    let per_pixel: Vec<Option<(Vec<f64>, Option<f64>)>> = (0..sw * sh)
         .into_par_iter()
         .map(|i| {
-            let (px, py) = (i % f.width, i / f.width);
+            let (px, py) = ((i % sw) * stride, (i / sw) * stride);
             let ray = primary_ray(&f, px, py);
             let mut steps = 0;
             let hit = trace_world(&f, &view, &ray, 0.0, BIG, false, &mut steps)?;
