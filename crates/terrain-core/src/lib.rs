@@ -20,6 +20,7 @@ pub mod packed;
 pub mod reference;
 pub mod resident;
 pub mod scene;
+mod scene_toml;
 pub mod world;
 pub mod worldfile;
 

@@ -304,7 +304,21 @@ impl Scene {
         Ok(scene)
     }
 
+    /// The scene as hand-editable TOML: every key commented, floats with their shortest digits
+    /// (`0.3`, not `0.30000001192092896`), vectors on one line, unset options as commented-out keys.
+    /// It reads back to the same scene (`toml::from_str`, [`Scene::load`]); where the commented form would not
+    /// (a value TOML cannot hold), the plain `toml` form is returned instead.
     pub fn to_toml(&self) -> String {
+        let header = format!(
+            "isoterra scene `{}`: edit freely, then pass this file to --scene.\n\
+             Unknown keys are errors; a key left out takes its default.",
+            self.name
+        );
+        if let Some(text) = crate::scene_toml::to_commented_toml(self, &header) {
+            if toml::from_str::<Scene>(&text).is_ok_and(|back| back == *self) {
+                return text;
+            }
+        }
         toml::to_string_pretty(self).expect("scenes always serialise")
     }
 
@@ -422,19 +436,28 @@ impl Scene {
 
     /// Generates the world (and, for `Framing::Cave` on a world without caves, carves a tunnel).
     pub fn build_world(&self) -> Result<World, SceneError> {
+        self.build_world_with_progress(&std::sync::atomic::AtomicUsize::new(0))
+    }
+
+    /// [`Scene::build_world`], counting generated chunks in `progress` (for progress bars).
+    pub fn build_world_with_progress(
+        &self,
+        progress: &std::sync::atomic::AtomicUsize,
+    ) -> Result<World, SceneError> {
         self.validate()?;
         let w = &self.world;
         let origin = ChunkCoord {
             x: w.origin[0],
             z: w.origin[1],
         };
-        let mut world = World::generate(
+        let mut world = World::generate_with_progress(
             self.world_desc(),
             &self.generator(),
             w.seed,
             origin,
             w.chunks[0],
             w.chunks[1],
+            progress,
         )?;
         if self.camera.framing == Framing::Cave && find_cave(&world).is_none() {
             carve_tunnel(&mut world);
@@ -739,6 +762,69 @@ mod tests {
             s.validate().unwrap();
         }
         assert!(Scene::preset("nope").is_none());
+    }
+
+    /// `isoterra scene` prints this: short floats, vectors on one line, a comment above every key,
+    /// unset options shown commented out, and nothing from the plain `toml` writer's fallback.
+    #[test]
+    fn scene_toml_is_hand_editable() {
+        for name in PRESETS {
+            let mut s = Scene::preset(name).unwrap();
+            s.world.generator = Some(s.generator());
+            let text = s.to_toml();
+            assert!(
+                text.starts_with("# isoterra scene"),
+                "fallback used:\n{text}"
+            );
+            assert_eq!(toml::from_str::<Scene>(&text).unwrap(), s, "{name}");
+            for bad in [
+                "0000001",
+                "9999999",
+                "\n[render.method]",
+                "\n[world.generator.octaves]",
+            ] {
+                assert!(!text.contains(bad), "{name}: `{bad}` in\n{text}");
+            }
+            assert!(
+                text.contains("\nsky_zenith = [0.22, 0.42, 0.78]\n"),
+                "{text}"
+            );
+            assert!(text.contains("\nambient = "), "{text}");
+            assert!(
+                text.contains("\n# fog_distance =\n"),
+                "unset option shown: {text}"
+            );
+            assert!(text.contains("\n[[world.generator.octaves]]\n"), "{text}");
+            let lines: Vec<&str> = text.lines().collect();
+            for (i, l) in lines.iter().enumerate() {
+                let is_key = !l.is_empty() && !l.starts_with('#') && !l.starts_with('[');
+                if is_key {
+                    assert!(
+                        i > 0 && lines[i - 1].starts_with("# "),
+                        "{name}: key without a comment: `{l}`"
+                    );
+                }
+            }
+        }
+        // The shortest digits are the f32's: 0.3 stays 0.3 through f32 and TOML's f64.
+        let mut s = Scene::preset("overview").unwrap();
+        s.render.ambient = 0.3;
+        s.render.sun_elevation_deg = 1.0 / 3.0;
+        s.camera.yaw_deg = 0.1 + 0.2;
+        let text = s.to_toml();
+        assert!(text.contains("\nambient = 0.3\n"), "{text}");
+        assert!(
+            text.contains("\nsun_elevation_deg = 0.33333334\n"),
+            "{text}"
+        );
+        assert!(
+            text.contains("\nyaw_deg = 0.30000000000000004\n"),
+            "f64 keeps its digits: {text}"
+        );
+        assert_eq!(toml::from_str::<Scene>(&text).unwrap(), s);
+        // What TOML cannot hold in the commented form still prints (the plain writer).
+        s.render.ambient = f32::NAN;
+        assert!(!s.to_toml().starts_with("# isoterra scene"));
     }
 
     #[test]

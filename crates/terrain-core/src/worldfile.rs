@@ -916,7 +916,28 @@ impl WorldDoc {
         origin: ChunkCoord,
         extent: [u32; 2],
     ) -> Result<WorldDoc, WorldError> {
-        let world = World::generate(desc, params, seed, origin, extent[0], extent[1])?;
+        Self::generate_with_progress(
+            desc,
+            params,
+            seed,
+            origin,
+            extent,
+            &std::sync::atomic::AtomicUsize::new(0),
+        )
+    }
+
+    /// [`WorldDoc::generate`], counting generated chunks in `progress` (for progress bars).
+    pub fn generate_with_progress(
+        desc: WorldDesc,
+        params: &GeneratorParams,
+        seed: u64,
+        origin: ChunkCoord,
+        extent: [u32; 2],
+        progress: &std::sync::atomic::AtomicUsize,
+    ) -> Result<WorldDoc, WorldError> {
+        let world = World::generate_with_progress(
+            desc, params, seed, origin, extent[0], extent[1], progress,
+        )?;
         Ok(WorldDoc {
             world,
             source: WorldSource::Generated {
@@ -932,9 +953,17 @@ impl WorldDoc {
     /// The scene's world, generated (without the tunnel the cave preset carves into cave-less
     /// worlds: a document holds only the generator's output and the user's edits).
     pub fn from_scene(scene: &Scene) -> Result<WorldDoc, SceneError> {
+        Self::from_scene_with_progress(scene, &std::sync::atomic::AtomicUsize::new(0))
+    }
+
+    /// [`WorldDoc::from_scene`], counting generated chunks in `progress` (for progress bars).
+    pub fn from_scene_with_progress(
+        scene: &Scene,
+        progress: &std::sync::atomic::AtomicUsize,
+    ) -> Result<WorldDoc, SceneError> {
         scene.validate()?;
         let w = &scene.world;
-        Ok(WorldDoc::generate(
+        Ok(WorldDoc::generate_with_progress(
             scene.world_desc(),
             &scene.generator(),
             w.seed,
@@ -943,6 +972,7 @@ impl WorldDoc {
                 z: w.origin[1],
             },
             w.chunks,
+            progress,
         )?)
     }
 
