@@ -8,7 +8,9 @@ cargo build --release -p isoterra
 if [ -n "${DISPLAY:-}${WAYLAND_DISPLAY:-}" ] && ./target/release/isoterra view --help >/dev/null 2>&1; then
   exec ./target/release/isoterra view "$@"
 else
-  out=overview.png
+  # Into the ignored out/ folder: a run leaves the checkout clean.
+  mkdir -p out
+  out=out/overview.png
   echo "no display: rendering the overview scene headlessly to $out" >&2
   exec ./target/release/isoterra render --backend "${ISOTERRA_BACKEND:-cpu}" --scene overview --size 768x768 --out "$out" "$@"
 fi

@@ -22,29 +22,40 @@ use terrain_core::{Method, Precision};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct AccuracyArgs {
-    /// Markdown report; the JSON and the plot go beside it (same stem, .json / .png) unless given.
-    #[arg(long, default_value = "docs/ACCURACY.md")]
+    /// Markdown report; the JSON and the plot go beside it (same stem, .json / .png) unless
+    /// given. The default is in the ignored `out/` folder (created if missing), so a run never
+    /// touches the committed report; pass `--out docs/ACCURACY.md` to refresh that one.
+    #[arg(long, default_value = DEFAULT_OUT)]
     pub out: PathBuf,
+    /// Machine-readable results: every row (backend, precision, method, errors, frame time) as
+    /// JSON [default: beside --out, with the extension .json].
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Plot of error against frame time, one panel per backend, as PNG [default: beside --out,
+    /// with the extension .png].
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// Backends to measure, comma separated (wgpu, ocl, cpu).
     #[arg(long, default_value = "cpu,wgpu,ocl")]
     pub backends: String,
-    /// Image size per view.
+    /// Image size per view, WxH (small: every method x precision x backend renders each view).
     #[arg(long, default_value = "192x128")]
     pub size: String,
+    /// World size in chunks, WxD (small by default: the f64 oracle traces every pixel).
     #[arg(long, default_value = "4x4")]
     pub chunks: String,
+    /// Voxels per chunk edge.
     #[arg(long, default_value_t = 32)]
     pub chunk_size: u32,
     /// Timed frames per configuration and view (median).
     #[arg(long, default_value_t = 3)]
     pub frames: usize,
-    /// Adapter / device name substring for the GPU backends.
-    #[arg(long)]
+    #[arg(long, help = crate::backends::DEVICE_HELP)]
     pub device: Option<String>,
 }
+
+/// Where the report goes unless `--out` says otherwise: the ignored `out/` folder.
+pub const DEFAULT_OUT: &str = "out/ACCURACY.md";
 
 pub const VIEWS: [&str; 4] = ["close-up", "birds-eye", "overview", "cave"];
 
@@ -103,6 +114,9 @@ pub fn run(args: &AccuracyArgs, command: String) -> Result<Report> {
     let (w, h) = crate::parse_size(&args.size, "--size")?;
     let chunks = crate::parse_pair(&args.chunks, "--chunks")?;
     crate::check_count(args.frames, "--frames")?;
+    if args.out == Path::new(DEFAULT_OUT) {
+        std::fs::create_dir_all("out").context("creating out/ for the report")?;
+    }
     for (p, flag) in [
         (Some(&args.out), "--out"),
         (args.json.as_ref(), "--json"),
@@ -130,7 +144,12 @@ pub fn run(args: &AccuracyArgs, command: String) -> Result<Report> {
     base.world.precision = Precision::F32;
     base.validate()?;
     let t = Instant::now();
-    let world32 = base.build_world()?;
+    let total = (chunks.0 * chunks.1) as usize;
+    let world32 = crate::progress::counted(
+        format!("accuracy: generating {total} chunks"),
+        total,
+        |done| base.build_world_with_progress(done),
+    )?;
     let field = DenseField::from_world(&world32).context("empty world")?;
     let mut views = Vec::new();
     for v in VIEWS {
@@ -141,17 +160,22 @@ pub fn run(args: &AccuracyArgs, command: String) -> Result<Report> {
         let oracle = oracle_frame(&field, &frame);
         views.push((s, frame, oracle));
     }
-    eprintln!(
+    log::info!(
         "accuracy: world and oracle for {} views in {:.1} s",
         views.len(),
         t.elapsed().as_secs_f64()
     );
     let mut bes = Vec::new();
     for b in &backends {
-        let be = crate::backends::make(b, args.device.as_deref())?;
+        let be = crate::backends::open_named(b, args.device.as_deref())?;
         let device = be.info().device;
         bes.push((b.clone(), device, be));
     }
+    let mut progress = crate::progress::Progress::new(
+        "accuracy: configurations",
+        (PRECISIONS.len() * bes.len() * methods().len()) as u64,
+    );
+    let mut configs_done = 0;
     for p in PRECISIONS {
         let mut sp = base.clone();
         sp.world.precision = p;
@@ -203,14 +227,17 @@ pub fn run(args: &AccuracyArgs, command: String) -> Result<Report> {
                     missed_pct: 100.0 * total.missed as f64 / total.oracle_hits.max(1) as f64,
                     false_pct: 100.0 * total.false_hits as f64 / total.pixels.max(1) as f64,
                 };
-                eprintln!(
+                log::info!(
                     "accuracy: {bname:5} {:4} {:11}: mean {:.2e} max {:.2e} voxel, missed {:.3}%, false {:.3}%, {:.2} ms",
                     row.precision, row.method, total.mean_error, total.max_error, row.missed_pct, row.false_pct, ms
                 );
                 report.rows.push(row);
+                configs_done += 1;
+                progress.set(configs_done);
             }
         }
     }
+    progress.finish();
     Ok(report)
 }
 
@@ -235,7 +262,7 @@ pub fn write_outputs(args: &AccuracyArgs, r: &Report) -> Result<()> {
         .unwrap_or_default();
     std::fs::write(&args.out, markdown(r, &rel))
         .with_context(|| format!("writing {}", args.out.display()))?;
-    eprintln!(
+    log::info!(
         "wrote {}, {}, {}",
         args.out.display(),
         json.display(),

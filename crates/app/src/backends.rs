@@ -1,28 +1,110 @@
-//! Constructing backends by name, and the header generator.
+//! The backends every command can open ([`BackendKind`], [`open`]), and the header generator.
 
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
+use clap::ValueEnum;
 use terrain_core::backend::{Backend, CpuBackend};
 
-/// The backend names every command accepts.
-pub const NAMES: [&str; 3] = ["wgpu", "ocl", "cpu"];
+/// A rendering backend, as `--backend` and `--backends` name it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, ValueEnum)]
+pub enum BackendKind {
+    /// WGSL compute through wgpu (Vulkan; lavapipe on a machine without a GPU).
+    Wgpu,
+    /// OpenCL C through `ocl` (any OpenCL 1.2 device; PoCL on a machine without a GPU).
+    Ocl,
+    /// The CPU reference in Rust (every core; slow, but always there).
+    Cpu,
+}
 
-/// Builds backend `name`. `device` is a case-insensitive substring of the adapter (wgpu) or device
-/// (OpenCL) name; for OpenCL it may be `PLATFORM/DEVICE`. The chosen device is printed on stderr.
-pub fn make(name: &str, device: Option<&str>) -> Result<Box<dyn Backend>> {
-    match name {
-        "cpu" => Ok(Box::new(CpuBackend::new())),
-        "wgpu" => {
+impl BackendKind {
+    pub const ALL: [BackendKind; 3] = [BackendKind::Wgpu, BackendKind::Ocl, BackendKind::Cpu];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            BackendKind::Wgpu => "wgpu",
+            BackendKind::Ocl => "ocl",
+            BackendKind::Cpu => "cpu",
+        }
+    }
+
+    /// The backend a name means, or an error listing the names.
+    pub fn parse(name: &str) -> Result<BackendKind> {
+        match BackendKind::ALL.into_iter().find(|k| k.name() == name) {
+            Some(k) => Ok(k),
+            None => bail!(
+                "unknown backend `{name}` (expected one of {})",
+                BackendKind::ALL.map(BackendKind::name).join(", ")
+            ),
+        }
+    }
+}
+
+impl std::fmt::Display for BackendKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// `--backend` where `auto` is allowed: `None` is auto (wgpu if a Vulkan device opens, else the
+/// CPU), the other values are [`BackendKind`]'s.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BackendChoice(pub Option<BackendKind>);
+
+impl ValueEnum for BackendChoice {
+    fn value_variants<'a>() -> &'a [Self] {
+        &[
+            BackendChoice(None),
+            BackendChoice(Some(BackendKind::Wgpu)),
+            BackendChoice(Some(BackendKind::Ocl)),
+            BackendChoice(Some(BackendKind::Cpu)),
+        ]
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        match self.0 {
+            None => Some(
+                clap::builder::PossibleValue::new("auto")
+                    .help("wgpu if a Vulkan device opens, else cpu (with a warning)"),
+            ),
+            Some(k) => k.to_possible_value(),
+        }
+    }
+}
+
+/// Opens backend `kind`, or for [`BackendChoice`] `auto` wgpu with the CPU as the fallback.
+pub fn open_choice(choice: BackendChoice, device: Option<&str>) -> Result<Box<dyn Backend>> {
+    match choice.0 {
+        Some(kind) => open(kind, device),
+        None => open(BackendKind::Wgpu, device).or_else(|e| {
+            log::warn!("no wgpu device ({e:#}); using the CPU backend");
+            open(BackendKind::Cpu, None)
+        }),
+    }
+}
+
+/// What `--device` means, for every command's help.
+pub const DEVICE_HELP: &str = "Device to use, a case-insensitive substring of its name: the wgpu \
+    adapter name (e.g. `llvmpipe`, `NVIDIA`) or, for OpenCL, the device name or `PLATFORM/DEVICE` \
+    (e.g. `Portable/cpu`, `NVIDIA/H100`; `clinfo -l` lists them). Default: the first GPU, else the \
+    first device.";
+
+/// Opens backend `kind`. `device` is a case-insensitive substring of the adapter (wgpu) or device
+/// (OpenCL) name; for OpenCL it may be `PLATFORM/DEVICE` (see [`DEVICE_HELP`]).
+pub fn open(kind: BackendKind, device: Option<&str>) -> Result<Box<dyn Backend>> {
+    match kind {
+        BackendKind::Cpu => Ok(Box::new(CpuBackend::new())),
+        BackendKind::Wgpu => {
             let opts = render_wgpu::WgpuOptions {
                 adapter: device.map(str::to_string),
+                verbose: log::log_enabled!(log::Level::Info),
                 ..Default::default()
             };
             Ok(Box::new(
                 render_wgpu::WgpuBackend::new(&opts).context("starting the wgpu backend")?,
             ))
         }
-        "ocl" => {
+        BackendKind::Ocl => {
             let (platform, device) = match device {
                 Some(d) => match d.split_once('/') {
                     Some((p, d)) => (Some(p.to_string()), Some(d.to_string())),
@@ -35,10 +117,32 @@ pub fn make(name: &str, device: Option<&str>) -> Result<Box<dyn Backend>> {
                 render_ocl::OclBackend::new(&opts).context("starting the OpenCL backend")?,
             ))
         }
-        other => bail!(
-            "unknown backend `{other}` (expected one of {})",
-            NAMES.join(", ")
-        ),
+    }
+}
+
+/// Opens the backend named `name` (`wgpu`, `ocl`, `cpu`), as the `--backends` lists give them.
+pub fn open_named(name: &str, device: Option<&str>) -> Result<Box<dyn Backend>> {
+    open(BackendKind::parse(name)?, device)
+}
+
+/// Keeps a command that opens no window off the window system.
+///
+/// wgpu 30 enables every surface extension the Vulkan driver offers on every instance, even a
+/// headless one (`InstanceDescriptor::new_without_display_handle`); Mesa's implicit
+/// `VK_LAYER_MESA_device_select` layer then connects to Wayland and X11 while it lists the devices,
+/// to find the one the desktop runs on, and libwayland prints `error: XDG_RUNTIME_DIR is invalid or
+/// not set in the environment.` wherever there is no session (ssh, CI, containers). isoterra
+/// picks its device itself (`--device`, else discrete > integrated > CPU), so for headless commands
+/// the layer is switched off with its own variable, `NODEVICE_SELECT=1`, unless the user set it
+/// or asked the layer for a device (`MESA_VK_DEVICE_SELECT`). The viewer does not call this: its
+/// instance presents to a window.
+///
+/// Call it first in `main`, before any thread exists (it sets a variable of this process).
+pub fn headless_vulkan() {
+    let asked = |v: &str| std::env::var_os(v).is_some();
+    if !asked("NODEVICE_SELECT") && !asked("MESA_VK_DEVICE_SELECT") {
+        // Sound: no other thread runs yet, so nothing reads the environment concurrently.
+        std::env::set_var("NODEVICE_SELECT", "1");
     }
 }
 
@@ -46,7 +150,7 @@ pub fn make(name: &str, device: Option<&str>) -> Result<Box<dyn Backend>> {
 pub fn gen_headers(root: &Path) -> Result<()> {
     let w = render_wgpu::write_generated_header(root).context("writing the WGSL header")?;
     let c = render_ocl::write_generated_header(root).context("writing the OpenCL header")?;
-    eprintln!(
+    log::info!(
         "wrote {} and {} (rebuild to embed them)",
         w.display(),
         c.display()

@@ -31,13 +31,13 @@ use terrain_core::world::{words_for, World};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct BenchArgs {
-    /// JSON output.
-    #[arg(long, default_value = "bench.json")]
+    /// JSON output. The default is in the ignored `out/` folder (created if missing).
+    #[arg(long, default_value = DEFAULT_OUT)]
     pub out: PathBuf,
-    /// Markdown report (e.g. docs/BENCHMARKS.md).
+    /// Markdown report; none unless given (`--md docs/BENCHMARKS.md` refreshes the committed one).
     #[arg(long)]
     pub md: Option<PathBuf>,
-    /// Backends, comma separated.
+    /// Backends, comma separated (wgpu, ocl, cpu).
     #[arg(long, default_value = "wgpu,ocl")]
     pub backends: String,
     /// Scenes, comma separated.
@@ -46,8 +46,11 @@ pub struct BenchArgs {
     /// Resolutions, comma separated WxH.
     #[arg(long, default_value = "768x768,1920x1080,3840x2160")]
     pub sizes: String,
+    /// World size in chunks, WxD (the thesis' world: 12x12 chunks of 128^3 voxels; smaller
+    /// worlds such as 4x4 with --chunk-size 32 make a quick run).
     #[arg(long, default_value = "12x12")]
     pub chunks: String,
+    /// Voxels per chunk edge.
     #[arg(long, default_value_t = 128)]
     pub chunk_size: u32,
     /// Timed frames per configuration (median reported).
@@ -56,8 +59,7 @@ pub struct BenchArgs {
     /// Untimed frames first.
     #[arg(long, default_value_t = 3)]
     pub warmup: usize,
-    /// Device name substring (wgpu adapter / OpenCL `PLATFORM/DEVICE`).
-    #[arg(long)]
+    #[arg(long, help = crate::backends::DEVICE_HELP)]
     pub device: Option<String>,
     /// Do not run: re-render the markdown (`--md`) from an earlier run's JSON.
     #[arg(long)]
@@ -199,6 +201,9 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
+/// Where the JSON goes unless `--out` says otherwise: the ignored `out/` folder.
+pub const DEFAULT_OUT: &str = "out/bench.json";
+
 pub fn parse_list(s: &str) -> Vec<String> {
     s.split(',')
         .map(|x| x.trim().to_string())
@@ -292,6 +297,9 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
     let chunks = crate::parse_pair(&args.chunks, "--chunks")?;
     crate::check_count(args.frames, "--frames")?;
     crate::check_count(args.interactive_frames, "--interactive-frames")?;
+    if args.out == std::path::Path::new(DEFAULT_OUT) {
+        std::fs::create_dir_all("out").context("creating out/ for the results")?;
+    }
     crate::check_out_path(&args.out, &[], "--out")?;
     if let Some(md) = &args.md {
         crate::check_out_path(md, &[], "--md")?;
@@ -315,9 +323,9 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
     let run_render = sections.iter().any(|s| s == "render");
     let mut bes: Vec<(String, Box<dyn Backend>)> = Vec::new();
     for b in &backends {
-        let be = crate::backends::make(b, args.device.as_deref())?;
+        let be = crate::backends::open_named(b, args.device.as_deref())?;
         let info = be.info();
-        eprintln!("bench: backend {b}: {} ({})", info.device, info.driver);
+        log::info!("bench: backend {b}: {} ({})", info.device, info.driver);
         report.devices.push(DeviceRow {
             backend: b.clone(),
             device: info.device,
@@ -334,15 +342,25 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
         // Presets share their world spec: generate once, reuse for the next scene.
         let world = match &cached {
             Some((spec, w)) if *spec == scene.world => std::sync::Arc::clone(w),
-            _ => std::sync::Arc::new(scene.build_world()?),
+            _ => {
+                let total = (chunks.0 * chunks.1) as usize;
+                std::sync::Arc::new(crate::progress::counted(
+                    format!("bench: generating {total} chunks for {name}"),
+                    total,
+                    |done| scene.build_world_with_progress(done),
+                )?)
+            }
         };
         cached = Some((scene.world.clone(), std::sync::Arc::clone(&world)));
         let world: &World = &world;
-        eprintln!(
+        log::info!(
             "bench: scene {name}: world of {} chunks ready (generated on the CPU or reused) in {:.1} s",
             world.chunk_count(),
             t.elapsed().as_secs_f64()
         );
+        let configs = (bes.len() * sizes.len() * (VARIANTS.len() + 1)) as u64;
+        let mut progress = crate::progress::Progress::new(format!("bench: scene {name}"), configs);
+        let mut configs_done = 0;
         for (bname, be) in bes.iter_mut() {
             be.upload_world(world)
                 .with_context(|| format!("{bname}: uploading the {name} world"))?;
@@ -388,11 +406,13 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
                         shadow_rays_per_pixel: st.shadow_rays,
                         reflect_rays_per_pixel: st.reflect_rays,
                     };
-                    eprintln!(
+                    log::info!(
                         "bench: {bname:5} {name:10} {w}x{h} {variant:9}: {:8.3} ms kernel ({:7.1} FPS), {:8.2} ms wall, steps/ray {:.1} primary, {:.1} shadow, {:.1} reflected",
                         ms, row.fps, wall, st.mean, st.shadow_mean, st.reflect_mean
                     );
                     report.render.push(row);
+                    configs_done += 1;
+                    progress.set(configs_done);
                 }
                 // Specialisation: no water, no shadows (and so no reflections).
                 let mut s = scene.clone();
@@ -413,11 +433,13 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
                 };
                 let (gen, _, gen_wall, _) =
                     time_frames(be.as_mut(), &frame, generic, args.warmup, args.frames)?;
-                eprintln!(
+                log::info!(
                     "bench: {bname:5} {name:10} {w}x{h} no water/shadows: specialised {:.3} ms, generic {:.3} ms",
                     spec.unwrap_or(spec_wall),
                     gen.unwrap_or(gen_wall)
                 );
+                configs_done += 1;
+                progress.set(configs_done);
                 report.specialisation.push(SpecRow {
                     backend: bname.clone(),
                     scene: name.clone(),
@@ -428,6 +450,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
                 });
             }
         }
+        progress.finish();
     }
     drop(bes);
     if sections.iter().any(|s| s == "compute") {

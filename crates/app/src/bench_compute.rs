@@ -172,7 +172,7 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
             _ => continue,
         }
         for r in &rows {
-            eprintln!(
+            log::info!(
                 "bench: {:5} {:14} {}: kernel {} ms, wall {:.3} ms",
                 r.backend,
                 r.what,

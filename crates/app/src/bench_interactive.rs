@@ -157,14 +157,14 @@ pub fn run(
     for b in backends {
         let mut other: Option<Box<dyn Backend>> = match b.as_str() {
             "wgpu" => None,
-            name => Some(crate::backends::make(name, args.device.as_deref())?),
+            name => Some(crate::backends::open_named(name, args.device.as_deref())?),
         };
         let t = Instant::now();
         let gen_ms = match other.as_mut() {
             None => doc.sync(&mut wgpu)?,
             Some(be) => doc.sync(be.as_mut())?,
         };
-        eprintln!(
+        log::info!(
             "bench: {b}: world of {} chunks made on the device in {:.0} ms wall ({} device)",
             doc.chunk_count(),
             t.elapsed().as_secs_f64() * 1e3,
@@ -211,7 +211,7 @@ pub fn run(
                 uploaded_per_frame: up,
                 detail: format!("overview, all effects, {}", kernel.label()),
             };
-            eprintln!(
+            log::info!(
                 "bench: {b:5} presented {w}x{h}: median {:.3} ms, p99 {:.3} ms, kernel {}, read back {} B/frame",
                 row.ms_median,
                 row.ms_p99,
@@ -317,9 +317,10 @@ pub fn run(
                 first.map(|f| format!("{f:.2} ms")).unwrap_or("none".into())
             ),
         };
-        eprintln!(
+        log::info!(
             "bench: {b:5} stroke to visible: median {:.2} ms, max {:.2} ms",
-            row.ms_median, row.ms_max
+            row.ms_median,
+            row.ms_max
         );
         report.interactive.push(row);
         // Launch to first complete frame, default world, as a fresh process.
@@ -360,7 +361,7 @@ pub fn run(
             uploaded_per_frame: 0,
             detail,
         };
-        eprintln!(
+        log::info!(
             "bench: {b:5} launch to first frame: median {:.0} ms",
             row.ms_median
         );
@@ -378,7 +379,7 @@ pub fn first_frame(
     size: (u32, u32),
 ) -> Result<()> {
     let t0 = Instant::now();
-    let mut be = crate::backends::make(backend, device)?;
+    let mut be = crate::backends::open_named(backend, device)?;
     let t_open = t0.elapsed().as_secs_f64() * 1e3;
     let mut doc = Document::generated(scene)?;
     let gen = doc.sync(be.as_mut())?;

@@ -20,7 +20,7 @@ pub fn run(
     }
     let t = Instant::now();
     let world = scene.build_world()?;
-    eprintln!(
+    log::info!(
         "scene {}: {} chunks generated in {:.1} s",
         scene.name,
         world.chunk_count(),
@@ -29,12 +29,12 @@ pub fn run(
     let frame = scene.frame(&world, w, h);
     let mut outs = Vec::new();
     for b in backends {
-        let mut be = crate::backends::make(b, device)?;
+        let mut be = crate::backends::open_named(b, device)?;
         let info = be.info();
         be.upload_world(&world)?;
         let t = Instant::now();
         let r = be.render(&frame, scene.kernel_config())?;
-        eprintln!(
+        log::info!(
             "{b}: {} — {:.2} s{}",
             info.device,
             t.elapsed().as_secs_f64(),
@@ -63,7 +63,7 @@ pub fn run(
                 if s.max_color > 0 || s.voxel_mismatch > 0 {
                     let stem = format!("{}-{rname}-vs-{name}", scene.name);
                     let paths = write_diff_images(dir, &stem, w, h, reference, px)?;
-                    eprintln!("diff images: {paths:?}");
+                    log::info!("diff images: {paths:?}");
                 }
             }
         }

@@ -2,21 +2,27 @@
 //! a scene, hands it to a backend, and writes what comes back.
 
 use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use clap::{Parser, Subcommand};
+use clap::{ArgAction, Parser, Subcommand};
 use terrain_core::backend::Backend;
 use terrain_core::scene::Scene;
-use terrain_core::{Method, Precision};
+use terrain_core::Precision;
+
+use args::{MethodArg, PrecisionArg};
+use backends::{BackendChoice, BackendKind, DEVICE_HELP};
 
 mod accuracy;
+mod args;
 mod backends;
 mod bench;
 mod bench_compute;
 mod bench_interactive;
 mod compare_cmd;
 mod edit_glue;
+mod progress;
 mod viewer;
 mod world_cmds;
 
@@ -24,17 +30,31 @@ mod world_cmds;
 #[command(
     name = "isoterra",
     version,
-    about = "Editable voxel terrain rendered by direct isosurface ray casting"
+    about = "Editable voxel terrain rendered by direct isosurface ray casting",
+    after_help = "Defaults shared by every command: the backend is wgpu (Vulkan; `render` and \
+                  `edit` fall back to the CPU when no Vulkan device opens), images are 768x768, \
+                  and the world is the scene's (12x12 chunks of 128^3 voxels for presets)."
 )]
 struct Cli {
+    /// More messages: -v adds debug messages, -vv the libraries' too (RUST_LOG=... overrides).
+    #[arg(short, long, global = true, action = ArgAction::Count)]
+    verbose: u8,
+    /// Print nothing but errors: no progress, no summaries (a command's product, such as the
+    /// TOML of `scene` or the table of `compare`, still goes to stdout).
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    quiet: bool,
     #[command(subcommand)]
     cmd: Cmd,
 }
 
+/// The image size every rendering command uses unless told otherwise (the thesis' size).
+const DEFAULT_SIZE: &str = "768x768";
+
 /// World and scene options shared by the subcommands.
 #[derive(clap::Args, Debug, Clone)]
 struct SceneArgs {
-    /// Preset (close-up, birds-eye, overview, cave, water) or a scene TOML file.
+    /// Preset (close-up, birds-eye, overview, cave, water) or a scene TOML file (write one with
+    /// `isoterra scene --scene NAME > FILE.toml`).
     #[arg(long, default_value = "overview")]
     scene: String,
     /// World size in chunks, WxD (default: the scene's, 12x12 for presets).
@@ -43,53 +63,66 @@ struct SceneArgs {
     /// Voxels per chunk edge (default: the scene's, 128 for presets).
     #[arg(long)]
     chunk_size: Option<u32>,
+    /// Generator seed, 0..=9223372036854775807: the same seed gives the same world (default: the
+    /// scene's, 1 for presets).
     #[arg(long)]
     seed: Option<u64>,
-    /// Intersection method: linear, neubauer-N, exact.
+    /// Intersection method: how a ray refines the surface inside a cell (default: the scene's,
+    /// neubauer-2 for presets).
     #[arg(long)]
-    method: Option<String>,
-    /// Storage precision: f32, f16, u16, u8.
+    method: Option<MethodArg>,
+    /// Storage precision of the density samples (default: the scene's, f32 for presets).
     #[arg(long)]
-    precision: Option<String>,
+    precision: Option<PrecisionArg>,
 }
 
 #[derive(Subcommand, Debug)]
 enum Cmd {
     /// Render one frame to a PNG.
+    #[command(
+        after_help = "Example: isoterra render --out picture.png\n         isoterra render --backend cpu --scene cave --chunks 4x4 --chunk-size 32 --out cave.png\n         isoterra render --world my.isoterra --scene close-up --out mine.png"
+    )]
     Render {
-        #[arg(long, default_value = "cpu")]
-        backend: String,
+        /// Where it renders: `auto` is wgpu if a Vulkan device opens, else the CPU.
+        #[arg(long, value_enum, default_value = "auto")]
+        backend: BackendChoice,
         #[command(flatten)]
         scene: SceneArgs,
         /// Image size WxH, each side 1..=16384. World and image must fit the available memory
         /// (MemAvailable; the environment variable ISOTERRA_MEMORY_LIMIT=BYTES overrides it).
-        #[arg(long, default_value = "768x768")]
+        #[arg(long, default_value = DEFAULT_SIZE)]
         size: String,
-        /// The PNG to write (its directory must exist).
+        /// The PNG file to write (required; its directory must exist; an existing file is
+        /// replaced).
         #[arg(long)]
         out: PathBuf,
-        /// Adapter / device name substring for the GPU backends.
-        #[arg(long)]
+        #[arg(long, help = DEVICE_HELP)]
         device: Option<String>,
         /// Render this world file (its size, precision and iso replace the scene's).
         #[arg(long = "world")]
         world_file: Option<PathBuf>,
     },
     /// Open the viewer window.
+    #[command(
+        after_help = "Keys: WASD fly, Q/E down/up, right-drag look, wheel speed (Shift x4), left click \
+                      digs (the brush), G walk mode, F1 or ? this help in the window. A .isoterra \
+                      world, a .png heightmap or a .npy volume dropped on the window opens it. \
+                      Settings are remembered in $XDG_CONFIG_HOME/isoterra/viewer.toml \
+                      (ISOTERRA_VIEWER_CONFIG=FILE overrides the path)."
+    )]
     View {
-        /// wgpu, ocl or cpu (switchable live in the window).
-        #[arg(long, default_value = "wgpu")]
-        backend: String,
+        /// The backend to start with (switchable live in the window's panel).
+        #[arg(long, value_enum, default_value = "wgpu")]
+        backend: BackendKind,
         #[command(flatten)]
         scene: SceneArgs,
-        /// Window size WxH.
+        /// Window size WxH (a window, not an image: wider than tall, with room for the panel).
         #[arg(long, default_value = "1280x800")]
         size: String,
         /// A script of timed actions to replay: one `SECONDS ACTION ARGS` per line; actions preset, camera, move, look, backend, brush, click, screenshot, save, memory, readback, steps, walk, quit (see crates/app/src/viewer/script.rs).
         #[arg(long)]
         script: Option<PathBuf>,
-        /// Adapter / device name substring for the GPU backends.
-        #[arg(long)]
+        #[arg(long, help = DEVICE_HELP)]
         device: Option<String>,
         /// Open this world file (its size, precision and iso replace the scene's).
         #[arg(long = "world")]
@@ -103,6 +136,10 @@ enum Cmd {
         what: world_cmds::ImportCmd,
     },
     /// Apply the strokes of a brush file to a world file (saved atomically).
+    #[command(
+        after_help = "The brush file format, with an example: isoterra edit --help",
+        after_long_help = world_cmds::BRUSH_HELP
+    )]
     Edit(world_cmds::EditArgs),
     /// Export a world's isosurface as a mesh (.glb or .obj) for Blender, Godot and the like.
     ExportMesh(world_cmds::ExportMeshArgs),
@@ -120,8 +157,8 @@ enum Cmd {
     /// launch-to-first-frame child; prints the phases).
     #[command(hide = true)]
     FirstFrame {
-        #[arg(long, default_value = "wgpu")]
-        backend: String,
+        #[arg(long, value_enum, default_value = "wgpu")]
+        backend: BackendKind,
         #[command(flatten)]
         scene: SceneArgs,
         #[arg(long, default_value = "1920x1080")]
@@ -129,19 +166,20 @@ enum Cmd {
         #[arg(long)]
         device: Option<String>,
     },
-    /// Error against run time of every intersection method × precision × backend (docs/ACCURACY.md).
+    /// Error against run time of every intersection method × precision × backend (a markdown
+    /// report, JSON and a plot; docs/ACCURACY.md is the committed one).
     Accuracy(accuracy::AccuracyArgs),
     /// Render one scene with several backends and report their differences.
     Compare {
-        /// Backends, comma separated; the first is the reference.
+        /// Backends, comma separated (wgpu, ocl, cpu); the first is the reference.
         #[arg(long, default_value = "cpu,wgpu,ocl")]
         backends: String,
         #[command(flatten)]
         scene: SceneArgs,
-        #[arg(long, default_value = "512x512")]
+        /// Image size WxH that every backend renders (each side 1..=16384).
+        #[arg(long, default_value = DEFAULT_SIZE)]
         size: String,
-        /// Adapter / device name substring for the GPU backends.
-        #[arg(long)]
+        #[arg(long, help = DEVICE_HELP)]
         device: Option<String>,
         /// Where to write reference/actual/diff PNGs when a pair differs.
         #[arg(long)]
@@ -422,13 +460,11 @@ fn load_scene(a: &SceneArgs) -> Result<Scene> {
     if let Some(seed) = a.seed {
         s.world.seed = seed;
     }
-    if let Some(m) = &a.method {
-        s.render.method = Method::parse(m)
-            .with_context(|| format!("unknown method `{m}` (linear, neubauer-1..16, exact)"))?;
+    if let Some(m) = a.method {
+        s.render.method = m.0;
     }
-    if let Some(p) = &a.precision {
-        s.world.precision = Precision::parse(p)
-            .with_context(|| format!("unknown precision `{p}` (f32, f16, u16, u8)"))?;
+    if let Some(p) = a.precision {
+        s.world.precision = p.0;
     }
     s.validate()?;
     Ok(s)
@@ -454,8 +490,7 @@ fn heightmap_padding(
 /// explains bad options and bad files; this reads the volume once more, before any world is built).
 fn check_npy_iso(a: &world_cmds::NpyArgs) -> Result<()> {
     use terrain_core::import;
-    let (Ok(axes), Some(precision)) = (import::parse_axes(&a.axes), Precision::parse(&a.precision))
-    else {
+    let (Ok(axes), precision): (_, Precision) = (import::parse_axes(&a.axes), a.precision.0) else {
         return Ok(());
     };
     if !a.iso.is_finite() {
@@ -473,9 +508,94 @@ fn check_npy_iso(a: &world_cmds::NpyArgs) -> Result<()> {
     Ok(())
 }
 
-fn main() -> Result<()> {
+/// The logger: the app's messages at info (plain lines, as the commands always printed them),
+/// the libraries' only when they are errors; `-v` / `-vv` / `-q` move both, `RUST_LOG` overrides.
+fn init_logging(verbose: u8, quiet: bool) {
+    use log::LevelFilter as L;
+    let (ours, others) = match (quiet, verbose) {
+        (true, _) => (L::Error, L::Error),
+        (false, 0) => (L::Info, L::Error),
+        (false, 1) => (L::Debug, L::Warn),
+        (false, 2) => (L::Trace, L::Info),
+        (false, _) => (L::Trace, L::Trace),
+    };
+    let mut b = env_logger::Builder::new();
+    b.filter_level(others);
+    for m in ["isoterra", "terrain_core", "render_wgpu", "render_ocl"] {
+        b.filter_module(m, ours);
+    }
+    if let Ok(spec) = std::env::var("RUST_LOG") {
+        b.parse_filters(&spec);
+    }
+    b.format(|buf, r| {
+        use std::io::Write;
+        match r.level() {
+            log::Level::Info => writeln!(buf, "{}", r.args()),
+            log::Level::Warn => writeln!(buf, "warning: {}", r.args()),
+            log::Level::Error => writeln!(buf, "error: {}", r.args()),
+            l => writeln!(
+                buf,
+                "{} {}: {}",
+                l.as_str().to_lowercase(),
+                r.target(),
+                r.args()
+            ),
+        }
+    });
+    b.target(env_logger::Target::Pipe(Box::new(progress::LogWriter)));
+    b.init();
+}
+
+/// The lines of an error for the user: the message, then each cause that says something the lines
+/// before it did not (an error that prints its source, such as `cannot read world file X: No
+/// such file or directory (os error 2)`, is not followed by that source again).
+fn error_lines(e: &anyhow::Error) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    for cause in e.chain() {
+        let msg = cause.to_string();
+        let msg = msg.trim();
+        if msg.is_empty() || lines.iter().any(|l| l.contains(msg)) {
+            continue;
+        }
+        lines.push(msg.to_string());
+    }
+    lines
+}
+
+/// Prints a command's result line (a report, not the product) on stdout, unless `-q`.
+pub(crate) fn summary(line: &str) {
+    if log::log_enabled!(target: "isoterra", log::Level::Info) {
+        println!("{line}");
+    }
+}
+
+fn main() -> ExitCode {
     let cli = Cli::parse();
-    match cli.cmd {
+    if !matches!(cli.cmd, Cmd::View { .. }) {
+        backends::headless_vulkan();
+    }
+    init_logging(cli.verbose, cli.quiet);
+    match run(cli.cmd) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let lines = error_lines(&e);
+            let mut err = std::io::stderr().lock();
+            use std::io::Write;
+            let _ = writeln!(
+                err,
+                "Error: {}",
+                lines.first().map_or("(no message)", |l| l)
+            );
+            for l in lines.iter().skip(1) {
+                let _ = writeln!(err, "  caused by: {l}");
+            }
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cmd: Cmd) -> Result<()> {
+    match cmd {
         Cmd::Render {
             backend,
             scene,
@@ -497,11 +617,13 @@ fn main() -> Result<()> {
                 Some((w, h)),
                 1,
             )?;
-            let mut be: Box<dyn Backend> = backends::make(&backend, device.as_deref())?;
+            let mut be: Box<dyn Backend> = backends::open_choice(backend, device.as_deref())?;
             let info = be.info();
-            eprintln!(
+            log::info!(
                 "backend {}: {} ({})",
-                info.backend, info.device, info.driver
+                info.backend,
+                info.device,
+                info.driver
             );
             let t0 = Instant::now();
             // The world is made on the backend in use (the GPU backends generate it on their
@@ -528,9 +650,9 @@ fn main() -> Result<()> {
                     scene.frame(world, w, h)
                 }
                 None => {
-                    let ms = doc.sync(be.as_mut())?;
+                    let ms = doc.sync_with_progress(be.as_mut())?;
                     if let Some(ms) = ms {
-                        eprintln!("world generated on the device: {ms:.2} ms of kernels");
+                        log::info!("world generated on the device: {ms:.2} ms of kernels");
                     }
                     scene.frame(&doc, w, h)
                 }
@@ -559,7 +681,7 @@ fn main() -> Result<()> {
                 .iter()
                 .filter(|p| p.chunk != terrain_core::layout::NO_HIT)
                 .count();
-            eprintln!(
+            log::info!(
                 "scene {} ({}x{} chunks of {}^3, {}): generated in {gen_s:.2} s, rendered {w}x{h} in {render_s:.2} s{}; {:.1}% terrain; wrote {}",
                 scene.name,
                 scene.world.chunks[0],
@@ -597,7 +719,7 @@ fn main() -> Result<()> {
                 None => Vec::new(),
             };
             viewer::run(viewer::ViewOptions {
-                backend,
+                backend: backend.name().to_string(),
                 device,
                 scene,
                 world_file,
@@ -614,7 +736,7 @@ fn main() -> Result<()> {
         } => {
             let scene = load_scene(&scene)?;
             let size = parse_size(&size, "--size")?;
-            bench_interactive::first_frame(&backend, device.as_deref(), &scene, size)?;
+            bench_interactive::first_frame(backend.name(), device.as_deref(), &scene, size)?;
         }
         Cmd::New(a) => {
             check_out_path(&a.out, &[], "--out")?;
@@ -635,9 +757,10 @@ fn main() -> Result<()> {
             if let world_cmds::ImportCmd::Npy(a) = &what {
                 check_npy_iso(a)?;
             }
-            world_cmds::import(what)?;
+            let label = format!("importing {}", input.display());
+            progress::spinner(label, || world_cmds::import(what))?;
             if let Some(m) = padding {
-                eprintln!("{m}");
+                log::info!("{m}");
             }
         }
         Cmd::Edit(a) => {
@@ -667,17 +790,17 @@ fn main() -> Result<()> {
                 let md = args.md.as_ref().context("--from-json needs --md")?;
                 std::fs::write(md, bench::markdown(&report))
                     .with_context(|| format!("writing {}", md.display()))?;
-                eprintln!("wrote {}", md.display());
+                log::info!("wrote {}", md.display());
                 return Ok(());
             }
             let report = bench::run(&args, command)?;
             std::fs::write(&args.out, serde_json::to_string_pretty(&report)?)
                 .with_context(|| format!("writing {}", args.out.display()))?;
-            eprintln!("wrote {}", args.out.display());
+            log::info!("wrote {}", args.out.display());
             if let Some(md) = &args.md {
                 std::fs::write(md, bench::markdown(&report))
                     .with_context(|| format!("writing {}", md.display()))?;
-                eprintln!("wrote {}", md.display());
+                log::info!("wrote {}", md.display());
             }
         }
         Cmd::Compare {

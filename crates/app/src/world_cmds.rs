@@ -14,7 +14,6 @@ use terrain_core::import::{self, HeightmapOptions, NpyOptions};
 use terrain_core::scene::Scene;
 use terrain_core::world::World;
 use terrain_core::worldfile::{SaveReport, WorldDoc, WorldFileError, WorldLock, LOCK_TIMEOUT};
-use terrain_core::Precision;
 
 #[derive(Subcommand, Debug)]
 pub enum ImportCmd {
@@ -43,9 +42,9 @@ pub struct HeightmapArgs {
     /// Voxels per chunk edge (default: the smallest multiple of 8 that fits the terrain).
     #[arg(long)]
     pub chunk_size: Option<u32>,
-    /// Storage precision: f32, f16, u16, u8.
-    #[arg(long, default_value = "f32")]
-    pub precision: String,
+    /// Storage precision of the samples.
+    #[arg(long, value_enum, default_value = "f32")]
+    pub precision: crate::args::PrecisionArg,
 }
 
 #[derive(Args, Debug)]
@@ -67,9 +66,9 @@ pub struct NpyArgs {
     /// Voxels per chunk edge (default: the smallest multiple of 8 that fits the volume).
     #[arg(long)]
     pub chunk_size: Option<u32>,
-    /// Storage precision: f32, f16 (u16 and u8 need values in [0, 1]).
-    #[arg(long, default_value = "f32")]
-    pub precision: String,
+    /// Storage precision of the samples (u16 and u8 need values in [0, 1]).
+    #[arg(long, value_enum, default_value = "f32")]
+    pub precision: crate::args::PrecisionArg,
 }
 
 #[derive(Args, Debug)]
@@ -81,23 +80,52 @@ pub struct NewArgs {
     pub scene: crate::SceneArgs,
 }
 
+/// The brush file's format, for `edit --help` (the README shows the same example; a test runs it).
+pub const BRUSH_HELP: &str = "\
+BRUSH FILE
+  A TOML file of [[stroke]] tables, applied in order. Example (a tunnel through the hill, then a
+  mound beside it; it fits the default world and any world at least 4x4 chunks of 128^3):
+
+    [[stroke]]
+    kind = \"remove\"               # remove | add | smooth | flatten
+    center = [100.0, 40.0, 256.0]  # x, y, z in voxels
+    to = [400.0, 40.0, 256.0]      # optional: the stroke is a line (a tunnel)
+    radius = 8.0                   # voxels, up to 1024
+    strength = 1.0                 # 0..1, default 1
+    falloff = 0.5                  # 0..1 of the radius, default 0.5
+
+    [[stroke]]
+    kind = \"add\"
+    center = [250.0, 60.0, 300.0]
+    radius = 12.0
+
+  Kinds: remove digs (pulls the density towards air), add builds (towards solid), smooth blends
+  towards the local 3x3x3 mean, flatten towards a level plane at `height` (default: the centre's
+  y). Other keys: path = [[x, y, z], ...] (a polyline after center and to), height (flatten),
+  air / solid (the values remove / add pull towards; default iso -/+ 0.5).
+
+  Coordinates are world voxels (the density samples): y is up, 0 at the world's floor and the
+  chunk size at its top; x and z start at 0 at the first chunk (a world's origin, in chunks, moves
+  them by origin x chunk size) and end at chunks x chunk size, so the default world (12x12 chunks
+  of 128^3) spans 0..1536 in x and z and 0..128 in y. In the viewer the panel shows where the last
+  click hit, in the same coordinates.";
+
 #[derive(Args, Debug)]
 pub struct EditArgs {
     /// The world file to edit (saved atomically in place unless --out is given).
     pub world: PathBuf,
-    /// A TOML brush file of [[stroke]] tables (kind, center, radius, strength, falloff, to, path).
+    /// A TOML brush file of [[stroke]] tables (kind, center, radius, strength, falloff, to, path;
+    /// see BRUSH FILE below, `isoterra edit --help`).
     #[arg(long)]
     pub brush: PathBuf,
     /// Write the edited world here instead.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Where the strokes run: `auto` (wgpu if a Vulkan device opens, else the CPU), `wgpu`, `ocl`
-    /// (on the device: the world is made there, the GPU brush edits it, only edited chunks come
-    /// back for the save) or `cpu`.
-    #[arg(long, default_value = "auto")]
-    pub backend: String,
-    /// Adapter / device name substring for the GPU backends.
-    #[arg(long)]
+    /// Where the strokes run: on a GPU backend the world is made on the device, the GPU brush
+    /// edits it and only edited chunks come back for the save.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub backend: crate::backends::BackendChoice,
+    #[arg(long, help = crate::backends::DEVICE_HELP)]
     pub device: Option<String>,
 }
 
@@ -122,10 +150,6 @@ pub struct SaveLoopArgs {
     pub iterations: u32,
 }
 
-fn precision(s: &str) -> Result<Precision> {
-    Precision::parse(s).with_context(|| format!("unknown precision `{s}` (f32, f16, u16, u8)"))
-}
-
 fn report(r: &SaveReport) -> String {
     format!(
         "wrote {}: {} bytes ({:.2} MiB), {} chunks stored ({} uniform, {:.2} MiB of samples before \
@@ -144,7 +168,7 @@ fn load(path: &Path) -> Result<WorldDoc> {
     let t = Instant::now();
     let doc = WorldDoc::load(path)?;
     let w = doc.world();
-    eprintln!(
+    log::info!(
         "loaded {}: {}x{} chunks of {}^3, {}, iso {}, in {:.1} ms",
         path.display(),
         doc.extent()[0],
@@ -168,13 +192,13 @@ fn imported(world: World, from: String, out: &Path, t: Instant) -> Result<()> {
     let n = world.chunk_size();
     let doc = WorldDoc::imported(world, from);
     let [cw, cd] = doc.extent();
-    eprintln!(
+    log::info!(
         "imported {cw}x{cd} chunks of {n}^3 ({}x{}x{n} voxels) in {:.1} ms",
         cw * n,
         cd * n,
         t.elapsed().as_secs_f64() * 1e3
     );
-    println!("{}", report(&doc.save(out)?));
+    crate::summary(&report(&doc.save(out)?));
     Ok(())
 }
 
@@ -187,7 +211,7 @@ pub fn import(cmd: ImportCmd) -> Result<()> {
                 horizontal_scale: a.horizontal_scale,
                 base: a.base,
                 chunk_size: a.chunk_size,
-                precision: precision(&a.precision)?,
+                precision: a.precision.0,
             };
             let world = import::heightmap(&a.file, &o)?;
             let from = format!(
@@ -205,7 +229,7 @@ pub fn import(cmd: ImportCmd) -> Result<()> {
                 invert: a.invert,
                 axes: import::parse_axes(&a.axes)?,
                 chunk_size: a.chunk_size,
-                precision: precision(&a.precision)?,
+                precision: a.precision.0,
             };
             let world = import::npy(&a.file, &o)?;
             let from = format!(
@@ -223,8 +247,16 @@ pub fn import(cmd: ImportCmd) -> Result<()> {
 pub fn new(a: NewArgs) -> Result<()> {
     let scene = crate::load_scene(&a.scene)?;
     let t = Instant::now();
-    let doc = WorldDoc::from_scene(&scene)?;
-    eprintln!(
+    let total = (scene.world.chunks[0] * scene.world.chunks[1]) as usize;
+    let doc = crate::progress::counted(
+        format!(
+            "generating {}x{} chunks of {}^3",
+            scene.world.chunks[0], scene.world.chunks[1], scene.world.chunk_size
+        ),
+        total,
+        |done| WorldDoc::from_scene_with_progress(&scene, done),
+    )?;
+    log::info!(
         "generated {}x{} chunks of {}^3 (seed {}) in {:.1} ms",
         scene.world.chunks[0],
         scene.world.chunks[1],
@@ -232,7 +264,7 @@ pub fn new(a: NewArgs) -> Result<()> {
         scene.world.seed,
         t.elapsed().as_secs_f64() * 1e3
     );
-    println!("{}", report(&doc.save(&a.out)?));
+    crate::summary(&report(&doc.save(&a.out)?));
     Ok(())
 }
 
@@ -241,7 +273,7 @@ pub fn new(a: NewArgs) -> Result<()> {
 fn lock_for_writing(path: &Path) -> Result<WorldLock> {
     match WorldLock::acquire_timeout(path, Duration::ZERO) {
         Err(WorldFileError::Busy { holder, .. }) => {
-            eprintln!(
+            log::info!(
                 "{} is being written by {holder}; waiting up to {} s",
                 path.display(),
                 LOCK_TIMEOUT.as_secs()
@@ -263,16 +295,10 @@ pub fn edit(a: EditArgs) -> Result<()> {
     let mut scene = Scene::preset("overview").expect("preset");
     let mut doc = crate::viewer::document::Document::load(&a.world, &mut scene)
         .with_context(|| format!("loading {}", a.world.display()))?;
-    let mut be = match a.backend.as_str() {
-        "auto" => crate::backends::make("wgpu", a.device.as_deref()).or_else(|e| {
-            eprintln!("edit: no wgpu device ({e:#}); editing on the CPU");
-            crate::backends::make("cpu", None)
-        })?,
-        name => crate::backends::make(name, a.device.as_deref())?,
-    };
+    let mut be = crate::backends::open_choice(a.backend, a.device.as_deref())?;
     let t = Instant::now();
-    doc.sync(be.as_mut())?;
-    eprintln!(
+    doc.sync_with_progress(be.as_mut())?;
+    log::info!(
         "edit: world made on {} in {:.0} ms",
         be.info().backend,
         t.elapsed().as_secs_f64() * 1e3
@@ -282,7 +308,7 @@ pub fn edit(a: EditArgs) -> Result<()> {
         let (touched, path) = doc
             .stroke(be.as_mut(), s)
             .with_context(|| format!("{}, stroke {i}", a.brush.display()))?;
-        eprintln!(
+        log::info!(
             "stroke {i} ({:?}, radius {}): {} chunks changed in {:.1} ms ({})",
             s.kind,
             s.radius,
@@ -294,7 +320,7 @@ pub fn edit(a: EditArgs) -> Result<()> {
             }
         );
     }
-    println!("{}", report(&doc.save(be.as_mut(), out)?));
+    crate::summary(&report(&doc.save(be.as_mut(), out)?));
     Ok(())
 }
 
@@ -304,15 +330,17 @@ pub fn export_mesh(a: ExportMeshArgs) -> Result<()> {
     }
     let doc = load(&a.world)?;
     let t = Instant::now();
-    let r = terrain_core::mesh::export(doc.world(), &a.out, a.scale)?;
-    println!(
+    let r = crate::progress::spinner(format!("meshing {}", a.world.display()), || {
+        terrain_core::mesh::export(doc.world(), &a.out, a.scale)
+    })?;
+    crate::summary(&format!(
         "wrote {}: {} vertices, {} triangles, {} bytes, in {:.1} ms",
         a.out.display(),
         r.vertices,
         r.triangles,
         r.bytes,
         t.elapsed().as_secs_f64() * 1e3
-    );
+    ));
     Ok(())
 }
 

@@ -321,7 +321,8 @@ impl OclBackend {
             read_back: 0,
             edit: Default::default(),
         };
-        eprintln!(
+        // Through `log` (info): the app shows it by default and hides it with `-q`.
+        log::info!(
             "render-ocl: platform `{pname}` ({pver}), device `{dname}`, driver {driver}, {clc}; \
              sample pages of up to {} MiB; build options `{}`",
             (max_page_words * 4) >> 20,

@@ -208,6 +208,42 @@ impl Document {
         }
     }
 
+    /// [`Document::sync`] for the command line, with progress on stderr (`crate::progress`): the
+    /// CPU backend's world is generated here on the host, counting chunks; a GPU backend generates
+    /// on its device, where chunks cannot be counted as they finish, under a spinner.
+    pub fn sync_with_progress(&mut self, be: &mut dyn Backend) -> Result<Option<f64>> {
+        let spec = match &self.source {
+            Source::Generated(spec) => spec.clone(),
+            Source::Whole { .. } => return self.sync(be),
+        };
+        let total = spec.extent[0] as usize * spec.extent[1] as usize;
+        let label = format!(
+            "generating {}x{} chunks of {}^3 on {}",
+            spec.extent[0],
+            spec.extent[1],
+            spec.desc.chunk_size,
+            be.info().backend
+        );
+        if be.info().backend != "cpu" {
+            return crate::progress::spinner(label, || self.sync(be));
+        }
+        spec.validate()?;
+        let world = crate::progress::counted(label, total, |done| {
+            World::generate_with_progress(
+                spec.desc,
+                &spec.params,
+                spec.seed,
+                spec.origin,
+                spec.extent[0],
+                spec.extent[1],
+                done,
+            )
+        })?;
+        be.upload_world(&world)?;
+        self.finish_sync(be)?;
+        Ok(None)
+    }
+
     /// [`Document::sync`] in steps, for a window that shows the world while it grows: a generated
     /// world is begun on `be` nearest to `near` (world x, z) first, the caller steps it
     /// (`Backend::step_generation`) and then calls [`Document::finish_sync`]. Returns `false` when
@@ -328,7 +364,7 @@ impl Document {
                 self.ensure_host(be, &need)?;
                 let a = self.history.apply(&mut self.host, s)?;
                 if !a.undoable {
-                    eprintln!("viewer: stroke too large for the undo budget; it cannot be undone");
+                    log::info!("viewer: stroke too large for the undo budget; it cannot be undone");
                 }
                 self.undo.push(Step::Host);
                 self.commit(be, &a.touched)?;

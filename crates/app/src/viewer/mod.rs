@@ -267,9 +267,9 @@ impl State {
                 .then_some(self.device.as_deref())
                 .flatten()
                 .filter(|_| name != "cpu");
-            let be = crate::backends::make(name, device)?;
+            let be = crate::backends::open_named(name, device)?;
             let info = be.info();
-            eprintln!(
+            log::info!(
                 "viewer: backend {}: {} ({})",
                 info.backend, info.device, info.driver
             );
@@ -327,7 +327,7 @@ impl State {
                 ms
             }
         };
-        eprintln!(
+        log::info!(
             "viewer: {} world ready ({} chunks) in {:.0} ms{}",
             self.active,
             self.doc.chunk_count(),
@@ -365,7 +365,7 @@ impl State {
         if self.status.starts_with("generating") {
             self.status.clear();
         }
-        eprintln!(
+        log::info!(
             "viewer: wgpu world queued on the device ({total} chunks, nearest the camera first) over {:.0} ms",
             g.start.elapsed().as_secs_f64() * 1e3
         );
@@ -429,14 +429,14 @@ impl State {
     /// Walk mode on or off. On: a walker stands where the camera is and falls to the ground.
     fn toggle_walk(&mut self) {
         match self.walker.take() {
-            Some(w) => eprintln!(
+            Some(w) => log::info!(
                 "viewer: walk mode off, walker at ({:.1}, {:.1}, {:.1}), on ground {}",
                 w.position.x, w.position.y, w.position.z, w.on_ground
             ),
             None => {
                 let p = glam::DVec3::from_array(self.camera.position);
                 let w = terrain_core::collide::Walker::new(p - glam::DVec3::Y * 1.6);
-                eprintln!(
+                log::info!(
                     "viewer: walk mode on at ({:.1}, {:.1}, {:.1})",
                     p.x, p.y, p.z
                 );
@@ -506,7 +506,7 @@ impl State {
         match be.render(&frame, kernel) {
             Ok(r) => {
                 let st = StepStats::of(&r.pixels);
-                eprintln!(
+                log::info!(
                     "viewer: steps/ray primary {:.1} (max {}), shadow {:.1} ({:.2} rays/px), reflected {:.1} ({:.2} rays/px)",
                     st.mean, st.max, st.shadow_mean, st.shadow_rays, st.reflect_mean, st.reflect_rays
                 );
@@ -609,7 +609,7 @@ impl State {
             Ok((w, h, colors)) => {
                 let bytes: Vec<u8> = bytemuck::cast_slice(&colors).to_vec();
                 match image::save_buffer(&path, &bytes, w, h, image::ExtendedColorType::Rgba8) {
-                    Ok(()) => eprintln!(
+                    Ok(()) => log::info!(
                         "viewer: screenshot {} ({w}x{h}, {})",
                         path.display(),
                         self.active
@@ -620,7 +620,7 @@ impl State {
             Err(e) => self.status = format!("screenshot: {e}"),
         }
         if !self.status.is_empty() && self.status.starts_with("screenshot") {
-            eprintln!("viewer: {}", self.status);
+            log::info!("viewer: {}", self.status);
         }
     }
 
@@ -677,7 +677,7 @@ impl State {
                         document::EditPath::Host => "on host copies",
                     }
                 );
-                eprintln!("viewer: {}", self.status);
+                log::info!("viewer: {}", self.status);
             }
             Err(e) => self.status = format!("brush failed: {e}"),
         }
@@ -715,7 +715,7 @@ impl State {
             }
             self.script_pos += 1;
             self.frames_since_action = 0;
-            eprintln!("viewer: script line {}: {:?}", step.line, step.action);
+            log::info!("viewer: script line {}: {:?}", step.line, step.action);
             match step.action {
                 Action::Preset(name) => match Scene::preset(&name) {
                     Some(mut s) => {
@@ -741,7 +741,7 @@ impl State {
                 Action::Backend(b) => {
                     if let Err(e) = self.activate(&b) {
                         self.status = format!("backend {b}: {e}");
-                        eprintln!("viewer: {}", self.status);
+                        log::info!("viewer: {}", self.status);
                     }
                 }
                 Action::Brush(kind, radius, strength) => {
@@ -755,13 +755,13 @@ impl State {
                     self.finish_generation();
                     let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
                     match self.doc.save_status(be, &p) {
-                        Ok(msg) => eprintln!("viewer: {msg}"),
+                        Ok(msg) => log::info!("viewer: {msg}"),
                         Err(e) => self.status = format!("save {}: {e}", p.display()),
                     }
                 }
                 Action::Steps => self.measure_steps(),
                 Action::Walk => self.toggle_walk(),
-                Action::ReadBack => eprintln!(
+                Action::ReadBack => log::info!(
                     "viewer: read-back {} bytes last frame, {} bytes total ({}); uploaded {} bytes",
                     self.stats.read_back,
                     self.active_ref().bytes_read_back(),
@@ -779,8 +779,8 @@ impl State {
                                 })
                         });
                     match rss {
-                        Some(k) => eprintln!("viewer: rss {k} KiB"),
-                        None => eprintln!("viewer: rss unknown"),
+                        Some(k) => log::info!("viewer: rss {k} KiB"),
+                        None => log::info!("viewer: rss unknown"),
                     }
                 }
                 Action::Quit => {
@@ -1169,7 +1169,7 @@ impl State {
         }
         if !self.first_frame && self.shown.is_some() {
             self.first_frame = true;
-            eprintln!(
+            log::info!(
                 "viewer: first frame after {:.0} ms ({})",
                 self.launch.elapsed().as_secs_f64() * 1e3,
                 self.active

@@ -298,9 +298,10 @@ impl Presenter {
         };
         let info = adapter.get_info();
         let adapter_name = format!("{} ({:?})", info.name, info.backend);
-        eprintln!(
+        log::info!(
             "viewer: presenting with {adapter_name}, driver {} {}",
-            info.driver, info.driver_info
+            info.driver,
+            info.driver_info
         );
         let backend =
             render_wgpu::WgpuBackend::from_adapter(&adapter, &render_wgpu::WgpuOptions::default())
