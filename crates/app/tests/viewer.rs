@@ -102,6 +102,8 @@ fn scripted_session_switches_backends_and_digs() {
         .arg("--script")
         .arg(&script_path)
         .env("XDG_RUNTIME_DIR", &runtime)
+        // Never the user's settings: a file of this test's own.
+        .env("ISOTERRA_VIEWER_CONFIG", dir.join("viewer.toml"))
         .output()
         .expect("running xvfb-run");
     let log = String::from_utf8_lossy(&out.stderr);
@@ -256,6 +258,8 @@ fn hundred_backend_switches_do_not_grow_memory() {
         .arg("--script")
         .arg(&script_path)
         .env("XDG_RUNTIME_DIR", &runtime)
+        // Never the user's settings: a file of this test's own.
+        .env("ISOTERRA_VIEWER_CONFIG", dir.join("viewer.toml"))
         .output()
         .expect("running xvfb-run");
     let log = String::from_utf8_lossy(&out.stderr);
@@ -282,4 +286,132 @@ fn hundred_backend_switches_do_not_grow_memory() {
         "resident memory grew by {growth} KiB over 90 backend switches"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 19: the key help, the collapsible panel, a small window, files opened as if dropped (a
+/// bad one explained, a good one opened), and remembered settings that survive a corrupt file.
+#[test]
+fn help_panel_drops_and_settings() {
+    if !have("xvfb-run") {
+        assert!(!require_gpu(), "xvfb-run is missing (install xvfb)");
+        eprintln!("SKIPPED help_panel_drops_and_settings: no xvfb-run");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // A world to open, made by the CLI.
+    let world = d.join("small.isoterra");
+    let made = Command::new(env!("CARGO_BIN_EXE_isoterra"))
+        .args([
+            "-q",
+            "new",
+            "--chunks",
+            "2x2",
+            "--chunk-size",
+            "16",
+            "--seed",
+            "9",
+        ])
+        .arg("--out")
+        .arg(&world)
+        .output()
+        .unwrap();
+    assert!(
+        made.status.success(),
+        "{}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+    let not_png = d.join("notes.png");
+    std::fs::write(&not_png, "not a picture").unwrap();
+    let other = d.join("readme.txt");
+    std::fs::write(&other, "hello").unwrap();
+    let config = d.join("config").join("viewer.toml");
+    std::fs::create_dir_all(config.parent().unwrap()).unwrap();
+    std::fs::write(&config, "render_scale = [[[ corrupt").unwrap();
+    let script = format!(
+        "0.2 resize 320 240\n\
+         0.4 help\n\
+         0.6 help\n\
+         0.7 panel\n\
+         0.8 open {bad}\n\
+         0.9 open {other}\n\
+         1.0 open {missing}\n\
+         1.1 open {world}\n\
+         1.3 screenshot {shot}\n\
+         1.4 quit\n",
+        bad = not_png.display(),
+        other = other.display(),
+        missing = d.join("missing.isoterra").display(),
+        world = world.display(),
+        shot = d.join("after-open.png").display(),
+    );
+    let script_path = d.join("s.txt");
+    std::fs::write(&script_path, script).unwrap();
+    let runtime = d.join("xdg");
+    std::fs::create_dir_all(&runtime).unwrap();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&runtime, std::fs::Permissions::from_mode(0o700)).unwrap();
+    }
+    let out = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 640x480x24"])
+        .arg(env!("CARGO_BIN_EXE_isoterra"))
+        .args([
+            "view",
+            "--backend",
+            "wgpu",
+            "--chunks",
+            "2x2",
+            "--chunk-size",
+            "16",
+        ])
+        .args(["--size", "480x360", "--script"])
+        .arg(&script_path)
+        .env("XDG_RUNTIME_DIR", &runtime)
+        .env("ISOTERRA_VIEWER_CONFIG", &config)
+        .output()
+        .expect("running xvfb-run");
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "viewer exited with {:?}\n{log}",
+        out.status
+    );
+    assert!(
+        log.contains("warning: viewer settings") && log.contains("using the defaults"),
+        "the corrupt settings file is reported\n{log}"
+    );
+    assert!(
+        log.contains("viewer: key help shown"),
+        "the help overlay was drawn\n{log}"
+    );
+    let failed: Vec<&str> = log
+        .lines()
+        .filter(|l| l.contains("viewer: open failed:"))
+        .collect();
+    assert_eq!(failed.len(), 3, "three files do not open\n{log}");
+    assert!(failed[0].contains("notes.png"), "{}", failed[0]);
+    assert!(
+        failed[1].contains("readme.txt") && failed[1].contains(".isoterra, .png or .npy"),
+        "{}",
+        failed[1]
+    );
+    assert!(failed[2].contains("missing.isoterra"), "{}", failed[2]);
+    assert!(
+        log.contains(&format!(
+            "viewer: opened {} (2x2 chunks of 16^3)",
+            world.display()
+        )),
+        "the world opened\n{log}"
+    );
+    assert!(
+        d.join("after-open.png").exists(),
+        "a frame after the open\n{log}"
+    );
+    // The settings were written on exit, with the panel hidden as the script left it.
+    let text = std::fs::read_to_string(&config).unwrap();
+    let v: toml::Value = toml::from_str(&text).unwrap_or_else(|e| panic!("{e}\n{text}"));
+    assert_eq!(v["panel_open"].as_bool(), Some(false), "{text}");
+    assert_eq!(v["render_scale"].as_float(), Some(1.0), "{text}");
 }

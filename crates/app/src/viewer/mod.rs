@@ -15,6 +15,7 @@ pub mod document;
 mod fly;
 pub mod present;
 pub mod script;
+pub mod settings;
 
 use std::collections::{HashMap, VecDeque};
 use std::path::PathBuf;
@@ -149,6 +150,14 @@ struct State {
     cursor: (f64, f64),
     status: String,
     quit: bool,
+    /// The side panel is shown (Tab, its hide button, dragging its edge).
+    panel_open: bool,
+    /// The key-help overlay is shown (F1 or ?), and whether it was drawn last frame (logged once
+    /// per opening: `viewer: key help shown`).
+    help: bool,
+    help_drawn: bool,
+    /// Where the settings are remembered (`settings::path`).
+    settings_path: Option<PathBuf>,
 }
 
 impl State {
@@ -181,7 +190,17 @@ impl State {
         };
         let extent =
             (scene.world.chunks[0].max(scene.world.chunks[1]) * scene.world.chunk_size) as f64;
-        let camera = scene.camera_for(&doc);
+        let mut camera = scene.camera_for(&doc);
+        let settings_path = settings::path();
+        let remembered = settings::load(settings_path.as_deref());
+        let mut fly = Fly::new(extent);
+        if let Some(v) = remembered.fly_speed.filter(|v| v.is_finite()) {
+            fly.speed = v.clamp(0.5, 1.0e5);
+        }
+        if let Some(f) = remembered.fov_y_deg.filter(|f| f.is_finite()) {
+            camera.fov_y_deg = f.clamp(5.0, 150.0);
+        }
+        let (render_scale, cpu_scale) = remembered.scales();
         let mut s = State {
             p,
             egui_ctx,
@@ -196,18 +215,18 @@ impl State {
             active: opts.backend.clone(),
             device: opts.device.clone(),
             camera,
-            fly: Fly::new(extent),
+            fly,
             walker: None,
-            render_scale: 1.0,
-            cpu_scale: 0.35,
-            specialised: true,
+            render_scale,
+            cpu_scale,
+            specialised: remembered.specialised,
             in_flight: VecDeque::new(),
             shown: None,
             encoder: None,
             generating: None,
             water: None,
             stats: Stats::default(),
-            brush: BrushSettings::default(),
+            brush: remembered.brush(),
             script: opts.script,
             script_pos: 0,
             start: Instant::now(),
@@ -218,6 +237,10 @@ impl State {
             cursor: (0.0, 0.0),
             status: String::new(),
             quit: false,
+            panel_open: remembered.panel_open,
+            help: false,
+            help_drawn: false,
+            settings_path,
         };
         s.activate(&opts.backend.clone())?;
         s.carve_cave_if_missing();
@@ -271,7 +294,9 @@ impl State {
             let info = be.info();
             log::info!(
                 "viewer: backend {}: {} ({})",
-                info.backend, info.device, info.driver
+                info.backend,
+                info.device,
+                info.driver
             );
             self.others.insert(name.to_string(), (be, 0));
         }
@@ -431,14 +456,19 @@ impl State {
         match self.walker.take() {
             Some(w) => log::info!(
                 "viewer: walk mode off, walker at ({:.1}, {:.1}, {:.1}), on ground {}",
-                w.position.x, w.position.y, w.position.z, w.on_ground
+                w.position.x,
+                w.position.y,
+                w.position.z,
+                w.on_ground
             ),
             None => {
                 let p = glam::DVec3::from_array(self.camera.position);
                 let w = terrain_core::collide::Walker::new(p - glam::DVec3::Y * 1.6);
                 log::info!(
                     "viewer: walk mode on at ({:.1}, {:.1}, {:.1})",
-                    p.x, p.y, p.z
+                    p.x,
+                    p.y,
+                    p.z
                 );
                 self.walker = Some(w);
             }
@@ -707,6 +737,103 @@ impl State {
         newest + 1
     }
 
+    /// The settings to remember (see `settings`).
+    fn settings(&self) -> settings::ViewerSettings {
+        settings::ViewerSettings {
+            panel_open: self.panel_open,
+            render_scale: self.render_scale,
+            cpu_scale: self.cpu_scale,
+            specialised: self.specialised,
+            brush_kind: self.brush.kind.label().into(),
+            brush_radius: self.brush.radius,
+            brush_strength: self.brush.strength,
+            brush_falloff: self.brush.falloff,
+            fly_speed: Some(self.fly.speed),
+            fov_y_deg: Some(self.camera.fov_y_deg),
+        }
+    }
+
+    /// Writes the settings file (when the window closes); a failure is a warning, never an error.
+    fn save_settings(&self) {
+        let Some(path) = &self.settings_path else {
+            return;
+        };
+        match settings::save(path, &self.settings()) {
+            Ok(()) => log::info!("viewer: settings saved to {}", path.display()),
+            Err(e) => log::warn!("viewer settings {}: not saved: {e}", path.display()),
+        }
+    }
+
+    /// Saves the world to `world.isoterra` in the working directory (the panel's button, Ctrl+S).
+    fn save_world(&mut self) {
+        self.finish_generation();
+        self.status = match self.doc.save_status(
+            active_backend(&self.active, &mut self.wgpu, &mut self.others),
+            std::path::Path::new("world.isoterra"),
+        ) {
+            Ok(m) => m,
+            Err(e) => format!("save failed: {e:#}"),
+        };
+        log::info!("viewer: {}", self.status);
+    }
+
+    /// Opens a file dropped on the window (or the script's `open`): a `.isoterra` world, a `.png`
+    /// heightmap or a `.npy` volume (iso 0.5), through the same loaders as `--world` and `isoterra
+    /// import` with their default options. A file that does not open leaves the world as it was
+    /// and says why in the panel.
+    fn open_file(&mut self, path: &std::path::Path) {
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .unwrap_or_default();
+        let mut scene = self.scene.clone();
+        let opened: Result<Document> = match ext.as_str() {
+            "isoterra" => Document::load(path, &mut scene),
+            "png" => terrain_core::import::heightmap(path, &Default::default())
+                .map_err(anyhow::Error::from)
+                .map(|w| imported(w, format!("heightmap {}", path.display()), &mut scene)),
+            "npy" => terrain_core::import::npy(path, &Default::default())
+                .map_err(anyhow::Error::from)
+                .map(|w| {
+                    imported(
+                        w,
+                        format!("volume {} (iso 0.5)", path.display()),
+                        &mut scene,
+                    )
+                }),
+            _ => Err(anyhow::anyhow!(
+                "{}: not a world file, heightmap or volume (drop a .isoterra, .png or .npy)",
+                path.display()
+            )),
+        };
+        match opened.and_then(|d| {
+            scene.validate()?;
+            Ok(d)
+        }) {
+            Ok(d) => {
+                self.scene = scene;
+                self.finish_generation();
+                self.status.clear();
+                self.replace_document(d);
+                if self.status.is_empty() {
+                    self.status = format!(
+                        "opened {} ({}x{} chunks of {}^3)",
+                        path.display(),
+                        self.scene.world.chunks[0],
+                        self.scene.world.chunks[1],
+                        self.scene.world.chunk_size
+                    );
+                }
+                log::info!("viewer: {}", self.status);
+            }
+            Err(e) => {
+                self.status = format!("open failed: {e:#}");
+                log::warn!("viewer: {}", self.status);
+            }
+        }
+    }
+
     fn run_script(&mut self, el: &ActiveEventLoop) {
         while self.script_pos < self.script.len() {
             let step = self.script[self.script_pos].clone();
@@ -761,6 +888,18 @@ impl State {
                 }
                 Action::Steps => self.measure_steps(),
                 Action::Walk => self.toggle_walk(),
+                Action::Help => self.help = !self.help,
+                Action::Panel => self.panel_open = !self.panel_open,
+                Action::Open(p) => self.open_file(&p),
+                Action::Resize(w, h) => {
+                    if let Some(size) = self
+                        .p
+                        .window
+                        .request_inner_size(winit::dpi::PhysicalSize::new(w, h))
+                    {
+                        self.p.resize(size.width, size.height);
+                    }
+                }
                 Action::ReadBack => log::info!(
                     "viewer: read-back {} bytes last frame, {} bytes total ({}); uploaded {} bytes",
                     self.stats.read_back,
@@ -800,12 +939,34 @@ impl State {
         let mut load = None;
         let mut measure = false;
         let mut toggle_walk = false;
+        let mut hide = false;
+        let mut save = false;
+        let mut open = self.panel_open;
+        let mut show_help = self.help;
         egui::Panel::left("controls")
             .resizable(true)
             .default_size(300.0)
-            .show(ui, |ui| {
+            .min_size(180.0)
+            // A small window keeps most of its view: the panel takes at most 60 % of it (it
+            // scrolls, so nothing below becomes unreachable).
+            .max_size((ui.available_width() * 0.6).max(200.0))
+            .show_collapsible(ui, &mut open, |ui| {
                 egui::ScrollArea::vertical().show(ui, |ui| {
-                    ui.heading("isoterra");
+                    ui.horizontal(|ui| {
+                        ui.heading("isoterra");
+                        if ui.small_button("keys (F1)").clicked() {
+                            show_help = !show_help;
+                        }
+                        if ui
+                            .small_button("hide (Tab)")
+                            .on_hover_text(
+                                "Hide this panel; Tab or the button at the top left shows it again",
+                            )
+                            .clicked()
+                        {
+                            hide = true;
+                        }
+                    });
                     let st = &self.stats;
                     let mean = if st.frame_ms.is_empty() {
                         0.0
@@ -1006,15 +1167,12 @@ impl State {
                                 self.start.elapsed().as_millis()
                             )));
                         }
-                        if ui.button("save world").clicked() {
-                            self.finish_generation();
-                            self.status = match self.doc.save_status(
-                                active_backend(&self.active, &mut self.wgpu, &mut self.others),
-                                std::path::Path::new("world.isoterra"),
-                            ) {
-                                Ok(m) => m,
-                                Err(e) => format!("save failed: {e}"),
-                            };
+                        if ui
+                            .button("save world")
+                            .on_hover_text("Ctrl+S: writes world.isoterra in the working directory")
+                            .clicked()
+                        {
+                            save = true;
                         }
                         if ui.button("load world").clicked() {
                             let mut scene = self.scene.clone();
@@ -1050,6 +1208,41 @@ impl State {
                     }
                 });
             });
+        if hide {
+            open = false;
+        }
+        self.panel_open = open;
+        if !self.panel_open {
+            // The way back: a button in the corner (Tab works too).
+            egui::Area::new(egui::Id::unique("show-panel"))
+                .anchor(egui::Align2::LEFT_TOP, egui::vec2(6.0, 6.0))
+                .show(ui.ctx(), |ui| {
+                    if ui
+                        .button("show panel (Tab)")
+                        .on_hover_text("Show the side panel")
+                        .clicked()
+                    {
+                        self.panel_open = true;
+                    }
+                    if !self.status.is_empty() {
+                        ui.label(
+                            egui::RichText::new(&self.status)
+                                .background_color(egui::Color32::from_black_alpha(160)),
+                        );
+                    }
+                });
+        }
+        if show_help {
+            key_help(ui.ctx(), &mut show_help);
+            if !self.help_drawn {
+                log::info!("viewer: key help shown ({} keys)", KEYS.len());
+            }
+        }
+        self.help_drawn = show_help;
+        self.help = show_help;
+        if save {
+            self.save_world();
+        }
         if let Some(b) = switch_to {
             if let Err(e) = self.activate(&b) {
                 self.status = format!("backend {b}: {e}");
@@ -1197,6 +1390,69 @@ fn active_backend<'a>(
     }
 }
 
+/// The keys of the viewer, as the event handlers below and `fly` read them.
+const KEYS: [(&str, &str); 13] = [
+    (
+        "W A S D",
+        "fly forward, left, back, right (in walk mode: walk)",
+    ),
+    ("Q / E", "fly down / up"),
+    ("right mouse drag", "look around"),
+    ("mouse wheel", "fly speed (x1.25 a notch)"),
+    ("Shift (held)", "4x speed"),
+    (
+        "left click",
+        "apply the brush where the terrain is hit (digs by default)",
+    ),
+    ("G", "walk mode on/off: gravity and collision"),
+    ("Space", "jump (walk mode)"),
+    ("Tab", "hide / show the panel"),
+    ("Ctrl+S", "save the world to world.isoterra"),
+    ("F1 or ?", "this help (Esc closes it)"),
+    (
+        "drop a file",
+        ".isoterra world, .png heightmap or .npy volume: opens it",
+    ),
+    (
+        "panel",
+        "backend, camera presets, features, brush, undo/redo, screenshot",
+    ),
+];
+
+/// The key-help overlay (F1 or ?), centred over the view.
+fn key_help(ctx: &egui::Context, open: &mut bool) {
+    // Fits a small window: at most the window less a margin, scrolling inside.
+    let room = ctx.content_rect().size() - egui::vec2(24.0, 48.0);
+    egui::Window::new("Keys")
+        .open(open)
+        .collapsible(false)
+        .resizable(false)
+        .anchor(egui::Align2::CENTER_CENTER, egui::vec2(0.0, 0.0))
+        .max_size(room.max(egui::vec2(120.0, 80.0)))
+        .show(ctx, |ui| {
+            egui::ScrollArea::both().show(ui, |ui| {
+                egui::Grid::new("keys")
+                    .num_columns(2)
+                    .spacing([16.0, 4.0])
+                    .striped(true)
+                    .show(ui, |ui| {
+                        for (k, what) in KEYS {
+                            ui.label(egui::RichText::new(k).strong().monospace());
+                            ui.label(what);
+                            ui.end_row();
+                        }
+                    });
+            });
+        });
+}
+
+/// An imported world (a dropped heightmap or volume) as a document, the scene describing it.
+fn imported(world: terrain_core::world::World, from: String, scene: &mut Scene) -> Document {
+    let wd = terrain_core::worldfile::WorldDoc::imported(world, from.clone());
+    wd.apply_to_scene(scene);
+    Document::whole(wd.into_world(), from)
+}
+
 /// The last frame times as a small line graph.
 fn frame_graph(ui: &mut egui::Ui, ms: &VecDeque<f32>) {
     let (rect, _) = ui.allocate_exact_size(
@@ -1253,6 +1509,18 @@ impl ApplicationHandler for App {
         let consumed = s.egui_state.on_window_event(&s.p.window, &event).consumed;
         match event {
             WindowEvent::CloseRequested => el.exit(),
+            WindowEvent::DroppedFile(path) => {
+                log::info!("viewer: dropped {}", path.display());
+                s.open_file(&path);
+            }
+            WindowEvent::HoveredFile(path) => {
+                s.status = format!("drop to open {}", path.display());
+            }
+            WindowEvent::HoveredFileCancelled => {
+                if s.status.starts_with("drop to open") {
+                    s.status.clear();
+                }
+            }
             WindowEvent::Resized(size) => s.p.resize(size.width, size.height),
             WindowEvent::ScaleFactorChanged { .. } => {
                 let size = s.p.window.inner_size();
@@ -1267,14 +1535,27 @@ impl ApplicationHandler for App {
             WindowEvent::KeyboardInput { event, .. }
                 if !consumed || event.state == ElementState::Released =>
             {
+                let question = event.state == ElementState::Pressed
+                    && !consumed
+                    && !event.repeat
+                    && event.logical_key == winit::keyboard::Key::Character("?".into());
+                if question {
+                    s.help = !s.help;
+                }
                 if let PhysicalKey::Code(code) = event.physical_key {
+                    use winit::keyboard::KeyCode as K;
                     match event.state {
                         ElementState::Pressed => {
-                            if code == winit::keyboard::KeyCode::KeyG
-                                && !s.fly.keys.contains(&code)
-                                && !consumed
-                            {
-                                s.toggle_walk();
+                            let first = !s.fly.keys.contains(&code) && !consumed;
+                            let ctrl = s.fly.keys.contains(&K::ControlLeft)
+                                || s.fly.keys.contains(&K::ControlRight);
+                            match code {
+                                K::KeyG if first => s.toggle_walk(),
+                                K::F1 if first => s.help = !s.help,
+                                K::Escape if first => s.help = false,
+                                K::Tab if first => s.panel_open = !s.panel_open,
+                                K::KeyS if first && ctrl => s.save_world(),
+                                _ => {}
                             }
                             s.fly.keys.insert(code);
                         }
@@ -1317,6 +1598,12 @@ impl ApplicationHandler for App {
             if s.fly.looking {
                 Fly::look(&mut s.camera, delta.0, delta.1);
             }
+        }
+    }
+
+    fn exiting(&mut self, _el: &ActiveEventLoop) {
+        if let Some(s) = &self.state {
+            s.save_settings();
         }
     }
 

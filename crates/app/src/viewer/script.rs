@@ -15,6 +15,10 @@
 //! <seconds> readback                    # print the last frame's read-back: `viewer: read-back N bytes ...`
 //! <seconds> steps                       # count steps per ray of the view (one full frame read back)
 //! <seconds> walk                        # walk mode on/off (the G key)
+//! <seconds> help                        # the key-help overlay on/off (F1 or ?)
+//! <seconds> panel                       # the side panel shown/hidden (Tab)
+//! <seconds> open PATH                   # open a .isoterra, .png or .npy as if dropped on the window
+//! <seconds> resize W H                  # the window's inner size in pixels
 //! <seconds> quit
 //! ```
 //! Times are seconds since start and must not decrease. An action runs once its time has come
@@ -44,6 +48,15 @@ pub enum Action {
     Steps,
     /// Walk mode on/off (as the `G` key): `viewer: walk mode on at ...` / `off, walker at ...`.
     Walk,
+    /// The key-help overlay on/off (as `F1` / `?`).
+    Help,
+    /// The side panel shown/hidden (as `Tab`).
+    Panel,
+    /// Open a file as if it had been dropped on the window: `viewer: opened ...` or the panel's
+    /// error line, also printed as `viewer: open failed: ...`.
+    Open(PathBuf),
+    /// Ask for a new window size (as a user dragging its border).
+    Resize(u32, u32),
     Quit,
 }
 
@@ -150,6 +163,16 @@ pub fn parse(text: &str) -> Result<Vec<Step>> {
             "readback" => Action::ReadBack,
             "steps" => Action::Steps,
             "walk" => Action::Walk,
+            "help" => Action::Help,
+            "panel" => Action::Panel,
+            "open" => Action::Open(word(2)?.into()),
+            "resize" => {
+                let v = nums(2)?;
+                if !v.iter().all(|x| (64.0..=16384.0).contains(x)) {
+                    bail!("line {line}: resize W H, each 64..=16384 pixels");
+                }
+                Action::Resize(v[0] as u32, v[1] as u32)
+            }
             "quit" => Action::Quit,
             a => bail!("line {line}: unknown action `{a}`"),
         };
@@ -166,12 +189,15 @@ mod tests {
     fn parses_every_action_and_rejects_nonsense() {
         let s = parse(
             "0 preset overview\n0.5 camera 1 2 3 45 -10 # c\n\n1 move 1 0 0\n1 look 5 0\n2 backend ocl\n\
-             2 brush remove 6 0.8\n3 click 100 80\n4 screenshot a.png\n4 save w.isoterra\n5 quit\n",
+             2 brush remove 6 0.8\n3 click 100 80\n4 screenshot a.png\n4 save w.isoterra\n\
+             4 help\n4 panel\n4 open w.isoterra\n4 resize 800 600\n5 quit\n",
         )
         .unwrap();
-        assert_eq!(s.len(), 10);
+        assert_eq!(s.len(), 14);
         assert_eq!(s[1].action, Action::Camera([1.0, 2.0, 3.0], 45.0, -10.0));
-        assert_eq!(s[9].action, Action::Quit);
+        assert_eq!(s[12].action, Action::Resize(800, 600));
+        assert_eq!(s[11].action, Action::Open("w.isoterra".into()));
+        assert_eq!(s[13].action, Action::Quit);
         for bad in [
             "x preset a",
             "1 fly",
@@ -180,6 +206,8 @@ mod tests {
             "1 move 1 2",
             "1 brush melt 1 1",
             "1 camera 1 2 3 4 NaN",
+            "1 open",
+            "1 resize 10 10",
         ] {
             assert!(parse(bad).is_err(), "{bad}");
         }
