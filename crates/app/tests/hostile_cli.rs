@@ -445,12 +445,14 @@ fn bad_out_paths_are_refused_before_any_work() {
         err.contains("unsupported file type .jpg") && err.contains(".png"),
         "{err}"
     );
-    assert!(!err.contains("backend cpu:"), "work was done first: {err}");
+    // No backend was opened (the default is auto: wgpu, else the CPU).
+    assert!(!err.contains("backend "), "work was done first: {err}");
     assert!(!jpg.exists(), "a file was left behind");
     let missing = dir.path().join("no/such/dir/x.png");
     let err = refused(&[&["render", "--out", s(&missing)][..], &TINY].concat());
     assert!(err.contains("does not exist"), "{err}");
-    assert!(!err.contains("backend cpu:"), "work was done first: {err}");
+    // No backend was opened (the default is auto: wgpu, else the CPU).
+    assert!(!err.contains("backend "), "work was done first: {err}");
     let err = refused(&[&["render", "--out", s(dir.path())][..], &TINY].concat());
     assert!(err.contains("unsupported file type"), "{err}");
 
