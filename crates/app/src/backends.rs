@@ -92,6 +92,10 @@ pub const DEVICE_HELP: &str = "Device to use, a case-insensitive substring of it
 /// Opens backend `kind`. `device` is a case-insensitive substring of the adapter (wgpu) or device
 /// (OpenCL) name; for OpenCL it may be `PLATFORM/DEVICE` (see [`DEVICE_HELP`]).
 pub fn open(kind: BackendKind, device: Option<&str>) -> Result<Box<dyn Backend>> {
+    log::debug!(
+        "opening the {kind} backend (device filter: {})",
+        device.unwrap_or("none")
+    );
     match kind {
         BackendKind::Cpu => Ok(Box::new(CpuBackend::new())),
         BackendKind::Wgpu => {
@@ -138,12 +142,15 @@ pub fn open_named(name: &str, device: Option<&str>) -> Result<Box<dyn Backend>> 
 /// instance presents to a window.
 ///
 /// Call it first in `main`, before any thread exists (it sets a variable of this process).
-pub fn headless_vulkan() {
+/// Returns whether it set the variable.
+pub fn headless_vulkan() -> bool {
     let asked = |v: &str| std::env::var_os(v).is_some();
-    if !asked("NODEVICE_SELECT") && !asked("MESA_VK_DEVICE_SELECT") {
-        // Sound: no other thread runs yet, so nothing reads the environment concurrently.
-        std::env::set_var("NODEVICE_SELECT", "1");
+    if asked("NODEVICE_SELECT") || asked("MESA_VK_DEVICE_SELECT") {
+        return false;
     }
+    // Sound: no other thread runs yet, so nothing reads the environment concurrently.
+    std::env::set_var("NODEVICE_SELECT", "1");
+    true
 }
 
 /// Regenerates `shaders/wgsl/shared.wgsl` and `shaders/cl/shared.h` below `root`.

@@ -19,7 +19,10 @@ pub fn run(
         bail!("compare needs at least two backends, got {backends:?}");
     }
     let t = Instant::now();
-    let world = scene.build_world()?;
+    let total = (scene.world.chunks[0] * scene.world.chunks[1]) as usize;
+    let world = crate::progress::counted(format!("generating {total} chunks"), total, |done| {
+        scene.build_world_with_progress(done)
+    })?;
     log::info!(
         "scene {}: {} chunks generated in {:.1} s",
         scene.name,

@@ -571,10 +571,11 @@ pub(crate) fn summary(line: &str) {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    if !matches!(cli.cmd, Cmd::View { .. }) {
-        backends::headless_vulkan();
-    }
+    let headless = !matches!(cli.cmd, Cmd::View { .. }) && backends::headless_vulkan();
     init_logging(cli.verbose, cli.quiet);
+    if headless {
+        log::debug!("headless: NODEVICE_SELECT=1 (Mesa's device-select layer stays off)");
+    }
     match run(cli.cmd) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -629,33 +630,41 @@ fn run(cmd: Cmd) -> Result<()> {
             // The world is made on the backend in use (the GPU backends generate it on their
             // device); a loaded file, or a cave preset whose world has no cave (it carves a
             // tunnel), is built on the host and uploaded.
-            let mut doc = viewer::document::Document::generated(&scene)?;
-            let cave_missing = world_file.is_none()
-                && scene.camera.framing == terrain_core::scene::Framing::Cave
-                && terrain_core::scene::find_cave(&doc).is_none();
-            let host_world = match &world_file {
+            // A world file opens as the viewer opens it: its edited chunks on the host, the rest
+            // generated on the backend's device (a generated world is not made twice).
+            let mut doc = match &world_file {
                 Some(p) => {
-                    let world = world_cmds::load_into_scene(p, &mut scene)?;
+                    let d = viewer::document::Document::load(p, &mut scene)?;
                     scene
                         .validate()
                         .with_context(|| format!("world file {}", p.display()))?;
-                    Some(world)
+                    log::info!(
+                        "loaded {}: {}x{} chunks of {}^3, {}, iso {}, {} edited",
+                        p.display(),
+                        scene.world.chunks[0],
+                        scene.world.chunks[1],
+                        scene.world.chunk_size,
+                        scene.world.precision.label(),
+                        scene.world.iso,
+                        d.edited.len()
+                    );
+                    d
                 }
-                None if cave_missing => Some(scene.build_world()?),
-                None => None,
+                None => viewer::document::Document::generated(&scene)?,
             };
-            let frame = match &host_world {
-                Some(world) => {
-                    be.upload_world(world)?;
-                    scene.frame(world, w, h)
+            let cave_missing = world_file.is_none()
+                && scene.camera.framing == terrain_core::scene::Framing::Cave
+                && terrain_core::scene::find_cave(&doc).is_none();
+            let frame = if cave_missing {
+                let world = scene.build_world()?;
+                be.upload_world(&world)?;
+                scene.frame(&world, w, h)
+            } else {
+                let ms = doc.sync_with_progress(be.as_mut())?;
+                if let Some(ms) = ms {
+                    log::info!("world generated on the device: {ms:.2} ms of kernels");
                 }
-                None => {
-                    let ms = doc.sync_with_progress(be.as_mut())?;
-                    if let Some(ms) = ms {
-                        log::info!("world generated on the device: {ms:.2} ms of kernels");
-                    }
-                    scene.frame(&doc, w, h)
-                }
+                scene.frame(&doc, w, h)
             };
             let gen_s = t0.elapsed().as_secs_f64();
             let t1 = Instant::now();

@@ -166,7 +166,10 @@ fn report(r: &SaveReport) -> String {
 
 fn load(path: &Path) -> Result<WorldDoc> {
     let t = Instant::now();
-    let doc = WorldDoc::load(path)?;
+    // A generated world's chunks are regenerated on the host here (minutes for a large one).
+    let doc = crate::progress::spinner(format!("loading {}", path.display()), || {
+        WorldDoc::load(path)
+    })?;
     let w = doc.world();
     log::info!(
         "loaded {}: {}x{} chunks of {}^3, {}, iso {}, in {:.1} ms",
@@ -179,13 +182,6 @@ fn load(path: &Path) -> Result<WorldDoc> {
         t.elapsed().as_secs_f64() * 1e3
     );
     Ok(doc)
-}
-
-/// Loads a world file for `render --world`: the scene is made to describe it.
-pub fn load_into_scene(path: &Path, scene: &mut Scene) -> Result<World> {
-    let doc = load(path)?;
-    doc.apply_to_scene(scene);
-    Ok(doc.into_world())
 }
 
 fn imported(world: World, from: String, out: &Path, t: Instant) -> Result<()> {
@@ -244,27 +240,45 @@ pub fn import(cmd: ImportCmd) -> Result<()> {
     }
 }
 
+/// `isoterra new`: the file of a generated world without edits holds its recipe only (settings,
+/// generator, seed, chunk rectangle; chunks are regenerated when it is opened), so nothing is
+/// generated here: the file is exactly what saving the generated `WorldDoc` writes, in
+/// milliseconds instead of the minutes the default world takes to generate on two cores.
 pub fn new(a: NewArgs) -> Result<()> {
     let scene = crate::load_scene(&a.scene)?;
-    let t = Instant::now();
-    let total = (scene.world.chunks[0] * scene.world.chunks[1]) as usize;
-    let doc = crate::progress::counted(
-        format!(
-            "generating {}x{} chunks of {}^3",
-            scene.world.chunks[0], scene.world.chunks[1], scene.world.chunk_size
-        ),
-        total,
-        |done| WorldDoc::from_scene_with_progress(&scene, done),
+    let w = &scene.world;
+    let spec = terrain_core::resident::GenSpec {
+        desc: scene.world_desc(),
+        params: scene.generator(),
+        seed: w.seed,
+        origin: terrain_core::world::ChunkCoord {
+            x: w.origin[0],
+            z: w.origin[1],
+        },
+        extent: w.chunks,
+    };
+    // What generating would check (sizes, generator parameters), without generating.
+    spec.validate()?;
+    let source = terrain_core::worldfile::WorldSource::Generated {
+        seed: spec.seed,
+        params: spec.params.clone(),
+    };
+    let r = terrain_core::worldfile::save_chunks(
+        &a.out,
+        &spec.desc,
+        &source,
+        spec.origin,
+        spec.extent,
+        &[],
     )?;
     log::info!(
-        "generated {}x{} chunks of {}^3 (seed {}) in {:.1} ms",
-        scene.world.chunks[0],
-        scene.world.chunks[1],
-        scene.world.chunk_size,
-        scene.world.seed,
-        t.elapsed().as_secs_f64() * 1e3
+        "new world: {}x{} chunks of {}^3 (seed {}), generated when opened",
+        w.chunks[0],
+        w.chunks[1],
+        w.chunk_size,
+        w.seed
     );
-    crate::summary(&report(&doc.save(&a.out)?));
+    crate::summary(&report(&r));
     Ok(())
 }
 

@@ -417,19 +417,6 @@ fn quiet_prints_only_errors_and_progress_is_plain_off_a_terminal() {
         "{}",
         text(&out.stdout)
     );
-    let err = text(&out.stderr);
-    assert!(
-        err.contains("generating 2x2 chunks of 16^3: 0 / 4\n"),
-        "{err}"
-    );
-    assert!(
-        err.contains("generating 2x2 chunks of 16^3: 4 / 4 in "),
-        "{err}"
-    );
-    assert!(
-        !err.contains('\r') && !err.contains("\x1b["),
-        "no bar drawing off a terminal: {err:?}"
-    );
     let out = run_in(
         d,
         &[
@@ -446,7 +433,20 @@ fn quiet_prints_only_errors_and_progress_is_plain_off_a_terminal() {
         ]
         .concat(),
     );
-    assert!(text(&out.stderr).contains("wrote v.png"));
+    let err = text(&out.stderr);
+    assert!(err.contains("wrote v.png"), "{err}");
+    assert!(
+        err.contains("generating 2x2 chunks of 16^3 on cpu: 0 / 4\n"),
+        "{err}"
+    );
+    assert!(
+        err.contains("generating 2x2 chunks of 16^3 on cpu: 4 / 4 in "),
+        "{err}"
+    );
+    assert!(
+        !err.contains('\r') && !err.contains("\x1b["),
+        "no bar drawing off a terminal: {err:?}"
+    );
     // -v adds debug lines; -q and -v together are refused.
     let out = run_in(d, &["-q", "-v", "scene"]);
     assert!(!out.status.success());
@@ -607,4 +607,51 @@ fn readme_getting_started_example_works() {
     let w = WorldDoc::load(&d.join("world.isoterra")).unwrap();
     assert!(w.edited().count() > 0, "the edits are in the file");
     assert!(image::open(d.join("picture.png")).is_ok());
+}
+
+/// `new` writes the recipe without generating: the file is the one saving the generated world
+/// writes (same header, same world once opened), even for the default 12x12 world, at once.
+#[test]
+fn new_writes_the_recipe_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let t = std::time::Instant::now();
+    let out = run_in(d, &["new", "--out", "big.isoterra"]);
+    assert!(out.status.success());
+    assert!(
+        t.elapsed().as_secs() < 20,
+        "the default world was generated: {:?}",
+        t.elapsed()
+    );
+    let out = run_in(
+        d,
+        &[
+            "new",
+            "--out",
+            "small.isoterra",
+            "--chunks",
+            "3x2",
+            "--chunk-size",
+            "16",
+            "--seed",
+            "5",
+        ],
+    );
+    assert!(out.status.success());
+    let mut scene = Scene::preset("overview").unwrap();
+    scene.world.chunks = [3, 2];
+    scene.world.chunk_size = 16;
+    scene.world.seed = 5;
+    WorldDoc::from_scene(&scene)
+        .unwrap()
+        .save(&d.join("generated.isoterra"))
+        .unwrap();
+    let a = WorldDoc::load(&d.join("small.isoterra")).unwrap();
+    let b = WorldDoc::load(&d.join("generated.isoterra")).unwrap();
+    assert_eq!(a.source(), b.source());
+    assert_eq!((a.origin(), a.extent()), (b.origin(), b.extent()));
+    assert_eq!(a.world().desc, b.world().desc);
+    let chunks = |w: &WorldDoc| w.world().chunks().cloned().collect::<Vec<_>>();
+    assert_eq!(chunks(&a), chunks(&b), "the same world once opened");
+    assert_eq!(a.world().chunk_count(), 6);
 }

@@ -1516,10 +1516,8 @@ impl ApplicationHandler for App {
             WindowEvent::HoveredFile(path) => {
                 s.status = format!("drop to open {}", path.display());
             }
-            WindowEvent::HoveredFileCancelled => {
-                if s.status.starts_with("drop to open") {
-                    s.status.clear();
-                }
+            WindowEvent::HoveredFileCancelled if s.status.starts_with("drop to open") => {
+                s.status.clear();
             }
             WindowEvent::Resized(size) => s.p.resize(size.width, size.height),
             WindowEvent::ScaleFactorChanged { .. } => {

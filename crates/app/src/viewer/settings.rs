@@ -110,8 +110,10 @@ pub fn path() -> Option<PathBuf> {
 /// parsed (with a warning naming the file and the problem).
 pub fn load(path: Option<&Path>) -> ViewerSettings {
     let Some(path) = path else {
+        log::debug!("viewer settings: no config directory known; not remembered");
         return ViewerSettings::default();
     };
+    log::debug!("viewer settings: {}", path.display());
     match std::fs::read_to_string(path) {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => ViewerSettings::default(),
         Err(e) => {
