@@ -72,10 +72,12 @@ impl ValueEnum for BackendChoice {
     }
 }
 
-/// Opens backend `kind`, or for [`BackendChoice`] `auto` wgpu with the CPU as the fallback.
+/// Opens backend `kind`, or for [`BackendChoice`] `auto` wgpu with the CPU as the fallback (not
+/// when `--device` names a device: then that device is what was asked for).
 pub fn open_choice(choice: BackendChoice, device: Option<&str>) -> Result<Box<dyn Backend>> {
     match choice.0 {
         Some(kind) => open(kind, device),
+        None if device.is_some() => open(BackendKind::Wgpu, device),
         None => open(BackendKind::Wgpu, device).or_else(|e| {
             log::warn!("no wgpu device ({e:#}); using the CPU backend");
             open(BackendKind::Cpu, None)

@@ -62,11 +62,9 @@ impl Progress {
         let bar = (shown && tty).then(|| {
             let b = ProgressBar::new(total);
             b.set_style(
-                ProgressStyle::with_template(
-                    "{msg} [{bar:32}] {pos}/{len} {elapsed_precise} (eta {eta})",
-                )
-                .expect("valid template")
-                .progress_chars("=> "),
+                ProgressStyle::with_template("{msg} [{wide_bar}] {pos}/{len} (eta {eta})")
+                    .expect("valid template")
+                    .progress_chars("=> "),
             );
             b.set_message(label.clone());
             set_active(Some(b.clone()));

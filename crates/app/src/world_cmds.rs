@@ -87,7 +87,7 @@ BRUSH FILE
   mound beside it; it fits the default world and any world at least 4x4 chunks of 128^3):
 
     [[stroke]]
-    kind = \"remove\"               # remove | add | smooth | flatten
+    kind = \"remove\"                # remove | add | smooth | flatten
     center = [100.0, 40.0, 256.0]  # x, y, z in voxels
     to = [400.0, 40.0, 256.0]      # optional: the stroke is a line (a tunnel)
     radius = 8.0                   # voxels, up to 1024
