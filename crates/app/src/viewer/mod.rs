@@ -967,6 +967,18 @@ impl State {
                             hide = true;
                         }
                     });
+                    // The last message (a failed open, a save, a brush hit) at the top, where a
+                    // scrolled panel still shows it.
+                    if !self.status.is_empty() {
+                        let failed =
+                            self.status.contains("failed") || self.status.contains("error");
+                        let colour = if failed {
+                            egui::Color32::from_rgb(255, 140, 120)
+                        } else {
+                            egui::Color32::from_rgb(170, 220, 170)
+                        };
+                        ui.label(egui::RichText::new(&self.status).color(colour));
+                    }
                     let st = &self.stats;
                     let mean = if st.frame_ms.is_empty() {
                         0.0
@@ -1202,10 +1214,6 @@ impl State {
                             }
                         }
                     });
-                    if !self.status.is_empty() {
-                        ui.separator();
-                        ui.label(&self.status);
-                    }
                 });
             });
         if hide {
@@ -1225,10 +1233,9 @@ impl State {
                         self.panel_open = true;
                     }
                     if !self.status.is_empty() {
-                        ui.label(
-                            egui::RichText::new(&self.status)
-                                .background_color(egui::Color32::from_black_alpha(160)),
-                        );
+                        let text = egui::RichText::new(&self.status)
+                            .background_color(egui::Color32::from_black_alpha(160));
+                        ui.add(egui::Label::new(text).wrap_mode(egui::TextWrapMode::Extend));
                     }
                 });
         }
