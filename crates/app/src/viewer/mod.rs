@@ -1428,29 +1428,33 @@ const KEYS: [(&str, &str); 13] = [
 
 /// The key-help overlay (F1 or ?), centred over the view.
 fn key_help(ctx: &egui::Context, open: &mut bool) {
-    // Fits a small window: at most the window less a margin, scrolling inside.
+    let grid = |ui: &mut egui::Ui| {
+        egui::Grid::new("keys")
+            .num_columns(2)
+            .spacing([16.0, 4.0])
+            .striped(true)
+            .show(ui, |ui| {
+                for (k, what) in KEYS {
+                    ui.label(egui::RichText::new(k).strong().monospace());
+                    ui.label(what);
+                    ui.end_row();
+                }
+            });
+    };
+    // The table is about 540 x 330 points: a smaller window gets it in a scrolling box that fits.
     let room = ctx.content_rect().size() - egui::vec2(24.0, 48.0);
-    egui::Window::new("Keys")
+    let small = room.x < 560.0 || room.y < 360.0;
+    let w = egui::Window::new("Keys")
         .open(open)
         .collapsible(false)
         .resizable(false)
-        .anchor(egui::Align2::CENTER_CENTER, egui::vec2(0.0, 0.0))
-        .max_size(room.max(egui::vec2(120.0, 80.0)))
-        .show(ctx, |ui| {
-            egui::ScrollArea::both().show(ui, |ui| {
-                egui::Grid::new("keys")
-                    .num_columns(2)
-                    .spacing([16.0, 4.0])
-                    .striped(true)
-                    .show(ui, |ui| {
-                        for (k, what) in KEYS {
-                            ui.label(egui::RichText::new(k).strong().monospace());
-                            ui.label(what);
-                            ui.end_row();
-                        }
-                    });
-            });
-        });
+        .anchor(egui::Align2::CENTER_CENTER, egui::vec2(0.0, 0.0));
+    if small {
+        w.max_size(room.max(egui::vec2(120.0, 80.0)))
+            .show(ctx, |ui| egui::ScrollArea::both().show(ui, grid));
+    } else {
+        w.show(ctx, grid);
+    }
 }
 
 /// An imported world (a dropped heightmap or volume) as a document, the scene describing it.
