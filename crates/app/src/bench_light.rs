@@ -98,7 +98,7 @@ pub fn rows(
         ao_rays_per_s: ao_rays / extra_s,
         ao_mean_steps: ao_stats.shadow_mean,
     };
-    eprintln!(
+    log::info!(
         "bench: {backend:5} {name:10} {w}x{h} light: primary {primary_ms:.3} ms, +{} AO {ao_ms:.3} ms, full {full_ms:.3} ms; AO rays {:.2}/px at {:.0} Mrays/s vs primary {:.0} Mrays/s",
         row.ao_rays,
         row.ao_rays_per_pixel,

@@ -15,6 +15,7 @@ pub mod document;
 mod fly;
 pub mod present;
 pub mod script;
+pub mod settings;
 
 use std::collections::{HashMap, VecDeque};
 use std::path::PathBuf;
@@ -157,6 +158,14 @@ struct State {
     cursor: (f64, f64),
     status: String,
     quit: bool,
+    /// The side panel is shown (Tab, its hide button, dragging its edge).
+    panel_open: bool,
+    /// The key-help overlay is shown (F1 or ?), and whether it was drawn last frame (logged once
+    /// per opening: `viewer: key help shown`).
+    help: bool,
+    help_drawn: bool,
+    /// Where the settings are remembered (`settings::path`).
+    settings_path: Option<PathBuf>,
 }
 
 impl State {
@@ -189,7 +198,17 @@ impl State {
         };
         let extent =
             (scene.world.chunks[0].max(scene.world.chunks[1]) * scene.world.chunk_size) as f64;
-        let camera = scene.camera_for(&doc);
+        let mut camera = scene.camera_for(&doc);
+        let settings_path = settings::path();
+        let remembered = settings::load(settings_path.as_deref());
+        let mut fly = Fly::new(extent);
+        if let Some(v) = remembered.fly_speed.filter(|v| v.is_finite()) {
+            fly.speed = v.clamp(0.5, 1.0e5);
+        }
+        if let Some(f) = remembered.fov_y_deg.filter(|f| f.is_finite()) {
+            camera.fov_y_deg = f.clamp(5.0, 150.0);
+        }
+        let (render_scale, cpu_scale) = remembered.scales();
         let mut s = State {
             p,
             egui_ctx,
@@ -204,11 +223,11 @@ impl State {
             active: opts.backend.clone(),
             device: opts.device.clone(),
             camera,
-            fly: Fly::new(extent),
+            fly,
             walker: None,
-            render_scale: 1.0,
-            cpu_scale: 0.35,
-            specialised: true,
+            render_scale,
+            cpu_scale,
+            specialised: remembered.specialised,
             in_flight: VecDeque::new(),
             shown: None,
             progressive: true,
@@ -218,7 +237,7 @@ impl State {
             generating: None,
             water: None,
             stats: Stats::default(),
-            brush: BrushSettings::default(),
+            brush: remembered.brush(),
             script: opts.script,
             script_pos: 0,
             start: Instant::now(),
@@ -229,6 +248,10 @@ impl State {
             cursor: (0.0, 0.0),
             status: String::new(),
             quit: false,
+            panel_open: remembered.panel_open,
+            help: false,
+            help_drawn: false,
+            settings_path,
         };
         s.activate(&opts.backend.clone())?;
         s.carve_cave_if_missing();
@@ -278,11 +301,13 @@ impl State {
                 .then_some(self.device.as_deref())
                 .flatten()
                 .filter(|_| name != "cpu");
-            let be = crate::backends::make(name, device)?;
+            let be = crate::backends::open_named(name, device)?;
             let info = be.info();
-            eprintln!(
+            log::info!(
                 "viewer: backend {}: {} ({})",
-                info.backend, info.device, info.driver
+                info.backend,
+                info.device,
+                info.driver
             );
             self.others.insert(name.to_string(), (be, 0));
         }
@@ -338,7 +363,7 @@ impl State {
                 ms
             }
         };
-        eprintln!(
+        log::info!(
             "viewer: {} world ready ({} chunks) in {:.0} ms{}",
             self.active,
             self.doc.chunk_count(),
@@ -376,7 +401,7 @@ impl State {
         if self.status.starts_with("generating") {
             self.status.clear();
         }
-        eprintln!(
+        log::info!(
             "viewer: wgpu world queued on the device ({total} chunks, nearest the camera first) over {:.0} ms",
             g.start.elapsed().as_secs_f64() * 1e3
         );
@@ -440,16 +465,21 @@ impl State {
     /// Walk mode on or off. On: a walker stands where the camera is and falls to the ground.
     fn toggle_walk(&mut self) {
         match self.walker.take() {
-            Some(w) => eprintln!(
+            Some(w) => log::info!(
                 "viewer: walk mode off, walker at ({:.1}, {:.1}, {:.1}), on ground {}",
-                w.position.x, w.position.y, w.position.z, w.on_ground
+                w.position.x,
+                w.position.y,
+                w.position.z,
+                w.on_ground
             ),
             None => {
                 let p = glam::DVec3::from_array(self.camera.position);
                 let w = terrain_core::collide::Walker::new(p - glam::DVec3::Y * 1.6);
-                eprintln!(
+                log::info!(
                     "viewer: walk mode on at ({:.1}, {:.1}, {:.1})",
-                    p.x, p.y, p.z
+                    p.x,
+                    p.y,
+                    p.z
                 );
                 self.walker = Some(w);
             }
@@ -517,7 +547,7 @@ impl State {
         match be.render(&frame, kernel) {
             Ok(r) => {
                 let st = StepStats::of(&r.pixels);
-                eprintln!(
+                log::info!(
                     "viewer: steps/ray primary {:.1} (max {}), shadow {:.1} ({:.2} rays/px), reflected {:.1} ({:.2} rays/px)",
                     st.mean, st.max, st.shadow_mean, st.shadow_rays, st.reflect_mean, st.reflect_rays
                 );
@@ -650,7 +680,7 @@ impl State {
             Ok((w, h, colors)) => {
                 let bytes: Vec<u8> = bytemuck::cast_slice(&colors).to_vec();
                 match image::save_buffer(&path, &bytes, w, h, image::ExtendedColorType::Rgba8) {
-                    Ok(()) => eprintln!(
+                    Ok(()) => log::info!(
                         "viewer: screenshot {} ({w}x{h}, {})",
                         path.display(),
                         self.active
@@ -661,7 +691,7 @@ impl State {
             Err(e) => self.status = format!("screenshot: {e}"),
         }
         if !self.status.is_empty() && self.status.starts_with("screenshot") {
-            eprintln!("viewer: {}", self.status);
+            log::info!("viewer: {}", self.status);
         }
     }
 
@@ -718,7 +748,7 @@ impl State {
                         document::EditPath::Host => "on host copies",
                     }
                 );
-                eprintln!("viewer: {}", self.status);
+                log::info!("viewer: {}", self.status);
             }
             Err(e) => self.status = format!("brush failed: {e}"),
         }
@@ -748,6 +778,103 @@ impl State {
         newest + 1
     }
 
+    /// The settings to remember (see `settings`).
+    fn settings(&self) -> settings::ViewerSettings {
+        settings::ViewerSettings {
+            panel_open: self.panel_open,
+            render_scale: self.render_scale,
+            cpu_scale: self.cpu_scale,
+            specialised: self.specialised,
+            brush_kind: self.brush.kind.label().into(),
+            brush_radius: self.brush.radius,
+            brush_strength: self.brush.strength,
+            brush_falloff: self.brush.falloff,
+            fly_speed: Some(self.fly.speed),
+            fov_y_deg: Some(self.camera.fov_y_deg),
+        }
+    }
+
+    /// Writes the settings file (when the window closes); a failure is a warning, never an error.
+    fn save_settings(&self) {
+        let Some(path) = &self.settings_path else {
+            return;
+        };
+        match settings::save(path, &self.settings()) {
+            Ok(()) => log::info!("viewer: settings saved to {}", path.display()),
+            Err(e) => log::warn!("viewer settings {}: not saved: {e}", path.display()),
+        }
+    }
+
+    /// Saves the world to `world.isoterra` in the working directory (the panel's button, Ctrl+S).
+    fn save_world(&mut self) {
+        self.finish_generation();
+        self.status = match self.doc.save_status(
+            active_backend(&self.active, &mut self.wgpu, &mut self.others),
+            std::path::Path::new("world.isoterra"),
+        ) {
+            Ok(m) => m,
+            Err(e) => format!("save failed: {e:#}"),
+        };
+        log::info!("viewer: {}", self.status);
+    }
+
+    /// Opens a file dropped on the window (or the script's `open`): a `.isoterra` world, a `.png`
+    /// heightmap or a `.npy` volume (iso 0.5), through the same loaders as `--world` and `isoterra
+    /// import` with their default options. A file that does not open leaves the world as it was
+    /// and says why in the panel.
+    fn open_file(&mut self, path: &std::path::Path) {
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .unwrap_or_default();
+        let mut scene = self.scene.clone();
+        let opened: Result<Document> = match ext.as_str() {
+            "isoterra" => Document::load(path, &mut scene),
+            "png" => terrain_core::import::heightmap(path, &Default::default())
+                .map_err(anyhow::Error::from)
+                .map(|w| imported(w, format!("heightmap {}", path.display()), &mut scene)),
+            "npy" => terrain_core::import::npy(path, &Default::default())
+                .map_err(anyhow::Error::from)
+                .map(|w| {
+                    imported(
+                        w,
+                        format!("volume {} (iso 0.5)", path.display()),
+                        &mut scene,
+                    )
+                }),
+            _ => Err(anyhow::anyhow!(
+                "{}: not a world file, heightmap or volume (drop a .isoterra, .png or .npy)",
+                path.display()
+            )),
+        };
+        match opened.and_then(|d| {
+            scene.validate()?;
+            Ok(d)
+        }) {
+            Ok(d) => {
+                self.scene = scene;
+                self.finish_generation();
+                self.status.clear();
+                self.replace_document(d);
+                if self.status.is_empty() {
+                    self.status = format!(
+                        "opened {} ({}x{} chunks of {}^3)",
+                        path.display(),
+                        self.scene.world.chunks[0],
+                        self.scene.world.chunks[1],
+                        self.scene.world.chunk_size
+                    );
+                }
+                log::info!("viewer: {}", self.status);
+            }
+            Err(e) => {
+                self.status = format!("open failed: {e:#}");
+                log::warn!("viewer: {}", self.status);
+            }
+        }
+    }
+
     fn run_script(&mut self, el: &ActiveEventLoop) {
         while self.script_pos < self.script.len() {
             let step = self.script[self.script_pos].clone();
@@ -756,7 +883,7 @@ impl State {
             }
             self.script_pos += 1;
             self.frames_since_action = 0;
-            eprintln!("viewer: script line {}: {:?}", step.line, step.action);
+            log::info!("viewer: script line {}: {:?}", step.line, step.action);
             match step.action {
                 Action::Preset(name) => match Scene::preset(&name) {
                     Some(mut s) => {
@@ -782,7 +909,7 @@ impl State {
                 Action::Backend(b) => {
                     if let Err(e) = self.activate(&b) {
                         self.status = format!("backend {b}: {e}");
-                        eprintln!("viewer: {}", self.status);
+                        log::info!("viewer: {}", self.status);
                     }
                 }
                 Action::Brush(kind, radius, strength) => {
@@ -796,13 +923,25 @@ impl State {
                     self.finish_generation();
                     let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
                     match self.doc.save_status(be, &p) {
-                        Ok(msg) => eprintln!("viewer: {msg}"),
+                        Ok(msg) => log::info!("viewer: {msg}"),
                         Err(e) => self.status = format!("save {}: {e}", p.display()),
                     }
                 }
                 Action::Steps => self.measure_steps(),
                 Action::Walk => self.toggle_walk(),
-                Action::ReadBack => eprintln!(
+                Action::Help => self.help = !self.help,
+                Action::Panel => self.panel_open = !self.panel_open,
+                Action::Open(p) => self.open_file(&p),
+                Action::Resize(w, h) => {
+                    if let Some(size) = self
+                        .p
+                        .window
+                        .request_inner_size(winit::dpi::PhysicalSize::new(w, h))
+                    {
+                        self.p.resize(size.width, size.height);
+                    }
+                }
+                Action::ReadBack => log::info!(
                     "viewer: read-back {} bytes last frame, {} bytes total ({}); uploaded {} bytes",
                     self.stats.read_back,
                     self.active_ref().bytes_read_back(),
@@ -820,8 +959,8 @@ impl State {
                                 })
                         });
                     match rss {
-                        Some(k) => eprintln!("viewer: rss {k} KiB"),
-                        None => eprintln!("viewer: rss unknown"),
+                        Some(k) => log::info!("viewer: rss {k} KiB"),
+                        None => log::info!("viewer: rss unknown"),
                     }
                 }
                 Action::Quit => {
@@ -841,12 +980,46 @@ impl State {
         let mut load = None;
         let mut measure = false;
         let mut toggle_walk = false;
+        let mut hide = false;
+        let mut save = false;
+        let mut open = self.panel_open;
+        let mut show_help = self.help;
         egui::Panel::left("controls")
             .resizable(true)
             .default_size(300.0)
-            .show(ui, |ui| {
+            .min_size(180.0)
+            // A small window keeps most of its view: the panel takes at most 60 % of it (it
+            // scrolls, so nothing below becomes unreachable).
+            .max_size((ui.available_width() * 0.6).max(200.0))
+            .show_collapsible(ui, &mut open, |ui| {
                 egui::ScrollArea::vertical().show(ui, |ui| {
-                    ui.heading("isoterra");
+                    ui.horizontal(|ui| {
+                        ui.heading("isoterra");
+                        if ui.small_button("keys (F1)").clicked() {
+                            show_help = !show_help;
+                        }
+                        if ui
+                            .small_button("hide (Tab)")
+                            .on_hover_text(
+                                "Hide this panel; Tab or the button at the top left shows it again",
+                            )
+                            .clicked()
+                        {
+                            hide = true;
+                        }
+                    });
+                    // The last message (a failed open, a save, a brush hit) at the top, where a
+                    // scrolled panel still shows it.
+                    if !self.status.is_empty() {
+                        let failed =
+                            self.status.contains("failed") || self.status.contains("error");
+                        let colour = if failed {
+                            egui::Color32::from_rgb(255, 140, 120)
+                        } else {
+                            egui::Color32::from_rgb(170, 220, 170)
+                        };
+                        ui.label(egui::RichText::new(&self.status).color(colour));
+                    }
                     let st = &self.stats;
                     let mean = if st.frame_ms.is_empty() {
                         0.0
@@ -1072,15 +1245,12 @@ impl State {
                                 self.start.elapsed().as_millis()
                             )));
                         }
-                        if ui.button("save world").clicked() {
-                            self.finish_generation();
-                            self.status = match self.doc.save_status(
-                                active_backend(&self.active, &mut self.wgpu, &mut self.others),
-                                std::path::Path::new("world.isoterra"),
-                            ) {
-                                Ok(m) => m,
-                                Err(e) => format!("save failed: {e}"),
-                            };
+                        if ui
+                            .button("save world")
+                            .on_hover_text("Ctrl+S: writes world.isoterra in the working directory")
+                            .clicked()
+                        {
+                            save = true;
                         }
                         if ui.button("load world").clicked() {
                             let mut scene = self.scene.clone();
@@ -1110,12 +1280,42 @@ impl State {
                             }
                         }
                     });
-                    if !self.status.is_empty() {
-                        ui.separator();
-                        ui.label(&self.status);
-                    }
                 });
             });
+        if hide {
+            open = false;
+        }
+        self.panel_open = open;
+        if !self.panel_open {
+            // The way back: a button in the corner (Tab works too).
+            egui::Area::new(egui::Id::unique("show-panel"))
+                .anchor(egui::Align2::LEFT_TOP, egui::vec2(6.0, 6.0))
+                .show(ui.ctx(), |ui| {
+                    if ui
+                        .button("show panel (Tab)")
+                        .on_hover_text("Show the side panel")
+                        .clicked()
+                    {
+                        self.panel_open = true;
+                    }
+                    if !self.status.is_empty() {
+                        let text = egui::RichText::new(&self.status)
+                            .background_color(egui::Color32::from_black_alpha(160));
+                        ui.add(egui::Label::new(text).wrap_mode(egui::TextWrapMode::Extend));
+                    }
+                });
+        }
+        if show_help {
+            key_help(ui.ctx(), &mut show_help);
+            if !self.help_drawn {
+                log::info!("viewer: key help shown ({} keys)", KEYS.len());
+            }
+        }
+        self.help_drawn = show_help;
+        self.help = show_help;
+        if save {
+            self.save_world();
+        }
         if let Some(b) = switch_to {
             if let Err(e) = self.activate(&b) {
                 self.status = format!("backend {b}: {e}");
@@ -1235,7 +1435,7 @@ impl State {
         }
         if !self.first_frame && self.shown.is_some() {
             self.first_frame = true;
-            eprintln!(
+            log::info!(
                 "viewer: first frame after {:.0} ms ({})",
                 self.launch.elapsed().as_secs_f64() * 1e3,
                 self.active
@@ -1261,6 +1461,73 @@ fn active_backend<'a>(
             .map(|(b, _)| b.as_mut())
             .expect("the active backend is open")
     }
+}
+
+/// The keys of the viewer, as the event handlers below and `fly` read them.
+const KEYS: [(&str, &str); 13] = [
+    (
+        "W A S D",
+        "fly forward, left, back, right (in walk mode: walk)",
+    ),
+    ("Q / E", "fly down / up"),
+    ("right mouse drag", "look around"),
+    ("mouse wheel", "fly speed (x1.25 a notch)"),
+    ("Shift (held)", "4x speed"),
+    (
+        "left click",
+        "apply the brush where the terrain is hit (digs by default)",
+    ),
+    ("G", "walk mode on/off: gravity and collision"),
+    ("Space", "jump (walk mode)"),
+    ("Tab", "hide / show the panel"),
+    ("Ctrl+S", "save the world to world.isoterra"),
+    ("F1 or ?", "this help (Esc closes it)"),
+    (
+        "drop a file",
+        ".isoterra world, .png heightmap or .npy volume: opens it",
+    ),
+    (
+        "panel",
+        "backend, camera presets, features, brush, undo/redo, screenshot",
+    ),
+];
+
+/// The key-help overlay (F1 or ?), centred over the view.
+fn key_help(ctx: &egui::Context, open: &mut bool) {
+    let grid = |ui: &mut egui::Ui| {
+        egui::Grid::new("keys")
+            .num_columns(2)
+            .spacing([16.0, 4.0])
+            .striped(true)
+            .show(ui, |ui| {
+                for (k, what) in KEYS {
+                    ui.label(egui::RichText::new(k).strong().monospace());
+                    ui.label(what);
+                    ui.end_row();
+                }
+            });
+    };
+    // The table is about 540 x 330 points: a smaller window gets it in a scrolling box that fits.
+    let room = ctx.content_rect().size() - egui::vec2(24.0, 48.0);
+    let small = room.x < 560.0 || room.y < 360.0;
+    let w = egui::Window::new("Keys")
+        .open(open)
+        .collapsible(false)
+        .resizable(false)
+        .anchor(egui::Align2::CENTER_CENTER, egui::vec2(0.0, 0.0));
+    if small {
+        w.max_size(room.max(egui::vec2(120.0, 80.0)))
+            .show(ctx, |ui| egui::ScrollArea::both().show(ui, grid));
+    } else {
+        w.show(ctx, grid);
+    }
+}
+
+/// An imported world (a dropped heightmap or volume) as a document, the scene describing it.
+fn imported(world: terrain_core::world::World, from: String, scene: &mut Scene) -> Document {
+    let wd = terrain_core::worldfile::WorldDoc::imported(world, from.clone());
+    wd.apply_to_scene(scene);
+    Document::whole(wd.into_world(), from)
 }
 
 /// The last frame times as a small line graph.
@@ -1319,6 +1586,16 @@ impl ApplicationHandler for App {
         let consumed = s.egui_state.on_window_event(&s.p.window, &event).consumed;
         match event {
             WindowEvent::CloseRequested => el.exit(),
+            WindowEvent::DroppedFile(path) => {
+                log::info!("viewer: dropped {}", path.display());
+                s.open_file(&path);
+            }
+            WindowEvent::HoveredFile(path) => {
+                s.status = format!("drop to open {}", path.display());
+            }
+            WindowEvent::HoveredFileCancelled if s.status.starts_with("drop to open") => {
+                s.status.clear();
+            }
             WindowEvent::Resized(size) => s.p.resize(size.width, size.height),
             WindowEvent::ScaleFactorChanged { .. } => {
                 let size = s.p.window.inner_size();
@@ -1333,14 +1610,27 @@ impl ApplicationHandler for App {
             WindowEvent::KeyboardInput { event, .. }
                 if !consumed || event.state == ElementState::Released =>
             {
+                let question = event.state == ElementState::Pressed
+                    && !consumed
+                    && !event.repeat
+                    && event.logical_key == winit::keyboard::Key::Character("?".into());
+                if question {
+                    s.help = !s.help;
+                }
                 if let PhysicalKey::Code(code) = event.physical_key {
+                    use winit::keyboard::KeyCode as K;
                     match event.state {
                         ElementState::Pressed => {
-                            if code == winit::keyboard::KeyCode::KeyG
-                                && !s.fly.keys.contains(&code)
-                                && !consumed
-                            {
-                                s.toggle_walk();
+                            let first = !s.fly.keys.contains(&code) && !consumed;
+                            let ctrl = s.fly.keys.contains(&K::ControlLeft)
+                                || s.fly.keys.contains(&K::ControlRight);
+                            match code {
+                                K::KeyG if first => s.toggle_walk(),
+                                K::F1 if first => s.help = !s.help,
+                                K::Escape if first => s.help = false,
+                                K::Tab if first => s.panel_open = !s.panel_open,
+                                K::KeyS if first && ctrl => s.save_world(),
+                                _ => {}
                             }
                             s.fly.keys.insert(code);
                         }
@@ -1383,6 +1673,12 @@ impl ApplicationHandler for App {
             if s.fly.looking {
                 Fly::look(&mut s.camera, delta.0, delta.1);
             }
+        }
+    }
+
+    fn exiting(&mut self, _el: &ActiveEventLoop) {
+        if let Some(s) = &self.state {
+            s.save_settings();
         }
     }
 
