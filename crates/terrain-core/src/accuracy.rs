@@ -495,23 +495,23 @@ pub fn light_errors(
     rays: &[u32],
     stride: u32,
 ) -> Option<Vec<LightErrors>> {
+    crate::backend::with_reference_view(world, |view| light_errors_in(view, frame, rays, stride))
+        .ok()
+}
+
+fn light_errors_in(
+    view: &crate::reference::SceneView,
+    frame: &FrameUniform,
+    rays: &[u32],
+    stride: u32,
+) -> Vec<LightErrors> {
     use crate::layout::*;
-    use crate::packed::{PackedWorld, PagePolicy};
     use crate::reference::generate::hash_u32;
     use crate::reference::raygen::{pixel_seed, v3};
     use crate::reference::shade::{ambient_occlusion, sun_sample, surface_normal, RayCounts};
     use crate::reference::traverse::{trace_world, Ray};
-    use crate::reference::SceneView;
     const REFERENCE_ROUNDS: u32 = 64;
-    let packed = PackedWorld::layout(world, PagePolicy::PerChunk).ok()?;
-    let occ = packed.occupancy(world);
-    let pages = packed.per_chunk_pages(world);
-    let view = SceneView {
-        records: &packed.records,
-        grid: &packed.grid,
-        occupancy: &occ,
-        pages: &pages,
-    };
+    let view = *view;
     let f = FrameUniform {
         frame_index: 0,
         ao_strength: 1.0,
@@ -584,5 +584,5 @@ pub fn light_errors(
         e.ao_mean /= e.hits.max(1) as f64;
         e.shadow_mean = shadow_sum / shadows.max(1) as f64;
     }
-    Some(out)
+    out
 }

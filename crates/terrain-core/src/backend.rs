@@ -370,11 +370,12 @@ impl Backend for CpuBackend {
     }
 }
 
-/// Renders with the CPU reference directly (no backend state), for tests and tools.
-pub fn render_reference(
+/// Calls `f` with the CPU reference's view of `world` (one page per chunk), for tests and tools
+/// that call reference functions directly.
+pub fn with_reference_view<R>(
     world: &World,
-    frame: &FrameUniform,
-) -> Result<Vec<PixelOut>, BackendError> {
+    f: impl FnOnce(&SceneView) -> R,
+) -> Result<R, BackendError> {
     let packed = PackedWorld::layout(world, PagePolicy::PerChunk)?;
     let occ = packed.occupancy(world);
     let pages = packed.per_chunk_pages(world);
@@ -384,5 +385,13 @@ pub fn render_reference(
         occupancy: &occ,
         pages: &pages,
     };
-    Ok(render_frame(frame, &view))
+    Ok(f(&view))
+}
+
+/// Renders with the CPU reference directly (no backend state), for tests and tools.
+pub fn render_reference(
+    world: &World,
+    frame: &FrameUniform,
+) -> Result<Vec<PixelOut>, BackendError> {
+    with_reference_view(world, |view| render_frame(frame, view))
 }

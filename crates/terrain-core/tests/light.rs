@@ -3,13 +3,11 @@
 //! one the GPU twins inherit (they are compared against this reference image for image).
 
 use glam::Vec3;
-use terrain_core::backend::render_reference;
+use terrain_core::backend::{render_reference, with_reference_view};
 use terrain_core::layout::*;
-use terrain_core::packed::{PackedWorld, PagePolicy};
 use terrain_core::reference::raygen::primary_ray;
 use terrain_core::reference::sample::density_at;
 use terrain_core::reference::traverse::{ray_box_entry, world_box};
-use terrain_core::reference::SceneView;
 use terrain_core::scene::Scene;
 use terrain_core::world::World;
 
@@ -33,59 +31,54 @@ fn the_world_border_is_a_closed_cut() {
     let (s, w) = small("overview");
     let f = s.frame(&w, 160, 120);
     let px = render_reference(&w, &f).unwrap();
-    let packed = PackedWorld::layout(&w, PagePolicy::PerChunk).unwrap();
-    let occ = packed.occupancy(&w);
-    let pages = packed.per_chunk_pages(&w);
-    let view = SceneView {
-        records: &packed.records,
-        grid: &packed.grid,
-        occupancy: &occ,
-        pages: &pages,
-    };
-    let (lo, hi) = world_box(&f);
-    let n = f.chunk_size as f32;
-    let (mut cut, mut air) = (0, 0);
-    for (i, p) in px.iter().enumerate() {
-        let ray = primary_ray(&f, i as u32 % f.width, i as u32 / f.width);
-        let (t0, t1, _) = ray_box_entry(ray.o, ray.d, lo, hi);
-        if t0 > t1 || t0 < 0.0 {
-            continue;
+    let (cut, air) = with_reference_view(&w, |view| {
+        let (lo, hi) = world_box(&f);
+        let n = f.chunk_size as f32;
+        let (mut cut, mut air) = (0, 0);
+        for (i, p) in px.iter().enumerate() {
+            let ray = primary_ray(&f, i as u32 % f.width, i as u32 / f.width);
+            let (t0, t1, _) = ray_box_entry(ray.o, ray.d, lo, hi);
+            if t0 > t1 || t0 < 0.0 {
+                continue;
+            }
+            // The field at the entry point, from the chunk it lies in.
+            let e = (ray.o + ray.d * t0).clamp(lo, hi);
+            let cx = (((e.x - lo.x) / n).floor() as i32).clamp(0, f.grid[2] - 1);
+            let cz = (((e.z - lo.z) / n).floor() as i32).clamp(0, f.grid[3] - 1);
+            let rec = &view.records[view.grid[(cz * f.grid[2] + cx) as usize] as usize];
+            let base = Vec3::new(rec.origin_x as f32, 0.0, rec.origin_z as f32)
+                - Vec3::new(
+                    f.frame_origin[0] as f32,
+                    f.frame_origin[1] as f32,
+                    f.frame_origin[2] as f32,
+                );
+            let local = (e - base).clamp(Vec3::ZERO, Vec3::splat(n));
+            let g = density_at(view, rec, f.chunk_size, f.precision, local) - f.iso;
+            if g.abs() < 1e-3 {
+                continue; // on the surface itself: either answer is right
+            }
+            if g > 0.0 {
+                cut += 1;
+                assert_ne!(
+                    p.chunk, NO_HIT,
+                    "pixel {i}: enters the world inside solid, sees through"
+                );
+                assert!(
+                    (p.dist - t0).abs() <= 1e-3 * t0.max(1.0),
+                    "pixel {i}: enters solid at t = {t0}, hit at {}",
+                    p.dist
+                );
+            } else {
+                air += 1;
+                assert!(
+                    p.chunk == NO_HIT || p.dist > t0,
+                    "pixel {i}: stopped at the box in air"
+                );
+            }
         }
-        // The field at the entry point, from the chunk it lies in.
-        let e = (ray.o + ray.d * t0).clamp(lo, hi);
-        let cx = (((e.x - lo.x) / n).floor() as i32).clamp(0, f.grid[2] - 1);
-        let cz = (((e.z - lo.z) / n).floor() as i32).clamp(0, f.grid[3] - 1);
-        let rec = &view.records[view.grid[(cz * f.grid[2] + cx) as usize] as usize];
-        let base = Vec3::new(rec.origin_x as f32, 0.0, rec.origin_z as f32)
-            - Vec3::new(
-                f.frame_origin[0] as f32,
-                f.frame_origin[1] as f32,
-                f.frame_origin[2] as f32,
-            );
-        let local = (e - base).clamp(Vec3::ZERO, Vec3::splat(n));
-        let g = density_at(&view, rec, f.chunk_size, f.precision, local) - f.iso;
-        if g.abs() < 1e-3 {
-            continue; // on the surface itself: either answer is right
-        }
-        if g > 0.0 {
-            cut += 1;
-            assert_ne!(
-                p.chunk, NO_HIT,
-                "pixel {i}: enters the world inside solid, sees through"
-            );
-            assert!(
-                (p.dist - t0).abs() <= 1e-3 * t0.max(1.0),
-                "pixel {i}: enters solid at t = {t0}, hit at {}",
-                p.dist
-            );
-        } else {
-            air += 1;
-            assert!(
-                p.chunk == NO_HIT || p.dist > t0,
-                "pixel {i}: stopped at the box in air"
-            );
-        }
-    }
+        (cut, air)
+    })
+    .unwrap();
     println!("{cut} pixels see the cut, {air} enter through air");
     assert!(
         cut > 100,

@@ -3,10 +3,9 @@
 
 use glam::Vec3;
 use proptest::prelude::*;
+use terrain_core::backend::with_reference_view;
 use terrain_core::layout::*;
-use terrain_core::packed::{PackedWorld, PagePolicy};
 use terrain_core::reference::traverse::{ray_box_entry, trace_world, Ray};
-use terrain_core::reference::SceneView;
 use terrain_core::world::{
     chunk_from_samples, store_sample, words_for, ChunkCoord, World, WorldDesc,
 };
@@ -69,18 +68,12 @@ fn trace(
     f: &FrameUniform,
     ray: &Ray,
 ) -> (Option<terrain_core::reference::traverse::Hit>, u32) {
-    let packed = PackedWorld::layout(w, PagePolicy::PerChunk).unwrap();
-    let occ = packed.occupancy(w);
-    let pages = packed.per_chunk_pages(w);
-    let view = SceneView {
-        records: &packed.records,
-        grid: &packed.grid,
-        occupancy: &occ,
-        pages: &pages,
-    };
-    let mut steps = 0;
-    let h = trace_world(f, &view, ray, 0.0, BIG, false, &mut steps);
-    (h, steps)
+    with_reference_view(w, |view| {
+        let mut steps = 0;
+        let h = trace_world(f, view, ray, 0.0, BIG, false, &mut steps);
+        (h, steps)
+    })
+    .unwrap()
 }
 
 /// Cells (world coords) whose box overlaps the ray inside the world box by more than `eps`, with
