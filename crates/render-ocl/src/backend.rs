@@ -430,7 +430,7 @@ impl OclBackend {
                     })
                     .collect();
                 if !notes.is_empty() {
-                    eprintln!(
+                    log::info!(
                         "render-ocl: build log of `{label}` (built fine):\n{}",
                         notes.join("\n")
                     );

@@ -1027,9 +1027,13 @@ impl State {
                         st.frame_ms.iter().sum::<f32>() / st.frame_ms.len() as f32
                     };
                     let (w, h) = self.render_size();
+                    let fps = if st.frame_ms.is_empty() {
+                        "– FPS".to_string()
+                    } else {
+                        format!("{:.1} FPS ({mean:.1} ms)", 1000.0 / mean.max(1e-3))
+                    };
                     ui.label(format!(
-                        "{:.1} FPS ({mean:.1} ms), render {:.1} ms{}",
-                        1000.0 / mean.max(1e-3),
+                        "{fps}, render {:.1} ms{}",
                         st.render_ms,
                         st.gpu_ms
                             .map(|g| format!(", GPU {g:.2} ms"))
