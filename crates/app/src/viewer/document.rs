@@ -75,6 +75,13 @@ pub struct Document {
     redo: Vec<(Stroke, bool)>,
     /// Bumped on every change; backends remember the version they hold.
     pub version: u64,
+    /// The lock of the world file this document was opened from or last saved to, held for the
+    /// session so that no other program writes the file between this one's load and save (its
+    /// saves of that file go through; another writer gets `Busy`). `None` when the file was
+    /// locked by someone else at open (`lock_note` says so) or the world is not from a file.
+    lock: Option<worldfile::WorldLock>,
+    /// Why `lock` is `None` for a world opened from a file.
+    pub lock_note: Option<String>,
 }
 
 impl Document {
@@ -103,6 +110,8 @@ impl Document {
             undo: Vec::new(),
             redo: Vec::new(),
             version: 1,
+            lock: None,
+            lock_note: None,
         })
     }
 
@@ -117,11 +126,42 @@ impl Document {
             undo: Vec::new(),
             redo: Vec::new(),
             version: 1,
+            lock: None,
+            lock_note: None,
         }
     }
 
-    /// A world file, loaded read-only; makes `scene` describe it.
+    /// A world file, loaded read-only and locked for the session ([`Document::lock`]); makes
+    /// `scene` describe it.
     pub fn load(path: &Path, scene: &mut Scene) -> Result<Document> {
+        let (lock, lock_note) =
+            match worldfile::WorldLock::acquire_timeout(path, std::time::Duration::ZERO) {
+                Ok(l) => (Some(l), None),
+                Err(e) => (
+                    None,
+                    Some(format!(
+                        "{e}: opened for viewing; saving it waits for that writer"
+                    )),
+                ),
+            };
+        let mut d = Document::load_unlocked(path, scene)?;
+        d.lock = lock;
+        d.lock_note = lock_note;
+        Ok(d)
+    }
+
+    /// Takes the lock of `path` if this document holds none (after it replaced a document that
+    /// held that lock while this one was loaded).
+    pub fn relock(&mut self, path: &Path) {
+        if self.lock.is_none() {
+            if let Ok(l) = worldfile::WorldLock::acquire_timeout(path, std::time::Duration::ZERO) {
+                self.lock = Some(l);
+                self.lock_note = None;
+            }
+        }
+    }
+
+    fn load_unlocked(path: &Path, scene: &mut Scene) -> Result<Document> {
         let doc = WorldDoc::load(path)?;
         doc.apply_to_scene(scene);
         let origin = doc.origin();
@@ -154,6 +194,8 @@ impl Document {
                     undo: Vec::new(),
                     redo: Vec::new(),
                     version: 1,
+                    lock: None,
+                    lock_note: None,
                 }
             }
             WorldSource::Imported { from } => Document::whole(world, from),
@@ -587,6 +629,18 @@ impl Document {
                 worldfile::save_chunks(path, &self.host.desc, &source, lo, extent, &stored)?
             }
         };
+        // The saved file is this document's now: hold its lock for the session (the old one is
+        // released), unless another program holds it.
+        let same = match (&self.lock, std::fs::canonicalize(path)) {
+            (Some(l), Ok(p)) => l.path() == p,
+            _ => false,
+        };
+        if !same {
+            if let Ok(l) = worldfile::WorldLock::acquire_timeout(path, std::time::Duration::ZERO) {
+                self.lock = Some(l);
+                self.lock_note = None;
+            }
+        }
         Ok(report)
     }
 
@@ -619,5 +673,50 @@ impl Field for Document {
             (Source::Generated(s), None) => Field::sample(s, p),
             (Source::Whole { .. }, None) => None,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A world opened in the viewer stays locked for the session: another writer gets `Busy`
+    /// (here: another thread, as another process would), the lock goes with the document, and a
+    /// second viewer of a locked file opens it for viewing with a note.
+    #[test]
+    fn an_open_world_is_locked_for_the_session() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("w.isoterra");
+        let mut scene = Scene::preset("overview").unwrap();
+        scene.set_world_size([2, 2], 16);
+        let spec = Document::generated(&scene).unwrap();
+        let Source::Generated(g) = &spec.source else {
+            unreachable!()
+        };
+        let source = WorldSource::Generated {
+            seed: g.seed,
+            params: g.params.clone(),
+        };
+        worldfile::save_chunks(&path, &g.desc, &source, g.origin, g.extent, &[]).unwrap();
+        let mut s = scene.clone();
+        let doc = Document::load(&path, &mut s).unwrap();
+        assert!(doc.lock.is_some() && doc.lock_note.is_none());
+        let p = path.clone();
+        let other = std::thread::spawn(move || {
+            let busy = worldfile::WorldLock::acquire_timeout(&p, std::time::Duration::ZERO);
+            let mut s = Scene::preset("overview").unwrap();
+            let second = Document::load(&p, &mut s).unwrap();
+            (
+                busy.is_err(),
+                second.lock.is_none(),
+                second.lock_note.is_some(),
+            )
+        })
+        .join()
+        .unwrap();
+        assert_eq!(other, (true, true, true), "another writer must be refused");
+        drop(doc);
+        let again = worldfile::WorldLock::acquire_timeout(&path, std::time::Duration::ZERO);
+        assert!(again.is_ok(), "the lock goes with the document");
     }
 }

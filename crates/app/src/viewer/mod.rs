@@ -758,6 +758,9 @@ impl State {
     fn replace_document(&mut self, doc: Document) {
         self.generating = None;
         self.doc = doc;
+        if let Some(note) = &self.doc.lock_note {
+            self.status = note.clone();
+        }
         self.doc.version = self.doc_version_after_replace();
         self.camera = self.scene.camera_for(&self.doc);
         if let Err(e) = self.sync_active() {
@@ -857,6 +860,9 @@ impl State {
                 self.finish_generation();
                 self.status.clear();
                 self.replace_document(d);
+                if ext == "isoterra" {
+                    self.doc.relock(path);
+                }
                 if self.status.is_empty() {
                     self.status = format!(
                         "opened {} ({}x{} chunks of {}^3)",
@@ -1341,6 +1347,7 @@ impl State {
         }
         if let Some(d) = load {
             self.replace_document(d);
+            self.doc.relock(std::path::Path::new("world.isoterra"));
         }
         if regenerate {
             match Document::generated(&self.scene) {
