@@ -4,8 +4,9 @@
 // `stroke_distance2`, `brush_weight`, `input_index`, `smooth_mean`, `brush_sample`, `brush` = one
 // work-item of `run_brush`), same names, the same float operations in the same order and no
 // contraction (pragma below), so the result is bit-exact with `run_brush`. The contract is at the top
-// of brush.rs. Compiled only into the compute program (render_ocl::compute), after shared.h, vec3.h
-// (`dot3` = brush.rs `dot3`, `clamp_f32` = Rust `f32::clamp`) and generate.cl.
+// of brush.rs. Compiled only into the compute program (render_ocl::compute), after shared.h
+// (`BrushUniform`, BRUSH_*), vec3.h (`dot3` = brush.rs `dot3`, `clamp_f32` = Rust `f32::clamp`) and
+// generate.cl.
 //
 // Deviations: brush.rs's `sub3` is float3 subtraction (per component, exact IEEE); the uniform is
 // passed by pointer; the polyline loop runs at most BRUSH_MAX_POINTS - 1 times whatever
@@ -13,31 +14,9 @@
 // and 1 / 27 are the f32 bit patterns Rust computes.
 #pragma OPENCL FP_CONTRACT OFF
 
-#define BRUSH_REMOVE 0u
-#define BRUSH_ADD 1u
-#define BRUSH_SMOOTH 2u
-#define BRUSH_FLATTEN 3u
-#define BRUSH_MAX_POINTS 256u
 // Rust `-3.0e38f32` (BRUSH_ABSENT) and `1.0f32 / 27.0`.
 #define BRUSH_ABSENT as_float(0xff61b1e6u)
 #define INV_27 as_float(0x3d17b426u)
-
-// terrain_core::reference::brush::BrushUniform (#[repr(C)], 80 bytes).
-typedef struct {
-    int4 box_lo;
-    uint4 box_dims;
-    uint kind;
-    uint point_count;
-    float r2;
-    float fall_scale;
-    float strength;
-    float air;
-    float solid;
-    float iso;
-    float plane_y;
-    float ramp;
-    uint pad[2];
-} BrushUniform;
 
 // Squared distance from `q` to segment `a -> e`; `inv_len2` = 1 / |e - a|^2 (0 for a point).
 float segment_distance2(float3 q, float3 a, float3 e, float inv_len2) {

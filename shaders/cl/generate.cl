@@ -10,8 +10,8 @@
 // render program's text and build time do not change.
 //
 // Deviations: `rotate` is an OpenCL built-in (integer bit rotation), so the lattice rotation is
-// `rotate_lattice`; GeneratorParams is the struct `GenParams` (octaves in a fixed array of MAX_OCTAVES,
-// plus the dispatch fields), passed by pointer; the 64-bit seed is passed as (low, high) words; signed
+// `rotate_lattice`; GeneratorParams is shared.h's `GenUniform` (octaves in a fixed array of
+// MAX_OCTAVES, plus the dispatch fields), passed by pointer; the 64-bit seed is passed as (low, high) words; signed
 // wrapping arithmetic goes through uint (signed overflow is undefined in OpenCL C); 2^-shift is built
 // from its exponent bits, and 1 / 0.07, 1 / 65535, 1 / 255 are the f32 bit patterns Rust computes.
 #pragma OPENCL FP_CONTRACT OFF
@@ -38,39 +38,10 @@ uint hash3(int x, int y, int z, uint seed) {
 
 #if GENERATE_KERNELS
 
-#define MAX_OCTAVES 8u
 // Rust `1.0f32 / 0.07f32` (the cave profile's scale), `1.0f32 / 65535.0`, `1.0f32 / 255.0`.
 #define INV_CAVE_PROFILE_BITS 0x41649249u
 #define INV_65535_BITS 0x37800080u
 #define INV_255_BITS 0x3b808081u
-
-typedef struct {
-    uint shift;
-    float amplitude;
-    uint rotation;
-    uint pad;
-} Octave;
-
-// GeneratorParams plus the dispatch (layout: render_ocl::compute::GenUniform, 192 bytes).
-typedef struct {
-    float ground_level;
-    float height_slope;
-    float cave_width;
-    float cave_depth;
-    float cave_ceiling;
-    float bedrock_level;
-    float bedrock_slope;
-    uint cave_shift;
-    uint octave_count;
-    uint seed_lo;
-    uint seed_hi;
-    uint zero; // unused here (the WGSL twin's contraction barrier)
-    uint edge; // samples per chunk edge (n + 1)
-    uint precision;
-    uint words_per_chunk;
-    uint chunk_count;
-    Octave octaves[8];
-} GenParams;
 
 // Rust i32 wrapping_add / wrapping_mul.
 int wrap_add(int a, int b) {
@@ -139,13 +110,13 @@ int3 rotate_lattice(int3 p, uint rotation) {
 }
 
 // The density at integer world sample `p`, in [0, 1]; the seed is (seed as u32, seed >> 32).
-float density(__global const GenParams* params, uint seed_lo, uint seed_hi, int3 p) {
+float density(__global const GenUniform* params, uint seed_lo, uint seed_hi, int3 p) {
     uint s0 = seed_lo ^ hash_u32(seed_hi);
     float y = (float)p.y;
     float raw = (params->ground_level - y) * params->height_slope;
     uint count = min(params->octave_count, MAX_OCTAVES);
     for (uint i = 0u; i < count; i++) {
-        Octave o = params->octaves[i];
+        GenOctave o = params->octaves[i];
         int3 q = rotate_lattice(p, o.rotation);
         uint extra = o.rotation == 1u ? 2u : (o.rotation == 2u ? 3u : 0u);
         raw += o.amplitude * gradient_noise(q, o.shift + extra, hash_u32(s0 ^ (i + 1u)));
@@ -251,7 +222,7 @@ uint per_word(uint precision) {
 // the 1, 2 or 4 samples of that word (what world::generate_chunk stores, sample (x, y, z) at index
 // x + s·(y + s·z)) and writes the word whole, so no two work-items share a word. Bits of the last word
 // past the chunk's last sample stay 0.
-__kernel void generate_chunk(__global const GenParams* params, __global const int* origins,
+__kernel void generate_chunk(__global const GenUniform* params, __global const int* origins,
                              __global uint* out) {
     uint word = (uint)get_global_id(0);
     uint chunk = (uint)get_global_id(1);
@@ -262,7 +233,7 @@ __kernel void generate_chunk(__global const GenParams* params, __global const in
     int3 origin = o4.xyz;
     uint s = params->edge;
     uint total = s * s * s;
-    uint precision = params->precision;
+    uint precision = params->prec;
     uint per = per_word(precision);
     uint bits_per = 32u / per;
     uint seed_lo = params->seed_lo;

@@ -56,6 +56,14 @@
 #define BOX_GROUP 256u
 #define DISPLAY_WORDS_PER_PIXEL 2u
 #define EDIT_GROUP 64u
+#define MAX_OCTAVES 8u
+#define GENERATE_GROUP 64u
+#define BRUSH_REMOVE 0u
+#define BRUSH_ADD 1u
+#define BRUSH_SMOOTH 2u
+#define BRUSH_FLATTEN 3u
+#define BRUSH_MAX_POINTS 256u
+#define BRUSH_GROUP 4u
 
 typedef struct FrameUniform {
     int4 frame_origin;
@@ -143,5 +151,49 @@ typedef struct EditParams {
     uint job_count;
     uint job_words;
 } EditParams;
+
+typedef struct GenOctave {
+    uint shift;
+    float amplitude;
+    uint rotation;
+    uint pad;
+} GenOctave;
+
+typedef struct GenUniform {
+    float ground_level;
+    float height_slope;
+    float cave_width;
+    float cave_depth;
+    float cave_ceiling;
+    float bedrock_level;
+    float bedrock_slope;
+    uint cave_shift;
+    uint octave_count;
+    uint seed_lo;
+    uint seed_hi;
+    uint zero;
+    uint edge;
+    uint prec;
+    uint words_per_chunk;
+    uint chunk_count;
+    GenOctave octaves[8];
+} GenUniform;
+
+typedef struct BrushUniform {
+    int4 box_lo;
+    uint4 box_dims;
+    uint kind;
+    uint point_count;
+    float r2;
+    float fall_scale;
+    float strength;
+    float air;
+    float solid;
+    float iso;
+    float plane_y;
+    float ramp;
+    uint zero;
+    uint _pad1;
+} BrushUniform;
 
 #endif

@@ -3,12 +3,13 @@
 // Twin of crates/terrain-core/src/reference/brush.rs (`BrushUniform`, `dot3`, `sub3`,
 // `segment_distance2`, `stroke_distance2`, `brush_weight`, `input_index`, `smooth_mean`,
 // `brush_sample`, `brush` = one invocation of `run_brush`), same names, same float operations in the
-// same order; the contract is at the top of brush.rs. A standalone module; the host is
+// same order; the contract is at the top of brush.rs. Composed after the generated header shared.wgsl
+// (`BrushUniform`, BRUSH_*; render_wgpu::compute::brush_source); the host is
 // crates/render-wgpu/src/compute.rs.
 //
 // Deviations:
 // - The uniform and the buffers are module-scope bindings instead of arguments.
-// - The uniform's last two words (`_pad` in Rust) are `zero` and `pad1`; the host uploads them as 0.
+// - The uniform's `zero` and `_pad1` are uploaded as 0 by the host (the CPU twin ignores them).
 //   `exact()` ORs `zero` into a product, so the product is rounded before the sum it feeds: WGSL lets
 //   the driver fuse `a * b + c` into an FMA (naga emits no SPIR-V `NoContraction`), Rust never does.
 //   Every product that feeds `+`/`-` goes through it; `2 * s` is exact and needs none. With this the
@@ -18,32 +19,9 @@
 // - `target` (flatten's plane value) is a WGSL reserved word: it is `goal` here.
 // - The polyline loop runs at most BRUSH_MAX_POINTS - 1 times whatever `point_count` says.
 
-const BRUSH_REMOVE: u32 = 0u;
-const BRUSH_ADD: u32 = 1u;
-const BRUSH_SMOOTH: u32 = 2u;
-const BRUSH_FLATTEN: u32 = 3u;
-const BRUSH_MAX_POINTS: u32 = 256u;
 // Rust `-3.0e38f32` (BRUSH_ABSENT) and `1.0f32 / 27.0`.
 const BRUSH_ABSENT_BITS: u32 = 0xff61b1e6u;
 const INV_27_BITS: u32 = 0x3d17b426u;
-
-struct BrushUniform {
-    box_lo: vec4<i32>,
-    box_dims: vec4<u32>,
-    kind: u32,
-    point_count: u32,
-    r2: f32,
-    fall_scale: f32,
-    strength: f32,
-    air: f32,
-    solid: f32,
-    iso: f32,
-    plane_y: f32,
-    ramp: f32,
-    // Always 0: the operand of `exact()`.
-    zero: u32,
-    pad1: u32,
-}
 
 @group(0) @binding(0) var<uniform> b: BrushUniform;
 // Relative to box_lo; w = 1 / |segment to the next point|^2.
@@ -151,7 +129,7 @@ fn brush_sample(i: u32, j: u32, k: u32) -> f32 {
 }
 
 // One invocation per output sample of the box.
-@compute @workgroup_size(4, 4, 4)
+@compute @workgroup_size(BRUSH_GROUP, BRUSH_GROUP, BRUSH_GROUP)
 fn brush(@builtin(global_invocation_id) gid: vec3<u32>) {
     let d = b.box_dims.xyz;
     if (any(gid >= d)) {

@@ -8,9 +8,9 @@
 // packing (`encode`, `decode`, `per_word`) and contraction barrier.
 //
 // Deviations:
-// - `GeneratorParams` is the uniform `params` (octaves in a fixed array of MAX_OCTAVES); `density` reads
-//   it directly instead of taking it as an argument, and takes the 64-bit seed as (low, high) words.
-// - `precision` is a WGSL reserved word: the precision code is `prec`.
+// - `GeneratorParams` is the uniform `params`, a `GenUniform` (octaves in a fixed array of MAX_OCTAVES);
+//   `density` reads it directly instead of taking it as an argument, and takes the 64-bit seed as (low,
+//   high) words.
 // - FMA contraction: WGSL lets the driver fuse `a * b + c` (naga emits no SPIR-V `NoContraction`), which
 //   Rust never does. Every product whose result feeds an addition or subtraction therefore goes through
 //   `exact()`, an integer OR with the uniform word `params.zero` (always 0, unknown to the compiler), so
@@ -23,10 +23,8 @@
 // - f32 -> f16 is an integer round-to-nearest-even conversion (WGSL's pack2x16float may round either
 //   way), matching `half::f16::from_f32`.
 
-const MAX_OCTAVES: u32 = 8u;
-
-// PRECISION_* come from the generated header shared.wgsl, which the module is composed after
-// (render_wgpu::compute::generate_source).
+// GenUniform, GenOctave, MAX_OCTAVES, GENERATE_GROUP and PRECISION_* come from the generated header
+// shared.wgsl, which the module is composed after (render_wgpu::compute::generate_source).
 
 // Rust `1.0f32 / 0.07f32` (the cave profile's scale).
 const INV_CAVE_PROFILE_BITS: u32 = 0x41649249u;
@@ -34,40 +32,7 @@ const INV_CAVE_PROFILE_BITS: u32 = 0x41649249u;
 const INV_65535_BITS: u32 = 0x37800080u;
 const INV_255_BITS: u32 = 0x3b808081u;
 
-// Workgroup size of `generate_chunk` (one invocation per output word).
-const GENERATE_GROUP: u32 = 64u;
-
-struct Octave {
-    shift: u32,
-    amplitude: f32,
-    rotation: u32,
-    pad: u32,
-}
-
-// GeneratorParams plus the dispatch (layout: compute.rs `GenUniform`).
-struct GenParams {
-    ground_level: f32,
-    height_slope: f32,
-    cave_width: f32,
-    cave_depth: f32,
-    cave_ceiling: f32,
-    bedrock_level: f32,
-    bedrock_slope: f32,
-    cave_shift: u32,
-    octave_count: u32,
-    seed_lo: u32,
-    seed_hi: u32,
-    // Always 0: the operand of `exact()`.
-    zero: u32,
-    // Samples per chunk edge (n + 1).
-    edge: u32,
-    prec: u32,
-    words_per_chunk: u32,
-    chunk_count: u32,
-    octaves: array<Octave, 8>,
-}
-
-@group(0) @binding(0) var<uniform> params: GenParams;
+@group(0) @binding(0) var<uniform> params: GenUniform;
 // Chunk origins (world sample of the chunk's sample (0, 0, 0)); `w` is the chunk's slot in `out_words`
 // (a batch in a read-back buffer: its index; a world on the device: its slot in the sample page).
 @group(0) @binding(1) var<storage, read> origins: array<vec4<i32>>;
@@ -303,7 +268,7 @@ fn per_word(prec: u32) -> u32 {
 // x + s·(y + s·z)) and writes the word whole, so no two invocations share a word. Bits of the last
 // word past the chunk's last sample stay 0. Workgroup (x, y) address the word (2D, so a chunk needs
 // no more than 65535 groups per dimension), workgroup z is the chunk of the batch.
-@compute @workgroup_size(64)
+@compute @workgroup_size(GENERATE_GROUP)
 fn generate_chunk(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,

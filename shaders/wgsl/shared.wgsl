@@ -54,6 +54,14 @@ const OCC_BRICK_WORDS: u32 = 2u;
 const BOX_GROUP: u32 = 256u;
 const DISPLAY_WORDS_PER_PIXEL: u32 = 2u;
 const EDIT_GROUP: u32 = 64u;
+const MAX_OCTAVES: u32 = 8u;
+const GENERATE_GROUP: u32 = 64u;
+const BRUSH_REMOVE: u32 = 0u;
+const BRUSH_ADD: u32 = 1u;
+const BRUSH_SMOOTH: u32 = 2u;
+const BRUSH_FLATTEN: u32 = 3u;
+const BRUSH_MAX_POINTS: u32 = 256u;
+const BRUSH_GROUP: u32 = 4u;
 
 struct FrameUniform {
     frame_origin: vec4<i32>,
@@ -77,7 +85,7 @@ struct FrameUniform {
     method: u32,
     neubauer_iters: u32,
     flags: u32,
-    precision_: u32, // `precision` is a WGSL reserved word
+    precision_: u32, // `precision` in Rust and OpenCL C
     ambient: f32,
     diffuse: f32,
     specular: f32,
@@ -140,4 +148,48 @@ struct EditParams {
     prec: u32,
     job_count: u32,
     job_words: u32,
+}
+
+struct GenOctave {
+    shift: u32,
+    amplitude: f32,
+    rotation: u32,
+    pad: u32,
+}
+
+struct GenUniform {
+    ground_level: f32,
+    height_slope: f32,
+    cave_width: f32,
+    cave_depth: f32,
+    cave_ceiling: f32,
+    bedrock_level: f32,
+    bedrock_slope: f32,
+    cave_shift: u32,
+    octave_count: u32,
+    seed_lo: u32,
+    seed_hi: u32,
+    zero: u32,
+    edge: u32,
+    prec: u32,
+    words_per_chunk: u32,
+    chunk_count: u32,
+    octaves: array<GenOctave, 8>,
+}
+
+struct BrushUniform {
+    box_lo: vec4<i32>,
+    box_dims: vec4<u32>,
+    kind: u32,
+    point_count: u32,
+    r2: f32,
+    fall_scale: f32,
+    strength: f32,
+    air: f32,
+    solid: f32,
+    iso: f32,
+    plane_y: f32,
+    ramp: f32,
+    zero: u32,
+    _pad1: u32,
 }

@@ -34,8 +34,8 @@ use ocl::flags::{CommandQueueProperties, MemFlags};
 use ocl::{Buffer, Device, Event, Kernel, OclPrm, Queue};
 
 use terrain_core::backend::BackendError;
+use terrain_core::layout::{BrushUniform, BRUSH_MAX_POINTS};
 use terrain_core::layout::{ChunkRecord, EditParams, OccParams, BOX_GROUP, EDIT_GROUP, OCC_GROUP};
-use terrain_core::reference::brush::{BrushUniform, BRUSH_MAX_POINTS};
 use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::world::{
     chunk_from_samples, words_for, ChunkCoord, World, WorldDesc, WorldError,
@@ -596,7 +596,7 @@ impl OclCompute {
     ) -> Result<BrushOutput, ComputeError> {
         let [dx, dy, dz, _] = uniform.box_dims;
         let pc = uniform.point_count as usize;
-        if !(1..=BRUSH_MAX_POINTS).contains(&pc) || pc > points.len() {
+        if !(1..=BRUSH_MAX_POINTS as usize).contains(&pc) || pc > points.len() {
             return Err(ComputeError::Invalid(format!(
                 "point_count {pc} with {} points (1..={BRUSH_MAX_POINTS})",
                 points.len()
@@ -622,7 +622,7 @@ impl OclCompute {
             )));
         }
         let mut u = *uniform;
-        u._pad = [0; 2];
+        (u.zero, u._pad1) = (0, 0);
         let ubuf = self.buffer(
             "brush uniform",
             bytemuck::cast_slice::<BrushUniform, u32>(std::slice::from_ref(&u)),

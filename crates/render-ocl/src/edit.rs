@@ -261,7 +261,7 @@ impl OclBackend {
         }
         // The brush.
         let mut u = sp.brush.uniform;
-        u._pad = [0; 2];
+        (u.zero, u._pad1) = (0, 0);
         let ubuf = input(
             self,
             bytemuck::cast_slice::<_, u32>(std::slice::from_ref(&u)),

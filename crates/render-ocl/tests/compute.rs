@@ -582,9 +582,9 @@ fn brush_comparison_can_fail_and_bad_input_is_refused() {
     let got = gpu.brush(&weaker, &d.points, &input).unwrap();
     let (n, _) = f32_diff(&want, &got.samples);
     assert!(n > 0, "a weaker stroke should differ");
-    // Garbage in `_pad` (the kernel's barrier word) is ignored: uploaded as zeros.
+    // Garbage in `zero` (the kernel's barrier word) and `_pad1` is ignored: uploaded as zeros.
     let mut padded = d.uniform;
-    padded._pad = [0xFFFF_FFFF, 7];
+    (padded.zero, padded._pad1) = (0xFFFF_FFFF, 7);
     let got = gpu.brush(&padded, &d.points, &input).unwrap();
     assert_eq!(f32_diff(&want, &got.samples).0, 0);
     assert!(gpu

@@ -6,7 +6,7 @@ mod common;
 
 use ocl::{Buffer, Kernel};
 use terrain_core::config::{Features, KernelConfig, Method, Precision};
-use terrain_core::layout::{cl_header, shared_structs, FieldType};
+use terrain_core::layout::{cl_header, flat_fields, shared_structs, FieldType};
 use terrain_core::scene::Scene;
 
 use terrain_core::backend::{render_reference, Backend, BackendError};
@@ -137,6 +137,7 @@ fn broken_kernel_is_rejected_with_its_build_log() {
 fn probe_source() -> String {
     let mut s = render_ocl::source::concat_sources(&render_ocl::SOURCES[..1]);
     for (name, fields, _) in shared_structs() {
+        let fields = flat_fields(&fields, false);
         s +=
             &format!("__kernel void probe_{name}(__global {name}* s, __global uint* offsets) {{\n");
         s += "    __global char* base = (__global char*)s;\n";
@@ -167,6 +168,7 @@ fn probe_source() -> String {
                     tag(2),
                     tag(3)
                 ),
+                FieldType::Array { .. } => unreachable!("flat_fields expands arrays"),
             };
             s += &format!("    s->{} = {value};\n", f.name);
         }
@@ -188,6 +190,8 @@ fn layout_probe_matches_rust_offsets() {
         .unwrap_or_else(|e| panic!("{e}"));
     let q = b.queue().clone();
     for (name, fields, size) in shared_structs() {
+        // Array fields element by element (`octaves[3].amplitude`), as the probe kernel names them.
+        let fields = flat_fields(&fields, false);
         let words = size / 4;
         let obj = Buffer::<u32>::builder()
             .queue(q.clone())

@@ -17,7 +17,7 @@
 use std::num::NonZeroU64;
 
 use terrain_core::backend::BackendError;
-use terrain_core::reference::brush::{BrushUniform, BRUSH_MAX_POINTS};
+use terrain_core::layout::{BrushUniform, BRUSH_MAX_POINTS};
 use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::world::{chunk_from_samples, ChunkCoord, World, WorldDesc, WorldError};
 
@@ -41,13 +41,19 @@ pub fn edit_source() -> String {
 
 /// `shaders/wgsl/brush.wgsl`, embedded.
 pub const BRUSH_WGSL: &str = include_str!("../../../shaders/wgsl/brush.wgsl");
+
+/// The brush module: the generated header (`BrushUniform`, `BRUSH_*`), then `brush_wgsl` (normally
+/// [`BRUSH_WGSL`]).
+pub fn brush_source(brush_wgsl: &str) -> String {
+    format!("{}\n{brush_wgsl}", crate::shaders::SHARED_WGSL)
+}
+
 /// Entry points.
 pub const GENERATE_ENTRY: &str = "generate_chunk";
 pub const BRUSH_ENTRY: &str = "brush";
-/// Workgroup size of `generate_chunk` (one invocation per packed word).
-pub const GENERATE_GROUP: u32 = 64;
-/// Workgroup size of `brush` per axis.
-pub const BRUSH_GROUP: u32 = 4;
+/// Workgroup sizes of `generate_chunk` (one invocation per packed word) and of `brush` (per axis),
+/// shared with the kernels through the generated header.
+pub use terrain_core::layout::{BRUSH_GROUP, GENERATE_GROUP};
 
 /// f32 constants the kernels spell as bit patterns, with the Rust expression they stand for (a test
 /// checks each against Rust and against the shader text).
@@ -179,9 +185,10 @@ impl GpuCompute {
         brush_wgsl: &str,
     ) -> Result<GpuCompute, ComputeError> {
         let generate_wgsl = &generate_source(generate_wgsl);
+        let brush_wgsl = &brush_source(brush_wgsl);
         for (name, text) in [
             ("generate.wgsl", generate_wgsl.as_str()),
-            ("brush.wgsl", brush_wgsl),
+            ("brush.wgsl", brush_wgsl.as_str()),
         ] {
             validate_wgsl(name, text).map_err(|log| BackendError::Build {
                 kernel: name.into(),
@@ -549,7 +556,8 @@ impl GpuCompute {
     /// `run_brush(uniform, points, input)` on the GPU: the new (unquantised) density of every sample
     /// of the box, x fastest. `input` is the snapshot of the box grown by one sample per side
     /// (`(box_dims + 2)` per axis); `points` needs at least `point_count` entries (1..=256). The
-    /// uniform's `_pad` is uploaded as zeros whatever it holds (the kernel's contraction barrier).
+    /// uniform's `zero` and `_pad1` are uploaded as zeros whatever they hold (`zero` is the kernel's
+    /// contraction barrier).
     pub fn brush(
         &self,
         uniform: &BrushUniform,
@@ -558,7 +566,7 @@ impl GpuCompute {
     ) -> Result<BrushOutput, ComputeError> {
         let [dx, dy, dz, _] = uniform.box_dims;
         let pc = uniform.point_count as usize;
-        if !(1..=BRUSH_MAX_POINTS).contains(&pc) || pc > points.len() {
+        if !(1..=BRUSH_MAX_POINTS as usize).contains(&pc) || pc > points.len() {
             return Err(ComputeError::Invalid(format!(
                 "point_count {pc} with {} points (1..={BRUSH_MAX_POINTS})",
                 points.len()
@@ -585,7 +593,7 @@ impl GpuCompute {
             )));
         }
         let mut u = *uniform;
-        u._pad = [0; 2];
+        (u.zero, u._pad1) = (0, 0);
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let ubuf = self.buffer(
             "brush uniform",

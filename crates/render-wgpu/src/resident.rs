@@ -758,7 +758,7 @@ impl WgpuBackend {
         let gathered = self.world_buffer("stroke gathered", gwords as u64 * 4);
         let output = self.world_buffer("stroke output", bwords as u64 * 4);
         let mut u = sp.brush.uniform;
-        u._pad = [0; 2];
+        (u.zero, u._pad1) = (0, 0);
         let k = self.resident.as_ref().expect("made");
         let ubuf = self.init_buffer(
             "brush uniform",

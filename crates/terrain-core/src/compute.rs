@@ -2,48 +2,13 @@
 //! (`render_wgpu::compute`, `render_ocl::compute`): the kernels' uniform layout, their outputs and
 //! errors. The kernels' CPU twins are `reference::generate` and `reference::brush`.
 
-use bytemuck::{Pod, Zeroable};
-
 use crate::backend::BackendError;
 use crate::config::Precision;
-use crate::reference::generate::{GeneratorParams, ParamError, MAX_OCTAVES};
+use crate::layout::MAX_OCTAVES;
+use crate::reference::generate::{GeneratorParams, ParamError};
 use crate::world::{load_sample, words_for, Chunk, WorldDesc, WorldError};
 
-/// One octave as the kernels read it (16 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GenOctave {
-    pub shift: u32,
-    pub amplitude: f32,
-    pub rotation: u32,
-    pub pad: u32,
-}
-
-/// `GeneratorParams` plus the dispatch, as the kernels' `GenParams` (`generate.wgsl`, `generate.cl`; 192 bytes, 16-byte rows).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GenUniform {
-    pub ground_level: f32,
-    pub height_slope: f32,
-    pub cave_width: f32,
-    pub cave_depth: f32,
-    pub cave_ceiling: f32,
-    pub bedrock_level: f32,
-    pub bedrock_slope: f32,
-    pub cave_shift: u32,
-    pub octave_count: u32,
-    pub seed_lo: u32,
-    pub seed_hi: u32,
-    /// Always 0 (the WGSL contraction barrier's operand; unused in OpenCL).
-    pub zero: u32,
-    /// Samples per chunk edge (n + 1).
-    pub edge: u32,
-    /// `Precision::code()`.
-    pub precision: u32,
-    pub words_per_chunk: u32,
-    pub chunk_count: u32,
-    pub octaves: [GenOctave; MAX_OCTAVES],
-}
+pub use crate::layout::{GenOctave, GenUniform};
 
 impl GenUniform {
     /// The uniform of one dispatch; `params` must be valid (`GeneratorParams::validate`).
@@ -54,7 +19,7 @@ impl GenUniform {
         chunk_count: u32,
     ) -> GenUniform {
         let edge = desc.chunk_size + 1;
-        let mut octaves = [GenOctave::default(); MAX_OCTAVES];
+        let mut octaves = [GenOctave::default(); MAX_OCTAVES as usize];
         for (o, p) in octaves.iter_mut().zip(&params.octaves) {
             *o = GenOctave {
                 shift: p.shift,
@@ -72,12 +37,12 @@ impl GenUniform {
             bedrock_level: params.bedrock_level,
             bedrock_slope: params.bedrock_slope,
             cave_shift: params.cave_shift,
-            octave_count: params.octaves.len().min(MAX_OCTAVES) as u32,
+            octave_count: params.octaves.len().min(MAX_OCTAVES as usize) as u32,
             seed_lo: seed as u32,
             seed_hi: (seed >> 32) as u32,
             zero: 0,
             edge,
-            precision: desc.precision.code(),
+            prec: desc.precision.code(),
             words_per_chunk: words_for(desc.precision, (edge as usize).pow(3)) as u32,
             chunk_count,
             octaves,

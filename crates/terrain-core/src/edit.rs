@@ -159,7 +159,7 @@ impl Stroke {
             return Err(StrokeError::Falloff(self.falloff));
         }
         let n = self.points().len();
-        if n > BRUSH_MAX_POINTS {
+        if n > BRUSH_MAX_POINTS as usize {
             return Err(StrokeError::TooManyPoints(n));
         }
         if self.air.is_some_and(|v| !v.is_finite()) || self.solid.is_some_and(|v| !v.is_finite()) {
@@ -374,7 +374,8 @@ impl BrushDispatch {
             iso: desc.iso,
             plane_y: (stroke.height.unwrap_or(stroke.center[1]) - lo[1] as f64) as f32,
             ramp: (solid - air).abs() * 0.25,
-            _pad: [0; 2],
+            zero: 0,
+            _pad1: 0,
         };
         Ok(Some(BrushDispatch { uniform, points }))
     }

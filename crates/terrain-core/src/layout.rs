@@ -3,9 +3,12 @@
 //! They are defined **once**, here, through [`shared_struct!`] and [`shared_consts!`]; the WGSL and
 //! OpenCL C headers (`shaders/wgsl/shared.wgsl`, `shaders/cl/shared.h`) are generated from these
 //! definitions by [`wgsl_header`] and [`cl_header`] and checked for drift by a test. Every struct is
-//! `#[repr(C)]`, made only of 4-byte scalars and 16-byte vectors, with vectors at 16-byte offsets and
-//! sizes rounded to 16 bytes, so the Rust, WGSL (storage/uniform) and OpenCL C layouts coincide. The
-//! generator checks that rule at test time and a layout-probe kernel per backend checks it on a device.
+//! `#[repr(C)]`, made only of 4-byte scalars, 16-byte vectors and fixed-size arrays of another shared
+//! struct (`octaves: [GenOctave; MAX_OCTAVES]`), with vectors and arrays at 16-byte offsets, array
+//! elements a multiple of 16 bytes (so the WGSL uniform array stride is the Rust size) and sizes
+//! rounded to 16 bytes, so the Rust, WGSL (storage/uniform) and OpenCL C layouts coincide. The
+//! generator checks that rule at test time and a layout-probe kernel per backend checks it on a device
+//! (array fields element by element, through [`flat_fields`]).
 
 use bytemuck::{Pod, Zeroable};
 
@@ -18,6 +21,12 @@ pub enum FieldType {
     Vec4F,
     Vec4I,
     Vec4U,
+    /// `[elem; len]` of the shared struct `elem`, `stride` bytes (its size) per element.
+    Array {
+        elem: &'static str,
+        len: usize,
+        stride: usize,
+    },
 }
 
 impl FieldType {
@@ -25,30 +34,40 @@ impl FieldType {
         match self {
             FieldType::U32 | FieldType::I32 | FieldType::F32 => 4,
             FieldType::Vec4F | FieldType::Vec4I | FieldType::Vec4U => 16,
+            FieldType::Array { len, stride, .. } => len * stride,
         }
     }
     pub const fn align(self) -> usize {
-        self.size()
-    }
-    pub const fn wgsl(self) -> &'static str {
         match self {
-            FieldType::U32 => "u32",
-            FieldType::I32 => "i32",
-            FieldType::F32 => "f32",
-            FieldType::Vec4F => "vec4<f32>",
-            FieldType::Vec4I => "vec4<i32>",
-            FieldType::Vec4U => "vec4<u32>",
+            // WGSL aligns a struct (and an array of it) in a uniform buffer to 16 bytes.
+            FieldType::Array { .. } => 16,
+            t => t.size(),
         }
     }
-    pub const fn cl(self) -> &'static str {
+    /// The WGSL type (an array spells its element struct and length).
+    pub fn wgsl(self) -> String {
         match self {
+            FieldType::U32 => "u32".into(),
+            FieldType::I32 => "i32".into(),
+            FieldType::F32 => "f32".into(),
+            FieldType::Vec4F => "vec4<f32>".into(),
+            FieldType::Vec4I => "vec4<i32>".into(),
+            FieldType::Vec4U => "vec4<u32>".into(),
+            FieldType::Array { elem, len, .. } => format!("array<{elem}, {len}>"),
+        }
+    }
+    /// The OpenCL C declaration of a field `name` of this type (`uint4 name`, `GenOctave name[8]`).
+    pub fn cl_decl(self, name: &str) -> String {
+        let ty = match self {
             FieldType::U32 => "uint",
             FieldType::I32 => "int",
             FieldType::F32 => "float",
             FieldType::Vec4F => "float4",
             FieldType::Vec4I => "int4",
             FieldType::Vec4U => "uint4",
-        }
+            FieldType::Array { elem, len, .. } => return format!("{elem} {name}[{len}]"),
+        };
+        format!("{ty} {name}")
     }
 }
 
@@ -74,11 +93,22 @@ impl SharedField for [i32; 4] {
 impl SharedField for [u32; 4] {
     const TYPE: FieldType = FieldType::Vec4U;
 }
+impl<T: SharedStruct, const N: usize> SharedField for [T; N] {
+    const TYPE: FieldType = FieldType::Array {
+        elem: T::NAME,
+        len: N,
+        stride: core::mem::size_of::<T>(),
+    };
+}
 
 /// One field of a shared struct, with its Rust offset (`offset_of!`).
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct FieldInfo {
+    /// The Rust and OpenCL C name.
     pub name: &'static str,
+    /// The WGSL name: `name`, unless the field says `#[wgsl = "..."]` (a WGSL reserved word such
+    /// as `precision` cannot name a member).
+    pub wgsl_name: &'static str,
     pub ty: FieldType,
     pub offset: usize,
 }
@@ -89,23 +119,30 @@ pub trait SharedStruct: Pod {
     fn fields() -> Vec<FieldInfo>;
 }
 
+/// Defines a `#[repr(C)]` Pod struct and its [`SharedStruct`] description. A field may carry
+/// `#[wgsl = "name"]` (before its doc comment) for a different WGSL member name.
 macro_rules! shared_struct {
-    ($(#[$m:meta])* pub struct $name:ident { $($(#[$fm:meta])* pub $field:ident : $ty:ty),* $(,)? }) => {
+    ($(#[$m:meta])* pub struct $name:ident {
+        $($(#[wgsl = $wgsl:literal])? $(#[doc = $doc:literal])* pub $field:ident : $ty:ty),* $(,)?
+    }) => {
         $(#[$m])*
         #[repr(C)]
         #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-        pub struct $name { $($(#[$fm])* pub $field: $ty),* }
+        pub struct $name { $($(#[doc = $doc])* pub $field: $ty),* }
         impl SharedStruct for $name {
             const NAME: &'static str = stringify!($name);
             fn fields() -> Vec<FieldInfo> {
                 vec![$(FieldInfo {
                     name: stringify!($field),
+                    wgsl_name: shared_struct!(@wgsl $field $($wgsl)?),
                     ty: <$ty as SharedField>::TYPE,
                     offset: core::mem::offset_of!($name, $field),
                 }),*]
             }
         }
     };
+    (@wgsl $field:ident) => { stringify!($field) };
+    (@wgsl $field:ident $wgsl:literal) => { $wgsl };
 }
 
 /// A constant shared with the kernels.
@@ -218,6 +255,24 @@ shared_consts! {
     pub const DISPLAY_WORDS_PER_PIXEL: u32 = 2;
     /// Workgroup size of the edit kernels (`fill_absent`, `gather_box`, `scatter_box`).
     pub const EDIT_GROUP: u32 = 64;
+
+    /// The generator kernels hold octaves in a fixed array (`GenUniform::octaves`).
+    pub const MAX_OCTAVES: u32 = 8;
+    /// Workgroup size of `generate_chunk` (one invocation per packed output word).
+    pub const GENERATE_GROUP: u32 = 64;
+
+    /// Brush kinds (`BrushUniform::kind`): pull towards `air` (never adds material).
+    pub const BRUSH_REMOVE: u32 = 0;
+    /// Pull towards `solid` (never removes material).
+    pub const BRUSH_ADD: u32 = 1;
+    /// Blend towards the 3×3×3 mean.
+    pub const BRUSH_SMOOTH: u32 = 2;
+    /// Blend towards a horizontal ground plane at `plane_y`.
+    pub const BRUSH_FLATTEN: u32 = 3;
+    /// Most points a stroke's polyline may have (the GPU twins bind them as a small storage buffer).
+    pub const BRUSH_MAX_POINTS: u32 = 256;
+    /// Workgroup size of `brush` per axis (`BRUSH_GROUP³` invocations per workgroup).
+    pub const BRUSH_GROUP: u32 = 4;
 }
 
 shared_struct! {
@@ -256,6 +311,8 @@ shared_struct! {
         pub method: u32,
         pub neubauer_iters: u32,
         pub flags: u32,
+        #[wgsl = "precision_"]
+        /// `PRECISION_*` code (`precision` is a WGSL reserved word: `precision_` there).
         pub precision: u32,
         pub ambient: f32,
         pub diffuse: f32,
@@ -376,7 +433,77 @@ shared_struct! {
     }
 }
 
-/// Every shared struct, in header order.
+shared_struct! {
+    /// One noise octave as the generator kernels read it (`reference::generate::Octave`, padded to
+    /// 16 bytes: the element of `GenUniform::octaves`).
+    pub struct GenOctave {
+        pub shift: u32,
+        pub amplitude: f32,
+        pub rotation: u32,
+        pub pad: u32,
+    }
+}
+
+shared_struct! {
+    /// `GeneratorParams` plus the dispatch: the uniform of `generate_chunk` (`generate.wgsl`,
+    /// `generate.cl`; CPU twin `reference::generate`). The host fills it with `GenUniform::new`.
+    pub struct GenUniform {
+        pub ground_level: f32,
+        pub height_slope: f32,
+        pub cave_width: f32,
+        pub cave_depth: f32,
+        pub cave_ceiling: f32,
+        pub bedrock_level: f32,
+        pub bedrock_slope: f32,
+        pub cave_shift: u32,
+        pub octave_count: u32,
+        pub seed_lo: u32,
+        pub seed_hi: u32,
+        /// Always 0 (the WGSL contraction barrier's operand; unused in OpenCL).
+        pub zero: u32,
+        /// Samples per chunk edge (n + 1).
+        pub edge: u32,
+        /// `Precision::code()`.
+        pub prec: u32,
+        pub words_per_chunk: u32,
+        pub chunk_count: u32,
+        /// The first `octave_count` are used.
+        pub octaves: [GenOctave; MAX_OCTAVES as usize],
+    }
+}
+
+shared_struct! {
+    /// The stroke's parameters as the brush kernels bind them (`brush.wgsl`, `brush.cl`; CPU twin
+    /// `reference::brush`, whose module docs hold the contract).
+    pub struct BrushUniform {
+        /// World sample of output `(0, 0, 0)`; `w` unused.
+        pub box_lo: [i32; 4],
+        /// Output box size in samples; `w` unused. The input snapshot is `box_dims + 2` per axis.
+        pub box_dims: [u32; 4],
+        /// `BRUSH_*` code.
+        pub kind: u32,
+        pub point_count: u32,
+        /// Radius squared (voxels²).
+        pub r2: f32,
+        /// `1 / (r² − r_core²)`, or `reference::brush::BRUSH_HARD_EDGE`.
+        pub fall_scale: f32,
+        pub strength: f32,
+        /// Values remove / add pull towards (also the clamp range of flatten's target).
+        pub air: f32,
+        pub solid: f32,
+        pub iso: f32,
+        /// Flatten: the plane's height relative to `box_lo.y`.
+        pub plane_y: f32,
+        /// Flatten: density change per voxel of height across the plane.
+        pub ramp: f32,
+        /// Always 0: the operand of the WGSL kernel's `exact()` contraction barrier (the hosts
+        /// upload 0 whatever it holds; the CPU twin and OpenCL ignore it).
+        pub zero: u32,
+        pub _pad1: u32,
+    }
+}
+
+/// Every shared struct, in header order (an array field's element struct comes before it).
 pub fn shared_structs() -> Vec<(&'static str, Vec<FieldInfo>, usize)> {
     vec![
         (
@@ -404,15 +531,97 @@ pub fn shared_structs() -> Vec<(&'static str, Vec<FieldInfo>, usize)> {
             EditParams::fields(),
             std::mem::size_of::<EditParams>(),
         ),
+        (
+            GenOctave::NAME,
+            GenOctave::fields(),
+            std::mem::size_of::<GenOctave>(),
+        ),
+        (
+            GenUniform::NAME,
+            GenUniform::fields(),
+            std::mem::size_of::<GenUniform>(),
+        ),
+        (
+            BrushUniform::NAME,
+            BrushUniform::fields(),
+            std::mem::size_of::<BrushUniform>(),
+        ),
     ]
+}
+
+/// A scalar or vector leaf of a shared struct: a field, or a field of an array element.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FlatField {
+    /// The access path below the struct (`iso`, `octaves[3].amplitude`).
+    pub name: String,
+    pub ty: FieldType,
+    /// Byte offset in the outer struct.
+    pub offset: usize,
+}
+
+/// The scalar and vector leaves of `fields`, array fields expanded element by element (the field
+/// `octaves[3].amplitude` at its byte offset), for the layout probes. `wgsl` picks the WGSL names.
+pub fn flat_fields(fields: &[FieldInfo], wgsl: bool) -> Vec<FlatField> {
+    let mut out = Vec::new();
+    for f in fields {
+        let name = if wgsl { f.wgsl_name } else { f.name };
+        match f.ty {
+            FieldType::Array { elem, len, stride } => {
+                let inner = shared_structs()
+                    .into_iter()
+                    .find(|(n, _, _)| *n == elem)
+                    .map(|(_, fields, _)| fields)
+                    .unwrap_or_default();
+                for k in 0..len {
+                    for leaf in flat_fields(&inner, wgsl) {
+                        out.push(FlatField {
+                            name: format!("{name}[{k}].{}", leaf.name),
+                            offset: f.offset + k * stride + leaf.offset,
+                            ..leaf
+                        });
+                    }
+                }
+            }
+            ty => out.push(FlatField {
+                name: name.to_string(),
+                ty,
+                offset: f.offset,
+            }),
+        }
+    }
+    out
 }
 
 /// Checks the layout rule (no implicit padding, natural alignment, size a multiple of 16) so that
 /// Rust, WGSL and OpenCL C agree. Returns a description of the first violation.
 pub fn check_layout_rules() -> Result<(), String> {
-    for (name, fields, size) in shared_structs() {
+    check_structs(&shared_structs())
+}
+
+/// [`check_layout_rules`] for any list of struct descriptions (header order).
+pub fn check_structs(structs: &[(&'static str, Vec<FieldInfo>, usize)]) -> Result<(), String> {
+    for (i, (name, fields, size)) in structs.iter().enumerate() {
+        let size = *size;
         let mut expect = 0;
-        for f in &fields {
+        for f in fields {
+            if let FieldType::Array { elem, stride, .. } = f.ty {
+                // The element must be a shared struct declared earlier (OpenCL C needs it first)
+                // whose size is the stride, a multiple of 16 (WGSL's uniform array stride).
+                match structs[..i].iter().find(|(n, _, _)| *n == elem) {
+                    Some((_, _, esize)) if *esize == stride && stride % 16 == 0 => {}
+                    Some((_, _, esize)) => {
+                        return Err(format!(
+                            "{name}.{}: element {elem} of {esize} bytes, stride {stride}; \
+                             must be equal and a multiple of 16",
+                            f.name
+                        ))
+                    }
+                    None => return Err(format!(
+                        "{name}.{}: element {elem} is not a shared struct declared before {name}",
+                        f.name
+                    )),
+                }
+            }
             if f.offset != expect {
                 return Err(format!(
                     "{name}.{}: offset {} but packed offset {expect}",
@@ -461,7 +670,11 @@ pub fn wgsl_header() -> String {
     for (name, fields, _) in shared_structs() {
         s += &format!("\nstruct {name} {{\n");
         for f in fields {
-            s += &format!("    {}: {},\n", f.name, f.ty.wgsl());
+            s += &format!("    {}: {},", f.wgsl_name, f.ty.wgsl());
+            if f.wgsl_name != f.name {
+                s += &format!(" // `{}` in Rust and OpenCL C", f.name);
+            }
+            s += "\n";
         }
         s += "}\n";
     }
@@ -480,7 +693,7 @@ pub fn cl_header() -> String {
     for (name, fields, _) in shared_structs() {
         s += &format!("\ntypedef struct {name} {{\n");
         for f in fields {
-            s += &format!("    {} {};\n", f.ty.cl(), f.name);
+            s += &format!("    {};\n", f.ty.cl_decl(f.name));
         }
         s += &format!("}} {name};\n");
     }
@@ -503,11 +716,77 @@ mod tests {
         let c = cl_header();
         for (_, fields, _) in shared_structs() {
             for f in fields {
-                assert!(w.contains(&format!("    {}: ", f.name)), "{}", f.name);
-                assert!(c.contains(&format!(" {};", f.name)), "{}", f.name);
+                assert!(
+                    w.contains(&format!("    {}: ", f.wgsl_name)),
+                    "{}",
+                    f.wgsl_name
+                );
+                let decl = format!("    {};", f.ty.cl_decl(f.name));
+                assert!(c.contains(&decl), "{decl}");
             }
         }
         assert!(w.contains("const NO_HIT: u32 = 4294967295u;"));
         assert!(c.contains("#define BIG 1e30f"));
+        assert!(w.contains("    octaves: array<GenOctave, 8>,\n"), "{w}");
+        assert!(c.contains("    GenOctave octaves[8];\n"), "{c}");
+        // The reserved word is renamed by the field's own `#[wgsl]`, not by patching the text.
+        assert!(w.contains("    precision_: u32, // `precision` in Rust and OpenCL C\n"));
+        assert!(!w.contains("    precision: "));
+        assert!(c.contains("    uint precision;\n"));
+    }
+
+    #[test]
+    fn the_generator_uniform_is_the_kernels_192_bytes() {
+        assert_eq!(std::mem::size_of::<GenOctave>(), 16);
+        assert_eq!(
+            std::mem::size_of::<GenUniform>(),
+            64 + 16 * MAX_OCTAVES as usize
+        );
+        assert_eq!(core::mem::offset_of!(GenUniform, octaves), 64);
+        assert_eq!(std::mem::size_of::<BrushUniform>(), 80);
+        let (_, fields, _) = shared_structs()
+            .into_iter()
+            .find(|s| s.0 == "GenUniform")
+            .unwrap();
+        let flat = flat_fields(&fields, true);
+        // 16 scalars, then 4 words per octave.
+        assert_eq!(flat.len(), 16 + 4 * MAX_OCTAVES as usize);
+        assert_eq!(
+            flat[16 + 4 * 3 + 1],
+            FlatField {
+                name: "octaves[3].amplitude".into(),
+                ty: FieldType::F32,
+                offset: 64 + 3 * 16 + 4
+            }
+        );
+    }
+
+    /// Negative controls of the array rules: an element struct declared after its user, and one
+    /// whose size is not a multiple of 16, are both rejected.
+    #[test]
+    fn array_rules_reject_bad_elements() {
+        let mut structs = shared_structs();
+        let gen = structs.iter().position(|s| s.0 == "GenUniform").unwrap();
+        let oct = structs.iter().position(|s| s.0 == "GenOctave").unwrap();
+        assert!(check_structs(&structs).is_ok());
+        structs.swap(gen, oct);
+        let e = check_structs(&structs).unwrap_err();
+        assert!(e.contains("not a shared struct declared before"), "{e}");
+        structs.swap(gen, oct);
+        let octaves = structs[gen]
+            .1
+            .iter_mut()
+            .find(|f| f.name == "octaves")
+            .unwrap();
+        octaves.ty = FieldType::Array {
+            elem: "GenOctave",
+            len: MAX_OCTAVES as usize,
+            stride: 20,
+        };
+        let e = check_structs(&structs).unwrap_err();
+        assert!(
+            e.starts_with("GenUniform.octaves: element GenOctave of 16 bytes, stride 20"),
+            "{e}"
+        );
     }
 }

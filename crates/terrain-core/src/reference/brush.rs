@@ -32,49 +32,16 @@
 //!   flatten `old + (clamp(iso + (plane_y − y)·ramp, air, solid) − old)·w`.
 //!   Where `w = 0` every kind returns `old` bit for bit, so samples outside the radius are unchanged.
 
-use bytemuck::{Pod, Zeroable};
 use rayon::prelude::*;
 
-/// Pull towards `air` (never adds material).
-pub const BRUSH_REMOVE: u32 = 0;
-/// Pull towards `solid` (never removes material).
-pub const BRUSH_ADD: u32 = 1;
-/// Blend towards the 3×3×3 mean.
-pub const BRUSH_SMOOTH: u32 = 2;
-/// Blend towards a horizontal ground plane at `plane_y`.
-pub const BRUSH_FLATTEN: u32 = 3;
+/// The kind codes, the point limit and the uniform are shared with the kernels (`layout`).
+pub use crate::layout::{
+    BrushUniform, BRUSH_ADD, BRUSH_FLATTEN, BRUSH_MAX_POINTS, BRUSH_REMOVE, BRUSH_SMOOTH,
+};
 /// Snapshot value of a sample outside the world.
 pub const BRUSH_ABSENT: f32 = -3.0e38;
-/// Most points a stroke's polyline may have (the GPU twins bind them as a small storage buffer).
-pub const BRUSH_MAX_POINTS: usize = 256;
 /// `fall_scale` for a hard edge (falloff 0): any positive `r² − d²` saturates to weight 1.
 pub const BRUSH_HARD_EDGE: f32 = 1.0e30;
-
-/// The stroke's parameters as the kernels bind them (a uniform buffer; 16-byte aligned rows).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
-pub struct BrushUniform {
-    /// World sample of output `(0, 0, 0)`; `w` unused.
-    pub box_lo: [i32; 4],
-    /// Output box size in samples; `w` unused. The input snapshot is `box_dims + 2` per axis.
-    pub box_dims: [u32; 4],
-    pub kind: u32,
-    pub point_count: u32,
-    /// Radius squared (voxels²).
-    pub r2: f32,
-    /// `1 / (r² − r_core²)`, or [`BRUSH_HARD_EDGE`].
-    pub fall_scale: f32,
-    pub strength: f32,
-    /// Values remove / add pull towards (also the clamp range of flatten's target).
-    pub air: f32,
-    pub solid: f32,
-    pub iso: f32,
-    /// Flatten: the plane's height relative to `box_lo.y`.
-    pub plane_y: f32,
-    /// Flatten: density change per voxel of height across the plane.
-    pub ramp: f32,
-    pub _pad: [u32; 2],
-}
 
 #[inline]
 fn dot3(a: [f32; 3], b: [f32; 3]) -> f32 {
@@ -216,7 +183,8 @@ mod tests {
             iso: 0.5,
             plane_y: 2.0,
             ramp: 0.25,
-            _pad: [0; 2],
+            zero: 0,
+            _pad1: 0,
         }
     }
 

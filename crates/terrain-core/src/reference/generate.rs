@@ -204,8 +204,8 @@ pub enum ParamError {
     CaveShift(u32),
 }
 
-/// The GPU generators hold octaves in a fixed array.
-pub const MAX_OCTAVES: usize = 8;
+/// The GPU generators hold octaves in a fixed array (defined with the kernels' uniform).
+pub use crate::layout::MAX_OCTAVES;
 
 impl GeneratorParams {
     /// Defaults scaled to a world `height` voxels high: heights and the slope scale linearly, the
@@ -250,7 +250,7 @@ impl GeneratorParams {
                 return Err(ParamError::NotFinite(name));
             }
         }
-        if self.octaves.len() > MAX_OCTAVES {
+        if self.octaves.len() > MAX_OCTAVES as usize {
             return Err(ParamError::TooManyOctaves(self.octaves.len()));
         }
         for (index, o) in self.octaves.iter().enumerate() {
