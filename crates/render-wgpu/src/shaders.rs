@@ -3,15 +3,12 @@
 //!
 //! The sources are embedded at build time from `shaders/wgsl/` and concatenated in the fixed order of
 //! [`KERNEL_FILES`] (WGSL declarations are order-independent, so no `#include` is needed). The shared
-//! header `shaders/wgsl/shared.wgsl` is generated from `terrain_core::layout::wgsl_header()` by
-//! [`generated_header`]; a test fails when the committed file drifts.
-//!
-//! One deviation from `wgsl_header()`: a shared field or constant whose name is a WGSL reserved word
-//! (today only `FrameUniform::precision`) gets a trailing underscore in WGSL (`precision_`), because
-//! naga rejects reserved words as member names. [`wgsl_name`] is that mapping; the layout probe test
-//! checks offsets through it.
+//! header `shaders/wgsl/shared.wgsl` is `terrain_core::layout::wgsl_header()` verbatim
+//! ([`generated_header`]); a test fails when the committed file drifts. A shared field whose Rust
+//! name is a WGSL reserved word carries its WGSL name in `layout.rs` (`#[wgsl = "precision_"]` on
+//! `FrameUniform::precision`), so nothing here rewrites the header; a test checks that no name the
+//! header spells is reserved.
 
-use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use terrain_core::KernelConfig;
@@ -101,45 +98,9 @@ impl ShaderError {
     }
 }
 
-/// The WGSL spelling of a shared field or constant name (reserved words get a trailing `_`).
-pub fn wgsl_name(name: &str) -> Cow<'_, str> {
-    if naga::keywords::wgsl::RESERVED.contains(&name) {
-        Cow::Owned(format!("{name}_"))
-    } else {
-        Cow::Borrowed(name)
-    }
-}
-
-/// `terrain_core::layout::wgsl_header()` with reserved names escaped by [`wgsl_name`]: the content of
-/// `shaders/wgsl/shared.wgsl`.
+/// The content of `shaders/wgsl/shared.wgsl`: `terrain_core::layout::wgsl_header()`.
 pub fn generated_header() -> String {
-    let mut out = String::new();
-    for line in terrain_core::layout::wgsl_header().lines() {
-        // Struct members are `    name: type,`; constants are `const NAME: type = value;`.
-        let escaped = if let Some(rest) = line.strip_prefix("    ") {
-            match rest.split_once(':') {
-                Some((name, ty)) if wgsl_name(name) != name => {
-                    format!(
-                        "    {}:{ty} // `{name}` is a WGSL reserved word",
-                        wgsl_name(name)
-                    )
-                }
-                _ => line.to_string(),
-            }
-        } else if let Some(rest) = line.strip_prefix("const ") {
-            match rest.split_once(':') {
-                Some((name, tail)) if wgsl_name(name) != name => {
-                    format!("const {}:{tail}", wgsl_name(name))
-                }
-                _ => line.to_string(),
-            }
-        } else {
-            line.to_string()
-        };
-        out.push_str(&escaped);
-        out.push('\n');
-    }
-    out
+    terrain_core::layout::wgsl_header()
 }
 
 /// Writes [`generated_header`] to `root/shaders/wgsl/shared.wgsl` (the app's `gen-headers`), returning

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use render_wgpu::preprocess::PreprocessError;
 use render_wgpu::shaders::{self, ShaderError, KERNEL_FILES};
-use terrain_core::layout::{shared_constants, ConstValue};
+use terrain_core::layout::{shared_constants, shared_structs, ConstValue};
 use terrain_core::{Feature, Features, KernelConfig, Method, Precision};
 
 fn repo_root() -> PathBuf {
@@ -49,38 +49,32 @@ fn generated_header_matches() {
     );
 }
 
-/// The committed header is `wgsl_header()` except for reserved words escaped by `wgsl_name`.
+/// No name the generated header spells (constants, structs, fields' WGSL names) is a WGSL reserved
+/// word, and a field's WGSL name differs from its Rust name only where the Rust name is reserved.
 #[test]
-fn generated_header_only_escapes_reserved_words() {
-    let original = terrain_core::layout::wgsl_header();
-    let generated = render_wgpu::generated_header();
-    assert_eq!(original.lines().count(), generated.lines().count());
-    let mut escaped = Vec::new();
-    for (o, g) in original.lines().zip(generated.lines()) {
-        if o == g {
-            continue;
+fn no_shared_name_is_a_wgsl_reserved_word() {
+    let reserved = |n: &str| naga::keywords::wgsl::RESERVED.contains(&n);
+    // The check can fail: the Rust name of FrameUniform::precision is reserved.
+    assert!(reserved("precision"));
+    let mut renamed = Vec::new();
+    for (name, fields, _) in shared_structs() {
+        assert!(!reserved(name), "struct {name}");
+        for f in fields {
+            assert!(!reserved(f.wgsl_name), "{name}.{}", f.wgsl_name);
+            if f.wgsl_name != f.name {
+                assert!(reserved(f.name), "{name}.{} renamed without need", f.name);
+                renamed.push(format!("{name}.{}", f.name));
+            }
         }
-        let name = o
-            .trim_start()
-            .trim_start_matches("const ")
-            .split(':')
-            .next()
-            .unwrap()
-            .trim();
-        assert!(
-            naga::keywords::wgsl::RESERVED.contains(&name),
-            "`{o}` changed to `{g}` but `{name}` is not reserved"
-        );
-        assert!(
-            g.contains(&format!("{name}_:")),
-            "`{g}` is not the escape of `{o}`"
-        );
-        escaped.push(name.to_string());
     }
-    // Today exactly FrameUniform::precision; if layout.rs renames it, this list simply shrinks.
-    assert!(
-        escaped.iter().all(|n| n == "precision"),
-        "unexpected escapes: {escaped:?}"
+    for (name, _) in shared_constants() {
+        assert!(!reserved(name), "const {name}");
+    }
+    assert_eq!(renamed, ["FrameUniform.precision"]);
+    // The header is the generator's text, unpatched.
+    assert_eq!(
+        render_wgpu::generated_header(),
+        terrain_core::layout::wgsl_header()
     );
 }
 
@@ -105,7 +99,7 @@ fn shared_constants_are_bit_exact() {
     let composed = shaders::kernel_source(&cfg).unwrap();
     let module = shaders::validate(&composed, "generic").unwrap();
     for (name, value) in shared_constants() {
-        let got = find_const(&module, &shaders::wgsl_name(name));
+        let got = find_const(&module, name);
         match (value, got) {
             (ConstValue::U32(a), naga::Literal::U32(b)) => assert_eq!(a, b, "{name}"),
             (ConstValue::F32(a), naga::Literal::F32(b)) => {
