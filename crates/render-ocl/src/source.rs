@@ -380,6 +380,76 @@ mod tests {
         assert_eq!(map_build_log(&src, pocl), pocl);
     }
 
+    /// The page numbers `pageN` a text names, sorted and deduplicated.
+    fn page_numbers(text: &str) -> Vec<usize> {
+        let mut v: Vec<usize> = text
+            .match_indices("page")
+            .filter(|(i, _)| {
+                // Whole identifiers only (`sample_page`, `page_word` are not pages).
+                *i == 0
+                    || !text.as_bytes()[i - 1].is_ascii_alphanumeric()
+                        && text.as_bytes()[i - 1] != b'_'
+            })
+            .filter_map(|(i, _)| {
+                let digits: String = text[i + 4..]
+                    .chars()
+                    .take_while(|c| c.is_ascii_digit())
+                    .collect();
+                digits.parse().ok()
+            })
+            .collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    }
+
+    /// The 12 page arguments are spelled out (OpenCL C has no buffer arrays as kernel arguments):
+    /// the kernel's parameters, `SceneView`'s fields, its setup in `render` and the page switch must
+    /// name exactly `page0..page{MAX_SAMPLE_PAGES - 1}`, each once per place.
+    #[test]
+    fn sources_spell_exactly_max_sample_pages() {
+        use terrain_core::packed::MAX_SAMPLE_PAGES;
+        let file = |name: &str| {
+            SOURCES
+                .iter()
+                .find(|f| f.path == format!("shaders/cl/{name}"))
+                .unwrap_or_else(|| panic!("{name} missing"))
+                .text
+        };
+        let (sample, render) = (file("sample.cl"), file("render.cl"));
+        let all: Vec<usize> = (0..MAX_SAMPLE_PAGES).collect();
+        assert_eq!(page_numbers(sample), all, "sample.cl");
+        assert_eq!(page_numbers(render), all, "render.cl");
+        for k in 0..MAX_SAMPLE_PAGES {
+            let field = format!("    __global const uint* page{k};\n");
+            assert_eq!(sample.matches(&field).count(), 1, "SceneView field page{k}");
+            let param = format!("__global const uint* page{k},");
+            assert_eq!(
+                render.matches(&param).count(),
+                1,
+                "render parameter page{k}"
+            );
+            let setup = format!("    view.page{k} = page{k};\n");
+            assert_eq!(
+                render.matches(&setup).count(),
+                1,
+                "render sets view.page{k}"
+            );
+            let case = if k + 1 < MAX_SAMPLE_PAGES {
+                format!("    case {k}u:\n        return view->page{k};\n")
+            } else {
+                format!("    default:\n        return view->page{k};\n")
+            };
+            assert_eq!(
+                sample.matches(&case).count(),
+                1,
+                "sample_page selects page{k}"
+            );
+        }
+        // The check can fail: one page too many is caught.
+        assert_ne!(page_numbers(&format!("{render} page12")), all);
+    }
+
     #[test]
     fn define_options_follow_kernel_config() {
         let cfg = KernelConfig::Generic {

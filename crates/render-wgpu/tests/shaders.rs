@@ -782,3 +782,68 @@ fn render_kernel_products_are_not_contractible() {
         hazards.join("\n")
     );
 }
+
+/// The page numbers `pageN` a text names as whole identifiers, sorted and deduplicated.
+fn page_numbers(text: &str) -> Vec<usize> {
+    let b = text.as_bytes();
+    let mut v: Vec<usize> = text
+        .match_indices("page")
+        .filter(|(i, _)| *i == 0 || !(b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'_'))
+        .filter_map(|(i, _)| {
+            let digits: String = text[i + 4..]
+                .chars()
+                .take_while(|c| c.is_ascii_digit())
+                .collect();
+            digits.parse().ok()
+        })
+        .collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
+/// WGSL cannot index bindings dynamically, so the page bindings are spelled out: render.wgsl binds
+/// exactly `page0..page{MAX_SAMPLE_PAGES - 1}` at `BINDING_PAGE0 + k`, the pixels right after them
+/// (`BINDING_PIXELS`, what the host's bind group layout uses), and sample.wgsl's switch reads each.
+#[test]
+fn kernel_spells_exactly_max_sample_pages() {
+    use terrain_core::packed::MAX_SAMPLE_PAGES;
+    let file = |name: &str| {
+        KERNEL_FILES
+            .iter()
+            .find(|(f, _)| *f == name)
+            .unwrap_or_else(|| panic!("{name} missing"))
+            .1
+    };
+    let (render, sample) = (file("render.wgsl"), file("sample.wgsl"));
+    let all: Vec<usize> = (0..MAX_SAMPLE_PAGES).collect();
+    assert_eq!(page_numbers(render), all, "render.wgsl");
+    assert_eq!(page_numbers(sample), all, "sample.wgsl");
+    for k in 0..MAX_SAMPLE_PAGES {
+        let decl = format!(
+            "@group(0) @binding({}) var<storage, read> page{k}: array<u32>;\n",
+            shaders::BINDING_PAGE0 as usize + k
+        );
+        assert_eq!(render.matches(&decl).count(), 1, "{decl}");
+        let read = if k + 1 < MAX_SAMPLE_PAGES {
+            format!("case {k}u: {{ return page{k}[i]; }}")
+        } else {
+            format!("default: {{ return page{k}[i]; }}")
+        };
+        assert_eq!(sample.matches(&read).count(), 1, "{read}");
+    }
+    let pixels = format!(
+        "@group(0) @binding({}) var<storage, read_write> pixels:",
+        shaders::BINDING_PIXELS
+    );
+    assert_eq!(
+        render.matches(&pixels).count(),
+        2,
+        "{pixels} (DISPLAY and PixelOut)"
+    );
+    // The check can fail: a thirteenth page is caught.
+    assert_ne!(
+        page_numbers(&format!("{render}\nvar<storage> page12: u32;")),
+        all
+    );
+}
