@@ -20,7 +20,7 @@ pub struct SourceFile {
 }
 
 macro_rules! cl_file {
-    ($name:literal) => {
+    ($name:expr) => {
         SourceFile {
             path: concat!("shaders/cl/", $name),
             text: include_str!(concat!("../../../shaders/cl/", $name)),
@@ -28,21 +28,26 @@ macro_rules! cl_file {
     };
 }
 
+/// The headers and generate.cl's hashes (the bump map uses them), then every render stage of
+/// `terrain_core::kernels` (its `for_render_stages!` list, in its order).
+macro_rules! cl_stages {
+    ($($stem:ident),*) => {
+        [
+            cl_file!("shared.h"),
+            cl_file!("config.h"),
+            cl_file!("vec3.h"),
+            cl_file!("generate.cl"),
+            $(cl_file!(concat!(stringify!($stem), ".cl"))),*
+        ]
+    };
+}
+
 /// Every kernel source in concatenation order: the generated header, specialisation macros and
 /// vector helpers first, then the pipeline stages in dependency order (each file uses only what the
-/// files before it define).
-pub const SOURCES: [SourceFile; 10] = [
-    cl_file!("shared.h"),
-    cl_file!("config.h"),
-    cl_file!("vec3.h"),
-    cl_file!("generate.cl"),
-    cl_file!("sample.cl"),
-    cl_file!("intersect.cl"),
-    cl_file!("traverse.cl"),
-    cl_file!("raygen.cl"),
-    cl_file!("shade.cl"),
-    cl_file!("render.cl"),
-];
+/// files before it define): the render stages of the kernel registry
+/// (`terrain_core::kernels::RENDER_STAGES`).
+pub const SOURCES: [SourceFile; 4 + terrain_core::kernels::RENDER_STAGES.len()] =
+    terrain_core::for_render_stages!(cl_stages);
 
 /// Name of the render kernel in [`SOURCES`].
 pub const RENDER_KERNEL: &str = "render";
@@ -448,6 +453,27 @@ mod tests {
         }
         // The check can fail: one page too many is caught.
         assert_ne!(page_numbers(&format!("{render} page12")), all);
+    }
+
+    /// Both programs' files are registry stems or registry headers, and the render program holds
+    /// every render stage in the registry's order.
+    #[test]
+    fn sources_follow_the_kernel_registry() {
+        use terrain_core::kernels::{all_stems, CL_HEADERS, RENDER_STAGES};
+        let name = |f: &SourceFile| f.path.strip_prefix("shaders/cl/").unwrap().to_string();
+        for f in SOURCES.iter().chain(&crate::compute::COMPUTE_SOURCES) {
+            let n = name(f);
+            match n.strip_suffix(".cl") {
+                Some(stem) => assert!(all_stems().contains(&stem), "{n} is not a registry stem"),
+                None => assert!(
+                    CL_HEADERS.contains(&n.as_str()),
+                    "{n} is not a registry header"
+                ),
+            }
+        }
+        let stages: Vec<String> = SOURCES[4..].iter().map(name).collect();
+        let want: Vec<String> = RENDER_STAGES.iter().map(|s| format!("{s}.cl")).collect();
+        assert_eq!(stages, want);
     }
 
     #[test]

@@ -1,8 +1,8 @@
 //! The WGSL kernel sources, the generated shared header, composition of a kernel variant and its
 //! validation by naga (no GPU needed).
 //!
-//! The sources are embedded at build time from `shaders/wgsl/` and concatenated in the fixed order of
-//! [`KERNEL_FILES`] (WGSL declarations are order-independent, so no `#include` is needed). The shared
+//! The sources are embedded at build time from `shaders/wgsl/` (the stems of the kernel registry,
+//! `terrain_core::kernels`) and concatenated in the fixed order of [`KERNEL_FILES`] (WGSL declarations are order-independent, so no `#include` is needed). The shared
 //! header `shaders/wgsl/shared.wgsl` is `terrain_core::layout::wgsl_header()` verbatim
 //! ([`generated_header`]); a test fails when the committed file drifts. A shared field whose Rust
 //! name is a WGSL reserved word carries its WGSL name in `layout.rs` (`#[wgsl = "precision_"]` on
@@ -18,34 +18,24 @@ use crate::preprocess::{preprocess, Composed, PreprocessError};
 /// The generated header, as committed.
 pub const SHARED_WGSL: &str = include_str!("../../../shaders/wgsl/shared.wgsl");
 
-/// Kernel files in concatenation order, with their embedded text.
-pub const KERNEL_FILES: [(&str, &str); 7] = [
-    ("shared.wgsl", SHARED_WGSL),
-    (
-        "sample.wgsl",
-        include_str!("../../../shaders/wgsl/sample.wgsl"),
-    ),
-    (
-        "intersect.wgsl",
-        include_str!("../../../shaders/wgsl/intersect.wgsl"),
-    ),
-    (
-        "traverse.wgsl",
-        include_str!("../../../shaders/wgsl/traverse.wgsl"),
-    ),
-    (
-        "raygen.wgsl",
-        include_str!("../../../shaders/wgsl/raygen.wgsl"),
-    ),
-    (
-        "shade.wgsl",
-        include_str!("../../../shaders/wgsl/shade.wgsl"),
-    ),
-    (
-        "render.wgsl",
-        include_str!("../../../shaders/wgsl/render.wgsl"),
-    ),
-];
+/// The generated header, then every render stage of `terrain_core::kernels` (its
+/// `for_render_stages!` list, in its order), embedded.
+macro_rules! wgsl_stages {
+    ($($stem:ident),*) => {
+        [
+            ("shared.wgsl", SHARED_WGSL),
+            $((
+                concat!(stringify!($stem), ".wgsl"),
+                include_str!(concat!("../../../shaders/wgsl/", stringify!($stem), ".wgsl")),
+            )),*
+        ]
+    };
+}
+
+/// Kernel files in concatenation order, with their embedded text: the generated header and the
+/// render stages of the kernel registry (`terrain_core::kernels::RENDER_STAGES`).
+pub const KERNEL_FILES: [(&str, &str); 1 + terrain_core::kernels::RENDER_STAGES.len()] =
+    terrain_core::for_render_stages!(wgsl_stages);
 
 /// `shaders/wgsl/occupancy.wgsl` (composed after the generated header: see [`occupancy_source`]).
 pub const OCCUPANCY_WGSL: &str = include_str!("../../../shaders/wgsl/occupancy.wgsl");

@@ -150,14 +150,14 @@ fn kernel_files_mirror_the_reference() {
         ("render", "render_frame"),  // the dispatch itself (`@compute fn render`)
         ("render", "display_words"), // the DISPLAY branch of `@compute fn render`
     ];
-    for stem in [
-        "sample",
-        "intersect",
-        "traverse",
-        "raygen",
-        "shade",
-        "render",
-    ] {
+    // The kernel registry's render stages, all of them in KERNEL_FILES in its order.
+    let stages: Vec<String> = terrain_core::kernels::RENDER_STAGES
+        .iter()
+        .map(|s| format!("{s}.wgsl"))
+        .collect();
+    let files: Vec<&str> = KERNEL_FILES[1..].iter().map(|(f, _)| *f).collect();
+    assert_eq!(files, stages);
+    for stem in terrain_core::kernels::RENDER_STAGES {
         let file = format!("{stem}.wgsl");
         let (_, wgsl) = KERNEL_FILES
             .iter()

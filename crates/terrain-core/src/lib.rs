@@ -13,6 +13,7 @@ pub mod compute;
 pub mod config;
 pub mod edit;
 pub mod import;
+pub mod kernels;
 pub mod layout;
 pub mod mesh;
 pub mod occupancy;
