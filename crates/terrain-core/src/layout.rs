@@ -616,10 +616,12 @@ pub fn check_structs(structs: &[(&'static str, Vec<FieldInfo>, usize)]) -> Resul
                             f.name
                         ))
                     }
-                    None => return Err(format!(
+                    None => {
+                        return Err(format!(
                         "{name}.{}: element {elem} is not a shared struct declared before {name}",
                         f.name
-                    )),
+                    ))
+                    }
                 }
             }
             if f.offset != expect {
