@@ -20,7 +20,7 @@ pub struct SourceFile {
 }
 
 macro_rules! cl_file {
-    ($name:literal) => {
+    ($name:expr) => {
         SourceFile {
             path: concat!("shaders/cl/", $name),
             text: include_str!(concat!("../../../shaders/cl/", $name)),
@@ -28,21 +28,26 @@ macro_rules! cl_file {
     };
 }
 
+/// The headers and generate.cl's hashes (the bump map uses them), then every render stage of
+/// `terrain_core::kernels` (its `for_render_stages!` list, in its order).
+macro_rules! cl_stages {
+    ($($stem:ident),*) => {
+        [
+            cl_file!("shared.h"),
+            cl_file!("config.h"),
+            cl_file!("vec3.h"),
+            cl_file!("generate.cl"),
+            $(cl_file!(concat!(stringify!($stem), ".cl"))),*
+        ]
+    };
+}
+
 /// Every kernel source in concatenation order: the generated header, specialisation macros and
 /// vector helpers first, then the pipeline stages in dependency order (each file uses only what the
-/// files before it define).
-pub const SOURCES: [SourceFile; 10] = [
-    cl_file!("shared.h"),
-    cl_file!("config.h"),
-    cl_file!("vec3.h"),
-    cl_file!("generate.cl"),
-    cl_file!("sample.cl"),
-    cl_file!("intersect.cl"),
-    cl_file!("traverse.cl"),
-    cl_file!("raygen.cl"),
-    cl_file!("shade.cl"),
-    cl_file!("render.cl"),
-];
+/// files before it define): the render stages of the kernel registry
+/// (`terrain_core::kernels::RENDER_STAGES`).
+pub const SOURCES: [SourceFile; 4 + terrain_core::kernels::RENDER_STAGES.len()] =
+    terrain_core::for_render_stages!(cl_stages);
 
 /// Name of the render kernel in [`SOURCES`].
 pub const RENDER_KERNEL: &str = "render";
@@ -378,6 +383,97 @@ mod tests {
         // Locations that already name a file (PoCL honours #line) stay as they are.
         let pocl = "shaders/cl/b.cl:3:20: error: x\n";
         assert_eq!(map_build_log(&src, pocl), pocl);
+    }
+
+    /// The page numbers `pageN` a text names, sorted and deduplicated.
+    fn page_numbers(text: &str) -> Vec<usize> {
+        let mut v: Vec<usize> = text
+            .match_indices("page")
+            .filter(|(i, _)| {
+                // Whole identifiers only (`sample_page`, `page_word` are not pages).
+                *i == 0
+                    || !text.as_bytes()[i - 1].is_ascii_alphanumeric()
+                        && text.as_bytes()[i - 1] != b'_'
+            })
+            .filter_map(|(i, _)| {
+                let digits: String = text[i + 4..]
+                    .chars()
+                    .take_while(|c| c.is_ascii_digit())
+                    .collect();
+                digits.parse().ok()
+            })
+            .collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    }
+
+    /// The 12 page arguments are spelled out (OpenCL C has no buffer arrays as kernel arguments):
+    /// the kernel's parameters, `SceneView`'s fields, its setup in `render` and the page switch must
+    /// name exactly `page0..page{MAX_SAMPLE_PAGES - 1}`, each once per place.
+    #[test]
+    fn sources_spell_exactly_max_sample_pages() {
+        use terrain_core::packed::MAX_SAMPLE_PAGES;
+        let file = |name: &str| {
+            SOURCES
+                .iter()
+                .find(|f| f.path == format!("shaders/cl/{name}"))
+                .unwrap_or_else(|| panic!("{name} missing"))
+                .text
+        };
+        let (sample, render) = (file("sample.cl"), file("render.cl"));
+        let all: Vec<usize> = (0..MAX_SAMPLE_PAGES).collect();
+        assert_eq!(page_numbers(sample), all, "sample.cl");
+        assert_eq!(page_numbers(render), all, "render.cl");
+        for k in 0..MAX_SAMPLE_PAGES {
+            let field = format!("    __global const uint* page{k};\n");
+            assert_eq!(sample.matches(&field).count(), 1, "SceneView field page{k}");
+            let param = format!("__global const uint* page{k},");
+            assert_eq!(
+                render.matches(&param).count(),
+                1,
+                "render parameter page{k}"
+            );
+            let setup = format!("    view.page{k} = page{k};\n");
+            assert_eq!(
+                render.matches(&setup).count(),
+                1,
+                "render sets view.page{k}"
+            );
+            let case = if k + 1 < MAX_SAMPLE_PAGES {
+                format!("    case {k}u:\n        return view->page{k};\n")
+            } else {
+                format!("    default:\n        return view->page{k};\n")
+            };
+            assert_eq!(
+                sample.matches(&case).count(),
+                1,
+                "sample_page selects page{k}"
+            );
+        }
+        // The check can fail: one page too many is caught.
+        assert_ne!(page_numbers(&format!("{render} page12")), all);
+    }
+
+    /// Both programs' files are registry stems or registry headers, and the render program holds
+    /// every render stage in the registry's order.
+    #[test]
+    fn sources_follow_the_kernel_registry() {
+        use terrain_core::kernels::{all_stems, CL_HEADERS, RENDER_STAGES};
+        let name = |f: &SourceFile| f.path.strip_prefix("shaders/cl/").unwrap().to_string();
+        for f in SOURCES.iter().chain(&crate::compute::COMPUTE_SOURCES) {
+            let n = name(f);
+            match n.strip_suffix(".cl") {
+                Some(stem) => assert!(all_stems().contains(&stem), "{n} is not a registry stem"),
+                None => assert!(
+                    CL_HEADERS.contains(&n.as_str()),
+                    "{n} is not a registry header"
+                ),
+            }
+        }
+        let stages: Vec<String> = SOURCES[4..].iter().map(name).collect();
+        let want: Vec<String> = RENDER_STAGES.iter().map(|s| format!("{s}.cl")).collect();
+        assert_eq!(stages, want);
     }
 
     #[test]

@@ -1,17 +1,14 @@
 //! The WGSL kernel sources, the generated shared header, composition of a kernel variant and its
 //! validation by naga (no GPU needed).
 //!
-//! The sources are embedded at build time from `shaders/wgsl/` and concatenated in the fixed order of
-//! [`KERNEL_FILES`] (WGSL declarations are order-independent, so no `#include` is needed). The shared
-//! header `shaders/wgsl/shared.wgsl` is generated from `terrain_core::layout::wgsl_header()` by
-//! [`generated_header`]; a test fails when the committed file drifts.
-//!
-//! One deviation from `wgsl_header()`: a shared field or constant whose name is a WGSL reserved word
-//! (today only `FrameUniform::precision`) gets a trailing underscore in WGSL (`precision_`), because
-//! naga rejects reserved words as member names. [`wgsl_name`] is that mapping; the layout probe test
-//! checks offsets through it.
+//! The sources are embedded at build time from `shaders/wgsl/` (the stems of the kernel registry,
+//! `terrain_core::kernels`) and concatenated in the fixed order of [`KERNEL_FILES`] (WGSL declarations are order-independent, so no `#include` is needed). The shared
+//! header `shaders/wgsl/shared.wgsl` is `terrain_core::layout::wgsl_header()` verbatim
+//! ([`generated_header`]); a test fails when the committed file drifts. A shared field whose Rust
+//! name is a WGSL reserved word carries its WGSL name in `layout.rs` (`#[wgsl = "precision_"]` on
+//! `FrameUniform::precision`), so nothing here rewrites the header; a test checks that no name the
+//! header spells is reserved.
 
-use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use terrain_core::KernelConfig;
@@ -21,34 +18,24 @@ use crate::preprocess::{preprocess, Composed, PreprocessError};
 /// The generated header, as committed.
 pub const SHARED_WGSL: &str = include_str!("../../../shaders/wgsl/shared.wgsl");
 
-/// Kernel files in concatenation order, with their embedded text.
-pub const KERNEL_FILES: [(&str, &str); 7] = [
-    ("shared.wgsl", SHARED_WGSL),
-    (
-        "sample.wgsl",
-        include_str!("../../../shaders/wgsl/sample.wgsl"),
-    ),
-    (
-        "intersect.wgsl",
-        include_str!("../../../shaders/wgsl/intersect.wgsl"),
-    ),
-    (
-        "traverse.wgsl",
-        include_str!("../../../shaders/wgsl/traverse.wgsl"),
-    ),
-    (
-        "raygen.wgsl",
-        include_str!("../../../shaders/wgsl/raygen.wgsl"),
-    ),
-    (
-        "shade.wgsl",
-        include_str!("../../../shaders/wgsl/shade.wgsl"),
-    ),
-    (
-        "render.wgsl",
-        include_str!("../../../shaders/wgsl/render.wgsl"),
-    ),
-];
+/// The generated header, then every render stage of `terrain_core::kernels` (its
+/// `for_render_stages!` list, in its order), embedded.
+macro_rules! wgsl_stages {
+    ($($stem:ident),*) => {
+        [
+            ("shared.wgsl", SHARED_WGSL),
+            $((
+                concat!(stringify!($stem), ".wgsl"),
+                include_str!(concat!("../../../shaders/wgsl/", stringify!($stem), ".wgsl")),
+            )),*
+        ]
+    };
+}
+
+/// Kernel files in concatenation order, with their embedded text: the generated header and the
+/// render stages of the kernel registry (`terrain_core::kernels::RENDER_STAGES`).
+pub const KERNEL_FILES: [(&str, &str); 1 + terrain_core::kernels::RENDER_STAGES.len()] =
+    terrain_core::for_render_stages!(wgsl_stages);
 
 /// `shaders/wgsl/occupancy.wgsl` (composed after the generated header: see [`occupancy_source`]).
 pub const OCCUPANCY_WGSL: &str = include_str!("../../../shaders/wgsl/occupancy.wgsl");
@@ -101,45 +88,9 @@ impl ShaderError {
     }
 }
 
-/// The WGSL spelling of a shared field or constant name (reserved words get a trailing `_`).
-pub fn wgsl_name(name: &str) -> Cow<'_, str> {
-    if naga::keywords::wgsl::RESERVED.contains(&name) {
-        Cow::Owned(format!("{name}_"))
-    } else {
-        Cow::Borrowed(name)
-    }
-}
-
-/// `terrain_core::layout::wgsl_header()` with reserved names escaped by [`wgsl_name`]: the content of
-/// `shaders/wgsl/shared.wgsl`.
+/// The content of `shaders/wgsl/shared.wgsl`: `terrain_core::layout::wgsl_header()`.
 pub fn generated_header() -> String {
-    let mut out = String::new();
-    for line in terrain_core::layout::wgsl_header().lines() {
-        // Struct members are `    name: type,`; constants are `const NAME: type = value;`.
-        let escaped = if let Some(rest) = line.strip_prefix("    ") {
-            match rest.split_once(':') {
-                Some((name, ty)) if wgsl_name(name) != name => {
-                    format!(
-                        "    {}:{ty} // `{name}` is a WGSL reserved word",
-                        wgsl_name(name)
-                    )
-                }
-                _ => line.to_string(),
-            }
-        } else if let Some(rest) = line.strip_prefix("const ") {
-            match rest.split_once(':') {
-                Some((name, tail)) if wgsl_name(name) != name => {
-                    format!("const {}:{tail}", wgsl_name(name))
-                }
-                _ => line.to_string(),
-            }
-        } else {
-            line.to_string()
-        };
-        out.push_str(&escaped);
-        out.push('\n');
-    }
-    out
+    terrain_core::layout::wgsl_header()
 }
 
 /// Writes [`generated_header`] to `root/shaders/wgsl/shared.wgsl` (the app's `gen-headers`), returning

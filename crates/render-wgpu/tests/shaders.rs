@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use render_wgpu::preprocess::PreprocessError;
 use render_wgpu::shaders::{self, ShaderError, KERNEL_FILES};
-use terrain_core::layout::{shared_constants, ConstValue};
+use terrain_core::layout::{shared_constants, shared_structs, ConstValue};
 use terrain_core::{Feature, Features, KernelConfig, Method, Precision};
 
 fn repo_root() -> PathBuf {
@@ -49,38 +49,32 @@ fn generated_header_matches() {
     );
 }
 
-/// The committed header is `wgsl_header()` except for reserved words escaped by `wgsl_name`.
+/// No name the generated header spells (constants, structs, fields' WGSL names) is a WGSL reserved
+/// word, and a field's WGSL name differs from its Rust name only where the Rust name is reserved.
 #[test]
-fn generated_header_only_escapes_reserved_words() {
-    let original = terrain_core::layout::wgsl_header();
-    let generated = render_wgpu::generated_header();
-    assert_eq!(original.lines().count(), generated.lines().count());
-    let mut escaped = Vec::new();
-    for (o, g) in original.lines().zip(generated.lines()) {
-        if o == g {
-            continue;
+fn no_shared_name_is_a_wgsl_reserved_word() {
+    let reserved = |n: &str| naga::keywords::wgsl::RESERVED.contains(&n);
+    // The check can fail: the Rust name of FrameUniform::precision is reserved.
+    assert!(reserved("precision"));
+    let mut renamed = Vec::new();
+    for (name, fields, _) in shared_structs() {
+        assert!(!reserved(name), "struct {name}");
+        for f in fields {
+            assert!(!reserved(f.wgsl_name), "{name}.{}", f.wgsl_name);
+            if f.wgsl_name != f.name {
+                assert!(reserved(f.name), "{name}.{} renamed without need", f.name);
+                renamed.push(format!("{name}.{}", f.name));
+            }
         }
-        let name = o
-            .trim_start()
-            .trim_start_matches("const ")
-            .split(':')
-            .next()
-            .unwrap()
-            .trim();
-        assert!(
-            naga::keywords::wgsl::RESERVED.contains(&name),
-            "`{o}` changed to `{g}` but `{name}` is not reserved"
-        );
-        assert!(
-            g.contains(&format!("{name}_:")),
-            "`{g}` is not the escape of `{o}`"
-        );
-        escaped.push(name.to_string());
     }
-    // Today exactly FrameUniform::precision; if layout.rs renames it, this list simply shrinks.
-    assert!(
-        escaped.iter().all(|n| n == "precision"),
-        "unexpected escapes: {escaped:?}"
+    for (name, _) in shared_constants() {
+        assert!(!reserved(name), "const {name}");
+    }
+    assert_eq!(renamed, ["FrameUniform.precision"]);
+    // The header is the generator's text, unpatched.
+    assert_eq!(
+        render_wgpu::generated_header(),
+        terrain_core::layout::wgsl_header()
     );
 }
 
@@ -105,7 +99,7 @@ fn shared_constants_are_bit_exact() {
     let composed = shaders::kernel_source(&cfg).unwrap();
     let module = shaders::validate(&composed, "generic").unwrap();
     for (name, value) in shared_constants() {
-        let got = find_const(&module, &shaders::wgsl_name(name));
+        let got = find_const(&module, name);
         match (value, got) {
             (ConstValue::U32(a), naga::Literal::U32(b)) => assert_eq!(a, b, "{name}"),
             (ConstValue::F32(a), naga::Literal::F32(b)) => {
@@ -156,14 +150,14 @@ fn kernel_files_mirror_the_reference() {
         ("render", "render_frame"),  // the dispatch itself (`@compute fn render`)
         ("render", "display_words"), // the DISPLAY branch of `@compute fn render`
     ];
-    for stem in [
-        "sample",
-        "intersect",
-        "traverse",
-        "raygen",
-        "shade",
-        "render",
-    ] {
+    // The kernel registry's render stages, all of them in KERNEL_FILES in its order.
+    let stages: Vec<String> = terrain_core::kernels::RENDER_STAGES
+        .iter()
+        .map(|s| format!("{s}.wgsl"))
+        .collect();
+    let files: Vec<&str> = KERNEL_FILES[1..].iter().map(|(f, _)| *f).collect();
+    assert_eq!(files, stages);
+    for stem in terrain_core::kernels::RENDER_STAGES {
         let file = format!("{stem}.wgsl");
         let (_, wgsl) = KERNEL_FILES
             .iter()
@@ -786,5 +780,70 @@ fn render_kernel_products_are_not_contractible() {
         "products that can be fused with the sum they feed (wrap them in exact()/exact3(), or mark \
          the line `// {FMA_SAFE} <why>`):\n{}",
         hazards.join("\n")
+    );
+}
+
+/// The page numbers `pageN` a text names as whole identifiers, sorted and deduplicated.
+fn page_numbers(text: &str) -> Vec<usize> {
+    let b = text.as_bytes();
+    let mut v: Vec<usize> = text
+        .match_indices("page")
+        .filter(|(i, _)| *i == 0 || !(b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'_'))
+        .filter_map(|(i, _)| {
+            let digits: String = text[i + 4..]
+                .chars()
+                .take_while(|c| c.is_ascii_digit())
+                .collect();
+            digits.parse().ok()
+        })
+        .collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
+/// WGSL cannot index bindings dynamically, so the page bindings are spelled out: render.wgsl binds
+/// exactly `page0..page{MAX_SAMPLE_PAGES - 1}` at `BINDING_PAGE0 + k`, the pixels right after them
+/// (`BINDING_PIXELS`, what the host's bind group layout uses), and sample.wgsl's switch reads each.
+#[test]
+fn kernel_spells_exactly_max_sample_pages() {
+    use terrain_core::packed::MAX_SAMPLE_PAGES;
+    let file = |name: &str| {
+        KERNEL_FILES
+            .iter()
+            .find(|(f, _)| *f == name)
+            .unwrap_or_else(|| panic!("{name} missing"))
+            .1
+    };
+    let (render, sample) = (file("render.wgsl"), file("sample.wgsl"));
+    let all: Vec<usize> = (0..MAX_SAMPLE_PAGES).collect();
+    assert_eq!(page_numbers(render), all, "render.wgsl");
+    assert_eq!(page_numbers(sample), all, "sample.wgsl");
+    for k in 0..MAX_SAMPLE_PAGES {
+        let decl = format!(
+            "@group(0) @binding({}) var<storage, read> page{k}: array<u32>;\n",
+            shaders::BINDING_PAGE0 as usize + k
+        );
+        assert_eq!(render.matches(&decl).count(), 1, "{decl}");
+        let read = if k + 1 < MAX_SAMPLE_PAGES {
+            format!("case {k}u: {{ return page{k}[i]; }}")
+        } else {
+            format!("default: {{ return page{k}[i]; }}")
+        };
+        assert_eq!(sample.matches(&read).count(), 1, "{read}");
+    }
+    let pixels = format!(
+        "@group(0) @binding({}) var<storage, read_write> pixels:",
+        shaders::BINDING_PIXELS
+    );
+    assert_eq!(
+        render.matches(&pixels).count(),
+        2,
+        "{pixels} (DISPLAY and PixelOut)"
+    );
+    // The check can fail: a thirteenth page is caught.
+    assert_ne!(
+        page_numbers(&format!("{render}\nvar<storage> page12: u32;")),
+        all
     );
 }
