@@ -79,6 +79,24 @@ struct AccumParams {
     _pad: u32,
 }
 
+/// A bind group layout entry for a buffer at `binding`, seen by `stage`.
+fn buffer_entry(
+    binding: u32,
+    stage: wgpu::ShaderStages,
+    ty: wgpu::BufferBindingType,
+) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: stage,
+        ty: wgpu::BindingType::Buffer {
+            ty,
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
 /// The accumulation pass and its device buffers (the running mean, the image shown).
 struct Accumulator {
     pipeline: wgpu::ComputePipeline,
@@ -96,16 +114,7 @@ impl Accumulator {
             label: Some("accumulate"),
             source: wgpu::ShaderSource::Wgsl(ACCUM_WGSL.into()),
         });
-        let entry = |binding, ty| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty,
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        };
+        let entry = |binding, ty| buffer_entry(binding, wgpu::ShaderStages::COMPUTE, ty);
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("accumulate"),
             entries: &[
@@ -254,16 +263,7 @@ impl Blit {
             label: Some("blit"),
             source: wgpu::ShaderSource::Wgsl(BLIT_WGSL.into()),
         });
-        let entry = |binding, ty| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::FRAGMENT,
-            ty: wgpu::BindingType::Buffer {
-                ty,
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        };
+        let entry = |binding, ty| buffer_entry(binding, wgpu::ShaderStages::FRAGMENT, ty);
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("blit"),
             entries: &[
