@@ -142,6 +142,13 @@ bool face_crossing(__constant FrameUniform* f, const SceneView* view, const Chun
 }
 #endif
 
+// Chunk `rec`'s sample (0, 0, 0) relative to the frame origin, from integer differences (exact while
+// they fit 24 bits; reference `chunk_base`).
+float3 chunk_base(__constant FrameUniform* f, const ChunkRecord* rec) {
+    return (float3)((float)(rec->origin_x - f->frame_origin.x), (float)(-f->frame_origin.y),
+                    (float)(rec->origin_z - f->frame_origin.z));
+}
+
 // Walks chunk `rec_index` from t_lo to t_hi; returns the first hit (with `any_hit`, the first cell
 // whose segment crosses the iso value, `t` its entry, no root refinement). Two levels as in the
 // reference: empty 4^3 bricks are stepped over whole (FEAT_BRICKS), cells walked inside the others;
@@ -162,9 +169,7 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
     if (y_lo >= y_hi) {
         return false;
     }
-    // Chunk-local origin from integer differences (exact while they fit 24 bits).
-    float3 base = (float3)((float)(rec.origin_x - f->frame_origin.x), (float)(-f->frame_origin.y),
-                           (float)(rec.origin_z - f->frame_origin.z));
+    float3 base = chunk_base(f, &rec);
     float3 o = ray->o - base;
     float3 d = ray->d;
     float ta;
@@ -405,8 +410,7 @@ bool border_hit(__constant FrameUniform* f, const SceneView* view, const Ray* ra
     ChunkRecord rec = view->records[r];
     uint n = f->chunk_size;
     float nf = (float)n;
-    float3 base = (float3)((float)(rec.origin_x - f->frame_origin.x), (float)(-f->frame_origin.y),
-                           (float)(rec.origin_z - f->frame_origin.z));
+    float3 base = chunk_base(f, &rec);
     // The entry point, held inside the chunk against rounding.
     float3 entry = fmin(fmax(ray->o + ray->d * t_box - base, (float3)(0.0f)), (float3)(nf));
     uint3 c = (uint3)((uint)clamp_i32(f32_to_i32(floor(entry.x)), 0, (int)n - 1),

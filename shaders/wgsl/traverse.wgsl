@@ -141,6 +141,16 @@ fn face_crossing(rec: ChunkRecord, cell: vec3<i32>, prev_side: ptr<function, i32
 }
 #endif
 
+// Chunk `rec`'s sample (0, 0, 0) relative to the frame origin, from integer differences (exact while
+// they fit 24 bits; reference `chunk_base`).
+fn chunk_base(rec: ChunkRecord) -> vec3<f32> {
+    return vec3<f32>(
+        f32(rec.origin_x - frame.frame_origin.x),
+        f32(-frame.frame_origin.y),
+        f32(rec.origin_z - frame.frame_origin.z),
+    );
+}
+
 // Walks chunk `rec_index` from `t_lo` to `t_hi`; returns the first hit (with `any_hit`, the first cell
 // whose segment crosses the iso value, `t` its entry, no root refinement). Two levels as in the
 // reference: empty 4^3 bricks are stepped over whole (FEAT_BRICKS), cells walked inside the others;
@@ -160,12 +170,7 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
     if (y_lo >= y_hi) {
         return no_hit();
     }
-    // Chunk-local origin from integer differences (exact while they fit 24 bits).
-    let base = vec3<f32>(
-        f32(rec.origin_x - frame.frame_origin.x),
-        f32(-frame.frame_origin.y),
-        f32(rec.origin_z - frame.frame_origin.z),
-    );
+    let base = chunk_base(rec);
     let o = ray.o - base;
     let d = ray.d;
     let span = ray_box_entry(o, d, vec3<f32>(0.0f, f32(y_lo), 0.0f), vec3<f32>(nf, f32(y_hi), nf));
@@ -361,11 +366,7 @@ fn border_hit(ray: Ray, t_box: f32, axis: u32, cx: i32, cz: i32) -> Hit {
     let rec = records[r];
     let n = frame.chunk_size;
     let nf = f32(n);
-    let base = vec3<f32>(
-        f32(rec.origin_x - frame.frame_origin.x),
-        f32(-frame.frame_origin.y),
-        f32(rec.origin_z - frame.frame_origin.z),
-    );
+    let base = chunk_base(rec);
     // The entry point, held inside the chunk against rounding.
     let local = clamp(ray.o + exact3(ray.d * t_box) - base, vec3<f32>(0.0f), vec3<f32>(nf));
     var c = vec3<u32>(0u);

@@ -474,12 +474,12 @@ mod tests {
 pub struct LightErrors {
     /// Primary hits measured.
     pub hits: usize,
-    /// Mean and max |Δ| of the unoccluded fraction (AO visibility, 0..1) of `rays` AO rays
-    /// against `reference_rays`.
+    /// Mean and max |Δ| of the unoccluded fraction (AO visibility, 0..1) of the row's AO rays
+    /// against the 1024-ray reference.
     pub ao_mean: f64,
     pub ao_max: f64,
-    /// Mean |Δ| of the lit fraction of one soft-shadow ray (0 or 1) against `reference_rays` sun
-    /// samples, over hits facing the sun.
+    /// Mean |Δ| of the lit fraction of one soft-shadow ray (0 or 1) against 1024 sun samples,
+    /// over hits facing the sun.
     pub shadow_mean: f64,
 }
 
@@ -511,7 +511,6 @@ fn light_errors_in(
     use crate::reference::shade::{ambient_occlusion, sun_sample, surface_normal, RayCounts};
     use crate::reference::traverse::{trace_world, Ray};
     const REFERENCE_ROUNDS: u32 = 64;
-    let view = *view;
     let f = FrameUniform {
         frame_index: 0,
         ao_strength: 1.0,
@@ -531,15 +530,15 @@ fn light_errors_in(
             let (px, py) = ((i % sw) * stride, (i / sw) * stride);
             let ray = primary_ray(&f, px, py);
             let mut steps = 0;
-            let hit = trace_world(&f, &view, &ray, 0.0, BIG, false, &mut steps)?;
-            let n = surface_normal(&f, &view, &hit, ray.d);
+            let hit = trace_world(&f, view, &ray, 0.0, BIG, false, &mut steps)?;
+            let n = surface_normal(&f, view, &hit, ray.d);
             let p = ray.o + ray.d * hit.t + n * 0.05;
             let seed = pixel_seed(&f, px, py);
             let mut counts = RayCounts::default();
             let lit = |d: glam::Vec3| {
                 let mut s = 0;
                 let r = Ray { o: p, d };
-                (n.dot(d) > 0.0 && trace_world(&f, &view, &r, 0.0, BIG, true, &mut s).is_none())
+                (n.dot(d) > 0.0 && trace_world(&f, view, &r, 0.0, BIG, true, &mut s).is_none())
                     as u32 as f64
             };
             let facing = n.dot(v3(f.sun_dir)) > 0.0;
@@ -547,7 +546,7 @@ fn light_errors_in(
             let mut lit_ref = 0.0;
             for j in 0..REFERENCE_ROUNDS {
                 let sj = hash_u32(seed ^ (0xA5A5_0000 + j));
-                ao_ref += ambient_occlusion(&full, &view, p, n, sj, &mut counts) as f64;
+                ao_ref += ambient_occlusion(&full, view, p, n, sj, &mut counts) as f64;
                 if facing {
                     for k in 0..MAX_AO_RAYS {
                         lit_ref += lit(sun_sample(&f, sj, k));
@@ -559,7 +558,7 @@ fn light_errors_in(
             let ao: Vec<f64> = rays
                 .iter()
                 .map(|&r| {
-                    let est = ambient_occlusion(&with_rays(r), &view, p, n, seed, &mut counts);
+                    let est = ambient_occlusion(&with_rays(r), view, p, n, seed, &mut counts);
                     (est as f64 - ao_ref).abs()
                 })
                 .collect();

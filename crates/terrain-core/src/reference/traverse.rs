@@ -150,6 +150,17 @@ pub fn face_crossing(
     crossed.then_some(t_in)
 }
 
+/// Chunk `rec`'s sample (0, 0, 0) relative to the frame origin, from integer differences (exact
+/// while they fit 24 bits): the chunk-local origin of a ray is `ray.o - chunk_base(f, rec)`.
+#[inline]
+pub fn chunk_base(f: &FrameUniform, rec: &ChunkRecord) -> Vec3 {
+    Vec3::new(
+        (rec.origin_x - f.frame_origin[0]) as f32,
+        (-f.frame_origin[1]) as f32,
+        (rec.origin_z - f.frame_origin[2]) as f32,
+    )
+}
+
 /// Walks chunk `rec` from `t_lo` to `t_hi`; returns the first hit (or, with `any_hit`, the first cell
 /// whose segment crosses the iso value, with `t` its entry parameter and no root refinement).
 ///
@@ -183,12 +194,7 @@ pub fn trace_chunk(
     if y_lo >= y_hi {
         return None;
     }
-    // Chunk-local origin from integer differences (exact while they fit 24 bits).
-    let base = Vec3::new(
-        (rec.origin_x - f.frame_origin[0]) as f32,
-        (-f.frame_origin[1]) as f32,
-        (rec.origin_z - f.frame_origin[2]) as f32,
-    );
+    let base = chunk_base(f, rec);
     let o = ray.o - base;
     let d = ray.d;
     let (ta, tb, entry_axis) = ray_box_entry(
@@ -382,10 +388,10 @@ pub fn world_box(f: &FrameUniform) -> (Vec3, Vec3) {
 /// is solid hits the box face there, like the cut side of a diorama. Without it such a ray would
 /// start its walk inside the solid and report only where it leaves it again (ragged slivers and
 /// sky seen through the terrain's side). `(cx, cz)` is the chunk column the entry point is in.
-/// Cube mode calls a cell solid when its largest corner reaches iso; smooth mode evaluates the
-/// trilinear field at the entry point. Strictly above iso: a field exactly at iso on the face is
-/// left to the walk (which treats it as the surface). Air and solid chunks are what their kind says.
-#[allow(clippy::too_many_arguments)]
+/// Cube mode calls the entry cell solid when its largest corner exceeds iso; smooth mode evaluates
+/// the trilinear field at the entry point. Strictly above iso: a field exactly at iso on the face
+/// is left to the walk (which treats it as the surface). Air and solid chunks are what their kind
+/// says.
 pub fn border_hit(
     f: &FrameUniform,
     view: &SceneView,
@@ -403,11 +409,7 @@ pub fn border_hit(
     let rec = &view.records[r as usize];
     let n = f.chunk_size;
     let nf = n as f32;
-    let base = Vec3::new(
-        (rec.origin_x - f.frame_origin[0]) as f32,
-        (-f.frame_origin[1]) as f32,
-        (rec.origin_z - f.frame_origin[2]) as f32,
-    );
+    let base = chunk_base(f, rec);
     // The entry point, held inside the chunk against rounding.
     let local = (ray.o + ray.d * t_box - base).clamp(Vec3::ZERO, Vec3::splat(nf));
     let mut c = [0u32; 3];
