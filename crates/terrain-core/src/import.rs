@@ -791,13 +791,15 @@ pub fn npy(path: &Path, o: &NpyOptions) -> Result<World, ImportError> {
         }
     }
     let arr = read_npy(path)?;
+    check_iso(&arr, o, &p)?;
     volume(&arr, o, &p)
 }
 
 /// Refuses an iso value that does not cut the data: outside its range, so that every sample
-/// would be solid (the import is a filled box) or every sample air (an empty world). `volume`
-/// itself builds both (tests and tools make such worlds on purpose); the command line checks
-/// first. Data that the precision cannot store is left to `volume` to explain.
+/// would be solid (the import is a filled box) or every sample air (an empty world). [`npy`] (the
+/// command line and the viewer's drag-and-drop) checks it; `volume` itself builds both (tests and
+/// tools make such worlds on purpose). Data that the precision cannot store is left to `volume` to
+/// explain.
 pub fn check_iso(arr: &NpyArray, o: &NpyOptions, what: &str) -> Result<(), ImportError> {
     if !o.iso.is_finite() {
         return Err(ImportError::Option(format!("iso {} is not finite", o.iso)));

@@ -201,6 +201,20 @@ fn import_npy(dir: &Path, name: &str, bytes: &[u8], o: &NpyOptions) -> Result<Wo
     import::npy(&p, o)
 }
 
+/// As `import_npy`, for volumes that are entirely solid or entirely air on purpose (`import::npy`
+/// refuses them; `import::volume` builds them).
+fn import_npy_uniform(dir: &Path, name: &str, bytes: &[u8], o: &NpyOptions) -> World {
+    let p = dir.join(name);
+    std::fs::write(&p, bytes).unwrap();
+    let e = import::npy(&p, o).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("choose an iso inside the data range"),
+        "{e}"
+    );
+    import::volume(&import::read_npy(&p).unwrap(), o, name).unwrap()
+}
+
 #[test]
 fn npy_every_dtype_lands_at_its_sample() {
     let dir = tempfile::tempdir().unwrap();
@@ -318,22 +332,20 @@ fn npy_orders_shapes_and_axes() {
     .unwrap();
     assert_eq!(all(&w4), all(&wc));
     // 2-D and 1-D arrays are volumes one (or two) samples thick.
-    let w2 = import_npy(
+    let w2 = import_npy_uniform(
         dir.path(),
         "2d.npy",
         &npy_bytes("<f4", false, &[3, 2], &f32_le(&[1.0; 6])),
         &o,
-    )
-    .unwrap();
+    );
     assert_eq!(w2.sample([3, 2, 1]), Some(1.0));
     assert!(w2.sample([3, 2, 2]).unwrap() < 0.5);
-    let w1 = import_npy(
+    let w1 = import_npy_uniform(
         dir.path(),
         "1d.npy",
         &npy_bytes("<f4", false, &[5], &f32_le(&[1.0; 5])),
         &o,
-    )
-    .unwrap();
+    );
     assert_eq!(w1.sample([5, 1, 1]), Some(1.0));
     // Axes: array axis 0 → world z, 1 → y, 2 → x.
     let oz = NpyOptions {
@@ -356,13 +368,12 @@ fn npy_orders_shapes_and_axes() {
         iso: 0.0,
         ..o
     };
-    let wi = import_npy(
+    let wi = import_npy_uniform(
         dir.path(),
         "sdf.npy",
         &npy_bytes("<f4", false, &[3, 3, 3], &f32_le(&[-1.0; 27])),
         &oi,
-    )
-    .unwrap();
+    );
     assert!(wi.sample([2, 2, 2]).unwrap() >= wi.desc.iso);
     assert!(wi.sample([0, 2, 2]).unwrap() < wi.desc.iso);
 }
@@ -713,13 +724,12 @@ fn glb_and_obj_files_read_back() {
     let e = mesh::export(&w, &dir.path().join("s.stl"), 1.0).unwrap_err();
     assert!(e.to_string().contains(".glb or .obj"), "{e}");
     // An all-air world has nothing to export.
-    let air = import_npy(
+    let air = import_npy_uniform(
         dir.path(),
         "a.npy",
         &npy_bytes("<f4", false, &[4, 4, 4], &f32_le(&[-1.0; 64])),
         &o,
-    )
-    .unwrap();
+    );
     assert!(matches!(
         mesh::export(&air, &glb, 1.0),
         Err(mesh::MeshError::Empty(_))
