@@ -1,8 +1,9 @@
 // Fetching densities: decode a stored sample, a cell's 8 corners, an occupancy bit, trilinear density.
 //
 // Twin of crates/terrain-core/src/reference/sample.rs. Deviation: the reference indexes a slice of
-// pages; here a record's `sample_page` selects one of MAX_SAMPLE_PAGES (12) buffer arguments. All
-// sample reads go through `decode_sample`, the one place a second storage path (3D images) plugs in.
+// pages; here a record's `sample_page` selects one of MAX_SAMPLE_PAGES (12) buffer arguments; the
+// sparse path (brick table, sparse.rs) compiles only with SPARSE. All sample reads go through
+// `decode_at`, the one place a second storage path (3D images) plugs in.
 #pragma OPENCL FP_CONTRACT OFF
 
 // The buffers the render kernel binds (reference: `SceneView`).
@@ -58,12 +59,11 @@ __global const uint* sample_page(const SceneView* view, uint page) {
 #endif
 }
 
-// Sample `i` (index x + s·(y + s·z)) of chunk `rec`. f16: the device is little-endian (checked on
-// the host), so half `2·offset + i` of the page is the (i & 1) half of word offset + (i >> 1);
+// Sample `i` of the words at `base` in page `page`. f16: the device is little-endian (checked on
+// the host), so half `2·base + i` of the page is the (i & 1) half of word base + (i >> 1);
 // vload_half converts exactly, as `half::f16::to_f32` does.
-float decode_sample(const SceneView* view, const ChunkRecord* rec, uint precision, uint i) {
-    __global const uint* page = sample_page(view, rec->sample_page);
-    uint base = rec->sample_offset;
+float decode_at(const SceneView* view, uint page_index, uint base, uint precision, uint i) {
+    __global const uint* page = sample_page(view, page_index);
     if (precision == PRECISION_F16) {
         return vload_half(2u * base + i, (__global const half*)page);
     } else if (precision == PRECISION_U16) {
@@ -78,15 +78,63 @@ float decode_sample(const SceneView* view, const ChunkRecord* rec, uint precisio
     return as_float(page[base + i]);
 }
 
-// The 8 corners of cell `c`; corner k at offset (k & 1, (k >> 1) & 1, k >> 2).
+#ifdef SPARSE
+// Word offset (in the record's page) of the samples of brick `b` of a sparse chunk: its table entry
+// added to the region's start (layout: sparse.rs).
+uint brick_base(const SceneView* view, const ChunkRecord* rec, uint n, uint3 b) {
+    uint nb = (n + 3u) >> 2;
+    __global const uint* page = sample_page(view, rec->sample_page);
+    return rec->sample_offset + page[rec->sample_offset + b.x + nb * (b.y + nb * b.z)];
+}
+#endif
+
+// The sample at vertex `v` of chunk `rec` as the cell of brick `b` reads it: dense chunks by index,
+// sparse ones from the brick (`v - 4b` in 0..=4; SPARSE, set by the backend for a sparse world).
+float load_sample(const SceneView* view, const ChunkRecord* rec, uint n, uint precision, uint3 b,
+                  uint3 v) {
+#ifdef SPARSE
+    if (rec->storage == STORAGE_SPARSE) {
+        uint base = brick_base(view, rec, n, b);
+        uint e = SPARSE_BRICK + 1u;
+        uint3 l = v - 4u * b;
+        return decode_at(view, rec->sample_page, base, precision, l.x + e * (l.y + e * l.z));
+    }
+#endif
+    uint s = n + 1u;
+    return decode_at(view, rec->sample_page, rec->sample_offset, precision,
+                     v.x + s * (v.y + s * v.z));
+}
+
+// The 8 corners of cell `c`; corner k at offset (k & 1, (k >> 1) & 1, k >> 2). A sparse chunk reads
+// them from the cell's brick, whose table entry is read once.
 void load_corners(const SceneView* view, const ChunkRecord* rec, uint n, uint precision, uint3 c,
                   float out[8]) {
+#ifdef SPARSE
+    if (rec->storage == STORAGE_SPARSE) {
+        uint base = brick_base(view, rec, n, c >> 2);
+        uint e = SPARSE_BRICK + 1u;
+        uint l0 = (c.x & 3u) + e * ((c.y & 3u) + e * (c.z & 3u));
+        for (uint k = 0u; k < 8u; ++k) {
+            uint i = l0 + (k & 1u) + e * ((k >> 1) & 1u) + e * e * (k >> 2);
+            out[k] = decode_at(view, rec->sample_page, base, precision, i);
+        }
+        return;
+    }
+#endif
     uint s = n + 1u;
     uint base = c.x + s * (c.y + s * c.z);
     for (uint k = 0u; k < 8u; ++k) {
         uint i = base + (k & 1u) + s * ((k >> 1) & 1u) + s * s * (k >> 2);
-        out[k] = decode_sample(view, rec, precision, i);
+        out[k] = decode_at(view, rec->sample_page, rec->sample_offset, precision, i);
     }
+}
+
+// Whether occupancy brick `b` (4^3 cells) of chunk `rec` holds no set bit: no surface, and in sparse
+// storage a flag instead of samples.
+bool brick_empty(const SceneView* view, const ChunkRecord* rec, uint n, uint3 b) {
+    uint nb = (n + 3u) >> 2;
+    uint w = rec->occ_offset + OCC_BRICK_WORDS * (b.x + nb * (b.y + nb * b.z));
+    return (view->occupancy[w] | view->occupancy[w + 1u]) == 0u;
 }
 
 // Bit index of cell `c` (occupancy.rs `bit_index`: bricks of 4^3 cells, 64 bits = 2 words each).
@@ -125,4 +173,19 @@ float density_at(const SceneView* view, const ChunkRecord* rec, uint n, uint pre
     float c[8];
     load_corners(view, rec, n, precision, (uint3)(cx, cy, cz), c);
     return trilinear(c, f);
+}
+
+// Density at chunk-local p from a cell of brick `b` (the cell containing p, clamped into the
+// brick's cells): a point on a face between two bricks is read from the one named.
+float density_in_brick(const SceneView* view, const ChunkRecord* rec, uint n, uint precision,
+                       float3 p, uint3 b) {
+    uint3 lo = 4u * b;
+    uint3 hi = min(lo + (uint3)(3u), (uint3)(n - 1u));
+    uint3 c = (uint3)(f32_to_u32(fmax(floor(p.x), 0.0f)), f32_to_u32(fmax(floor(p.y), 0.0f)),
+                      f32_to_u32(fmax(floor(p.z), 0.0f)));
+    c = min(max(c, lo), hi);
+    float3 f = p - (float3)((float)c.x, (float)c.y, (float)c.z);
+    float corners[8];
+    load_corners(view, rec, n, precision, c, corners);
+    return trilinear(corners, f);
 }

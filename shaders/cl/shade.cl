@@ -5,19 +5,37 @@
 // variant leaves out are compiled out (`#ifdef FEAT_*`, config.h).
 #pragma OPENCL FP_CONTRACT OFF
 
-// Gradient of the interpolated density by central differences (6 trilinear fetches).
+// Gradient of the interpolated density at p in cell `cell` by central differences (6 trilinear
+// fetches), each divided by the length of its interval; an end that would fall in an empty
+// neighbouring brick is clamped into the cell's brick (reference: why).
 float3 density_gradient(__constant FrameUniform* f, const SceneView* view, const ChunkRecord* rec,
-                        float3 p) {
+                        float3 p, uint3 cell) {
     float h = f->normal_eps;
     uint n = f->chunk_size;
     uint pr = FRAME_PRECISION(f);
-    float gx = density_at(view, rec, n, pr, p + (float3)(h, 0.0f, 0.0f)) -
-               density_at(view, rec, n, pr, p - (float3)(h, 0.0f, 0.0f));
-    float gy = density_at(view, rec, n, pr, p + (float3)(0.0f, h, 0.0f)) -
-               density_at(view, rec, n, pr, p - (float3)(0.0f, h, 0.0f));
-    float gz = density_at(view, rec, n, pr, p + (float3)(0.0f, 0.0f, h)) -
-               density_at(view, rec, n, pr, p - (float3)(0.0f, 0.0f, h));
-    return (float3)(gx, gy, gz);
+    float nf = (float)n;
+    float3 q = vclamp3(p, (float3)(0.0f), (float3)(nf));
+    uint3 b = cell >> 2;
+    float3 g = (float3)(0.0f);
+    for (uint a = 0u; a < 3u; ++a) {
+        float hi = fmin(get3(q, a) + h, nf);
+        float lo = fmax(get3(q, a) - h, 0.0f);
+        uint ba = getu3(b, a);
+        uint3 bh = setu3(b, a, min(f32_to_u32(floor(hi)), n - 1u) >> 2);
+        if (getu3(bh, a) != ba && brick_empty(view, rec, n, bh)) {
+            hi = fmin(hi, (float)(4u * ba + 4u));
+            bh = b;
+        }
+        uint3 bl = setu3(b, a, min(f32_to_u32(floor(lo)), n - 1u) >> 2);
+        if (getu3(bl, a) != ba && brick_empty(view, rec, n, bl)) {
+            lo = fmax(lo, (float)(4u * ba));
+            bl = b;
+        }
+        float d = density_in_brick(view, rec, n, pr, set3(q, a, hi), bh) -
+                  density_in_brick(view, rec, n, pr, set3(q, a, lo), bl);
+        g = set3(g, a, d / (hi - lo));
+    }
+    return g;
 }
 
 // Outward surface normal at a hit: −∇/|∇| (density grows into the solid); cube mode: face normal.
@@ -39,7 +57,7 @@ float3 surface_normal(__constant FrameUniform* f, const SceneView* view, const H
         return n;
     }
     ChunkRecord rec = view->records[hit->rec];
-    float3 g = density_gradient(f, view, &rec, hit->local_pos);
+    float3 g = density_gradient(f, view, &rec, hit->local_pos, hit->cell);
     float len2 = dot3(g, g);
     if (len2 < 1.0e-24f) {
         return -d;

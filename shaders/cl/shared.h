@@ -53,6 +53,10 @@
 #define OCC_GROUP 64u
 #define OCC_BRICK 4u
 #define OCC_BRICK_WORDS 2u
+#define STORAGE_DENSE 0u
+#define STORAGE_SPARSE 1u
+#define SPARSE_BRICK 4u
+#define SPARSE_BRICK_SAMPLES 125u
 #define BOX_GROUP 256u
 #define DISPLAY_WORDS_PER_PIXEL 2u
 #define EDIT_GROUP 64u
@@ -115,6 +119,10 @@ typedef struct ChunkRecord {
     uint sample_page;
     uint sample_offset;
     uint kind;
+    uint storage;
+    uint _pad0;
+    uint _pad1;
+    uint _pad2;
 } ChunkRecord;
 
 typedef struct PixelOut {

@@ -132,10 +132,9 @@ bool face_crossing(__constant FrameUniform* f, const SceneView* view, const Chun
     if (!prev_tested || *prev_side < 0) {
         return false;
     }
-    uint s = f->chunk_size + 1u;
     uint3 c = convert_uint3(cell);
-    uint i = c.x + s * (c.y + s * c.z);
-    int side = inside(decode_sample(view, rec, FRAME_PRECISION(f), i) - f->iso) ? 1 : 0;
+    float v = load_sample(view, rec, f->chunk_size, FRAME_PRECISION(f), c >> 2, c);
+    int side = inside(v - f->iso) ? 1 : 0;
     bool crossed = side != *prev_side;
     *prev_side = side;
     return crossed;

@@ -51,3 +51,35 @@ int f32_to_i32(float x) {
 uint f32_to_u32(float x) {
     return convert_uint_sat_rtz(x);
 }
+
+// Component `a` (0 = x, 1 = y, 2 = z) of a vector, and the vector with component `a` replaced (the
+// reference indexes `v[a]`; OpenCL C vectors take no run-time index).
+float get3(float3 v, uint a) {
+    return a == 0u ? v.x : (a == 1u ? v.y : v.z);
+}
+
+float3 set3(float3 v, uint a, float x) {
+    if (a == 0u) {
+        v.x = x;
+    } else if (a == 1u) {
+        v.y = x;
+    } else {
+        v.z = x;
+    }
+    return v;
+}
+
+uint getu3(uint3 v, uint a) {
+    return a == 0u ? v.x : (a == 1u ? v.y : v.z);
+}
+
+uint3 setu3(uint3 v, uint a, uint x) {
+    if (a == 0u) {
+        v.x = x;
+    } else if (a == 1u) {
+        v.y = x;
+    } else {
+        v.z = x;
+    }
+    return v;
+}

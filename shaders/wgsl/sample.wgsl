@@ -2,7 +2,7 @@
 //
 // Twin of crates/terrain-core/src/reference/sample.rs (same function names, same float operations in
 // the same order). Deviations: buffers are the module-scope bindings of render.wgsl instead of a
-// `SceneView`; the page `rec.sample_page` is picked by `page_word` from the MAX_SAMPLE_PAGES (12) page bindings; the
+// `SceneView`; the sparse path (brick table, sparse.rs) compiles only with SPARSE; the page `rec.sample_page` is picked by `page_word` from the MAX_SAMPLE_PAGES (12) page bindings; the
 // precision parameter is called `prec` (`precision` is a WGSL reserved word). Specialised variants
 // compile only their own precision's decoder; GENERIC switches on the run-time code.
 //
@@ -57,8 +57,8 @@ fn page_word(page: u32, i: u32) -> u32 {
 // f16 bits to f32 with integer operations (unpack2x16float needs a capability some devices lack); exact
 // for every finite f16. Inf/NaN (exponent 31) decode to finite values 2^16..2^17 instead: the world never
 // stores them (densities are clamped to [0, 1]) and the kernel must not produce them.
-fn decode_f16(rec: ChunkRecord, i: u32) -> f32 {
-    let w = page_word(rec.sample_page, rec.sample_offset + (i >> 1u));
+fn decode_f16(page: u32, base: u32, i: u32) -> f32 {
+    let w = page_word(page, base + (i >> 1u));
     let h = (w >> ((i & 1u) * 16u)) & 0xFFFFu;
     let sign = (h & 0x8000u) << 16u;
     let e = (h >> 10u) & 0x1Fu;
@@ -73,56 +73,101 @@ fn decode_f16(rec: ChunkRecord, i: u32) -> f32 {
 #endif
 
 #if GENERIC || PRECISION == PRECISION_U16
-fn decode_u16(rec: ChunkRecord, i: u32) -> f32 {
-    let w = page_word(rec.sample_page, rec.sample_offset + (i >> 1u));
+fn decode_u16(page: u32, base: u32, i: u32) -> f32 {
+    let w = page_word(page, base + (i >> 1u));
     // The sample feeds `trilinear`'s differences: rounded here, not fused there.
     return exact(f32((w >> ((i & 1u) * 16u)) & 0xFFFFu) * (1.0f / 65535.0f));
 }
 #endif
 
 #if GENERIC || PRECISION == PRECISION_U8
-fn decode_u8(rec: ChunkRecord, i: u32) -> f32 {
-    let w = page_word(rec.sample_page, rec.sample_offset + (i >> 2u));
+fn decode_u8(page: u32, base: u32, i: u32) -> f32 {
+    let w = page_word(page, base + (i >> 2u));
     return exact(f32((w >> ((i & 3u) * 8u)) & 0xFFu) * (1.0f / 255.0f));
 }
 #endif
 
 #if GENERIC || PRECISION == PRECISION_F32
-fn decode_f32(rec: ChunkRecord, i: u32) -> f32 {
-    return bitcast<f32>(page_word(rec.sample_page, rec.sample_offset + i));
+fn decode_f32(page: u32, base: u32, i: u32) -> f32 {
+    return bitcast<f32>(page_word(page, base + i));
 }
 #endif
 
-// Decodes sample `i` of the chunk `rec` (index `x + s·(y + s·z)`).
-fn decode_sample(rec: ChunkRecord, prec: u32, i: u32) -> f32 {
+// Decodes sample `i` of the words at `base` in page `page`.
+fn decode_at(page: u32, base: u32, prec: u32, i: u32) -> f32 {
 #ifdef GENERIC
     switch prec {
-        case PRECISION_F16: { return decode_f16(rec, i); }
-        case PRECISION_U16: { return decode_u16(rec, i); }
-        case PRECISION_U8: { return decode_u8(rec, i); }
-        default: { return decode_f32(rec, i); }
+        case PRECISION_F16: { return decode_f16(page, base, i); }
+        case PRECISION_U16: { return decode_u16(page, base, i); }
+        case PRECISION_U8: { return decode_u8(page, base, i); }
+        default: { return decode_f32(page, base, i); }
     }
 #elif PRECISION == PRECISION_F16
-    return decode_f16(rec, i);
+    return decode_f16(page, base, i);
 #elif PRECISION == PRECISION_U16
-    return decode_u16(rec, i);
+    return decode_u16(page, base, i);
 #elif PRECISION == PRECISION_U8
-    return decode_u8(rec, i);
+    return decode_u8(page, base, i);
 #else
-    return decode_f32(rec, i);
+    return decode_f32(page, base, i);
 #endif
 }
 
-// The 8 corners of cell `c`; corner `k` sits at offset `(k & 1, (k >> 1) & 1, k >> 2)`.
+#ifdef SPARSE
+// Word offset (in the record's page) of the samples of brick `b` of a sparse chunk: its table entry
+// added to the region's start (layout: sparse.rs).
+fn brick_base(rec: ChunkRecord, n: u32, b: vec3<u32>) -> u32 {
+    let nb = (n + 3u) >> 2u;
+    return rec.sample_offset + page_word(rec.sample_page, rec.sample_offset + b.x + nb * (b.y + nb * b.z)); // fma-safe: integer
+}
+#endif
+
+// The sample at vertex `v` of chunk `rec` as the cell of brick `b` reads it: dense chunks by index,
+// sparse ones from the brick (`v - 4b` in 0..=4; SPARSE, set by the backend for a sparse world).
+fn load_sample(rec: ChunkRecord, n: u32, prec: u32, b: vec3<u32>, v: vec3<u32>) -> f32 {
+#ifdef SPARSE
+    if (rec.storage == STORAGE_SPARSE) {
+        let base = brick_base(rec, n, b);
+        let e = SPARSE_BRICK + 1u;
+        let l = v - 4u * b; // fma-safe: integer
+        return decode_at(rec.sample_page, base, prec, l.x + e * (l.y + e * l.z)); // fma-safe: integer
+    }
+#endif
+    let s = n + 1u;
+    return decode_at(rec.sample_page, rec.sample_offset, prec, v.x + s * (v.y + s * v.z)); // fma-safe: integer
+}
+
+// The 8 corners of cell `c`; corner `k` sits at offset `(k & 1, (k >> 1) & 1, k >> 2)`. A sparse
+// chunk reads them from the cell's brick, whose table entry is read once.
 fn load_corners(rec: ChunkRecord, n: u32, prec: u32, c: vec3<u32>) -> array<f32, 8> {
+    var out: array<f32, 8>;
+#ifdef SPARSE
+    if (rec.storage == STORAGE_SPARSE) {
+        let base = brick_base(rec, n, c >> vec3<u32>(2u));
+        let e = SPARSE_BRICK + 1u;
+        let l0 = (c.x & 3u) + e * ((c.y & 3u) + e * (c.z & 3u)); // fma-safe: integer
+        for (var k = 0u; k < 8u; k++) {
+            let i = l0 + (k & 1u) + e * ((k >> 1u) & 1u) + e * e * (k >> 2u); // fma-safe: integer
+            out[k] = decode_at(rec.sample_page, base, prec, i);
+        }
+        return out;
+    }
+#endif
     let s = n + 1u;
     let base = c.x + s * (c.y + s * c.z); // fma-safe: integer
-    var out: array<f32, 8>;
     for (var k = 0u; k < 8u; k++) {
         let i = base + (k & 1u) + s * ((k >> 1u) & 1u) + s * s * (k >> 2u); // fma-safe: integer
-        out[k] = decode_sample(rec, prec, i);
+        out[k] = decode_at(rec.sample_page, rec.sample_offset, prec, i);
     }
     return out;
+}
+
+// Whether occupancy brick `b` (4^3 cells) of chunk `rec` holds no set bit: no surface, and in
+// sparse storage a flag instead of samples.
+fn brick_empty(rec: ChunkRecord, n: u32, b: vec3<u32>) -> bool {
+    let nb = (n + 3u) >> 2u;
+    let w = rec.occ_offset + OCC_BRICK_WORDS * (b.x + nb * (b.y + nb * b.z)); // fma-safe: integer
+    return (occupancy[w] | occupancy[w + 1u]) == 0u;
 }
 
 #ifdef FEAT_OCCUPANCY
@@ -161,4 +206,14 @@ fn density_at(rec: ChunkRecord, n: u32, prec: u32, p: vec3<f32>) -> f32 {
     let cz = min(u32(floor(q.z)), n - 1u);
     let f = q - vec3<f32>(f32(cx), f32(cy), f32(cz));
     return trilinear(load_corners(rec, n, prec, vec3<u32>(cx, cy, cz)), f);
+}
+
+// Density at chunk-local point `p` from a cell of brick `b` (the cell containing `p`, clamped into
+// the brick's cells): a point on a face between two bricks is read from the one named.
+fn density_in_brick(rec: ChunkRecord, n: u32, prec: u32, p: vec3<f32>, b: vec3<u32>) -> f32 {
+    let lo = 4u * b; // fma-safe: integer
+    let hi = min(lo + vec3<u32>(3u), vec3<u32>(n - 1u));
+    let c = clamp(vec3<u32>(max(floor(p), vec3<f32>(0.0f))), lo, hi);
+    let f = p - vec3<f32>(c);
+    return trilinear(load_corners(rec, n, prec, c), f);
 }

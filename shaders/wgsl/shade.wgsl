@@ -7,15 +7,40 @@
 // Features a specialised variant leaves out are compiled out (FEAT_*); the run-time flag checks stay.
 // Products that feed a sum go through `exact`/`exact3` (sample.wgsl: FMA contraction).
 
-// Gradient of the interpolated density by central differences (6 trilinear fetches).
-fn density_gradient(rec: ChunkRecord, p: vec3<f32>) -> vec3<f32> {
+// Gradient of the interpolated density at `p` in cell `cell` by central differences (6 trilinear
+// fetches), each divided by the length of its interval; an end that would fall in an empty
+// neighbouring brick is clamped into the cell's brick (reference: why).
+fn density_gradient(rec: ChunkRecord, p: vec3<f32>, cell: vec3<u32>) -> vec3<f32> {
     let h = frame.normal_eps;
     let n = frame.chunk_size;
     let pr = frame.precision_;
-    let gx = density_at(rec, n, pr, p + vec3<f32>(h, 0.0f, 0.0f)) - density_at(rec, n, pr, p - vec3<f32>(h, 0.0f, 0.0f));
-    let gy = density_at(rec, n, pr, p + vec3<f32>(0.0f, h, 0.0f)) - density_at(rec, n, pr, p - vec3<f32>(0.0f, h, 0.0f));
-    let gz = density_at(rec, n, pr, p + vec3<f32>(0.0f, 0.0f, h)) - density_at(rec, n, pr, p - vec3<f32>(0.0f, 0.0f, h));
-    return vec3<f32>(gx, gy, gz);
+    let nf = f32(n);
+    let q = min(max(p, vec3<f32>(0.0f)), vec3<f32>(nf));
+    let b = cell >> vec3<u32>(2u);
+    var g = vec3<f32>(0.0f);
+    for (var a = 0u; a < 3u; a++) {
+        var hi = min(q[a] + h, nf);
+        var lo = max(q[a] - h, 0.0f);
+        var bh = b;
+        var bl = b;
+        bh[a] = min(u32(floor(hi)), n - 1u) >> 2u;
+        if (bh[a] != b[a] && brick_empty(rec, n, bh)) {
+            hi = min(hi, f32(4u * b[a] + 4u)); // fma-safe: integer
+            bh[a] = b[a];
+        }
+        bl[a] = min(u32(floor(lo)), n - 1u) >> 2u;
+        if (bl[a] != b[a] && brick_empty(rec, n, bl)) {
+            lo = max(lo, f32(4u * b[a])); // fma-safe: integer
+            bl[a] = b[a];
+        }
+        var ph = q;
+        var pl = q;
+        ph[a] = hi;
+        pl[a] = lo;
+        let d = density_in_brick(rec, n, pr, ph, bh) - density_in_brick(rec, n, pr, pl, bl);
+        g[a] = d / (hi - lo);
+    }
+    return g;
 }
 
 // Outward surface normal at a hit; density grows into the solid, so it is -grad/|grad|.
@@ -35,7 +60,7 @@ fn surface_normal(hit: Hit, d: vec3<f32>) -> vec3<f32> {
         return n;
     }
 #endif
-    let g = density_gradient(records[hit.rec], hit.local);
+    let g = density_gradient(records[hit.rec], hit.local, hit.cell);
     let len2 = dot3(g, g);
     if (len2 < 1.0e-24f) {
         return -d;

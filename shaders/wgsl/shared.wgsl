@@ -51,6 +51,10 @@ const ROCK_B: f32 = 0.42;
 const OCC_GROUP: u32 = 64u;
 const OCC_BRICK: u32 = 4u;
 const OCC_BRICK_WORDS: u32 = 2u;
+const STORAGE_DENSE: u32 = 0u;
+const STORAGE_SPARSE: u32 = 1u;
+const SPARSE_BRICK: u32 = 4u;
+const SPARSE_BRICK_SAMPLES: u32 = 125u;
 const BOX_GROUP: u32 = 256u;
 const DISPLAY_WORDS_PER_PIXEL: u32 = 2u;
 const EDIT_GROUP: u32 = 64u;
@@ -113,6 +117,10 @@ struct ChunkRecord {
     sample_page: u32,
     sample_offset: u32,
     kind: u32,
+    storage: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 struct PixelOut {

@@ -131,10 +131,9 @@ fn face_crossing(rec: ChunkRecord, cell: vec3<i32>, prev_side: ptr<function, i32
     if (!prev_tested || *prev_side < 0i) {
         return false;
     }
-    let s = frame.chunk_size + 1u;
     let c = vec3<u32>(cell);
-    let i = c.x + s * (c.y + s * c.z); // fma-safe: integer
-    let side = select(0i, 1i, inside(decode_sample(rec, frame.precision_, i) - frame.iso));
+    let v = load_sample(rec, frame.chunk_size, frame.precision_, c >> vec3<u32>(2u), c);
+    let side = select(0i, 1i, inside(v - frame.iso));
     let crossed = side != *prev_side;
     *prev_side = side;
     return crossed;

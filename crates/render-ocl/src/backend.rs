@@ -41,7 +41,7 @@ use terrain_core::backend::{
 use terrain_core::config::KernelConfig;
 use terrain_core::edit::Stroke;
 use terrain_core::layout::{FrameUniform, PixelOut};
-use terrain_core::packed::{PackedWorld, MAX_SAMPLE_PAGES};
+use terrain_core::packed::{PackedWorld, PagePolicy, Storage, WorldVariant, MAX_SAMPLE_PAGES};
 use terrain_core::resident::{record_for, resident_layout, GenSpec};
 use terrain_core::world::{Chunk, ChunkCoord, World, WorldDesc};
 
@@ -188,7 +188,7 @@ pub struct OclBackend {
     correctly_rounded_divide_sqrt: bool,
     /// Keyed by the variant and whether it is a `DISPLAY` kernel.
     /// Render kernels by (variant, display frames, multi-page world).
-    kernels: HashMap<(KernelConfig, bool, bool), Kernel>,
+    kernels: HashMap<(KernelConfig, bool, WorldVariant), Kernel>,
     pub(crate) world: Option<DeviceWorld>,
     frame_buf: Buffer<u32>,
     out: Option<Buffer<u32>>,
@@ -455,28 +455,42 @@ impl OclBackend {
 
     /// The full build options of a variant for `PixelOut` frames or, with `display`, for display
     /// frames (`-D DISPLAY=1`).
-    /// A world in one page (`multi_page` off) reads it without the page switch, as the WGSL twin.
+    /// A world in one page reads it without the page switch, a dense world without the brick
+    /// table (`WorldVariant`), as the WGSL twin.
     pub fn variant_build_options(
         &self,
         config: &KernelConfig,
         display: bool,
-        multi_page: bool,
+        world: WorldVariant,
     ) -> String {
         let mut o = self.build_options(config);
         if display {
             o += " -D DISPLAY=1";
         }
-        if multi_page {
-            o += " -D MULTI_PAGE=1";
+        for d in world.defines() {
+            o += &format!(" -D {d}=1");
         }
         o
     }
 
-    /// Whether the uploaded world spans more than one sample page.
-    pub fn multi_page(&self) -> bool {
+    /// `Err` for a sparsely stored world: the resident edit and fetch paths address dense slots.
+    fn refuse_sparse(&self) -> Result<(), BackendError> {
+        if self.world_variant().sparse {
+            return Err(BackendError::Unsupported {
+                backend: "opencl",
+                what: "edit or fetch chunks of a sparsely stored world on the device (edit the \
+                       host world and upload it again)",
+            });
+        }
+        Ok(())
+    }
+
+    /// The uploaded world's kernel variant (pages, sparse storage).
+    pub fn world_variant(&self) -> WorldVariant {
         self.world
             .as_ref()
-            .is_some_and(|w| w.packed.page_words.len() > 1)
+            .map(|w| WorldVariant::of(&w.packed))
+            .unwrap_or_default()
     }
 
     /// [`OclBackend::prepare`] for display frames (`display`) or `PixelOut` frames.
@@ -485,15 +499,15 @@ impl OclBackend {
         config: KernelConfig,
         display: bool,
     ) -> Result<(), BackendError> {
-        let multi_page = self.multi_page();
-        if self.kernels.contains_key(&(config, display, multi_page)) {
+        let world = self.world_variant();
+        if self.kernels.contains_key(&(config, display, world)) {
             return Ok(());
         }
         let label = format!(
             "{RENDER_KERNEL}[{}{}{}]",
             config.label(),
             if display { ", display" } else { "" },
-            if multi_page { ", multi-page" } else { "" }
+            world.label()
         );
         check_defines(&SOURCES).map_err(|errs| BackendError::Build {
             kernel: label.clone(),
@@ -506,7 +520,7 @@ impl OclBackend {
         let program = self.build_program(
             &label,
             &render_source(),
-            &self.variant_build_options(&config, display, multi_page),
+            &self.variant_build_options(&config, display, world),
         )?;
         let mut b = Kernel::builder();
         b.program(&program)
@@ -518,13 +532,13 @@ impl OclBackend {
         let kernel = b
             .build()
             .map_err(|e| dev_err(&format!("creating kernel `{label}`"), e))?;
-        self.kernels.insert((config, display, multi_page), kernel);
+        self.kernels.insert((config, display, world), kernel);
         Ok(())
     }
 
     /// The cached kernel of a prepared variant.
     pub(crate) fn kernel(&self, config: KernelConfig, display: bool) -> Option<&Kernel> {
-        self.kernels.get(&(config, display, self.multi_page()))
+        self.kernels.get(&(config, display, self.world_variant()))
     }
 
     /// The compute program's kernels, built on first use.
@@ -700,7 +714,36 @@ impl Backend for OclBackend {
         Ok(())
     }
 
+    fn upload_world_as(&mut self, world: &World, storage: Storage) -> Result<(), BackendError> {
+        if storage == Storage::Dense {
+            return self.upload_world(world);
+        }
+        let policy = PagePolicy::Pooled {
+            max_page_words: self.max_page_words,
+        };
+        let packed = PackedWorld::layout_storage(world, policy, storage)?;
+        let records = packed.records.clone();
+        let occupancy = packed.occupancy(world);
+        let pages: Vec<Vec<u32>> = (0..packed.page_words.len())
+            .map(|p| packed.page(world, p))
+            .collect();
+        let mut words = self.allocate_world(world.desc, packed, &records)?;
+        let w = self.world.as_ref().expect("allocated");
+        Self::write(&w.occupancy, 0, &occupancy, "occupancy")?;
+        for (p, page) in pages.iter().enumerate() {
+            Self::write(w.samples.page(p), 0, page, "sparse sample page")?;
+            words += page.len();
+        }
+        self.stats.full_uploads += 1;
+        self.stats.last_words = words + occupancy.len();
+        Ok(())
+    }
+
     fn update_chunks(&mut self, world: &World, touched: &[ChunkCoord]) -> Result<(), BackendError> {
+        if self.world_variant().sparse {
+            // A sparse world's regions change size with an edit: upload it again.
+            return self.upload_world_as(world, Storage::Sparse);
+        }
         let Some(old) = self.world.as_ref() else {
             return self.upload_world(world);
         };
@@ -728,10 +771,12 @@ impl Backend for OclBackend {
     }
 
     fn fetch_chunks(&mut self, coords: &[ChunkCoord]) -> Result<Vec<Chunk>, BackendError> {
+        self.refuse_sparse()?;
         self.fetch_resident(coords)
     }
 
     fn write_chunks(&mut self, chunks: &[&Chunk]) -> Result<(), BackendError> {
+        self.refuse_sparse()?;
         self.write_resident(chunks)
     }
 
@@ -757,6 +802,7 @@ impl Backend for OclBackend {
     }
 
     fn device_stroke(&mut self, stroke: &Stroke) -> Result<Option<DeviceEdit>, BackendError> {
+        self.refuse_sparse()?;
         self.stroke_resident(stroke)
     }
 
@@ -770,6 +816,7 @@ impl Backend for OclBackend {
         dims: [u32; 3],
         values: &[f32],
     ) -> Result<Vec<ChunkCoord>, BackendError> {
+        self.refuse_sparse()?;
         self.restore_resident(lo, dims, values)
     }
 

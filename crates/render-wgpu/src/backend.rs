@@ -23,7 +23,7 @@ use terrain_core::backend::{
     Backend, BackendError, BackendInfo, DisplayFrame, Pick, RenderedFrame,
 };
 use terrain_core::layout::{ChunkRecord, FrameUniform, PixelOut};
-use terrain_core::packed::{PackedWorld, MAX_SAMPLE_PAGES};
+use terrain_core::packed::{PackedWorld, PagePolicy, Storage, WorldVariant, MAX_SAMPLE_PAGES};
 use terrain_core::resident::{record_for, resident_layout, GenSpec};
 use terrain_core::world::{Chunk, ChunkCoord, ChunkData, World, WorldDesc};
 use terrain_core::KernelConfig;
@@ -142,7 +142,7 @@ pub struct WgpuBackend {
     pipeline_layout: wgpu::PipelineLayout,
     /// Keyed by the variant, whether the world needs more than one sample page, and whether it is a
     /// display kernel.
-    pipelines: HashMap<(KernelConfig, bool, bool), wgpu::ComputePipeline>,
+    pipelines: HashMap<(KernelConfig, WorldVariant, bool), wgpu::ComputePipeline>,
     uniform: wgpu::Buffer,
     dummy_page: wgpu::Buffer,
     pub(crate) world: Option<WorldBuffers>,
@@ -473,7 +473,7 @@ impl WgpuBackend {
         kernel: KernelConfig,
         display: bool,
     ) -> Result<(), BackendError> {
-        let key = (kernel, self.multi_page(), display);
+        let key = (kernel, self.world_variant(), display);
         if self.pipelines.contains_key(&key) {
             return Ok(());
         }
@@ -511,11 +511,24 @@ impl WgpuBackend {
         Ok(())
     }
 
-    /// Whether the uploaded world spans more than one sample page.
-    fn multi_page(&self) -> bool {
+    /// `Err` for a sparsely stored world: the resident edit and fetch paths address dense slots.
+    fn refuse_sparse(&self) -> Result<(), BackendError> {
+        if self.world_variant().sparse {
+            return Err(BackendError::Unsupported {
+                backend: "wgpu",
+                what: "edit or fetch chunks of a sparsely stored world on the device (edit the \
+                       host world and upload it again)",
+            });
+        }
+        Ok(())
+    }
+
+    /// The uploaded world's kernel variant (pages, sparse storage).
+    fn world_variant(&self) -> WorldVariant {
         self.world
             .as_ref()
-            .is_some_and(|w| w.packed.page_words.len() > 1)
+            .map(|w| WorldVariant::of(&w.packed))
+            .unwrap_or_default()
     }
 
     /// A zeroed world buffer of `bytes` (at least 4) that kernels read and write and copies read.
@@ -785,7 +798,7 @@ impl WgpuBackend {
         groups: [u32; 2],
         timed: bool,
     ) {
-        let pipeline = &self.pipelines[&(kernel, self.multi_page(), true)];
+        let pipeline = &self.pipelines[&(kernel, self.world_variant(), true)];
         let bind_group = self.display_bind_group.as_ref().expect("created");
         let timer = self
             .display_timer
@@ -1003,7 +1016,39 @@ impl Backend for WgpuBackend {
         self.full_upload(world, packed)
     }
 
+    fn upload_world_as(&mut self, world: &World, storage: Storage) -> Result<(), BackendError> {
+        if storage == Storage::Dense {
+            return self.upload_world(world);
+        }
+        let policy = PagePolicy::Pooled {
+            max_page_words: self.max_page_words(),
+        };
+        let packed = PackedWorld::layout_storage(world, policy, storage)?;
+        let records = packed.records.clone();
+        let occupancy = packed.occupancy(world);
+        let pages: Vec<Vec<u32>> = (0..packed.page_words.len())
+            .map(|p| packed.page(world, p))
+            .collect();
+        let mut bytes = self.allocate_world(world.desc, packed, &records)?;
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let w = self.world.as_ref().expect("allocated");
+        self.queue
+            .write_buffer(&w.occupancy, 0, bytemuck::cast_slice(&occupancy));
+        for (buf, words) in w.pages.iter().zip(&pages) {
+            self.queue.write_buffer(buf, 0, bytemuck::cast_slice(words));
+            bytes += words.len() as u64 * 4;
+        }
+        pop_scope(scope, "sparse world upload")?;
+        self.stats.full_uploads += 1;
+        self.stats.last_bytes = bytes + occupancy.len() as u64 * 4;
+        Ok(())
+    }
+
     fn update_chunks(&mut self, world: &World, touched: &[ChunkCoord]) -> Result<(), BackendError> {
+        if self.world_variant().sparse {
+            // A sparse world's regions change size with an edit: upload it again.
+            return self.upload_world_as(world, Storage::Sparse);
+        }
         let packed = self.layout_for(world)?;
         let Some(old) = self.world.as_ref() else {
             return self.full_upload(world, packed);
@@ -1022,6 +1067,7 @@ impl Backend for WgpuBackend {
     }
 
     fn fetch_chunks(&mut self, coords: &[ChunkCoord]) -> Result<Vec<Chunk>, BackendError> {
+        self.refuse_sparse()?;
         self.fetch_resident(coords)
     }
 
@@ -1034,6 +1080,7 @@ impl Backend for WgpuBackend {
     }
 
     fn write_chunks(&mut self, chunks: &[&Chunk]) -> Result<(), BackendError> {
+        self.refuse_sparse()?;
         self.write_resident(chunks)
     }
 
@@ -1080,6 +1127,7 @@ impl Backend for WgpuBackend {
         &mut self,
         stroke: &terrain_core::edit::Stroke,
     ) -> Result<Option<terrain_core::backend::DeviceEdit>, BackendError> {
+        self.refuse_sparse()?;
         self.stroke_resident(stroke)
     }
 
@@ -1093,6 +1141,7 @@ impl Backend for WgpuBackend {
         dims: [u32; 3],
         values: &[f32],
     ) -> Result<Vec<ChunkCoord>, BackendError> {
+        self.refuse_sparse()?;
         self.restore_resident(lo, dims, values)
     }
 
@@ -1164,7 +1213,7 @@ impl Backend for WgpuBackend {
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         self.bind_group()?;
         let output = self.output.as_ref().expect("ensured");
-        let pipeline = &self.pipelines[&(kernel, self.multi_page(), false)];
+        let pipeline = &self.pipelines[&(kernel, self.world_variant(), false)];
         let bind_group = self.bind_group.as_ref().expect("created");
         self.queue
             .write_buffer(&self.uniform, 0, bytemuck::bytes_of(frame));

@@ -11,6 +11,7 @@
 
 use std::path::{Path, PathBuf};
 
+use terrain_core::packed::WorldVariant;
 use terrain_core::KernelConfig;
 
 use crate::preprocess::{preprocess, Composed, PreprocessError};
@@ -182,19 +183,24 @@ pub fn kernel_source_paged(
     config: &KernelConfig,
     multi_page: bool,
 ) -> Result<Composed, ShaderError> {
-    kernel_source_variant(config, multi_page, false)
+    let world = WorldVariant {
+        multi_page,
+        sparse: false,
+    };
+    kernel_source_variant(config, world, false)
 }
 
-/// [`kernel_source_paged`], for display frames (`display`: colour and distance per pixel instead of
-/// `PixelOut`, the `DISPLAY` define) or for tests and tools.
+/// [`kernel_source`] for the uploaded world's variant (`MULTI_PAGE`, `SPARSE`), for display frames
+/// (`display`: colour and distance per pixel instead of `PixelOut`, the `DISPLAY` define) or for
+/// tests and tools.
 pub fn kernel_source_variant(
     config: &KernelConfig,
-    multi_page: bool,
+    world: WorldVariant,
     display: bool,
 ) -> Result<Composed, ShaderError> {
     let mut defines = config.defines();
-    if multi_page {
-        defines.push(("MULTI_PAGE".into(), "1".into()));
+    for d in world.defines() {
+        defines.push((d.into(), "1".into()));
     }
     if display {
         defines.push(("DISPLAY".into(), "1".into()));

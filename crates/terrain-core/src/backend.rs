@@ -4,7 +4,7 @@
 use crate::config::KernelConfig;
 use crate::edit::Stroke;
 use crate::layout::{FrameUniform, PixelOut, MISS_DISTANCE};
-use crate::packed::{PackedWorld, PagePolicy};
+use crate::packed::{PackedWorld, PagePolicy, Storage};
 use crate::reference::render::render_frame;
 use crate::reference::SceneView;
 use crate::resident::GenSpec;
@@ -99,6 +99,18 @@ pub trait Backend {
     fn info(&self) -> BackendInfo;
     /// Uploads the whole world (replacing any previous one).
     fn upload_world(&mut self, world: &World) -> Result<(), BackendError>;
+    /// Uploads the whole world with its dense chunks stored as `storage` says (`Storage::Sparse`:
+    /// a brick table and the bricks with surface, `sparse.rs`). A sparse world renders the same
+    /// image as a dense one; edits re-upload it whole. The default supports dense storage only.
+    fn upload_world_as(&mut self, world: &World, storage: Storage) -> Result<(), BackendError> {
+        match storage {
+            Storage::Dense => self.upload_world(world),
+            Storage::Sparse => Err(BackendError::Unsupported {
+                backend: "this",
+                what: "store a world sparsely",
+            }),
+        }
+    }
     /// Re-uploads the data of chunks an edit touched (falls back to a full upload when the layout
     /// changed, e.g. a uniform chunk became dense).
     fn update_chunks(&mut self, world: &World, touched: &[ChunkCoord]) -> Result<(), BackendError>;
@@ -235,6 +247,7 @@ pub trait Backend {
 #[derive(Debug, Default)]
 pub struct CpuBackend {
     world: Option<(World, PackedWorld, Vec<u32>)>,
+    storage: Storage,
     /// The last display frame's size, colours and hit distances (for `pick`, `read_display`).
     last_display: Option<(u32, u32, Vec<u32>, Vec<f32>)>,
     frames: u64,
@@ -255,9 +268,13 @@ impl Backend for CpuBackend {
         }
     }
     fn upload_world(&mut self, world: &World) -> Result<(), BackendError> {
-        let packed = PackedWorld::layout(world, PagePolicy::PerChunk)?;
+        self.upload_world_as(world, Storage::Dense)
+    }
+    fn upload_world_as(&mut self, world: &World, storage: Storage) -> Result<(), BackendError> {
+        let packed = PackedWorld::layout_storage(world, PagePolicy::PerChunk, storage)?;
         let occ = packed.occupancy(world);
         self.world = Some((world.clone(), packed, occ));
+        self.storage = storage;
         Ok(())
     }
     fn update_chunks(&mut self, world: &World, touched: &[ChunkCoord]) -> Result<(), BackendError> {
@@ -273,7 +290,7 @@ impl Backend for CpuBackend {
                 own.insert_chunk(chunk.clone());
             }
         }
-        let packed = PackedWorld::layout(own, PagePolicy::PerChunk)?;
+        let packed = PackedWorld::layout_storage(own, PagePolicy::PerChunk, self.storage)?;
         let occ = packed.occupancy(own);
         let (_, p, o) = self.world.as_mut().expect("checked above");
         *p = packed;
@@ -289,7 +306,7 @@ impl Backend for CpuBackend {
             return Err(BackendError::VariantMismatch(kernel.label()));
         }
         let (world, packed, occ) = self.world.as_ref().ok_or(BackendError::NoWorld)?;
-        let pages = packed.per_chunk_pages(world);
+        let pages = packed.pages(world);
         let view = SceneView {
             records: &packed.records,
             grid: &packed.grid,
@@ -326,7 +343,7 @@ impl Backend for CpuBackend {
         for c in chunks {
             world.insert_chunk((*c).clone());
         }
-        let packed = PackedWorld::layout(&world, PagePolicy::PerChunk)?;
+        let packed = PackedWorld::layout_storage(&world, PagePolicy::PerChunk, self.storage)?;
         let occ = packed.occupancy(&world);
         self.world = Some((world, packed, occ));
         Ok(())
@@ -376,9 +393,18 @@ pub fn with_reference_view<R>(
     world: &World,
     f: impl FnOnce(&SceneView) -> R,
 ) -> Result<R, BackendError> {
-    let packed = PackedWorld::layout(world, PagePolicy::PerChunk)?;
+    with_reference_view_as(world, Storage::Dense, f)
+}
+
+/// [`with_reference_view`] with the dense chunks stored as `storage` says.
+pub fn with_reference_view_as<R>(
+    world: &World,
+    storage: Storage,
+    f: impl FnOnce(&SceneView) -> R,
+) -> Result<R, BackendError> {
+    let packed = PackedWorld::layout_storage(world, PagePolicy::PerChunk, storage)?;
     let occ = packed.occupancy(world);
-    let pages = packed.per_chunk_pages(world);
+    let pages = packed.pages(world);
     let view = SceneView {
         records: &packed.records,
         grid: &packed.grid,
@@ -394,4 +420,13 @@ pub fn render_reference(
     frame: &FrameUniform,
 ) -> Result<Vec<PixelOut>, BackendError> {
     with_reference_view(world, |view| render_frame(frame, view))
+}
+
+/// [`render_reference`] with the dense chunks stored as `storage` says.
+pub fn render_reference_as(
+    world: &World,
+    storage: Storage,
+    frame: &FrameUniform,
+) -> Result<Vec<PixelOut>, BackendError> {
+    with_reference_view_as(world, storage, |view| render_frame(frame, view))
 }

@@ -330,7 +330,8 @@ impl KernelConfig {
 
     /// Every define name a kernel source may test; anything else is an error in the preprocessors.
     /// `MULTI_PAGE` is not a scene feature: a backend sets it when the uploaded world needs more
-    /// than one sample page (a single-page kernel reads its one page without a page switch).
+    /// than one sample page (a single-page kernel reads its one page without a page switch);
+    /// `SPARSE` neither: set when the world has sparsely stored chunks (`packed::WorldVariant`).
     /// `DISPLAY` neither: a backend sets it for the frames it presents, which write a colour and a
     /// hit distance per pixel instead of the 32-byte `PixelOut` that tests and tools read.
     pub fn known_defines() -> Vec<&'static str> {
@@ -340,6 +341,7 @@ impl KernelConfig {
             "NEUBAUER_ITERS",
             "GENERIC",
             "MULTI_PAGE",
+            "SPARSE",
             "DISPLAY",
         ];
         v.extend(Feature::ALL.iter().map(|f| f.define()));

@@ -248,6 +248,14 @@ shared_consts! {
     /// traversal tests a whole brick with two words before it walks its cells.
     pub const OCC_BRICK: u32 = 4;
     pub const OCC_BRICK_WORDS: u32 = 2;
+    /// Sample storage of a chunk record (`ChunkRecord::storage`): every sample in index order, or
+    /// a table of `SPARSE_BRICK³`-cell bricks of which only those with surface are stored
+    /// (layout: `sparse.rs`). A sparse brick is an occupancy brick (`OCC_BRICK` cells per edge).
+    pub const STORAGE_DENSE: u32 = 0;
+    pub const STORAGE_SPARSE: u32 = 1;
+    pub const SPARSE_BRICK: u32 = 4;
+    /// Samples per stored brick: `(SPARSE_BRICK + 1)³`, the brick's cells and their far corners.
+    pub const SPARSE_BRICK_SAMPLES: u32 = 125;
     /// Workgroup size of the chunk-box kernel (`chunk_box`: one workgroup per chunk).
     pub const BOX_GROUP: u32 = 256;
     /// Display kernels (`DISPLAY` defined) write `width * height` RGBA8 colours, then the same
@@ -363,6 +371,12 @@ shared_struct! {
         pub sample_offset: u32,
         /// `CHUNK_DENSE`, `CHUNK_AIR` or `CHUNK_SOLID`.
         pub kind: u32,
+        /// How the samples at `sample_offset` are stored: `STORAGE_DENSE` (`(n+1)³` samples in
+        /// index order) or `STORAGE_SPARSE` (a brick table and bricks, layout: `sparse.rs`).
+        pub storage: u32,
+        pub _pad0: u32,
+        pub _pad1: u32,
+        pub _pad2: u32,
     }
 }
 

@@ -22,6 +22,7 @@ pub mod reference;
 pub mod resident;
 pub mod scene;
 mod scene_toml;
+pub mod sparse;
 pub mod world;
 pub mod worldfile;
 

@@ -7,11 +7,69 @@
 //! The grid covers the bounding rectangle of resident chunks; absent cells hold `NO_CHUNK`, so sparse
 //! and streamed worlds use the same layout.
 
-use crate::layout::{ChunkRecord, CHUNK_DENSE, NO_CHUNK};
+use crate::layout::{ChunkRecord, CHUNK_DENSE, NO_CHUNK, STORAGE_SPARSE};
+use crate::sparse::SparseStats;
 use crate::world::{ChunkCoord, ChunkData, World};
+
+/// How a dense chunk's samples are laid out in its page.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Storage {
+    /// Every sample, in index order.
+    #[default]
+    Dense,
+    /// A brick table and the bricks with surface only (`sparse.rs`).
+    Sparse,
+}
+
+impl Storage {
+    pub fn label(self) -> &'static str {
+        match self {
+            Storage::Dense => "dense",
+            Storage::Sparse => "sparse",
+        }
+    }
+}
 
 /// Sample pages a kernel binds (the WGSL kernel has this many bindings; OpenCL the same arguments).
 pub const MAX_SAMPLE_PAGES: usize = 12;
+
+/// What the uploaded world adds to a render kernel's defines (a backend's choice, not a scene
+/// feature): `MULTI_PAGE` when its samples span more than one page (a one-page kernel reads without
+/// the page switch), `SPARSE` when some chunk is stored sparsely (the brick-table path).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct WorldVariant {
+    pub multi_page: bool,
+    pub sparse: bool,
+}
+
+impl WorldVariant {
+    pub fn of(packed: &PackedWorld) -> WorldVariant {
+        WorldVariant {
+            multi_page: packed.page_words.len() > 1,
+            sparse: packed.sparse.iter().any(Option::is_some),
+        }
+    }
+
+    /// The defines (each set to 1).
+    pub fn defines(self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        if self.multi_page {
+            v.push("MULTI_PAGE");
+        }
+        if self.sparse {
+            v.push("SPARSE");
+        }
+        v
+    }
+
+    /// `", multi-page, sparse"` for kernel labels (empty for the plain variant).
+    pub fn label(self) -> String {
+        self.defines()
+            .iter()
+            .map(|d| format!(", {}", d.to_lowercase().replace('_', "-")))
+            .collect()
+    }
+}
 
 /// How sample words are distributed over pages.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -71,10 +129,24 @@ pub struct PackedWorld {
     pub occupancy_words: usize,
     /// Words in each sample page.
     pub page_words: Vec<usize>,
+    /// Sparse storage: each record's region (table and bricks; `None` for uniform chunks), and
+    /// what the regions hold. Empty for dense storage, whose pages are the chunks' own words.
+    pub sparse: Vec<Option<Vec<u32>>>,
+    pub sparse_stats: SparseStats,
 }
 
 impl PackedWorld {
+    /// The dense layout (`Storage::Dense`).
     pub fn layout(world: &World, policy: PagePolicy) -> Result<PackedWorld, PackError> {
+        Self::layout_storage(world, policy, Storage::Dense)
+    }
+
+    /// The layout of `world` with its dense chunks stored as `storage` says.
+    pub fn layout_storage(
+        world: &World,
+        policy: PagePolicy,
+        storage: Storage,
+    ) -> Result<PackedWorld, PackError> {
         // Bounds in i64 (a chunk at i32::MAX has no i32 end), each chunk's voxels checked to fit
         // (scenes validate their origin up front; this keeps any other world from overflowing).
         let limit = crate::scene::MAX_VOXEL_COORD;
@@ -117,6 +189,8 @@ impl PackedWorld {
         let mut coords = Vec::new();
         let mut occ = 0usize;
         let mut pages: Vec<usize> = Vec::new();
+        let mut sparse = Vec::new();
+        let mut sparse_stats = SparseStats::default();
         let n = world.chunk_size() as i32;
         for chunk in world.chunks() {
             let c = chunk.coord;
@@ -131,7 +205,14 @@ impl PackedWorld {
                 r.y_max = occupancy.y_max;
                 r.occ_offset = occ as u32;
                 occ += occupancy.words.len();
-                let words = samples.len();
+                let mut words = samples.len();
+                if storage == Storage::Sparse {
+                    let (region, stats) = crate::sparse::pack(&world.desc, samples, occupancy);
+                    words = region.len();
+                    sparse_stats += stats;
+                    r.storage = STORAGE_SPARSE;
+                    sparse.push(Some(region));
+                }
                 match policy {
                     PagePolicy::PerChunk => {
                         r.sample_page = pages.len() as u32;
@@ -162,6 +243,9 @@ impl PackedWorld {
                     }
                 }
             }
+            if storage == Storage::Sparse && r.storage != STORAGE_SPARSE {
+                sparse.push(None);
+            }
             debug_assert!(r.kind == CHUNK_DENSE || r.y_min == r.y_max);
             grid[((c.z - lo.z) as u32 * gw + (c.x - lo.x) as u32) as usize] = records.len() as u32;
             records.push(r);
@@ -175,6 +259,8 @@ impl PackedWorld {
             coords,
             occupancy_words: occ,
             page_words: pages,
+            sparse,
+            sparse_stats,
         })
     }
 
@@ -190,12 +276,16 @@ impl PackedWorld {
         out
     }
 
-    /// `(record index, page, word offset, words)` of every dense chunk's samples.
+    /// `(record index, words)` of every dense chunk's stored samples (its sparse region in sparse
+    /// storage).
     pub fn placements<'w>(
         &'w self,
         world: &'w World,
     ) -> impl Iterator<Item = (usize, &'w [u32])> + 'w {
         self.coords.iter().enumerate().filter_map(move |(i, c)| {
+            if let Some(region) = self.sparse.get(i) {
+                return region.as_deref().map(|r| (i, r));
+            }
             match world.chunk(*c).map(|c| &c.data) {
                 Some(ChunkData::Dense { samples, .. }) => Some((i, samples.as_slice())),
                 _ => None,
@@ -217,12 +307,27 @@ impl PackedWorld {
     }
 
     /// The per-chunk pages of a `PerChunk` layout, borrowed from the world.
+    /// Dense storage only (the pages borrow nothing of the layout); see [`PackedWorld::pages`].
     pub fn per_chunk_pages<'w>(&self, world: &'w World) -> Vec<&'w [u32]> {
+        assert!(
+            self.sparse.is_empty(),
+            "sparse pages live in the layout: use `pages`"
+        );
         let mut pages: Vec<&[u32]> = vec![&[]; self.page_words.len()];
         for (i, c) in self.coords.iter().enumerate() {
             if let Some(ChunkData::Dense { samples, .. }) = world.chunk(*c).map(|c| &c.data) {
                 pages[self.records[i].sample_page as usize] = samples;
             }
+        }
+        pages
+    }
+
+    /// The per-chunk pages of a `PerChunk` layout in either storage, borrowed from the world
+    /// (dense) or the layout (sparse regions).
+    pub fn pages<'w>(&'w self, world: &'w World) -> Vec<&'w [u32]> {
+        let mut pages: Vec<&[u32]> = vec![&[]; self.page_words.len()];
+        for (i, s) in self.placements(world) {
+            pages[self.records[i].sample_page as usize] = s;
         }
         pages
     }

@@ -167,6 +167,7 @@ pub fn resident_layout(
             sample_page: page as u32,
             sample_offset: ((i % per_page) * words) as u32,
             kind: CHUNK_DENSE,
+            ..Default::default()
         });
         page_words[page] += words;
         grid[((c.z - lo.z) as u32 * gw + (c.x - lo.x) as u32) as usize] = i as u32;
@@ -179,6 +180,8 @@ pub fn resident_layout(
         coords: coords.to_vec(),
         occupancy_words: coords.len() * occ,
         page_words,
+        sparse: Vec::new(),
+        sparse_stats: Default::default(),
     })
 }
 

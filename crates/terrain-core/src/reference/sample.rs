@@ -3,6 +3,8 @@
 //!
 //! Twins: `shaders/wgsl/sample.wgsl`, `shaders/cl/sample.cl`. Deviation: the kernels read page
 //! `rec.sample_page` from one of `MAX_SAMPLE_PAGES` bindings; the reference indexes a slice of pages.
+//! Every sample read goes through `load_corners` or `load_sample`, which read dense chunks by index
+//! and sparse ones (`rec.storage == STORAGE_SPARSE`, layout: `sparse.rs`) through the brick table.
 
 use glam::Vec3;
 
@@ -10,11 +12,11 @@ use crate::layout::*;
 
 use super::SceneView;
 
-/// Decodes sample `i` of the chunk `rec` (index `x + s·(y + s·z)`).
+/// Decodes sample `i` of the words at `base` in page `page`.
 #[inline]
-pub fn decode_sample(view: &SceneView, rec: &ChunkRecord, precision: u32, i: u32) -> f32 {
-    let page = view.pages[rec.sample_page as usize];
-    let base = rec.sample_offset as usize;
+pub fn decode_at(view: &SceneView, page: u32, base: u32, precision: u32, i: u32) -> f32 {
+    let page = view.pages[page as usize];
+    let base = base as usize;
     match precision {
         PRECISION_F16 => {
             let w = page[base + (i >> 1) as usize];
@@ -33,7 +35,45 @@ pub fn decode_sample(view: &SceneView, rec: &ChunkRecord, precision: u32, i: u32
     }
 }
 
-/// The 8 corners of cell `c`; corner `k` sits at offset `(k & 1, (k >> 1) & 1, k >> 2)`.
+/// Word offset (in the record's page) of the samples of brick `b` of a sparse chunk: its table
+/// entry added to the region's start (layout: `sparse.rs`).
+#[inline]
+pub fn brick_base(view: &SceneView, rec: &ChunkRecord, n: u32, b: [u32; 3]) -> u32 {
+    let nb = (n + 3) >> 2;
+    let page = view.pages[rec.sample_page as usize];
+    rec.sample_offset + page[(rec.sample_offset + b[0] + nb * (b[1] + nb * b[2])) as usize]
+}
+
+/// The sample at vertex `v` of chunk `rec` as the cell of brick `b` reads it: dense chunks by
+/// index, sparse ones from the brick (`v - 4·b` in `0..=4`).
+#[inline]
+pub fn load_sample(
+    view: &SceneView,
+    rec: &ChunkRecord,
+    n: u32,
+    precision: u32,
+    b: [u32; 3],
+    v: [u32; 3],
+) -> f32 {
+    if rec.storage == STORAGE_SPARSE {
+        let base = brick_base(view, rec, n, b);
+        let e = SPARSE_BRICK + 1;
+        let l = [v[0] - 4 * b[0], v[1] - 4 * b[1], v[2] - 4 * b[2]];
+        return decode_at(
+            view,
+            rec.sample_page,
+            base,
+            precision,
+            l[0] + e * (l[1] + e * l[2]),
+        );
+    }
+    let s = n + 1;
+    let i = v[0] + s * (v[1] + s * v[2]);
+    decode_at(view, rec.sample_page, rec.sample_offset, precision, i)
+}
+
+/// The 8 corners of cell `c`; corner `k` sits at offset `(k & 1, (k >> 1) & 1, k >> 2)`. A sparse
+/// chunk reads them from the cell's brick, whose table entry is read once.
 #[inline]
 pub fn load_corners(
     view: &SceneView,
@@ -42,14 +82,34 @@ pub fn load_corners(
     precision: u32,
     c: [u32; 3],
 ) -> [f32; 8] {
+    let mut out = [0.0; 8];
+    if rec.storage == STORAGE_SPARSE {
+        let b = [c[0] >> 2, c[1] >> 2, c[2] >> 2];
+        let base = brick_base(view, rec, n, b);
+        let e = SPARSE_BRICK + 1;
+        let l0 = (c[0] & 3) + e * ((c[1] & 3) + e * (c[2] & 3));
+        for k in 0..8u32 {
+            let i = l0 + (k & 1) + e * ((k >> 1) & 1) + e * e * (k >> 2);
+            out[k as usize] = decode_at(view, rec.sample_page, base, precision, i);
+        }
+        return out;
+    }
     let s = n + 1;
     let base = c[0] + s * (c[1] + s * c[2]);
-    let mut out = [0.0; 8];
     for k in 0..8u32 {
         let i = base + (k & 1) + s * ((k >> 1) & 1) + s * s * (k >> 2);
-        out[k as usize] = decode_sample(view, rec, precision, i);
+        out[k as usize] = decode_at(view, rec.sample_page, rec.sample_offset, precision, i);
     }
     out
+}
+
+/// Whether occupancy brick `b` (4³ cells) of chunk `rec` holds no set bit: no surface, and in
+/// sparse storage a flag instead of samples.
+#[inline]
+pub fn brick_empty(view: &SceneView, rec: &ChunkRecord, n: u32, b: [u32; 3]) -> bool {
+    let nb = (n + 3) >> 2;
+    let w = rec.occ_offset + OCC_BRICK_WORDS * (b[0] + nb * (b[1] + nb * b[2]));
+    (view.occupancy[w as usize] | view.occupancy[w as usize + 1]) == 0
 }
 
 /// Occupancy bit of cell `c` (layout: `occupancy.rs`).
@@ -82,4 +142,23 @@ pub fn density_at(view: &SceneView, rec: &ChunkRecord, n: u32, precision: u32, p
     let cz = (q.z.floor() as u32).min(n - 1);
     let f = q - Vec3::new(cx as f32, cy as f32, cz as f32);
     trilinear(&load_corners(view, rec, n, precision, [cx, cy, cz]), f)
+}
+
+/// Density at chunk-local point `p` from a cell of brick `b` (the cell containing `p`, clamped
+/// into the brick's cells): a point on a face between two bricks is read from the one named.
+pub fn density_in_brick(
+    view: &SceneView,
+    rec: &ChunkRecord,
+    n: u32,
+    precision: u32,
+    p: Vec3,
+    b: [u32; 3],
+) -> f32 {
+    let cell = |a: usize| {
+        let lo = 4 * b[a];
+        (p[a].floor().max(0.0) as u32).clamp(lo, (lo + 3).min(n - 1))
+    };
+    let c = [cell(0), cell(1), cell(2)];
+    let f = p - Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32);
+    trilinear(&load_corners(view, rec, n, precision, c), f)
 }

@@ -18,19 +18,52 @@ use crate::layout::*;
 use crate::reference::generate::hash3;
 
 use super::raygen::{normalize3, sample2, v3};
-use super::sample::density_at;
+use super::sample::{brick_empty, density_in_brick};
 use super::traverse::{trace_world, world_box, Hit, Ray};
 use super::SceneView;
 
-/// Gradient of the interpolated density by central differences (6 trilinear fetches).
-pub fn density_gradient(f: &FrameUniform, view: &SceneView, rec: &ChunkRecord, p: Vec3) -> Vec3 {
+/// Gradient of the interpolated density at `p` in cell `cell` by central differences (6 trilinear
+/// fetches), each divided by the length of its interval. The ends of an interval are clamped into
+/// the chunk, and into the cell's 4³ brick where they would fall in an empty neighbouring brick (no
+/// surface there; in sparse storage a flag without samples, `sparse.rs`): a one-sided difference
+/// there. Every fetch reads a brick with surface (the cell's or that neighbour), so dense and sparse
+/// storage give the same normal. `normal_eps ≤ 4` keeps every end within one brick of the cell's.
+pub fn density_gradient(
+    f: &FrameUniform,
+    view: &SceneView,
+    rec: &ChunkRecord,
+    p: Vec3,
+    cell: [u32; 3],
+) -> Vec3 {
     let h = f.normal_eps;
     let n = f.chunk_size;
-    let s = |q: Vec3| density_at(view, rec, n, f.precision, q);
-    let gx = s(p + Vec3::new(h, 0.0, 0.0)) - s(p - Vec3::new(h, 0.0, 0.0));
-    let gy = s(p + Vec3::new(0.0, h, 0.0)) - s(p - Vec3::new(0.0, h, 0.0));
-    let gz = s(p + Vec3::new(0.0, 0.0, h)) - s(p - Vec3::new(0.0, 0.0, h));
-    Vec3::new(gx, gy, gz)
+    let nf = n as f32;
+    let q = p.clamp(Vec3::ZERO, Vec3::splat(nf));
+    let brick = |x: f32| (x.floor() as u32).min(n - 1) >> 2;
+    let b = [cell[0] >> 2, cell[1] >> 2, cell[2] >> 2];
+    let mut g = Vec3::ZERO;
+    for a in 0..3 {
+        let mut hi = (q[a] + h).min(nf);
+        let mut lo = (q[a] - h).max(0.0);
+        let (mut bh, mut bl) = (b, b);
+        bh[a] = brick(hi);
+        if bh[a] != b[a] && brick_empty(view, rec, n, bh) {
+            hi = hi.min((4 * b[a] + 4) as f32);
+            bh[a] = b[a];
+        }
+        bl[a] = brick(lo);
+        if bl[a] != b[a] && brick_empty(view, rec, n, bl) {
+            lo = lo.max((4 * b[a]) as f32);
+            bl[a] = b[a];
+        }
+        let (mut ph, mut pl) = (q, q);
+        ph[a] = hi;
+        pl[a] = lo;
+        let d = density_in_brick(view, rec, n, f.precision, ph, bh)
+            - density_in_brick(view, rec, n, f.precision, pl, bl);
+        g[a] = d / (hi - lo);
+    }
+    g
 }
 
 /// Outward surface normal at a hit; density grows into the solid, so it is −∇/|∇|. Cube mode and
@@ -42,7 +75,13 @@ pub fn surface_normal(f: &FrameUniform, view: &SceneView, hit: &Hit, d: Vec3) ->
         n[a] = if d[a] > 0.0 { -1.0 } else { 1.0 };
         return n;
     }
-    let g = density_gradient(f, view, &view.records[hit.rec as usize], hit.local);
+    let g = density_gradient(
+        f,
+        view,
+        &view.records[hit.rec as usize],
+        hit.local,
+        hit.cell,
+    );
     let len2 = g.dot(g);
     if len2 < 1.0e-24 {
         return -d;

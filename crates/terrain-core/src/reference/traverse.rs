@@ -19,7 +19,7 @@ use glam::Vec3;
 use crate::layout::*;
 
 use super::intersect::{cell_crosses, inside, intersect_cell};
-use super::sample::{decode_sample, load_corners, trilinear};
+use super::sample::{load_corners, load_sample, trilinear};
 use super::SceneView;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -142,9 +142,9 @@ pub fn face_crossing(
     if !prev_tested || *prev_side < 0 {
         return None;
     }
-    let s = f.chunk_size + 1;
-    let i = cell[0] as u32 + s * (cell[1] as u32 + s * cell[2] as u32);
-    let side = inside(decode_sample(view, rec, f.precision, i) - f.iso) as i32;
+    let c = [cell[0] as u32, cell[1] as u32, cell[2] as u32];
+    let b = [c[0] >> 2, c[1] >> 2, c[2] >> 2];
+    let side = inside(load_sample(view, rec, f.chunk_size, f.precision, b, c) - f.iso) as i32;
     let crossed = side != *prev_side;
     *prev_side = side;
     crossed.then_some(t_in)
