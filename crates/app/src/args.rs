@@ -140,3 +140,19 @@ mod tests {
         }
     }
 }
+
+/// `--storage`: how a dense chunk's samples are stored on the backend.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum StorageArg {
+    Dense,
+    Sparse,
+}
+
+impl StorageArg {
+    pub fn storage(self) -> terrain_core::packed::Storage {
+        match self {
+            StorageArg::Dense => terrain_core::packed::Storage::Dense,
+            StorageArg::Sparse => terrain_core::packed::Storage::Sparse,
+        }
+    }
+}

@@ -174,6 +174,9 @@ pub struct BenchReport {
     /// Ambient occlusion and soft shadows (issue 15).
     #[serde(default)]
     pub light: Vec<crate::bench_light::LightRow>,
+    /// Sparse storage against dense (issue 13).
+    #[serde(default)]
+    pub sparse: Vec<crate::bench_sparse::SparseRow>,
     pub notes: Vec<String>,
 }
 
@@ -464,6 +467,20 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
                 .with_context(|| format!("{bname}: {name} {w}x{h} light"))?;
                 report.light.push(light);
             }
+            let mut bricks = scene.clone();
+            bricks.render.features = all_effects(bricks.render.features, true, true, true);
+            let sparse = crate::bench_sparse::rows(
+                be.as_mut(),
+                bname,
+                name,
+                &bricks,
+                world,
+                &sizes,
+                args.warmup,
+                args.frames,
+            )
+            .with_context(|| format!("{bname}: {name} sparse storage"))?;
+            report.sparse.push(sparse);
         }
         progress.finish();
     }
@@ -484,6 +501,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
             report.specialisation = old.specialisation;
             report.memory = old.memory;
             report.light = old.light;
+            report.sparse = old.sparse;
         }
         if report.compute.is_empty() {
             report.compute = old.compute;
@@ -621,6 +639,7 @@ pub fn markdown(r: &BenchReport) -> String {
         );
     }
     s += &crate::bench_light::markdown(&r.light);
+    s += &crate::bench_sparse::markdown(&r.sparse, &r.render);
     let _ = writeln!(
         s,
         "\n## Memory\n\n| scene | backend | device MiB | chunks (dense) | samples MiB with elision | without | occupancy MiB |\n|---|---|---|---|---|---|---|"

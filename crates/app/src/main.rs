@@ -11,8 +11,9 @@ use terrain_core::backend::Backend;
 use terrain_core::scene::Scene;
 use terrain_core::Precision;
 
-use args::{MethodArg, PrecisionArg};
+use args::{MethodArg, PrecisionArg, StorageArg};
 use backends::{BackendChoice, BackendKind, DEVICE_HELP};
+use terrain_core::packed::Storage;
 
 mod accuracy;
 mod args;
@@ -21,6 +22,7 @@ mod bench;
 mod bench_compute;
 mod bench_interactive;
 mod bench_light;
+mod bench_sparse;
 mod compare_cmd;
 mod edit_glue;
 mod progress;
@@ -102,6 +104,10 @@ enum Cmd {
         /// Render this world file (its size, precision and iso replace the scene's).
         #[arg(long = "world")]
         world_file: Option<PathBuf>,
+        /// Sample storage on the backend: `dense` (every sample) or `sparse` (a table of 4³-voxel
+        /// bricks of which only those with surface hold samples: the same picture in less memory).
+        #[arg(long, value_enum, default_value = "dense")]
+        storage: StorageArg,
     },
     /// Open the viewer window.
     #[command(
@@ -605,7 +611,9 @@ fn run(cmd: Cmd) -> Result<()> {
             out,
             device,
             world_file,
+            storage,
         } => {
+            let storage = storage.storage();
             // Every argument is checked before anything is generated.
             let (w, h) = parse_size(&size, "--size")?;
             check_out_path(&out, &["png"], "--out")?;
@@ -658,12 +666,26 @@ fn run(cmd: Cmd) -> Result<()> {
                 && terrain_core::scene::find_cave(&doc).is_none();
             let frame = if cave_missing {
                 let world = scene.build_world()?;
-                be.upload_world(&world)?;
+                be.upload_world_as(&world, storage)?;
                 scene.frame(&world, w, h)
             } else {
                 let ms = doc.sync_with_progress(be.as_mut())?;
                 if let Some(ms) = ms {
                     log::info!("world generated on the device: {ms:.2} ms of kernels");
+                }
+                if storage == Storage::Sparse {
+                    // Sparse regions are packed on the host from the generated world.
+                    let dense = be.gpu_memory_bytes();
+                    let coords = doc.coords();
+                    doc.ensure_host(be.as_mut(), &coords)?;
+                    be.upload_world_as(&doc.host, storage)?;
+                    if let (Some(d), Some(s)) = (dense, be.gpu_memory_bytes()) {
+                        log::info!(
+                            "sparse storage: {:.1} MiB on the device (dense: {:.1} MiB)",
+                            s as f64 / (1 << 20) as f64,
+                            d as f64 / (1 << 20) as f64
+                        );
+                    }
                 }
                 scene.frame(&doc, w, h)
             };
