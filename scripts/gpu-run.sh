@@ -7,6 +7,7 @@
 #   compare      cpu vs wgpu vs ocl on every preset at 1920x1080
 #   accuracy     the accuracy report of every method x precision on both backends (+ lighting rows)
 #   pictures     the README's pictures at 1920x1080 (wgpu): overview, overview and cave with AO
+#   sparse       `bench --sections sparse`: dense vs sparse samples of 12x12, 32x32, 64x64 worlds
 # Expects `dist/` (or dist.tar.xz) with release binaries built on the development machine
 # (`bash scripts/gpu-dist.sh`), `.gl/` with the loader packages, and $OUT for results.
 # Each stage has its own timeout so that one slow stage cannot starve the others.
@@ -28,6 +29,9 @@ for stage in $STAGES; do
     interactive)
       timeout ${T_INTERACTIVE:-200} $B bench --sections interactive --out "$OUT/bench-interactive.json" \
         --md "$OUT/BENCH-INTERACTIVE.md" 2>&1 | quiet > "$OUT/bench-interactive.log" ;;
+    sparse)
+      timeout ${T_SPARSE:-200} $B bench --sections sparse --scenes overview --out "$OUT/bench-sparse.json" \
+        --md "$OUT/BENCH-SPARSE.md" 2>&1 | quiet > "$OUT/bench-sparse.log" ;;
     render)
       timeout ${T_RENDER:-300} $B bench --sections render ${BENCH_ARGS:-} --out "$OUT/bench-render.json" \
         --md "$OUT/BENCH-RENDER.md" 2>&1 | quiet > "$OUT/bench-render.log" ;;

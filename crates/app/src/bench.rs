@@ -64,8 +64,9 @@ pub struct BenchArgs {
     /// Do not run: re-render the markdown (`--md`) from an earlier run's JSON.
     #[arg(long)]
     pub from_json: Option<PathBuf>,
-    /// Sections to run, comma separated: `render` (thesis tables, specialisation, memory),
-    /// `compute` (generation, brush), `interactive` (presented frames, first frame, strokes).
+    /// Sections to run, comma separated: `render` (thesis tables, specialisation, light, sparse
+    /// storage, memory), `compute` (generation, brush), `interactive` (presented frames, first
+    /// frame, strokes), `sparse` (dense and sparse samples of --sparse-worlds; not in the default).
     #[arg(long, default_value = "render,compute,interactive")]
     pub sections: String,
     /// Presented frames per size in the interactive section (median and p99 reported).
@@ -80,6 +81,12 @@ pub struct BenchArgs {
     /// Merge the rows of an earlier run's JSON that this run does not produce (sections not run).
     #[arg(long)]
     pub merge_json: Option<PathBuf>,
+    /// World sizes of the `sparse` section, comma separated WxD (chunks of --chunk-size).
+    #[arg(long, default_value = "12x12,32x32,64x64")]
+    pub sparse_worlds: String,
+    /// Samples (MiB) one strip of the `sparse` section may take on the device densely.
+    #[arg(long, default_value_t = 4096)]
+    pub strip_mib: u64,
 }
 
 #[derive(Serialize, Deserialize, Clone, Debug)]
@@ -177,6 +184,9 @@ pub struct BenchReport {
     /// Sparse storage against dense (issue 13).
     #[serde(default)]
     pub sparse: Vec<crate::bench_sparse::SparseRow>,
+    /// Sparse storage by world size (issue 13, `--sections sparse`).
+    #[serde(default)]
+    pub sparse_worlds: Vec<crate::bench_sparse::SparseWorldRow>,
     pub notes: Vec<String>,
 }
 
@@ -322,8 +332,8 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
     };
     let sections = parse_list(&args.sections);
     for s in &sections {
-        if !["render", "compute", "interactive"].contains(&s.as_str()) {
-            bail!("bench: unknown section `{s}` (render, compute, interactive)");
+        if !["render", "compute", "interactive", "sparse"].contains(&s.as_str()) {
+            bail!("bench: unknown section `{s}` (render, compute, interactive, sparse)");
         }
     }
     let run_render = sections.iter().any(|s| s == "render");
@@ -484,6 +494,25 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
         }
         progress.finish();
     }
+    if sections.iter().any(|s| s == "sparse") {
+        let worlds: Vec<(u32, u32)> = parse_list(&args.sparse_worlds)
+            .iter()
+            .map(|s| crate::parse_pair(s, "--sparse-worlds"))
+            .collect::<Result<_>>()?;
+        let mut scene = Scene::load(scenes.first().map_or("overview", |s| s.as_str()))?;
+        scene.set_world_size([chunks.0, chunks.1], args.chunk_size);
+        for (bname, be) in bes.iter_mut() {
+            let rows = crate::bench_sparse::world_rows(
+                be.as_mut(),
+                bname,
+                &scene,
+                &worlds,
+                args.strip_mib << 20,
+            )
+            .with_context(|| format!("{bname}: sparse worlds"))?;
+            report.sparse_worlds.extend(rows);
+        }
+    }
     drop(bes);
     if sections.iter().any(|s| s == "compute") {
         crate::bench_compute::run(args, &backends, &mut report)?;
@@ -505,6 +534,9 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
         }
         if report.compute.is_empty() {
             report.compute = old.compute;
+        }
+        if report.sparse_worlds.is_empty() {
+            report.sparse_worlds = old.sparse_worlds;
         }
         if report.interactive.is_empty() {
             report.interactive = old.interactive;
@@ -640,6 +672,7 @@ pub fn markdown(r: &BenchReport) -> String {
     }
     s += &crate::bench_light::markdown(&r.light);
     s += &crate::bench_sparse::markdown(&r.sparse, &r.render);
+    s += &crate::bench_sparse::world_markdown(&r.sparse_worlds);
     let _ = writeln!(
         s,
         "\n## Memory\n\n| scene | backend | device MiB | chunks (dense) | samples MiB with elision | without | occupancy MiB |\n|---|---|---|---|---|---|---|"

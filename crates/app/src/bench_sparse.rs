@@ -134,3 +134,189 @@ pub fn markdown(rows: &[SparseRow], render: &[RenderRow]) -> String {
     }
     s
 }
+
+/// One world size of `bench --sections sparse`: what its samples take dense and sparse.
+#[derive(Serialize, Deserialize, Clone, Debug)]
+pub struct SparseWorldRow {
+    pub backend: String,
+    pub chunks: [u32; 2],
+    pub chunk_size: u32,
+    pub precision: String,
+    /// Sample bytes of every chunk stored densely (what a dense resident world needs).
+    pub dense_sample_bytes: u64,
+    /// Sample bytes of the same chunks stored sparsely, and the bricks stored.
+    pub sparse_sample_bytes: u64,
+    pub stored_bricks: u64,
+    pub bricks: u64,
+    /// Generation in strips that fit the device densely: kernel ms summed (when the backend
+    /// times its kernels) and wall-clock seconds of generating the strips.
+    pub generate_gpu_ms: Option<f64>,
+    pub generate_wall_s: f64,
+    /// Host seconds of fetching the strips' chunks and packing them sparsely.
+    pub fetch_pack_s: f64,
+}
+
+/// Chunks per strip: as many whole rows of `depth` chunks as fit in `budget` bytes of samples.
+fn strip_width(desc: &terrain_core::world::WorldDesc, depth: u32, budget: u64) -> u32 {
+    let per_chunk = terrain_core::resident::sample_words(desc) as u64 * 4;
+    ((budget / (per_chunk * depth as u64).max(1)) as u32).max(1)
+}
+
+/// Generates `chunks` worlds on `be` strip by strip (each strip replaces the last on the device),
+/// fetches every strip's chunks and packs them sparsely on the host: the dense and sparse sample
+/// bytes of worlds larger than what the device holds densely, and what generating them costs.
+pub fn world_rows(
+    be: &mut dyn Backend,
+    backend: &str,
+    scene: &Scene,
+    worlds: &[(u32, u32)],
+    strip_budget: u64,
+) -> Result<Vec<SparseWorldRow>> {
+    use rayon::prelude::*;
+    use terrain_core::resident::GenSpec;
+    use terrain_core::world::{ChunkCoord, ChunkData};
+    let mut rows = Vec::new();
+    for &(wx, wz) in worlds {
+        let mut s = scene.clone();
+        s.set_world_size([wx, wz], scene.world.chunk_size);
+        s.validate()?;
+        let desc = s.world_desc();
+        let strip = strip_width(&desc, wz, strip_budget).min(wx);
+        let (mut gpu_ms, mut timed, mut gen_s, mut pack_s) = (0.0, true, 0.0, 0.0);
+        let mut stats = terrain_core::sparse::SparseStats::default();
+        let mut dense_bytes = 0u64;
+        let mut x0 = 0;
+        while x0 < wx {
+            let w = strip.min(wx - x0);
+            let spec = GenSpec {
+                desc,
+                params: s.generator(),
+                seed: s.world.seed,
+                origin: ChunkCoord {
+                    x: s.world.origin[0] + x0 as i32,
+                    z: s.world.origin[1],
+                },
+                extent: [w, wz],
+            };
+            let t = Instant::now();
+            match be.generate_world(&spec)? {
+                Some(ms) => gpu_ms += ms,
+                None => timed = false,
+            }
+            gen_s += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let chunks = be.fetch_chunks(&spec.coords())?;
+            let per: Vec<(terrain_core::sparse::SparseStats, u64)> = chunks
+                .par_iter()
+                .map(|c| match &c.data {
+                    ChunkData::Dense { samples, occupancy } => (
+                        terrain_core::sparse::pack(&desc, samples, occupancy).1,
+                        samples.len() as u64 * 4,
+                    ),
+                    ChunkData::Uniform { .. } => Default::default(),
+                })
+                .collect();
+            for (st, d) in per {
+                stats += st;
+                dense_bytes += d;
+            }
+            pack_s += t.elapsed().as_secs_f64();
+            x0 += w;
+        }
+        let row = SparseWorldRow {
+            backend: backend.into(),
+            chunks: [wx, wz],
+            chunk_size: desc.chunk_size,
+            precision: desc.precision.label().into(),
+            dense_sample_bytes: dense_bytes,
+            sparse_sample_bytes: stats.words as u64 * 4,
+            stored_bricks: stats.stored as u64,
+            bricks: stats.bricks as u64,
+            generate_gpu_ms: timed.then_some(gpu_ms),
+            generate_wall_s: gen_s,
+            fetch_pack_s: pack_s,
+        };
+        log::info!(
+            "bench: {backend:5} sparse world {wx}x{wz} of {}^3 {}: dense {:.0} MiB, sparse {:.0} MiB ({:.1}% of bricks stored); generated in {:.2} s ({}), fetched and packed in {:.2} s",
+            desc.chunk_size,
+            row.precision,
+            dense_bytes as f64 / (1 << 20) as f64,
+            row.sparse_sample_bytes as f64 / (1 << 20) as f64,
+            100.0 * stats.stored as f64 / stats.bricks.max(1) as f64,
+            gen_s,
+            row.generate_gpu_ms
+                .map_or("no kernel clock".into(), |m| format!("{m:.1} ms of kernels")),
+            pack_s
+        );
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+/// The markdown section of the world-size rows (empty when there are none).
+pub fn world_markdown(rows: &[SparseWorldRow]) -> String {
+    let mut s = String::new();
+    if rows.is_empty() {
+        return s;
+    }
+    let _ = writeln!(
+        s,
+        "\n## Sparse storage by world size — samples held and generation\n\n\
+         Each world is generated on the backend in strips that fit its device densely, every\n\
+         strip's chunks fetched and packed sparsely on the host (the device-side packing is still\n\
+         to come). Dense MiB: what the world's chunks take stored densely.\n\n\
+         | backend | chunks | chunk | precision | dense MiB | sparse MiB | sparse / dense | bricks stored | generation kernels ms | generation s | fetch + pack s |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|"
+    );
+    let mib = |b: u64| b as f64 / (1 << 20) as f64;
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {}×{} | {}³ | {} | {:.1} | {:.1} | {:.2} | {:.1}% | {} | {:.2} | {:.2} |",
+            r.backend,
+            r.chunks[0],
+            r.chunks[1],
+            r.chunk_size,
+            r.precision,
+            mib(r.dense_sample_bytes),
+            mib(r.sparse_sample_bytes),
+            r.sparse_sample_bytes as f64 / r.dense_sample_bytes.max(1) as f64,
+            100.0 * r.stored_bricks as f64 / r.bricks.max(1) as f64,
+            r.generate_gpu_ms.map_or("–".into(), |m| format!("{m:.1}")),
+            r.generate_wall_s,
+            r.fetch_pack_s
+        );
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Strips cover the world, fit the budget, and the packed sizes equal a whole-world layout's.
+    #[test]
+    fn strips_count_what_the_whole_world_holds() {
+        let mut scene = Scene::preset("overview").unwrap();
+        scene.set_world_size([3, 2], 16);
+        let mut be = terrain_core::backend::CpuBackend::new();
+        let desc = scene.world_desc();
+        let per_chunk = terrain_core::resident::sample_words(&desc) as u64 * 4;
+        // Two chunks of samples per strip: one column of depth 2 at a time.
+        let rows = world_rows(&mut be, "cpu", &scene, &[(3, 2)], 2 * per_chunk).unwrap();
+        let world = scene.build_world().unwrap();
+        let sparse =
+            PackedWorld::layout_storage(&world, PagePolicy::PerChunk, Storage::Sparse).unwrap();
+        let dense = PackedWorld::layout(&world, PagePolicy::PerChunk).unwrap();
+        let r = &rows[0];
+        assert_eq!(r.sparse_sample_bytes, sparse.sparse_stats.words as u64 * 4);
+        assert_eq!(r.stored_bricks, sparse.sparse_stats.stored as u64);
+        assert_eq!(
+            r.dense_sample_bytes,
+            dense.page_words.iter().sum::<usize>() as u64 * 4
+        );
+        assert!(r.sparse_sample_bytes < r.dense_sample_bytes);
+        assert_eq!(strip_width(&desc, 2, 2 * per_chunk), 1);
+        assert!(world_markdown(&rows).contains("| cpu | 3×2 | 16³ | f32 |"));
+    }
+}
