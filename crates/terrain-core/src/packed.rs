@@ -191,8 +191,26 @@ impl PackedWorld {
         let mut pages: Vec<usize> = Vec::new();
         let mut sparse = Vec::new();
         let mut sparse_stats = SparseStats::default();
+        // The regions of a sparse layout, packed in parallel (in chunk order).
+        let mut regions = if storage == Storage::Sparse {
+            use rayon::prelude::*;
+            let chunks: Vec<_> = world.chunks().collect();
+            chunks
+                .par_iter()
+                .map(|c| match &c.data {
+                    ChunkData::Dense { samples, occupancy } => {
+                        Some(crate::sparse::pack(&world.desc, samples, occupancy))
+                    }
+                    ChunkData::Uniform { .. } => None,
+                })
+                .collect::<Vec<_>>()
+                .into_iter()
+        } else {
+            Vec::new().into_iter()
+        };
         let n = world.chunk_size() as i32;
         for chunk in world.chunks() {
+            let region = regions.next().flatten();
             let c = chunk.coord;
             let mut r = ChunkRecord {
                 origin_x: c.x * n,
@@ -206,8 +224,7 @@ impl PackedWorld {
                 r.occ_offset = occ as u32;
                 occ += occupancy.words.len();
                 let mut words = samples.len();
-                if storage == Storage::Sparse {
-                    let (region, stats) = crate::sparse::pack(&world.desc, samples, occupancy);
+                if let Some((region, stats)) = region {
                     words = region.len();
                     sparse_stats += stats;
                     r.storage = STORAGE_SPARSE;
