@@ -459,12 +459,12 @@ fn device_strokes_equal_host_strokes(b: &mut dyn Backend) {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join(format!("{prec:?}.isoterra"));
         let all: Vec<&Chunk> = from_device.chunks().collect();
-        let source = terrain_core::worldfile::WorldSource::Imported {
+        let source = terrain_io::worldfile::WorldSource::Imported {
             from: "test".into(),
         };
-        terrain_core::worldfile::save_chunks(&path, &s.desc, &source, s.origin, s.extent, &all)
+        terrain_io::worldfile::save_chunks(&path, &s.desc, &source, s.origin, s.extent, &all)
             .unwrap();
-        let back = terrain_core::worldfile::WorldDoc::load(&path).unwrap();
+        let back = terrain_io::worldfile::WorldDoc::load(&path).unwrap();
         for c in from_device.chunks() {
             assert_eq!(
                 back.world().chunk(c.coord),

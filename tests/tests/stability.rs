@@ -1708,18 +1708,18 @@ fn non_finite_densities_are_rejected() {
         b
     };
     for v in [f32::NAN, f32::INFINITY] {
-        let e = terrain_core::import::parse_npy(&npy(v), "v.npy").unwrap_err();
+        let e = terrain_io::import::parse_npy(&npy(v), "v.npy").unwrap_err();
         assert!(
-            matches!(&e, terrain_core::import::ImportError::NotFinite { index, .. } if index == &vec![0, 1]),
+            matches!(&e, terrain_io::import::ImportError::NotFinite { index, .. } if index == &vec![0, 1]),
             "{e}"
         );
     }
-    assert!(terrain_core::import::parse_npy(&npy(0.25), "v.npy").is_ok());
+    assert!(terrain_io::import::parse_npy(&npy(0.25), "v.npy").is_ok());
 }
 
 #[test]
 fn world_files_with_non_finite_samples_never_load() {
-    use terrain_core::worldfile::{save_chunks, WorldDoc, WorldSource};
+    use terrain_io::worldfile::{save_chunks, WorldDoc, WorldSource};
     let desc = WorldDesc {
         chunk_size: 4,
         precision: Precision::F32,

@@ -479,24 +479,22 @@ fn load_scene(a: &SceneArgs) -> Result<Scene> {
 
 /// Where an imported heightmap lands (for the padding line), if its header reads; the import
 /// itself reports any error.
-fn heightmap_padding(
-    a: &world_cmds::HeightmapArgs,
-) -> Option<terrain_core::import::HeightmapLayout> {
+fn heightmap_padding(a: &world_cmds::HeightmapArgs) -> Option<terrain_io::import::HeightmapLayout> {
     let (w, h) = image::image_dimensions(&a.file).ok()?;
-    let o = terrain_core::import::HeightmapOptions {
+    let o = terrain_io::import::HeightmapOptions {
         height_scale: a.height_scale,
         horizontal_scale: a.horizontal_scale,
         base: a.base,
         chunk_size: a.chunk_size,
         ..Default::default()
     };
-    terrain_core::import::heightmap_layout(w, h, &o, &a.file.display().to_string()).ok()
+    terrain_io::import::heightmap_layout(w, h, &o, &a.file.display().to_string()).ok()
 }
 
 /// Refuses an iso value that makes the volume entirely solid or entirely empty (the import itself
 /// explains bad options and bad files; this reads the volume once more, before any world is built).
 fn check_npy_iso(a: &world_cmds::NpyArgs) -> Result<()> {
-    use terrain_core::import;
+    use terrain_io::import;
     let (Ok(axes), precision): (_, Precision) = (import::parse_axes(&a.axes), a.precision.0) else {
         return Ok(());
     };

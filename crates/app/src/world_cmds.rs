@@ -10,10 +10,10 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use terrain_core::edit::{apply_stroke, BrushFile, BrushKind, Stroke};
-use terrain_core::import::{self, HeightmapOptions, NpyOptions};
 use terrain_core::scene::Scene;
 use terrain_core::world::World;
-use terrain_core::worldfile::{SaveReport, WorldDoc, WorldFileError, WorldLock, LOCK_TIMEOUT};
+use terrain_io::import::{self, HeightmapOptions, NpyOptions};
+use terrain_io::worldfile::{SaveReport, WorldDoc, WorldFileError, WorldLock, LOCK_TIMEOUT};
 
 #[derive(Subcommand, Debug)]
 pub enum ImportCmd {
@@ -259,11 +259,11 @@ pub fn new(a: NewArgs) -> Result<()> {
     };
     // What generating would check (sizes, generator parameters), without generating.
     spec.validate()?;
-    let source = terrain_core::worldfile::WorldSource::Generated {
+    let source = terrain_io::worldfile::WorldSource::Generated {
         seed: spec.seed,
         params: spec.params.clone(),
     };
-    let r = terrain_core::worldfile::save_chunks(
+    let r = terrain_io::worldfile::save_chunks(
         &a.out,
         &spec.desc,
         &source,
@@ -345,7 +345,7 @@ pub fn export_mesh(a: ExportMeshArgs) -> Result<()> {
     let doc = load(&a.world)?;
     let t = Instant::now();
     let r = crate::progress::spinner(format!("meshing {}", a.world.display()), || {
-        terrain_core::mesh::export(doc.world(), &a.out, a.scale)
+        terrain_io::mesh::export(doc.world(), &a.out, a.scale)
     })?;
     crate::summary(&format!(
         "wrote {}: {} vertices, {} triangles, {} bytes, in {:.1} ms",

@@ -5,7 +5,7 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 use terrain_core::scene::{Scene, PRESETS};
-use terrain_core::worldfile::WorldDoc;
+use terrain_io::worldfile::WorldDoc;
 
 fn require_gpu() -> bool {
     std::env::var("ISOTERRA_REQUIRE_GPU").is_ok_and(|v| v == "1")

@@ -8,7 +8,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use tempfile::tempdir;
-use terrain_core::worldfile::WorldDoc;
+use terrain_io::worldfile::WorldDoc;
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use tempfile::tempdir;
 use terrain_core::edit::{apply_stroke, BrushKind, Stroke};
 use terrain_core::world::Chunk;
-use terrain_core::worldfile::{WorldDoc, WorldFileError};
+use terrain_io::worldfile::{WorldDoc, WorldFileError};
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_isoterra"))

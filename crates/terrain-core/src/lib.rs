@@ -2,7 +2,8 @@
 //! the CPU reference of the whole rendering pipeline that both GPU backends are tested against.
 //!
 //! The crate owns the truth. Shared structs and constants live in [`layout`] and are generated into
-//! the WGSL and OpenCL C headers; [`reference`] renders exactly what the kernels render.
+//! the WGSL and OpenCL C headers; [`reference`] renders exactly what the kernels render. World files,
+//! import and mesh export live in the `terrain-io` crate.
 
 pub mod accuracy;
 pub mod backend;
@@ -12,10 +13,8 @@ pub mod compare;
 pub mod compute;
 pub mod config;
 pub mod edit;
-pub mod import;
 pub mod kernels;
 pub mod layout;
-pub mod mesh;
 pub mod occupancy;
 pub mod packed;
 pub mod reference;
@@ -24,7 +23,6 @@ pub mod scene;
 mod scene_toml;
 pub mod sparse;
 pub mod world;
-pub mod worldfile;
 
 pub use config::{Feature, Features, KernelConfig, Method, Precision};
 pub use layout::{ChunkRecord, FrameUniform, PixelOut};

@@ -18,7 +18,7 @@ use terrain_core::edit::{History, Stroke};
 use terrain_core::resident::GenSpec;
 use terrain_core::scene::Scene;
 use terrain_core::world::{Chunk, ChunkCoord, Field, World, WorldDesc};
-use terrain_core::worldfile::{self, WorldDoc, WorldSource};
+use terrain_io::worldfile::{self, WorldDoc, WorldSource};
 
 /// Where the document's chunks come from.
 #[derive(Clone, Debug)]

@@ -834,10 +834,10 @@ impl State {
         let mut scene = self.scene.clone();
         let opened: Result<Document> = match ext.as_str() {
             "isoterra" => Document::load(path, &mut scene),
-            "png" => terrain_core::import::heightmap(path, &Default::default())
+            "png" => terrain_io::import::heightmap(path, &Default::default())
                 .map_err(anyhow::Error::from)
                 .map(|w| imported(w, format!("heightmap {}", path.display()), &mut scene)),
-            "npy" => terrain_core::import::npy(path, &Default::default())
+            "npy" => terrain_io::import::npy(path, &Default::default())
                 .map_err(anyhow::Error::from)
                 .map(|w| {
                     imported(
@@ -1536,7 +1536,7 @@ fn key_help(ctx: &egui::Context, open: &mut bool) {
 
 /// An imported world (a dropped heightmap or volume) as a document, the scene describing it.
 fn imported(world: terrain_core::world::World, from: String, scene: &mut Scene) -> Document {
-    let wd = terrain_core::worldfile::WorldDoc::imported(world, from.clone());
+    let wd = terrain_io::worldfile::WorldDoc::imported(world, from.clone());
     wd.apply_to_scene(scene);
     Document::whole(wd.into_world(), from)
 }

@@ -24,8 +24,8 @@ use std::path::Path;
 
 use rayon::prelude::*;
 
-use crate::config::Precision;
-use crate::world::{
+use terrain_core::config::Precision;
+use terrain_core::world::{
     chunk_from_samples, quantize, store_sample, words_for, Chunk, ChunkCoord, World, WorldDesc,
 };
 

@@ -9,11 +9,11 @@ use std::path::Path;
 use proptest::prelude::*;
 use terrain_core::config::Precision;
 use terrain_core::edit::BrushFile;
-use terrain_core::import::{npy, parse_npy, read_heightmap, NpyOptions};
 use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::scene::Scene;
 use terrain_core::world::{ChunkCoord, WorldDesc};
-use terrain_core::worldfile::WorldDoc;
+use terrain_io::import::{npy, parse_npy, read_heightmap, NpyOptions};
+use terrain_io::worldfile::WorldDoc;
 
 /// A mutation: (kind, position fraction, byte).
 fn mutations() -> impl Strategy<Value = Vec<(u8, f64, u8)>> {

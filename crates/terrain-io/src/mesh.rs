@@ -25,7 +25,7 @@ use std::path::Path;
 
 use rayon::prelude::*;
 
-use crate::world::{load_sample, ChunkData, World};
+use terrain_core::world::{load_sample, ChunkData, World};
 
 /// An indexed triangle mesh.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -241,7 +241,7 @@ pub fn surface_nets(world: &World, scale: f32) -> Mesh {
     let has_cell = |c: [i32; 3]| {
         (0..n).contains(&c[1])
             && world
-                .chunk(crate::world::ChunkCoord {
+                .chunk(terrain_core::world::ChunkCoord {
                     x: c[0].div_euclid(n),
                     z: c[2].div_euclid(n),
                 })

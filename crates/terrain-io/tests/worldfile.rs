@@ -9,8 +9,8 @@ use terrain_core::edit::{BrushKind, History, Stroke};
 use terrain_core::reference::generate::{GeneratorParams, GENERATOR_VERSION};
 use terrain_core::scene::Scene;
 use terrain_core::world::{Chunk, ChunkCoord, ChunkData, World, WorldDesc};
-use terrain_core::worldfile::{WorldDoc, WorldFileError, WorldLock, WorldSource, FORMAT_VERSION};
 use terrain_core::Precision;
+use terrain_io::worldfile::{WorldDoc, WorldFileError, WorldLock, WorldSource, FORMAT_VERSION};
 
 fn desc(n: u32, p: Precision) -> WorldDesc {
     WorldDesc {

@@ -67,11 +67,11 @@ use rayon::prelude::*;
 use rusqlite::{Connection, OpenFlags};
 use serde::{Deserialize, Serialize};
 
-use crate::config::Precision;
-use crate::edit::{Applied, History, Stroke, StrokeError};
-use crate::reference::generate::{GeneratorParams, GENERATOR_VERSION};
-use crate::scene::{Scene, SceneError, WorldSpec};
-use crate::world::{
+use terrain_core::config::Precision;
+use terrain_core::edit::{Applied, History, Stroke, StrokeError};
+use terrain_core::reference::generate::{GeneratorParams, GENERATOR_VERSION};
+use terrain_core::scene::{Scene, SceneError, WorldSpec};
+use terrain_core::world::{
     chunk_from_samples, generate_chunk, words_for, Chunk, ChunkCoord, ChunkData, World, WorldDesc,
     WorldError,
 };

@@ -4,11 +4,11 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use terrain_core::import::{self, HeightmapOptions, ImportError, NpyOptions};
-use terrain_core::mesh::{self, Mesh};
 use terrain_core::world::{ChunkCoord, World};
-use terrain_core::worldfile::WorldDoc;
 use terrain_core::Precision;
+use terrain_io::import::{self, HeightmapOptions, ImportError, NpyOptions};
+use terrain_io::mesh::{self, Mesh};
+use terrain_io::worldfile::WorldDoc;
 
 /// The height where the density falls through the iso value in column (x, z), interpolated
 /// linearly between samples as the ray caster's linear method and the mesher do.
