@@ -8,11 +8,13 @@
 pub mod accuracy;
 pub mod backend;
 pub mod camera;
+pub mod codec;
 pub mod collide;
 pub mod compare;
 pub mod compute;
 pub mod config;
 pub mod edit;
+pub mod generator;
 pub mod kernels;
 pub mod layout;
 pub mod occupancy;

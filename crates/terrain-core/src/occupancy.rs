@@ -12,9 +12,9 @@
 //! The tight box is the y range `y_min..y_max` of layers with a set bit. Per-layer counts make it
 //! exact after edits that remove material too (the thesis only widened it).
 
+use crate::codec::load_sample;
 use crate::config::Precision;
 use crate::layout::{OCC_BRICK, OCC_BRICK_WORDS};
-use crate::world::load_sample;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Occupancy {
