@@ -36,12 +36,7 @@ PixelOut render_pixel(__constant FrameUniform* f, const SceneView* view, uint px
 
 __kernel void render(__constant FrameUniform* frame, __global const ChunkRecord* records,
                      __global const uint* grid, __global const uint* occupancy,
-                     __global const uint* page0, __global const uint* page1,
-                     __global const uint* page2, __global const uint* page3,
-                     __global const uint* page4, __global const uint* page5,
-                     __global const uint* page6, __global const uint* page7,
-                     __global const uint* page8, __global const uint* page9,
-                     __global const uint* page10, __global const uint* page11,
+                     PAGE_PARAMS,
 #ifdef DISPLAY
                      __global uint* out) {
 #else
@@ -56,18 +51,7 @@ __kernel void render(__constant FrameUniform* frame, __global const ChunkRecord*
     view.records = records;
     view.grid = grid;
     view.occupancy = occupancy;
-    view.page0 = page0;
-    view.page1 = page1;
-    view.page2 = page2;
-    view.page3 = page3;
-    view.page4 = page4;
-    view.page5 = page5;
-    view.page6 = page6;
-    view.page7 = page7;
-    view.page8 = page8;
-    view.page9 = page9;
-    view.page10 = page10;
-    view.page11 = page11;
+    COPY_PAGES(view);
     uint i = py * frame->width + px;
 #ifdef DISPLAY
     PixelOut p = render_pixel(frame, &view, px, py);

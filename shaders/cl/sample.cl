@@ -6,23 +6,13 @@
 // `decode_at`, the one place a second storage path (3D images) plugs in.
 #pragma OPENCL FP_CONTRACT OFF
 
-// The buffers the render kernel binds (reference: `SceneView`).
+// The buffers the render kernel binds (reference: `SceneView`); the pages' fields, arguments and
+// switch cases are generated from MAX_SAMPLE_PAGES into shared.h.
 typedef struct SceneView {
     __global const ChunkRecord* records;
     __global const uint* grid;
     __global const uint* occupancy;
-    __global const uint* page0;
-    __global const uint* page1;
-    __global const uint* page2;
-    __global const uint* page3;
-    __global const uint* page4;
-    __global const uint* page5;
-    __global const uint* page6;
-    __global const uint* page7;
-    __global const uint* page8;
-    __global const uint* page9;
-    __global const uint* page10;
-    __global const uint* page11;
+    SCENE_VIEW_PAGES
 } SceneView;
 
 // A world in one page (MULTI_PAGE off, set by the backend) skips the switch, as sample.wgsl does.
@@ -31,30 +21,7 @@ __global const uint* sample_page(const SceneView* view, uint page) {
     return view->page0;
 #else
     switch (page) {
-    case 0u:
-        return view->page0;
-    case 1u:
-        return view->page1;
-    case 2u:
-        return view->page2;
-    case 3u:
-        return view->page3;
-    case 4u:
-        return view->page4;
-    case 5u:
-        return view->page5;
-    case 6u:
-        return view->page6;
-    case 7u:
-        return view->page7;
-    case 8u:
-        return view->page8;
-    case 9u:
-        return view->page9;
-    case 10u:
-        return view->page10;
-    default:
-        return view->page11;
+        SAMPLE_PAGE_CASES(view)
     }
 #endif
 }

@@ -204,4 +204,58 @@ typedef struct BrushUniform {
     uint _pad1;
 } BrushUniform;
 
+// The 12 sample pages (MAX_SAMPLE_PAGES) of the render kernel.
+#define SCENE_VIEW_PAGES \
+    __global const uint* page0; \
+    __global const uint* page1; \
+    __global const uint* page2; \
+    __global const uint* page3; \
+    __global const uint* page4; \
+    __global const uint* page5; \
+    __global const uint* page6; \
+    __global const uint* page7; \
+    __global const uint* page8; \
+    __global const uint* page9; \
+    __global const uint* page10; \
+    __global const uint* page11;
+#define PAGE_PARAMS \
+    __global const uint* page0, \
+    __global const uint* page1, \
+    __global const uint* page2, \
+    __global const uint* page3, \
+    __global const uint* page4, \
+    __global const uint* page5, \
+    __global const uint* page6, \
+    __global const uint* page7, \
+    __global const uint* page8, \
+    __global const uint* page9, \
+    __global const uint* page10, \
+    __global const uint* page11
+#define COPY_PAGES(v) \
+    (v).page0 = page0; \
+    (v).page1 = page1; \
+    (v).page2 = page2; \
+    (v).page3 = page3; \
+    (v).page4 = page4; \
+    (v).page5 = page5; \
+    (v).page6 = page6; \
+    (v).page7 = page7; \
+    (v).page8 = page8; \
+    (v).page9 = page9; \
+    (v).page10 = page10; \
+    (v).page11 = page11;
+#define SAMPLE_PAGE_CASES(v) \
+    case 0u: return (v)->page0; \
+    case 1u: return (v)->page1; \
+    case 2u: return (v)->page2; \
+    case 3u: return (v)->page3; \
+    case 4u: return (v)->page4; \
+    case 5u: return (v)->page5; \
+    case 6u: return (v)->page6; \
+    case 7u: return (v)->page7; \
+    case 8u: return (v)->page8; \
+    case 9u: return (v)->page9; \
+    case 10u: return (v)->page10; \
+    default: return (v)->page11;
+
 #endif

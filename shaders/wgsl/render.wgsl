@@ -9,18 +9,7 @@
 @group(0) @binding(1) var<storage, read> records: array<ChunkRecord>;
 @group(0) @binding(2) var<storage, read> grid: array<u32>;
 @group(0) @binding(3) var<storage, read> occupancy: array<u32>;
-@group(0) @binding(4) var<storage, read> page0: array<u32>;
-@group(0) @binding(5) var<storage, read> page1: array<u32>;
-@group(0) @binding(6) var<storage, read> page2: array<u32>;
-@group(0) @binding(7) var<storage, read> page3: array<u32>;
-@group(0) @binding(8) var<storage, read> page4: array<u32>;
-@group(0) @binding(9) var<storage, read> page5: array<u32>;
-@group(0) @binding(10) var<storage, read> page6: array<u32>;
-@group(0) @binding(11) var<storage, read> page7: array<u32>;
-@group(0) @binding(12) var<storage, read> page8: array<u32>;
-@group(0) @binding(13) var<storage, read> page9: array<u32>;
-@group(0) @binding(14) var<storage, read> page10: array<u32>;
-@group(0) @binding(15) var<storage, read> page11: array<u32>;
+// Bindings 4..15: the sample pages (pages.wgsl, generated from MAX_SAMPLE_PAGES).
 #ifdef DISPLAY
 // Display frames: `width * height` RGBA8 colours, then as many hit distances (f32 bits) for picking.
 @group(0) @binding(16) var<storage, read_write> pixels: array<u32>;

@@ -2,7 +2,7 @@
 //
 // Twin of crates/terrain-core/src/reference/sample.rs (same function names, same float operations in
 // the same order). Deviations: buffers are the module-scope bindings of render.wgsl instead of a
-// `SceneView`; the sparse path (brick table, sparse.rs) compiles only with SPARSE; the page `rec.sample_page` is picked by `page_word` from the MAX_SAMPLE_PAGES (12) page bindings; the
+// `SceneView`; the sparse path (brick table, sparse.rs) compiles only with SPARSE; the page `rec.sample_page` is picked by `page_word` (pages.wgsl, generated) from the MAX_SAMPLE_PAGES page bindings; the
 // precision parameter is called `prec` (`precision` is a WGSL reserved word). Specialised variants
 // compile only their own precision's decoder; GENERIC switches on the run-time code.
 //
@@ -28,29 +28,6 @@ fn exact(x: f32) -> f32 {
 // `exact` on each component.
 fn exact3(v: vec3<f32>) -> vec3<f32> {
     return bitcast<vec3<f32>>(bitcast<vec3<u32>>(v) | vec3<u32>(frame.zero));
-}
-
-// Word `i` of sample page `page` (a binding cannot be indexed dynamically without binding arrays).
-// A world in one page (MULTI_PAGE off, set by the backend) skips the switch: it costs lavapipe 10×.
-fn page_word(page: u32, i: u32) -> u32 {
-#if MULTI_PAGE
-    switch page {
-        case 0u: { return page0[i]; }
-        case 1u: { return page1[i]; }
-        case 2u: { return page2[i]; }
-        case 3u: { return page3[i]; }
-        case 4u: { return page4[i]; }
-        case 5u: { return page5[i]; }
-        case 6u: { return page6[i]; }
-        case 7u: { return page7[i]; }
-        case 8u: { return page8[i]; }
-        case 9u: { return page9[i]; }
-        case 10u: { return page10[i]; }
-        default: { return page11[i]; }
-    }
-#else
-    return page0[i];
-#endif
 }
 
 #if GENERIC || PRECISION == PRECISION_F16

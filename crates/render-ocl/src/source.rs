@@ -408,51 +408,47 @@ mod tests {
         v
     }
 
-    /// The 12 page arguments are spelled out (OpenCL C has no buffer arrays as kernel arguments):
-    /// the kernel's parameters, `SceneView`'s fields, its setup in `render` and the page switch must
-    /// name exactly `page0..page{MAX_SAMPLE_PAGES - 1}`, each once per place.
+    /// The page arguments are generated from `MAX_SAMPLE_PAGES` (OpenCL C has no buffer arrays as
+    /// kernel arguments): `shared.h`'s macros name exactly `page0..page{MAX_SAMPLE_PAGES - 1}`, each
+    /// once per macro, and no other file spells a page by number (but page 0, read directly by a
+    /// one-page world).
     #[test]
-    fn sources_spell_exactly_max_sample_pages() {
+    fn pages_are_generated_from_max_sample_pages() {
         use terrain_core::packed::MAX_SAMPLE_PAGES;
-        let file = |name: &str| {
-            SOURCES
-                .iter()
-                .find(|f| f.path == format!("shaders/cl/{name}"))
-                .unwrap_or_else(|| panic!("{name} missing"))
-                .text
-        };
-        let (sample, render) = (file("sample.cl"), file("render.cl"));
+        let header = terrain_core::layout::cl_pages();
         let all: Vec<usize> = (0..MAX_SAMPLE_PAGES).collect();
-        assert_eq!(page_numbers(sample), all, "sample.cl");
-        assert_eq!(page_numbers(render), all, "render.cl");
+        assert_eq!(page_numbers(&header), all, "shared.h's page macros");
         for k in 0..MAX_SAMPLE_PAGES {
-            let field = format!("    __global const uint* page{k};\n");
-            assert_eq!(sample.matches(&field).count(), 1, "SceneView field page{k}");
-            let param = format!("__global const uint* page{k},");
-            assert_eq!(
-                render.matches(&param).count(),
-                1,
-                "render parameter page{k}"
-            );
-            let setup = format!("    view.page{k} = page{k};\n");
-            assert_eq!(
-                render.matches(&setup).count(),
-                1,
-                "render sets view.page{k}"
-            );
-            let case = if k + 1 < MAX_SAMPLE_PAGES {
-                format!("    case {k}u:\n        return view->page{k};\n")
-            } else {
-                format!("    default:\n        return view->page{k};\n")
-            };
-            assert_eq!(
-                sample.matches(&case).count(),
-                1,
-                "sample_page selects page{k}"
-            );
+            for needle in [
+                format!("    __global const uint* page{k};"),
+                format!("(v).page{k} = page{k};"),
+                format!("return (v)->page{k};"),
+            ] {
+                assert_eq!(header.matches(&needle).count(), 1, "{needle}");
+            }
         }
-        // The check can fail: one page too many is caught.
-        assert_ne!(page_numbers(&format!("{render} page12")), all);
+        let committed = SOURCES
+            .iter()
+            .find(|f| f.path == GENERATED_HEADER)
+            .unwrap()
+            .text;
+        assert!(
+            committed.contains(&header),
+            "shared.h holds the generated page macros"
+        );
+        for f in SOURCES.iter().chain(&crate::compute::COMPUTE_SOURCES) {
+            // Page 0 by name only where a one-page world reads it without the switch.
+            if f.path != GENERATED_HEADER {
+                let spelled = page_numbers(f.text);
+                assert!(
+                    spelled.iter().all(|&k| k == 0),
+                    "{} spells {spelled:?}",
+                    f.path
+                );
+            }
+        }
+        // The check can fail: a page spelled by hand is caught.
+        assert_eq!(page_numbers("view.page3 = page3;"), vec![3]);
     }
 
     /// Both programs' files are registry stems or registry headers, and the render program holds

@@ -18,6 +18,8 @@ use crate::preprocess::{preprocess, Composed, PreprocessError};
 
 /// The generated header, as committed.
 pub const SHARED_WGSL: &str = include_str!("../../../shaders/wgsl/shared.wgsl");
+/// The render kernel's generated page bindings and `page_word`, as committed.
+pub const PAGES_WGSL: &str = include_str!("../../../shaders/wgsl/pages.wgsl");
 
 /// The generated header, then every render stage of `terrain_core::kernels` (its
 /// `for_render_stages!` list, in its order), embedded.
@@ -25,6 +27,7 @@ macro_rules! wgsl_stages {
     ($($stem:ident),*) => {
         [
             ("shared.wgsl", SHARED_WGSL),
+            ("pages.wgsl", PAGES_WGSL),
             $((
                 concat!(stringify!($stem), ".wgsl"),
                 include_str!(concat!("../../../shaders/wgsl/", stringify!($stem), ".wgsl")),
@@ -33,9 +36,10 @@ macro_rules! wgsl_stages {
     };
 }
 
-/// Kernel files in concatenation order, with their embedded text: the generated header and the
-/// render stages of the kernel registry (`terrain_core::kernels::RENDER_STAGES`).
-pub const KERNEL_FILES: [(&str, &str); 1 + terrain_core::kernels::RENDER_STAGES.len()] =
+/// Kernel files in concatenation order, with their embedded text: the generated header, the
+/// generated page bindings and the render stages of the kernel registry
+/// (`terrain_core::kernels::RENDER_STAGES`).
+pub const KERNEL_FILES: [(&str, &str); 2 + terrain_core::kernels::RENDER_STAGES.len()] =
     terrain_core::for_render_stages!(wgsl_stages);
 
 /// `shaders/wgsl/occupancy.wgsl` (composed after the generated header: see [`occupancy_source`]).
@@ -62,6 +66,8 @@ pub const BINDING_PIXELS: u32 = BINDING_PAGE0 + terrain_core::packed::MAX_SAMPLE
 
 /// Path of the generated header below the repository root.
 pub const SHARED_WGSL_PATH: &str = "shaders/wgsl/shared.wgsl";
+/// Path of the generated page bindings below the repository root.
+pub const PAGES_WGSL_PATH: &str = "shaders/wgsl/pages.wgsl";
 
 /// A kernel that failed to compose or validate.
 #[derive(Debug, thiserror::Error)]
@@ -94,15 +100,22 @@ pub fn generated_header() -> String {
     terrain_core::layout::wgsl_header()
 }
 
-/// Writes [`generated_header`] to `root/shaders/wgsl/shared.wgsl` (the app's `gen-headers`), returning
-/// the path written. The crate embeds the file at build time, so rebuild afterwards.
+/// Writes [`generated_header`] to `root/shaders/wgsl/shared.wgsl` and [`generated_pages`] to
+/// `root/shaders/wgsl/pages.wgsl` (the app's `gen-headers`), returning the header's path. The crate embeds the file at build time, so rebuild afterwards.
 pub fn write_generated_header(root: &Path) -> std::io::Result<PathBuf> {
     let path = root.join(SHARED_WGSL_PATH);
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir)?;
     }
     std::fs::write(&path, generated_header())?;
+    std::fs::write(root.join(PAGES_WGSL_PATH), generated_pages())?;
     Ok(path)
+}
+
+/// The content of `shaders/wgsl/pages.wgsl`: the `MAX_SAMPLE_PAGES` page bindings from
+/// [`BINDING_PAGE0`] on and `page_word` (`terrain_core::layout::wgsl_pages`).
+pub fn generated_pages() -> String {
+    terrain_core::layout::wgsl_pages(BINDING_PAGE0)
 }
 
 /// Composes the embedded kernel for `config`.

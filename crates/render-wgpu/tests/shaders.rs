@@ -47,6 +47,17 @@ fn generated_header_matches() {
         expected,
         "embedded header is stale; rebuild render-wgpu"
     );
+    // The page bindings are generated the same way.
+    let pages = repo_root().join(shaders::PAGES_WGSL_PATH);
+    let on_disk =
+        std::fs::read_to_string(&pages).unwrap_or_else(|e| panic!("{}: {e}", pages.display()));
+    assert_eq!(
+        on_disk,
+        render_wgpu::shaders::generated_pages(),
+        "{}; {hint}",
+        pages.display()
+    );
+    assert_eq!(shaders::PAGES_WGSL, on_disk, "embedded pages.wgsl is stale");
 }
 
 /// No name the generated header spells (constants, structs, fields' WGSL names) is a WGSL reserved
@@ -155,7 +166,7 @@ fn kernel_files_mirror_the_reference() {
         .iter()
         .map(|s| format!("{s}.wgsl"))
         .collect();
-    let files: Vec<&str> = KERNEL_FILES[1..].iter().map(|(f, _)| *f).collect();
+    let files: Vec<&str> = KERNEL_FILES[2..].iter().map(|(f, _)| *f).collect();
     assert_eq!(files, stages);
     for stem in terrain_core::kernels::RENDER_STAGES {
         let file = format!("{stem}.wgsl");
@@ -422,7 +433,7 @@ fn unknown_define_is_rejected() {
 // ---- FMA contraction guard (sample.wgsl's head comment: every product that feeds `+`/`-` goes
 // through `exact`/`exact3`, since WGSL lets the driver fuse `a * b + c`). ----
 
-/// The render kernel's own files (everything in `KERNEL_FILES` but the generated header).
+/// The render kernel's own files (everything in `KERNEL_FILES` but the generated files).
 const CONTRACTION_CHECKED: [&str; 6] = [
     "sample.wgsl",
     "intersect.wgsl",
@@ -802,9 +813,10 @@ fn page_numbers(text: &str) -> Vec<usize> {
     v
 }
 
-/// WGSL cannot index bindings dynamically, so the page bindings are spelled out: render.wgsl binds
-/// exactly `page0..page{MAX_SAMPLE_PAGES - 1}` at `BINDING_PAGE0 + k`, the pixels right after them
-/// (`BINDING_PIXELS`, what the host's bind group layout uses), and sample.wgsl's switch reads each.
+/// WGSL cannot index bindings dynamically, so each page is a binding: pages.wgsl (generated from
+/// `MAX_SAMPLE_PAGES`) binds exactly `page0..page{MAX_SAMPLE_PAGES - 1}` at `BINDING_PAGE0 + k` and
+/// reads each in `page_word`; the pixels come right after them (`BINDING_PIXELS`, what the host's
+/// bind group layout uses), and no hand-written file spells a page by number.
 #[test]
 fn kernel_spells_exactly_max_sample_pages() {
     use terrain_core::packed::MAX_SAMPLE_PAGES;
@@ -815,22 +827,27 @@ fn kernel_spells_exactly_max_sample_pages() {
             .unwrap_or_else(|| panic!("{name} missing"))
             .1
     };
-    let (render, sample) = (file("render.wgsl"), file("sample.wgsl"));
+    let (render, pages) = (file("render.wgsl"), file("pages.wgsl"));
     let all: Vec<usize> = (0..MAX_SAMPLE_PAGES).collect();
-    assert_eq!(page_numbers(render), all, "render.wgsl");
-    assert_eq!(page_numbers(sample), all, "sample.wgsl");
+    assert_eq!(page_numbers(pages), all, "pages.wgsl");
     for k in 0..MAX_SAMPLE_PAGES {
         let decl = format!(
             "@group(0) @binding({}) var<storage, read> page{k}: array<u32>;\n",
             shaders::BINDING_PAGE0 as usize + k
         );
-        assert_eq!(render.matches(&decl).count(), 1, "{decl}");
+        assert_eq!(pages.matches(&decl).count(), 1, "{decl}");
         let read = if k + 1 < MAX_SAMPLE_PAGES {
             format!("case {k}u: {{ return page{k}[i]; }}")
         } else {
             format!("default: {{ return page{k}[i]; }}")
         };
-        assert_eq!(sample.matches(&read).count(), 1, "{read}");
+        assert_eq!(pages.matches(&read).count(), 1, "{read}");
+    }
+    for (name, text) in KERNEL_FILES.iter().filter(|(f, _)| *f != "pages.wgsl") {
+        assert!(
+            page_numbers(text).is_empty(),
+            "{name} spells a page by number"
+        );
     }
     let pixels = format!(
         "@group(0) @binding({}) var<storage, read_write> pixels:",
@@ -843,7 +860,7 @@ fn kernel_spells_exactly_max_sample_pages() {
     );
     // The check can fail: a thirteenth page is caught.
     assert_ne!(
-        page_numbers(&format!("{render}\nvar<storage> page12: u32;")),
+        page_numbers(&format!("{pages}\nvar<storage> page12: u32;")),
         all
     );
 }

@@ -30,7 +30,7 @@ pub const RENDER_STAGES: [&str; 6] = for_render_stages!(stems);
 pub const COMPUTE_STAGES: [&str; 5] = ["generate", "occupancy", "brush", "edit", "fetch"];
 
 /// Generated or shared headers in the kernel folders that are not stages of their own.
-pub const WGSL_HEADERS: [&str; 1] = ["shared.wgsl"];
+pub const WGSL_HEADERS: [&str; 2] = ["shared.wgsl", "pages.wgsl"];
 pub const CL_HEADERS: [&str; 3] = ["shared.h", "config.h", "vec3.h"];
 
 /// Every kernel stem: the render stages, then the compute kernels.

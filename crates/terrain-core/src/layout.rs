@@ -713,7 +713,72 @@ pub fn cl_header() -> String {
         }
         s += &format!("}} {name};\n");
     }
+    s += &cl_pages();
     s += "\n#endif\n";
+    s
+}
+
+/// The render kernel's sample-page plumbing in OpenCL C (part of `shared.h`), from
+/// `MAX_SAMPLE_PAGES`: OpenCL C has no arrays of buffers as kernel arguments, so each page is an
+/// argument of its own. `SCENE_VIEW_PAGES` declares `SceneView`'s page fields, `PAGE_PARAMS` the
+/// kernel parameters, `COPY_PAGES(v)` copies the parameters into the view, and
+/// `SAMPLE_PAGE_CASES(v)` are the cases of `sample_page`'s switch (the last page is `default`).
+pub fn cl_pages() -> String {
+    let n = crate::packed::MAX_SAMPLE_PAGES;
+    let join = |f: &dyn Fn(usize) -> String, sep: &str| (0..n).map(f).collect::<Vec<_>>().join(sep);
+    let mut s = format!("\n// The {n} sample pages (MAX_SAMPLE_PAGES) of the render kernel.\n");
+    s += &format!(
+        "#define SCENE_VIEW_PAGES \\\n    {}\n",
+        join(&|k| format!("__global const uint* page{k};"), " \\\n    ")
+    );
+    s += &format!(
+        "#define PAGE_PARAMS \\\n    {}\n",
+        join(&|k| format!("__global const uint* page{k}"), ", \\\n    ")
+    );
+    s += &format!(
+        "#define COPY_PAGES(v) \\\n    {}\n",
+        join(&|k| format!("(v).page{k} = page{k};"), " \\\n    ")
+    );
+    s += &format!(
+        "#define SAMPLE_PAGE_CASES(v) \\\n    {}\n",
+        join(
+            &|k| if k + 1 < n {
+                format!("case {k}u: return (v)->page{k};")
+            } else {
+                format!("default: return (v)->page{k};")
+            },
+            " \\\n    "
+        )
+    );
+    s
+}
+
+/// The render kernel's sample pages in WGSL (`shaders/wgsl/pages.wgsl`, composed after the shared
+/// header), from `MAX_SAMPLE_PAGES`: WGSL cannot index bindings dynamically, so each page is a
+/// binding of its own, `binding0 + k` (render-wgpu's layout), and `page_word` switches over them
+/// (`MULTI_PAGE` off, set by the backend for a world in one page, reads page 0 without the switch:
+/// it costs lavapipe 10×).
+pub fn wgsl_pages(binding0: u32) -> String {
+    let n = crate::packed::MAX_SAMPLE_PAGES;
+    let mut s = format!(
+        "// {BANNER}\n\n// The {n} sample pages (MAX_SAMPLE_PAGES) of the render kernel.\n"
+    );
+    for k in 0..n {
+        s += &format!(
+            "@group(0) @binding({}) var<storage, read> page{k}: array<u32>;\n",
+            binding0 as usize + k
+        );
+    }
+    s += "\n// Word `i` of sample page `page` (a binding cannot be indexed dynamically).\n";
+    s += "fn page_word(page: u32, i: u32) -> u32 {\n#if MULTI_PAGE\n    switch page {\n";
+    for k in 0..n {
+        if k + 1 < n {
+            s += &format!("        case {k}u: {{ return page{k}[i]; }}\n");
+        } else {
+            s += &format!("        default: {{ return page{k}[i]; }}\n");
+        }
+    }
+    s += "    }\n#else\n    return page0[i];\n#endif\n}\n";
     s
 }
 
