@@ -64,6 +64,19 @@
 #define BRUSH_FLATTEN 3u
 #define BRUSH_MAX_POINTS 256u
 #define BRUSH_GROUP 4u
+#define QUERY_RAY_FIRST 0u
+#define QUERY_RAY_ANY 1u
+#define QUERY_SPHERE 2u
+#define QUERY_MISS 0u
+#define QUERY_HIT 1u
+#define QUERY_STARTED_INSIDE 2u
+#define QUERY_GROUP 64u
+#define QUERY_MIN_RADIUS 0.125f
+#define QUERY_MAX_RADIUS 2.0f
+#define QUERY_MAX_MARCH 64u
+#define QUERY_BISECT_STEPS 10u
+#define QUERY_INV_SQRT2 0.70710677f
+#define QUERY_INV_SQRT3 0.57735026f
 
 typedef struct FrameUniform {
     int4 frame_origin;
@@ -195,5 +208,34 @@ typedef struct BrushUniform {
     uint zero;
     uint _pad1;
 } BrushUniform;
+
+typedef struct QueryIn {
+    float4 origin;
+    float4 dir;
+    uint kind;
+    uint _pad0;
+    uint _pad1;
+    uint _pad2;
+} QueryIn;
+
+typedef struct QueryOut {
+    float4 pos;
+    float4 normal;
+    float t;
+    uint hit;
+    uint steps;
+    uint slot;
+    uint voxel;
+    uint _pad0;
+    uint _pad1;
+    uint _pad2;
+} QueryOut;
+
+typedef struct QueryParams {
+    uint count;
+    uint _pad0;
+    uint _pad1;
+    uint _pad2;
+} QueryParams;
 
 #endif

@@ -62,6 +62,19 @@ const BRUSH_SMOOTH: u32 = 2u;
 const BRUSH_FLATTEN: u32 = 3u;
 const BRUSH_MAX_POINTS: u32 = 256u;
 const BRUSH_GROUP: u32 = 4u;
+const QUERY_RAY_FIRST: u32 = 0u;
+const QUERY_RAY_ANY: u32 = 1u;
+const QUERY_SPHERE: u32 = 2u;
+const QUERY_MISS: u32 = 0u;
+const QUERY_HIT: u32 = 1u;
+const QUERY_STARTED_INSIDE: u32 = 2u;
+const QUERY_GROUP: u32 = 64u;
+const QUERY_MIN_RADIUS: f32 = 0.125;
+const QUERY_MAX_RADIUS: f32 = 2.0;
+const QUERY_MAX_MARCH: u32 = 64u;
+const QUERY_BISECT_STEPS: u32 = 10u;
+const QUERY_INV_SQRT2: f32 = 0.70710677;
+const QUERY_INV_SQRT3: f32 = 0.57735026;
 
 struct FrameUniform {
     frame_origin: vec4<i32>,
@@ -192,4 +205,33 @@ struct BrushUniform {
     ramp: f32,
     zero: u32,
     _pad1: u32,
+}
+
+struct QueryIn {
+    origin: vec4<f32>,
+    dir: vec4<f32>,
+    kind: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+struct QueryOut {
+    pos: vec4<f32>,
+    normal: vec4<f32>,
+    t: f32,
+    hit: u32,
+    steps: u32,
+    slot: u32,
+    voxel: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+struct QueryParams {
+    count: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }

@@ -201,6 +201,8 @@ pub struct OclBackend {
     pub(crate) read_back: u64,
     /// Device edits: pending undo read-backs and the buffers of edits in flight.
     pub(crate) edit: crate::edit::EditState,
+    /// The batched-query kernels and buffers, made on the first `query`.
+    pub(crate) query: crate::query::QueryState,
 }
 
 impl OclBackend {
@@ -320,6 +322,7 @@ impl OclBackend {
             display: None,
             read_back: 0,
             edit: Default::default(),
+            query: Default::default(),
         };
         // Through `log` (info): the app shows it by default and hides it with `-q`.
         log::info!(
@@ -781,6 +784,15 @@ impl Backend for OclBackend {
     fn read_display(&mut self) -> Result<(u32, u32, Vec<u32>), BackendError> {
         let (w, h, colors) = self.displayed_colors().ok_or(BackendError::NoWorld)?;
         Ok((w, h, colors.to_vec()))
+    }
+
+    fn query(
+        &mut self,
+        frame: &FrameUniform,
+        kernel: KernelConfig,
+        queries: &[terrain_core::layout::QueryIn],
+    ) -> Result<terrain_core::query::QueryBatch, BackendError> {
+        self.query_resident(frame, kernel, queries)
     }
 
     fn gpu_memory_bytes(&self) -> Option<u64> {

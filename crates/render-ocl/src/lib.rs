@@ -30,6 +30,7 @@ pub mod compute;
 mod display;
 mod edit;
 pub mod fetch;
+mod query;
 mod resident;
 pub mod source;
 

@@ -49,6 +49,20 @@ macro_rules! cl_stages {
 pub const SOURCES: [SourceFile; 4 + terrain_core::kernels::RENDER_STAGES.len()] =
     terrain_core::for_render_stages!(cl_stages);
 
+/// The query kernel's own file (`shaders/cl/query.cl`), built after [`SOURCES`] ([`query_source`]).
+pub const QUERY_SOURCE: SourceFile = cl_file!("query.cl");
+
+/// Name of the query kernel in [`query_source`].
+pub const QUERY_KERNEL: &str = "query";
+
+/// The program source of the batched-query kernel: the render program's files (their traversal,
+/// sampling and normal functions; the `render` kernel comes along unused), then `query.cl`.
+pub fn query_source() -> String {
+    let mut files = SOURCES.to_vec();
+    files.push(QUERY_SOURCE);
+    concat_sources(&files)
+}
+
 /// Name of the render kernel in [`SOURCES`].
 pub const RENDER_KERNEL: &str = "render";
 

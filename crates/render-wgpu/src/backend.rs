@@ -144,7 +144,7 @@ pub struct WgpuBackend {
     /// display kernel.
     pipelines: HashMap<(KernelConfig, bool, bool), wgpu::ComputePipeline>,
     uniform: wgpu::Buffer,
-    dummy_page: wgpu::Buffer,
+    pub(crate) dummy_page: wgpu::Buffer,
     pub(crate) world: Option<WorldBuffers>,
     output: Option<Output>,
     bind_group: Option<wgpu::BindGroup>,
@@ -164,6 +164,8 @@ pub struct WgpuBackend {
     pub(crate) next_ticket: u64,
     pub(crate) read_back: u64,
     frames: u64,
+    /// The batched-query kernels and buffers, made on the first `query`.
+    pub(crate) query: Option<crate::query::QueryState>,
 }
 
 impl std::fmt::Debug for WgpuBackend {
@@ -398,6 +400,7 @@ impl WgpuBackend {
             next_ticket: 0,
             read_back: 0,
             frames: 0,
+            query: None,
         })
     }
 
@@ -1098,6 +1101,15 @@ impl Backend for WgpuBackend {
 
     fn edit_gpu_ms(&mut self, ticket: u64) -> Option<f64> {
         self.edit_gpu_ms_resident(ticket)
+    }
+
+    fn query(
+        &mut self,
+        frame: &FrameUniform,
+        kernel: KernelConfig,
+        queries: &[terrain_core::layout::QueryIn],
+    ) -> Result<terrain_core::query::QueryBatch, BackendError> {
+        self.query_resident(frame, kernel, queries)
     }
 
     fn read_display(&mut self) -> Result<(u32, u32, Vec<u32>), BackendError> {

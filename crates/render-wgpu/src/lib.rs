@@ -7,6 +7,8 @@
 //! - [`WgpuBackend`]: the `terrain_core::backend::Backend` implementation.
 //! - `resident`: the world made and kept on the device (generation, occupancy, boxes, chunk fetches
 //!   and writes), after `terrain_core::resident`'s recipe.
+//! - `query`: the batched ray and sphere queries on the resident world (`Backend::query`, CPU twin
+//!   `terrain_core::reference::query`).
 //! - [`compute`]: GPU chunk generation and the brush kernel ([`GpuCompute`]), on the backend's device.
 //!
 //! Contract: for every pixel the kernel computes what `terrain_core::reference::render::render_pixel`
@@ -17,6 +19,7 @@ pub mod backend;
 pub mod compute;
 pub mod fetch;
 pub mod preprocess;
+mod query;
 mod resident;
 pub mod shaders;
 

@@ -59,6 +59,15 @@ pub const BINDING_OCCUPANCY: u32 = 3;
 pub const BINDING_PAGE0: u32 = 4;
 pub const BINDING_PIXELS: u32 = BINDING_PAGE0 + terrain_core::packed::MAX_SAMPLE_PAGES as u32;
 
+/// `shaders/wgsl/query.wgsl`: the batched-query kernel, composed after [`KERNEL_FILES`] (whose
+/// bindings 0–15 and functions it uses) by [`query_source_paged`].
+pub const QUERY_WGSL: &str = include_str!("../../../shaders/wgsl/query.wgsl");
+/// The entry point of the query kernel and its own bindings (they must match `query.wgsl`).
+pub const QUERY_ENTRY_POINT: &str = "query";
+pub const BINDING_QUERIES: u32 = BINDING_PIXELS + 1;
+pub const BINDING_QUERY_RESULTS: u32 = BINDING_PIXELS + 2;
+pub const BINDING_QUERY_PARAMS: u32 = BINDING_PIXELS + 3;
+
 /// Path of the generated header below the repository root.
 pub const SHARED_WGSL_PATH: &str = "shaders/wgsl/shared.wgsl";
 
@@ -205,5 +214,27 @@ pub fn kernel_source_variant(
             source,
         })?;
     validate(&composed, &config.label())?;
+    Ok(composed)
+}
+
+/// The query module of `config` for a world in one sample page (`multi_page` false) or several:
+/// the render kernel's files (its bindings and functions; its `render` entry point is not used),
+/// then `query.wgsl`, composed and validated.
+pub fn query_source_paged(
+    config: &KernelConfig,
+    multi_page: bool,
+) -> Result<Composed, ShaderError> {
+    let mut defines = config.defines();
+    if multi_page {
+        defines.push(("MULTI_PAGE".into(), "1".into()));
+    }
+    let mut files: Vec<(&str, &str)> = KERNEL_FILES.to_vec();
+    files.push(("query.wgsl", QUERY_WGSL));
+    let label = format!("query-{}", config.label());
+    let composed = preprocess(&files, &defines).map_err(|source| ShaderError::Preprocess {
+        kernel: label.clone(),
+        source,
+    })?;
+    validate(&composed, &label)?;
     Ok(composed)
 }

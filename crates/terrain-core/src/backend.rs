@@ -3,8 +3,11 @@
 
 use crate::config::KernelConfig;
 use crate::edit::Stroke;
+use crate::layout::QueryIn;
 use crate::layout::{FrameUniform, PixelOut, MISS_DISTANCE};
 use crate::packed::{PackedWorld, PagePolicy};
+use crate::query::{check_queries, check_query_frame, QueryBatch};
+use crate::reference::query::query_batch;
 use crate::reference::render::render_frame;
 use crate::reference::SceneView;
 use crate::resident::GenSpec;
@@ -229,6 +232,23 @@ pub trait Backend {
             what: "read back its display frame",
         })
     }
+
+    /// Answers a batch of ray and sphere queries against the world the backend holds, with the
+    /// traversal settings of `frame` (method, flags, iso, step bound, normal offset; its grid,
+    /// chunk size and precision must be the world's) compiled as `kernel`: one dispatch, only the
+    /// results read back (`crate::query`, CPU twin `reference::query`).
+    fn query(
+        &mut self,
+        frame: &FrameUniform,
+        kernel: KernelConfig,
+        queries: &[QueryIn],
+    ) -> Result<QueryBatch, BackendError> {
+        let _ = (frame, kernel, queries);
+        Err(BackendError::Unsupported {
+            backend: "this",
+            what: "answer batched queries",
+        })
+    }
 }
 
 /// The CPU reference as a backend (rayon over rows).
@@ -367,6 +387,31 @@ impl Backend for CpuBackend {
     fn read_display(&mut self) -> Result<(u32, u32, Vec<u32>), BackendError> {
         let (w, h, colors, _) = self.last_display.as_ref().ok_or(BackendError::NoWorld)?;
         Ok((*w, *h, colors.clone()))
+    }
+
+    fn query(
+        &mut self,
+        frame: &FrameUniform,
+        kernel: KernelConfig,
+        queries: &[QueryIn],
+    ) -> Result<QueryBatch, BackendError> {
+        if !kernel.accepts(frame) {
+            return Err(BackendError::VariantMismatch(kernel.label()));
+        }
+        check_queries(queries)?;
+        let (world, packed, occ) = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+        check_query_frame(frame, &world.desc, packed)?;
+        let pages = packed.per_chunk_pages(world);
+        let view = SceneView {
+            records: &packed.records,
+            grid: &packed.grid,
+            occupancy: occ,
+            pages: &pages,
+        };
+        Ok(QueryBatch {
+            results: query_batch(frame, &view, queries),
+            gpu_ms: None,
+        })
     }
 }
 

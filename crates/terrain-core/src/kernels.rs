@@ -29,15 +29,21 @@ pub const RENDER_STAGES: [&str; 6] = for_render_stages!(stems);
 /// The compute kernels beside the renderer (each a module of its own in both backends).
 pub const COMPUTE_STAGES: [&str; 5] = ["generate", "occupancy", "brush", "edit", "fetch"];
 
+/// The batched-query kernel (rays and sphere casts for physics): composed after the render stages,
+/// whose traversal, sampling and normal functions it calls, and built as a module (WGSL) or program
+/// (OpenCL) of its own, so the render kernel does not carry it.
+pub const QUERY_STAGES: [&str; 1] = ["query"];
+
 /// Generated or shared headers in the kernel folders that are not stages of their own.
 pub const WGSL_HEADERS: [&str; 1] = ["shared.wgsl"];
 pub const CL_HEADERS: [&str; 3] = ["shared.h", "config.h", "vec3.h"];
 
-/// Every kernel stem: the render stages, then the compute kernels.
+/// Every kernel stem: the render stages, the compute kernels, the query kernel.
 pub fn all_stems() -> Vec<&'static str> {
     RENDER_STAGES
         .iter()
         .chain(&COMPUTE_STAGES)
+        .chain(&QUERY_STAGES)
         .copied()
         .collect()
 }

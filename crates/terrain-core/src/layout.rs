@@ -273,6 +273,31 @@ shared_consts! {
     pub const BRUSH_MAX_POINTS: u32 = 256;
     /// Workgroup size of `brush` per axis (`BRUSH_GROUP³` invocations per workgroup).
     pub const BRUSH_GROUP: u32 = 4;
+
+    /// Batched queries (`QueryIn::kind`; `query.wgsl`, `query.cl`, CPU twin `reference::query`):
+    /// a first-hit ray, an any-hit ray, a sphere cast.
+    pub const QUERY_RAY_FIRST: u32 = 0;
+    pub const QUERY_RAY_ANY: u32 = 1;
+    pub const QUERY_SPHERE: u32 = 2;
+    /// `QueryOut::hit`: nothing hit; a hit (ray) or contact (sphere); the sphere overlapped solid
+    /// where it started (it does not move).
+    pub const QUERY_MISS: u32 = 0;
+    pub const QUERY_HIT: u32 = 1;
+    pub const QUERY_STARTED_INSIDE: u32 = 2;
+    /// Workgroup size of `query` (one invocation per query).
+    pub const QUERY_GROUP: u32 = 64;
+    /// Sphere radii are clamped to `[QUERY_MIN_RADIUS, QUERY_MAX_RADIUS]` voxels (the lattice probes
+    /// of `sphere_overlaps` cover at most `2 * QUERY_MAX_RADIUS + 1` samples per axis).
+    pub const QUERY_MIN_RADIUS: f32 = 0.125;
+    pub const QUERY_MAX_RADIUS: f32 = 2.0;
+    /// Most march steps (each at most half the radius) of one sphere cast; a longer displacement
+    /// is cut short (`QueryOut::t` < 1 without a contact).
+    pub const QUERY_MAX_MARCH: u32 = 64;
+    /// Bisection steps between the last free and the first overlapping march position.
+    pub const QUERY_BISECT_STEPS: u32 = 10;
+    /// `1 / sqrt(2)` and `1 / sqrt(3)` (the probe directions' normalisation, as f32 literals).
+    pub const QUERY_INV_SQRT2: f32 = std::f32::consts::FRAC_1_SQRT_2;
+    pub const QUERY_INV_SQRT3: f32 = 0.577_350_26;
 }
 
 shared_struct! {
@@ -503,6 +528,59 @@ shared_struct! {
     }
 }
 
+shared_struct! {
+    /// One batched query (`query.wgsl`, `query.cl`; CPU twin `reference::query`). Positions are
+    /// relative to `FrameUniform::frame_origin`, like the frame's rays.
+    pub struct QueryIn {
+        /// Ray origin or sphere centre (xyz); `w`: the sphere's radius in voxels.
+        pub origin: [f32; 4],
+        /// Ray: unit direction (xyz) and largest hit distance (`w`). Sphere: the displacement
+        /// (xyz, voxels); `w` unused.
+        pub dir: [f32; 4],
+        /// `QUERY_RAY_FIRST`, `QUERY_RAY_ANY` or `QUERY_SPHERE`.
+        pub kind: u32,
+        pub _pad0: u32,
+        pub _pad1: u32,
+        pub _pad2: u32,
+    }
+}
+
+shared_struct! {
+    /// The result of one batched query.
+    pub struct QueryOut {
+        /// Ray: the hit point. Sphere: the centre where the cast ends (a position the twin tested
+        /// free, or the start when it overlapped there). `w` is 0.
+        pub pos: [f32; 4],
+        /// Ray: the renderer's surface normal at the hit. Sphere: the contact normal (pointing
+        /// away from the solid) at the first overlapping position. Zero without a hit.
+        pub normal: [f32; 4],
+        /// Ray: hit distance (`MISS_DISTANCE` for a miss). Sphere: the fraction of the
+        /// displacement travelled free, in `[0, 1]`.
+        pub t: f32,
+        /// `QUERY_MISS`, `QUERY_HIT` or `QUERY_STARTED_INSIDE`.
+        pub hit: u32,
+        /// Ray: traversal steps. Sphere: overlap tests made.
+        pub steps: u32,
+        /// Ray: grid slot of the hit chunk and cell index `x + n * (y + n * z)` in it (`NO_HIT`
+        /// for a miss). Sphere: `NO_HIT`.
+        pub slot: u32,
+        pub voxel: u32,
+        pub _pad0: u32,
+        pub _pad1: u32,
+        pub _pad2: u32,
+    }
+}
+
+shared_struct! {
+    /// The dispatch of `query`: how many queries the buffers hold.
+    pub struct QueryParams {
+        pub count: u32,
+        pub _pad0: u32,
+        pub _pad1: u32,
+        pub _pad2: u32,
+    }
+}
+
 /// Every shared struct, in header order (an array field's element struct comes before it).
 pub fn shared_structs() -> Vec<(&'static str, Vec<FieldInfo>, usize)> {
     vec![
@@ -545,6 +623,21 @@ pub fn shared_structs() -> Vec<(&'static str, Vec<FieldInfo>, usize)> {
             BrushUniform::NAME,
             BrushUniform::fields(),
             std::mem::size_of::<BrushUniform>(),
+        ),
+        (
+            QueryIn::NAME,
+            QueryIn::fields(),
+            std::mem::size_of::<QueryIn>(),
+        ),
+        (
+            QueryOut::NAME,
+            QueryOut::fields(),
+            std::mem::size_of::<QueryOut>(),
+        ),
+        (
+            QueryParams::NAME,
+            QueryParams::fields(),
+            std::mem::size_of::<QueryParams>(),
         ),
     ]
 }

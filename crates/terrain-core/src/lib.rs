@@ -18,6 +18,7 @@ pub mod layout;
 pub mod mesh;
 pub mod occupancy;
 pub mod packed;
+pub mod query;
 pub mod reference;
 pub mod resident;
 pub mod scene;

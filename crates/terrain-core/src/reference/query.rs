@@ -1,0 +1,320 @@
+//! Batched queries: N rays or sphere casts per dispatch against the resident world, for particles
+//! and physics (issue 16). One invocation answers one [`QueryIn`] with one [`QueryOut`].
+//!
+//! Rays (`QUERY_RAY_FIRST`, `QUERY_RAY_ANY`) are the renderer's own rays: [`trace_world`] from
+//! `t = 0` to `dir.w` with the frame's method, flags and step bound, and the renderer's
+//! [`surface_normal`] at the hit. An any-hit ray reports the entry parameter of the first crossing
+//! cell, as shadow rays do.
+//!
+//! Sphere casts (`QUERY_SPHERE`) move a sphere of radius `r` (clamped to
+//! `[QUERY_MIN_RADIUS, QUERY_MAX_RADIUS]`) from `c0` by the displacement `disp`. The **overlap test**
+//! [`sphere_overlaps`] is this module's definition of "the sphere touches solid": the trilinear field
+//! (the renderer's `density_at`, `inside(g) = g >= 0`) is solid at one of
+//! - the centre,
+//! - the 26 points `c + r·u` for the unit directions `u` of `{-1, 0, 1}³ \ 0`,
+//! - the 6 points `c ± (r/2)·e_axis`,
+//! - every integer sample point within distance `r` of `c` (at most `2·QUERY_MAX_RADIUS + 1` per
+//!   axis, every loop bounded);
+//!
+//! where the world outside its box and missing chunks are air (the border cut of `border_hit`).
+//! The cast marches `c(s) = c0 + disp·s` in at most `QUERY_MAX_MARCH` steps of at most `r/2`,
+//! stops at the first overlapping position, and bisects `QUERY_BISECT_STEPS` times between the last
+//! free and the first overlapping fraction.
+//!
+//! **Conservative by construction**: `QueryOut::pos` is always a position on which
+//! [`sphere_overlaps`] was evaluated and found free (or the start, reported `QUERY_STARTED_INSIDE`,
+//! where the sphere does not move), computed by the same [`sphere_point`] — so a consumer that moves
+//! the sphere to `pos` never leaves it overlapping by this test. `t` is that position's fraction;
+//! it is below 1 without a contact only when the displacement needed more than `QUERY_MAX_MARCH`
+//! steps (the cast is cut short, never stretched). **Tolerance** of the test itself: solid thinner
+//! than the probe spacing (about `0.38·r` between shell points, `r/2` between march positions) can
+//! slip between the probes; any sample point of value ≥ iso inside the sphere is always seen.
+//! The contact normal is the renderer's `density_gradient` at the surface point the solid shell
+//! probes point to (`-∇/|∇|`), else their mean direction, else against the motion.
+//!
+//! Cross-backend: every operation is an IEEE `+ - * /` or `sqrt` in the same order in the three
+//! twins (products rounded before sums: `exact()` in WGSL, `FP_CONTRACT OFF` in OpenCL). `sqrt` and
+//! `/` may differ by ULPs on some devices (Vulkan allows 2.5 ULP division); positions of sphere casts
+//! depend on them only through the march step count and the contact normal, rays as the renderer's
+//! do. The tests state which outputs they compare exactly and which with a tolerance.
+//!
+//! Twins: `shaders/wgsl/query.wgsl` (`@compute fn query`), `shaders/cl/query.cl`
+//! (`__kernel void query`). Deviation: the kernels read the count from `QueryParams`.
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+use crate::layout::*;
+
+use super::intersect::inside;
+use super::raygen::v3;
+use super::sample::density_at;
+use super::shade::{density_gradient, surface_normal};
+use super::traverse::{chunk_base, trace_world, world_box, Ray};
+use super::SceneView;
+
+/// The record of the chunk that holds frame-relative point `p`, or `NO_CHUNK` outside the world
+/// box (a point on a face between two columns belongs to the higher one; on the box's far faces to
+/// the last column).
+pub fn point_record(f: &FrameUniform, view: &SceneView, p: Vec3) -> u32 {
+    let nf = f.chunk_size as f32;
+    let (lo, hi) = world_box(f);
+    if p.x < lo.x || p.y < lo.y || p.z < lo.z || p.x > hi.x || p.y > hi.y || p.z > hi.z {
+        return NO_CHUNK;
+    }
+    let cx = (((p.x - lo.x) / nf).floor() as i32).clamp(0, f.grid[2] - 1);
+    let cz = (((p.z - lo.z) / nf).floor() as i32).clamp(0, f.grid[3] - 1);
+    view.grid[(cz * f.grid[2] + cx) as usize]
+}
+
+/// Whether the field is solid at frame-relative point `p`: air outside the world and in missing or
+/// air chunks, solid in solid chunks, `inside(density − iso)` in dense ones.
+pub fn point_solid(f: &FrameUniform, view: &SceneView, p: Vec3) -> bool {
+    let r = point_record(f, view, p);
+    if r == NO_CHUNK {
+        return false;
+    }
+    let rec = &view.records[r as usize];
+    match rec.kind {
+        CHUNK_SOLID => true,
+        CHUNK_DENSE => {
+            inside(density_at(view, rec, f.chunk_size, f.precision, p - chunk_base(f, rec)) - f.iso)
+        }
+        _ => false,
+    }
+}
+
+/// Probe direction `k` (`0..27`, 13 is the centre and unused): the unit vector along
+/// `(k % 3 − 1, k / 3 % 3 − 1, k / 9 − 1)`, and how many of its components are non-zero.
+pub fn probe_dir(k: u32) -> (Vec3, u32) {
+    let i = (k % 3) as i32 - 1;
+    let j = ((k / 3) % 3) as i32 - 1;
+    let l = (k / 9) as i32 - 1;
+    let m = (i.abs() + j.abs() + l.abs()) as u32;
+    let inv = if m == 3 {
+        QUERY_INV_SQRT3
+    } else if m == 2 {
+        QUERY_INV_SQRT2
+    } else {
+        1.0
+    };
+    (Vec3::new(i as f32, j as f32, l as f32) * inv, m)
+}
+
+/// The overlap test of a sphere of radius `r` centred at `c` (module doc).
+pub fn sphere_overlaps(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) -> bool {
+    if point_solid(f, view, c) {
+        return true;
+    }
+    for k in 0..27u32 {
+        if k == 13 {
+            continue;
+        }
+        let (u, m) = probe_dir(k);
+        if point_solid(f, view, c + u * r) {
+            return true;
+        }
+        if m == 1 && point_solid(f, view, c + u * (r * 0.5)) {
+            return true;
+        }
+    }
+    let lo = (c - Vec3::splat(r)).floor();
+    let hi = (c + Vec3::splat(r)).floor();
+    let r2 = r * r;
+    let span = 2 * QUERY_MAX_RADIUS as u32 + 1;
+    for z in 0..span {
+        let qz = lo.z + z as f32;
+        if qz > hi.z {
+            break;
+        }
+        for y in 0..span {
+            let qy = lo.y + y as f32;
+            if qy > hi.y {
+                break;
+            }
+            for x in 0..span {
+                let qx = lo.x + x as f32;
+                if qx > hi.x {
+                    break;
+                }
+                let q = Vec3::new(qx, qy, qz);
+                let e = q - c;
+                if e.dot(e) <= r2 && point_solid(f, view, q) {
+                    return true;
+                }
+            }
+        }
+    }
+    false
+}
+
+/// The centre of a sphere cast at fraction `s` of its displacement.
+#[inline]
+pub fn sphere_point(c0: Vec3, disp: Vec3, s: f32) -> Vec3 {
+    c0 + disp * s
+}
+
+/// The contact normal of a sphere at `c` that overlaps solid (module doc), pointing away from it;
+/// `disp` is the motion (the fallback direction).
+pub fn contact_normal(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32, disp: Vec3) -> Vec3 {
+    let mut sum = Vec3::ZERO;
+    for k in 0..27u32 {
+        if k == 13 {
+            continue;
+        }
+        let (u, _) = probe_dir(k);
+        if point_solid(f, view, c + u * r) {
+            sum += u;
+        }
+    }
+    let len2 = sum.dot(sum);
+    if len2 < 1.0e-12 {
+        let m2 = disp.dot(disp);
+        if m2 < 1.0e-12 {
+            return Vec3::Y;
+        }
+        return -disp * (1.0 / m2.sqrt());
+    }
+    let dir = sum * (1.0 / len2.sqrt());
+    let p = c + dir * r;
+    let ri = point_record(f, view, p);
+    if ri != NO_CHUNK {
+        let rec = &view.records[ri as usize];
+        if rec.kind == CHUNK_DENSE {
+            let g = density_gradient(f, view, rec, p - chunk_base(f, rec));
+            let g2 = g.dot(g);
+            if g2 >= 1.0e-24 {
+                return -g * (1.0 / g2.sqrt());
+            }
+        }
+    }
+    -dir
+}
+
+fn out_at(pos: Vec3) -> QueryOut {
+    QueryOut {
+        pos: [pos.x, pos.y, pos.z, 0.0],
+        normal: [0.0; 4],
+        t: 0.0,
+        hit: QUERY_MISS,
+        steps: 0,
+        slot: NO_HIT,
+        voxel: NO_HIT,
+        _pad0: 0,
+        _pad1: 0,
+        _pad2: 0,
+    }
+}
+
+fn v4(v: Vec3) -> [f32; 4] {
+    [v.x, v.y, v.z, 0.0]
+}
+
+/// A sphere cast (module doc).
+pub fn sphere_cast(f: &FrameUniform, view: &SceneView, q: &QueryIn) -> QueryOut {
+    let c0 = v3(q.origin);
+    let r = q.origin[3].clamp(QUERY_MIN_RADIUS, QUERY_MAX_RADIUS);
+    let disp = v3(q.dir);
+    let mut out = out_at(c0);
+    out.steps = 1;
+    if sphere_overlaps(f, view, c0, r) {
+        out.hit = QUERY_STARTED_INSIDE;
+        out.normal = v4(contact_normal(f, view, c0, r, disp));
+        return out;
+    }
+    let len = disp.dot(disp).sqrt();
+    let h = r * 0.5;
+    let need = (len / h).ceil().min((QUERY_MAX_MARCH + 1) as f32);
+    let n = (need as u32).min(QUERY_MAX_MARCH);
+    let cut = need > QUERY_MAX_MARCH as f32;
+    let s_step = if n == 0 {
+        0.0
+    } else if cut {
+        h / len
+    } else {
+        1.0 / n as f32
+    };
+    // `lo`: the last fraction found free; `hi`: the first found overlapping (< 0: none).
+    let mut lo = if n == 0 { 1.0 } else { 0.0 };
+    let mut lo_pos = c0;
+    let mut hi = -1.0f32;
+    for k in 1..=n {
+        let s = if k == n && !cut {
+            1.0
+        } else {
+            k as f32 * s_step
+        };
+        let p = sphere_point(c0, disp, s);
+        out.steps += 1;
+        if sphere_overlaps(f, view, p, r) {
+            hi = s;
+            break;
+        }
+        lo = s;
+        lo_pos = p;
+    }
+    if hi >= 0.0 {
+        for _ in 0..QUERY_BISECT_STEPS {
+            let mid = (lo + hi) * 0.5;
+            let p = sphere_point(c0, disp, mid);
+            out.steps += 1;
+            if sphere_overlaps(f, view, p, r) {
+                hi = mid;
+            } else {
+                lo = mid;
+                lo_pos = p;
+            }
+        }
+        out.hit = QUERY_HIT;
+        let contact = sphere_point(c0, disp, hi);
+        out.normal = v4(contact_normal(f, view, contact, r, disp));
+    }
+    out.t = lo;
+    out.pos = v4(lo_pos);
+    out
+}
+
+/// A first-hit or any-hit ray (module doc).
+pub fn ray_query(f: &FrameUniform, view: &SceneView, q: &QueryIn) -> QueryOut {
+    let ray = Ray {
+        o: v3(q.origin),
+        d: v3(q.dir),
+    };
+    let mut steps = 0u32;
+    let hit = trace_world(
+        f,
+        view,
+        &ray,
+        0.0,
+        q.dir[3],
+        q.kind == QUERY_RAY_ANY,
+        &mut steps,
+    );
+    let mut out = out_at(Vec3::ZERO);
+    out.t = MISS_DISTANCE;
+    if let Some(h) = hit {
+        let n = f.chunk_size;
+        out.pos = v4(ray.o + ray.d * h.t);
+        out.normal = v4(surface_normal(f, view, &h, ray.d));
+        out.t = h.t;
+        out.hit = QUERY_HIT;
+        out.slot = h.slot;
+        out.voxel = h.cell[0] + n * (h.cell[1] + n * h.cell[2]);
+    }
+    out.steps = steps;
+    out
+}
+
+/// One invocation of the `query` kernel.
+pub fn query_one(f: &FrameUniform, view: &SceneView, q: &QueryIn) -> QueryOut {
+    if q.kind == QUERY_SPHERE {
+        sphere_cast(f, view, q)
+    } else {
+        ray_query(f, view, q)
+    }
+}
+
+/// The dispatch: every query, in order (rayon over queries).
+pub fn query_batch(f: &FrameUniform, view: &SceneView, queries: &[QueryIn]) -> Vec<QueryOut> {
+    queries.par_iter().map(|q| query_one(f, view, q)).collect()
+}

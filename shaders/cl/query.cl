@@ -1,0 +1,279 @@
+// Batched queries: one work-item per QueryIn (first-hit ray, any-hit ray, sphere cast) writes one QueryOut.
+//
+// Twin of crates/terrain-core/src/reference/query.rs (read its module doc for the overlap test, the
+// march and the tolerance) and shaders/wgsl/query.wgsl. Concatenated after the render program's
+// sources (render_ocl::source::query_source), whose traversal, sampling and normal functions it
+// calls; built as a program of its own. Every loop is bounded as in the reference. Deviations: the
+// count is a kernel argument; `probe_dir`'s tuple is a float4 (w: non-zero components).
+#pragma OPENCL FP_CONTRACT OFF
+
+// The record of the chunk holding frame-relative `p`, or NO_CHUNK outside the world box.
+uint point_record(__constant FrameUniform* f, const SceneView* view, float3 p) {
+    float nf = (float)f->chunk_size;
+    float3 lo;
+    float3 hi;
+    world_box(f, &lo, &hi);
+    if (p.x < lo.x || p.y < lo.y || p.z < lo.z || p.x > hi.x || p.y > hi.y || p.z > hi.z) {
+        return NO_CHUNK;
+    }
+    int cx = clamp_i32(f32_to_i32(floor((p.x - lo.x) / nf)), 0, f->grid.z - 1);
+    int cz = clamp_i32(f32_to_i32(floor((p.z - lo.z) / nf)), 0, f->grid.w - 1);
+    return view->grid[(uint)(cz * f->grid.z + cx)];
+}
+
+// Whether the field is solid at `p` (air outside the world and in missing or air chunks).
+bool point_solid(__constant FrameUniform* f, const SceneView* view, float3 p) {
+    uint r = point_record(f, view, p);
+    if (r == NO_CHUNK) {
+        return false;
+    }
+    ChunkRecord rec = view->records[r];
+    if (rec.kind == CHUNK_SOLID) {
+        return true;
+    }
+    if (rec.kind != CHUNK_DENSE) {
+        return false;
+    }
+    float d = density_at(view, &rec, f->chunk_size, FRAME_PRECISION(f), p - chunk_base(f, &rec));
+    return inside(d - f->iso);
+}
+
+// Probe direction `k` (0..27, 13 unused): xyz the unit vector, w the count of non-zero components.
+float4 probe_dir(uint k) {
+    int i = (int)(k % 3u) - 1;
+    int j = (int)((k / 3u) % 3u) - 1;
+    int l = (int)(k / 9u) - 1;
+    uint m = (uint)(abs(i) + abs(j) + abs(l));
+    float inv = 1.0f;
+    if (m == 3u) {
+        inv = QUERY_INV_SQRT3;
+    } else if (m == 2u) {
+        inv = QUERY_INV_SQRT2;
+    }
+    float3 u = (float3)((float)i, (float)j, (float)l) * inv;
+    return (float4)(u, (float)m);
+}
+
+// The overlap test of a sphere of radius `r` at `c` (reference `sphere_overlaps`).
+bool sphere_overlaps(__constant FrameUniform* f, const SceneView* view, float3 c, float r) {
+    if (point_solid(f, view, c)) {
+        return true;
+    }
+    for (uint k = 0u; k < 27u; ++k) {
+        if (k == 13u) {
+            continue;
+        }
+        float4 pd = probe_dir(k);
+        float3 u = pd.xyz;
+        if (point_solid(f, view, c + u * r)) {
+            return true;
+        }
+        if (pd.w == 1.0f && point_solid(f, view, c + u * (r * 0.5f))) {
+            return true;
+        }
+    }
+    float3 lo = floor(c - (float3)(r));
+    float3 hi = floor(c + (float3)(r));
+    float r2 = r * r;
+    uint span = 2u * (uint)QUERY_MAX_RADIUS + 1u;
+    for (uint z = 0u; z < span; ++z) {
+        float qz = lo.z + (float)z;
+        if (qz > hi.z) {
+            break;
+        }
+        for (uint y = 0u; y < span; ++y) {
+            float qy = lo.y + (float)y;
+            if (qy > hi.y) {
+                break;
+            }
+            for (uint x = 0u; x < span; ++x) {
+                float qx = lo.x + (float)x;
+                if (qx > hi.x) {
+                    break;
+                }
+                float3 q = (float3)(qx, qy, qz);
+                float3 e = q - c;
+                if (dot3(e, e) <= r2 && point_solid(f, view, q)) {
+                    return true;
+                }
+            }
+        }
+    }
+    return false;
+}
+
+// The centre of a sphere cast at fraction `s` of its displacement.
+float3 sphere_point(float3 c0, float3 disp, float s) {
+    return c0 + disp * s;
+}
+
+// The contact normal of an overlapping sphere at `c`, away from the solid (reference `contact_normal`).
+float3 contact_normal(__constant FrameUniform* f, const SceneView* view, float3 c, float r,
+                      float3 disp) {
+    float3 sum = (float3)(0.0f);
+    for (uint k = 0u; k < 27u; ++k) {
+        if (k == 13u) {
+            continue;
+        }
+        float3 u = probe_dir(k).xyz;
+        if (point_solid(f, view, c + u * r)) {
+            sum = sum + u;
+        }
+    }
+    float len2 = dot3(sum, sum);
+    if (len2 < 1.0e-12f) {
+        float m2 = dot3(disp, disp);
+        if (m2 < 1.0e-12f) {
+            return (float3)(0.0f, 1.0f, 0.0f);
+        }
+        return -disp * (1.0f / sqrt(m2));
+    }
+    float3 dir = sum * (1.0f / sqrt(len2));
+    float3 p = c + dir * r;
+    uint ri = point_record(f, view, p);
+    if (ri != NO_CHUNK) {
+        ChunkRecord rec = view->records[ri];
+        if (rec.kind == CHUNK_DENSE) {
+            float3 g = density_gradient(f, view, &rec, p - chunk_base(f, &rec));
+            float g2 = dot3(g, g);
+            if (g2 >= 1.0e-24f) {
+                return -g * (1.0f / sqrt(g2));
+            }
+        }
+    }
+    return -dir;
+}
+
+QueryOut out_at(float3 pos) {
+    QueryOut res;
+    res.pos = (float4)(pos, 0.0f);
+    res.normal = (float4)(0.0f);
+    res.t = 0.0f;
+    res.hit = QUERY_MISS;
+    res.steps = 0u;
+    res.slot = NO_HIT;
+    res.voxel = NO_HIT;
+    res._pad0 = 0u;
+    res._pad1 = 0u;
+    res._pad2 = 0u;
+    return res;
+}
+
+// A sphere cast (reference `sphere_cast`).
+QueryOut sphere_cast(__constant FrameUniform* f, const SceneView* view, QueryIn q) {
+    float3 c0 = q.origin.xyz;
+    float r = clamp_f32(q.origin.w, QUERY_MIN_RADIUS, QUERY_MAX_RADIUS);
+    float3 disp = q.dir.xyz;
+    QueryOut res = out_at(c0);
+    res.steps = 1u;
+    if (sphere_overlaps(f, view, c0, r)) {
+        res.hit = QUERY_STARTED_INSIDE;
+        res.normal = (float4)(contact_normal(f, view, c0, r, disp), 0.0f);
+        return res;
+    }
+    float len = sqrt(dot3(disp, disp));
+    float h = r * 0.5f;
+    float need = fmin(ceil(len / h), (float)(QUERY_MAX_MARCH + 1u));
+    uint n = min(f32_to_u32(need), QUERY_MAX_MARCH);
+    bool cut = need > (float)QUERY_MAX_MARCH;
+    float s_step = 0.0f;
+    if (n != 0u) {
+        s_step = cut ? h / len : 1.0f / (float)n;
+    }
+    // `lo`: the last fraction found free; `hi`: the first found overlapping (< 0: none).
+    float lo = n == 0u ? 1.0f : 0.0f;
+    float3 lo_pos = c0;
+    float hi = -1.0f;
+    for (uint k = 1u; k <= n; ++k) {
+        float s = (k == n && !cut) ? 1.0f : (float)k * s_step;
+        float3 p = sphere_point(c0, disp, s);
+        res.steps += 1u;
+        if (sphere_overlaps(f, view, p, r)) {
+            hi = s;
+            break;
+        }
+        lo = s;
+        lo_pos = p;
+    }
+    if (hi >= 0.0f) {
+        for (uint b = 0u; b < QUERY_BISECT_STEPS; ++b) {
+            float mid = (lo + hi) * 0.5f;
+            float3 p = sphere_point(c0, disp, mid);
+            res.steps += 1u;
+            if (sphere_overlaps(f, view, p, r)) {
+                hi = mid;
+            } else {
+                lo = mid;
+                lo_pos = p;
+            }
+        }
+        res.hit = QUERY_HIT;
+        float3 contact = sphere_point(c0, disp, hi);
+        res.normal = (float4)(contact_normal(f, view, contact, r, disp), 0.0f);
+    }
+    res.t = lo;
+    res.pos = (float4)(lo_pos, 0.0f);
+    return res;
+}
+
+// A first-hit or any-hit ray (reference `ray_query`).
+QueryOut ray_query(__constant FrameUniform* f, const SceneView* view, QueryIn q) {
+    Ray ray;
+    ray.o = q.origin.xyz;
+    ray.d = q.dir.xyz;
+    uint steps = 0u;
+    Hit h;
+    bool found = trace_world(f, view, &ray, 0.0f, q.dir.w, q.kind == QUERY_RAY_ANY, &steps, &h);
+    QueryOut res = out_at((float3)(0.0f));
+    res.t = MISS_DISTANCE;
+    if (found) {
+        uint n = f->chunk_size;
+        res.pos = (float4)(ray.o + ray.d * h.t, 0.0f);
+        res.normal = (float4)(surface_normal(f, view, &h, ray.d), 0.0f);
+        res.t = h.t;
+        res.hit = QUERY_HIT;
+        res.slot = h.slot;
+        res.voxel = h.cell.x + n * (h.cell.y + n * h.cell.z);
+    }
+    res.steps = steps;
+    return res;
+}
+
+QueryOut query_one(__constant FrameUniform* f, const SceneView* view, QueryIn q) {
+    if (q.kind == QUERY_SPHERE) {
+        return sphere_cast(f, view, q);
+    }
+    return ray_query(f, view, q);
+}
+
+__kernel void query(__constant FrameUniform* frame, __global const ChunkRecord* records,
+                    __global const uint* grid, __global const uint* occupancy,
+                    __global const uint* page0, __global const uint* page1,
+                    __global const uint* page2, __global const uint* page3,
+                    __global const uint* page4, __global const uint* page5,
+                    __global const uint* page6, __global const uint* page7,
+                    __global const uint* page8, __global const uint* page9,
+                    __global const uint* page10, __global const uint* page11,
+                    __global const QueryIn* queries, __global QueryOut* results, uint count) {
+    uint i = (uint)get_global_id(0);
+    if (i >= count) {
+        return;
+    }
+    SceneView view;
+    view.records = records;
+    view.grid = grid;
+    view.occupancy = occupancy;
+    view.page0 = page0;
+    view.page1 = page1;
+    view.page2 = page2;
+    view.page3 = page3;
+    view.page4 = page4;
+    view.page5 = page5;
+    view.page6 = page6;
+    view.page7 = page7;
+    view.page8 = page8;
+    view.page9 = page9;
+    view.page10 = page10;
+    view.page11 = page11;
+    results[i] = query_one(frame, &view, queries[i]);
+}

@@ -1,0 +1,249 @@
+// Batched queries: one invocation per QueryIn (first-hit ray, any-hit ray, sphere cast) writes one QueryOut.
+//
+// Twin of crates/terrain-core/src/reference/query.rs (read its module doc for the overlap test, the
+// march and the tolerance). Composed after the render stages and render.wgsl (whose bindings 0-15 it
+// reads; `pixels` is not used by this entry point); bindings 17-19 are this kernel's
+// (`render_wgpu::shaders::BINDING_QUERIES` ...). Every loop is bounded: the probe loops by 27 and
+// 2 * QUERY_MAX_RADIUS + 1, the march by QUERY_MAX_MARCH, the bisection by QUERY_BISECT_STEPS, rays
+// as the renderer's. Deviations: the count comes from `QueryParams`; tuples are vec4 (`probe_dir`).
+// Products that feed a sum go through `exact`/`exact3` (sample.wgsl: FMA contraction).
+
+@group(0) @binding(17) var<storage, read> queries: array<QueryIn>;
+@group(0) @binding(18) var<storage, read_write> results: array<QueryOut>;
+@group(0) @binding(19) var<uniform> query_params: QueryParams;
+
+// The record of the chunk holding frame-relative `p`, or NO_CHUNK outside the world box.
+fn point_record(p: vec3<f32>) -> u32 {
+    let nf = f32(frame.chunk_size);
+    let wb = world_box();
+    let lo = wb.lo;
+    let hi = wb.hi;
+    if (p.x < lo.x || p.y < lo.y || p.z < lo.z || p.x > hi.x || p.y > hi.y || p.z > hi.z) {
+        return NO_CHUNK;
+    }
+    let cx = clamp(i32(floor((p.x - lo.x) / nf)), 0i, frame.grid.z - 1i);
+    let cz = clamp(i32(floor((p.z - lo.z) / nf)), 0i, frame.grid.w - 1i);
+    return grid[u32(cz * frame.grid.z + cx)]; // fma-safe: integer
+}
+
+// Whether the field is solid at `p` (air outside the world and in missing or air chunks).
+fn point_solid(p: vec3<f32>) -> bool {
+    let r = point_record(p);
+    if (r == NO_CHUNK) {
+        return false;
+    }
+    let rec = records[r];
+    if (rec.kind == CHUNK_SOLID) {
+        return true;
+    }
+    if (rec.kind != CHUNK_DENSE) {
+        return false;
+    }
+    return inside(density_at(rec, frame.chunk_size, frame.precision_, p - chunk_base(rec)) - frame.iso);
+}
+
+// Probe direction `k` (0..27, 13 unused): xyz the unit vector, w the count of non-zero components.
+fn probe_dir(k: u32) -> vec4<f32> {
+    let i = i32(k % 3u) - 1i;
+    let j = i32((k / 3u) % 3u) - 1i;
+    let l = i32(k / 9u) - 1i;
+    let m = u32(abs(i) + abs(j) + abs(l));
+    var inv = 1.0f;
+    if (m == 3u) {
+        inv = QUERY_INV_SQRT3;
+    } else if (m == 2u) {
+        inv = QUERY_INV_SQRT2;
+    }
+    return vec4<f32>(vec3<f32>(f32(i), f32(j), f32(l)) * inv, f32(m));
+}
+
+// The overlap test of a sphere of radius `r` at `c` (reference `sphere_overlaps`).
+fn sphere_overlaps(c: vec3<f32>, r: f32) -> bool {
+    if (point_solid(c)) {
+        return true;
+    }
+    for (var k = 0u; k < 27u; k++) {
+        if (k == 13u) {
+            continue;
+        }
+        let pd = probe_dir(k);
+        let u = pd.xyz;
+        if (point_solid(c + exact3(u * r))) {
+            return true;
+        }
+        if (pd.w == 1.0f && point_solid(c + exact3(u * (r * 0.5f)))) {
+            return true;
+        }
+    }
+    let lo = floor(c - vec3<f32>(r));
+    let hi = floor(c + vec3<f32>(r));
+    let r2 = r * r;
+    let span = 2u * u32(QUERY_MAX_RADIUS) + 1u; // fma-safe: integer
+    for (var z = 0u; z < span; z++) {
+        let qz = lo.z + f32(z);
+        if (qz > hi.z) {
+            break;
+        }
+        for (var y = 0u; y < span; y++) {
+            let qy = lo.y + f32(y);
+            if (qy > hi.y) {
+                break;
+            }
+            for (var x = 0u; x < span; x++) {
+                let qx = lo.x + f32(x);
+                if (qx > hi.x) {
+                    break;
+                }
+                let q = vec3<f32>(qx, qy, qz);
+                let e = q - c;
+                if (dot3(e, e) <= r2 && point_solid(q)) {
+                    return true;
+                }
+            }
+        }
+    }
+    return false;
+}
+
+// The centre of a sphere cast at fraction `s` of its displacement.
+fn sphere_point(c0: vec3<f32>, disp: vec3<f32>, s: f32) -> vec3<f32> {
+    return c0 + exact3(disp * s);
+}
+
+// The contact normal of an overlapping sphere at `c`, away from the solid (reference `contact_normal`).
+fn contact_normal(c: vec3<f32>, r: f32, disp: vec3<f32>) -> vec3<f32> {
+    var sum = vec3<f32>(0.0f);
+    for (var k = 0u; k < 27u; k++) {
+        if (k == 13u) {
+            continue;
+        }
+        let u = probe_dir(k).xyz;
+        if (point_solid(c + exact3(u * r))) {
+            sum = sum + u;
+        }
+    }
+    let len2 = dot3(sum, sum);
+    if (len2 < 1.0e-12f) {
+        let m2 = dot3(disp, disp);
+        if (m2 < 1.0e-12f) {
+            return vec3<f32>(0.0f, 1.0f, 0.0f);
+        }
+        return -disp * (1.0f / sqrt(m2));
+    }
+    let dir = sum * (1.0f / sqrt(len2));
+    let p = c + exact3(dir * r);
+    let ri = point_record(p);
+    if (ri != NO_CHUNK) {
+        let rec = records[ri];
+        if (rec.kind == CHUNK_DENSE) {
+            let g = density_gradient(rec, p - chunk_base(rec));
+            let g2 = dot3(g, g);
+            if (g2 >= 1.0e-24f) {
+                return -g * (1.0f / sqrt(g2));
+            }
+        }
+    }
+    return -dir;
+}
+
+fn out_at(pos: vec3<f32>) -> QueryOut {
+    return QueryOut(vec4<f32>(pos, 0.0f), vec4<f32>(0.0f), 0.0f, QUERY_MISS, 0u, NO_HIT, NO_HIT, 0u, 0u, 0u);
+}
+
+// A sphere cast (reference `sphere_cast`).
+fn sphere_cast(q: QueryIn) -> QueryOut {
+    let c0 = q.origin.xyz;
+    let r = clamp(q.origin.w, QUERY_MIN_RADIUS, QUERY_MAX_RADIUS);
+    let disp = q.dir.xyz;
+    var res = out_at(c0);
+    res.steps = 1u;
+    if (sphere_overlaps(c0, r)) {
+        res.hit = QUERY_STARTED_INSIDE;
+        res.normal = vec4<f32>(contact_normal(c0, r, disp), 0.0f);
+        return res;
+    }
+    let len = sqrt(dot3(disp, disp));
+    let h = r * 0.5f;
+    let need = min(ceil(len / h), f32(QUERY_MAX_MARCH + 1u));
+    let n = min(u32(need), QUERY_MAX_MARCH);
+    let cut = need > f32(QUERY_MAX_MARCH);
+    var s_step = 0.0f;
+    if (n != 0u) {
+        if (cut) {
+            s_step = h / len;
+        } else {
+            s_step = 1.0f / f32(n);
+        }
+    }
+    // `lo`: the last fraction found free; `hi`: the first found overlapping (< 0: none).
+    var lo = select(0.0f, 1.0f, n == 0u);
+    var lo_pos = c0;
+    var hi = -1.0f;
+    for (var k = 1u; k <= n; k++) {
+        var s = f32(k) * s_step;
+        if (k == n && !cut) {
+            s = 1.0f;
+        }
+        let p = sphere_point(c0, disp, s);
+        res.steps += 1u;
+        if (sphere_overlaps(p, r)) {
+            hi = s;
+            break;
+        }
+        lo = s;
+        lo_pos = p;
+    }
+    if (hi >= 0.0f) {
+        for (var b = 0u; b < QUERY_BISECT_STEPS; b++) {
+            let mid = (lo + hi) * 0.5f;
+            let p = sphere_point(c0, disp, mid);
+            res.steps += 1u;
+            if (sphere_overlaps(p, r)) {
+                hi = mid;
+            } else {
+                lo = mid;
+                lo_pos = p;
+            }
+        }
+        res.hit = QUERY_HIT;
+        res.normal = vec4<f32>(contact_normal(sphere_point(c0, disp, hi), r, disp), 0.0f);
+    }
+    res.t = lo;
+    res.pos = vec4<f32>(lo_pos, 0.0f);
+    return res;
+}
+
+// A first-hit or any-hit ray (reference `ray_query`).
+fn ray_query(q: QueryIn) -> QueryOut {
+    let ray = Ray(q.origin.xyz, q.dir.xyz);
+    var steps = 0u;
+    let h = trace_world(ray, 0.0f, q.dir.w, q.kind == QUERY_RAY_ANY, &steps);
+    var res = out_at(vec3<f32>(0.0f));
+    res.t = MISS_DISTANCE;
+    if (h.found) {
+        let n = frame.chunk_size;
+        res.pos = vec4<f32>(ray.o + exact3(ray.d * h.t), 0.0f);
+        res.normal = vec4<f32>(surface_normal(h, ray.d), 0.0f);
+        res.t = h.t;
+        res.hit = QUERY_HIT;
+        res.slot = h.slot;
+        res.voxel = h.cell.x + n * (h.cell.y + n * h.cell.z); // fma-safe: integer
+    }
+    res.steps = steps;
+    return res;
+}
+
+fn query_one(q: QueryIn) -> QueryOut {
+    if (q.kind == QUERY_SPHERE) {
+        return sphere_cast(q);
+    }
+    return ray_query(q);
+}
+
+@compute @workgroup_size(QUERY_GROUP, 1, 1)
+fn query(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= query_params.count) {
+        return;
+    }
+    results[gid.x] = query_one(queries[gid.x]);
+}
