@@ -177,10 +177,12 @@ fn kernel_files_mirror_the_reference() {
         ("edit", "local_box"),          // `local_lo` / `local_hi`
         ("edit", "scatter_range"),      // the first lines of `scatter_box`
         ("edit", "per_word"),           // generate.wgsl's `per_word`
+        ("query", "query_batch"),       // the dispatch itself (`@compute fn query`)
     ];
     for (stem, wgsl) in [
         ("occupancy", render_wgpu::shaders::OCCUPANCY_WGSL),
         ("edit", render_wgpu::compute::EDIT_WGSL),
+        ("query", render_wgpu::shaders::QUERY_WGSL),
     ] {
         assert!(
             wgsl.starts_with("// "),
@@ -775,6 +777,11 @@ fn render_kernel_products_are_not_contractible() {
             .unwrap_or_else(|| panic!("{file} missing"));
         hazards.extend(contraction_hazards(file, text));
     }
+    // The query kernel is composed after the render kernel's files and follows the same rule.
+    hazards.extend(contraction_hazards(
+        "query.wgsl",
+        render_wgpu::shaders::QUERY_WGSL,
+    ));
     assert!(
         hazards.is_empty(),
         "products that can be fused with the sum they feed (wrap them in exact()/exact3(), or mark \
@@ -846,4 +853,47 @@ fn kernel_spells_exactly_max_sample_pages() {
         page_numbers(&format!("{render}\nvar<storage> page12: u32;")),
         all
     );
+}
+
+/// The query module (render files + `query.wgsl`) validates for every precision, in one page and
+/// in several, and for specialised variants; it binds its buffers after the render output.
+#[test]
+fn query_module_validates() {
+    let mut vs: Vec<KernelConfig> = Precision::ALL
+        .iter()
+        .map(|&precision| KernelConfig::Generic { precision })
+        .collect();
+    vs.push(KernelConfig::Specialised {
+        method: Method::Linear,
+        precision: Precision::U8,
+        features: Features::default(),
+    });
+    vs.push(KernelConfig::Specialised {
+        method: Method::Exact,
+        precision: Precision::F16,
+        features: Features {
+            occupancy: false,
+            bricks: false,
+            tight_box: false,
+            ..Features::default()
+        },
+    });
+    for cfg in vs {
+        for multi in [false, true] {
+            let c = shaders::query_source_paged(&cfg, multi).unwrap_or_else(|e| panic!("{e}"));
+            assert!(c.text.contains("fn query("));
+        }
+    }
+    let q = render_wgpu::shaders::QUERY_WGSL;
+    assert!(q.starts_with("// "), "query.wgsl: purpose comment first");
+    for (b, name) in [
+        (render_wgpu::shaders::BINDING_QUERIES, "queries"),
+        (render_wgpu::shaders::BINDING_QUERY_RESULTS, "results"),
+        (render_wgpu::shaders::BINDING_QUERY_PARAMS, "query_params"),
+    ] {
+        assert!(
+            q.contains(&format!("@group(0) @binding({b}) var")) && q.contains(name),
+            "query.wgsl: binding {b} ({name})"
+        );
+    }
 }

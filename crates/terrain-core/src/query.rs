@@ -510,26 +510,35 @@ pub fn random_stroke(rng: &mut QueryRng, lo: [f64; 3], hi: [f64; 3]) -> crate::e
     }
 }
 
-/// The world of one property case: generated terrain of 3×3 chunks of 16 (seed `seed`), then
-/// `edits` random strokes.
-pub fn edited_world(seed: u64, edits: usize) -> crate::world::World {
+/// A generated world of `chunks` chunks of `n` voxels (seed `seed`, u16 samples, origin chunk
+/// (−1, 1) so that world and frame coordinates differ), then `edits` random strokes: the worlds of
+/// the property cases (3×3 of 16) and of the GPU comparisons (4×4 of 32).
+pub fn edited_world(seed: u64, chunks: [u32; 2], n: u32, edits: usize) -> crate::world::World {
     use crate::world::{ChunkCoord, World, WorldDesc};
+    let origin = ChunkCoord { x: -1, z: 1 };
     let mut world = World::generate(
         WorldDesc {
-            chunk_size: 16,
+            chunk_size: n,
             precision: crate::Precision::U16,
             iso: 0.5,
         },
-        &crate::reference::generate::GeneratorParams::for_height(16),
+        &crate::reference::generate::GeneratorParams::for_height(n),
         seed,
-        ChunkCoord { x: 0, z: 0 },
-        3,
-        3,
+        origin,
+        chunks[0],
+        chunks[1],
     )
     .expect("valid world settings");
     let mut rng = QueryRng(seed ^ 0xED17);
+    let nf = n as f64;
+    let lo = [origin.x as f64 * nf, 0.0, origin.z as f64 * nf];
+    let hi = [
+        lo[0] + chunks[0] as f64 * nf,
+        nf,
+        lo[2] + chunks[1] as f64 * nf,
+    ];
     for _ in 0..edits {
-        let s = random_stroke(&mut rng, [0.0; 3], [48.0, 16.0, 48.0]);
+        let s = random_stroke(&mut rng, lo, hi);
         crate::edit::apply_stroke(&mut world, &s).expect("valid stroke");
     }
     world

@@ -204,7 +204,7 @@ fn bad_batches_are_refused() {
 fn balls_never_tunnel_cpu() {
     let (mut checked, mut contacts) = (0, 0);
     for seed in 0..16u64 {
-        let mut world = edited_world(seed, 6);
+        let mut world = edited_world(seed, [3, 3], 16, 6);
         let mut cpu = CpuBackend::new();
         cpu.upload_world(&world).unwrap();
         let (c, h) = run_property_case(&mut cpu, &mut world, seed, 64, 24).unwrap();
@@ -252,7 +252,7 @@ fn the_tunnelling_check_can_fail() {
 /// The batch of the GPU tests is answered the same by the batch function and one query at a time.
 #[test]
 fn the_batch_is_the_per_query_function() {
-    let world = edited_world(3, 4);
+    let world = edited_world(3, [3, 3], 16, 4);
     let (f, _) = query_setup(&world);
     let qs = random_queries(&f, 300, 4);
     with_reference_view(&world, |view| {

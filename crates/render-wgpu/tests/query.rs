@@ -1,0 +1,103 @@
+//! Batched queries on wgpu (`query.wgsl`) against the CPU twin (`terrain_core::reference::query`):
+//! the same batch of random rays and sphere casts on a small edited world, in one and in several
+//! sample pages, and the no-tunnelling property of balls stepped by the kernel's sphere casts (fewer
+//! cases than the CPU's `terrain-core/tests/query.rs`: every step is a dispatch on lavapipe).
+
+mod common;
+
+use terrain_core::backend::{with_reference_view, Backend};
+use terrain_core::layout::*;
+use terrain_core::query::*;
+use terrain_core::reference::query::query_batch;
+use terrain_core::world::World;
+
+/// The small test world (4 × 4 chunks of 32³, as the other GPU tests), edited by random strokes.
+fn world() -> World {
+    edited_world(21, [4, 4], 32, 8)
+}
+
+/// wgpu against the CPU twin. On lavapipe every operation of the query kernel is IEEE-exact as in
+/// Rust (products rounded by `exact()`, division and `sqrt` correctly rounded there), so the results
+/// are expected bit for bit; the tolerance only admits what a device with 2.5-ULP division (Vulkan's
+/// floor) can move: a march step count (hence a sphere's free fraction by up to one bisection
+/// interval, 2^-10 of a step) or a ray across a cell face.
+const WGPU_VS_CPU: QueryTolerance = QueryTolerance {
+    // 0.5 %: 15 of 3000. A wrong probe pattern, bound or traversal breaks far more.
+    id_fraction: 0.005,
+    max_t: 1e-3,
+    max_pos: 1e-2,
+    max_normal: 1e-3,
+};
+
+fn check_batch(b: &mut render_wgpu::WgpuBackend, world: &World, label: &str) {
+    let (f, k) = query_setup(world);
+    let queries = random_queries(&f, 3000, 5);
+    b.upload_world(world).unwrap();
+    let got = b.query(&f, k, &queries).unwrap_or_else(|e| panic!("{e}"));
+    let want = with_reference_view(world, |v| query_batch(&f, v, &queries)).unwrap();
+    let d = compare_queries(&queries, &want, &got.results);
+    eprintln!("{label}: {d:?}");
+    d.check(&WGPU_VS_CPU)
+        .unwrap_or_else(|e| panic!("{label}: {e}\n{d:?}"));
+    // On lavapipe/llvmpipe (a CPU adapter: IEEE division and sqrt) nothing is left for the tolerance: bit for bit.
+    if b.adapter_info().device_type == wgpu::DeviceType::Cpu {
+        assert_eq!(
+            d.identical,
+            queries.len(),
+            "{label}: not bit-equal on this device"
+        );
+    }
+    // The batch exercises every outcome.
+    for code in [QUERY_MISS, QUERY_HIT, QUERY_STARTED_INSIDE] {
+        let n = want.iter().filter(|o| o.hit == code).count();
+        assert!(n > 100, "{label}: only {n} results with hit code {code}");
+    }
+    // The comparison can fail: the same batch with one sphere moved 3 voxels is caught.
+    let mut moved = queries.clone();
+    let i = (0..moved.len())
+        .find(|&i| moved[i].kind == QUERY_SPHERE && want[i].hit == QUERY_HIT)
+        .unwrap();
+    moved[i].origin[1] += 3.0;
+    let other = b.query(&f, k, &moved).unwrap();
+    let d = compare_queries(&queries, &want, &other.results);
+    assert!(d.check(&WGPU_VS_CPU).is_ok() == (d.identical == queries.len()));
+    assert!(
+        d.identical < queries.len(),
+        "{label}: a moved query went unnoticed"
+    );
+}
+
+#[test]
+fn queries_equal_the_cpu_twin_wgpu() {
+    let Some(mut b) = common::backend("queries_equal_the_cpu_twin_wgpu") else {
+        return;
+    };
+    let w = world();
+    check_batch(&mut b, &w, "one page");
+    // Several sample pages: the MULTI_PAGE variant's page switch.
+    let words = terrain_core::resident::sample_words(&w.desc);
+    b.set_max_page_bytes(Some(words as u64 * 4 * 5));
+    check_batch(&mut b, &w, "pages of 5 chunks");
+    b.set_max_page_bytes(None);
+}
+
+#[test]
+fn balls_never_tunnel_wgpu() {
+    let Some(mut b) = common::backend("balls_never_tunnel_wgpu") else {
+        return;
+    };
+    let (mut checked, mut contacts) = (0, 0);
+    for seed in 0..3u64 {
+        let mut world = edited_world(seed + 100, [3, 3], 16, 6);
+        b.upload_world(&world).unwrap();
+        let (c, h) = run_property_case(&mut *b, &mut world, seed + 100, 48, 18)
+            .unwrap_or_else(|e| panic!("{e}"));
+        checked += c;
+        contacts += h;
+    }
+    eprintln!("balls_never_tunnel_wgpu: {checked} ball steps, {contacts} contacts");
+    assert!(
+        checked >= 1000 && contacts > checked / 10,
+        "{checked} steps, {contacts} contacts"
+    );
+}
