@@ -13,6 +13,7 @@
 //! - Memory: device bytes the backend holds, and the world's sample storage with and without
 //!   uniform-chunk elision.
 //! - GPU generation per 129³ chunk and one brush edit (kernel + re-upload of the touched chunks).
+//! - Batched queries: `--queries` rays or sphere casts per dispatch (`bench_query`).
 //!
 //! Timing lives here, never in tests.
 
@@ -65,9 +66,13 @@ pub struct BenchArgs {
     #[arg(long)]
     pub from_json: Option<PathBuf>,
     /// Sections to run, comma separated: `render` (thesis tables, specialisation, memory),
-    /// `compute` (generation, brush), `interactive` (presented frames, first frame, strokes).
-    #[arg(long, default_value = "render,compute,interactive")]
+    /// `compute` (generation, brush), `interactive` (presented frames, first frame, strokes),
+    /// `queries` (batched ray and sphere queries).
+    #[arg(long, default_value = "render,compute,interactive,queries")]
     pub sections: String,
+    /// Queries per dispatch in the queries section.
+    #[arg(long, default_value_t = 100_000)]
+    pub queries: usize,
     /// Presented frames per size in the interactive section (median and p99 reported).
     #[arg(long, default_value_t = 200)]
     pub interactive_frames: usize,
@@ -174,6 +179,9 @@ pub struct BenchReport {
     /// Ambient occlusion and soft shadows (issue 15).
     #[serde(default)]
     pub light: Vec<crate::bench_light::LightRow>,
+    /// Batched ray and sphere queries (issue 16).
+    #[serde(default)]
+    pub queries: Vec<crate::bench_query::QueryRow>,
     pub notes: Vec<String>,
 }
 
@@ -319,8 +327,8 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
     };
     let sections = parse_list(&args.sections);
     for s in &sections {
-        if !["render", "compute", "interactive"].contains(&s.as_str()) {
-            bail!("bench: unknown section `{s}` (render, compute, interactive)");
+        if !["render", "compute", "interactive", "queries"].contains(&s.as_str()) {
+            bail!("bench: unknown section `{s}` (render, compute, interactive, queries)");
         }
     }
     let run_render = sections.iter().any(|s| s == "render");
@@ -474,6 +482,10 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
     if sections.iter().any(|s| s == "interactive") {
         crate::bench_interactive::run(args, &backends, &mut report)?;
     }
+    if sections.iter().any(|s| s == "queries") {
+        crate::check_count(args.queries, "--queries")?;
+        crate::bench_query::run(args, &backends, &mut report)?;
+    }
     if let Some(path) = &args.merge_json {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
@@ -490,6 +502,9 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
         }
         if report.interactive.is_empty() {
             report.interactive = old.interactive;
+        }
+        if report.queries.is_empty() {
+            report.queries = old.queries;
         }
         report.notes.push(format!(
             "Sections not run by this command are merged from {} (its date: {}).",
@@ -752,6 +767,7 @@ pub fn markdown(r: &BenchReport) -> String {
             let _ = writeln!(s, "\n- {} {}: {}", row.backend, row.what, row.detail);
         }
     }
+    s += &crate::bench_query::markdown(&r.queries);
     if !r.notes.is_empty() {
         let _ = writeln!(s, "\n## Notes\n");
         for n in &r.notes {

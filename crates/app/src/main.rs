@@ -21,6 +21,7 @@ mod bench;
 mod bench_compute;
 mod bench_interactive;
 mod bench_light;
+mod bench_query;
 mod compare_cmd;
 mod edit_glue;
 mod progress;

@@ -199,7 +199,7 @@ pub fn random_queries(frame: &FrameUniform, n: usize, seed: u64) -> Vec<QueryIn>
                 0 | 1 => QueryIn::ray(o, rng.dir(), rng.range(0.0, 1.5 * diag), i % 3 == 1),
                 _ => {
                     let r = rng.range(QUERY_MIN_RADIUS, QUERY_MAX_RADIUS);
-                    let len = if rng.next_u64() % 16 == 0 {
+                    let len = if rng.next_u64().is_multiple_of(16) {
                         100.0
                     } else {
                         rng.range(0.0, 12.0)
@@ -496,7 +496,7 @@ pub fn random_stroke(rng: &mut QueryRng, lo: [f64; 3], hi: [f64; 3]) -> crate::e
     let kind =
         [BrushKind::Add, BrushKind::Remove, BrushKind::Smooth][(rng.next_u64() % 3) as usize];
     let radius = rng.range(1.5, 5.0);
-    if rng.next_u64() % 2 == 0 {
+    if rng.next_u64().is_multiple_of(2) {
         Stroke::sphere(kind, c, radius)
     } else {
         let d = rng.dir();

@@ -1,0 +1,207 @@
+//! `bench --sections queries` (issue 16): batched GPU queries, N per dispatch, kernel time from the
+//! device's clock (wgpu timestamp queries, OpenCL event profiling), median of `--frames`
+//! dispatches after `--warmup`.
+//!
+//! The world is the `overview` preset at the bench's `--chunks` / `--chunk-size`, made on each
+//! backend's device (`Backend::generate_world`). Three batches of `--queries` queries each:
+//! - `rays-down`: first-hit rays straight down from the top of the world at uniform x/z (what
+//!   placing things on the ground asks);
+//! - `rays-any`: any-hit rays of length 64 in uniform directions from the points 2 voxels above
+//!   those hits (occlusion and line-of-sight tests);
+//! - `sphere-casts`: balls of radius 1 resting 0.25 above those hits, each moved by a uniform
+//!   direction times a speed up to 500 voxels/s over one 60 Hz step (the issue's target row:
+//!   100 000 casts in ≤ 1 ms on the H100).
+//!
+//! Timing lives here, never in tests.
+
+use std::fmt::Write as _;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+use terrain_core::layout::{QueryIn, QUERY_HIT, QUERY_STARTED_INSIDE};
+use terrain_core::query::{query_setup, QueryRng};
+use terrain_core::resident::GenSpec;
+use terrain_core::scene::Scene;
+use terrain_core::world::ChunkCoord;
+
+use crate::bench::{BenchArgs, BenchReport};
+
+#[derive(Serialize, Deserialize, Clone, Debug)]
+pub struct QueryRow {
+    pub backend: String,
+    /// rays-down, rays-any, sphere-casts.
+    pub what: String,
+    /// Queries per dispatch.
+    pub queries: usize,
+    pub gpu_ms_median: Option<f64>,
+    pub gpu_ms_min: Option<f64>,
+    /// A whole `query` call: upload, dispatch, read-back of the results.
+    pub wall_ms_median: f64,
+    /// Queries per second of kernel time (wall time where the device has no timer).
+    pub queries_per_s: f64,
+    /// Mean `QueryOut::steps` (ray traversal steps; overlap tests per sphere cast).
+    pub mean_steps: f64,
+    /// Fraction with `QUERY_HIT` (rays: a hit; spheres: a contact), and spheres that started
+    /// overlapping.
+    pub hit_fraction: f64,
+    pub started_inside_fraction: f64,
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> Result<()> {
+    let chunks = crate::parse_pair(&args.chunks, "--chunks")?;
+    let mut scene = Scene::load("overview")?;
+    scene.set_world_size([chunks.0, chunks.1], args.chunk_size);
+    scene.validate()?;
+    let w = &scene.world;
+    let spec = GenSpec {
+        desc: scene.world_desc(),
+        params: scene.generator(),
+        seed: w.seed,
+        origin: ChunkCoord {
+            x: w.origin[0],
+            z: w.origin[1],
+        },
+        extent: w.chunks,
+    };
+    let n = args.queries;
+    for b in backends {
+        let mut be = crate::backends::open_named(b, args.device.as_deref())?;
+        let t = Instant::now();
+        be.generate_world(&spec)
+            .with_context(|| format!("{b}: generating the queries world"))?;
+        log::info!(
+            "bench: {b}: queries world of {}x{} chunks made in {:.1} s",
+            chunks.0,
+            chunks.1,
+            t.elapsed().as_secs_f64()
+        );
+        // The frame only carries traversal settings and the grid: a 1x1 frame of the preset.
+        let (frame, kernel) = query_setup(&spec);
+        let (lo, hi) = terrain_core::reference::traverse::world_box(&frame);
+        let mut rng = QueryRng(0x16);
+        let down: Vec<QueryIn> = (0..n)
+            .map(|_| {
+                let o = [
+                    rng.range(lo.x + 1.0, hi.x - 1.0),
+                    hi.y - 0.5,
+                    rng.range(lo.z + 1.0, hi.z - 1.0),
+                ];
+                QueryIn::ray(o, [0.0, -1.0, 0.0], hi.y - lo.y, false)
+            })
+            .collect();
+        let ground = be.query(&frame, kernel, &down)?.results;
+        let surface: Vec<[f32; 3]> = down
+            .iter()
+            .zip(&ground)
+            .map(|(q, o)| {
+                if o.hit == QUERY_HIT {
+                    [o.pos[0], o.pos[1], o.pos[2]]
+                } else {
+                    [q.origin[0], lo.y, q.origin[2]]
+                }
+            })
+            .collect();
+        let any: Vec<QueryIn> = surface
+            .iter()
+            .map(|p| QueryIn::ray([p[0], p[1] + 2.0, p[2]], rng.dir(), 64.0, true))
+            .collect();
+        let spheres: Vec<QueryIn> = surface
+            .iter()
+            .map(|p| {
+                let d = glam::Vec3::from(rng.dir()) * (rng.range(0.0, 500.0) / 60.0);
+                QueryIn::sphere([p[0], p[1] + 1.25, p[2]], 1.0, d.into())
+            })
+            .collect();
+        for (what, batch) in [
+            ("rays-down", &down),
+            ("rays-any", &any),
+            ("sphere-casts", &spheres),
+        ] {
+            for _ in 0..args.warmup {
+                be.query(&frame, kernel, batch)?;
+            }
+            let (mut gpu, mut wall) = (Vec::new(), Vec::new());
+            let mut last = Vec::new();
+            for _ in 0..args.frames {
+                let t = Instant::now();
+                let r = be.query(&frame, kernel, batch)?;
+                wall.push(t.elapsed().as_secs_f64() * 1e3);
+                gpu.extend(r.gpu_ms);
+                last = r.results;
+            }
+            let gmin = gpu.iter().copied().reduce(f64::min);
+            let gmed = (gpu.len() == args.frames).then(|| median(&mut gpu));
+            let wmed = median(&mut wall);
+            let count = |c: u32| last.iter().filter(|o| o.hit == c).count() as f64 / n as f64;
+            let row = QueryRow {
+                backend: b.clone(),
+                what: what.into(),
+                queries: n,
+                gpu_ms_median: gmed,
+                gpu_ms_min: gmin,
+                wall_ms_median: wmed,
+                queries_per_s: n as f64 / (gmed.unwrap_or(wmed) * 1e-3),
+                mean_steps: last.iter().map(|o| o.steps as f64).sum::<f64>() / n as f64,
+                hit_fraction: count(QUERY_HIT),
+                started_inside_fraction: count(QUERY_STARTED_INSIDE),
+            };
+            log::info!(
+                "bench: {b:5} queries {what:12} x{n}: {} ms kernel, {:.3} ms wall, {:.1} M/s, {:.1} steps, {:.1} % hit",
+                row.gpu_ms_median.map(|v| format!("{v:.3}")).unwrap_or("–".into()),
+                wmed,
+                row.queries_per_s / 1e6,
+                row.mean_steps,
+                100.0 * row.hit_fraction
+            );
+            report.queries.push(row);
+        }
+    }
+    Ok(())
+}
+
+/// The markdown section of the query rows (empty when there are none).
+pub fn markdown(rows: &[QueryRow]) -> String {
+    let mut s = String::new();
+    if rows.is_empty() {
+        return s;
+    }
+    let _ = writeln!(
+        s,
+        "\n## Batched queries (issue 16) — N per dispatch, kernel ms\n\n\
+         `rays-down`: first-hit rays from the top of the world; `rays-any`: any-hit rays of 64 voxels\n\
+         in random directions from 2 voxels above the ground; `sphere-casts`: balls of radius 1 resting\n\
+         on the ground moved by up to 500 voxels/s over a 60 Hz step (target: 100 000 in ≤ 1 ms on the\n\
+         H100). Kernel time from the device's clock; wall: upload, dispatch and read-back of the results.\n\
+         Steps: traversal steps per ray, overlap tests per sphere cast.\n\n\
+         | backend | batch | N | kernel ms | wall ms | M queries/s | steps | hit | started inside |\n|---|---|---|---|---|---|---|---|---|"
+    );
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {:.3} | {:.2} | {:.1} | {:.1} % | {:.1} % |",
+            r.backend,
+            r.what,
+            r.queries,
+            r.gpu_ms_median
+                .map(|v| format!("{v:.3}"))
+                .unwrap_or_else(|| "–".into()),
+            r.wall_ms_median,
+            r.queries_per_s / 1e6,
+            r.mean_steps,
+            100.0 * r.hit_fraction,
+            100.0 * r.started_inside_fraction
+        );
+    }
+    s
+}
