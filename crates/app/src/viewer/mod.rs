@@ -11,6 +11,7 @@
 //! double-buffered read-back (the colours of frame n − 1 while frame n renders), CPU frames as
 //! colours. The viewer holds no rendering logic.
 
+mod balls;
 pub mod document;
 mod fly;
 pub mod present;
@@ -123,6 +124,8 @@ struct State {
     fly: Fly,
     /// Walk mode (`G`, the panel, the script's `walk`): the camera is the walker's eyes.
     walker: Option<terrain_core::collide::Walker>,
+    /// The ball demo (`B`, the panel): balls rolling down the terrain by batched sphere casts.
+    balls: Option<balls::BallDemo>,
     render_scale: f32,
     cpu_scale: f32,
     specialised: bool,
@@ -225,6 +228,7 @@ impl State {
             camera,
             fly,
             walker: None,
+            balls: None,
             render_scale,
             cpu_scale,
             specialised: remembered.specialised,
@@ -457,6 +461,36 @@ impl State {
             KernelConfig::Generic {
                 precision: self.scene.world.precision,
             }
+        }
+    }
+
+    /// The ball demo on or off (on: balls at rest near the top of the world, in the current view's
+    /// frame).
+    fn toggle_balls(&mut self) {
+        if let Some(b) = self.balls.take() {
+            log::info!("viewer: balls off after {}", b.summary());
+            return;
+        }
+        let (frame, _, _) = self.view_frame();
+        let kernel = KernelConfig::Generic {
+            precision: self.scene.world.precision,
+        };
+        self.balls = Some(balls::BallDemo::new(&frame, kernel));
+        log::info!("viewer: balls on ({} on {})", balls::COUNT, self.active);
+    }
+
+    /// Steps the ball demo on the active backend (after its frame, so the world there is current).
+    fn step_balls(&mut self, dt: f32) {
+        let Some(demo) = self.balls.as_mut() else {
+            return;
+        };
+        let Some(view) = self.shown else {
+            return;
+        };
+        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        if let Err(e) = demo.update(be, &view, dt) {
+            self.status = format!("balls stopped: {e}");
+            self.balls = None;
         }
     }
 
@@ -935,6 +969,7 @@ impl State {
                 }
                 Action::Steps => self.measure_steps(),
                 Action::Walk => self.toggle_walk(),
+                Action::Balls => self.toggle_balls(),
                 Action::Help => self.help = !self.help,
                 Action::Panel => self.panel_open = !self.panel_open,
                 Action::Open(p) => self.open_file(&p),
@@ -986,6 +1021,7 @@ impl State {
         let mut load = None;
         let mut measure = false;
         let mut toggle_walk = false;
+        let mut toggle_balls = false;
         let mut hide = false;
         let mut save = false;
         let mut open = self.panel_open;
@@ -1091,6 +1127,27 @@ impl State {
                         .changed()
                     {
                         toggle_walk = true;
+                    }
+                    let mut rolling = self.balls.is_some();
+                    if ui
+                        .checkbox(
+                            &mut rolling,
+                            format!("Balls (B): {} by batched sphere casts", balls::COUNT),
+                        )
+                        .changed()
+                    {
+                        toggle_balls = true;
+                    }
+                    if let Some(b) = &self.balls {
+                        let ms = |v: Option<f64>| {
+                            v.map(|x| format!("{x:.3} ms")).unwrap_or_else(|| "–".into())
+                        };
+                        ui.label(format!(
+                            "step {} (kernel), occlusion {}, {} in contact",
+                            ms(b.step_ms),
+                            ms(b.occlusion_ms),
+                            b.contacts
+                        ));
                     }
                     ui.separator();
                     ui.horizontal(|ui| {
@@ -1337,6 +1394,9 @@ impl State {
         if toggle_walk {
             self.toggle_walk();
         }
+        if toggle_balls {
+            self.toggle_balls();
+        }
         if edited {
             self.mark_active_current();
         }
@@ -1385,9 +1445,17 @@ impl State {
             self.generating = None;
         }
         self.render_frame();
+        self.step_balls(dt as f32);
         let input = self.egui_state.take_egui_input(&self.p.window);
         let ctx = self.egui_ctx.clone();
-        let out = ctx.run_ui(input, |ui| self.panel(ui));
+        let out = ctx.run_ui(input, |ui| {
+            self.panel(ui);
+            // Over the rendered frame only (the panel covers the rest of the window).
+            if let (Some(b), Some(view)) = (&self.balls, &self.shown) {
+                let clip = ui.available_rect_before_wrap();
+                b.draw(ui.ctx(), view, ui.ctx().content_rect().size(), clip);
+            }
+        });
         self.egui_state
             .handle_platform_output(&self.p.window, out.platform_output);
         let jobs = self.egui_ctx.tessellate(out.shapes, out.pixels_per_point);
@@ -1475,7 +1543,7 @@ fn active_backend<'a>(
 }
 
 /// The keys of the viewer, as the event handlers below and `fly` read them.
-const KEYS: [(&str, &str); 13] = [
+const KEYS: [(&str, &str); 14] = [
     (
         "W A S D",
         "fly forward, left, back, right (in walk mode: walk)",
@@ -1489,6 +1557,10 @@ const KEYS: [(&str, &str); 13] = [
         "apply the brush where the terrain is hit (digs by default)",
     ),
     ("G", "walk mode on/off: gravity and collision"),
+    (
+        "B",
+        "balls on/off: a few hundred balls rolling down the terrain",
+    ),
     ("Space", "jump (walk mode)"),
     ("Tab", "hide / show the panel"),
     ("Ctrl+S", "save the world to world.isoterra"),
@@ -1637,6 +1709,7 @@ impl ApplicationHandler for App {
                                 || s.fly.keys.contains(&K::ControlRight);
                             match code {
                                 K::KeyG if first => s.toggle_walk(),
+                                K::KeyB if first => s.toggle_balls(),
                                 K::F1 if first => s.help = !s.help,
                                 K::Escape if first => s.help = false,
                                 K::Tab if first => s.panel_open = !s.panel_open,

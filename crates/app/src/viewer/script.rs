@@ -15,6 +15,7 @@
 //! <seconds> readback                    # print the last frame's read-back: `viewer: read-back N bytes ...`
 //! <seconds> steps                       # count steps per ray of the view (one full frame read back)
 //! <seconds> walk                        # walk mode on/off (the G key)
+//! <seconds> balls                       # the ball demo on/off (the B key)
 //! <seconds> help                        # the key-help overlay on/off (F1 or ?)
 //! <seconds> panel                       # the side panel shown/hidden (Tab)
 //! <seconds> open PATH                   # open a .isoterra, .png or .npy as if dropped on the window
@@ -48,6 +49,8 @@ pub enum Action {
     Steps,
     /// Walk mode on/off (as the `G` key): `viewer: walk mode on at ...` / `off, walker at ...`.
     Walk,
+    /// The ball demo on/off (as the `B` key): `viewer: balls on (...)` / `viewer: balls off`.
+    Balls,
     /// The key-help overlay on/off (as `F1` / `?`).
     Help,
     /// The side panel shown/hidden (as `Tab`).
@@ -163,6 +166,7 @@ pub fn parse(text: &str) -> Result<Vec<Step>> {
             "readback" => Action::ReadBack,
             "steps" => Action::Steps,
             "walk" => Action::Walk,
+            "balls" => Action::Balls,
             "help" => Action::Help,
             "panel" => Action::Panel,
             "open" => Action::Open(word(2)?.into()),
