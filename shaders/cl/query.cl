@@ -38,6 +38,29 @@ bool point_solid(__constant FrameUniform* f, const SceneView* view, float3 p) {
     return inside(d - f->iso);
 }
 
+// Whether the stored sample at the integer point `q` is solid (reference `sample_solid`).
+bool sample_solid(__constant FrameUniform* f, const SceneView* view, float3 q) {
+    uint r = point_record(f, view, q);
+    if (r == NO_CHUNK) {
+        return false;
+    }
+    ChunkRecord rec = view->records[r];
+    if (rec.kind == CHUNK_SOLID) {
+        return true;
+    }
+    if (rec.kind != CHUNK_DENSE) {
+        return false;
+    }
+    int n = (int)f->chunk_size;
+    float3 l = q - chunk_base(f, &rec);
+    uint x = (uint)clamp_i32(f32_to_i32(l.x), 0, n);
+    uint y = (uint)clamp_i32(f32_to_i32(l.y), 0, n);
+    uint z = (uint)clamp_i32(f32_to_i32(l.z), 0, n);
+    uint s = f->chunk_size + 1u;
+    uint i = x + s * (y + s * z);
+    return inside(decode_sample(view, &rec, FRAME_PRECISION(f), i) - f->iso);
+}
+
 // Probe direction `k` (0..27, 13 unused): xyz the unit vector, w the count of non-zero components.
 float4 probe_dir(uint k) {
     int i = (int)(k % 3u) - 1;
@@ -93,7 +116,7 @@ bool sphere_overlaps(__constant FrameUniform* f, const SceneView* view, float3 c
                 }
                 float3 q = (float3)(qx, qy, qz);
                 float3 e = q - c;
-                if (dot3(e, e) <= r2 && point_solid(f, view, q)) {
+                if (dot3(e, e) <= r2 && sample_solid(f, view, q)) {
                     return true;
                 }
             }

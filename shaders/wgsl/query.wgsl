@@ -42,6 +42,29 @@ fn point_solid(p: vec3<f32>) -> bool {
     return inside(density_at(rec, frame.chunk_size, frame.precision_, p - chunk_base(rec)) - frame.iso);
 }
 
+// Whether the stored sample at the integer point `q` is solid (reference `sample_solid`).
+fn sample_solid(q: vec3<f32>) -> bool {
+    let r = point_record(q);
+    if (r == NO_CHUNK) {
+        return false;
+    }
+    let rec = records[r];
+    if (rec.kind == CHUNK_SOLID) {
+        return true;
+    }
+    if (rec.kind != CHUNK_DENSE) {
+        return false;
+    }
+    let n = i32(frame.chunk_size);
+    let l = q - chunk_base(rec);
+    let x = u32(clamp(i32(l.x), 0i, n));
+    let y = u32(clamp(i32(l.y), 0i, n));
+    let z = u32(clamp(i32(l.z), 0i, n));
+    let s = frame.chunk_size + 1u;
+    let i = x + s * (y + s * z); // fma-safe: integer
+    return inside(decode_sample(rec, frame.precision_, i) - frame.iso);
+}
+
 // Probe direction `k` (0..27, 13 unused): xyz the unit vector, w the count of non-zero components.
 fn probe_dir(k: u32) -> vec4<f32> {
     let i = i32(k % 3u) - 1i;
@@ -96,7 +119,7 @@ fn sphere_overlaps(c: vec3<f32>, r: f32) -> bool {
                 }
                 let q = vec3<f32>(qx, qy, qz);
                 let e = q - c;
-                if (dot3(e, e) <= r2 && point_solid(q)) {
+                if (dot3(e, e) <= r2 && sample_solid(q)) {
                     return true;
                 }
             }

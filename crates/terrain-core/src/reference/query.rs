@@ -13,8 +13,8 @@
 //! - the centre,
 //! - the 26 points `c + r·u` for the unit directions `u` of `{-1, 0, 1}³ \ 0`,
 //! - the 6 points `c ± (r/2)·e_axis`,
-//! - every integer sample point within distance `r` of `c` (at most `2·QUERY_MAX_RADIUS + 1` per
-//!   axis, every loop bounded);
+//! - every integer sample point within distance `r` of `c`, by its stored sample ([`sample_solid`];
+//!   at most `2·QUERY_MAX_RADIUS + 1` per axis, every loop bounded);
 //!
 //! where the world outside its box and missing chunks are air (the border cut of `border_hit`).
 //! The cast marches `c(s) = c0 + disp·s` in at most `QUERY_MAX_MARCH` steps of at most `r/2`,
@@ -48,7 +48,7 @@ use crate::layout::*;
 
 use super::intersect::inside;
 use super::raygen::v3;
-use super::sample::density_at;
+use super::sample::{decode_sample, density_at};
 use super::shade::{density_gradient, surface_normal};
 use super::traverse::{chunk_base, trace_world, world_box, Ray};
 use super::SceneView;
@@ -79,6 +79,31 @@ pub fn point_solid(f: &FrameUniform, view: &SceneView, p: Vec3) -> bool {
         CHUNK_SOLID => true,
         CHUNK_DENSE => {
             inside(density_at(view, rec, f.chunk_size, f.precision, p - chunk_base(f, rec)) - f.iso)
+        }
+        _ => false,
+    }
+}
+
+/// Whether the stored sample at the integer frame-relative point `q` is solid (`inside(sample −
+/// iso)`; air outside the world and in missing or air chunks): one decode, where [`point_solid`]
+/// interpolates eight.
+pub fn sample_solid(f: &FrameUniform, view: &SceneView, q: Vec3) -> bool {
+    let r = point_record(f, view, q);
+    if r == NO_CHUNK {
+        return false;
+    }
+    let rec = &view.records[r as usize];
+    match rec.kind {
+        CHUNK_SOLID => true,
+        CHUNK_DENSE => {
+            let n = f.chunk_size as i32;
+            let l = q - chunk_base(f, rec);
+            let x = (l.x as i32).clamp(0, n) as u32;
+            let y = (l.y as i32).clamp(0, n) as u32;
+            let z = (l.z as i32).clamp(0, n) as u32;
+            let s = f.chunk_size + 1;
+            let i = x + s * (y + s * z);
+            inside(decode_sample(view, rec, f.precision, i) - f.iso)
         }
         _ => false,
     }
@@ -139,7 +164,7 @@ pub fn sphere_overlaps(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) -> b
                 }
                 let q = Vec3::new(qx, qy, qz);
                 let e = q - c;
-                if e.dot(e) <= r2 && point_solid(f, view, q) {
+                if e.dot(e) <= r2 && sample_solid(f, view, q) {
                     return true;
                 }
             }
