@@ -159,7 +159,8 @@ fn compute_sources_follow_the_kernel_rules() {
 }
 
 /// Every `.cl` file under shaders/cl is compiled by some program: the render program, the compute
-/// program, or the storage micro-benchmark's (fetch.cl, built on its own).
+/// program, the query program (the render sources + query.cl), or the storage micro-benchmark's
+/// (fetch.cl, built on its own).
 #[test]
 fn every_cl_file_belongs_to_a_program() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shaders/cl");
@@ -174,11 +175,12 @@ fn every_cl_file_belongs_to_a_program() {
         let used = SOURCES
             .iter()
             .chain(&COMPUTE_SOURCES)
+            .chain(std::iter::once(&render_ocl::source::QUERY_SOURCE))
             .any(|s| s.path == path)
             || f == "fetch.cl";
         assert!(
             used,
-            "{path} is in no program (render_ocl::SOURCES, COMPUTE_SOURCES)"
+            "{path} is in no program (render_ocl::SOURCES, COMPUTE_SOURCES, QUERY_SOURCE)"
         );
     }
     assert!(files.iter().any(|f| f == "occupancy.cl"), "{files:?}");
