@@ -3,6 +3,7 @@
 # prints the card, then the stages named in $STAGES (default: all, in this order):
 #   interactive  `bench --sections interactive` (presented frames, launch to first frame, strokes)
 #   render       `bench --sections render` (the thesis table, bricks, specialisation, memory)
+#   queries      `bench --sections queries` (100 000 rays / sphere casts per dispatch, issue 16)
 #   tests        every GPU test binary in dist/, full output in one log + a pass/fail summary
 #   compare      cpu vs wgpu vs ocl on every preset at 1920x1080
 #   accuracy     the accuracy report of every method x precision on both backends (+ lighting rows)
@@ -12,7 +13,7 @@
 # Each stage has its own timeout so that one slow stage cannot starve the others.
 set -uo pipefail
 OUT=${OUT:-out}; mkdir -p "$OUT"
-STAGES=${STAGES:-interactive render tests compare accuracy pictures}
+STAGES=${STAGES:-interactive render queries tests compare accuracy pictures}
 for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig >/dev/null 2>&1
 export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
 mkdir -p /tmp/icd && echo libnvidia-opencl.so.1 > /tmp/icd/nvidia.icd && export OCL_ICD_VENDORS=/tmp/icd
@@ -31,6 +32,9 @@ for stage in $STAGES; do
     render)
       timeout ${T_RENDER:-300} $B bench --sections render ${BENCH_ARGS:-} --out "$OUT/bench-render.json" \
         --md "$OUT/BENCH-RENDER.md" 2>&1 | quiet > "$OUT/bench-render.log" ;;
+    queries)
+      timeout ${T_QUERIES:-200} $B bench --sections queries --out "$OUT/bench-queries.json" \
+        --md "$OUT/BENCH-QUERIES.md" 2>&1 | quiet > "$OUT/bench-queries.log" ;;
     tests)
       for t in dist/test-*; do
         echo "## $t"

@@ -6,9 +6,10 @@
 //! WGSL file list (`render_wgpu::shaders::KERNEL_FILES`) and the OpenCL source list
 //! (`render_ocl::source::SOURCES`) are expanded from this list and a stage missing in either
 //! language fails to compile (`include_str!`). The compute kernels (generation, occupancy, brush,
-//! edit, fetch) are composed per module by the backends; their stems are in [`COMPUTE_STAGES`], and
-//! a test checks every stem of both lists against the three folders and the folders against the
-//! lists (a kernel file outside the registry fails too).
+//! edit, fetch) are composed per module by the backends; their stems are in [`COMPUTE_STAGES`]; the
+//! batched-query kernel, composed after the render stages, is [`QUERY_STAGES`]. A test checks every
+//! stem of the lists against the three folders and the folders against the lists (a kernel file
+//! outside the registry fails too).
 
 /// Calls `$m!(sample, intersect, ...)` with the render stages in concatenation order (each file uses
 /// only what the files before it define).

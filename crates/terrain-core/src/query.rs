@@ -332,7 +332,8 @@ pub struct Ball {
 /// is the new position (so a ball never ends a step overlapping solid by the twin's test), and
 /// on a contact the velocity loses its component into the surface (`restitution` of it comes
 /// back) and `friction` of the tangential part per second. A ball that starts a step overlapping
-/// (an edit buried it) stays where it is and is pushed along the contact normal next step.
+/// (an edit buried it) stays where it is (`QUERY_STARTED_INSIDE`: the cast does not move it) until
+/// the solid around it is removed.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BallSim {
     pub balls: Vec<Ball>,
@@ -414,9 +415,6 @@ impl BallSim {
                 }
                 let vt = v - n * v.dot(n);
                 v -= vt * (self.friction * dt).min(1.0);
-                if o.hit == QUERY_STARTED_INSIDE {
-                    v += n * (self.gravity * dt);
-                }
             }
             b.vel = v.into();
         }
