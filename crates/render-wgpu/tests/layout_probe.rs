@@ -1,6 +1,7 @@
 //! Layout probe: proves on the device that WGSL places every field of every shared struct where Rust's
 //! `offset_of!` says, in each address space the kernel uses them in (uniform FrameUniform, GenUniform,
-//! BrushUniform, OccParams, EditParams; storage every struct, read and written), including the array
+//! BrushUniform, OccParams, EditParams, QueryParams; storage every struct, read and written; at most
+//! `STRUCTS_PER_PROBE` structs per probe shader), including the array
 //! stride and the fields of arrays of structs (`GenUniform::octaves`, element by element).
 //!
 //! Method: every 4-byte word of two Rust instances is filled with a distinct marker; the probe shader
@@ -15,13 +16,18 @@ use render_wgpu::shaders::SHARED_WGSL;
 use terrain_core::layout::{flat_fields, shared_structs, FieldInfo, FieldType};
 
 /// Structs the kernels bind as uniforms: element 0 is read from a uniform binding.
-const UNIFORM_STRUCTS: [&str; 5] = [
+const UNIFORM_STRUCTS: [&str; 6] = [
     "FrameUniform",
     "OccParams",
     "EditParams",
     "GenUniform",
     "BrushUniform",
+    "QueryParams",
 ];
+
+/// Structs probed by one shader: three storage bindings each, within the 32 storage buffers per
+/// stage that wgpu's limits allow everywhere (lavapipe included); more structs take more shaders.
+const STRUCTS_PER_PROBE: usize = 10;
 
 /// Distinct, non-zero markers that are normal floats when read as f32 (no denormal flushing).
 fn marker(strukt: usize, element: usize, word: usize) -> u32 {
@@ -303,10 +309,16 @@ fn layout_probe_matches_rust_offsets() {
             "EditParams",
             "GenOctave",
             "GenUniform",
-            "BrushUniform"
+            "BrushUniform",
+            "QueryIn",
+            "QueryOut",
+            "QueryParams"
         ]
     );
-    let errors = run_probe(&backend, &structs);
+    let errors: Vec<String> = structs
+        .chunks(STRUCTS_PER_PROBE)
+        .flat_map(|part| run_probe(&backend, part))
+        .collect();
     assert!(
         errors.is_empty(),
         "layout mismatches:\n{}",
@@ -326,7 +338,7 @@ fn layout_probe_detects_a_moved_field() {
     let (a, b) = (fields[0].offset, fields[1].offset);
     fields[0].offset = b;
     fields[1].offset = a;
-    let errors = run_probe(&backend, &structs);
+    let errors = run_probe(&backend, &structs[..STRUCTS_PER_PROBE]);
     assert!(
         errors
             .iter()
