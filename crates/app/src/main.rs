@@ -22,6 +22,7 @@ mod bench;
 mod bench_compute;
 mod bench_interactive;
 mod bench_light;
+mod bench_query;
 mod bench_sparse;
 mod compare_cmd;
 mod edit_glue;

@@ -6,9 +6,10 @@
 //! WGSL file list (`render_wgpu::shaders::KERNEL_FILES`) and the OpenCL source list
 //! (`render_ocl::source::SOURCES`) are expanded from this list and a stage missing in either
 //! language fails to compile (`include_str!`). The compute kernels (generation, occupancy, brush,
-//! edit, fetch) are composed per module by the backends; their stems are in [`COMPUTE_STAGES`], and
-//! a test checks every stem of both lists against the three folders and the folders against the
-//! lists (a kernel file outside the registry fails too).
+//! edit, fetch) are composed per module by the backends; their stems are in [`COMPUTE_STAGES`]; the
+//! batched-query kernel, composed after the render stages, is [`QUERY_STAGES`]. A test checks every
+//! stem of the lists against the three folders and the folders against the lists (a kernel file
+//! outside the registry fails too).
 
 /// Calls `$m!(sample, intersect, ...)` with the render stages in concatenation order (each file uses
 /// only what the files before it define).
@@ -29,15 +30,21 @@ pub const RENDER_STAGES: [&str; 6] = for_render_stages!(stems);
 /// The compute kernels beside the renderer (each a module of its own in both backends).
 pub const COMPUTE_STAGES: [&str; 5] = ["generate", "occupancy", "brush", "edit", "fetch"];
 
+/// The batched-query kernel (rays and sphere casts for physics): composed after the render stages,
+/// whose traversal, sampling and normal functions it calls, and built as a module (WGSL) or program
+/// (OpenCL) of its own, so the render kernel does not carry it.
+pub const QUERY_STAGES: [&str; 1] = ["query"];
+
 /// Generated or shared headers in the kernel folders that are not stages of their own.
 pub const WGSL_HEADERS: [&str; 2] = ["shared.wgsl", "pages.wgsl"];
 pub const CL_HEADERS: [&str; 3] = ["shared.h", "config.h", "vec3.h"];
 
-/// Every kernel stem: the render stages, then the compute kernels.
+/// Every kernel stem: the render stages, the compute kernels, the query kernel.
 pub fn all_stems() -> Vec<&'static str> {
     RENDER_STAGES
         .iter()
         .chain(&COMPUTE_STAGES)
+        .chain(&QUERY_STAGES)
         .copied()
         .collect()
 }

@@ -19,6 +19,7 @@ pub mod kernels;
 pub mod layout;
 pub mod occupancy;
 pub mod packed;
+pub mod query;
 pub mod reference;
 pub mod resident;
 pub mod scene;
