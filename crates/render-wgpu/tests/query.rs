@@ -52,6 +52,13 @@ fn check_batch(b: &mut render_wgpu::WgpuBackend, world: &World, label: &str) {
         let n = want.iter().filter(|o| o.hit == code).count();
         assert!(n > 100, "{label}: only {n} results with hit code {code}");
     }
+    // A smaller batch after a larger one reuses the buffers: exactly its own results come back.
+    let few = &queries[1000..1007];
+    let small = b.query(&f, k, few).unwrap().results;
+    assert_eq!(small.len(), few.len());
+    let d = compare_queries(few, &want[1000..1007], &small);
+    d.check(&WGPU_VS_CPU)
+        .unwrap_or_else(|e| panic!("{label}: small batch: {e}"));
     // The comparison can fail: the same batch with one sphere moved 3 voxels is caught.
     let mut moved = queries.clone();
     let i = (0..moved.len())
