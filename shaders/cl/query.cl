@@ -34,7 +34,22 @@ bool point_solid(__constant FrameUniform* f, const SceneView* view, float3 p) {
     if (rec.kind != CHUNK_DENSE) {
         return false;
     }
-    float d = density_at(view, &rec, f->chunk_size, FRAME_PRECISION(f), p - chunk_base(f, &rec));
+    uint n = f->chunk_size;
+    float3 local_p = p - chunk_base(f, &rec);
+#ifdef FEAT_OCCUPANCY
+    if (FEATURE_ON(f, FLAG_OCCUPANCY)) {
+        // The cell `density_at` interpolates in; a clear bit: the side of its first corner.
+        float3 q = vclamp3(local_p, (float3)(0.0f), (float3)((float)n));
+        uint3 c = (uint3)(min(f32_to_u32(floor(q.x)), n - 1u), min(f32_to_u32(floor(q.y)), n - 1u),
+                          min(f32_to_u32(floor(q.z)), n - 1u));
+        if (!occupancy_bit(view, &rec, n, c)) {
+            uint s = n + 1u;
+            uint i = c.x + s * (c.y + s * c.z);
+            return inside(decode_sample(view, &rec, FRAME_PRECISION(f), i) - f->iso);
+        }
+    }
+#endif
+    float d = density_at(view, &rec, n, FRAME_PRECISION(f), local_p);
     return inside(d - f->iso);
 }
 

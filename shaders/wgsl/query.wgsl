@@ -39,7 +39,21 @@ fn point_solid(p: vec3<f32>) -> bool {
     if (rec.kind != CHUNK_DENSE) {
         return false;
     }
-    return inside(density_at(rec, frame.chunk_size, frame.precision_, p - chunk_base(rec)) - frame.iso);
+    let n = frame.chunk_size;
+    let local = p - chunk_base(rec);
+#ifdef FEAT_OCCUPANCY
+    if ((frame.flags & FLAG_OCCUPANCY) != 0u) {
+        // The cell `density_at` interpolates in; a clear bit: the side of its first corner.
+        let q = min(max(local, vec3<f32>(0.0f)), vec3<f32>(f32(n)));
+        let c = vec3<u32>(min(u32(floor(q.x)), n - 1u), min(u32(floor(q.y)), n - 1u), min(u32(floor(q.z)), n - 1u));
+        if (!occupancy_bit(rec, n, c)) {
+            let s = n + 1u;
+            let i = c.x + s * (c.y + s * c.z); // fma-safe: integer
+            return inside(decode_sample(rec, frame.precision_, i) - frame.iso);
+        }
+    }
+#endif
+    return inside(density_at(rec, n, frame.precision_, local) - frame.iso);
 }
 
 // Whether the stored sample at the integer point `q` is solid (reference `sample_solid`).

@@ -29,8 +29,10 @@ const OCL_VS_CPU: QueryTolerance = QueryTolerance {
     max_normal: 1e-3,
 };
 
-fn check_batch(b: &mut render_ocl::OclBackend, world: &World, label: &str) {
-    let (f, k) = query_setup(world);
+fn check_batch(b: &mut render_ocl::OclBackend, world: &World, label: &str, flags_off: u32) {
+    let (mut f, k) = query_setup(world);
+    // The generic variant reads the flags at run time: with occupancy off every probe interpolates.
+    f.flags &= !flags_off;
     let queries = random_queries(&f, 3000, 5);
     b.upload_world(world).unwrap();
     let got = b.query(&f, k, &queries).unwrap_or_else(|e| panic!("{e}"));
@@ -80,11 +82,17 @@ fn queries_equal_the_cpu_twin_ocl() {
         return;
     };
     let w = world();
-    check_batch(&mut b, &w, "one page");
+    check_batch(&mut b, &w, "one page", 0);
+    check_batch(
+        &mut b,
+        &w,
+        "one page, no occupancy bits",
+        FLAG_OCCUPANCY | FLAG_BRICKS,
+    );
     // Several sample pages: the MULTI_PAGE variant's page switch.
     let words = terrain_core::resident::sample_words(&w.desc);
     b.set_max_page_words(Some(words * 5));
-    check_batch(&mut b, &w, "pages of 5 chunks");
+    check_batch(&mut b, &w, "pages of 5 chunks", 0);
     b.set_max_page_words(None);
 }
 

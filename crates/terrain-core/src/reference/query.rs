@@ -16,7 +16,9 @@
 //! - every integer sample point within distance `r` of `c`, by its stored sample ([`sample_solid`];
 //!   at most `2·QUERY_MAX_RADIUS + 1` per axis, every loop bounded);
 //!
-//! where the world outside its box and missing chunks are air (the border cut of `border_hit`).
+//! where the world outside its box and missing chunks are air (the border cut of `border_hit`), and
+//! with `FLAG_OCCUPANCY` a cell with a clear occupancy bit is the side of its first corner (the
+//! traversal's own convention; it saves seven of eight decodes in empty space).
 //! The cast marches `c(s) = c0 + disp·s` in at most `QUERY_MAX_MARCH` steps of at most `r/2`,
 //! stops at the first overlapping position, and bisects `QUERY_BISECT_STEPS` times between the last
 //! free and the first overlapping fraction.
@@ -48,7 +50,7 @@ use crate::layout::*;
 
 use super::intersect::inside;
 use super::raygen::v3;
-use super::sample::{decode_sample, density_at};
+use super::sample::{decode_sample, density_at, occupancy_bit};
 use super::shade::{density_gradient, surface_normal};
 use super::traverse::{chunk_base, trace_world, world_box, Ray};
 use super::SceneView;
@@ -68,7 +70,9 @@ pub fn point_record(f: &FrameUniform, view: &SceneView, p: Vec3) -> u32 {
 }
 
 /// Whether the field is solid at frame-relative point `p`: air outside the world and in missing or
-/// air chunks, solid in solid chunks, `inside(density − iso)` in dense ones.
+/// air chunks, solid in solid chunks, `inside(density − iso)` in dense ones. With `FLAG_OCCUPANCY`
+/// a cell whose occupancy bit is clear (all 8 corners strictly on one side of iso) is the side of
+/// its first corner, as the traversal treats it: one decode instead of eight.
 pub fn point_solid(f: &FrameUniform, view: &SceneView, p: Vec3) -> bool {
     let r = point_record(f, view, p);
     if r == NO_CHUNK {
@@ -78,7 +82,23 @@ pub fn point_solid(f: &FrameUniform, view: &SceneView, p: Vec3) -> bool {
     match rec.kind {
         CHUNK_SOLID => true,
         CHUNK_DENSE => {
-            inside(density_at(view, rec, f.chunk_size, f.precision, p - chunk_base(f, rec)) - f.iso)
+            let n = f.chunk_size;
+            let local = p - chunk_base(f, rec);
+            if f.flags & FLAG_OCCUPANCY != 0 {
+                // The cell `density_at` interpolates in; a clear bit: the side of its first corner.
+                let q = local.clamp(Vec3::ZERO, Vec3::splat(n as f32));
+                let c = [
+                    (q.x.floor() as u32).min(n - 1),
+                    (q.y.floor() as u32).min(n - 1),
+                    (q.z.floor() as u32).min(n - 1),
+                ];
+                if !occupancy_bit(view, rec, n, c) {
+                    let s = n + 1;
+                    let i = c[0] + s * (c[1] + s * c[2]);
+                    return inside(decode_sample(view, rec, f.precision, i) - f.iso);
+                }
+            }
+            inside(density_at(view, rec, n, f.precision, local) - f.iso)
         }
         _ => false,
     }
