@@ -5,8 +5,9 @@
 
 mod common;
 
-use terrain_core::backend::{with_reference_view, Backend};
+use terrain_core::backend::{with_reference_view_as, Backend};
 use terrain_core::layout::*;
+use terrain_core::packed::Storage;
 use terrain_core::query::*;
 use terrain_core::reference::query::query_batch;
 use terrain_core::world::World;
@@ -29,12 +30,20 @@ const WGPU_VS_CPU: QueryTolerance = QueryTolerance {
     max_normal: 1e-3,
 };
 
-fn check_batch(b: &mut render_wgpu::WgpuBackend, world: &World, label: &str) {
-    let (f, k) = query_setup(world);
+fn check_batch(
+    b: &mut render_wgpu::WgpuBackend,
+    world: &World,
+    label: &str,
+    flags_off: u32,
+    storage: Storage,
+) {
+    let (mut f, k) = query_setup(world);
+    // The generic variant reads the flags at run time: with occupancy off every probe interpolates.
+    f.flags &= !flags_off;
     let queries = random_queries(&f, 3000, 5);
-    b.upload_world(world).unwrap();
+    b.upload_world_as(world, storage).unwrap();
     let got = b.query(&f, k, &queries).unwrap_or_else(|e| panic!("{e}"));
-    let want = with_reference_view(world, |v| query_batch(&f, v, &queries)).unwrap();
+    let want = with_reference_view_as(world, storage, |v| query_batch(&f, v, &queries)).unwrap();
     let d = compare_queries(&queries, &want, &got.results);
     eprintln!("{label}: {d:?}");
     d.check(&WGPU_VS_CPU)
@@ -52,6 +61,13 @@ fn check_batch(b: &mut render_wgpu::WgpuBackend, world: &World, label: &str) {
         let n = want.iter().filter(|o| o.hit == code).count();
         assert!(n > 100, "{label}: only {n} results with hit code {code}");
     }
+    // A smaller batch after a larger one reuses the buffers: exactly its own results come back.
+    let few = &queries[1000..1007];
+    let small = b.query(&f, k, few).unwrap().results;
+    assert_eq!(small.len(), few.len());
+    let d = compare_queries(few, &want[1000..1007], &small);
+    d.check(&WGPU_VS_CPU)
+        .unwrap_or_else(|e| panic!("{label}: small batch: {e}"));
     // The comparison can fail: the same batch with one sphere moved 3 voxels is caught.
     let mut moved = queries.clone();
     let i = (0..moved.len())
@@ -73,11 +89,20 @@ fn queries_equal_the_cpu_twin_wgpu() {
         return;
     };
     let w = world();
-    check_batch(&mut b, &w, "one page");
+    check_batch(&mut b, &w, "one page", 0, Storage::Dense);
+    // Sparse storage (a brick table): the SPARSE variant against the twin on the same layout.
+    check_batch(&mut b, &w, "sparse", 0, Storage::Sparse);
+    check_batch(
+        &mut b,
+        &w,
+        "one page, no occupancy bits",
+        FLAG_OCCUPANCY | FLAG_BRICKS,
+        Storage::Dense,
+    );
     // Several sample pages: the MULTI_PAGE variant's page switch.
     let words = terrain_core::resident::sample_words(&w.desc);
     b.set_max_page_bytes(Some(words as u64 * 4 * 5));
-    check_batch(&mut b, &w, "pages of 5 chunks");
+    check_batch(&mut b, &w, "pages of 5 chunks", 0, Storage::Dense);
     b.set_max_page_bytes(None);
 }
 

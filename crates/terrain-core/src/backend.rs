@@ -418,7 +418,7 @@ impl Backend for CpuBackend {
         check_queries(queries)?;
         let (world, packed, occ) = self.world.as_ref().ok_or(BackendError::NoWorld)?;
         check_query_frame(frame, &world.desc, packed)?;
-        let pages = packed.per_chunk_pages(world);
+        let pages = packed.pages(world);
         let view = SceneView {
             records: &packed.records,
             grid: &packed.grid,

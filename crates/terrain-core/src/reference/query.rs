@@ -16,7 +16,9 @@
 //! - every integer sample point within distance `r` of `c`, by its stored sample ([`sample_solid`];
 //!   at most `2·QUERY_MAX_RADIUS + 1` per axis, every loop bounded);
 //!
-//! where the world outside its box and missing chunks are air (the border cut of `border_hit`).
+//! where the world outside its box and missing chunks are air (the border cut of `border_hit`), and
+//! with `FLAG_OCCUPANCY` a cell with a clear occupancy bit is the side of its first corner (the
+//! traversal's own convention; it saves seven of eight decodes in empty space).
 //! The cast marches `c(s) = c0 + disp·s` in at most `QUERY_MAX_MARCH` steps of at most `r/2`,
 //! stops at the first overlapping position, and bisects `QUERY_BISECT_STEPS` times between the last
 //! free and the first overlapping fraction.
@@ -27,8 +29,11 @@
 //! the sphere to `pos` never leaves it overlapping by this test. `t` is that position's fraction;
 //! it is below 1 without a contact only when the displacement needed more than `QUERY_MAX_MARCH`
 //! steps (the cast is cut short, never stretched). **Tolerance** of the test itself: solid thinner
-//! than the probe spacing (about `0.38·r` between shell points, `r/2` between march positions) can
-//! slip between the probes; any sample point of value ≥ iso inside the sphere is always seen.
+//! than the probe spacing (up to `0.77·r` between neighbouring shell points — 45° apart —, `r/2`
+//! between march positions) can slip between the probes; any sample point of value ≥ iso inside
+//! the sphere is always seen. The property tests (`tests/query.rs` of terrain-core, render-wgpu and
+//! render-ocl) check the result against an independent f64 field: no ball centre ends in solid or
+//! passes through it along its step.
 //! The contact normal is the renderer's `density_gradient` at the surface point the solid shell
 //! probes point to (`-∇/|∇|`), else their mean direction, else against the motion.
 //!
@@ -48,7 +53,7 @@ use crate::layout::*;
 
 use super::intersect::inside;
 use super::raygen::v3;
-use super::sample::{density_at, load_sample};
+use super::sample::{density_at, load_sample, occupancy_bit};
 use super::shade::{density_gradient, surface_normal};
 use super::traverse::{chunk_base, trace_world, world_box, Ray};
 use super::SceneView;
@@ -68,7 +73,9 @@ pub fn point_record(f: &FrameUniform, view: &SceneView, p: Vec3) -> u32 {
 }
 
 /// Whether the field is solid at frame-relative point `p`: air outside the world and in missing or
-/// air chunks, solid in solid chunks, `inside(density − iso)` in dense ones.
+/// air chunks, solid in solid chunks, `inside(density − iso)` in dense ones. With `FLAG_OCCUPANCY`
+/// a cell whose occupancy bit is clear (all 8 corners strictly on one side of iso) is the side of
+/// its first corner, as the traversal treats it: one decode instead of eight.
 pub fn point_solid(f: &FrameUniform, view: &SceneView, p: Vec3) -> bool {
     let r = point_record(f, view, p);
     if r == NO_CHUNK {
@@ -78,7 +85,22 @@ pub fn point_solid(f: &FrameUniform, view: &SceneView, p: Vec3) -> bool {
     match rec.kind {
         CHUNK_SOLID => true,
         CHUNK_DENSE => {
-            inside(density_at(view, rec, f.chunk_size, f.precision, p - chunk_base(f, rec)) - f.iso)
+            let n = f.chunk_size;
+            let local = p - chunk_base(f, rec);
+            if f.flags & FLAG_OCCUPANCY != 0 {
+                // The cell `density_at` interpolates in; a clear bit: the side of its first corner.
+                let q = local.clamp(Vec3::ZERO, Vec3::splat(n as f32));
+                let c = [
+                    (q.x.floor() as u32).min(n - 1),
+                    (q.y.floor() as u32).min(n - 1),
+                    (q.z.floor() as u32).min(n - 1),
+                ];
+                if !occupancy_bit(view, rec, n, c) {
+                    let b = [c[0] >> 2, c[1] >> 2, c[2] >> 2];
+                    return inside(load_sample(view, rec, n, f.precision, b, c) - f.iso);
+                }
+            }
+            inside(density_at(view, rec, n, f.precision, local) - f.iso)
         }
         _ => false,
     }
