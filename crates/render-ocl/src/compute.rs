@@ -496,7 +496,8 @@ impl OclCompute {
         let obuf = self.buffer("occupancy", occupancy, rw)?;
         let fbuf = self.buffer("occupancy flags", &[0u32], rw)?;
         // Poisoned, so a record field the kernel never wrote cannot pass.
-        let rbuf = self.buffer("chunk record", &[0xFFFF_FFFFu32; 8], rw)?;
+        const RECORD_WORDS: usize = std::mem::size_of::<ChunkRecord>() / 4;
+        let rbuf = self.buffer("chunk record", &[0xFFFF_FFFFu32; RECORD_WORDS], rw)?;
         let bufs = OccBuffers {
             params: &pbuf,
             jobs: &jbuf,
@@ -510,7 +511,7 @@ impl OclCompute {
         obuf.read(&mut words)
             .enq()
             .map_err(|e| dev("reading back occupancy", e))?;
-        let mut rec = [0u32; 8];
+        let mut rec = [0u32; RECORD_WORDS];
         rbuf.read(&mut rec[..])
             .enq()
             .map_err(|e| dev("reading back the record", e))?;
