@@ -41,7 +41,7 @@ use terrain_core::backend::{
 use terrain_core::config::KernelConfig;
 use terrain_core::edit::Stroke;
 use terrain_core::layout::{FrameUniform, PixelOut};
-use terrain_core::packed::{PackedWorld, PagePolicy, Storage, WorldVariant, MAX_SAMPLE_PAGES};
+use terrain_core::packed::{PackedWorld, Storage, WorldVariant, MAX_SAMPLE_PAGES};
 use terrain_core::resident::{record_for, resident_layout, GenSpec};
 use terrain_core::world::{Chunk, ChunkCoord, World, WorldDesc};
 
@@ -476,16 +476,9 @@ impl OclBackend {
         o
     }
 
-    /// `Err` for a sparsely stored world: the resident edit and fetch paths address dense slots.
+    /// `Err` for a sparsely stored world (`terrain_core::backend::refuse_sparse`).
     fn refuse_sparse(&self) -> Result<(), BackendError> {
-        if self.world_variant().sparse {
-            return Err(BackendError::Unsupported {
-                backend: "opencl",
-                what: "edit or fetch chunks of a sparsely stored world on the device (edit the \
-                       host world and upload it again)",
-            });
-        }
-        Ok(())
+        terrain_core::backend::refuse_sparse("opencl", self.world_variant())
     }
 
     /// The uploaded world's kernel variant (pages, sparse storage).
@@ -721,24 +714,16 @@ impl Backend for OclBackend {
         if storage == Storage::Dense {
             return self.upload_world(world);
         }
-        let policy = PagePolicy::Pooled {
-            max_page_words: self.max_page_words,
-        };
-        let packed = PackedWorld::layout_storage(world, policy, storage)?;
-        let records = packed.records.clone();
-        let occupancy = packed.occupancy(world);
-        let pages: Vec<Vec<u32>> = (0..packed.page_words.len())
-            .map(|p| packed.page(world, p))
-            .collect();
-        let mut words = self.allocate_world(world.desc, packed, &records)?;
+        let up = terrain_core::backend::WorldUpload::new(world, storage, self.max_page_words)?;
+        let host_words = up.words();
+        let words = self.allocate_world(world.desc, up.packed, &up.records)? + host_words;
         let w = self.world.as_ref().expect("allocated");
-        Self::write(&w.occupancy, 0, &occupancy, "occupancy")?;
-        for (p, page) in pages.iter().enumerate() {
+        Self::write(&w.occupancy, 0, &up.occupancy, "occupancy")?;
+        for (p, page) in up.pages.iter().enumerate() {
             Self::write(w.samples.page(p), 0, page, "sparse sample page")?;
-            words += page.len();
         }
         self.stats.full_uploads += 1;
-        self.stats.last_words = words + occupancy.len();
+        self.stats.last_words = words;
         Ok(())
     }
 

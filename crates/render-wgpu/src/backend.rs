@@ -23,7 +23,7 @@ use terrain_core::backend::{
     Backend, BackendError, BackendInfo, DisplayFrame, Pick, RenderedFrame,
 };
 use terrain_core::layout::{ChunkRecord, FrameUniform, PixelOut};
-use terrain_core::packed::{PackedWorld, PagePolicy, Storage, WorldVariant, MAX_SAMPLE_PAGES};
+use terrain_core::packed::{PackedWorld, Storage, WorldVariant, MAX_SAMPLE_PAGES};
 use terrain_core::resident::{record_for, resident_layout, GenSpec};
 use terrain_core::world::{Chunk, ChunkCoord, ChunkData, World, WorldDesc};
 use terrain_core::KernelConfig;
@@ -514,16 +514,9 @@ impl WgpuBackend {
         Ok(())
     }
 
-    /// `Err` for a sparsely stored world: the resident edit and fetch paths address dense slots.
+    /// `Err` for a sparsely stored world (`terrain_core::backend::refuse_sparse`).
     fn refuse_sparse(&self) -> Result<(), BackendError> {
-        if self.world_variant().sparse {
-            return Err(BackendError::Unsupported {
-                backend: "wgpu",
-                what: "edit or fetch chunks of a sparsely stored world on the device (edit the \
-                       host world and upload it again)",
-            });
-        }
-        Ok(())
+        terrain_core::backend::refuse_sparse("wgpu", self.world_variant())
     }
 
     /// The uploaded world's kernel variant (pages, sparse storage).
@@ -1023,27 +1016,20 @@ impl Backend for WgpuBackend {
         if storage == Storage::Dense {
             return self.upload_world(world);
         }
-        let policy = PagePolicy::Pooled {
-            max_page_words: self.max_page_words(),
-        };
-        let packed = PackedWorld::layout_storage(world, policy, storage)?;
-        let records = packed.records.clone();
-        let occupancy = packed.occupancy(world);
-        let pages: Vec<Vec<u32>> = (0..packed.page_words.len())
-            .map(|p| packed.page(world, p))
-            .collect();
-        let mut bytes = self.allocate_world(world.desc, packed, &records)?;
+        let up = terrain_core::backend::WorldUpload::new(world, storage, self.max_page_words())?;
+        let host_words = up.words() as u64;
+        let mut bytes = self.allocate_world(world.desc, up.packed, &up.records)?;
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let w = self.world.as_ref().expect("allocated");
         self.queue
-            .write_buffer(&w.occupancy, 0, bytemuck::cast_slice(&occupancy));
-        for (buf, words) in w.pages.iter().zip(&pages) {
+            .write_buffer(&w.occupancy, 0, bytemuck::cast_slice(&up.occupancy));
+        for (buf, words) in w.pages.iter().zip(&up.pages) {
             self.queue.write_buffer(buf, 0, bytemuck::cast_slice(words));
-            bytes += words.len() as u64 * 4;
         }
+        bytes += host_words * 4;
         pop_scope(scope, "sparse world upload")?;
         self.stats.full_uploads += 1;
-        self.stats.last_bytes = bytes + occupancy.len() as u64 * 4;
+        self.stats.last_bytes = bytes;
         Ok(())
     }
 

@@ -5,7 +5,7 @@ use crate::config::KernelConfig;
 use crate::edit::Stroke;
 use crate::layout::QueryIn;
 use crate::layout::{FrameUniform, PixelOut, MISS_DISTANCE};
-use crate::packed::{PackedWorld, PagePolicy, Storage};
+use crate::packed::{PackedWorld, PagePolicy, Storage, WorldVariant};
 use crate::query::{check_queries, check_query_frame, QueryBatch};
 use crate::reference::query::query_batch;
 use crate::reference::render::render_frame;
@@ -260,6 +260,56 @@ pub trait Backend {
             backend: "this",
             what: "answer batched queries",
         })
+    }
+}
+
+/// `Err` naming `backend` for a sparsely stored world: the resident edit and fetch paths of the GPU
+/// backends address dense slots.
+pub fn refuse_sparse(backend: &'static str, world: WorldVariant) -> Result<(), BackendError> {
+    if world.sparse {
+        return Err(BackendError::Unsupported {
+            backend,
+            what: "edit or fetch chunks of a sparsely stored world on the device (edit the host \
+                   world and upload it again)",
+        });
+    }
+    Ok(())
+}
+
+/// What a GPU backend uploads for `world` stored as `storage`, in pages of at most
+/// `max_page_words`: the layout, its records, the occupancy buffer and every page's words.
+#[derive(Debug)]
+pub struct WorldUpload {
+    pub packed: PackedWorld,
+    pub records: Vec<crate::layout::ChunkRecord>,
+    pub occupancy: Vec<u32>,
+    pub pages: Vec<Vec<u32>>,
+}
+
+impl WorldUpload {
+    pub fn new(
+        world: &World,
+        storage: Storage,
+        max_page_words: usize,
+    ) -> Result<WorldUpload, BackendError> {
+        let policy = PagePolicy::Pooled { max_page_words };
+        let packed = PackedWorld::layout_storage(world, policy, storage)?;
+        let records = packed.records.clone();
+        let occupancy = packed.occupancy(world);
+        let pages = (0..packed.page_words.len())
+            .map(|p| packed.page(world, p))
+            .collect();
+        Ok(WorldUpload {
+            packed,
+            records,
+            occupancy,
+            pages,
+        })
+    }
+
+    /// Words written from the host: occupancy and pages.
+    pub fn words(&self) -> usize {
+        self.occupancy.len() + self.pages.iter().map(Vec::len).sum::<usize>()
     }
 }
 
