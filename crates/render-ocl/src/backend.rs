@@ -505,31 +505,53 @@ impl OclBackend {
             if display { ", display" } else { "" },
             world.label()
         );
-        check_defines(&SOURCES).map_err(|errs| BackendError::Build {
-            kernel: label.clone(),
+        let options = self.variant_build_options(&config, display, world);
+        let kernel = self.build_kernel(
+            &label,
+            &SOURCES,
+            &render_source(),
+            &options,
+            RENDER_KERNEL,
+            5 + MAX_SAMPLE_PAGES,
+            0,
+        )?;
+        self.kernels.insert((config, display, world), kernel);
+        Ok(())
+    }
+
+    /// Checks the defines of `files`, builds `source` (their concatenation) with `options` and
+    /// makes kernel `name` of it, with `buffers` buffer arguments and then `scalars` u32 arguments,
+    /// all set per dispatch. `label` names the program in errors.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn build_kernel(
+        &self,
+        label: &str,
+        files: &[crate::SourceFile],
+        source: &str,
+        options: &str,
+        name: &str,
+        buffers: usize,
+        scalars: usize,
+    ) -> Result<Kernel, BackendError> {
+        check_defines(files).map_err(|errs| BackendError::Build {
+            kernel: label.to_string(),
             log: errs
                 .iter()
                 .map(|e| e.to_string())
                 .collect::<Vec<_>>()
                 .join("\n"),
         })?;
-        let program = self.build_program(
-            &label,
-            &render_source(),
-            &self.variant_build_options(&config, display, world),
-        )?;
+        let program = self.build_program(label, source, options)?;
         let mut b = Kernel::builder();
-        b.program(&program)
-            .name(RENDER_KERNEL)
-            .queue(self.queue.clone());
-        for _ in 0..(5 + MAX_SAMPLE_PAGES) {
+        b.program(&program).name(name).queue(self.queue.clone());
+        for _ in 0..buffers {
             b.arg(None::<&Buffer<u32>>);
         }
-        let kernel = b
-            .build()
-            .map_err(|e| dev_err(&format!("creating kernel `{label}`"), e))?;
-        self.kernels.insert((config, display, world), kernel);
-        Ok(())
+        for _ in 0..scalars {
+            b.arg(0u32);
+        }
+        b.build()
+            .map_err(|e| dev_err(&format!("creating kernel `{label}`"), e))
     }
 
     /// The cached kernel of a prepared variant.

@@ -21,7 +21,7 @@ use terrain_core::query::{check_queries, check_query_frame, QueryBatch, QUERY_PO
 
 use crate::backend::{dev_err, OclBackend};
 use crate::compute::{event_ms, kernel_group_size};
-use crate::source::{check_defines, query_source, QUERY_KERNEL, QUERY_SOURCE, SOURCES};
+use crate::source::{query_source, QUERY_KERNEL, QUERY_SOURCE, SOURCES};
 
 const QUERY_WORDS: usize = std::mem::size_of::<QueryIn>() / 4;
 const RESULT_WORDS: usize = std::mem::size_of::<QueryOut>() / 4;
@@ -44,30 +44,16 @@ impl OclBackend {
         let label = format!("{QUERY_KERNEL}[{}{}]", config.label(), multi.label());
         let mut files = SOURCES.to_vec();
         files.push(QUERY_SOURCE);
-        check_defines(&files).map_err(|errs| BackendError::Build {
-            kernel: label.clone(),
-            log: errs
-                .iter()
-                .map(|e| e.to_string())
-                .collect::<Vec<_>>()
-                .join("\n"),
-        })?;
-        let program = self.build_program(
+        let options = self.variant_build_options(&config, false, multi);
+        let kernel = self.build_kernel(
             &label,
+            &files,
             &query_source(),
-            &self.variant_build_options(&config, false, multi),
+            &options,
+            QUERY_KERNEL,
+            6 + MAX_SAMPLE_PAGES,
+            1,
         )?;
-        let mut b = Kernel::builder();
-        b.program(&program)
-            .name(QUERY_KERNEL)
-            .queue(self.queue.clone());
-        for _ in 0..(6 + MAX_SAMPLE_PAGES) {
-            b.arg(None::<&Buffer<u32>>);
-        }
-        b.arg(0u32);
-        let kernel = b
-            .build()
-            .map_err(|e| dev_err(&format!("creating kernel `{label}`"), e))?;
         self.query.kernels.insert((config, multi), kernel);
         Ok(())
     }

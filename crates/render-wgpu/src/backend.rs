@@ -190,7 +190,7 @@ pub(crate) fn device_error(message: impl Into<String>) -> BackendError {
     }
 }
 
-fn build_error(e: ShaderError) -> BackendError {
+pub(crate) fn build_error(e: ShaderError) -> BackendError {
     BackendError::Build {
         kernel: e.kernel().to_string(),
         log: e.to_string(),
@@ -487,29 +487,12 @@ impl WgpuBackend {
         };
         let composed =
             shaders::kernel_source_variant(&kernel, key.1, display).map_err(build_error)?;
-        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let module = self
-            .device
-            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some(&label),
-                source: wgpu::ShaderSource::Wgsl(composed.text.into()),
-            });
-        let pipeline = self
-            .device
-            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(&label),
-                layout: Some(&self.pipeline_layout),
-                module: &module,
-                entry_point: Some(shaders::ENTRY_POINT),
-                compilation_options: Default::default(),
-                cache: None,
-            });
-        if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(BackendError::Build {
-                kernel: label,
-                log: e.to_string(),
-            });
-        }
+        let pipeline = self.build_pipeline(
+            &label,
+            composed.text,
+            &self.pipeline_layout,
+            shaders::ENTRY_POINT,
+        )?;
         self.pipelines.insert(key, pipeline);
         Ok(())
     }
@@ -517,6 +500,41 @@ impl WgpuBackend {
     /// `Err` for a sparsely stored world (`terrain_core::backend::refuse_sparse`).
     fn refuse_sparse(&self) -> Result<(), BackendError> {
         terrain_core::backend::refuse_sparse("wgpu", self.world_variant())
+    }
+
+    /// A compute pipeline of `entry` in the composed WGSL `text` on `layout`; a validation error
+    /// is a `Build` error naming `label`.
+    pub(crate) fn build_pipeline(
+        &self,
+        label: &str,
+        text: String,
+        layout: &wgpu::PipelineLayout,
+        entry: &str,
+    ) -> Result<wgpu::ComputePipeline, BackendError> {
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let module = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(label),
+                source: wgpu::ShaderSource::Wgsl(text.into()),
+            });
+        let pipeline = self
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(label),
+                layout: Some(layout),
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(BackendError::Build {
+                kernel: label.to_string(),
+                log: e.to_string(),
+            });
+        }
+        Ok(pipeline)
     }
 
     /// The uploaded world's kernel variant (pages, sparse storage).

@@ -129,30 +129,13 @@ impl WgpuBackend {
         }
         let label = format!("query-{}{}", kernel.label(), multi.label());
         let composed =
-            shaders::query_source_paged(&kernel, multi).map_err(|e| BackendError::Build {
-                kernel: e.kernel().to_string(),
-                log: e.to_string(),
-            })?;
-        let device = self.device();
-        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some(&label),
-            source: wgpu::ShaderSource::Wgsl(composed.text.into()),
-        });
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(&label),
-            layout: Some(&state.pipeline_layout),
-            module: &module,
-            entry_point: Some(shaders::QUERY_ENTRY_POINT),
-            compilation_options: Default::default(),
-            cache: None,
-        });
-        if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(BackendError::Build {
-                kernel: label,
-                log: e.to_string(),
-            });
-        }
+            shaders::query_source_paged(&kernel, multi).map_err(crate::backend::build_error)?;
+        let pipeline = self.build_pipeline(
+            &label,
+            composed.text,
+            &state.pipeline_layout,
+            shaders::QUERY_ENTRY_POINT,
+        )?;
         self.query
             .as_mut()
             .expect("made above")
