@@ -399,35 +399,13 @@ mod tests {
         assert_eq!(map_build_log(&src, pocl), pocl);
     }
 
-    /// The page numbers `pageN` a text names, sorted and deduplicated.
-    fn page_numbers(text: &str) -> Vec<usize> {
-        let mut v: Vec<usize> = text
-            .match_indices("page")
-            .filter(|(i, _)| {
-                // Whole identifiers only (`sample_page`, `page_word` are not pages).
-                *i == 0
-                    || !text.as_bytes()[i - 1].is_ascii_alphanumeric()
-                        && text.as_bytes()[i - 1] != b'_'
-            })
-            .filter_map(|(i, _)| {
-                let digits: String = text[i + 4..]
-                    .chars()
-                    .take_while(|c| c.is_ascii_digit())
-                    .collect();
-                digits.parse().ok()
-            })
-            .collect();
-        v.sort_unstable();
-        v.dedup();
-        v
-    }
-
     /// The page arguments are generated from `MAX_SAMPLE_PAGES` (OpenCL C has no buffer arrays as
     /// kernel arguments): `shared.h`'s macros name exactly `page0..page{MAX_SAMPLE_PAGES - 1}`, each
     /// once per macro, and no other file spells a page by number (but page 0, read directly by a
     /// one-page world).
     #[test]
     fn pages_are_generated_from_max_sample_pages() {
+        use terrain_core::kernels::page_numbers;
         use terrain_core::packed::MAX_SAMPLE_PAGES;
         let header = terrain_core::layout::cl_pages();
         let all: Vec<usize> = (0..MAX_SAMPLE_PAGES).collect();

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use render_wgpu::preprocess::PreprocessError;
 use render_wgpu::shaders::{self, ShaderError, KERNEL_FILES};
+use terrain_core::kernels::page_numbers;
 use terrain_core::layout::{shared_constants, shared_structs, ConstValue};
 use terrain_core::{Feature, Features, KernelConfig, Method, Precision};
 
@@ -799,25 +800,6 @@ fn render_kernel_products_are_not_contractible() {
          the line `// {FMA_SAFE} <why>`):\n{}",
         hazards.join("\n")
     );
-}
-
-/// The page numbers `pageN` a text names as whole identifiers, sorted and deduplicated.
-fn page_numbers(text: &str) -> Vec<usize> {
-    let b = text.as_bytes();
-    let mut v: Vec<usize> = text
-        .match_indices("page")
-        .filter(|(i, _)| *i == 0 || !(b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'_'))
-        .filter_map(|(i, _)| {
-            let digits: String = text[i + 4..]
-                .chars()
-                .take_while(|c| c.is_ascii_digit())
-                .collect();
-            digits.parse().ok()
-        })
-        .collect();
-    v.sort_unstable();
-    v.dedup();
-    v
 }
 
 /// WGSL cannot index bindings dynamically, so each page is a binding: pages.wgsl (generated from

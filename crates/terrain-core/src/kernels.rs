@@ -49,6 +49,27 @@ pub fn all_stems() -> Vec<&'static str> {
         .collect()
 }
 
+/// The sample-page numbers `pageN` a kernel text names, sorted and deduplicated (whole identifiers
+/// only: `sample_page`, `page_word` are not pages). The backends' tests hold the generated page
+/// plumbing and the hand-written kernel files to `MAX_SAMPLE_PAGES` with it.
+pub fn page_numbers(text: &str) -> Vec<usize> {
+    let b = text.as_bytes();
+    let mut v: Vec<usize> = text
+        .match_indices("page")
+        .filter(|(i, _)| *i == 0 || !(b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'_'))
+        .filter_map(|(i, _)| {
+            let digits: String = text[i + 4..]
+                .chars()
+                .take_while(|c| c.is_ascii_digit())
+                .collect();
+            digits.parse().ok()
+        })
+        .collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
