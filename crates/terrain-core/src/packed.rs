@@ -189,10 +189,8 @@ impl PackedWorld {
         let mut coords = Vec::new();
         let mut occ = 0usize;
         let mut pages: Vec<usize> = Vec::new();
-        let mut sparse = Vec::new();
-        let mut sparse_stats = SparseStats::default();
-        // The regions of a sparse layout, packed in parallel (in chunk order).
-        let mut regions = if storage == Storage::Sparse {
+        // The regions of a sparse layout, packed in parallel, in chunk order (`None`: uniform).
+        let regions: Vec<Option<(Vec<u32>, SparseStats)>> = if storage == Storage::Sparse {
             use rayon::prelude::*;
             let chunks: Vec<_> = world.chunks().collect();
             chunks
@@ -203,14 +201,16 @@ impl PackedWorld {
                     }
                     ChunkData::Uniform { .. } => None,
                 })
-                .collect::<Vec<_>>()
-                .into_iter()
+                .collect()
         } else {
-            Vec::new().into_iter()
+            Vec::new()
+        };
+        let needed_bytes = match storage {
+            Storage::Dense => world.storage_bytes().0,
+            Storage::Sparse => regions.iter().flatten().map(|(r, _)| r.len() * 4).sum(),
         };
         let n = world.chunk_size() as i32;
-        for chunk in world.chunks() {
-            let region = regions.next().flatten();
+        for (i, chunk) in world.chunks().enumerate() {
             let c = chunk.coord;
             let mut r = ChunkRecord {
                 origin_x: c.x * n,
@@ -223,13 +223,13 @@ impl PackedWorld {
                 r.y_max = occupancy.y_max;
                 r.occ_offset = occ as u32;
                 occ += occupancy.words.len();
-                let mut words = samples.len();
-                if let Some((region, stats)) = region {
-                    words = region.len();
-                    sparse_stats += stats;
-                    r.storage = STORAGE_SPARSE;
-                    sparse.push(Some(region));
-                }
+                let words = match regions.get(i).and_then(Option::as_ref) {
+                    Some((region, _)) => {
+                        r.storage = STORAGE_SPARSE;
+                        region.len()
+                    }
+                    None => samples.len(),
+                };
                 match policy {
                     PagePolicy::PerChunk => {
                         r.sample_page = pages.len() as u32;
@@ -245,9 +245,8 @@ impl PackedWorld {
                         }
                         if pages.last().is_none_or(|&p| p + words > max_page_words) {
                             if pages.len() == MAX_SAMPLE_PAGES {
-                                let total: usize = world.storage_bytes().0;
                                 return Err(PackError::OutOfPages {
-                                    needed_bytes: total,
+                                    needed_bytes,
                                     page_bytes: max_page_words * 4,
                                 });
                             }
@@ -260,14 +259,21 @@ impl PackedWorld {
                     }
                 }
             }
-            if storage == Storage::Sparse && r.storage != STORAGE_SPARSE {
-                sparse.push(None);
-            }
             debug_assert!(r.kind == CHUNK_DENSE || r.y_min == r.y_max);
             grid[((c.z - lo.z) as u32 * gw + (c.x - lo.x) as u32) as usize] = records.len() as u32;
             records.push(r);
             coords.push(c);
         }
+        let mut sparse_stats = SparseStats::default();
+        let sparse = regions
+            .into_iter()
+            .map(|r| {
+                r.map(|(region, stats)| {
+                    sparse_stats += stats;
+                    region
+                })
+            })
+            .collect();
         Ok(PackedWorld {
             grid_origin: lo,
             grid_dims: [gw, gd],

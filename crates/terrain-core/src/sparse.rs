@@ -152,21 +152,21 @@ pub fn pack(desc: &WorldDesc, samples: &[u32], occ: &Occupancy) -> (Vec<u32>, Sp
     )
 }
 
-/// The sample at vertex `v` of a sparse region as the kernels read it for a cell whose brick is
-/// `b` (`v - 4·b` in `0..=4`).
-pub fn sample_in_brick(p: Precision, n: u32, region: &[u32], b: [u32; 3], v: [u32; 3]) -> f32 {
-    let nb = bricks_per_edge(n);
-    let entry = region[(b[0] + nb * (b[1] + nb * b[2])) as usize] as usize;
-    let l = [0, 1, 2].map(|a| v[a] - b[a] * SPARSE_BRICK);
-    let i = (l[0] + EDGE * (l[1] + EDGE * l[2])) as usize;
-    crate::world::load_sample(p, &region[entry..], i)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::reference::generate::GeneratorParams;
     use crate::world::{generate_chunk, load_sample, ChunkCoord, ChunkData};
+
+    /// The sample at vertex `v` of a sparse region as the kernels read it for a cell whose brick is
+    /// `b` (`v - 4·b` in `0..=4`).
+    fn sample_in_brick(p: Precision, n: u32, region: &[u32], b: [u32; 3], v: [u32; 3]) -> f32 {
+        let nb = bricks_per_edge(n);
+        let entry = region[(b[0] + nb * (b[1] + nb * b[2])) as usize] as usize;
+        let l = [0, 1, 2].map(|a| v[a] - b[a] * SPARSE_BRICK);
+        let i = (l[0] + EDGE * (l[1] + EDGE * l[2])) as usize;
+        crate::world::load_sample(p, &region[entry..], i)
+    }
 
     /// Every cell with surface reads its 8 corners exactly as stored densely; every cell of an
     /// empty brick reads 8 values of its side.
