@@ -20,9 +20,7 @@ use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::reference::raygen::primary_ray;
 use terrain_core::reference::traverse::{trace_world, Ray};
 use terrain_core::reference::SceneView;
-use terrain_core::world::{
-    chunk_from_samples, store_sample, words_for, ChunkCoord, World, WorldDesc,
-};
+use terrain_core::world::{ChunkCoord, World, WorldDesc};
 use terrain_core::{Method, Precision};
 
 const ISO: f64 = 0.5;
@@ -31,43 +29,7 @@ const ISO: f64 = 0.5;
 // Worlds
 // ------------------------------------------------------------------------------------------------
 
-/// A world of `cw × cd` chunks of `n` voxels whose density is `0.5 + 0.25·sdf` (clamped to [0, 1]),
-/// `sdf` positive inside the solid: planes are reproduced exactly by the interpolation.
-fn sdf_world(cw: i32, cd: i32, n: u32, sdf: impl Fn(DVec3) -> f64) -> World {
-    let desc = WorldDesc {
-        chunk_size: n,
-        precision: Precision::F32,
-        iso: ISO as f32,
-    };
-    let mut w = World::new(desc).unwrap();
-    let s = n as usize + 1;
-    let ni = n as i32;
-    for cz in 0..cd {
-        for cx in 0..cw {
-            let mut samples = vec![0u32; words_for(Precision::F32, s * s * s)];
-            for z in 0..s {
-                for y in 0..s {
-                    for x in 0..s {
-                        let p = DVec3::new(
-                            (cx * ni + x as i32) as f64,
-                            y as f64,
-                            (cz * ni + z as i32) as f64,
-                        );
-                        let v = (0.5 + 0.25 * sdf(p)).clamp(0.0, 1.0) as f32;
-                        store_sample(Precision::F32, &mut samples, x + s * (y + s * z), v);
-                    }
-                }
-            }
-            w.insert_chunk(chunk_from_samples(
-                &desc,
-                ChunkCoord { x: cx, z: cz },
-                samples,
-                None,
-            ));
-        }
-    }
-    w
-}
+use terrain_core::query::sdf_world;
 
 /// Signed distance (positive inside) of the intersection of two half-spaces given by their own
 /// signed distances: exact outside near an edge, the smaller inside.

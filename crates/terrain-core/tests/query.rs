@@ -4,55 +4,15 @@
 //! steps at speeds up to 500 voxels/s and step rates 10–240 Hz). The GPU twins are held to these
 //! results in `render-wgpu/tests/query.rs` and `render-ocl/tests/query.rs`.
 
-use glam::{DVec3, Vec3};
+use glam::Vec3;
 use terrain_core::backend::{with_reference_view, Backend, CpuBackend};
 use terrain_core::layout::*;
 use terrain_core::query::*;
 use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::reference::query::{query_batch, query_one, sphere_overlaps};
 use terrain_core::reference::traverse::{trace_world, Ray};
-use terrain_core::world::{
-    chunk_from_samples, store_sample, words_for, ChunkCoord, World, WorldDesc,
-};
+use terrain_core::world::{ChunkCoord, World, WorldDesc};
 use terrain_core::Precision;
-
-/// A world of `cw × cd` chunks of `n` voxels whose density is `0.5 + 0.25·sdf` (clamped to [0, 1]),
-/// `sdf` positive inside the solid.
-fn sdf_world(cw: i32, cd: i32, n: u32, sdf: impl Fn(DVec3) -> f64) -> World {
-    let desc = WorldDesc {
-        chunk_size: n,
-        precision: Precision::F32,
-        iso: 0.5,
-    };
-    let mut w = World::new(desc).unwrap();
-    let s = n as usize + 1;
-    let ni = n as i32;
-    for cz in 0..cd {
-        for cx in 0..cw {
-            let mut samples = vec![0u32; words_for(Precision::F32, s * s * s)];
-            for z in 0..s {
-                for y in 0..s {
-                    for x in 0..s {
-                        let p = DVec3::new(
-                            (cx * ni + x as i32) as f64,
-                            y as f64,
-                            (cz * ni + z as i32) as f64,
-                        );
-                        let v = (0.5 + 0.25 * sdf(p)).clamp(0.0, 1.0) as f32;
-                        store_sample(Precision::F32, &mut samples, x + s * (y + s * z), v);
-                    }
-                }
-            }
-            w.insert_chunk(chunk_from_samples(
-                &desc,
-                ChunkCoord { x: cx, z: cz },
-                samples,
-                None,
-            ));
-        }
-    }
-    w
-}
 
 fn rel(f: &FrameUniform, p: [f64; 3]) -> [f32; 3] {
     [
