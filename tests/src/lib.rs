@@ -82,3 +82,28 @@ pub fn device_of(b: &dyn Backend) -> String {
     let i = b.info();
     format!("{} {}", i.backend, i.device)
 }
+
+/// Expands `fn name(b: &mut dyn Backend)` test bodies into `cpu::name`, `gpu_wgpu::name` and
+/// `gpu_ocl::name` tests (a missing device skips loudly, or fails with `ISOTERRA_REQUIRE_GPU=1`).
+#[macro_export]
+macro_rules! on_every_backend {
+    ($($name:ident),* $(,)?) => {
+        mod cpu {
+            $(#[test] fn $name() {
+                super::$name(&mut ::terrain_core::backend::CpuBackend::new());
+            })*
+        }
+        mod gpu_wgpu {
+            $(#[test] fn $name() {
+                let Some(mut b) = $crate::wgpu(concat!(stringify!($name), "_wgpu")) else { return };
+                super::$name(&mut *b);
+            })*
+        }
+        mod gpu_ocl {
+            $(#[test] fn $name() {
+                let Some(mut b) = $crate::ocl(concat!(stringify!($name), "_ocl")) else { return };
+                super::$name(&mut *b);
+            })*
+        }
+    };
+}

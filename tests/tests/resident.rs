@@ -11,7 +11,7 @@
 //!   included), and a frame reads back at most 4 KiB on wgpu (colours stay on the device) and 4 bytes
 //!   a pixel on OpenCL.
 
-use isoterra_tests::{ocl, wgpu};
+use isoterra_tests::{ocl, on_every_backend, wgpu};
 use terrain_core::backend::{render_reference, Backend, CpuBackend};
 use terrain_core::layout::{PixelOut, MISS_DISTANCE};
 use terrain_core::reference::generate::GeneratorParams;
@@ -506,29 +506,6 @@ fn device_strokes_ocl() {
         return;
     };
     device_strokes_equal_host_strokes(&mut *b);
-}
-
-macro_rules! on_every_backend {
-    ($($name:ident),* $(,)?) => {
-        mod cpu {
-            use super::*;
-            $(#[test] fn $name() { super::$name(&mut CpuBackend::new()); })*
-        }
-        mod gpu_wgpu {
-            use super::*;
-            $(#[test] fn $name() {
-                let Some(mut b) = wgpu(concat!(stringify!($name), "_wgpu")) else { return };
-                super::$name(&mut *b);
-            })*
-        }
-        mod gpu_ocl {
-            use super::*;
-            $(#[test] fn $name() {
-                let Some(mut b) = ocl(concat!(stringify!($name), "_ocl")) else { return };
-                super::$name(&mut *b);
-            })*
-        }
-    };
 }
 
 on_every_backend!(

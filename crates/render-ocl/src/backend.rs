@@ -43,6 +43,7 @@ use terrain_core::edit::Stroke;
 use terrain_core::layout::{FrameUniform, PixelOut};
 use terrain_core::packed::{PackedWorld, Storage, WorldVariant, MAX_SAMPLE_PAGES};
 use terrain_core::resident::{record_for, resident_layout, GenSpec};
+use terrain_core::stream::{StreamSource, StreamUpdate};
 use terrain_core::world::{Chunk, ChunkCoord, World, WorldDesc};
 
 use crate::compute::{event_ms, kernel_group_size, OclCompute};
@@ -778,6 +779,23 @@ impl Backend for OclBackend {
 
     fn generate_world(&mut self, spec: &GenSpec) -> Result<Option<f64>, BackendError> {
         self.generate_resident(spec)
+    }
+
+    fn stream_begin(
+        &mut self,
+        source: &StreamSource,
+        slots: usize,
+        window: [u32; 2],
+    ) -> Result<usize, BackendError> {
+        self.stream_begin_resident(source, slots, window)
+    }
+
+    fn stream_apply(
+        &mut self,
+        source: &StreamSource,
+        up: &StreamUpdate,
+    ) -> Result<(), BackendError> {
+        self.stream_apply_resident(source, up)
     }
 
     fn fetch_chunks(&mut self, coords: &[ChunkCoord]) -> Result<Vec<Chunk>, BackendError> {

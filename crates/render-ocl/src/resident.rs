@@ -20,10 +20,13 @@ use ocl::Buffer;
 
 use terrain_core::backend::BackendError;
 use terrain_core::layout::{ChunkRecord, CHUNK_DENSE};
+use terrain_core::layout::{GenUniform, OccParams};
 use terrain_core::packed::{PackedWorld, MAX_SAMPLE_PAGES};
 use terrain_core::resident::{
-    chunk_from_device, occ_words, plan_generation, record_for, sample_words, GenPlan, GenSpec,
+    chunk_from_device, occ_params, occ_words, plan_generation, record_for, sample_words, GenPlan,
+    GenSpec, PageBatch,
 };
+use terrain_core::stream::{StreamSource, StreamUpdate};
 use terrain_core::world::{encode, Chunk, ChunkCoord, ChunkData, WorldDesc};
 use terrain_core::Precision;
 
@@ -146,24 +149,36 @@ impl OclBackend {
         }
     }
 
-    /// `Backend::generate_world` on the device: the plan is validated before anything changes;
-    /// then the resident buffers are allocated and, per sample page, `generate_chunk`,
-    /// `occupancy_words` and `chunk_box` are enqueued; one wait at the end. Returns the summed
-    /// kernel time (event profiling), if every kernel was timed.
-    pub fn generate_resident(&mut self, spec: &GenSpec) -> Result<Option<f64>, BackendError> {
-        // OpenCL has no per-dimension limit on work-group counts: every page is one dispatch.
-        let plan: GenPlan = plan_generation(spec, self.max_page_words(), u32::MAX)?;
-        self.ensure_compute()?;
-        let records = plan.packed.records.clone();
-        let words = self.allocate_world(spec.desc, plan.packed.clone(), &records)?;
-        let compute = self.compute.as_ref().expect("built above");
-        let w = self.world.as_ref().expect("allocated above");
-        let wpc = plan.gen.words_per_chunk as usize;
+    /// Enqueues `generate_chunk`, `occupancy_words` and `chunk_box` for `batches` (not waited
+    /// for). Returns the per-batch buffers (the caller may drop them at once: OpenCL frees a
+    /// released buffer only after the commands using it finish) and the kernels' events.
+    #[allow(clippy::type_complexity)]
+    fn enqueue_generation(
+        &self,
+        gen0: &GenUniform,
+        occ0: &OccParams,
+        batches: &[PageBatch],
+    ) -> Result<
+        (
+            Vec<(
+                Buffer<u32>,
+                Buffer<i32>,
+                Buffer<u32>,
+                Buffer<u32>,
+                Buffer<u32>,
+            )>,
+            Vec<ocl::Event>,
+        ),
+        BackendError,
+    > {
+        let compute = self.compute.as_ref().ok_or(BackendError::NoWorld)?;
+        let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+        let wpc = gen0.words_per_chunk as usize;
         // Per-batch buffers live until the final wait (the kernels read them).
-        let mut keep = Vec::with_capacity(plan.batches.len());
-        let mut events = Vec::with_capacity(plan.batches.len() * 3);
-        for batch in &plan.batches {
-            let mut gen = plan.gen;
+        let mut keep = Vec::with_capacity(batches.len());
+        let mut events = Vec::with_capacity(batches.len() * 3);
+        for batch in batches {
+            let mut gen = *gen0;
             gen.chunk_count = batch.origins.len() as u32;
             let ubuf = self.buffer_with(
                 bytemuck::cast_slice(std::slice::from_ref(&gen)),
@@ -179,7 +194,7 @@ impl OclBackend {
                 .map_err(|e| dev_err("allocating chunk origins", e))?;
             let page = w.samples.page(batch.page);
             events.push(compute.enqueue_generate(&ubuf, &obuf, page, wpc, batch.origins.len())?);
-            let mut occ = plan.occ;
+            let mut occ = *occ0;
             occ.job_count = batch.jobs.len() as u32;
             let pbuf = self.buffer_with(
                 bytemuck::cast_slice(std::slice::from_ref(&occ)),
@@ -200,6 +215,20 @@ impl OclBackend {
             events.extend(compute.enqueue_occupancy(&bufs, occ.occ_words, batch.jobs.len())?);
             keep.push((ubuf, obuf, pbuf, jbuf, flags));
         }
+        Ok((keep, events))
+    }
+
+    /// `Backend::generate_world` on the device: the plan is validated before anything changes;
+    /// then the resident buffers are allocated and, per sample page, `generate_chunk`,
+    /// `occupancy_words` and `chunk_box` are enqueued; one wait at the end. Returns the summed
+    /// kernel time (event profiling), if every kernel was timed.
+    pub fn generate_resident(&mut self, spec: &GenSpec) -> Result<Option<f64>, BackendError> {
+        // OpenCL has no per-dimension limit on work-group counts: every page is one dispatch.
+        let plan: GenPlan = plan_generation(spec, self.max_page_words(), u32::MAX)?;
+        self.ensure_compute()?;
+        let records = plan.packed.records.clone();
+        let words = self.allocate_world(spec.desc, plan.packed.clone(), &records)?;
+        let (keep, events) = self.enqueue_generation(&plan.gen, &plan.occ, &plan.batches)?;
         self.queue
             .finish()
             .map_err(|e| dev_err("generating the world", e))?;
@@ -208,6 +237,72 @@ impl OclBackend {
         self.stats.full_uploads += 1;
         self.stats.last_words = words;
         Ok(ms)
+    }
+
+    /// `Backend::stream_begin`: the pool's buffers, allocated once (`stream::pool_layout`).
+    pub fn stream_begin_resident(
+        &mut self,
+        source: &StreamSource,
+        slots: usize,
+        window: [u32; 2],
+    ) -> Result<usize, BackendError> {
+        let packed =
+            terrain_core::stream::pool_layout(&source.desc, slots, window, self.max_page_words())?;
+        self.ensure_compute()?;
+        let records = packed.records.clone();
+        let words = self.allocate_world(source.desc, packed, &records)?;
+        self.stats.full_uploads += 1;
+        self.stats.last_words = words;
+        Ok(records.len())
+    }
+
+    /// `Backend::stream_apply`: the changed records and the grid written, the generated slots'
+    /// kernels enqueued, then the restored chunks written; nothing waited for.
+    pub fn stream_apply_resident(
+        &mut self,
+        source: &StreamSource,
+        up: &StreamUpdate,
+    ) -> Result<(), BackendError> {
+        let w = self.world.as_mut().ok_or(BackendError::NoWorld)?;
+        if w.desc != source.desc {
+            return Err(BackendError::Invalid(
+                "stream: the update is for another world".into(),
+            ));
+        }
+        for c in &up.restore {
+            terrain_core::stream::check_restore(&w.desc, c)?;
+        }
+        let changed = terrain_core::stream::apply_to_layout(&w.desc, &mut w.packed, up)?;
+        let w = self.world.as_ref().expect("checked above");
+        let mut words = 0;
+        for s in &changed {
+            let r = &w.packed.records[*s as usize];
+            Self::write(
+                &w.records,
+                *s as usize * RECORD_WORDS,
+                bytemuck::cast_slice(std::slice::from_ref(r)),
+                "a stream record",
+            )?;
+            words += RECORD_WORDS;
+        }
+        Self::write(&w.grid, 0, &w.packed.grid, "the stream grid")?;
+        words += w.packed.grid.len();
+        if !up.generate.is_empty() {
+            let batches =
+                terrain_core::stream::slot_batches(&w.desc, &w.packed, &up.generate, usize::MAX);
+            let gen = GenUniform::new(&source.params, source.seed, &source.desc, 0);
+            let n = source.desc.chunk_size;
+            let occ = occ_params(&source.desc, [0; 3], [n - 1; 3], 0, true);
+            // Dropping the batch buffers is safe before the kernels finish (OpenCL's release).
+            let _ = self.enqueue_generation(&gen, &occ, &batches)?;
+        }
+        let restore: Vec<&Chunk> = up.restore.iter().collect();
+        if !restore.is_empty() {
+            self.write_resident(&restore)?;
+            words += self.stats.last_words;
+        }
+        self.stats.last_words = words;
+        Ok(())
     }
 
     /// Host copies of resident chunks: their records first, then the samples and occupancy of the

@@ -25,6 +25,7 @@ use terrain_core::backend::{
 use terrain_core::layout::{ChunkRecord, FrameUniform, PixelOut};
 use terrain_core::packed::{PackedWorld, Storage, WorldVariant, MAX_SAMPLE_PAGES};
 use terrain_core::resident::{record_for, resident_layout, GenSpec};
+use terrain_core::stream::{StreamSource, StreamUpdate};
 use terrain_core::world::{Chunk, ChunkCoord, ChunkData, World, WorldDesc};
 use terrain_core::KernelConfig;
 
@@ -1080,6 +1081,23 @@ impl Backend for WgpuBackend {
 
     fn begin_generation(&mut self, spec: &GenSpec, near: [f64; 2]) -> Result<(), BackendError> {
         self.begin_generation_resident(spec, near)
+    }
+
+    fn stream_begin(
+        &mut self,
+        source: &StreamSource,
+        slots: usize,
+        window: [u32; 2],
+    ) -> Result<usize, BackendError> {
+        self.stream_begin_resident(source, slots, window)
+    }
+
+    fn stream_apply(
+        &mut self,
+        source: &StreamSource,
+        up: &StreamUpdate,
+    ) -> Result<(), BackendError> {
+        self.stream_apply_resident(source, up)
     }
 
     fn step_generation(&mut self, max_chunks: usize) -> Result<(usize, usize), BackendError> {

@@ -9,7 +9,7 @@
 
 use terrain_core::backend::{BackendError, DeviceEdit};
 use terrain_core::edit::Stroke;
-use terrain_core::layout::{ChunkRecord, EditParams, OccParams, BOX_GROUP, OCC_GROUP};
+use terrain_core::layout::{ChunkRecord, EditParams, GenUniform, OccParams, BOX_GROUP, OCC_GROUP};
 
 // `chunk_box` in occupancy.wgsl is `@workgroup_size(256)`.
 const _: () = assert!(BOX_GROUP == 256);
@@ -17,9 +17,10 @@ const _: () = assert!(BOX_GROUP == 256);
 /// An undo read-back's values and the stroke's device time.
 type UndoWords = (Vec<u32>, Option<f64>);
 use terrain_core::resident::{
-    chunk_from_device, plan_box, plan_generation, plan_stroke, record_for, DeviceUndo, EditPlan,
-    GenPlan, GenSpec, PageBatch,
+    chunk_from_device, occ_params, plan_box, plan_generation, plan_stroke, record_for,
+    split_groups, DeviceUndo, EditPlan, GenPlan, GenSpec, PageBatch,
 };
+use terrain_core::stream::{StreamSource, StreamUpdate};
 use terrain_core::world::{Chunk, ChunkCoord, ChunkData};
 
 use crate::backend::{device_error, pop_scope, WgpuBackend};
@@ -234,7 +235,7 @@ impl WgpuBackend {
     fn encode_generation(
         &self,
         encoder: &mut wgpu::CommandEncoder,
-        plan: &GenPlan,
+        (gen0, occ0): (&GenUniform, &OccParams),
         batches: &[PageBatch],
         timed: bool,
     ) -> Result<(), BackendError> {
@@ -243,7 +244,7 @@ impl WgpuBackend {
         let w = self.world.as_ref().expect("allocated");
         let last = batches.len().saturating_sub(1);
         for (bi, batch) in batches.iter().enumerate() {
-            let mut gen = plan.gen;
+            let mut gen = *gen0;
             gen.chunk_count = batch.origins.len() as u32;
             let ubuf = self.init_buffer(
                 "generate params",
@@ -265,7 +266,11 @@ impl WgpuBackend {
                     },
                 ),
             });
-            let groups = plan.generate_groups(batch, GENERATE_GROUP, max_groups);
+            let groups = split_groups(
+                gen.words_per_chunk.div_ceil(GENERATE_GROUP),
+                batch.origins.len() as u32,
+                max_groups,
+            );
             {
                 let timestamp_writes = self.timer.as_ref().filter(|_| timed && bi == 0).map(|t| {
                     wgpu::ComputePassTimestampWrites {
@@ -284,7 +289,7 @@ impl WgpuBackend {
             }
             self.encode_occupancy(
                 encoder,
-                &plan.occ,
+                occ0,
                 batch.page,
                 &batch.jobs,
                 (None, (timed && bi == last).then_some(1)),
@@ -309,7 +314,7 @@ impl WgpuBackend {
                 label: Some("generate world"),
             });
         let timed = self.timer.is_some();
-        self.encode_generation(&mut encoder, &plan, &plan.batches, timed)?;
+        self.encode_generation(&mut encoder, (&plan.gen, &plan.occ), &plan.batches, timed)?;
         if let Some(t) = &self.timer {
             encoder.resolve_query_set(&t.queries, 0..2, &t.resolve, 0);
             encoder.copy_buffer_to_buffer(&t.resolve, 0, &t.readback, 0, 16);
@@ -378,7 +383,7 @@ impl WgpuBackend {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("generate chunks"),
             });
-        self.encode_generation(&mut encoder, &g.plan, &batches, false)?;
+        self.encode_generation(&mut encoder, (&g.plan.gen, &g.plan.occ), &batches, false)?;
         self.queue().submit([encoder.finish()]);
         pop_scope(scope, "world generation")?;
         g.done += chunks;
@@ -387,6 +392,83 @@ impl WgpuBackend {
             self.generation = Some(g);
         }
         Ok(r)
+    }
+
+    /// `Backend::stream_begin`: the pool's buffers, allocated once (`stream::pool_layout`).
+    pub fn stream_begin_resident(
+        &mut self,
+        source: &StreamSource,
+        slots: usize,
+        window: [u32; 2],
+    ) -> Result<usize, BackendError> {
+        let packed =
+            terrain_core::stream::pool_layout(&source.desc, slots, window, self.max_page_words())?;
+        self.resident_kernels()?;
+        let records = packed.records.clone();
+        self.allocate_world(source.desc, packed, &records)?;
+        self.stats.full_uploads += 1;
+        Ok(records.len())
+    }
+
+    /// `Backend::stream_apply`: the changed records and the grid written, then the generated
+    /// slots' generate, occupancy and box passes in one submission, then the restored chunks.
+    pub fn stream_apply_resident(
+        &mut self,
+        source: &StreamSource,
+        up: &StreamUpdate,
+    ) -> Result<(), BackendError> {
+        let w = self.world.as_mut().ok_or(BackendError::NoWorld)?;
+        if w.desc != source.desc {
+            return Err(BackendError::Invalid(
+                "stream: the update is for another world".into(),
+            ));
+        }
+        for c in &up.restore {
+            terrain_core::stream::check_restore(&w.desc, c)?;
+        }
+        let changed = terrain_core::stream::apply_to_layout(&w.desc, &mut w.packed, up)?;
+        let w = self.world.as_ref().expect("checked above");
+        let rec = std::mem::size_of::<ChunkRecord>() as u64;
+        let mut bytes = 0u64;
+        for s in &changed {
+            let r = &w.packed.records[*s as usize];
+            self.queue()
+                .write_buffer(&w.records, *s as u64 * rec, bytemuck::bytes_of(r));
+            bytes += rec;
+        }
+        self.queue()
+            .write_buffer(&w.grid, 0, bytemuck::cast_slice(&w.packed.grid));
+        bytes += w.packed.grid.len() as u64 * 4;
+        if !up.generate.is_empty() {
+            let max_groups = self.limits().max_compute_workgroups_per_dimension;
+            let batches = terrain_core::stream::slot_batches(
+                &w.desc,
+                &w.packed,
+                &up.generate,
+                max_groups as usize,
+            );
+            let gen = GenUniform::new(&source.params, source.seed, &source.desc, 0);
+            let n = source.desc.chunk_size;
+            let occ = occ_params(&source.desc, [0; 3], [n - 1; 3], 0, true);
+            let scope = self
+                .device()
+                .push_error_scope(wgpu::ErrorFilter::Validation);
+            let mut encoder =
+                self.device()
+                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                        label: Some("stream chunks"),
+                    });
+            self.encode_generation(&mut encoder, (&gen, &occ), &batches, false)?;
+            self.queue().submit([encoder.finish()]);
+            pop_scope(scope, "stream generation")?;
+        }
+        let restore: Vec<&Chunk> = up.restore.iter().collect();
+        if !restore.is_empty() {
+            self.write_resident(&restore)?;
+            bytes += self.stats.last_bytes;
+        }
+        self.stats.last_bytes = bytes;
+        Ok(())
     }
 
     /// Host copies of resident chunks: record, samples and occupancy words copied into one

@@ -11,6 +11,7 @@ use crate::reference::query::query_batch;
 use crate::reference::render::render_frame;
 use crate::reference::SceneView;
 use crate::resident::GenSpec;
+use crate::stream::{StreamSource, StreamUpdate};
 use crate::world::{Chunk, ChunkCoord, World};
 
 /// What a backend runs on, for logs, benchmarks and file names.
@@ -160,6 +161,36 @@ pub trait Backend {
     fn step_generation(&mut self, max_chunks: usize) -> Result<(usize, usize), BackendError> {
         let _ = max_chunks;
         Ok((1, 1))
+    }
+
+    /// Streaming (`stream.rs`): replaces any world with a pool of `slots` empty chunk slots (fewer
+    /// where the device has less room) and a `window`-sized grid with no chunk; returns the slots
+    /// allocated. Device memory stays as allocated here for the whole stream.
+    fn stream_begin(
+        &mut self,
+        source: &StreamSource,
+        slots: usize,
+        window: [u32; 2],
+    ) -> Result<usize, BackendError> {
+        let _ = (source, slots, window);
+        Err(BackendError::Unsupported {
+            backend: "this",
+            what: "stream a world",
+        })
+    }
+
+    /// Streaming: points the grid at `up`'s window, gives its slots their new chunks, makes the
+    /// generated ones on the device and writes the restored ones (queued, not waited for).
+    fn stream_apply(
+        &mut self,
+        source: &StreamSource,
+        up: &StreamUpdate,
+    ) -> Result<(), BackendError> {
+        let _ = (source, up);
+        Err(BackendError::Unsupported {
+            backend: "this",
+            what: "stream a world",
+        })
     }
 
     /// Host copies of the resident chunks `coords` (read back from the device by GPU backends);
@@ -313,11 +344,16 @@ impl WorldUpload {
     }
 }
 
+/// The CPU backend's stream: each slot's chunk, the window origin and size.
+type CpuStream = (Vec<Option<ChunkCoord>>, ChunkCoord, [u32; 2]);
+
 /// The CPU reference as a backend (rayon over rows).
 #[derive(Debug, Default)]
 pub struct CpuBackend {
     world: Option<(World, PackedWorld, Vec<u32>)>,
     storage: Storage,
+    /// Streaming: each slot's chunk and the window (the CPU's pool is its world's chunks).
+    stream: Option<CpuStream>,
     /// The last display frame's size, colours and hit distances (for `pick`, `read_display`).
     last_display: Option<(u32, u32, Vec<u32>, Vec<f32>)>,
     frames: u64,
@@ -326,6 +362,18 @@ pub struct CpuBackend {
 impl CpuBackend {
     pub fn new() -> CpuBackend {
         CpuBackend::default()
+    }
+
+    /// The layout of the backend's world after a change: the stream's window when streaming.
+    fn relayout(
+        stream: &Option<CpuStream>,
+        world: &World,
+        storage: Storage,
+    ) -> Result<PackedWorld, BackendError> {
+        Ok(match stream {
+            Some((_, origin, window)) => crate::stream::window_layout(world, *origin, *window)?,
+            None => PackedWorld::layout_storage(world, PagePolicy::PerChunk, storage)?,
+        })
     }
 }
 
@@ -345,6 +393,7 @@ impl Backend for CpuBackend {
         let occ = packed.occupancy(world);
         self.world = Some((world.clone(), packed, occ));
         self.storage = storage;
+        self.stream = None;
         Ok(())
     }
     fn update_chunks(&mut self, world: &World, touched: &[ChunkCoord]) -> Result<(), BackendError> {
@@ -360,7 +409,7 @@ impl Backend for CpuBackend {
                 own.insert_chunk(chunk.clone());
             }
         }
-        let packed = PackedWorld::layout_storage(own, PagePolicy::PerChunk, self.storage)?;
+        let packed = Self::relayout(&self.stream, own, self.storage)?;
         let occ = packed.occupancy(own);
         let (_, p, o) = self.world.as_mut().expect("checked above");
         *p = packed;
@@ -389,6 +438,62 @@ impl Backend for CpuBackend {
         })
     }
 
+    fn stream_begin(
+        &mut self,
+        source: &StreamSource,
+        slots: usize,
+        window: [u32; 2],
+    ) -> Result<usize, BackendError> {
+        let world = World::new(source.desc).map_err(|e| BackendError::Invalid(e.to_string()))?;
+        let origin = ChunkCoord { x: 0, z: 0 };
+        let packed = crate::stream::window_layout(&world, origin, window)?;
+        self.world = Some((world, packed, vec![0]));
+        self.storage = Storage::Dense;
+        self.stream = Some((vec![None; slots], origin, window));
+        Ok(slots)
+    }
+
+    fn stream_apply(
+        &mut self,
+        source: &StreamSource,
+        up: &StreamUpdate,
+    ) -> Result<(), BackendError> {
+        let (slots, origin, window) = self.stream.as_mut().ok_or(BackendError::NoWorld)?;
+        let (world, _, _) = self.world.as_mut().ok_or(BackendError::NoWorld)?;
+        if up.grid_dims != *window || world.desc != source.desc {
+            return Err(BackendError::Invalid(
+                "stream: the update is for another stream".into(),
+            ));
+        }
+        for c in &up.restore {
+            crate::stream::check_restore(&world.desc, c)?;
+        }
+        for &(s, c) in &up.assign {
+            let count = slots.len();
+            let slot = slots
+                .get_mut(s as usize)
+                .ok_or_else(|| BackendError::Invalid(format!("stream: slot {s} of {count}")))?;
+            if let Some(old) = slot.replace(c) {
+                world.remove_chunk(old);
+            }
+        }
+        for &s in &up.generate {
+            if let Some(c) = slots.get(s as usize).copied().flatten() {
+                world.insert_chunk(source.chunk(c));
+            }
+        }
+        for c in &up.restore {
+            world.insert_chunk(c.clone());
+        }
+        *origin = up.grid_origin;
+        let packed = crate::stream::window_layout(world, up.grid_origin, *window)?;
+        let occ = packed.occupancy(world);
+        let (_, p, o) = self.world.as_mut().expect("checked above");
+        *p = packed;
+        *o = occ;
+        Ok(())
+    }
+
     fn fetch_chunks(&mut self, coords: &[ChunkCoord]) -> Result<Vec<Chunk>, BackendError> {
         let (world, _, _) = self.world.as_ref().ok_or(BackendError::NoWorld)?;
         Ok(coords
@@ -413,7 +518,7 @@ impl Backend for CpuBackend {
         for c in chunks {
             world.insert_chunk((*c).clone());
         }
-        let packed = PackedWorld::layout_storage(&world, PagePolicy::PerChunk, self.storage)?;
+        let packed = Self::relayout(&self.stream, &world, self.storage)?;
         let occ = packed.occupancy(&world);
         self.world = Some((world, packed, occ));
         Ok(())

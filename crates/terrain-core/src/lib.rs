@@ -25,6 +25,7 @@ pub mod resident;
 pub mod scene;
 mod scene_toml;
 pub mod sparse;
+pub mod stream;
 pub mod world;
 
 pub use config::{Feature, Features, KernelConfig, Method, Precision};

@@ -447,6 +447,10 @@ pub fn plan_box(desc: &WorldDesc, packed: &PackedWorld, lo: [i32; 3], dims: [u32
     let occ_n = occ_words(desc.chunk_size);
     let mut jobs = Vec::new();
     for (i, (r, c)) in packed.records.iter().zip(&packed.coords).enumerate() {
+        // A streamed pool keeps chunks outside its window: only the grid's chunks are edited.
+        if packed.record_of(*c) != Some(i) {
+            continue;
+        }
         let job = [i as i32, r.sample_offset as i32, r.origin_x, r.origin_z];
         if crate::reference::edit::local_box(&gather, job).is_none() {
             continue;

@@ -24,7 +24,7 @@ use crate::occupancy::{self, Occupancy};
 use crate::reference::generate::density;
 
 /// Chunk coordinate in the x/z chunk grid.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct ChunkCoord {
     pub x: i32,
     pub z: i32,
