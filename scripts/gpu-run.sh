@@ -9,6 +9,7 @@
 #   accuracy     the accuracy report of every method x precision on both backends (+ lighting rows)
 #   pictures     the README's pictures at 1920x1080 (wgpu): overview, overview and cave with AO
 #   sparse       `bench --sections sparse`: dense vs sparse samples of 12x12, 32x32, 64x64 worlds
+#   flight       `bench --sections flight`: a 5-minute streamed flight at 1920x1080 (issue 13)
 # Expects `dist/` (or dist.tar.xz) with release binaries built on the development machine
 # (`bash scripts/gpu-dist.sh`), `.gl/` with the loader packages, and $OUT for results.
 # Each stage has its own timeout so that one slow stage cannot starve the others.
@@ -33,6 +34,9 @@ for stage in $STAGES; do
     sparse)
       timeout ${T_SPARSE:-200} $B bench --sections sparse --scenes overview --out "$OUT/bench-sparse.json" \
         --md "$OUT/BENCH-SPARSE.md" 2>&1 | quiet > "$OUT/bench-sparse.log" ;;
+    flight)
+      timeout ${T_FLIGHT:-300} $B bench --sections flight ${FLIGHT_ARGS:-} --out "$OUT/bench-flight.json" \
+        --md "$OUT/BENCH-FLIGHT.md" 2>&1 | quiet > "$OUT/bench-flight.log" ;;
     render)
       timeout ${T_RENDER:-300} $B bench --sections render ${BENCH_ARGS:-} --out "$OUT/bench-render.json" \
         --md "$OUT/BENCH-RENDER.md" 2>&1 | quiet > "$OUT/bench-render.log" ;;

@@ -68,7 +68,8 @@ pub struct BenchArgs {
     /// Sections to run, comma separated: `render` (thesis tables, specialisation, light, sparse
     /// storage, memory), `compute` (generation, brush), `interactive` (presented frames, first
     /// frame, strokes), `queries` (batched ray and sphere queries), `sparse` (dense and sparse
-    /// samples of --sparse-worlds; not in the default).
+    /// samples of --sparse-worlds; not in the default), `flight` (a streamed flight, --flight-*;
+    /// not in the default).
     #[arg(long, default_value = "render,compute,interactive,queries")]
     pub sections: String,
     /// Queries per dispatch in the queries section.
@@ -92,6 +93,27 @@ pub struct BenchArgs {
     /// Samples (MiB) one strip of the `sparse` section may take on the device densely.
     #[arg(long, default_value_t = 4096)]
     pub strip_mib: u64,
+    /// `flight` section: simulated seconds of the streamed flight.
+    #[arg(long, default_value_t = 300.0)]
+    pub flight_seconds: f64,
+    /// `flight` section: frames per simulated second.
+    #[arg(long, default_value_t = 60.0)]
+    pub flight_hz: f64,
+    /// `flight` section: camera speed in voxels per second.
+    #[arg(long, default_value_t = 256.0)]
+    pub flight_speed: f64,
+    /// `flight` section: frame size WxH.
+    #[arg(long, default_value = "1920x1080")]
+    pub flight_size: String,
+    /// `flight` section: frames compared against a dense render of the same chunks.
+    #[arg(long, default_value_t = 10)]
+    pub flight_checks: usize,
+    /// `flight` section: window radius in chunks (the window is 2r + 1 chunks a side).
+    #[arg(long, default_value_t = 6)]
+    pub stream_radius: u32,
+    /// `flight` section: chunks made per frame at most.
+    #[arg(long, default_value_t = 8)]
+    pub stream_budget: usize,
 }
 
 #[derive(Serialize, Deserialize, Clone, Debug)]
@@ -195,6 +217,9 @@ pub struct BenchReport {
     /// Batched ray and sphere queries (issue 16).
     #[serde(default)]
     pub queries: Vec<crate::bench_query::QueryRow>,
+    /// The streamed flight (issue 13, `--sections flight`).
+    #[serde(default)]
+    pub flight: Vec<crate::bench_stream::FlightRow>,
     pub notes: Vec<String>,
 }
 
@@ -340,8 +365,8 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
     };
     let sections = parse_list(&args.sections);
     for s in &sections {
-        if !["render", "compute", "interactive", "queries", "sparse"].contains(&s.as_str()) {
-            bail!("bench: unknown section `{s}` (render, compute, interactive, queries, sparse)");
+        if !["render", "compute", "interactive", "queries", "sparse", "flight"].contains(&s.as_str()) {
+            bail!("bench: unknown section `{s}` (render, compute, interactive, queries, sparse, flight)");
         }
     }
     let run_render = sections.iter().any(|s| s == "render");
@@ -532,6 +557,9 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
         crate::check_count(args.queries, "--queries")?;
         crate::bench_query::run(args, &backends, &mut report)?;
     }
+    if sections.iter().any(|s| s == "flight") {
+        crate::bench_stream::run(args, &backends, &mut report)?;
+    }
     if let Some(path) = &args.merge_json {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
@@ -555,6 +583,9 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
         }
         if report.queries.is_empty() {
             report.queries = old.queries;
+        }
+        if report.flight.is_empty() {
+            report.flight = old.flight;
         }
         report.notes.push(format!(
             "Sections not run by this command are merged from {} (its date: {}).",
@@ -820,6 +851,7 @@ pub fn markdown(r: &BenchReport) -> String {
         }
     }
     s += &crate::bench_query::markdown(&r.queries);
+    s += &crate::bench_stream::markdown(&r.flight);
     if !r.notes.is_empty() {
         let _ = writeln!(s, "\n## Notes\n");
         for n in &r.notes {

@@ -23,6 +23,7 @@ mod bench_compute;
 mod bench_interactive;
 mod bench_light;
 mod bench_query;
+mod bench_stream;
 mod bench_sparse;
 mod compare_cmd;
 mod edit_glue;
