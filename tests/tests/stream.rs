@@ -228,6 +228,80 @@ fn edit_survives_eviction_and_restart(b: &mut dyn Backend) {
     );
 }
 
+/// Strokes on the device into a streamed pool (slots permuted by a flight away and back, free slots
+/// left whose records sit at the origin) equal the same strokes on a host copy of the window, and
+/// touch nothing outside the window.
+fn device_strokes_on_a_stream_equal_host_strokes(b: &mut dyn Backend) {
+    use terrain_core::edit::{apply_stroke, BrushKind, Stroke};
+    let src = source(Precision::F32);
+    let cfg = StreamConfig {
+        radius: 1,
+        pool: 20,
+        budget: 9,
+    };
+    let mut st = Streamer::begin(b, src.clone(), cfg, Box::new(MemoryStore::default())).unwrap();
+    for step in [0.0, 1.0, 2.0, 1.0, 0.0] {
+        st.update(b, &camera(step, 0.0), 1.0).unwrap();
+    }
+    let outside: Vec<ChunkCoord> = st
+        .slot_coords()
+        .into_iter()
+        .flatten()
+        .filter(|c| c.x == 2)
+        .collect();
+    assert!(!outside.is_empty(), "no chunk cached outside the window");
+    let mut host = window_world(&st, b);
+    let n = N as f64;
+    let strokes = [
+        Stroke::sphere(BrushKind::Remove, [0.5, 0.6 * n, 0.5], 5.0),
+        Stroke::sphere(BrushKind::Add, [n, 0.4 * n, -0.2], 4.0),
+        Stroke::sphere(BrushKind::Smooth, [-3.0, 0.5 * n, n - 1.0], 6.0),
+    ];
+    let mut edited = Vec::new();
+    for s in &strokes {
+        let edit = match b.device_stroke(s) {
+            Ok(Some(edit)) => edit,
+            // The CPU backend edits on the host.
+            Err(terrain_core::backend::BackendError::Unsupported { .. }) | Ok(None) => return,
+            Err(e) => panic!("{e}"),
+        };
+        let (o, [w, d]) = st.window();
+        for c in &edit.touched {
+            assert!(
+                (o.x..o.x + w as i32).contains(&c.x) && (o.z..o.z + d as i32).contains(&c.z),
+                "the stroke touched {c:?} outside the window"
+            );
+        }
+        apply_stroke(&mut host, s).unwrap();
+        st.mark_edited(&edit.touched);
+        edited.extend(edit.touched);
+    }
+    assert!(edited.len() >= 4, "{edited:?}");
+    let device = window_world(&st, b);
+    let (o, [w, d]) = st.window();
+    let ni = N as i32;
+    for x in o.x * ni..=(o.x + w as i32) * ni {
+        for z in o.z * ni..=(o.z + d as i32) * ni {
+            for y in 0..=ni {
+                let (a, e) = (device.sample([x, y, z]), host.sample([x, y, z]));
+                assert_eq!(
+                    a.map(f32::to_bits),
+                    e.map(f32::to_bits),
+                    "sample ({x}, {y}, {z}): device {a:?}, host {e:?}"
+                );
+            }
+        }
+    }
+    // The cached chunks outside the window are the generator's still.
+    for c in &outside {
+        assert!(st.is_resident(*c));
+    }
+    let far = st.finish(b).unwrap();
+    for c in far.coords() {
+        assert!(edited.contains(&c), "{c:?} stored but never edited");
+    }
+}
+
 fn tiny_pool_degrades(b: &mut dyn Backend) {
     let src = source(Precision::U8);
     let cfg = StreamConfig {
@@ -276,5 +350,6 @@ on_every_backend!(
     stream_renders_like_dense,
     eviction_regenerates_bit_identical,
     edit_survives_eviction_and_restart,
+    device_strokes_on_a_stream_equal_host_strokes,
     tiny_pool_degrades,
 );
