@@ -302,6 +302,61 @@ fn device_strokes_on_a_stream_equal_host_strokes(b: &mut dyn Backend) {
     }
 }
 
+/// An edit kept in a world file (`terrain_io::stream_file`): evicted, then found again by a new
+/// stream over the same file; a file of another world is refused and left as it was.
+fn edit_survives_in_a_world_file(b: &mut dyn Backend) {
+    use terrain_io::stream_file::StreamFile;
+    let src = source(Precision::U16);
+    let dir = std::env::temp_dir().join(format!(
+        "isoterra-stream-{}-{}",
+        std::process::id(),
+        b.info().backend
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("flight.isoterra");
+    let _ = std::fs::remove_file(&path);
+    let cfg = StreamConfig {
+        radius: 1,
+        pool: 9,
+        budget: 9,
+    };
+    let store = StreamFile::open(&path, &src).unwrap();
+    let mut st = Streamer::begin(b, src.clone(), cfg, Box::new(store)).unwrap();
+    st.update(b, &camera(0.0, 0.0), 1.0).unwrap();
+    let c = ChunkCoord { x: -1, z: 1 };
+    let mut host = World::new(src.desc).unwrap();
+    for ch in b.fetch_chunks(&[c]).unwrap() {
+        host.insert_chunk(ch);
+    }
+    let n = N as i32;
+    host.modify_box([-n + 2, 2, n + 2], [-3, n - 2, 2 * n - 3], |_, v| 1.0 - v);
+    let edited = host.chunk(c).unwrap().clone();
+    b.write_chunks(&[&edited]).unwrap();
+    st.mark_edited(&[c]);
+    for step in 1..=3 {
+        st.update(b, &camera(0.0, step as f64), 1.0).unwrap();
+    }
+    assert!(!st.is_resident(c), "({}, {}) was not evicted", c.x, c.z);
+    assert!(path.exists(), "the eviction wrote no world file");
+    drop(st);
+    let store = StreamFile::open(&path, &src).unwrap();
+    let mut st = Streamer::begin(b, src.clone(), cfg, Box::new(store)).unwrap();
+    let s = st.update(b, &camera(0.0, 0.0), 1.0).unwrap();
+    assert_eq!(s.restored, 1, "{s:?}");
+    assert!(same_chunk(&b.fetch_chunks(&[c]).unwrap()[0], &edited));
+    let before = std::fs::read(&path).unwrap();
+    let mut other = src.clone();
+    other.seed += 1;
+    let e = StreamFile::open(&path, &other).unwrap_err().to_string();
+    assert!(e.contains("not this stream's world file"), "{e}");
+    assert_eq!(
+        std::fs::read(&path).unwrap(),
+        before,
+        "a refused open changed the file"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 fn tiny_pool_degrades(b: &mut dyn Backend) {
     let src = source(Precision::U8);
     let cfg = StreamConfig {
@@ -351,5 +406,6 @@ on_every_backend!(
     eviction_regenerates_bit_identical,
     edit_survives_eviction_and_restart,
     device_strokes_on_a_stream_equal_host_strokes,
+    edit_survives_in_a_world_file,
     tiny_pool_degrades,
 );

@@ -365,7 +365,16 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
     };
     let sections = parse_list(&args.sections);
     for s in &sections {
-        if !["render", "compute", "interactive", "queries", "sparse", "flight"].contains(&s.as_str()) {
+        if ![
+            "render",
+            "compute",
+            "interactive",
+            "queries",
+            "sparse",
+            "flight",
+        ]
+        .contains(&s.as_str())
+        {
             bail!("bench: unknown section `{s}` (render, compute, interactive, queries, sparse, flight)");
         }
     }

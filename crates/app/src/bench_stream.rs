@@ -115,7 +115,9 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
             kernel_ms.extend(shown.gpu_ms);
             generated += s.generated;
             evicted += s.evicted;
-            if filled_bytes.is_none() && s.resident == s.pool.min(st.window().1.iter().product::<u32>() as usize) {
+            if filled_bytes.is_none()
+                && s.resident == s.pool.min(st.window().1.iter().product::<u32>() as usize)
+            {
                 filled_bytes = Some(be.gpu_memory_bytes());
             }
             if i % every == 0 || i + 1 == frames {
@@ -184,7 +186,9 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
 }
 
 fn mib(b: Option<u64>) -> String {
-    b.map_or("–".into(), |b| format!("{:.0}", b as f64 / (1 << 20) as f64))
+    b.map_or("–".into(), |b| {
+        format!("{:.0}", b as f64 / (1 << 20) as f64)
+    })
 }
 
 pub fn markdown(rows: &[FlightRow]) -> String {

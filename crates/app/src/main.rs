@@ -23,8 +23,8 @@ mod bench_compute;
 mod bench_interactive;
 mod bench_light;
 mod bench_query;
-mod bench_stream;
 mod bench_sparse;
+mod bench_stream;
 mod compare_cmd;
 mod edit_glue;
 mod progress;
@@ -81,6 +81,8 @@ struct SceneArgs {
     precision: Option<PrecisionArg>,
 }
 
+// Parsed once per process: the bench's many flags make its variant large, which costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand, Debug)]
 enum Cmd {
     /// Render one frame to a PNG.

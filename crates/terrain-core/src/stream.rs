@@ -374,16 +374,18 @@ impl Streamer {
             )));
         }
         let old = self.window;
-        self.window = (origin, dims);
-        // Edited chunks leaving the window are fetched while the backend's grid still has them.
+        // Edited chunks leaving the window are fetched while the backend's grid still has them;
+        // if storing fails, the update fails with the window where it was (nothing is evicted,
+        // the next update tries again).
         let leaving: Vec<ChunkCoord> = self
             .slots
             .iter()
             .filter(|s| s.edited)
             .filter_map(|s| s.coord)
-            .filter(|c| !self.in_window(*c) && in_rect(old, *c))
+            .filter(|c| !in_rect((origin, dims), *c) && in_rect(old, *c))
             .collect();
         let saved = self.save(be, &leaving)?;
+        self.window = (origin, dims);
         let cells: Vec<ChunkCoord> = (0..dims[1] as i32)
             .flat_map(|z| {
                 (0..dims[0] as i32).map(move |x| ChunkCoord {
@@ -716,4 +718,97 @@ pub fn check_restore(desc: &WorldDesc, chunk: &Chunk) -> Result<(), BackendError
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::backend::CpuBackend;
+    use crate::config::Precision;
+
+    fn source() -> StreamSource {
+        StreamSource {
+            desc: WorldDesc {
+                chunk_size: 8,
+                precision: Precision::U8,
+                iso: 0.5,
+            },
+            params: GeneratorParams::for_height(8),
+            seed: 3,
+        }
+    }
+
+    #[test]
+    fn radius_fits_the_pool() {
+        assert_eq!(fitting_radius(4, 81), 4);
+        assert_eq!(fitting_radius(4, 80), 3);
+        assert_eq!(fitting_radius(4, 8), 0);
+        assert_eq!(fitting_radius(0, 1), 0);
+    }
+
+    #[test]
+    fn frustum_first_then_nearest_within_the_budget() {
+        let mut be = CpuBackend::new();
+        let cfg = StreamConfig {
+            radius: 3,
+            pool: 64,
+            budget: 5,
+        };
+        let mut st =
+            Streamer::begin(&mut be, source(), cfg, Box::new(MemoryStore::default())).unwrap();
+        // Looking along +z from the centre of chunk (0, 0).
+        let cam = Camera {
+            position: [4.0, 12.0, 4.0],
+            yaw_deg: 0.0,
+            pitch_deg: -10.0,
+            fov_y_deg: 40.0,
+        };
+        let s = st.update(&mut be, &cam, 1.0).unwrap();
+        assert_eq!((s.generated, s.missing), (5, 49 - 5));
+        let made: Vec<ChunkCoord> = st.slot_coords().into_iter().flatten().collect();
+        let seen: Vec<ChunkCoord> = visible_chunks(&cam.frustum(1.0), made.iter().copied(), 8, 8)
+            .iter()
+            .map(|v| v.coord)
+            .collect();
+        assert_eq!(seen.len(), 5, "made {made:?}, in view {seen:?}");
+        assert!(made.iter().all(|c| c.z >= 0), "{made:?}");
+        // Every further update makes at most the budget, until the window is full.
+        let mut updates = 1;
+        while st.update(&mut be, &cam, 1.0).unwrap().missing > 0 {
+            updates += 1;
+            assert!(updates < 20);
+        }
+        assert_eq!(
+            updates + 1,
+            49usize.div_ceil(5),
+            "the budget of 5 per update fills 49 in 10"
+        );
+    }
+
+    #[test]
+    fn least_recently_seen_slot_is_reused() {
+        let mut be = CpuBackend::new();
+        let cfg = StreamConfig {
+            radius: 0,
+            pool: 3,
+            budget: 1,
+        };
+        let mut st =
+            Streamer::begin(&mut be, source(), cfg, Box::new(MemoryStore::default())).unwrap();
+        let at = |x: f64| Camera {
+            position: [x * 8.0 + 4.0, 12.0, 4.0],
+            yaw_deg: 0.0,
+            pitch_deg: -10.0,
+            fov_y_deg: 40.0,
+        };
+        for x in [0.0, 1.0, 2.0, 0.0, 3.0] {
+            st.update(&mut be, &at(x), 1.0).unwrap();
+        }
+        // (1, 0) was seen least recently: its slot went to (3, 0).
+        let held: Vec<ChunkCoord> = st.slot_coords().into_iter().flatten().collect();
+        assert!(!held.contains(&ChunkCoord { x: 1, z: 0 }), "{held:?}");
+        for c in [0, 2, 3] {
+            assert!(held.contains(&ChunkCoord { x: c, z: 0 }), "{held:?}");
+        }
+    }
 }

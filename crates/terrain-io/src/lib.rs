@@ -5,4 +5,5 @@
 
 pub mod import;
 pub mod mesh;
+pub mod stream_file;
 pub mod worldfile;

@@ -1081,196 +1081,35 @@ impl WorldDoc {
 
     /// Loads a world file, read-only; every check in the module docs applies.
     pub fn load(path: &Path) -> Result<WorldDoc, WorldFileError> {
+        let StoredWorld {
+            desc,
+            source,
+            origin,
+            extent,
+            chunks,
+        } = load_stored(path)?;
         let p = path.display().to_string();
-        let wal_mode = check_sqlite_header(path, &p)?;
         let corrupt = |detail: String| WorldFileError::Corrupt {
             path: p.clone(),
             detail,
-        };
-        let conn = open_read_only(path, &p, wal_mode)?;
-        let q = |sql: &str| -> Result<i64, WorldFileError> {
-            conn.query_row(sql, [], |r| r.get(0))
-                .map_err(|e| sqlite_err(&p, e))
-        };
-        let app = q("PRAGMA application_id")?;
-        if app != APPLICATION_ID as i64 {
-            return Err(WorldFileError::NotAWorld {
-                path: p.clone(),
-                detail: format!(
-                    "an SQLite database, but its application id is {app:#x}, not isoterra's {APPLICATION_ID:#x}"
-                ),
-            });
-        }
-        let version = q("PRAGMA user_version")?;
-        if version != FORMAT_VERSION as i64 {
-            return Err(WorldFileError::FormatVersion {
-                path: p.clone(),
-                found: version,
-                supported: FORMAT_VERSION,
-            });
-        }
-        let check: String = conn
-            .query_row("PRAGMA quick_check", [], |r| r.get(0))
-            .map_err(|e| sqlite_err(&p, e))?;
-        if check != "ok" {
-            return Err(corrupt(format!("SQLite integrity check: {check}")));
-        }
-        let (json, crc): (String, i64) = conn
-            .query_row("SELECT json, crc FROM header WHERE id = 0", [], |r| {
-                Ok((r.get(0)?, r.get(1)?))
-            })
-            .map_err(|e| match e {
-                rusqlite::Error::QueryReturnedNoRows => corrupt("the header row is missing".into()),
-                e => sqlite_err(&p, e),
-            })?;
-        if crc32(&[json.as_bytes()]) as i64 != crc {
-            return Err(corrupt("the header fails its checksum".into()));
-        }
-        let h: Header = serde_json::from_str(&json)
-            .map_err(|e| corrupt(format!("the header is not valid: {e}")))?;
-        // Redundant fields must agree: a header that contradicts itself or the file is not
-        // trusted for either value.
-        if h.format_version != FORMAT_VERSION {
-            return Err(corrupt(format!(
-                "the header says format version {} but the file's user_version says {version}",
-                h.format_version
-            )));
-        }
-        if h.encoding != ENCODING {
-            return Err(corrupt(format!(
-                "the header names chunk encoding `{}`, this build writes and reads `{ENCODING}`",
-                h.encoding
-            )));
-        }
-        if h.iso.to_bits() != h.iso_bits {
-            return Err(corrupt(format!(
-                "the header's iso ({}) and iso_bits ({:#010x}, that is {}) disagree",
-                h.iso,
-                h.iso_bits,
-                f32::from_bits(h.iso_bits)
-            )));
-        }
-        if let WorldSource::Generated { .. } = h.source {
-            if h.generator_version != GENERATOR_VERSION {
-                return Err(WorldFileError::GeneratorVersion {
-                    path: p.clone(),
-                    found: h.generator_version,
-                    current: GENERATOR_VERSION,
-                });
-            }
-        }
-        let desc = WorldDesc {
-            chunk_size: h.chunk_size,
-            precision: h.precision,
-            iso: f32::from_bits(h.iso_bits),
         };
         let invalid = |source| WorldFileError::World {
             path: p.clone(),
             source,
         };
-        let origin = ChunkCoord {
-            x: h.origin[0],
-            z: h.origin[1],
-        };
         let mut world = World::new(desc).map_err(invalid)?;
-        if !(1..=4096).contains(&h.extent[0]) || !(1..=4096).contains(&h.extent[1]) {
-            return Err(invalid(WorldError::Extent(h.extent[0], h.extent[1])));
-        }
-        // Stored chunks.
-        let mut stmt = conn
-            .prepare("SELECT x, z, uniform, data, crc FROM chunks ORDER BY x, z")
-            .map_err(|e| sqlite_err(&p, e))?;
-        let rows = stmt
-            .query_map([], |r| {
-                let uniform: Option<i64> = r.get(2)?;
-                let data: Option<Vec<u8>> = r.get(3)?;
-                let crc: i64 = r.get(4)?;
-                Ok(Row {
-                    coord: ChunkCoord {
-                        x: r.get(0)?,
-                        z: r.get(1)?,
-                    },
-                    uniform: uniform.map(|u| u as u32),
-                    data: data.unwrap_or_default(),
-                    crc: crc as u32,
-                    raw_bytes: 0,
-                })
-            })
-            .map_err(|e| sqlite_err(&p, e))?
-            .collect::<Result<Vec<Row>, _>>()
-            .map_err(|e| sqlite_err(&p, e))?;
-        let in_rect = |c: &ChunkCoord| {
-            c.x >= origin.x
-                && c.z >= origin.z
-                && ((c.x - origin.x) as i64) < h.extent[0] as i64
-                && ((c.z - origin.z) as i64) < h.extent[1] as i64
-        };
-        if let Some(r) = rows.iter().find(|r| !in_rect(&r.coord)) {
-            return Err(corrupt(format!(
-                "chunk ({}, {}) lies outside the world's rectangle",
-                r.coord.x, r.coord.z
-            )));
-        }
-        // Every chunk checks itself first, so that an error names the chunk that is wrong.
-        let decoded: Vec<Result<Chunk, ChunkFault>> =
-            rows.par_iter().map(|r| decode_chunk(&desc, r)).collect();
-        let failed = decoded.iter().filter(|d| d.is_err()).count();
-        if failed > 0 {
-            let (row, fault) = rows
-                .iter()
-                .zip(decoded)
-                .find_map(|(r, d)| d.err().map(|f| (r, f)))
-                .expect("a failure");
-            // Where the data could belong: the stored chunks, then the rest of the rectangle.
-            let mut candidates: Vec<ChunkCoord> = rows.iter().map(|r| r.coord).collect();
-            let rect = (0..h.extent[1] as i32).flat_map(|z| {
-                (0..h.extent[0] as i32).map(move |x| ChunkCoord {
-                    x: origin.x + x,
-                    z: origin.z + z,
-                })
-            });
-            candidates.extend(rect.take(OWNER_CANDIDATES));
-            candidates.truncate(OWNER_CANDIDATES);
-            let mut detail = describe_fault(row, fault, &rows, &candidates);
-            if failed > 1 {
-                detail += &format!(
-                    " (and {} more of the {} stored chunks fail)",
-                    failed - 1,
-                    rows.len()
-                );
-            }
-            return Err(corrupt(detail));
-        }
-        let chunks: Vec<Chunk> = decoded.into_iter().filter_map(Result::ok).collect();
-        // Each chunk is sound; the list must still be the one the header records.
-        if rows.len() as u64 != h.stored_chunks {
-            return Err(corrupt(format!(
-                "the header lists {} stored chunks, the file holds {}",
-                h.stored_chunks,
-                rows.len()
-            )));
-        }
-        let mut list: Vec<(ChunkCoord, u32)> = rows.iter().map(|r| (r.coord, r.crc)).collect();
-        list.sort();
-        let list_crc = stored_list_crc(&list);
-        if list_crc != h.stored_crc {
-            return Err(corrupt(format!(
-                "the stored chunk list is not the one the header records (CRC {:#010x} recorded, \
-                 {list_crc:#010x} found): every chunk checks out, so one was replaced by another \
-                 valid chunk",
-                h.stored_crc
-            )));
-        }
+        let h_source = source;
+
         let stored: BTreeSet<ChunkCoord> = chunks.iter().map(|c| c.coord).collect();
-        let all: Vec<ChunkCoord> = (0..h.extent[1] as i32)
+        let all: Vec<ChunkCoord> = (0..extent[1] as i32)
             .flat_map(|z| {
-                (0..h.extent[0] as i32).map(move |x| ChunkCoord {
+                (0..extent[0] as i32).map(move |x| ChunkCoord {
                     x: origin.x + x,
                     z: origin.z + z,
                 })
             })
             .collect();
-        match &h.source {
+        match &h_source {
             WorldSource::Generated { seed, params } => {
                 params
                     .validate()
@@ -1301,18 +1140,220 @@ impl WorldDoc {
         for c in chunks {
             world.try_insert_chunk(c).map_err(invalid)?;
         }
-        let edited = match h.source {
+        let edited = match h_source {
             WorldSource::Generated { .. } => stored,
             WorldSource::Imported { .. } => BTreeSet::new(),
         };
         Ok(WorldDoc {
             world,
-            source: h.source,
+            source: h_source,
             origin,
-            extent: h.extent,
+            extent,
             edited,
         })
     }
+}
+
+/// A world file's settings, source, rectangle and stored chunks (each checked), without the
+/// chunks a generated world regenerates.
+#[derive(Clone, Debug)]
+pub struct StoredWorld {
+    pub desc: WorldDesc,
+    pub source: WorldSource,
+    pub origin: ChunkCoord,
+    pub extent: [u32; 2],
+    pub chunks: Vec<Chunk>,
+}
+
+/// Loads the stored part of a world file, read-only, with every check of [`WorldDoc::load`].
+pub fn load_stored(path: &Path) -> Result<StoredWorld, WorldFileError> {
+    let p = path.display().to_string();
+    let wal_mode = check_sqlite_header(path, &p)?;
+    let corrupt = |detail: String| WorldFileError::Corrupt {
+        path: p.clone(),
+        detail,
+    };
+    let conn = open_read_only(path, &p, wal_mode)?;
+    let q = |sql: &str| -> Result<i64, WorldFileError> {
+        conn.query_row(sql, [], |r| r.get(0))
+            .map_err(|e| sqlite_err(&p, e))
+    };
+    let app = q("PRAGMA application_id")?;
+    if app != APPLICATION_ID as i64 {
+        return Err(WorldFileError::NotAWorld {
+            path: p.clone(),
+            detail: format!(
+                "an SQLite database, but its application id is {app:#x}, not isoterra's {APPLICATION_ID:#x}"
+            ),
+        });
+    }
+    let version = q("PRAGMA user_version")?;
+    if version != FORMAT_VERSION as i64 {
+        return Err(WorldFileError::FormatVersion {
+            path: p.clone(),
+            found: version,
+            supported: FORMAT_VERSION,
+        });
+    }
+    let check: String = conn
+        .query_row("PRAGMA quick_check", [], |r| r.get(0))
+        .map_err(|e| sqlite_err(&p, e))?;
+    if check != "ok" {
+        return Err(corrupt(format!("SQLite integrity check: {check}")));
+    }
+    let (json, crc): (String, i64) = conn
+        .query_row("SELECT json, crc FROM header WHERE id = 0", [], |r| {
+            Ok((r.get(0)?, r.get(1)?))
+        })
+        .map_err(|e| match e {
+            rusqlite::Error::QueryReturnedNoRows => corrupt("the header row is missing".into()),
+            e => sqlite_err(&p, e),
+        })?;
+    if crc32(&[json.as_bytes()]) as i64 != crc {
+        return Err(corrupt("the header fails its checksum".into()));
+    }
+    let h: Header = serde_json::from_str(&json)
+        .map_err(|e| corrupt(format!("the header is not valid: {e}")))?;
+    // Redundant fields must agree: a header that contradicts itself or the file is not
+    // trusted for either value.
+    if h.format_version != FORMAT_VERSION {
+        return Err(corrupt(format!(
+            "the header says format version {} but the file's user_version says {version}",
+            h.format_version
+        )));
+    }
+    if h.encoding != ENCODING {
+        return Err(corrupt(format!(
+            "the header names chunk encoding `{}`, this build writes and reads `{ENCODING}`",
+            h.encoding
+        )));
+    }
+    if h.iso.to_bits() != h.iso_bits {
+        return Err(corrupt(format!(
+            "the header's iso ({}) and iso_bits ({:#010x}, that is {}) disagree",
+            h.iso,
+            h.iso_bits,
+            f32::from_bits(h.iso_bits)
+        )));
+    }
+    if let WorldSource::Generated { .. } = h.source {
+        if h.generator_version != GENERATOR_VERSION {
+            return Err(WorldFileError::GeneratorVersion {
+                path: p.clone(),
+                found: h.generator_version,
+                current: GENERATOR_VERSION,
+            });
+        }
+    }
+    let desc = WorldDesc {
+        chunk_size: h.chunk_size,
+        precision: h.precision,
+        iso: f32::from_bits(h.iso_bits),
+    };
+    let invalid = |source| WorldFileError::World {
+        path: p.clone(),
+        source,
+    };
+    let origin = ChunkCoord {
+        x: h.origin[0],
+        z: h.origin[1],
+    };
+    World::new(desc).map_err(invalid)?;
+    if !(1..=4096).contains(&h.extent[0]) || !(1..=4096).contains(&h.extent[1]) {
+        return Err(invalid(WorldError::Extent(h.extent[0], h.extent[1])));
+    }
+    // Stored chunks.
+    let mut stmt = conn
+        .prepare("SELECT x, z, uniform, data, crc FROM chunks ORDER BY x, z")
+        .map_err(|e| sqlite_err(&p, e))?;
+    let rows = stmt
+        .query_map([], |r| {
+            let uniform: Option<i64> = r.get(2)?;
+            let data: Option<Vec<u8>> = r.get(3)?;
+            let crc: i64 = r.get(4)?;
+            Ok(Row {
+                coord: ChunkCoord {
+                    x: r.get(0)?,
+                    z: r.get(1)?,
+                },
+                uniform: uniform.map(|u| u as u32),
+                data: data.unwrap_or_default(),
+                crc: crc as u32,
+                raw_bytes: 0,
+            })
+        })
+        .map_err(|e| sqlite_err(&p, e))?
+        .collect::<Result<Vec<Row>, _>>()
+        .map_err(|e| sqlite_err(&p, e))?;
+    let in_rect = |c: &ChunkCoord| {
+        c.x >= origin.x
+            && c.z >= origin.z
+            && ((c.x - origin.x) as i64) < h.extent[0] as i64
+            && ((c.z - origin.z) as i64) < h.extent[1] as i64
+    };
+    if let Some(r) = rows.iter().find(|r| !in_rect(&r.coord)) {
+        return Err(corrupt(format!(
+            "chunk ({}, {}) lies outside the world's rectangle",
+            r.coord.x, r.coord.z
+        )));
+    }
+    // Every chunk checks itself first, so that an error names the chunk that is wrong.
+    let decoded: Vec<Result<Chunk, ChunkFault>> =
+        rows.par_iter().map(|r| decode_chunk(&desc, r)).collect();
+    let failed = decoded.iter().filter(|d| d.is_err()).count();
+    if failed > 0 {
+        let (row, fault) = rows
+            .iter()
+            .zip(decoded)
+            .find_map(|(r, d)| d.err().map(|f| (r, f)))
+            .expect("a failure");
+        // Where the data could belong: the stored chunks, then the rest of the rectangle.
+        let mut candidates: Vec<ChunkCoord> = rows.iter().map(|r| r.coord).collect();
+        let rect = (0..h.extent[1] as i32).flat_map(|z| {
+            (0..h.extent[0] as i32).map(move |x| ChunkCoord {
+                x: origin.x + x,
+                z: origin.z + z,
+            })
+        });
+        candidates.extend(rect.take(OWNER_CANDIDATES));
+        candidates.truncate(OWNER_CANDIDATES);
+        let mut detail = describe_fault(row, fault, &rows, &candidates);
+        if failed > 1 {
+            detail += &format!(
+                " (and {} more of the {} stored chunks fail)",
+                failed - 1,
+                rows.len()
+            );
+        }
+        return Err(corrupt(detail));
+    }
+    let chunks: Vec<Chunk> = decoded.into_iter().filter_map(Result::ok).collect();
+    // Each chunk is sound; the list must still be the one the header records.
+    if rows.len() as u64 != h.stored_chunks {
+        return Err(corrupt(format!(
+            "the header lists {} stored chunks, the file holds {}",
+            h.stored_chunks,
+            rows.len()
+        )));
+    }
+    let mut list: Vec<(ChunkCoord, u32)> = rows.iter().map(|r| (r.coord, r.crc)).collect();
+    list.sort();
+    let list_crc = stored_list_crc(&list);
+    if list_crc != h.stored_crc {
+        return Err(corrupt(format!(
+            "the stored chunk list is not the one the header records (CRC {:#010x} recorded, \
+             {list_crc:#010x} found): every chunk checks out, so one was replaced by another \
+             valid chunk",
+            h.stored_crc
+        )));
+    }
+    Ok(StoredWorld {
+        desc,
+        source: h.source,
+        origin,
+        extent: h.extent,
+        chunks,
+    })
 }
 
 /// Saves a world given by parts, atomically (see the module docs): `chunks` are the chunks to
