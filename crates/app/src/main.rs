@@ -28,6 +28,7 @@ mod bench_stream;
 mod compare_cmd;
 mod edit_glue;
 mod progress;
+mod stream_cmd;
 mod viewer;
 mod world_cmds;
 
@@ -112,6 +113,8 @@ enum Cmd {
         /// bricks of which only those with surface hold samples: the same picture in less memory).
         #[arg(long, value_enum, default_value = "dense")]
         storage: StorageArg,
+        #[command(flatten)]
+        stream: stream_cmd::StreamArgs,
     },
     /// Open the viewer window.
     #[command(
@@ -614,6 +617,7 @@ fn run(cmd: Cmd) -> Result<()> {
             device,
             world_file,
             storage,
+            stream,
         } => {
             let storage = storage.storage();
             // Every argument is checked before anything is generated.
@@ -621,6 +625,14 @@ fn run(cmd: Cmd) -> Result<()> {
             check_out_path(&out, &["png"], "--out")?;
             check_world_flags(&scene, world_file.as_deref())?;
             let mut scene = load_scene(&scene)?;
+            stream.apply(&mut scene)?;
+            if scene.world.stream.is_some() {
+                if world_file.is_some() || storage == Storage::Sparse {
+                    bail!("render: a streamed world takes neither --world nor --storage sparse");
+                }
+                let be = backends::open_choice(backend, device.as_deref())?;
+                return stream_cmd::render(be, &scene, (w, h), &out);
+            }
             // A world file's size is known once it is read (the loader checks it); a generated
             // world's is known now.
             check_memory(
@@ -696,20 +708,7 @@ fn run(cmd: Cmd) -> Result<()> {
             let rendered = be.render(&frame, scene.kernel_config())?;
             let render_s = t1.elapsed().as_secs_f64();
             let bytes = terrain_core::compare::rgba_bytes(&rendered.pixels);
-            // Encoded first, written in one piece: a failure leaves no empty file behind.
-            let mut png = Vec::new();
-            image::ImageEncoder::write_image(
-                image::codecs::png::PngEncoder::new(&mut png),
-                &bytes,
-                w,
-                h,
-                image::ExtendedColorType::Rgba8,
-            )
-            .context("encoding the PNG")?;
-            if let Err(e) = std::fs::write(&out, &png) {
-                let _ = std::fs::remove_file(&out);
-                return Err(e).with_context(|| format!("writing {}", out.display()));
-            }
+            write_png(&out, &bytes, w, h)?;
             let hits = rendered
                 .pixels
                 .iter()
@@ -851,6 +850,25 @@ fn run(cmd: Cmd) -> Result<()> {
             compare_cmd::run(&scene, &list, w, h, device.as_deref(), diff_dir.as_deref())?;
         }
         Cmd::GenHeaders { root } => backends::gen_headers(&root)?,
+    }
+    Ok(())
+}
+
+/// Writes an RGBA8 image as PNG: encoded first, written in one piece, so a failure leaves no empty
+/// file behind.
+pub(crate) fn write_png(out: &std::path::Path, rgba: &[u8], w: u32, h: u32) -> Result<()> {
+    let mut png = Vec::new();
+    image::ImageEncoder::write_image(
+        image::codecs::png::PngEncoder::new(&mut png),
+        rgba,
+        w,
+        h,
+        image::ExtendedColorType::Rgba8,
+    )
+    .context("encoding the PNG")?;
+    if let Err(e) = std::fs::write(out, &png) {
+        let _ = std::fs::remove_file(out);
+        return Err(e).with_context(|| format!("writing {}", out.display()));
     }
     Ok(())
 }

@@ -93,6 +93,41 @@ pub struct WorldSpec {
     pub iso: f32,
     /// Generator parameters; `None` = defaults scaled to the world height.
     pub generator: Option<GeneratorParams>,
+    /// Streamed (`stream.rs`): the world has no edges; chunks are made around the camera in a
+    /// window of `radius` chunks (`chunks` and `origin` then only frame the start).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stream: Option<StreamSpec>,
+}
+
+/// `[world.stream]`: the streamed window, its pool and the chunks made per frame.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StreamSpec {
+    pub radius: u32,
+    /// Slots; `None` = the window plus one ring.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pool: Option<usize>,
+    pub budget: usize,
+}
+
+impl Default for StreamSpec {
+    fn default() -> Self {
+        StreamSpec {
+            radius: 6,
+            pool: None,
+            budget: 8,
+        }
+    }
+}
+
+impl StreamSpec {
+    pub fn config(&self) -> crate::stream::StreamConfig {
+        let mut c = crate::stream::StreamConfig::with_radius(self.radius, self.budget);
+        if let Some(p) = self.pool {
+            c.pool = p;
+        }
+        c
+    }
 }
 
 impl Default for WorldSpec {
@@ -105,6 +140,7 @@ impl Default for WorldSpec {
             precision: Precision::F32,
             iso: 0.5,
             generator: None,
+            stream: None,
         }
     }
 }
@@ -391,6 +427,11 @@ impl Scene {
         if let Some(g) = &w.generator {
             g.validate()
                 .map_err(|e| SceneError::Invalid(e.to_string()))?;
+        }
+        if let Some(st) = &w.stream {
+            st.config()
+                .validate()
+                .map_err(|e| SceneError::Invalid(format!("[world.stream]: {e}")))?;
         }
         let c = &self.camera;
         if !(c.fov_y_deg > 0.0 && c.fov_y_deg < 180.0) {

@@ -95,6 +95,12 @@ fn comment(path: &str) -> Option<&'static str> {
         "world.seed" => "Generator seed, 0..=9223372036854775807.",
         "world.precision" => "Sample storage: \"f32\", \"f16\", \"u16\" or \"u8\".",
         "world.iso" => "Density of the surface: solid where density >= iso (0..1).",
+        "world.stream" => {
+            "Streamed: no edges; chunks are made on the device around the camera (chunks/origin frame the start)."
+        }
+        "world.stream.radius" => "Window radius in chunks (the window is 2r+1 chunks a side), 0..=128.",
+        "world.stream.pool" => "Chunk slots on the device; absent = the window plus one ring.",
+        "world.stream.budget" => "Chunks made per frame at most (nearest in view first).",
         "world.generator" => {
             "Generator parameters (voxels and density units); absent = defaults scaled to the height."
         }

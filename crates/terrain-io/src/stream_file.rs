@@ -46,10 +46,12 @@ impl StreamFile {
             match &stored.source {
                 WorldSource::Generated { seed, params }
                     if *seed == source.seed && *params == source.params => {}
-                WorldSource::Generated { seed, .. } => return Err(mismatch(format!(
+                WorldSource::Generated { seed, .. } => {
+                    return Err(mismatch(format!(
                     "generated with seed {seed} or other parameters than the stream's (seed {})",
                     source.seed
-                ))),
+                )))
+                }
                 WorldSource::Imported { from } => {
                     return Err(mismatch(format!("an imported world (from {from})")))
                 }
