@@ -1,5 +1,6 @@
 //! Fly camera: WASD to move, Q/E down/up, mouse look while the right button is held; the wheel
-//! scales the speed and Shift multiplies it by 4.
+//! scales the speed and Shift multiplies it by 4. A script holds keys as a hand would
+//! ([`Fly::hold`]): they are in `keys` until their time is up, for flying and walking alike.
 
 use std::collections::HashSet;
 
@@ -13,6 +14,8 @@ pub struct Fly {
     pub looking: bool,
     /// Voxels per second.
     pub speed: f64,
+    /// Keys held by the script, and for how many more seconds.
+    held: Vec<(KeyCode, f64)>,
 }
 
 impl Fly {
@@ -21,7 +24,35 @@ impl Fly {
             keys: HashSet::new(),
             looking: false,
             speed: (world_extent / 8.0).max(8.0),
+            held: Vec::new(),
         }
+    }
+
+    /// Holds `key` down for `secs` seconds of frame time (a later hold of the same key replaces
+    /// the earlier one). Counted in the frames' time steps, as the camera and the walker move, so
+    /// a held key moves them as far on a slow machine as on a fast one.
+    pub fn hold(&mut self, key: KeyCode, secs: f64) {
+        self.held.retain(|(k, _)| *k != key);
+        self.held.push((key, secs));
+        self.keys.insert(key);
+    }
+
+    /// After a frame that moved by `dt` seconds: releases the held keys whose time is up.
+    pub fn advance_held(&mut self, dt: f64) {
+        let keys = &mut self.keys;
+        self.held.retain_mut(|(k, left)| {
+            *left -= dt;
+            if *left > 0.0 {
+                return true;
+            }
+            keys.remove(k);
+            false
+        });
+    }
+
+    /// A key is held by [`Fly::hold`].
+    pub fn holding(&self) -> bool {
+        !self.held.is_empty()
     }
 
     pub fn wheel(&mut self, notches: f64) {

@@ -10,10 +10,15 @@
 //! click reads back one pixel's distance. OpenCL frames arrive as RGBA8 through the backend's
 //! double-buffered read-back (the colours of frame n − 1 while frame n renders), CPU frames as
 //! colours. The viewer holds no rendering logic.
+//!
+//! What the viewer does on request is an [`action::Action`]: the panel ([`panel`]) returns them,
+//! keys map to them, script lines parse into them, and one `State::apply` executes them all.
 
+pub mod action;
 mod balls;
 pub mod document;
 mod fly;
+mod panel;
 pub mod present;
 pub mod script;
 pub mod settings;
@@ -32,18 +37,19 @@ use terrain_core::edit::Stroke;
 use terrain_core::layout::FrameUniform;
 use terrain_core::reference::raygen::primary_ray;
 use terrain_core::scene::Scene;
-use terrain_core::{Feature, KernelConfig, Method};
+use terrain_core::KernelConfig;
 use winit::application::ApplicationHandler;
 use winit::event::{DeviceEvent, ElementState, MouseButton, MouseScrollDelta, WindowEvent};
 use winit::event_loop::{ActiveEventLoop, EventLoop};
 use winit::keyboard::PhysicalKey;
 use winit::window::{Window, WindowId};
 
-use crate::edit_glue::{BrushKind, BrushSettings};
+use crate::edit_glue::BrushSettings;
+use action::Action;
 use document::Document;
 use fly::Fly;
 use present::Presenter;
-use script::{Action, Step};
+use script::Step;
 
 #[derive(Debug, Clone)]
 pub struct ViewOptions {
@@ -764,14 +770,31 @@ impl State {
         let p = o
             + DVec3::new(ray.o.x as f64, ray.o.y as f64, ray.o.z as f64)
             + DVec3::new(ray.d.x as f64, ray.d.y as f64, ray.d.z as f64) * dist as f64;
+        self.brush_stroke_since(t, p, None);
+    }
+
+    /// Applies the brush (kind, radius, strength, falloff of the panel) at `from`, swept to `to`
+    /// when given: the edit of a click, and of the script's `stroke`.
+    fn brush_stroke(&mut self, from: DVec3, to: Option<[f64; 3]>) {
+        self.finish_generation();
+        self.brush_stroke_since(Instant::now(), from, to);
+    }
+
+    /// [`State::brush_stroke`], its time reported from `t` (a click counts its pick).
+    fn brush_stroke_since(&mut self, t: Instant, p: DVec3, to: Option<[f64; 3]>) {
         let mut stroke = Stroke::sphere(self.brush.kind.core(), p.into(), self.brush.radius);
+        stroke.to = to;
         stroke.strength = self.brush.strength.clamp(0.0, 1.0);
         stroke.falloff = self.brush.falloff.clamp(0.0, 1.0);
+        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
         match self.doc.stroke(be, &stroke) {
             Ok((touched, path)) => {
                 self.mark_active_current();
+                let to = to
+                    .map(|q| format!(" to ({:.1}, {:.1}, {:.1})", q[0], q[1], q[2]))
+                    .unwrap_or_default();
                 self.status = format!(
-                    "brush at ({:.1}, {:.1}, {:.1}): {} chunks, {:.2} ms ({})",
+                    "brush at ({:.1}, {:.1}, {:.1}){to}: {} chunks, {:.2} ms ({})",
                     p.x,
                     p.y,
                     p.z,
@@ -784,8 +807,26 @@ impl State {
                 );
                 log::info!("viewer: {}", self.status);
             }
-            Err(e) => self.status = format!("brush failed: {e}"),
+            Err(e) => {
+                self.status = format!("brush failed: {e}");
+                log::warn!("viewer: {}", self.status);
+            }
         }
+    }
+
+    /// Undoes (or redoes) the newest stroke through the active backend.
+    fn undo_redo(&mut self, redo: bool) {
+        self.finish_generation();
+        let label = if redo { "redo" } else { "undo" };
+        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        self.status = match self.doc.undo_redo(be, redo) {
+            Ok(Some(t)) => {
+                self.mark_active_current();
+                format!("{label}: {} chunks", t.len())
+            }
+            Ok(None) => format!("nothing to {label}"),
+            Err(e) => format!("{label} failed: {e}"),
+        };
     }
 
     /// Replaces the document (regenerate, load) and brings the active backend up to date.
@@ -842,12 +883,13 @@ impl State {
         }
     }
 
-    /// Saves the world to `world.isoterra` in the working directory (the panel's button, Ctrl+S).
-    fn save_world(&mut self) {
+    /// Saves the world to `path` (the panel's button and Ctrl+S: `action::WORLD_FILE` in the
+    /// working directory; the script's `save`).
+    fn save_world(&mut self, path: &std::path::Path) {
         self.finish_generation();
         self.status = match self.doc.save_status(
             active_backend(&self.active, &mut self.wgpu, &mut self.others),
-            std::path::Path::new("world.isoterra"),
+            path,
         ) {
             Ok(m) => m,
             Err(e) => format!("save failed: {e:#}"),
@@ -918,501 +960,20 @@ impl State {
     fn run_script(&mut self, el: &ActiveEventLoop) {
         while self.script_pos < self.script.len() {
             let step = self.script[self.script_pos].clone();
-            if self.start.elapsed().as_secs_f64() < step.at || self.frames_since_action == 0 {
+            // A key the script holds keeps the next line waiting until it is released.
+            if self.start.elapsed().as_secs_f64() < step.at
+                || self.frames_since_action == 0
+                || self.fly.holding()
+            {
                 return;
             }
             self.script_pos += 1;
             self.frames_since_action = 0;
             log::info!("viewer: script line {}: {:?}", step.line, step.action);
-            match step.action {
-                Action::Preset(name) => match Scene::preset(&name) {
-                    Some(mut s) => {
-                        s.world = self.scene.world.clone();
-                        self.camera = s.camera_for(&self.doc);
-                    }
-                    None => self.status = format!("script: unknown preset {name}"),
-                },
-                Action::Camera(p, yaw, pitch) => {
-                    self.camera.position = p;
-                    self.camera.yaw_deg = yaw;
-                    self.camera.pitch_deg = pitch;
-                }
-                Action::Move(f, r, u) => {
-                    let (fw, rt, up) = self.camera.basis();
-                    self.camera.position =
-                        (DVec3::from(self.camera.position) + fw * f + rt * r + up * u).into();
-                }
-                Action::Look(dy, dp) => {
-                    self.camera.yaw_deg += dy;
-                    self.camera.pitch_deg = (self.camera.pitch_deg + dp).clamp(-89.0, 89.0);
-                }
-                Action::Backend(b) => {
-                    if let Err(e) = self.activate(&b) {
-                        self.status = format!("backend {b}: {e}");
-                        log::info!("viewer: {}", self.status);
-                    }
-                }
-                Action::Brush(kind, radius, strength) => {
-                    self.brush.kind = BrushKind::parse(&kind).unwrap_or(BrushKind::Remove);
-                    self.brush.radius = radius as f32;
-                    self.brush.strength = strength as f32;
-                }
-                Action::Click(x, y) => self.click(x, y),
-                Action::Screenshot(p) => self.screenshot = Some(p),
-                Action::Save(p) => {
-                    self.finish_generation();
-                    let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
-                    match self.doc.save_status(be, &p) {
-                        Ok(msg) => log::info!("viewer: {msg}"),
-                        Err(e) => self.status = format!("save {}: {e}", p.display()),
-                    }
-                }
-                Action::Steps => self.measure_steps(),
-                Action::Walk => self.toggle_walk(),
-                Action::Balls => self.toggle_balls(),
-                Action::Help => self.help = !self.help,
-                Action::Panel => self.panel_open = !self.panel_open,
-                Action::Open(p) => self.open_file(&p),
-                Action::Resize(w, h) => {
-                    if let Some(size) = self
-                        .p
-                        .window
-                        .request_inner_size(winit::dpi::PhysicalSize::new(w, h))
-                    {
-                        self.p.resize(size.width, size.height);
-                    }
-                }
-                Action::ReadBack => log::info!(
-                    "viewer: read-back {} bytes last frame, {} bytes total ({}); uploaded {} bytes",
-                    self.stats.read_back,
-                    self.active_ref().bytes_read_back(),
-                    self.active,
-                    self.stats.uploaded
-                ),
-                Action::Memory => {
-                    let rss = std::fs::read_to_string("/proc/self/status")
-                        .ok()
-                        .and_then(|t| {
-                            t.lines()
-                                .find_map(|l| l.strip_prefix("VmRSS:"))
-                                .and_then(|v| {
-                                    v.trim().trim_end_matches("kB").trim().parse::<u64>().ok()
-                                })
-                        });
-                    match rss {
-                        Some(k) => log::info!("viewer: rss {k} KiB"),
-                        None => log::info!("viewer: rss unknown"),
-                    }
-                }
-                Action::Quit => {
-                    self.quit = true;
-                    el.exit();
-                    return;
-                }
-            }
-        }
-    }
-
-    fn panel(&mut self, ui: &mut egui::Ui) {
-        let mut switch_to = None;
-        let mut regenerate = false;
-        let mut reupload = false;
-        let mut edited = false;
-        let mut load = None;
-        let mut measure = false;
-        let mut toggle_walk = false;
-        let mut toggle_balls = false;
-        let mut hide = false;
-        let mut save = false;
-        let mut open = self.panel_open;
-        let mut show_help = self.help;
-        egui::Panel::left("controls")
-            .resizable(true)
-            .default_size(300.0)
-            .min_size(180.0)
-            // A small window keeps most of its view: the panel takes at most 60 % of it (it
-            // scrolls, so nothing below becomes unreachable).
-            .max_size((ui.available_width() * 0.6).max(200.0))
-            .show_collapsible(ui, &mut open, |ui| {
-                egui::ScrollArea::vertical().show(ui, |ui| {
-                    ui.horizontal(|ui| {
-                        ui.heading("isoterra");
-                        if ui.small_button("keys (F1)").clicked() {
-                            show_help = !show_help;
-                        }
-                        if ui
-                            .small_button("hide (Tab)")
-                            .on_hover_text(
-                                "Hide this panel; Tab or the button at the top left shows it again",
-                            )
-                            .clicked()
-                        {
-                            hide = true;
-                        }
-                    });
-                    // The last message (a failed open, a save, a brush hit) at the top, where a
-                    // scrolled panel still shows it.
-                    if !self.status.is_empty() {
-                        let failed =
-                            self.status.contains("failed") || self.status.contains("error");
-                        let colour = if failed {
-                            egui::Color32::from_rgb(255, 140, 120)
-                        } else {
-                            egui::Color32::from_rgb(170, 220, 170)
-                        };
-                        ui.label(egui::RichText::new(&self.status).color(colour));
-                    }
-                    let st = &self.stats;
-                    let mean = if st.frame_ms.is_empty() {
-                        0.0
-                    } else {
-                        st.frame_ms.iter().sum::<f32>() / st.frame_ms.len() as f32
-                    };
-                    let (w, h) = self.render_size();
-                    let fps = if st.frame_ms.is_empty() {
-                        "– FPS".to_string()
-                    } else {
-                        format!("{:.1} FPS ({mean:.1} ms)", 1000.0 / mean.max(1e-3))
-                    };
-                    ui.label(format!(
-                        "{fps}, render {:.1} ms{}",
-                        st.render_ms,
-                        st.gpu_ms
-                            .map(|g| format!(", GPU {g:.2} ms"))
-                            .unwrap_or_default()
-                    ));
-                    let rays_s =
-                        (w * h) as f64 / (st.gpu_ms.unwrap_or(st.render_ms).max(1e-3) / 1e3);
-                    ui.label(format!(
-                        "{w}×{h}, {:.1} Mrays/s, chunks drawn {} / culled {}",
-                        rays_s / 1e6,
-                        st.chunks_drawn,
-                        st.chunks_total - st.chunks_drawn.min(st.chunks_total)
-                    ));
-                    {
-                        let be = self.active_ref();
-                        let mem = be
-                            .gpu_memory_bytes()
-                            .map(|b| format!("{:.1} MiB", b as f64 / 1048576.0))
-                            .unwrap_or("n/a".into());
-                        ui.label(format!("{} — memory {mem}", be.info().device));
-                        ui.label(format!(
-                            "read back {} B/frame, uploaded {} B/frame",
-                            st.read_back, st.uploaded
-                        ));
-                    }
-                    ui.horizontal(|ui| {
-                        if ui
-                            .button("Steps/ray")
-                            .on_hover_text(
-                                "Render one full frame of this view and count the traversal \
-                                 steps (cell visits + brick skips) of every ray",
-                            )
-                            .clicked()
-                        {
-                            measure = true;
-                        }
-                        match &st.steps {
-                            Some(x) => ui.label(format!(
-                                "primary {:.1} (max {}), shadow {:.1}, reflected {:.1}",
-                                x.mean, x.max, x.shadow_mean, x.reflect_mean
-                            )),
-                            None => ui.label("not measured"),
-                        };
-                    });
-                    frame_graph(ui, &st.frame_ms);
-                    let mut walking = self.walker.is_some();
-                    if ui
-                        .checkbox(&mut walking, "Walk mode (G): WASD, Space to jump")
-                        .changed()
-                    {
-                        toggle_walk = true;
-                    }
-                    let mut rolling = self.balls.is_some();
-                    if ui
-                        .checkbox(
-                            &mut rolling,
-                            format!("Balls (B): {} by batched sphere casts", balls::COUNT),
-                        )
-                        .changed()
-                    {
-                        toggle_balls = true;
-                    }
-                    if let Some(b) = &self.balls {
-                        let ms = |v: Option<f64>| {
-                            v.map(|x| format!("{x:.3} ms")).unwrap_or_else(|| "–".into())
-                        };
-                        ui.label(format!(
-                            "step {} (kernel), occlusion {}, {} in contact",
-                            ms(b.step_ms),
-                            ms(b.occlusion_ms),
-                            b.contacts
-                        ));
-                    }
-                    ui.separator();
-                    ui.horizontal(|ui| {
-                        ui.label("Backend");
-                        for b in ["wgpu", "ocl", "cpu"] {
-                            if ui.selectable_label(self.active == b, b).clicked()
-                                && self.active != b
-                            {
-                                switch_to = Some(b.to_string());
-                            }
-                        }
-                    });
-                    ui.checkbox(&mut self.specialised, "specialised kernels");
-                    ui.add(
-                        egui::Slider::new(&mut self.render_scale, 0.1..=1.0).text("render scale"),
-                    );
-                    ui.add(egui::Slider::new(&mut self.cpu_scale, 0.1..=1.0).text("CPU scale"));
-                    ui.separator();
-                    ui.label("Camera");
-                    ui.horizontal_wrapped(|ui| {
-                        for name in terrain_core::scene::PRESETS {
-                            if ui.button(name).clicked() {
-                                if let Some(mut s) = Scene::preset(name) {
-                                    s.world = self.scene.world.clone();
-                                    self.camera = s.camera_for(&self.doc);
-                                }
-                            }
-                        }
-                    });
-                    ui.add(egui::Slider::new(&mut self.camera.fov_y_deg, 5.0..=150.0).text("fov"));
-                    ui.label(format!(
-                        "speed {:.0} vox/s (wheel, Shift ×4)",
-                        self.fly.speed
-                    ));
-                    ui.separator();
-                    ui.label("Intersection");
-                    let r = &mut self.scene.render;
-                    let mut m = match r.method {
-                        Method::Linear => 0,
-                        Method::Neubauer { .. } => 1,
-                        Method::Exact => 2,
-                    };
-                    let mut iters = r.method.iterations().max(1);
-                    ui.horizontal(|ui| {
-                        ui.radio_value(&mut m, 0, "linear");
-                        ui.radio_value(&mut m, 1, "Neubauer");
-                        ui.radio_value(&mut m, 2, "exact");
-                    });
-                    if m == 1 {
-                        ui.add(
-                            egui::Slider::new(&mut iters, 1..=Method::MAX_NEUBAUER_ITERATIONS)
-                                .text("iterations"),
-                        );
-                    }
-                    r.method = match m {
-                        0 => Method::Linear,
-                        1 => Method::Neubauer { iterations: iters },
-                        _ => Method::Exact,
-                    };
-                    let mut iso = self.doc.desc().iso;
-                    let resp = ui.add(egui::Slider::new(&mut iso, 0.05..=0.95).text("iso"));
-                    if resp.drag_stopped() || (resp.changed() && !resp.dragged()) {
-                        self.scene.world.iso = iso;
-                        match self.doc.set_iso(iso) {
-                            Ok(()) => reupload = true,
-                            Err(e) => self.status = format!("iso: {e}"),
-                        }
-                    }
-                    ui.separator();
-                    ui.label("Features");
-                    let r = &mut self.scene.render;
-                    for f in Feature::ALL {
-                        let mut on = f.get(&r.features);
-                        if ui.checkbox(&mut on, format!("{f:?}")).changed() {
-                            f.set(&mut r.features, on);
-                        }
-                    }
-                    ui.checkbox(&mut self.progressive, "Progressive AO / soft shadows")
-                        .on_hover_text("While the camera and the world rest, frames draw new AO and sun samples and the picture converges");
-                    ui.checkbox(&mut self.antialias, "Antialias while resting");
-                    if r.features.ao {
-                        ui.add(
-                            egui::Slider::new(&mut r.ao_rays, 1..=terrain_core::layout::MAX_AO_RAYS)
-                                .text("AO rays"),
-                        );
-                        let n = self.scene.world.chunk_size as f32;
-                        let mut len = r.ao_length.unwrap_or(n / 8.0);
-                        if ui
-                            .add(egui::Slider::new(&mut len, 1.0..=n).text("AO length"))
-                            .changed()
-                        {
-                            r.ao_length = Some(len);
-                        }
-                    }
-                    if r.features.soft_shadows || r.features.shadows {
-                        ui.add(
-                            egui::Slider::new(&mut r.sun_radius_deg, 0.0..=5.0).text("sun radius°"),
-                        );
-                    }
-                    if r.features.lamp {
-                        ui.add(egui::Slider::new(&mut r.lamp, 0.0..=4.0).text("lamp"));
-                    }
-                    ui.add(
-                        egui::Slider::new(&mut r.sun_azimuth_deg, 0.0..=360.0).text("sun azimuth"),
-                    );
-                    ui.add(
-                        egui::Slider::new(&mut r.sun_elevation_deg, 1.0..=89.0)
-                            .text("sun elevation"),
-                    );
-                    let mut wl = r
-                        .water_level
-                        .unwrap_or(r.water_level_frac * self.scene.world.chunk_size as f32);
-                    if ui
-                        .add(
-                            egui::Slider::new(&mut wl, 0.0..=self.scene.world.chunk_size as f32)
-                                .text("water level"),
-                        )
-                        .changed()
-                    {
-                        r.water_level = Some(wl);
-                    }
-                    ui.separator();
-                    ui.label("World");
-                    ui.horizontal(|ui| {
-                        ui.label("seed");
-                        ui.add(egui::DragValue::new(&mut self.scene.world.seed));
-                    });
-                    ui.horizontal(|ui| {
-                        ui.label("chunks");
-                        ui.add(egui::DragValue::new(&mut self.scene.world.chunks[0]).range(1..=64));
-                        ui.add(egui::DragValue::new(&mut self.scene.world.chunks[1]).range(1..=64));
-                    });
-                    if let Some(g) = self.scene.world.generator.as_mut() {
-                        ui.add(
-                            egui::Slider::new(
-                                &mut g.ground_level,
-                                0.0..=self.scene.world.chunk_size as f32,
-                            )
-                            .text("ground level"),
-                        );
-                        ui.add(egui::Slider::new(&mut g.cave_depth, 0.0..=3.0).text("cave depth"));
-                    } else if ui.button("edit generator parameters").clicked() {
-                        self.scene.world.generator = Some(self.scene.generator());
-                    }
-                    if ui.button("regenerate").clicked() {
-                        regenerate = true;
-                    }
-                    ui.separator();
-                    ui.label("Brush (left click)");
-                    ui.horizontal(|ui| {
-                        for k in BrushKind::ALL {
-                            ui.radio_value(&mut self.brush.kind, k, k.label());
-                        }
-                    });
-                    ui.add(egui::Slider::new(&mut self.brush.radius, 1.0..=64.0).text("radius"));
-                    ui.add(egui::Slider::new(&mut self.brush.strength, 0.0..=1.0).text("strength"));
-                    ui.separator();
-                    ui.horizontal(|ui| {
-                        if ui.button("screenshot").clicked() {
-                            self.screenshot = Some(PathBuf::from(format!(
-                                "isoterra-{}.png",
-                                self.start.elapsed().as_millis()
-                            )));
-                        }
-                        if ui
-                            .button("save world")
-                            .on_hover_text("Ctrl+S: writes world.isoterra in the working directory")
-                            .clicked()
-                        {
-                            save = true;
-                        }
-                        if ui.button("load world").clicked() {
-                            let mut scene = self.scene.clone();
-                            match Document::load(std::path::Path::new("world.isoterra"), &mut scene)
-                            {
-                                Ok(d) => {
-                                    self.scene = scene;
-                                    load = Some(d);
-                                    self.status = "loaded world.isoterra".into();
-                                }
-                                Err(e) => self.status = format!("load failed: {e}"),
-                            }
-                        }
-                        for (label, redo) in [("undo", false), ("redo", true)] {
-                            if ui.button(label).clicked() {
-                                self.finish_generation();
-                                let be =
-                                    active_backend(&self.active, &mut self.wgpu, &mut self.others);
-                                self.status = match self.doc.undo_redo(be, redo) {
-                                    Ok(Some(t)) => {
-                                        edited = true;
-                                        format!("{label}: {} chunks", t.len())
-                                    }
-                                    Ok(None) => format!("nothing to {label}"),
-                                    Err(e) => format!("{label} failed: {e}"),
-                                };
-                            }
-                        }
-                    });
-                });
-            });
-        if hide {
-            open = false;
-        }
-        self.panel_open = open;
-        if !self.panel_open {
-            // The way back: a button in the corner (Tab works too).
-            egui::Area::new(egui::Id::unique("show-panel"))
-                .anchor(egui::Align2::LEFT_TOP, egui::vec2(6.0, 6.0))
-                .show(ui.ctx(), |ui| {
-                    if ui
-                        .button("show panel (Tab)")
-                        .on_hover_text("Show the side panel")
-                        .clicked()
-                    {
-                        self.panel_open = true;
-                    }
-                    if !self.status.is_empty() {
-                        let text = egui::RichText::new(&self.status)
-                            .background_color(egui::Color32::from_black_alpha(160));
-                        ui.add(egui::Label::new(text).wrap_mode(egui::TextWrapMode::Extend));
-                    }
-                });
-        }
-        if show_help {
-            key_help(ui.ctx(), &mut show_help);
-            if !self.help_drawn {
-                log::info!("viewer: key help shown ({} keys)", KEYS.len());
-            }
-        }
-        self.help_drawn = show_help;
-        self.help = show_help;
-        if save {
-            self.save_world();
-        }
-        if let Some(b) = switch_to {
-            if let Err(e) = self.activate(&b) {
-                self.status = format!("backend {b}: {e}");
-            }
-        }
-        if measure {
-            self.measure_steps();
-        }
-        if toggle_walk {
-            self.toggle_walk();
-        }
-        if toggle_balls {
-            self.toggle_balls();
-        }
-        if edited {
-            self.mark_active_current();
-        }
-        if reupload {
-            if let Err(e) = self.sync_active() {
-                self.status = format!("upload failed: {e}");
-            }
-        }
-        if let Some(d) = load {
-            self.replace_document(d);
-            self.doc.relock(std::path::Path::new("world.isoterra"));
-        }
-        if regenerate {
-            match Document::generated(&self.scene) {
-                Ok(d) => self.replace_document(d),
-                Err(e) => self.status = format!("regenerate: {e}"),
+            self.apply(step.action);
+            if self.quit {
+                el.exit();
+                return;
             }
         }
     }
@@ -1436,6 +997,7 @@ impl State {
         } else {
             self.fly.update(&mut self.camera, dt);
         }
+        self.fly.advance_held(dt);
         self.run_script(el);
         if self.quit || self.p.is_minimised() {
             return;
@@ -1449,7 +1011,12 @@ impl State {
         let input = self.egui_state.take_egui_input(&self.p.window);
         let ctx = self.egui_ctx.clone();
         let out = ctx.run_ui(input, |ui| {
-            self.panel(ui);
+            for a in self.panel(ui) {
+                self.apply(a);
+            }
+            if let Some(a) = self.help_overlay(ui.ctx()) {
+                self.apply(a);
+            }
             // Over the rendered frame only (the panel covers the rest of the window).
             if let (Some(b), Some(view)) = (&self.balls, &self.shown) {
                 let clip = ui.available_rect_before_wrap();
@@ -1542,108 +1109,11 @@ fn active_backend<'a>(
     }
 }
 
-/// The keys of the viewer, as the event handlers below and `fly` read them.
-const KEYS: [(&str, &str); 14] = [
-    (
-        "W A S D",
-        "fly forward, left, back, right (in walk mode: walk)",
-    ),
-    ("Q / E", "fly down / up"),
-    ("right mouse drag", "look around"),
-    ("mouse wheel", "fly speed (x1.25 a notch)"),
-    ("Shift (held)", "4x speed"),
-    (
-        "left click",
-        "apply the brush where the terrain is hit (digs by default)",
-    ),
-    ("G", "walk mode on/off: gravity and collision"),
-    (
-        "B",
-        "balls on/off: a few hundred balls rolling down the terrain",
-    ),
-    ("Space", "jump (walk mode)"),
-    ("Tab", "hide / show the panel"),
-    ("Ctrl+S", "save the world to world.isoterra"),
-    ("F1 or ?", "this help (Esc closes it)"),
-    (
-        "drop a file",
-        ".isoterra world, .png heightmap or .npy volume: opens it",
-    ),
-    (
-        "panel",
-        "backend, camera presets, features, brush, undo/redo, screenshot",
-    ),
-];
-
-/// The key-help overlay (F1 or ?), centred over the view.
-fn key_help(ctx: &egui::Context, open: &mut bool) {
-    let grid = |ui: &mut egui::Ui| {
-        egui::Grid::new("keys")
-            .num_columns(2)
-            .spacing([16.0, 4.0])
-            .striped(true)
-            .show(ui, |ui| {
-                for (k, what) in KEYS {
-                    ui.label(egui::RichText::new(k).strong().monospace());
-                    ui.label(what);
-                    ui.end_row();
-                }
-            });
-    };
-    // The table is about 540 x 330 points: a smaller window gets it in a scrolling box that fits.
-    let room = ctx.content_rect().size() - egui::vec2(24.0, 48.0);
-    let small = room.x < 560.0 || room.y < 360.0;
-    let w = egui::Window::new("Keys")
-        .open(open)
-        .collapsible(false)
-        .resizable(false)
-        .anchor(egui::Align2::CENTER_CENTER, egui::vec2(0.0, 0.0));
-    if small {
-        w.max_size(room.max(egui::vec2(120.0, 80.0)))
-            .show(ctx, |ui| egui::ScrollArea::both().show(ui, grid));
-    } else {
-        w.show(ctx, grid);
-    }
-}
-
 /// An imported world (a dropped heightmap or volume) as a document, the scene describing it.
 fn imported(world: terrain_core::world::World, from: String, scene: &mut Scene) -> Document {
     let wd = terrain_io::worldfile::WorldDoc::imported(world, from.clone());
     wd.apply_to_scene(scene);
     Document::whole(wd.into_world(), from)
-}
-
-/// The last frame times as a small line graph.
-fn frame_graph(ui: &mut egui::Ui, ms: &VecDeque<f32>) {
-    let (rect, _) = ui.allocate_exact_size(
-        egui::vec2(ui.available_width().min(280.0), 48.0),
-        egui::Sense::hover(),
-    );
-    let painter = ui.painter_at(rect);
-    painter.rect_filled(rect, 2.0, egui::Color32::from_gray(24));
-    let top = ms.iter().cloned().fold(16.7f32, f32::max);
-    let n = ms.len().max(2);
-    let pts: Vec<egui::Pos2> = ms
-        .iter()
-        .enumerate()
-        .map(|(i, v)| {
-            egui::pos2(
-                rect.left() + rect.width() * i as f32 / (n - 1) as f32,
-                rect.bottom() - rect.height() * (v / top),
-            )
-        })
-        .collect();
-    painter.add(egui::Shape::line(
-        pts,
-        egui::Stroke::new(1.0, egui::Color32::LIGHT_GREEN),
-    ));
-    painter.text(
-        rect.left_top(),
-        egui::Align2::LEFT_TOP,
-        format!("{top:.0} ms"),
-        egui::FontId::monospace(10.0),
-        egui::Color32::GRAY,
-    );
 }
 
 impl ApplicationHandler for App {
@@ -1671,7 +1141,7 @@ impl ApplicationHandler for App {
             WindowEvent::CloseRequested => el.exit(),
             WindowEvent::DroppedFile(path) => {
                 log::info!("viewer: dropped {}", path.display());
-                s.open_file(&path);
+                s.apply(Action::Open(path));
             }
             WindowEvent::HoveredFile(path) => {
                 s.status = format!("drop to open {}", path.display());
@@ -1698,7 +1168,7 @@ impl ApplicationHandler for App {
                     && !event.repeat
                     && event.logical_key == winit::keyboard::Key::Character("?".into());
                 if question {
-                    s.help = !s.help;
+                    s.apply(Action::Help);
                 }
                 if let PhysicalKey::Code(code) = event.physical_key {
                     use winit::keyboard::KeyCode as K;
@@ -1707,14 +1177,8 @@ impl ApplicationHandler for App {
                             let first = !s.fly.keys.contains(&code) && !consumed;
                             let ctrl = s.fly.keys.contains(&K::ControlLeft)
                                 || s.fly.keys.contains(&K::ControlRight);
-                            match code {
-                                K::KeyG if first => s.toggle_walk(),
-                                K::KeyB if first => s.toggle_balls(),
-                                K::F1 if first => s.help = !s.help,
-                                K::Escape if first => s.help = false,
-                                K::Tab if first => s.panel_open = !s.panel_open,
-                                K::KeyS if first && ctrl => s.save_world(),
-                                _ => {}
+                            if let Some(a) = action::for_key(code, ctrl).filter(|_| first) {
+                                s.apply(a);
                             }
                             s.fly.keys.insert(code);
                         }
@@ -1731,7 +1195,7 @@ impl ApplicationHandler for App {
                 }
                 (MouseButton::Left, ElementState::Pressed) if !consumed => {
                     let (x, y) = s.cursor;
-                    s.click(x, y);
+                    s.apply(Action::Click(x, y));
                 }
                 _ => {}
             },

@@ -9,12 +9,15 @@
 //! <seconds> backend wgpu|ocl|cpu        # live backend switch
 //! <seconds> brush add|remove|smooth|flatten RADIUS STRENGTH
 //! <seconds> click PX PY                 # brush click at a window pixel
+//! <seconds> stroke X0 Y0 Z0 X1 Y1 Z1    # the brush swept along a line (world voxels): a tunnel
 //! <seconds> screenshot PATH.png         # the next rendered frame, at render resolution
 //! <seconds> save PATH.isoterra          # save the world
 //! <seconds> memory                      # print resident memory: `viewer: rss N KiB`
 //! <seconds> readback                    # print the last frame's read-back: `viewer: read-back N bytes ...`
 //! <seconds> steps                       # count steps per ray of the view (one full frame read back)
 //! <seconds> walk                        # walk mode on/off (the G key)
+//! <seconds> hold KEY SECONDS            # hold w|a|s|d|q|e|space|shift (walks in walk mode)
+//! <seconds> walker                      # print the walker's feet: `viewer: walker at X Y Z (...)`
 //! <seconds> balls                       # the ball demo on/off (the B key)
 //! <seconds> help                        # the key-help overlay on/off (F1 or ?)
 //! <seconds> panel                       # the side panel shown/hidden (Tab)
@@ -24,44 +27,16 @@
 //! ```
 //! Times are seconds since start and must not decrease. An action runs once its time has come
 //! *and* a frame has been rendered since the previous action, so a slow backend cannot skip
-//! frames that a screenshot depends on.
-
-use std::path::PathBuf;
+//! frames that a screenshot depends on. While a `hold` holds its key, the next line waits: a hold
+//! lasts SECONDS of frame time (the time the camera or the walker moved by), so a scripted walk
+//! goes as far on a slow machine as on a fast one. Every line is an [`Action`], executed by the same
+//! `State::apply` as the panel's widgets and the keys.
 
 use anyhow::{bail, Context, Result};
 
-#[derive(Clone, Debug, PartialEq)]
-pub enum Action {
-    Preset(String),
-    Camera([f64; 3], f64, f64),
-    Move(f64, f64, f64),
-    Look(f64, f64),
-    Backend(String),
-    Brush(String, f64, f64),
-    Click(f64, f64),
-    Screenshot(PathBuf),
-    Save(PathBuf),
-    /// Print the process's resident memory (for leak checks).
-    Memory,
-    /// Print what the active backend read back for the last frame: `viewer: read-back N bytes ...`.
-    ReadBack,
-    /// Count the steps per ray of the view (one full frame read back): `viewer: steps/ray ...`.
-    Steps,
-    /// Walk mode on/off (as the `G` key): `viewer: walk mode on at ...` / `off, walker at ...`.
-    Walk,
-    /// The ball demo on/off (as the `B` key): `viewer: balls on (...)` / `viewer: balls off`.
-    Balls,
-    /// The key-help overlay on/off (as `F1` / `?`).
-    Help,
-    /// The side panel shown/hidden (as `Tab`).
-    Panel,
-    /// Open a file as if it had been dropped on the window: `viewer: opened ...` or the panel's
-    /// error line, also printed as `viewer: open failed: ...`.
-    Open(PathBuf),
-    /// Ask for a new window size (as a user dragging its border).
-    Resize(u32, u32),
-    Quit,
-}
+pub use super::action::Action;
+use super::action::HOLD_KEYS;
+use crate::edit_glue::BrushKind;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Step {
@@ -134,9 +109,9 @@ pub fn parse(text: &str) -> Result<Vec<Step>> {
             },
             "brush" => {
                 let kind = word(2)?;
-                if !["add", "remove", "smooth", "flatten"].contains(&kind) {
+                let Some(kind) = BrushKind::parse(kind) else {
                     bail!("line {line}: unknown brush `{kind}`");
-                }
+                };
                 if w.len() != 5 {
                     bail!("line {line}: brush KIND RADIUS STRENGTH");
                 }
@@ -154,11 +129,15 @@ pub fn parse(text: &str) -> Result<Vec<Step>> {
                 {
                     bail!("line {line}: radius must be in (0, 256], strength in [0, 1]");
                 }
-                Action::Brush(kind.into(), r, s)
+                Action::Brush(kind, r as f32, s as f32)
             }
             "click" => {
                 let v = nums(2)?;
                 Action::Click(v[0], v[1])
+            }
+            "stroke" => {
+                let v = nums(6)?;
+                Action::Stroke([v[0], v[1], v[2]], [v[3], v[4], v[5]])
             }
             "screenshot" => Action::Screenshot(word(2)?.into()),
             "save" => Action::Save(word(2)?.into()),
@@ -166,6 +145,25 @@ pub fn parse(text: &str) -> Result<Vec<Step>> {
             "readback" => Action::ReadBack,
             "steps" => Action::Steps,
             "walk" => Action::Walk,
+            "walker" => Action::Walker,
+            "hold" => {
+                let name = word(2)?;
+                let Some(&(_, key)) = HOLD_KEYS.iter().find(|(n, _)| *n == name) else {
+                    bail!(
+                        "line {line}: `hold` takes w, a, s, d, q, e, space or shift, not `{name}`"
+                    );
+                };
+                if w.len() != 4 {
+                    bail!("line {line}: hold KEY SECONDS");
+                }
+                let secs: f64 = w[3]
+                    .parse()
+                    .with_context(|| format!("line {line}: `{}` is not a number", w[3]))?;
+                if !(secs.is_finite() && secs > 0.0 && secs <= 600.0) {
+                    bail!("line {line}: a key is held for (0, 600] seconds");
+                }
+                Action::Hold(key, secs)
+            }
             "balls" => Action::Balls,
             "help" => Action::Help,
             "panel" => Action::Panel,
@@ -194,14 +192,27 @@ mod tests {
         let s = parse(
             "0 preset overview\n0.5 camera 1 2 3 45 -10 # c\n\n1 move 1 0 0\n1 look 5 0\n2 backend ocl\n\
              2 brush remove 6 0.8\n3 click 100 80\n4 screenshot a.png\n4 save w.isoterra\n\
-             4 help\n4 panel\n4 open w.isoterra\n4 resize 800 600\n5 quit\n",
+             4 help\n4 panel\n4 open w.isoterra\n4 resize 800 600\n5 quit\n\
+             6 stroke 1 2 3 4 5 6\n6 walk\n6 hold w 2.5\n8 walker\n",
         )
         .unwrap();
-        assert_eq!(s.len(), 14);
+        assert_eq!(s.len(), 18);
+        assert_eq!(s[5].action, Action::Brush(BrushKind::Remove, 6.0, 0.8));
+        assert_eq!(
+            s[14].action,
+            Action::Stroke([1.0, 2.0, 3.0], [4.0, 5.0, 6.0])
+        );
+        assert_eq!(
+            s[16].action,
+            Action::Hold(winit::keyboard::KeyCode::KeyW, 2.5)
+        );
+        assert_eq!(s[17].action, Action::Walker);
         assert_eq!(s[1].action, Action::Camera([1.0, 2.0, 3.0], 45.0, -10.0));
         assert_eq!(s[12].action, Action::Resize(800, 600));
         assert_eq!(s[11].action, Action::Open("w.isoterra".into()));
         assert_eq!(s[13].action, Action::Quit);
+        let s = parse("1 brush add 2 1\n").unwrap();
+        assert_eq!(s[0].action, Action::Brush(BrushKind::Add, 2.0, 1.0));
         for bad in [
             "x preset a",
             "1 fly",
@@ -212,6 +223,11 @@ mod tests {
             "1 camera 1 2 3 4 NaN",
             "1 open",
             "1 resize 10 10",
+            "1 stroke 1 2 3 4 5",
+            "1 hold x 1",
+            "1 hold w",
+            "1 hold w 0",
+            "1 hold w inf",
         ] {
             assert!(parse(bad).is_err(), "{bad}");
         }
