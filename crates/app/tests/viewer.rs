@@ -415,3 +415,153 @@ fn help_panel_drops_and_settings() {
     assert_eq!(v["panel_open"].as_bool(), Some(false), "{text}");
     assert_eq!(v["render_scale"].as_float(), Some(1.0), "{text}");
 }
+
+/// Runs the viewer under Xvfb on `args` with `script`, in `dir` (its own runtime directory and
+/// settings file); returns whether it exited 0 and its log.
+fn run_script(dir: &Path, args: &[&str], script: &str) -> (bool, String) {
+    let script_path = dir.join("script.txt");
+    std::fs::write(&script_path, script).unwrap();
+    let runtime = dir.join("xdg");
+    std::fs::create_dir_all(&runtime).unwrap();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&runtime, std::fs::Permissions::from_mode(0o700)).unwrap();
+    }
+    let out = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 640x480x24"])
+        .arg(env!("CARGO_BIN_EXE_isoterra"))
+        .arg("view")
+        .args(args)
+        .arg("--script")
+        .arg(&script_path)
+        .env("XDG_RUNTIME_DIR", &runtime)
+        .env("ISOTERRA_VIEWER_CONFIG", dir.join("viewer.toml"))
+        .output()
+        .expect("running xvfb-run");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// The walker positions the script printed (`viewer: walker at X Y Z (...)`), in order.
+fn walker_positions(log: &str) -> Vec<[f64; 3]> {
+    log.lines()
+        .filter_map(|l| l.split_once("viewer: walker at ").map(|(_, r)| r))
+        .map(|r| {
+            let v: Vec<f64> = r
+                .split_whitespace()
+                .take(3)
+                .map(|x| x.parse().unwrap_or_else(|e| panic!("`{r}`: {e}")))
+                .collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect()
+}
+
+/// The rock the test digs in: two bars of solid laid with the add brush (radius 7: solid to about
+/// 5 voxels from the axis whatever the generator made there), along x at height `Y`, at z `ZA`
+/// (the tunnel) and `ZB` (the control). The tunnel is dug with remove radius 3 (air to about 2.2
+/// voxels from its axis) from `X0` to `X1`; the control only a pocket at `X0`.
+const Y: f64 = 18.0;
+const ZA: f64 = 40.0;
+const ZB: f64 = 90.0;
+const X0: f64 = 46.0;
+const X1: f64 = 62.0;
+
+/// Issue 16: a scripted walk through a tunnel dug with the brush. The walker enters at the mouth
+/// and, holding W, comes to the far end at the height it entered; in the same rock with only a
+/// pocket dug at the mouth (the control) the same walk is stopped by the wall at once.
+#[test]
+fn scripted_walk_through_a_dug_tunnel() {
+    if !have("xvfb-run") {
+        assert!(!require_gpu(), "xvfb-run is missing (install xvfb)");
+        eprintln!("SKIPPED scripted_walk_through_a_dug_tunnel: no xvfb-run");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // Walking speed is 6 voxels/s: the tunnel (16 voxels) takes under 3 s, the hold is 3.5 s (of
+    // frame time: the next line waits for its end, however slow the frames).
+    let script = format!(
+        "0.1 brush add 7 1\n\
+         0.1 stroke {a0} {Y} {ZA} {a1} {Y} {ZA}\n\
+         0.1 stroke {a0} {Y} {ZB} {a1} {Y} {ZB}\n\
+         0.1 brush remove 3 1\n\
+         0.1 stroke {X0} {Y} {ZA} {X1} {Y} {ZA}\n\
+         0.1 stroke {X0} {Y} {ZB} {X0} {Y} {ZB}\n\
+         0.1 camera {x} {Y} {ZA} 90 0\n\
+         0.1 walk\n\
+         0.1 walker\n\
+         0.1 hold w 3.5\n\
+         0.1 walker\n\
+         0.1 walk\n\
+         0.1 camera {x} {Y} {ZB} 90 0\n\
+         0.1 walk\n\
+         0.1 walker\n\
+         0.1 hold w 1.0\n\
+         0.1 walker\n\
+         0.1 quit\n",
+        a0 = X0 - 6.0,
+        a1 = X1 + 8.0,
+        x = X0 + 0.5,
+    );
+    let (ok, log) = run_script(
+        dir.path(),
+        &[
+            "--backend",
+            "wgpu",
+            "--scene",
+            "overview",
+            "--chunks",
+            "4x4",
+            "--chunk-size",
+            "32",
+            "--size",
+            "320x240",
+        ],
+        &script,
+    );
+    assert!(ok, "the viewer failed\n{log}");
+    let strokes = log.matches("viewer: brush at ").count();
+    assert_eq!(strokes, 4, "four strokes applied\n{log}");
+    let p = walker_positions(&log);
+    assert_eq!(p.len(), 4, "four walker positions\n{log}");
+    let (start, end, c_start, c_end) = (p[0], p[1], p[2], p[3]);
+    eprintln!("walker: tunnel {start:?} -> {end:?}, control {c_start:?} -> {c_end:?}");
+    // Walk mode started at the mouths (the walker falls from the camera: x and z stay).
+    for (q, z) in [(start, ZA), (c_start, ZB)] {
+        assert!(
+            (q[0] - (X0 + 0.5)).abs() < 0.3 && (q[2] - z).abs() < 0.3,
+            "walk mode started at {q:?}\n{log}"
+        );
+    }
+    // Both walks end on a hole's floor (about 2.2 below its axis), not in the rock below.
+    for q in [end, c_end] {
+        assert!(
+            (Y - 3.0..Y - 1.0).contains(&q[1]),
+            "the walker stands at height {} in a hole of axis {Y}\n{log}",
+            q[1]
+        );
+    }
+    // Through the tunnel: up to the far end wall (the walker's radius short of it), and no
+    // further (it did not pass through the rock); straight along x.
+    let length = X1 - X0;
+    let advanced = end[0] - start[0];
+    assert!(
+        advanced >= 0.85 * length && advanced <= length + 3.0,
+        "the walker advanced {advanced:.2} voxels through a tunnel of {length}\n{log}"
+    );
+    assert!(
+        (end[2] - ZA).abs() < 1.0,
+        "off the tunnel's axis: z {}\n{log}",
+        end[2]
+    );
+    // The control: the wall a step ahead stops the same walk (unblocked, a second of walking goes
+    // about 5 voxels; the pocket leaves under 2).
+    let blocked = c_end[0] - c_start[0];
+    assert!(
+        blocked < 3.0,
+        "the walker advanced {blocked:.2} voxels into undug rock\n{log}"
+    );
+}
