@@ -251,3 +251,31 @@ fn log_memory() {
         None => log::info!("viewer: rss unknown"),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_and_script_lines_are_the_same_actions() {
+        let script = super::super::script::parse(
+            "0 walk\n0 balls\n0 help\n0 panel\n0 save world.isoterra\n",
+        )
+        .unwrap();
+        let keys = [
+            for_key(KeyCode::KeyG, false),
+            for_key(KeyCode::KeyB, false),
+            for_key(KeyCode::F1, false),
+            for_key(KeyCode::Tab, false),
+            for_key(KeyCode::KeyS, true),
+        ];
+        for (step, key) in script.iter().zip(keys) {
+            assert_eq!(Some(&step.action), key.as_ref(), "line {}", step.line);
+        }
+        assert_eq!(for_key(KeyCode::Escape, false), Some(Action::CloseHelp));
+        // Movement keys are held, not actions; S without Ctrl walks back.
+        for k in [KeyCode::KeyW, KeyCode::KeyS, KeyCode::Space] {
+            assert_eq!(for_key(k, false), None, "{k:?}");
+        }
+    }
+}
