@@ -127,7 +127,7 @@ enum Cmd {
         /// Window size WxH (a window, not an image: wider than tall, with room for the panel).
         #[arg(long, default_value = "1280x800")]
         size: String,
-        /// A script of timed actions to replay: one `SECONDS ACTION ARGS` per line; actions preset, camera, move, look, backend, brush, click, screenshot, save, memory, readback, steps, walk, quit (see crates/app/src/viewer/script.rs).
+        /// A script of timed actions to replay: one `SECONDS ACTION ARGS` per line; actions preset, camera, move, look, backend, brush, click, stroke, screenshot, save, memory, readback, steps, walk, hold, walker, balls, help, panel, open, resize, quit (see crates/app/src/viewer/script.rs).
         #[arg(long)]
         script: Option<PathBuf>,
         #[arg(long, help = DEVICE_HELP)]
