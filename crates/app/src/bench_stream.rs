@@ -108,7 +108,7 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
             let cam = camera_at(n, args.flight_speed, i as f64 * dt);
             let t = Instant::now();
             let s = st.update(be.as_mut(), &cam, w as f64 / h as f64)?;
-            let frame = scene.frame_with_water(&st, &cam, w, h, water);
+            let frame = crate::stream_cmd::frame(&scene, &st, &cam, (w, h), water);
             let shown = be.render_display(&frame, kernel)?;
             be.pick(w / 2, h / 2)?;
             times.push(t.elapsed().as_secs_f64() * 1e3);

@@ -138,9 +138,12 @@ enum Cmd {
         script: Option<PathBuf>,
         #[arg(long, help = DEVICE_HELP)]
         device: Option<String>,
-        /// Open this world file (its size, precision and iso replace the scene's).
+        /// Open this world file (its size, precision and iso replace the scene's). With --stream:
+        /// the file that keeps the streamed world's edits (made at the first save).
         #[arg(long = "world")]
         world_file: Option<PathBuf>,
+        #[command(flatten)]
+        stream: stream_cmd::StreamArgs,
     },
     /// Make a new world file from a scene (generated: only later edits are stored).
     New(world_cmds::NewArgs),
@@ -733,13 +736,25 @@ fn run(cmd: Cmd) -> Result<()> {
             script,
             device,
             world_file,
+            stream,
         } => {
             let (w, h) = parse_size(&size, "--size")?;
-            check_world_flags(&scene, world_file.as_deref())?;
-            let scene = load_scene(&scene)?;
+            // A streamed world's file that does not exist yet is made from the flags.
+            let new_stream_file = stream.any() && world_file.as_ref().is_some_and(|p| !p.exists());
+            if !new_stream_file {
+                check_world_flags(&scene, world_file.as_deref())?;
+            }
+            let mut scene = load_scene(&scene)?;
+            stream.apply(&mut scene)?;
+            if let (Some(_), Some(p)) = (scene.world.stream, &world_file) {
+                if p.exists() {
+                    stream_cmd::apply_stream_file(&mut scene, p)?;
+                }
+            }
+            // A streamed world's memory is its pool, allocated once on the device.
             check_memory(
                 "view",
-                world_file.is_none().then_some(&scene),
+                (world_file.is_none() && scene.world.stream.is_none()).then_some(&scene),
                 Some((w, h)),
                 1,
             )?;

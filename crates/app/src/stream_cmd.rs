@@ -29,13 +29,17 @@ pub struct StreamArgs {
 }
 
 impl StreamArgs {
-    /// Writes the flags into `scene.world.stream` (a flag given turns streaming on).
-    pub fn apply(&self, scene: &mut Scene) -> Result<()> {
-        let any = self.stream
+    /// Whether a flag asks for streaming.
+    pub fn any(&self) -> bool {
+        self.stream
             || self.stream_radius.is_some()
             || self.stream_pool.is_some()
-            || self.stream_budget.is_some();
-        if !any {
+            || self.stream_budget.is_some()
+    }
+
+    /// Writes the flags into `scene.world.stream` (a flag given turns streaming on).
+    pub fn apply(&self, scene: &mut Scene) -> Result<()> {
+        if !self.any() {
             return Ok(());
         }
         let mut s = scene.world.stream.unwrap_or_default();
@@ -106,6 +110,23 @@ pub fn fill(
     Ok(last)
 }
 
+/// The frame over the stream's window. Unless the scene sets a fog distance, the haze is complete
+/// at the window's nearest edge (radius × chunk size from the camera's chunk), so the window's
+/// border never shows: the world has no visible edge.
+pub fn frame(
+    scene: &Scene,
+    st: &Streamer,
+    cam: &Camera,
+    (w, h): (u32, u32),
+    water: f32,
+) -> terrain_core::layout::FrameUniform {
+    let mut f = scene.frame_with_water(st, cam, w, h, water);
+    if scene.render.fog_distance.is_none() {
+        f.fog_distance = (st.radius().max(1) * scene.world.chunk_size) as f32;
+    }
+    f
+}
+
 /// A memory store (the headless render keeps no edits).
 pub fn memory_store() -> Box<dyn ChunkStore> {
     Box::new(MemoryStore::default())
@@ -123,7 +144,7 @@ pub fn render(
     let mut st = begin(be.as_mut(), scene, memory_store())?;
     let s = fill(be.as_mut(), &mut st, &cam, w as f64 / h as f64)?;
     let made = t0.elapsed().as_secs_f64();
-    let frame = scene.frame_for_camera(&st, &cam, w, h);
+    let frame = frame(scene, &st, &cam, (w, h), scene.water_level(&st));
     let rendered = be.render(&frame, scene.kernel_config())?;
     let bytes = terrain_core::compare::rgba_bytes(&rendered.pixels);
     crate::write_png(out, &bytes, w, h)?;
@@ -148,5 +169,26 @@ pub fn render(
         100.0 * hits as f64 / rendered.pixels.len().max(1) as f64,
         out.display()
     );
+    Ok(())
+}
+
+/// A streamed world's file (`view --stream --world FILE`) that exists defines the world: its chunk
+/// size, precision, iso, seed and generator replace the scene's.
+pub fn apply_stream_file(scene: &mut Scene, path: &std::path::Path) -> Result<()> {
+    use terrain_io::worldfile::{load_stored, WorldSource};
+    let stored = load_stored(path)?;
+    let WorldSource::Generated { seed, params } = stored.source else {
+        bail!(
+            "{}: an imported world cannot be streamed (streaming generates the chunks it does not store)",
+            path.display()
+        );
+    };
+    let w = &mut scene.world;
+    w.chunk_size = stored.desc.chunk_size;
+    w.precision = stored.desc.precision;
+    w.iso = stored.desc.iso;
+    w.seed = seed;
+    w.generator = Some(params);
+    scene.validate()?;
     Ok(())
 }

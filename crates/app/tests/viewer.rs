@@ -565,3 +565,128 @@ fn scripted_walk_through_a_dug_tunnel() {
         "the walker advanced {blocked:.2} voxels into undug rock\n{log}"
     );
 }
+
+/// Issue 13: `view --stream` over a world without edges. The camera jumps far past any world
+/// rectangle (thousands of voxels), the window follows and the terrain is there; a crater dug
+/// there survives a switch to OpenCL (the stream moves with its store) and, kept in the `--world`
+/// file, a restart: the second session at the same place shows the same picture, the first
+/// session's post-edit frame, and says its store holds the edited chunks. A control: the same
+/// place without the file shows no crater (the picture differs around the click).
+#[test]
+fn streamed_flight_keeps_its_edits() {
+    if !have("xvfb-run") {
+        assert!(!require_gpu(), "xvfb-run is missing (install xvfb)");
+        eprintln!("SKIPPED streamed_flight_keeps_its_edits: no xvfb-run");
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("isoterra-stream-view-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let shot = |n: &str| dir.join(format!("{n}.png"));
+    let file = dir.join("flight.isoterra");
+    let base = [
+        "--backend",
+        "wgpu",
+        "--stream",
+        "--stream-radius",
+        "3",
+        "--stream-budget",
+        "64",
+        "--size",
+        "320x240",
+    ];
+    // The first session and the control make the world from flags; the restart takes the file's.
+    let mut args: Vec<&str> = base.to_vec();
+    args.extend(["--chunks", "4x4", "--chunk-size", "32"]);
+    let far = "camera 9000 40 -7000 45 -15";
+    let first = format!(
+        "0.3 screenshot {start}\n\
+         0.4 {far}\n\
+         1.5 screenshot {far_shot}\n\
+         1.6 brush remove 10 1.0\n\
+         1.7 click 150 215\n\
+         2.0 screenshot {dug}\n\
+         2.1 backend ocl\n\
+         2.8 screenshot {dug_ocl}\n\
+         2.9 save {file}\n\
+         3.0 quit\n",
+        start = shot("start").display(),
+        far_shot = shot("far").display(),
+        dug = shot("dug").display(),
+        dug_ocl = shot("dug-ocl").display(),
+        file = file.display(),
+    );
+    let (ok, log) = run_script(&dir, &args, &first);
+    assert!(ok, "first session failed\n{log}");
+    assert!(
+        log.contains("wgpu streams a window of radius 3") && log.contains("ocl streams a window"),
+        "{log}"
+    );
+    assert!(log.contains("on the streamed world"), "no stroke\n{log}");
+    for n in ["start", "far", "dug", "dug-ocl"] {
+        let img = load(&shot(n));
+        let sky = img.pixels().filter(|p| sky_like(p)).count();
+        let total = img.pixels().count();
+        assert!(
+            sky < total * 9 / 10,
+            "{n}: {sky} of {total} pixels are sky: no terrain where the camera went\n{log}"
+        );
+    }
+    let diff = |a: &str, b: &str| {
+        let (x, y) = (load(&shot(a)), load(&shot(b)));
+        x.pixels()
+            .zip(y.pixels())
+            .filter(|(p, q)| p.0.iter().zip(q.0).any(|(u, v)| u.abs_diff(v) > 2))
+            .count()
+    };
+    assert!(
+        diff("far", "dug") > 200,
+        "the crater changed too little\n{log}"
+    );
+    let d = diff("dug", "dug-ocl");
+    assert!(
+        d < 100,
+        "the edit did not move to OpenCL ({d} pixels differ)\n{log}"
+    );
+    assert!(file.exists(), "no world file\n{log}");
+
+    // Restart over the file: the crater is there.
+    let again = format!(
+        "0.3 {far}\n1.5 screenshot {s}\n1.6 quit\n",
+        s = shot("again").display()
+    );
+    let mut with_file: Vec<&str> = base.to_vec();
+    let fs = file.display().to_string();
+    with_file.extend(["--world", &fs]);
+    let (ok, log2) = run_script(&dir, &with_file, &again);
+    assert!(ok, "second session failed\n{log2}");
+    let stored: Vec<usize> = log2
+        .lines()
+        .filter_map(|l| l.split(" slots, ").nth(1))
+        .filter_map(|l| l.split_whitespace().next()?.parse().ok())
+        .collect();
+    assert!(
+        stored.first().is_some_and(|&n| n >= 1),
+        "no stored chunks\n{log2}"
+    );
+    assert!(
+        diff("dug", "again") < 100,
+        "the restart lost the crater\n{log2}"
+    );
+    // Control: without the file the same place is undug.
+    let control = format!(
+        "0.3 {far}\n1.5 screenshot {s}\n1.6 quit\n",
+        s = shot("control").display()
+    );
+    let (ok, log3) = run_script(&dir, &args, &control);
+    assert!(ok, "control session failed\n{log3}");
+    assert!(
+        diff("dug", "control") > 200,
+        "the control shows the crater too\n{log3}"
+    );
+    assert!(
+        diff("far", "control") < 100,
+        "the control differs from the undug view\n{log3}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

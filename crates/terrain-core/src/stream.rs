@@ -301,6 +301,22 @@ impl Streamer {
         self.save(be, &coords)
     }
 
+    /// Moves every stored chunk into `store` and keeps edits there from now on.
+    pub fn replace_store(&mut self, mut store: Box<dyn ChunkStore>) -> Result<(), BackendError> {
+        for c in self.store.coords() {
+            if let Some(chunk) = self.store.load(c).map_err(BackendError::Invalid)? {
+                store.save(&chunk).map_err(BackendError::Invalid)?;
+            }
+        }
+        self.store = store;
+        Ok(())
+    }
+
+    /// Chunks in the store (edited chunks kept off the device or saved).
+    pub fn stored_count(&self) -> usize {
+        self.store.coords().len()
+    }
+
     /// Ends the stream: stores every edited resident chunk and hands back the store (a restart
     /// begins a new stream with it).
     pub fn finish(mut self, be: &mut dyn Backend) -> Result<Box<dyn ChunkStore>, BackendError> {

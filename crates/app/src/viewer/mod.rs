@@ -22,6 +22,7 @@ mod panel;
 pub mod present;
 pub mod script;
 pub mod settings;
+mod streamed;
 
 use std::collections::{HashMap, VecDeque};
 use std::path::PathBuf;
@@ -130,6 +131,8 @@ struct State {
     fly: Fly,
     /// Walk mode (`G`, the panel, the script's `walk`): the camera is the walker's eyes.
     walker: Option<terrain_core::collide::Walker>,
+    /// A streamed world (`--stream`, `[world.stream]`): the window and pool on the active backend.
+    stream: Option<streamed::ViewStream>,
     /// The ball demo (`B`, the panel): balls rolling down the terrain by batched sphere casts.
     balls: Option<balls::BallDemo>,
     render_scale: f32,
@@ -200,14 +203,35 @@ impl State {
         let egui_renderer =
             egui_wgpu::Renderer::new(&p.device, p.config.format, Default::default());
         let mut scene = opts.scene.clone();
-        let doc = match &opts.world_file {
-            Some(path) => Document::load(path, &mut scene)
+        // A streamed world keeps its edits in the `--world` file (a stream file), and the document
+        // stays an unused one-chunk world.
+        let stream = match scene.world.stream {
+            Some(_) => {
+                let source = crate::stream_cmd::source(&scene);
+                let store: Box<dyn terrain_core::stream::ChunkStore> = match &opts.world_file {
+                    Some(p) => Box::new(terrain_io::stream_file::StreamFile::open(p, &source)?),
+                    None => crate::stream_cmd::memory_store(),
+                };
+                Some(streamed::ViewStream::new(store, opts.world_file.clone()))
+            }
+            None => None,
+        };
+        let doc = match (&opts.world_file, &stream) {
+            (_, Some(_)) => {
+                let mut one = scene.clone();
+                one.world.chunks = [1, 1];
+                Document::generated(&one)?
+            }
+            (Some(path), None) => Document::load(path, &mut scene)
                 .with_context(|| format!("loading {}", path.display()))?,
-            None => Document::generated(&scene)?,
+            (None, None) => Document::generated(&scene)?,
         };
         let extent =
             (scene.world.chunks[0].max(scene.world.chunks[1]) * scene.world.chunk_size) as f64;
-        let mut camera = scene.camera_for(&doc);
+        let mut camera = match &stream {
+            Some(_) => crate::stream_cmd::start_camera(&scene),
+            None => scene.camera_for(&doc),
+        };
         let settings_path = settings::path();
         let remembered = settings::load(settings_path.as_deref());
         let mut fly = Fly::new(extent);
@@ -234,6 +258,7 @@ impl State {
             camera,
             fly,
             walker: None,
+            stream,
             balls: None,
             render_scale,
             cpu_scale,
@@ -264,7 +289,9 @@ impl State {
             settings_path,
         };
         s.activate(&opts.backend.clone())?;
-        s.carve_cave_if_missing();
+        if s.stream.is_none() {
+            s.carve_cave_if_missing();
+        }
         Ok(s)
     }
 
@@ -322,7 +349,7 @@ impl State {
             self.others.insert(name.to_string(), (be, 0));
         }
         self.finish_generation();
-        if self.active != name {
+        if self.active != name && self.stream.is_none() {
             // The edited chunks and the undo values leave the old backend's device first.
             let old = active_backend(&self.active, &mut self.wgpu, &mut self.others);
             self.doc.detach(old)?;
@@ -334,6 +361,9 @@ impl State {
 
     /// Brings the active backend's world copy up to the document's version.
     fn sync_active(&mut self) -> Result<()> {
+        if self.stream.is_some() {
+            return self.stream_sync();
+        }
         let version = self.doc.version;
         let t = Instant::now();
         let ms = if self.active == "wgpu" {
@@ -473,6 +503,10 @@ impl State {
     /// The ball demo on or off (on: balls at rest near the top of the world, in the current view's
     /// frame).
     fn toggle_balls(&mut self) {
+        if self.stream.is_some() {
+            self.status = "balls: not on a streamed world".into();
+            return;
+        }
         if let Some(b) = self.balls.take() {
             log::info!("viewer: balls off after {}", b.summary());
             return;
@@ -504,6 +538,11 @@ impl State {
     /// presenter adds the blit), for OpenCL/CPU the colours are uploaded to the blit.
     /// Walk mode on or off. On: a walker stands where the camera is and falls to the ground.
     fn toggle_walk(&mut self) {
+        if self.stream.is_some() && self.walker.is_none() {
+            self.status = "walk mode: not on a streamed world".into();
+            log::info!("viewer: {}", self.status);
+            return;
+        }
         match self.walker.take() {
             Some(w) => log::info!(
                 "viewer: walk mode off, walker at ({:.1}, {:.1}, {:.1}), on ground {}",
@@ -617,9 +656,14 @@ impl State {
                 v
             }
         };
-        let frame = self
-            .scene
-            .frame_with_water(&self.doc, &self.camera, w, h, water);
+        let frame = match self.stream_field() {
+            Some((st, water)) => {
+                crate::stream_cmd::frame(&self.scene, st, &self.camera, (w, h), water)
+            }
+            None => self
+                .scene
+                .frame_with_water(&self.doc, &self.camera, w, h, water),
+        };
         (frame, w, h)
     }
 
@@ -638,6 +682,7 @@ impl State {
         let mut h = std::collections::hash_map::DefaultHasher::new();
         bytemuck::bytes_of(frame).hash(&mut h);
         self.doc.version.hash(&mut h);
+        self.stream.as_ref().map(|s| s.made).hash(&mut h);
         self.active.hash(&mut h);
         kernel.label().hash(&mut h);
         self.generating.is_some().hash(&mut h);
@@ -651,19 +696,25 @@ impl State {
     }
 
     fn render_frame(&mut self) {
+        let (rw, rh) = self.render_size();
+        self.stream_update(rw as f64 / rh.max(1) as f64);
         let (mut frame, w, h) = self.view_frame();
         let kernel = self.kernel();
         let n = self.progressive_index(&frame, kernel);
         frame.frame_index = n.unwrap_or(0);
         self.p.blit.set_accumulation(n);
+        let coords = match self.stream_field() {
+            Some((st, _)) => st.slot_coords().into_iter().flatten().collect(),
+            None => self.doc.coords(),
+        };
         let vis = visible_chunks(
             &self.camera.frustum(w as f64 / h as f64),
-            self.doc.coords(),
+            coords.iter().copied(),
             self.doc.desc().chunk_size,
             self.doc.desc().chunk_size,
         );
         self.stats.chunks_drawn = vis.len();
-        self.stats.chunks_total = self.doc.chunk_count();
+        self.stats.chunks_total = coords.len();
         let t = Instant::now();
         let result = if self.active == "wgpu" {
             let mut enc = self
@@ -786,6 +837,21 @@ impl State {
         stroke.to = to;
         stroke.strength = self.brush.strength.clamp(0.0, 1.0);
         stroke.falloff = self.brush.falloff.clamp(0.0, 1.0);
+        if self.stream.is_some() {
+            self.status = match self.stream_stroke(&stroke) {
+                Ok(touched) => format!(
+                    "brush at ({:.1}, {:.1}, {:.1}) on the streamed world: {} chunks, {:.2} ms",
+                    p.x,
+                    p.y,
+                    p.z,
+                    touched.len(),
+                    t.elapsed().as_secs_f64() * 1e3
+                ),
+                Err(e) => format!("brush failed: {e}"),
+            };
+            log::info!("viewer: {}", self.status);
+            return;
+        }
         let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
         match self.doc.stroke(be, &stroke) {
             Ok((touched, path)) => {
@@ -818,6 +884,10 @@ impl State {
     fn undo_redo(&mut self, redo: bool) {
         self.finish_generation();
         let label = if redo { "redo" } else { "undo" };
+        if self.stream.is_some() {
+            self.status = format!("{label}: a streamed world keeps no history");
+            return;
+        }
         let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
         self.status = match self.doc.undo_redo(be, redo) {
             Ok(Some(t)) => {
@@ -832,6 +902,13 @@ impl State {
     /// Replaces the document (regenerate, load) and brings the active backend up to date.
     fn replace_document(&mut self, doc: Document) {
         self.generating = None;
+        // A new world ends the stream (its edits stored); a streamed scene starts a new one.
+        self.stream_finish();
+        self.stream = self
+            .scene
+            .world
+            .stream
+            .map(|_| streamed::ViewStream::new(crate::stream_cmd::memory_store(), None));
         self.doc = doc;
         if let Some(note) = &self.doc.lock_note {
             self.status = note.clone();
@@ -887,6 +964,14 @@ impl State {
     /// working directory; the script's `save`).
     fn save_world(&mut self, path: &std::path::Path) {
         self.finish_generation();
+        if self.stream.is_some() {
+            self.status = match self.stream_save(path) {
+                Ok(m) => m,
+                Err(e) => format!("save failed: {e:#}"),
+            };
+            log::info!("viewer: {}", self.status);
+            return;
+        }
         self.status = match self.doc.save_status(
             active_backend(&self.active, &mut self.wgpu, &mut self.others),
             path,
@@ -1225,7 +1310,8 @@ impl ApplicationHandler for App {
     }
 
     fn exiting(&mut self, _el: &ActiveEventLoop) {
-        if let Some(s) = &self.state {
+        if let Some(s) = &mut self.state {
+            s.stream_finish();
             s.save_settings();
         }
     }

@@ -118,6 +118,13 @@ impl State {
             .map(|b| format!("{:.1} MiB", b as f64 / 1048576.0))
             .unwrap_or("n/a".into());
         ui.label(format!("{} — memory {mem}", be.info().device));
+        if let Some(vs) = &self.stream {
+            let l = &vs.last;
+            ui.label(format!(
+                "streamed: window radius {}, {} / {} slots, {} chunks still to make, {} made",
+                l.radius, l.resident, l.pool, l.missing, vs.made
+            ));
+        }
         ui.label(format!(
             "read back {} B/frame, uploaded {} B/frame",
             st.read_back, st.uploaded
