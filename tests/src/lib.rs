@@ -6,6 +6,7 @@ use std::sync::{Mutex, MutexGuard, OnceLock};
 use render_ocl::{OclBackend, OclOptions};
 use render_wgpu::{WgpuBackend, WgpuOptions};
 use terrain_core::backend::Backend;
+use terrain_core::world::{Chunk, ChunkData};
 
 pub fn require_gpu() -> bool {
     std::env::var("ISOTERRA_REQUIRE_GPU").is_ok_and(|v| v == "1")
@@ -106,4 +107,46 @@ macro_rules! on_every_backend {
             })*
         }
     };
+}
+
+/// The first difference between two chunks, for messages (`None`: equal).
+pub fn chunk_diff(a: &Chunk, b: &Chunk) -> Option<String> {
+    if a == b {
+        return None;
+    }
+    let what = match (&a.data, &b.data) {
+        (
+            ChunkData::Dense {
+                samples: s1,
+                occupancy: o1,
+            },
+            ChunkData::Dense {
+                samples: s2,
+                occupancy: o2,
+            },
+        ) => {
+            if let Some(i) = s1.iter().zip(s2).position(|(x, y)| x != y) {
+                format!("sample word {i}: {:#x} vs {:#x}", s1[i], s2[i])
+            } else if let Some(i) = o1.words.iter().zip(&o2.words).position(|(x, y)| x != y) {
+                format!(
+                    "occupancy word {i}: {:#x} vs {:#x}",
+                    o1.words[i], o2.words[i]
+                )
+            } else {
+                format!(
+                    "box {}..{} vs {}..{}",
+                    o1.y_min, o1.y_max, o2.y_min, o2.y_max
+                )
+            }
+        }
+        (x, y) => format!("{} vs {}", kind(x), kind(y)),
+    };
+    Some(format!("chunk ({}, {}): {what}", a.coord.x, a.coord.z))
+}
+
+fn kind(d: &ChunkData) -> String {
+    match d {
+        ChunkData::Dense { .. } => "dense".into(),
+        ChunkData::Uniform { value } => format!("uniform {value}"),
+    }
 }

@@ -11,7 +11,7 @@
 //!   included), and a frame reads back at most 4 KiB on wgpu (colours stay on the device) and 4 bytes
 //!   a pixel on OpenCL.
 
-use isoterra_tests::{ocl, on_every_backend, wgpu};
+use isoterra_tests::{chunk_diff, ocl, on_every_backend, wgpu};
 use terrain_core::backend::{render_reference, Backend, CpuBackend};
 use terrain_core::layout::{PixelOut, MISS_DISTANCE};
 use terrain_core::reference::generate::GeneratorParams;
@@ -86,48 +86,6 @@ fn host_world(s: &GenSpec) -> World {
         s.extent[1],
     )
     .unwrap()
-}
-
-/// The first difference between two chunks, for messages (`None`: equal).
-fn chunk_diff(a: &Chunk, b: &Chunk) -> Option<String> {
-    if a == b {
-        return None;
-    }
-    let what = match (&a.data, &b.data) {
-        (
-            ChunkData::Dense {
-                samples: s1,
-                occupancy: o1,
-            },
-            ChunkData::Dense {
-                samples: s2,
-                occupancy: o2,
-            },
-        ) => {
-            if let Some(i) = s1.iter().zip(s2).position(|(x, y)| x != y) {
-                format!("sample word {i}: {:#x} vs {:#x}", s1[i], s2[i])
-            } else if let Some(i) = o1.words.iter().zip(&o2.words).position(|(x, y)| x != y) {
-                format!(
-                    "occupancy word {i}: {:#x} vs {:#x}",
-                    o1.words[i], o2.words[i]
-                )
-            } else {
-                format!(
-                    "box {}..{} vs {}..{}",
-                    o1.y_min, o1.y_max, o2.y_min, o2.y_max
-                )
-            }
-        }
-        (x, y) => format!("{} vs {}", kind(x), kind(y)),
-    };
-    Some(format!("chunk ({}, {}): {what}", a.coord.x, a.coord.z))
-}
-
-fn kind(d: &ChunkData) -> String {
-    match d {
-        ChunkData::Dense { .. } => "dense".into(),
-        ChunkData::Uniform { value } => format!("uniform {value}"),
-    }
 }
 
 fn generated_world_equals_host_generation(b: &mut dyn Backend) {

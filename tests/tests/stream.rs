@@ -9,14 +9,14 @@
 //! - a pool far too small for the window: the radius degrades, frames still render, no panic; a
 //!   pool of zero slots and absurd settings are refused.
 
-use isoterra_tests::on_every_backend;
+use isoterra_tests::{chunk_diff, on_every_backend};
 use terrain_core::backend::Backend;
 use terrain_core::camera::Camera;
 use terrain_core::layout::NO_HIT;
 use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::scene::Scene;
 use terrain_core::stream::{MemoryStore, StreamConfig, StreamSource, Streamer};
-use terrain_core::world::{Chunk, ChunkCoord, ChunkData, World, WorldDesc};
+use terrain_core::world::{Chunk, ChunkCoord, World, WorldDesc};
 use terrain_core::Precision;
 
 const N: u32 = 16;
@@ -53,16 +53,7 @@ fn scene(precision: Precision) -> Scene {
 
 /// The streamed window's chunks as a host world (what a dense world of the same chunks holds).
 fn window_world(st: &Streamer, b: &mut dyn Backend) -> World {
-    let (o, [w, d]) = st.window();
-    let coords: Vec<ChunkCoord> = (0..w as i32)
-        .flat_map(|x| {
-            (0..d as i32).map(move |z| ChunkCoord {
-                x: o.x + x,
-                z: o.z + z,
-            })
-        })
-        .filter(|c| st.is_resident(*c))
-        .collect();
+    let coords = st.resident_in_window();
     let mut world = World::new(st.source().desc).unwrap();
     for c in b.fetch_chunks(&coords).unwrap() {
         world.insert_chunk(c);
@@ -76,23 +67,7 @@ fn window_world(st: &Streamer, b: &mut dyn Backend) -> World {
 }
 
 fn same_chunk(a: &Chunk, b: &Chunk) -> bool {
-    a.coord == b.coord
-        && match (&a.data, &b.data) {
-            (
-                ChunkData::Dense {
-                    samples: s1,
-                    occupancy: o1,
-                },
-                ChunkData::Dense {
-                    samples: s2,
-                    occupancy: o2,
-                },
-            ) => s1 == s2 && o1.words == o2.words && (o1.y_min, o1.y_max) == (o2.y_min, o2.y_max),
-            (ChunkData::Uniform { value: v1 }, ChunkData::Uniform { value: v2 }) => {
-                v1.to_bits() == v2.to_bits()
-            }
-            _ => false,
-        }
+    chunk_diff(a, b).is_none()
 }
 
 /// Renders the streamed window, then the same chunks uploaded densely, with the same frame; every

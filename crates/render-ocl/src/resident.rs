@@ -23,8 +23,8 @@ use terrain_core::layout::{ChunkRecord, CHUNK_DENSE};
 use terrain_core::layout::{GenUniform, OccParams};
 use terrain_core::packed::{PackedWorld, MAX_SAMPLE_PAGES};
 use terrain_core::resident::{
-    chunk_from_device, occ_params, occ_words, plan_generation, record_for, sample_words, GenPlan,
-    GenSpec, PageBatch,
+    chunk_from_device, occ_words, plan_generation, record_for, sample_words, GenPlan, GenSpec,
+    PageBatch,
 };
 use terrain_core::stream::{StreamSource, StreamUpdate};
 use terrain_core::world::{encode, Chunk, ChunkCoord, ChunkData, WorldDesc};
@@ -264,15 +264,8 @@ impl OclBackend {
         up: &StreamUpdate,
     ) -> Result<(), BackendError> {
         let w = self.world.as_mut().ok_or(BackendError::NoWorld)?;
-        if w.desc != source.desc {
-            return Err(BackendError::Invalid(
-                "stream: the update is for another world".into(),
-            ));
-        }
-        for c in &up.restore {
-            terrain_core::stream::check_restore(&w.desc, c)?;
-        }
-        let changed = terrain_core::stream::apply_to_layout(&w.desc, &mut w.packed, up)?;
+        let (changed, gen) =
+            terrain_core::stream::prepare_apply(&w.desc, &mut w.packed, source, up)?;
         let w = self.world.as_ref().expect("checked above");
         let mut words = 0;
         for s in &changed {
@@ -287,12 +280,9 @@ impl OclBackend {
         }
         Self::write(&w.grid, 0, &w.packed.grid, "the stream grid")?;
         words += w.packed.grid.len();
-        if !up.generate.is_empty() {
+        if let Some((gen, occ)) = gen {
             let batches =
                 terrain_core::stream::slot_batches(&w.desc, &w.packed, &up.generate, usize::MAX);
-            let gen = GenUniform::new(&source.params, source.seed, &source.desc, 0);
-            let n = source.desc.chunk_size;
-            let occ = occ_params(&source.desc, [0; 3], [n - 1; 3], 0, true);
             // Dropping the batch buffers is safe before the kernels finish (OpenCL's release).
             let _ = self.enqueue_generation(&gen, &occ, &batches)?;
         }

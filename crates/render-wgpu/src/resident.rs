@@ -17,8 +17,8 @@ const _: () = assert!(BOX_GROUP == 256);
 /// An undo read-back's values and the stroke's device time.
 type UndoWords = (Vec<u32>, Option<f64>);
 use terrain_core::resident::{
-    chunk_from_device, occ_params, plan_box, plan_generation, plan_stroke, record_for,
-    split_groups, DeviceUndo, EditPlan, GenPlan, GenSpec, PageBatch,
+    chunk_from_device, plan_box, plan_generation, plan_stroke, record_for, split_groups,
+    DeviceUndo, EditPlan, GenPlan, GenSpec, PageBatch,
 };
 use terrain_core::stream::{StreamSource, StreamUpdate};
 use terrain_core::world::{Chunk, ChunkCoord, ChunkData};
@@ -418,15 +418,8 @@ impl WgpuBackend {
         up: &StreamUpdate,
     ) -> Result<(), BackendError> {
         let w = self.world.as_mut().ok_or(BackendError::NoWorld)?;
-        if w.desc != source.desc {
-            return Err(BackendError::Invalid(
-                "stream: the update is for another world".into(),
-            ));
-        }
-        for c in &up.restore {
-            terrain_core::stream::check_restore(&w.desc, c)?;
-        }
-        let changed = terrain_core::stream::apply_to_layout(&w.desc, &mut w.packed, up)?;
+        let (changed, gen) =
+            terrain_core::stream::prepare_apply(&w.desc, &mut w.packed, source, up)?;
         let w = self.world.as_ref().expect("checked above");
         let rec = std::mem::size_of::<ChunkRecord>() as u64;
         let mut bytes = 0u64;
@@ -439,7 +432,7 @@ impl WgpuBackend {
         self.queue()
             .write_buffer(&w.grid, 0, bytemuck::cast_slice(&w.packed.grid));
         bytes += w.packed.grid.len() as u64 * 4;
-        if !up.generate.is_empty() {
+        if let Some((gen, occ)) = gen {
             let max_groups = self.limits().max_compute_workgroups_per_dimension;
             let batches = terrain_core::stream::slot_batches(
                 &w.desc,
@@ -447,9 +440,6 @@ impl WgpuBackend {
                 &up.generate,
                 max_groups as usize,
             );
-            let gen = GenUniform::new(&source.params, source.seed, &source.desc, 0);
-            let n = source.desc.chunk_size;
-            let occ = occ_params(&source.desc, [0; 3], [n - 1; 3], 0, true);
             let scope = self
                 .device()
                 .push_error_scope(wgpu::ErrorFilter::Validation);

@@ -116,26 +116,9 @@ pub fn sample_words(desc: &WorldDesc) -> usize {
     words_for(desc.precision, (desc.chunk_size as usize + 1).pow(3))
 }
 
-/// The resident layout of `coords` (sorted, distinct): every chunk a dense slot, kinds `CHUNK_DENSE`
-/// and boxes empty until the device (or [`record_for`]) fills them in.
-pub fn resident_layout(
-    desc: &WorldDesc,
-    coords: &[ChunkCoord],
-    max_page_words: usize,
-) -> Result<PackedWorld, PackError> {
-    let first = coords.first().ok_or(PackError::Empty)?;
-    let (mut lo, mut hi) = (*first, *first);
-    for c in coords {
-        lo = ChunkCoord {
-            x: lo.x.min(c.x),
-            z: lo.z.min(c.z),
-        };
-        hi = ChunkCoord {
-            x: hi.x.max(c.x),
-            z: hi.z.max(c.z),
-        };
-    }
-    let (gw, gd) = ((hi.x - lo.x + 1) as u32, (hi.z - lo.z + 1) as u32);
+/// Sample words of one chunk slot and the slots one page of `max_page_words` words holds
+/// (`Err` when not even one does).
+pub fn slot_capacity(desc: &WorldDesc, max_page_words: usize) -> Result<(usize, usize), PackError> {
     let words = sample_words(desc);
     if words > max_page_words {
         return Err(PackError::ChunkTooLarge {
@@ -143,7 +126,19 @@ pub fn resident_layout(
             max_page_words,
         });
     }
-    let per_page = max_page_words / words;
+    Ok((words, max_page_words / words))
+}
+
+/// The resident layout of `coords` (sorted, distinct): every chunk a dense slot, kinds `CHUNK_DENSE`
+/// and boxes empty until the device (or [`record_for`]) fills them in.
+pub fn resident_layout(
+    desc: &WorldDesc,
+    coords: &[ChunkCoord],
+    max_page_words: usize,
+) -> Result<PackedWorld, PackError> {
+    let (lo, end) = crate::world::bounding_rect(coords.iter().copied()).ok_or(PackError::Empty)?;
+    let (gw, gd) = ((end.x - lo.x) as u32, (end.z - lo.z) as u32);
+    let (words, per_page) = slot_capacity(desc, max_page_words)?;
     let pages_needed = coords.len().div_ceil(per_page);
     if pages_needed > MAX_SAMPLE_PAGES {
         return Err(PackError::OutOfPages {

@@ -33,9 +33,9 @@ use std::collections::HashMap;
 use crate::backend::{Backend, BackendError};
 use crate::camera::{visible_chunks, Camera};
 use crate::generator::GeneratorParams;
-use crate::layout::{ChunkRecord, CHUNK_AIR, CHUNK_DENSE, NO_CHUNK};
+use crate::layout::{ChunkRecord, GenUniform, OccParams, CHUNK_AIR, CHUNK_DENSE, NO_CHUNK};
 use crate::packed::{PackError, PackedWorld, MAX_SAMPLE_PAGES};
-use crate::resident::{occ_words, sample_words, PageBatch};
+use crate::resident::{occ_params, occ_words, sample_words, PageBatch};
 use crate::world::{
     generate_chunk, quantize, Chunk, ChunkCoord, ChunkData, Field, WorldDesc, WorldError,
 };
@@ -274,6 +274,20 @@ impl Streamer {
     pub fn slot_coords(&self) -> Vec<Option<ChunkCoord>> {
         self.slots.iter().map(|s| s.coord).collect()
     }
+    /// The window's resident chunks (x, then z).
+    pub fn resident_in_window(&self) -> Vec<ChunkCoord> {
+        let (o, [w, d]) = self.window;
+        (0..w as i32)
+            .flat_map(|x| {
+                (0..d as i32).map(move |z| ChunkCoord {
+                    x: o.x + x,
+                    z: o.z + z,
+                })
+            })
+            .filter(|c| self.is_resident(*c))
+            .collect()
+    }
+
     /// Whether `c` is resident.
     pub fn is_resident(&self, c: ChunkCoord) -> bool {
         self.slot_of.contains_key(&c)
@@ -555,14 +569,7 @@ pub fn pool_layout(
     window: [u32; 2],
     max_page_words: usize,
 ) -> Result<PackedWorld, PackError> {
-    let words = sample_words(desc);
-    if words > max_page_words {
-        return Err(PackError::ChunkTooLarge {
-            chunk_words: words,
-            max_page_words,
-        });
-    }
-    let per_page = max_page_words / words;
+    let (words, per_page) = crate::resident::slot_capacity(desc, max_page_words)?;
     let slots = slots.min(per_page * MAX_SAMPLE_PAGES);
     if slots == 0 {
         return Err(PackError::Empty);
@@ -642,6 +649,9 @@ pub fn apply_to_layout(
     packed: &mut PackedWorld,
     up: &StreamUpdate,
 ) -> Result<Vec<u32>, BackendError> {
+    for c in &up.restore {
+        check_restore(desc, c)?;
+    }
     let slots = packed.records.len();
     if up.grid_dims != packed.grid_dims || up.grid.len() != packed.grid.len() {
         return Err(BackendError::Invalid(format!(
@@ -683,6 +693,32 @@ pub fn apply_to_layout(
     packed.grid_origin = up.grid_origin;
     packed.grid.copy_from_slice(&up.grid);
     Ok(changed)
+}
+
+/// What a device backend does first in `stream_apply`: checks that `up` is for this world and
+/// applies it to the host layout (nothing on the device changes on an error). Returns the slots
+/// whose records to write and, when `up` generates chunks, the generator's and the occupancy
+/// pass's parameters.
+pub fn prepare_apply(
+    desc: &WorldDesc,
+    packed: &mut PackedWorld,
+    source: &StreamSource,
+    up: &StreamUpdate,
+) -> Result<(Vec<u32>, Option<(GenUniform, OccParams)>), BackendError> {
+    if *desc != source.desc {
+        return Err(BackendError::Invalid(
+            "stream: the update is for another world".into(),
+        ));
+    }
+    let changed = apply_to_layout(desc, packed, up)?;
+    let n = desc.chunk_size;
+    let params = (!up.generate.is_empty()).then(|| {
+        (
+            GenUniform::new(&source.params, source.seed, desc, 0),
+            occ_params(desc, [0; 3], [n - 1; 3], 0, true),
+        )
+    });
+    Ok((changed, params))
 }
 
 /// The generation batches of `slots` (grouped by page, at most `max_chunks` per batch), as

@@ -23,6 +23,29 @@ use crate::layout::{CHUNK_AIR, CHUNK_DENSE, CHUNK_SOLID};
 use crate::occupancy::{self, Occupancy};
 use crate::reference::generate::density;
 
+/// The smallest rectangle holding `coords`: its lowest chunk and the chunk past its highest
+/// (`None` for no chunk).
+pub fn bounding_rect(
+    coords: impl IntoIterator<Item = ChunkCoord>,
+) -> Option<(ChunkCoord, ChunkCoord)> {
+    let mut it = coords.into_iter();
+    let first = it.next()?;
+    let (mut lo, mut hi) = (first, first);
+    for c in it {
+        lo.x = lo.x.min(c.x);
+        lo.z = lo.z.min(c.z);
+        hi.x = hi.x.max(c.x);
+        hi.z = hi.z.max(c.z);
+    }
+    Some((
+        lo,
+        ChunkCoord {
+            x: hi.x.saturating_add(1),
+            z: hi.z.saturating_add(1),
+        },
+    ))
+}
+
 /// Chunk coordinate in the x/z chunk grid.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct ChunkCoord {
@@ -254,22 +277,7 @@ impl World {
 
     /// Inclusive-exclusive bounding rectangle of resident chunk coordinates: (min, max).
     pub fn chunk_bounds(&self) -> Option<(ChunkCoord, ChunkCoord)> {
-        let mut it = self.chunks.keys();
-        let first = *it.next()?;
-        let (mut lo, mut hi) = (
-            first,
-            ChunkCoord {
-                x: first.x + 1,
-                z: first.z + 1,
-            },
-        );
-        for c in it {
-            lo.x = lo.x.min(c.x);
-            lo.z = lo.z.min(c.z);
-            hi.x = hi.x.max(c.x + 1);
-            hi.z = hi.z.max(c.z + 1);
-        }
-        Some((lo, hi))
+        bounding_rect(self.chunks.keys().copied())
     }
 
     /// The stored (decoded) density at world sample `p`, or `None` outside resident chunks.

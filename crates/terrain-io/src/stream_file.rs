@@ -72,23 +72,13 @@ impl StreamFile {
     }
 
     fn write(&self) -> Result<(), WorldFileError> {
-        let Some(first) = self.chunks.keys().next() else {
+        let Some((lo, end)) = terrain_core::world::bounding_rect(self.chunks.keys().copied())
+        else {
             return Ok(());
         };
-        let (mut lo, mut hi) = (*first, *first);
-        for c in self.chunks.keys() {
-            lo = ChunkCoord {
-                x: lo.x.min(c.x),
-                z: lo.z.min(c.z),
-            };
-            hi = ChunkCoord {
-                x: hi.x.max(c.x),
-                z: hi.z.max(c.z),
-            };
-        }
         let extent = [
-            (hi.x as i64 - lo.x as i64 + 1) as u64,
-            (hi.z as i64 - lo.z as i64 + 1) as u64,
+            (end.x as i64 - lo.x as i64) as u64,
+            (end.z as i64 - lo.z as i64) as u64,
         ];
         if extent[0] > 4096 || extent[1] > 4096 {
             return Err(WorldFileError::Corrupt {

@@ -177,15 +177,9 @@ pub fn stroke_resident(
         .collect();
     let lo = |a: usize| pts.iter().map(|p| p[a]).fold(f64::INFINITY, f64::min) - r;
     let hi = |a: usize| pts.iter().map(|p| p[a]).fold(f64::NEG_INFINITY, f64::max) + r;
-    let (o, [w, d]) = st.window();
-    let coords: Vec<ChunkCoord> = (0..w as i32)
-        .flat_map(|x| {
-            (0..d as i32).map(move |z| ChunkCoord {
-                x: o.x + x,
-                z: o.z + z,
-            })
-        })
-        .filter(|c| st.is_resident(*c))
+    let coords: Vec<ChunkCoord> = st
+        .resident_in_window()
+        .into_iter()
         .filter(|c| {
             let (x0, z0) = (c.x as f64 * n, c.z as f64 * n);
             x0 <= hi(0) && x0 + n >= lo(0) && z0 <= hi(2) && z0 + n >= lo(2)
