@@ -84,34 +84,24 @@ fn scripted_session_switches_backends_and_digs() {
         cx = CLICK.0,
         cy = CLICK.1,
     );
-    let script_path = dir.join("session.txt");
-    std::fs::write(&script_path, script).unwrap();
-    let runtime = dir.join("xdg");
-    std::fs::create_dir_all(&runtime).unwrap();
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&runtime, std::fs::Permissions::from_mode(0o700)).unwrap();
-    }
-    let out = Command::new("xvfb-run")
-        .args(["-a", "-s", "-screen 0 1024x768x24"])
-        .arg(env!("CARGO_BIN_EXE_isoterra"))
-        .args(["view", "--backend", "wgpu", "--scene", "overview"])
-        .args(["--chunks", "4x4", "--chunk-size", "32"])
-        .args(["--size", &format!("{W}x{H}")])
-        .arg("--script")
-        .arg(&script_path)
-        .env("XDG_RUNTIME_DIR", &runtime)
-        // Never the user's settings: a file of this test's own.
-        .env("ISOTERRA_VIEWER_CONFIG", dir.join("viewer.toml"))
-        .output()
-        .expect("running xvfb-run");
-    let log = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success(),
-        "viewer exited with {:?}\n{log}",
-        out.status
+    let (ok, log) = run_script_with(
+        &dir,
+        &[
+            "--backend",
+            "wgpu",
+            "--scene",
+            "overview",
+            "--chunks",
+            "4x4",
+            "--chunk-size",
+            "32",
+            "--size",
+            &format!("{W}x{H}"),
+        ],
+        &script,
+        &dir.join("viewer.toml"),
     );
+    assert!(ok, "viewer failed\n{log}");
     for n in ["wgpu", "ocl", "wgpu-again", "dug"] {
         assert!(shot(n).exists(), "screenshot {n} missing\n{log}");
     }
@@ -241,33 +231,24 @@ fn hundred_backend_switches_do_not_grow_memory() {
         t += 0.01;
     }
     script += &format!("{t:.2} memory\n{:.2} quit\n", t + 0.01);
-    let script_path = dir.join("switch.txt");
-    std::fs::write(&script_path, script).unwrap();
-    let runtime = dir.join("xdg");
-    std::fs::create_dir_all(&runtime).unwrap();
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&runtime, std::fs::Permissions::from_mode(0o700)).unwrap();
-    }
-    let out = Command::new("xvfb-run")
-        .args(["-a", "-s", "-screen 0 640x480x24"])
-        .arg(env!("CARGO_BIN_EXE_isoterra"))
-        .args(["view", "--backend", "wgpu", "--scene", "overview"])
-        .args(["--chunks", "2x2", "--chunk-size", "16", "--size", "160x120"])
-        .arg("--script")
-        .arg(&script_path)
-        .env("XDG_RUNTIME_DIR", &runtime)
-        // Never the user's settings: a file of this test's own.
-        .env("ISOTERRA_VIEWER_CONFIG", dir.join("viewer.toml"))
-        .output()
-        .expect("running xvfb-run");
-    let log = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success(),
-        "viewer exited with {:?}\n{log}",
-        out.status
+    let (ok, log) = run_script_with(
+        &dir,
+        &[
+            "--backend",
+            "wgpu",
+            "--scene",
+            "overview",
+            "--chunks",
+            "2x2",
+            "--chunk-size",
+            "16",
+            "--size",
+            "160x120",
+        ],
+        &script,
+        &dir.join("viewer.toml"),
     );
+    assert!(ok, "viewer failed\n{log}");
     let rss: Vec<u64> = log
         .lines()
         .filter_map(|l| l.strip_prefix("viewer: rss "))
@@ -345,39 +326,22 @@ fn help_panel_drops_and_settings() {
         world = world.display(),
         shot = d.join("after-open.png").display(),
     );
-    let script_path = d.join("s.txt");
-    std::fs::write(&script_path, script).unwrap();
-    let runtime = d.join("xdg");
-    std::fs::create_dir_all(&runtime).unwrap();
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&runtime, std::fs::Permissions::from_mode(0o700)).unwrap();
-    }
-    let out = Command::new("xvfb-run")
-        .args(["-a", "-s", "-screen 0 640x480x24"])
-        .arg(env!("CARGO_BIN_EXE_isoterra"))
-        .args([
-            "view",
+    let (ok, log) = run_script_with(
+        &d,
+        &[
             "--backend",
             "wgpu",
             "--chunks",
             "2x2",
             "--chunk-size",
             "16",
-        ])
-        .args(["--size", "480x360", "--script"])
-        .arg(&script_path)
-        .env("XDG_RUNTIME_DIR", &runtime)
-        .env("ISOTERRA_VIEWER_CONFIG", &config)
-        .output()
-        .expect("running xvfb-run");
-    let log = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success(),
-        "viewer exited with {:?}\n{log}",
-        out.status
+            "--size",
+            "480x360",
+        ],
+        &script,
+        &config,
     );
+    assert!(ok, "viewer failed\n{log}");
     assert!(
         log.contains("warning: viewer settings") && log.contains("using the defaults"),
         "the corrupt settings file is reported\n{log}"
@@ -419,6 +383,11 @@ fn help_panel_drops_and_settings() {
 /// Runs the viewer under Xvfb on `args` with `script`, in `dir` (its own runtime directory and
 /// settings file); returns whether it exited 0 and its log.
 fn run_script(dir: &Path, args: &[&str], script: &str) -> (bool, String) {
+    run_script_with(dir, args, script, &dir.join("viewer.toml"))
+}
+
+/// [`run_script`] with the viewer's settings file at `config`.
+fn run_script_with(dir: &Path, args: &[&str], script: &str, config: &Path) -> (bool, String) {
     let script_path = dir.join("script.txt");
     std::fs::write(&script_path, script).unwrap();
     let runtime = dir.join("xdg");
@@ -436,7 +405,8 @@ fn run_script(dir: &Path, args: &[&str], script: &str) -> (bool, String) {
         .arg("--script")
         .arg(&script_path)
         .env("XDG_RUNTIME_DIR", &runtime)
-        .env("ISOTERRA_VIEWER_CONFIG", dir.join("viewer.toml"))
+        // Never the user's settings: a file of the test's own.
+        .env("ISOTERRA_VIEWER_CONFIG", config)
         .output()
         .expect("running xvfb-run");
     (

@@ -695,6 +695,9 @@ pub fn apply_to_layout(
     Ok(changed)
 }
 
+/// The generator's and the occupancy pass's parameters of a stream's chunks.
+pub type GenParams = (GenUniform, OccParams);
+
 /// What a device backend does first in `stream_apply`: checks that `up` is for this world and
 /// applies it to the host layout (nothing on the device changes on an error). Returns the slots
 /// whose records to write and, when `up` generates chunks, the generator's and the occupancy
@@ -704,7 +707,7 @@ pub fn prepare_apply(
     packed: &mut PackedWorld,
     source: &StreamSource,
     up: &StreamUpdate,
-) -> Result<(Vec<u32>, Option<(GenUniform, OccParams)>), BackendError> {
+) -> Result<(Vec<u32>, Option<GenParams>), BackendError> {
     if *desc != source.desc {
         return Err(BackendError::Invalid(
             "stream: the update is for another world".into(),
