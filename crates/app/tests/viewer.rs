@@ -327,7 +327,7 @@ fn help_panel_drops_and_settings() {
         shot = d.join("after-open.png").display(),
     );
     let (ok, log) = run_script_with(
-        &d,
+        d,
         &[
             "--backend",
             "wgpu",
