@@ -7,6 +7,7 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use terrain_core::backend::{Backend, CpuBackend};
+use terrain_core::compute::ComputeDevice;
 use terrain_core::scene::Scene;
 use terrain_core::world::{generate_chunk, ChunkCoord};
 

@@ -11,9 +11,11 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use terrain_core::backend::Backend;
+use terrain_core::compute::ComputeDevice;
 use terrain_core::edit::{apply_stroke, gather, BrushDispatch, BrushKind, Stroke};
+use terrain_core::generator::GeneratorParams;
 use terrain_core::scene::Scene;
-use terrain_core::world::{ChunkCoord, World};
+use terrain_core::world::{ChunkCoord, World, WorldDesc};
 
 use crate::bench::{BenchArgs, BenchReport, ComputeRow};
 
@@ -100,21 +102,16 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
                 };
                 let mut be = render_wgpu::WgpuBackend::new(&opts)?;
                 let gc = render_wgpu::compute::GpuCompute::new(&be)?;
-                // Warm-up (pipeline creation), then the timed batch.
-                gc.generate_chunks(&desc, &params, seed, &coords[..1])?;
-                let t = Instant::now();
-                let g = gc.generate_chunks(&desc, &params, seed, &coords)?;
-                let wall = t.elapsed().as_secs_f64() * 1e3;
-                rows.push(gen_row(b, args.chunk_size, g.gpu_ms, wall));
-                gc.brush(&dispatch.uniform, &dispatch.points, &input)?;
-                let t = Instant::now();
-                let o = gc.brush(&dispatch.uniform, &dispatch.points, &input)?;
-                rows.push(brush_row(
+                kernel_rows(
                     b,
-                    &dispatch,
-                    o.gpu_ms,
-                    t.elapsed().as_secs_f64() * 1e3,
-                ));
+                    &gc,
+                    &desc,
+                    &params,
+                    seed,
+                    &coords,
+                    (&dispatch, &input),
+                    &mut rows,
+                )?;
                 rows.push(edit_row(b, &mut be, &world, &stroke)?);
                 for f in render_wgpu::fetch::fetch_bench(&be, args.chunk_size, &fetch_samples, 5)? {
                     rows.push(fetch_row(
@@ -138,20 +135,16 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
                 let mut be =
                     render_ocl::OclBackend::new(&render_ocl::OclOptions { platform, device })?;
                 let gc = render_ocl::compute::OclCompute::new(&be)?;
-                gc.generate_chunks(&desc, &params, seed, &coords[..1])?;
-                let t = Instant::now();
-                let g = gc.generate_chunks(&desc, &params, seed, &coords)?;
-                let wall = t.elapsed().as_secs_f64() * 1e3;
-                rows.push(gen_row(b, args.chunk_size, g.gpu_ms, wall));
-                gc.brush(&dispatch.uniform, &dispatch.points, &input)?;
-                let t = Instant::now();
-                let o = gc.brush(&dispatch.uniform, &dispatch.points, &input)?;
-                rows.push(brush_row(
+                kernel_rows(
                     b,
-                    &dispatch,
-                    o.gpu_ms,
-                    t.elapsed().as_secs_f64() * 1e3,
-                ));
+                    &gc,
+                    &desc,
+                    &params,
+                    seed,
+                    &coords,
+                    (&dispatch, &input),
+                    &mut rows,
+                )?;
                 rows.push(edit_row(b, &mut be, &world, &stroke)?);
                 match render_ocl::fetch::fetch_bench(&be, args.chunk_size, &fetch_samples, 5) {
                     Ok(v) => {
@@ -252,4 +245,34 @@ fn edit_row(b: &str, be: &mut dyn Backend, world: &World, stroke: &Stroke) -> Re
         gpu_ms: None,
         wall_ms: wall,
     })
+}
+
+/// The generation and brush rows of one device (`ComputeDevice`): a warm-up call (pipeline
+/// creation), then the timed one.
+#[allow(clippy::too_many_arguments)]
+fn kernel_rows(
+    b: &str,
+    gc: &dyn ComputeDevice,
+    desc: &WorldDesc,
+    params: &GeneratorParams,
+    seed: u64,
+    coords: &[ChunkCoord],
+    (dispatch, input): (&BrushDispatch, &[f32]),
+    rows: &mut Vec<ComputeRow>,
+) -> Result<()> {
+    gc.generate_chunks(desc, params, seed, &coords[..1])?;
+    let t = Instant::now();
+    let g = gc.generate_chunks(desc, params, seed, coords)?;
+    let wall = t.elapsed().as_secs_f64() * 1e3;
+    rows.push(gen_row(b, desc.chunk_size, g.gpu_ms, wall));
+    gc.brush(&dispatch.uniform, &dispatch.points, input)?;
+    let t = Instant::now();
+    let o = gc.brush(&dispatch.uniform, &dispatch.points, input)?;
+    rows.push(brush_row(
+        b,
+        dispatch,
+        o.gpu_ms,
+        t.elapsed().as_secs_f64() * 1e3,
+    ));
+    Ok(())
 }

@@ -34,12 +34,10 @@ use ocl::flags::{CommandQueueProperties, MemFlags};
 use ocl::{Buffer, Device, Event, Kernel, OclPrm, Queue};
 
 use terrain_core::backend::BackendError;
-use terrain_core::layout::{BrushUniform, BRUSH_MAX_POINTS};
+use terrain_core::layout::BrushUniform;
 use terrain_core::layout::{ChunkRecord, EditParams, OccParams, BOX_GROUP, EDIT_GROUP, OCC_GROUP};
 use terrain_core::reference::generate::GeneratorParams;
-use terrain_core::world::{
-    chunk_from_samples, words_for, ChunkCoord, World, WorldDesc, WorldError,
-};
+use terrain_core::world::{words_for, WorldDesc, WorldError};
 use terrain_core::Precision;
 
 use crate::backend::OclBackend;
@@ -105,8 +103,8 @@ pub fn kernel_constants() -> [(&'static str, u32, f32); 6] {
 }
 
 pub use terrain_core::compute::{
-    uniform_value, BrushOutput, ComputeError, GenOctave, GenUniform, GeneratedChunks,
-    GeneratedSamples,
+    uniform_value, BrushOutput, ComputeDevice, ComputeError, GenOctave, GenUniform,
+    GeneratedChunks, GeneratedSamples,
 };
 
 pub(crate) fn dev(what: &str, e: impl std::fmt::Display) -> BackendError {
@@ -312,7 +310,7 @@ impl OclCompute {
     /// sample (0, 0, 0)): sample `(x, y, z)` is `quantize(density(params, seed, origin + (x, y, z)))`
     /// for `0 ≤ x, y, z ≤ desc.chunk_size`, packed at `desc.precision`. One dispatch per batch that
     /// fits the device's largest allocation.
-    pub fn generate_samples(
+    fn device_generate_samples(
         &self,
         desc: &WorldDesc,
         params: &GeneratorParams,
@@ -529,109 +527,23 @@ impl OclCompute {
         })
     }
 
-    /// `world::generate_chunk` for every coordinate of `coords`, on the device: the same chunks
-    /// (packed samples, uniform elision, occupancy computed on the host).
-    pub fn generate_chunks(
+    /// The brush kernel on a checked box of `count` samples (`ComputeDevice::brush`).
+    fn device_brush(
         &self,
-        desc: &WorldDesc,
-        params: &GeneratorParams,
-        seed: u64,
-        coords: &[ChunkCoord],
-    ) -> Result<GeneratedChunks, ComputeError> {
-        let n = desc.chunk_size as i32;
-        let origins: Vec<[i32; 3]> = coords.iter().map(|c| [c.x * n, 0, c.z * n]).collect();
-        let g = self.generate_samples(desc, params, seed, &origins)?;
-        let count = (desc.chunk_size as usize + 1).pow(3);
-        let chunks = coords
-            .iter()
-            .enumerate()
-            .map(|(k, c)| {
-                let words = g.chunk(k).to_vec();
-                let uniform = uniform_value(desc.precision, &words, count);
-                chunk_from_samples(desc, *c, words, uniform)
-            })
-            .collect();
-        Ok(GeneratedChunks {
-            chunks,
-            gpu_ms: g.gpu_ms,
-        })
-    }
-
-    /// `World::generate` on the device: `w × d` chunks from chunk `origin`.
-    pub fn generate_world(
-        &self,
-        desc: WorldDesc,
-        params: &GeneratorParams,
-        seed: u64,
-        origin: ChunkCoord,
-        w: u32,
-        d: u32,
-    ) -> Result<(World, Option<f64>), ComputeError> {
-        if !(1..=4096).contains(&w) || !(1..=4096).contains(&d) {
-            return Err(WorldError::Extent(w, d).into());
-        }
-        let mut world = World::new(desc)?;
-        let coords: Vec<ChunkCoord> = (0..d as i32)
-            .flat_map(|z| {
-                (0..w as i32).map(move |x| ChunkCoord {
-                    x: origin.x + x,
-                    z: origin.z + z,
-                })
-            })
-            .collect();
-        let g = self.generate_chunks(&desc, params, seed, &coords)?;
-        for c in g.chunks {
-            world.insert_chunk(c);
-        }
-        Ok((world, g.gpu_ms))
-    }
-
-    /// `run_brush(uniform, points, input)` on the device: the new (unquantised) density of every
-    /// sample of the box, x fastest. `input` is the snapshot of the box grown by one sample per side
-    /// (`(box_dims + 2)` per axis); `points` needs at least `point_count` entries (1..=256).
-    pub fn brush(
-        &self,
-        uniform: &BrushUniform,
+        u: &BrushUniform,
         points: &[[f32; 4]],
         input: &[f32],
+        count: usize,
     ) -> Result<BrushOutput, ComputeError> {
-        let [dx, dy, dz, _] = uniform.box_dims;
-        let pc = uniform.point_count as usize;
-        if !(1..=BRUSH_MAX_POINTS as usize).contains(&pc) || pc > points.len() {
-            return Err(ComputeError::Invalid(format!(
-                "point_count {pc} with {} points (1..={BRUSH_MAX_POINTS})",
-                points.len()
-            )));
-        }
-        let want = (dx as usize + 2) * (dy as usize + 2) * (dz as usize + 2);
-        if input.len() != want {
-            return Err(ComputeError::Invalid(format!(
-                "input has {} samples, box {dx}x{dy}x{dz} needs {want}",
-                input.len()
-            )));
-        }
-        let count = dx as usize * dy as usize * dz as usize;
-        if count == 0 {
-            return Ok(BrushOutput {
-                samples: Vec::new(),
-                gpu_ms: None,
-            });
-        }
-        if want > self.max_alloc_words {
-            return Err(ComputeError::Invalid(format!(
-                "box {dx}x{dy}x{dz} is larger than this device allocates"
-            )));
-        }
-        let mut u = *uniform;
-        (u.zero, u._pad1) = (0, 0);
+        let [dx, dy, dz, _] = u.box_dims;
         let ubuf = self.buffer(
             "brush uniform",
-            bytemuck::cast_slice::<BrushUniform, u32>(std::slice::from_ref(&u)),
+            bytemuck::cast_slice::<BrushUniform, u32>(std::slice::from_ref(u)),
             MemFlags::new().read_only(),
         )?;
         let pbuf = self.buffer(
             "brush points",
-            bytemuck::cast_slice::<[f32; 4], f32>(&points[..pc]),
+            bytemuck::cast_slice::<[f32; 4], f32>(points),
             MemFlags::new().read_only(),
         )?;
         let ibuf = self.buffer("brush input", input, MemFlags::new().read_only())?;
@@ -947,5 +859,29 @@ impl OclCompute {
             words: out,
             gpu_ms: event_ms(&event),
         })
+    }
+}
+
+impl ComputeDevice for OclCompute {
+    fn generate_samples(
+        &self,
+        desc: &WorldDesc,
+        params: &GeneratorParams,
+        seed: u64,
+        origins: &[[i32; 3]],
+    ) -> Result<GeneratedSamples, ComputeError> {
+        self.device_generate_samples(desc, params, seed, origins)
+    }
+    fn brush_kernel(
+        &self,
+        uniform: &BrushUniform,
+        points: &[[f32; 4]],
+        input: &[f32],
+        count: usize,
+    ) -> Result<BrushOutput, ComputeError> {
+        self.device_brush(uniform, points, input, count)
+    }
+    fn max_buffer_words(&self) -> u64 {
+        self.max_alloc_words as u64
     }
 }

@@ -12,6 +12,7 @@ use render_ocl::compute::{
 };
 use render_ocl::source::{check_defines, SOURCES};
 use terrain_core::backend::Backend;
+use terrain_core::compute::ComputeDevice;
 use terrain_core::config::Precision;
 use terrain_core::edit::{gather, BrushDispatch, BrushKind, Stroke};
 use terrain_core::reference::brush::{run_brush, BrushUniform};

@@ -9,6 +9,7 @@ mod common;
 use render_wgpu::compute::{
     kernel_constants, validate_wgsl, GenUniform, GpuCompute, BRUSH_WGSL, GENERATE_WGSL,
 };
+use terrain_core::compute::ComputeDevice;
 use terrain_core::config::Precision;
 use terrain_core::edit::{gather, BrushDispatch, BrushKind, Stroke};
 use terrain_core::reference::brush::{run_brush, BrushUniform};

@@ -5,8 +5,11 @@
 use crate::backend::BackendError;
 use crate::config::Precision;
 use crate::layout::MAX_OCTAVES;
+use crate::layout::{BrushUniform, BRUSH_MAX_POINTS};
 use crate::reference::generate::{GeneratorParams, ParamError};
-use crate::world::{load_sample, words_for, Chunk, WorldDesc, WorldError};
+use crate::world::{
+    chunk_from_samples, load_sample, words_for, Chunk, ChunkCoord, World, WorldDesc, WorldError,
+};
 
 pub use crate::layout::{GenOctave, GenUniform};
 
@@ -102,4 +105,134 @@ pub fn uniform_value(precision: Precision, words: &[u32], count: usize) -> Optio
     (1..count)
         .all(|i| load_sample(precision, words, i) == first)
         .then_some(first)
+}
+
+/// A device's generation and brush kernels (what its API forces: buffers, dispatch, read-back),
+/// with the host logic around them written once: chunks from samples, worlds from chunks, and the
+/// brush's input checks. `render_wgpu::GpuCompute` and `render_ocl::OclCompute` implement it.
+pub trait ComputeDevice {
+    /// Generates the packed samples of one chunk per entry of `origins` (world sample of the
+    /// chunk's sample (0, 0, 0)): sample `(x, y, z)` is `quantize(density(params, seed, origin +
+    /// (x, y, z)))` for `0 ≤ x, y, z ≤ desc.chunk_size`, packed at `desc.precision`; batches are
+    /// split as the device's limits require.
+    fn generate_samples(
+        &self,
+        desc: &WorldDesc,
+        params: &GeneratorParams,
+        seed: u64,
+        origins: &[[i32; 3]],
+    ) -> Result<GeneratedSamples, ComputeError>;
+
+    /// The brush kernel on a box of `count > 0` samples whose input [`ComputeDevice::brush`] has
+    /// checked: `uniform` with `zero` and `_pad1` cleared, exactly `point_count` points.
+    fn brush_kernel(
+        &self,
+        uniform: &BrushUniform,
+        points: &[[f32; 4]],
+        input: &[f32],
+        count: usize,
+    ) -> Result<BrushOutput, ComputeError>;
+
+    /// 32-bit words of the largest buffer a kernel binds.
+    fn max_buffer_words(&self) -> u64;
+
+    /// `world::generate_chunk` for every coordinate of `coords`, on the device: the same chunks
+    /// (packed samples, uniform elision, occupancy computed on the host).
+    fn generate_chunks(
+        &self,
+        desc: &WorldDesc,
+        params: &GeneratorParams,
+        seed: u64,
+        coords: &[ChunkCoord],
+    ) -> Result<GeneratedChunks, ComputeError> {
+        let n = desc.chunk_size as i32;
+        let origins: Vec<[i32; 3]> = coords.iter().map(|c| [c.x * n, 0, c.z * n]).collect();
+        let g = self.generate_samples(desc, params, seed, &origins)?;
+        let count = (desc.chunk_size as usize + 1).pow(3);
+        let chunks = coords
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                let words = g.chunk(k).to_vec();
+                let uniform = uniform_value(desc.precision, &words, count);
+                chunk_from_samples(desc, *c, words, uniform)
+            })
+            .collect();
+        Ok(GeneratedChunks {
+            chunks,
+            gpu_ms: g.gpu_ms,
+        })
+    }
+
+    /// `World::generate` on the device: `w × d` chunks from chunk `origin`.
+    fn generate_world(
+        &self,
+        desc: WorldDesc,
+        params: &GeneratorParams,
+        seed: u64,
+        origin: ChunkCoord,
+        w: u32,
+        d: u32,
+    ) -> Result<(World, Option<f64>), ComputeError> {
+        if !(1..=4096).contains(&w) || !(1..=4096).contains(&d) {
+            return Err(WorldError::Extent(w, d).into());
+        }
+        let mut world = World::new(desc)?;
+        let coords: Vec<ChunkCoord> = (0..d as i32)
+            .flat_map(|z| {
+                (0..w as i32).map(move |x| ChunkCoord {
+                    x: origin.x + x,
+                    z: origin.z + z,
+                })
+            })
+            .collect();
+        let g = self.generate_chunks(&desc, params, seed, &coords)?;
+        for c in g.chunks {
+            world.insert_chunk(c);
+        }
+        Ok((world, g.gpu_ms))
+    }
+
+    /// `run_brush(uniform, points, input)` on the device: the new (unquantised) density of every
+    /// sample of the box, x fastest. `input` is the snapshot of the box grown by one sample per
+    /// side (`(box_dims + 2)` per axis); `points` needs at least `point_count` entries (1..=256).
+    /// The uniform's `zero` and `_pad1` are uploaded as zeros whatever they hold (`zero` is the
+    /// kernel's contraction barrier).
+    fn brush(
+        &self,
+        uniform: &BrushUniform,
+        points: &[[f32; 4]],
+        input: &[f32],
+    ) -> Result<BrushOutput, ComputeError> {
+        let [dx, dy, dz, _] = uniform.box_dims;
+        let pc = uniform.point_count as usize;
+        if !(1..=BRUSH_MAX_POINTS as usize).contains(&pc) || pc > points.len() {
+            return Err(ComputeError::Invalid(format!(
+                "point_count {pc} with {} points (1..={BRUSH_MAX_POINTS})",
+                points.len()
+            )));
+        }
+        let want = (dx as u64 + 2) * (dy as u64 + 2) * (dz as u64 + 2);
+        if input.len() as u64 != want {
+            return Err(ComputeError::Invalid(format!(
+                "input has {} samples, box {dx}x{dy}x{dz} needs {want}",
+                input.len()
+            )));
+        }
+        let count = dx as u64 * dy as u64 * dz as u64;
+        if count == 0 {
+            return Ok(BrushOutput {
+                samples: Vec::new(),
+                gpu_ms: None,
+            });
+        }
+        if want > self.max_buffer_words() {
+            return Err(ComputeError::Invalid(format!(
+                "box {dx}x{dy}x{dz} is larger than this device binds"
+            )));
+        }
+        let mut u = *uniform;
+        (u.zero, u._pad1) = (0, 0);
+        self.brush_kernel(&u, &points[..pc], input, count as usize)
+    }
 }
