@@ -240,15 +240,7 @@ pub const THESIS_FPS: [(&str, [f64; 4]); 3] = [
     ("overview", [16.0, 22.0, 29.0, 30.0]),
 ];
 
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
+use terrain_core::stats::median;
 
 /// Where the JSON goes unless `--out` says otherwise: the ignored `out/` folder.
 pub const DEFAULT_OUT: &str = "out/bench.json";

@@ -46,14 +46,7 @@ pub struct InteractiveRow {
     pub detail: String,
 }
 
-pub(crate) fn percentile(v: &mut [f64], q: f64) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((v.len() - 1) as f64 * q).round() as usize;
-    v[i.min(v.len() - 1)]
-}
+pub(crate) use terrain_core::stats::percentile;
 
 /// The offscreen stand-in for the window: a texture of the window's format and the viewer's blit.
 pub struct Offscreen {

@@ -26,7 +26,7 @@ use terrain_core::scene::Scene;
 use terrain_core::stream::{MemoryStore, StreamConfig, StreamSource, Streamer};
 
 use crate::bench::{BenchArgs, BenchReport};
-use crate::bench_interactive::percentile;
+use terrain_core::stats::percentile;
 
 #[derive(Serialize, Deserialize, Clone, Debug)]
 pub struct FlightRow {

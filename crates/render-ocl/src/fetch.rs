@@ -40,6 +40,7 @@ use crate::compute::{dev, event_ms};
 
 /// `shaders/cl/fetch.cl`, embedded.
 pub const FETCH_CL: &str = include_str!("../../../shaders/cl/fetch.cl");
+use terrain_core::reference::fetch::{bench_variants, sum_variants, FetchRunner};
 pub use terrain_core::reference::fetch::{
     cpu_sums, group_size, order_axes, voxel_of, FetchSums, FetchTiming, ORDERS,
 };
@@ -103,16 +104,6 @@ pub fn image_support(backend: &OclBackend, n: u32) -> Result<(), String> {
         return Err("CL_R / CL_FLOAT is not a supported read-only 3D image format".into());
     }
     Ok(())
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let m = v.len() / 2;
-    if v.len() % 2 == 1 {
-        v[m]
-    } else {
-        0.5 * (v[m - 1] + v[m])
-    }
 }
 
 /// The program and memory objects of one chunk.
@@ -223,14 +214,14 @@ impl Fetcher {
 
     /// One variant: `reps` timed runs after a warm-up (or one run when `reps` is 0); medians and the
     /// sums in voxel order.
-    fn run(
+    fn run_dispatches(
         &self,
         order: &'static str,
         storage: usize,
         reps: usize,
-    ) -> Result<(Option<f64>, f64, Vec<f32>), FetchError> {
-        let axes = order_axes(order)
-            .ok_or_else(|| FetchError::Invalid(format!("unknown order `{order}`")))?;
+    ) -> Result<(Vec<f64>, Vec<f64>, Vec<f32>), FetchError> {
+        // The order is checked before anything is dispatched (`run_variant` relies on it).
+        order_axes(order).ok_or_else(|| FetchError::Invalid(format!("unknown order `{order}`")))?;
         let kernel = self.kernel(order, storage)?;
         // Poisoned, so a sum the kernel never wrote cannot pass.
         self.output
@@ -252,19 +243,7 @@ impl Fetcher {
             .read(&mut raw)
             .enq()
             .map_err(|e| dev("reading back the sums", e))?;
-        let mut sums = vec![0f32; n * n * n];
-        for g2 in 0..self.n {
-            for g1 in 0..self.n {
-                for g0 in 0..self.n {
-                    let [x, y, z] = voxel_of(axes, [g0, g1, g2]).map(|c| c as usize);
-                    let o = g0 as usize + n * (g1 as usize + n * g2 as usize);
-                    sums[x + n * (y + n * z)] = raw[o];
-                }
-            }
-        }
-        let gpu_ms = (reps > 0 && gpu.len() == reps).then(|| median(&mut gpu));
-        let wall_ms = if reps > 0 { median(&mut wall) } else { 0.0 };
-        Ok((gpu_ms, wall_ms, sums))
+        Ok((gpu, wall, raw))
     }
 }
 
@@ -280,20 +259,7 @@ pub fn fetch_bench(
         return Err(FetchError::Invalid("reps must be at least 1".into()));
     }
     let f = Fetcher::new(backend, n, samples)?;
-    let mut rows = Vec::with_capacity(12);
-    for order in ORDERS {
-        for (storage, name) in STORAGES.into_iter().enumerate() {
-            let (gpu_ms_median, wall_ms_median, sums) = f.run(order, storage, reps)?;
-            rows.push(FetchTiming {
-                order,
-                storage: name,
-                gpu_ms_median,
-                wall_ms_median,
-                checksum: sums.iter().map(|&v| v as f64).sum(),
-            });
-        }
-    }
-    Ok(rows)
+    bench_variants(&f, STORAGES, reps)
 }
 
 /// The per-voxel sums of the 12 variants (order-major, as [`fetch_bench`]), one run each, for
@@ -304,16 +270,20 @@ pub fn fetch_sums(
     samples: &[f32],
 ) -> Result<Vec<FetchSums>, FetchError> {
     let f = Fetcher::new(backend, n, samples)?;
-    let mut out = Vec::with_capacity(12);
-    for order in ORDERS {
-        for (storage, name) in STORAGES.into_iter().enumerate() {
-            let (_, _, sums) = f.run(order, storage, 0)?;
-            out.push(FetchSums {
-                order,
-                storage: name,
-                sums,
-            });
-        }
+    sum_variants(&f, STORAGES)
+}
+
+impl FetchRunner for Fetcher {
+    type Error = FetchError;
+    fn edge(&self) -> u32 {
+        self.n
     }
-    Ok(out)
+    fn run_raw(
+        &self,
+        order: &'static str,
+        storage: usize,
+        reps: usize,
+    ) -> Result<(Vec<f64>, Vec<f64>, Vec<f32>), FetchError> {
+        self.run_dispatches(order, storage, reps)
+    }
 }

@@ -35,6 +35,7 @@ pub const FETCH_WGSL: &str = include_str!("../../../shaders/wgsl/fetch.wgsl");
 /// Entry points: storage buffer, 3D texture.
 pub const BUFFER_ENTRY: &str = "fetch_buffer";
 pub const TEXTURE_ENTRY: &str = "fetch_texture";
+use terrain_core::reference::fetch::{bench_variants, sum_variants, FetchRunner};
 pub use terrain_core::reference::fetch::{
     cpu_sums, group_size, order_axes, voxel_of, FetchSums, FetchTiming, ORDERS,
 };
@@ -50,16 +51,6 @@ pub enum FetchError {
     Backend(#[from] BackendError),
     #[error("invalid fetch input: {0}")]
     Invalid(String),
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let m = v.len() / 2;
-    if v.len() % 2 == 1 {
-        v[m]
-    } else {
-        0.5 * (v[m - 1] + v[m])
-    }
 }
 
 /// The resources of one chunk: both storages, the output and the pipeline layouts.
@@ -372,14 +363,13 @@ impl<'a> Fetcher<'a> {
 
     /// Runs one variant (`reps` timed dispatches after a warm-up, or one dispatch when `reps` is 0)
     /// and returns the medians and the sums in voxel order.
-    fn run(
+    fn run_dispatches(
         &self,
         order: &'static str,
         storage: usize,
         reps: usize,
-    ) -> Result<(Option<f64>, f64, Vec<f32>), FetchError> {
+    ) -> Result<(Vec<f64>, Vec<f64>, Vec<f32>), FetchError> {
         let pipeline = self.pipeline(order, storage)?;
-        let axes = order_axes(order).expect("checked by pipeline()");
         let n = self.n as usize;
         let scope_oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
@@ -407,19 +397,7 @@ impl<'a> Fetcher<'a> {
         let raw: Vec<f32> = bytemuck::pod_collect_to_vec(&self.read(&self.readback, "sums")?);
         pop_scope(scope, "fetch dispatch")?;
         pop_scope(scope_oom, "fetch dispatch")?;
-        let mut sums = vec![0f32; n * n * n];
-        for g2 in 0..self.n {
-            for g1 in 0..self.n {
-                for g0 in 0..self.n {
-                    let [x, y, z] = voxel_of(axes, [g0, g1, g2]).map(|c| c as usize);
-                    let o = g0 as usize + n * (g1 as usize + n * g2 as usize);
-                    sums[x + n * (y + n * z)] = raw[o];
-                }
-            }
-        }
-        let gpu_ms = (reps > 0 && gpu.len() == reps).then(|| median(&mut gpu));
-        let wall_ms = if reps > 0 { median(&mut wall) } else { 0.0 };
-        Ok((gpu_ms, wall_ms, sums))
+        Ok((gpu, wall, raw))
     }
 }
 
@@ -435,20 +413,7 @@ pub fn fetch_bench(
         return Err(FetchError::Invalid("reps must be at least 1".into()));
     }
     let f = Fetcher::new(backend, n, samples)?;
-    let mut rows = Vec::with_capacity(12);
-    for order in ORDERS {
-        for (storage, name) in STORAGES.into_iter().enumerate() {
-            let (gpu_ms_median, wall_ms_median, sums) = f.run(order, storage, reps)?;
-            rows.push(FetchTiming {
-                order,
-                storage: name,
-                gpu_ms_median,
-                wall_ms_median,
-                checksum: sums.iter().map(|&v| v as f64).sum(),
-            });
-        }
-    }
-    Ok(rows)
+    bench_variants(&f, STORAGES, reps)
 }
 
 /// The per-voxel sums of the 12 variants (order-major, as [`fetch_bench`]), one dispatch each, for
@@ -459,16 +424,20 @@ pub fn fetch_sums(
     samples: &[f32],
 ) -> Result<Vec<FetchSums>, FetchError> {
     let f = Fetcher::new(backend, n, samples)?;
-    let mut out = Vec::with_capacity(12);
-    for order in ORDERS {
-        for (storage, name) in STORAGES.into_iter().enumerate() {
-            let (_, _, sums) = f.run(order, storage, 0)?;
-            out.push(FetchSums {
-                order,
-                storage: name,
-                sums,
-            });
-        }
+    sum_variants(&f, STORAGES)
+}
+
+impl FetchRunner for Fetcher<'_> {
+    type Error = FetchError;
+    fn edge(&self) -> u32 {
+        self.n
     }
-    Ok(out)
+    fn run_raw(
+        &self,
+        order: &'static str,
+        storage: usize,
+        reps: usize,
+    ) -> Result<(Vec<f64>, Vec<f64>, Vec<f32>), FetchError> {
+        self.run_dispatches(order, storage, reps)
+    }
 }

@@ -25,6 +25,7 @@ pub mod resident;
 pub mod scene;
 mod scene_toml;
 pub mod sparse;
+pub mod stats;
 pub mod stream;
 pub mod world;
 

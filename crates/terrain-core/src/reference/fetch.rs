@@ -90,3 +90,92 @@ pub fn cpu_sums(n: u32, samples: &[f32]) -> Vec<f32> {
     }
     out
 }
+
+/// A device's fetch kernels (the part its API forces); the bench and the sums around them are
+/// written once ([`bench_variants`], [`sum_variants`]).
+pub trait FetchRunner {
+    type Error;
+    /// Voxels per edge of the chunk the runner holds.
+    fn edge(&self) -> u32;
+    /// Dispatches variant `(order, storage)` once untimed, then `reps` times timed, and reads the
+    /// sums back: kernel ms of the timed dispatches (where the device times them), their wall ms,
+    /// and the raw sums in dispatch order (invocation `g` at `g0 + n (g1 + n g2)`).
+    fn run_raw(
+        &self,
+        order: &'static str,
+        storage: usize,
+        reps: usize,
+    ) -> Result<(Vec<f64>, Vec<f64>, Vec<f32>), Self::Error>;
+}
+
+/// One variant: the medians over `reps` dispatches (`None` / 0 when `reps` is 0 or the device did
+/// not time them all) and the sums in voxel order.
+pub fn run_variant<R: FetchRunner + ?Sized>(
+    r: &R,
+    order: &'static str,
+    storage: usize,
+    reps: usize,
+) -> Result<(Option<f64>, f64, Vec<f32>), R::Error> {
+    let (mut gpu, mut wall, raw) = r.run_raw(order, storage, reps)?;
+    let n = r.edge();
+    let axes = order_axes(order).expect("the runner checked the order");
+    let nu = n as usize;
+    let mut sums = vec![0f32; nu * nu * nu];
+    for g2 in 0..n {
+        for g1 in 0..n {
+            for g0 in 0..n {
+                let [x, y, z] = voxel_of(axes, [g0, g1, g2]).map(|c| c as usize);
+                let o = g0 as usize + nu * (g1 as usize + nu * g2 as usize);
+                sums[x + nu * (y + nu * z)] = raw[o];
+            }
+        }
+    }
+    let gpu_ms = (reps > 0 && gpu.len() == reps).then(|| crate::stats::median(&mut gpu));
+    let wall_ms = if reps > 0 {
+        crate::stats::median(&mut wall)
+    } else {
+        0.0
+    };
+    Ok((gpu_ms, wall_ms, sums))
+}
+
+/// The 12 variants (orders × `storages`, order-major) with their medians over `reps` dispatches.
+pub fn bench_variants<R: FetchRunner + ?Sized>(
+    r: &R,
+    storages: [&'static str; 2],
+    reps: usize,
+) -> Result<Vec<FetchTiming>, R::Error> {
+    let mut rows = Vec::with_capacity(12);
+    for order in ORDERS {
+        for (storage, name) in storages.into_iter().enumerate() {
+            let (gpu_ms_median, wall_ms_median, sums) = run_variant(r, order, storage, reps)?;
+            rows.push(FetchTiming {
+                order,
+                storage: name,
+                gpu_ms_median,
+                wall_ms_median,
+                checksum: sums.iter().map(|&v| v as f64).sum(),
+            });
+        }
+    }
+    Ok(rows)
+}
+
+/// The per-voxel sums of the 12 variants (order-major), one dispatch each.
+pub fn sum_variants<R: FetchRunner + ?Sized>(
+    r: &R,
+    storages: [&'static str; 2],
+) -> Result<Vec<FetchSums>, R::Error> {
+    let mut out = Vec::with_capacity(12);
+    for order in ORDERS {
+        for (storage, name) in storages.into_iter().enumerate() {
+            let (_, _, sums) = run_variant(r, order, storage, 0)?;
+            out.push(FetchSums {
+                order,
+                storage: name,
+                sums,
+            });
+        }
+    }
+    Ok(out)
+}
