@@ -181,17 +181,19 @@ pub struct Sampler<'w> {
     iso: f64,
     /// The last chunk looked up: the world cell of its sample (0, 0) in x and z, and its data.
     last: Cell<([i32; 2], ChunkRef<'w>)>,
+    /// The buffers of the last broad-phase box, reused by the next.
+    pool: RefCell<Option<BroadBuffers>>,
 }
+
+/// A broad-phase box's cell classes and loaded cells.
+type BroadBuffers = (Vec<u16>, Vec<CellModel>);
 
 /// `floor` as an integer, saturating (f64::floor is a library call on baseline x86-64).
 #[inline]
 fn ifloor(x: f64) -> i32 {
     let i = x as i32;
-    if (i as f64) > x {
-        i.saturating_sub(1)
-    } else {
-        i
-    }
+    // Branch-free: called for every probe of the overlap test.
+    i.saturating_sub(((i as f64) > x) as i32)
 }
 
 #[inline]
@@ -206,16 +208,40 @@ fn trilinear(c: &[f32; 8], f: [f64; 3]) -> f64 {
     y0 + (y1 - y0) * f[2]
 }
 
+/// A cell's corners as [`trilinear_grad`] reads them, converted to f64 once: corners 0, 2, 4, 6
+/// (`c`, the x = 0 edge of each yz pair) and the four differences along x (`e`).
+#[derive(Clone, Copy, Debug)]
+struct CellModel {
+    c: [f64; 4],
+    e: [f64; 4],
+}
+
+impl CellModel {
+    #[inline]
+    fn new(k: &[f32; 8]) -> CellModel {
+        let c = k.map(|v| v as f64);
+        CellModel {
+            c: [c[0], c[2], c[4], c[6]],
+            e: [c[1] - c[0], c[3] - c[2], c[5] - c[4], c[7] - c[6]],
+        }
+    }
+}
+
 /// Trilinear value and its gradient (cell-local, exact inside the cell) at fractions `f`.
 #[inline]
-fn trilinear_grad(c: &[f32; 8], f: [f64; 3]) -> (f64, DVec3) {
-    let c = c.map(|v| v as f64);
+fn trilinear_grad(k: &[f32; 8], f: [f64; 3]) -> (f64, DVec3) {
+    cell_trilinear_grad(&CellModel::new(k), f)
+}
+
+/// [`trilinear_grad`] of a converted cell (the same operations).
+#[inline]
+fn cell_trilinear_grad(m: &CellModel, f: [f64; 3]) -> (f64, DVec3) {
+    let (c, e) = (&m.c, &m.e);
     let (x, y, z) = (f[0], f[1], f[2]);
-    let e = [c[1] - c[0], c[3] - c[2], c[5] - c[4], c[7] - c[6]];
     let x00 = c[0] + e[0] * x;
-    let x10 = c[2] + e[1] * x;
-    let x01 = c[4] + e[2] * x;
-    let x11 = c[6] + e[3] * x;
+    let x10 = c[1] + e[1] * x;
+    let x01 = c[2] + e[2] * x;
+    let x11 = c[3] + e[3] * x;
     let y0 = x00 + (x10 - x00) * y;
     let y1 = x01 + (x11 - x01) * y;
     let dx0 = e[0] + (e[1] - e[0]) * y;
@@ -241,6 +267,7 @@ impl<'w> Sampler<'w> {
             precision: world.desc.precision,
             iso: world.desc.iso as f64,
             last: Cell::new(([i32::MIN, i32::MIN], ChunkRef::Absent)),
+            pool: RefCell::new(None),
         }
     }
 
@@ -876,7 +903,7 @@ struct Broad {
     /// Per cell: `CELL_AIR`, `CELL_MAYBE`, `CELL_ABSENT`, or `CELL_LOADED + k` for a cell that may
     /// hold solid whose corners are `corners[k]` (loaded on first use).
     class: Vec<u16>,
-    corners: Vec<[f32; 8]>,
+    corners: Vec<CellModel>,
     /// Box (world coordinates) of the cells not classified air: points of the box outside it are
     /// air without a look-up.
     solid_lo: DVec3,
@@ -903,7 +930,11 @@ impl Broad {
         let hi = [ifloor(mx.x), ifloor(mx.y).clamp(-1, n), ifloor(mx.z)];
         let dims = [hi[0] - lo[0] + 1, hi[1] - lo[1] + 1, hi[2] - lo[2] + 1];
         let cells = (dims[0] as i64 * dims[1] as i64 * dims[2] as i64).max(0) as usize;
-        let mut class = vec![CELL_AIR as u16; cells];
+        // The buffers of an earlier box of this sampler (no allocation per overlap test).
+        let (mut class, mut corners) = s.pool.borrow_mut().take().unwrap_or_default();
+        class.clear();
+        class.resize(cells, CELL_AIR as u16);
+        corners.clear();
         let (mut t_first, mut t_last) = (f64::INFINITY, f64::NEG_INFINITY);
         let (mut solid_lo, mut solid_hi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
         let r = sh.reach;
@@ -939,7 +970,7 @@ impl Broad {
             lo,
             dims,
             class,
-            corners: Vec::new(),
+            corners,
             solid_lo,
             solid_hi,
             box_lo: DVec3::new(lo[0] as f64, lo[1] as f64, lo[2] as f64),
@@ -949,6 +980,11 @@ impl Broad {
         }
     }
 
+    /// Hands the buffers back to the sampler for the next box.
+    fn recycle(self, s: &Sampler) {
+        *s.pool.borrow_mut() = Some((self.class, self.corners));
+    }
+
     #[inline]
     fn index(&self, c: [i32; 3]) -> Option<usize> {
         let r = [c[0] - self.lo[0], c[1] - self.lo[1], c[2] - self.lo[2]];
@@ -956,12 +992,10 @@ impl Broad {
             .then(|| (r[0] + self.dims[0] * (r[1] + self.dims[1] * r[2])) as usize)
     }
 
-    /// Density and gradient at `p`: `Err(())` where `p` provably lies in air (a resident cell
-    /// classified air, whether in the box or not), `Ok(None)` outside the world.
     /// The corners of cell `c` of the box: `Some(None)` for an air cell, `None` outside the box or
     /// the world.
     #[inline]
-    fn cell_corners(&mut self, s: &Sampler, c: [i32; 3]) -> Option<Option<[f32; 8]>> {
+    fn cell_corners(&mut self, s: &Sampler, c: [i32; 3]) -> Option<Option<CellModel>> {
         let i = self.index(c)?;
         let k = self.class[i];
         if k == CELL_AIR as u16 {
@@ -971,7 +1005,7 @@ impl Broad {
             return Some(Some(self.corners[(k - CELL_LOADED) as usize]));
         }
         if k == CELL_MAYBE as u16 && self.corners.len() < (u16::MAX - CELL_LOADED) as usize {
-            let v = s.corners(c)?;
+            let v = CellModel::new(&s.corners(c)?);
             self.class[i] = CELL_LOADED + self.corners.len() as u16;
             self.corners.push(v);
             return Some(Some(v));
@@ -987,11 +1021,19 @@ impl Broad {
         in_box.all() && !in_solid.all()
     }
 
+    /// Density and gradient at `p`: `Err(())` where `p` provably lies in air (a resident cell
+    /// classified air, whether in the box or not), `Ok(None)` outside the world.
     #[inline]
     fn field(&mut self, s: &Sampler, p: DVec3) -> Result<Option<(f64, DVec3)>, ()> {
         if self.quick_air(p) {
             return Err(());
         }
+        self.field_past_quick_air(s, p)
+    }
+
+    /// [`Broad::field`] at a point that `quick_air` did not place in air.
+    #[inline]
+    fn field_past_quick_air(&mut self, s: &Sampler, p: DVec3) -> Result<Option<(f64, DVec3)>, ()> {
         let c = [ifloor(p.x), ifloor(p.y), ifloor(p.z)];
         let Some(i) = self.index(c) else {
             // Outside the box: the same answer from the sampler, so that results do not depend
@@ -1005,7 +1047,7 @@ impl Broad {
         if k == CELL_MAYBE as u16 && self.corners.len() < (u16::MAX - CELL_LOADED) as usize {
             if let Some(v) = s.corners(c) {
                 k = CELL_LOADED + self.corners.len() as u16;
-                self.corners.push(v);
+                self.corners.push(CellModel::new(&v));
                 self.class[i] = k;
             }
         }
@@ -1013,7 +1055,7 @@ impl Broad {
             k if k == CELL_AIR as u16 => Err(()),
             k if k >= CELL_LOADED => {
                 let f = [p.x - c[0] as f64, p.y - c[1] as f64, p.z - c[2] as f64];
-                Ok(Some(trilinear_grad(
+                Ok(Some(cell_trilinear_grad(
                     &self.corners[(k - CELL_LOADED) as usize],
                     f,
                 )))
@@ -1093,6 +1135,16 @@ fn linear_rise(g: DVec3, u: DVec3, (st, ct): (f64, f64), reach: f64) -> f64 {
     reach * gl * (top - ca)
 }
 
+/// Whether [`linear_rise`] is certainly below `gap` (> 0), without its square roots and division:
+/// the rise is at most `reach·(|g| − g·u)` (the top of the cap is at most 1), so it is below `gap`
+/// where `reach·|g| < gap + reach·g·u`. The margins (relative 1e-9, absolute 1e-12) are far above
+/// the rounding of `linear_rise`, so the shortcut never decides otherwise than the full test.
+#[inline]
+fn rise_surely_below(g: DVec3, g2: f64, u: DVec3, reach: f64, gap: f64) -> bool {
+    let b = gap - 1e-12 + reach * g.dot(u);
+    b > 0.0 && reach * reach * g2 * (1.0 + 1e-9) < b * b
+}
+
 fn eval(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval {
     let mut g = f64::NEG_INFINITY;
     let mut worst = base;
@@ -1102,7 +1154,7 @@ fn eval(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval {
         if broad.quick_air(p) {
             continue;
         }
-        let Ok(Some((f, grad))) = broad.field(s, p) else {
+        let Ok(Some((f, grad))) = broad.field_past_quick_air(s, p) else {
             continue;
         };
         let (mut q, mut f) = (p, f);
@@ -1114,7 +1166,10 @@ fn eval(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval {
             let maybe = gap <= ASCENT_BAND || gap * gap <= 4.0 * sh.reach * sh.reach * g2;
             if maybe {
                 let sc = if i < sh.caps { sh.cap_sc } else { sh.cyl_sc };
-                if linear_rise(grad, *u, sc, sh.reach).max(ASCENT_BAND) >= gap {
+                if gap <= ASCENT_BAND
+                    || (!rise_surely_below(grad, g2, *u, sh.reach, gap)
+                        && linear_rise(grad, *u, sc, sh.reach) >= gap)
+                {
                     (q, f) = ascend(s, sh, broad, base, (p, f, grad), h);
                 }
             }
@@ -1166,11 +1221,11 @@ fn eval(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval {
                 let cell = [x, y.min(n - 1), z];
                 let value = match broad.cell_corners(s, cell) {
                     Some(None) => continue,
-                    Some(Some(k)) => Some(k[if y == n { 2 } else { 0 }]),
-                    None => s.vertex([x, y, z]),
+                    Some(Some(k)) => Some(k.c[if y == n { 1 } else { 0 }]),
+                    None => s.vertex([x, y, z]).map(|v| v as f64),
                 };
                 if let Some(f) = value {
-                    let v = f as f64 - s.iso;
+                    let v = f - s.iso;
                     if v > g {
                         g = v;
                         worst = DVec3::new(x as f64, y as f64, z as f64);
@@ -1184,7 +1239,9 @@ fn eval(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval {
 
 fn eval_at(s: &Sampler, sh: &Shape, base: DVec3) -> Eval {
     let mut broad = Broad::build(s, sh, base, DVec3::ZERO);
-    eval(s, sh, &mut broad, base)
+    let e = eval(s, sh, &mut broad, base);
+    broad.recycle(s);
+    e
 }
 
 /// Whether `capsule` overlaps solid (see the module docs for what the test detects).
@@ -1292,6 +1349,7 @@ fn sweep(s: &Sampler, sh: &Shape, a: DVec3, delta: DVec3, start_free: bool) -> O
         let plen = pd.length();
         let mut broad = Broad::build(s, sh, pa, pd);
         if broad.t_first > broad.t_last {
+            broad.recycle(s);
             continue;
         }
         // Before t_first the shape reaches no cell that may hold solid: free.
@@ -1305,6 +1363,7 @@ fn sweep(s: &Sampler, sh: &Shape, a: DVec3, delta: DVec3, start_free: bool) -> O
             let eb = eval(s, sh, &mut broad, pa + pd * tb);
             if eb.blocked() {
                 let (ta, tb, eb) = refine(s, sh, &mut broad, pa, pd, plen, (ta, ga), (tb, eb));
+                broad.recycle(s);
                 let toi = u0 + (u1 - u0) * ta;
                 let blocked_base = pa + pd * tb;
                 let (point, normal) = contact(s, sh, blocked_base, &eb);
@@ -1322,6 +1381,7 @@ fn sweep(s: &Sampler, sh: &Shape, a: DVec3, delta: DVec3, start_free: bool) -> O
                 break;
             }
         }
+        broad.recycle(s);
     }
     None
 }
