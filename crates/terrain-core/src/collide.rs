@@ -102,6 +102,8 @@
 //! [`Walker::step`] first pushes it out ([`push_out`]; never out through the world's floor) and
 //! removes the velocity into the push. Every loop is bounded.
 
+pub mod course;
+
 use std::cell::{Cell, RefCell};
 use std::rc::Rc;
 use std::sync::OnceLock;

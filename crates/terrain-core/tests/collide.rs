@@ -12,15 +12,15 @@ use std::sync::OnceLock;
 use glam::{DVec2, DVec3, Vec3};
 use proptest::prelude::*;
 use terrain_core::backend::render_reference;
+use terrain_core::collide::course::{courses, generated_terrain, walk};
 use terrain_core::collide::*;
 use terrain_core::edit::{apply_stroke, BrushKind, Stroke};
 use terrain_core::layout::*;
 use terrain_core::packed::{PackedWorld, PagePolicy};
-use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::reference::raygen::primary_ray;
 use terrain_core::reference::traverse::{trace_world, Ray};
 use terrain_core::reference::SceneView;
-use terrain_core::world::{ChunkCoord, World, WorldDesc};
+use terrain_core::world::World;
 use terrain_core::{Method, Precision};
 
 const ISO: f64 = 0.5;
@@ -56,30 +56,14 @@ fn slope_world(deg: f64, x0: f64) -> World {
     })
 }
 
-fn generated(seed: u64, n: u32, precision: Precision) -> World {
-    World::generate(
-        WorldDesc {
-            chunk_size: n,
-            precision,
-            iso: ISO as f32,
-        },
-        &GeneratorParams::for_height(n),
-        seed,
-        ChunkCoord { x: 0, z: 0 },
-        2,
-        2,
-    )
-    .unwrap()
-}
-
-/// Generated terrain of three kinds, made once.
+/// Generated terrain of three kinds (the controller's cost course), made once.
 fn terrains() -> &'static [World] {
     static W: OnceLock<Vec<World>> = OnceLock::new();
     W.get_or_init(|| {
         vec![
-            generated(11, 32, Precision::F32),
-            generated(12, 32, Precision::F16),
-            generated(13, 16, Precision::U8),
+            generated_terrain(11, 32, Precision::F32),
+            generated_terrain(12, 32, Precision::F16),
+            generated_terrain(13, 16, Precision::U8),
         ]
     })
 }
@@ -972,42 +956,25 @@ proptest! {
 }
 
 /// Not a pass/fail test: the cost of one controller step (`cargo test --release -- --ignored
-/// --nocapture controller_step_cost`). Walks circles on the surface of generated terrain, jumping
-/// now and then, and the same on a flat floor.
+/// --nocapture controller_step_cost`; `SCENE=f32` for one scene) on the course of
+/// `terrain_core::collide::course` (also `cargo bench -p isoterra-benches --bench controller` and
+/// `isoterra bench --sections queries`, where speed figures are kept).
 #[test]
 #[ignore]
 fn controller_step_cost() {
-    let flat = sdf_world(2, 2, 32, |p| 10.5 - p.y);
-    let scenes: [(&str, &World, DVec3); 4] = [
-        ("terrain f32", &terrains()[0], DVec3::new(32.0, 31.0, 32.0)),
-        ("terrain f16", &terrains()[1], DVec3::new(20.0, 31.0, 40.0)),
-        ("terrain u8", &terrains()[2], DVec3::new(16.0, 15.0, 16.0)),
-        ("flat floor", &flat, DVec3::new(32.0, 11.0, 32.0)),
-    ];
     let only = std::env::var("SCENE").ok();
-    for (name, w, start) in scenes {
-        if only.as_deref().is_some_and(|o| !name.contains(o)) {
+    for course in courses() {
+        if only.as_deref().is_some_and(|o| !course.name.contains(o)) {
             continue;
         }
         for hz in [60.0, 240.0] {
-            let mut walker = Walker::new(start);
-            let steps = (20.0 * hz) as usize;
-            let mut subs = 0;
-            let t0 = std::time::Instant::now();
-            for i in 0..steps {
-                let t = i as f64 / hz;
-                let input = WalkInput {
-                    wish_dir_xz: DVec2::new((t * 0.5).cos(), (t * 0.5).sin()),
-                    jump: (t % 3.0) < 0.05,
-                };
-                subs += walker.step(w, input, 1.0 / hz).substeps;
-            }
-            let el = t0.elapsed().as_secs_f64();
+            let walk = walk(&course, hz);
             println!(
-                "{name}, {hz} Hz: {:.2} µs per step, {:.2} µs per substep, ends at {}",
-                el * 1e6 / steps as f64,
-                el * 1e6 / subs as f64,
-                walker.position
+                "{}, {hz} Hz: {:.2} µs per step, {:.2} µs per substep, ends at {}",
+                course.name,
+                walk.us_per_step(),
+                walk.us_per_substep(),
+                walk.walker.position
             );
         }
     }
