@@ -173,8 +173,7 @@ pub fn world_rows(
     strip_budget: u64,
 ) -> Result<Vec<SparseWorldRow>> {
     use rayon::prelude::*;
-    use terrain_core::resident::GenSpec;
-    use terrain_core::world::{ChunkCoord, ChunkData};
+    use terrain_core::world::ChunkData;
     let mut rows = Vec::new();
     for &(wx, wz) in worlds {
         let mut s = scene.clone();
@@ -188,16 +187,10 @@ pub fn world_rows(
         let mut x0 = 0;
         while x0 < wx {
             let w = strip.min(wx - x0);
-            let spec = GenSpec {
-                desc,
-                params: s.generator(),
-                seed: s.world.seed,
-                origin: ChunkCoord {
-                    x: s.world.origin[0] + x0 as i32,
-                    z: s.world.origin[1],
-                },
-                extent: [w, wz],
-            };
+            // One strip of the scene's world.
+            let mut spec = s.gen_spec();
+            spec.origin.x += x0 as i32;
+            spec.extent = [w, wz];
             let t = Instant::now();
             match be.generate_world(&spec)? {
                 Some(ms) => gpu_ms += ms,

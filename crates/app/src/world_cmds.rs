@@ -247,16 +247,7 @@ pub fn import(cmd: ImportCmd) -> Result<()> {
 pub fn new(a: NewArgs) -> Result<()> {
     let scene = crate::load_scene(&a.scene)?;
     let w = &scene.world;
-    let spec = terrain_core::resident::GenSpec {
-        desc: scene.world_desc(),
-        params: scene.generator(),
-        seed: w.seed,
-        origin: terrain_core::world::ChunkCoord {
-            x: w.origin[0],
-            z: w.origin[1],
-        },
-        extent: w.chunks,
-    };
+    let spec = scene.gen_spec();
     // What generating would check (sizes, generator parameters), without generating.
     spec.validate()?;
     let source = terrain_io::worldfile::WorldSource::Generated {

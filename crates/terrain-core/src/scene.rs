@@ -480,6 +480,22 @@ impl Scene {
             .unwrap_or_else(|| GeneratorParams::for_height(self.world.chunk_size))
     }
 
+    /// The recipe of the scene's generated world (what a backend generates on its device; no
+    /// check, see [`crate::resident::GenSpec::validate`]).
+    pub fn gen_spec(&self) -> crate::resident::GenSpec {
+        let w = &self.world;
+        crate::resident::GenSpec {
+            desc: self.world_desc(),
+            params: self.generator(),
+            seed: w.seed,
+            origin: ChunkCoord {
+                x: w.origin[0],
+                z: w.origin[1],
+            },
+            extent: w.chunks,
+        }
+    }
+
     /// Generates the world (and, for `Framing::Cave` on a world without caves, carves a tunnel).
     pub fn build_world(&self) -> Result<World, SceneError> {
         self.build_world_with_progress(&std::sync::atomic::AtomicUsize::new(0))

@@ -89,17 +89,7 @@ impl Document {
     /// device).
     pub fn generated(scene: &Scene) -> Result<Document> {
         scene.validate()?;
-        let w = &scene.world;
-        let spec = GenSpec {
-            desc: scene.world_desc(),
-            params: scene.generator(),
-            seed: w.seed,
-            origin: ChunkCoord {
-                x: w.origin[0],
-                z: w.origin[1],
-            },
-            extent: w.chunks,
-        };
+        let spec = scene.gen_spec();
         spec.validate()?;
         Ok(Document {
             host: World::new(spec.desc)?,
