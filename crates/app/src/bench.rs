@@ -195,6 +195,9 @@ pub struct BenchReport {
     /// Batched ray and sphere queries (issue 16).
     #[serde(default)]
     pub queries: Vec<crate::bench_query::QueryRow>,
+    /// The character controller's step on the CPU (issue 16, with the queries).
+    #[serde(default)]
+    pub controller: Vec<crate::bench_query::ControllerRow>,
     pub notes: Vec<String>,
 }
 
@@ -531,6 +534,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
     if sections.iter().any(|s| s == "queries") {
         crate::check_count(args.queries, "--queries")?;
         crate::bench_query::run(args, &backends, &mut report)?;
+        crate::bench_query::run_controller(args, &mut report);
     }
     if let Some(path) = &args.merge_json {
         let text =
@@ -555,6 +559,9 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
         }
         if report.queries.is_empty() {
             report.queries = old.queries;
+        }
+        if report.controller.is_empty() {
+            report.controller = old.controller;
         }
         report.notes.push(format!(
             "Sections not run by this command are merged from {} (its date: {}).",
@@ -819,7 +826,7 @@ pub fn markdown(r: &BenchReport) -> String {
             let _ = writeln!(s, "\n- {} {}: {}", row.backend, row.what, row.detail);
         }
     }
-    s += &crate::bench_query::markdown(&r.queries);
+    s += &crate::bench_query::markdown(&r.queries, &r.controller);
     if !r.notes.is_empty() {
         let _ = writeln!(s, "\n## Notes\n");
         for n in &r.notes {

@@ -12,6 +12,11 @@
 //!   direction times a speed up to 500 voxels/s over one 60 Hz step (the issue's target row:
 //!   100 000 casts in ≤ 1 ms on the H100).
 //!
+//! And on the CPU, whatever `--backends` says: the character controller (`collide::Walker::step`,
+//! one thread) on the course of `terrain_core::collide::course`, at 60 Hz (four substeps a step)
+//! and 240 Hz (one); µs per step, median of `--frames` walks of the course after one untimed walk
+//! (issue 16's target: one step ≤ 20 µs).
+//!
 //! Timing lives here, never in tests.
 
 use std::fmt::Write as _;
@@ -21,9 +26,7 @@ use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use terrain_core::layout::{QueryIn, QUERY_HIT, QUERY_STARTED_INSIDE};
 use terrain_core::query::{query_setup, QueryRng};
-use terrain_core::resident::GenSpec;
 use terrain_core::scene::Scene;
-use terrain_core::world::ChunkCoord;
 
 use crate::bench::{BenchArgs, BenchReport};
 
@@ -48,6 +51,52 @@ pub struct QueryRow {
     pub started_inside_fraction: f64,
 }
 
+/// One scene of the controller course at one caller rate (CPU, one thread).
+#[derive(Serialize, Deserialize, Clone, Debug)]
+pub struct ControllerRow {
+    pub scene: String,
+    /// `Walker::step` calls per second.
+    pub hz: f64,
+    /// Steps per walk of the course.
+    pub steps: usize,
+    pub substeps_per_step: f64,
+    /// Median and fastest over the timed walks.
+    pub us_per_step_median: f64,
+    pub us_per_step_min: f64,
+    pub us_per_substep_median: f64,
+}
+
+/// The controller rows: every course scene at 60 and 240 Hz.
+pub fn run_controller(args: &BenchArgs, report: &mut BenchReport) {
+    for course in terrain_core::collide::course::courses() {
+        for hz in [60.0, 240.0] {
+            let _ = terrain_core::collide::course::walk(&course, hz);
+            let walks: Vec<_> = (0..args.frames.max(1))
+                .map(|_| terrain_core::collide::course::walk(&course, hz))
+                .collect();
+            let mut per_step: Vec<f64> = walks.iter().map(|w| w.us_per_step()).collect();
+            let mut per_sub: Vec<f64> = walks.iter().map(|w| w.us_per_substep()).collect();
+            let row = ControllerRow {
+                scene: course.name.into(),
+                hz,
+                steps: walks[0].steps,
+                substeps_per_step: walks[0].substeps as f64 / walks[0].steps as f64,
+                us_per_step_min: per_step.iter().copied().fold(f64::INFINITY, f64::min),
+                us_per_step_median: median(&mut per_step),
+                us_per_substep_median: median(&mut per_sub),
+            };
+            log::info!(
+                "bench: cpu   controller {:12} {hz:3} Hz: {:.2} µs per step (min {:.2}), {:.2} µs per substep",
+                row.scene,
+                row.us_per_step_median,
+                row.us_per_step_min,
+                row.us_per_substep_median
+            );
+            report.controller.push(row);
+        }
+    }
+}
+
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
@@ -63,17 +112,7 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
     let mut scene = Scene::load("overview")?;
     scene.set_world_size([chunks.0, chunks.1], args.chunk_size);
     scene.validate()?;
-    let w = &scene.world;
-    let spec = GenSpec {
-        desc: scene.world_desc(),
-        params: scene.generator(),
-        seed: w.seed,
-        origin: ChunkCoord {
-            x: w.origin[0],
-            z: w.origin[1],
-        },
-        extent: w.chunks,
-    };
+    let spec = scene.gen_spec();
     let n = args.queries;
     for b in backends {
         let mut be = crate::backends::open_named(b, args.device.as_deref())?;
@@ -170,10 +209,10 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
     Ok(())
 }
 
-/// The markdown section of the query rows (empty when there are none).
-pub fn markdown(rows: &[QueryRow]) -> String {
+/// The markdown section of the query and controller rows (empty when there are none).
+pub fn markdown(rows: &[QueryRow], controller: &[ControllerRow]) -> String {
     let mut s = String::new();
-    if rows.is_empty() {
+    if rows.is_empty() && controller.is_empty() {
         return s;
     }
     let _ = writeln!(
@@ -202,6 +241,27 @@ pub fn markdown(rows: &[QueryRow]) -> String {
             100.0 * r.hit_fraction,
             100.0 * r.started_inside_fraction
         );
+    }
+    if !controller.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n### Controller step on the CPU (`collide::Walker::step`, one thread)\n\n\
+             The course of `collide::course`: a walker walking circles and jumping for 20 s of simulated\n\
+             time; median of the timed walks (target: one step ≤ 20 µs).\n\n\
+             | scene | caller Hz | substeps per step | µs per step | min µs | µs per substep |\n|---|---|---|---|---|---|"
+        );
+        for r in controller {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {:.2} | {:.2} | {:.2} | {:.2} |",
+                r.scene,
+                r.hz,
+                r.substeps_per_step,
+                r.us_per_step_median,
+                r.us_per_step_min,
+                r.us_per_substep_median
+            );
+        }
     }
     s
 }
