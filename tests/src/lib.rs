@@ -77,6 +77,36 @@ pub fn ocl(test: &str) -> Option<MutexGuard<'static, OclBackend>> {
     }
 }
 
+/// What the test bodies shared by the GPU backends need beyond [`Backend`]: each backend's own way
+/// of saying the same thing.
+pub trait GpuBackend: Backend {
+    /// Whether the device rounds `/` and `sqrt` correctly (IEEE), so that a kernel avoiding
+    /// implementation-rounded builtins equals its CPU twin bit for bit: a CPU adapter
+    /// (lavapipe/llvmpipe) on wgpu, `-cl-fp32-correctly-rounded-divide-sqrt` on OpenCL (PoCL).
+    fn ieee_divide_sqrt(&self) -> bool;
+    /// Caps sample pages at `words` 32-bit words, or restores the device's size with `None`;
+    /// applies from the next upload.
+    fn set_max_page_words(&mut self, words: Option<usize>);
+}
+
+impl GpuBackend for WgpuBackend {
+    fn ieee_divide_sqrt(&self) -> bool {
+        self.adapter_info().device_type == wgpu::DeviceType::Cpu
+    }
+    fn set_max_page_words(&mut self, words: Option<usize>) {
+        self.set_max_page_bytes(words.map(|w| w as u64 * 4));
+    }
+}
+
+impl GpuBackend for OclBackend {
+    fn ieee_divide_sqrt(&self) -> bool {
+        self.correctly_rounded_divide_sqrt()
+    }
+    fn set_max_page_words(&mut self, words: Option<usize>) {
+        OclBackend::set_max_page_words(self, words);
+    }
+}
+
 /// Names the device of a backend, for messages.
 pub fn device_of(b: &dyn Backend) -> String {
     let i = b.info();

@@ -2,7 +2,7 @@
 //! casts stop on hand-built floors and walls where the overlap test says, and the no-tunnelling
 //! property of balls stepped by sphere casts on random terrain with random edits (thousands of ball
 //! steps at speeds up to 500 voxels/s and step rates 10–240 Hz). The GPU twins are held to these
-//! results in `render-wgpu/tests/query.rs` and `render-ocl/tests/query.rs`.
+//! results in `tests/tests/query.rs` (one body for wgpu and OpenCL).
 
 use glam::Vec3;
 use terrain_core::backend::{with_reference_view, Backend, CpuBackend};

@@ -31,8 +31,8 @@
 //! steps (the cast is cut short, never stretched). **Tolerance** of the test itself: solid thinner
 //! than the probe spacing (up to `0.77·r` between neighbouring shell points — 45° apart —, `r/2`
 //! between march positions) can slip between the probes; any sample point of value ≥ iso inside
-//! the sphere is always seen. The property tests (`tests/query.rs` of terrain-core, render-wgpu and
-//! render-ocl) check the result against an independent f64 field: no ball centre ends in solid or
+//! the sphere is always seen. The property tests (`tests/query.rs` of terrain-core and of the
+//! cross-backend crate `tests/`, for wgpu and OpenCL) check the result against an independent f64 field: no ball centre ends in solid or
 //! passes through it along its step.
 //! The contact normal is the renderer's `density_gradient` at the surface point the solid shell
 //! probes point to (`-∇/|∇|`), else their mean direction, else against the motion.

@@ -1,11 +1,12 @@
-//! Batched queries on wgpu (`query.wgsl`) against the CPU twin (`terrain_core::reference::query`):
-//! the same batch of random rays and sphere casts on a small edited world, in one and in several
-//! sample pages, and the no-tunnelling property of balls stepped by the kernel's sphere casts (fewer
-//! cases than the CPU's `terrain-core/tests/query.rs`: every step is a dispatch on lavapipe).
+//! Batched queries on the GPU backends (`query.wgsl`, `query.cl`) against the CPU twin
+//! (`terrain_core::reference::query`), one body per property expanded for wgpu and OpenCL: the
+//! same batch of random rays and sphere casts on a small edited world, in one and in several sample
+//! pages, dense and sparse, and the no-tunnelling property of balls stepped by the kernel's sphere
+//! casts (fewer cases than the CPU's `terrain-core/tests/query.rs`: every step is a dispatch on
+//! lavapipe and PoCL). The CPU backend answers with the twin itself, so it is not compared here.
 
-mod common;
-
-use terrain_core::backend::{with_reference_view_as, Backend};
+use isoterra_tests::{ocl, wgpu, GpuBackend};
+use terrain_core::backend::with_reference_view_as;
 use terrain_core::layout::*;
 use terrain_core::packed::Storage;
 use terrain_core::query::*;
@@ -17,12 +18,13 @@ fn world() -> World {
     edited_world(21, [4, 4], 32, 8)
 }
 
-/// wgpu against the CPU twin. On lavapipe every operation of the query kernel is IEEE-exact as in
-/// Rust (products rounded by `exact()`, division and `sqrt` correctly rounded there), so the results
-/// are expected bit for bit; the tolerance only admits what a device with 2.5-ULP division (Vulkan's
-/// floor) can move: a march step count (hence a sphere's free fraction by up to one bisection
-/// interval, 2^-10 of a step) or a ray across a cell face.
-const WGPU_VS_CPU: QueryTolerance = QueryTolerance {
+/// A GPU kernel against the CPU twin. With IEEE `/` and `sqrt` (lavapipe: a CPU adapter; OpenCL
+/// with `FP_CONTRACT OFF` and `-cl-fp32-correctly-rounded-divide-sqrt`, which PoCL has) every
+/// operation of the query kernels is IEEE-exact as in Rust (products rounded by `exact()` in WGSL),
+/// so the results are expected bit for bit; the tolerance only admits what a device with 2.5-ULP
+/// division (the floor of Vulkan and of OpenCL 1.2) can move: a march step count (hence a sphere's
+/// free fraction by up to one bisection interval, 2^-10 of a step) or a ray across a cell face.
+const GPU_VS_CPU: QueryTolerance = QueryTolerance {
     // 0.5 %: 15 of 3000. A wrong probe pattern, bound or traversal breaks far more.
     id_fraction: 0.005,
     max_t: 1e-3,
@@ -31,7 +33,7 @@ const WGPU_VS_CPU: QueryTolerance = QueryTolerance {
 };
 
 fn check_batch(
-    b: &mut render_wgpu::WgpuBackend,
+    b: &mut dyn GpuBackend,
     world: &World,
     label: &str,
     flags_off: u32,
@@ -46,10 +48,10 @@ fn check_batch(
     let want = with_reference_view_as(world, storage, |v| query_batch(&f, v, &queries)).unwrap();
     let d = compare_queries(&queries, &want, &got.results);
     eprintln!("{label}: {d:?}");
-    d.check(&WGPU_VS_CPU)
+    d.check(&GPU_VS_CPU)
         .unwrap_or_else(|e| panic!("{label}: {e}\n{d:?}"));
-    // On lavapipe/llvmpipe (a CPU adapter: IEEE division and sqrt) nothing is left for the tolerance: bit for bit.
-    if b.adapter_info().device_type == wgpu::DeviceType::Cpu {
+    // On a device with IEEE division and sqrt nothing is left for the tolerance: bit for bit.
+    if b.ieee_divide_sqrt() {
         assert_eq!(
             d.identical,
             queries.len(),
@@ -66,7 +68,7 @@ fn check_batch(
     let small = b.query(&f, k, few).unwrap().results;
     assert_eq!(small.len(), few.len());
     let d = compare_queries(few, &want[1000..1007], &small);
-    d.check(&WGPU_VS_CPU)
+    d.check(&GPU_VS_CPU)
         .unwrap_or_else(|e| panic!("{label}: small batch: {e}"));
     // The comparison can fail: the same batch with one sphere moved 3 voxels is caught.
     let mut moved = queries.clone();
@@ -76,24 +78,20 @@ fn check_batch(
     moved[i].origin[1] += 3.0;
     let other = b.query(&f, k, &moved).unwrap();
     let d = compare_queries(&queries, &want, &other.results);
-    assert!(d.check(&WGPU_VS_CPU).is_ok() == (d.identical == queries.len()));
+    assert!(d.check(&GPU_VS_CPU).is_ok() == (d.identical == queries.len()));
     assert!(
         d.identical < queries.len(),
         "{label}: a moved query went unnoticed"
     );
 }
 
-#[test]
-fn queries_equal_the_cpu_twin_wgpu() {
-    let Some(mut b) = common::backend("queries_equal_the_cpu_twin_wgpu") else {
-        return;
-    };
+fn queries_equal_the_cpu_twin(b: &mut dyn GpuBackend) {
     let w = world();
-    check_batch(&mut b, &w, "one page", 0, Storage::Dense);
+    check_batch(b, &w, "one page", 0, Storage::Dense);
     // Sparse storage (a brick table): the SPARSE variant against the twin on the same layout.
-    check_batch(&mut b, &w, "sparse", 0, Storage::Sparse);
+    check_batch(b, &w, "sparse", 0, Storage::Sparse);
     check_batch(
-        &mut b,
+        b,
         &w,
         "one page, no occupancy bits",
         FLAG_OCCUPANCY | FLAG_BRICKS,
@@ -101,28 +99,49 @@ fn queries_equal_the_cpu_twin_wgpu() {
     );
     // Several sample pages: the MULTI_PAGE variant's page switch.
     let words = terrain_core::resident::sample_words(&w.desc);
-    b.set_max_page_bytes(Some(words as u64 * 4 * 5));
-    check_batch(&mut b, &w, "pages of 5 chunks", 0, Storage::Dense);
-    b.set_max_page_bytes(None);
+    b.set_max_page_words(Some(words * 5));
+    check_batch(b, &w, "pages of 5 chunks", 0, Storage::Dense);
+    b.set_max_page_words(None);
 }
 
-#[test]
-fn balls_never_tunnel_wgpu() {
-    let Some(mut b) = common::backend("balls_never_tunnel_wgpu") else {
-        return;
-    };
+fn balls_never_tunnel(b: &mut dyn GpuBackend) {
     let (mut checked, mut contacts) = (0, 0);
     for seed in 0..3u64 {
         let mut world = edited_world(seed + 100, [3, 3], 16, 6);
         b.upload_world(&world).unwrap();
-        let (c, h) = run_property_case(&mut *b, &mut world, seed + 100, 48, 18)
-            .unwrap_or_else(|e| panic!("{e}"));
+        let (c, h) =
+            run_property_case(b, &mut world, seed + 100, 48, 18).unwrap_or_else(|e| panic!("{e}"));
         checked += c;
         contacts += h;
     }
-    eprintln!("balls_never_tunnel_wgpu: {checked} ball steps, {contacts} contacts");
+    eprintln!(
+        "balls_never_tunnel on {}: {checked} ball steps, {contacts} contacts",
+        isoterra_tests::device_of(b)
+    );
     assert!(
         checked >= 1000 && contacts > checked / 10,
         "{checked} steps, {contacts} contacts"
     );
 }
+
+/// `name_wgpu` and `name_ocl` for each body `name`.
+macro_rules! on_both_gpu_backends {
+    ($($name:ident),* $(,)?) => {
+        mod gpu_wgpu {
+            use super::*;
+            $(#[test] fn $name() {
+                let Some(mut b) = wgpu(concat!(stringify!($name), "_wgpu")) else { return };
+                super::$name(&mut *b);
+            })*
+        }
+        mod gpu_ocl {
+            use super::*;
+            $(#[test] fn $name() {
+                let Some(mut b) = ocl(concat!(stringify!($name), "_ocl")) else { return };
+                super::$name(&mut *b);
+            })*
+        }
+    };
+}
+
+on_both_gpu_backends!(queries_equal_the_cpu_twin, balls_never_tunnel);
