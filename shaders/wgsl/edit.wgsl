@@ -33,7 +33,7 @@ fn slot_sample(base: u32, i: u32) -> f32 {
     return decode(edit.prec, (w >> ((i % per) * bits)) & mask);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(EDIT_GROUP)
 fn fill_absent(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
@@ -46,7 +46,7 @@ fn fill_absent(
     }
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(EDIT_GROUP)
 fn gather_box(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
@@ -80,7 +80,7 @@ fn local_hi(j: vec4<i32>) -> vec3<i32> {
     return min(edit.region_lo.xyz + vec3<i32>(edit.region_dims.xyz) - vec3<i32>(1) - vec3<i32>(j.z, 0, j.w), vec3<i32>(n));
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(EDIT_GROUP)
 fn scatter_box(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,

@@ -64,7 +64,7 @@ fn bit_cell(n: u32, i: u32) -> vec4<u32> {
 }
 
 // Workgroups (x, y) address the word, z the job.
-@compute @workgroup_size(64)
+@compute @workgroup_size(OCC_GROUP)
 fn occupancy_words(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
@@ -130,7 +130,7 @@ var<workgroup> box_hi: atomic<u32>;
 
 // One workgroup per job (workgroup x; y unused): the tight box of the chunk's occupancy words, and
 // the record's kind and box.
-@compute @workgroup_size(256)
+@compute @workgroup_size(BOX_GROUP)
 fn chunk_box(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
