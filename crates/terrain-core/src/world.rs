@@ -152,9 +152,25 @@ impl Field for World {
 pub struct World {
     pub desc: WorldDesc,
     chunks: BTreeMap<ChunkCoord, Chunk>,
+    /// A value no other world state has had: drawn anew from a process-wide counter by every
+    /// change of the chunks (a clone shares it until either changes), so a cache of what it read
+    /// from a world can tell whether it still holds ([`World::stamp`]).
+    stamp: u64,
+}
+
+/// A fresh [`World::stamp`].
+fn next_stamp() -> u64 {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    NEXT.fetch_add(1, Ordering::Relaxed)
 }
 
 impl World {
+    /// Equal stamps of two worlds mean equal chunks (the same world unchanged, or clones of it
+    /// unchanged since); `desc`, a public field, is not covered.
+    pub fn stamp(&self) -> u64 {
+        self.stamp
+    }
+
     pub fn new(desc: WorldDesc) -> Result<World, WorldError> {
         if !(2..=256).contains(&desc.chunk_size) {
             return Err(WorldError::ChunkSize(desc.chunk_size));
@@ -165,6 +181,7 @@ impl World {
         Ok(World {
             desc,
             chunks: BTreeMap::new(),
+            stamp: next_stamp(),
         })
     }
 
@@ -242,12 +259,14 @@ impl World {
 
     /// Removes the chunk at `c` (a host copy that went stale), returning it.
     pub fn remove_chunk(&mut self, c: ChunkCoord) -> Option<Chunk> {
+        self.stamp = next_stamp();
         self.chunks.remove(&c)
     }
 
     /// Inserts (or replaces) a chunk after checking that every density is finite.
     pub fn try_insert_chunk(&mut self, c: Chunk) -> Result<(), WorldError> {
         c.check_finite(&self.desc)?;
+        self.stamp = next_stamp();
         self.chunks.insert(c.coord, c);
         Ok(())
     }
@@ -315,6 +334,7 @@ impl World {
         hi: [i32; 3],
         mut f: impl FnMut([i32; 3], f32) -> f32,
     ) -> Vec<ChunkCoord> {
+        self.stamp = next_stamp();
         let n = self.desc.chunk_size as i32;
         let lo = [lo[0], lo[1].max(0), lo[2]];
         let hi = [hi[0], hi[1].min(n), hi[2]];
@@ -398,6 +418,7 @@ impl World {
             return Err(WorldError::Iso(iso));
         }
         self.desc.iso = iso;
+        self.stamp = next_stamp();
         let p = self.desc.precision;
         let n = self.desc.chunk_size;
         self.chunks.par_iter_mut().for_each(|(_, c)| {
