@@ -100,7 +100,9 @@
 //! Every position the walker ends a substep in passed the overlap test (sweeps return free
 //! positions, nudges and snaps are sweeps too). If an edit buried it between two calls,
 //! [`Walker::step`] first pushes it out ([`push_out`]; never out through the world's floor) and
-//! removes the velocity into the push. Every loop is bounded.
+//! removes the velocity into the push; where the walker still stands where its last step ended,
+//! in a world whose [`World::stamp`] and settings are unchanged, there is nothing to push out of
+//! and the test is skipped. Every loop is bounded.
 
 pub mod course;
 
@@ -1624,6 +1626,40 @@ pub struct Walker {
     /// Substeps until a failed step-up is tried again (pushing into a wall costs one try per
     /// [`STEP_RETRY`] substeps, not one per substep).
     step_cooldown: u32,
+    /// Where the last step ended, for the next one to skip the push-out there.
+    rest: RestCache,
+}
+
+/// Where a [`Walker::step`] ended: the world (by its stamp and settings) and the capsule.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Rest {
+    stamp: u64,
+    desc: crate::world::WorldDesc,
+    base: DVec3,
+    radius: f64,
+    axis: f64,
+}
+
+/// The last [`Rest`], a cache and not state: walkers compare equal whatever it holds.
+#[derive(Clone, Debug, Default)]
+struct RestCache(Option<Rest>);
+
+impl PartialEq for RestCache {
+    fn eq(&self, _: &RestCache) -> bool {
+        true
+    }
+}
+
+impl Rest {
+    fn of(world: &World, c: &Capsule) -> Rest {
+        Rest {
+            stamp: world.stamp(),
+            desc: world.desc,
+            base: c.base,
+            radius: c.radius,
+            axis: c.axis,
+        }
+    }
 }
 
 fn follow_plane(d: DVec3, n: DVec3) -> DVec3 {
@@ -1686,6 +1722,7 @@ impl Walker {
             max_speed: 1000.0,
             accumulator: 0.0,
             step_cooldown: 0,
+            rest: RestCache::default(),
         }
     }
 
@@ -1714,7 +1751,16 @@ impl Walker {
         let s = Sampler::new(world);
         let sh = Shape::cached(c.radius, c.axis);
         let sh = &*sh;
-        let d = push_out_impl(&s, sh, c.base);
+        // Where the last step ended, in the same world unchanged since (its stamp and settings),
+        // the walker is free: every substep ends where its sweeps found it free, the invariant the
+        // substeps already rely on from one to the next. Only an edit or a move of the walker
+        // between two calls (or a new world) can bury it.
+        let rested = self.rest.0 == Some(Rest::of(world, &c));
+        let d = if rested {
+            DVec3::ZERO
+        } else {
+            push_out_impl(&s, sh, c.base)
+        };
         if d != DVec3::ZERO {
             self.position += d;
             if let Some(n) = d.try_normalize() {
@@ -1732,6 +1778,7 @@ impl Walker {
             self.substep(&s, sh, &input, &mut info);
         }
         info.substeps = k;
+        self.rest = RestCache(Some(Rest::of(world, &self.capsule())));
         info
     }
 
