@@ -6,6 +6,7 @@ use std::sync::{Mutex, MutexGuard, OnceLock};
 use render_ocl::{OclBackend, OclOptions};
 use render_wgpu::{WgpuBackend, WgpuOptions};
 use terrain_core::backend::Backend;
+use terrain_core::compare::Tolerance;
 
 pub fn require_gpu() -> bool {
     std::env::var("ISOTERRA_REQUIRE_GPU").is_ok_and(|v| v == "1")
@@ -77,6 +78,28 @@ pub fn ocl(test: &str) -> Option<MutexGuard<'static, OclBackend>> {
     }
 }
 
+/// The OpenCL kernel against the reference: `KERNEL_VS_REFERENCE` of
+/// `crates/render-ocl/tests/common/mod.rs`, where every bound is justified (PoCL: 0 differences).
+pub const OCL_VS_REFERENCE: Tolerance = Tolerance {
+    id_fraction: 0.002,
+    max_rel_dist: 1e-4,
+    mean_color: 0.5,
+    color_outlier_fraction: 0.005,
+};
+
+/// The WGSL kernel against the reference: `KERNEL_VS_REFERENCE` of
+/// `crates/render-wgpu/tests/kernel.rs` (justified there; lavapipe: bit-identical ids).
+pub const WGPU_VS_REFERENCE: Tolerance = Tolerance {
+    id_fraction: 0.001,
+    max_rel_dist: 2.0,
+    mean_color: 0.1,
+    color_outlier_fraction: 0.002,
+};
+
+/// Relative distance bound where reference and kernel hit the same voxel (`SAME_ID_MAX_REL_DIST`
+/// of `render-wgpu/tests/kernel.rs`); applied to both kernels.
+pub const SAME_ID_MAX_REL_DIST: f64 = 1e-4;
+
 /// What the test bodies shared by the GPU backends need beyond [`Backend`]: each backend's own way
 /// of saying the same thing.
 pub trait GpuBackend: Backend {
@@ -87,6 +110,8 @@ pub trait GpuBackend: Backend {
     /// Caps sample pages at `words` 32-bit words, or restores the device's size with `None`;
     /// applies from the next upload.
     fn set_max_page_words(&mut self, words: Option<usize>);
+    /// The kernel's tolerance against the CPU reference (`WGPU_VS_REFERENCE`, `OCL_VS_REFERENCE`).
+    fn kernel_vs_reference(&self) -> Tolerance;
 }
 
 impl GpuBackend for WgpuBackend {
@@ -95,6 +120,9 @@ impl GpuBackend for WgpuBackend {
     }
     fn set_max_page_words(&mut self, words: Option<usize>) {
         self.set_max_page_bytes(words.map(|w| w as u64 * 4));
+    }
+    fn kernel_vs_reference(&self) -> Tolerance {
+        WGPU_VS_REFERENCE
     }
 }
 
@@ -105,6 +133,30 @@ impl GpuBackend for OclBackend {
     fn set_max_page_words(&mut self, words: Option<usize>) {
         OclBackend::set_max_page_words(self, words);
     }
+    fn kernel_vs_reference(&self) -> Tolerance {
+        OCL_VS_REFERENCE
+    }
+}
+
+/// For each test body `name` (a function of `&mut dyn GpuBackend`, or of any `&mut dyn` trait the
+/// backends coerce to, in the calling module), the tests `gpu_wgpu::name` and `gpu_ocl::name`
+/// (skipped loudly without the device, see [`wgpu`] and [`ocl`]).
+#[macro_export]
+macro_rules! on_gpu_backends {
+    ($($name:ident),* $(,)?) => {
+        mod gpu_wgpu {
+            $(#[test] fn $name() {
+                let Some(mut b) = $crate::wgpu(concat!(stringify!($name), "_wgpu")) else { return };
+                super::$name(&mut *b);
+            })*
+        }
+        mod gpu_ocl {
+            $(#[test] fn $name() {
+                let Some(mut b) = $crate::ocl(concat!(stringify!($name), "_ocl")) else { return };
+                super::$name(&mut *b);
+            })*
+        }
+    };
 }
 
 /// Names the device of a backend, for messages.

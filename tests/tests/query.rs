@@ -5,7 +5,7 @@
 //! casts (fewer cases than the CPU's `terrain-core/tests/query.rs`: every step is a dispatch on
 //! lavapipe and PoCL). The CPU backend answers with the twin itself, so it is not compared here.
 
-use isoterra_tests::{ocl, wgpu, GpuBackend};
+use isoterra_tests::{on_gpu_backends, GpuBackend};
 use terrain_core::backend::with_reference_view_as;
 use terrain_core::layout::*;
 use terrain_core::packed::Storage;
@@ -124,24 +124,4 @@ fn balls_never_tunnel(b: &mut dyn GpuBackend) {
     );
 }
 
-/// `name_wgpu` and `name_ocl` for each body `name`.
-macro_rules! on_both_gpu_backends {
-    ($($name:ident),* $(,)?) => {
-        mod gpu_wgpu {
-            use super::*;
-            $(#[test] fn $name() {
-                let Some(mut b) = wgpu(concat!(stringify!($name), "_wgpu")) else { return };
-                super::$name(&mut *b);
-            })*
-        }
-        mod gpu_ocl {
-            use super::*;
-            $(#[test] fn $name() {
-                let Some(mut b) = ocl(concat!(stringify!($name), "_ocl")) else { return };
-                super::$name(&mut *b);
-            })*
-        }
-    };
-}
-
-on_both_gpu_backends!(queries_equal_the_cpu_twin, balls_never_tunnel);
+on_gpu_backends!(queries_equal_the_cpu_twin, balls_never_tunnel);

@@ -514,20 +514,7 @@ macro_rules! on_every_backend {
             use super::*;
             $(#[test] fn $name() { super::$name(&mut CpuBackend::new()); })*
         }
-        mod gpu_wgpu {
-            use super::*;
-            $(#[test] fn $name() {
-                let Some(mut b) = wgpu(concat!(stringify!($name), "_wgpu")) else { return };
-                super::$name(&mut *b);
-            })*
-        }
-        mod gpu_ocl {
-            use super::*;
-            $(#[test] fn $name() {
-                let Some(mut b) = ocl(concat!(stringify!($name), "_ocl")) else { return };
-                super::$name(&mut *b);
-            })*
-        }
+        isoterra_tests::on_gpu_backends!($($name),*);
     };
 }
 

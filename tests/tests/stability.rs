@@ -24,7 +24,7 @@
 
 use std::sync::OnceLock;
 
-use isoterra_tests::{ocl, wgpu};
+use isoterra_tests::{ocl, wgpu, OCL_VS_REFERENCE, SAME_ID_MAX_REL_DIST, WGPU_VS_REFERENCE};
 use terrain_core::backend::{render_reference, Backend};
 use terrain_core::camera::Camera;
 use terrain_core::compare::{compare, Tolerance, POISON};
@@ -39,27 +39,6 @@ use terrain_core::world::{
 };
 use terrain_core::{Features, KernelConfig, Method, Precision};
 
-/// The OpenCL kernel against the reference: `KERNEL_VS_REFERENCE` of
-/// `crates/render-ocl/tests/common/mod.rs`, where every bound is justified (PoCL: 0 differences).
-const OCL_VS_REFERENCE: Tolerance = Tolerance {
-    id_fraction: 0.002,
-    max_rel_dist: 1e-4,
-    mean_color: 0.5,
-    color_outlier_fraction: 0.005,
-};
-
-/// The WGSL kernel against the reference: `KERNEL_VS_REFERENCE` of
-/// `crates/render-wgpu/tests/kernel.rs` (justified there; lavapipe: bit-identical ids).
-const WGPU_VS_REFERENCE: Tolerance = Tolerance {
-    id_fraction: 0.001,
-    max_rel_dist: 2.0,
-    mean_color: 0.1,
-    color_outlier_fraction: 0.002,
-};
-
-/// Relative distance bound where reference and kernel hit the same voxel (`SAME_ID_MAX_REL_DIST`
-/// of `render-wgpu/tests/kernel.rs`); applied to both kernels.
-const SAME_ID_MAX_REL_DIST: f64 = 1e-4;
 
 /// Crossings shallower than this (density units) are tangencies at f32 rounding level that an f32
 /// method may see either way (as in `terrain-core/tests/intersect.rs`).

@@ -102,49 +102,6 @@ fn presets_match_reference_for_every_method() {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
-/// Light beyond the thesis (AO, soft shadows, the lamp) on the overview, frames 0 and 3 of a
-/// progressive sequence, against the reference.
-#[test]
-fn light_matches_reference() {
-    let Some(mut b) = common::backend("light_matches_reference") else {
-        return;
-    };
-    let device = b.info().device;
-    let world = world_of("overview");
-    b.upload_world(world).unwrap();
-    let mut scene = preset("overview");
-    scene.render.features.ao = true;
-    scene.render.features.soft_shadows = true;
-    scene.render.features.lamp = true;
-    let mut failures = Vec::new();
-    for index in [0, 3] {
-        let mut frame = scene.frame(world, WIDTH, HEIGHT);
-        frame.frame_index = index;
-        let reference = render_reference(world, &frame).unwrap();
-        let out = b.render(&frame, scene.kernel_config()).unwrap();
-        let stem = format!("overview-light-f{index}");
-        match check_against(
-            &stem,
-            &device,
-            WIDTH,
-            HEIGHT,
-            &reference,
-            &out.pixels,
-            &KERNEL_VS_REFERENCE,
-        ) {
-            Ok(s) => eprintln!(
-                "{stem}: ids differ {}, colour max {} mean {:.4}, outliers {}",
-                s.hit_mismatch + s.voxel_mismatch,
-                s.max_color,
-                s.mean_color,
-                s.color_outliers
-            ),
-            Err(e) => failures.push(e),
-        }
-    }
-    assert!(failures.is_empty(), "{}", failures.join("\n"));
-}
-
 #[test]
 fn generic_equals_specialised() {
     let Some(mut b) = common::backend("generic_equals_specialised") else {
@@ -558,50 +515,4 @@ fn frames_for_another_world_or_variant_are_rejected() {
     // Tolerances used here really are finite limits (guards against an accidental `f64::MAX`).
     let t: Tolerance = KERNEL_VS_REFERENCE;
     assert!(t.id_fraction < 0.01 && t.max_rel_dist < 1e-3 && t.color_outlier_fraction < 0.01);
-}
-
-/// Sparse storage renders what the reference renders from the same sparse layout (which is the
-/// dense image, terrain-core's `tests/sparse.rs`), for every preset; edits and fetches on the device
-/// refuse a sparse world.
-#[test]
-fn sparse_storage_matches_reference() {
-    use terrain_core::backend::{render_reference_as, BackendError};
-    use terrain_core::packed::Storage;
-    let Some(mut b) = common::backend("sparse_storage_matches_reference") else {
-        return;
-    };
-    let device = b.info().device;
-    let mut failures = Vec::new();
-    for name in PRESETS {
-        let world = world_of(name);
-        let scene = preset(name);
-        let frame = scene.frame(world, WIDTH, HEIGHT);
-        let reference = render_reference_as(world, Storage::Sparse, &frame).unwrap();
-        b.upload_world_as(world, Storage::Sparse).unwrap();
-        let out = b.render(&frame, scene.kernel_config()).unwrap();
-        let stem = format!("{name}-sparse");
-        match check_against(
-            &stem,
-            &device,
-            WIDTH,
-            HEIGHT,
-            &reference,
-            &out.pixels,
-            &KERNEL_VS_REFERENCE,
-        ) {
-            Ok(s) => eprintln!(
-                "{stem}: ids differ {}, colour max {} mean {:.4}",
-                s.hit_mismatch + s.voxel_mismatch,
-                s.max_color,
-                s.mean_color
-            ),
-            Err(e) => failures.push(e),
-        }
-    }
-    let refused = b.fetch_chunks(&[ChunkCoord { x: 0, z: 0 }]);
-    assert!(
-        matches!(refused, Err(BackendError::Unsupported { .. })),
-        "{refused:?}"
-    );
-    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }

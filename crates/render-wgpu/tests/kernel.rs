@@ -273,17 +273,8 @@ fn feature_sets_and_precisions_match_reference() {
     for p in [Precision::F16, Precision::U16, Precision::U8] {
         variants.push((p.label().into(), base, p, Method::Exact));
     }
-    // Light beyond the thesis: AO, soft shadows and the lamp; `-f3` is frame 3 of a progressive
-    // sequence (other AO and sun samples, sub-pixel offsets).
-    let light = Features {
-        ao: true,
-        soft_shadows: true,
-        lamp: true,
-        ..base
-    };
-    for label in ["light", "light-f3"] {
-        variants.push((label.into(), light, Precision::F32, Method::Exact));
-    }
+    // Light (AO, soft shadows, the lamp) is `light_matches_reference` of the cross-backend crate
+    // (`tests/tests/reference.rs`), on both GPU backends.
     let mut cases = Vec::new();
     for (label, features, precision, method) in variants {
         let mut scene = terrain_core::scene::Scene::preset("water").unwrap();
@@ -300,10 +291,7 @@ fn feature_sets_and_precisions_match_reference() {
     let device = device_name(&b);
     let mut failures = Vec::new();
     for (label, case) in &cases {
-        let mut frame = case.frame();
-        if label.ends_with("-f3") {
-            frame.frame_index = 3;
-        }
+        let frame = case.frame();
         let reference = render_reference(&case.world, &frame).unwrap();
         b.upload_world(&case.world).unwrap();
         let spec = case.scene.kernel_config();
@@ -699,61 +687,4 @@ fn unknown_adapter_is_reported() {
         Err(BackendError::NoDevice(msg)) => assert!(msg.contains(&found), "{msg}"),
         other => panic!("expected NoDevice, got {other:?}"),
     }
-}
-
-/// Sparse storage (a brick table and the bricks with surface, `terrain_core::sparse`) renders what
-/// the reference renders from the same sparse layout, for every preset, in one page and in several;
-/// and the reference's sparse image is the dense one (terrain-core's `tests/sparse.rs`), so the
-/// kernel draws the dense world's picture from the sparse world. Edits and fetches on the device
-/// refuse a sparse world instead of writing dense slots into it.
-#[test]
-fn sparse_storage_matches_reference() {
-    use terrain_core::backend::render_reference_as;
-    use terrain_core::packed::Storage;
-    let Some(mut b) = backend("sparse_storage_matches_reference") else {
-        return;
-    };
-    let device = device_name(&b);
-    let mut failures = Vec::new();
-    for preset in PRESETS {
-        let case = Case::new(preset);
-        let frame = case.frame();
-        let reference = render_reference_as(&case.world, Storage::Sparse, &frame).unwrap();
-        assert_eq!(reference, render_reference(&case.world, &frame).unwrap());
-        // Several chunks' regions per page, several pages.
-        let regions = terrain_core::packed::PackedWorld::layout_storage(
-            &case.world,
-            terrain_core::packed::PagePolicy::PerChunk,
-            Storage::Sparse,
-        )
-        .unwrap();
-        let largest = regions.page_words.iter().max().copied().unwrap() as u64;
-        // Paging is a property of the layout, not of the scene: one preset covers it.
-        let page_sizes = if preset == "overview" {
-            vec![None, Some(largest * 4 * 3)]
-        } else {
-            vec![None]
-        };
-        for pages in page_sizes {
-            b.set_max_page_bytes(pages);
-            b.upload_world_as(&case.world, Storage::Sparse).unwrap();
-            let actual = render_uploaded(&mut b, &frame, case.scene.kernel_config());
-            let paged = if pages.is_some() { "paged" } else { "one-page" };
-            let stem = file_stem(&["wgpu", &device, preset, "sparse", paged]);
-            let (_, line, r) = judge(&stem, &frame, &reference, &actual, &KERNEL_VS_REFERENCE);
-            println!("{line}");
-            if let Err(e) = r {
-                failures.push(e);
-            }
-        }
-    }
-    let refused = b.fetch_chunks(&[ChunkCoord { x: 0, z: 0 }]);
-    b.set_max_page_bytes(None);
-    b.upload_world(&Case::new("overview").world).unwrap();
-    drop(b);
-    assert!(
-        matches!(refused, Err(BackendError::Unsupported { .. })),
-        "{refused:?}"
-    );
-    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
