@@ -251,16 +251,14 @@ pub fn markdown(rows: &[QueryRow], controller: &[ControllerRow]) -> String {
              | scene | caller Hz | substeps per step | µs per step | min µs | µs per substep |\n|---|---|---|---|---|---|"
         );
         for r in controller {
-            let _ = writeln!(
-                s,
-                "| {} | {} | {:.2} | {:.2} | {:.2} | {:.2} |",
-                r.scene,
-                r.hz,
+            let figures = [
                 r.substeps_per_step,
                 r.us_per_step_median,
                 r.us_per_step_min,
-                r.us_per_substep_median
-            );
+                r.us_per_substep_median,
+            ]
+            .map(|v| format!("{v:.2}"));
+            let _ = writeln!(s, "| {} | {} | {} |", r.scene, r.hz, figures.join(" | "));
         }
     }
     s
