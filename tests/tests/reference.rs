@@ -76,12 +76,21 @@ fn judge(
     }
     let name: String = format!("{device}-{stem}")
         .chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
         .collect();
     let paths = write_diff_images(&diff_dir(), &name, W, H, reference, actual)
         .map(|p| format!("{p:?}"))
         .unwrap_or_else(|io| format!("<not written: {io}>"));
-    Err(format!("{stem}: {}\n  {stats:?}\n  images {paths}", errors.join("; ")))
+    Err(format!(
+        "{stem}: {}\n  {stats:?}\n  images {paths}",
+        errors.join("; ")
+    ))
 }
 
 /// Sparse storage (a brick table and the bricks with surface, `terrain_core::sparse`) renders what
@@ -116,7 +125,13 @@ fn sparse_storage_matches_reference(b: &mut dyn GpuBackend) {
                 .unwrap_or_else(|e| panic!("{e}"))
                 .pixels;
             let paged = if pages.is_some() { "paged" } else { "one-page" };
-            if let Err(e) = judge(b, &format!("{preset}-sparse-{paged}"), &reference, &actual, &tol) {
+            if let Err(e) = judge(
+                b,
+                &format!("{preset}-sparse-{paged}"),
+                &reference,
+                &actual,
+                &tol,
+            ) {
                 failures.push(e);
             }
         }
@@ -127,7 +142,8 @@ fn sparse_storage_matches_reference(b: &mut dyn GpuBackend) {
     let refused = b.fetch_chunks(&[ChunkCoord { x: 0, z: 0 }]);
     // Leave a dense world for the next test on this backend.
     b.set_max_page_words(None);
-    b.upload_world(&dense.expect("overview is a preset")).unwrap();
+    b.upload_world(&dense.expect("overview is a preset"))
+        .unwrap();
     assert!(
         matches!(refused, Err(BackendError::Unsupported { .. })),
         "{refused:?}"

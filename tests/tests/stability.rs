@@ -39,7 +39,6 @@ use terrain_core::world::{
 };
 use terrain_core::{Features, KernelConfig, Method, Precision};
 
-
 /// Crossings shallower than this (density units) are tangencies at f32 rounding level that an f32
 /// method may see either way (as in `terrain-core/tests/intersect.rs`).
 const DEPTH_EPS: f64 = 1e-5;
