@@ -30,7 +30,8 @@ pub struct SparseRow {
     /// Bricks with surface (stored) out of all bricks of the dense chunks.
     pub stored_bricks: usize,
     pub bricks: usize,
-    /// Host time of packing the world sparsely (ms).
+    /// Host time of packing the world sparsely (ms): the backend's upload (layout, occupancy and
+    /// pages, `Backend::last_pack`), or the layout alone where the backend does not report it.
     pub pack_ms: f64,
     /// Device memory the backend reports with the sparse world uploaded.
     pub device_bytes: Option<u64>,
@@ -52,10 +53,20 @@ pub fn rows(
     frames: usize,
 ) -> Result<SparseRow> {
     let dense = PackedWorld::layout(world, PagePolicy::PerChunk)?;
-    let t = Instant::now();
-    let sparse = PackedWorld::layout_storage(world, PagePolicy::PerChunk, Storage::Sparse)?;
-    let pack_ms = t.elapsed().as_secs_f64() * 1e3;
     be.upload_world_as(world, Storage::Sparse)?;
+    // The backend's own packing where it reports it; the world is packed here only where not.
+    let pack = match be.last_pack() {
+        Some(p) => p,
+        None => {
+            let t = Instant::now();
+            let sparse = PackedWorld::layout_storage(world, PagePolicy::PerChunk, Storage::Sparse)?;
+            terrain_core::backend::HostPack {
+                sparse: sparse.sparse_stats,
+                ms: t.elapsed().as_secs_f64() * 1e3,
+            }
+        }
+    };
+    let pack_ms = pack.ms;
     let mut times = Vec::new();
     for &(w, h) in sizes {
         let frame = variant_scene.frame(world, w, h);
@@ -63,7 +74,7 @@ pub fn rows(
             time_frames(be, &frame, variant_scene.kernel_config(), warmup, frames)?;
         times.push((w, h, gmed.unwrap_or(wall)));
     }
-    let st = sparse.sparse_stats;
+    let st = pack.sparse;
     let row = SparseRow {
         backend: backend.into(),
         scene: name.into(),

@@ -193,6 +193,8 @@ pub struct OclBackend {
     frame_buf: Buffer<u32>,
     out: Option<Buffer<u32>>,
     pub(crate) stats: UploadStats,
+    /// The host side of the last `upload_world_as` (`Backend::last_pack`).
+    last_pack: Option<terrain_core::backend::HostPack>,
     /// The compute program (generation and occupancy), built on the first `generate_world`.
     pub(crate) compute: Option<OclCompute>,
     /// Display buffers and the frames in flight (dropped before the queues: it waits for its reads).
@@ -318,6 +320,7 @@ impl OclBackend {
             frame_buf,
             out: None,
             stats: UploadStats::default(),
+            last_pack: None,
             compute: None,
             display: None,
             read_back: 0,
@@ -715,6 +718,7 @@ impl Backend for OclBackend {
     }
 
     fn upload_world(&mut self, world: &World) -> Result<(), BackendError> {
+        self.last_pack = None;
         let coords: Vec<ChunkCoord> = world.chunks().map(|c| c.coord).collect();
         let packed = resident_layout(&world.desc, &coords, self.max_page_words)?;
         let records: Vec<_> = packed
@@ -737,6 +741,7 @@ impl Backend for OclBackend {
             return self.upload_world(world);
         }
         let up = terrain_core::backend::WorldUpload::new(world, storage, self.max_page_words)?;
+        self.last_pack = Some(up.pack);
         let host_words = up.words();
         let words = self.allocate_world(world.desc, up.packed, &up.records)? + host_words;
         let w = self.world.as_ref().expect("allocated");
@@ -747,6 +752,10 @@ impl Backend for OclBackend {
         self.stats.full_uploads += 1;
         self.stats.last_words = words;
         Ok(())
+    }
+
+    fn last_pack(&self) -> Option<terrain_core::backend::HostPack> {
+        self.last_pack
     }
 
     fn update_chunks(&mut self, world: &World, touched: &[ChunkCoord]) -> Result<(), BackendError> {

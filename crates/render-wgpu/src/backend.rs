@@ -156,6 +156,8 @@ pub struct WgpuBackend {
     display_gpu_ms: Option<f64>,
     pick_buffer: wgpu::Buffer,
     pub(crate) stats: UploadStats,
+    /// The host side of the last `upload_world_as` (`Backend::last_pack`).
+    last_pack: Option<terrain_core::backend::HostPack>,
     max_page_bytes: Option<u64>,
     pub(crate) resident: Option<crate::resident::ResidentKernels>,
     pub(crate) edit: Option<crate::resident::EditKernels>,
@@ -392,6 +394,7 @@ impl WgpuBackend {
             display_gpu_ms: None,
             pick_buffer,
             stats: UploadStats::default(),
+            last_pack: None,
             max_page_bytes: options.max_page_bytes,
             resident: None,
             edit: None,
@@ -1026,6 +1029,7 @@ impl Backend for WgpuBackend {
     }
 
     fn upload_world(&mut self, world: &World) -> Result<(), BackendError> {
+        self.last_pack = None;
         let packed = self.layout_for(world)?;
         self.full_upload(world, packed)
     }
@@ -1035,6 +1039,7 @@ impl Backend for WgpuBackend {
             return self.upload_world(world);
         }
         let up = terrain_core::backend::WorldUpload::new(world, storage, self.max_page_words())?;
+        self.last_pack = Some(up.pack);
         let host_words = up.words() as u64;
         let mut bytes = self.allocate_world(world.desc, up.packed, &up.records)?;
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
@@ -1049,6 +1054,10 @@ impl Backend for WgpuBackend {
         self.stats.full_uploads += 1;
         self.stats.last_bytes = bytes;
         Ok(())
+    }
+
+    fn last_pack(&self) -> Option<terrain_core::backend::HostPack> {
+        self.last_pack
     }
 
     fn update_chunks(&mut self, world: &World, touched: &[ChunkCoord]) -> Result<(), BackendError> {

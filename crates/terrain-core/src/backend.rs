@@ -114,6 +114,12 @@ pub trait Backend {
             }),
         }
     }
+    /// What the last [`Backend::upload_world_as`] packed on the host (so a report of the sparse
+    /// layout need not pack the world a second time); `None` after a dense upload and where the
+    /// backend does not say.
+    fn last_pack(&self) -> Option<HostPack> {
+        None
+    }
     /// Re-uploads the data of chunks an edit touched (falls back to a full upload when the layout
     /// changed, e.g. a uniform chunk became dense).
     fn update_chunks(&mut self, world: &World, touched: &[ChunkCoord]) -> Result<(), BackendError>;
@@ -284,6 +290,17 @@ pub struct WorldUpload {
     pub records: Vec<crate::layout::ChunkRecord>,
     pub occupancy: Vec<u32>,
     pub pages: Vec<Vec<u32>>,
+    /// What making it cost on the host.
+    pub pack: HostPack,
+}
+
+/// The host side of an upload, for reports ([`Backend::last_pack`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct HostPack {
+    /// The layout's sparse statistics (zero for dense storage).
+    pub sparse: crate::sparse::SparseStats,
+    /// Host time of the layout, the occupancy buffer and the pages (ms).
+    pub ms: f64,
 }
 
 impl WorldUpload {
@@ -292,6 +309,7 @@ impl WorldUpload {
         storage: Storage,
         max_page_words: usize,
     ) -> Result<WorldUpload, BackendError> {
+        let t = std::time::Instant::now();
         let policy = PagePolicy::Pooled { max_page_words };
         let packed = PackedWorld::layout_storage(world, policy, storage)?;
         let records = packed.records.clone();
@@ -299,11 +317,16 @@ impl WorldUpload {
         let pages = (0..packed.page_words.len())
             .map(|p| packed.page(world, p))
             .collect();
+        let pack = HostPack {
+            sparse: packed.sparse_stats,
+            ms: t.elapsed().as_secs_f64() * 1e3,
+        };
         Ok(WorldUpload {
             packed,
             records,
             occupancy,
             pages,
+            pack,
         })
     }
 
