@@ -217,6 +217,9 @@ pub struct BenchReport {
     /// Batched ray and sphere queries (issue 16).
     #[serde(default)]
     pub queries: Vec<crate::bench_query::QueryRow>,
+    /// The character controller's step on the CPU (issue 16, with the queries).
+    #[serde(default)]
+    pub controller: Vec<crate::bench_query::ControllerRow>,
     /// The streamed flight (issue 13, `--sections flight`).
     #[serde(default)]
     pub flight: Vec<crate::bench_stream::FlightRow>,
@@ -557,6 +560,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
     if sections.iter().any(|s| s == "queries") {
         crate::check_count(args.queries, "--queries")?;
         crate::bench_query::run(args, &backends, &mut report)?;
+        crate::bench_query::run_controller(args, &mut report);
     }
     if sections.iter().any(|s| s == "flight") {
         crate::bench_stream::run(args, &backends, &mut report)?;
@@ -584,6 +588,9 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
         }
         if report.queries.is_empty() {
             report.queries = old.queries;
+        }
+        if report.controller.is_empty() {
+            report.controller = old.controller;
         }
         if report.flight.is_empty() {
             report.flight = old.flight;
@@ -851,7 +858,7 @@ pub fn markdown(r: &BenchReport) -> String {
             let _ = writeln!(s, "\n- {} {}: {}", row.backend, row.what, row.detail);
         }
     }
-    s += &crate::bench_query::markdown(&r.queries);
+    s += &crate::bench_query::markdown(&r.queries, &r.controller);
     s += &crate::bench_stream::markdown(&r.flight);
     if !r.notes.is_empty() {
         let _ = writeln!(s, "\n## Notes\n");

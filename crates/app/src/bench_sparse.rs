@@ -30,7 +30,8 @@ pub struct SparseRow {
     /// Bricks with surface (stored) out of all bricks of the dense chunks.
     pub stored_bricks: usize,
     pub bricks: usize,
-    /// Host time of packing the world sparsely (ms).
+    /// Host time of packing the world sparsely (ms): the backend's upload (layout, occupancy and
+    /// pages, `Backend::last_pack`), or the layout alone where the backend does not report it.
     pub pack_ms: f64,
     /// Device memory the backend reports with the sparse world uploaded.
     pub device_bytes: Option<u64>,
@@ -52,10 +53,20 @@ pub fn rows(
     frames: usize,
 ) -> Result<SparseRow> {
     let dense = PackedWorld::layout(world, PagePolicy::PerChunk)?;
-    let t = Instant::now();
-    let sparse = PackedWorld::layout_storage(world, PagePolicy::PerChunk, Storage::Sparse)?;
-    let pack_ms = t.elapsed().as_secs_f64() * 1e3;
     be.upload_world_as(world, Storage::Sparse)?;
+    // The backend's own packing where it reports it; the world is packed here only where not.
+    let pack = match be.last_pack() {
+        Some(p) => p,
+        None => {
+            let t = Instant::now();
+            let sparse = PackedWorld::layout_storage(world, PagePolicy::PerChunk, Storage::Sparse)?;
+            terrain_core::backend::HostPack {
+                sparse: sparse.sparse_stats,
+                ms: t.elapsed().as_secs_f64() * 1e3,
+            }
+        }
+    };
+    let pack_ms = pack.ms;
     let mut times = Vec::new();
     for &(w, h) in sizes {
         let frame = variant_scene.frame(world, w, h);
@@ -63,7 +74,7 @@ pub fn rows(
             time_frames(be, &frame, variant_scene.kernel_config(), warmup, frames)?;
         times.push((w, h, gmed.unwrap_or(wall)));
     }
-    let st = sparse.sparse_stats;
+    let st = pack.sparse;
     let row = SparseRow {
         backend: backend.into(),
         scene: name.into(),
@@ -173,8 +184,7 @@ pub fn world_rows(
     strip_budget: u64,
 ) -> Result<Vec<SparseWorldRow>> {
     use rayon::prelude::*;
-    use terrain_core::resident::GenSpec;
-    use terrain_core::world::{ChunkCoord, ChunkData};
+    use terrain_core::world::ChunkData;
     let mut rows = Vec::new();
     for &(wx, wz) in worlds {
         let mut s = scene.clone();
@@ -188,16 +198,10 @@ pub fn world_rows(
         let mut x0 = 0;
         while x0 < wx {
             let w = strip.min(wx - x0);
-            let spec = GenSpec {
-                desc,
-                params: s.generator(),
-                seed: s.world.seed,
-                origin: ChunkCoord {
-                    x: s.world.origin[0] + x0 as i32,
-                    z: s.world.origin[1],
-                },
-                extent: [w, wz],
-            };
+            // One strip of the scene's world.
+            let mut spec = s.gen_spec();
+            spec.origin.x += x0 as i32;
+            spec.extent = [w, wz];
             let t = Instant::now();
             match be.generate_world(&spec)? {
                 Some(ms) => gpu_ms += ms,

@@ -5,10 +5,8 @@
 use anyhow::{bail, Result};
 use terrain_core::backend::Backend;
 use terrain_core::camera::Camera;
-use terrain_core::resident::GenSpec;
 use terrain_core::scene::{Scene, StreamSpec};
 use terrain_core::stream::{ChunkStore, MemoryStore, StreamSource, StreamStats, Streamer};
-use terrain_core::world::ChunkCoord;
 
 /// The streaming flags of `render` and `view`.
 #[derive(clap::Args, Debug, Clone, Default)]
@@ -69,18 +67,7 @@ pub fn source(scene: &Scene) -> StreamSource {
 
 /// The scene's camera, framed on its `chunks` × `origin` rectangle (where the flight starts).
 pub fn start_camera(scene: &Scene) -> Camera {
-    let w = &scene.world;
-    let rect = GenSpec {
-        desc: scene.world_desc(),
-        params: scene.generator(),
-        seed: w.seed,
-        origin: ChunkCoord {
-            x: w.origin[0],
-            z: w.origin[1],
-        },
-        extent: w.chunks,
-    };
-    scene.camera_for(&rect)
+    scene.camera_for(&scene.gen_spec())
 }
 
 /// Starts the stream of `scene` on `be` (its `[world.stream]` settings; edits kept in `store`).

@@ -40,7 +40,7 @@ use crate::compute::{dev, event_ms};
 
 /// `shaders/cl/fetch.cl`, embedded.
 pub const FETCH_CL: &str = include_str!("../../../shaders/cl/fetch.cl");
-use terrain_core::reference::fetch::{bench_variants, sum_variants, FetchRunner};
+use terrain_core::reference::fetch::{bench_variants, sum_variants, FetchRunner, RawRun};
 pub use terrain_core::reference::fetch::{
     cpu_sums, group_size, order_axes, voxel_of, FetchSums, FetchTiming, ORDERS,
 };
@@ -219,7 +219,7 @@ impl Fetcher {
         order: &'static str,
         storage: usize,
         reps: usize,
-    ) -> Result<(Vec<f64>, Vec<f64>, Vec<f32>), FetchError> {
+    ) -> Result<RawRun, FetchError> {
         // The order is checked before anything is dispatched (`run_variant` relies on it).
         order_axes(order).ok_or_else(|| FetchError::Invalid(format!("unknown order `{order}`")))?;
         let kernel = self.kernel(order, storage)?;
@@ -283,7 +283,7 @@ impl FetchRunner for Fetcher {
         order: &'static str,
         storage: usize,
         reps: usize,
-    ) -> Result<(Vec<f64>, Vec<f64>, Vec<f32>), FetchError> {
+    ) -> Result<RawRun, FetchError> {
         self.run_dispatches(order, storage, reps)
     }
 }

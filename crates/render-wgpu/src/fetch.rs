@@ -35,7 +35,7 @@ pub const FETCH_WGSL: &str = include_str!("../../../shaders/wgsl/fetch.wgsl");
 /// Entry points: storage buffer, 3D texture.
 pub const BUFFER_ENTRY: &str = "fetch_buffer";
 pub const TEXTURE_ENTRY: &str = "fetch_texture";
-use terrain_core::reference::fetch::{bench_variants, sum_variants, FetchRunner};
+use terrain_core::reference::fetch::{bench_variants, sum_variants, FetchRunner, RawRun};
 pub use terrain_core::reference::fetch::{
     cpu_sums, group_size, order_axes, voxel_of, FetchSums, FetchTiming, ORDERS,
 };
@@ -368,7 +368,7 @@ impl<'a> Fetcher<'a> {
         order: &'static str,
         storage: usize,
         reps: usize,
-    ) -> Result<(Vec<f64>, Vec<f64>, Vec<f32>), FetchError> {
+    ) -> Result<RawRun, FetchError> {
         let pipeline = self.pipeline(order, storage)?;
         let n = self.n as usize;
         let scope_oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
@@ -437,7 +437,7 @@ impl FetchRunner for Fetcher<'_> {
         order: &'static str,
         storage: usize,
         reps: usize,
-    ) -> Result<(Vec<f64>, Vec<f64>, Vec<f32>), FetchError> {
+    ) -> Result<RawRun, FetchError> {
         self.run_dispatches(order, storage, reps)
     }
 }

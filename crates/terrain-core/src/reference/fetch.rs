@@ -93,6 +93,9 @@ pub fn cpu_sums(n: u32, samples: &[f32]) -> Vec<f32> {
 
 /// A device's fetch kernels (the part its API forces); the bench and the sums around them are
 /// written once ([`bench_variants`], [`sum_variants`]).
+/// Kernel ms and wall ms of each timed dispatch, and the raw sums in dispatch order.
+pub type RawRun = (Vec<f64>, Vec<f64>, Vec<f32>);
+
 pub trait FetchRunner {
     type Error;
     /// Voxels per edge of the chunk the runner holds.
@@ -105,7 +108,7 @@ pub trait FetchRunner {
         order: &'static str,
         storage: usize,
         reps: usize,
-    ) -> Result<(Vec<f64>, Vec<f64>, Vec<f32>), Self::Error>;
+    ) -> Result<RawRun, Self::Error>;
 }
 
 /// One variant: the medians over `reps` dispatches (`None` / 0 when `reps` is 0 or the device did
