@@ -1391,6 +1391,8 @@ fn sweep(s: &Sampler, sh: &Shape, a: DVec3, delta: DVec3, start_free: bool) -> O
 }
 
 /// Shrinks `[ta, tb]` (free at `ta`, blocked at `tb`) to at most [`SWEEP_TOLERANCE`] voxels.
+// The sweep's state is passed whole: a struct for one private call site would only rename it.
+#[allow(clippy::too_many_arguments)]
 fn refine(
     s: &Sampler,
     sh: &Shape,

@@ -281,10 +281,10 @@ pub fn surface_nets(world: &World, scale: f32) -> Mesh {
                                 continue;
                             }
                             let t = ((iso - c[a]) / (c[b] - c[a])).clamp(0.0, 1.0) as f64;
-                            for ax in 0..3 {
+                            for (ax, s) in sum.iter_mut().enumerate() {
                                 let pa = ((a >> ax) & 1) as f64;
                                 let pb = ((b >> ax) & 1) as f64;
-                                sum[ax] += pa + (pb - pa) * t;
+                                *s += pa + (pb - pa) * t;
                             }
                             count += 1;
                         }

@@ -133,8 +133,7 @@ pub fn intersect_exact(c: &[f32; 8], qa: Vec3, qb: Vec3, iso: f32) -> Option<f32
     let bounds = [0.0f32, r1, r2, 1.0];
     let mut a = 0.0f32;
     let mut ga = eval_cubic(&k, 0.0);
-    for j in 1..4 {
-        let b = bounds[j];
+    for &b in &bounds[1..] {
         let gb = eval_cubic(&k, b);
         if inside(ga) != inside(gb) {
             return Some(refine_illinois(&k, a, b, ga, gb));
