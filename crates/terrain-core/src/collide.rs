@@ -30,7 +30,9 @@
 //!   density lies within a few hundredths of iso (flat near-iso plateaus, the falloff of brush
 //!   strokes);
 //! - where the capsule crosses the world's top or bottom (which cut solid flat, with a sharp rim),
-//!   a circle of points in that plane.
+//!   a circle of points in that plane; where it crosses a chunk face x = k·n or z = k·n (the
+//!   world's sides, where the chunk beyond is not resident, cut solid the same way), the outline
+//!   of its section in that plane.
 //!
 //! Tolerance: no proof, but a measurement. Against an independent dense reference (trilinear
 //! interpolation of `World::sample` on 600–1500 directions, rings every 0.05 voxels, shells 4 % of
@@ -1199,6 +1201,56 @@ fn eval(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval {
                 if f - s.iso > g {
                     g = f - s.iso;
                     worst = p;
+                }
+            }
+        }
+    }
+    // The chunk faces x = k·n and z = k·n cut solid flat too where the chunk beyond is not
+    // resident (the world's sides): the same sharp rim. Where the capsule crosses such a plane,
+    // the outline of its section there (a flat capsule: two half circles and two vertical sides)
+    // is sampled, a hair to each side of the plane so that the resident side answers.
+    let nf = s.n as f64;
+    for across in [0usize, 2] {
+        let c = if across == 0 { base.x } else { base.z };
+        let (k0, k1) = (
+            ((c - sh.reach) / nf).ceil() as i64,
+            ((c + sh.reach) / nf).floor() as i64,
+        );
+        for k in k0..=k1 {
+            let plane = k as f64 * nf;
+            let d = (plane - c).abs();
+            if d >= sh.reach {
+                continue;
+            }
+            let rho = (sh.reach * sh.reach - d * d).sqrt();
+            let sides = (sh.axis / 0.4).ceil().max(1.0) as usize;
+            let outline = ring(false)
+                .iter()
+                .map(|dir| {
+                    let y = if dir.y < 0.0 {
+                        base.y
+                    } else {
+                        base.y + sh.axis
+                    };
+                    (rho * dir.x, y + rho * dir.y)
+                })
+                .chain((0..=sides).flat_map(|i| {
+                    let y = base.y + sh.axis * i as f64 / sides as f64;
+                    [(-rho, y), (rho, y)]
+                }));
+            for (u, y) in outline {
+                for side in [-1e-9, 1e-9] {
+                    let p = if across == 0 {
+                        DVec3::new(plane + side, y, base.z + u)
+                    } else {
+                        DVec3::new(base.x + u, y, plane + side)
+                    };
+                    if let Some(f) = s.density(p) {
+                        if f - s.iso > g {
+                            g = f - s.iso;
+                            worst = p;
+                        }
+                    }
                 }
             }
         }
