@@ -3,10 +3,13 @@
 
 use std::sync::{Mutex, MutexGuard, OnceLock};
 
+use render_ocl::compute::OclCompute;
 use render_ocl::{OclBackend, OclOptions};
+use render_wgpu::compute::GpuCompute;
 use render_wgpu::{WgpuBackend, WgpuOptions};
 use terrain_core::backend::Backend;
 use terrain_core::compare::Tolerance;
+use terrain_core::compute::ComputeDevice;
 use terrain_core::world::{Chunk, ChunkData};
 
 pub fn require_gpu() -> bool {
@@ -141,23 +144,86 @@ impl GpuBackend for OclBackend {
 
 /// For each test body `name` (a function of `&mut dyn GpuBackend`, or of any `&mut dyn` trait the
 /// backends coerce to, in the calling module), the tests `gpu_wgpu::name` and `gpu_ocl::name`
-/// (skipped loudly without the device, see [`wgpu`] and [`ocl`]).
+/// (skipped loudly without the device, see [`wgpu`] and [`ocl`]). Attributes before a name
+/// (`#[ignore = "why"]`) go on both of its tests.
 #[macro_export]
 macro_rules! on_gpu_backends {
-    ($($name:ident),* $(,)?) => {
+    ($($(#[$m:meta])* $name:ident),* $(,)?) => {
         mod gpu_wgpu {
-            $(#[test] fn $name() {
+            $(#[test] $(#[$m])* fn $name() {
                 let Some(mut b) = $crate::wgpu(concat!(stringify!($name), "_wgpu")) else { return };
                 super::$name(&mut *b);
             })*
         }
         mod gpu_ocl {
-            $(#[test] fn $name() {
+            $(#[test] $(#[$m])* fn $name() {
                 let Some(mut b) = $crate::ocl(concat!(stringify!($name), "_ocl")) else { return };
                 super::$name(&mut *b);
             })*
         }
     };
+}
+
+/// What the compute test bodies need beyond [`ComputeDevice`]: each compute object's own way of
+/// saying it.
+pub trait GpuComputeDevice: ComputeDevice {
+    /// Whether kernel calls report `gpu_ms` (wgpu timestamp queries, an OpenCL profiling queue).
+    fn has_timestamps(&self) -> bool;
+}
+
+impl GpuComputeDevice for GpuCompute {
+    fn has_timestamps(&self) -> bool {
+        GpuCompute::has_timestamps(self)
+    }
+}
+
+impl GpuComputeDevice for OclCompute {
+    fn has_timestamps(&self) -> bool {
+        OclCompute::has_timestamps(self)
+    }
+}
+
+/// The compute kernels on the binary's wgpu device (`GpuCompute::new`); a build error fails `test`.
+pub fn wgpu_compute(b: &WgpuBackend, test: &str) -> GpuCompute {
+    GpuCompute::new(b).unwrap_or_else(|e| panic!("{test}: GpuCompute::new: {e}"))
+}
+
+/// The compute program on the binary's OpenCL device (`OclCompute::new`); a build error fails `test`.
+pub fn ocl_compute(b: &OclBackend, test: &str) -> OclCompute {
+    OclCompute::new(b).unwrap_or_else(|e| panic!("{test}: OclCompute::new: {e}"))
+}
+
+/// For each test body `name` (a function of `(&dyn GpuComputeDevice, device: &str)` in the calling
+/// module), the tests `compute_wgpu::name` (on [`GpuCompute`]) and `compute_ocl::name` (on
+/// [`OclCompute`]), each with its backend locked for the test's length and skipped loudly without
+/// the device (see [`wgpu`] and [`ocl`]). Attributes before a name go on both of its tests.
+#[macro_export]
+macro_rules! on_compute_devices {
+    ($($(#[$m:meta])* $name:ident),* $(,)?) => {
+        mod compute_wgpu {
+            $(#[test] $(#[$m])* fn $name() {
+                let test = concat!(stringify!($name), "_wgpu");
+                let Some(b) = $crate::wgpu(test) else { return };
+                let c = $crate::wgpu_compute(&b, test);
+                super::$name(&c, &$crate::device_of(&*b));
+            })*
+        }
+        mod compute_ocl {
+            $(#[test] $(#[$m])* fn $name() {
+                let test = concat!(stringify!($name), "_ocl");
+                let Some(b) = $crate::ocl(test) else { return };
+                let c = $crate::ocl_compute(&b, test);
+                super::$name(&c, &$crate::device_of(&*b));
+            })*
+        }
+    };
+}
+
+/// Prints past libtest's output capture (which only catches `print!`/`eprint!`), so that a
+/// device's missing feature is seen in a plain `cargo test` run.
+pub fn loud(msg: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "{msg}");
 }
 
 /// Names the device of a backend, for messages.
@@ -167,16 +233,17 @@ pub fn device_of(b: &dyn Backend) -> String {
 }
 
 /// Expands `fn name(b: &mut dyn Backend)` test bodies into `cpu::name`, `gpu_wgpu::name` and
-/// `gpu_ocl::name` tests (a missing device skips loudly, or fails with `ISOTERRA_REQUIRE_GPU=1`).
+/// `gpu_ocl::name` tests (a missing device skips loudly, or fails with `ISOTERRA_REQUIRE_GPU=1`);
+/// attributes before a name go on all three.
 #[macro_export]
 macro_rules! on_every_backend {
-    ($($name:ident),* $(,)?) => {
+    ($($(#[$m:meta])* $name:ident),* $(,)?) => {
         mod cpu {
-            $(#[test] fn $name() {
+            $(#[test] $(#[$m])* fn $name() {
                 super::$name(&mut ::terrain_core::backend::CpuBackend::new());
             })*
         }
-        $crate::on_gpu_backends!($($name),*);
+        $crate::on_gpu_backends!($($(#[$m])* $name),*);
     };
 }
 

@@ -182,3 +182,46 @@ pub fn sum_variants<R: FetchRunner + ?Sized>(
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn orders_map_ids_to_axes() {
+        // The letters are the loop nest, outermost first: invocation id 0 (WGSL `gid.x`, OpenCL
+        // `get_global_id(0)`) drives the last letter's axis.
+        assert_eq!(order_axes("ijk"), Some([0, 1, 2]));
+        assert_eq!(order_axes("kji"), Some([2, 1, 0]));
+        assert_eq!(voxel_of([2, 1, 0], [5, 6, 7]), [5, 6, 7]); // kji: id 0 -> x
+        assert_eq!(voxel_of([0, 1, 2], [5, 6, 7]), [7, 6, 5]); // ijk: id 0 -> z
+        assert_eq!(voxel_of([1, 2, 0], [5, 6, 7]), [5, 7, 6]); // jki: id 0 -> x, id 1 -> z
+        assert_eq!(order_axes("iij"), None);
+        assert_eq!(order_axes("kki"), None);
+        assert_eq!(order_axes("ij"), None);
+        for order in ORDERS {
+            let axes = order_axes(order).unwrap();
+            let mut seen = [false; 64];
+            for g in 0..64u32 {
+                let [x, y, z] = voxel_of(axes, [g % 4, (g / 4) % 4, g / 16]);
+                let v = (x + 4 * (y + 4 * z)) as usize;
+                assert!(!seen[v], "{order} maps two ids to voxel {v}");
+                seen[v] = true;
+            }
+        }
+    }
+
+    #[test]
+    fn cpu_sums_adds_left_to_right() {
+        // n = 1: one voxel; corners in the order (0,0,0), (1,0,0), (0,1,0), (1,1,0), (0,0,1), ...
+        // Left to right: (1 + 1e8) rounds to 1e8, minus 1e8 is 0. Any other grouping keeps the 1.
+        let mut s = [0.0f32; 8];
+        s[0] = 1.0; // (0,0,0)
+        s[1] = 1.0e8; // (1,0,0)
+        s[2] = -1.0e8; // (0,1,0)
+        assert_eq!(cpu_sums(1, &s), [0.0]);
+        s[0] = 0.0;
+        s[7] = 0.5; // (1,1,1)
+        assert_eq!(cpu_sums(1, &s), [0.5]);
+    }
+}
