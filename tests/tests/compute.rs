@@ -13,7 +13,7 @@ use isoterra_tests::{on_compute_devices, GpuComputeDevice};
 use render_wgpu::compute::{GpuCompute, BRUSH_WGSL, GENERATE_WGSL};
 use terrain_core::compute::ComputeDevice;
 use terrain_core::config::Precision;
-use terrain_core::edit::{gather, BrushDispatch, BrushKind, Stroke};
+use terrain_core::edit::{BrushDispatch, BrushKind, Stroke};
 use terrain_core::reference::brush::run_brush;
 use terrain_core::reference::generate::{GeneratorParams, Octave};
 use terrain_core::world::{generate_chunk, load_sample, ChunkCoord, ChunkData, World, WorldDesc};
@@ -282,17 +282,7 @@ fn brush_inputs(world: &World, stroke: &Stroke) -> (BrushDispatch, Vec<f32>) {
     let d = BrushDispatch::new(world, stroke)
         .unwrap()
         .expect("stroke hits the world");
-    let lo = d.box_lo();
-    let dims = d.box_dims();
-    let input = gather(
-        world,
-        [lo[0] - 1, lo[1] - 1, lo[2] - 1],
-        [
-            lo[0] + dims[0] as i32,
-            lo[1] + dims[1] as i32,
-            lo[2] + dims[2] as i32,
-        ],
-    );
+    let input = d.gather_input(world);
     (d, input)
 }
 

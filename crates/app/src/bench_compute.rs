@@ -12,7 +12,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use terrain_core::backend::Backend;
 use terrain_core::compute::ComputeDevice;
-use terrain_core::edit::{apply_stroke, gather, BrushDispatch, BrushKind, Stroke};
+use terrain_core::edit::{apply_stroke, BrushDispatch, BrushKind, Stroke};
 use terrain_core::generator::GeneratorParams;
 use terrain_core::scene::Scene;
 use terrain_core::world::{ChunkCoord, World, WorldDesc};
@@ -26,19 +26,6 @@ fn stroke_for(world: &World) -> Stroke {
     let n = world.chunk_size() as f64;
     // On the border of the four chunks, at mid height: the worst case (four owners).
     Stroke::sphere(BrushKind::Remove, [n, 0.5 * n, n], 8.0)
-}
-
-fn brush_box(d: &BrushDispatch) -> ([i32; 3], [i32; 3]) {
-    let lo = d.box_lo();
-    let dims = d.box_dims();
-    (
-        [lo[0] - 1, lo[1] - 1, lo[2] - 1],
-        [
-            lo[0] + dims[0] as i32,
-            lo[1] + dims[1] as i32,
-            lo[2] + dims[2] as i32,
-        ],
-    )
 }
 
 pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> Result<()> {
@@ -72,8 +59,7 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
     let world = scene.build_world()?;
     let stroke = stroke_for(&world);
     let dispatch = BrushDispatch::new(&world, &stroke)?.context("bench stroke misses the world")?;
-    let (lo, hi) = brush_box(&dispatch);
-    let input = gather(&world, lo, hi);
+    let input = dispatch.gather_input(&world);
     // Table 6.1: the samples of one generated chunk as f32, x fastest.
     let fetch_samples: Vec<f32> = {
         world

@@ -388,6 +388,27 @@ impl BrushDispatch {
         let d = self.uniform.box_dims;
         [d[0], d[1], d[2]]
     }
+
+    /// The inclusive world box the brush reads: its box grown by one sample per side (the halo of
+    /// `run_brush`'s `input`).
+    pub fn input_box(&self) -> ([i32; 3], [i32; 3]) {
+        let lo = self.box_lo();
+        let dims = self.box_dims();
+        (
+            [lo[0] - 1, lo[1] - 1, lo[2] - 1],
+            [
+                lo[0] + dims[0] as i32,
+                lo[1] + dims[1] as i32,
+                lo[2] + dims[2] as i32,
+            ],
+        )
+    }
+
+    /// The brush's input snapshot of `world`: [`gather`] of [`BrushDispatch::input_box`].
+    pub fn gather_input(&self, world: &World) -> Vec<f32> {
+        let (lo, hi) = self.input_box();
+        gather(world, lo, hi)
+    }
 }
 
 /// The decoded densities of the inclusive world box `lo..=hi`, x fastest, [`BRUSH_ABSENT`] where no
@@ -519,15 +540,7 @@ pub fn apply_stroke(world: &mut World, stroke: &Stroke) -> Result<StrokeEdit, St
     };
     let blo = dispatch.box_lo();
     let dims = dispatch.box_dims();
-    let input = gather(
-        world,
-        [blo[0] - 1, blo[1] - 1, blo[2] - 1],
-        [
-            blo[0] + dims[0] as i32,
-            blo[1] + dims[1] as i32,
-            blo[2] + dims[2] as i32,
-        ],
-    );
+    let input = dispatch.gather_input(world);
     let out = run_brush(&dispatch.uniform, &dispatch.points, &input);
     let p = world.desc.precision;
     let u = &dispatch.uniform;
