@@ -17,7 +17,7 @@ use terrain_core::backend::BackendError;
 use terrain_core::config::KernelConfig;
 use terrain_core::layout::{FrameUniform, QueryIn, QueryOut, QUERY_GROUP};
 use terrain_core::packed::MAX_SAMPLE_PAGES;
-use terrain_core::query::{check_queries, check_query_frame, QueryBatch, QUERY_POISON};
+use terrain_core::query::{check_query_batch, QueryBatch, QUERY_POISON};
 
 use crate::backend::{dev_err, OclBackend};
 use crate::compute::{event_ms, kernel_group_size};
@@ -65,12 +65,8 @@ impl OclBackend {
         kernel: KernelConfig,
         queries: &[QueryIn],
     ) -> Result<QueryBatch, BackendError> {
-        if !kernel.accepts(frame) {
-            return Err(BackendError::VariantMismatch(kernel.label()));
-        }
-        check_queries(queries)?;
-        let world = self.world.as_ref().ok_or(BackendError::NoWorld)?;
-        check_query_frame(frame, &world.desc, &world.packed)?;
+        let held = self.world.as_ref().map(|w| (&w.desc, &w.packed));
+        check_query_batch(frame, kernel, queries, held)?;
         if queries.is_empty() {
             return Ok(QueryBatch {
                 results: Vec::new(),

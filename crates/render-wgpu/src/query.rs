@@ -17,7 +17,7 @@ use terrain_core::packed::WorldVariant;
 use terrain_core::backend::BackendError;
 use terrain_core::layout::{FrameUniform, QueryIn, QueryOut, QueryParams, QUERY_GROUP};
 use terrain_core::packed::MAX_SAMPLE_PAGES;
-use terrain_core::query::{check_queries, check_query_frame, QueryBatch, QUERY_POISON};
+use terrain_core::query::{check_query_batch, QueryBatch, QUERY_POISON};
 use terrain_core::KernelConfig;
 
 use crate::backend::{device_error, pop_scope, Timer, WgpuBackend};
@@ -151,12 +151,8 @@ impl WgpuBackend {
         kernel: KernelConfig,
         queries: &[QueryIn],
     ) -> Result<QueryBatch, BackendError> {
-        if !kernel.accepts(frame) {
-            return Err(BackendError::VariantMismatch(kernel.label()));
-        }
-        check_queries(queries)?;
-        let world = self.world.as_ref().ok_or(BackendError::NoWorld)?;
-        check_query_frame(frame, &world.desc, &world.packed)?;
+        let held = self.world.as_ref().map(|w| (&w.desc, &w.packed));
+        check_query_batch(frame, kernel, queries, held)?;
         if queries.is_empty() {
             return Ok(QueryBatch {
                 results: Vec::new(),

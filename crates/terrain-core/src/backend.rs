@@ -6,7 +6,7 @@ use crate::edit::Stroke;
 use crate::layout::QueryIn;
 use crate::layout::{FrameUniform, PixelOut, MISS_DISTANCE};
 use crate::packed::{PackedWorld, PagePolicy, Storage, WorldVariant};
-use crate::query::{check_queries, check_query_frame, QueryBatch};
+use crate::query::{check_query_batch, QueryBatch};
 use crate::reference::query::query_batch;
 use crate::reference::render::render_frame;
 use crate::reference::SceneView;
@@ -590,12 +590,9 @@ impl Backend for CpuBackend {
         kernel: KernelConfig,
         queries: &[QueryIn],
     ) -> Result<QueryBatch, BackendError> {
-        if !kernel.accepts(frame) {
-            return Err(BackendError::VariantMismatch(kernel.label()));
-        }
-        check_queries(queries)?;
+        let held = self.world.as_ref().map(|(w, p, _)| (&w.desc, p));
+        check_query_batch(frame, kernel, queries, held)?;
         let (world, packed, occ) = self.world.as_ref().ok_or(BackendError::NoWorld)?;
-        check_query_frame(frame, &world.desc, packed)?;
         let pages = packed.pages(world);
         let view = SceneView {
             records: &packed.records,

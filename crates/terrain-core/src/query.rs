@@ -123,6 +123,24 @@ pub fn check_query_frame(
     Ok(())
 }
 
+/// What every backend's [`Backend::query`](crate::backend::Backend::query) checks before it runs a
+/// batch, in this order: the kernel variant fits the frame, every query is well formed
+/// ([`check_queries`]), a world is held (`world`: its description and packing, `None` without
+/// one) and the frame describes it ([`check_query_frame`]).
+pub fn check_query_batch(
+    frame: &FrameUniform,
+    kernel: crate::config::KernelConfig,
+    queries: &[QueryIn],
+    world: Option<(&WorldDesc, &PackedWorld)>,
+) -> Result<(), BackendError> {
+    if !kernel.accepts(frame) {
+        return Err(BackendError::VariantMismatch(kernel.label()));
+    }
+    check_queries(queries)?;
+    let (desc, packed) = world.ok_or(BackendError::NoWorld)?;
+    check_query_frame(frame, desc, packed)
+}
+
 /// Whether a result was written by the kernel (not the poison) and is internally consistent.
 pub fn written(o: &QueryOut) -> bool {
     o.t.is_finite()
