@@ -14,7 +14,7 @@ use isoterra_tests::{loud, on_gpu_backends};
 use render_ocl::OclBackend;
 use render_wgpu::WgpuBackend;
 use terrain_core::backend::Backend;
-use terrain_core::reference::fetch::{cpu_sums, FetchSums, FetchTiming, ORDERS};
+use terrain_core::reference::fetch::{cpu_sums, FetchSums, FetchTiming, MAX_N, ORDERS};
 
 /// A backend's fetch kernels as the bodies take them: `fetch_sums` and `fetch_bench` of its
 /// `fetch` module (the same signatures in both), with its storage names.
@@ -156,6 +156,22 @@ fn perturbed_sample_changes_its_eight_voxels(b: &mut dyn Fetch) {
     }
 }
 
+/// Refused before any device memory is made: n out of range, a sample short, no timed run.
+fn bad_input_is_refused(b: &mut dyn Fetch) {
+    let data = samples(4, 1);
+    assert!(b.sums(4, &data).is_ok());
+    for (n, len, what) in [
+        (0, 1, "n = 0"),
+        (4, data.len() - 1, "a sample short"),
+        (MAX_N + 1, data.len(), "n above MAX_N"),
+    ] {
+        let e = b.sums(n, &data[..len]).err();
+        assert!(e.is_some(), "{what}: accepted");
+        eprintln!("{what}: {}", e.unwrap_or_default());
+    }
+    assert!(b.bench(4, &data, 0).is_err(), "reps = 0: accepted");
+}
+
 /// The Table 6.1 analogue at the thesis' size (129³ samples); prints the 12 rows.
 fn fetch_table_n128(b: &mut dyn Fetch) {
     let n = 128;
@@ -183,6 +199,7 @@ fn fetch_table_n128(b: &mut dyn Fetch) {
 on_gpu_backends!(
     every_variant_matches_cpu,
     perturbed_sample_changes_its_eight_voxels,
+    bad_input_is_refused,
     #[ignore = "timing table; run with --ignored --nocapture"]
     fetch_table_n128,
 );

@@ -40,14 +40,14 @@ use crate::compute::{dev, event_ms};
 
 /// `shaders/cl/fetch.cl`, embedded.
 pub const FETCH_CL: &str = include_str!("../../../shaders/cl/fetch.cl");
-use terrain_core::reference::fetch::{bench_variants, sum_variants, FetchRunner, RawRun};
+use terrain_core::reference::fetch::{
+    bench_variants, check_input, check_reps, sum_variants, FetchRunner, RawRun,
+};
 pub use terrain_core::reference::fetch::{
-    cpu_sums, group_size, order_axes, voxel_of, FetchSums, FetchTiming, ORDERS,
+    cpu_sums, group_size, order_axes, voxel_of, FetchSums, FetchTiming, MAX_N, ORDERS,
 };
 /// The two storages, as [`FetchTiming::storage`] names them.
 pub const STORAGES: [&str; 2] = ["buffer", "image"];
-/// Largest n accepted.
-pub const MAX_N: u32 = 1024;
 
 /// What a fetch call can fail with.
 #[derive(Debug, thiserror::Error)]
@@ -118,17 +118,8 @@ struct Fetcher {
 
 impl Fetcher {
     fn new(backend: &OclBackend, n: u32, samples: &[f32]) -> Result<Fetcher, FetchError> {
-        if !(1..=MAX_N).contains(&n) {
-            return Err(FetchError::Invalid(format!("n = {n}, not in 1..={MAX_N}")));
-        }
+        check_input(n, samples).map_err(FetchError::Invalid)?;
         let s = n as usize + 1;
-        if samples.len() != s * s * s {
-            return Err(FetchError::Invalid(format!(
-                "{} samples, n = {n} needs (n+1)^3 = {}",
-                samples.len(),
-                s * s * s
-            )));
-        }
         if s * s * s > backend.max_page_words() {
             return Err(FetchError::Invalid(format!(
                 "n = {n}: more samples than this device allocates at once"
@@ -255,9 +246,7 @@ pub fn fetch_bench(
     samples: &[f32],
     reps: usize,
 ) -> Result<Vec<FetchTiming>, FetchError> {
-    if reps == 0 {
-        return Err(FetchError::Invalid("reps must be at least 1".into()));
-    }
+    check_reps(reps).map_err(FetchError::Invalid)?;
     let f = Fetcher::new(backend, n, samples)?;
     bench_variants(&f, STORAGES, reps)
 }

@@ -35,14 +35,14 @@ pub const FETCH_WGSL: &str = include_str!("../../../shaders/wgsl/fetch.wgsl");
 /// Entry points: storage buffer, 3D texture.
 pub const BUFFER_ENTRY: &str = "fetch_buffer";
 pub const TEXTURE_ENTRY: &str = "fetch_texture";
-use terrain_core::reference::fetch::{bench_variants, sum_variants, FetchRunner, RawRun};
+use terrain_core::reference::fetch::{
+    bench_variants, check_input, check_reps, sum_variants, FetchRunner, RawRun,
+};
 pub use terrain_core::reference::fetch::{
-    cpu_sums, group_size, order_axes, voxel_of, FetchSums, FetchTiming, ORDERS,
+    cpu_sums, group_size, order_axes, voxel_of, FetchSums, FetchTiming, MAX_N, ORDERS,
 };
 /// The two storages, as [`FetchTiming::storage`] names them.
 pub const STORAGES: [&str; 2] = ["buffer", "texture"];
-/// Largest n accepted (the texture is (n+1)³; every wgpu device has 3D textures of 2048).
-pub const MAX_N: u32 = 1024;
 
 /// What a fetch call can fail with.
 #[derive(Debug, thiserror::Error)]
@@ -81,17 +81,9 @@ fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
 
 impl<'a> Fetcher<'a> {
     fn new(backend: &'a WgpuBackend, n: u32, samples: &[f32]) -> Result<Fetcher<'a>, FetchError> {
-        if !(1..=MAX_N).contains(&n) {
-            return Err(FetchError::Invalid(format!("n = {n}, not in 1..={MAX_N}")));
-        }
+        check_input(n, samples).map_err(FetchError::Invalid)?;
         let s = n + 1;
         let count = (s as usize).pow(3);
-        if samples.len() != count {
-            return Err(FetchError::Invalid(format!(
-                "{} samples, n = {n} needs (n+1)^3 = {count}",
-                samples.len()
-            )));
-        }
         let limits = backend.limits();
         let bytes = count as u64 * 4;
         let max_binding = limits
@@ -409,9 +401,7 @@ pub fn fetch_bench(
     samples: &[f32],
     reps: usize,
 ) -> Result<Vec<FetchTiming>, FetchError> {
-    if reps == 0 {
-        return Err(FetchError::Invalid("reps must be at least 1".into()));
-    }
+    check_reps(reps).map_err(FetchError::Invalid)?;
     let f = Fetcher::new(backend, n, samples)?;
     bench_variants(&f, STORAGES, reps)
 }

@@ -5,6 +5,34 @@
 /// The six addressing orders, in the thesis' row order.
 pub const ORDERS: [&str; 6] = ["ijk", "ikj", "jik", "jki", "kij", "kji"];
 
+/// Largest n (voxels per edge) the fetch kernels of either backend accept (the (n+1)³ texture fits
+/// the 3D textures of 2048 that every wgpu device has).
+pub const MAX_N: u32 = 1024;
+
+/// `Err` (why) unless `n` is in `1..=MAX_N` and `samples` holds the (n+1)³ values of one chunk: the
+/// input checks of both backends' fetch runners, before any device memory is made.
+pub fn check_input(n: u32, samples: &[f32]) -> Result<(), String> {
+    if !(1..=MAX_N).contains(&n) {
+        return Err(format!("n = {n}, not in 1..={MAX_N}"));
+    }
+    let count = (n as usize + 1).pow(3);
+    if samples.len() != count {
+        return Err(format!(
+            "{} samples, n = {n} needs (n+1)^3 = {count}",
+            samples.len()
+        ));
+    }
+    Ok(())
+}
+
+/// `Err` (why) unless the bench times at least one run per variant (its medians need one).
+pub fn check_reps(reps: usize) -> Result<(), String> {
+    if reps == 0 {
+        return Err("reps must be at least 1".into());
+    }
+    Ok(())
+}
+
 /// One row of the table.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FetchTiming {
@@ -209,6 +237,16 @@ mod tests {
                 seen[v] = true;
             }
         }
+    }
+
+    #[test]
+    fn input_checks() {
+        assert_eq!(check_input(1, &[0.0; 8]), Ok(()));
+        assert!(check_input(0, &[0.0; 1]).is_err());
+        assert!(check_input(1, &[0.0; 7]).is_err());
+        assert!(check_input(MAX_N + 1, &[0.0; 8]).is_err());
+        assert_eq!(check_reps(1), Ok(()));
+        assert!(check_reps(0).is_err());
     }
 
     #[test]
