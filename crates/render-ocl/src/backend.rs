@@ -36,7 +36,8 @@ use ocl::flags::{CommandQueueProperties, MemFlags};
 use ocl::{Buffer, Context, Device, Event, Kernel, Platform, Program, Queue};
 
 use terrain_core::backend::{
-    Backend, BackendError, BackendInfo, DeviceEdit, DisplayFrame, Pick, RenderedFrame,
+    check_variant, Backend, BackendError, BackendInfo, DeviceEdit, DisplayFrame, Pick,
+    RenderedFrame,
 };
 use terrain_core::config::KernelConfig;
 use terrain_core::edit::Stroke;
@@ -896,9 +897,7 @@ impl Backend for OclBackend {
         frame: &FrameUniform,
         kernel: KernelConfig,
     ) -> Result<RenderedFrame, BackendError> {
-        if !kernel.accepts(frame) {
-            return Err(BackendError::VariantMismatch(kernel.label()));
-        }
+        check_variant(kernel, frame)?;
         self.check_frame(frame)?;
         self.prepare(kernel)?;
         let (w, h) = (frame.width as usize, frame.height as usize);

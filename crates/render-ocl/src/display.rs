@@ -28,7 +28,7 @@
 
 use ocl::{Buffer, Event};
 
-use terrain_core::backend::{BackendError, DisplayFrame, Pick};
+use terrain_core::backend::{check_variant, BackendError, DisplayFrame, Pick};
 use terrain_core::config::KernelConfig;
 use terrain_core::layout::{FrameUniform, DISPLAY_WORDS_PER_PIXEL};
 
@@ -154,9 +154,7 @@ impl OclBackend {
         frame: &FrameUniform,
         kernel: KernelConfig,
     ) -> Result<DisplayFrame, BackendError> {
-        if !kernel.accepts(frame) {
-            return Err(BackendError::VariantMismatch(kernel.label()));
-        }
+        check_variant(kernel, frame)?;
         self.check_frame(frame)?;
         self.prepare_variant(kernel, true)?;
         self.ensure_display(frame.width, frame.height)?;
@@ -312,9 +310,7 @@ impl OclBackend {
         frame: &FrameUniform,
         kernel: KernelConfig,
     ) -> Result<Vec<u32>, BackendError> {
-        if !kernel.accepts(frame) {
-            return Err(BackendError::VariantMismatch(kernel.label()));
-        }
+        check_variant(kernel, frame)?;
         self.check_frame(frame)?;
         self.prepare_variant(kernel, true)?;
         let words = frame.width as usize * frame.height as usize * DISPLAY_WORDS_PER_PIXEL as usize;

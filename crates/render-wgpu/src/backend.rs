@@ -20,7 +20,7 @@ use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::Arc;
 
 use terrain_core::backend::{
-    Backend, BackendError, BackendInfo, DisplayFrame, Pick, RenderedFrame,
+    check_variant, Backend, BackendError, BackendInfo, DisplayFrame, Pick, RenderedFrame,
 };
 use terrain_core::layout::{ChunkRecord, FrameUniform, PixelOut};
 use terrain_core::packed::{PackedWorld, Storage, WorldVariant, MAX_SAMPLE_PAGES};
@@ -877,9 +877,7 @@ impl WgpuBackend {
         frame: &FrameUniform,
         kernel: KernelConfig,
     ) -> Result<DisplayFrame, BackendError> {
-        if !kernel.accepts(frame) {
-            return Err(BackendError::VariantMismatch(kernel.label()));
-        }
+        check_variant(kernel, frame)?;
         if self.world.is_none() {
             return Err(BackendError::NoWorld);
         }
@@ -1237,9 +1235,7 @@ impl Backend for WgpuBackend {
         frame: &FrameUniform,
         kernel: KernelConfig,
     ) -> Result<RenderedFrame, BackendError> {
-        if !kernel.accepts(frame) {
-            return Err(BackendError::VariantMismatch(kernel.label()));
-        }
+        check_variant(kernel, frame)?;
         if self.world.is_none() {
             return Err(BackendError::NoWorld);
         }

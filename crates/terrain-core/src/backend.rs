@@ -300,6 +300,15 @@ pub trait Backend {
     }
 }
 
+/// `Err(VariantMismatch)` unless kernel variant `kernel` may run `frame` ([`KernelConfig::accepts`]):
+/// the first check of every backend's render, display and query calls.
+pub fn check_variant(kernel: KernelConfig, frame: &FrameUniform) -> Result<(), BackendError> {
+    if !kernel.accepts(frame) {
+        return Err(BackendError::VariantMismatch(kernel.label()));
+    }
+    Ok(())
+}
+
 /// `Err` naming `backend` for a sparsely stored world: the resident edit and fetch paths of the GPU
 /// backends address dense slots.
 pub fn refuse_sparse(backend: &'static str, world: WorldVariant) -> Result<(), BackendError> {
@@ -444,9 +453,7 @@ impl Backend for CpuBackend {
         frame: &FrameUniform,
         kernel: KernelConfig,
     ) -> Result<RenderedFrame, BackendError> {
-        if !kernel.accepts(frame) {
-            return Err(BackendError::VariantMismatch(kernel.label()));
-        }
+        check_variant(kernel, frame)?;
         let (world, packed, occ) = self.world.as_ref().ok_or(BackendError::NoWorld)?;
         let pages = packed.pages(world);
         let view = SceneView {

@@ -7,7 +7,7 @@
 //! up to the device's `sqrt`/division ULPs (the twin's module doc). A batch is checked whole
 //! ([`check_queries`]) so that a refused call dispatches nothing.
 
-use crate::backend::BackendError;
+use crate::backend::{check_variant, BackendError};
 use crate::layout::*;
 use crate::packed::PackedWorld;
 use crate::world::WorldDesc;
@@ -133,9 +133,7 @@ pub fn check_query_batch(
     queries: &[QueryIn],
     world: Option<(&WorldDesc, &PackedWorld)>,
 ) -> Result<(), BackendError> {
-    if !kernel.accepts(frame) {
-        return Err(BackendError::VariantMismatch(kernel.label()));
-    }
+    check_variant(kernel, frame)?;
     check_queries(queries)?;
     let (desc, packed) = world.ok_or(BackendError::NoWorld)?;
     check_query_frame(frame, desc, packed)
