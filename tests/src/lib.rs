@@ -1,5 +1,6 @@
-//! Shared by the cross-backend tests: the three backends, opened once per test binary, and loud
-//! skipping when a device is missing (a failure with `ISOTERRA_REQUIRE_GPU=1`).
+//! Shared by the cross-backend tests: the three backends, opened once per test binary, the GPU
+//! backends' compute objects, the macros that expand one test body per backend, and loud skipping
+//! when a device is missing (a failure with `ISOTERRA_REQUIRE_GPU=1`).
 
 use std::sync::{Mutex, MutexGuard, OnceLock};
 
