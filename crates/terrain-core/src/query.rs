@@ -7,7 +7,7 @@
 //! up to the device's `sqrt`/division ULPs (the twin's module doc). A batch is checked whole
 //! ([`check_queries`]) so that a refused call dispatches nothing.
 
-use crate::backend::BackendError;
+use crate::backend::{check_variant, BackendError};
 use crate::layout::*;
 use crate::packed::PackedWorld;
 use crate::world::WorldDesc;
@@ -121,6 +121,22 @@ pub fn check_query_frame(
         )));
     }
     Ok(())
+}
+
+/// What every backend's [`Backend::query`](crate::backend::Backend::query) checks before it runs a
+/// batch, in this order: the kernel variant fits the frame, every query is well formed
+/// ([`check_queries`]), a world is held (`world`: its description and packing, `None` without
+/// one) and the frame describes it ([`check_query_frame`]).
+pub fn check_query_batch(
+    frame: &FrameUniform,
+    kernel: crate::config::KernelConfig,
+    queries: &[QueryIn],
+    world: Option<(&WorldDesc, &PackedWorld)>,
+) -> Result<(), BackendError> {
+    check_variant(kernel, frame)?;
+    check_queries(queries)?;
+    let (desc, packed) = world.ok_or(BackendError::NoWorld)?;
+    check_query_frame(frame, desc, packed)
 }
 
 /// Whether a result was written by the kernel (not the poison) and is internally consistent.

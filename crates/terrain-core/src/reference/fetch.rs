@@ -5,6 +5,34 @@
 /// The six addressing orders, in the thesis' row order.
 pub const ORDERS: [&str; 6] = ["ijk", "ikj", "jik", "jki", "kij", "kji"];
 
+/// Largest n (voxels per edge) the fetch kernels of either backend accept (the (n+1)³ texture fits
+/// the 3D textures of 2048 that every wgpu device has).
+pub const MAX_N: u32 = 1024;
+
+/// `Err` (why) unless `n` is in `1..=MAX_N` and `samples` holds the (n+1)³ values of one chunk: the
+/// input checks of both backends' fetch runners, before any device memory is made.
+pub fn check_input(n: u32, samples: &[f32]) -> Result<(), String> {
+    if !(1..=MAX_N).contains(&n) {
+        return Err(format!("n = {n}, not in 1..={MAX_N}"));
+    }
+    let count = (n as usize + 1).pow(3);
+    if samples.len() != count {
+        return Err(format!(
+            "{} samples, n = {n} needs (n+1)^3 = {count}",
+            samples.len()
+        ));
+    }
+    Ok(())
+}
+
+/// `Err` (why) unless the bench times at least one run per variant (its medians need one).
+pub fn check_reps(reps: usize) -> Result<(), String> {
+    if reps == 0 {
+        return Err("reps must be at least 1".into());
+    }
+    Ok(())
+}
+
 /// One row of the table.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FetchTiming {
@@ -181,4 +209,57 @@ pub fn sum_variants<R: FetchRunner + ?Sized>(
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn orders_map_ids_to_axes() {
+        // The letters are the loop nest, outermost first: invocation id 0 (WGSL `gid.x`, OpenCL
+        // `get_global_id(0)`) drives the last letter's axis.
+        assert_eq!(order_axes("ijk"), Some([0, 1, 2]));
+        assert_eq!(order_axes("kji"), Some([2, 1, 0]));
+        assert_eq!(voxel_of([2, 1, 0], [5, 6, 7]), [5, 6, 7]); // kji: id 0 -> x
+        assert_eq!(voxel_of([0, 1, 2], [5, 6, 7]), [7, 6, 5]); // ijk: id 0 -> z
+        assert_eq!(voxel_of([1, 2, 0], [5, 6, 7]), [5, 7, 6]); // jki: id 0 -> x, id 1 -> z
+        assert_eq!(order_axes("iij"), None);
+        assert_eq!(order_axes("kki"), None);
+        assert_eq!(order_axes("ij"), None);
+        for order in ORDERS {
+            let axes = order_axes(order).unwrap();
+            let mut seen = [false; 64];
+            for g in 0..64u32 {
+                let [x, y, z] = voxel_of(axes, [g % 4, (g / 4) % 4, g / 16]);
+                let v = (x + 4 * (y + 4 * z)) as usize;
+                assert!(!seen[v], "{order} maps two ids to voxel {v}");
+                seen[v] = true;
+            }
+        }
+    }
+
+    #[test]
+    fn input_checks() {
+        assert_eq!(check_input(1, &[0.0; 8]), Ok(()));
+        assert!(check_input(0, &[0.0; 1]).is_err());
+        assert!(check_input(1, &[0.0; 7]).is_err());
+        assert!(check_input(MAX_N + 1, &[0.0; 8]).is_err());
+        assert_eq!(check_reps(1), Ok(()));
+        assert!(check_reps(0).is_err());
+    }
+
+    #[test]
+    fn cpu_sums_adds_left_to_right() {
+        // n = 1: one voxel; corners in the order (0,0,0), (1,0,0), (0,1,0), (1,1,0), (0,0,1), ...
+        // Left to right: (1 + 1e8) rounds to 1e8, minus 1e8 is 0. Any other grouping keeps the 1.
+        let mut s = [0.0f32; 8];
+        s[0] = 1.0; // (0,0,0)
+        s[1] = 1.0e8; // (1,0,0)
+        s[2] = -1.0e8; // (0,1,0)
+        assert_eq!(cpu_sums(1, &s), [0.0]);
+        s[0] = 0.0;
+        s[7] = 0.5; // (1,1,1)
+        assert_eq!(cpu_sums(1, &s), [0.5]);
+    }
 }
