@@ -51,6 +51,20 @@ fn scene(precision: Precision) -> Scene {
     s
 }
 
+/// A stream config of `radius`, `pool` slots and `budget` chunks an update.
+fn config(radius: u32, pool: usize, budget: usize) -> StreamConfig {
+    StreamConfig {
+        radius,
+        pool,
+        budget,
+    }
+}
+
+/// A stream of `src` on `b` keeping its edits in memory.
+fn memory_stream(b: &mut dyn Backend, src: &StreamSource, cfg: StreamConfig) -> Streamer {
+    Streamer::begin(b, src.clone(), cfg, Box::new(MemoryStore::default())).unwrap()
+}
+
 /// The streamed window's chunks as a host world (what a dense world of the same chunks holds).
 fn window_world(st: &Streamer, b: &mut dyn Backend) -> World {
     let coords = st.resident_in_window();
@@ -120,12 +134,8 @@ fn stream_renders_like_dense(b: &mut dyn Backend) {
 /// Flies 12 chunks along +x with a pool of the window plus a few slots, then back.
 fn eviction_regenerates_bit_identical(b: &mut dyn Backend) {
     let src = source(Precision::F16);
-    let cfg = StreamConfig {
-        radius: 1,
-        pool: 12,
-        budget: 9,
-    };
-    let mut st = Streamer::begin(b, src.clone(), cfg, Box::new(MemoryStore::default())).unwrap();
+    let cfg = config(1, 12, 9);
+    let mut st = memory_stream(b, &src, cfg);
     let start = ChunkCoord { x: 0, z: 0 };
     let mut evicted = 0;
     for step in (0..=12).chain((0..12).rev()) {
@@ -154,12 +164,8 @@ fn eviction_regenerates_bit_identical(b: &mut dyn Backend) {
 /// was evicted, and after a restart with the same store.
 fn edit_survives_eviction_and_restart(b: &mut dyn Backend) {
     let src = source(Precision::F32);
-    let cfg = StreamConfig {
-        radius: 1,
-        pool: 9,
-        budget: 9,
-    };
-    let mut st = Streamer::begin(b, src.clone(), cfg, Box::new(MemoryStore::default())).unwrap();
+    let cfg = config(1, 9, 9);
+    let mut st = memory_stream(b, &src, cfg);
     st.update(b, &camera(0.0, 0.0), 1.0).unwrap();
     let c0 = ChunkCoord { x: 0, z: 0 };
     let mut host = World::new(src.desc).unwrap();
@@ -209,12 +215,8 @@ fn edit_survives_eviction_and_restart(b: &mut dyn Backend) {
 fn device_strokes_on_a_stream_equal_host_strokes(b: &mut dyn Backend) {
     use terrain_core::edit::{apply_stroke, BrushKind, Stroke};
     let src = source(Precision::F32);
-    let cfg = StreamConfig {
-        radius: 1,
-        pool: 20,
-        budget: 9,
-    };
-    let mut st = Streamer::begin(b, src.clone(), cfg, Box::new(MemoryStore::default())).unwrap();
+    let cfg = config(1, 20, 9);
+    let mut st = memory_stream(b, &src, cfg);
     for step in [0.0, 1.0, 2.0, 1.0, 0.0] {
         st.update(b, &camera(step, 0.0), 1.0).unwrap();
     }
@@ -290,11 +292,7 @@ fn edit_survives_in_a_world_file(b: &mut dyn Backend) {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("flight.isoterra");
     let _ = std::fs::remove_file(&path);
-    let cfg = StreamConfig {
-        radius: 1,
-        pool: 9,
-        budget: 9,
-    };
+    let cfg = config(1, 9, 9);
     let store = StreamFile::open(&path, &src).unwrap();
     let mut st = Streamer::begin(b, src.clone(), cfg, Box::new(store)).unwrap();
     st.update(b, &camera(0.0, 0.0), 1.0).unwrap();
@@ -334,12 +332,8 @@ fn edit_survives_in_a_world_file(b: &mut dyn Backend) {
 
 fn tiny_pool_degrades(b: &mut dyn Backend) {
     let src = source(Precision::U8);
-    let cfg = StreamConfig {
-        radius: 3,
-        pool: 4,
-        budget: 100,
-    };
-    let mut st = Streamer::begin(b, src.clone(), cfg, Box::new(MemoryStore::default())).unwrap();
+    let cfg = config(3, 4, 100);
+    let mut st = memory_stream(b, &src, cfg);
     assert_eq!(st.radius(), 0, "a pool of 4 slots holds a 1×1 window");
     let scene = scene(Precision::U8);
     for step in 0..6 {
@@ -349,23 +343,7 @@ fn tiny_pool_degrades(b: &mut dyn Backend) {
         let frame = scene.frame_for_camera(&st, &cam, 32, 24);
         b.render(&frame, scene.kernel_config()).unwrap();
     }
-    for bad in [
-        StreamConfig {
-            radius: 1,
-            pool: 0,
-            budget: 1,
-        },
-        StreamConfig {
-            radius: 1_000_000,
-            pool: 9,
-            budget: 1,
-        },
-        StreamConfig {
-            radius: 1,
-            pool: 9,
-            budget: 0,
-        },
-    ] {
+    for bad in [config(1, 0, 1), config(1_000_000, 9, 1), config(1, 9, 0)] {
         let r = Streamer::begin(b, src.clone(), bad, Box::new(MemoryStore::default()));
         assert!(r.is_err(), "{bad:?} accepted");
     }
