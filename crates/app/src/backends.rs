@@ -111,14 +111,7 @@ pub fn open(kind: BackendKind, device: Option<&str>) -> Result<Box<dyn Backend>>
             ))
         }
         BackendKind::Ocl => {
-            let (platform, device) = match device {
-                Some(d) => match d.split_once('/') {
-                    Some((p, d)) => (Some(p.to_string()), Some(d.to_string())),
-                    None => (None, Some(d.to_string())),
-                },
-                None => (None, None),
-            };
-            let opts = render_ocl::OclOptions { platform, device };
+            let opts = ocl_options(device);
             Ok(Box::new(
                 render_ocl::OclBackend::new(&opts).context("starting the OpenCL backend")?,
             ))
@@ -165,4 +158,16 @@ pub fn gen_headers(root: &Path) -> Result<()> {
         c.display()
     );
     Ok(())
+}
+
+/// The OpenCL options of `--device` (`PLATFORM/DEVICE` or `DEVICE`, substrings).
+pub fn ocl_options(device: Option<&str>) -> render_ocl::OclOptions {
+    let (platform, device) = match device {
+        Some(d) => match d.split_once('/') {
+            Some((p, d)) => (Some(p.to_string()), Some(d.to_string())),
+            None => (None, Some(d.to_string())),
+        },
+        None => (None, None),
+    };
+    render_ocl::OclOptions { platform, device }
 }

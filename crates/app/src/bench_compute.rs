@@ -111,15 +111,9 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
                 }
             }
             "ocl" => {
-                let (platform, device) = match args.device.as_deref() {
-                    Some(d) => match d.split_once('/') {
-                        Some((p, d)) => (Some(p.to_string()), Some(d.to_string())),
-                        None => (None, Some(d.to_string())),
-                    },
-                    None => (None, None),
-                };
-                let mut be =
-                    render_ocl::OclBackend::new(&render_ocl::OclOptions { platform, device })?;
+                let mut be = render_ocl::OclBackend::new(&crate::backends::ocl_options(
+                    args.device.as_deref(),
+                ))?;
                 let gc = render_ocl::compute::OclCompute::new(&be)?;
                 kernel_rows(
                     b,

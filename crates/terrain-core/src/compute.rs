@@ -178,14 +178,7 @@ pub trait ComputeDevice {
             return Err(WorldError::Extent(w, d).into());
         }
         let mut world = World::new(desc)?;
-        let coords: Vec<ChunkCoord> = (0..d as i32)
-            .flat_map(|z| {
-                (0..w as i32).map(move |x| ChunkCoord {
-                    x: origin.x + x,
-                    z: origin.z + z,
-                })
-            })
-            .collect();
+        let coords = crate::world::rect_coords(origin, [w, d]);
         let g = self.generate_chunks(&desc, params, seed, &coords)?;
         for c in g.chunks {
             world.insert_chunk(c);

@@ -46,6 +46,18 @@ pub fn bounding_rect(
     ))
 }
 
+/// The `w × d` chunks from `origin`, z outer, x inner.
+pub fn rect_coords(origin: ChunkCoord, [w, d]: [u32; 2]) -> Vec<ChunkCoord> {
+    (0..d as i32)
+        .flat_map(|z| {
+            (0..w as i32).map(move |x| ChunkCoord {
+                x: origin.x + x,
+                z: origin.z + z,
+            })
+        })
+        .collect()
+}
+
 /// Chunk coordinate in the x/z chunk grid.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct ChunkCoord {
@@ -235,14 +247,7 @@ impl World {
         }
         params.validate()?;
         let mut world = World::new(desc)?;
-        let coords: Vec<ChunkCoord> = (0..d as i32)
-            .flat_map(|z| {
-                (0..w as i32).map(move |x| ChunkCoord {
-                    x: origin.x + x,
-                    z: origin.z + z,
-                })
-            })
-            .collect();
+        let coords = rect_coords(origin, [w, d]);
         let chunks: Vec<Chunk> = coords
             .par_iter()
             .map(|&c| {
