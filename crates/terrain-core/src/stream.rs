@@ -37,7 +37,8 @@ use crate::layout::{ChunkRecord, GenUniform, OccParams, CHUNK_AIR, CHUNK_DENSE, 
 use crate::packed::{PackError, PackedWorld, MAX_SAMPLE_PAGES};
 use crate::resident::{occ_params, occ_words, sample_words, PageBatch};
 use crate::world::{
-    generate_chunk, quantize, Chunk, ChunkCoord, ChunkData, Field, WorldDesc, WorldError,
+    generate_chunk, quantize, rect_coords, Chunk, ChunkCoord, ChunkData, Field, WorldDesc,
+    WorldError,
 };
 
 /// Largest window radius (chunks): a window of 257 × 257 chunks.
@@ -274,18 +275,12 @@ impl Streamer {
     pub fn slot_coords(&self) -> Vec<Option<ChunkCoord>> {
         self.slots.iter().map(|s| s.coord).collect()
     }
-    /// The window's resident chunks (x, then z).
+    /// The window's resident chunks (z, then x).
     pub fn resident_in_window(&self) -> Vec<ChunkCoord> {
-        let (o, [w, d]) = self.window;
-        (0..w as i32)
-            .flat_map(|x| {
-                (0..d as i32).map(move |z| ChunkCoord {
-                    x: o.x + x,
-                    z: o.z + z,
-                })
-            })
-            .filter(|c| self.is_resident(*c))
-            .collect()
+        let (o, dims) = self.window;
+        let mut v = rect_coords(o, dims);
+        v.retain(|c| self.is_resident(*c));
+        v
     }
 
     /// Whether `c` is resident.
@@ -416,14 +411,7 @@ impl Streamer {
             .collect();
         let saved = self.save(be, &leaving)?;
         self.window = (origin, dims);
-        let cells: Vec<ChunkCoord> = (0..dims[1] as i32)
-            .flat_map(|z| {
-                (0..dims[0] as i32).map(move |x| ChunkCoord {
-                    x: origin.x + x,
-                    z: origin.z + z,
-                })
-            })
-            .collect();
+        let cells = rect_coords(origin, dims);
         for c in &cells {
             if let Some(&s) = self.slot_of.get(c) {
                 self.slots[s as usize].last_seen = now;
@@ -481,7 +469,11 @@ impl Streamer {
             .collect();
         stats.missing = up.grid.iter().filter(|&&g| g == NO_CHUNK).count();
         stats.resident = self.slot_of.len();
-        be.stream_apply(&self.source, &up)?;
+        // A window that neither moved nor gained a chunk leaves the device as it is (nothing is
+        // uploaded on such a frame).
+        if !up.assign.is_empty() || old != (origin, dims) {
+            be.stream_apply(&self.source, &up)?;
+        }
         self.last = stats;
         Ok(stats)
     }
@@ -491,10 +483,11 @@ impl Streamer {
         let n = self.source.desc.chunk_size;
         let seen = visible_chunks(&cam.frustum(aspect), missing.iter().copied(), n, n);
         let mut out: Vec<ChunkCoord> = seen.iter().map(|v| v.coord).collect();
+        let in_view: std::collections::HashSet<ChunkCoord> = out.iter().copied().collect();
         let nf = n as f64;
         let mut rest: Vec<(f64, ChunkCoord)> = missing
             .iter()
-            .filter(|c| !seen.iter().any(|v| v.coord == **c))
+            .filter(|c| !in_view.contains(c))
             .map(|c| {
                 let dx = (c.x as f64 + 0.5) * nf - cam.position[0];
                 let dz = (c.z as f64 + 0.5) * nf - cam.position[2];
