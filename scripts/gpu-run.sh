@@ -64,3 +64,7 @@ for stage in $STAGES; do
   esac
   echo "   rc=$? $(date -u +%T)" >> "$OUT/stages.txt"
 done
+# The device tool brings back at most 8 files from $OUT: everything but the pictures goes into one
+# archive (the pictures stay as files so that they can be looked at directly).
+( cd "$OUT" && find . -maxdepth 1 -type f ! -name '*.png' ! -name 'results.tgz' -printf '%P\n' \
+    | tar czf results.tgz -T - && find . -maxdepth 1 -type f ! -name '*.png' ! -name 'results.tgz' -delete )
