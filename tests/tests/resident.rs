@@ -450,20 +450,65 @@ fn device_strokes_cpu_backend_edits_on_the_host() {
     ));
 }
 
-#[test]
-fn device_strokes_wgpu() {
-    let Some(mut b) = wgpu("device_strokes_wgpu") else {
-        return;
-    };
-    device_strokes_equal_host_strokes(&mut *b);
+/// The checks every GPU backend's device edits share (`terrain_core::resident::DeviceWorld`):
+/// a sparsely stored world, undo values of the wrong size or not finite, and a restore
+/// whose box misses the world are refused or answered without touching the world; an empty query
+/// batch needs no dispatch.
+fn device_edits_refuse_what_they_cannot_address(b: &mut dyn Backend) {
+    use terrain_core::backend::BackendError;
+    use terrain_core::edit::{BrushKind, Stroke};
+    let st = Stroke::sphere(BrushKind::Remove, [0.0, 8.0, 40.0], 3.0);
+    let s = spec(
+        16,
+        Precision::F32,
+        21,
+        [3, 2],
+        GeneratorParams::for_height(16),
+    );
+    let host = host_world(&s);
+    b.upload_world_as(&host, terrain_core::packed::Storage::Sparse)
+        .unwrap();
+    assert!(matches!(
+        b.device_stroke(&st),
+        Err(BackendError::Unsupported { .. })
+    ));
+    assert!(matches!(
+        b.device_restore([0, 0, 40], [2, 2, 2], &[0.5; 64]),
+        Err(BackendError::Unsupported { .. })
+    ));
+    b.generate_world(&s).unwrap();
+    let before = b.fetch_chunks(&s.coords()).unwrap();
+    let lo = [s.origin.x * 16 + 3, 5, s.origin.z * 16 + 3];
+    assert!(matches!(
+        b.device_restore(lo, [2, 2, 2], &[0.5; 63]),
+        Err(BackendError::Invalid(_))
+    ));
+    assert!(matches!(
+        b.device_restore(lo, [2, 2, 2], &[f32::NAN; 64]),
+        Err(BackendError::Invalid(_))
+    ));
+    let far = [s.origin.x * 16 - 500, 5, s.origin.z * 16];
+    assert_eq!(
+        b.device_restore(far, [2, 2, 2], &[0.5; 64]).unwrap(),
+        vec![]
+    );
+    assert_eq!(
+        b.fetch_chunks(&s.coords()).unwrap(),
+        before,
+        "a refused edit wrote"
+    );
+    let (frame, kernel) = terrain_core::query::query_setup(&host);
+    let batch = b.query(&frame, kernel, &[]).unwrap();
+    assert!(batch.results.is_empty() && batch.gpu_ms.is_none());
 }
 
-#[test]
-fn device_strokes_ocl() {
-    let Some(mut b) = ocl("device_strokes_ocl") else {
-        return;
-    };
-    device_strokes_equal_host_strokes(&mut *b);
+/// Device edits: the GPU backends only (the CPU backend edits host copies, test above).
+mod device_edits {
+    use super::*;
+    isoterra_tests::on_gpu_backends!(
+        device_strokes_equal_host_strokes,
+        device_edits_refuse_what_they_cannot_address,
+    );
 }
 
 on_every_backend!(

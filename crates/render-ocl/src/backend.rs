@@ -36,11 +36,9 @@ use ocl::flags::{CommandQueueProperties, MemFlags};
 use ocl::{Buffer, Context, Device, Event, Kernel, Platform, Program, Queue};
 
 use terrain_core::backend::{
-    check_variant, Backend, BackendError, BackendInfo, DeviceEdit, DisplayFrame, Pick,
-    RenderedFrame,
+    check_variant, Backend, BackendError, BackendInfo, DisplayFrame, Pick, RenderedFrame,
 };
 use terrain_core::config::KernelConfig;
-use terrain_core::edit::Stroke;
 use terrain_core::layout::{FrameUniform, PixelOut};
 use terrain_core::packed::{PackedWorld, Storage, WorldVariant, MAX_SAMPLE_PAGES};
 use terrain_core::resident::{record_for, resident_layout, GenSpec};
@@ -839,42 +837,14 @@ impl Backend for OclBackend {
         self.read_back
     }
 
-    fn device_stroke(&mut self, stroke: &Stroke) -> Result<Option<DeviceEdit>, BackendError> {
-        self.refuse_sparse()?;
-        self.stroke_resident(stroke)
-    }
-
-    fn take_undo(&mut self, ticket: u64) -> Result<Vec<f32>, BackendError> {
-        self.take_undo_resident(ticket)
-    }
-
-    fn device_restore(
-        &mut self,
-        lo: [i32; 3],
-        dims: [u32; 3],
-        values: &[f32],
-    ) -> Result<Vec<ChunkCoord>, BackendError> {
-        self.refuse_sparse()?;
-        self.restore_resident(lo, dims, values)
-    }
-
-    fn edit_gpu_ms(&mut self, ticket: u64) -> Option<f64> {
-        self.edit_gpu_ms_resident(ticket)
+    fn device_world(&mut self) -> Option<&mut dyn terrain_core::resident::DeviceWorld> {
+        Some(self)
     }
 
     /// The handed-over colours are on the host already: nothing is read from the device.
     fn read_display(&mut self) -> Result<(u32, u32, Vec<u32>), BackendError> {
         let (w, h, colors) = self.displayed_colors().ok_or(BackendError::NoWorld)?;
         Ok((w, h, colors.to_vec()))
-    }
-
-    fn query(
-        &mut self,
-        frame: &FrameUniform,
-        kernel: KernelConfig,
-        queries: &[terrain_core::layout::QueryIn],
-    ) -> Result<terrain_core::query::QueryBatch, BackendError> {
-        self.query_resident(frame, kernel, queries)
     }
 
     fn gpu_memory_bytes(&self) -> Option<u64> {

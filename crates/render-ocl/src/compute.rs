@@ -306,68 +306,6 @@ impl OclCompute {
         Ok(b)
     }
 
-    /// Generates the packed samples of one chunk per entry of `origins` (world sample of the chunk's
-    /// sample (0, 0, 0)): sample `(x, y, z)` is `quantize(density(params, seed, origin + (x, y, z)))`
-    /// for `0 ≤ x, y, z ≤ desc.chunk_size`, packed at `desc.precision`. One dispatch per batch that
-    /// fits the device's largest allocation.
-    fn device_generate_samples(
-        &self,
-        desc: &WorldDesc,
-        params: &GeneratorParams,
-        seed: u64,
-        origins: &[[i32; 3]],
-    ) -> Result<GeneratedSamples, ComputeError> {
-        params.validate()?;
-        if !(2..=256).contains(&desc.chunk_size) {
-            return Err(WorldError::ChunkSize(desc.chunk_size).into());
-        }
-        let wpc = GenUniform::new(params, seed, desc, 0).words_per_chunk as usize;
-        if wpc > self.max_alloc_words {
-            return Err(ComputeError::Invalid(format!(
-                "one chunk needs {wpc} words, more than this device allocates ({})",
-                self.max_alloc_words
-            )));
-        }
-        let per_dispatch = (self.max_alloc_words / wpc).clamp(1, u32::MAX as usize);
-        let mut words = Vec::with_capacity(wpc * origins.len());
-        let mut total_ms = 0.0;
-        let mut timed = true;
-        let mut dispatches = 0;
-        for batch in origins.chunks(per_dispatch) {
-            let uniform = GenUniform::new(params, seed, desc, batch.len() as u32);
-            // `w`: the chunk's slot in the output buffer.
-            let o: Vec<i32> = batch
-                .iter()
-                .enumerate()
-                .flat_map(|(k, p)| [p[0], p[1], p[2], k as i32])
-                .collect();
-            let ubuf = self.buffer(
-                "generate params",
-                bytemuck::cast_slice::<GenUniform, u32>(std::slice::from_ref(&uniform)),
-                MemFlags::new().read_only(),
-            )?;
-            let obuf = self.buffer("chunk origins", &o, MemFlags::new().read_only())?;
-            let out = self.output("generated samples", wpc * batch.len(), 0xFFFF_FFFFu32)?;
-            let event = self.enqueue_generate(&ubuf, &obuf, &out, wpc, batch.len())?;
-            let mut raw = vec![0u32; wpc * batch.len()];
-            out.read(&mut raw)
-                .enq()
-                .map_err(|e| dev("reading back generated samples", e))?;
-            match event_ms(&event) {
-                Some(m) => total_ms += m,
-                None => timed = false,
-            }
-            words.extend_from_slice(&raw);
-            dispatches += 1;
-        }
-        Ok(GeneratedSamples {
-            words_per_chunk: wpc,
-            words,
-            gpu_ms: (timed && dispatches > 0).then_some(total_ms),
-            dispatches,
-        })
-    }
-
     /// Enqueues `generate_chunk` over `chunks` origins (`origins[k].w`: the chunk's slot in `out`,
     /// whose words start at `w * words_per_chunk`). `params` must hold a [`GenUniform`] whose
     /// `chunk_count` is `chunks`, `origins` 4 ints per chunk, and `out` room for every slot named.
@@ -524,38 +462,6 @@ impl OclCompute {
             y_min: r.y_min,
             y_max: r.y_max,
             gpu_ms,
-        })
-    }
-
-    /// The brush kernel on a checked box of `count` samples (`ComputeDevice::brush`).
-    fn device_brush(
-        &self,
-        u: &BrushUniform,
-        points: &[[f32; 4]],
-        input: &[f32],
-        count: usize,
-    ) -> Result<BrushOutput, ComputeError> {
-        let [dx, dy, dz, _] = u.box_dims;
-        let ubuf = self.buffer(
-            "brush uniform",
-            bytemuck::cast_slice::<BrushUniform, u32>(std::slice::from_ref(u)),
-            MemFlags::new().read_only(),
-        )?;
-        let pbuf = self.buffer(
-            "brush points",
-            bytemuck::cast_slice::<[f32; 4], f32>(points),
-            MemFlags::new().read_only(),
-        )?;
-        let ibuf = self.buffer("brush input", input, MemFlags::new().read_only())?;
-        let out = self.output("brush output", count, f32::from_bits(0xFFFF_FFFF))?;
-        let event = self.enqueue_brush(&ubuf, &pbuf, &ibuf, &out, [dx, dy, dz])?;
-        let mut samples = vec![0f32; count];
-        out.read(&mut samples)
-            .enq()
-            .map_err(|e| dev("reading back the brush output", e))?;
-        Ok(BrushOutput {
-            samples,
-            gpu_ms: event_ms(&event),
         })
     }
 }
@@ -863,6 +769,10 @@ impl OclCompute {
 }
 
 impl ComputeDevice for OclCompute {
+    /// Generates the packed samples of one chunk per entry of `origins` (world sample of the chunk's
+    /// sample (0, 0, 0)): sample `(x, y, z)` is `quantize(density(params, seed, origin + (x, y, z)))`
+    /// for `0 ≤ x, y, z ≤ desc.chunk_size`, packed at `desc.precision`. One dispatch per batch that
+    /// fits the device's largest allocation.
     fn generate_samples(
         &self,
         desc: &WorldDesc,
@@ -870,17 +780,89 @@ impl ComputeDevice for OclCompute {
         seed: u64,
         origins: &[[i32; 3]],
     ) -> Result<GeneratedSamples, ComputeError> {
-        self.device_generate_samples(desc, params, seed, origins)
+        params.validate()?;
+        if !(2..=256).contains(&desc.chunk_size) {
+            return Err(WorldError::ChunkSize(desc.chunk_size).into());
+        }
+        let wpc = GenUniform::new(params, seed, desc, 0).words_per_chunk as usize;
+        if wpc > self.max_alloc_words {
+            return Err(ComputeError::Invalid(format!(
+                "one chunk needs {wpc} words, more than this device allocates ({})",
+                self.max_alloc_words
+            )));
+        }
+        let per_dispatch = (self.max_alloc_words / wpc).clamp(1, u32::MAX as usize);
+        let mut words = Vec::with_capacity(wpc * origins.len());
+        let mut total_ms = 0.0;
+        let mut timed = true;
+        let mut dispatches = 0;
+        for batch in origins.chunks(per_dispatch) {
+            let uniform = GenUniform::new(params, seed, desc, batch.len() as u32);
+            // `w`: the chunk's slot in the output buffer.
+            let o: Vec<i32> = batch
+                .iter()
+                .enumerate()
+                .flat_map(|(k, p)| [p[0], p[1], p[2], k as i32])
+                .collect();
+            let ubuf = self.buffer(
+                "generate params",
+                bytemuck::cast_slice::<GenUniform, u32>(std::slice::from_ref(&uniform)),
+                MemFlags::new().read_only(),
+            )?;
+            let obuf = self.buffer("chunk origins", &o, MemFlags::new().read_only())?;
+            let out = self.output("generated samples", wpc * batch.len(), 0xFFFF_FFFFu32)?;
+            let event = self.enqueue_generate(&ubuf, &obuf, &out, wpc, batch.len())?;
+            let mut raw = vec![0u32; wpc * batch.len()];
+            out.read(&mut raw)
+                .enq()
+                .map_err(|e| dev("reading back generated samples", e))?;
+            match event_ms(&event) {
+                Some(m) => total_ms += m,
+                None => timed = false,
+            }
+            words.extend_from_slice(&raw);
+            dispatches += 1;
+        }
+        Ok(GeneratedSamples {
+            words_per_chunk: wpc,
+            words,
+            gpu_ms: (timed && dispatches > 0).then_some(total_ms),
+            dispatches,
+        })
     }
+
+    /// The brush kernel on a checked box of `count` samples (`ComputeDevice::brush`).
     fn brush_kernel(
         &self,
-        uniform: &BrushUniform,
+        u: &BrushUniform,
         points: &[[f32; 4]],
         input: &[f32],
         count: usize,
     ) -> Result<BrushOutput, ComputeError> {
-        self.device_brush(uniform, points, input, count)
+        let [dx, dy, dz, _] = u.box_dims;
+        let ubuf = self.buffer(
+            "brush uniform",
+            bytemuck::cast_slice::<BrushUniform, u32>(std::slice::from_ref(u)),
+            MemFlags::new().read_only(),
+        )?;
+        let pbuf = self.buffer(
+            "brush points",
+            bytemuck::cast_slice::<[f32; 4], f32>(points),
+            MemFlags::new().read_only(),
+        )?;
+        let ibuf = self.buffer("brush input", input, MemFlags::new().read_only())?;
+        let out = self.output("brush output", count, f32::from_bits(0xFFFF_FFFF))?;
+        let event = self.enqueue_brush(&ubuf, &pbuf, &ibuf, &out, [dx, dy, dz])?;
+        let mut samples = vec![0f32; count];
+        out.read(&mut samples)
+            .enq()
+            .map_err(|e| dev("reading back the brush output", e))?;
+        Ok(BrushOutput {
+            samples,
+            gpu_ms: event_ms(&event),
+        })
     }
+
     fn max_buffer_words(&self) -> u64 {
         self.max_alloc_words as u64
     }

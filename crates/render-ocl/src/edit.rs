@@ -42,10 +42,12 @@ use ocl::flags::MemFlags;
 use ocl::{Buffer, Event, OclPrm};
 
 use terrain_core::backend::{BackendError, DeviceEdit};
-use terrain_core::edit::Stroke;
-use terrain_core::layout::EditParams;
-use terrain_core::resident::{plan_box, plan_stroke, DeviceUndo, EditPlan};
-use terrain_core::world::ChunkCoord;
+use terrain_core::config::KernelConfig;
+use terrain_core::layout::{EditParams, FrameUniform, QueryIn};
+use terrain_core::packed::PackedWorld;
+use terrain_core::query::QueryBatch;
+use terrain_core::resident::{DeviceUndo, DeviceWorld, EditPlan, StrokePlan};
+use terrain_core::world::WorldDesc;
 
 use crate::backend::{dev_err, OclBackend};
 use crate::compute::{box_len, event_ms, OccBuffers, OclCompute};
@@ -139,23 +141,6 @@ impl OclBackend {
         Ok(())
     }
 
-    /// Refuses an edit whose gathered box does not fit one buffer of this device.
-    fn check_edit_box(&self, plan: &EditPlan) -> Result<usize, BackendError> {
-        let g = plan.gather.region_dims;
-        let words = box_len(g);
-        if words > self.device_page_words() as u64 {
-            return Err(BackendError::Invalid(format!(
-                "the edit's box ({}x{}x{} samples) is larger than one buffer this device allocates \
-                 ({} words)",
-                g[0],
-                g[1],
-                g[2],
-                self.device_page_words()
-            )));
-        }
-        Ok(words as usize)
-    }
-
     /// Enqueues `scatter_box` of `values` (the `params.src` box) into the written jobs of `plan`,
     /// page by page, then the occupancy and box passes of each written job. Returns the events.
     fn enqueue_scatter_plan(
@@ -217,18 +202,28 @@ impl OclBackend {
         }
         Ok(events)
     }
+}
 
-    /// `Backend::device_stroke`: fill, gather, brush, scatter, occupancy and boxes enqueued back to
-    /// back, the replaced values read without blocking; nothing waited for.
-    pub fn stroke_resident(&mut self, stroke: &Stroke) -> Result<Option<DeviceEdit>, BackendError> {
-        let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
-        let Some(sp) = plan_stroke(&w.desc, &w.packed, stroke)
-            .map_err(|e| BackendError::Invalid(e.to_string()))?
-        else {
-            return Ok(None);
-        };
+/// The device half of the resident edits and queries (`terrain_core::resident::DeviceWorld`: the
+/// checks and plans are written once there).
+impl DeviceWorld for OclBackend {
+    fn name(&self) -> &'static str {
+        "opencl"
+    }
+
+    fn held(&self) -> Option<(&WorldDesc, &PackedWorld)> {
+        self.world.as_ref().map(|w| (&w.desc, &w.packed))
+    }
+
+    fn max_box_words(&self) -> u64 {
+        self.device_page_words() as u64
+    }
+
+    /// Fill, gather, brush, scatter, occupancy and boxes enqueued back to back, the replaced
+    /// values read without blocking; nothing waited for.
+    fn run_stroke(&mut self, sp: &StrokePlan) -> Result<DeviceEdit, BackendError> {
         let plan = &sp.plan;
-        let gwords = self.check_edit_box(plan)?;
+        let gwords = box_len(plan.gather.region_dims) as usize;
         let b = sp.brush.box_dims();
         let bwords = box_len([b[0], b[1], b[2], 0]) as usize;
         self.edit_compute()?;
@@ -321,18 +316,18 @@ impl OclBackend {
         while self.edit.pending.len() > MAX_PENDING_UNDO {
             self.edit.pending.pop_first();
         }
-        Ok(Some(DeviceEdit {
+        Ok(DeviceEdit {
             touched: plan.touched(),
             undo: DeviceUndo {
                 lo: sp.brush.box_lo(),
                 dims: b,
                 ticket,
             },
-        }))
+        })
     }
 
     /// `Backend::take_undo`: waits for the read-back if needed; each ticket once.
-    pub fn take_undo_resident(&mut self, ticket: u64) -> Result<Vec<f32>, BackendError> {
+    fn take_undo(&mut self, ticket: u64) -> Result<Vec<f32>, BackendError> {
         let Some(mut p) = self.edit.pending.remove(&ticket) else {
             return Err(BackendError::Invalid(format!(
                 "no undo values for edit {ticket}"
@@ -347,7 +342,7 @@ impl OclBackend {
 
     /// `Backend::edit_gpu_ms`: the stroke's summed kernel time once its read-back has completed
     /// (never waits).
-    pub fn edit_gpu_ms_resident(&mut self, ticket: u64) -> Option<f64> {
+    fn edit_gpu_ms(&mut self, ticket: u64) -> Option<f64> {
         let p = self.edit.pending.get(&ticket)?;
         if !p.read.is_complete().unwrap_or(false) {
             return None;
@@ -357,25 +352,13 @@ impl OclBackend {
 
     /// `Backend::device_restore`: `values` (the box grown by one, as `take_undo` returned them)
     /// scattered back into the box `lo..lo + dims`, then occupancy and boxes; nothing waited for.
-    pub fn restore_resident(
-        &mut self,
-        lo: [i32; 3],
-        dims: [u32; 3],
-        values: &[f32],
-    ) -> Result<Vec<ChunkCoord>, BackendError> {
-        let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
-        let plan = plan_box(&w.desc, &w.packed, lo, dims);
-        self.check_edit_box(&plan)?;
-        terrain_core::resident::check_undo_values(&plan, values)?;
-        if !plan.jobs.iter().any(|j| j.written) {
-            return Ok(Vec::new());
-        }
+    fn run_restore(&mut self, plan: &EditPlan, values: &[f32]) -> Result<(), BackendError> {
         self.edit_compute()?;
         let compute = self.compute.as_ref().expect("built above");
         let mut keep = Keep::default();
         let vbuf = input(self, values, "undo values")?;
         keep.add(&vbuf);
-        let events = self.enqueue_scatter_plan(compute, &plan, &plan.restore, &vbuf, &mut keep)?;
+        let events = self.enqueue_scatter_plan(compute, plan, &plan.restore, &vbuf, &mut keep)?;
         self.queue
             .flush()
             .map_err(|e| dev_err("flushing the restore", e))?;
@@ -385,6 +368,15 @@ impl OclBackend {
                 _buffers: keep.0,
             });
         }
-        Ok(plan.touched())
+        Ok(())
+    }
+
+    fn run_query(
+        &mut self,
+        frame: &FrameUniform,
+        kernel: KernelConfig,
+        queries: &[QueryIn],
+    ) -> Result<QueryBatch, BackendError> {
+        self.run_query_batch(frame, kernel, queries)
     }
 }

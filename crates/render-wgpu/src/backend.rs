@@ -1155,39 +1155,8 @@ impl Backend for WgpuBackend {
         self.read_back
     }
 
-    fn device_stroke(
-        &mut self,
-        stroke: &terrain_core::edit::Stroke,
-    ) -> Result<Option<terrain_core::backend::DeviceEdit>, BackendError> {
-        self.refuse_sparse()?;
-        self.stroke_resident(stroke)
-    }
-
-    fn take_undo(&mut self, ticket: u64) -> Result<Vec<f32>, BackendError> {
-        self.take_undo_resident(ticket)
-    }
-
-    fn device_restore(
-        &mut self,
-        lo: [i32; 3],
-        dims: [u32; 3],
-        values: &[f32],
-    ) -> Result<Vec<ChunkCoord>, BackendError> {
-        self.refuse_sparse()?;
-        self.restore_resident(lo, dims, values)
-    }
-
-    fn edit_gpu_ms(&mut self, ticket: u64) -> Option<f64> {
-        self.edit_gpu_ms_resident(ticket)
-    }
-
-    fn query(
-        &mut self,
-        frame: &FrameUniform,
-        kernel: KernelConfig,
-        queries: &[terrain_core::layout::QueryIn],
-    ) -> Result<terrain_core::query::QueryBatch, BackendError> {
-        self.query_resident(frame, kernel, queries)
+    fn device_world(&mut self) -> Option<&mut dyn terrain_core::resident::DeviceWorld> {
+        Some(self)
     }
 
     fn read_display(&mut self) -> Result<(u32, u32, Vec<u32>), BackendError> {

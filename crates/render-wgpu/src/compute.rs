@@ -394,12 +394,14 @@ impl GpuCompute {
         };
         Ok((bytes, gpu_ms))
     }
+}
 
+impl ComputeDevice for GpuCompute {
     /// Generates the packed samples of one chunk per entry of `origins` (world sample of the chunk's
     /// sample (0, 0, 0)): sample `(x, y, z)` is `quantize(density(params, seed, origin + (x, y, z)))`
     /// for `0 ≤ x, y, z ≤ desc.chunk_size`, packed at `desc.precision`. Large batches are split into
     /// several dispatches by the device's buffer and workgroup limits.
-    fn device_generate_samples(
+    fn generate_samples(
         &self,
         desc: &WorldDesc,
         params: &GeneratorParams,
@@ -497,7 +499,7 @@ impl GpuCompute {
     }
 
     /// The brush kernel on a checked box of `count` samples (`ComputeDevice::brush`).
-    fn device_brush(
+    fn brush_kernel(
         &self,
         u: &BrushUniform,
         points: &[[f32; 4]],
@@ -567,27 +569,7 @@ impl GpuCompute {
             gpu_ms,
         })
     }
-}
 
-impl ComputeDevice for GpuCompute {
-    fn generate_samples(
-        &self,
-        desc: &WorldDesc,
-        params: &GeneratorParams,
-        seed: u64,
-        origins: &[[i32; 3]],
-    ) -> Result<GeneratedSamples, ComputeError> {
-        self.device_generate_samples(desc, params, seed, origins)
-    }
-    fn brush_kernel(
-        &self,
-        uniform: &BrushUniform,
-        points: &[[f32; 4]],
-        input: &[f32],
-        count: usize,
-    ) -> Result<BrushOutput, ComputeError> {
-        self.device_brush(uniform, points, input, count)
-    }
     fn max_buffer_words(&self) -> u64 {
         self.max_binding() / 4
     }

@@ -17,7 +17,7 @@ use terrain_core::packed::WorldVariant;
 use terrain_core::backend::BackendError;
 use terrain_core::layout::{FrameUniform, QueryIn, QueryOut, QueryParams, QUERY_GROUP};
 use terrain_core::packed::MAX_SAMPLE_PAGES;
-use terrain_core::query::{check_query_batch, QueryBatch, QUERY_POISON};
+use terrain_core::query::{QueryBatch, QUERY_POISON};
 use terrain_core::KernelConfig;
 
 use crate::backend::{device_error, pop_scope, Timer, WgpuBackend};
@@ -144,21 +144,14 @@ impl WgpuBackend {
         Ok(())
     }
 
-    /// `Backend::query` (see the module doc).
-    pub fn query_resident(
+    /// `Backend::query` (see the module doc) of a checked, non-empty batch
+    /// (`terrain_core::resident::device_query` checks it).
+    pub(crate) fn run_query_batch(
         &mut self,
         frame: &FrameUniform,
         kernel: KernelConfig,
         queries: &[QueryIn],
     ) -> Result<QueryBatch, BackendError> {
-        let held = self.world.as_ref().map(|w| (&w.desc, &w.packed));
-        check_query_batch(frame, kernel, queries, held)?;
-        if queries.is_empty() {
-            return Ok(QueryBatch {
-                results: Vec::new(),
-                gpu_ms: None,
-            });
-        }
         let n = queries.len();
         let groups = (n as u32).div_ceil(QUERY_GROUP);
         let limits = self.limits().clone();

@@ -8,20 +8,24 @@
 //! and nothing was read back. Every wgpu error inside a call is caught by an error scope.
 
 use terrain_core::backend::{BackendError, DeviceEdit};
-use terrain_core::edit::Stroke;
-use terrain_core::layout::{ChunkRecord, EditParams, GenUniform, OccParams, BOX_GROUP, OCC_GROUP};
+use terrain_core::config::KernelConfig;
+use terrain_core::layout::{
+    ChunkRecord, EditParams, FrameUniform, GenUniform, OccParams, QueryIn, BOX_GROUP, OCC_GROUP,
+};
+use terrain_core::packed::PackedWorld;
+use terrain_core::query::QueryBatch;
+use terrain_core::resident::{
+    chunk_from_device, plan_generation, record_for, split_groups, DeviceUndo, DeviceWorld,
+    EditPlan, GenPlan, GenSpec, PageBatch, StrokePlan,
+};
+use terrain_core::stream::{StreamSource, StreamUpdate};
+use terrain_core::world::{Chunk, ChunkCoord, ChunkData, WorldDesc};
 
 // `chunk_box` in occupancy.wgsl is `@workgroup_size(256)`.
 const _: () = assert!(BOX_GROUP == 256);
 
 /// An undo read-back's values and the stroke's device time.
 type UndoWords = (Vec<u32>, Option<f64>);
-use terrain_core::resident::{
-    chunk_from_device, plan_box, plan_generation, plan_stroke, record_for, split_groups,
-    DeviceUndo, EditPlan, GenPlan, GenSpec, PageBatch,
-};
-use terrain_core::stream::{StreamSource, StreamUpdate};
-use terrain_core::world::{Chunk, ChunkCoord, ChunkData};
 
 use crate::backend::{device_error, pop_scope, WgpuBackend};
 use crate::compute::{validate_wgsl, GpuCompute, GENERATE_GROUP};
@@ -799,28 +803,75 @@ impl WgpuBackend {
         (self.next_ticket, buffer)
     }
 
-    /// `Backend::device_stroke`: one submission (fill, gather, brush, scatter, occupancy, boxes);
-    /// the replaced values and the timestamps are mapped without waiting.
-    pub fn stroke_resident(&mut self, stroke: &Stroke) -> Result<Option<DeviceEdit>, BackendError> {
-        let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
-        let Some(sp) = plan_stroke(&w.desc, &w.packed, stroke)
-            .map_err(|e| BackendError::Invalid(e.to_string()))?
-        else {
+    /// Waits for an undo read-back if needed and returns its words (values, then 4 timestamp words).
+    fn undo_words(&mut self, ticket: u64, take: bool) -> Result<Option<UndoWords>, BackendError> {
+        let Some(p) = self.pending_undo.get(&ticket) else {
             return Ok(None);
         };
+        if p.state.load(std::sync::atomic::Ordering::Acquire) == UNDO_MAPPING {
+            if !take {
+                let _ = self.device().poll(wgpu::PollType::Poll);
+                if p.state.load(std::sync::atomic::Ordering::Acquire) == UNDO_MAPPING {
+                    return Ok(None);
+                }
+            } else {
+                self.wait()?;
+            }
+        }
+        let p = self.pending_undo.get(&ticket).expect("present");
+        if p.state.load(std::sync::atomic::Ordering::Acquire) != UNDO_READY {
+            self.pending_undo.remove(&ticket);
+            return Err(device_error("the undo read-back failed"));
+        }
+        let words: Vec<u32> = {
+            let view = p
+                .buffer
+                .get_mapped_range(..)
+                .map_err(|e| device_error(format!("reading the undo values: {e}")))?;
+            bytemuck::pod_collect_to_vec(&view)
+        };
+        let ms = if p.timed {
+            let t: Vec<u64> =
+                bytemuck::pod_collect_to_vec(bytemuck::cast_slice::<u32, u8>(&words[p.words..]));
+            (t[1] > t[0]).then(|| (t[1] - t[0]) as f64 * p.period_ns / 1.0e6)
+        } else {
+            None
+        };
+        if take {
+            let p = self.pending_undo.remove(&ticket).expect("present");
+            p.buffer.unmap();
+            self.read_back += (p.words * 4 + 16) as u64;
+            Ok(Some((words[..p.words].to_vec(), ms)))
+        } else {
+            Ok(Some((Vec::new(), ms)))
+        }
+    }
+}
+
+/// The device half of the resident edits and queries (`terrain_core::resident::DeviceWorld`: the
+/// checks and plans are written once there).
+impl DeviceWorld for WgpuBackend {
+    fn name(&self) -> &'static str {
+        "wgpu"
+    }
+
+    fn held(&self) -> Option<(&WorldDesc, &PackedWorld)> {
+        self.world.as_ref().map(|w| (&w.desc, &w.packed))
+    }
+
+    fn max_box_words(&self) -> u64 {
+        self.max_page_words() as u64
+    }
+
+    /// One submission (fill, gather, brush, scatter, occupancy, boxes); the replaced values and
+    /// the timestamps are mapped without waiting.
+    fn run_stroke(&mut self, sp: &StrokePlan) -> Result<DeviceEdit, BackendError> {
         self.edit_kernels()?;
         let plan = &sp.plan;
         let g = plan.gather.region_dims;
         let gwords = (g[0] * g[1] * g[2]) as usize;
         let b = sp.brush.box_dims();
         let bwords = (b[0] * b[1] * b[2]) as usize;
-        let max = self.max_page_words() as u64 * 4;
-        if gwords as u64 * 4 > max {
-            return Err(BackendError::Invalid(format!(
-                "the stroke's box ({}x{}x{} samples) is larger than this device binds",
-                g[0], g[1], g[2]
-            )));
-        }
         let scope_oom = self
             .device()
             .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
@@ -944,62 +995,17 @@ impl WgpuBackend {
         let _ = self.device().poll(wgpu::PollType::Poll);
         self.stats.partial_uploads += 1;
         self.stats.last_bytes = 0;
-        Ok(Some(DeviceEdit {
+        Ok(DeviceEdit {
             touched: plan.touched(),
             undo: DeviceUndo {
                 lo: sp.brush.box_lo(),
                 dims: b,
                 ticket,
             },
-        }))
+        })
     }
 
-    /// Waits for an undo read-back if needed and returns its words (values, then 4 timestamp words).
-    fn undo_words(&mut self, ticket: u64, take: bool) -> Result<Option<UndoWords>, BackendError> {
-        let Some(p) = self.pending_undo.get(&ticket) else {
-            return Ok(None);
-        };
-        if p.state.load(std::sync::atomic::Ordering::Acquire) == UNDO_MAPPING {
-            if !take {
-                let _ = self.device().poll(wgpu::PollType::Poll);
-                if p.state.load(std::sync::atomic::Ordering::Acquire) == UNDO_MAPPING {
-                    return Ok(None);
-                }
-            } else {
-                self.wait()?;
-            }
-        }
-        let p = self.pending_undo.get(&ticket).expect("present");
-        if p.state.load(std::sync::atomic::Ordering::Acquire) != UNDO_READY {
-            self.pending_undo.remove(&ticket);
-            return Err(device_error("the undo read-back failed"));
-        }
-        let words: Vec<u32> = {
-            let view = p
-                .buffer
-                .get_mapped_range(..)
-                .map_err(|e| device_error(format!("reading the undo values: {e}")))?;
-            bytemuck::pod_collect_to_vec(&view)
-        };
-        let ms = if p.timed {
-            let t: Vec<u64> =
-                bytemuck::pod_collect_to_vec(bytemuck::cast_slice::<u32, u8>(&words[p.words..]));
-            (t[1] > t[0]).then(|| (t[1] - t[0]) as f64 * p.period_ns / 1.0e6)
-        } else {
-            None
-        };
-        if take {
-            let p = self.pending_undo.remove(&ticket).expect("present");
-            p.buffer.unmap();
-            self.read_back += (p.words * 4 + 16) as u64;
-            Ok(Some((words[..p.words].to_vec(), ms)))
-        } else {
-            Ok(Some((Vec::new(), ms)))
-        }
-    }
-
-    /// `Backend::take_undo`.
-    pub fn take_undo_resident(&mut self, ticket: u64) -> Result<Vec<f32>, BackendError> {
+    fn take_undo(&mut self, ticket: u64) -> Result<Vec<f32>, BackendError> {
         match self.undo_words(ticket, true)? {
             Some((w, _)) => Ok(bytemuck::cast_slice(&w).to_vec()),
             None => Err(BackendError::Invalid(format!(
@@ -1008,24 +1014,14 @@ impl WgpuBackend {
         }
     }
 
-    /// `Backend::edit_gpu_ms`.
-    pub fn edit_gpu_ms_resident(&mut self, ticket: u64) -> Option<f64> {
+    fn edit_gpu_ms(&mut self, ticket: u64) -> Option<f64> {
         self.undo_words(ticket, false)
             .ok()
             .flatten()
             .and_then(|(_, ms)| ms)
     }
 
-    /// `Backend::device_restore`.
-    pub fn restore_resident(
-        &mut self,
-        lo: [i32; 3],
-        dims: [u32; 3],
-        values: &[f32],
-    ) -> Result<Vec<ChunkCoord>, BackendError> {
-        let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
-        let plan = plan_box(&w.desc, &w.packed, lo, dims);
-        terrain_core::resident::check_undo_values(&plan, values)?;
+    fn run_restore(&mut self, plan: &EditPlan, values: &[f32]) -> Result<(), BackendError> {
         self.edit_kernels()?;
         let scope = self
             .device()
@@ -1040,9 +1036,17 @@ impl WgpuBackend {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("device restore"),
             });
-        self.encode_scatter(&mut encoder, &plan, &plan.restore, &buf)?;
+        self.encode_scatter(&mut encoder, plan, &plan.restore, &buf)?;
         self.queue().submit([encoder.finish()]);
-        pop_scope(scope, "device restore")?;
-        Ok(plan.touched())
+        pop_scope(scope, "device restore")
+    }
+
+    fn run_query(
+        &mut self,
+        frame: &FrameUniform,
+        kernel: KernelConfig,
+        queries: &[QueryIn],
+    ) -> Result<QueryBatch, BackendError> {
+        self.run_query_batch(frame, kernel, queries)
     }
 }

@@ -232,24 +232,23 @@ pub trait Backend {
 
     /// Applies `stroke` to the world on the device: gather, brush, scatter, occupancy and boxes run
     /// there (`resident::plan_stroke`), and the replaced values come back off the critical path for
-    /// undo. `Ok(None)`: the stroke misses the world. The default — what the CPU backend does —
-    /// reports [`BackendError::Unsupported`], and the caller edits host copies and writes them.
+    /// undo. `Ok(None)`: the stroke misses the world. Provided through [`Backend::device_world`];
+    /// without one — the CPU backend — it reports [`BackendError::Unsupported`], and the caller
+    /// edits host copies and writes them.
     fn device_stroke(&mut self, stroke: &Stroke) -> Result<Option<DeviceEdit>, BackendError> {
-        let _ = stroke;
-        Err(BackendError::Unsupported {
-            backend: "this",
-            what: "edit on the device",
-        })
+        match self.device_world() {
+            Some(d) => crate::resident::device_stroke(d, stroke),
+            None => Err(no_device_edits()),
+        }
     }
 
     /// The values a device edit replaced (the box grown by one, x fastest), for its undo; waits
     /// for their read-back if it has not arrived yet. Each ticket can be taken once.
     fn take_undo(&mut self, ticket: u64) -> Result<Vec<f32>, BackendError> {
-        let _ = ticket;
-        Err(BackendError::Unsupported {
-            backend: "this",
-            what: "edit on the device",
-        })
+        match self.device_world() {
+            Some(d) => d.take_undo(ticket),
+            None => Err(no_device_edits()),
+        }
     }
 
     /// Writes `values` (as [`Backend::take_undo`] returned them) back into the box `lo..lo + dims`
@@ -260,17 +259,15 @@ pub trait Backend {
         dims: [u32; 3],
         values: &[f32],
     ) -> Result<Vec<ChunkCoord>, BackendError> {
-        let _ = (lo, dims, values);
-        Err(BackendError::Unsupported {
-            backend: "this",
-            what: "edit on the device",
-        })
+        match self.device_world() {
+            Some(d) => crate::resident::device_restore(d, lo, dims, values),
+            None => Err(no_device_edits()),
+        }
     }
 
     /// Device time of the device edit `ticket`, once its read-back has arrived.
     fn edit_gpu_ms(&mut self, ticket: u64) -> Option<f64> {
-        let _ = ticket;
-        None
+        self.device_world()?.edit_gpu_ms(ticket)
     }
 
     /// The colours of the frame `render_display` last handed over, read back on request (a
@@ -292,11 +289,26 @@ pub trait Backend {
         kernel: KernelConfig,
         queries: &[QueryIn],
     ) -> Result<QueryBatch, BackendError> {
-        let _ = (frame, kernel, queries);
-        Err(BackendError::Unsupported {
-            backend: "this",
-            what: "answer batched queries",
-        })
+        match self.device_world() {
+            Some(d) => crate::resident::device_query(d, frame, kernel, queries),
+            None => Err(BackendError::Unsupported {
+                backend: "this",
+                what: "answer batched queries",
+            }),
+        }
+    }
+
+    /// The device half of the resident world's edits and queries (GPU backends; `None`: the
+    /// backend edits host copies, and answers queries itself or not at all).
+    fn device_world(&mut self) -> Option<&mut dyn crate::resident::DeviceWorld> {
+        None
+    }
+}
+
+fn no_device_edits() -> BackendError {
+    BackendError::Unsupported {
+        backend: "this",
+        what: "edit on the device",
     }
 }
 

@@ -615,6 +615,114 @@ pub fn chunk_from_device(
     Chunk { coord, data }
 }
 
+/// The device half of the resident world's edit and query paths. [`crate::Backend`]'s
+/// `device_stroke`, `take_undo`, `device_restore`, `edit_gpu_ms` and `query` are provided on top
+/// of it ([`device_stroke`], [`device_restore`], [`device_query`]: the checks and plans, written
+/// once); a GPU backend implements only what its API forces — running the planned work — and
+/// hands itself out through `Backend::device_world`.
+pub trait DeviceWorld {
+    /// The backend's name in errors.
+    fn name(&self) -> &'static str;
+    /// The world on the device: its description and layout (`None`: no world).
+    fn held(&self) -> Option<(&WorldDesc, &PackedWorld)>;
+    /// The most sample words one edit box (the gathered box) may hold on this device.
+    fn max_box_words(&self) -> u64;
+    /// Runs the planned stroke: gather, brush, scatter, occupancy and boxes, with the replaced
+    /// values read back off the critical path for undo.
+    fn run_stroke(&mut self, sp: &StrokePlan) -> Result<crate::backend::DeviceEdit, BackendError>;
+    /// The values a stroke replaced ([`crate::Backend::take_undo`]).
+    fn take_undo(&mut self, ticket: u64) -> Result<Vec<f32>, BackendError>;
+    /// Device time of stroke `ticket`, once its read-back has arrived.
+    fn edit_gpu_ms(&mut self, ticket: u64) -> Option<f64>;
+    /// Scatters checked undo `values` back by `plan.restore` (some job writes), then occupancy and
+    /// boxes; nothing waited for.
+    fn run_restore(&mut self, plan: &EditPlan, values: &[f32]) -> Result<(), BackendError>;
+    /// Answers a checked, non-empty batch of queries in one dispatch.
+    fn run_query(
+        &mut self,
+        frame: &crate::layout::FrameUniform,
+        kernel: crate::config::KernelConfig,
+        queries: &[crate::layout::QueryIn],
+    ) -> Result<crate::query::QueryBatch, BackendError>;
+}
+
+/// The held world, unless there is none or it is stored sparsely (the resident edit paths address
+/// dense slots).
+fn check_edit(d: &dyn DeviceWorld) -> Result<(&WorldDesc, &PackedWorld), BackendError> {
+    let (desc, packed) = d.held().ok_or(BackendError::NoWorld)?;
+    crate::backend::refuse_sparse(d.name(), crate::packed::WorldVariant::of(packed))?;
+    Ok((desc, packed))
+}
+
+/// `Err` unless the plan's gathered box fits one buffer of the device.
+fn check_box(d: &dyn DeviceWorld, plan: &EditPlan) -> Result<(), BackendError> {
+    let g = plan.gather.region_dims;
+    let words = g[0] as u64 * g[1] as u64 * g[2] as u64;
+    if words > d.max_box_words() {
+        return Err(BackendError::Invalid(format!(
+            "the edit's box ({}x{}x{} samples) is larger than one buffer this device binds ({} \
+             words)",
+            g[0],
+            g[1],
+            g[2],
+            d.max_box_words()
+        )));
+    }
+    Ok(())
+}
+
+/// `Backend::device_stroke` of a GPU backend: plan ([`plan_stroke`]), check, run.
+pub fn device_stroke(
+    d: &mut dyn DeviceWorld,
+    stroke: &Stroke,
+) -> Result<Option<crate::backend::DeviceEdit>, BackendError> {
+    let (desc, packed) = check_edit(d)?;
+    let Some(sp) =
+        plan_stroke(desc, packed, stroke).map_err(|e| BackendError::Invalid(e.to_string()))?
+    else {
+        return Ok(None);
+    };
+    check_box(d, &sp.plan)?;
+    d.run_stroke(&sp).map(Some)
+}
+
+/// `Backend::device_restore` of a GPU backend: `values` (the box grown by one, as `take_undo`
+/// returned them) back into the box `lo..lo + dims`; returns the chunks written.
+pub fn device_restore(
+    d: &mut dyn DeviceWorld,
+    lo: [i32; 3],
+    dims: [u32; 3],
+    values: &[f32],
+) -> Result<Vec<ChunkCoord>, BackendError> {
+    let (desc, packed) = check_edit(d)?;
+    let plan = plan_box(desc, packed, lo, dims);
+    check_box(d, &plan)?;
+    check_undo_values(&plan, values)?;
+    if !plan.jobs.iter().any(|j| j.written) {
+        return Ok(Vec::new());
+    }
+    d.run_restore(&plan, values)?;
+    Ok(plan.touched())
+}
+
+/// `Backend::query` of a GPU backend: the batch checked against the held world, an empty batch
+/// answered without a dispatch.
+pub fn device_query(
+    d: &mut dyn DeviceWorld,
+    frame: &crate::layout::FrameUniform,
+    kernel: crate::config::KernelConfig,
+    queries: &[crate::layout::QueryIn],
+) -> Result<crate::query::QueryBatch, BackendError> {
+    crate::query::check_query_batch(frame, kernel, queries, d.held())?;
+    if queries.is_empty() {
+        return Ok(crate::query::QueryBatch {
+            results: Vec::new(),
+            gpu_ms: None,
+        });
+    }
+    d.run_query(frame, kernel, queries)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
