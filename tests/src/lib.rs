@@ -11,7 +11,8 @@ use render_wgpu::{WgpuBackend, WgpuOptions};
 use terrain_core::backend::Backend;
 use terrain_core::compare::Tolerance;
 use terrain_core::compute::ComputeDevice;
-use terrain_core::world::{Chunk, ChunkData};
+use terrain_core::layout::FrameUniform;
+use terrain_core::world::World;
 
 pub fn require_gpu() -> bool {
     std::env::var("ISOTERRA_REQUIRE_GPU").is_ok_and(|v| v == "1")
@@ -248,44 +249,94 @@ macro_rules! on_every_backend {
     };
 }
 
-/// The first difference between two chunks, for messages (`None`: equal).
-pub fn chunk_diff(a: &Chunk, b: &Chunk) -> Option<String> {
-    if a == b {
-        return None;
-    }
-    let what = match (&a.data, &b.data) {
-        (
-            ChunkData::Dense {
-                samples: s1,
-                occupancy: o1,
-            },
-            ChunkData::Dense {
-                samples: s2,
-                occupancy: o2,
-            },
-        ) => {
-            if let Some(i) = s1.iter().zip(s2).position(|(x, y)| x != y) {
-                format!("sample word {i}: {:#x} vs {:#x}", s1[i], s2[i])
-            } else if let Some(i) = o1.words.iter().zip(&o2.words).position(|(x, y)| x != y) {
-                format!(
-                    "occupancy word {i}: {:#x} vs {:#x}",
-                    o1.words[i], o2.words[i]
-                )
-            } else {
-                format!(
-                    "box {}..{} vs {}..{}",
-                    o1.y_min, o1.y_max, o2.y_min, o2.y_max
-                )
-            }
-        }
-        (x, y) => format!("{} vs {}", kind(x), kind(y)),
-    };
-    Some(format!("chunk ({}, {}): {what}", a.coord.x, a.coord.z))
+/// Side of the axis tests' frames: odd, so that the centre column has u = 0 and the centre row
+/// v = 0 exactly, and the centre ray is exactly the forward vector.
+pub const AXIS_SIZE: u32 = 33;
+
+/// A hand-built camera on `base`: world position (integer: on voxel corners), forward, right and
+/// up vectors (already scaled by the field of view).
+pub fn hand_frame(
+    base: &FrameUniform,
+    pos: [i32; 3],
+    fwd: [f32; 3],
+    right: [f32; 3],
+    up: [f32; 3],
+) -> FrameUniform {
+    let mut f = *base;
+    let o = f.frame_origin;
+    // Integer differences: the camera sits exactly on a voxel corner in frame coordinates too.
+    f.cam_pos = [
+        (pos[0] - o[0]) as f32,
+        (pos[1] - o[1]) as f32,
+        (pos[2] - o[2]) as f32,
+        0.0,
+    ];
+    f.cam_forward = [fwd[0], fwd[1], fwd[2], 0.0];
+    f.cam_right = [right[0], right[1], right[2], 0.0];
+    f.cam_up = [up[0], up[1], up[2], 0.0];
+    f
 }
 
-fn kind(d: &ChunkData) -> String {
-    match d {
-        ChunkData::Dense { .. } => "dense".into(),
-        ChunkData::Uniform { value } => format!("uniform {value}"),
-    }
+/// The axis tests' cameras over `world` (frames of [`AXIS_SIZE`]² from `base`): rays parallel to
+/// an axis (zero direction components, −0.0 among them, which must behave exactly like +0.0),
+/// straight down onto a chunk corner, and a diagonal whose centre ray crosses voxel corners. The
+/// centre ray of each is the exact degenerate case.
+pub fn axis_cases(base: &FrameUniform, world: &World) -> Vec<(&'static str, FrameUniform)> {
+    let t = 0.6f32; // tan(fov / 2): a wide view so that rays fan across many cells
+    let d = 0.577_350_26f32; // 1/sqrt(3): equal components, the centre ray crosses voxel corners
+    let n = world.chunk_size() as i32;
+    let (lo, hi) = world.chunk_bounds().expect("a world with chunks");
+    let (x0, z0, x1, z1) = (lo.x * n, lo.z * n, hi.x * n, hi.z * n);
+    let (xm, zm) = ((x0 + x1) / 2, (z0 + z1) / 2); // on a chunk corner for an even chunk count
+    let down = [0.0, -1.0, 0.0];
+    vec![
+        (
+            "plus-x",
+            hand_frame(
+                base,
+                [x0, n / 2, zm],
+                [1.0, 0.0, 0.0],
+                [0.0, 0.0, t],
+                [0.0, t, 0.0],
+            ),
+        ),
+        (
+            "minus-z",
+            hand_frame(
+                base,
+                [xm, n / 2 + 2, z1],
+                [0.0, 0.0, -1.0],
+                [-t, 0.0, 0.0],
+                [0.0, t, 0.0],
+            ),
+        ),
+        (
+            "minus-z-negzero",
+            hand_frame(
+                base,
+                [xm, n / 2 + 2, z1],
+                [-0.0, -0.0, -1.0],
+                [-t, 0.0, -0.0],
+                [-0.0, t, 0.0],
+            ),
+        ),
+        (
+            "straight-down",
+            hand_frame(base, [xm, n + 8, zm], down, [t, 0.0, 0.0], [0.0, 0.0, t]),
+        ),
+        (
+            "straight-down-on-chunk-corner",
+            hand_frame(base, [xm, n, zm], down, [0.25, 0.0, 0.0], [0.0, 0.0, 0.25]),
+        ),
+        (
+            "diagonal-through-corners",
+            hand_frame(
+                base,
+                [x0 + 8, n, z0 + 8],
+                [d, -d, d],
+                [t * 0.7, 0.0, -t * 0.7],
+                [-t * 0.4, t * 0.8, -t * 0.4],
+            ),
+        ),
+    ]
 }

@@ -5,7 +5,9 @@
 //! bounds of `render-wgpu/tests/kernel.rs`; on a mismatch, diff images are written under
 //! `target/test-diffs/`.
 
-use isoterra_tests::{device_of, on_gpu_backends, GpuBackend, SAME_ID_MAX_REL_DIST};
+use isoterra_tests::{
+    axis_cases, device_of, on_gpu_backends, GpuBackend, AXIS_SIZE, SAME_ID_MAX_REL_DIST,
+};
 use terrain_core::backend::{render_reference, render_reference_as, BackendError};
 use terrain_core::compare::{compare, write_diff_images, Tolerance};
 use terrain_core::layout::{PixelOut, NO_HIT};
@@ -41,7 +43,19 @@ fn judge(
     actual: &[PixelOut],
     tol: &Tolerance,
 ) -> Result<(), String> {
-    assert_eq!(actual.len(), (W * H) as usize, "{stem}: pixel count");
+    judge_sized(b, stem, (W, H), reference, actual, tol)
+}
+
+/// [`judge`] for frames of `size` pixels.
+fn judge_sized(
+    b: &dyn GpuBackend,
+    stem: &str,
+    (w, h): (u32, u32),
+    reference: &[PixelOut],
+    actual: &[PixelOut],
+    tol: &Tolerance,
+) -> Result<(), String> {
+    assert_eq!(actual.len(), (w * h) as usize, "{stem}: pixel count");
     let stats = compare(reference, actual);
     let mut errors: Vec<String> = stats.check(tol).err().into_iter().collect();
     let (mut same_rel, mut step_diffs) = (0.0f64, 0);
@@ -84,7 +98,7 @@ fn judge(
             }
         })
         .collect();
-    let paths = write_diff_images(&diff_dir(), &name, W, H, reference, actual)
+    let paths = write_diff_images(&diff_dir(), &name, w, h, reference, actual)
         .map(|p| format!("{p:?}"))
         .unwrap_or_else(|io| format!("<not written: {io}>"));
     Err(format!(
@@ -202,4 +216,56 @@ fn light_matches_reference(b: &mut dyn GpuBackend) {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
-on_gpu_backends!(sparse_storage_matches_reference, light_matches_reference);
+/// Hand-built cameras whose rays are parallel to an axis (zero and −0.0 components) or cross voxel
+/// and chunk corners (`isoterra_tests::axis_cases`) render what the reference renders, for every
+/// intersection method, within the kernel's tolerance; where the device rounds `/` and `sqrt`
+/// correctly the centre ray — the exact degenerate case — has the reference's hit, distance and
+/// step count bit for bit.
+fn axis_parallel_and_corner_rays_match_reference(b: &mut dyn GpuBackend) {
+    let (scene, world) = case("close-up");
+    b.upload_world(&world).unwrap();
+    let base = scene.frame(&world, AXIS_SIZE, AXIS_SIZE);
+    let tol = b.kernel_vs_reference();
+    let mut failures = Vec::new();
+    for (name, frame) in axis_cases(&base, &world) {
+        for method in [
+            Method::Linear,
+            Method::Neubauer { iterations: 1 },
+            Method::Neubauer { iterations: 3 },
+            Method::Exact,
+        ] {
+            let mut scene = scene.clone();
+            scene.render.method = method;
+            let mut frame = frame;
+            frame.method = method.code();
+            frame.neubauer_iters = method.iterations();
+            let reference = render_reference(&world, &frame).unwrap();
+            let hits = reference.iter().filter(|p| p.chunk != NO_HIT).count();
+            assert!(
+                hits > (AXIS_SIZE * AXIS_SIZE / 10) as usize,
+                "{name}: the hand-built camera should see terrain ({hits} hits)"
+            );
+            let out = b.render(&frame, scene.kernel_config()).unwrap().pixels;
+            let stem = format!("axis-{name}-{}", method.label());
+            let size = (AXIS_SIZE, AXIS_SIZE);
+            if let Err(e) = judge_sized(b, &stem, size, &reference, &out, &tol) {
+                failures.push(e);
+            }
+            let c = (AXIS_SIZE / 2 * AXIS_SIZE + AXIS_SIZE / 2) as usize;
+            let (r, a) = (reference[c], out[c]);
+            if b.ieee_divide_sqrt()
+                && (r.chunk, r.voxel, r.dist.to_bits(), r.steps)
+                    != (a.chunk, a.voxel, a.dist.to_bits(), a.steps)
+            {
+                failures.push(format!("{stem}: centre (axis/corner) ray {r:?} vs {a:?}"));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+on_gpu_backends!(
+    sparse_storage_matches_reference,
+    light_matches_reference,
+    axis_parallel_and_corner_rays_match_reference,
+);

@@ -11,7 +11,7 @@
 //!   included), and a frame reads back at most 4 KiB on wgpu (colours stay on the device) and 4 bytes
 //!   a pixel on OpenCL.
 
-use isoterra_tests::{chunk_diff, ocl, on_every_backend, wgpu};
+use isoterra_tests::{ocl, on_every_backend, wgpu};
 use terrain_core::backend::{render_reference, Backend, CpuBackend};
 use terrain_core::layout::{PixelOut, MISS_DISTANCE};
 use terrain_core::reference::generate::GeneratorParams;
@@ -98,7 +98,7 @@ fn generated_world_equals_host_generation(b: &mut dyn Backend) {
         let got = b.fetch_chunks(&coords).unwrap();
         assert_eq!(got.len(), coords.len(), "{s:?}");
         for (h, g) in host.chunks().zip(&got) {
-            if let Some(d) = chunk_diff(h, g) {
+            if let Some(d) = h.difference(g) {
                 panic!(
                     "n={} {:?} seed {}: {d}",
                     s.desc.chunk_size, s.desc.precision, s.seed
@@ -115,7 +115,11 @@ fn generated_world_equals_host_generation(b: &mut dyn Backend) {
             ChunkData::Dense { occupancy, .. } => occupancy.words[0] ^= 1,
             ChunkData::Uniform { value } => *value = 1.0 - *value,
         }
-        assert!(chunk_diff(host.chunk(flipped.coord).unwrap(), &flipped).is_some());
+        assert!(host
+            .chunk(flipped.coord)
+            .unwrap()
+            .difference(&flipped)
+            .is_some());
     }
     assert!(
         uniform > 0 && dense > 0,
@@ -192,7 +196,7 @@ fn write_chunks_round_trip(b: &mut dyn Backend) {
     let chunks: Vec<&Chunk> = touched.iter().map(|c| host.chunk(*c).unwrap()).collect();
     b.write_chunks(&chunks).unwrap();
     for (t, g) in touched.iter().zip(b.fetch_chunks(&touched).unwrap()) {
-        if let Some(d) = chunk_diff(host.chunk(*t).unwrap(), &g) {
+        if let Some(d) = host.chunk(*t).unwrap().difference(&g) {
             panic!("after write: {d}");
         }
     }

@@ -9,7 +9,7 @@
 //! - a pool far too small for the window: the radius degrades, frames still render, no panic; a
 //!   pool of zero slots and absurd settings are refused.
 
-use isoterra_tests::{chunk_diff, on_every_backend};
+use isoterra_tests::on_every_backend;
 use terrain_core::backend::Backend;
 use terrain_core::camera::Camera;
 use terrain_core::layout::NO_HIT;
@@ -81,7 +81,7 @@ fn window_world(st: &Streamer, b: &mut dyn Backend) -> World {
 }
 
 fn same_chunk(a: &Chunk, b: &Chunk) -> bool {
-    chunk_diff(a, b).is_none()
+    a.difference(b).is_none()
 }
 
 /// Renders the streamed window, then the same chunks uploaded densely, with the same frame; every

@@ -5,10 +5,10 @@
 //! equal, distances and pixels within the tolerances below; a nudged camera must fail the same
 //! comparison (negative control).
 
-use isoterra_tests::{ocl, wgpu};
+use isoterra_tests::{axis_cases, ocl, wgpu, AXIS_SIZE};
 use terrain_core::backend::Backend;
 use terrain_core::compare::{compare, write_diff_images, Tolerance};
-use terrain_core::layout::{FrameUniform, PixelOut};
+use terrain_core::layout::PixelOut;
 use terrain_core::scene::{Scene, PRESETS};
 use terrain_core::world::World;
 use terrain_core::Method;
@@ -16,7 +16,7 @@ use terrain_core::Method;
 const W: u32 = 96;
 const H: u32 = 64;
 /// Odd, so that the centre pixel's ray is exactly the forward vector.
-const AXIS: u32 = 33;
+const AXIS: u32 = AXIS_SIZE;
 
 const METHODS: [Method; 4] = [
     Method::Linear,
@@ -152,27 +152,6 @@ fn nudged_camera_is_detected() {
     );
 }
 
-fn hand_frame(
-    base: &FrameUniform,
-    pos: [i32; 3],
-    fwd: [f32; 3],
-    right: [f32; 3],
-    up: [f32; 3],
-) -> FrameUniform {
-    let mut f = *base;
-    let o = f.frame_origin;
-    f.cam_pos = [
-        (pos[0] - o[0]) as f32,
-        (pos[1] - o[1]) as f32,
-        (pos[2] - o[2]) as f32,
-        0.0,
-    ];
-    f.cam_forward = [fwd[0], fwd[1], fwd[2], 0.0];
-    f.cam_right = [right[0], right[1], right[2], 0.0];
-    f.cam_up = [up[0], up[1], up[2], 0.0];
-    f
-}
-
 #[test]
 fn axis_parallel_and_corner_rays_agree() {
     let test = "axis_parallel_and_corner_rays_agree";
@@ -184,55 +163,7 @@ fn axis_parallel_and_corner_rays_agree() {
     gw.upload_world(&world).unwrap();
     go.upload_world(&world).unwrap();
     let base = scene.frame(&world, AXIS, AXIS);
-    let t = 0.6f32;
-    let d = 0.577_350_26f32;
-    let n = world.chunk_size() as i32;
-    let (lo, hi) = world.chunk_bounds().unwrap();
-    let (x0, z0, x1, z1) = (lo.x * n, lo.z * n, hi.x * n, hi.z * n);
-    let (xm, zm) = ((x0 + x1) / 2, (z0 + z1) / 2);
-    let cases = [
-        (
-            "plus-x",
-            hand_frame(
-                &base,
-                [x0, n / 2, zm],
-                [1.0, 0.0, 0.0],
-                [0.0, 0.0, t],
-                [0.0, t, 0.0],
-            ),
-        ),
-        (
-            // −0.0 components: must behave exactly like +0.0.
-            "minus-z-negzero",
-            hand_frame(
-                &base,
-                [xm, n / 2 + 2, z1],
-                [-0.0, -0.0, -1.0],
-                [-t, 0.0, -0.0],
-                [-0.0, t, 0.0],
-            ),
-        ),
-        (
-            "straight-down-on-chunk-corner",
-            hand_frame(
-                &base,
-                [xm, n, zm],
-                [0.0, -1.0, 0.0],
-                [0.25, 0.0, 0.0],
-                [0.0, 0.0, 0.25],
-            ),
-        ),
-        (
-            "diagonal-through-corners",
-            hand_frame(
-                &base,
-                [x0 + 8, n, z0 + 8],
-                [d, -d, d],
-                [t * 0.7, 0.0, -t * 0.7],
-                [-t * 0.4, t * 0.8, -t * 0.4],
-            ),
-        ),
-    ];
+    let cases = axis_cases(&base, &world);
     let mut failures = Vec::new();
     for (name, frame) in cases {
         for method in METHODS {

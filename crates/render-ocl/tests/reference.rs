@@ -1,7 +1,7 @@
 //! The OpenCL kernel against the CPU reference (`render_reference`): every preset × method on a
-//! small world, generic against specialised variants, hand-built axis-parallel and corner rays,
-//! chunk updates, and negative controls proving that the comparison notices a wrong world or a
-//! moved camera.
+//! small world, generic against specialised variants, chunk updates, and negative controls proving
+//! that the comparison notices a wrong world or a moved camera. (The hand-built axis-parallel and
+//! corner rays are one body for both GPU backends in `tests/tests/reference.rs`.)
 
 mod common;
 
@@ -10,7 +10,7 @@ use std::sync::OnceLock;
 use terrain_core::backend::{render_reference, Backend};
 use terrain_core::compare::{compare, Tolerance};
 use terrain_core::config::{KernelConfig, Method};
-use terrain_core::layout::{FrameUniform, PixelOut, NO_HIT};
+use terrain_core::layout::{PixelOut, NO_HIT};
 use terrain_core::packed::{PackedWorld, PagePolicy};
 use terrain_core::scene::{Scene, PRESETS};
 use terrain_core::world::{Chunk, ChunkCoord, ChunkData, World};
@@ -222,145 +222,6 @@ fn negative_control_nudged_camera_is_detected() {
             "moving the camera by 0.5 voxel along axis {axis} passed the comparison: {s:?}"
         );
     }
-}
-
-/// Odd-sized frames: the centre column has u = 0 and the centre row v = 0 exactly, so the centre
-/// ray is exactly the forward vector and the centre row/column have exact zero components.
-const AXIS_SIZE: u32 = 33;
-
-/// A hand-built camera: world position (integer: on voxel corners), forward, right and up vectors
-/// (already scaled by the field of view).
-fn hand_frame(
-    base: &FrameUniform,
-    pos: [i32; 3],
-    fwd: [f32; 3],
-    right: [f32; 3],
-    up: [f32; 3],
-) -> FrameUniform {
-    let mut f = *base;
-    let o = f.frame_origin;
-    // Integer differences: the camera sits exactly on a voxel corner in frame coordinates too.
-    f.cam_pos = [
-        (pos[0] - o[0]) as f32,
-        (pos[1] - o[1]) as f32,
-        (pos[2] - o[2]) as f32,
-        0.0,
-    ];
-    f.cam_forward = [fwd[0], fwd[1], fwd[2], 0.0];
-    f.cam_right = [right[0], right[1], right[2], 0.0];
-    f.cam_up = [up[0], up[1], up[2], 0.0];
-    f
-}
-
-#[test]
-fn axis_parallel_and_corner_rays_match_reference() {
-    let Some(mut b) = common::backend("axis_parallel_and_corner_rays_match_reference") else {
-        return;
-    };
-    let device = b.info().device;
-    let scene = preset("close-up");
-    let world = world_of("close-up");
-    b.upload_world(world).unwrap();
-    let base = scene.frame(world, AXIS_SIZE, AXIS_SIZE);
-    let t = 0.6f32; // tan(fov / 2): a wide view so that rays fan across many cells
-    let d = 0.577_350_26f32; // 1/sqrt(3): equal components, the centre ray crosses voxel corners
-    let n = world.chunk_size() as i32;
-    let (lo, hi) = world.chunk_bounds().unwrap();
-    let (x0, z0, x1, z1) = (lo.x * n, lo.z * n, hi.x * n, hi.z * n);
-    let (xm, zm) = ((x0 + x1) / 2, (z0 + z1) / 2); // on a chunk corner for an even chunk count
-    let cases: [(&str, FrameUniform); 5] = [
-        (
-            "plus-x",
-            hand_frame(
-                &base,
-                [x0, n / 2, zm],
-                [1.0, 0.0, 0.0],
-                [0.0, 0.0, t],
-                [0.0, t, 0.0],
-            ),
-        ),
-        (
-            "minus-z",
-            hand_frame(
-                &base,
-                [xm, n / 2 + 2, z1],
-                [0.0, 0.0, -1.0],
-                [-t, 0.0, 0.0],
-                [0.0, t, 0.0],
-            ),
-        ),
-        (
-            "straight-down",
-            hand_frame(
-                &base,
-                [xm, n + 8, zm],
-                [0.0, -1.0, 0.0],
-                [t, 0.0, 0.0],
-                [0.0, 0.0, t],
-            ),
-        ),
-        (
-            "down-on-corner",
-            hand_frame(
-                &base,
-                [xm, n, zm],
-                [0.0, -1.0, 0.0],
-                [0.25, 0.0, 0.0],
-                [0.0, 0.0, 0.25],
-            ),
-        ),
-        (
-            "diagonal-corners",
-            hand_frame(
-                &base,
-                [x0 + 8, n, z0 + 8],
-                [d, -d, d],
-                [t * 0.7, 0.0, -t * 0.7],
-                [-t * 0.4, t * 0.8, -t * 0.4],
-            ),
-        ),
-    ];
-    let mut failures = Vec::new();
-    for (name, frame) in cases {
-        for method in METHODS {
-            let mut scene = scene.clone();
-            scene.render.method = method;
-            let mut frame = frame;
-            frame.method = method.code();
-            frame.neubauer_iters = method.iterations();
-            let reference = render_reference(world, &frame).unwrap();
-            assert!(
-                hits(&reference) > (AXIS_SIZE * AXIS_SIZE / 10) as usize,
-                "{name}: the hand-built camera should see terrain ({} hits)",
-                hits(&reference)
-            );
-            let out = b.render(&frame, scene.kernel_config()).unwrap();
-            let stem = format!("axis-{name}-{}", method.label());
-            match check_against(
-                &stem,
-                &device,
-                AXIS_SIZE,
-                AXIS_SIZE,
-                &reference,
-                &out.pixels,
-                &KERNEL_VS_REFERENCE,
-            ) {
-                Ok(s) => {
-                    assert_eq!(s.unwritten, 0);
-                    // The exact axis ray itself (centre pixel) must agree exactly.
-                    let c = (AXIS_SIZE / 2 * AXIS_SIZE + AXIS_SIZE / 2) as usize;
-                    let (r, a) = (reference[c], out.pixels[c]);
-                    assert_eq!(
-                        (r.chunk, r.voxel, r.dist.to_bits(), r.steps),
-                        (a.chunk, a.voxel, a.dist.to_bits(), a.steps),
-                        "{stem}: centre (axis/corner) ray"
-                    );
-                }
-                Err(e) => failures.push(e),
-            }
-        }
-    }
-    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
 #[test]

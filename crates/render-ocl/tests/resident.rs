@@ -115,60 +115,6 @@ fn host_world(s: &GenSpec) -> World {
     .unwrap()
 }
 
-/// The first difference between a host chunk and a fetched one (`None`: equal in every field:
-/// samples, occupancy words and layer counts, tight box, kind).
-fn chunk_diff(want: &Chunk, got: &Chunk, iso: f32) -> Option<String> {
-    let what = if want.coord != got.coord {
-        format!("coordinate {:?} vs {:?}", want.coord, got.coord)
-    } else if want.kind(iso) != got.kind(iso) {
-        format!("kind {} vs {}", want.kind(iso), got.kind(iso))
-    } else {
-        match (&want.data, &got.data) {
-            (
-                ChunkData::Dense {
-                    samples: s1,
-                    occupancy: o1,
-                },
-                ChunkData::Dense {
-                    samples: s2,
-                    occupancy: o2,
-                },
-            ) => {
-                if s1.len() != s2.len() {
-                    format!("{} vs {} sample words", s1.len(), s2.len())
-                } else if let Some(i) = s1.iter().zip(s2).position(|(x, y)| x != y) {
-                    format!("sample word {i}: {:#x} vs {:#x}", s1[i], s2[i])
-                } else if let Some(i) = o1.words.iter().zip(&o2.words).position(|(x, y)| x != y) {
-                    format!(
-                        "occupancy word {i}: {:#x} vs {:#x}",
-                        o1.words[i], o2.words[i]
-                    )
-                } else if (o1.y_min, o1.y_max) != (o2.y_min, o2.y_max) {
-                    format!(
-                        "box {}..{} vs {}..{}",
-                        o1.y_min, o1.y_max, o2.y_min, o2.y_max
-                    )
-                } else if want != got {
-                    "occupancy bookkeeping (word count or layer counts)".to_string()
-                } else {
-                    return None;
-                }
-            }
-            (ChunkData::Uniform { value: a }, ChunkData::Uniform { value: b }) => {
-                if a.to_bits() == b.to_bits() {
-                    return None;
-                }
-                format!("uniform value {a} vs {b}")
-            }
-            _ => unreachable!("same kind, different representation"),
-        }
-    };
-    Some(format!(
-        "chunk ({}, {}): {what}",
-        want.coord.x, want.coord.z
-    ))
-}
-
 /// Generates `s` on the device, fetches every chunk and compares it with `World::generate`'s.
 /// Returns the fetched chunks and (uniform, dense) counts.
 fn check_generated(b: &mut MappedBackend, s: &GenSpec) -> (Vec<Chunk>, usize, usize) {
@@ -193,7 +139,7 @@ fn check_generated(b: &mut MappedBackend, s: &GenSpec) -> (Vec<Chunk>, usize, us
     assert_eq!(got.len(), coords.len());
     let (mut uniform, mut dense) = (0, 0);
     for (h, g) in host.chunks().zip(&got) {
-        if let Some(d) = chunk_diff(h, g, s.desc.iso) {
+        if let Some(d) = h.difference(g) {
             panic!(
                 "n={} {:?} seed {} extent {:?}: {d}",
                 s.desc.chunk_size, s.desc.precision, s.seed, s.extent
@@ -247,7 +193,7 @@ fn generated_world_equals_world_generate_bit_for_bit() {
         }
         let want = host.chunk(flipped.coord).unwrap();
         assert!(
-            chunk_diff(want, &flipped, s.desc.iso).is_some(),
+            want.difference(&flipped).is_some(),
             "negative control: a flipped bit went unnoticed"
         );
     }
@@ -655,7 +601,7 @@ fn write_chunks_round_trip_and_refusals() {
     b.write_chunks(&chunks).unwrap();
     assert_eq!(b.upload_stats().full_uploads, full, "written in place");
     for (t, g) in written.iter().zip(b.fetch_chunks(&written).unwrap()) {
-        if let Some(d) = chunk_diff(host.chunk(*t).unwrap(), &g, s.desc.iso) {
+        if let Some(d) = host.chunk(*t).unwrap().difference(&g) {
             panic!("after write: {d}");
         }
     }
@@ -695,7 +641,7 @@ fn write_chunks_round_trip_and_refusals() {
     }
     let again = b.fetch_chunks(&all).unwrap();
     for (h, g) in host.chunks().zip(&again) {
-        if let Some(d) = chunk_diff(h, g, s.desc.iso) {
+        if let Some(d) = h.difference(g) {
             panic!("a refused write changed the world: {d}");
         }
     }
@@ -711,5 +657,5 @@ fn write_chunks_round_trip_and_refusals() {
     let st = b.upload_stats();
     assert_eq!((st.full_uploads, st.partial_updates), (full, parts + 1));
     let g = b.fetch_chunks(&[coord]).unwrap();
-    assert!(chunk_diff(host.chunk(coord).unwrap(), &g[0], s.desc.iso).is_none());
+    assert!(host.chunk(coord).unwrap().difference(&g[0]).is_none());
 }

@@ -86,6 +86,68 @@ pub struct Chunk {
 }
 
 impl Chunk {
+    /// The first difference between `self` (what was expected) and `other`, in words for a
+    /// message (`None`: equal in every field — coordinate, representation, samples bit for bit,
+    /// occupancy words, tight box and layer bookkeeping). For tests and tools that compare a
+    /// device's chunks with the host's.
+    pub fn difference(&self, other: &Chunk) -> Option<String> {
+        if self == other {
+            return None;
+        }
+        let what = if self.coord != other.coord {
+            format!("coordinate {:?} vs {:?}", self.coord, other.coord)
+        } else {
+            match (&self.data, &other.data) {
+                (
+                    ChunkData::Dense {
+                        samples: s1,
+                        occupancy: o1,
+                    },
+                    ChunkData::Dense {
+                        samples: s2,
+                        occupancy: o2,
+                    },
+                ) => {
+                    if s1.len() != s2.len() {
+                        format!("{} vs {} sample words", s1.len(), s2.len())
+                    } else if let Some(i) = s1.iter().zip(s2).position(|(x, y)| x != y) {
+                        format!("sample word {i}: {:#x} vs {:#x}", s1[i], s2[i])
+                    } else if let Some(i) = o1.words.iter().zip(&o2.words).position(|(x, y)| x != y)
+                    {
+                        format!(
+                            "occupancy word {i}: {:#x} vs {:#x}",
+                            o1.words[i], o2.words[i]
+                        )
+                    } else if (o1.y_min, o1.y_max) != (o2.y_min, o2.y_max) {
+                        format!(
+                            "box {}..{} vs {}..{}",
+                            o1.y_min, o1.y_max, o2.y_min, o2.y_max
+                        )
+                    } else {
+                        "occupancy bookkeeping (word count or layer counts)".to_string()
+                    }
+                }
+                (ChunkData::Uniform { value: a }, ChunkData::Uniform { value: b }) => {
+                    format!(
+                        "uniform value {a} vs {b} (bits {:#x} vs {:#x})",
+                        a.to_bits(),
+                        b.to_bits()
+                    )
+                }
+                (ChunkData::Dense { .. }, ChunkData::Uniform { value }) => {
+                    format!("dense vs uniform {value}")
+                }
+                (ChunkData::Uniform { value }, ChunkData::Dense { .. }) => {
+                    format!("uniform {value} vs dense")
+                }
+            }
+        };
+        Some(format!(
+            "chunk ({}, {}): {what}",
+            self.coord.x, self.coord.z
+        ))
+    }
+
     /// `Err(WorldError::NotFinite)` naming the first NaN or infinite sample. Only f32 and f16
     /// storage can hold one (u16/u8 encode every input as a finite value).
     pub fn check_finite(&self, desc: &WorldDesc) -> Result<(), WorldError> {
@@ -507,6 +569,33 @@ pub fn chunk_from_samples(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn chunk_difference_names_the_first_differing_field() {
+        let desc = WorldDesc {
+            chunk_size: 8,
+            precision: Precision::F32,
+            iso: 0.5,
+        };
+        let params = GeneratorParams::for_height(8);
+        let a = generate_chunk(&desc, &params, 3, ChunkCoord { x: 0, z: 0 });
+        assert_eq!(a.difference(&a.clone()), None);
+        let mut b = a.clone();
+        if let ChunkData::Dense { samples, .. } = &mut b.data {
+            samples[17] ^= 1;
+        } else {
+            panic!("the test chunk is dense");
+        }
+        assert!(a.difference(&b).unwrap().contains("sample word 17"));
+        let mut c = a.clone();
+        c.coord.z = 1;
+        assert!(a.difference(&c).unwrap().contains("coordinate"));
+        let u = Chunk {
+            coord: a.coord,
+            data: ChunkData::Uniform { value: 0.0 },
+        };
+        assert!(a.difference(&u).unwrap().contains("dense vs uniform"));
+    }
 
     #[test]
     fn packing_round_trips_every_precision() {
