@@ -20,6 +20,8 @@ use terrain_core::config::{Features, KernelConfig};
 use terrain_core::scene::Scene;
 use terrain_core::{Method, Precision};
 
+use crate::backends::BackendKind;
+
 #[derive(clap::Args, Debug, Clone)]
 pub struct AccuracyArgs {
     /// Markdown report; the JSON and the plot go beside it (same stem, .json / .png) unless
@@ -35,9 +37,14 @@ pub struct AccuracyArgs {
     /// with the extension .png].
     #[arg(long)]
     pub plot: Option<PathBuf>,
-    /// Backends to measure, comma separated (wgpu, ocl, cpu).
-    #[arg(long, default_value = "cpu,wgpu,ocl")]
-    pub backends: String,
+    /// Backends to measure, comma separated.
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "cpu,wgpu,ocl"
+    )]
+    pub backends: Vec<BackendKind>,
     /// Image size per view, WxH (small: every method x precision x backend renders each view).
     #[arg(long, default_value = "192x128")]
     pub size: String,
@@ -142,7 +149,7 @@ pub fn run(args: &AccuracyArgs, command: String) -> Result<Report> {
             crate::check_out_path(p, &[], flag)?;
         }
     }
-    let backends = crate::bench::parse_list(&args.backends);
+    let backends = &args.backends;
     if backends.is_empty() {
         bail!("accuracy: --backends names no backend");
     }
@@ -182,10 +189,10 @@ pub fn run(args: &AccuracyArgs, command: String) -> Result<Report> {
         t.elapsed().as_secs_f64()
     );
     let mut bes = Vec::new();
-    for b in &backends {
-        let be = crate::backends::open_named(b, args.device.as_deref())?;
+    for &b in backends {
+        let be = crate::backends::open(b, args.device.as_deref())?;
         let device = be.info().device;
-        bes.push((b.clone(), device, be));
+        bes.push((b, device, be));
     }
     let mut progress = crate::progress::Progress::new(
         "accuracy: configurations",
@@ -234,7 +241,7 @@ pub fn run(args: &AccuracyArgs, command: String) -> Result<Report> {
                     total.mean_error = sum_err / total.matched as f64;
                 }
                 let row = Row {
-                    backend: bname.clone(),
+                    backend: bname.to_string(),
                     device: device.clone(),
                     precision: p.label().into(),
                     method: m.label(),
@@ -267,7 +274,7 @@ fn light_rows(
     world: &terrain_core::world::World,
     (w, h): (u32, u32),
     frames: usize,
-    bes: &mut [(String, String, Box<dyn terrain_core::backend::Backend>)],
+    bes: &mut [(BackendKind, String, Box<dyn terrain_core::backend::Backend>)],
 ) -> Result<()> {
     let mut s = base.clone();
     s.render.features.ao = true;
@@ -298,7 +305,7 @@ fn light_rows(
                 e.ao_mean, e.ao_max, e.shadow_mean
             );
             report.light.push(LightRow {
-                backend: bname.clone(),
+                backend: bname.to_string(),
                 device: device.clone(),
                 ao_rays: rays,
                 frame_ms: ms,

@@ -42,7 +42,8 @@ impl BackendKind {
 
 impl std::fmt::Display for BackendKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
+        // `pad`, so that `{:5}` lines up the bench's and accuracy's log lines.
+        f.pad(self.name())
     }
 }
 

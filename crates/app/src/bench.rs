@@ -30,6 +30,8 @@ use terrain_core::layout::NO_HIT;
 use terrain_core::scene::Scene;
 use terrain_core::world::{words_for, World};
 
+use crate::backends::BackendKind;
+
 #[derive(clap::Args, Debug, Clone)]
 pub struct BenchArgs {
     /// JSON output. The default is in the ignored `out/` folder (created if missing).
@@ -38,9 +40,9 @@ pub struct BenchArgs {
     /// Markdown report; none unless given (`--md docs/BENCHMARKS.md` refreshes the committed one).
     #[arg(long)]
     pub md: Option<PathBuf>,
-    /// Backends, comma separated (wgpu, ocl, cpu).
-    #[arg(long, default_value = "wgpu,ocl")]
-    pub backends: String,
+    /// Backends, comma separated.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "wgpu,ocl")]
+    pub backends: Vec<BackendKind>,
     /// Scenes, comma separated.
     #[arg(long, default_value = "close-up,birds-eye,overview")]
     pub scenes: String,
@@ -332,7 +334,7 @@ pub fn memory_row(backend: &str, scene: &str, be: &dyn Backend, world: &World) -
 }
 
 pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
-    let backends = parse_list(&args.backends);
+    let backends = &args.backends;
     let scenes = parse_list(&args.scenes);
     let sizes: Vec<(u32, u32)> = parse_list(&args.sizes)
         .iter()
@@ -374,17 +376,17 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
         }
     }
     let run_render = sections.iter().any(|s| s == "render");
-    let mut bes: Vec<(String, Box<dyn Backend>)> = Vec::new();
-    for b in &backends {
-        let be = crate::backends::open_named(b, args.device.as_deref())?;
+    let mut bes: Vec<(BackendKind, Box<dyn Backend>)> = Vec::new();
+    for &b in backends {
+        let be = crate::backends::open(b, args.device.as_deref())?;
         let info = be.info();
         log::info!("bench: backend {b}: {} ({})", info.device, info.driver);
         report.devices.push(DeviceRow {
-            backend: b.clone(),
+            backend: b.to_string(),
             device: info.device,
             driver: info.driver,
         });
-        bes.push((b.clone(), be));
+        bes.push((b, be));
     }
     let mut cached: Option<(terrain_core::scene::WorldSpec, std::sync::Arc<World>)> = None;
     for name in scenes.iter().filter(|_| run_render) {
@@ -419,7 +421,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
                 .with_context(|| format!("{bname}: uploading the {name} world"))?;
             report
                 .memory
-                .push(memory_row(bname, name, be.as_ref(), world));
+                .push(memory_row(bname.name(), name, be.as_ref(), world));
             for &(w, h) in &sizes {
                 let frame0 = scene.frame(world, w, h);
                 for (variant, occ, tight, bricks) in VARIANTS {
@@ -439,7 +441,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
                     let hits = last.pixels.iter().filter(|p| p.chunk != NO_HIT).count();
                     let st = StepStats::of(&last.pixels);
                     let row = RenderRow {
-                        backend: bname.clone(),
+                        backend: bname.to_string(),
                         scene: name.clone(),
                         width: w,
                         height: h,
@@ -494,7 +496,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
                 configs_done += 1;
                 progress.set(configs_done);
                 report.specialisation.push(SpecRow {
-                    backend: bname.clone(),
+                    backend: bname.to_string(),
                     scene: name.clone(),
                     width: w,
                     height: h,
@@ -503,7 +505,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
                 });
                 let light = crate::bench_light::rows(
                     be.as_mut(),
-                    bname,
+                    bname.name(),
                     name,
                     &scene,
                     world,
@@ -518,7 +520,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
             bricks.render.features = all_effects(bricks.render.features, true, true, true);
             let sparse = crate::bench_sparse::rows(
                 be.as_mut(),
-                bname,
+                bname.name(),
                 name,
                 &bricks,
                 world,
@@ -541,7 +543,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
         for (bname, be) in bes.iter_mut() {
             let rows = crate::bench_sparse::world_rows(
                 be.as_mut(),
-                bname,
+                bname.name(),
                 &scene,
                 &worlds,
                 args.strip_mib << 20,
@@ -552,18 +554,18 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
     }
     drop(bes);
     if sections.iter().any(|s| s == "compute") {
-        crate::bench_compute::run(args, &backends, &mut report)?;
+        crate::bench_compute::run(args, backends, &mut report)?;
     }
     if sections.iter().any(|s| s == "interactive") {
-        crate::bench_interactive::run(args, &backends, &mut report)?;
+        crate::bench_interactive::run(args, backends, &mut report)?;
     }
     if sections.iter().any(|s| s == "queries") {
         crate::check_count(args.queries, "--queries")?;
-        crate::bench_query::run(args, &backends, &mut report)?;
+        crate::bench_query::run(args, backends, &mut report)?;
         crate::bench_query::run_controller(args, &mut report);
     }
     if sections.iter().any(|s| s == "flight") {
-        crate::bench_stream::run(args, &backends, &mut report)?;
+        crate::bench_stream::run(args, backends, &mut report)?;
     }
     if let Some(path) = &args.merge_json {
         let text =

@@ -17,6 +17,7 @@ use terrain_core::generator::GeneratorParams;
 use terrain_core::scene::Scene;
 use terrain_core::world::{ChunkCoord, World, WorldDesc};
 
+use crate::backends::BackendKind;
 use crate::bench::{BenchArgs, BenchReport, ComputeRow};
 
 /// Chunks per generation batch.
@@ -28,7 +29,7 @@ fn stroke_for(world: &World) -> Stroke {
     Stroke::sphere(BrushKind::Remove, [n, 0.5 * n, n], 8.0)
 }
 
-pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> Result<()> {
+pub fn run(args: &BenchArgs, backends: &[BackendKind], report: &mut BenchReport) -> Result<()> {
     let mut scene = Scene::load("overview")?;
     scene.set_world_size([2, 2], args.chunk_size);
     let desc = scene.world_desc();
@@ -77,10 +78,11 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
         v
     };
 
-    for b in backends {
+    for &kind in backends {
+        let b = kind.name();
         let mut rows = Vec::new();
-        match b.as_str() {
-            "wgpu" => {
+        match kind {
+            BackendKind::Wgpu => {
                 let opts = render_wgpu::WgpuOptions {
                     adapter: args.device.clone(),
                     verbose: false,
@@ -110,7 +112,7 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
                     ));
                 }
             }
-            "ocl" => {
+            BackendKind::Ocl => {
                 let mut be = render_ocl::OclBackend::new(&crate::backends::ocl_options(
                     args.device.as_deref(),
                 ))?;
@@ -142,7 +144,7 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
                     Err(e) => report.notes.push(format!("ocl fetch benchmark: {e}")),
                 }
             }
-            _ => continue,
+            BackendKind::Cpu => continue,
         }
         for r in &rows {
             log::info!(

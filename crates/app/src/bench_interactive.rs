@@ -20,6 +20,7 @@ use terrain_core::edit::{BrushKind, Stroke};
 use terrain_core::reference::raygen::primary_ray;
 use terrain_core::scene::Scene;
 
+use crate::backends::BackendKind;
 use crate::bench::BenchReport;
 use crate::viewer::document::Document;
 use crate::viewer::present::Blit;
@@ -136,7 +137,7 @@ fn scene_for(args: &crate::bench::BenchArgs) -> Result<Scene> {
 /// The interactive rows for every backend of `backends` (wgpu presents in every case).
 pub fn run(
     args: &crate::bench::BenchArgs,
-    backends: &[String],
+    backends: &[BackendKind],
     report: &mut BenchReport,
 ) -> Result<()> {
     let scene = scene_for(args)?;
@@ -147,10 +148,10 @@ pub fn run(
         ..Default::default()
     })?;
     let mut doc = Document::generated(&scene)?;
-    for b in backends {
-        let mut other: Option<Box<dyn Backend>> = match b.as_str() {
-            "wgpu" => None,
-            name => Some(crate::backends::open_named(name, args.device.as_deref())?),
+    for &b in backends {
+        let mut other: Option<Box<dyn Backend>> = match b {
+            BackendKind::Wgpu => None,
+            _ => Some(crate::backends::open(b, args.device.as_deref())?),
         };
         let t = Instant::now();
         let gen_ms = match other.as_mut() {
@@ -191,7 +192,7 @@ pub fn run(
             }
             let n = times.len();
             let row = InteractiveRow {
-                backend: b.clone(),
+                backend: b.to_string(),
                 what: "presented-frame".into(),
                 width: w,
                 height: h,
@@ -290,7 +291,7 @@ pub fn run(
         }
         let n = times.len();
         let row = InteractiveRow {
-            backend: b.clone(),
+            backend: b.to_string(),
             what: "stroke".into(),
             width: w,
             height: h,
@@ -322,8 +323,14 @@ pub fn run(
         let mut detail = String::new();
         for _ in 0..args.launches.max(1) {
             let mut cmd = Command::new(&exe);
-            cmd.args(["first-frame", "--backend", b, "--chunks", &args.chunks])
-                .args(["--chunk-size", &args.chunk_size.to_string()]);
+            cmd.args([
+                "first-frame",
+                "--backend",
+                b.name(),
+                "--chunks",
+                &args.chunks,
+            ])
+            .args(["--chunk-size", &args.chunk_size.to_string()]);
             if let Some(d) = &args.device {
                 cmd.args(["--device", d]);
             }
@@ -341,7 +348,7 @@ pub fn run(
         }
         let n = times.len();
         let row = InteractiveRow {
-            backend: b.clone(),
+            backend: b.to_string(),
             what: "first-frame".into(),
             width: 1920,
             height: 1080,
@@ -366,13 +373,13 @@ pub fn run(
 /// `isoterra first-frame`: open the backend, make the world on it, render one display frame and
 /// wait for its pixels; prints the phases on stdout. Its parent times the whole process.
 pub fn first_frame(
-    backend: &str,
+    backend: BackendKind,
     device: Option<&str>,
     scene: &Scene,
     size: (u32, u32),
 ) -> Result<()> {
     let t0 = Instant::now();
-    let mut be = crate::backends::open_named(backend, device)?;
+    let mut be = crate::backends::open(backend, device)?;
     let t_open = t0.elapsed().as_secs_f64() * 1e3;
     let mut doc = Document::generated(scene)?;
     let gen = doc.sync(be.as_mut())?;

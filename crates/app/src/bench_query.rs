@@ -28,6 +28,7 @@ use terrain_core::layout::{QueryIn, QUERY_HIT, QUERY_STARTED_INSIDE};
 use terrain_core::query::{query_setup, QueryRng};
 use terrain_core::scene::Scene;
 
+use crate::backends::BackendKind;
 use crate::bench::{BenchArgs, BenchReport};
 
 #[derive(Serialize, Deserialize, Clone, Debug)]
@@ -99,15 +100,15 @@ pub fn run_controller(args: &BenchArgs, report: &mut BenchReport) {
 
 use terrain_core::stats::median;
 
-pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> Result<()> {
+pub fn run(args: &BenchArgs, backends: &[BackendKind], report: &mut BenchReport) -> Result<()> {
     let chunks = crate::parse_pair(&args.chunks, "--chunks")?;
     let mut scene = Scene::load("overview")?;
     scene.set_world_size([chunks.0, chunks.1], args.chunk_size);
     scene.validate()?;
     let spec = scene.gen_spec();
     let n = args.queries;
-    for b in backends {
-        let mut be = crate::backends::open_named(b, args.device.as_deref())?;
+    for &b in backends {
+        let mut be = crate::backends::open(b, args.device.as_deref())?;
         let t = Instant::now();
         be.generate_world(&spec)
             .with_context(|| format!("{b}: generating the queries world"))?;
@@ -176,7 +177,7 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
             let wmed = median(&mut wall);
             let count = |c: u32| last.iter().filter(|o| o.hit == c).count() as f64 / n as f64;
             let row = QueryRow {
-                backend: b.clone(),
+                backend: b.to_string(),
                 what: what.into(),
                 queries: n,
                 gpu_ms_median: gmed,

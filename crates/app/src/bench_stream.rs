@@ -25,6 +25,7 @@ use terrain_core::resident::GenSpec;
 use terrain_core::scene::Scene;
 use terrain_core::stream::{MemoryStore, StreamConfig, StreamSource, Streamer};
 
+use crate::backends::BackendKind;
 use crate::bench::{BenchArgs, BenchReport};
 use terrain_core::stats::percentile;
 
@@ -69,7 +70,7 @@ fn camera_at(n: f64, speed: f64, t: f64) -> Camera {
     }
 }
 
-pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> Result<()> {
+pub fn run(args: &BenchArgs, backends: &[BackendKind], report: &mut BenchReport) -> Result<()> {
     let (w, h) = crate::parse_pair(&args.flight_size, "--flight-size")?;
     crate::check_count(args.stream_budget, "--stream-budget")?;
     let mut scene = Scene::load("overview")?;
@@ -85,9 +86,9 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
     let dt = 1.0 / args.flight_hz;
     let cfg = StreamConfig::with_radius(args.stream_radius, args.stream_budget);
     let kernel = scene.kernel_config();
-    for b in backends.iter().filter(|b| b.as_str() != "cpu") {
-        let mut be = crate::backends::open_named(b, args.device.as_deref())?;
-        let mut check = crate::backends::open_named(b, args.device.as_deref())?;
+    for &b in backends.iter().filter(|&&b| b != BackendKind::Cpu) {
+        let mut be = crate::backends::open(b, args.device.as_deref())?;
+        let mut check = crate::backends::open(b, args.device.as_deref())?;
         let start_bytes = be.gpu_memory_bytes();
         let mut st = Streamer::begin(
             be.as_mut(),
@@ -153,7 +154,7 @@ pub fn run(args: &BenchArgs, backends: &[String], report: &mut BenchReport) -> R
         }
         let mut sorted = times.clone();
         let row = FlightRow {
-            backend: b.clone(),
+            backend: b.to_string(),
             chunk_size: args.chunk_size,
             radius: st.radius(),
             pool: st.stats().pool,

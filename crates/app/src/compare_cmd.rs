@@ -7,16 +7,19 @@ use anyhow::{bail, Result};
 use terrain_core::compare::{compare, write_diff_images};
 use terrain_core::scene::Scene;
 
+use crate::backends::BackendKind;
+
 pub fn run(
     scene: &Scene,
-    backends: &[String],
+    backends: &[BackendKind],
     w: u32,
     h: u32,
     device: Option<&str>,
     diff_dir: Option<&Path>,
 ) -> Result<()> {
     if backends.len() < 2 {
-        bail!("compare needs at least two backends, got {backends:?}");
+        let names: Vec<&str> = backends.iter().map(|b| b.name()).collect();
+        bail!("compare needs at least two backends, got {names:?}");
     }
     let t = Instant::now();
     let total = (scene.world.chunks[0] * scene.world.chunks[1]) as usize;
@@ -31,8 +34,8 @@ pub fn run(
     );
     let frame = scene.frame(&world, w, h);
     let mut outs = Vec::new();
-    for b in backends {
-        let mut be = crate::backends::open_named(b, device)?;
+    for &b in backends {
+        let mut be = crate::backends::open(b, device)?;
         let info = be.info();
         be.upload_world(&world)?;
         let t = Instant::now();
@@ -45,7 +48,7 @@ pub fn run(
                 .map(|g| format!(" (kernel {g:.3} ms)"))
                 .unwrap_or_default()
         );
-        outs.push((b.clone(), r.pixels));
+        outs.push((b, r.pixels));
     }
     println!("| pair | hit/miss mismatches | voxel id mismatches | max rel. distance | mean rel. distance | max colour diff | mean colour diff | unwritten |");
     println!("|---|---|---|---|---|---|---|---|");

@@ -188,9 +188,14 @@ enum Cmd {
     Accuracy(accuracy::AccuracyArgs),
     /// Render one scene with several backends and report their differences.
     Compare {
-        /// Backends, comma separated (wgpu, ocl, cpu); the first is the reference.
-        #[arg(long, default_value = "cpu,wgpu,ocl")]
-        backends: String,
+        /// Backends, comma separated; the first is the reference.
+        #[arg(
+            long,
+            value_enum,
+            value_delimiter = ',',
+            default_value = "cpu,wgpu,ocl"
+        )]
+        backends: Vec<BackendKind>,
         #[command(flatten)]
         scene: SceneArgs,
         /// Image size WxH that every backend renders (each side 1..=16384).
@@ -784,7 +789,7 @@ fn run(cmd: Cmd) -> Result<()> {
         } => {
             let scene = load_scene(&scene)?;
             let size = parse_size(&size, "--size")?;
-            bench_interactive::first_frame(backend.name(), device.as_deref(), &scene, size)?;
+            bench_interactive::first_frame(backend, device.as_deref(), &scene, size)?;
         }
         Cmd::New(a) => {
             check_out_path(&a.out, &[], "--out")?;
@@ -860,9 +865,15 @@ fn run(cmd: Cmd) -> Result<()> {
         } => {
             let (w, h) = parse_size(&size, "--size")?;
             let scene = load_scene(&scene)?;
-            let list = bench::parse_list(&backends);
-            check_memory("compare", Some(&scene), Some((w, h)), list.len() as u64)?;
-            compare_cmd::run(&scene, &list, w, h, device.as_deref(), diff_dir.as_deref())?;
+            check_memory("compare", Some(&scene), Some((w, h)), backends.len() as u64)?;
+            compare_cmd::run(
+                &scene,
+                &backends,
+                w,
+                h,
+                device.as_deref(),
+                diff_dir.as_deref(),
+            )?;
         }
         Cmd::GenHeaders { root } => backends::gen_headers(&root)?,
     }
