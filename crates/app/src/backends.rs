@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::ValueEnum;
 use terrain_core::backend::{Backend, CpuBackend};
 
@@ -25,17 +25,6 @@ impl BackendKind {
             BackendKind::Wgpu => "wgpu",
             BackendKind::Ocl => "ocl",
             BackendKind::Cpu => "cpu",
-        }
-    }
-
-    /// The backend a name means, or an error listing the names.
-    pub fn parse(name: &str) -> Result<BackendKind> {
-        match BackendKind::ALL.into_iter().find(|k| k.name() == name) {
-            Some(k) => Ok(k),
-            None => bail!(
-                "unknown backend `{name}` (expected one of {})",
-                BackendKind::ALL.map(BackendKind::name).join(", ")
-            ),
         }
     }
 }
@@ -118,11 +107,6 @@ pub fn open(kind: BackendKind, device: Option<&str>) -> Result<Box<dyn Backend>>
             ))
         }
     }
-}
-
-/// Opens the backend named `name` (`wgpu`, `ocl`, `cpu`), as the `--backends` lists give them.
-pub fn open_named(name: &str, device: Option<&str>) -> Result<Box<dyn Backend>> {
-    open(BackendKind::parse(name)?, device)
 }
 
 /// Keeps a command that opens no window off the window system.

@@ -772,7 +772,7 @@ fn run(cmd: Cmd) -> Result<()> {
                 None => Vec::new(),
             };
             viewer::run(viewer::ViewOptions {
-                backend: backend.name().to_string(),
+                backend,
                 device,
                 scene,
                 world_file,

@@ -14,6 +14,7 @@ use winit::keyboard::KeyCode;
 
 use super::document::Document;
 use super::State;
+use crate::backends::BackendKind;
 use crate::edit_glue::BrushKind;
 
 /// Where the panel's save and load buttons and Ctrl+S keep the world.
@@ -32,7 +33,7 @@ pub enum Action {
     /// Vertical field of view in degrees (the panel's slider).
     Fov(f64),
     /// Live backend switch.
-    Backend(String),
+    Backend(BackendKind),
     /// The brush's kind, radius and strength (the panel's brush section, script `brush`).
     Brush(BrushKind, f32, f32),
     /// Apply the brush where the terrain under this window pixel is hit (the left button).
@@ -149,7 +150,7 @@ impl State {
             }
             Action::Fov(f) => self.camera.fov_y_deg = f.clamp(5.0, 150.0),
             Action::Backend(b) => {
-                if let Err(e) = self.activate(&b) {
+                if let Err(e) = self.activate(b) {
                     self.status = format!("backend {b}: {e}");
                     log::info!("viewer: {}", self.status);
                 }

@@ -45,6 +45,7 @@ use winit::event_loop::{ActiveEventLoop, EventLoop};
 use winit::keyboard::PhysicalKey;
 use winit::window::{Window, WindowId};
 
+use crate::backends::BackendKind;
 use crate::edit_glue::BrushSettings;
 use action::Action;
 use document::Document;
@@ -54,7 +55,7 @@ use script::Step;
 
 #[derive(Debug, Clone)]
 pub struct ViewOptions {
-    pub backend: String,
+    pub backend: BackendKind,
     pub device: Option<String>,
     pub scene: Scene,
     pub world_file: Option<PathBuf>,
@@ -124,8 +125,8 @@ struct State {
     wgpu: render_wgpu::WgpuBackend,
     wgpu_version: u64,
     /// The OpenCL and CPU backends, opened on first use, with their world versions.
-    others: HashMap<String, (Box<dyn Backend>, u64)>,
-    active: String,
+    others: HashMap<BackendKind, (Box<dyn Backend>, u64)>,
+    active: BackendKind,
     device: Option<String>,
     camera: Camera,
     fly: Fly,
@@ -187,7 +188,7 @@ impl State {
             .with_inner_size(winit::dpi::PhysicalSize::new(opts.size.0, opts.size.1));
         let window = Arc::new(el.create_window(attrs).context("creating the window")?);
         // `--device` names the wgpu adapter only when the wgpu backend is the one asked for.
-        let adapter = (opts.backend == "wgpu")
+        let adapter = (opts.backend == BackendKind::Wgpu)
             .then_some(opts.device.as_deref())
             .flatten();
         let (p, wgpu) = Presenter::new(window.clone(), adapter)?;
@@ -212,7 +213,11 @@ impl State {
                     Some(p) => Box::new(terrain_io::stream_file::StreamFile::open(p, &source)?),
                     None => crate::stream_cmd::memory_store(),
                 };
-                Some(streamed::ViewStream::new(store, opts.world_file.clone()))
+                Some(streamed::ViewStream::new(
+                    store,
+                    opts.world_file.clone(),
+                    opts.backend,
+                ))
             }
             None => None,
         };
@@ -253,7 +258,7 @@ impl State {
             wgpu,
             wgpu_version: 0,
             others: HashMap::new(),
-            active: opts.backend.clone(),
+            active: opts.backend,
             device: opts.device.clone(),
             camera,
             fly,
@@ -288,7 +293,7 @@ impl State {
             help_drawn: false,
             settings_path,
         };
-        s.activate(&opts.backend.clone())?;
+        s.activate(opts.backend)?;
         if s.stream.is_none() {
             s.carve_cave_if_missing();
         }
@@ -321,7 +326,7 @@ impl State {
             (n * 0.08).max(2.0) as f32,
         );
         stroke.strength = 1.0;
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
         match self.doc.stroke(be, &stroke) {
             Ok(_) => {
                 self.mark_active_current();
@@ -331,14 +336,14 @@ impl State {
         }
     }
 
-    /// Makes `name` the active backend, opening it once and bringing its world up to date.
-    fn activate(&mut self, name: &str) -> Result<()> {
-        if name != "wgpu" && !self.others.contains_key(name) {
-            let device = (self.active == name || name == "ocl")
+    /// Makes `kind` the active backend, opening it once and bringing its world up to date.
+    fn activate(&mut self, kind: BackendKind) -> Result<()> {
+        if kind != BackendKind::Wgpu && !self.others.contains_key(&kind) {
+            let device = (self.active == kind || kind == BackendKind::Ocl)
                 .then_some(self.device.as_deref())
                 .flatten()
-                .filter(|_| name != "cpu");
-            let be = crate::backends::open_named(name, device)?;
+                .filter(|_| kind != BackendKind::Cpu);
+            let be = crate::backends::open(kind, device)?;
             let info = be.info();
             log::info!(
                 "viewer: backend {}: {} ({})",
@@ -346,15 +351,15 @@ impl State {
                 info.device,
                 info.driver
             );
-            self.others.insert(name.to_string(), (be, 0));
+            self.others.insert(kind, (be, 0));
         }
         self.finish_generation();
-        if self.active != name && self.stream.is_none() {
+        if self.active != kind && self.stream.is_none() {
             // The edited chunks and the undo values leave the old backend's device first.
-            let old = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+            let old = active_backend(self.active, &mut self.wgpu, &mut self.others);
             self.doc.detach(old)?;
         }
-        self.active = name.to_string();
+        self.active = kind;
         self.in_flight.clear();
         self.sync_active()
     }
@@ -366,7 +371,7 @@ impl State {
         }
         let version = self.doc.version;
         let t = Instant::now();
-        let ms = if self.active == "wgpu" {
+        let ms = if self.active == BackendKind::Wgpu {
             if self.wgpu_version == version {
                 return Ok(());
             }
@@ -391,7 +396,7 @@ impl State {
             }
             // The CPU backend needs every chunk on the host: copy them from the wgpu device
             // when it holds the current world, else let the CPU generator make them.
-            if self.active == "cpu" && self.wgpu_version == version {
+            if self.active == BackendKind::Cpu && self.wgpu_version == version {
                 let all = self.doc.coords();
                 self.doc.ensure_host(&mut self.wgpu, &all)?;
                 be.upload_world(&self.doc.host)?;
@@ -461,7 +466,7 @@ impl State {
     /// After an edit through the active backend: it holds the document's version.
     fn mark_active_current(&mut self) {
         let v = self.doc.version;
-        if self.active == "wgpu" {
+        if self.active == BackendKind::Wgpu {
             self.wgpu_version = v;
         } else if let Some((_, ver)) = self.others.get_mut(&self.active) {
             *ver = v;
@@ -469,7 +474,7 @@ impl State {
     }
 
     fn active_ref(&self) -> &dyn Backend {
-        if self.active == "wgpu" {
+        if self.active == BackendKind::Wgpu {
             &self.wgpu
         } else {
             self.others[&self.active].0.as_ref()
@@ -479,7 +484,7 @@ impl State {
     fn render_size(&self) -> (u32, u32) {
         let s = self.p.window.inner_size();
         let k = self.render_scale
-            * if self.active == "cpu" {
+            * if self.active == BackendKind::Cpu {
                 self.cpu_scale
             } else {
                 1.0
@@ -527,7 +532,7 @@ impl State {
         let Some(view) = self.shown else {
             return;
         };
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
         if let Err(e) = demo.update(be, &view, dt) {
             self.status = format!("balls stopped: {e}");
             self.balls = None;
@@ -583,7 +588,7 @@ impl State {
             .into_iter()
             .filter(|c| (c.x - cx).abs() <= 1 && (c.z - cz).abs() <= 1)
             .collect();
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
         if let Err(e) = self.doc.ensure_host(be, &near) {
             self.status = format!("walk mode: {e}");
             self.walker = Some(w);
@@ -622,7 +627,7 @@ impl State {
     fn measure_steps(&mut self) {
         let (frame, _, _) = self.view_frame();
         let kernel = self.kernel();
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
         match be.render(&frame, kernel) {
             Ok(r) => {
                 let st = StepStats::of(&r.pixels);
@@ -716,7 +721,7 @@ impl State {
         self.stats.chunks_drawn = vis.len();
         self.stats.chunks_total = coords.len();
         let t = Instant::now();
-        let result = if self.active == "wgpu" {
+        let result = if self.active == BackendKind::Wgpu {
             let mut enc = self
                 .p
                 .device
@@ -766,7 +771,7 @@ impl State {
     /// Saves the frame on screen (read back on request: the one time a whole frame leaves the
     /// device).
     fn take_screenshot(&mut self, path: PathBuf) {
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
         match be.read_display() {
             Ok((w, h, colors)) => {
                 let bytes: Vec<u8> = bytemuck::cast_slice(&colors).to_vec();
@@ -800,7 +805,7 @@ impl State {
             return;
         }
         let t = Instant::now();
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
         let dist = match be.pick(px, py) {
             Ok(p) => p.dist,
             Err(e) => {
@@ -852,7 +857,7 @@ impl State {
             log::info!("viewer: {}", self.status);
             return;
         }
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
         match self.doc.stroke(be, &stroke) {
             Ok((touched, path)) => {
                 self.mark_active_current();
@@ -888,7 +893,7 @@ impl State {
             self.status = format!("{label}: a streamed world keeps no history");
             return;
         }
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
         self.status = match self.doc.undo_redo(be, redo) {
             Ok(Some(t)) => {
                 self.mark_active_current();
@@ -904,11 +909,9 @@ impl State {
         self.generating = None;
         // A new world ends the stream (its edits stored); a streamed scene starts a new one.
         self.stream_finish();
-        self.stream = self
-            .scene
-            .world
-            .stream
-            .map(|_| streamed::ViewStream::new(crate::stream_cmd::memory_store(), None));
+        self.stream = self.scene.world.stream.map(|_| {
+            streamed::ViewStream::new(crate::stream_cmd::memory_store(), None, self.active)
+        });
         self.doc = doc;
         if let Some(note) = &self.doc.lock_note {
             self.status = note.clone();
@@ -973,7 +976,7 @@ impl State {
             return;
         }
         self.status = match self.doc.save_status(
-            active_backend(&self.active, &mut self.wgpu, &mut self.others),
+            active_backend(self.active, &mut self.wgpu, &mut self.others),
             path,
         ) {
             Ok(m) => m,
@@ -1126,7 +1129,7 @@ impl State {
                     label: Some("viewer frame"),
                 })
         });
-        let timed = self.active == "wgpu" && self.stats.read_back > 0;
+        let timed = self.active == BackendKind::Wgpu && self.stats.read_back > 0;
         let drawn = self.p.draw(encoder, |device, queue, enc, view| {
             for (id, deltas) in &delta.set {
                 for d in deltas {
@@ -1161,7 +1164,7 @@ impl State {
         if drawn {
             self.pending_textures.clear();
         }
-        if self.active == "wgpu" {
+        if self.active == BackendKind::Wgpu {
             self.wgpu.after_display_submit(timed);
         }
         if !self.first_frame && self.shown.is_some() {
@@ -1180,15 +1183,15 @@ impl State {
 
 /// The active backend as a trait object (the presenter's wgpu backend or one of the others).
 fn active_backend<'a>(
-    active: &str,
+    active: BackendKind,
     wgpu: &'a mut render_wgpu::WgpuBackend,
-    others: &'a mut HashMap<String, (Box<dyn Backend>, u64)>,
+    others: &'a mut HashMap<BackendKind, (Box<dyn Backend>, u64)>,
 ) -> &'a mut dyn Backend {
-    if active == "wgpu" {
+    if active == BackendKind::Wgpu {
         wgpu
     } else {
         others
-            .get_mut(active)
+            .get_mut(&active)
             .map(|(b, _)| b.as_mut())
             .expect("the active backend is open")
     }

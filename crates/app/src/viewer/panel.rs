@@ -13,6 +13,7 @@ use terrain_core::{Feature, Method};
 
 use super::action::{Action, WORLD_FILE};
 use super::{balls, State};
+use crate::backends::BackendKind;
 use crate::edit_glue::BrushKind;
 
 impl State {
@@ -188,9 +189,9 @@ impl State {
     fn backend_section(&self, ui: &mut egui::Ui, out: &mut Vec<Action>) {
         ui.horizontal(|ui| {
             ui.label("Backend");
-            for b in ["wgpu", "ocl", "cpu"] {
-                if ui.selectable_label(self.active == b, b).clicked() && self.active != b {
-                    out.push(Action::Backend(b.into()));
+            for b in BackendKind::ALL {
+                if ui.selectable_label(self.active == b, b.name()).clicked() && self.active != b {
+                    out.push(Action::Backend(b));
                 }
             }
         });

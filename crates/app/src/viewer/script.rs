@@ -36,6 +36,7 @@ use anyhow::{bail, Context, Result};
 
 pub use super::action::Action;
 use super::action::HOLD_KEYS;
+use crate::backends::BackendKind;
 use crate::edit_glue::BrushKind;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -103,10 +104,13 @@ pub fn parse(text: &str) -> Result<Vec<Step>> {
                 let v = nums(2)?;
                 Action::Look(v[0], v[1])
             }
-            "backend" => match word(2)? {
-                b @ ("wgpu" | "ocl" | "cpu") => Action::Backend(b.into()),
-                b => bail!("line {line}: unknown backend `{b}` (wgpu, ocl, cpu)"),
-            },
+            "backend" => {
+                let b = word(2)?;
+                match BackendKind::ALL.into_iter().find(|k| k.name() == b) {
+                    Some(k) => Action::Backend(k),
+                    None => bail!("line {line}: unknown backend `{b}` (wgpu, ocl, cpu)"),
+                }
+            }
             "brush" => {
                 let kind = word(2)?;
                 let Some(kind) = BrushKind::parse(kind) else {

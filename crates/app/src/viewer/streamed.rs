@@ -13,13 +13,14 @@ use terrain_core::stream::{ChunkStore, StreamStats, Streamer};
 use terrain_core::world::{ChunkCoord, World};
 
 use super::{active_backend, State};
+use crate::backends::BackendKind;
 
 /// The stream of the active backend and what it keeps between backends.
 pub struct ViewStream {
     /// `None` between a backend's stream ending and the next one starting.
     pub st: Option<Streamer>,
-    /// The backend the stream's pool lives on.
-    pub backend: String,
+    /// The backend the stream's pool lives on (while `st` runs; the one it starts on next).
+    pub backend: BackendKind,
     /// Where edits go when no stream holds the store.
     pub store: Option<Box<dyn ChunkStore>>,
     /// The store is the `--world` file (saves write it).
@@ -31,10 +32,14 @@ pub struct ViewStream {
 }
 
 impl ViewStream {
-    pub fn new(store: Box<dyn ChunkStore>, file: Option<std::path::PathBuf>) -> ViewStream {
+    pub fn new(
+        store: Box<dyn ChunkStore>,
+        file: Option<std::path::PathBuf>,
+        backend: BackendKind,
+    ) -> ViewStream {
         ViewStream {
             st: None,
-            backend: String::new(),
+            backend,
             store: Some(store),
             file,
             water: None,
@@ -55,14 +60,14 @@ impl State {
             return Ok(());
         }
         if let Some(old) = vs.st.take() {
-            let be = active_backend(&vs.backend, &mut self.wgpu, &mut self.others);
+            let be = active_backend(vs.backend, &mut self.wgpu, &mut self.others);
             vs.store = Some(old.finish(be)?);
         }
         let store = vs
             .store
             .take()
             .unwrap_or_else(crate::stream_cmd::memory_store);
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
         let st = crate::stream_cmd::begin(be, &self.scene, store)?;
         log::info!(
             "viewer: {} streams a window of radius {} ({} slots, {} edited chunks stored)",
@@ -72,7 +77,7 @@ impl State {
             st.stored_count()
         );
         vs.st = Some(st);
-        vs.backend = self.active.clone();
+        vs.backend = self.active;
         Ok(())
     }
 
@@ -84,7 +89,7 @@ impl State {
         let Some(st) = vs.st.as_mut() else {
             return;
         };
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
         match st.update(be, &self.camera, aspect) {
             Ok(s) => {
                 vs.made += (s.generated + s.restored) as u64;
@@ -112,7 +117,7 @@ impl State {
             .st
             .as_mut()
             .ok_or_else(|| anyhow::anyhow!("the stream is not running"))?;
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
         let touched = stroke_resident(be, st, stroke)?;
         st.mark_edited(&touched);
         vs.made += 1;
@@ -127,7 +132,7 @@ impl State {
             .st
             .as_mut()
             .ok_or_else(|| anyhow::anyhow!("the stream is not running"))?;
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
         if vs.file.as_deref() != Some(path) {
             let file = terrain_io::stream_file::StreamFile::open(path, st.source())?;
             st.replace_store(Box::new(file))?;
@@ -147,7 +152,7 @@ impl State {
             return;
         };
         if let Some(st) = vs.st.take() {
-            let be = active_backend(&vs.backend, &mut self.wgpu, &mut self.others);
+            let be = active_backend(vs.backend, &mut self.wgpu, &mut self.others);
             match st.finish(be) {
                 Ok(store) => vs.store = Some(store),
                 Err(e) => log::error!("viewer: storing the streamed world's edits failed: {e}"),
