@@ -898,3 +898,54 @@ pub(crate) fn write_png(out: &std::path::Path, rgba: &[u8], w: u32, h: u32) -> R
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+    use BackendKind::{Cpu, Ocl, Wgpu};
+
+    fn parse(args: &[&str]) -> Result<Cli, clap::Error> {
+        Cli::try_parse_from(std::iter::once("isoterra").chain(args.iter().copied()))
+    }
+
+    /// The backends of `cmd` with `args`.
+    fn backends(cmd: &str, args: &[&str]) -> Vec<BackendKind> {
+        match parse(&[&[cmd][..], args].concat()).unwrap().cmd {
+            Cmd::Bench(a) => a.backends,
+            Cmd::Accuracy(a) => a.backends,
+            Cmd::Compare { backends, .. } => backends,
+            c => unreachable!("{c:?}"),
+        }
+    }
+
+    /// `--backends` takes the comma-separated lists that scripts pass, with the defaults the
+    /// string flags had; an unknown name is refused by clap, and the help lists the names.
+    #[test]
+    fn backend_lists_parse_as_they_did() {
+        assert_eq!(backends("bench", &[]), [Wgpu, Ocl]);
+        assert_eq!(backends("accuracy", &[]), [Cpu, Wgpu, Ocl]);
+        assert_eq!(backends("compare", &[]), [Cpu, Wgpu, Ocl]);
+        for cmd in ["bench", "accuracy", "compare"] {
+            assert_eq!(
+                backends(cmd, &["--backends", "cpu,wgpu,ocl"]),
+                [Cpu, Wgpu, Ocl]
+            );
+            assert_eq!(backends(cmd, &["--backends", "wgpu,ocl"]), [Wgpu, Ocl]);
+            assert_eq!(backends(cmd, &["--backends=cpu"]), [Cpu]);
+            assert_eq!(backends(cmd, &["--backends", "cpu,cpu"]), [Cpu, Cpu]);
+            let e = parse(&[cmd, "--backends", "cpu,vulkan"]).unwrap_err();
+            assert_eq!(e.kind(), clap::error::ErrorKind::InvalidValue, "{cmd}");
+            assert!(e.to_string().contains("'vulkan'"), "{cmd}: {e}");
+            let help = Cli::command()
+                .find_subcommand_mut(cmd)
+                .expect("subcommand")
+                .render_help()
+                .to_string();
+            assert!(
+                help.contains("[possible values: wgpu, ocl, cpu]"),
+                "{cmd}: {help}"
+            );
+        }
+    }
+}
