@@ -198,8 +198,8 @@ impl State {
             Action::ReadBack => log::info!(
                 "viewer: read-back {} bytes last frame, {} bytes total ({}); uploaded {} bytes",
                 self.stats.read_back,
-                self.active_ref().bytes_read_back(),
-                self.active,
+                self.backends.active().bytes_read_back(),
+                self.backends.active,
                 self.stats.uploaded
             ),
             Action::Steps => self.measure_steps(),

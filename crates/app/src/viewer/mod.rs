@@ -111,6 +111,89 @@ struct Generating {
     per_frame: usize,
 }
 
+/// The viewer's backends, each with its own copy of the world, and the one that renders.
+struct Backends {
+    /// The presenter's backend (always open: its device presents the window), and the document
+    /// version its world copy has (0: none).
+    wgpu: render_wgpu::WgpuBackend,
+    wgpu_version: u64,
+    /// The OpenCL and CPU backends, opened on first use, with their world versions.
+    others: HashMap<BackendKind, (Box<dyn Backend>, u64)>,
+    /// The backend that renders, picks and edits.
+    active: BackendKind,
+    /// `--device`: for the backend the viewer started with and for OpenCL (never the CPU).
+    device: Option<String>,
+}
+
+impl Backends {
+    /// Opens backend `kind` unless it is open (the wgpu backend always is).
+    fn open(&mut self, kind: BackendKind) -> Result<()> {
+        if kind == BackendKind::Wgpu || self.others.contains_key(&kind) {
+            return Ok(());
+        }
+        let device = (self.active == kind || kind == BackendKind::Ocl)
+            .then_some(self.device.as_deref())
+            .flatten()
+            .filter(|_| kind != BackendKind::Cpu);
+        let be = crate::backends::open(kind, device)?;
+        let info = be.info();
+        log::info!(
+            "viewer: backend {}: {} ({})",
+            info.backend,
+            info.device,
+            info.driver
+        );
+        self.others.insert(kind, (be, 0));
+        Ok(())
+    }
+
+    /// Backend `kind` as a trait object (the presenter's wgpu backend or one of the others).
+    fn get_mut(&mut self, kind: BackendKind) -> &mut dyn Backend {
+        if kind == BackendKind::Wgpu {
+            &mut self.wgpu
+        } else {
+            self.others
+                .get_mut(&kind)
+                .map(|(b, _)| b.as_mut())
+                .expect("the backend is open")
+        }
+    }
+
+    /// The active backend.
+    fn active_mut(&mut self) -> &mut dyn Backend {
+        self.get_mut(self.active)
+    }
+
+    fn active(&self) -> &dyn Backend {
+        if self.active == BackendKind::Wgpu {
+            &self.wgpu
+        } else {
+            self.others[&self.active].0.as_ref()
+        }
+    }
+
+    /// After an edit through the active backend: it holds document version `version`.
+    fn mark_active_current(&mut self, version: u64) {
+        if self.active == BackendKind::Wgpu {
+            self.wgpu_version = version;
+        } else if let Some((_, ver)) = self.others.get_mut(&self.active) {
+            *ver = version;
+        }
+    }
+
+    /// A document version no backend holds yet.
+    fn unused_version(&self) -> u64 {
+        let newest = self
+            .others
+            .values()
+            .map(|(_, v)| *v)
+            .chain([self.wgpu_version])
+            .max()
+            .unwrap_or(0);
+        newest + 1
+    }
+}
+
 struct State {
     p: Presenter,
     egui_ctx: egui::Context,
@@ -120,14 +203,7 @@ struct State {
     pending_textures: egui::TexturesDelta,
     scene: Scene,
     doc: Document,
-    /// The presenter's backend (always open: its device presents the window), and the document
-    /// version its world copy has (0: none).
-    wgpu: render_wgpu::WgpuBackend,
-    wgpu_version: u64,
-    /// The OpenCL and CPU backends, opened on first use, with their world versions.
-    others: HashMap<BackendKind, (Box<dyn Backend>, u64)>,
-    active: BackendKind,
-    device: Option<String>,
+    backends: Backends,
     camera: Camera,
     fly: Fly,
     /// Walk mode (`G`, the panel, the script's `walk`): the camera is the walker's eyes.
@@ -255,11 +331,13 @@ impl State {
             pending_textures: egui::TexturesDelta::default(),
             scene,
             doc,
-            wgpu,
-            wgpu_version: 0,
-            others: HashMap::new(),
-            active: opts.backend,
-            device: opts.device.clone(),
+            backends: Backends {
+                wgpu,
+                wgpu_version: 0,
+                others: HashMap::new(),
+                active: opts.backend,
+                device: opts.device.clone(),
+            },
             camera,
             fly,
             walker: None,
@@ -326,10 +404,10 @@ impl State {
             (n * 0.08).max(2.0) as f32,
         );
         stroke.strength = 1.0;
-        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         match self.doc.stroke(be, &stroke) {
             Ok(_) => {
-                self.mark_active_current();
+                self.backends.mark_active_current(self.doc.version);
                 self.camera = self.scene.camera_for(&self.doc);
             }
             Err(e) => self.status = format!("carving the cave tunnel: {e}"),
@@ -338,28 +416,14 @@ impl State {
 
     /// Makes `kind` the active backend, opening it once and bringing its world up to date.
     fn activate(&mut self, kind: BackendKind) -> Result<()> {
-        if kind != BackendKind::Wgpu && !self.others.contains_key(&kind) {
-            let device = (self.active == kind || kind == BackendKind::Ocl)
-                .then_some(self.device.as_deref())
-                .flatten()
-                .filter(|_| kind != BackendKind::Cpu);
-            let be = crate::backends::open(kind, device)?;
-            let info = be.info();
-            log::info!(
-                "viewer: backend {}: {} ({})",
-                info.backend,
-                info.device,
-                info.driver
-            );
-            self.others.insert(kind, (be, 0));
-        }
+        self.backends.open(kind)?;
         self.finish_generation();
-        if self.active != kind && self.stream.is_none() {
+        if self.backends.active != kind && self.stream.is_none() {
             // The edited chunks and the undo values leave the old backend's device first.
-            let old = active_backend(self.active, &mut self.wgpu, &mut self.others);
+            let old = self.backends.active_mut();
             self.doc.detach(old)?;
         }
-        self.active = kind;
+        self.backends.active = kind;
         self.in_flight.clear();
         self.sync_active()
     }
@@ -371,15 +435,15 @@ impl State {
         }
         let version = self.doc.version;
         let t = Instant::now();
-        let ms = if self.active == BackendKind::Wgpu {
-            if self.wgpu_version == version {
+        let ms = if self.backends.active == BackendKind::Wgpu {
+            if self.backends.wgpu_version == version {
                 return Ok(());
             }
             // The presenter's backend grows the world nearest the camera first, a few chunks a
             // frame, so the window shows terrain before the whole world exists.
             let near = [self.camera.position[0], self.camera.position[2]];
-            self.wgpu_version = 0;
-            if self.doc.begin_sync(&mut self.wgpu, near)? {
+            self.backends.wgpu_version = 0;
+            if self.doc.begin_sync(&mut self.backends.wgpu, near)? {
                 self.generating = Some(Generating {
                     version,
                     start: t,
@@ -387,18 +451,22 @@ impl State {
                 });
                 return Ok(());
             }
-            self.wgpu_version = version;
+            self.backends.wgpu_version = version;
             None
         } else {
-            let (be, v) = self.others.get_mut(&self.active).expect("opened");
+            let (be, v) = self
+                .backends
+                .others
+                .get_mut(&self.backends.active)
+                .expect("opened");
             if *v == version {
                 return Ok(());
             }
             // The CPU backend needs every chunk on the host: copy them from the wgpu device
             // when it holds the current world, else let the CPU generator make them.
-            if self.active == BackendKind::Cpu && self.wgpu_version == version {
+            if self.backends.active == BackendKind::Cpu && self.backends.wgpu_version == version {
                 let all = self.doc.coords();
-                self.doc.ensure_host(&mut self.wgpu, &all)?;
+                self.doc.ensure_host(&mut self.backends.wgpu, &all)?;
                 be.upload_world(&self.doc.host)?;
                 *v = version;
                 None
@@ -410,7 +478,7 @@ impl State {
         };
         log::info!(
             "viewer: {} world ready ({} chunks) in {:.0} ms{}",
-            self.active,
+            self.backends.active,
             self.doc.chunk_count(),
             t.elapsed().as_secs_f64() * 1e3,
             ms.map(|m| format!(" (device {m:.2} ms)"))
@@ -434,6 +502,7 @@ impl State {
             };
         }
         let (done, total) = self
+            .backends
             .wgpu
             .step_generation(max_chunks.unwrap_or(g.per_frame))?;
         if done < total {
@@ -441,8 +510,8 @@ impl State {
             return Ok(());
         }
         let g = self.generating.take().expect("checked");
-        self.doc.finish_sync(&mut self.wgpu)?;
-        self.wgpu_version = g.version;
+        self.doc.finish_sync(&mut self.backends.wgpu)?;
+        self.backends.wgpu_version = g.version;
         if self.status.starts_with("generating") {
             self.status.clear();
         }
@@ -463,28 +532,10 @@ impl State {
         }
     }
 
-    /// After an edit through the active backend: it holds the document's version.
-    fn mark_active_current(&mut self) {
-        let v = self.doc.version;
-        if self.active == BackendKind::Wgpu {
-            self.wgpu_version = v;
-        } else if let Some((_, ver)) = self.others.get_mut(&self.active) {
-            *ver = v;
-        }
-    }
-
-    fn active_ref(&self) -> &dyn Backend {
-        if self.active == BackendKind::Wgpu {
-            &self.wgpu
-        } else {
-            self.others[&self.active].0.as_ref()
-        }
-    }
-
     fn render_size(&self) -> (u32, u32) {
         let s = self.p.window.inner_size();
         let k = self.render_scale
-            * if self.active == BackendKind::Cpu {
+            * if self.backends.active == BackendKind::Cpu {
                 self.cpu_scale
             } else {
                 1.0
@@ -521,7 +572,11 @@ impl State {
             precision: self.scene.world.precision,
         };
         self.balls = Some(balls::BallDemo::new(&frame, kernel));
-        log::info!("viewer: balls on ({} on {})", balls::COUNT, self.active);
+        log::info!(
+            "viewer: balls on ({} on {})",
+            balls::COUNT,
+            self.backends.active
+        );
     }
 
     /// Steps the ball demo on the active backend (after its frame, so the world there is current).
@@ -532,7 +587,7 @@ impl State {
         let Some(view) = self.shown else {
             return;
         };
-        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         if let Err(e) = demo.update(be, &view, dt) {
             self.status = format!("balls stopped: {e}");
             self.balls = None;
@@ -588,7 +643,7 @@ impl State {
             .into_iter()
             .filter(|c| (c.x - cx).abs() <= 1 && (c.z - cz).abs() <= 1)
             .collect();
-        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         if let Err(e) = self.doc.ensure_host(be, &near) {
             self.status = format!("walk mode: {e}");
             self.walker = Some(w);
@@ -627,7 +682,7 @@ impl State {
     fn measure_steps(&mut self) {
         let (frame, _, _) = self.view_frame();
         let kernel = self.kernel();
-        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         match be.render(&frame, kernel) {
             Ok(r) => {
                 let st = StepStats::of(&r.pixels);
@@ -637,7 +692,7 @@ impl State {
                 );
                 self.stats.steps = Some(st);
             }
-            Err(e) => self.status = format!("{} step count failed: {e}", self.active),
+            Err(e) => self.status = format!("{} step count failed: {e}", self.backends.active),
         }
     }
 
@@ -688,7 +743,7 @@ impl State {
         bytemuck::bytes_of(frame).hash(&mut h);
         self.doc.version.hash(&mut h);
         self.stream.as_ref().map(|s| s.made).hash(&mut h);
-        self.active.hash(&mut h);
+        self.backends.active.hash(&mut h);
         kernel.label().hash(&mut h);
         self.generating.is_some().hash(&mut h);
         let key = h.finish();
@@ -721,22 +776,24 @@ impl State {
         self.stats.chunks_drawn = vis.len();
         self.stats.chunks_total = coords.len();
         let t = Instant::now();
-        let result = if self.active == BackendKind::Wgpu {
+        let result = if self.backends.active == BackendKind::Wgpu {
             let mut enc = self
                 .p
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("viewer frame"),
                 });
-            let r = self.wgpu.encode_display_frame(&mut enc, &frame, kernel);
-            if let Some((buf, bw, bh)) = self.wgpu.display_output() {
+            let r = self
+                .backends
+                .wgpu
+                .encode_display_frame(&mut enc, &frame, kernel);
+            if let Some((buf, bw, bh)) = self.backends.wgpu.display_output() {
                 self.p.blit.show_device_buffer(&self.p.device, buf, bw, bh);
             }
             self.encoder = Some(enc);
             r
         } else {
-            let (be, _) = self.others.get_mut(&self.active).expect("opened");
-            let r = be.render_display(&frame, kernel);
+            let r = self.backends.active_mut().render_display(&frame, kernel);
             if let Ok(f) = &r {
                 if let Some(c) = &f.colors {
                     self.p.blit.upload(&self.p.device, &self.p.queue, c, w, h);
@@ -758,20 +815,20 @@ impl State {
                     self.shown = Some(u);
                 }
             }
-            Err(e) => self.status = format!("{} render failed: {e}", self.active),
+            Err(e) => self.status = format!("{} render failed: {e}", self.backends.active),
         }
         self.frames_since_action += 1;
     }
 
     /// The index of the frame just submitted: the one handed over plus the backend's lag.
     fn frames_index_for(&self, f: &terrain_core::backend::DisplayFrame) -> u64 {
-        f.frame_index + self.active_ref().display_lag()
+        f.frame_index + self.backends.active().display_lag()
     }
 
     /// Saves the frame on screen (read back on request: the one time a whole frame leaves the
     /// device).
     fn take_screenshot(&mut self, path: PathBuf) {
-        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         match be.read_display() {
             Ok((w, h, colors)) => {
                 let bytes: Vec<u8> = bytemuck::cast_slice(&colors).to_vec();
@@ -779,7 +836,7 @@ impl State {
                     Ok(()) => log::info!(
                         "viewer: screenshot {} ({w}x{h}, {})",
                         path.display(),
-                        self.active
+                        self.backends.active
                     ),
                     Err(e) => self.status = format!("screenshot {}: {e}", path.display()),
                 }
@@ -805,7 +862,7 @@ impl State {
             return;
         }
         let t = Instant::now();
-        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         let dist = match be.pick(px, py) {
             Ok(p) => p.dist,
             Err(e) => {
@@ -857,10 +914,10 @@ impl State {
             log::info!("viewer: {}", self.status);
             return;
         }
-        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         match self.doc.stroke(be, &stroke) {
             Ok((touched, path)) => {
-                self.mark_active_current();
+                self.backends.mark_active_current(self.doc.version);
                 let to = to
                     .map(|q| format!(" to ({:.1}, {:.1}, {:.1})", q[0], q[1], q[2]))
                     .unwrap_or_default();
@@ -893,10 +950,10 @@ impl State {
             self.status = format!("{label}: a streamed world keeps no history");
             return;
         }
-        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         self.status = match self.doc.undo_redo(be, redo) {
             Ok(Some(t)) => {
-                self.mark_active_current();
+                self.backends.mark_active_current(self.doc.version);
                 format!("{label}: {} chunks", t.len())
             }
             Ok(None) => format!("nothing to {label}"),
@@ -910,30 +967,22 @@ impl State {
         // A new world ends the stream (its edits stored); a streamed scene starts a new one.
         self.stream_finish();
         self.stream = self.scene.world.stream.map(|_| {
-            streamed::ViewStream::new(crate::stream_cmd::memory_store(), None, self.active)
+            streamed::ViewStream::new(
+                crate::stream_cmd::memory_store(),
+                None,
+                self.backends.active,
+            )
         });
         self.doc = doc;
         if let Some(note) = &self.doc.lock_note {
             self.status = note.clone();
         }
-        self.doc.version = self.doc_version_after_replace();
+        self.doc.version = self.backends.unused_version();
         self.camera = self.scene.camera_for(&self.doc);
         if let Err(e) = self.sync_active() {
             self.status = format!("upload failed: {e}");
         }
         self.carve_cave_if_missing();
-    }
-
-    /// A version no backend holds yet.
-    fn doc_version_after_replace(&self) -> u64 {
-        let newest = self
-            .others
-            .values()
-            .map(|(_, v)| *v)
-            .chain([self.wgpu_version])
-            .max()
-            .unwrap_or(0);
-        newest + 1
     }
 
     /// The settings to remember (see `settings`).
@@ -975,10 +1024,7 @@ impl State {
             log::info!("viewer: {}", self.status);
             return;
         }
-        self.status = match self.doc.save_status(
-            active_backend(self.active, &mut self.wgpu, &mut self.others),
-            path,
-        ) {
+        self.status = match self.doc.save_status(self.backends.active_mut(), path) {
             Ok(m) => m,
             Err(e) => format!("save failed: {e:#}"),
         };
@@ -1129,7 +1175,7 @@ impl State {
                     label: Some("viewer frame"),
                 })
         });
-        let timed = self.active == BackendKind::Wgpu && self.stats.read_back > 0;
+        let timed = self.backends.active == BackendKind::Wgpu && self.stats.read_back > 0;
         let drawn = self.p.draw(encoder, |device, queue, enc, view| {
             for (id, deltas) in &delta.set {
                 for d in deltas {
@@ -1164,36 +1210,20 @@ impl State {
         if drawn {
             self.pending_textures.clear();
         }
-        if self.active == BackendKind::Wgpu {
-            self.wgpu.after_display_submit(timed);
+        if self.backends.active == BackendKind::Wgpu {
+            self.backends.wgpu.after_display_submit(timed);
         }
         if !self.first_frame && self.shown.is_some() {
             self.first_frame = true;
             log::info!(
                 "viewer: first frame after {:.0} ms ({})",
                 self.launch.elapsed().as_secs_f64() * 1e3,
-                self.active
+                self.backends.active
             );
         }
         if let Some(path) = self.screenshot.take() {
             self.take_screenshot(path);
         }
-    }
-}
-
-/// The active backend as a trait object (the presenter's wgpu backend or one of the others).
-fn active_backend<'a>(
-    active: BackendKind,
-    wgpu: &'a mut render_wgpu::WgpuBackend,
-    others: &'a mut HashMap<BackendKind, (Box<dyn Backend>, u64)>,
-) -> &'a mut dyn Backend {
-    if active == BackendKind::Wgpu {
-        wgpu
-    } else {
-        others
-            .get_mut(&active)
-            .map(|(b, _)| b.as_mut())
-            .expect("the active backend is open")
     }
 }
 

@@ -113,7 +113,7 @@ impl State {
             st.chunks_drawn,
             st.chunks_total - st.chunks_drawn.min(st.chunks_total)
         ));
-        let be = self.active_ref();
+        let be = self.backends.active();
         let mem = be
             .gpu_memory_bytes()
             .map(|b| format!("{:.1} MiB", b as f64 / 1048576.0))
@@ -190,7 +190,11 @@ impl State {
         ui.horizontal(|ui| {
             ui.label("Backend");
             for b in BackendKind::ALL {
-                if ui.selectable_label(self.active == b, b.name()).clicked() && self.active != b {
+                if ui
+                    .selectable_label(self.backends.active == b, b.name())
+                    .clicked()
+                    && self.backends.active != b
+                {
                     out.push(Action::Backend(b));
                 }
             }

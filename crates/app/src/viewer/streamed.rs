@@ -12,7 +12,7 @@ use terrain_core::edit::Stroke;
 use terrain_core::stream::{ChunkStore, StreamStats, Streamer};
 use terrain_core::world::{ChunkCoord, World};
 
-use super::{active_backend, State};
+use super::State;
 use crate::backends::BackendKind;
 
 /// The stream of the active backend and what it keeps between backends.
@@ -56,28 +56,28 @@ impl State {
         let Some(vs) = self.stream.as_mut() else {
             return Ok(());
         };
-        if vs.st.is_some() && vs.backend == self.active {
+        if vs.st.is_some() && vs.backend == self.backends.active {
             return Ok(());
         }
         if let Some(old) = vs.st.take() {
-            let be = active_backend(vs.backend, &mut self.wgpu, &mut self.others);
+            let be = self.backends.get_mut(vs.backend);
             vs.store = Some(old.finish(be)?);
         }
         let store = vs
             .store
             .take()
             .unwrap_or_else(crate::stream_cmd::memory_store);
-        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         let st = crate::stream_cmd::begin(be, &self.scene, store)?;
         log::info!(
             "viewer: {} streams a window of radius {} ({} slots, {} edited chunks stored)",
-            self.active,
+            self.backends.active,
             st.radius(),
             st.stats().pool,
             st.stored_count()
         );
         vs.st = Some(st);
-        vs.backend = self.active;
+        vs.backend = self.backends.active;
         Ok(())
     }
 
@@ -89,7 +89,7 @@ impl State {
         let Some(st) = vs.st.as_mut() else {
             return;
         };
-        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         match st.update(be, &self.camera, aspect) {
             Ok(s) => {
                 vs.made += (s.generated + s.restored) as u64;
@@ -117,7 +117,7 @@ impl State {
             .st
             .as_mut()
             .ok_or_else(|| anyhow::anyhow!("the stream is not running"))?;
-        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         let touched = stroke_resident(be, st, stroke)?;
         st.mark_edited(&touched);
         vs.made += 1;
@@ -132,7 +132,7 @@ impl State {
             .st
             .as_mut()
             .ok_or_else(|| anyhow::anyhow!("the stream is not running"))?;
-        let be = active_backend(self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         if vs.file.as_deref() != Some(path) {
             let file = terrain_io::stream_file::StreamFile::open(path, st.source())?;
             st.replace_store(Box::new(file))?;
@@ -152,7 +152,7 @@ impl State {
             return;
         };
         if let Some(st) = vs.st.take() {
-            let be = active_backend(vs.backend, &mut self.wgpu, &mut self.others);
+            let be = self.backends.get_mut(vs.backend);
             match st.finish(be) {
                 Ok(store) => vs.store = Some(store),
                 Err(e) => log::error!("viewer: storing the streamed world's edits failed: {e}"),
