@@ -111,6 +111,86 @@ struct Generating {
     per_frame: usize,
 }
 
+/// egui: the panel and the overlays, drawn over the frame in the presenter's pass.
+struct Gui {
+    ctx: egui::Context,
+    /// egui's winit integration: window events in, platform output (cursor, clipboard) out.
+    winit: egui_winit::State,
+    renderer: egui_wgpu::Renderer,
+    /// egui texture changes not yet applied (a frame whose surface was lost applies them later).
+    pending_textures: egui::TexturesDelta,
+}
+
+impl Gui {
+    fn new(p: &Presenter) -> Gui {
+        let ctx = egui::Context::default();
+        let winit = egui_winit::State::new(
+            ctx.clone(),
+            egui::ViewportId::ROOT,
+            &p.window,
+            Some(p.window.scale_factor() as f32),
+            None,
+            Some(p.device.limits().max_texture_dimension_2d as usize),
+        );
+        let renderer = egui_wgpu::Renderer::new(&p.device, p.config.format, Default::default());
+        Gui {
+            ctx,
+            winit,
+            renderer,
+            pending_textures: egui::TexturesDelta::default(),
+        }
+    }
+
+    /// Presents the frame with egui's output `out` drawn over it: `encoder` holds the frame's
+    /// display kernel (a wgpu frame), the presenter records the blit, then egui's pass.
+    fn present(&mut self, p: &mut Presenter, encoder: wgpu::CommandEncoder, out: egui::FullOutput) {
+        self.winit
+            .handle_platform_output(&p.window, out.platform_output);
+        let jobs = self.ctx.tessellate(out.shapes, out.pixels_per_point);
+        let screen = egui_wgpu::ScreenDescriptor {
+            size_in_pixels: [p.config.width, p.config.height],
+            pixels_per_point: out.pixels_per_point,
+        };
+        let renderer = &mut self.renderer;
+        self.pending_textures.append(out.textures_delta);
+        let delta = &self.pending_textures;
+        let drawn = p.draw(encoder, |device, queue, enc, view| {
+            for (id, deltas) in &delta.set {
+                for d in deltas {
+                    renderer.update_texture(device, queue, *id, d);
+                }
+            }
+            let extra = renderer.update_buffers(device, queue, enc, &jobs, &screen);
+            queue.submit(extra);
+            {
+                let pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                    label: Some("egui"),
+                    color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                        view,
+                        depth_slice: None,
+                        resolve_target: None,
+                        ops: wgpu::Operations {
+                            load: wgpu::LoadOp::Load,
+                            store: wgpu::StoreOp::Store,
+                        },
+                    })],
+                    depth_stencil_attachment: None,
+                    timestamp_writes: None,
+                    occlusion_query_set: None,
+                    multiview_mask: None,
+                });
+                renderer.render(&mut pass.forget_lifetime(), &jobs, &screen);
+            }
+            for id in &delta.free {
+                renderer.free_texture(id);
+            }
+        });
+        if drawn {
+            self.pending_textures.clear();
+        }
+    }
+}
+
 /// The viewer's backends, each with its own copy of the world, and the one that renders.
 struct Backends {
     /// The presenter's backend (always open: its device presents the window), and the document
@@ -196,11 +276,7 @@ impl Backends {
 
 struct State {
     p: Presenter,
-    egui_ctx: egui::Context,
-    egui_state: egui_winit::State,
-    egui_renderer: egui_wgpu::Renderer,
-    /// egui texture changes not yet applied (a frame whose surface was lost applies them later).
-    pending_textures: egui::TexturesDelta,
+    gui: Gui,
     scene: Scene,
     doc: Document,
     backends: Backends,
@@ -267,18 +343,8 @@ impl State {
         let adapter = (opts.backend == BackendKind::Wgpu)
             .then_some(opts.device.as_deref())
             .flatten();
-        let (p, wgpu) = Presenter::new(window.clone(), adapter)?;
-        let egui_ctx = egui::Context::default();
-        let egui_state = egui_winit::State::new(
-            egui_ctx.clone(),
-            egui::ViewportId::ROOT,
-            &window,
-            Some(window.scale_factor() as f32),
-            None,
-            Some(p.device.limits().max_texture_dimension_2d as usize),
-        );
-        let egui_renderer =
-            egui_wgpu::Renderer::new(&p.device, p.config.format, Default::default());
+        let (p, wgpu) = Presenter::new(window, adapter)?;
+        let gui = Gui::new(&p);
         let mut scene = opts.scene.clone();
         // A streamed world keeps its edits in the `--world` file (a stream file), and the document
         // stays an unused one-chunk world.
@@ -325,10 +391,7 @@ impl State {
         let (render_scale, cpu_scale) = remembered.scales();
         let mut s = State {
             p,
-            egui_ctx,
-            egui_state,
-            egui_renderer,
-            pending_textures: egui::TexturesDelta::default(),
+            gui,
             scene,
             doc,
             backends: Backends {
@@ -1142,8 +1205,8 @@ impl State {
         }
         self.render_frame();
         self.step_balls(dt as f32);
-        let input = self.egui_state.take_egui_input(&self.p.window);
-        let ctx = self.egui_ctx.clone();
+        let input = self.gui.winit.take_egui_input(&self.p.window);
+        let ctx = self.gui.ctx.clone();
         let out = ctx.run_ui(input, |ui| {
             for a in self.panel(ui) {
                 self.apply(a);
@@ -1157,17 +1220,6 @@ impl State {
                 b.draw(ui.ctx(), view, ui.ctx().content_rect().size(), clip);
             }
         });
-        self.egui_state
-            .handle_platform_output(&self.p.window, out.platform_output);
-        let jobs = self.egui_ctx.tessellate(out.shapes, out.pixels_per_point);
-        let screen = egui_wgpu::ScreenDescriptor {
-            size_in_pixels: [self.p.config.width, self.p.config.height],
-            pixels_per_point: out.pixels_per_point,
-        };
-        let renderer = &mut self.egui_renderer;
-        let mut out_delta = out.textures_delta;
-        self.pending_textures.append(std::mem::take(&mut out_delta));
-        let delta = &self.pending_textures;
         let encoder = self.encoder.take().unwrap_or_else(|| {
             self.p
                 .device
@@ -1176,40 +1228,7 @@ impl State {
                 })
         });
         let timed = self.backends.active == BackendKind::Wgpu && self.stats.read_back > 0;
-        let drawn = self.p.draw(encoder, |device, queue, enc, view| {
-            for (id, deltas) in &delta.set {
-                for d in deltas {
-                    renderer.update_texture(device, queue, *id, d);
-                }
-            }
-            let extra = renderer.update_buffers(device, queue, enc, &jobs, &screen);
-            queue.submit(extra);
-            {
-                let pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                    label: Some("egui"),
-                    color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                        view,
-                        depth_slice: None,
-                        resolve_target: None,
-                        ops: wgpu::Operations {
-                            load: wgpu::LoadOp::Load,
-                            store: wgpu::StoreOp::Store,
-                        },
-                    })],
-                    depth_stencil_attachment: None,
-                    timestamp_writes: None,
-                    occlusion_query_set: None,
-                    multiview_mask: None,
-                });
-                renderer.render(&mut pass.forget_lifetime(), &jobs, &screen);
-            }
-            for id in &delta.free {
-                renderer.free_texture(id);
-            }
-        });
-        if drawn {
-            self.pending_textures.clear();
-        }
+        self.gui.present(&mut self.p, encoder, out);
         if self.backends.active == BackendKind::Wgpu {
             self.backends.wgpu.after_display_submit(timed);
         }
@@ -1254,7 +1273,7 @@ impl ApplicationHandler for App {
 
     fn window_event(&mut self, el: &ActiveEventLoop, _id: WindowId, event: WindowEvent) {
         let Some(s) = self.state.as_mut() else { return };
-        let consumed = s.egui_state.on_window_event(&s.p.window, &event).consumed;
+        let consumed = s.gui.winit.on_window_event(&s.p.window, &event).consumed;
         match event {
             WindowEvent::CloseRequested => el.exit(),
             WindowEvent::DroppedFile(path) => {
