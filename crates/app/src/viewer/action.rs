@@ -192,8 +192,8 @@ impl State {
             Action::Specialised(on) => self.specialised = on,
             Action::RenderScale(k) => self.render_scale = k.clamp(0.1, 1.0),
             Action::CpuScale(k) => self.cpu_scale = k.clamp(0.1, 1.0),
-            Action::Progressive(on) => self.progressive = on,
-            Action::Antialias(on) => self.antialias = on,
+            Action::Progressive(on) => self.refinement.progressive = on,
+            Action::Antialias(on) => self.refinement.antialias = on,
             Action::Memory => log_memory(),
             Action::ReadBack => log::info!(
                 "viewer: read-back {} bytes last frame, {} bytes total ({}); uploaded {} bytes",

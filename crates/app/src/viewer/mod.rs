@@ -191,6 +191,71 @@ impl Gui {
     }
 }
 
+/// The frames between the backend and the screen.
+struct Frames {
+    /// Frame uniforms by frame index, until the frame they describe has been shown (the OpenCL
+    /// backend shows frame n − 1 while frame n renders).
+    in_flight: VecDeque<(u64, FrameUniform)>,
+    /// The uniform of the frame on screen (what a click picks in).
+    shown: Option<FrameUniform>,
+    /// The encoder holding this frame's wgpu display kernel, for the presenter to finish.
+    encoder: Option<wgpu::CommandEncoder>,
+}
+
+impl Frames {
+    /// A frame rendered from `uniform` was handed to a backend whose frames reach the screen
+    /// `lag` frames later, and `f` says which frame it displays now: that one's uniform becomes
+    /// the one on screen.
+    fn submitted(
+        &mut self,
+        f: &terrain_core::backend::DisplayFrame,
+        lag: u64,
+        uniform: FrameUniform,
+    ) {
+        self.in_flight.push_back((f.frame_index + lag, uniform));
+        while self.in_flight.len() > 4 {
+            self.in_flight.pop_front();
+        }
+        if let Some(&(_, u)) = self.in_flight.iter().find(|(i, _)| *i == f.frame_index) {
+            self.shown = Some(u);
+        }
+    }
+}
+
+/// Progressive refinement (panel): while nothing changes, frames advance their sample sequences
+/// and the blit shows their running mean.
+struct Refinement {
+    /// Refine the stochastic effects (AO, soft shadows).
+    progressive: bool,
+    /// Accumulate jittered frames for antialiasing also where no effect is stochastic.
+    antialias: bool,
+    /// What the last frame was rendered from (a hash of its uniform, the world version, backend
+    /// and kernel) and its index in the sequence.
+    accum: Option<(u64, u32)>,
+}
+
+impl Refinement {
+    /// Index of this frame in the sequence, `None` while not refining (both off, or only
+    /// `progressive` on and the frame has no `stochastic` effect). `key()`, asked only while
+    /// refining, hashes what the frame is rendered from: the index is 0 when that changed, else
+    /// one more than the last frame's, up to a cap (so that the mean keeps following slow
+    /// changes).
+    fn index(&mut self, stochastic: bool, key: impl FnOnce() -> u64) -> Option<u32> {
+        const MAX_INDEX: u32 = 1 << 12;
+        if !(self.progressive && stochastic || self.antialias) {
+            self.accum = None;
+            return None;
+        }
+        let key = key();
+        let n = match self.accum {
+            Some((k, n)) if k == key => (n + 1).min(MAX_INDEX),
+            _ => 0,
+        };
+        self.accum = Some((key, n));
+        Some(n)
+    }
+}
+
 /// The viewer's backends, each with its own copy of the world, and the one that renders.
 struct Backends {
     /// The presenter's backend (always open: its device presents the window), and the document
@@ -291,21 +356,8 @@ struct State {
     render_scale: f32,
     cpu_scale: f32,
     specialised: bool,
-    /// Frame uniforms by frame index, until the frame they describe has been shown (the OpenCL
-    /// backend shows frame n − 1 while frame n renders).
-    in_flight: VecDeque<(u64, FrameUniform)>,
-    /// The uniform of the frame on screen (what a click picks in).
-    shown: Option<FrameUniform>,
-    /// Progressive refinement (panel): while nothing changes, frames advance their sample
-    /// sequences and the blit shows their running mean. `accum`: what the last frame was rendered
-    /// from (a hash of its uniform, the world version, backend and kernel) and its index in the
-    /// sequence.
-    progressive: bool,
-    /// Accumulate jittered frames for antialiasing also where no effect is stochastic (panel).
-    antialias: bool,
-    accum: Option<(u64, u32)>,
-    /// The encoder holding this frame's wgpu display kernel, for the presenter to finish.
-    encoder: Option<wgpu::CommandEncoder>,
+    frames: Frames,
+    refinement: Refinement,
     /// A world growing on the wgpu device (see `step_generation`).
     generating: Option<Generating>,
     /// The water level of the frames and what it was computed from (document version, scene's
@@ -409,12 +461,16 @@ impl State {
             render_scale,
             cpu_scale,
             specialised: remembered.specialised,
-            in_flight: VecDeque::new(),
-            shown: None,
-            progressive: true,
-            antialias: false,
-            accum: None,
-            encoder: None,
+            frames: Frames {
+                in_flight: VecDeque::new(),
+                shown: None,
+                encoder: None,
+            },
+            refinement: Refinement {
+                progressive: true,
+                antialias: false,
+                accum: None,
+            },
             generating: None,
             water: None,
             stats: Stats::default(),
@@ -487,7 +543,7 @@ impl State {
             self.doc.detach(old)?;
         }
         self.backends.active = kind;
-        self.in_flight.clear();
+        self.frames.in_flight.clear();
         self.sync_active()
     }
 
@@ -647,7 +703,7 @@ impl State {
         let Some(demo) = self.balls.as_mut() else {
             return;
         };
-        let Some(view) = self.shown else {
+        let Some(view) = self.frames.shown else {
             return;
         };
         let be = self.backends.active_mut();
@@ -657,7 +713,7 @@ impl State {
         }
     }
 
-    /// Renders this frame's display: for wgpu the kernel is recorded into `self.encoder` (the
+    /// Renders this frame's display: for wgpu the kernel is recorded into `self.frames.encoder` (the
     /// presenter adds the blit), for OpenCL/CPU the colours are uploaded to the blit.
     /// Walk mode on or off. On: a walker stands where the camera is and falls to the ground.
     fn toggle_walk(&mut self) {
@@ -795,27 +851,19 @@ impl State {
     /// weighs frame `n` by `1 / (n + 1)`, capped so that it keeps following slow changes).
     fn progressive_index(&mut self, frame: &FrameUniform, kernel: KernelConfig) -> Option<u32> {
         use std::hash::{Hash, Hasher};
-        const MAX_INDEX: u32 = 1 << 12;
         let f = &self.scene.render.features;
         let stochastic = f.phong && (f.ao || (f.shadows && f.soft_shadows));
-        if !(self.progressive && stochastic || self.antialias) {
-            self.accum = None;
-            return None;
-        }
-        let mut h = std::collections::hash_map::DefaultHasher::new();
-        bytemuck::bytes_of(frame).hash(&mut h);
-        self.doc.version.hash(&mut h);
-        self.stream.as_ref().map(|s| s.made).hash(&mut h);
-        self.backends.active.hash(&mut h);
-        kernel.label().hash(&mut h);
-        self.generating.is_some().hash(&mut h);
-        let key = h.finish();
-        let n = match self.accum {
-            Some((k, n)) if k == key => (n + 1).min(MAX_INDEX),
-            _ => 0,
+        let key = || {
+            let mut h = std::collections::hash_map::DefaultHasher::new();
+            bytemuck::bytes_of(frame).hash(&mut h);
+            self.doc.version.hash(&mut h);
+            self.stream.as_ref().map(|s| s.made).hash(&mut h);
+            self.backends.active.hash(&mut h);
+            kernel.label().hash(&mut h);
+            self.generating.is_some().hash(&mut h);
+            h.finish()
         };
-        self.accum = Some((key, n));
-        Some(n)
+        self.refinement.index(stochastic, key)
     }
 
     fn render_frame(&mut self) {
@@ -853,7 +901,7 @@ impl State {
             if let Some((buf, bw, bh)) = self.backends.wgpu.display_output() {
                 self.p.blit.show_device_buffer(&self.p.device, buf, bw, bh);
             }
-            self.encoder = Some(enc);
+            self.frames.encoder = Some(enc);
             r
         } else {
             let r = self.backends.active_mut().render_display(&frame, kernel);
@@ -870,22 +918,12 @@ impl State {
                 self.stats.gpu_ms = f.gpu_ms;
                 self.stats.read_back = f.bytes_read_back;
                 self.stats.uploaded = self.p.blit.last_upload_bytes;
-                self.in_flight.push_back((self.frames_index_for(&f), frame));
-                while self.in_flight.len() > 4 {
-                    self.in_flight.pop_front();
-                }
-                if let Some(&(_, u)) = self.in_flight.iter().find(|(i, _)| *i == f.frame_index) {
-                    self.shown = Some(u);
-                }
+                let lag = self.backends.active().display_lag();
+                self.frames.submitted(&f, lag, frame);
             }
             Err(e) => self.status = format!("{} render failed: {e}", self.backends.active),
         }
         self.frames_since_action += 1;
-    }
-
-    /// The index of the frame just submitted: the one handed over plus the backend's lag.
-    fn frames_index_for(&self, f: &terrain_core::backend::DisplayFrame) -> u64 {
-        f.frame_index + self.backends.active().display_lag()
     }
 
     /// Saves the frame on screen (read back on request: the one time a whole frame leaves the
@@ -915,7 +953,7 @@ impl State {
     /// distance at that pixel (4 bytes from the device).
     fn click(&mut self, x: f64, y: f64) {
         self.finish_generation();
-        let Some(frame) = self.shown else {
+        let Some(frame) = self.frames.shown else {
             return;
         };
         let s = self.p.window.inner_size();
@@ -1215,12 +1253,12 @@ impl State {
                 self.apply(a);
             }
             // Over the rendered frame only (the panel covers the rest of the window).
-            if let (Some(b), Some(view)) = (&self.balls, &self.shown) {
+            if let (Some(b), Some(view)) = (&self.balls, &self.frames.shown) {
                 let clip = ui.available_rect_before_wrap();
                 b.draw(ui.ctx(), view, ui.ctx().content_rect().size(), clip);
             }
         });
-        let encoder = self.encoder.take().unwrap_or_else(|| {
+        let encoder = self.frames.encoder.take().unwrap_or_else(|| {
             self.p
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -1232,7 +1270,7 @@ impl State {
         if self.backends.active == BackendKind::Wgpu {
             self.backends.wgpu.after_display_submit(timed);
         }
-        if !self.first_frame && self.shown.is_some() {
+        if !self.first_frame && self.frames.shown.is_some() {
             self.first_frame = true;
             log::info!(
                 "viewer: first frame after {:.0} ms ({})",

@@ -264,7 +264,7 @@ impl State {
                 f.set(&mut r.features, on);
             }
         }
-        let mut progressive = self.progressive;
+        let mut progressive = self.refinement.progressive;
         if ui
             .checkbox(&mut progressive, "Progressive AO / soft shadows")
             .on_hover_text(
@@ -275,7 +275,7 @@ impl State {
         {
             out.push(Action::Progressive(progressive));
         }
-        let mut antialias = self.antialias;
+        let mut antialias = self.refinement.antialias;
         if ui
             .checkbox(&mut antialias, "Antialias while resting")
             .changed()
