@@ -256,6 +256,54 @@ impl Refinement {
     }
 }
 
+/// `--script`: the steps replayed and how far the replay is.
+struct Script {
+    steps: Vec<Step>,
+    /// The next step.
+    pos: usize,
+    /// Frames rendered since the last step ran (the next one waits for a frame).
+    frames_since_action: u32,
+}
+
+impl Script {
+    /// The next step if it is due, and then it counts as run: its time (`secs` is the time since
+    /// the start) has come, a frame has been rendered since the previous step (so a slow backend
+    /// cannot skip the frames a screenshot depends on), and no key the script holds is still
+    /// held (`holding`).
+    fn next_due(&mut self, secs: f64, holding: bool) -> Option<Step> {
+        let step = self.steps.get(self.pos)?;
+        if secs < step.at || self.frames_since_action == 0 || holding {
+            return None;
+        }
+        self.pos += 1;
+        self.frames_since_action = 0;
+        Some(step.clone())
+    }
+}
+
+/// When the viewer started.
+struct Clock {
+    /// `viewer::run` was called (the first-frame time counts from here).
+    launch: Instant,
+    /// The window and the world were made: the script's times count from here.
+    start: Instant,
+    /// A frame has been on screen (its time since `launch` is logged once).
+    first_frame: bool,
+}
+
+impl Clock {
+    /// A frame is on screen: logs the time from the launch to the first one.
+    fn frame_shown(&mut self, backend: BackendKind) {
+        if !self.first_frame {
+            self.first_frame = true;
+            log::info!(
+                "viewer: first frame after {:.0} ms ({backend})",
+                self.launch.elapsed().as_secs_f64() * 1e3,
+            );
+        }
+    }
+}
+
 /// The viewer's backends, each with its own copy of the world, and the one that renders.
 struct Backends {
     /// The presenter's backend (always open: its device presents the window), and the document
@@ -365,12 +413,8 @@ struct State {
     water: Option<(WaterKey, f32)>,
     stats: Stats,
     brush: BrushSettings,
-    script: Vec<Step>,
-    script_pos: usize,
-    start: Instant,
-    launch: Instant,
-    first_frame: bool,
-    frames_since_action: u32,
+    script: Script,
+    clock: Clock,
     screenshot: Option<PathBuf>,
     cursor: (f64, f64),
     status: String,
@@ -475,12 +519,16 @@ impl State {
             water: None,
             stats: Stats::default(),
             brush: remembered.brush(),
-            script: opts.script,
-            script_pos: 0,
-            start: Instant::now(),
-            launch,
-            first_frame: false,
-            frames_since_action: 0,
+            script: Script {
+                steps: opts.script,
+                pos: 0,
+                frames_since_action: 0,
+            },
+            clock: Clock {
+                launch,
+                start: Instant::now(),
+                first_frame: false,
+            },
             screenshot: None,
             cursor: (0.0, 0.0),
             status: String::new(),
@@ -923,7 +971,7 @@ impl State {
             }
             Err(e) => self.status = format!("{} render failed: {e}", self.backends.active),
         }
-        self.frames_since_action += 1;
+        self.script.frames_since_action += 1;
     }
 
     /// Saves the frame on screen (read back on request: the one time a whole frame leaves the
@@ -1193,17 +1241,10 @@ impl State {
     }
 
     fn run_script(&mut self, el: &ActiveEventLoop) {
-        while self.script_pos < self.script.len() {
-            let step = self.script[self.script_pos].clone();
-            // A key the script holds keeps the next line waiting until it is released.
-            if self.start.elapsed().as_secs_f64() < step.at
-                || self.frames_since_action == 0
-                || self.fly.holding()
-            {
-                return;
-            }
-            self.script_pos += 1;
-            self.frames_since_action = 0;
+        while let Some(step) = self
+            .script
+            .next_due(self.clock.start.elapsed().as_secs_f64(), self.fly.holding())
+        {
             log::info!("viewer: script line {}: {:?}", step.line, step.action);
             self.apply(step.action);
             if self.quit {
@@ -1270,13 +1311,8 @@ impl State {
         if self.backends.active == BackendKind::Wgpu {
             self.backends.wgpu.after_display_submit(timed);
         }
-        if !self.first_frame && self.frames.shown.is_some() {
-            self.first_frame = true;
-            log::info!(
-                "viewer: first frame after {:.0} ms ({})",
-                self.launch.elapsed().as_secs_f64() * 1e3,
-                self.backends.active
-            );
+        if self.frames.shown.is_some() {
+            self.clock.frame_shown(self.backends.active);
         }
         if let Some(path) = self.screenshot.take() {
             self.take_screenshot(path);

@@ -347,7 +347,7 @@ impl State {
             if ui.button("screenshot").clicked() {
                 out.push(Action::Screenshot(PathBuf::from(format!(
                     "isoterra-{}.png",
-                    self.start.elapsed().as_millis()
+                    self.clock.start.elapsed().as_millis()
                 ))));
             }
             if ui
