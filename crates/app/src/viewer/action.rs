@@ -220,10 +220,10 @@ impl State {
             },
             Action::Hold(key, secs) => self.fly.hold(key, secs),
             Action::Balls => self.toggle_balls(),
-            Action::Help => self.help = !self.help,
-            Action::CloseHelp => self.help = false,
-            Action::Panel => self.panel_open = !self.panel_open,
-            Action::ShowPanel(open) => self.panel_open = open,
+            Action::Help => self.chrome.help = !self.chrome.help,
+            Action::CloseHelp => self.chrome.help = false,
+            Action::Panel => self.chrome.panel_open = !self.chrome.panel_open,
+            Action::ShowPanel(open) => self.chrome.panel_open = open,
             Action::Resize(w, h) => {
                 if let Some(size) = self
                     .p

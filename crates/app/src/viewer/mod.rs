@@ -419,12 +419,7 @@ struct State {
     cursor: (f64, f64),
     status: String,
     quit: bool,
-    /// The side panel is shown (Tab, its hide button, dragging its edge).
-    panel_open: bool,
-    /// The key-help overlay is shown (F1 or ?), and whether it was drawn last frame (logged once
-    /// per opening: `viewer: key help shown`).
-    help: bool,
-    help_drawn: bool,
+    chrome: panel::Chrome,
     /// Where the settings are remembered (`settings::path`).
     settings_path: Option<PathBuf>,
 }
@@ -533,9 +528,11 @@ impl State {
             cursor: (0.0, 0.0),
             status: String::new(),
             quit: false,
-            panel_open: remembered.panel_open,
-            help: false,
-            help_drawn: false,
+            chrome: panel::Chrome {
+                panel_open: remembered.panel_open,
+                help: false,
+                help_drawn: false,
+            },
             settings_path,
         };
         s.activate(opts.backend)?;
@@ -1137,7 +1134,7 @@ impl State {
     /// The settings to remember (see `settings`).
     fn settings(&self) -> settings::ViewerSettings {
         settings::ViewerSettings {
-            panel_open: self.panel_open,
+            panel_open: self.chrome.panel_open,
             render_scale: self.render_scale,
             cpu_scale: self.cpu_scale,
             specialised: self.specialised,
@@ -1290,7 +1287,7 @@ impl State {
             for a in self.panel(ui) {
                 self.apply(a);
             }
-            if let Some(a) = self.help_overlay(ui.ctx()) {
+            if let Some(a) = self.chrome.help_overlay(ui.ctx()) {
                 self.apply(a);
             }
             // Over the rendered frame only (the panel covers the rest of the window).

@@ -1,8 +1,8 @@
 //! The side panel and the key-help overlay. The panel reads the viewer's state and returns the
 //! [`Action`]s its widgets asked for; `State::apply` executes them after the panel is drawn, the
 //! same way as a key or a script line. A widget edits a copy of the value it shows, and a change
-//! becomes one action. Only what is drawn and nothing else (whether the help was drawn last frame)
-//! is kept here.
+//! becomes one action. Only what is drawn and nothing else is kept here ([`Chrome`]: whether the
+//! panel and the help are shown, and whether the help was drawn last frame).
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -21,7 +21,7 @@ impl State {
     /// for, in the order they were used.
     pub(super) fn panel(&self, ui: &mut egui::Ui) -> Vec<Action> {
         let mut out = Vec::new();
-        let mut open = self.panel_open;
+        let mut open = self.chrome.panel_open;
         egui::Panel::left("controls")
             .resizable(true)
             .default_size(300.0)
@@ -49,10 +49,10 @@ impl State {
                 });
             });
         // Dragging the panel's edge shut (the hide button's action comes later and wins).
-        if open != self.panel_open {
+        if open != self.chrome.panel_open {
             out.insert(0, Action::ShowPanel(open));
         }
-        if !self.panel_open {
+        if !self.chrome.panel_open {
             self.show_panel_button(ui, &mut out);
         }
         out
@@ -394,7 +394,20 @@ impl State {
                 }
             });
     }
+}
 
+/// The window's chrome around the view: whether the side panel and the key-help overlay are
+/// shown.
+pub(super) struct Chrome {
+    /// The side panel is shown (Tab, its hide button, dragging its edge).
+    pub panel_open: bool,
+    /// The key-help overlay is shown (F1 or ?), and whether it was drawn last frame (logged once
+    /// per opening: `viewer: key help shown`).
+    pub help: bool,
+    pub help_drawn: bool,
+}
+
+impl Chrome {
     /// The key-help overlay while it is on (logged once per opening: `viewer: key help shown`);
     /// its close button is an [`Action::CloseHelp`].
     pub(super) fn help_overlay(&mut self, ctx: &egui::Context) -> Option<Action> {
