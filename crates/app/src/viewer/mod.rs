@@ -99,6 +99,22 @@ struct Stats {
     steps: Option<StepStats>,
 }
 
+impl Stats {
+    /// A frame starts at `now`: returns the time since the last one in seconds (0 for the first,
+    /// at most 0.25), kept for the frame graph (the last 240).
+    fn tick(&mut self, now: Instant) -> f64 {
+        let dt = self.last.map_or(0.0, |l| (now - l).as_secs_f64()).min(0.25);
+        self.last = Some(now);
+        if dt > 0.0 {
+            self.frame_ms.push_back((dt * 1e3) as f32);
+            if self.frame_ms.len() > 240 {
+                self.frame_ms.pop_front();
+            }
+        }
+        dt
+    }
+}
+
 /// What `Scene::water_level` depends on in the viewer.
 type WaterKey = (u64, Option<u32>, u32, bool);
 
@@ -1252,19 +1268,7 @@ impl State {
     }
 
     fn redraw(&mut self, el: &ActiveEventLoop) {
-        let now = Instant::now();
-        let dt = self
-            .stats
-            .last
-            .map_or(0.0, |l| (now - l).as_secs_f64())
-            .min(0.25);
-        self.stats.last = Some(now);
-        if dt > 0.0 {
-            self.stats.frame_ms.push_back((dt * 1e3) as f32);
-            if self.stats.frame_ms.len() > 240 {
-                self.stats.frame_ms.pop_front();
-            }
-        }
+        let dt = self.stats.tick(Instant::now());
         if self.walker.is_some() {
             self.walk_step(dt);
         } else {
