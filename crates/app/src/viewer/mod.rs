@@ -83,6 +83,8 @@ struct App {
     launch: Instant,
 }
 
+/// What the panel's statistics show: frame times (the graph), render and kernel times, chunks
+/// drawn and culled, transfers, steps per ray.
 #[derive(Default)]
 struct Stats {
     frame_ms: VecDeque<f32>,
@@ -403,13 +405,20 @@ impl Backends {
     }
 }
 
+/// The viewer: the window, the world and its backends, the view, and what the user and the script
+/// asked for. Each part that keeps several fields together is a group of its own: [`Gui`],
+/// [`Backends`], [`Frames`], [`Refinement`], [`Stats`], [`Script`], [`Clock`] and
+/// [`panel::Chrome`].
 struct State {
+    /// The window, its surface and the blit, on the wgpu backend's device.
     p: Presenter,
     gui: Gui,
     scene: Scene,
+    /// The world (see `document`): its recipe, the edits, and the chunks the host holds.
     doc: Document,
     backends: Backends,
     camera: Camera,
+    /// Flying: the held keys, mouse look, the speed.
     fly: Fly,
     /// Walk mode (`G`, the panel, the script's `walk`): the camera is the walker's eyes.
     walker: Option<terrain_core::collide::Walker>,
@@ -417,8 +426,10 @@ struct State {
     stream: Option<streamed::ViewStream>,
     /// The ball demo (`B`, the panel): balls rolling down the terrain by batched sphere casts.
     balls: Option<balls::BallDemo>,
+    /// The render size as a fraction of the window's (panel), and the CPU backend's extra factor.
     render_scale: f32,
     cpu_scale: f32,
+    /// Kernels specialised to the scene's features, or the generic kernel (panel).
     specialised: bool,
     frames: Frames,
     refinement: Refinement,
@@ -428,12 +439,17 @@ struct State {
     /// water level, level fraction, lake framing).
     water: Option<(WaterKey, f32)>,
     stats: Stats,
+    /// The brush of the left button and of the script's `stroke`.
     brush: BrushSettings,
     script: Script,
     clock: Clock,
+    /// Where to save the next rendered frame (the panel's button, the script's `screenshot`).
     screenshot: Option<PathBuf>,
+    /// The pointer's position in the window (where a left click digs).
     cursor: (f64, f64),
+    /// The last message (a failure, a save, a brush hit): the panel's top line.
     status: String,
+    /// An [`Action::Quit`] ran (the script's `quit`): the event loop ends.
     quit: bool,
     chrome: panel::Chrome,
     /// Where the settings are remembered (`settings::path`).
