@@ -1,8 +1,8 @@
 //! The side panel and the key-help overlay. The panel reads the viewer's state and returns the
 //! [`Action`]s its widgets asked for; `State::apply` executes them after the panel is drawn, the
 //! same way as a key or a script line. A widget edits a copy of the value it shows, and a change
-//! becomes one action. Only what is drawn and nothing else is kept here ([`Chrome`]: whether the
-//! panel and the help are shown, and whether the help was drawn last frame).
+//! becomes one action. The panel keeps no state of its own; [`Chrome`], defined here, holds the
+//! viewer's switches for the panel and the key help (and whether the help was drawn last frame).
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
