@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::ValueEnum;
 use terrain_core::backend::{Backend, CpuBackend};
 
@@ -27,22 +27,12 @@ impl BackendKind {
             BackendKind::Cpu => "cpu",
         }
     }
-
-    /// The backend a name means, or an error listing the names.
-    pub fn parse(name: &str) -> Result<BackendKind> {
-        match BackendKind::ALL.into_iter().find(|k| k.name() == name) {
-            Some(k) => Ok(k),
-            None => bail!(
-                "unknown backend `{name}` (expected one of {})",
-                BackendKind::ALL.map(BackendKind::name).join(", ")
-            ),
-        }
-    }
 }
 
 impl std::fmt::Display for BackendKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
+        // `pad`, so that `{:5}` lines up the bench's and accuracy's log lines.
+        f.pad(self.name())
     }
 }
 
@@ -117,11 +107,6 @@ pub fn open(kind: BackendKind, device: Option<&str>) -> Result<Box<dyn Backend>>
             ))
         }
     }
-}
-
-/// Opens the backend named `name` (`wgpu`, `ocl`, `cpu`), as the `--backends` lists give them.
-pub fn open_named(name: &str, device: Option<&str>) -> Result<Box<dyn Backend>> {
-    open(BackendKind::parse(name)?, device)
 }
 
 /// Keeps a command that opens no window off the window system.

@@ -188,9 +188,14 @@ enum Cmd {
     Accuracy(accuracy::AccuracyArgs),
     /// Render one scene with several backends and report their differences.
     Compare {
-        /// Backends, comma separated (wgpu, ocl, cpu); the first is the reference.
-        #[arg(long, default_value = "cpu,wgpu,ocl")]
-        backends: String,
+        /// Backends, comma separated; the first is the reference.
+        #[arg(
+            long,
+            value_enum,
+            value_delimiter = ',',
+            default_value = "cpu,wgpu,ocl"
+        )]
+        backends: Vec<BackendKind>,
         #[command(flatten)]
         scene: SceneArgs,
         /// Image size WxH that every backend renders (each side 1..=16384).
@@ -767,7 +772,7 @@ fn run(cmd: Cmd) -> Result<()> {
                 None => Vec::new(),
             };
             viewer::run(viewer::ViewOptions {
-                backend: backend.name().to_string(),
+                backend,
                 device,
                 scene,
                 world_file,
@@ -784,7 +789,7 @@ fn run(cmd: Cmd) -> Result<()> {
         } => {
             let scene = load_scene(&scene)?;
             let size = parse_size(&size, "--size")?;
-            bench_interactive::first_frame(backend.name(), device.as_deref(), &scene, size)?;
+            bench_interactive::first_frame(backend, device.as_deref(), &scene, size)?;
         }
         Cmd::New(a) => {
             check_out_path(&a.out, &[], "--out")?;
@@ -860,9 +865,15 @@ fn run(cmd: Cmd) -> Result<()> {
         } => {
             let (w, h) = parse_size(&size, "--size")?;
             let scene = load_scene(&scene)?;
-            let list = bench::parse_list(&backends);
-            check_memory("compare", Some(&scene), Some((w, h)), list.len() as u64)?;
-            compare_cmd::run(&scene, &list, w, h, device.as_deref(), diff_dir.as_deref())?;
+            check_memory("compare", Some(&scene), Some((w, h)), backends.len() as u64)?;
+            compare_cmd::run(
+                &scene,
+                &backends,
+                w,
+                h,
+                device.as_deref(),
+                diff_dir.as_deref(),
+            )?;
         }
         Cmd::GenHeaders { root } => backends::gen_headers(&root)?,
     }
@@ -886,4 +897,55 @@ pub(crate) fn write_png(out: &std::path::Path, rgba: &[u8], w: u32, h: u32) -> R
         return Err(e).with_context(|| format!("writing {}", out.display()));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+    use BackendKind::{Cpu, Ocl, Wgpu};
+
+    fn parse(args: &[&str]) -> Result<Cli, clap::Error> {
+        Cli::try_parse_from(std::iter::once("isoterra").chain(args.iter().copied()))
+    }
+
+    /// The backends of `cmd` with `args`.
+    fn backends(cmd: &str, args: &[&str]) -> Vec<BackendKind> {
+        match parse(&[&[cmd][..], args].concat()).unwrap().cmd {
+            Cmd::Bench(a) => a.backends,
+            Cmd::Accuracy(a) => a.backends,
+            Cmd::Compare { backends, .. } => backends,
+            c => unreachable!("{c:?}"),
+        }
+    }
+
+    /// `--backends` takes the comma-separated lists that scripts pass, with the defaults the
+    /// string flags had; an unknown name is refused by clap, and the help lists the names.
+    #[test]
+    fn backend_lists_parse_as_they_did() {
+        assert_eq!(backends("bench", &[]), [Wgpu, Ocl]);
+        assert_eq!(backends("accuracy", &[]), [Cpu, Wgpu, Ocl]);
+        assert_eq!(backends("compare", &[]), [Cpu, Wgpu, Ocl]);
+        for cmd in ["bench", "accuracy", "compare"] {
+            assert_eq!(
+                backends(cmd, &["--backends", "cpu,wgpu,ocl"]),
+                [Cpu, Wgpu, Ocl]
+            );
+            assert_eq!(backends(cmd, &["--backends", "wgpu,ocl"]), [Wgpu, Ocl]);
+            assert_eq!(backends(cmd, &["--backends=cpu"]), [Cpu]);
+            assert_eq!(backends(cmd, &["--backends", "cpu,cpu"]), [Cpu, Cpu]);
+            let e = parse(&[cmd, "--backends", "cpu,vulkan"]).unwrap_err();
+            assert_eq!(e.kind(), clap::error::ErrorKind::InvalidValue, "{cmd}");
+            assert!(e.to_string().contains("'vulkan'"), "{cmd}: {e}");
+            let help = Cli::command()
+                .find_subcommand_mut(cmd)
+                .expect("subcommand")
+                .render_help()
+                .to_string();
+            assert!(
+                help.contains("[possible values: wgpu, ocl, cpu]"),
+                "{cmd}: {help}"
+            );
+        }
+    }
 }

@@ -14,6 +14,7 @@ use winit::keyboard::KeyCode;
 
 use super::document::Document;
 use super::State;
+use crate::backends::BackendKind;
 use crate::edit_glue::BrushKind;
 
 /// Where the panel's save and load buttons and Ctrl+S keep the world.
@@ -32,7 +33,7 @@ pub enum Action {
     /// Vertical field of view in degrees (the panel's slider).
     Fov(f64),
     /// Live backend switch.
-    Backend(String),
+    Backend(BackendKind),
     /// The brush's kind, radius and strength (the panel's brush section, script `brush`).
     Brush(BrushKind, f32, f32),
     /// Apply the brush where the terrain under this window pixel is hit (the left button).
@@ -149,7 +150,7 @@ impl State {
             }
             Action::Fov(f) => self.camera.fov_y_deg = f.clamp(5.0, 150.0),
             Action::Backend(b) => {
-                if let Err(e) = self.activate(&b) {
+                if let Err(e) = self.activate(b) {
                     self.status = format!("backend {b}: {e}");
                     log::info!("viewer: {}", self.status);
                 }
@@ -191,14 +192,14 @@ impl State {
             Action::Specialised(on) => self.specialised = on,
             Action::RenderScale(k) => self.render_scale = k.clamp(0.1, 1.0),
             Action::CpuScale(k) => self.cpu_scale = k.clamp(0.1, 1.0),
-            Action::Progressive(on) => self.progressive = on,
-            Action::Antialias(on) => self.antialias = on,
+            Action::Progressive(on) => self.refinement.progressive = on,
+            Action::Antialias(on) => self.refinement.antialias = on,
             Action::Memory => log_memory(),
             Action::ReadBack => log::info!(
                 "viewer: read-back {} bytes last frame, {} bytes total ({}); uploaded {} bytes",
                 self.stats.read_back,
-                self.active_ref().bytes_read_back(),
-                self.active,
+                self.backends.active().bytes_read_back(),
+                self.backends.active,
                 self.stats.uploaded
             ),
             Action::Steps => self.measure_steps(),
@@ -219,10 +220,10 @@ impl State {
             },
             Action::Hold(key, secs) => self.fly.hold(key, secs),
             Action::Balls => self.toggle_balls(),
-            Action::Help => self.help = !self.help,
-            Action::CloseHelp => self.help = false,
-            Action::Panel => self.panel_open = !self.panel_open,
-            Action::ShowPanel(open) => self.panel_open = open,
+            Action::Help => self.chrome.help = !self.chrome.help,
+            Action::CloseHelp => self.chrome.help = false,
+            Action::Panel => self.chrome.panel_open = !self.chrome.panel_open,
+            Action::ShowPanel(open) => self.chrome.panel_open = open,
             Action::Resize(w, h) => {
                 if let Some(size) = self
                     .p

@@ -45,6 +45,7 @@ use winit::event_loop::{ActiveEventLoop, EventLoop};
 use winit::keyboard::PhysicalKey;
 use winit::window::{Window, WindowId};
 
+use crate::backends::BackendKind;
 use crate::edit_glue::BrushSettings;
 use action::Action;
 use document::Document;
@@ -54,7 +55,7 @@ use script::Step;
 
 #[derive(Debug, Clone)]
 pub struct ViewOptions {
-    pub backend: String,
+    pub backend: BackendKind,
     pub device: Option<String>,
     pub scene: Scene,
     pub world_file: Option<PathBuf>,
@@ -82,6 +83,8 @@ struct App {
     launch: Instant,
 }
 
+/// What the panel's statistics show: frame times (the graph), render and kernel times, chunks
+/// drawn and culled, transfers, steps per ray.
 #[derive(Default)]
 struct Stats {
     frame_ms: VecDeque<f32>,
@@ -98,6 +101,22 @@ struct Stats {
     steps: Option<StepStats>,
 }
 
+impl Stats {
+    /// A frame starts at `now`: returns the time since the last one in seconds (0 for the first,
+    /// at most 0.25), kept for the frame graph (the last 240).
+    fn tick(&mut self, now: Instant) -> f64 {
+        let dt = self.last.map_or(0.0, |l| (now - l).as_secs_f64()).min(0.25);
+        self.last = Some(now);
+        if dt > 0.0 {
+            self.frame_ms.push_back((dt * 1e3) as f32);
+            if self.frame_ms.len() > 240 {
+                self.frame_ms.pop_front();
+            }
+        }
+        dt
+    }
+}
+
 /// What `Scene::water_level` depends on in the viewer.
 type WaterKey = (u64, Option<u32>, u32, bool);
 
@@ -110,24 +129,296 @@ struct Generating {
     per_frame: usize,
 }
 
-struct State {
-    p: Presenter,
-    egui_ctx: egui::Context,
-    egui_state: egui_winit::State,
-    egui_renderer: egui_wgpu::Renderer,
+/// egui: the panel and the overlays, drawn over the frame in the presenter's pass.
+struct Gui {
+    ctx: egui::Context,
+    /// egui's winit integration: window events in, platform output (cursor, clipboard) out.
+    winit: egui_winit::State,
+    renderer: egui_wgpu::Renderer,
     /// egui texture changes not yet applied (a frame whose surface was lost applies them later).
     pending_textures: egui::TexturesDelta,
-    scene: Scene,
-    doc: Document,
+}
+
+impl Gui {
+    fn new(p: &Presenter) -> Gui {
+        let ctx = egui::Context::default();
+        let winit = egui_winit::State::new(
+            ctx.clone(),
+            egui::ViewportId::ROOT,
+            &p.window,
+            Some(p.window.scale_factor() as f32),
+            None,
+            Some(p.device.limits().max_texture_dimension_2d as usize),
+        );
+        let renderer = egui_wgpu::Renderer::new(&p.device, p.config.format, Default::default());
+        Gui {
+            ctx,
+            winit,
+            renderer,
+            pending_textures: egui::TexturesDelta::default(),
+        }
+    }
+
+    /// Presents the frame with egui's output `out` drawn over it: `encoder` holds the frame's
+    /// display kernel (a wgpu frame), the presenter records the blit, then egui's pass.
+    fn present(&mut self, p: &mut Presenter, encoder: wgpu::CommandEncoder, out: egui::FullOutput) {
+        self.winit
+            .handle_platform_output(&p.window, out.platform_output);
+        let jobs = self.ctx.tessellate(out.shapes, out.pixels_per_point);
+        let screen = egui_wgpu::ScreenDescriptor {
+            size_in_pixels: [p.config.width, p.config.height],
+            pixels_per_point: out.pixels_per_point,
+        };
+        let renderer = &mut self.renderer;
+        self.pending_textures.append(out.textures_delta);
+        let delta = &self.pending_textures;
+        let drawn = p.draw(encoder, |device, queue, enc, view| {
+            for (id, deltas) in &delta.set {
+                for d in deltas {
+                    renderer.update_texture(device, queue, *id, d);
+                }
+            }
+            let extra = renderer.update_buffers(device, queue, enc, &jobs, &screen);
+            queue.submit(extra);
+            {
+                let pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                    label: Some("egui"),
+                    color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                        view,
+                        depth_slice: None,
+                        resolve_target: None,
+                        ops: wgpu::Operations {
+                            load: wgpu::LoadOp::Load,
+                            store: wgpu::StoreOp::Store,
+                        },
+                    })],
+                    depth_stencil_attachment: None,
+                    timestamp_writes: None,
+                    occlusion_query_set: None,
+                    multiview_mask: None,
+                });
+                renderer.render(&mut pass.forget_lifetime(), &jobs, &screen);
+            }
+            for id in &delta.free {
+                renderer.free_texture(id);
+            }
+        });
+        if drawn {
+            self.pending_textures.clear();
+        }
+    }
+}
+
+/// The frames between the backend and the screen.
+struct Frames {
+    /// Frame uniforms by frame index, until the frame they describe has been shown (the OpenCL
+    /// backend shows frame n − 1 while frame n renders).
+    in_flight: VecDeque<(u64, FrameUniform)>,
+    /// The uniform of the frame on screen (what a click picks in).
+    shown: Option<FrameUniform>,
+    /// The encoder holding this frame's wgpu display kernel, for the presenter to finish.
+    encoder: Option<wgpu::CommandEncoder>,
+}
+
+impl Frames {
+    /// A frame rendered from `uniform` was handed to a backend whose frames reach the screen
+    /// `lag` frames later, and `f` says which frame it displays now: that one's uniform becomes
+    /// the one on screen.
+    fn submitted(
+        &mut self,
+        f: &terrain_core::backend::DisplayFrame,
+        lag: u64,
+        uniform: FrameUniform,
+    ) {
+        self.in_flight.push_back((f.frame_index + lag, uniform));
+        while self.in_flight.len() > 4 {
+            self.in_flight.pop_front();
+        }
+        if let Some(&(_, u)) = self.in_flight.iter().find(|(i, _)| *i == f.frame_index) {
+            self.shown = Some(u);
+        }
+    }
+}
+
+/// Progressive refinement (panel): while nothing changes, frames advance their sample sequences
+/// and the blit shows their running mean.
+struct Refinement {
+    /// Refine the stochastic effects (AO, soft shadows).
+    progressive: bool,
+    /// Accumulate jittered frames for antialiasing also where no effect is stochastic.
+    antialias: bool,
+    /// What the last frame was rendered from (a hash of its uniform, the world version, backend
+    /// and kernel) and its index in the sequence.
+    accum: Option<(u64, u32)>,
+}
+
+impl Refinement {
+    /// Index of this frame in the sequence, `None` while not refining (both off, or only
+    /// `progressive` on and the frame has no `stochastic` effect). `key()`, asked only while
+    /// refining, hashes what the frame is rendered from: the index is 0 when that changed, else
+    /// one more than the last frame's, up to a cap (so that the mean keeps following slow
+    /// changes).
+    fn index(&mut self, stochastic: bool, key: impl FnOnce() -> u64) -> Option<u32> {
+        const MAX_INDEX: u32 = 1 << 12;
+        if !(self.progressive && stochastic || self.antialias) {
+            self.accum = None;
+            return None;
+        }
+        let key = key();
+        let n = match self.accum {
+            Some((k, n)) if k == key => (n + 1).min(MAX_INDEX),
+            _ => 0,
+        };
+        self.accum = Some((key, n));
+        Some(n)
+    }
+}
+
+/// `--script`: the steps replayed and how far the replay is.
+struct Script {
+    steps: Vec<Step>,
+    /// The next step.
+    pos: usize,
+    /// Frames rendered since the last step ran (the next one waits for a frame).
+    frames_since_action: u32,
+}
+
+impl Script {
+    /// The next step if it is due, and then it counts as run: its time (`secs` is the time since
+    /// the start) has come, a frame has been rendered since the previous step (so a slow backend
+    /// cannot skip the frames a screenshot depends on), and no key the script holds is still
+    /// held (`holding`).
+    fn next_due(&mut self, secs: f64, holding: bool) -> Option<Step> {
+        let step = self.steps.get(self.pos)?;
+        if secs < step.at || self.frames_since_action == 0 || holding {
+            return None;
+        }
+        self.pos += 1;
+        self.frames_since_action = 0;
+        Some(step.clone())
+    }
+}
+
+/// When the viewer started.
+struct Clock {
+    /// `viewer::run` was called (the first-frame time counts from here).
+    launch: Instant,
+    /// The window and the world were made: the script's times count from here.
+    start: Instant,
+    /// A frame has been on screen (its time since `launch` is logged once).
+    first_frame: bool,
+}
+
+impl Clock {
+    /// A frame is on screen: logs the time from the launch to the first one.
+    fn frame_shown(&mut self, backend: BackendKind) {
+        if !self.first_frame {
+            self.first_frame = true;
+            log::info!(
+                "viewer: first frame after {:.0} ms ({backend})",
+                self.launch.elapsed().as_secs_f64() * 1e3,
+            );
+        }
+    }
+}
+
+/// The viewer's backends, each with its own copy of the world, and the one that renders.
+struct Backends {
     /// The presenter's backend (always open: its device presents the window), and the document
     /// version its world copy has (0: none).
     wgpu: render_wgpu::WgpuBackend,
     wgpu_version: u64,
     /// The OpenCL and CPU backends, opened on first use, with their world versions.
-    others: HashMap<String, (Box<dyn Backend>, u64)>,
-    active: String,
+    others: HashMap<BackendKind, (Box<dyn Backend>, u64)>,
+    /// The backend that renders, picks and edits.
+    active: BackendKind,
+    /// `--device`: for the backend the viewer started with and for OpenCL (never the CPU).
     device: Option<String>,
+}
+
+impl Backends {
+    /// Opens backend `kind` unless it is open (the wgpu backend always is).
+    fn open(&mut self, kind: BackendKind) -> Result<()> {
+        if kind == BackendKind::Wgpu || self.others.contains_key(&kind) {
+            return Ok(());
+        }
+        let device = (self.active == kind || kind == BackendKind::Ocl)
+            .then_some(self.device.as_deref())
+            .flatten()
+            .filter(|_| kind != BackendKind::Cpu);
+        let be = crate::backends::open(kind, device)?;
+        let info = be.info();
+        log::info!(
+            "viewer: backend {}: {} ({})",
+            info.backend,
+            info.device,
+            info.driver
+        );
+        self.others.insert(kind, (be, 0));
+        Ok(())
+    }
+
+    /// Backend `kind` as a trait object (the presenter's wgpu backend or one of the others).
+    fn get_mut(&mut self, kind: BackendKind) -> &mut dyn Backend {
+        if kind == BackendKind::Wgpu {
+            &mut self.wgpu
+        } else {
+            self.others
+                .get_mut(&kind)
+                .map(|(b, _)| b.as_mut())
+                .expect("the backend is open")
+        }
+    }
+
+    /// The active backend.
+    fn active_mut(&mut self) -> &mut dyn Backend {
+        self.get_mut(self.active)
+    }
+
+    fn active(&self) -> &dyn Backend {
+        if self.active == BackendKind::Wgpu {
+            &self.wgpu
+        } else {
+            self.others[&self.active].0.as_ref()
+        }
+    }
+
+    /// After an edit through the active backend: it holds document version `version`.
+    fn mark_active_current(&mut self, version: u64) {
+        if self.active == BackendKind::Wgpu {
+            self.wgpu_version = version;
+        } else if let Some((_, ver)) = self.others.get_mut(&self.active) {
+            *ver = version;
+        }
+    }
+
+    /// A document version no backend holds yet.
+    fn unused_version(&self) -> u64 {
+        let newest = self
+            .others
+            .values()
+            .map(|(_, v)| *v)
+            .chain([self.wgpu_version])
+            .max()
+            .unwrap_or(0);
+        newest + 1
+    }
+}
+
+/// The viewer: the window, the world and its backends, the view, and what the user and the script
+/// asked for. Each part that keeps several fields together is a group of its own: [`Gui`],
+/// [`Backends`], [`Frames`], [`Refinement`], [`Stats`], [`Script`], [`Clock`] and
+/// [`panel::Chrome`].
+struct State {
+    /// The window, its surface and the blit, on the wgpu backend's device.
+    p: Presenter,
+    gui: Gui,
+    scene: Scene,
+    /// The world (see `document`): its recipe, the edits, and the chunks the host holds.
+    doc: Document,
+    backends: Backends,
     camera: Camera,
+    /// Flying: the held keys, mouse look, the speed.
     fly: Fly,
     /// Walk mode (`G`, the panel, the script's `walk`): the camera is the walker's eyes.
     walker: Option<terrain_core::collide::Walker>,
@@ -135,47 +426,32 @@ struct State {
     stream: Option<streamed::ViewStream>,
     /// The ball demo (`B`, the panel): balls rolling down the terrain by batched sphere casts.
     balls: Option<balls::BallDemo>,
+    /// The render size as a fraction of the window's (panel), and the CPU backend's extra factor.
     render_scale: f32,
     cpu_scale: f32,
+    /// Kernels specialised to the scene's features, or the generic kernel (panel).
     specialised: bool,
-    /// Frame uniforms by frame index, until the frame they describe has been shown (the OpenCL
-    /// backend shows frame n − 1 while frame n renders).
-    in_flight: VecDeque<(u64, FrameUniform)>,
-    /// The uniform of the frame on screen (what a click picks in).
-    shown: Option<FrameUniform>,
-    /// Progressive refinement (panel): while nothing changes, frames advance their sample
-    /// sequences and the blit shows their running mean. `accum`: what the last frame was rendered
-    /// from (a hash of its uniform, the world version, backend and kernel) and its index in the
-    /// sequence.
-    progressive: bool,
-    /// Accumulate jittered frames for antialiasing also where no effect is stochastic (panel).
-    antialias: bool,
-    accum: Option<(u64, u32)>,
-    /// The encoder holding this frame's wgpu display kernel, for the presenter to finish.
-    encoder: Option<wgpu::CommandEncoder>,
+    frames: Frames,
+    refinement: Refinement,
     /// A world growing on the wgpu device (see `step_generation`).
     generating: Option<Generating>,
     /// The water level of the frames and what it was computed from (document version, scene's
     /// water level, level fraction, lake framing).
     water: Option<(WaterKey, f32)>,
     stats: Stats,
+    /// The brush of the left button and of the script's `stroke`.
     brush: BrushSettings,
-    script: Vec<Step>,
-    script_pos: usize,
-    start: Instant,
-    launch: Instant,
-    first_frame: bool,
-    frames_since_action: u32,
+    script: Script,
+    clock: Clock,
+    /// Where to save the next rendered frame (the panel's button, the script's `screenshot`).
     screenshot: Option<PathBuf>,
+    /// The pointer's position in the window (where a left click digs).
     cursor: (f64, f64),
+    /// The last message (a failure, a save, a brush hit): the panel's top line.
     status: String,
+    /// An [`Action::Quit`] ran (the script's `quit`): the event loop ends.
     quit: bool,
-    /// The side panel is shown (Tab, its hide button, dragging its edge).
-    panel_open: bool,
-    /// The key-help overlay is shown (F1 or ?), and whether it was drawn last frame (logged once
-    /// per opening: `viewer: key help shown`).
-    help: bool,
-    help_drawn: bool,
+    chrome: panel::Chrome,
     /// Where the settings are remembered (`settings::path`).
     settings_path: Option<PathBuf>,
 }
@@ -187,21 +463,11 @@ impl State {
             .with_inner_size(winit::dpi::PhysicalSize::new(opts.size.0, opts.size.1));
         let window = Arc::new(el.create_window(attrs).context("creating the window")?);
         // `--device` names the wgpu adapter only when the wgpu backend is the one asked for.
-        let adapter = (opts.backend == "wgpu")
+        let adapter = (opts.backend == BackendKind::Wgpu)
             .then_some(opts.device.as_deref())
             .flatten();
-        let (p, wgpu) = Presenter::new(window.clone(), adapter)?;
-        let egui_ctx = egui::Context::default();
-        let egui_state = egui_winit::State::new(
-            egui_ctx.clone(),
-            egui::ViewportId::ROOT,
-            &window,
-            Some(window.scale_factor() as f32),
-            None,
-            Some(p.device.limits().max_texture_dimension_2d as usize),
-        );
-        let egui_renderer =
-            egui_wgpu::Renderer::new(&p.device, p.config.format, Default::default());
+        let (p, wgpu) = Presenter::new(window, adapter)?;
+        let gui = Gui::new(&p);
         let mut scene = opts.scene.clone();
         // A streamed world keeps its edits in the `--world` file (a stream file), and the document
         // stays an unused one-chunk world.
@@ -212,7 +478,11 @@ impl State {
                     Some(p) => Box::new(terrain_io::stream_file::StreamFile::open(p, &source)?),
                     None => crate::stream_cmd::memory_store(),
                 };
-                Some(streamed::ViewStream::new(store, opts.world_file.clone()))
+                Some(streamed::ViewStream::new(
+                    store,
+                    opts.world_file.clone(),
+                    opts.backend,
+                ))
             }
             None => None,
         };
@@ -244,17 +514,16 @@ impl State {
         let (render_scale, cpu_scale) = remembered.scales();
         let mut s = State {
             p,
-            egui_ctx,
-            egui_state,
-            egui_renderer,
-            pending_textures: egui::TexturesDelta::default(),
+            gui,
             scene,
             doc,
-            wgpu,
-            wgpu_version: 0,
-            others: HashMap::new(),
-            active: opts.backend.clone(),
-            device: opts.device.clone(),
+            backends: Backends {
+                wgpu,
+                wgpu_version: 0,
+                others: HashMap::new(),
+                active: opts.backend,
+                device: opts.device.clone(),
+            },
             camera,
             fly,
             walker: None,
@@ -263,32 +532,42 @@ impl State {
             render_scale,
             cpu_scale,
             specialised: remembered.specialised,
-            in_flight: VecDeque::new(),
-            shown: None,
-            progressive: true,
-            antialias: false,
-            accum: None,
-            encoder: None,
+            frames: Frames {
+                in_flight: VecDeque::new(),
+                shown: None,
+                encoder: None,
+            },
+            refinement: Refinement {
+                progressive: true,
+                antialias: false,
+                accum: None,
+            },
             generating: None,
             water: None,
             stats: Stats::default(),
             brush: remembered.brush(),
-            script: opts.script,
-            script_pos: 0,
-            start: Instant::now(),
-            launch,
-            first_frame: false,
-            frames_since_action: 0,
+            script: Script {
+                steps: opts.script,
+                pos: 0,
+                frames_since_action: 0,
+            },
+            clock: Clock {
+                launch,
+                start: Instant::now(),
+                first_frame: false,
+            },
             screenshot: None,
             cursor: (0.0, 0.0),
             status: String::new(),
             quit: false,
-            panel_open: remembered.panel_open,
-            help: false,
-            help_drawn: false,
+            chrome: panel::Chrome {
+                panel_open: remembered.panel_open,
+                help: false,
+                help_drawn: false,
+            },
             settings_path,
         };
-        s.activate(&opts.backend.clone())?;
+        s.activate(opts.backend)?;
         if s.stream.is_none() {
             s.carve_cave_if_missing();
         }
@@ -321,41 +600,27 @@ impl State {
             (n * 0.08).max(2.0) as f32,
         );
         stroke.strength = 1.0;
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         match self.doc.stroke(be, &stroke) {
             Ok(_) => {
-                self.mark_active_current();
+                self.backends.mark_active_current(self.doc.version);
                 self.camera = self.scene.camera_for(&self.doc);
             }
             Err(e) => self.status = format!("carving the cave tunnel: {e}"),
         }
     }
 
-    /// Makes `name` the active backend, opening it once and bringing its world up to date.
-    fn activate(&mut self, name: &str) -> Result<()> {
-        if name != "wgpu" && !self.others.contains_key(name) {
-            let device = (self.active == name || name == "ocl")
-                .then_some(self.device.as_deref())
-                .flatten()
-                .filter(|_| name != "cpu");
-            let be = crate::backends::open_named(name, device)?;
-            let info = be.info();
-            log::info!(
-                "viewer: backend {}: {} ({})",
-                info.backend,
-                info.device,
-                info.driver
-            );
-            self.others.insert(name.to_string(), (be, 0));
-        }
+    /// Makes `kind` the active backend, opening it once and bringing its world up to date.
+    fn activate(&mut self, kind: BackendKind) -> Result<()> {
+        self.backends.open(kind)?;
         self.finish_generation();
-        if self.active != name && self.stream.is_none() {
+        if self.backends.active != kind && self.stream.is_none() {
             // The edited chunks and the undo values leave the old backend's device first.
-            let old = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+            let old = self.backends.active_mut();
             self.doc.detach(old)?;
         }
-        self.active = name.to_string();
-        self.in_flight.clear();
+        self.backends.active = kind;
+        self.frames.in_flight.clear();
         self.sync_active()
     }
 
@@ -366,15 +631,15 @@ impl State {
         }
         let version = self.doc.version;
         let t = Instant::now();
-        let ms = if self.active == "wgpu" {
-            if self.wgpu_version == version {
+        let ms = if self.backends.active == BackendKind::Wgpu {
+            if self.backends.wgpu_version == version {
                 return Ok(());
             }
             // The presenter's backend grows the world nearest the camera first, a few chunks a
             // frame, so the window shows terrain before the whole world exists.
             let near = [self.camera.position[0], self.camera.position[2]];
-            self.wgpu_version = 0;
-            if self.doc.begin_sync(&mut self.wgpu, near)? {
+            self.backends.wgpu_version = 0;
+            if self.doc.begin_sync(&mut self.backends.wgpu, near)? {
                 self.generating = Some(Generating {
                     version,
                     start: t,
@@ -382,18 +647,22 @@ impl State {
                 });
                 return Ok(());
             }
-            self.wgpu_version = version;
+            self.backends.wgpu_version = version;
             None
         } else {
-            let (be, v) = self.others.get_mut(&self.active).expect("opened");
+            let (be, v) = self
+                .backends
+                .others
+                .get_mut(&self.backends.active)
+                .expect("opened");
             if *v == version {
                 return Ok(());
             }
             // The CPU backend needs every chunk on the host: copy them from the wgpu device
             // when it holds the current world, else let the CPU generator make them.
-            if self.active == "cpu" && self.wgpu_version == version {
+            if self.backends.active == BackendKind::Cpu && self.backends.wgpu_version == version {
                 let all = self.doc.coords();
-                self.doc.ensure_host(&mut self.wgpu, &all)?;
+                self.doc.ensure_host(&mut self.backends.wgpu, &all)?;
                 be.upload_world(&self.doc.host)?;
                 *v = version;
                 None
@@ -405,7 +674,7 @@ impl State {
         };
         log::info!(
             "viewer: {} world ready ({} chunks) in {:.0} ms{}",
-            self.active,
+            self.backends.active,
             self.doc.chunk_count(),
             t.elapsed().as_secs_f64() * 1e3,
             ms.map(|m| format!(" (device {m:.2} ms)"))
@@ -429,6 +698,7 @@ impl State {
             };
         }
         let (done, total) = self
+            .backends
             .wgpu
             .step_generation(max_chunks.unwrap_or(g.per_frame))?;
         if done < total {
@@ -436,8 +706,8 @@ impl State {
             return Ok(());
         }
         let g = self.generating.take().expect("checked");
-        self.doc.finish_sync(&mut self.wgpu)?;
-        self.wgpu_version = g.version;
+        self.doc.finish_sync(&mut self.backends.wgpu)?;
+        self.backends.wgpu_version = g.version;
         if self.status.starts_with("generating") {
             self.status.clear();
         }
@@ -458,28 +728,10 @@ impl State {
         }
     }
 
-    /// After an edit through the active backend: it holds the document's version.
-    fn mark_active_current(&mut self) {
-        let v = self.doc.version;
-        if self.active == "wgpu" {
-            self.wgpu_version = v;
-        } else if let Some((_, ver)) = self.others.get_mut(&self.active) {
-            *ver = v;
-        }
-    }
-
-    fn active_ref(&self) -> &dyn Backend {
-        if self.active == "wgpu" {
-            &self.wgpu
-        } else {
-            self.others[&self.active].0.as_ref()
-        }
-    }
-
     fn render_size(&self) -> (u32, u32) {
         let s = self.p.window.inner_size();
         let k = self.render_scale
-            * if self.active == "cpu" {
+            * if self.backends.active == BackendKind::Cpu {
                 self.cpu_scale
             } else {
                 1.0
@@ -516,7 +768,11 @@ impl State {
             precision: self.scene.world.precision,
         };
         self.balls = Some(balls::BallDemo::new(&frame, kernel));
-        log::info!("viewer: balls on ({} on {})", balls::COUNT, self.active);
+        log::info!(
+            "viewer: balls on ({} on {})",
+            balls::COUNT,
+            self.backends.active
+        );
     }
 
     /// Steps the ball demo on the active backend (after its frame, so the world there is current).
@@ -524,17 +780,17 @@ impl State {
         let Some(demo) = self.balls.as_mut() else {
             return;
         };
-        let Some(view) = self.shown else {
+        let Some(view) = self.frames.shown else {
             return;
         };
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         if let Err(e) = demo.update(be, &view, dt) {
             self.status = format!("balls stopped: {e}");
             self.balls = None;
         }
     }
 
-    /// Renders this frame's display: for wgpu the kernel is recorded into `self.encoder` (the
+    /// Renders this frame's display: for wgpu the kernel is recorded into `self.frames.encoder` (the
     /// presenter adds the blit), for OpenCL/CPU the colours are uploaded to the blit.
     /// Walk mode on or off. On: a walker stands where the camera is and falls to the ground.
     fn toggle_walk(&mut self) {
@@ -583,7 +839,7 @@ impl State {
             .into_iter()
             .filter(|c| (c.x - cx).abs() <= 1 && (c.z - cz).abs() <= 1)
             .collect();
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         if let Err(e) = self.doc.ensure_host(be, &near) {
             self.status = format!("walk mode: {e}");
             self.walker = Some(w);
@@ -622,7 +878,7 @@ impl State {
     fn measure_steps(&mut self) {
         let (frame, _, _) = self.view_frame();
         let kernel = self.kernel();
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         match be.render(&frame, kernel) {
             Ok(r) => {
                 let st = StepStats::of(&r.pixels);
@@ -632,7 +888,7 @@ impl State {
                 );
                 self.stats.steps = Some(st);
             }
-            Err(e) => self.status = format!("{} step count failed: {e}", self.active),
+            Err(e) => self.status = format!("{} step count failed: {e}", self.backends.active),
         }
     }
 
@@ -672,27 +928,19 @@ impl State {
     /// weighs frame `n` by `1 / (n + 1)`, capped so that it keeps following slow changes).
     fn progressive_index(&mut self, frame: &FrameUniform, kernel: KernelConfig) -> Option<u32> {
         use std::hash::{Hash, Hasher};
-        const MAX_INDEX: u32 = 1 << 12;
         let f = &self.scene.render.features;
         let stochastic = f.phong && (f.ao || (f.shadows && f.soft_shadows));
-        if !(self.progressive && stochastic || self.antialias) {
-            self.accum = None;
-            return None;
-        }
-        let mut h = std::collections::hash_map::DefaultHasher::new();
-        bytemuck::bytes_of(frame).hash(&mut h);
-        self.doc.version.hash(&mut h);
-        self.stream.as_ref().map(|s| s.made).hash(&mut h);
-        self.active.hash(&mut h);
-        kernel.label().hash(&mut h);
-        self.generating.is_some().hash(&mut h);
-        let key = h.finish();
-        let n = match self.accum {
-            Some((k, n)) if k == key => (n + 1).min(MAX_INDEX),
-            _ => 0,
+        let key = || {
+            let mut h = std::collections::hash_map::DefaultHasher::new();
+            bytemuck::bytes_of(frame).hash(&mut h);
+            self.doc.version.hash(&mut h);
+            self.stream.as_ref().map(|s| s.made).hash(&mut h);
+            self.backends.active.hash(&mut h);
+            kernel.label().hash(&mut h);
+            self.generating.is_some().hash(&mut h);
+            h.finish()
         };
-        self.accum = Some((key, n));
-        Some(n)
+        self.refinement.index(stochastic, key)
     }
 
     fn render_frame(&mut self) {
@@ -716,22 +964,24 @@ impl State {
         self.stats.chunks_drawn = vis.len();
         self.stats.chunks_total = coords.len();
         let t = Instant::now();
-        let result = if self.active == "wgpu" {
+        let result = if self.backends.active == BackendKind::Wgpu {
             let mut enc = self
                 .p
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("viewer frame"),
                 });
-            let r = self.wgpu.encode_display_frame(&mut enc, &frame, kernel);
-            if let Some((buf, bw, bh)) = self.wgpu.display_output() {
+            let r = self
+                .backends
+                .wgpu
+                .encode_display_frame(&mut enc, &frame, kernel);
+            if let Some((buf, bw, bh)) = self.backends.wgpu.display_output() {
                 self.p.blit.show_device_buffer(&self.p.device, buf, bw, bh);
             }
-            self.encoder = Some(enc);
+            self.frames.encoder = Some(enc);
             r
         } else {
-            let (be, _) = self.others.get_mut(&self.active).expect("opened");
-            let r = be.render_display(&frame, kernel);
+            let r = self.backends.active_mut().render_display(&frame, kernel);
             if let Ok(f) = &r {
                 if let Some(c) = &f.colors {
                     self.p.blit.upload(&self.p.device, &self.p.queue, c, w, h);
@@ -745,28 +995,18 @@ impl State {
                 self.stats.gpu_ms = f.gpu_ms;
                 self.stats.read_back = f.bytes_read_back;
                 self.stats.uploaded = self.p.blit.last_upload_bytes;
-                self.in_flight.push_back((self.frames_index_for(&f), frame));
-                while self.in_flight.len() > 4 {
-                    self.in_flight.pop_front();
-                }
-                if let Some(&(_, u)) = self.in_flight.iter().find(|(i, _)| *i == f.frame_index) {
-                    self.shown = Some(u);
-                }
+                let lag = self.backends.active().display_lag();
+                self.frames.submitted(&f, lag, frame);
             }
-            Err(e) => self.status = format!("{} render failed: {e}", self.active),
+            Err(e) => self.status = format!("{} render failed: {e}", self.backends.active),
         }
-        self.frames_since_action += 1;
-    }
-
-    /// The index of the frame just submitted: the one handed over plus the backend's lag.
-    fn frames_index_for(&self, f: &terrain_core::backend::DisplayFrame) -> u64 {
-        f.frame_index + self.active_ref().display_lag()
+        self.script.frames_since_action += 1;
     }
 
     /// Saves the frame on screen (read back on request: the one time a whole frame leaves the
     /// device).
     fn take_screenshot(&mut self, path: PathBuf) {
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         match be.read_display() {
             Ok((w, h, colors)) => {
                 let bytes: Vec<u8> = bytemuck::cast_slice(&colors).to_vec();
@@ -774,7 +1014,7 @@ impl State {
                     Ok(()) => log::info!(
                         "viewer: screenshot {} ({w}x{h}, {})",
                         path.display(),
-                        self.active
+                        self.backends.active
                     ),
                     Err(e) => self.status = format!("screenshot {}: {e}", path.display()),
                 }
@@ -790,7 +1030,7 @@ impl State {
     /// distance at that pixel (4 bytes from the device).
     fn click(&mut self, x: f64, y: f64) {
         self.finish_generation();
-        let Some(frame) = self.shown else {
+        let Some(frame) = self.frames.shown else {
             return;
         };
         let s = self.p.window.inner_size();
@@ -800,7 +1040,7 @@ impl State {
             return;
         }
         let t = Instant::now();
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         let dist = match be.pick(px, py) {
             Ok(p) => p.dist,
             Err(e) => {
@@ -852,10 +1092,10 @@ impl State {
             log::info!("viewer: {}", self.status);
             return;
         }
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         match self.doc.stroke(be, &stroke) {
             Ok((touched, path)) => {
-                self.mark_active_current();
+                self.backends.mark_active_current(self.doc.version);
                 let to = to
                     .map(|q| format!(" to ({:.1}, {:.1}, {:.1})", q[0], q[1], q[2]))
                     .unwrap_or_default();
@@ -888,10 +1128,10 @@ impl State {
             self.status = format!("{label}: a streamed world keeps no history");
             return;
         }
-        let be = active_backend(&self.active, &mut self.wgpu, &mut self.others);
+        let be = self.backends.active_mut();
         self.status = match self.doc.undo_redo(be, redo) {
             Ok(Some(t)) => {
-                self.mark_active_current();
+                self.backends.mark_active_current(self.doc.version);
                 format!("{label}: {} chunks", t.len())
             }
             Ok(None) => format!("nothing to {label}"),
@@ -904,16 +1144,18 @@ impl State {
         self.generating = None;
         // A new world ends the stream (its edits stored); a streamed scene starts a new one.
         self.stream_finish();
-        self.stream = self
-            .scene
-            .world
-            .stream
-            .map(|_| streamed::ViewStream::new(crate::stream_cmd::memory_store(), None));
+        self.stream = self.scene.world.stream.map(|_| {
+            streamed::ViewStream::new(
+                crate::stream_cmd::memory_store(),
+                None,
+                self.backends.active,
+            )
+        });
         self.doc = doc;
         if let Some(note) = &self.doc.lock_note {
             self.status = note.clone();
         }
-        self.doc.version = self.doc_version_after_replace();
+        self.doc.version = self.backends.unused_version();
         self.camera = self.scene.camera_for(&self.doc);
         if let Err(e) = self.sync_active() {
             self.status = format!("upload failed: {e}");
@@ -921,22 +1163,10 @@ impl State {
         self.carve_cave_if_missing();
     }
 
-    /// A version no backend holds yet.
-    fn doc_version_after_replace(&self) -> u64 {
-        let newest = self
-            .others
-            .values()
-            .map(|(_, v)| *v)
-            .chain([self.wgpu_version])
-            .max()
-            .unwrap_or(0);
-        newest + 1
-    }
-
     /// The settings to remember (see `settings`).
     fn settings(&self) -> settings::ViewerSettings {
         settings::ViewerSettings {
-            panel_open: self.panel_open,
+            panel_open: self.chrome.panel_open,
             render_scale: self.render_scale,
             cpu_scale: self.cpu_scale,
             specialised: self.specialised,
@@ -972,10 +1202,7 @@ impl State {
             log::info!("viewer: {}", self.status);
             return;
         }
-        self.status = match self.doc.save_status(
-            active_backend(&self.active, &mut self.wgpu, &mut self.others),
-            path,
-        ) {
+        self.status = match self.doc.save_status(self.backends.active_mut(), path) {
             Ok(m) => m,
             Err(e) => format!("save failed: {e:#}"),
         };
@@ -1043,17 +1270,10 @@ impl State {
     }
 
     fn run_script(&mut self, el: &ActiveEventLoop) {
-        while self.script_pos < self.script.len() {
-            let step = self.script[self.script_pos].clone();
-            // A key the script holds keeps the next line waiting until it is released.
-            if self.start.elapsed().as_secs_f64() < step.at
-                || self.frames_since_action == 0
-                || self.fly.holding()
-            {
-                return;
-            }
-            self.script_pos += 1;
-            self.frames_since_action = 0;
+        while let Some(step) = self
+            .script
+            .next_due(self.clock.start.elapsed().as_secs_f64(), self.fly.holding())
+        {
             log::info!("viewer: script line {}: {:?}", step.line, step.action);
             self.apply(step.action);
             if self.quit {
@@ -1064,19 +1284,7 @@ impl State {
     }
 
     fn redraw(&mut self, el: &ActiveEventLoop) {
-        let now = Instant::now();
-        let dt = self
-            .stats
-            .last
-            .map_or(0.0, |l| (now - l).as_secs_f64())
-            .min(0.25);
-        self.stats.last = Some(now);
-        if dt > 0.0 {
-            self.stats.frame_ms.push_back((dt * 1e3) as f32);
-            if self.stats.frame_ms.len() > 240 {
-                self.stats.frame_ms.pop_front();
-            }
-        }
+        let dt = self.stats.tick(Instant::now());
         if self.walker.is_some() {
             self.walk_step(dt);
         } else {
@@ -1093,104 +1301,39 @@ impl State {
         }
         self.render_frame();
         self.step_balls(dt as f32);
-        let input = self.egui_state.take_egui_input(&self.p.window);
-        let ctx = self.egui_ctx.clone();
+        let input = self.gui.winit.take_egui_input(&self.p.window);
+        let ctx = self.gui.ctx.clone();
         let out = ctx.run_ui(input, |ui| {
             for a in self.panel(ui) {
                 self.apply(a);
             }
-            if let Some(a) = self.help_overlay(ui.ctx()) {
+            if let Some(a) = self.chrome.help_overlay(ui.ctx()) {
                 self.apply(a);
             }
             // Over the rendered frame only (the panel covers the rest of the window).
-            if let (Some(b), Some(view)) = (&self.balls, &self.shown) {
+            if let (Some(b), Some(view)) = (&self.balls, &self.frames.shown) {
                 let clip = ui.available_rect_before_wrap();
                 b.draw(ui.ctx(), view, ui.ctx().content_rect().size(), clip);
             }
         });
-        self.egui_state
-            .handle_platform_output(&self.p.window, out.platform_output);
-        let jobs = self.egui_ctx.tessellate(out.shapes, out.pixels_per_point);
-        let screen = egui_wgpu::ScreenDescriptor {
-            size_in_pixels: [self.p.config.width, self.p.config.height],
-            pixels_per_point: out.pixels_per_point,
-        };
-        let renderer = &mut self.egui_renderer;
-        let mut out_delta = out.textures_delta;
-        self.pending_textures.append(std::mem::take(&mut out_delta));
-        let delta = &self.pending_textures;
-        let encoder = self.encoder.take().unwrap_or_else(|| {
+        let encoder = self.frames.encoder.take().unwrap_or_else(|| {
             self.p
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("viewer frame"),
                 })
         });
-        let timed = self.active == "wgpu" && self.stats.read_back > 0;
-        let drawn = self.p.draw(encoder, |device, queue, enc, view| {
-            for (id, deltas) in &delta.set {
-                for d in deltas {
-                    renderer.update_texture(device, queue, *id, d);
-                }
-            }
-            let extra = renderer.update_buffers(device, queue, enc, &jobs, &screen);
-            queue.submit(extra);
-            {
-                let pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                    label: Some("egui"),
-                    color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                        view,
-                        depth_slice: None,
-                        resolve_target: None,
-                        ops: wgpu::Operations {
-                            load: wgpu::LoadOp::Load,
-                            store: wgpu::StoreOp::Store,
-                        },
-                    })],
-                    depth_stencil_attachment: None,
-                    timestamp_writes: None,
-                    occlusion_query_set: None,
-                    multiview_mask: None,
-                });
-                renderer.render(&mut pass.forget_lifetime(), &jobs, &screen);
-            }
-            for id in &delta.free {
-                renderer.free_texture(id);
-            }
-        });
-        if drawn {
-            self.pending_textures.clear();
+        let timed = self.backends.active == BackendKind::Wgpu && self.stats.read_back > 0;
+        self.gui.present(&mut self.p, encoder, out);
+        if self.backends.active == BackendKind::Wgpu {
+            self.backends.wgpu.after_display_submit(timed);
         }
-        if self.active == "wgpu" {
-            self.wgpu.after_display_submit(timed);
-        }
-        if !self.first_frame && self.shown.is_some() {
-            self.first_frame = true;
-            log::info!(
-                "viewer: first frame after {:.0} ms ({})",
-                self.launch.elapsed().as_secs_f64() * 1e3,
-                self.active
-            );
+        if self.frames.shown.is_some() {
+            self.clock.frame_shown(self.backends.active);
         }
         if let Some(path) = self.screenshot.take() {
             self.take_screenshot(path);
         }
-    }
-}
-
-/// The active backend as a trait object (the presenter's wgpu backend or one of the others).
-fn active_backend<'a>(
-    active: &str,
-    wgpu: &'a mut render_wgpu::WgpuBackend,
-    others: &'a mut HashMap<String, (Box<dyn Backend>, u64)>,
-) -> &'a mut dyn Backend {
-    if active == "wgpu" {
-        wgpu
-    } else {
-        others
-            .get_mut(active)
-            .map(|(b, _)| b.as_mut())
-            .expect("the active backend is open")
     }
 }
 
@@ -1221,7 +1364,7 @@ impl ApplicationHandler for App {
 
     fn window_event(&mut self, el: &ActiveEventLoop, _id: WindowId, event: WindowEvent) {
         let Some(s) = self.state.as_mut() else { return };
-        let consumed = s.egui_state.on_window_event(&s.p.window, &event).consumed;
+        let consumed = s.gui.winit.on_window_event(&s.p.window, &event).consumed;
         match event {
             WindowEvent::CloseRequested => el.exit(),
             WindowEvent::DroppedFile(path) => {

@@ -1,8 +1,8 @@
 //! The side panel and the key-help overlay. The panel reads the viewer's state and returns the
 //! [`Action`]s its widgets asked for; `State::apply` executes them after the panel is drawn, the
 //! same way as a key or a script line. A widget edits a copy of the value it shows, and a change
-//! becomes one action. Only what is drawn and nothing else (whether the help was drawn last frame)
-//! is kept here.
+//! becomes one action. The panel keeps no state of its own; [`Chrome`], defined here, holds the
+//! viewer's switches for the panel and the key help (and whether the help was drawn last frame).
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -13,6 +13,7 @@ use terrain_core::{Feature, Method};
 
 use super::action::{Action, WORLD_FILE};
 use super::{balls, State};
+use crate::backends::BackendKind;
 use crate::edit_glue::BrushKind;
 
 impl State {
@@ -20,7 +21,7 @@ impl State {
     /// for, in the order they were used.
     pub(super) fn panel(&self, ui: &mut egui::Ui) -> Vec<Action> {
         let mut out = Vec::new();
-        let mut open = self.panel_open;
+        let mut open = self.chrome.panel_open;
         egui::Panel::left("controls")
             .resizable(true)
             .default_size(300.0)
@@ -48,10 +49,10 @@ impl State {
                 });
             });
         // Dragging the panel's edge shut (the hide button's action comes later and wins).
-        if open != self.panel_open {
+        if open != self.chrome.panel_open {
             out.insert(0, Action::ShowPanel(open));
         }
-        if !self.panel_open {
+        if !self.chrome.panel_open {
             self.show_panel_button(ui, &mut out);
         }
         out
@@ -112,7 +113,7 @@ impl State {
             st.chunks_drawn,
             st.chunks_total - st.chunks_drawn.min(st.chunks_total)
         ));
-        let be = self.active_ref();
+        let be = self.backends.active();
         let mem = be
             .gpu_memory_bytes()
             .map(|b| format!("{:.1} MiB", b as f64 / 1048576.0))
@@ -188,9 +189,13 @@ impl State {
     fn backend_section(&self, ui: &mut egui::Ui, out: &mut Vec<Action>) {
         ui.horizontal(|ui| {
             ui.label("Backend");
-            for b in ["wgpu", "ocl", "cpu"] {
-                if ui.selectable_label(self.active == b, b).clicked() && self.active != b {
-                    out.push(Action::Backend(b.into()));
+            for b in BackendKind::ALL {
+                if ui
+                    .selectable_label(self.backends.active == b, b.name())
+                    .clicked()
+                    && self.backends.active != b
+                {
+                    out.push(Action::Backend(b));
                 }
             }
         });
@@ -259,7 +264,7 @@ impl State {
                 f.set(&mut r.features, on);
             }
         }
-        let mut progressive = self.progressive;
+        let mut progressive = self.refinement.progressive;
         if ui
             .checkbox(&mut progressive, "Progressive AO / soft shadows")
             .on_hover_text(
@@ -270,7 +275,7 @@ impl State {
         {
             out.push(Action::Progressive(progressive));
         }
-        let mut antialias = self.antialias;
+        let mut antialias = self.refinement.antialias;
         if ui
             .checkbox(&mut antialias, "Antialias while resting")
             .changed()
@@ -342,7 +347,7 @@ impl State {
             if ui.button("screenshot").clicked() {
                 out.push(Action::Screenshot(PathBuf::from(format!(
                     "isoterra-{}.png",
-                    self.start.elapsed().as_millis()
+                    self.clock.start.elapsed().as_millis()
                 ))));
             }
             if ui
@@ -389,7 +394,20 @@ impl State {
                 }
             });
     }
+}
 
+/// The window's chrome around the view: whether the side panel and the key-help overlay are
+/// shown.
+pub(super) struct Chrome {
+    /// The side panel is shown (Tab, its hide button, dragging its edge).
+    pub panel_open: bool,
+    /// The key-help overlay is shown (F1 or ?), and whether it was drawn last frame (logged once
+    /// per opening: `viewer: key help shown`).
+    pub help: bool,
+    pub help_drawn: bool,
+}
+
+impl Chrome {
     /// The key-help overlay while it is on (logged once per opening: `viewer: key help shown`);
     /// its close button is an [`Action::CloseHelp`].
     pub(super) fn help_overlay(&mut self, ctx: &egui::Context) -> Option<Action> {
