@@ -14,8 +14,8 @@ use render_wgpu::compute::{GpuCompute, BRUSH_WGSL, GENERATE_WGSL};
 use terrain_core::compute::ComputeDevice;
 use terrain_core::config::Precision;
 use terrain_core::edit::{BrushDispatch, BrushKind, Stroke};
+use terrain_core::generator::{GeneratorParams, Octave};
 use terrain_core::reference::brush::run_brush;
-use terrain_core::reference::generate::{GeneratorParams, Octave};
 use terrain_core::world::{generate_chunk, load_sample, ChunkCoord, ChunkData, World, WorldDesc};
 
 fn desc(chunk_size: u32, precision: Precision) -> WorldDesc {

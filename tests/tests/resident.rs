@@ -13,8 +13,8 @@
 
 use isoterra_tests::{ocl, on_every_backend, wgpu};
 use terrain_core::backend::{render_reference, Backend, CpuBackend};
+use terrain_core::generator::GeneratorParams;
 use terrain_core::layout::{PixelOut, MISS_DISTANCE};
-use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::resident::GenSpec;
 use terrain_core::scene::Scene;
 use terrain_core::world::{Chunk, ChunkCoord, ChunkData, World, WorldDesc};

@@ -12,8 +12,8 @@
 use isoterra_tests::on_every_backend;
 use terrain_core::backend::Backend;
 use terrain_core::camera::Camera;
+use terrain_core::generator::GeneratorParams;
 use terrain_core::layout::NO_HIT;
-use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::scene::Scene;
 use terrain_core::stream::{MemoryStore, StreamConfig, StreamSource, Streamer};
 use terrain_core::world::{Chunk, ChunkCoord, World, WorldDesc};

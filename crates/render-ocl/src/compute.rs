@@ -34,9 +34,9 @@ use ocl::flags::{CommandQueueProperties, MemFlags};
 use ocl::{Buffer, Device, Event, Kernel, OclPrm, Queue};
 
 use terrain_core::backend::BackendError;
+use terrain_core::generator::GeneratorParams;
 use terrain_core::layout::BrushUniform;
 use terrain_core::layout::{ChunkRecord, EditParams, OccParams, BOX_GROUP, EDIT_GROUP, OCC_GROUP};
-use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::world::{words_for, WorldDesc, WorldError};
 use terrain_core::Precision;
 

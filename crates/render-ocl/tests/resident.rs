@@ -21,11 +21,11 @@ mod common;
 use render_ocl::compute::OclCompute;
 use terrain_core::backend::{render_reference, Backend, BackendError};
 use terrain_core::compare::compare;
+use terrain_core::generator::GeneratorParams;
 use terrain_core::layout::{
     FrameUniform, OccParams, PixelOut, CHUNK_AIR, CHUNK_DENSE, CHUNK_SOLID, MISS_DISTANCE,
 };
 use terrain_core::occupancy::Occupancy;
-use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::reference::occupancy::run_occupancy;
 use terrain_core::reference::render::display_words;
 use terrain_core::resident::{sample_words, GenSpec};

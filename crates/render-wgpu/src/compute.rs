@@ -17,8 +17,8 @@
 use std::num::NonZeroU64;
 
 use terrain_core::backend::BackendError;
+use terrain_core::generator::GeneratorParams;
 use terrain_core::layout::BrushUniform;
-use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::world::{WorldDesc, WorldError};
 
 use crate::backend::{device_error, pop_scope, Timer, WgpuBackend};

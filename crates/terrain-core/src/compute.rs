@@ -4,9 +4,9 @@
 
 use crate::backend::BackendError;
 use crate::config::Precision;
+use crate::generator::{GeneratorParams, ParamError};
 use crate::layout::MAX_OCTAVES;
 use crate::layout::{BrushUniform, BRUSH_MAX_POINTS};
-use crate::reference::generate::{GeneratorParams, ParamError};
 use crate::world::{
     chunk_from_samples, load_sample, words_for, Chunk, ChunkCoord, World, WorldDesc, WorldError,
 };

@@ -473,7 +473,7 @@ shared_struct! {
 }
 
 shared_struct! {
-    /// One noise octave as the generator kernels read it (`reference::generate::Octave`, padded to
+    /// One noise octave as the generator kernels read it (`generator::Octave`, padded to
     /// 16 bytes: the element of `GenUniform::octaves`).
     pub struct GenOctave {
         pub shift: u32,

@@ -581,7 +581,7 @@ pub fn edited_world(seed: u64, chunks: [u32; 2], n: u32, edits: usize) -> crate:
             precision: crate::Precision::U16,
             iso: 0.5,
         },
-        &crate::reference::generate::GeneratorParams::for_height(n),
+        &crate::generator::GeneratorParams::for_height(n),
         seed,
         origin,
         chunks[0],

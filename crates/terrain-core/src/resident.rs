@@ -19,10 +19,11 @@
 use crate::backend::BackendError;
 use crate::compute::GenUniform;
 use crate::edit::{BrushDispatch, Stroke, StrokeError};
+use crate::generator::GeneratorParams;
 use crate::layout::{ChunkRecord, EditParams, OccParams, CHUNK_DENSE, NO_CHUNK};
 use crate::occupancy::Occupancy;
 use crate::packed::{PackError, PackedWorld, MAX_SAMPLE_PAGES};
-use crate::reference::generate::{density, GeneratorParams};
+use crate::reference::generate::density;
 use crate::world::{
     load_sample, quantize, words_for, Chunk, ChunkCoord, ChunkData, Field, World, WorldDesc,
     WorldError,

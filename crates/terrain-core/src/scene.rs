@@ -18,8 +18,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::Camera;
 use crate::config::{Features, KernelConfig, Method, Precision};
+use crate::generator::GeneratorParams;
 use crate::layout::*;
-use crate::reference::generate::GeneratorParams;
 use crate::world::{ChunkCoord, Field, World, WorldDesc, WorldError};
 
 pub const PRESETS: [&str; 5] = ["close-up", "birds-eye", "overview", "cave", "water"];

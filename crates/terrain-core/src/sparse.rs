@@ -155,7 +155,7 @@ pub fn pack(desc: &WorldDesc, samples: &[u32], occ: &Occupancy) -> (Vec<u32>, Sp
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::reference::generate::GeneratorParams;
+    use crate::generator::GeneratorParams;
     use crate::world::{generate_chunk, load_sample, ChunkCoord, ChunkData};
 
     /// The sample at vertex `v` of a sparse region as the kernels read it for a cell whose brick is

@@ -210,7 +210,7 @@ pub enum WorldError {
     #[error("world of {0}×{1} chunks: each side must be 1..=4096")]
     Extent(u32, u32),
     #[error(transparent)]
-    Params(#[from] crate::reference::generate::ParamError),
+    Params(#[from] crate::generator::ParamError),
     #[error("chunk ({x}, {z}): sample {sample:?} is {value}; densities must be finite")]
     NotFinite {
         x: i32,

@@ -5,8 +5,8 @@ use proptest::prelude::*;
 use terrain_core::edit::{
     apply_stroke, BrushFile, BrushFileError, BrushKind, History, Stroke, StrokeError,
 };
+use terrain_core::generator::GeneratorParams;
 use terrain_core::occupancy::Occupancy;
-use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::scene::surface_height;
 use terrain_core::world::{load_sample, quantize, Chunk, ChunkCoord, ChunkData, World, WorldDesc};
 use terrain_core::Precision;

@@ -1,8 +1,8 @@
 //! Occupancy bits and tight boxes against brute force, and incremental updates against full ones.
 
 use proptest::prelude::*;
+use terrain_core::generator::GeneratorParams;
 use terrain_core::occupancy::{cell_corners, Occupancy};
-use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::world::{ChunkCoord, ChunkData, World, WorldDesc};
 use terrain_core::Precision;
 

@@ -6,9 +6,9 @@
 
 use glam::Vec3;
 use terrain_core::backend::{with_reference_view, Backend, CpuBackend};
+use terrain_core::generator::GeneratorParams;
 use terrain_core::layout::*;
 use terrain_core::query::*;
-use terrain_core::reference::generate::GeneratorParams;
 use terrain_core::reference::query::{query_batch, query_one, sphere_overlaps};
 use terrain_core::reference::traverse::{trace_world, Ray};
 use terrain_core::world::{ChunkCoord, World, WorldDesc};

@@ -1,6 +1,7 @@
 //! Generation: determinism, shared chunk borders, independence of chunk size, uniform elision.
 
-use terrain_core::reference::generate::{density, GeneratorParams};
+use terrain_core::generator::GeneratorParams;
+use terrain_core::reference::generate::density;
 use terrain_core::world::{ChunkCoord, ChunkData, World, WorldDesc};
 use terrain_core::Precision;
 

@@ -69,7 +69,8 @@ use serde::{Deserialize, Serialize};
 
 use terrain_core::config::Precision;
 use terrain_core::edit::{Applied, History, Stroke, StrokeError};
-use terrain_core::reference::generate::{GeneratorParams, GENERATOR_VERSION};
+use terrain_core::generator::GeneratorParams;
+use terrain_core::reference::generate::GENERATOR_VERSION;
 use terrain_core::scene::{Scene, SceneError, WorldSpec};
 use terrain_core::world::{
     chunk_from_samples, generate_chunk, words_for, Chunk, ChunkCoord, ChunkData, World, WorldDesc,

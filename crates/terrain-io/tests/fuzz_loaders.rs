@@ -9,7 +9,7 @@ use std::path::Path;
 use proptest::prelude::*;
 use terrain_core::config::Precision;
 use terrain_core::edit::BrushFile;
-use terrain_core::reference::generate::GeneratorParams;
+use terrain_core::generator::GeneratorParams;
 use terrain_core::scene::Scene;
 use terrain_core::world::{ChunkCoord, WorldDesc};
 use terrain_io::import::{npy, parse_npy, read_heightmap, NpyOptions};

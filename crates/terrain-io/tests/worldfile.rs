@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 
 use rusqlite::Connection;
 use terrain_core::edit::{BrushKind, History, Stroke};
-use terrain_core::reference::generate::{GeneratorParams, GENERATOR_VERSION};
+use terrain_core::generator::GeneratorParams;
+use terrain_core::reference::generate::GENERATOR_VERSION;
 use terrain_core::scene::Scene;
 use terrain_core::world::{Chunk, ChunkCoord, ChunkData, World, WorldDesc};
 use terrain_core::Precision;

@@ -150,7 +150,7 @@ pub fn scatter_box(p: &EditParams, job: [i32; 4], values: &[f32], w: u32, old: u
 mod tests {
     use super::*;
     use crate::edit::gather;
-    use crate::reference::generate::GeneratorParams;
+    use crate::generator::GeneratorParams;
     use crate::world::{store_sample, ChunkCoord, ChunkData, World, WorldDesc};
 
     fn params(lo: [i32; 3], dims: [u32; 3], prec: Precision, n: u32) -> EditParams {

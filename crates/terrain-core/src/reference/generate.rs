@@ -107,7 +107,7 @@ pub fn rotate(p: [i32; 3], rotation: u32) -> [i32; 3] {
     [row(m[0]), row(m[1]), row(m[2])]
 }
 
-pub use crate::generator::{GeneratorParams, Octave, ParamError, MAX_OCTAVES};
+use crate::generator::GeneratorParams;
 
 /// The density at integer world sample `p`, in [0, 1]. `seed` selects the terrain.
 pub fn density(params: &GeneratorParams, seed: u64, p: [i32; 3]) -> f32 {
@@ -137,6 +137,7 @@ pub fn density(params: &GeneratorParams, seed: u64, p: [i32; 3]) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::generator::ParamError;
 
     #[test]
     fn noise_is_bounded_and_varies() {

@@ -117,8 +117,8 @@ pub fn run_occupancy(p: &OccParams, samples: &[u32], occ: &mut [u32]) -> (u32, u
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::generator::GeneratorParams;
     use crate::occupancy::Occupancy;
-    use crate::reference::generate::GeneratorParams;
     use crate::world::{generate_chunk, ChunkCoord, ChunkData, WorldDesc};
 
     fn whole(n: u32, prec: Precision, iso: f32) -> OccParams {
