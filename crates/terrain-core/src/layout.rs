@@ -152,6 +152,11 @@ pub enum ConstValue {
     F32(f32),
 }
 
+/// Sample pages a kernel binds (the WGSL kernel has this many bindings; OpenCL the same arguments;
+/// both emitted from this constant by [`wgsl_pages`] and [`cl_pages`]). `packed` lays worlds out
+/// into at most this many pages.
+pub const MAX_SAMPLE_PAGES: usize = 12;
+
 macro_rules! shared_consts {
     ($($(#[$m:meta])* pub const $name:ident : $ty:ident = $val:expr;)*) => {
         $($(#[$m])* pub const $name: $ty = $val;)*
@@ -817,7 +822,7 @@ pub fn cl_header() -> String {
 /// kernel parameters, `COPY_PAGES(v)` copies the parameters into the view, and
 /// `SAMPLE_PAGE_CASES(v)` are the cases of `sample_page`'s switch (the last page is `default`).
 pub fn cl_pages() -> String {
-    let n = crate::packed::MAX_SAMPLE_PAGES;
+    let n = MAX_SAMPLE_PAGES;
     let join = |f: &dyn Fn(usize) -> String, sep: &str| (0..n).map(f).collect::<Vec<_>>().join(sep);
     let mut s = format!("\n// The {n} sample pages (MAX_SAMPLE_PAGES) of the render kernel.\n");
     s += &format!(
@@ -852,7 +857,7 @@ pub fn cl_pages() -> String {
 /// (`MULTI_PAGE` off, set by the backend for a world in one page, reads page 0 without the switch:
 /// it costs lavapipe 10×).
 pub fn wgsl_pages(binding0: u32) -> String {
-    let n = crate::packed::MAX_SAMPLE_PAGES;
+    let n = MAX_SAMPLE_PAGES;
     let mut s = format!(
         "// {BANNER}\n\n// The {n} sample pages (MAX_SAMPLE_PAGES) of the render kernel.\n"
     );

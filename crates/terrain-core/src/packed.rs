@@ -30,8 +30,7 @@ impl Storage {
     }
 }
 
-/// Sample pages a kernel binds (the WGSL kernel has this many bindings; OpenCL the same arguments).
-pub const MAX_SAMPLE_PAGES: usize = 12;
+pub use crate::layout::MAX_SAMPLE_PAGES;
 
 /// What the uploaded world adds to a render kernel's defines (a backend's choice, not a scene
 /// feature): `MULTI_PAGE` when its samples span more than one page (a one-page kernel reads without

@@ -524,51 +524,6 @@ pub fn random_stroke(rng: &mut QueryRng, lo: [f64; 3], hi: [f64; 3]) -> crate::e
     }
 }
 
-/// A world of `cw × cd` chunks of `n` voxels whose density is `0.5 + 0.25·sdf` (clamped to [0, 1]),
-/// `sdf` positive inside the solid.
-pub fn sdf_world(
-    cw: i32,
-    cd: i32,
-    n: u32,
-    sdf: impl Fn(glam::DVec3) -> f64,
-) -> crate::world::World {
-    use crate::config::Precision;
-    use crate::world::{chunk_from_samples, store_sample, words_for, ChunkCoord, World};
-    let desc = WorldDesc {
-        chunk_size: n,
-        precision: Precision::F32,
-        iso: 0.5,
-    };
-    let mut w = World::new(desc).unwrap();
-    let s = n as usize + 1;
-    let ni = n as i32;
-    for cz in 0..cd {
-        for cx in 0..cw {
-            let mut samples = vec![0u32; words_for(Precision::F32, s * s * s)];
-            for z in 0..s {
-                for y in 0..s {
-                    for x in 0..s {
-                        let p = glam::DVec3::new(
-                            (cx * ni + x as i32) as f64,
-                            y as f64,
-                            (cz * ni + z as i32) as f64,
-                        );
-                        let v = (0.5 + 0.25 * sdf(p)).clamp(0.0, 1.0) as f32;
-                        store_sample(Precision::F32, &mut samples, x + s * (y + s * z), v);
-                    }
-                }
-            }
-            w.insert_chunk(chunk_from_samples(
-                &desc,
-                ChunkCoord { x: cx, z: cz },
-                samples,
-                None,
-            ));
-        }
-    }
-    w
-}
-
 /// A generated world of `chunks` chunks of `n` voxels (seed `seed`, u16 samples, origin chunk
 /// (−1, 1) so that world and frame coordinates differ), then `edits` random strokes: the worlds of
 /// the property cases (3×3 of 16) and of the GPU comparisons (4×4 of 32).

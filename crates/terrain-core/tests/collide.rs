@@ -29,7 +29,7 @@ const ISO: f64 = 0.5;
 // Worlds
 // ------------------------------------------------------------------------------------------------
 
-use terrain_core::query::sdf_world;
+use terrain_core::world::sdf_world;
 
 /// Signed distance (positive inside) of the intersection of two half-spaces given by their own
 /// signed distances: exact outside near an edge, the smaller inside.

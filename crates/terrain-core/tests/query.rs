@@ -11,6 +11,7 @@ use terrain_core::layout::*;
 use terrain_core::query::*;
 use terrain_core::reference::query::{query_batch, query_one, sphere_overlaps};
 use terrain_core::reference::traverse::{trace_world, Ray};
+use terrain_core::world::sdf_world;
 use terrain_core::world::{ChunkCoord, World, WorldDesc};
 use terrain_core::Precision;
 

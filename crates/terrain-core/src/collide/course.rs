@@ -15,7 +15,7 @@ use glam::{DVec2, DVec3};
 use super::{WalkInput, Walker};
 use crate::config::Precision;
 use crate::generator::GeneratorParams;
-use crate::query::sdf_world;
+use crate::world::sdf_world;
 use crate::world::{ChunkCoord, World, WorldDesc};
 
 /// Simulated seconds of one walk.
