@@ -131,6 +131,59 @@ impl Timer {
             period_ns: queue.get_timestamp_period() as f64,
         }
     }
+
+    /// Stamps `begin` and `end` (query indices 0 and 1, either left out) of a compute pass; `None`
+    /// where the pass writes neither.
+    pub(crate) fn writes_at(
+        &self,
+        begin: Option<u32>,
+        end: Option<u32>,
+    ) -> Option<wgpu::ComputePassTimestampWrites<'_>> {
+        (begin.is_some() || end.is_some()).then_some(wgpu::ComputePassTimestampWrites {
+            query_set: &self.queries,
+            beginning_of_pass_write_index: begin,
+            end_of_pass_write_index: end,
+        })
+    }
+
+    /// A pass timed from its start (stamp 0) to its end (stamp 1).
+    pub(crate) fn writes(&self) -> wgpu::ComputePassTimestampWrites<'_> {
+        self.writes_at(Some(0), Some(1)).expect("both stamps")
+    }
+
+    /// Resolves both stamps and copies them (16 bytes) into `dst` at `offset`.
+    pub(crate) fn resolve_to(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        dst: &wgpu::Buffer,
+        offset: u64,
+    ) {
+        encoder.resolve_query_set(&self.queries, 0..2, &self.resolve, 0);
+        encoder.copy_buffer_to_buffer(&self.resolve, 0, dst, offset, 16);
+    }
+
+    /// Resolves both stamps into the timer's own read-back buffer.
+    pub(crate) fn resolve(&self, encoder: &mut wgpu::CommandEncoder) {
+        self.resolve_to(encoder, &self.readback, 0);
+    }
+
+    /// The interval between two stamps read back, in ms (`ticks_ms`).
+    pub(crate) fn ms(&self, ticks: &[u64]) -> Option<f64> {
+        ticks_ms(ticks, self.period_ns)
+    }
+
+    /// The interval in the mapped read-back buffer, which is unmapped after.
+    pub(crate) fn read_mapped(&self) -> Result<Option<f64>, wgpu::MapRangeError> {
+        let ticks: Vec<u64> = bytemuck::pod_collect_to_vec(&self.readback.get_mapped_range(..)?);
+        self.readback.unmap();
+        Ok(self.ms(&ticks))
+    }
+}
+
+/// The interval between stamps `ticks[0]` and `ticks[1]` of a device whose ticks last `period_ns`,
+/// in ms; `None` for a zero or backwards interval (the device did not write the stamps).
+pub(crate) fn ticks_ms(ticks: &[u64], period_ns: f64) -> Option<f64> {
+    (ticks[1] > ticks[0]).then(|| (ticks[1] - ticks[0]) as f64 * period_ns / 1.0e6)
 }
 
 /// The wgpu renderer.
@@ -823,11 +876,7 @@ impl WgpuBackend {
             .as_ref()
             .filter(|_| timed)
             .map(|(t, _)| t);
-        let timestamp_writes = timer.map(|t| wgpu::ComputePassTimestampWrites {
-            query_set: &t.queries,
-            beginning_of_pass_write_index: Some(0),
-            end_of_pass_write_index: Some(1),
-        });
+        let timestamp_writes = timer.map(|t| t.writes());
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("display"),
@@ -838,8 +887,7 @@ impl WgpuBackend {
             pass.dispatch_workgroups(groups[0], groups[1], 1);
         }
         if let Some(t) = timer {
-            encoder.resolve_query_set(&t.queries, 0..2, &t.resolve, 0);
-            encoder.copy_buffer_to_buffer(&t.resolve, 0, &t.readback, 0, 16);
+            t.resolve(encoder);
         }
     }
 
@@ -855,9 +903,8 @@ impl WgpuBackend {
                 if let Ok(view) = t.readback.get_mapped_range(..) {
                     let ticks: Vec<u64> = bytemuck::pod_collect_to_vec(&view);
                     drop(view);
-                    if ticks[1] > ticks[0] {
-                        self.display_gpu_ms =
-                            Some((ticks[1] - ticks[0]) as f64 * t.period_ns / 1.0e6);
+                    if let Some(ms) = t.ms(&ticks) {
+                        self.display_gpu_ms = Some(ms);
                     }
                 }
                 t.readback.unmap();
@@ -1232,14 +1279,7 @@ impl Backend for WgpuBackend {
                 label: Some("render"),
             });
         {
-            let timestamp_writes = self
-                .timer
-                .as_ref()
-                .map(|t| wgpu::ComputePassTimestampWrites {
-                    query_set: &t.queries,
-                    beginning_of_pass_write_index: Some(0),
-                    end_of_pass_write_index: Some(1),
-                });
+            let timestamp_writes = self.timer.as_ref().map(|t| t.writes());
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("render"),
                 timestamp_writes,
@@ -1249,8 +1289,7 @@ impl Backend for WgpuBackend {
             pass.dispatch_workgroups(groups[0], groups[1], 1);
         }
         if let Some(t) = &self.timer {
-            encoder.resolve_query_set(&t.queries, 0..2, &t.resolve, 0);
-            encoder.copy_buffer_to_buffer(&t.resolve, 0, &t.readback, 0, 16);
+            t.resolve(&mut encoder);
         }
         let size = output.storage.size();
         encoder.copy_buffer_to_buffer(&output.storage, 0, &output.readback, 0, size);
@@ -1279,14 +1318,7 @@ impl Backend for WgpuBackend {
         output.readback.unmap();
         let gpu_ms = match &self.timer {
             None => None,
-            Some(t) => {
-                let ticks: Vec<u64> = bytemuck::pod_collect_to_vec(
-                    &t.readback.get_mapped_range(..).map_err(mapped_error)?,
-                );
-                t.readback.unmap();
-                // A zero or backwards interval means the device did not write the stamps.
-                (ticks[1] > ticks[0]).then(|| (ticks[1] - ticks[0]) as f64 * t.period_ns / 1.0e6)
-            }
+            Some(t) => t.read_mapped().map_err(mapped_error)?,
         };
         Ok(RenderedFrame {
             pixels: out,

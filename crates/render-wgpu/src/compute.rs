@@ -332,14 +332,7 @@ impl GpuCompute {
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(what) });
         {
-            let timestamp_writes = self
-                .timer
-                .as_ref()
-                .map(|t| wgpu::ComputePassTimestampWrites {
-                    query_set: &t.queries,
-                    beginning_of_pass_write_index: Some(0),
-                    end_of_pass_write_index: Some(1),
-                });
+            let timestamp_writes = self.timer.as_ref().map(|t| t.writes());
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some(what),
                 timestamp_writes,
@@ -351,8 +344,7 @@ impl GpuCompute {
             }
         }
         if let Some(t) = &self.timer {
-            encoder.resolve_query_set(&t.queries, 0..2, &t.resolve, 0);
-            encoder.copy_buffer_to_buffer(&t.resolve, 0, &t.readback, 0, 16);
+            t.resolve(&mut encoder);
         }
         encoder.copy_buffer_to_buffer(output, 0, &readback, 0, out_bytes);
         self.queue.submit([encoder.finish()]);
@@ -384,13 +376,7 @@ impl GpuCompute {
         readback.unmap();
         let gpu_ms = match &self.timer {
             None => None,
-            Some(t) => {
-                let ticks: Vec<u64> = bytemuck::pod_collect_to_vec(
-                    &t.readback.get_mapped_range(..).map_err(mapped_error)?,
-                );
-                t.readback.unmap();
-                (ticks[1] > ticks[0]).then(|| (ticks[1] - ticks[0]) as f64 * t.period_ns / 1.0e6)
-            }
+            Some(t) => t.read_mapped().map_err(mapped_error)?,
         };
         Ok((bytes, gpu_ms))
     }

@@ -323,19 +323,14 @@ impl<'a> Fetcher<'a> {
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("fetch"),
-                timestamp_writes: timer.map(|t| wgpu::ComputePassTimestampWrites {
-                    query_set: &t.queries,
-                    beginning_of_pass_write_index: Some(0),
-                    end_of_pass_write_index: Some(1),
-                }),
+                timestamp_writes: timer.map(|t| t.writes()),
             });
             pass.set_pipeline(pipeline);
             pass.set_bind_group(0, &self.groups[storage], &[]);
             pass.dispatch_workgroups(self.n.div_ceil(group_size(self.n)), self.n, self.n);
         }
         if let Some(t) = timer {
-            encoder.resolve_query_set(&t.queries, 0..2, &t.resolve, 0);
-            encoder.copy_buffer_to_buffer(&t.resolve, 0, &t.readback, 0, 16);
+            t.resolve(&mut encoder);
         }
         let command = encoder.finish();
         let start = Instant::now();
@@ -347,7 +342,7 @@ impl<'a> Fetcher<'a> {
             Some(t) => {
                 let ticks: Vec<u64> =
                     bytemuck::pod_collect_to_vec(&self.read(&t.readback, "timestamps")?);
-                (ticks[1] > ticks[0]).then(|| (ticks[1] - ticks[0]) as f64 * t.period_ns / 1.0e6)
+                t.ms(&ticks)
             }
         };
         Ok((gpu_ms, wall_ms))

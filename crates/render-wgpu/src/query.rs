@@ -275,22 +275,14 @@ impl WgpuBackend {
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("query"),
-                timestamp_writes: state
-                    .timer
-                    .as_ref()
-                    .map(|t| wgpu::ComputePassTimestampWrites {
-                        query_set: &t.queries,
-                        beginning_of_pass_write_index: Some(0),
-                        end_of_pass_write_index: Some(1),
-                    }),
+                timestamp_writes: state.timer.as_ref().map(|t| t.writes()),
             });
             pass.set_pipeline(&state.pipelines[&(kernel, multi)]);
             pass.set_bind_group(0, &bind_group, &[]);
             pass.dispatch_workgroups(groups, 1, 1);
         }
         if let Some(t) = &state.timer {
-            encoder.resolve_query_set(&t.queries, 0..2, &t.resolve, 0);
-            encoder.copy_buffer_to_buffer(&t.resolve, 0, &t.readback, 0, 16);
+            t.resolve(&mut encoder);
         }
         encoder.copy_buffer_to_buffer(&bufs.output, 0, &bufs.readback, 0, out_bytes);
         queue.submit([encoder.finish()]);
@@ -322,12 +314,7 @@ impl WgpuBackend {
         bufs.readback.unmap();
         let gpu_ms = match &state.timer {
             None => None,
-            Some(t) => {
-                let ticks: Vec<u64> =
-                    bytemuck::pod_collect_to_vec(&t.readback.get_mapped_range(..).map_err(mapped)?);
-                t.readback.unmap();
-                (ticks[1] > ticks[0]).then(|| (ticks[1] - ticks[0]) as f64 * t.period_ns / 1.0e6)
-            }
+            Some(t) => t.read_mapped().map_err(mapped)?,
         };
         self.read_back += out_bytes;
         Ok(QueryBatch { results, gpu_ms })

@@ -201,11 +201,7 @@ impl WgpuBackend {
                 } else {
                     (None, timestamps.1)
                 };
-                (b.is_some() || e.is_some()).then_some(wgpu::ComputePassTimestampWrites {
-                    query_set: &t.queries,
-                    beginning_of_pass_write_index: b,
-                    end_of_pass_write_index: e,
-                })
+                t.writes_at(b, e)
             });
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some(if i == 0 {
@@ -276,13 +272,11 @@ impl WgpuBackend {
                 max_groups,
             );
             {
-                let timestamp_writes = self.timer.as_ref().filter(|_| timed && bi == 0).map(|t| {
-                    wgpu::ComputePassTimestampWrites {
-                        query_set: &t.queries,
-                        beginning_of_pass_write_index: Some(0),
-                        end_of_pass_write_index: None,
-                    }
-                });
+                let timestamp_writes = self
+                    .timer
+                    .as_ref()
+                    .filter(|_| timed && bi == 0)
+                    .and_then(|t| t.writes_at(Some(0), None));
                 let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                     label: Some("generate_chunk"),
                     timestamp_writes,
@@ -320,8 +314,7 @@ impl WgpuBackend {
         let timed = self.timer.is_some();
         self.encode_generation(&mut encoder, (&plan.gen, &plan.occ), &plan.batches, timed)?;
         if let Some(t) = &self.timer {
-            encoder.resolve_query_set(&t.queries, 0..2, &t.resolve, 0);
-            encoder.copy_buffer_to_buffer(&t.resolve, 0, &t.readback, 0, 16);
+            t.resolve(&mut encoder);
         }
         self.queue().submit([encoder.finish()]);
         pop_scope(scope, "world generation")?;
@@ -331,7 +324,7 @@ impl WgpuBackend {
             let bytes = self.map_read(&t.readback)?;
             self.read_back += 16;
             let ticks: Vec<u64> = bytemuck::pod_collect_to_vec(&bytes);
-            (ticks[1] > ticks[0]).then(|| (ticks[1] - ticks[0]) as f64 * t.period_ns / 1.0e6)
+            t.ms(&ticks)
         } else {
             self.wait()?;
             None
@@ -796,8 +789,7 @@ impl WgpuBackend {
         });
         encoder.copy_buffer_to_buffer(gathered, 0, &buffer, 0, bytes);
         if let (true, Some(t)) = (timed, &self.timer) {
-            encoder.resolve_query_set(&t.queries, 0..2, &t.resolve, 0);
-            encoder.copy_buffer_to_buffer(&t.resolve, 0, &buffer, bytes, 16);
+            t.resolve_to(encoder, &buffer, bytes);
         }
         self.next_ticket += 1;
         (self.next_ticket, buffer)
@@ -833,7 +825,7 @@ impl WgpuBackend {
         let ms = if p.timed {
             let t: Vec<u64> =
                 bytemuck::pod_collect_to_vec(bytemuck::cast_slice::<u32, u8>(&words[p.words..]));
-            (t[1] > t[0]).then(|| (t[1] - t[0]) as f64 * p.period_ns / 1.0e6)
+            crate::backend::ticks_ms(&t, p.period_ns)
         } else {
             None
         };
@@ -913,11 +905,7 @@ impl DeviceWorld for WgpuBackend {
             // The stroke's device time: first to last pass.
             encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("stroke start"),
-                timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
-                    query_set: &t.queries,
-                    beginning_of_pass_write_index: Some(0),
-                    end_of_pass_write_index: None,
-                }),
+                timestamp_writes: t.writes_at(Some(0), None),
             });
         }
         // The page of the first job serves the fill pass (it reads no page).
@@ -957,11 +945,7 @@ impl DeviceWorld for WgpuBackend {
         if let Some(t) = &self.timer {
             encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("stroke end"),
-                timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
-                    query_set: &t.queries,
-                    beginning_of_pass_write_index: None,
-                    end_of_pass_write_index: Some(1),
-                }),
+                timestamp_writes: t.writes_at(None, Some(1)),
             });
         }
         let (ticket, readback) = self.queue_undo_readback(&mut encoder, &gathered, gwords, timed);
