@@ -12,7 +12,7 @@ use std::sync::OnceLock;
 use glam::{DVec2, DVec3, Vec3};
 use proptest::prelude::*;
 use terrain_core::backend::render_reference;
-use terrain_core::collide::course::{courses, generated_terrain, walk};
+use terrain_core::collide::course::{self, courses, generated_terrain, walk};
 use terrain_core::collide::*;
 use terrain_core::edit::{apply_stroke, BrushKind, Stroke};
 use terrain_core::layout::*;
@@ -977,6 +977,108 @@ fn controller_step_cost() {
                 walk.walker.position
             );
         }
+    }
+}
+
+/// Not a pass/fail test: a fingerprint of every walk of the course (`cargo test --release --
+/// --ignored --nocapture course_fingerprint`), for changes that must not change results: the bits
+/// of the walker's position, velocity and ground state after every step, hashed (FNV-1a), and the
+/// final position's bits. Two builds that print the same lines walked the same course.
+#[test]
+#[ignore]
+fn course_fingerprint() {
+    for course in courses() {
+        for hz in [30.0, 60.0, 144.0, 240.0] {
+            let mut walker = Walker::new(course.start);
+            let mut h = 0xcbf2_9ce4_8422_2325u64;
+            let mut eat = |x: u64| {
+                for b in x.to_le_bytes() {
+                    h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+                }
+            };
+            let steps = (20.0 * hz) as usize;
+            for i in 0..steps {
+                let info = walker.step(&course.world, course::input_at(i as f64 / hz), 1.0 / hz);
+                for v in [walker.position, walker.velocity, walker.ground_normal] {
+                    v.to_array().iter().for_each(|x| eat(x.to_bits()));
+                }
+                eat(walker.on_ground as u64);
+                eat(info.contacts as u64 | (info.stepped_up as u64) << 32);
+            }
+            let p = walker.position.to_array().map(f64::to_bits);
+            println!(
+                "{} {hz} Hz: hash {h:016x}, ends at {:016x} {:016x} {:016x}",
+                course.name, p[0], p[1], p[2]
+            );
+        }
+    }
+    // Random walks with edits and random sphere casts on the property tests' terrains (the paths
+    // the course does not take: push-out, fast falls, buried starts).
+    let mut rng = 0x2545_f491_4f6c_dd1du64;
+    let mut next = || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        (rng >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for (wi, base_world) in terrains().iter().enumerate() {
+        let mut h = 0xcbf2_9ce4_8422_2325u64;
+        let mut eat = |x: u64| {
+            for b in x.to_le_bytes() {
+                h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+            }
+        };
+        for _ in 0..60 {
+            let mut w = base_world.clone();
+            let size = extent(&w);
+            let n = w.chunk_size() as f64;
+            let at = DVec3::new(next() * size, 1.1 * next() * n, next() * size);
+            let mut wk = Walker::new(at);
+            let dir = DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5).normalize_or_zero();
+            wk.velocity = dir * if next() < 0.5 { 500.0 } else { 20.0 } * next();
+            let input = WalkInput {
+                wish_dir_xz: DVec2::new(next() * 2.0 - 1.0, next() * 2.0 - 1.0),
+                jump: next() < 0.5,
+            };
+            let hz = 10.0 + 230.0 * next();
+            for _ in 0..15 {
+                if next() < 0.15 {
+                    let c = wk.position
+                        + DVec3::new(next() * 6.0 - 3.0, next() * 6.0 - 3.0, next() * 6.0 - 3.0);
+                    let kind = if next() < 0.5 {
+                        BrushKind::Add
+                    } else {
+                        BrushKind::Remove
+                    };
+                    let r = (1.0 + 3.0 * next()) as f32;
+                    apply_stroke(&mut w, &Stroke::sphere(kind, [c.x, c.y, c.z], r)).unwrap();
+                }
+                wk.step(&w, input, 1.0 / hz);
+                for v in [wk.position, wk.velocity] {
+                    v.to_array().iter().for_each(|x| eat(x.to_bits()));
+                }
+            }
+            for _ in 0..10 {
+                let r = 0.2 + 0.8 * next();
+                let from = DVec3::new(next() * size, next() * n, next() * size);
+                let d = DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5) * (8.0 * next());
+                match sphere_cast(&w, from, from + d, r) {
+                    Some(hit) => {
+                        for v in [hit.position, hit.point, hit.normal] {
+                            v.to_array().iter().for_each(|x| eat(x.to_bits()));
+                        }
+                        eat(hit.toi.to_bits() ^ hit.started_inside as u64);
+                    }
+                    None => eat(1),
+                }
+                let c = Capsule::sphere(from, r);
+                eat(overlaps(&w, &c) as u64);
+                if let Some(p) = push_out(&w, &c) {
+                    p.to_array().iter().for_each(|x| eat(x.to_bits()));
+                }
+            }
+        }
+        println!("world {wi}: walks, casts and push-outs hash {h:016x}");
     }
 }
 
