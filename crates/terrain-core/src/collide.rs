@@ -105,6 +105,14 @@
 //! removes the velocity into the push; where the walker still stands where its last step ended,
 //! in a world whose [`World::stamp`] and settings are unchanged, there is nothing to push out of
 //! and the test is skipped. Every loop is bounded.
+//!
+//! The overlap test is a function of the world, the shape and the base position alone, so a
+//! sampler remembers the last tests it ran (`EvalMemo`, keyed by the base's bits) and answers a
+//! repeated one from memory, bit for bit the same; the walker keeps them from one step to the next
+//! while the world's stamp and settings are unchanged. A walker held against a wall repeats
+//! itself: each collide-and-slide pass sweeps from where the last one left it by what is left of
+//! the move, and a wedged walker's substep is the last one again (on the f16 course 68 % of a
+//! 60 Hz step's tests and 23 % of a 240 Hz step's were repeats).
 
 pub mod course;
 
@@ -189,6 +197,8 @@ pub struct Sampler<'w> {
     last: Cell<([i32; 2], ChunkRef<'w>)>,
     /// The buffers of the last broad-phase box, reused by the next.
     pool: RefCell<Option<BroadBuffers>>,
+    /// Overlap tests already run on this world.
+    memo: RefCell<EvalMemo>,
 }
 
 /// A broad-phase box's cell classes and loaded cells.
@@ -274,7 +284,26 @@ impl<'w> Sampler<'w> {
             iso: world.desc.iso as f64,
             last: Cell::new(([i32::MIN, i32::MIN], ChunkRef::Absent)),
             pool: RefCell::new(None),
+            memo: RefCell::new(EvalMemo::default()),
         }
+    }
+
+    /// A sampler that starts with the overlap tests of `memo` where they were run on this world
+    /// unchanged (its stamp and settings), with none otherwise.
+    fn with_memo(world: &'w World, mut memo: EvalMemo) -> Sampler<'w> {
+        let key = (world.stamp(), world.desc);
+        if memo.world != Some(key) {
+            memo.clear();
+            memo.world = Some(key);
+        }
+        let s = Sampler::new(world);
+        *s.memo.borrow_mut() = memo;
+        s
+    }
+
+    /// The overlap tests this sampler ran (and those it started with), for a later one.
+    fn into_memo(self) -> EvalMemo {
+        self.memo.into_inner()
     }
 
     pub fn world(&self) -> &'w World {
@@ -1085,6 +1114,69 @@ impl Eval {
     }
 }
 
+/// Overlap tests run at most this many positions ago are remembered.
+const MEMO_SIZE: usize = 32;
+
+/// The last [`MEMO_SIZE`] overlap tests on one world with one shape: the base (its bits) and the
+/// result. The test is a function of the world, the shape and the base alone (the broad-phase
+/// box a position comes with only caches cells and never changes an answer; module docs), so a
+/// base tested again gets the stored result, the same to the last bit. The controller tests the
+/// same base again where it is held: a walker wedged against a wall repeats the sweeps of one
+/// collide-and-slide pass in the next, and of one substep in the next.
+#[derive(Clone, Default)]
+struct EvalMemo {
+    /// The world (stamp and settings) the entries were tested on, when known.
+    world: Option<(u64, crate::world::WorldDesc)>,
+    /// The shape's radius and axis (bits).
+    shape: [u64; 2],
+    /// A ring: `next` is overwritten next once it is full.
+    entries: Vec<([u64; 3], Eval)>,
+    next: usize,
+}
+
+impl std::fmt::Debug for EvalMemo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "EvalMemo({} entries)", self.entries.len())
+    }
+}
+
+impl EvalMemo {
+    fn clear(&mut self) {
+        self.entries.clear();
+        self.next = 0;
+    }
+
+    fn key(sh: &Shape, base: DVec3) -> ([u64; 2], [u64; 3]) {
+        (
+            [sh.radius.to_bits(), sh.axis.to_bits()],
+            base.to_array().map(f64::to_bits),
+        )
+    }
+
+    #[inline]
+    fn get(&self, sh: &Shape, base: DVec3) -> Option<Eval> {
+        let (shape, b) = EvalMemo::key(sh, base);
+        if shape != self.shape {
+            return None;
+        }
+        self.entries.iter().find(|(k, _)| *k == b).map(|(_, e)| *e)
+    }
+
+    fn put(&mut self, sh: &Shape, base: DVec3, e: Eval) {
+        let (shape, b) = EvalMemo::key(sh, base);
+        if shape != self.shape {
+            self.clear();
+            self.shape = shape;
+        }
+        if self.entries.len() < MEMO_SIZE {
+            self.entries.push((b, e));
+        } else {
+            self.entries[self.next] = (b, e);
+            self.next = (self.next + 1) % MEMO_SIZE;
+        }
+    }
+}
+
 /// Projected gradient ascent of the density on the pattern's surface (radius `reach` around the
 /// axis) from `x`, with steps `h/2, h/4, …`: the local maximum between pattern points.
 fn ascend(
@@ -1151,7 +1243,20 @@ fn rise_surely_below(g: DVec3, g2: f64, u: DVec3, reach: f64, gap: f64) -> bool 
     b > 0.0 && reach * reach * g2 * (1.0 + 1e-9) < b * b
 }
 
+/// The overlap test of the shape at `base`: the sampler's memo where it has run there, else
+/// [`eval_points`].
 fn eval(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval {
+    if let Some(e) = s.memo.borrow().get(sh, base) {
+        return e;
+    }
+    let e = eval_points(s, sh, broad, base);
+    s.memo.borrow_mut().put(sh, base, e);
+    e
+}
+
+/// The overlap test proper (module docs): the pattern points and their patch searches, the
+/// world's cut planes, and the grid samples within reach.
+fn eval_points(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval {
     let mut g = f64::NEG_INFINITY;
     let mut worst = base;
     let h = sh.cover;
@@ -1294,6 +1399,9 @@ fn eval(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval {
 }
 
 fn eval_at(s: &Sampler, sh: &Shape, base: DVec3) -> Eval {
+    if let Some(e) = s.memo.borrow().get(sh, base) {
+        return e;
+    }
     let mut broad = Broad::build(s, sh, base, DVec3::ZERO);
     let e = eval(s, sh, &mut broad, base);
     broad.recycle(s);
@@ -1682,6 +1790,19 @@ pub struct Walker {
     step_cooldown: u32,
     /// Where the last step ended, for the next one to skip the push-out there.
     rest: RestCache,
+    /// The overlap tests of the last steps, for the next to reuse (a cache: walkers compare equal
+    /// whatever it holds).
+    memo: MemoCache,
+}
+
+/// The walker's [`EvalMemo`] between steps, a cache and not state.
+#[derive(Clone, Debug, Default)]
+struct MemoCache(EvalMemo);
+
+impl PartialEq for MemoCache {
+    fn eq(&self, _: &MemoCache) -> bool {
+        true
+    }
 }
 
 /// Where a [`Walker::step`] ended: the world (by its stamp and settings) and the capsule.
@@ -1777,6 +1898,7 @@ impl Walker {
             accumulator: 0.0,
             step_cooldown: 0,
             rest: RestCache::default(),
+            memo: MemoCache::default(),
         }
     }
 
@@ -1802,7 +1924,8 @@ impl Walker {
         if !c.valid() || !self.velocity.is_finite() {
             return info;
         }
-        let s = Sampler::new(world);
+        // The overlap tests of the last steps carry over while the world is unchanged.
+        let s = Sampler::with_memo(world, std::mem::take(&mut self.memo.0));
         let sh = Shape::cached(c.radius, c.axis);
         let sh = &*sh;
         // Where the last step ended, in the same world unchanged since (its stamp and settings),
@@ -1833,6 +1956,7 @@ impl Walker {
         }
         info.substeps = k;
         self.rest = RestCache(Some(Rest::of(world, &self.capsule())));
+        self.memo = MemoCache(s.into_memo());
         info
     }
 
