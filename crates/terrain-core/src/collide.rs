@@ -106,13 +106,22 @@
 //! in a world whose [`World::stamp`] and settings are unchanged, there is nothing to push out of
 //! and the test is skipped. Every loop is bounded.
 //!
-//! The overlap test is a function of the world, the shape and the base position alone, so a
-//! sampler remembers the last tests it ran (`EvalMemo`, keyed by the base's bits) and answers a
-//! repeated one from memory, bit for bit the same; the walker keeps them from one step to the next
-//! while the world's stamp and settings are unchanged. A walker held against a wall repeats
-//! itself: each collide-and-slide pass sweeps from where the last one left it by what is left of
-//! the move, and a wedged walker's substep is the last one again (on the f16 course 68 % of a
-//! 60 Hz step's tests and 23 % of a 240 Hz step's were repeats).
+//! The overlap test is a function of the world, the shape and the base position alone (the
+//! broad-phase box a test comes with caches cells and never changes an answer), which the
+//! controller's cost rests on:
+//! - a sampler remembers its last tests (`EvalMemo`, keyed by the base's bits) and answers a
+//!   repeated one from memory, bit for bit the same. A walker held against a wall repeats itself:
+//!   each collide-and-slide pass sweeps from where the last one left it by what is left of the
+//!   move, and a wedged walker's substep is the last one again (on the f16 course 68 % of a 60 Hz
+//!   step's tests and 23 % of a 240 Hz step's were repeats);
+//! - each pattern point remembers the cell that may hold solid it was last found in, with the
+//!   cell's corners (`PointCells`): consecutive tests lie a few hundredths of a voxel apart, so a
+//!   point is nearly always still there, and two vector compares replace its look-up (three
+//!   floors, the box index and the cell's class: about half the test's time on the f16 course).
+//!   The field there is the same expression of the same corners and the same fraction `p − ⌊p⌋`.
+//!
+//! The walker keeps both from one step to the next while the world's stamp and settings are
+//! unchanged.
 
 pub mod course;
 
@@ -199,6 +208,8 @@ pub struct Sampler<'w> {
     pool: RefCell<Option<BroadBuffers>>,
     /// Overlap tests already run on this world.
     memo: RefCell<EvalMemo>,
+    /// The cells the pattern points of the last overlap test were in.
+    cells: RefCell<PointCells>,
 }
 
 /// A broad-phase box's cell classes and loaded cells.
@@ -285,25 +296,28 @@ impl<'w> Sampler<'w> {
             last: Cell::new(([i32::MIN, i32::MIN], ChunkRef::Absent)),
             pool: RefCell::new(None),
             memo: RefCell::new(EvalMemo::default()),
+            cells: RefCell::new(PointCells::default()),
         }
     }
 
-    /// A sampler that starts with the overlap tests of `memo` where they were run on this world
-    /// unchanged (its stamp and settings), with none otherwise.
-    fn with_memo(world: &'w World, mut memo: EvalMemo) -> Sampler<'w> {
-        let key = (world.stamp(), world.desc);
-        if memo.world != Some(key) {
-            memo.clear();
-            memo.world = Some(key);
-        }
+    /// A sampler that starts with what an earlier one learnt (`kept`) where that was on this
+    /// world unchanged (its stamp and settings), from nothing otherwise.
+    fn resume(world: &'w World, kept: Kept) -> Sampler<'w> {
         let s = Sampler::new(world);
-        *s.memo.borrow_mut() = memo;
+        if kept.world == Some((world.stamp(), world.desc)) {
+            *s.memo.borrow_mut() = kept.memo;
+            *s.cells.borrow_mut() = kept.cells;
+        }
         s
     }
 
-    /// The overlap tests this sampler ran (and those it started with), for a later one.
-    fn into_memo(self) -> EvalMemo {
-        self.memo.into_inner()
+    /// What this sampler learnt (and started with), for a later one on the same world.
+    fn keep(self) -> Kept {
+        Kept {
+            world: Some((self.world.stamp(), self.world.desc)),
+            memo: self.memo.into_inner(),
+            cells: self.cells.into_inner(),
+        }
     }
 
     pub fn world(&self) -> &'w World {
@@ -1069,14 +1083,25 @@ impl Broad {
     /// [`Broad::field`] at a point that `quick_air` did not place in air.
     #[inline]
     fn field_past_quick_air(&mut self, s: &Sampler, p: DVec3) -> Result<Option<(f64, DVec3)>, ()> {
+        match self.probe_past_quick_air(s, p) {
+            Probe::Air => Err(()),
+            Probe::Cell(cell) => Ok(Some(cell.field(p))),
+            Probe::Other(v) => Ok(v),
+        }
+    }
+
+    /// What [`Broad::field_past_quick_air`] finds at `p`: a cell of the box that may hold solid,
+    /// with its corners, where the answer is that cell's trilinear field.
+    #[inline]
+    fn probe_past_quick_air(&mut self, s: &Sampler, p: DVec3) -> Probe {
         let c = [ifloor(p.x), ifloor(p.y), ifloor(p.z)];
         let Some(i) = self.index(c) else {
             // Outside the box: the same answer from the sampler, so that results do not depend
             // on the box a query came with.
             if s.cell_class(c) == CELL_AIR {
-                return Err(());
+                return Probe::Air;
             }
-            return Ok(s.density_and_gradient(p));
+            return Probe::Other(s.density_and_gradient(p));
         };
         let mut k = self.class[i];
         if k == CELL_MAYBE as u16 && self.corners.len() < (u16::MAX - CELL_LOADED) as usize {
@@ -1087,16 +1112,91 @@ impl Broad {
             }
         }
         match k {
-            k if k == CELL_AIR as u16 => Err(()),
+            k if k == CELL_AIR as u16 => Probe::Air,
             k if k >= CELL_LOADED => {
-                let f = [p.x - c[0] as f64, p.y - c[1] as f64, p.z - c[2] as f64];
-                Ok(Some(cell_trilinear_grad(
-                    &self.corners[(k - CELL_LOADED) as usize],
-                    f,
-                )))
+                Probe::Cell(PointCell::new(c, self.corners[(k - CELL_LOADED) as usize]))
             }
-            _ => Ok(s.density_and_gradient(p)),
+            _ => Probe::Other(s.density_and_gradient(p)),
         }
+    }
+}
+
+/// What the broad phase finds at a point.
+enum Probe {
+    /// Provably air.
+    Air,
+    /// In a cell that may hold solid: the field is the cell's.
+    Cell(PointCell),
+    /// Elsewhere (absent cells, outside the world): the sampler's answer.
+    Other(Option<(f64, DVec3)>),
+}
+
+/// A cell that may hold solid, with its corners: the box `[lo, hi)` of the cell in world
+/// coordinates (integers, so `p − lo` is the fraction `p − ⌊p⌋` of [`Broad::field`], the same
+/// to the last bit) and its model.
+#[derive(Clone, Copy, Debug)]
+struct PointCell {
+    lo: DVec3,
+    hi: DVec3,
+    model: CellModel,
+}
+
+impl PointCell {
+    /// No cell: contains no point.
+    const NONE: PointCell = PointCell {
+        lo: DVec3::INFINITY,
+        hi: DVec3::NEG_INFINITY,
+        model: CellModel {
+            c: [0.0; 4],
+            e: [0.0; 4],
+        },
+    };
+
+    #[inline]
+    fn new(c: [i32; 3], model: CellModel) -> PointCell {
+        let lo = DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64);
+        PointCell {
+            lo,
+            hi: lo + DVec3::ONE,
+            model,
+        }
+    }
+
+    #[inline(always)]
+    fn contains(&self, p: DVec3) -> bool {
+        (p.cmpge(self.lo) & p.cmplt(self.hi)).all()
+    }
+
+    /// Density and gradient at `p` in the cell (which holds it).
+    #[inline(always)]
+    fn field(&self, p: DVec3) -> (f64, DVec3) {
+        cell_trilinear_grad(&self.model, (p - self.lo).to_array())
+    }
+}
+
+/// The cell each pattern point of one shape was last found in (a [`PointCell`] per point), kept
+/// by the sampler from one overlap test to the next: the controller's consecutive tests lie a few
+/// hundredths of a voxel apart, so most points are still in the cell they were in, and two
+/// compares replace the point's cell look-up (its floors, the box index, the class). A cell that
+/// may hold solid has the same corners and the same answer whichever box finds it (module docs),
+/// so the result is the same to the last bit.
+#[derive(Clone, Debug, Default)]
+struct PointCells {
+    /// The shape's radius and axis (bits) the cells are for.
+    shape: [u64; 2],
+    cells: Vec<PointCell>,
+}
+
+impl PointCells {
+    /// The cells of the pattern of `sh` (forgotten when the shape changes).
+    fn of(&mut self, sh: &Shape) -> &mut [PointCell] {
+        let shape = [sh.radius.to_bits(), sh.axis.to_bits()];
+        if self.shape != shape || self.cells.len() != sh.points.len() {
+            self.shape = shape;
+            self.cells.clear();
+            self.cells.resize(sh.points.len(), PointCell::NONE);
+        }
+        &mut self.cells
     }
 }
 
@@ -1114,6 +1214,16 @@ impl Eval {
     }
 }
 
+/// What a [`Sampler`] learnt about its world that a later sampler on the same world unchanged
+/// may start with: its overlap tests and the cells of its pattern points.
+#[derive(Clone, Debug, Default)]
+struct Kept {
+    /// The world (stamp and settings) it was learnt on.
+    world: Option<(u64, crate::world::WorldDesc)>,
+    memo: EvalMemo,
+    cells: PointCells,
+}
+
 /// Overlap tests run at most this many positions ago are remembered.
 const MEMO_SIZE: usize = 32;
 
@@ -1125,8 +1235,6 @@ const MEMO_SIZE: usize = 32;
 /// collide-and-slide pass in the next, and of one substep in the next.
 #[derive(Clone, Default)]
 struct EvalMemo {
-    /// The world (stamp and settings) the entries were tested on, when known.
-    world: Option<(u64, crate::world::WorldDesc)>,
     /// The shape's radius and axis (bits).
     shape: [u64; 2],
     /// A ring: `next` is overwritten next once it is full.
@@ -1260,13 +1368,26 @@ fn eval_points(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval 
     let mut g = f64::NEG_INFINITY;
     let mut worst = base;
     let h = sh.cover;
-    for (i, (o, u)) in sh.points.iter().zip(&sh.normals).enumerate() {
+    let mut cells = s.cells.borrow_mut();
+    let cells = cells.of(sh);
+    for (i, ((o, u), cell)) in sh.points.iter().zip(&sh.normals).zip(cells).enumerate() {
         let p = base + *o;
-        if broad.quick_air(p) {
-            continue;
-        }
-        let Ok(Some((f, grad))) = broad.field_past_quick_air(s, p) else {
-            continue;
+        // Still in the cell of the last test, or else looked up (and remembered if it may hold
+        // solid): the same field either way.
+        let (f, grad) = if cell.contains(p) {
+            cell.field(p)
+        } else {
+            if broad.quick_air(p) {
+                continue;
+            }
+            match broad.probe_past_quick_air(s, p) {
+                Probe::Air | Probe::Other(None) => continue,
+                Probe::Other(Some(v)) => v,
+                Probe::Cell(c) => {
+                    *cell = c;
+                    c.field(p)
+                }
+            }
         };
         let (mut q, mut f) = (p, f);
         if f < s.iso {
@@ -1790,17 +1911,23 @@ pub struct Walker {
     step_cooldown: u32,
     /// Where the last step ended, for the next one to skip the push-out there.
     rest: RestCache,
-    /// The overlap tests of the last steps, for the next to reuse (a cache: walkers compare equal
-    /// whatever it holds).
-    memo: MemoCache,
+    /// What the last step's sampler learnt, for the next to start with.
+    kept: KeptCache,
 }
 
-/// The walker's [`EvalMemo`] between steps, a cache and not state.
-#[derive(Clone, Debug, Default)]
-struct MemoCache(EvalMemo);
+/// The walker's [`Kept`] between steps, a cache and not state: walkers compare equal whatever
+/// it holds (and print without it).
+#[derive(Clone, Default)]
+struct KeptCache(Kept);
 
-impl PartialEq for MemoCache {
-    fn eq(&self, _: &MemoCache) -> bool {
+impl std::fmt::Debug for KeptCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("KeptCache")
+    }
+}
+
+impl PartialEq for KeptCache {
+    fn eq(&self, _: &KeptCache) -> bool {
         true
     }
 }
@@ -1898,7 +2025,7 @@ impl Walker {
             accumulator: 0.0,
             step_cooldown: 0,
             rest: RestCache::default(),
-            memo: MemoCache::default(),
+            kept: KeptCache::default(),
         }
     }
 
@@ -1924,8 +2051,9 @@ impl Walker {
         if !c.valid() || !self.velocity.is_finite() {
             return info;
         }
-        // The overlap tests of the last steps carry over while the world is unchanged.
-        let s = Sampler::with_memo(world, std::mem::take(&mut self.memo.0));
+        // What the last steps learnt (their overlap tests, the cells of the pattern's points)
+        // carries over while the world is unchanged.
+        let s = Sampler::resume(world, std::mem::take(&mut self.kept.0));
         let sh = Shape::cached(c.radius, c.axis);
         let sh = &*sh;
         // Where the last step ended, in the same world unchanged since (its stamp and settings),
@@ -1956,7 +2084,7 @@ impl Walker {
         }
         info.substeps = k;
         self.rest = RestCache(Some(Rest::of(world, &self.capsule())));
-        self.memo = MemoCache(s.into_memo());
+        self.kept = KeptCache(s.keep());
         info
     }
 
