@@ -1286,11 +1286,14 @@ impl EvalMemo {
 }
 
 /// Projected gradient ascent of the density on the pattern's surface (radius `reach` around the
-/// axis) from `x`, with steps `h/2, h/4, …`: the local maximum between pattern points.
+/// axis) from `x`, with steps `h/2, h/4, …`: the local maximum between pattern points. Points in
+/// `cell` (the cell of the pattern point it starts from, as a rule) are evaluated there without a
+/// look-up, the same field as [`Broad::field`]'s.
 fn ascend(
     s: &Sampler,
     sh: &Shape,
     broad: &mut Broad,
+    cell: &PointCell,
     base: DVec3,
     (mut x, mut f, mut g): (DVec3, f64, DVec3),
     h: f64,
@@ -1309,7 +1312,12 @@ fn ascend(
         let y0 = x + t * step;
         let a0 = axis_point(y0);
         let y = a0 + (y0 - a0).try_normalize().unwrap_or(u) * sh.reach;
-        if let Ok(Some((fy, gy))) = broad.field(s, y) {
+        let field = if cell.contains(y) {
+            Ok(Some(cell.field(y)))
+        } else {
+            broad.field(s, y)
+        };
+        if let Ok(Some((fy, gy))) = field {
             if fy > f {
                 (x, f, g) = (y, fy, gy);
                 if f >= s.iso {
@@ -1402,7 +1410,7 @@ fn eval_points(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval 
                     || (!rise_surely_below(grad, g2, *u, sh.reach, gap)
                         && linear_rise(grad, *u, sc, sh.reach) >= gap)
                 {
-                    (q, f) = ascend(s, sh, broad, base, (p, f, grad), h);
+                    (q, f) = ascend(s, sh, broad, cell, base, (p, f, grad), h);
                 }
             }
         }
