@@ -2327,6 +2327,66 @@ impl Walker {
 mod tests {
     use super::*;
 
+    /// The sqrt-free rejection of the patch search never says "below" where `linear_rise`
+    /// reaches the gap: random gradients, many near the cap's edge, along or against the normal,
+    /// and gaps at the rise itself (within rounding, 1e-9 and 1e-6 of it).
+    #[test]
+    fn rise_shortcut_agrees_with_linear_rise() {
+        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let sh = Shape::new(0.4, 1.0);
+        let (mut rejected, mut cases) = (0, 0);
+        for k in 0..400_000 {
+            let i = (next() * sh.points.len() as f64) as usize % sh.points.len();
+            let u = sh.normals[i];
+            let sc = if i < sh.caps { sh.cap_sc } else { sh.cyl_sc };
+            let mag = 10f64.powf(next() * 8.0 - 4.0);
+            let r = DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5);
+            let g = match k % 4 {
+                // Anywhere.
+                0 => r * mag,
+                // Nearly along or against the normal.
+                1 => (u * if next() < 0.5 { 1.0 } else { -1.0 } + r * 1e-7 * next()) * mag,
+                // Near the edge of the cap: at angle α ± a little from u.
+                _ => {
+                    let t = (r - u * r.dot(u)).normalize_or_zero();
+                    let a = sc.0.atan2(sc.1) * (1.0 + (next() - 0.5) * 1e-6 * next());
+                    (u * a.cos() + t * a.sin()) * mag
+                }
+            };
+            let rise = linear_rise(g, u, sc, sh.reach);
+            let g2 = g.length_squared();
+            for gap in [
+                rise,
+                rise * (1.0 + 1e-15),
+                rise * (1.0 - 1e-15),
+                rise * (1.0 + 1e-9),
+                rise * (1.0 + 1e-6),
+                rise + 1e-12,
+                rise * (1.0 + next()),
+            ] {
+                if gap.is_nan() || gap <= ASCENT_BAND {
+                    continue;
+                }
+                cases += 1;
+                let full = linear_rise(g, u, sc, sh.reach) >= gap;
+                let below = rise_surely_below(g, g2, u, sh.reach, gap);
+                assert!(
+                    !(full && below),
+                    "g {g:?}, u {u:?}, gap {gap}: rise {rise}, said below"
+                );
+                rejected += below as usize;
+            }
+        }
+        // It does decide cases.
+        assert!(rejected > cases / 10, "{rejected} of {cases}");
+    }
+
     /// Every direction lies within `PATTERN_COVER_DEG` of a pattern direction (both hemispheres),
     /// checked on a dense Fibonacci sphere (spacing ≈ 0.3°, so the true bound is at most that
     /// much above the measured one).
