@@ -106,22 +106,26 @@
 //! in a world whose [`World::stamp`] and settings are unchanged, there is nothing to push out of
 //! and the test is skipped. Every loop is bounded.
 //!
-//! The overlap test is a function of the world, the shape and the base position alone (the
-//! broad-phase box a test comes with caches cells and never changes an answer), which the
-//! controller's cost rests on:
-//! - a sampler remembers its last tests (`EvalMemo`, keyed by the base's bits) and answers a
-//!   repeated one from memory, bit for bit the same. A walker held against a wall repeats itself:
-//!   each collide-and-slide pass sweeps from where the last one left it by what is left of the
-//!   move, and a wedged walker's substep is the last one again (on the f16 course 68 % of a 60 Hz
-//!   step's tests and 23 % of a 240 Hz step's were repeats);
+//! # Reuse between overlap tests
+//! The overlap test is a function of the world, the shape and the base position alone: the
+//! broad-phase box a test comes with only caches cells (every pattern point and grid sample of a
+//! position lies in the box of any sweep piece or test it belongs to, and a point outside a box
+//! gets the sampler's answer, which is the box's). The controller's cost rests on that:
+//! - a sampler remembers its last 32 tests (`EvalMemo`, keyed by the base's bits and the
+//!   shape) and answers a repeated one from memory, bit for bit the same. A walker held
+//!   against a wall repeats itself: each collide-and-slide pass sweeps from where the last one
+//!   left it by what is left of the move, and a wedged walker's substep is the last one again (on
+//!   the f16 course 68 % of a 60 Hz step's tests and 23 % of a 240 Hz step's were repeats);
 //! - each pattern point remembers the cell that may hold solid it was last found in, with the
-//!   cell's corners (`PointCells`): consecutive tests lie a few hundredths of a voxel apart, so a
-//!   point is nearly always still there, and two vector compares replace its look-up (three
-//!   floors, the box index and the cell's class: about half the test's time on the f16 course).
-//!   The field there is the same expression of the same corners and the same fraction `p − ⌊p⌋`.
+//!   cell's corners converted (`PointCells`). Consecutive tests lie a few hundredths of a voxel
+//!   apart, so a point is nearly always still there (92 % of the points on the f16 course), and
+//!   two vector compares replace its look-up (three floors, the box index, the cell's class: about
+//!   half the test's time there). The patch search tries the same cell first for its points. The
+//!   field is the same expression of the same corners at the same fraction `p − ⌊p⌋`, since a cell
+//!   that may hold solid has the same corners whichever box or sampler reads it.
 //!
-//! The walker keeps both from one step to the next while the world's stamp and settings are
-//! unchanged.
+//! [`Walker::step`] keeps both from one step to the next while the world's stamp and settings are
+//! unchanged (the walker's `Kept`, a cache and not state).
 
 pub mod course;
 
