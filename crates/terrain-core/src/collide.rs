@@ -105,6 +105,27 @@
 //! removes the velocity into the push; where the walker still stands where its last step ended,
 //! in a world whose [`World::stamp`] and settings are unchanged, there is nothing to push out of
 //! and the test is skipped. Every loop is bounded.
+//!
+//! # Reuse between overlap tests
+//! The overlap test is a function of the world, the shape and the base position alone: the
+//! broad-phase box a test comes with only caches cells (every pattern point and grid sample of a
+//! position lies in the box of any sweep piece or test it belongs to, and a point outside a box
+//! gets the sampler's answer, which is the box's). The controller's cost rests on that:
+//! - a sampler remembers its last 32 tests (`EvalMemo`, keyed by the base's bits and the
+//!   shape) and answers a repeated one from memory, bit for bit the same. A walker held
+//!   against a wall repeats itself: each collide-and-slide pass sweeps from where the last one
+//!   left it by what is left of the move, and a wedged walker's substep is the last one again (on
+//!   the f16 course 68 % of a 60 Hz step's tests and 23 % of a 240 Hz step's were repeats);
+//! - each pattern point remembers the cell that may hold solid it was last found in, with the
+//!   cell's corners converted (`PointCells`). Consecutive tests lie a few hundredths of a voxel
+//!   apart, so a point is nearly always still there (92 % of the points on the f16 course), and
+//!   two vector compares replace its look-up (three floors, the box index, the cell's class: about
+//!   half the test's time there). The patch search tries the same cell first for its points. The
+//!   field is the same expression of the same corners at the same fraction `p − ⌊p⌋`, since a cell
+//!   that may hold solid has the same corners whichever box or sampler reads it.
+//!
+//! [`Walker::step`] keeps both from one step to the next while the world's stamp and settings are
+//! unchanged (the walker's `Kept`, a cache and not state).
 
 pub mod course;
 
@@ -189,6 +210,10 @@ pub struct Sampler<'w> {
     last: Cell<([i32; 2], ChunkRef<'w>)>,
     /// The buffers of the last broad-phase box, reused by the next.
     pool: RefCell<Option<BroadBuffers>>,
+    /// Overlap tests already run on this world.
+    memo: RefCell<EvalMemo>,
+    /// The cells the pattern points of the last overlap test were in.
+    cells: RefCell<PointCells>,
 }
 
 /// A broad-phase box's cell classes and loaded cells.
@@ -274,6 +299,28 @@ impl<'w> Sampler<'w> {
             iso: world.desc.iso as f64,
             last: Cell::new(([i32::MIN, i32::MIN], ChunkRef::Absent)),
             pool: RefCell::new(None),
+            memo: RefCell::new(EvalMemo::default()),
+            cells: RefCell::new(PointCells::default()),
+        }
+    }
+
+    /// A sampler that starts with what an earlier one learnt (`kept`) where that was on this
+    /// world unchanged (its stamp and settings), from nothing otherwise.
+    fn resume(world: &'w World, kept: Kept) -> Sampler<'w> {
+        let s = Sampler::new(world);
+        if kept.world == Some((world.stamp(), world.desc)) {
+            *s.memo.borrow_mut() = kept.memo;
+            *s.cells.borrow_mut() = kept.cells;
+        }
+        s
+    }
+
+    /// What this sampler learnt (and started with), for a later one on the same world.
+    fn keep(self) -> Kept {
+        Kept {
+            world: Some((self.world.stamp(), self.world.desc)),
+            memo: self.memo.into_inner(),
+            cells: self.cells.into_inner(),
         }
     }
 
@@ -1040,14 +1087,25 @@ impl Broad {
     /// [`Broad::field`] at a point that `quick_air` did not place in air.
     #[inline]
     fn field_past_quick_air(&mut self, s: &Sampler, p: DVec3) -> Result<Option<(f64, DVec3)>, ()> {
+        match self.probe_past_quick_air(s, p) {
+            Probe::Air => Err(()),
+            Probe::Cell(cell) => Ok(Some(cell.field(p))),
+            Probe::Other(v) => Ok(v),
+        }
+    }
+
+    /// What [`Broad::field_past_quick_air`] finds at `p`: a cell of the box that may hold solid,
+    /// with its corners, where the answer is that cell's trilinear field.
+    #[inline]
+    fn probe_past_quick_air(&mut self, s: &Sampler, p: DVec3) -> Probe {
         let c = [ifloor(p.x), ifloor(p.y), ifloor(p.z)];
         let Some(i) = self.index(c) else {
             // Outside the box: the same answer from the sampler, so that results do not depend
             // on the box a query came with.
             if s.cell_class(c) == CELL_AIR {
-                return Err(());
+                return Probe::Air;
             }
-            return Ok(s.density_and_gradient(p));
+            return Probe::Other(s.density_and_gradient(p));
         };
         let mut k = self.class[i];
         if k == CELL_MAYBE as u16 && self.corners.len() < (u16::MAX - CELL_LOADED) as usize {
@@ -1058,16 +1116,91 @@ impl Broad {
             }
         }
         match k {
-            k if k == CELL_AIR as u16 => Err(()),
+            k if k == CELL_AIR as u16 => Probe::Air,
             k if k >= CELL_LOADED => {
-                let f = [p.x - c[0] as f64, p.y - c[1] as f64, p.z - c[2] as f64];
-                Ok(Some(cell_trilinear_grad(
-                    &self.corners[(k - CELL_LOADED) as usize],
-                    f,
-                )))
+                Probe::Cell(PointCell::new(c, self.corners[(k - CELL_LOADED) as usize]))
             }
-            _ => Ok(s.density_and_gradient(p)),
+            _ => Probe::Other(s.density_and_gradient(p)),
         }
+    }
+}
+
+/// What the broad phase finds at a point.
+enum Probe {
+    /// Provably air.
+    Air,
+    /// In a cell that may hold solid: the field is the cell's.
+    Cell(PointCell),
+    /// Elsewhere (absent cells, outside the world): the sampler's answer.
+    Other(Option<(f64, DVec3)>),
+}
+
+/// A cell that may hold solid, with its corners: the box `[lo, hi)` of the cell in world
+/// coordinates (integers, so `p − lo` is the fraction `p − ⌊p⌋` of [`Broad::field`], the same
+/// to the last bit) and its model.
+#[derive(Clone, Copy, Debug)]
+struct PointCell {
+    lo: DVec3,
+    hi: DVec3,
+    model: CellModel,
+}
+
+impl PointCell {
+    /// No cell: contains no point.
+    const NONE: PointCell = PointCell {
+        lo: DVec3::INFINITY,
+        hi: DVec3::NEG_INFINITY,
+        model: CellModel {
+            c: [0.0; 4],
+            e: [0.0; 4],
+        },
+    };
+
+    #[inline]
+    fn new(c: [i32; 3], model: CellModel) -> PointCell {
+        let lo = DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64);
+        PointCell {
+            lo,
+            hi: lo + DVec3::ONE,
+            model,
+        }
+    }
+
+    #[inline(always)]
+    fn contains(&self, p: DVec3) -> bool {
+        (p.cmpge(self.lo) & p.cmplt(self.hi)).all()
+    }
+
+    /// Density and gradient at `p` in the cell (which holds it).
+    #[inline(always)]
+    fn field(&self, p: DVec3) -> (f64, DVec3) {
+        cell_trilinear_grad(&self.model, (p - self.lo).to_array())
+    }
+}
+
+/// The cell each pattern point of one shape was last found in (a [`PointCell`] per point), kept
+/// by the sampler from one overlap test to the next: the controller's consecutive tests lie a few
+/// hundredths of a voxel apart, so most points are still in the cell they were in, and two
+/// compares replace the point's cell look-up (its floors, the box index, the class). A cell that
+/// may hold solid has the same corners and the same answer whichever box finds it (module docs),
+/// so the result is the same to the last bit.
+#[derive(Clone, Debug, Default)]
+struct PointCells {
+    /// The shape's radius and axis (bits) the cells are for.
+    shape: [u64; 2],
+    cells: Vec<PointCell>,
+}
+
+impl PointCells {
+    /// The cells of the pattern of `sh` (forgotten when the shape changes).
+    fn of(&mut self, sh: &Shape) -> &mut [PointCell] {
+        let shape = [sh.radius.to_bits(), sh.axis.to_bits()];
+        if self.shape != shape || self.cells.len() != sh.points.len() {
+            self.shape = shape;
+            self.cells.clear();
+            self.cells.resize(sh.points.len(), PointCell::NONE);
+        }
+        &mut self.cells
     }
 }
 
@@ -1085,12 +1218,86 @@ impl Eval {
     }
 }
 
+/// What a [`Sampler`] learnt about its world that a later sampler on the same world unchanged
+/// may start with: its overlap tests and the cells of its pattern points.
+#[derive(Clone, Debug, Default)]
+struct Kept {
+    /// The world (stamp and settings) it was learnt on.
+    world: Option<(u64, crate::world::WorldDesc)>,
+    memo: EvalMemo,
+    cells: PointCells,
+}
+
+/// Overlap tests run at most this many positions ago are remembered.
+const MEMO_SIZE: usize = 32;
+
+/// The last [`MEMO_SIZE`] overlap tests on one world with one shape: the base (its bits) and the
+/// result. The test is a function of the world, the shape and the base alone (the broad-phase
+/// box a position comes with only caches cells and never changes an answer; module docs), so a
+/// base tested again gets the stored result, the same to the last bit. The controller tests the
+/// same base again where it is held: a walker wedged against a wall repeats the sweeps of one
+/// collide-and-slide pass in the next, and of one substep in the next.
+#[derive(Clone, Default)]
+struct EvalMemo {
+    /// The shape's radius and axis (bits).
+    shape: [u64; 2],
+    /// A ring: `next` is overwritten next once it is full.
+    entries: Vec<([u64; 3], Eval)>,
+    next: usize,
+}
+
+impl std::fmt::Debug for EvalMemo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "EvalMemo({} entries)", self.entries.len())
+    }
+}
+
+impl EvalMemo {
+    fn clear(&mut self) {
+        self.entries.clear();
+        self.next = 0;
+    }
+
+    fn key(sh: &Shape, base: DVec3) -> ([u64; 2], [u64; 3]) {
+        (
+            [sh.radius.to_bits(), sh.axis.to_bits()],
+            base.to_array().map(f64::to_bits),
+        )
+    }
+
+    #[inline]
+    fn get(&self, sh: &Shape, base: DVec3) -> Option<Eval> {
+        let (shape, b) = EvalMemo::key(sh, base);
+        if shape != self.shape {
+            return None;
+        }
+        self.entries.iter().find(|(k, _)| *k == b).map(|(_, e)| *e)
+    }
+
+    fn put(&mut self, sh: &Shape, base: DVec3, e: Eval) {
+        let (shape, b) = EvalMemo::key(sh, base);
+        if shape != self.shape {
+            self.clear();
+            self.shape = shape;
+        }
+        if self.entries.len() < MEMO_SIZE {
+            self.entries.push((b, e));
+        } else {
+            self.entries[self.next] = (b, e);
+            self.next = (self.next + 1) % MEMO_SIZE;
+        }
+    }
+}
+
 /// Projected gradient ascent of the density on the pattern's surface (radius `reach` around the
-/// axis) from `x`, with steps `h/2, h/4, …`: the local maximum between pattern points.
+/// axis) from `x`, with steps `h/2, h/4, …`: the local maximum between pattern points. Points in
+/// `cell` (the cell of the pattern point it starts from, as a rule) are evaluated there without a
+/// look-up, the same field as [`Broad::field`]'s.
 fn ascend(
     s: &Sampler,
     sh: &Shape,
     broad: &mut Broad,
+    cell: &PointCell,
     base: DVec3,
     (mut x, mut f, mut g): (DVec3, f64, DVec3),
     h: f64,
@@ -1109,7 +1316,12 @@ fn ascend(
         let y0 = x + t * step;
         let a0 = axis_point(y0);
         let y = a0 + (y0 - a0).try_normalize().unwrap_or(u) * sh.reach;
-        if let Ok(Some((fy, gy))) = broad.field(s, y) {
+        let field = if cell.contains(y) {
+            Ok(Some(cell.field(y)))
+        } else {
+            broad.field(s, y)
+        };
+        if let Ok(Some((fy, gy))) = field {
             if fy > f {
                 (x, f, g) = (y, fy, gy);
                 if f >= s.iso {
@@ -1151,17 +1363,43 @@ fn rise_surely_below(g: DVec3, g2: f64, u: DVec3, reach: f64, gap: f64) -> bool 
     b > 0.0 && reach * reach * g2 * (1.0 + 1e-9) < b * b
 }
 
+/// The overlap test of the shape at `base`: the sampler's memo where it has run there, else
+/// [`eval_points`].
 fn eval(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval {
+    if let Some(e) = s.memo.borrow().get(sh, base) {
+        return e;
+    }
+    let e = eval_points(s, sh, broad, base);
+    s.memo.borrow_mut().put(sh, base, e);
+    e
+}
+
+/// The overlap test proper (module docs): the pattern points and their patch searches, the
+/// world's cut planes, and the grid samples within reach.
+fn eval_points(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval {
     let mut g = f64::NEG_INFINITY;
     let mut worst = base;
     let h = sh.cover;
-    for (i, (o, u)) in sh.points.iter().zip(&sh.normals).enumerate() {
+    let mut cells = s.cells.borrow_mut();
+    let cells = cells.of(sh);
+    for (i, ((o, u), cell)) in sh.points.iter().zip(&sh.normals).zip(cells).enumerate() {
         let p = base + *o;
-        if broad.quick_air(p) {
-            continue;
-        }
-        let Ok(Some((f, grad))) = broad.field_past_quick_air(s, p) else {
-            continue;
+        // Still in the cell of the last test, or else looked up (and remembered if it may hold
+        // solid): the same field either way.
+        let (f, grad) = if cell.contains(p) {
+            cell.field(p)
+        } else {
+            if broad.quick_air(p) {
+                continue;
+            }
+            match broad.probe_past_quick_air(s, p) {
+                Probe::Air | Probe::Other(None) => continue,
+                Probe::Other(Some(v)) => v,
+                Probe::Cell(c) => {
+                    *cell = c;
+                    c.field(p)
+                }
+            }
         };
         let (mut q, mut f) = (p, f);
         if f < s.iso {
@@ -1176,7 +1414,7 @@ fn eval(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval {
                     || (!rise_surely_below(grad, g2, *u, sh.reach, gap)
                         && linear_rise(grad, *u, sc, sh.reach) >= gap)
                 {
-                    (q, f) = ascend(s, sh, broad, base, (p, f, grad), h);
+                    (q, f) = ascend(s, sh, broad, cell, base, (p, f, grad), h);
                 }
             }
         }
@@ -1294,6 +1532,9 @@ fn eval(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval {
 }
 
 fn eval_at(s: &Sampler, sh: &Shape, base: DVec3) -> Eval {
+    if let Some(e) = s.memo.borrow().get(sh, base) {
+        return e;
+    }
     let mut broad = Broad::build(s, sh, base, DVec3::ZERO);
     let e = eval(s, sh, &mut broad, base);
     broad.recycle(s);
@@ -1682,6 +1923,25 @@ pub struct Walker {
     step_cooldown: u32,
     /// Where the last step ended, for the next one to skip the push-out there.
     rest: RestCache,
+    /// What the last step's sampler learnt, for the next to start with.
+    kept: KeptCache,
+}
+
+/// The walker's [`Kept`] between steps, a cache and not state: walkers compare equal whatever
+/// it holds (and print without it).
+#[derive(Clone, Default)]
+struct KeptCache(Kept);
+
+impl std::fmt::Debug for KeptCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("KeptCache")
+    }
+}
+
+impl PartialEq for KeptCache {
+    fn eq(&self, _: &KeptCache) -> bool {
+        true
+    }
 }
 
 /// Where a [`Walker::step`] ended: the world (by its stamp and settings) and the capsule.
@@ -1777,6 +2037,7 @@ impl Walker {
             accumulator: 0.0,
             step_cooldown: 0,
             rest: RestCache::default(),
+            kept: KeptCache::default(),
         }
     }
 
@@ -1802,7 +2063,9 @@ impl Walker {
         if !c.valid() || !self.velocity.is_finite() {
             return info;
         }
-        let s = Sampler::new(world);
+        // What the last steps learnt (their overlap tests, the cells of the pattern's points)
+        // carries over while the world is unchanged.
+        let s = Sampler::resume(world, std::mem::take(&mut self.kept.0));
         let sh = Shape::cached(c.radius, c.axis);
         let sh = &*sh;
         // Where the last step ended, in the same world unchanged since (its stamp and settings),
@@ -1833,6 +2096,7 @@ impl Walker {
         }
         info.substeps = k;
         self.rest = RestCache(Some(Rest::of(world, &self.capsule())));
+        self.kept = KeptCache(s.keep());
         info
     }
 
@@ -2066,6 +2330,66 @@ impl Walker {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The sqrt-free rejection of the patch search never says "below" where `linear_rise`
+    /// reaches the gap: random gradients, many near the cap's edge, along or against the normal,
+    /// and gaps at the rise itself (within rounding, 1e-9 and 1e-6 of it).
+    #[test]
+    fn rise_shortcut_agrees_with_linear_rise() {
+        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let sh = Shape::new(0.4, 1.0);
+        let (mut rejected, mut cases) = (0, 0);
+        for k in 0..400_000 {
+            let i = (next() * sh.points.len() as f64) as usize % sh.points.len();
+            let u = sh.normals[i];
+            let sc = if i < sh.caps { sh.cap_sc } else { sh.cyl_sc };
+            let mag = 10f64.powf(next() * 8.0 - 4.0);
+            let r = DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5);
+            let g = match k % 4 {
+                // Anywhere.
+                0 => r * mag,
+                // Nearly along or against the normal.
+                1 => (u * if next() < 0.5 { 1.0 } else { -1.0 } + r * 1e-7 * next()) * mag,
+                // Near the edge of the cap: at angle α ± a little from u.
+                _ => {
+                    let t = (r - u * r.dot(u)).normalize_or_zero();
+                    let a = sc.0.atan2(sc.1) * (1.0 + (next() - 0.5) * 1e-6 * next());
+                    (u * a.cos() + t * a.sin()) * mag
+                }
+            };
+            let rise = linear_rise(g, u, sc, sh.reach);
+            let g2 = g.length_squared();
+            for gap in [
+                rise,
+                rise * (1.0 + 1e-15),
+                rise * (1.0 - 1e-15),
+                rise * (1.0 + 1e-9),
+                rise * (1.0 + 1e-6),
+                rise + 1e-12,
+                rise * (1.0 + next()),
+            ] {
+                if gap.is_nan() || gap <= ASCENT_BAND {
+                    continue;
+                }
+                cases += 1;
+                let full = linear_rise(g, u, sc, sh.reach) >= gap;
+                let below = rise_surely_below(g, g2, u, sh.reach, gap);
+                assert!(
+                    !(full && below),
+                    "g {g:?}, u {u:?}, gap {gap}: rise {rise}, said below"
+                );
+                rejected += below as usize;
+            }
+        }
+        // It does decide cases.
+        assert!(rejected > cases / 10, "{rejected} of {cases}");
+    }
 
     /// Every direction lies within `PATTERN_COVER_DEG` of a pattern direction (both hemispheres),
     /// checked on a dense Fibonacci sphere (spacing ≈ 0.3°, so the true bound is at most that
