@@ -118,6 +118,8 @@ pub trait GpuBackend: Backend {
     fn set_max_page_words(&mut self, words: Option<usize>);
     /// The kernel's tolerance against the CPU reference (`WGPU_VS_REFERENCE`, `OCL_VS_REFERENCE`).
     fn kernel_vs_reference(&self) -> Tolerance;
+    /// Sample pages of the world on the device (0: none).
+    fn page_count(&self) -> usize;
 }
 
 impl GpuBackend for WgpuBackend {
@@ -130,6 +132,9 @@ impl GpuBackend for WgpuBackend {
     fn kernel_vs_reference(&self) -> Tolerance {
         WGPU_VS_REFERENCE
     }
+    fn page_count(&self) -> usize {
+        self.packed().map_or(0, |p| p.page_words.len())
+    }
 }
 
 impl GpuBackend for OclBackend {
@@ -141,6 +146,9 @@ impl GpuBackend for OclBackend {
     }
     fn kernel_vs_reference(&self) -> Tolerance {
         OCL_VS_REFERENCE
+    }
+    fn page_count(&self) -> usize {
+        self.packed().map_or(0, |p| p.page_words.len())
     }
 }
 

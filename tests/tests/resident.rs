@@ -11,7 +11,7 @@
 //!   included), and a frame reads back at most 4 KiB on wgpu (colours stay on the device) and 4 bytes
 //!   a pixel on OpenCL.
 
-use isoterra_tests::{ocl, on_every_backend, wgpu};
+use isoterra_tests::{ocl, on_every_backend, wgpu, GpuBackend};
 use terrain_core::backend::{render_reference, Backend, CpuBackend};
 use terrain_core::generator::GeneratorParams;
 use terrain_core::layout::{PixelOut, MISS_DISTANCE};
@@ -48,6 +48,8 @@ fn specs() -> Vec<GenSpec> {
     let mut raised = GeneratorParams::for_height(8);
     raised.ground_level = 400.0;
     raised.cave_width = 0.0;
+    let mut mixed = GeneratorParams::for_height(8);
+    mixed.ground_level = 12.0;
     vec![
         spec(
             16,
@@ -73,6 +75,7 @@ fn specs() -> Vec<GenSpec> {
         ),
         spec(8, Precision::F32, 2, [2, 2], sunk),
         spec(8, Precision::U8, 2, [2, 1], raised),
+        spec(8, Precision::F16, 3, [4, 4], mixed),
     ]
 }
 
@@ -89,28 +92,44 @@ fn host_world(s: &GenSpec) -> World {
 }
 
 fn generated_world_equals_host_generation(b: &mut dyn Backend) {
-    let mut uniform = 0;
-    let mut dense = 0;
+    use terrain_core::layout::{CHUNK_AIR, CHUNK_DENSE, CHUNK_SOLID};
+    let (mut uniform, mut dense, mut mixed) = (0, 0, 0);
+    let mut kinds = [0usize; 3];
     for s in specs() {
         let host = host_world(&s);
-        b.generate_world(&s).unwrap();
+        b.generate_world(&s)
+            .unwrap_or_else(|e| panic!("{s:?}: {e}"));
         let coords: Vec<ChunkCoord> = host.chunks().map(|c| c.coord).collect();
+        assert_eq!(
+            coords,
+            s.coords(),
+            "record order is the world's chunk order"
+        );
         let got = b.fetch_chunks(&coords).unwrap();
         assert_eq!(got.len(), coords.len(), "{s:?}");
+        let (mut u, mut d) = (0, 0);
         for (h, g) in host.chunks().zip(&got) {
-            if let Some(d) = h.difference(g) {
+            if let Some(diff) = h.difference(g) {
                 panic!(
-                    "n={} {:?} seed {}: {d}",
-                    s.desc.chunk_size, s.desc.precision, s.seed
+                    "n={} {:?} seed {} extent {:?}: {diff}",
+                    s.desc.chunk_size, s.desc.precision, s.seed, s.extent
                 );
             }
             match h.data {
-                ChunkData::Dense { .. } => dense += 1,
-                ChunkData::Uniform { .. } => uniform += 1,
+                ChunkData::Dense { .. } => d += 1,
+                ChunkData::Uniform { .. } => u += 1,
             }
+            kinds[g.kind(s.desc.iso) as usize] += 1;
         }
-        // Negative control: one flipped occupancy bit (or sample) must be seen.
-        let mut flipped = got[0].clone();
+        (uniform, dense) = (uniform + u, dense + d);
+        mixed += (u > 0 && d > 0) as usize;
+        // Negative control: one flipped occupancy bit of a dense chunk (else a changed uniform
+        // value) must be seen by the same comparison.
+        let mut flipped = got
+            .iter()
+            .find(|c| matches!(c.data, ChunkData::Dense { .. }))
+            .unwrap_or(&got[0])
+            .clone();
         match &mut flipped.data {
             ChunkData::Dense { occupancy, .. } => occupancy.words[0] ^= 1,
             ChunkData::Uniform { value } => *value = 1.0 - *value,
@@ -124,6 +143,31 @@ fn generated_world_equals_host_generation(b: &mut dyn Backend) {
     assert!(
         uniform > 0 && dense > 0,
         "{uniform} uniform, {dense} dense chunks"
+    );
+    assert!(mixed > 0, "no world mixed uniform and dense chunks");
+    assert!(
+        kinds[CHUNK_DENSE as usize] > 0
+            && kinds[CHUNK_AIR as usize] > 0
+            && kinds[CHUNK_SOLID as usize] > 0,
+        "every kind must occur: {kinds:?} (dense, air, solid)"
+    );
+    // Not resident: left out; a bad spec is refused and the world kept.
+    let last = specs().pop().unwrap();
+    assert!(b
+        .fetch_chunks(&[ChunkCoord { x: 500, z: 500 }])
+        .unwrap()
+        .is_empty());
+    let mut bad = last.clone();
+    bad.extent = [0, 2];
+    assert!(b.generate_world(&bad).is_err());
+    let mut bad = last.clone();
+    bad.params.octaves[0].shift = 40;
+    assert!(b.generate_world(&bad).is_err());
+    let host = host_world(&last);
+    let again = b.fetch_chunks(&last.coords()).unwrap();
+    assert!(
+        host.chunks().zip(&again).all(|(h, g)| h == g),
+        "a refused spec changed the world"
     );
 }
 
@@ -506,12 +550,130 @@ fn device_edits_refuse_what_they_cannot_address(b: &mut dyn Backend) {
     assert!(batch.results.is_empty() && batch.gpu_ms.is_none());
 }
 
-/// Device edits: the GPU backends only (the CPU backend edits host copies, test above).
-mod device_edits {
+/// Generation into several sample pages (two chunks a page: three or more pages, one batch of
+/// dispatches each) equals `World::generate`, and renders as the uploaded world in the same layout.
+fn generation_over_several_pages(b: &mut dyn GpuBackend) {
+    for s in &specs()[..2] {
+        b.set_max_page_words(Some(2 * terrain_core::resident::sample_words(&s.desc)));
+        let host = host_world(s);
+        b.generate_world(s).unwrap();
+        let pages = b.page_count();
+        assert!(pages >= 3, "{pages} pages");
+        for (h, g) in host.chunks().zip(b.fetch_chunks(&s.coords()).unwrap()) {
+            if let Some(d) = h.difference(&g) {
+                panic!("{} pages: {d}", pages);
+            }
+        }
+        let (scene, frame) = frame_for(s, &host, 48, 32);
+        let generated = b.render(&frame, scene.kernel_config()).unwrap().pixels;
+        b.upload_world(&host).unwrap();
+        assert_eq!(b.page_count(), pages);
+        let uploaded = b.render(&frame, scene.kernel_config()).unwrap().pixels;
+        assert!(
+            uploaded.iter().any(|p| p.dist >= 0.0),
+            "no terrain in the frame"
+        );
+        assert_eq!(
+            bytemuck::cast_slice::<_, u8>(&uploaded),
+            bytemuck::cast_slice::<_, u8>(&generated),
+            "several pages: generated vs uploaded"
+        );
+    }
+    b.set_max_page_words(None);
+}
+
+/// `write_chunks` writes in place (no re-upload) also where a chunk turns uniform, renders like
+/// the reference, refuses a chunk outside the world, a NaN sample and a short chunk — in a batch
+/// with a good chunk that must not be written either — without changing anything, and
+/// `update_chunks` of the same chunk set (a uniform chunk made dense again) writes in place too.
+fn write_chunks_in_place_and_refusals(b: &mut dyn GpuBackend) {
+    use terrain_core::backend::BackendError;
+    let s = &specs()[0];
+    b.generate_world(s).unwrap();
+    let all = s.coords();
+    let mut host = World::new(s.desc).unwrap();
+    for c in b.fetch_chunks(&all).unwrap() {
+        host.insert_chunk(c);
+    }
+    let n = s.desc.chunk_size as i32;
+    let c = [0, n / 2, 3 * n];
+    let touched = host.modify_box(
+        [c[0] - 5, c[1] - 5, c[2] - 5],
+        [c[0] + 5, c[1] + 5, c[2] + 5],
+        |p, old| {
+            let d = ((p[0] - c[0]).pow(2) + (p[1] - c[1]).pow(2) + (p[2] - c[2]).pow(2)) as f32;
+            if d < 25.0 {
+                0.0
+            } else {
+                old
+            }
+        },
+    );
+    let air = Chunk {
+        coord: all[5],
+        data: ChunkData::Uniform { value: 0.0 },
+    };
+    host.insert_chunk(air.clone());
+    let mut written = touched.clone();
+    written.push(air.coord);
+    let chunks: Vec<&Chunk> = written.iter().map(|c| host.chunk(*c).unwrap()).collect();
+    let full = b.upload_stats().full_uploads;
+    b.write_chunks(&chunks).unwrap();
+    assert_eq!(b.upload_stats().full_uploads, full, "written in place");
+    for (t, g) in written.iter().zip(b.fetch_chunks(&written).unwrap()) {
+        if let Some(d) = host.chunk(*t).unwrap().difference(&g) {
+            panic!("after write: {d}");
+        }
+    }
+    let (scene, frame) = frame_for(s, &host, 64, 48);
+    let reference = render_reference(&host, &frame).unwrap();
+    let got = b.render(&frame, scene.kernel_config()).unwrap().pixels;
+    let stats = terrain_core::compare::compare(&reference, &got);
+    stats
+        .check(&b.kernel_vs_reference())
+        .unwrap_or_else(|e| panic!("{e}: {stats:?}"));
+    let good = host.chunk(all[0]).unwrap().clone();
+    let mut stray = good.clone();
+    stray.coord = ChunkCoord { x: 100, z: 100 };
+    let (mut nan, mut short) = (good.clone(), good.clone());
+    if let ChunkData::Dense { samples, .. } = &mut nan.data {
+        samples[3] = f32::NAN.to_bits();
+    }
+    if let ChunkData::Dense { samples, .. } = &mut short.data {
+        samples.pop();
+    }
+    let mut changed = good.clone();
+    changed.data = ChunkData::Uniform { value: 1.0 };
+    for bad in [&stray, &nan, &short] {
+        assert!(matches!(
+            b.write_chunks(&[&changed, bad]),
+            Err(BackendError::Invalid(_))
+        ));
+    }
+    for (h, g) in host.chunks().zip(&b.fetch_chunks(&all).unwrap()) {
+        if let Some(d) = h.difference(g) {
+            panic!("a refused write changed the world: {d}");
+        }
+    }
+    let back = host_world(s);
+    host.insert_chunk(back.chunk(air.coord).unwrap().clone());
+    let parts = b.upload_stats().partial_uploads;
+    b.update_chunks(&host, &[air.coord]).unwrap();
+    let st = b.upload_stats();
+    assert_eq!((st.full_uploads, st.partial_uploads), (full, parts + 1));
+    let g = b.fetch_chunks(&[air.coord]).unwrap();
+    assert!(host.chunk(air.coord).unwrap().difference(&g[0]).is_none());
+}
+
+/// The GPU backends only: device edits (the CPU backend edits host copies, test above), pages
+/// and in-place writes (the CPU backend holds the host world itself).
+mod gpu_only {
     use super::*;
     isoterra_tests::on_gpu_backends!(
         device_strokes_equal_host_strokes,
         device_edits_refuse_what_they_cannot_address,
+        generation_over_several_pages,
+        write_chunks_in_place_and_refusals,
     );
 }
 

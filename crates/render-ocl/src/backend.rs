@@ -156,18 +156,7 @@ pub(crate) struct DeviceWorld {
     pub(crate) samples: SampleStorage,
 }
 
-/// Counters for tests and logs: how edits reached the device.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct UploadStats {
-    /// Whole-world allocations: `upload_world`, `generate_world`, and `update_chunks` when the
-    /// chunk set or the world settings changed.
-    pub full_uploads: u32,
-    /// `update_chunks` calls that wrote the touched chunks into their slots.
-    pub partial_updates: u32,
-    /// Words written from the host by the last upload, generation, update or `write_chunks`
-    /// (samples, occupancy, records and grid; device-side fills and generation do not count).
-    pub last_words: usize,
-}
+pub use terrain_core::backend::UploadStats;
 
 /// The OpenCL renderer. See the module docs.
 #[derive(Debug)]
@@ -391,10 +380,6 @@ impl OclBackend {
     /// The layout of the uploaded world, if any.
     pub fn packed(&self) -> Option<&PackedWorld> {
         self.world.as_ref().map(|w| &w.packed)
-    }
-
-    pub fn upload_stats(&self) -> UploadStats {
-        self.stats
     }
 
     /// Builds `source` with `options` for this backend's device. A failed build returns
@@ -713,6 +698,10 @@ impl OclBackend {
 }
 
 impl Backend for OclBackend {
+    fn upload_stats(&self) -> UploadStats {
+        self.stats
+    }
+
     fn info(&self) -> BackendInfo {
         self.info.clone()
     }
@@ -732,7 +721,7 @@ impl Backend for OclBackend {
             words += self.write_slot(i, c)?;
         }
         self.stats.full_uploads += 1;
-        self.stats.last_words = words;
+        self.stats.last_bytes = words as u64 * 4;
         Ok(())
     }
 
@@ -750,7 +739,7 @@ impl Backend for OclBackend {
             Self::write(w.samples.page(p), 0, page, "sparse sample page")?;
         }
         self.stats.full_uploads += 1;
-        self.stats.last_words = words;
+        self.stats.last_bytes = words as u64 * 4;
         Ok(())
     }
 
@@ -781,7 +770,7 @@ impl Backend for OclBackend {
         }
         let chunks: Vec<&Chunk> = touched.iter().filter_map(|c| world.chunk(*c)).collect();
         self.write_resident(&chunks)?;
-        self.stats.partial_updates += 1;
+        self.stats.partial_uploads += 1;
         Ok(())
     }
 

@@ -235,7 +235,7 @@ impl OclBackend {
         drop(keep);
         let ms: Option<f64> = events.iter().map(event_ms).sum();
         self.stats.full_uploads += 1;
-        self.stats.last_words = words;
+        self.stats.last_bytes = words as u64 * 4;
         Ok(ms)
     }
 
@@ -252,7 +252,7 @@ impl OclBackend {
         let records = packed.records.clone();
         let words = self.allocate_world(source.desc, packed, &records)?;
         self.stats.full_uploads += 1;
-        self.stats.last_words = words;
+        self.stats.last_bytes = words as u64 * 4;
         Ok(records.len())
     }
 
@@ -289,9 +289,9 @@ impl OclBackend {
         let restore: Vec<&Chunk> = up.restore.iter().collect();
         if !restore.is_empty() {
             self.write_resident(&restore)?;
-            words += self.stats.last_words;
+            words += (self.stats.last_bytes / 4) as usize;
         }
-        self.stats.last_words = words;
+        self.stats.last_bytes = words as u64 * 4;
         Ok(())
     }
 
@@ -378,7 +378,7 @@ impl OclBackend {
             )?;
             words += RECORD_WORDS + self.write_slot(i, c)?;
         }
-        self.stats.last_words = words;
+        self.stats.last_bytes = words as u64 * 4;
         Ok(())
     }
 }

@@ -253,7 +253,7 @@ fn chunk_updates_match_reference() {
         after.full_uploads, before.full_uploads,
         "an in-place edit must not re-upload the world"
     );
-    assert_eq!(after.partial_updates, before.partial_updates + 1);
+    assert_eq!(after.partial_uploads, before.partial_uploads + 1);
     let full_words: usize = world.storage_bytes().0 / 4;
     let held = b
         .gpu_memory_bytes()
@@ -264,9 +264,10 @@ fn chunk_updates_match_reference() {
         world.storage_bytes()
     );
     assert!(
-        after.last_words < full_words,
-        "partial update wrote {} words of {full_words}",
-        after.last_words
+        after.last_bytes < full_words as u64 * 4,
+        "partial update wrote {} bytes of {}",
+        after.last_bytes,
+        full_words * 4
     );
     let out = b.render(&frame, scene.kernel_config()).unwrap();
     let reference = render_reference(&world, &frame).unwrap();
@@ -296,8 +297,8 @@ fn chunk_updates_match_reference() {
     b.update_chunks(&world, &touched).unwrap();
     let after = b.upload_stats();
     assert_eq!(
-        (after.full_uploads, after.partial_updates),
-        (before.full_uploads, before.partial_updates + 1),
+        (after.full_uploads, after.partial_uploads),
+        (before.full_uploads, before.partial_uploads + 1),
         "a uniform chunk made dense stays in its slot"
     );
     let out = b.render(&frame, scene.kernel_config()).unwrap();

@@ -1,18 +1,13 @@
-//! The world on the device and display frames, OpenCL side:
-//! - `generate_world` equals `World::generate` bit for bit: every chunk fetched back has the host's
-//!   samples, occupancy words, tight box and kind (uniform chunks included) on several seeds, chunk
-//!   sizes (8, 16, 20, 33) and precisions, in one sample page and spread over several; a flipped
-//!   occupancy bit in a fetched chunk fails the same comparison (negative control);
+//! The world on the device and display frames, the OpenCL-specific parts (what both GPU backends
+//! share — generation equal to `World::generate` bit for bit in one page and in several, rendering
+//! like the uploaded world, `write_chunks` in place and its refusals — is one body for both in
+//! `tests/tests/resident.rs`):
 //! - the occupancy kernels alone equal `reference::occupancy::run_occupancy` on sub-boxes, without
 //!   and with classification, keeping the bits outside the box;
-//! - a frame rendered after `generate_world` equals, byte for byte, one rendered after
-//!   `upload_world(&World::generate(..))`;
 //! - display frames: the display words of a poisoned buffer equal the `PixelOut` kernel's colours and
 //!   distances exactly and the reference's within `KERNEL_VS_REFERENCE`; `render_display` hands over
 //!   frame n − 1 (the first frame at once), reads back 4 bytes a pixel, and `pick` returns the
-//!   distance of the frame handed over (misses included), not of the frame in flight;
-//! - `write_chunks` replaces chunks in place (fetch returns them, the render matches the reference)
-//!   and refuses chunks outside the world, non-finite or mis-sized chunks without changing anything.
+//!   distance of the frame handed over (misses included), not of the frame in flight.
 //!
 //! Without a device the tests print SKIPPED and pass, unless `ISOTERRA_REQUIRE_GPU=1`.
 
@@ -20,17 +15,14 @@ mod common;
 
 use render_ocl::compute::OclCompute;
 use terrain_core::backend::{render_reference, Backend, BackendError};
-use terrain_core::compare::compare;
 use terrain_core::generator::GeneratorParams;
-use terrain_core::layout::{
-    FrameUniform, OccParams, PixelOut, CHUNK_AIR, CHUNK_DENSE, CHUNK_SOLID, MISS_DISTANCE,
-};
+use terrain_core::layout::{FrameUniform, OccParams, CHUNK_DENSE, CHUNK_SOLID, MISS_DISTANCE};
 use terrain_core::occupancy::Occupancy;
 use terrain_core::reference::occupancy::run_occupancy;
 use terrain_core::reference::render::display_words;
 use terrain_core::resident::{sample_words, GenSpec};
 use terrain_core::scene::Scene;
-use terrain_core::world::{generate_chunk, Chunk, ChunkCoord, ChunkData, World, WorldDesc};
+use terrain_core::world::{generate_chunk, ChunkCoord, ChunkData, World, WorldDesc};
 use terrain_core::Precision;
 
 use common::{MappedBackend, KERNEL_VS_REFERENCE};
@@ -115,141 +107,6 @@ fn host_world(s: &GenSpec) -> World {
     .unwrap()
 }
 
-/// Generates `s` on the device, fetches every chunk and compares it with `World::generate`'s.
-/// Returns the fetched chunks and (uniform, dense) counts.
-fn check_generated(b: &mut MappedBackend, s: &GenSpec) -> (Vec<Chunk>, usize, usize) {
-    let host = host_world(s);
-    let ms = b.generate_world(s).unwrap_or_else(|e| panic!("{s:?}: {e}"));
-    assert!(
-        ms.is_some(),
-        "PoCL's queue profiles: generate_world must time its kernels"
-    );
-    let coords: Vec<ChunkCoord> = host.chunks().map(|c| c.coord).collect();
-    assert_eq!(
-        coords,
-        s.coords(),
-        "record order is the world's chunk order"
-    );
-    let read_before = b.bytes_read_back();
-    let got = b.fetch_chunks(&coords).unwrap();
-    assert!(
-        b.bytes_read_back() > read_before,
-        "fetches count as read back"
-    );
-    assert_eq!(got.len(), coords.len());
-    let (mut uniform, mut dense) = (0, 0);
-    for (h, g) in host.chunks().zip(&got) {
-        if let Some(d) = h.difference(g) {
-            panic!(
-                "n={} {:?} seed {} extent {:?}: {d}",
-                s.desc.chunk_size, s.desc.precision, s.seed, s.extent
-            );
-        }
-        assert_eq!(h, g);
-        match h.data {
-            ChunkData::Dense { .. } => dense += 1,
-            ChunkData::Uniform { .. } => uniform += 1,
-        }
-    }
-    eprintln!(
-        "generate_world n={} {:?} seed {} {:?}: {dense} dense, {uniform} uniform chunks, {:.3} ms",
-        s.desc.chunk_size,
-        s.desc.precision,
-        s.seed,
-        s.extent,
-        ms.unwrap_or(f64::NAN)
-    );
-    (got, uniform, dense)
-}
-
-#[test]
-fn generated_world_equals_world_generate_bit_for_bit() {
-    let Some(mut b) = backend("generated_world_equals_world_generate_bit_for_bit") else {
-        return;
-    };
-    let (mut uniform, mut dense, mut mixed) = (0, 0, 0);
-    let mut kinds = [0usize; 3];
-    for s in specs() {
-        let (got, u, d) = check_generated(&mut b, &s);
-        uniform += u;
-        dense += d;
-        if u > 0 && d > 0 {
-            mixed += 1;
-        }
-        for c in &got {
-            kinds[c.kind(s.desc.iso) as usize] += 1;
-        }
-        // Negative control: one flipped occupancy bit of a fetched dense chunk (else a changed
-        // uniform value) must be seen by the same comparison.
-        let host = host_world(&s);
-        let mut flipped = got
-            .iter()
-            .find(|c| matches!(c.data, ChunkData::Dense { .. }))
-            .unwrap_or(&got[0])
-            .clone();
-        match &mut flipped.data {
-            ChunkData::Dense { occupancy, .. } => occupancy.words[0] ^= 1,
-            ChunkData::Uniform { value } => *value = 1.0 - *value,
-        }
-        let want = host.chunk(flipped.coord).unwrap();
-        assert!(
-            want.difference(&flipped).is_some(),
-            "negative control: a flipped bit went unnoticed"
-        );
-    }
-    assert!(uniform > 0 && dense > 0, "{uniform} uniform, {dense} dense");
-    assert!(mixed > 0, "no world mixed uniform and dense chunks");
-    assert!(
-        kinds[CHUNK_DENSE as usize] > 0
-            && kinds[CHUNK_AIR as usize] > 0
-            && kinds[CHUNK_SOLID as usize] > 0,
-        "every kind must occur: {kinds:?} (dense, air, solid)"
-    );
-    // Not resident: left out; a bad spec is refused and the world kept.
-    let last = specs().pop().unwrap();
-    let stray = ChunkCoord { x: 500, z: 500 };
-    assert!(b.fetch_chunks(&[stray]).unwrap().is_empty());
-    let mut bad = last.clone();
-    bad.extent = [0, 2];
-    assert!(matches!(
-        b.generate_world(&bad),
-        Err(BackendError::Invalid(_))
-    ));
-    let mut bad = last.clone();
-    bad.params.octaves[0].shift = 40;
-    assert!(b.generate_world(&bad).is_err());
-    let again = b.fetch_chunks(&last.coords()).unwrap();
-    let host = host_world(&last);
-    assert!(
-        host.chunks().zip(&again).all(|(h, g)| h == g),
-        "a refused spec changed the world"
-    );
-}
-
-#[test]
-fn generation_over_several_pages_equals_world_generate() {
-    let Some(mut b) = backend("generation_over_several_pages_equals_world_generate") else {
-        return;
-    };
-    for s in [&specs()[0], &specs()[1]] {
-        // Two chunks a page: three or more pages, one batch of dispatches each.
-        b.set_max_page_words(Some(2 * sample_words(&s.desc)));
-        check_generated(&mut b, s);
-        let pages = b.packed().unwrap().page_words.len();
-        assert!(pages >= 3, "{pages} pages");
-        // ...and renders as the uploaded world in the same layout does.
-        let host = host_world(s);
-        let (scene, frame) = frame_for(s, 48, 32);
-        b.upload_world(&host).unwrap();
-        assert_eq!(b.packed().unwrap().page_words.len(), pages);
-        let uploaded = b.render(&frame, scene.kernel_config()).unwrap().pixels;
-        b.generate_world(s).unwrap();
-        let generated = b.render(&frame, scene.kernel_config()).unwrap().pixels;
-        assert_same_pixels(&uploaded, &generated, "several pages");
-    }
-    b.set_max_page_words(None);
-}
-
 /// A scene framing `s`'s world.
 fn frame_for(s: &GenSpec, w: u32, h: u32) -> (Scene, FrameUniform) {
     let mut scene = Scene::preset("overview").unwrap();
@@ -258,40 +115,6 @@ fn frame_for(s: &GenSpec, w: u32, h: u32) -> (Scene, FrameUniform) {
     scene.world.origin = [s.origin.x, s.origin.z];
     let frame = scene.frame(s, w, h);
     (scene, frame)
-}
-
-fn assert_same_pixels(a: &[PixelOut], b: &[PixelOut], what: &str) {
-    assert_eq!(a.len(), b.len());
-    let differ = a
-        .iter()
-        .zip(b)
-        .filter(|(x, y)| bytemuck::bytes_of(*x) != bytemuck::bytes_of(*y))
-        .count();
-    assert_eq!(differ, 0, "{what}: {differ} of {} pixels differ", a.len());
-}
-
-#[test]
-fn generated_world_renders_like_the_uploaded_one() {
-    let Some(mut b) = backend("generated_world_renders_like_the_uploaded_one") else {
-        return;
-    };
-    for s in &specs()[..2] {
-        let host = host_world(s);
-        let (scene, frame) = frame_for(s, 64, 48);
-        b.upload_world(&host).unwrap();
-        let uploaded = b.render(&frame, scene.kernel_config()).unwrap().pixels;
-        b.generate_world(s).unwrap();
-        let generated = b.render(&frame, scene.kernel_config()).unwrap().pixels;
-        let hits = uploaded.iter().filter(|p| p.dist >= 0.0).count();
-        assert!(hits > uploaded.len() / 10, "only {hits} pixels hit terrain");
-        assert_same_pixels(&uploaded, &generated, "generated vs uploaded");
-        // Both equal the reference (the usual tolerance; bit-exact on PoCL).
-        let reference = render_reference(&host, &frame).unwrap();
-        let stats = compare(&reference, &generated);
-        stats
-            .check(&KERNEL_VS_REFERENCE)
-            .unwrap_or_else(|e| panic!("{e}: {stats:?}"));
-    }
 }
 
 #[test]
@@ -557,105 +380,4 @@ fn display_hands_over_the_previous_frame_and_picks_it() {
     let mut wrong = frame;
     wrong.grid[2] += 1;
     assert!(b.render_display(&wrong, k).is_err());
-}
-
-#[test]
-fn write_chunks_round_trip_and_refusals() {
-    let Some(mut b) = backend("write_chunks_round_trip_and_refusals") else {
-        return;
-    };
-    let s = &specs()[0];
-    b.generate_world(s).unwrap();
-    let all = s.coords();
-    let mut host = World::new(s.desc).unwrap();
-    for c in b.fetch_chunks(&all).unwrap() {
-        host.insert_chunk(c);
-    }
-    // Dig a pit across the corner of four chunks (n = 16, origin (-1, 2)).
-    let n = s.desc.chunk_size as i32;
-    let c = [0, n / 2, 3 * n];
-    let touched = host.modify_box(
-        [c[0] - 5, c[1] - 5, c[2] - 5],
-        [c[0] + 5, c[1] + 5, c[2] + 5],
-        |p, old| {
-            let d = ((p[0] - c[0]).pow(2) + (p[1] - c[1]).pow(2) + (p[2] - c[2]).pow(2)) as f32;
-            if d < 25.0 {
-                0.0
-            } else {
-                old
-            }
-        },
-    );
-    assert_eq!(touched.len(), 4, "{touched:?}");
-    // One chunk also turns uniform (all air) and one uniform chunk's slot gets dense data back:
-    // both stay in their slots.
-    let air = Chunk {
-        coord: all[5],
-        data: ChunkData::Uniform { value: 0.0 },
-    };
-    host.insert_chunk(air.clone());
-    let mut written: Vec<ChunkCoord> = touched.clone();
-    written.push(air.coord);
-    let chunks: Vec<&Chunk> = written.iter().map(|c| host.chunk(*c).unwrap()).collect();
-    let full = b.upload_stats().full_uploads;
-    b.write_chunks(&chunks).unwrap();
-    assert_eq!(b.upload_stats().full_uploads, full, "written in place");
-    for (t, g) in written.iter().zip(b.fetch_chunks(&written).unwrap()) {
-        if let Some(d) = host.chunk(*t).unwrap().difference(&g) {
-            panic!("after write: {d}");
-        }
-    }
-    let (scene, frame) = frame_for(s, 64, 48);
-    let reference = render_reference(&host, &frame).unwrap();
-    let got = b.render(&frame, scene.kernel_config()).unwrap().pixels;
-    let ids = |p: &[PixelOut]| p.iter().map(|x| (x.chunk, x.voxel)).collect::<Vec<_>>();
-    assert_eq!(ids(&got), ids(&reference), "hit voxels after the edit");
-    let stats = compare(&reference, &got);
-    stats
-        .check(&KERNEL_VS_REFERENCE)
-        .unwrap_or_else(|e| panic!("{e}: {stats:?}"));
-    // Negative control: the render before the edit is not what we got.
-    let stale = render_reference(&host_world(s), &frame).unwrap();
-    assert_ne!(ids(&stale), ids(&got), "the edit is invisible");
-
-    // Refusals change nothing: outside the world, NaN, wrong size (also in a batch with a good
-    // chunk that must not be written either).
-    let good = host.chunk(all[0]).unwrap().clone();
-    let mut stray = good.clone();
-    stray.coord = ChunkCoord { x: 100, z: 100 };
-    let mut nan = good.clone();
-    let mut short = good.clone();
-    if let ChunkData::Dense { samples, .. } = &mut nan.data {
-        samples[3] = f32::NAN.to_bits();
-    }
-    if let ChunkData::Dense { samples, .. } = &mut short.data {
-        samples.pop();
-    }
-    let mut changed = good.clone();
-    changed.data = ChunkData::Uniform { value: 1.0 };
-    for bad in [&stray, &nan, &short] {
-        assert!(matches!(
-            b.write_chunks(&[&changed, bad]),
-            Err(BackendError::Invalid(_))
-        ));
-    }
-    let again = b.fetch_chunks(&all).unwrap();
-    for (h, g) in host.chunks().zip(&again) {
-        if let Some(d) = h.difference(g) {
-            panic!("a refused write changed the world: {d}");
-        }
-    }
-    let after = b.render(&frame, scene.kernel_config()).unwrap().pixels;
-    assert_same_pixels(&got, &after, "after refused writes");
-
-    // update_chunks with the same chunk set writes in place too (a uniform chunk made dense).
-    let back = host_world(s);
-    let coord = air.coord;
-    host.insert_chunk(back.chunk(coord).unwrap().clone());
-    let parts = b.upload_stats().partial_updates;
-    b.update_chunks(&host, &[coord]).unwrap();
-    let st = b.upload_stats();
-    assert_eq!((st.full_uploads, st.partial_updates), (full, parts + 1));
-    let g = b.fetch_chunks(&[coord]).unwrap();
-    assert!(host.chunk(coord).unwrap().difference(&g[0]).is_none());
 }

@@ -59,14 +59,7 @@ impl Default for WgpuOptions {
     }
 }
 
-/// What the last `upload_world`/`update_chunks` did (for tests and the viewer's statistics).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct UploadStats {
-    pub full_uploads: u64,
-    pub partial_uploads: u64,
-    /// Bytes written by the most recent upload or update.
-    pub last_bytes: u64,
-}
+pub use terrain_core::backend::UploadStats;
 
 pub(crate) struct WorldBuffers {
     /// The resident layout. Kinds and boxes of its records are the host's view at upload time; after
@@ -475,10 +468,6 @@ impl WgpuBackend {
         self.timer.is_some()
     }
 
-    pub fn upload_stats(&self) -> UploadStats {
-        self.stats
-    }
-
     /// Compiled kernel variants in the cache.
     pub fn pipeline_count(&self) -> usize {
         self.pipelines.len()
@@ -592,6 +581,11 @@ impl WgpuBackend {
             });
         }
         Ok(pipeline)
+    }
+
+    /// The layout of the uploaded world, if any.
+    pub fn packed(&self) -> Option<&PackedWorld> {
+        self.world.as_ref().map(|w| &w.packed)
     }
 
     /// The uploaded world's kernel variant (pages, sparse storage).
@@ -1061,6 +1055,10 @@ fn same_placement(old: &PackedWorld, new: &PackedWorld) -> bool {
 }
 
 impl Backend for WgpuBackend {
+    fn upload_stats(&self) -> UploadStats {
+        self.stats
+    }
+
     fn info(&self) -> BackendInfo {
         BackendInfo {
             backend: "wgpu",

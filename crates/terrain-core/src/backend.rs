@@ -72,6 +72,20 @@ pub struct DisplayFrame {
     pub frame_index: u64,
 }
 
+/// Counters for tests, logs and the viewer's statistics: how the world reached the device. One
+/// type for every backend (the CPU backend reports zeros).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct UploadStats {
+    /// Whole-world allocations: `upload_world`, `generate_world`, and `update_chunks` when the
+    /// chunk set or the world settings changed.
+    pub full_uploads: u64,
+    /// `update_chunks` calls and device edits that wrote the touched chunks into their slots.
+    pub partial_uploads: u64,
+    /// Bytes written from the host by the last upload, generation, update or `write_chunks`
+    /// (samples, occupancy, records and grid; device-side fills and generation do not count).
+    pub last_bytes: u64,
+}
+
 /// A stroke applied on the device.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DeviceEdit {
@@ -133,6 +147,11 @@ pub trait Backend {
     /// Device memory the backend holds for the world and its outputs, if it can tell.
     fn gpu_memory_bytes(&self) -> Option<u64> {
         None
+    }
+    /// How the world reached the device so far ([`UploadStats`]; zeros where the backend does not
+    /// count).
+    fn upload_stats(&self) -> UploadStats {
+        UploadStats::default()
     }
 
     /// Makes the world `spec` describes on the device (replacing any previous one). The GPU
