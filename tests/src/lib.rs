@@ -18,23 +18,6 @@ pub fn require_gpu() -> bool {
     std::env::var("ISOTERRA_REQUIRE_GPU").is_ok_and(|v| v == "1")
 }
 
-/// wgpu/Vulkan loaders warn without XDG_RUNTIME_DIR; give them a private one.
-fn set_runtime_dir() {
-    if std::env::var_os("XDG_RUNTIME_DIR").is_some() {
-        return;
-    }
-    let dir = std::env::temp_dir().join(format!("isoterra-xdg-{}", std::process::id()));
-    if std::fs::create_dir_all(&dir).is_ok() {
-        #[cfg(unix)]
-        {
-            use std::os::unix::fs::PermissionsExt;
-            let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
-        }
-        // Called once, before wgpu starts any thread (inside the OnceLock of `wgpu()`).
-        std::env::set_var("XDG_RUNTIME_DIR", &dir);
-    }
-}
-
 static WGPU: OnceLock<Result<Mutex<WgpuBackend>, String>> = OnceLock::new();
 static OCL: OnceLock<Result<Mutex<OclBackend>, String>> = OnceLock::new();
 
@@ -48,7 +31,7 @@ fn skip_or_fail(test: &str, what: &str, e: &str) {
 
 pub fn wgpu(test: &str) -> Option<MutexGuard<'static, WgpuBackend>> {
     let b = WGPU.get_or_init(|| {
-        set_runtime_dir();
+        render_wgpu::ensure_runtime_dir();
         WgpuBackend::new(&WgpuOptions {
             adapter: std::env::var("ISOTERRA_WGPU_ADAPTER").ok(),
             verbose: false,

@@ -80,15 +80,7 @@ fn specs() -> Vec<GenSpec> {
 }
 
 fn host_world(s: &GenSpec) -> World {
-    World::generate(
-        s.desc,
-        &s.params,
-        s.seed,
-        s.origin,
-        s.extent[0],
-        s.extent[1],
-    )
-    .unwrap()
+    s.generate_host().unwrap()
 }
 
 fn generated_world_equals_host_generation(b: &mut dyn Backend) {

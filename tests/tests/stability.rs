@@ -210,16 +210,7 @@ fn bare() -> Features {
         occupancy: true,
         bricks: true,
         tight_box: true,
-        phong: false,
-        shadows: false,
-        triplanar: false,
-        bump: false,
-        water: false,
-        reflections: false,
-        cube: false,
-        ao: false,
-        soft_shadows: false,
-        lamp: false,
+        ..Features::none()
     }
 }
 

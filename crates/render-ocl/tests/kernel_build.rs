@@ -36,21 +36,7 @@ fn variants() -> Vec<KernelConfig> {
         .into_iter()
         .map(|precision| KernelConfig::Generic { precision })
         .collect();
-    let none = Features {
-        occupancy: false,
-        bricks: false,
-        tight_box: false,
-        phong: false,
-        shadows: false,
-        triplanar: false,
-        bump: false,
-        water: false,
-        reflections: false,
-        cube: false,
-        ao: false,
-        soft_shadows: false,
-        lamp: false,
-    };
+    let none = Features::none();
     v.push(KernelConfig::Specialised {
         method: Method::Linear,
         precision: Precision::F32,

@@ -35,76 +35,23 @@ fn backend(test: &str) -> Option<MappedBackend> {
     Some(b)
 }
 
-fn spec(
-    n: u32,
-    precision: Precision,
-    seed: u64,
-    extent: [u32; 2],
-    params: GeneratorParams,
-) -> GenSpec {
+/// The world of the display tests: 3×2 chunks of 16³ in f32.
+fn world_spec() -> GenSpec {
     GenSpec {
         desc: WorldDesc {
-            chunk_size: n,
-            precision,
+            chunk_size: 16,
+            precision: Precision::F32,
             iso: 0.5,
         },
-        params,
-        seed,
+        params: GeneratorParams::for_height(16),
+        seed: 1,
         origin: ChunkCoord { x: -1, z: 2 },
-        extent,
+        extent: [3, 2],
     }
 }
 
-/// Dense chunks of several sizes and precisions; worlds of uniform chunks only (all air above a
-/// sunken ground, all solid under a raised one); and small chunks under high terrain, where solid
-/// uniform chunks and dense cave chunks mix in one world.
-fn specs() -> Vec<GenSpec> {
-    let mut sunk = GeneratorParams::for_height(8);
-    sunk.ground_level = -400.0;
-    let mut raised = GeneratorParams::for_height(8);
-    raised.ground_level = 400.0;
-    raised.cave_width = 0.0;
-    let mut mixed = GeneratorParams::for_height(8);
-    mixed.ground_level = 12.0;
-    vec![
-        spec(
-            16,
-            Precision::F32,
-            1,
-            [3, 2],
-            GeneratorParams::for_height(16),
-        ),
-        spec(8, Precision::U8, 5, [2, 3], GeneratorParams::for_height(8)),
-        spec(
-            33,
-            Precision::F16,
-            9,
-            [2, 1],
-            GeneratorParams::for_height(33),
-        ),
-        spec(
-            20,
-            Precision::U16,
-            3,
-            [1, 2],
-            GeneratorParams::for_height(20),
-        ),
-        spec(8, Precision::F32, 2, [2, 2], sunk),
-        spec(8, Precision::U8, 2, [2, 1], raised),
-        spec(8, Precision::F16, 3, [4, 4], mixed),
-    ]
-}
-
 fn host_world(s: &GenSpec) -> World {
-    World::generate(
-        s.desc,
-        &s.params,
-        s.seed,
-        s.origin,
-        s.extent[0],
-        s.extent[1],
-    )
-    .unwrap()
+    s.generate_host().unwrap()
 }
 
 /// A scene framing `s`'s world.
@@ -219,7 +166,7 @@ fn display_words_match_the_pixel_kernel_and_the_reference() {
     let Some(mut b) = backend("display_words_match_the_pixel_kernel_and_the_reference") else {
         return;
     };
-    let s = &specs()[0];
+    let s = &world_spec();
     let host = host_world(s);
     b.generate_world(s).unwrap();
     let (scene, frame) = frame_for(s, 72, 40);
@@ -275,7 +222,7 @@ fn display_hands_over_the_previous_frame_and_picks_it() {
     let Some(mut b) = backend("display_hands_over_the_previous_frame_and_picks_it") else {
         return;
     };
-    let s = &specs()[0];
+    let s = &world_spec();
     b.generate_world(s).unwrap();
     let (scene, frame) = frame_for(s, 72, 40);
     let mut other = frame;

@@ -27,3 +27,21 @@ pub use backend::{UploadStats, WgpuBackend, WgpuOptions};
 pub use compute::{BrushOutput, ComputeError, GeneratedChunks, GeneratedSamples, GpuCompute};
 pub use preprocess::{Composed, PreprocessError};
 pub use shaders::{generated_header, write_generated_header, ShaderError};
+
+/// Gives the process a private `XDG_RUNTIME_DIR` (mode 700) where it has none: the wgpu/Vulkan
+/// loaders warn without one. Call it before wgpu starts any thread (the tests call it once, inside
+/// the `OnceLock` that opens their shared backend).
+pub fn ensure_runtime_dir() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("isoterra-xdg-{}", std::process::id()));
+    if std::fs::create_dir_all(&dir).is_ok() {
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
+        }
+        std::env::set_var("XDG_RUNTIME_DIR", &dir);
+    }
+}

@@ -160,15 +160,9 @@ pub trait Backend {
     fn generate_world(&mut self, spec: &GenSpec) -> Result<Option<f64>, BackendError> {
         spec.validate()
             .map_err(|e| BackendError::Invalid(e.to_string()))?;
-        let world = World::generate(
-            spec.desc,
-            &spec.params,
-            spec.seed,
-            spec.origin,
-            spec.extent[0],
-            spec.extent[1],
-        )
-        .map_err(|e| BackendError::Invalid(e.to_string()))?;
+        let world = spec
+            .generate_host()
+            .map_err(|e| BackendError::Invalid(e.to_string()))?;
         self.upload_world(&world)?;
         Ok(None)
     }

@@ -268,6 +268,15 @@ impl Features {
             .map(|f| f.flag())
             .sum()
     }
+    /// Every feature off: the bare flat walk with no acceleration and no shading effect.
+    pub fn none() -> Features {
+        let mut f = Features::default();
+        for x in Feature::ALL {
+            x.set(&mut f, false);
+        }
+        f
+    }
+    /// Every feature on.
     pub fn all() -> Features {
         let mut f = Features::default();
         for x in Feature::ALL {

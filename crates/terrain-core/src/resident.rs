@@ -41,6 +41,19 @@ pub struct GenSpec {
 }
 
 impl GenSpec {
+    /// The world this spec describes, generated on the host (`World::generate`): the oracle of
+    /// every device generation.
+    pub fn generate_host(&self) -> Result<World, WorldError> {
+        World::generate(
+            self.desc,
+            &self.params,
+            self.seed,
+            self.origin,
+            self.extent[0],
+            self.extent[1],
+        )
+    }
+
     /// `Err` for what `World::generate` rejects: chunk size, iso, extent, generator parameters.
     pub fn validate(&self) -> Result<(), WorldError> {
         World::new(self.desc)?;

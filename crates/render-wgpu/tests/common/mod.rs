@@ -26,24 +26,6 @@ pub const METHODS: [Method; 3] = [
     Method::Exact,
 ];
 
-/// wgpu/Vulkan loaders warn without XDG_RUNTIME_DIR; give them a private one.
-fn set_runtime_dir() {
-    if std::env::var_os("XDG_RUNTIME_DIR").is_some() {
-        return;
-    }
-    let dir = std::env::temp_dir().join(format!("isoterra-xdg-{}", std::process::id()));
-    if std::fs::create_dir_all(&dir).is_ok() {
-        #[cfg(unix)]
-        {
-            use std::os::unix::fs::PermissionsExt;
-            let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
-        }
-        // Safe here: called once, before any thread of this process reads the environment through
-        // wgpu (the OnceLock below runs it before the first instance is created).
-        std::env::set_var("XDG_RUNTIME_DIR", &dir);
-    }
-}
-
 fn require_gpu() -> bool {
     std::env::var("ISOTERRA_REQUIRE_GPU").is_ok_and(|v| v == "1")
 }
@@ -54,7 +36,7 @@ static BACKEND: OnceLock<Result<Mutex<WgpuBackend>, String>> = OnceLock::new();
 /// `ISOTERRA_REQUIRE_GPU=1` a missing adapter fails the test instead.
 pub fn backend(test: &str) -> Option<MutexGuard<'static, WgpuBackend>> {
     let b = BACKEND.get_or_init(|| {
-        set_runtime_dir();
+        render_wgpu::ensure_runtime_dir();
         let adapter = std::env::var("ISOTERRA_WGPU_ADAPTER").ok();
         WgpuBackend::new(&WgpuOptions {
             adapter,
