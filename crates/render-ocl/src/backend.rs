@@ -42,7 +42,6 @@ use terrain_core::config::KernelConfig;
 use terrain_core::layout::{FrameUniform, PixelOut};
 use terrain_core::packed::{PackedWorld, Storage, WorldVariant, MAX_SAMPLE_PAGES};
 use terrain_core::resident::{record_for, resident_layout, GenSpec};
-use terrain_core::stream::{StreamSource, StreamUpdate};
 use terrain_core::world::{Chunk, ChunkCoord, World, WorldDesc};
 
 use crate::compute::{event_ms, kernel_group_size, OclCompute};
@@ -778,21 +777,8 @@ impl Backend for OclBackend {
         self.generate_resident(spec)
     }
 
-    fn stream_begin(
-        &mut self,
-        source: &StreamSource,
-        slots: usize,
-        window: [u32; 2],
-    ) -> Result<usize, BackendError> {
-        self.stream_begin_resident(source, slots, window)
-    }
-
-    fn stream_apply(
-        &mut self,
-        source: &StreamSource,
-        up: &StreamUpdate,
-    ) -> Result<(), BackendError> {
-        self.stream_apply_resident(source, up)
+    fn device_stream(&mut self) -> Option<&mut dyn terrain_core::stream::StreamDevice> {
+        Some(self)
     }
 
     fn fetch_chunks(&mut self, coords: &[ChunkCoord]) -> Result<Vec<Chunk>, BackendError> {

@@ -26,7 +26,7 @@ use terrain_core::resident::{
     chunk_from_device, occ_words, plan_generation, record_for, sample_words, GenPlan, GenSpec,
     PageBatch,
 };
-use terrain_core::stream::{StreamSource, StreamUpdate};
+use terrain_core::stream::{GenParams, StreamDevice, StreamUpdate};
 use terrain_core::world::{encode, Chunk, ChunkCoord, ChunkData, WorldDesc};
 use terrain_core::Precision;
 
@@ -239,62 +239,6 @@ impl OclBackend {
         Ok(ms)
     }
 
-    /// `Backend::stream_begin`: the pool's buffers, allocated once (`stream::pool_layout`).
-    pub fn stream_begin_resident(
-        &mut self,
-        source: &StreamSource,
-        slots: usize,
-        window: [u32; 2],
-    ) -> Result<usize, BackendError> {
-        let packed =
-            terrain_core::stream::pool_layout(&source.desc, slots, window, self.max_page_words())?;
-        self.ensure_compute()?;
-        let records = packed.records.clone();
-        let words = self.allocate_world(source.desc, packed, &records)?;
-        self.stats.full_uploads += 1;
-        self.stats.last_bytes = words as u64 * 4;
-        Ok(records.len())
-    }
-
-    /// `Backend::stream_apply`: the changed records and the grid written, the generated slots'
-    /// kernels enqueued, then the restored chunks written; nothing waited for.
-    pub fn stream_apply_resident(
-        &mut self,
-        source: &StreamSource,
-        up: &StreamUpdate,
-    ) -> Result<(), BackendError> {
-        let w = self.world.as_mut().ok_or(BackendError::NoWorld)?;
-        let (changed, gen) =
-            terrain_core::stream::prepare_apply(&w.desc, &mut w.packed, source, up)?;
-        let w = self.world.as_ref().expect("checked above");
-        let mut words = 0;
-        for s in &changed {
-            let r = &w.packed.records[*s as usize];
-            Self::write(
-                &w.records,
-                *s as usize * RECORD_WORDS,
-                bytemuck::cast_slice(std::slice::from_ref(r)),
-                "a stream record",
-            )?;
-            words += RECORD_WORDS;
-        }
-        Self::write(&w.grid, 0, &w.packed.grid, "the stream grid")?;
-        words += w.packed.grid.len();
-        if let Some((gen, occ)) = gen {
-            let batches =
-                terrain_core::stream::slot_batches(&w.desc, &w.packed, &up.generate, usize::MAX);
-            // Dropping the batch buffers is safe before the kernels finish (OpenCL's release).
-            let _ = self.enqueue_generation(&gen, &occ, &batches)?;
-        }
-        let restore: Vec<&Chunk> = up.restore.iter().collect();
-        if !restore.is_empty() {
-            self.write_resident(&restore)?;
-            words += (self.stats.last_bytes / 4) as usize;
-        }
-        self.stats.last_bytes = words as u64 * 4;
-        Ok(())
-    }
-
     /// Host copies of resident chunks: their records first, then the samples and occupancy of the
     /// dense ones and the first sample word of the uniform ones, each batch with non-blocking reads
     /// and one wait. Chunks that are not resident are left out.
@@ -377,6 +321,64 @@ impl OclBackend {
                 "a chunk record",
             )?;
             words += RECORD_WORDS + self.write_slot(i, c)?;
+        }
+        self.stats.last_bytes = words as u64 * 4;
+        Ok(())
+    }
+}
+
+/// The device half of streaming (`terrain_core::stream::StreamDevice`: the pool layout and the
+/// layout updates are computed there).
+impl StreamDevice for OclBackend {
+    fn pool_page_words(&self) -> usize {
+        self.max_page_words()
+    }
+
+    fn allocate_pool(&mut self, desc: WorldDesc, packed: PackedWorld) -> Result<(), BackendError> {
+        self.ensure_compute()?;
+        let records = packed.records.clone();
+        let words = self.allocate_world(desc, packed, &records)?;
+        self.stats.full_uploads += 1;
+        self.stats.last_bytes = words as u64 * 4;
+        Ok(())
+    }
+
+    fn held_mut(&mut self) -> Option<(WorldDesc, &mut PackedWorld)> {
+        self.world.as_mut().map(|w| (w.desc, &mut w.packed))
+    }
+
+    /// The changed records and the grid written, the generated slots'
+    /// kernels enqueued, then the restored chunks written; nothing waited for.
+    fn write_stream(
+        &mut self,
+        changed: &[u32],
+        gen: Option<GenParams>,
+        up: &StreamUpdate,
+    ) -> Result<(), BackendError> {
+        let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+        let mut words = 0;
+        for s in changed {
+            let r = &w.packed.records[*s as usize];
+            Self::write(
+                &w.records,
+                *s as usize * RECORD_WORDS,
+                bytemuck::cast_slice(std::slice::from_ref(r)),
+                "a stream record",
+            )?;
+            words += RECORD_WORDS;
+        }
+        Self::write(&w.grid, 0, &w.packed.grid, "the stream grid")?;
+        words += w.packed.grid.len();
+        if let Some((gen, occ)) = gen {
+            let batches =
+                terrain_core::stream::slot_batches(&w.desc, &w.packed, &up.generate, usize::MAX);
+            // Dropping the batch buffers is safe before the kernels finish (OpenCL's release).
+            let _ = self.enqueue_generation(&gen, &occ, &batches)?;
+        }
+        let restore: Vec<&Chunk> = up.restore.iter().collect();
+        if !restore.is_empty() {
+            self.write_resident(&restore)?;
+            words += (self.stats.last_bytes / 4) as usize;
         }
         self.stats.last_bytes = words as u64 * 4;
         Ok(())

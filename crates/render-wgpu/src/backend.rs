@@ -25,7 +25,6 @@ use terrain_core::backend::{
 use terrain_core::layout::{ChunkRecord, FrameUniform, PixelOut};
 use terrain_core::packed::{PackedWorld, Storage, WorldVariant, MAX_SAMPLE_PAGES};
 use terrain_core::resident::{record_for, resident_layout, GenSpec};
-use terrain_core::stream::{StreamSource, StreamUpdate};
 use terrain_core::world::{Chunk, ChunkCoord, ChunkData, World, WorldDesc};
 use terrain_core::KernelConfig;
 
@@ -1135,21 +1134,8 @@ impl Backend for WgpuBackend {
         self.begin_generation_resident(spec, near)
     }
 
-    fn stream_begin(
-        &mut self,
-        source: &StreamSource,
-        slots: usize,
-        window: [u32; 2],
-    ) -> Result<usize, BackendError> {
-        self.stream_begin_resident(source, slots, window)
-    }
-
-    fn stream_apply(
-        &mut self,
-        source: &StreamSource,
-        up: &StreamUpdate,
-    ) -> Result<(), BackendError> {
-        self.stream_apply_resident(source, up)
+    fn device_stream(&mut self) -> Option<&mut dyn terrain_core::stream::StreamDevice> {
+        Some(self)
     }
 
     fn step_generation(&mut self, max_chunks: usize) -> Result<(usize, usize), BackendError> {

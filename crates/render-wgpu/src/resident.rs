@@ -18,7 +18,7 @@ use terrain_core::resident::{
     chunk_from_device, plan_generation, record_for, split_groups, DeviceUndo, DeviceWorld,
     EditPlan, GenPlan, GenSpec, PageBatch, StrokePlan,
 };
-use terrain_core::stream::{StreamSource, StreamUpdate};
+use terrain_core::stream::{GenParams, StreamDevice, StreamUpdate};
 use terrain_core::world::{Chunk, ChunkCoord, ChunkData, WorldDesc};
 
 // `chunk_box` in occupancy.wgsl is `@workgroup_size(256)`.
@@ -389,73 +389,6 @@ impl WgpuBackend {
             self.generation = Some(g);
         }
         Ok(r)
-    }
-
-    /// `Backend::stream_begin`: the pool's buffers, allocated once (`stream::pool_layout`).
-    pub fn stream_begin_resident(
-        &mut self,
-        source: &StreamSource,
-        slots: usize,
-        window: [u32; 2],
-    ) -> Result<usize, BackendError> {
-        let packed =
-            terrain_core::stream::pool_layout(&source.desc, slots, window, self.max_page_words())?;
-        self.resident_kernels()?;
-        let records = packed.records.clone();
-        self.allocate_world(source.desc, packed, &records)?;
-        self.stats.full_uploads += 1;
-        Ok(records.len())
-    }
-
-    /// `Backend::stream_apply`: the changed records and the grid written, then the generated
-    /// slots' generate, occupancy and box passes in one submission, then the restored chunks.
-    pub fn stream_apply_resident(
-        &mut self,
-        source: &StreamSource,
-        up: &StreamUpdate,
-    ) -> Result<(), BackendError> {
-        let w = self.world.as_mut().ok_or(BackendError::NoWorld)?;
-        let (changed, gen) =
-            terrain_core::stream::prepare_apply(&w.desc, &mut w.packed, source, up)?;
-        let w = self.world.as_ref().expect("checked above");
-        let rec = std::mem::size_of::<ChunkRecord>() as u64;
-        let mut bytes = 0u64;
-        for s in &changed {
-            let r = &w.packed.records[*s as usize];
-            self.queue()
-                .write_buffer(&w.records, *s as u64 * rec, bytemuck::bytes_of(r));
-            bytes += rec;
-        }
-        self.queue()
-            .write_buffer(&w.grid, 0, bytemuck::cast_slice(&w.packed.grid));
-        bytes += w.packed.grid.len() as u64 * 4;
-        if let Some((gen, occ)) = gen {
-            let max_groups = self.limits().max_compute_workgroups_per_dimension;
-            let batches = terrain_core::stream::slot_batches(
-                &w.desc,
-                &w.packed,
-                &up.generate,
-                max_groups as usize,
-            );
-            let scope = self
-                .device()
-                .push_error_scope(wgpu::ErrorFilter::Validation);
-            let mut encoder =
-                self.device()
-                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                        label: Some("stream chunks"),
-                    });
-            self.encode_generation(&mut encoder, (&gen, &occ), &batches, false)?;
-            self.queue().submit([encoder.finish()]);
-            pop_scope(scope, "stream generation")?;
-        }
-        let restore: Vec<&Chunk> = up.restore.iter().collect();
-        if !restore.is_empty() {
-            self.write_resident(&restore)?;
-            bytes += self.stats.last_bytes;
-        }
-        self.stats.last_bytes = bytes;
-        Ok(())
     }
 
     /// Host copies of resident chunks: record, samples and occupancy words copied into one
@@ -1032,5 +965,74 @@ impl DeviceWorld for WgpuBackend {
         queries: &[QueryIn],
     ) -> Result<QueryBatch, BackendError> {
         self.run_query_batch(frame, kernel, queries)
+    }
+}
+
+/// The device half of streaming (`terrain_core::stream::StreamDevice`: the pool layout and the
+/// layout updates are computed there).
+impl StreamDevice for WgpuBackend {
+    fn pool_page_words(&self) -> usize {
+        self.max_page_words()
+    }
+
+    fn allocate_pool(&mut self, desc: WorldDesc, packed: PackedWorld) -> Result<(), BackendError> {
+        self.resident_kernels()?;
+        let records = packed.records.clone();
+        self.allocate_world(desc, packed, &records)?;
+        self.stats.full_uploads += 1;
+        Ok(())
+    }
+
+    fn held_mut(&mut self) -> Option<(WorldDesc, &mut PackedWorld)> {
+        self.world.as_mut().map(|w| (w.desc, &mut w.packed))
+    }
+
+    /// The changed records and the grid written, then the generated
+    /// slots' generate, occupancy and box passes in one submission, then the restored chunks.
+    fn write_stream(
+        &mut self,
+        changed: &[u32],
+        gen: Option<GenParams>,
+        up: &StreamUpdate,
+    ) -> Result<(), BackendError> {
+        let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+        let rec = std::mem::size_of::<ChunkRecord>() as u64;
+        let mut bytes = 0u64;
+        for s in changed {
+            let r = &w.packed.records[*s as usize];
+            self.queue()
+                .write_buffer(&w.records, *s as u64 * rec, bytemuck::bytes_of(r));
+            bytes += rec;
+        }
+        self.queue()
+            .write_buffer(&w.grid, 0, bytemuck::cast_slice(&w.packed.grid));
+        bytes += w.packed.grid.len() as u64 * 4;
+        if let Some((gen, occ)) = gen {
+            let max_groups = self.limits().max_compute_workgroups_per_dimension;
+            let batches = terrain_core::stream::slot_batches(
+                &w.desc,
+                &w.packed,
+                &up.generate,
+                max_groups as usize,
+            );
+            let scope = self
+                .device()
+                .push_error_scope(wgpu::ErrorFilter::Validation);
+            let mut encoder =
+                self.device()
+                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                        label: Some("stream chunks"),
+                    });
+            self.encode_generation(&mut encoder, (&gen, &occ), &batches, false)?;
+            self.queue().submit([encoder.finish()]);
+            pop_scope(scope, "stream generation")?;
+        }
+        let restore: Vec<&Chunk> = up.restore.iter().collect();
+        if !restore.is_empty() {
+            self.write_resident(&restore)?;
+            bytes += self.stats.last_bytes;
+        }
+        self.stats.last_bytes = bytes;
+        Ok(())
     }
 }

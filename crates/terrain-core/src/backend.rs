@@ -191,11 +191,10 @@ pub trait Backend {
         slots: usize,
         window: [u32; 2],
     ) -> Result<usize, BackendError> {
-        let _ = (source, slots, window);
-        Err(BackendError::Unsupported {
-            backend: "this",
-            what: "stream a world",
-        })
+        match self.device_stream() {
+            Some(d) => crate::stream::device_begin(d, source, slots, window),
+            None => Err(no_streaming()),
+        }
     }
 
     /// Streaming: points the grid at `up`'s window, gives its slots their new chunks, makes the
@@ -205,11 +204,16 @@ pub trait Backend {
         source: &StreamSource,
         up: &StreamUpdate,
     ) -> Result<(), BackendError> {
-        let _ = (source, up);
-        Err(BackendError::Unsupported {
-            backend: "this",
-            what: "stream a world",
-        })
+        match self.device_stream() {
+            Some(d) => crate::stream::device_apply(d, source, up),
+            None => Err(no_streaming()),
+        }
+    }
+
+    /// The device half of streaming (GPU backends; `None`: the backend streams itself or not at
+    /// all).
+    fn device_stream(&mut self) -> Option<&mut dyn crate::stream::StreamDevice> {
+        None
     }
 
     /// Host copies of the resident chunks `coords` (read back from the device by GPU backends);
@@ -315,6 +319,13 @@ pub trait Backend {
     /// backend edits host copies, and answers queries itself or not at all).
     fn device_world(&mut self) -> Option<&mut dyn crate::resident::DeviceWorld> {
         None
+    }
+}
+
+fn no_streaming() -> BackendError {
+    BackendError::Unsupported {
+        backend: "this",
+        what: "stream a world",
     }
 }
 

@@ -691,6 +691,54 @@ pub fn apply_to_layout(
 /// The generator's and the occupancy pass's parameters of a stream's chunks.
 pub type GenParams = (GenUniform, OccParams);
 
+/// The device half of streaming for a GPU backend: [`crate::Backend`]'s `stream_begin` and
+/// `stream_apply` are provided on top of it ([`device_begin`], [`device_apply`]: the pool layout and
+/// the layout update, written once); an implementation allocates and writes what they computed.
+pub trait StreamDevice {
+    /// The most words one sample page may hold on this device (the pool is paged by it).
+    fn pool_page_words(&self) -> usize;
+    /// Allocates the pool `packed` ([`pool_layout`]: every slot dense, the grid empty) with its
+    /// records and grid, and builds what generating into it needs.
+    fn allocate_pool(&mut self, desc: WorldDesc, packed: PackedWorld) -> Result<(), BackendError>;
+    /// The held world's description and layout, the layout mutable (an update re-points records
+    /// and the grid).
+    fn held_mut(&mut self) -> Option<(WorldDesc, &mut PackedWorld)>;
+    /// Writes the records `changed` and the grid of the held layout, runs the generation of
+    /// `up.generate`'s slots with `gen`, and writes `up.restore`'s chunks; nothing waited for.
+    fn write_stream(
+        &mut self,
+        changed: &[u32],
+        gen: Option<GenParams>,
+        up: &StreamUpdate,
+    ) -> Result<(), BackendError>;
+}
+
+/// `Backend::stream_begin` of a GPU backend: the pool laid out for this device and allocated
+/// once; returns its slots.
+pub fn device_begin(
+    d: &mut dyn StreamDevice,
+    source: &StreamSource,
+    slots: usize,
+    window: [u32; 2],
+) -> Result<usize, BackendError> {
+    let packed = pool_layout(&source.desc, slots, window, d.pool_page_words())?;
+    let n = packed.records.len();
+    d.allocate_pool(source.desc, packed)?;
+    Ok(n)
+}
+
+/// `Backend::stream_apply` of a GPU backend: the update applied to the held layout
+/// ([`prepare_apply`]), then written to the device.
+pub fn device_apply(
+    d: &mut dyn StreamDevice,
+    source: &StreamSource,
+    up: &StreamUpdate,
+) -> Result<(), BackendError> {
+    let (desc, packed) = d.held_mut().ok_or(BackendError::NoWorld)?;
+    let (changed, gen) = prepare_apply(&desc, packed, source, up)?;
+    d.write_stream(&changed, gen, up)
+}
+
 /// What a device backend does first in `stream_apply`: checks that `up` is for this world and
 /// applies it to the host layout (nothing on the device changes on an error). Returns the slots
 /// whose records to write and, when `up` generates chunks, the generator's and the occupancy
