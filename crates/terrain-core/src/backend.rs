@@ -5,7 +5,7 @@ use crate::config::KernelConfig;
 use crate::edit::Stroke;
 use crate::layout::QueryIn;
 use crate::layout::{FrameUniform, PixelOut, MISS_DISTANCE};
-use crate::packed::{PackedWorld, PagePolicy, Storage, WorldVariant};
+use crate::packed::{PackedWorld, PagePolicy, Storage};
 use crate::query::{check_query_batch, QueryBatch};
 use crate::reference::query::query_batch;
 use crate::reference::render::render_frame;
@@ -31,31 +31,7 @@ pub struct RenderedFrame {
     pub gpu_ms: Option<f64>,
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum BackendError {
-    #[error("no suitable device: {0}")]
-    NoDevice(String),
-    #[error("kernel `{kernel}` failed to build:\n{log}")]
-    Build { kernel: String, log: String },
-    #[error(transparent)]
-    Pack(#[from] crate::packed::PackError),
-    #[error("frame does not match kernel variant `{0}`")]
-    VariantMismatch(String),
-    #[error("no world uploaded")]
-    NoWorld,
-    #[error("invalid input: {0}")]
-    Invalid(String),
-    #[error("the {backend} backend cannot {what}")]
-    Unsupported {
-        backend: &'static str,
-        what: &'static str,
-    },
-    #[error("{backend} device error: {message}")]
-    Device {
-        backend: &'static str,
-        message: String,
-    },
-}
+pub use crate::error::BackendError;
 
 /// One displayed frame (a `DISPLAY` kernel: colour and hit distance per pixel, no `PixelOut`).
 #[derive(Clone, Debug, Default)]
@@ -86,13 +62,7 @@ pub struct UploadStats {
     pub last_bytes: u64,
 }
 
-/// A stroke applied on the device.
-#[derive(Clone, Debug, PartialEq)]
-pub struct DeviceEdit {
-    /// Chunks whose samples the stroke's box reaches (written on the device).
-    pub touched: Vec<ChunkCoord>,
-    pub undo: crate::resident::DeviceUndo,
-}
+pub use crate::resident::DeviceEdit;
 
 /// What a display frame left for picking: the hit distance of a pixel.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -336,27 +306,7 @@ fn no_device_edits() -> BackendError {
     }
 }
 
-/// `Err(VariantMismatch)` unless kernel variant `kernel` may run `frame` ([`KernelConfig::accepts`]):
-/// the first check of every backend's render, display and query calls.
-pub fn check_variant(kernel: KernelConfig, frame: &FrameUniform) -> Result<(), BackendError> {
-    if !kernel.accepts(frame) {
-        return Err(BackendError::VariantMismatch(kernel.label()));
-    }
-    Ok(())
-}
-
-/// `Err` naming `backend` for a sparsely stored world: the resident edit and fetch paths of the GPU
-/// backends address dense slots.
-pub fn refuse_sparse(backend: &'static str, world: WorldVariant) -> Result<(), BackendError> {
-    if world.sparse {
-        return Err(BackendError::Unsupported {
-            backend,
-            what: "edit or fetch chunks of a sparsely stored world on the device (edit the host \
-                   world and upload it again)",
-        });
-    }
-    Ok(())
-}
+pub use crate::error::{check_variant, refuse_sparse};
 
 /// What a GPU backend uploads for `world` stored as `storage`, in pages of at most
 /// `max_page_words`: the layout, its records, the occupancy buffer and every page's words.

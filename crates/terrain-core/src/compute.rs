@@ -2,8 +2,8 @@
 //! (`render_wgpu::compute`, `render_ocl::compute`): the kernels' uniform layout, their outputs and
 //! errors. The kernels' CPU twins are `reference::generate` and `reference::brush`.
 
-use crate::backend::BackendError;
 use crate::config::Precision;
+use crate::error::BackendError;
 use crate::generator::{GeneratorParams, ParamError};
 use crate::layout::MAX_OCTAVES;
 use crate::layout::{BrushUniform, BRUSH_MAX_POINTS};

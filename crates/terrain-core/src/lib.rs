@@ -14,6 +14,7 @@ pub mod compare;
 pub mod compute;
 pub mod config;
 pub mod edit;
+pub mod error;
 pub mod generator;
 pub mod kernels;
 pub mod layout;

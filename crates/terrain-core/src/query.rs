@@ -7,7 +7,7 @@
 //! up to the device's `sqrt`/division ULPs (the twin's module doc). A batch is checked whole
 //! ([`check_queries`]) so that a refused call dispatches nothing.
 
-use crate::backend::{check_variant, BackendError};
+use crate::error::{check_variant, BackendError};
 use crate::layout::*;
 use crate::packed::PackedWorld;
 use crate::world::WorldDesc;

@@ -16,9 +16,9 @@
 //! - **Host copies are fetched** ([`chunk_from_device`]) only when something needs them (a save, an
 //!   edit on the host, the CPU backend), and only for the chunks asked for.
 
-use crate::backend::BackendError;
 use crate::compute::GenUniform;
 use crate::edit::{BrushDispatch, Stroke, StrokeError};
+use crate::error::BackendError;
 use crate::generator::GeneratorParams;
 use crate::layout::{ChunkRecord, EditParams, OccParams, CHUNK_DENSE, NO_CHUNK};
 use crate::occupancy::Occupancy;
@@ -629,6 +629,14 @@ pub fn chunk_from_device(
     Chunk { coord, data }
 }
 
+/// A stroke applied on the device.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DeviceEdit {
+    /// Chunks whose samples the stroke's box reaches (written on the device).
+    pub touched: Vec<ChunkCoord>,
+    pub undo: crate::resident::DeviceUndo,
+}
+
 /// The device half of the resident world's edit and query paths. [`crate::Backend`]'s
 /// `device_stroke`, `take_undo`, `device_restore`, `edit_gpu_ms` and `query` are provided on top
 /// of it ([`device_stroke`], [`device_restore`], [`device_query`]: the checks and plans, written
@@ -643,7 +651,7 @@ pub trait DeviceWorld {
     fn max_box_words(&self) -> u64;
     /// Runs the planned stroke: gather, brush, scatter, occupancy and boxes, with the replaced
     /// values read back off the critical path for undo.
-    fn run_stroke(&mut self, sp: &StrokePlan) -> Result<crate::backend::DeviceEdit, BackendError>;
+    fn run_stroke(&mut self, sp: &StrokePlan) -> Result<DeviceEdit, BackendError>;
     /// The values a stroke replaced ([`crate::Backend::take_undo`]).
     fn take_undo(&mut self, ticket: u64) -> Result<Vec<f32>, BackendError>;
     /// Device time of stroke `ticket`, once its read-back has arrived.
@@ -664,7 +672,7 @@ pub trait DeviceWorld {
 /// dense slots).
 fn check_edit(d: &dyn DeviceWorld) -> Result<(&WorldDesc, &PackedWorld), BackendError> {
     let (desc, packed) = d.held().ok_or(BackendError::NoWorld)?;
-    crate::backend::refuse_sparse(d.name(), crate::packed::WorldVariant::of(packed))?;
+    crate::error::refuse_sparse(d.name(), crate::packed::WorldVariant::of(packed))?;
     Ok((desc, packed))
 }
 
@@ -689,7 +697,7 @@ fn check_box(d: &dyn DeviceWorld, plan: &EditPlan) -> Result<(), BackendError> {
 pub fn device_stroke(
     d: &mut dyn DeviceWorld,
     stroke: &Stroke,
-) -> Result<Option<crate::backend::DeviceEdit>, BackendError> {
+) -> Result<Option<DeviceEdit>, BackendError> {
     let (desc, packed) = check_edit(d)?;
     let Some(sp) =
         plan_stroke(desc, packed, stroke).map_err(|e| BackendError::Invalid(e.to_string()))?
