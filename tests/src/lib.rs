@@ -256,16 +256,22 @@ pub fn hand_frame(
     let mut f = *base;
     let o = f.frame_origin;
     // Integer differences: the camera sits exactly on a voxel corner in frame coordinates too.
-    f.cam_pos = [
+    let cam = [
         (pos[0] - o[0]) as f32,
         (pos[1] - o[1]) as f32,
         (pos[2] - o[2]) as f32,
-        0.0,
     ];
+    aim(&mut f, cam, fwd, right, up);
+    f
+}
+
+/// Puts `f`'s camera at `cam` (frame coordinates) with the given forward, right and up vectors
+/// (already scaled by the field of view).
+pub fn aim(f: &mut FrameUniform, cam: [f32; 3], fwd: [f32; 3], right: [f32; 3], up: [f32; 3]) {
+    f.cam_pos = [cam[0], cam[1], cam[2], 0.0];
     f.cam_forward = [fwd[0], fwd[1], fwd[2], 0.0];
     f.cam_right = [right[0], right[1], right[2], 0.0];
     f.cam_up = [up[0], up[1], up[2], 0.0];
-    f
 }
 
 /// The axis tests' cameras over `world` (frames of [`AXIS_SIZE`]² from `base`): rays parallel to

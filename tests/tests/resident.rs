@@ -205,18 +205,12 @@ fn generated_world_renders_like_the_uploaded_one(b: &mut dyn Backend) {
     }
 }
 
-fn write_chunks_round_trip(b: &mut dyn Backend) {
-    let s = &specs()[0];
-    b.generate_world(s).unwrap();
-    let all = s.coords();
-    let mut host = World::new(s.desc).unwrap();
-    for c in b.fetch_chunks(&all).unwrap() {
-        host.insert_chunk(c);
-    }
-    // Dig a pit across the corner of four chunks (n = 16, origin (-1, 2)).
+/// Digs a pit of radius 5 across the corner of four chunks of `s`'s world (n = 16, origin
+/// (-1, 2)) in `host`; returns the chunks it touched.
+fn dig_pit(host: &mut World, s: &GenSpec) -> Vec<ChunkCoord> {
     let n = s.desc.chunk_size as i32;
     let c = [0, n / 2, 3 * n];
-    let touched = host.modify_box(
+    host.modify_box(
         [c[0] - 5, c[1] - 5, c[2] - 5],
         [c[0] + 5, c[1] + 5, c[2] + 5],
         |p, old| {
@@ -227,7 +221,18 @@ fn write_chunks_round_trip(b: &mut dyn Backend) {
                 old
             }
         },
-    );
+    )
+}
+
+fn write_chunks_round_trip(b: &mut dyn Backend) {
+    let s = &specs()[0];
+    b.generate_world(s).unwrap();
+    let all = s.coords();
+    let mut host = World::new(s.desc).unwrap();
+    for c in b.fetch_chunks(&all).unwrap() {
+        host.insert_chunk(c);
+    }
+    let touched = dig_pit(&mut host, s);
     assert_eq!(touched.len(), 4, "{touched:?}");
     let chunks: Vec<&Chunk> = touched.iter().map(|c| host.chunk(*c).unwrap()).collect();
     b.write_chunks(&chunks).unwrap();
@@ -587,20 +592,7 @@ fn write_chunks_in_place_and_refusals(b: &mut dyn GpuBackend) {
     for c in b.fetch_chunks(&all).unwrap() {
         host.insert_chunk(c);
     }
-    let n = s.desc.chunk_size as i32;
-    let c = [0, n / 2, 3 * n];
-    let touched = host.modify_box(
-        [c[0] - 5, c[1] - 5, c[2] - 5],
-        [c[0] + 5, c[1] + 5, c[2] + 5],
-        |p, old| {
-            let d = ((p[0] - c[0]).pow(2) + (p[1] - c[1]).pow(2) + (p[2] - c[2]).pow(2)) as f32;
-            if d < 25.0 {
-                0.0
-            } else {
-                old
-            }
-        },
-    );
+    let touched = dig_pit(&mut host, s);
     let air = Chunk {
         coord: all[5],
         data: ChunkData::Uniform { value: 0.0 },

@@ -254,15 +254,12 @@ fn hand(
     );
     let o = [pos[0].floor(), pos[1].floor(), pos[2].floor()];
     f.frame_origin = [o[0] as i32, o[1] as i32, o[2] as i32, 0];
-    f.cam_pos = [
+    let cam = [
         (pos[0] - o[0]) as f32,
         (pos[1] - o[1]) as f32,
         (pos[2] - o[2]) as f32,
-        0.0,
     ];
-    f.cam_forward = [fwd[0], fwd[1], fwd[2], 0.0];
-    f.cam_right = [right[0], right[1], right[2], 0.0];
-    f.cam_up = [up[0], up[1], up[2], 0.0];
+    isoterra_tests::aim(&mut f, cam, fwd, right, up);
     f
 }
 
