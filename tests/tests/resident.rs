@@ -205,6 +205,17 @@ fn generated_world_renders_like_the_uploaded_one(b: &mut dyn Backend) {
     }
 }
 
+/// Generates `s` on `b` and fetches a host copy of every chunk: (the coordinates, the copy).
+fn generated_copy(b: &mut (impl Backend + ?Sized), s: &GenSpec) -> (Vec<ChunkCoord>, World) {
+    b.generate_world(s).unwrap();
+    let all = s.coords();
+    let mut host = World::new(s.desc).unwrap();
+    for c in b.fetch_chunks(&all).unwrap() {
+        host.insert_chunk(c);
+    }
+    (all, host)
+}
+
 /// Digs a pit of radius 5 across the corner of four chunks of `s`'s world (n = 16, origin
 /// (-1, 2)) in `host`; returns the chunks it touched.
 fn dig_pit(host: &mut World, s: &GenSpec) -> Vec<ChunkCoord> {
@@ -226,12 +237,7 @@ fn dig_pit(host: &mut World, s: &GenSpec) -> Vec<ChunkCoord> {
 
 fn write_chunks_round_trip(b: &mut dyn Backend) {
     let s = &specs()[0];
-    b.generate_world(s).unwrap();
-    let all = s.coords();
-    let mut host = World::new(s.desc).unwrap();
-    for c in b.fetch_chunks(&all).unwrap() {
-        host.insert_chunk(c);
-    }
+    let (all, mut host) = generated_copy(b, s);
     let touched = dig_pit(&mut host, s);
     assert_eq!(touched.len(), 4, "{touched:?}");
     let chunks: Vec<&Chunk> = touched.iter().map(|c| host.chunk(*c).unwrap()).collect();
@@ -586,12 +592,7 @@ fn generation_over_several_pages(b: &mut dyn GpuBackend) {
 fn write_chunks_in_place_and_refusals(b: &mut dyn GpuBackend) {
     use terrain_core::backend::BackendError;
     let s = &specs()[0];
-    b.generate_world(s).unwrap();
-    let all = s.coords();
-    let mut host = World::new(s.desc).unwrap();
-    for c in b.fetch_chunks(&all).unwrap() {
-        host.insert_chunk(c);
-    }
+    let (all, mut host) = generated_copy(b, s);
     let touched = dig_pit(&mut host, s);
     let air = Chunk {
         coord: all[5],

@@ -1034,30 +1034,11 @@ fn course_fingerprint() {
             let n = w.chunk_size() as f64;
             let at = DVec3::new(next() * size, 1.1 * next() * n, next() * size);
             let mut wk = Walker::new(at);
-            let dir = DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5).normalize_or_zero();
-            wk.velocity = dir * if next() < 0.5 { 500.0 } else { 20.0 } * next();
-            let input = WalkInput {
-                wish_dir_xz: DVec2::new(next() * 2.0 - 1.0, next() * 2.0 - 1.0),
-                jump: next() < 0.5,
-            };
-            let hz = 10.0 + 230.0 * next();
-            for _ in 0..15 {
-                if next() < 0.15 {
-                    let c = wk.position
-                        + DVec3::new(next() * 6.0 - 3.0, next() * 6.0 - 3.0, next() * 6.0 - 3.0);
-                    let kind = if next() < 0.5 {
-                        BrushKind::Add
-                    } else {
-                        BrushKind::Remove
-                    };
-                    let r = (1.0 + 3.0 * next()) as f32;
-                    apply_stroke(&mut w, &Stroke::sphere(kind, [c.x, c.y, c.z], r)).unwrap();
-                }
-                wk.step(&w, input, 1.0 / hz);
+            random_walk(&mut w, &mut wk, &mut next, |_, wk| {
                 for v in [wk.position, wk.velocity] {
                     v.to_array().iter().for_each(|x| eat(x.to_bits()));
                 }
-            }
+            });
             for _ in 0..10 {
                 let r = 0.2 + 0.8 * next();
                 let from = DVec3::new(next() * size, next() * n, next() * size);
@@ -1113,6 +1094,39 @@ fn penetration(w: &World, c: &Capsule) -> Option<f64> {
     None
 }
 
+/// 15 steps of `wk` on `w` at a random rate (10–240 Hz) with a random velocity (up to 500
+/// voxels/s) and input, a random stroke near the walker before some of them; `after` sees the
+/// world and the walker after each step.
+fn random_walk(
+    w: &mut World,
+    wk: &mut Walker,
+    next: &mut impl FnMut() -> f64,
+    mut after: impl FnMut(&World, &Walker),
+) {
+    let dir = DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5).normalize_or_zero();
+    wk.velocity = dir * if next() < 0.5 { 500.0 } else { 20.0 } * next();
+    let input = WalkInput {
+        wish_dir_xz: DVec2::new(next() * 2.0 - 1.0, next() * 2.0 - 1.0),
+        jump: next() < 0.5,
+    };
+    let hz = 10.0 + 230.0 * next();
+    for _ in 0..15 {
+        if next() < 0.15 {
+            let c = wk.position
+                + DVec3::new(next() * 6.0 - 3.0, next() * 6.0 - 3.0, next() * 6.0 - 3.0);
+            let kind = if next() < 0.5 {
+                BrushKind::Add
+            } else {
+                BrushKind::Remove
+            };
+            let r = (1.0 + 3.0 * next()) as f32;
+            apply_stroke(w, &Stroke::sphere(kind, [c.x, c.y, c.z], r)).unwrap();
+        }
+        wk.step(w, input, 1.0 / hz);
+        after(w, wk);
+    }
+}
+
 /// Not a pass/fail test: the deepest penetration over many random walks with edits
 /// (`CASES=500 cargo test --release -- --ignored --nocapture penetration_survey`).
 #[test]
@@ -1137,32 +1151,13 @@ fn penetration_survey() {
                 1.1 * next() * n,
                 (0.05 + 0.9 * next()) * size,
             ));
-            let dir = DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5).normalize_or_zero();
-            wk.velocity = dir * if next() < 0.5 { 500.0 } else { 20.0 } * next();
-            let input = WalkInput {
-                wish_dir_xz: DVec2::new(next() * 2.0 - 1.0, next() * 2.0 - 1.0),
-                jump: next() < 0.5,
-            };
-            let hz = 10.0 + 230.0 * next();
-            for _ in 0..15 {
-                if next() < 0.15 {
-                    let c = wk.position
-                        + DVec3::new(next() * 6.0 - 3.0, next() * 6.0 - 3.0, next() * 6.0 - 3.0);
-                    let kind = if next() < 0.5 {
-                        BrushKind::Add
-                    } else {
-                        BrushKind::Remove
-                    };
-                    let r = (1.0 + 3.0 * next()) as f32;
-                    apply_stroke(&mut w, &Stroke::sphere(kind, [c.x, c.y, c.z], r)).unwrap();
-                }
-                wk.step(&w, input, 1.0 / hz);
+            random_walk(&mut w, &mut wk, &mut next, |w, wk| {
                 steps += 1;
-                if let Some(d) = penetration(&w, &wk.capsule()) {
+                if let Some(d) = penetration(w, &wk.capsule()) {
                     touching += 1;
                     worst = worst.max(d);
                 }
-            }
+            });
         }
         println!(
             "world {wi}: {steps} steps, {touching} with solid within r, deepest {worst:.3} voxels"
