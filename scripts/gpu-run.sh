@@ -4,7 +4,8 @@
 #   interactive  `bench --sections interactive` (presented frames, launch to first frame, strokes)
 #   render       `bench --sections render` (the thesis table, bricks, specialisation, memory)
 #   queries      `bench --sections queries` (100 000 rays / sphere casts per dispatch, issue 16)
-#   tests        every GPU test binary in dist/, full output in one log + a pass/fail summary
+#   tests        every GPU test binary in dist/ (or those matching $TESTS), full output in one log +
+#                a pass/fail summary
 #   compare      cpu vs wgpu vs ocl on every preset at 1920x1080
 #   accuracy     the accuracy report of every method x precision on both backends (+ lighting rows)
 #   pictures     the README's pictures at 1920x1080 (wgpu): overview, overview and cave with AO
@@ -38,13 +39,15 @@ for stage in $STAGES; do
       timeout ${T_FLIGHT:-300} $B bench --sections flight ${FLIGHT_ARGS:-} --out "$OUT/bench-flight.json" \
         --md "$OUT/BENCH-FLIGHT.md" 2>&1 | quiet > "$OUT/bench-flight.log" ;;
     render)
-      timeout ${T_RENDER:-300} $B bench --sections render ${BENCH_ARGS:-} --out "$OUT/bench-render.json" \
+      timeout ${T_RENDER:-420} $B bench --sections render ${BENCH_ARGS:-} --out "$OUT/bench-render.json" \
         --md "$OUT/BENCH-RENDER.md" 2>&1 | quiet > "$OUT/bench-render.log" ;;
     queries)
       timeout ${T_QUERIES:-200} $B bench --sections queries --out "$OUT/bench-queries.json" \
         --md "$OUT/BENCH-QUERIES.md" 2>&1 | quiet > "$OUT/bench-queries.log" ;;
     tests)
-      for t in dist/test-*; do
+      # TESTS: a shell pattern of binaries to run (default all), e.g. TESTS="*-compute *-fetch".
+      for t in $(cd dist && ls test-* | while read -r n; do for p in ${TESTS:-*}; do
+                   case $n in $p) echo "dist/$n"; break ;; esac; done; done); do
         echo "## $t"
         timeout ${T_TEST:-120} "$t" 2>&1; echo "## exit $? $t"
       done > "$OUT/tests.log" 2>&1
