@@ -465,7 +465,10 @@ impl OclBackend {
 
     /// `Err` for a sparsely stored world (`terrain_core::backend::refuse_sparse`).
     fn refuse_sparse(&self) -> Result<(), BackendError> {
-        terrain_core::backend::refuse_sparse("opencl", self.world_variant())
+        terrain_core::backend::refuse_sparse(
+            terrain_core::resident::DeviceWorld::name(self),
+            self.world_variant(),
+        )
     }
 
     /// The uploaded world's kernel variant (pages, sparse storage).

@@ -544,7 +544,10 @@ impl WgpuBackend {
 
     /// `Err` for a sparsely stored world (`terrain_core::backend::refuse_sparse`).
     fn refuse_sparse(&self) -> Result<(), BackendError> {
-        terrain_core::backend::refuse_sparse("wgpu", self.world_variant())
+        terrain_core::backend::refuse_sparse(
+            terrain_core::resident::DeviceWorld::name(self),
+            self.world_variant(),
+        )
     }
 
     /// A compute pipeline of `entry` in the composed WGSL `text` on `layout`; a validation error

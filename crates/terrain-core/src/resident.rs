@@ -634,7 +634,7 @@ pub fn chunk_from_device(
 pub struct DeviceEdit {
     /// Chunks whose samples the stroke's box reaches (written on the device).
     pub touched: Vec<ChunkCoord>,
-    pub undo: crate::resident::DeviceUndo,
+    pub undo: DeviceUndo,
 }
 
 /// The device half of the resident world's edit and query paths. [`crate::Backend`]'s

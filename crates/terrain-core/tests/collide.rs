@@ -73,6 +73,17 @@ fn extent(w: &World) -> f64 {
     ((hi.x - lo.x) as u32 * w.chunk_size()) as f64
 }
 
+/// A xorshift64 sequence of uniform numbers in [0, 1) from `seed` (the random walks' and casts'
+/// source: the same seed gives the same cases).
+fn xorshift(mut rng: u64) -> impl FnMut() -> f64 {
+    move || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        (rng >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
 // ------------------------------------------------------------------------------------------------
 // The reference overlap test
 // ------------------------------------------------------------------------------------------------
@@ -399,13 +410,7 @@ fn random_rays_agree_with_the_renderer_and_an_f64_march() {
         ..Default::default()
     };
     let mut renderer_checked = 0;
-    let mut rng = 0x9E37_79B9_7F4A_7C15u64;
-    let mut next = || {
-        rng ^= rng << 13;
-        rng ^= rng >> 7;
-        rng ^= rng << 17;
-        (rng >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut next = xorshift(0x9E37_79B9_7F4A_7C15u64);
     let (mut hits, mut grazes) = (0, 0);
     for i in 0..600 {
         let o = DVec3::new(
@@ -1014,13 +1019,7 @@ fn course_fingerprint() {
     }
     // Random walks with edits and random sphere casts on the property tests' terrains (the paths
     // the course does not take: push-out, fast falls, buried starts).
-    let mut rng = 0x2545_f491_4f6c_dd1du64;
-    let mut next = || {
-        rng ^= rng << 13;
-        rng ^= rng >> 7;
-        rng ^= rng << 17;
-        (rng >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut next = xorshift(0x2545_f491_4f6c_dd1du64);
     for (wi, base_world) in terrains().iter().enumerate() {
         let mut h = 0xcbf2_9ce4_8422_2325u64;
         let mut eat = |x: u64| {
@@ -1133,13 +1132,7 @@ fn random_walk(
 #[ignore]
 fn penetration_survey() {
     let cases: usize = std::env::var("CASES").map_or(150, |v| v.parse().unwrap());
-    let mut rng = 0x1234_5678_9abc_def1u64;
-    let mut next = || {
-        rng ^= rng << 13;
-        rng ^= rng >> 7;
-        rng ^= rng << 17;
-        (rng >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut next = xorshift(0x1234_5678_9abc_def1u64);
     for (wi, base_world) in terrains().iter().enumerate() {
         let (mut worst, mut touching, mut steps) = (0.0f64, 0, 0);
         for _ in 0..cases {
