@@ -375,12 +375,13 @@ impl StreamDevice for OclBackend {
             // Dropping the batch buffers is safe before the kernels finish (OpenCL's release).
             let _ = self.enqueue_generation(&gen, &occ, &batches)?;
         }
+        let mut bytes = words as u64 * 4;
         let restore: Vec<&Chunk> = up.restore.iter().collect();
         if !restore.is_empty() {
             self.write_resident(&restore)?;
-            words += (self.stats.last_bytes / 4) as usize;
+            bytes += self.stats.last_bytes;
         }
-        self.stats.last_bytes = words as u64 * 4;
+        self.stats.last_bytes = bytes;
         Ok(())
     }
 }
