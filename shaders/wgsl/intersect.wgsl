@@ -22,7 +22,7 @@ fn inside(g: f32) -> bool {
 
 // Root of the line through (a, ga), (b, gb); requires `inside(ga) != inside(gb)` (so ga != gb).
 fn secant(a: f32, b: f32, ga: f32, gb: f32) -> f32 {
-    return a + exact((b - a) * (ga / (ga - gb)));
+    return a + exact((b - a) * div_rn(ga, ga - gb));
 }
 
 #if GENERIC || METHOD == METHOD_LINEAR
@@ -118,16 +118,16 @@ fn derivative_roots(k: vec4<f32>) -> vec2<f32> {
     if (abs(qa) > 1.0e-20f) {
         let disc = exact(qb * qb) - exact(4.0f * qa * qc);
         if (disc >= 0.0f) {
-            let sq = sqrt(disc);
+            let sq = sqrt_rn(disc);
             // Feeds only divisions and a comparison.
             let q = -0.5f * (qb + select(-sq, sq, qb >= 0.0f));
             if (abs(q) > 1.0e-30f) {
-                r1 = q / qa;
-                r2 = qc / q;
+                r1 = div_rn(q, qa);
+                r2 = div_rn(qc, q);
             }
         }
     } else if (abs(qb) > 1.0e-20f) {
-        r1 = -qc / qb;
+        r1 = div_rn(-qc, qb);
         r2 = r1;
     }
     let c1 = clamp(r1, 0.0f, 1.0f);

@@ -21,8 +21,8 @@ fn point_record(p: vec3<f32>) -> u32 {
     if (p.x < lo.x || p.y < lo.y || p.z < lo.z || p.x > hi.x || p.y > hi.y || p.z > hi.z) {
         return NO_CHUNK;
     }
-    let cx = clamp(i32(floor((p.x - lo.x) / nf)), 0i, frame.grid.z - 1i);
-    let cz = clamp(i32(floor((p.z - lo.z) / nf)), 0i, frame.grid.w - 1i);
+    let cx = clamp(i32(floor(div_rn(p.x - lo.x, nf))), 0i, frame.grid.z - 1i);
+    let cz = clamp(i32(floor(div_rn(p.z - lo.z, nf))), 0i, frame.grid.w - 1i);
     return grid[u32(cz * frame.grid.z + cx)]; // fma-safe: integer
 }
 
@@ -165,9 +165,9 @@ fn contact_normal(c: vec3<f32>, r: f32, disp: vec3<f32>) -> vec3<f32> {
         if (m2 < 1.0e-12f) {
             return vec3<f32>(0.0f, 1.0f, 0.0f);
         }
-        return -disp * (1.0f / sqrt(m2));
+        return -disp * div_rn(1.0f, sqrt_rn(m2));
     }
-    let dir = sum * (1.0f / sqrt(len2));
+    let dir = sum * div_rn(1.0f, sqrt_rn(len2));
     let p = c + exact3(dir * r);
     let ri = point_record(p);
     if (ri != NO_CHUNK) {
@@ -177,7 +177,7 @@ fn contact_normal(c: vec3<f32>, r: f32, disp: vec3<f32>) -> vec3<f32> {
             let g = density_gradient(rec, l, cell_of(l));
             let g2 = dot3(g, g);
             if (g2 >= 1.0e-24f) {
-                return -g * (1.0f / sqrt(g2));
+                return -g * div_rn(1.0f, sqrt_rn(g2));
             }
         }
     }
@@ -200,17 +200,17 @@ fn sphere_cast(q: QueryIn) -> QueryOut {
         res.normal = vec4<f32>(contact_normal(c0, r, disp), 0.0f);
         return res;
     }
-    let len = sqrt(dot3(disp, disp));
+    let len = sqrt_rn(dot3(disp, disp));
     let h = r * 0.5f;
-    let need = min(ceil(len / h), f32(QUERY_MAX_MARCH + 1u));
+    let need = min(ceil(div_rn(len, h)), f32(QUERY_MAX_MARCH + 1u));
     let n = min(u32(need), QUERY_MAX_MARCH);
     let cut = need > f32(QUERY_MAX_MARCH);
     var s_step = 0.0f;
     if (n != 0u) {
         if (cut) {
-            s_step = h / len;
+            s_step = div_rn(h, len);
         } else {
-            s_step = 1.0f / f32(n);
+            s_step = div_rn(1.0f, f32(n));
         }
     }
     // `lo`: the last fraction found free; `hi`: the first found overlapping (< 0: none).

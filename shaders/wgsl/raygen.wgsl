@@ -12,7 +12,7 @@ fn dot3(a: vec3<f32>, b: vec3<f32>) -> f32 {
 
 fn normalize3(v: vec3<f32>) -> vec3<f32> {
     // Rounded here: normalised vectors feed sums (`reflect3`, `bump_normal`'s tilt).
-    return exact3(v * (1.0f / sqrt(dot3(v, v))));
+    return exact3(v * div_rn(1.0f, sqrt_rn(dot3(v, v))));
 }
 
 fn hash_u32(x0: u32) -> u32 {
@@ -50,8 +50,8 @@ fn primary_ray(px: u32, py: u32) -> Ray {
         j = sample2(pixel_seed(px, py), MAX_AO_RAYS + 2u);
     }
     // The 2 * products only feed divisions.
-    let u = (2.0f * (f32(px) + j.x)) / f32(frame.width) - 1.0f;
-    let v = 1.0f - (2.0f * (f32(py) + j.y)) / f32(frame.height);
+    let u = div_rn(2.0f * (f32(px) + j.x), f32(frame.width)) - 1.0f;
+    let v = 1.0f - div_rn(2.0f * (f32(py) + j.y), f32(frame.height));
     let d = frame.cam_forward.xyz + exact3(frame.cam_right.xyz * u) + exact3(frame.cam_up.xyz * v);
     return Ray(frame.cam_pos.xyz, normalize3(d));
 }

@@ -30,6 +30,58 @@ fn exact3(v: vec3<f32>) -> vec3<f32> {
     return bitcast<vec3<f32>>(bitcast<vec3<u32>>(v) | vec3<u32>(frame.zero));
 }
 
+// `a / b` and `sqrt(x)` rounded to nearest as in IEEE 754, as the CPU twin (Rust) and OpenCL
+// (`-cl-fp32-correctly-rounded-divide-sqrt`) round them. Vulkan lets `/` err by 2.5 ULP and `sqrt`
+// by more, and NVIDIA's driver uses its fast approximations: a last bit decides which cell a ray on a
+// face belongs to. With CR_DIVIDE (every adapter but a CPU one, WgpuBackend::cr_divide) the
+// approximation gets one Newton step and then the neighbour that the exact residual picks: with a
+// fused `fma`, `a - q b` is exact for q within a few ULP of a / b, the quotient nearer a / b has the
+// smaller residual, and no quotient lies halfway between two floats; for `sqrt`, `x - s^2` is exact
+// and `s + u/2` (u the neighbour's distance) is passed iff `x - s^2 > s u` (the u^2/4 term lies below
+// the residuals' granularity). Outside [1e-30, 1e30] (never a cell-deciding value) the refined
+// approximation is returned. Without CR_DIVIDE these are the plain operators.
+#ifdef CR_DIVIDE
+// The float next to finite nonzero `x`, towards +inf (`up`) or -inf.
+fn next_float(x: f32, up: bool) -> f32 {
+    return bitcast<f32>(bitcast<i32>(x) + select(-1i, 1i, up == (x > 0.0f)));
+}
+
+fn div_rn(a: f32, b: f32) -> f32 {
+    var q = a / b;
+    if (!(abs(q) >= 1e-30f && abs(q) <= 1e30f && abs(a) >= 1e-30f && abs(a) <= 1e30f)) {
+        return q;
+    }
+    q = fma(fma(-q, b, a), 1.0f / b, q);
+    let r = fma(-q, b, a);
+    // a / b = q + r / b: the neighbour on that side.
+    let n = next_float(q, (r > 0.0f) == (b > 0.0f));
+    return select(q, n, abs(fma(-n, b, a)) < abs(r));
+}
+
+fn sqrt_rn(x: f32) -> f32 {
+    var s = sqrt(x);
+    if (!(x >= 1e-30f && x <= 1e30f)) {
+        return s;
+    }
+    s = fma(fma(-s, s, x), 0.5f / s, s);
+    let r = fma(-s, s, x);
+    if (r > 0.0f) {
+        let up = next_float(s, true);
+        return select(s, up, fma(-s, up - s, r) > 0.0f);
+    }
+    let down = next_float(s, false);
+    return select(s, down, fma(s, s - down, r) <= 0.0f);
+}
+#else
+fn div_rn(a: f32, b: f32) -> f32 {
+    return a / b;
+}
+
+fn sqrt_rn(x: f32) -> f32 {
+    return sqrt(x);
+}
+#endif
+
 #if GENERIC || PRECISION == PRECISION_F16
 // f16 bits to f32 with integer operations (unpack2x16float needs a capability some devices lack); exact
 // for every finite f16. Inf/NaN (exponent 31) decode to finite values 2^16..2^17 instead: the world never

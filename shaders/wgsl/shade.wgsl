@@ -38,7 +38,7 @@ fn density_gradient(rec: ChunkRecord, p: vec3<f32>, cell: vec3<u32>) -> vec3<f32
         ph[a] = hi;
         pl[a] = lo;
         let d = density_in_brick(rec, n, pr, ph, bh) - density_in_brick(rec, n, pr, pl, bl);
-        g[a] = d / (hi - lo);
+        g[a] = div_rn(d, hi - lo);
     }
     return g;
 }
@@ -66,7 +66,7 @@ fn surface_normal(hit: Hit, d: vec3<f32>) -> vec3<f32> {
         return -d;
     }
     // Rounded here: the normal feeds sums (`bump_normal`'s tilt, the shadow ray's offset).
-    return exact3(-g * (1.0f / sqrt(len2)));
+    return exact3(-g * div_rn(1.0f, sqrt_rn(len2)));
 }
 
 // Piecewise-linear height ramp at normalised height `h` in [0, 1] (stops at 0, 1/4, 1/2, 3/4, 1).
@@ -89,7 +89,7 @@ fn height_color(h: f32) -> vec3<f32> {
 fn triplanar_weights(n: vec3<f32>) -> vec3<f32> {
     // Both products feed only max or other products (the weights scale colours and gradients).
     let w = max((abs(n) - vec3<f32>(0.2f)) * 7.0f, vec3<f32>(0.0f));
-    return w * (1.0f / (w.x + w.y + w.z));
+    return w * div_rn(1.0f, w.x + w.y + w.z);
 }
 #endif
 
@@ -156,7 +156,7 @@ fn sky_color(d: vec3<f32>) -> vec3<f32> {
     let rim = 1.0f - frame.sun_cos_radius;
     var disc = 0.0f;
     if (rim > 0.0f) {
-        disc = clamp((c - frame.sun_cos_radius) * (4.0f / rim), 0.0f, 1.0f);
+        disc = clamp((c - frame.sun_cos_radius) * div_rn(4.0f, rim), 0.0f, 1.0f);
     }
     return base + exact3(SUN_COLOR * g) + exact3(vec3<f32>(4.0f, 3.6f, 3.0f) * disc);
 }
@@ -184,7 +184,7 @@ struct RayCounts {
 
 // A point of the unit disc, uniform in area: radius sqrt(u1), angle 2 pi u2.
 fn disc_point(u: vec2<f32>) -> vec2<f32> {
-    let r = sqrt(u.x);
+    let r = sqrt_rn(u.x);
     let phi = 6.2831855f * u.y;
     return vec2<f32>(r * cos(phi), r * sin(phi));
 }
@@ -197,7 +197,7 @@ struct Basis {
 
 fn basis(n: vec3<f32>) -> Basis {
     let s = select(-1.0f, 1.0f, n.z >= 0.0f);
-    let a = -1.0f / (s + n.z);
+    let a = div_rn(-1.0f, s + n.z);
     let b = n.x * n.y * a;
     return Basis(
         vec3<f32>(1.0f + exact(s * n.x * n.x * a), s * b, -s * n.x),
@@ -209,7 +209,7 @@ fn basis(n: vec3<f32>) -> Basis {
 // A cosine-weighted direction of the hemisphere around `n` (the disc point lifted).
 fn cosine_direction(n: vec3<f32>, u: vec2<f32>) -> vec3<f32> {
     let xy = disc_point(u);
-    let z = sqrt(max(1.0f - u.x, 0.0f));
+    let z = sqrt_rn(max(1.0f - u.x, 0.0f));
     let tb = basis(n);
     return exact3(tb.t * xy.x) + exact3(tb.b * xy.y) + exact3(n * z);
 }
@@ -229,7 +229,7 @@ fn ambient_occlusion(p: vec3<f32>, n: vec3<f32>, seed: u32, counts: ptr<function
         (*counts).shadow_rays += 1u;
         (*counts).shadow_steps += steps;
     }
-    return 1.0f - exact(frame.ao_strength * (f32(occluded) / f32(rays)));
+    return 1.0f - exact(frame.ao_strength * div_rn(f32(occluded), f32(rays)));
 }
 #endif
 
@@ -248,7 +248,7 @@ fn sun_sample(seed: u32, k: u32) -> vec3<f32> {
 fn shade_hit(ray: Ray, hit: Hit, seed: u32, primary: bool, counts: ptr<function, RayCounts>) -> vec3<f32> {
     let ng = surface_normal(hit, ray.d);
     var n = ng;
-    let base = height_color(hit.local.y / f32(frame.chunk_size));
+    let base = height_color(div_rn(hit.local.y, f32(frame.chunk_size)));
     var color = base;
 #ifdef FEAT_TRIPLANAR
     if ((frame.flags & FLAG_TRIPLANAR) != 0u) {
@@ -302,9 +302,9 @@ fn shade_hit(ray: Ray, hit: Hit, seed: u32, primary: bool, counts: ptr<function,
         // Unshadowed, falling to half at `lamp_range`.
         let to = frame.cam_pos.xyz - ph;
         let d2 = max(dot3(to, to), 1.0e-12f);
-        let ndl_lamp = max(dot3(n, to) * (1.0f / sqrt(d2)), 0.0f);
-        let q = exact(d2 * (1.0f / (frame.lamp_range * frame.lamp_range)));
-        lamp = exact(ndl_lamp * (frame.lamp / (1.0f + q)));
+        let ndl_lamp = max(dot3(n, to) * div_rn(1.0f, sqrt_rn(d2)), 0.0f);
+        let q = exact(d2 * div_rn(1.0f, frame.lamp_range * frame.lamp_range));
+        lamp = exact(ndl_lamp * div_rn(frame.lamp, 1.0f + q));
     }
 #endif
     let r = reflect3(-l, n);
@@ -355,7 +355,7 @@ fn shade_primary(ray: Ray, hit: Hit, seed: u32, counts: ptr<function, RayCounts>
     let water = (frame.flags & FLAG_WATER) != 0u;
     let wc = frame.water_color.xyz;
     if (water && ray.o.y > wl && ray.d.y < -DIR_EPS) {
-        let tw = (wl - ray.o.y) / ray.d.y;
+        let tw = div_rn(wl - ray.o.y, ray.d.y);
         let pw = ray.o + exact3(ray.d * tw);
         let wb = world_box();
         // The lake is bounded by the world's box: no water plane beyond its edges.
@@ -363,14 +363,14 @@ fn shade_primary(ray: Ray, hit: Hit, seed: u32, counts: ptr<function, RayCounts>
         if (tw < seen_t && inside_box) {
             // Looking at the water surface: tinted terrain below, reflection above.
             let depth = select(BIG, hit.t - tw, hit.found);
-            let a = exp(max(-depth * (1.0f / frame.water_extinction), -80.0f));
+            let a = exp(max(-depth * div_rn(1.0f, frame.water_extinction), -80.0f));
             let under = wc + exact3((color - wc) * a);
             let ox = f32(frame.frame_origin.x & 1023i);
             let oz = f32(frame.frame_origin.z & 1023i);
             let slope = wave_slope(pw.x + ox, pw.z + oz);
             // Waves flatten with distance so that they do not alias into moire far away.
             // tw / 128 could underflow (inexact), so it is wrapped too.
-            let k = 1.0f / (1.0f + exact(tw * (1.0f / 128.0f)));
+            let k = div_rn(1.0f, 1.0f + exact(tw * (1.0f / 128.0f)));
             let nw = normalize3(vec3<f32>(-slope.x * k, 1.0f, -slope.y * k));
             let rd0 = reflect3(ray.d, nw);
             let rd = vec3<f32>(rd0.x, abs(rd0.y), rd0.z);
@@ -395,12 +395,12 @@ fn shade_primary(ray: Ray, hit: Hit, seed: u32, counts: ptr<function, RayCounts>
         }
     } else if (water && ray.o.y <= wl) {
         // Camera under water: everything is seen through water.
-        let a = exp(max(-seen_t * (1.0f / frame.water_extinction), -80.0f));
+        let a = exp(max(-seen_t * div_rn(1.0f, frame.water_extinction), -80.0f));
         color = wc + exact3((color - wc) * a);
     }
 #endif
     if (seen_t < BIG) {
-        let h = min(seen_t * (1.0f / frame.fog_distance), 1.0f);
+        let h = min(seen_t * div_rn(1.0f, frame.fog_distance), 1.0f);
         color = color + exact3((haze_color(ray.d) - color) * (h * h));
     }
     return color;

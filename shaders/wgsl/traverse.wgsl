@@ -54,7 +54,7 @@ fn ray_box_entry(o: vec3<f32>, d: vec3<f32>, lo: vec3<f32>, hi: vec3<f32>) -> Bo
                 return BoxSpan(BIG, -BIG, 0u);
             }
         } else {
-            let inv = 1.0f / d[i];
+            let inv = div_rn(1.0f, d[i]);
             // `ta`, `tb` only feed min/max and comparisons.
             let ta = (lo[i] - o[i]) * inv;
             let tb = (hi[i] - o[i]) * inv;
@@ -81,7 +81,7 @@ fn dda_setup(d: f32) -> DdaAxis {
     if (abs(d) < DIR_EPS) {
         return DdaAxis(0i, BIG, 0.0f);
     }
-    let inv = 1.0f / d;
+    let inv = div_rn(1.0f, d);
     return DdaAxis(select(-1i, 1i, d > 0.0f), abs(inv), inv);
 }
 
@@ -412,8 +412,8 @@ fn trace_world(ray: Ray, t_min: f32, t_max: f32, any_hit: bool, steps: ptr<funct
         return no_hit();
     }
     let p = ray.o + exact3(ray.d * t0);
-    var cx = clamp(i32(floor((p.x - lo.x) / nf)), 0i, gw - 1i);
-    var cz = clamp(i32(floor((p.z - lo.z) / nf)), 0i, gd - 1i);
+    var cx = clamp(i32(floor(div_rn(p.x - lo.x, nf))), 0i, gw - 1i);
+    var cz = clamp(i32(floor(div_rn(p.z - lo.z, nf))), 0i, gd - 1i);
     if (span.t0 >= t_min) {
         let cut = border_hit(ray, span.t0, span.axis, cx, cz);
         if (cut.found) {

@@ -93,8 +93,9 @@ pub const SAME_ID_MAX_REL_DIST: f64 = 1e-4;
 /// of saying the same thing.
 pub trait GpuBackend: Backend {
     /// Whether the device rounds `/` and `sqrt` correctly (IEEE), so that a kernel avoiding
-    /// implementation-rounded builtins equals its CPU twin bit for bit: a CPU adapter
-    /// (lavapipe/llvmpipe) on wgpu, `-cl-fp32-correctly-rounded-divide-sqrt` on OpenCL (PoCL).
+    /// implementation-rounded builtins equals its CPU twin bit for bit: always on wgpu (a CPU
+    /// adapter's are IEEE, elsewhere the kernels correct them, `CR_DIVIDE`),
+    /// `-cl-fp32-correctly-rounded-divide-sqrt` on OpenCL (PoCL, NVIDIA).
     fn ieee_divide_sqrt(&self) -> bool;
     /// Caps sample pages at `words` 32-bit words, or restores the device's size with `None`;
     /// applies from the next upload.
@@ -107,7 +108,8 @@ pub trait GpuBackend: Backend {
 
 impl GpuBackend for WgpuBackend {
     fn ieee_divide_sqrt(&self) -> bool {
-        self.adapter_info().device_type == wgpu::DeviceType::Cpu
+        // Corrected in the kernels where the adapter's are not (`CR_DIVIDE`).
+        true
     }
     fn set_max_page_words(&mut self, words: Option<usize>) {
         self.set_max_page_bytes(words.map(|w| w as u64 * 4));

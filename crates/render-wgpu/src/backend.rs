@@ -590,12 +590,25 @@ impl WgpuBackend {
         self.world.as_ref().map(|w| &w.packed)
     }
 
-    /// The uploaded world's kernel variant (pages, sparse storage).
+    /// The uploaded world's kernel variant (pages, sparse storage) on this device (`CR_DIVIDE`).
     pub(crate) fn world_variant(&self) -> WorldVariant {
         self.world
             .as_ref()
             .map(|w| WorldVariant::of(&w.packed))
             .unwrap_or_default()
+            .on_device(self.cr_divide())
+    }
+
+    /// Whether the kernels round `/` and `sqrt` themselves (`CR_DIVIDE`, sample.wgsl's `div_rn`):
+    /// on every adapter but a CPU one, whose `/` and `sqrt` are IEEE (Vulkan allows 2.5 ULP, and
+    /// NVIDIA's driver uses its fast approximations). `ISOTERRA_CR_DIVIDE=1` or `0` overrides it
+    /// (tests run the corrected kernels on lavapipe, where they must change nothing).
+    pub fn cr_divide(&self) -> bool {
+        match std::env::var("ISOTERRA_CR_DIVIDE").as_deref() {
+            Ok("1") => true,
+            Ok("0") => false,
+            _ => self.adapter_info.device_type != wgpu::DeviceType::Cpu,
+        }
     }
 
     /// A zeroed world buffer of `bytes` (at least 4) that kernels read and write and copies read.

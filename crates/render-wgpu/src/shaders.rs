@@ -207,7 +207,7 @@ pub fn kernel_source_paged(
 ) -> Result<Composed, ShaderError> {
     let world = WorldVariant {
         multi_page,
-        sparse: false,
+        ..WorldVariant::default()
     };
     kernel_source_variant(config, world, false)
 }

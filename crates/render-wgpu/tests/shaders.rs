@@ -264,6 +264,17 @@ fn every_variant_parses_and_validates() {
         if let Err(e) = shaders::kernel_source(&cfg) {
             panic!("{e}");
         }
+        // The variant of devices whose `/` and `sqrt` are not IEEE (WgpuBackend::cr_divide).
+        let cr = terrain_core::packed::WorldVariant {
+            cr_divide: true,
+            ..Default::default()
+        };
+        let c = shaders::kernel_source_variant(&cfg, cr, false).unwrap_or_else(|e| panic!("{e}"));
+        assert!(
+            c.text.contains("fn next_float("),
+            "{}: CR_DIVIDE",
+            cfg.label()
+        );
     }
 }
 
@@ -879,7 +890,11 @@ fn query_module_validates() {
     });
     for cfg in vs {
         for (multi_page, sparse) in [(false, false), (true, false), (true, true)] {
-            let world = terrain_core::packed::WorldVariant { multi_page, sparse };
+            let world = terrain_core::packed::WorldVariant {
+                multi_page,
+                sparse,
+                cr_divide: multi_page,
+            };
             let c = shaders::query_source_paged(&cfg, world).unwrap_or_else(|e| panic!("{e}"));
             assert!(c.text.contains("fn query("));
         }

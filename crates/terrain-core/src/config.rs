@@ -351,6 +351,7 @@ impl KernelConfig {
             "GENERIC",
             "MULTI_PAGE",
             "SPARSE",
+            "CR_DIVIDE",
             "DISPLAY",
         ];
         v.extend(Feature::ALL.iter().map(|f| f.define()));

@@ -34,11 +34,14 @@ pub use crate::layout::MAX_SAMPLE_PAGES;
 
 /// What the uploaded world adds to a render kernel's defines (a backend's choice, not a scene
 /// feature): `MULTI_PAGE` when its samples span more than one page (a one-page kernel reads without
-/// the page switch), `SPARSE` when some chunk is stored sparsely (the brick-table path).
+/// the page switch), `SPARSE` when some chunk is stored sparsely (the brick-table path), and what the
+/// device adds: `CR_DIVIDE` where its `/` and `sqrt` are not correctly rounded (the kernel corrects
+/// them itself, so it still equals its CPU twin bit for bit).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub struct WorldVariant {
     pub multi_page: bool,
     pub sparse: bool,
+    pub cr_divide: bool,
 }
 
 impl WorldVariant {
@@ -46,7 +49,13 @@ impl WorldVariant {
         WorldVariant {
             multi_page: packed.page_words.len() > 1,
             sparse: packed.sparse.iter().any(Option::is_some),
+            cr_divide: false,
         }
+    }
+
+    /// This variant on a device whose `/` and `sqrt` are (`false`) or are not (`true`) IEEE.
+    pub fn on_device(self, cr_divide: bool) -> WorldVariant {
+        WorldVariant { cr_divide, ..self }
     }
 
     /// The defines (each set to 1).
@@ -57,6 +66,9 @@ impl WorldVariant {
         }
         if self.sparse {
             v.push("SPARSE");
+        }
+        if self.cr_divide {
+            v.push("CR_DIVIDE");
         }
         v
     }

@@ -1,0 +1,248 @@
+//! `div_rn` and `sqrt_rn` (sample.wgsl, the `CR_DIVIDE` variant) round as IEEE 754 does, on this
+//! device: the CPU twin's `a / b` and `x.sqrt()` bit for bit, for random operands over the whole
+//! range the kernels use and for operands built to sit next to a rounding midpoint. The plain WGSL
+//! operators are run beside them and their mismatches printed: on lavapipe there are none, on
+//! NVIDIA's Vulkan driver they are what the correction exists for.
+//!
+//! Method: the `#ifdef CR_DIVIDE` block of sample.wgsl, cut out of the file verbatim (so the test
+//! exercises the kernel's own text), composed into a one-entry compute shader over an array of
+//! operand pairs.
+
+mod common;
+
+use render_wgpu::shaders::KERNEL_FILES;
+
+/// The `#ifdef CR_DIVIDE` block of sample.wgsl (without the directives).
+fn cr_block() -> String {
+    let sample = KERNEL_FILES
+        .iter()
+        .find(|(name, _)| *name == "sample.wgsl")
+        .expect("sample.wgsl in the kernel")
+        .1;
+    let start = sample.find("#ifdef CR_DIVIDE\n").expect("CR_DIVIDE block") + 17;
+    let end = start + sample[start..].find("#else\n").expect("its #else");
+    sample[start..end].to_string()
+}
+
+fn source() -> String {
+    format!(
+        "{}
+@group(0) @binding(0) var<storage, read> operands: array<vec2<f32>>;
+@group(0) @binding(1) var<storage, read_write> results: array<vec4<u32>>;
+@group(0) @binding(2) var<storage, read_write> fused: array<u32>;
+
+@compute @workgroup_size(64)
+fn probe(@builtin(global_invocation_id) id: vec3<u32>) {{
+    let i = id.x;
+    if (i >= arrayLength(&operands)) {{
+        return;
+    }}
+    let a = operands[i].x;
+    let b = operands[i].y;
+    // A fused fma returns the product's rounding error here, an unfused one 0.
+    if (fma(a, b, -(a * b)) != 0.0f) {{
+        fused[0] = 1u;
+    }}
+    results[i] = vec4<u32>(
+        bitcast<u32>(div_rn(a, b)),
+        bitcast<u32>(sqrt_rn(abs(a))),
+        bitcast<u32>(a / b),
+        bitcast<u32>(sqrt(abs(a))),
+    );
+}}
+",
+        cr_block()
+    )
+}
+
+/// xorshift64*: deterministic operands.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+    /// A float of random sign, mantissa and exponent in 2^[-lo, hi).
+    fn float(&mut self, lo: i32, hi: i32) -> f32 {
+        let r = self.next();
+        let e = (r % (lo + hi) as u64) as i32 - lo;
+        let m = 1.0 + ((r >> 20) & 0x7F_FFFF) as f32 / 8_388_608.0;
+        let s = if r >> 63 == 1 { -1.0 } else { 1.0 };
+        s * m * 2f32.powi(e)
+    }
+}
+
+/// Operand pairs: random over 2^[-40, 40) (quotients and roots well inside [1e-30, 1e30]), small
+/// integers and powers of two (the kernels divide by chunk sizes and image sizes), and pairs whose
+/// exact quotient or root lies within a few ULP of a midpoint between two floats.
+fn operands() -> Vec<[f32; 2]> {
+    let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
+    let mut v = Vec::new();
+    for _ in 0..200_000 {
+        v.push([rng.float(40, 40), rng.float(40, 40)]);
+    }
+    for a in 1..=300 {
+        for b in [
+            1.0f32, 3.0, 7.0, 32.0, 100.0, 128.0, 768.0, 1080.0, 1920.0, 3840.0,
+        ] {
+            v.push([a as f32 * 0.5 + 0.25, b]);
+        }
+    }
+    for _ in 0..100_000 {
+        // b * q + half an ULP of q, rounded: a quotient next to a midpoint.
+        let b = rng.float(10, 10);
+        let q = rng.float(10, 10);
+        let mid = q as f64 + q.abs() as f64 * f32::EPSILON as f64 * 0.5;
+        let a = (b as f64 * mid) as f32;
+        v.push([a, b]);
+        // A square next to the square of a midpoint.
+        let s = rng.float(20, 20).abs();
+        let m = s as f64 * (1.0 + f32::EPSILON as f64 * 0.5);
+        v.push([(m * m) as f32, 1.0]);
+    }
+    v
+}
+
+#[test]
+fn div_rn_and_sqrt_rn_round_as_ieee() {
+    let Some(backend) = common::backend("div_rn_and_sqrt_rn_round_as_ieee") else {
+        return;
+    };
+    let device = backend.device();
+    let queue = backend.queue();
+    let ops = operands();
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("rounding probe"),
+        source: wgpu::ShaderSource::Wgsl(source().into()),
+    });
+    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some("rounding probe"),
+        layout: None,
+        module: &module,
+        entry_point: Some("probe"),
+        compilation_options: Default::default(),
+        cache: None,
+    });
+    use wgpu::BufferUsages as U;
+    let input = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("operands"),
+        size: (ops.len() * 8) as u64,
+        usage: U::STORAGE | U::COPY_DST,
+        mapped_at_creation: false,
+    });
+    queue.write_buffer(&input, 0, bytemuck::cast_slice(&ops));
+    let size = (ops.len() * 16) as u64;
+    let output = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("results"),
+        size,
+        usage: U::STORAGE | U::COPY_SRC,
+        mapped_at_creation: false,
+    });
+    let read = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("read back"),
+        size,
+        usage: U::MAP_READ | U::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let flag = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("fused"),
+        size: 4,
+        usage: U::STORAGE | U::COPY_SRC | U::COPY_DST,
+        mapped_at_creation: false,
+    });
+    queue.write_buffer(&flag, 0, &[0; 4]);
+    let read_flag = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("read back fused"),
+        size: 4,
+        usage: U::MAP_READ | U::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("rounding probe"),
+        layout: &pipeline.get_bind_group_layout(0),
+        entries: &[
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: input.as_entire_binding(),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: output.as_entire_binding(),
+            },
+            wgpu::BindGroupEntry {
+                binding: 2,
+                resource: flag.as_entire_binding(),
+            },
+        ],
+    });
+    let mut encoder = device.create_command_encoder(&Default::default());
+    {
+        let mut pass = encoder.begin_compute_pass(&Default::default());
+        pass.set_pipeline(&pipeline);
+        pass.set_bind_group(0, &bind_group, &[]);
+        pass.dispatch_workgroups((ops.len() as u32).div_ceil(64), 1, 1);
+    }
+    encoder.copy_buffer_to_buffer(&output, 0, &read, 0, size);
+    encoder.copy_buffer_to_buffer(&flag, 0, &read_flag, 0, 4);
+    queue.submit([encoder.finish()]);
+    for r in [&read, &read_flag] {
+        r.slice(..)
+            .map_async(wgpu::MapMode::Read, |r| r.expect("map"));
+    }
+    device.poll(wgpu::PollType::wait_indefinitely()).unwrap();
+    let fused = read_flag.slice(..).get_mapped_range().unwrap()[0] == 1;
+    let got: Vec<[u32; 4]> =
+        bytemuck::pod_collect_to_vec(&read.slice(..).get_mapped_range().unwrap());
+
+    let (mut bad_div, mut bad_sqrt, mut plain_div, mut plain_sqrt) = (Vec::new(), Vec::new(), 0, 0);
+    for (&[a, b], g) in ops.iter().zip(&got) {
+        let (q, s) = ((a / b).to_bits(), a.abs().sqrt().to_bits());
+        if g[0] != q {
+            bad_div.push(format!(
+                "{a:e} / {b:e}: {:e}, IEEE {:e}",
+                f32::from_bits(g[0]),
+                a / b
+            ));
+        }
+        if g[1] != s {
+            bad_sqrt.push(format!(
+                "sqrt {:e}: {:e}, IEEE {:e}",
+                a.abs(),
+                f32::from_bits(g[1]),
+                a.abs().sqrt()
+            ));
+        }
+        plain_div += usize::from(g[2] != q);
+        plain_sqrt += usize::from(g[3] != s);
+    }
+    let name = &backend.adapter_info().name;
+    let cr = backend.cr_divide();
+    println!(
+        "{name}: {} operand pairs; fma fused: {fused}; plain `/` differs from IEEE in {plain_div}, \
+         plain `sqrt` in {plain_sqrt}; div_rn in {}, sqrt_rn in {}; the kernels use {}",
+        ops.len(),
+        bad_div.len(),
+        bad_sqrt.len(),
+        if cr { "div_rn/sqrt_rn (CR_DIVIDE)" } else { "the plain operators" },
+    );
+    if cr {
+        // The correction's residuals are exact only with a fused fma.
+        assert!(fused, "CR_DIVIDE on {name}, whose fma is not fused");
+        let show: Vec<&String> = bad_div.iter().chain(&bad_sqrt).take(12).collect();
+        assert!(
+            bad_div.is_empty() && bad_sqrt.is_empty(),
+            "div_rn/sqrt_rn not IEEE on {name}: {} divisions, {} roots, e.g.\n{show:#?}",
+            bad_div.len(),
+            bad_sqrt.len()
+        );
+    } else {
+        assert!(
+            plain_div == 0 && plain_sqrt == 0,
+            "{name} runs the plain operators (no CR_DIVIDE), but its `/` differs from IEEE in \
+             {plain_div} and its `sqrt` in {plain_sqrt} cases: WgpuBackend::cr_divide must be on here"
+        );
+    }
+}
