@@ -4,8 +4,11 @@
 #   interactive  `bench --sections interactive` (presented frames, launch to first frame, strokes)
 #   render       `bench --sections render` (the thesis table, bricks, specialisation, memory)
 #   queries      `bench --sections queries` (100 000 rays / sphere casts per dispatch, issue 16)
-#   tests        every GPU test binary in dist/ (or those matching $TESTS), full output in one log +
-#                a pass/fail summary
+#   tests        every GPU test binary in dist/ (or those matching $TESTS, in that order), full output
+#                in one log + a pass/fail summary; binaries not started within T_TESTS_TOTAL are listed
+#   kernels      NVIDIA's ptxas report (registers, spills) of the OpenCL overview kernels, bricks on/off
+#   variants     A/B on one card: the 4K overview's render rows of dist/isoterra-old (if carried) and
+#                of this build, with CR_DIVIDE off on wgpu, and with OpenCL register caps
 #   compare      cpu vs wgpu vs ocl on every preset at 1920x1080
 #   accuracy     the accuracy report of every method x precision on both backends (+ lighting rows)
 #   pictures     the README's pictures at 1920x1080 (wgpu): overview, overview and cave with AO
@@ -46,12 +49,30 @@ for stage in $STAGES; do
         --md "$OUT/BENCH-QUERIES.md" 2>&1 | quiet > "$OUT/bench-queries.log" ;;
     tests)
       # TESTS: a shell pattern of binaries to run (default all), e.g. TESTS="*-compute *-fetch".
-      for t in $(cd dist && ls test-* | while read -r n; do for p in ${TESTS:-*}; do
-                   case $n in $p) echo "dist/$n"; break ;; esac; done; done); do
-        echo "## $t"
-        timeout ${T_TEST:-120} "$t" 2>&1; echo "## exit $? $t"
+      t_end=$(( $(date +%s) + ${T_TESTS_TOTAL:-100000} ))
+      for t in $(for p in ${TESTS:-*}; do (cd dist && ls test-$p 2>/dev/null); done | awk '!seen[$0]++'); do
+        if [ "$(date +%s)" -ge "$t_end" ]; then echo "## not run (T_TESTS_TOTAL) dist/$t"; continue; fi
+        echo "## dist/$t"
+        timeout ${T_TEST:-120} "dist/$t" 2>&1; echo "## exit $? dist/$t"
       done > "$OUT/tests.log" 2>&1
-      grep -E '^## exit|^test .*(ok|FAILED|ignored)$|^test result' "$OUT/tests.log" > "$OUT/tests-summary.txt" ;;
+      grep -E '^## exit|^## not run|^test .*(ok|FAILED|ignored)$|^test result' "$OUT/tests.log" > "$OUT/tests-summary.txt" ;;
+    kernels)
+      $B scene --scene overview > /tmp/ov-bricks.toml
+      sed 's/^bricks = true/bricks = false/' /tmp/ov-bricks.toml > /tmp/ov-thesis.toml
+      for s in /tmp/ov-bricks.toml /tmp/ov-thesis.toml; do
+        echo "## $s"
+        ISOTERRA_OCL_OPTIONS=-cl-nv-verbose timeout 120 $B render --backend ocl --scene "$s" --size 3840x2160 \
+          --out /tmp/k.png 2>&1 | grep -iE 'ptxas|registers|spill|stack|bytes|build log|error'
+      done > "$OUT/kernels.txt" 2>&1 ;;
+    variants)
+      A="--sections render --scenes overview --sizes 3840x2160 --frames ${V_FRAMES:-10} --warmup 2"
+      v() { local n=$1; shift; echo "## $n: $*"; timeout 150 env "$@" $A --out "$OUT/v-$n.json" 2>&1 | grep 'bench: .*ms kernel'; }
+      {
+        [ -x dist/isoterra-old ] && v old X=1 dist/isoterra-old bench
+        v new X=1 $B bench
+        v nocr ISOTERRA_CR_DIVIDE=0 $B bench --backends wgpu
+        for r in ${V_RREG:-64 128}; do v rreg$r ISOTERRA_OCL_OPTIONS=-cl-nv-maxrregcount=$r $B bench --backends ocl; done
+      } > "$OUT/variants.txt" 2>&1 ;;
     compare)
       for s in overview close-up birds-eye cave water; do
         echo "## $s"; timeout 120 $B compare --scene "$s" --size 1920x1080 --backends cpu,wgpu,ocl 2>&1 | quiet

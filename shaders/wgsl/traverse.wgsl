@@ -4,7 +4,8 @@
 // loop is bounded as there: the chunk DDA by the grid size (gw + gd), the voxel DDA by `max_steps`.
 // Deviations: `Option<Hit>` is `Hit.found`; tuples are small structs (`BoxSpan`, `DdaAxis`); the step
 // counter is a function pointer; `face_axis` and cell indices are u32/vec3 as in the reference; the
-// brick walk's state exists only with FEAT_OCCUPANCY, brick skipping only with FEAT_BRICKS.
+// brick walk's state exists only with FEAT_OCCUPANCY, brick skipping only with FEAT_BRICKS; the walk's
+// per-axis state is read and written through `axis_f`/`axis_i`/`axis_mask`, never `v[a]`.
 // Products that feed a sum go through `exact`/`exact3` (sample.wgsl: FMA contraction).
 
 struct Ray {
@@ -96,6 +97,21 @@ fn dda_first_boundary(o: f32, inv: f32, step_dir: i32, c: i32, size: f32, base: 
     return exact((edge - o) * inv);
 }
 
+// Component `a` of `v`, and the mask of component `a`: the walk's state is read and written through
+// these instead of `v[a]` on a `var` (a dynamically indexed function-scope vector, which a driver may
+// keep in local memory instead of registers; the OpenCL twin's `axis_i`/`axis_f`).
+fn axis_f(v: vec3<f32>, a: u32) -> f32 {
+    return select(select(v.z, v.y, a == 1u), v.x, a == 0u);
+}
+
+fn axis_i(v: vec3<i32>, a: u32) -> i32 {
+    return select(select(v.z, v.y, a == 1u), v.x, a == 0u);
+}
+
+fn axis_mask(a: u32) -> vec3<bool> {
+    return vec3<bool>(a == 0u, a == 1u, a == 2u);
+}
+
 // Index of the smallest of three (ties: x before y before z).
 fn dda_step_axis(t: vec3<f32>) -> u32 {
     if (t.x <= t.y && t.x <= t.z) {
@@ -181,17 +197,17 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
     let p = o + exact3(d * ta);
     let lo = vec3<i32>(0i, i32(y_lo), 0i);
     let hi = vec3<i32>(i32(n) - 1i, i32(y_hi) - 1i, i32(n) - 1i);
-    var cell = vec3<i32>(0i);
-    var step_dir = vec3<i32>(0i);
-    var inv = vec3<f32>(0.0f);
-    var t_next = vec3<f32>(0.0f);
-    for (var i = 0u; i < 3u; i++) {
-        cell[i] = clamp(i32(floor(p[i])), lo[i], hi[i]);
-        let axis = dda_setup(d[i]);
-        step_dir[i] = axis.step_dir;
-        inv[i] = axis.inv;
-        t_next[i] = dda_first_boundary(o[i], axis.inv, axis.step_dir, cell[i], 1.0f, 0.0f);
-    }
+    let sx = dda_setup(d.x);
+    let sy = dda_setup(d.y);
+    let sz = dda_setup(d.z);
+    let step_dir = vec3<i32>(sx.step_dir, sy.step_dir, sz.step_dir);
+    let inv = vec3<f32>(sx.inv, sy.inv, sz.inv);
+    var cell = clamp(vec3<i32>(floor(p)), lo, hi);
+    var t_next = vec3<f32>(
+        dda_first_boundary(o.x, inv.x, step_dir.x, cell.x, 1.0f, 0.0f),
+        dda_first_boundary(o.y, inv.y, step_dir.y, cell.y, 1.0f, 0.0f),
+        dda_first_boundary(o.z, inv.z, step_dir.z, cell.z, 1.0f, 0.0f),
+    );
     var face_axis = span.axis;
     var t_in = ta;
 #ifdef FEAT_CUBE
@@ -228,31 +244,34 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
             }
             prev_tested = false;
             // Skip the empty brick: leave it through its nearest face, enter the next one.
-            var bt = vec3<f32>(0.0f);
-            for (var i = 0u; i < 3u; i++) {
-                bt[i] = dda_first_boundary(o[i], inv[i], step_dir[i], brick[i], 4.0f, 0.0f);
-            }
+            let bt = vec3<f32>(
+                dda_first_boundary(o.x, inv.x, step_dir.x, brick.x, 4.0f, 0.0f),
+                dda_first_boundary(o.y, inv.y, step_dir.y, brick.y, 4.0f, 0.0f),
+                dda_first_boundary(o.z, inv.z, step_dir.z, brick.z, 4.0f, 0.0f),
+            );
             let a = dda_step_axis(bt);
-            if (bt[a] >= tb) {
+            let ba = axis_f(bt, a);
+            if (ba >= tb) {
                 return no_hit();
             }
-            brick[a] += step_dir[a];
-            if (brick[a] < (lo[a] >> 2u) || brick[a] > (hi[a] >> 2u)) {
+            let nb_a = axis_i(brick, a) + axis_i(step_dir, a);
+            if (nb_a < (axis_i(lo, a) >> 2u) || nb_a > (axis_i(hi, a) >> 2u)) {
                 return no_hit();
             }
-            t_in = bt[a];
+            let m = axis_mask(a);
+            brick = select(brick, vec3<i32>(nb_a), m);
+            t_in = ba;
             face_axis = a;
             let q = o + exact3(d * t_in);
-            for (var i = 0u; i < 3u; i++) {
-                let c_lo = max(brick[i] * 4i, lo[i]);
-                let c_hi = min(brick[i] * 4i + 3i, hi[i]); // fma-safe: integer
-                if (i == a) {
-                    cell[i] = select(c_hi, c_lo, step_dir[i] > 0i);
-                } else {
-                    cell[i] = clamp(i32(floor(q[i])), c_lo, c_hi);
-                }
-                t_next[i] = dda_first_boundary(o[i], inv[i], step_dir[i], cell[i], 1.0f, 0.0f);
-            }
+            let c_lo = max(brick * 4i, lo);
+            let c_hi = min(brick * 4i + 3i, hi); // fma-safe: integer
+            // The entered face's row of cells on axis `a`, the entry point's cell on the others.
+            cell = select(clamp(vec3<i32>(floor(q)), c_lo, c_hi), select(c_hi, c_lo, step_dir > vec3<i32>(0i)), m);
+            t_next = vec3<f32>(
+                dda_first_boundary(o.x, inv.x, step_dir.x, cell.x, 1.0f, 0.0f),
+                dda_first_boundary(o.y, inv.y, step_dir.y, cell.y, 1.0f, 0.0f),
+                dda_first_boundary(o.z, inv.z, step_dir.z, cell.z, 1.0f, 0.0f),
+            );
             fresh = true;
             continue;
         }
@@ -320,16 +339,19 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
             return no_hit();
         }
         let a = dda_step_axis(t_next);
-        cell[a] += step_dir[a];
-        if (cell[a] < lo[a] || cell[a] > hi[a]) {
+        let m = axis_mask(a);
+        let ca = axis_i(cell, a) + axis_i(step_dir, a);
+        if (ca < axis_i(lo, a) || ca > axis_i(hi, a)) {
             return no_hit();
         }
-        t_in = t_next[a];
-        t_next[a] = dda_first_boundary(o[a], inv[a], step_dir[a], cell[a], 1.0f, 0.0f);
+        cell = select(cell, vec3<i32>(ca), m);
+        t_in = axis_f(t_next, a);
+        let t_a = dda_first_boundary(axis_f(o, a), axis_f(inv, a), axis_i(step_dir, a), ca, 1.0f, 0.0f);
+        t_next = select(t_next, vec3<f32>(t_a), m);
         face_axis = a;
 #ifdef FEAT_OCCUPANCY
-        if ((cell[a] >> 2u) != brick[a]) {
-            brick[a] = cell[a] >> 2u;
+        if ((ca >> 2u) != axis_i(brick, a)) {
+            brick = select(brick, vec3<i32>(ca >> 2u), m);
             fresh = true;
         }
 #endif

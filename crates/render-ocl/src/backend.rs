@@ -327,10 +327,16 @@ impl OclBackend {
 
     /// Options every variant gets: OpenCL C 1.2, and correctly rounded `/` and `sqrt` where the
     /// device supports it (the Rust reference rounds both correctly). Never fast-math options.
+    /// `ISOTERRA_OCL_OPTIONS` appends its text for profiling (e.g. NVIDIA's `-cl-nv-verbose`, whose
+    /// register and spill counts the build log then shows at `-v`, or `-cl-nv-maxrregcount=64`).
     pub fn base_build_options(&self) -> String {
         let mut s = String::from("-cl-std=CL1.2");
         if self.correctly_rounded_divide_sqrt {
             s += " -cl-fp32-correctly-rounded-divide-sqrt";
+        }
+        if let Ok(extra) = std::env::var("ISOTERRA_OCL_OPTIONS") {
+            s += " ";
+            s += extra.trim();
         }
         s
     }
