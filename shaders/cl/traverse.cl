@@ -23,14 +23,22 @@ typedef struct Hit {
     bool cut;
 } Hit;
 
-// One axis of the slab test; returns false when the ray misses the box on this axis.
-bool ray_box_axis(float o, float d, float lo, float hi, uint i, float* t0, float* t1, uint* axis) {
+// The ray's reciprocal direction as the DDA uses it: 1/d per axis, 0 where |d| < DIR_EPS; computed
+// once per traced ray.
+float3 ray_inv(float3 d) {
+    return (float3)(fabs(d.x) < DIR_EPS ? 0.0f : 1.0f / d.x, fabs(d.y) < DIR_EPS ? 0.0f : 1.0f / d.y,
+                    fabs(d.z) < DIR_EPS ? 0.0f : 1.0f / d.z);
+}
+
+// One axis of the slab test (`inv` = the axis' `ray_inv`); returns false when the ray misses the box
+// on this axis.
+bool ray_box_axis(float o, float d, float inv, float lo, float hi, uint i, float* t0, float* t1,
+                  uint* axis) {
     if (fabs(d) < DIR_EPS) {
         if (o < lo || o > hi) {
             return false;
         }
     } else {
-        float inv = 1.0f / d;
         float ta = (lo - o) * inv;
         float tb = (hi - o) * inv;
         float near = fmin(ta, tb);
@@ -44,15 +52,16 @@ bool ray_box_axis(float o, float d, float lo, float hi, uint i, float* t0, float
     return true;
 }
 
-// Slab test of o + t·d against [lo, hi]: (t_enter, t_exit, entry_axis); empty when t_enter > t_exit.
-void ray_box_entry(float3 o, float3 d, float3 lo, float3 hi, float* t_enter, float* t_exit,
-                   uint* entry_axis) {
+// Slab test of o + t·d against [lo, hi] with the ray's `ray_inv`: (t_enter, t_exit, entry_axis);
+// empty when t_enter > t_exit.
+void ray_box_entry_inv(float3 o, float3 d, float3 inv, float3 lo, float3 hi, float* t_enter,
+                       float* t_exit, uint* entry_axis) {
     float t0 = -BIG;
     float t1 = BIG;
     uint axis = 0u;
-    if (!ray_box_axis(o.x, d.x, lo.x, hi.x, 0u, &t0, &t1, &axis) ||
-        !ray_box_axis(o.y, d.y, lo.y, hi.y, 1u, &t0, &t1, &axis) ||
-        !ray_box_axis(o.z, d.z, lo.z, hi.z, 2u, &t0, &t1, &axis)) {
+    if (!ray_box_axis(o.x, d.x, inv.x, lo.x, hi.x, 0u, &t0, &t1, &axis) ||
+        !ray_box_axis(o.y, d.y, inv.y, lo.y, hi.y, 1u, &t0, &t1, &axis) ||
+        !ray_box_axis(o.z, d.z, inv.z, lo.z, hi.z, 2u, &t0, &t1, &axis)) {
         *t_enter = BIG;
         *t_exit = -BIG;
         *entry_axis = 0u;
@@ -63,14 +72,20 @@ void ray_box_entry(float3 o, float3 d, float3 lo, float3 hi, float* t_enter, flo
     *entry_axis = axis;
 }
 
-// Per-axis DDA constants: step direction, |1/d| (or BIG), and 1/d (or 0).
-void dda_setup(float d, int* step, float* delta, float* inv_out) {
+// Slab test of o + t·d against [lo, hi]: (t_enter, t_exit, entry_axis); empty when t_enter > t_exit.
+void ray_box_entry(float3 o, float3 d, float3 lo, float3 hi, float* t_enter, float* t_exit,
+                   uint* entry_axis) {
+    ray_box_entry_inv(o, d, ray_inv(d), lo, hi, t_enter, t_exit, entry_axis);
+}
+
+// Per-axis DDA constants from a direction component and its `ray_inv` component: step direction,
+// |1/d| (or BIG), and 1/d (or 0).
+void dda_setup(float d, float inv, int* step, float* delta, float* inv_out) {
     if (fabs(d) < DIR_EPS) {
         *step = 0;
         *delta = BIG;
         *inv_out = 0.0f;
     } else {
-        float inv = 1.0f / d;
         *step = d > 0.0f ? 1 : -1;
         *delta = fabs(inv);
         *inv_out = inv;
@@ -152,7 +167,7 @@ float3 chunk_base(__constant FrameUniform* f, const ChunkRecord* rec) {
 // whose segment crosses the iso value, `t` its entry, no root refinement). Two levels as in the
 // reference: empty 4^3 bricks are stepped over whole (FEAT_BRICKS), cells walked inside the others;
 // boundaries computed directly from integer coordinates.
-bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* ray, uint slot,
+bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* ray, float3 rinv, uint slot,
                  uint rec_index, float t_lo, float t_hi, bool any_hit, uint* steps, Hit* out) {
     ChunkRecord rec = view->records[rec_index];
     uint n = f->chunk_size;
@@ -174,8 +189,8 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
     float ta;
     float tb;
     uint entry_axis;
-    ray_box_entry(o, d, (float3)(0.0f, (float)y_lo, 0.0f), (float3)(nf, (float)y_hi, nf), &ta, &tb,
-                  &entry_axis);
+    ray_box_entry_inv(o, d, rinv, (float3)(0.0f, (float)y_lo, 0.0f), (float3)(nf, (float)y_hi, nf),
+                      &ta, &tb, &entry_axis);
     ta = fmax(ta, t_lo);
     tb = fmin(tb, t_hi);
     if (ta > tb) {
@@ -193,17 +208,17 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
     float delta;
     float iv;
     cell.x = clamp_i32(f32_to_i32(floor(p.x)), lo.x, hi.x);
-    dda_setup(d.x, &s, &delta, &iv);
+    dda_setup(d.x, rinv.x, &s, &delta, &iv);
     step.x = s;
     inv.x = iv;
     t_next.x = dda_first_boundary(o.x, iv, s, cell.x, 1.0f, 0.0f);
     cell.y = clamp_i32(f32_to_i32(floor(p.y)), lo.y, hi.y);
-    dda_setup(d.y, &s, &delta, &iv);
+    dda_setup(d.y, rinv.y, &s, &delta, &iv);
     step.y = s;
     inv.y = iv;
     t_next.y = dda_first_boundary(o.y, iv, s, cell.y, 1.0f, 0.0f);
     cell.z = clamp_i32(f32_to_i32(floor(p.z)), lo.z, hi.z);
-    dda_setup(d.z, &s, &delta, &iv);
+    dda_setup(d.z, rinv.z, &s, &delta, &iv);
     step.z = s;
     inv.z = iv;
     t_next.z = dda_first_boundary(o.z, iv, s, cell.z, 1.0f, 0.0f);
@@ -457,7 +472,8 @@ bool trace_world(__constant FrameUniform* f, const SceneView* view, const Ray* r
     float t_box;
     float t1;
     uint axis;
-    ray_box_entry(ray->o, ray->d, lo, hi, &t_box, &t1, &axis);
+    float3 inv = ray_inv(ray->d);
+    ray_box_entry_inv(ray->o, ray->d, inv, lo, hi, &t_box, &t1, &axis);
     float t0 = fmax(t_box, t_min);
     t1 = fmin(t1, t_max);
     if (t0 > t1) {
@@ -475,8 +491,8 @@ bool trace_world(__constant FrameUniform* f, const SceneView* view, const Ray* r
     float dtz;
     float invx;
     float invz;
-    dda_setup(ray->d.x, &sx, &dtx, &invx);
-    dda_setup(ray->d.z, &sz, &dtz, &invz);
+    dda_setup(ray->d.x, inv.x, &sx, &dtx, &invx);
+    dda_setup(ray->d.z, inv.z, &sz, &dtz, &invz);
     float tnx = dda_first_boundary(ray->o.x, invx, sx, cx, nf, lo.x);
     float tnz = dda_first_boundary(ray->o.z, invz, sz, cz, nf, lo.z);
     dtx = dtx * nf;
@@ -488,7 +504,7 @@ bool trace_world(__constant FrameUniform* f, const SceneView* view, const Ray* r
         uint r = view->grid[slot];
         if (r != NO_CHUNK && view->records[r].kind == CHUNK_DENSE) {
             // Clipped to the chunk's own box, as in the reference.
-            if (trace_chunk(f, view, ray, slot, r, t0, t1, any_hit, steps, out)) {
+            if (trace_chunk(f, view, ray, inv, slot, r, t0, t1, any_hit, steps, out)) {
                 return true;
             }
         }

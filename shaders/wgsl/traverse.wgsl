@@ -43,9 +43,24 @@ struct BoxSpan {
     axis: u32,
 }
 
+// The ray's reciprocal direction as the DDA uses it: 1/d per axis, 0 where |d| < DIR_EPS; computed
+// once per traced ray.
+fn ray_inv(d: vec3<f32>) -> vec3<f32> {
+    return vec3<f32>(
+        select(div_rn(1.0f, d.x), 0.0f, abs(d.x) < DIR_EPS),
+        select(div_rn(1.0f, d.y), 0.0f, abs(d.y) < DIR_EPS),
+        select(div_rn(1.0f, d.z), 0.0f, abs(d.z) < DIR_EPS),
+    );
+}
+
 // Slab test of `o + t d` against `[lo, hi]`; empty when `t0 > t1`. Axes with |d| < DIR_EPS either
 // contain the origin (no constraint) or miss.
 fn ray_box_entry(o: vec3<f32>, d: vec3<f32>, lo: vec3<f32>, hi: vec3<f32>) -> BoxSpan {
+    return ray_box_entry_inv(o, d, ray_inv(d), lo, hi);
+}
+
+// `ray_box_entry` with the ray's `ray_inv`.
+fn ray_box_entry_inv(o: vec3<f32>, d: vec3<f32>, inv: vec3<f32>, lo: vec3<f32>, hi: vec3<f32>) -> BoxSpan {
     var t0 = -BIG;
     var t1 = BIG;
     var axis = 0u;
@@ -55,10 +70,9 @@ fn ray_box_entry(o: vec3<f32>, d: vec3<f32>, lo: vec3<f32>, hi: vec3<f32>) -> Bo
                 return BoxSpan(BIG, -BIG, 0u);
             }
         } else {
-            let inv = div_rn(1.0f, d[i]);
             // `ta`, `tb` only feed min/max and comparisons.
-            let ta = (lo[i] - o[i]) * inv;
-            let tb = (hi[i] - o[i]) * inv;
+            let ta = (lo[i] - o[i]) * inv[i];
+            let tb = (hi[i] - o[i]) * inv[i];
             let near = min(ta, tb);
             let far = max(ta, tb);
             if (near > t0) {
@@ -78,11 +92,10 @@ struct DdaAxis {
     inv: f32,
 }
 
-fn dda_setup(d: f32) -> DdaAxis {
+fn dda_setup(d: f32, inv: f32) -> DdaAxis {
     if (abs(d) < DIR_EPS) {
         return DdaAxis(0i, BIG, 0.0f);
     }
-    let inv = div_rn(1.0f, d);
     return DdaAxis(select(-1i, 1i, d > 0.0f), abs(inv), inv);
 }
 
@@ -170,7 +183,7 @@ fn chunk_base(rec: ChunkRecord) -> vec3<f32> {
 // whose segment crosses the iso value, `t` its entry, no root refinement). Two levels as in the
 // reference: empty 4^3 bricks are stepped over whole (FEAT_BRICKS), cells walked inside the others;
 // boundaries computed directly from integer coordinates.
-fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hit: bool, steps: ptr<function, u32>) -> Hit {
+fn trace_chunk(ray: Ray, rinv: vec3<f32>, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hit: bool, steps: ptr<function, u32>) -> Hit {
     let rec = records[rec_index];
     let n = frame.chunk_size;
     let nf = f32(n);
@@ -188,7 +201,7 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
     let base = chunk_base(rec);
     let o = ray.o - base;
     let d = ray.d;
-    let span = ray_box_entry(o, d, vec3<f32>(0.0f, f32(y_lo), 0.0f), vec3<f32>(nf, f32(y_hi), nf));
+    let span = ray_box_entry_inv(o, d, rinv, vec3<f32>(0.0f, f32(y_lo), 0.0f), vec3<f32>(nf, f32(y_hi), nf));
     let ta = max(span.t0, t_lo);
     let tb = min(span.t1, t_hi);
     if (ta > tb) {
@@ -197,9 +210,9 @@ fn trace_chunk(ray: Ray, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hi
     let p = o + exact3(d * ta);
     let lo = vec3<i32>(0i, i32(y_lo), 0i);
     let hi = vec3<i32>(i32(n) - 1i, i32(y_hi) - 1i, i32(n) - 1i);
-    let sx = dda_setup(d.x);
-    let sy = dda_setup(d.y);
-    let sz = dda_setup(d.z);
+    let sx = dda_setup(d.x, rinv.x);
+    let sy = dda_setup(d.y, rinv.y);
+    let sz = dda_setup(d.z, rinv.z);
     let step_dir = vec3<i32>(sx.step_dir, sy.step_dir, sz.step_dir);
     let inv = vec3<f32>(sx.inv, sy.inv, sz.inv);
     var cell = clamp(vec3<i32>(floor(p)), lo, hi);
@@ -427,7 +440,8 @@ fn trace_world(ray: Ray, t_min: f32, t_max: f32, any_hit: bool, steps: ptr<funct
     let wb = world_box();
     let lo = wb.lo;
     let hi = wb.hi;
-    let span = ray_box_entry(ray.o, ray.d, lo, hi);
+    let inv = ray_inv(ray.d);
+    let span = ray_box_entry_inv(ray.o, ray.d, inv, lo, hi);
     let t0 = max(span.t0, t_min);
     let t1 = min(span.t1, t_max);
     if (t0 > t1) {
@@ -442,8 +456,8 @@ fn trace_world(ray: Ray, t_min: f32, t_max: f32, any_hit: bool, steps: ptr<funct
             return cut;
         }
     }
-    let ax = dda_setup(ray.d.x);
-    let az = dda_setup(ray.d.z);
+    let ax = dda_setup(ray.d.x, inv.x);
+    let az = dda_setup(ray.d.z, inv.z);
     var tnx = dda_first_boundary(ray.o.x, ax.inv, ax.step_dir, cx, nf, lo.x);
     var tnz = dda_first_boundary(ray.o.z, az.inv, az.step_dir, cz, nf, lo.z);
     // They feed `tnx += dtx`, `tnz += dtz`.
@@ -456,7 +470,7 @@ fn trace_world(ray: Ray, t_min: f32, t_max: f32, any_hit: bool, steps: ptr<funct
         let r = grid[slot];
         if (r != NO_CHUNK && records[r].kind == CHUNK_DENSE) {
             // Clipped to the chunk's own box, not to [tc, tc1] (see the reference).
-            let h = trace_chunk(ray, slot, r, t0, t1, any_hit, steps);
+            let h = trace_chunk(ray, inv, slot, r, t0, t1, any_hit, steps);
             if (h.found) {
                 return h;
             }

@@ -48,9 +48,30 @@ pub struct Hit {
     pub cut: bool,
 }
 
+/// The ray's reciprocal direction as the DDA uses it: `1/d` per axis, 0 where |d| < `DIR_EPS`.
+/// Computed once per traced ray and handed to every chunk (the divisions are the dearest part of a
+/// short ray's setup, and correctly rounded ones on the GPUs dearer still).
+#[inline]
+pub fn ray_inv(d: Vec3) -> Vec3 {
+    let mut inv = Vec3::ZERO;
+    for i in 0..3 {
+        inv[i] = if d[i].abs() < DIR_EPS {
+            0.0
+        } else {
+            1.0 / d[i]
+        };
+    }
+    inv
+}
+
 /// Slab test of `o + t·d` against `[lo, hi]`: returns `(t_enter, t_exit, entry_axis)`; empty when
 /// `t_enter > t_exit`. Axes with |d| < `DIR_EPS` either contain the origin (no constraint) or miss.
 pub fn ray_box_entry(o: Vec3, d: Vec3, lo: Vec3, hi: Vec3) -> (f32, f32, u32) {
+    ray_box_entry_inv(o, d, ray_inv(d), lo, hi)
+}
+
+/// [`ray_box_entry`] with the ray's [`ray_inv`].
+pub fn ray_box_entry_inv(o: Vec3, d: Vec3, inv: Vec3, lo: Vec3, hi: Vec3) -> (f32, f32, u32) {
     let mut t0 = -BIG;
     let mut t1 = BIG;
     let mut axis = 0u32;
@@ -60,9 +81,8 @@ pub fn ray_box_entry(o: Vec3, d: Vec3, lo: Vec3, hi: Vec3) -> (f32, f32, u32) {
                 return (BIG, -BIG, 0);
             }
         } else {
-            let inv = 1.0 / d[i];
-            let ta = (lo[i] - o[i]) * inv;
-            let tb = (hi[i] - o[i]) * inv;
+            let ta = (lo[i] - o[i]) * inv[i];
+            let tb = (hi[i] - o[i]) * inv[i];
             let near = ta.min(tb);
             let far = ta.max(tb);
             if near > t0 {
@@ -75,13 +95,13 @@ pub fn ray_box_entry(o: Vec3, d: Vec3, lo: Vec3, hi: Vec3) -> (f32, f32, u32) {
     (t0, t1, axis)
 }
 
-/// Per-axis DDA constants: step direction, |1/d| (or `BIG`), and 1/d (or 0).
+/// Per-axis DDA constants from a direction component and its [`ray_inv`] component: step
+/// direction, |1/d| (or `BIG`), and 1/d (or 0).
 #[inline]
-pub fn dda_setup(d: f32) -> (i32, f32, f32) {
+pub fn dda_setup(d: f32, inv: f32) -> (i32, f32, f32) {
     if d.abs() < DIR_EPS {
         (0, BIG, 0.0)
     } else {
-        let inv = 1.0 / d;
         (if d > 0.0 { 1 } else { -1 }, inv.abs(), inv)
     }
 }
@@ -176,6 +196,7 @@ pub fn trace_chunk(
     f: &FrameUniform,
     view: &SceneView,
     ray: &Ray,
+    inv: Vec3,
     slot: u32,
     rec_index: u32,
     t_lo: f32,
@@ -197,9 +218,10 @@ pub fn trace_chunk(
     let base = chunk_base(f, rec);
     let o = ray.o - base;
     let d = ray.d;
-    let (ta, tb, entry_axis) = ray_box_entry(
+    let (ta, tb, entry_axis) = ray_box_entry_inv(
         o,
         d,
+        inv,
         Vec3::new(0.0, y_lo as f32, 0.0),
         Vec3::new(nf, y_hi as f32, nf),
     );
@@ -213,14 +235,11 @@ pub fn trace_chunk(
     let hi = [n as i32 - 1, y_hi as i32 - 1, n as i32 - 1];
     let mut cell = [0i32; 3];
     let mut step = [0i32; 3];
-    let mut inv = Vec3::ZERO;
     let mut t_next = Vec3::ZERO;
     for i in 0..3 {
         cell[i] = (p[i].floor() as i32).clamp(lo[i], hi[i]);
-        let (s, _, v) = dda_setup(d[i]);
-        step[i] = s;
-        inv[i] = v;
-        t_next[i] = dda_first_boundary(o[i], inv[i], s, cell[i], 1.0, 0.0);
+        step[i] = dda_setup(d[i], inv[i]).0;
+        t_next[i] = dda_first_boundary(o[i], inv[i], step[i], cell[i], 1.0, 0.0);
     }
     let mut brick = [cell[0] >> 2, cell[1] >> 2, cell[2] >> 2];
     let mut face_axis = entry_axis;
@@ -459,7 +478,8 @@ pub fn trace_world(
     let nf = f.chunk_size as f32;
     let (gw, gd) = (f.grid[2], f.grid[3]);
     let (lo, hi) = world_box(f);
-    let (t_box, t1, axis) = ray_box_entry(ray.o, ray.d, lo, hi);
+    let inv = ray_inv(ray.d);
+    let (t_box, t1, axis) = ray_box_entry_inv(ray.o, ray.d, inv, lo, hi);
     let t0 = t_box.max(t_min);
     let t1 = t1.min(t_max);
     if t0 > t1 {
@@ -473,8 +493,8 @@ pub fn trace_world(
             return Some(h);
         }
     }
-    let (sx, dtx, invx) = dda_setup(ray.d.x);
-    let (sz, dtz, invz) = dda_setup(ray.d.z);
+    let (sx, dtx, invx) = dda_setup(ray.d.x, inv.x);
+    let (sz, dtz, invz) = dda_setup(ray.d.z, inv.z);
     let mut tnx = dda_first_boundary(ray.o.x, invx, sx, cx, nf, lo.x);
     let mut tnz = dda_first_boundary(ray.o.z, invz, sz, cz, nf, lo.z);
     let dtx = dtx * nf;
@@ -488,7 +508,7 @@ pub fn trace_world(
             // Clip to the chunk's own box, not to [tc, tc1]: the two are computed from different
             // bases, and a sliver between them must not lose a hit. Chunks do not overlap, so the
             // order of visits alone keeps the first hit the nearest.
-            if let Some(h) = trace_chunk(f, view, ray, slot, r, t0, t1, any_hit, steps) {
+            if let Some(h) = trace_chunk(f, view, ray, inv, slot, r, t0, t1, any_hit, steps) {
                 return Some(h);
             }
         }
