@@ -7,7 +7,9 @@
 //!   on stderr, because which OpenCL driver ran a number is part of the number.
 //! - Programs are built with `ocl::core` directly so that a failed build keeps the compiler's log
 //!   verbatim in [`BackendError::Build`]. Render kernels are cached per variant and per output kind
-//!   (`PixelOut` frames, or `DISPLAY` frames built with `-D DISPLAY=1`).
+//!   (`PixelOut` frames, or `DISPLAY` frames built with `-D DISPLAY=1`). Across processes the
+//!   device binaries are cached on disk ([`crate::program_cache`]: a driver such as NVIDIA's
+//!   compiles for seconds per program), and every build is timed ([`OclBackend::build_stats`]).
 //! - The world is kept in the resident layout (`terrain_core::resident`, shared with wgpu): every
 //!   chunk owns a dense slot in one of at most `MAX_SAMPLE_PAGES` page buffers, so `generate_world`
 //!   writes straight into the pages and `write_chunks` / `update_chunks` replace any chunk in place
@@ -27,6 +29,9 @@
 
 use std::collections::HashMap;
 use std::ffi::CString;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Instant;
 
 use ocl::core::{
     self, DeviceFpConfig, DeviceInfo, DeviceInfoResult, DeviceType, ProgramBuildInfo,
@@ -46,6 +51,9 @@ use terrain_core::world::{Chunk, ChunkCoord, World, WorldDesc};
 
 use crate::compute::{event_ms, kernel_group_size, OclCompute};
 use crate::display::DisplayState;
+use crate::program_cache::{
+    BuildOrigin, BuildStats, CacheKey, EntryError, Lookup, ProgramBuild, ProgramCache,
+};
 use crate::source::{
     check_defines, define_options, map_build_log, render_source, RENDER_KERNEL, SOURCES,
 };
@@ -193,6 +201,74 @@ pub struct OclBackend {
     pub(crate) edit: crate::edit::EditState,
     /// The batched-query kernels and buffers, made on the first `query`.
     pub(crate) query: crate::query::QueryState,
+    /// What a program cache key says of the driver: platform name and version, device name and
+    /// version, driver version.
+    identity: Vec<String>,
+    program_cache: ProgramCache,
+    /// Every program built, in order (`build_program` takes `&self`).
+    builds: Mutex<BuildStats>,
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// The device binary of a built `program` (`CL_PROGRAM_BINARIES`; the program has one device).
+fn program_binary(program: &Program, device: Device) -> Result<Vec<u8>, String> {
+    // Through `ffi` rather than `core::get_program_info`, which hands the driver pointers taken
+    // with `Vec::as_ptr` to write through.
+    let raw = program.as_core().as_ptr();
+    let mut devices: ocl::ffi::cl_uint = 0;
+    // SAFETY: `raw` is a live program; one cl_uint out-parameter of its size.
+    let status = unsafe {
+        ocl::ffi::clGetProgramInfo(
+            raw,
+            ocl::ffi::CL_PROGRAM_NUM_DEVICES,
+            std::mem::size_of::<ocl::ffi::cl_uint>(),
+            (&mut devices as *mut ocl::ffi::cl_uint).cast(),
+            std::ptr::null_mut(),
+        )
+    };
+    if status != 0 || devices != 1 {
+        return Err(format!(
+            "CL_PROGRAM_NUM_DEVICES: status {status}, {devices} devices (expected 1: {})",
+            device.name().unwrap_or_default()
+        ));
+    }
+    let mut size: usize = 0;
+    // SAFETY: one size_t out-parameter per device (one device).
+    let status = unsafe {
+        ocl::ffi::clGetProgramInfo(
+            raw,
+            ocl::ffi::CL_PROGRAM_BINARY_SIZES,
+            std::mem::size_of::<usize>(),
+            (&mut size as *mut usize).cast(),
+            std::ptr::null_mut(),
+        )
+    };
+    if status != 0 {
+        return Err(format!("CL_PROGRAM_BINARY_SIZES: status {status}"));
+    }
+    if size == 0 {
+        return Ok(Vec::new());
+    }
+    let mut binary = vec![0u8; size];
+    let mut ptr = binary.as_mut_ptr();
+    // SAFETY: an array of one pointer (one device) to `size` writable bytes, as the sizes query
+    // said; `binary` outlives the call.
+    let status = unsafe {
+        ocl::ffi::clGetProgramInfo(
+            raw,
+            ocl::ffi::CL_PROGRAM_BINARIES,
+            std::mem::size_of::<*mut u8>(),
+            (&mut ptr as *mut *mut u8).cast(),
+            std::ptr::null_mut(),
+        )
+    };
+    if status != 0 {
+        return Err(format!("CL_PROGRAM_BINARIES: status {status}"));
+    }
+    Ok(binary)
 }
 
 impl OclBackend {
@@ -314,13 +390,25 @@ impl OclBackend {
             read_back: 0,
             edit: Default::default(),
             query: Default::default(),
+            identity: vec![
+                pname.clone(),
+                pver.clone(),
+                dname.clone(),
+                str_info(DeviceInfo::Version),
+                driver.clone(),
+            ],
+            program_cache: ProgramCache::new(crate::program_cache::default_dir()),
+            builds: Mutex::new(BuildStats::default()),
         };
         // Through `log` (info): the app shows it by default and hides it with `-q`.
         log::info!(
             "render-ocl: platform `{pname}` ({pver}), device `{dname}`, driver {driver}, {clc}; \
-             sample pages of up to {} MiB; build options `{}`",
+             sample pages of up to {} MiB; build options `{}`; program cache {}",
             (max_page_words * 4) >> 20,
-            backend.base_build_options()
+            backend.base_build_options(),
+            backend
+                .program_cache_dir()
+                .map_or("off".to_string(), |d| d.display().to_string())
         );
         Ok(backend)
     }
@@ -381,28 +469,141 @@ impl OclBackend {
         self.world.as_ref().map(|w| &w.packed)
     }
 
-    /// Builds `source` with `options` for this backend's device. A failed build returns
-    /// [`BackendError::Build`] with the compiler's whole log (locations mapped back to the original
-    /// files where the driver ignores `#line`, see `source::map_build_log`); a successful build with
-    /// warnings prints them on stderr.
+    /// Builds `source` with `options` for this backend's device, from the program cache's binary
+    /// where there is a valid one ([`crate::program_cache`]), and saves the binary of a build from
+    /// source. A failed build returns [`BackendError::Build`] with the compiler's whole log
+    /// (locations mapped back to the original files where the driver ignores `#line`, see
+    /// `source::map_build_log`); a successful build with warnings logs them. Every successful build
+    /// is tallied ([`OclBackend::build_stats`]).
     pub fn build_program(
         &self,
         label: &str,
         source: &str,
         options: &str,
     ) -> Result<Program, BackendError> {
-        let src = CString::new(source).map_err(|e| BackendError::Build {
+        let opts = CString::new(options).map_err(|e| BackendError::Build {
             kernel: label.into(),
             log: e.to_string(),
         })?;
-        let opts = CString::new(options).map_err(|e| BackendError::Build {
+        let key = self.program_key(source, options);
+        let mut build_ms = 0.0;
+        let t = Instant::now();
+        let origin = match self.program_cache.load(&key, label) {
+            Lookup::Found(binary) => {
+                let cache_ms = ms_since(t);
+                let t = Instant::now();
+                match self.build_from_binary(&binary, &opts) {
+                    Ok(program) => {
+                        self.record(ProgramBuild {
+                            label: label.into(),
+                            origin: BuildOrigin::Hit,
+                            build_ms: ms_since(t),
+                            cache_ms,
+                            binary_bytes: binary.len(),
+                        });
+                        return Ok(program);
+                    }
+                    Err(why) => {
+                        build_ms += ms_since(t);
+                        self.program_cache
+                            .reject(&key, label, &EntryError::Driver(why));
+                        BuildOrigin::Rejected
+                    }
+                }
+            }
+            Lookup::Rejected => BuildOrigin::Rejected,
+            Lookup::Missing if self.program_cache.dir().is_some() => BuildOrigin::Miss,
+            Lookup::Missing => BuildOrigin::Source,
+        };
+        let mut cache_ms = ms_since(t) - build_ms;
+        let t = Instant::now();
+        let program = self.build_from_source(label, source, options, &opts)?;
+        build_ms += ms_since(t);
+        let mut binary_bytes = 0;
+        if self.program_cache.dir().is_some() {
+            let t = Instant::now();
+            match program_binary(&program, self.device) {
+                Ok(binary) => {
+                    binary_bytes = binary.len();
+                    self.program_cache.store(&key, label, &binary);
+                }
+                Err(e) => {
+                    // Not fatal: this program is built; the next process builds it again.
+                    log::warn!("render-ocl: no binary of `{label}` to cache: {e}");
+                }
+            }
+            cache_ms += ms_since(t);
+        }
+        self.record(ProgramBuild {
+            label: label.into(),
+            origin,
+            build_ms,
+            cache_ms,
+            binary_bytes,
+        });
+        Ok(program)
+    }
+
+    /// The cache key of `source` built with `options` on this backend's device and driver.
+    fn program_key(&self, source: &str, options: &str) -> CacheKey {
+        let mut parts: Vec<&[u8]> = vec![source.as_bytes(), options.as_bytes()];
+        parts.extend(self.identity.iter().map(|s| s.as_bytes()));
+        CacheKey::new(&parts)
+    }
+
+    fn record(&self, build: ProgramBuild) {
+        log::debug!(
+            "render-ocl: program `{}` built ({}) in {:.1} ms (+{:.1} ms cache, {} binary bytes)",
+            build.label,
+            build.origin.label(),
+            build.build_ms,
+            build.cache_ms,
+            build.binary_bytes
+        );
+        self.builds
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .programs
+            .push(build);
+    }
+
+    /// A program created from a cached `binary` and built; `Err` with the driver's words.
+    fn build_from_binary(&self, binary: &[u8], opts: &CString) -> Result<Program, String> {
+        let devices = [self.device];
+        let program = core::create_program_with_binary(self.context.as_core(), &devices, &[binary])
+            .map_err(|e| format!("clCreateProgramWithBinary: {e}"))?;
+        match core::build_program(&program, Some(&devices[..]), opts, None, None) {
+            Ok(()) => Ok(Program::from(program)),
+            Err(e) => {
+                let log = match core::get_program_build_info(
+                    &program,
+                    self.device,
+                    ProgramBuildInfo::BuildLog,
+                ) {
+                    Ok(ProgramBuildInfoResult::BuildLog(l)) => l,
+                    _ => String::new(),
+                };
+                Err(format!("clBuildProgram: {e} {}", log.trim()))
+            }
+        }
+    }
+
+    /// `source` built from source (the compiler's log kept on failure, its notes logged).
+    fn build_from_source(
+        &self,
+        label: &str,
+        source: &str,
+        options: &str,
+        opts: &CString,
+    ) -> Result<Program, BackendError> {
+        let src = CString::new(source).map_err(|e| BackendError::Build {
             kernel: label.into(),
             log: e.to_string(),
         })?;
         let program = core::create_program_with_source(self.context.as_core(), &[src])
             .map_err(|e| dev_err("clCreateProgramWithSource", e))?;
         let devices = [self.device];
-        let built = core::build_program(&program, Some(&devices[..]), &opts, None, None);
+        let built = core::build_program(&program, Some(&devices[..]), opts, None, None);
         let log =
             match core::get_program_build_info(&program, self.device, ProgramBuildInfo::BuildLog) {
                 Ok(ProgramBuildInfoResult::BuildLog(l)) => l,
@@ -436,6 +637,27 @@ impl OclBackend {
                 },
             }),
         }
+    }
+
+    /// The programs this backend has built so far: how (source, cache hit or miss), and how long
+    /// each took. The benchmarks print it with their phases.
+    pub fn build_stats(&self) -> BuildStats {
+        self.builds
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
+    }
+
+    /// Uses `dir` as the program cache from the next build on, or no cache with `None`. The
+    /// default is [`crate::program_cache::default_dir`] (environment); tests set a directory of
+    /// their own instead of changing the environment.
+    pub fn set_program_cache(&mut self, dir: Option<PathBuf>) {
+        self.program_cache = ProgramCache::new(dir);
+    }
+
+    /// The program cache's directory, `None` if the cache is off.
+    pub fn program_cache_dir(&self) -> Option<&Path> {
+        self.program_cache.dir()
     }
 
     /// Builds (once) and caches the render kernel of `config` (`PixelOut` frames).
