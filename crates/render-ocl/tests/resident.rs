@@ -16,16 +16,15 @@ mod common;
 use render_ocl::compute::OclCompute;
 use terrain_core::backend::{render_reference, Backend, BackendError};
 use terrain_core::generator::GeneratorParams;
-use terrain_core::layout::{FrameUniform, OccParams, CHUNK_DENSE, CHUNK_SOLID, MISS_DISTANCE};
+use terrain_core::layout::{OccParams, CHUNK_DENSE, CHUNK_SOLID, MISS_DISTANCE};
 use terrain_core::occupancy::Occupancy;
 use terrain_core::reference::occupancy::run_occupancy;
 use terrain_core::reference::render::display_words;
 use terrain_core::resident::{sample_words, GenSpec};
-use terrain_core::scene::Scene;
 use terrain_core::world::{generate_chunk, ChunkCoord, ChunkData, World, WorldDesc};
 use terrain_core::Precision;
 
-use common::{MappedBackend, KERNEL_VS_REFERENCE};
+use common::{frame_for, world_spec, MappedBackend, KERNEL_VS_REFERENCE};
 
 /// The binary's backend with the device's page size (a test that panicked while capping pages
 /// must not leave the cap to the next one).
@@ -35,33 +34,8 @@ fn backend(test: &str) -> Option<MappedBackend> {
     Some(b)
 }
 
-/// The world of the display tests: 3×2 chunks of 16³ in f32.
-fn world_spec() -> GenSpec {
-    GenSpec {
-        desc: WorldDesc {
-            chunk_size: 16,
-            precision: Precision::F32,
-            iso: 0.5,
-        },
-        params: GeneratorParams::for_height(16),
-        seed: 1,
-        origin: ChunkCoord { x: -1, z: 2 },
-        extent: [3, 2],
-    }
-}
-
 fn host_world(s: &GenSpec) -> World {
     s.generate_host().unwrap()
-}
-
-/// A scene framing `s`'s world.
-fn frame_for(s: &GenSpec, w: u32, h: u32) -> (Scene, FrameUniform) {
-    let mut scene = Scene::preset("overview").unwrap();
-    scene.set_world_size(s.extent, s.desc.chunk_size);
-    scene.world.precision = s.desc.precision;
-    scene.world.origin = [s.origin.x, s.origin.z];
-    let frame = scene.frame(s, w, h);
-    (scene, frame)
 }
 
 #[test]

@@ -9,7 +9,12 @@ use std::sync::{Mutex, MutexGuard, OnceLock};
 
 use render_ocl::{list_devices, OclBackend, OclOptions};
 use terrain_core::compare::{compare, write_diff_images, CompareStats, Tolerance};
-use terrain_core::layout::PixelOut;
+use terrain_core::generator::GeneratorParams;
+use terrain_core::layout::{FrameUniform, PixelOut};
+use terrain_core::resident::GenSpec;
+use terrain_core::scene::Scene;
+use terrain_core::world::{ChunkCoord, WorldDesc};
+use terrain_core::Precision;
 
 /// Whether CI demands a device (`ISOTERRA_REQUIRE_GPU=1`): then a missing device fails the test.
 pub fn require_device() -> bool {
@@ -33,29 +38,84 @@ pub fn loud(msg: &str) {
     let _ = writeln!(std::io::stderr(), "{msg}");
 }
 
+/// A backend on the selected device, or why there is none.
+fn open() -> Result<OclBackend, String> {
+    let devices = list_devices();
+    loud(&format!("render-ocl tests: OpenCL devices: {devices:?}"));
+    if devices.is_empty() {
+        return Err("no OpenCL platform or device is listed".to_string());
+    }
+    OclBackend::new(&options()).map_err(|e| e.to_string())
+}
+
+/// Prints why `test` is skipped, or panics with `ISOTERRA_REQUIRE_GPU=1`.
+fn skip(test: &str, why: &str) {
+    if require_device() {
+        panic!("{test}: ISOTERRA_REQUIRE_GPU=1 but there is no usable OpenCL device: {why}");
+    }
+    loud(&format!(
+        "SKIPPED [no OpenCL device: {why}] {test} (ISOTERRA_REQUIRE_GPU=1 makes this a failure)"
+    ));
+}
+
 /// The binary's backend, or `None` after printing why there is none; with `ISOTERRA_REQUIRE_GPU=1`
-/// a missing device panics instead.
+/// a missing device panics instead. Its program cache is off: the kernel tests build from source
+/// (and write nothing into the user's cache directory).
 pub fn backend(test: &str) -> Option<MappedBackend> {
     let cell = BACKEND.get_or_init(|| {
-        let devices = list_devices();
-        loud(&format!("render-ocl tests: OpenCL devices: {devices:?}"));
-        let b = if devices.is_empty() {
-            Err("no OpenCL platform or device is listed".to_string())
-        } else {
-            OclBackend::new(&options()).map_err(|e| e.to_string())
-        };
-        Mutex::new(b)
+        Mutex::new(open().map(|mut b| {
+            b.set_program_cache(None);
+            b
+        }))
     });
     // A test that panicked while holding the lock leaves the backend usable.
     let guard = cell.lock().unwrap_or_else(|e| e.into_inner());
     if let Err(why) = guard.as_ref() {
-        if require_device() {
-            panic!("{test}: ISOTERRA_REQUIRE_GPU=1 but there is no usable OpenCL device: {why}");
-        }
-        loud(&format!("SKIPPED [no OpenCL device: {why}] {test} (ISOTERRA_REQUIRE_GPU=1 makes this a failure)"));
+        skip(test, why);
         return None;
     }
     Some(MappedBackend(guard))
+}
+
+/// A backend of `test`'s own (a fresh process's view: no program built yet) with its program
+/// cache in `cache` (`None`: off), or `None` after printing why there is none (a panic with
+/// `ISOTERRA_REQUIRE_GPU=1`).
+pub fn fresh_backend(test: &str, cache: Option<PathBuf>) -> Option<OclBackend> {
+    match open() {
+        Ok(mut b) => {
+            b.set_program_cache(cache);
+            Some(b)
+        }
+        Err(why) => {
+            skip(test, &why);
+            None
+        }
+    }
+}
+
+/// The world of the display and program-cache tests: 3×2 chunks of 16³ in f32.
+pub fn world_spec() -> GenSpec {
+    GenSpec {
+        desc: WorldDesc {
+            chunk_size: 16,
+            precision: Precision::F32,
+            iso: 0.5,
+        },
+        params: GeneratorParams::for_height(16),
+        seed: 1,
+        origin: ChunkCoord { x: -1, z: 2 },
+        extent: [3, 2],
+    }
+}
+
+/// A scene framing `s`'s world.
+pub fn frame_for(s: &GenSpec, w: u32, h: u32) -> (Scene, FrameUniform) {
+    let mut scene = Scene::preset("overview").unwrap();
+    scene.set_world_size(s.extent, s.desc.chunk_size);
+    scene.world.precision = s.desc.precision;
+    scene.world.origin = [s.origin.x, s.origin.z];
+    let frame = scene.frame(s, w, h);
+    (scene, frame)
 }
 
 /// The locked backend of a test.
