@@ -95,6 +95,11 @@ fn matches(name: &str, filter: &Option<String>) -> bool {
         .is_none_or(|f| name.to_lowercase().contains(&f.to_lowercase()))
 }
 
+/// Held while platforms and devices are listed: listing them from two threads at once is not safe
+/// (two test threads opening backends together: one of them listed no device in most runs, PoCL
+/// 3.1 through ocl-icd).
+static LISTING: Mutex<()> = Mutex::new(());
+
 fn platforms() -> Vec<Platform> {
     // Count first, directly: `Platform::list` panics without an ICD, and `core::get_platform_ids`
     // sleeps and retries for seconds on CL_PLATFORM_NOT_FOUND_KHR (the usual answer of an ICD loader
@@ -116,6 +121,7 @@ fn device_is_gpu(d: &Device) -> bool {
 
 /// Every OpenCL device on every platform (empty if there is no ICD or platform).
 pub fn list_devices() -> Vec<DeviceListing> {
+    let _one = LISTING.lock().unwrap_or_else(|e| e.into_inner());
     let mut out = Vec::new();
     for p in platforms() {
         let pname = p
@@ -275,6 +281,7 @@ impl OclBackend {
     /// Selects a platform and device by `opts`, creates a context and a profiling queue, and prints
     /// the choice on stderr.
     pub fn new(opts: &OclOptions) -> Result<OclBackend, BackendError> {
+        let listing = LISTING.lock().unwrap_or_else(|e| e.into_inner());
         let all = platforms();
         if all.is_empty() {
             return Err(BackendError::NoDevice(
@@ -299,6 +306,7 @@ impl OclBackend {
             .iter()
             .position(|(_, d)| opts.device.is_some() || device_is_gpu(d))
             .or(if candidates.is_empty() { None } else { Some(0) });
+        drop(listing);
         let Some(i) = chosen else {
             let seen: Vec<String> = list_devices()
                 .iter()
