@@ -371,30 +371,54 @@ pub fn run(
 }
 
 /// `isoterra first-frame`: open the backend, make the world on it, render one display frame and
-/// wait for its pixels; prints the phases on stdout. Its parent times the whole process.
+/// wait for its pixels; prints the phases on stdout. Its parent times the whole process. For
+/// OpenCL the line ends with the program builds (`; programs built …`, see
+/// `render_ocl::BuildStats`): which programs, from source or the program cache, in how long.
 pub fn first_frame(
     backend: BackendKind,
     device: Option<&str>,
     scene: &Scene,
     size: (u32, u32),
 ) -> Result<()> {
+    fn phases(
+        be: &mut dyn Backend,
+        t0: Instant,
+        scene: &Scene,
+        size: (u32, u32),
+    ) -> Result<String> {
+        let t_open = t0.elapsed().as_secs_f64() * 1e3;
+        let mut doc = Document::generated(scene)?;
+        let gen = doc.sync(be)?;
+        let t_world = t0.elapsed().as_secs_f64() * 1e3;
+        let frame = scene.frame(&doc, size.0, size.1);
+        let f = be.render_display(&frame, scene.kernel_config())?;
+        // The frame is complete when its pixels can be read: one pixel's distance (a wait).
+        be.pick(size.0 / 2, size.1 / 2)?;
+        let t_frame = t0.elapsed().as_secs_f64() * 1e3;
+        Ok(format!(
+            "open {t_open:.0} ms, world {:.0} ms (device {}), first frame {:.0} ms (kernel {}), in-process total {t_frame:.0} ms",
+            t_world - t_open,
+            gen.map(|g| format!("{g:.2} ms")).unwrap_or("n/a".into()),
+            t_frame - t_world,
+            f.gpu_ms.map(|g| format!("{g:.2} ms")).unwrap_or("n/a".into()),
+        ))
+    }
     let t0 = Instant::now();
-    let mut be = crate::backends::open(backend, device)?;
-    let t_open = t0.elapsed().as_secs_f64() * 1e3;
-    let mut doc = Document::generated(scene)?;
-    let gen = doc.sync(be.as_mut())?;
-    let t_world = t0.elapsed().as_secs_f64() * 1e3;
-    let frame = scene.frame(&doc, size.0, size.1);
-    let f = be.render_display(&frame, scene.kernel_config())?;
-    // The frame is complete when its pixels can be read: one pixel's distance (a wait).
-    be.pick(size.0 / 2, size.1 / 2)?;
-    let t_frame = t0.elapsed().as_secs_f64() * 1e3;
-    println!(
-        "open {t_open:.0} ms, world {:.0} ms (device {}), first frame {:.0} ms (kernel {}), in-process total {t_frame:.0} ms",
-        t_world - t_open,
-        gen.map(|g| format!("{g:.2} ms")).unwrap_or("n/a".into()),
-        t_frame - t_world,
-        f.gpu_ms.map(|g| format!("{g:.2} ms")).unwrap_or("n/a".into()),
-    );
+    let line = match backend {
+        // Opened here rather than through `backends::open`, to read its build tally afterwards.
+        BackendKind::Ocl => {
+            let mut be = render_ocl::OclBackend::new(&crate::backends::ocl_options(device))
+                .context("starting the OpenCL backend")?;
+            let line = phases(&mut be, t0, scene, size)?;
+            format!("{line}; {}", be.build_stats())
+        }
+        _ => phases(
+            crate::backends::open(backend, device)?.as_mut(),
+            t0,
+            scene,
+            size,
+        )?,
+    };
+    println!("{line}");
     Ok(())
 }
