@@ -8,7 +8,8 @@
 #                in one log + a pass/fail summary; binaries not started within T_TESTS_TOTAL are listed
 #   kernels      NVIDIA's ptxas report (registers, spills) of the OpenCL overview kernels, bricks on/off
 #   variants     A/B on one card: the 4K overview's render rows of dist/isoterra-old (if carried) and
-#                of this build, with CR_DIVIDE off on wgpu, and with OpenCL register caps
+#                of this build, with CR_DIVIDE off on wgpu, and with OpenCL register caps; then
+#                `first-frame` on OpenCL twice (cold and warm program cache) and on wgpu
 #   compare      cpu vs wgpu vs ocl on every preset at 1920x1080
 #   accuracy     the accuracy report of every method x precision on both backends (+ lighting rows)
 #   pictures     the README's pictures at 1920x1080 (wgpu): overview, overview and cave with AO
@@ -72,6 +73,8 @@ for stage in $STAGES; do
         v new X=1 $B bench
         v nocr ISOTERRA_CR_DIVIDE=0 $B bench --backends wgpu
         for r in ${V_RREG:-64 128}; do v rreg$r ISOTERRA_OCL_OPTIONS=-cl-nv-maxrregcount=$r $B bench --backends ocl; done
+        # Launch to first frame, the phases and OpenCL's program builds: cold, then warm program cache.
+        for b in ocl ocl wgpu; do echo "## first-frame $b"; timeout 60 $B first-frame --backend $b 2>&1 | tail -2; done
       } > "$OUT/variants.txt" 2>&1 ;;
     compare)
       for s in overview close-up birds-eye cave water; do
