@@ -188,6 +188,9 @@ pub struct OclBackend {
     /// `min(max alloc, 1 GiB) / 4`.
     device_page_words: usize,
     correctly_rounded_divide_sqrt: bool,
+    /// NVIDIA's compiler options are accepted (`cl_nv_compiler_options`): the render kernels get a
+    /// register cap ([`NV_MAX_REGISTERS`]).
+    nv_options: bool,
     /// Keyed by the variant and whether it is a `DISPLAY` kernel.
     /// Render kernels by (variant, display frames, multi-page world).
     kernels: HashMap<(KernelConfig, bool, WorldVariant), Kernel>,
@@ -277,6 +280,12 @@ fn program_binary(program: &Program, device: Device) -> Result<Vec<u8>, String> 
     Ok(binary)
 }
 
+/// The register cap of kernels on NVIDIA's OpenCL (`-cl-nv-maxrregcount`). The render kernel with
+/// every effect takes 145 registers uncapped (ptxas, H100, 2026-12-24), which leaves few warps to
+/// hide its sample loads; capped at 64 the 4K overview ran 1.08x (both extensions) to 1.51x (tight
+/// boxes only) faster, and 1.26x with bricks, in one run (docs/BENCHMARKS.md).
+pub const NV_MAX_REGISTERS: u32 = 64;
+
 impl OclBackend {
     /// Selects a platform and device by `opts`, creates a context and a profiling queue, and prints
     /// the choice on stderr.
@@ -345,6 +354,10 @@ impl OclBackend {
             device.info(DeviceInfo::SingleFpConfig),
             Ok(DeviceInfoResult::SingleFpConfig(c)) if c.contains(DeviceFpConfig::CORRECTLY_ROUNDED_DIVIDE_SQRT)
         );
+        let nv_options = matches!(
+            device.info(DeviceInfo::Extensions),
+            Ok(DeviceInfoResult::Extensions(e)) if e.split_whitespace().any(|x| x == "cl_nv_compiler_options")
+        );
         let context = Context::builder()
             .platform(platform)
             .devices(device)
@@ -387,6 +400,7 @@ impl OclBackend {
             max_page_words,
             device_page_words: max_page_words,
             correctly_rounded_divide_sqrt,
+            nv_options,
             kernels: HashMap::new(),
             world: None,
             frame_buf,
@@ -421,7 +435,7 @@ impl OclBackend {
         Ok(backend)
     }
 
-    /// Options every variant gets: OpenCL C 1.2, and correctly rounded `/` and `sqrt` where the
+    /// Options every variant gets: OpenCL C 1.2, NVIDIA's register cap where offered, and correctly rounded `/` and `sqrt` where the
     /// device supports it (the Rust reference rounds both correctly). Never fast-math options.
     /// `ISOTERRA_OCL_OPTIONS` appends its text for profiling (e.g. NVIDIA's `-cl-nv-verbose`, whose
     /// register and spill counts the build log then shows at `-v`, or `-cl-nv-maxrregcount=64`).
@@ -429,6 +443,9 @@ impl OclBackend {
         let mut s = String::from("-cl-std=CL1.2");
         if self.correctly_rounded_divide_sqrt {
             s += " -cl-fp32-correctly-rounded-divide-sqrt";
+        }
+        if self.nv_options {
+            s += &format!(" -cl-nv-maxrregcount={NV_MAX_REGISTERS}");
         }
         if let Ok(extra) = std::env::var("ISOTERRA_OCL_OPTIONS") {
             s += " ";
