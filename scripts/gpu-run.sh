@@ -54,7 +54,7 @@ for stage in $STAGES; do
       for t in $(for p in ${TESTS:-*}; do (cd dist && ls test-$p 2>/dev/null); done | awk '!seen[$0]++'); do
         if [ "$(date +%s)" -ge "$t_end" ]; then echo "## not run (T_TESTS_TOTAL) dist/$t"; continue; fi
         echo "## dist/$t"
-        timeout ${T_TEST:-120} "dist/$t" 2>&1; echo "## exit $? dist/$t"
+        timeout ${T_TEST:-120} "dist/$t" --show-output 2>&1; echo "## exit $? dist/$t"
       done > "$OUT/tests.log" 2>&1
       grep -E '^## exit|^## not run|^test .*(ok|FAILED|ignored)$|^test result' "$OUT/tests.log" > "$OUT/tests-summary.txt" ;;
     kernels)
@@ -67,11 +67,18 @@ for stage in $STAGES; do
       done > "$OUT/kernels.txt" 2>&1 ;;
     variants)
       A="--sections render --scenes overview --sizes 3840x2160 --frames ${V_FRAMES:-10} --warmup 2"
-      v() { local n=$1; shift; echo "## $n: $*"; timeout 150 env "$@" $A --out "$OUT/v-$n.json" 2>&1 | grep 'bench: .*ms kernel'; }
+      # Each row's SM clock is sampled while it runs (a Vulkan-only process may run at lower clocks).
+      v() { local n=$1; shift; echo "## $n: $*"
+            nvidia-smi --query-gpu=clocks.sm,clocks.mem,pstate --format=csv,noheader -lms 500 > "/tmp/clk-$n" &
+            local smi=$!
+            timeout 150 env "$@" $A --out "$OUT/v-$n.json" 2>&1 | grep 'bench: .*ms kernel'
+            kill $smi; echo "   SM clock MHz (min/median/max of samples): $(cut -d' ' -f1 /tmp/clk-$n | sort -n \
+              | awk '{a[NR]=$1} END {if (NR) print a[1], a[int((NR+1)/2)], a[NR]}')"; }
       {
         [ -x dist/isoterra-old ] && v old X=1 dist/isoterra-old bench
         v new X=1 $B bench
-        v nocr ISOTERRA_CR_DIVIDE=0 $B bench --backends wgpu
+        v nocr ISOTERRA_CR_DIVIDE=0 $B bench
+        v wgpu-only X=1 $B bench --backends wgpu
         for r in ${V_RREG:-64 128}; do v rreg$r ISOTERRA_OCL_OPTIONS=-cl-nv-maxrregcount=$r $B bench --backends ocl; done
         # Launch to first frame, the phases and OpenCL's program builds: cold, then warm program cache.
         for b in ocl ocl wgpu; do echo "## first-frame $b"; timeout 60 $B first-frame --backend $b 2>&1 | tail -2; done

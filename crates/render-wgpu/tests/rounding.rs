@@ -106,17 +106,18 @@ fn operands() -> Vec<[f32; 2]> {
     v
 }
 
-#[test]
-fn div_rn_and_sqrt_rn_round_as_ieee() {
-    let Some(backend) = common::backend("div_rn_and_sqrt_rn_round_as_ieee") else {
-        return;
-    };
+/// Runs `source`'s `probe` entry over `ops`: the four result words per operand pair, and the flag
+/// word (binding 2, zero before the dispatch).
+fn dispatch(
+    backend: &render_wgpu::WgpuBackend,
+    source: String,
+    ops: &[[f32; 2]],
+) -> (Vec<[u32; 4]>, u32) {
     let device = backend.device();
     let queue = backend.queue();
-    let ops = operands();
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some("rounding probe"),
-        source: wgpu::ShaderSource::Wgsl(source().into()),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
     });
     let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
         label: Some("rounding probe"),
@@ -193,9 +194,19 @@ fn div_rn_and_sqrt_rn_round_as_ieee() {
             .map_async(wgpu::MapMode::Read, |r| r.expect("map"));
     }
     device.poll(wgpu::PollType::wait_indefinitely()).unwrap();
-    let fused = read_flag.slice(..).get_mapped_range().unwrap()[0] == 1;
-    let got: Vec<[u32; 4]> =
-        bytemuck::pod_collect_to_vec(&read.slice(..).get_mapped_range().unwrap());
+    let flag = read_flag.slice(..).get_mapped_range().unwrap()[0] as u32;
+    let got = bytemuck::pod_collect_to_vec(&read.slice(..).get_mapped_range().unwrap());
+    (got, flag)
+}
+
+#[test]
+fn div_rn_and_sqrt_rn_round_as_ieee() {
+    let Some(backend) = common::backend("div_rn_and_sqrt_rn_round_as_ieee") else {
+        return;
+    };
+    let ops = operands();
+    let (got, fused) = dispatch(&backend, source(), &ops);
+    let fused = fused == 1;
 
     let (mut bad_div, mut bad_sqrt, mut plain_div, mut plain_sqrt) = (Vec::new(), Vec::new(), 0, 0);
     for (&[a, b], g) in ops.iter().zip(&got) {
@@ -245,4 +256,93 @@ fn div_rn_and_sqrt_rn_round_as_ieee() {
              {plain_div} and its `sqrt` in {plain_sqrt} cases: WgpuBackend::cr_divide must be on here"
         );
     }
+}
+
+/// The float semantics the bit-exact kernels assume beyond `/` and `sqrt`, probed on this device
+/// with the kernels' own shapes of arithmetic: a sum of 27 densities in order (the smooth brush's
+/// `smooth_mean`), the smoothstep chain `k * (s * s * (3 - 2 s))` with a run-time `k` (`brush_weight`; with a
+/// literal `k` lavapipe's compiler reassociates the constant, which the kernels never write), a product by a
+/// constant reciprocal (`sum * (1/27)`), and products whose exact value is subnormal (stiff cells'
+/// cubic coefficients). The first three must equal Rust bit for bit (reassociation or contraction
+/// there would break the GPU brush's bit-exactness); flushed subnormals are counted and printed
+/// (Vulkan lets a driver flush them, and the kernels do not yet guard against it).
+#[test]
+fn driver_float_semantics() {
+    let Some(backend) = common::backend("driver_float_semantics") else {
+        return;
+    };
+    const INV_27: f32 = 1.0 / 27.0;
+    let source = format!(
+        "
+@group(0) @binding(0) var<storage, read> operands: array<vec2<f32>>;
+@group(0) @binding(1) var<storage, read_write> results: array<vec4<u32>>;
+@group(0) @binding(2) var<storage, read_write> flag: array<u32>;
+
+@compute @workgroup_size(64)
+fn probe(@builtin(global_invocation_id) id: vec3<u32>) {{
+    let n = arrayLength(&operands);
+    let i = id.x;
+    if (i >= n) {{
+        return;
+    }}
+    var sum = 0.0f;
+    for (var k = 0u; k < 27u; k++) {{
+        sum += operands[(i + k) % n].x;
+    }}
+    let s = operands[i].x;
+    let chain = operands[(i + 7u) % n].x * (s * s * (3.0f - 2.0f * s));
+    let tiny = operands[i].y * operands[(i + 1u) % n].y;
+    if (tiny == 0.0f) {{
+        flag[0] = 1u;
+    }}
+    results[i] = vec4<u32>(
+        bitcast<u32>(sum),
+        bitcast<u32>(chain),
+        bitcast<u32>(sum * bitcast<f32>({}u)),
+        bitcast<u32>(tiny),
+    );
+}}
+",
+        INV_27.to_bits()
+    );
+    // x: densities in [0, 1); y: magnitudes around 2^-64, whose pairwise products are subnormal
+    // (down to 2^-140) or just normal.
+    let mut rng = Rng(0xD1B5_4A32_D192_ED03);
+    let ops: Vec<[f32; 2]> = (0..100_000)
+        .map(|_| {
+            let x = (rng.next() >> 40) as f32 / 16_777_216.0;
+            let y = rng.float(70, -58).abs();
+            [x, y]
+        })
+        .collect();
+    let (got, flushed_to_zero) = dispatch(&backend, source, &ops);
+    let n = ops.len();
+    let (mut sums, mut chains, mut scaled, mut tiny) = (0, 0, 0, 0);
+    let mut subnormal = 0;
+    for (i, g) in got.iter().enumerate() {
+        let mut sum = 0.0f32;
+        for k in 0..27 {
+            sum += ops[(i + k) % n][0];
+        }
+        let s = ops[i][0];
+        let chain = ops[(i + 7) % n][0] * (s * s * (3.0 - 2.0 * s));
+        let t = ops[i][1] * ops[(i + 1) % n][1];
+        subnormal += usize::from(t != 0.0 && !t.is_normal());
+        sums += usize::from(g[0] != sum.to_bits());
+        chains += usize::from(g[1] != chain.to_bits());
+        scaled += usize::from(g[2] != (sum * INV_27).to_bits());
+        tiny += usize::from(g[3] != t.to_bits());
+    }
+    let name = &backend.adapter_info().name;
+    println!(
+        "{name}: {n} cases: 27-term sums differ in {sums}, smoothstep chains in {chains}, \
+         sum * (1/27) in {scaled}; products: {subnormal} subnormal, {tiny} differ (flushed to zero \
+         seen: {})",
+        flushed_to_zero == 1
+    );
+    assert!(
+        sums == 0 && chains == 0 && scaled == 0,
+        "{name} does not evaluate the brush's arithmetic as written: 27-term sums differ in {sums}, \
+         smoothstep chains in {chains}, sum * (1/27) in {scaled} of {n} cases"
+    );
 }
