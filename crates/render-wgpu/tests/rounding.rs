@@ -134,7 +134,7 @@ fn dispatch(
         usage: U::STORAGE | U::COPY_DST,
         mapped_at_creation: false,
     });
-    queue.write_buffer(&input, 0, bytemuck::cast_slice(&ops));
+    queue.write_buffer(&input, 0, bytemuck::cast_slice(ops));
     let size = (ops.len() * 16) as u64;
     let output = device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("results"),
