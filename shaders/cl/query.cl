@@ -101,8 +101,66 @@ float4 probe_dir(uint k) {
     return (float4)(u, (float)m);
 }
 
+// Whether every point `sphere_overlaps` can read lies in empty air, from the occupancy bricks alone
+// (reference `sphere_in_empty_air`: why the answer is then `false`).
+bool sphere_in_empty_air(__constant FrameUniform* f, const SceneView* view, float3 c, float r) {
+#ifdef FEAT_OCCUPANCY
+    if (!FEATURE_ON(f, FLAG_OCCUPANCY)) {
+        return false;
+    }
+    uint ri = point_record(f, view, c);
+    if (ri == NO_CHUNK) {
+        return false;
+    }
+    ChunkRecord rec = view->records[ri];
+    if (rec.kind != CHUNK_DENSE) {
+        return false;
+    }
+    uint n = f->chunk_size;
+    float3 l = c - chunk_base(f, &rec);
+    float3 lo_f = floor(l - (float3)(r)) - (float3)(1.0f);
+    float3 hi_f = floor(l + (float3)(r)) + (float3)(1.0f);
+    float last = (float)(n - 1u);
+    if (lo_f.x < 0.0f || lo_f.y < 0.0f || lo_f.z < 0.0f || hi_f.x > last || hi_f.y > last ||
+        hi_f.z > last) {
+        return false;
+    }
+    uint3 lo = (uint3)(f32_to_u32(lo_f.x), f32_to_u32(lo_f.y), f32_to_u32(lo_f.z));
+    uint3 hi = (uint3)(f32_to_u32(hi_f.x), f32_to_u32(hi_f.y), f32_to_u32(hi_f.z));
+    uint span = (2u * (uint)QUERY_MAX_RADIUS + 3u) / 4u + 2u;
+    for (uint bz = 0u; bz < span; ++bz) {
+        uint z = (lo.z >> 2) + bz;
+        if (z > (hi.z >> 2)) {
+            break;
+        }
+        for (uint by = 0u; by < span; ++by) {
+            uint y = (lo.y >> 2) + by;
+            if (y > (hi.y >> 2)) {
+                break;
+            }
+            for (uint bx = 0u; bx < span; ++bx) {
+                uint x = (lo.x >> 2) + bx;
+                if (x > (hi.x >> 2)) {
+                    break;
+                }
+                uint2 w = brick_words(view, &rec, n, (uint3)(x, y, z));
+                if ((w.x | w.y) != 0u) {
+                    return false;
+                }
+            }
+        }
+    }
+    return !inside(load_sample(view, &rec, n, FRAME_PRECISION(f), lo >> 2, lo) - f->iso);
+#else
+    return false;
+#endif
+}
+
 // The overlap test of a sphere of radius `r` at `c` (reference `sphere_overlaps`).
 bool sphere_overlaps(__constant FrameUniform* f, const SceneView* view, float3 c, float r) {
+    if (sphere_in_empty_air(f, view, c, r)) {
+        return false;
+    }
     if (point_solid(f, view, c)) {
         return true;
     }

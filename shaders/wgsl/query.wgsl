@@ -94,8 +94,65 @@ fn probe_dir(k: u32) -> vec4<f32> {
     return vec4<f32>(vec3<f32>(f32(i), f32(j), f32(l)) * inv, f32(m));
 }
 
+// Whether every point `sphere_overlaps` can read lies in empty air, from the occupancy bricks alone
+// (reference `sphere_in_empty_air`: why the answer is then `false`).
+fn sphere_in_empty_air(c: vec3<f32>, r: f32) -> bool {
+#ifdef FEAT_OCCUPANCY
+    if ((frame.flags & FLAG_OCCUPANCY) == 0u) {
+        return false;
+    }
+    let ri = point_record(c);
+    if (ri == NO_CHUNK) {
+        return false;
+    }
+    let rec = records[ri];
+    if (rec.kind != CHUNK_DENSE) {
+        return false;
+    }
+    let n = frame.chunk_size;
+    let l = c - chunk_base(rec);
+    let lo_f = floor(l - vec3<f32>(r)) - vec3<f32>(1.0f);
+    let hi_f = floor(l + vec3<f32>(r)) + vec3<f32>(1.0f);
+    let last = f32(n - 1u);
+    if (lo_f.x < 0.0f || lo_f.y < 0.0f || lo_f.z < 0.0f || hi_f.x > last || hi_f.y > last || hi_f.z > last) {
+        return false;
+    }
+    let lo = vec3<u32>(lo_f);
+    let hi = vec3<u32>(hi_f);
+    let span = (2u * u32(QUERY_MAX_RADIUS) + 3u) / 4u + 2u; // fma-safe: integer
+    for (var bz = 0u; bz < span; bz++) {
+        let z = (lo.z >> 2u) + bz;
+        if (z > (hi.z >> 2u)) {
+            break;
+        }
+        for (var by = 0u; by < span; by++) {
+            let y = (lo.y >> 2u) + by;
+            if (y > (hi.y >> 2u)) {
+                break;
+            }
+            for (var bx = 0u; bx < span; bx++) {
+                let x = (lo.x >> 2u) + bx;
+                if (x > (hi.x >> 2u)) {
+                    break;
+                }
+                let w = brick_words(rec, n, vec3<u32>(x, y, z));
+                if ((w.x | w.y) != 0u) {
+                    return false;
+                }
+            }
+        }
+    }
+    return !inside(load_sample(rec, n, frame.precision_, lo >> vec3<u32>(2u), lo) - frame.iso);
+#else
+    return false;
+#endif
+}
+
 // The overlap test of a sphere of radius `r` at `c` (reference `sphere_overlaps`).
 fn sphere_overlaps(c: vec3<f32>, r: f32) -> bool {
+    if (sphere_in_empty_air(c, r)) {
+        return false;
+    }
     if (point_solid(c)) {
         return true;
     }

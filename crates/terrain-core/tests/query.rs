@@ -9,7 +9,10 @@ use terrain_core::backend::{with_reference_view, Backend, CpuBackend};
 use terrain_core::generator::GeneratorParams;
 use terrain_core::layout::*;
 use terrain_core::query::*;
-use terrain_core::reference::query::{query_batch, query_one, sphere_overlaps};
+use terrain_core::reference::query::{
+    point_solid, probe_dir, query_batch, query_one, sample_solid, sphere_in_empty_air,
+    sphere_overlaps,
+};
 use terrain_core::reference::traverse::{trace_world, Ray};
 use terrain_core::world::sdf_world;
 use terrain_core::world::{ChunkCoord, World, WorldDesc};
@@ -245,4 +248,73 @@ fn the_batch_is_the_per_query_function() {
             .is_err());
     })
     .unwrap();
+}
+
+/// The occupancy fast path of the overlap test (`sphere_in_empty_air`) only answers where the full
+/// test would say "free": wherever it fires, the centre, the 26 + 6 shell probes, a 9³ grid of points
+/// through the sphere's box and every lattice sample within the radius are air. It must fire often
+/// in free air and never near the surface, or it proves nothing.
+#[test]
+fn empty_air_fast_path_changes_no_answer() {
+    let (mut fired, mut total) = (0, 0);
+    for seed in 0..4u64 {
+        let world = edited_world(seed, [3, 3], 16, 6);
+        let (f, _) = query_setup(&world);
+        let (lo, hi) = terrain_core::reference::traverse::world_box(&f);
+        let mut x = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        let mut rnd = move || {
+            x ^= x >> 12;
+            x ^= x << 25;
+            x ^= x >> 27;
+            (x.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 40) as f32 / 16_777_216.0
+        };
+        with_reference_view(&world, |view| {
+            for _ in 0..4000 {
+                let c = lo + (hi - lo) * Vec3::new(rnd(), rnd(), rnd());
+                let r = QUERY_MIN_RADIUS + (QUERY_MAX_RADIUS - QUERY_MIN_RADIUS) * rnd();
+                total += 1;
+                if !sphere_in_empty_air(&f, view, c, r) {
+                    continue;
+                }
+                fired += 1;
+                assert!(!sphere_overlaps(&f, view, c, r));
+                let mut points = vec![c];
+                for k in (0..27).filter(|&k| k != 13) {
+                    let (u, m) = probe_dir(k);
+                    points.push(c + u * r);
+                    if m == 1 {
+                        points.push(c + u * (r * 0.5));
+                    }
+                }
+                for i in 0..9 * 9 * 9 {
+                    let g = Vec3::new((i % 9) as f32, (i / 9 % 9) as f32, (i / 81) as f32);
+                    points.push(c + (g / 4.0 - Vec3::ONE) * r);
+                }
+                for p in points {
+                    assert!(
+                        !point_solid(&f, view, p),
+                        "fast path at {c} r {r}: {p} is solid"
+                    );
+                }
+                let (a, b) = ((c - Vec3::splat(r)).floor(), (c + Vec3::splat(r)).floor());
+                for z in a.z as i32..=b.z as i32 {
+                    for y in a.y as i32..=b.y as i32 {
+                        for x in a.x as i32..=b.x as i32 {
+                            let q = Vec3::new(x as f32, y as f32, z as f32);
+                            if (q - c).length_squared() <= r * r {
+                                assert!(!sample_solid(&f, view, q), "fast path at {c}: sample {q}");
+                            }
+                        }
+                    }
+                }
+            }
+        });
+    }
+    // Chunks of 16 voxels: the margin keeps the path off a third of each chunk; half the box is solid.
+    assert!(
+        fired > total / 20,
+        "the fast path fired for {fired} of {total} spheres"
+    );
+    assert!(fired < total, "the fast path fired for every sphere");
+    eprintln!("empty_air_fast_path_changes_no_answer: fast path for {fired} of {total} spheres");
 }

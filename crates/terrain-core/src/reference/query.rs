@@ -55,7 +55,7 @@ use super::intersect::inside;
 use super::raygen::v3;
 use super::sample::{density_at, load_sample, occupancy_bit};
 use super::shade::{density_gradient, surface_normal};
-use super::traverse::{chunk_base, trace_world, world_box, Ray};
+use super::traverse::{brick_words, chunk_base, trace_world, world_box, Ray};
 use super::SceneView;
 
 /// The record of the chunk that holds frame-relative point `p`, or `NO_CHUNK` outside the world
@@ -155,8 +155,70 @@ pub fn probe_dir(k: u32) -> (Vec3, u32) {
     (Vec3::new(i as f32, j as f32, l as f32) * inv, m)
 }
 
+/// Whether every point [`sphere_overlaps`] can read for a sphere of radius `r` at `c` lies in empty
+/// air, known from the occupancy bricks alone: with `FLAG_OCCUPANCY`, the sphere's box of cells
+/// widened by one cell (against the rounding of the probe points) lies inside one dense chunk, every
+/// 4³ brick over it has both occupancy words clear, and the first corner of its first cell is air.
+/// Then the test's answer is `false` without evaluating it: a clear cell has all eight corners on one
+/// side, neighbouring cells share corners, so every cell of the box — and every probe and lattice
+/// point, which `point_solid` reads as its cell's first-corner side and `sample_solid` as a corner of
+/// a box cell — is on that corner's side. The fast path of the march through free air (most
+/// positions of most casts); bounded by `(2 QUERY_MAX_RADIUS + 3) / 4 + 2` bricks per axis.
+pub fn sphere_in_empty_air(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) -> bool {
+    if f.flags & FLAG_OCCUPANCY == 0 {
+        return false;
+    }
+    let ri = point_record(f, view, c);
+    if ri == NO_CHUNK {
+        return false;
+    }
+    let rec = &view.records[ri as usize];
+    if rec.kind != CHUNK_DENSE {
+        return false;
+    }
+    let n = f.chunk_size;
+    let l = c - chunk_base(f, rec);
+    let lo = (l - Vec3::splat(r)).floor() - Vec3::ONE;
+    let hi = (l + Vec3::splat(r)).floor() + Vec3::ONE;
+    let last = (n - 1) as f32;
+    if lo.x < 0.0 || lo.y < 0.0 || lo.z < 0.0 || hi.x > last || hi.y > last || hi.z > last {
+        return false;
+    }
+    let (lo, hi) = (
+        [lo.x as u32, lo.y as u32, lo.z as u32],
+        [hi.x as u32, hi.y as u32, hi.z as u32],
+    );
+    let span = (2 * QUERY_MAX_RADIUS as u32 + 3) / 4 + 2;
+    for bz in 0..span {
+        let z = (lo[2] >> 2) + bz;
+        if z > hi[2] >> 2 {
+            break;
+        }
+        for by in 0..span {
+            let y = (lo[1] >> 2) + by;
+            if y > hi[1] >> 2 {
+                break;
+            }
+            for bx in 0..span {
+                let x = (lo[0] >> 2) + bx;
+                if x > hi[0] >> 2 {
+                    break;
+                }
+                if brick_words(view, rec, n, [x, y, z]) != [0, 0] {
+                    return false;
+                }
+            }
+        }
+    }
+    let b = [lo[0] >> 2, lo[1] >> 2, lo[2] >> 2];
+    !inside(load_sample(view, rec, n, f.precision, b, lo) - f.iso)
+}
+
 /// The overlap test of a sphere of radius `r` centred at `c` (module doc).
 pub fn sphere_overlaps(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) -> bool {
+    if sphere_in_empty_air(f, view, c, r) {
+        return false;
+    }
     if point_solid(f, view, c) {
         return true;
     }
