@@ -188,7 +188,7 @@ pub fn sphere_in_empty_air(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) 
         [lo.x as u32, lo.y as u32, lo.z as u32],
         [hi.x as u32, hi.y as u32, hi.z as u32],
     );
-    let span = (2 * QUERY_MAX_RADIUS as u32 + 3) / 4 + 2;
+    let span = (2 * QUERY_MAX_RADIUS as u32).div_ceil(4) + 2;
     for bz in 0..span {
         let z = (lo[2] >> 2) + bz;
         if z > hi[2] >> 2 {
