@@ -308,7 +308,8 @@ fn empty_air_fast_path_changes_no_answer() {
                     }
                 }
             }
-        });
+        })
+        .unwrap();
     }
     // Chunks of 16 voxels: the margin keeps the path off a third of each chunk; half the box is solid.
     assert!(
