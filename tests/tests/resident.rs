@@ -170,10 +170,7 @@ fn frame_for(
     w: u32,
     h: u32,
 ) -> (Scene, terrain_core::layout::FrameUniform) {
-    let mut scene = Scene::preset("overview").unwrap();
-    scene.set_world_size(s.extent, s.desc.chunk_size);
-    scene.world.precision = s.desc.precision;
-    scene.world.origin = [s.origin.x, s.origin.z];
+    let scene = s.overview_scene();
     let frame = scene.frame(world, w, h);
     (scene, frame)
 }

@@ -54,6 +54,16 @@ impl GenSpec {
         )
     }
 
+    /// The `overview` preset on this spec's world (size, precision, origin): tests and tools frame
+    /// a device world with it (`scene.frame(field, w, h)`).
+    pub fn overview_scene(&self) -> crate::scene::Scene {
+        let mut scene = crate::scene::Scene::preset("overview").expect("the overview preset");
+        scene.set_world_size(self.extent, self.desc.chunk_size);
+        scene.world.precision = self.desc.precision;
+        scene.world.origin = [self.origin.x, self.origin.z];
+        scene
+    }
+
     /// `Err` for what `World::generate` rejects: chunk size, iso, extent, generator parameters.
     pub fn validate(&self) -> Result<(), WorldError> {
         World::new(self.desc)?;

@@ -110,10 +110,7 @@ pub fn world_spec() -> GenSpec {
 
 /// A scene framing `s`'s world.
 pub fn frame_for(s: &GenSpec, w: u32, h: u32) -> (Scene, FrameUniform) {
-    let mut scene = Scene::preset("overview").unwrap();
-    scene.set_world_size(s.extent, s.desc.chunk_size);
-    scene.world.precision = s.desc.precision;
-    scene.world.origin = [s.origin.x, s.origin.z];
+    let scene = s.overview_scene();
     let frame = scene.frame(s, w, h);
     (scene, frame)
 }
