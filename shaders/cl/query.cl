@@ -31,8 +31,14 @@ uint point_record(__constant FrameUniform* f, const SceneView* view, float3 p) {
 }
 
 // Whether the field is solid at `p` (air outside the world and in missing or air chunks).
+bool point_solid_in(__constant FrameUniform* f, const SceneView* view, uint r, float3 p);
+
 bool point_solid(__constant FrameUniform* f, const SceneView* view, float3 p) {
-    uint r = point_record(f, view, p);
+    return point_solid_in(f, view, point_record(f, view, p), p);
+}
+
+// `point_solid` with `p`'s record `r` already known.
+bool point_solid_in(__constant FrameUniform* f, const SceneView* view, uint r, float3 p) {
     if (r == NO_CHUNK) {
         return false;
     }
@@ -61,8 +67,14 @@ bool point_solid(__constant FrameUniform* f, const SceneView* view, float3 p) {
 }
 
 // Whether the stored sample at the integer point `q` is solid (reference `sample_solid`).
+bool sample_solid_in(__constant FrameUniform* f, const SceneView* view, uint r, float3 q);
+
 bool sample_solid(__constant FrameUniform* f, const SceneView* view, float3 q) {
-    uint r = point_record(f, view, q);
+    return sample_solid_in(f, view, point_record(f, view, q), q);
+}
+
+// `sample_solid` with `q`'s record `r` already known.
+bool sample_solid_in(__constant FrameUniform* f, const SceneView* view, uint r, float3 q) {
     if (r == NO_CHUNK) {
         return false;
     }
@@ -101,30 +113,55 @@ float4 probe_dir(uint k) {
     return (float4)(u, (float)m);
 }
 
-// Whether every point `sphere_overlaps` can read lies in empty air, from the occupancy bricks alone
-// (reference `sphere_in_empty_air`: why the answer is then `false`).
-bool sphere_in_empty_air(__constant FrameUniform* f, const SceneView* view, float3 c, float r) {
-#ifdef FEAT_OCCUPANCY
-    if (!FEATURE_ON(f, FLAG_OCCUPANCY)) {
-        return false;
-    }
+// The sphere's box of cells in chunk `rec`, widened by one cell (reference `sphere_cells`).
+void sphere_cells(__constant FrameUniform* f, const ChunkRecord* rec, float3 c, float r, float3* lo,
+                  float3* hi) {
+    float3 l = c - chunk_base(f, rec);
+    *lo = floor(l - (float3)(r)) - (float3)(1.0f);
+    *hi = floor(l + (float3)(r)) + (float3)(1.0f);
+}
+
+// The dense chunk holding every point the sphere's overlap test reads, or NO_CHUNK (reference
+// `sphere_chunk`).
+uint sphere_chunk(__constant FrameUniform* f, const SceneView* view, float3 c, float r) {
     uint ri = point_record(f, view, c);
     if (ri == NO_CHUNK) {
-        return false;
+        return NO_CHUNK;
     }
     ChunkRecord rec = view->records[ri];
     if (rec.kind != CHUNK_DENSE) {
-        return false;
+        return NO_CHUNK;
     }
-    uint n = f->chunk_size;
-    float3 l = c - chunk_base(f, &rec);
-    float3 lo_f = floor(l - (float3)(r)) - (float3)(1.0f);
-    float3 hi_f = floor(l + (float3)(r)) + (float3)(1.0f);
-    float last = (float)(n - 1u);
+    float3 lo_f;
+    float3 hi_f;
+    sphere_cells(f, &rec, c, r, &lo_f, &hi_f);
+    float last = (float)(f->chunk_size - 1u);
     if (lo_f.x < 0.0f || lo_f.y < 0.0f || lo_f.z < 0.0f || hi_f.x > last || hi_f.y > last ||
         hi_f.z > last) {
+        return NO_CHUNK;
+    }
+    return ri;
+}
+
+// `known` where the caller knows it (`sphere_chunk`), else `p`'s record.
+uint record_or(__constant FrameUniform* f, const SceneView* view, uint known, float3 p) {
+    return known != NO_CHUNK ? known : point_record(f, view, p);
+}
+
+// Whether every point `sphere_overlaps` can read lies in empty air, from the occupancy bricks alone
+// (reference `sphere_in_empty_air`: why the answer is then `false`); `ri` is the sphere's
+// `sphere_chunk`.
+bool sphere_in_empty_air(__constant FrameUniform* f, const SceneView* view, uint ri, float3 c,
+                         float r) {
+#ifdef FEAT_OCCUPANCY
+    if (!FEATURE_ON(f, FLAG_OCCUPANCY) || ri == NO_CHUNK) {
         return false;
     }
+    ChunkRecord rec = view->records[ri];
+    uint n = f->chunk_size;
+    float3 lo_f;
+    float3 hi_f;
+    sphere_cells(f, &rec, c, r, &lo_f, &hi_f);
     uint3 lo = (uint3)(f32_to_u32(lo_f.x), f32_to_u32(lo_f.y), f32_to_u32(lo_f.z));
     uint3 hi = (uint3)(f32_to_u32(hi_f.x), f32_to_u32(hi_f.y), f32_to_u32(hi_f.z));
     uint span = (2u * (uint)QUERY_MAX_RADIUS + 3u) / 4u + 2u;
@@ -158,10 +195,11 @@ bool sphere_in_empty_air(__constant FrameUniform* f, const SceneView* view, floa
 
 // The overlap test of a sphere of radius `r` at `c` (reference `sphere_overlaps`).
 bool sphere_overlaps(__constant FrameUniform* f, const SceneView* view, float3 c, float r) {
-    if (sphere_in_empty_air(f, view, c, r)) {
+    uint known = sphere_chunk(f, view, c, r);
+    if (sphere_in_empty_air(f, view, known, c, r)) {
         return false;
     }
-    if (point_solid(f, view, c)) {
+    if (point_solid_in(f, view, record_or(f, view, known, c), c)) {
         return true;
     }
     for (uint k = 0u; k < 27u; ++k) {
@@ -170,10 +208,12 @@ bool sphere_overlaps(__constant FrameUniform* f, const SceneView* view, float3 c
         }
         float4 pd = probe_dir(k);
         float3 u = pd.xyz;
-        if (point_solid(f, view, c + u * r)) {
+        float3 p1 = c + u * r;
+        if (point_solid_in(f, view, record_or(f, view, known, p1), p1)) {
             return true;
         }
-        if (pd.w == 1.0f && point_solid(f, view, c + u * (r * 0.5f))) {
+        float3 p2 = c + u * (r * 0.5f);
+        if (pd.w == 1.0f && point_solid_in(f, view, record_or(f, view, known, p2), p2)) {
             return true;
         }
     }
@@ -198,7 +238,7 @@ bool sphere_overlaps(__constant FrameUniform* f, const SceneView* view, float3 c
                 }
                 float3 q = (float3)(qx, qy, qz);
                 float3 e = q - c;
-                if (dot3(e, e) <= r2 && sample_solid(f, view, q)) {
+                if (dot3(e, e) <= r2 && sample_solid_in(f, view, record_or(f, view, known, q), q)) {
                     return true;
                 }
             }

@@ -28,7 +28,11 @@ fn point_record(p: vec3<f32>) -> u32 {
 
 // Whether the field is solid at `p` (air outside the world and in missing or air chunks).
 fn point_solid(p: vec3<f32>) -> bool {
-    let r = point_record(p);
+    return point_solid_in(point_record(p), p);
+}
+
+// `point_solid` with `p`'s record `r` already known.
+fn point_solid_in(r: u32, p: vec3<f32>) -> bool {
     if (r == NO_CHUNK) {
         return false;
     }
@@ -56,7 +60,11 @@ fn point_solid(p: vec3<f32>) -> bool {
 
 // Whether the stored sample at the integer point `q` is solid (reference `sample_solid`).
 fn sample_solid(q: vec3<f32>) -> bool {
-    let r = point_record(q);
+    return sample_solid_in(point_record(q), q);
+}
+
+// `sample_solid` with `q`'s record `r` already known.
+fn sample_solid_in(r: u32, q: vec3<f32>) -> bool {
     if (r == NO_CHUNK) {
         return false;
     }
@@ -94,31 +102,57 @@ fn probe_dir(k: u32) -> vec4<f32> {
     return vec4<f32>(vec3<f32>(f32(i), f32(j), f32(l)) * inv, f32(m));
 }
 
-// Whether every point `sphere_overlaps` can read lies in empty air, from the occupancy bricks alone
-// (reference `sphere_in_empty_air`: why the answer is then `false`).
-fn sphere_in_empty_air(c: vec3<f32>, r: f32) -> bool {
-#ifdef FEAT_OCCUPANCY
-    if ((frame.flags & FLAG_OCCUPANCY) == 0u) {
-        return false;
-    }
+// The sphere's box of cells in chunk `rec`, widened by one cell (reference `sphere_cells`): lo, hi.
+struct CellBox {
+    lo: vec3<f32>,
+    hi: vec3<f32>,
+}
+
+fn sphere_cells(rec: ChunkRecord, c: vec3<f32>, r: f32) -> CellBox {
+    let l = c - chunk_base(rec);
+    return CellBox(floor(l - vec3<f32>(r)) - vec3<f32>(1.0f), floor(l + vec3<f32>(r)) + vec3<f32>(1.0f));
+}
+
+// The dense chunk holding every point the sphere's overlap test reads, or NO_CHUNK (reference
+// `sphere_chunk`).
+fn sphere_chunk(c: vec3<f32>, r: f32) -> u32 {
     let ri = point_record(c);
     if (ri == NO_CHUNK) {
-        return false;
+        return NO_CHUNK;
     }
     let rec = records[ri];
     if (rec.kind != CHUNK_DENSE) {
+        return NO_CHUNK;
+    }
+    let b = sphere_cells(rec, c, r);
+    let last = f32(frame.chunk_size - 1u);
+    if (b.lo.x < 0.0f || b.lo.y < 0.0f || b.lo.z < 0.0f || b.hi.x > last || b.hi.y > last || b.hi.z > last) {
+        return NO_CHUNK;
+    }
+    return ri;
+}
+
+// `known` where the caller knows it (`sphere_chunk`), else `p`'s record.
+fn record_or(known: u32, p: vec3<f32>) -> u32 {
+    if (known != NO_CHUNK) {
+        return known;
+    }
+    return point_record(p);
+}
+
+// Whether every point `sphere_overlaps` can read lies in empty air, from the occupancy bricks alone
+// (reference `sphere_in_empty_air`: why the answer is then `false`); `ri` is the sphere's
+// `sphere_chunk`.
+fn sphere_in_empty_air(ri: u32, c: vec3<f32>, r: f32) -> bool {
+#ifdef FEAT_OCCUPANCY
+    if ((frame.flags & FLAG_OCCUPANCY) == 0u || ri == NO_CHUNK) {
         return false;
     }
+    let rec = records[ri];
     let n = frame.chunk_size;
-    let l = c - chunk_base(rec);
-    let lo_f = floor(l - vec3<f32>(r)) - vec3<f32>(1.0f);
-    let hi_f = floor(l + vec3<f32>(r)) + vec3<f32>(1.0f);
-    let last = f32(n - 1u);
-    if (lo_f.x < 0.0f || lo_f.y < 0.0f || lo_f.z < 0.0f || hi_f.x > last || hi_f.y > last || hi_f.z > last) {
-        return false;
-    }
-    let lo = vec3<u32>(lo_f);
-    let hi = vec3<u32>(hi_f);
+    let b = sphere_cells(rec, c, r);
+    let lo = vec3<u32>(b.lo);
+    let hi = vec3<u32>(b.hi);
     let span = (2u * u32(QUERY_MAX_RADIUS) + 3u) / 4u + 2u; // fma-safe: integer
     for (var bz = 0u; bz < span; bz++) {
         let z = (lo.z >> 2u) + bz;
@@ -150,10 +184,11 @@ fn sphere_in_empty_air(c: vec3<f32>, r: f32) -> bool {
 
 // The overlap test of a sphere of radius `r` at `c` (reference `sphere_overlaps`).
 fn sphere_overlaps(c: vec3<f32>, r: f32) -> bool {
-    if (sphere_in_empty_air(c, r)) {
+    let known = sphere_chunk(c, r);
+    if (sphere_in_empty_air(known, c, r)) {
         return false;
     }
-    if (point_solid(c)) {
+    if (point_solid_in(record_or(known, c), c)) {
         return true;
     }
     for (var k = 0u; k < 27u; k++) {
@@ -162,10 +197,12 @@ fn sphere_overlaps(c: vec3<f32>, r: f32) -> bool {
         }
         let pd = probe_dir(k);
         let u = pd.xyz;
-        if (point_solid(c + exact3(u * r))) {
+        let p1 = c + exact3(u * r);
+        if (point_solid_in(record_or(known, p1), p1)) {
             return true;
         }
-        if (pd.w == 1.0f && point_solid(c + exact3(u * (r * 0.5f)))) {
+        let p2 = c + exact3(u * (r * 0.5f));
+        if (pd.w == 1.0f && point_solid_in(record_or(known, p2), p2)) {
             return true;
         }
     }
@@ -190,7 +227,7 @@ fn sphere_overlaps(c: vec3<f32>, r: f32) -> bool {
                 }
                 let q = vec3<f32>(qx, qy, qz);
                 let e = q - c;
-                if (dot3(e, e) <= r2 && sample_solid(q)) {
+                if (dot3(e, e) <= r2 && sample_solid_in(record_or(known, q), q)) {
                     return true;
                 }
             }

@@ -10,8 +10,8 @@ use terrain_core::generator::GeneratorParams;
 use terrain_core::layout::*;
 use terrain_core::query::*;
 use terrain_core::reference::query::{
-    point_solid, probe_dir, query_batch, query_one, sample_solid, sphere_in_empty_air,
-    sphere_overlaps,
+    point_record, point_solid, probe_dir, query_batch, query_one, sample_solid, sphere_chunk,
+    sphere_in_empty_air, sphere_overlaps,
 };
 use terrain_core::reference::traverse::{trace_world, Ray};
 use terrain_core::world::sdf_world;
@@ -250,13 +250,14 @@ fn the_batch_is_the_per_query_function() {
     .unwrap();
 }
 
-/// The occupancy fast path of the overlap test (`sphere_in_empty_air`) only answers where the full
+/// `sphere_chunk` holds every probe and lattice point of the spheres it names, and the occupancy
+/// fast path of the overlap test (`sphere_in_empty_air`) only answers where the full
 /// test would say "free": wherever it fires, the centre, the 26 + 6 shell probes, a 9³ grid of points
 /// through the sphere's box and every lattice sample within the radius are air. It must fire often
 /// in free air and never near the surface, or it proves nothing.
 #[test]
 fn empty_air_fast_path_changes_no_answer() {
-    let (mut fired, mut total) = (0, 0);
+    let (mut fired, mut total, mut in_chunk) = (0, 0, 0);
     for seed in 0..4u64 {
         let world = edited_world(seed, [3, 3], 16, 6);
         let (f, _) = query_setup(&world);
@@ -273,7 +274,22 @@ fn empty_air_fast_path_changes_no_answer() {
                 let c = lo + (hi - lo) * Vec3::new(rnd(), rnd(), rnd());
                 let r = QUERY_MIN_RADIUS + (QUERY_MAX_RADIUS - QUERY_MIN_RADIUS) * rnd();
                 total += 1;
-                if !sphere_in_empty_air(&f, view, c, r) {
+                let known = sphere_chunk(&f, view, c, r);
+                if known != NO_CHUNK {
+                    // Every point the test reads lies in that chunk.
+                    in_chunk += 1;
+                    let (a, b) = ((c - Vec3::splat(r)).floor(), (c + Vec3::splat(r)).floor());
+                    for k in (0..27).filter(|&k| k != 13) {
+                        let (u, _) = probe_dir(k);
+                        for p in [c + u * r, c + u * (r * 0.5)] {
+                            assert_eq!(point_record(&f, view, p), known, "probe {p} of {c} r {r}");
+                        }
+                    }
+                    for q in [a, b, Vec3::new(a.x, b.y, a.z), Vec3::new(b.x, a.y, b.z)] {
+                        assert_eq!(point_record(&f, view, q), known, "lattice {q} of {c} r {r}");
+                    }
+                }
+                if !sphere_in_empty_air(&f, view, known, c, r) {
                     continue;
                 }
                 fired += 1;
@@ -317,5 +333,9 @@ fn empty_air_fast_path_changes_no_answer() {
         "the fast path fired for {fired} of {total} spheres"
     );
     assert!(fired < total, "the fast path fired for every sphere");
+    assert!(
+        in_chunk > fired,
+        "one-chunk spheres {in_chunk}, fast path {fired}"
+    );
     eprintln!("empty_air_fast_path_changes_no_answer: fast path for {fired} of {total} spheres");
 }

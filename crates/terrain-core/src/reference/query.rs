@@ -77,7 +77,11 @@ pub fn point_record(f: &FrameUniform, view: &SceneView, p: Vec3) -> u32 {
 /// a cell whose occupancy bit is clear (all 8 corners strictly on one side of iso) is the side of
 /// its first corner, as the traversal treats it: one decode instead of eight.
 pub fn point_solid(f: &FrameUniform, view: &SceneView, p: Vec3) -> bool {
-    let r = point_record(f, view, p);
+    point_solid_in(f, view, point_record(f, view, p), p)
+}
+
+/// [`point_solid`] with `p`'s record `r` (`point_record`) already known.
+pub fn point_solid_in(f: &FrameUniform, view: &SceneView, r: u32, p: Vec3) -> bool {
     if r == NO_CHUNK {
         return false;
     }
@@ -110,7 +114,11 @@ pub fn point_solid(f: &FrameUniform, view: &SceneView, p: Vec3) -> bool {
 /// iso)`; air outside the world and in missing or air chunks): one decode, where [`point_solid`]
 /// interpolates eight.
 pub fn sample_solid(f: &FrameUniform, view: &SceneView, q: Vec3) -> bool {
-    let r = point_record(f, view, q);
+    sample_solid_in(f, view, point_record(f, view, q), q)
+}
+
+/// [`sample_solid`] with `q`'s record `r` (`point_record`) already known.
+pub fn sample_solid_in(f: &FrameUniform, view: &SceneView, r: u32, q: Vec3) -> bool {
     if r == NO_CHUNK {
         return false;
     }
@@ -155,6 +163,46 @@ pub fn probe_dir(k: u32) -> (Vec3, u32) {
     (Vec3::new(i as f32, j as f32, l as f32) * inv, m)
 }
 
+/// The sphere's box of cells in chunk `rec`'s local cell coordinates, widened by one cell on each
+/// side (against the rounding of the probe points): `(lo, hi)`, floats (possibly outside the chunk).
+pub fn sphere_cells(f: &FrameUniform, rec: &ChunkRecord, c: Vec3, r: f32) -> (Vec3, Vec3) {
+    let l = c - chunk_base(f, rec);
+    let lo = (l - Vec3::splat(r)).floor() - Vec3::ONE;
+    let hi = (l + Vec3::splat(r)).floor() + Vec3::ONE;
+    (lo, hi)
+}
+
+/// The dense chunk that holds every point the overlap test of a sphere of radius `r` at `c` reads
+/// (its widened box of cells, [`sphere_cells`], lies inside the chunk, so `point_record` gives this
+/// chunk for every probe and lattice point), or `NO_CHUNK`. The test then looks the record up once
+/// instead of once a point: the same answers, two divisions and a grid read less per point.
+pub fn sphere_chunk(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) -> u32 {
+    let ri = point_record(f, view, c);
+    if ri == NO_CHUNK {
+        return NO_CHUNK;
+    }
+    let rec = &view.records[ri as usize];
+    if rec.kind != CHUNK_DENSE {
+        return NO_CHUNK;
+    }
+    let (lo, hi) = sphere_cells(f, rec, c, r);
+    let last = (f.chunk_size - 1) as f32;
+    if lo.x < 0.0 || lo.y < 0.0 || lo.z < 0.0 || hi.x > last || hi.y > last || hi.z > last {
+        return NO_CHUNK;
+    }
+    ri
+}
+
+/// The record of point `p`: `known` where the caller knows it ([`sphere_chunk`]), else looked up.
+#[inline]
+pub fn record_or(f: &FrameUniform, view: &SceneView, known: u32, p: Vec3) -> u32 {
+    if known != NO_CHUNK {
+        known
+    } else {
+        point_record(f, view, p)
+    }
+}
+
 /// Whether every point [`sphere_overlaps`] can read for a sphere of radius `r` at `c` lies in empty
 /// air, known from the occupancy bricks alone: with `FLAG_OCCUPANCY`, the sphere's box of cells
 /// widened by one cell (against the rounding of the probe points) lies inside one dense chunk, every
@@ -164,26 +212,14 @@ pub fn probe_dir(k: u32) -> (Vec3, u32) {
 /// point, which `point_solid` reads as its cell's first-corner side and `sample_solid` as a corner of
 /// a box cell — is on that corner's side. The fast path of the march through free air (most
 /// positions of most casts); bounded by `(2 QUERY_MAX_RADIUS + 3) / 4 + 2` bricks per axis.
-pub fn sphere_in_empty_air(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) -> bool {
-    if f.flags & FLAG_OCCUPANCY == 0 {
-        return false;
-    }
-    let ri = point_record(f, view, c);
-    if ri == NO_CHUNK {
+/// `ri` is the sphere's [`sphere_chunk`].
+pub fn sphere_in_empty_air(f: &FrameUniform, view: &SceneView, ri: u32, c: Vec3, r: f32) -> bool {
+    if f.flags & FLAG_OCCUPANCY == 0 || ri == NO_CHUNK {
         return false;
     }
     let rec = &view.records[ri as usize];
-    if rec.kind != CHUNK_DENSE {
-        return false;
-    }
     let n = f.chunk_size;
-    let l = c - chunk_base(f, rec);
-    let lo = (l - Vec3::splat(r)).floor() - Vec3::ONE;
-    let hi = (l + Vec3::splat(r)).floor() + Vec3::ONE;
-    let last = (n - 1) as f32;
-    if lo.x < 0.0 || lo.y < 0.0 || lo.z < 0.0 || hi.x > last || hi.y > last || hi.z > last {
-        return false;
-    }
+    let (lo, hi) = sphere_cells(f, rec, c, r);
     let (lo, hi) = (
         [lo.x as u32, lo.y as u32, lo.z as u32],
         [hi.x as u32, hi.y as u32, hi.z as u32],
@@ -216,10 +252,12 @@ pub fn sphere_in_empty_air(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) 
 
 /// The overlap test of a sphere of radius `r` centred at `c` (module doc).
 pub fn sphere_overlaps(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) -> bool {
-    if sphere_in_empty_air(f, view, c, r) {
+    let known = sphere_chunk(f, view, c, r);
+    if sphere_in_empty_air(f, view, known, c, r) {
         return false;
     }
-    if point_solid(f, view, c) {
+    let solid = |p: Vec3| point_solid_in(f, view, record_or(f, view, known, p), p);
+    if solid(c) {
         return true;
     }
     for k in 0..27u32 {
@@ -227,10 +265,10 @@ pub fn sphere_overlaps(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) -> b
             continue;
         }
         let (u, m) = probe_dir(k);
-        if point_solid(f, view, c + u * r) {
+        if solid(c + u * r) {
             return true;
         }
-        if m == 1 && point_solid(f, view, c + u * (r * 0.5)) {
+        if m == 1 && solid(c + u * (r * 0.5)) {
             return true;
         }
     }
@@ -255,7 +293,7 @@ pub fn sphere_overlaps(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) -> b
                 }
                 let q = Vec3::new(qx, qy, qz);
                 let e = q - c;
-                if e.dot(e) <= r2 && sample_solid(f, view, q) {
+                if e.dot(e) <= r2 && sample_solid_in(f, view, record_or(f, view, known, q), q) {
                     return true;
                 }
             }
