@@ -94,7 +94,9 @@ fn smooth_mean(i: u32, j: u32, k: u32, old: f32) -> f32 {
         for (var y = 0u; y < 3u; y++) {
             for (var x = 0u; x < 3u; x++) {
                 let v = input[input_index(i + x, j + y, k + z)];
-                sum += select(v, old, v == absent());
+                // Each partial sum passes `exact`: the unrolled 27-term sum must not be re-associated
+                // (the smooth brush was 1 ULP off the reference on NVIDIA's Vulkan driver).
+                sum = exact(sum + select(v, old, v == absent()));
             }
         }
     }

@@ -107,7 +107,7 @@ fn operands() -> Vec<[f32; 2]> {
 }
 
 /// Runs `source`'s `probe` entry over `ops`: the four result words per operand pair, and the flag
-/// word (binding 2, zero before the dispatch).
+/// word (binding 2: two words, zero before the dispatch; the second stays zero).
 fn dispatch(
     backend: &render_wgpu::WgpuBackend,
     source: String,
@@ -150,11 +150,11 @@ fn dispatch(
     });
     let flag = device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("fused"),
-        size: 4,
+        size: 8,
         usage: U::STORAGE | U::COPY_SRC | U::COPY_DST,
         mapped_at_creation: false,
     });
-    queue.write_buffer(&flag, 0, &[0; 4]);
+    queue.write_buffer(&flag, 0, &[0; 8]);
     let read_flag = device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("read back fused"),
         size: 4,
@@ -259,13 +259,13 @@ fn div_rn_and_sqrt_rn_round_as_ieee() {
 }
 
 /// The float semantics the bit-exact kernels assume beyond `/` and `sqrt`, probed on this device
-/// with the kernels' own shapes of arithmetic: a sum of 27 densities in order (the smooth brush's
-/// `smooth_mean`), the smoothstep chain `k * (s * s * (3 - 2 s))` with a run-time `k` (`brush_weight`; with a
-/// literal `k` lavapipe's compiler reassociates the constant, which the kernels never write), a product by a
-/// constant reciprocal (`sum * (1/27)`), and products whose exact value is subnormal (stiff cells'
-/// cubic coefficients). The first three must equal Rust bit for bit (reassociation or contraction
-/// there would break the GPU brush's bit-exactness); flushed subnormals are counted and printed
-/// (Vulkan lets a driver flush them, and the kernels do not yet guard against it).
+/// with the kernels' own shapes of arithmetic: the smooth brush's unrolled 3×3×3 sum (`smooth_mean`),
+/// summed plainly (reported only) and with each partial sum ordered by `exact` as the kernel does
+/// (required), then scaled by the constant 1/27; the smoothstep chain `k * (s * s * (3 - 2 s))` with
+/// a run-time `k` (`brush_weight`; with a literal `k` lavapipe's compiler reassociates the constant,
+/// which the kernels never write); and products whose exact value is subnormal (stiff cells' cubic
+/// coefficients): flushed subnormals are counted and printed (Vulkan lets a driver flush them, and
+/// the kernels do not yet guard against it).
 #[test]
 fn driver_float_semantics() {
     let Some(backend) = common::backend("driver_float_semantics") else {
@@ -285,9 +285,20 @@ fn probe(@builtin(global_invocation_id) id: vec3<u32>) {{
     if (i >= n) {{
         return;
     }}
+    // The smooth brush's shape: a 3x3x3 loop of constant trip counts (unrollable), summed plainly
+    // and with each partial sum made opaque as the kernel does (`exact`: OR with a zero the
+    // compiler cannot see, here flag[1]).
+    let zero = flag[1];
     var sum = 0.0f;
-    for (var k = 0u; k < 27u; k++) {{
-        sum += operands[(i + k) % n].x;
+    var sum_exact = 0.0f;
+    for (var z = 0u; z < 3u; z++) {{
+        for (var y = 0u; y < 3u; y++) {{
+            for (var x = 0u; x < 3u; x++) {{
+                let v = operands[(i + x + 3u * y + 9u * z) % n].x;
+                sum += v;
+                sum_exact = bitcast<f32>(bitcast<u32>(sum_exact + v) | zero);
+            }}
+        }}
     }}
     let s = operands[i].x;
     let chain = operands[(i + 7u) % n].x * (s * s * (3.0f - 2.0f * s));
@@ -298,7 +309,7 @@ fn probe(@builtin(global_invocation_id) id: vec3<u32>) {{
     results[i] = vec4<u32>(
         bitcast<u32>(sum),
         bitcast<u32>(chain),
-        bitcast<u32>(sum * bitcast<f32>({}u)),
+        bitcast<u32>(sum_exact * bitcast<f32>({}u)),
         bitcast<u32>(tiny),
     );
 }}
@@ -317,32 +328,34 @@ fn probe(@builtin(global_invocation_id) id: vec3<u32>) {{
         .collect();
     let (got, flushed_to_zero) = dispatch(&backend, source, &ops);
     let n = ops.len();
-    let (mut sums, mut chains, mut scaled, mut tiny) = (0, 0, 0, 0);
+    let (mut plain_sums, mut chains, mut scaled, mut tiny) = (0, 0, 0, 0);
     let mut subnormal = 0;
     for (i, g) in got.iter().enumerate() {
         let mut sum = 0.0f32;
         for k in 0..27 {
+            // x + 3 y + 9 z in the shader's loop order.
             sum += ops[(i + k) % n][0];
         }
         let s = ops[i][0];
         let chain = ops[(i + 7) % n][0] * (s * s * (3.0 - 2.0 * s));
         let t = ops[i][1] * ops[(i + 1) % n][1];
         subnormal += usize::from(t != 0.0 && !t.is_normal());
-        sums += usize::from(g[0] != sum.to_bits());
+        plain_sums += usize::from(g[0] != sum.to_bits());
         chains += usize::from(g[1] != chain.to_bits());
         scaled += usize::from(g[2] != (sum * INV_27).to_bits());
         tiny += usize::from(g[3] != t.to_bits());
     }
     let name = &backend.adapter_info().name;
     println!(
-        "{name}: {n} cases: 27-term sums differ in {sums}, smoothstep chains in {chains}, \
-         sum * (1/27) in {scaled}; products: {subnormal} subnormal, {tiny} differ (flushed to zero \
-         seen: {})",
+        "{name}: {n} cases: plain unrolled 27-term sums differ in {plain_sums}, smoothstep chains \
+         in {chains}, exact()-ordered sums * (1/27) in {scaled}; products: {subnormal} subnormal, \
+         {tiny} differ (flushed to zero seen: {})",
         flushed_to_zero == 1
     );
+    // The plain sum is reported, not required: the kernels order their sums with `exact`.
     assert!(
-        sums == 0 && chains == 0 && scaled == 0,
-        "{name} does not evaluate the brush's arithmetic as written: 27-term sums differ in {sums}, \
-         smoothstep chains in {chains}, sum * (1/27) in {scaled} of {n} cases"
+        chains == 0 && scaled == 0,
+        "{name} does not evaluate the brush's arithmetic as written: smoothstep chains differ in \
+         {chains}, exact()-ordered 27-term sums * (1/27) in {scaled} of {n} cases"
     );
 }
