@@ -484,13 +484,18 @@ mod tests {
         );
     }
 
-    #[test]
-    fn store_then_load_and_reject() {
-        let dir = std::env::temp_dir().join(format!(
-            "isoterra-cache-unit-{}-{}",
+    /// A path under the temporary directory that no other test (or process) uses.
+    fn unique_temp(stem: &str) -> std::path::PathBuf {
+        std::env::temp_dir().join(format!(
+            "{stem}-{}-{}",
             std::process::id(),
             TMP_COUNTER.fetch_add(1, Ordering::Relaxed)
-        ));
+        ))
+    }
+
+    #[test]
+    fn store_then_load_and_reject() {
+        let dir = unique_temp("isoterra-cache-unit");
         let c = ProgramCache::new(Some(dir.join("nested")));
         assert!(matches!(c.load(&key(), "k"), Lookup::Missing));
         c.store(&key(), "k", b"binary");
@@ -512,11 +517,7 @@ mod tests {
     #[test]
     fn an_unwritable_directory_is_survived() {
         // A file where the directory should be: create_dir_all fails, whoever runs the test.
-        let file = std::env::temp_dir().join(format!(
-            "isoterra-cache-unit-file-{}-{}",
-            std::process::id(),
-            TMP_COUNTER.fetch_add(1, Ordering::Relaxed)
-        ));
+        let file = unique_temp("isoterra-cache-unit-file");
         std::fs::write(&file, b"x").unwrap();
         let c = ProgramCache::new(Some(file.join("ocl")));
         c.store(&key(), "k", b"binary");
