@@ -649,9 +649,21 @@ fn write_chunks_in_place_and_refusals(b: &mut dyn GpuBackend) {
 
 /// The GPU backends only: device edits (the CPU backend edits host copies, test above), pages
 /// and in-place writes (the CPU backend holds the host world itself).
+/// Device generation uploads only the layout: `UploadStats::last_bytes` counts its records and grid
+/// (the contract of `UploadStats`), the same on every GPU backend.
+fn generation_counts_records_and_grid(b: &mut dyn GpuBackend) {
+    let s = &specs()[0];
+    b.generate_world(s).unwrap();
+    let n = (s.extent[0] * s.extent[1]) as u64;
+    let expected = n * (std::mem::size_of::<terrain_core::layout::ChunkRecord>() as u64 + 4);
+    let stats = b.upload_stats();
+    assert_eq!(stats.last_bytes, expected, "{stats:?}");
+}
+
 mod gpu_only {
     use super::*;
     isoterra_tests::on_gpu_backends!(
+        generation_counts_records_and_grid,
         device_strokes_equal_host_strokes,
         device_edits_refuse_what_they_cannot_address,
         generation_over_several_pages,

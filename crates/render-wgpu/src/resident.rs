@@ -220,13 +220,14 @@ impl WgpuBackend {
         Ok(())
     }
 
-    /// Plans `spec` and allocates its resident layout (every chunk empty until generated).
+    /// Plans `spec` and allocates its resident layout (every chunk empty until generated); the
+    /// records and grid written are the upload's bytes (`UploadStats::last_bytes`, as OpenCL's).
     fn allocate_generation(&mut self, spec: &GenSpec) -> Result<GenPlan, BackendError> {
         let max_groups = self.limits().max_compute_workgroups_per_dimension;
         let plan: GenPlan = plan_generation(spec, self.max_page_words(), max_groups)?;
         self.resident_kernels()?;
         let records = plan.packed.records.clone();
-        self.allocate_world(spec.desc, plan.packed.clone(), &records)?;
+        self.stats.last_bytes = self.allocate_world(spec.desc, plan.packed.clone(), &records)?;
         Ok(plan)
     }
 
@@ -330,7 +331,6 @@ impl WgpuBackend {
             None
         };
         self.stats.full_uploads += 1;
-        self.stats.last_bytes = 0;
         Ok(ms)
     }
 
@@ -978,7 +978,7 @@ impl StreamDevice for WgpuBackend {
     fn allocate_pool(&mut self, desc: WorldDesc, packed: PackedWorld) -> Result<(), BackendError> {
         self.resident_kernels()?;
         let records = packed.records.clone();
-        self.allocate_world(desc, packed, &records)?;
+        self.stats.last_bytes = self.allocate_world(desc, packed, &records)?;
         self.stats.full_uploads += 1;
         Ok(())
     }
