@@ -181,6 +181,8 @@ pub(crate) fn ticks_ms(ticks: &[u64], period_ns: f64) -> Option<f64> {
 /// The wgpu renderer.
 pub struct WgpuBackend {
     adapter_info: wgpu::AdapterInfo,
+    /// `cr_divide()`, decided once when the device opens.
+    cr_divide: bool,
     limits: wgpu::Limits,
     device: wgpu::Device,
     queue: wgpu::Queue,
@@ -420,8 +422,15 @@ impl WgpuBackend {
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
+        // `ISOTERRA_CR_DIVIDE=1` or `0` overrides the adapter's default (see `cr_divide`).
+        let cr_divide = match std::env::var("ISOTERRA_CR_DIVIDE").as_deref() {
+            Ok("1") => true,
+            Ok("0") => false,
+            _ => adapter_info.device_type != wgpu::DeviceType::Cpu,
+        };
         Ok(WgpuBackend {
             adapter_info,
+            cr_divide,
             limits,
             device,
             queue,
@@ -602,13 +611,9 @@ impl WgpuBackend {
     /// Whether the kernels round `/` and `sqrt` themselves (`CR_DIVIDE`, sample.wgsl's `div_rn`):
     /// on every adapter but a CPU one, whose `/` and `sqrt` are IEEE (Vulkan allows 2.5 ULP, and
     /// NVIDIA's driver uses its fast approximations). `ISOTERRA_CR_DIVIDE=1` or `0` overrides it
-    /// (tests run the corrected kernels on lavapipe, where they must change nothing).
+    /// (read when the device opens).
     pub fn cr_divide(&self) -> bool {
-        match std::env::var("ISOTERRA_CR_DIVIDE").as_deref() {
-            Ok("1") => true,
-            Ok("0") => false,
-            _ => self.adapter_info.device_type != wgpu::DeviceType::Cpu,
-        }
+        self.cr_divide
     }
 
     /// A zeroed world buffer of `bytes` (at least 4) that kernels read and write and copies read.
