@@ -9,7 +9,8 @@
 #   kernels      NVIDIA's ptxas report (registers, spills) of the OpenCL overview kernels, bricks on/off
 #   variants     A/B on one card: the 4K overview's render rows of dist/isoterra-old (if carried) and
 #                of this build, with CR_DIVIDE off on wgpu, and with OpenCL register caps; then
-#                `first-frame` on OpenCL twice (cold and warm program cache) and on wgpu
+#                `first-frame` on OpenCL twice (cold and warm program cache) and on wgpu; V_ROWS
+#                picks rows, and adds wgsl/spirv/denorm/nobound (wgpu's module paths)
 #   compare      cpu vs wgpu vs ocl on every preset at 1920x1080
 #   accuracy     the accuracy report of every method x precision on both backends (+ lighting rows)
 #   pictures     the README's pictures at 1920x1080 (wgpu): overview, overview and cave with AO
@@ -74,14 +75,24 @@ for stage in $STAGES; do
             timeout 150 env "$@" $A --out "$OUT/v-$n.json" 2>&1 | grep 'bench: .*ms kernel'
             kill $smi; echo "   SM clock MHz (min/median/max of samples): $(cut -d' ' -f1 /tmp/clk-$n | sort -n \
               | awk '{a[NR]=$1} END {if (NR) print a[1], a[int((NR+1)/2)], a[NR]}')"; }
+      # V_ROWS picks the rows (default all but the SPIR-V ones); wgsl/denorm/nobound compare wgpu's
+      # own WGSL path with the SPIR-V float-controls path (render_wgpu::spirv) on wgpu alone.
+      rows=" ${V_ROWS:-old new nocr wgpu-only rreg first} "
+      has() { [[ $rows == *" $1 "* ]]; }
       {
-        [ -x dist/isoterra-old ] && v old X=1 dist/isoterra-old bench
-        v new X=1 $B bench
-        v nocr ISOTERRA_CR_DIVIDE=0 $B bench
-        v wgpu-only X=1 $B bench --backends wgpu
-        for r in ${V_RREG:-64 128}; do v rreg$r ISOTERRA_OCL_OPTIONS=-cl-nv-maxrregcount=$r $B bench --backends ocl; done
+        has old && [ -x dist/isoterra-old ] && v old X=1 dist/isoterra-old bench
+        has new && v new X=1 $B bench
+        has nocr && v nocr ISOTERRA_CR_DIVIDE=0 $B bench
+        has wgpu-only && v wgpu-only X=1 $B bench --backends wgpu
+        has wgsl && v wgsl ISOTERRA_SPIRV=0 $B bench --backends wgpu
+        has spirv && v spirv X=1 $B bench --backends wgpu
+        has denorm && v denorm ISOTERRA_SPIRV=denorm $B bench --backends wgpu
+        has nobound && v nobound ISOTERRA_SPIRV=nobound $B bench --backends wgpu
+        if has rreg; then for r in ${V_RREG:-64 128}; do
+          v rreg$r ISOTERRA_OCL_OPTIONS=-cl-nv-maxrregcount=$r $B bench --backends ocl; done; fi
         # Launch to first frame, the phases and OpenCL's program builds: cold, then warm program cache.
-        for b in ocl ocl wgpu; do echo "## first-frame $b"; timeout 60 $B first-frame --backend $b 2>&1 | tail -2; done
+        if has first; then for b in ocl ocl wgpu; do echo "## first-frame $b"
+          timeout 60 $B first-frame --backend $b 2>&1 | tail -2; done; fi
       } > "$OUT/variants.txt" 2>&1 ;;
     compare)
       for s in overview close-up birds-eye cave water; do

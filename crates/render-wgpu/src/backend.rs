@@ -183,6 +183,10 @@ pub struct WgpuBackend {
     adapter_info: wgpu::AdapterInfo,
     /// `cr_divide()`, decided once when the device opens.
     cr_divide: bool,
+    /// How kernel modules are made (`shaders()`), decided once when the device opens.
+    shaders: crate::spirv::ShaderFactory,
+    /// The entries of `layout` (the render kernels' bindings).
+    bindings: Vec<u32>,
     limits: wgpu::Limits,
     device: wgpu::Device,
     queue: wgpu::Queue,
@@ -344,11 +348,25 @@ impl WgpuBackend {
                 if timestamps { "on" } else { "off" }
             );
         }
-        let required_features = if timestamps {
-            wgpu::Features::TIMESTAMP_QUERY
-        } else {
-            wgpu::Features::empty()
-        };
+        let caps = crate::spirv::vulkan_caps(adapter);
+        let (shaders, shader_features) = crate::spirv::ShaderFactory::decide(
+            adapter.features(),
+            caps,
+            std::env::var("ISOTERRA_SPIRV").ok().as_deref(),
+        );
+        if options.verbose {
+            let offered = caps.map_or("n/a (not Vulkan)", |c| c.controls().label());
+            eprintln!(
+                "wgpu: kernels as {} (the driver offers f32 float controls: {offered})",
+                shaders.describe()
+            );
+        }
+        let required_features = shader_features
+            | if timestamps {
+                wgpu::Features::TIMESTAMP_QUERY
+            } else {
+                wgpu::Features::empty()
+            };
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("isoterra"),
             required_features,
@@ -388,6 +406,7 @@ impl WgpuBackend {
             entries.push(storage(shaders::BINDING_PAGE0 + p, true));
         }
         entries.push(storage(shaders::BINDING_PIXELS, false));
+        let bindings = entries.iter().map(|e| e.binding).collect();
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("isoterra"),
             entries: &entries,
@@ -431,6 +450,8 @@ impl WgpuBackend {
         Ok(WgpuBackend {
             adapter_info,
             cr_divide,
+            shaders,
+            bindings,
             limits,
             device,
             queue,
@@ -545,6 +566,7 @@ impl WgpuBackend {
             &label,
             composed.text,
             &self.pipeline_layout,
+            &self.bindings,
             shaders::ENTRY_POINT,
         )?;
         self.pipelines.insert(key, pipeline);
@@ -559,32 +581,24 @@ impl WgpuBackend {
         )
     }
 
-    /// A compute pipeline of `entry` in the composed WGSL `text` on `layout`; a validation error
-    /// is a `Build` error naming `label`.
+    /// A compute pipeline of `entry` in the composed WGSL `text` on `layout` (whose bind group
+    /// layout has the entries `bindings`); a validation error is a `Build` error naming `label`.
     pub(crate) fn build_pipeline(
         &self,
         label: &str,
         text: String,
         layout: &wgpu::PipelineLayout,
+        bindings: &[u32],
         entry: &str,
     ) -> Result<wgpu::ComputePipeline, BackendError> {
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let module = self
-            .device
-            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some(label),
-                source: wgpu::ShaderSource::Wgsl(text.into()),
-            });
         let pipeline = self
-            .device
-            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(label),
-                layout: Some(layout),
-                module: &module,
-                entry_point: Some(entry),
-                compilation_options: Default::default(),
-                cache: None,
-            });
+            .shaders
+            .compute_pipeline(&self.device, label, &text, layout, bindings, entry)
+            .map_err(|log| BackendError::Build {
+                kernel: label.to_string(),
+                log,
+            })?;
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(BackendError::Build {
                 kernel: label.to_string(),
@@ -606,6 +620,12 @@ impl WgpuBackend {
             .map(|w| WorldVariant::of(&w.packed))
             .unwrap_or_default()
             .on_device(self.cr_divide())
+    }
+
+    /// How this device's kernel modules are made: naga's SPIR-V with the float controls the driver
+    /// offers (`DenormPreserve`) through the passthrough, or wgpu's WGSL path (`spirv`).
+    pub fn shaders(&self) -> &crate::spirv::ShaderFactory {
+        &self.shaders
     }
 
     /// Whether the kernels round `/` and `sqrt` themselves (`CR_DIVIDE`, sample.wgsl's `div_rn`):
@@ -1083,12 +1103,19 @@ impl Backend for WgpuBackend {
         BackendInfo {
             backend: "wgpu",
             device: self.adapter_info.name.clone(),
+            // How the kernels were made goes with the driver: it changes their arithmetic.
             driver: format!(
-                "{:?} {} {}",
-                self.adapter_info.backend, self.adapter_info.driver, self.adapter_info.driver_info
-            )
-            .trim()
-            .to_string(),
+                "{} (kernels: {}, CR_DIVIDE {})",
+                format!(
+                    "{:?} {} {}",
+                    self.adapter_info.backend,
+                    self.adapter_info.driver,
+                    self.adapter_info.driver_info
+                )
+                .trim(),
+                self.shaders.describe(),
+                if self.cr_divide { "on" } else { "off" }
+            ),
         }
     }
 

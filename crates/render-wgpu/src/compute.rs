@@ -22,6 +22,7 @@ use terrain_core::layout::BrushUniform;
 use terrain_core::world::{WorldDesc, WorldError};
 
 use crate::backend::{device_error, pop_scope, Timer, WgpuBackend};
+use crate::spirv::ShaderFactory;
 
 /// `shaders/wgsl/generate.wgsl`, embedded.
 pub const GENERATE_WGSL: &str = include_str!("../../../shaders/wgsl/generate.wgsl");
@@ -134,15 +135,19 @@ const WRITE: wgpu::BufferBindingType = wgpu::BufferBindingType::Storage { read_o
 impl GpuCompute {
     /// Compute kernels on `backend`'s device and queue (timestamps when the backend has them).
     pub fn new(backend: &WgpuBackend) -> Result<GpuCompute, ComputeError> {
-        GpuCompute::from_device(
+        GpuCompute::from_device_with_sources(
             backend.device().clone(),
             backend.queue().clone(),
             backend.limits().clone(),
             backend.has_timestamps(),
+            backend.shaders(),
+            GENERATE_WGSL,
+            BRUSH_WGSL,
         )
     }
 
-    /// On any device; `timestamps` only where the device was created with `TIMESTAMP_QUERY`.
+    /// On any device, through wgpu's WGSL path; `timestamps` only where the device was created
+    /// with `TIMESTAMP_QUERY`.
     pub fn from_device(
         device: wgpu::Device,
         queue: wgpu::Queue,
@@ -154,6 +159,7 @@ impl GpuCompute {
             queue,
             limits,
             timestamps,
+            &ShaderFactory::wgsl(),
             GENERATE_WGSL,
             BRUSH_WGSL,
         )
@@ -171,6 +177,7 @@ impl GpuCompute {
             backend.queue().clone(),
             backend.limits().clone(),
             backend.has_timestamps(),
+            backend.shaders(),
             generate_wgsl,
             brush_wgsl,
         )
@@ -181,6 +188,7 @@ impl GpuCompute {
         queue: wgpu::Queue,
         limits: wgpu::Limits,
         timestamps: bool,
+        shaders: &ShaderFactory,
         generate_wgsl: &str,
         brush_wgsl: &str,
     ) -> Result<GpuCompute, ComputeError> {
@@ -208,19 +216,14 @@ impl GpuCompute {
                         bind_group_layouts: &[Some(&layout)],
                         immediate_size: 0,
                     });
-                let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-                    label: Some(label),
-                    source: wgpu::ShaderSource::Wgsl(text.into()),
-                });
-                let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                    label: Some(label),
-                    layout: Some(&pipeline_layout),
-                    module: &module,
-                    entry_point: Some(entry),
-                    compilation_options: Default::default(),
-                    cache: None,
-                });
-                (layout, pipeline)
+                let bindings: Vec<u32> = entries.iter().map(|e| e.binding).collect();
+                let pipeline = shaders
+                    .compute_pipeline(&device, label, text, &pipeline_layout, &bindings, entry)
+                    .map_err(|log| BackendError::Build {
+                        kernel: label.into(),
+                        log,
+                    })?;
+                Ok::<_, BackendError>((layout, pipeline))
             };
         let (gen_layout, gen_pipeline) = make(
             "generate_chunk",
@@ -231,7 +234,7 @@ impl GpuCompute {
                 layout_entry(1, READ, 16),
                 layout_entry(2, WRITE, 4),
             ],
-        );
+        )?;
         let (brush_layout, brush_pipeline) = make(
             "brush",
             brush_wgsl,
@@ -242,7 +245,7 @@ impl GpuCompute {
                 layout_entry(2, READ, 4),
                 layout_entry(3, WRITE, 4),
             ],
-        );
+        )?;
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(BackendError::Build {
                 kernel: "generate_chunk/brush".into(),

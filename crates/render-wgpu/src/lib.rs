@@ -9,6 +9,8 @@
 //!   and writes), after `terrain_core::resident`'s recipe.
 //! - `query`: the batched ray and sphere queries on the resident world (`Backend::query`, CPU twin
 //!   `terrain_core::reference::query`).
+//! - [`spirv`]: kernels as naga's SPIR-V with Vulkan float controls (`DenormPreserve`) through
+//!   wgpu's passthrough, where the driver offers them ([`ShaderFactory`]).
 //! - [`compute`]: GPU chunk generation and the brush kernel ([`GpuCompute`]), on the backend's device.
 //!
 //! Contract: for every pixel the kernel computes what `terrain_core::reference::render::render_pixel`
@@ -22,11 +24,13 @@ pub mod preprocess;
 mod query;
 mod resident;
 pub mod shaders;
+pub mod spirv;
 
 pub use backend::{UploadStats, WgpuBackend, WgpuOptions};
 pub use compute::{BrushOutput, ComputeError, GeneratedChunks, GeneratedSamples, GpuCompute};
 pub use preprocess::{Composed, PreprocessError};
 pub use shaders::{generated_header, write_generated_header, ShaderError};
+pub use spirv::{FloatControls, ShaderFactory};
 
 /// Gives the process a private `XDG_RUNTIME_DIR` (mode 700) where it has none: the wgpu/Vulkan
 /// loaders warn without one. Call it before wgpu starts any thread (the tests call it once, inside

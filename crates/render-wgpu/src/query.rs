@@ -36,6 +36,8 @@ struct QueryBuffers {
 
 pub(crate) struct QueryState {
     layout: wgpu::BindGroupLayout,
+    /// The entries of `layout`.
+    bindings: Vec<u32>,
     pipeline_layout: wgpu::PipelineLayout,
     pipelines: HashMap<(KernelConfig, WorldVariant), wgpu::ComputePipeline>,
     uniform: wgpu::Buffer,
@@ -85,6 +87,7 @@ impl QueryState {
             wgpu::BufferBindingType::Uniform,
             std::mem::size_of::<QueryParams>() as u64,
         ));
+        let bindings = entries.iter().map(|e| e.binding).collect();
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("query"),
             entries: &entries,
@@ -104,6 +107,7 @@ impl QueryState {
         };
         QueryState {
             layout,
+            bindings,
             pipeline_layout,
             pipelines: HashMap::new(),
             uniform: uniform("query frame", std::mem::size_of::<FrameUniform>()),
@@ -134,6 +138,7 @@ impl WgpuBackend {
             &label,
             composed.text,
             &state.pipeline_layout,
+            &state.bindings,
             shaders::QUERY_ENTRY_POINT,
         )?;
         self.query

@@ -56,42 +56,39 @@ impl ResidentKernels {
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let read = wgpu::BufferBindingType::Storage { read_only: true };
         let write = wgpu::BufferBindingType::Storage { read_only: false };
+        let entries = [
+            entry(
+                0,
+                wgpu::BufferBindingType::Uniform,
+                std::mem::size_of::<OccParams>() as u64,
+            ),
+            entry(1, read, 16),
+            entry(2, read, 4),
+            entry(3, write, 4),
+            entry(4, write, 4),
+            entry(5, write, std::mem::size_of::<ChunkRecord>() as u64),
+        ];
+        let bindings = entries.map(|e| e.binding);
         let occ_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("occupancy"),
-            entries: &[
-                entry(
-                    0,
-                    wgpu::BufferBindingType::Uniform,
-                    std::mem::size_of::<OccParams>() as u64,
-                ),
-                entry(1, read, 16),
-                entry(2, read, 4),
-                entry(3, write, 4),
-                entry(4, write, 4),
-                entry(5, write, std::mem::size_of::<ChunkRecord>() as u64),
-            ],
+            entries: &entries,
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("occupancy"),
             bind_group_layouts: &[Some(&occ_layout)],
             immediate_size: 0,
         });
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("occupancy"),
-            source: wgpu::ShaderSource::Wgsl(text.into()),
-        });
-        let pipeline = |entry: &str| {
-            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(entry),
-                layout: Some(&pipeline_layout),
-                module: &module,
-                entry_point: Some(entry),
-                compilation_options: Default::default(),
-                cache: None,
-            })
+
+        let pipeline = |name: &str| {
+            b.shaders()
+                .compute_pipeline(device, name, &text, &pipeline_layout, &bindings, name)
+                .map_err(|log| BackendError::Build {
+                    kernel: "occupancy.wgsl".into(),
+                    log,
+                })
         };
-        let occ_pipeline = pipeline("occupancy_words");
-        let box_pipeline = pipeline("chunk_box");
+        let occ_pipeline = pipeline("occupancy_words")?;
+        let box_pipeline = pipeline("chunk_box")?;
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(BackendError::Build {
                 kernel: "occupancy_words/chunk_box".into(),
@@ -543,43 +540,40 @@ impl EditKernels {
         let read = wgpu::BufferBindingType::Storage { read_only: true };
         let write = wgpu::BufferBindingType::Storage { read_only: false };
         let uniform = wgpu::BufferBindingType::Uniform;
+        let entries = [
+            entry(
+                0,
+                uniform,
+                std::mem::size_of::<crate::compute::GenUniform>() as u64,
+            ),
+            entry(3, uniform, std::mem::size_of::<EditParams>() as u64),
+            entry(4, read, 16),
+            entry(5, write, 4),
+            entry(6, write, 4),
+        ];
+        let bindings = entries.map(|e| e.binding);
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("edit"),
-            entries: &[
-                entry(
-                    0,
-                    uniform,
-                    std::mem::size_of::<crate::compute::GenUniform>() as u64,
-                ),
-                entry(3, uniform, std::mem::size_of::<EditParams>() as u64),
-                entry(4, read, 16),
-                entry(5, write, 4),
-                entry(6, write, 4),
-            ],
+            entries: &entries,
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("edit"),
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("edit"),
-            source: wgpu::ShaderSource::Wgsl(text.into()),
-        });
+
         let pipeline = |e: &str| {
-            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(e),
-                layout: Some(&pipeline_layout),
-                module: &module,
-                entry_point: Some(e),
-                compilation_options: Default::default(),
-                cache: None,
-            })
+            b.shaders()
+                .compute_pipeline(device, e, &text, &pipeline_layout, &bindings, e)
+                .map_err(|log| BackendError::Build {
+                    kernel: "edit.wgsl".into(),
+                    log,
+                })
         };
         let (fill, gather, scatter) = (
-            pipeline("fill_absent"),
-            pipeline("gather_box"),
-            pipeline("scatter_box"),
+            pipeline("fill_absent")?,
+            pipeline("gather_box")?,
+            pipeline("scatter_box")?,
         );
         let zero_params = b.init_buffer(
             "edit generator params (zero)",

@@ -115,18 +115,38 @@ fn dispatch(
 ) -> (Vec<[u32; 4]>, u32) {
     let device = backend.device();
     let queue = backend.queue();
-    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+    // Made as the kernels' modules are (the backend's `ShaderFactory`: on a device that offers
+    // them, naga's SPIR-V with the float controls), so the probe sees the kernels' arithmetic.
+    let storage = |binding, read_only| wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage { read_only },
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    };
+    let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
         label: Some("rounding probe"),
-        source: wgpu::ShaderSource::Wgsl(source.into()),
+        entries: &[storage(0, true), storage(1, false), storage(2, false)],
     });
-    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
         label: Some("rounding probe"),
-        layout: None,
-        module: &module,
-        entry_point: Some("probe"),
-        compilation_options: Default::default(),
-        cache: None,
+        bind_group_layouts: &[Some(&layout)],
+        immediate_size: 0,
     });
+    let pipeline = backend
+        .shaders()
+        .compute_pipeline(
+            device,
+            "rounding probe",
+            &source,
+            &pipeline_layout,
+            &[0, 1, 2],
+            "probe",
+        )
+        .expect("probe compiles");
     use wgpu::BufferUsages as U;
     let input = device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("operands"),
@@ -163,7 +183,7 @@ fn dispatch(
     });
     let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
         label: Some("rounding probe"),
-        layout: &pipeline.get_bind_group_layout(0),
+        layout: &layout,
         entries: &[
             wgpu::BindGroupEntry {
                 binding: 0,
@@ -264,8 +284,8 @@ fn div_rn_and_sqrt_rn_round_as_ieee() {
 /// (required), then scaled by the constant 1/27; the smoothstep chain `k * (s * s * (3 - 2 s))` with
 /// a run-time `k` (`brush_weight`; with a literal `k` lavapipe's compiler reassociates the constant,
 /// which the kernels never write); and products whose exact value is subnormal (stiff cells' cubic
-/// coefficients): flushed subnormals are counted and printed (Vulkan lets a driver flush them, and
-/// the kernels do not yet guard against it).
+/// coefficients): flushed subnormals are counted and printed (Vulkan lets a driver flush them), and
+/// where the backend's modules declare `DenormPreserve` (`render_wgpu::spirv`) none may differ.
 #[test]
 fn driver_float_semantics() {
     let Some(backend) = common::backend("driver_float_semantics") else {
@@ -346,8 +366,9 @@ fn probe(@builtin(global_invocation_id) id: vec3<u32>) {{
         tiny += usize::from(g[3] != t.to_bits());
     }
     let name = &backend.adapter_info().name;
+    let modules = backend.shaders().describe();
     println!(
-        "{name}: {n} cases: plain unrolled 27-term sums differ in {plain_sums}, smoothstep chains \
+        "{name} ({modules}): {n} cases: plain unrolled 27-term sums differ in {plain_sums}, smoothstep chains \
          in {chains}, exact()-ordered sums * (1/27) in {scaled}; products: {subnormal} subnormal, \
          {tiny} differ (flushed to zero seen: {})",
         flushed_to_zero == 1
@@ -358,4 +379,16 @@ fn probe(@builtin(global_invocation_id) id: vec3<u32>) {{
         "{name} does not evaluate the brush's arithmetic as written: smoothstep chains differ in \
          {chains}, exact()-ordered 27-term sums * (1/27) in {scaled} of {n} cases"
     );
+    // Where the modules declare `DenormPreserve`, no subnormal product may be flushed.
+    if backend
+        .shaders()
+        .float_controls()
+        .is_some_and(|c| c.denorm_preserve)
+    {
+        assert!(
+            tiny == 0,
+            "{name} ({modules}) declares DenormPreserve but {tiny} of {subnormal} subnormal \
+             products differ"
+        );
+    }
 }
