@@ -111,7 +111,7 @@ impl std::fmt::Debug for GpuCompute {
 }
 
 /// One compute-visible buffer binding of a bind group layout.
-pub(crate) fn layout_entry(
+pub fn layout_entry(
     binding: u32,
     ty: wgpu::BufferBindingType,
     min: u64,

@@ -117,15 +117,12 @@ fn dispatch(
     let queue = backend.queue();
     // Made as the kernels' modules are (the backend's `ShaderFactory`: on a device that offers
     // them, naga's SPIR-V with the float controls), so the probe sees the kernels' arithmetic.
-    let storage = |binding, read_only| wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Storage { read_only },
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
+    let storage = |binding, read_only| {
+        render_wgpu::compute::layout_entry(
+            binding,
+            wgpu::BufferBindingType::Storage { read_only },
+            0,
+        )
     };
     let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
         label: Some("rounding probe"),
