@@ -216,17 +216,36 @@ impl ShaderFactory {
         bindings: &[u32],
         entry: &str,
     ) -> Result<wgpu::ComputePipeline, String> {
-        let module = self.module(device, label, text, entry, bindings)?;
-        Ok(
+        let make = |module: &wgpu::ShaderModule| {
             device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(label),
                 layout: Some(layout),
-                module: &module,
+                module,
                 entry_point: Some(entry),
                 compilation_options: Default::default(),
                 cache: None,
-            }),
-        )
+            })
+        };
+        if self.target.is_none() {
+            return Ok(make(&self.module(device, label, text, entry, bindings)?));
+        }
+        // A driver that refuses the passthrough module (or the pipeline made from it) gets wgpu's
+        // own path for this kernel, with a warning, rather than no kernel.
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let pipeline = make(&self.module(device, label, text, entry, bindings)?);
+        match pollster::block_on(scope.pop()) {
+            None => Ok(pipeline),
+            Some(e) => {
+                eprintln!(
+                    "wgpu: the driver refused `{label}` as SPIR-V with float controls ({}); \
+                     using wgpu's WGSL path for it: {e}",
+                    self.describe()
+                );
+                Ok(make(
+                    &ShaderFactory::wgsl().module(device, label, text, entry, bindings)?,
+                ))
+            }
+        }
     }
 
     /// The module of entry point `entry` of the composed WGSL `text` on `device` (which must have
