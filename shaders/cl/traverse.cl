@@ -239,6 +239,7 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
     // it there: a crossing that rounds onto the face between two cells is a hit at the face.
     int prev_side = -1;
     bool prev_tested = false;
+    // Bounded: every iteration first adds one to `*steps`, and the walk ends at `f->max_steps`.
     for (;;) {
         if (*steps >= f->max_steps) {
             return false;

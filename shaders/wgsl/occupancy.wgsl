@@ -147,6 +147,7 @@ fn chunk_box(
         let o = jobs[job].z;
         for (var w = lid; w < params.occ_words; w += BOX_GROUP) {
             var bits = occupancy[o + w];
+            // Bounded: each iteration clears the lowest set bit of `bits` (at most 32).
             while (bits != 0u) {
                 let j = countTrailingZeros(bits);
                 bits &= bits - 1u;

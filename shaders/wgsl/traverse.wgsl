@@ -240,6 +240,7 @@ fn trace_chunk(ray: Ray, rinv: vec3<f32>, slot: u32, rec_index: u32, t_lo: f32, 
     // it there: a crossing that rounds onto the face between two cells is a hit at the face.
     var prev_side = -1i;
     var prev_tested = false;
+    // Bounded: every iteration first adds one to `*steps`, and the walk ends at `frame.max_steps`.
     loop {
         if (*steps >= frame.max_steps) {
             return no_hit();
