@@ -181,13 +181,12 @@ fn check(text: &str) -> Vec<Finding> {
                 }
                 Err(why) => push(why),
             }
-        } else if (has_word(c, "loop") && c.trim_end().ends_with('{'))
+        } else if ((has_word(c, "loop") && c.trim_end().ends_with('{'))
             || (has_word(c, "while") && c.contains("while ("))
-            || c.trim_start().starts_with("do {")
+            || c.trim_start().starts_with("do {"))
+            && !documented(&lines, i)
         {
-            if !documented(&lines, i) {
-                push(format!("`{}` without a `// Bounded:` comment", c.trim()));
-            }
+            push(format!("`{}` without a `// Bounded:` comment", c.trim()));
         }
     }
     out
