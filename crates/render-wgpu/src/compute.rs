@@ -79,15 +79,23 @@ pub use terrain_core::compute::{
 
 /// Parses and validates a compute shader with naga (no GPU needed); the error is naga's report.
 pub fn validate_wgsl(name: &str, text: &str) -> Result<naga::Module, String> {
+    validate_wgsl_info(name, text).map(|(module, _)| module)
+}
+
+/// [`validate_wgsl`] with the validator's module info (what naga's writers take).
+pub fn validate_wgsl_info(
+    name: &str,
+    text: &str,
+) -> Result<(naga::Module, naga::valid::ModuleInfo), String> {
     let module = naga::front::wgsl::parse_str(text)
         .map_err(|e| format!("{name} failed to parse:\n{}", e.emit_to_string(text)))?;
-    naga::valid::Validator::new(
+    let info = naga::valid::Validator::new(
         naga::valid::ValidationFlags::all(),
         naga::valid::Capabilities::default(),
     )
     .validate(&module)
     .map_err(|e| format!("{name} failed naga validation:\n{}", e.emit_to_string(text)))?;
-    Ok(module)
+    Ok((module, info))
 }
 
 /// The compute kernels on a wgpu device.

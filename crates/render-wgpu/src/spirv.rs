@@ -310,19 +310,7 @@ impl SpirvTarget {
         entry: &str,
         bindings: &[u32],
     ) -> Result<(naga::Module, Vec<u32>), String> {
-        let module = naga::front::wgsl::parse_str(text)
-            .map_err(|e| format!("{label} failed to parse:\n{}", e.emit_to_string(text)))?;
-        let info = naga::valid::Validator::new(
-            naga::valid::ValidationFlags::all(),
-            naga::valid::Capabilities::default(),
-        )
-        .validate(&module)
-        .map_err(|e| {
-            format!(
-                "{label} failed naga validation:\n{}",
-                e.emit_to_string(text)
-            )
-        })?;
+        let (module, info) = crate::compute::validate_wgsl_info(label, text)?;
         let stage = module
             .entry_points
             .iter()
