@@ -121,16 +121,27 @@ void sphere_cells(__constant FrameUniform* f, const ChunkRecord* rec, float3 c, 
     *hi = floor(l + (float3)(r)) + (float3)(1.0f);
 }
 
-// The dense chunk holding every point the sphere's overlap test reads, or NO_CHUNK (reference
-// `sphere_chunk`).
-uint sphere_chunk(__constant FrameUniform* f, const SceneView* view, float3 c, float r) {
+// The dense chunk holding every point the sphere's overlap test reads, with its widened box of cells
+// and its record; `ri` is NO_CHUNK where there is none (reference `sphere_chunk`).
+typedef struct {
+    uint ri;
+    uint3 lo;
+    uint3 hi;
+    ChunkRecord rec;
+} SphereChunk;
+
+SphereChunk sphere_chunk(__constant FrameUniform* f, const SceneView* view, float3 c, float r) {
+    SphereChunk s;
+    s.ri = NO_CHUNK;
+    s.lo = (uint3)(0u);
+    s.hi = (uint3)(0u);
     uint ri = point_record(f, view, c);
     if (ri == NO_CHUNK) {
-        return NO_CHUNK;
+        return s;
     }
     ChunkRecord rec = view->records[ri];
     if (rec.kind != CHUNK_DENSE) {
-        return NO_CHUNK;
+        return s;
     }
     float3 lo_f;
     float3 hi_f;
@@ -138,9 +149,13 @@ uint sphere_chunk(__constant FrameUniform* f, const SceneView* view, float3 c, f
     float last = (float)(f->chunk_size - 1u);
     if (lo_f.x < 0.0f || lo_f.y < 0.0f || lo_f.z < 0.0f || hi_f.x > last || hi_f.y > last ||
         hi_f.z > last) {
-        return NO_CHUNK;
+        return s;
     }
-    return ri;
+    s.ri = ri;
+    s.lo = (uint3)(f32_to_u32(lo_f.x), f32_to_u32(lo_f.y), f32_to_u32(lo_f.z));
+    s.hi = (uint3)(f32_to_u32(hi_f.x), f32_to_u32(hi_f.y), f32_to_u32(hi_f.z));
+    s.rec = rec;
+    return s;
 }
 
 // `known` where the caller knows it (`sphere_chunk`), else `p`'s record.
@@ -151,19 +166,15 @@ uint record_or(__constant FrameUniform* f, const SceneView* view, uint known, fl
 // Whether every point `sphere_overlaps` can read lies in empty air, from the occupancy bricks alone
 // (reference `sphere_in_empty_air`: why the answer is then `false`); `ri` is the sphere's
 // `sphere_chunk`.
-bool sphere_in_empty_air(__constant FrameUniform* f, const SceneView* view, uint ri, float3 c,
-                         float r) {
+bool sphere_in_empty_air(__constant FrameUniform* f, const SceneView* view, const SphereChunk* s) {
 #ifdef FEAT_OCCUPANCY
-    if (!FEATURE_ON(f, FLAG_OCCUPANCY) || ri == NO_CHUNK) {
+    if (!FEATURE_ON(f, FLAG_OCCUPANCY) || s->ri == NO_CHUNK) {
         return false;
     }
-    ChunkRecord rec = view->records[ri];
+    ChunkRecord rec = s->rec;
     uint n = f->chunk_size;
-    float3 lo_f;
-    float3 hi_f;
-    sphere_cells(f, &rec, c, r, &lo_f, &hi_f);
-    uint3 lo = (uint3)(f32_to_u32(lo_f.x), f32_to_u32(lo_f.y), f32_to_u32(lo_f.z));
-    uint3 hi = (uint3)(f32_to_u32(hi_f.x), f32_to_u32(hi_f.y), f32_to_u32(hi_f.z));
+    uint3 lo = s->lo;
+    uint3 hi = s->hi;
     uint span = (2u * (uint)QUERY_MAX_RADIUS + 3u) / 4u + 2u;
     for (uint bz = 0u; bz < span; ++bz) {
         uint z = (lo.z >> 2) + bz;
@@ -195,10 +206,11 @@ bool sphere_in_empty_air(__constant FrameUniform* f, const SceneView* view, uint
 
 // The overlap test of a sphere of radius `r` at `c` (reference `sphere_overlaps`).
 bool sphere_overlaps(__constant FrameUniform* f, const SceneView* view, float3 c, float r) {
-    uint known = sphere_chunk(f, view, c, r);
-    if (sphere_in_empty_air(f, view, known, c, r)) {
+    SphereChunk s = sphere_chunk(f, view, c, r);
+    if (sphere_in_empty_air(f, view, &s)) {
         return false;
     }
+    uint known = s.ri;
     if (point_solid_in(f, view, record_or(f, view, known, c), c)) {
         return true;
     }

@@ -113,23 +113,36 @@ fn sphere_cells(rec: ChunkRecord, c: vec3<f32>, r: f32) -> CellBox {
     return CellBox(floor(l - vec3<f32>(r)) - vec3<f32>(1.0f), floor(l + vec3<f32>(r)) + vec3<f32>(1.0f));
 }
 
-// The dense chunk holding every point the sphere's overlap test reads, or NO_CHUNK (reference
-// `sphere_chunk`).
-fn sphere_chunk(c: vec3<f32>, r: f32) -> u32 {
+// The dense chunk holding every point the sphere's overlap test reads, with its widened box of cells
+// and its record; `ri` is NO_CHUNK where there is none (reference `sphere_chunk`).
+struct SphereChunk {
+    ri: u32,
+    lo: vec3<u32>,
+    hi: vec3<u32>,
+    rec: ChunkRecord,
+}
+
+fn sphere_chunk(c: vec3<f32>, r: f32) -> SphereChunk {
+    var s: SphereChunk;
+    s.ri = NO_CHUNK;
     let ri = point_record(c);
     if (ri == NO_CHUNK) {
-        return NO_CHUNK;
+        return s;
     }
     let rec = records[ri];
     if (rec.kind != CHUNK_DENSE) {
-        return NO_CHUNK;
+        return s;
     }
     let b = sphere_cells(rec, c, r);
     let last = f32(frame.chunk_size - 1u);
     if (b.lo.x < 0.0f || b.lo.y < 0.0f || b.lo.z < 0.0f || b.hi.x > last || b.hi.y > last || b.hi.z > last) {
-        return NO_CHUNK;
+        return s;
     }
-    return ri;
+    s.ri = ri;
+    s.lo = vec3<u32>(b.lo);
+    s.hi = vec3<u32>(b.hi);
+    s.rec = rec;
+    return s;
 }
 
 // `known` where the caller knows it (`sphere_chunk`), else `p`'s record.
@@ -143,16 +156,15 @@ fn record_or(known: u32, p: vec3<f32>) -> u32 {
 // Whether every point `sphere_overlaps` can read lies in empty air, from the occupancy bricks alone
 // (reference `sphere_in_empty_air`: why the answer is then `false`); `ri` is the sphere's
 // `sphere_chunk`.
-fn sphere_in_empty_air(ri: u32, c: vec3<f32>, r: f32) -> bool {
+fn sphere_in_empty_air(s: SphereChunk) -> bool {
 #ifdef FEAT_OCCUPANCY
-    if ((frame.flags & FLAG_OCCUPANCY) == 0u || ri == NO_CHUNK) {
+    if ((frame.flags & FLAG_OCCUPANCY) == 0u || s.ri == NO_CHUNK) {
         return false;
     }
-    let rec = records[ri];
+    let rec = s.rec;
     let n = frame.chunk_size;
-    let b = sphere_cells(rec, c, r);
-    let lo = vec3<u32>(b.lo);
-    let hi = vec3<u32>(b.hi);
+    let lo = s.lo;
+    let hi = s.hi;
     let span = (2u * u32(QUERY_MAX_RADIUS) + 3u) / 4u + 2u; // fma-safe: integer
     for (var bz = 0u; bz < span; bz++) {
         let z = (lo.z >> 2u) + bz;
@@ -184,10 +196,11 @@ fn sphere_in_empty_air(ri: u32, c: vec3<f32>, r: f32) -> bool {
 
 // The overlap test of a sphere of radius `r` at `c` (reference `sphere_overlaps`).
 fn sphere_overlaps(c: vec3<f32>, r: f32) -> bool {
-    let known = sphere_chunk(c, r);
-    if (sphere_in_empty_air(known, c, r)) {
+    let s = sphere_chunk(c, r);
+    if (sphere_in_empty_air(s)) {
         return false;
     }
+    let known = s.ri;
     if (point_solid_in(record_or(known, c), c)) {
         return true;
     }

@@ -10,8 +10,8 @@ use terrain_core::generator::GeneratorParams;
 use terrain_core::layout::*;
 use terrain_core::query::*;
 use terrain_core::reference::query::{
-    point_record, point_solid, probe_dir, query_batch, query_one, sample_solid, sphere_chunk,
-    sphere_in_empty_air, sphere_overlaps,
+    point_record, point_solid, probe_dir, query_batch, query_one, sample_solid, sphere_cells,
+    sphere_chunk, sphere_in_empty_air, sphere_overlaps,
 };
 use terrain_core::reference::traverse::{trace_world, Ray};
 use terrain_core::world::sdf_world;
@@ -274,9 +274,14 @@ fn empty_air_fast_path_changes_no_answer() {
                 let c = lo + (hi - lo) * Vec3::new(rnd(), rnd(), rnd());
                 let r = QUERY_MIN_RADIUS + (QUERY_MAX_RADIUS - QUERY_MIN_RADIUS) * rnd();
                 total += 1;
-                let known = sphere_chunk(&f, view, c, r);
+                let s = sphere_chunk(&f, view, c, r);
+                let known = s.ri;
                 if known != NO_CHUNK {
-                    // Every point the test reads lies in that chunk.
+                    // The box is `sphere_cells`' (whole, non-negative), and every point the test
+                    // reads lies in that chunk.
+                    let (blo, bhi) = sphere_cells(&f, &view.records[known as usize], c, r);
+                    assert_eq!(s.lo, blo.to_array().map(|v| v as u32), "{c} r {r}");
+                    assert_eq!(s.hi, bhi.to_array().map(|v| v as u32), "{c} r {r}");
                     in_chunk += 1;
                     let (a, b) = ((c - Vec3::splat(r)).floor(), (c + Vec3::splat(r)).floor());
                     for k in (0..27).filter(|&k| k != 13) {
@@ -289,7 +294,7 @@ fn empty_air_fast_path_changes_no_answer() {
                         assert_eq!(point_record(&f, view, q), known, "lattice {q} of {c} r {r}");
                     }
                 }
-                if !sphere_in_empty_air(&f, view, known, c, r) {
+                if !sphere_in_empty_air(&f, view, &s) {
                     continue;
                 }
                 fired += 1;

@@ -174,23 +174,44 @@ pub fn sphere_cells(f: &FrameUniform, rec: &ChunkRecord, c: Vec3, r: f32) -> (Ve
 
 /// The dense chunk that holds every point the overlap test of a sphere of radius `r` at `c` reads
 /// (its widened box of cells, [`sphere_cells`], lies inside the chunk, so `point_record` gives this
-/// chunk for every probe and lattice point), or `NO_CHUNK`. The test then looks the record up once
-/// instead of once a point: the same answers, two divisions and a grid read less per point.
-pub fn sphere_chunk(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) -> u32 {
+/// chunk for every probe and lattice point), with that box; `ri` is `NO_CHUNK` where there is none.
+/// The test then looks the record up once instead of once a point: the same answers, two divisions
+/// and a grid read less per point; and [`sphere_in_empty_air`] takes the box from here.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SphereChunk {
+    /// The chunk's record index, or `NO_CHUNK`.
+    pub ri: u32,
+    /// The widened box of cells in the chunk's local cell coordinates, inclusive (zero without a
+    /// chunk).
+    pub lo: [u32; 3],
+    pub hi: [u32; 3],
+}
+
+/// [`SphereChunk`] of a sphere of radius `r` at `c`.
+pub fn sphere_chunk(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) -> SphereChunk {
+    let none = SphereChunk {
+        ri: NO_CHUNK,
+        lo: [0; 3],
+        hi: [0; 3],
+    };
     let ri = point_record(f, view, c);
     if ri == NO_CHUNK {
-        return NO_CHUNK;
+        return none;
     }
     let rec = &view.records[ri as usize];
     if rec.kind != CHUNK_DENSE {
-        return NO_CHUNK;
+        return none;
     }
     let (lo, hi) = sphere_cells(f, rec, c, r);
     let last = (f.chunk_size - 1) as f32;
     if lo.x < 0.0 || lo.y < 0.0 || lo.z < 0.0 || hi.x > last || hi.y > last || hi.z > last {
-        return NO_CHUNK;
+        return none;
     }
-    ri
+    SphereChunk {
+        ri,
+        lo: [lo.x as u32, lo.y as u32, lo.z as u32],
+        hi: [hi.x as u32, hi.y as u32, hi.z as u32],
+    }
 }
 
 /// The record of point `p`: `known` where the caller knows it ([`sphere_chunk`]), else looked up.
@@ -212,18 +233,14 @@ pub fn record_or(f: &FrameUniform, view: &SceneView, known: u32, p: Vec3) -> u32
 /// point, which `point_solid` reads as its cell's first-corner side and `sample_solid` as a corner of
 /// a box cell — is on that corner's side. The fast path of the march through free air (most
 /// positions of most casts); bounded by `(2 QUERY_MAX_RADIUS + 3) / 4 + 2` bricks per axis.
-/// `ri` is the sphere's [`sphere_chunk`].
-pub fn sphere_in_empty_air(f: &FrameUniform, view: &SceneView, ri: u32, c: Vec3, r: f32) -> bool {
-    if f.flags & FLAG_OCCUPANCY == 0 || ri == NO_CHUNK {
+/// `s` is the sphere's [`sphere_chunk`].
+pub fn sphere_in_empty_air(f: &FrameUniform, view: &SceneView, s: &SphereChunk) -> bool {
+    if f.flags & FLAG_OCCUPANCY == 0 || s.ri == NO_CHUNK {
         return false;
     }
-    let rec = &view.records[ri as usize];
+    let rec = &view.records[s.ri as usize];
     let n = f.chunk_size;
-    let (lo, hi) = sphere_cells(f, rec, c, r);
-    let (lo, hi) = (
-        [lo.x as u32, lo.y as u32, lo.z as u32],
-        [hi.x as u32, hi.y as u32, hi.z as u32],
-    );
+    let (lo, hi) = (s.lo, s.hi);
     let span = (2 * QUERY_MAX_RADIUS as u32).div_ceil(4) + 2;
     for bz in 0..span {
         let z = (lo[2] >> 2) + bz;
@@ -252,10 +269,11 @@ pub fn sphere_in_empty_air(f: &FrameUniform, view: &SceneView, ri: u32, c: Vec3,
 
 /// The overlap test of a sphere of radius `r` centred at `c` (module doc).
 pub fn sphere_overlaps(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) -> bool {
-    let known = sphere_chunk(f, view, c, r);
-    if sphere_in_empty_air(f, view, known, c, r) {
+    let s = sphere_chunk(f, view, c, r);
+    if sphere_in_empty_air(f, view, &s) {
         return false;
     }
+    let known = s.ri;
     let solid = |p: Vec3| point_solid_in(f, view, record_or(f, view, known, p), p);
     if solid(c) {
         return true;
