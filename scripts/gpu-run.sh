@@ -10,7 +10,8 @@
 #   variants     A/B on one card: the 4K overview's render rows of dist/isoterra-old (if carried) and
 #                of this build, with CR_DIVIDE off on wgpu, and with OpenCL register caps; then
 #                `first-frame` on OpenCL twice (cold and warm program cache) and on wgpu; V_ROWS
-#                picks rows, and adds wgsl/spirv/denorm/nobound (wgpu's module paths)
+#                picks rows, and adds wgsl/spirv/denorm/nobound (wgpu's module paths) and
+#                noinline/oclnoinline (the traversal kept as one called copy)
 #   compare      cpu vs wgpu vs ocl on every preset at 1920x1080
 #   accuracy     the accuracy report of every method x precision on both backends (+ lighting rows)
 #   pictures     the README's pictures at 1920x1080 (wgpu): overview, overview and cave with AO
@@ -61,9 +62,10 @@ for stage in $STAGES; do
     kernels)
       $B scene --scene overview > /tmp/ov-bricks.toml
       sed 's/^bricks = true/bricks = false/' /tmp/ov-bricks.toml > /tmp/ov-thesis.toml
-      for s in /tmp/ov-bricks.toml /tmp/ov-thesis.toml; do
-        echo "## $s"
-        ISOTERRA_OCL_OPTIONS=-cl-nv-verbose timeout 120 $B render --backend ocl --scene "$s" --size 3840x2160 \
+      for s in /tmp/ov-bricks.toml /tmp/ov-thesis.toml noinline; do
+        o=-cl-nv-verbose; [ $s = noinline ] && { s=/tmp/ov-bricks.toml; o="$o -DTRACE_NOINLINE"; }
+        echo "## $s $o"
+        ISOTERRA_OCL_OPTIONS="$o" timeout 120 $B render --backend ocl --scene "$s" --size 3840x2160 \
           --out /tmp/k.png 2>&1 | grep -iE 'ptxas|registers|spill|stack|bytes|build log|error'
       done > "$OUT/kernels.txt" 2>&1 ;;
     variants)
@@ -88,6 +90,9 @@ for stage in $STAGES; do
         has spirv && v spirv X=1 $B bench --backends wgpu
         has denorm && v denorm ISOTERRA_SPIRV=denorm $B bench --backends wgpu
         has nobound && v nobound ISOTERRA_SPIRV=nobound $B bench --backends wgpu
+        # One copy of the traversal kept as a call (DontInline / noinline) against one per call site.
+        has noinline && v noinline ISOTERRA_SPIRV=noinline $B bench --backends wgpu
+        has oclnoinline && v oclnoinline ISOTERRA_OCL_OPTIONS=-DTRACE_NOINLINE $B bench --backends ocl
         if has rreg; then for r in ${V_RREG:-64 128}; do
           v rreg$r ISOTERRA_OCL_OPTIONS=-cl-nv-maxrregcount=$r $B bench --backends ocl; done; fi
         # Launch to first frame, the phases and OpenCL's program builds: cold, then warm program cache.

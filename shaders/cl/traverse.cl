@@ -462,6 +462,12 @@ bool border_hit(__constant FrameUniform* f, const SceneView* view, const Ray* ra
     return true;
 }
 
+// TRACE_NOINLINE (a build option, `ISOTERRA_OCL_OPTIONS=-DTRACE_NOINLINE`) keeps one copy of the
+// traversal as a call instead of one inlined per call site (primary, shadow, AO, reflection): the
+// measurement twin of wgpu's `ISOTERRA_SPIRV=noinline`.
+#ifdef TRACE_NOINLINE
+__attribute__((noinline))
+#endif
 bool trace_world(__constant FrameUniform* f, const SceneView* view, const Ray* ray, float t_min,
                  float t_max, bool any_hit, uint* steps, Hit* out) {
     float nf = (float)f->chunk_size;

@@ -19,7 +19,8 @@
 //! `ISOTERRA_SPIRV=denorm` declares `DenormPreserve` alone (to measure what
 //! `SignedZeroInfNanPreserve` costs); `nobound` (alone or after a comma) leaves out naga's loop
 //! bounding, which wgpu always asks for, to measure its cost (the kernels' loops are bounded by
-//! their own counters).
+//! their own counters); `noinline` marks the traversal `DontInline` ([`NOINLINE_FUNCTIONS`]), to
+//! measure one copy of it against one per call site.
 
 use std::borrow::Cow;
 
@@ -120,7 +121,15 @@ struct SpirvTarget {
     /// naga's `force_loop_bounding` (wgpu always sets it); off only to measure what it costs, the
     /// kernels' loops being bounded by their own counters.
     loop_bounding: bool,
+    /// Functions marked `DontInline` ([`mark_dont_inline`]): `ISOTERRA_SPIRV=noinline` asks the
+    /// driver to keep [`NOINLINE_FUNCTIONS`] as calls, to measure whether one copy of the traversal
+    /// instead of one per call site (primary, shadow, AO, reflection) relieves register pressure.
+    dont_inline: bool,
 }
+
+/// The functions `ISOTERRA_SPIRV=noinline` marks `DontInline`: the traversal, called from every
+/// ray kind's call site (and inlined at each by default).
+pub const NOINLINE_FUNCTIONS: &[&str] = &["trace_world"];
 
 /// How the backend turns composed WGSL into a shader module: wgpu's own WGSL path, or naga's
 /// SPIR-V with float controls through the passthrough.
@@ -153,7 +162,7 @@ impl ShaderFactory {
         let has = |t: &str| tokens.contains(&t);
         let wanted = if has("0") {
             false
-        } else if has("1") || has("denorm") || has("nobound") {
+        } else if has("1") || has("denorm") || has("nobound") || has("noinline") {
             true
         } else {
             // Wherever the driver offers a float control: on lavapipe (`SignedZeroInfNanPreserve`
@@ -177,6 +186,7 @@ impl ShaderFactory {
             robust_buffers: caps.robust_buffer_access2,
             controls,
             loop_bounding: !has("nobound"),
+            dont_inline: has("noinline"),
         };
         (
             ShaderFactory {
@@ -195,11 +205,12 @@ impl ShaderFactory {
     pub fn describe(&self) -> String {
         match &self.target {
             Some(t) => format!(
-                "spirv {}.{} {}{}",
+                "spirv {}.{} {}{}{}",
                 t.lang_version.0,
                 t.lang_version.1,
                 t.controls.label(),
-                if t.loop_bounding { "" } else { " nobound" }
+                if t.loop_bounding { "" } else { " nobound" },
+                if t.dont_inline { " noinline" } else { "" }
             ),
             None => "wgsl".into(),
         }
@@ -324,7 +335,13 @@ impl SpirvTarget {
         let words =
             naga::back::spv::write_vec(&module, &info, &self.options(bindings), Some(&pipeline))
                 .map_err(|e| format!("{label}: naga's SPIR-V writer: {e}"))?;
-        Ok((module, add_float_controls(&words, self.controls)?))
+        let words = add_float_controls(&words, self.controls)?;
+        let words = if self.dont_inline {
+            mark_dont_inline(&words, NOINLINE_FUNCTIONS)?
+        } else {
+            words
+        };
+        Ok((module, words))
     }
 
     /// The writer options of wgpu-hal's Vulkan device (wgpu 30) for a compute pipeline whose
@@ -356,7 +373,14 @@ impl SpirvTarget {
             binding_map,
             fake_missing_bindings: false,
             lang_version: self.lang_version,
-            flags: spv::WriterFlags::LABEL_VARYINGS | spv::WriterFlags::FORCE_POINT_SIZE,
+            // `DEBUG` (names) only where `mark_dont_inline` needs the functions' names.
+            flags: spv::WriterFlags::LABEL_VARYINGS
+                | spv::WriterFlags::FORCE_POINT_SIZE
+                | if self.dont_inline {
+                    spv::WriterFlags::DEBUG
+                } else {
+                    spv::WriterFlags::empty()
+                },
             bounds_check_policies: BoundsCheckPolicies {
                 index: BoundsCheckPolicy::Restrict,
                 buffer: if self.robust_buffers {
@@ -375,6 +399,9 @@ impl SpirvTarget {
     }
 }
 
+const OP_NAME: u32 = 5;
+const OP_FUNCTION: u32 = 54;
+const FUNCTION_CONTROL_DONT_INLINE: u32 = 0x2;
 const OP_EXTENSION: u32 = 10;
 const OP_CAPABILITY: u32 = 17;
 const OP_ENTRY_POINT: u32 = 15;
@@ -424,6 +451,28 @@ fn instruction(opcode: u32, operands: &[u32]) -> Vec<u32> {
     let mut v = vec![((operands.len() as u32 + 1) << 16) | opcode];
     v.extend_from_slice(operands);
     v
+}
+
+/// `words` with `DontInline` set in the function control of every function named in `names`
+/// (`OpName`, which naga writes with `WriterFlags::DEBUG`); a function the module does not use is
+/// simply absent. `Err` for a malformed stream.
+pub fn mark_dont_inline(words: &[u32], names: &[&str]) -> Result<Vec<u32>, String> {
+    let list = instructions(words)?;
+    let wanted: Vec<Vec<u32>> = names.iter().map(|n| literal_string(n)).collect();
+    let ids: Vec<u32> = list
+        .iter()
+        .filter(|(op, w)| *op == OP_NAME && w.len() >= 3 && wanted.iter().any(|n| w[2..] == n[..]))
+        .map(|(_, w)| w[1])
+        .collect();
+    let mut out = words[..5].to_vec();
+    for (op, w) in &list {
+        let at = out.len();
+        out.extend_from_slice(w);
+        if *op == OP_FUNCTION && w.len() == 5 && ids.contains(&w[2]) {
+            out[at + 3] |= FUNCTION_CONTROL_DONT_INLINE;
+        }
+    }
+    Ok(out)
 }
 
 /// `words` with the capabilities, the extension (SPIR-V before 1.4) and one execution mode per
@@ -509,6 +558,7 @@ mod tests {
             robust_buffers: true,
             controls,
             loop_bounding: true,
+            dont_inline: false,
         }
     }
 
@@ -624,6 +674,48 @@ mod tests {
     }
 
     #[test]
+    fn noinline_marks_the_named_function_alone() {
+        const CALLS: &str = "@group(0) @binding(0) var<storage, read_write> v: array<f32>;\n\
+            fn trace_world(x: f32) -> f32 { return x * 0.5; }\n\
+            fn other(x: f32) -> f32 { return x + 1.0; }\n\
+            @compute @workgroup_size(8) fn k(@builtin(global_invocation_id) i: vec3<u32>) \
+            { v[i.x] = trace_world(v[i.x]) + trace_world(other(v[i.x + 1u])); }\n";
+        let mut t = target((1, 6), FloatControls::default());
+        t.dont_inline = true;
+        let words = t.compile("k", CALLS, "k", &[0]).unwrap().1;
+        let list = instructions(&words).unwrap();
+        let name_of = |id: u32| {
+            list.iter()
+                .find(|(op, w)| *op == OP_NAME && w[1] == id)
+                .map(|(_, w)| w[2..].to_vec())
+        };
+        let functions: Vec<(Option<Vec<u32>>, u32)> = list
+            .iter()
+            .filter(|(op, _)| *op == OP_FUNCTION)
+            .map(|(_, w)| (name_of(w[2]), w[3]))
+            .collect();
+        assert_eq!(functions.len(), 3, "{functions:?}");
+        for (name, control) in &functions {
+            let marked = name.as_deref() == Some(&literal_string("trace_world")[..]);
+            assert_eq!(
+                control & FUNCTION_CONTROL_DONT_INLINE != 0,
+                marked,
+                "{name:?}"
+            );
+        }
+        // Without the token nothing is marked, and marking is idempotent.
+        let plain = target((1, 6), FloatControls::default())
+            .compile("k", CALLS, "k", &[0])
+            .unwrap()
+            .1;
+        assert!(instructions(&plain)
+            .unwrap()
+            .iter()
+            .all(|(op, w)| *op != OP_FUNCTION || w[3] & FUNCTION_CONTROL_DONT_INLINE == 0));
+        assert_eq!(mark_dont_inline(&words, NOINLINE_FUNCTIONS).unwrap(), words);
+    }
+
+    #[test]
     fn malformed_words_are_an_error() {
         assert!(instructions(&[1, 2, 3]).is_err());
         let plain = target((1, 6), FloatControls::default())
@@ -682,5 +774,7 @@ mod tests {
         assert_eq!(f.describe(), "spirv 1.6 denorm");
         let (f, _) = ShaderFactory::decide(all, Some(caps), Some("denorm,nobound"));
         assert_eq!(f.describe(), "spirv 1.6 denorm nobound");
+        let (f, _) = ShaderFactory::decide(all, Some(caps), Some("noinline"));
+        assert!(f.describe().ends_with(" noinline"), "{}", f.describe());
     }
 }

@@ -343,6 +343,8 @@ impl KernelConfig {
     /// `SPARSE` neither: set when the world has sparsely stored chunks (`packed::WorldVariant`).
     /// `DISPLAY` neither: a backend sets it for the frames it presents, which write a colour and a
     /// hit distance per pixel instead of the 32-byte `PixelOut` that tests and tools read.
+    /// `TRACE_NOINLINE` neither: a measurement build option of the OpenCL twin (one called copy of
+    /// the traversal instead of one inlined per call site; `ISOTERRA_OCL_OPTIONS=-DTRACE_NOINLINE`).
     pub fn known_defines() -> Vec<&'static str> {
         let mut v = vec![
             "PRECISION",
@@ -353,6 +355,7 @@ impl KernelConfig {
             "SPARSE",
             "CR_DIVIDE",
             "DISPLAY",
+            "TRACE_NOINLINE",
         ];
         v.extend(Feature::ALL.iter().map(|f| f.define()));
         v
