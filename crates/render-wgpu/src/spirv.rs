@@ -136,7 +136,16 @@ pub const NOINLINE_FUNCTIONS: &[&str] = &["trace_world"];
 #[derive(Clone, Debug, Default)]
 pub struct ShaderFactory {
     target: Option<SpirvTarget>,
+    /// The last composed text naga parsed and validated, with its module: the pipelines of one
+    /// module's entry points are made one after another (occupancy, edit, generation), and each
+    /// would otherwise parse the same text again.
+    parsed: std::sync::Arc<std::sync::Mutex<Option<Parsed>>>,
 }
+
+type Parsed = (
+    String,
+    std::sync::Arc<(naga::Module, naga::valid::ModuleInfo)>,
+);
 
 impl ShaderFactory {
     /// wgpu's WGSL path (any device, no float controls).
@@ -191,6 +200,7 @@ impl ShaderFactory {
         (
             ShaderFactory {
                 target: Some(target),
+                parsed: Default::default(),
             },
             wgpu::Features::PASSTHROUGH_SHADERS,
         )
@@ -281,7 +291,19 @@ impl ShaderFactory {
                 source: wgpu::ShaderSource::Wgsl(text.into()),
             }));
         };
-        let (module, words) = target.compile(label, text, entry, bindings)?;
+        let parsed = {
+            let mut last = self.parsed.lock().unwrap_or_else(|e| e.into_inner());
+            match &*last {
+                Some((t, m)) if t == text => m.clone(),
+                _ => {
+                    let m = std::sync::Arc::new(crate::compute::validate_wgsl_info(label, text)?);
+                    *last = Some((text.to_string(), m.clone()));
+                    m
+                }
+            }
+        };
+        let (module, info) = (&parsed.0, &parsed.1);
+        let words = target.compile(label, module, info, entry, bindings)?;
         let entry_points: Vec<wgpu::PassthroughShaderEntryPoint<'_>> = module
             .entry_points
             .iter()
@@ -312,16 +334,16 @@ impl ShaderFactory {
 }
 
 impl SpirvTarget {
-    /// naga's module of `text` and the SPIR-V of its entry point `entry` for a layout of
-    /// `bindings`, with the float controls added.
+    /// The SPIR-V of entry point `entry` of naga's validated `module` for a layout of `bindings`,
+    /// with the float controls added.
     fn compile(
         &self,
         label: &str,
-        text: &str,
+        module: &naga::Module,
+        info: &naga::valid::ModuleInfo,
         entry: &str,
         bindings: &[u32],
-    ) -> Result<(naga::Module, Vec<u32>), String> {
-        let (module, info) = crate::compute::validate_wgsl_info(label, text)?;
+    ) -> Result<Vec<u32>, String> {
         let stage = module
             .entry_points
             .iter()
@@ -333,15 +355,14 @@ impl SpirvTarget {
             entry_point: entry.to_string(),
         };
         let words =
-            naga::back::spv::write_vec(&module, &info, &self.options(bindings), Some(&pipeline))
+            naga::back::spv::write_vec(module, info, &self.options(bindings), Some(&pipeline))
                 .map_err(|e| format!("{label}: naga's SPIR-V writer: {e}"))?;
         let words = add_float_controls(&words, self.controls)?;
-        let words = if self.dont_inline {
-            mark_dont_inline(&words, NOINLINE_FUNCTIONS)?
+        if self.dont_inline {
+            mark_dont_inline(&words, NOINLINE_FUNCTIONS)
         } else {
-            words
-        };
-        Ok((module, words))
+            Ok(words)
+        }
     }
 
     /// The writer options of wgpu-hal's Vulkan device (wgpu 30) for a compute pipeline whose
@@ -544,6 +565,21 @@ pub fn add_float_controls(words: &[u32], controls: FloatControls) -> Result<Vec<
 mod tests {
     use super::*;
 
+    impl SpirvTarget {
+        /// `compile` from the text: naga's module and the words.
+        fn compile_text(
+            &self,
+            label: &str,
+            text: &str,
+            entry: &str,
+            bindings: &[u32],
+        ) -> Result<(naga::Module, Vec<u32>), String> {
+            let (module, info) = crate::compute::validate_wgsl_info(label, text)?;
+            let words = self.compile(label, &module, &info, entry, bindings)?;
+            Ok((module, words))
+        }
+    }
+
     const KERNEL: &str = "@group(0) @binding(0) var<storage, read_write> v: array<f32>;\n\
         @compute @workgroup_size(8, 1, 1) fn first(@builtin(global_invocation_id) i: vec3<u32>) \
         { v[i.x] = v[i.x] * 0.5; }\n\
@@ -571,11 +607,11 @@ mod tests {
     fn every_entry_point_declares_the_modes_once() {
         for version in [(1, 3), (1, 5), (1, 6)] {
             let plain = target(version, FloatControls::default())
-                .compile("k", KERNEL, ENTRY, &[0])
+                .compile_text("k", KERNEL, ENTRY, &[0])
                 .unwrap()
                 .1;
             let words = target(version, BOTH)
-                .compile("k", KERNEL, ENTRY, &[0])
+                .compile_text("k", KERNEL, ENTRY, &[0])
                 .unwrap()
                 .1;
             let list = instructions(&words).unwrap();
@@ -644,7 +680,7 @@ mod tests {
         const DECORATION_BINDING: u32 = 33;
         // The layout of `k`'s pipeline: bindings 3 and 7 (5 belongs to another pipeline).
         let (_, words) = target((1, 6), BOTH)
-            .compile("sparse", SPARSE, "k", &[7, 3])
+            .compile_text("sparse", SPARSE, "k", &[7, 3])
             .unwrap();
         let mut numbers: Vec<u32> = instructions(&words)
             .unwrap()
@@ -656,17 +692,17 @@ mod tests {
         assert_eq!(numbers, [0, 1]);
         // A binding the layout lacks is an error, not a silent guess.
         assert!(target((1, 6), BOTH)
-            .compile("sparse", SPARSE, "k", &[7])
+            .compile_text("sparse", SPARSE, "k", &[7])
             .is_err());
         assert!(target((1, 6), BOTH)
-            .compile("sparse", SPARSE, "missing", &[7, 3])
+            .compile_text("sparse", SPARSE, "missing", &[7, 3])
             .is_err());
     }
 
     #[test]
     fn no_controls_leaves_the_words_alone() {
         let plain = target((1, 6), FloatControls::default())
-            .compile("k", KERNEL, ENTRY, &[0])
+            .compile_text("k", KERNEL, ENTRY, &[0])
             .unwrap()
             .1;
         let again = add_float_controls(&plain, FloatControls::default()).unwrap();
@@ -682,7 +718,7 @@ mod tests {
             { v[i.x] = trace_world(v[i.x]) + trace_world(other(v[i.x + 1u])); }\n";
         let mut t = target((1, 6), FloatControls::default());
         t.dont_inline = true;
-        let words = t.compile("k", CALLS, "k", &[0]).unwrap().1;
+        let words = t.compile_text("k", CALLS, "k", &[0]).unwrap().1;
         let list = instructions(&words).unwrap();
         let name_of = |id: u32| {
             list.iter()
@@ -705,7 +741,7 @@ mod tests {
         }
         // Without the token nothing is marked, and marking is idempotent.
         let plain = target((1, 6), FloatControls::default())
-            .compile("k", CALLS, "k", &[0])
+            .compile_text("k", CALLS, "k", &[0])
             .unwrap()
             .1;
         assert!(instructions(&plain)
@@ -719,7 +755,7 @@ mod tests {
     fn malformed_words_are_an_error() {
         assert!(instructions(&[1, 2, 3]).is_err());
         let plain = target((1, 6), FloatControls::default())
-            .compile("k", KERNEL, ENTRY, &[0])
+            .compile_text("k", KERNEL, ENTRY, &[0])
             .unwrap()
             .1;
         // Cut inside the first instruction longer than one word.
