@@ -25,7 +25,7 @@ use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use terrain_core::backend::Backend;
 use terrain_core::compare::StepStats;
-use terrain_core::config::{Features, KernelConfig};
+use terrain_core::config::{Features, KernelConfig, Precision};
 use terrain_core::layout::NO_HIT;
 use terrain_core::scene::Scene;
 use terrain_core::world::{words_for, World};
@@ -92,6 +92,10 @@ pub struct BenchArgs {
     /// World sizes of the `sparse` section, comma separated WxD (chunks of --chunk-size).
     #[arg(long, default_value = "12x12,32x32,64x64")]
     pub sparse_worlds: String,
+    /// Sample precisions of the `sparse` section, comma separated (f32, f16, u16, u8): every world
+    /// size at each (the 3 GiB at 64×64 needs fewer bytes a sample than f32).
+    #[arg(long, default_value = "f32,u8")]
+    pub sparse_precisions: String,
     /// Samples (MiB) one strip of the `sparse` section may take on the device densely.
     #[arg(long, default_value_t = 4096)]
     pub strip_mib: u64,
@@ -538,18 +542,30 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
             .iter()
             .map(|s| crate::parse_pair(s, "--sparse-worlds"))
             .collect::<Result<_>>()?;
+        let precisions: Vec<Precision> = parse_list(&args.sparse_precisions)
+            .iter()
+            .map(|s| {
+                Precision::parse(s).with_context(|| {
+                    format!("--sparse-precisions: `{s}` is not f32, f16, u16 or u8")
+                })
+            })
+            .collect::<Result<_>>()?;
         let mut scene = Scene::load(scenes.first().map_or("overview", |s| s.as_str()))?;
         scene.set_world_size([chunks.0, chunks.1], args.chunk_size);
         for (bname, be) in bes.iter_mut() {
-            let rows = crate::bench_sparse::world_rows(
-                be.as_mut(),
-                bname.name(),
-                &scene,
-                &worlds,
-                args.strip_mib << 20,
-            )
-            .with_context(|| format!("{bname}: sparse worlds"))?;
-            report.sparse_worlds.extend(rows);
+            for &p in &precisions {
+                let mut scene = scene.clone();
+                scene.world.precision = p;
+                let rows = crate::bench_sparse::world_rows(
+                    be.as_mut(),
+                    bname.name(),
+                    &scene,
+                    &worlds,
+                    args.strip_mib << 20,
+                )
+                .with_context(|| format!("{bname}: sparse worlds at {}", p.label()))?;
+                report.sparse_worlds.extend(rows);
+            }
         }
     }
     drop(bes);
