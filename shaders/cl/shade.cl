@@ -208,25 +208,19 @@ float3 cosine_direction(float3 n, float2 u) {
     return t * xy.x + b * xy.y + n * z;
 }
 
-// The fraction of the ambient light that reaches `p` (reference `ambient_occlusion`).
-float ambient_occlusion(__constant FrameUniform* f, const SceneView* view, float3 p, float3 n,
-                        uint seed, RayCounts* counts) {
-    uint rays = min(f->ao_rays, MAX_AO_RAYS);
+// AO ray `k` from `p` around the geometric normal `n` (reference `ao_ray`).
+Ray ao_ray(float3 p, float3 n, uint seed, uint k) {
+    Ray r;
+    r.o = p;
+    r.d = cosine_direction(n, sample2(seed, k));
+    return r;
+}
+
+// The fraction of the ambient light that reaches a point `occluded` of whose `rays` AO rays hit
+// something (reference `ao_factor`).
+float ao_factor(__constant FrameUniform* f, uint occluded, uint rays) {
     if (rays == 0u) {
         return 1.0f;
-    }
-    uint occluded = 0u;
-    for (uint k = 0u; k < rays; ++k) {
-        Ray ao;
-        ao.o = p;
-        ao.d = cosine_direction(n, sample2(seed, k));
-        uint steps = 0u;
-        Hit h;
-        if (trace_world(f, view, &ao, 0.0f, f->ao_length, true, &steps, &h)) {
-            occluded += 1u;
-        }
-        counts->shadow_rays += 1u;
-        counts->shadow_steps += steps;
     }
     return 1.0f - f->ao_strength * ((float)occluded / (float)rays);
 }
@@ -276,27 +270,55 @@ float3 shade_hit(__constant FrameUniform* f, const SceneView* view, const Ray* r
 #endif
         float ndl = fmax(dot3(n, l), 0.0f);
         float lit = 1.0f;
+        float ambient = f->ambient;
+#if defined(FEAT_SHADOWS) || defined(FEAT_AO)
+        // The shadow ray (0) and the AO rays (1..=ao) through one traversal call site (reference
+        // `shade_hit`): one inlined copy of the walk for every any-hit ray.
+        bool shadow = false;
 #ifdef FEAT_SHADOWS
-        if (FEATURE_ON(f, FLAG_SHADOWS) && ndl > 0.0f) {
-            Ray shadow;
-            shadow.o = ph + n * 0.05f;
-            shadow.d = l;
+        shadow = FEATURE_ON(f, FLAG_SHADOWS) && ndl > 0.0f;
+#endif
+        bool ao = false;
+        uint ao_rays = 0u;
+#ifdef FEAT_AO
+        ao = FEATURE_ON(f, FLAG_AO) && primary;
+        ao_rays = ao ? min(f->ao_rays, MAX_AO_RAYS) : 0u;
+#endif
+        uint occluded = 0u;
+        for (uint j = 0u; j < 1u + ao_rays; ++j) {
+            if (j == 0u && !shadow) {
+                continue;
+            }
             // Any-hit: the first crossing cell decides, its root is not refined. Secondary rays
             // count their own steps (each ray its own max_steps budget).
-            uint shadow_steps = 0u;
+            Ray r;
+            r.o = ph + n * 0.05f;
+            r.d = l;
+            float t_max = BIG;
+#ifdef FEAT_AO
+            if (j != 0u) {
+                r = ao_ray(ph + ng * 0.05f, ng, seed, j - 1u);
+                t_max = f->ao_length;
+            }
+#endif
+            uint steps = 0u;
             Hit sh;
-            if (trace_world(f, view, &shadow, 0.0f, BIG, true, &shadow_steps, &sh)) {
-                lit = 0.0f;
+            bool found = trace_world(f, view, &r, 0.0f, t_max, true, &steps, &sh);
+            if (j == 0u) {
+                if (found) {
+                    lit = 0.0f;
+                }
+            } else if (found) {
+                occluded += 1u;
             }
             counts->shadow_rays += 1u;
-            counts->shadow_steps += shadow_steps;
+            counts->shadow_steps += steps;
+        }
+#ifdef FEAT_AO
+        if (ao) {
+            ambient *= ao_factor(f, occluded, ao_rays);
         }
 #endif
-        float ambient = f->ambient;
-#ifdef FEAT_AO
-        if (FEATURE_ON(f, FLAG_AO) && primary) {
-            ambient *= ambient_occlusion(f, view, ph + ng * 0.05f, ng, seed, counts);
-        }
 #endif
         float lamp = 0.0f;
 #ifdef FEAT_LAMP
@@ -337,63 +359,118 @@ float2 wave_slope(__constant FrameUniform* f, float x, float z) {
     return (float2)(sx, sz);
 }
 
+#ifdef FEAT_WATER
+// Where a primary ray looks at the water surface (reference `WaterSurface`; `on` false: it does not).
+typedef struct WaterSurface {
+    bool on;
+    float tw;
+    float3 nw;
+    Ray reflected;
+} WaterSurface;
+
+// The water surface `ray` looks at in front of the terrain at `seen_t` (reference `water_surface`).
+WaterSurface water_surface(__constant FrameUniform* f, const Ray* ray, float seen_t) {
+    WaterSurface s;
+    s.on = false;
+    float wl = f->water_level + (float)(-f->frame_origin.y);
+    if (!(ray->o.y > wl && ray->d.y < -DIR_EPS)) {
+        return s;
+    }
+    float tw = (wl - ray->o.y) / ray->d.y;
+    float3 pw = ray->o + ray->d * tw;
+    float3 lo;
+    float3 hi;
+    world_box(f, &lo, &hi);
+    // The lake is bounded by the world's box: no water plane beyond its edges.
+    bool inside_box = pw.x >= lo.x && pw.x <= hi.x && pw.z >= lo.z && pw.z <= hi.z;
+    if (!(tw < seen_t && inside_box)) {
+        return s;
+    }
+    float ox = (float)(f->frame_origin.x & 1023);
+    float oz = (float)(f->frame_origin.z & 1023);
+    float2 sl = wave_slope(f, pw.x + ox, pw.z + oz);
+    // Waves flatten with distance so that they do not alias into moire far away.
+    float k = 1.0f / (1.0f + tw * (1.0f / 128.0f));
+    float3 nw = normalize3((float3)(-sl.x * k, 1.0f, -sl.y * k));
+    float3 rd = reflect3(ray->d, nw);
+    rd = (float3)(rd.x, fabs(rd.y), rd.z);
+    s.on = true;
+    s.tw = tw;
+    s.nw = nw;
+    s.reflected.o = pw + (float3)(0.0f, 0.01f, 0.0f);
+    s.reflected.d = rd;
+    return s;
+}
+#endif
+
 // Final colour of a primary ray, with water and haze; `has_hit`/`hit` is the primary terrain hit.
+// The primary hit and the reflected ray's go through one `shade_hit` call site (reference
+// `shade_primary`: a loop of one or two layers).
 float3 shade_primary(__constant FrameUniform* f, const SceneView* view, const Ray* ray, bool has_hit,
                      const Hit* hit, uint seed, RayCounts* counts) {
     float seen_t = has_hit ? hit->t : BIG;
-    float3 color = has_hit ? shade_hit(f, view, ray, hit, seed, true, counts) : sky_color(f, ray->d);
+    float3 color = sky_color(f, ray->d);
+    uint layers = 1u;
+    Ray second_ray = *ray;
+    Hit second;
+    bool has_second = false;
 #ifdef FEAT_WATER
-    if (FEATURE_ON(f, FLAG_WATER)) {
-        float wl = f->water_level + (float)(-f->frame_origin.y);
-        float3 wc = v3(f->water_color);
-        if (ray->o.y > wl && ray->d.y < -DIR_EPS) {
-            float tw = (wl - ray->o.y) / ray->d.y;
-            float3 pw = ray->o + ray->d * tw;
-            float3 lo;
-            float3 hi;
-            world_box(f, &lo, &hi);
-            // The lake is bounded by the world's box: no water plane beyond its edges.
-            bool inside_box = pw.x >= lo.x && pw.x <= hi.x && pw.z >= lo.z && pw.z <= hi.z;
-            if (tw < seen_t && inside_box) {
-                // Looking at the water surface: tinted terrain below, reflection above.
-                float depth = has_hit ? hit->t - tw : BIG;
-                float a = exp(fmax(-depth * (1.0f / f->water_extinction), -80.0f));
-                float3 under = wc + (color - wc) * a;
-                float ox = (float)(f->frame_origin.x & 1023);
-                float oz = (float)(f->frame_origin.z & 1023);
-                float2 s = wave_slope(f, pw.x + ox, pw.z + oz);
-                // Waves flatten with distance so that they do not alias into moire far away.
-                float k = 1.0f / (1.0f + tw * (1.0f / 128.0f));
-                float3 nw = normalize3((float3)(-s.x * k, 1.0f, -s.y * k));
-                float3 rd = reflect3(ray->d, nw);
-                rd = (float3)(rd.x, fabs(rd.y), rd.z);
-                float3 refl = sky_color(f, rd);
+    bool water = FEATURE_ON(f, FLAG_WATER);
+    float wl = f->water_level + (float)(-f->frame_origin.y);
+    float3 wc = v3(f->water_color);
+    WaterSurface surface;
+    surface.on = false;
+    if (water) {
+        surface = water_surface(f, ray, seen_t);
+    }
+    float3 refl = (float3)(0.0f);
+    if (surface.on) {
+        refl = sky_color(f, surface.reflected.d);
+    }
 #ifdef FEAT_REFLECTIONS
-                if (FEATURE_ON(f, FLAG_REFLECTIONS)) {
-                    Ray rr;
-                    rr.o = pw + (float3)(0.0f, 0.01f, 0.0f);
-                    rr.d = rd;
-                    uint rs = 0u;
-                    Hit h;
-                    bool found = trace_world(f, view, &rr, 0.0f, BIG, false, &rs, &h);
-                    counts->reflect_rays += 1u;
-                    counts->reflect_steps += rs;
-                    if (found) {
-                        refl = shade_hit(f, view, &rr, &h, seed, false, counts);
-                    }
-                }
+    if (surface.on && FEATURE_ON(f, FLAG_REFLECTIONS)) {
+        uint rs = 0u;
+        second_ray = surface.reflected;
+        has_second = trace_world(f, view, &second_ray, 0.0f, BIG, false, &rs, &second);
+        counts->reflect_rays += 1u;
+        counts->reflect_steps += rs;
+        layers = 2u;
+    }
 #endif
-                float c = 1.0f - clamp_f32(-dot3(ray->d, nw), 0.0f, 1.0f);
-                float c2 = c * c;
-                float fresnel = 0.02f + 0.98f * c2 * c2 * c;
-                color = under + (refl - under) * fresnel;
-                seen_t = tw;
+#endif
+    for (uint layer = 0u; layer < layers; ++layer) {
+        bool found = layer == 0u ? has_hit : has_second;
+        const Ray* r = layer == 0u ? ray : &second_ray;
+        const Hit* h = layer == 0u ? hit : &second;
+        if (found) {
+            float3 c = shade_hit(f, view, r, h, seed, layer == 0u, counts);
+            if (layer == 0u) {
+                color = c;
             }
-        } else if (ray->o.y <= wl) {
-            // Camera under water: everything is seen through water.
-            float a = exp(fmax(-seen_t * (1.0f / f->water_extinction), -80.0f));
-            color = wc + (color - wc) * a;
+#ifdef FEAT_WATER
+            if (layer != 0u) {
+                refl = c;
+            }
+#endif
         }
+    }
+#ifdef FEAT_WATER
+    if (surface.on) {
+        // Looking at the water surface: tinted terrain below, reflection above.
+        float tw = surface.tw;
+        float3 nw = surface.nw;
+        float depth = has_hit ? hit->t - tw : BIG;
+        float a = exp(fmax(-depth * (1.0f / f->water_extinction), -80.0f));
+        float3 under = wc + (color - wc) * a;
+        float c = 1.0f - clamp_f32(-dot3(ray->d, nw), 0.0f, 1.0f);
+        float c2 = c * c;
+        float fresnel = 0.02f + 0.98f * c2 * c2 * c;
+        color = under + (refl - under) * fresnel;
+        seen_t = tw;
+    } else if (water && ray->o.y <= wl) {
+        // Camera under water: everything is seen through water.
+        float a = exp(fmax(-seen_t * (1.0f / f->water_extinction), -80.0f));
+        color = wc + (color - wc) * a;
     }
 #endif
     if (seen_t < BIG) {

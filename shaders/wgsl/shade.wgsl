@@ -214,20 +214,16 @@ fn cosine_direction(n: vec3<f32>, u: vec2<f32>) -> vec3<f32> {
     return exact3(tb.t * xy.x) + exact3(tb.b * xy.y) + exact3(n * z);
 }
 
-// The fraction of the ambient light that reaches `p` (reference `ambient_occlusion`).
-fn ambient_occlusion(p: vec3<f32>, n: vec3<f32>, seed: u32, counts: ptr<function, RayCounts>) -> f32 {
-    let rays = min(frame.ao_rays, MAX_AO_RAYS);
+// AO ray `k` from `p` around the geometric normal `n` (reference `ao_ray`).
+fn ao_ray(p: vec3<f32>, n: vec3<f32>, seed: u32, k: u32) -> Ray {
+    return Ray(p, cosine_direction(n, sample2(seed, k)));
+}
+
+// The fraction of the ambient light that reaches a point `occluded` of whose `rays` AO rays hit
+// something (reference `ao_factor`).
+fn ao_factor(occluded: u32, rays: u32) -> f32 {
     if (rays == 0u) {
         return 1.0f;
-    }
-    var occluded = 0u;
-    for (var k = 0u; k < rays; k++) {
-        var steps = 0u;
-        if (trace_world(Ray(p, cosine_direction(n, sample2(seed, k))), 0.0f, frame.ao_length, true, &steps).found) {
-            occluded += 1u;
-        }
-        (*counts).shadow_rays += 1u;
-        (*counts).shadow_steps += steps;
     }
     return 1.0f - exact(frame.ao_strength * div_rn(f32(occluded), f32(rays)));
 }
@@ -277,24 +273,52 @@ fn shade_hit(ray: Ray, hit: Hit, seed: u32, primary: bool, counts: ptr<function,
 #endif
     let ndl = max(dot3(n, l), 0.0f);
     var lit = 1.0f;
+    var ambient = frame.ambient;
+#if FEAT_SHADOWS || FEAT_AO
+    // The shadow ray (0) and the AO rays (1..=ao) through one traversal call site (reference
+    // `shade_hit`): one inlined copy of the walk for every any-hit ray.
+    var shadow = false;
 #ifdef FEAT_SHADOWS
-    if ((frame.flags & FLAG_SHADOWS) != 0u && ndl > 0.0f) {
-        let p = ph + exact3(n * 0.05f);
+    shadow = (frame.flags & FLAG_SHADOWS) != 0u && ndl > 0.0f;
+#endif
+    var ao = false;
+    var ao_rays = 0u;
+#ifdef FEAT_AO
+    ao = (frame.flags & FLAG_AO) != 0u && primary;
+    ao_rays = select(0u, min(frame.ao_rays, MAX_AO_RAYS), ao);
+#endif
+    var occluded = 0u;
+    for (var j = 0u; j < 1u + ao_rays; j++) {
+        if (j == 0u && !shadow) {
+            continue;
+        }
         // Any-hit: the first crossing cell decides, its root is not refined. Secondary rays count
         // their own steps (each ray its own `max_steps` budget).
-        var shadow_steps = 0u;
-        if (trace_world(Ray(p, l), 0.0f, BIG, true, &shadow_steps).found) {
-            lit = 0.0f;
+        var r = Ray(ph + exact3(n * 0.05f), l);
+        var t_max = BIG;
+#ifdef FEAT_AO
+        if (j != 0u) {
+            r = ao_ray(ph + exact3(ng * 0.05f), ng, seed, j - 1u);
+            t_max = frame.ao_length;
+        }
+#endif
+        var steps = 0u;
+        let found = trace_world(r, 0.0f, t_max, true, &steps).found;
+        if (j == 0u) {
+            if (found) {
+                lit = 0.0f;
+            }
+        } else if (found) {
+            occluded += 1u;
         }
         (*counts).shadow_rays += 1u;
-        (*counts).shadow_steps += shadow_steps;
+        (*counts).shadow_steps += steps;
+    }
+#ifdef FEAT_AO
+    if (ao) {
+        ambient = exact(ambient * ao_factor(occluded, ao_rays));
     }
 #endif
-    var ambient = frame.ambient;
-#ifdef FEAT_AO
-    if ((frame.flags & FLAG_AO) != 0u && primary) {
-        ambient = exact(ambient * ambient_occlusion(ph + exact3(ng * 0.05f), ng, seed, counts));
-    }
 #endif
     var lamp = 0.0f;
 #ifdef FEAT_LAMP
@@ -341,58 +365,113 @@ fn wave_slope(x: f32, z: f32) -> vec2<f32> {
 }
 #endif
 
-// Final colour of a primary ray, with water and haze; `hit` is the primary terrain hit.
+#ifdef FEAT_WATER
+// Where a primary ray looks at the water surface (reference `WaterSurface`; `on` false: it does not).
+struct WaterSurface {
+    on: bool,
+    tw: f32,
+    nw: vec3<f32>,
+    reflected: Ray,
+}
+
+// The water surface `ray` looks at in front of the terrain at `seen_t` (reference `water_surface`).
+fn water_surface(ray: Ray, seen_t: f32) -> WaterSurface {
+    var s: WaterSurface;
+    s.on = false;
+    let wl = frame.water_level + f32(-frame.frame_origin.y);
+    if (!(ray.o.y > wl && ray.d.y < -DIR_EPS)) {
+        return s;
+    }
+    let tw = div_rn(wl - ray.o.y, ray.d.y);
+    let pw = ray.o + exact3(ray.d * tw);
+    let wb = world_box();
+    // The lake is bounded by the world's box: no water plane beyond its edges.
+    let inside_box = pw.x >= wb.lo.x && pw.x <= wb.hi.x && pw.z >= wb.lo.z && pw.z <= wb.hi.z;
+    if (!(tw < seen_t && inside_box)) {
+        return s;
+    }
+    let ox = f32(frame.frame_origin.x & 1023i);
+    let oz = f32(frame.frame_origin.z & 1023i);
+    let slope = wave_slope(pw.x + ox, pw.z + oz);
+    // Waves flatten with distance so that they do not alias into moire far away.
+    // tw / 128 could underflow (inexact), so it is wrapped too.
+    let k = div_rn(1.0f, 1.0f + exact(tw * (1.0f / 128.0f)));
+    let nw = normalize3(vec3<f32>(-slope.x * k, 1.0f, -slope.y * k));
+    let rd0 = reflect3(ray.d, nw);
+    let rd = vec3<f32>(rd0.x, abs(rd0.y), rd0.z);
+    s.on = true;
+    s.tw = tw;
+    s.nw = nw;
+    s.reflected = Ray(pw + vec3<f32>(0.0f, 0.01f, 0.0f), rd);
+    return s;
+}
+#endif
+
+// Final colour of a primary ray, with water and haze; `hit` is the primary terrain hit. The
+// primary hit and the reflected ray's go through one `shade_hit` call site (reference
+// `shade_primary`: a loop of one or two layers).
 fn shade_primary(ray: Ray, hit: Hit, seed: u32, counts: ptr<function, RayCounts>) -> vec3<f32> {
     var seen_t = select(BIG, hit.t, hit.found);
-    var color: vec3<f32>;
-    if (hit.found) {
-        color = shade_hit(ray, hit, seed, true, counts);
-    } else {
-        color = sky_color(ray.d);
-    }
+    var color = sky_color(ray.d);
+    var layers = 1u;
+    var second_ray = ray;
+    var second = no_hit();
 #ifdef FEAT_WATER
     let wl = frame.water_level + f32(-frame.frame_origin.y);
     let water = (frame.flags & FLAG_WATER) != 0u;
     let wc = frame.water_color.xyz;
-    if (water && ray.o.y > wl && ray.d.y < -DIR_EPS) {
-        let tw = div_rn(wl - ray.o.y, ray.d.y);
-        let pw = ray.o + exact3(ray.d * tw);
-        let wb = world_box();
-        // The lake is bounded by the world's box: no water plane beyond its edges.
-        let inside_box = pw.x >= wb.lo.x && pw.x <= wb.hi.x && pw.z >= wb.lo.z && pw.z <= wb.hi.z;
-        if (tw < seen_t && inside_box) {
-            // Looking at the water surface: tinted terrain below, reflection above.
-            let depth = select(BIG, hit.t - tw, hit.found);
-            let a = exp(max(-depth * div_rn(1.0f, frame.water_extinction), -80.0f));
-            let under = wc + exact3((color - wc) * a);
-            let ox = f32(frame.frame_origin.x & 1023i);
-            let oz = f32(frame.frame_origin.z & 1023i);
-            let slope = wave_slope(pw.x + ox, pw.z + oz);
-            // Waves flatten with distance so that they do not alias into moire far away.
-            // tw / 128 could underflow (inexact), so it is wrapped too.
-            let k = div_rn(1.0f, 1.0f + exact(tw * (1.0f / 128.0f)));
-            let nw = normalize3(vec3<f32>(-slope.x * k, 1.0f, -slope.y * k));
-            let rd0 = reflect3(ray.d, nw);
-            let rd = vec3<f32>(rd0.x, abs(rd0.y), rd0.z);
-            var refl = sky_color(rd);
+    var surface: WaterSurface;
+    surface.on = false;
+    if (water) {
+        surface = water_surface(ray, seen_t);
+    }
+    var refl = vec3<f32>(0.0f);
+    if (surface.on) {
+        refl = sky_color(surface.reflected.d);
+    }
 #ifdef FEAT_REFLECTIONS
-            if ((frame.flags & FLAG_REFLECTIONS) != 0u) {
-                let rr = Ray(pw + vec3<f32>(0.0f, 0.01f, 0.0f), rd);
-                var rs = 0u;
-                let h = trace_world(rr, 0.0f, BIG, false, &rs);
-                (*counts).reflect_rays += 1u;
-                (*counts).reflect_steps += rs;
-                if (h.found) {
-                    refl = shade_hit(rr, h, seed, false, counts);
-                }
+    if (surface.on && (frame.flags & FLAG_REFLECTIONS) != 0u) {
+        var rs = 0u;
+        second_ray = surface.reflected;
+        second = trace_world(second_ray, 0.0f, BIG, false, &rs);
+        (*counts).reflect_rays += 1u;
+        (*counts).reflect_steps += rs;
+        layers = 2u;
+    }
+#endif
+#endif
+    for (var layer = 0u; layer < layers; layer++) {
+        var r = ray;
+        var h = hit;
+        if (layer != 0u) {
+            r = second_ray;
+            h = second;
+        }
+        if (h.found) {
+            let c = shade_hit(r, h, seed, layer == 0u, counts);
+            if (layer == 0u) {
+                color = c;
+            }
+#ifdef FEAT_WATER
+            if (layer != 0u) {
+                refl = c;
             }
 #endif
-            let c = 1.0f - clamp(-dot3(ray.d, nw), 0.0f, 1.0f);
-            let c2 = c * c;
-            let fresnel = 0.02f + exact(0.98f * c2 * c2 * c);
-            color = under + exact3((refl - under) * fresnel);
-            seen_t = tw;
         }
+    }
+#ifdef FEAT_WATER
+    if (surface.on) {
+        // Looking at the water surface: tinted terrain below, reflection above.
+        let tw = surface.tw;
+        let nw = surface.nw;
+        let depth = select(BIG, hit.t - tw, hit.found);
+        let a = exp(max(-depth * div_rn(1.0f, frame.water_extinction), -80.0f));
+        let under = wc + exact3((color - wc) * a);
+        let c = 1.0f - clamp(-dot3(ray.d, nw), 0.0f, 1.0f);
+        let c2 = c * c;
+        let fresnel = 0.02f + exact(0.98f * c2 * c2 * c);
+        color = under + exact3((refl - under) * fresnel);
+        seen_t = tw;
     } else if (water && ray.o.y <= wl) {
         // Camera under water: everything is seen through water.
         let a = exp(max(-seen_t * div_rn(1.0f, frame.water_extinction), -80.0f));

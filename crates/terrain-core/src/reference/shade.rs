@@ -240,8 +240,27 @@ pub fn sun_sample(f: &FrameUniform, seed: u32, k: u32) -> Vec3 {
     normalize3(l + (t * x + b * y) * f.sun_tan_radius)
 }
 
+/// AO ray `k` from `p` (already off the surface) around the geometric normal `n`.
+pub fn ao_ray(p: Vec3, n: Vec3, seed: u32, k: u32) -> Ray {
+    let (u1, u2) = sample2(seed, k);
+    Ray {
+        o: p,
+        d: cosine_direction(n, u1, u2),
+    }
+}
+
+/// The fraction of the ambient light that reaches a point `occluded` of whose `rays` AO rays hit
+/// something: `1 − strength · (occluded / rays)`, 1 without rays.
+pub fn ao_factor(f: &FrameUniform, occluded: u32, rays: u32) -> f32 {
+    if rays == 0 {
+        return 1.0;
+    }
+    1.0 - f.ao_strength * (occluded as f32 / rays as f32)
+}
+
 /// Ambient occlusion at `p` (already off the surface) around the geometric normal `n`: the fraction
-/// of the ambient light that reaches it, `1 − strength · (occluded rays / rays)`.
+/// of the ambient light that reaches it, [`ao_factor`] of the frame's AO rays. The renderer traces
+/// the same rays inside [`shade_hit`]'s one loop of any-hit rays; the accuracy report calls this.
 pub fn ambient_occlusion(
     f: &FrameUniform,
     view: &SceneView,
@@ -251,29 +270,26 @@ pub fn ambient_occlusion(
     counts: &mut RayCounts,
 ) -> f32 {
     let rays = f.ao_rays.min(MAX_AO_RAYS);
-    if rays == 0 {
-        return 1.0;
-    }
     let mut occluded = 0u32;
     for k in 0..rays {
-        let (u1, u2) = sample2(seed, k);
-        let ray = Ray {
-            o: p,
-            d: cosine_direction(n, u1, u2),
-        };
         let mut steps = 0;
+        let ray = ao_ray(p, n, seed, k);
         if trace_world(f, view, &ray, 0.0, f.ao_length, true, &mut steps).is_some() {
             occluded += 1;
         }
         counts.shadow_rays += 1;
         counts.shadow_steps += steps;
     }
-    1.0 - f.ao_strength * (occluded as f32 / rays as f32)
+    ao_factor(f, occluded, rays)
 }
 
 /// Colour of a terrain hit seen along `ray`: ramp/triplanar colour, bump, Phong, shadow ray (soft:
 /// towards a point of the sun's disc), and for a primary hit (`primary`) ambient occlusion; the
 /// lamp at the camera lights every hit. `seed` is the pixel's sample seed ([`pixel_seed`]).
+///
+/// The shadow ray and the AO rays are one loop of any-hit rays (ray 0 the shadow ray, rays
+/// `1..=ao` the AO rays) around one traversal call: the kernels then hold one inlined copy of
+/// the walk for all of them instead of one per kind (fewer live values and instructions).
 pub fn shade_hit(
     f: &FrameUniform,
     view: &SceneView,
@@ -306,23 +322,42 @@ pub fn shade_hit(
     }
     let ndl = n.dot(l).max(0.0);
     let mut lit = 1.0;
-    if f.flags & FLAG_SHADOWS != 0 && ndl > 0.0 {
-        let p = ph + n * 0.05;
-        let shadow = Ray { o: p, d: l };
+    let shadow = f.flags & FLAG_SHADOWS != 0 && ndl > 0.0;
+    let ao = f.flags & FLAG_AO != 0 && primary;
+    let ao_rays = if ao { f.ao_rays.min(MAX_AO_RAYS) } else { 0 };
+    let mut occluded = 0u32;
+    for j in 0..1 + ao_rays {
+        if j == 0 && !shadow {
+            continue;
+        }
         // Any-hit: the first crossing cell decides, its root is not refined. Secondary rays count
-        // their own steps: `PixelOut::steps` is the primary ray's.
-        // Each ray has its own `max_steps` budget.
-        let mut shadow_steps = 0;
-        if trace_world(f, view, &shadow, 0.0, BIG, true, &mut shadow_steps).is_some() {
-            lit = 0.0;
+        // their own steps (`PixelOut::steps` is the primary ray's), each its own `max_steps`.
+        let (r, t_max) = if j == 0 {
+            (
+                Ray {
+                    o: ph + n * 0.05,
+                    d: l,
+                },
+                BIG,
+            )
+        } else {
+            (ao_ray(ph + ng * 0.05, ng, seed, j - 1), f.ao_length)
+        };
+        let mut steps = 0;
+        let found = trace_world(f, view, &r, 0.0, t_max, true, &mut steps).is_some();
+        if j == 0 {
+            if found {
+                lit = 0.0;
+            }
+        } else if found {
+            occluded += 1;
         }
         counts.shadow_rays += 1;
-        counts.shadow_steps += shadow_steps;
+        counts.shadow_steps += steps;
     }
     let mut ambient = f.ambient;
-    if f.flags & FLAG_AO != 0 && primary {
-        let p = ph + ng * 0.05;
-        ambient *= ambient_occlusion(f, view, p, ng, seed, counts);
+    if ao {
+        ambient *= ao_factor(f, occluded, ao_rays);
     }
     let mut lamp = 0.0;
     if f.flags & FLAG_LAMP != 0 {
@@ -359,7 +394,54 @@ pub fn wave_slope(f: &FrameUniform, x: f32, z: f32) -> (f32, f32) {
     (sx, sz)
 }
 
+/// Where a primary ray looks at the water surface: the distance to it, its wave normal and the
+/// reflected ray (reference of the kernels' `WaterSurface`).
+#[derive(Clone, Copy, Debug)]
+pub struct WaterSurface {
+    pub tw: f32,
+    pub nw: Vec3,
+    pub reflected: Ray,
+}
+
+/// The water surface `ray` looks at in front of the terrain hit at `seen_t`, if any: the ray comes
+/// from above the water level, goes down, and meets the plane inside the world's box before the
+/// terrain.
+pub fn water_surface(f: &FrameUniform, ray: &Ray, seen_t: f32) -> Option<WaterSurface> {
+    let wl = f.water_level + (-f.frame_origin[1]) as f32;
+    if !(ray.o.y > wl && ray.d.y < -DIR_EPS) {
+        return None;
+    }
+    let tw = (wl - ray.o.y) / ray.d.y;
+    let pw = ray.o + ray.d * tw;
+    let (lo, hi) = world_box(f);
+    // The lake is bounded by the world's box: no water plane beyond its edges.
+    let inside_box = pw.x >= lo.x && pw.x <= hi.x && pw.z >= lo.z && pw.z <= hi.z;
+    if !(tw < seen_t && inside_box) {
+        return None;
+    }
+    let ox = (f.frame_origin[0] & 1023) as f32;
+    let oz = (f.frame_origin[2] & 1023) as f32;
+    let (sx, sz) = wave_slope(f, pw.x + ox, pw.z + oz);
+    // Waves flatten with distance so that they do not alias into moiré far away.
+    let k = 1.0 / (1.0 + tw * (1.0 / 128.0));
+    let nw = normalize3(Vec3::new(-sx * k, 1.0, -sz * k));
+    let rd = reflect3(ray.d, nw);
+    let rd = Vec3::new(rd.x, rd.y.abs(), rd.z);
+    Some(WaterSurface {
+        tw,
+        nw,
+        reflected: Ray {
+            o: pw + Vec3::new(0.0, 0.01, 0.0),
+            d: rd,
+        },
+    })
+}
+
 /// Final colour of a primary ray, with water and haze; `hit` is the primary terrain hit.
+///
+/// The terrain hits it shades — the primary one and, looking at water with reflections, the
+/// reflected ray's — go through one [`shade_hit`] call (a loop of one or two layers), so the
+/// kernels inline the shading and its secondary rays once, not once per layer.
 pub fn shade_primary(
     f: &FrameUniform,
     view: &SceneView,
@@ -371,50 +453,48 @@ pub fn shade_primary(
     let wl = f.water_level + (-f.frame_origin[1]) as f32;
     let water = f.flags & FLAG_WATER != 0;
     let mut seen_t = hit.map_or(BIG, |h| h.t);
-    let mut color = match &hit {
-        Some(h) => shade_hit(f, view, ray, h, seed, true, counts),
-        None => sky_color(f, ray.d),
+    let surface = if water {
+        water_surface(f, ray, seen_t)
+    } else {
+        None
     };
-    let wc = v3(f.water_color);
-    if water && ray.o.y > wl && ray.d.y < -DIR_EPS {
-        let tw = (wl - ray.o.y) / ray.d.y;
-        let pw = ray.o + ray.d * tw;
-        let (lo, hi) = world_box(f);
-        // The lake is bounded by the world's box: no water plane beyond its edges.
-        let inside_box = pw.x >= lo.x && pw.x <= hi.x && pw.z >= lo.z && pw.z <= hi.z;
-        if tw < seen_t && inside_box {
-            // Looking at the water surface: tinted terrain below, reflection above.
-            let depth = hit.map_or(BIG, |h| h.t - tw);
-            let a = (-depth * (1.0 / f.water_extinction)).max(-80.0).exp();
-            let under = wc + (color - wc) * a;
-            let ox = (f.frame_origin[0] & 1023) as f32;
-            let oz = (f.frame_origin[2] & 1023) as f32;
-            let (sx, sz) = wave_slope(f, pw.x + ox, pw.z + oz);
-            // Waves flatten with distance so that they do not alias into moiré far away.
-            let k = 1.0 / (1.0 + tw * (1.0 / 128.0));
-            let nw = normalize3(Vec3::new(-sx * k, 1.0, -sz * k));
-            let rd = reflect3(ray.d, nw);
-            let rd = Vec3::new(rd.x, rd.y.abs(), rd.z);
-            let mut refl = sky_color(f, rd);
-            if f.flags & FLAG_REFLECTIONS != 0 {
-                let rr = Ray {
-                    o: pw + Vec3::new(0.0, 0.01, 0.0),
-                    d: rd,
-                };
-                let mut rs = 0;
-                let h = trace_world(f, view, &rr, 0.0, BIG, false, &mut rs);
-                counts.reflect_rays += 1;
-                counts.reflect_steps += rs;
-                if let Some(h) = h {
-                    refl = shade_hit(f, view, &rr, &h, seed, false, counts);
-                }
+    let reflect = surface.is_some() && f.flags & FLAG_REFLECTIONS != 0;
+    let mut refl_hit = None;
+    if let (true, Some(s)) = (reflect, &surface) {
+        let mut rs = 0;
+        refl_hit = trace_world(f, view, &s.reflected, 0.0, BIG, false, &mut rs);
+        counts.reflect_rays += 1;
+        counts.reflect_steps += rs;
+    }
+    let mut color = sky_color(f, ray.d);
+    let mut refl = surface.map_or(Vec3::ZERO, |s| sky_color(f, s.reflected.d));
+    let layers = if reflect { 2 } else { 1 };
+    for layer in 0..layers {
+        let (r, h) = if layer == 0 {
+            (*ray, hit)
+        } else {
+            (surface.map_or(*ray, |s| s.reflected), refl_hit)
+        };
+        if let Some(h) = h {
+            let c = shade_hit(f, view, &r, &h, seed, layer == 0, counts);
+            if layer == 0 {
+                color = c;
+            } else {
+                refl = c;
             }
-            let c = 1.0 - (-ray.d.dot(nw)).clamp(0.0, 1.0);
-            let c2 = c * c;
-            let fresnel = 0.02 + 0.98 * c2 * c2 * c;
-            color = under + (refl - under) * fresnel;
-            seen_t = tw;
         }
+    }
+    let wc = v3(f.water_color);
+    if let Some(s) = surface {
+        // Looking at the water surface: tinted terrain below, reflection above.
+        let depth = hit.map_or(BIG, |h| h.t - s.tw);
+        let a = (-depth * (1.0 / f.water_extinction)).max(-80.0).exp();
+        let under = wc + (color - wc) * a;
+        let c = 1.0 - (-ray.d.dot(s.nw)).clamp(0.0, 1.0);
+        let c2 = c * c;
+        let fresnel = 0.02 + 0.98 * c2 * c2 * c;
+        color = under + (refl - under) * fresnel;
+        seen_t = s.tw;
     } else if water && ray.o.y <= wl {
         // Camera under water: everything is seen through water.
         let a = (-seen_t * (1.0 / f.water_extinction)).max(-80.0).exp();
