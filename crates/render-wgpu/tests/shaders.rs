@@ -161,6 +161,9 @@ fn kernel_files_mirror_the_reference() {
         ("raygen", "v3"),            // `.xyz` swizzle
         ("render", "render_frame"),  // the dispatch itself (`@compute fn render`)
         ("render", "display_words"), // the DISPLAY branch of `@compute fn render`
+        // The accuracy report's AO estimate; the kernels trace the same rays (`ao_ray`) in
+        // `shade_hit`'s one loop of any-hit rays and weigh them with `ao_factor`.
+        ("shade", "ambient_occlusion"),
     ];
     // The kernel registry's render stages, all of them in KERNEL_FILES in its order.
     let stages: Vec<String> = terrain_core::kernels::RENDER_STAGES
