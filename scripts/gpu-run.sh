@@ -69,7 +69,9 @@ for stage in $STAGES; do
           --out /tmp/k.png 2>&1 | grep -iE 'ptxas|registers|spill|stack|bytes|build log|error'
       done > "$OUT/kernels.txt" 2>&1 ;;
     variants)
+      # V_VARIANTS (e.g. "both,bricks") with --variants-only: the walk rows alone, a quick A/B.
       A="--sections render --scenes overview --sizes 3840x2160 --frames ${V_FRAMES:-10} --warmup 2"
+      [ -n "${V_VARIANTS:-}" ] && A="$A --variants $V_VARIANTS --variants-only"
       # Each row's SM clock is sampled while it runs (a Vulkan-only process may run at lower clocks).
       v() { local n=$1; shift; echo "## $n: $*"
             nvidia-smi --query-gpu=clocks.sm,clocks.mem,pstate --format=csv,noheader -lms 500 > "/tmp/clk-$n" &

@@ -56,6 +56,14 @@ pub struct BenchArgs {
     /// Voxels per chunk edge.
     #[arg(long, default_value_t = 128)]
     pub chunk_size: u32,
+    /// `render` section: the walk variants to time, comma separated (none, tight-box, bit-check,
+    /// both, bricks; default all five).
+    #[arg(long, default_value = "none,tight-box,bit-check,both,bricks")]
+    pub variants: String,
+    /// `render` section: only the variant rows, without the specialisation, light and sparse rows
+    /// (a quick A/B of builds on a card lent for minutes).
+    #[arg(long)]
+    pub variants_only: bool,
     /// Timed frames per configuration (median reported).
     #[arg(long, default_value_t = 15)]
     pub frames: usize,
@@ -345,6 +353,18 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
         .map(|s| crate::parse_size(s, "--sizes"))
         .collect::<Result<_>>()?;
     let chunks = crate::parse_pair(&args.chunks, "--chunks")?;
+    let variants: Vec<(&str, bool, bool, bool)> = parse_list(&args.variants)
+        .iter()
+        .map(|v| {
+            VARIANTS
+                .iter()
+                .find(|x| x.0 == v.as_str())
+                .copied()
+                .with_context(|| {
+                    format!("--variants: `{v}` is not none, tight-box, bit-check, both or bricks")
+                })
+        })
+        .collect::<Result<_>>()?;
     crate::check_count(args.frames, "--frames")?;
     crate::check_count(args.interactive_frames, "--interactive-frames")?;
     if args.out == std::path::Path::new(DEFAULT_OUT) {
@@ -417,7 +437,8 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
             world.chunk_count(),
             t.elapsed().as_secs_f64()
         );
-        let configs = (bes.len() * sizes.len() * (VARIANTS.len() + 1)) as u64;
+        let extra = usize::from(!args.variants_only);
+        let configs = (bes.len() * sizes.len() * (variants.len() + extra)) as u64;
         let mut progress = crate::progress::Progress::new(format!("bench: scene {name}"), configs);
         let mut configs_done = 0;
         for (bname, be) in bes.iter_mut() {
@@ -428,7 +449,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
                 .push(memory_row(bname.name(), name, be.as_ref(), world));
             for &(w, h) in &sizes {
                 let frame0 = scene.frame(world, w, h);
-                for (variant, occ, tight, bricks) in VARIANTS {
+                for &(variant, occ, tight, bricks) in &variants {
                     let mut s = scene.clone();
                     s.render.features = all_effects(s.render.features, occ, tight, bricks);
                     let frame = s.frame(world, w, h);
@@ -472,6 +493,9 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
                     report.render.push(row);
                     configs_done += 1;
                     progress.set(configs_done);
+                }
+                if args.variants_only {
+                    continue;
                 }
                 // Specialisation: no water, no shadows (and so no reflections).
                 let mut s = scene.clone();
@@ -519,6 +543,9 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
                 )
                 .with_context(|| format!("{bname}: {name} {w}x{h} light"))?;
                 report.light.push(light);
+            }
+            if args.variants_only {
+                continue;
             }
             let mut bricks = scene.clone();
             bricks.render.features = all_effects(bricks.render.features, true, true, true);
