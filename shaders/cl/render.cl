@@ -11,11 +11,12 @@
 PixelOut render_pixel(__constant FrameUniform* f, const SceneView* view, uint px, uint py) {
     uint seed = pixel_seed(f, px, py);
     Ray ray = primary_ray(f, px, py);
-    uint steps = 0u;
-    Hit hit;
-    bool has_hit = trace_world(f, view, &ray, 0.0f, BIG, false, &steps, &hit);
     RayCounts counts = {0u, 0u, 0u, 0u};
-    float3 color = shade_primary(f, view, &ray, has_hit, &hit, seed, &counts);
+    FirstHits fh = first_hits(f, view, &ray, &counts);
+    uint steps = fh.steps;
+    bool has_hit = fh.has_hit;
+    Hit hit = fh.hit;
+    float3 color = shade_primary(f, view, &ray, &fh, seed, &counts);
     PixelOut out;
     out.color = pack_rgba8(color);
     out.steps = steps;

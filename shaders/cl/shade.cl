@@ -403,45 +403,97 @@ WaterSurface water_surface(__constant FrameUniform* f, const Ray* ray, float see
 }
 #endif
 
-// Final colour of a primary ray, with water and haze; `has_hit`/`hit` is the primary terrain hit.
-// The primary hit and the reflected ray's go through one `shade_hit` call site (reference
-// `shade_primary`: a loop of one or two layers).
-float3 shade_primary(__constant FrameUniform* f, const SceneView* view, const Ray* ray, bool has_hit,
-                     const Hit* hit, uint seed, RayCounts* counts) {
+// The first-hit rays of a pixel (reference `FirstHits`): the primary hit and steps, the water
+// surface it looks at, and the reflected ray's hit.
+typedef struct FirstHits {
+    bool has_hit;
+    Hit hit;
+    uint steps;
+#ifdef FEAT_WATER
+    WaterSurface surface;
+#endif
+    bool has_reflected;
+    Hit reflected;
+} FirstHits;
+
+// The primary ray, then (looking at water with reflections) the reflected ray, through one
+// traversal call site (reference `first_hits`: a loop of one or two passes).
+FirstHits first_hits(__constant FrameUniform* f, const SceneView* view, const Ray* ray,
+                     RayCounts* counts) {
+    FirstHits out;
+    out.has_hit = false;
+    out.steps = 0u;
+    out.has_reflected = false;
+#ifdef FEAT_WATER
+    out.surface.on = false;
+#endif
+    uint passes = 1u;
+    // `passes` is 1 or 2.
+    for (uint trip = 0u; trip < passes; ++trip) {
+        Ray r = *ray;
+#ifdef FEAT_WATER
+        if (trip != 0u) {
+            r = out.surface.reflected;
+        }
+#endif
+        uint steps = 0u;
+        Hit h;
+        bool found = trace_world(f, view, &r, 0.0f, BIG, false, &steps, &h);
+        if (trip == 0u) {
+            out.has_hit = found;
+            out.hit = h;
+            out.steps = steps;
+#ifdef FEAT_WATER
+            if (FEATURE_ON(f, FLAG_WATER)) {
+                out.surface = water_surface(f, ray, found ? h.t : BIG);
+            }
+#ifdef FEAT_REFLECTIONS
+            if (out.surface.on && FEATURE_ON(f, FLAG_REFLECTIONS)) {
+                passes = 2u;
+            }
+#endif
+#endif
+        } else {
+            out.has_reflected = found;
+            out.reflected = h;
+            counts->reflect_rays += 1u;
+            counts->reflect_steps += steps;
+        }
+    }
+    return out;
+}
+
+// Final colour of a primary ray, with water and haze, from its `first_hits`. The primary hit and
+// the reflected ray's go through one `shade_hit` call site (reference `shade_primary`: a loop of one
+// or two layers).
+float3 shade_primary(__constant FrameUniform* f, const SceneView* view, const Ray* ray,
+                     const FirstHits* fh, uint seed, RayCounts* counts) {
+    bool has_hit = fh->has_hit;
+    const Hit* hit = &fh->hit;
     float seen_t = has_hit ? hit->t : BIG;
     float3 color = sky_color(f, ray->d);
     uint layers = 1u;
     Ray second_ray = *ray;
-    Hit second;
-    bool has_second = false;
 #ifdef FEAT_WATER
     bool water = FEATURE_ON(f, FLAG_WATER);
     float wl = f->water_level + (float)(-f->frame_origin.y);
     float3 wc = v3(f->water_color);
-    WaterSurface surface;
-    surface.on = false;
-    if (water) {
-        surface = water_surface(f, ray, seen_t);
-    }
+    WaterSurface surface = fh->surface;
     float3 refl = (float3)(0.0f);
     if (surface.on) {
         refl = sky_color(f, surface.reflected.d);
     }
 #ifdef FEAT_REFLECTIONS
     if (surface.on && FEATURE_ON(f, FLAG_REFLECTIONS)) {
-        uint rs = 0u;
         second_ray = surface.reflected;
-        has_second = trace_world(f, view, &second_ray, 0.0f, BIG, false, &rs, &second);
-        counts->reflect_rays += 1u;
-        counts->reflect_steps += rs;
         layers = 2u;
     }
 #endif
 #endif
     for (uint layer = 0u; layer < layers; ++layer) {
-        bool found = layer == 0u ? has_hit : has_second;
+        bool found = layer == 0u ? has_hit : fh->has_reflected;
         const Ray* r = layer == 0u ? ray : &second_ray;
-        const Hit* h = layer == 0u ? hit : &second;
+        const Hit* h = layer == 0u ? hit : &fh->reflected;
         if (found) {
             float3 c = shade_hit(f, view, r, h, seed, layer == 0u, counts);
             if (layer == 0u) {

@@ -20,10 +20,11 @@
 fn render_pixel(px: u32, py: u32) -> PixelOut {
     let seed = pixel_seed(px, py);
     let ray = primary_ray(px, py);
-    var steps = 0u;
-    let hit = trace_world(ray, 0.0f, BIG, false, &steps);
     var counts = RayCounts(0u, 0u, 0u, 0u);
-    let color = shade_primary(ray, hit, seed, &counts);
+    let fh = first_hits(ray, &counts);
+    let hit = fh.hit;
+    let steps = fh.steps;
+    let color = shade_primary(ray, fh, seed, &counts);
     let rays = counts.shadow_rays | (counts.reflect_rays << 16u);
     if (hit.found) {
         let n = frame.chunk_size;

@@ -407,35 +407,80 @@ fn water_surface(ray: Ray, seen_t: f32) -> WaterSurface {
 }
 #endif
 
-// Final colour of a primary ray, with water and haze; `hit` is the primary terrain hit. The
-// primary hit and the reflected ray's go through one `shade_hit` call site (reference
-// `shade_primary`: a loop of one or two layers).
-fn shade_primary(ray: Ray, hit: Hit, seed: u32, counts: ptr<function, RayCounts>) -> vec3<f32> {
+// The first-hit rays of a pixel (reference `FirstHits`): the primary hit and steps, the water
+// surface it looks at, and the reflected ray's hit (`reflected.found` false without one).
+struct FirstHits {
+    hit: Hit,
+    steps: u32,
+#ifdef FEAT_WATER
+    surface: WaterSurface,
+#endif
+    reflected: Hit,
+}
+
+// The primary ray, then (looking at water with reflections) the reflected ray, through one
+// traversal call site (reference `first_hits`: a loop of one or two passes).
+fn first_hits(ray: Ray, counts: ptr<function, RayCounts>) -> FirstHits {
+    var out: FirstHits;
+    out.hit = no_hit();
+    out.reflected = no_hit();
+#ifdef FEAT_WATER
+    out.surface.on = false;
+#endif
+    var passes = 1u;
+    // `passes` is 1 or 2.
+    for (var trip = 0u; trip < passes; trip++) {
+        var r = ray;
+#ifdef FEAT_WATER
+        if (trip != 0u) {
+            r = out.surface.reflected;
+        }
+#endif
+        var steps = 0u;
+        let h = trace_world(r, 0.0f, BIG, false, &steps);
+        if (trip == 0u) {
+            out.hit = h;
+            out.steps = steps;
+#ifdef FEAT_WATER
+            if ((frame.flags & FLAG_WATER) != 0u) {
+                out.surface = water_surface(ray, select(BIG, h.t, h.found));
+            }
+#ifdef FEAT_REFLECTIONS
+            if (out.surface.on && (frame.flags & FLAG_REFLECTIONS) != 0u) {
+                passes = 2u;
+            }
+#endif
+#endif
+        } else {
+            out.reflected = h;
+            (*counts).reflect_rays += 1u;
+            (*counts).reflect_steps += steps;
+        }
+    }
+    return out;
+}
+
+// Final colour of a primary ray, with water and haze, from its `first_hits`. The primary hit and
+// the reflected ray's go through one `shade_hit` call site (reference `shade_primary`: a loop of one
+// or two layers).
+fn shade_primary(ray: Ray, fh: FirstHits, seed: u32, counts: ptr<function, RayCounts>) -> vec3<f32> {
+    let hit = fh.hit;
     var seen_t = select(BIG, hit.t, hit.found);
     var color = sky_color(ray.d);
     var layers = 1u;
     var second_ray = ray;
-    var second = no_hit();
 #ifdef FEAT_WATER
     let wl = frame.water_level + f32(-frame.frame_origin.y);
     let water = (frame.flags & FLAG_WATER) != 0u;
     let wc = frame.water_color.xyz;
-    var surface: WaterSurface;
-    surface.on = false;
-    if (water) {
-        surface = water_surface(ray, seen_t);
-    }
+    let surface = fh.surface;
     var refl = vec3<f32>(0.0f);
     if (surface.on) {
         refl = sky_color(surface.reflected.d);
     }
 #ifdef FEAT_REFLECTIONS
     if (surface.on && (frame.flags & FLAG_REFLECTIONS) != 0u) {
-        var rs = 0u;
         second_ray = surface.reflected;
-        second = trace_world(second_ray, 0.0f, BIG, false, &rs);
-        (*counts).reflect_rays += 1u;
-        (*counts).reflect_steps += rs;
         layers = 2u;
     }
 #endif
@@ -445,7 +490,7 @@ fn shade_primary(ray: Ray, hit: Hit, seed: u32, counts: ptr<function, RayCounts>
         var h = hit;
         if (layer != 0u) {
             r = second_ray;
-            h = second;
+            h = fh.reflected;
         }
         if (h.found) {
             let c = shade_hit(r, h, seed, layer == 0u, counts);

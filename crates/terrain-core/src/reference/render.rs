@@ -9,17 +9,16 @@ use rayon::prelude::*;
 use crate::layout::*;
 
 use super::raygen::{pixel_seed, primary_ray};
-use super::shade::{pack_rgba8, shade_primary, RayCounts};
-use super::traverse::trace_world;
+use super::shade::{first_hits, pack_rgba8, shade_primary, RayCounts};
 use super::SceneView;
 
 pub fn render_pixel(f: &FrameUniform, view: &SceneView, px: u32, py: u32) -> PixelOut {
     let seed = pixel_seed(f, px, py);
     let ray = primary_ray(f, px, py);
-    let mut steps = 0u32;
-    let hit = trace_world(f, view, &ray, 0.0, BIG, false, &mut steps);
     let mut counts = RayCounts::default();
-    let color = shade_primary(f, view, &ray, hit, seed, &mut counts);
+    let fh = first_hits(f, view, &ray, &mut counts);
+    let (hit, steps) = (fh.hit, fh.steps);
+    let color = shade_primary(f, view, &ray, &fh, seed, &mut counts);
     let secondary = PixelOut {
         shadow_steps: counts.shadow_steps,
         reflect_steps: counts.reflect_steps,

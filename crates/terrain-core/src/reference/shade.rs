@@ -437,7 +437,61 @@ pub fn water_surface(f: &FrameUniform, ray: &Ray, seen_t: f32) -> Option<WaterSu
     })
 }
 
-/// Final colour of a primary ray, with water and haze; `hit` is the primary terrain hit.
+/// The first-hit rays of a pixel: the primary ray's hit and steps, the water surface it looks at,
+/// and (with reflections) the reflected ray's hit.
+#[derive(Clone, Copy, Debug)]
+pub struct FirstHits {
+    pub hit: Option<Hit>,
+    pub steps: u32,
+    pub surface: Option<WaterSurface>,
+    pub reflected: Option<Hit>,
+}
+
+/// Traces the first-hit rays of a pixel — the primary ray, then, where it looks at water with
+/// reflections on, the reflected ray — through one traversal call (a loop of one or two passes),
+/// so the kernels inline the walk once for both. The reflected ray counts into `counts`.
+pub fn first_hits(
+    f: &FrameUniform,
+    view: &SceneView,
+    ray: &Ray,
+    counts: &mut RayCounts,
+) -> FirstHits {
+    let mut out = FirstHits {
+        hit: None,
+        steps: 0,
+        surface: None,
+        reflected: None,
+    };
+    let mut passes = 1;
+    // Bounded: `passes` is 1 or 2.
+    let mut pass = 0;
+    while pass < passes {
+        let r = match (pass, out.surface) {
+            (0, _) | (_, None) => *ray,
+            (_, Some(s)) => s.reflected,
+        };
+        let mut steps = 0;
+        let h = trace_world(f, view, &r, 0.0, BIG, false, &mut steps);
+        if pass == 0 {
+            out.hit = h;
+            out.steps = steps;
+            if f.flags & FLAG_WATER != 0 {
+                out.surface = water_surface(f, ray, h.map_or(BIG, |h| h.t));
+            }
+            if out.surface.is_some() && f.flags & FLAG_REFLECTIONS != 0 {
+                passes = 2;
+            }
+        } else {
+            out.reflected = h;
+            counts.reflect_rays += 1;
+            counts.reflect_steps += steps;
+        }
+        pass += 1;
+    }
+    out
+}
+
+/// Final colour of a primary ray, with water and haze, from its [`first_hits`].
 ///
 /// The terrain hits it shades — the primary one and, looking at water with reflections, the
 /// reflected ray's — go through one [`shade_hit`] call (a loop of one or two layers), so the
@@ -446,26 +500,16 @@ pub fn shade_primary(
     f: &FrameUniform,
     view: &SceneView,
     ray: &Ray,
-    hit: Option<Hit>,
+    fh: &FirstHits,
     seed: u32,
     counts: &mut RayCounts,
 ) -> Vec3 {
     let wl = f.water_level + (-f.frame_origin[1]) as f32;
     let water = f.flags & FLAG_WATER != 0;
+    let hit = fh.hit;
+    let surface = fh.surface;
     let mut seen_t = hit.map_or(BIG, |h| h.t);
-    let surface = if water {
-        water_surface(f, ray, seen_t)
-    } else {
-        None
-    };
     let reflect = surface.is_some() && f.flags & FLAG_REFLECTIONS != 0;
-    let mut refl_hit = None;
-    if let (true, Some(s)) = (reflect, &surface) {
-        let mut rs = 0;
-        refl_hit = trace_world(f, view, &s.reflected, 0.0, BIG, false, &mut rs);
-        counts.reflect_rays += 1;
-        counts.reflect_steps += rs;
-    }
     let mut color = sky_color(f, ray.d);
     let mut refl = surface.map_or(Vec3::ZERO, |s| sky_color(f, s.reflected.d));
     let layers = if reflect { 2 } else { 1 };
@@ -473,7 +517,7 @@ pub fn shade_primary(
         let (r, h) = if layer == 0 {
             (*ray, hit)
         } else {
-            (surface.map_or(*ray, |s| s.reflected), refl_hit)
+            (surface.map_or(*ray, |s| s.reflected), fh.reflected)
         };
         if let Some(h) = h {
             let c = shade_hit(f, view, &r, &h, seed, layer == 0, counts);
