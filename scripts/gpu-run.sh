@@ -76,7 +76,7 @@ for stage in $STAGES; do
       v() { local n=$1; shift; echo "## $n: $*"
             nvidia-smi --query-gpu=clocks.sm,clocks.mem,pstate --format=csv,noheader -lms 500 > "/tmp/clk-$n" &
             local smi=$!
-            timeout 150 env "$@" $A --out "$OUT/v-$n.json" 2>&1 | grep 'bench: .*ms kernel'
+            timeout 150 env "$@" $A --out "$OUT/v-$n.json" 2>&1 | grep -E 'bench: .*ms kernel|kernels: |refused'
             kill $smi; echo "   SM clock MHz (min/median/max of samples): $(cut -d' ' -f1 /tmp/clk-$n | sort -n \
               | awk '{a[NR]=$1} END {if (NR) print a[1], a[int((NR+1)/2)], a[NR]}')"; }
       # V_ROWS picks the rows (default all but the SPIR-V ones); wgsl/denorm/nobound compare wgpu's
