@@ -403,9 +403,11 @@ WaterSurface water_surface(__constant FrameUniform* f, const Ray* ray, float see
 }
 #endif
 
-// The first-hit rays of a pixel (reference `FirstHits`): the primary hit and steps, the water
-// surface it looks at, and the reflected ray's hit.
+// The first-hit rays of a pixel (reference `FirstHits`): how many were traced (1, or 2 with the
+// reflected ray), the primary hit and steps, the water surface it looks at, and the reflected ray's
+// hit.
 typedef struct FirstHits {
+    uint passes;
     bool has_hit;
     Hit hit;
     uint steps;
@@ -421,15 +423,15 @@ typedef struct FirstHits {
 FirstHits first_hits(__constant FrameUniform* f, const SceneView* view, const Ray* ray,
                      RayCounts* counts) {
     FirstHits out;
+    out.passes = 1u;
     out.has_hit = false;
     out.steps = 0u;
     out.has_reflected = false;
 #ifdef FEAT_WATER
     out.surface.on = false;
 #endif
-    uint passes = 1u;
-    // `passes` is 1 or 2.
-    for (uint trip = 0u; trip < passes; ++trip) {
+    // `out.passes` is 1 or 2.
+    for (uint trip = 0u; trip < out.passes; ++trip) {
         Ray r = *ray;
 #ifdef FEAT_WATER
         if (trip != 0u) {
@@ -449,7 +451,7 @@ FirstHits first_hits(__constant FrameUniform* f, const SceneView* view, const Ra
             }
 #ifdef FEAT_REFLECTIONS
             if (out.surface.on && FEATURE_ON(f, FLAG_REFLECTIONS)) {
-                passes = 2u;
+                out.passes = 2u;
             }
 #endif
 #endif
@@ -472,8 +474,6 @@ float3 shade_primary(__constant FrameUniform* f, const SceneView* view, const Ra
     const Hit* hit = &fh->hit;
     float seen_t = has_hit ? hit->t : BIG;
     float3 color = sky_color(f, ray->d);
-    uint layers = 1u;
-    Ray second_ray = *ray;
 #ifdef FEAT_WATER
     bool water = FEATURE_ON(f, FLAG_WATER);
     float wl = f->water_level + (float)(-f->frame_origin.y);
@@ -483,17 +483,19 @@ float3 shade_primary(__constant FrameUniform* f, const SceneView* view, const Ra
     if (surface.on) {
         refl = sky_color(f, surface.reflected.d);
     }
-#ifdef FEAT_REFLECTIONS
-    if (surface.on && FEATURE_ON(f, FLAG_REFLECTIONS)) {
-        second_ray = surface.reflected;
-        layers = 2u;
-    }
 #endif
+    // One layer a traced first-hit ray: the primary hit, then the reflected one.
+    for (uint layer = 0u; layer < fh->passes; ++layer) {
+        bool found = has_hit;
+        const Ray* r = ray;
+        const Hit* h = hit;
+#ifdef FEAT_WATER
+        if (layer != 0u) {
+            found = fh->has_reflected;
+            r = &surface.reflected;
+            h = &fh->reflected;
+        }
 #endif
-    for (uint layer = 0u; layer < layers; ++layer) {
-        bool found = layer == 0u ? has_hit : fh->has_reflected;
-        const Ray* r = layer == 0u ? ray : &second_ray;
-        const Hit* h = layer == 0u ? hit : &fh->reflected;
         if (found) {
             float3 c = shade_hit(f, view, r, h, seed, layer == 0u, counts);
             if (layer == 0u) {

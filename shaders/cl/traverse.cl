@@ -463,7 +463,7 @@ bool border_hit(__constant FrameUniform* f, const SceneView* view, const Ray* ra
 }
 
 // TRACE_NOINLINE (a build option, `ISOTERRA_OCL_OPTIONS=-DTRACE_NOINLINE`) keeps one copy of the
-// traversal as a call instead of one inlined per call site (primary, shadow, AO, reflection): the
+// traversal as a call instead of one inlined per call site (first-hit, any-hit): the
 // measurement twin of wgpu's `ISOTERRA_SPIRV=noinline`.
 #ifdef TRACE_NOINLINE
 __attribute__((noinline))

@@ -407,9 +407,11 @@ fn water_surface(ray: Ray, seen_t: f32) -> WaterSurface {
 }
 #endif
 
-// The first-hit rays of a pixel (reference `FirstHits`): the primary hit and steps, the water
-// surface it looks at, and the reflected ray's hit (`reflected.found` false without one).
+// The first-hit rays of a pixel (reference `FirstHits`): how many were traced (1, or 2 with the
+// reflected ray), the primary hit and steps, the water surface it looks at, and the reflected ray's
+// hit (`reflected.found` false without one).
 struct FirstHits {
+    passes: u32,
     hit: Hit,
     steps: u32,
 #ifdef FEAT_WATER
@@ -422,14 +424,14 @@ struct FirstHits {
 // traversal call site (reference `first_hits`: a loop of one or two passes).
 fn first_hits(ray: Ray, counts: ptr<function, RayCounts>) -> FirstHits {
     var out: FirstHits;
+    out.passes = 1u;
     out.hit = no_hit();
     out.reflected = no_hit();
 #ifdef FEAT_WATER
     out.surface.on = false;
 #endif
-    var passes = 1u;
-    // `passes` is 1 or 2.
-    for (var trip = 0u; trip < passes; trip++) {
+    // `out.passes` is 1 or 2.
+    for (var trip = 0u; trip < out.passes; trip++) {
         var r = ray;
 #ifdef FEAT_WATER
         if (trip != 0u) {
@@ -447,7 +449,7 @@ fn first_hits(ray: Ray, counts: ptr<function, RayCounts>) -> FirstHits {
             }
 #ifdef FEAT_REFLECTIONS
             if (out.surface.on && (frame.flags & FLAG_REFLECTIONS) != 0u) {
-                passes = 2u;
+                out.passes = 2u;
             }
 #endif
 #endif
@@ -467,8 +469,6 @@ fn shade_primary(ray: Ray, fh: FirstHits, seed: u32, counts: ptr<function, RayCo
     let hit = fh.hit;
     var seen_t = select(BIG, hit.t, hit.found);
     var color = sky_color(ray.d);
-    var layers = 1u;
-    var second_ray = ray;
 #ifdef FEAT_WATER
     let wl = frame.water_level + f32(-frame.frame_origin.y);
     let water = (frame.flags & FLAG_WATER) != 0u;
@@ -478,20 +478,17 @@ fn shade_primary(ray: Ray, fh: FirstHits, seed: u32, counts: ptr<function, RayCo
     if (surface.on) {
         refl = sky_color(surface.reflected.d);
     }
-#ifdef FEAT_REFLECTIONS
-    if (surface.on && (frame.flags & FLAG_REFLECTIONS) != 0u) {
-        second_ray = surface.reflected;
-        layers = 2u;
-    }
 #endif
-#endif
-    for (var layer = 0u; layer < layers; layer++) {
+    // One layer a traced first-hit ray: the primary hit, then the reflected one.
+    for (var layer = 0u; layer < fh.passes; layer++) {
         var r = ray;
         var h = hit;
+#ifdef FEAT_WATER
         if (layer != 0u) {
-            r = second_ray;
+            r = surface.reflected;
             h = fh.reflected;
         }
+#endif
         if (h.found) {
             let c = shade_hit(r, h, seed, layer == 0u, counts);
             if (layer == 0u) {

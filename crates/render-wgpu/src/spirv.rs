@@ -122,13 +122,14 @@ struct SpirvTarget {
     /// kernels' loops being bounded by their own counters.
     loop_bounding: bool,
     /// Functions marked `DontInline` ([`mark_dont_inline`]): `ISOTERRA_SPIRV=noinline` asks the
-    /// driver to keep [`NOINLINE_FUNCTIONS`] as calls, to measure whether one copy of the traversal
-    /// instead of one per call site (primary, shadow, AO, reflection) relieves register pressure.
+    /// driver to keep [`NOINLINE_FUNCTIONS`] as calls, to measure whether one called copy of the
+    /// traversal instead of one inlined per call site (first-hit, any-hit) relieves register
+    /// pressure.
     dont_inline: bool,
 }
 
-/// The functions `ISOTERRA_SPIRV=noinline` marks `DontInline`: the traversal, called from every
-/// ray kind's call site (and inlined at each by default).
+/// The functions `ISOTERRA_SPIRV=noinline` marks `DontInline`: the traversal, called from the
+/// first-hit and the any-hit call sites (and inlined at each by default).
 pub const NOINLINE_FUNCTIONS: &[&str] = &["trace_world"];
 
 /// How the backend turns composed WGSL into a shader module: wgpu's own WGSL path, or naga's

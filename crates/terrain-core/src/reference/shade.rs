@@ -437,10 +437,11 @@ pub fn water_surface(f: &FrameUniform, ray: &Ray, seen_t: f32) -> Option<WaterSu
     })
 }
 
-/// The first-hit rays of a pixel: the primary ray's hit and steps, the water surface it looks at,
-/// and (with reflections) the reflected ray's hit.
+/// The first-hit rays of a pixel: how many were traced (`passes`: 1, or 2 with the reflected ray),
+/// the primary ray's hit and steps, the water surface it looks at, and the reflected ray's hit.
 #[derive(Clone, Copy, Debug)]
 pub struct FirstHits {
+    pub passes: u32,
     pub hit: Option<Hit>,
     pub steps: u32,
     pub surface: Option<WaterSurface>,
@@ -457,15 +458,15 @@ pub fn first_hits(
     counts: &mut RayCounts,
 ) -> FirstHits {
     let mut out = FirstHits {
+        passes: 1,
         hit: None,
         steps: 0,
         surface: None,
         reflected: None,
     };
-    let mut passes = 1;
     // Bounded: `passes` is 1 or 2.
     let mut pass = 0;
-    while pass < passes {
+    while pass < out.passes {
         let r = match (pass, out.surface) {
             (0, _) | (_, None) => *ray,
             (_, Some(s)) => s.reflected,
@@ -479,7 +480,7 @@ pub fn first_hits(
                 out.surface = water_surface(f, ray, h.map_or(BIG, |h| h.t));
             }
             if out.surface.is_some() && f.flags & FLAG_REFLECTIONS != 0 {
-                passes = 2;
+                out.passes = 2;
             }
         } else {
             out.reflected = h;
@@ -509,11 +510,10 @@ pub fn shade_primary(
     let hit = fh.hit;
     let surface = fh.surface;
     let mut seen_t = hit.map_or(BIG, |h| h.t);
-    let reflect = surface.is_some() && f.flags & FLAG_REFLECTIONS != 0;
     let mut color = sky_color(f, ray.d);
     let mut refl = surface.map_or(Vec3::ZERO, |s| sky_color(f, s.reflected.d));
-    let layers = if reflect { 2 } else { 1 };
-    for layer in 0..layers {
+    // One layer a traced first-hit ray: the primary hit, then the reflected one.
+    for layer in 0..fh.passes {
         let (r, h) = if layer == 0 {
             (*ray, hit)
         } else {
