@@ -23,12 +23,16 @@
 set -uo pipefail
 OUT=${OUT:-out}; mkdir -p "$OUT"
 STAGES=${STAGES:-interactive render queries tests compare accuracy pictures}
-for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig >/dev/null 2>&1
+# A second invocation in the same call (other $OUT, other stages) skips the unpacking.
+if [ ! -f /tmp/.isoterra-setup ]; then
+  for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig >/dev/null 2>&1
+  [ -f dist.tar.xz ] && tar xJf dist.tar.xz
+  touch /tmp/.isoterra-setup
+fi
 export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
 mkdir -p /tmp/icd && echo libnvidia-opencl.so.1 > /tmp/icd/nvidia.icd && export OCL_ICD_VENDORS=/tmp/icd
 export XDG_RUNTIME_DIR=/tmp/xdg; mkdir -p -m 700 "$XDG_RUNTIME_DIR"
 export ISOTERRA_REQUIRE_GPU=1
-[ -f dist.tar.xz ] && tar xJf dist.tar.xz
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv > "$OUT/smi.txt"
 B=./dist/isoterra
 quiet() { grep -v '^render-ocl'; }
@@ -53,7 +57,9 @@ for stage in $STAGES; do
     tests)
       # TESTS: a shell pattern of binaries to run (default all), e.g. TESTS="*-compute *-fetch".
       t_end=$(( $(date +%s) + ${T_TESTS_TOTAL:-100000} ))
-      for t in $(for p in ${TESTS:-*}; do (cd dist && ls test-$p 2>/dev/null); done | awk '!seen[$0]++'); do
+      # The patterns are read without globbing (a bare `*` must not expand against this directory).
+      read -ra pats <<< "${TESTS:-*}"
+      for t in $(for p in "${pats[@]}"; do (cd dist && ls test-$p 2>/dev/null); done | awk '!seen[$0]++'); do
         if [ "$(date +%s)" -ge "$t_end" ]; then echo "## not run (T_TESTS_TOTAL) dist/$t"; continue; fi
         echo "## dist/$t"
         timeout ${T_TEST:-120} "dist/$t" --show-output 2>&1; echo "## exit $? dist/$t"

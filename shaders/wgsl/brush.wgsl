@@ -100,7 +100,9 @@ fn smooth_mean(i: u32, j: u32, k: u32, old: f32) -> f32 {
             }
         }
     }
-    return sum * bitcast<f32>(INV_27_BITS);
+    // The mean feeds `mean - old` in `brush_sample`: rounded here, or the driver fuses the two
+    // (49 of 1331 samples 1 ULP off on the H100, 2026-12-24).
+    return exact(sum * bitcast<f32>(INV_27_BITS));
 }
 
 // The new (unquantised) density of output sample (i, j, k).
