@@ -137,6 +137,37 @@ pub trait Backend {
         Ok(None)
     }
 
+    /// Makes the world `spec` describes with its dense chunks stored as `storage` says. Sparse
+    /// storage is made on the device where the backend packs there ([`Backend::pack_device`]:
+    /// `sparse::device_generate_sparse`, only 8 header words a chunk read back); otherwise the
+    /// world is generated on the host and uploaded sparsely. Returns the generation's device time,
+    /// if measured.
+    fn generate_world_as(
+        &mut self,
+        spec: &GenSpec,
+        storage: Storage,
+    ) -> Result<Option<f64>, BackendError> {
+        if storage == Storage::Dense {
+            return self.generate_world(spec);
+        }
+        if let Some(d) = self.pack_device() {
+            return Ok(crate::sparse::device_generate_sparse(d, spec)?.generate_gpu_ms);
+        }
+        spec.validate()
+            .map_err(|e| BackendError::Invalid(e.to_string()))?;
+        let world = spec
+            .generate_host()
+            .map_err(|e| BackendError::Invalid(e.to_string()))?;
+        self.upload_world_as(&world, Storage::Sparse)?;
+        Ok(None)
+    }
+
+    /// The device half of packing a generated world sparsely (GPU backends; `None`: the backend
+    /// packs on the host).
+    fn pack_device(&mut self) -> Option<&mut dyn crate::sparse::PackDevice> {
+        None
+    }
+
     /// Starts making `spec` on the device a few chunks at a time, nearest to `near` (world voxels
     /// x, z) first, so that frames can show the world while it grows; [`Backend::step_generation`]
     /// makes the next chunks. The default makes everything at once (then there is nothing to step).

@@ -261,6 +261,22 @@ shared_consts! {
     pub const SPARSE_BRICK: u32 = 4;
     /// Samples per stored brick: `(SPARSE_BRICK + 1)³`, the brick's cells and their far corners.
     pub const SPARSE_BRICK_SAMPLES: u32 = 125;
+    /// Workgroup size of `pack_table` (one workgroup per chunk; `reference::pack`).
+    pub const PACK_GROUP: u32 = 256;
+    /// Workgroup size of `pack_bricks` (one invocation per word of a chunk's brick space).
+    pub const PACK_BRICKS_GROUP: u32 = 64;
+    /// Words of a chunk's header after its table in `pack_table`'s scratch, and their meaning:
+    /// region words, stored bricks, the record's kind and box, which constant bricks the region
+    /// has (bit 0 air, bit 1 solid) and their stored sample bits.
+    pub const PACK_HEADER_WORDS: u32 = 8;
+    pub const PACK_H_WORDS: u32 = 0;
+    pub const PACK_H_STORED: u32 = 1;
+    pub const PACK_H_KIND: u32 = 2;
+    pub const PACK_H_Y_MIN: u32 = 3;
+    pub const PACK_H_Y_MAX: u32 = 4;
+    pub const PACK_H_FLAGS: u32 = 5;
+    pub const PACK_H_AIR_BITS: u32 = 6;
+    pub const PACK_H_SOLID_BITS: u32 = 7;
     /// Workgroup size of the chunk-box kernel (`chunk_box`: one workgroup per chunk).
     pub const BOX_GROUP: u32 = 256;
     /// Display kernels (`DISPLAY` defined) write `width * height` RGBA8 colours, then the same
@@ -591,6 +607,25 @@ shared_struct! {
 }
 
 shared_struct! {
+    /// Parameters of the device packing kernels (`pack_table`, `pack_bricks` in `pack.wgsl`,
+    /// `pack.cl`; CPU twin `reference::pack`): dense resident chunks into sparse regions
+    /// (`sparse.rs`). One dispatch covers the jobs of one source (and destination) page.
+    pub struct PackParams {
+        pub chunk_size: u32,
+        /// `PRECISION_*` code.
+        pub prec: u32,
+        pub iso: f32,
+        pub job_count: u32,
+        /// Bricks per chunk edge (`nb`) and words of one stored brick.
+        pub bricks_per_edge: u32,
+        pub brick_words: u32,
+        /// Invocations of `pack_bricks` per job: `nb³ · brick_words`.
+        pub brick_space: u32,
+        pub _pad0: u32,
+    }
+}
+
+shared_struct! {
     /// The dispatch of `query`: how many queries the buffers hold.
     pub struct QueryParams {
         pub count: u32,
@@ -652,6 +687,11 @@ pub fn shared_structs() -> Vec<(&'static str, Vec<FieldInfo>, usize)> {
             QueryOut::NAME,
             QueryOut::fields(),
             std::mem::size_of::<QueryOut>(),
+        ),
+        (
+            PackParams::NAME,
+            PackParams::fields(),
+            std::mem::size_of::<PackParams>(),
         ),
         (
             QueryParams::NAME,

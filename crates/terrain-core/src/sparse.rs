@@ -26,8 +26,15 @@
 //! the same image (tests `sparse_and_dense_render_the_same_pictures` and the GPU twins).
 
 use crate::config::Precision;
+use crate::error::BackendError;
+use crate::layout::{
+    ChunkRecord, PackParams, CHUNK_DENSE, NO_CHUNK, PACK_HEADER_WORDS, PACK_H_KIND, PACK_H_STORED,
+    PACK_H_WORDS, PACK_H_Y_MAX, PACK_H_Y_MIN, STORAGE_SPARSE,
+};
 use crate::layout::{OCC_BRICK_WORDS, SPARSE_BRICK, SPARSE_BRICK_SAMPLES};
 use crate::occupancy::{bricks_per_edge, Occupancy};
+use crate::packed::{PackError, PackedWorld, MAX_SAMPLE_PAGES};
+use crate::resident::GenSpec;
 use crate::world::{words_for, WorldDesc};
 
 /// Edge of a stored brick in samples.
@@ -150,6 +157,224 @@ pub fn pack(desc: &WorldDesc, samples: &[u32], occ: &Occupancy) -> (Vec<u32>, Sp
             words,
         },
     )
+}
+
+/// The device half of making a world sparsely on the device (GPU backends; host recipe
+/// [`device_generate_sparse`], kernels `reference::pack` and its twins). The backend holds a
+/// *scratch* world (a dense strip, made as `Backend::generate_world` makes a world), the scratch
+/// tables of its last `pack_tables`, and a *destination* (occupancy and sample pages) that
+/// `pack_install` makes the world.
+pub trait PackDevice {
+    /// Words of one destination page (and the most a scratch strip's page holds).
+    fn pack_page_words(&self) -> usize;
+    /// Makes the dense strip `spec` on the device as the scratch world (replacing it); the
+    /// device time, if measured.
+    fn pack_generate(&mut self, spec: &GenSpec) -> Result<Option<f64>, BackendError>;
+    /// Runs `pack_table` over the scratch world's sample page `page` for `jobs` (scratch offsets
+    /// `job index · scratch_words`) and reads back every job's header (`PACK_HEADER_WORDS` words,
+    /// job order). The scratch stays for the following `pack_copy` calls.
+    fn pack_tables(
+        &mut self,
+        params: &PackParams,
+        page: usize,
+        jobs: &[[u32; 4]],
+    ) -> Result<Vec<u32>, BackendError>;
+    /// Starts a destination of `occupancy_words` occupancy words (pages are made as `pack_copy`
+    /// first names them, `pack_page_words` words each).
+    fn pack_begin(&mut self, occupancy_words: usize) -> Result<(), BackendError>;
+    /// Runs `pack_bricks` from scratch page `src` into destination page `dst` for `jobs`, and
+    /// copies `(scratch word, destination word, words)` ranges of occupancy from the scratch
+    /// world into the destination (queued, not waited for).
+    fn pack_copy(
+        &mut self,
+        params: &PackParams,
+        src: usize,
+        dst: usize,
+        jobs: &[[u32; 4]],
+        occupancy: &[[u32; 3]],
+    ) -> Result<(), BackendError>;
+    /// Replaces the world (and the scratch) with the destination in `packed`'s layout (pages cut
+    /// to `packed.page_words`).
+    fn pack_install(&mut self, desc: WorldDesc, packed: PackedWorld) -> Result<(), BackendError>;
+}
+
+/// What [`device_generate_sparse`] made.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DevicePack {
+    pub sparse: SparseStats,
+    /// Dense chunks (stored) and all chunks of the world.
+    pub dense_chunks: usize,
+    pub chunks: usize,
+    /// Strips generated (each a dense scratch world of at most one page).
+    pub strips: usize,
+    /// Device time of the strips' generation, where every strip's was measured.
+    pub generate_gpu_ms: Option<f64>,
+    /// Words read back: the chunks' headers.
+    pub words_read_back: usize,
+}
+
+/// The strips `spec`'s world is made in, in record order (x, then z): rectangles whose chunks fit
+/// one sample page of `per_page` slots (whole columns where a column fits, else parts of one).
+pub fn strips(spec: &GenSpec, per_page: usize) -> Vec<GenSpec> {
+    let [wx, wz] = spec.extent;
+    let per = per_page.max(1) as u32;
+    let mut out = Vec::new();
+    let mut x = 0;
+    while x < wx {
+        if wz <= per {
+            let w = (per / wz).min(wx - x);
+            let mut s = spec.clone();
+            s.origin.x += x as i32;
+            s.extent = [w, wz];
+            out.push(s);
+            x += w;
+        } else {
+            let mut z = 0;
+            while z < wz {
+                let d = per.min(wz - z);
+                let mut s = spec.clone();
+                s.origin.x += x as i32;
+                s.origin.z += z as i32;
+                s.extent = [1, d];
+                out.push(s);
+                z += d;
+            }
+            x += 1;
+        }
+    }
+    out
+}
+
+/// Makes `spec`'s world on the device stored sparsely, strip by strip: each strip is generated
+/// densely into the scratch, `pack_table` builds every chunk's brick table on the device and only
+/// the headers come back (8 words a chunk), the host places the regions in pages (the rule of
+/// `PackedWorld::layout_storage` with `PagePolicy::Pooled`), and `pack_bricks` writes them into the
+/// destination pages with the occupancy words beside. Nothing else is read back; the result equals
+/// `upload_world_as(&spec.generate_host()?, Storage::Sparse)` word for word (layout, records,
+/// occupancy and pages).
+pub fn device_generate_sparse(
+    dev: &mut dyn PackDevice,
+    spec: &GenSpec,
+) -> Result<DevicePack, BackendError> {
+    spec.validate()
+        .map_err(|e| BackendError::Invalid(e.to_string()))?;
+    let desc = spec.desc;
+    let max_page_words = dev.pack_page_words();
+    let (_, per_page) = crate::resident::slot_capacity(&desc, max_page_words)?;
+    let coords = spec.coords();
+    let occ_words = crate::resident::occ_words(desc.chunk_size) as usize;
+    let n = desc.chunk_size as i32;
+    let mut report = DevicePack {
+        chunks: coords.len(),
+        generate_gpu_ms: Some(0.0),
+        ..Default::default()
+    };
+    let (gw, gd) = (spec.extent[0], spec.extent[1]);
+    let mut grid = vec![NO_CHUNK; (gw * gd) as usize];
+    let mut records: Vec<ChunkRecord> = Vec::with_capacity(coords.len());
+    let mut pages: Vec<usize> = Vec::new();
+    let mut occ = 0usize;
+    dev.pack_begin(coords.len() * occ_words)?;
+    for strip in strips(spec, per_page) {
+        report.strips += 1;
+        match dev.pack_generate(&strip)? {
+            Some(ms) => {
+                if let Some(t) = report.generate_gpu_ms.as_mut() {
+                    *t += ms;
+                }
+            }
+            None => report.generate_gpu_ms = None,
+        }
+        let scratch = crate::resident::resident_layout(&desc, &strip.coords(), max_page_words)?;
+        debug_assert_eq!(scratch.page_words.len(), 1, "a strip is one page");
+        let params = crate::reference::pack::pack_params(&desc, scratch.records.len() as u32);
+        let sw = crate::reference::pack::scratch_words(&params);
+        let jobs: Vec<[u32; 4]> = scratch
+            .records
+            .iter()
+            .enumerate()
+            .map(|(i, r)| [i as u32, r.sample_offset, r.occ_offset, i as u32 * sw])
+            .collect();
+        let headers = dev.pack_tables(&params, 0, &jobs)?;
+        report.words_read_back += headers.len();
+        // Placement, then one `pack_copy` per destination page the strip reaches.
+        let mut copies: Vec<(usize, [u32; 4], [u32; 3])> = Vec::new();
+        for (i, (c, sr)) in scratch.coords.iter().zip(&scratch.records).enumerate() {
+            let h = &headers[i * PACK_HEADER_WORDS as usize..(i + 1) * PACK_HEADER_WORDS as usize];
+            let mut r = ChunkRecord {
+                origin_x: c.x * n,
+                origin_z: c.z * n,
+                kind: h[PACK_H_KIND as usize],
+                ..Default::default()
+            };
+            if r.kind == CHUNK_DENSE {
+                let words = h[PACK_H_WORDS as usize] as usize;
+                r.y_min = h[PACK_H_Y_MIN as usize];
+                r.y_max = h[PACK_H_Y_MAX as usize];
+                r.occ_offset = occ as u32;
+                r.storage = STORAGE_SPARSE;
+                if words > max_page_words {
+                    return Err(PackError::ChunkTooLarge {
+                        chunk_words: words,
+                        max_page_words,
+                    }
+                    .into());
+                }
+                if pages.last().is_none_or(|&p| p + words > max_page_words) {
+                    if pages.len() == MAX_SAMPLE_PAGES {
+                        return Err(PackError::OutOfPages {
+                            needed_bytes: (pages.iter().sum::<usize>() + words) * 4,
+                            page_bytes: max_page_words * 4,
+                        }
+                        .into());
+                    }
+                    pages.push(0);
+                }
+                let page = pages.len() - 1;
+                r.sample_page = page as u32;
+                r.sample_offset = pages[page] as u32;
+                pages[page] += words;
+                copies.push((
+                    page,
+                    [sr.sample_offset, jobs[i][3], r.sample_offset, 0],
+                    [sr.occ_offset, occ as u32, occ_words as u32],
+                ));
+                occ += occ_words;
+                report.dense_chunks += 1;
+                report.sparse += SparseStats {
+                    bricks: params.bricks_per_edge.pow(3) as usize,
+                    stored: h[PACK_H_STORED as usize] as usize,
+                    words,
+                };
+            }
+            let gi = ((c.z - spec.origin.z) as u32 * gw + (c.x - spec.origin.x) as u32) as usize;
+            grid[gi] = records.len() as u32;
+            records.push(r);
+        }
+        let mut k = 0;
+        while k < copies.len() {
+            let page = copies[k].0;
+            let end = k + copies[k..].iter().take_while(|c| c.0 == page).count();
+            let jobs: Vec<[u32; 4]> = copies[k..end].iter().map(|c| c.1).collect();
+            let occ: Vec<[u32; 3]> = copies[k..end].iter().map(|c| c.2).collect();
+            let params = crate::reference::pack::pack_params(&desc, jobs.len() as u32);
+            dev.pack_copy(&params, 0, page, &jobs, &occ)?;
+            k = end;
+        }
+    }
+    let packed = PackedWorld {
+        grid_origin: spec.origin,
+        grid_dims: [gw, gd],
+        grid,
+        records,
+        coords,
+        occupancy_words: occ,
+        page_words: pages,
+        sparse: Vec::new(),
+        sparse_stats: report.sparse,
+    };
+    dev.pack_install(desc, packed)?;
+    Ok(report)
 }
 
 #[cfg(test)]

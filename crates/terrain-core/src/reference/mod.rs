@@ -11,6 +11,7 @@ pub mod generate;
 pub mod intersect;
 pub mod occupancy;
 pub mod oracle;
+pub mod pack;
 pub mod query;
 pub mod raygen;
 pub mod render;
