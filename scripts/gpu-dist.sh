@@ -13,7 +13,7 @@ for line in sys.stdin:
     m = json.loads(line)
     if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["kind"] == ["test"]:
         name = m["target"]["name"]
-        if name in ("kernel", "reference", "compute", "fetch", "wgpu_vs_ocl", "stability", "kernel_build", "layout_probe", "rounding", "resident", "edit", "query", "stream"):
+        if name in ("kernel", "reference", "compute", "fetch", "wgpu_vs_ocl", "stability", "kernel_build", "layout_probe", "rounding", "resident", "edit", "query", "stream", "pack"):
             pkg = m["package_id"].split("#")[0].rsplit("/", 1)[-1]
             shutil.copy(m["executable"], f"dist/test-{pkg}-{name}")
 '

@@ -57,6 +57,17 @@
 #define STORAGE_SPARSE 1u
 #define SPARSE_BRICK 4u
 #define SPARSE_BRICK_SAMPLES 125u
+#define PACK_GROUP 256u
+#define PACK_BRICKS_GROUP 64u
+#define PACK_HEADER_WORDS 8u
+#define PACK_H_WORDS 0u
+#define PACK_H_STORED 1u
+#define PACK_H_KIND 2u
+#define PACK_H_Y_MIN 3u
+#define PACK_H_Y_MAX 4u
+#define PACK_H_FLAGS 5u
+#define PACK_H_AIR_BITS 6u
+#define PACK_H_SOLID_BITS 7u
 #define BOX_GROUP 256u
 #define DISPLAY_WORDS_PER_PIXEL 2u
 #define EDIT_GROUP 64u
@@ -238,6 +249,17 @@ typedef struct QueryOut {
     uint _pad1;
     uint _pad2;
 } QueryOut;
+
+typedef struct PackParams {
+    uint chunk_size;
+    uint prec;
+    float iso;
+    uint job_count;
+    uint bricks_per_edge;
+    uint brick_words;
+    uint brick_space;
+    uint _pad0;
+} PackParams;
 
 typedef struct QueryParams {
     uint count;

@@ -55,6 +55,17 @@ const STORAGE_DENSE: u32 = 0u;
 const STORAGE_SPARSE: u32 = 1u;
 const SPARSE_BRICK: u32 = 4u;
 const SPARSE_BRICK_SAMPLES: u32 = 125u;
+const PACK_GROUP: u32 = 256u;
+const PACK_BRICKS_GROUP: u32 = 64u;
+const PACK_HEADER_WORDS: u32 = 8u;
+const PACK_H_WORDS: u32 = 0u;
+const PACK_H_STORED: u32 = 1u;
+const PACK_H_KIND: u32 = 2u;
+const PACK_H_Y_MIN: u32 = 3u;
+const PACK_H_Y_MAX: u32 = 4u;
+const PACK_H_FLAGS: u32 = 5u;
+const PACK_H_AIR_BITS: u32 = 6u;
+const PACK_H_SOLID_BITS: u32 = 7u;
 const BOX_GROUP: u32 = 256u;
 const DISPLAY_WORDS_PER_PIXEL: u32 = 2u;
 const EDIT_GROUP: u32 = 64u;
@@ -235,6 +246,17 @@ struct QueryOut {
     _pad0: u32,
     _pad1: u32,
     _pad2: u32,
+}
+
+struct PackParams {
+    chunk_size: u32,
+    prec: u32,
+    iso: f32,
+    job_count: u32,
+    bricks_per_edge: u32,
+    brick_words: u32,
+    brick_space: u32,
+    _pad0: u32,
 }
 
 struct QueryParams {

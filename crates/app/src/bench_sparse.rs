@@ -163,8 +163,21 @@ pub struct SparseWorldRow {
     /// times its kernels) and wall-clock seconds of generating the strips.
     pub generate_gpu_ms: Option<f64>,
     pub generate_wall_s: f64,
-    /// Host seconds of fetching the strips' chunks and packing them sparsely.
+    /// Host seconds of fetching the strips' chunks and packing them sparsely (0 where the world
+    /// was packed on the device).
     pub fetch_pack_s: f64,
+    /// Packed on the device (`sparse::device_generate_sparse`: the world stays resident
+    /// sparsely and `generate_wall_s` includes the packing); false: strips fetched and packed on
+    /// the host (nothing stays resident).
+    #[serde(default)]
+    pub device_packed: bool,
+    /// Device memory the backend reports with the sparse world resident (device packing only).
+    #[serde(default)]
+    pub resident_bytes: Option<u64>,
+    /// Kernel ms (median) of the scene's frame at 1920×1080 seen from the camera that frames the
+    /// first world of the sweep (the same view at every size), sparse world resident.
+    #[serde(default)]
+    pub same_view_ms: Option<f64>,
 }
 
 /// Chunks per strip: as many whole rows of `depth` chunks as fit in `budget` bytes of samples.
@@ -186,11 +199,21 @@ pub fn world_rows(
     use rayon::prelude::*;
     use terrain_core::world::ChunkData;
     let mut rows = Vec::new();
+    // The camera of the sweep's first world: the same view at every size.
+    let mut first = scene.clone();
+    if let Some(&(wx, wz)) = worlds.first() {
+        first.set_world_size([wx, wz], scene.world.chunk_size);
+    }
+    let cam = first.camera_for(&first.gen_spec());
     for &(wx, wz) in worlds {
         let mut s = scene.clone();
         s.set_world_size([wx, wz], scene.world.chunk_size);
         s.validate()?;
         let desc = s.world_desc();
+        if be.pack_device().is_some() {
+            rows.push(device_row(be, backend, &s, &cam)?);
+            continue;
+        }
         let strip = strip_width(&desc, wz, strip_budget).min(wx);
         let (mut gpu_ms, mut timed, mut gen_s, mut pack_s) = (0.0, true, 0.0, 0.0);
         let mut stats = terrain_core::sparse::SparseStats::default();
@@ -239,6 +262,9 @@ pub fn world_rows(
             generate_gpu_ms: timed.then_some(gpu_ms),
             generate_wall_s: gen_s,
             fetch_pack_s: pack_s,
+            device_packed: false,
+            resident_bytes: None,
+            same_view_ms: None,
         };
         log::info!(
             "bench: {backend:5} sparse world {wx}x{wz} of {}^3 {}: dense {:.0} MiB, sparse {:.0} MiB ({:.1}% of bricks stored); generated in {:.2} s ({}), fetched and packed in {:.2} s",
@@ -257,6 +283,55 @@ pub fn world_rows(
     Ok(rows)
 }
 
+/// One world size made sparsely on the device (`Backend::pack_device`): generation and packing
+/// timed together, the resident memory, and the same view's frame.
+fn device_row(
+    be: &mut dyn Backend,
+    backend: &str,
+    s: &Scene,
+    cam: &terrain_core::camera::Camera,
+) -> Result<SparseWorldRow> {
+    let spec = s.gen_spec();
+    let desc = spec.desc;
+    let t = Instant::now();
+    let dev = be.pack_device().expect("checked by the caller");
+    let pack = terrain_core::sparse::device_generate_sparse(dev, &spec)?;
+    let gen_s = t.elapsed().as_secs_f64();
+    let frame = s.frame_for_camera(&spec, cam, 1920, 1080);
+    let (gmed, _, wall, _) = time_frames(be, &frame, s.kernel_config(), 2, 5)?;
+    let per_chunk = terrain_core::resident::sample_words(&desc) as u64 * 4;
+    let row = SparseWorldRow {
+        backend: backend.into(),
+        chunks: s.world.chunks,
+        chunk_size: desc.chunk_size,
+        precision: desc.precision.label().into(),
+        dense_sample_bytes: pack.dense_chunks as u64 * per_chunk,
+        sparse_sample_bytes: pack.sparse.words as u64 * 4,
+        stored_bricks: pack.sparse.stored as u64,
+        bricks: pack.sparse.bricks as u64,
+        generate_gpu_ms: pack.generate_gpu_ms,
+        generate_wall_s: gen_s,
+        fetch_pack_s: 0.0,
+        device_packed: true,
+        resident_bytes: be.gpu_memory_bytes(),
+        same_view_ms: Some(gmed.unwrap_or(wall)),
+    };
+    log::info!(
+        "bench: {backend:5} sparse world {}x{} of {}^3 {} packed on the device: {:.0} MiB of samples ({:.1}% of bricks stored), {} MiB resident, made in {:.2} s ({} strips), same view {:.3} ms",
+        row.chunks[0],
+        row.chunks[1],
+        desc.chunk_size,
+        row.precision,
+        row.sparse_sample_bytes as f64 / (1 << 20) as f64,
+        100.0 * pack.sparse.stored as f64 / pack.sparse.bricks.max(1) as f64,
+        row.resident_bytes.map_or("?".into(), |b| format!("{:.0}", b as f64 / (1 << 20) as f64)),
+        gen_s,
+        pack.strips,
+        row.same_view_ms.unwrap_or(f64::NAN),
+    );
+    Ok(row)
+}
+
 /// The markdown section of the world-size rows (empty when there are none).
 pub fn world_markdown(rows: &[SparseWorldRow]) -> String {
     let mut s = String::new();
@@ -266,29 +341,36 @@ pub fn world_markdown(rows: &[SparseWorldRow]) -> String {
     let _ = writeln!(
         s,
         "\n## Sparse storage by world size — samples held and generation\n\n\
-         Each world is generated on the backend in strips that fit its device densely, every\n\
-         strip's chunks fetched and packed sparsely on the host (the device-side packing is still\n\
-         to come). Dense MiB: what the world's chunks take stored densely.\n\n\
-         | backend | chunks | chunk | precision | dense MiB | sparse MiB | sparse / dense | bricks stored | generation kernels ms | generation s | fetch + pack s |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|"
+         GPU backends make each world on the device, strip by strip, and pack it there\n\
+         (`sparse::device_generate_sparse`: only 8 header words a chunk come back); the world\n\
+         stays resident sparsely, `generation s` includes the packing, `resident MiB` is what the\n\
+         backend holds, `same view ms` the frame at 1920×1080 from the camera of the sweep's first\n\
+         world. Elsewhere strips are fetched and packed on the host (`fetch + pack s`). Dense MiB:\n\
+         what the world's chunks take stored densely.\n\n\
+         | backend | chunks | chunk | precision | packed on | dense MiB | sparse MiB | sparse / dense | bricks stored | generation kernels ms | generation s | fetch + pack s | resident MiB | same view ms |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     let mib = |b: u64| b as f64 / (1 << 20) as f64;
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {}×{} | {}³ | {} | {:.1} | {:.1} | {:.2} | {:.1}% | {} | {:.2} | {:.2} |",
+            "| {} | {}×{} | {}³ | {} | {} | {:.1} | {:.1} | {:.2} | {:.1}% | {} | {:.2} | {:.2} | {} | {} |",
             r.backend,
             r.chunks[0],
             r.chunks[1],
             r.chunk_size,
             r.precision,
+            if r.device_packed { "device" } else { "host" },
             mib(r.dense_sample_bytes),
             mib(r.sparse_sample_bytes),
             r.sparse_sample_bytes as f64 / r.dense_sample_bytes.max(1) as f64,
             100.0 * r.stored_bricks as f64 / r.bricks.max(1) as f64,
             r.generate_gpu_ms.map_or("–".into(), |m| format!("{m:.1}")),
             r.generate_wall_s,
-            r.fetch_pack_s
+            r.fetch_pack_s,
+            r.resident_bytes
+                .map_or("–".into(), |b| format!("{:.0}", mib(b))),
+            r.same_view_ms.map_or("–".into(), |m| format!("{m:.3}")),
         );
     }
     s
@@ -321,6 +403,6 @@ mod tests {
         );
         assert!(r.sparse_sample_bytes < r.dense_sample_bytes);
         assert_eq!(strip_width(&desc, 2, 2 * per_chunk), 1);
-        assert!(world_markdown(&rows).contains("| cpu | 3×2 | 16³ | f32 |"));
+        assert!(world_markdown(&rows).contains("| cpu | 3×2 | 16³ | f32 | host |"));
     }
 }

@@ -199,7 +199,9 @@ pub struct OclBackend {
     out: Option<Buffer<u32>>,
     pub(crate) stats: UploadStats,
     /// The host side of the last `upload_world_as` (`Backend::last_pack`).
-    last_pack: Option<terrain_core::backend::HostPack>,
+    pub(crate) last_pack: Option<terrain_core::backend::HostPack>,
+    /// A sparse packing on the device in progress (`crate::pack`).
+    pub(crate) pack: Option<crate::pack::PackState>,
     /// The compute program (generation and occupancy), built on the first `generate_world`.
     pub(crate) compute: Option<OclCompute>,
     /// Display buffers and the frames in flight (dropped before the queues: it waits for its reads).
@@ -407,6 +409,7 @@ impl OclBackend {
             out: None,
             stats: UploadStats::default(),
             last_pack: None,
+            pack: None,
             compute: None,
             display: None,
             read_back: 0,
@@ -1037,6 +1040,11 @@ impl Backend for OclBackend {
         Some(self)
     }
 
+    /// Sparse worlds are packed on the device (`crate::pack`).
+    fn pack_device(&mut self) -> Option<&mut dyn terrain_core::sparse::PackDevice> {
+        Some(self)
+    }
+
     fn fetch_chunks(&mut self, coords: &[ChunkCoord]) -> Result<Vec<Chunk>, BackendError> {
         self.refuse_sparse()?;
         self.fetch_resident(coords)
@@ -1089,6 +1097,9 @@ impl Backend for OclBackend {
         }
         if let Some(d) = &self.display {
             total += d.device_bytes();
+        }
+        if let Some(p) = &self.pack {
+            total += p.device_bytes();
         }
         Some(total)
     }

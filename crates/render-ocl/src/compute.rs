@@ -4,7 +4,8 @@
 //! `shaders/cl/occupancy.cl`, twin of `terrain_core::reference::occupancy`), the brush (`brush` in
 //! `shaders/cl/brush.cl`, twin of `terrain_core::reference::brush`) and the resident-edit kernels
 //! (`fill_absent`, `gather_box`, `scatter_box` in `shaders/cl/edit.cl`, twin of
-//! `terrain_core::reference::edit`).
+//! `terrain_core::reference::edit`), and the sparse packing kernels (`pack_table`, `pack_bricks` in
+//! `shaders/cl/pack.cl`, twin of `terrain_core::reference::pack`; host in `crate::pack`).
 //!
 //! Design: [`OclCompute`] shares the renderer's context and profiling queue ([`OclCompute::new`]
 //! takes an [`OclBackend`]) and builds its own program from [`COMPUTE_SOURCES`] with
@@ -55,14 +56,16 @@ macro_rules! cl_file {
 /// The compute program's sources in concatenation order: the shared constants and structs
 /// (`PRECISION_*`, `OccParams`, `ChunkRecord`), vec3.h (`dot3`, `clamp_f32`, `f32_to_u32`), the
 /// generator, the occupancy kernels (they decode with generate.cl's `decode`), the brush, the edit
-/// kernels (they use generate.cl's `encode` / `per_word` and occupancy.cl's `load_sample`).
-pub const COMPUTE_SOURCES: [SourceFile; 6] = [
+/// kernels (they use generate.cl's `encode` / `per_word` and occupancy.cl's `load_sample`), the
+/// packing kernels (the same two helpers).
+pub const COMPUTE_SOURCES: [SourceFile; 7] = [
     cl_file!("shared.h"),
     cl_file!("vec3.h"),
     cl_file!("generate.cl"),
     cl_file!("occupancy.cl"),
     cl_file!("brush.cl"),
     cl_file!("edit.cl"),
+    cl_file!("pack.cl"),
 ];
 
 /// The define that compiles generate.cl's generation code (it defaults to 0 in the render program).
@@ -75,6 +78,8 @@ pub const BRUSH_KERNEL: &str = "brush";
 pub const FILL_KERNEL: &str = "fill_absent";
 pub const GATHER_KERNEL: &str = "gather_box";
 pub const SCATTER_KERNEL: &str = "scatter_box";
+pub const PACK_TABLE_KERNEL: &str = "pack_table";
+pub const PACK_BRICKS_KERNEL: &str = "pack_bricks";
 
 /// The compute program's complete source.
 pub fn compute_source() -> String {
@@ -150,7 +155,7 @@ pub(crate) fn kernel_group_size(kernel: &Kernel, device: Device) -> usize {
 
 /// The compute kernels on an OpenCL device.
 pub struct OclCompute {
-    queue: Queue,
+    pub(crate) queue: Queue,
     max_alloc_words: usize,
     pub(crate) generate: Kernel,
     pub(crate) occupancy: Kernel,
@@ -159,6 +164,8 @@ pub struct OclCompute {
     fill: Kernel,
     gather: Kernel,
     scatter: Kernel,
+    pub(crate) pack_table: Kernel,
+    pub(crate) pack_bricks: Kernel,
 }
 
 impl std::fmt::Debug for OclCompute {
@@ -247,6 +254,10 @@ impl OclCompute {
         };
         let gather = edit(GATHER_KERNEL)?;
         let scatter = edit(SCATTER_KERNEL)?;
+        // (params, jobs, samples, occupancy, records, scratch) and (params, jobs, samples,
+        // scratch, destination page).
+        let pack_table = buffers(PACK_TABLE_KERNEL, 6)?;
+        let pack_bricks = buffers(PACK_BRICKS_KERNEL, 5)?;
         Ok(OclCompute {
             queue,
             max_alloc_words: backend.device_page_words(),
@@ -257,6 +268,8 @@ impl OclCompute {
             fill,
             gather,
             scatter,
+            pack_table,
+            pack_bricks,
         })
     }
 

@@ -30,6 +30,7 @@ pub mod compute;
 mod display;
 mod edit;
 pub mod fetch;
+mod pack;
 pub mod program_cache;
 mod query;
 mod resident;
@@ -40,5 +41,6 @@ pub use compute::{
     BrushOutput, ComputeError, GatherOutput, GeneratedChunks, GeneratedSamples, OccupancyOutput,
     OclCompute, ScatterOutput,
 };
+pub use pack::WorldWords;
 pub use program_cache::{BuildOrigin, BuildStats, ProgramBuild};
 pub use source::{check_defines, render_source, write_generated_header, SourceFile, SOURCES};

@@ -47,7 +47,7 @@ fn uniform_word(p: Precision, value: f32) -> u32 {
 }
 
 /// Non-blocking reads of `(buffer, word offset, destination)` on `queue`, then one wait for all.
-fn read_many(
+pub(crate) fn read_many(
     queue: &ocl::Queue,
     reads: &mut [(&Buffer<u32>, usize, &mut [u32])],
 ) -> Result<(), BackendError> {

@@ -1,4 +1,4 @@
-//! What only the OpenCL compute program (generate.cl, occupancy.cl, brush.cl, edit.cl) has to
+//! What only the OpenCL compute program (generate.cl, occupancy.cl, brush.cl, edit.cl, pack.cl) has to
 //! show: its sources follow the kernel rules, every `.cl` file belongs to a program, the files
 //! mirror their twins by name, and the bit-pattern constants are spelled as Rust does. The kernels
 //! against the CPU reference (generation and brush, bit for bit) are one body for both GPU backends
@@ -65,6 +65,9 @@ fn compute_sources_follow_the_kernel_rules() {
     // The edit kernels too, after the occupancy kernels (`load_sample`) and the brush.
     assert!(!SOURCES.iter().any(|f| f.path.ends_with("edit.cl")));
     assert!(pos("occupancy.cl") < pos("edit.cl") && pos("brush.cl") < pos("edit.cl"));
+    // The packing kernels too, after the occupancy kernels (`load_sample`).
+    assert!(!SOURCES.iter().any(|f| f.path.ends_with("pack.cl")));
+    assert!(pos("occupancy.cl") < pos("pack.cl"));
 }
 
 /// Every `.cl` file under shaders/cl is compiled by some program: the render program, the compute
@@ -94,6 +97,77 @@ fn every_cl_file_belongs_to_a_program() {
     }
     assert!(files.iter().any(|f| f == "occupancy.cl"), "{files:?}");
     assert!(files.iter().any(|f| f == "edit.cl"), "{files:?}");
+    assert!(files.iter().any(|f| f == "pack.cl"), "{files:?}");
+}
+
+/// The function names of a Rust source (`fn name(` / `pub fn name(`).
+fn rust_fns(text: &str) -> Vec<String> {
+    text.lines()
+        .filter_map(|l| {
+            let l = l.trim_start();
+            let l = l.strip_prefix("pub ").unwrap_or(l);
+            let name = l.strip_prefix("fn ")?;
+            Some(name.split(['(', '<']).next()?.to_string())
+        })
+        .collect()
+}
+
+/// pack.cl mirrors the reference: the header names it, the kernels and the per-invocation helpers
+/// have the reference's names, it reuses occupancy.cl's `load_sample` and generate.cl's
+/// `per_word`, and every loop is bounded. The WGSL twin is checked for the kernels' names once it
+/// exists (another change writes it).
+#[test]
+fn pack_cl_mirrors_its_twins() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let f = COMPUTE_SOURCES
+        .iter()
+        .find(|f| f.path == "shaders/cl/pack.cl")
+        .expect("pack.cl in the compute program");
+    assert!(f
+        .text
+        .contains("// Twin of crates/terrain-core/src/reference/pack.rs"));
+    let reference =
+        std::fs::read_to_string(root.join("crates/terrain-core/src/reference/pack.rs")).unwrap();
+    let fns = rust_fns(&reference);
+    // Host-side helpers of the reference (the parameters and the scratch size are the host's).
+    let host_only = ["precision", "pack_params", "scratch_words"];
+    for name in &fns {
+        if host_only.contains(&name.as_str()) {
+            continue;
+        }
+        let kernel = name.starts_with("pack_");
+        let found = if kernel {
+            f.text.contains(&format!(" void {name}("))
+        } else {
+            f.text
+                .lines()
+                .any(|l| !l.starts_with(' ') && l.contains(&format!(" {name}(")))
+        };
+        assert!(found, "pack.cl lacks the reference's `{name}`");
+    }
+    assert!(fns.iter().any(|n| n == "table_counts"), "{fns:?}");
+    assert!(f.text.contains("reqd_work_group_size(PACK_GROUP, 1, 1)"));
+    for name in ["float load_sample(", "uint per_word(", "float decode("] {
+        assert!(!f.text.contains(name), "pack.cl redefines `{name}`");
+    }
+    for (ln, line) in f.text.lines().enumerate() {
+        let code = line.split("//").next().unwrap_or("");
+        assert!(!code.contains("while"), "pack.cl:{}: `while`", ln + 1);
+        if code.contains("for (") {
+            let bounded = ["< OCC_BRICK_WORDS", "< end", "< PACK_GROUP", "< pw"]
+                .iter()
+                .any(|b| code.contains(b));
+            assert!(bounded, "pack.cl:{}: unbounded loop", ln + 1);
+        }
+    }
+    match std::fs::read_to_string(root.join("shaders/wgsl/pack.wgsl")) {
+        Ok(wgsl) => {
+            for name in ["fn pack_table(", "fn pack_bricks("] {
+                assert!(wgsl.contains(name), "pack.wgsl lacks `{name}`");
+            }
+        }
+        Err(e) => eprintln!("shaders/wgsl/pack.wgsl not checked: {e}"),
+    }
 }
 
 /// edit.cl mirrors its WGSL twin and the reference: the header names the reference module, the

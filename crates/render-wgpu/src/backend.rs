@@ -69,6 +69,9 @@ pub(crate) struct WorldBuffers {
     pub(crate) grid: wgpu::Buffer,
     pub(crate) occupancy: wgpu::Buffer,
     pub(crate) pages: Vec<wgpu::Buffer>,
+    /// Stored sparsely by `pack_install` (device packing), whose layout carries no host regions
+    /// (`packed.sparse` is empty), so `WorldVariant::of` alone would call it dense.
+    pub(crate) device_sparse: bool,
 }
 
 /// The display output: `DISPLAY_WORDS_PER_PIXEL` words a pixel (colours, then distances).
@@ -209,7 +212,7 @@ pub struct WgpuBackend {
     pick_buffer: wgpu::Buffer,
     pub(crate) stats: UploadStats,
     /// The host side of the last `upload_world_as` (`Backend::last_pack`).
-    last_pack: Option<terrain_core::backend::HostPack>,
+    pub(crate) last_pack: Option<terrain_core::backend::HostPack>,
     max_page_bytes: Option<u64>,
     pub(crate) resident: Option<crate::resident::ResidentKernels>,
     pub(crate) edit: Option<crate::resident::EditKernels>,
@@ -220,6 +223,9 @@ pub struct WgpuBackend {
     frames: u64,
     /// The batched-query kernels and buffers, made on the first `query`.
     pub(crate) query: Option<crate::query::QueryState>,
+    /// The sparse-packing pipelines, made on the first device packing, and its state.
+    pub(crate) pack_kernels: Option<crate::pack::PackKernels>,
+    pub(crate) pack: crate::pack::PackState,
 }
 
 impl std::fmt::Debug for WgpuBackend {
@@ -480,6 +486,8 @@ impl WgpuBackend {
             read_back: 0,
             frames: 0,
             query: None,
+            pack_kernels: None,
+            pack: Default::default(),
         })
     }
 
@@ -574,7 +582,7 @@ impl WgpuBackend {
     }
 
     /// `Err` for a sparsely stored world (`terrain_core::backend::refuse_sparse`).
-    fn refuse_sparse(&self) -> Result<(), BackendError> {
+    pub(crate) fn refuse_sparse(&self) -> Result<(), BackendError> {
         terrain_core::backend::refuse_sparse(
             terrain_core::resident::DeviceWorld::name(self),
             self.world_variant(),
@@ -617,7 +625,13 @@ impl WgpuBackend {
     pub(crate) fn world_variant(&self) -> WorldVariant {
         self.world
             .as_ref()
-            .map(|w| WorldVariant::of(&w.packed))
+            .map(|w| {
+                let v = WorldVariant::of(&w.packed);
+                WorldVariant {
+                    sparse: v.sparse || w.device_sparse,
+                    ..v
+                }
+            })
             .unwrap_or_default()
             .on_device(self.cr_divide())
     }
@@ -687,6 +701,7 @@ impl WgpuBackend {
             grid,
             occupancy,
             pages,
+            device_sparse: false,
         });
         Ok(bytes)
     }
@@ -1183,6 +1198,10 @@ impl Backend for WgpuBackend {
     }
 
     fn device_stream(&mut self) -> Option<&mut dyn terrain_core::stream::StreamDevice> {
+        Some(self)
+    }
+
+    fn pack_device(&mut self) -> Option<&mut dyn terrain_core::sparse::PackDevice> {
         Some(self)
     }
 

@@ -7,6 +7,8 @@
 //! - [`WgpuBackend`]: the `terrain_core::backend::Backend` implementation.
 //! - `resident`: the world made and kept on the device (generation, occupancy, boxes, chunk fetches
 //!   and writes), after `terrain_core::resident`'s recipe.
+//! - `pack`: sparse packing on the device (`terrain_core::sparse::PackDevice`, kernels
+//!   `pack.wgsl`, CPU twin `terrain_core::reference::pack`).
 //! - `query`: the batched ray and sphere queries on the resident world (`Backend::query`, CPU twin
 //!   `terrain_core::reference::query`).
 //! - [`spirv`]: kernels as naga's SPIR-V with Vulkan float controls (`DenormPreserve`) through
@@ -20,6 +22,7 @@
 pub mod backend;
 pub mod compute;
 pub mod fetch;
+mod pack;
 pub mod preprocess;
 mod query;
 mod resident;
@@ -28,6 +31,7 @@ pub mod spirv;
 
 pub use backend::{UploadStats, WgpuBackend, WgpuOptions};
 pub use compute::{BrushOutput, ComputeError, GeneratedChunks, GeneratedSamples, GpuCompute};
+pub use pack::WorldWords;
 pub use preprocess::{Composed, PreprocessError};
 pub use shaders::{generated_header, write_generated_header, ShaderError};
 pub use spirv::{FloatControls, ShaderFactory};

@@ -50,6 +50,15 @@ pub fn occupancy_source() -> String {
     format!("{SHARED_WGSL}\n{OCCUPANCY_WGSL}")
 }
 
+/// `shaders/wgsl/pack.wgsl`: device-side sparse packing (composed after the generated header: see
+/// [`pack_source`]; CPU twin `terrain_core::reference::pack`).
+pub const PACK_WGSL: &str = include_str!("../../../shaders/wgsl/pack.wgsl");
+
+/// The packing module: the generated header, then `pack.wgsl` (no preprocessing).
+pub fn pack_source() -> String {
+    format!("{SHARED_WGSL}\n{PACK_WGSL}")
+}
+
 /// The compute entry point of the traversal kernel.
 pub const ENTRY_POINT: &str = "render";
 /// Workgroup size of `render` (x and y).

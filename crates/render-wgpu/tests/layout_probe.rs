@@ -1,6 +1,6 @@
 //! Layout probe: proves on the device that WGSL places every field of every shared struct where Rust's
 //! `offset_of!` says, in each address space the kernel uses them in (uniform FrameUniform, GenUniform,
-//! BrushUniform, OccParams, EditParams, QueryParams; storage every struct, read and written; at most
+//! BrushUniform, OccParams, EditParams, QueryParams, PackParams; storage every struct, read and written; at most
 //! `STRUCTS_PER_PROBE` structs per probe shader), including the array
 //! stride and the fields of arrays of structs (`GenUniform::octaves`, element by element).
 //!
@@ -16,13 +16,14 @@ use render_wgpu::shaders::SHARED_WGSL;
 use terrain_core::layout::{flat_fields, shared_structs, FieldInfo, FieldType};
 
 /// Structs the kernels bind as uniforms: element 0 is read from a uniform binding.
-const UNIFORM_STRUCTS: [&str; 6] = [
+const UNIFORM_STRUCTS: [&str; 7] = [
     "FrameUniform",
     "OccParams",
     "EditParams",
     "GenUniform",
     "BrushUniform",
     "QueryParams",
+    "PackParams",
 ];
 
 /// Structs probed by one shader: three storage bindings each, within the 32 storage buffers per
@@ -312,6 +313,7 @@ fn layout_probe_matches_rust_offsets() {
             "BrushUniform",
             "QueryIn",
             "QueryOut",
+            "PackParams",
             "QueryParams"
         ]
     );

@@ -193,11 +193,14 @@ fn kernel_files_mirror_the_reference() {
         ("edit", "scatter_range"),      // the first lines of `scatter_box`
         ("edit", "per_word"),           // generate.wgsl's `per_word`
         ("query", "query_batch"),       // the dispatch itself (`@compute fn query`)
+        ("pack", "pack_params"),        // host side: the dispatch's parameters
+        ("pack", "scratch_words"),      // host side: the scratch's size
     ];
     for (stem, wgsl) in [
         ("occupancy", render_wgpu::shaders::OCCUPANCY_WGSL),
         ("edit", render_wgpu::compute::EDIT_WGSL),
         ("query", render_wgpu::shaders::QUERY_WGSL),
+        ("pack", render_wgpu::shaders::PACK_WGSL),
     ] {
         assert!(
             wgsl.starts_with("// "),
@@ -913,5 +916,26 @@ fn query_module_validates() {
             q.contains(&format!("@group(0) @binding({b}) var")) && q.contains(name),
             "query.wgsl: binding {b} ({name})"
         );
+    }
+}
+
+/// The packing module (the generated header, then `pack.wgsl`) parses and validates with naga, with
+/// its two entry points at the shared workgroup sizes.
+#[test]
+fn pack_module_validates() {
+    let text = shaders::pack_source();
+    let module = render_wgpu::compute::validate_wgsl("pack.wgsl", &text).unwrap_or_else(|e| {
+        panic!("{e}");
+    });
+    for (name, size) in [
+        ("pack_table", terrain_core::layout::PACK_GROUP),
+        ("pack_bricks", terrain_core::layout::PACK_BRICKS_GROUP),
+    ] {
+        let ep = module
+            .entry_points
+            .iter()
+            .find(|e| e.name == name)
+            .unwrap_or_else(|| panic!("pack.wgsl: no entry point {name}"));
+        assert_eq!(ep.workgroup_size, [size, 1, 1], "{name}");
     }
 }

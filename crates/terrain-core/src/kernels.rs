@@ -28,7 +28,7 @@ macro_rules! stems {
 pub const RENDER_STAGES: [&str; 6] = for_render_stages!(stems);
 
 /// The compute kernels beside the renderer (each a module of its own in both backends).
-pub const COMPUTE_STAGES: [&str; 5] = ["generate", "occupancy", "brush", "edit", "fetch"];
+pub const COMPUTE_STAGES: [&str; 6] = ["generate", "occupancy", "brush", "edit", "fetch", "pack"];
 
 /// The batched-query kernel (rays and sphere casts for physics): composed after the render stages,
 /// whose traversal, sampling and normal functions it calls, and built as a module (WGSL) or program

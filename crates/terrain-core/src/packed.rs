@@ -48,7 +48,12 @@ impl WorldVariant {
     pub fn of(packed: &PackedWorld) -> WorldVariant {
         WorldVariant {
             multi_page: packed.page_words.len() > 1,
-            sparse: packed.sparse.iter().any(Option::is_some),
+            // A host layout keeps its regions; a layout packed on the device only its records.
+            sparse: packed.sparse.iter().any(Option::is_some)
+                || packed
+                    .records
+                    .iter()
+                    .any(|r| r.storage == crate::layout::STORAGE_SPARSE),
             cr_divide: false,
         }
     }

@@ -26,6 +26,9 @@ use crate::layout::{
 };
 use crate::Precision;
 
+// The GPU twins scan the workgroup's counts in log2(PACK_GROUP) = 8 rounds.
+const _: () = assert!(PACK_GROUP == 1 << 8);
+
 fn precision(code: u32) -> Precision {
     Precision::ALL
         .into_iter()

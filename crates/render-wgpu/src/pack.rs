@@ -1,0 +1,464 @@
+//! Sparse packing on the device, wgpu side (`terrain_core::sparse::PackDevice`): the scratch strip
+//! is the backend's own generated world, `pack_table` (`pack.wgsl`) writes the tables and headers
+//! into a scratch buffer of which only the headers come back, `pack_bricks` writes the regions into
+//! destination pages, and `pack_install` makes the destination the world. The recipe (strips,
+//! placement) is `terrain_core::sparse::device_generate_sparse`, shared with the OpenCL backend.
+//!
+//! Destination pages grow on demand (doubling, up to `pack_page_words`) rather than being made at
+//! the full page size, so a small world never holds a page-limit-sized buffer; `pack_install` cuts
+//! every page and the occupancy to the layout's sizes. Every wgpu error inside a call is caught by
+//! an error scope.
+
+use terrain_core::backend::BackendError;
+use terrain_core::layout::{
+    ChunkRecord, PackParams, PACK_BRICKS_GROUP, PACK_GROUP, PACK_HEADER_WORDS,
+};
+use terrain_core::packed::PackedWorld;
+use terrain_core::resident::{split_groups, GenSpec};
+use terrain_core::sparse::PackDevice;
+use terrain_core::world::WorldDesc;
+
+use crate::backend::{pop_scope, WgpuBackend};
+use crate::compute::{layout_entry as entry, validate_wgsl};
+
+// `pack_table` is `@workgroup_size(PACK_GROUP)` with a scan over `PACK_GROUP` counts in workgroup
+// memory; `pack_bricks` is `@workgroup_size(PACK_BRICKS_GROUP)`.
+const _: () = assert!(PACK_GROUP == 256 && PACK_BRICKS_GROUP == 64);
+
+/// The packing pipelines (one bind group layout for both entry points).
+pub(crate) struct PackKernels {
+    layout: wgpu::BindGroupLayout,
+    table: wgpu::ComputePipeline,
+    bricks: wgpu::ComputePipeline,
+    /// Bound where an entry point does not use a binding (`dst` of `pack_table`).
+    dummy: wgpu::Buffer,
+}
+
+/// A packing in progress: the scratch tables of the last `pack_tables` and the destination.
+#[derive(Default)]
+pub(crate) struct PackState {
+    scratch: Option<wgpu::Buffer>,
+    occupancy: Option<wgpu::Buffer>,
+    /// Destination pages by index (`None`: not named yet), each as large as written so far.
+    pages: Vec<Option<wgpu::Buffer>>,
+}
+
+impl PackKernels {
+    fn new(b: &WgpuBackend) -> Result<PackKernels, BackendError> {
+        let text = crate::shaders::pack_source();
+        validate_wgsl("pack.wgsl", &text).map_err(|log| BackendError::Build {
+            kernel: "pack.wgsl".into(),
+            log,
+        })?;
+        let device = b.device();
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let read = wgpu::BufferBindingType::Storage { read_only: true };
+        let write = wgpu::BufferBindingType::Storage { read_only: false };
+        let entries = [
+            entry(
+                0,
+                wgpu::BufferBindingType::Uniform,
+                std::mem::size_of::<PackParams>() as u64,
+            ),
+            entry(1, read, 16),
+            entry(2, read, 4),
+            entry(3, read, 4),
+            entry(4, read, std::mem::size_of::<ChunkRecord>() as u64),
+            entry(5, write, 4),
+            entry(6, write, 4),
+        ];
+        let bindings = entries.map(|e| e.binding);
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("pack"),
+            entries: &entries,
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("pack"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = |name: &str| {
+            b.shaders()
+                .compute_pipeline(device, name, &text, &pipeline_layout, &bindings, name)
+                .map_err(|log| BackendError::Build {
+                    kernel: "pack.wgsl".into(),
+                    log,
+                })
+        };
+        let table = pipeline("pack_table")?;
+        let bricks = pipeline("pack_bricks")?;
+        let dummy = b.world_buffer("pack dummy", 16);
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(BackendError::Build {
+                kernel: "pack_table/pack_bricks".into(),
+                log: e.to_string(),
+            });
+        }
+        Ok(PackKernels {
+            layout,
+            table,
+            bricks,
+            dummy,
+        })
+    }
+}
+
+impl WgpuBackend {
+    fn pack_kernels(&mut self) -> Result<(), BackendError> {
+        if self.pack_kernels.is_none() {
+            self.pack_kernels = Some(PackKernels::new(self)?);
+        }
+        Ok(())
+    }
+
+    /// A bind group of the packing layout.
+    fn pack_bind(&self, buffers: [&wgpu::Buffer; 7]) -> wgpu::BindGroup {
+        let k = self.pack_kernels.as_ref().expect("pack kernels made");
+        let entries: Vec<wgpu::BindGroupEntry> = buffers
+            .iter()
+            .enumerate()
+            .map(|(i, b)| wgpu::BindGroupEntry {
+                binding: i as u32,
+                resource: b.as_entire_binding(),
+            })
+            .collect();
+        self.device().create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("pack"),
+            layout: &k.layout,
+            entries: &entries,
+        })
+    }
+
+    /// The words the world's buffers hold, read back: records, grid, occupancy and every sample
+    /// page (for tests that compare a device-packed world with a host-packed one word for word).
+    pub fn read_world_words(&mut self) -> Result<WorldWords, BackendError> {
+        let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+        let buffers: Vec<&wgpu::Buffer> = [&w.records, &w.grid, &w.occupancy]
+            .into_iter()
+            .chain(&w.pages)
+            .collect();
+        let mut words = Vec::with_capacity(buffers.len());
+        for b in buffers {
+            let readback = self.device().create_buffer(&wgpu::BufferDescriptor {
+                label: Some("world readback"),
+                size: b.size(),
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            let mut encoder =
+                self.device()
+                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                        label: Some("world readback"),
+                    });
+            encoder.copy_buffer_to_buffer(b, 0, &readback, 0, b.size());
+            self.queue().submit([encoder.finish()]);
+            let bytes = self.map_read(&readback)?;
+            self.read_back += bytes.len() as u64;
+            words.push(bytemuck::pod_collect_to_vec::<u8, u32>(&bytes));
+        }
+        let mut it = words.into_iter();
+        let records: Vec<u32> = it.next().expect("records");
+        Ok(WorldWords {
+            records: bytemuck::pod_collect_to_vec(bytemuck::cast_slice::<u32, u8>(&records)),
+            grid: it.next().expect("grid"),
+            occupancy: it.next().expect("occupancy"),
+            pages: it.collect(),
+        })
+    }
+}
+
+/// The world's buffers as words ([`WgpuBackend::read_world_words`]; buffers of no words read as
+/// their 4-byte minimum).
+#[derive(Clone, Debug, PartialEq)]
+pub struct WorldWords {
+    pub records: Vec<ChunkRecord>,
+    pub grid: Vec<u32>,
+    pub occupancy: Vec<u32>,
+    pub pages: Vec<Vec<u32>>,
+}
+
+/// The device half of `terrain_core::sparse::device_generate_sparse`.
+impl PackDevice for WgpuBackend {
+    fn pack_page_words(&self) -> usize {
+        self.max_page_words()
+    }
+
+    fn pack_generate(&mut self, spec: &GenSpec) -> Result<Option<f64>, BackendError> {
+        self.generate_resident(spec)
+    }
+
+    /// One submission (`pack_table` per job, then the headers copied into a small staging
+    /// buffer), one wait; only the headers are read back.
+    fn pack_tables(
+        &mut self,
+        params: &PackParams,
+        page: usize,
+        jobs: &[[u32; 4]],
+    ) -> Result<Vec<u32>, BackendError> {
+        self.pack_kernels()?;
+        let max = self.limits().max_compute_workgroups_per_dimension as usize;
+        let sw = terrain_core::reference::pack::scratch_words(params) as u64;
+        let nb3 = params.bricks_per_edge.pow(3) as u64;
+        let hw = PACK_HEADER_WORDS as u64;
+        let scratch_words = jobs.iter().map(|j| j[3] as u64 + sw).max().unwrap_or(0);
+        let scope_oom = self
+            .device()
+            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let scope = self
+            .device()
+            .push_error_scope(wgpu::ErrorFilter::Validation);
+        let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+        let src = w
+            .pages
+            .get(page)
+            .ok_or_else(|| BackendError::Invalid(format!("pack_tables: no scratch page {page}")))?;
+        let scratch = self.world_buffer("pack scratch", scratch_words * 4);
+        let header_bytes = (jobs.len() as u64 * hw * 4).max(16);
+        let staging = self.device().create_buffer(&wgpu::BufferDescriptor {
+            label: Some("pack headers"),
+            size: header_bytes,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut encoder = self
+            .device()
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("pack tables"),
+            });
+        let k = self.pack_kernels.as_ref().expect("made");
+        for part in jobs.chunks(max.max(1)) {
+            let mut p = *params;
+            p.job_count = part.len() as u32;
+            let ubuf = self.init_buffer(
+                "pack params",
+                bytemuck::bytes_of(&p),
+                wgpu::BufferUsages::UNIFORM,
+            );
+            let jbuf = self.init_buffer(
+                "pack jobs",
+                bytemuck::cast_slice(part),
+                wgpu::BufferUsages::STORAGE,
+            );
+            let bind = self.pack_bind([
+                &ubuf,
+                &jbuf,
+                src,
+                &w.occupancy,
+                &w.records,
+                &scratch,
+                &k.dummy,
+            ]);
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("pack_table"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(&k.table);
+            pass.set_bind_group(0, &bind, &[]);
+            pass.dispatch_workgroups(part.len() as u32, 1, 1);
+        }
+        for (i, j) in jobs.iter().enumerate() {
+            encoder.copy_buffer_to_buffer(
+                &scratch,
+                (j[3] as u64 + nb3) * 4,
+                &staging,
+                i as u64 * hw * 4,
+                hw * 4,
+            );
+        }
+        self.queue().submit([encoder.finish()]);
+        pop_scope(scope, "pack_table")?;
+        pop_scope(scope_oom, "pack_table (out of memory)")?;
+        let bytes = self.map_read(&staging)?;
+        self.read_back += jobs.len() as u64 * hw * 4;
+        self.pack.scratch = Some(scratch);
+        let mut headers: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes);
+        headers.truncate(jobs.len() * hw as usize);
+        Ok(headers)
+    }
+
+    fn pack_begin(&mut self, occupancy_words: usize) -> Result<(), BackendError> {
+        let scope_oom = self
+            .device()
+            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let occupancy = self.world_buffer("packed occupancy", occupancy_words as u64 * 4);
+        pop_scope(scope_oom, "pack destination (out of memory)")?;
+        self.pack = PackState {
+            scratch: None,
+            occupancy: Some(occupancy),
+            pages: Vec::new(),
+        };
+        Ok(())
+    }
+
+    /// One submission, not waited for: the destination page grown where the jobs reach past it,
+    /// `pack_bricks` (workgroups x, y over the brick space, z the job), the occupancy copies.
+    fn pack_copy(
+        &mut self,
+        params: &PackParams,
+        src: usize,
+        dst: usize,
+        jobs: &[[u32; 4]],
+        occupancy: &[[u32; 3]],
+    ) -> Result<(), BackendError> {
+        self.pack_kernels()?;
+        let max = self.limits().max_compute_workgroups_per_dimension;
+        let page_words = self.pack_page_words() as u64;
+        // The most a region can take: table, two constant bricks, every brick stored.
+        let nb3 = params.bricks_per_edge.pow(3) as u64;
+        let region_max = nb3 + (2 + nb3) * params.brick_words as u64;
+        let need = jobs
+            .iter()
+            .map(|j| j[2] as u64 + region_max)
+            .max()
+            .unwrap_or(0)
+            .min(page_words);
+        let scope_oom = self
+            .device()
+            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let scope = self
+            .device()
+            .push_error_scope(wgpu::ErrorFilter::Validation);
+        let mut encoder = self
+            .device()
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("pack copy"),
+            });
+        if self.pack.pages.len() <= dst {
+            self.pack.pages.resize_with(dst + 1, || None);
+        }
+        let have = self.pack.pages[dst].as_ref().map_or(0, |b| b.size() / 4);
+        if have < need {
+            let words = need.max(2 * have).min(page_words);
+            let grown = self.world_buffer(&format!("packed page {dst}"), words * 4);
+            if let Some(old) = &self.pack.pages[dst] {
+                encoder.copy_buffer_to_buffer(old, 0, &grown, 0, old.size());
+            }
+            self.pack.pages[dst] = Some(grown);
+        }
+        let k = self.pack_kernels.as_ref().expect("made");
+        let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
+        let src_page = w
+            .pages
+            .get(src)
+            .ok_or_else(|| BackendError::Invalid(format!("pack_copy: no scratch page {src}")))?;
+        let scratch = self
+            .pack
+            .scratch
+            .as_ref()
+            .ok_or_else(|| BackendError::Invalid("pack_copy before pack_tables".into()))?;
+        let dst_occ = self
+            .pack
+            .occupancy
+            .as_ref()
+            .ok_or_else(|| BackendError::Invalid("pack_copy before pack_begin".into()))?;
+        let dst_page = self.pack.pages[dst].as_ref().expect("made above");
+        let groups = params.brick_space.div_ceil(PACK_BRICKS_GROUP);
+        for part in jobs.chunks(max.max(1) as usize) {
+            let mut p = *params;
+            p.job_count = part.len() as u32;
+            let dims = split_groups(groups, part.len() as u32, max);
+            if dims[1] > max {
+                return Err(BackendError::Invalid(format!(
+                    "pack_bricks: {dims:?} workgroups, more than {max} per dimension"
+                )));
+            }
+            let ubuf = self.init_buffer(
+                "pack params",
+                bytemuck::bytes_of(&p),
+                wgpu::BufferUsages::UNIFORM,
+            );
+            let jbuf = self.init_buffer(
+                "pack jobs",
+                bytemuck::cast_slice(part),
+                wgpu::BufferUsages::STORAGE,
+            );
+            let bind = self.pack_bind([
+                &ubuf,
+                &jbuf,
+                src_page,
+                &w.occupancy,
+                &w.records,
+                scratch,
+                dst_page,
+            ]);
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("pack_bricks"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(&k.bricks);
+            pass.set_bind_group(0, &bind, &[]);
+            if dims.iter().all(|&d| d > 0) {
+                pass.dispatch_workgroups(dims[0], dims[1], dims[2]);
+            }
+        }
+        for &[s, d, n] in occupancy {
+            encoder.copy_buffer_to_buffer(
+                &w.occupancy,
+                s as u64 * 4,
+                dst_occ,
+                d as u64 * 4,
+                n as u64 * 4,
+            );
+        }
+        self.queue().submit([encoder.finish()]);
+        pop_scope(scope, "pack_bricks")?;
+        pop_scope(scope_oom, "pack_bricks (out of memory)")
+    }
+
+    /// The layout's buffers allocated at their exact sizes (records and grid written), the
+    /// destination's used words copied in, the scratch world and the destination dropped.
+    fn pack_install(&mut self, desc: WorldDesc, packed: PackedWorld) -> Result<(), BackendError> {
+        let state = std::mem::take(&mut self.pack);
+        let occ = state
+            .occupancy
+            .ok_or_else(|| BackendError::Invalid("pack_install before pack_begin".into()))?;
+        let page_words = packed.page_words.clone();
+        let occ_words = packed.occupancy_words as u64;
+        if occ_words * 4 > occ.size() {
+            return Err(BackendError::Invalid(format!(
+                "pack_install: {occ_words} occupancy words, the destination holds {}",
+                occ.size() / 4
+            )));
+        }
+        for (p, &words) in page_words.iter().enumerate() {
+            let have = state
+                .pages
+                .get(p)
+                .and_then(Option::as_ref)
+                .map_or(0, |b| b.size() / 4);
+            if words > 0 && (words as u64) > have {
+                return Err(BackendError::Invalid(format!(
+                    "pack_install: page {p} has {words} words, the destination {have}"
+                )));
+            }
+        }
+        // The scratch world goes first (allocate_world drops it), then the exact buffers.
+        let records = packed.records.clone();
+        let bytes = self.allocate_world(desc, packed, &records)?;
+        let scope = self
+            .device()
+            .push_error_scope(wgpu::ErrorFilter::Validation);
+        self.world.as_mut().expect("allocated").device_sparse = true;
+        let w = self.world.as_ref().expect("allocated");
+        let mut encoder = self
+            .device()
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("pack install"),
+            });
+        if occ_words > 0 {
+            encoder.copy_buffer_to_buffer(&occ, 0, &w.occupancy, 0, occ_words * 4);
+        }
+        for (p, &words) in page_words.iter().enumerate() {
+            if let (Some(Some(from)), true) = (state.pages.get(p), words > 0) {
+                encoder.copy_buffer_to_buffer(from, 0, &w.pages[p], 0, words as u64 * 4);
+            }
+        }
+        self.queue().submit([encoder.finish()]);
+        pop_scope(scope, "pack install")?;
+        self.last_pack = None;
+        self.stats.full_uploads += 1;
+        self.stats.last_bytes = bytes;
+        // The destination buffers are dropped here; wgpu keeps them until the copies are done.
+        Ok(())
+    }
+}
