@@ -462,9 +462,10 @@ bool border_hit(__constant FrameUniform* f, const SceneView* view, const Ray* ra
     return true;
 }
 
-// TRACE_NOINLINE (a build option, `ISOTERRA_OCL_OPTIONS=-DTRACE_NOINLINE`) keeps one copy of the
-// traversal as a call instead of one inlined per call site (first-hit, any-hit): the
-// measurement twin of wgpu's `ISOTERRA_SPIRV=noinline`.
+// TRACE_NOINLINE keeps one copy of the traversal as a call instead of one inlined per call site
+// (first-hit, any-hit). The backend defines it on NVIDIA, where it is faster under the register cap
+// (`base_build_options`; `ISOTERRA_OCL_INLINE=1` leaves it out), and anywhere with
+// `ISOTERRA_OCL_OPTIONS=-DTRACE_NOINLINE`; wgpu's `ISOTERRA_SPIRV=noinline` is its twin switch.
 #ifdef TRACE_NOINLINE
 __attribute__((noinline))
 #endif

@@ -438,7 +438,8 @@ impl OclBackend {
         Ok(backend)
     }
 
-    /// Options every variant gets: OpenCL C 1.2, NVIDIA's register cap where offered, and correctly rounded `/` and `sqrt` where the
+    /// Options every variant gets: OpenCL C 1.2, NVIDIA's register cap and the called traversal
+    /// (`TRACE_NOINLINE`) where offered, and correctly rounded `/` and `sqrt` where the
     /// device supports it (the Rust reference rounds both correctly). Never fast-math options.
     /// `ISOTERRA_OCL_OPTIONS` appends its text for profiling (e.g. NVIDIA's `-cl-nv-verbose`, whose
     /// register and spill counts the build log then shows at `-v`, or `-cl-nv-maxrregcount=64`).
@@ -449,6 +450,13 @@ impl OclBackend {
         }
         if self.nv_options {
             s += &format!(" -cl-nv-maxrregcount={NV_MAX_REGISTERS}");
+            // One called copy of the traversal instead of one per call site: under the register
+            // cap it spills less (428 instead of 668 bytes) and the 4K overview ran 1.04x (thesis
+            // walk) / 1.17x (bricks) faster, in two H100 runs (docs/BENCHMARKS.md, 2026-12-24).
+            // `ISOTERRA_OCL_INLINE=1` builds the inlined copies again, for A/B rows.
+            if std::env::var("ISOTERRA_OCL_INLINE").map_or(true, |v| v != "1") {
+                s += " -DTRACE_NOINLINE";
+            }
         }
         if let Ok(extra) = std::env::var("ISOTERRA_OCL_OPTIONS") {
             s += " ";

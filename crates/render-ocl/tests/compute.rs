@@ -150,16 +150,7 @@ fn pack_cl_mirrors_its_twins() {
     for name in ["float load_sample(", "uint per_word(", "float decode("] {
         assert!(!f.text.contains(name), "pack.cl redefines `{name}`");
     }
-    for (ln, line) in f.text.lines().enumerate() {
-        let code = line.split("//").next().unwrap_or("");
-        assert!(!code.contains("while"), "pack.cl:{}: `while`", ln + 1);
-        if code.contains("for (") {
-            let bounded = ["< OCC_BRICK_WORDS", "< end", "< PACK_GROUP", "< pw"]
-                .iter()
-                .any(|b| code.contains(b));
-            assert!(bounded, "pack.cl:{}: unbounded loop", ln + 1);
-        }
-    }
+    // Every loop is bounded: terrain-core's `bounded_loops` test reads every kernel file.
     match std::fs::read_to_string(root.join("shaders/wgsl/pack.wgsl")) {
         Ok(wgsl) => {
             for name in ["fn pack_table(", "fn pack_bricks("] {
