@@ -182,10 +182,45 @@ typedef struct RayCounts {
 } RayCounts;
 
 // A point of the unit disc, uniform in area: radius sqrt(u1), angle 2 pi u2.
+float2 turn_cos_sin(float t);
+
 float2 disc_point(float2 u) {
     float r = sqrt(u.x);
-    float phi = 6.2831855f * u.y;
-    return (float2)(r * cos(phi), r * sin(phi));
+    float2 cs = turn_cos_sin(u.y);
+    return (float2)(r * cs.x, r * cs.y);
+}
+
+// (cos 2 pi t, sin 2 pi t) for t in [0, 1) (reference `turn_cos_sin`): the quadrant, then Taylor
+// polynomials in x = pi/2 f (contraction is off in these sources: every product is rounded).
+float2 turn_cos_sin(float t) {
+    float t4 = 4.0f * t;
+    uint q = min((uint)floor(t4), 3u);
+    float f = t4 - (float)q;
+    float x = f * 1.5707964f;
+    float x2 = x * x;
+    float ps = -2.5052108e-8f;
+    ps = 2.7557319e-6f + ps * x2;
+    ps = -1.984127e-4f + ps * x2;
+    ps = 8.333334e-3f + ps * x2;
+    ps = -1.6666667e-1f + ps * x2;
+    float sn = x + (x * x2) * ps;
+    float pc = 2.0876756e-9f;
+    pc = -2.755732e-7f + pc * x2;
+    pc = 2.4801588e-5f + pc * x2;
+    pc = -1.3888889e-3f + pc * x2;
+    pc = 4.1666668e-2f + pc * x2;
+    pc = -0.5f + pc * x2;
+    float cs = 1.0f + x2 * pc;
+    if (q == 0u) {
+        return (float2)(cs, sn);
+    }
+    if (q == 1u) {
+        return (float2)(-sn, cs);
+    }
+    if (q == 2u) {
+        return (float2)(-cs, -sn);
+    }
+    return (float2)(sn, -cs);
 }
 
 // Two unit vectors making an orthonormal basis with unit `n` (Duff et al. 2017).

@@ -185,8 +185,46 @@ struct RayCounts {
 // A point of the unit disc, uniform in area: radius sqrt(u1), angle 2 pi u2.
 fn disc_point(u: vec2<f32>) -> vec2<f32> {
     let r = sqrt_rn(u.x);
-    let phi = 6.2831855f * u.y;
-    return vec2<f32>(r * cos(phi), r * sin(phi));
+    let cs = turn_cos_sin(u.y);
+    return vec2<f32>(r * cs.x, r * cs.y);
+}
+
+// (cos 2 pi t, sin 2 pi t) for t in [0, 1) (reference `turn_cos_sin`): the quadrant, then Taylor
+// polynomials in x = pi/2 f, each product rounded before its sum. The built-in cos/sin are not
+// correctly rounded on every driver (NVIDIA's Vulkan), so the bits are computed here.
+fn turn_cos_sin(t: f32) -> vec2<f32> {
+    let t4 = 4.0f * t; // fma-safe: exact (a power of two)
+    let q = min(u32(floor(t4)), 3u);
+    let f = t4 - f32(q);
+    let x = exact(f * 1.5707964f);
+    let x2 = exact(x * x);
+    var ps = -2.5052108e-8f;
+    ps = 2.7557319e-6f + exact(ps * x2);
+    ps = -1.984127e-4f + exact(ps * x2);
+    ps = 8.333334e-3f + exact(ps * x2);
+    ps = -1.6666667e-1f + exact(ps * x2);
+    let sn = x + exact(exact(x * x2) * ps);
+    var pc = 2.0876756e-9f;
+    pc = -2.755732e-7f + exact(pc * x2);
+    pc = 2.4801588e-5f + exact(pc * x2);
+    pc = -1.3888889e-3f + exact(pc * x2);
+    pc = 4.1666668e-2f + exact(pc * x2);
+    pc = -0.5f + exact(pc * x2);
+    let cs = 1.0f + exact(x2 * pc);
+    switch q {
+        case 0u: {
+            return vec2<f32>(cs, sn);
+        }
+        case 1u: {
+            return vec2<f32>(-sn, cs);
+        }
+        case 2u: {
+            return vec2<f32>(-cs, -sn);
+        }
+        default: {
+            return vec2<f32>(sn, -cs);
+        }
+    }
 }
 
 // Two unit vectors making an orthonormal basis with unit `n` (Duff et al. 2017).

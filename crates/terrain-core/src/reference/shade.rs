@@ -203,11 +203,44 @@ pub struct RayCounts {
     pub reflect_rays: u32,
 }
 
-/// A point of the unit disc, uniform in area: radius `sqrt(u1)`, angle `2π u2`.
+/// `(cos 2πt, sin 2πt)` for `t` in `[0, 1)`: the quadrant, then Taylor polynomials of degree 12
+/// and 11 in `x = π/2 · f` (`f` the fraction of the quadrant; error below 2e-7), each product
+/// rounded before the sum it feeds. A driver's `cos`/`sin` need not be correctly rounded (NVIDIA's
+/// Vulkan ones are not: AO rays then leave in other directions and a few cave pixels differ by up to
+/// 17 levels from the CPU, H100 2026-12-24), so the twins compute these bits themselves.
+pub fn turn_cos_sin(t: f32) -> (f32, f32) {
+    let t4 = 4.0 * t;
+    let q = (t4.floor() as u32).min(3);
+    // Exact: `4t` and the quadrant share their leading bits.
+    let f = t4 - q as f32;
+    let x = f * core::f32::consts::FRAC_PI_2;
+    let x2 = x * x;
+    let mut ps = -2.5052108e-8f32;
+    ps = 2.7557319e-6 + ps * x2;
+    ps = -1.984127e-4 + ps * x2;
+    ps = 8.333334e-3 + ps * x2;
+    ps = -1.6666667e-1 + ps * x2;
+    let sin = x + (x * x2) * ps;
+    let mut pc = 2.0876756e-9f32;
+    pc = -2.755732e-7 + pc * x2;
+    pc = 2.4801588e-5 + pc * x2;
+    pc = -1.3888889e-3 + pc * x2;
+    pc = 4.1666668e-2 + pc * x2;
+    pc = -0.5 + pc * x2;
+    let cos = 1.0 + x2 * pc;
+    match q {
+        0 => (cos, sin),
+        1 => (-sin, cos),
+        2 => (-cos, -sin),
+        _ => (sin, -cos),
+    }
+}
+
+/// A point of the unit disc, uniform in area: radius `sqrt(u1)`, angle `2π u2` (`u2` in `[0, 1)`).
 pub fn disc_point(u1: f32, u2: f32) -> (f32, f32) {
     let r = u1.sqrt();
-    let phi = core::f32::consts::TAU * u2;
-    (r * phi.cos(), r * phi.sin())
+    let (c, s) = turn_cos_sin(u2);
+    (r * c, r * s)
 }
 
 /// Two unit vectors that make an orthonormal basis with the unit vector `n` (Duff et al. 2017,
@@ -555,4 +588,28 @@ pub fn shade_primary(
 pub fn pack_rgba8(c: Vec3) -> u32 {
     let q = |x: f32| (0.5 + 255.0 * x.clamp(0.0, 1.0)).floor() as u32;
     q(c.x) | (q(c.y) << 8) | (q(c.z) << 16) | (255 << 24)
+}
+
+#[cfg(test)]
+mod tests {
+    /// `turn_cos_sin` is within 2e-7 of the f64 functions over the whole turn, including the
+    /// quadrant seams, and continuous across them.
+    #[test]
+    fn turn_cos_sin_is_accurate_over_the_turn() {
+        let mut worst = 0.0f64;
+        for i in 0..=(1u32 << 16) {
+            let t = (i as f32 / 65536.0).min(1.0 - f32::EPSILON / 2.0);
+            let (c, s) = super::turn_cos_sin(t);
+            let a = std::f64::consts::TAU * t as f64;
+            worst = worst
+                .max((c as f64 - a.cos()).abs())
+                .max((s as f64 - a.sin()).abs());
+        }
+        assert!(worst < 2e-7, "worst error {worst:e}");
+        // A wrong quadrant or sign is off by ~1, not 1e-7.
+        let (c, s) = super::turn_cos_sin(0.375);
+        assert!(
+            (c + std::f32::consts::FRAC_1_SQRT_2).abs() < 1e-6 && (s - 0.70710677).abs() < 1e-6
+        );
+    }
 }
