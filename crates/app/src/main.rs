@@ -690,13 +690,32 @@ fn run(cmd: Cmd) -> Result<()> {
                 let world = scene.build_world()?;
                 be.upload_world_as(&world, storage)?;
                 scene.frame(&world, w, h)
+            } else if storage == Storage::Sparse
+                && world_file.is_none()
+                && be.pack_device().is_some()
+            {
+                // Generated and packed on the device: only the chunks' headers come back.
+                let spec = scene.gen_spec();
+                let dev = be.pack_device().expect("checked above");
+                let pack = terrain_core::sparse::device_generate_sparse(dev, &spec)?;
+                log::info!(
+                    "sparse storage packed on the device: {} chunks in {} strips, {:.1} MiB of samples ({:.1} % of bricks stored), {} on the device",
+                    pack.chunks,
+                    pack.strips,
+                    pack.sparse.words as f64 * 4.0 / (1 << 20) as f64,
+                    100.0 * pack.sparse.stored as f64 / pack.sparse.bricks.max(1) as f64,
+                    be.gpu_memory_bytes()
+                        .map_or("?".into(), |b| format!("{:.1} MiB", b as f64 / (1 << 20) as f64))
+                );
+                scene.frame(&spec, w, h)
             } else {
                 let ms = doc.sync_with_progress(be.as_mut())?;
                 if let Some(ms) = ms {
                     log::info!("world generated on the device: {ms:.2} ms of kernels");
                 }
                 if storage == Storage::Sparse {
-                    // Sparse regions are packed on the host from the generated world.
+                    // Sparse regions are packed on the host from the generated world (the CPU
+                    // backend; GPU backends pack on the device, above).
                     let dense = be.gpu_memory_bytes();
                     let coords = doc.coords();
                     doc.ensure_host(be.as_mut(), &coords)?;
