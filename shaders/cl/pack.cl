@@ -130,9 +130,11 @@ __kernel __attribute__((reqd_work_group_size(PACK_GROUP, 1, 1))) void pack_table
     uint fs = first_solid;
     uint has_air = fa != 0xFFFFFFFFu ? 1u : 0u;
     uint has_solid = fs != 0xFFFFFFFFu ? 1u : 0u;
-    uint air_at = total;
-    uint solid_at = total + has_air * bw;
-    uint base = total + (has_air + has_solid) * bw;
+    // A brick's block: its occupancy words, then its samples (the entry points at the samples).
+    uint bk = bw + OCC_BRICK_WORDS;
+    uint air_at = total + OCC_BRICK_WORDS;
+    uint solid_at = total + has_air * bk + OCC_BRICK_WORDS;
+    uint base = total + (has_air + has_solid) * bk;
     // This work-item's bricks' entries (exclusive prefix: its inclusive sum minus its own count).
     uint k = scan[lid] - c.x;
     uint t0 = job.w;
@@ -144,7 +146,7 @@ __kernel __attribute__((reqd_work_group_size(PACK_GROUP, 1, 1))) void pack_table
             float v = load_sample(samples, p->prec, job.y, i);
             entry = v >= p->iso ? solid_at : air_at;
         } else {
-            entry = base + k * bw;
+            entry = base + k * bk + OCC_BRICK_WORDS;
             k += 1u;
         }
         scratch[t0 + b] = entry;
@@ -155,7 +157,7 @@ __kernel __attribute__((reqd_work_group_size(PACK_GROUP, 1, 1))) void pack_table
     uint h = t0 + total;
     uint air_bits = has_air != 0u ? raw_bits(p->prec, samples, job.y, brick_vertex(nb, n, fa, (uint3)(0u, 0u, 0u))) : 0u;
     uint solid_bits = has_solid != 0u ? raw_bits(p->prec, samples, job.y, brick_vertex(nb, n, fs, (uint3)(0u, 0u, 0u))) : 0u;
-    scratch[h + PACK_H_WORDS] = base + stored * bw;
+    scratch[h + PACK_H_WORDS] = base + stored * bk;
     scratch[h + PACK_H_STORED] = stored;
     scratch[h + PACK_H_KIND] = records[job.x].kind;
     scratch[h + PACK_H_Y_MIN] = records[job.x].y_min;
@@ -188,11 +190,11 @@ uint brick_word(__global const PackParams* p, uint i, bool uniform, uint bits,
 }
 
 // Global id 0: t in 0..brick_space; global id 1: the job. Copies table word t, writes word t of
-// the constant bricks, and word t % brick_words of brick t / brick_words if that brick is stored,
-// into `dst` at job.z.
+// the constant bricks' blocks, and word t % block of brick t / block's block if that brick is
+// stored (its occupancy words from `occupancy` at job.w, then its samples), into `dst` at job.z.
 __kernel void pack_bricks(__global const PackParams* p, __global const uint* jobs,
-                          __global const uint* samples, __global const uint* scratch,
-                          __global uint* dst) {
+                          __global const uint* samples, __global const uint* occupancy,
+                          __global const uint* scratch, __global uint* dst) {
     uint t = (uint)get_global_id(0);
     uint job_index = (uint)get_global_id(1);
     if (t >= p->brick_space || job_index >= p->job_count) {
@@ -201,7 +203,7 @@ __kernel void pack_bricks(__global const PackParams* p, __global const uint* job
     uint4 job = vload4(job_index, jobs);
     uint nb = p->bricks_per_edge;
     uint total = nb * nb * nb;
-    uint bw = p->brick_words;
+    uint bk = p->brick_words + OCC_BRICK_WORDS;
     uint s0 = job.y;
     uint d0 = job.z;
     uint h = s0 + total;
@@ -211,19 +213,28 @@ __kernel void pack_bricks(__global const PackParams* p, __global const uint* job
     if (t < total) {
         dst[d0 + t] = scratch[s0 + t];
     }
-    if (t < 2u * bw) {
-        uint c = t / bw;
+    if (t < 2u * bk) {
+        uint c = t / bk;
+        uint i = t % bk;
         if (((flags >> c) & 1u) == 1u) {
-            uint at = total + c * has_air * bw;
-            uint bits = scratch[h + PACK_H_AIR_BITS + c];
-            dst[d0 + at + t % bw] = brick_word(p, t % bw, true, bits, samples, 0u, 0u);
+            // A constant brick has no set bit.
+            uint word = 0u;
+            if (i >= OCC_BRICK_WORDS) {
+                word = brick_word(p, i - OCC_BRICK_WORDS, true, scratch[h + PACK_H_AIR_BITS + c],
+                                  samples, 0u, 0u);
+            }
+            dst[d0 + total + c * has_air * bk + i] = word;
         }
     }
-    uint b = t / bw;
+    uint b = t / bk;
     uint entry = scratch[s0 + b];
-    uint base = total + (has_air + has_solid) * bw;
+    uint base = total + (has_air + has_solid) * bk;
     if (entry >= base) {
-        uint i = t % bw;
-        dst[d0 + entry + i] = brick_word(p, i, false, 0u, samples, job.x, b);
+        // `entry` points at the samples; the block starts OCC_BRICK_WORDS before.
+        uint i = t % bk;
+        uint word = i < OCC_BRICK_WORDS
+            ? occupancy[job.w + b * OCC_BRICK_WORDS + i]
+            : brick_word(p, i - OCC_BRICK_WORDS, false, 0u, samples, job.x, b);
+        dst[d0 + entry - OCC_BRICK_WORDS + i] = word;
     }
 }

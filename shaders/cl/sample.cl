@@ -99,6 +99,14 @@ void load_corners(const SceneView* view, const ChunkRecord* rec, uint n, uint pr
 // Whether occupancy brick `b` (4^3 cells) of chunk `rec` holds no set bit: no surface, and in sparse
 // storage a flag instead of samples.
 bool brick_empty(const SceneView* view, const ChunkRecord* rec, uint n, uint3 b) {
+#ifdef SPARSE
+    if (rec->storage == STORAGE_SPARSE) {
+        // A sparse brick's two words sit just before its samples (layout: sparse.rs).
+        __global const uint* page = sample_page(view, rec->sample_page);
+        uint sw = brick_base(view, rec, n, b) - OCC_BRICK_WORDS;
+        return (page[sw] | page[sw + 1u]) == 0u;
+    }
+#endif
     uint nb = (n + 3u) >> 2;
     uint w = rec->occ_offset + OCC_BRICK_WORDS * (b.x + nb * (b.y + nb * b.z));
     return (view->occupancy[w] | view->occupancy[w + 1u]) == 0u;
@@ -114,6 +122,13 @@ uint occ_bit_index(uint n, uint3 c) {
 // Occupancy bit of cell `c` (layout: occupancy.rs).
 bool occupancy_bit(const SceneView* view, const ChunkRecord* rec, uint n, uint3 c) {
     uint i = occ_bit_index(n, c);
+#ifdef SPARSE
+    if (rec->storage == STORAGE_SPARSE) {
+        __global const uint* page = sample_page(view, rec->sample_page);
+        uint sw = brick_base(view, rec, n, c >> 2) - OCC_BRICK_WORDS + ((i & 63u) >> 5);
+        return ((page[sw] >> (i & 31u)) & 1u) == 1u;
+    }
+#endif
     uint w = view->occupancy[rec->occ_offset + (i >> 5)];
     return ((w >> (i & 31u)) & 1u) == 1u;
 }

@@ -124,6 +124,14 @@ float axis_f(float3 v, uint a) {
 // The two occupancy words of brick `b` of chunk `rec` (the 64 bits of its 4^3 cells, layout
 // occupancy.rs).
 uint2 brick_words(const SceneView* view, const ChunkRecord* rec, uint n, uint3 b) {
+#ifdef SPARSE
+    if (rec->storage == STORAGE_SPARSE) {
+        // A sparse brick's two words sit just before its samples (layout: sparse.rs).
+        __global const uint* page = sample_page(view, rec->sample_page);
+        uint sw = brick_base(view, rec, n, b) - OCC_BRICK_WORDS;
+        return (uint2)(page[sw], page[sw + 1u]);
+    }
+#endif
     uint nb = (n + 3u) / 4u;
     uint w = rec->occ_offset + OCC_BRICK_WORDS * (b.x + nb * (b.y + nb * b.z));
     return (uint2)(view->occupancy[w], view->occupancy[w + 1u]);

@@ -174,9 +174,11 @@ fn pack_table(
     let bw = params.brick_words;
     let has_air = select(0u, 1u, fa != NONE);
     let has_solid = select(0u, 1u, fs != NONE);
-    let air_at = total;
-    let solid_at = total + has_air * bw;
-    let base = total + (has_air + has_solid) * bw;
+    // A brick's block: its occupancy words, then its samples (the entry points at the samples).
+    let bk = bw + OCC_BRICK_WORDS;
+    let air_at = total + OCC_BRICK_WORDS;
+    let solid_at = total + has_air * bk + OCC_BRICK_WORDS; // fma-safe: integer
+    let base = total + (has_air + has_solid) * bk; // fma-safe: integer
     // Phase 2: this invocation's bricks' entries.
     let t0 = job.w;
     var k = prefix;
@@ -187,7 +189,7 @@ fn pack_table(
             let v = load_sample(job.y, brick_vertex(b, vec3<u32>(0u)));
             entry = select(air_at, solid_at, v >= params.iso);
         } else {
-            entry = base + k * bw;
+            entry = base + k * bk + OCC_BRICK_WORDS; // fma-safe: integer
             k += 1u;
         }
         scratch[t0 + b] = entry;
@@ -206,7 +208,7 @@ fn pack_table(
     if (fs != NONE) {
         solid_bits = raw_bits(job.y, brick_vertex(fs, vec3<u32>(0u)));
     }
-    scratch[h + PACK_H_WORDS] = base + stored * bw;
+    scratch[h + PACK_H_WORDS] = base + stored * bk; // fma-safe: integer
     scratch[h + PACK_H_STORED] = stored;
     scratch[h + PACK_H_KIND] = r.kind;
     scratch[h + PACK_H_Y_MIN] = r.y_min;
@@ -257,7 +259,7 @@ fn pack_bricks(
     let job = jobs[ji];
     let nb = params.bricks_per_edge;
     let total = nb * nb * nb;
-    let bw = params.brick_words;
+    let bk = params.brick_words + OCC_BRICK_WORDS;
     let s0 = job.y;
     let d0 = job.z;
     let h = s0 + total;
@@ -267,19 +269,30 @@ fn pack_bricks(
     if (t < total) {
         dst[d0 + t] = scratch[s0 + t];
     }
-    if (t < 2u * bw) {
-        let c = t / bw;
+    if (t < 2u * bk) {
+        let c = t / bk;
+        let i = t % bk;
         if (((flags >> c) & 1u) == 1u) {
-            let at = total + c * has_air * bw;
-            let bits = scratch[h + PACK_H_AIR_BITS + c];
-            dst[d0 + at + t % bw] = brick_word(t % bw, true, bits, 0u, 0u);
+            // A constant brick has no set bit.
+            var word = 0u;
+            if (i >= OCC_BRICK_WORDS) {
+                word = brick_word(i - OCC_BRICK_WORDS, true, scratch[h + PACK_H_AIR_BITS + c], 0u, 0u);
+            }
+            dst[d0 + total + c * has_air * bk + i] = word; // fma-safe: integer
         }
     }
-    let b = t / bw;
+    let b = t / bk;
     let entry = scratch[s0 + b];
-    let base = total + (has_air + has_solid) * bw;
+    let base = total + (has_air + has_solid) * bk; // fma-safe: integer
     if (entry >= base) {
-        let i = t % bw;
-        dst[d0 + entry + i] = brick_word(i, false, 0u, b, job.x);
+        // `entry` points at the samples; the block starts OCC_BRICK_WORDS before.
+        let i = t % bk;
+        var word = 0u;
+        if (i < OCC_BRICK_WORDS) {
+            word = occupancy[job.w + b * OCC_BRICK_WORDS + i]; // fma-safe: integer
+        } else {
+            word = brick_word(i - OCC_BRICK_WORDS, false, 0u, b, job.x);
+        }
+        dst[d0 + entry - OCC_BRICK_WORDS + i] = word;
     }
 }

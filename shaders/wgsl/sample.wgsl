@@ -194,6 +194,13 @@ fn load_corners(rec: ChunkRecord, n: u32, prec: u32, c: vec3<u32>) -> array<f32,
 // Whether occupancy brick `b` (4^3 cells) of chunk `rec` holds no set bit: no surface, and in
 // sparse storage a flag instead of samples.
 fn brick_empty(rec: ChunkRecord, n: u32, b: vec3<u32>) -> bool {
+#ifdef SPARSE
+    if (rec.storage == STORAGE_SPARSE) {
+        // A sparse brick's two words sit just before its samples (layout: sparse.rs).
+        let sw = brick_base(rec, n, b) - OCC_BRICK_WORDS;
+        return (page_word(rec.sample_page, sw) | page_word(rec.sample_page, sw + 1u)) == 0u;
+    }
+#endif
     let nb = (n + 3u) >> 2u;
     let w = rec.occ_offset + OCC_BRICK_WORDS * (b.x + nb * (b.y + nb * b.z)); // fma-safe: integer
     return (occupancy[w] | occupancy[w + 1u]) == 0u;
@@ -210,6 +217,12 @@ fn occ_bit_index(n: u32, c: vec3<u32>) -> u32 {
 // Occupancy bit of cell `c` (layout: occupancy.rs).
 fn occupancy_bit(rec: ChunkRecord, n: u32, c: vec3<u32>) -> bool {
     let i = occ_bit_index(n, c);
+#ifdef SPARSE
+    if (rec.storage == STORAGE_SPARSE) {
+        let sw = brick_base(rec, n, c >> vec3<u32>(2u)) - OCC_BRICK_WORDS + ((i & 63u) >> 5u);
+        return ((page_word(rec.sample_page, sw) >> (i & 31u)) & 1u) == 1u;
+    }
+#endif
     let w = occupancy[rec.occ_offset + (i >> 5u)];
     return ((w >> (i & 31u)) & 1u) == 1u;
 }

@@ -139,6 +139,13 @@ fn dda_step_axis(t: vec3<f32>) -> u32 {
 // The two occupancy words of brick `b` of chunk `rec` (the 64 bits of its 4^3 cells, layout
 // occupancy.rs).
 fn brick_words(rec: ChunkRecord, n: u32, b: vec3<u32>) -> vec2<u32> {
+#ifdef SPARSE
+    if (rec.storage == STORAGE_SPARSE) {
+        // A sparse brick's two words sit just before its samples (layout: sparse.rs).
+        let sw = brick_base(rec, n, b) - OCC_BRICK_WORDS;
+        return vec2<u32>(page_word(rec.sample_page, sw), page_word(rec.sample_page, sw + 1u));
+    }
+#endif
     let nb = (n + 3u) / 4u;
     let w = rec.occ_offset + OCC_BRICK_WORDS * (b.x + nb * (b.y + nb * b.z)); // fma-safe: integer
     return vec2<u32>(occupancy[w], occupancy[w + 1u]);

@@ -257,7 +257,7 @@ impl OclCompute {
         // (params, jobs, samples, occupancy, records, scratch) and (params, jobs, samples,
         // scratch, destination page).
         let pack_table = buffers(PACK_TABLE_KERNEL, 6)?;
-        let pack_bricks = buffers(PACK_BRICKS_KERNEL, 5)?;
+        let pack_bricks = buffers(PACK_BRICKS_KERNEL, 6)?;
         Ok(OclCompute {
             queue,
             max_alloc_words: backend.device_page_words(),

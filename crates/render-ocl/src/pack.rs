@@ -88,12 +88,12 @@ impl OclCompute {
     }
 
     /// Enqueues `pack_bricks` over `brick_space` (padded to `PACK_BRICKS_GROUP`) × `job_count`
-    /// jobs; `args` are (params, jobs, samples, scratch, destination page). Contract as
+    /// jobs; `args` are (params, jobs, samples, occupancy, scratch, destination page). Contract as
     /// [`OclCompute::enqueue_pack_table`], with the scratch holding every job's table and header
     /// and the destination room for every job's region at its destination offset.
     pub(crate) fn enqueue_pack_bricks(
         &self,
-        args: [&Buffer<u32>; 5],
+        args: [&Buffer<u32>; 6],
         brick_space: usize,
         job_count: usize,
     ) -> Result<Event, BackendError> {
@@ -300,7 +300,14 @@ impl PackDevice for OclBackend {
                 )));
             }
             let _bricks = compute.enqueue_pack_bricks(
-                [&pbuf, &jbuf, w.samples.page(src), scratch, dst_page],
+                [
+                    &pbuf,
+                    &jbuf,
+                    w.samples.page(src),
+                    &w.occupancy,
+                    scratch,
+                    dst_page,
+                ],
                 p.brick_space as usize,
                 jobs.len(),
             )?;

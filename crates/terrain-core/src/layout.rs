@@ -619,7 +619,8 @@ shared_struct! {
         /// Bricks per chunk edge (`nb`) and words of one stored brick.
         pub bricks_per_edge: u32,
         pub brick_words: u32,
-        /// Invocations of `pack_bricks` per job: `nb³ · brick_words`.
+        /// Invocations of `pack_bricks` per job: `nb³ · (OCC_BRICK_WORDS + brick_words)` (a
+        /// brick's block: its occupancy words, then its samples).
         pub brick_space: u32,
         pub _pad0: u32,
     }

@@ -237,14 +237,17 @@ impl PackedWorld {
             if let ChunkData::Dense { samples, occupancy } = &chunk.data {
                 r.y_min = occupancy.y_min;
                 r.y_max = occupancy.y_max;
-                r.occ_offset = occ as u32;
-                occ += occupancy.words.len();
                 let words = match regions.get(i).and_then(Option::as_ref) {
+                    // A sparse region holds its stored bricks' bits (layout: `sparse.rs`).
                     Some((region, _)) => {
                         r.storage = STORAGE_SPARSE;
                         region.len()
                     }
-                    None => samples.len(),
+                    None => {
+                        r.occ_offset = occ as u32;
+                        occ += occupancy.words.len();
+                        samples.len()
+                    }
                 };
                 match policy {
                     PagePolicy::PerChunk => {
@@ -307,6 +310,9 @@ impl PackedWorld {
     pub fn occupancy(&self, world: &World) -> Vec<u32> {
         let mut out = vec![0u32; self.occupancy_words.max(1)];
         for (r, c) in self.records.iter().zip(&self.coords) {
+            if r.storage == STORAGE_SPARSE {
+                continue;
+            }
             if let Some(ChunkData::Dense { occupancy, .. }) = world.chunk(*c).map(|c| &c.data) {
                 let o = r.occ_offset as usize;
                 out[o..o + occupancy.words.len()].copy_from_slice(&occupancy.words);

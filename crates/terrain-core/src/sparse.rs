@@ -14,9 +14,15 @@
 //! - `[0, nb³)`: the table, entry `bx + nb·(by + nb·bz)` = word offset (from the region's start) of
 //!   the brick's samples;
 //! - the air constant brick, if any brick is air; the solid constant brick, if any is solid;
-//! - the stored bricks in table order, `words_for(precision, 125)` words each, sample
-//!   `lx + 5·(ly + 5·lz)` at vertex `4·b + l` (clamped to `n` in the last brick of a chunk whose
-//!   size is not a multiple of 4; those samples belong to no cell and are never read).
+//! - the stored bricks in table order;
+//!
+//! every brick (constant or stored) a block of `OCC_BRICK_WORDS` occupancy words — the brick's 64
+//! bits as `occupancy.rs` lays them out, zero for the constant bricks — followed by its
+//! `words_for(precision, 125)` sample words (the table entry points at the samples, the bits sit
+//! just before them), sample `lx + 5·(ly + 5·lz)` at vertex `4·b + l` (clamped to `n` in the last
+//! brick of a chunk whose size is not a multiple of 4; those samples belong to no cell and are
+//! never read). A sparse chunk keeps no words in the occupancy buffer: its bits are only those of
+//! its stored bricks (2 words each instead of 2 per brick).
 //!
 //! What the renderer sees is the dense chunk's: cells with surface read their own stored samples,
 //! cells of a flagged brick read values of the right side (so a walk without occupancy finds no
@@ -57,9 +63,14 @@ fn put_raw(p: Precision, words: &mut [u32], i: usize, bits: u32) {
     }
 }
 
-/// Words of one stored brick.
+/// Sample words of one stored brick.
 pub fn brick_words(p: Precision) -> usize {
     words_for(p, SPARSE_BRICK_SAMPLES as usize)
+}
+
+/// Words of one brick's block in a region: its occupancy words, then its samples.
+pub fn block_words(p: Precision) -> usize {
+    OCC_BRICK_WORDS as usize + brick_words(p)
 }
 
 /// Whether brick `b` (index `bx + nb·(by + nb·bz)`) holds no surface.
@@ -94,6 +105,7 @@ pub fn pack(desc: &WorldDesc, samples: &[u32], occ: &Occupancy) -> (Vec<u32>, Sp
     let nb = bricks_per_edge(n);
     let bricks = (nb * nb * nb) as usize;
     let bw = brick_words(p);
+    let occ_w = OCC_BRICK_WORDS as usize;
     let vertex = |b: [u32; 3], l: [u32; 3]| -> usize {
         let v = |a: usize| (b[a] * SPARSE_BRICK + l[a]).min(n) as usize;
         v(0) + s * (v(1) + s * v(2))
@@ -118,7 +130,7 @@ pub fn pack(desc: &WorldDesc, samples: &[u32], occ: &Occupancy) -> (Vec<u32>, Sp
     for solid in [false, true] {
         if let Some(b) = side.iter().position(|s| *s == Some(solid)) {
             let bits = raw(p, samples, vertex(coords(b), [0; 3]));
-            let at = out.len();
+            let at = out.len() + occ_w;
             out.resize(at + bw, 0);
             for i in 0..SPARSE_BRICK_SAMPLES as usize {
                 put_raw(p, &mut out[at..], i, bits);
@@ -126,13 +138,14 @@ pub fn pack(desc: &WorldDesc, samples: &[u32], occ: &Occupancy) -> (Vec<u32>, Sp
             constant[solid as usize] = Some(at as u32);
         }
     }
-    out.reserve(stored * bw);
+    out.reserve(stored * (occ_w + bw));
     for b in 0..bricks {
         let entry = match side[b] {
             Some(solid) => constant[solid as usize].expect("made above"),
             None => {
-                let at = out.len();
+                let at = out.len() + occ_w;
                 out.resize(at + bw, 0);
+                out[at - occ_w..at].copy_from_slice(&occ.words[b * occ_w..(b + 1) * occ_w]);
                 let bc = coords(b);
                 for lz in 0..EDGE {
                     for ly in 0..EDGE {
@@ -182,9 +195,10 @@ pub trait PackDevice {
     /// Starts a destination of `occupancy_words` occupancy words (pages are made as `pack_copy`
     /// first names them, `pack_page_words` words each).
     fn pack_begin(&mut self, occupancy_words: usize) -> Result<(), BackendError>;
-    /// Runs `pack_bricks` from scratch page `src` into destination page `dst` for `jobs`, and
-    /// copies `(scratch word, destination word, words)` ranges of occupancy from the scratch
-    /// world into the destination (queued, not waited for).
+    /// Runs `pack_bricks` from scratch page `src` (and the scratch world's occupancy words, which
+    /// the regions carry) into destination page `dst` for `jobs`, and copies `(scratch word,
+    /// destination word, words)` ranges of occupancy from the scratch world into the destination
+    /// (none with the current layout; queued, not waited for).
     fn pack_copy(
         &mut self,
         params: &PackParams,
@@ -262,7 +276,6 @@ pub fn device_generate_sparse(
     let max_page_words = dev.pack_page_words();
     let (_, per_page) = crate::resident::slot_capacity(&desc, max_page_words)?;
     let coords = spec.coords();
-    let occ_words = crate::resident::occ_words(desc.chunk_size) as usize;
     let n = desc.chunk_size as i32;
     let mut report = DevicePack {
         chunks: coords.len(),
@@ -273,8 +286,8 @@ pub fn device_generate_sparse(
     let mut grid = vec![NO_CHUNK; (gw * gd) as usize];
     let mut records: Vec<ChunkRecord> = Vec::with_capacity(coords.len());
     let mut pages: Vec<usize> = Vec::new();
-    let mut occ = 0usize;
-    dev.pack_begin(coords.len() * occ_words)?;
+    // The regions hold their bricks' occupancy bits: the occupancy buffer stays empty.
+    dev.pack_begin(0)?;
     for strip in strips(spec, per_page) {
         report.strips += 1;
         match dev.pack_generate(&strip)? {
@@ -298,7 +311,7 @@ pub fn device_generate_sparse(
         let headers = dev.pack_tables(&params, 0, &jobs)?;
         report.words_read_back += headers.len();
         // Placement, then one `pack_copy` per destination page the strip reaches.
-        let mut copies: Vec<(usize, [u32; 4], [u32; 3])> = Vec::new();
+        let mut copies: Vec<(usize, [u32; 4])> = Vec::new();
         for (i, (c, sr)) in scratch.coords.iter().zip(&scratch.records).enumerate() {
             let h = &headers[i * PACK_HEADER_WORDS as usize..(i + 1) * PACK_HEADER_WORDS as usize];
             let mut r = ChunkRecord {
@@ -311,7 +324,7 @@ pub fn device_generate_sparse(
                 let words = h[PACK_H_WORDS as usize] as usize;
                 r.y_min = h[PACK_H_Y_MIN as usize];
                 r.y_max = h[PACK_H_Y_MAX as usize];
-                r.occ_offset = occ as u32;
+                // The bits travel inside the region (layout above): no occupancy words.
                 r.storage = STORAGE_SPARSE;
                 if words > max_page_words {
                     return Err(PackError::ChunkTooLarge {
@@ -336,10 +349,8 @@ pub fn device_generate_sparse(
                 pages[page] += words;
                 copies.push((
                     page,
-                    [sr.sample_offset, jobs[i][3], r.sample_offset, 0],
-                    [sr.occ_offset, occ as u32, occ_words as u32],
+                    [sr.sample_offset, jobs[i][3], r.sample_offset, sr.occ_offset],
                 ));
-                occ += occ_words;
                 report.dense_chunks += 1;
                 report.sparse += SparseStats {
                     bricks: params.bricks_per_edge.pow(3) as usize,
@@ -356,9 +367,8 @@ pub fn device_generate_sparse(
             let page = copies[k].0;
             let end = k + copies[k..].iter().take_while(|c| c.0 == page).count();
             let jobs: Vec<[u32; 4]> = copies[k..end].iter().map(|c| c.1).collect();
-            let occ: Vec<[u32; 3]> = copies[k..end].iter().map(|c| c.2).collect();
             let params = crate::reference::pack::pack_params(&desc, jobs.len() as u32);
-            dev.pack_copy(&params, 0, page, &jobs, &occ)?;
+            dev.pack_copy(&params, 0, page, &jobs, &[])?;
             k = end;
         }
     }
@@ -368,7 +378,7 @@ pub fn device_generate_sparse(
         grid,
         records,
         coords,
-        occupancy_words: occ,
+        occupancy_words: 0,
         page_words: pages,
         sparse: Vec::new(),
         sparse_stats: report.sparse,

@@ -204,7 +204,7 @@ mod device_pack {
             let (samples, occ, _) = self.scratch.as_ref().unwrap();
             for j in jobs {
                 for t in 0..p.brick_space + 7 {
-                    pack_bricks(p, samples, &self.tables, *j, t, &mut self.pages[dst]);
+                    pack_bricks(p, samples, occ, &self.tables, *j, t, &mut self.pages[dst]);
                 }
             }
             for &[s, d, n] in occupancy {

@@ -47,7 +47,7 @@ pub fn pack_params(desc: &crate::world::WorldDesc, job_count: u32) -> PackParams
         job_count,
         bricks_per_edge: nb,
         brick_words: bw,
-        brick_space: nb * nb * nb * bw,
+        brick_space: nb * nb * nb * (bw + OCC_BRICK_WORDS),
         _pad0: 0,
     }
 }
@@ -123,7 +123,8 @@ pub fn pack_table(
 ) {
     let total = p.bricks_per_edge.pow(3);
     let per = total.div_ceil(PACK_GROUP);
-    let bw = p.brick_words;
+    // A brick's block: its occupancy words, then its samples (layout: `sparse.rs`).
+    let bk = p.brick_words + OCC_BRICK_WORDS;
     // Phase 1 (every invocation), then the workgroup's exclusive scan and minima.
     let counts: Vec<(u32, u32, u32)> = (0..PACK_GROUP)
         .map(|lid| table_counts(p, samples, occupancy, job, lid))
@@ -139,9 +140,9 @@ pub fn pack_table(
     let first_solid = counts.iter().map(|c| c.2).min().unwrap_or(u32::MAX);
     let has_air = (first_air != u32::MAX) as u32;
     let has_solid = (first_solid != u32::MAX) as u32;
-    let air_at = total;
-    let solid_at = total + has_air * bw;
-    let base = total + (has_air + has_solid) * bw;
+    let air_at = total + OCC_BRICK_WORDS;
+    let solid_at = total + has_air * bk + OCC_BRICK_WORDS;
+    let base = total + (has_air + has_solid) * bk;
     // Phase 2 (every invocation): its bricks' entries.
     let prec = precision(p.prec);
     let t0 = job[3] as usize;
@@ -158,7 +159,7 @@ pub fn pack_table(
                 }
             } else {
                 k += 1;
-                base + (k - 1) * bw
+                base + (k - 1) * bk + OCC_BRICK_WORDS
             };
             scratch[t0 + b as usize] = entry;
         }
@@ -173,7 +174,7 @@ pub fn pack_table(
             raw_bits(p, samples, job[1], brick_vertex(p, b, [0; 3]))
         }
     };
-    scratch[h + PACK_H_WORDS as usize] = base + stored * bw;
+    scratch[h + PACK_H_WORDS as usize] = base + stored * bk;
     scratch[h + PACK_H_STORED as usize] = stored;
     scratch[h + PACK_H_KIND as usize] = r.kind;
     scratch[h + PACK_H_Y_MIN as usize] = r.y_min;
@@ -203,11 +204,13 @@ fn brick_word(p: &PackParams, i: u32, bits: impl Fn(u32) -> u32) -> u32 {
 }
 
 /// Invocation `t` (`0..brick_space`) of `pack_bricks` on job `job`: copies table word `t`, writes
-/// word `t` of the constant bricks, and word `t % brick_words` of brick `t / brick_words` if that
-/// brick is stored, into `dst` at `job[2]`.
+/// word `t` of the constant bricks' blocks, and word `t % block` of brick `t / block`'s block if
+/// that brick is stored (its occupancy words from `occupancy` at `job[3]`, then its samples), into
+/// `dst` at `job[2]` (`block` = `OCC_BRICK_WORDS + brick_words`).
 pub fn pack_bricks(
     p: &PackParams,
     samples: &[u32],
+    occupancy: &[u32],
     scratch: &[u32],
     job: [u32; 4],
     t: u32,
@@ -217,7 +220,7 @@ pub fn pack_bricks(
         return;
     }
     let total = p.bricks_per_edge.pow(3);
-    let bw = p.brick_words;
+    let bk = p.brick_words + OCC_BRICK_WORDS;
     let s0 = job[1] as usize;
     let d0 = job[2] as usize;
     let h = s0 + total as usize;
@@ -227,24 +230,36 @@ pub fn pack_bricks(
     if t < total {
         dst[d0 + t as usize] = scratch[s0 + t as usize];
     }
-    if t < 2 * bw {
-        let c = t / bw;
+    if t < 2 * bk {
+        let c = t / bk;
+        let i = t % bk;
         if (flags >> c) & 1 == 1 {
-            let at = total + c * has_air * bw;
-            let bits = scratch[h + (PACK_H_AIR_BITS + c) as usize];
-            dst[d0 + (at + t % bw) as usize] = brick_word(p, t % bw, |_| bits);
+            // A constant brick has no set bit.
+            let at = total + c * has_air * bk + i;
+            let word = if i < OCC_BRICK_WORDS {
+                0
+            } else {
+                let bits = scratch[h + (PACK_H_AIR_BITS + c) as usize];
+                brick_word(p, i - OCC_BRICK_WORDS, |_| bits)
+            };
+            dst[d0 + at as usize] = word;
         }
     }
-    let b = t / bw;
+    let b = t / bk;
     let entry = scratch[s0 + b as usize];
-    let base = total + (has_air + has_solid) * bw;
+    let base = total + (has_air + has_solid) * bk;
     if entry >= base {
-        let i = t % bw;
-        let e = SPARSE_BRICK + 1;
-        let word = brick_word(p, i, |k| {
-            let v = brick_vertex(p, b, [k % e, k / e % e, k / (e * e)]);
-            raw_bits(p, samples, job[0], v)
-        });
-        dst[d0 + (entry + i) as usize] = word;
+        // `entry` points at the samples, the block starts `OCC_BRICK_WORDS` before.
+        let i = t % bk;
+        let word = if i < OCC_BRICK_WORDS {
+            occupancy[(job[3] + b * OCC_BRICK_WORDS + i) as usize]
+        } else {
+            let e = SPARSE_BRICK + 1;
+            brick_word(p, i - OCC_BRICK_WORDS, |k| {
+                let v = brick_vertex(p, b, [k % e, k / e % e, k / (e * e)]);
+                raw_bits(p, samples, job[0], v)
+            })
+        };
+        dst[d0 + (entry - OCC_BRICK_WORDS + i) as usize] = word;
     }
 }

@@ -107,6 +107,12 @@ pub fn load_corners(
 /// sparse storage a flag instead of samples.
 #[inline]
 pub fn brick_empty(view: &SceneView, rec: &ChunkRecord, n: u32, b: [u32; 3]) -> bool {
+    if rec.storage == STORAGE_SPARSE {
+        // A sparse brick's two words sit just before its samples (layout: `sparse.rs`).
+        let w = brick_base(view, rec, n, b) - OCC_BRICK_WORDS;
+        let page = view.pages[rec.sample_page as usize];
+        return (page[w as usize] | page[w as usize + 1]) == 0;
+    }
     let nb = (n + 3) >> 2;
     let w = rec.occ_offset + OCC_BRICK_WORDS * (b[0] + nb * (b[1] + nb * b[2]));
     (view.occupancy[w as usize] | view.occupancy[w as usize + 1]) == 0
@@ -116,6 +122,12 @@ pub fn brick_empty(view: &SceneView, rec: &ChunkRecord, n: u32, b: [u32; 3]) -> 
 #[inline]
 pub fn occupancy_bit(view: &SceneView, rec: &ChunkRecord, n: u32, c: [u32; 3]) -> bool {
     let i = crate::occupancy::bit_index(n, c[0], c[1], c[2]);
+    if rec.storage == STORAGE_SPARSE {
+        let b = [c[0] >> 2, c[1] >> 2, c[2] >> 2];
+        let w = brick_base(view, rec, n, b) - OCC_BRICK_WORDS + ((i & 63) >> 5);
+        let w = view.pages[rec.sample_page as usize][w as usize];
+        return (w >> (i & 31)) & 1 == 1;
+    }
     let w = view.occupancy[(rec.occ_offset + (i >> 5)) as usize];
     (w >> (i & 31)) & 1 == 1
 }

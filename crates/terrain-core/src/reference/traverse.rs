@@ -134,6 +134,12 @@ pub fn dda_step_axis(t: Vec3) -> usize {
 /// `4³` cells, layout `occupancy.rs`).
 #[inline]
 pub fn brick_words(view: &SceneView, rec: &ChunkRecord, n: u32, b: [u32; 3]) -> [u32; 2] {
+    if rec.storage == crate::layout::STORAGE_SPARSE {
+        // A sparse brick's two words sit just before its samples (layout: `sparse.rs`).
+        let w = (super::sample::brick_base(view, rec, n, b) - OCC_BRICK_WORDS) as usize;
+        let page = view.pages[rec.sample_page as usize];
+        return [page[w], page[w + 1]];
+    }
     let nb = crate::occupancy::bricks_per_edge(n);
     let w = rec.occ_offset + OCC_BRICK_WORDS * (b[0] + nb * (b[1] + nb * b[2]));
     [view.occupancy[w as usize], view.occupancy[w as usize + 1]]
