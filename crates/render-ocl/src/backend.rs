@@ -452,7 +452,7 @@ impl OclBackend {
             s += &format!(" -cl-nv-maxrregcount={NV_MAX_REGISTERS}");
             // One called copy of the traversal instead of one per call site: under the register
             // cap it spills less (428 instead of 668 bytes) and the 4K overview ran 1.04x (thesis
-            // walk) / 1.17x (bricks) faster, in two H100 runs (docs/BENCHMARKS.md, 2026-12-24).
+            // walk) / 1.17x (bricks) faster, in three H100 runs (docs/BENCHMARKS.md, 2026-12-24).
             // `ISOTERRA_OCL_INLINE=1` builds the inlined copies again, for A/B rows.
             if std::env::var("ISOTERRA_OCL_INLINE").map_or(true, |v| v != "1") {
                 s += " -DTRACE_NOINLINE";

@@ -5,14 +5,13 @@
 //! module only enqueues what it lists.
 //!
 //! Design: the scratch world is the backend's own world, made by `generate_world` strip by strip
-//! (`pack_generate`); the scratch tables of the last `pack_tables` and the destination (occupancy
-//! and pages, made as `pack_copy` first names them) live in a [`PackState`] beside it. Only the
-//! chunks' headers are read back (`PACK_HEADER_WORDS` words a job, one small non-blocking read per
-//! job and one wait). `pack_install` cuts the destination pages and occupancy to the layout's sizes
-//! (a buffer-to-buffer copy where a page was made larger) and makes them the world; the layout's
-//! `sparse` list gets an empty region per dense chunk, which marks the world sparse
-//! (`WorldVariant::of`: the renderer's `SPARSE` variant, the refusals of fetches and edits) while no
-//! region lives on the host.
+//! (`pack_generate`); the scratch tables of the last `pack_tables` and the destination pages (made
+//! as `pack_copy` first names them) live in a [`PackState`] beside it. Only the chunks' headers are
+//! read back (`PACK_HEADER_WORDS` words a job, one small non-blocking read per job and one wait).
+//! `pack_install` cuts the destination pages to the layout's sizes (a buffer-to-buffer copy where a
+//! page was made larger) and makes them the world; the regions carry their bricks' occupancy bits,
+//! so the world's occupancy buffer holds nothing, and its records say it is sparse
+//! (`WorldVariant::of`: the renderer's `SPARSE` variant, the refusals of fetches and edits).
 //!
 //! Contract: after `device_generate_sparse` the device holds exactly what
 //! `upload_world_as(&spec.generate_host()?, Storage::Sparse)` puts there (records, grid, occupancy,
@@ -21,8 +20,8 @@
 use ocl::{Buffer, Event};
 
 use terrain_core::backend::BackendError;
-use terrain_core::layout::{PackParams, CHUNK_DENSE, PACK_BRICKS_GROUP, PACK_GROUP};
-use terrain_core::layout::{PACK_HEADER_WORDS, STORAGE_SPARSE};
+use terrain_core::layout::PACK_HEADER_WORDS;
+use terrain_core::layout::{PackParams, PACK_BRICKS_GROUP, PACK_GROUP};
 use terrain_core::packed::{PackedWorld, MAX_SAMPLE_PAGES};
 use terrain_core::resident::GenSpec;
 use terrain_core::sparse::PackDevice;
@@ -37,8 +36,7 @@ use crate::resident::read_many;
 pub(crate) struct PackState {
     /// The tables and headers of the last `pack_tables` (`scratch_words` a job).
     scratch: Option<Buffer<u32>>,
-    /// The destination's occupancy (zeroed) and its pages, made as `pack_copy` names them.
-    occupancy: Buffer<u32>,
+    /// The destination's pages, made as `pack_copy` names them.
     pages: Vec<Option<Buffer<u32>>>,
     /// The upload statistics before the packing (each strip's generation counts as an upload).
     stats: UploadStats,
@@ -48,9 +46,7 @@ impl PackState {
     /// Bytes of the buffers held.
     pub(crate) fn device_bytes(&self) -> u64 {
         let words = |b: &Buffer<u32>| b.len() as u64 * 4;
-        self.scratch.as_ref().map_or(0, words)
-            + words(&self.occupancy)
-            + self.pages.iter().flatten().map(words).sum::<u64>()
+        self.scratch.as_ref().map_or(0, words) + self.pages.iter().flatten().map(words).sum::<u64>()
     }
 }
 
@@ -232,13 +228,9 @@ impl PackDevice for OclBackend {
         Ok(headers)
     }
 
-    fn pack_begin(&mut self, occupancy_words: usize) -> Result<(), BackendError> {
-        self.pack = None;
-        let occupancy = self.buffer(occupancy_words, "packed occupancy")?;
-        Self::fill(&occupancy, 0, occupancy.len(), 0, "packed occupancy")?;
+    fn pack_begin(&mut self) -> Result<(), BackendError> {
         self.pack = Some(PackState {
             scratch: None,
-            occupancy,
             pages: Vec::new(),
             stats: self.stats,
         });
@@ -251,7 +243,6 @@ impl PackDevice for OclBackend {
         src: usize,
         dst: usize,
         jobs: &[[u32; 4]],
-        occupancy: &[[u32; 3]],
     ) -> Result<(), BackendError> {
         if dst >= MAX_SAMPLE_PAGES {
             return Err(BackendError::Invalid(format!(
@@ -312,25 +303,10 @@ impl PackDevice for OclBackend {
                 jobs.len(),
             )?;
         }
-        for &[from, to, len] in occupancy {
-            if len == 0 {
-                continue;
-            }
-            w.occupancy
-                .cmd()
-                .copy(&state.occupancy, Some(to as usize), Some(len as usize))
-                .offset(from as usize)
-                .enq()
-                .map_err(|e| dev_err("copying occupancy into the packed world", e))?;
-        }
         Ok(())
     }
 
-    fn pack_install(
-        &mut self,
-        desc: WorldDesc,
-        mut packed: PackedWorld,
-    ) -> Result<(), BackendError> {
+    fn pack_install(&mut self, desc: WorldDesc, packed: PackedWorld) -> Result<(), BackendError> {
         let state = self
             .pack
             .take()
@@ -349,12 +325,15 @@ impl PackDevice for OclBackend {
                 .map_err(|e| dev_err(&format!("cutting {what}"), e))?;
             Ok::<_, BackendError>(exact)
         };
-        let occupancy = cut(
-            self,
-            state.occupancy,
-            packed.occupancy_words,
-            "packed occupancy",
-        )?;
+        if packed.occupancy_words != 0 {
+            return Err(BackendError::Invalid(format!(
+                "pack_install: {} occupancy words (a sparse layout's bits are in its regions)",
+                packed.occupancy_words
+            )));
+        }
+        // Bound by the kernels, never read for a sparse chunk.
+        let occupancy = self.buffer(0, "packed occupancy")?;
+        Self::fill(&occupancy, 0, occupancy.len(), 0, "packed occupancy")?;
         let mut made = state.pages.into_iter();
         let mut pages = Vec::with_capacity(MAX_SAMPLE_PAGES);
         for p in 0..MAX_SAMPLE_PAGES {
@@ -372,13 +351,6 @@ impl PackDevice for OclBackend {
         }
         let records = self.buffer_with(bytemuck::cast_slice(&packed.records), "chunk records")?;
         let grid = self.buffer_with(&packed.grid, "chunk grid")?;
-        // An empty region per dense chunk: the world is sparse (`WorldVariant::of`), and no
-        // region lives on the host.
-        packed.sparse = packed
-            .records
-            .iter()
-            .map(|r| (r.kind == CHUNK_DENSE && r.storage == STORAGE_SPARSE).then(Vec::new))
-            .collect();
         let host_words = records.len() + grid.len();
         self.queue
             .finish()

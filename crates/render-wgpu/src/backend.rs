@@ -69,9 +69,6 @@ pub(crate) struct WorldBuffers {
     pub(crate) grid: wgpu::Buffer,
     pub(crate) occupancy: wgpu::Buffer,
     pub(crate) pages: Vec<wgpu::Buffer>,
-    /// Stored sparsely by `pack_install` (device packing), whose layout carries no host regions
-    /// (`packed.sparse` is empty), so `WorldVariant::of` alone would call it dense.
-    pub(crate) device_sparse: bool,
 }
 
 /// The display output: `DISPLAY_WORDS_PER_PIXEL` words a pixel (colours, then distances).
@@ -625,13 +622,7 @@ impl WgpuBackend {
     pub(crate) fn world_variant(&self) -> WorldVariant {
         self.world
             .as_ref()
-            .map(|w| {
-                let v = WorldVariant::of(&w.packed);
-                WorldVariant {
-                    sparse: v.sparse || w.device_sparse,
-                    ..v
-                }
-            })
+            .map(|w| WorldVariant::of(&w.packed))
             .unwrap_or_default()
             .on_device(self.cr_divide())
     }
@@ -701,7 +692,6 @@ impl WgpuBackend {
             grid,
             occupancy,
             pages,
-            device_sparse: false,
         });
         Ok(bytes)
     }

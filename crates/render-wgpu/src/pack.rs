@@ -6,12 +6,12 @@
 //!
 //! Destination pages grow on demand (doubling, up to `pack_page_words`) rather than being made at
 //! the full page size, so a small world never holds a page-limit-sized buffer; `pack_install` cuts
-//! every page and the occupancy to the layout's sizes. Every wgpu error inside a call is caught by
+//! every page to the layout's size (a sparse layout has no occupancy words: the regions carry them). Every wgpu error inside a call is caught by
 //! an error scope.
 
 use terrain_core::backend::BackendError;
 use terrain_core::layout::{
-    ChunkRecord, PackParams, PACK_BRICKS_GROUP, PACK_GROUP, PACK_HEADER_WORDS,
+    ChunkRecord, PackParams, OCC_BRICK_WORDS, PACK_BRICKS_GROUP, PACK_GROUP, PACK_HEADER_WORDS,
 };
 use terrain_core::packed::PackedWorld;
 use terrain_core::resident::{split_groups, GenSpec};
@@ -38,7 +38,8 @@ pub(crate) struct PackKernels {
 #[derive(Default)]
 pub(crate) struct PackState {
     scratch: Option<wgpu::Buffer>,
-    occupancy: Option<wgpu::Buffer>,
+    /// `pack_begin` started this packing.
+    begun: bool,
     /// Destination pages by index (`None`: not named yet), each as large as written so far.
     pages: Vec<Option<wgpu::Buffer>>,
 }
@@ -109,6 +110,21 @@ impl WgpuBackend {
             self.pack_kernels = Some(PackKernels::new(self)?);
         }
         Ok(())
+    }
+
+    /// The parameter and job buffers of one packing dispatch.
+    fn pack_inputs(&self, p: &PackParams, jobs: &[[u32; 4]]) -> (wgpu::Buffer, wgpu::Buffer) {
+        let params = self.init_buffer(
+            "pack params",
+            bytemuck::bytes_of(p),
+            wgpu::BufferUsages::UNIFORM,
+        );
+        let jobs = self.init_buffer(
+            "pack jobs",
+            bytemuck::cast_slice(jobs),
+            wgpu::BufferUsages::STORAGE,
+        );
+        (params, jobs)
     }
 
     /// A bind group of the packing layout.
@@ -229,16 +245,7 @@ impl PackDevice for WgpuBackend {
         for part in jobs.chunks(max.max(1)) {
             let mut p = *params;
             p.job_count = part.len() as u32;
-            let ubuf = self.init_buffer(
-                "pack params",
-                bytemuck::bytes_of(&p),
-                wgpu::BufferUsages::UNIFORM,
-            );
-            let jbuf = self.init_buffer(
-                "pack jobs",
-                bytemuck::cast_slice(part),
-                wgpu::BufferUsages::STORAGE,
-            );
+            let (ubuf, jbuf) = self.pack_inputs(&p, part);
             let bind = self.pack_bind([
                 &ubuf,
                 &jbuf,
@@ -276,36 +283,34 @@ impl PackDevice for WgpuBackend {
         Ok(headers)
     }
 
-    fn pack_begin(&mut self, occupancy_words: usize) -> Result<(), BackendError> {
-        let scope_oom = self
-            .device()
-            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let occupancy = self.world_buffer("packed occupancy", occupancy_words as u64 * 4);
-        pop_scope(scope_oom, "pack destination (out of memory)")?;
+    fn pack_begin(&mut self) -> Result<(), BackendError> {
         self.pack = PackState {
             scratch: None,
-            occupancy: Some(occupancy),
+            begun: true,
             pages: Vec::new(),
         };
         Ok(())
     }
 
     /// One submission, not waited for: the destination page grown where the jobs reach past it,
-    /// `pack_bricks` (workgroups x, y over the brick space, z the job), the occupancy copies.
+    /// `pack_bricks` (workgroups x, y over the brick space, z the job).
     fn pack_copy(
         &mut self,
         params: &PackParams,
         src: usize,
         dst: usize,
         jobs: &[[u32; 4]],
-        occupancy: &[[u32; 3]],
     ) -> Result<(), BackendError> {
+        if !self.pack.begun {
+            return Err(BackendError::Invalid("pack_copy before pack_begin".into()));
+        }
         self.pack_kernels()?;
         let max = self.limits().max_compute_workgroups_per_dimension;
         let page_words = self.pack_page_words() as u64;
-        // The most a region can take: table, two constant bricks, every brick stored.
+        // The most a region can take: table, two constant bricks, every brick stored, each brick
+        // a block of its occupancy words and its samples.
         let nb3 = params.bricks_per_edge.pow(3) as u64;
-        let region_max = nb3 + (2 + nb3) * params.brick_words as u64;
+        let region_max = nb3 + (2 + nb3) * (params.brick_words + OCC_BRICK_WORDS) as u64;
         let need = jobs
             .iter()
             .map(|j| j[2] as u64 + region_max)
@@ -346,11 +351,6 @@ impl PackDevice for WgpuBackend {
             .scratch
             .as_ref()
             .ok_or_else(|| BackendError::Invalid("pack_copy before pack_tables".into()))?;
-        let dst_occ = self
-            .pack
-            .occupancy
-            .as_ref()
-            .ok_or_else(|| BackendError::Invalid("pack_copy before pack_begin".into()))?;
         let dst_page = self.pack.pages[dst].as_ref().expect("made above");
         let groups = params.brick_space.div_ceil(PACK_BRICKS_GROUP);
         for part in jobs.chunks(max.max(1) as usize) {
@@ -362,16 +362,7 @@ impl PackDevice for WgpuBackend {
                     "pack_bricks: {dims:?} workgroups, more than {max} per dimension"
                 )));
             }
-            let ubuf = self.init_buffer(
-                "pack params",
-                bytemuck::bytes_of(&p),
-                wgpu::BufferUsages::UNIFORM,
-            );
-            let jbuf = self.init_buffer(
-                "pack jobs",
-                bytemuck::cast_slice(part),
-                wgpu::BufferUsages::STORAGE,
-            );
+            let (ubuf, jbuf) = self.pack_inputs(&p, part);
             let bind = self.pack_bind([
                 &ubuf,
                 &jbuf,
@@ -391,15 +382,6 @@ impl PackDevice for WgpuBackend {
                 pass.dispatch_workgroups(dims[0], dims[1], dims[2]);
             }
         }
-        for &[s, d, n] in occupancy {
-            encoder.copy_buffer_to_buffer(
-                &w.occupancy,
-                s as u64 * 4,
-                dst_occ,
-                d as u64 * 4,
-                n as u64 * 4,
-            );
-        }
         self.queue().submit([encoder.finish()]);
         pop_scope(scope, "pack_bricks")?;
         pop_scope(scope_oom, "pack_bricks (out of memory)")
@@ -409,17 +391,18 @@ impl PackDevice for WgpuBackend {
     /// destination's used words copied in, the scratch world and the destination dropped.
     fn pack_install(&mut self, desc: WorldDesc, packed: PackedWorld) -> Result<(), BackendError> {
         let state = std::mem::take(&mut self.pack);
-        let occ = state
-            .occupancy
-            .ok_or_else(|| BackendError::Invalid("pack_install before pack_begin".into()))?;
-        let page_words = packed.page_words.clone();
-        let occ_words = packed.occupancy_words as u64;
-        if occ_words * 4 > occ.size() {
+        if !state.begun {
+            return Err(BackendError::Invalid(
+                "pack_install before pack_begin".into(),
+            ));
+        }
+        if packed.occupancy_words != 0 {
             return Err(BackendError::Invalid(format!(
-                "pack_install: {occ_words} occupancy words, the destination holds {}",
-                occ.size() / 4
+                "pack_install: {} occupancy words (a sparse layout's bits are in its regions)",
+                packed.occupancy_words
             )));
         }
+        let page_words = packed.page_words.clone();
         for (p, &words) in page_words.iter().enumerate() {
             let have = state
                 .pages
@@ -438,16 +421,12 @@ impl PackDevice for WgpuBackend {
         let scope = self
             .device()
             .push_error_scope(wgpu::ErrorFilter::Validation);
-        self.world.as_mut().expect("allocated").device_sparse = true;
         let w = self.world.as_ref().expect("allocated");
         let mut encoder = self
             .device()
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("pack install"),
             });
-        if occ_words > 0 {
-            encoder.copy_buffer_to_buffer(&occ, 0, &w.occupancy, 0, occ_words * 4);
-        }
         for (p, &words) in page_words.iter().enumerate() {
             if let (Some(Some(from)), true) = (state.pages.get(p), words > 0) {
                 encoder.copy_buffer_to_buffer(from, 0, &w.pages[p], 0, words as u64 * 4);

@@ -785,8 +785,6 @@ impl DeviceWorld for WgpuBackend {
     /// One submission (fill, gather, brush, scatter, occupancy, boxes); the replaced values and
     /// the timestamps are mapped without waiting.
     fn run_stroke(&mut self, sp: &StrokePlan) -> Result<DeviceEdit, BackendError> {
-        // A device-packed world's layout has no host regions; `check_edit` cannot see it is sparse.
-        self.refuse_sparse()?;
         self.edit_kernels()?;
         let plan = &sp.plan;
         let g = plan.gather.region_dims;
@@ -935,7 +933,6 @@ impl DeviceWorld for WgpuBackend {
     }
 
     fn run_restore(&mut self, plan: &EditPlan, values: &[f32]) -> Result<(), BackendError> {
-        self.refuse_sparse()?;
         self.edit_kernels()?;
         let scope = self
             .device()

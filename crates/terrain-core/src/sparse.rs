@@ -175,8 +175,9 @@ pub fn pack(desc: &WorldDesc, samples: &[u32], occ: &Occupancy) -> (Vec<u32>, Sp
 /// The device half of making a world sparsely on the device (GPU backends; host recipe
 /// [`device_generate_sparse`], kernels `reference::pack` and its twins). The backend holds a
 /// *scratch* world (a dense strip, made as `Backend::generate_world` makes a world), the scratch
-/// tables of its last `pack_tables`, and a *destination* (occupancy and sample pages) that
-/// `pack_install` makes the world.
+/// tables of its last `pack_tables`, and a *destination* (sample pages; the regions carry their
+/// bricks' occupancy bits, so a sparse world has no occupancy words) that `pack_install` makes
+/// the world.
 pub trait PackDevice {
     /// Words of one destination page (and the most a scratch strip's page holds).
     fn pack_page_words(&self) -> usize;
@@ -192,23 +193,20 @@ pub trait PackDevice {
         page: usize,
         jobs: &[[u32; 4]],
     ) -> Result<Vec<u32>, BackendError>;
-    /// Starts a destination of `occupancy_words` occupancy words (pages are made as `pack_copy`
-    /// first names them, `pack_page_words` words each).
-    fn pack_begin(&mut self, occupancy_words: usize) -> Result<(), BackendError>;
+    /// Starts an empty destination (pages are made as `pack_copy` first names them,
+    /// `pack_page_words` words each).
+    fn pack_begin(&mut self) -> Result<(), BackendError>;
     /// Runs `pack_bricks` from scratch page `src` (and the scratch world's occupancy words, which
-    /// the regions carry) into destination page `dst` for `jobs`, and copies `(scratch word,
-    /// destination word, words)` ranges of occupancy from the scratch world into the destination
-    /// (none with the current layout; queued, not waited for).
+    /// the regions carry) into destination page `dst` for `jobs` (queued, not waited for).
     fn pack_copy(
         &mut self,
         params: &PackParams,
         src: usize,
         dst: usize,
         jobs: &[[u32; 4]],
-        occupancy: &[[u32; 3]],
     ) -> Result<(), BackendError>;
     /// Replaces the world (and the scratch) with the destination in `packed`'s layout (pages cut
-    /// to `packed.page_words`).
+    /// to `packed.page_words`; `packed` has no occupancy words, an error otherwise).
     fn pack_install(&mut self, desc: WorldDesc, packed: PackedWorld) -> Result<(), BackendError>;
 }
 
@@ -263,7 +261,7 @@ pub fn strips(spec: &GenSpec, per_page: usize) -> Vec<GenSpec> {
 /// densely into the scratch, `pack_table` builds every chunk's brick table on the device and only
 /// the headers come back (8 words a chunk), the host places the regions in pages (the rule of
 /// `PackedWorld::layout_storage` with `PagePolicy::Pooled`), and `pack_bricks` writes them into the
-/// destination pages with the occupancy words beside. Nothing else is read back; the result equals
+/// destination pages with each brick's occupancy words. Nothing else is read back; the result equals
 /// `upload_world_as(&spec.generate_host()?, Storage::Sparse)` word for word (layout, records,
 /// occupancy and pages).
 pub fn device_generate_sparse(
@@ -286,8 +284,8 @@ pub fn device_generate_sparse(
     let mut grid = vec![NO_CHUNK; (gw * gd) as usize];
     let mut records: Vec<ChunkRecord> = Vec::with_capacity(coords.len());
     let mut pages: Vec<usize> = Vec::new();
-    // The regions hold their bricks' occupancy bits: the occupancy buffer stays empty.
-    dev.pack_begin(0)?;
+    // The regions hold their bricks' occupancy bits: the world has no occupancy words.
+    dev.pack_begin()?;
     for strip in strips(spec, per_page) {
         report.strips += 1;
         match dev.pack_generate(&strip)? {
@@ -368,7 +366,7 @@ pub fn device_generate_sparse(
             let end = k + copies[k..].iter().take_while(|c| c.0 == page).count();
             let jobs: Vec<[u32; 4]> = copies[k..end].iter().map(|c| c.1).collect();
             let params = crate::reference::pack::pack_params(&desc, jobs.len() as u32);
-            dev.pack_copy(&params, 0, page, &jobs, &[])?;
+            dev.pack_copy(&params, 0, page, &jobs)?;
             k = end;
         }
     }

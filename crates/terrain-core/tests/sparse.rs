@@ -133,7 +133,6 @@ mod device_pack {
         /// Scratch: samples (one page), occupancy, records.
         scratch: Option<(Vec<u32>, Vec<u32>, Vec<ChunkRecord>)>,
         tables: Vec<u32>,
-        occ: Vec<u32>,
         pages: Vec<Vec<u32>>,
         installed: Option<PackedWorld>,
         strips: usize,
@@ -183,8 +182,7 @@ mod device_pack {
             }
             Ok(headers)
         }
-        fn pack_begin(&mut self, occupancy_words: usize) -> Result<(), BackendError> {
-            self.occ = vec![0; occupancy_words];
+        fn pack_begin(&mut self) -> Result<(), BackendError> {
             self.pages.clear();
             Ok(())
         }
@@ -194,7 +192,6 @@ mod device_pack {
             src: usize,
             dst: usize,
             jobs: &[[u32; 4]],
-            occupancy: &[[u32; 3]],
         ) -> Result<(), BackendError> {
             assert_eq!(src, 0);
             assert_eq!(p.job_count as usize, jobs.len());
@@ -207,10 +204,6 @@ mod device_pack {
                     pack_bricks(p, samples, occ, &self.tables, *j, t, &mut self.pages[dst]);
                 }
             }
-            for &[s, d, n] in occupancy {
-                let (s, d, n) = (s as usize, d as usize, n as usize);
-                self.occ[d..d + n].copy_from_slice(&occ[s..s + n]);
-            }
             Ok(())
         }
         fn pack_install(&mut self, _: WorldDesc, packed: PackedWorld) -> Result<(), BackendError> {
@@ -218,7 +211,11 @@ mod device_pack {
             for (p, &w) in self.pages.iter_mut().zip(&packed.page_words) {
                 p.truncate(w);
             }
-            self.occ.truncate(packed.occupancy_words);
+            if packed.occupancy_words != 0 {
+                return Err(BackendError::Invalid(
+                    "a sparse layout has no occupancy".into(),
+                ));
+            }
             self.installed = Some(packed);
             Ok(())
         }
@@ -259,11 +256,8 @@ mod device_pack {
             assert_eq!(got.occupancy_words, host.packed.occupancy_words, "{what}");
             assert_eq!(got.sparse_stats, host.packed.sparse_stats, "{what}: stats");
             assert_eq!(report.sparse, host.pack.sparse, "{what}");
-            assert_eq!(
-                dev.occ[..],
-                host.occupancy[..got.occupancy_words],
-                "{what}: bits"
-            );
+            // The bits travel in the regions (compared with the pages below), in both layouts.
+            assert_eq!(got.occupancy_words, 0, "{what}: bits");
             assert_eq!(dev.pages.len(), host.pages.len(), "{what}");
             for (i, (a, b)) in dev.pages.iter().zip(&host.pages).enumerate() {
                 assert_eq!(a.len(), b.len(), "{what}: page {i}");
