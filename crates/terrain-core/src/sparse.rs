@@ -47,7 +47,7 @@ use crate::world::{words_for, WorldDesc};
 const EDGE: u32 = SPARSE_BRICK + 1;
 
 /// The stored bits of sample `i` (as `world::load_sample` reads them, without decoding).
-fn raw(p: Precision, words: &[u32], i: usize) -> u32 {
+pub(crate) fn raw(p: Precision, words: &[u32], i: usize) -> u32 {
     match p {
         Precision::F32 => words[i],
         Precision::F16 | Precision::U16 => (words[i >> 1] >> ((i & 1) * 16)) & 0xFFFF,

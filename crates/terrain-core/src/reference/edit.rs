@@ -12,17 +12,10 @@
 //! Deviations: a face sample held by several chunks is gathered by each of them (the same value,
 //! so the GPU's unordered writes agree); here the last job wins, as there.
 
+use super::precision;
 use crate::layout::EditParams;
 use crate::reference::brush::BRUSH_ABSENT;
 use crate::world::{encode, load_sample};
-use crate::Precision;
-
-fn precision(code: u32) -> Precision {
-    Precision::ALL
-        .into_iter()
-        .find(|p| p.code() == code)
-        .unwrap_or(Precision::F32)
-}
 
 /// `(x, y, z)` of linear index `i` in a box of `dims` (x fastest).
 fn unflatten(i: u32, dims: [u32; 4]) -> [i32; 3] {
@@ -152,6 +145,7 @@ mod tests {
     use crate::edit::gather;
     use crate::generator::GeneratorParams;
     use crate::world::{store_sample, ChunkCoord, ChunkData, World, WorldDesc};
+    use crate::Precision;
 
     fn params(lo: [i32; 3], dims: [u32; 3], prec: Precision, n: u32) -> EditParams {
         EditParams {

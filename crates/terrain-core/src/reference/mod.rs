@@ -20,6 +20,16 @@ pub mod shade;
 pub mod traverse;
 
 use crate::layout::ChunkRecord;
+use crate::Precision;
+
+/// The precision of a kernel parameter's `PRECISION_*` code (f32 for an unknown one, as the
+/// kernels' `default:` branches read it).
+pub(crate) fn precision(code: u32) -> Precision {
+    Precision::ALL
+        .into_iter()
+        .find(|p| p.code() == code)
+        .unwrap_or(Precision::F32)
+}
 
 /// The buffers a kernel binds, as slices.
 #[derive(Clone, Copy, Debug)]

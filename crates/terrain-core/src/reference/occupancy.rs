@@ -11,17 +11,10 @@
 //! so the loop here is the same result); the "some sample differs" flag is an atomic OR per chunk
 //! on the GPU, a returned bool here.
 
+use super::precision;
 use crate::layout::{OccParams, CHUNK_AIR, CHUNK_DENSE, CHUNK_SOLID};
 use crate::occupancy::{bit_cell, cell_bit, cell_corners};
 use crate::world::load_sample;
-use crate::Precision;
-
-fn precision(code: u32) -> Precision {
-    Precision::ALL
-        .into_iter()
-        .find(|p| p.code() == code)
-        .unwrap_or(Precision::F32)
-}
 
 /// Occupancy word `w` of a chunk whose packed samples are `samples`: the bits `32w..32w+31` of the
 /// cells inside `p.cell_lo..=p.cell_hi` are recomputed (cell of a bit: [`bit_cell`]), the others are
@@ -120,6 +113,7 @@ mod tests {
     use crate::generator::GeneratorParams;
     use crate::occupancy::Occupancy;
     use crate::world::{generate_chunk, ChunkCoord, ChunkData, WorldDesc};
+    use crate::Precision;
 
     fn whole(n: u32, prec: Precision, iso: f32) -> OccParams {
         OccParams {

@@ -18,23 +18,16 @@
 //! and takes the first air and solid brick with workgroup atomic minima (order-independent), the
 //! reference runs the invocations one after the other; `load_sample` reads the bound page.
 
+use super::precision;
 use crate::codec::{load_sample, words_for};
 use crate::layout::{
     ChunkRecord, PackParams, OCC_BRICK_WORDS, PACK_GROUP, PACK_HEADER_WORDS, PACK_H_AIR_BITS,
     PACK_H_FLAGS, PACK_H_KIND, PACK_H_SOLID_BITS, PACK_H_STORED, PACK_H_WORDS, PACK_H_Y_MAX,
     PACK_H_Y_MIN, SPARSE_BRICK, SPARSE_BRICK_SAMPLES,
 };
-use crate::Precision;
 
 // The GPU twins scan the workgroup's counts in log2(PACK_GROUP) = 8 rounds.
 const _: () = assert!(PACK_GROUP == 1 << 8);
-
-fn precision(code: u32) -> Precision {
-    Precision::ALL
-        .into_iter()
-        .find(|p| p.code() == code)
-        .unwrap_or(Precision::F32)
-}
 
 /// The parameters of packing chunks of `desc` (`job_count` jobs).
 pub fn pack_params(desc: &crate::world::WorldDesc, job_count: u32) -> PackParams {
@@ -59,12 +52,7 @@ pub fn scratch_words(p: &PackParams) -> u32 {
 
 /// The stored bits of sample `i` of the chunk at `base` (`sparse.rs` `raw`, on the bound page).
 fn raw_bits(p: &PackParams, samples: &[u32], base: u32, i: u32) -> u32 {
-    let w = |k: u32| samples[(base + k) as usize];
-    match p.prec {
-        crate::layout::PRECISION_F32 => w(i),
-        crate::layout::PRECISION_U8 => (w(i >> 2) >> ((i & 3) * 8)) & 0xFF,
-        _ => (w(i >> 1) >> ((i & 1) * 16)) & 0xFFFF,
-    }
+    crate::sparse::raw(precision(p.prec), &samples[base as usize..], i as usize)
 }
 
 /// Dense sample index of vertex `4·b + l` (clamped to the chunk's last sample).
