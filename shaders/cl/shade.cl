@@ -190,6 +190,25 @@ float2 disc_point(float2 u) {
     return (float2)(r * cs.x, r * cs.y);
 }
 
+// e^x for x in [-80, 0] (reference `exp_down`): the power of two of the integer part of x log2 e
+// times a Taylor polynomial in the fraction (contraction is off: every product is rounded; the
+// built-in exp need not be the CPU's).
+float exp_down(float x) {
+    float y = clamp_f32(x, -80.0f, 0.0f) * 1.442695f;
+    float n = floor(y);
+    float fr = y - n;
+    float p = 1.3215487e-6f;
+    p = 1.5252734e-5f + p * fr;
+    p = 1.540353e-4f + p * fr;
+    p = 1.3333558e-3f + p * fr;
+    p = 9.618129e-3f + p * fr;
+    p = 5.550411e-2f + p * fr;
+    p = 0.2402265f + p * fr;
+    p = 0.6931472f + p * fr;
+    p = 1.0f + p * fr;
+    return p * as_float((uint)((int)n + 127) << 23);
+}
+
 // (cos 2 pi t, sin 2 pi t) for t in [0, 1) (reference `turn_cos_sin`): the quadrant, then Taylor
 // polynomials in x = pi/2 f (contraction is off in these sources: every product is rounded).
 float2 turn_cos_sin(float t) {
@@ -386,8 +405,9 @@ float2 wave_slope(__constant FrameUniform* f, float x, float z) {
     for (uint i = 0u; i < 3u; ++i) {
         float kx = kxs[i];
         float kz = kzs[i];
-        float ph = K * (kx * x + kz * z) + ws[i] * f->time;
-        float c = cos(ph) * f->wave_amplitude;
+        // The phase in turns, its fraction to turn_cos_sin (reference `wave_slope`).
+        float a = (kx * x + kz * z) * (1.0f / 1024.0f) + (ws[i] * f->time) * 0.15915494f;
+        float c = turn_cos_sin(a - floor(a)).x * f->wave_amplitude;
         sx += c * K * kx;
         sz += c * K * kz;
     }
@@ -549,7 +569,7 @@ float3 shade_primary(__constant FrameUniform* f, const SceneView* view, const Ra
         float tw = surface.tw;
         float3 nw = surface.nw;
         float depth = has_hit ? hit->t - tw : BIG;
-        float a = exp(fmax(-depth * (1.0f / f->water_extinction), -80.0f));
+        float a = exp_down(fmax(-depth * (1.0f / f->water_extinction), -80.0f));
         float3 under = wc + (color - wc) * a;
         float c = 1.0f - clamp_f32(-dot3(ray->d, nw), 0.0f, 1.0f);
         float c2 = c * c;
@@ -558,7 +578,7 @@ float3 shade_primary(__constant FrameUniform* f, const SceneView* view, const Ra
         seen_t = tw;
     } else if (water && ray->o.y <= wl) {
         // Camera under water: everything is seen through water.
-        float a = exp(fmax(-seen_t * (1.0f / f->water_extinction), -80.0f));
+        float a = exp_down(fmax(-seen_t * (1.0f / f->water_extinction), -80.0f));
         color = wc + (color - wc) * a;
     }
 #endif

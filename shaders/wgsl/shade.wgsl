@@ -189,6 +189,25 @@ fn disc_point(u: vec2<f32>) -> vec2<f32> {
     return vec2<f32>(r * cs.x, r * cs.y);
 }
 
+// e^x for x in [-80, 0] (reference `exp_down`): the power of two of the integer part of x log2 e
+// times a Taylor polynomial in the fraction, each product rounded before its sum (the built-in exp
+// need not be the CPU's).
+fn exp_down(x: f32) -> f32 {
+    let y = exact(clamp(x, -80.0f, 0.0f) * 1.442695f);
+    let n = floor(y);
+    let fr = y - n;
+    var p = 1.3215487e-6f;
+    p = 1.5252734e-5f + exact(p * fr);
+    p = 1.540353e-4f + exact(p * fr);
+    p = 1.3333558e-3f + exact(p * fr);
+    p = 9.618129e-3f + exact(p * fr);
+    p = 5.550411e-2f + exact(p * fr);
+    p = 0.2402265f + exact(p * fr);
+    p = 0.6931472f + exact(p * fr);
+    p = 1.0f + exact(p * fr);
+    return exact(p * bitcast<f32>(u32(i32(n) + 127) << 23u));
+}
+
 // (cos 2 pi t, sin 2 pi t) for t in [0, 1) (reference `turn_cos_sin`): the quadrant, then Taylor
 // polynomials in x = pi/2 f, each product rounded before its sum. The built-in cos/sin are not
 // correctly rounded on every driver (NVIDIA's Vulkan), so the bits are computed here.
@@ -394,8 +413,9 @@ fn wave_slope(x: f32, z: f32) -> vec2<f32> {
         let kx = waves[i].x;
         let kz = waves[i].y;
         let w = waves[i].z;
-        let ph = exact(WAVE_K * (exact(kx * x) + exact(kz * z))) + exact(w * frame.time);
-        let c = cos(ph) * frame.wave_amplitude;
+        // The phase in turns, its fraction to `turn_cos_sin` (reference `wave_slope`).
+        let a = exact((exact(kx * x) + exact(kz * z)) * (1.0f / 1024.0f)) + exact(exact(w * frame.time) * 0.15915494f);
+        let c = exact(turn_cos_sin(a - floor(a)).x * frame.wave_amplitude);
         sx += exact(c * WAVE_K * kx);
         sz += exact(c * WAVE_K * kz);
     }
@@ -545,7 +565,7 @@ fn shade_primary(ray: Ray, fh: FirstHits, seed: u32, counts: ptr<function, RayCo
         let tw = surface.tw;
         let nw = surface.nw;
         let depth = select(BIG, hit.t - tw, hit.found);
-        let a = exp(max(-depth * div_rn(1.0f, frame.water_extinction), -80.0f));
+        let a = exp_down(max(-depth * div_rn(1.0f, frame.water_extinction), -80.0f));
         let under = wc + exact3((color - wc) * a);
         let c = 1.0f - clamp(-dot3(ray.d, nw), 0.0f, 1.0f);
         let c2 = c * c;
@@ -554,7 +574,7 @@ fn shade_primary(ray: Ray, fh: FirstHits, seed: u32, counts: ptr<function, RayCo
         seen_t = tw;
     } else if (water && ray.o.y <= wl) {
         // Camera under water: everything is seen through water.
-        let a = exp(max(-seen_t * div_rn(1.0f, frame.water_extinction), -80.0f));
+        let a = exp_down(max(-seen_t * div_rn(1.0f, frame.water_extinction), -80.0f));
         color = wc + exact3((color - wc) * a);
     }
 #endif

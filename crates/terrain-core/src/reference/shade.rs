@@ -236,6 +236,28 @@ pub fn turn_cos_sin(t: f32) -> (f32, f32) {
     }
 }
 
+/// `e^x` for `x` in `[-80, 0]` (clamped to it): `2^(x log2 e)` as the power of two of the integer
+/// part times a Taylor polynomial of degree 8 in the fraction (relative error below 3e-7 for
+/// `|x| <= 1`, 5e-6 at -80, where the rounding of `x log2 e` dominates), each
+/// product rounded before the sum it feeds. Like [`turn_cos_sin`], the twins compute these bits
+/// themselves: a driver's `exp` need not be the CPU's (one water pixel 1 level off on lavapipe and
+/// PoCL, whose `exp` agree with each other but not with the CPU's libm).
+pub fn exp_down(x: f32) -> f32 {
+    let y = x.clamp(-80.0, 0.0) * core::f32::consts::LOG2_E;
+    let n = y.floor();
+    let fr = y - n;
+    let mut p = 1.3215487e-6f32;
+    p = 1.5252734e-5 + p * fr;
+    p = 1.540353e-4 + p * fr;
+    p = 1.3333558e-3 + p * fr;
+    p = 9.618129e-3 + p * fr;
+    p = 5.550411e-2 + p * fr;
+    p = 0.2402265 + p * fr;
+    p = 0.6931472 + p * fr;
+    p = 1.0 + p * fr;
+    p * f32::from_bits(((n as i32 + 127) as u32) << 23)
+}
+
 /// A point of the unit disc, uniform in area: radius `sqrt(u1)`, angle `2π u2` (`u2` in `[0, 1)`).
 pub fn disc_point(u1: f32, u2: f32) -> (f32, f32) {
     let r = u1.sqrt();
@@ -407,6 +429,9 @@ pub fn shade_hit(
     color * (ambient + f.diffuse * ndl * lit + lamp) + Vec3::splat(f.specular * spec * lit)
 }
 
+/// `1 / τ` in f32, the time term's turns per radian in `wave_slope`.
+pub const WAVE_INV_TAU: f32 = 0.15915494;
+
 /// Height field of the waves (three travelling sines, periods dividing 1024 voxels so the
 /// `frame_origin mod 1024` rebasing is seamless) and its slope: returns (dh/dx, dh/dz).
 pub fn wave_slope(f: &FrameUniform, x: f32, z: f32) -> (f32, f32) {
@@ -419,8 +444,10 @@ pub fn wave_slope(f: &FrameUniform, x: f32, z: f32) -> (f32, f32) {
     let mut sx = 0.0;
     let mut sz = 0.0;
     for (kx, kz, w) in waves {
-        let ph = K * (kx * x + kz * z) + w * f.time;
-        let c = ph.cos() * f.wave_amplitude;
+        // The phase `K (kx x + kz z) + w t` in turns, its fraction to `turn_cos_sin` (a driver's
+        // `cos` of a phase of hundreds of radians is not the CPU's: H100 water pixels 2 levels off).
+        let a = (kx * x + kz * z) * (1.0 / 1024.0) + (w * f.time) * WAVE_INV_TAU;
+        let c = turn_cos_sin(a - a.floor()).0 * f.wave_amplitude;
         sx += c * K * kx;
         sz += c * K * kz;
     }
@@ -565,7 +592,7 @@ pub fn shade_primary(
     if let Some(s) = surface {
         // Looking at the water surface: tinted terrain below, reflection above.
         let depth = hit.map_or(BIG, |h| h.t - s.tw);
-        let a = (-depth * (1.0 / f.water_extinction)).max(-80.0).exp();
+        let a = exp_down((-depth * (1.0 / f.water_extinction)).max(-80.0));
         let under = wc + (color - wc) * a;
         let c = 1.0 - (-ray.d.dot(s.nw)).clamp(0.0, 1.0);
         let c2 = c * c;
@@ -574,7 +601,7 @@ pub fn shade_primary(
         seen_t = s.tw;
     } else if water && ray.o.y <= wl {
         // Camera under water: everything is seen through water.
-        let a = (-seen_t * (1.0 / f.water_extinction)).max(-80.0).exp();
+        let a = exp_down((-seen_t * (1.0 / f.water_extinction)).max(-80.0));
         color = wc + (color - wc) * a;
     }
     if seen_t < BIG {
@@ -611,5 +638,34 @@ mod tests {
         assert!(
             (c + std::f32::consts::FRAC_1_SQRT_2).abs() < 1e-6 && (s - 0.70710677).abs() < 1e-6
         );
+    }
+
+    /// `exp_down` is within 3e-7 relative of the f64 `exp` on `[-1, 0]` and 5e-6 (the rounding of
+    /// `x log2 e`) over `[-80, 0]`, dense near 0 and at every power-of-two seam of the reduction;
+    /// it clamps.
+    #[test]
+    fn exp_down_is_accurate_over_its_range() {
+        let mut worst = 0.0f64;
+        for i in 0..=200_000u32 {
+            let x = -80.0 * (i as f32 / 200_000.0).powi(2);
+            let e = (x as f64).exp();
+            let err = ((super::exp_down(x) as f64) - e).abs() / e;
+            assert!(x < -1.0 || err < 3e-7, "exp_down({x}) off by {err:e}");
+            worst = worst.max(err);
+        }
+        for k in 0..=115 {
+            let x = -(k as f32) * std::f32::consts::LN_2;
+            for x in [
+                x,
+                f32::from_bits(x.to_bits() + 1),
+                f32::from_bits(x.to_bits().max(1) - 1),
+            ] {
+                let e = (x.clamp(-80.0, 0.0) as f64).exp();
+                worst = worst.max(((super::exp_down(x) as f64) - e).abs() / e);
+            }
+        }
+        assert!(worst < 5e-6, "worst relative error {worst:e}");
+        assert_eq!(super::exp_down(0.0), 1.0);
+        assert_eq!(super::exp_down(-100.0), super::exp_down(-80.0));
     }
 }
