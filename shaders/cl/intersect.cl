@@ -93,6 +93,18 @@ float eval_cubic(const float k[4], float s) {
 }
 
 // Roots of 3a·s² + 2b·s + c clamped to [0, 1] and sorted (absent roots land on 0).
+// clamp(num / den, 0, 1) for finite num and den != 0, dividing only where the quotient lies in
+// [0, 1) (reference `unit_quotient`: the same value, without the correctly rounded division).
+float unit_quotient(float num, float den) {
+    if (num != 0.0f && (num < 0.0f) != (den < 0.0f)) {
+        return 0.0f;
+    }
+    if (fabs(num) >= fabs(den)) {
+        return 1.0f;
+    }
+    return clamp_f32(num / den, 0.0f, 1.0f);
+}
+
 void derivative_roots(const float k[4], float* lo, float* hi) {
     float qa = 3.0f * k[3];
     float qb = 2.0f * k[2];
@@ -105,12 +117,12 @@ void derivative_roots(const float k[4], float* lo, float* hi) {
             float sq = sqrt(disc);
             float q = -0.5f * (qb + (qb >= 0.0f ? sq : -sq));
             if (fabs(q) > 1.0e-30f) {
-                r1 = q / qa;
-                r2 = qc / q;
+                r1 = unit_quotient(q, qa);
+                r2 = unit_quotient(qc, q);
             }
         }
     } else if (fabs(qb) > 1.0e-20f) {
-        r1 = -qc / qb;
+        r1 = unit_quotient(-qc, qb);
         r2 = r1;
     }
     r1 = clamp_f32(r1, 0.0f, 1.0f);

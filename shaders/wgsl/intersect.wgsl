@@ -107,6 +107,18 @@ fn eval_cubic(k: vec4<f32>, s: f32) -> f32 {
 
 // Roots of the derivative `3a s^2 + 2b s + c` clamped to [0, 1] and sorted (absent roots land on 0).
 // Finite for every finite input: divisors are bounded away from zero.
+// clamp(num / den, 0, 1) for finite num and den != 0, dividing only where the quotient lies in
+// [0, 1) (reference `unit_quotient`: the same value, without the correctly rounded division).
+fn unit_quotient(num: f32, den: f32) -> f32 {
+    if (num != 0.0f && (num < 0.0f) != (den < 0.0f)) {
+        return 0.0f;
+    }
+    if (abs(num) >= abs(den)) {
+        return 1.0f;
+    }
+    return clamp(div_rn(num, den), 0.0f, 1.0f);
+}
+
 fn derivative_roots(k: vec4<f32>) -> vec2<f32> {
     // `3 * k.w` only feeds products, a division and a comparison; `2 * k.z` is exact (a power of two
     // >= 1 of a bounded coefficient), so its sum `qb + sq` rounds once either way.
@@ -122,12 +134,12 @@ fn derivative_roots(k: vec4<f32>) -> vec2<f32> {
             // Feeds only divisions and a comparison.
             let q = -0.5f * (qb + select(-sq, sq, qb >= 0.0f));
             if (abs(q) > 1.0e-30f) {
-                r1 = div_rn(q, qa);
-                r2 = div_rn(qc, q);
+                r1 = unit_quotient(q, qa);
+                r2 = unit_quotient(qc, q);
             }
         }
     } else if (abs(qb) > 1.0e-20f) {
-        r1 = div_rn(-qc, qb);
+        r1 = unit_quotient(-qc, qb);
         r2 = r1;
     }
     let c1 = clamp(r1, 0.0f, 1.0f);

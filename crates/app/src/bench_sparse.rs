@@ -317,7 +317,7 @@ fn device_row(
         same_view_ms: Some(gmed.unwrap_or(wall)),
     };
     log::info!(
-        "bench: {backend:5} sparse world {}x{} of {}^3 {} packed on the device: {:.0} MiB of samples ({:.1}% of bricks stored), {} MiB resident, made in {:.2} s ({} strips), same view {:.3} ms",
+        "bench: {backend:5} sparse world {}x{} of {}^3 {} packed on the device: {:.0} MiB of samples ({:.1}% of bricks stored), {} MiB resident, made in {:.2} s ({} strips; phases s: generate {:.3}, tables {:.3}, place {:.3}, copy {:.3}, install {:.3}), same view {:.3} ms",
         row.chunks[0],
         row.chunks[1],
         desc.chunk_size,
@@ -327,6 +327,11 @@ fn device_row(
         row.resident_bytes.map_or("?".into(), |b| format!("{:.0}", b as f64 / (1 << 20) as f64)),
         gen_s,
         pack.strips,
+        pack.phases.generate_s,
+        pack.phases.tables_s,
+        pack.phases.place_s,
+        pack.phases.copy_s,
+        pack.phases.install_s,
         row.same_view_ms.unwrap_or(f64::NAN),
     );
     Ok(row)

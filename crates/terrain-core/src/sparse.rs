@@ -223,6 +223,26 @@ pub struct DevicePack {
     pub generate_gpu_ms: Option<f64>,
     /// Words read back: the chunks' headers.
     pub words_read_back: usize,
+    /// Host wall-clock seconds of each phase, summed over the strips (where the time of a world
+    /// made in more than the kernels' time goes).
+    pub phases: PackPhases,
+}
+
+/// Wall-clock seconds of [`device_generate_sparse`]'s phases, summed over the strips. Each
+/// device call's time includes whatever waiting it does (generation and tables wait for their
+/// results; copies are submitted, not waited for, so their device time shows in a later phase).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PackPhases {
+    /// `pack_generate`: the strip's dense scratch world generated.
+    pub generate_s: f64,
+    /// `pack_tables`: brick tables built, headers read back.
+    pub tables_s: f64,
+    /// Host placement of the strip's chunks into pages.
+    pub place_s: f64,
+    /// `pack_copy` submissions.
+    pub copy_s: f64,
+    /// `pack_install`: the world's buffers made and the scratch dropped.
+    pub install_s: f64,
 }
 
 /// The strips `spec`'s world is made in, in record order (x, then z): rectangles whose chunks fit
@@ -288,7 +308,10 @@ pub fn device_generate_sparse(
     dev.pack_begin()?;
     for strip in strips(spec, per_page) {
         report.strips += 1;
-        match dev.pack_generate(&strip)? {
+        let t = std::time::Instant::now();
+        let generated = dev.pack_generate(&strip)?;
+        report.phases.generate_s += t.elapsed().as_secs_f64();
+        match generated {
             Some(ms) => {
                 if let Some(t) = report.generate_gpu_ms.as_mut() {
                     *t += ms;
@@ -306,7 +329,10 @@ pub fn device_generate_sparse(
             .enumerate()
             .map(|(i, r)| [i as u32, r.sample_offset, r.occ_offset, i as u32 * sw])
             .collect();
+        let t = std::time::Instant::now();
         let headers = dev.pack_tables(&params, 0, &jobs)?;
+        report.phases.tables_s += t.elapsed().as_secs_f64();
+        let t = std::time::Instant::now();
         report.words_read_back += headers.len();
         // Placement, then one `pack_copy` per destination page the strip reaches.
         let mut copies: Vec<(usize, [u32; 4])> = Vec::new();
@@ -360,6 +386,8 @@ pub fn device_generate_sparse(
             grid[gi] = records.len() as u32;
             records.push(r);
         }
+        report.phases.place_s += t.elapsed().as_secs_f64();
+        let t = std::time::Instant::now();
         let mut k = 0;
         while k < copies.len() {
             let page = copies[k].0;
@@ -369,6 +397,7 @@ pub fn device_generate_sparse(
             dev.pack_copy(&params, 0, page, &jobs)?;
             k = end;
         }
+        report.phases.copy_s += t.elapsed().as_secs_f64();
     }
     let packed = PackedWorld {
         grid_origin: spec.origin,
@@ -381,7 +410,9 @@ pub fn device_generate_sparse(
         sparse: Vec::new(),
         sparse_stats: report.sparse,
     };
+    let t = std::time::Instant::now();
     dev.pack_install(desc, packed)?;
+    report.phases.install_s = t.elapsed().as_secs_f64();
     Ok(report)
 }
 

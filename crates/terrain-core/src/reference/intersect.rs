@@ -98,6 +98,21 @@ pub fn eval_cubic(k: &[f32; 4], s: f32) -> f32 {
     ((k[3] * s + k[2]) * s + k[1]) * s + k[0]
 }
 
+/// `clamp(num / den, 0, 1)` for finite `num` and `den != 0`, dividing only where the quotient lies
+/// in `[0, 1)`: a strictly negative quotient is 0 and one of magnitude at least 1 is 1 without the
+/// (correctly rounded, hence dear) division. The same value as dividing and clamping: the rounded
+/// quotient of `|num| >= |den|` is at least 1, and one of `|num| < |den|` at most 1.
+#[inline]
+pub fn unit_quotient(num: f32, den: f32) -> f32 {
+    if num != 0.0 && (num < 0.0) != (den < 0.0) {
+        return 0.0;
+    }
+    if num.abs() >= den.abs() {
+        return 1.0;
+    }
+    (num / den).clamp(0.0, 1.0)
+}
+
 /// Roots of the derivative `3a s² + 2b s + c` clamped to [0, 1] and sorted (absent roots land on 0,
 /// where they split nothing). Finite for every finite input: divisors are bounded away from zero.
 pub fn derivative_roots(k: &[f32; 4]) -> (f32, f32) {
@@ -112,12 +127,12 @@ pub fn derivative_roots(k: &[f32; 4]) -> (f32, f32) {
             let sq = disc.sqrt();
             let q = -0.5 * (qb + if qb >= 0.0 { sq } else { -sq });
             if q.abs() > 1.0e-30 {
-                r1 = q / qa;
-                r2 = qc / q;
+                r1 = unit_quotient(q, qa);
+                r2 = unit_quotient(qc, q);
             }
         }
     } else if qb.abs() > 1.0e-20 {
-        r1 = -qc / qb;
+        r1 = unit_quotient(-qc, qb);
         r2 = r1;
     }
     let r1 = r1.clamp(0.0, 1.0);
@@ -206,5 +221,48 @@ pub fn intersect_cell(
         METHOD_LINEAR => intersect_linear(c, qa, qb, iso),
         METHOD_NEUBAUER => intersect_neubauer(c, qa, qb, iso, iters),
         _ => intersect_exact(c, qa, qb, iso),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// `unit_quotient` gives the bits of `clamp(num / den, 0, 1)` (up to the sign of a zero) over
+    /// random magnitudes of both signs, the quotients near 0 and 1, and equal operands.
+    #[test]
+    fn unit_quotient_is_the_clamped_quotient() {
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        for _ in 0..200_000 {
+            let r = next();
+            let den =
+                f32::from_bits(((r as u32) & 0x807f_ffff) | (((r >> 32) as u32 % 80 + 87) << 23));
+            // Quotients spread over sign and magnitude, many of them next to 0 and 1.
+            let num = match (r >> 40) % 4 {
+                0 => den * (((r >> 44) % 4001) as f32 / 2000.0 - 1.0),
+                1 => f32::from_bits(
+                    den.to_bits()
+                        .wrapping_add(((r >> 44) % 5) as u32)
+                        .wrapping_sub(2),
+                ),
+                2 => -den * ((r >> 44) % 3) as f32,
+                _ => f32::from_bits(
+                    ((r >> 16) as u32 & 0x807f_ffff) | (((r >> 50) as u32 % 80 + 87) << 23),
+                ),
+            };
+            let want = (num / den).clamp(0.0, 1.0);
+            let got = super::unit_quotient(num, den);
+            assert!(
+                got == want,
+                "unit_quotient({num:e}, {den:e}) = {got:e}, clamp(num / den) = {want:e}"
+            );
+        }
+        assert_eq!(super::unit_quotient(-3.0, 2.0), 0.0);
+        assert_eq!(super::unit_quotient(3.0, 2.0), 1.0);
+        assert_eq!(super::unit_quotient(-3.0, -4.0), 0.75);
     }
 }
