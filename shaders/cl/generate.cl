@@ -1,7 +1,7 @@
 // The terrain generator: integer hashes (the renderer's bump map uses them) and GPU chunk generation.
 //
 // Twin of crates/terrain-core/src/reference/generate.rs (`hash_u32`, `hash3`, `grad3`, `fade`, `lerp`,
-// `gradient_noise`, `rotate`, `density`) and of the sample packing of crates/terrain-core/src/world.rs
+// `CellCache`, `cached_noise`, `rotate`, `density_run` as `density_word`) and of the sample packing of crates/terrain-core/src/world.rs
 // (`encode`, `decode`, `quantize`, `store_sample`), same names and the same float operations in the same
 // order, no contraction (pragma below), so the result is bit-exact with the CPU.
 //
@@ -70,26 +70,42 @@ float lerp(float a, float b, float t) {
     return a + t * (b - a);
 }
 
-// One corner term of `gradient_noise` (the reference's closure `g`).
-float corner(int3 c, float3 f, int dx, int dy, int dz, uint seed) {
-    uint h = hash3(wrap_add(c.x, dx), wrap_add(c.y, dy), wrap_add(c.z, dz), seed);
-    return grad3(h, f.x - (float)dx, f.y - (float)dy, f.z - (float)dz);
-}
+// The 8 corner hashes of the lattice cell an octave's last sample fell in (reference `CellCache`):
+// the samples of a word nearly always share it, so a word hashes a cell once per octave.
+typedef struct CellCache {
+    int3 cell;
+    bool have;
+    uint h[8];
+} CellCache;
 
-// Gradient noise in about [-1, 1] at integer point `p`, lattice spacing `1 << shift` voxels (shift ≤ 23).
-float gradient_noise(int3 p, uint shift, uint seed) {
+// `gradient_noise` with the cell's hashes taken from `cache` when `p` lies in its cell (reference
+// `cached_noise`): the same value, the same float operations in the same order.
+float cached_noise(int3 p, uint shift, uint seed, CellCache* cache) {
     int mask = (1 << shift) - 1;
     float inv = as_float((127u - shift) << 23); // 2^-shift, exact
     // `>>` of a negative int is arithmetic on every OpenCL compiler (clang-based), as in Rust.
     int3 c = (int3)(p.x >> shift, p.y >> shift, p.z >> shift);
+    if (!cache->have || c.x != cache->cell.x || c.y != cache->cell.y || c.z != cache->cell.z) {
+        cache->have = true;
+        cache->cell = c;
+        cache->h[0] = hash3(c.x, c.y, c.z, seed);
+        cache->h[1] = hash3(wrap_add(c.x, 1), c.y, c.z, seed);
+        cache->h[2] = hash3(c.x, wrap_add(c.y, 1), c.z, seed);
+        cache->h[3] = hash3(wrap_add(c.x, 1), wrap_add(c.y, 1), c.z, seed);
+        cache->h[4] = hash3(c.x, c.y, wrap_add(c.z, 1), seed);
+        cache->h[5] = hash3(wrap_add(c.x, 1), c.y, wrap_add(c.z, 1), seed);
+        cache->h[6] = hash3(c.x, wrap_add(c.y, 1), wrap_add(c.z, 1), seed);
+        cache->h[7] = hash3(wrap_add(c.x, 1), wrap_add(c.y, 1), wrap_add(c.z, 1), seed);
+    }
     float3 f = (float3)((float)(p.x & mask) * inv, (float)(p.y & mask) * inv, (float)(p.z & mask) * inv);
     float u = fade(f.x);
     float v = fade(f.y);
     float w = fade(f.z);
-    float x00 = lerp(corner(c, f, 0, 0, 0, seed), corner(c, f, 1, 0, 0, seed), u);
-    float x10 = lerp(corner(c, f, 0, 1, 0, seed), corner(c, f, 1, 1, 0, seed), u);
-    float x01 = lerp(corner(c, f, 0, 0, 1, seed), corner(c, f, 1, 0, 1, seed), u);
-    float x11 = lerp(corner(c, f, 0, 1, 1, seed), corner(c, f, 1, 1, 1, seed), u);
+    float3 g = f - (float3)(1.0f);
+    float x00 = lerp(grad3(cache->h[0], f.x, f.y, f.z), grad3(cache->h[1], g.x, f.y, f.z), u);
+    float x10 = lerp(grad3(cache->h[2], f.x, g.y, f.z), grad3(cache->h[3], g.x, g.y, f.z), u);
+    float x01 = lerp(grad3(cache->h[4], f.x, f.y, g.z), grad3(cache->h[5], g.x, f.y, g.z), u);
+    float x11 = lerp(grad3(cache->h[6], f.x, g.y, g.z), grad3(cache->h[7], g.x, g.y, g.z), u);
     return lerp(lerp(x00, x10, v), lerp(x01, x11, v), w);
 }
 
@@ -109,20 +125,17 @@ int3 rotate_lattice(int3 p, uint rotation) {
     return p;
 }
 
-// The density at integer world sample `p`, in [0, 1]; the seed is (seed as u32, seed >> 32).
-float density(__global const GenUniform* params, uint seed_lo, uint seed_hi, int3 p) {
-    uint s0 = seed_lo ^ hash_u32(seed_hi);
+// One octave's term of a sample (reference `density_run`'s octave loop body).
+float octave_term(GenOctave o, uint shift, uint seed, int3 p, CellCache* cache) {
+    return o.amplitude * cached_noise(rotate_lattice(p, o.rotation), shift, seed, cache);
+}
+
+// The caves, the bedrock and the clamp of one sample after its octaves (reference `density_run`).
+float density_finish(__global const GenUniform* params, float raw0, int3 p, uint seed, CellCache* cache) {
     float y = (float)p.y;
-    float raw = (params->ground_level - y) * params->height_slope;
-    uint count = min(params->octave_count, MAX_OCTAVES);
-    for (uint i = 0u; i < count; i++) {
-        GenOctave o = params->octaves[i];
-        int3 q = rotate_lattice(p, o.rotation);
-        uint extra = o.rotation == 1u ? 2u : (o.rotation == 2u ? 3u : 0u);
-        raw += o.amplitude * gradient_noise(q, o.shift + extra, hash_u32(s0 ^ (i + 1u)));
-    }
+    float raw = raw0;
     if (y < params->cave_ceiling) {
-        float c = gradient_noise(rotate_lattice(p, 2u), params->cave_shift + 3u, hash_u32(s0 ^ 0xCAFEu));
+        float c = cached_noise(rotate_lattice(p, 2u), params->cave_shift + 3u, seed, cache);
         float t = fmax(params->cave_width - fabs(c), 0.0f) * as_float(INV_CAVE_PROFILE_BITS);
         // Fade the caves out over the 8 voxels below the ceiling.
         float fade_in = fmin((params->cave_ceiling - y) * 0.125f, 1.0f);
@@ -130,6 +143,48 @@ float density(__global const GenUniform* params, uint seed_lo, uint seed_hi, int
     }
     raw += fmax(params->bedrock_level - y, 0.0f) * params->bedrock_slope;
     return clamp_f32(0.5f + 0.5f * raw, 0.0f, 1.0f);
+}
+
+// The densities of a word's samples p[0..n) (n, the word's sample count 1, 2 or 4; the others are
+// left 0), in [0, 1]; the seed is (seed as u32, seed >> 32). Reference `density_run`: octave by
+// octave, each through one cell cache, each sample's terms summed in `density`'s order.
+float4 density_word(__global const GenUniform* params, uint seed_lo, uint seed_hi, int3 p0, int3 p1,
+                    int3 p2, int3 p3, uint n) {
+    uint s0 = seed_lo ^ hash_u32(seed_hi);
+    float4 raw = (float4)((params->ground_level - (float)p0.y) * params->height_slope,
+                          (params->ground_level - (float)p1.y) * params->height_slope,
+                          (params->ground_level - (float)p2.y) * params->height_slope,
+                          (params->ground_level - (float)p3.y) * params->height_slope);
+    uint count = min(params->octave_count, MAX_OCTAVES);
+    for (uint i = 0u; i < count; i++) {
+        GenOctave o = params->octaves[i];
+        uint extra = o.rotation == 1u ? 2u : (o.rotation == 2u ? 3u : 0u);
+        uint shift = o.shift + extra;
+        uint seed = hash_u32(s0 ^ (i + 1u));
+        CellCache cache;
+        cache.have = false;
+        raw.x += octave_term(o, shift, seed, p0, &cache);
+        if (n > 1u) {
+            raw.y += octave_term(o, shift, seed, p1, &cache);
+        }
+        if (n > 2u) {
+            raw.z += octave_term(o, shift, seed, p2, &cache);
+            raw.w += octave_term(o, shift, seed, p3, &cache);
+        }
+    }
+    uint seed = hash_u32(s0 ^ 0xCAFEu);
+    CellCache cache;
+    cache.have = false;
+    float4 out = (float4)(0.0f);
+    out.x = density_finish(params, raw.x, p0, seed, &cache);
+    if (n > 1u) {
+        out.y = density_finish(params, raw.y, p1, seed, &cache);
+    }
+    if (n > 2u) {
+        out.z = density_finish(params, raw.z, p2, seed, &cache);
+        out.w = density_finish(params, raw.w, p3, seed, &cache);
+    }
+    return out;
 }
 
 // half::f16::from_f32: round to nearest, ties to even; subnormals, overflow to infinity, NaN kept quiet.
@@ -218,6 +273,12 @@ uint per_word(uint precision) {
     return precision == PRECISION_U8 ? 4u : (precision == PRECISION_F32 ? 1u : 2u);
 }
 
+// World sample of index i of a chunk of s³ samples at `origin`, x fastest (wrapping as in Rust).
+int3 sample_at(int3 origin, uint i, uint s) {
+    int3 rel = (int3)((int)(i % s), (int)((i / s) % s), (int)(i / (s * s)));
+    return as_int3(as_uint3(origin) + as_uint3(rel));
+}
+
 // One work-item per packed output word (global id 0; global id 1 = chunk of the batch): it computes
 // the 1, 2 or 4 samples of that word (what world::generate_chunk stores, sample (x, y, z) at index
 // x + s·(y + s·z)) and writes the word whole, so no two work-items share a word. Bits of the last word
@@ -238,12 +299,19 @@ __kernel void generate_chunk(__global const GenUniform* params, __global const i
     uint bits_per = 32u / per;
     uint seed_lo = params->seed_lo;
     uint seed_hi = params->seed_hi;
+    // The word's samples (those past the chunk's last repeat it: computed, never stored).
+    uint i0 = word * per;
+    uint last = total - 1u;
+    int3 p0 = sample_at(origin, i0, s);
+    int3 p1 = sample_at(origin, min(i0 + 1u, last), s);
+    int3 p2 = sample_at(origin, min(i0 + 2u, last), s);
+    int3 p3 = sample_at(origin, min(i0 + 3u, last), s);
+    float4 d = density_word(params, seed_lo, seed_hi, p0, p1, p2, p3, per);
+    float dj[4] = {d.x, d.y, d.z, d.w};
     uint packed = 0u;
     for (uint j = 0u; j < per; j++) {
-        uint i = word * per + j;
-        if (i < total) {
-            int3 rel = (int3)((int)(i % s), (int)((i / s) % s), (int)(i / (s * s)));
-            float v = quantize(precision, density(params, seed_lo, seed_hi, as_int3(as_uint3(origin) + as_uint3(rel))));
+        if (i0 + j < total) {
+            float v = quantize(precision, dj[j]);
             packed |= encode(precision, v) << (j * bits_per);
         }
     }

@@ -1,7 +1,7 @@
 // GPU chunk generation: the procedural density of every sample of a chunk, packed at the world's precision.
 //
 // Twin of crates/terrain-core/src/reference/generate.rs (`hash_u32`, `hash3`, `grad3`, `fade`, `lerp`,
-// `gradient_noise`, `rotate`, `density`) and of the sample packing of crates/terrain-core/src/world.rs
+// `CellCache`, `cached_noise`, `rotate`, `density_run` as `density_word`) and of the sample packing of crates/terrain-core/src/world.rs
 // (`encode`, `decode`, `quantize`, `store_sample`), same names, same float operations in the same order.
 // A module of its own (not one of the render kernel's KERNEL_FILES), composed after the generated header
 // shared.wgsl; the host is crates/render-wgpu/src/compute.rs. edit.wgsl is composed after it and reuses its
@@ -9,8 +9,8 @@
 //
 // Deviations:
 // - `GeneratorParams` is the uniform `params`, a `GenUniform` (octaves in a fixed array of MAX_OCTAVES);
-//   `density` reads it directly instead of taking it as an argument, and takes the 64-bit seed as (low,
-//   high) words.
+//   `density_word` reads it directly instead of taking it as an argument, and takes the 64-bit seed as
+//   (low, high) words; a run is a word's 1, 2 or 4 samples, passed as four positions and a count.
 // - FMA contraction: WGSL lets the driver fuse `a * b + c` (naga emits no SPIR-V `NoContraction`), which
 //   Rust never does. Every product whose result feeds an addition or subtraction therefore goes through
 //   `exact()`, an integer OR with the uniform word `params.zero` (always 0, unknown to the compiler), so
@@ -88,26 +88,49 @@ fn lerp(a: f32, b: f32, t: f32) -> f32 {
     return a + exact(t * (b - a));
 }
 
-// One corner term of `gradient_noise` (the reference's closure `g`).
-fn corner(c: vec3<i32>, f: vec3<f32>, dx: i32, dy: i32, dz: i32, seed: u32) -> f32 {
-    let h = hash3(c.x + dx, c.y + dy, c.z + dz, seed);
-    return grad3(h, f.x - f32(dx), f.y - f32(dy), f.z - f32(dz));
+// The 8 corner hashes of the lattice cell an octave's last sample fell in (reference `CellCache`):
+// the samples of a word nearly always share it, so a word hashes a cell once per octave.
+struct CellCache {
+    cell: vec3<i32>,
+    have: bool,
+    h0: u32,
+    h1: u32,
+    h2: u32,
+    h3: u32,
+    h4: u32,
+    h5: u32,
+    h6: u32,
+    h7: u32,
 }
 
-// Gradient noise in about [-1, 1] at integer point `p`, lattice spacing `1 << shift` voxels (shift ≤ 23).
-fn gradient_noise(p: vec3<i32>, shift: u32, seed: u32) -> f32 {
+// `gradient_noise` with the cell's hashes taken from `cache` when `p` lies in its cell (reference
+// `cached_noise`): the same value, the same float operations in the same order.
+fn cached_noise(p: vec3<i32>, shift: u32, seed: u32, cache: ptr<function, CellCache>) -> f32 {
     let mask = (1i << shift) - 1i;
     // 2^-shift, exact.
     let inv = bitcast<f32>((127u - shift) << 23u);
     let c = p >> vec3<u32>(shift);
+    if (!(*cache).have || any(c != (*cache).cell)) {
+        (*cache).have = true;
+        (*cache).cell = c;
+        (*cache).h0 = hash3(c.x, c.y, c.z, seed);
+        (*cache).h1 = hash3(c.x + 1, c.y, c.z, seed);
+        (*cache).h2 = hash3(c.x, c.y + 1, c.z, seed);
+        (*cache).h3 = hash3(c.x + 1, c.y + 1, c.z, seed);
+        (*cache).h4 = hash3(c.x, c.y, c.z + 1, seed);
+        (*cache).h5 = hash3(c.x + 1, c.y, c.z + 1, seed);
+        (*cache).h6 = hash3(c.x, c.y + 1, c.z + 1, seed);
+        (*cache).h7 = hash3(c.x + 1, c.y + 1, c.z + 1, seed);
+    }
     let f = vec3<f32>(p & vec3<i32>(mask)) * inv;
     let u = fade(f.x);
     let v = fade(f.y);
     let w = fade(f.z);
-    let x00 = lerp(corner(c, f, 0, 0, 0, seed), corner(c, f, 1, 0, 0, seed), u);
-    let x10 = lerp(corner(c, f, 0, 1, 0, seed), corner(c, f, 1, 1, 0, seed), u);
-    let x01 = lerp(corner(c, f, 0, 0, 1, seed), corner(c, f, 1, 0, 1, seed), u);
-    let x11 = lerp(corner(c, f, 0, 1, 1, seed), corner(c, f, 1, 1, 1, seed), u);
+    let g = f - vec3<f32>(1.0);
+    let x00 = lerp(grad3((*cache).h0, f.x, f.y, f.z), grad3((*cache).h1, g.x, f.y, f.z), u);
+    let x10 = lerp(grad3((*cache).h2, f.x, g.y, f.z), grad3((*cache).h3, g.x, g.y, f.z), u);
+    let x01 = lerp(grad3((*cache).h4, f.x, f.y, g.z), grad3((*cache).h5, g.x, f.y, g.z), u);
+    let x11 = lerp(grad3((*cache).h6, f.x, g.y, g.z), grad3((*cache).h7, g.x, g.y, g.z), u);
     return lerp(lerp(x00, x10, v), lerp(x01, x11, v), w);
 }
 
@@ -131,25 +154,17 @@ fn rotate(p: vec3<i32>, rotation: u32) -> vec3<i32> {
     return p;
 }
 
-// The density at integer world sample `p`, in [0, 1]; the seed is (seed as u32, seed >> 32).
-fn density(seed_lo: u32, seed_hi: u32, p: vec3<i32>) -> f32 {
-    let s0 = seed_lo ^ hash_u32(seed_hi);
+// One octave's term of a sample (reference `density_run`'s octave loop body).
+fn octave_term(o: GenOctave, shift: u32, seed: u32, p: vec3<i32>, cache: ptr<function, CellCache>) -> f32 {
+    return exact(o.amplitude * cached_noise(rotate(p, o.rotation), shift, seed, cache));
+}
+
+// The caves, the bedrock and the clamp of one sample after its octaves (reference `density_run`).
+fn density_finish(raw0: f32, p: vec3<i32>, seed: u32, cache: ptr<function, CellCache>) -> f32 {
     let y = f32(p.y);
-    var raw = (params.ground_level - y) * params.height_slope;
-    let count = min(params.octave_count, MAX_OCTAVES);
-    for (var i = 0u; i < count; i++) {
-        let o = params.octaves[i];
-        let q = rotate(p, o.rotation);
-        var extra = 0u;
-        if (o.rotation == 1u) {
-            extra = 2u;
-        } else if (o.rotation == 2u) {
-            extra = 3u;
-        }
-        raw += exact(o.amplitude * gradient_noise(q, o.shift + extra, hash_u32(s0 ^ (i + 1u))));
-    }
+    var raw = raw0;
     if (y < params.cave_ceiling) {
-        let c = gradient_noise(rotate(p, 2u), params.cave_shift + 3u, hash_u32(s0 ^ 0xCAFEu));
+        let c = cached_noise(rotate(p, 2u), params.cave_shift + 3u, seed, cache);
         let t = max(params.cave_width - abs(c), 0.0) * bitcast<f32>(INV_CAVE_PROFILE_BITS);
         let fade_in = min((params.cave_ceiling - y) * 0.125, 1.0);
         raw -= exact(params.cave_depth * min(t, 1.0) * fade_in);
@@ -157,6 +172,55 @@ fn density(seed_lo: u32, seed_hi: u32, p: vec3<i32>) -> f32 {
     raw += exact(max(params.bedrock_level - y, 0.0) * params.bedrock_slope);
     // 0.5 * raw is exact, so fusing it with the addition changes nothing.
     return clamp(0.5 + 0.5 * raw, 0.0, 1.0);
+}
+
+// The densities of a word's samples p0..p3 (n, the word's sample count 1, 2 or 4, of them; the
+// others are left 0), in [0, 1]; the seed is (seed as u32, seed >> 32). Reference `density_run`: octave by
+// octave, each through one cell cache, each sample's terms summed in `density`'s order.
+fn density_word(seed_lo: u32, seed_hi: u32, p0: vec3<i32>, p1: vec3<i32>, p2: vec3<i32>, p3: vec3<i32>, n: u32) -> vec4<f32> {
+    let s0 = seed_lo ^ hash_u32(seed_hi);
+    let y = vec4<f32>(f32(p0.y), f32(p1.y), f32(p2.y), f32(p3.y));
+    var raw = vec4<f32>(
+        exact((params.ground_level - y.x) * params.height_slope),
+        exact((params.ground_level - y.y) * params.height_slope),
+        exact((params.ground_level - y.z) * params.height_slope),
+        exact((params.ground_level - y.w) * params.height_slope),
+    );
+    let count = min(params.octave_count, MAX_OCTAVES);
+    for (var i = 0u; i < count; i++) {
+        let o = params.octaves[i];
+        var extra = 0u;
+        if (o.rotation == 1u) {
+            extra = 2u;
+        } else if (o.rotation == 2u) {
+            extra = 3u;
+        }
+        let shift = o.shift + extra;
+        let seed = hash_u32(s0 ^ (i + 1u));
+        var cache: CellCache;
+        cache.have = false;
+        raw.x += octave_term(o, shift, seed, p0, &cache);
+        if (n > 1u) {
+            raw.y += octave_term(o, shift, seed, p1, &cache);
+        }
+        if (n > 2u) {
+            raw.z += octave_term(o, shift, seed, p2, &cache);
+            raw.w += octave_term(o, shift, seed, p3, &cache);
+        }
+    }
+    let seed = hash_u32(s0 ^ 0xCAFEu);
+    var cache: CellCache;
+    cache.have = false;
+    var out = vec4<f32>(0.0);
+    out.x = density_finish(raw.x, p0, seed, &cache);
+    if (n > 1u) {
+        out.y = density_finish(raw.y, p1, seed, &cache);
+    }
+    if (n > 2u) {
+        out.z = density_finish(raw.z, p2, seed, &cache);
+        out.w = density_finish(raw.w, p3, seed, &cache);
+    }
+    return out;
 }
 
 // half::f16::from_f32: round to nearest, ties to even; subnormals, overflow to infinity, NaN kept quiet.
@@ -263,6 +327,11 @@ fn per_word(prec: u32) -> u32 {
     }
 }
 
+// Sample index i of a chunk of s³ samples as (x, y, z), x fastest.
+fn sample_rel(i: u32, s: u32) -> vec3<i32> {
+    return vec3<i32>(vec3<u32>(i % s, (i / s) % s, i / (s * s)));
+}
+
 // One invocation per packed output word: it computes the 1, 2 or 4 samples of that word (what
 // world::generate_chunk stores: `store_sample(encode(quantize(density)))`, sample (x, y, z) at index
 // x + s·(y + s·z)) and writes the word whole, so no two invocations share a word. Bits of the last
@@ -285,12 +354,18 @@ fn generate_chunk(
     let prec = params.prec;
     let per = per_word(prec);
     let bits_per = 32u / per;
+    // The word's samples (those past the chunk's last repeat it: computed, never stored).
+    let i0 = word * per;
+    let last = total - 1u;
+    let p0 = origin + sample_rel(i0, s);
+    let p1 = origin + sample_rel(min(i0 + 1u, last), s);
+    let p2 = origin + sample_rel(min(i0 + 2u, last), s);
+    let p3 = origin + sample_rel(min(i0 + 3u, last), s);
+    let d = density_word(params.seed_lo, params.seed_hi, p0, p1, p2, p3, per);
     var packed = 0u;
     for (var j = 0u; j < per; j++) {
-        let i = word * per + j;
-        if (i < total) {
-            let rel = vec3<u32>(i % s, (i / s) % s, i / (s * s));
-            let v = quantize(prec, density(params.seed_lo, params.seed_hi, origin + vec3<i32>(rel)));
+        if (i0 + j < total) {
+            let v = quantize(prec, d[j]);
             packed |= encode(prec, v) << (j * bits_per);
         }
     }

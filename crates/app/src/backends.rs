@@ -75,6 +75,37 @@ pub fn open_choice(choice: BackendChoice, device: Option<&str>) -> Result<Box<dy
     }
 }
 
+/// Environment variable: `0` keeps a wgpu process on an NVIDIA card from holding an OpenCL context.
+pub const HOLD_CLOCKS_ENV: &str = "ISOTERRA_HOLD_CLOCKS";
+
+/// Called once a wgpu device is open on `adapter`: on an NVIDIA card, holds an OpenCL context on
+/// the same card for the rest of the process, because the driver runs a Vulkan-only process at
+/// the card's idle clock (`render_ocl::clocks`; 345 MHz instead of 1980 on the H100). Nothing
+/// happens elsewhere, with `ISOTERRA_HOLD_CLOCKS=0`, or where OpenCL has no such device.
+pub fn hold_clocks_for(adapter: &str) {
+    static DONE: std::sync::Once = std::sync::Once::new();
+    if !adapter.to_lowercase().contains("nvidia")
+        || std::env::var(HOLD_CLOCKS_ENV).is_ok_and(|v| v == "0")
+    {
+        return;
+    }
+    DONE.call_once(|| {
+        // The OpenCL device is named like the Vulkan adapter on NVIDIA ("NVIDIA H100 80GB HBM3").
+        let name = adapter.trim_start_matches("NVIDIA").trim();
+        match render_ocl::hold_clocks(if name.is_empty() { "nvidia" } else { name }) {
+            Some(h) => {
+                log::info!(
+                    "holding an OpenCL context on {} so that the card runs at its clocks ({HOLD_CLOCKS_ENV}=0: off)",
+                    h.device
+                );
+                // Held for the life of the process.
+                std::mem::forget(h);
+            }
+            None => log::debug!("no OpenCL device like {adapter} to hold the clocks with"),
+        }
+    });
+}
+
 /// What `--device` means, for every command's help.
 pub const DEVICE_HELP: &str = "Device to use, a case-insensitive substring of its name: the wgpu \
     adapter name (e.g. `llvmpipe`, `NVIDIA`) or, for OpenCL, the device name or `PLATFORM/DEVICE` \
@@ -96,9 +127,9 @@ pub fn open(kind: BackendKind, device: Option<&str>) -> Result<Box<dyn Backend>>
                 verbose: log::log_enabled!(log::Level::Info),
                 ..Default::default()
             };
-            Ok(Box::new(
-                render_wgpu::WgpuBackend::new(&opts).context("starting the wgpu backend")?,
-            ))
+            let be = render_wgpu::WgpuBackend::new(&opts).context("starting the wgpu backend")?;
+            hold_clocks_for(&be.info().device);
+            Ok(Box::new(be))
         }
         BackendKind::Ocl => {
             let opts = ocl_options(device);

@@ -89,6 +89,7 @@ pub fn run(args: &BenchArgs, backends: &[BackendKind], report: &mut BenchReport)
                     ..Default::default()
                 };
                 let mut be = render_wgpu::WgpuBackend::new(&opts)?;
+                crate::backends::hold_clocks_for(&be.info().device);
                 let gc = render_wgpu::compute::GpuCompute::new(&be)?;
                 kernel_rows(
                     b,

@@ -147,6 +147,7 @@ pub fn run(
         verbose: false,
         ..Default::default()
     })?;
+    crate::backends::hold_clocks_for(&wgpu.info().device);
     let mut doc = Document::generated(&scene)?;
     for &b in backends {
         let mut other: Option<Box<dyn Backend>> = match b {

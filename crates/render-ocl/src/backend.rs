@@ -98,9 +98,9 @@ fn matches(name: &str, filter: &Option<String>) -> bool {
 /// Held while platforms and devices are listed: listing them from two threads at once is not safe
 /// (two test threads opening backends together: one of them listed no device in most runs, PoCL
 /// 3.1 through ocl-icd).
-static LISTING: Mutex<()> = Mutex::new(());
+pub(crate) static LISTING: Mutex<()> = Mutex::new(());
 
-fn platforms() -> Vec<Platform> {
+pub(crate) fn platforms() -> Vec<Platform> {
     // Count first, directly: `Platform::list` panics without an ICD, and `core::get_platform_ids`
     // sleeps and retries for seconds on CL_PLATFORM_NOT_FOUND_KHR (the usual answer of an ICD loader
     // with no vendors), which would make every "no device" skip slow.
@@ -115,7 +115,7 @@ fn platforms() -> Vec<Platform> {
         .unwrap_or_default()
 }
 
-fn device_is_gpu(d: &Device) -> bool {
+pub(crate) fn device_is_gpu(d: &Device) -> bool {
     matches!(d.info(DeviceInfo::Type), Ok(DeviceInfoResult::Type(t)) if t.contains(DeviceType::GPU))
 }
 

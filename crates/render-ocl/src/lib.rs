@@ -26,6 +26,7 @@
 //! path (3D images) can be added beside the buffers without touching traversal or shading.
 
 pub mod backend;
+pub mod clocks;
 pub mod compute;
 mod display;
 mod edit;
@@ -37,6 +38,7 @@ mod resident;
 pub mod source;
 
 pub use backend::{list_devices, DeviceListing, OclBackend, OclOptions, UploadStats};
+pub use clocks::{hold_clocks, ClockHold};
 pub use compute::{
     BrushOutput, ComputeError, GatherOutput, GeneratedChunks, GeneratedSamples, OccupancyOutput,
     OclCompute, ScatterOutput,

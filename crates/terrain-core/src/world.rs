@@ -21,7 +21,7 @@ use crate::config::Precision;
 use crate::generator::GeneratorParams;
 use crate::layout::{CHUNK_AIR, CHUNK_DENSE, CHUNK_SOLID};
 use crate::occupancy::{self, Occupancy};
-use crate::reference::generate::density;
+use crate::reference::generate::density_run;
 
 /// The smallest rectangle holding `coords`: its lowest chunk and the chunk past its highest
 /// (`None` for no chunk).
@@ -531,11 +531,16 @@ pub fn generate_chunk(
     let mut samples = vec![0u32; words_for(p, s * s * s)];
     let mut first = None;
     let mut uniform = true;
+    let mut row = vec![[0i32; 3]; s];
+    let mut dens = vec![0.0f32; s];
     for z in 0..s {
         for y in 0..s {
-            for x in 0..s {
-                let w = [c.x * n + x as i32, y as i32, c.z * n + z as i32];
-                let v = quantize(p, density(params, seed, w));
+            for (x, w) in row.iter_mut().enumerate() {
+                *w = [c.x * n + x as i32, y as i32, c.z * n + z as i32];
+            }
+            density_run(params, seed, &row, &mut dens);
+            for (x, d) in dens.iter().enumerate() {
+                let v = quantize(p, *d);
                 match first {
                     None => first = Some(v),
                     Some(f) if f != v => uniform = false,

@@ -516,6 +516,7 @@ impl Presenter {
         let backend =
             render_wgpu::WgpuBackend::from_adapter(&adapter, &render_wgpu::WgpuOptions::default())
                 .context("starting the wgpu backend on the window's adapter")?;
+        crate::backends::hold_clocks_for(&info.name);
         let device = backend.device().clone();
         let queue = backend.queue().clone();
         let size = window.inner_size();

@@ -92,6 +92,68 @@ pub fn gradient_noise(p: [i32; 3], shift: u32, seed: u32) -> f32 {
     lerp(lerp(x00, x10, v), lerp(x01, x11, v), w)
 }
 
+/// The corner offsets of a lattice cell in the order `gradient_noise` blends them.
+const CORNERS: [[i32; 3]; 8] = [
+    [0, 0, 0],
+    [1, 0, 0],
+    [0, 1, 0],
+    [1, 1, 0],
+    [0, 0, 1],
+    [1, 0, 1],
+    [0, 1, 1],
+    [1, 1, 1],
+];
+
+/// The 8 corner hashes of the lattice cell an octave's last sample fell in. Consecutive samples of
+/// a run nearly always share it (the default octaves' cells are 64–512 voxels wide), so
+/// [`density_run`] hashes a cell once per run and octave instead of once per sample.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct CellCache {
+    cell: Option<[i32; 3]>,
+    h: [u32; 8],
+}
+
+/// [`gradient_noise`] with the cell's corner hashes taken from `cache` when `p` lies in its cell
+/// (else hashed and kept): the same value, the same float operations in the same order.
+pub fn cached_noise(p: [i32; 3], shift: u32, seed: u32, cache: &mut CellCache) -> f32 {
+    let mask = (1i32 << shift) - 1;
+    let inv = 1.0 / (1u32 << shift) as f32; // exact: a power of two
+    let c = [p[0] >> shift, p[1] >> shift, p[2] >> shift];
+    if cache.cell != Some(c) {
+        for (h, d) in cache.h.iter_mut().zip(CORNERS) {
+            *h = hash3(
+                c[0].wrapping_add(d[0]),
+                c[1].wrapping_add(d[1]),
+                c[2].wrapping_add(d[2]),
+                seed,
+            );
+        }
+        cache.cell = Some(c);
+    }
+    let f = [
+        (p[0] & mask) as f32 * inv,
+        (p[1] & mask) as f32 * inv,
+        (p[2] & mask) as f32 * inv,
+    ];
+    let u = fade(f[0]);
+    let v = fade(f[1]);
+    let w = fade(f[2]);
+    let g = |k: usize| {
+        let d = CORNERS[k];
+        grad3(
+            cache.h[k],
+            f[0] - d[0] as f32,
+            f[1] - d[1] as f32,
+            f[2] - d[2] as f32,
+        )
+    };
+    let x00 = lerp(g(0), g(1), u);
+    let x10 = lerp(g(2), g(3), u);
+    let x01 = lerp(g(4), g(5), u);
+    let x11 = lerp(g(6), g(7), u);
+    lerp(lerp(x00, x10, v), lerp(x01, x11, v), w)
+}
+
 /// Integer rotations (rows orthogonal, equal length): 0 = identity, 1 = |row| 3, 2 = |row| 7.
 pub fn rotate(p: [i32; 3], rotation: u32) -> [i32; 3] {
     let m: [[i32; 3]; 3] = match rotation {
@@ -134,6 +196,45 @@ pub fn density(params: &GeneratorParams, seed: u64, p: [i32; 3]) -> f32 {
     (0.5 + 0.5 * raw).clamp(0.0, 1.0)
 }
 
+/// The densities of the samples `ps` (a run: a row of a chunk on the CPU, a packed word's 1–4
+/// samples in the kernels), octave by octave through one [`CellCache`] each, into `out`:
+/// `out[j] == density(params, seed, ps[j])` bit for bit (each sample's terms are summed in the
+/// same order), at a fraction of the hashing.
+pub fn density_run(params: &GeneratorParams, seed: u64, ps: &[[i32; 3]], out: &mut [f32]) {
+    let s0 = (seed as u32) ^ hash_u32((seed >> 32) as u32);
+    let out = &mut out[..ps.len()];
+    for (o, p) in out.iter_mut().zip(ps) {
+        *o = (params.ground_level - p[1] as f32) * params.height_slope;
+    }
+    for (i, oct) in params.octaves.iter().enumerate() {
+        let extra = match oct.rotation {
+            1 => 2,
+            2 => 3,
+            _ => 0,
+        };
+        let octave_seed = hash_u32(s0 ^ (i as u32 + 1));
+        let mut cache = CellCache::default();
+        for (o, p) in out.iter_mut().zip(ps) {
+            let q = rotate(*p, oct.rotation);
+            *o += oct.amplitude * cached_noise(q, oct.shift + extra, octave_seed, &mut cache);
+        }
+    }
+    let cave_seed = hash_u32(s0 ^ 0xCAFE);
+    let mut cache = CellCache::default();
+    for (o, p) in out.iter_mut().zip(ps) {
+        let y = p[1] as f32;
+        let mut raw = *o;
+        if y < params.cave_ceiling {
+            let c = cached_noise(rotate(*p, 2), params.cave_shift + 3, cave_seed, &mut cache);
+            let t = (params.cave_width - c.abs()).max(0.0) * (1.0 / 0.07);
+            let fade_in = ((params.cave_ceiling - y) * 0.125).min(1.0);
+            raw -= params.cave_depth * t.min(1.0) * fade_in;
+        }
+        raw += (params.bedrock_level - y).max(0.0) * params.bedrock_slope;
+        *o = (0.5 + 0.5 * raw).clamp(0.0, 1.0);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -171,6 +272,48 @@ mod tests {
             assert_eq!(dot(e[0], e[1]), 0);
             assert_eq!(dot(e[1], e[2]), 0);
             assert_eq!(dot(e[0], e[0]), dot(e[2], e[2]));
+        }
+    }
+
+    /// `density_run` gives `density`'s bits for every sample of runs that cross lattice cells,
+    /// chunk rows and the cave ceiling, on several seeds and parameter sets (the 12 × 4 runs of a
+    /// word reach every lane position; a whole row reuses one cache over 129 samples).
+    #[test]
+    fn density_run_equals_density() {
+        let mut small = GeneratorParams::default();
+        for o in small.octaves.iter_mut() {
+            o.shift = o.shift.saturating_sub(5).max(1);
+        }
+        small.cave_shift = 1;
+        for (params, seed) in [
+            (GeneratorParams::default(), 1u64),
+            (GeneratorParams::default(), 0xdead_beef_0123_4567),
+            (small, 7),
+        ] {
+            for start in [[-300, 0, 17], [0, 39, 0], [511, 40, -4], [1000, 90, 1000]] {
+                let ps: Vec<[i32; 3]> = (0..129)
+                    .map(|x| [start[0] + x, start[1], start[2]])
+                    .collect();
+                let mut out = vec![0.0f32; ps.len()];
+                density_run(&params, seed, &ps, &mut out);
+                for (p, v) in ps.iter().zip(&out) {
+                    assert_eq!(v.to_bits(), density(&params, seed, *p).to_bits(), "{p:?}");
+                }
+                // Runs of a packed word: up to 4 samples, here crossing rows (y + 1 after x wraps).
+                for w in 0..12 {
+                    let run: Vec<[i32; 3]> = (0..4)
+                        .map(|j| {
+                            let i = w * 4 + j + 120;
+                            [start[0] + i % 129, start[1] + i / 129, start[2]]
+                        })
+                        .collect();
+                    let mut out = [0.0f32; 4];
+                    density_run(&params, seed, &run, &mut out);
+                    for (p, v) in run.iter().zip(&out) {
+                        assert_eq!(v.to_bits(), density(&params, seed, *p).to_bits(), "{p:?}");
+                    }
+                }
+            }
         }
     }
 
