@@ -12,7 +12,8 @@
 #                `first-frame` on OpenCL twice (cold and warm program cache) and on wgpu; V_ROWS
 #                picks rows, and adds wgsl/spirv/denorm/nobound (wgpu's module paths) and
 #                noinline/oclnoinline (the traversal kept as one called copy; OpenCL on NVIDIA does
-#                that by default since 2026-12-24) and oclinline (OpenCL with the inlined copies)
+#                that by default since 2026-12-24) and oclinline (OpenCL with the inlined copies), and
+#                nohold (wgpu alone without the OpenCL context that holds NVIDIA clocks)
 #   compare      cpu vs wgpu vs ocl on every preset at 1920x1080
 #   accuracy     the accuracy report of every method x precision on both backends (+ lighting rows)
 #   pictures     the README's pictures at 1920x1080 (wgpu): overview, overview and cave with AO
@@ -95,6 +96,8 @@ for stage in $STAGES; do
         has new && v new X=1 $B bench
         has nocr && v nocr ISOTERRA_CR_DIVIDE=0 $B bench
         has wgpu-only && v wgpu-only X=1 $B bench --backends wgpu
+        # A wgpu-only process without the OpenCL context the app holds on NVIDIA cards (idle clocks).
+        has nohold && v nohold ISOTERRA_HOLD_CLOCKS=0 $B bench --backends wgpu
         has wgsl && v wgsl ISOTERRA_SPIRV=0 $B bench --backends wgpu
         has spirv && v spirv X=1 $B bench --backends wgpu
         has denorm && v denorm ISOTERRA_SPIRV=denorm $B bench --backends wgpu
