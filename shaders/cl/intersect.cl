@@ -49,9 +49,9 @@ bool intersect_neubauer(const float c[8], float3 qa, float3 qb, float iso, uint 
     return true;
 }
 
-// Coefficients k[0..4] = [d, c, b, a] of trilinear(qa + s·(qb − qa)) = d + c·s + b·s² + a·s³,
+// Coefficients k = (d, c, b, a) (x..w; a vector, so that it stays in registers) of trilinear(qa + s·(qb − qa)) = d + c·s + b·s² + a·s³,
 // built in trilinear's order (x, then y, then z).
-void cubic_coefficients(const float c[8], float3 qa, float3 qb, float k[4]) {
+float4 cubic_coefficients(const float c[8], float3 qa, float3 qb) {
     float3 d = qb - qa;
     // Along x: e = p + q·s.
     float k00 = c[1] - c[0];
@@ -81,18 +81,14 @@ void cubic_coefficients(const float c[8], float3 qa, float3 qb, float k[4]) {
     float k0 = f1_0 - f0_0;
     float k1 = f1_1 - f0_1;
     float k2 = f1_2 - f0_2;
-    k[0] = f0_0 + k0 * qa.z;
-    k[1] = f0_1 + k0 * d.z + k1 * qa.z;
-    k[2] = f0_2 + k1 * d.z + k2 * qa.z;
-    k[3] = k2 * d.z;
+    return (float4)(f0_0 + k0 * qa.z, f0_1 + k0 * d.z + k1 * qa.z, f0_2 + k1 * d.z + k2 * qa.z, k2 * d.z);
 }
 
 // Horner evaluation of k[0] + k[1]·s + k[2]·s² + k[3]·s³.
-float eval_cubic(const float k[4], float s) {
-    return ((k[3] * s + k[2]) * s + k[1]) * s + k[0];
+float eval_cubic(float4 k, float s) {
+    return ((k.w * s + k.z) * s + k.y) * s + k.x;
 }
 
-// Roots of 3a·s² + 2b·s + c clamped to [0, 1] and sorted (absent roots land on 0).
 // clamp(num / den, 0, 1) for finite num and den != 0, dividing only where the quotient lies in
 // [0, 1) (reference `unit_quotient`: the same value, without the correctly rounded division).
 float unit_quotient(float num, float den) {
@@ -105,10 +101,11 @@ float unit_quotient(float num, float den) {
     return clamp_f32(num / den, 0.0f, 1.0f);
 }
 
-void derivative_roots(const float k[4], float* lo, float* hi) {
-    float qa = 3.0f * k[3];
-    float qb = 2.0f * k[2];
-    float qc = k[1];
+// Roots of 3a·s² + 2b·s + c clamped to [0, 1] and sorted (absent roots land on 0).
+float2 derivative_roots(float4 k) {
+    float qa = 3.0f * k.w;
+    float qb = 2.0f * k.z;
+    float qc = k.y;
     float r1 = 0.0f;
     float r2 = 0.0f;
     if (fabs(qa) > 1.0e-20f) {
@@ -127,12 +124,11 @@ void derivative_roots(const float k[4], float* lo, float* hi) {
     }
     r1 = clamp_f32(r1, 0.0f, 1.0f);
     r2 = clamp_f32(r2, 0.0f, 1.0f);
-    *lo = fmin(r1, r2);
-    *hi = fmax(r1, r2);
+    return (float2)(fmin(r1, r2), fmax(r1, r2));
 }
 
 // EXACT_REFINE_STEPS Illinois steps on [a, b] (signs differ), then a final secant.
-float refine_illinois(const float k[4], float a0, float b0, float ga0, float gb0) {
+float refine_illinois(float4 k, float a0, float b0, float ga0, float gb0) {
     float a = a0;
     float b = b0;
     float ga = ga0;
@@ -162,24 +158,25 @@ float refine_illinois(const float k[4], float a0, float b0, float ga0, float gb0
 
 // Marmitt et al.: first monotone piece with a sign change, refined by Illinois regula falsi.
 bool intersect_exact(const float c[8], float3 qa, float3 qb, float iso, float* s_out) {
-    float k[4];
-    cubic_coefficients(c, qa, qb, k);
-    k[0] -= iso;
-    float r1;
-    float r2;
-    derivative_roots(k, &r1, &r2);
-    float bounds[4] = {0.0f, r1, r2, 1.0f};
-    float a = 0.0f;
+    float4 k = cubic_coefficients(c, qa, qb);
+    k.x -= iso;
+    float2 r = derivative_roots(k);
+    // The three monotone pieces [0, r.x], [r.x, r.y], [r.y, 1] (the reference's loop over bounds).
     float ga = eval_cubic(k, 0.0f);
-    for (uint j = 1u; j < 4u; ++j) {
-        float b = bounds[j];
-        float gb = eval_cubic(k, b);
-        if (inside(ga) != inside(gb)) {
-            *s_out = refine_illinois(k, a, b, ga, gb);
-            return true;
-        }
-        a = b;
-        ga = gb;
+    float g1 = eval_cubic(k, r.x);
+    if (inside(ga) != inside(g1)) {
+        *s_out = refine_illinois(k, 0.0f, r.x, ga, g1);
+        return true;
+    }
+    float g2 = eval_cubic(k, r.y);
+    if (inside(g1) != inside(g2)) {
+        *s_out = refine_illinois(k, r.x, r.y, g1, g2);
+        return true;
+    }
+    float g3 = eval_cubic(k, 1.0f);
+    if (inside(g2) != inside(g3)) {
+        *s_out = refine_illinois(k, r.y, 1.0f, g2, g3);
+        return true;
     }
     return false;
 }
@@ -191,22 +188,14 @@ bool cell_crosses(uint method, const float c[8], float3 qa, float3 qb, float iso
     if (method != METHOD_EXACT) {
         return inside(trilinear(c, qa) - iso) != inside(trilinear(c, qb) - iso);
     }
-    float k[4];
-    cubic_coefficients(c, qa, qb, k);
-    k[0] -= iso;
-    float r1;
-    float r2;
-    derivative_roots(k, &r1, &r2);
-    float bounds[4] = {0.0f, r1, r2, 1.0f};
+    float4 k = cubic_coefficients(c, qa, qb);
+    k.x -= iso;
+    float2 r = derivative_roots(k);
     float ga = eval_cubic(k, 0.0f);
-    for (uint j = 1u; j < 4u; ++j) {
-        float gb = eval_cubic(k, bounds[j]);
-        if (inside(ga) != inside(gb)) {
-            return true;
-        }
-        ga = gb;
-    }
-    return false;
+    float g1 = eval_cubic(k, r.x);
+    float g2 = eval_cubic(k, r.y);
+    float g3 = eval_cubic(k, 1.0f);
+    return inside(ga) != inside(g1) || inside(g1) != inside(g2) || inside(g2) != inside(g3);
 }
 
 // Dispatches on the method code (compile-time in specialised variants: see config.h).

@@ -54,7 +54,7 @@ fn compute_sources_follow_the_kernel_rules() {
         .unwrap();
     let guard = g.text.find("#if GENERATE_KERNELS").expect("guard");
     assert!(g.text.find("__kernel").unwrap() > guard);
-    assert!(g.text.find("float density(").unwrap() > guard);
+    assert!(g.text.find("float4 density_word(").unwrap() > guard);
     assert!(compute_source().contains("#line 1 \"shaders/cl/brush.cl\""));
     // The occupancy kernels are compute-only too, and come after generate.cl (they decode with
     // its `decode`).
