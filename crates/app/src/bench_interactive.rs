@@ -142,6 +142,11 @@ pub fn run(
 ) -> Result<()> {
     let scene = scene_for(args)?;
     let frames = args.interactive_frames.max(1);
+    // Launches first, while this process holds no device (see `launch_row`).
+    let mut launches = Vec::new();
+    for &b in backends {
+        launches.push(launch_row(args, b)?);
+    }
     let mut wgpu = render_wgpu::WgpuBackend::new(&render_wgpu::WgpuOptions {
         adapter: args.device.clone(),
         verbose: false,
@@ -318,55 +323,7 @@ pub fn run(
             row.ms_max
         );
         report.interactive.push(row);
-        // Launch to first complete frame, default world, as a fresh process.
-        let exe = std::env::current_exe().context("finding the isoterra binary")?;
-        let mut times = Vec::new();
-        let mut detail = String::new();
-        for _ in 0..args.launches.max(1) {
-            let mut cmd = Command::new(&exe);
-            cmd.args([
-                "first-frame",
-                "--backend",
-                b.name(),
-                "--chunks",
-                &args.chunks,
-            ])
-            .args(["--chunk-size", &args.chunk_size.to_string()]);
-            if let Some(d) = &args.device {
-                cmd.args(["--device", d]);
-            }
-            let t = Instant::now();
-            let out = cmd.output().context("running isoterra first-frame")?;
-            let ms = t.elapsed().as_secs_f64() * 1e3;
-            if !out.status.success() {
-                bail!(
-                    "isoterra first-frame --backend {b} failed:\n{}",
-                    String::from_utf8_lossy(&out.stderr)
-                );
-            }
-            detail = String::from_utf8_lossy(&out.stdout).trim().to_string();
-            times.push(ms);
-        }
-        let n = times.len();
-        let row = InteractiveRow {
-            backend: b.to_string(),
-            what: "first-frame".into(),
-            width: 1920,
-            height: 1080,
-            samples: n,
-            kernel_ms_median: None,
-            ms_median: percentile(&mut times, 0.5),
-            ms_p99: percentile(&mut times, 0.99),
-            ms_max: percentile(&mut times, 1.0),
-            read_back_per_frame: 0,
-            uploaded_per_frame: 0,
-            detail,
-        };
-        log::info!(
-            "bench: {b:5} launch to first frame: median {:.0} ms",
-            row.ms_median
-        );
-        report.interactive.push(row);
+        report.interactive.push(launches.remove(0));
     }
     Ok(())
 }
@@ -422,4 +379,60 @@ pub fn first_frame(
     };
     println!("{line}");
     Ok(())
+}
+
+/// Launch to first complete frame of backend `b`: `args.launches` fresh `isoterra first-frame`
+/// processes, each timed from spawn to exit. Run before this process opens any device: on the H100
+/// a child's OpenCL kernels ran ~70x slower while this process held its own contexts (first frame
+/// 217 ms of kernel against 3 ms alone, 2026-12-25), which is not what a user launching the viewer
+/// sees.
+fn launch_row(args: &crate::bench::BenchArgs, b: BackendKind) -> Result<InteractiveRow> {
+    let exe = std::env::current_exe().context("finding the isoterra binary")?;
+    let mut times = Vec::new();
+    let mut detail = String::new();
+    for _ in 0..args.launches.max(1) {
+        let mut cmd = Command::new(&exe);
+        cmd.args([
+            "first-frame",
+            "--backend",
+            b.name(),
+            "--chunks",
+            &args.chunks,
+        ])
+        .args(["--chunk-size", &args.chunk_size.to_string()]);
+        if let Some(d) = &args.device {
+            cmd.args(["--device", d]);
+        }
+        let t = Instant::now();
+        let out = cmd.output().context("running isoterra first-frame")?;
+        let ms = t.elapsed().as_secs_f64() * 1e3;
+        if !out.status.success() {
+            bail!(
+                "isoterra first-frame --backend {b} failed:\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        detail = String::from_utf8_lossy(&out.stdout).trim().to_string();
+        times.push(ms);
+    }
+    let n = times.len();
+    let row = InteractiveRow {
+        backend: b.to_string(),
+        what: "first-frame".into(),
+        width: 1920,
+        height: 1080,
+        samples: n,
+        kernel_ms_median: None,
+        ms_median: percentile(&mut times, 0.5),
+        ms_p99: percentile(&mut times, 0.99),
+        ms_max: percentile(&mut times, 1.0),
+        read_back_per_frame: 0,
+        uploaded_per_frame: 0,
+        detail,
+    };
+    log::info!(
+        "bench: {b:5} launch to first frame: median {:.0} ms",
+        row.ms_median
+    );
+    Ok(row)
 }

@@ -74,8 +74,12 @@ pub struct DeviceListing {
     pub is_gpu: bool,
 }
 
-/// Largest sample page, in bytes, whatever the device allows (keeps uploads and page sizes sane).
-const MAX_PAGE_BYTES: u64 = 1 << 30;
+/// Largest sample page, in bytes, whatever the device allows: 2 GiB, wgpu's storage-binding limit,
+/// so that both backends lay a world out in the same pages. (At 1 GiB the default 12×12 world of
+/// f32, 1179 MiB, took two pages on OpenCL and its kernel the page switch: 1.78 ms against 1.29 ms
+/// for the one-page f16 world at 768² on the H100, where wgpu ran both in one page.) Word offsets
+/// stay far inside `uint` (2^29 words; an f16 page's half index 2^30).
+const MAX_PAGE_BYTES: u64 = 1 << 31;
 /// Work-group edge: the NDRange is padded to multiples of this.
 pub(crate) const GROUP: usize = 8;
 /// Words of one `FrameUniform` and of one `PixelOut`.
@@ -185,7 +189,7 @@ pub struct OclBackend {
     pub(crate) pick_queue: Queue,
     info: BackendInfo,
     max_page_words: usize,
-    /// `min(max alloc, 1 GiB) / 4`.
+    /// `min(max alloc, 2 GiB) / 4`.
     device_page_words: usize,
     correctly_rounded_divide_sqrt: bool,
     /// NVIDIA's compiler options are accepted (`cl_nv_compiler_options`): the render kernels get a
@@ -475,13 +479,13 @@ impl OclBackend {
         self.correctly_rounded_divide_sqrt
     }
 
-    /// Words of the largest sample page this backend packs (`min(max alloc, 1 GiB) / 4` unless
+    /// Words of the largest sample page this backend packs (`min(max alloc, 2 GiB) / 4` unless
     /// capped by [`OclBackend::set_max_page_words`]).
     pub fn max_page_words(&self) -> usize {
         self.max_page_words
     }
 
-    /// Words of the largest buffer this backend allocates (`min(max alloc, 1 GiB) / 4`), whatever
+    /// Words of the largest buffer this backend allocates (`min(max alloc, 2 GiB) / 4`), whatever
     /// the page cap.
     pub(crate) fn device_page_words(&self) -> usize {
         self.device_page_words

@@ -21,7 +21,7 @@
 //! only (`display`, private).
 //!
 //! Storage: samples live in up to `MAX_SAMPLE_PAGES` = 12 buffers (`PagePolicy::Pooled`, pages of at
-//! most `min(CL_DEVICE_MAX_MEM_ALLOC_SIZE, 1 GiB)`). All sample reads go through one kernel
+//! most `min(CL_DEVICE_MAX_MEM_ALLOC_SIZE, 2 GiB)`). All sample reads go through one kernel
 //! function (`decode_sample`) and one host type (the private `SampleStorage`), so a second fetch
 //! path (3D images) can be added beside the buffers without touching traversal or shading.
 
