@@ -400,6 +400,12 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
         }
     }
     let run_render = sections.iter().any(|s| s == "render");
+    // Launch to first frame first, while this process holds no device (`bench_interactive::launch_rows`).
+    let launches = if sections.iter().any(|s| s == "interactive") {
+        crate::bench_interactive::launch_rows(args, backends)?
+    } else {
+        Vec::new()
+    };
     let mut bes: Vec<(BackendKind, Box<dyn Backend>)> = Vec::new();
     for &b in backends {
         let be = crate::backends::open(b, args.device.as_deref())?;
@@ -600,7 +606,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<BenchReport> {
         crate::bench_compute::run(args, backends, &mut report)?;
     }
     if sections.iter().any(|s| s == "interactive") {
-        crate::bench_interactive::run(args, backends, &mut report)?;
+        crate::bench_interactive::run(args, backends, launches, &mut report)?;
     }
     if sections.iter().any(|s| s == "queries") {
         crate::check_count(args.queries, "--queries")?;
@@ -867,8 +873,10 @@ pub fn markdown(r: &BenchReport) -> String {
              display frames (`DISPLAY` kernels: colour + hit distance, no `PixelOut`) shown by the viewer's \
              blit into an offscreen `Bgra8Unorm` target; wgpu renders and blits in one submission on one \
              device, OpenCL hands over RGBA8 through its double-buffered read-back and the colours are \
-             uploaded. Each frame is submitted and waited for (an upper bound of a two-frame swapchain). \
-             `presented − kernel` is the cost of presentation. A stroke is timed from the click's pick until the \
+             uploaded. Each `presented-frame` is submitted and waited for (an upper bound of a two-frame \
+             swapchain); `frame-interval` rows keep two frames in flight as a swapchain does and time the \
+             interval between completions (the frame rate the window shows). `presented − kernel` is the \
+             cost of presentation. A stroke is timed from the click's pick until the \
              frame rendered after it is shown, its kernel column is the stroke's device work (gather, brush, \
              scatter, occupancy, boxes; timestamps / event profiling); launch is a fresh `isoterra first-frame` \
              process (device, kernels, world, one frame).\n"
@@ -880,7 +888,7 @@ pub fn markdown(r: &BenchReport) -> String {
         for row in &r.interactive {
             let over = row
                 .kernel_ms_median
-                .filter(|_| row.what == "presented-frame")
+                .filter(|_| row.what == "presented-frame" || row.what == "frame-interval")
                 .map(|k| format!("{:.3}", row.ms_median - k))
                 .unwrap_or("–".into());
             let _ = writeln!(

@@ -6,7 +6,8 @@
 //! of the window's usual format (`Bgra8Unorm`). A wgpu frame is the display kernel and the blit in one
 //! submission; an OpenCL frame is `render_display` (double-buffered RGBA8 read-back) plus the upload
 //! and the blit. Each frame is submitted and waited for, so the time is an upper bound of what a
-//! swapchain with two frames in flight shows. Kernel time is the device's clock.
+//! swapchain with two frames in flight shows; the `frame-interval` rows measure that too (frame i
+//! submitted before frame i − 1 is waited for). Kernel time is the device's clock.
 //! "Launch to first frame" runs `isoterra first-frame` as a child process: process start, device,
 //! kernel compilation, generation of the world and one complete display frame.
 
@@ -31,7 +32,7 @@ pub const TARGET_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Bgra8Unorm;
 #[derive(Serialize, Deserialize, Clone, Debug, Default)]
 pub struct InteractiveRow {
     pub backend: String,
-    /// `presented-frame`, `first-frame`, `stroke`.
+    /// `presented-frame`, `frame-interval`, `first-frame`, `stroke`.
     pub what: String,
     pub width: u32,
     pub height: u32,
@@ -88,6 +89,30 @@ pub fn present_frame(
     frame: &terrain_core::FrameUniform,
     kernel: terrain_core::KernelConfig,
 ) -> Result<(Option<f64>, u64, u64)> {
+    let (gpu, read, up, idx) = submit_frame(wgpu, other, off, frame, kernel)?;
+    wait_frame(wgpu, idx)?;
+    Ok((gpu, read, up))
+}
+
+/// Waits until the presenting device has finished submission `idx`.
+pub fn wait_frame(wgpu: &render_wgpu::WgpuBackend, idx: wgpu::SubmissionIndex) -> Result<()> {
+    wgpu.device()
+        .poll(wgpu::PollType::Wait {
+            submission_index: Some(idx),
+            timeout: None,
+        })
+        .map_err(|e| anyhow::anyhow!("waiting for the frame: {e}"))?;
+    Ok(())
+}
+
+/// [`present_frame`] without the wait: the frame is submitted, its submission returned.
+pub fn submit_frame(
+    wgpu: &mut render_wgpu::WgpuBackend,
+    other: Option<&mut dyn Backend>,
+    off: &mut Offscreen,
+    frame: &terrain_core::FrameUniform,
+    kernel: terrain_core::KernelConfig,
+) -> Result<(Option<f64>, u64, u64, wgpu::SubmissionIndex)> {
     let device = wgpu.device().clone();
     let queue = wgpu.queue().clone();
     let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -117,13 +142,7 @@ pub fn present_frame(
         .encode(&queue, &mut enc, &off.view, off.size, false);
     let idx = queue.submit([enc.finish()]);
     wgpu.after_display_submit(read > 0);
-    device
-        .poll(wgpu::PollType::Wait {
-            submission_index: Some(idx),
-            timeout: None,
-        })
-        .map_err(|e| anyhow::anyhow!("waiting for the frame: {e}"))?;
-    Ok((gpu, read, up))
+    Ok((gpu, read, up, idx))
 }
 
 fn scene_for(args: &crate::bench::BenchArgs) -> Result<Scene> {
@@ -138,15 +157,11 @@ fn scene_for(args: &crate::bench::BenchArgs) -> Result<Scene> {
 pub fn run(
     args: &crate::bench::BenchArgs,
     backends: &[BackendKind],
+    mut launches: Vec<InteractiveRow>,
     report: &mut BenchReport,
 ) -> Result<()> {
     let scene = scene_for(args)?;
     let frames = args.interactive_frames.max(1);
-    // Launches first, while this process holds no device (see `launch_row`).
-    let mut launches = Vec::new();
-    for &b in backends {
-        launches.push(launch_row(args, b)?);
-    }
     let mut wgpu = render_wgpu::WgpuBackend::new(&render_wgpu::WgpuOptions {
         adapter: args.device.clone(),
         verbose: false,
@@ -217,6 +232,53 @@ pub fn run(
                 row.ms_p99,
                 row.kernel_ms_median.map(|k| format!("{k:.3} ms")).unwrap_or("n/a".into()),
                 row.read_back_per_frame
+            );
+            report.interactive.push(row);
+            // The same frames as a swapchain with two images shows them: frame i is submitted
+            // before frame i − 1 is waited for; the time is the interval between completions.
+            let mut intervals = Vec::new();
+            let mut pending: Option<wgpu::SubmissionIndex> = None;
+            let mut last = Instant::now();
+            for i in 0..frames + args.warmup {
+                let (_, _, _, idx) = submit_frame(
+                    &mut wgpu,
+                    other.as_mut().map(|b| b.as_mut() as &mut dyn Backend),
+                    &mut off,
+                    &frame,
+                    kernel,
+                )?;
+                if let Some(prev) = pending.replace(idx) {
+                    wait_frame(&wgpu, prev)?;
+                    let now = Instant::now();
+                    if i > args.warmup {
+                        intervals.push((now - last).as_secs_f64() * 1e3);
+                    }
+                    last = now;
+                }
+            }
+            if let Some(prev) = pending {
+                wait_frame(&wgpu, prev)?;
+            }
+            let row = InteractiveRow {
+                backend: b.to_string(),
+                what: "frame-interval".into(),
+                width: w,
+                height: h,
+                samples: intervals.len(),
+                kernel_ms_median: (!kernels.is_empty()).then(|| percentile(&mut kernels, 0.5)),
+                ms_median: percentile(&mut intervals, 0.5),
+                ms_p99: percentile(&mut intervals, 0.99),
+                ms_max: percentile(&mut intervals, 1.0),
+                read_back_per_frame: percentile(&mut reads, 0.5) as u64,
+                uploaded_per_frame: up,
+                detail: "two frames in flight, as a swapchain shows them: the interval between \
+                         completions (the frame rate the window shows)"
+                    .into(),
+            };
+            log::info!(
+                "bench: {b:5} frame interval {w}x{h}: median {:.3} ms, p99 {:.3} ms",
+                row.ms_median,
+                row.ms_p99
             );
             report.interactive.push(row);
         }
@@ -323,7 +385,9 @@ pub fn run(
             row.ms_max
         );
         report.interactive.push(row);
-        report.interactive.push(launches.remove(0));
+        if !launches.is_empty() {
+            report.interactive.push(launches.remove(0));
+        }
     }
     Ok(())
 }
@@ -381,11 +445,20 @@ pub fn first_frame(
     Ok(())
 }
 
+/// The launch rows of every backend of `backends` ([`launch_row`]), in order. The bench calls this
+/// before it opens any device: on the H100 a child's OpenCL kernels ran ~70× slower while the bench
+/// process held contexts of its own (world 11.3 s and first frame 217 ms of kernel time, against
+/// 37 ms and 2 ms for the same `first-frame` started alone, 2026-12-25), which is not what a user
+/// launching the viewer sees.
+pub fn launch_rows(
+    args: &crate::bench::BenchArgs,
+    backends: &[BackendKind],
+) -> Result<Vec<InteractiveRow>> {
+    backends.iter().map(|&b| launch_row(args, b)).collect()
+}
+
 /// Launch to first complete frame of backend `b`: `args.launches` fresh `isoterra first-frame`
-/// processes, each timed from spawn to exit. Run before this process opens any device: on the H100
-/// a child's OpenCL kernels ran ~70x slower while this process held its own contexts (first frame
-/// 217 ms of kernel against 3 ms alone, 2026-12-25), which is not what a user launching the viewer
-/// sees.
+/// processes, each timed from spawn to exit.
 fn launch_row(args: &crate::bench::BenchArgs, b: BackendKind) -> Result<InteractiveRow> {
     let exe = std::env::current_exe().context("finding the isoterra binary")?;
     let mut times = Vec::new();
