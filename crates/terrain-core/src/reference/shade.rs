@@ -253,7 +253,7 @@ pub fn exp_down(x: f32) -> f32 {
     p = 9.618129e-3 + p * fr;
     p = 5.550411e-2 + p * fr;
     p = 0.2402265 + p * fr;
-    p = 0.6931472 + p * fr;
+    p = core::f32::consts::LN_2 + p * fr;
     p = 1.0 + p * fr;
     p * f32::from_bits(((n as i32 + 127) as u32) << 23)
 }
