@@ -356,10 +356,10 @@ fn find<'a>(r: &'a Report, b: &str, p: &str, m: &str) -> Option<&'a Row> {
 pub const DEFAULT_METHOD: &str = "\n## Default method\n\
 \n\
 The presets use `neubauer-2` (two secant steps after the linear guess, thesis Alg. 5). On the H100\n\
-([`ACCURACY-H100.md`](ACCURACY-H100.md), 12×12 chunks of 128³ at 768², 2026-12-24) it misses\n\
+([`ACCURACY-H100.md`](ACCURACY-H100.md), 12×12 chunks of 128³ at 768², 2026-12-25) it misses\n\
 0.011 % of the oracle's hits (double crossings inside one cell, i.e. features thinner than a\n\
 voxel) at a mean error of 3.9e-4 voxel, far below a pixel's footprint at every preset distance;\n\
-`exact` costs 1.28× (wgpu) / 1.52× (OpenCL) its primary-ray time for 14× less error and no\n\
+`exact` costs 1.29× (wgpu) / 1.16× (OpenCL) its primary-ray time for 14× less error and no\n\
 misses. For\n\
 sculpting thin sheets and tunnels, use `--method exact` (or the viewer's toggle); the presets\n\
 favour frame rate because secondary rays dominate their frames (docs/BENCHMARKS.md).\n\

@@ -446,8 +446,8 @@ pub fn first_frame(
 }
 
 /// The launch rows of every backend of `backends` ([`launch_row`]), in order. The bench calls this
-/// before it opens any device: on the H100 a child's OpenCL kernels ran ~70× slower while the bench
-/// process held contexts of its own (world 11.3 s and first frame 217 ms of kernel time, against
+/// before it opens any device: on the H100 a child's OpenCL kernels ran 100–300× slower while the
+/// bench process held contexts of its own (world 11.3 s and first frame 217 ms of kernel time, against
 /// 37 ms and 2 ms for the same `first-frame` started alone, 2026-12-25), which is not what a user
 /// launching the viewer sees.
 pub fn launch_rows(
