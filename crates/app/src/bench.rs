@@ -907,7 +907,7 @@ pub fn markdown(r: &BenchReport) -> String {
                 row.uploaded_per_frame
             );
         }
-        for row in r.interactive.iter().filter(|r| r.what != "presented-frame") {
+        for row in &r.interactive {
             let _ = writeln!(s, "\n- {} {}: {}", row.backend, row.what, row.detail);
         }
     }

@@ -55,10 +55,84 @@ pub struct Offscreen {
     pub blit: Blit,
     view: wgpu::TextureView,
     size: (u32, u32),
+    /// Timestamps around the blit's render pass, where the device has timestamp queries.
+    timer: Option<BlitTimer>,
+}
+
+/// Two timestamps around the blit's render pass, resolved and copied into a small buffer that
+/// [`BlitTimer::read_ms`] maps after the frame was waited for.
+pub struct BlitTimer {
+    set: wgpu::QuerySet,
+    resolve: wgpu::Buffer,
+    readback: wgpu::Buffer,
+    period_ns: f32,
+}
+
+impl BlitTimer {
+    fn new(device: &wgpu::Device, queue: &wgpu::Queue) -> Option<BlitTimer> {
+        if !device.features().contains(wgpu::Features::TIMESTAMP_QUERY) {
+            return None;
+        }
+        let buf = |label, usage| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: 16,
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        Some(BlitTimer {
+            set: device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("blit timestamps"),
+                ty: wgpu::QueryType::Timestamp,
+                count: 2,
+            }),
+            resolve: buf(
+                "blit timestamps resolved",
+                wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+            ),
+            readback: buf(
+                "blit timestamps read back",
+                wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            ),
+            period_ns: queue.get_timestamp_period(),
+        })
+    }
+
+    fn writes(&self) -> wgpu::RenderPassTimestampWrites<'_> {
+        wgpu::RenderPassTimestampWrites {
+            query_set: &self.set,
+            beginning_of_pass_write_index: Some(0),
+            end_of_pass_write_index: Some(1),
+        }
+    }
+
+    fn resolve(&self, enc: &mut wgpu::CommandEncoder) {
+        enc.resolve_query_set(&self.set, 0..2, &self.resolve, 0);
+        enc.copy_buffer_to_buffer(&self.resolve, 0, &self.readback, 0, 16);
+    }
+
+    /// The last waited-for frame's blit in ms of device time.
+    pub fn read_ms(&self, device: &wgpu::Device) -> Option<f64> {
+        self.readback.map_async(wgpu::MapMode::Read, .., |_| {});
+        device
+            .poll(wgpu::PollType::Wait {
+                submission_index: None,
+                timeout: None,
+            })
+            .ok()?;
+        let ticks: Option<[u64; 2]> = self.readback.get_mapped_range(..).ok().map(|data| {
+            let t: &[u64] = bytemuck::cast_slice(&data);
+            [t[0], t[1]]
+        });
+        self.readback.unmap();
+        let ticks = ticks?;
+        (ticks[1] > ticks[0]).then(|| (ticks[1] - ticks[0]) as f64 * self.period_ns as f64 / 1e6)
+    }
 }
 
 impl Offscreen {
-    pub fn new(device: &wgpu::Device, w: u32, h: u32) -> Offscreen {
+    pub fn new(device: &wgpu::Device, queue: &wgpu::Queue, w: u32, h: u32) -> Offscreen {
         let tex = device.create_texture(&wgpu::TextureDescriptor {
             label: Some("offscreen target"),
             size: wgpu::Extent3d {
@@ -77,6 +151,7 @@ impl Offscreen {
             blit: Blit::new(device, TARGET_FORMAT),
             view: tex.create_view(&Default::default()),
             size: (w, h),
+            timer: BlitTimer::new(device, queue),
         }
     }
 }
@@ -138,8 +213,12 @@ pub fn submit_frame(
             (f.gpu_ms, f.bytes_read_back, up)
         }
     };
+    let writes = off.timer.as_ref().map(|t| t.writes());
     off.blit
-        .encode(&queue, &mut enc, &off.view, off.size, false);
+        .encode_timed(&queue, &mut enc, &off.view, off.size, false, writes);
+    if let Some(t) = &off.timer {
+        t.resolve(&mut enc);
+    }
     let idx = queue.submit([enc.finish()]);
     wgpu.after_display_submit(read > 0);
     Ok((gpu, read, up, idx))
@@ -188,10 +267,11 @@ pub fn run(
         for &(w, h) in &[(1920u32, 1080u32), (3840, 2160)] {
             let frame = scene.frame(&doc, w, h);
             let kernel = scene.kernel_config();
-            let mut off = Offscreen::new(wgpu.device(), w, h);
+            let mut off = Offscreen::new(wgpu.device(), wgpu.queue(), w, h);
             let mut times = Vec::new();
             let mut kernels = Vec::new();
             let mut reads = Vec::new();
+            let mut blits = Vec::new();
             let mut up = 0;
             for i in 0..frames + args.warmup {
                 let t = Instant::now();
@@ -204,6 +284,9 @@ pub fn run(
                 )?;
                 if i >= args.warmup {
                     times.push(t.elapsed().as_secs_f64() * 1e3);
+                    if let Some(b) = off.timer.as_ref().and_then(|t| t.read_ms(wgpu.device())) {
+                        blits.push(b);
+                    }
                     if let Some(g) = g {
                         kernels.push(g);
                     }
@@ -224,14 +307,23 @@ pub fn run(
                 ms_max: percentile(&mut times, 1.0),
                 read_back_per_frame: percentile(&mut reads, 0.5) as u64,
                 uploaded_per_frame: up,
-                detail: format!("overview, all effects, {}", kernel.label()),
+                detail: format!(
+                    "overview, all effects, {}; the blit's render pass {} of device time (median)",
+                    kernel.label(),
+                    if blits.is_empty() {
+                        "n/a".to_string()
+                    } else {
+                        format!("{:.3} ms", percentile(&mut blits, 0.5))
+                    }
+                ),
             };
             log::info!(
-                "bench: {b:5} presented {w}x{h}: median {:.3} ms, p99 {:.3} ms, kernel {}, read back {} B/frame",
+                "bench: {b:5} presented {w}x{h}: median {:.3} ms, p99 {:.3} ms, kernel {}, read back {} B/frame ({})",
                 row.ms_median,
                 row.ms_p99,
                 row.kernel_ms_median.map(|k| format!("{k:.3} ms")).unwrap_or("n/a".into()),
-                row.read_back_per_frame
+                row.read_back_per_frame,
+                row.detail
             );
             report.interactive.push(row);
             // The same frames as a swapchain with two images shows them: frame i is submitted
@@ -284,7 +376,7 @@ pub fn run(
         }
         // Stroke to visible: pick the centre pixel, dig there, render the next frame and wait for it.
         let (w, h) = (1920, 1080);
-        let mut off = Offscreen::new(wgpu.device(), w, h);
+        let mut off = Offscreen::new(wgpu.device(), wgpu.queue(), w, h);
         let mut times = Vec::new();
         let mut device_ms = Vec::new();
         let mut paths: std::collections::BTreeSet<String> = std::collections::BTreeSet::new();

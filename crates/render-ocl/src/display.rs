@@ -26,6 +26,8 @@
 //! (`frame_words`, `colors`) and keeps their events; it touches that memory again, or frees it
 //! ([`Drop`]), only after waiting for them.
 
+use std::sync::Arc;
+
 use ocl::{Buffer, Event};
 
 use terrain_core::backend::{check_variant, BackendError, DisplayFrame, Pick};
@@ -43,8 +45,11 @@ struct DisplaySlot {
     /// The frame's uniform, written without blocking from `frame_words`.
     frame_buf: Buffer<u32>,
     frame_words: Vec<u32>,
-    /// Host destination of the colour read.
-    colors: Vec<u32>,
+    /// Host destination of the colour read, handed over by reference count (a 4K frame is 33 MB:
+    /// copying it for every handover cost milliseconds). Written only while this slot holds the
+    /// sole reference (`Arc::get_mut`); if the caller still holds the last frame's, the next read
+    /// goes to a fresh buffer.
+    colors: Arc<[u32]>,
     write: Option<Event>,
     kernel: Option<Event>,
     read: Option<Event>,
@@ -114,7 +119,7 @@ impl OclBackend {
             out,
             frame_buf,
             frame_words: vec![0; FRAME_WORDS],
-            colors: vec![0; pixels],
+            colors: vec![0; pixels].into(),
             write: None,
             kernel: None,
             read: None,
@@ -216,12 +221,17 @@ impl OclBackend {
                 frame.height,
             )?;
             let mut read = Event::empty();
+            if Arc::get_mut(&mut slot.colors).is_none() {
+                // The caller still holds the frame this slot handed over last.
+                slot.colors = vec![0; pixels].into();
+            }
+            let colors = Arc::get_mut(&mut slot.colors).expect("the only reference");
             // SAFETY: non-blocking read into `slot.colors` (exactly `pixels` words, the colour part
-            // of `slot.out`), which the slot keeps alive and untouched until it has waited for
-            // `read`. The read waits for the kernel that writes them.
+            // of `slot.out`), which the slot keeps alive and to itself (no clone is handed over)
+            // until it has waited for `read`. The read waits for the kernel that writes them.
             unsafe {
                 slot.out
-                    .read(&mut slot.colors[..])
+                    .read(&mut colors[..])
                     .queue(&self.transfer)
                     .ewait(&k)
                     .block(false)

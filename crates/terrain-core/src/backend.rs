@@ -38,7 +38,8 @@ pub use crate::error::BackendError;
 pub struct DisplayFrame {
     /// RGBA8 per pixel, row-major, when the frame came to the host; `None` when it stays on the
     /// device for the presenter to read there (the wgpu backend on the presenter's device).
-    pub colors: Option<Vec<u32>>,
+    /// Shared, not copied: the OpenCL backend hands over its read-back buffer itself.
+    pub colors: Option<std::sync::Arc<[u32]>>,
     /// Kernel time measured on the device, if available.
     pub gpu_ms: Option<f64>,
     /// Bytes this frame read back from the device (colours, timestamps).
@@ -582,7 +583,7 @@ impl Backend for CpuBackend {
         let dists = r.pixels.iter().map(|p| p.dist).collect();
         self.last_display = Some((frame.width, frame.height, colors.clone(), dists));
         Ok(DisplayFrame {
-            colors: Some(colors),
+            colors: Some(colors.into()),
             gpu_ms: None,
             bytes_read_back: 0,
             frame_index: self.frames,

@@ -398,6 +398,20 @@ impl Blit {
         dst: (u32, u32),
         srgb: bool,
     ) {
+        self.encode_timed(queue, encoder, view, dst, srgb, None);
+    }
+
+    /// [`Blit::encode`] with timestamps written at the start and end of the blit's render pass
+    /// (the bench's measure of what presentation costs on the device).
+    pub fn encode_timed(
+        &mut self,
+        queue: &wgpu::Queue,
+        encoder: &mut wgpu::CommandEncoder,
+        view: &wgpu::TextureView,
+        dst: (u32, u32),
+        srgb: bool,
+        timestamp_writes: Option<wgpu::RenderPassTimestampWrites>,
+    ) {
         let mut shown = self.bind.as_ref().map(|(g, _)| g.clone());
         if let (Some(n), Some((_, src))) = (self.accumulate, self.bind.as_ref()) {
             let src = src.clone();
@@ -432,7 +446,7 @@ impl Blit {
                 },
             })],
             depth_stencil_attachment: None,
-            timestamp_writes: None,
+            timestamp_writes,
             occlusion_query_set: None,
             multiview_mask: None,
         });
