@@ -53,6 +53,7 @@ pub(crate) use terrain_core::stats::percentile;
 /// The offscreen stand-in for the window: a texture of the window's format and the viewer's blit.
 pub struct Offscreen {
     pub blit: Blit,
+    tex: wgpu::Texture,
     view: wgpu::TextureView,
     size: (u32, u32),
     /// Timestamps around the blit's render pass, where the device has timestamp queries.
@@ -99,14 +100,6 @@ impl BlitTimer {
         })
     }
 
-    fn writes(&self) -> wgpu::RenderPassTimestampWrites<'_> {
-        wgpu::RenderPassTimestampWrites {
-            query_set: &self.set,
-            beginning_of_pass_write_index: Some(0),
-            end_of_pass_write_index: Some(1),
-        }
-    }
-
     fn resolve(&self, enc: &mut wgpu::CommandEncoder) {
         enc.resolve_query_set(&self.set, 0..2, &self.resolve, 0);
         enc.copy_buffer_to_buffer(&self.resolve, 0, &self.readback, 0, 16);
@@ -133,6 +126,8 @@ impl BlitTimer {
 
 impl Offscreen {
     pub fn new(device: &wgpu::Device, queue: &wgpu::Queue, w: u32, h: u32) -> Offscreen {
+        // As the viewer does where its surface allows storage: the blit as a compute pass.
+        let storage = crate::viewer::present::storage_blit_format(device, TARGET_FORMAT);
         let tex = device.create_texture(&wgpu::TextureDescriptor {
             label: Some("offscreen target"),
             size: wgpu::Extent3d {
@@ -144,12 +139,23 @@ impl Offscreen {
             sample_count: 1,
             dimension: wgpu::TextureDimension::D2,
             format: TARGET_FORMAT,
-            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+            // COPY_SRC: the tests read it back.
+            usage: wgpu::TextureUsages::COPY_SRC
+                | if storage {
+                    wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::STORAGE_BINDING
+                } else {
+                    wgpu::TextureUsages::RENDER_ATTACHMENT
+                },
             view_formats: &[],
         });
         Offscreen {
-            blit: Blit::new(device, TARGET_FORMAT),
+            blit: if storage {
+                Blit::with_storage_target(device, TARGET_FORMAT)
+            } else {
+                Blit::new(device, TARGET_FORMAT)
+            },
             view: tex.create_view(&Default::default()),
+            tex,
             size: (w, h),
             timer: BlitTimer::new(device, queue),
         }
@@ -213,9 +219,9 @@ pub fn submit_frame(
             (f.gpu_ms, f.bytes_read_back, up)
         }
     };
-    let writes = off.timer.as_ref().map(|t| t.writes());
+    let timestamps = off.timer.as_ref().map(|t| &t.set);
     off.blit
-        .encode_timed(&queue, &mut enc, &off.view, off.size, false, writes);
+        .encode_timed(&queue, &mut enc, &off.view, off.size, false, timestamps);
     if let Some(t) = &off.timer {
         t.resolve(&mut enc);
     }
@@ -308,8 +314,13 @@ pub fn run(
                 read_back_per_frame: percentile(&mut reads, 0.5) as u64,
                 uploaded_per_frame: up,
                 detail: format!(
-                    "overview, all effects, {}; the blit's render pass {} of device time (median)",
+                    "overview, all effects, {}; the blit ({} pass) {} of device time (median)",
                     kernel.label(),
+                    if off.blit.is_compute() {
+                        "compute"
+                    } else {
+                        "render"
+                    },
                     if blits.is_empty() {
                         "n/a".to_string()
                     } else {
@@ -600,4 +611,155 @@ fn launch_row(args: &crate::bench::BenchArgs, b: BackendKind) -> Result<Interact
         row.ms_median
     );
     Ok(row)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Reads back a `w × h` texture of 4-byte texels (rows padded to 256 bytes by the copy).
+    fn read_texture(
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        tex: &wgpu::Texture,
+        (w, h): (u32, u32),
+    ) -> Vec<[u8; 4]> {
+        let row = (w * 4).div_ceil(256) * 256;
+        let buf = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("texture read-back"),
+            size: (row * h) as u64,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = device.create_command_encoder(&Default::default());
+        enc.copy_texture_to_buffer(
+            tex.as_image_copy(),
+            wgpu::TexelCopyBufferInfo {
+                buffer: &buf,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(row),
+                    rows_per_image: Some(h),
+                },
+            },
+            wgpu::Extent3d {
+                width: w,
+                height: h,
+                depth_or_array_layers: 1,
+            },
+        );
+        queue.submit([enc.finish()]);
+        buf.map_async(wgpu::MapMode::Read, .., |_| {});
+        device
+            .poll(wgpu::PollType::Wait {
+                submission_index: None,
+                timeout: None,
+            })
+            .expect("poll");
+        let data = buf.get_mapped_range(..).expect("mapped").to_vec();
+        (0..h)
+            .flat_map(|y| (0..w).map(move |x| (y, x)))
+            .map(|(y, x)| {
+                let i = (y * row + x * 4) as usize;
+                [data[i], data[i + 1], data[i + 2], data[i + 3]]
+            })
+            .collect()
+    }
+
+    /// The compute blit shows exactly the frame's colours: the display kernel and the blit in one
+    /// submission (as the viewer and the bench record them), the offscreen target read back and
+    /// compared with the display buffer's RGBA8 words (the target is BGRA); and it equals the
+    /// full-screen render pass on a target of another size (nearest-neighbour scaling).
+    #[test]
+    fn compute_blit_shows_the_display_frame() {
+        render_wgpu::ensure_runtime_dir();
+        let require = std::env::var("ISOTERRA_REQUIRE_GPU").is_ok_and(|v| v == "1");
+        let mut wgpu = match render_wgpu::WgpuBackend::new(&Default::default()) {
+            Ok(b) => b,
+            Err(e) if require => panic!("ISOTERRA_REQUIRE_GPU=1 but no wgpu device: {e}"),
+            Err(e) => {
+                eprintln!("SKIPPED compute_blit_shows_the_display_frame [no wgpu device]: {e}");
+                return;
+            }
+        };
+        let device = wgpu.device().clone();
+        let queue = wgpu.queue().clone();
+        assert!(
+            crate::viewer::present::storage_blit_format(&device, TARGET_FORMAT),
+            "the test device offers no storage Bgra8Unorm"
+        );
+        let mut scene = Scene::load("overview").expect("preset");
+        scene.set_world_size([2, 2], 16);
+        let mut doc = Document::generated(&scene).expect("document");
+        doc.sync(&mut wgpu).expect("world on the device");
+        let (w, h) = (48u32, 27u32);
+        let frame = scene.frame(&doc, w, h);
+        let kernel = scene.kernel_config();
+        let mut off = Offscreen::new(&device, &queue, w, h);
+        assert!(off.blit.is_compute());
+        present_frame(&mut wgpu, None, &mut off, &frame, kernel).expect("frame");
+        let (_, _, words) = wgpu.read_display().expect("display colours");
+        let shown = read_texture(&device, &queue, &off.tex, (w, h));
+        let want: Vec<[u8; 4]> = words
+            .iter()
+            .map(|c| {
+                let b = c.to_le_bytes();
+                [b[2], b[1], b[0], 255]
+            })
+            .collect();
+        assert_eq!(
+            shown, want,
+            "the compute blit's target differs from the frame"
+        );
+        assert!(
+            want.iter().any(|p| *p != want[0]),
+            "the frame is one colour: nothing was rendered"
+        );
+        // Scaled onto a larger target: compute pass and render pass give the same pixels.
+        let (dw, dh) = (100u32, 61u32);
+        let target = |usage| {
+            device.create_texture(&wgpu::TextureDescriptor {
+                label: Some("blit target"),
+                size: wgpu::Extent3d {
+                    width: dw,
+                    height: dh,
+                    depth_or_array_layers: 1,
+                },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format: TARGET_FORMAT,
+                usage: usage | wgpu::TextureUsages::COPY_SRC,
+                view_formats: &[],
+            })
+        };
+        let mut images = Vec::new();
+        for compute in [true, false] {
+            let (tex, mut blit) = if compute {
+                (
+                    target(
+                        wgpu::TextureUsages::RENDER_ATTACHMENT
+                            | wgpu::TextureUsages::STORAGE_BINDING,
+                    ),
+                    Blit::with_storage_target(&device, TARGET_FORMAT),
+                )
+            } else {
+                (
+                    target(wgpu::TextureUsages::RENDER_ATTACHMENT),
+                    Blit::new(&device, TARGET_FORMAT),
+                )
+            };
+            assert_eq!(blit.is_compute(), compute);
+            blit.upload(&device, &queue, &words, w, h);
+            let mut enc = device.create_command_encoder(&Default::default());
+            let view = tex.create_view(&Default::default());
+            blit.encode(&queue, &mut enc, &view, (dw, dh), false);
+            queue.submit([enc.finish()]);
+            images.push(read_texture(&device, &queue, &tex, (dw, dh)));
+        }
+        assert_eq!(
+            images[0], images[1],
+            "compute and render blits differ when scaling"
+        );
+    }
 }

@@ -369,7 +369,9 @@ impl WgpuBackend {
                 wgpu::Features::TIMESTAMP_QUERY
             } else {
                 wgpu::Features::empty()
-            };
+            }
+            // Lets the presenter write a Bgra8Unorm window from a compute pass (the app's blit).
+            | (adapter.features() & wgpu::Features::BGRA8UNORM_STORAGE);
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("isoterra"),
             required_features,

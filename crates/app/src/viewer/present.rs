@@ -45,6 +45,43 @@ fn fs(@builtin(position) pos: vec4<f32>) -> @location(0) vec4<f32> {
 }
 "#;
 
+/// The blit as a compute pass writing the target as a storage texture (`FORMAT` replaced by its
+/// WGSL name): the same pixels as `BLIT_WGSL`'s fragment shader (its `pos` is the pixel centre),
+/// without the raster pipeline. On the H100, whose graphics units sit in few of its TPCs, the
+/// full-screen fragment pass took 0.31 ms at 1920×1080 and 1.28 ms at 3840×2160 (2026-12-25).
+const BLIT_CS_WGSL: &str = r#"
+struct Blit { src_w: u32, src_h: u32, dst_w: u32, dst_h: u32, srgb_target: u32, _p0: u32, _p1: u32, _p2: u32 }
+@group(0) @binding(0) var<storage, read> colors: array<u32>;
+@group(0) @binding(1) var<uniform> blit: Blit;
+@group(1) @binding(0) var target_image: texture_storage_2d<FORMAT, write>;
+
+@compute @workgroup_size(8, 8, 1)
+fn cs(@builtin(global_invocation_id) g: vec3<u32>) {
+    if (g.x >= blit.dst_w || g.y >= blit.dst_h) {
+        return;
+    }
+    let px = f32(g.x) + 0.5;
+    let py = f32(g.y) + 0.5;
+    let x = min(u32(px * f32(blit.src_w) / f32(blit.dst_w)), blit.src_w - 1u);
+    let y = min(u32(py * f32(blit.src_h) / f32(blit.dst_h)), blit.src_h - 1u);
+    let c = unpack4x8unorm(colors[y * blit.src_w + x]);
+    textureStore(target_image, vec2<i32>(g.xy), vec4<f32>(c.rgb, 1.0));
+}
+"#;
+
+/// Whether the blit can write a target of `format` from a compute pass on `device` (a non-sRGB
+/// 8-bit RGBA format a storage texture may have); the target must then carry
+/// `TextureUsages::STORAGE_BINDING` ([`Blit::with_storage_target`]).
+pub fn storage_blit_format(device: &wgpu::Device, format: wgpu::TextureFormat) -> bool {
+    match format {
+        wgpu::TextureFormat::Rgba8Unorm => true,
+        wgpu::TextureFormat::Bgra8Unorm => device
+            .features()
+            .contains(wgpu::Features::BGRA8UNORM_STORAGE),
+        _ => false,
+    }
+}
+
 /// Running mean of the frames of a progressive sequence: frame `n` (0-based) enters with weight
 /// `1 / (n + 1)`, so frame 0 replaces whatever was there.
 const ACCUM_WGSL: &str = r#"
@@ -255,6 +292,9 @@ pub struct Blit {
     accumulate: Option<u32>,
     /// The blit's bind group for the accumulated image, and that buffer.
     accum_bind: Option<(wgpu::BindGroup, wgpu::Buffer)>,
+    /// The compute blit and the layout of its target's bind group, where the target is a storage
+    /// texture ([`Blit::with_storage_target`]).
+    compute: Option<(wgpu::ComputePipeline, wgpu::BindGroupLayout)>,
 }
 
 impl Blit {
@@ -263,7 +303,13 @@ impl Blit {
             label: Some("blit"),
             source: wgpu::ShaderSource::Wgsl(BLIT_WGSL.into()),
         });
-        let entry = |binding, ty| buffer_entry(binding, wgpu::ShaderStages::FRAGMENT, ty);
+        let entry = |binding, ty| {
+            buffer_entry(
+                binding,
+                wgpu::ShaderStages::FRAGMENT | wgpu::ShaderStages::COMPUTE,
+                ty,
+            )
+        };
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("blit"),
             entries: &[
@@ -315,7 +361,59 @@ impl Blit {
             accum: Accumulator::new(device),
             accumulate: None,
             accum_bind: None,
+            compute: None,
         }
+    }
+
+    /// A blit onto targets of `format` that carry `TextureUsages::STORAGE_BINDING`: a compute pass
+    /// writes them where [`storage_blit_format`] allows it (else the full-screen pass, as [`Blit::new`]).
+    pub fn with_storage_target(device: &wgpu::Device, format: wgpu::TextureFormat) -> Blit {
+        let mut b = Blit::new(device, format);
+        if !storage_blit_format(device, format) {
+            return b;
+        }
+        let name = if format == wgpu::TextureFormat::Rgba8Unorm {
+            "rgba8unorm"
+        } else {
+            "bgra8unorm"
+        };
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("blit (compute)"),
+            source: wgpu::ShaderSource::Wgsl(BLIT_CS_WGSL.replace("FORMAT", name).into()),
+        });
+        let target = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("blit target"),
+            entries: &[wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::StorageTexture {
+                    access: wgpu::StorageTextureAccess::WriteOnly,
+                    format,
+                    view_dimension: wgpu::TextureViewDimension::D2,
+                },
+                count: None,
+            }],
+        });
+        let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("blit (compute)"),
+            bind_group_layouts: &[Some(&b.layout), Some(&target)],
+            immediate_size: 0,
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("blit (compute)"),
+            layout: Some(&pl),
+            module: &module,
+            entry_point: Some("cs"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        b.compute = Some((pipeline, target));
+        b
+    }
+
+    /// Whether this blit writes its target from a compute pass.
+    pub fn is_compute(&self) -> bool {
+        self.compute.is_some()
     }
 
     /// The next shown frame is frame `n` of a progressive sequence (0: the first, which replaces
@@ -401,8 +499,8 @@ impl Blit {
         self.encode_timed(queue, encoder, view, dst, srgb, None);
     }
 
-    /// [`Blit::encode`] with timestamps written at the start and end of the blit's render pass
-    /// (the bench's measure of what presentation costs on the device).
+    /// [`Blit::encode`] with timestamps 0 and 1 of `timestamps` written at the start and end of
+    /// the blit's pass (the bench's measure of what presentation costs on the device).
     pub fn encode_timed(
         &mut self,
         queue: &wgpu::Queue,
@@ -410,7 +508,7 @@ impl Blit {
         view: &wgpu::TextureView,
         dst: (u32, u32),
         srgb: bool,
-        timestamp_writes: Option<wgpu::RenderPassTimestampWrites>,
+        timestamps: Option<&wgpu::QuerySet>,
     ) {
         let mut shown = self.bind.as_ref().map(|(g, _)| g.clone());
         if let (Some(n), Some((_, src))) = (self.accumulate, self.bind.as_ref()) {
@@ -434,6 +532,35 @@ impl Blit {
             _pad: [0; 3],
         };
         queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
+        // Nothing to show yet: the render pass below clears the target.
+        if let (Some((pipeline, target)), false, Some(bind)) = (&self.compute, srgb, &shown) {
+            let image = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("blit target"),
+                layout: target,
+                entries: &[wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::TextureView(view),
+                }],
+            });
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("blit (compute)"),
+                timestamp_writes: timestamps.map(|query_set| wgpu::ComputePassTimestampWrites {
+                    query_set,
+                    beginning_of_pass_write_index: Some(0),
+                    end_of_pass_write_index: Some(1),
+                }),
+            });
+            pass.set_pipeline(pipeline);
+            pass.set_bind_group(0, bind, &[]);
+            pass.set_bind_group(1, &image, &[]);
+            pass.dispatch_workgroups(p.dst_w.div_ceil(8), p.dst_h.div_ceil(8), 1);
+            return;
+        }
+        let timestamp_writes = timestamps.map(|query_set| wgpu::RenderPassTimestampWrites {
+            query_set,
+            beginning_of_pass_write_index: Some(0),
+            end_of_pass_write_index: Some(1),
+        });
         let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
             label: Some("blit"),
             color_attachments: &[Some(wgpu::RenderPassColorAttachment {
@@ -542,8 +669,15 @@ impl Presenter {
             .find(|f| !f.is_srgb())
             .or(caps.formats.first().copied())
             .context("the surface offers no format")?;
+        // The blit writes the window from a compute pass where the surface allows storage.
+        let storage = caps.usages.contains(wgpu::TextureUsages::STORAGE_BINDING)
+            && storage_blit_format(&device, format);
         let config = wgpu::SurfaceConfiguration {
-            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+            usage: if storage {
+                wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::STORAGE_BINDING
+            } else {
+                wgpu::TextureUsages::RENDER_ATTACHMENT
+            },
             format,
             color_space: Default::default(),
             width: size.width.max(1),
@@ -554,7 +688,19 @@ impl Presenter {
             view_formats: vec![],
         };
         surface.configure(&device, &config);
-        let blit = Blit::new(&device, format);
+        let blit = if storage {
+            Blit::with_storage_target(&device, format)
+        } else {
+            Blit::new(&device, format)
+        };
+        log::info!(
+            "viewer: surface {format:?}, blit as a {} pass",
+            if blit.is_compute() {
+                "compute"
+            } else {
+                "full-screen render"
+            }
+        );
         Ok((
             Presenter {
                 window,
