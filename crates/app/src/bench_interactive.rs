@@ -53,6 +53,8 @@ pub(crate) use terrain_core::stats::percentile;
 /// The offscreen stand-in for the window: a texture of the window's format and the viewer's blit.
 pub struct Offscreen {
     pub blit: Blit,
+    /// Read back by the tests (the view keeps the texture alive for the bench).
+    #[cfg_attr(not(test), allow(dead_code))]
     tex: wgpu::Texture,
     view: wgpu::TextureView,
     size: (u32, u32),
