@@ -63,36 +63,7 @@ pub fn lerp(a: f32, b: f32, t: f32) -> f32 {
     a + t * (b - a)
 }
 
-/// Gradient noise in about [-1, 1] at integer point `p`, lattice spacing `1 << shift` voxels.
-pub fn gradient_noise(p: [i32; 3], shift: u32, seed: u32) -> f32 {
-    let mask = (1i32 << shift) - 1;
-    let inv = 1.0 / (1u32 << shift) as f32; // exact: a power of two
-    let c = [p[0] >> shift, p[1] >> shift, p[2] >> shift];
-    let f = [
-        (p[0] & mask) as f32 * inv,
-        (p[1] & mask) as f32 * inv,
-        (p[2] & mask) as f32 * inv,
-    ];
-    let u = fade(f[0]);
-    let v = fade(f[1]);
-    let w = fade(f[2]);
-    let g = |dx: i32, dy: i32, dz: i32| {
-        let h = hash3(
-            c[0].wrapping_add(dx),
-            c[1].wrapping_add(dy),
-            c[2].wrapping_add(dz),
-            seed,
-        );
-        grad3(h, f[0] - dx as f32, f[1] - dy as f32, f[2] - dz as f32)
-    };
-    let x00 = lerp(g(0, 0, 0), g(1, 0, 0), u);
-    let x10 = lerp(g(0, 1, 0), g(1, 1, 0), u);
-    let x01 = lerp(g(0, 0, 1), g(1, 0, 1), u);
-    let x11 = lerp(g(0, 1, 1), g(1, 1, 1), u);
-    lerp(lerp(x00, x10, v), lerp(x01, x11, v), w)
-}
-
-/// The corner offsets of a lattice cell in the order `gradient_noise` blends them.
+/// The corner offsets of a lattice cell in the order the noise blends them.
 const CORNERS: [[i32; 3]; 8] = [
     [0, 0, 0],
     [1, 0, 0],
@@ -113,8 +84,8 @@ pub struct CellCache {
     h: [u32; 8],
 }
 
-/// [`gradient_noise`] with the cell's corner hashes taken from `cache` when `p` lies in its cell
-/// (else hashed and kept): the same value, the same float operations in the same order.
+/// Gradient noise at `p` with the cell's corner hashes taken from `cache` when `p` lies in its cell
+/// (else hashed and kept there): a cached cell gives the same value as a fresh one.
 pub fn cached_noise(p: [i32; 3], shift: u32, seed: u32, cache: &mut CellCache) -> f32 {
     let mask = (1i32 << shift) - 1;
     let inv = 1.0 / (1u32 << shift) as f32; // exact: a power of two
@@ -154,6 +125,13 @@ pub fn cached_noise(p: [i32; 3], shift: u32, seed: u32, cache: &mut CellCache) -
     lerp(lerp(x00, x10, v), lerp(x01, x11, v), w)
 }
 
+/// Gradient noise in about [-1, 1] at integer point `p`, lattice spacing `1 << shift` voxels: the
+/// cell's 8 corner hashes, Perlin's gradients, `fade`-weighted trilinear blend ([`cached_noise`]
+/// with nothing cached).
+pub fn gradient_noise(p: [i32; 3], shift: u32, seed: u32) -> f32 {
+    cached_noise(p, shift, seed, &mut CellCache::default())
+}
+
 /// Integer rotations (rows orthogonal, equal length): 0 = identity, 1 = |row| 3, 2 = |row| 7.
 pub fn rotate(p: [i32; 3], rotation: u32) -> [i32; 3] {
     let m: [[i32; 3]; 3] = match rotation {
@@ -171,35 +149,19 @@ pub fn rotate(p: [i32; 3], rotation: u32) -> [i32; 3] {
 
 use crate::generator::GeneratorParams;
 
-/// The density at integer world sample `p`, in [0, 1]. `seed` selects the terrain.
+/// The density at integer world sample `p`, in [0, 1]. `seed` selects the terrain: −y scaled,
+/// plus the octaves of rotated gradient noise, minus the caves, plus the bedrock, clamped
+/// ([`density_run`] of the one sample).
 pub fn density(params: &GeneratorParams, seed: u64, p: [i32; 3]) -> f32 {
-    let s0 = (seed as u32) ^ hash_u32((seed >> 32) as u32);
-    let y = p[1] as f32;
-    let mut raw = (params.ground_level - y) * params.height_slope;
-    for (i, o) in params.octaves.iter().enumerate() {
-        let q = rotate(p, o.rotation);
-        let extra = match o.rotation {
-            1 => 2, // |row| 3: keep the period about the same (×4)
-            2 => 3, // |row| 7: ×8
-            _ => 0,
-        };
-        raw += o.amplitude * gradient_noise(q, o.shift + extra, hash_u32(s0 ^ (i as u32 + 1)));
-    }
-    if y < params.cave_ceiling {
-        let c = gradient_noise(rotate(p, 2), params.cave_shift + 3, hash_u32(s0 ^ 0xCAFE));
-        let t = (params.cave_width - c.abs()).max(0.0) * (1.0 / 0.07);
-        // Fade the caves out over the 8 voxels below the ceiling.
-        let fade_in = ((params.cave_ceiling - y) * 0.125).min(1.0);
-        raw -= params.cave_depth * t.min(1.0) * fade_in;
-    }
-    raw += (params.bedrock_level - y).max(0.0) * params.bedrock_slope;
-    (0.5 + 0.5 * raw).clamp(0.0, 1.0)
+    let mut out = [0.0f32];
+    density_run(params, seed, &[p], &mut out);
+    out[0]
 }
 
 /// The densities of the samples `ps` (a run: a row of a chunk on the CPU, a packed word's 1–4
-/// samples in the kernels), octave by octave through one [`CellCache`] each, into `out`:
-/// `out[j] == density(params, seed, ps[j])` bit for bit (each sample's terms are summed in the
-/// same order), at a fraction of the hashing.
+/// samples in the kernels), octave by octave through one [`CellCache`] each, into `out`: each
+/// sample's terms are summed in the same order whatever the run, so `out[j]` is
+/// `density(params, seed, ps[j])` bit for bit, at a fraction of the hashing.
 pub fn density_run(params: &GeneratorParams, seed: u64, ps: &[[i32; 3]], out: &mut [f32]) {
     let s0 = (seed as u32) ^ hash_u32((seed >> 32) as u32);
     let out = &mut out[..ps.len()];
@@ -275,7 +237,8 @@ mod tests {
         }
     }
 
-    /// `density_run` gives `density`'s bits for every sample of runs that cross lattice cells,
+    /// `density_run` over a run (its caches reused) gives the bits of each sample alone (fresh
+    /// caches: `density`) for every sample of runs that cross lattice cells,
     /// chunk rows and the cave ceiling, on several seeds and parameter sets (the 12 × 4 runs of a
     /// word reach every lane position; a whole row reuses one cache over 129 samples).
     #[test]
