@@ -15,7 +15,7 @@
 // Deviations: `load_sample` reads the page buffer at a word offset instead of a slice; the "some
 // sample differs" flag is an atomic_or into flags[job] (zeroed by the host); the box is reduced per
 // work-item, then with atomic_min / atomic_max on __local words (order-independent, so the result is
-// the reference's loop); trailing zeros are counted with clz (OpenCL C 1.2 has no ctz).
+// the reference's loop).
 #pragma OPENCL FP_CONTRACT OFF
 
 #if !GENERATE_KERNELS
@@ -44,6 +44,24 @@ uint4 bit_cell(uint n, uint i) {
     uint4 c = (uint4)((b % nb) * 4u + (j & 3u), ((b / nb) % nb) * 4u + ((j >> 2) & 3u), (b / (nb * nb)) * 4u + (j >> 4), 0u);
     c.w = (c.x < n && c.y < n && c.z < n && b < nb * nb * nb) ? 1u : 0u;
     return c;
+}
+
+// The layers y_lo..y_hi (hi exclusive; lo > hi: none) of the cells of occupancy word `w`'s set bits:
+// a word is half a 4^3 brick, and its bit k lies in layer (k >> 2) & 3 of the brick (`bit_cell`), so
+// four masks give the range without visiting the bits (padding bits past the chunk's edge are
+// always clear).
+uint2 word_y_range(uint n, uint w, uint bits) {
+    uint nb = (n + 3u) / 4u;
+    uint by = (((w >> 1) / nb) % nb) * 4u;
+    uint lo = 0xFFFFFFFFu;
+    uint hi = 0u;
+    for (uint yy = 0u; yy < 4u; yy++) {
+        if ((bits & (0x000F000Fu << (4u * yy))) != 0u) {
+            lo = min(lo, by + yy);
+            hi = max(hi, by + yy + 1u);
+        }
+    }
+    return (uint2)(lo, hi);
 }
 
 // Global id 0: the occupancy word of the job's chunk; global id 1: the job. The bits of cells
@@ -132,17 +150,9 @@ __kernel __attribute__((reqd_work_group_size(BOX_GROUP, 1, 1))) void chunk_box(
         uint my_lo = 0xFFFFFFFFu;
         uint my_hi = 0u;
         for (uint w = lid; w < params->occ_words; w += BOX_GROUP) {
-            uint bits = occupancy[o + w];
-            // At most 32 rounds: each clears the lowest set bit.
-            for (uint t = 0u; t < 32u && bits != 0u; t++) {
-                uint j = 31u - clz(bits & (0u - bits));
-                bits &= bits - 1u;
-                uint4 c = bit_cell(n, w * 32u + j);
-                if (c.w != 0u) {
-                    my_lo = min(my_lo, c.y);
-                    my_hi = max(my_hi, c.y + 1u);
-                }
-            }
+            uint2 r = word_y_range(n, w, occupancy[o + w]);
+            my_lo = min(my_lo, r.x);
+            my_hi = max(my_hi, r.y);
         }
         if (my_lo <= my_hi) {
             atomic_min(&box_lo, my_lo);

@@ -63,6 +63,24 @@ fn bit_cell(n: u32, i: u32) -> vec4<u32> {
     return vec4<u32>(c, select(0u, 1u, ok));
 }
 
+// The layers y_lo..y_hi (hi exclusive; lo > hi: none) of the cells of occupancy word `w`'s set bits:
+// a word is half a 4^3 brick, and its bit k lies in layer (k >> 2) & 3 of the brick (`bit_cell`), so
+// four masks give the range without visiting the bits (padding bits past the chunk's edge are
+// always clear).
+fn word_y_range(n: u32, w: u32, bits: u32) -> vec2<u32> {
+    let nb = (n + 3u) / 4u;
+    let by = (((w >> 1u) / nb) % nb) * 4u;
+    var lo = 0xFFFFFFFFu;
+    var hi = 0u;
+    for (var yy = 0u; yy < 4u; yy++) {
+        if ((bits & (0x000F000Fu << (4u * yy))) != 0u) {
+            lo = min(lo, by + yy);
+            hi = max(hi, by + yy + 1u);
+        }
+    }
+    return vec2<u32>(lo, hi);
+}
+
 // Workgroups (x, y) address the word, z the job.
 @compute @workgroup_size(OCC_GROUP)
 fn occupancy_words(
@@ -145,18 +163,18 @@ fn chunk_box(
     let n = params.chunk_size;
     if (valid) {
         let o = jobs[job].z;
+        // Reduced per invocation, then one atomic each (an atomic per set bit serialised the
+        // workgroup on two words of workgroup memory).
+        var my_lo = 0xFFFFFFFFu;
+        var my_hi = 0u;
         for (var w = lid; w < params.occ_words; w += BOX_GROUP) {
-            var bits = occupancy[o + w];
-            // Bounded: each iteration clears the lowest set bit of `bits` (at most 32).
-            while (bits != 0u) {
-                let j = countTrailingZeros(bits);
-                bits &= bits - 1u;
-                let c = bit_cell(n, w * 32u + j);
-                if (c.w != 0u) {
-                    atomicMin(&box_lo, c.y);
-                    atomicMax(&box_hi, c.y + 1u);
-                }
-            }
+            let r = word_y_range(n, w, occupancy[o + w]);
+            my_lo = min(my_lo, r.x);
+            my_hi = max(my_hi, r.y);
+        }
+        if (my_lo <= my_hi) {
+            atomicMin(&box_lo, my_lo);
+            atomicMax(&box_hi, my_hi);
         }
     }
     workgroupBarrier();

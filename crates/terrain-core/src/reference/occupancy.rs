@@ -62,22 +62,32 @@ pub fn chunk_box(p: &OccParams, occ: &[u32]) -> (u32, u32) {
     let mut lo = u32::MAX;
     let mut hi = 0u32;
     for (w, &word) in occ.iter().enumerate().take(p.occ_words as usize) {
-        let mut bits = word;
-        while bits != 0 {
-            let j = bits.trailing_zeros();
-            bits &= bits - 1;
-            let Some([_, y, _]) = bit_cell(n, w as u32 * 32 + j) else {
-                continue;
-            };
-            lo = lo.min(y);
-            hi = hi.max(y + 1);
-        }
+        let (l, h) = word_y_range(n, w as u32, word);
+        lo = lo.min(l);
+        hi = hi.max(h);
     }
     if lo > hi {
         (0, 0)
     } else {
         (lo, hi)
     }
+}
+
+/// The layers `lo..hi` of the cells of occupancy word `w`'s set bits (`lo > hi`: none). A word is
+/// half a 4³ brick and its bit `k` lies in layer `(k >> 2) & 3` of the brick ([`bit_cell`]), so four
+/// masks give the range without visiting the bits; bits past the chunk's edge are always clear.
+pub fn word_y_range(n: u32, w: u32, bits: u32) -> (u32, u32) {
+    let nb = n.div_ceil(4);
+    let by = ((w >> 1) / nb) % nb * 4;
+    let mut lo = u32::MAX;
+    let mut hi = 0;
+    for yy in 0..4 {
+        if bits & (0x000F_000F << (4 * yy)) != 0 {
+            lo = lo.min(by + yy);
+            hi = hi.max(by + yy + 1);
+        }
+    }
+    (lo, hi)
 }
 
 /// The record fields `chunk_box` writes: `(kind, y_min, y_max)`.
@@ -204,6 +214,46 @@ mod tests {
                     let inside =
                         (2..=5).contains(&x) && (3..=6).contains(&y) && (4..=7).contains(&z);
                     assert_eq!(got, inside && occupancy.bit(x, y, z), "{x} {y} {z}");
+                }
+            }
+        }
+    }
+
+    /// `word_y_range` is the layer range of the set bits' cells as `bit_cell` places them, on every
+    /// word of chunks of 4, 5, 32 and 33 cells (whole and edge bricks) for random bit patterns and
+    /// each single bit; padding bits past the edge, always clear in a chunk's words, are left out.
+    #[test]
+    fn word_y_range_equals_the_bits_cells() {
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        for n in [4u32, 5, 32, 33] {
+            let words = 2 * n.div_ceil(4).pow(3);
+            for w in 0..words {
+                // The bits of this word that are cells of the chunk.
+                let valid = (0..32u32).fold(0u32, |m, k| {
+                    m | (crate::occupancy::bit_cell(n, w * 32 + k).is_some() as u32) << k
+                });
+                let mut patterns: Vec<u32> = (0..32).map(|k| 1u32 << k).collect();
+                for _ in 0..8 {
+                    x ^= x << 13;
+                    x ^= x >> 7;
+                    x ^= x << 17;
+                    patterns.push(x as u32);
+                }
+                patterns.push(0);
+                for bits in patterns.into_iter().map(|b| b & valid) {
+                    let mut want = (u32::MAX, 0u32);
+                    for k in 0..32 {
+                        if bits >> k & 1 == 1 {
+                            let [_, y, _] =
+                                crate::occupancy::bit_cell(n, w * 32 + k).expect("valid");
+                            want = (want.0.min(y), want.1.max(y + 1));
+                        }
+                    }
+                    assert_eq!(
+                        word_y_range(n, w, bits),
+                        want,
+                        "n {n} word {w} bits {bits:#x}"
+                    );
                 }
             }
         }
