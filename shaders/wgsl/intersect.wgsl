@@ -105,8 +105,6 @@ fn eval_cubic(k: vec4<f32>, s: f32) -> f32 {
     return exact((exact((exact(k.w * s) + k.z) * s) + k.y) * s) + k.x;
 }
 
-// Roots of the derivative `3a s^2 + 2b s + c` clamped to [0, 1] and sorted (absent roots land on 0).
-// Finite for every finite input: divisors are bounded away from zero.
 // clamp(num / den, 0, 1) for finite num and den != 0, dividing only where the quotient lies in
 // [0, 1) (reference `unit_quotient`: the same value, without the correctly rounded division).
 fn unit_quotient(num: f32, den: f32) -> f32 {
@@ -119,6 +117,8 @@ fn unit_quotient(num: f32, den: f32) -> f32 {
     return clamp(div_rn(num, den), 0.0f, 1.0f);
 }
 
+// Roots of the derivative `3a s^2 + 2b s + c` clamped to [0, 1] and sorted (absent roots land on 0).
+// Finite for every finite input: divisors are bounded away from zero.
 fn derivative_roots(k: vec4<f32>) -> vec2<f32> {
     // `3 * k.w` only feeds products, a division and a comparison; `2 * k.z` is exact (a power of two
     // >= 1 of a bounded coefficient), so its sum `qb + sq` rounds once either way.

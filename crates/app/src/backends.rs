@@ -81,7 +81,11 @@ pub const HOLD_CLOCKS_ENV: &str = "ISOTERRA_HOLD_CLOCKS";
 /// Called once a wgpu device is open on `adapter`: on an NVIDIA card, holds an OpenCL context on
 /// the same card for the rest of the process, because the driver runs a Vulkan-only process at
 /// the card's idle clock (`render_ocl::clocks`; 345 MHz instead of 1980 on the H100). Nothing
-/// happens elsewhere, with `ISOTERRA_HOLD_CLOCKS=0`, or where OpenCL has no such device.
+/// happens elsewhere, with `ISOTERRA_HOLD_CLOCKS=0`, or where OpenCL has no such device. The cost:
+/// a CUDA context (device memory, a card kept awake) for the process's life, and on the H100 other
+/// processes' OpenCL kernels ran far slower while contexts like it were held (docs/BENCHMARKS.md,
+/// 2026-12-25); adapters are matched by name (an NVIDIA adapter named without "NVIDIA" is left
+/// alone) and the first OpenCL device of that name is taken.
 pub fn hold_clocks_for(adapter: &str) {
     static DONE: std::sync::Once = std::sync::Once::new();
     if !adapter.to_lowercase().contains("nvidia")

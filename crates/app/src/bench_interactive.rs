@@ -343,7 +343,7 @@ pub fn run(
             // before frame i − 1 is waited for; the time is the interval between completions.
             let mut intervals = Vec::new();
             let mut pending: Option<wgpu::SubmissionIndex> = None;
-            let mut last = Instant::now();
+            let mut last: Option<Instant> = None;
             for i in 0..frames + args.warmup {
                 let (_, _, _, idx) = submit_frame(
                     &mut wgpu,
@@ -354,11 +354,12 @@ pub fn run(
                 )?;
                 if let Some(prev) = pending.replace(idx) {
                     wait_frame(&wgpu, prev)?;
+                    // Completion to completion: the first completion only starts the clock.
                     let now = Instant::now();
-                    if i > args.warmup {
-                        intervals.push((now - last).as_secs_f64() * 1e3);
+                    if let (Some(t), true) = (last, i > args.warmup) {
+                        intervals.push((now - t).as_secs_f64() * 1e3);
                     }
-                    last = now;
+                    last = Some(now);
                 }
             }
             if let Some(prev) = pending {
@@ -686,10 +687,11 @@ mod tests {
         };
         let device = wgpu.device().clone();
         let queue = wgpu.queue().clone();
-        assert!(
-            crate::viewer::present::storage_blit_format(&device, TARGET_FORMAT),
-            "the test device offers no storage Bgra8Unorm"
-        );
+        if !crate::viewer::present::storage_blit_format(&device, TARGET_FORMAT) {
+            // Such a device never takes the compute path.
+            eprintln!("SKIPPED compute_blit_shows_the_display_frame [no storage Bgra8Unorm]");
+            return;
+        }
         let mut scene = Scene::load("overview").expect("preset");
         scene.set_world_size([2, 2], 16);
         let mut doc = Document::generated(&scene).expect("document");
