@@ -281,6 +281,31 @@ pub(crate) fn pop_scope(scope: wgpu::ErrorScopeGuard, what: &str) -> Result<(), 
     }
 }
 
+/// The error scopes of one piece of device work that allocates: validation inside, out of memory
+/// outside ([`push_error_scopes`]).
+pub(crate) struct ErrorScopes {
+    validation: wgpu::ErrorScopeGuard,
+    out_of_memory: wgpu::ErrorScopeGuard,
+}
+
+/// Pushes the out-of-memory scope, then the validation scope, on `device`.
+pub(crate) fn push_error_scopes(device: &wgpu::Device) -> ErrorScopes {
+    let out_of_memory = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+    ErrorScopes {
+        validation: device.push_error_scope(wgpu::ErrorFilter::Validation),
+        out_of_memory,
+    }
+}
+
+impl ErrorScopes {
+    /// Pops both (validation first); an error names `what` (`"{what} (out of memory)"` for the
+    /// other scope).
+    pub(crate) fn pop(self, what: &str) -> Result<(), BackendError> {
+        pop_scope(self.validation, what)?;
+        pop_scope(self.out_of_memory, &format!("{what} (out of memory)"))
+    }
+}
+
 impl WgpuBackend {
     /// Picks an adapter (name substring and/or backend; among the matches discrete > integrated >
     /// virtual > CPU), prints it on stderr, and opens a device with the adapter's own limits.
@@ -663,8 +688,7 @@ impl WgpuBackend {
         packed: PackedWorld,
         records: &[ChunkRecord],
     ) -> Result<u64, BackendError> {
-        let scope_oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let scopes = push_error_scopes(&self.device);
         // Drop the old world (and a generation still making it) first, so that its memory is
         // free for the new one.
         self.world = None;
@@ -684,8 +708,7 @@ impl WgpuBackend {
             .enumerate()
             .map(|(p, w)| self.world_buffer(&format!("sample page {p}"), *w as u64 * 4))
             .collect();
-        pop_scope(scope, "world buffers")?;
-        pop_scope(scope_oom, "world buffers (out of memory)")?;
+        scopes.pop("world buffers")?;
         let bytes = (rec.len() + packed.grid.len() * 4) as u64;
         self.world = Some(WorldBuffers {
             packed,

@@ -21,7 +21,7 @@ use terrain_core::generator::GeneratorParams;
 use terrain_core::layout::BrushUniform;
 use terrain_core::world::{WorldDesc, WorldError};
 
-use crate::backend::{device_error, pop_scope, Timer, WgpuBackend};
+use crate::backend::{device_error, pop_scope, push_error_scopes, Timer, WgpuBackend};
 use crate::spirv::ShaderFactory;
 
 /// `shaders/wgsl/generate.wgsl`, embedded.
@@ -116,6 +116,55 @@ impl std::fmt::Debug for GpuCompute {
             .field("timestamps", &self.timer.is_some())
             .finish_non_exhaustive()
     }
+}
+
+/// The compute pipelines `entry_points` of one WGSL module (`file`, already composed into `text`)
+/// over one bind-group layout of `entries`: the text validated by naga first, then the layout and
+/// the pipelines, the device's validation errors while they are made reported as one
+/// `BackendError::Build` naming the entry points.
+pub(crate) fn module_pipelines<const N: usize>(
+    b: &WgpuBackend,
+    file: &str,
+    text: &str,
+    entries: &[wgpu::BindGroupLayoutEntry],
+    entry_points: [&str; N],
+) -> Result<(wgpu::BindGroupLayout, [wgpu::ComputePipeline; N]), BackendError> {
+    let build = |log| BackendError::Build {
+        kernel: file.into(),
+        log,
+    };
+    validate_wgsl(file, text).map_err(build)?;
+    let device = b.device();
+    let label = file.trim_end_matches(".wgsl");
+    let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some(label),
+        entries,
+    });
+    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some(label),
+        bind_group_layouts: &[Some(&layout)],
+        immediate_size: 0,
+    });
+    let bindings: Vec<u32> = entries.iter().map(|e| e.binding).collect();
+    let mut pipelines = Vec::with_capacity(N);
+    for name in entry_points {
+        pipelines.push(
+            b.shaders()
+                .compute_pipeline(device, name, text, &pipeline_layout, &bindings, name)
+                .map_err(build)?,
+        );
+    }
+    if let Some(e) = pollster::block_on(scope.pop()) {
+        return Err(BackendError::Build {
+            kernel: entry_points.join("/"),
+            log: e.to_string(),
+        });
+    }
+    let Ok(pipelines) = <[wgpu::ComputePipeline; N]>::try_from(pipelines) else {
+        unreachable!("one pipeline per entry point");
+    };
+    Ok((layout, pipelines))
 }
 
 /// One compute-visible buffer binding of a bind group layout.
@@ -331,8 +380,7 @@ impl GpuCompute {
                 "{what}: {groups:?} workgroups, more than {max} per dimension"
             )));
         }
-        let scope_oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let scopes = push_error_scopes(&self.device);
         let readback = self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("compute readback"),
             size: out_bytes,
@@ -371,8 +419,7 @@ impl GpuCompute {
             map(&t.readback, "timestamps");
         }
         drop(tx);
-        pop_scope(scope, what)?;
-        pop_scope(scope_oom, what)?;
+        scopes.pop(what)?;
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| device_error(format!("waiting for the GPU: {e}")))?;

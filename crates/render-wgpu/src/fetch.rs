@@ -28,7 +28,7 @@ use std::time::Instant;
 
 use terrain_core::backend::BackendError;
 
-use crate::backend::{device_error, pop_scope, Timer, WgpuBackend};
+use crate::backend::{device_error, pop_scope, push_error_scopes, Timer, WgpuBackend};
 
 /// `shaders/wgsl/fetch.wgsl`, embedded.
 pub const FETCH_WGSL: &str = include_str!("../../../shaders/wgsl/fetch.wgsl");
@@ -358,8 +358,7 @@ impl<'a> Fetcher<'a> {
     ) -> Result<RawRun, FetchError> {
         let pipeline = self.pipeline(order, storage)?;
         let n = self.n as usize;
-        let scope_oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let scopes = push_error_scopes(self.device);
         // Poisoned, so a sum the kernel never wrote cannot pass.
         self.queue.write_buffer(
             &self.output,
@@ -382,8 +381,7 @@ impl<'a> Fetcher<'a> {
         encoder.copy_buffer_to_buffer(&self.output, 0, &self.readback, 0, self.output.size());
         self.queue.submit([encoder.finish()]);
         let raw: Vec<f32> = bytemuck::pod_collect_to_vec(&self.read(&self.readback, "sums")?);
-        pop_scope(scope, "fetch dispatch")?;
-        pop_scope(scope_oom, "fetch dispatch")?;
+        scopes.pop("fetch dispatch")?;
         Ok((gpu, wall, raw))
     }
 }

@@ -18,8 +18,8 @@ use terrain_core::resident::{split_groups, GenSpec};
 use terrain_core::sparse::PackDevice;
 use terrain_core::world::WorldDesc;
 
-use crate::backend::{pop_scope, WgpuBackend};
-use crate::compute::{layout_entry as entry, validate_wgsl};
+use crate::backend::{pop_scope, push_error_scopes, WgpuBackend};
+use crate::compute::{layout_entry as entry, module_pipelines};
 
 // `pack_table` is `@workgroup_size(PACK_GROUP)` with a scan over `PACK_GROUP` counts in workgroup
 // memory; `pack_bricks` is `@workgroup_size(PACK_BRICKS_GROUP)`.
@@ -46,60 +46,32 @@ pub(crate) struct PackState {
 
 impl PackKernels {
     fn new(b: &WgpuBackend) -> Result<PackKernels, BackendError> {
-        let text = crate::shaders::pack_source();
-        validate_wgsl("pack.wgsl", &text).map_err(|log| BackendError::Build {
-            kernel: "pack.wgsl".into(),
-            log,
-        })?;
-        let device = b.device();
-        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let read = wgpu::BufferBindingType::Storage { read_only: true };
         let write = wgpu::BufferBindingType::Storage { read_only: false };
-        let entries = [
-            entry(
-                0,
-                wgpu::BufferBindingType::Uniform,
-                std::mem::size_of::<PackParams>() as u64,
-            ),
-            entry(1, read, 16),
-            entry(2, read, 4),
-            entry(3, read, 4),
-            entry(4, read, std::mem::size_of::<ChunkRecord>() as u64),
-            entry(5, write, 4),
-            entry(6, write, 4),
-        ];
-        let bindings = entries.map(|e| e.binding);
-        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("pack"),
-            entries: &entries,
-        });
-        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("pack"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
-        let pipeline = |name: &str| {
-            b.shaders()
-                .compute_pipeline(device, name, &text, &pipeline_layout, &bindings, name)
-                .map_err(|log| BackendError::Build {
-                    kernel: "pack.wgsl".into(),
-                    log,
-                })
-        };
-        let table = pipeline("pack_table")?;
-        let bricks = pipeline("pack_bricks")?;
-        let dummy = b.world_buffer("pack dummy", 16);
-        if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(BackendError::Build {
-                kernel: "pack_table/pack_bricks".into(),
-                log: e.to_string(),
-            });
-        }
+        let (layout, [table, bricks]) = module_pipelines(
+            b,
+            "pack.wgsl",
+            &crate::shaders::pack_source(),
+            &[
+                entry(
+                    0,
+                    wgpu::BufferBindingType::Uniform,
+                    std::mem::size_of::<PackParams>() as u64,
+                ),
+                entry(1, read, 16),
+                entry(2, read, 4),
+                entry(3, read, 4),
+                entry(4, read, std::mem::size_of::<ChunkRecord>() as u64),
+                entry(5, write, 4),
+                entry(6, write, 4),
+            ],
+            ["pack_table", "pack_bricks"],
+        )?;
         Ok(PackKernels {
             layout,
             table,
             bricks,
-            dummy,
+            dummy: b.world_buffer("pack dummy", 16),
         })
     }
 }
@@ -217,12 +189,7 @@ impl PackDevice for WgpuBackend {
         let nb3 = params.bricks_per_edge.pow(3) as u64;
         let hw = PACK_HEADER_WORDS as u64;
         let scratch_words = jobs.iter().map(|j| j[3] as u64 + sw).max().unwrap_or(0);
-        let scope_oom = self
-            .device()
-            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let scope = self
-            .device()
-            .push_error_scope(wgpu::ErrorFilter::Validation);
+        let scopes = push_error_scopes(self.device());
         let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
         let src = w
             .pages
@@ -273,8 +240,7 @@ impl PackDevice for WgpuBackend {
             );
         }
         self.queue().submit([encoder.finish()]);
-        pop_scope(scope, "pack_table")?;
-        pop_scope(scope_oom, "pack_table (out of memory)")?;
+        scopes.pop("pack_table")?;
         let bytes = self.map_read(&staging)?;
         self.read_back += jobs.len() as u64 * hw * 4;
         self.pack.scratch = Some(scratch);
@@ -317,12 +283,7 @@ impl PackDevice for WgpuBackend {
             .max()
             .unwrap_or(0)
             .min(page_words);
-        let scope_oom = self
-            .device()
-            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let scope = self
-            .device()
-            .push_error_scope(wgpu::ErrorFilter::Validation);
+        let scopes = push_error_scopes(self.device());
         let mut encoder = self
             .device()
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -383,8 +344,7 @@ impl PackDevice for WgpuBackend {
             }
         }
         self.queue().submit([encoder.finish()]);
-        pop_scope(scope, "pack_bricks")?;
-        pop_scope(scope_oom, "pack_bricks (out of memory)")
+        scopes.pop("pack_bricks")
     }
 
     /// The layout's buffers allocated at their exact sizes (records and grid written), the

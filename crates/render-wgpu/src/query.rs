@@ -20,7 +20,7 @@ use terrain_core::packed::MAX_SAMPLE_PAGES;
 use terrain_core::query::{QueryBatch, QUERY_POISON};
 use terrain_core::KernelConfig;
 
-use crate::backend::{device_error, pop_scope, Timer, WgpuBackend};
+use crate::backend::{device_error, push_error_scopes, Timer, WgpuBackend};
 use crate::shaders;
 
 const QUERY_BYTES: u64 = std::mem::size_of::<QueryIn>() as u64;
@@ -182,8 +182,7 @@ impl WgpuBackend {
         let multi = self.world_variant();
         let device = self.device().clone();
         let queue = self.queue().clone();
-        let scope_oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let scopes = push_error_scopes(&device);
         let state = self.query.as_mut().expect("prepared");
         if state.buffers.as_ref().is_none_or(|b| b.capacity < n) {
             let buffer = |label: &str, size: u64, usage: wgpu::BufferUsages| {
@@ -291,8 +290,7 @@ impl WgpuBackend {
         }
         encoder.copy_buffer_to_buffer(&bufs.output, 0, &bufs.readback, 0, out_bytes);
         queue.submit([encoder.finish()]);
-        pop_scope(scope, "query dispatch")?;
-        pop_scope(scope_oom, "query dispatch (out of memory)")?;
+        scopes.pop("query dispatch")?;
         let (tx, rx) = std::sync::mpsc::channel();
         let map = |buffer: &wgpu::Buffer, size: u64, what: &'static str| {
             let tx = tx.clone();

@@ -27,8 +27,8 @@ const _: () = assert!(BOX_GROUP == 256);
 /// An undo read-back's values and the stroke's device time.
 type UndoWords = (Vec<u32>, Option<f64>);
 
-use crate::backend::{device_error, pop_scope, WgpuBackend};
-use crate::compute::{validate_wgsl, GpuCompute, GENERATE_GROUP};
+use crate::backend::{device_error, pop_scope, push_error_scopes, WgpuBackend};
+use crate::compute::{module_pipelines, GpuCompute, GENERATE_GROUP};
 use crate::shaders::occupancy_source;
 
 /// The occupancy pipelines and the generator, on the backend's device.
@@ -47,54 +47,26 @@ impl ResidentKernels {
             crate::ComputeError::Backend(e) => e,
             other => device_error(other.to_string()),
         })?;
-        let text = occupancy_source();
-        validate_wgsl("occupancy.wgsl", &text).map_err(|log| BackendError::Build {
-            kernel: "occupancy.wgsl".into(),
-            log,
-        })?;
-        let device = b.device();
-        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let read = wgpu::BufferBindingType::Storage { read_only: true };
         let write = wgpu::BufferBindingType::Storage { read_only: false };
-        let entries = [
-            entry(
-                0,
-                wgpu::BufferBindingType::Uniform,
-                std::mem::size_of::<OccParams>() as u64,
-            ),
-            entry(1, read, 16),
-            entry(2, read, 4),
-            entry(3, write, 4),
-            entry(4, write, 4),
-            entry(5, write, std::mem::size_of::<ChunkRecord>() as u64),
-        ];
-        let bindings = entries.map(|e| e.binding);
-        let occ_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("occupancy"),
-            entries: &entries,
-        });
-        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("occupancy"),
-            bind_group_layouts: &[Some(&occ_layout)],
-            immediate_size: 0,
-        });
-
-        let pipeline = |name: &str| {
-            b.shaders()
-                .compute_pipeline(device, name, &text, &pipeline_layout, &bindings, name)
-                .map_err(|log| BackendError::Build {
-                    kernel: "occupancy.wgsl".into(),
-                    log,
-                })
-        };
-        let occ_pipeline = pipeline("occupancy_words")?;
-        let box_pipeline = pipeline("chunk_box")?;
-        if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(BackendError::Build {
-                kernel: "occupancy_words/chunk_box".into(),
-                log: e.to_string(),
-            });
-        }
+        let (occ_layout, [occ_pipeline, box_pipeline]) = module_pipelines(
+            b,
+            "occupancy.wgsl",
+            &occupancy_source(),
+            &[
+                entry(
+                    0,
+                    wgpu::BufferBindingType::Uniform,
+                    std::mem::size_of::<OccParams>() as u64,
+                ),
+                entry(1, read, 16),
+                entry(2, read, 4),
+                entry(3, write, 4),
+                entry(4, write, 4),
+                entry(5, write, std::mem::size_of::<ChunkRecord>() as u64),
+            ],
+            ["occupancy_words", "chunk_box"],
+        )?;
         Ok(ResidentKernels {
             compute,
             occ_layout,
@@ -298,12 +270,7 @@ impl WgpuBackend {
     /// generate, occupancy and box passes, one submission, nothing read back but the timestamps.
     pub fn generate_resident(&mut self, spec: &GenSpec) -> Result<Option<f64>, BackendError> {
         let plan = self.allocate_generation(spec)?;
-        let scope_oom = self
-            .device()
-            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let scope = self
-            .device()
-            .push_error_scope(wgpu::ErrorFilter::Validation);
+        let scopes = push_error_scopes(self.device());
         let mut encoder = self
             .device()
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -315,8 +282,7 @@ impl WgpuBackend {
             t.resolve(&mut encoder);
         }
         self.queue().submit([encoder.finish()]);
-        pop_scope(scope, "world generation")?;
-        pop_scope(scope_oom, "world generation (out of memory)")?;
+        scopes.pop("world generation")?;
         let ms = if timed {
             let t = self.timer.as_ref().expect("timed");
             let bytes = self.map_read(&t.readback)?;
@@ -530,62 +496,31 @@ const UNDO_FAILED: u8 = 3;
 
 impl EditKernels {
     fn new(b: &WgpuBackend) -> Result<EditKernels, BackendError> {
-        let text = crate::compute::edit_source();
-        validate_wgsl("edit.wgsl", &text).map_err(|log| BackendError::Build {
-            kernel: "edit.wgsl".into(),
-            log,
-        })?;
-        let device = b.device();
-        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let read = wgpu::BufferBindingType::Storage { read_only: true };
         let write = wgpu::BufferBindingType::Storage { read_only: false };
         let uniform = wgpu::BufferBindingType::Uniform;
-        let entries = [
-            entry(
-                0,
-                uniform,
-                std::mem::size_of::<crate::compute::GenUniform>() as u64,
-            ),
-            entry(3, uniform, std::mem::size_of::<EditParams>() as u64),
-            entry(4, read, 16),
-            entry(5, write, 4),
-            entry(6, write, 4),
-        ];
-        let bindings = entries.map(|e| e.binding);
-        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("edit"),
-            entries: &entries,
-        });
-        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("edit"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
-
-        let pipeline = |e: &str| {
-            b.shaders()
-                .compute_pipeline(device, e, &text, &pipeline_layout, &bindings, e)
-                .map_err(|log| BackendError::Build {
-                    kernel: "edit.wgsl".into(),
-                    log,
-                })
-        };
-        let (fill, gather, scatter) = (
-            pipeline("fill_absent")?,
-            pipeline("gather_box")?,
-            pipeline("scatter_box")?,
-        );
+        let (layout, [fill, gather, scatter]) = module_pipelines(
+            b,
+            "edit.wgsl",
+            &crate::compute::edit_source(),
+            &[
+                entry(
+                    0,
+                    uniform,
+                    std::mem::size_of::<crate::compute::GenUniform>() as u64,
+                ),
+                entry(3, uniform, std::mem::size_of::<EditParams>() as u64),
+                entry(4, read, 16),
+                entry(5, write, 4),
+                entry(6, write, 4),
+            ],
+            ["fill_absent", "gather_box", "scatter_box"],
+        )?;
         let zero_params = b.init_buffer(
             "edit generator params (zero)",
             bytemuck::bytes_of(&crate::compute::GenUniform::default()),
             wgpu::BufferUsages::UNIFORM,
         );
-        if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(BackendError::Build {
-                kernel: "fill_absent/gather_box/scatter_box".into(),
-                log: e.to_string(),
-            });
-        }
         Ok(EditKernels {
             layout,
             fill,
@@ -791,12 +726,7 @@ impl DeviceWorld for WgpuBackend {
         let gwords = (g[0] * g[1] * g[2]) as usize;
         let b = sp.brush.box_dims();
         let bwords = (b[0] * b[1] * b[2]) as usize;
-        let scope_oom = self
-            .device()
-            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let scope = self
-            .device()
-            .push_error_scope(wgpu::ErrorFilter::Validation);
+        let scopes = push_error_scopes(self.device());
         let gathered = self.world_buffer("stroke gathered", gwords as u64 * 4);
         let output = self.world_buffer("stroke output", bwords as u64 * 4);
         let mut u = sp.brush.uniform;
@@ -877,8 +807,7 @@ impl DeviceWorld for WgpuBackend {
         }
         let (ticket, readback) = self.queue_undo_readback(&mut encoder, &gathered, gwords, timed);
         self.queue().submit([encoder.finish()]);
-        pop_scope(scope, "device stroke")?;
-        pop_scope(scope_oom, "device stroke (out of memory)")?;
+        scopes.pop("device stroke")?;
         let state = std::sync::Arc::new(std::sync::atomic::AtomicU8::new(UNDO_MAPPING));
         let st = state.clone();
         readback.map_async(wgpu::MapMode::Read, .., move |r| {
