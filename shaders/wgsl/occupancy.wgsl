@@ -2,17 +2,15 @@
 //
 // Twin of crates/terrain-core/src/reference/occupancy.rs (`occupancy_words`, `chunk_box`, `chunk_kind`),
 // same names. A standalone module composed after the generated header shared.wgsl (OccParams,
-// ChunkRecord, CHUNK_*, PRECISION_*, OCC_GROUP, BOX_GROUP); the host is crates/render-wgpu/src/resident.rs.
+// ChunkRecord, CHUNK_*, PRECISION_*, OCC_GROUP, BOX_GROUP) and decode.wgsl; the host is
+// crates/render-wgpu/src/resident.rs.
 // One dispatch covers the jobs of one sample page; a job is (record, sample word offset, occupancy
 // word offset, 0).
 //
 // Deviations: `load_sample` reads the bound page instead of a slice; the "some sample differs" flag is
 // an atomic OR into `flags[job]` (zeroed by the host), the box a workgroup atomic min/max (both are
-// order-independent, so the result is the reference's). Decoding uses the reference's f32 constants by
-// bit pattern (1 / 65535, 1 / 255), so every decoded value - and with it every bit - is the CPU's.
-
-const INV_65535_BITS: u32 = 0x37800080u;
-const INV_255_BITS: u32 = 0x3b808081u;
+// order-independent, so the result is the reference's). Decoding is decode.wgsl's (composed before
+// this module), so every decoded value - and with it every bit - is the CPU's.
 
 @group(0) @binding(0) var<uniform> params: OccParams;
 @group(0) @binding(1) var<storage, read> jobs: array<vec4<u32>>;
@@ -21,35 +19,9 @@ const INV_255_BITS: u32 = 0x3b808081u;
 @group(0) @binding(4) var<storage, read_write> flags: array<atomic<u32>>;
 @group(0) @binding(5) var<storage, read_write> records: array<ChunkRecord>;
 
-fn f16_to_f32(h: u32) -> f32 {
-    let sign = (h & 0x8000u) << 16u;
-    let e = (h >> 10u) & 0x1Fu;
-    let m = h & 0x3FFu;
-    if (e == 0u) {
-        let v = f32(m) * 5.9604645e-8f;
-        return select(v, -v, sign != 0u);
-    }
-    return bitcast<f32>(sign | ((e + 112u) << 23u) | (m << 13u));
-}
-
-// Sample `i` of the chunk whose words start at `base` (world::load_sample).
+// Sample `i` of the chunk whose words start at `base` (world::load_sample; decode.wgsl).
 fn load_sample(base: u32, i: u32) -> f32 {
-    switch params.prec {
-        case PRECISION_F16: {
-            return f16_to_f32((samples[base + (i >> 1u)] >> ((i & 1u) * 16u)) & 0xFFFFu);
-        }
-        case PRECISION_U16: {
-            let b = (samples[base + (i >> 1u)] >> ((i & 1u) * 16u)) & 0xFFFFu;
-            return f32(b) * bitcast<f32>(INV_65535_BITS);
-        }
-        case PRECISION_U8: {
-            let b = (samples[base + (i >> 2u)] >> ((i & 3u) * 8u)) & 0xFFu;
-            return f32(b) * bitcast<f32>(INV_255_BITS);
-        }
-        default: {
-            return bitcast<f32>(samples[base + i]);
-        }
-    }
+    return decode_sample(params.prec, samples[base + sample_word(params.prec, i)], i);
 }
 
 // Cell of occupancy bit `i` (occupancy.rs `bit_cell`: bricks of 4^3 cells, 64 bits each); w = 0 for

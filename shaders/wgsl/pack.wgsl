@@ -3,7 +3,7 @@
 // Twin of crates/terrain-core/src/reference/pack.rs (`pack_table`, `pack_bricks`, `raw_bits`,
 // `brick_vertex`, `brick_empty`, `table_counts`, `brick_word`), same names; the contract is
 // terrain-core's `sparse::pack` (the same region, word for word). A standalone module composed after
-// the generated header shared.wgsl (PackParams, ChunkRecord, PACK_*, PRECISION_*, SPARSE_BRICK*,
+// the generated header shared.wgsl and decode.wgsl (PackParams, ChunkRecord, PACK_*, PRECISION_*, SPARSE_BRICK*,
 // OCC_BRICK_WORDS); the host is crates/render-wgpu/src/pack.rs, its recipe
 // `terrain_core::sparse::device_generate_sparse`. One dispatch covers the jobs of one source page
 // (`pack_table`) or of one source and one destination page (`pack_bricks`).
@@ -15,11 +15,9 @@
 // (Hillis-Steele inclusive scan over the PACK_GROUP counts, minus the own count), and the first air
 // and solid brick are workgroup atomicMin; both are order-independent, so table and header are the
 // reference's. `brick_word` takes the constant brick's bits or the brick to read instead of a closure.
-// Decoding uses the reference's f32 constants by bit pattern (1 / 65535, 1 / 255) and occupancy.wgsl's
-// f16 decode, so the side test `v >= iso` is the CPU's bit for bit.
+// Decoding is decode.wgsl's (composed before this module), so the side test `v >= iso` is the CPU's
+// bit for bit.
 
-const INV_65535_BITS: u32 = 0x37800080u;
-const INV_255_BITS: u32 = 0x3b808081u;
 const NONE: u32 = 0xFFFFFFFFu;
 
 @group(0) @binding(0) var<uniform> params: PackParams;
@@ -33,35 +31,9 @@ const NONE: u32 = 0xFFFFFFFFu;
 // The destination page (`pack_bricks`).
 @group(0) @binding(6) var<storage, read_write> dst: array<u32>;
 
-fn f16_to_f32(h: u32) -> f32 {
-    let sign = (h & 0x8000u) << 16u;
-    let e = (h >> 10u) & 0x1Fu;
-    let m = h & 0x3FFu;
-    if (e == 0u) {
-        let v = f32(m) * 5.9604645e-8f;
-        return select(v, -v, sign != 0u);
-    }
-    return bitcast<f32>(sign | ((e + 112u) << 23u) | (m << 13u));
-}
-
-// Sample `i` of the chunk whose words start at `base` (world::load_sample).
+// Sample `i` of the chunk whose words start at `base` (world::load_sample; decode.wgsl).
 fn load_sample(base: u32, i: u32) -> f32 {
-    switch params.prec {
-        case PRECISION_F16: {
-            return f16_to_f32((samples[base + (i >> 1u)] >> ((i & 1u) * 16u)) & 0xFFFFu);
-        }
-        case PRECISION_U16: {
-            let b = (samples[base + (i >> 1u)] >> ((i & 1u) * 16u)) & 0xFFFFu;
-            return f32(b) * bitcast<f32>(INV_65535_BITS);
-        }
-        case PRECISION_U8: {
-            let b = (samples[base + (i >> 2u)] >> ((i & 3u) * 8u)) & 0xFFu;
-            return f32(b) * bitcast<f32>(INV_255_BITS);
-        }
-        default: {
-            return bitcast<f32>(samples[base + i]);
-        }
-    }
+    return decode_sample(params.prec, samples[base + sample_word(params.prec, i)], i);
 }
 
 // The stored bits of sample `i` of the chunk at `base` (sparse.rs `raw`).

@@ -45,18 +45,23 @@ pub const KERNEL_FILES: [(&str, &str); 2 + terrain_core::kernels::RENDER_STAGES.
 /// `shaders/wgsl/occupancy.wgsl` (composed after the generated header: see [`occupancy_source`]).
 pub const OCCUPANCY_WGSL: &str = include_str!("../../../shaders/wgsl/occupancy.wgsl");
 
-/// The occupancy module: the generated header, then `occupancy.wgsl` (no preprocessing).
+/// `shaders/wgsl/decode.wgsl`: the sample decoding of the occupancy and packing modules (a header
+/// without bindings, composed before them).
+pub const DECODE_WGSL: &str = include_str!("../../../shaders/wgsl/decode.wgsl");
+
+/// The occupancy module: the generated header, `decode.wgsl`, then `occupancy.wgsl` (no
+/// preprocessing).
 pub fn occupancy_source() -> String {
-    format!("{SHARED_WGSL}\n{OCCUPANCY_WGSL}")
+    format!("{SHARED_WGSL}\n{DECODE_WGSL}\n{OCCUPANCY_WGSL}")
 }
 
 /// `shaders/wgsl/pack.wgsl`: device-side sparse packing (composed after the generated header: see
 /// [`pack_source`]; CPU twin `terrain_core::reference::pack`).
 pub const PACK_WGSL: &str = include_str!("../../../shaders/wgsl/pack.wgsl");
 
-/// The packing module: the generated header, then `pack.wgsl` (no preprocessing).
+/// The packing module: the generated header, `decode.wgsl`, then `pack.wgsl` (no preprocessing).
 pub fn pack_source() -> String {
-    format!("{SHARED_WGSL}\n{PACK_WGSL}")
+    format!("{SHARED_WGSL}\n{DECODE_WGSL}\n{PACK_WGSL}")
 }
 
 /// The compute entry point of the traversal kernel.

@@ -36,7 +36,7 @@ pub const COMPUTE_STAGES: [&str; 6] = ["generate", "occupancy", "brush", "edit",
 pub const QUERY_STAGES: [&str; 1] = ["query"];
 
 /// Generated or shared headers in the kernel folders that are not stages of their own.
-pub const WGSL_HEADERS: [&str; 2] = ["shared.wgsl", "pages.wgsl"];
+pub const WGSL_HEADERS: [&str; 3] = ["shared.wgsl", "pages.wgsl", "decode.wgsl"];
 pub const CL_HEADERS: [&str; 3] = ["shared.h", "config.h", "vec3.h"];
 
 /// Every kernel stem: the render stages, the compute kernels, the query kernel.
