@@ -1,6 +1,8 @@
-// Occupancy bits and chunk boxes on the device: `occupancy_words` (one work-item per word), then `chunk_box` (one work-group per chunk).
+// Occupancy bits and chunk boxes on the device: `occupancy_words` (one work-item per word), then
+// `box_words` (one work-group per slice of BOX_GROUP * BOX_ITEM_WORDS words), then `chunk_box` (one
+// work-item per chunk).
 //
-// Twin of crates/terrain-core/src/reference/occupancy.rs (`occupancy_words`, `chunk_box`, `chunk_kind`)
+// Twin of crates/terrain-core/src/reference/occupancy.rs (`occupancy_words`, `box_words`, `chunk_box`, `chunk_kind`)
 // and of shaders/wgsl/occupancy.wgsl, same names. Part of the compute program only
 // (render_ocl::compute::COMPUTE_SOURCES, built with GENERATE_KERNELS=1, after generate.cl, whose
 // `decode` it uses); the host is crates/render-ocl/src/resident.rs. One dispatch covers the jobs of
@@ -12,10 +14,11 @@
 // whose 1 / 65535 and 1 / 255 are the f32 bit patterns Rust computes, so every decoded value - and
 // with it every bit - is the CPU's.
 //
-// Deviations: `load_sample` reads the page buffer at a word offset instead of a slice; the "some
-// sample differs" flag is an atomic_or into flags[job] (zeroed by the host); the box is reduced per
-// work-item, then with atomic_min / atomic_max on __local words (order-independent, so the result is
-// the reference's loop).
+// Deviations: `load_sample` reads the page buffer at a word offset instead of a slice; a job's scratch is
+// OCC_FLAG_WORDS words of `flags` (resident::occ_flags: differs 0, low 0xFFFFFFFF, end 0): the "some
+// sample differs" flag an atomic_or, the box reduced per work-item, then with atomic_min / atomic_max
+// on __local words, then folded into the scratch by global atomics (order-independent, so the result
+// is the reference's loop).
 #pragma OPENCL FP_CONTRACT OFF
 
 #if !GENERATE_KERNELS
@@ -125,18 +128,19 @@ __kernel void occupancy_words(__global const OccParams* params, __global const u
     }
     occupancy[oi] = bits;
     if (differs) {
-        atomic_or(&flags[job], 1u);
+        atomic_or(&flags[job * OCC_FLAG_WORDS], 1u);
     }
 }
 
-// One work-group of BOX_GROUP work-items per job (group id 0): the tight box of the chunk's
-// occupancy words, then the record's kind and box (work-item 0).
-__kernel __attribute__((reqd_work_group_size(BOX_GROUP, 1, 1))) void chunk_box(
-    __global const OccParams* params, __global const uint* jobs, __global const uint* samples,
-    __global const uint* occupancy, __global const uint* flags, __global ChunkRecord* records) {
+// Work-group 0: the slice of BOX_GROUP * BOX_ITEM_WORDS words, 1: the job. The layers of the slice's
+// set bits (reference `box_words`), reduced per work-item, then in the work-group, then folded into
+// the job's scratch.
+__kernel __attribute__((reqd_work_group_size(BOX_GROUP, 1, 1))) void box_words(
+    __global const OccParams* params, __global const uint* jobs, __global const uint* occupancy,
+    __global uint* flags) {
     __local uint box_lo;
     __local uint box_hi;
-    uint job = (uint)get_group_id(0);
+    uint job = (uint)get_group_id(1);
     uint lid = (uint)get_local_id(0);
     if (lid == 0u) {
         box_lo = 0xFFFFFFFFu;
@@ -144,15 +148,18 @@ __kernel __attribute__((reqd_work_group_size(BOX_GROUP, 1, 1))) void chunk_box(
     }
     barrier(CLK_LOCAL_MEM_FENCE);
     bool valid = job < params->job_count;
-    uint n = params->chunk_size;
     if (valid) {
         uint o = vload4(job, jobs).z;
+        uint n = params->chunk_size;
         uint my_lo = 0xFFFFFFFFu;
         uint my_hi = 0u;
-        for (uint w = lid; w < params->occ_words; w += BOX_GROUP) {
-            uint2 r = word_y_range(n, w, occupancy[o + w]);
-            my_lo = min(my_lo, r.x);
-            my_hi = max(my_hi, r.y);
+        for (uint k = 0u; k < BOX_ITEM_WORDS; k++) {
+            uint w = ((uint)get_group_id(0) * BOX_ITEM_WORDS + k) * BOX_GROUP + lid;
+            if (w < params->occ_words) {
+                uint2 r = word_y_range(n, w, occupancy[o + w]);
+                my_lo = min(my_lo, r.x);
+                my_hi = max(my_hi, r.y);
+            }
         }
         if (my_lo <= my_hi) {
             atomic_min(&box_lo, my_lo);
@@ -163,15 +170,30 @@ __kernel __attribute__((reqd_work_group_size(BOX_GROUP, 1, 1))) void chunk_box(
     if (!valid || lid != 0u) {
         return;
     }
+    if (box_lo <= box_hi) {
+        atomic_min(&flags[job * OCC_FLAG_WORDS + 1u], box_lo);
+        atomic_max(&flags[job * OCC_FLAG_WORDS + 2u], box_hi);
+    }
+}
+
+// One work-item per job: the record's kind and box from the job's scratch (reference `chunk_box`,
+// `chunk_kind`).
+__kernel void chunk_box(
+    __global const OccParams* params, __global const uint* jobs, __global const uint* samples,
+    __global const uint* flags, __global ChunkRecord* records) {
+    uint job = (uint)get_global_id(0);
+    if (job >= params->job_count) {
+        return;
+    }
     uint4 jb = vload4(job, jobs);
-    uint lo = box_lo;
-    uint hi = box_hi;
+    uint lo = flags[job * OCC_FLAG_WORDS + 1u];
+    uint hi = flags[job * OCC_FLAG_WORDS + 2u];
     if (lo > hi) {
         lo = 0u;
         hi = 0u;
     }
     uint kind = CHUNK_DENSE;
-    if (params->classify != 0u && flags[job] == 0u) {
+    if (params->classify != 0u && flags[job * OCC_FLAG_WORDS] == 0u) {
         float s0 = load_sample(samples, params->prec, jb.y, 0u);
         kind = s0 >= params->iso ? CHUNK_SOLID : CHUNK_AIR;
         lo = 0u;

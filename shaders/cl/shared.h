@@ -69,6 +69,8 @@
 #define PACK_H_AIR_BITS 6u
 #define PACK_H_SOLID_BITS 7u
 #define BOX_GROUP 256u
+#define BOX_ITEM_WORDS 4u
+#define OCC_FLAG_WORDS 4u
 #define DISPLAY_WORDS_PER_PIXEL 2u
 #define EDIT_GROUP 64u
 #define MAX_OCTAVES 8u

@@ -1,14 +1,17 @@
-// Occupancy bits and chunk boxes on the device: `occupancy_words` (one invocation per word), then `chunk_box` (one workgroup per chunk).
+// Occupancy bits and chunk boxes on the device: `occupancy_words` (one invocation per word), then
+// `box_words` (one workgroup per slice of BOX_GROUP * BOX_ITEM_WORDS words), then `chunk_box` (one
+// invocation per chunk).
 //
-// Twin of crates/terrain-core/src/reference/occupancy.rs (`occupancy_words`, `chunk_box`, `chunk_kind`),
+// Twin of crates/terrain-core/src/reference/occupancy.rs (`occupancy_words`, `box_words`, `chunk_box`, `chunk_kind`),
 // same names. A standalone module composed after the generated header shared.wgsl (OccParams,
 // ChunkRecord, CHUNK_*, PRECISION_*, OCC_GROUP, BOX_GROUP) and decode.wgsl; the host is
 // crates/render-wgpu/src/resident.rs.
 // One dispatch covers the jobs of one sample page; a job is (record, sample word offset, occupancy
 // word offset, 0).
 //
-// Deviations: `load_sample` reads the bound page instead of a slice; the "some sample differs" flag is
-// an atomic OR into `flags[job]` (zeroed by the host), the box a workgroup atomic min/max (both are
+// Deviations: `load_sample` reads the bound page instead of a slice; a job's scratch is OCC_FLAG_WORDS
+// words of `flags` (resident::occ_flags: differs 0, low 0xFFFFFFFF, end 0): the "some sample differs"
+// flag an atomic OR, the box workgroup atomics folded by global atomic min/max (all
 // order-independent, so the result is the reference's). Decoding is decode.wgsl's (composed before
 // this module), so every decoded value - and with it every bit - is the CPU's.
 
@@ -111,38 +114,40 @@ fn occupancy_words(
     }
     occupancy[oi] = bits;
     if (differs) {
-        atomicOr(&flags[job], 1u);
+        atomicOr(&flags[job * OCC_FLAG_WORDS], 1u);
     }
 }
 
 var<workgroup> box_lo: atomic<u32>;
 var<workgroup> box_hi: atomic<u32>;
 
-// One workgroup per job (workgroup x; y unused): the tight box of the chunk's occupancy words, and
-// the record's kind and box.
+// Workgroup x: the slice of BOX_GROUP * BOX_ITEM_WORDS words, y: the job. The layers of the slice's set
+// bits (reference `box_words`), reduced per invocation, then in the workgroup, then folded into the
+// job's scratch.
 @compute @workgroup_size(BOX_GROUP)
-fn chunk_box(
+fn box_words(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
 ) {
-    let job = wid.x;
+    let job = wid.y;
     if (lid == 0u) {
         atomicStore(&box_lo, 0xFFFFFFFFu);
         atomicStore(&box_hi, 0u);
     }
     workgroupBarrier();
     let valid = job < params.job_count;
-    let n = params.chunk_size;
     if (valid) {
         let o = jobs[job].z;
-        // Reduced per invocation, then one atomic each (an atomic per set bit serialised the
-        // workgroup on two words of workgroup memory).
+        let n = params.chunk_size;
         var my_lo = 0xFFFFFFFFu;
         var my_hi = 0u;
-        for (var w = lid; w < params.occ_words; w += BOX_GROUP) {
-            let r = word_y_range(n, w, occupancy[o + w]);
-            my_lo = min(my_lo, r.x);
-            my_hi = max(my_hi, r.y);
+        for (var k = 0u; k < BOX_ITEM_WORDS; k++) {
+            let w = (wid.x * BOX_ITEM_WORDS + k) * BOX_GROUP + lid;
+            if (w < params.occ_words) {
+                let r = word_y_range(n, w, occupancy[o + w]);
+                my_lo = min(my_lo, r.x);
+                my_hi = max(my_hi, r.y);
+            }
         }
         if (my_lo <= my_hi) {
             atomicMin(&box_lo, my_lo);
@@ -153,15 +158,31 @@ fn chunk_box(
     if (!valid || lid != 0u) {
         return;
     }
+    let lo = atomicLoad(&box_lo);
+    let hi = atomicLoad(&box_hi);
+    if (lo <= hi) {
+        atomicMin(&flags[job * OCC_FLAG_WORDS + 1u], lo);
+        atomicMax(&flags[job * OCC_FLAG_WORDS + 2u], hi);
+    }
+}
+
+// One invocation per job: the record's kind and box from the job's scratch (reference `chunk_box`,
+// `chunk_kind`).
+@compute @workgroup_size(OCC_GROUP)
+fn chunk_box(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let job = gid.x;
+    if (job >= params.job_count) {
+        return;
+    }
     let r = jobs[job].x;
-    var lo = atomicLoad(&box_lo);
-    var hi = atomicLoad(&box_hi);
+    var lo = atomicLoad(&flags[job * OCC_FLAG_WORDS + 1u]);
+    var hi = atomicLoad(&flags[job * OCC_FLAG_WORDS + 2u]);
     if (lo > hi) {
         lo = 0u;
         hi = 0u;
     }
     var kind = CHUNK_DENSE;
-    if (params.classify != 0u && atomicLoad(&flags[job]) == 0u) {
+    if (params.classify != 0u && atomicLoad(&flags[job * OCC_FLAG_WORDS]) == 0u) {
         let s0 = load_sample(jobs[job].y, 0u);
         kind = select(CHUNK_AIR, CHUNK_SOLID, s0 >= params.iso);
         lo = 0u;

@@ -877,7 +877,8 @@ pub fn markdown(r: &BenchReport) -> String {
              swapchain); `frame-interval` rows keep two frames in flight as a swapchain does and time the \
              interval between completions (the frame rate the window shows). `presented − kernel` is the \
              cost of presentation. A stroke is timed from the click's pick until the \
-             frame rendered after it is shown, its kernel column is the stroke's device work (gather, brush, \
+             frame rendered after it is shown (for a stroke that column is what the stroke adds: the median \
+             of stroke to visible minus the same frames presented just before without a stroke), its kernel column is the stroke's device work (gather, brush, \
              scatter, occupancy, boxes; timestamps / event profiling); launch is a fresh `isoterra first-frame` \
              process (device, kernels, world, one frame).\n"
         );
@@ -886,11 +887,14 @@ pub fn markdown(r: &BenchReport) -> String {
             "| backend | what | size | samples | kernel ms (median) | ms median | ms p99 | ms max | presented − kernel | read back B/frame | uploaded B/frame |\n|---|---|---|---|---|---|---|---|---|---|---|"
         );
         for row in &r.interactive {
-            let over = row
-                .kernel_ms_median
-                .filter(|_| row.what == "presented-frame" || row.what == "frame-interval")
-                .map(|k| format!("{:.3}", row.ms_median - k))
-                .unwrap_or("–".into());
+            let over = match row.added_ms_median {
+                Some(a) if row.what == "stroke" => format!("{a:.3} (stroke − frames)"),
+                _ => row
+                    .kernel_ms_median
+                    .filter(|_| row.what == "presented-frame" || row.what == "frame-interval")
+                    .map(|k| format!("{:.3}", row.ms_median - k))
+                    .unwrap_or("–".into()),
+            };
             let _ = writeln!(
                 s,
                 "| {} | {} | {}×{} | {} | {} | {:.3} | {:.3} | {:.3} | {over} | {} | {} |",

@@ -46,6 +46,10 @@ pub struct InteractiveRow {
     /// Host bytes uploaded to the presenting device per frame.
     pub uploaded_per_frame: u64,
     pub detail: String,
+    /// `stroke` rows: what the stroke adds to the frames that show it (median over strokes of
+    /// stroke-to-visible minus the same frames presented without a stroke just before).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub added_ms_median: Option<f64>,
 }
 
 pub(crate) use terrain_core::stats::percentile;
@@ -315,6 +319,7 @@ pub fn run(
                 ms_max: percentile(&mut times, 1.0),
                 read_back_per_frame: percentile(&mut reads, 0.5) as u64,
                 uploaded_per_frame: up,
+                added_ms_median: None,
                 detail: format!(
                     "overview, all effects, {}; the blit ({} pass) {} of device time (median)",
                     kernel.label(),
@@ -377,6 +382,7 @@ pub fn run(
                 ms_max: percentile(&mut intervals, 1.0),
                 read_back_per_frame: percentile(&mut reads, 0.5) as u64,
                 uploaded_per_frame: up,
+                added_ms_median: None,
                 detail: "two frames in flight, as a swapchain shows them: the interval between \
                          completions (the frame rate the window shows)"
                     .into(),
@@ -393,6 +399,7 @@ pub fn run(
         let mut off = Offscreen::new(wgpu.device(), wgpu.queue(), w, h);
         let mut times = Vec::new();
         let mut device_ms = Vec::new();
+        let mut added = Vec::new();
         let mut paths: std::collections::BTreeSet<String> = std::collections::BTreeSet::new();
         let mut first = None;
         for i in 0..args.strokes.max(1) {
@@ -407,13 +414,19 @@ pub fn run(
                 &frame,
                 kernel,
             )?;
-            present_frame(
-                &mut wgpu,
-                other.as_mut().map(|b| b.as_mut() as &mut dyn Backend),
-                &mut off,
-                &frame,
-                kernel,
-            )?;
+            // The same frames without a stroke: what stroke to visible would be without it.
+            let lag = other.as_ref().map_or(0, |b| b.display_lag());
+            let t_plain = Instant::now();
+            for _ in 0..=lag {
+                present_frame(
+                    &mut wgpu,
+                    other.as_mut().map(|b| b.as_mut() as &mut dyn Backend),
+                    &mut off,
+                    &frame,
+                    kernel,
+                )?;
+            }
+            let plain_ms = t_plain.elapsed().as_secs_f64() * 1e3;
             let be: &mut dyn Backend = match other.as_mut() {
                 None => &mut wgpu,
                 Some(b) => b.as_mut(),
@@ -458,6 +471,7 @@ pub fn run(
                 first = Some(ms);
             } else {
                 times.push(ms);
+                added.push(ms - plain_ms);
             }
         }
         if times.is_empty() {
@@ -476,6 +490,7 @@ pub fn run(
             ms_max: percentile(&mut times, 1.0),
             read_back_per_frame: 0,
             uploaded_per_frame: 0,
+            added_ms_median: Some(percentile(&mut added, 0.5)),
             detail: format!(
                 "remove r=6 at the picked centre pixel, until the frame rendered after it is shown (OpenCL: \
                  two frames, its colours lag one) (edit path: {}); kernel ms = the \
@@ -486,9 +501,10 @@ pub fn run(
             ),
         };
         log::info!(
-            "bench: {b:5} stroke to visible: median {:.2} ms, max {:.2} ms",
+            "bench: {b:5} stroke to visible: median {:.2} ms, max {:.2} ms, added to its frames {:.3} ms",
             row.ms_median,
-            row.ms_max
+            row.ms_max,
+            row.added_ms_median.unwrap_or(f64::NAN)
         );
         report.interactive.push(row);
         if !launches.is_empty() {
@@ -607,6 +623,7 @@ fn launch_row(args: &crate::bench::BenchArgs, b: BackendKind) -> Result<Interact
         ms_max: percentile(&mut times, 1.0),
         read_back_per_frame: 0,
         uploaded_per_frame: 0,
+        added_ms_median: None,
         detail,
     };
     log::info!(

@@ -73,6 +73,7 @@ pub const COMPUTE_DEFINES: &str = "-D GENERATE_KERNELS=1";
 /// Kernel names.
 pub const GENERATE_KERNEL: &str = "generate_chunk";
 pub const OCCUPANCY_KERNEL: &str = "occupancy_words";
+pub const SLICES_KERNEL: &str = "box_words";
 pub const BOX_KERNEL: &str = "chunk_box";
 pub const BRUSH_KERNEL: &str = "brush";
 pub const FILL_KERNEL: &str = "fill_absent";
@@ -159,6 +160,7 @@ pub struct OclCompute {
     max_alloc_words: usize,
     pub(crate) generate: Kernel,
     pub(crate) occupancy: Kernel,
+    pub(crate) box_words: Kernel,
     pub(crate) chunk_box: Kernel,
     brush: Kernel,
     fill: Kernel,
@@ -218,9 +220,11 @@ impl OclCompute {
             b.build()
                 .map_err(|e| dev(&format!("creating kernel {name}"), e))
         };
-        // (params, jobs, samples, occupancy, flags) and the same plus the records.
+        // (params, jobs, samples, occupancy, flags), (params, jobs, occupancy, flags) and
+        // (params, jobs, samples, flags, records).
         let occupancy = buffers(OCCUPANCY_KERNEL, 5)?;
-        let chunk_box = buffers(BOX_KERNEL, 6)?;
+        let box_words = buffers(SLICES_KERNEL, 4)?;
+        let chunk_box = buffers(BOX_KERNEL, 5)?;
         let brush = Kernel::builder()
             .program(&program)
             .name(BRUSH_KERNEL)
@@ -263,6 +267,7 @@ impl OclCompute {
             max_alloc_words: backend.device_page_words(),
             generate,
             occupancy,
+            box_words,
             chunk_box,
             brush,
             fill,
@@ -345,17 +350,18 @@ impl OclCompute {
         Ok(event)
     }
 
-    /// Enqueues `occupancy_words`, then `chunk_box`, over the `job_count` jobs of `b.jobs` (4 words
-    /// each: record, sample word offset, occupancy word offset, 0). `b.params` must hold an
-    /// [`OccParams`] whose `job_count` is `job_count` and whose `occ_words` is `occ_words`, `b.flags`
-    /// `job_count` zeroed words, and the offsets of every job must lie inside `b.samples`,
-    /// `b.occupancy` and `b.records`. Returns the two kernels' events.
+    /// Enqueues `occupancy_words`, `box_words`, then `chunk_box`, over the `job_count` jobs of
+    /// `b.jobs` (4 words each: record, sample word offset, occupancy word offset, 0). `b.params`
+    /// must hold an [`OccParams`] whose `job_count` is `job_count` and whose `occ_words` is
+    /// `occ_words`, `b.flags` the scratch `terrain_core::resident::occ_flags(job_count)`, and the
+    /// offsets of every job must lie inside `b.samples`, `b.occupancy` and `b.records`. Returns the
+    /// three kernels' events.
     pub(crate) fn enqueue_occupancy(
         &self,
         b: &OccBuffers<'_>,
         occ_words: u32,
         job_count: usize,
-    ) -> Result<[Event; 2], BackendError> {
+    ) -> Result<[Event; 3], BackendError> {
         let set = |k: &Kernel, name: &str, args: &[&Buffer<u32>]| {
             for (i, a) in args.iter().enumerate() {
                 k.set_arg(i as u32, *a)
@@ -369,9 +375,14 @@ impl OclCompute {
             &[b.params, b.jobs, b.samples, b.occupancy, b.flags],
         )?;
         set(
+            &self.box_words,
+            SLICES_KERNEL,
+            &[b.params, b.jobs, b.occupancy, b.flags],
+        )?;
+        set(
             &self.chunk_box,
             BOX_KERNEL,
-            &[b.params, b.jobs, b.samples, b.occupancy, b.flags, b.records],
+            &[b.params, b.jobs, b.samples, b.flags, b.records],
         )?;
         let group = OCC_GROUP as usize;
         let mut words_event = Event::empty();
@@ -390,17 +401,27 @@ impl OclCompute {
         // SAFETY: the caller's contract above: every index the kernel forms (job < job_count,
         // word < occ_words at the job's offsets) lies inside the buffers.
         unsafe { cmd.enq() }.map_err(|e| dev("enqueueing occupancy_words", e))?;
+        let mut slices_event = Event::empty();
+        let box_group = BOX_GROUP as usize;
+        let slices = terrain_core::resident::box_slices(occ_words) as usize;
+        let cmd = self
+            .box_words
+            .cmd()
+            .global_work_size([slices * box_group, job_count])
+            .local_work_size([box_group, 1])
+            .enew(&mut slices_event);
+        // SAFETY: as above; work-groups of BOX_GROUP (the kernel's reqd_work_group_size), words
+        // past `occ_words` are not read, the scratch holds OCC_FLAG_WORDS words per job.
+        unsafe { cmd.enq() }.map_err(|e| dev("enqueueing box_words", e))?;
         let mut box_event = Event::empty();
-        let group = BOX_GROUP as usize;
         let cmd = self
             .chunk_box
             .cmd()
-            .global_work_size(job_count * group)
-            .local_work_size(group)
+            .global_work_size(job_count)
             .enew(&mut box_event);
-        // SAFETY: as above; one work-group per job (the kernel's reqd_work_group_size is BOX_GROUP).
+        // SAFETY: as above; one work-item per job.
         unsafe { cmd.enq() }.map_err(|e| dev("enqueueing chunk_box", e))?;
-        Ok([words_event, box_event])
+        Ok([words_event, slices_event, box_event])
     }
 
     /// One chunk through `occupancy_words` and `chunk_box` (for tests and tools; the world on the
@@ -443,7 +464,7 @@ impl OclCompute {
         let jbuf = self.buffer("occupancy jobs", &[0u32, 0, 0, 0], ro)?;
         let sbuf = self.buffer("samples", samples, ro)?;
         let obuf = self.buffer("occupancy", occupancy, rw)?;
-        let fbuf = self.buffer("occupancy flags", &[0u32], rw)?;
+        let fbuf = self.buffer("occupancy flags", &terrain_core::resident::occ_flags(1), rw)?;
         // Poisoned, so a record field the kernel never wrote cannot pass.
         const RECORD_WORDS: usize = std::mem::size_of::<ChunkRecord>() / 4;
         let rbuf = self.buffer("chunk record", &[0xFFFF_FFFFu32; RECORD_WORDS], rw)?;
@@ -465,10 +486,7 @@ impl OclCompute {
             .enq()
             .map_err(|e| dev("reading back the record", e))?;
         let r: ChunkRecord = bytemuck::cast(rec);
-        let gpu_ms = match (event_ms(&events[0]), event_ms(&events[1])) {
-            (Some(a), Some(b)) => Some(a + b),
-            _ => None,
-        };
+        let gpu_ms = events.iter().map(event_ms).sum::<Option<f64>>();
         Ok(OccupancyOutput {
             words,
             kind: r.kind,

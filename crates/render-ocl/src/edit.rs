@@ -46,7 +46,7 @@ use terrain_core::config::KernelConfig;
 use terrain_core::layout::{EditParams, FrameUniform, QueryIn};
 use terrain_core::packed::PackedWorld;
 use terrain_core::query::QueryBatch;
-use terrain_core::resident::{DeviceUndo, DeviceWorld, EditPlan, StrokePlan};
+use terrain_core::resident::{occ_flags, DeviceUndo, DeviceWorld, EditPlan, StrokePlan};
 use terrain_core::world::WorldDesc;
 
 use crate::backend::{dev_err, OclBackend};
@@ -113,6 +113,18 @@ fn input<T: OclPrm>(b: &OclBackend, data: &[T], what: &str) -> Result<Buffer<T>,
         .queue(b.queue.clone())
         .flags(MemFlags::new().read_only())
         .len(data.len())
+        .copy_host_slice(data)
+        .build()
+        .map_err(|e| dev_err(&format!("allocating {what}"), e))
+}
+
+/// A read-write buffer initialised from `data` at creation (no queue command): a kernel's scratch
+/// that must start from given values.
+fn initialised(b: &OclBackend, data: &[u32], what: &str) -> Result<Buffer<u32>, BackendError> {
+    Buffer::<u32>::builder()
+        .queue(b.queue.clone())
+        .flags(MemFlags::new().read_write())
+        .len(data.len().max(1))
         .copy_host_slice(data)
         .build()
         .map_err(|e| dev_err(&format!("allocating {what}"), e))
@@ -186,7 +198,7 @@ impl OclBackend {
                 "occupancy params",
             )?;
             let jbuf = input(self, &j.occ_job, "occupancy job")?;
-            let flags = input(self, &[0u32], "occupancy flags")?;
+            let flags = initialised(self, &occ_flags(1), "occupancy flags")?;
             let bufs = OccBuffers {
                 params: &pbuf,
                 jobs: &jbuf,

@@ -202,8 +202,10 @@ impl OclBackend {
             )?;
             let jobs: Vec<u32> = batch.jobs.iter().flatten().copied().collect();
             let jbuf = self.buffer_with(&jobs, "occupancy jobs")?;
-            let flags = self.buffer(batch.jobs.len(), "occupancy flags")?;
-            Self::fill(&flags, 0, flags.len(), 0, "occupancy flags")?;
+            let flags = self.buffer_with(
+                &terrain_core::resident::occ_flags(batch.jobs.len()),
+                "occupancy flags",
+            )?;
             let bufs = OccBuffers {
                 params: &pbuf,
                 jobs: &jbuf,

@@ -228,7 +228,8 @@ fn occupancy_cl_mirrors_its_twins() {
     for name in [
         "float load_sample(",
         "__kernel void occupancy_words(",
-        " void chunk_box(",
+        " void box_words(",
+        "__kernel void chunk_box(",
     ] {
         assert!(f.text.contains(name), "occupancy.cl lacks `{name}`");
     }
@@ -237,7 +238,12 @@ fn occupancy_cl_mirrors_its_twins() {
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shaders/wgsl/occupancy.wgsl"),
     )
     .unwrap();
-    for name in ["fn load_sample(", "fn occupancy_words(", "fn chunk_box("] {
+    for name in [
+        "fn load_sample(",
+        "fn occupancy_words(",
+        "fn box_words(",
+        "fn chunk_box(",
+    ] {
         assert!(wgsl.contains(name), "occupancy.wgsl lacks `{name}`");
     }
 }

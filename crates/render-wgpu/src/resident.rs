@@ -36,6 +36,7 @@ pub(crate) struct ResidentKernels {
     compute: GpuCompute,
     occ_layout: wgpu::BindGroupLayout,
     occ_pipeline: wgpu::ComputePipeline,
+    slices_pipeline: wgpu::ComputePipeline,
     box_pipeline: wgpu::ComputePipeline,
 }
 
@@ -49,7 +50,7 @@ impl ResidentKernels {
         })?;
         let read = wgpu::BufferBindingType::Storage { read_only: true };
         let write = wgpu::BufferBindingType::Storage { read_only: false };
-        let (occ_layout, [occ_pipeline, box_pipeline]) = module_pipelines(
+        let (occ_layout, [occ_pipeline, slices_pipeline, box_pipeline]) = module_pipelines(
             b,
             "occupancy.wgsl",
             &occupancy_source(),
@@ -65,12 +66,13 @@ impl ResidentKernels {
                 entry(4, write, 4),
                 entry(5, write, std::mem::size_of::<ChunkRecord>() as u64),
             ],
-            ["occupancy_words", "chunk_box"],
+            ["occupancy_words", "box_words", "chunk_box"],
         )?;
         Ok(ResidentKernels {
             compute,
             occ_layout,
             occ_pipeline,
+            slices_pipeline,
             box_pipeline,
         })
     }
@@ -132,7 +134,7 @@ impl WgpuBackend {
         );
         let flags = self.init_buffer(
             "occupancy flags",
-            &vec![0u8; jobs.len() * 4],
+            bytemuck::cast_slice(&terrain_core::resident::occ_flags(jobs.len())),
             wgpu::BufferUsages::STORAGE,
         );
         let bind = self.device().create_bind_group(&wgpu::BindGroupDescriptor {
@@ -157,27 +159,32 @@ impl WgpuBackend {
             max,
         );
         let timer = self.timer.as_ref();
-        for (i, (pipeline, dims)) in [
-            (&k.occ_pipeline, groups),
-            (&k.box_pipeline, [jobs.len() as u32, 1, 1]),
-        ]
-        .into_iter()
-        .enumerate()
-        {
+        let passes = [
+            ("occupancy_words", &k.occ_pipeline, groups),
+            (
+                "box_words",
+                &k.slices_pipeline,
+                [
+                    terrain_core::resident::box_slices(p.occ_words),
+                    jobs.len() as u32,
+                    1,
+                ],
+            ),
+            (
+                "chunk_box",
+                &k.box_pipeline,
+                [(jobs.len() as u32).div_ceil(OCC_GROUP), 1, 1],
+            ),
+        ];
+        let last = passes.len() - 1;
+        for (i, (label, pipeline, dims)) in passes.into_iter().enumerate() {
             let timestamp_writes = timer.and_then(|t| {
-                let (b, e) = if i == 0 {
-                    (timestamps.0, None)
-                } else {
-                    (None, timestamps.1)
-                };
+                let b = if i == 0 { timestamps.0 } else { None };
+                let e = if i == last { timestamps.1 } else { None };
                 t.writes_at(b, e)
             });
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some(if i == 0 {
-                    "occupancy_words"
-                } else {
-                    "chunk_box"
-                }),
+                label: Some(label),
                 timestamp_writes,
             });
             pass.set_pipeline(pipeline);

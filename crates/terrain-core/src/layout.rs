@@ -277,8 +277,16 @@ shared_consts! {
     pub const PACK_H_FLAGS: u32 = 5;
     pub const PACK_H_AIR_BITS: u32 = 6;
     pub const PACK_H_SOLID_BITS: u32 = 7;
-    /// Workgroup size of the chunk-box kernel (`chunk_box`: one workgroup per chunk).
+    /// Workgroup size of the box reduction (`box_words`: many workgroups per chunk, each over
+    /// `BOX_GROUP * BOX_ITEM_WORDS` occupancy words; `chunk_box` then finishes one job per
+    /// invocation in workgroups of `OCC_GROUP`).
     pub const BOX_GROUP: u32 = 256;
+    /// Occupancy words one `box_words` invocation reduces (strided by `BOX_GROUP`).
+    pub const BOX_ITEM_WORDS: u32 = 4;
+    /// Words of an occupancy job's scratch in the `flags` buffer: "some sample differs" (atomic
+    /// OR, starts 0), the box's lowest layer (atomic min, starts `0xFFFFFFFF`) and its end (atomic
+    /// max, starts 0), one unused (`resident::occ_flags`).
+    pub const OCC_FLAG_WORDS: u32 = 4;
     /// Display kernels (`DISPLAY` defined) write `width * height` RGBA8 colours, then the same
     /// number of hit distances (f32 bits, `MISS_DISTANCE` for a miss), into one word buffer.
     pub const DISPLAY_WORDS_PER_PIXEL: u32 = 2;

@@ -135,6 +135,18 @@ pub fn occ_words(n: u32) -> u32 {
     Occupancy::words_for(n) as u32
 }
 
+/// The `flags` scratch of an occupancy dispatch of `jobs` jobs, as the kernels expect it before
+/// they run: `OCC_FLAG_WORDS` words a job (differs 0, box low `0xFFFFFFFF`, box end 0, 0).
+pub fn occ_flags(jobs: usize) -> Vec<u32> {
+    [0u32, u32::MAX, 0, 0].repeat(jobs)
+}
+
+/// Workgroups of one `box_words` dispatch per job: `occ_words` words in slices of
+/// `BOX_GROUP * BOX_ITEM_WORDS`.
+pub fn box_slices(occ_words: u32) -> u32 {
+    occ_words.div_ceil(crate::layout::BOX_GROUP * crate::layout::BOX_ITEM_WORDS)
+}
+
 /// Sample words per chunk slot.
 pub fn sample_words(desc: &WorldDesc) -> usize {
     words_for(desc.precision, (desc.chunk_size as usize + 1).pow(3))

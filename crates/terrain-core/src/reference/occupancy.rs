@@ -1,5 +1,7 @@
 //! Occupancy bits and chunk boxes as the device computes them: one invocation per occupancy word
-//! (`occupancy_words`), then one workgroup per chunk (`chunk_box`).
+//! (`occupancy_words`), then the box of every slice of `BOX_GROUP * BOX_ITEM_WORDS` words, one
+//! workgroup each (`box_words`; a chunk of 128³ has 64 slices, so its box is not one workgroup's
+//! serial scan), then one invocation per chunk (`chunk_box`) for its record.
 //!
 //! Twins: `shaders/wgsl/occupancy.wgsl`, `shaders/cl/occupancy.cl` (same function names). The
 //! contract is [`crate::occupancy::Occupancy`]: the same bit per cell (`cell_bit` on the 8 corner
@@ -7,12 +9,13 @@
 //! with `classify` the same kind as `world::generate_chunk`'s uniform elision (every sample equal:
 //! `CHUNK_SOLID` at or above iso, else `CHUNK_AIR`, with an empty box).
 //!
-//! Deviations: the GPU `chunk_box` reduces with workgroup atomics (min/max are order-independent,
-//! so the loop here is the same result); the "some sample differs" flag is an atomic OR per chunk
-//! on the GPU, a returned bool here.
+//! Deviations: the GPU `box_words` reduces with workgroup atomics and folds the slices with atomic
+//! min/max into the job's scratch (`OCC_FLAG_WORDS` words of `flags`; min/max are
+//! order-independent, so the loops here are the same result); the "some sample differs" flag is an
+//! atomic OR per chunk on the GPU, a returned bool here.
 
 use super::precision;
-use crate::layout::{OccParams, CHUNK_AIR, CHUNK_DENSE, CHUNK_SOLID};
+use crate::layout::{OccParams, BOX_GROUP, BOX_ITEM_WORDS, CHUNK_AIR, CHUNK_DENSE, CHUNK_SOLID};
 use crate::occupancy::{bit_cell, cell_bit, cell_corners};
 use crate::world::load_sample;
 
@@ -56,13 +59,29 @@ pub fn occupancy_words(p: &OccParams, samples: &[u32], w: u32, old: u32) -> (u32
     (bits, differs)
 }
 
-/// The tight box `(y_min, y_max)` of a chunk's occupancy words (`(0, 0)` when no bit is set).
-pub fn chunk_box(p: &OccParams, occ: &[u32]) -> (u32, u32) {
-    let n = p.chunk_size;
+/// The layers `(lo, hi)` of the set bits in slice `slice` of a chunk's occupancy words (`lo > hi`:
+/// none): the words `slice * BOX_GROUP * BOX_ITEM_WORDS ..` of that length, as one `box_words`
+/// workgroup reduces them (the kernels then fold the slices with atomic min/max, order-independent).
+pub fn box_words(p: &OccParams, occ: &[u32], slice: u32) -> (u32, u32) {
+    let len = BOX_GROUP * BOX_ITEM_WORDS;
+    let end = ((slice + 1) * len).min(p.occ_words).min(occ.len() as u32);
     let mut lo = u32::MAX;
     let mut hi = 0u32;
-    for (w, &word) in occ.iter().enumerate().take(p.occ_words as usize) {
-        let (l, h) = word_y_range(n, w as u32, word);
+    for w in slice * len..end {
+        let (l, h) = word_y_range(p.chunk_size, w, occ[w as usize]);
+        lo = lo.min(l);
+        hi = hi.max(h);
+    }
+    (lo, hi)
+}
+
+/// The tight box `(y_min, y_max)` of a chunk's occupancy words (`(0, 0)` when no bit is set): the
+/// slices of [`box_words`] folded, as `chunk_box` reads them from the job's scratch.
+pub fn chunk_box(p: &OccParams, occ: &[u32]) -> (u32, u32) {
+    let mut lo = u32::MAX;
+    let mut hi = 0u32;
+    for slice in 0..crate::resident::box_slices(p.occ_words) {
+        let (l, h) = box_words(p, occ, slice);
         lo = lo.min(l);
         hi = hi.max(h);
     }
@@ -104,7 +123,7 @@ pub fn chunk_kind(
     (CHUNK_DENSE, y_min, y_max)
 }
 
-/// The whole job on one chunk, as the two kernels compute it: new occupancy words (updated in
+/// The whole job on one chunk, as the three kernels compute it: new occupancy words (updated in
 /// place) and the record fields `(kind, y_min, y_max)`.
 pub fn run_occupancy(p: &OccParams, samples: &[u32], occ: &mut [u32]) -> (u32, u32, u32) {
     let mut differs = false;
