@@ -3,7 +3,8 @@
 # prints the card, then the stages named in $STAGES (default: all, in this order):
 #   interactive  `bench --sections interactive` (presented frames, launch to first frame, strokes)
 #   render       `bench --sections render` (the thesis table, bricks, specialisation, memory)
-#   queries      `bench --sections queries` (100 000 rays / sphere casts per dispatch, issue 16)
+#   queries      `bench --sections queries` (100 000 rays / sphere casts per dispatch, issue 16;
+#                QUERY_ARGS adds arguments, e.g. "--queries 25000")
 #   tests        every GPU test binary in dist/ (or those matching $TESTS, in that order), full output
 #                in one log + a pass/fail summary; binaries not started within T_TESTS_TOTAL are listed
 #   kernels      NVIDIA's ptxas report (registers, spills) of the OpenCL overview kernels, bricks on/off
@@ -54,7 +55,7 @@ for stage in $STAGES; do
       timeout ${T_RENDER:-420} $B bench --sections render ${BENCH_ARGS:-} --out "$OUT/bench-render.json" \
         --md "$OUT/BENCH-RENDER.md" 2>&1 | quiet > "$OUT/bench-render.log" ;;
     queries)
-      timeout ${T_QUERIES:-200} $B bench --sections queries --out "$OUT/bench-queries.json" \
+      timeout ${T_QUERIES:-200} $B bench --sections queries ${QUERY_ARGS:-} --out "$OUT/bench-queries.json" \
         --md "$OUT/BENCH-QUERIES.md" 2>&1 | quiet > "$OUT/bench-queries.log" ;;
     tests)
       # TESTS: a shell pattern of binaries to run (default all), e.g. TESTS="*-compute *-fetch".
