@@ -86,6 +86,10 @@ pub const HOLD_CLOCKS_ENV: &str = "ISOTERRA_HOLD_CLOCKS";
 /// processes' OpenCL kernels ran far slower while contexts like it were held (docs/BENCHMARKS.md,
 /// 2026-12-25); adapters are matched by name (an NVIDIA adapter named without "NVIDIA" is left
 /// alone) and the first OpenCL device of that name is taken.
+///
+/// The context is made on a thread of its own (a CUDA context takes a few hundred milliseconds to
+/// make, which the launch to the first frame should not wait for); [`wait_for_clock_hold`] waits
+/// for it where timings need the clocks from the start.
 pub fn hold_clocks_for(adapter: &str) {
     static DONE: std::sync::Once = std::sync::Once::new();
     if !adapter.to_lowercase().contains("nvidia")
@@ -95,19 +99,41 @@ pub fn hold_clocks_for(adapter: &str) {
     }
     DONE.call_once(|| {
         // The OpenCL device is named like the Vulkan adapter on NVIDIA ("NVIDIA H100 80GB HBM3").
-        let name = adapter.trim_start_matches("NVIDIA").trim();
-        match render_ocl::hold_clocks(if name.is_empty() { "nvidia" } else { name }) {
-            Some(h) => {
-                log::info!(
-                    "holding an OpenCL context on {} so that the card runs at its clocks ({HOLD_CLOCKS_ENV}=0: off)",
-                    h.device
-                );
-                // Held for the life of the process.
-                std::mem::forget(h);
-            }
-            None => log::debug!("no OpenCL device like {adapter} to hold the clocks with"),
+        let name = adapter.trim_start_matches("NVIDIA").trim().to_string();
+        let adapter = adapter.to_string();
+        let spawned = std::thread::Builder::new()
+            .name("hold-clocks".into())
+            .spawn(move || {
+                match render_ocl::hold_clocks(if name.is_empty() { "nvidia" } else { &name }) {
+                    Some(h) => {
+                        log::info!(
+                            "holding an OpenCL context on {} so that the card runs at its clocks ({HOLD_CLOCKS_ENV}=0: off)",
+                            h.device
+                        );
+                        // Held for the life of the process.
+                        std::mem::forget(h);
+                    }
+                    None => log::debug!("no OpenCL device like {adapter} to hold the clocks with"),
+                }
+            });
+        match spawned {
+            Ok(handle) => *CLOCK_HOLD.lock().unwrap_or_else(|e| e.into_inner()) = Some(handle),
+            Err(e) => log::debug!("no thread to hold the clocks with: {e}"),
         }
     });
+}
+
+/// The thread making the clock-holding context ([`hold_clocks_for`]), until someone waits for it.
+static CLOCK_HOLD: std::sync::Mutex<Option<std::thread::JoinHandle<()>>> =
+    std::sync::Mutex::new(None);
+
+/// Waits until the context of [`hold_clocks_for`] is held (or failed); returns at once where none
+/// is being made. The bench calls it before timing anything.
+pub fn wait_for_clock_hold() {
+    let handle = CLOCK_HOLD.lock().unwrap_or_else(|e| e.into_inner()).take();
+    if let Some(h) = handle {
+        let _ = h.join();
+    }
 }
 
 /// What `--device` means, for every command's help.
@@ -119,6 +145,14 @@ pub const DEVICE_HELP: &str = "Device to use, a case-insensitive substring of it
 /// Opens backend `kind`. `device` is a case-insensitive substring of the adapter (wgpu) or device
 /// (OpenCL) name; for OpenCL it may be `PLATFORM/DEVICE` (see [`DEVICE_HELP`]).
 pub fn open(kind: BackendKind, device: Option<&str>) -> Result<Box<dyn Backend>> {
+    let be = open_for_launch(kind, device)?;
+    wait_for_clock_hold();
+    Ok(be)
+}
+
+/// [`open`] without waiting for the clock-holding context ([`hold_clocks_for`]): what the viewer's
+/// launch does (`first-frame` times it).
+pub fn open_for_launch(kind: BackendKind, device: Option<&str>) -> Result<Box<dyn Backend>> {
     log::debug!(
         "opening the {kind} backend (device filter: {})",
         device.unwrap_or("none")

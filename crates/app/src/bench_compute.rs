@@ -90,6 +90,7 @@ pub fn run(args: &BenchArgs, backends: &[BackendKind], report: &mut BenchReport)
                 };
                 let mut be = render_wgpu::WgpuBackend::new(&opts)?;
                 crate::backends::hold_clocks_for(&be.info().device);
+                crate::backends::wait_for_clock_hold();
                 let gc = render_wgpu::compute::GpuCompute::new(&be)?;
                 kernel_rows(
                     b,

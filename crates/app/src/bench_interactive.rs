@@ -259,6 +259,7 @@ pub fn run(
         ..Default::default()
     })?;
     crate::backends::hold_clocks_for(&wgpu.info().device);
+    crate::backends::wait_for_clock_hold();
     let mut doc = Document::generated(&scene)?;
     for &b in backends {
         let mut other: Option<Box<dyn Backend>> = match b {
@@ -557,7 +558,7 @@ pub fn first_frame(
             format!("{line}; {}", be.build_stats())
         }
         _ => phases(
-            crate::backends::open(backend, device)?.as_mut(),
+            crate::backends::open_for_launch(backend, device)?.as_mut(),
             t0,
             scene,
             size,
