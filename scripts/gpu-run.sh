@@ -37,7 +37,7 @@ mkdir -p /tmp/icd && echo libnvidia-opencl.so.1 > /tmp/icd/nvidia.icd && export 
 export XDG_RUNTIME_DIR=/tmp/xdg; mkdir -p -m 700 "$XDG_RUNTIME_DIR"
 export ISOTERRA_REQUIRE_GPU=1
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv > "$OUT/smi.txt"
-B=./dist/isoterra
+B=${B:-./dist/isoterra}
 quiet() { grep -v '^render-ocl'; }
 for stage in $STAGES; do
   echo "== $stage $(date -u +%T)" >> "$OUT/stages.txt"

@@ -239,6 +239,12 @@ pub(crate) fn parse_pair(s: &str, what: &str) -> Result<(u32, u32)> {
     let (a, b) = s
         .split_once('x')
         .with_context(|| format!("{what} must look like WxH, got `{s}`"))?;
+    if what == "--chunks" && b.contains('x') {
+        bail!(
+            "--chunks {s}: worlds are one chunk high for now; tall worlds (WxHxD) are not built yet \
+             (give WxD, and --chunk-size for the height)"
+        );
+    }
     let (a, b): (u32, u32) = (
         a.trim()
             .parse()
