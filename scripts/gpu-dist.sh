@@ -19,6 +19,8 @@ for line in sys.stdin:
 '
 # OLD=path/to/an/earlier/isoterra: carried as dist/isoterra-old for A/B timings in one run (`variants`).
 [ -n "${OLD:-}" ] && cp "$OLD" dist/isoterra-old
+# EXTRA="name=path ...": more binaries for A/B runs, carried as dist/name.
+for e in ${EXTRA:-}; do cp "${e#*=}" "dist/${e%%=*}"; done
 strip dist/* || true
 tar cJf dist.tar.xz dist && rm -rf dist
 ls -la dist.tar.xz
