@@ -359,6 +359,18 @@ impl DeviceWorld for OclBackend {
         if !p.read.is_complete().unwrap_or(false) {
             return None;
         }
+        if std::env::var("ISOTERRA_EDIT_PROFILE").is_ok_and(|v| v == "1") {
+            let ms: Vec<String> = p
+                .kernels
+                .iter()
+                .map(|e| event_ms(e).map_or("?".into(), |m| format!("{m:.4}")))
+                .collect();
+            log::info!(
+                "stroke {ticket} kernels ms (fill, gather per page, brush, scatter per page, then \
+                 occupancy_words, box_words, chunk_box per written chunk): {}",
+                ms.join(" ")
+            );
+        }
         p.kernels.iter().map(event_ms).sum()
     }
 
