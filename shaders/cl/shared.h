@@ -31,6 +31,7 @@
 #define FLAG_AO 1024u
 #define FLAG_SOFT_SHADOWS 2048u
 #define FLAG_LAMP 4096u
+#define FLAG_LOD 8192u
 #define MAX_AO_RAYS 16u
 #define RAMP0_R 0.76f
 #define RAMP0_G 0.7f
@@ -135,6 +136,10 @@ typedef struct FrameUniform {
     float sun_cos_radius;
     float lamp;
     float lamp_range;
+    float lod_distance;
+    uint _lod_pad0;
+    uint _lod_pad1;
+    uint _lod_pad2;
 } FrameUniform;
 
 typedef struct ChunkRecord {

@@ -29,6 +29,7 @@ const FLAG_BRICKS: u32 = 512u;
 const FLAG_AO: u32 = 1024u;
 const FLAG_SOFT_SHADOWS: u32 = 2048u;
 const FLAG_LAMP: u32 = 4096u;
+const FLAG_LOD: u32 = 8192u;
 const MAX_AO_RAYS: u32 = 16u;
 const RAMP0_R: f32 = 0.76;
 const RAMP0_G: f32 = 0.7;
@@ -133,6 +134,10 @@ struct FrameUniform {
     sun_cos_radius: f32,
     lamp: f32,
     lamp_range: f32,
+    lod_distance: f32,
+    _lod_pad0: u32,
+    _lod_pad1: u32,
+    _lod_pad2: u32,
 }
 
 struct ChunkRecord {

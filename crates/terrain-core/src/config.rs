@@ -132,6 +132,8 @@ pub struct Features {
     pub soft_shadows: bool,
     /// A light at the camera (`RenderSpec::lamp`).
     pub lamp: bool,
+    /// Far view: far chunks walked in coarser cells (`RenderSpec::lod_pixels`).
+    pub lod: bool,
 }
 
 impl Default for Features {
@@ -150,6 +152,7 @@ impl Default for Features {
             ao: false,
             soft_shadows: false,
             lamp: false,
+            lod: false,
         }
     }
 }
@@ -170,10 +173,11 @@ pub enum Feature {
     Ao,
     SoftShadows,
     Lamp,
+    Lod,
 }
 
 impl Feature {
-    pub const ALL: [Feature; 13] = [
+    pub const ALL: [Feature; 14] = [
         Feature::Occupancy,
         Feature::Bricks,
         Feature::TightBox,
@@ -187,6 +191,7 @@ impl Feature {
         Feature::Ao,
         Feature::SoftShadows,
         Feature::Lamp,
+        Feature::Lod,
     ];
     pub fn flag(self) -> u32 {
         match self {
@@ -203,6 +208,7 @@ impl Feature {
             Feature::Ao => FLAG_AO,
             Feature::SoftShadows => FLAG_SOFT_SHADOWS,
             Feature::Lamp => FLAG_LAMP,
+            Feature::Lod => FLAG_LOD,
         }
     }
     /// The kernel define that compiles this feature in.
@@ -221,6 +227,7 @@ impl Feature {
             Feature::Ao => "FEAT_AO",
             Feature::SoftShadows => "FEAT_SOFT_SHADOWS",
             Feature::Lamp => "FEAT_LAMP",
+            Feature::Lod => "FEAT_LOD",
         }
     }
     pub fn get(self, f: &Features) -> bool {
@@ -238,6 +245,7 @@ impl Feature {
             Feature::Ao => f.ao,
             Feature::SoftShadows => f.soft_shadows,
             Feature::Lamp => f.lamp,
+            Feature::Lod => f.lod,
         }
     }
     pub fn set(self, f: &mut Features, on: bool) {
@@ -255,6 +263,7 @@ impl Feature {
             Feature::Ao => f.ao = on,
             Feature::SoftShadows => f.soft_shadows = on,
             Feature::Lamp => f.lamp = on,
+            Feature::Lod => f.lod = on,
         }
     }
 }

@@ -222,6 +222,9 @@ shared_consts! {
     /// A point light at the camera (`lamp`, `lamp_range`), unshadowed (its shadows fall behind
     /// what the camera sees).
     pub const FLAG_LAMP: u32 = 4096;
+    /// Far view: far chunks walked in coarser cells of the same samples (`FrameUniform::
+    /// lod_distance`, `reference::traverse::chunk_level`).
+    pub const FLAG_LOD: u32 = 8192;
     /// Most AO rays one hit traces (`FrameUniform::ao_rays` is clamped to it).
     pub const MAX_AO_RAYS: u32 = 16;
 
@@ -409,6 +412,13 @@ shared_struct! {
         pub lamp: f32,
         /// Distance in voxels at which the lamp's light has fallen to half.
         pub lamp_range: f32,
+        /// Far view (`FLAG_LOD`): chunks farther than this (voxels, in x/z) are walked in cells
+        /// of 2³ voxels, farther than twice this in cells of 4³ (`reference::traverse::
+        /// chunk_level`); 0: every chunk at full resolution.
+        pub lod_distance: f32,
+        pub _lod_pad0: u32,
+        pub _lod_pad1: u32,
+        pub _lod_pad2: u32,
     }
 }
 

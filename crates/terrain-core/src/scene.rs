@@ -243,6 +243,10 @@ pub struct RenderSpec {
     pub lamp: f32,
     /// Distance at which the lamp has fallen to half, in voxels; `None` = half the chunk size.
     pub lamp_range: Option<f32>,
+    /// Far view (`features.lod`): a chunk is walked in cells of 2³ voxels where a voxel covers at
+    /// most `1 / lod_pixels` of a pixel's height (it is that far from the camera), in cells of 4³
+    /// at twice that distance. 2: a far cell of 2 voxels spans at most a pixel where it starts.
+    pub lod_pixels: f32,
 }
 
 impl Default for RenderSpec {
@@ -273,6 +277,7 @@ impl Default for RenderSpec {
             sun_radius_deg: 1.5,
             lamp: 0.9,
             lamp_range: None,
+            lod_pixels: 2.0,
         }
     }
 }
@@ -490,6 +495,9 @@ impl Scene {
             if v.is_some_and(|x| !(x.is_finite() && x > 0.0 && x <= 1.0e6)) {
                 return bad(format!("{name} must be positive and at most 1e6 voxels"));
             }
+        }
+        if !(r.lod_pixels.is_finite() && r.lod_pixels > 0.0 && r.lod_pixels <= 1.0e3) {
+            return bad(format!("lod_pixels {} outside (0, 1000]", r.lod_pixels));
         }
         if !(0.0..=1.0).contains(&r.ao_strength) {
             return bad(format!("ao_strength {} outside 0..=1", r.ao_strength));
@@ -751,6 +759,16 @@ impl Scene {
             sun_cos_radius: r.sun_radius_deg.to_radians().cos(),
             lamp: r.lamp,
             lamp_range: r.lamp_range.unwrap_or(n as f32 / 2.0),
+            // A voxel at distance d covers 2·d·tan(fov/2) / height of the image's height in
+            // voxels per pixel: `1 / lod_pixels` of a pixel at d = lod_pixels · height / (2 tan).
+            lod_distance: if r.features.lod {
+                (r.lod_pixels as f64 * height.max(1) as f64 / (2.0 * ty)) as f32
+            } else {
+                0.0
+            },
+            _lod_pad0: 0,
+            _lod_pad1: 0,
+            _lod_pad2: 0,
         }
     }
 }

@@ -152,15 +152,18 @@ pub fn brick_bit(words: [u32; 2], c: [u32; 3]) -> bool {
     (words[(j >> 5) as usize] >> (j & 31)) & 1 == 1
 }
 
-/// The walk enters cell `cell`, whose occupancy bit is clear (a cell of an empty brick included):
+/// The walk enters cell `cell` (of level `level`, [`chunk_level`]), whose occupancy bit is clear (a
+/// cell of an empty brick included):
 /// the cell lies wholly on one side. Coming from a tested cell (`prev_tested`), the side is read from
 /// the cell's first sample; a change against `prev_side` is a crossing on the shared face, a hit at
 /// `t_in`. Otherwise the side carries over (clear cells connected by faces are on one side).
+#[allow(clippy::too_many_arguments)]
 pub fn face_crossing(
     f: &FrameUniform,
     view: &SceneView,
     rec: &ChunkRecord,
     cell: [i32; 3],
+    level: u32,
     t_in: f32,
     prev_side: &mut i32,
     prev_tested: bool,
@@ -168,7 +171,8 @@ pub fn face_crossing(
     if !prev_tested || *prev_side < 0 {
         return None;
     }
-    let c = [cell[0] as u32, cell[1] as u32, cell[2] as u32];
+    // The cell's first corner: sample `s·cell` of a level-`level` cell (`s = 1 << level`).
+    let c = [0, 1, 2].map(|a| (cell[a] as u32) << level);
     let b = [c[0] >> 2, c[1] >> 2, c[2] >> 2];
     let side = inside(load_sample(view, rec, f.chunk_size, f.precision, b, c) - f.iso) as i32;
     let crossed = side != *prev_side;
@@ -187,8 +191,93 @@ pub fn chunk_base(f: &FrameUniform, rec: &ChunkRecord) -> Vec3 {
     )
 }
 
-/// Walks chunk `rec` from `t_lo` to `t_hi`; returns the first hit (or, with `any_hit`, the first cell
-/// whose segment crosses the iso value, with `t` its entry parameter and no root refinement).
+/// The level chunk `rec` is walked at in this frame (far view, `FLAG_LOD`): 0 (cells of one
+/// voxel), 1 (cells of 2³ voxels) or 2 (cells of 4³ voxels, one occupancy brick each), by the
+/// distance from the camera to the chunk's square in x/z: level 1 beyond `lod_distance`, level 2
+/// beyond twice that. A level cell's corners are the samples at its corners (point sampling of
+/// the same samples: nothing is stored per level, an edit is in every level at once), and its
+/// occupancy is the OR of its voxel cells' bits ([`level_bit`]), so a clear level cell has all
+/// its samples on one side, as a clear voxel cell does. A level needs `n` divisible by `1 << level`.
+/// Every ray of the frame sees the same level for a chunk (it depends on the camera alone), so
+/// secondary rays walk the surface the primary rays hit.
+pub fn chunk_level(f: &FrameUniform, rec: &ChunkRecord) -> u32 {
+    if f.flags & FLAG_LOD == 0 || f.lod_distance <= 0.0 {
+        return 0;
+    }
+    let n = f.chunk_size;
+    let nf = n as f32;
+    let base = chunk_base(f, rec);
+    let dx = (base.x - f.cam_pos[0])
+        .max(f.cam_pos[0] - (base.x + nf))
+        .max(0.0);
+    let dz = (base.z - f.cam_pos[2])
+        .max(f.cam_pos[2] - (base.z + nf))
+        .max(0.0);
+    let d2 = dx * dx + dz * dz;
+    let l1 = f.lod_distance;
+    let l2 = l1 * 2.0;
+    if d2 > l2 * l2 && n % 4 == 0 {
+        2
+    } else if d2 > l1 * l1 && n % 2 == 0 {
+        1
+    } else {
+        0
+    }
+}
+
+/// Whether level cell `c` (level `level`, [`chunk_level`]) may hold surface, from the two words of
+/// its brick: the OR of the bits of its `s³` voxel cells (`s = 1 << level`; they lie in one brick).
+#[inline]
+pub fn level_bit(words: [u32; 2], c: [u32; 3], level: u32) -> bool {
+    match level {
+        0 => brick_bit(words, c),
+        1 => {
+            let v = [c[0] << 1, c[1] << 1, c[2] << 1];
+            let mut any = false;
+            for k in 0..8u32 {
+                any |= brick_bit(
+                    words,
+                    [v[0] + (k & 1), v[1] + ((k >> 1) & 1), v[2] + (k >> 2)],
+                );
+            }
+            any
+        }
+        _ => words[0] | words[1] != 0,
+    }
+}
+
+/// The 8 corners of level cell `c`: the samples `s·(c + k)`, `k ∈ {0, 1}³` (corner order of
+/// [`load_corners`], which is level 0), all in the brick of sample `s·c`.
+#[inline]
+pub fn load_level_corners(
+    view: &SceneView,
+    rec: &ChunkRecord,
+    n: u32,
+    precision: u32,
+    c: [u32; 3],
+    level: u32,
+) -> [f32; 8] {
+    if level == 0 {
+        return load_corners(view, rec, n, precision, c);
+    }
+    let s = 1u32 << level;
+    let v = [c[0] << level, c[1] << level, c[2] << level];
+    let b = [v[0] >> 2, v[1] >> 2, v[2] >> 2];
+    let mut out = [0.0; 8];
+    for k in 0..8u32 {
+        let q = [
+            v[0] + s * (k & 1),
+            v[1] + s * ((k >> 1) & 1),
+            v[2] + s * (k >> 2),
+        ];
+        out[k as usize] = load_sample(view, rec, n, precision, b, q);
+    }
+    out
+}
+
+/// Walks chunk `rec` from `t_lo` to `t_hi` at level `level` ([`chunk_level`]); returns the first hit
+/// (or, with `any_hit`, the first cell whose segment crosses the iso value, with `t` its entry
+/// parameter and no root refinement).
 ///
 /// Two levels (thesis extension 1, made hierarchical): with `FLAG_OCCUPANCY | FLAG_BRICKS` the walk
 /// steps over whole `4³` bricks whose two occupancy words are zero, and walks cells only inside
@@ -197,6 +286,10 @@ pub fn chunk_base(f: &FrameUniform, rec: &ChunkRecord) -> Vec3 {
 /// accumulated, so the two levels agree on where a cell starts and ends. A skipped brick contains no
 /// set bit, hence no surface (`occupancy.rs`), so skipping cannot change a hit. One step is one
 /// cell visit or one brick skip; all of them count against `max_steps`.
+///
+/// At level `L > 0` the same walk runs in level coordinates (the ray scaled by `2^-L`, exact, so
+/// `t` is the voxel walk's): cells of `2^L` voxels ([`load_level_corners`], [`level_bit`]), bricks
+/// of `4 / 2^L` level cells; the hit's `local` and `cell` are in voxels, as at level 0.
 #[allow(clippy::too_many_arguments)]
 pub fn trace_chunk(
     f: &FrameUniform,
@@ -205,6 +298,7 @@ pub fn trace_chunk(
     inv: Vec3,
     slot: u32,
     rec_index: u32,
+    level: u32,
     t_lo: f32,
     t_hi: f32,
     any_hit: bool,
@@ -212,7 +306,6 @@ pub fn trace_chunk(
 ) -> Option<Hit> {
     let rec = &view.records[rec_index as usize];
     let n = f.chunk_size;
-    let nf = n as f32;
     let (y_lo, y_hi) = if f.flags & FLAG_TIGHT_BOX != 0 {
         (rec.y_min, rec.y_max)
     } else {
@@ -221,9 +314,19 @@ pub fn trace_chunk(
     if y_lo >= y_hi {
         return None;
     }
+    // Level coordinates: cells of `s` voxels, `nl` of them per edge, bricks of `bl` cells; the
+    // tight box widened to whole level cells.
+    let s = (1u32 << level) as f32;
+    let sinv = 1.0 / s;
+    let nl = n >> level;
+    let bl = 4 >> level;
+    let bshift = 2 - level;
+    let (y_lo, y_hi) = (y_lo >> level, (y_hi + (1 << level) - 1) >> level);
     let base = chunk_base(f, rec);
-    let o = ray.o - base;
-    let d = ray.d;
+    let o = (ray.o - base) * sinv;
+    let d = ray.d * sinv;
+    let inv = inv * s;
+    let nf = nl as f32;
     let (ta, tb, entry_axis) = ray_box_entry_inv(
         o,
         d,
@@ -238,7 +341,7 @@ pub fn trace_chunk(
     }
     let p = o + d * ta;
     let lo = [0i32, y_lo as i32, 0];
-    let hi = [n as i32 - 1, y_hi as i32 - 1, n as i32 - 1];
+    let hi = [nl as i32 - 1, y_hi as i32 - 1, nl as i32 - 1];
     let mut cell = [0i32; 3];
     let mut step = [0i32; 3];
     let mut t_next = Vec3::ZERO;
@@ -247,12 +350,33 @@ pub fn trace_chunk(
         step[i] = dda_setup(d[i], inv[i]).0;
         t_next[i] = dda_first_boundary(o[i], inv[i], step[i], cell[i], 1.0, 0.0);
     }
-    let mut brick = [cell[0] >> 2, cell[1] >> 2, cell[2] >> 2];
+    let mut brick = [cell[0] >> bshift, cell[1] >> bshift, cell[2] >> bshift];
     let mut face_axis = entry_axis;
     let mut t_in = ta;
     let cube = f.flags & FLAG_CUBE != 0;
     let use_bits = f.flags & FLAG_OCCUPANCY != 0;
     let use_bricks = use_bits && f.flags & FLAG_BRICKS != 0;
+    // The hit at `t` in cell `c` (level coordinates): position and cell in voxels (the voxel
+    // cell of the level cell that holds the position).
+    let hit_at = |t: f32, c: [u32; 3], face_axis: u32| {
+        let local = (o + d * t) * s;
+        Some(Hit {
+            t,
+            slot,
+            rec: rec_index,
+            cell: if level == 0 {
+                c
+            } else {
+                [0, 1, 2].map(|a| {
+                    (local[a].floor().max(0.0) as u32)
+                        .clamp(c[a] << level, (c[a] << level) + (1 << level) - 1)
+                })
+            },
+            local,
+            face_axis,
+            cut: false,
+        })
+    };
     // The current brick's words, loaded when the walk enters it (`fresh`).
     let mut words = [u32::MAX; 2];
     let mut fresh = true;
@@ -274,37 +398,35 @@ pub fn trace_chunk(
         }
         fresh = false;
         if use_bricks && words[0] | words[1] == 0 {
-            if let Some(t) = face_crossing(f, view, rec, cell, t_in, &mut prev_side, prev_tested) {
-                return Some(Hit {
+            if let Some(t) =
+                face_crossing(f, view, rec, cell, level, t_in, &mut prev_side, prev_tested)
+            {
+                return hit_at(
                     t,
-                    slot,
-                    rec: rec_index,
-                    cell: [cell[0] as u32, cell[1] as u32, cell[2] as u32],
-                    local: o + d * t,
+                    [cell[0] as u32, cell[1] as u32, cell[2] as u32],
                     face_axis,
-                    cut: false,
-                });
+                );
             }
             prev_tested = false;
             // Skip the empty brick: leave it through its nearest face, enter the next one.
             let mut bt = Vec3::ZERO;
             for i in 0..3 {
-                bt[i] = dda_first_boundary(o[i], inv[i], step[i], brick[i], 4.0, 0.0);
+                bt[i] = dda_first_boundary(o[i], inv[i], step[i], brick[i], bl as f32, 0.0);
             }
             let a = dda_step_axis(bt);
             if bt[a] >= tb {
                 return None;
             }
             brick[a] += step[a];
-            if brick[a] < lo[a] >> 2 || brick[a] > hi[a] >> 2 {
+            if brick[a] < lo[a] >> bshift || brick[a] > hi[a] >> bshift {
                 return None;
             }
             t_in = bt[a];
             face_axis = a as u32;
             let q = o + d * t_in;
             for i in 0..3 {
-                let c_lo = (brick[i] * 4).max(lo[i]);
-                let c_hi = (brick[i] * 4 + 3).min(hi[i]);
+                let c_lo = (brick[i] * bl).max(lo[i]);
+                let c_hi = (brick[i] * bl + bl - 1).min(hi[i]);
                 cell[i] = if i == a {
                     if step[i] > 0 {
                         c_lo
@@ -321,25 +443,17 @@ pub fn trace_chunk(
         }
         let t_out = t_next.x.min(t_next.y).min(t_next.z).min(tb).max(t_in);
         let c = [cell[0] as u32, cell[1] as u32, cell[2] as u32];
-        if use_bits && !brick_bit(words, c) {
+        if use_bits && !level_bit(words, c, level) {
             if !cube {
                 if let Some(t) =
-                    face_crossing(f, view, rec, cell, t_in, &mut prev_side, prev_tested)
+                    face_crossing(f, view, rec, cell, level, t_in, &mut prev_side, prev_tested)
                 {
-                    return Some(Hit {
-                        t,
-                        slot,
-                        rec: rec_index,
-                        cell: c,
-                        local: o + d * t,
-                        face_axis,
-                        cut: false,
-                    });
+                    return hit_at(t, c, face_axis);
                 }
             }
             prev_tested = false;
         } else {
-            let corners = load_corners(view, rec, n, f.precision, c);
+            let corners = load_level_corners(view, rec, n, f.precision, c, level);
             let cf = Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32);
             let hit_t = if cube {
                 let mut hi_v = corners[0];
@@ -365,15 +479,7 @@ pub fn trace_chunk(
                 }
             };
             if let Some(t) = hit_t {
-                return Some(Hit {
-                    t,
-                    slot,
-                    rec: rec_index,
-                    cell: c,
-                    local: o + d * t,
-                    face_axis,
-                    cut: false,
-                });
+                return hit_at(t, c, face_axis);
             }
         }
         if t_out >= tb {
@@ -387,8 +493,8 @@ pub fn trace_chunk(
         t_in = t_next[a];
         t_next[a] = dda_first_boundary(o[a], inv[a], step[a], cell[a], 1.0, 0.0);
         face_axis = a as u32;
-        if cell[a] >> 2 != brick[a] {
-            brick[a] = cell[a] >> 2;
+        if cell[a] >> bshift != brick[a] {
+            brick[a] = cell[a] >> bshift;
             fresh = true;
         }
     }
@@ -469,6 +575,65 @@ pub fn border_hit(
     })
 }
 
+/// The seam between chunks of two levels ([`chunk_level`]): where the ray enters chunk `r` (level
+/// `level`) through its side, between `t_lo` and `t_hi`, at a point inside the solid of that
+/// level's field, the face is hit there (a skirt: the level it came from ended in air). The
+/// hit's normal is the field's gradient, as for any hit. Cube mode tests the entry cell like the
+/// walk does (its largest corner).
+#[allow(clippy::too_many_arguments)]
+pub fn seam_hit(
+    f: &FrameUniform,
+    view: &SceneView,
+    ray: &Ray,
+    inv: Vec3,
+    slot: u32,
+    r: u32,
+    level: u32,
+    t_lo: f32,
+    t_hi: f32,
+) -> Option<Hit> {
+    let rec = &view.records[r as usize];
+    let n = f.chunk_size;
+    let nf = n as f32;
+    let base = chunk_base(f, rec);
+    let o = ray.o - base;
+    let (ta, tb, axis) = ray_box_entry_inv(o, ray.d, inv, Vec3::ZERO, Vec3::splat(nf));
+    // Only an entry through a side face, inside the segment (a ray starting in the chunk or
+    // entering from above or below crosses no seam).
+    if axis == 1 || ta < t_lo || ta > tb || ta > t_hi {
+        return None;
+    }
+    let local = (o + ray.d * ta).clamp(Vec3::ZERO, Vec3::splat(nf));
+    let nl = n >> level;
+    let c = [0, 1, 2].map(|a| {
+        ((local[a] / (1u32 << level) as f32).floor() as i32).clamp(0, nl as i32 - 1) as u32
+    });
+    let corners = load_level_corners(view, rec, n, f.precision, c, level);
+    let solid = if f.flags & FLAG_CUBE != 0 {
+        let mut hi_v = corners[0];
+        for v in &corners[1..] {
+            hi_v = hi_v.max(*v);
+        }
+        hi_v >= f.iso
+    } else {
+        let s = (1u32 << level) as f32;
+        let cf = Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32);
+        inside(trilinear(&corners, local * (1.0 / s) - cf) - f.iso)
+    };
+    solid.then(|| Hit {
+        t: ta,
+        slot,
+        rec: r,
+        cell: [0, 1, 2].map(|a| {
+            (local[a].floor().max(0.0) as u32)
+                .clamp(c[a] << level, (c[a] << level) + (1 << level) - 1)
+        }),
+        local,
+        face_axis: axis,
+        cut: false,
+    })
+}
+
 /// Traces a ray through the world from `t_min` to `t_max`: the chunk-grid DDA, then each dense
 /// chunk's bricks and voxels. Returns the first hit (any-hit: the first crossing cell, see
 /// [`trace_chunk`]) and adds the steps taken to `steps`.
@@ -505,18 +670,34 @@ pub fn trace_world(
     let mut tnz = dda_first_boundary(ray.o.z, invz, sz, cz, nf, lo.z);
     let dtx = dtx * nf;
     let dtz = dtz * nf;
+    // The level of the last dense chunk walked (`-1`: none, or air since).
+    let mut prev_level = -1i32;
     // A ray crosses at most gw + gd chunk columns.
     for _ in 0..(gw + gd) {
         let tc1 = tnx.min(tnz).min(t1);
         let slot = (cz * gw + cx) as u32;
         let r = view.grid[slot as usize];
         if r != NO_CHUNK && view.records[r as usize].kind == CHUNK_DENSE {
+            let level = chunk_level(f, &view.records[r as usize]);
+            // Where the walk crosses into a chunk of another level, the fields of the two levels
+            // differ on the shared face: entering solid from air there is a hit on the face (a
+            // skirt), so no ray sees through the seam.
+            if prev_level >= 0 && prev_level != level as i32 {
+                if let Some(h) = seam_hit(f, view, ray, inv, slot, r, level, t0, t1) {
+                    return Some(h);
+                }
+            }
+            prev_level = level as i32;
             // Clip to the chunk's own box, not to [tc, tc1]: the two are computed from different
             // bases, and a sliver between them must not lose a hit. Chunks do not overlap, so the
             // order of visits alone keeps the first hit the nearest.
-            if let Some(h) = trace_chunk(f, view, ray, inv, slot, r, t0, t1, any_hit, steps) {
+            if let Some(h) = trace_chunk(f, view, ray, inv, slot, r, level, t0, t1, any_hit, steps)
+            {
                 return Some(h);
             }
+        } else {
+            // Air, solid and missing chunks have no field of their own to differ from.
+            prev_level = -1;
         }
         if tc1 >= t1 {
             break;
