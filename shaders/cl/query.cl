@@ -204,13 +204,18 @@ bool sphere_in_empty_air(__constant FrameUniform* f, const SceneView* view, cons
 #endif
 }
 
-// Whether one of lane `lane`'s probes of the sphere is solid (reference `sphere_probes_part`).
-bool sphere_probes_part(__constant FrameUniform* f, const SceneView* view, float3 c, float r, uint known, uint lane) {
-    for (uint k = lane; k < 27u; k += QUERY_LANES) {
+// The overlap test of a sphere of radius `r` at `c` (reference `sphere_overlaps`).
+bool sphere_overlaps(__constant FrameUniform* f, const SceneView* view, float3 c, float r) {
+    SphereChunk s = sphere_chunk(f, view, c, r);
+    if (sphere_in_empty_air(f, view, &s)) {
+        return false;
+    }
+    uint known = s.ri;
+    if (point_solid_in(f, view, record_or(f, view, known, c), c)) {
+        return true;
+    }
+    for (uint k = 0u; k < 27u; ++k) {
         if (k == 13u) {
-            if (point_solid_in(f, view, record_or(f, view, known, c), c)) {
-                return true;
-            }
             continue;
         }
         float4 pd = probe_dir(k);
@@ -228,33 +233,30 @@ bool sphere_probes_part(__constant FrameUniform* f, const SceneView* view, float
     float3 hi = floor(c + (float3)(r));
     float r2 = r * r;
     uint span = 2u * (uint)QUERY_MAX_RADIUS + 1u;
-    // The box's points per axis (at most `span`: r <= QUERY_MAX_RADIUS).
-    uint3 dims = min(convert_uint3(hi - lo) + (uint3)(1u), (uint3)(span));
-    uint count = dims.x * dims.y * dims.z;
-    for (uint i = lane; i < count; i += QUERY_LANES) {
-        uint x = i % dims.x;
-        uint y = (i / dims.x) % dims.y;
-        uint z = i / (dims.x * dims.y);
-        float3 q = (float3)(lo.x + (float)x, lo.y + (float)y, lo.z + (float)z);
-        float3 e = q - c;
-        if (dot3(e, e) <= r2 && sample_solid_in(f, view, record_or(f, view, known, q), q)) {
-            return true;
+    for (uint z = 0u; z < span; ++z) {
+        float qz = lo.z + (float)z;
+        if (qz > hi.z) {
+            break;
+        }
+        for (uint y = 0u; y < span; ++y) {
+            float qy = lo.y + (float)y;
+            if (qy > hi.y) {
+                break;
+            }
+            for (uint x = 0u; x < span; ++x) {
+                float qx = lo.x + (float)x;
+                if (qx > hi.x) {
+                    break;
+                }
+                float3 q = (float3)(qx, qy, qz);
+                float3 e = q - c;
+                if (dot3(e, e) <= r2 && sample_solid_in(f, view, record_or(f, view, known, q), q)) {
+                    return true;
+                }
+            }
         }
     }
     return false;
-}
-
-// Lane `lane`'s part of the overlap test of a sphere of radius `r` at `c` (reference
-// `sphere_overlaps`): the empty-air fast path (every lane, the same answer), then the probes k with
-// k % QUERY_LANES == lane (k = 13 the centre) and the lattice points of the sphere's box with index
-// i % QUERY_LANES == lane. The OR of the lanes' parts is the reference's answer (each part returns at
-// its first solid point, the reference at the first of all).
-bool sphere_overlaps_part(__constant FrameUniform* f, const SceneView* view, float3 c, float r, uint lane) {
-    SphereChunk s = sphere_chunk(f, view, c, r);
-    if (sphere_in_empty_air(f, view, &s)) {
-        return false;
-    }
-    return sphere_probes_part(f, view, c, r, s.ri, lane);
 }
 
 // The centre of a sphere cast at fraction `s` of its displacement.
@@ -315,6 +317,63 @@ QueryOut out_at(float3 pos) {
     return res;
 }
 
+// A sphere cast (reference `sphere_cast`).
+QueryOut sphere_cast(__constant FrameUniform* f, const SceneView* view, QueryIn q) {
+    float3 c0 = q.origin.xyz;
+    float r = clamp_f32(q.origin.w, QUERY_MIN_RADIUS, QUERY_MAX_RADIUS);
+    float3 disp = q.dir.xyz;
+    QueryOut res = out_at(c0);
+    res.steps = 1u;
+    if (sphere_overlaps(f, view, c0, r)) {
+        res.hit = QUERY_STARTED_INSIDE;
+        res.normal = (float4)(contact_normal(f, view, c0, r, disp), 0.0f);
+        return res;
+    }
+    float len = sqrt(dot3(disp, disp));
+    float h = r * 0.5f;
+    float need = fmin(ceil(len / h), (float)(QUERY_MAX_MARCH + 1u));
+    uint n = min(f32_to_u32(need), QUERY_MAX_MARCH);
+    bool cut = need > (float)QUERY_MAX_MARCH;
+    float s_step = 0.0f;
+    if (n != 0u) {
+        s_step = cut ? h / len : 1.0f / (float)n;
+    }
+    // `lo`: the last fraction found free; `hi`: the first found overlapping (< 0: none).
+    float lo = n == 0u ? 1.0f : 0.0f;
+    float3 lo_pos = c0;
+    float hi = -1.0f;
+    for (uint k = 1u; k <= n; ++k) {
+        float s = (k == n && !cut) ? 1.0f : (float)k * s_step;
+        float3 p = sphere_point(c0, disp, s);
+        res.steps += 1u;
+        if (sphere_overlaps(f, view, p, r)) {
+            hi = s;
+            break;
+        }
+        lo = s;
+        lo_pos = p;
+    }
+    if (hi >= 0.0f) {
+        for (uint b = 0u; b < QUERY_BISECT_STEPS; ++b) {
+            float mid = (lo + hi) * 0.5f;
+            float3 p = sphere_point(c0, disp, mid);
+            res.steps += 1u;
+            if (sphere_overlaps(f, view, p, r)) {
+                hi = mid;
+            } else {
+                lo = mid;
+                lo_pos = p;
+            }
+        }
+        res.hit = QUERY_HIT;
+        float3 contact = sphere_point(c0, disp, hi);
+        res.normal = (float4)(contact_normal(f, view, contact, r, disp), 0.0f);
+    }
+    res.t = lo;
+    res.pos = (float4)(lo_pos, 0.0f);
+    return res;
+}
+
 // A first-hit or any-hit ray (reference `ray_query`).
 QueryOut ray_query(__constant FrameUniform* f, const SceneView* view, QueryIn q) {
     Ray ray;
@@ -338,141 +397,25 @@ QueryOut ray_query(__constant FrameUniform* f, const SceneView* view, QueryIn q)
     return res;
 }
 
-// Sphere-cast phases (the reference's `sphere_cast` as a state machine, one overlap test a step).
-#define CAST_START 0u
-#define CAST_MARCH 1u
-#define CAST_BISECT 2u
-#define CAST_DONE 3u
+QueryOut query_one(__constant FrameUniform* f, const SceneView* view, QueryIn q) {
+    if (q.kind == QUERY_SPHERE) {
+        return sphere_cast(f, view, q);
+    }
+    return ray_query(f, view, q);
+}
 
-// QUERY_LANES work-items per query (QUERY_GROUP / QUERY_LANES queries a work-group, which the host
-// launches in groups of QUERY_GROUP). A ray is lane 0's alone. A sphere cast is the reference's
-// `sphere_cast`, its every overlap test split over the query's lanes (`sphere_overlaps_part`,
-// combined through `lane_overlap`): every lane of a query holds the same state and takes the same
-// decisions from the combined answer. The loop runs the worst case's 1 + QUERY_MAX_MARCH +
-// QUERY_BISECT_STEPS tests in every work-group (every work-item reaches every barrier); finished
-// casts idle.
-__kernel __attribute__((reqd_work_group_size(QUERY_GROUP, 1, 1))) void query(
-    __constant FrameUniform* frame, __global const ChunkRecord* records,
-    __global const uint* grid, __global const uint* occupancy,
-    PAGE_PARAMS,
-    __global const QueryIn* queries, __global QueryOut* results, uint count) {
-    __local uint lane_overlap[QUERY_GROUP];
-    uint qi = (uint)get_global_id(0) / QUERY_LANES;
-    uint lid = (uint)get_local_id(0);
-    uint lane = lid % QUERY_LANES;
-    uint first = lid - lane;
-    bool valid = qi < count;
+__kernel void query(__constant FrameUniform* frame, __global const ChunkRecord* records,
+                    __global const uint* grid, __global const uint* occupancy,
+                    PAGE_PARAMS,
+                    __global const QueryIn* queries, __global QueryOut* results, uint count) {
+    uint i = (uint)get_global_id(0);
+    if (i >= count) {
+        return;
+    }
     SceneView view;
     view.records = records;
     view.grid = grid;
     view.occupancy = occupancy;
     COPY_PAGES(view);
-    QueryIn q;
-    q.origin = (float4)(0.0f);
-    q.dir = (float4)(0.0f);
-    q.kind = QUERY_RAY_FIRST;
-    if (valid) {
-        q = queries[qi];
-    }
-    bool sphere = valid && q.kind == QUERY_SPHERE;
-    if (valid && !sphere && lane == 0u) {
-        results[qi] = ray_query(frame, &view, q);
-    }
-    float3 c0 = q.origin.xyz;
-    float r = clamp_f32(q.origin.w, QUERY_MIN_RADIUS, QUERY_MAX_RADIUS);
-    float3 disp = q.dir.xyz;
-    QueryOut res = out_at(c0);
-    res.steps = 1u;
-    uint phase = sphere ? CAST_START : CAST_DONE;
-    uint n = 0u;
-    bool cut = false;
-    float s_step = 0.0f;
-    // `lo`: the last fraction found free; `hi`: the first found overlapping (< 0: none).
-    float lo = 0.0f;
-    float3 lo_pos = c0;
-    float hi = -1.0f;
-    uint k = 1u;
-    uint b = 0u;
-    for (uint it = 0u; it < 1u + QUERY_MAX_MARCH + QUERY_BISECT_STEPS; ++it) {
-        float s = 0.0f;
-        float3 p = c0;
-        if (phase == CAST_MARCH) {
-            s = (float)k * s_step;
-            if (k == n && !cut) {
-                s = 1.0f;
-            }
-            p = sphere_point(c0, disp, s);
-        } else if (phase == CAST_BISECT) {
-            s = (lo + hi) * 0.5f;
-            p = sphere_point(c0, disp, s);
-        }
-        bool part = false;
-        if (phase != CAST_DONE) {
-            part = sphere_overlaps_part(frame, &view, p, r, lane);
-        }
-        lane_overlap[lid] = part ? 1u : 0u;
-        barrier(CLK_LOCAL_MEM_FENCE);
-        bool ov = false;
-        for (uint l = 0u; l < QUERY_LANES; ++l) {
-            ov = ov || lane_overlap[first + l] != 0u;
-        }
-        barrier(CLK_LOCAL_MEM_FENCE);
-        if (phase == CAST_START) {
-            if (ov) {
-                res.hit = QUERY_STARTED_INSIDE;
-                phase = CAST_DONE;
-            } else {
-                float len = sqrt(dot3(disp, disp));
-                float h = r * 0.5f;
-                float need = fmin(ceil(len / h), (float)(QUERY_MAX_MARCH + 1u));
-                n = min(f32_to_u32(need), QUERY_MAX_MARCH);
-                cut = need > (float)QUERY_MAX_MARCH;
-                if (n != 0u) {
-                    s_step = cut ? h / len : 1.0f / (float)n;
-                }
-                lo = n == 0u ? 1.0f : 0.0f;
-                phase = n == 0u ? CAST_DONE : CAST_MARCH;
-            }
-        } else if (phase == CAST_MARCH) {
-            res.steps += 1u;
-            if (ov) {
-                hi = s;
-                phase = CAST_BISECT;
-            } else {
-                lo = s;
-                lo_pos = p;
-                k += 1u;
-                if (k > n) {
-                    phase = CAST_DONE;
-                }
-            }
-        } else if (phase == CAST_BISECT) {
-            res.steps += 1u;
-            if (ov) {
-                hi = s;
-            } else {
-                lo = s;
-                lo_pos = p;
-            }
-            b += 1u;
-            if (b == QUERY_BISECT_STEPS) {
-                phase = CAST_DONE;
-            }
-        }
-    }
-    if (!sphere || lane != 0u) {
-        return;
-    }
-    if (res.hit == QUERY_STARTED_INSIDE) {
-        res.normal = (float4)(contact_normal(frame, &view, c0, r, disp), 0.0f);
-        results[qi] = res;
-        return;
-    }
-    if (hi >= 0.0f) {
-        res.hit = QUERY_HIT;
-        res.normal = (float4)(contact_normal(frame, &view, sphere_point(c0, disp, hi), r, disp), 0.0f);
-    }
-    res.t = lo;
-    res.pos = (float4)(lo_pos, 0.0f);
-    results[qi] = res;
+    results[i] = query_one(frame, &view, queries[i]);
 }

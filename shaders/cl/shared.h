@@ -89,7 +89,6 @@
 #define QUERY_HIT 1u
 #define QUERY_STARTED_INSIDE 2u
 #define QUERY_GROUP 64u
-#define QUERY_LANES 4u
 #define QUERY_MIN_RADIUS 0.125f
 #define QUERY_MAX_RADIUS 2.0f
 #define QUERY_MAX_MARCH 64u

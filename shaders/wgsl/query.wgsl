@@ -194,26 +194,18 @@ fn sphere_in_empty_air(s: SphereChunk) -> bool {
 #endif
 }
 
-// Lane `lane`'s part of the overlap test of a sphere of radius `r` at `c` (reference
-// `sphere_overlaps`): the empty-air fast path (every lane, the same answer), then the probes k with
-// k % QUERY_LANES == lane (k = 13 the centre) and the lattice points of the sphere's box with index
-// i % QUERY_LANES == lane. The OR of the lanes' parts is the reference's answer (each part returns at
-// its first solid point, the reference at the first of all).
-fn sphere_overlaps_part(c: vec3<f32>, r: f32, lane: u32) -> bool {
+// The overlap test of a sphere of radius `r` at `c` (reference `sphere_overlaps`).
+fn sphere_overlaps(c: vec3<f32>, r: f32) -> bool {
     let s = sphere_chunk(c, r);
     if (sphere_in_empty_air(s)) {
         return false;
     }
-    return sphere_probes_part(c, r, s.ri, lane);
-}
-
-// Whether one of lane `lane`'s probes of the sphere is solid (reference `sphere_probes_part`).
-fn sphere_probes_part(c: vec3<f32>, r: f32, known: u32, lane: u32) -> bool {
-    for (var k = lane; k < 27u; k += QUERY_LANES) {
+    let known = s.ri;
+    if (point_solid_in(record_or(known, c), c)) {
+        return true;
+    }
+    for (var k = 0u; k < 27u; k++) {
         if (k == 13u) {
-            if (point_solid_in(record_or(known, c), c)) {
-                return true;
-            }
             continue;
         }
         let pd = probe_dir(k);
@@ -231,17 +223,27 @@ fn sphere_probes_part(c: vec3<f32>, r: f32, known: u32, lane: u32) -> bool {
     let hi = floor(c + vec3<f32>(r));
     let r2 = r * r;
     let span = 2u * u32(QUERY_MAX_RADIUS) + 1u; // fma-safe: integer
-    // The box's points per axis (at most `span`: r <= QUERY_MAX_RADIUS).
-    let dims = min(vec3<u32>(hi - lo) + vec3<u32>(1u), vec3<u32>(span));
-    let count = dims.x * dims.y * dims.z; // fma-safe: integer
-    for (var i = lane; i < count; i += QUERY_LANES) {
-        let x = i % dims.x;
-        let y = (i / dims.x) % dims.y;
-        let z = i / (dims.x * dims.y); // fma-safe: integer
-        let q = vec3<f32>(lo.x + f32(x), lo.y + f32(y), lo.z + f32(z));
-        let e = q - c;
-        if (dot3(e, e) <= r2 && sample_solid_in(record_or(known, q), q)) {
-            return true;
+    for (var z = 0u; z < span; z++) {
+        let qz = lo.z + f32(z);
+        if (qz > hi.z) {
+            break;
+        }
+        for (var y = 0u; y < span; y++) {
+            let qy = lo.y + f32(y);
+            if (qy > hi.y) {
+                break;
+            }
+            for (var x = 0u; x < span; x++) {
+                let qx = lo.x + f32(x);
+                if (qx > hi.x) {
+                    break;
+                }
+                let q = vec3<f32>(qx, qy, qz);
+                let e = q - c;
+                if (dot3(e, e) <= r2 && sample_solid_in(record_or(known, q), q)) {
+                    return true;
+                }
+            }
         }
     }
     return false;
@@ -293,6 +295,69 @@ fn out_at(pos: vec3<f32>) -> QueryOut {
     return QueryOut(vec4<f32>(pos, 0.0f), vec4<f32>(0.0f), 0.0f, QUERY_MISS, 0u, NO_HIT, NO_HIT, 0u, 0u, 0u);
 }
 
+// A sphere cast (reference `sphere_cast`).
+fn sphere_cast(q: QueryIn) -> QueryOut {
+    let c0 = q.origin.xyz;
+    let r = clamp(q.origin.w, QUERY_MIN_RADIUS, QUERY_MAX_RADIUS);
+    let disp = q.dir.xyz;
+    var res = out_at(c0);
+    res.steps = 1u;
+    if (sphere_overlaps(c0, r)) {
+        res.hit = QUERY_STARTED_INSIDE;
+        res.normal = vec4<f32>(contact_normal(c0, r, disp), 0.0f);
+        return res;
+    }
+    let len = sqrt_rn(dot3(disp, disp));
+    let h = r * 0.5f;
+    let need = min(ceil(div_rn(len, h)), f32(QUERY_MAX_MARCH + 1u));
+    let n = min(u32(need), QUERY_MAX_MARCH);
+    let cut = need > f32(QUERY_MAX_MARCH);
+    var s_step = 0.0f;
+    if (n != 0u) {
+        if (cut) {
+            s_step = div_rn(h, len);
+        } else {
+            s_step = div_rn(1.0f, f32(n));
+        }
+    }
+    // `lo`: the last fraction found free; `hi`: the first found overlapping (< 0: none).
+    var lo = select(0.0f, 1.0f, n == 0u);
+    var lo_pos = c0;
+    var hi = -1.0f;
+    for (var k = 1u; k <= n; k++) {
+        var s = f32(k) * s_step;
+        if (k == n && !cut) {
+            s = 1.0f;
+        }
+        let p = sphere_point(c0, disp, s);
+        res.steps += 1u;
+        if (sphere_overlaps(p, r)) {
+            hi = s;
+            break;
+        }
+        lo = s;
+        lo_pos = p;
+    }
+    if (hi >= 0.0f) {
+        for (var b = 0u; b < QUERY_BISECT_STEPS; b++) {
+            let mid = (lo + hi) * 0.5f;
+            let p = sphere_point(c0, disp, mid);
+            res.steps += 1u;
+            if (sphere_overlaps(p, r)) {
+                hi = mid;
+            } else {
+                lo = mid;
+                lo_pos = p;
+            }
+        }
+        res.hit = QUERY_HIT;
+        res.normal = vec4<f32>(contact_normal(sphere_point(c0, disp, hi), r, disp), 0.0f);
+    }
+    res.t = lo;
+    res.pos = vec4<f32>(lo_pos, 0.0f);
+    return res;
+}
+
 // A first-hit or any-hit ray (reference `ray_query`).
 fn ray_query(q: QueryIn) -> QueryOut {
     let ray = Ray(q.origin.xyz, q.dir.xyz);
@@ -313,136 +378,19 @@ fn ray_query(q: QueryIn) -> QueryOut {
     return res;
 }
 
-// Sphere-cast phases (the reference's `sphere_cast` as a state machine, one overlap test a step).
-const CAST_START: u32 = 0u;
-const CAST_MARCH: u32 = 1u;
-const CAST_BISECT: u32 = 2u;
-const CAST_DONE: u32 = 3u;
+fn query_one(q: QueryIn) -> QueryOut {
+    if (q.kind == QUERY_SPHERE) {
+        return sphere_cast(q);
+    }
+    return ray_query(q);
+}
 
-// The lanes' parts of the current overlap test of each query slot of the workgroup.
-var<workgroup> lane_overlap: array<u32, QUERY_GROUP>;
-
-// QUERY_LANES invocations per query (QUERY_GROUP / QUERY_LANES queries a workgroup). A ray is lane
-// 0's alone. A sphere cast is the reference's `sphere_cast`, its every overlap test split over the
-// query's lanes (`sphere_overlaps_part`, combined through `lane_overlap`): every lane of a query
-// holds the same state and takes the same decisions from the combined answer. The loop runs the
-// worst case's 1 + QUERY_MAX_MARCH + QUERY_BISECT_STEPS tests for every workgroup (uniform control
-// flow for the barriers); finished casts idle.
 @compute @workgroup_size(QUERY_GROUP, 1, 1)
-fn query(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let qi = gid.x / QUERY_LANES;
-    let lane = lid % QUERY_LANES;
-    let first = lid - lane;
-    let valid = qi < query_params.count;
-    var q: QueryIn;
-    if (valid) {
-        q = queries[qi];
-    }
-    let sphere = valid && q.kind == QUERY_SPHERE;
-    if (valid && !sphere && lane == 0u) {
-        results[qi] = ray_query(q);
-    }
-    let c0 = q.origin.xyz;
-    let r = clamp(q.origin.w, QUERY_MIN_RADIUS, QUERY_MAX_RADIUS);
-    let disp = q.dir.xyz;
-    var res = out_at(c0);
-    res.steps = 1u;
-    var phase = select(CAST_DONE, CAST_START, sphere);
-    var n = 0u;
-    var cut = false;
-    var s_step = 0.0f;
-    // `lo`: the last fraction found free; `hi`: the first found overlapping (< 0: none).
-    var lo = 0.0f;
-    var lo_pos = c0;
-    var hi = -1.0f;
-    var k = 1u;
-    var b = 0u;
-    for (var it = 0u; it < 1u + QUERY_MAX_MARCH + QUERY_BISECT_STEPS; it++) {
-        var s = 0.0f;
-        var p = c0;
-        if (phase == CAST_MARCH) {
-            s = f32(k) * s_step;
-            if (k == n && !cut) {
-                s = 1.0f;
-            }
-            p = sphere_point(c0, disp, s);
-        } else if (phase == CAST_BISECT) {
-            s = (lo + hi) * 0.5f;
-            p = sphere_point(c0, disp, s);
-        }
-        var part = false;
-        if (phase != CAST_DONE) {
-            part = sphere_overlaps_part(p, r, lane);
-        }
-        lane_overlap[lid] = select(0u, 1u, part);
-        workgroupBarrier();
-        var ov = false;
-        for (var l = 0u; l < QUERY_LANES; l++) {
-            ov = ov || lane_overlap[first + l] != 0u;
-        }
-        workgroupBarrier();
-        if (phase == CAST_START) {
-            if (ov) {
-                res.hit = QUERY_STARTED_INSIDE;
-                phase = CAST_DONE;
-            } else {
-                let len = sqrt_rn(dot3(disp, disp));
-                let h = r * 0.5f;
-                let need = min(ceil(div_rn(len, h)), f32(QUERY_MAX_MARCH + 1u));
-                n = min(u32(need), QUERY_MAX_MARCH);
-                cut = need > f32(QUERY_MAX_MARCH);
-                if (n != 0u) {
-                    if (cut) {
-                        s_step = div_rn(h, len);
-                    } else {
-                        s_step = div_rn(1.0f, f32(n));
-                    }
-                }
-                lo = select(0.0f, 1.0f, n == 0u);
-                phase = select(CAST_MARCH, CAST_DONE, n == 0u);
-            }
-        } else if (phase == CAST_MARCH) {
-            res.steps += 1u;
-            if (ov) {
-                hi = s;
-                phase = CAST_BISECT;
-            } else {
-                lo = s;
-                lo_pos = p;
-                k += 1u;
-                if (k > n) {
-                    phase = CAST_DONE;
-                }
-            }
-        } else if (phase == CAST_BISECT) {
-            res.steps += 1u;
-            if (ov) {
-                hi = s;
-            } else {
-                lo = s;
-                lo_pos = p;
-            }
-            b += 1u;
-            if (b == QUERY_BISECT_STEPS) {
-                phase = CAST_DONE;
-            }
-        }
-    }
-    if (!sphere || lane != 0u) {
+fn query(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= query_params.count) {
         return;
     }
-    if (res.hit == QUERY_STARTED_INSIDE) {
-        res.normal = vec4<f32>(contact_normal(c0, r, disp), 0.0f);
-        results[qi] = res;
-        return;
-    }
-    if (hi >= 0.0f) {
-        res.hit = QUERY_HIT;
-        res.normal = vec4<f32>(contact_normal(sphere_point(c0, disp, hi), r, disp), 0.0f);
-    }
-    res.t = lo;
-    res.pos = vec4<f32>(lo_pos, 0.0f);
-    results[qi] = res;
+    results[gid.x] = query_one(queries[gid.x]);
 }
 
 // The cell of chunk-local point `l` (clamped into the chunk).

@@ -87,7 +87,6 @@ const QUERY_MISS: u32 = 0u;
 const QUERY_HIT: u32 = 1u;
 const QUERY_STARTED_INSIDE: u32 = 2u;
 const QUERY_GROUP: u32 = 64u;
-const QUERY_LANES: u32 = 4u;
 const QUERY_MIN_RADIUS: f32 = 0.125;
 const QUERY_MAX_RADIUS: f32 = 2.0;
 const QUERY_MAX_MARCH: u32 = 64u;

@@ -3,7 +3,7 @@
 //!
 //! Design: one program per (variant, world variant: paging and sparse storage), the render program's sources plus
 //! `query.cl` (`source::query_source`) with the variant's build options; one NDRange of
-//! `ceil(n · QUERY_LANES / QUERY_GROUP) · QUERY_GROUP` work-items (`QUERY_LANES` per query) over the world buffers, the uploaded queries
+//! `ceil(n / QUERY_GROUP) · QUERY_GROUP` work-items over the world buffers, the uploaded queries
 //! and a poisoned result buffer (`QUERY_POISON`); only the `n` results are read back. The frame
 //! uniform is a buffer of its own. Kernel time from the event's profiling interval.
 
@@ -15,7 +15,7 @@ use ocl::{Buffer, Event, Kernel};
 
 use terrain_core::backend::BackendError;
 use terrain_core::config::KernelConfig;
-use terrain_core::layout::{FrameUniform, QueryIn, QueryOut, QUERY_GROUP, QUERY_LANES};
+use terrain_core::layout::{FrameUniform, QueryIn, QueryOut, QUERY_GROUP};
 use terrain_core::packed::MAX_SAMPLE_PAGES;
 use terrain_core::query::{QueryBatch, QUERY_POISON};
 
@@ -113,27 +113,20 @@ impl OclBackend {
         set(base + 1, output)?;
         k.set_arg(base + 2, n as u32)
             .map_err(|e| dev_err("query kernel argument count", e))?;
-        // QUERY_LANES work-items per query in work-groups of QUERY_GROUP (the kernel's
-        // reqd_work_group_size: its barriers need whole groups).
         let group = QUERY_GROUP as usize;
-        if kernel_group_size(k, self.device) < group {
-            return Err(dev_err(
-                "launching the query kernel",
-                format!(
-                    "it needs work-groups of {group}; this device allows {}",
-                    kernel_group_size(k, self.device)
-                ),
-            ));
-        }
         let mut event = Event::empty();
         let cmd = k
             .cmd()
-            .global_work_size((n * QUERY_LANES as usize).div_ceil(group) * group)
-            .local_work_size(group)
+            .global_work_size(n.div_ceil(group) * group)
             .enew(&mut event);
+        let cmd = if kernel_group_size(k, self.device) >= group {
+            cmd.local_work_size(group)
+        } else {
+            cmd
+        };
         // SAFETY: every argument is set above to a live buffer of the size the kernel indexes: the
         // frame was checked against the uploaded world (`check_query_frame`), the query buffers hold
-        // at least `n` entries and the kernel reads and writes only queries `< count = n`.
+        // at least `n` entries and the kernel returns for work-items `>= count = n`.
         unsafe { cmd.enq() }.map_err(|e| dev_err("enqueueing the query kernel", e))?;
         let mut raw = vec![0u32; n * RESULT_WORDS];
         output

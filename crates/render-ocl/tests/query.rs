@@ -21,10 +21,7 @@ fn query_cl_mirrors_its_twins() {
         .filter_map(|l| l.split('(').next())
         .collect();
     assert!(names.len() >= 9, "{names:?}");
-    // `query_batch` is the NDRange; the kernels' `query` entry is `sphere_cast` and `query_one` as
-    // a state machine over `sphere_overlaps_part` of QUERY_LANES lanes (the reference's module doc).
-    let inline = ["query_batch", "sphere_overlaps", "sphere_cast", "query_one"];
-    for name in names.iter().filter(|n| !inline.contains(n)) {
+    for name in names.iter().filter(|n| **n != "query_batch") {
         assert!(
             wgsl.contains(&format!("fn {name}(")),
             "query.wgsl lacks `{name}`"

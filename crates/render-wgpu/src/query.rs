@@ -5,8 +5,7 @@
 //! one pipeline per (variant, world variant: paging and sparse storage), on a bind group layout of its own: the render
 //! kernel's world bindings 0–15 and the query buffers 17–19 (binding 16, the render output, is not
 //! used by the `query` entry point and not bound). The queries are uploaded, the results buffer is
-//! poisoned (`QUERY_POISON`), one dispatch of `ceil(n · QUERY_LANES / QUERY_GROUP)` workgroups (`QUERY_LANES`
-//! invocations per query) answers them, and
+//! poisoned (`QUERY_POISON`), one dispatch of `ceil(n / QUERY_GROUP)` workgroups answers them, and
 //! only the `n` results are read back. The frame uniform is a buffer of its own, so queries between
 //! frames never disturb the renderer's. Kernel time from timestamp queries when the adapter has
 //! them. Every wgpu error is caught with an error scope.
@@ -16,9 +15,7 @@ use std::num::NonZeroU64;
 use terrain_core::packed::WorldVariant;
 
 use terrain_core::backend::BackendError;
-use terrain_core::layout::{
-    FrameUniform, QueryIn, QueryOut, QueryParams, QUERY_GROUP, QUERY_LANES,
-};
+use terrain_core::layout::{FrameUniform, QueryIn, QueryOut, QueryParams, QUERY_GROUP};
 use terrain_core::packed::MAX_SAMPLE_PAGES;
 use terrain_core::query::{QueryBatch, QUERY_POISON};
 use terrain_core::KernelConfig;
@@ -161,7 +158,7 @@ impl WgpuBackend {
         queries: &[QueryIn],
     ) -> Result<QueryBatch, BackendError> {
         let n = queries.len();
-        let groups = (n as u32 * QUERY_LANES).div_ceil(QUERY_GROUP);
+        let groups = (n as u32).div_ceil(QUERY_GROUP);
         let limits = self.limits().clone();
         if groups > limits.max_compute_workgroups_per_dimension {
             return Err(device_error(format!(

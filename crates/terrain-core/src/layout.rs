@@ -324,11 +324,8 @@ shared_consts! {
     pub const QUERY_MISS: u32 = 0;
     pub const QUERY_HIT: u32 = 1;
     pub const QUERY_STARTED_INSIDE: u32 = 2;
-    /// Workgroup size of `query` (`QUERY_LANES` invocations per query).
+    /// Workgroup size of `query` (one invocation per query).
     pub const QUERY_GROUP: u32 = 64;
-    /// Invocations that share one query's overlap tests (`sphere_overlaps_part`); a divisor of
-    /// `QUERY_GROUP`.
-    pub const QUERY_LANES: u32 = 4;
     /// Sphere radii are clamped to `[QUERY_MIN_RADIUS, QUERY_MAX_RADIUS]` voxels (the lattice probes
     /// of `sphere_overlaps` cover at most `2 * QUERY_MAX_RADIUS + 1` samples per axis).
     pub const QUERY_MIN_RADIUS: f32 = 0.125;

@@ -44,12 +44,7 @@
 //! do. The tests state which outputs they compare exactly and which with a tolerance.
 //!
 //! Twins: `shaders/wgsl/query.wgsl` (`@compute fn query`), `shaders/cl/query.cl`
-//! (`__kernel void query`). Deviations: the kernels read the count from `QueryParams`; they run
-//! `QUERY_LANES` invocations per query, each computing [`sphere_overlaps_part`] of every overlap
-//! test and the OR through workgroup memory, and [`sphere_cast`] (with [`query_one`]) is their
-//! `query` entry point as a state machine of one overlap test per step (the same tests in the same
-//! order, the same arithmetic), so `sphere_overlaps`, `sphere_cast` and `query_one` have no
-//! functions of those names there.
+//! (`__kernel void query`). Deviation: the kernels read the count from `QueryParams`.
 
 use glam::Vec3;
 use rayon::prelude::*;
@@ -272,82 +267,55 @@ pub fn sphere_in_empty_air(f: &FrameUniform, view: &SceneView, s: &SphereChunk) 
     !inside(load_sample(view, rec, n, f.precision, b, lo) - f.iso)
 }
 
-/// The overlap test of a sphere of radius `r` centred at `c` (module doc): the empty-air fast
-/// path, then the OR of the probe parts of every lane ([`sphere_probes_part`]).
+/// The overlap test of a sphere of radius `r` centred at `c` (module doc).
 pub fn sphere_overlaps(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) -> bool {
     let s = sphere_chunk(f, view, c, r);
     if sphere_in_empty_air(f, view, &s) {
         return false;
     }
-    (0..QUERY_LANES).any(|lane| sphere_probes_part(f, view, c, r, s.ri, lane))
-}
-
-/// Lane `lane`'s part of [`sphere_overlaps`], as each of a query's `QUERY_LANES` kernel
-/// invocations computes it (the kernels OR the parts through workgroup memory): the fast path,
-/// then [`sphere_probes_part`].
-pub fn sphere_overlaps_part(
-    f: &FrameUniform,
-    view: &SceneView,
-    c: Vec3,
-    r: f32,
-    lane: u32,
-) -> bool {
-    let s = sphere_chunk(f, view, c, r);
-    if sphere_in_empty_air(f, view, &s) {
-        return false;
-    }
-    sphere_probes_part(f, view, c, r, s.ri, lane)
-}
-
-/// Whether one of lane `lane`'s probes of a sphere at `c` (radius `r`, `known` its
-/// [`sphere_chunk`] record) is solid: the probe directions `k` of [`probe_dir`] with
-/// `k % QUERY_LANES == lane` (`k = 13`: the centre) and the lattice points of the sphere's box with
-/// index `i % QUERY_LANES == lane` (x fastest). The lanes together test every point of the module
-/// doc's list exactly once, so their OR is the whole test whatever order each part returns in.
-pub fn sphere_probes_part(
-    f: &FrameUniform,
-    view: &SceneView,
-    c: Vec3,
-    r: f32,
-    known: u32,
-    lane: u32,
-) -> bool {
+    let known = s.ri;
     let solid = |p: Vec3| point_solid_in(f, view, record_or(f, view, known, p), p);
-    let mut k = lane;
-    while k < 27 {
+    if solid(c) {
+        return true;
+    }
+    for k in 0..27u32 {
         if k == 13 {
-            if solid(c) {
-                return true;
-            }
-        } else {
-            let (u, m) = probe_dir(k);
-            if solid(c + u * r) {
-                return true;
-            }
-            if m == 1 && solid(c + u * (r * 0.5)) {
-                return true;
-            }
+            continue;
         }
-        k += QUERY_LANES;
+        let (u, m) = probe_dir(k);
+        if solid(c + u * r) {
+            return true;
+        }
+        if m == 1 && solid(c + u * (r * 0.5)) {
+            return true;
+        }
     }
     let lo = (c - Vec3::splat(r)).floor();
     let hi = (c + Vec3::splat(r)).floor();
     let r2 = r * r;
     let span = 2 * QUERY_MAX_RADIUS as u32 + 1;
-    // The box's points per axis (at most `span`: r <= QUERY_MAX_RADIUS).
-    let dims = [0, 1, 2].map(|a| ((hi[a] - lo[a]) as u32 + 1).min(span));
-    let count = dims[0] * dims[1] * dims[2];
-    let mut i = lane;
-    while i < count {
-        let x = i % dims[0];
-        let y = (i / dims[0]) % dims[1];
-        let z = i / (dims[0] * dims[1]);
-        let q = Vec3::new(lo.x + x as f32, lo.y + y as f32, lo.z + z as f32);
-        let e = q - c;
-        if e.dot(e) <= r2 && sample_solid_in(f, view, record_or(f, view, known, q), q) {
-            return true;
+    for z in 0..span {
+        let qz = lo.z + z as f32;
+        if qz > hi.z {
+            break;
         }
-        i += QUERY_LANES;
+        for y in 0..span {
+            let qy = lo.y + y as f32;
+            if qy > hi.y {
+                break;
+            }
+            for x in 0..span {
+                let qx = lo.x + x as f32;
+                if qx > hi.x {
+                    break;
+                }
+                let q = Vec3::new(qx, qy, qz);
+                let e = q - c;
+                if e.dot(e) <= r2 && sample_solid_in(f, view, record_or(f, view, known, q), q) {
+                    return true;
+                }
+            }
+        }
     }
     false
 }
