@@ -70,14 +70,49 @@ uint2 word_y_range(uint n, uint w, uint bits) {
 // Global id 0: the occupancy word of the job's chunk; global id 1: the job. The bits of cells
 // 32w..32w+31 inside params->cell_lo..=cell_hi are recomputed, the others keep what the word held;
 // the padding bits past the chunk's last cell are cleared.
+// The lowest brick of the cell box, clamped into the chunk, and its bricks per axis (reference
+// `cell_bricks`).
+uint3 cell_bricks_lo(__global const OccParams* params) {
+    uint n = params->chunk_size;
+    return min(params->cell_lo.xyz, (uint3)(n - 1u)) >> 2;
+}
+
+uint3 cell_bricks_dims(__global const OccParams* params) {
+    uint n = params->chunk_size;
+    uint3 c_lo = min(params->cell_lo.xyz, (uint3)(n - 1u));
+    uint3 c_hi = min(params->cell_hi.xyz, (uint3)(n - 1u));
+    uint3 d = (c_hi >> 2) - (c_lo >> 2) + (uint3)(1u);
+    return (uint3)(c_hi.x < c_lo.x ? 0u : d.x, c_hi.y < c_lo.y ? 0u : d.y, c_hi.z < c_lo.z ? 0u : d.z);
+}
+
+// The words occupancy_words visits: two per brick that meets the cell box (reference `box_word_count`).
+uint box_word_count(__global const OccParams* params) {
+    uint3 d = cell_bricks_dims(params);
+    return 2u * d.x * d.y * d.z;
+}
+
+// Word index of the i-th word of the box (reference `box_word`).
+uint box_word(__global const OccParams* params, uint i) {
+    uint3 lo = cell_bricks_lo(params);
+    uint3 d = cell_bricks_dims(params);
+    uint nb = (params->chunk_size + 3u) / 4u;
+    uint b = i >> 1;
+    uint bx = lo.x + b % d.x;
+    uint by = lo.y + (b / d.x) % d.y;
+    uint bz = lo.z + b / (d.x * d.y);
+    return 2u * (bx + nb * (by + nb * bz)) + (i & 1u);
+}
+
+// Work-item 0 addresses the word of the cell box's bricks, 1 the job.
 __kernel void occupancy_words(__global const OccParams* params, __global const uint* jobs,
                               __global const uint* samples, __global uint* occupancy,
                               __global uint* flags) {
-    uint w = (uint)get_global_id(0);
+    uint i = (uint)get_global_id(0);
     uint job = (uint)get_global_id(1);
-    if (w >= params->occ_words || job >= params->job_count) {
+    if (i >= box_word_count(params) || job >= params->job_count) {
         return;
     }
+    uint w = box_word(params, i);
     uint4 jb = vload4(job, jobs);
     uint base = jb.y;
     uint oi = jb.z + w;

@@ -56,18 +56,51 @@ fn word_y_range(n: u32, w: u32, bits: u32) -> vec2<u32> {
     return vec2<u32>(lo, hi);
 }
 
-// Workgroups (x, y) address the word, z the job.
+// The lowest brick (xyz) of the cell box, clamped into the chunk, and its bricks per axis (reference
+// `cell_bricks`).
+fn cell_bricks_lo() -> vec3<u32> {
+    let n = params.chunk_size;
+    return min(params.cell_lo.xyz, vec3<u32>(n - 1u)) >> vec3<u32>(2u);
+}
+
+fn cell_bricks_dims() -> vec3<u32> {
+    let n = params.chunk_size;
+    let c_lo = min(params.cell_lo.xyz, vec3<u32>(n - 1u));
+    let c_hi = min(params.cell_hi.xyz, vec3<u32>(n - 1u));
+    return select((c_hi >> vec3<u32>(2u)) - (c_lo >> vec3<u32>(2u)) + vec3<u32>(1u), vec3<u32>(0u), c_hi < c_lo);
+}
+
+// The words occupancy_words visits: two per brick that meets the cell box (reference `box_word_count`).
+fn box_word_count() -> u32 {
+    let d = cell_bricks_dims();
+    return 2u * d.x * d.y * d.z;
+}
+
+// Word index of the i-th word of the box (reference `box_word`).
+fn box_word(i: u32) -> u32 {
+    let lo = cell_bricks_lo();
+    let d = cell_bricks_dims();
+    let nb = (params.chunk_size + 3u) / 4u;
+    let b = i >> 1u;
+    let bx = lo.x + b % d.x;
+    let by = lo.y + (b / d.x) % d.y;
+    let bz = lo.z + b / (d.x * d.y);
+    return 2u * (bx + nb * (by + nb * bz)) + (i & 1u);
+}
+
+// Workgroups (x, y) address the word of the cell box's bricks, z the job.
 @compute @workgroup_size(OCC_GROUP)
 fn occupancy_words(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
     @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
-    let w = (wid.y * nwg.x + wid.x) * OCC_GROUP + lid;
+    let i = (wid.y * nwg.x + wid.x) * OCC_GROUP + lid;
     let job = wid.z;
-    if (w >= params.occ_words || job >= params.job_count) {
+    if (i >= box_word_count() || job >= params.job_count) {
         return;
     }
+    let w = box_word(i);
     let base = jobs[job].y;
     let oi = jobs[job].z + w;
     let n = params.chunk_size;

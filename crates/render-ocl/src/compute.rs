@@ -352,16 +352,18 @@ impl OclCompute {
 
     /// Enqueues `occupancy_words`, `box_words`, then `chunk_box`, over the `job_count` jobs of
     /// `b.jobs` (4 words each: record, sample word offset, occupancy word offset, 0). `b.params`
-    /// must hold an [`OccParams`] whose `job_count` is `job_count` and whose `occ_words` is
-    /// `occ_words`, `b.flags` the scratch `terrain_core::resident::occ_flags(job_count)`, and the
+    /// must hold `occ` with `job_count` = `job_count`, `b.flags` the scratch `terrain_core::resident::occ_flags(job_count)`, and the
     /// offsets of every job must lie inside `b.samples`, `b.occupancy` and `b.records`. Returns the
     /// three kernels' events.
     pub(crate) fn enqueue_occupancy(
         &self,
         b: &OccBuffers<'_>,
-        occ_words: u32,
+        occ: &OccParams,
         job_count: usize,
     ) -> Result<[Event; 3], BackendError> {
+        let occ_words = occ.occ_words;
+        // occupancy_words visits the words of the bricks that meet the cell box.
+        let cell_words = terrain_core::reference::occupancy::box_word_count(occ);
         let set = |k: &Kernel, name: &str, args: &[&Buffer<u32>]| {
             for (i, a) in args.iter().enumerate() {
                 k.set_arg(i as u32, *a)
@@ -389,7 +391,10 @@ impl OclCompute {
         let cmd = self
             .occupancy
             .cmd()
-            .global_work_size([(occ_words as usize).next_multiple_of(group), job_count])
+            .global_work_size([
+                (cell_words as usize).max(1).next_multiple_of(group),
+                job_count,
+            ])
             .enew(&mut words_event);
         // Work-groups of OCC_GROUP where the kernel allows them (the kernel only uses global ids, so
         // any group size is correct; this one is the WGSL twin's).
@@ -399,7 +404,8 @@ impl OclCompute {
             cmd
         };
         // SAFETY: the caller's contract above: every index the kernel forms (job < job_count,
-        // word < occ_words at the job's offsets) lies inside the buffers.
+        // words of the cell box's bricks, below occ_words, at the job's offsets) lies inside the
+        // buffers.
         unsafe { cmd.enq() }.map_err(|e| dev("enqueueing occupancy_words", e))?;
         let mut slices_event = Event::empty();
         let box_group = BOX_GROUP as usize;
@@ -476,7 +482,7 @@ impl OclCompute {
             flags: &fbuf,
             records: &rbuf,
         };
-        let events = self.enqueue_occupancy(&bufs, occ_words, 1)?;
+        let events = self.enqueue_occupancy(&bufs, &p, 1)?;
         let mut words = vec![0u32; occupancy.len()];
         obuf.read(&mut words)
             .enq()

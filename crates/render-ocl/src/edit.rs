@@ -207,7 +207,7 @@ impl OclBackend {
                 flags: &flags,
                 records: &w.records,
             };
-            events.extend(compute.enqueue_occupancy(&bufs, occ.occ_words, 1)?);
+            events.extend(compute.enqueue_occupancy(&bufs, &occ, 1)?);
             keep.add(&pbuf);
             keep.add(&jbuf);
             keep.add(&flags);

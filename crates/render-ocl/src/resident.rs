@@ -214,7 +214,7 @@ impl OclBackend {
                 flags: &flags,
                 records: &w.records,
             };
-            events.extend(compute.enqueue_occupancy(&bufs, occ.occ_words, batch.jobs.len())?);
+            events.extend(compute.enqueue_occupancy(&bufs, &occ, batch.jobs.len())?);
             keep.push((ubuf, obuf, pbuf, jbuf, flags));
         }
         Ok((keep, events))

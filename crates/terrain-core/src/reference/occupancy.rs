@@ -1,5 +1,5 @@
 //! Occupancy bits and chunk boxes as the device computes them: one invocation per occupancy word
-//! (`occupancy_words`), then the box of every slice of `BOX_GROUP * BOX_ITEM_WORDS` words, one
+//! of the bricks that meet the cell box (`occupancy_words`, [`box_word`]), then the box of every slice of `BOX_GROUP * BOX_ITEM_WORDS` words, one
 //! workgroup each (`box_words`; a chunk of 128³ has 64 slices, so its box is not one workgroup's
 //! serial scan), then one invocation per chunk (`chunk_box`) for its record.
 //!
@@ -18,6 +18,44 @@ use super::precision;
 use crate::layout::{OccParams, BOX_GROUP, BOX_ITEM_WORDS, CHUNK_AIR, CHUNK_DENSE, CHUNK_SOLID};
 use crate::occupancy::{bit_cell, cell_bit, cell_corners};
 use crate::world::load_sample;
+
+/// The brick box of `p`'s cell box: its lowest brick and its bricks per axis (the cell box clamped
+/// into the chunk).
+pub fn cell_bricks(p: &OccParams) -> ([u32; 3], [u32; 3]) {
+    let n = p.chunk_size;
+    let mut lo = [0u32; 3];
+    let mut dims = [0u32; 3];
+    for a in 0..3 {
+        let c_lo = p.cell_lo[a].min(n - 1);
+        let c_hi = p.cell_hi[a].min(n - 1);
+        lo[a] = c_lo >> 2;
+        dims[a] = if c_hi < c_lo {
+            0
+        } else {
+            (c_hi >> 2) - lo[a] + 1
+        };
+    }
+    (lo, dims)
+}
+
+/// The occupancy words `occupancy_words` visits: the two of every brick that meets the cell box
+/// (the others hold no bit it recomputes), so an edit's dispatch covers its box, not the chunk.
+pub fn box_word_count(p: &OccParams) -> u32 {
+    let (_, d) = cell_bricks(p);
+    2 * d[0] * d[1] * d[2]
+}
+
+/// Word index of the `i`-th word of [`box_word_count`]: bricks of the box x fastest, two words
+/// each (a brick's words are `2·brick .. 2·brick + 1`, layout `occupancy.rs`).
+pub fn box_word(p: &OccParams, i: u32) -> u32 {
+    let (lo, d) = cell_bricks(p);
+    let nb = p.chunk_size.div_ceil(4);
+    let b = i >> 1;
+    let bx = lo[0] + b % d[0];
+    let by = lo[1] + (b / d[0]) % d[1];
+    let bz = lo[2] + b / (d[0] * d[1]);
+    2 * (bx + nb * (by + nb * bz)) + (i & 1)
+}
 
 /// Occupancy word `w` of a chunk whose packed samples are `samples`: the bits `32w..32w+31` of the
 /// cells inside `p.cell_lo..=p.cell_hi` are recomputed (cell of a bit: [`bit_cell`]), the others are
@@ -127,9 +165,10 @@ pub fn chunk_kind(
 /// place) and the record fields `(kind, y_min, y_max)`.
 pub fn run_occupancy(p: &OccParams, samples: &[u32], occ: &mut [u32]) -> (u32, u32, u32) {
     let mut differs = false;
-    for (w, word) in occ.iter_mut().enumerate().take(p.occ_words as usize) {
-        let (bits, d) = occupancy_words(p, samples, w as u32, *word);
-        *word = bits;
+    for i in 0..box_word_count(p) {
+        let w = box_word(p, i) as usize;
+        let (bits, d) = occupancy_words(p, samples, w as u32, occ[w]);
+        occ[w] = bits;
         differs |= d;
     }
     let s0 = load_sample(precision(p.prec), samples, 0);
