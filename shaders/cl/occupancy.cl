@@ -71,7 +71,7 @@ uint2 word_y_range(uint n, uint w, uint bits) {
 // 32w..32w+31 inside params->cell_lo..=cell_hi are recomputed, the others keep what the word held;
 // the padding bits past the chunk's last cell are cleared.
 // The lowest brick of the cell box, clamped into the chunk, and its bricks per axis (reference
-// `cell_bricks`).
+// `cell_bricks_lo`, `cell_bricks_dims`).
 uint3 cell_bricks_lo(__global const OccParams* params) {
     uint n = params->chunk_size;
     return min(params->cell_lo.xyz, (uint3)(n - 1u)) >> 2;

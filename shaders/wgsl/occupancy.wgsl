@@ -57,7 +57,7 @@ fn word_y_range(n: u32, w: u32, bits: u32) -> vec2<u32> {
 }
 
 // The lowest brick (xyz) of the cell box, clamped into the chunk, and its bricks per axis (reference
-// `cell_bricks`).
+// `cell_bricks_lo`, `cell_bricks_dims`).
 fn cell_bricks_lo() -> vec3<u32> {
     let n = params.chunk_size;
     return min(params.cell_lo.xyz, vec3<u32>(n - 1u)) >> vec3<u32>(2u);

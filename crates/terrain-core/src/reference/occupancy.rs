@@ -19,36 +19,37 @@ use crate::layout::{OccParams, BOX_GROUP, BOX_ITEM_WORDS, CHUNK_AIR, CHUNK_DENSE
 use crate::occupancy::{bit_cell, cell_bit, cell_corners};
 use crate::world::load_sample;
 
-/// The brick box of `p`'s cell box: its lowest brick and its bricks per axis (the cell box clamped
-/// into the chunk).
-pub fn cell_bricks(p: &OccParams) -> ([u32; 3], [u32; 3]) {
+/// The lowest brick of `p`'s cell box (the cell box clamped into the chunk).
+pub fn cell_bricks_lo(p: &OccParams) -> [u32; 3] {
     let n = p.chunk_size;
-    let mut lo = [0u32; 3];
-    let mut dims = [0u32; 3];
-    for a in 0..3 {
+    [0, 1, 2].map(|a| p.cell_lo[a].min(n - 1) >> 2)
+}
+
+/// The bricks per axis of `p`'s cell box (clamped into the chunk; 0 for an empty box).
+pub fn cell_bricks_dims(p: &OccParams) -> [u32; 3] {
+    let n = p.chunk_size;
+    [0, 1, 2].map(|a| {
         let c_lo = p.cell_lo[a].min(n - 1);
         let c_hi = p.cell_hi[a].min(n - 1);
-        lo[a] = c_lo >> 2;
-        dims[a] = if c_hi < c_lo {
+        if c_hi < c_lo {
             0
         } else {
-            (c_hi >> 2) - lo[a] + 1
-        };
-    }
-    (lo, dims)
+            (c_hi >> 2) - (c_lo >> 2) + 1
+        }
+    })
 }
 
 /// The occupancy words `occupancy_words` visits: the two of every brick that meets the cell box
 /// (the others hold no bit it recomputes), so an edit's dispatch covers its box, not the chunk.
 pub fn box_word_count(p: &OccParams) -> u32 {
-    let (_, d) = cell_bricks(p);
+    let d = cell_bricks_dims(p);
     2 * d[0] * d[1] * d[2]
 }
 
 /// Word index of the `i`-th word of [`box_word_count`]: bricks of the box x fastest, two words
 /// each (a brick's words are `2·brick .. 2·brick + 1`, layout `occupancy.rs`).
 pub fn box_word(p: &OccParams, i: u32) -> u32 {
-    let (lo, d) = cell_bricks(p);
+    let (lo, d) = (cell_bricks_lo(p), cell_bricks_dims(p));
     let nb = p.chunk_size.div_ceil(4);
     let b = i >> 1;
     let bx = lo[0] + b % d[0];
