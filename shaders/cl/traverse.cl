@@ -146,16 +146,18 @@ bool brick_bit(uint2 words, uint3 c) {
 #endif
 
 #ifdef FEAT_OCCUPANCY
-// The walk enters cell `cell`, whose occupancy bit is clear (a cell of an empty brick included): the
-// cell lies wholly on one side. Coming from a tested cell, the side is read from the cell's first
-// sample; a change against `*prev_side` is a crossing on the shared face, a hit at the cell's entry
-// (the reference returns its `t_in`, here a bool). Otherwise the side carries over.
+// The walk enters cell `cell` (of level `level`, `chunk_level`), whose occupancy bit is clear (a
+// cell of an empty brick included): the cell lies wholly on one side. Coming from a tested cell,
+// the side is read from the cell's first sample; a change against `*prev_side` is a crossing on
+// the shared face, a hit at the cell's entry (the reference returns its `t_in`, here a bool).
+// Otherwise the side carries over.
 bool face_crossing(__constant FrameUniform* f, const SceneView* view, const ChunkRecord* rec,
-                   int3 cell, int* prev_side, bool prev_tested) {
+                   int3 cell, uint level, int* prev_side, bool prev_tested) {
     if (!prev_tested || *prev_side < 0) {
         return false;
     }
-    uint3 c = convert_uint3(cell);
+    // The cell's first corner: sample `s·cell` of a level-`level` cell (`s = 1 << level`).
+    uint3 c = convert_uint3(cell) << level;
     float v = load_sample(view, rec, f->chunk_size, FRAME_PRECISION(f), c >> 2, c);
     int side = inside(v - f->iso) ? 1 : 0;
     bool crossed = side != *prev_side;
@@ -171,15 +173,116 @@ float3 chunk_base(__constant FrameUniform* f, const ChunkRecord* rec) {
                     (float)(rec->origin_z - f->frame_origin.z));
 }
 
-// Walks chunk `rec_index` from t_lo to t_hi; returns the first hit (with `any_hit`, the first cell
-// whose segment crosses the iso value, `t` its entry, no root refinement). Two levels as in the
-// reference: empty 4^3 bricks are stepped over whole (FEAT_BRICKS), cells walked inside the others;
-// boundaries computed directly from integer coordinates.
-bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* ray, float3 rinv, uint slot,
-                 uint rec_index, float t_lo, float t_hi, bool any_hit, uint* steps, Hit* out) {
-    ChunkRecord rec = view->records[rec_index];
+#ifdef FEAT_LOD
+// The level chunk `rec` is walked at in this frame (far view, FLAG_LOD): 0 (cells of one voxel),
+// 1 (cells of 2^3 voxels) or 2 (cells of 4^3 voxels, one occupancy brick each), by the distance
+// from the camera to the chunk's square in x/z: level 1 beyond `lod_distance`, level 2 beyond twice
+// that. A level cell's corners are the samples at its corners, its occupancy the OR of its voxel
+// cells' bits (`level_bit`). A level needs `n` divisible by `1 << level`. Without FEAT_LOD the
+// call is replaced by 0u (trace_world), and the walk folds to the voxel walk.
+uint chunk_level(__constant FrameUniform* f, const ChunkRecord* rec) {
+    if (!FEATURE_ON(f, FLAG_LOD) || f->lod_distance <= 0.0f) {
+        return 0u;
+    }
     uint n = f->chunk_size;
     float nf = (float)n;
+    float3 base = chunk_base(f, rec);
+    float dx = fmax(fmax(base.x - f->cam_pos.x, f->cam_pos.x - (base.x + nf)), 0.0f);
+    float dz = fmax(fmax(base.z - f->cam_pos.z, f->cam_pos.z - (base.z + nf)), 0.0f);
+    float d2 = dx * dx + dz * dz;
+    float l1 = f->lod_distance;
+    float l2 = l1 * 2.0f;
+    if (d2 > l2 * l2 && n % 4u == 0u) {
+        return 2u;
+    } else if (d2 > l1 * l1 && n % 2u == 0u) {
+        return 1u;
+    }
+    return 0u;
+}
+#endif
+
+#ifdef FEAT_OCCUPANCY
+// Whether level cell `c` (level `level`, `chunk_level`) may hold surface, from the two words of its
+// brick: the OR of the bits of its s^3 voxel cells (`s = 1 << level`; they lie in one brick).
+bool level_bit(uint2 words, uint3 c, uint level) {
+    if (level == 0u) {
+        return brick_bit(words, c);
+    } else if (level == 1u) {
+        uint3 v = c << 1;
+        bool any = false;
+        for (uint k = 0u; k < 8u; ++k) {
+            uint3 vk = (uint3)(v.x + (k & 1u), v.y + ((k >> 1) & 1u), v.z + (k >> 2));
+            any = any | brick_bit(words, vk);
+        }
+        return any;
+    }
+    return (words.x | words.y) != 0u;
+}
+#endif
+
+// The 8 corners of level cell `c`: the samples `s·(c + k)`, k in {0, 1}^3 (corner order of
+// `load_corners`, which is level 0), all in the brick of sample `s·c`.
+void load_level_corners(const SceneView* view, const ChunkRecord* rec, uint n, uint precision,
+                        uint3 c, uint level, float out[8]) {
+    if (level == 0u) {
+        load_corners(view, rec, n, precision, c, out);
+        return;
+    }
+    uint s = 1u << level;
+    uint3 v = c << level;
+    uint3 b = v >> 2;
+    for (uint k = 0u; k < 8u; ++k) {
+        uint3 q = (uint3)(v.x + s * (k & 1u), v.y + s * ((k >> 1) & 1u), v.z + s * (k >> 2));
+        out[k] = load_sample(view, rec, n, precision, b, q);
+    }
+}
+
+// The voxel cell of level cell `c` (level `level`) that holds chunk-local position `local_pos`
+// (voxels): a hit's `cell` at level > 0 (reference: `hit_at` in trace_chunk, `seam_hit`).
+uint3 level_voxel_cell(float3 local_pos, uint3 c, uint level) {
+    uint3 lo = c << level;
+    uint3 hi = lo + (uint3)((1u << level) - 1u);
+    uint3 v = (uint3)(f32_to_u32(fmax(floor(local_pos.x), 0.0f)),
+                      f32_to_u32(fmax(floor(local_pos.y), 0.0f)),
+                      f32_to_u32(fmax(floor(local_pos.z), 0.0f)));
+    return min(max(v, lo), hi);
+}
+
+// The hit at `t` in level cell `c` of a walk at level `level` (reference: trace_chunk's `hit_at`;
+// `o`, `d` in level coordinates, `s` = 1 << level): position and cell in voxels (the voxel cell of
+// the level cell that holds the position).
+void hit_at(float3 o, float3 d, float s, uint level, float t, uint3 c, uint slot, uint rec_index,
+            uint face_axis, Hit* out) {
+    float3 local_pos = (o + d * t) * s;
+    out->t = t;
+    out->slot = slot;
+    out->rec = rec_index;
+    if (level == 0u) {
+        out->cell = c;
+    } else {
+        out->cell = level_voxel_cell(local_pos, c, level);
+    }
+    out->local_pos = local_pos;
+    out->face_axis = face_axis;
+    out->cut = false;
+}
+
+// Walks chunk `rec_index` from t_lo to t_hi at level `level` (`chunk_level`); returns the first hit
+// (with `any_hit`, the first cell whose segment crosses the iso value, `t` its entry, no root
+// refinement). Two levels as in the reference: empty 4^3 bricks are stepped over whole
+// (FEAT_BRICKS), cells walked inside the others; boundaries computed directly from integer
+// coordinates. At level L > 0 the same walk runs in level coordinates (the ray scaled by 2^-L,
+// exact, so `t` is the voxel walk's): cells of 2^L voxels, bricks of 4 / 2^L level cells; the hit's
+// `local_pos` and `cell` are in voxels, as at level 0.
+bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* ray, float3 rinv, uint slot,
+                 uint rec_index, uint level, float t_lo, float t_hi, bool any_hit, uint* steps,
+                 Hit* out) {
+#ifndef FEAT_LOD
+    // No far view: every chunk at level 0, so the walk below folds to the voxel walk.
+    level = 0u;
+#endif
+    ChunkRecord rec = view->records[rec_index];
+    uint n = f->chunk_size;
     uint y_lo = 0u;
     uint y_hi = n;
 #ifdef FEAT_TIGHT_BOX
@@ -191,13 +294,24 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
     if (y_lo >= y_hi) {
         return false;
     }
+    // Level coordinates: cells of `s` voxels, `nl` of them per edge, bricks of `bl` cells; the
+    // tight box widened to whole level cells.
+    float s = (float)(1u << level);
+    float sinv = 1.0f / s;
+    uint nl = n >> level;
+    int bl = 4 >> level;
+    int bshift = 2 - (int)level;
+    y_lo = y_lo >> level;
+    y_hi = (y_hi + (1u << level) - 1u) >> level;
     float3 base = chunk_base(f, &rec);
-    float3 o = ray->o - base;
-    float3 d = ray->d;
+    float3 o = (ray->o - base) * sinv;
+    float3 d = ray->d * sinv;
+    float3 inv = rinv * s;
+    float nf = (float)nl;
     float ta;
     float tb;
     uint entry_axis;
-    ray_box_entry_inv(o, d, rinv, (float3)(0.0f, (float)y_lo, 0.0f), (float3)(nf, (float)y_hi, nf),
+    ray_box_entry_inv(o, d, inv, (float3)(0.0f, (float)y_lo, 0.0f), (float3)(nf, (float)y_hi, nf),
                       &ta, &tb, &entry_axis);
     ta = fmax(ta, t_lo);
     tb = fmin(tb, t_hi);
@@ -206,30 +320,26 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
     }
     float3 p = o + d * ta;
     int3 lo = (int3)(0, (int)y_lo, 0);
-    int3 hi = (int3)((int)n - 1, (int)y_hi - 1, (int)n - 1);
+    int3 hi = (int3)((int)nl - 1, (int)y_hi - 1, (int)nl - 1);
     int3 cell;
     int3 step;
-    float3 inv;
     float3 t_next;
     // One axis at a time, as the reference's loop (no addresses of vector elements in OpenCL C).
-    int s;
+    int st;
     float delta;
     float iv;
     cell.x = clamp_i32(f32_to_i32(floor(p.x)), lo.x, hi.x);
-    dda_setup(d.x, rinv.x, &s, &delta, &iv);
-    step.x = s;
-    inv.x = iv;
-    t_next.x = dda_first_boundary(o.x, iv, s, cell.x, 1.0f, 0.0f);
+    dda_setup(d.x, inv.x, &st, &delta, &iv);
+    step.x = st;
+    t_next.x = dda_first_boundary(o.x, inv.x, st, cell.x, 1.0f, 0.0f);
     cell.y = clamp_i32(f32_to_i32(floor(p.y)), lo.y, hi.y);
-    dda_setup(d.y, rinv.y, &s, &delta, &iv);
-    step.y = s;
-    inv.y = iv;
-    t_next.y = dda_first_boundary(o.y, iv, s, cell.y, 1.0f, 0.0f);
+    dda_setup(d.y, inv.y, &st, &delta, &iv);
+    step.y = st;
+    t_next.y = dda_first_boundary(o.y, inv.y, st, cell.y, 1.0f, 0.0f);
     cell.z = clamp_i32(f32_to_i32(floor(p.z)), lo.z, hi.z);
-    dda_setup(d.z, rinv.z, &s, &delta, &iv);
-    step.z = s;
-    inv.z = iv;
-    t_next.z = dda_first_boundary(o.z, iv, s, cell.z, 1.0f, 0.0f);
+    dda_setup(d.z, inv.z, &st, &delta, &iv);
+    step.z = st;
+    t_next.z = dda_first_boundary(o.z, inv.z, st, cell.z, 1.0f, 0.0f);
     uint face_axis = entry_axis;
     float t_in = ta;
     uint precision = FRAME_PRECISION(f);
@@ -238,7 +348,7 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
 #ifdef FEAT_BRICKS
     bool use_bricks = use_bits && FEATURE_ON(f, FLAG_BRICKS);
 #endif
-    int3 brick = cell >> 2;
+    int3 brick = cell >> bshift;
     // The current brick's words, loaded when the walk enters it (`fresh`).
     uint2 words = (uint2)(0xFFFFFFFFu);
     bool fresh = true;
@@ -260,29 +370,23 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
         fresh = false;
 #ifdef FEAT_BRICKS
         if (use_bricks && (words.x | words.y) == 0u) {
-            if (face_crossing(f, view, &rec, cell, &prev_side, prev_tested)) {
-                out->t = t_in;
-                out->slot = slot;
-                out->rec = rec_index;
-                out->cell = convert_uint3(cell);
-                out->local_pos = o + d * t_in;
-                out->face_axis = face_axis;
-                out->cut = false;
+            if (face_crossing(f, view, &rec, cell, level, &prev_side, prev_tested)) {
+                hit_at(o, d, s, level, t_in, convert_uint3(cell), slot, rec_index, face_axis, out);
                 return true;
             }
             prev_tested = false;
             // Skip the empty brick: leave it through its nearest face, enter the next one.
             float3 bt;
-            bt.x = dda_first_boundary(o.x, inv.x, step.x, brick.x, 4.0f, 0.0f);
-            bt.y = dda_first_boundary(o.y, inv.y, step.y, brick.y, 4.0f, 0.0f);
-            bt.z = dda_first_boundary(o.z, inv.z, step.z, brick.z, 4.0f, 0.0f);
+            bt.x = dda_first_boundary(o.x, inv.x, step.x, brick.x, (float)bl, 0.0f);
+            bt.y = dda_first_boundary(o.y, inv.y, step.y, brick.y, (float)bl, 0.0f);
+            bt.z = dda_first_boundary(o.z, inv.z, step.z, brick.z, (float)bl, 0.0f);
             uint a = dda_step_axis(bt);
             float ba = axis_f(bt, a);
             if (ba >= tb) {
                 return false;
             }
             int nb_a = axis_i(brick, a) + axis_i(step, a);
-            if (nb_a < (axis_i(lo, a) >> 2) || nb_a > (axis_i(hi, a) >> 2)) {
+            if (nb_a < (axis_i(lo, a) >> bshift) || nb_a > (axis_i(hi, a) >> bshift)) {
                 return false;
             }
             brick.x = a == 0u ? nb_a : brick.x;
@@ -291,8 +395,8 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
             t_in = ba;
             face_axis = a;
             float3 q = o + d * t_in;
-            int3 c_lo = max(brick * 4, lo);
-            int3 c_hi = min(brick * 4 + 3, hi);
+            int3 c_lo = max(brick * bl, lo);
+            int3 c_hi = min(brick * bl + bl - 1, hi);
             cell.x = a == 0u ? (step.x > 0 ? c_lo.x : c_hi.x)
                              : clamp_i32(f32_to_i32(floor(q.x)), c_lo.x, c_hi.x);
             cell.y = a == 1u ? (step.y > 0 ? c_lo.y : c_hi.y)
@@ -316,17 +420,11 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
 #endif
 #ifdef FEAT_OCCUPANCY
         if (use_bits) {
-            visit = brick_bit(words, c);
+            visit = level_bit(words, c, level);
         }
         if (!visit) {
-            if (!cube && face_crossing(f, view, &rec, cell, &prev_side, prev_tested)) {
-                out->t = t_in;
-                out->slot = slot;
-                out->rec = rec_index;
-                out->cell = c;
-                out->local_pos = o + d * t_in;
-                out->face_axis = face_axis;
-                out->cut = false;
+            if (!cube && face_crossing(f, view, &rec, cell, level, &prev_side, prev_tested)) {
+                hit_at(o, d, s, level, t_in, c, slot, rec_index, face_axis, out);
                 return true;
             }
             prev_tested = false;
@@ -334,7 +432,7 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
 #endif
         if (visit) {
             float corners[8];
-            load_corners(view, &rec, n, precision, c, corners);
+            load_level_corners(view, &rec, n, precision, c, level, corners);
             float3 cf = convert_float3(c);
             bool is_hit = false;
             float hit_t = 0.0f;
@@ -369,13 +467,7 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
                 }
             }
             if (is_hit) {
-                out->t = hit_t;
-                out->slot = slot;
-                out->rec = rec_index;
-                out->cell = c;
-                out->local_pos = o + d * hit_t;
-                out->face_axis = face_axis;
-                out->cut = false;
+                hit_at(o, d, s, level, hit_t, c, slot, rec_index, face_axis, out);
                 return true;
             }
         }
@@ -401,8 +493,8 @@ bool trace_chunk(__constant FrameUniform* f, const SceneView* view, const Ray* r
         }
         face_axis = a;
 #ifdef FEAT_OCCUPANCY
-        if ((ca >> 2) != axis_i(brick, a)) {
-            brick = cell >> 2;
+        if ((ca >> bshift) != axis_i(brick, a)) {
+            brick = cell >> bshift;
             fresh = true;
         }
 #endif
@@ -470,6 +562,65 @@ bool border_hit(__constant FrameUniform* f, const SceneView* view, const Ray* ra
     return true;
 }
 
+#ifdef FEAT_LOD
+// The seam between chunks of two levels (`chunk_level`): where the ray enters chunk `r` (level
+// `level`) through its side, between t_lo and t_hi, at a point inside the solid of that level's
+// field, the face is hit there (a skirt: the level it came from ended in air). The hit's normal is
+// the field's gradient, as for any hit. Cube mode tests the entry cell like the walk does (its
+// largest corner).
+bool seam_hit(__constant FrameUniform* f, const SceneView* view, const Ray* ray, float3 rinv,
+              uint slot, uint r, uint level, float t_lo, float t_hi, Hit* out) {
+    ChunkRecord rec = view->records[r];
+    uint n = f->chunk_size;
+    float nf = (float)n;
+    float3 base = chunk_base(f, &rec);
+    float3 o = ray->o - base;
+    float ta;
+    float tb;
+    uint axis;
+    ray_box_entry_inv(o, ray->d, rinv, (float3)(0.0f), (float3)(nf), &ta, &tb, &axis);
+    // Only an entry through a side face, inside the segment (a ray starting in the chunk or
+    // entering from above or below crosses no seam).
+    if (axis == 1u || ta < t_lo || ta > tb || ta > t_hi) {
+        return false;
+    }
+    float3 local_pos = vclamp3(o + ray->d * ta, (float3)(0.0f), (float3)(nf));
+    uint nl = n >> level;
+    float s = (float)(1u << level);
+    uint3 c = (uint3)((uint)clamp_i32(f32_to_i32(floor(local_pos.x / s)), 0, (int)nl - 1),
+                      (uint)clamp_i32(f32_to_i32(floor(local_pos.y / s)), 0, (int)nl - 1),
+                      (uint)clamp_i32(f32_to_i32(floor(local_pos.z / s)), 0, (int)nl - 1));
+    float corners[8];
+    load_level_corners(view, &rec, n, FRAME_PRECISION(f), c, level, corners);
+    bool cube = false;
+#ifdef FEAT_CUBE
+    cube = FEATURE_ON(f, FLAG_CUBE);
+#endif
+    bool solid;
+    if (cube) {
+        float hi_v = corners[0];
+        for (uint k = 1u; k < 8u; ++k) {
+            hi_v = fmax(hi_v, corners[k]);
+        }
+        solid = hi_v >= f->iso;
+    } else {
+        float3 cf = convert_float3(c);
+        solid = inside(trilinear(corners, local_pos * (1.0f / s) - cf) - f->iso);
+    }
+    if (!solid) {
+        return false;
+    }
+    out->t = ta;
+    out->slot = slot;
+    out->rec = r;
+    out->cell = level_voxel_cell(local_pos, c, level);
+    out->local_pos = local_pos;
+    out->face_axis = axis;
+    out->cut = false;
+    return true;
+}
+#endif
+
 // TRACE_NOINLINE keeps one copy of the traversal as a call instead of one inlined per call site
 // (first-hit, any-hit). The backend defines it on NVIDIA, where it is faster under the register cap
 // (`base_build_options`; `ISOTERRA_OCL_INLINE=1` leaves it out), and anywhere with
@@ -513,17 +664,41 @@ bool trace_world(__constant FrameUniform* f, const SceneView* view, const Ray* r
     float tnz = dda_first_boundary(ray->o.z, invz, sz, cz, nf, lo.z);
     dtx = dtx * nf;
     dtz = dtz * nf;
+#ifdef FEAT_LOD
+    // The level of the last dense chunk walked (-1: none, or air since).
+    int prev_level = -1;
+#endif
     // A ray crosses at most gw + gd chunk columns.
     for (int it = 0; it < gw + gd; ++it) {
         float tc1 = fmin(fmin(tnx, tnz), t1);
         uint slot = (uint)(cz * gw + cx);
         uint r = view->grid[slot];
         if (r != NO_CHUNK && view->records[r].kind == CHUNK_DENSE) {
+            // The chunk's level: without FEAT_LOD the call is replaced by 0u (the voxel walk).
+            uint level = 0u;
+#ifdef FEAT_LOD
+            ChunkRecord rec = view->records[r];
+            level = chunk_level(f, &rec);
+            // Where the walk crosses into a chunk of another level, the fields of the two levels
+            // differ on the shared face: entering solid from air there is a hit on the face (a
+            // skirt), so no ray sees through the seam.
+            if (prev_level >= 0 && prev_level != (int)level &&
+                seam_hit(f, view, ray, inv, slot, r, level, t0, t1, out)) {
+                return true;
+            }
+            prev_level = (int)level;
+#endif
             // Clipped to the chunk's own box, as in the reference.
-            if (trace_chunk(f, view, ray, inv, slot, r, t0, t1, any_hit, steps, out)) {
+            if (trace_chunk(f, view, ray, inv, slot, r, level, t0, t1, any_hit, steps, out)) {
                 return true;
             }
         }
+#ifdef FEAT_LOD
+        else {
+            // Air, solid and missing chunks have no field of their own to differ from.
+            prev_level = -1;
+        }
+#endif
         if (tc1 >= t1) {
             break;
         }

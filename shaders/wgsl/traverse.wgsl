@@ -5,7 +5,9 @@
 // Deviations: `Option<Hit>` is `Hit.found`; tuples are small structs (`BoxSpan`, `DdaAxis`); the step
 // counter is a function pointer; `face_axis` and cell indices are u32/vec3 as in the reference; the
 // brick walk's state exists only with FEAT_OCCUPANCY, brick skipping only with FEAT_BRICKS; the walk's
-// per-axis state is read and written through `axis_f`/`axis_i`/`axis_mask`, never `v[a]`.
+// per-axis state is read and written through `axis_f`/`axis_i`/`axis_mask`, never `v[a]`; the far view
+// (`chunk_level`, `seam_hit`) exists only with FEAT_LOD (without it `chunk_level` is 0u and the walk
+// is the level-0 walk), and trace_chunk's `hit_at` closure is `level_hit`.
 // Products that feed a sum go through `exact`/`exact3` (sample.wgsl: FMA contraction).
 
 struct Ray {
@@ -156,18 +158,39 @@ fn brick_bit(words: vec2<u32>, c: vec3<u32>) -> bool {
     let j = (c.x & 3u) + 4u * (c.y & 3u) + 16u * (c.z & 3u); // fma-safe: integer
     return ((words[j >> 5u] >> (j & 31u)) & 1u) == 1u;
 }
+
+// Whether level cell `c` (level `level`, `chunk_level`) may hold surface, from the two words of its
+// brick: the OR of the bits of its `s^3` voxel cells (`s = 1 << level`; they lie in one brick).
+fn level_bit(words: vec2<u32>, c: vec3<u32>, level: u32) -> bool {
+#ifdef FEAT_LOD
+    if (level == 1u) {
+        let v = c << vec3<u32>(1u);
+        var found = false;
+        for (var k = 0u; k < 8u; k++) {
+            found = brick_bit(words, v + vec3<u32>(k & 1u, (k >> 1u) & 1u, k >> 2u)) || found;
+        }
+        return found;
+    }
+    if (level >= 2u) {
+        return (words.x | words.y) != 0u;
+    }
+#endif
+    return brick_bit(words, c);
+}
 #endif
 
 #ifdef FEAT_OCCUPANCY
-// The walk enters cell `cell`, whose occupancy bit is clear (a cell of an empty brick included): the
-// cell lies wholly on one side. Coming from a tested cell, the side is read from the cell's first
-// sample; a change against `*prev_side` is a crossing on the shared face, a hit at the cell's entry
-// (the reference returns its `t_in`, here a bool). Otherwise the side carries over.
-fn face_crossing(rec: ChunkRecord, cell: vec3<i32>, prev_side: ptr<function, i32>, prev_tested: bool) -> bool {
+// The walk enters cell `cell` (of level `level`, `chunk_level`), whose occupancy bit is clear (a cell
+// of an empty brick included): the cell lies wholly on one side. Coming from a tested cell, the side
+// is read from the cell's first sample; a change against `*prev_side` is a crossing on the shared
+// face, a hit at the cell's entry (the reference returns its `t_in`, here a bool). Otherwise the side
+// carries over.
+fn face_crossing(rec: ChunkRecord, cell: vec3<i32>, level: u32, prev_side: ptr<function, i32>, prev_tested: bool) -> bool {
     if (!prev_tested || *prev_side < 0i) {
         return false;
     }
-    let c = vec3<u32>(cell);
+    // The cell's first corner: sample `s cell` of a level-`level` cell (`s = 1 << level`).
+    let c = vec3<u32>(cell) << vec3<u32>(level);
     let v = load_sample(rec, frame.chunk_size, frame.precision_, c >> vec3<u32>(2u), c);
     let side = select(0i, 1i, inside(v - frame.iso));
     let crossed = side != *prev_side;
@@ -186,14 +209,78 @@ fn chunk_base(rec: ChunkRecord) -> vec3<f32> {
     );
 }
 
-// Walks chunk `rec_index` from `t_lo` to `t_hi`; returns the first hit (with `any_hit`, the first cell
-// whose segment crosses the iso value, `t` its entry, no root refinement). Two levels as in the
-// reference: empty 4^3 bricks are stepped over whole (FEAT_BRICKS), cells walked inside the others;
-// boundaries computed directly from integer coordinates.
-fn trace_chunk(ray: Ray, rinv: vec3<f32>, slot: u32, rec_index: u32, t_lo: f32, t_hi: f32, any_hit: bool, steps: ptr<function, u32>) -> Hit {
-    let rec = records[rec_index];
+// The level chunk `rec` is walked at in this frame (far view, FLAG_LOD): 0 (cells of one voxel), 1
+// (cells of 2^3 voxels) or 2 (cells of 4^3 voxels, one occupancy brick each), by the distance from the
+// camera to the chunk's square in x/z: level 1 beyond `lod_distance`, level 2 beyond twice that (see
+// the reference). Without FEAT_LOD always 0u, and the walk folds to the level-0 walk.
+fn chunk_level(rec: ChunkRecord) -> u32 {
+#ifdef FEAT_LOD
+    if ((frame.flags & FLAG_LOD) == 0u || frame.lod_distance <= 0.0f) {
+        return 0u;
+    }
     let n = frame.chunk_size;
     let nf = f32(n);
+    let base = chunk_base(rec);
+    let dx = max(max(base.x - frame.cam_pos.x, frame.cam_pos.x - (base.x + nf)), 0.0f);
+    let dz = max(max(base.z - frame.cam_pos.z, frame.cam_pos.z - (base.z + nf)), 0.0f);
+    let d2 = exact(dx * dx) + exact(dz * dz);
+    let l1 = frame.lod_distance;
+    let l2 = l1 * 2.0f;
+    if (d2 > l2 * l2 && n % 4u == 0u) {
+        return 2u;
+    } else if (d2 > l1 * l1 && n % 2u == 0u) {
+        return 1u;
+    }
+#endif
+    return 0u;
+}
+
+// The 8 corners of level cell `c`: the samples `s (c + k)`, `k` in {0, 1}^3 (corner order of
+// `load_corners`, which is level 0), all in the brick of sample `s c`.
+fn load_level_corners(rec: ChunkRecord, n: u32, prec: u32, c: vec3<u32>, level: u32) -> array<f32, 8> {
+#ifdef FEAT_LOD
+    if (level != 0u) {
+        let s = 1u << level;
+        let v = c << vec3<u32>(level);
+        let b = v >> vec3<u32>(2u);
+        var out: array<f32, 8>;
+        for (var k = 0u; k < 8u; k++) {
+            let q = v + s * vec3<u32>(k & 1u, (k >> 1u) & 1u, k >> 2u); // fma-safe: integer
+            out[k] = load_sample(rec, n, prec, b, q);
+        }
+        return out;
+    }
+#endif
+    return load_corners(rec, n, prec, c);
+}
+
+// The voxel cell of level cell `c` (level `level`) that holds chunk-local point `local` (a hit's
+// `cell`, in voxels at every level; `c` itself at level 0).
+fn level_cell(local: vec3<f32>, c: vec3<u32>, level: u32) -> vec3<u32> {
+    let lo = c << vec3<u32>(level);
+    return clamp(vec3<u32>(max(floor(local), vec3<f32>(0.0f))), lo, lo + vec3<u32>((1u << level) - 1u));
+}
+
+// trace_chunk's hit at `t` in level cell `c` (the reference's `hit_at`): `o`, `d` in level
+// coordinates (the ray scaled by `1 / s`), position and cell in voxels.
+fn level_hit(o: vec3<f32>, d: vec3<f32>, s: f32, level: u32, t: f32, slot: u32, rec_index: u32, c: vec3<u32>, face_axis: u32) -> Hit {
+    let local = exact3((o + exact3(d * t)) * s);
+    var cell = c;
+    if (level != 0u) {
+        cell = level_cell(local, c, level);
+    }
+    return Hit(true, t, slot, rec_index, cell, local, face_axis, false);
+}
+
+// Walks chunk `rec_index` from `t_lo` to `t_hi` at level `level` (`chunk_level`); returns the first
+// hit (with `any_hit`, the first cell whose segment crosses the iso value, `t` its entry, no root
+// refinement). Two levels as in the reference: empty 4^3 bricks are stepped over whole (FEAT_BRICKS),
+// cells walked inside the others; boundaries computed directly from integer coordinates. At level
+// `L > 0` the same walk runs in level coordinates (the ray scaled by `2^-L`, exact): cells of `2^L`
+// voxels, bricks of `4 / 2^L` level cells; the hit's `local` and `cell` are in voxels.
+fn trace_chunk(ray: Ray, rinv_ray: vec3<f32>, slot: u32, rec_index: u32, level: u32, t_lo: f32, t_hi: f32, any_hit: bool, steps: ptr<function, u32>) -> Hit {
+    let rec = records[rec_index];
+    let n = frame.chunk_size;
     var y_lo = 0u;
     var y_hi = n;
 #ifdef FEAT_TIGHT_BOX
@@ -205,9 +292,20 @@ fn trace_chunk(ray: Ray, rinv: vec3<f32>, slot: u32, rec_index: u32, t_lo: f32, 
     if (y_lo >= y_hi) {
         return no_hit();
     }
+    // Level coordinates: cells of `s` voxels, `nl` of them per edge, bricks of `bl` cells; the tight
+    // box widened to whole level cells. At level 0 every scaling is by 1.0 (exact).
+    let s = f32(1u << level);
+    let sinv = div_rn(1.0f, s);
+    let nl = n >> level;
+    let bl = 4i >> level;
+    let bshift = 2u - level;
+    y_lo = y_lo >> level;
+    y_hi = (y_hi + (1u << level) - 1u) >> level;
     let base = chunk_base(rec);
-    let o = ray.o - base;
-    let d = ray.d;
+    let o = exact3((ray.o - base) * sinv);
+    let d = ray.d * sinv;
+    let rinv = rinv_ray * s;
+    let nf = f32(nl);
     let span = ray_box_entry_inv(o, d, rinv, vec3<f32>(0.0f, f32(y_lo), 0.0f), vec3<f32>(nf, f32(y_hi), nf));
     let ta = max(span.t0, t_lo);
     let tb = min(span.t1, t_hi);
@@ -216,7 +314,7 @@ fn trace_chunk(ray: Ray, rinv: vec3<f32>, slot: u32, rec_index: u32, t_lo: f32, 
     }
     let p = o + exact3(d * ta);
     let lo = vec3<i32>(0i, i32(y_lo), 0i);
-    let hi = vec3<i32>(i32(n) - 1i, i32(y_hi) - 1i, i32(n) - 1i);
+    let hi = vec3<i32>(i32(nl) - 1i, i32(y_hi) - 1i, i32(nl) - 1i);
     let sx = dda_setup(d.x, rinv.x);
     let sy = dda_setup(d.y, rinv.y);
     let sz = dda_setup(d.z, rinv.z);
@@ -238,7 +336,7 @@ fn trace_chunk(ray: Ray, rinv: vec3<f32>, slot: u32, rec_index: u32, t_lo: f32, 
 #ifdef FEAT_BRICKS
     let use_bricks = use_bits && (frame.flags & FLAG_BRICKS) != 0u;
 #endif
-    var brick = vec3<i32>(cell.x >> 2u, cell.y >> 2u, cell.z >> 2u);
+    var brick = vec3<i32>(cell.x >> bshift, cell.y >> bshift, cell.z >> bshift);
     // The current brick's words, loaded when the walk enters it (`fresh`).
     var words = vec2<u32>(0xFFFFFFFFu);
     var fresh = true;
@@ -260,15 +358,15 @@ fn trace_chunk(ray: Ray, rinv: vec3<f32>, slot: u32, rec_index: u32, t_lo: f32, 
         fresh = false;
 #ifdef FEAT_BRICKS
         if (use_bricks && (words.x | words.y) == 0u) {
-            if (face_crossing(rec, cell, &prev_side, prev_tested)) {
-                return Hit(true, t_in, slot, rec_index, vec3<u32>(cell), o + exact3(d * t_in), face_axis, false);
+            if (face_crossing(rec, cell, level, &prev_side, prev_tested)) {
+                return level_hit(o, d, s, level, t_in, slot, rec_index, vec3<u32>(cell), face_axis);
             }
             prev_tested = false;
             // Skip the empty brick: leave it through its nearest face, enter the next one.
             let bt = vec3<f32>(
-                dda_first_boundary(o.x, inv.x, step_dir.x, brick.x, 4.0f, 0.0f),
-                dda_first_boundary(o.y, inv.y, step_dir.y, brick.y, 4.0f, 0.0f),
-                dda_first_boundary(o.z, inv.z, step_dir.z, brick.z, 4.0f, 0.0f),
+                dda_first_boundary(o.x, inv.x, step_dir.x, brick.x, f32(bl), 0.0f),
+                dda_first_boundary(o.y, inv.y, step_dir.y, brick.y, f32(bl), 0.0f),
+                dda_first_boundary(o.z, inv.z, step_dir.z, brick.z, f32(bl), 0.0f),
             );
             let a = dda_step_axis(bt);
             let ba = axis_f(bt, a);
@@ -276,7 +374,7 @@ fn trace_chunk(ray: Ray, rinv: vec3<f32>, slot: u32, rec_index: u32, t_lo: f32, 
                 return no_hit();
             }
             let nb_a = axis_i(brick, a) + axis_i(step_dir, a);
-            if (nb_a < (axis_i(lo, a) >> 2u) || nb_a > (axis_i(hi, a) >> 2u)) {
+            if (nb_a < (axis_i(lo, a) >> bshift) || nb_a > (axis_i(hi, a) >> bshift)) {
                 return no_hit();
             }
             let m = axis_mask(a);
@@ -284,8 +382,8 @@ fn trace_chunk(ray: Ray, rinv: vec3<f32>, slot: u32, rec_index: u32, t_lo: f32, 
             t_in = ba;
             face_axis = a;
             let q = o + exact3(d * t_in);
-            let c_lo = max(brick * 4i, lo);
-            let c_hi = min(brick * 4i + 3i, hi); // fma-safe: integer
+            let c_lo = max(brick * bl, lo);
+            let c_hi = min(brick * bl + bl - 1i, hi); // fma-safe: integer
             // The entered face's row of cells on axis `a`, the entry point's cell on the others.
             cell = select(clamp(vec3<i32>(floor(q)), c_lo, c_hi), select(c_hi, c_lo, step_dir > vec3<i32>(0i)), m);
             t_next = vec3<f32>(
@@ -300,25 +398,25 @@ fn trace_chunk(ray: Ray, rinv: vec3<f32>, slot: u32, rec_index: u32, t_lo: f32, 
 #endif
         let t_out = max(min(min(min(t_next.x, t_next.y), t_next.z), tb), t_in);
         let c = vec3<u32>(cell);
-        // `!use_bits || brick_bit(..)`, short-circuit as in the reference.
+        // `!use_bits || level_bit(..)`, short-circuit as in the reference.
         var probe = true;
 #ifdef FEAT_OCCUPANCY
         if (use_bits) {
-            probe = brick_bit(words, c);
+            probe = level_bit(words, c, level);
         }
         if (!probe) {
             var cube_on = false;
 #ifdef FEAT_CUBE
             cube_on = cube;
 #endif
-            if (!cube_on && face_crossing(rec, cell, &prev_side, prev_tested)) {
-                return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis, false);
+            if (!cube_on && face_crossing(rec, cell, level, &prev_side, prev_tested)) {
+                return level_hit(o, d, s, level, t_in, slot, rec_index, c, face_axis);
             }
             prev_tested = false;
         }
 #endif
         if (probe) {
-            let corners = load_corners(rec, n, frame.precision_, c);
+            let corners = load_level_corners(rec, n, frame.precision_, c, level);
             let cf = vec3<f32>(c);
 #ifdef FEAT_CUBE
             if (cube) {
@@ -327,7 +425,7 @@ fn trace_chunk(ray: Ray, rinv: vec3<f32>, slot: u32, rec_index: u32, t_lo: f32, 
                     hi_v = max(hi_v, corners[k]);
                 }
                 if (hi_v >= frame.iso) {
-                    return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis, false);
+                    return level_hit(o, d, s, level, t_in, slot, rec_index, c, face_axis);
                 }
             } else {
 #endif
@@ -339,17 +437,17 @@ fn trace_chunk(ray: Ray, rinv: vec3<f32>, slot: u32, rec_index: u32, t_lo: f32, 
                 prev_side = side;
                 prev_tested = true;
                 if (at_face) {
-                    return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis, false);
+                    return level_hit(o, d, s, level, t_in, slot, rec_index, c, face_axis);
                 }
                 if (any_hit) {
                     if (cell_crosses(frame.method, corners, qa, qb, frame.iso)) {
-                        return Hit(true, t_in, slot, rec_index, c, o + exact3(d * t_in), face_axis, false);
+                        return level_hit(o, d, s, level, t_in, slot, rec_index, c, face_axis);
                     }
                 } else {
                     let root = intersect_cell(frame.method, frame.neubauer_iters, corners, qa, qb, frame.iso);
                     if (root.found) {
                         let t = t_in + exact((t_out - t_in) * root.s);
-                        return Hit(true, t, slot, rec_index, c, o + exact3(d * t), face_axis, false);
+                        return level_hit(o, d, s, level, t, slot, rec_index, c, face_axis);
                     }
                 }
 #ifdef FEAT_CUBE
@@ -371,8 +469,8 @@ fn trace_chunk(ray: Ray, rinv: vec3<f32>, slot: u32, rec_index: u32, t_lo: f32, 
         t_next = select(t_next, vec3<f32>(t_a), m);
         face_axis = a;
 #ifdef FEAT_OCCUPANCY
-        if ((ca >> 2u) != axis_i(brick, a)) {
-            brick = select(brick, vec3<i32>(ca >> 2u), m);
+        if ((ca >> bshift) != axis_i(brick, a)) {
+            brick = select(brick, vec3<i32>(ca >> bshift), m);
             fresh = true;
         }
 #endif
@@ -438,6 +536,54 @@ fn border_hit(ray: Ray, t_box: f32, axis: u32, cx: i32, cz: i32) -> Hit {
     return Hit(true, t_box, slot, r, c, local, axis, true);
 }
 
+#ifdef FEAT_LOD
+// The seam between chunks of two levels (`chunk_level`): where the ray enters chunk `r` (level
+// `level`) through its side, between `t_lo` and `t_hi`, at a point inside the solid of that level's
+// field, the face is hit there (a skirt: the level it came from ended in air). The hit's normal is the
+// field's gradient, as for any hit. Cube mode tests the entry cell like the walk does (its largest
+// corner).
+fn seam_hit(ray: Ray, rinv: vec3<f32>, slot: u32, r: u32, level: u32, t_lo: f32, t_hi: f32) -> Hit {
+    let rec = records[r];
+    let n = frame.chunk_size;
+    let nf = f32(n);
+    let base = chunk_base(rec);
+    let o = ray.o - base;
+    let span = ray_box_entry_inv(o, ray.d, rinv, vec3<f32>(0.0f), vec3<f32>(nf));
+    let ta = span.t0;
+    // Only an entry through a side face, inside the segment (a ray starting in the chunk or entering
+    // from above or below crosses no seam).
+    if (span.axis == 1u || ta < t_lo || ta > span.t1 || ta > t_hi) {
+        return no_hit();
+    }
+    let local = clamp(o + exact3(ray.d * ta), vec3<f32>(0.0f), vec3<f32>(nf));
+    let nl = n >> level;
+    let s = f32(1u << level);
+    var c = vec3<u32>(0u);
+    for (var i = 0u; i < 3u; i++) {
+        c[i] = u32(clamp(i32(floor(div_rn(local[i], s))), 0i, i32(nl) - 1i));
+    }
+    let corners = load_level_corners(rec, n, frame.precision_, c, level);
+    var solid = false;
+#ifdef FEAT_CUBE
+    if ((frame.flags & FLAG_CUBE) != 0u) {
+        var hi_v = corners[0];
+        for (var k = 1u; k < 8u; k++) {
+            hi_v = max(hi_v, corners[k]);
+        }
+        solid = hi_v >= frame.iso;
+    } else {
+        solid = inside(trilinear(corners, exact3(local * div_rn(1.0f, s)) - vec3<f32>(c)) - frame.iso);
+    }
+#else
+    solid = inside(trilinear(corners, exact3(local * div_rn(1.0f, s)) - vec3<f32>(c)) - frame.iso);
+#endif
+    if (!solid) {
+        return no_hit();
+    }
+    return Hit(true, ta, slot, r, level_cell(local, c, level), local, span.axis, false);
+}
+#endif
+
 // Traces a ray through the world from `t_min` to `t_max`: the chunk-grid DDA, then each dense chunk's
 // bricks and voxels. Returns the first hit (any-hit: the first crossing cell) and adds the steps taken
 // to `*steps`.
@@ -471,17 +617,39 @@ fn trace_world(ray: Ray, t_min: f32, t_max: f32, any_hit: bool, steps: ptr<funct
     // They feed `tnx += dtx`, `tnz += dtz`.
     let dtx = exact(ax.delta * nf);
     let dtz = exact(az.delta * nf);
+#ifdef FEAT_LOD
+    // The level of the last dense chunk walked (-1: none, or air since).
+    var prev_level = -1i;
+#endif
     // A ray crosses at most gw + gd chunk columns.
     for (var i = 0i; i < gw + gd; i++) {
         let tc1 = min(min(tnx, tnz), t1);
         let slot = u32(cz * gw + cx); // fma-safe: integer
         let r = grid[slot];
         if (r != NO_CHUNK && records[r].kind == CHUNK_DENSE) {
+            let level = chunk_level(records[r]);
+#ifdef FEAT_LOD
+            // Where the walk crosses into a chunk of another level, the fields of the two levels
+            // differ on the shared face: entering solid from air there is a hit on the face (a
+            // skirt), so no ray sees through the seam.
+            if (prev_level >= 0i && prev_level != i32(level)) {
+                let sh = seam_hit(ray, inv, slot, r, level, t0, t1);
+                if (sh.found) {
+                    return sh;
+                }
+            }
+            prev_level = i32(level);
+#endif
             // Clipped to the chunk's own box, not to [tc, tc1] (see the reference).
-            let h = trace_chunk(ray, inv, slot, r, t0, t1, any_hit, steps);
+            let h = trace_chunk(ray, inv, slot, r, level, t0, t1, any_hit, steps);
             if (h.found) {
                 return h;
             }
+#ifdef FEAT_LOD
+        } else {
+            // Air, solid and missing chunks have no field of their own to differ from.
+            prev_level = -1i;
+#endif
         }
         if (tc1 >= t1) {
             break;

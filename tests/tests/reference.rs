@@ -216,6 +216,55 @@ fn light_matches_reference(b: &mut dyn GpuBackend) {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
+/// The far view (`features.lod`) against the reference on every preset, dense and sparse, with the
+/// levels forced onto most of the 4x4 world (`lod_pixels` 0.1: cells of 2³ voxels from 2 voxels
+/// away, of 4³ from 4 at 96×64), with the specialised kernel and with Generic.
+fn far_view_matches_reference(b: &mut dyn GpuBackend) {
+    let tol = b.kernel_vs_reference();
+    let mut failures = Vec::new();
+    let mut levelled = 0;
+    for preset in PRESETS {
+        let (mut scene, world) = case(preset);
+        scene.render.features.lod = true;
+        scene.render.lod_pixels = 0.1;
+        let frame = scene.frame(&world, W, H);
+        assert!(
+            frame.lod_distance > 0.0 && frame.lod_distance < 8.0,
+            "{}",
+            frame.lod_distance
+        );
+        let spec = scene.kernel_config();
+        for storage in [Storage::Dense, Storage::Sparse] {
+            b.upload_world_as(&world, storage).unwrap();
+            let reference = render_reference_as(&world, storage, &frame).unwrap();
+            let mut flat = frame;
+            flat.flags &= !terrain_core::layout::FLAG_LOD;
+            let voxels = render_reference_as(&world, storage, &flat).unwrap();
+            levelled += reference.iter().zip(&voxels).any(|(a, v)| a != v) as usize;
+            for kernel in [
+                spec,
+                KernelConfig::Generic {
+                    precision: spec.precision(),
+                },
+            ] {
+                let actual = b
+                    .render(&frame, kernel)
+                    .unwrap_or_else(|e| panic!("{e}"))
+                    .pixels;
+                let stem = format!("{preset}-lod-{storage:?}-{}", kernel.label());
+                if let Err(e) = judge(b, &stem, &reference, &actual, &tol) {
+                    failures.push(e);
+                }
+            }
+        }
+    }
+    assert!(
+        levelled >= 6,
+        "the far view changed only {levelled} reference images"
+    );
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
 /// Hand-built cameras whose rays are parallel to an axis (zero and −0.0 components) or cross voxel
 /// and chunk corners (`isoterra_tests::axis_cases`) render what the reference renders, for every
 /// intersection method, within the kernel's tolerance; where the device rounds `/` and `sqrt`
@@ -267,5 +316,6 @@ fn axis_parallel_and_corner_rays_match_reference(b: &mut dyn GpuBackend) {
 on_gpu_backends!(
     sparse_storage_matches_reference,
     light_matches_reference,
+    far_view_matches_reference,
     axis_parallel_and_corner_rays_match_reference,
 );

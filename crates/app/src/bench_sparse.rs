@@ -178,6 +178,10 @@ pub struct SparseWorldRow {
     /// first world of the sweep (the same view at every size), sparse world resident.
     #[serde(default)]
     pub same_view_ms: Option<f64>,
+    /// The same frame with the far view on (`features.lod`, the scene's `lod_pixels`): far chunks
+    /// walked in cells of 2³ and 4³ voxels.
+    #[serde(default)]
+    pub same_view_lod_ms: Option<f64>,
 }
 
 /// Chunks per strip: as many whole rows of `depth` chunks as fit in `budget` bytes of samples.
@@ -265,6 +269,7 @@ pub fn world_rows(
             device_packed: false,
             resident_bytes: None,
             same_view_ms: None,
+            same_view_lod_ms: None,
         };
         log::info!(
             "bench: {backend:5} sparse world {wx}x{wz} of {}^3 {}: dense {:.0} MiB, sparse {:.0} MiB ({:.1}% of bricks stored); generated in {:.2} s ({}), fetched and packed in {:.2} s",
@@ -299,6 +304,10 @@ fn device_row(
     let gen_s = t.elapsed().as_secs_f64();
     let frame = s.frame_for_camera(&spec, cam, 1920, 1080);
     let (gmed, _, wall, _) = time_frames(be, &frame, s.kernel_config(), 2, 5)?;
+    let mut far = s.clone();
+    far.render.features.lod = true;
+    let frame = far.frame_for_camera(&spec, cam, 1920, 1080);
+    let (lod_med, _, lod_wall, _) = time_frames(be, &frame, far.kernel_config(), 2, 5)?;
     let per_chunk = terrain_core::resident::sample_words(&desc) as u64 * 4;
     let row = SparseWorldRow {
         backend: backend.into(),
@@ -315,9 +324,10 @@ fn device_row(
         device_packed: true,
         resident_bytes: be.gpu_memory_bytes(),
         same_view_ms: Some(gmed.unwrap_or(wall)),
+        same_view_lod_ms: Some(lod_med.unwrap_or(lod_wall)),
     };
     log::info!(
-        "bench: {backend:5} sparse world {}x{} of {}^3 {} packed on the device: {:.0} MiB of samples ({:.1}% of bricks stored), {} MiB resident, made in {:.2} s ({} strips; phases s: generate {:.3}, tables {:.3}, place {:.3}, copy {:.3}, install {:.3}), same view {:.3} ms",
+        "bench: {backend:5} sparse world {}x{} of {}^3 {} packed on the device: {:.0} MiB of samples ({:.1}% of bricks stored), {} MiB resident, made in {:.2} s ({} strips; phases s: generate {:.3}, tables {:.3}, place {:.3}, copy {:.3}, install {:.3}), same view {:.3} ms, with the far view {:.3} ms",
         row.chunks[0],
         row.chunks[1],
         desc.chunk_size,
@@ -333,6 +343,7 @@ fn device_row(
         pack.phases.copy_s,
         pack.phases.install_s,
         row.same_view_ms.unwrap_or(f64::NAN),
+        row.same_view_lod_ms.unwrap_or(f64::NAN),
     );
     Ok(row)
 }
@@ -351,15 +362,16 @@ pub fn world_markdown(rows: &[SparseWorldRow]) -> String {
          stays resident sparsely, `generation s` includes the packing, `resident MiB` is what the\n\
          backend holds, `same view ms` the frame at 1920×1080 from the camera of the sweep's first\n\
          world. Elsewhere strips are fetched and packed on the host (`fetch + pack s`). Dense MiB:\n\
-         what the world's chunks take stored densely.\n\n\
-         | backend | chunks | chunk | precision | packed on | dense MiB | sparse MiB | sparse / dense | bricks stored | generation kernels ms | generation s | fetch + pack s | resident MiB | same view ms |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+         what the world's chunks take stored densely. `far view ms`: the same frame with\n\
+         `features.lod` (far chunks walked in cells of 2³ and 4³ voxels of the same samples).\n\n\
+         | backend | chunks | chunk | precision | packed on | dense MiB | sparse MiB | sparse / dense | bricks stored | generation kernels ms | generation s | fetch + pack s | resident MiB | same view ms | far view ms |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     let mib = |b: u64| b as f64 / (1 << 20) as f64;
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {}×{} | {}³ | {} | {} | {:.1} | {:.1} | {:.2} | {:.1}% | {} | {:.2} | {:.2} | {} | {} |",
+            "| {} | {}×{} | {}³ | {} | {} | {:.1} | {:.1} | {:.2} | {:.1}% | {} | {:.2} | {:.2} | {} | {} | {} |",
             r.backend,
             r.chunks[0],
             r.chunks[1],
@@ -376,6 +388,7 @@ pub fn world_markdown(rows: &[SparseWorldRow]) -> String {
             r.resident_bytes
                 .map_or("–".into(), |b| format!("{:.0}", mib(b))),
             r.same_view_ms.map_or("–".into(), |m| format!("{m:.3}")),
+            r.same_view_lod_ms.map_or("–".into(), |m| format!("{m:.3}")),
         );
     }
     s

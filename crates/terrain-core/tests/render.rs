@@ -172,3 +172,132 @@ fn exact_misses_no_oracle_hit() {
     }
     assert!(hits > 10_000, "the views should hit terrain ({hits})");
 }
+
+/// The far view (`FLAG_LOD`): on every preset, with levels forced onto most chunks, the terrain
+/// keeps its shape (hit or miss differs only along silhouettes: a level cell's surface is within
+/// a cell of the voxels'), the walk takes fewer steps, and with the levels pushed beyond the world
+/// the image is the voxel walk's, bit for bit. The accelerations do not change a LOD image either.
+#[test]
+fn far_view_levels_keep_the_terrain_and_save_steps() {
+    let mut coarser = 0;
+    for name in PRESETS {
+        let (s, w) = small(name);
+        let f = s.frame(&w, 160, 90);
+        let base = render_reference(&w, &f).unwrap();
+        // Far beyond the world: every chunk at level 0.
+        let mut g = f;
+        g.flags |= FLAG_LOD;
+        g.lod_distance = 1.0e6;
+        let same = render_reference(&w, &g).unwrap();
+        assert!(
+            base.iter().zip(&same).all(|(a, b)| a == b),
+            "{name}: level 0 everywhere is not the voxel walk"
+        );
+        // Levels 1 and 2 on most of the 4x4 world of 32^3.
+        g.lod_distance = 16.0;
+        let lod = render_reference(&w, &g).unwrap();
+        let flips = base
+            .iter()
+            .zip(&lod)
+            .filter(|(a, b)| (a.chunk == NO_HIT) != (b.chunk == NO_HIT))
+            .count();
+        let hits = base.iter().filter(|p| p.chunk != NO_HIT).count();
+        let s0: u64 = base.iter().map(|p| p.steps as u64).sum();
+        let s1: u64 = lod.iter().map(|p| p.steps as u64).sum();
+        println!("{name}: {flips} of {hits} hit pixels flip hit/miss; steps {s0} -> {s1}");
+        assert!(
+            flips * 50 <= hits.max(1),
+            "{name}: {flips} of {hits} terrain pixels changed hit/miss under the far view"
+        );
+        // The cave's rays end near the camera: no level there, the same image.
+        assert!(
+            s1 <= s0,
+            "{name}: the far view took more steps ({s0} vs {s1})"
+        );
+        if s1 < s0 {
+            coarser += 1;
+            let changed = base
+                .iter()
+                .zip(&lod)
+                .filter(|(a, b)| a.color != b.color)
+                .count();
+            assert!(changed > 0, "{name}: fewer steps but the same picture");
+        }
+        for off in [FLAG_BRICKS, FLAG_OCCUPANCY, FLAG_TIGHT_BOX] {
+            let mut h = g;
+            h.flags &= !off;
+            let px = render_reference(&w, &h).unwrap();
+            for (a, b) in lod.iter().zip(&px) {
+                assert_eq!(
+                    (a.chunk, a.voxel, a.color),
+                    (b.chunk, b.voxel, b.color),
+                    "{name}"
+                );
+            }
+        }
+    }
+    assert!(coarser >= 3, "only {coarser} presets walked a level");
+}
+
+/// A level cell with a clear bit (`level_bit`) has all its samples strictly on one side of iso,
+/// on generated terrain at every level and precision.
+#[test]
+fn clear_level_cells_lie_on_one_side() {
+    use terrain_core::backend::with_reference_view_as;
+    use terrain_core::packed::Storage;
+    use terrain_core::reference::traverse::{brick_words, level_bit};
+    let (s, w) = small("overview");
+    let f = s.frame(&w, 8, 8);
+    for storage in [Storage::Dense, Storage::Sparse] {
+        with_reference_view_as(&w, storage, |view| {
+            let n = f.chunk_size;
+            let mut checked = 0;
+            for (ri, rec) in view.records.iter().enumerate() {
+                if rec.kind != CHUNK_DENSE {
+                    continue;
+                }
+                for level in 1..=2u32 {
+                    let nl = n >> level;
+                    let sl = 1u32 << level;
+                    for z in 0..nl {
+                        for y in 0..nl {
+                            for x in 0..nl {
+                                let v = [x << level, y << level, z << level];
+                                let b = [v[0] >> 2, v[1] >> 2, v[2] >> 2];
+                                let words = brick_words(view, rec, n, b);
+                                if level_bit(words, [x, y, z], level) {
+                                    continue;
+                                }
+                                let mut sides = HashSet::new();
+                                for k in 0..(sl + 1).pow(3) {
+                                    let q = [
+                                        v[0] + k % (sl + 1),
+                                        v[1] + (k / (sl + 1)) % (sl + 1),
+                                        v[2] + k / ((sl + 1) * (sl + 1)),
+                                    ];
+                                    let val = terrain_core::reference::sample::load_sample(
+                                        view,
+                                        rec,
+                                        n,
+                                        f.precision,
+                                        b,
+                                        q,
+                                    );
+                                    sides.insert(val >= f.iso);
+                                }
+                                assert_eq!(
+                                    sides.len(),
+                                    1,
+                                    "chunk {ri} level {level} cell {x},{y},{z}"
+                                );
+                                checked += 1;
+                            }
+                        }
+                    }
+                }
+            }
+            assert!(checked > 1000, "only {checked} clear level cells");
+        })
+        .unwrap();
+    }
+}

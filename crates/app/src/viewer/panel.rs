@@ -264,6 +264,17 @@ impl State {
                 f.set(&mut r.features, on);
             }
         }
+        if r.features.lod {
+            ui.add(
+                egui::Slider::new(&mut r.lod_pixels, 0.25..=8.0)
+                    .logarithmic(true)
+                    .text("far view: pixels a voxel"),
+            )
+            .on_hover_text(
+                "Far chunks are walked in cells of 2 voxels where a voxel is at most 1/this of a \
+                 pixel, of 4 voxels at twice that distance",
+            );
+        }
         let mut progressive = self.refinement.progressive;
         if ui
             .checkbox(&mut progressive, "Progressive AO / soft shadows")

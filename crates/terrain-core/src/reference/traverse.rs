@@ -216,9 +216,9 @@ pub fn chunk_level(f: &FrameUniform, rec: &ChunkRecord) -> u32 {
     let d2 = dx * dx + dz * dz;
     let l1 = f.lod_distance;
     let l2 = l1 * 2.0;
-    if d2 > l2 * l2 && n % 4 == 0 {
+    if d2 > l2 * l2 && n.is_multiple_of(4) {
         2
-    } else if d2 > l1 * l1 && n % 2 == 0 {
+    } else if d2 > l1 * l1 && n.is_multiple_of(2) {
         1
     } else {
         0
