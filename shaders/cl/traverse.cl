@@ -208,13 +208,10 @@ bool level_bit(uint2 words, uint3 c, uint level) {
     if (level == 0u) {
         return brick_bit(words, c);
     } else if (level == 1u) {
-        uint3 v = c << 1;
-        bool any = false;
-        for (uint k = 0u; k < 8u; ++k) {
-            uint3 vk = (uint3)(v.x + (k & 1u), v.y + ((k >> 1) & 1u), v.z + (k >> 2));
-            any = any | brick_bit(words, vk);
-        }
-        return any;
+        // The 2^3 voxel cells: bits x + 4y + 16z at x, y, z in {2(c & 1), 2(c & 1) + 1}, all in word
+        // c.z & 1 (reference `level_bit`).
+        uint w = (c.z & 1u) != 0u ? words.y : words.x;
+        return (w & (0x00330033u << (2u * (c.x & 1u) + 8u * (c.y & 1u)))) != 0u;
     }
     return (words.x | words.y) != 0u;
 }
@@ -230,10 +227,24 @@ void load_level_corners(const SceneView* view, const ChunkRecord* rec, uint n, u
     }
     uint s = 1u << level;
     uint3 v = c << level;
-    uint3 b = v >> 2;
+#ifdef SPARSE
+    if (rec->storage == STORAGE_SPARSE) {
+        // Every corner is in the brick of `v`: its table entry once.
+        uint base = brick_base(view, rec, n, v >> 2);
+        uint e = SPARSE_BRICK + 1u;
+        uint l0 = (v.x & 3u) + e * ((v.y & 3u) + e * (v.z & 3u));
+        for (uint k = 0u; k < 8u; ++k) {
+            uint i = l0 + s * (k & 1u) + e * s * ((k >> 1) & 1u) + e * e * s * (k >> 2);
+            out[k] = decode_at(view, rec->sample_page, base, precision, i);
+        }
+        return;
+    }
+#endif
+    uint sn = n + 1u;
+    uint base = v.x + sn * (v.y + sn * v.z);
     for (uint k = 0u; k < 8u; ++k) {
-        uint3 q = (uint3)(v.x + s * (k & 1u), v.y + s * ((k >> 1) & 1u), v.z + s * (k >> 2));
-        out[k] = load_sample(view, rec, n, precision, b, q);
+        uint i = base + s * (k & 1u) + sn * s * ((k >> 1) & 1u) + sn * sn * s * (k >> 2);
+        out[k] = decode_at(view, rec->sample_page, rec->sample_offset, precision, i);
     }
 }
 

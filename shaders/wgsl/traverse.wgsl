@@ -164,12 +164,10 @@ fn brick_bit(words: vec2<u32>, c: vec3<u32>) -> bool {
 fn level_bit(words: vec2<u32>, c: vec3<u32>, level: u32) -> bool {
 #ifdef FEAT_LOD
     if (level == 1u) {
-        let v = c << vec3<u32>(1u);
-        var found = false;
-        for (var k = 0u; k < 8u; k++) {
-            found = brick_bit(words, v + vec3<u32>(k & 1u, (k >> 1u) & 1u, k >> 2u)) || found;
-        }
-        return found;
+        // The 2^3 voxel cells: bits x + 4y + 16z at x, y, z in {2(c & 1), 2(c & 1) + 1}, all in word
+        // c.z & 1 (reference `level_bit`).
+        let w = select(words.x, words.y, (c.z & 1u) != 0u);
+        return (w & (0x00330033u << (2u * (c.x & 1u) + 8u * (c.y & 1u)))) != 0u;
     }
     if (level >= 2u) {
         return (words.x | words.y) != 0u;
@@ -242,11 +240,25 @@ fn load_level_corners(rec: ChunkRecord, n: u32, prec: u32, c: vec3<u32>, level: 
     if (level != 0u) {
         let s = 1u << level;
         let v = c << vec3<u32>(level);
-        let b = v >> vec3<u32>(2u);
         var out: array<f32, 8>;
+#ifdef SPARSE
+        if (rec.storage == STORAGE_SPARSE) {
+            // Every corner is in the brick of `v`: its table entry once.
+            let base = brick_base(rec, n, v >> vec3<u32>(2u));
+            let e = SPARSE_BRICK + 1u;
+            let l0 = (v.x & 3u) + e * ((v.y & 3u) + e * (v.z & 3u)); // fma-safe: integer
+            for (var k = 0u; k < 8u; k++) {
+                let i = l0 + s * (k & 1u) + e * s * ((k >> 1u) & 1u) + e * e * s * (k >> 2u); // fma-safe: integer
+                out[k] = decode_at(rec.sample_page, base, prec, i);
+            }
+            return out;
+        }
+#endif
+        let sn = n + 1u;
+        let base = v.x + sn * (v.y + sn * v.z); // fma-safe: integer
         for (var k = 0u; k < 8u; k++) {
-            let q = v + s * vec3<u32>(k & 1u, (k >> 1u) & 1u, k >> 2u); // fma-safe: integer
-            out[k] = load_sample(rec, n, prec, b, q);
+            let i = base + s * (k & 1u) + sn * s * ((k >> 1u) & 1u) + sn * sn * s * (k >> 2u); // fma-safe: integer
+            out[k] = decode_at(rec.sample_page, rec.sample_offset, prec, i);
         }
         return out;
     }

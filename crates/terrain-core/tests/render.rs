@@ -301,3 +301,36 @@ fn clear_level_cells_lie_on_one_side() {
         .unwrap();
     }
 }
+
+/// `level_bit` at level 1 (one mask) is the OR of the 8 voxel cells' bits, for every level-1 cell
+/// of a brick and many words.
+#[test]
+fn level_one_mask_is_the_or_of_its_voxel_bits() {
+    use terrain_core::reference::traverse::{brick_bit, level_bit};
+    let mut k = 0x1234_5678_9abc_def0u64;
+    for _ in 0..2000 {
+        k = k
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        // Sparse words: a few bits set, so both answers occur.
+        let words = [
+            ((k >> 7) as u32) & ((k >> 33) as u32) & ((k >> 3) as u32),
+            ((k >> 11) as u32) & ((k >> 29) as u32) & ((k >> 17) as u32),
+        ];
+        for c in 0..8u32 {
+            let c = [c & 1, (c >> 1) & 1, c >> 2];
+            let mut any = false;
+            for j in 0..8u32 {
+                any |= brick_bit(
+                    words,
+                    [
+                        2 * c[0] + (j & 1),
+                        2 * c[1] + ((j >> 1) & 1),
+                        2 * c[2] + (j >> 2),
+                    ],
+                );
+            }
+            assert_eq!(level_bit(words, c, 1), any, "{words:?} {c:?}");
+        }
+    }
+}

@@ -19,7 +19,7 @@ use glam::Vec3;
 use crate::layout::*;
 
 use super::intersect::{cell_crosses, inside, intersect_cell};
-use super::sample::{load_corners, load_sample, trilinear};
+use super::sample::{brick_base, decode_at, load_corners, load_sample, trilinear};
 use super::SceneView;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -231,16 +231,10 @@ pub fn chunk_level(f: &FrameUniform, rec: &ChunkRecord) -> u32 {
 pub fn level_bit(words: [u32; 2], c: [u32; 3], level: u32) -> bool {
     match level {
         0 => brick_bit(words, c),
+        // The 2³ voxel cells of a level-1 cell: brick bits `x + 4y + 16z` at x, y, z in
+        // `{2(c & 1), 2(c & 1) + 1}`, all in word `c.z & 1`: the mask 0x00330033 shifted there.
         1 => {
-            let v = [c[0] << 1, c[1] << 1, c[2] << 1];
-            let mut any = false;
-            for k in 0..8u32 {
-                any |= brick_bit(
-                    words,
-                    [v[0] + (k & 1), v[1] + ((k >> 1) & 1), v[2] + (k >> 2)],
-                );
-            }
-            any
+            words[(c[2] & 1) as usize] & (0x0033_0033u32 << (2 * (c[0] & 1) + 8 * (c[1] & 1))) != 0
         }
         _ => words[0] | words[1] != 0,
     }
@@ -262,15 +256,24 @@ pub fn load_level_corners(
     }
     let s = 1u32 << level;
     let v = [c[0] << level, c[1] << level, c[2] << level];
-    let b = [v[0] >> 2, v[1] >> 2, v[2] >> 2];
     let mut out = [0.0; 8];
+    if rec.storage == STORAGE_SPARSE {
+        // Every corner is in the brick of `v` (its samples `4b ..= 4b + 4`): its table entry once.
+        let b = [v[0] >> 2, v[1] >> 2, v[2] >> 2];
+        let base = brick_base(view, rec, n, b);
+        let e = SPARSE_BRICK + 1;
+        let l0 = (v[0] & 3) + e * ((v[1] & 3) + e * (v[2] & 3));
+        for k in 0..8u32 {
+            let i = l0 + s * (k & 1) + e * s * ((k >> 1) & 1) + e * e * s * (k >> 2);
+            out[k as usize] = decode_at(view, rec.sample_page, base, precision, i);
+        }
+        return out;
+    }
+    let sn = n + 1;
+    let base = v[0] + sn * (v[1] + sn * v[2]);
     for k in 0..8u32 {
-        let q = [
-            v[0] + s * (k & 1),
-            v[1] + s * ((k >> 1) & 1),
-            v[2] + s * (k >> 2),
-        ];
-        out[k as usize] = load_sample(view, rec, n, precision, b, q);
+        let i = base + s * (k & 1) + sn * s * ((k >> 1) & 1) + sn * sn * s * (k >> 2);
+        out[k as usize] = decode_at(view, rec.sample_page, rec.sample_offset, precision, i);
     }
     out
 }
