@@ -85,34 +85,46 @@ uint3 cell_bricks_dims(__global const OccParams* params) {
     return (uint3)(c_hi.x < c_lo.x ? 0u : d.x, c_hi.y < c_lo.y ? 0u : d.y, c_hi.z < c_lo.z ? 0u : d.z);
 }
 
-// The words occupancy_words visits: two per brick that meets the cell box (reference `box_word_count`).
-uint box_word_count(__global const OccParams* params) {
+// The bricks occupancy_words visits: those that meet the cell box (reference `box_brick_count`).
+uint box_brick_count(__global const OccParams* params) {
     uint3 d = cell_bricks_dims(params);
-    return 2u * d.x * d.y * d.z;
+    return d.x * d.y * d.z;
 }
 
-// Word index of the i-th word of the box (reference `box_word`).
-uint box_word(__global const OccParams* params, uint i) {
+// Brick index of the i-th brick of the box (reference `box_brick`).
+uint box_brick(__global const OccParams* params, uint i) {
     uint3 lo = cell_bricks_lo(params);
     uint3 d = cell_bricks_dims(params);
     uint nb = (params->chunk_size + 3u) / 4u;
-    uint b = i >> 1;
-    uint bx = lo.x + b % d.x;
-    uint by = lo.y + (b / d.x) % d.y;
-    uint bz = lo.z + b / (d.x * d.y);
-    return 2u * (bx + nb * (by + nb * bz)) + (i & 1u);
+    uint bx = lo.x + i % d.x;
+    uint by = lo.y + (i / d.x) % d.y;
+    uint bz = lo.z + i / (d.x * d.y);
+    return bx + nb * (by + nb * bz);
 }
 
-// Work-item 0 addresses the word of the cell box's bricks, 1 the job.
-__kernel void occupancy_words(__global const OccParams* params, __global const uint* jobs,
-                              __global const uint* samples, __global uint* occupancy,
-                              __global uint* flags) {
-    uint i = (uint)get_global_id(0);
-    uint job = (uint)get_global_id(1);
-    if (i >= box_word_count(params) || job >= params->job_count) {
+// One work-group per brick of the cell box (group 0), group 1 the job; work-item j is the brick's
+// cell j, bit j of its 64 (reference `occupancy_words`, which computes a word: the same bits): a cell
+// in the box gets the bit of its 8 corners, one outside keeps its bit, one past the chunk's edge is 0.
+__kernel __attribute__((reqd_work_group_size(OCC_GROUP, 1, 1))) void occupancy_words(
+    __global const OccParams* params, __global const uint* jobs, __global const uint* samples,
+    __global uint* occupancy, __global uint* flags) {
+    __local uint brick_bits[2];
+    __local uint brick_differs;
+    uint i = (uint)get_group_id(0);
+    uint job = (uint)get_group_id(1);
+    uint lid = (uint)get_local_id(0);
+    if (i >= box_brick_count(params) || job >= params->job_count) {
         return;
     }
-    uint w = box_word(params, i);
+    if (lid == 0u) {
+        brick_bits[0] = 0u;
+        brick_bits[1] = 0u;
+        brick_differs = 0u;
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    uint brick = box_brick(params, i);
+    uint w = 2u * brick + (lid >> 5);
+    uint j = lid & 31u;
     uint4 jb = vload4(job, jobs);
     uint base = jb.y;
     uint oi = jb.z + w;
@@ -122,47 +134,50 @@ __kernel void occupancy_words(__global const OccParams* params, __global const u
     uint s = n + 1u;
     uint3 lo = params->cell_lo.xyz;
     uint3 hi = params->cell_hi.xyz;
-    float s0 = load_sample(samples, prec, base, 0u);
-    uint bits = occupancy[oi];
-    bool differs = false;
-    for (uint j = 0u; j < 32u; j++) {
-        uint4 c = bit_cell(n, w * 32u + j);
-        if (c.w == 0u) {
-            // Bits of cells past the chunk's edge are always 0.
-            bits &= ~(1u << j);
-            continue;
-        }
+    uint4 c = bit_cell(n, w * 32u + j);
+    uint bit = 0u;
+    if (c.w != 0u) {
         uint x = c.x;
         uint y = c.y;
         uint z = c.z;
         if (x < lo.x || x > hi.x || y < lo.y || y > hi.y || z < lo.z || z > hi.z) {
-            continue;
-        }
-        uint b = x + s * (y + s * z);
-        float mn = 0.0f;
-        float mx = 0.0f;
-        for (uint k = 0u; k < 8u; k++) {
-            float v = load_sample(samples, prec, base, b + (k & 1u) + s * ((k >> 1) & 1u) + s * s * (k >> 2));
-            if (v != s0) {
-                differs = true;
-            }
-            if (k == 0u) {
-                mn = v;
-                mx = v;
-            } else {
-                // Samples are finite (the host refuses NaN and infinities), so min/max are exact.
-                mn = min(mn, v);
-                mx = max(mx, v);
-            }
-        }
-        if (mn <= iso && iso <= mx) {
-            bits |= 1u << j;
+            bit = (occupancy[oi] >> j) & 1u;
         } else {
-            bits &= ~(1u << j);
+            float s0 = load_sample(samples, prec, base, 0u);
+            uint b = x + s * (y + s * z);
+            float mn = 0.0f;
+            float mx = 0.0f;
+            bool differs = false;
+            for (uint k = 0u; k < 8u; k++) {
+                float v = load_sample(samples, prec, base, b + (k & 1u) + s * ((k >> 1) & 1u) + s * s * (k >> 2));
+                if (v != s0) {
+                    differs = true;
+                }
+                if (k == 0u) {
+                    mn = v;
+                    mx = v;
+                } else {
+                    // Samples are finite (the host refuses NaN and infinities), so min/max are exact.
+                    mn = min(mn, v);
+                    mx = max(mx, v);
+                }
+            }
+            if (mn <= iso && iso <= mx) {
+                bit = 1u;
+            }
+            if (differs) {
+                atomic_or(&brick_differs, 1u);
+            }
         }
     }
-    occupancy[oi] = bits;
-    if (differs) {
+    if (bit != 0u) {
+        atomic_or(&brick_bits[lid >> 5], 1u << j);
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    if (lid < 2u) {
+        occupancy[jb.z + 2u * brick + lid] = brick_bits[lid];
+    }
+    if (lid == 0u && brick_differs != 0u) {
         atomic_or(&flags[job * OCC_FLAG_WORDS], 1u);
     }
 }

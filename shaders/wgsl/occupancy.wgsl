@@ -70,83 +70,100 @@ fn cell_bricks_dims() -> vec3<u32> {
     return select((c_hi >> vec3<u32>(2u)) - (c_lo >> vec3<u32>(2u)) + vec3<u32>(1u), vec3<u32>(0u), c_hi < c_lo);
 }
 
-// The words occupancy_words visits: two per brick that meets the cell box (reference `box_word_count`).
-fn box_word_count() -> u32 {
+// The bricks occupancy_words visits: those that meet the cell box (reference `box_brick_count`).
+fn box_brick_count() -> u32 {
     let d = cell_bricks_dims();
-    return 2u * d.x * d.y * d.z;
+    return d.x * d.y * d.z;
 }
 
-// Word index of the i-th word of the box (reference `box_word`).
-fn box_word(i: u32) -> u32 {
+// Brick index of the i-th brick of the box (reference `box_brick`).
+fn box_brick(i: u32) -> u32 {
     let lo = cell_bricks_lo();
     let d = cell_bricks_dims();
     let nb = (params.chunk_size + 3u) / 4u;
-    let b = i >> 1u;
-    let bx = lo.x + b % d.x;
-    let by = lo.y + (b / d.x) % d.y;
-    let bz = lo.z + b / (d.x * d.y);
-    return 2u * (bx + nb * (by + nb * bz)) + (i & 1u);
+    let bx = lo.x + i % d.x;
+    let by = lo.y + (i / d.x) % d.y;
+    let bz = lo.z + i / (d.x * d.y);
+    return bx + nb * (by + nb * bz);
 }
 
-// Workgroups (x, y) address the word of the cell box's bricks, z the job.
+// The brick's two words as its 64 invocations set them, and whether a recomputed corner differs.
+var<workgroup> brick_bits: array<atomic<u32>, 2>;
+var<workgroup> brick_differs: atomic<u32>;
+
+// One workgroup per brick of the cell box (workgroups x, y), z the job; invocation j is the brick's
+// cell j, bit j of its 64 (reference `occupancy_words`, which computes a word: the same bits): a
+// cell in the box gets the bit of its 8 corners, one outside keeps its bit, one past the chunk's
+// edge is 0. Each invocation reads 8 samples (a word of 32 cells read 256 in one invocation).
 @compute @workgroup_size(OCC_GROUP)
 fn occupancy_words(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
     @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
-    let i = (wid.y * nwg.x + wid.x) * OCC_GROUP + lid;
+    let i = wid.y * nwg.x + wid.x;
     let job = wid.z;
-    if (i >= box_word_count() || job >= params.job_count) {
+    if (i >= box_brick_count() || job >= params.job_count) {
         return;
     }
-    let w = box_word(i);
+    if (lid == 0u) {
+        atomicStore(&brick_bits[0], 0u);
+        atomicStore(&brick_bits[1], 0u);
+        atomicStore(&brick_differs, 0u);
+    }
+    workgroupBarrier();
+    let brick = box_brick(i);
+    let w = 2u * brick + (lid >> 5u);
+    let j = lid & 31u;
     let base = jobs[job].y;
     let oi = jobs[job].z + w;
     let n = params.chunk_size;
     let s = n + 1u;
     let lo = params.cell_lo.xyz;
     let hi = params.cell_hi.xyz;
-    let s0 = load_sample(base, 0u);
-    var bits = occupancy[oi];
-    var differs = false;
-    for (var j = 0u; j < 32u; j++) {
-        let c = bit_cell(n, w * 32u + j);
-        if (c.w == 0u) {
-            // Bits of cells past the chunk's edge are always 0.
-            bits &= ~(1u << j);
-            continue;
-        }
+    let c = bit_cell(n, w * 32u + j);
+    var bit = 0u;
+    if (c.w != 0u) {
         let x = c.x;
         let y = c.y;
         let z = c.z;
         if (x < lo.x || x > hi.x || y < lo.y || y > hi.y || z < lo.z || z > hi.z) {
-            continue;
-        }
-        let b = x + s * (y + s * z);
-        var mn = 0.0f;
-        var mx = 0.0f;
-        for (var k = 0u; k < 8u; k++) {
-            let v = load_sample(base, b + (k & 1u) + s * ((k >> 1u) & 1u) + s * s * (k >> 2u));
-            if (v != s0) {
-                differs = true;
-            }
-            if (k == 0u) {
-                mn = v;
-                mx = v;
-            } else {
-                mn = min(mn, v);
-                mx = max(mx, v);
-            }
-        }
-        if (mn <= params.iso && params.iso <= mx) {
-            bits |= 1u << j;
+            bit = (occupancy[oi] >> j) & 1u;
         } else {
-            bits &= ~(1u << j);
+            let s0 = load_sample(base, 0u);
+            let b = x + s * (y + s * z);
+            var mn = 0.0f;
+            var mx = 0.0f;
+            var differs = false;
+            for (var k = 0u; k < 8u; k++) {
+                let v = load_sample(base, b + (k & 1u) + s * ((k >> 1u) & 1u) + s * s * (k >> 2u));
+                if (v != s0) {
+                    differs = true;
+                }
+                if (k == 0u) {
+                    mn = v;
+                    mx = v;
+                } else {
+                    mn = min(mn, v);
+                    mx = max(mx, v);
+                }
+            }
+            if (mn <= params.iso && params.iso <= mx) {
+                bit = 1u;
+            }
+            if (differs) {
+                atomicOr(&brick_differs, 1u);
+            }
         }
     }
-    occupancy[oi] = bits;
-    if (differs) {
+    if (bit != 0u) {
+        atomicOr(&brick_bits[lid >> 5u], 1u << j);
+    }
+    workgroupBarrier();
+    if (lid < 2u) {
+        occupancy[jobs[job].z + 2u * brick + lid] = atomicLoad(&brick_bits[lid]);
+    }
+    if (lid == 0u && atomicLoad(&brick_differs) != 0u) {
         atomicOr(&flags[job * OCC_FLAG_WORDS], 1u);
     }
 }

@@ -167,7 +167,7 @@ fn level_bit(words: vec2<u32>, c: vec3<u32>, level: u32) -> bool {
         // The 2^3 voxel cells: bits x + 4y + 16z at x, y, z in {2(c & 1), 2(c & 1) + 1}, all in word
         // c.z & 1 (reference `level_bit`).
         let w = select(words.x, words.y, (c.z & 1u) != 0u);
-        return (w & (0x00330033u << (2u * (c.x & 1u) + 8u * (c.y & 1u)))) != 0u;
+        return (w & (0x00330033u << (2u * (c.x & 1u) + 8u * (c.y & 1u)))) != 0u; // fma-safe: integer
     }
     if (level >= 2u) {
         return (words.x | words.y) != 0u;

@@ -362,8 +362,8 @@ impl OclCompute {
         job_count: usize,
     ) -> Result<[Event; 3], BackendError> {
         let occ_words = occ.occ_words;
-        // occupancy_words visits the words of the bricks that meet the cell box.
-        let cell_words = terrain_core::reference::occupancy::box_word_count(occ);
+        // occupancy_words: one work-group of OCC_GROUP per brick that meets the cell box.
+        let bricks = terrain_core::reference::occupancy::box_brick_count(occ);
         let set = |k: &Kernel, name: &str, args: &[&Buffer<u32>]| {
             for (i, a) in args.iter().enumerate() {
                 k.set_arg(i as u32, *a)
@@ -391,21 +391,12 @@ impl OclCompute {
         let cmd = self
             .occupancy
             .cmd()
-            .global_work_size([
-                (cell_words as usize).max(1).next_multiple_of(group),
-                job_count,
-            ])
+            .global_work_size([(bricks as usize).max(1) * group, job_count])
+            .local_work_size([group, 1])
             .enew(&mut words_event);
-        // Work-groups of OCC_GROUP where the kernel allows them (the kernel only uses global ids, so
-        // any group size is correct; this one is the WGSL twin's).
-        let cmd = if kernel_group_size(&self.occupancy, self.queue.device()) >= group {
-            cmd.local_work_size([group, 1])
-        } else {
-            cmd
-        };
-        // SAFETY: the caller's contract above: every index the kernel forms (job < job_count,
+        // SAFETY: the caller's contract above: every index the kernel forms (job < job_count, the
         // words of the cell box's bricks, below occ_words, at the job's offsets) lies inside the
-        // buffers.
+        // buffers; work-groups of OCC_GROUP (the kernel's reqd_work_group_size).
         unsafe { cmd.enq() }.map_err(|e| dev("enqueueing occupancy_words", e))?;
         let mut slices_event = Event::empty();
         let box_group = BOX_GROUP as usize;

@@ -227,7 +227,7 @@ fn occupancy_cl_mirrors_its_twins() {
         .contains("// Twin of crates/terrain-core/src/reference/occupancy.rs"));
     for name in [
         "float load_sample(",
-        "__kernel void occupancy_words(",
+        " void occupancy_words(",
         " void box_words(",
         "__kernel void chunk_box(",
     ] {

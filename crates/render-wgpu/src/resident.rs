@@ -154,7 +154,7 @@ impl WgpuBackend {
             }),
         });
         let groups = terrain_core::resident::split_groups(
-            terrain_core::reference::occupancy::box_word_count(&p).div_ceil(OCC_GROUP),
+            terrain_core::reference::occupancy::box_brick_count(&p),
             jobs.len() as u32,
             max,
         );

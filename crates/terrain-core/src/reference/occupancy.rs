@@ -1,5 +1,6 @@
-//! Occupancy bits and chunk boxes as the device computes them: one invocation per occupancy word
-//! of the bricks that meet the cell box (`occupancy_words`, [`box_word`]), then the box of every slice of `BOX_GROUP * BOX_ITEM_WORDS` words, one
+//! Occupancy bits and chunk boxes as the device computes them: the words of the bricks that meet the
+//! cell box (`occupancy_words`, [`box_brick`]; on the GPU one workgroup per brick, one invocation
+//! per cell), then the box of every slice of `BOX_GROUP * BOX_ITEM_WORDS` words, one
 //! workgroup each (`box_words`; a chunk of 128³ has 64 slices, so its box is not one workgroup's
 //! serial scan), then one invocation per chunk (`chunk_box`) for its record.
 //!
@@ -39,23 +40,24 @@ pub fn cell_bricks_dims(p: &OccParams) -> [u32; 3] {
     })
 }
 
-/// The occupancy words `occupancy_words` visits: the two of every brick that meets the cell box
-/// (the others hold no bit it recomputes), so an edit's dispatch covers its box, not the chunk.
-pub fn box_word_count(p: &OccParams) -> u32 {
+/// The bricks `occupancy_words` visits: those that meet the cell box (the others hold no bit it
+/// recomputes), so an edit's dispatch covers its box, not the chunk. The kernels run one
+/// workgroup of `OCC_GROUP = 64` invocations per brick, one per cell (bit), and write the brick's
+/// two words.
+pub fn box_brick_count(p: &OccParams) -> u32 {
     let d = cell_bricks_dims(p);
-    2 * d[0] * d[1] * d[2]
+    d[0] * d[1] * d[2]
 }
 
-/// Word index of the `i`-th word of [`box_word_count`]: bricks of the box x fastest, two words
-/// each (a brick's words are `2·brick .. 2·brick + 1`, layout `occupancy.rs`).
-pub fn box_word(p: &OccParams, i: u32) -> u32 {
+/// Brick index (`bx + nb·(by + nb·bz)`, whose words are `2·index`, `2·index + 1`, layout
+/// `occupancy.rs`) of the `i`-th brick of [`box_brick_count`], x fastest.
+pub fn box_brick(p: &OccParams, i: u32) -> u32 {
     let (lo, d) = (cell_bricks_lo(p), cell_bricks_dims(p));
     let nb = p.chunk_size.div_ceil(4);
-    let b = i >> 1;
-    let bx = lo[0] + b % d[0];
-    let by = lo[1] + (b / d[0]) % d[1];
-    let bz = lo[2] + b / (d[0] * d[1]);
-    2 * (bx + nb * (by + nb * bz)) + (i & 1)
+    let bx = lo[0] + i % d[0];
+    let by = lo[1] + (i / d[0]) % d[1];
+    let bz = lo[2] + i / (d[0] * d[1]);
+    bx + nb * (by + nb * bz)
 }
 
 /// Occupancy word `w` of a chunk whose packed samples are `samples`: the bits `32w..32w+31` of the
@@ -166,11 +168,13 @@ pub fn chunk_kind(
 /// place) and the record fields `(kind, y_min, y_max)`.
 pub fn run_occupancy(p: &OccParams, samples: &[u32], occ: &mut [u32]) -> (u32, u32, u32) {
     let mut differs = false;
-    for i in 0..box_word_count(p) {
-        let w = box_word(p, i) as usize;
-        let (bits, d) = occupancy_words(p, samples, w as u32, occ[w]);
-        occ[w] = bits;
-        differs |= d;
+    for i in 0..box_brick_count(p) {
+        let b = box_brick(p, i);
+        for w in [2 * b as usize, 2 * b as usize + 1] {
+            let (bits, d) = occupancy_words(p, samples, w as u32, occ[w]);
+            occ[w] = bits;
+            differs |= d;
+        }
     }
     let s0 = load_sample(precision(p.prec), samples, 0);
     chunk_kind(p, differs, s0, chunk_box(p, occ))
