@@ -169,6 +169,27 @@ impl Offscreen {
 }
 
 /// One presented frame of the active backend; returns (kernel ms, bytes read back, bytes uploaded).
+/// `count` frames, each [`present_frame`]d in turn.
+fn present_frames(
+    wgpu: &mut render_wgpu::WgpuBackend,
+    other: &mut Option<Box<dyn Backend>>,
+    off: &mut Offscreen,
+    frame: &terrain_core::FrameUniform,
+    kernel: terrain_core::KernelConfig,
+    count: u64,
+) -> Result<()> {
+    for _ in 0..count {
+        present_frame(
+            wgpu,
+            other.as_mut().map(|b| b.as_mut() as &mut dyn Backend),
+            off,
+            frame,
+            kernel,
+        )?;
+    }
+    Ok(())
+}
+
 pub fn present_frame(
     wgpu: &mut render_wgpu::WgpuBackend,
     other: Option<&mut dyn Backend>,
@@ -418,15 +439,7 @@ pub fn run(
             // The same frames without a stroke: what stroke to visible would be without it.
             let lag = other.as_ref().map_or(0, |b| b.display_lag());
             let t_plain = Instant::now();
-            for _ in 0..=lag {
-                present_frame(
-                    &mut wgpu,
-                    other.as_mut().map(|b| b.as_mut() as &mut dyn Backend),
-                    &mut off,
-                    &frame,
-                    kernel,
-                )?;
-            }
+            present_frames(&mut wgpu, &mut other, &mut off, &frame, kernel, lag + 1)?;
             let plain_ms = t_plain.elapsed().as_secs_f64() * 1e3;
             let be: &mut dyn Backend = match other.as_mut() {
                 None => &mut wgpu,
@@ -451,15 +464,7 @@ pub fn run(
             // Visible: the frame rendered after the stroke is on screen (a backend that hands
             // over frame n − 1 needs its lag in extra frames).
             let lag = be.display_lag();
-            for _ in 0..=lag {
-                present_frame(
-                    &mut wgpu,
-                    other.as_mut().map(|b| b.as_mut() as &mut dyn Backend),
-                    &mut off,
-                    &frame,
-                    kernel,
-                )?;
-            }
+            present_frames(&mut wgpu, &mut other, &mut off, &frame, kernel, lag + 1)?;
             let ms = t.elapsed().as_secs_f64() * 1e3;
             let be: &mut dyn Backend = match other.as_mut() {
                 None => &mut wgpu,
