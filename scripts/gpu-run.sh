@@ -25,7 +25,8 @@
 # Each stage has its own timeout so that one slow stage cannot starve the others.
 set -uo pipefail
 OUT=${OUT:-out}; mkdir -p "$OUT"
-STAGES=${STAGES:-interactive render queries tests compare accuracy pictures}
+# Unset: the default stages; set but empty: none (setup only, for commands of your own after it).
+STAGES=${STAGES-interactive render queries tests compare accuracy pictures}
 # A second invocation in the same call (other $OUT, other stages) skips the unpacking.
 if [ ! -f /tmp/.isoterra-setup ]; then
   for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig >/dev/null 2>&1
