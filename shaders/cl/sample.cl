@@ -72,28 +72,36 @@ float load_sample(const SceneView* view, const ChunkRecord* rec, uint n, uint pr
                      v.x + s * (v.y + s * v.z));
 }
 
-// The 8 corners of cell `c`; corner k at offset (k & 1, (k >> 1) & 1, k >> 2). A sparse chunk reads
-// them from the cell's brick, whose table entry is read once.
-void load_corners(const SceneView* view, const ChunkRecord* rec, uint n, uint precision, uint3 c,
-                  float out[8]) {
+// The samples v + s k, k in {0, 1}^3 (corner order of `load_corners`, which is s = 1), all in the
+// brick of `v` (a cell, or a level cell of traverse.cl's `load_level_corners`); a sparse chunk reads
+// that brick's table entry once.
+void load_corners_strided(const SceneView* view, const ChunkRecord* rec, uint n, uint precision,
+                          uint3 v, uint s, float out[8]) {
 #ifdef SPARSE
     if (rec->storage == STORAGE_SPARSE) {
-        uint base = brick_base(view, rec, n, c >> 2);
+        uint base = brick_base(view, rec, n, v >> 2);
         uint e = SPARSE_BRICK + 1u;
-        uint l0 = (c.x & 3u) + e * ((c.y & 3u) + e * (c.z & 3u));
+        uint l0 = (v.x & 3u) + e * ((v.y & 3u) + e * (v.z & 3u));
         for (uint k = 0u; k < 8u; ++k) {
-            uint i = l0 + (k & 1u) + e * ((k >> 1) & 1u) + e * e * (k >> 2);
+            uint i = l0 + s * (k & 1u) + e * s * ((k >> 1) & 1u) + e * e * s * (k >> 2);
             out[k] = decode_at(view, rec->sample_page, base, precision, i);
         }
         return;
     }
 #endif
-    uint s = n + 1u;
-    uint base = c.x + s * (c.y + s * c.z);
+    uint sn = n + 1u;
+    uint base = v.x + sn * (v.y + sn * v.z);
     for (uint k = 0u; k < 8u; ++k) {
-        uint i = base + (k & 1u) + s * ((k >> 1) & 1u) + s * s * (k >> 2);
+        uint i = base + s * (k & 1u) + sn * s * ((k >> 1) & 1u) + sn * sn * s * (k >> 2);
         out[k] = decode_at(view, rec->sample_page, rec->sample_offset, precision, i);
     }
+}
+
+// The 8 corners of cell `c`; corner k at offset (k & 1, (k >> 1) & 1, k >> 2). A sparse chunk reads
+// them from the cell's brick, whose table entry is read once.
+void load_corners(const SceneView* view, const ChunkRecord* rec, uint n, uint precision, uint3 c,
+                  float out[8]) {
+    load_corners_strided(view, rec, n, precision, c, 1u, out);
 }
 
 // Whether occupancy brick `b` (4^3 cells) of chunk `rec` holds no set bit: no surface, and in sparse

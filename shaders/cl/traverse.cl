@@ -221,31 +221,7 @@ bool level_bit(uint2 words, uint3 c, uint level) {
 // `load_corners`, which is level 0), all in the brick of sample `s·c`.
 void load_level_corners(const SceneView* view, const ChunkRecord* rec, uint n, uint precision,
                         uint3 c, uint level, float out[8]) {
-    if (level == 0u) {
-        load_corners(view, rec, n, precision, c, out);
-        return;
-    }
-    uint s = 1u << level;
-    uint3 v = c << level;
-#ifdef SPARSE
-    if (rec->storage == STORAGE_SPARSE) {
-        // Every corner is in the brick of `v`: its table entry once.
-        uint base = brick_base(view, rec, n, v >> 2);
-        uint e = SPARSE_BRICK + 1u;
-        uint l0 = (v.x & 3u) + e * ((v.y & 3u) + e * (v.z & 3u));
-        for (uint k = 0u; k < 8u; ++k) {
-            uint i = l0 + s * (k & 1u) + e * s * ((k >> 1) & 1u) + e * e * s * (k >> 2);
-            out[k] = decode_at(view, rec->sample_page, base, precision, i);
-        }
-        return;
-    }
-#endif
-    uint sn = n + 1u;
-    uint base = v.x + sn * (v.y + sn * v.z);
-    for (uint k = 0u; k < 8u; ++k) {
-        uint i = base + s * (k & 1u) + sn * s * ((k >> 1) & 1u) + sn * sn * s * (k >> 2);
-        out[k] = decode_at(view, rec->sample_page, rec->sample_offset, precision, i);
-    }
+    load_corners_strided(view, rec, n, precision, c << level, 1u << level, out);
 }
 
 // The voxel cell of level cell `c` (level `level`) that holds chunk-local position `local_pos`

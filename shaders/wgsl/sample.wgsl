@@ -169,23 +169,30 @@ fn load_sample(rec: ChunkRecord, n: u32, prec: u32, b: vec3<u32>, v: vec3<u32>) 
 // The 8 corners of cell `c`; corner `k` sits at offset `(k & 1, (k >> 1) & 1, k >> 2)`. A sparse
 // chunk reads them from the cell's brick, whose table entry is read once.
 fn load_corners(rec: ChunkRecord, n: u32, prec: u32, c: vec3<u32>) -> array<f32, 8> {
+    return load_corners_strided(rec, n, prec, c, 1u);
+}
+
+// The samples `v + s k`, `k` in {0, 1}^3 (corner order of `load_corners`, which is s = 1), all in the
+// brick of `v` (a cell, or a level cell of traverse.wgsl's `load_level_corners`); a sparse chunk
+// reads that brick's table entry once.
+fn load_corners_strided(rec: ChunkRecord, n: u32, prec: u32, v: vec3<u32>, s: u32) -> array<f32, 8> {
     var out: array<f32, 8>;
 #ifdef SPARSE
     if (rec.storage == STORAGE_SPARSE) {
-        let base = brick_base(rec, n, c >> vec3<u32>(2u));
+        let base = brick_base(rec, n, v >> vec3<u32>(2u));
         let e = SPARSE_BRICK + 1u;
-        let l0 = (c.x & 3u) + e * ((c.y & 3u) + e * (c.z & 3u)); // fma-safe: integer
+        let l0 = (v.x & 3u) + e * ((v.y & 3u) + e * (v.z & 3u)); // fma-safe: integer
         for (var k = 0u; k < 8u; k++) {
-            let i = l0 + (k & 1u) + e * ((k >> 1u) & 1u) + e * e * (k >> 2u); // fma-safe: integer
+            let i = l0 + s * (k & 1u) + e * s * ((k >> 1u) & 1u) + e * e * s * (k >> 2u); // fma-safe: integer
             out[k] = decode_at(rec.sample_page, base, prec, i);
         }
         return out;
     }
 #endif
-    let s = n + 1u;
-    let base = c.x + s * (c.y + s * c.z); // fma-safe: integer
+    let sn = n + 1u;
+    let base = v.x + sn * (v.y + sn * v.z); // fma-safe: integer
     for (var k = 0u; k < 8u; k++) {
-        let i = base + (k & 1u) + s * ((k >> 1u) & 1u) + s * s * (k >> 2u); // fma-safe: integer
+        let i = base + s * (k & 1u) + sn * s * ((k >> 1u) & 1u) + sn * sn * s * (k >> 2u); // fma-safe: integer
         out[k] = decode_at(rec.sample_page, rec.sample_offset, prec, i);
     }
     return out;

@@ -237,33 +237,10 @@ fn chunk_level(rec: ChunkRecord) -> u32 {
 // `load_corners`, which is level 0), all in the brick of sample `s c`.
 fn load_level_corners(rec: ChunkRecord, n: u32, prec: u32, c: vec3<u32>, level: u32) -> array<f32, 8> {
 #ifdef FEAT_LOD
-    if (level != 0u) {
-        let s = 1u << level;
-        let v = c << vec3<u32>(level);
-        var out: array<f32, 8>;
-#ifdef SPARSE
-        if (rec.storage == STORAGE_SPARSE) {
-            // Every corner is in the brick of `v`: its table entry once.
-            let base = brick_base(rec, n, v >> vec3<u32>(2u));
-            let e = SPARSE_BRICK + 1u;
-            let l0 = (v.x & 3u) + e * ((v.y & 3u) + e * (v.z & 3u)); // fma-safe: integer
-            for (var k = 0u; k < 8u; k++) {
-                let i = l0 + s * (k & 1u) + e * s * ((k >> 1u) & 1u) + e * e * s * (k >> 2u); // fma-safe: integer
-                out[k] = decode_at(rec.sample_page, base, prec, i);
-            }
-            return out;
-        }
-#endif
-        let sn = n + 1u;
-        let base = v.x + sn * (v.y + sn * v.z); // fma-safe: integer
-        for (var k = 0u; k < 8u; k++) {
-            let i = base + s * (k & 1u) + sn * s * ((k >> 1u) & 1u) + sn * sn * s * (k >> 2u); // fma-safe: integer
-            out[k] = decode_at(rec.sample_page, rec.sample_offset, prec, i);
-        }
-        return out;
-    }
-#endif
+    return load_corners_strided(rec, n, prec, c << vec3<u32>(level), 1u << level);
+#else
     return load_corners(rec, n, prec, c);
+#endif
 }
 
 // The voxel cell of level cell `c` (level `level`) that holds chunk-local point `local` (a hit's

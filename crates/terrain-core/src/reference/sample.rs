@@ -82,22 +82,37 @@ pub fn load_corners(
     precision: u32,
     c: [u32; 3],
 ) -> [f32; 8] {
+    load_corners_strided(view, rec, n, precision, c, 1)
+}
+
+/// The samples `v + s·k`, `k ∈ {0, 1}³` (corner order of [`load_corners`], which is `s = 1`), all in
+/// the brick of `v` (`v - 4b + s ≤ 4`: a cell, or a level cell of `traverse::load_level_corners`);
+/// a sparse chunk reads that brick's table entry once.
+#[inline]
+pub fn load_corners_strided(
+    view: &SceneView,
+    rec: &ChunkRecord,
+    n: u32,
+    precision: u32,
+    v: [u32; 3],
+    s: u32,
+) -> [f32; 8] {
     let mut out = [0.0; 8];
     if rec.storage == STORAGE_SPARSE {
-        let b = [c[0] >> 2, c[1] >> 2, c[2] >> 2];
+        let b = [v[0] >> 2, v[1] >> 2, v[2] >> 2];
         let base = brick_base(view, rec, n, b);
         let e = SPARSE_BRICK + 1;
-        let l0 = (c[0] & 3) + e * ((c[1] & 3) + e * (c[2] & 3));
+        let l0 = (v[0] & 3) + e * ((v[1] & 3) + e * (v[2] & 3));
         for k in 0..8u32 {
-            let i = l0 + (k & 1) + e * ((k >> 1) & 1) + e * e * (k >> 2);
+            let i = l0 + s * (k & 1) + e * s * ((k >> 1) & 1) + e * e * s * (k >> 2);
             out[k as usize] = decode_at(view, rec.sample_page, base, precision, i);
         }
         return out;
     }
-    let s = n + 1;
-    let base = c[0] + s * (c[1] + s * c[2]);
+    let sn = n + 1;
+    let base = v[0] + sn * (v[1] + sn * v[2]);
     for k in 0..8u32 {
-        let i = base + (k & 1) + s * ((k >> 1) & 1) + s * s * (k >> 2);
+        let i = base + s * (k & 1) + sn * s * ((k >> 1) & 1) + sn * sn * s * (k >> 2);
         out[k as usize] = decode_at(view, rec.sample_page, rec.sample_offset, precision, i);
     }
     out

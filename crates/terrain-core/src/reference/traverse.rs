@@ -19,7 +19,7 @@ use glam::Vec3;
 use crate::layout::*;
 
 use super::intersect::{cell_crosses, inside, intersect_cell};
-use super::sample::{brick_base, decode_at, load_corners, load_sample, trilinear};
+use super::sample::{load_corners, load_corners_strided, load_sample, trilinear};
 use super::SceneView;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -251,31 +251,8 @@ pub fn load_level_corners(
     c: [u32; 3],
     level: u32,
 ) -> [f32; 8] {
-    if level == 0 {
-        return load_corners(view, rec, n, precision, c);
-    }
-    let s = 1u32 << level;
     let v = [c[0] << level, c[1] << level, c[2] << level];
-    let mut out = [0.0; 8];
-    if rec.storage == STORAGE_SPARSE {
-        // Every corner is in the brick of `v` (its samples `4b ..= 4b + 4`): its table entry once.
-        let b = [v[0] >> 2, v[1] >> 2, v[2] >> 2];
-        let base = brick_base(view, rec, n, b);
-        let e = SPARSE_BRICK + 1;
-        let l0 = (v[0] & 3) + e * ((v[1] & 3) + e * (v[2] & 3));
-        for k in 0..8u32 {
-            let i = l0 + s * (k & 1) + e * s * ((k >> 1) & 1) + e * e * s * (k >> 2);
-            out[k as usize] = decode_at(view, rec.sample_page, base, precision, i);
-        }
-        return out;
-    }
-    let sn = n + 1;
-    let base = v[0] + sn * (v[1] + sn * v[2]);
-    for k in 0..8u32 {
-        let i = base + s * (k & 1) + sn * s * ((k >> 1) & 1) + sn * sn * s * (k >> 2);
-        out[k as usize] = decode_at(view, rec.sample_page, rec.sample_offset, precision, i);
-    }
-    out
+    load_corners_strided(view, rec, n, precision, v, 1 << level)
 }
 
 /// Walks chunk `rec` from `t_lo` to `t_hi` at level `level` ([`chunk_level`]); returns the first hit
