@@ -225,8 +225,8 @@ void load_level_corners(const SceneView* view, const ChunkRecord* rec, uint n, u
 }
 
 // The voxel cell of level cell `c` (level `level`) that holds chunk-local position `local_pos`
-// (voxels): a hit's `cell` at level > 0 (reference: `hit_at` in trace_chunk, `seam_hit`).
-uint3 level_voxel_cell(float3 local_pos, uint3 c, uint level) {
+// (voxels): a hit's `cell` at level > 0 (reference `level_cell`).
+uint3 level_cell(float3 local_pos, uint3 c, uint level) {
     uint3 lo = c << level;
     uint3 hi = lo + (uint3)((1u << level) - 1u);
     uint3 v = (uint3)(f32_to_u32(fmax(floor(local_pos.x), 0.0f)),
@@ -247,7 +247,7 @@ void hit_at(float3 o, float3 d, float s, uint level, float t, uint3 c, uint slot
     if (level == 0u) {
         out->cell = c;
     } else {
-        out->cell = level_voxel_cell(local_pos, c, level);
+        out->cell = level_cell(local_pos, c, level);
     }
     out->local_pos = local_pos;
     out->face_axis = face_axis;
@@ -600,7 +600,7 @@ bool seam_hit(__constant FrameUniform* f, const SceneView* view, const Ray* ray,
     out->t = ta;
     out->slot = slot;
     out->rec = r;
-    out->cell = level_voxel_cell(local_pos, c, level);
+    out->cell = level_cell(local_pos, c, level);
     out->local_pos = local_pos;
     out->face_axis = axis;
     out->cut = false;

@@ -255,6 +255,15 @@ pub fn load_level_corners(
     load_corners_strided(view, rec, n, precision, v, 1 << level)
 }
 
+/// The voxel cell of level cell `c` (level `level`) that holds chunk-local point `local` (voxels):
+/// a hit's `cell` at level > 0.
+#[inline]
+pub fn level_cell(local: Vec3, c: [u32; 3], level: u32) -> [u32; 3] {
+    [0, 1, 2].map(|a| {
+        (local[a].floor().max(0.0) as u32).clamp(c[a] << level, (c[a] << level) + (1 << level) - 1)
+    })
+}
+
 /// Walks chunk `rec` from `t_lo` to `t_hi` at level `level` ([`chunk_level`]); returns the first hit
 /// (or, with `any_hit`, the first cell whose segment crosses the iso value, with `t` its entry
 /// parameter and no root refinement).
@@ -347,10 +356,7 @@ pub fn trace_chunk(
             cell: if level == 0 {
                 c
             } else {
-                [0, 1, 2].map(|a| {
-                    (local[a].floor().max(0.0) as u32)
-                        .clamp(c[a] << level, (c[a] << level) + (1 << level) - 1)
-                })
+                level_cell(local, c, level)
             },
             local,
             face_axis,
@@ -604,10 +610,7 @@ pub fn seam_hit(
         t: ta,
         slot,
         rec: r,
-        cell: [0, 1, 2].map(|a| {
-            (local[a].floor().max(0.0) as u32)
-                .clamp(c[a] << level, (c[a] << level) + (1 << level) - 1)
-        }),
+        cell: level_cell(local, c, level),
         local,
         face_axis: axis,
         cut: false,
