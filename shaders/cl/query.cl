@@ -267,13 +267,15 @@ float3 sphere_point(float3 c0, float3 disp, float s) {
 // The contact normal of an overlapping sphere at `c`, away from the solid (reference `contact_normal`).
 float3 contact_normal(__constant FrameUniform* f, const SceneView* view, float3 c, float r,
                       float3 disp) {
+    uint known = sphere_chunk(f, view, c, r).ri;
     float3 sum = (float3)(0.0f);
     for (uint k = 0u; k < 27u; ++k) {
         if (k == 13u) {
             continue;
         }
         float3 u = probe_dir(k).xyz;
-        if (point_solid(f, view, c + u * r)) {
+        float3 p = c + u * r;
+        if (point_solid_in(f, view, record_or(f, view, known, p), p)) {
             sum = sum + u;
         }
     }
@@ -317,18 +319,12 @@ QueryOut out_at(float3 pos) {
     return res;
 }
 
-// A sphere cast (reference `sphere_cast`).
+// A sphere cast (reference `sphere_cast`: one overlap test an iteration, the phase by `k` and `hi`).
 QueryOut sphere_cast(__constant FrameUniform* f, const SceneView* view, QueryIn q) {
     float3 c0 = q.origin.xyz;
     float r = clamp_f32(q.origin.w, QUERY_MIN_RADIUS, QUERY_MAX_RADIUS);
     float3 disp = q.dir.xyz;
     QueryOut res = out_at(c0);
-    res.steps = 1u;
-    if (sphere_overlaps(f, view, c0, r)) {
-        res.hit = QUERY_STARTED_INSIDE;
-        res.normal = (float4)(contact_normal(f, view, c0, r, disp), 0.0f);
-        return res;
-    }
     float len = sqrt(dot3(disp, disp));
     float h = r * 0.5f;
     float need = fmin(ceil(len / h), (float)(QUERY_MAX_MARCH + 1u));
@@ -342,35 +338,67 @@ QueryOut sphere_cast(__constant FrameUniform* f, const SceneView* view, QueryIn 
     float lo = n == 0u ? 1.0f : 0.0f;
     float3 lo_pos = c0;
     float hi = -1.0f;
-    for (uint k = 1u; k <= n; ++k) {
-        float s = (k == n && !cut) ? 1.0f : (float)k * s_step;
-        float3 p = sphere_point(c0, disp, s);
-        res.steps += 1u;
-        if (sphere_overlaps(f, view, p, r)) {
-            hi = s;
-            break;
+    bool started_inside = false;
+    // `k`: the march position tested next (0: the start); `b`: bisection steps done.
+    uint k = 0u;
+    uint b = 0u;
+    for (uint i = 0u; i < 1u + QUERY_MAX_MARCH + QUERY_BISECT_STEPS; ++i) {
+        float s = 0.0f;
+        if (k != 0u) {
+            s = hi < 0.0f ? ((k == n && !cut) ? 1.0f : (float)k * s_step) : (lo + hi) * 0.5f;
         }
-        lo = s;
-        lo_pos = p;
-    }
-    if (hi >= 0.0f) {
-        for (uint b = 0u; b < QUERY_BISECT_STEPS; ++b) {
-            float mid = (lo + hi) * 0.5f;
-            float3 p = sphere_point(c0, disp, mid);
-            res.steps += 1u;
-            if (sphere_overlaps(f, view, p, r)) {
-                hi = mid;
+        float3 p = k == 0u ? c0 : sphere_point(c0, disp, s);
+        res.steps += 1u;
+        bool overlaps = sphere_overlaps(f, view, p, r);
+        if (k == 0u) {
+            if (overlaps) {
+                started_inside = true;
+                break;
+            }
+            if (n == 0u) {
+                break;
+            }
+            k = 1u;
+        } else if (hi < 0.0f) {
+            if (overlaps) {
+                hi = s;
+                if (b == QUERY_BISECT_STEPS) {
+                    break;
+                }
             } else {
-                lo = mid;
+                lo = s;
+                lo_pos = p;
+                if (k == n) {
+                    break;
+                }
+                k += 1u;
+            }
+        } else {
+            if (overlaps) {
+                hi = s;
+            } else {
+                lo = s;
                 lo_pos = p;
             }
+            b += 1u;
+            if (b == QUERY_BISECT_STEPS) {
+                break;
+            }
         }
-        res.hit = QUERY_HIT;
-        float3 contact = sphere_point(c0, disp, hi);
+    }
+    if (started_inside || hi >= 0.0f) {
+        float3 contact = started_inside ? c0 : sphere_point(c0, disp, hi);
         res.normal = (float4)(contact_normal(f, view, contact, r, disp), 0.0f);
     }
-    res.t = lo;
-    res.pos = (float4)(lo_pos, 0.0f);
+    if (started_inside) {
+        res.hit = QUERY_STARTED_INSIDE;
+    } else {
+        if (hi >= 0.0f) {
+            res.hit = QUERY_HIT;
+        }
+        res.t = lo;
+        res.pos = (float4)(lo_pos, 0.0f);
+    }
     return res;
 }
 

@@ -256,13 +256,15 @@ fn sphere_point(c0: vec3<f32>, disp: vec3<f32>, s: f32) -> vec3<f32> {
 
 // The contact normal of an overlapping sphere at `c`, away from the solid (reference `contact_normal`).
 fn contact_normal(c: vec3<f32>, r: f32, disp: vec3<f32>) -> vec3<f32> {
+    let known = sphere_chunk(c, r).ri;
     var sum = vec3<f32>(0.0f);
     for (var k = 0u; k < 27u; k++) {
         if (k == 13u) {
             continue;
         }
         let u = probe_dir(k).xyz;
-        if (point_solid(c + exact3(u * r))) {
+        let p = c + exact3(u * r);
+        if (point_solid_in(record_or(known, p), p)) {
             sum = sum + u;
         }
     }
@@ -295,18 +297,12 @@ fn out_at(pos: vec3<f32>) -> QueryOut {
     return QueryOut(vec4<f32>(pos, 0.0f), vec4<f32>(0.0f), 0.0f, QUERY_MISS, 0u, NO_HIT, NO_HIT, 0u, 0u, 0u);
 }
 
-// A sphere cast (reference `sphere_cast`).
+// A sphere cast (reference `sphere_cast`: one overlap test an iteration, the phase by `k` and `hi`).
 fn sphere_cast(q: QueryIn) -> QueryOut {
     let c0 = q.origin.xyz;
     let r = clamp(q.origin.w, QUERY_MIN_RADIUS, QUERY_MAX_RADIUS);
     let disp = q.dir.xyz;
     var res = out_at(c0);
-    res.steps = 1u;
-    if (sphere_overlaps(c0, r)) {
-        res.hit = QUERY_STARTED_INSIDE;
-        res.normal = vec4<f32>(contact_normal(c0, r, disp), 0.0f);
-        return res;
-    }
     let len = sqrt_rn(dot3(disp, disp));
     let h = r * 0.5f;
     let need = min(ceil(div_rn(len, h)), f32(QUERY_MAX_MARCH + 1u));
@@ -324,37 +320,80 @@ fn sphere_cast(q: QueryIn) -> QueryOut {
     var lo = select(0.0f, 1.0f, n == 0u);
     var lo_pos = c0;
     var hi = -1.0f;
-    for (var k = 1u; k <= n; k++) {
-        var s = f32(k) * s_step;
-        if (k == n && !cut) {
-            s = 1.0f;
-        }
-        let p = sphere_point(c0, disp, s);
-        res.steps += 1u;
-        if (sphere_overlaps(p, r)) {
-            hi = s;
-            break;
-        }
-        lo = s;
-        lo_pos = p;
-    }
-    if (hi >= 0.0f) {
-        for (var b = 0u; b < QUERY_BISECT_STEPS; b++) {
-            let mid = (lo + hi) * 0.5f;
-            let p = sphere_point(c0, disp, mid);
-            res.steps += 1u;
-            if (sphere_overlaps(p, r)) {
-                hi = mid;
+    var started_inside = false;
+    // `k`: the march position tested next (0: the start); `b`: bisection steps done.
+    var k = 0u;
+    var b = 0u;
+    for (var i = 0u; i < 1u + QUERY_MAX_MARCH + QUERY_BISECT_STEPS; i++) {
+        var s = 0.0f;
+        if (k != 0u) {
+            if (hi < 0.0f) {
+                s = f32(k) * s_step;
+                if (k == n && !cut) {
+                    s = 1.0f;
+                }
             } else {
-                lo = mid;
-                lo_pos = p;
+                s = (lo + hi) * 0.5f;
             }
         }
-        res.hit = QUERY_HIT;
-        res.normal = vec4<f32>(contact_normal(sphere_point(c0, disp, hi), r, disp), 0.0f);
+        var p = c0;
+        if (k != 0u) {
+            p = sphere_point(c0, disp, s);
+        }
+        res.steps += 1u;
+        let overlaps = sphere_overlaps(p, r);
+        if (k == 0u) {
+            if (overlaps) {
+                started_inside = true;
+                break;
+            }
+            if (n == 0u) {
+                break;
+            }
+            k = 1u;
+        } else if (hi < 0.0f) {
+            if (overlaps) {
+                hi = s;
+                if (b == QUERY_BISECT_STEPS) {
+                    break;
+                }
+            } else {
+                lo = s;
+                lo_pos = p;
+                if (k == n) {
+                    break;
+                }
+                k += 1u;
+            }
+        } else {
+            if (overlaps) {
+                hi = s;
+            } else {
+                lo = s;
+                lo_pos = p;
+            }
+            b += 1u;
+            if (b == QUERY_BISECT_STEPS) {
+                break;
+            }
+        }
     }
-    res.t = lo;
-    res.pos = vec4<f32>(lo_pos, 0.0f);
+    if (started_inside || hi >= 0.0f) {
+        var contact = c0;
+        if (!started_inside) {
+            contact = sphere_point(c0, disp, hi);
+        }
+        res.normal = vec4<f32>(contact_normal(contact, r, disp), 0.0f);
+    }
+    if (started_inside) {
+        res.hit = QUERY_STARTED_INSIDE;
+    } else {
+        if (hi >= 0.0f) {
+            res.hit = QUERY_HIT;
+        }
+        res.t = lo;
+        res.pos = vec4<f32>(lo_pos, 0.0f);
+    }
     return res;
 }
 

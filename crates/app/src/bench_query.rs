@@ -10,7 +10,9 @@
 //!   those hits (occlusion and line-of-sight tests);
 //! - `sphere-casts`: balls of radius 1 resting 0.25 above those hits, each moved by a uniform
 //!   direction times a speed up to 500 voxels/s over one 60 Hz step (the issue's target row:
-//!   100 000 casts in ≤ 1 ms on the H100).
+//!   100 000 casts in ≤ 1 ms on the H100);
+//! - `sphere-casts-sorted`: the same casts in Morton order of their start points (what the order
+//!   of a batch costs: neighbours in a warp read neighbouring samples).
 //!
 //! And on the CPU, whatever `--backends` says: the character controller (`collide::Walker::step`,
 //! one thread) on the course of `terrain_core::collide::course`, at 60 Hz (four substeps a step)
@@ -155,10 +157,12 @@ pub fn run(args: &BenchArgs, backends: &[BackendKind], report: &mut BenchReport)
                 QueryIn::sphere([p[0], p[1] + 1.25, p[2]], 1.0, d.into())
             })
             .collect();
+        let sorted = morton_sorted(&spheres, lo);
         for (what, batch) in [
             ("rays-down", &down),
             ("rays-any", &any),
             ("sphere-casts", &spheres),
+            ("sphere-casts-sorted", &sorted),
         ] {
             for _ in 0..args.warmup {
                 be.query(&frame, kernel, batch)?;
@@ -202,6 +206,25 @@ pub fn run(args: &BenchArgs, backends: &[BackendKind], report: &mut BenchReport)
     Ok(())
 }
 
+/// `batch` in Morton (Z-) order of the queries' start points, voxel by voxel from `lo`: queries
+/// next to each other in the batch start next to each other in the world, as a particle system that
+/// keeps its particles sorted submits them (the same casts as the unsorted batch, so the two rows
+/// show what the order of a batch costs).
+fn morton_sorted(batch: &[QueryIn], lo: glam::Vec3) -> Vec<QueryIn> {
+    let spread = |v: f32| -> u64 {
+        let v = (v.max(0.0) as u64).min(0xFFFF);
+        (0..16).fold(0u64, |k, b| k | (((v >> b) & 1) << (3 * b)))
+    };
+    let key = |q: &QueryIn| {
+        spread(q.origin[0] - lo.x)
+            | spread(q.origin[1] - lo.y) << 1
+            | spread(q.origin[2] - lo.z) << 2
+    };
+    let mut out = batch.to_vec();
+    out.sort_by_key(key);
+    out
+}
+
 /// The markdown section of the query and controller rows (empty when there are none).
 pub fn markdown(rows: &[QueryRow], controller: &[ControllerRow]) -> String {
     let mut s = String::new();
@@ -214,7 +237,7 @@ pub fn markdown(rows: &[QueryRow], controller: &[ControllerRow]) -> String {
          `rays-down`: first-hit rays from the top of the world; `rays-any`: any-hit rays of 64 voxels\n\
          in random directions from 2 voxels above the ground; `sphere-casts`: balls of radius 1 resting\n\
          on the ground moved by up to 500 voxels/s over a 60 Hz step (target: 100 000 in ≤ 1 ms on the\n\
-         H100). Kernel time from the device's clock; wall: upload, dispatch and read-back of the results.\n\
+         H100); `sphere-casts-sorted`: the same casts in Morton order of their starts. Kernel time from the device's clock; wall: upload, dispatch and read-back of the results.\n\
          Steps: traversal steps per ray, overlap tests per sphere cast.\n\n\
          | backend | batch | N | kernel ms | wall ms | M queries/s | steps | hit | started inside |\n|---|---|---|---|---|---|---|---|---|"
     );

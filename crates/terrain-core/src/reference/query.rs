@@ -327,15 +327,18 @@ pub fn sphere_point(c0: Vec3, disp: Vec3, s: f32) -> Vec3 {
 }
 
 /// The contact normal of a sphere at `c` that overlaps solid (module doc), pointing away from it;
-/// `disp` is the motion (the fallback direction).
+/// `disp` is the motion (the fallback direction). The shell probes are the overlap test's own, so
+/// the record of the sphere's [`sphere_chunk`] serves them all where there is one (`record_or`).
 pub fn contact_normal(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32, disp: Vec3) -> Vec3 {
+    let known = sphere_chunk(f, view, c, r).ri;
     let mut sum = Vec3::ZERO;
     for k in 0..27u32 {
         if k == 13 {
             continue;
         }
         let (u, _) = probe_dir(k);
-        if point_solid(f, view, c + u * r) {
+        let p = c + u * r;
+        if point_solid_in(f, view, record_or(f, view, known, p), p) {
             sum += u;
         }
     }
@@ -390,18 +393,17 @@ fn v4(v: Vec3) -> [f32; 4] {
     [v.x, v.y, v.z, 0.0]
 }
 
-/// A sphere cast (module doc).
+/// A sphere cast (module doc): the start test, the march and the bisection as one loop of one
+/// overlap test an iteration (a phase machine: `k == 0` the start, then march position `k` while
+/// no contact is known, then bisection step `b`), and the contact normal once after it. The tests
+/// and their order are those of "test the start; march until a contact; bisect", so are the
+/// answers; in the kernels every lane of a warp runs its next test together whatever its phase,
+/// and the test and the normal are each written once.
 pub fn sphere_cast(f: &FrameUniform, view: &SceneView, q: &QueryIn) -> QueryOut {
     let c0 = v3(q.origin);
     let r = q.origin[3].clamp(QUERY_MIN_RADIUS, QUERY_MAX_RADIUS);
     let disp = v3(q.dir);
     let mut out = out_at(c0);
-    out.steps = 1;
-    if sphere_overlaps(f, view, c0, r) {
-        out.hit = QUERY_STARTED_INSIDE;
-        out.normal = v4(contact_normal(f, view, c0, r, disp));
-        return out;
-    }
     let len = disp.dot(disp).sqrt();
     let h = r * 0.5;
     let need = (len / h).ceil().min((QUERY_MAX_MARCH + 1) as f32);
@@ -418,39 +420,81 @@ pub fn sphere_cast(f: &FrameUniform, view: &SceneView, q: &QueryIn) -> QueryOut 
     let mut lo = if n == 0 { 1.0 } else { 0.0 };
     let mut lo_pos = c0;
     let mut hi = -1.0f32;
-    for k in 1..=n {
-        let s = if k == n && !cut {
-            1.0
-        } else {
-            k as f32 * s_step
-        };
-        let p = sphere_point(c0, disp, s);
-        out.steps += 1;
-        if sphere_overlaps(f, view, p, r) {
-            hi = s;
-            break;
-        }
-        lo = s;
-        lo_pos = p;
-    }
-    if hi >= 0.0 {
-        for _ in 0..QUERY_BISECT_STEPS {
-            let mid = (lo + hi) * 0.5;
-            let p = sphere_point(c0, disp, mid);
-            out.steps += 1;
-            if sphere_overlaps(f, view, p, r) {
-                hi = mid;
+    let mut started_inside = false;
+    // `k`: the march position tested next (0: the start); `b`: bisection steps done.
+    let (mut k, mut b) = (0u32, 0u32);
+    for _ in 0..1 + QUERY_MAX_MARCH + QUERY_BISECT_STEPS {
+        let s = if k == 0 {
+            0.0
+        } else if hi < 0.0 {
+            if k == n && !cut {
+                1.0
             } else {
-                lo = mid;
+                k as f32 * s_step
+            }
+        } else {
+            (lo + hi) * 0.5
+        };
+        let p = if k == 0 {
+            c0
+        } else {
+            sphere_point(c0, disp, s)
+        };
+        out.steps += 1;
+        let overlaps = sphere_overlaps(f, view, p, r);
+        if k == 0 {
+            if overlaps {
+                started_inside = true;
+                break;
+            }
+            if n == 0 {
+                break;
+            }
+            k = 1;
+        } else if hi < 0.0 {
+            if overlaps {
+                hi = s;
+                if b == QUERY_BISECT_STEPS {
+                    break;
+                }
+            } else {
+                lo = s;
+                lo_pos = p;
+                if k == n {
+                    break;
+                }
+                k += 1;
+            }
+        } else {
+            if overlaps {
+                hi = s;
+            } else {
+                lo = s;
                 lo_pos = p;
             }
+            b += 1;
+            if b == QUERY_BISECT_STEPS {
+                break;
+            }
         }
-        out.hit = QUERY_HIT;
-        let contact = sphere_point(c0, disp, hi);
+    }
+    if started_inside || hi >= 0.0 {
+        let contact = if started_inside {
+            c0
+        } else {
+            sphere_point(c0, disp, hi)
+        };
         out.normal = v4(contact_normal(f, view, contact, r, disp));
     }
-    out.t = lo;
-    out.pos = v4(lo_pos);
+    if started_inside {
+        out.hit = QUERY_STARTED_INSIDE;
+    } else {
+        if hi >= 0.0 {
+            out.hit = QUERY_HIT;
+        }
+        out.t = lo;
+        out.pos = v4(lo_pos);
+    }
     out
 }
 
