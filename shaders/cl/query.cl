@@ -425,11 +425,16 @@ QueryOut ray_query(__constant FrameUniform* f, const SceneView* view, QueryIn q)
     return res;
 }
 
+// Deviation: the kernel of a batch of sphere casts alone (`QueryKinds`) has no ray path.
 QueryOut query_one(__constant FrameUniform* f, const SceneView* view, QueryIn q) {
+#ifdef QUERY_SPHERES_ONLY
+    return sphere_cast(f, view, q);
+#else
     if (q.kind == QUERY_SPHERE) {
         return sphere_cast(f, view, q);
     }
     return ray_query(f, view, q);
+#endif
 }
 
 __kernel void query(__constant FrameUniform* frame, __global const ChunkRecord* records,

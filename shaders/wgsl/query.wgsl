@@ -417,11 +417,16 @@ fn ray_query(q: QueryIn) -> QueryOut {
     return res;
 }
 
+// Deviation: the kernel of a batch of sphere casts alone (`QueryKinds`) has no ray path.
 fn query_one(q: QueryIn) -> QueryOut {
+#ifdef QUERY_SPHERES_ONLY
+    return sphere_cast(q);
+#else
     if (q.kind == QUERY_SPHERE) {
         return sphere_cast(q);
     }
     return ray_query(q);
+#endif
 }
 
 @compute @workgroup_size(QUERY_GROUP, 1, 1)

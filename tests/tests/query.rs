@@ -63,6 +63,34 @@ fn check_batch(
         let n = want.iter().filter(|o| o.hit == code).count();
         assert!(n > 100, "{label}: only {n} results with hit code {code}");
     }
+    // A batch of one kind (sphere casts alone run the kernel built for them, `QueryKinds`): the
+    // same answers.
+    for spheres in [false, true] {
+        let idx: Vec<usize> = (0..queries.len())
+            .filter(|&i| (queries[i].kind == QUERY_SPHERE) == spheres)
+            .collect();
+        let part: Vec<QueryIn> = idx.iter().map(|&i| queries[i]).collect();
+        let part_want: Vec<QueryOut> = idx.iter().map(|&i| want[i]).collect();
+        assert_eq!(
+            QueryKinds::of(&part),
+            if spheres {
+                QueryKinds::Spheres
+            } else {
+                QueryKinds::Mixed
+            }
+        );
+        let got = b.query(&f, k, &part).unwrap_or_else(|e| panic!("{e}"));
+        let d = compare_queries(&part, &part_want, &got.results);
+        d.check(&GPU_VS_CPU)
+            .unwrap_or_else(|e| panic!("{label}: one kind (spheres: {spheres}): {e}\n{d:?}"));
+        if b.ieee_divide_sqrt() {
+            assert_eq!(
+                d.identical,
+                part.len(),
+                "{label}: one kind (spheres: {spheres})"
+            );
+        }
+    }
     // A smaller batch after a larger one reuses the buffers: exactly its own results come back.
     let few = &queries[1000..1007];
     let small = b.query(&f, k, few).unwrap().results;

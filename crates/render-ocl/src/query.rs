@@ -17,7 +17,7 @@ use terrain_core::backend::BackendError;
 use terrain_core::config::KernelConfig;
 use terrain_core::layout::{FrameUniform, QueryIn, QueryOut, QUERY_GROUP};
 use terrain_core::packed::MAX_SAMPLE_PAGES;
-use terrain_core::query::{QueryBatch, QUERY_POISON};
+use terrain_core::query::{QueryBatch, QueryKinds, QUERY_POISON};
 
 use crate::backend::{dev_err, OclBackend};
 use crate::compute::{event_ms, kernel_group_size};
@@ -29,22 +29,35 @@ const RESULT_WORDS: usize = std::mem::size_of::<QueryOut>() / 4;
 /// The query kernels and their buffers (`capacity` queries).
 #[derive(Debug, Default)]
 pub(crate) struct QueryState {
-    kernels: HashMap<(KernelConfig, WorldVariant), Kernel>,
+    kernels: HashMap<(KernelConfig, WorldVariant, QueryKinds), Kernel>,
     frame: Option<Buffer<u32>>,
     buffers: Option<(usize, Buffer<u32>, Buffer<u32>)>,
 }
 
 impl OclBackend {
-    /// Builds (once) the query program of `config` for the uploaded world's paging.
-    pub fn prepare_query(&mut self, config: KernelConfig) -> Result<(), BackendError> {
+    /// Builds (once) the query program of `config` for the uploaded world's paging and a batch
+    /// of `kinds`.
+    pub fn prepare_query(
+        &mut self,
+        config: KernelConfig,
+        kinds: QueryKinds,
+    ) -> Result<(), BackendError> {
         let multi = self.world_variant();
-        if self.query.kernels.contains_key(&(config, multi)) {
+        if self.query.kernels.contains_key(&(config, multi, kinds)) {
             return Ok(());
         }
-        let label = format!("{QUERY_KERNEL}[{}{}]", config.label(), multi.label());
+        let label = format!(
+            "{QUERY_KERNEL}[{}{}{}]",
+            config.label(),
+            multi.label(),
+            kinds.label()
+        );
         let mut files = SOURCES.to_vec();
         files.push(QUERY_SOURCE);
-        let options = self.variant_build_options(&config, false, multi);
+        let mut options = self.variant_build_options(&config, false, multi);
+        if let Some(d) = kinds.define() {
+            options += &format!(" -D{d}=1");
+        }
         let kernel = self.build_kernel(
             &label,
             &files,
@@ -54,7 +67,7 @@ impl OclBackend {
             6 + MAX_SAMPLE_PAGES,
             1,
         )?;
-        self.query.kernels.insert((config, multi), kernel);
+        self.query.kernels.insert((config, multi, kinds), kernel);
         Ok(())
     }
 
@@ -67,7 +80,8 @@ impl OclBackend {
         queries: &[QueryIn],
     ) -> Result<QueryBatch, BackendError> {
         let n = queries.len();
-        self.prepare_query(kernel)?;
+        let kinds = QueryKinds::of(queries);
+        self.prepare_query(kernel, kinds)?;
         if self.query.frame.is_none() {
             let words = std::mem::size_of::<FrameUniform>() / 4;
             self.query.frame = Some(self.buffer(words, "the query frame uniform")?);
@@ -96,7 +110,7 @@ impl OclBackend {
             "the query results (poison)",
         )?;
         let world = self.world.as_ref().expect("checked above");
-        let k = &self.query.kernels[&(kernel, self.world_variant())];
+        let k = &self.query.kernels[&(kernel, self.world_variant(), kinds)];
         let set = |i: u32, b: &Buffer<u32>| {
             k.set_arg(i, b)
                 .map_err(|e| dev_err(&format!("query kernel argument {i}"), e))

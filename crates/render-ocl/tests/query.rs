@@ -49,7 +49,12 @@ fn query_cl_mirrors_its_twins() {
         return;
     };
     for precision in terrain_core::Precision::ALL {
-        b.prepare_query(terrain_core::KernelConfig::Generic { precision })
-            .unwrap_or_else(|e| panic!("{precision:?}: {e}"));
+        for kinds in [
+            terrain_core::query::QueryKinds::Mixed,
+            terrain_core::query::QueryKinds::Spheres,
+        ] {
+            b.prepare_query(terrain_core::KernelConfig::Generic { precision }, kinds)
+                .unwrap_or_else(|e| panic!("{precision:?} {kinds:?}: {e}"));
+        }
     }
 }

@@ -17,7 +17,7 @@ use terrain_core::packed::WorldVariant;
 use terrain_core::backend::BackendError;
 use terrain_core::layout::{FrameUniform, QueryIn, QueryOut, QueryParams, QUERY_GROUP};
 use terrain_core::packed::MAX_SAMPLE_PAGES;
-use terrain_core::query::{QueryBatch, QUERY_POISON};
+use terrain_core::query::{QueryBatch, QueryKinds, QUERY_POISON};
 use terrain_core::KernelConfig;
 
 use crate::backend::{device_error, push_error_scopes, Timer, WgpuBackend};
@@ -39,7 +39,7 @@ pub(crate) struct QueryState {
     /// The entries of `layout`.
     bindings: Vec<u32>,
     pipeline_layout: wgpu::PipelineLayout,
-    pipelines: HashMap<(KernelConfig, WorldVariant), wgpu::ComputePipeline>,
+    pipelines: HashMap<(KernelConfig, WorldVariant, QueryKinds), wgpu::ComputePipeline>,
     uniform: wgpu::Buffer,
     params: wgpu::Buffer,
     buffers: Option<QueryBuffers>,
@@ -121,19 +121,24 @@ impl QueryState {
 }
 
 impl WgpuBackend {
-    /// Compiles (or finds) the query pipeline of `kernel` for the uploaded world's paging.
-    pub fn prepare_query(&mut self, kernel: KernelConfig) -> Result<(), BackendError> {
+    /// Compiles (or finds) the query pipeline of `kernel` for the uploaded world's paging and a
+    /// batch of `kinds`.
+    pub fn prepare_query(
+        &mut self,
+        kernel: KernelConfig,
+        kinds: QueryKinds,
+    ) -> Result<(), BackendError> {
         if self.query.is_none() {
             self.query = Some(QueryState::new(self));
         }
         let multi = self.world_variant();
         let state = self.query.as_ref().expect("made above");
-        if state.pipelines.contains_key(&(kernel, multi)) {
+        if state.pipelines.contains_key(&(kernel, multi, kinds)) {
             return Ok(());
         }
-        let label = format!("query-{}{}", kernel.label(), multi.label());
-        let composed =
-            shaders::query_source_paged(&kernel, multi).map_err(crate::backend::build_error)?;
+        let label = format!("query-{}{}{}", kernel.label(), multi.label(), kinds.label());
+        let composed = shaders::query_source_paged(&kernel, multi, kinds)
+            .map_err(crate::backend::build_error)?;
         let pipeline = self.build_pipeline(
             &label,
             composed.text,
@@ -145,7 +150,7 @@ impl WgpuBackend {
             .as_mut()
             .expect("made above")
             .pipelines
-            .insert((kernel, multi), pipeline);
+            .insert((kernel, multi, kinds), pipeline);
         Ok(())
     }
 
@@ -178,7 +183,8 @@ impl WgpuBackend {
                 n as u64 * RESULT_BYTES
             )));
         }
-        self.prepare_query(kernel)?;
+        let kinds = QueryKinds::of(queries);
+        self.prepare_query(kernel, kinds)?;
         let multi = self.world_variant();
         let device = self.device().clone();
         let queue = self.queue().clone();
@@ -281,7 +287,7 @@ impl WgpuBackend {
                 label: Some("query"),
                 timestamp_writes: state.timer.as_ref().map(|t| t.writes()),
             });
-            pass.set_pipeline(&state.pipelines[&(kernel, multi)]);
+            pass.set_pipeline(&state.pipelines[&(kernel, multi, kinds)]);
             pass.set_bind_group(0, &bind_group, &[]);
             pass.dispatch_workgroups(groups, 1, 1);
         }

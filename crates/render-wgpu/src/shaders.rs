@@ -12,6 +12,7 @@
 use std::path::{Path, PathBuf};
 
 use terrain_core::packed::WorldVariant;
+use terrain_core::query::QueryKinds;
 use terrain_core::KernelConfig;
 
 use crate::preprocess::{preprocess, Composed, PreprocessError};
@@ -250,20 +251,22 @@ pub fn kernel_source_variant(
     Ok(composed)
 }
 
-/// The query module of `config` for the uploaded world's variant (`MULTI_PAGE`, `SPARSE`): the
+/// The query module of `config` for the uploaded world's variant (`MULTI_PAGE`, `SPARSE`) and a
+/// batch of `kinds` (`QUERY_SPHERES_ONLY` for sphere casts alone): the
 /// render kernel's files (its bindings and functions; its `render` entry point is not used), then
 /// `query.wgsl`, composed and validated.
 pub fn query_source_paged(
     config: &KernelConfig,
     world: WorldVariant,
+    kinds: QueryKinds,
 ) -> Result<Composed, ShaderError> {
     let mut defines = config.defines();
-    for d in world.defines() {
+    for d in world.defines().into_iter().chain(kinds.define()) {
         defines.push((d.into(), "1".into()));
     }
     let mut files: Vec<(&str, &str)> = KERNEL_FILES.to_vec();
     files.push(("query.wgsl", QUERY_WGSL));
-    let label = format!("query-{}", config.label());
+    let label = format!("query-{}{}", config.label(), kinds.label());
     let composed = preprocess(&files, &defines).map_err(|source| ShaderError::Preprocess {
         kernel: label.clone(),
         source,

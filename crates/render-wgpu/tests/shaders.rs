@@ -901,8 +901,18 @@ fn query_module_validates() {
                 sparse,
                 cr_divide: multi_page,
             };
-            let c = shaders::query_source_paged(&cfg, world).unwrap_or_else(|e| panic!("{e}"));
-            assert!(c.text.contains("fn query("));
+            for kinds in [
+                terrain_core::query::QueryKinds::Mixed,
+                terrain_core::query::QueryKinds::Spheres,
+            ] {
+                let c = shaders::query_source_paged(&cfg, world, kinds)
+                    .unwrap_or_else(|e| panic!("{kinds:?}: {e}"));
+                assert!(c.text.contains("fn query("));
+                // A batch of sphere casts alone leaves the ray path out of `query_one`.
+                use terrain_core::query::QueryKinds as K;
+                assert!(c.text.contains("return sphere_cast(q);"));
+                assert_eq!(c.text.contains("return ray_query(q);"), kinds != K::Spheres);
+            }
         }
     }
     let q = render_wgpu::shaders::QUERY_WGSL;

@@ -354,6 +354,8 @@ impl KernelConfig {
     /// hit distance per pixel instead of the 32-byte `PixelOut` that tests and tools read.
     /// `TRACE_NOINLINE` neither: a measurement build option of the OpenCL twin (one called copy of
     /// the traversal instead of one inlined per call site; `ISOTERRA_OCL_OPTIONS=-DTRACE_NOINLINE`).
+    /// `QUERY_SPHERES_ONLY` neither: the query kernel of a batch of sphere casts alone
+    /// (`query::QueryKinds`).
     pub fn known_defines() -> Vec<&'static str> {
         let mut v = vec![
             "PRECISION",
@@ -365,6 +367,7 @@ impl KernelConfig {
             "CR_DIVIDE",
             "DISPLAY",
             "TRACE_NOINLINE",
+            "QUERY_SPHERES_ONLY",
         ];
         v.extend(Feature::ALL.iter().map(|f| f.define()));
         v

@@ -23,6 +23,48 @@ pub struct QueryBatch {
     pub gpu_ms: Option<f64>,
 }
 
+/// Which kinds of query a batch holds, as far as the kernel is specialised to them: a batch of
+/// sphere casts alone runs a kernel built without the ray path (`QUERY_SPHERES_ONLY`), as a
+/// scene's kernel is without the features it does not use — the same answers, and the traversal a
+/// ray query inlines no longer sets the register budget of the casts (H100, 100 000 casts: wgpu
+/// 2.43 → 2.17 ms, OpenCL 1.50 → 1.44). Rays alone keep the mixed kernel: built without the
+/// sphere path, wgpu's rays ran 22 % slower on the same card (0.386 → 0.473 ms any-hit), OpenCL's
+/// 7 % faster (docs/BENCHMARKS.md, session 3 of 2026-12-25).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum QueryKinds {
+    /// Any mix (rays alone, or an empty batch, too): both paths.
+    Mixed,
+    /// Sphere casts only.
+    Spheres,
+}
+
+impl QueryKinds {
+    /// The kernel kinds of `queries` (checked ones: every kind is known).
+    pub fn of(queries: &[QueryIn]) -> QueryKinds {
+        if !queries.is_empty() && queries.iter().all(|q| q.kind == QUERY_SPHERE) {
+            QueryKinds::Spheres
+        } else {
+            QueryKinds::Mixed
+        }
+    }
+
+    /// The define the kernel is built with, if any.
+    pub fn define(self) -> Option<&'static str> {
+        match self {
+            QueryKinds::Mixed => None,
+            QueryKinds::Spheres => Some("QUERY_SPHERES_ONLY"),
+        }
+    }
+
+    /// A suffix for kernel labels: empty or `-spheres`.
+    pub fn label(self) -> &'static str {
+        match self {
+            QueryKinds::Mixed => "",
+            QueryKinds::Spheres => "-spheres",
+        }
+    }
+}
+
 /// Poison for query output buffers: every word `0xFFFF_FFFF` (`t` is then a NaN, `hit` no code).
 pub const QUERY_POISON: u32 = 0xFFFF_FFFF;
 
@@ -635,6 +677,20 @@ pub fn run_property_case(
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn query_kinds_name_the_batch() {
+        let ray = QueryIn::ray([0.0; 3], [0.0, -1.0, 0.0], 4.0, false);
+        let any = QueryIn::ray([0.0; 3], [0.0, -1.0, 0.0], 4.0, true);
+        let ball = QueryIn::sphere([0.0; 3], 1.0, [1.0, 0.0, 0.0]);
+        assert_eq!(QueryKinds::of(&[ray, any]), QueryKinds::Mixed);
+        assert_eq!(QueryKinds::of(&[ball, ball]), QueryKinds::Spheres);
+        assert_eq!(QueryKinds::of(&[ray, ball]), QueryKinds::Mixed);
+        assert_eq!(QueryKinds::of(&[]), QueryKinds::Mixed);
+        assert_eq!(QueryKinds::Spheres.define(), Some("QUERY_SPHERES_ONLY"));
+        assert_eq!(QueryKinds::Mixed.define(), None);
+    }
+
     use super::*;
 
     #[test]
