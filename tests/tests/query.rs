@@ -32,6 +32,16 @@ const GPU_VS_CPU: QueryTolerance = QueryTolerance {
     max_normal: 1e-3,
 };
 
+/// `d` (of `n` queries) within the GPU tolerance, and on a device with IEEE division and sqrt
+/// bit for bit (nothing is left for the tolerance there).
+fn agree(b: &dyn GpuBackend, d: &QueryDiff, n: usize, label: &str) {
+    d.check(&GPU_VS_CPU)
+        .unwrap_or_else(|e| panic!("{label}: {e}\n{d:?}"));
+    if b.ieee_divide_sqrt() {
+        assert_eq!(d.identical, n, "{label}: not bit-equal on this device");
+    }
+}
+
 fn check_batch(
     b: &mut dyn GpuBackend,
     world: &World,
@@ -48,16 +58,7 @@ fn check_batch(
     let want = with_reference_view_as(world, storage, |v| query_batch(&f, v, &queries)).unwrap();
     let d = compare_queries(&queries, &want, &got.results);
     eprintln!("{label}: {d:?}");
-    d.check(&GPU_VS_CPU)
-        .unwrap_or_else(|e| panic!("{label}: {e}\n{d:?}"));
-    // On a device with IEEE division and sqrt nothing is left for the tolerance: bit for bit.
-    if b.ieee_divide_sqrt() {
-        assert_eq!(
-            d.identical,
-            queries.len(),
-            "{label}: not bit-equal on this device"
-        );
-    }
+    agree(b, &d, queries.len(), label);
     // The batch exercises every outcome.
     for code in [QUERY_MISS, QUERY_HIT, QUERY_STARTED_INSIDE] {
         let n = want.iter().filter(|o| o.hit == code).count();
@@ -81,15 +82,12 @@ fn check_batch(
         );
         let got = b.query(&f, k, &part).unwrap_or_else(|e| panic!("{e}"));
         let d = compare_queries(&part, &part_want, &got.results);
-        d.check(&GPU_VS_CPU)
-            .unwrap_or_else(|e| panic!("{label}: one kind (spheres: {spheres}): {e}\n{d:?}"));
-        if b.ieee_divide_sqrt() {
-            assert_eq!(
-                d.identical,
-                part.len(),
-                "{label}: one kind (spheres: {spheres})"
-            );
-        }
+        agree(
+            b,
+            &d,
+            part.len(),
+            &format!("{label}, one kind (spheres: {spheres})"),
+        );
     }
     // A smaller batch after a larger one reuses the buffers: exactly its own results come back.
     let few = &queries[1000..1007];
