@@ -362,7 +362,8 @@ QueryOut sphere_cast(__constant FrameUniform* f, const SceneView* view, QueryIn 
         } else if (hi < 0.0f) {
             if (overlaps) {
                 hi = s;
-                if (b == QUERY_BISECT_STEPS) {
+                // Without bisection steps the contact is this march position.
+                if (QUERY_BISECT_STEPS == 0u) {
                     break;
                 }
             } else {

@@ -354,7 +354,8 @@ fn sphere_cast(q: QueryIn) -> QueryOut {
         } else if (hi < 0.0f) {
             if (overlaps) {
                 hi = s;
-                if (b == QUERY_BISECT_STEPS) {
+                // Without bisection steps the contact is this march position.
+                if (QUERY_BISECT_STEPS == 0u) {
                     break;
                 }
             } else {

@@ -237,7 +237,8 @@ pub fn markdown(rows: &[QueryRow], controller: &[ControllerRow]) -> String {
          `rays-down`: first-hit rays from the top of the world; `rays-any`: any-hit rays of 64 voxels\n\
          in random directions from 2 voxels above the ground; `sphere-casts`: balls of radius 1 resting\n\
          on the ground moved by up to 500 voxels/s over a 60 Hz step (target: 100 000 in ≤ 1 ms on the\n\
-         H100); `sphere-casts-sorted`: the same casts in Morton order of their starts. Kernel time from the device's clock; wall: upload, dispatch and read-back of the results.\n\
+         H100); `sphere-casts-sorted`: the same casts in Morton order of their starts. Kernel time\n\
+         from the device's clock; wall: upload, dispatch and read-back of the results.\n\
          Steps: traversal steps per ray, overlap tests per sphere cast.\n\n\
          | backend | batch | N | kernel ms | wall ms | M queries/s | steps | hit | started inside |\n|---|---|---|---|---|---|---|---|---|"
     );

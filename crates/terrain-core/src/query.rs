@@ -677,6 +677,7 @@ pub fn run_property_case(
 
 #[cfg(test)]
 mod tests {
+    use super::*;
 
     #[test]
     fn query_kinds_name_the_batch() {
@@ -690,8 +691,6 @@ mod tests {
         assert_eq!(QueryKinds::Spheres.define(), Some("QUERY_SPHERES_ONLY"));
         assert_eq!(QueryKinds::Mixed.define(), None);
     }
-
-    use super::*;
 
     #[test]
     fn malformed_queries_are_refused() {

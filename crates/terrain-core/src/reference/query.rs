@@ -454,7 +454,8 @@ pub fn sphere_cast(f: &FrameUniform, view: &SceneView, q: &QueryIn) -> QueryOut 
         } else if hi < 0.0 {
             if overlaps {
                 hi = s;
-                if b == QUERY_BISECT_STEPS {
+                // Without bisection steps the contact is this march position.
+                if QUERY_BISECT_STEPS == 0 {
                     break;
                 }
             } else {
