@@ -1,7 +1,8 @@
 // The terrain generator: integer hashes (the renderer's bump map uses them) and GPU chunk generation.
 //
 // Twin of crates/terrain-core/src/reference/generate.rs (`hash_u32`, `hash3`, `grad3`, `fade`, `lerp`,
-// `CellCache`, `cached_noise`, `rotate`, `density_run` as `density_word`) and of the sample packing of crates/terrain-core/src/world.rs
+// `CellCache`, `cached_noise`, `rotate`, `saturation`, `saturated_density`, `bedrock_term`, `cave_bound`,
+// `amplitude_total`, `density_run` as `density_word`) and of the sample packing of crates/terrain-core/src/world.rs
 // (`encode`, `decode`, `quantize`, `store_sample`), same names and the same float operations in the same
 // order, no contraction (pragma below), so the result is bit-exact with the CPU.
 //
@@ -130,9 +131,70 @@ float octave_term(GenOctave o, uint shift, uint seed, int3 p, CellCache* cache) 
     return o.amplitude * cached_noise(rotate_lattice(p, o.rotation), shift, seed, cache);
 }
 
-// The caves, the bedrock and the clamp of one sample after its octaves (reference `density_run`).
-float density_finish(__global const GenUniform* params, float raw0, int3 p, uint seed, CellCache* cache) {
+// Reference `saturation`: whether a sample's density is decided before its remaining terms (`raw`
+// the sum so far, `fixed` the bedrock still to come, `rest` a bound on the others): 2 (exactly
+// 1.0 whatever they add), 1 (exactly 0.0), 0 (not decided).
+uint saturation(float raw, float fixed, float rest) {
+    float known = raw + fixed;
+    float slack = SATURATION_MARGIN + (fabs(known) + rest) * (1.0f / 65536.0f);
+    if (known - rest >= 1.0f + slack) {
+        return 2u;
+    }
+    if (known + rest <= -1.0f - slack) {
+        return 1u;
+    }
+    return 0u;
+}
+
+float saturated_density(uint sat) {
+    return sat == 2u ? 1.0f : 0.0f;
+}
+
+float bedrock_term(__global const GenUniform* params, float y) {
+    return fmax(params->bedrock_level - y, 0.0f) * params->bedrock_slope;
+}
+
+float cave_bound(__global const GenUniform* params, float y) {
+    return y < params->cave_ceiling ? fabs(params->cave_depth) : 0.0f;
+}
+
+// The octaves' summed amplitude magnitudes (reference `amplitude_total`).
+float amplitude_total(__global const GenUniform* params) {
+    float total = 0.0f;
+    uint count = min(params->octave_count, MAX_OCTAVES);
+    for (uint i = 0u; i < count; i++) {
+        total += fabs(params->octaves[i].amplitude);
+    }
+    return total;
+}
+
+// One octave of one sample (reference `density_run`'s octave loop body): an undecided sample
+// (`*st` 0) is tested against `rest` (the remaining octaves' bound) and, still undecided, gets the
+// octave's term.
+float octave_step(__global const GenUniform* params, GenOctave o, uint shift, uint seed, int3 p,
+                  float raw, float rest, uint* st, CellCache* cache) {
+    if (*st != 0u) {
+        return raw;
+    }
     float y = (float)p.y;
+    *st = saturation(raw, bedrock_term(params, y), rest + cave_bound(params, y));
+    if (*st != 0u) {
+        return raw;
+    }
+    return raw + octave_term(o, shift, seed, p, cache);
+}
+
+// The caves, the bedrock and the clamp of one sample after its octaves (reference `density_run`),
+// or its saturated value when it is decided (`st`, or the test against the caves' bound).
+float density_finish(__global const GenUniform* params, float raw0, uint st, int3 p, uint seed,
+                     CellCache* cache) {
+    float y = (float)p.y;
+    if (st == 0u) {
+        st = saturation(raw0, bedrock_term(params, y), cave_bound(params, y));
+    }
+    if (st != 0u) {
+        return saturated_density(st);
+    }
     float raw = raw0;
     if (y < params->cave_ceiling) {
         float c = cached_noise(rotate_lattice(p, 2u), params->cave_shift + 3u, seed, cache);
@@ -141,13 +203,14 @@ float density_finish(__global const GenUniform* params, float raw0, int3 p, uint
         float fade_in = fmin((params->cave_ceiling - y) * 0.125f, 1.0f);
         raw -= params->cave_depth * fmin(t, 1.0f) * fade_in;
     }
-    raw += fmax(params->bedrock_level - y, 0.0f) * params->bedrock_slope;
+    raw += bedrock_term(params, y);
     return clamp_f32(0.5f + 0.5f * raw, 0.0f, 1.0f);
 }
 
 // The densities of a word's samples p[0..n) (n, the word's sample count 1, 2 or 4; the others are
 // left 0), in [0, 1]; the seed is (seed as u32, seed >> 32). Reference `density_run`: octave by
-// octave, each through one cell cache, each sample's terms summed in `density`'s order.
+// octave, each through one cell cache, each sample's terms summed in `density`'s order, each
+// sample's saturation tested before every octave and before the caves.
 float4 density_word(__global const GenUniform* params, uint seed_lo, uint seed_hi, int3 p0, int3 p1,
                     int3 p2, int3 p3, uint n) {
     uint s0 = seed_lo ^ hash_u32(seed_hi);
@@ -155,34 +218,42 @@ float4 density_word(__global const GenUniform* params, uint seed_lo, uint seed_h
                           (params->ground_level - (float)p1.y) * params->height_slope,
                           (params->ground_level - (float)p2.y) * params->height_slope,
                           (params->ground_level - (float)p3.y) * params->height_slope);
+    uint st0 = 0u;
+    uint st1 = 0u;
+    uint st2 = 0u;
+    uint st3 = 0u;
+    float total = amplitude_total(params);
+    float done = 0.0f;
     uint count = min(params->octave_count, MAX_OCTAVES);
     for (uint i = 0u; i < count; i++) {
         GenOctave o = params->octaves[i];
         uint extra = o.rotation == 1u ? 2u : (o.rotation == 2u ? 3u : 0u);
         uint shift = o.shift + extra;
         uint seed = hash_u32(s0 ^ (i + 1u));
+        float rest = NOISE_BOUND * (total - done);
         CellCache cache;
         cache.have = false;
-        raw.x += octave_term(o, shift, seed, p0, &cache);
+        raw.x = octave_step(params, o, shift, seed, p0, raw.x, rest, &st0, &cache);
         if (n > 1u) {
-            raw.y += octave_term(o, shift, seed, p1, &cache);
+            raw.y = octave_step(params, o, shift, seed, p1, raw.y, rest, &st1, &cache);
         }
         if (n > 2u) {
-            raw.z += octave_term(o, shift, seed, p2, &cache);
-            raw.w += octave_term(o, shift, seed, p3, &cache);
+            raw.z = octave_step(params, o, shift, seed, p2, raw.z, rest, &st2, &cache);
+            raw.w = octave_step(params, o, shift, seed, p3, raw.w, rest, &st3, &cache);
         }
+        done += fabs(o.amplitude);
     }
     uint seed = hash_u32(s0 ^ 0xCAFEu);
     CellCache cache;
     cache.have = false;
     float4 out = (float4)(0.0f);
-    out.x = density_finish(params, raw.x, p0, seed, &cache);
+    out.x = density_finish(params, raw.x, st0, p0, seed, &cache);
     if (n > 1u) {
-        out.y = density_finish(params, raw.y, p1, seed, &cache);
+        out.y = density_finish(params, raw.y, st1, p1, seed, &cache);
     }
     if (n > 2u) {
-        out.z = density_finish(params, raw.z, p2, seed, &cache);
-        out.w = density_finish(params, raw.w, p3, seed, &cache);
+        out.z = density_finish(params, raw.z, st2, p2, seed, &cache);
+        out.w = density_finish(params, raw.w, st3, p3, seed, &cache);
     }
     return out;
 }
@@ -273,10 +344,22 @@ uint per_word(uint precision) {
     return precision == PRECISION_U8 ? 4u : (precision == PRECISION_F32 ? 1u : 2u);
 }
 
-// World sample of index i of a chunk of s³ samples at `origin`, x fastest (wrapping as in Rust).
-int3 sample_at(int3 origin, uint i, uint s) {
-    int3 rel = (int3)((int)(i % s), (int)((i / s) % s), (int)(i / (s * s)));
-    return as_int3(as_uint3(origin) + as_uint3(rel));
+// Sample index i of a chunk of s³ samples as (x, y, z), x fastest.
+int3 sample_rel(uint i, uint s) {
+    return (int3)((int)(i % s), (int)((i / s) % s), (int)(i / (s * s)));
+}
+
+// The sample after `r` (chunk-relative, x fastest) without dividing: x steps, wrapping into y,
+// then z.
+int3 next_rel(int3 r, uint s) {
+    int e = (int)s;
+    if (r.x + 1 < e) {
+        return (int3)(r.x + 1, r.y, r.z);
+    }
+    if (r.y + 1 < e) {
+        return (int3)(0, r.y + 1, r.z);
+    }
+    return (int3)(0, 0, r.z + 1);
 }
 
 // One work-item per packed output word (global id 0; global id 1 = chunk of the batch): it computes
@@ -302,10 +385,15 @@ __kernel void generate_chunk(__global const GenUniform* params, __global const i
     // The word's samples (those past the chunk's last repeat it: computed, never stored).
     uint i0 = word * per;
     uint last = total - 1u;
-    int3 p0 = sample_at(origin, i0, s);
-    int3 p1 = sample_at(origin, min(i0 + 1u, last), s);
-    int3 p2 = sample_at(origin, min(i0 + 2u, last), s);
-    int3 p3 = sample_at(origin, min(i0 + 3u, last), s);
+    // One division for the word: its other samples step from the first (`next_rel`).
+    int3 r0 = sample_rel(i0, s);
+    int3 r1 = i0 + 1u <= last ? next_rel(r0, s) : r0;
+    int3 r2 = i0 + 2u <= last ? next_rel(r1, s) : r1;
+    int3 r3 = i0 + 3u <= last ? next_rel(r2, s) : r2;
+    int3 p0 = as_int3(as_uint3(origin) + as_uint3(r0));
+    int3 p1 = as_int3(as_uint3(origin) + as_uint3(r1));
+    int3 p2 = as_int3(as_uint3(origin) + as_uint3(r2));
+    int3 p3 = as_int3(as_uint3(origin) + as_uint3(r3));
     float4 d = density_word(params, seed_lo, seed_hi, p0, p1, p2, p3, per);
     float dj[4] = {d.x, d.y, d.z, d.w};
     uint packed = 0u;

@@ -76,6 +76,8 @@
 #define EDIT_GROUP 64u
 #define MAX_OCTAVES 8u
 #define GENERATE_GROUP 64u
+#define NOISE_BOUND 1.0625f
+#define SATURATION_MARGIN 0.015625f
 #define BRUSH_REMOVE 0u
 #define BRUSH_ADD 1u
 #define BRUSH_SMOOTH 2u

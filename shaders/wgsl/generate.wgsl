@@ -1,7 +1,8 @@
 // GPU chunk generation: the procedural density of every sample of a chunk, packed at the world's precision.
 //
 // Twin of crates/terrain-core/src/reference/generate.rs (`hash_u32`, `hash3`, `grad3`, `fade`, `lerp`,
-// `CellCache`, `cached_noise`, `rotate`, `density_run` as `density_word`) and of the sample packing of crates/terrain-core/src/world.rs
+// `CellCache`, `cached_noise`, `rotate`, `saturation`, `saturated_density`, `bedrock_term`, `cave_bound`,
+// `amplitude_total`, `density_run` as `density_word`) and of the sample packing of crates/terrain-core/src/world.rs
 // (`encode`, `decode`, `quantize`, `store_sample`), same names, same float operations in the same order.
 // A module of its own (not one of the render kernel's KERNEL_FILES), composed after the generated header
 // shared.wgsl; the host is crates/render-wgpu/src/compute.rs. edit.wgsl is composed after it and reuses its
@@ -159,9 +160,69 @@ fn octave_term(o: GenOctave, shift: u32, seed: u32, p: vec3<i32>, cache: ptr<fun
     return exact(o.amplitude * cached_noise(rotate(p, o.rotation), shift, seed, cache));
 }
 
-// The caves, the bedrock and the clamp of one sample after its octaves (reference `density_run`).
-fn density_finish(raw0: f32, p: vec3<i32>, seed: u32, cache: ptr<function, CellCache>) -> f32 {
+// Reference `saturation`: whether a sample's density is decided before its remaining terms (`raw`
+// the sum so far, `fixed` the bedrock still to come, `rest` a bound on the others): 2 (exactly
+// 1.0 whatever they add), 1 (exactly 0.0), 0 (not decided).
+fn saturation(raw: f32, fixed: f32, rest: f32) -> u32 {
+    let known = raw + fixed;
+    let slack = SATURATION_MARGIN + exact((abs(known) + rest) * (1.0 / 65536.0));
+    if (known - rest >= 1.0 + slack) {
+        return 2u;
+    }
+    if (known + rest <= -1.0 - slack) {
+        return 1u;
+    }
+    return 0u;
+}
+
+fn saturated_density(sat: u32) -> f32 {
+    return select(0.0, 1.0, sat == 2u);
+}
+
+fn bedrock_term(y: f32) -> f32 {
+    return exact(max(params.bedrock_level - y, 0.0) * params.bedrock_slope);
+}
+
+fn cave_bound(y: f32) -> f32 {
+    return select(0.0, abs(params.cave_depth), y < params.cave_ceiling);
+}
+
+// The octaves' summed amplitude magnitudes (reference `amplitude_total`).
+fn amplitude_total() -> f32 {
+    var total = 0.0;
+    let count = min(params.octave_count, MAX_OCTAVES);
+    for (var i = 0u; i < count; i++) {
+        total += abs(params.octaves[i].amplitude);
+    }
+    return total;
+}
+
+// One octave of one sample (reference `density_run`'s octave loop body): an undecided sample
+// (`*st` 0) is tested against `rest` (the remaining octaves' bound) and, still undecided, gets the
+// octave's term.
+fn octave_step(o: GenOctave, shift: u32, seed: u32, p: vec3<i32>, raw: f32, rest: f32, st: ptr<function, u32>, cache: ptr<function, CellCache>) -> f32 {
+    if (*st != 0u) {
+        return raw;
+    }
     let y = f32(p.y);
+    *st = saturation(raw, bedrock_term(y), rest + cave_bound(y));
+    if (*st != 0u) {
+        return raw;
+    }
+    return raw + octave_term(o, shift, seed, p, cache);
+}
+
+// The caves, the bedrock and the clamp of one sample after its octaves (reference `density_run`),
+// or its saturated value when it is decided (`st0`, or the test against the caves' bound).
+fn density_finish(raw0: f32, st0: u32, p: vec3<i32>, seed: u32, cache: ptr<function, CellCache>) -> f32 {
+    let y = f32(p.y);
+    var st = st0;
+    if (st == 0u) {
+        st = saturation(raw0, bedrock_term(y), cave_bound(y));
+    }
+    if (st != 0u) {
+        return saturated_density(st);
+    }
     var raw = raw0;
     if (y < params.cave_ceiling) {
         let c = cached_noise(rotate(p, 2u), params.cave_shift + 3u, seed, cache);
@@ -169,14 +230,15 @@ fn density_finish(raw0: f32, p: vec3<i32>, seed: u32, cache: ptr<function, CellC
         let fade_in = min((params.cave_ceiling - y) * 0.125, 1.0);
         raw -= exact(params.cave_depth * min(t, 1.0) * fade_in);
     }
-    raw += exact(max(params.bedrock_level - y, 0.0) * params.bedrock_slope);
+    raw += bedrock_term(y);
     // 0.5 * raw is exact, so fusing it with the addition changes nothing.
     return clamp(0.5 + 0.5 * raw, 0.0, 1.0);
 }
 
 // The densities of a word's samples p0..p3 (n, the word's sample count 1, 2 or 4, of them; the
 // others are left 0), in [0, 1]; the seed is (seed as u32, seed >> 32). Reference `density_run`: octave by
-// octave, each through one cell cache, each sample's terms summed in `density`'s order.
+// octave, each through one cell cache, each sample's terms summed in `density`'s order, each
+// sample's saturation tested before every octave and before the caves.
 fn density_word(seed_lo: u32, seed_hi: u32, p0: vec3<i32>, p1: vec3<i32>, p2: vec3<i32>, p3: vec3<i32>, n: u32) -> vec4<f32> {
     let s0 = seed_lo ^ hash_u32(seed_hi);
     let y = vec4<f32>(f32(p0.y), f32(p1.y), f32(p2.y), f32(p3.y));
@@ -186,6 +248,12 @@ fn density_word(seed_lo: u32, seed_hi: u32, p0: vec3<i32>, p1: vec3<i32>, p2: ve
         exact((params.ground_level - y.z) * params.height_slope),
         exact((params.ground_level - y.w) * params.height_slope),
     );
+    var st0 = 0u;
+    var st1 = 0u;
+    var st2 = 0u;
+    var st3 = 0u;
+    let total = amplitude_total();
+    var done = 0.0;
     let count = min(params.octave_count, MAX_OCTAVES);
     for (var i = 0u; i < count; i++) {
         let o = params.octaves[i];
@@ -197,28 +265,30 @@ fn density_word(seed_lo: u32, seed_hi: u32, p0: vec3<i32>, p1: vec3<i32>, p2: ve
         }
         let shift = o.shift + extra;
         let seed = hash_u32(s0 ^ (i + 1u));
+        let rest = exact(NOISE_BOUND * (total - done));
         var cache: CellCache;
         cache.have = false;
-        raw.x += octave_term(o, shift, seed, p0, &cache);
+        raw.x = octave_step(o, shift, seed, p0, raw.x, rest, &st0, &cache);
         if (n > 1u) {
-            raw.y += octave_term(o, shift, seed, p1, &cache);
+            raw.y = octave_step(o, shift, seed, p1, raw.y, rest, &st1, &cache);
         }
         if (n > 2u) {
-            raw.z += octave_term(o, shift, seed, p2, &cache);
-            raw.w += octave_term(o, shift, seed, p3, &cache);
+            raw.z = octave_step(o, shift, seed, p2, raw.z, rest, &st2, &cache);
+            raw.w = octave_step(o, shift, seed, p3, raw.w, rest, &st3, &cache);
         }
+        done += abs(o.amplitude);
     }
     let seed = hash_u32(s0 ^ 0xCAFEu);
     var cache: CellCache;
     cache.have = false;
     var out = vec4<f32>(0.0);
-    out.x = density_finish(raw.x, p0, seed, &cache);
+    out.x = density_finish(raw.x, st0, p0, seed, &cache);
     if (n > 1u) {
-        out.y = density_finish(raw.y, p1, seed, &cache);
+        out.y = density_finish(raw.y, st1, p1, seed, &cache);
     }
     if (n > 2u) {
-        out.z = density_finish(raw.z, p2, seed, &cache);
-        out.w = density_finish(raw.w, p3, seed, &cache);
+        out.z = density_finish(raw.z, st2, p2, seed, &cache);
+        out.w = density_finish(raw.w, st3, p3, seed, &cache);
     }
     return out;
 }
@@ -332,6 +402,19 @@ fn sample_rel(i: u32, s: u32) -> vec3<i32> {
     return vec3<i32>(vec3<u32>(i % s, (i / s) % s, i / (s * s)));
 }
 
+// `sample_rel(i + 1, s)` from `r = sample_rel(i, s)` without dividing: x steps, wrapping into y,
+// then z.
+fn next_rel(r: vec3<i32>, s: u32) -> vec3<i32> {
+    let e = i32(s);
+    if (r.x + 1 < e) {
+        return vec3<i32>(r.x + 1, r.y, r.z);
+    }
+    if (r.y + 1 < e) {
+        return vec3<i32>(0, r.y + 1, r.z);
+    }
+    return vec3<i32>(0, 0, r.z + 1);
+}
+
 // One invocation per packed output word: it computes the 1, 2 or 4 samples of that word (what
 // world::generate_chunk stores: `store_sample(encode(quantize(density)))`, sample (x, y, z) at index
 // x + s·(y + s·z)) and writes the word whole, so no two invocations share a word. Bits of the last
@@ -357,10 +440,15 @@ fn generate_chunk(
     // The word's samples (those past the chunk's last repeat it: computed, never stored).
     let i0 = word * per;
     let last = total - 1u;
-    let p0 = origin + sample_rel(i0, s);
-    let p1 = origin + sample_rel(min(i0 + 1u, last), s);
-    let p2 = origin + sample_rel(min(i0 + 2u, last), s);
-    let p3 = origin + sample_rel(min(i0 + 3u, last), s);
+    // One division for the word: its other samples step from the first (`next_rel`).
+    let r0 = sample_rel(i0, s);
+    let r1 = select(r0, next_rel(r0, s), i0 + 1u <= last);
+    let r2 = select(r1, next_rel(r1, s), i0 + 2u <= last);
+    let r3 = select(r2, next_rel(r2, s), i0 + 3u <= last);
+    let p0 = origin + r0;
+    let p1 = origin + r1;
+    let p2 = origin + r2;
+    let p3 = origin + r3;
     let d = density_word(params.seed_lo, params.seed_hi, p0, p1, p2, p3, per);
     var packed = 0u;
     for (var j = 0u; j < per; j++) {

@@ -300,6 +300,13 @@ shared_consts! {
     pub const MAX_OCTAVES: u32 = 8;
     /// Workgroup size of `generate_chunk` (one invocation per packed output word).
     pub const GENERATE_GROUP: u32 = 64;
+    /// A bound on `|gradient_noise|` (`reference::generate::saturation`): the noise is a convex
+    /// blend of corner dot products `g·(f − d)`, each at most the two largest `|f − d|`
+    /// components, whose blend peaks at 1.0364 in the cell; rounded up.
+    pub const NOISE_BOUND: f32 = 1.0625;
+    /// Absolute room for f32 rounding in the generator's saturation test (plus 2⁻¹⁶ of the
+    /// magnitudes involved).
+    pub const SATURATION_MARGIN: f32 = 0.015625;
 
     /// Brush kinds (`BrushUniform::kind`): pull towards `air` (never adds material).
     pub const BRUSH_REMOVE: u32 = 0;

@@ -158,16 +158,88 @@ pub fn density(params: &GeneratorParams, seed: u64, p: [i32; 3]) -> f32 {
     out[0]
 }
 
+// `NOISE_BOUND` (a bound on `|gradient_noise|`; `noise_bound_holds` checks it) and
+// `SATURATION_MARGIN` (room for f32 rounding: the sums still to come round by at most a few 2⁻²⁴
+// of their magnitude each, so [`saturation`] keeps `1/64` plus `2⁻¹⁶` of the magnitudes involved,
+// and any amplitude, however large, keeps the answer exact) are shared constants (`layout`).
+use crate::layout::{NOISE_BOUND, SATURATION_MARGIN};
+
+/// Whether a sample's density is already decided before its remaining terms: `raw` is the sum so
+/// far, `fixed` a term still to come whose value is known (the bedrock), `rest` a bound on the
+/// magnitude of all the others (the remaining octaves, [`NOISE_BOUND`] times their amplitudes,
+/// and the caves' depth). The final density is `clamp(0.5 + 0.5·raw_final, 0, 1)`, so a raw sum
+/// surely ≥ 1 gives exactly 1.0 and one surely ≤ −1 exactly 0.0 whatever the rest adds:
+/// returns 2 (1.0), 1 (0.0), or 0 (not decided).
+#[inline]
+pub fn saturation(raw: f32, fixed: f32, rest: f32) -> u32 {
+    let known = raw + fixed;
+    let slack = SATURATION_MARGIN + (known.abs() + rest) * (1.0 / 65536.0);
+    if known - rest >= 1.0 + slack {
+        2
+    } else if known + rest <= -1.0 - slack {
+        1
+    } else {
+        0
+    }
+}
+
+/// The density a [`saturation`] result stands for (0.0 for 1, 1.0 for 2).
+#[inline]
+pub fn saturated_density(sat: u32) -> f32 {
+    if sat == 2 {
+        1.0
+    } else {
+        0.0
+    }
+}
+
+/// The bedrock term of a sample at height `y` (added after the caves).
+#[inline]
+pub fn bedrock_term(params: &GeneratorParams, y: f32) -> f32 {
+    (params.bedrock_level - y).max(0.0) * params.bedrock_slope
+}
+
+/// The bound on the caves' term at height `y`: their depth below the ceiling, none above.
+#[inline]
+pub fn cave_bound(params: &GeneratorParams, y: f32) -> f32 {
+    if y < params.cave_ceiling {
+        params.cave_depth.abs()
+    } else {
+        0.0
+    }
+}
+
+/// [`NOISE_BOUND`] times the summed amplitude magnitudes of all octaves (`total`, the first
+/// return) — the bound on what the octaves from `i` on can add is `NOISE_BOUND · (total − done)`
+/// with `done` the magnitudes summed before `i`, computed as [`density_run`] does.
+#[inline]
+pub fn amplitude_total(params: &GeneratorParams) -> f32 {
+    let mut total = 0.0f32;
+    for o in params.octaves.iter() {
+        total += o.amplitude.abs();
+    }
+    total
+}
+
 /// The densities of the samples `ps` (a run: a row of a chunk on the CPU, a packed word's 1–4
 /// samples in the kernels), octave by octave through one [`CellCache`] each, into `out`: each
 /// sample's terms are summed in the same order whatever the run, so `out[j]` is
 /// `density(params, seed, ps[j])` bit for bit, at a fraction of the hashing.
+///
+/// **Saturation**: before each octave and before the caves, a sample whose remaining terms cannot
+/// move it off the clamp ([`saturation`]) takes its final value (exactly 0.0 or 1.0, what the full
+/// sum clamps to) and skips the rest — air high above the ground, rock deep below it. The bits
+/// are those of the full sum (`saturation_changes_nothing`).
 pub fn density_run(params: &GeneratorParams, seed: u64, ps: &[[i32; 3]], out: &mut [f32]) {
     let s0 = (seed as u32) ^ hash_u32((seed >> 32) as u32);
     let out = &mut out[..ps.len()];
+    // Per sample: 0 while undecided, else its `saturation`.
+    let mut sat = vec![0u32; ps.len()];
     for (o, p) in out.iter_mut().zip(ps) {
         *o = (params.ground_level - p[1] as f32) * params.height_slope;
     }
+    let total = amplitude_total(params);
+    let mut done = 0.0f32;
     for (i, oct) in params.octaves.iter().enumerate() {
         let extra = match oct.rotation {
             1 => 2,
@@ -175,16 +247,38 @@ pub fn density_run(params: &GeneratorParams, seed: u64, ps: &[[i32; 3]], out: &m
             _ => 0,
         };
         let octave_seed = hash_u32(s0 ^ (i as u32 + 1));
+        let rest_octaves = NOISE_BOUND * (total - done);
         let mut cache = CellCache::default();
-        for (o, p) in out.iter_mut().zip(ps) {
+        for ((o, p), st) in out.iter_mut().zip(ps).zip(sat.iter_mut()) {
+            if *st != 0 {
+                continue;
+            }
+            let y = p[1] as f32;
+            *st = saturation(
+                *o,
+                bedrock_term(params, y),
+                rest_octaves + cave_bound(params, y),
+            );
+            if *st != 0 {
+                continue;
+            }
             let q = rotate(*p, oct.rotation);
             *o += oct.amplitude * cached_noise(q, oct.shift + extra, octave_seed, &mut cache);
         }
+        done += oct.amplitude.abs();
     }
     let cave_seed = hash_u32(s0 ^ 0xCAFE);
     let mut cache = CellCache::default();
-    for (o, p) in out.iter_mut().zip(ps) {
+    for ((o, p), st) in out.iter_mut().zip(ps).zip(sat.iter()) {
         let y = p[1] as f32;
+        let mut st = *st;
+        if st == 0 {
+            st = saturation(*o, bedrock_term(params, y), cave_bound(params, y));
+        }
+        if st != 0 {
+            *o = saturated_density(st);
+            continue;
+        }
         let mut raw = *o;
         if y < params.cave_ceiling {
             let c = cached_noise(rotate(*p, 2), params.cave_shift + 3, cave_seed, &mut cache);
@@ -192,7 +286,7 @@ pub fn density_run(params: &GeneratorParams, seed: u64, ps: &[[i32; 3]], out: &m
             let fade_in = ((params.cave_ceiling - y) * 0.125).min(1.0);
             raw -= params.cave_depth * t.min(1.0) * fade_in;
         }
-        raw += (params.bedrock_level - y).max(0.0) * params.bedrock_slope;
+        raw += bedrock_term(params, y);
         *o = (0.5 + 0.5 * raw).clamp(0.0, 1.0);
     }
 }
@@ -278,6 +372,121 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// `NOISE_BOUND` bounds the noise: the blend's bound function on a 65³ grid of the cell
+    /// stays below 1.0364 + its spacing's worth, and the noise itself below 1.0364 + 1e-4 over
+    /// lattice fractions of every shift the default octaves use.
+    #[test]
+    fn noise_bound_holds() {
+        let n = 64;
+        let mut sup = 0.0f64;
+        let fadef = |t: f64| t * t * t * (t * (t * 6.0 - 15.0) + 10.0);
+        for i in 0..=n {
+            for j in 0..=n {
+                for k in 0..=n {
+                    let f = [i, j, k].map(|c| c as f64 / n as f64);
+                    let w = f.map(fadef);
+                    let mut b = 0.0;
+                    for d in CORNERS {
+                        let mut wt = 1.0;
+                        let mut v = [0.0f64; 3];
+                        for a in 0..3 {
+                            wt *= if d[a] == 1 { w[a] } else { 1.0 - w[a] };
+                            v[a] = (f[a] - d[a] as f64).abs();
+                        }
+                        v.sort_by(|x, y| y.total_cmp(x));
+                        b += wt * (v[0] + v[1]);
+                    }
+                    sup = sup.max(b);
+                }
+            }
+        }
+        assert!(sup > 1.03 && sup < 1.037, "{sup}");
+        assert!(sup + 0.02 < NOISE_BOUND as f64);
+        let mut hi = 0.0f32;
+        for i in 0..200_000i32 {
+            let p = [i.wrapping_mul(7919) % 4096, (i * 31) % 512 - 256, i / 3];
+            let shift = 3 + (i as u32 % 8);
+            hi = hi.max(gradient_noise(p, shift, i as u32).abs());
+        }
+        assert!(hi < 1.0365, "{hi}");
+    }
+
+    /// The generator without the saturation test (`density_run` before it), term for term.
+    fn density_full(params: &GeneratorParams, seed: u64, p: [i32; 3]) -> f32 {
+        let s0 = (seed as u32) ^ hash_u32((seed >> 32) as u32);
+        let mut raw = (params.ground_level - p[1] as f32) * params.height_slope;
+        for (i, oct) in params.octaves.iter().enumerate() {
+            let extra = match oct.rotation {
+                1 => 2,
+                2 => 3,
+                _ => 0,
+            };
+            let octave_seed = hash_u32(s0 ^ (i as u32 + 1));
+            raw += oct.amplitude
+                * gradient_noise(rotate(p, oct.rotation), oct.shift + extra, octave_seed);
+        }
+        let y = p[1] as f32;
+        if y < params.cave_ceiling {
+            let c = gradient_noise(rotate(p, 2), params.cave_shift + 3, hash_u32(s0 ^ 0xCAFE));
+            let t = (params.cave_width - c.abs()).max(0.0) * (1.0 / 0.07);
+            let fade_in = ((params.cave_ceiling - y) * 0.125).min(1.0);
+            raw -= params.cave_depth * t.min(1.0) * fade_in;
+        }
+        raw += (params.bedrock_level - y).max(0.0) * params.bedrock_slope;
+        (0.5 + 0.5 * raw).clamp(0.0, 1.0)
+    }
+
+    /// The saturation test changes no bit: rows of samples from far below to far above the
+    /// ground, on the default parameters, steep ones (most samples decided before their first
+    /// octave), huge amplitudes and negative cave depths, equal the full sum bit for bit; and the
+    /// test does decide many of them early (else this would check nothing).
+    #[test]
+    fn saturation_changes_nothing() {
+        let steep = GeneratorParams {
+            height_slope: 1.0 / 8.0,
+            ..Default::default()
+        };
+        let mut huge = GeneratorParams::default();
+        huge.octaves[0].amplitude = 3.0e5;
+        huge.height_slope = 2.0e4;
+        let mut negative = GeneratorParams {
+            cave_depth: -1.4,
+            ..Default::default()
+        };
+        negative.octaves[1].amplitude = -0.55;
+        let mut decided = 0usize;
+        let mut total = 0usize;
+        for (params, seed) in [
+            (GeneratorParams::default(), 1u64),
+            (GeneratorParams::default(), 0x0123_4567_89ab_cdef),
+            (steep, 3),
+            (huge, 5),
+            (negative, 9),
+        ] {
+            let amp = NOISE_BOUND * amplitude_total(&params);
+            for y in (-64..200).step_by(3) {
+                let ps: Vec<[i32; 3]> = (0..129).map(|x| [x * 5 - 300, y, 77 - x]).collect();
+                let mut out = vec![0.0f32; ps.len()];
+                density_run(&params, seed, &ps, &mut out);
+                for (p, v) in ps.iter().zip(&out) {
+                    let full = density_full(&params, seed, *p);
+                    assert_eq!(v.to_bits(), full.to_bits(), "{p:?}: {v} vs {full}");
+                    let yf = p[1] as f32;
+                    let raw0 = (params.ground_level - yf) * params.height_slope;
+                    let rest = amp + cave_bound(&params, yf);
+                    if saturation(raw0, bedrock_term(&params, yf), rest) != 0 {
+                        decided += 1;
+                    }
+                    total += 1;
+                }
+            }
+        }
+        assert!(
+            decided * 5 > total,
+            "{decided} of {total} decided before any octave"
+        );
     }
 
     #[test]
