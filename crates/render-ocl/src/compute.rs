@@ -199,7 +199,18 @@ impl OclCompute {
                 .collect::<Vec<_>>()
                 .join("\n"),
         })?;
-        let options = format!("{} {COMPUTE_DEFINES}", backend.base_build_options());
+        let mut base = backend.base_build_options();
+        // A/B knob (measurement): the compute program's own register cap, `0` for none.
+        if let Ok(regs) = std::env::var("ISOTERRA_OCL_COMPUTE_REGS") {
+            let cap = format!("-cl-nv-maxrregcount={}", crate::backend::NV_MAX_REGISTERS);
+            let with = if regs.trim() == "0" {
+                String::new()
+            } else {
+                format!("-cl-nv-maxrregcount={}", regs.trim())
+            };
+            base = base.replace(&cap, &with);
+        }
+        let options = format!("{base} {COMPUTE_DEFINES}");
         let program = backend.build_program("compute", &compute_source(), &options)?;
         let queue = backend.queue().clone();
         let generate = Kernel::builder()

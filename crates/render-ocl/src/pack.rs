@@ -215,7 +215,40 @@ impl PackDevice for OclBackend {
         )?;
         let hw = PACK_HEADER_WORDS as usize;
         let mut headers = vec![0u32; hw * jobs.len()];
-        {
+        // The jobs' scratch areas are equally spaced (`device_generate_sparse` places job i at
+        // i · scratch_words), so their headers are the rows of one strided rectangle: one read
+        // instead of one a job (a thousand small reads cost ~25 µs each on the H100).
+        let stride = jobs
+            .get(1)
+            .map_or(0, |j| j[3] as usize - jobs[0][3] as usize);
+        let strided = jobs.len() > 1
+            && stride >= hw
+            && jobs
+                .iter()
+                .enumerate()
+                .all(|(i, j)| j[3] as usize == jobs[0][3] as usize + i * stride);
+        if strided {
+            let rows = jobs.len();
+            // SAFETY: blocking read into `headers` (rows × hw words); every row lies inside
+            // `scratch` (its job's scratch area, `scratch_len` above).
+            unsafe {
+                scratch
+                    .read(&mut headers[..])
+                    .queue(&self.queue)
+                    .rect(
+                        [jobs[0][3] as usize + total, 0, 0],
+                        [0, 0, 0],
+                        [hw, rows, 1],
+                        stride * 4,
+                        stride * 4 * rows,
+                        hw * 4,
+                        hw * 4 * rows,
+                    )
+                    .block(true)
+                    .enq()
+            }
+            .map_err(|e| crate::backend::dev_err("reading back pack headers", e))?;
+        } else {
             let mut reads: Vec<(&Buffer<u32>, usize, &mut [u32])> = jobs
                 .iter()
                 .zip(headers.chunks_mut(hw))

@@ -236,6 +236,19 @@ impl OclBackend {
             .map_err(|e| dev_err("generating the world", e))?;
         drop(keep);
         let ms: Option<f64> = events.iter().map(event_ms).sum();
+        // Per batch: generate_chunk, then the three occupancy kernels (`enqueue_occupancy`).
+        let mut split = [0.0f64; 4];
+        for (i, e) in events.iter().enumerate() {
+            split[i % 4] += event_ms(e).unwrap_or(0.0);
+        }
+        log::debug!(
+            "render-ocl: generation kernels {:.1} ms: generate_chunk {:.1}, occupancy_words {:.1}, box_words {:.1}, chunk_box {:.1}",
+            split.iter().sum::<f64>(),
+            split[0],
+            split[1],
+            split[2],
+            split[3]
+        );
         self.stats.full_uploads += 1;
         self.stats.last_bytes = words as u64 * 4;
         Ok(ms)
