@@ -688,25 +688,65 @@ impl WgpuBackend {
         packed: PackedWorld,
         records: &[ChunkRecord],
     ) -> Result<u64, BackendError> {
+        self.allocate_world_as(desc, packed, records, false)
+    }
+
+    /// [`Self::allocate_world`]; with `reuse`, buffers of the old world of exactly the sizes
+    /// needed are kept instead of made anew (their contents are stale, not zero: only for callers
+    /// that write every word — the generation, whose kernels write every sample and occupancy
+    /// word of every slot). A sparse world is generated in strips of one page each: allocating
+    /// (and having the driver clear) a fresh 2 GiB page per strip is what this saves.
+    pub(crate) fn allocate_world_as(
+        &mut self,
+        desc: WorldDesc,
+        packed: PackedWorld,
+        records: &[ChunkRecord],
+        reuse: bool,
+    ) -> Result<u64, BackendError> {
         let scopes = push_error_scopes(&self.device);
         // Drop the old world (and a generation still making it) first, so that its memory is
-        // free for the new one.
-        self.world = None;
+        // free for the new one; with `reuse` its buffers of the right sizes are kept.
+        let old = self.world.take().filter(|_| reuse);
         self.generation = None;
         self.bind_group = None;
         self.display_bind_group = None;
+        // The old buffers of exactly the sizes needed; the others are dropped before anything
+        // new is allocated.
+        let size = |words: usize| (words as u64 * 4).max(4).next_multiple_of(4);
+        let fits = |b: &wgpu::Buffer, words: usize| b.size() == size(words);
+        let (old_occupancy, old_pages): (Option<wgpu::Buffer>, Vec<Option<wgpu::Buffer>>) =
+            match old {
+                Some(w) => {
+                    let mut pages = w.pages.into_iter();
+                    (
+                        Some(w.occupancy).filter(|b| fits(b, packed.occupancy_words)),
+                        packed
+                            .page_words
+                            .iter()
+                            .map(|&pw| pages.next().filter(|b| fits(b, pw)))
+                            .collect(),
+                    )
+                }
+                None => (None, Vec::new()),
+            };
         let rec: &[u8] = bytemuck::cast_slice(records);
         let records_buf = self.world_buffer("records", rec.len() as u64);
         self.queue.write_buffer(&records_buf, 0, rec);
         let grid = self.world_buffer("grid", packed.grid.len() as u64 * 4);
         self.queue
             .write_buffer(&grid, 0, bytemuck::cast_slice(&packed.grid));
-        let occupancy = self.world_buffer("occupancy", packed.occupancy_words as u64 * 4);
+        let occupancy = old_occupancy
+            .unwrap_or_else(|| self.world_buffer("occupancy", packed.occupancy_words as u64 * 4));
+        let mut old_pages = old_pages.into_iter();
         let pages: Vec<wgpu::Buffer> = packed
             .page_words
             .iter()
             .enumerate()
-            .map(|(p, w)| self.world_buffer(&format!("sample page {p}"), *w as u64 * 4))
+            .map(|(p, w)| {
+                old_pages.next().flatten().unwrap_or_else(|| {
+                    self.world_buffer(&format!("sample page {p}"), *w as u64 * 4)
+                })
+            })
             .collect();
         scopes.pop("world buffers")?;
         let bytes = (rec.len() + packed.grid.len() * 4) as u64;

@@ -198,12 +198,20 @@ impl WgpuBackend {
 
     /// Plans `spec` and allocates its resident layout (every chunk empty until generated); the
     /// records and grid written are the upload's bytes (`UploadStats::last_bytes`, as OpenCL's).
-    fn allocate_generation(&mut self, spec: &GenSpec) -> Result<GenPlan, BackendError> {
+    /// The plan of `spec` with its world allocated; `reuse`: buffers of the old world of the
+    /// same sizes are kept (`allocate_world_as`), for a generation that writes everything before
+    /// anything is drawn (not the progressive one, whose frames show the world while it grows).
+    fn allocate_generation(
+        &mut self,
+        spec: &GenSpec,
+        reuse: bool,
+    ) -> Result<GenPlan, BackendError> {
         let max_groups = self.limits().max_compute_workgroups_per_dimension;
         let plan: GenPlan = plan_generation(spec, self.max_page_words(), max_groups)?;
         self.resident_kernels()?;
         let records = plan.packed.records.clone();
-        self.stats.last_bytes = self.allocate_world(spec.desc, plan.packed.clone(), &records)?;
+        self.stats.last_bytes =
+            self.allocate_world_as(spec.desc, plan.packed.clone(), &records, reuse)?;
         Ok(plan)
     }
 
@@ -276,7 +284,7 @@ impl WgpuBackend {
     /// `Backend::generate_world` on the device: allocate the resident layout, then per sample page
     /// generate, occupancy and box passes, one submission, nothing read back but the timestamps.
     pub fn generate_resident(&mut self, spec: &GenSpec) -> Result<Option<f64>, BackendError> {
-        let plan = self.allocate_generation(spec)?;
+        let plan = self.allocate_generation(spec, true)?;
         let scopes = push_error_scopes(self.device());
         let mut encoder = self
             .device()
@@ -311,7 +319,7 @@ impl WgpuBackend {
         spec: &GenSpec,
         near: [f64; 2],
     ) -> Result<(), BackendError> {
-        let plan = self.allocate_generation(spec)?;
+        let plan = self.allocate_generation(spec, false)?;
         let total = plan.packed.records.len();
         let queue: std::collections::VecDeque<PageBatch> = plan.nearest_first(near, 4).into();
         self.generation = Some(Generation {
