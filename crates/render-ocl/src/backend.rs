@@ -939,13 +939,22 @@ impl OclBackend {
         }
         set(4 + MAX_SAMPLE_PAGES as u32, out)?;
         let (w, h) = (width as usize, height as usize);
-        let gws = [w.div_ceil(GROUP) * GROUP, h.div_ceil(GROUP) * GROUP];
+        // A/B knob (measurement): `ISOTERRA_OCL_GROUP=WxH` for the work-group shape.
+        let (gx, gy) = std::env::var("ISOTERRA_OCL_GROUP")
+            .ok()
+            .and_then(|v| {
+                let (a, b) = v.split_once('x')?;
+                Some((a.trim().parse().ok()?, b.trim().parse().ok()?))
+            })
+            .filter(|&(a, b): &(usize, usize)| a > 0 && b > 0)
+            .unwrap_or((GROUP, GROUP));
+        let gws = [w.div_ceil(gx) * gx, h.div_ceil(gy) * gy];
         let mut event = Event::empty();
         let cmd = k.cmd().global_work_size(gws).enew(&mut event);
         // 8×8 groups where the kernel allows them (it always does on PoCL and NVIDIA); otherwise
         // let the driver choose (the padded global size stays a multiple of 8).
-        let cmd = if kernel_group_size(k, self.device) >= GROUP * GROUP {
-            cmd.local_work_size([GROUP, GROUP])
+        let cmd = if kernel_group_size(k, self.device) >= gx * gy {
+            cmd.local_work_size([gx, gy])
         } else {
             cmd
         };
