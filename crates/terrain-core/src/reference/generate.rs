@@ -221,6 +221,17 @@ pub fn amplitude_total(params: &GeneratorParams) -> f32 {
     total
 }
 
+/// Octave `i`'s lattice shift (its own, widened with its rotation's scale: a rotated lattice point
+/// is 3 or 7 times farther out, so 2 or 3 more bits) and seed, from the terrain's seed word `s0`.
+fn octave_lattice(oct: &crate::generator::Octave, i: usize, s0: u32) -> (u32, u32) {
+    let extra = match oct.rotation {
+        1 => 2,
+        2 => 3,
+        _ => 0,
+    };
+    (oct.shift + extra, hash_u32(s0 ^ (i as u32 + 1)))
+}
+
 /// The densities of the samples `ps` (a run: a row of a chunk on the CPU, a packed word's 1–4
 /// samples in the kernels), octave by octave through one [`CellCache`] each, into `out`: each
 /// sample's terms are summed in the same order whatever the run, so `out[j]` is
@@ -241,12 +252,7 @@ pub fn density_run(params: &GeneratorParams, seed: u64, ps: &[[i32; 3]], out: &m
     let total = amplitude_total(params);
     let mut done = 0.0f32;
     for (i, oct) in params.octaves.iter().enumerate() {
-        let extra = match oct.rotation {
-            1 => 2,
-            2 => 3,
-            _ => 0,
-        };
-        let octave_seed = hash_u32(s0 ^ (i as u32 + 1));
+        let (shift, octave_seed) = octave_lattice(oct, i, s0);
         let rest_octaves = NOISE_BOUND * (total - done);
         let mut cache = CellCache::default();
         for ((o, p), st) in out.iter_mut().zip(ps).zip(sat.iter_mut()) {
@@ -263,7 +269,7 @@ pub fn density_run(params: &GeneratorParams, seed: u64, ps: &[[i32; 3]], out: &m
                 continue;
             }
             let q = rotate(*p, oct.rotation);
-            *o += oct.amplitude * cached_noise(q, oct.shift + extra, octave_seed, &mut cache);
+            *o += oct.amplitude * cached_noise(q, shift, octave_seed, &mut cache);
         }
         done += oct.amplitude.abs();
     }
@@ -418,14 +424,8 @@ mod tests {
         let s0 = (seed as u32) ^ hash_u32((seed >> 32) as u32);
         let mut raw = (params.ground_level - p[1] as f32) * params.height_slope;
         for (i, oct) in params.octaves.iter().enumerate() {
-            let extra = match oct.rotation {
-                1 => 2,
-                2 => 3,
-                _ => 0,
-            };
-            let octave_seed = hash_u32(s0 ^ (i as u32 + 1));
-            raw += oct.amplitude
-                * gradient_noise(rotate(p, oct.rotation), oct.shift + extra, octave_seed);
+            let (shift, octave_seed) = octave_lattice(oct, i, s0);
+            raw += oct.amplitude * gradient_noise(rotate(p, oct.rotation), shift, octave_seed);
         }
         let y = p[1] as f32;
         if y < params.cave_ceiling {
