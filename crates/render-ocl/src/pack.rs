@@ -220,7 +220,8 @@ impl PackDevice for OclBackend {
         // instead of one a job (a thousand small reads cost ~25 µs each on the H100).
         let stride = jobs
             .get(1)
-            .map_or(0, |j| j[3] as usize - jobs[0][3] as usize);
+            .and_then(|j| (j[3] as usize).checked_sub(jobs[0][3] as usize))
+            .unwrap_or(0);
         let strided = jobs.len() > 1
             && stride >= hw
             && jobs

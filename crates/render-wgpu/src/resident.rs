@@ -198,9 +198,9 @@ impl WgpuBackend {
 
     /// Plans `spec` and allocates its resident layout (every chunk empty until generated); the
     /// records and grid written are the upload's bytes (`UploadStats::last_bytes`, as OpenCL's).
-    /// The plan of `spec` with its world allocated; `reuse`: buffers of the old world of the
-    /// same sizes are kept (`allocate_world_as`), for a generation that writes everything before
-    /// anything is drawn (not the progressive one, whose frames show the world while it grows).
+    /// With `reuse`, buffers of the old world of the same sizes are kept (`allocate_world_as`):
+    /// for a generation that writes everything before anything is drawn, not the progressive one,
+    /// whose frames show the world while it grows.
     fn allocate_generation(
         &mut self,
         spec: &GenSpec,
