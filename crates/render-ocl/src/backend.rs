@@ -82,6 +82,22 @@ pub struct DeviceListing {
 const MAX_PAGE_BYTES: u64 = 1 << 31;
 /// Work-group edge: the NDRange is padded to multiples of this.
 pub(crate) const GROUP: usize = 8;
+
+/// The render kernel's work-group shape: `GROUP × GROUP`, or `ISOTERRA_OCL_GROUP=WxH` (an A/B
+/// knob for measurements), read once per process.
+fn render_group() -> (usize, usize) {
+    static SHAPE: std::sync::OnceLock<(usize, usize)> = std::sync::OnceLock::new();
+    *SHAPE.get_or_init(|| {
+        std::env::var("ISOTERRA_OCL_GROUP")
+            .ok()
+            .and_then(|v| {
+                let (a, b) = v.split_once('x')?;
+                Some((a.trim().parse().ok()?, b.trim().parse().ok()?))
+            })
+            .filter(|&(a, b): &(usize, usize)| a > 0 && b > 0)
+            .unwrap_or((GROUP, GROUP))
+    })
+}
 /// Words of one `FrameUniform` and of one `PixelOut`.
 pub(crate) const FRAME_WORDS: usize = std::mem::size_of::<FrameUniform>() / 4;
 const PIXEL_WORDS: usize = std::mem::size_of::<PixelOut>() / 4;
@@ -448,12 +464,19 @@ impl OclBackend {
     /// `ISOTERRA_OCL_OPTIONS` appends its text for profiling (e.g. NVIDIA's `-cl-nv-verbose`, whose
     /// register and spill counts the build log then shows at `-v`, or `-cl-nv-maxrregcount=64`).
     pub fn base_build_options(&self) -> String {
+        self.base_build_options_capped(Some(NV_MAX_REGISTERS))
+    }
+
+    /// [`Self::base_build_options`] with NVIDIA's register cap `max_registers` (`None`: no cap).
+    pub fn base_build_options_capped(&self, max_registers: Option<u32>) -> String {
         let mut s = String::from("-cl-std=CL1.2");
         if self.correctly_rounded_divide_sqrt {
             s += " -cl-fp32-correctly-rounded-divide-sqrt";
         }
         if self.nv_options {
-            s += &format!(" -cl-nv-maxrregcount={NV_MAX_REGISTERS}");
+            if let Some(r) = max_registers {
+                s += &format!(" -cl-nv-maxrregcount={r}");
+            }
             // One called copy of the traversal instead of one per call site: under the register
             // cap it spills less (428 instead of 668 bytes) and the 4K overview ran 1.04x (thesis
             // walk) / 1.17x (bricks) faster, in three H100 runs (docs/BENCHMARKS.md, 2026-12-24).
@@ -939,15 +962,7 @@ impl OclBackend {
         }
         set(4 + MAX_SAMPLE_PAGES as u32, out)?;
         let (w, h) = (width as usize, height as usize);
-        // A/B knob (measurement): `ISOTERRA_OCL_GROUP=WxH` for the work-group shape.
-        let (gx, gy) = std::env::var("ISOTERRA_OCL_GROUP")
-            .ok()
-            .and_then(|v| {
-                let (a, b) = v.split_once('x')?;
-                Some((a.trim().parse().ok()?, b.trim().parse().ok()?))
-            })
-            .filter(|&(a, b): &(usize, usize)| a > 0 && b > 0)
-            .unwrap_or((GROUP, GROUP));
+        let (gx, gy) = render_group();
         let gws = [w.div_ceil(gx) * gx, h.div_ceil(gy) * gy];
         let mut event = Event::empty();
         let cmd = k.cmd().global_work_size(gws).enew(&mut event);

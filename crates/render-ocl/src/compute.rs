@@ -199,18 +199,20 @@ impl OclCompute {
                 .collect::<Vec<_>>()
                 .join("\n"),
         })?;
-        let mut base = backend.base_build_options();
-        // A/B knob (measurement): the compute program's own register cap, `0` for none.
-        if let Ok(regs) = std::env::var("ISOTERRA_OCL_COMPUTE_REGS") {
-            let cap = format!("-cl-nv-maxrregcount={}", crate::backend::NV_MAX_REGISTERS);
-            let with = if regs.trim() == "0" {
-                String::new()
-            } else {
-                format!("-cl-nv-maxrregcount={}", regs.trim())
-            };
-            base = base.replace(&cap, &with);
-        }
-        let options = format!("{base} {COMPUTE_DEFINES}");
+        // A/B knob (measurement): `ISOTERRA_OCL_COMPUTE_REGS`, the compute program's own register
+        // cap, `0` for none (the render kernel's cap by default; it costs generation nothing).
+        let cap = match std::env::var("ISOTERRA_OCL_COMPUTE_REGS")
+            .ok()
+            .and_then(|v| v.trim().parse::<u32>().ok())
+        {
+            Some(0) => None,
+            Some(r) => Some(r),
+            None => Some(crate::backend::NV_MAX_REGISTERS),
+        };
+        let options = format!(
+            "{} {COMPUTE_DEFINES}",
+            backend.base_build_options_capped(cap)
+        );
         let program = backend.build_program("compute", &compute_source(), &options)?;
         let queue = backend.queue().clone();
         let generate = Kernel::builder()

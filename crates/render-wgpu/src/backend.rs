@@ -306,6 +306,11 @@ impl ErrorScopes {
     }
 }
 
+/// The size [`WgpuBackend::world_buffer`] gives a buffer of `bytes`: at least one word, whole words.
+fn world_buffer_size(bytes: u64) -> u64 {
+    bytes.max(4).next_multiple_of(4)
+}
+
 impl WgpuBackend {
     /// Picks an adapter (name substring and/or backend; among the matches discrete > integrated >
     /// virtual > CPU), prints it on stderr, and opens a device with the adapter's own limits.
@@ -672,7 +677,7 @@ impl WgpuBackend {
     pub(crate) fn world_buffer(&self, label: &str, bytes: u64) -> wgpu::Buffer {
         self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
-            size: bytes.max(4).next_multiple_of(4),
+            size: world_buffer_size(bytes),
             usage: wgpu::BufferUsages::STORAGE
                 | wgpu::BufferUsages::COPY_DST
                 | wgpu::BufferUsages::COPY_SRC,
@@ -712,8 +717,7 @@ impl WgpuBackend {
         self.display_bind_group = None;
         // The old buffers of exactly the sizes needed; the others are dropped before anything
         // new is allocated.
-        let size = |words: usize| (words as u64 * 4).max(4).next_multiple_of(4);
-        let fits = |b: &wgpu::Buffer, words: usize| b.size() == size(words);
+        let fits = |b: &wgpu::Buffer, words: usize| b.size() == world_buffer_size(words as u64 * 4);
         let (old_occupancy, old_pages): (Option<wgpu::Buffer>, Vec<Option<wgpu::Buffer>>) =
             match old {
                 Some(w) => {

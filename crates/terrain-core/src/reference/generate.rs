@@ -209,9 +209,9 @@ pub fn cave_bound(params: &GeneratorParams, y: f32) -> f32 {
     }
 }
 
-/// [`NOISE_BOUND`] times the summed amplitude magnitudes of all octaves (`total`, the first
-/// return) — the bound on what the octaves from `i` on can add is `NOISE_BOUND · (total − done)`
-/// with `done` the magnitudes summed before `i`, computed as [`density_run`] does.
+/// The summed amplitude magnitudes of all octaves (`total`): what the octaves from `i` on can add
+/// is at most `NOISE_BOUND · (total − done)`, `done` the magnitudes summed before `i`, as
+/// [`density_run`] computes it.
 #[inline]
 pub fn amplitude_total(params: &GeneratorParams) -> f32 {
     let mut total = 0.0f32;
