@@ -308,6 +308,19 @@ fn program_binary(program: &Program, device: Device) -> Result<Vec<u8>, String> 
 /// boxes only) faster, and 1.26x with bricks, in one run (docs/BENCHMARKS.md).
 pub const NV_MAX_REGISTERS: u32 = 64;
 
+/// A program's register cap from the A/B knob `var` (measurement): its number, `0` for none;
+/// [`NV_MAX_REGISTERS`] where unset or unreadable.
+pub fn env_register_cap(var: &str) -> Option<u32> {
+    match std::env::var(var)
+        .ok()
+        .and_then(|v| v.trim().parse::<u32>().ok())
+    {
+        Some(0) => None,
+        Some(r) => Some(r),
+        None => Some(NV_MAX_REGISTERS),
+    }
+}
+
 impl OclBackend {
     /// Selects a platform and device by `opts`, creates a context and a profiling queue, and prints
     /// the choice on stderr.
@@ -744,7 +757,22 @@ impl OclBackend {
         display: bool,
         world: WorldVariant,
     ) -> String {
-        let mut o = self.build_options(config);
+        self.variant_build_options_capped(config, display, world, Some(NV_MAX_REGISTERS))
+    }
+
+    /// [`Self::variant_build_options`] with NVIDIA's register cap `max_registers` (`None`: none).
+    pub fn variant_build_options_capped(
+        &self,
+        config: &KernelConfig,
+        display: bool,
+        world: WorldVariant,
+        max_registers: Option<u32>,
+    ) -> String {
+        let mut o = format!(
+            "{} {}",
+            self.base_build_options_capped(max_registers),
+            define_options(config)
+        );
         if display {
             o += " -D DISPLAY=1";
         }

@@ -201,14 +201,7 @@ impl OclCompute {
         })?;
         // A/B knob (measurement): `ISOTERRA_OCL_COMPUTE_REGS`, the compute program's own register
         // cap, `0` for none (the render kernel's cap by default; it costs generation nothing).
-        let cap = match std::env::var("ISOTERRA_OCL_COMPUTE_REGS")
-            .ok()
-            .and_then(|v| v.trim().parse::<u32>().ok())
-        {
-            Some(0) => None,
-            Some(r) => Some(r),
-            None => Some(crate::backend::NV_MAX_REGISTERS),
-        };
+        let cap = crate::backend::env_register_cap("ISOTERRA_OCL_COMPUTE_REGS");
         let options = format!(
             "{} {COMPUTE_DEFINES}",
             backend.base_build_options_capped(cap)

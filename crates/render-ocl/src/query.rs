@@ -54,7 +54,10 @@ impl OclBackend {
         );
         let mut files = SOURCES.to_vec();
         files.push(QUERY_SOURCE);
-        let mut options = self.variant_build_options(&config, false, multi);
+        // A/B knob (measurement): `ISOTERRA_OCL_QUERY_REGS`, the query program's own register cap,
+        // `0` for none (the render kernel's by default).
+        let cap = crate::backend::env_register_cap("ISOTERRA_OCL_QUERY_REGS");
+        let mut options = self.variant_build_options_capped(&config, false, multi, cap);
         if let Some(d) = kinds.define() {
             options += &format!(" -D{d}=1");
         }

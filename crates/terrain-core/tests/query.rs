@@ -344,3 +344,96 @@ fn empty_air_fast_path_changes_no_answer() {
     );
     eprintln!("empty_air_fast_path_changes_no_answer: fast path for {fired} of {total} spheres");
 }
+
+/// The overlap test's chunk reader (`ProbeReader` with `probe_cells`) changes no answer: its bits
+/// are the occupancy bits of the cells they name, and every probe, half probe and lattice point it
+/// reads equals `point_solid` / `sample_solid` looked up point by point — on spheres of every
+/// radius near the surface of edited terrain (dense and sparse storage), where the bits are mixed.
+#[test]
+fn probe_cells_change_no_answer() {
+    use terrain_core::reference::query::{
+        probe_cells, probe_reader, reader_point_solid, reader_sample_solid,
+    };
+    use terrain_core::reference::sample::occupancy_bit;
+    let (mut mixed, mut solid, mut free, mut read) = (0, 0, 0, 0);
+    for (seed, sparse) in [(0u64, false), (1, false), (2, true), (3, true)] {
+        let world = edited_world(seed, [3, 3], 16, 6);
+        let storage = if sparse {
+            terrain_core::packed::Storage::Sparse
+        } else {
+            terrain_core::packed::Storage::Dense
+        };
+        let (f, _) = query_setup(&world);
+        assert!(f.flags & FLAG_OCCUPANCY != 0);
+        let (lo, hi) = terrain_core::reference::traverse::world_box(&f);
+        let mut rng = QueryRng(seed + 40);
+        terrain_core::backend::with_reference_view_as(&world, storage, |view| {
+            for _ in 0..6000 {
+                let c = Vec3::new(
+                    rng.range(lo.x, hi.x),
+                    rng.range(lo.y, hi.y),
+                    rng.range(lo.z, hi.z),
+                );
+                let r = rng.range(QUERY_MIN_RADIUS, QUERY_MAX_RADIUS);
+                let s = sphere_chunk(&f, view, c, r);
+                let pr = probe_reader(&f, view, &s);
+                if !pr.chunk {
+                    continue;
+                }
+                read += 1;
+                let rec = &view.records[s.ri as usize];
+                let pc = probe_cells(view, rec, f.chunk_size, &s);
+                assert_eq!(pc, pr.pc);
+                let mut set = 0;
+                for z in 0..pc.e[2] {
+                    for y in 0..pc.e[1] {
+                        for x in 0..pc.e[0] {
+                            let cell = [pc.m[0] + x, pc.m[1] + y, pc.m[2] + z];
+                            let bit =
+                                (pc.words[(z >> 1) as usize] >> (x + 4 * y + 16 * (z & 1))) & 1;
+                            assert_eq!(bit == 1, occupancy_bit(view, rec, f.chunk_size, cell));
+                            set += bit;
+                        }
+                    }
+                }
+                if set == 0 || set == pc.e.iter().product::<u32>() {
+                    continue;
+                }
+                mixed += 1;
+                let mut points = vec![c];
+                for k in (0..27).filter(|&k| k != 13) {
+                    let (u, _) = probe_dir(k);
+                    points.push(c + u * r);
+                    points.push(c + u * (r * 0.5));
+                }
+                for p in points {
+                    let want = point_solid(&f, view, p);
+                    assert_eq!(
+                        reader_point_solid(&f, view, &pr, p),
+                        want,
+                        "{p} of {c} r {r}"
+                    );
+                    if want {
+                        solid += 1;
+                    } else {
+                        free += 1;
+                    }
+                }
+                let (a, b) = ((c - Vec3::splat(r)).floor(), (c + Vec3::splat(r)).floor());
+                for z in a.z as i32..=b.z as i32 {
+                    for y in a.y as i32..=b.y as i32 {
+                        for x in a.x as i32..=b.x as i32 {
+                            let q = Vec3::new(x as f32, y as f32, z as f32);
+                            let want = sample_solid(&f, view, q);
+                            assert_eq!(reader_sample_solid(&f, view, &pr, q), want, "{q} of {c}");
+                        }
+                    }
+                }
+            }
+        })
+        .unwrap();
+    }
+    assert!(read > 8000, "chunk readers: {read}");
+    assert!(mixed > 500, "spheres over mixed bits: {mixed}");
+    assert!(solid > 2000 && free > 2000, "solid {solid} free {free}");
+}
