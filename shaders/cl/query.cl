@@ -73,9 +73,6 @@ bool sample_solid(__constant FrameUniform* f, const SceneView* view, float3 q) {
     return sample_solid_in(f, view, point_record(f, view, q), q);
 }
 
-bool dense_sample_solid(__constant FrameUniform* f, const SceneView* view, const ChunkRecord* rec,
-                        float3 q);
-
 // `sample_solid` with `q`'s record `r` already known.
 bool sample_solid_in(__constant FrameUniform* f, const SceneView* view, uint r, float3 q) {
     if (r == NO_CHUNK) {
@@ -88,21 +85,15 @@ bool sample_solid_in(__constant FrameUniform* f, const SceneView* view, uint r, 
     if (rec.kind != CHUNK_DENSE) {
         return false;
     }
-    return dense_sample_solid(f, view, &rec, q);
-}
-
-// `sample_solid_in` in the dense chunk `rec`.
-bool dense_sample_solid(__constant FrameUniform* f, const SceneView* view, const ChunkRecord* rec,
-                        float3 q) {
     int n = (int)f->chunk_size;
-    float3 l = q - chunk_base(f, rec);
+    float3 l = q - chunk_base(f, &rec);
     uint x = (uint)clamp_i32(f32_to_i32(l.x), 0, n);
     uint y = (uint)clamp_i32(f32_to_i32(l.y), 0, n);
     uint z = (uint)clamp_i32(f32_to_i32(l.z), 0, n);
     // From a brick holding the vertex (reference: why).
     uint nb = (f->chunk_size + 3u) >> 2;
     uint3 b = min((uint3)(x, y, z) >> 2, (uint3)(nb - 1u));
-    float v = load_sample(view, rec, f->chunk_size, FRAME_PRECISION(f), b, (uint3)(x, y, z));
+    float v = load_sample(view, &rec, f->chunk_size, FRAME_PRECISION(f), b, (uint3)(x, y, z));
     return inside(v - f->iso);
 }
 
@@ -213,133 +204,14 @@ bool sphere_in_empty_air(__constant FrameUniform* f, const SceneView* view, cons
 #endif
 }
 
-// The occupancy bits of the cells the probes of a sphere fall in (reference `ProbeCells`): cells
-// m + (x, y, z), x < e.x, y < e.y, z < e.z; bit x + 4y + 16(z & 1) of word z >> 1.
-typedef struct {
-    uint3 m;
-    uint3 e;
-    uint2 words;
-} ProbeCells;
-
-#ifdef FEAT_OCCUPANCY
-// `ProbeCells` of the sphere whose `SphereChunk` is `s` (reference `probe_cells`).
-ProbeCells probe_cells(const SceneView* view, const ChunkRecord* rec, uint n, const SphereChunk* s) {
-    ProbeCells pc;
-    pc.m = s->lo + (uint3)(1u);
-    pc.e = min(s->hi - s->lo - (uint3)(1u), (uint3)(4u));
-    pc.words = (uint2)(0u);
-    uint x0 = pc.m.x & 3u;
-    for (uint z = 0u; z < 4u; ++z) {
-        if (z >= pc.e.z) {
-            break;
-        }
-        for (uint y = 0u; y < 4u; ++y) {
-            if (y >= pc.e.y) {
-                break;
-            }
-            uint cy = pc.m.y + y;
-            uint cz = pc.m.z + z;
-            // The row's 4 bits in its brick (layout: occupancy.rs), then the next brick's.
-            uint j = 4u * (cy & 3u) + 16u * (cz & 3u);
-            uint3 b = (uint3)(pc.m.x >> 2, cy >> 2, cz >> 2);
-            uint2 w2 = brick_words(view, rec, n, b);
-            uint w = (j >> 5) == 0u ? w2.x : w2.y;
-            uint row = ((w >> (j & 31u)) & 0xFu) >> x0;
-            if (x0 + pc.e.x > 4u) {
-                uint2 v2 = brick_words(view, rec, n, b + (uint3)(1u, 0u, 0u));
-                uint w1 = (j >> 5) == 0u ? v2.x : v2.y;
-                row |= ((w1 >> (j & 31u)) & 0xFu) << (4u - x0);
-            }
-            row &= (1u << pc.e.x) - 1u;
-            uint sh = 4u * y + 16u * (z & 1u);
-            if ((z >> 1) == 0u) {
-                pc.words.x |= row << sh;
-            } else {
-                pc.words.y |= row << sh;
-            }
-        }
-    }
-    return pc;
-}
-
-// The occupancy bit of cell `c` of `rec`: from `pc` where it holds the cell, else read (reference
-// `probe_cell_bit`).
-bool probe_cell_bit(const SceneView* view, const ChunkRecord* rec, uint n, const ProbeCells* pc,
-                    uint3 c) {
-    uint3 d = c - pc->m;
-    if (d.x < pc->e.x && d.y < pc->e.y && d.z < pc->e.z) {
-        uint i = d.x + 4u * d.y + 16u * (d.z & 1u);
-        uint w = (d.z >> 1) == 0u ? pc->words.x : pc->words.y;
-        return ((w >> i) & 1u) == 1u;
-    }
-    return occupancy_bit(view, rec, n, c);
-}
-#endif
-
-// How one overlap test reads its points (reference `ProbeReader`); `rec` is the chunk's record where
-// `chunk`.
-typedef struct {
-    uint known;
-    bool chunk;
-    float3 base;
-    ProbeCells pc;
-    ChunkRecord rec;
-} ProbeReader;
-
-ProbeReader probe_reader(__constant FrameUniform* f, const SceneView* view, const SphereChunk* s) {
-    ProbeReader pr;
-    pr.known = s->ri;
-    pr.chunk = false;
-    pr.base = (float3)(0.0f);
-    pr.pc.m = (uint3)(0u);
-    pr.pc.e = (uint3)(0u);
-    pr.pc.words = (uint2)(0u);
-    pr.rec = s->rec;
-#ifdef FEAT_OCCUPANCY
-    if (s->ri != NO_CHUNK && FEATURE_ON(f, FLAG_OCCUPANCY)) {
-        pr.chunk = true;
-        pr.base = chunk_base(f, &s->rec);
-        pr.pc = probe_cells(view, &s->rec, f->chunk_size, s);
-    }
-#endif
-    return pr;
-}
-
-// `point_solid` at frame-relative `p` through `pr` (reference `reader_point_solid`).
-bool reader_point_solid(__constant FrameUniform* f, const SceneView* view, const ProbeReader* pr,
-                        float3 p) {
-#ifdef FEAT_OCCUPANCY
-    if (pr->chunk) {
-        uint n = f->chunk_size;
-        float3 local_p = p - pr->base;
-        uint3 c = cell_of(f, local_p);
-        if (!probe_cell_bit(view, &pr->rec, n, &pr->pc, c)) {
-            return inside(load_sample(view, &pr->rec, n, FRAME_PRECISION(f), c >> 2, c) - f->iso);
-        }
-        return inside(density_at(view, &pr->rec, n, FRAME_PRECISION(f), local_p) - f->iso);
-    }
-#endif
-    return point_solid_in(f, view, record_or(f, view, pr->known, p), p);
-}
-
-// `sample_solid` at the integer frame-relative point `q` through `pr` (reference
-// `reader_sample_solid`).
-bool reader_sample_solid(__constant FrameUniform* f, const SceneView* view, const ProbeReader* pr,
-                         float3 q) {
-    if (pr->chunk) {
-        return dense_sample_solid(f, view, &pr->rec, q);
-    }
-    return sample_solid_in(f, view, record_or(f, view, pr->known, q), q);
-}
-
 // The overlap test of a sphere of radius `r` at `c` (reference `sphere_overlaps`).
 bool sphere_overlaps(__constant FrameUniform* f, const SceneView* view, float3 c, float r) {
     SphereChunk s = sphere_chunk(f, view, c, r);
     if (sphere_in_empty_air(f, view, &s)) {
         return false;
     }
-    ProbeReader pr = probe_reader(f, view, &s);
-    if (reader_point_solid(f, view, &pr, c)) {
+    uint known = s.ri;
+    if (point_solid_in(f, view, record_or(f, view, known, c), c)) {
         return true;
     }
     for (uint k = 0u; k < 27u; ++k) {
@@ -348,10 +220,12 @@ bool sphere_overlaps(__constant FrameUniform* f, const SceneView* view, float3 c
         }
         float4 pd = probe_dir(k);
         float3 u = pd.xyz;
-        if (reader_point_solid(f, view, &pr, c + u * r)) {
+        float3 p1 = c + u * r;
+        if (point_solid_in(f, view, record_or(f, view, known, p1), p1)) {
             return true;
         }
-        if (pd.w == 1.0f && reader_point_solid(f, view, &pr, c + u * (r * 0.5f))) {
+        float3 p2 = c + u * (r * 0.5f);
+        if (pd.w == 1.0f && point_solid_in(f, view, record_or(f, view, known, p2), p2)) {
             return true;
         }
     }
@@ -376,7 +250,7 @@ bool sphere_overlaps(__constant FrameUniform* f, const SceneView* view, float3 c
                 }
                 float3 q = (float3)(qx, qy, qz);
                 float3 e = q - c;
-                if (dot3(e, e) <= r2 && reader_sample_solid(f, view, &pr, q)) {
+                if (dot3(e, e) <= r2 && sample_solid_in(f, view, record_or(f, view, known, q), q)) {
                     return true;
                 }
             }

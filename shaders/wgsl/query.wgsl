@@ -75,11 +75,6 @@ fn sample_solid_in(r: u32, q: vec3<f32>) -> bool {
     if (rec.kind != CHUNK_DENSE) {
         return false;
     }
-    return dense_sample_solid(rec, q);
-}
-
-// `sample_solid_in` in the dense chunk `rec`.
-fn dense_sample_solid(rec: ChunkRecord, q: vec3<f32>) -> bool {
     let n = i32(frame.chunk_size);
     let l = q - chunk_base(rec);
     let x = u32(clamp(i32(l.x), 0i, n));
@@ -199,127 +194,14 @@ fn sphere_in_empty_air(s: SphereChunk) -> bool {
 #endif
 }
 
-// The occupancy bits of the cells the probes of a sphere fall in (reference `ProbeCells`): cells
-// m + (x, y, z), x < e.x, y < e.y, z < e.z; bit x + 4y + 16(z & 1) of word z >> 1.
-struct ProbeCells {
-    m: vec3<u32>,
-    e: vec3<u32>,
-    words: vec2<u32>,
-}
-
-#ifdef FEAT_OCCUPANCY
-// `ProbeCells` of the sphere whose `SphereChunk` is `s` (reference `probe_cells`).
-fn probe_cells(rec: ChunkRecord, n: u32, s: SphereChunk) -> ProbeCells {
-    var pc: ProbeCells;
-    pc.m = s.lo + vec3<u32>(1u);
-    pc.e = min(s.hi - s.lo - vec3<u32>(1u), vec3<u32>(4u));
-    pc.words = vec2<u32>(0u);
-    let x0 = pc.m.x & 3u;
-    for (var z = 0u; z < 4u; z++) {
-        if (z >= pc.e.z) {
-            break;
-        }
-        for (var y = 0u; y < 4u; y++) {
-            if (y >= pc.e.y) {
-                break;
-            }
-            let cy = pc.m.y + y;
-            let cz = pc.m.z + z;
-            // The row's 4 bits in its brick (layout: occupancy.rs), then the next brick's.
-            let j = 4u * (cy & 3u) + 16u * (cz & 3u); // fma-safe: integer
-            let b = vec3<u32>(pc.m.x >> 2u, cy >> 2u, cz >> 2u);
-            let w2 = brick_words(rec, n, b);
-            let w = select(w2.y, w2.x, (j >> 5u) == 0u);
-            var row = ((w >> (j & 31u)) & 0xFu) >> x0;
-            if (x0 + pc.e.x > 4u) {
-                let v2 = brick_words(rec, n, b + vec3<u32>(1u, 0u, 0u));
-                let w1 = select(v2.y, v2.x, (j >> 5u) == 0u);
-                row |= ((w1 >> (j & 31u)) & 0xFu) << (4u - x0);
-            }
-            row &= (1u << pc.e.x) - 1u;
-            let sh = 4u * y + 16u * (z & 1u); // fma-safe: integer
-            if ((z >> 1u) == 0u) {
-                pc.words.x |= row << sh;
-            } else {
-                pc.words.y |= row << sh;
-            }
-        }
-    }
-    return pc;
-}
-
-// The occupancy bit of cell `c` of `rec`: from `pc` where it holds the cell, else read (reference
-// `probe_cell_bit`).
-fn probe_cell_bit(rec: ChunkRecord, n: u32, pc: ProbeCells, c: vec3<u32>) -> bool {
-    let d = c - pc.m;
-    if (d.x < pc.e.x && d.y < pc.e.y && d.z < pc.e.z) {
-        let i = d.x + 4u * d.y + 16u * (d.z & 1u); // fma-safe: integer
-        let w = select(pc.words.y, pc.words.x, (d.z >> 1u) == 0u);
-        return ((w >> i) & 1u) == 1u;
-    }
-    return occupancy_bit(rec, n, c);
-}
-#endif
-
-// How one overlap test reads its points (reference `ProbeReader`); `rec` is the chunk's record where
-// `chunk`.
-struct ProbeReader {
-    known: u32,
-    chunk: bool,
-    base: vec3<f32>,
-    pc: ProbeCells,
-    rec: ChunkRecord,
-}
-
-fn probe_reader(s: SphereChunk) -> ProbeReader {
-    var pr: ProbeReader;
-    pr.known = s.ri;
-    pr.chunk = false;
-    pr.base = vec3<f32>(0.0f);
-    pr.rec = s.rec;
-#ifdef FEAT_OCCUPANCY
-    if (s.ri != NO_CHUNK && (frame.flags & FLAG_OCCUPANCY) != 0u) {
-        pr.chunk = true;
-        pr.base = chunk_base(s.rec);
-        pr.pc = probe_cells(s.rec, frame.chunk_size, s);
-    }
-#endif
-    return pr;
-}
-
-// `point_solid` at frame-relative `p` through `pr` (reference `reader_point_solid`).
-fn reader_point_solid(pr: ProbeReader, p: vec3<f32>) -> bool {
-#ifdef FEAT_OCCUPANCY
-    if (pr.chunk) {
-        let n = frame.chunk_size;
-        let local = p - pr.base;
-        let c = cell_of(local);
-        if (!probe_cell_bit(pr.rec, n, pr.pc, c)) {
-            return inside(load_sample(pr.rec, n, frame.precision_, c >> vec3<u32>(2u), c) - frame.iso);
-        }
-        return inside(density_at(pr.rec, n, frame.precision_, local) - frame.iso);
-    }
-#endif
-    return point_solid_in(record_or(pr.known, p), p);
-}
-
-// `sample_solid` at the integer frame-relative point `q` through `pr` (reference
-// `reader_sample_solid`).
-fn reader_sample_solid(pr: ProbeReader, q: vec3<f32>) -> bool {
-    if (pr.chunk) {
-        return dense_sample_solid(pr.rec, q);
-    }
-    return sample_solid_in(record_or(pr.known, q), q);
-}
-
 // The overlap test of a sphere of radius `r` at `c` (reference `sphere_overlaps`).
 fn sphere_overlaps(c: vec3<f32>, r: f32) -> bool {
     let s = sphere_chunk(c, r);
     if (sphere_in_empty_air(s)) {
         return false;
     }
-    let pr = probe_reader(s);
-    if (reader_point_solid(pr, c)) {
+    let known = s.ri;
+    if (point_solid_in(record_or(known, c), c)) {
         return true;
     }
     for (var k = 0u; k < 27u; k++) {
@@ -328,10 +210,12 @@ fn sphere_overlaps(c: vec3<f32>, r: f32) -> bool {
         }
         let pd = probe_dir(k);
         let u = pd.xyz;
-        if (reader_point_solid(pr, c + exact3(u * r))) {
+        let p1 = c + exact3(u * r);
+        if (point_solid_in(record_or(known, p1), p1)) {
             return true;
         }
-        if (pd.w == 1.0f && reader_point_solid(pr, c + exact3(u * (r * 0.5f)))) {
+        let p2 = c + exact3(u * (r * 0.5f));
+        if (pd.w == 1.0f && point_solid_in(record_or(known, p2), p2)) {
             return true;
         }
     }
@@ -356,7 +240,7 @@ fn sphere_overlaps(c: vec3<f32>, r: f32) -> bool {
                 }
                 let q = vec3<f32>(qx, qy, qz);
                 let e = q - c;
-                if (dot3(e, e) <= r2 && reader_sample_solid(pr, q)) {
+                if (dot3(e, e) <= r2 && sample_solid_in(record_or(known, q), q)) {
                     return true;
                 }
             }

@@ -125,28 +125,25 @@ pub fn sample_solid_in(f: &FrameUniform, view: &SceneView, r: u32, q: Vec3) -> b
     let rec = &view.records[r as usize];
     match rec.kind {
         CHUNK_SOLID => true,
-        CHUNK_DENSE => dense_sample_solid(f, view, rec, q),
+        CHUNK_DENSE => {
+            let n = f.chunk_size as i32;
+            let l = q - chunk_base(f, rec);
+            let x = (l.x as i32).clamp(0, n) as u32;
+            let y = (l.y as i32).clamp(0, n) as u32;
+            let z = (l.z as i32).clamp(0, n) as u32;
+            // From a brick holding the vertex (in sparse storage an empty brick's constant has
+            // the vertex's side: the brick lies wholly on it).
+            let nb = (f.chunk_size + 3) >> 2;
+            let b = [
+                (x >> 2).min(nb - 1),
+                (y >> 2).min(nb - 1),
+                (z >> 2).min(nb - 1),
+            ];
+            let v = load_sample(view, rec, f.chunk_size, f.precision, b, [x, y, z]);
+            inside(v - f.iso)
+        }
         _ => false,
     }
-}
-
-/// [`sample_solid_in`] in the dense chunk `rec`.
-pub fn dense_sample_solid(f: &FrameUniform, view: &SceneView, rec: &ChunkRecord, q: Vec3) -> bool {
-    let n = f.chunk_size as i32;
-    let l = q - chunk_base(f, rec);
-    let x = (l.x as i32).clamp(0, n) as u32;
-    let y = (l.y as i32).clamp(0, n) as u32;
-    let z = (l.z as i32).clamp(0, n) as u32;
-    // From a brick holding the vertex (in sparse storage an empty brick's constant has the
-    // vertex's side: the brick lies wholly on it).
-    let nb = (f.chunk_size + 3) >> 2;
-    let b = [
-        (x >> 2).min(nb - 1),
-        (y >> 2).min(nb - 1),
-        (z >> 2).min(nb - 1),
-    ];
-    let v = load_sample(view, rec, f.chunk_size, f.precision, b, [x, y, z]);
-    inside(v - f.iso)
 }
 
 /// Probe direction `k` (`0..27`, 13 is the centre and unused): the unit vector along
@@ -270,16 +267,15 @@ pub fn sphere_in_empty_air(f: &FrameUniform, view: &SceneView, s: &SphereChunk) 
     !inside(load_sample(view, rec, n, f.precision, b, lo) - f.iso)
 }
 
-/// The overlap test of a sphere of radius `r` centred at `c` (module doc). A sphere in empty air
-/// is answered by [`sphere_in_empty_air`]; every other reads its points through the
-/// [`ProbeReader`] of its [`sphere_chunk`]. Early exits in the order of the module doc.
+/// The overlap test of a sphere of radius `r` centred at `c` (module doc).
 pub fn sphere_overlaps(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) -> bool {
     let s = sphere_chunk(f, view, c, r);
     if sphere_in_empty_air(f, view, &s) {
         return false;
     }
-    let pr = probe_reader(f, view, &s);
-    if reader_point_solid(f, view, &pr, c) {
+    let known = s.ri;
+    let solid = |p: Vec3| point_solid_in(f, view, record_or(f, view, known, p), p);
+    if solid(c) {
         return true;
     }
     for k in 0..27u32 {
@@ -287,10 +283,10 @@ pub fn sphere_overlaps(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) -> b
             continue;
         }
         let (u, m) = probe_dir(k);
-        if reader_point_solid(f, view, &pr, c + u * r) {
+        if solid(c + u * r) {
             return true;
         }
-        if m == 1 && reader_point_solid(f, view, &pr, c + u * (r * 0.5)) {
+        if m == 1 && solid(c + u * (r * 0.5)) {
             return true;
         }
     }
@@ -315,141 +311,13 @@ pub fn sphere_overlaps(f: &FrameUniform, view: &SceneView, c: Vec3, r: f32) -> b
                 }
                 let q = Vec3::new(qx, qy, qz);
                 let e = q - c;
-                if e.dot(e) <= r2 && reader_sample_solid(f, view, &pr, q) {
+                if e.dot(e) <= r2 && sample_solid_in(f, view, record_or(f, view, known, q), q) {
                     return true;
                 }
             }
         }
     }
     false
-}
-
-/// How one overlap test reads its points. Inside one dense chunk with `FLAG_OCCUPANCY` (`chunk`):
-/// that chunk's record (`known`) and base, and the occupancy bits of the probes' cells read once
-/// ([`probe_cells`]) — a probe then costs its samples alone, where otherwise it reads a record and
-/// a bit first, one load after the other. Else point by point ([`point_solid_in`],
-/// [`sample_solid_in`], the record `known` where the sphere has a [`sphere_chunk`]). The same
-/// answers either way (`probe_cells_change_no_answer` in tests/query.rs).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ProbeReader {
-    pub known: u32,
-    pub chunk: bool,
-    pub base: Vec3,
-    pub pc: ProbeCells,
-}
-
-/// The [`ProbeReader`] of the sphere whose [`SphereChunk`] is `s`.
-pub fn probe_reader(f: &FrameUniform, view: &SceneView, s: &SphereChunk) -> ProbeReader {
-    let mut pr = ProbeReader {
-        known: s.ri,
-        chunk: false,
-        base: Vec3::ZERO,
-        pc: ProbeCells {
-            m: [0; 3],
-            e: [0; 3],
-            words: [0; 2],
-        },
-    };
-    if s.ri != NO_CHUNK && f.flags & FLAG_OCCUPANCY != 0 {
-        let rec = &view.records[s.ri as usize];
-        pr.chunk = true;
-        pr.base = chunk_base(f, rec);
-        pr.pc = probe_cells(view, rec, f.chunk_size, s);
-    }
-    pr
-}
-
-/// [`point_solid`] at frame-relative `p` through `pr`.
-pub fn reader_point_solid(f: &FrameUniform, view: &SceneView, pr: &ProbeReader, p: Vec3) -> bool {
-    if !pr.chunk {
-        return point_solid_in(f, view, record_or(f, view, pr.known, p), p);
-    }
-    let rec = &view.records[pr.known as usize];
-    let n = f.chunk_size;
-    let local = p - pr.base;
-    let c = cell_of(f, local);
-    if !probe_cell_bit(view, rec, n, &pr.pc, c) {
-        let b = [c[0] >> 2, c[1] >> 2, c[2] >> 2];
-        return inside(load_sample(view, rec, n, f.precision, b, c) - f.iso);
-    }
-    inside(density_at(view, rec, n, f.precision, local) - f.iso)
-}
-
-/// [`sample_solid`] at the integer frame-relative point `q` through `pr`.
-pub fn reader_sample_solid(f: &FrameUniform, view: &SceneView, pr: &ProbeReader, q: Vec3) -> bool {
-    if !pr.chunk {
-        return sample_solid_in(f, view, record_or(f, view, pr.known, q), q);
-    }
-    dense_sample_solid(f, view, &view.records[pr.known as usize], q)
-}
-
-/// The occupancy bits of the cells the probes of a sphere fall in, read once per overlap test:
-/// cells `m + (x, y, z)` for `x < e[0]`, `y < e[1]`, `z < e[2]` (chunk-local; `m` is the sphere's
-/// unwidened first cell `floor(l − r)`, `e` its box's extent, at most 4 per axis). Bit
-/// `x + 4y + 16(z & 1)` of word `z >> 1`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct ProbeCells {
-    pub m: [u32; 3],
-    pub e: [u32; 3],
-    pub words: [u32; 2],
-}
-
-/// [`ProbeCells`] of the sphere whose [`SphereChunk`] is `s` (a dense chunk, `rec`): one occupancy
-/// word a row of cells and brick it crosses (at most `4 × 4 × 2`), all independent loads. The
-/// widened box lies in the chunk, so every cell named is one of the chunk's; a probe whose cell
-/// falls outside (rounding, or a radius above 1.5) reads its bit ([`probe_cell_bit`]).
-pub fn probe_cells(view: &SceneView, rec: &ChunkRecord, n: u32, s: &SphereChunk) -> ProbeCells {
-    let m = [s.lo[0] + 1, s.lo[1] + 1, s.lo[2] + 1];
-    let e = [
-        (s.hi[0] - s.lo[0] - 1).min(4),
-        (s.hi[1] - s.lo[1] - 1).min(4),
-        (s.hi[2] - s.lo[2] - 1).min(4),
-    ];
-    let mut words = [0u32; 2];
-    let x0 = m[0] & 3;
-    for z in 0..4u32 {
-        if z >= e[2] {
-            break;
-        }
-        for y in 0..4u32 {
-            if y >= e[1] {
-                break;
-            }
-            let (cy, cz) = (m[1] + y, m[2] + z);
-            // The row's 4 bits in its brick (layout: occupancy.rs), then the next brick's.
-            let j = 4 * (cy & 3) + 16 * (cz & 3);
-            let b = [m[0] >> 2, cy >> 2, cz >> 2];
-            let w = brick_words(view, rec, n, b)[(j >> 5) as usize];
-            let mut row = ((w >> (j & 31)) & 0xF) >> x0;
-            if x0 + e[0] > 4 {
-                let w1 = brick_words(view, rec, n, [b[0] + 1, b[1], b[2]])[(j >> 5) as usize];
-                row |= ((w1 >> (j & 31)) & 0xF) << (4 - x0);
-            }
-            row &= (1u32 << e[0]) - 1;
-            words[(z >> 1) as usize] |= row << (4 * y + 16 * (z & 1));
-        }
-    }
-    ProbeCells { m, e, words }
-}
-
-/// The occupancy bit of cell `c` of `rec`: from `pc` where it holds the cell, else read.
-pub fn probe_cell_bit(
-    view: &SceneView,
-    rec: &ChunkRecord,
-    n: u32,
-    pc: &ProbeCells,
-    c: [u32; 3],
-) -> bool {
-    let d = [
-        c[0].wrapping_sub(pc.m[0]),
-        c[1].wrapping_sub(pc.m[1]),
-        c[2].wrapping_sub(pc.m[2]),
-    ];
-    if d[0] < pc.e[0] && d[1] < pc.e[1] && d[2] < pc.e[2] {
-        let i = d[0] + 4 * d[1] + 16 * (d[2] & 1);
-        return (pc.words[(d[2] >> 1) as usize] >> i) & 1 == 1;
-    }
-    occupancy_bit(view, rec, n, c)
 }
 
 /// The centre of a sphere cast at fraction `s` of its displacement.
