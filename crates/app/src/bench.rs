@@ -85,6 +85,10 @@ pub struct BenchArgs {
     /// Queries per dispatch in the queries section.
     #[arg(long, default_value_t = 100_000)]
     pub queries: usize,
+    /// Worlds of the queries section, each `STORAGE-PRECISION` (storage `dense` or `sparse`,
+    /// precision `f32`, `f16`, `u16` or `u8`): the overview preset's world stored that way.
+    #[arg(long, default_value = "dense-f32")]
+    pub query_worlds: String,
     /// Presented frames per size in the interactive section (median and p99 reported).
     #[arg(long, default_value_t = 200)]
     pub interactive_frames: usize,

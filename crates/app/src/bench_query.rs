@@ -26,9 +26,12 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
+use terrain_core::backend::Backend;
 use terrain_core::layout::{QueryIn, QUERY_HIT, QUERY_STARTED_INSIDE};
+use terrain_core::packed::Storage;
 use terrain_core::query::{query_setup, QueryRng};
 use terrain_core::scene::Scene;
+use terrain_core::Precision;
 
 use crate::backends::BackendKind;
 use crate::bench::{BenchArgs, BenchReport};
@@ -36,6 +39,9 @@ use crate::bench::{BenchArgs, BenchReport};
 #[derive(Serialize, Deserialize, Clone, Debug)]
 pub struct QueryRow {
     pub backend: String,
+    /// `STORAGE-PRECISION` of the world (`--query-worlds`; rows before it: `dense-f32`).
+    #[serde(default = "dense_f32")]
+    pub world: String,
     /// rays-down, rays-any, sphere-casts.
     pub what: String,
     /// Queries per dispatch.
@@ -102,26 +108,70 @@ pub fn run_controller(args: &BenchArgs, report: &mut BenchReport) {
 
 use terrain_core::stats::median;
 
+fn dense_f32() -> String {
+    "dense-f32".into()
+}
+
+/// `--query-worlds`: `(label, storage, precision)` of each `STORAGE-PRECISION` entry.
+fn query_worlds(list: &str) -> Result<Vec<(String, Storage, Precision)>> {
+    list.split(',')
+        .map(|w| {
+            let w = w.trim();
+            let (s, p) = w
+                .split_once('-')
+                .with_context(|| format!("--query-worlds: `{w}` is not STORAGE-PRECISION"))?;
+            let storage = match s {
+                "dense" => Storage::Dense,
+                "sparse" => Storage::Sparse,
+                _ => anyhow::bail!("--query-worlds: storage `{s}` is not dense or sparse"),
+            };
+            let precision = Precision::parse(p)
+                .with_context(|| format!("--query-worlds: precision `{p}` of `{w}`"))?;
+            Ok((w.to_string(), storage, precision))
+        })
+        .collect()
+}
+
 pub fn run(args: &BenchArgs, backends: &[BackendKind], report: &mut BenchReport) -> Result<()> {
     let chunks = crate::parse_pair(&args.chunks, "--chunks")?;
-    let mut scene = Scene::load("overview")?;
-    scene.set_world_size([chunks.0, chunks.1], args.chunk_size);
-    scene.validate()?;
-    let spec = scene.gen_spec();
+    let worlds = query_worlds(&args.query_worlds)?;
     let n = args.queries;
     for &b in backends {
         let mut be = crate::backends::open(b, args.device.as_deref())?;
-        let t = Instant::now();
-        be.generate_world(&spec)
-            .with_context(|| format!("{b}: generating the queries world"))?;
-        log::info!(
-            "bench: {b}: queries world of {}x{} chunks made in {:.1} s",
-            chunks.0,
-            chunks.1,
-            t.elapsed().as_secs_f64()
-        );
+        for (label, storage, precision) in &worlds {
+            let mut scene = Scene::load("overview")?;
+            scene.set_world_size([chunks.0, chunks.1], args.chunk_size);
+            scene.world.precision = *precision;
+            scene.validate()?;
+            let spec = scene.gen_spec();
+            let t = Instant::now();
+            be.generate_world_as(&spec, *storage)
+                .with_context(|| format!("{b}: generating the queries world ({label})"))?;
+            log::info!(
+                "bench: {b}: queries world of {}x{} chunks ({label}) made in {:.1} s",
+                chunks.0,
+                chunks.1,
+                t.elapsed().as_secs_f64()
+            );
+            run_batches(args, be.as_mut(), b, label, &spec, n, report)?;
+        }
+    }
+    Ok(())
+}
+
+/// The four batches of the module doc on the world `be` holds (`spec`, labelled `world`).
+fn run_batches(
+    args: &BenchArgs,
+    be: &mut dyn Backend,
+    b: BackendKind,
+    world: &str,
+    spec: &terrain_core::resident::GenSpec,
+    n: usize,
+    report: &mut BenchReport,
+) -> Result<()> {
+    {
         // The frame only carries traversal settings and the grid: a 1x1 frame of the preset.
-        let (frame, kernel) = query_setup(&spec);
+        let (frame, kernel) = query_setup(spec);
         let (lo, hi) = terrain_core::reference::traverse::world_box(&frame);
         let mut rng = QueryRng(0x16);
         let down: Vec<QueryIn> = (0..n)
@@ -182,6 +232,7 @@ pub fn run(args: &BenchArgs, backends: &[BackendKind], report: &mut BenchReport)
             let count = |c: u32| last.iter().filter(|o| o.hit == c).count() as f64 / n as f64;
             let row = QueryRow {
                 backend: b.to_string(),
+                world: world.into(),
                 what: what.into(),
                 queries: n,
                 gpu_ms_median: gmed,
@@ -193,7 +244,7 @@ pub fn run(args: &BenchArgs, backends: &[BackendKind], report: &mut BenchReport)
                 started_inside_fraction: count(QUERY_STARTED_INSIDE),
             };
             log::info!(
-                "bench: {b:5} queries {what:12} x{n}: {} ms kernel, {:.3} ms wall, {:.1} M/s, {:.1} steps, {:.1} % hit",
+                "bench: {b:5} queries {world} {what:12} x{n}: {} ms kernel, {:.3} ms wall, {:.1} M/s, {:.1} steps, {:.1} % hit",
                 row.gpu_ms_median.map(|v| format!("{v:.3}")).unwrap_or("–".into()),
                 wmed,
                 row.queries_per_s / 1e6,
@@ -239,14 +290,16 @@ pub fn markdown(rows: &[QueryRow], controller: &[ControllerRow]) -> String {
          on the ground moved by up to 500 voxels/s over a 60 Hz step (target: 100 000 in ≤ 1 ms on the\n\
          H100); `sphere-casts-sorted`: the same casts in Morton order of their starts. Kernel time\n\
          from the device's clock; wall: upload, dispatch and read-back of the results.\n\
-         Steps: traversal steps per ray, overlap tests per sphere cast.\n\n\
-         | backend | batch | N | kernel ms | wall ms | M queries/s | steps | hit | started inside |\n|---|---|---|---|---|---|---|---|---|"
+         World: the overview preset's world stored as named (`--query-worlds`). Steps: traversal steps per\n\
+         ray, overlap tests per sphere cast.\n\n\
+         | backend | world | batch | N | kernel ms | wall ms | M queries/s | steps | hit | started inside |\n|---|---|---|---|---|---|---|---|---|---|"
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {:.3} | {:.2} | {:.1} | {:.1} % | {:.1} % |",
+            "| {} | {} | {} | {} | {} | {:.3} | {:.2} | {:.1} | {:.1} % | {:.1} % |",
             r.backend,
+            r.world,
             r.what,
             r.queries,
             r.gpu_ms_median
