@@ -293,6 +293,7 @@ impl PackDevice for WgpuBackend {
             self.pack.pages.resize_with(dst + 1, || None);
         }
         let have = self.pack.pages[dst].as_ref().map_or(0, |b| b.size() / 4);
+        let t = std::time::Instant::now();
         if have < need {
             let words = need.max(2 * have).min(page_words);
             let grown = self.world_buffer(&format!("packed page {dst}"), words * 4);
@@ -300,6 +301,13 @@ impl PackDevice for WgpuBackend {
                 encoder.copy_buffer_to_buffer(old, 0, &grown, 0, old.size());
             }
             self.pack.pages[dst] = Some(grown);
+            // Where the copy phase's host time goes (`RUST_LOG=render_wgpu=debug`).
+            log::debug!(
+                "pack_copy: page {dst} grown {} -> {} MiB in {:.1} ms",
+                have * 4 >> 20,
+                words * 4 >> 20,
+                t.elapsed().as_secs_f64() * 1e3
+            );
         }
         let k = self.pack_kernels.as_ref().expect("made");
         let w = self.world.as_ref().ok_or(BackendError::NoWorld)?;
@@ -343,8 +351,17 @@ impl PackDevice for WgpuBackend {
                 pass.dispatch_workgroups(dims[0], dims[1], dims[2]);
             }
         }
+        let t = std::time::Instant::now();
         self.queue().submit([encoder.finish()]);
-        scopes.pop("pack_bricks")
+        let submitted = t.elapsed().as_secs_f64() * 1e3;
+        let t = std::time::Instant::now();
+        let popped = scopes.pop("pack_bricks");
+        log::debug!(
+            "pack_copy: {} jobs to page {dst}: submit {submitted:.1} ms, error scopes {:.1} ms",
+            jobs.len(),
+            t.elapsed().as_secs_f64() * 1e3
+        );
+        popped
     }
 
     /// The layout's buffers allocated at their exact sizes (records and grid written), the
@@ -377,7 +394,14 @@ impl PackDevice for WgpuBackend {
         }
         // The scratch world goes first (allocate_world drops it), then the exact buffers.
         let records = packed.records.clone();
+        let t = std::time::Instant::now();
         let bytes = self.allocate_world(desc, packed, &records)?;
+        log::debug!(
+            "pack_install: the exact buffers ({} MiB) allocated in {:.1} ms",
+            bytes >> 20,
+            t.elapsed().as_secs_f64() * 1e3
+        );
+        let t = std::time::Instant::now();
         let scope = self
             .device()
             .push_error_scope(wgpu::ErrorFilter::Validation);
@@ -393,7 +417,13 @@ impl PackDevice for WgpuBackend {
             }
         }
         self.queue().submit([encoder.finish()]);
+        let submitted = t.elapsed().as_secs_f64() * 1e3;
+        let t = std::time::Instant::now();
         pop_scope(scope, "pack install")?;
+        log::debug!(
+            "pack_install: the copies encoded and submitted in {submitted:.1} ms, error scope {:.1} ms",
+            t.elapsed().as_secs_f64() * 1e3
+        );
         self.last_pack = None;
         self.stats.full_uploads += 1;
         self.stats.last_bytes = bytes;
