@@ -304,8 +304,8 @@ impl PackDevice for WgpuBackend {
             // Where the copy phase's host time goes (`RUST_LOG=render_wgpu=debug`).
             log::debug!(
                 "pack_copy: page {dst} grown {} -> {} MiB in {:.1} ms",
-                have * 4 >> 20,
-                words * 4 >> 20,
+                (have * 4) >> 20,
+                (words * 4) >> 20,
                 t.elapsed().as_secs_f64() * 1e3
             );
         }
