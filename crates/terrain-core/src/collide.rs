@@ -122,10 +122,22 @@
 //!   two vector compares replace its look-up (three floors, the box index, the cell's class: about
 //!   half the test's time there). The patch search tries the same cell first for its points. The
 //!   field is the same expression of the same corners at the same fraction `p − ⌊p⌋`, since a cell
-//!   that may hold solid has the same corners whichever box or sampler reads it.
+//!   that may hold solid has the same corners whichever box or sampler reads it;
+//! - a test asked only whether a position is blocked stops at the first value that blocks it,
+//!   looking at the cheap parts first (grid samples, cut planes, the pattern points, then their
+//!   patch searches); a free position's test is always complete, so only a blocked one can be
+//!   partial. A sweep asks only that while nothing else is read: its march and bisection are
+//!   steered by blocked or free alone until a free position gives the refinement a value to
+//!   interpolate from, and a caller that wants only where the sweep stops (the controller's
+//!   nudges and the step-up's moves) needs no contact, hence no deepest point. A value needed
+//!   after all (a blocked end's, once interpolation starts) is computed in full then, and the
+//!   memo answers a partial test's question only, so every sweep takes the same steps to the last
+//!   bit (`partial_tests_change_no_sweep`). A wedged walker spends most of its tests in nudges
+//!   whose every position is blocked.
 //!
-//! [`Walker::step`] keeps both from one step to the next while the world's stamp and settings are
-//! unchanged (the walker's `Kept`, a cache and not state).
+//! [`Walker::step`] keeps both (and the buffers of the tests and boxes) from one step to the next
+//! while the world's stamp and settings are unchanged (the walker's `Kept`, a cache and not
+//! state).
 
 pub mod course;
 
@@ -214,6 +226,11 @@ pub struct Sampler<'w> {
     memo: RefCell<EvalMemo>,
     /// The cells the pattern points of the last overlap test were in.
     cells: RefCell<PointCells>,
+    /// The buffers of the last overlap test, reused by the next.
+    scratch: RefCell<EvalScratch>,
+    /// Whether a test asked only whether a position is blocked may stop at the first blocking
+    /// value (always, but for the test that shows it changes nothing).
+    partial_tests: bool,
 }
 
 /// A broad-phase box's cell classes and loaded cells.
@@ -301,26 +318,34 @@ impl<'w> Sampler<'w> {
             pool: RefCell::new(None),
             memo: RefCell::new(EvalMemo::default()),
             cells: RefCell::new(PointCells::default()),
+            scratch: RefCell::new(EvalScratch::default()),
+            partial_tests: true,
         }
     }
 
     /// A sampler that starts with what an earlier one learnt (`kept`) where that was on this
     /// world unchanged (its stamp and settings), from nothing otherwise.
+    /// Its buffers are reused whatever the world.
     fn resume(world: &'w World, kept: Kept) -> Sampler<'w> {
         let s = Sampler::new(world);
         if kept.world == Some((world.stamp(), world.desc)) {
             *s.memo.borrow_mut() = kept.memo;
             *s.cells.borrow_mut() = kept.cells;
         }
+        *s.pool.borrow_mut() = kept.pool;
+        *s.scratch.borrow_mut() = kept.scratch;
         s
     }
 
-    /// What this sampler learnt (and started with), for a later one on the same world.
+    /// What this sampler learnt (and started with), for a later one on the same world, and its
+    /// buffers.
     fn keep(self) -> Kept {
         Kept {
             world: Some((self.world.stamp(), self.world.desc)),
             memo: self.memo.into_inner(),
             cells: self.cells.into_inner(),
+            pool: self.pool.into_inner(),
+            scratch: self.scratch.into_inner(),
         }
     }
 
@@ -500,6 +525,11 @@ impl<'w> Sampler<'w> {
     /// Density gradient by central differences with offset [`NORMAL_EPS`] (one-sided where one
     /// side leaves the world); `None` where `p` itself is outside.
     pub fn gradient(&self, p: DVec3) -> Option<DVec3> {
+        self.gradient_and_density(p).map(|(g, _)| g)
+    }
+
+    /// [`Sampler::gradient`] and the density at `p`, which it starts from.
+    fn gradient_and_density(&self, p: DVec3) -> Option<(DVec3, f64)> {
         let f0 = self.density(p)?;
         let h = NORMAL_EPS;
         let mut g = DVec3::ZERO;
@@ -513,7 +543,7 @@ impl<'w> Sampler<'w> {
                 (None, None) => 0.0,
             };
         }
-        Some(g)
+        Some((g, f0))
     }
 
     /// Outward unit surface normal at `p`: −∇/|∇| (density grows into the solid); `None` where
@@ -1205,11 +1235,15 @@ impl PointCells {
 }
 
 /// The overlap test's result at one position: the largest `density − iso` over the evaluated
-/// points (`-∞` when every point is provably air) and where it was found.
+/// points (`-∞` when every point is provably air) and where it was found. A test asked only
+/// whether the position is blocked may stop at the first point that blocks it: then it is not
+/// `full`, and `g` and `worst` are that point's (only [`Eval::blocked`] may be read). A free
+/// position's test is always full.
 #[derive(Clone, Copy, Debug)]
 struct Eval {
     g: f64,
     worst: DVec3,
+    full: bool,
 }
 
 impl Eval {
@@ -1218,14 +1252,58 @@ impl Eval {
     }
 }
 
+/// The largest `density − iso` of a run of points and the first point with it.
+#[derive(Clone, Copy, Debug)]
+struct Best {
+    g: f64,
+    worst: DVec3,
+}
+
+impl Best {
+    fn none(base: DVec3) -> Best {
+        Best {
+            g: f64::NEG_INFINITY,
+            worst: base,
+        }
+    }
+
+    #[inline]
+    fn see(&mut self, v: f64, q: DVec3) {
+        if v > self.g {
+            self.g = v;
+            self.worst = q;
+        }
+    }
+
+    /// The best of this run followed by `later` (the same as seeing their points in that order).
+    fn then(self, later: Best) -> Best {
+        if later.g > self.g {
+            later
+        } else {
+            self
+        }
+    }
+
+    fn eval(self, full: bool) -> Eval {
+        Eval {
+            g: self.g,
+            worst: self.worst,
+            full,
+        }
+    }
+}
+
 /// What a [`Sampler`] learnt about its world that a later sampler on the same world unchanged
-/// may start with: its overlap tests and the cells of its pattern points.
+/// may start with: its overlap tests and the cells of its pattern points; and its buffers, which
+/// any later sampler may reuse (no allocation per step).
 #[derive(Clone, Debug, Default)]
 struct Kept {
     /// The world (stamp and settings) it was learnt on.
     world: Option<(u64, crate::world::WorldDesc)>,
     memo: EvalMemo,
     cells: PointCells,
+    pool: Option<BroadBuffers>,
+    scratch: EvalScratch,
 }
 
 /// Overlap tests run at most this many positions ago are remembered.
@@ -1265,13 +1343,17 @@ impl EvalMemo {
         )
     }
 
+    /// A stored test at `base`, a full one where `full` is asked for.
     #[inline]
-    fn get(&self, sh: &Shape, base: DVec3) -> Option<Eval> {
+    fn get(&self, sh: &Shape, base: DVec3, full: bool) -> Option<Eval> {
         let (shape, b) = EvalMemo::key(sh, base);
         if shape != self.shape {
             return None;
         }
-        self.entries.iter().find(|(k, _)| *k == b).map(|(_, e)| *e)
+        self.entries
+            .iter()
+            .find(|(k, e)| *k == b && (e.full || !full))
+            .map(|(_, e)| *e)
     }
 
     fn put(&mut self, sh: &Shape, base: DVec3, e: Eval) {
@@ -1289,49 +1371,122 @@ impl EvalMemo {
     }
 }
 
-/// Projected gradient ascent of the density on the pattern's surface (radius `reach` around the
-/// axis) from `x`, with steps `h/2, h/4, …`: the local maximum between pattern points. Points in
-/// `cell` (the cell of the pattern point it starts from, as a rule) are evaluated there without a
-/// look-up, the same field as [`Broad::field`]'s.
+/// One projected gradient ascent of [`ascend`] in progress: from a pattern point found in slot
+/// `slot` of the test's [`EvalScratch::found`].
+#[derive(Clone, Copy, Debug)]
+struct Climb {
+    slot: usize,
+    /// The best point so far, its density and gradient.
+    x: DVec3,
+    f: f64,
+    g: DVec3,
+    /// The outward normal and the ascent direction at `x`, kept while steps are refused (`x` and
+    /// `g` unchanged, so they would come out the same): valid where `dirs`.
+    u: DVec3,
+    t: DVec3,
+    dirs: bool,
+    /// The point this step tries.
+    y: DVec3,
+    /// The cell of the pattern point it starts from.
+    cell: PointCell,
+    done: bool,
+}
+
+impl Climb {
+    fn new(slot: usize, (x, f, g): (DVec3, f64, DVec3), cell: PointCell) -> Climb {
+        Climb {
+            slot,
+            x,
+            f,
+            g,
+            u: DVec3::ZERO,
+            t: DVec3::ZERO,
+            dirs: false,
+            y: x,
+            cell,
+            done: false,
+        }
+    }
+}
+
+/// The buffers of one overlap test: every pattern point evaluated, in the pattern's order (where
+/// its patch search ended and the density there), and the patch searches.
+#[derive(Clone, Debug, Default)]
+struct EvalScratch {
+    found: Vec<(DVec3, f64)>,
+    /// The density gradient at each point of `found` and the point's index in the pattern.
+    grads: Vec<(DVec3, usize)>,
+    climbs: Vec<Climb>,
+}
+
+/// Projected gradient ascents of the density on the pattern's surface (radius `reach` around the
+/// axis), each from its pattern point `x`, with steps `h/2, h/4, …`: the local maxima between
+/// pattern points. Points in a climb's `cell` (the cell of its pattern point, as a rule) are
+/// evaluated there without a look-up, the same field as [`Broad::field`]'s.
+///
+/// The climbs run side by side, one step of all of them at a time: each is a chain of square
+/// roots and divisions, and independent chains overlap on the CPU. Each climb does the operations
+/// of an ascent on its own, so it ends where that would, to the last bit.
+///
+/// With `stop`, the first climb to reach iso ends them all and is returned.
 fn ascend(
     s: &Sampler,
     sh: &Shape,
     broad: &mut Broad,
-    cell: &PointCell,
     base: DVec3,
-    (mut x, mut f, mut g): (DVec3, f64, DVec3),
+    climbs: &mut [Climb],
     h: f64,
-) -> (DVec3, f64) {
+    stop: bool,
+) -> Option<Climb> {
     let axis_point = |p: DVec3| base + DVec3::Y * (p.y - base.y).clamp(0.0, sh.axis);
     let mut step = 0.5 * h;
     for _ in 0..ASCENT_STEPS {
-        let a = axis_point(x);
-        let Some(u) = (x - a).try_normalize() else {
+        // Each stage for every climb before the next stage: the stages of one climb depend on
+        // each other, those of different climbs do not.
+        for c in climbs.iter_mut().filter(|c| !c.done && !c.dirs) {
+            match (c.x - axis_point(c.x)).try_normalize() {
+                Some(u) => c.u = u,
+                None => c.done = true,
+            }
+        }
+        for c in climbs.iter_mut().filter(|c| !c.done && !c.dirs) {
+            match (c.g - c.u * c.g.dot(c.u)).try_normalize() {
+                Some(t) => (c.t, c.dirs) = (t, true),
+                None => c.done = true,
+            }
+        }
+        let mut live = false;
+        for c in climbs.iter_mut().filter(|c| !c.done) {
+            let y0 = c.x + c.t * step;
+            let a0 = axis_point(y0);
+            c.y = a0 + (y0 - a0).try_normalize().unwrap_or(c.u) * sh.reach;
+            live = true;
+        }
+        if !live {
             break;
-        };
-        let gt = g - u * g.dot(u);
-        let Some(t) = gt.try_normalize() else {
-            break;
-        };
-        let y0 = x + t * step;
-        let a0 = axis_point(y0);
-        let y = a0 + (y0 - a0).try_normalize().unwrap_or(u) * sh.reach;
-        let field = if cell.contains(y) {
-            Ok(Some(cell.field(y)))
-        } else {
-            broad.field(s, y)
-        };
-        if let Ok(Some((fy, gy))) = field {
-            if fy > f {
-                (x, f, g) = (y, fy, gy);
-                if f >= s.iso {
-                    break;
+        }
+        for c in climbs.iter_mut().filter(|c| !c.done) {
+            let field = if c.cell.contains(c.y) {
+                Ok(Some(c.cell.field(c.y)))
+            } else {
+                broad.field(s, c.y)
+            };
+            if let Ok(Some((fy, gy))) = field {
+                if fy > c.f {
+                    (c.x, c.f, c.g) = (c.y, fy, gy);
+                    c.dirs = false;
+                    if c.f >= s.iso {
+                        if stop {
+                            return Some(*c);
+                        }
+                        c.done = true;
+                    }
                 }
             }
         }
         step *= 0.5;
     }
-    (x, f)
+    None
 }
 
 /// How much a linear field with gradient `g` rises over the patch of a pattern point whose outward
@@ -1363,26 +1518,133 @@ fn rise_surely_below(g: DVec3, g2: f64, u: DVec3, reach: f64, gap: f64) -> bool 
     b > 0.0 && reach * reach * g2 * (1.0 + 1e-9) < b * b
 }
 
+/// Whether [`linear_rise`]` ≥ gap` (gap > 0): decided without its square roots and division where
+/// the answer is clear by a margin, by the full computation otherwise, so always the same answer.
+///
+/// With `G = reach·|g|` and `θ` the angle between `g` and `u`, the rise is
+/// `G·(cos(max(θ − α, 0)) − cos θ)` and `rise − gap = X − Y`: `X = G`, `Y = gap + reach·g·u`
+/// where `θ ≤ α`, `X = reach·sin α·√(|g|² − (g·u)²)`, `Y = gap + reach·(g·u)·(1 − cos α)`
+/// elsewhere (the two agree on the edge `θ = α`), so `rise ≥ gap` is `X ≥ Y`, compared as
+/// squares. `linear_rise`
+/// computes the rise within `3e-8·G` of its exact value from the same `g·u` and `|g|²` (the worst
+/// case: its `√(1 − cos²θ)` near `θ = π`, off by `√(6ε)`); the squares decide only where `X − Y`
+/// is at least `1e-6·G` either way (`X² − Y² ≥ κ·Y² + λ·G²` implies `X − Y ≥ μ·G` for
+/// `λ ≥ μ²/κ + μ²`: here `κ = μ = 1e-6`, `λ = 2e-6`), far beyond both roundings.
+#[inline]
+fn rise_reaches(g: DVec3, g2: f64, u: DVec3, sc: (f64, f64), reach: f64, gap: f64) -> bool {
+    rise_reaches_clearly(g, g2, u, sc, reach, gap)
+        .unwrap_or_else(|| linear_rise(g, u, sc, reach) >= gap)
+}
+
+/// The answer of [`rise_reaches`] where the squares decide it, `None` where they do not.
+#[inline]
+fn rise_reaches_clearly(
+    g: DVec3,
+    g2: f64,
+    u: DVec3,
+    (st, ct): (f64, f64),
+    reach: f64,
+    gap: f64,
+) -> Option<bool> {
+    const KAPPA: f64 = 1e-6;
+    const LAMBDA: f64 = 2e-6;
+    // `Y < 0`: the rise is at least `−Y`; decided where `−Y ≥ 2e-6·G`.
+    const NEGATIVE: f64 = 4e-12;
+    let d = g.dot(u);
+    let s2 = reach * reach * g2;
+    // Tiny or huge gradients (subnormal squares, overflow) go the long way.
+    if (1e-200..1e200).contains(&g2) {
+        let (x2, y) = if d >= 0.0 && d * d >= ct * ct * g2 {
+            (s2, gap + reach * d)
+        } else {
+            (
+                reach * reach * st * st * (g2 - d * d),
+                gap + reach * d * (1.0 - ct),
+            )
+        };
+        let y2 = y * y;
+        if y >= 0.0 {
+            if x2 >= y2 * (1.0 + KAPPA) + LAMBDA * s2 {
+                return Some(true);
+            }
+            if y2 >= x2 * (1.0 + KAPPA) + LAMBDA * s2 {
+                return Some(false);
+            }
+        } else if y2 >= NEGATIVE * s2 {
+            return Some(true);
+        }
+    }
+    None
+}
+
 /// The overlap test of the shape at `base`: the sampler's memo where it has run there, else
-/// [`eval_points`].
-fn eval(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval {
-    if let Some(e) = s.memo.borrow().get(sh, base) {
+/// [`eval_points`]; with `full` false, only whether `base` is blocked is asked for.
+fn eval(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3, full: bool) -> Eval {
+    let full = full || !s.partial_tests;
+    if let Some(e) = s.memo.borrow().get(sh, base, full) {
         return e;
     }
-    let e = eval_points(s, sh, broad, base);
+    let e = eval_points(s, sh, broad, base, full);
     s.memo.borrow_mut().put(sh, base, e);
     e
 }
 
 /// The overlap test proper (module docs): the pattern points and their patch searches, the
-/// world's cut planes, and the grid samples within reach.
-fn eval_points(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval {
-    let mut g = f64::NEG_INFINITY;
-    let mut worst = base;
+/// world's cut planes, and the grid samples within reach. With `full` false it stops at the
+/// first value that blocks, looking at the cheap parts first (grid samples, cut planes, the
+/// pattern points themselves, then their patch searches); where nothing blocks, the result is
+/// the full test's.
+fn eval_points(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3, full: bool) -> Eval {
+    if full {
+        // Without `stop` the pattern runs to its end (`Ok`).
+        let points = match pattern_points(s, sh, broad, base, false) {
+            Ok(b) | Err(b) => b,
+        };
+        let planes = cut_planes(s, sh, base);
+        return points
+            .then(planes)
+            .then(grid_samples(s, sh, broad, base))
+            .eval(true);
+    }
+    let grid = grid_samples(s, sh, broad, base);
+    if grid.g >= 0.0 {
+        return grid.eval(false);
+    }
+    let planes = cut_planes(s, sh, base);
+    if planes.g >= 0.0 {
+        return planes.eval(false);
+    }
+    match pattern_points(s, sh, broad, base, true) {
+        Err(blocking) => blocking.eval(false),
+        Ok(points) => points.then(planes).then(grid).eval(true),
+    }
+}
+
+/// The pattern points of the test and their patch searches. With `stop`, the first value that
+/// blocks ends it (`Err`).
+fn pattern_points(
+    s: &Sampler,
+    sh: &Shape,
+    broad: &mut Broad,
+    base: DVec3,
+    stop: bool,
+) -> Result<Best, Best> {
     let h = sh.cover;
     let mut cells = s.cells.borrow_mut();
     let cells = cells.of(sh);
-    for (i, ((o, u), cell)) in sh.points.iter().zip(&sh.normals).zip(cells).enumerate() {
+    let mut scratch = s.scratch.borrow_mut();
+    let EvalScratch {
+        found,
+        grads,
+        climbs,
+    } = &mut *scratch;
+    found.clear();
+    grads.clear();
+    climbs.clear();
+    // First the field at every point, then which patches to search: the fields of successive
+    // points are independent and overlap on the CPU, where a branch on each point's tests would
+    // wait for its field (and be mispredicted, as which way it goes depends on the terrain).
+    for (i, (o, cell)) in sh.points.iter().zip(cells.iter_mut()).enumerate() {
         let p = base + *o;
         // Still in the cell of the last test, or else looked up (and remembered if it may hold
         // solid): the same field either way.
@@ -1401,7 +1663,17 @@ fn eval_points(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval 
                 }
             }
         };
-        let (mut q, mut f) = (p, f);
+        if stop && f >= s.iso {
+            return Err(Best {
+                g: f - s.iso,
+                worst: p,
+            });
+        }
+        found.push((p, f));
+        grads.push((grad, i));
+    }
+    for (slot, (&(p, f), &(grad, i))) in found.iter().zip(grads.iter()).enumerate() {
+        let u = &sh.normals[i];
         if f < s.iso {
             // Could the surface cross this point's patch? Then search it (module docs).
             let gap = s.iso - f;
@@ -1412,18 +1684,36 @@ fn eval_points(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval 
                 let sc = if i < sh.caps { sh.cap_sc } else { sh.cyl_sc };
                 if gap <= ASCENT_BAND
                     || (!rise_surely_below(grad, g2, *u, sh.reach, gap)
-                        && linear_rise(grad, *u, sc, sh.reach) >= gap)
+                        && rise_reaches(grad, g2, *u, sc, sh.reach, gap))
                 {
-                    (q, f) = ascend(s, sh, broad, cell, base, (p, f, grad), h);
+                    climbs.push(Climb::new(slot, (p, f, grad), cells[i]));
                 }
             }
         }
-        let v = f - s.iso;
-        if v > g {
-            g = v;
-            worst = q;
+    }
+    // The patch searches, side by side; then the largest value, the first point with it.
+    if !climbs.is_empty() {
+        if let Some(c) = ascend(s, sh, broad, base, climbs, h, stop) {
+            return Err(Best {
+                g: c.f - s.iso,
+                worst: c.x,
+            });
+        }
+        for c in climbs.iter() {
+            found[c.slot] = (c.x, c.f);
         }
     }
+    let mut best = Best::none(base);
+    for &(q, f) in found.iter() {
+        best.see(f - s.iso, q);
+    }
+    Ok(best)
+}
+
+/// The world's cut planes of the test: its top and bottom, and the chunk faces beside chunks
+/// that are not resident.
+fn cut_planes(s: &Sampler, sh: &Shape, base: DVec3) -> Best {
+    let mut best = Best::none(base);
     // The world's top and bottom cut solid flat at y = n and y = 0; the rim where a cut meets a
     // terrain surface is a sharp convex edge the pattern can miss, so where the capsule crosses
     // either plane, its circle there is sampled.
@@ -1436,10 +1726,7 @@ fn eval_points(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval 
         for d in ring(false) {
             let p = DVec3::new(base.x + rho * d.x, plane, base.z + rho * d.y);
             if let Some(f) = s.density(p) {
-                if f - s.iso > g {
-                    g = f - s.iso;
-                    worst = p;
-                }
+                best.see(f - s.iso, p);
             }
         }
     }
@@ -1484,16 +1771,18 @@ fn eval_points(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval 
                         DVec3::new(base.x + u, y, plane + side)
                     };
                     if let Some(f) = s.density(p) {
-                        if f - s.iso > g {
-                            g = f - s.iso;
-                            worst = p;
-                        }
+                        best.see(f - s.iso, p);
                     }
                 }
             }
         }
     }
-    // Grid samples within reach of the axis.
+    best
+}
+
+/// The grid samples within reach of the axis.
+fn grid_samples(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Best {
+    let mut best = Best::none(base);
     let r = sh.reach;
     let r2 = r * r;
     let n = s.n;
@@ -1519,24 +1808,21 @@ fn eval_points(s: &Sampler, sh: &Shape, broad: &mut Broad, base: DVec3) -> Eval 
                     None => s.vertex([x, y, z]).map(|v| v as f64),
                 };
                 if let Some(f) = value {
-                    let v = f - s.iso;
-                    if v > g {
-                        g = v;
-                        worst = DVec3::new(x as f64, y as f64, z as f64);
-                    }
+                    best.see(f - s.iso, DVec3::new(x as f64, y as f64, z as f64));
                 }
             }
         }
     }
-    Eval { g, worst }
+    best
 }
 
+/// The full overlap test at `base` with a box of its own.
 fn eval_at(s: &Sampler, sh: &Shape, base: DVec3) -> Eval {
-    if let Some(e) = s.memo.borrow().get(sh, base) {
+    if let Some(e) = s.memo.borrow().get(sh, base, true) {
         return e;
     }
     let mut broad = Broad::build(s, sh, base, DVec3::ZERO);
-    let e = eval(s, sh, &mut broad, base);
+    let e = eval(s, sh, &mut broad, base, true);
     broad.recycle(s);
     e
 }
@@ -1560,8 +1846,8 @@ fn contact(s: &Sampler, sh: &Shape, base: DVec3, e: &Eval) -> (DVec3, DVec3) {
     let q = e.worst;
     let axis_pt = base + DVec3::Y * (q.y - base.y).clamp(0.0, sh.axis);
     let fallback = (axis_pt - q).try_normalize().unwrap_or(DVec3::Y);
-    match (s.gradient(q), s.density(q)) {
-        (Some(g), Some(f)) if g.length_squared() > 1e-18 => {
+    match s.gradient_and_density(q) {
+        Some((g, f)) if g.length_squared() > 1e-18 => {
             let l2 = g.length_squared();
             let step = g * ((f - s.iso) / l2);
             let p = if step.length() <= 1.0 { q - step } else { q };
@@ -1593,18 +1879,59 @@ pub struct SweepHit {
     pub started_inside: bool,
 }
 
+/// Where a sweep stops, before its contact is worked out (which not every caller needs).
+#[derive(Clone, Copy, Debug)]
+struct Stop {
+    toi: f64,
+    position: DVec3,
+    /// The first blocked position's base and its overlap test.
+    blocked: DVec3,
+    e: Eval,
+    started_inside: bool,
+}
+
+impl Stop {
+    fn hit(&self, s: &Sampler, sh: &Shape) -> SweepHit {
+        let e = if self.e.full {
+            self.e
+        } else {
+            eval_at(s, sh, self.blocked)
+        };
+        let (point, normal) = contact(s, sh, self.blocked, &e);
+        SweepHit {
+            toi: self.toi,
+            position: self.position,
+            point,
+            normal,
+            started_inside: self.started_inside,
+        }
+    }
+}
+
 /// Sweeps `sh` from base `a` by `delta`. With `start_free`, the caller vouches that the start
 /// passes the overlap test (the controller's invariant) and it is not re-evaluated.
 fn sweep(s: &Sampler, sh: &Shape, a: DVec3, delta: DVec3, start_free: bool) -> Option<SweepHit> {
+    sweep_stop(s, sh, a, delta, start_free, true).map(|stop| stop.hit(s, sh))
+}
+
+/// [`sweep`] up to where it stops, without the contact; with `contact` false its caller will not
+/// ask for it (so the stop's test need not be full).
+fn sweep_stop(
+    s: &Sampler,
+    sh: &Shape,
+    a: DVec3,
+    delta: DVec3,
+    start_free: bool,
+    contact: bool,
+) -> Option<Stop> {
     if !start_free {
         let e = eval_at(s, sh, a);
         if e.blocked() {
-            let (point, normal) = contact(s, sh, a, &e);
-            return Some(SweepHit {
+            return Some(Stop {
                 toi: 0.0,
                 position: a,
-                point,
-                normal,
+                blocked: a,
+                e,
                 started_inside: true,
             });
         }
@@ -1657,18 +1984,27 @@ fn sweep(s: &Sampler, sh: &Shape, a: DVec3, delta: DVec3, start_free: bool) -> O
         let steps = ((t_end - ta) / du).ceil().max(0.0) as usize + 1;
         for _ in 0..steps {
             let tb = (ta + du).min(t_end);
-            let eb = eval(s, sh, &mut broad, pa + pd * tb);
+            // Whether it is blocked is all that matters of this test unless the refinement will
+            // interpolate from it (from a finite `ga`) or it is the stop whose contact is asked.
+            let full = ga.is_finite() || (contact && (tb - ta) * plen <= SWEEP_TOLERANCE);
+            let eb = eval(s, sh, &mut broad, pa + pd * tb, full);
             if eb.blocked() {
-                let (ta, tb, eb) = refine(s, sh, &mut broad, pa, pd, plen, (ta, ga), (tb, eb));
+                let (ta, tb, eb) = refine(
+                    s,
+                    sh,
+                    &mut broad,
+                    (pa, pd, plen),
+                    (ta, ga),
+                    (tb, eb),
+                    contact,
+                );
                 broad.recycle(s);
                 let toi = u0 + (u1 - u0) * ta;
-                let blocked_base = pa + pd * tb;
-                let (point, normal) = contact(s, sh, blocked_base, &eb);
-                return Some(SweepHit {
+                return Some(Stop {
                     toi,
                     position: a + delta * toi,
-                    point,
-                    normal,
+                    blocked: pa + pd * tb,
+                    e: eb,
                     started_inside: false,
                 });
             }
@@ -1683,36 +2019,59 @@ fn sweep(s: &Sampler, sh: &Shape, a: DVec3, delta: DVec3, start_free: bool) -> O
     None
 }
 
-/// Shrinks `[ta, tb]` (free at `ta`, blocked at `tb`) to at most [`SWEEP_TOLERANCE`] voxels.
-// The sweep's state is passed whole: a struct for one private call site would only rename it.
-#[allow(clippy::too_many_arguments)]
+/// Shrinks `[ta, tb]` (free at `ta`, blocked at `tb`) to at most [`SWEEP_TOLERANCE`] voxels of
+/// the piece `pa + t·pd` (length `plen`). The test at `tb` is full where `contact` (the caller
+/// works out the contact from it) and where its value is needed; until then a blocked test may be
+/// partial (while `ga` is not finite the interval is bisected, and only whether a test is blocked
+/// steers it), and is run in full when its value is first needed: the steps are the same.
 fn refine(
     s: &Sampler,
     sh: &Shape,
     broad: &mut Broad,
-    pa: DVec3,
-    pd: DVec3,
-    plen: f64,
+    (pa, pd, plen): (DVec3, DVec3, f64),
     (mut ta, mut ga): (f64, f64),
     (mut tb, mut eb): (f64, Eval),
+    contact: bool,
 ) -> (f64, f64, Eval) {
-    let mut gb = eb.g;
+    // `eb.g` as the Illinois steps scaled it; `None` while `eb` is partial, with the halvings
+    // owed to it.
+    let mut gb = eb.full.then_some(eb.g);
+    let mut owed = 0u32;
     let mut side = 0i32;
     for it in 0..MAX_REFINE {
         let w = tb - ta;
         if w * plen <= SWEEP_TOLERANCE {
             break;
         }
-        let tm = if it % 3 != 2 && ga.is_finite() && gb > ga {
-            (ta + w * (-ga / (gb - ga))).clamp(ta + w / 16.0, tb - w / 16.0)
-        } else {
-            ta + 0.5 * w
+        let falsi = it % 3 != 2 && ga.is_finite() && {
+            let g = *gb.get_or_insert_with(|| {
+                eb = eval(s, sh, broad, pa + pd * tb, true);
+                let mut g = eb.g;
+                for _ in 0..owed {
+                    g *= 0.5;
+                }
+                g
+            });
+            g > ga
         };
-        let em = eval(s, sh, broad, pa + pd * tm);
+        let tm = match gb {
+            Some(gb) if falsi => (ta + w * (-ga / (gb - ga))).clamp(ta + w / 16.0, tb - w / 16.0),
+            _ => ta + 0.5 * w,
+        };
+        // Full where its value will be needed: if blocked, as the new `tb` with a finite `ga`,
+        // or as the last one where the contact is asked for.
+        let last = (tm - ta) * plen <= SWEEP_TOLERANCE || it + 1 == MAX_REFINE;
+        let em = eval(
+            s,
+            sh,
+            broad,
+            pa + pd * tm,
+            ga.is_finite() || (contact && last),
+        );
         if em.blocked() {
             tb = tm;
             eb = em;
-            gb = em.g;
+            (gb, owed) = (em.full.then_some(em.g), 0);
             if side == 1 && ga.is_finite() {
                 ga *= 0.5;
             }
@@ -1721,10 +2080,16 @@ fn refine(
             ta = tm;
             ga = em.g;
             if side == -1 {
-                gb *= 0.5;
+                match &mut gb {
+                    Some(g) => *g *= 0.5,
+                    None => owed += 1,
+                }
             }
             side = -1;
         }
+    }
+    if contact && !eb.full {
+        eb = eval(s, sh, broad, pa + pd * tb, true);
     }
     (ta, tb, eb)
 }
@@ -2145,7 +2510,7 @@ impl Walker {
     /// Moves the base by `d`, or as far as it is free.
     fn nudge(&mut self, s: &Sampler, sh: &Shape, d: DVec3) {
         let b = self.base();
-        match sweep(s, sh, b, d, true) {
+        match sweep_stop(s, sh, b, d, true, false) {
             None => self.set_base(b + d),
             Some(h) => self.set_base(h.position),
         }
@@ -2252,7 +2617,7 @@ impl Walker {
         let dir = fwd / len;
         let b0 = self.base();
         let up = DVec3::Y * self.step_height;
-        let b1 = sweep(s, sh, b0, up, true).map_or(b0 + up, |h| h.position);
+        let b1 = sweep_stop(s, sh, b0, up, true, false).map_or(b0 + up, |h| h.position);
         let rise = b1.y - b0.y;
         if rise < SKIN {
             return false;
@@ -2265,7 +2630,7 @@ impl Walker {
                 continue;
             }
             last = dist;
-            let (b2, frac) = sweep(s, sh, b1, dir * dist, true)
+            let (b2, frac) = sweep_stop(s, sh, b1, dir * dist, true, false)
                 .map_or((b1 + dir * dist, 1.0), |h| (h.position, h.toi));
             if frac < 0.5 {
                 // Blocked at step height: a wall, not a ledge.
@@ -2331,9 +2696,11 @@ impl Walker {
 mod tests {
     use super::*;
 
-    /// The sqrt-free rejection of the patch search never says "below" where `linear_rise`
-    /// reaches the gap: random gradients, many near the cap's edge, along or against the normal,
-    /// and gaps at the rise itself (within rounding, 1e-9 and 1e-6 of it).
+    /// The sqrt-free decisions of the patch search agree with `linear_rise`: the rejection never
+    /// says "below" where it reaches the gap, and the comparison of squares never answers
+    /// otherwise than it. Random gradients, many near the cap's edge, along or against the normal
+    /// (to within 1e-3 … 1e-15), and gaps at the rise itself (within rounding, 1e-9, 1e-6 and
+    /// 1e-5 of it) and away from it.
     #[test]
     fn rise_shortcut_agrees_with_linear_rise() {
         let mut rng = 0x9e37_79b9_7f4a_7c15u64;
@@ -2344,7 +2711,7 @@ mod tests {
             (rng >> 11) as f64 / (1u64 << 53) as f64
         };
         let sh = Shape::new(0.4, 1.0);
-        let (mut rejected, mut cases) = (0, 0);
+        let (mut rejected, mut decided, mut cases) = (0, 0, 0);
         for k in 0..400_000 {
             let i = (next() * sh.points.len() as f64) as usize % sh.points.len();
             let u = sh.normals[i];
@@ -2355,7 +2722,10 @@ mod tests {
                 // Anywhere.
                 0 => r * mag,
                 // Nearly along or against the normal.
-                1 => (u * if next() < 0.5 { 1.0 } else { -1.0 } + r * 1e-7 * next()) * mag,
+                1 => {
+                    let off = 10f64.powf(-3.0 - 12.0 * next());
+                    (u * if next() < 0.5 { 1.0 } else { -1.0 } + r * off) * mag
+                }
                 // Near the edge of the cap: at angle α ± a little from u.
                 _ => {
                     let t = (r - u * r.dot(u)).normalize_or_zero();
@@ -2373,6 +2743,10 @@ mod tests {
                 rise * (1.0 + 1e-6),
                 rise + 1e-12,
                 rise * (1.0 + next()),
+                rise * (1.0 - 1e-6),
+                rise * (1.0 + 1e-5),
+                rise * (1.0 - 1e-5),
+                rise * (1.0 - next()),
             ] {
                 if gap.is_nan() || gap <= ASCENT_BAND {
                     continue;
@@ -2385,10 +2759,137 @@ mod tests {
                     "g {g:?}, u {u:?}, gap {gap}: rise {rise}, said below"
                 );
                 rejected += below as usize;
+                let clearly = rise_reaches_clearly(g, g2, u, sc, sh.reach, gap);
+                assert!(
+                    clearly.is_none_or(|c| c == full),
+                    "g {g:?}, u {u:?}, gap {gap}: rise {rise}, squares said {clearly:?}"
+                );
+                decided += clearly.is_some() as usize;
             }
         }
-        // It does decide cases.
+        // They do decide cases.
         assert!(rejected > cases / 10, "{rejected} of {cases}");
+        assert!(decided > cases / 8, "{decided} of {cases}");
+    }
+
+    fn xorshift(mut state: u64) -> impl FnMut() -> f64 {
+        move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    /// The course's terrains (f32, f16, u8 storage) and a base near the surface of each: above
+    /// the first solid sample from the top of a random column, by the radius ± `spread`.
+    fn near_surface(next: &mut impl FnMut() -> f64, spread: f64) -> Vec<(World, Vec<DVec3>)> {
+        [
+            (11, 32, Precision::F32),
+            (12, 32, Precision::F16),
+            (13, 16, Precision::U8),
+        ]
+        .into_iter()
+        .map(|(seed, n, precision)| {
+            let world = course::generated_terrain(seed, n, precision);
+            let s = Sampler::new(&world);
+            let size = 2.0 * n as f64;
+            let bases = (0..2000)
+                .filter_map(|_| {
+                    let (x, z) = (next() * size, next() * size);
+                    let y = (0..=4 * n)
+                        .rev()
+                        .map(|k| k as f64 * 0.25)
+                        .find(|&y| s.is_solid(DVec3::new(x, y, z)))?;
+                    Some(DVec3::new(x, y + 0.4 + (2.0 * next() - 1.0) * spread, z))
+                })
+                .collect();
+            (world, bases)
+        })
+        .collect()
+    }
+
+    /// A test asked only whether a position is blocked answers as the full test does, and where
+    /// the position is free it is the full test, to the last bit: bases near the surface of
+    /// each terrain, each tested by fresh samplers (no memo or cell in common).
+    #[test]
+    fn partial_test_agrees_with_full() {
+        let mut next = xorshift(0x51f1_5eed_2545_f491);
+        let sh = Shape::new(0.4, 1.0);
+        let (mut partial, mut free, mut cases) = (0, 0, 0);
+        for (world, bases) in near_surface(&mut next, 0.6) {
+            let test = |base: DVec3, full: bool| {
+                let s = Sampler::new(&world);
+                let mut broad = Broad::build(&s, &sh, base, DVec3::ZERO);
+                eval_points(&s, &sh, &mut broad, base, full)
+            };
+            for base in bases {
+                let (f, p) = (test(base, true), test(base, false));
+                cases += 1;
+                assert!(f.full, "{base}");
+                assert_eq!(p.blocked(), f.blocked(), "{base}: {p:?} against {f:?}");
+                assert!(p.full || p.blocked(), "{base}: {p:?}");
+                if p.full {
+                    let bits = |e: Eval| (e.g.to_bits(), e.worst.to_array().map(f64::to_bits));
+                    assert_eq!(bits(p), bits(f), "{base}");
+                }
+                partial += !p.full as usize;
+                free += !f.blocked() as usize;
+            }
+        }
+        // Both kinds of answer, and tests that stopped early, are among them.
+        assert!(partial > cases / 10, "{partial} of {cases} partial");
+        assert!(free > cases / 10, "{free} of {cases} free");
+    }
+
+    /// The partial tests change no sweep: random sweeps from free bases near the surface of each
+    /// terrain (nudge-sized, substep-sized and long moves in any direction), with their contacts
+    /// and without (the stop only), end the same to the last bit as with full tests alone.
+    #[test]
+    fn partial_tests_change_no_sweep() {
+        let mut next = xorshift(0x2545_f491_4f6c_dd1d);
+        let sh = Shape::new(0.4, 1.0);
+        let (mut hits, mut cases) = (0, 0);
+        for (world, bases) in near_surface(&mut next, 0.3) {
+            let full_only = || Sampler {
+                partial_tests: false,
+                ..Sampler::new(&world)
+            };
+            let (lazy, eager) = (Sampler::new(&world), full_only());
+            for base in bases {
+                if eval_at(&eager, &sh, base).blocked() {
+                    continue;
+                }
+                let len = [0.02, 0.1, 0.5, 3.0][cases % 4] * (0.5 + next());
+                let dir = DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5).normalize();
+                let delta = dir * len;
+                cases += 1;
+                let bits = |h: SweepHit| {
+                    [h.position, h.point, h.normal]
+                        .map(|v| v.to_array().map(f64::to_bits))
+                        .concat()
+                        .into_iter()
+                        .chain([h.toi.to_bits(), h.started_inside as u64])
+                        .collect::<Vec<_>>()
+                };
+                let (a, b) = (
+                    sweep(&lazy, &sh, base, delta, true),
+                    sweep(&eager, &sh, base, delta, true),
+                );
+                assert_eq!(a.map(bits), b.map(bits), "{base} by {delta}");
+                hits += a.is_some() as usize;
+                let stop = |s: &Sampler| {
+                    sweep_stop(s, &sh, base, delta, true, false)
+                        .map(|st| (st.toi.to_bits(), st.position.to_array().map(f64::to_bits)))
+                };
+                assert_eq!(stop(&lazy), stop(&eager), "{base} by {delta}");
+            }
+        }
+        // Sweeps that stop and sweeps that do not are among them.
+        assert!(
+            hits > cases / 8 && hits < cases,
+            "{hits} of {cases} blocked"
+        );
     }
 
     /// Every direction lies within `PATTERN_COVER_DEG` of a pattern direction (both hemispheres),
