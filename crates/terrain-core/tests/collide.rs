@@ -985,6 +985,29 @@ fn controller_step_cost() {
     }
 }
 
+/// Every walk of the course stays over the world, on or above its floor, at both caller rates: a
+/// walk that leaves the world measures a free fall, not the controller.
+#[test]
+fn course_walks_stay_on_the_world() {
+    for course in courses() {
+        let (lo, hi) = course.world.chunk_bounds().unwrap();
+        let n = course.world.chunk_size() as f64;
+        let (x1, z1) = ((hi.x - lo.x) as f64 * n, (hi.z - lo.z) as f64 * n);
+        for hz in [60.0, 240.0] {
+            let mut walker = Walker::new(course.start);
+            for i in 0..course::steps_at(hz) {
+                walker.step(&course.world, course::input_at(i as f64 / hz), 1.0 / hz);
+                let p = walker.position;
+                assert!(
+                    p.x > 1.0 && p.x < x1 - 1.0 && p.z > 1.0 && p.z < z1 - 1.0 && p.y > 0.0,
+                    "{} at {hz} Hz, step {i}: the walker at {p} left the world",
+                    course.name
+                );
+            }
+        }
+    }
+}
+
 /// Not a pass/fail test: a fingerprint of every walk of the course (`cargo test --release --
 /// --ignored --nocapture course_fingerprint`), for changes that must not change results: the bits
 /// of the walker's position, velocity and ground state after every step, hashed (FNV-1a), and the

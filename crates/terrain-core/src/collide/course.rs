@@ -4,7 +4,8 @@
 //!
 //! A default [`Walker`] walks circles (the wished direction turns at 0.5 rad/s) for 20 s of
 //! simulated time, jumping for 50 ms every 3 s, on generated terrain in each storage precision
-//! (2 × 2 chunks; the worlds the collision property tests use) and on a flat floor. The walk is
+//! (2 × 2 chunks of 32 voxels) and on a flat floor, never leaving the world
+//! (`course_walks_stay_on_the_world`). The walk is
 //! the same whatever the caller's rate: only the number of [`Walker::step`] calls per second
 //! changes, so a 60 Hz step runs four substeps and a 240 Hz step one.
 
@@ -60,10 +61,12 @@ pub fn courses() -> Vec<Course> {
             world: generated_terrain(12, 32, Precision::F16),
             start: DVec3::new(20.0, 31.0, 40.0),
         },
+        // Chunks of 32 like the others: the walk's circle (about 11 voxels of radius) stays on
+        // the terrain (on 2 × 2 chunks of 16 it walked off the world's edge after 4 s and fell).
         Course {
             name: "terrain u8",
-            world: generated_terrain(13, 16, Precision::U8),
-            start: DVec3::new(16.0, 15.0, 16.0),
+            world: generated_terrain(13, 32, Precision::U8),
+            start: DVec3::new(32.0, 31.0, 24.0),
         },
         Course {
             name: "flat floor",
