@@ -169,81 +169,80 @@ fn run_batches(
     n: usize,
     report: &mut BenchReport,
 ) -> Result<()> {
-    {
-        // The frame only carries traversal settings and the grid: a 1x1 frame of the preset.
-        let (frame, kernel) = query_setup(spec);
-        let (lo, hi) = terrain_core::reference::traverse::world_box(&frame);
-        let mut rng = QueryRng(0x16);
-        let down: Vec<QueryIn> = (0..n)
-            .map(|_| {
-                let o = [
-                    rng.range(lo.x + 1.0, hi.x - 1.0),
-                    hi.y - 0.5,
-                    rng.range(lo.z + 1.0, hi.z - 1.0),
-                ];
-                QueryIn::ray(o, [0.0, -1.0, 0.0], hi.y - lo.y, false)
-            })
-            .collect();
-        let ground = be.query(&frame, kernel, &down)?.results;
-        let surface: Vec<[f32; 3]> = down
-            .iter()
-            .zip(&ground)
-            .map(|(q, o)| {
-                if o.hit == QUERY_HIT {
-                    [o.pos[0], o.pos[1], o.pos[2]]
-                } else {
-                    [q.origin[0], lo.y, q.origin[2]]
-                }
-            })
-            .collect();
-        let any: Vec<QueryIn> = surface
-            .iter()
-            .map(|p| QueryIn::ray([p[0], p[1] + 2.0, p[2]], rng.dir(), 64.0, true))
-            .collect();
-        let spheres: Vec<QueryIn> = surface
-            .iter()
-            .map(|p| {
-                let d = glam::Vec3::from(rng.dir()) * (rng.range(0.0, 500.0) / 60.0);
-                QueryIn::sphere([p[0], p[1] + 1.25, p[2]], 1.0, d.into())
-            })
-            .collect();
-        let sorted = morton_sorted(&spheres, lo);
-        for (what, batch) in [
-            ("rays-down", &down),
-            ("rays-any", &any),
-            ("sphere-casts", &spheres),
-            ("sphere-casts-sorted", &sorted),
-        ] {
-            for _ in 0..args.warmup {
-                be.query(&frame, kernel, batch)?;
+    // The frame only carries traversal settings and the grid: a 1x1 frame of the preset.
+    let (frame, kernel) = query_setup(spec);
+    let (lo, hi) = terrain_core::reference::traverse::world_box(&frame);
+    let mut rng = QueryRng(0x16);
+    let down: Vec<QueryIn> = (0..n)
+        .map(|_| {
+            let o = [
+                rng.range(lo.x + 1.0, hi.x - 1.0),
+                hi.y - 0.5,
+                rng.range(lo.z + 1.0, hi.z - 1.0),
+            ];
+            QueryIn::ray(o, [0.0, -1.0, 0.0], hi.y - lo.y, false)
+        })
+        .collect();
+    let ground = be.query(&frame, kernel, &down)?.results;
+    let surface: Vec<[f32; 3]> = down
+        .iter()
+        .zip(&ground)
+        .map(|(q, o)| {
+            if o.hit == QUERY_HIT {
+                [o.pos[0], o.pos[1], o.pos[2]]
+            } else {
+                [q.origin[0], lo.y, q.origin[2]]
             }
-            let (mut gpu, mut wall) = (Vec::new(), Vec::new());
-            let mut last = Vec::new();
-            for _ in 0..args.frames {
-                let t = Instant::now();
-                let r = be.query(&frame, kernel, batch)?;
-                wall.push(t.elapsed().as_secs_f64() * 1e3);
-                gpu.extend(r.gpu_ms);
-                last = r.results;
-            }
-            let gmin = gpu.iter().copied().reduce(f64::min);
-            let gmed = (gpu.len() == args.frames).then(|| median(&mut gpu));
-            let wmed = median(&mut wall);
-            let count = |c: u32| last.iter().filter(|o| o.hit == c).count() as f64 / n as f64;
-            let row = QueryRow {
-                backend: b.to_string(),
-                world: world.into(),
-                what: what.into(),
-                queries: n,
-                gpu_ms_median: gmed,
-                gpu_ms_min: gmin,
-                wall_ms_median: wmed,
-                queries_per_s: n as f64 / (gmed.unwrap_or(wmed) * 1e-3),
-                mean_steps: last.iter().map(|o| o.steps as f64).sum::<f64>() / n as f64,
-                hit_fraction: count(QUERY_HIT),
-                started_inside_fraction: count(QUERY_STARTED_INSIDE),
-            };
-            log::info!(
+        })
+        .collect();
+    let any: Vec<QueryIn> = surface
+        .iter()
+        .map(|p| QueryIn::ray([p[0], p[1] + 2.0, p[2]], rng.dir(), 64.0, true))
+        .collect();
+    let spheres: Vec<QueryIn> = surface
+        .iter()
+        .map(|p| {
+            let d = glam::Vec3::from(rng.dir()) * (rng.range(0.0, 500.0) / 60.0);
+            QueryIn::sphere([p[0], p[1] + 1.25, p[2]], 1.0, d.into())
+        })
+        .collect();
+    let sorted = morton_sorted(&spheres, lo);
+    for (what, batch) in [
+        ("rays-down", &down),
+        ("rays-any", &any),
+        ("sphere-casts", &spheres),
+        ("sphere-casts-sorted", &sorted),
+    ] {
+        for _ in 0..args.warmup {
+            be.query(&frame, kernel, batch)?;
+        }
+        let (mut gpu, mut wall) = (Vec::new(), Vec::new());
+        let mut last = Vec::new();
+        for _ in 0..args.frames {
+            let t = Instant::now();
+            let r = be.query(&frame, kernel, batch)?;
+            wall.push(t.elapsed().as_secs_f64() * 1e3);
+            gpu.extend(r.gpu_ms);
+            last = r.results;
+        }
+        let gmin = gpu.iter().copied().reduce(f64::min);
+        let gmed = (gpu.len() == args.frames).then(|| median(&mut gpu));
+        let wmed = median(&mut wall);
+        let count = |c: u32| last.iter().filter(|o| o.hit == c).count() as f64 / n as f64;
+        let row = QueryRow {
+            backend: b.to_string(),
+            world: world.into(),
+            what: what.into(),
+            queries: n,
+            gpu_ms_median: gmed,
+            gpu_ms_min: gmin,
+            wall_ms_median: wmed,
+            queries_per_s: n as f64 / (gmed.unwrap_or(wmed) * 1e-3),
+            mean_steps: last.iter().map(|o| o.steps as f64).sum::<f64>() / n as f64,
+            hit_fraction: count(QUERY_HIT),
+            started_inside_fraction: count(QUERY_STARTED_INSIDE),
+        };
+        log::info!(
                 "bench: {b:5} queries {world} {what:12} x{n}: {} ms kernel, {:.3} ms wall, {:.1} M/s, {:.1} steps, {:.1} % hit",
                 row.gpu_ms_median.map(|v| format!("{v:.3}")).unwrap_or("–".into()),
                 wmed,
@@ -251,8 +250,7 @@ fn run_batches(
                 row.mean_steps,
                 100.0 * row.hit_fraction
             );
-            report.queries.push(row);
-        }
+        report.queries.push(row);
     }
     Ok(())
 }
