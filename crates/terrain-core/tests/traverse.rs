@@ -150,39 +150,89 @@ proptest! {
     }
 
     /// One sample set to 1 in an all-air world: in cube mode the hit is the first cell along the ray
-    /// that has the sample as a corner — the DDA's order and cell identity, across chunk borders.
+    /// that has the sample as a corner — the DDA's order and cell identity, across chunk borders
+    /// (`first_cell_case`).
     #[test]
     fn dda_first_cell_matches_brute_force(
         spike in (1i32..16, 1i32..8, 1i32..16),
         ray in ray_strategy(),
         aim in (-0.9f32..0.9, -0.9f32..0.9, -0.9f32..0.9),
     ) {
-        let spike = [spike.0, spike.1, spike.2];
-        let w = world(0.0, Some(spike));
-        // Aim the ray at a point next to the spike.
-        let target = Vec3::new(spike[0] as f32 + aim.0, spike[1] as f32 + aim.1, spike[2] as f32 + aim.2);
-        let d = target - ray.o;
-        prop_assume!(d.length() > 0.5);
-        let ray = Ray { o: ray.o, d: d / d.length() };
-        let touching: Vec<([i32; 3], f32)> = brute_force(&ray, 1e-4)
-            .into_iter()
-            .filter(|(c, _)| (0..3).all(|i| c[i] == spike[i] || c[i] == spike[i] - 1))
-            .collect();
-        prop_assume!(!touching.is_empty());
-        // Skip near-ties in entry order (ray through an edge or corner of two candidate cells).
-        prop_assume!(touching.len() < 2 || touching[1].1 - touching[0].1 > 1e-3);
-        let (hit, _) = trace(&w, &frame(FLAG_OCCUPANCY | FLAG_TIGHT_BOX | FLAG_CUBE), &ray);
-        prop_assert!(hit.is_some(), "missed the spike cell for {:?}", ray);
-        let h = hit.unwrap();
-        let slot = h.slot as i32;
-        let world_cell = [
-            (slot % GRID) * N as i32 + h.cell[0] as i32,
-            h.cell[1] as i32,
-            (slot / GRID) * N as i32 + h.cell[2] as i32,
-        ];
-        prop_assert_eq!(world_cell, touching[0].0);
-        prop_assert!((h.t - touching[0].1).abs() < 1e-3);
+        let case = first_cell_case([spike.0, spike.1, spike.2], ray.o, Vec3::new(aim.0, aim.1, aim.2));
+        prop_assume!(case != Ok(false));
+        prop_assert_eq!(case, Ok(true));
     }
+}
+
+/// One case of `dda_first_cell_matches_brute_force`: the ray from `o` aimed at the spike plus
+/// `aim`. `Ok(false)`: not a case (the ray misses the spike's cells, or two of them are entered
+/// within 1e-3 of each other); `Err`: what the traversal got wrong.
+fn first_cell_case(spike: [i32; 3], o: Vec3, aim: Vec3) -> Result<bool, String> {
+    let w = world(0.0, Some(spike));
+    let target = Vec3::new(spike[0] as f32, spike[1] as f32, spike[2] as f32) + aim;
+    let d = target - o;
+    if d.length() <= 0.5 {
+        return Ok(false);
+    }
+    let ray = Ray {
+        o,
+        d: d / d.length(),
+    };
+    let at_spike = |c: [i32; 3]| (0..3).all(|i| c[i] == spike[i] || c[i] == spike[i] - 1);
+    let touching: Vec<([i32; 3], f32)> = brute_force(&ray, 1e-4)
+        .into_iter()
+        .filter(|(c, _)| at_spike(*c))
+        .collect();
+    // Skip near-ties in entry order (ray through an edge or corner of two candidate cells).
+    if touching.is_empty() || (touching.len() >= 2 && touching[1].1 - touching[0].1 <= 1e-3) {
+        return Ok(false);
+    }
+    let (hit, _) = trace(
+        &w,
+        &frame(FLAG_OCCUPANCY | FLAG_TIGHT_BOX | FLAG_CUBE),
+        &ray,
+    );
+    let h = hit.ok_or_else(|| format!("missed the spike cell for {ray:?}"))?;
+    let slot = h.slot as i32;
+    let world_cell = [
+        (slot % GRID) * N as i32 + h.cell[0] as i32,
+        h.cell[1] as i32,
+        (slot / GRID) * N as i32 + h.cell[2] as i32,
+    ];
+    if world_cell != touching[0].0 {
+        // A ray within rounding of an edge of the first touching cell: the DDA may enter the cell
+        // across that edge first, one the ray only grazes (by less than the strict overlap, so
+        // `touching` lacks it). It must touch the spike too, in the loose set at the same entry.
+        let grazed = brute_force(&ray, -1e-4)
+            .into_iter()
+            .find(|(c, _)| *c == world_cell)
+            .map(|(_, t)| t);
+        if !(at_spike(world_cell) && grazed.is_some_and(|t| (t - touching[0].1).abs() < 1e-3)) {
+            return Err(format!(
+                "{ray:?}: hit {world_cell:?} (loose entry {grazed:?}), first touching {:?}",
+                touching[0]
+            ));
+        }
+    }
+    if (h.t - touching[0].1).abs() >= 1e-3 {
+        return Err(format!(
+            "{ray:?}: hit at t {} , first touching {:?}",
+            h.t, touching[0]
+        ));
+    }
+    Ok(true)
+}
+
+/// The case proptest found on 2026-12-25: the ray crosses x = 5 within rounding of y = 3, and the
+/// DDA enters the grazed cell [4, 2, 0] before [4, 3, 0] at the same t.
+#[test]
+fn dda_first_cell_through_an_edge() {
+    let case = first_cell_case(
+        [4, 3, 1],
+        Vec3::new(21.728_905, -0.347_495_17, 0.0),
+        Vec3::new(0.408_693_2, 0.118_315_21, 0.0),
+    );
+    assert_eq!(case, Ok(true));
 }
 
 #[test]
