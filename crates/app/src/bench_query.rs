@@ -3,7 +3,8 @@
 //! dispatches after `--warmup`.
 //!
 //! The world is the `overview` preset at the bench's `--chunks` / `--chunk-size`, made on each
-//! backend's device (`Backend::generate_world`). Three batches of `--queries` queries each:
+//! backend's device (`Backend::generate_world_as`) once per `--query-worlds` entry (storage and
+//! precision; default dense f32). Four batches of `--queries` queries each:
 //! - `rays-down`: first-hit rays straight down from the top of the world at uniform x/z (what
 //!   placing things on the ground asks);
 //! - `rays-any`: any-hit rays of length 64 in uniform directions from the points 2 voxels above
