@@ -507,7 +507,20 @@ impl OclBackend {
 
     /// The full build options of a variant.
     pub fn build_options(&self, config: &KernelConfig) -> String {
-        format!("{} {}", self.base_build_options(), define_options(config))
+        self.build_options_capped(config, Some(NV_MAX_REGISTERS))
+    }
+
+    /// [`Self::build_options`] with NVIDIA's register cap `max_registers` (`None`: no cap).
+    pub fn build_options_capped(
+        &self,
+        config: &KernelConfig,
+        max_registers: Option<u32>,
+    ) -> String {
+        format!(
+            "{} {}",
+            self.base_build_options_capped(max_registers),
+            define_options(config)
+        )
     }
 
     /// Whether the device rounds single-precision `/` and `sqrt` correctly (when asked to).
@@ -768,11 +781,7 @@ impl OclBackend {
         world: WorldVariant,
         max_registers: Option<u32>,
     ) -> String {
-        let mut o = format!(
-            "{} {}",
-            self.base_build_options_capped(max_registers),
-            define_options(config)
-        );
+        let mut o = self.build_options_capped(config, max_registers);
         if display {
             o += " -D DISPLAY=1";
         }

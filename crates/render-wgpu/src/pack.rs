@@ -397,8 +397,8 @@ impl PackDevice for WgpuBackend {
         let t = std::time::Instant::now();
         let bytes = self.allocate_world(desc, packed, &records)?;
         log::debug!(
-            "pack_install: the exact buffers ({} MiB) allocated in {:.1} ms",
-            bytes >> 20,
+            "pack_install: the exact buffers ({} MiB of pages) allocated in {:.1} ms",
+            (page_words.iter().sum::<usize>() * 4) >> 20,
             t.elapsed().as_secs_f64() * 1e3
         );
         let t = std::time::Instant::now();

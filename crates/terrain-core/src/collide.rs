@@ -2880,8 +2880,9 @@ mod tests {
         }
     }
 
-    /// The course's terrains (f32, f16, u8 storage) and a base near the surface of each: above
-    /// the first solid sample from the top of a random column, by the radius ± `spread`.
+    /// The collision property tests' terrains (f32, f16, u8 storage; `terrains` in
+    /// tests/collide.rs) and bases near the surface of each: above the first solid sample from the
+    /// top of a random column, by the radius ± `spread`.
     fn near_surface(next: &mut impl FnMut() -> f64, spread: f64) -> Vec<(World, Vec<DVec3>)> {
         [
             (11, 32, Precision::F32),
@@ -2908,6 +2909,14 @@ mod tests {
         .collect()
     }
 
+    /// The overlap test at `base` by a fresh sampler and box (no memo, cell or hint in common with
+    /// any other test); `full` false asks only whether `base` is blocked.
+    fn fresh_eval(world: &World, sh: &Shape, base: DVec3, full: bool) -> Eval {
+        let s = Sampler::new(world);
+        let mut broad = Broad::build(&s, sh, base, DVec3::ZERO);
+        eval_points(&s, sh, &mut broad, base, full)
+    }
+
     /// A test asked only whether a position is blocked answers as the full test does, and where
     /// the position is free it is the full test, to the last bit: bases near the surface of
     /// each terrain, each tested by fresh samplers (no memo or cell in common).
@@ -2917,13 +2926,11 @@ mod tests {
         let sh = Shape::new(0.4, 1.0);
         let (mut partial, mut free, mut cases) = (0, 0, 0);
         for (world, bases) in near_surface(&mut next, 0.6) {
-            let test = |base: DVec3, full: bool| {
-                let s = Sampler::new(&world);
-                let mut broad = Broad::build(&s, &sh, base, DVec3::ZERO);
-                eval_points(&s, &sh, &mut broad, base, full)
-            };
             for base in bases {
-                let (f, p) = (test(base, true), test(base, false));
+                let (f, p) = (
+                    fresh_eval(&world, &sh, base, true),
+                    fresh_eval(&world, &sh, base, false),
+                );
                 cases += 1;
                 assert!(f.full, "{base}");
                 assert_eq!(p.blocked(), f.blocked(), "{base}: {p:?} against {f:?}");
@@ -2953,15 +2960,10 @@ mod tests {
         let (mut hinted, mut blocked, mut cases) = (0, 0, 0);
         for (world, bases) in near_surface(&mut next, 0.4) {
             let lazy = Sampler::new(&world);
-            let full = |base: DVec3| {
-                let s = Sampler::new(&world);
-                let mut broad = Broad::build(&s, &sh, base, DVec3::ZERO);
-                eval_points(&s, &sh, &mut broad, base, true)
-            };
             for base in bases {
                 for _ in 0..4 {
                     let q = base + DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5) * 0.06;
-                    let f = full(q);
+                    let f = fresh_eval(&world, &sh, q, true);
                     let mut broad = Broad::build(&lazy, &sh, q, DVec3::ZERO);
                     if let Some(b) = hinted_block(&lazy, &sh, &mut broad, q) {
                         assert!(b.g >= 0.0 && f.blocked(), "{q}: hint {b:?} against {f:?}");
