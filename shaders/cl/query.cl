@@ -362,8 +362,9 @@ QueryOut sphere_cast(__constant FrameUniform* f, const SceneView* view, QueryIn 
         } else if (hi < 0.0f) {
             if (overlaps) {
                 hi = s;
-                // Without bisection steps the contact is this march position.
-                if (QUERY_BISECT_STEPS == 0u) {
+                // Without bisection steps, or with the step within the tolerance, the contact is this
+                // march position.
+                if (QUERY_BISECT_STEPS == 0u || (hi - lo) * len <= QUERY_TOLERANCE) {
                     break;
                 }
             } else {
@@ -382,7 +383,7 @@ QueryOut sphere_cast(__constant FrameUniform* f, const SceneView* view, QueryIn 
                 lo_pos = p;
             }
             b += 1u;
-            if (b == QUERY_BISECT_STEPS) {
+            if (b == QUERY_BISECT_STEPS || (hi - lo) * len <= QUERY_TOLERANCE) {
                 break;
             }
         }

@@ -354,8 +354,9 @@ fn sphere_cast(q: QueryIn) -> QueryOut {
         } else if (hi < 0.0f) {
             if (overlaps) {
                 hi = s;
-                // Without bisection steps the contact is this march position.
-                if (QUERY_BISECT_STEPS == 0u) {
+                // Without bisection steps, or with the step within the tolerance, the contact is this
+                // march position.
+                if (QUERY_BISECT_STEPS == 0u || exact((hi - lo) * len) <= QUERY_TOLERANCE) {
                     break;
                 }
             } else {
@@ -374,7 +375,7 @@ fn sphere_cast(q: QueryIn) -> QueryOut {
                 lo_pos = p;
             }
             b += 1u;
-            if (b == QUERY_BISECT_STEPS) {
+            if (b == QUERY_BISECT_STEPS || exact((hi - lo) * len) <= QUERY_TOLERANCE) {
                 break;
             }
         }

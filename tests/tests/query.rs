@@ -23,12 +23,13 @@ fn world() -> World {
 /// operation of the query kernels is IEEE-exact as in Rust (products rounded by `exact()` in WGSL),
 /// so the results are expected bit for bit; the tolerance only admits what a device with 2.5-ULP
 /// division (the floor of Vulkan and of OpenCL 1.2) can move: a march step count (hence a sphere's
-/// free fraction by up to one bisection interval, 2^-10 of a step) or a ray across a cell face.
+/// free position by up to one bisection interval, `QUERY_TOLERANCE` = 1/64 voxel) or a ray across a
+/// cell face.
 const GPU_VS_CPU: QueryTolerance = QueryTolerance {
     // 0.5 %: 15 of 3000. A wrong probe pattern, bound or traversal breaks far more.
     id_fraction: 0.005,
     max_t: 1e-3,
-    max_pos: 1e-2,
+    max_pos: 2e-2,
     max_normal: 1e-3,
 };
 

@@ -74,12 +74,28 @@ pub struct DeviceListing {
     pub is_gpu: bool,
 }
 
-/// Largest sample page, in bytes, whatever the device allows: 2 GiB, wgpu's storage-binding limit,
-/// so that both backends lay a world out in the same pages. (At 1 GiB the default 12×12 world of
-/// f32, 1179 MiB, took two pages on OpenCL and its kernel the page switch: 1.78 ms against 1.29 ms
-/// for the one-page f16 world at 768² on the H100, where wgpu ran both in one page.) Word offsets
-/// stay far inside `uint` (2^29 words; an f16 page's half index 2^30).
-const MAX_PAGE_BYTES: u64 = 1 << 31;
+/// Largest sample page, in bytes, whatever the device allows: 4 GiB. Word offsets stay inside
+/// `uint` (2^30 words; an f16 page's half index 2^31). A world in one page skips the kernels' page
+/// switch: at 1 GiB the default 12×12 world of f32 (1179 MiB) took two pages and its kernel the
+/// switch (1.78 ms against 1.29 ms for the one-page f16 world at 768² on the H100); at 2 GiB (wgpu's
+/// storage-binding limit, which OpenCL does not have) the 64×64 world of u8 (2974 MiB) took two.
+/// `ISOTERRA_OCL_PAGE_MIB=N` lowers it (an A/B knob: 2048 is the page of wgpu and of earlier
+/// builds).
+const MAX_PAGE_BYTES: u64 = 1 << 32;
+
+/// [`MAX_PAGE_BYTES`], or `ISOTERRA_OCL_PAGE_MIB` below it.
+fn max_page_bytes() -> u64 {
+    match std::env::var("ISOTERRA_OCL_PAGE_MIB") {
+        Ok(v) => match v.trim().parse::<u64>() {
+            Ok(mib) if mib > 0 => (mib << 20).min(MAX_PAGE_BYTES),
+            _ => {
+                log::warn!("ISOTERRA_OCL_PAGE_MIB={v:?} is not a positive number of MiB: ignored");
+                MAX_PAGE_BYTES
+            }
+        },
+        Err(_) => MAX_PAGE_BYTES,
+    }
+}
 /// Work-group edge: the NDRange is padded to multiples of this.
 pub(crate) const GROUP: usize = 8;
 
@@ -420,7 +436,7 @@ impl OclBackend {
         let dname = device.name().unwrap_or_default();
         let driver = str_info(DeviceInfo::DriverVersion);
         let clc = str_info(DeviceInfo::OpenclCVersion);
-        let max_page_words = (max_alloc.min(MAX_PAGE_BYTES) / 4) as usize;
+        let max_page_words = (max_alloc.min(max_page_bytes()) / 4) as usize;
         let backend = OclBackend {
             device,
             context,

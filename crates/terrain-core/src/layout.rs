@@ -340,8 +340,12 @@ shared_consts! {
     /// Most march steps (each at most half the radius) of one sphere cast; a longer displacement
     /// is cut short (`QueryOut::t` < 1 without a contact).
     pub const QUERY_MAX_MARCH: u32 = 64;
-    /// Bisection steps between the last free and the first overlapping march position.
+    /// Most bisection steps between the last free and the first overlapping march position.
     pub const QUERY_BISECT_STEPS: u32 = 10;
+    /// The bisection stops once the free and the overlapping position are at most this far apart
+    /// (voxels): the contact's tolerance along the motion. A march step of a radius-1 sphere (half a
+    /// voxel) takes 5 steps, the largest radius' (one voxel) 6; `QUERY_BISECT_STEPS` bounds it.
+    pub const QUERY_TOLERANCE: f32 = 1.0 / 64.0;
     /// `1 / sqrt(2)` and `1 / sqrt(3)` (the probe directions' normalisation, as f32 literals).
     pub const QUERY_INV_SQRT2: f32 = std::f32::consts::FRAC_1_SQRT_2;
     pub const QUERY_INV_SQRT3: f32 = 0.577_350_26;

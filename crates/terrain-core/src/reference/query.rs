@@ -20,8 +20,9 @@
 //! with `FLAG_OCCUPANCY` a cell with a clear occupancy bit is the side of its first corner (the
 //! traversal's own convention; it saves seven of eight decodes in empty space).
 //! The cast marches `c(s) = c0 + disp·s` in at most `QUERY_MAX_MARCH` steps of at most `r/2`,
-//! stops at the first overlapping position, and bisects `QUERY_BISECT_STEPS` times between the last
-//! free and the first overlapping fraction.
+//! stops at the first overlapping position, and bisects between the last free and the first
+//! overlapping fraction until they are at most `QUERY_TOLERANCE` voxels apart along the motion
+//! (1/64 voxel; at most `QUERY_BISECT_STEPS` steps): the contact's tolerance.
 //!
 //! **Conservative by construction**: `QueryOut::pos` is always a position on which
 //! [`sphere_overlaps`] was evaluated and found free (or the start, reported `QUERY_STARTED_INSIDE`,
@@ -454,8 +455,9 @@ pub fn sphere_cast(f: &FrameUniform, view: &SceneView, q: &QueryIn) -> QueryOut 
         } else if hi < 0.0 {
             if overlaps {
                 hi = s;
-                // Without bisection steps the contact is this march position.
-                if QUERY_BISECT_STEPS == 0 {
+                // Without bisection steps, or with the step within the tolerance, the contact is
+                // this march position.
+                if QUERY_BISECT_STEPS == 0 || (hi - lo) * len <= QUERY_TOLERANCE {
                     break;
                 }
             } else {
@@ -474,7 +476,7 @@ pub fn sphere_cast(f: &FrameUniform, view: &SceneView, q: &QueryIn) -> QueryOut 
                 lo_pos = p;
             }
             b += 1;
-            if b == QUERY_BISECT_STEPS {
+            if b == QUERY_BISECT_STEPS || (hi - lo) * len <= QUERY_TOLERANCE {
                 break;
             }
         }
