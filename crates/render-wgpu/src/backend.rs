@@ -708,6 +708,30 @@ impl WgpuBackend {
         records: &[ChunkRecord],
         reuse: bool,
     ) -> Result<u64, BackendError> {
+        self.allocate_world_from(desc, packed, records, reuse, Vec::new())
+    }
+
+    /// [`Self::allocate_world`] with `given` pages used as they are where present (each at least
+    /// as large as its page of `packed`; what they hold is the caller's: the sparse packing's
+    /// destination pages).
+    pub(crate) fn allocate_world_with(
+        &mut self,
+        desc: WorldDesc,
+        packed: PackedWorld,
+        records: &[ChunkRecord],
+        given: Vec<Option<wgpu::Buffer>>,
+    ) -> Result<u64, BackendError> {
+        self.allocate_world_from(desc, packed, records, false, given)
+    }
+
+    fn allocate_world_from(
+        &mut self,
+        desc: WorldDesc,
+        packed: PackedWorld,
+        records: &[ChunkRecord],
+        reuse: bool,
+        given: Vec<Option<wgpu::Buffer>>,
+    ) -> Result<u64, BackendError> {
         let scopes = push_error_scopes(&self.device);
         // Drop the old world (and a generation still making it) first, so that its memory is
         // free for the new one; with `reuse` its buffers of the right sizes are kept.
@@ -742,12 +766,14 @@ impl WgpuBackend {
         let occupancy = old_occupancy
             .unwrap_or_else(|| self.world_buffer("occupancy", packed.occupancy_words as u64 * 4));
         let mut old_pages = old_pages.into_iter();
+        let mut given = given.into_iter();
         let pages: Vec<wgpu::Buffer> = packed
             .page_words
             .iter()
             .enumerate()
             .map(|(p, w)| {
-                old_pages.next().flatten().unwrap_or_else(|| {
+                let old = old_pages.next().flatten();
+                given.next().flatten().or(old).unwrap_or_else(|| {
                     self.world_buffer(&format!("sample page {p}"), *w as u64 * 4)
                 })
             })

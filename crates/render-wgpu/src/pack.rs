@@ -4,9 +4,10 @@
 //! destination pages, and `pack_install` makes the destination the world. The recipe (strips,
 //! placement) is `terrain_core::sparse::device_generate_sparse`, shared with the OpenCL backend.
 //!
-//! Destination pages grow on demand (doubling, up to `pack_page_words`) rather than being made at
-//! the full page size, so a small world never holds a page-limit-sized buffer; `pack_install` cuts
-//! every page to the layout's size (a sparse layout has no occupancy words: the regions carry them). Every wgpu error inside a call is caught by
+//! Destination pages grow on demand (straight to the size `pack_expect` gives, else by doubling,
+//! up to `pack_page_words`) rather than being made at the full page size, so a small world never
+//! holds a page-limit-sized buffer; `pack_install` keeps a page within 2 % of its words as it is
+//! and cuts the others to the layout's size (a sparse layout has no occupancy words: the regions carry them). Every wgpu error inside a call is caught by
 //! an error scope.
 
 use terrain_core::backend::BackendError;
@@ -42,7 +43,13 @@ pub(crate) struct PackState {
     begun: bool,
     /// Destination pages by index (`None`: not named yet), each as large as written so far.
     pages: Vec<Option<wgpu::Buffer>>,
+    /// The expected final words of each destination page (`pack_expect`; 0: none given).
+    expected: Vec<usize>,
 }
+
+/// Slack (a fraction of the used words) up to which `pack_install` keeps a destination page as the
+/// world's page instead of allocating one of the exact size and copying into it.
+const KEEP_SLACK: u64 = 50;
 
 impl PackKernels {
     fn new(b: &WgpuBackend) -> Result<PackKernels, BackendError> {
@@ -249,11 +256,19 @@ impl PackDevice for WgpuBackend {
         Ok(headers)
     }
 
+    fn pack_expect(&mut self, page: usize, words: usize) {
+        if self.pack.expected.len() <= page {
+            self.pack.expected.resize(page + 1, 0);
+        }
+        self.pack.expected[page] = words;
+    }
+
     fn pack_begin(&mut self) -> Result<(), BackendError> {
         self.pack = PackState {
             scratch: None,
             begun: true,
             pages: Vec::new(),
+            expected: Vec::new(),
         };
         Ok(())
     }
@@ -277,12 +292,18 @@ impl PackDevice for WgpuBackend {
         // a block of its occupancy words and its samples.
         let nb3 = params.bricks_per_edge.pow(3) as u64;
         let region_max = nb3 + (2 + nb3) * (params.brick_words + OCC_BRICK_WORDS) as u64;
-        let need = jobs
-            .iter()
-            .map(|j| j[2] as u64 + region_max)
-            .max()
-            .unwrap_or(0)
-            .min(page_words);
+        // A page with an expected size (`pack_expect`, never below the end of a region placed in
+        // it) is made that large at once; without one, as large as the jobs can reach.
+        let expected = self.pack.expected.get(dst).copied().unwrap_or(0) as u64;
+        let need = if expected > 0 {
+            expected
+        } else {
+            jobs.iter()
+                .map(|j| j[2] as u64 + region_max)
+                .max()
+                .unwrap_or(0)
+        }
+        .min(page_words);
         let scopes = push_error_scopes(self.device());
         let mut encoder = self
             .device()
@@ -295,7 +316,13 @@ impl PackDevice for WgpuBackend {
         let have = self.pack.pages[dst].as_ref().map_or(0, |b| b.size() / 4);
         let t = std::time::Instant::now();
         if have < need {
-            let words = need.max(2 * have).min(page_words);
+            // Straight to the expected size, else by doubling: the allocation is the host's cost
+            // (about 21 ms a GiB on the H200).
+            let words = if expected > 0 {
+                need
+            } else {
+                need.max(2 * have).min(page_words)
+            };
             let grown = self.world_buffer(&format!("packed page {dst}"), words * 4);
             if let Some(old) = &self.pack.pages[dst] {
                 encoder.copy_buffer_to_buffer(old, 0, &grown, 0, old.size());
@@ -392,12 +419,29 @@ impl PackDevice for WgpuBackend {
                 )));
             }
         }
+        // A destination page at most 1/KEEP_SLACK larger than its words becomes the world's page
+        // as it is; the others are copied into buffers of their exact sizes.
+        let mut state = state;
+        let kept: Vec<Option<wgpu::Buffer>> = page_words
+            .iter()
+            .enumerate()
+            .map(|(p, &words)| {
+                let b = state.pages.get_mut(p)?;
+                let size = b.as_ref()?.size() / 4;
+                let w = words as u64;
+                (w > 0 && size <= w + w / KEEP_SLACK)
+                    .then(|| b.take())
+                    .flatten()
+            })
+            .collect();
         // The scratch world goes first (allocate_world drops it), then the exact buffers.
         let records = packed.records.clone();
         let t = std::time::Instant::now();
-        let bytes = self.allocate_world(desc, packed, &records)?;
+        let kept_count = kept.iter().flatten().count();
+        let bytes = self.allocate_world_with(desc, packed, &records, kept)?;
         log::debug!(
-            "pack_install: the exact buffers ({} MiB of pages) allocated in {:.1} ms",
+            "pack_install: {kept_count} of {} pages kept, the other buffers ({} MiB of pages in all) allocated in {:.1} ms",
+            page_words.len(),
             (page_words.iter().sum::<usize>() * 4) >> 20,
             t.elapsed().as_secs_f64() * 1e3
         );
@@ -412,6 +456,7 @@ impl PackDevice for WgpuBackend {
                 label: Some("pack install"),
             });
         for (p, &words) in page_words.iter().enumerate() {
+            // A kept page was taken out of `state.pages`: nothing to copy.
             if let (Some(Some(from)), true) = (state.pages.get(p), words > 0) {
                 encoder.copy_buffer_to_buffer(from, 0, &w.pages[p], 0, words as u64 * 4);
             }

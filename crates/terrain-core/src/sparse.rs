@@ -208,6 +208,45 @@ pub trait PackDevice {
     /// Replaces the world (and the scratch) with the destination in `packed`'s layout (pages cut
     /// to `packed.page_words`; `packed` has no occupancy words, an error otherwise).
     fn pack_install(&mut self, desc: WorldDesc, packed: PackedWorld) -> Result<(), BackendError>;
+    /// A hint before the `pack_copy` calls of a strip: destination page `page` is expected to end
+    /// at about `words` words ([`page_estimates`]), never fewer than the words placed in it so far
+    /// (this strip's included). A backend that grows its destination pages (wgpu) grows a page
+    /// straight to it instead of step by step; the default ignores it.
+    fn pack_expect(&mut self, page: usize, words: usize) {
+        let _ = (page, words);
+    }
+}
+
+/// The expected final words of the destination pages a strip's copies reach, never fewer than
+/// their placed words `pages`: a page that the
+/// placement has moved past is final as placed; the last one is extrapolated from the words per
+/// chunk placed so far (`placed` of `total` chunks) for the chunks still to come, plus 1 % of
+/// those, and capped at `max_page_words` (the chunks beyond it open the next page).
+pub fn page_estimates(
+    pages: &[usize],
+    placed: usize,
+    total: usize,
+    max_page_words: usize,
+) -> Vec<usize> {
+    let used: usize = pages.iter().sum();
+    let rest = if placed == 0 {
+        0
+    } else {
+        let per_chunk = used as f64 / placed as f64;
+        (per_chunk * total.saturating_sub(placed) as f64 * 1.01).ceil() as usize
+    };
+    let last = pages.len().saturating_sub(1);
+    pages
+        .iter()
+        .enumerate()
+        .map(|(p, &w)| {
+            if p == last {
+                (w + rest).min(max_page_words)
+            } else {
+                w
+            }
+        })
+        .collect()
 }
 
 /// What [`device_generate_sparse`] made.
@@ -388,6 +427,11 @@ pub fn device_generate_sparse(
         }
         report.phases.place_s += t.elapsed().as_secs_f64();
         let t = std::time::Instant::now();
+        let estimates = page_estimates(&pages, records.len(), coords.len(), max_page_words);
+        let first_page = copies.first().map_or(pages.len(), |c| c.0);
+        for (p, &words) in estimates.iter().enumerate().skip(first_page) {
+            dev.pack_expect(p, words);
+        }
         let mut k = 0;
         while k < copies.len() {
             let page = copies[k].0;
@@ -421,6 +465,18 @@ mod tests {
     use super::*;
     use crate::generator::GeneratorParams;
     use crate::world::{generate_chunk, load_sample, ChunkCoord, ChunkData};
+
+    #[test]
+    fn page_estimates_extrapolate_the_last_page_alone() {
+        // 100 of 400 chunks placed, 1000 words: 10 a chunk, 3000 more expected (+1 %).
+        let e = page_estimates(&[1000], 100, 400, 1 << 20);
+        assert_eq!(e, vec![1000 + 3030]);
+        // Capped at the page; an earlier, full page is final as placed.
+        assert_eq!(page_estimates(&[900, 100], 100, 400, 2000), vec![900, 2000]);
+        // Everything placed: the pages as they are.
+        assert_eq!(page_estimates(&[500, 500], 100, 100, 2000), vec![500, 500]);
+        assert_eq!(page_estimates(&[], 0, 10, 2000), Vec::<usize>::new());
+    }
 
     /// The sample at vertex `v` of a sparse region as the kernels read it for a cell whose brick is
     /// `b` (`v - 4·b` in `0..=4`).
