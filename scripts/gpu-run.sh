@@ -12,8 +12,8 @@
 #                of this build, with CR_DIVIDE off on wgpu, and with OpenCL register caps; then
 #                `first-frame` on OpenCL twice (cold and warm program cache) and on wgpu; V_ROWS
 #                picks rows, and adds wgsl/spirv/denorm/nobound (wgpu's module paths) and
-#                noinline/oclnoinline (the traversal kept as one called copy; OpenCL on NVIDIA does
-#                that by default since 2026-12-24) and oclinline (OpenCL with the inlined copies), and
+#                noinline/oclnoinline (the traversal kept as one called copy; OpenCL on NVIDIA did
+#                that by default from 2026-12-24 to 2026-12-25, inlined copies since), and
 #                nohold (wgpu alone without the OpenCL context that holds NVIDIA clocks)
 #   compare      cpu vs wgpu vs ocl on every preset at 1920x1080
 #   accuracy     the accuracy report of every method x precision on both backends (+ lighting rows)
@@ -107,8 +107,6 @@ for stage in $STAGES; do
         # One copy of the traversal kept as a call (DontInline / noinline) against one per call site.
         has noinline && v noinline ISOTERRA_SPIRV=noinline $B bench --backends wgpu
         has oclnoinline && v oclnoinline ISOTERRA_OCL_OPTIONS=-DTRACE_NOINLINE $B bench --backends ocl
-        # NVIDIA's OpenCL builds the called traversal by default (base_build_options); this row inlines it.
-        has oclinline && v oclinline ISOTERRA_OCL_INLINE=1 $B bench --backends ocl
         if has rreg; then for r in ${V_RREG:-64 128}; do
           v rreg$r ISOTERRA_OCL_OPTIONS=-cl-nv-maxrregcount=$r $B bench --backends ocl; done; fi
         # Launch to first frame, the phases and OpenCL's program builds: cold, then warm program cache.

@@ -609,9 +609,9 @@ bool seam_hit(__constant FrameUniform* f, const SceneView* view, const Ray* ray,
 #endif
 
 // TRACE_NOINLINE keeps one copy of the traversal as a call instead of one inlined per call site
-// (first-hit, any-hit). The backend defines it on NVIDIA, where it is faster under the register cap
-// (`base_build_options`; `ISOTERRA_OCL_INLINE=1` leaves it out), and anywhere with
-// `ISOTERRA_OCL_OPTIONS=-DTRACE_NOINLINE`; wgpu's `ISOTERRA_SPIRV=noinline` is its twin switch.
+// (first-hit, any-hit): an A/B option (`ISOTERRA_OCL_OPTIONS=-DTRACE_NOINLINE`; NVIDIA's default
+// from 2026-12-24 until the inlined copies measured faster on 2026-12-25); wgpu's
+// `ISOTERRA_SPIRV=noinline` is its twin switch.
 #ifdef TRACE_NOINLINE
 __attribute__((noinline))
 #endif

@@ -487,9 +487,9 @@ impl OclBackend {
         Ok(backend)
     }
 
-    /// Options every variant gets: OpenCL C 1.2, NVIDIA's register cap and the called traversal
-    /// (`TRACE_NOINLINE`) where offered, and correctly rounded `/` and `sqrt` where the
-    /// device supports it (the Rust reference rounds both correctly). Never fast-math options.
+    /// Options every variant gets: OpenCL C 1.2, NVIDIA's register cap where offered, and correctly
+    /// rounded `/` and `sqrt` where the device supports it (the Rust reference rounds both
+    /// correctly). Never fast-math options.
     /// `ISOTERRA_OCL_OPTIONS` appends its text for profiling (e.g. NVIDIA's `-cl-nv-verbose`, whose
     /// register and spill counts the build log then shows at `-v`, or `-cl-nv-maxrregcount=64`).
     pub fn base_build_options(&self) -> String {
@@ -506,13 +506,11 @@ impl OclBackend {
             if let Some(r) = max_registers {
                 s += &format!(" -cl-nv-maxrregcount={r}");
             }
-            // One called copy of the traversal instead of one per call site: under the register
-            // cap it spills less (428 instead of 668 bytes) and the 4K overview ran 1.04x (thesis
-            // walk) / 1.17x (bricks) faster, in three H100 runs (docs/BENCHMARKS.md, 2026-12-24).
-            // `ISOTERRA_OCL_INLINE=1` builds the inlined copies again, for A/B rows.
-            if std::env::var("ISOTERRA_OCL_INLINE").map_or(true, |v| v != "1") {
-                s += " -DTRACE_NOINLINE";
-            }
+            // The traversal is inlined at each call site: with today's kernels that is faster
+            // than one called copy (`-DTRACE_NOINLINE`, the default from 2026-12-24 until
+            // 2026-12-25): 4K overview with every effect 4.44 -> 4.21 ms, the thesis scenes at 768²
+            // 5-14 % faster, in two H200 runs (docs/BENCHMARKS.md, session 6 of 2026-12-25).
+            // `ISOTERRA_OCL_OPTIONS=-DTRACE_NOINLINE` builds the called copy, for A/B rows.
         }
         if let Ok(extra) = std::env::var("ISOTERRA_OCL_OPTIONS") {
             s += " ";
