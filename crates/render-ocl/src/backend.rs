@@ -87,7 +87,7 @@ const MAX_PAGE_BYTES: u64 = 1 << 32;
 fn max_page_bytes() -> u64 {
     match std::env::var("ISOTERRA_OCL_PAGE_MIB") {
         Ok(v) => match v.trim().parse::<u64>() {
-            Ok(mib) if mib > 0 => (mib << 20).min(MAX_PAGE_BYTES),
+            Ok(mib) if mib > 0 => mib.saturating_mul(1 << 20).min(MAX_PAGE_BYTES),
             _ => {
                 log::warn!("ISOTERRA_OCL_PAGE_MIB={v:?} is not a positive number of MiB: ignored");
                 MAX_PAGE_BYTES

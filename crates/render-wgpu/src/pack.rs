@@ -394,7 +394,7 @@ impl PackDevice for WgpuBackend {
     /// The layout's buffers allocated at their exact sizes (records and grid written), the
     /// destination's used words copied in, the scratch world and the destination dropped.
     fn pack_install(&mut self, desc: WorldDesc, packed: PackedWorld) -> Result<(), BackendError> {
-        let state = std::mem::take(&mut self.pack);
+        let mut state = std::mem::take(&mut self.pack);
         if !state.begun {
             return Err(BackendError::Invalid(
                 "pack_install before pack_begin".into(),
@@ -421,7 +421,6 @@ impl PackDevice for WgpuBackend {
         }
         // A destination page at most 1/KEEP_SLACK larger than its words becomes the world's page
         // as it is; the others are copied into buffers of their exact sizes.
-        let mut state = state;
         let kept: Vec<Option<wgpu::Buffer>> = page_words
             .iter()
             .enumerate()
