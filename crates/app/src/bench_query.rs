@@ -121,11 +121,8 @@ fn query_worlds(list: &str) -> Result<Vec<(String, Storage, Precision)>> {
             let (s, p) = w
                 .split_once('-')
                 .with_context(|| format!("--query-worlds: `{w}` is not STORAGE-PRECISION"))?;
-            let storage = match s {
-                "dense" => Storage::Dense,
-                "sparse" => Storage::Sparse,
-                _ => anyhow::bail!("--query-worlds: storage `{s}` is not dense or sparse"),
-            };
+            let storage = Storage::parse(s)
+                .with_context(|| format!("--query-worlds: storage `{s}` is not dense or sparse"))?;
             let precision = Precision::parse(p)
                 .with_context(|| format!("--query-worlds: precision `{p}` of `{w}`"))?;
             Ok((w.to_string(), storage, precision))

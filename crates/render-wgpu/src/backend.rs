@@ -711,20 +711,10 @@ impl WgpuBackend {
         self.allocate_world_from(desc, packed, records, reuse, Vec::new())
     }
 
-    /// [`Self::allocate_world`] with `given` pages used as they are where present (each at least
-    /// as large as its page of `packed`; what they hold is the caller's: the sparse packing's
-    /// destination pages).
-    pub(crate) fn allocate_world_with(
-        &mut self,
-        desc: WorldDesc,
-        packed: PackedWorld,
-        records: &[ChunkRecord],
-        given: Vec<Option<wgpu::Buffer>>,
-    ) -> Result<u64, BackendError> {
-        self.allocate_world_from(desc, packed, records, false, given)
-    }
-
-    fn allocate_world_from(
+    /// [`Self::allocate_world_as`] with `given` pages used as they are where present (each at
+    /// least as large as its page of `packed`; what they hold is the caller's: the sparse
+    /// packing's destination pages).
+    pub(crate) fn allocate_world_from(
         &mut self,
         desc: WorldDesc,
         packed: PackedWorld,

@@ -290,14 +290,14 @@ impl PackDevice for WgpuBackend {
         let page_words = self.pack_page_words() as u64;
         // The most a region can take: table, two constant bricks, every brick stored, each brick
         // a block of its occupancy words and its samples.
-        let nb3 = params.bricks_per_edge.pow(3) as u64;
-        let region_max = nb3 + (2 + nb3) * (params.brick_words + OCC_BRICK_WORDS) as u64;
         // A page with an expected size (`pack_expect`, never below the end of a region placed in
         // it) is made that large at once; without one, as large as the jobs can reach.
         let expected = self.pack.expected.get(dst).copied().unwrap_or(0) as u64;
         let need = if expected > 0 {
             expected
         } else {
+            let nb3 = params.bricks_per_edge.pow(3) as u64;
+            let region_max = nb3 + (2 + nb3) * (params.brick_words + OCC_BRICK_WORDS) as u64;
             jobs.iter()
                 .map(|j| j[2] as u64 + region_max)
                 .max()
@@ -391,8 +391,9 @@ impl PackDevice for WgpuBackend {
         popped
     }
 
-    /// The layout's buffers allocated at their exact sizes (records and grid written), the
-    /// destination's used words copied in, the scratch world and the destination dropped.
+    /// The layout's buffers (records and grid written): a destination page within 2 % of its
+    /// words kept as it is, the other pages allocated at their exact sizes with the destination's
+    /// used words copied in; the scratch world and the rest of the destination dropped.
     fn pack_install(&mut self, desc: WorldDesc, packed: PackedWorld) -> Result<(), BackendError> {
         let mut state = std::mem::take(&mut self.pack);
         if !state.begun {
@@ -437,7 +438,7 @@ impl PackDevice for WgpuBackend {
         let records = packed.records.clone();
         let t = std::time::Instant::now();
         let kept_count = kept.iter().flatten().count();
-        let bytes = self.allocate_world_with(desc, packed, &records, kept)?;
+        let bytes = self.allocate_world_from(desc, packed, &records, false, kept)?;
         log::debug!(
             "pack_install: {kept_count} of {} pages kept, the other buffers ({} MiB of pages in all) allocated in {:.1} ms",
             page_words.len(),

@@ -28,6 +28,13 @@ impl Storage {
             Storage::Sparse => "sparse",
         }
     }
+
+    /// The storage whose [`Storage::label`] is `s`.
+    pub fn parse(s: &str) -> Option<Storage> {
+        [Storage::Dense, Storage::Sparse]
+            .into_iter()
+            .find(|st| st.label() == s)
+    }
 }
 
 pub use crate::layout::MAX_SAMPLE_PAGES;
@@ -394,6 +401,15 @@ mod tests {
     use super::*;
     use crate::config::Precision;
     use crate::world::{Chunk, WorldDesc};
+
+    #[test]
+    fn storage_parses_its_labels_alone() {
+        for st in [Storage::Dense, Storage::Sparse] {
+            assert_eq!(Storage::parse(st.label()), Some(st));
+        }
+        assert_eq!(Storage::parse("Dense"), None);
+        assert_eq!(Storage::parse(""), None);
+    }
 
     fn world_with(coords: &[(i32, i32)]) -> World {
         let mut w = World::new(WorldDesc {

@@ -217,11 +217,11 @@ pub trait PackDevice {
     }
 }
 
-/// The expected final words of the destination pages a strip's copies reach, never fewer than
-/// their placed words `pages`: a page that the
-/// placement has moved past is final as placed; the last one is extrapolated from the words per
-/// chunk placed so far (`placed` of `total` chunks) for the chunks still to come, plus 1 % of
-/// those, and capped at `max_page_words` (the chunks beyond it open the next page).
+/// The expected final words of the destination pages, never fewer than their placed words
+/// `pages`: a page that the placement has moved past is final as placed; the last one is
+/// extrapolated from the words per chunk placed so far (`placed` of `total` chunks) for the chunks
+/// still to come, plus 1 % of those, and capped at `max_page_words` (the chunks beyond it open the
+/// next page).
 pub fn page_estimates(
     pages: &[usize],
     placed: usize,
